@@ -1,0 +1,45 @@
+"""Redundancy resolution by local optimisation (Lazarević 2005, section 3), batched.
+
+Every criterion is a :class:`~controllers.base.Controller`: call it with a
+:class:`~controllers.state.State` and a :class:`~controllers.base.Reference`
+(both with a leading batch axis) and it returns a
+:class:`~controllers.base.ControlResult` with the motor voltages.
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+
+from .base import ControlResult, Controller, Reference
+from .errors import ControllerInputError
+from .robot import Robot
+from .state import BATCH_FIELDS, State
+
+__all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "Reference",
+           "Robot", "State", "BATCH_FIELDS", "make"]
+
+#: Name -> "module:Class" of every criterion.
+CONTROLLERS = {
+    "geometric": "geometric:GeometricController",
+    "extended_jacobian": "extended_jacobian:ExtendedJacobianController",
+    "velocity": "velocity:VelocityController",
+    "acceleration": "acceleration:AccelerationController",
+    "energy": "energy:EnergyController",
+}
+
+
+def make(name: str, robot: Robot, **options) -> Controller:
+    """Build a controller by name.
+
+    Args:
+        name: One of :data:`CONTROLLERS`.
+        robot: The arm.
+        **options: Keyword options of that controller.
+
+    Raises:
+        ControllerInputError: On an unknown name.
+    """
+    if name not in CONTROLLERS:
+        raise ControllerInputError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
+    module, cls = CONTROLLERS[name].split(":")
+    return getattr(import_module(f"{__name__}.{module}"), cls)(robot, **options)

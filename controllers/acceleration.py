@@ -1,0 +1,56 @@
+"""Acceleration-level synergy criterion, section 3.3, eqs 54-63, with null-space damping.
+
+    I = 1/2 ((sum_a w_a qdd^a)^2 + qdd^T S qdd) = 1/2 qdd^T W qdd                  (eq 55)
+    qdd = J_W^PI (xdd* - Jdot qd) - (I - J_W^PI J) k_n qd                          (eq 63 + damping)
+    xdd* = xdd_ref + k_d (xd_ref - xd) + k_p (x_ref - x)
+
+Eq 63 alone leaves self-motion in the null space undamped (NOTES.md); the
+``-(I - J+ J) k_n qd`` term is the minimiser of ``1/2 (qdd + k_n qd)^T W (qdd + k_n qd)``
+under the same constraint, so it damps the self-motion and nothing else.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .base import Controller, Reference, Resolution, check_gain
+from .robot import Robot
+from .state import State
+from .weights import synergy_matrix
+
+__all__ = ["AccelerationController"]
+
+
+class AccelerationController(Controller):
+    """Minimum synergy-weighted joint acceleration (eq 55), closed loop on the tip.
+
+    Args:
+        robot: The arm.
+        weights: ``"model"`` (default), ``"paper"`` or an explicit SPD W, as for velocity.
+        w: Synergy weights w_a; default ones.
+        kp: Task-space position gain [1/s^2].
+        kd: Task-space velocity gain [1/s].
+        null_damping: Null-space velocity damping k_n [1/s]; 0 gives eq 63 as printed.
+        **kwargs: Passed to :class:`~controllers.base.Controller`.
+    """
+
+    name = "acceleration"
+
+    def __init__(self, robot: Robot, *, weights: str | ArrayLike = "model", w: ArrayLike | None = None,
+                 kp: float = 900.0, kd: float = 60.0, null_damping: float = 10.0, **kwargs) -> None:
+        super().__init__(robot, **kwargs)
+        self.weight = synergy_matrix(robot, weights=weights, w=w)
+        self.kp, self.kd = check_gain("kp", kp), check_gain("kd", kd)
+        self.null_damping = check_gain("null_damping", null_damping)
+
+    def resolve(self, state: State, ref: Reference) -> Resolution:
+        """Resolve qdd by eq 63 plus null-space damping."""
+        xd_ref = ref.lagged_velocity(self.robot.model.opt.timestep)
+        xdd_cmd = (ref.xdd_m_s2 + self.kd * (xd_ref - state.tip_velocity_m_s)
+                   + self.kp * (ref.x_m - state.tip_m))
+        offset = self.null_damping * np.einsum("ij,bj->bi", self.weight, state.qd)
+        acc = self.pinv.solve(state.jac, self.weight, xdd_cmd - state.jac_dot_qd, offset=offset)
+        criterion = 0.5 * np.einsum("bi,ij,bj->b", acc.x, self.weight, acc.x)
+        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=acc.x,
+                          criterion=criterion, damping=acc.damping)

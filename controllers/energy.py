@@ -1,0 +1,111 @@
+"""Energy/torque criterion, section 3.4, eqs 64-74, solved exactly.
+
+    min_Q  1/2 Q^T W Q + |p^T Q|,   p_a = w_a qd^a                              (eq 64)
+    s.t.   J M^-1 (Q - D) = xdd* - Jdot qd,   D = Gamma qd qd - Q^a             (eq 67)
+
+The problem is convex but has a kink where p^T Q = 0. Its minimiser is one of:
+
+    Q+ = argmin 1/2 Q^T W Q + p^T Q  (valid if p^T Q+ >= 0)
+    Q- = argmin 1/2 Q^T W Q - p^T Q  (valid if p^T Q- <= 0)
+    Q0 = argmin 1/2 Q^T W Q  s.t. also p^T Q = 0   (otherwise: the kink)
+
+If Q+ is valid it is optimal, since |p^T Q| >= p^T Q everywhere and the two
+agree at Q+ (likewise Q-). Each is an equality-constrained QP, solved with
+the weighted pseudoinverse of A = J M^-1 (eq 73); no fixed-point iteration
+on sgn() (eqs 70-72) is needed.
+
+Minimum torque alone lets gravity drive self-motion in the null space (the arm
+"falls" where that costs no torque). The option ``null_damping`` adds
+``kappa/2 |qdd + k_n qd|^2_M``, with qdd = M^-1 (Q - D) (eq 74), i.e.
+
+    W' = W + kappa M^-1,   c = kappa (k_n qd - M^-1 D)
+
+which keeps the problem a convex QP of the same form; kappa = 0 is eq 64 as printed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .base import Controller, Reference, Resolution, check_gain
+from .errors import check_finite, check_spd
+from .robot import Robot
+from .state import State
+
+__all__ = ["EnergyController", "solve_energy_qp"]
+
+
+def solve_energy_qp(pinv, a: NDArray, b: NDArray, weight: NDArray, p: NDArray, c: NDArray | None = None):
+    """Exact minimiser of ``1/2 Q^T W Q + c^T Q + |p^T Q|`` s.t. ``A Q = b``, batched.
+
+    Returns:
+        ``(Q, case, damping)`` with ``case`` 1 (Q+), -1 (Q-) or 0 (kink), per batch member.
+    """
+    c = np.zeros_like(p) if c is None else c
+    plus = pinv.solve(a, weight, b, offset=c + p)
+    minus = pinv.solve(a, weight, b, offset=c - p)
+    s_plus, s_minus = np.einsum("bn,bn->b", p, plus.x), np.einsum("bn,bn->b", p, minus.x)
+    case = np.where(s_plus >= 0, 1, np.where(s_minus <= 0, -1, 0))
+    q = np.where((case == 1)[:, None], plus.x, minus.x)
+    damping = np.where(case == 1, plus.damping, minus.damping)
+    kink = np.flatnonzero(case == 0)
+    if kink.size:
+        w = weight if weight.ndim == 2 else weight[kink]
+        a_k = np.concatenate([a[kink], p[kink, None, :]], axis=1)
+        b_k = np.concatenate([b[kink], np.zeros((kink.size, 1))], axis=1)
+        sol = pinv.solve(a_k, w, b_k, offset=c[kink])
+        q[kink], damping[kink] = sol.x, sol.damping
+    return q, case, damping
+
+
+class EnergyController(Controller):
+    """Minimum weighted torque plus absolute mechanical power (eq 64), closed loop on the tip.
+
+    Args:
+        robot: The arm.
+        weight: SPD W [1/(N m)^2], ``(n, n)``; default the identity.
+        w: Power weights w_a of eq 64; default ones.
+        kp: Task-space position gain [1/s^2].
+        kd: Task-space velocity gain [1/s].
+        regularisation: kappa, weight of the acceleration-energy term [kg m^2]; 0 disables it.
+        null_damping: k_n, velocity damping inside that term [1/s].
+        **kwargs: Damping options of :class:`~controllers.base.Controller`.
+    """
+
+    name = "energy"
+
+    def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, w: ArrayLike | None = None,
+                 kp: float = 900.0, kd: float = 60.0, regularisation: float = 1.0,
+                 null_damping: float = 10.0, **kwargs) -> None:
+        super().__init__(robot, **kwargs)
+        self.weight = np.eye(robot.nv) if weight is None else check_finite("W", weight)
+        check_spd("W", self.weight, robot.nv)
+        self.w = np.ones(robot.nv) if w is None else check_finite("w", w)
+        if self.w.shape != (robot.nv,):
+            raise ValueError(f"w must have shape ({robot.nv},), got {self.w.shape}")
+        self.kp, self.kd = check_gain("kp", kp), check_gain("kd", kd)
+        self.kappa = check_gain("regularisation", regularisation)
+        self.null_damping = check_gain("null_damping", null_damping)
+
+    def resolve(self, state: State, ref: Reference) -> Resolution:
+        """Solve eq 64 subject to eq 67 exactly; qdd from eq 74."""
+        h = self.robot.model.opt.timestep
+        xd_ref = ref.lagged_velocity(h)
+        xdd_cmd = (ref.xdd_m_s2 + self.kd * (xd_ref - state.tip_velocity_m_s)
+                   + self.kp * (ref.x_m - state.tip_m))
+        mass = state.mass + h * np.diag(self.robot.implicit_damping)
+        drift = state.bias_nm - state.passive_nm  # D of eq 67
+        a = np.swapaxes(np.linalg.solve(mass, np.swapaxes(state.jac, 1, 2)), 1, 2)  # J M^-1
+        b = xdd_cmd - state.jac_dot_qd + np.einsum("bmn,bn->bm", a, drift)
+        p = self.w * state.qd
+        minv = np.linalg.solve(mass, np.broadcast_to(np.eye(self.robot.nv), mass.shape))
+        minv = 0.5 * (minv + np.swapaxes(minv, 1, 2))
+        weight = self.weight + self.kappa * minv
+        c = self.kappa * (self.null_damping * state.qd - np.einsum("bij,bj->bi", minv, drift))
+        torque, _, damping = solve_energy_qp(self.pinv, a, b, weight, p, c)
+        qdd = np.linalg.solve(mass, (torque - drift)[..., None])[..., 0]  # eq 74
+        criterion = (0.5 * np.einsum("bi,ij,bj->b", torque, self.weight, torque)
+                     + np.abs(np.einsum("bn,bn->b", p, torque)))
+        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion,
+                          damping=damping, torque_nm=torque)

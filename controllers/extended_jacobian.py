@@ -1,0 +1,124 @@
+"""Extended-Jacobian alternative of section 3.1, eqs 13-20: synergy as l = n - m constraints.
+
+    f(q) = 0                                                      (eq 13)
+    J_EXT = [J; df/dq],  qd = J_EXT^-1 [xd*; -k_f f(q)]            (eqs 18-19)
+    qdd_r = J_EXT^-1 ([xdd*; -k_f (df/dq) qd] - Jdot_EXT qd_r)      (d/dt of eq 18)
+
+``-k_f f`` pulls the arm back onto the synergy manifold if it leaves it (eq 20
+integrates without it). The torques follow from eq 53 with a joint velocity
+loop, as for the velocity criterion. Criterion value: I = |f|^2 / 2 (eq 21).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .base import Controller, Reference, Resolution, check_gain
+from .errors import ControllerInputError, SingularJacobianError, check_finite
+from .robot import Robot
+from .state import State
+
+__all__ = ["LinearSynergy", "finger_coupling", "ExtendedJacobianController"]
+
+Constraint = Callable[[NDArray], tuple[NDArray, NDArray]]
+
+
+@dataclass(frozen=True)
+class LinearSynergy:
+    """Linear synergy f(q) = A q - b, e.g. the finger-like coupling q4 = k q3.
+
+    Attributes:
+        matrix: A, ``(l, n)``.
+        offset: b, ``(l,)``.
+    """
+
+    matrix: NDArray
+    offset: NDArray
+
+    def __call__(self, q: NDArray) -> tuple[NDArray, NDArray]:
+        """Return ``(f, df/dq)`` of shapes ``(B, l)`` and ``(B, l, n)``."""
+        f = np.einsum("ln,bn->bl", self.matrix, q) - self.offset
+        return f, np.broadcast_to(self.matrix, (q.shape[0], *self.matrix.shape))
+
+
+def finger_coupling(n: int, *, leader: int, follower: int, ratio: float) -> LinearSynergy:
+    """Synergy ``q[follower] = ratio * q[leader]`` (the paper's fingertip joints 3 and 4)."""
+    a = np.zeros((1, n))
+    a[0, follower], a[0, leader] = 1.0, -float(ratio)
+    return LinearSynergy(matrix=a, offset=np.zeros(1))
+
+
+class ExtendedJacobianController(Controller):
+    """Resolve redundancy by synergy constraints and the square extended Jacobian.
+
+    Args:
+        robot: The arm.
+        constraint: ``q (B, n) -> (f (B, l), df/dq (B, l, n))`` with ``l = n - 3``;
+            default the finger-like coupling q_n = (2/3) q_{n-1} (the distal/proximal
+            interphalangeal ratio of a human finger; ratio 1 is singular at q = 0 for the
+            paper's arm, where joints 3 and 4 then move the tip in opposite directions).
+        kx: Task-space position feedback gain [1/s].
+        kf: Constraint feedback gain [1/s].
+        kv: Joint velocity tracking gain [1/s].
+        det_tol: |det J_EXT| below which eq 19 is refused.
+    """
+
+    name = "extended_jacobian"
+
+    def __init__(self, robot: Robot, *, constraint: Constraint | None = None, kx: float = 50.0,
+                 kf: float = 50.0, kv: float = 60.0, det_tol: float = 1e-6, **kwargs) -> None:
+        super().__init__(robot, kv=kv, **kwargs)
+        n = robot.nv
+        self.constraint = constraint or finger_coupling(n, leader=n - 2, follower=n - 1, ratio=2.0 / 3.0)
+        f, jf = self.constraint(np.zeros((1, n)))
+        if f.shape != (1, n - 3) or jf.shape != (1, n - 3, n):
+            raise ControllerInputError(
+                f"constraint must give f (B, {n - 3}) and df/dq (B, {n - 3}, {n}); got {f.shape}, {jf.shape}")
+        self.kx, self.kf = check_gain("kx", kx), check_gain("kf", kf)
+        self.det_tol = check_gain("det_tol", det_tol)
+
+    def _jdot_f_qd(self, q: NDArray, qd: NDArray, eps: float = 1e-6) -> NDArray:
+        """(d/dt df/dq) qd by a central difference along qd."""
+        _, jp = self.constraint(q + eps * qd)
+        _, jm = self.constraint(q - eps * qd)
+        return np.einsum("bln,bn->bl", (jp - jm) / (2 * eps), qd)
+
+    def start_velocity(self, state: State, ref: Reference) -> NDArray:
+        """qd0 = J_EXT^-1 [xd_ref(-h/2); 0] (eq 19): the start velocity that keeps f(q) = 0."""
+        _, jf = self.constraint(state.q)
+        j_ext = self._checked(state, jf)
+        xd = np.broadcast_to(ref.lagged_velocity(self.robot.model.opt.timestep), state.tip_m.shape)
+        rhs = np.concatenate([xd, np.zeros((state.batch_size, jf.shape[1]))], axis=1)
+        return np.linalg.solve(j_ext, rhs[..., None])[..., 0]
+
+    def _checked(self, state: State, jf: NDArray) -> NDArray:
+        """J_EXT = [J; df/dq] (eq 18), refused where |det J_EXT| < det_tol."""
+        j_ext = np.concatenate([state.jac, check_finite("synergy df/dq", jf)], axis=1)
+        det = np.linalg.det(j_ext)
+        if np.any(np.abs(det) < self.det_tol):
+            i = int(np.argmin(np.abs(det)))
+            raise SingularJacobianError(
+                f"det J_EXT = {det[i]:.3g} (|det| < {self.det_tol:g}) at q = {np.round(state.q[i], 4).tolist()}:"
+                " the synergy constraint and the task are dependent here (eq 19)")
+        return j_ext
+
+    def resolve(self, state: State, ref: Reference) -> Resolution:
+        """Solve eq 19 for qd_r and its time derivative."""
+        f, jf = self.constraint(state.q)
+        j_ext = self._checked(state, jf)
+        f = check_finite("synergy f(q)", f)
+        xd_ref = ref.lagged_velocity(self.robot.model.opt.timestep)
+        xd_cmd = xd_ref + self.kx * (ref.x_m - state.tip_m)
+        xdd_cmd = ref.xdd_m_s2 + self.kx * (xd_ref - state.tip_velocity_m_s)
+        qd_r = np.linalg.solve(j_ext, np.concatenate([xd_cmd, -self.kf * f], axis=1)[..., None])[..., 0]
+        jd_qd = np.concatenate([np.einsum("bmn,bn->bm", state.jac_dot, qd_r),
+                                self._jdot_f_qd(state.q, qd_r)], axis=1)
+        rhs = np.concatenate([xdd_cmd, -self.kf * np.einsum("bln,bn->bl", jf, state.qd)], axis=1)
+        qdd_r = np.linalg.solve(j_ext, (rhs - jd_qd)[..., None])[..., 0]
+        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r,
+                          criterion=0.5 * np.sum(f * f, axis=1), damping=np.zeros(state.batch_size),
+                          track_joint=True)

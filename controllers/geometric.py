@@ -1,0 +1,66 @@
+"""Geometric (Delta q) criterion, section 3.1, eqs 27-38.
+
+    I = 1/2 Delta q^T W Delta q  subject to  Delta x = J Delta q                 (eqs 27-28)
+    Delta q = J_W^PI Delta x                                                     (eq 35)
+    qd_r = (q_r(t) - q_r(t - h)) / h,  qdd_r = (q_r(t + h) - 2 q_r(t) + q_r(t - h)) / h^2  (eq 37)
+    Q_u from the dynamic model (eq 38/53) with qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q)
+
+The controller keeps its own joint reference q_r and steps it each control
+period towards the next reference point, linearised about the measured arm:
+``Delta x = x_ref(t + h) - (x + J (q_r - q))``. The measured tip enters through
+``x``, so the reference never drifts from the task; the joint PD makes the arm
+follow q_r in every direction, the null space included.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .base import Controller, Reference, Resolution
+from .errors import check_spd
+from .robot import Robot
+from .state import State
+
+__all__ = ["GeometricController"]
+
+
+class GeometricController(Controller):
+    """Minimum weighted joint displacement per control period (eq 27).
+
+    Args:
+        robot: The arm.
+        weight: Any SPD W of shape ``(n, n)``; default the identity.
+        **kwargs: Gains ``kq`` [1/s^2], ``kv`` [1/s] and damping options of
+            :class:`~controllers.base.Controller`.
+    """
+
+    name = "geometric"
+
+    def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, **kwargs) -> None:
+        super().__init__(robot, **kwargs)
+        self.weight = np.eye(robot.nv) if weight is None else np.asarray(weight, dtype=float)
+        check_spd("W", self.weight, robot.nv)
+        self._q_now: NDArray | None = None
+        self._q_prev: NDArray | None = None
+
+    def reset(self) -> None:
+        """Forget the joint reference; the next call restarts it from the measured arm."""
+        self._q_now = self._q_prev = None
+
+    def resolve(self, state: State, ref: Reference) -> Resolution:
+        """Advance q_r by eq 35 and difference it by eq 37."""
+        h = self.robot.model.opt.timestep
+        if self._q_now is None or self._q_now.shape != state.q.shape:
+            self._q_now, self._q_prev = state.q.copy(), state.q - h * state.qd
+        x_next = ref.x_m + h * ref.xd_m_s + 0.5 * h * h * ref.xdd_m_s2
+        predicted = state.tip_m + np.einsum("bmn,bn->bm", state.jac, self._q_now - state.q)
+        step = self.pinv.solve(state.jac, self.weight, x_next - predicted)
+        q_next = self._q_now + step.x
+        qd_r = (self._q_now - self._q_prev) / h
+        qdd_r = (q_next - 2.0 * self._q_now + self._q_prev) / (h * h)
+        q_r = self._q_now
+        self._q_prev, self._q_now = self._q_now, q_next
+        criterion = 0.5 * np.einsum("bi,ij,bj->b", step.x, self.weight, step.x)
+        return Resolution(q_rad=q_r, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion,
+                          damping=step.damping, track_joint=True)

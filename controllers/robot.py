@@ -1,0 +1,114 @@
+"""What the controllers need to know about a model, read once from the ``MjModel``.
+
+Nothing here assumes four joints or this particular arm: the joints, the task
+site and the DC-motor actuators all come from the model. The arm must be a tree
+of 1-DOF joints (hinge or slide), each driven by exactly one ``<dcmotor>`` with
+a joint transmission.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ControllerInputError
+
+__all__ = ["Robot"]
+
+
+class Robot:
+    """Static structure of an arm: indices, motor constants and the integrator's damping.
+
+    Args:
+        model: The compiled model.
+        site: Name of the task-space site (the tip).
+
+    Raises:
+        ControllerInputError: On an unknown site, a joint that is not hinge or
+            slide, or a dof without exactly one joint-transmission dcmotor.
+    """
+
+    def __init__(self, model: mujoco.MjModel, *, site: str = "H") -> None:
+        self.model = model
+        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+        if sid < 0:
+            names = [model.site(i).name for i in range(model.nsite)]
+            raise ControllerInputError(f"unknown site {site!r}; the model has sites {names}")
+        self.site_name = site
+        self.site_id = sid
+        self.site_body = int(model.site_bodyid[sid])
+        self.site_root = int(model.body_rootid[self.site_body])
+        self.site_dof_mask = self._dof_chain(model, self.site_body)
+        one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+        if model.nq != model.nv or any(int(t) not in one_dof for t in model.jnt_type):
+            raise ControllerInputError("every joint must be a hinge or slide joint")
+        self.qpos_index = np.asarray(model.jnt_qposadr[model.dof_jntid], dtype=int)
+        self.sparse_rows = np.repeat(np.arange(model.nv), model.M_rownnz)
+        self.sparse_cols = np.asarray(model.M_colind, dtype=int).copy()
+        self._read_motors(model)
+
+    @staticmethod
+    def _dof_chain(model: mujoco.MjModel, body: int) -> NDArray:
+        """Mask of the dofs that move ``body``: its dof ancestry, as ``mj_jac`` walks it."""
+        mask = np.zeros(model.nv)
+        b = int(model.body_weldid[body])
+        dof = int(model.body_dofadr[b] + model.body_dofnum[b] - 1) if model.body_dofnum[b] else -1
+        while dof >= 0:
+            mask[dof] = 1.0
+            dof = int(model.dof_parentid[dof])
+        return mask
+
+    def _read_motors(self, m: mujoco.MjModel) -> None:
+        is_dc = (m.actuator_gaintype == mujoco.mjtGain.mjGAIN_DCMOTOR) & (
+            m.actuator_trntype == mujoco.mjtTrn.mjTRN_JOINT)
+        dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]]
+        if not np.all(is_dc) or sorted(dofs.tolist()) != list(range(m.nv)):
+            raise ControllerInputError(
+                "each dof needs exactly one <dcmotor> with a joint transmission; "
+                f"actuated dofs {dofs.tolist()} of nv={m.nv}")
+        self.act_dof = np.asarray(dofs, dtype=int)
+        self.resistance_ohm = m.actuator_gainprm[:, 0].copy()
+        self.motorconst = m.actuator_gainprm[:, 1].copy()  # K = sqrt(Kt Ke) [N m/A]
+        self.tau_e_s = m.actuator_dynprm[:, 0].copy()  # L/R [s], 0 without inductance
+        self.gear = m.actuator_gear[:, 0].copy()
+        self.ctrlrange_v = m.actuator_ctrlrange.copy()
+        self.force_limit_nm = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)
+        h = m.opt.timestep
+        with np.errstate(divide="ignore"):
+            self.current_gain = np.where(self.tau_e_s > 0, -np.expm1(-h / self.tau_e_s), 1.0)
+        self.act_index = np.where(self.tau_e_s > 0, m.actuator_actadr + m.actuator_actnum - 1, -1)
+        # Velocity derivative D that the integrator folds into (M + h D): reflected motor
+        # damping for Euler; implicitfast/implicit also linearise the back-EMF, G^2 E K^2 / R.
+        damping = m.dof_damping.copy()
+        damping[self.act_dof] += self.gear**2 * m.actuator_damping
+        if m.opt.integrator in (mujoco.mjtIntegrator.mjINT_IMPLICITFAST, mujoco.mjtIntegrator.mjINT_IMPLICIT):
+            damping[self.act_dof] += self.gear**2 * self.current_gain * self.motorconst**2 / self.resistance_ohm
+        elif m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
+            damping[:] = 0.0
+        self.implicit_damping = damping
+
+    @property
+    def nv(self) -> int:
+        """Number of joints."""
+        return self.model.nv
+
+    @property
+    def inductance_h(self) -> NDArray:
+        """Winding inductance L = tau_e R [H], per actuator."""
+        return self.tau_e_s * self.resistance_ohm
+
+    @property
+    def joint_torque_limit_nm(self) -> NDArray:
+        """Largest joint torque each motor can give, h = N K i_max (eq 12's h), per dof."""
+        out = np.empty(self.nv)
+        out[self.act_dof] = self.gear * self.force_limit_nm
+        return out
+
+    def currents(self, act: NDArray) -> NDArray:
+        """Motor currents [A] from the activation array ``(B, na)``; 0 where L = 0."""
+        act = np.asarray(act, dtype=float).reshape(act.shape[0], -1)
+        out = np.zeros((act.shape[0], self.gear.size))
+        has = self.act_index >= 0
+        out[:, has] = act[:, self.act_index[has]]
+        return out

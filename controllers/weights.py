@@ -1,0 +1,70 @@
+"""Weighting matrices of the criteria: the synergy weight W = w w^T + S (eqs 48, 96-97).
+
+S is diag a_ab(q0). ``"model"`` takes it from the model's own metric at q0
+(the arm without the rotors' N^2 I, as the paper's S); ``"paper"`` uses eq 96 as
+printed, whose a22 = 49/12 disagrees with the thin-rod model's 5/3 (NOTES.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ControllerInputError, check_finite, check_spd
+from .robot import Robot
+
+__all__ = ["PAPER_S", "PAPER_W", "synergy_weight", "model_s", "synergy_matrix"]
+
+#: Eq 96 as printed.
+PAPER_S = np.diag([8 / 3, 49 / 12, 4 / 3, 1 / 3])
+#: Eq 97 as printed: w w^T + PAPER_S with w = (1, 1, 1, 1).
+PAPER_W = np.ones((4, 4)) + PAPER_S
+
+
+def synergy_weight(s: ArrayLike, w: ArrayLike) -> NDArray:
+    """W = w w^T + S (eq 48).
+
+    Args:
+        s: S, ``(n, n)``.
+        w: Synergy weights w_a, ``(n,)``.
+    """
+    s, w = check_finite("S", s), check_finite("w", w)
+    if s.shape != (w.size, w.size):
+        raise ControllerInputError(f"S must be ({w.size}, {w.size}) to match w, got {s.shape}")
+    return np.outer(w, w) + s
+
+
+def model_s(robot: Robot, q0: ArrayLike | None = None) -> NDArray:
+    """S = diag a_ab(q0) of the arm, rotor inertia excluded (eq 42); q0 defaults to ``qpos0``."""
+    from .dynamics import Covariant
+
+    q = robot.model.qpos0[robot.qpos_index] if q0 is None else check_finite("q0", q0)
+    return np.diag(np.diag(Covariant(robot).metric(q, with_rotors=False)))
+
+
+def synergy_matrix(robot: Robot, *, weights: str | ArrayLike = "model", w: ArrayLike | None = None) -> NDArray:
+    """The W a criterion uses, from a name or an explicit SPD matrix.
+
+    Args:
+        robot: The arm.
+        weights: ``"model"``, ``"paper"`` (4-joint arms only) or an SPD ``(n, n)`` matrix.
+        w: Synergy weights (default ones); ignored for an explicit matrix.
+
+    Raises:
+        ControllerInputError: On an unknown name or a matrix that is not SPD.
+    """
+    n = robot.nv
+    w = np.ones(n) if w is None else check_finite("w", w)
+    if isinstance(weights, str):
+        if weights == "model":
+            out = synergy_weight(model_s(robot), w)
+        elif weights == "paper":
+            if n != 4:
+                raise ControllerInputError(f"weights='paper' is eq 96 of the 4-DOF arm; this arm has {n} joints")
+            out = synergy_weight(PAPER_S, w)
+        else:
+            raise ControllerInputError(f"unknown weights {weights!r}; use 'model', 'paper' or an SPD matrix")
+    else:
+        out = check_finite("W", weights)
+    check_spd("W", out, n)
+    return out
