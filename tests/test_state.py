@@ -1,0 +1,106 @@
+"""State.from_batch (a ``mujoco.batch.Batch``) against State.from_data (``mj_*`` calls).
+
+Two independent routes to the same numbers: from_data uses ``mj_fullM``,
+``mj_jacSite`` and ``mj_jacDot``; from_batch rebuilds M from the sparse rows
+and J, Jdot from ``cdof`` and ``cdof_dot``. Checked on the shipped arm and on
+two test models (planar 3-link, 7-DOF), at random states including the time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+from mujoco.batch import Batch
+
+from controllers.robot import Robot
+from controllers.state import BATCH_FIELDS, State
+
+NSIM = 8
+
+
+def _random_states(model: mujoco.MjModel, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    return {
+        "time": rng.uniform(0.0, 100.0, NSIM),
+        "qpos": rng.uniform(-np.pi, np.pi, (NSIM, model.nq)),
+        "qvel": rng.uniform(-3.0, 3.0, (NSIM, model.nv)),
+        "act": rng.uniform(-4.0, 4.0, (NSIM, model.na)),
+    }
+
+
+def _from_batch(robot: Robot, states: dict[str, np.ndarray]) -> State:
+    batch = Batch(robot.model, NSIM, 2, persistent=True)
+    fields = {name: batch.bind(name) for name in BATCH_FIELDS}  # all bound before the first call
+    for name, value in states.items():
+        fields[name][...] = value
+    batch.forward()
+    return State.from_batch(robot, fields)
+
+
+def _from_data(robot: Robot, states: dict[str, np.ndarray], sim: int) -> State:
+    data = mujoco.MjData(robot.model)
+    data.time = states["time"][sim]
+    data.qpos[:], data.qvel[:], data.act[:] = states["qpos"][sim], states["qvel"][sim], states["act"][sim]
+    mujoco.mj_forward(robot.model, data)
+    return State.from_data(robot, data)
+
+
+@pytest.mark.parametrize("name", ["arm", "planar3", "arm7"])
+def test_batch_and_data_builders_agree(name, request):
+    model = request.getfixturevalue(name)
+    robot = Robot(model)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        states = _random_states(model, rng)
+        batched = _from_batch(robot, states)
+        assert batched.batch_size == NSIM
+        for sim in range(NSIM):
+            single = _from_data(robot, states, sim)
+            for field in dataclasses.fields(State):
+                got = getattr(batched, field.name)[sim]
+                want = getattr(single, field.name)[0]
+                assert got.shape == want.shape, field.name
+                np.testing.assert_allclose(got, want, rtol=0, atol=1e-10, err_msg=field.name)
+
+
+@pytest.mark.parametrize("name", ["arm", "planar3", "arm7"])
+def test_time_is_carried_exactly(name, request):
+    model = request.getfixturevalue(name)
+    robot = Robot(model)
+    states = _random_states(model, np.random.default_rng(5))
+    states["time"] = np.array([0.0, 1e-3, 0.5, 1.0, 12.25, 1e3, 123.456, 7.0])
+    batched = _from_batch(robot, states)
+    np.testing.assert_array_equal(batched.time_s, states["time"])
+    assert batched.time_s.shape == (NSIM,)
+    assert _from_data(robot, states, 6).time_s.shape == (1,)
+
+
+@pytest.mark.parametrize("name", ["arm", "planar3", "arm7"])
+def test_builders_match_mujoco_independently(name, request):
+    """Tip velocity and Jdot against finite differences, so both builders cannot be wrong together."""
+    model = request.getfixturevalue(name)
+    robot = Robot(model)
+    states = _random_states(model, np.random.default_rng(2))
+    batched = _from_batch(robot, states)
+    data = mujoco.MjData(model)
+    data.qpos[:], data.qvel[:] = states["qpos"][0], states["qvel"][0]
+    mujoco.mj_forward(model, data)
+    # Tip velocity J qd against a central difference of the site position along qd.
+    # Jdot against a central difference of J along qd.
+    step = 1e-6
+    tips, jacs = [], []
+    for sign in (1.0, -1.0):
+        data.qpos[:] = states["qpos"][0] + sign * step * states["qvel"][0]
+        mujoco.mj_forward(model, data)
+        jac = np.zeros((3, model.nv))
+        mujoco.mj_jacSite(model, data, jac, None, robot.site_id)
+        tips.append(data.site_xpos[robot.site_id].copy())
+        jacs.append(jac)
+    np.testing.assert_allclose(batched.tip_velocity_m_s[0], (tips[0] - tips[1]) / (2 * step), atol=1e-7)
+    np.testing.assert_allclose(batched.jac_dot[0], (jacs[0] - jacs[1]) / (2 * step), atol=1e-6)
+    # The mass matrix is symmetric positive definite.
+    mass = batched.mass[0]
+    np.testing.assert_allclose(mass, mass.T, atol=1e-14)
+    assert np.all(np.linalg.eigvalsh(mass) > 0)
