@@ -48,7 +48,7 @@ def controller_options(name: str, weights: str | None) -> tuple[dict[str, Any], 
         return {"weights": weights or "model"}, weights or "model"
     if weights is not None:
         raise ControllerInputError(f"controller {name!r} has no synergy weights; drop --weights")
-    return {}, "identity"
+    return {}, "synergy constraint" if name == "extended_jacobian" else "identity"
 
 
 def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
