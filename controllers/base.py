@@ -163,12 +163,23 @@ class Controller:
         """Resolve the redundancy; each criterion implements this."""
         raise NotImplementedError
 
+    def _check_state(self, state: State) -> None:
+        """Raise ``ControllerInputError`` naming any state field of the wrong shape or not finite."""
+        b, n, n_act = state.q.shape[0] if state.q.ndim == 2 else -1, self.robot.nv, self.robot.gear.size
+        if state.q.shape[-1] != n:
+            raise ControllerInputError(f"state has {state.q.shape[-1]} joints, the robot {n}")
+        shapes = {"q": (b, n), "qd": (b, n), "current_a": (b, n_act), "mass": (b, n, n),
+                  "jac": (b, 3, n), "jac_dot": (b, 3, n), "bias_nm": (b, n), "passive_nm": (b, n),
+                  "tip_m": (b, 3)}
+        for name, shape in shapes.items():
+            value = check_finite(f"state.{name}", getattr(state, name))
+            if value.shape != shape:
+                raise ControllerInputError(
+                    f"state.{name} must have shape {shape} for this {n}-joint robot, got {value.shape}")
+
     def __call__(self, state: State, ref: Reference) -> ControlResult:
         """Compute one control step for every simulation in the batch."""
-        if state.q.shape[1] != self.robot.nv:
-            raise ControllerInputError(f"state has {state.q.shape[1]} joints, the robot {self.robot.nv}")
-        for name in ("q", "qd", "mass", "jac", "tip_m"):
-            check_finite(f"state.{name}", getattr(state, name))
+        self._check_state(state)
         ref = Reference.of(ref.x_m, ref.xd_m_s, ref.xdd_m_s2, batch=state.batch_size)
         res = self.resolve(state, ref)
         torque = res.torque_nm

@@ -1,0 +1,276 @@
+"""``Arm4DOF-v0``: the human-like reach of Lazarević (2005) as a Gymnasium environment."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+from numpy.typing import ArrayLike, NDArray
+
+from assets import load_model
+from controllers.motor import torque_to_voltage
+from controllers.robot import Robot
+from controllers.state import State
+
+from .render import OffscreenRenderer
+from .task import (DIVERGENCE_WARNINGS, WARNING_NAMES, RewardWeights, observation_slices,
+                   observation_space, plan_episode)
+from .trajectory import PAPER_END_M, PAPER_START_M
+
+__all__ = ["Arm4DOFEnv", "check_action"]
+
+ACTION_MODES = ("voltage", "torque")
+
+
+def check_action(action: Any, shape: tuple[int, ...]) -> NDArray:
+    """Return ``action`` as float64 or raise ``ValueError`` on a wrong shape, NaN or inf."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action must be numeric with shape {shape}: {exc}") from exc
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():  # sum: fast path
+        raise ValueError(f"action holds NaN or inf at {np.argwhere(~np.isfinite(a)).tolist()}: {a}")
+    return a
+
+
+class Arm4DOFEnv(gym.Env, EzPickle):
+    r"""Track the human-like reach of eqs 90-91 with a 4-DOF arm driven by four DC motors.
+
+    ## Description
+    The arm of Lazarević (2005), section 4 (``assets/arm4dof.xml``): four hinges q1..q4, three
+    1 m, 1 kg segments, tip site ``H``, one maxon RE 40 + GP 42 C motor per joint modelled by
+    MuJoCo's ``<dcmotor>`` with winding inductance (eqs 9-11). The task is to make the tip follow
+    x_ref(t) = x0 + alpha(t)(xk - x0) + beta(t)(0, 2, -1) (eq 90) from x0 to xk in T seconds.
+
+    ## Action Space
+    ``Box(low=ctrlrange[:, 0], high=ctrlrange[:, 1], shape=(4,), float32)``. Out-of-range actions
+    are **clipped** to the box; NaN, inf or a wrong shape raise ``ValueError``. The action is held
+    for ``frame_skip`` physics steps.
+
+    | Num | Action (``action="voltage"``, default) | Min | Max | Unit |
+    |-----|----------------------------------------|-----|-----|------|
+    | 0-3 | terminal voltage u of motor m1..m4      | -48 | 48  | V    |
+
+    With ``action="torque"`` the action is the joint torque tau of q1..q4 in
+    ``[-h, h]``, h = N K i_max = 47.07 N m (eq 12), turned into voltages by
+    ``controllers.motor.torque_to_voltage`` (the inverse of eqs 9-11) at the start of the period.
+    With ``normalize_action=True`` the box is [-1, 1] and the action is scaled by the limit
+    (48 V or h); Gymnasium's checker recommends such a box.
+
+    ## Observation Space
+    ``Box(24,)`` float64, in this order (finite sentinel bounds +-1e9, tip +-1e3 m):
+
+    | Index | Observation                               | Unit   |
+    |-------|-------------------------------------------|--------|
+    | 0-3   | joint angles q1..q4                       | rad    |
+    | 4-7   | joint velocities qd1..qd4                 | rad/s  |
+    | 8-11  | motor currents i1..i4 (``data.act``)      | A      |
+    | 12-14 | tip position x (site ``H``)               | m      |
+    | 15-17 | reference position x_ref(t)               | m      |
+    | 18-20 | reference velocity xd_ref(t)              | m/s    |
+    | 21-23 | reference acceleration xdd_ref(t)         | m/s^2  |
+
+    t = k dt is the time of the k-th control step (k = 0 after reset).
+
+    ## Rewards
+    ``reward = tracking + energy + effort``, each also in ``info``:
+
+    | Term     | Value                                         | Weight kwarg      |
+    |----------|-----------------------------------------------|-------------------|
+    | tracking | -w_x abs(x_ref(t) - x(t)) after the step [m]  | ``tracking_weight`` (1/m) |
+    | energy   | -w_E sum_steps sum_j u_j i_j h (eq 9) [J]     | ``energy_weight`` (1/J)   |
+    | effort   | -w_u sum_j (u_j / u_max,j)^2                  | ``effort_weight``         |
+
+    ## Starting State
+    q0 solves the inverse kinematics of x0 from ``qpos0`` (q0 = 0 for the paper's x0 = (1, 1, 1) m)
+    unless given; qd0 = J^+ xd_ref(-h/2), the minimum-norm velocity on the reference (eq 50).
+    Then U(-noise, noise) is added to every q and every qd; currents start at 0.
+    ``reset(options=...)`` accepts ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad``,
+    ``qd0_rad_s`` and ``noise``; unknown keys raise ``ValueError``.
+
+    ## Episode End
+    Never terminated. Truncated after round((T + settle) / dt) steps, or as soon as the simulation
+    diverges (NaN state, or MuJoCo's BADQPOS/BADQVEL/BADQACC warning, after which MuJoCo resets the
+    data itself): then ``info["diverged"]`` is True. ``info`` always holds ``tracking_error_m``,
+    ``reward_tracking``, ``reward_energy``, ``reward_effort``, ``electrical_power_w`` (mean
+    sum u i over the step), ``energy_j``, ``warnings`` (names of the MuJoCo warnings raised in the
+    step) and ``diverged``.
+
+    ## Arguments
+    All keyword-only; ``gymnasium.make("Arm4DOF-v0", frame_skip=2, ...)``.
+
+    | Parameter           | Default          | Description                                   |
+    |---------------------|------------------|-----------------------------------------------|
+    | ``model_path``      | ``None``         | MJCF file; ``None`` is the shipped arm         |
+    | ``frame_skip``      | 1                | physics steps per control step; dt = 1 ms x frame_skip |
+    | ``action``          | ``"voltage"``    | ``"voltage"`` or ``"torque"``                  |
+    | ``start_m``         | (1, 1, 1)        | x0 [m]                                         |
+    | ``end_m``           | (1.2, 0.6, 1.1)  | xk [m]                                         |
+    | ``duration_s``      | 1.0              | T [s]                                          |
+    | ``settle_s``        | 0.0              | extra time holding xk [s]                      |
+    | ``q0_rad``          | ``None``         | initial q (default: inverse kinematics of x0)  |
+    | ``reset_noise_scale`` | 0.0            | half-width of the uniform noise on q0, qd0     |
+    | ``normalize_action`` | ``False``       | action box [-1, 1], scaled to the limits        |
+    | ``tracking_weight``, ``energy_weight``, ``effort_weight`` | 1, 0, 0 | reward weights |
+    | ``render_mode``     | ``None``         | ``"rgb_array"`` or ``"depth_array"`` (offscreen) |
+    | ``width``, ``height`` | 480, 480       | image size [px]                                |
+    | ``camera``          | ``"reach"``      | camera name (``"reach"``, ``"top"``) or id     |
+
+    ``metadata["render_fps"]`` is round(1 / dt).
+
+    ## Version History
+    * v0: Initial version (MuJoCo 4.0, Gymnasium 1.x, v5 conventions).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 1000}
+
+    def __init__(self, *, model_path: str | None = None, frame_skip: int = 1, action: str = "voltage",
+                 start_m: ArrayLike = PAPER_START_M, end_m: ArrayLike = PAPER_END_M, duration_s: float = 1.0,
+                 settle_s: float = 0.0, q0_rad: ArrayLike | None = None, reset_noise_scale: float = 0.0,
+                 normalize_action: bool = False,
+                 tracking_weight: float = 1.0, energy_weight: float = 0.0, effort_weight: float = 0.0,
+                 render_mode: str | None = None, width: int = 480, height: int = 480,
+                 camera: str | int = "reach") -> None:
+        EzPickle.__init__(self, model_path=model_path, frame_skip=frame_skip, action=action, start_m=start_m,
+                          end_m=end_m, duration_s=duration_s, settle_s=settle_s, q0_rad=q0_rad,
+                          reset_noise_scale=reset_noise_scale, normalize_action=normalize_action,
+                          tracking_weight=tracking_weight,
+                          energy_weight=energy_weight, effort_weight=effort_weight, render_mode=render_mode,
+                          width=width, height=height, camera=camera)
+        if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
+            raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+        if action not in ACTION_MODES:
+            raise ValueError(f"action must be one of {ACTION_MODES}, got {action!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
+        self.model = load_model(model_path)
+        self.data, self._scratch = mujoco.MjData(self.model), mujoco.MjData(self.model)
+        self.robot = Robot(self.model)
+        self.frame_skip, self.action_mode, self.render_mode = int(frame_skip), action, render_mode
+        self.normalize_action = bool(normalize_action)
+        self.weights = RewardWeights(tracking_weight, energy_weight, effort_weight)
+        self._defaults = dict(start_m=start_m, end_m=end_m, duration_s=duration_s, settle_s=settle_s,
+                              q0_rad=q0_rad, noise=reset_noise_scale)
+        self._render_args = dict(width=int(width), height=int(height), camera=camera)
+        OffscreenRenderer.check_args(self.model, **self._render_args)
+        self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / self.dt))}
+        self._setup_spaces()
+        self._renderer: OffscreenRenderer | None = None
+        self.reset()  # validates the defaults now; gymnasium.make resets again before use
+
+    def _setup_spaces(self) -> None:
+        r, nv, nu = self.robot, self.model.nv, self.model.nu
+        lo, hi = r.ctrlrange_v[:, 0], r.ctrlrange_v[:, 1]
+        if self.action_mode == "torque":
+            hi = np.where(np.isfinite(r.joint_torque_limit_nm), r.joint_torque_limit_nm, 1e4)
+            lo = -hi
+        #: Physical action = offset + scale * normalised action (affine map of [-1, 1] onto the limits).
+        self.action_scale, self.action_offset = (hi - lo) / 2.0, (hi + lo) / 2.0
+        if self.normalize_action:
+            lo, hi = -np.ones(nu), np.ones(nu)
+        self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
+        self._low, self._high = self.action_space.low.astype(float), self.action_space.high.astype(float)
+        self._u_max = np.max(np.abs(r.ctrlrange_v), axis=1)
+        self.observation_space = observation_space(nv, nu)
+        self._slices = observation_slices(nv, nu)
+        self._has_current = r.act_index >= 0
+        self._current_src = r.act_index[self._has_current]
+        self._all_current = bool(self._has_current.all())
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]: ``timestep * frame_skip``."""
+        return self.model.opt.timestep * self.frame_skip
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[NDArray, dict[str, Any]]:
+        """Start an episode; see the class docstring for ``options``."""
+        super().reset(seed=seed)
+        ep = plan_episode(self.robot, self._scratch, self._defaults, options, self.np_random, self.dt)
+        self.episode, self._k = ep, 0
+        self._ref = np.concatenate(ep.reach(np.arange(ep.n_steps + 1) * self.dt), axis=-1)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:] = ep.q0_rad, ep.qd0_rad_s
+        mujoco.mj_forward(m, d)
+        obs = self._obs()
+        return obs, {"tracking_error_m": self._error(obs), "n_steps": ep.n_steps}
+
+    def _currents(self) -> NDArray:
+        if self._all_current:
+            return self.data.act[self._current_src]
+        cur = np.zeros(self.model.nu)
+        cur[self._has_current] = self.data.act[self._current_src]
+        return cur
+
+    def _obs(self) -> NDArray:
+        d, sl = self.data, self._slices
+        obs = np.empty(self.observation_space.shape[0])
+        obs[sl["q_rad"]] = d.qpos[self.robot.qpos_index]
+        obs[sl["qd_rad_s"]] = d.qvel
+        obs[sl["current_a"]] = self._currents()
+        obs[sl["tip_m"]] = d.site_xpos[self.robot.site_id]
+        obs[sl["x_ref_m"].start:] = self._ref[min(self._k, self.episode.n_steps)]
+        return obs
+
+    def _error(self, obs: NDArray) -> float:
+        e = obs[self._slices["x_ref_m"]] - obs[self._slices["tip_m"]]
+        return math.sqrt(float(e @ e))
+
+    def _voltage(self, action: Any) -> NDArray:
+        a = np.minimum(np.maximum(check_action(action, self.action_space.shape), self._low), self._high)
+        if self.normalize_action:
+            a = self.action_offset + self.action_scale * a
+        if self.action_mode == "voltage":
+            return a
+        state = State.from_data(self.robot, self.data)
+        return torque_to_voltage(self.robot, state, a[None]).voltage_v[0]
+
+    def step(self, action: Any) -> tuple[NDArray, float, bool, bool, dict[str, Any]]:
+        """Apply the action for ``frame_skip`` physics steps (mj_step2 then mj_step1, so the
+        kinematics in the observation are those of the new state)."""
+        u = self._voltage(action)
+        m, d = self.model, self.data
+        warn0, energy = d.warning.number.copy(), 0.0
+        for _ in range(self.frame_skip):
+            d.ctrl[:] = u
+            mujoco.mj_step2(m, d)
+            mujoco.mj_step1(m, d)
+            energy += m.opt.timestep * float(u @ self._currents())
+        self._k += 1
+        warned = np.flatnonzero(d.warning.number != warn0).tolist()
+        obs = self._obs()
+        diverged = not math.isfinite(float(obs.sum())) or any(w in DIVERGENCE_WARNINGS for w in warned)
+        if diverged:
+            obs = np.clip(np.nan_to_num(obs), self.observation_space.low, self.observation_space.high)
+        error = self._error(obs)
+        u_n = u / self._u_max
+        w = self.weights
+        terms = (-w.tracking_per_m * error, -w.energy_per_j * energy, -w.effort * float(u_n @ u_n))
+        truncated = diverged or self._k >= self.episode.n_steps
+        info = {"tracking_error_m": error, "reward_tracking": terms[0], "reward_energy": terms[1],
+                "reward_effort": terms[2], "electrical_power_w": energy / self.dt, "energy_j": energy,
+                "warnings": tuple(WARNING_NAMES[i] for i in warned), "diverged": diverged}
+        return obs, terms[0] + terms[1] + terms[2], False, truncated, info
+
+    def render(self) -> NDArray | None:
+        """The current frame: RGB ``(H, W, 3)`` uint8 or depth ``(H, W)`` float32 [m]."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to make()")
+            return None
+        if self._renderer is None:
+            self._renderer = OffscreenRenderer(self.model, **self._render_args)
+        return self._renderer.render(self.data, depth=self.render_mode == "depth_array")
+
+    def close(self) -> None:
+        """Free the renderer now (idempotent)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,205 @@
+"""Offscreen rendering with an explicitly chosen OpenGL backend.
+
+MuJoCo's Python package picks its GL backend from ``MUJOCO_GL`` once, when
+``mujoco`` is first imported, and ``mujoco.Renderer`` then silently uses it. An
+environment imports ``mujoco`` long before anyone asks for pixels, so this
+module chooses the backend itself, at the first render, without subprocesses:
+
+1. ``MUJOCO_GL`` set: use exactly that backend (no fallback), fail clearly.
+2. Otherwise try ``egl``, then ``osmesa``: import MuJoCo's context class for it
+   (setting ``PYOPENGL_PLATFORM`` first, as PyOpenGL reads it once) and create
+   a real context. The first that works is remembered for the process.
+3. None works: :class:`GLBackendError` names the Debian packages to install.
+
+:class:`OffscreenRenderer` owns its context and frees it in :meth:`close`
+(idempotent). The context class's ``__del__`` is disabled, so nothing is freed
+from a finaliser at interpreter exit (Gymnasium bug #455), and the renderer
+reads from whatever ``MjData`` it is handed at each call, so a reset of the
+simulation never leaves it pointing at stale buffers (black frames, #1002).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from .gl_check import APT_PACKAGES, GLBackendError, library_loads
+
+__all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer"]
+
+_DEFAULT_ORDER = ("egl", "osmesa")
+_chosen: tuple[str, type] | None = None
+
+
+def _context_class(backend: str) -> type:
+    """Import MuJoCo's GLContext for ``backend`` (PyOpenGL platform set beforehand)."""
+    if backend in ("egl", "osmesa") and "OpenGL" not in sys.modules:
+        os.environ["PYOPENGL_PLATFORM"] = backend
+    if backend == "egl":
+        from mujoco.egl import GLContext
+    elif backend == "osmesa":
+        from mujoco.osmesa import GLContext
+    elif backend == "glfw":
+        from mujoco.glfw import GLContext
+    else:
+        raise GLBackendError(f"unsupported MUJOCO_GL={backend!r}; use egl, osmesa or glfw")
+    # Freed explicitly by OffscreenRenderer.close(), never from a finaliser.
+    return type(f"_Owned{GLContext.__name__}", (GLContext,), {"__del__": lambda self: None})
+
+
+def _forget_pyopengl() -> None:
+    """Drop a half-initialised PyOpenGL so the next backend can set its platform."""
+    for name in [n for n in sys.modules if n == "OpenGL" or n.startswith(("OpenGL.", "mujoco.egl",
+                                                                          "mujoco.osmesa"))]:
+        del sys.modules[name]
+    os.environ.pop("PYOPENGL_PLATFORM", None)
+
+
+def _probe(backend: str) -> type:
+    """Return the context class of ``backend`` after creating and freeing a 1x1 context."""
+    if not library_loads(backend):
+        raise OSError(f"its system library cannot be loaded (apt-get install {APT_PACKAGES[backend]})")
+    cls = _context_class(backend)
+    ctx = cls(1, 1)
+    try:
+        ctx.make_current()
+    finally:
+        ctx.free()
+    return cls
+
+
+def select_backend() -> tuple[str, type]:
+    """Choose the GL backend once per process (see the module docstring).
+
+    Returns:
+        ``(name, context_class)``.
+
+    Raises:
+        GLBackendError: If the requested backend, or every default one, fails.
+    """
+    global _chosen
+    if _chosen is not None:
+        return _chosen
+    requested = os.environ.get("MUJOCO_GL", "").strip().lower()
+    order = (requested,) if requested else _DEFAULT_ORDER
+    errors = []
+    for backend in order:
+        try:
+            cls = _probe(backend)
+        except Exception as exc:  # noqa: BLE001 - any failure means "try the next one"
+            errors.append(f"{backend}: {type(exc).__name__}: {exc}")
+            if not requested:
+                _forget_pyopengl()
+            continue
+        os.environ["MUJOCO_GL"] = backend
+        _chosen = (backend, cls)
+        return _chosen
+    hint = "; ".join(f"for {b}: apt-get install {APT_PACKAGES.get(b, '(see MuJoCo docs)')}" for b in order)
+    raise GLBackendError(f"no OpenGL backend works ({' | '.join(errors)}). Install the system "
+                         f"libraries ({hint}) and the Python package PyOpenGL, or set MUJOCO_GL.")
+
+
+class OffscreenRenderer:
+    """RGB and depth images of one model from a fixed or free camera, offscreen.
+
+    Args:
+        model: The model; its ``<visual><global offwidth/offheight>`` bound the image size.
+        width: Image width [px].
+        height: Image height [px].
+        camera: Camera name or id; -1 is MuJoCo's default free camera.
+        max_geom: Scene capacity.
+
+    Raises:
+        ValueError: On a size beyond the offscreen buffer or an unknown camera.
+        GLBackendError: If no GL backend works.
+    """
+
+    def __init__(self, model: mujoco.MjModel, *, width: int, height: int, camera: int | str = -1,
+                 max_geom: int = 1000) -> None:
+        self.camera = self.check_args(model, width=width, height=height, camera=camera)
+        self.model, self.width, self.height = model, int(width), int(height)
+        self.backend, cls = select_backend()
+        self._gl: Any = cls(self.width, self.height)
+        self._gl.make_current()
+        self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
+        self._option = mujoco.MjvOption()
+        self._con: Any = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
+        self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
+
+    @staticmethod
+    def check_args(model: mujoco.MjModel, *, width: int, height: int, camera: int | str) -> mujoco.MjvCamera:
+        """Validate the image size and camera without touching OpenGL; return the camera.
+
+        Raises:
+            ValueError: On a size beyond the model's offscreen buffer or an unknown camera.
+        """
+        buf_w, buf_h = model.vis.global_.offwidth, model.vis.global_.offheight
+        if not (0 < width <= buf_w and 0 < height <= buf_h):
+            raise ValueError(f"width x height must be in 1..{buf_w} x 1..{buf_h} (the model's offscreen "
+                             f"buffer), got {width} x {height}")
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) if isinstance(camera, str) \
+            else int(camera)
+        if isinstance(camera, str) and cam_id < 0:
+            names = [model.camera(i).name for i in range(model.ncam)]
+            raise ValueError(f"unknown camera {camera!r}; the model has {names}")
+        if not -1 <= cam_id < model.ncam:
+            raise ValueError(f"camera id {cam_id} out of range [-1, {model.ncam})")
+        cam = mujoco.MjvCamera()
+        if cam_id == -1:
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            mujoco.mjv_defaultFreeCamera(model, cam)
+        else:
+            cam.type, cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, cam_id
+        return cam
+
+    @property
+    def closed(self) -> bool:
+        """True after :meth:`close`."""
+        return self._con is None
+
+    def render(self, data: mujoco.MjData, *, depth: bool = False) -> NDArray:
+        """Render ``data`` as a fresh array.
+
+        Args:
+            data: The simulation state to draw (its kinematics must be current).
+            depth: Return depth [m] as ``(H, W)`` float32 instead of RGB ``(H, W, 3)`` uint8.
+
+        Raises:
+            RuntimeError: After :meth:`close`.
+        """
+        if self.closed:
+            raise RuntimeError("render() called after close()")
+        self._gl.make_current()
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self.camera,
+                               mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
+        mujoco.mjr_render(self._rect, self._scene, self._con)
+        if depth:
+            raw = np.empty((self.height, self.width), dtype=np.float32)
+            mujoco.mjr_readPixels(None, raw, self._rect, self._con)
+            return np.flipud(self._linear_depth(raw)).copy()
+        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(rgb, None, self._rect, self._con)
+        return np.flipud(rgb).copy()
+
+    def _linear_depth(self, raw: NDArray) -> NDArray:
+        """Reversed-Z depth buffer (1 at near, 0 at far) to distance along the view axis [m]."""
+        extent = self.model.stat.extent
+        near, far = self.model.vis.map.znear * extent, self.model.vis.map.zfar * extent
+        return (near * far / (near + raw.astype(np.float64) * (far - near))).astype(np.float32)
+
+    def close(self) -> None:
+        """Free the MuJoCo and GL contexts now; calling it again does nothing."""
+        if self._con is not None:
+            self._gl.make_current()
+            self._con.free()
+            self._con = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None

@@ -1,0 +1,111 @@
+"""Vectorised Arm4DOF-v0: sync, async and the mujoco.batch-backed env agree bit for bit."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AsyncVectorEnv, SyncVectorEnv
+
+import controllers
+import envs  # noqa: F401 - registers Arm4DOF-v0
+from controllers import Robot
+from envs.batched import BatchedArm4DOFEnv
+from envs.policy import ControllerPolicy
+
+N = 3
+# 25-step episodes, so 80 steps cross three autoresets; noise makes every sub-env differ.
+KW = dict(duration_s=0.02, settle_s=0.005, reset_noise_scale=0.02, energy_weight=1.0, effort_weight=0.1)
+
+
+def _rollout(env: gym.vector.VectorEnv, actions: np.ndarray, seed: int = 11) -> tuple:
+    obs, _ = env.reset(seed=seed)
+    all_obs, rewards, truncs = [obs], [], []
+    for a in actions:
+        obs, reward, _, trunc, _ = env.step(a)
+        all_obs.append(obs)
+        rewards.append(reward)
+        truncs.append(trunc)
+    env.close()
+    return np.array(all_obs), np.array(rewards), np.array(truncs)
+
+
+def test_make_vec_default_is_the_batched_env() -> None:
+    env = gym.make_vec("Arm4DOF-v0", 2)
+    assert isinstance(env, BatchedArm4DOFEnv)
+    env.close()
+
+
+def test_three_vector_modes_agree() -> None:
+    actions = np.random.default_rng(0).uniform(-60, 60, (80, N, 4))  # some out of range: clipped
+    results = {}
+    for mode in ("sync", "async", "vector_entry_point"):
+        env = gym.make_vec("Arm4DOF-v0", N, vectorization_mode=mode, **KW)
+        expected = {"sync": SyncVectorEnv, "async": AsyncVectorEnv, "vector_entry_point": BatchedArm4DOFEnv}
+        assert isinstance(env, expected[mode])
+        results[mode] = _rollout(env, actions)
+    obs, rew, trunc = results["sync"]
+    assert trunc.sum() == 3 * N  # the autoresets really happened
+    assert not np.array_equal(obs[:, 0], obs[:, 1])
+    for mode in ("async", "vector_entry_point"):
+        np.testing.assert_array_equal(results[mode][0], obs, err_msg=mode)
+        np.testing.assert_array_equal(results[mode][2], trunc, err_msg=mode)
+        np.testing.assert_allclose(results[mode][1], rew, rtol=1e-12, atol=1e-15, err_msg=mode)
+
+
+def test_batched_reset_mask_and_seed_list() -> None:
+    env = BatchedArm4DOFEnv(2, **KW)
+    single = gym.make("Arm4DOF-v0", **KW)
+    obs, _ = env.reset(seed=[5, 9])
+    assert np.array_equal(obs[1], single.reset(seed=9)[0])
+    env.step(np.zeros((2, 4)))
+    obs2, _ = env.reset(seed=[None, 5], options={"reset_mask": np.array([False, True])})
+    assert np.array_equal(obs2[1], single.reset(seed=5)[0]) and not np.array_equal(obs2[0], obs[0])
+
+
+def test_batched_bad_actions() -> None:
+    env = BatchedArm4DOFEnv(2)
+    env.reset(seed=0)
+    for bad in (np.zeros((3, 4)), np.zeros(4), np.full((2, 4), np.nan), np.full((2, 4), -np.inf)):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
+
+
+def test_batched_divergence_truncates_only_that_env(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
+    env = BatchedArm4DOFEnv(3)
+    env.reset(seed=0)
+    env.batch.qvel[1] = 1e12
+    obs, _, term, trunc, info = env.step(np.zeros((3, 4)))
+    assert trunc.tolist() == [False, True, False] and not term.any()
+    assert info["diverged"].tolist() == [False, True, False]
+    assert np.all(np.isfinite(obs))
+    obs, _, _, trunc, _ = env.step(np.zeros((3, 4)))  # next step: autoreset of env 1
+    assert not trunc.any()
+
+
+def test_batched_controller_policy_tracks_within_1_mm() -> None:
+    env = BatchedArm4DOFEnv(4)
+    policy = ControllerPolicy(controllers.make("velocity", Robot(env.model)))
+    obs, _ = env.reset(seed=0)
+    worst = 0.0
+    for _ in range(1000):
+        obs, _, _, trunc, info = env.step(policy(obs))
+        worst = max(worst, info["tracking_error_m"].max())
+    assert trunc.all() and worst < 1e-3
+
+
+def test_batched_torque_mode_matches_single_env() -> None:
+    tau = np.array([[2.0, -15.0, 8.0, 1.0], [0.0, 10.0, -5.0, 0.5]])
+    env = BatchedArm4DOFEnv(2, action="torque")
+    single = gym.make("Arm4DOF-v0", action="torque")
+    obs_b, _ = env.reset(seed=1)
+    for i in range(2):
+        single.reset(seed=1 + i)
+        for _ in range(5):
+            obs_s, *_ = single.step(tau[i])
+        if i == 0:
+            for _ in range(5):
+                obs_b, *_ = env.step(tau)
+        # J and M come from cdof in the batch and from mj_jacSite/mj_fullM here: equal to rounding.
+        np.testing.assert_allclose(obs_b[i], obs_s, rtol=1e-9, atol=1e-12)
