@@ -41,7 +41,7 @@ def test_rgb_frame_shows_the_arm(rgb_env) -> None:
     assert frame.std() > 10  # not blank
     model = rgb_env.unwrapped.model
     rgba = model.geom_rgba.copy()
-    model.geom_rgba[2:, 3] = 0.0  # hide the arm's geoms (0, 1 are floor and pedestal)
+    model.geom_rgba[2:, 3] = 0.0  # hide the arm's geoms (0, 1 are the floor and the shoulder mount)
     try:
         hidden = rgb_env.render()
     finally:
