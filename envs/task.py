@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from controllers.base import Reference
 from controllers.pseudoinverse import WeightedPinv
 from controllers.robot import Robot
 
@@ -117,7 +118,7 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
         if np.linalg.norm(err) <= tol_m:
             return q
         mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
-        q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-8 * np.eye(3), err)
+        q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
     if np.linalg.norm(err) > 1e-9:
         raise ValueError(f"start point {target_m} is out of reach (residual {np.linalg.norm(err):.3g} m)")
     return q
@@ -131,8 +132,7 @@ def _consistent_velocity(robot: Robot, data: mujoco.MjData, q: NDArray, reach: H
     mujoco.mj_fwdPosition(m, data)
     jac = np.zeros((3, m.nv))
     mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
-    _, xd, xdd = reach(0.0)
-    xd_lag = xd - 0.5 * m.opt.timestep * xdd
+    xd_lag = Reference(*reach(0.0)).lagged_velocity(m.opt.timestep)
     return WeightedPinv().solve(jac[None], np.eye(m.nv), xd_lag[None]).x[0]
 
 
