@@ -20,16 +20,27 @@ from collections.abc import Sequence
 from assets import ModelFileError
 from controllers.errors import ControllerInputError
 
-__all__ = ["COMMANDS", "EXIT_USAGE", "USER_ERRORS", "build_parser", "main"]
+__all__ = ["COMMANDS", "EXIT_USAGE", "USER_ERRORS", "build_parser", "main", "positive_float"]
 
 #: Subcommands, in help order; ``"x"`` is the module ``experiments.cmd_x``.
-COMMANDS: list[str] = ["model", "run"]
+COMMANDS: list[str] = ["model", "run", "paper"]
 
 #: Exit status for errors in the user's input (argparse uses the same).
 EXIT_USAGE = 2
 
 #: Exceptions reported as one line and exit status 2 instead of a traceback.
 USER_ERRORS: tuple[type[BaseException], ...] = (ModelFileError, ControllerInputError, OSError)
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0, else a usage error naming the value."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text!r}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -12,6 +12,7 @@ from typing import Any
 
 import controllers
 from experiments import report
+from experiments.cli import positive_float
 from experiments.reach import run_reach
 
 __all__ = ["add_parser", "run"]
@@ -25,7 +26,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="redundancy-resolution criterion")
     p.add_argument("--weights", choices=["model", "paper"], default=None,
                    help="S of eq 96 for the synergy criteria: the model's diag M(q0) (default) or the paper's")
-    p.add_argument("--duration-s", type=float, default=1.0, metavar="T", help="reach duration T [s] (default 1)")
+    p.add_argument("--duration-s", type=positive_float, default=1.0, metavar="T", help="reach duration T [s] (default 1)")
     p.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
     return p
 
@@ -50,8 +51,6 @@ def _text(summary: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the reach and print its summary."""
-    if not args.duration_s > 0:
-        raise ValueError(f"--duration-s must be > 0, got {args.duration_s}")
     result = run_reach(args.controller, weights=args.weights, duration_s=args.duration_s)
     print(_text(result.summary))
     if args.json:

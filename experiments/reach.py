@@ -53,13 +53,14 @@ def controller_options(name: str, weights: str | None) -> tuple[dict[str, Any], 
 
 def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
               model_file: Path | None = None, reach: HumanLikeReach | None = None,
-              on_step=None) -> ReachRun:
+              horizon_s: float | None = None, on_step=None) -> ReachRun:
     """Simulate the reach closed loop in MuJoCo with the DC motors and summarise it.
 
     Args:
         name: Controller name (see ``controllers.CONTROLLERS``).
         weights: ``"model"`` or ``"paper"`` for the synergy criteria; ``None`` for the default.
-        duration_s: Duration T of the reach [s]; the run lasts T.
+        duration_s: Duration T of the reach [s].
+        horizon_s: Simulated time [s]; default T (a shorter horizon truncates the same reach).
         model_file: MJCF file; default the shipped arm.
         reach: Task reference; default the paper's, with duration ``duration_s``.
         on_step: Optional per-step callback ``(state, result)``.
@@ -73,7 +74,10 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     data = mujoco.MjData(model)
     consistent_start(ctrl, data, Reference(*reach(0.0)))
     start = time.perf_counter()
-    rollout = simulate(ctrl, data, reach=reach, duration_s=duration_s, on_step=on_step)
+    horizon = duration_s if horizon_s is None else horizon_s
+    if not np.isfinite(horizon) or horizon <= 0:
+        raise ValueError(f"horizon_s must be finite and > 0, got {horizon}")
+    rollout = simulate(ctrl, data, reach=reach, duration_s=horizon, on_step=on_step)
     wall = time.perf_counter() - start
     q_final = data.qpos[ctrl.robot.qpos_index].copy()
     final_err = float(np.linalg.norm(reach(data.time)[0] - data.site_xpos[ctrl.robot.site_id]))

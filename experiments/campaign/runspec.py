@@ -1,0 +1,71 @@
+"""One run of a campaign: every parameter a sweep can vary, and the row it produces.
+
+A campaign spec expands into a list of :class:`RunSpec`; a chunk of runs that
+share a :attr:`RunSpec.group` is stepped together in one
+``mujoco.batch.Batch``; each finished run becomes one row (:func:`RunSpec.row`
+plus its metrics) of the Parquet dataset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+__all__ = ["RunSpec", "METRIC_KEYS"]
+
+#: Metrics every finished run reports (the keys of ``arm4dof run --json`` minus wall time).
+METRIC_KEYS = (
+    "max_tip_error_m", "rms_tip_error_m", "q_final_rad", "peak_torque_nm", "peak_voltage_v",
+    "electrical_energy_j", "saturated_steps", "diverged",
+)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Parameters of one closed-loop run of the reach (eqs 90-91).
+
+    Attributes:
+        run_id: Stable unique id (the same spec always gives the same ids), used for resume.
+        controller: Controller name, one of ``controllers.CONTROLLERS``.
+        weights: ``"model"`` or ``"paper"`` for the synergy criteria, else ``None``.
+        w: Synergy weights w_a, or ``None`` for ones.
+        gains: Controller keyword options (e.g. ``{"kx": 50.0}`` or ``{"kp": 900.0, "kd": 60.0}``).
+        start_m: Start point x0 [m].
+        end_m: End point xk [m].
+        duration_s: Duration T [s].
+        motor_scale: Factor on the motors' R, K and gear-side torque limit (1 = datasheet).
+        noise_rad: Standard deviation of the initial joint-angle noise [rad].
+        seed: Seed of that noise.
+        mcap: Whether this run is also logged to MCAP.
+    """
+
+    run_id: str
+    controller: str
+    weights: str | None = None
+    w: tuple[float, ...] | None = None
+    gains: dict[str, float] = field(default_factory=dict)
+    start_m: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    end_m: tuple[float, float, float] = (1.2, 0.6, 1.1)
+    duration_s: float = 1.0
+    motor_scale: float = 1.0
+    noise_rad: float = 0.0
+    seed: int = 0
+    mcap: bool = False
+
+    @property
+    def group(self) -> tuple:
+        """Runs with the same group share one model, one Batch and one controller object.
+
+        Start, end, duration, noise and seed vary freely inside a group (the reference
+        and the initial state are batched); everything that builds the model or the
+        controller defines the group.
+        """
+        return (self.controller, self.weights, self.w, tuple(sorted(self.gains.items())), self.motor_scale)
+
+    def row(self) -> dict[str, Any]:
+        """The run's parameters as flat Parquet-friendly columns."""
+        d = asdict(self)
+        d["gains"] = ",".join(f"{k}={v:g}" for k, v in sorted(self.gains.items()))
+        d["w"] = list(self.w) if self.w is not None else None
+        d["start_m"], d["end_m"] = list(self.start_m), list(self.end_m)
+        return d

@@ -1,0 +1,82 @@
+"""The paper's section 4 example, closed loop in MuJoCo, once per criterion: ``arm4dof paper``.
+
+Runs the reach of eqs 90-91 (T = 1 s) with the DC motors under the four
+criteria of section 3 and the extended-Jacobian variant (eqs 13-20), and
+collects per-step logs and the metrics of ``summary.json``. Writing files and
+plots lives in :mod:`experiments.paper_outputs`; this module only runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from controllers.base import ControlResult
+from controllers.state import State
+from experiments.reach import ReachRun, run_reach
+
+__all__ = ["PAPER_CONTROLLERS", "PaperRun", "run_paper"]
+
+#: The four criteria of section 3 and the extended-Jacobian variant, in the paper's order.
+PAPER_CONTROLLERS = ("geometric", "extended_jacobian", "velocity", "acceleration", "energy")
+
+
+@dataclass
+class PaperRun:
+    """One controller's run with the integrals ``summary.json`` reports.
+
+    Attributes:
+        name: Controller name.
+        run: The run (per-step log and its summary).
+        kinetic_energy_j: 1/2 qd^T M qd per step, rotors included (eq 41) [J].
+    """
+
+    name: str
+    run: ReachRun
+    kinetic_energy_j: np.ndarray
+
+    def metrics(self) -> dict:
+        """The per-controller entry of ``summary.json``."""
+        s, ro = self.run.summary, self.run.rollout
+        h = float(ro.time_s[1] - ro.time_s[0]) if len(ro.time_s) > 1 else 0.0
+        keys = ("q_final_rad", "max_tip_error_m", "rms_tip_error_m", "peak_torque_nm",
+                "peak_voltage_v", "electrical_energy_j", "saturated_steps")
+        out = {k: s[k] for k in keys}
+        out["weights"] = s["weights"]
+        out["kinetic_energy_integral"] = float(np.sum(self.kinetic_energy_j) * h)  # [J s]
+        out["criterion_integral"] = float(np.sum(ro.criterion) * h)
+        return out
+
+
+def run_paper(*, weights: str = "model", horizon_s: float = 1.0,
+              progress: Callable[[str], None] | None = None,
+              on_step_factory: Callable[[str], Callable[[State, ControlResult], None] | None] | None = None,
+              ) -> list[PaperRun]:
+    """Run every controller of :data:`PAPER_CONTROLLERS` on the reach.
+
+    Args:
+        weights: S of eq 96 for the synergy criteria: ``"model"`` or ``"paper"``.
+        horizon_s: Simulated time [s]; the reach keeps T = 1 s (a shorter horizon truncates it).
+        progress: Called with each controller's name once its run is done.
+        on_step_factory: Optional per-controller extra callback (e.g. a recorder).
+    """
+    if weights not in ("model", "paper"):
+        raise ValueError(f"weights must be 'model' or 'paper', got {weights!r}")
+    runs = []
+    for name in PAPER_CONTROLLERS:
+        energy: list[float] = []
+        extra = on_step_factory(name) if on_step_factory else None
+
+        def on_step(state: State, result: ControlResult, _e=energy, _x=extra) -> None:
+            _e.append(0.5 * float(state.qd[0] @ state.mass[0] @ state.qd[0]))
+            if _x is not None:
+                _x(state, result)
+
+        w = weights if name in ("velocity", "acceleration") else None
+        run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, on_step=on_step)
+        runs.append(PaperRun(name=name, run=run, kinetic_energy_j=np.array(energy)))
+        if progress:
+            progress(name)
+    return runs

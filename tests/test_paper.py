@@ -1,0 +1,73 @@
+"""``arm4dof paper`` on a short horizon: every output exists and they agree with each other."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments.cli import main
+from experiments.paper import PAPER_CONTROLLERS
+from experiments.paper_outputs import CSV_COLUMNS
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("paper")
+    assert main(["paper", "--out", str(d), "--no-video", "--horizon-s", "0.2"]) == 0
+    return d
+
+
+def _csv(out: Path) -> dict[str, dict[str, np.ndarray]]:
+    with (out / "joints.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0].keys()) == CSV_COLUMNS
+    by: dict[str, dict[str, np.ndarray]] = {}
+    for name in PAPER_CONTROLLERS:
+        mine = [r for r in rows if r["controller"] == name]
+        by[name] = {c: np.array([float(r[c]) for r in mine]) for c in CSV_COLUMNS if c != "controller"}
+    return by
+
+
+def test_every_output_exists(out: Path) -> None:
+    for name in ("summary.json", "joints.csv", "fig6_joints.png", "tip_path.png", "comparison.md"):
+        assert (out / name).stat().st_size > 0, name
+    assert not list(out.glob("*.tmp"))
+
+
+def test_summary_keys_and_matrices(out: Path) -> None:
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["weights"] == "model" and set(summary["controllers"]) == set(PAPER_CONTROLLERS)
+    s_diag = np.asarray(summary["S_kg_m2"])  # diag a_aa(q0), eq 96, the model's thin rods
+    np.testing.assert_allclose(s_diag, [8 / 3, 5 / 3, 4 / 3, 1 / 3], atol=1e-9)
+    np.testing.assert_allclose(summary["W_kg_m2"], np.ones((4, 4)) + np.diag(s_diag), atol=1e-12)  # eq 97
+    assert len(summary["motors"]) == 4
+    for m in summary["controllers"].values():
+        assert len(m["q_final_rad"]) == len(m["peak_torque_nm"]) == len(m["peak_voltage_v"]) == 4
+        assert m["max_tip_error_m"] < 1e-3 and m["saturated_steps"] == 0
+
+
+def test_summary_agrees_with_joints_csv(out: Path) -> None:
+    summary = json.loads((out / "summary.json").read_text())["controllers"]
+    for name, cols in _csv(out).items():
+        m = summary[name]
+        u = np.column_stack([cols[f"u{i}"] for i in range(1, 5)])
+        cur = np.column_stack([cols[f"i{i}"] for i in range(1, 5)])
+        tau = np.column_stack([cols[f"tau{i}"] for i in range(1, 5)])
+        dt = float(np.diff(cols["t"]).mean())
+        np.testing.assert_allclose(np.abs(u).max(0), m["peak_voltage_v"], rtol=1e-12)
+        np.testing.assert_allclose(np.abs(tau).max(0), m["peak_torque_nm"], rtol=1e-12)
+        np.testing.assert_allclose(np.sum(u * cur) * dt, m["electrical_energy_j"], rtol=1e-9, atol=1e-12)
+        err = np.linalg.norm(np.column_stack([cols[c] - cols[c + "r"] for c in "xyz"]), axis=1)
+        assert err.max() <= m["max_tip_error_m"] * (1 + 1e-9)
+        np.testing.assert_allclose(cols["t"][-1] + dt, 0.2, atol=1e-9)
+
+
+def test_comparison_lists_every_criterion(out: Path) -> None:
+    text = (out / "comparison.md").read_text()
+    summary = json.loads((out / "summary.json").read_text())["controllers"]
+    for name, m in summary.items():
+        assert f"| {name} |" in text and f"{m['max_tip_error_m'] * 1e3:.4f}" in text
