@@ -67,7 +67,7 @@
          (the origin), which it only touches at joints 1-2. -->
     <geom name="floor" type="plane" pos="0 0 -3.05" size="6 6 0.1" material="grid"/>
     <geom name="mount" type="sphere" pos="0 0 0" size="0.09" rgba="0.3 0.3 0.33 1"/>
-    <camera name="reach" pos="3.2 -2.2 2.4" xyaxes="0.7071 0.7071 0 -0.313 0.313 0.8967" fovy="50"/>
+    <camera name="reach" pos="3.2 -2.2 2.4" xyaxes="0.7071 0.7071 0 -0.313 0.313 0.8967" fovy="36"/>
     <camera name="top" pos="0.6 0.5 5.0" xyaxes="1 0 0 0 1 0" fovy="45"/>
 
     <body name="segment2">

@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Reference, Resolution, check_gain
 from .errors import check_finite, check_spd
+from .linalg import cho_inverse, cholesky, matvec
 from .robot import Robot
 from .state import State
 
@@ -43,8 +44,9 @@ def solve_energy_qp(pinv, a: NDArray, b: NDArray, weight: NDArray, p: NDArray, c
         ``(Q, case, damping)`` with ``case`` 1 (Q+), -1 (Q-) or 0 (kink), per batch member.
     """
     c = np.zeros_like(p) if c is None else c
-    plus = pinv.solve(a, weight, b, offset=c + p)
-    minus = pinv.solve(a, weight, b, offset=c - p)
+    system = pinv.prepare(a, weight)  # Q+ and Q- share A and W: one factorisation
+    plus = system.solve(b, offset=c + p)
+    minus = system.solve(b, offset=c - p)
     s_plus, s_minus = np.einsum("bn,bn->b", p, plus.x), np.einsum("bn,bn->b", p, minus.x)
     case = np.where(s_plus >= 0, 1, np.where(s_minus <= 0, -1, 0))
     q = np.where((case == 1)[:, None], plus.x, minus.x)
@@ -96,16 +98,16 @@ class EnergyController(Controller):
                    + self.kp * (ref.x_m - state.tip_m))
         mass = state.mass + h * np.diag(self.robot.implicit_damping)
         drift = state.bias_nm - state.passive_nm  # D of eq 67
-        a = np.swapaxes(np.linalg.solve(mass, np.swapaxes(state.jac, 1, 2)), 1, 2)  # J M^-1
-        b = xdd_cmd - state.jac_dot_qd + np.einsum("bmn,bn->bm", a, drift)
+        minv = cho_inverse(cholesky(mass))  # M^-1, symmetric
+        a = state.jac @ minv  # J M^-1
+        minv_drift = matvec(minv, drift)
+        b = xdd_cmd - state.jac_dot_qd + matvec(state.jac, minv_drift)
         p = self.w * state.qd
-        minv = np.linalg.solve(mass, np.broadcast_to(np.eye(self.robot.nv), mass.shape))
-        minv = 0.5 * (minv + np.swapaxes(minv, 1, 2))
         weight = self.weight + self.kappa * minv
-        c = self.kappa * (self.null_damping * state.qd - np.einsum("bij,bj->bi", minv, drift))
+        c = self.kappa * (self.null_damping * state.qd - minv_drift)
         torque, _, damping = solve_energy_qp(self.pinv, a, b, weight, p, c)
-        qdd = np.linalg.solve(mass, (torque - drift)[..., None])[..., 0]  # eq 74
-        criterion = (0.5 * np.einsum("bi,ij,bj->b", torque, self.weight, torque)
+        qdd = matvec(minv, torque) - minv_drift  # eq 74
+        criterion = (0.5 * np.einsum("bi,bi->b", torque @ self.weight, torque)
                      + np.abs(np.einsum("bn,bn->b", p, torque)))
         return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion,
                           damping=damping, torque_nm=torque)

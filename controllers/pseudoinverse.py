@@ -2,11 +2,13 @@
 
     J_W^PI = W^-1 J^T (J W^-1 J^T)^-1                                    (eq 36)
 
-computed from Cholesky factors and solves (never an explicit inverse), batched
-over a leading axis. Near a singular J the inner matrix becomes
+computed from Cholesky factors (:mod:`controllers.linalg`), batched over a leading
+axis; a shared W is factored once, and one factorisation of J and W serves every
+right-hand side (:meth:`WeightedPinv.prepare`). Near a singular J the inner matrix becomes
 ``J W^-1 J^T + lambda^2 I`` (damped least squares); the damping switches on only
 when the smallest singular value sigma of the weighted Jacobian ``J L^-T``
-(``W = L L^T``) falls below ``threshold``:
+(``W = L L^T``) falls below ``threshold`` (eigenvalues are computed only where the
+bound ``sigma^2 >= 1 / tr((J W^-1 J^T)^-1)`` cannot rule that out):
 
     lambda^2 = (1 - (sigma / threshold)^2) max_damping^2   if sigma < threshold, else 0
 """
@@ -19,8 +21,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import check_finite, check_spd
+from .linalg import cho_inverse, cho_solve, cholesky, matvec, solve_lower
 
-__all__ = ["PinvResult", "WeightedPinv"]
+__all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
 
 
 @dataclass(frozen=True)
@@ -30,24 +33,84 @@ class PinvResult:
     Attributes:
         x: The solution ``J_W^PI b``, shape ``(B, n)``.
         damping: lambda^2 used per batch member, shape ``(B,)``; 0 away from singularities.
-        sigma_min: Smallest singular value of the weighted Jacobian, shape ``(B,)``.
         multiplier: The Lagrange multiplier lambda of eqs 34-35, shape ``(B, m)``.
+        inner: ``J W^-1 J^T`` (undamped), shape ``(B, m, m)``, for :attr:`sigma_min`.
     """
 
     x: NDArray[np.float64]
     damping: NDArray[np.float64]
-    sigma_min: NDArray[np.float64]
     multiplier: NDArray[np.float64]
+    inner: NDArray[np.float64]
+
+    @property
+    def sigma_min(self) -> NDArray[np.float64]:
+        """Smallest singular value of the weighted Jacobian, shape ``(B,)`` (computed on demand)."""
+        return np.sqrt(np.clip(np.linalg.eigvalsh(self.inner)[:, 0], 0.0, None))
 
 
-def _chol_solve(chol: NDArray, rhs: NDArray) -> NDArray:
-    """Solve ``(L L^T) X = rhs`` with the lower Cholesky factor L, batched."""
-    y = np.linalg.solve(chol, rhs)
-    return np.linalg.solve(np.swapaxes(chol, -1, -2), y)
+class PinvSystem:
+    """J and W of one batch, factored once; :meth:`solve` any number of right-hand sides.
+
+    Holds ``A = J W^-1``, the damping lambda^2 and the Cholesky factor of
+    ``J W^-1 J^T + lambda^2 I``.
+
+    Args:
+        jac: J, ``(B, m, n)``.
+        weight: ``("inverse", W^-1)`` for a shared ``(n, n)`` W or ``("chol", L)`` with
+            ``W = L L^T`` batched ``(B, n, n)``.
+        threshold, max_damping: As :class:`WeightedPinv`.
+    """
+
+    def __init__(self, jac: NDArray, weight: tuple[str, NDArray], threshold: float, max_damping: float) -> None:
+        b, m, n = jac.shape
+        self.jac, self.weight = jac, weight
+        if weight[0] == "inverse":
+            self.a = (jac.reshape(-1, n) @ weight[1]).reshape(b, m, n)
+        else:
+            self.a = np.swapaxes(cho_solve(weight[1], np.swapaxes(jac, 1, 2)), 1, 2)
+        inner = self.a @ np.swapaxes(jac, 1, 2)
+        self.inner = 0.5 * (inner + np.swapaxes(inner, 1, 2))
+        self.damping = np.zeros(b)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            chol = cholesky(self.inner)
+            # sigma^2 >= 1 / tr(inner^-1) = 1 / |L^-1|_F^2: rows past the threshold need no eigenvalues.
+            linv = solve_lower(chol, np.broadcast_to(np.eye(m), (b, m, m)))
+            near = ~(np.einsum("bij,bij->b", linv, linv) * threshold**2 < 1.0)
+        if near.any():
+            sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
+            ratio = np.clip(sigma / threshold, 0.0, 1.0)
+            self.damping[near] = (1.0 - ratio**2) * max_damping**2
+            chol[near] = cholesky(self.inner[near] + self.damping[near, None, None] * np.eye(m))
+        self.chol = chol
+
+    def _winv(self, v: NDArray) -> NDArray:
+        """W^-1 v, ``(B, n)``."""
+        kind, mat = self.weight
+        return v @ mat if kind == "inverse" else cho_solve(mat, v[..., None])[..., 0]
+
+    def solve(self, rhs: NDArray, *, offset: NDArray | None = None) -> PinvResult:
+        """Minimise ``1/2 x^T W x + c^T x`` subject to ``J x = b`` for this J and W.
+
+            x = W^-1 J^T (J W^-1 J^T + lambda^2 I)^-1 (b + J W^-1 c) - W^-1 c
+        """
+        b = check_finite("b", rhs)
+        if b.shape != self.jac.shape[:2]:
+            raise ValueError(f"b must be {self.jac.shape[:2]}, got {b.shape}")
+        winv_c = None
+        if offset is not None:
+            winv_c = self._winv(check_finite("c", offset))
+            b = b + matvec(self.jac, winv_c)
+        lam = cho_solve(self.chol, b[..., None])[..., 0]
+        x = np.einsum("bmn,bm->bn", self.a, lam)
+        if winv_c is not None:
+            x = x - winv_c
+        return PinvResult(x=x, damping=self.damping, multiplier=lam, inner=self.inner)
 
 
 class WeightedPinv:
     """Weighted, damped pseudoinverse solver for ``J x = b`` minimising ``x^T W x``.
+
+    A shared ``(n, n)`` W is checked and factored once and reused on later calls.
 
     Args:
         threshold: sigma below which damping starts [units of the weighted J].
@@ -63,6 +126,36 @@ class WeightedPinv:
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
         self.threshold = float(threshold)
         self.max_damping = float(max_damping)
+        self._winv: dict[bytes, NDArray] = {}
+
+    def _factor(self, weight: NDArray, n: int) -> tuple[str, NDArray]:
+        """Check W is SPD; W^-1 (cached) for a shared ``(n, n)`` W, else its Cholesky factor."""
+        w = np.asarray(weight, dtype=float)
+        key = w.tobytes() if w.shape == (n, n) else None
+        if key is not None and key in self._winv:
+            return "inverse", self._winv[key]
+        chol = check_spd("W", w, n)
+        if key is None:
+            return "chol", chol
+        if len(self._winv) > 16:
+            self._winv.clear()
+        self._winv[key] = cho_inverse(chol[None])[0]
+        return "inverse", self._winv[key]
+
+    def prepare(self, jac: NDArray, weight: NDArray) -> PinvSystem:
+        """Factor J and W once for several :meth:`PinvSystem.solve` calls.
+
+        Args:
+            jac: J, shape ``(B, m, n)``.
+            weight: W, SPD, shape ``(B, n, n)`` or ``(n, n)``.
+
+        Raises:
+            ValueError: On non-finite input, mismatched shapes or a W that is not SPD.
+        """
+        jac = check_finite("J", jac)
+        if jac.ndim != 3:
+            raise ValueError(f"J must be (B, m, n); got {jac.shape}")
+        return PinvSystem(jac, self._factor(weight, jac.shape[2]), self.threshold, self.max_damping)
 
     def solve(
         self, jac: NDArray, weight: NDArray, rhs: NDArray, *, offset: NDArray | None = None
@@ -85,23 +178,4 @@ class WeightedPinv:
         jac, rhs = check_finite("J", jac), check_finite("b", rhs)
         if jac.ndim != 3 or rhs.shape != jac.shape[:2]:
             raise ValueError(f"J must be (B, m, n) and b (B, m); got {jac.shape} and {rhs.shape}")
-        n = jac.shape[2]
-        chol = check_spd("W", weight, n)
-        chol = np.broadcast_to(chol, (jac.shape[0], n, n))
-        # Weighted Jacobian Y = L^-1 J^T, so J W^-1 J^T = Y^T Y.
-        y = np.linalg.solve(chol, np.swapaxes(jac, 1, 2))
-        inner = np.swapaxes(y, 1, 2) @ y
-        sigma = np.sqrt(np.clip(np.linalg.eigvalsh(inner)[:, 0], 0.0, None))
-        ratio = np.clip(sigma / self.threshold, 0.0, 1.0)
-        lam2 = (1.0 - ratio**2) * self.max_damping**2
-        inner = inner + lam2[:, None, None] * np.eye(jac.shape[1])
-        b = rhs
-        winv_c = None
-        if offset is not None:
-            winv_c = _chol_solve(chol, check_finite("c", offset)[..., None])[..., 0]
-            b = rhs + np.einsum("bmn,bn->bm", jac, winv_c)
-        lam = _chol_solve(np.linalg.cholesky(inner), b[..., None])
-        x = _chol_solve(chol, np.swapaxes(jac, 1, 2) @ lam)[..., 0]
-        if winv_c is not None:
-            x = x - winv_c
-        return PinvResult(x=x, damping=lam2, sigma_min=sigma, multiplier=lam[..., 0])
+        return self.prepare(jac, weight).solve(rhs, offset=offset)

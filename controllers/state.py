@@ -26,6 +26,14 @@ BATCH_FIELDS = (
 )
 
 
+_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def _cross(a: NDArray, b: NDArray) -> NDArray:
+    """a x b over the last axis (length 3), broadcasting; ``np.cross`` without its axis handling."""
+    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+
+
 @dataclass(frozen=True)
 class State:
     """Arm state at one instant, every array with a leading batch axis B.
@@ -62,12 +70,12 @@ class State:
     @property
     def tip_velocity_m_s(self) -> NDArray:
         """Site velocity J qd [m/s], ``(B, 3)``."""
-        return np.einsum("bmn,bn->bm", self.jac, self.qd)
+        return np.matmul(self.jac, self.qd[..., None])[..., 0]
 
     @property
     def jac_dot_qd(self) -> NDArray:
         """Jdot qd [m/s^2], the velocity part of the tip acceleration, ``(B, 3)``."""
-        return np.einsum("bmn,bn->bm", self.jac_dot, self.qd)
+        return np.matmul(self.jac_dot, self.qd[..., None])[..., 0]
 
     @classmethod
     def from_data(cls, robot: Robot, data: mujoco.MjData) -> "State":
@@ -96,10 +104,10 @@ class State:
         offset = p - fields["subtree_com"][:, robot.site_root]
         cdof, cdof_dot, qd = fields["cdof"], fields["cdof_dot"], fields["qvel"]
         mask = robot.site_dof_mask[None, :, None]
-        jac = np.swapaxes((cdof[..., 3:] + np.cross(cdof[..., :3], offset[:, None])) * mask, 1, 2)
-        p_dot = np.einsum("bmn,bn->bm", jac, qd)
-        cols_dot = (cdof_dot[..., 3:] + np.cross(cdof_dot[..., :3], offset[:, None])
-                    + np.cross(cdof[..., :3], p_dot[:, None]))
+        jac = np.swapaxes((cdof[..., 3:] + _cross(cdof[..., :3], offset[:, None])) * mask, 1, 2)
+        p_dot = np.matmul(jac, qd[..., None])[..., 0]
+        cols_dot = (cdof_dot[..., 3:] + _cross(cdof_dot[..., :3], offset[:, None])
+                    + _cross(cdof[..., :3], p_dot[:, None]))
         jac_dot = np.swapaxes(cols_dot * mask, 1, 2)
         return cls(
             time_s=np.array(fields["time"], dtype=float).reshape(-1),

@@ -19,17 +19,21 @@ from collections.abc import Sequence
 
 from assets import ModelFileError
 from controllers.errors import ControllerInputError
+from envs.gl_check import GLBackendError
+from envs.mcap_io import McapFileError
+from experiments.campaign.spec_values import CampaignError
 
 __all__ = ["COMMANDS", "EXIT_USAGE", "USER_ERRORS", "build_parser", "main", "positive_float"]
 
 #: Subcommands, in help order; ``"x"`` is the module ``experiments.cmd_x``.
-COMMANDS: list[str] = ["model", "run", "paper"]
+COMMANDS: list[str] = ["model", "run", "paper", "campaign", "video", "inspect", "recover"]
 
 #: Exit status for errors in the user's input (argparse uses the same).
 EXIT_USAGE = 2
 
 #: Exceptions reported as one line and exit status 2 instead of a traceback.
-USER_ERRORS: tuple[type[BaseException], ...] = (ModelFileError, ControllerInputError, OSError)
+USER_ERRORS: tuple[type[BaseException], ...] = (ModelFileError, ControllerInputError, CampaignError, OSError,
+                                                 McapFileError, GLBackendError)
 
 
 def positive_float(text: str) -> float:

@@ -40,19 +40,22 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    with tqdm(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="step", file=sys.stderr,
+    with tqdm(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="task", file=sys.stderr,
               disable=None) as bar:
         def progress(name: str) -> None:
             bar.set_postfix_str(name)
             bar.update()
 
-        runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, progress=progress)
+        runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out, progress=progress)
         summary = outputs.write_summary(out, runs, weights=args.weights)
         outputs.write_joints_csv(out, runs)
         outputs.write_comparison(out, summary)
         bar.set_postfix_str("figures")
         outputs.write_figures(out, runs)
         bar.update()
+        if not args.no_video:
+            bar.set_postfix_str("paper.mp4")
+            outputs.write_video(out, runs)
         bar.update()
     print(f"wrote {out}/ in {time.perf_counter() - start:.1f} s")
     for name, m in summary["controllers"].items():

@@ -8,18 +8,23 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
+from pathlib import Path
 from typing import Any
 
 import controllers
 from experiments import report
 from experiments.cli import positive_float
+from envs.recorder import RecordingInterrupted
 from experiments.reach import run_reach
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Declare ``arm4dof run --controller NAME [--weights model|paper] [--duration-s T] [--json]``."""
+    """Declare ``arm4dof run --controller NAME [--weights model|paper] [--duration-s T] [--json]``
+    ``[--mcap FILE [--image-hz HZ] [--image-size WxH]] [--video FILE [--video-fps FPS] [--video-size WxH]]``."""
     p = subparsers.add_parser("run", help="simulate the paper's reach with one controller",
                               description=__doc__.splitlines()[0])
     p.add_argument("--controller", required=True, choices=sorted(controllers.CONTROLLERS),
@@ -28,7 +33,41 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="S of eq 96 for the synergy criteria: the model's diag M(q0) (default) or the paper's")
     p.add_argument("--duration-s", type=positive_float, default=1.0, metavar="T", help="reach duration T [s] (default 1)")
     p.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
+    g = p.add_argument_group("logs and video")
+    g.add_argument("--mcap", type=Path, metavar="FILE", help="record the run to FILE (MCAP, Foxglove schemas)")
+    g.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
+                   help="camera images per simulated second in the MCAP log; 0: none (default 10)")
+    g.add_argument("--image-size", type=frame_size, default=(320, 240), metavar="WxH",
+                   help="camera image size in the MCAP log (default 320x240)")
+    g.add_argument("--video", type=Path, metavar="FILE", help="write an H.264 video of the run to FILE (.mp4)")
+    g.add_argument("--video-fps", type=positive_float, default=30.0, metavar="FPS",
+                   help="video frame rate (default 30)")
+    g.add_argument("--video-size", type=frame_size, default=(640, 480), metavar="WxH",
+                   help="video frame size, even numbers (default 640x480)")
+    g.add_argument("--camera", default="reach", help="model camera of the video (default reach)")
     return p
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite float >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text}")
+    return value
+
+
+def frame_size(text: str) -> tuple[int, int]:
+    """argparse type: ``WxH`` in pixels, both in 2..4096."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 320x240, got {text!r}") from None
+    if not (2 <= w <= 4096 and 2 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"size must be within 2..4096 px, got {text}")
+    return w, h
 
 
 def _text(summary: dict[str, Any]) -> str:
@@ -49,9 +88,32 @@ def _text(summary: dict[str, Any]) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
+def _check_writable(path: Path) -> None:
+    try:
+        open(path, "ab").close()
+    except OSError as exc:
+        raise OSError(f"cannot write {path}: {exc.strerror or exc}") from exc
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the reach and print its summary."""
-    result = run_reach(args.controller, weights=args.weights, duration_s=args.duration_s)
+    if args.video is not None:
+        _check_writable(args.video)  # fail before simulating, not after
+    options = {"image_rate_hz": args.image_hz, "image_width": args.image_size[0],
+               "image_height": args.image_size[1]}
+    try:
+        result = run_reach(args.controller, weights=args.weights, duration_s=args.duration_s,
+                           mcap_path=args.mcap, record_options=options)
+    except RecordingInterrupted as exc:
+        print(f"arm4dof run: {exc}; {args.mcap} was closed properly", file=sys.stderr)
+        return 128 + exc.signum
+    if args.video is not None:
+        from envs.video import write_video
+
+        w, h = args.video_size
+        frames = write_video(result.rollout, args.video, fps=args.video_fps, width=w, height=h,
+                             camera=args.camera, label=args.controller)
+        print(f"video: {args.video} ({frames} frames, {w}x{h}, {args.video_fps:g} fps)", file=sys.stderr)
     print(_text(result.summary))
     if args.json:
         print(json.dumps(report.jsonable(result.summary)))

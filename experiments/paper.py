@@ -9,6 +9,7 @@ plots lives in :mod:`experiments.paper_outputs`; this module only runs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -50,8 +51,8 @@ class PaperRun:
         return out
 
 
-def run_paper(*, weights: str = "model", horizon_s: float = 1.0,
-              progress: Callable[[str], None] | None = None,
+def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path | None = None,
+              image_hz: float = 10.0, progress: Callable[[str], None] | None = None,
               on_step_factory: Callable[[str], Callable[[State, ControlResult], None] | None] | None = None,
               ) -> list[PaperRun]:
     """Run every controller of :data:`PAPER_CONTROLLERS` on the reach.
@@ -59,6 +60,8 @@ def run_paper(*, weights: str = "model", horizon_s: float = 1.0,
     Args:
         weights: S of eq 96 for the synergy criteria: ``"model"`` or ``"paper"``.
         horizon_s: Simulated time [s]; the reach keeps T = 1 s (a shorter horizon truncates it).
+        mcap_dir: If given, each run is logged to ``<mcap_dir>/<controller>.mcap``.
+        image_hz: Camera image rate of those logs [Hz]; 0 logs no images.
         progress: Called with each controller's name once its run is done.
         on_step_factory: Optional per-controller extra callback (e.g. a recorder).
     """
@@ -75,7 +78,9 @@ def run_paper(*, weights: str = "model", horizon_s: float = 1.0,
                 _x(state, result)
 
         w = weights if name in ("velocity", "acceleration") else None
-        run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, on_step=on_step)
+        mcap = None if mcap_dir is None else Path(mcap_dir) / f"{name}.mcap"
+        run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, on_step=on_step,
+                        mcap_path=mcap, record_options={"image_rate_hz": image_hz})
         runs.append(PaperRun(name=name, run=run, kinetic_energy_j=np.array(energy)))
         if progress:
             progress(name)

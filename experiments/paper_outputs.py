@@ -22,7 +22,11 @@ from experiments.paper import PaperRun
 #: One line style per criterion, so that curves lying on top of each other stay visible.
 _STYLES = ("-", "-", "-", "--", "-.")
 
-__all__ = ["CSV_COLUMNS", "write_summary", "write_joints_csv", "write_figures", "write_comparison"]
+__all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "write_summary", "write_joints_csv", "write_figures",
+           "write_comparison", "write_video"]
+
+#: The four criteria of section 3, tiled 2 x 2 in paper.mp4.
+VIDEO_CONTROLLERS = ("geometric", "velocity", "acceleration", "energy")
 
 CSV_COLUMNS = (["t", "controller"] + [f"q{i}" for i in range(1, 5)] + [f"qd{i}" for i in range(1, 5)]
                + [f"tau{i}" for i in range(1, 5)] + [f"u{i}" for i in range(1, 5)]
@@ -169,3 +173,15 @@ def write_comparison(out: Path, summary: dict[str, Any]) -> None:
         *_table(metrics), "", _paragraph(metrics), "",
     ])
     _atomic_write(out / "comparison.md", text)
+
+
+def write_video(out: Path, runs: list[PaperRun], *, fps: float = 30.0) -> int:
+    """paper.mp4: the four criteria side by side (2 x 2), replayed from their logs; returns frames."""
+    from envs.video import write_grid_video
+
+    chosen = [r for r in runs if r.name in VIDEO_CONTROLLERS]
+    tmp = out / "paper.tmp.mp4"
+    n = write_grid_video([r.run.rollout for r in chosen], tmp, columns=2, fps=fps,
+                         labels=[r.name for r in chosen])
+    os.replace(tmp, out / "paper.mp4")
+    return n

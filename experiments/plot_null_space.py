@@ -6,7 +6,7 @@ The tip moves back and forth along a fixed direction (a sinusoid of amplitude
 ``AMPLITUDE_M`` and period ``PERIOD_S`` about the paper's start point) for several
 cycles, once with eq 63 as printed (``null_damping=0``) and once with the default
 null-space damping. It plots the self-motion |qd - J_W^PI J qd| and the joint drift
-|q(t) - q(0)|. Needs matplotlib (the optional 'plots' extra).
+|q(t) - q(0)|.
 """
 
 from __future__ import annotations

@@ -53,7 +53,8 @@ def controller_options(name: str, weights: str | None) -> tuple[dict[str, Any], 
 
 def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
               model_file: Path | None = None, reach: HumanLikeReach | None = None,
-              horizon_s: float | None = None, on_step=None) -> ReachRun:
+              horizon_s: float | None = None, on_step=None, mcap_path: Path | None = None,
+              record_options: dict[str, Any] | None = None) -> ReachRun:
     """Simulate the reach closed loop in MuJoCo with the DC motors and summarise it.
 
     Args:
@@ -64,6 +65,8 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
         model_file: MJCF file; default the shipped arm.
         reach: Task reference; default the paper's, with duration ``duration_s``.
         on_step: Optional per-step callback ``(state, result)``.
+        mcap_path: Record the run to this MCAP file (``envs.recorder.record_run``).
+        record_options: Keyword options of ``envs.recorder.Recorder`` (image rate, cameras, ...).
     """
     if not np.isfinite(duration_s) or duration_s <= 0:
         raise ValueError(f"duration_s must be finite and > 0, got {duration_s}")
@@ -77,7 +80,15 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     horizon = duration_s if horizon_s is None else horizon_s
     if not np.isfinite(horizon) or horizon <= 0:
         raise ValueError(f"horizon_s must be finite and > 0, got {horizon}")
-    rollout = simulate(ctrl, data, reach=reach, duration_s=horizon, on_step=on_step)
+    if mcap_path is None:
+        rollout = simulate(ctrl, data, reach=reach, duration_s=horizon, on_step=on_step)
+    else:
+        from envs.recorder import record_run, run_metadata
+
+        meta = run_metadata(model, controller=name, weights=weight_name, duration_s=float(duration_s),
+                            horizon_s=float(horizon), model_file=str(model_file or "assets/arm4dof.xml"))
+        rollout = record_run(mcap_path, ctrl, data, reach=reach, duration_s=horizon, metadata=meta,
+                             on_step=on_step, controller_name=name, **(record_options or {}))
     wall = time.perf_counter() - start
     q_final = data.qpos[ctrl.robot.qpos_index].copy()
     final_err = float(np.linalg.norm(reach(data.time)[0] - data.site_xpos[ctrl.robot.site_id]))

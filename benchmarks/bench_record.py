@@ -1,0 +1,101 @@
+"""Cost of logging and video: recording overhead per control step, render and encode per frame.
+
+    python benchmarks/bench_record.py [--duration-s 1.0] [--repeats 3]
+
+Times every ``Recorder.write_step`` call of a closed-loop run of the paper's reach
+(velocity criterion, 1 kHz): without images, and with 10 Hz 320x240 JPEG images from
+every model camera. Image steps are rare, so for those runs the mean per step is printed
+next to the median. Video: ``TracedRenderer.render_traced`` and ``VideoEncoder.write``
+per frame at 640x480. Every number is a median over all calls of all repeats [ms].
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
+
+import controllers  # noqa: E402
+from assets import load_model  # noqa: E402
+from controllers.base import Reference  # noqa: E402
+from envs.recorder import Recorder, run_metadata  # noqa: E402
+from envs.simulate import consistent_start, simulate  # noqa: E402
+from envs.trajectory import HumanLikeReach  # noqa: E402
+from envs.video import TracedRenderer, VideoEncoder, as_trajectory, render_frames  # noqa: E402
+
+
+def record_times_ms(duration_s: float, image_rate_hz: float, tmp: Path) -> tuple[np.ndarray, float, object]:
+    """Per-step ``write_step`` times [ms], the plain step time [ms] and the rollout of one run."""
+    model = load_model()
+    ctrl = controllers.make("velocity", controllers.Robot(model))
+    reach, data = HumanLikeReach(duration_s=duration_s), mujoco.MjData(model)
+    consistent_start(ctrl, data, Reference(*reach(0.0)))
+    times: list[float] = []
+    with Recorder(tmp / "bench.mcap", model, metadata=run_metadata(model, controller="velocity"),
+                  image_rate_hz=image_rate_hz) as rec:
+        def on_step(state, result):
+            t0 = time.perf_counter()
+            rec.write_step(data, state, result)
+            times.append(time.perf_counter() - t0)
+
+        t0 = time.perf_counter()
+        rollout = simulate(ctrl, data, reach=reach, duration_s=duration_s, on_step=on_step)
+        total = time.perf_counter() - t0
+    steps = len(times)
+    return np.array(times) * 1e3, (total - sum(times)) / steps * 1e3, rollout
+
+
+def video_times_ms(rollout, tmp: Path, frames: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame render and encode times [ms] at 640x480, 30 fps."""
+    model = load_model()
+    renderer = TracedRenderer(model, width=640, height=480, camera="reach")
+    enc = VideoEncoder(tmp / "bench.mp4", width=640, height=480, fps=30)
+    render, encode = [], []
+    stream = render_frames(as_trajectory(rollout, model), renderer, fps=30, n_frames=frames)
+    try:
+        while True:
+            t0 = time.perf_counter()
+            frame = next(stream, None)
+            t1 = time.perf_counter()
+            if frame is None:
+                break
+            enc.write(frame)
+            render.append(t1 - t0)
+            encode.append(time.perf_counter() - t1)
+    finally:
+        enc.close()
+        renderer.close()
+    return np.array(render) * 1e3, np.array(encode) * 1e3
+
+
+def main() -> int:
+    """Run the benchmark and print medians."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration-s", type=float, default=1.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+          f"MuJoCo {mujoco.__version__}; medians over every call of {args.repeats} repeats")
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        for label, rate in (("no images", 0.0), ("10 Hz 320x240 images, all cameras", 10.0)):
+            runs = [record_times_ms(args.duration_s, rate, tmp) for _ in range(args.repeats)]
+            rec = np.concatenate([r[0] for r in runs])
+            plain = float(np.median([r[1] for r in runs]))
+            print(f"recording overhead per step, {label}: median {np.median(rec):.4f} ms, "
+                  f"mean {rec.mean():.4f} ms (control step without it: {plain:.4f} ms)")
+        render, encode = video_times_ms(runs[0][2], tmp)
+        print(f"video 640x480: render {np.median(render):.2f} ms/frame, encode {np.median(encode):.2f} ms/frame")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

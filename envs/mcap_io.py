@@ -1,0 +1,245 @@
+"""Reading run logs back: checks, joint trajectories, key metrics, and recovery of torn files.
+
+Everything goes through the official ``mcap`` reader with ``mcap-protobuf-support``'s
+decoder; every failure a user can cause (no such file, not MCAP, truncated) raises
+:class:`McapFileError` with a one-line message.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory
+from numpy.typing import NDArray
+
+__all__ = ["McapFileError", "Trajectory", "check_mcap", "decoded_messages", "read_trajectory",
+           "run_info", "recover", "RecoverResult"]
+
+_READ_ERRORS = (McapError, ValueError, struct.error, EOFError, KeyError, IndexError)
+
+
+class McapFileError(ValueError):
+    """An MCAP file is missing, is not MCAP, or is truncated or corrupt; the message says which."""
+
+
+def check_mcap(path: str | Path) -> Path:
+    """Return ``path`` if it is a complete MCAP file (both magics present).
+
+    Raises:
+        McapFileError: Missing, not MCAP, or torn (with a hint to ``arm4dof recover``).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise McapFileError(f"no such file: {p}")
+    size = p.stat().st_size
+    with open(p, "rb") as f:
+        head = f.read(len(MCAP0_MAGIC))
+        f.seek(max(0, size - len(MCAP0_MAGIC)))
+        tail = f.read()
+    if head != MCAP0_MAGIC:
+        raise McapFileError(f"{p} is not an MCAP file (it does not start with the MCAP magic bytes)")
+    if size < 2 * len(MCAP0_MAGIC) or tail != MCAP0_MAGIC:
+        raise McapFileError(f"{p} is truncated or was not closed (no footer); "
+                            f"run 'arm4dof recover {p}' to save its intact chunks")
+    return p
+
+
+def decoded_messages(path: str | Path, topics: list[str] | None = None) -> Iterator[tuple[Channel, Message, Any]]:
+    """Yield ``(channel, message, decoded protobuf)`` of a complete file in log-time order.
+
+    Raises:
+        McapFileError: On a bad file or a message that does not decode.
+    """
+    p = check_mcap(path)
+    try:
+        with open(p, "rb") as f:
+            reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+            for _, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+                yield channel, message, decoded
+    except _READ_ERRORS as exc:
+        raise McapFileError(f"{p} is corrupt: {type(exc).__name__}: {exc}") from exc
+
+
+@dataclass
+class Trajectory:
+    """A logged run's joint trajectory and tip paths, enough to replay it without simulating.
+
+    Attributes:
+        time_s: Sample times [s], ``(K,)``. joint_names: ``(n,)``. q_rad: ``(K, n)``.
+        tip_m, ref_m: Measured and reference tip positions [m], ``(K, 3)``. label: A caption.
+    """
+
+    time_s: NDArray
+    joint_names: list[str]
+    q_rad: NDArray
+    tip_m: NDArray
+    ref_m: NDArray
+    label: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        """Last sample time minus the first [s]."""
+        return float(self.time_s[-1] - self.time_s[0]) if len(self.time_s) else 0.0
+
+
+def _xyz(pose_msg: Any) -> list[float]:
+    p = pose_msg.pose.position
+    return [p.x, p.y, p.z]
+
+
+def read_trajectory(path: str | Path) -> Trajectory:
+    """Decode ``/joint_states``, ``/tip`` and ``/tip/reference`` of a run log.
+
+    Raises:
+        McapFileError: On a bad file or a file with no joint states.
+    """
+    t, q, tip, ref, names = [], [], [], [], []
+    for channel, message, msg in decoded_messages(path, ["/joint_states", "/tip", "/tip/reference"]):
+        if channel.topic == "/joint_states":
+            t.append(message.log_time * 1e-9)
+            q.append([j.position for j in msg.joints])
+            names = [j.name for j in msg.joints]
+        else:
+            (tip if channel.topic == "/tip" else ref).append(_xyz(msg))
+    if not q:
+        raise McapFileError(f"{path} has no /joint_states messages to replay")
+    return Trajectory(np.array(t), names, np.array(q), np.array(tip).reshape(-1, 3),
+                      np.array(ref).reshape(-1, 3), label=Path(path).stem)
+
+
+def _metrics(per_topic: dict[str, list], timestep_s: float) -> dict[str, Any]:
+    tip, ref = np.array(per_topic["/tip"]), np.array(per_topic["/tip/reference"])
+    out: dict[str, Any] = {}
+    if len(tip) and len(tip) == len(ref):
+        err = np.linalg.norm(ref - tip, axis=1)
+        out.update(max_tip_error_m=float(err.max()), rms_tip_error_m=float(np.sqrt(np.mean(err**2))))
+    motors = np.array(per_topic["/motors"])  # (K, n, [u, i, tau])
+    if motors.size:
+        out["electrical_energy_j"] = float(np.sum(motors[..., 0] * motors[..., 1]) * timestep_s)
+        out["peak_torque_nm"] = np.abs(motors[..., 2]).max(axis=0).tolist()
+        out["peak_voltage_v"] = np.abs(motors[..., 0]).max(axis=0).tolist()
+    if per_topic["/controller"]:
+        out["saturated_steps"] = int(sum(per_topic["/controller"]))
+    return out
+
+
+def run_info(path: str | Path) -> dict[str, Any]:
+    """Channels, schemas, message counts, duration, metadata and key metrics, decoding every message.
+
+    Raises:
+        McapFileError: On a bad file.
+    """
+    counts: Counter[str] = Counter()
+    channels: dict[str, dict[str, str]] = {}
+    per_topic: dict[str, list] = {k: [] for k in ("/tip", "/tip/reference", "/motors", "/controller")}
+    first = last = None
+    backwards = 0
+    for channel, message, msg in decoded_messages(path):
+        counts[channel.topic] += 1
+        channels.setdefault(channel.topic, {"schema": type(msg).DESCRIPTOR.full_name,
+                                            "encoding": channel.message_encoding})
+        backwards += last is not None and message.log_time < last
+        first, last = first if first is not None else message.log_time, message.log_time
+        if channel.topic in ("/tip", "/tip/reference"):
+            per_topic[channel.topic].append(_xyz(msg))
+        elif channel.topic == "/motors":
+            per_topic["/motors"].append([[m.voltage_v, m.current_a, m.torque_nm] for m in msg.motors])
+        elif channel.topic == "/controller":
+            per_topic["/controller"].append(msg.any_saturated)
+    meta = metadata_of(path)
+    timestep = float(meta.get("arm4dof", {}).get("timestep_s", 0.001))
+    return {"file": str(path), "messages": sum(counts.values()), "counts": dict(counts), "channels": channels,
+            "start_s": (first or 0) * 1e-9, "duration_s": ((last or 0) - (first or 0)) * 1e-9,
+            "log_time_backwards": int(backwards), "metadata": meta, "metrics": _metrics(per_topic, timestep)}
+
+
+def metadata_of(path: str | Path) -> dict[str, dict[str, str]]:
+    """Every metadata record of a complete file, by name."""
+    p = check_mcap(path)
+    try:
+        with open(p, "rb") as f:
+            return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    except _READ_ERRORS as exc:
+        raise McapFileError(f"{p} is corrupt: {type(exc).__name__}: {exc}") from exc
+
+
+@dataclass
+class RecoverResult:
+    """What :func:`recover` saved: the new file, message and chunk-level counts, and why it stopped."""
+
+    out: Path
+    messages: int
+    last_time_s: float | None
+    stopped_by: str
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+def _intact_records(path: Path) -> tuple[list, str]:
+    """Records up to the first torn or corrupt one (chunks are CRC-checked whole)."""
+    records, reason = [], "end of file"
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                records.append(record)
+        except _READ_ERRORS as exc:
+            reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    return records, reason
+
+
+def recover(path: str | Path, out: str | Path | None = None) -> RecoverResult:
+    """Rebuild a torn MCAP file from its intact chunks into ``<stem>.recovered.mcap`` beside it.
+
+    Raises:
+        McapFileError: If ``path`` is missing or not MCAP at all.
+        OSError: If the output cannot be written.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise McapFileError(f"no such file: {p}")
+    with open(p, "rb") as f:
+        if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
+            raise McapFileError(f"{p} is not an MCAP file (it does not start with the MCAP magic bytes)")
+    records, reason = _intact_records(p)
+    dest = Path(out) if out is not None else p.with_name(p.stem + ".recovered.mcap")
+    if dest.resolve() == p.resolve():
+        raise McapFileError("the recovered file must not overwrite the original")
+    schemas, channels, counts, last = {}, {}, Counter(), None
+    with open(dest, "wb") as stream:
+        w = Writer(stream, compression=CompressionType.ZSTD)
+        w.start(library="arm4dof recover")
+        for r in records:
+            if isinstance(r, Schema) and r.id not in schemas:
+                schemas[r.id] = w.register_schema(r.name, r.encoding, r.data)
+            elif isinstance(r, Channel) and r.id not in channels:
+                channels[r.id] = (w.register_channel(r.topic, r.message_encoding, schemas.get(r.schema_id, 0),
+                                                     dict(r.metadata)), r.topic)
+            elif isinstance(r, Message) and r.channel_id in channels:
+                cid, topic = channels[r.channel_id]
+                w.add_message(cid, r.log_time, r.data, r.publish_time, r.sequence)
+                counts[topic] += 1
+                last = r.log_time
+            elif isinstance(r, Metadata):
+                w.add_metadata(r.name, dict(r.metadata))
+            elif isinstance(r, Attachment):
+                w.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
+        w.finish()
+    return RecoverResult(dest, sum(counts.values()), None if last is None else last * 1e-9, reason, dict(counts))
+
+
+def metadata_json(meta: dict[str, str], key: str) -> Any:
+    """Parse a JSON-valued metadata entry, or return it as is."""
+    try:
+        return json.loads(meta[key])
+    except (KeyError, ValueError):
+        return meta.get(key)

@@ -1,0 +1,318 @@
+"""Crash-safe MCAP recording of a run: one file per run, log time = simulation time [ns].
+
+Layers: :mod:`envs.foxglove` builds messages, this module writes them, and the
+physics loop only calls :meth:`Recorder.write_step` after each step (never inside it).
+
+Crash safety: messages go into zstd chunks; a background thread closes the open chunk
+and flushes it to the OS at least every ``flush_interval_s`` of wall time (default 1 s), so
+a SIGKILL loses at most the data since the last flush and ``arm4dof recover`` gets the
+rest back. While recording from the main thread, SIGTERM and SIGINT raise
+:class:`RecordingInterrupted` (a ``KeyboardInterrupt``) *between* writes, so the ``with``
+block unwinds and :meth:`Recorder.close` writes the summary and footer.
+
+Plain loop use::
+
+    with Recorder("run.mcap", model, metadata=run_metadata(model, controller="energy")) as rec:
+        for ...:                       # mj_step1 -> state -> controller -> mj_step2
+            rec.write_step(data, state, result, ref_m=x_ref)
+"""
+
+from __future__ import annotations
+
+import io
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import mujoco
+import numpy as np
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import register_schema
+from numpy.typing import NDArray
+
+from controllers.base import ControlResult
+from controllers.robot import Robot
+from controllers.state import State
+
+from . import foxglove as fx
+from .render import OffscreenRenderer
+from .run_metadata import run_metadata
+
+__all__ = ["Recorder", "RecordingInterrupted", "record_run", "run_metadata", "sample_from_control"]
+
+_TOPICS = {"/joint_states": fx.JointStates, "/motors": fx.MotorStates, "/tip": fx.PoseInFrame,
+           "/tip/reference": fx.PoseInFrame, "/tf": fx.FrameTransforms, "/arm/scene": fx.SceneUpdate,
+           "/controller": fx.ControllerState}
+
+
+class RecordingInterrupted(KeyboardInterrupt):
+    """SIGTERM or SIGINT arrived while recording; the file was closed properly."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+def _check(name: str, value: float, lo: float, hi: float = np.inf) -> float:
+    if not np.isfinite(value) or not lo <= value <= hi:
+        raise ValueError(f"{name} must be in [{lo}, {hi}], got {value}")
+    return float(value)
+
+
+class Recorder:
+    """Write one run to one MCAP file (Foxglove protobuf schemas; see :mod:`envs.foxglove`).
+
+    Args:
+        path: Output ``.mcap`` file; opened (truncated) now, so a bad path fails before the run.
+        model: The model being simulated.
+        metadata: The ``arm4dof`` metadata record (see :func:`run_metadata`).
+        controller: Controller name put into ``/controller`` messages.
+        image_rate_hz: JPEG camera images per simulated second on
+            ``/camera/<name>/image/compressed``; 0 disables them (and OpenGL).
+        cameras: Model camera names to image; default every named camera.
+        image_width, image_height: Image size [px].
+        jpeg_quality: JPEG quality, 1-95.
+        scene_period_s: Simulated time between ``/arm/scene`` repeats (sent at the first sample too).
+        flush_interval_s: Longest wall time between flushes, in (0, 1] s.
+        chunk_size_bytes: Chunk size that closes a chunk early.
+        handle_signals: Turn SIGTERM/SIGINT into :class:`RecordingInterrupted` (main thread only).
+
+    Raises:
+        OSError: If ``path`` cannot be written. ValueError: On a bad option.
+    """
+
+    def __init__(self, path: str | Path, model: mujoco.MjModel, *, metadata: dict[str, str] | None = None,
+                 controller: str = "", image_rate_hz: float = 0.0, cameras: list[str] | None = None,
+                 image_width: int = 320, image_height: int = 240, jpeg_quality: int = 85,
+                 scene_period_s: float = 1.0, flush_interval_s: float = 1.0,
+                 chunk_size_bytes: int = 512 * 1024, handle_signals: bool = True) -> None:
+        self.image_rate_hz = _check("image_rate_hz", image_rate_hz, 0.0)
+        self.scene_period_s = _check("scene_period_s", scene_period_s, 1e-9)
+        self.flush_interval_s = _check("flush_interval_s", flush_interval_s, 1e-3, 1.0)
+        self.jpeg_quality = int(_check("jpeg_quality", jpeg_quality, 1, 95))
+        self.cameras = [model.camera(i).name for i in range(model.ncam) if model.camera(i).name] \
+            if cameras is None else list(cameras)
+        if self.image_rate_hz > 0:
+            for cam in self.cameras:
+                OffscreenRenderer.check_args(model, width=image_width, height=image_height, camera=cam)
+        self.model, self.robot, self.controller = model, Robot(model), controller
+        self._size = (int(image_width), int(image_height))
+        self._names = fx.body_names(model)
+        self._joints = [model.joint(int(j)).name or f"joint{j}" for j in model.dof_jntid]
+        self._motors = [model.actuator(i).name or f"motor{i}" for i in range(model.nu)]
+        self.path = Path(path)
+        try:
+            self._stream = open(self.path, "wb")
+        except OSError as exc:
+            raise OSError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
+        self._open_writer(int(chunk_size_bytes), metadata or {})
+        self._renderers: dict[str, OffscreenRenderer] = {}
+        self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
+        self._lock, self._stop = threading.Lock(), threading.Event()
+        self._busy, self._pending, self._closed = False, 0, False
+        self._old_handlers = self._install_signals() if handle_signals else {}
+        self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
+        self._flusher.start()
+
+    def _open_writer(self, chunk_size: int, metadata: dict[str, str]) -> None:
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="arm4dof (mcap + mcap-protobuf-support)")
+        self._writer.add_metadata("arm4dof", {str(k): str(v) for k, v in metadata.items()})
+        self._channels: dict[str, int] = {}
+        self._schema_ids: dict[str, int] = {}
+        self.message_counts: dict[str, int] = {}
+        self.message_count = self.flushed_message_count = 0
+        self.last_flush_wall_s, self._dirty = time.time(), False
+        for topic, cls in _TOPICS.items():
+            self._register(topic, cls)
+
+    def _register(self, topic: str, cls: type) -> None:
+        name = cls.DESCRIPTOR.full_name
+        if name not in self._schema_ids:
+            self._schema_ids[name] = register_schema(self._writer, cls)
+        schema_id = self._schema_ids[name]
+        self._channels[topic] = self._writer.register_channel(topic, "protobuf", schema_id)
+        self.message_counts[topic] = 0
+
+    # -- crash safety -------------------------------------------------------------------------
+
+    def _install_signals(self) -> dict[int, Any]:
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        if self._busy:  # never unwind through the writer: finish this write first
+            self._pending = signum
+        else:
+            raise RecordingInterrupted(signum)
+
+    def _flush_loop(self) -> None:
+        while not self._stop.wait(self.flush_interval_s / 2):
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything written so far to the OS."""
+        with self._lock:
+            if self._dirty and not self._closed:
+                self._writer.flush()
+                self.flushed_message_count, self._dirty = self.message_count, False
+                self.last_flush_wall_s = time.time()
+
+    # -- writing ------------------------------------------------------------------------------
+
+    def _put(self, topic: str, msg: Any, t_ns: int) -> None:
+        self._writer.add_message(self._channels[topic], log_time=t_ns, data=msg.SerializeToString(),
+                                 publish_time=t_ns, sequence=self.message_counts[topic])
+        self.message_counts[topic] += 1
+        self.message_count += 1
+
+    def write_sample(self, data: mujoco.MjData, s: fx.StepSample) -> None:
+        """Log one instant: joints, motors, tip, reference, every body's frame, and what is due.
+
+        ``data`` must hold the kinematics (``xpos``, ``xquat``) of the instant ``s.time_s``.
+
+        Raises:
+            ValueError: If ``s.time_s`` is earlier than the previous sample's.
+            RuntimeError: After :meth:`close`.
+        """
+        if self._closed:
+            raise RuntimeError("write after close()")
+        t_ns = int(round(s.time_s * 1e9))
+        if t_ns < self._last_ns:
+            raise ValueError(f"sample time {s.time_s} s is earlier than the previous one")
+        self._busy = True
+        try:
+            images = self._images(data, s.time_s, t_ns)
+            effort = np.zeros(self.model.nv)
+            effort[self.robot.act_dof] = s.torque_nm
+            with self._lock:
+                self._put("/joint_states", fx.joint_states(self._joints, s, effort), t_ns)
+                self._put("/motors", fx.motor_states(self._motors, s), t_ns)
+                self._put("/tip", fx.tip_pose(s.time_s, s.tip_m, s.tip_quat), t_ns)
+                self._put("/tip/reference", fx.tip_pose(s.time_s, s.ref_m), t_ns)
+                self._put("/tf", fx.frame_transforms(self.model, data, self._names, s.time_s), t_ns)
+                if s.criterion is not None:
+                    self._put("/controller", fx.controller_state(self.controller, s), t_ns)
+                if t_ns >= self._next_scene_ns:
+                    self._put("/arm/scene", fx.scene_update(self.model, self._names, s.time_s), t_ns)
+                    self._next_scene_ns = t_ns + int(round(self.scene_period_s * 1e9))
+                for topic, msg in images:
+                    self._put(topic, msg, t_ns)
+                self._last_ns, self._dirty = t_ns, True
+        finally:
+            self._busy = False
+        self._raise_pending()
+
+    def write_step(self, data: mujoco.MjData, state: State, result: ControlResult,
+                   ref_m: NDArray | None = None) -> None:
+        """Log one control step of a batch-of-one closed loop (``data`` after ``mj_step2``)."""
+        self.write_sample(data, sample_from_control(self.robot, data, state, result, ref_m))
+
+    def _images(self, data: mujoco.MjData, time_s: float, t_ns: int) -> list[tuple[str, Any]]:
+        if self.image_rate_hz <= 0 or t_ns < self._next_image_ns:
+            return []
+        from PIL import Image  # pillow: imageio's own image backend
+
+        while self._next_image_ns <= t_ns:  # image k is due at k / rate, on the first step after it
+            self._image_k += 1
+            self._next_image_ns = int(round(self._image_k * 1e9 / self.image_rate_hz))
+        out = []
+        for cam in self.cameras:
+            if cam not in self._renderers:
+                self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0],
+                                                         height=self._size[1], camera=cam)
+            buf = io.BytesIO()
+            Image.fromarray(self._renderers[cam].render(data)).save(buf, "JPEG", quality=self.jpeg_quality)
+            topic = f"/camera/{cam}/image/compressed"
+            if topic not in self._channels:
+                with self._lock:
+                    self._register(topic, fx.CompressedImage)
+            out.append((topic, fx.compressed_image(time_s, f"camera/{cam}", buf.getvalue())))
+        return out
+
+    def _raise_pending(self) -> None:
+        if self._pending:
+            signum, self._pending = self._pending, 0
+            raise RecordingInterrupted(signum)
+
+    def close(self) -> int:
+        """Write the summary and footer and close the file (idempotent); return the message count."""
+        if self._closed:
+            return self.message_count
+        self._busy = True
+        try:
+            self._stop.set()
+            self._flusher.join()
+            with self._lock:
+                self._closed = True
+                self._writer.finish()
+                self._stream.close()
+            for renderer in self._renderers.values():
+                renderer.close()
+            for signum, handler in self._old_handlers.items():
+                signal.signal(signum, handler)
+        finally:
+            self._busy = False
+        self._raise_pending()
+        return self.message_count
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def _quat_of(mat: NDArray) -> NDArray:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(mat, dtype=float).ravel())
+    return quat
+
+
+def sample_from_control(robot: Robot, data: mujoco.MjData, state: State, result: ControlResult,
+                        ref_m: NDArray | None = None) -> fx.StepSample:
+    """The sample of one control step: the state it started from, its command, and the current
+    at its end (``data`` after ``mj_step2``, whose kinematics are still those of ``state``).
+
+    ``ref_m`` defaults to ``tip + tip_error`` (the reference the controller used).
+    """
+    current = robot.currents(data.act[None])[0] if robot.model.na else \
+        result.torque_nm[0] / (robot.gear * robot.motorconst)
+    ref = state.tip_m[0] + result.tip_error_m[0] if ref_m is None else np.asarray(ref_m).ravel()
+    return fx.StepSample(time_s=float(state.time_s[0]), q_rad=state.q[0], qd_rad_s=state.qd[0],
+                         torque_nm=result.torque_nm[0], voltage_v=result.voltage_v[0], current_a=current,
+                         tip_m=state.tip_m[0], ref_m=ref, tip_quat=_quat_of(data.site_xmat[robot.site_id]),
+                         criterion=float(result.criterion[0]), damping=float(result.damping[0]),
+                         saturated=result.saturated[0])
+
+
+def record_run(path: str | Path, controller: Any, data: mujoco.MjData, *, reach: Any, duration_s: float,
+               metadata: dict[str, str] | None = None, controller_name: str | None = None,
+               on_step: Callable | None = None, **recorder_options: Any):
+    """Run :func:`envs.simulate.simulate` and record every step to ``path``; return the Rollout.
+
+    Args:
+        path: Output MCAP file.
+        controller: The criterion (its ``robot.model`` is recorded).
+        data: MjData at the initial state.
+        reach: Task reference; duration_s: simulated time [s].
+        metadata: The metadata record; default :func:`run_metadata` with ``controller_name``.
+        controller_name: Name for ``/controller`` and the metadata; default the controller's class name.
+        on_step: Further per-step callback ``(state, result)``.
+        **recorder_options: Keyword options of :class:`Recorder`.
+    """
+    from .simulate import simulate
+
+    model = controller.robot.model
+    name = controller_name or type(controller).__name__
+    meta = metadata if metadata is not None else run_metadata(model, controller=name)
+    with Recorder(path, model, metadata=meta, controller=name, **recorder_options) as rec:
+        def hook(state: State, result: ControlResult) -> None:
+            rec.write_step(data, state, result, reach(float(state.time_s[0]))[0])
+            if on_step is not None:
+                on_step(state, result)
+
+        return simulate(controller, data, reach=reach, duration_s=duration_s, on_step=hook)

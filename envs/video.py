@@ -1,0 +1,210 @@
+"""H.264 video of runs: replay joint trajectories through the model, draw the paths, encode.
+
+Nothing here simulates: a frame sets ``qpos`` from a logged trajectory, runs
+``mj_forward`` and renders with :class:`envs.render.OffscreenRenderer`, adding the
+reference path (green) and the tip's trace so far (orange) to the scene as
+``mjvScene`` user geoms. Frames are taken at ``t0 + k / fps``, so the video plays in
+real time, and are encoded as H.264 yuv420p through ``imageio-ffmpeg``.
+
+Sources are a :class:`envs.mcap_io.Trajectory`, a run log path (``.mcap``), or an
+:class:`envs.simulate.Rollout` (anything with ``time_s``, ``q_rad``, ``tip_m``, ``ref_m``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from assets import load_model
+
+from .mcap_io import Trajectory, read_trajectory
+from .render import OffscreenRenderer
+
+__all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
+           "write_grid_video", "VideoEncoder"]
+
+PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
+TRACE_RGBA = np.array([1.0, 0.5, 0.0, 1.0], dtype=np.float32)
+
+
+class TracedRenderer(OffscreenRenderer):
+    """:class:`OffscreenRenderer` that also draws polylines and a caption into each frame."""
+
+    LINE_TYPE = mujoco.mjtGeom.mjGEOM_LINE
+
+    def _polyline(self, points: NDArray, rgba: NDArray, radius_m: float, max_segments: int = 150) -> None:
+        scn = self._scene
+        if len(points) < 2:
+            return
+        idx = np.unique(np.linspace(0, len(points) - 1, min(len(points), max_segments + 1)).astype(int))
+        for a, b in zip(points[idx[:-1]], points[idx[1:]]):
+            if scn.ngeom >= scn.maxgeom:
+                return
+            geom = scn.geoms[scn.ngeom]
+            mujoco.mjv_initGeom(geom, self.LINE_TYPE, np.zeros(3), np.zeros(3),
+                                np.eye(3).ravel(), rgba)
+            width = radius_m if self.LINE_TYPE == mujoco.mjtGeom.mjGEOM_CAPSULE else 3.0  # lines: pixels
+            mujoco.mjv_connector(geom, self.LINE_TYPE, width, a, b)
+            scn.ngeom += 1
+
+    def render_traced(self, data: mujoco.MjData, *, path_m: NDArray | None = None,
+                      trace_m: NDArray | None = None, label: str = "") -> NDArray:
+        """RGB ``(H, W, 3)`` of ``data`` with the reference path, the trace and a caption."""
+        if self.closed:
+            raise RuntimeError("render_traced() called after close()")
+        self._gl.make_current()
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self.camera,
+                               mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
+        if path_m is not None:
+            self._polyline(np.asarray(path_m), PATH_RGBA, 0.008)
+        if trace_m is not None:
+            self._polyline(np.asarray(trace_m), TRACE_RGBA, 0.006)
+        mujoco.mjr_render(self._rect, self._scene, self._con)
+        if label:
+            mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT, self._rect,
+                               label, "", self._con)
+        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(rgb, None, self._rect, self._con)
+        return np.flipud(rgb).copy()
+
+
+def as_trajectory(source: Any, model: mujoco.MjModel | None = None) -> Trajectory:
+    """A :class:`Trajectory` from a Trajectory, an MCAP path, or a Rollout-like object."""
+    if isinstance(source, Trajectory):
+        return source
+    if isinstance(source, (str, Path)):
+        return read_trajectory(source)
+    m = model or load_model()
+    names = [m.joint(int(j)).name for j in m.dof_jntid]
+    return Trajectory(np.asarray(source.time_s), names, np.asarray(source.q_rad), np.asarray(source.tip_m),
+                      np.asarray(source.ref_m), label=getattr(source, "label", ""))
+
+
+def frame_count(traj: Trajectory, fps: float) -> int:
+    """Frames of a real-time video of ``traj``: its span plus one sample period, times ``fps``."""
+    t = traj.time_s
+    span = float(t[-1] - t[0] + (t[1] - t[0])) if len(t) > 1 else 0.0
+    return max(1, int(round(span * fps)))
+
+
+def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
+    if min(ids, default=0) < 0:
+        raise ValueError(f"the model has no joint(s) {[n for n, i in zip(names, ids) if i < 0]}")
+    return model.jnt_qposadr[ids]
+
+
+def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_frames: int | None = None,
+                  label: str | None = None) -> Iterator[NDArray]:
+    """Yield the real-time frames of ``traj``; past its end, repeat its last pose."""
+    model = renderer.model
+    data, qadr = mujoco.MjData(model), _qpos_index(model, traj.joint_names)
+    n = frame_count(traj, fps) if n_frames is None else n_frames
+    for k in range(n):
+        i = max(0, int(np.searchsorted(traj.time_s, traj.time_s[0] + k / fps + 1e-12, "right")) - 1)
+        data.qpos[qadr] = traj.q_rad[i]
+        mujoco.mj_forward(model, data)
+        yield renderer.render_traced(data, path_m=traj.ref_m, trace_m=traj.tip_m[: i + 1],
+                                     label=traj.label if label is None else label)
+
+
+class VideoEncoder:
+    """H.264 yuv420p writer (``imageio-ffmpeg``); checks the output path before starting ffmpeg.
+
+    Raises:
+        OSError: If ``out`` cannot be written.
+    """
+
+    def __init__(self, out: str | Path, *, width: int, height: int, fps: float) -> None:
+        import imageio_ffmpeg
+
+        if width % 2 or height % 2:
+            raise ValueError(f"yuv420p needs an even width and height, got {width} x {height}")
+        self.out = Path(out)
+        try:
+            open(self.out, "wb").close()
+        except OSError as exc:
+            raise OSError(f"cannot write video file {self.out}: {exc.strerror or exc}") from exc
+        self._gen = imageio_ffmpeg.write_frames(str(self.out), (width, height), fps=fps, codec="libx264",
+                                                pix_fmt_in="rgb24", pix_fmt_out="yuv420p", quality=None,
+                                                macro_block_size=1, ffmpeg_log_level="error",
+                                                output_params=["-crf", "20", "-preset", "veryfast"])
+        self._gen.send(None)
+        self.frames = 0
+
+    def write(self, frame: NDArray) -> None:
+        """Append one RGB ``(H, W, 3)`` uint8 frame."""
+        self._gen.send(np.ascontiguousarray(frame, dtype=np.uint8))
+        self.frames += 1
+
+    def close(self) -> int:
+        """Finish the file; return the number of frames written."""
+        self._gen.close()
+        return self.frames
+
+
+def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int = 640, height: int = 480,
+                camera: str | int = "reach", model: mujoco.MjModel | None = None, label: str | None = None) -> int:
+    """Write a real-time H.264 video of one run; return its frame count.
+
+    Args:
+        source: A Trajectory, an MCAP run log, or a Rollout.
+        out: Output ``.mp4``. fps: Frames per second. width, height: Frame size [px], even.
+        camera: Model camera. model: The model; default the shipped arm. label: Caption (default none).
+    """
+    m = model or load_model()
+    traj = as_trajectory(source, m)
+    renderer = TracedRenderer(m, width=width, height=height, camera=camera)
+    try:
+        enc = VideoEncoder(out, width=width, height=height, fps=fps)
+    except BaseException:
+        renderer.close()
+        raise
+    try:
+        for frame in render_frames(traj, renderer, fps=fps, label=label or ""):
+            enc.write(frame)
+    finally:
+        renderer.close()
+        n = enc.close()
+    return n
+
+
+def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | None = None, fps: float = 30.0,
+                     tile_width: int = 320, tile_height: int = 240, camera: str | int = "reach",
+                     model: mujoco.MjModel | None = None, labels: Sequence[str] | None = None) -> int:
+    """Write several runs side by side in one real-time video; return its frame count.
+
+    Tiles fill rows of ``columns`` (default ceil(sqrt(n))); a run shorter than the longest
+    holds its last pose. Each tile is captioned with ``labels[i]`` or the run's label
+    (an MCAP file's stem).
+    """
+    if not sources:
+        raise ValueError("write_grid_video needs at least one run")
+    m = model or load_model()
+    trajs = [as_trajectory(s, m) for s in sources]
+    cols = columns or int(np.ceil(np.sqrt(len(trajs))))
+    rows = int(np.ceil(len(trajs) / cols))
+    n = max(frame_count(t, fps) for t in trajs)
+    renderer = TracedRenderer(m, width=tile_width, height=tile_height, camera=camera)
+    try:
+        enc = VideoEncoder(out, width=cols * tile_width, height=rows * tile_height, fps=fps)
+    except BaseException:
+        renderer.close()
+        raise
+    try:
+        streams = [render_frames(t, renderer, fps=fps, n_frames=n,
+                                 label=labels[i] if labels else None) for i, t in enumerate(trajs)]
+        canvas = np.zeros((rows * tile_height, cols * tile_width, 3), dtype=np.uint8)
+        for _ in range(n):
+            for i, stream in enumerate(streams):
+                r, c = divmod(i, cols)
+                canvas[r * tile_height:(r + 1) * tile_height, c * tile_width:(c + 1) * tile_width] = next(stream)
+            enc.write(canvas)
+    finally:
+        renderer.close()
+        n = enc.close()
+    return n

@@ -1,0 +1,150 @@
+"""Where chunks run: in this process, in spawned worker processes, or as Ray tasks.
+
+Every backend runs :func:`run_chunk_task` on each chunk and yields
+``(chunk, rows)`` as chunks finish, in completion order. A chunk that raises
+stops the campaign (the chunks already finished stay in the dataset).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from importlib import import_module
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from .mcap_hook import record_mcap
+from .runspec import RunSpec
+from .spec_values import CampaignError
+
+__all__ = ["BACKENDS", "DEFAULT_RUNNER", "Chunk", "run_chunk_task", "execute", "init_ray"]
+
+#: Backend names accepted by ``--backend``.
+BACKENDS = ("local", "ray")
+
+#: ``module:function`` that steps one chunk (``run_chunk(runs, *, nthread) -> list[dict]``).
+DEFAULT_RUNNER = "experiments.campaign.batch_runner:run_chunk"
+
+#: A chunk: its id and its runs (all of one RunSpec.group).
+Chunk = tuple[str, list[RunSpec]]
+
+
+def run_chunk_task(runs: list[RunSpec], *, nthread: int, runner: str = DEFAULT_RUNNER,
+                   mcap_dir: str | None = None) -> list[dict[str, Any]]:
+    """Step one chunk with ``runner``, log its MCAP runs, and return one row per run.
+
+    Raises:
+        RuntimeError: If the runner returns rows that do not match ``runs`` one to one.
+    """
+    module, name = runner.split(":")
+    start = time.perf_counter()
+    rows = getattr(import_module(module), name)(runs, nthread=nthread)
+    wall_s = time.perf_counter() - start
+    if [r.get("run_id") for r in rows] != [r.run_id for r in runs]:
+        raise RuntimeError(f"{runner} returned {len(rows)} rows for {len(runs)} runs, or out of order")
+    for run, row in zip(runs, rows):
+        path = Path(mcap_dir) / f"{run.run_id}.mcap" if run.mcap and mcap_dir else None
+        row["mcap_file"] = record_mcap(run, path) if path is not None else None
+        row["chunk_wall_time_s"] = wall_s
+    return rows
+
+
+def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int, runner: str = DEFAULT_RUNNER,
+            mcap_dir: str | None = None, ray_address: str | None = None) -> Iterator[tuple[Chunk, list[dict]]]:
+    """Run every chunk on ``backend`` and yield each with its rows as it finishes.
+
+    Args:
+        chunks: ``(chunk_id, runs)`` pairs.
+        backend: ``"local"`` (``workers`` spawned processes; 0 runs in this process) or ``"ray"``.
+        workers: Worker processes (local) or CPUs of a Ray instance this call starts.
+        nthread: MuJoCo threads of each chunk's Batch.
+        runner: ``module:function`` stepping a chunk.
+        mcap_dir: Directory of the MCAP logs of the runs marked ``mcap``.
+        ray_address: Address of an existing Ray cluster; default ``RAY_ADDRESS``, else a local instance.
+
+    Raises:
+        CampaignError: On a bad option, a missing Ray, or a chunk that failed.
+    """
+    if backend not in BACKENDS:
+        raise CampaignError(f"--backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if workers < 0 or nthread < 0:
+        raise CampaignError(f"--workers and --threads must be >= 0, got {workers} and {nthread}")
+    task = {"nthread": nthread, "runner": runner, "mcap_dir": mcap_dir}
+    if backend == "ray":
+        yield from _ray(chunks, task, workers=workers, address=ray_address)
+    elif workers == 0:
+        for chunk in chunks:
+            yield chunk, _guarded(chunk, lambda c=chunk: run_chunk_task(c[1], **task))
+    else:
+        yield from _processes(chunks, task, workers=workers)
+
+
+def _guarded(chunk: Chunk, call) -> list[dict]:
+    """Call, turning a failure into a CampaignError that names the chunk."""
+    try:
+        return call()
+    except CampaignError:
+        raise
+    except Exception as exc:
+        raise CampaignError(f"chunk {chunk[0]} ({len(chunk[1])} runs from {chunk[1][0].run_id}) failed: "
+                            f"{type(exc).__name__}: {exc}") from exc
+
+
+def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator[tuple[Chunk, list[dict]]]:
+    """Spawned worker processes; at most ``2 * workers`` chunks in flight."""
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    todo, running = list(reversed(chunks)), {}
+    try:
+        while todo or running:
+            while todo and len(running) < 2 * workers:
+                chunk = todo.pop()
+                running[pool.submit(run_chunk_task, chunk[1], **task)] = chunk
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                chunk = running.pop(future)
+                yield chunk, _guarded(chunk, future.result)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int,
+         address: str | None) -> Iterator[tuple[Chunk, list[dict]]]:
+    """Ray tasks, one per chunk, on an existing cluster or a local instance started here."""
+    try:
+        import ray
+    except ImportError:
+        raise CampaignError("--backend ray needs the ray package: pip install 'ray[default]'") from None
+    started = not ray.is_initialized()
+    if started:
+        init_ray(address=address or os.environ.get("RAY_ADDRESS"), workers=workers)
+    remote = ray.remote(num_cpus=max(1, task["nthread"]))(run_chunk_task)
+    pending = {remote.remote(chunk[1], **task): chunk for chunk in chunks}
+    try:
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            chunk = pending.pop(done[0])
+            yield chunk, _guarded(chunk, lambda ref=done[0]: ray.get(ref))
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+def init_ray(*, address: str | None = None, workers: int = 2) -> None:
+    """Connect to ``address``, or start a small local instance whose workers import this project.
+
+    A campaign that finds Ray already initialised uses that session and leaves it running.
+    """
+    import ray
+
+    if address:
+        ray.init(address=address, log_to_driver=False)
+        return
+    root = str(Path(__file__).resolve().parents[2])
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+    ray.init(num_cpus=max(1, workers or 2), include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": path}})

@@ -1,0 +1,149 @@
+"""One ``mujoco.batch.Batch`` of campaign runs: initial state, control step, metrics.
+
+:class:`ChunkSim` owns a batch, the runs' references and the running metrics of
+:func:`experiments.reach.run_reach` (max/rms tip error over the state at every
+step and at T, peaks, ``∫ Σ u i dt``, saturated steps), accumulated step by step
+with each run masked to its own [0, T].
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+from numpy.typing import NDArray
+
+from controllers import BATCH_FIELDS, Controller, Reference, Robot, State
+from envs.task import DIVERGENCE_WARNINGS, solve_ik
+from envs.trajectory import PAPER_BUMP_M, HumanLikeReach
+
+from .runspec import RunSpec
+
+__all__ = ["ChunkSim"]
+
+_VEL = mujoco.mjtStage.mjSTAGE_VEL
+_DIVERGENCE_COLS = np.array(sorted(DIVERGENCE_WARNINGS))
+
+
+def initial_q(robot: Robot, runs: list[RunSpec]) -> NDArray:
+    """q0 per run: the inverse kinematics of its start point plus ``noise_rad * N(0, 1)`` from its seed."""
+    scratch = mujoco.MjData(robot.model)
+    cache: dict[tuple, NDArray] = {}
+    q0 = np.empty((len(runs), robot.model.nq))
+    for i, run in enumerate(runs):
+        start = tuple(float(v) for v in run.start_m)
+        if start not in cache:
+            cache[start] = solve_ik(robot, scratch, np.array(start))
+        noise = run.noise_rad * np.random.default_rng(run.seed).standard_normal(robot.nv)
+        q0[i] = cache[start]
+        q0[i, robot.qpos_index] += noise
+    return q0
+
+
+class ChunkSim:
+    """A batch of runs stepped by one controller, with per-run metrics.
+
+    Args:
+        model: The (motor-scaled) model.
+        robot: Its :class:`~controllers.Robot`.
+        runs: The runs of this batch.
+        controller: The batch's controller (one object per batch: some keep state).
+        nthread: C threads of the batch; 0 uses every CPU.
+    """
+
+    def __init__(self, model: mujoco.MjModel, robot: Robot, runs: list[RunSpec], controller: Controller,
+                 *, nthread: int = 0) -> None:
+        self.robot, self.controller, self.h = robot, controller, model.opt.timestep
+        n, nu = len(runs), model.nu
+        self.batch = mjbatch.Batch(model, n, nthread, persistent=True)
+        self.fields = {name: self.batch.bind(name) for name in BATCH_FIELDS}  # before the first call
+        self.ctrl = self.batch.bind("ctrl")
+        self.reach = HumanLikeReach(np.array([r.start_m for r in runs], dtype=float),
+                                    np.array([r.end_m for r in runs], dtype=float),
+                                    np.array([r.duration_s for r in runs], dtype=float), PAPER_BUMP_M)
+        self.n_steps = np.array([int(round(r.duration_s / self.h)) for r in runs])
+        self.max_err, self.sum_sq = np.zeros(n), np.zeros(n)
+        self.peak_tau, self.peak_u = np.zeros((n, nu)), np.zeros((n, nu))
+        self.energy, self.saturated = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.q_final = np.full((n, robot.nv), np.nan)
+        self.diverged = np.zeros(n, dtype=bool)
+        self._u_prev: NDArray | None = None
+        self._warn = self.batch.warning[:, :, 1].copy()
+        self._start(initial_q(robot, runs))
+
+    def _start(self, q0: NDArray) -> None:
+        """Set q0, then qd0 = the controller's start velocity for xd_ref(0) (as ``consistent_start``)."""
+        self.fields["qpos"][:] = q0
+        self.batch.forward()
+        self._check_divergence(0)
+        state = State.from_batch(self.robot, self.fields)
+        ref = Reference(*self.reach(np.zeros(len(self.n_steps))))
+        self.fields["qvel"][:] = self.controller.start_velocity(state, ref)
+        self.batch.forward()
+
+    def _check_divergence(self, k: int) -> None:
+        """Flag runs whose state is not finite or that raised a divergence warning; reset them."""
+        f = self.fields
+        warn = self.batch.warning[:, :, 1]
+        bad = (warn[:, _DIVERGENCE_COLS] != self._warn[:, _DIVERGENCE_COLS]).any(axis=1)
+        bad |= ~(np.isfinite(f["qpos"]).all(axis=1) & np.isfinite(f["qvel"]).all(axis=1)
+                 & np.isfinite(f["act"]).all(axis=1))
+        self._warn = warn.copy()
+        new = bad & ~self.diverged
+        if new.any():
+            self.diverged |= new & (k <= self.n_steps)
+            self.batch.reset(np.flatnonzero(new))  # a finite state keeps the controller running
+
+    def observe(self, k: int) -> tuple[State, tuple[NDArray, NDArray, NDArray]]:
+        """Read state k (after k steps), add its terms to the metrics; return it and the reference."""
+        self._check_divergence(k)
+        state = State.from_batch(self.robot, self.fields)
+        ref = self.reach(state.time_s)
+        err_vec = ref[0] - state.tip_m
+        err = np.sqrt(np.einsum("bi,bi->b", err_vec, err_vec))
+        inside = k <= self.n_steps
+        self.max_err = np.maximum(self.max_err, np.where(inside, err, 0.0))
+        self.sum_sq += np.where(inside, err * err, 0.0)
+        if self._u_prev is not None:  # the current after step k-1 flows during that step
+            power = np.einsum("bi,bi->b", self._u_prev, state.current_a)
+            self.energy += np.where(k - 1 < self.n_steps, power * self.h, 0.0)
+        at_end = self.n_steps == k
+        if at_end.any():
+            self.q_final[at_end] = state.q[at_end]
+        return state, ref
+
+    def control(self, k: int) -> None:
+        """Observe state k, run the controller and write the voltages for step k."""
+        state, ref = self.observe(k)
+        res = self.controller(state, Reference(*ref))
+        self.ctrl[:] = res.voltage_v
+        inside = (k < self.n_steps)[:, None]
+        self.peak_tau = np.maximum(self.peak_tau, np.where(inside, np.abs(res.torque_nm), 0.0))
+        self.peak_u = np.maximum(self.peak_u, np.where(inside, np.abs(res.voltage_v), 0.0))
+        self.saturated += res.saturated.any(axis=1) & inside[:, 0]
+        self._u_prev = res.voltage_v
+
+    def step(self) -> None:
+        """Advance every simulation by one step and make its position and velocity stages current."""
+        try:
+            self.batch.step(stage=_VEL)
+        except mjbatch.SimulationError as exc:
+            self.diverged[np.asarray(exc.ids, dtype=int)] = True
+
+    def metrics(self) -> list[dict[str, Any]]:
+        """One dict of :data:`~experiments.campaign.runspec.METRIC_KEYS` per run; NaN where diverged."""
+        rms = np.sqrt(self.sum_sq / (self.n_steps + 1))
+        out = []
+        for i in range(len(self.n_steps)):
+            bad = bool(self.diverged[i])
+            val = (lambda x: float("nan") if bad else float(x))  # noqa: E731
+            vec = (lambda x: [float("nan")] * len(x) if bad else [float(v) for v in x])  # noqa: E731
+            out.append({
+                "max_tip_error_m": val(self.max_err[i]), "rms_tip_error_m": val(rms[i]),
+                "q_final_rad": vec(self.q_final[i]), "peak_torque_nm": vec(self.peak_tau[i]),
+                "peak_voltage_v": vec(self.peak_u[i]), "electrical_energy_j": val(self.energy[i]),
+                "saturated_steps": int(self.saturated[i]), "diverged": bad,
+            })
+        return out

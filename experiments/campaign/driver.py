@@ -1,0 +1,121 @@
+"""Run a campaign: skip what is done, chunk the rest, execute, write rows, then the report.
+
+Layout of the output directory::
+
+    spec.toml         the spec as given (first run)
+    runs/part-*.parquet   the dataset, one part per finished chunk (dataset.RunDataset)
+    mcap/<run_id>.mcap    the runs the spec marks for MCAP (when the recorder is wired)
+    summary.md, *.png     the report (report.write_report)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from .backends import DEFAULT_RUNNER, Chunk, execute
+from .dataset import RunDataset
+from .progress import Progress
+from .report import write_report
+from .runspec import RunSpec
+from .spec import CampaignSpec
+from .spec_values import CampaignError
+
+__all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads"]
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """What a call did: runs in the spec, run now, found done; the report's files."""
+
+    out_dir: Path
+    total: int
+    new: int
+    resumed: int
+    report_files: tuple[Path, ...]
+
+
+def make_chunks(runs: list[RunSpec], chunk_runs: int) -> list[Chunk]:
+    """Split runs into chunks of one group each, at most ``chunk_runs`` runs, sizes balanced.
+
+    A chunk's id is a hash of its run ids, so the same runs always give the same file name.
+    """
+    groups: dict[tuple, list[RunSpec]] = {}
+    for run in runs:
+        groups.setdefault(run.group, []).append(run)
+    chunks = []
+    for members in groups.values():
+        pieces = math.ceil(len(members) / chunk_runs)
+        for k in range(pieces):
+            part = members[k * len(members) // pieces:(k + 1) * len(members) // pieces]
+            digest = hashlib.sha1("\n".join(r.run_id for r in part).encode()).hexdigest()[:16]
+            chunks.append((digest, part))
+    return chunks
+
+
+def default_threads(backend: str, workers: int) -> int:
+    """MuJoCo threads per chunk: the CPUs shared among local workers; 1 per Ray task."""
+    if backend == "ray":
+        return 1
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
+
+
+def _pending(spec: CampaignSpec, data: RunDataset, *, resume: bool, out: Path) -> tuple[list[RunSpec], int]:
+    """The runs still to do and the number already done; refuse to mix campaigns."""
+    done = data.done_ids()
+    if done and not resume:
+        raise CampaignError(f"{out} already holds {len(done)} runs; pass --resume to continue, "
+                            "or choose another --out")
+    unknown = done - {r.run_id for r in spec.runs}
+    if unknown:
+        raise CampaignError(f"{out} holds {len(unknown)} runs that this spec does not define "
+                            f"(e.g. {sorted(unknown)[0]}); it belongs to another spec: choose another --out")
+    return [r for r in spec.runs if r.run_id not in done], len(done)
+
+
+def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "local", workers: int = 1,
+                 nthread: int | None = None, resume: bool = False, ray_address: str | None = None,
+                 runner: str = DEFAULT_RUNNER, spec_text: str | None = None,
+                 bar: bool | None = None) -> CampaignResult:
+    """Run every run of ``spec`` not yet in ``out_dir``'s dataset, then write the report.
+
+    Args:
+        spec: The validated campaign.
+        out_dir: Output directory (created).
+        backend: ``"local"`` or ``"ray"``.
+        workers: Local worker processes (0: in this process), or CPUs of a local Ray instance.
+        nthread: MuJoCo threads per chunk; default :func:`default_threads`.
+        resume: Continue a campaign whose dataset is in ``out_dir``.
+        ray_address: Existing Ray cluster (default ``RAY_ADDRESS``, else a local instance).
+        runner: ``module:function`` that steps a chunk.
+        spec_text: The spec file's text, saved as ``spec.toml``.
+        bar: Draw the progress bar; default when stderr is a terminal.
+
+    Raises:
+        CampaignError: If ``out_dir`` holds another campaign, or one without ``resume``, or a chunk fails.
+    """
+    out = Path(out_dir)
+    data = RunDataset(out / "runs")
+    pending, resumed = _pending(spec, data, resume=resume, out=out)
+    out.mkdir(parents=True, exist_ok=True)
+    data.remove_temporaries()
+    if spec_text is not None and not (out / "spec.toml").exists():
+        (out / "spec.toml").write_text(spec_text, encoding="utf-8")
+    nthread = default_threads(backend, workers) if nthread is None else nthread
+    progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
+    try:
+        for (chunk_id, runs), rows in execute(make_chunks(pending, spec.chunk_runs), backend=backend,
+                                              workers=workers, nthread=nthread, runner=runner,
+                                              mcap_dir=str(out / "mcap"), ray_address=ray_address):
+            for row in rows:
+                row["chunk_id"] = chunk_id
+            data.write_chunk(chunk_id, rows)
+            progress.advance(len(runs))
+    finally:
+        progress.close(str(out))
+    files = write_report(data.read(), out, name=spec.name)
+    return CampaignResult(out_dir=out, total=len(spec.runs), new=progress.new, resumed=resumed,
+                          report_files=tuple(files))

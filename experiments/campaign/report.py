@@ -1,0 +1,199 @@
+"""The campaign report: ``summary.md`` and PNG plots (matplotlib, Agg) from the dataset.
+
+- ``error_vs_energy.png``: RMS tip error against electrical energy, one series per
+  controller (and weights, when several were swept);
+- ``error_by_parameter.png``: median RMS tip error against each swept numeric
+  parameter (duration, motor scale, noise, gains), one line per controller.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from .mcap_hook import MCAP_AVAILABLE
+from .spec_values import CONTROLLER_NAMES
+
+__all__ = ["write_report", "swept_parameters"]
+
+_SCALARS = ("duration_s", "motor_scale", "noise_rad")
+_VECTORS = ("w", "start_m", "end_m")
+
+
+_COLOURS = {"geometric": "tab:green", "extended_jacobian": "tab:purple", "velocity": "tab:blue",
+            "acceleration": "tab:orange", "energy": "tab:red"}
+_MARKERS = {None: "o", "model": "o", "paper": "s"}
+
+
+def _style(label: str) -> dict[str, str]:
+    """One colour per controller, one marker per weights, the same in every plot."""
+    name, _, weights = label.partition(" (")
+    return {"color": _COLOURS.get(name, "tab:gray"), "marker": _MARKERS.get(weights.rstrip(")") or None, "D")}
+
+
+def _log_axis(ax) -> None:
+    """A log y axis labelled with plain numbers (0.5, 2, 10), minor ticks only over short ranges."""
+    from matplotlib import ticker
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    def minor(v: float, _: int) -> str:
+        lo, hi = ax.get_ylim()
+        mantissa = round(v / 10 ** np.floor(np.log10(v)), 6)
+        return f"{v:g}" if np.log10(hi / lo) <= 2 and mantissa in (2, 3, 5) else ""
+
+    ax.yaxis.set_minor_formatter(ticker.FuncFormatter(minor))
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def _series_label(row: dict[str, Any], by_weights: bool) -> str:
+    return f"{row['controller']} ({row['weights']})" if by_weights and row["weights"] else row["controller"]
+
+
+def _gains(row: dict[str, Any]) -> dict[str, float]:
+    return {k: float(v) for k, v in (p.split("=") for p in row["gains"].split(",") if p)}
+
+
+def swept_parameters(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """Parameters with more than one value across the rows -> number of values (gains as ``ctrl.k``)."""
+    values: dict[str, set] = defaultdict(set)
+    for r in rows:
+        for key in ("controller", "weights", *_SCALARS, "seed"):
+            values[key].add(r[key])
+        for key in _VECTORS:
+            values[key].add(tuple(r[key]) if r[key] is not None else None)
+        for g, v in _gains(r).items():
+            values[f"{r['controller']}.{g}"].add(v)
+    counts = {k: len(v - {None}) for k, v in values.items()}
+    return {k: n for k, n in counts.items() if n > 1}
+
+
+def _finite(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r for r in rows if not r["diverged"] and np.isfinite(r["rms_tip_error_m"])]
+
+
+def _table(rows: list[dict[str, Any]], by_weights: bool) -> list[str]:
+    """Markdown rows of the per-series statistics."""
+    series: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        series[_series_label(r, by_weights)].append(r)
+    lines = ["| controller | runs | diverged | rms error median [mm] | max error worst [mm] | "
+             "energy median [J] | energy range [J] | peak abs(u) max [V] | runs saturating |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for label, group in series.items():
+        ok = _finite(group)
+        rms = np.array([r["rms_tip_error_m"] for r in ok]) * 1e3
+        worst = np.array([r["max_tip_error_m"] for r in ok]) * 1e3
+        energy = np.array([r["electrical_energy_j"] for r in ok])
+        u = max((max(r["peak_voltage_v"]) for r in ok), default=float("nan"))
+        sat = sum(r["saturated_steps"] > 0 for r in group)
+        stats = (f"{np.median(rms):.4g} | {worst.max():.4g} | {np.median(energy):.4g} | "
+                 f"{energy.min():.4g} .. {energy.max():.4g} | {u:.3g}") if ok else "— | — | — | — | —"
+        lines.append(f"| {label} | {len(group)} | {len(group) - len(ok)} | {stats} | {sat} |")
+    return lines
+
+
+def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weights: bool) -> str:
+    swept = swept_parameters(rows)
+    requested = sum(r["mcap"] for r in rows)
+    logged = sum(r["mcap_file"] is not None for r in rows)
+    best = {}
+    for r in _finite(rows):
+        label = _series_label(r, by_weights)
+        if label not in best or r["rms_tip_error_m"] < best[label]["rms_tip_error_m"]:
+            best[label] = r
+    lines = [f"# Campaign {name}", "",
+             f"{len(rows)} runs; swept: " + (", ".join(f"{k} ({n} values)" for k, n in swept.items()) or "nothing"),
+             "", f"MCAP: {requested} runs marked, {logged} logged"
+             + ("" if MCAP_AVAILABLE else " (the MCAP hook, experiments/campaign/mcap_hook.py, is not wired yet)"),
+             "", *_table(rows, by_weights), "", "## Lowest RMS tip error per controller", "",
+             "| controller | run_id | rms error [mm] | energy [J] | duration [s] | motor scale | noise [rad] | gains |",
+             "|---|---|---|---|---|---|---|---|"]
+    for label, r in best.items():
+        lines.append(f"| {label} | {r['run_id']} | {r['rms_tip_error_m'] * 1e3:.4g} | "
+                     f"{r['electrical_energy_j']:.4g} | {r['duration_s']:g} | {r['motor_scale']:g} | "
+                     f"{r['noise_rad']:g} | {r['gains'] or 'defaults'} |")
+    lines += ["", "Plots: " + ", ".join(f"[{p.name}]({p.name})" for p in plots), ""]
+    return "\n".join(lines)
+
+
+def _plot_error_vs_energy(plt, rows: list[dict], path: Path, *, name: str, by_weights: bool) -> Path:
+    fig, ax = plt.subplots(figsize=(10, 5.5), dpi=120)
+    series: dict[str, list[dict]] = defaultdict(list)
+    for r in _finite(rows):
+        series[_series_label(r, by_weights)].append(r)
+    for label, group in series.items():
+        ax.scatter([r["electrical_energy_j"] for r in group], [r["rms_tip_error_m"] * 1e3 for r in group],
+                   label=f"{label} ({len(group)})", s=28, alpha=0.75, **_style(label))
+    _log_axis(ax)
+    ax.set_xlabel("electrical energy ∫ Σ u i dt [J]  (negative: the drives regenerate)")
+    ax.set_ylabel("RMS tip error [mm]")
+    ax.set_title(f"Campaign {name}: tracking error against electrical energy")
+    ax.legend(title="controller (runs)", fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _parameter_values(rows: list[dict], param: str) -> list[float | None]:
+    if "." in param:
+        ctrl, gain = param.split(".")
+        return [_gains(r).get(gain) if r["controller"] == ctrl else None for r in rows]
+    return [r[param] for r in rows]
+
+
+def _plot_error_by_parameter(plt, rows: list[dict], path: Path, *, by_weights: bool) -> Path | None:
+    params = [p for p in swept_parameters(rows) if p in _SCALARS or "." in p]
+    ok = _finite(rows)
+    if not params or not ok:
+        return None
+    cols = min(3, len(params))
+    nrows = -(-len(params) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.6 * nrows), dpi=120, squeeze=False)
+    for ax, param in zip(axes.flat, params):
+        by_series: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+        for r, v in zip(ok, _parameter_values(ok, param)):
+            if v is not None:
+                by_series[_series_label(r, by_weights)][v].append(r["rms_tip_error_m"] * 1e3)
+        for label, points in by_series.items():
+            xs = sorted(points)
+            ax.plot(xs, [np.median(points[x]) for x in xs], ms=5, label=label, **_style(label))
+        _log_axis(ax)
+        ax.set_xlabel(param)
+        ax.set_title(f"error against {param}", fontsize=10)
+        ax.set_ylabel("median RMS tip error [mm]")
+        ax.legend(fontsize=8)
+    for ax in list(axes.flat)[len(params):]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def write_report(table: pa.Table, out_dir: str | Path, *, name: str) -> list[Path]:
+    """Write ``summary.md`` and the plots into ``out_dir``; return the files written."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # the plots extra is not installed: summary only
+        plt = None
+    out = Path(out_dir)
+    order = {name: i for i, name in enumerate(CONTROLLER_NAMES)}
+    rows = sorted(table.to_pylist(), key=lambda r: (order.get(r["controller"], 99), r["weights"] or "", r["run_id"]))
+    by_weights = len({r["weights"] for r in rows if r["weights"]}) > 1
+    plots = []
+    if plt is not None and _finite(rows):
+        plots.append(_plot_error_vs_energy(plt, rows, out / "error_vs_energy.png", name=name, by_weights=by_weights))
+        extra = _plot_error_by_parameter(plt, rows, out / "error_by_parameter.png", by_weights=by_weights)
+        plots += [extra] if extra else []
+    summary = out / "summary.md"
+    summary.write_text(_summary(rows, name, plots, by_weights), encoding="utf-8")
+    return [summary, *plots]

@@ -1,0 +1,123 @@
+"""Validation of the values of a campaign spec: one checker per swept parameter.
+
+Every checker takes the dotted key it reads (for the error message) and the raw
+TOML value, and returns the value in :class:`~experiments.campaign.runspec.RunSpec`'s
+form or raises :class:`SpecError` naming the key and what is allowed.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from collections.abc import Callable
+from functools import cache
+from importlib import import_module
+from typing import Any
+
+import controllers
+from controllers.base import Controller
+
+__all__ = ["CampaignError", "SpecError", "CHECKERS", "CONTROLLER_NAMES", "VECTOR_LENGTHS", "gain_names", "accepts"]
+
+#: Names of the controllers a spec may sweep.
+CONTROLLER_NAMES = tuple(controllers.CONTROLLERS)
+
+#: Number of joints of the shipped arm (length of w).
+N_JOINTS = 4
+
+
+class CampaignError(ValueError):
+    """A campaign cannot run as asked (the user can fix it): reported in one line, exit 2."""
+
+
+class SpecError(CampaignError):
+    """A campaign spec has a bad key, type or value; the message names it and what is allowed."""
+
+
+def _number(key: str, value: Any) -> float:
+    """A finite TOML int or float (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SpecError(f"{key} must be a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        raise SpecError(f"{key} must be finite, got {value!r}")
+    return float(value)
+
+
+def positive(key: str, value: Any) -> float:
+    """A finite number > 0."""
+    out = _number(key, value)
+    if out <= 0:
+        raise SpecError(f"{key} must be > 0, got {value!r}")
+    return out
+
+
+def non_negative(key: str, value: Any) -> float:
+    """A finite number >= 0."""
+    out = _number(key, value)
+    if out < 0:
+        raise SpecError(f"{key} must be >= 0, got {value!r}")
+    return out
+
+
+def seed(key: str, value: Any) -> int:
+    """An integer >= 0."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise SpecError(f"{key} must be an integer >= 0, got {value!r}")
+    return value
+
+
+def vector(length: int) -> Callable[[str, Any], tuple[float, ...]]:
+    """A checker for a list of ``length`` finite numbers."""
+    def check(key: str, value: Any) -> tuple[float, ...]:
+        if not isinstance(value, list) or len(value) != length:
+            raise SpecError(f"{key} must be a list of {length} numbers, got {value!r}")
+        return tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value))
+    return check
+
+
+def choice(allowed: tuple[str, ...]) -> Callable[[str, Any], str]:
+    """A checker for one of the strings ``allowed``."""
+    def check(key: str, value: Any) -> str:
+        if value not in allowed:
+            raise SpecError(f"{key} must be one of {list(allowed)}, got {value!r}")
+        return value
+    return check
+
+
+#: Parameter name -> checker of one value, in the order runs are expanded.
+CHECKERS: dict[str, Callable[[str, Any], Any]] = {
+    "controller": choice(CONTROLLER_NAMES),
+    "weights": choice(("model", "paper")),
+    "w": vector(N_JOINTS),
+    "start_m": vector(3),
+    "end_m": vector(3),
+    "duration_s": positive,
+    "motor_scale": positive,
+    "noise_rad": non_negative,
+    "seed": seed,
+}
+
+#: Parameters whose single value is a list: a list of lists is a sweep over them.
+VECTOR_LENGTHS = {"w": N_JOINTS, "start_m": 3, "end_m": 3}
+
+
+@cache
+def _controller_class(name: str) -> type[Controller]:
+    module, cls = controllers.CONTROLLERS[name].split(":")
+    return getattr(import_module(f"controllers.{module}"), cls)
+
+
+@cache
+def gain_names(name: str) -> tuple[str, ...]:
+    """Numeric keyword options (gains, damping, thresholds) of a controller and its base class."""
+    names = []
+    for fn in (_controller_class(name).__init__, Controller.__init__):
+        for p in inspect.signature(fn).parameters.values():
+            if p.kind is p.KEYWORD_ONLY and isinstance(p.default, float) and p.name not in names:
+                names.append(p.name)
+    return tuple(sorted(names))
+
+
+def accepts(name: str, option: str) -> bool:
+    """Whether controller ``name`` takes the keyword option ``option`` (``weights`` or ``w``)."""
+    return option in inspect.signature(_controller_class(name)).parameters

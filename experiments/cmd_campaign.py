@@ -1,0 +1,56 @@
+"""``arm4dof campaign SPEC.toml``: sweep the reach over a TOML spec on the batched path, locally or on Ray.
+
+Every run becomes one row of a Parquet dataset in ``--out`` (one file per finished
+chunk); ``--resume`` continues a killed campaign; at the end ``summary.md`` and
+plots are written. The spec format is in the README's "Campaigns" section.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from experiments.campaign.backends import BACKENDS
+from experiments.campaign.spec import load_spec
+
+__all__ = ["add_parser", "run"]
+
+
+def _count(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Declare ``arm4dof campaign SPEC [--out DIR] [--backend local|ray] [--workers N] [--threads N] [--resume]``."""
+    p = subparsers.add_parser("campaign", help="run a sweep of reaches from a TOML spec",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("spec", type=Path, metavar="SPEC.toml", help="campaign spec (see README, Campaigns)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default results/campaigns/<campaign name>)")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local worker processes, or Ray tasks (default local)")
+    p.add_argument("--workers", type=_count, default=1, metavar="N",
+                   help="local worker processes, 0 = in this process; CPUs of a local Ray instance (default 1)")
+    p.add_argument("--threads", type=_count, default=None, metavar="N",
+                   help="MuJoCo threads per chunk (default: CPUs / workers locally, 1 on Ray)")
+    p.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="existing Ray cluster (default $RAY_ADDRESS, else start a local instance)")
+    p.add_argument("--resume", action="store_true", help="continue the campaign already in --out")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Load the spec, run the campaign, print where the results are."""
+    from experiments.campaign.driver import run_campaign  # pyarrow, tqdm: only when a campaign runs
+
+    spec = load_spec(args.spec)
+    out = args.out if args.out is not None else Path("results") / "campaigns" / spec.name
+    result = run_campaign(spec, out_dir=out, backend=args.backend, workers=args.workers,
+                          nthread=args.threads, resume=args.resume, ray_address=args.ray_address,
+                          spec_text=args.spec.read_text(encoding="utf-8"))
+    print(f"{result.total} runs ({result.new} new, {result.resumed} resumed) in {result.out_dir}; "
+          f"report: {', '.join(p.name for p in result.report_files)}")
+    return 0

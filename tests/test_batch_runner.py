@@ -1,0 +1,82 @@
+"""The campaign's batched runner against the single-simulation path of ``arm4dof run``.
+
+``run_chunk`` steps many runs in ``mujoco.batch.Batch`` with one vectorised controller;
+for the same run it must report what :func:`experiments.reach.run_reach` reports on one
+``MjData`` (the state builders differ only by rounding), whatever the batch size, the
+split into overlapped halves, or the other runs' durations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experiments.campaign.batch_runner import run_chunk, scaled_model
+from experiments.campaign.runspec import METRIC_KEYS, RunSpec
+from experiments.reach import run_reach
+
+VECTORS = ("q_final_rad", "peak_torque_nm", "peak_voltage_v")
+SCALARS = ("max_tip_error_m", "rms_tip_error_m", "electrical_energy_j")
+
+
+def spec(controller: str, i: int = 0, **kw) -> RunSpec:
+    """A run of the paper's example."""
+    return RunSpec(run_id=f"{controller}-{i}", controller=controller, **kw)
+
+
+def assert_same(a: dict, b: dict, rtol: float = 1e-9) -> None:
+    """Metrics agree: scalars to ``rtol`` relative, vectors to ``rtol`` absolute."""
+    for k in SCALARS:
+        assert a[k] == pytest.approx(b[k], rel=rtol, abs=1e-12), k
+    for k in VECTORS:
+        np.testing.assert_allclose(a[k], b[k], rtol=0, atol=rtol * max(1.0, np.abs(b[k]).max()), err_msg=k)
+    assert a["saturated_steps"] == b["saturated_steps"]
+
+
+@pytest.mark.parametrize("name,weights", [("velocity", "model"), ("energy", None), ("geometric", None)])
+def test_matches_run_reach(name: str, weights: str | None) -> None:
+    """A run in a batch (with a shorter run beside it) reports what run_reach reports."""
+    runs = [spec(name, 0, weights=weights, duration_s=0.5), spec(name, 1, weights=weights, duration_s=0.3)]
+    row = run_chunk(runs)[0]
+    single = run_reach(name, weights=weights, duration_s=0.5).summary
+    assert_same(row, single)
+    assert not row["diverged"]
+    assert set(METRIC_KEYS) <= set(row) and row["run_id"] == f"{name}-0"
+
+
+def test_batch_of_one_equals_member_of_eight() -> None:
+    """Batch size and the overlapped split do not change a run's numbers."""
+    runs = [spec("acceleration", i, duration_s=0.2 + 0.02 * i, noise_rad=0.01, seed=i) for i in range(8)]
+    eight = run_chunk(runs, split=True)
+    for i in (0, 5):
+        one = run_chunk([runs[i]])[0]
+        assert_same(one, eight[i], rtol=1e-12)
+        assert one["run_id"] == eight[i]["run_id"] == runs[i].run_id
+
+
+def test_noise_is_seeded() -> None:
+    """The same seed gives the same run; another seed another start."""
+    a, b, c = run_chunk([spec("velocity", 0, duration_s=0.05, noise_rad=0.02, seed=s) for s in (1, 1, 2)])
+    assert a["q_final_rad"] == b["q_final_rad"] and a["q_final_rad"] != c["q_final_rad"]
+
+
+def test_mixed_groups_refused() -> None:
+    """All runs of a chunk share one group."""
+    with pytest.raises(AssertionError, match="group"):
+        run_chunk([spec("velocity", 0), spec("energy", 1)])
+
+
+def test_motor_scale_applies() -> None:
+    """motor_scale multiplies R, K and the torque limit."""
+    base, scaled = scaled_model(1.0), scaled_model(2.0)
+    np.testing.assert_allclose(scaled.actuator_gainprm[:, :2], 2 * base.actuator_gainprm[:, :2])
+    np.testing.assert_allclose(scaled.actuator_forcerange, 2 * base.actuator_forcerange)
+
+
+def test_diverged_run_is_masked() -> None:
+    """A run that blows up is flagged with NaN metrics; the rest of the chunk is unaffected."""
+    runs = [spec("velocity", 0, duration_s=0.1), spec("velocity", 1, duration_s=0.1, noise_rad=1e200, seed=3)]
+    good, bad = run_chunk(runs)
+    assert bad["diverged"] and np.isnan(bad["max_tip_error_m"])
+    assert not good["diverged"]
+    assert_same(good, run_chunk(runs[:1])[0], rtol=1e-12)

@@ -1,0 +1,171 @@
+"""Running campaigns: local processes and Ray give the same rows; kill -9 and resume loses and repeats nothing."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments.campaign.dataset import RunDataset
+from experiments.campaign.driver import run_campaign
+from experiments.campaign.runspec import METRIC_KEYS
+from experiments.campaign.spec import CampaignError, load_spec
+from experiments.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL = """
+[campaign]
+name = "small"
+chunk_runs = 2
+mcap = 1
+[sweep]
+controller = ["velocity", "acceleration"]
+duration_s = [0.1, 0.15]
+noise_rad = 0.01
+seed = [0, 1]
+"""
+
+# 16 one-run chunks of 0.15 s: long enough to be killed between two chunks.
+KILLABLE = """
+[campaign]
+name = "killable"
+chunk_runs = 1
+[sweep]
+controller = "velocity"
+duration_s = 0.15
+noise_rad = 0.01
+seed = { count = 16 }
+"""
+
+
+def write_spec(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def rows_by_id(out: Path) -> dict[str, dict]:
+    rows = RunDataset(out / "runs").read().to_pylist()
+    counts = Counter(r["run_id"] for r in rows)
+    assert max(counts.values()) == 1, f"duplicated runs: {[k for k, n in counts.items() if n > 1]}"
+    return {r["run_id"]: r for r in rows}
+
+
+def metrics(row: dict) -> tuple:
+    return tuple(np.round(np.ravel(row[k]).astype(float), 9).tolist() for k in METRIC_KEYS)
+
+
+@pytest.fixture(scope="module")
+def small_local(tmp_path_factory) -> tuple[Path, Path]:
+    """The small spec run once with two local worker processes."""
+    tmp = tmp_path_factory.mktemp("local")
+    path = write_spec(tmp, SMALL)
+    assert main(["campaign", str(path), "--out", str(tmp / "out"), "--workers", "2", "--threads", "1"]) == 0
+    return path, tmp / "out"
+
+
+def test_local_campaign_writes_every_run_once_and_the_report(small_local) -> None:
+    path, out = small_local
+    spec = load_spec(path)
+    rows = rows_by_id(out)
+    assert set(rows) == {r.run_id for r in spec.runs} and len(rows) == 8
+    assert len(RunDataset(out / "runs").parts()) == 4, "one part per chunk of 2"
+    for run in spec.runs:
+        row = rows[run.run_id]
+        assert row["duration_s"] == run.duration_s and row["seed"] == run.seed and not row["diverged"]
+        assert 0 < row["rms_tip_error_m"] <= row["max_tip_error_m"] < 10.0
+        assert row["mcap"] == run.mcap and row["mcap_file"] is None, "the MCAP hook is not wired yet"
+    assert sum(r["mcap"] for r in rows.values()) == 2
+    summary = (out / "summary.md").read_text()
+    assert "8 runs" in summary and "| velocity | 4 |" in summary and "| acceleration | 4 |" in summary
+    for png in ("error_vs_energy.png", "error_by_parameter.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "spec.toml").read_text() == SMALL
+
+
+def test_in_process_run_matches_the_worker_processes(small_local, tmp_path) -> None:
+    path, out = small_local
+    run_campaign(load_spec(path), out_dir=tmp_path / "serial", workers=0, nthread=1, bar=False)
+    serial, parallel = rows_by_id(tmp_path / "serial"), rows_by_id(out)
+    assert {k: metrics(r) for k, r in serial.items()} == {k: metrics(r) for k, r in parallel.items()}
+
+
+def test_ray_backend_gives_the_same_rows(small_local, tmp_path) -> None:
+    ray = pytest.importorskip("ray")
+    from experiments.campaign.backends import init_ray
+
+    path, out = small_local
+    init_ray(workers=2)
+    try:
+        for _ in range(2):  # the second campaign reuses the session the first one found
+            result = run_campaign(load_spec(path), out_dir=tmp_path / f"ray{_}", backend="ray", bar=False)
+            assert result.new == 8 and ray.is_initialized()
+    finally:
+        ray.shutdown()
+    got, want = rows_by_id(tmp_path / "ray1"), rows_by_id(out)
+    assert {k: metrics(r) for k, r in got.items()} == {k: metrics(r) for k, r in want.items()}
+
+
+def test_existing_dataset_needs_resume_and_the_same_spec(small_local, tmp_path, capsys) -> None:
+    path, out = small_local
+    before = sorted(p.name for p in RunDataset(out / "runs").parts())
+    assert main(["campaign", str(path), "--out", str(out)]) == 2
+    assert "pass --resume" in capsys.readouterr().err
+    assert main(["campaign", str(path), "--out", str(out), "--resume", "--workers", "0"]) == 0
+    assert "8/8 runs done (0 new" in capsys.readouterr().err
+    other = write_spec(tmp_path, SMALL.replace("seed = [0, 1]", "seed = [5]"))
+    assert main(["campaign", str(other), "--out", str(out), "--resume"]) == 2
+    assert "belongs to another spec" in capsys.readouterr().err
+    assert sorted(p.name for p in RunDataset(out / "runs").parts()) == before
+
+
+def test_kill_and_resume_loses_and_repeats_nothing(tmp_path) -> None:
+    path, out = write_spec(tmp_path, KILLABLE), tmp_path / "out"
+    total = len(load_spec(path).runs)
+    parts = RunDataset(out / "runs")
+    cmd = [sys.executable, "-m", "experiments", "campaign", str(path), "--out", str(out), "--workers", "1",
+           "--threads", "1"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while not parts.parts() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its worker process
+    finally:
+        proc.wait(timeout=10)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
+    done_at_kill = len(parts.done_ids())
+    assert 0 < done_at_kill < total, f"killed with {done_at_kill} of {total} runs done"
+    (out / "runs" / ".tmp-deadbeef-1").write_bytes(b"PAR1 half a file")  # as a kill during a write leaves
+    assert main(["campaign", str(path), "--out", str(out), "--resume", "--workers", "0", "--threads", "1"]) == 0
+    rows = rows_by_id(out)
+    assert set(rows) == {r.run_id for r in load_spec(path).runs}
+    assert not list((out / "runs").glob(".tmp-*"))
+    assert len({r["chunk_id"] for r in rows.values()}) == total
+
+
+def failing_runner(runs, *, nthread):
+    raise FloatingPointError("boom")
+
+
+def short_runner(runs, *, nthread):
+    return []
+
+
+@pytest.mark.parametrize("runner, message", [("failing_runner", "FloatingPointError: boom"),
+                                             ("short_runner", "returned 0 rows for 2 runs")])
+def test_a_failing_chunk_stops_with_its_name(small_local, tmp_path, runner, message) -> None:
+    path, _ = small_local
+    with pytest.raises(CampaignError, match="chunk .* failed") as info:
+        run_campaign(load_spec(path), out_dir=tmp_path / "x", workers=0, runner=f"{__name__}:{runner}", bar=False)
+    assert message in str(info.value)
+    assert not RunDataset(tmp_path / "x" / "runs").parts()

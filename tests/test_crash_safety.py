@@ -1,0 +1,57 @@
+"""Crash safety: SIGKILL loses only the unflushed tail; SIGTERM/SIGINT leave a complete file."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from envs.mcap_io import check_mcap, decoded_messages, recover
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_sigkill_then_recover():
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "crash_test.py"), "--json",
+                          "--kill-after-s", "1.5"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r["exit_signal"] == signal.SIGKILL
+    assert 0 < r["messages_flushed"] <= r["messages_recovered"] <= r["messages_written"]
+    assert r["messages_decoded"] == r["messages_recovered"]
+    assert r["wall_seconds_since_last_flush"] < 1.0  # flushed at least once per wall second
+    assert 0 <= r["sim_seconds_lost"] < 2.0
+
+
+def _run_cli(tmp_path: Path, duration_s: float) -> tuple[subprocess.Popen, Path]:
+    path = tmp_path / "run.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "experiments", "run", "--controller", "velocity",
+                             "--duration-s", str(duration_s), "--mcap", str(path), "--image-hz", "0"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while (not path.exists() or path.stat().st_size < 20_000) and time.monotonic() < deadline:
+        time.sleep(0.05)  # wait for the first flushed chunk: the loop is running
+    return proc, path
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_closes_the_file(tmp_path, sig):
+    proc, path = _run_cli(tmp_path, 30.0)
+    time.sleep(0.3)
+    os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 128 + sig, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    check_mcap(path)  # footer present
+    counts = Counter(c.topic for c, _, _ in decoded_messages(path))
+    per_step = {counts[t] for t in ("/joint_states", "/motors", "/tip", "/tip/reference", "/tf", "/controller")}
+    assert len(per_step) == 1 and per_step.pop() > 0  # no step half-written
+    res = recover(path)  # a complete file recovers whole
+    assert res.messages == sum(counts.values())

@@ -1,0 +1,50 @@
+"""Bad input to the log commands: one clear line and exit status 2, never a traceback."""
+
+from __future__ import annotations
+
+import pytest
+
+from experiments.cli import main
+from experiments.reach import run_reach
+
+
+@pytest.fixture(scope="module")
+def torn(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad")
+    path = d / "run.mcap"
+    run_reach("velocity", duration_s=0.05, mcap_path=path, record_options={"image_rate_hz": 0.0})
+    data = path.read_bytes()
+    cut = d / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    return cut
+
+
+def _error(capsys, argv):
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+def test_unwritable_paths(tmp_path, capsys):
+    assert "cannot write" in _error(capsys, ["run", "--controller", "velocity", "--duration-s", "0.01",
+                                             "--mcap", str(tmp_path / "no" / "dir" / "x.mcap")])
+    assert "cannot write" in _error(capsys, ["run", "--controller", "velocity", "--duration-s", "0.01",
+                                             "--video", str(tmp_path / "no" / "x.mp4")])
+
+
+def test_not_mcap(tmp_path, capsys):
+    junk = tmp_path / "junk.mcap"
+    junk.write_text("hello, not a log\n")
+    for argv in (["inspect", str(junk)], ["recover", str(junk)],
+                 ["video", "--from", str(junk), "--out", str(tmp_path / "v.mp4")]):
+        assert "not an MCAP file" in _error(capsys, argv)
+    assert "no such file" in _error(capsys, ["inspect", str(tmp_path / "missing.mcap")])
+
+
+def test_truncated(torn, capsys, tmp_path):
+    for argv in (["inspect", str(torn)], ["video", "--from", str(torn), "--out", str(tmp_path / "v.mp4")]):
+        assert "arm4dof recover" in _error(capsys, argv)
+    assert main(["recover", str(torn)]) == 0
+    assert "recovered" in capsys.readouterr().out
+    assert main(["inspect", str(torn.with_name("cut.recovered.mcap"))]) == 0

@@ -1,0 +1,159 @@
+"""MCAP run logs: read back with the official reader, against the rollout and independent kinematics."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import imageio.v3 as iio
+import mujoco
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from assets import load_model
+from envs.foxglove import CUSTOM_SCHEMAS
+from envs.run_metadata import model_sha256
+from experiments.cli import main
+from experiments.reach import run_reach
+
+STEPS = 200  # 0.2 s at 1 kHz
+PER_STEP = ("/joint_states", "/motors", "/tip", "/tip/reference", "/tf", "/controller")
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    """A 0.2 s energy-criterion run recorded with 10 Hz 160x120 images, and its decoded messages."""
+    path = tmp_path_factory.mktemp("rec") / "run.mcap"
+    run = run_reach("energy", duration_s=0.2, mcap_path=path,
+                    record_options={"image_rate_hz": 10.0, "image_width": 160, "image_height": 120})
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        msgs = [(s.name, c.topic, m.log_time, d) for s, c, m, d in reader.iter_decoded_messages(log_time_order=False)]
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return path, run, msgs, meta
+
+
+def _topic(msgs, topic):
+    return [d for _, t, _, d in msgs if t == topic]
+
+
+def test_counts_per_topic(logged):
+    _, _, msgs, _ = logged
+    counts = {t: sum(1 for _, tt, _, _ in msgs if tt == t) for t in {t for _, t, _, _ in msgs}}
+    expected = {t: STEPS for t in PER_STEP} | {"/arm/scene": 1, "/camera/reach/image/compressed": 2,
+                                               "/camera/top/image/compressed": 2}
+    assert counts == expected
+
+
+def test_log_times_are_sim_time_and_never_go_backwards(logged):
+    _, run, msgs, _ = logged
+    times = np.array([t for _, _, t, _ in msgs])  # file order
+    assert np.all(np.diff(times) >= 0)
+    js = np.array([t for _, topic, t, _ in msgs if topic == "/joint_states"])
+    np.testing.assert_array_equal(js, np.round(run.rollout.time_s * 1e9).astype(np.int64))
+
+
+def test_schemas_are_foxglove_except_the_two_documented(logged):
+    _, _, msgs, _ = logged
+    schema_of = {t: s for s, t, _, _ in msgs}
+    others = {t: s for t, s in schema_of.items() if not s.startswith("foxglove.")}
+    assert others == {"/motors": CUSTOM_SCHEMAS[0], "/controller": CUSTOM_SCHEMAS[1]}
+    assert schema_of["/joint_states"] == "foxglove.JointStates"
+    assert schema_of["/tf"] == "foxglove.FrameTransforms" and schema_of["/arm/scene"] == "foxglove.SceneUpdate"
+
+
+def test_values_match_the_rollout(logged):
+    _, run, msgs, _ = logged
+    r = run.rollout
+    q = np.array([[j.position for j in m.joints] for m in _topic(msgs, "/joint_states")])
+    np.testing.assert_array_equal(q, r.q_rad)
+    motors = _topic(msgs, "/motors")
+    u = np.array([[m.voltage_v for m in s.motors] for s in motors])
+    i = np.array([[m.current_a for m in s.motors] for s in motors])
+    np.testing.assert_array_equal(u, r.voltage_v)
+    np.testing.assert_allclose(i, r.current_a, rtol=0, atol=1e-12)
+    assert np.sum(u * i) * 1e-3 == pytest.approx(r.electrical_energy_j, rel=1e-12)
+    ref = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                    for p in _topic(msgs, "/tip/reference")])
+    np.testing.assert_allclose(ref, r.ref_m, atol=1e-12)
+    sat = np.array([c.any_saturated for c in _topic(msgs, "/controller")])
+    np.testing.assert_array_equal(sat, r.saturated.any(axis=1))
+
+
+def _quat_mul(a, b):
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, a, b)
+    return out
+
+
+def test_tf_chain_gives_forward_kinematics(logged):
+    """Compose /tf parent->child transforms to world poses; compare with mj_kinematics at the logged q."""
+    _, _, msgs, _ = logged
+    model, data = load_model(), None
+    data = mujoco.MjData(model)
+    k = 150
+    tf, q = _topic(msgs, "/tf")[k], _topic(msgs, "/joint_states")[k]
+    data.qpos[:] = [j.position for j in q.joints]
+    mujoco.mj_kinematics(model, data)
+    world = {"world": (np.zeros(3), np.array([1.0, 0, 0, 0]))}
+    for t in tf.transforms:  # parents come first (body order)
+        p, r = world[t.parent_frame_id]
+        v, rot = np.zeros(3), np.array([t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z])
+        mujoco.mju_rotVecQuat(v, np.array([t.translation.x, t.translation.y, t.translation.z]), r)
+        world[t.child_frame_id] = (p + v, _quat_mul(r, rot))
+    assert len(tf.transforms) == model.nbody - 1
+    for b in range(1, model.nbody):
+        p, r = world[model.body(b).name]
+        np.testing.assert_allclose(p, data.xpos[b], atol=1e-12)
+        assert abs(abs(float(r @ data.xquat[b])) - 1) < 1e-12
+
+
+def test_scene_and_images(logged):
+    _, _, msgs, _ = logged
+    scene = _topic(msgs, "/arm/scene")[0]
+    assert {e.frame_id for e in scene.entities} >= {"segment2", "segment3", "segment4"}
+    assert all(e.frame_locked for e in scene.entities)
+    for img in _topic(msgs, "/camera/reach/image/compressed"):
+        assert img.format == "jpeg"
+        assert iio.imread(io.BytesIO(img.data)).shape == (120, 160, 3)
+
+
+def test_metadata_record(logged):
+    _, _, _, meta = logged
+    m = meta["arm4dof"]
+    assert m["controller"] == "energy" and m["weights"] == "identity" and m["seed"] == "none"
+    assert m["model_sha256"] == model_sha256(load_model())
+    motors = json.loads(m["motors"])
+    assert len(motors) == 4 and motors[0]["gear"] == 156.0 and m["package_version"]
+
+
+def test_inspect_prints_counts_and_metrics(logged, capsys):
+    path, run, _, _ = logged
+    assert main(["inspect", str(path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["counts"]["/joint_states"] == STEPS and info["log_time_backwards"] == 0
+    assert info["duration_s"] == pytest.approx(0.199)
+    assert info["metrics"]["max_tip_error_m"] == pytest.approx(run.rollout.tip_error_m.max(), rel=1e-12)
+    assert main(["inspect", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "foxglove.JointStates" in text and "model_sha256" in text and "rms_tip_error_m" in text
+
+
+def test_gymnasium_wrapper(tmp_path):
+    import gymnasium as gym
+
+    import envs  # noqa: F401 - registers Arm4DOF-v0
+    from envs.mcap_io import run_info
+    from envs.record_wrapper import RecordMcap
+
+    env = RecordMcap(gym.make("Arm4DOF-v0"), tmp_path / "ep{episode}.mcap", policy="zero")
+    env.reset(seed=7)
+    for _ in range(10):
+        env.step(np.zeros(4, np.float32))
+    env.reset(seed=8)
+    env.close()
+    first, second = run_info(tmp_path / "ep0.mcap"), run_info(tmp_path / "ep1.mcap")
+    assert first["counts"]["/joint_states"] == 11 and second["counts"]["/joint_states"] == 1
+    assert first["metadata"]["arm4dof"]["seed"] == "7" and "/controller" not in first["counts"]
