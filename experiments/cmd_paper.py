@@ -14,6 +14,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from envs.gl_check import GLBackendError
 from experiments import paper_outputs as outputs
 from experiments.cli import positive_float
 from experiments.paper import PAPER_CONTROLLERS, run_paper
@@ -35,6 +36,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
+def _video(out: Path, runs, *, skip: bool, bar: tqdm) -> str:
+    """Write paper.mp4 unless skipped; without OpenGL, say so and keep every other output."""
+    if skip:
+        return ""
+    bar.set_postfix_str("paper.mp4")
+    try:
+        outputs.write_video(out, runs)
+    except GLBackendError as exc:
+        return (f"arm4dof paper: paper.mp4 not written: {' '.join(str(exc).split())} "
+                "(every other output is complete; --no-video skips the video)")
+    return ""
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the example and write every output."""
     out: Path = args.out
@@ -53,11 +67,11 @@ def run(args: argparse.Namespace) -> int:
         bar.set_postfix_str("figures")
         outputs.write_figures(out, runs)
         bar.update()
-        if not args.no_video:
-            bar.set_postfix_str("paper.mp4")
-            outputs.write_video(out, runs)
+        video_note = _video(out, runs, skip=args.no_video, bar=bar)
         bar.update()
     print(f"wrote {out}/ in {time.perf_counter() - start:.1f} s")
+    if video_note:
+        print(video_note, file=sys.stderr)
     for name, m in summary["controllers"].items():
         print(f"  {name:<18} max tip error {m['max_tip_error_m'] * 1e3:8.4f} mm   "
               f"energy {m['electrical_energy_j']:8.3f} J")

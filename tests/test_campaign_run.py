@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from envs.mcap_io import run_info
 from experiments.campaign.dataset import RunDataset
 from experiments.campaign.driver import run_campaign
 from experiments.campaign.runspec import METRIC_KEYS
@@ -82,7 +83,14 @@ def test_local_campaign_writes_every_run_once_and_the_report(small_local) -> Non
         row = rows[run.run_id]
         assert row["duration_s"] == run.duration_s and row["seed"] == run.seed and not row["diverged"]
         assert 0 < row["rms_tip_error_m"] <= row["max_tip_error_m"] < 10.0
-        assert row["mcap"] == run.mcap and row["mcap_file"] is None, "the MCAP hook is not wired yet"
+        assert row["mcap"] == run.mcap and (row["mcap_file"] is not None) == run.mcap
+        if run.mcap:  # the log, read back with the official reader, is this row's run
+            info = run_info(row["mcap_file"])
+            steps = int(round(run.duration_s / 1e-3))
+            assert info["counts"]["/joint_states"] == steps and info["metadata"]["arm4dof"]["run_id"] == run.run_id
+            assert info["metrics"]["max_tip_error_m"] <= row["max_tip_error_m"] * (1 + 1e-9)
+            assert info["metrics"]["max_tip_error_m"] >= 0.5 * row["max_tip_error_m"]
+            assert info["metrics"]["electrical_energy_j"] == pytest.approx(row["electrical_energy_j"], rel=1e-6)
     assert sum(r["mcap"] for r in rows.values()) == 2
     summary = (out / "summary.md").read_text()
     assert "8 runs" in summary and "| velocity | 4 |" in summary and "| acceleration | 4 |" in summary

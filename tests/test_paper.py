@@ -17,7 +17,7 @@ from experiments.paper_outputs import CSV_COLUMNS
 @pytest.fixture(scope="module")
 def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("paper")
-    assert main(["paper", "--out", str(d), "--no-video", "--horizon-s", "0.2"]) == 0
+    assert main(["paper", "--out", str(d), "--horizon-s", "0.2"]) == 0
     return d
 
 
@@ -33,9 +33,44 @@ def _csv(out: Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 def test_every_output_exists(out: Path) -> None:
-    for name in ("summary.json", "joints.csv", "fig6_joints.png", "tip_path.png", "comparison.md"):
+    names = ["summary.json", "joints.csv", "fig6_joints.png", "tip_path.png", "comparison.md", "paper.mp4"]
+    for name in names + [f"{c}.mcap" for c in PAPER_CONTROLLERS]:
         assert (out / name).stat().st_size > 0, name
-    assert not list(out.glob("*.tmp"))
+    assert not list(out.glob("*.tmp*"))
+
+
+def test_video_is_a_2x2_grid_of_the_four_criteria(out: Path) -> None:
+    import imageio.v3 as iio
+
+    frames = iio.imread(out / "paper.mp4")
+    assert frames.shape == (6, 480, 640, 3)  # 0.2 s at 30 fps, four 320x240 tiles
+    assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1  # the arms move
+
+
+def test_mcap_logs_agree_with_summary(out: Path) -> None:
+    from envs.mcap_io import run_info
+
+    summary = json.loads((out / "summary.json").read_text())["controllers"]
+    for name in PAPER_CONTROLLERS:
+        info = run_info(out / f"{name}.mcap")  # the official reader, every message decoded
+        assert info["counts"]["/joint_states"] == 200 and not info["log_time_backwards"]
+        assert info["metadata"]["arm4dof"]["controller"] == name
+        assert info["metrics"]["electrical_energy_j"] == pytest.approx(summary[name]["electrical_energy_j"],
+                                                                       rel=1e-9, abs=1e-12)
+
+
+def test_without_opengl_everything_but_the_video_is_written(tmp_path: Path, monkeypatch, capsys) -> None:
+    from envs.gl_check import GLBackendError
+    from experiments import paper_outputs
+
+    def no_gl(*args, **kwargs):
+        raise GLBackendError("no OpenGL backend works here; install libegl1 or libosmesa6")
+
+    monkeypatch.setattr(paper_outputs, "write_video", no_gl)
+    assert main(["paper", "--out", str(tmp_path), "--horizon-s", "0.01"]) == 0
+    err = capsys.readouterr().err
+    assert "paper.mp4 not written" in err and "libegl1" in err
+    assert (tmp_path / "summary.json").exists() and not (tmp_path / "paper.mp4").exists()
 
 
 def test_summary_keys_and_matrices(out: Path) -> None:

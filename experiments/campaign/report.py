@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from .mcap_hook import MCAP_AVAILABLE
 from .spec_values import CONTROLLER_NAMES
 
 __all__ = ["write_report", "swept_parameters"]
@@ -108,8 +107,7 @@ def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weight
             best[label] = r
     lines = [f"# Campaign {name}", "",
              f"{len(rows)} runs; swept: " + (", ".join(f"{k} ({n} values)" for k, n in swept.items()) or "nothing"),
-             "", f"MCAP: {requested} runs marked, {logged} logged"
-             + ("" if MCAP_AVAILABLE else " (the MCAP hook, experiments/campaign/mcap_hook.py, is not wired yet)"),
+             "", f"MCAP: {requested} runs marked, {logged} logged (the `mcap_file` column names each log)",
              "", *_table(rows, by_weights), "", "## Lowest RMS tip error per controller", "",
              "| controller | run_id | rms error [mm] | energy [J] | duration [s] | motor scale | noise [rad] | gains |",
              "|---|---|---|---|---|---|---|---|"]
