@@ -5,12 +5,15 @@
 * raw: ``Batch(model, N, nthread, persistent=True)``, constant controls, ``steps`` calls of
   ``Batch.step(stage=mjSTAGE_VEL)``: the ceiling, in arm-steps/s;
 * campaign: ``run_chunk`` on N runs of the paper's example (T = steps h) per controller,
-  everything included (model, initial states, metrics): arm-steps/s, runs/s and the
-  ratio to raw.
+  everything included (model, initial states, metrics; two overlapped halves, as a
+  campaign runs a chunk): arm-steps/s, runs/s, wall s and the ratio to raw.
 
-Raw and each controller alternate inside every repeat, so machine noise hits them alike;
-the figures are medians over the repeats. ``--single`` adds the single-simulation and
-per-sim batch µs/step table of ``bench_controllers.py``.
+The paper's example (section 4) is the velocity criterion, eq 98, with W of eq 97; it is
+timed with both weights, ``model`` and ``paper``, and the goal of issue 6 section 4 (at
+least 70% of raw) is judged on it. Raw and each case alternate inside every repeat, so
+machine noise hits them alike; the figures are medians over the repeats, and each ratio
+is the median of the per-repeat ratios to the raw run timed just before. ``--single`` adds
+the single-simulation and per-sim batch µs/step table of ``bench_controllers.py``.
 """
 
 from __future__ import annotations
@@ -46,10 +49,15 @@ def time_raw(n: int, steps: int, nthread: int) -> float:
     return time.perf_counter() - start
 
 
-def time_campaign(name: str, n: int, steps: int, nthread: int) -> float:
+#: Fraction of raw ``Batch.step`` throughput the campaign must reach (issue 6, section 4).
+GOAL = 0.7
+
+
+def time_campaign(name: str, weights: str | None, n: int, steps: int, nthread: int) -> float:
     """Seconds for ``run_chunk`` on ``n`` runs of the paper's example lasting ``steps`` steps."""
     h = load_model().opt.timestep
-    runs = [RunSpec(run_id=f"{name}-{i}", controller=name, duration_s=steps * h) for i in range(n)]
+    runs = [RunSpec(run_id=f"{name}-{i}", controller=name, weights=weights, duration_s=steps * h)
+            for i in range(n)]
     start = time.perf_counter()
     rows = run_chunk(runs, nthread=nthread)
     elapsed = time.perf_counter() - start
@@ -57,23 +65,34 @@ def time_campaign(name: str, n: int, steps: int, nthread: int) -> float:
     return elapsed
 
 
+def cases() -> list[tuple[str, str | None]]:
+    """(controller, weights): the paper's example with both weights first, then the rest."""
+    rest = [(name, None) for name in sorted(controllers.CONTROLLERS) if name != "velocity"]
+    return [("velocity", "paper"), ("velocity", "model"), *rest]
+
+
 def campaign_table(args: argparse.Namespace) -> None:
-    """Print raw and per-controller campaign throughput with their ratio."""
-    names = sorted(controllers.CONTROLLERS)
-    raw, camp = [], {k: [] for k in names}
+    """Print raw and per-controller campaign throughput with their ratio, and the verdict."""
+    todo = cases()
+    raw, camp, ratio = [], {c: [] for c in todo}, {c: [] for c in todo}
     for _ in range(args.repeats):
-        for name in names:  # raw before every controller: same conditions, side by side
+        for case in todo:  # raw before every case: same conditions, side by side
             raw.append(time_raw(args.runs, args.steps, args.nthread))
-            camp[name].append(time_campaign(name, args.runs, args.steps, args.nthread))
+            camp[case].append(time_campaign(*case, args.runs, args.steps, args.nthread))
+            ratio[case].append(raw[-1] / camp[case][-1])
     arm_steps = args.runs * args.steps
-    raw_rate = arm_steps / np.median(raw)
-    print(f"raw Batch.step   N={args.runs}, {args.steps} steps, nthread={args.nthread}: "
-          f"{np.median(raw):.3f} s, {raw_rate / 1e6:.3f} M arm-steps/s")
-    print(f"{'controller':<18} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6}")
-    for name in names:
-        wall = np.median(camp[name])
-        print(f"{name:<18} {wall:>8.3f} {arm_steps / wall / 1e6:>14.3f} {args.runs / wall:>8.0f} "
-              f"{np.median(raw) / wall:>6.2f}")
+    raw_s = float(np.median(raw))
+    print(f"raw Batch.step   N={args.runs}, {args.steps} steps, nthread={args.nthread}, constant controls: "
+          f"{raw_s:.3f} s, {arm_steps / raw_s / 1e6:.3f} M arm-steps/s (median of {len(raw)})")
+    print(f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6}")
+    for case in todo:
+        wall = float(np.median(camp[case]))
+        print(f"{case[0]:<18} {case[1] or '-':<8} {wall:>8.3f} {arm_steps / wall / 1e6:>14.3f} "
+              f"{args.runs / wall:>8.0f} {np.median(ratio[case]):>6.2f}")
+    worst = min(float(np.median(ratio[c])) for c in todo if c[0] == "velocity")
+    verdict = "meets" if worst >= GOAL else "misses"
+    print(f"verdict: the paper's example (velocity, weights paper and model) runs at {worst:.2f} of raw "
+          f"(worse of the two), {verdict} the {GOAL:.0%} goal")
 
 
 def main() -> int:

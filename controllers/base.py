@@ -120,9 +120,8 @@ def inverse_dynamics(robot: Robot, state: State, qdd: NDArray) -> NDArray:
 
         Q_u = (M + h D) qdd + qfrc_bias - qfrc_passive
     """
-    h = robot.model.opt.timestep
-    mass = state.mass + h * np.einsum("n,nk->nk", robot.implicit_damping, np.eye(robot.nv))
-    return np.einsum("bij,bj->bi", mass, qdd) + state.bias_nm - state.passive_nm
+    h_damping = robot.tiled_constants(qdd.shape[0])["h_damping"]  # h D, diagonal: (h D) qdd = h D * qdd
+    return np.einsum("bij,bj->bi", state.mass, qdd) + h_damping * qdd + state.bias_nm - state.passive_nm
 
 
 class Controller:
@@ -177,16 +176,32 @@ class Controller:
                 raise ControllerInputError(
                     f"state.{name} must have shape {shape} for this {n}-joint robot, got {value.shape}")
 
-    def __call__(self, state: State, ref: Reference) -> ControlResult:
-        """Compute one control step for every simulation in the batch."""
-        self._check_state(state)
-        ref = Reference.of(ref.x_m, ref.xd_m_s, ref.xdd_m_s2, batch=state.batch_size)
+    def __call__(self, state: State, ref: Reference, *, validate: bool = True) -> ControlResult:
+        """Compute one control step for every simulation in the batch.
+
+        Args:
+            state: The batch's state.
+            ref: Its reference, each field ``(3,)`` or ``(B, 3)``.
+            validate: Check every state field's shape and finiteness and the reference
+                (the default). A caller stepping its own trusted arrays, such as the campaign
+                runner, which builds ``state`` with :meth:`State.from_batch` from a batch it
+                checks for divergence every step and ``ref`` from a validated trajectory,
+                passes False to skip these per-step checks; a non-finite input then
+                propagates instead of raising ``ControllerInputError``.
+        """
+        if validate:
+            self._check_state(state)
+            ref = Reference.of(ref.x_m, ref.xd_m_s, ref.xdd_m_s2, batch=state.batch_size)
+        elif any(np.shape(v) != state.tip_m.shape for v in (ref.x_m, ref.xd_m_s, ref.xdd_m_s2)):
+            ref = Reference(*(np.broadcast_to(v, state.tip_m.shape) for v in (ref.x_m, ref.xd_m_s, ref.xdd_m_s2)))
         res = self.resolve(state, ref)
         torque = res.torque_nm
         if torque is None:
             qdd = res.qdd_rad_s2
             if res.track_joint:
-                qdd = qdd + self.kv * (res.qd_rad_s - state.qd) + self.kq * (res.q_rad - state.q)
+                qdd = qdd + self.kv * (res.qd_rad_s - state.qd)
+                if res.q_rad is not state.q:  # q_r = q adds exactly nothing
+                    qdd = qdd + self.kq * (res.q_rad - state.q)
             torque = inverse_dynamics(self.robot, state, qdd)
         cmd = torque_to_voltage(self.robot, state, torque)
         return ControlResult(

@@ -15,7 +15,7 @@ class ControllerInputError(ValueError):
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
     """Return ``value`` as a float array, or raise if it holds NaN or inf."""
     arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))
         raise ControllerInputError(f"{name} holds NaN or inf (first at index {tuple(bad[0])})")
     return arr

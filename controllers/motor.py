@@ -61,16 +61,17 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
     tau = check_finite("torque_nm", torque_nm)
     if tau.shape != state.qd.shape:
         raise ValueError(f"torque_nm must have shape {state.qd.shape}, got {tau.shape}")
-    tau_act = tau[:, robot.act_dof]
-    limit = robot.gear * robot.force_limit_nm
-    tau_lim = np.clip(tau_act, -limit, limit)
-    R, K, N, E = robot.resistance_ohm, robot.motorconst, robot.gear, robot.current_gain
-    speed = N * state.qd[:, robot.act_dof]
+    in_order = robot.act_in_dof_order  # actuator a drives dof a: no gathers
+    tau_act = tau if in_order else tau[:, robot.act_dof]
+    c = robot.tiled_constants(tau.shape[0])  # (B, n_act) constants: numpy's fast loops
+    limit = c["limit"]
+    tau_lim = np.minimum(np.maximum(tau_act, c["neg_limit"]), limit)  # np.clip, without its overhead
+    R, K, N, E = c["R"], c["K"], c["N"], c["E"]
+    speed = N * (state.qd if in_order else state.qd[:, robot.act_dof])
     i_now = state.current_a
-    u = R * (tau_lim / (N * K) - (1.0 - E) * i_now) / E + K * speed
-    lo, hi = robot.ctrlrange_v[:, 0], robot.ctrlrange_v[:, 1]
-    u_clip = np.clip(u, lo, hi)
+    u = R * (tau_lim / c["NK"] - c["one_minus_E"] * i_now) / E + K * speed
+    u_clip = np.minimum(np.maximum(u, c["lo"]), c["hi"])
     i_next = i_now + (u_clip / R - K * speed / R - i_now) * E
-    applied = np.clip(N * K * i_next, -limit, limit)
+    applied = np.minimum(np.maximum(c["NK"] * i_next, c["neg_limit"]), limit)
     saturated = (u_clip != u) | (tau_lim != tau_act)
     return MotorCommand(voltage_v=u_clip, torque_nm=applied, saturated=saturated)

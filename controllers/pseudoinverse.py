@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import check_finite, check_spd
-from .linalg import cho_inverse, cho_solve, cholesky, matvec, solve_lower
+from .linalg import cho_inverse, cho_solve, cholesky, inverse_lower, matvec
 
 __all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
 
@@ -51,8 +51,9 @@ class PinvResult:
 class PinvSystem:
     """J and W of one batch, factored once; :meth:`solve` any number of right-hand sides.
 
-    Holds ``A = J W^-1``, the damping lambda^2 and the Cholesky factor of
-    ``J W^-1 J^T + lambda^2 I``.
+    Holds ``A = J W^-1``, the damping lambda^2, the Cholesky factor L of
+    ``J W^-1 J^T + lambda^2 I`` and L^-1, which the near-singularity test needs anyway
+    and which turns each solve into two batched products.
 
     Args:
         jac: J, ``(B, m, n)``.
@@ -68,20 +69,21 @@ class PinvSystem:
             self.a = (jac.reshape(-1, n) @ weight[1]).reshape(b, m, n)
         else:
             self.a = np.swapaxes(cho_solve(weight[1], np.swapaxes(jac, 1, 2)), 1, 2)
-        inner = self.a @ np.swapaxes(jac, 1, 2)
+        inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
         self.inner = 0.5 * (inner + np.swapaxes(inner, 1, 2))
         self.damping = np.zeros(b)
         with np.errstate(invalid="ignore", divide="ignore"):
             chol = cholesky(self.inner)
             # sigma^2 >= 1 / tr(inner^-1) = 1 / |L^-1|_F^2: rows past the threshold need no eigenvalues.
-            linv = solve_lower(chol, np.broadcast_to(np.eye(m), (b, m, m)))
+            linv = inverse_lower(chol)
             near = ~(np.einsum("bij,bij->b", linv, linv) * threshold**2 < 1.0)
         if near.any():
             sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
             ratio = np.clip(sigma / threshold, 0.0, 1.0)
             self.damping[near] = (1.0 - ratio**2) * max_damping**2
             chol[near] = cholesky(self.inner[near] + self.damping[near, None, None] * np.eye(m))
-        self.chol = chol
+            linv[near] = inverse_lower(chol[near])
+        self.chol, self.chol_inv = chol, linv  # solves multiply by L^-1 and L^-T: two batched products
 
     def _winv(self, v: NDArray) -> NDArray:
         """W^-1 v, ``(B, n)``."""
@@ -100,7 +102,7 @@ class PinvSystem:
         if offset is not None:
             winv_c = self._winv(check_finite("c", offset))
             b = b + matvec(self.jac, winv_c)
-        lam = cho_solve(self.chol, b[..., None])[..., 0]
+        lam = np.einsum("bkm,bk->bm", self.chol_inv, matvec(self.chol_inv, b))  # L^-T L^-1 b
         x = np.einsum("bmn,bm->bn", self.a, lam)
         if winv_c is not None:
             x = x - winv_c

@@ -40,12 +40,20 @@ class Robot:
         self.site_body = int(model.site_bodyid[sid])
         self.site_root = int(model.body_rootid[self.site_body])
         self.site_dof_mask = self._dof_chain(model, self.site_body)
+        self.site_dof_masked = not self.site_dof_mask.all()  # some dof does not move the site
         one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         if model.nq != model.nv or any(int(t) not in one_dof for t in model.jnt_type):
             raise ControllerInputError("every joint must be a hinge or slide joint")
         self.qpos_index = np.asarray(model.jnt_qposadr[model.dof_jntid], dtype=int)
         self.sparse_rows = np.repeat(np.arange(model.nv), model.M_rownnz)
         self.sparse_cols = np.asarray(model.M_colind, dtype=int).copy()
+        # Index into the sparse M rows of each dense (nv, nv) entry; a column of zeros past them
+        # stands for the entries the sparsity structure leaves out.
+        dense = np.full((model.nv, model.nv), self.sparse_rows.size)
+        dense[self.sparse_rows, self.sparse_cols] = np.arange(self.sparse_rows.size)
+        dense[self.sparse_cols, self.sparse_rows] = np.arange(self.sparse_rows.size)
+        self.dense_mass_index = dense.ravel()
+        self.dense_mass_padded = bool((self.dense_mass_index == self.sparse_rows.size).any())
         self._read_motors(model)
 
     @staticmethod
@@ -68,6 +76,7 @@ class Robot:
                 "each dof needs exactly one <dcmotor> with a joint transmission; "
                 f"actuated dofs {dofs.tolist()} of nv={m.nv}")
         self.act_dof = np.asarray(dofs, dtype=int)
+        self.act_in_dof_order = bool(np.array_equal(self.act_dof, np.arange(m.nv)))
         self.resistance_ohm = m.actuator_gainprm[:, 0].copy()
         self.motorconst = m.actuator_gainprm[:, 1].copy()  # K = sqrt(Kt Ke) [N m/A]
         self.tau_e_s = m.actuator_dynprm[:, 0].copy()  # L/R [s], 0 without inductance
@@ -87,6 +96,28 @@ class Robot:
         elif m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
             damping[:] = 0.0
         self.implicit_damping = damping
+
+    def tiled_constants(self, batch: int) -> dict[str, NDArray]:
+        """Per-actuator constants of :func:`~controllers.motor.torque_to_voltage` and h D of
+        :func:`~controllers.base.inverse_dynamics`, each tiled to ``(batch, n)``.
+
+        Read-only and cached per batch size (a robot's constants are fixed). Same-shape
+        operands run numpy's contiguous loops, where an ``(n,)`` operand against ``(B, n)``
+        makes it loop n elements at a time.
+        """
+        cache = self.__dict__.setdefault("_tiled", {})
+        if batch not in cache:
+            limit = self.gear * self.force_limit_nm
+            consts = {"limit": limit, "neg_limit": -limit, "R": self.resistance_ohm, "K": self.motorconst,
+                      "N": self.gear, "E": self.current_gain, "NK": self.gear * self.motorconst,
+                      "one_minus_E": 1.0 - self.current_gain,
+                      "lo": self.ctrlrange_v[:, 0], "hi": self.ctrlrange_v[:, 1],
+                      "h_damping": self.model.opt.timestep * self.implicit_damping}
+            tiled = {k: np.tile(v, (batch, 1)) for k, v in consts.items()}
+            for v in tiled.values():
+                v.flags.writeable = False
+            cache[batch] = tiled
+        return cache[batch]
 
     @property
     def nv(self) -> int:
@@ -108,7 +139,9 @@ class Robot:
     def currents(self, act: NDArray) -> NDArray:
         """Motor currents [A] from the activation array ``(B, na)``; 0 where L = 0."""
         act = np.asarray(act, dtype=float).reshape(act.shape[0], -1)
-        out = np.zeros((act.shape[0], self.gear.size))
         has = self.act_index >= 0
+        if has.all():  # every motor has an inductance: one gather
+            return act[:, self.act_index]
+        out = np.zeros((act.shape[0], self.gear.size))
         out[:, has] = act[:, self.act_index[has]]
         return out

@@ -26,12 +26,21 @@ BATCH_FIELDS = (
 )
 
 
-_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
+def _levi_civita() -> NDArray:
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    return eps
 
 
-def _cross(a: NDArray, b: NDArray) -> NDArray:
-    """a x b over the last axis (length 3), broadcasting; ``np.cross`` without its axis handling."""
-    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+#: ``v @ _SKEW`` is C(v) flattened, the (3, 3) matrix with ``a @ C(v) = a x v`` for row vectors a:
+#: C[j, i] = eps_ijk v_k.
+_SKEW = np.ascontiguousarray(_levi_civita().transpose(2, 1, 0)).reshape(3, 9)
+#: ``offset @ _TWIST + _TWIST_ONE`` is the (6, 3) matrix [[C(offset)], [I]] flattened: a cdof row
+#: (angular, linear) times it is the translational velocity of the point at ``offset``,
+#: ``linear + angular x offset``.
+_TWIST = np.concatenate([_SKEW, np.zeros((3, 9))], axis=1)
+_TWIST_ONE = np.concatenate([np.zeros(9), np.eye(3).ravel()])
 
 
 @dataclass(frozen=True)
@@ -70,12 +79,12 @@ class State:
     @property
     def tip_velocity_m_s(self) -> NDArray:
         """Site velocity J qd [m/s], ``(B, 3)``."""
-        return np.matmul(self.jac, self.qd[..., None])[..., 0]
+        return np.einsum("bij,bj->bi", self.jac, self.qd)
 
     @property
     def jac_dot_qd(self) -> NDArray:
         """Jdot qd [m/s^2], the velocity part of the tip acceleration, ``(B, 3)``."""
-        return np.matmul(self.jac_dot, self.qd[..., None])[..., 0]
+        return np.einsum("bij,bj->bi", self.jac_dot, self.qd)
 
     @classmethod
     def from_data(cls, robot: Robot, data: mujoco.MjData) -> "State":
@@ -96,19 +105,27 @@ class State:
     @classmethod
     def from_batch(cls, robot: Robot, fields: dict[str, NDArray]) -> "State":
         """Build from ``{name: Batch.bind(name)}`` for every name in :data:`BATCH_FIELDS`."""
-        mass = np.zeros((fields["M"].shape[0], robot.model.nv, robot.model.nv))
-        rows, cols = robot.sparse_rows, robot.sparse_cols
-        mass[:, cols, rows] = fields["M"]
-        mass[:, rows, cols] = fields["M"]
+        # A handful of whole-batch operations per field: at large B a control step pays per
+        # numpy call, and batched matmuls of the small matrices beat elementwise cross products.
+        b, n = fields["M"].shape[0], robot.model.nv
+        rows = fields["M"]
+        if robot.dense_mass_padded:  # entries outside the sparsity structure read a column of zeros
+            rows = np.concatenate([rows, np.zeros((b, 1))], axis=1)
+        mass = rows[:, robot.dense_mass_index].reshape(b, n, n)
         p = fields["site_xpos"][:, robot.site_id]
         offset = p - fields["subtree_com"][:, robot.site_root]
         cdof, cdof_dot, qd = fields["cdof"], fields["cdof_dot"], fields["qvel"]
-        mask = robot.site_dof_mask[None, :, None]
-        jac = np.swapaxes((cdof[..., 3:] + _cross(cdof[..., :3], offset[:, None])) * mask, 1, 2)
-        p_dot = np.matmul(jac, qd[..., None])[..., 0]
-        cols_dot = (cdof_dot[..., 3:] + _cross(cdof_dot[..., :3], offset[:, None])
-                    + _cross(cdof[..., :3], p_dot[:, None]))
-        jac_dot = np.swapaxes(cols_dot * mask, 1, 2)
+        # J^T rows: cdof_linear + cdof_angular x offset, so J = [[C(offset)], [I]]^T cdof^T.
+        twist_t = (offset @ _TWIST + _TWIST_ONE).reshape(b, 6, 3).swapaxes(1, 2)
+        jac = twist_t @ cdof.swapaxes(1, 2)
+        if robot.site_dof_masked:  # dofs that do not move the site
+            jac *= robot.site_dof_mask
+        p_dot = np.einsum("bij,bj->bi", jac, qd)
+        # Jdot^T rows: cdof_dot_linear + cdof_dot_angular x offset + cdof_angular x p_dot.
+        jac_dot = twist_t @ cdof_dot.swapaxes(1, 2)
+        jac_dot += (p_dot @ _SKEW).reshape(b, 3, 3).swapaxes(1, 2) @ cdof[..., :3].swapaxes(1, 2)
+        if robot.site_dof_masked:
+            jac_dot *= robot.site_dof_mask
         return cls(
             time_s=np.array(fields["time"], dtype=float).reshape(-1),
             q=np.array(fields["qpos"][:, robot.qpos_index]), qd=np.array(qd),

@@ -8,10 +8,15 @@ split into overlapped halves, or the other runs' durations.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
-from experiments.campaign.batch_runner import run_chunk, scaled_model
+import controllers
+from controllers import Reference, State
+from experiments.campaign.batch_runner import MIN_SPLIT_RUNS, make_controller, run_chunk, scaled_model
+from experiments.campaign.chunk_sim import ChunkSim
 from experiments.campaign.runspec import METRIC_KEYS, RunSpec
 from experiments.reach import run_reach
 
@@ -80,3 +85,45 @@ def test_diverged_run_is_masked() -> None:
     assert bad["diverged"] and np.isnan(bad["max_tip_error_m"])
     assert not good["diverged"]
     assert_same(good, run_chunk(runs[:1])[0], rtol=1e-12)
+
+
+def test_default_split_matches_serial_and_restores_switch_interval() -> None:
+    """A chunk big enough to split by default gives the serial numbers; the GIL switch interval is restored."""
+    runs = [spec("velocity", i, duration_s=0.03 + 0.001 * (i % 3), noise_rad=0.01, seed=i)
+            for i in range(MIN_SPLIT_RUNS)]
+    before = sys.getswitchinterval()
+    split = run_chunk(runs, nthread=2)
+    assert sys.getswitchinterval() == before
+    serial = run_chunk(runs, nthread=2, split=False)
+    for a, b in zip(split, serial):
+        assert_same(a, b, rtol=1e-12)
+        assert a["run_id"] == b["run_id"]
+
+
+def test_reference_table_is_the_trajectory() -> None:
+    """The per-step reference table holds exactly what HumanLikeReach gives at the batch's clock."""
+    runs = [spec("velocity", i, duration_s=d) for i, d in enumerate((0.02, 0.03, 0.02))]
+    model = scaled_model(1.0)
+    robot = controllers.Robot(model)
+    sim = ChunkSim(model, robot, runs, make_controller(runs[0], robot), nthread=1)
+    for k in range(31):
+        time_s = np.array(sim.fields["time"]).reshape(-1)
+        for got, want in zip(sim.reference(k, time_s), sim.reach(time_s)):
+            np.testing.assert_array_equal(got, want)
+        sim.control(k)
+        sim.step()
+
+
+def test_validate_false_changes_nothing() -> None:
+    """Skipping the per-step input checks (and passing the reference as (3,)) gives the same result."""
+    model = scaled_model(1.0)
+    robot = controllers.Robot(model)
+    for name in sorted(controllers.CONTROLLERS):
+        run = spec(name, 0)
+        sim = ChunkSim(model, robot, [run, run], make_controller(run, robot), nthread=1)
+        state = State.from_batch(robot, sim.fields)
+        ref = sim.reference(0, state.time_s)
+        checked = make_controller(run, robot)(state, Reference(*ref))
+        trusted = make_controller(run, robot)(state, Reference(*(v[0] for v in ref)), validate=False)
+        for field in ("voltage_v", "torque_nm", "qd_ref_rad_s", "tip_error_m"):
+            np.testing.assert_array_equal(getattr(checked, field), getattr(trusted, field), err_msg=f"{name} {field}")

@@ -64,14 +64,37 @@ class ChunkSim:
                                     np.array([r.end_m for r in runs], dtype=float),
                                     np.array([r.duration_s for r in runs], dtype=float), PAPER_BUMP_M)
         self.n_steps = np.array([int(round(r.duration_s / self.h)) for r in runs])
+        self._all_inside = int(self.n_steps.min())  # steps k <= this are inside every run's [0, T]
+        self._end_steps = set(self.n_steps.tolist())
+        self._reference_table()
         self.max_err, self.sum_sq = np.zeros(n), np.zeros(n)
         self.peak_tau, self.peak_u = np.zeros((n, nu)), np.zeros((n, nu))
         self.energy, self.saturated = np.zeros(n), np.zeros(n, dtype=np.int64)
         self.q_final = np.full((n, robot.nv), np.nan)
         self.diverged = np.zeros(n, dtype=bool)
         self._u_prev: NDArray | None = None
-        self._warn = self.batch.warning[:, :, 1].copy()
+        self._warn = self.batch.warning[:, _DIVERGENCE_COLS, 1]
         self._start(initial_q(robot, runs))
+
+    def _reference_table(self) -> None:
+        """Tabulate the reference over the step index for the distinct reaches of the runs.
+
+        MuJoCo advances every simulation's clock by ``time += h``; ``self._times`` repeats that
+        sum, and at step k, when every run's clock reads ``self._times[k]`` (always, unless a
+        diverged run was reset), the reference is row k of the table: the same elementwise
+        arithmetic on the same numbers as :class:`HumanLikeReach` at that time, so the same bits.
+        """
+        keys = np.concatenate([self.reach.start_m, self.reach.end_m, self.reach.duration_s[:, None]], axis=1)
+        uniq, index = np.unique(keys, axis=0, return_inverse=True)
+        self._reach_index = index.reshape(-1)
+        times, t = np.empty(int(self.n_steps.max()) + 1), 0.0
+        for k in range(len(times)):
+            times[k] = t
+            t += self.h
+        self._times, self._table = times, None
+        if len(uniq) * len(times) <= 200_000:  # at most ~14 MB; else evaluate step by step
+            distinct = HumanLikeReach(uniq[:, 0:3], uniq[:, 3:6], uniq[:, 6], PAPER_BUMP_M)
+            self._table = distinct(times[:, None])  # 3 x (K + 1, G, 3)
 
     def _start(self, q0: NDArray) -> None:
         """Set q0, then qd0 = the controller's start velocity for xd_ref(0) (as ``consistent_start``)."""
@@ -86,43 +109,84 @@ class ChunkSim:
     def _check_divergence(self, k: int) -> None:
         """Flag runs whose state is not finite or that raised a divergence warning; reset them."""
         f = self.fields
-        warn = self.batch.warning[:, :, 1]
-        bad = (warn[:, _DIVERGENCE_COLS] != self._warn[:, _DIVERGENCE_COLS]).any(axis=1)
+        warn = self.batch.warning[:, _DIVERGENCE_COLS, 1]
+        bad = (warn != self._warn).any(axis=1)
         bad |= ~(np.isfinite(f["qpos"]).all(axis=1) & np.isfinite(f["qvel"]).all(axis=1)
                  & np.isfinite(f["act"]).all(axis=1))
-        self._warn = warn.copy()
+        self._warn = warn
         new = bad & ~self.diverged
         if new.any():
             self.diverged |= new & (k <= self.n_steps)
             self.batch.reset(np.flatnonzero(new))  # a finite state keeps the controller running
 
+    def _read_state(self, k: int) -> State:
+        """State k, after :meth:`_check_divergence` unless nothing can have diverged.
+
+        The common case costs three sums and a comparison: a sum is finite only if every
+        term is (a finite state whose sum overflows just takes the exact check). ``State.q``
+        and ``State.qd`` hold every qpos and qvel (a :class:`Robot` has hinge and slide
+        joints only).
+        """
+        state = State.from_batch(self.robot, self.fields)
+        warn = self.batch.warning[:, _DIVERGENCE_COLS, 1]
+        if np.isfinite(state.q.sum() + state.qd.sum() + self.fields["act"].sum()) and np.array_equal(warn, self._warn):
+            return state
+        self._check_divergence(k)
+        return State.from_batch(self.robot, self.fields)
+
+    def reference(self, k: int, time_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """x, xd, xdd of every run at step k, whose clocks read ``time_s``, each ``(B, 3)``."""
+        if self._table is None or k >= len(self._times) or not (time_s == self._times[k]).all():
+            return self.reach(time_s)
+        if len(self._table[0][k]) == 1:  # one reach for the batch
+            return tuple(np.repeat(v[k], len(time_s), axis=0) for v in self._table)
+        return tuple(v[k][self._reach_index] for v in self._table)
+
     def observe(self, k: int) -> tuple[State, tuple[NDArray, NDArray, NDArray]]:
         """Read state k (after k steps), add its terms to the metrics; return it and the reference."""
-        self._check_divergence(k)
-        state = State.from_batch(self.robot, self.fields)
-        ref = self.reach(state.time_s)
+        state = self._read_state(k)
+        ref = self.reference(k, state.time_s)
         err_vec = ref[0] - state.tip_m
         err = np.sqrt(np.einsum("bi,bi->b", err_vec, err_vec))
-        inside = k <= self.n_steps
-        self.max_err = np.maximum(self.max_err, np.where(inside, err, 0.0))
-        self.sum_sq += np.where(inside, err * err, 0.0)
+        if k <= self._all_inside:  # no run has ended: no masks
+            np.maximum(self.max_err, err, out=self.max_err)
+            err *= err
+            self.sum_sq += err
+        else:
+            inside = k <= self.n_steps
+            self.max_err = np.maximum(self.max_err, np.where(inside, err, 0.0))
+            self.sum_sq += np.where(inside, err * err, 0.0)
         if self._u_prev is not None:  # the current after step k-1 flows during that step
             power = np.einsum("bi,bi->b", self._u_prev, state.current_a)
-            self.energy += np.where(k - 1 < self.n_steps, power * self.h, 0.0)
-        at_end = self.n_steps == k
-        if at_end.any():
+            if k - 1 < self._all_inside:
+                power *= self.h
+                self.energy += power
+            else:
+                self.energy += np.where(k - 1 < self.n_steps, power * self.h, 0.0)
+        if k in self._end_steps:
+            at_end = self.n_steps == k
             self.q_final[at_end] = state.q[at_end]
         return state, ref
 
     def control(self, k: int) -> None:
-        """Observe state k, run the controller and write the voltages for step k."""
+        """Observe state k, run the controller and write the voltages for step k.
+
+        The controller skips its per-step input checks (``validate=False``): the state comes
+        from a batch that :meth:`_read_state` keeps finite, the reference from a validated
+        :class:`~envs.trajectory.HumanLikeReach`.
+        """
         state, ref = self.observe(k)
-        res = self.controller(state, Reference(*ref))
+        res = self.controller(state, Reference(*ref), validate=False)
         self.ctrl[:] = res.voltage_v
-        inside = (k < self.n_steps)[:, None]
-        self.peak_tau = np.maximum(self.peak_tau, np.where(inside, np.abs(res.torque_nm), 0.0))
-        self.peak_u = np.maximum(self.peak_u, np.where(inside, np.abs(res.voltage_v), 0.0))
-        self.saturated += res.saturated.any(axis=1) & inside[:, 0]
+        if k < self._all_inside:
+            np.maximum(self.peak_tau, np.abs(res.torque_nm), out=self.peak_tau)
+            np.maximum(self.peak_u, np.abs(res.voltage_v), out=self.peak_u)
+            self.saturated += res.saturated.any(axis=1)
+        else:
+            inside = (k < self.n_steps)[:, None]
+            self.peak_tau = np.maximum(self.peak_tau, np.where(inside, np.abs(res.torque_nm), 0.0))
+            self.peak_u = np.maximum(self.peak_u, np.where(inside, np.abs(res.voltage_v), 0.0))
+            self.saturated += res.saturated.any(axis=1) & inside[:, 0]
         self._u_prev = res.voltage_v
 
     def step(self) -> None:
