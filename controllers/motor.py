@@ -64,14 +64,19 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
     in_order = robot.act_in_dof_order  # actuator a drives dof a: no gathers
     tau_act = tau if in_order else tau[:, robot.act_dof]
     c = robot.tiled_constants(tau.shape[0])  # (B, n_act) constants: numpy's fast loops
-    limit = c["limit"]
-    tau_lim = np.minimum(np.maximum(tau_act, c["neg_limit"]), limit)  # np.clip, without its overhead
-    R, K, N, E = c["R"], c["K"], c["N"], c["E"]
-    speed = N * (state.qd if in_order else state.qd[:, robot.act_dof])
+    limit, neg_limit = c["limit"], c["neg_limit"]
+    tau_lim = np.minimum(np.maximum(tau_act, neg_limit), limit)  # np.clip, without its overhead
     i_now = state.current_a
-    u = R * (tau_lim / c["NK"] - c["one_minus_E"] * i_now) / E + K * speed
+    # Back-EMF K N qd; u = R/(N K E) tau - R (1 - E)/E i + K N qd; i+ = (1 - E) i + E/R (u - K N qd).
+    emf = c["KN"] * (state.qd if in_order else state.qd[:, robot.act_dof])
+    u = c["R_over_NKE"] * tau_lim
+    u -= c["R_one_minus_E_over_E"] * i_now
+    u += emf
     u_clip = np.minimum(np.maximum(u, c["lo"]), c["hi"])
-    i_next = i_now + (u_clip / R - K * speed / R - i_now) * E
-    applied = np.minimum(np.maximum(c["NK"] * i_next, c["neg_limit"]), limit)
-    saturated = (u_clip != u) | (tau_lim != tau_act)
+    i_next = np.subtract(u_clip, emf, out=emf)
+    i_next *= c["E_over_R"]
+    i_next += c["one_minus_E"] * i_now
+    applied = np.minimum(np.maximum(c["NK"] * i_next, neg_limit), limit)
+    saturated = u_clip != u
+    saturated |= tau_lim != tau_act
     return MotorCommand(voltage_v=u_clip, torque_nm=applied, saturated=saturated)

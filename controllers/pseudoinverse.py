@@ -65,10 +65,7 @@ class PinvSystem:
     def __init__(self, jac: NDArray, weight: tuple[str, NDArray], threshold: float, max_damping: float) -> None:
         b, m, n = jac.shape
         self.jac, self.weight = jac, weight
-        if weight[0] == "inverse":
-            self.a = (jac.reshape(-1, n) @ weight[1]).reshape(b, m, n)
-        else:
-            self.a = np.swapaxes(cho_solve(weight[1], np.swapaxes(jac, 1, 2)), 1, 2)
+        self.a = self.right_winv(jac)
         inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
         self.inner = 0.5 * (inner + np.swapaxes(inner, 1, 2))
         self.damping = np.zeros(b)
@@ -84,6 +81,19 @@ class PinvSystem:
             chol[near] = cholesky(self.inner[near] + self.damping[near, None, None] * np.eye(m))
             linv[near] = inverse_lower(chol[near])
         self.chol, self.chol_inv = chol, linv  # solves multiply by L^-1 and L^-T: two batched products
+
+    def right_winv(self, mat: NDArray) -> NDArray:
+        """``mat W^-1`` for stacked rows ``mat`` ``(B, k, n)`` (W symmetric): ``A = J W^-1`` for ``mat = J``."""
+        kind, w = self.weight
+        b, k, n = mat.shape
+        if kind == "inverse":
+            return (mat.reshape(-1, n) @ w).reshape(b, k, n)
+        return np.swapaxes(cho_solve(w, np.swapaxes(mat, 1, 2)), 1, 2)
+
+    def multiplier(self, rhs: NDArray) -> NDArray:
+        """``lambda = (J W^-1 J^T + lambda^2 I)^-1 b = L^-T L^-1 b``, ``(B, m)``, unchecked: the
+        multiplier of :meth:`solve` (whose ``x = A^T lambda``) for a trusted ``b``."""
+        return np.einsum("bkm,bk->bm", self.chol_inv, matvec(self.chol_inv, rhs))
 
     def _winv(self, v: NDArray) -> NDArray:
         """W^-1 v, ``(B, n)``."""
@@ -102,7 +112,7 @@ class PinvSystem:
         if offset is not None:
             winv_c = self._winv(check_finite("c", offset))
             b = b + matvec(self.jac, winv_c)
-        lam = np.einsum("bkm,bk->bm", self.chol_inv, matvec(self.chol_inv, b))  # L^-T L^-1 b
+        lam = self.multiplier(b)  # L^-T L^-1 b
         x = np.einsum("bmn,bm->bn", self.a, lam)
         if winv_c is not None:
             x = x - winv_c

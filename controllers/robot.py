@@ -87,6 +87,8 @@ class Robot:
         with np.errstate(divide="ignore"):
             self.current_gain = np.where(self.tau_e_s > 0, -np.expm1(-h / self.tau_e_s), 1.0)
         self.act_index = np.where(self.tau_e_s > 0, m.actuator_actadr + m.actuator_actnum - 1, -1)
+        self._act_has = self.act_index >= 0
+        self._act_all = bool(self._act_has.all())  # every motor has an inductance: one gather
         # Velocity derivative D that the integrator folds into (M + h D): reflected motor
         # damping for Euler; implicitfast/implicit also linearise the back-EMF, G^2 E K^2 / R.
         damping = m.dof_damping.copy()
@@ -110,7 +112,10 @@ class Robot:
             limit = self.gear * self.force_limit_nm
             consts = {"limit": limit, "neg_limit": -limit, "R": self.resistance_ohm, "K": self.motorconst,
                       "N": self.gear, "E": self.current_gain, "NK": self.gear * self.motorconst,
-                      "one_minus_E": 1.0 - self.current_gain,
+                      "one_minus_E": 1.0 - self.current_gain, "KN": self.motorconst * self.gear,
+                      "R_over_NKE": self.resistance_ohm / (self.gear * self.motorconst * self.current_gain),
+                      "R_one_minus_E_over_E": self.resistance_ohm * (1.0 - self.current_gain) / self.current_gain,
+                      "E_over_R": self.current_gain / self.resistance_ohm,
                       "lo": self.ctrlrange_v[:, 0], "hi": self.ctrlrange_v[:, 1],
                       "h_damping": self.model.opt.timestep * self.implicit_damping}
             tiled = {k: np.tile(v, (batch, 1)) for k, v in consts.items()}
@@ -139,9 +144,9 @@ class Robot:
     def currents(self, act: NDArray) -> NDArray:
         """Motor currents [A] from the activation array ``(B, na)``; 0 where L = 0."""
         act = np.asarray(act, dtype=float).reshape(act.shape[0], -1)
-        has = self.act_index >= 0
-        if has.all():  # every motor has an inductance: one gather
+        if self._act_all:  # every motor has an inductance: one gather
             return act[:, self.act_index]
+        has = self._act_has
         out = np.zeros((act.shape[0], self.gear.size))
         out[:, has] = act[:, self.act_index[has]]
         return out

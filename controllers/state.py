@@ -79,6 +79,9 @@ class State:
     @property
     def tip_velocity_m_s(self) -> NDArray:
         """Site velocity J qd [m/s], ``(B, 3)``."""
+        cached = self.__dict__.get("_tip_velocity")  # set by from_batch, which computes J qd anyway
+        if cached is not None:
+            return cached
         return np.einsum("bij,bj->bi", self.jac, self.qd)
 
     @property
@@ -126,10 +129,14 @@ class State:
         jac_dot += (p_dot @ _SKEW).reshape(b, 3, 3).swapaxes(1, 2) @ cdof[..., :3].swapaxes(1, 2)
         if robot.site_dof_masked:
             jac_dot *= robot.site_dof_mask
-        return cls(
+        state = cls(
             time_s=np.array(fields["time"], dtype=float).reshape(-1),
-            q=np.array(fields["qpos"][:, robot.qpos_index]), qd=np.array(qd),
+            q=fields["qpos"][:, robot.qpos_index], qd=np.array(qd),  # an index array: already a copy
             current_a=robot.currents(fields["act"]), mass=mass, jac=jac, jac_dot=jac_dot,
             bias_nm=np.array(fields["qfrc_bias"]), passive_nm=np.array(fields["qfrc_passive"]),
             tip_m=np.array(p),
         )
+        # J qd of these J and qd, kept outside the dataclass fields: ``dataclasses.replace``
+        # builds a new State without it, whose property then recomputes it from its own fields.
+        object.__setattr__(state, "_tip_velocity", p_dot)
+        return state
