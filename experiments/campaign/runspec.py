@@ -8,7 +8,7 @@ plus its metrics) of the Parquet dataset.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 __all__ = ["RunSpec", "METRIC_KEYS"]
@@ -64,7 +64,7 @@ class RunSpec:
 
     def row(self) -> dict[str, Any]:
         """The run's parameters as flat Parquet-friendly columns."""
-        d = asdict(self)
+        d = {f.name: getattr(self, f.name) for f in fields(self)}  # asdict() deep-copies: 10x slower
         d["gains"] = ",".join(f"{k}={v:g}" for k, v in sorted(self.gains.items()))
         d["w"] = list(self.w) if self.w is not None else None
         d["start_m"], d["end_m"] = list(self.start_m), list(self.end_m)
