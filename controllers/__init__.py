@@ -16,7 +16,7 @@ from .robot import Robot
 from .state import BATCH_FIELDS, State
 
 __all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "Reference",
-           "Robot", "State", "BATCH_FIELDS", "make"]
+           "Robot", "State", "BATCH_FIELDS", "controller_class", "make"]
 
 #: Name -> "module:Class" of every criterion.
 CONTROLLERS = {
@@ -26,6 +26,18 @@ CONTROLLERS = {
     "acceleration": "acceleration:AccelerationController",
     "energy": "energy:EnergyController",
 }
+
+
+def controller_class(name: str) -> type[Controller]:
+    """The class of a controller name, imported on first use.
+
+    Raises:
+        ControllerInputError: On an unknown name.
+    """
+    if name not in CONTROLLERS:
+        raise ControllerInputError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
+    module, cls = CONTROLLERS[name].split(":")
+    return getattr(import_module(f"{__name__}.{module}"), cls)
 
 
 def make(name: str, robot: Robot, **options) -> Controller:
@@ -39,7 +51,4 @@ def make(name: str, robot: Robot, **options) -> Controller:
     Raises:
         ControllerInputError: On an unknown name.
     """
-    if name not in CONTROLLERS:
-        raise ControllerInputError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
-    module, cls = CONTROLLERS[name].split(":")
-    return getattr(import_module(f"{__name__}.{module}"), cls)(robot, **options)
+    return controller_class(name)(robot, **options)

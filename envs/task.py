@@ -124,8 +124,7 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
     return q
 
 
-def _consistent_velocity(robot: Robot, data: mujoco.MjData, q: NDArray, reach: HumanLikeReach,
-                         dt_s: float) -> NDArray:
+def _consistent_velocity(robot: Robot, data: mujoco.MjData, q: NDArray, reach: HumanLikeReach) -> NDArray:
     """Minimum-norm qd with J qd = xd_ref(-h/2) (eq 50 at t = 0), so the tip starts on the reference."""
     m = robot.model
     data.qpos[:] = q
@@ -166,7 +165,7 @@ def plan_episode(robot: Robot, scratch: mujoco.MjData, defaults: Mapping[str, An
     if cfg.get("qd0_rad_s") is not None:
         qd0 = _vector("qd0_rad_s", cfg["qd0_rad_s"], nv)
     else:
-        qd0 = _consistent_velocity(robot, scratch, q0, reach, dt_s)
+        qd0 = _consistent_velocity(robot, scratch, q0, reach)
     qd0 = qd0 + rng.uniform(-noise, noise, nv)
     n_steps = max(1, int(round((duration + settle) / dt_s)))
     return Episode(reach=reach, n_steps=n_steps, q0_rad=q0, qd0_rad_s=qd0)

@@ -40,10 +40,7 @@ def controller_options(name: str, weights: str | None) -> tuple[dict[str, Any], 
     Raises:
         ControllerInputError: If ``weights`` is given for a criterion without synergy weights.
     """
-    if name not in controllers.CONTROLLERS:
-        raise ControllerInputError(f"unknown controller {name!r}; choose from {sorted(controllers.CONTROLLERS)}")
-    module, cls = controllers.CONTROLLERS[name].split(":")
-    params = inspect.signature(getattr(__import__(f"controllers.{module}", fromlist=[cls]), cls)).parameters
+    params = inspect.signature(controllers.controller_class(name)).parameters
     if "weights" in params:
         return {"weights": weights or "model"}, weights or "model"
     if weights is not None:

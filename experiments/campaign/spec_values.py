@@ -11,7 +11,6 @@ import inspect
 import math
 from collections.abc import Callable
 from functools import cache
-from importlib import import_module
 from typing import Any
 
 import controllers
@@ -102,16 +101,10 @@ VECTOR_LENGTHS = {"w": N_JOINTS, "start_m": 3, "end_m": 3}
 
 
 @cache
-def _controller_class(name: str) -> type[Controller]:
-    module, cls = controllers.CONTROLLERS[name].split(":")
-    return getattr(import_module(f"controllers.{module}"), cls)
-
-
-@cache
 def gain_names(name: str) -> tuple[str, ...]:
     """Numeric keyword options (gains, damping, thresholds) of a controller and its base class."""
     names = []
-    for fn in (_controller_class(name).__init__, Controller.__init__):
+    for fn in (controllers.controller_class(name).__init__, Controller.__init__):
         for p in inspect.signature(fn).parameters.values():
             if p.kind is p.KEYWORD_ONLY and isinstance(p.default, float) and p.name not in names:
                 names.append(p.name)
@@ -120,4 +113,4 @@ def gain_names(name: str) -> tuple[str, ...]:
 
 def accepts(name: str, option: str) -> bool:
     """Whether controller ``name`` takes the keyword option ``option`` (``weights`` or ``w``)."""
-    return option in inspect.signature(_controller_class(name)).parameters
+    return option in inspect.signature(controllers.controller_class(name)).parameters
