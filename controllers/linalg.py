@@ -7,6 +7,7 @@ whole batch at once. Arrays are ``(B, n, n)`` matrices and ``(B, n, k)`` right-h
 
     A = L L^T                         (Cholesky, L lower triangular)
     L y = b,  L^T x = y               (forward and back substitution)
+    A^-1 = adj(A) / det(A)            (3x3 symmetric, closed form: the pseudoinverse's inner matrix)
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["cholesky", "solve_lower", "solve_lower_t", "cho_solve", "cho_inverse", "matvec", "batch_eye",
-           "inverse_lower"]
+           "inverse_lower", "sym3_inverse"]
 
 
 @lru_cache(maxsize=64)
@@ -87,6 +88,36 @@ def cho_inverse(chol: NDArray) -> NDArray:
     """``(L L^T)^-1`` from the lower Cholesky factor, symmetrised, ``(B, n, n)``."""
     inv = cho_solve(chol, batch_eye(*chol.shape[:2]))
     return 0.5 * (inv + np.swapaxes(inv, 1, 2))
+
+
+#: Lower-triangle entries (a, b, c, d, e, f) of a flattened symmetric 3x3 ``[[a, ., .], [b, d, .], [c, e, f]]``.
+_SYM3_LOWER = np.array([0, 3, 6, 4, 7, 8])
+#: Cofactors of that matrix, ``(d f - e e, c e - b f, b e - c d, a f - c c, b c - a e, a d - b b)``, as
+#: ``s[P] * s[Q] - s[R] * s[S]`` over the six entries ``s`` (the adjugate's lower triangle, same order).
+_SYM3_COFACTOR = np.array([[3, 2, 1, 0, 1, 0], [5, 4, 4, 5, 2, 3], [4, 1, 2, 2, 0, 1], [4, 5, 3, 2, 4, 1]])
+#: The six entries back to a full row-major 3x3.
+_SYM3_FULL = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+
+
+def sym3_inverse(a: NDArray) -> NDArray:
+    """Inverse of symmetric ``(B, 3, 3)`` in closed form, ``A^-1 = adj(A) / det(A)``, reading
+    only the lower triangle; inf or NaN entries for a singular member instead of raising.
+
+    A handful of whole-batch operations, against a dozen for :func:`cholesky` and
+    :func:`inverse_lower`; its error grows with cond(A) rather than sqrt(cond(A)), which
+    suits well-conditioned (damped) matrices such as the 3-D task's ``J W^-1 J^T``.
+    """
+    b = a.shape[0]
+    if a.shape[1:] != (3, 3):
+        raise ValueError(f"sym3_inverse takes (B, 3, 3), got {a.shape}")
+    flat = a.reshape(b, 9)
+    factors = flat[:, _SYM3_LOWER[_SYM3_COFACTOR]]  # (B, 4, 6): P, Q, R, S in one gather
+    adj = factors[:, 0] * factors[:, 1]
+    adj -= factors[:, 2] * factors[:, 3]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        det = np.einsum("bi,bi->b", flat[:, _SYM3_LOWER[:3]], adj[:, :3])  # first column against its cofactors
+        adj /= det[:, None]
+    return adj[:, _SYM3_FULL].reshape(b, 3, 3)
 
 
 def matvec(a: NDArray, x: NDArray) -> NDArray:

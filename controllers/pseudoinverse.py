@@ -2,9 +2,10 @@
 
     J_W^PI = W^-1 J^T (J W^-1 J^T)^-1                                    (eq 36)
 
-computed from Cholesky factors (:mod:`controllers.linalg`), batched over a leading
-axis; a shared W is factored once, and one factorisation of J and W serves every
-right-hand side (:meth:`WeightedPinv.prepare`). Near a singular J the inner matrix becomes
+computed with the batched kernels of :mod:`controllers.linalg` (W by Cholesky, the
+inner 3x3 ``J W^-1 J^T`` of a 3-D task in closed form), batched over a leading axis; a
+shared W is factored once, and one factorisation of J and W serves every right-hand
+side (:meth:`WeightedPinv.prepare`). Near a singular J the inner matrix becomes
 ``J W^-1 J^T + lambda^2 I`` (damped least squares); the damping switches on only
 when the smallest singular value sigma of the weighted Jacobian ``J L^-T``
 (``W = L L^T``) falls below ``threshold`` (eigenvalues are computed only where the
@@ -21,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import check_finite, check_spd
-from .linalg import cho_inverse, cho_solve, cholesky, inverse_lower, matvec
+from .linalg import cho_inverse, cho_solve, cholesky, inverse_lower, matvec, sym3_inverse
 
 __all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
 
@@ -51,9 +52,10 @@ class PinvResult:
 class PinvSystem:
     """J and W of one batch, factored once; :meth:`solve` any number of right-hand sides.
 
-    Holds ``A = J W^-1``, the damping lambda^2, the Cholesky factor L of
-    ``J W^-1 J^T + lambda^2 I`` and L^-1, which the near-singularity test needs anyway
-    and which turns each solve into two batched products.
+    Holds ``A = J W^-1``, the damping lambda^2 and a factor of ``(J W^-1 J^T + lambda^2 I)^-1``
+    (its closed-form inverse for a 3-D task, else L^-1 of its Cholesky factor), whose trace
+    the near-singularity test needs anyway and which turns each solve into two or three
+    batched products.
 
     Args:
         jac: J, ``(B, m, n)``.
@@ -66,21 +68,36 @@ class PinvSystem:
         b, m, n = jac.shape
         self.jac, self.weight = jac, weight
         self.a = self.right_winv(jac)
-        inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
-        self.inner = 0.5 * (inner + np.swapaxes(inner, 1, 2))
+        # Only the lower triangle is read (factor, eigvalsh): no symmetrisation needed.
+        self.inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
         self.damping = np.zeros(b)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            chol = cholesky(self.inner)
-            # sigma^2 >= 1 / tr(inner^-1) = 1 / |L^-1|_F^2: rows past the threshold need no eigenvalues.
-            linv = inverse_lower(chol)
-            near = ~(np.einsum("bij,bij->b", linv, linv) * threshold**2 < 1.0)
-        if near.any():
+        factor = self._factor(self.inner)
+        # sigma^2 >= 1 / tr(inner^-1): rows past the threshold need no eigenvalues. A rounded
+        # singular inner can come out indefinite, with a trace <= 0 (or NaN): near as well.
+        bound = self._trace_inverse(factor) * threshold**2
+        if b and not (bound.min() > 0.0 and bound.max() < 1.0):  # a NaN fails both: two reductions
+            near = ~((bound > 0.0) & (bound < 1.0))
             sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
             ratio = np.clip(sigma / threshold, 0.0, 1.0)
             self.damping[near] = (1.0 - ratio**2) * max_damping**2
-            chol[near] = cholesky(self.inner[near] + self.damping[near, None, None] * np.eye(m))
-            linv[near] = inverse_lower(chol[near])
-        self.chol, self.chol_inv = chol, linv  # solves multiply by L^-1 and L^-T: two batched products
+            factor[1][near] = self._factor(self.inner[near] + self.damping[near, None, None] * np.eye(m))[1]
+        self.factor = factor
+
+    @staticmethod
+    def _factor(inner: NDArray) -> tuple[str, NDArray]:
+        """``("inverse", inner^-1)`` for a 3-D task (closed form), else ``("lower_inverse", L^-1)``
+        with ``inner = L L^T``: the factored form keeps the residual small for the larger, less
+        well-conditioned systems (the energy criterion's kink adds a fourth row)."""
+        if inner.shape[1:] == (3, 3):
+            return "inverse", sym3_inverse(inner)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return "lower_inverse", inverse_lower(cholesky(inner))
+
+    @staticmethod
+    def _trace_inverse(factor: tuple[str, NDArray]) -> NDArray:
+        """``tr(inner^-1)``, ``(B,)``: the trace of the inverse, or ``|L^-1|_F^2``."""
+        kind, mat = factor
+        return np.einsum("bii->b", mat) if kind == "inverse" else np.einsum("bij,bij->b", mat, mat)
 
     def right_winv(self, mat: NDArray) -> NDArray:
         """``mat W^-1`` for stacked rows ``mat`` ``(B, k, n)`` (W symmetric): ``A = J W^-1`` for ``mat = J``."""
@@ -91,28 +108,40 @@ class PinvSystem:
         return np.swapaxes(cho_solve(w, np.swapaxes(mat, 1, 2)), 1, 2)
 
     def multiplier(self, rhs: NDArray) -> NDArray:
-        """``lambda = (J W^-1 J^T + lambda^2 I)^-1 b = L^-T L^-1 b``, ``(B, m)``, unchecked: the
-        multiplier of :meth:`solve` (whose ``x = A^T lambda``) for a trusted ``b``."""
-        return np.einsum("bkm,bk->bm", self.chol_inv, matvec(self.chol_inv, rhs))
+        """``lambda = (J W^-1 J^T + lambda^2 I)^-1 b``, ``(B, m)``, unchecked: the multiplier of
+        :meth:`solve` (whose ``x = A^T lambda``) for a trusted ``b``."""
+        kind, mat = self.factor
+        if kind == "inverse":
+            return matvec(mat, rhs)
+        return np.einsum("bkm,bk->bm", mat, matvec(mat, rhs))  # L^-T L^-1 b
 
     def _winv(self, v: NDArray) -> NDArray:
         """W^-1 v, ``(B, n)``."""
         kind, mat = self.weight
         return v @ mat if kind == "inverse" else cho_solve(mat, v[..., None])[..., 0]
 
-    def solve(self, rhs: NDArray, *, offset: NDArray | None = None) -> PinvResult:
+    def solve(self, rhs: NDArray, *, offset: NDArray | None = None, check: bool = True) -> PinvResult:
         """Minimise ``1/2 x^T W x + c^T x`` subject to ``J x = b`` for this J and W.
 
             x = W^-1 J^T (J W^-1 J^T + lambda^2 I)^-1 (b + J W^-1 c) - W^-1 c
+
+        Args:
+            rhs: b, ``(B, m)``.
+            offset: Optional linear cost c, ``(B, n)``.
+            check: Check b and c (finite, right shape); a controller whose inputs were
+                checked once per step passes False.
         """
-        b = check_finite("b", rhs)
-        if b.shape != self.jac.shape[:2]:
-            raise ValueError(f"b must be {self.jac.shape[:2]}, got {b.shape}")
+        b = rhs
+        if check:
+            b = check_finite("b", rhs)
+            if b.shape != self.jac.shape[:2]:
+                raise ValueError(f"b must be {self.jac.shape[:2]}, got {b.shape}")
+            offset = None if offset is None else check_finite("c", offset)
         winv_c = None
         if offset is not None:
-            winv_c = self._winv(check_finite("c", offset))
+            winv_c = self._winv(offset)
             b = b + matvec(self.jac, winv_c)
-        lam = self.multiplier(b)  # L^-T L^-1 b
+        lam = self.multiplier(b)
         x = np.einsum("bmn,bm->bn", self.a, lam)
         if winv_c is not None:
             x = x - winv_c
@@ -154,23 +183,24 @@ class WeightedPinv:
         self._winv[key] = cho_inverse(chol[None])[0]
         return "inverse", self._winv[key]
 
-    def prepare(self, jac: NDArray, weight: NDArray) -> PinvSystem:
+    def prepare(self, jac: NDArray, weight: NDArray, *, check: bool = True) -> PinvSystem:
         """Factor J and W once for several :meth:`PinvSystem.solve` calls.
 
         Args:
             jac: J, shape ``(B, m, n)``.
-            weight: W, SPD, shape ``(B, n, n)`` or ``(n, n)``.
+            weight: W, SPD, shape ``(B, n, n)`` or ``(n, n)`` (always checked, once per W).
+            check: Check that J is finite (False: the caller checked it).
 
         Raises:
             ValueError: On non-finite input, mismatched shapes or a W that is not SPD.
         """
-        jac = check_finite("J", jac)
+        jac = check_finite("J", jac) if check else jac
         if jac.ndim != 3:
             raise ValueError(f"J must be (B, m, n); got {jac.shape}")
         return PinvSystem(jac, self._factor(weight, jac.shape[2]), self.threshold, self.max_damping)
 
     def solve(
-        self, jac: NDArray, weight: NDArray, rhs: NDArray, *, offset: NDArray | None = None
+        self, jac: NDArray, weight: NDArray, rhs: NDArray, *, offset: NDArray | None = None, check: bool = True
     ) -> PinvResult:
         """Minimise ``1/2 x^T W x + c^T x`` subject to ``J x = b`` (damped near singularities).
 
@@ -183,11 +213,13 @@ class WeightedPinv:
             weight: W, SPD, shape ``(B, n, n)`` or ``(n, n)``.
             rhs: b, shape ``(B, m)``.
             offset: Optional linear cost c, shape ``(B, n)``.
+            check: Check J, b and c (finite, matching shapes); False for inputs the caller checked.
 
         Raises:
             ValueError: On non-finite input, mismatched shapes or a W that is not SPD.
         """
-        jac, rhs = check_finite("J", jac), check_finite("b", rhs)
-        if jac.ndim != 3 or rhs.shape != jac.shape[:2]:
-            raise ValueError(f"J must be (B, m, n) and b (B, m); got {jac.shape} and {rhs.shape}")
-        return self.prepare(jac, weight).solve(rhs, offset=offset)
+        if check:
+            jac, rhs = check_finite("J", jac), check_finite("b", rhs)
+            if jac.ndim != 3 or rhs.shape != jac.shape[:2]:
+                raise ValueError(f"J must be (B, m, n) and b (B, m); got {jac.shape} and {rhs.shape}")
+        return self.prepare(jac, weight, check=check).solve(rhs, offset=offset, check=check)

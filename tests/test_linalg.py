@@ -1,0 +1,60 @@
+"""The batched small-matrix kernels of controllers.linalg against LAPACK (numpy.linalg)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.linalg import cho_inverse, cho_solve, cholesky, inverse_lower, matvec, sym3_inverse
+
+B = 64
+
+
+def spd(rng: np.random.Generator, n: int, cond: float = 1e3) -> np.ndarray:
+    """Random SPD ``(B, n, n)`` with eigenvalues spread over [1/cond, 1]."""
+    q, _ = np.linalg.qr(rng.normal(size=(B, n, n)))
+    eig = np.geomspace(1.0 / cond, 1.0, n) * rng.uniform(0.5, 2.0, size=(B, 1))
+    return np.einsum("bij,bj,bkj->bik", q, eig, q)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 6])
+def test_cholesky_and_solves_match_lapack(n):
+    rng = np.random.default_rng(n)
+    a, rhs = spd(rng, n), rng.normal(size=(B, n, 2))
+    chol = cholesky(a)
+    np.testing.assert_allclose(chol, np.linalg.cholesky(a), atol=1e-12)
+    np.testing.assert_allclose(inverse_lower(chol), np.linalg.inv(chol), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(cho_solve(chol, rhs), np.linalg.solve(a, rhs), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(cho_inverse(chol), np.linalg.inv(a), rtol=1e-9, atol=1e-9)
+
+
+def test_sym3_inverse_matches_lapack_and_reads_only_the_lower_triangle():
+    rng = np.random.default_rng(7)
+    a = spd(rng, 3)
+    expected = np.linalg.inv(a)
+    np.testing.assert_allclose(sym3_inverse(a), expected, rtol=1e-10, atol=1e-10)
+    upper = np.triu_indices(3, 1)
+    garbage = a.copy()
+    garbage[:, upper[0], upper[1]] = rng.normal(size=(B, 3))  # the upper triangle is never read
+    np.testing.assert_allclose(sym3_inverse(garbage), expected, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(np.einsum("bij,bjk->bik", sym3_inverse(a), a), np.broadcast_to(np.eye(3), a.shape),
+                               atol=1e-10)
+
+
+def test_sym3_inverse_of_a_singular_matrix_is_not_finite_and_does_not_raise():
+    v = np.array([[1.0, 2.0, 3.0]])
+    a = np.stack([v.T @ v, np.zeros((3, 3))])  # rank 1 and rank 0
+    with np.errstate(all="raise"):  # sym3_inverse silences its own division
+        inv = sym3_inverse(a)
+    assert not np.isfinite(inv).all(axis=(1, 2)).any()
+
+
+def test_sym3_inverse_refuses_other_sizes():
+    with pytest.raises(ValueError, match=r"\(B, 3, 3\)"):
+        sym3_inverse(np.eye(4)[None])
+
+
+def test_matvec_is_the_batched_product():
+    rng = np.random.default_rng(2)
+    a, x = rng.normal(size=(B, 3, 5)), rng.normal(size=(B, 5))
+    np.testing.assert_allclose(matvec(a, x), (a @ x[..., None])[..., 0], rtol=1e-13, atol=1e-13)
