@@ -50,7 +50,7 @@ class AccelerationController(Controller):
         xdd_cmd = (ref.xdd_m_s2 + self.kd * (xd_ref - state.tip_velocity_m_s)
                    + self.kp * (ref.x_m - state.tip_m))
         offset = self.null_damping * np.einsum("ij,bj->bi", self.weight, state.qd)
-        acc = self.pinv.solve(state.jac, self.weight, xdd_cmd - state.jac_dot_qd, offset=offset)
+        acc = self.pinv.solve(state.jac, self.weight, xdd_cmd - state.jac_dot_qd, offset=offset, check=False)
         criterion = 0.5 * np.einsum("bi,ij,bj->b", acc.x, self.weight, acc.x)
         return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=acc.x,
                           criterion=criterion, damping=acc.damping)

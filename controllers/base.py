@@ -105,7 +105,11 @@ class ControlResult:
     @property
     def any_saturated(self) -> NDArray:
         """True where any actuator saturated, ``(B,)``."""
-        return self.saturated.any(axis=-1)
+        # An OR of the columns: numpy's reduction along a short last axis is several times slower.
+        out = self.saturated[..., 0].copy()
+        for column in range(1, self.saturated.shape[-1]):
+            out |= self.saturated[..., column]
+        return out
 
 
 def check_gain(name: str, value: float) -> float:
@@ -159,7 +163,11 @@ class Controller:
         return self.pinv.solve(state.jac, weight, np.broadcast_to(xd, state.tip_m.shape)).x
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
-        """Resolve the redundancy; each criterion implements this."""
+        """Resolve the redundancy; each criterion implements this.
+
+        It runs on inputs that :meth:`__call__` checked (or whose caller vouched for them with
+        ``validate=False``), so its pseudoinverse solves pass ``check=False``.
+        """
         raise NotImplementedError
 
     def _check_state(self, state: State) -> None:

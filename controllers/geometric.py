@@ -55,7 +55,7 @@ class GeometricController(Controller):
             self._q_now, self._q_prev = state.q.copy(), state.q - h * state.qd
         x_next = ref.x_m + h * ref.xd_m_s + 0.5 * h * h * ref.xdd_m_s2
         predicted = state.tip_m + np.einsum("bmn,bn->bm", state.jac, self._q_now - state.q)
-        step = self.pinv.solve(state.jac, self.weight, x_next - predicted)
+        step = self.pinv.solve(state.jac, self.weight, x_next - predicted, check=False)
         q_next = self._q_now + step.x
         qd_r = (self._q_now - self._q_prev) / h
         qdd_r = (q_next - 2.0 * self._q_now + self._q_prev) / (h * h)

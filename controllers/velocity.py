@@ -51,12 +51,12 @@ class VelocityController(Controller):
         xd_ref = ref.lagged_velocity(self.robot.model.opt.timestep)
         xd_cmd = xd_ref + self.kx * (ref.x_m - state.tip_m)
         xdd_cmd = ref.xdd_m_s2 + self.kx * (xd_ref - state.tip_velocity_m_s)
-        system = self.pinv.prepare(state.jac, self.weight)  # one factorisation for both solves
-        vel = system.solve(xd_cmd)
+        system = self.pinv.prepare(state.jac, self.weight, check=False)  # one factorisation, two solves
+        vel = system.solve(xd_cmd, check=False)
         qd_r = vel.x
         # offset c = -Jdot^T lambda adds the null-space term (I - J+ J) W^-1 Jdot^T lambda.
         acc = system.solve(xdd_cmd - matvec(state.jac_dot, qd_r),
-                           offset=-np.einsum("bmn,bm->bn", state.jac_dot, vel.multiplier))
+                           offset=-np.einsum("bmn,bm->bn", state.jac_dot, vel.multiplier), check=False)
         criterion = 0.5 * np.einsum("bi,bi->b", qd_r @ self.weight, qd_r)
         return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=acc.x, criterion=criterion,
                           damping=vel.damping, track_joint=True)
