@@ -16,7 +16,6 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from .mcap_hook import record_mcap
 from .runspec import RunSpec
 from .spec_values import CampaignError
 
@@ -45,9 +44,11 @@ def run_chunk_task(runs: list[RunSpec], *, nthread: int, runner: str = DEFAULT_R
     wall_s = time.perf_counter() - start
     if [r.get("run_id") for r in rows] != [r.run_id for r in runs]:
         raise RuntimeError(f"{runner} returned {len(rows)} rows for {len(runs)} runs, or out of order")
+    logged = {run.run_id for run in runs if run.mcap and mcap_dir}
+    if logged:  # the recorder (mcap, protobuf, renderer) is imported only by a chunk that logs
+        from .mcap_hook import record_mcap  # noqa: PLC0415
     for run, row in zip(runs, rows):
-        path = Path(mcap_dir) / f"{run.run_id}.mcap" if run.mcap and mcap_dir else None
-        row["mcap_file"] = record_mcap(run, path) if path is not None else None
+        row["mcap_file"] = record_mcap(run, Path(mcap_dir) / f"{run.run_id}.mcap") if run.run_id in logged else None
         row["chunk_wall_time_s"] = wall_s
     return rows
 

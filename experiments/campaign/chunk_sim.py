@@ -8,6 +8,7 @@ with each run masked to its own [0, T].
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import mujoco
@@ -25,6 +26,9 @@ __all__ = ["ChunkSim"]
 
 _VEL = mujoco.mjtStage.mjSTAGE_VEL
 _DIVERGENCE_COLS = np.array(sorted(DIVERGENCE_WARNINGS))
+#: The same columns as a slice when they are consecutive (a view instead of a gather).
+_DIVERGENCE_SLICE = (slice(int(_DIVERGENCE_COLS[0]), int(_DIVERGENCE_COLS[-1]) + 1)
+                     if np.all(np.diff(_DIVERGENCE_COLS) == 1) else _DIVERGENCE_COLS)
 
 
 def initial_q(robot: Robot, runs: list[RunSpec]) -> NDArray:
@@ -67,13 +71,14 @@ class ChunkSim:
         self._all_inside = int(self.n_steps.min())  # steps k <= this are inside every run's [0, T]
         self._end_steps = set(self.n_steps.tolist())
         self._reference_table()
-        self.max_err, self.sum_sq = np.zeros(n), np.zeros(n)
+        self.max_sq, self.sum_sq = np.zeros(n), np.zeros(n)  # max and sum of |x_ref - x|^2 [m^2]
         self.peak_tau, self.peak_u = np.zeros((n, nu)), np.zeros((n, nu))
         self.energy, self.saturated = np.zeros(n), np.zeros(n, dtype=np.int64)
         self.q_final = np.full((n, robot.nv), np.nan)
         self.diverged = np.zeros(n, dtype=bool)
         self._u_prev: NDArray | None = None
-        self._warn = self.batch.warning[:, _DIVERGENCE_COLS, 1]
+        self._warn = self._warnings()
+        self._warn_total = int(self._warn.sum())
         self._start(initial_q(robot, runs))
 
     def _reference_table(self) -> None:
@@ -109,27 +114,31 @@ class ChunkSim:
     def _check_divergence(self, k: int) -> None:
         """Flag runs whose state is not finite or that raised a divergence warning; reset them."""
         f = self.fields
-        warn = self.batch.warning[:, _DIVERGENCE_COLS, 1]
+        warn = self._warnings()
         bad = (warn != self._warn).any(axis=1)
         bad |= ~(np.isfinite(f["qpos"]).all(axis=1) & np.isfinite(f["qvel"]).all(axis=1)
                  & np.isfinite(f["act"]).all(axis=1))
-        self._warn = warn
+        self._warn, self._warn_total = warn, int(warn.sum())
         new = bad & ~self.diverged
         if new.any():
             self.diverged |= new & (k <= self.n_steps)
             self.batch.reset(np.flatnonzero(new))  # a finite state keeps the controller running
 
+    def _warnings(self) -> NDArray:
+        """Counts of the divergence warnings per simulation, ``(B, 3)`` (a copy)."""
+        return np.array(self.batch.warning[:, _DIVERGENCE_SLICE, 1])
+
     def _read_state(self, k: int) -> State:
         """State k, after :meth:`_check_divergence` unless nothing can have diverged.
 
-        The common case costs three sums and a comparison: a sum is finite only if every
-        term is (a finite state whose sum overflows just takes the exact check). ``State.q``
-        and ``State.qd`` hold every qpos and qvel (a :class:`Robot` has hinge and slide
-        joints only).
+        The common case costs four sums: a sum is finite only if every term is (a finite
+        state whose sum overflows just takes the exact check), and warning counts only grow
+        between resets, so an unchanged total means no new warning. ``State.q`` and
+        ``State.qd`` hold every qpos and qvel (a :class:`Robot` has hinge and slide joints only).
         """
         state = State.from_batch(self.robot, self.fields)
-        warn = self.batch.warning[:, _DIVERGENCE_COLS, 1]
-        if np.isfinite(state.q.sum() + state.qd.sum() + self.fields["act"].sum()) and np.array_equal(warn, self._warn):
+        total = state.q.sum() + state.qd.sum() + self.fields["act"].sum()
+        if math.isfinite(total) and self.batch.warning[:, _DIVERGENCE_SLICE, 1].sum() == self._warn_total:
             return state
         self._check_divergence(k)
         return State.from_batch(self.robot, self.fields)
@@ -138,7 +147,7 @@ class ChunkSim:
         """x, xd, xdd of every run at step k, whose clocks read ``time_s``, each ``(B, 3)``."""
         if self._table is None or k >= len(self._times) or not (time_s == self._times[k]).all():
             return self.reach(time_s)
-        if len(self._table[0][k]) == 1:  # one reach for the batch
+        if len(self._table[0][k]) == 1:  # one reach for the batch: read-only views
             return tuple(np.repeat(v[k], len(time_s), axis=0) for v in self._table)
         return tuple(v[k][self._reach_index] for v in self._table)
 
@@ -147,15 +156,14 @@ class ChunkSim:
         state = self._read_state(k)
         ref = self.reference(k, state.time_s)
         err_vec = ref[0] - state.tip_m
-        err = np.sqrt(np.einsum("bi,bi->b", err_vec, err_vec))
+        sq = np.einsum("bi,bi->b", err_vec, err_vec)
         if k <= self._all_inside:  # no run has ended: no masks
-            np.maximum(self.max_err, err, out=self.max_err)
-            err *= err
-            self.sum_sq += err
+            np.maximum(self.max_sq, sq, out=self.max_sq)
+            self.sum_sq += sq
         else:
-            inside = k <= self.n_steps
-            self.max_err = np.maximum(self.max_err, np.where(inside, err, 0.0))
-            self.sum_sq += np.where(inside, err * err, 0.0)
+            sq = np.where(k <= self.n_steps, sq, 0.0)
+            np.maximum(self.max_sq, sq, out=self.max_sq)
+            self.sum_sq += sq
         if self._u_prev is not None:  # the current after step k-1 flows during that step
             power = np.einsum("bi,bi->b", self._u_prev, state.current_a)
             if k - 1 < self._all_inside:
@@ -181,12 +189,12 @@ class ChunkSim:
         if k < self._all_inside:
             np.maximum(self.peak_tau, np.abs(res.torque_nm), out=self.peak_tau)
             np.maximum(self.peak_u, np.abs(res.voltage_v), out=self.peak_u)
-            self.saturated += res.saturated.any(axis=1)
+            self.saturated += res.any_saturated
         else:
             inside = (k < self.n_steps)[:, None]
             self.peak_tau = np.maximum(self.peak_tau, np.where(inside, np.abs(res.torque_nm), 0.0))
             self.peak_u = np.maximum(self.peak_u, np.where(inside, np.abs(res.voltage_v), 0.0))
-            self.saturated += res.saturated.any(axis=1) & inside[:, 0]
+            self.saturated += res.any_saturated & inside[:, 0]
         self._u_prev = res.voltage_v
 
     def step(self) -> None:
@@ -198,14 +206,14 @@ class ChunkSim:
 
     def metrics(self) -> list[dict[str, Any]]:
         """One dict of :data:`~experiments.campaign.runspec.METRIC_KEYS` per run; NaN where diverged."""
-        rms = np.sqrt(self.sum_sq / (self.n_steps + 1))
+        rms, max_err = np.sqrt(self.sum_sq / (self.n_steps + 1)), np.sqrt(self.max_sq)
         out = []
         for i in range(len(self.n_steps)):
             bad = bool(self.diverged[i])
             val = (lambda x: float("nan") if bad else float(x))  # noqa: E731
             vec = (lambda x: [float("nan")] * len(x) if bad else [float(v) for v in x])  # noqa: E731
             out.append({
-                "max_tip_error_m": val(self.max_err[i]), "rms_tip_error_m": val(rms[i]),
+                "max_tip_error_m": val(max_err[i]), "rms_tip_error_m": val(rms[i]),
                 "q_final_rad": vec(self.q_final[i]), "peak_torque_nm": vec(self.peak_tau[i]),
                 "peak_voltage_v": vec(self.peak_u[i]), "electrical_energy_j": val(self.energy[i]),
                 "saturated_steps": int(self.saturated[i]), "diverged": bad,
