@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from .base import Controller, Reference, Resolution, check_gain
 from .errors import ControllerInputError, SingularJacobianError, check_finite

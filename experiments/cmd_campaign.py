@@ -32,8 +32,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="output directory (default results/campaigns/<campaign name>)")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="local worker processes, or Ray tasks (default local)")
-    p.add_argument("--workers", type=_count, default=1, metavar="N",
-                   help="local worker processes, 0 = in this process; CPUs of a local Ray instance (default 1)")
+    p.add_argument("--workers", type=_count, default=None, metavar="N",
+                   help="local worker processes, 0 = in this process; CPUs of a local Ray instance "
+                        "(default: one per CPU)")
     p.add_argument("--threads", type=_count, default=None, metavar="N",
                    help="MuJoCo threads per chunk (default: CPUs / workers locally, 1 on Ray)")
     p.add_argument("--ray-address", default=None, metavar="ADDR",

@@ -6,7 +6,9 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+import tomllib
 from collections import Counter
 from pathlib import Path
 
@@ -14,10 +16,13 @@ import numpy as np
 import pytest
 
 from envs.mcap_io import run_info
+from experiments.campaign.backends import pool_context, usable_cpus
+from experiments.campaign.batch_runner import run_chunk
 from experiments.campaign.dataset import RunDataset
-from experiments.campaign.driver import run_campaign
+from experiments.campaign.driver import make_chunks, run_campaign
+from experiments.campaign.progress import Progress
 from experiments.campaign.runspec import METRIC_KEYS
-from experiments.campaign.spec import CampaignError, load_spec
+from experiments.campaign.spec import CampaignError, load_spec, parse_spec
 from experiments.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,6 +111,47 @@ def test_in_process_run_matches_the_worker_processes(small_local, tmp_path) -> N
     assert {k: metrics(r) for k, r in serial.items()} == {k: metrics(r) for k, r in parallel.items()}
 
 
+def test_workers_fork_only_from_a_single_threaded_linux_process() -> None:
+    progress = Progress("x", total=1, bar=False)  # the progress bar starts no monitor thread
+    alone = threading.active_count() == 1
+    expected = "fork" if sys.platform.startswith("linux") and alone else "spawn"
+    assert pool_context().get_start_method() == expected
+    progress.close("nowhere")
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert pool_context().get_start_method() == "spawn"
+    finally:
+        stop.set()
+        other.join()
+
+
+def test_spawned_workers_give_the_same_rows(small_local, tmp_path) -> None:
+    path, out = small_local
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)  # a live thread: the workers are spawned, not forked
+    other.start()
+    try:
+        assert pool_context().get_start_method() == "spawn"
+        run_campaign(load_spec(path), out_dir=tmp_path / "spawned", workers=2, nthread=1, bar=False)
+    finally:
+        stop.set()
+        other.join()
+    got, want = rows_by_id(tmp_path / "spawned"), rows_by_id(out)
+    assert {k: metrics(r) for k, r in got.items()} == {k: metrics(r) for k, r in want.items()}
+
+
+def test_chunks_spread_a_small_campaign_over_the_workers() -> None:
+    runs = list(parse_spec(tomllib.loads(KILLABLE)).runs)
+    sizes = lambda **kw: sorted(len(c[1]) for c in make_chunks(runs, 512, **kw))  # noqa: E731
+    assert sizes() == [16] and sizes(workers=2) == [8, 8] and sizes(workers=3) == [5, 5, 6]
+    assert sizes(workers=64) == [1] * 16
+    assert sorted(len(c[1]) for c in make_chunks(runs, 4, workers=2)) == [4, 4, 4, 4]
+    ids = [r.run_id for c in make_chunks(runs, 512, workers=3) for r in c[1]]
+    assert sorted(ids) == sorted(r.run_id for r in runs)
+
+
 def test_ray_backend_gives_the_same_rows(small_local, tmp_path) -> None:
     ray = pytest.importorskip("ray")
     from experiments.campaign.backends import init_ray
@@ -159,6 +205,28 @@ def test_kill_and_resume_loses_and_repeats_nothing(tmp_path) -> None:
     assert set(rows) == {r.run_id for r in load_spec(path).runs}
     assert not list((out / "runs").glob(".tmp-*"))
     assert len({r["chunk_id"] for r in rows.values()}) == total
+
+
+def affinity_runner(runs, *, nthread):
+    """run_chunk, noting the CPUs this worker may run on in a file named by its pid."""
+    cpus = " ".join(map(str, sorted(os.sched_getaffinity(0))))
+    Path(os.environ["ARM4DOF_TEST_AFFINITY_DIR"], f"{os.getpid()}.txt").write_text(cpus)
+    return run_chunk(runs, nthread=nthread)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(usable_cpus()) < 2, reason="needs 2 CPUs")
+def test_local_workers_are_pinned_one_per_cpu(tmp_path, monkeypatch) -> None:
+    notes = tmp_path / "affinity"
+    notes.mkdir()
+    monkeypatch.setenv("ARM4DOF_TEST_AFFINITY_DIR", str(notes))
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("duration_s = 0.15", "duration_s = 0.01")))
+    run_campaign(spec, out_dir=tmp_path / "out", workers=2, nthread=1, runner=f"{__name__}:affinity_runner",
+                 bar=False)
+    seen = {p.stem: p.read_text().split() for p in notes.glob("*.txt")}
+    assert len(seen) == 2, f"expected both workers to step chunks, got {seen}"
+    assert all(len(cpus) == 1 for cpus in seen.values()) and len({c[0] for c in seen.values()}) == 2
+    assert {int(c[0]) for c in seen.values()} <= set(usable_cpus())
+    assert os.sched_getaffinity(0) == set(usable_cpus())  # the parent itself is left free
 
 
 def failing_runner(runs, *, nthread):

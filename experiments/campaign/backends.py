@@ -1,25 +1,36 @@
-"""Where chunks run: in this process, in spawned worker processes, or as Ray tasks.
+"""Where chunks run: in this process, in worker processes, or as Ray tasks.
 
 Every backend runs :func:`run_chunk_task` on each chunk and yields
 ``(chunk, rows)`` as chunks finish, in completion order. A chunk that raises
 stops the campaign (the chunks already finished stay in the dataset).
+
+Local workers are processes, one per core by default, each stepping its chunk on
+one MuJoCo thread in turn with its numpy control step: the cores never wait for
+each other, where threads of one process would take turns on the GIL. They are
+forked on Linux when this process runs no other Python thread (they start in
+about 10 ms, with every module already imported), else spawned (about 0.3 s of
+imports each); see :func:`pool_context`.
 """
 
 from __future__ import annotations
 
 import os
+import sys
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from importlib import import_module
 from multiprocessing import get_context
+from multiprocessing.context import BaseContext
 from pathlib import Path
 from typing import Any
 
 from .runspec import RunSpec
 from .spec_values import CampaignError
 
-__all__ = ["BACKENDS", "DEFAULT_RUNNER", "Chunk", "run_chunk_task", "execute", "init_ray"]
+__all__ = ["BACKENDS", "DEFAULT_RUNNER", "Chunk", "run_chunk_task", "execute", "init_ray", "pool_context",
+           "usable_cpus"]
 
 #: Backend names accepted by ``--backend``.
 BACKENDS = ("local", "ray")
@@ -59,7 +70,7 @@ def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int
 
     Args:
         chunks: ``(chunk_id, runs)`` pairs.
-        backend: ``"local"`` (``workers`` spawned processes; 0 runs in this process) or ``"ray"``.
+        backend: ``"local"`` (``workers`` processes; 0 runs in this process) or ``"ray"``.
         workers: Worker processes (local) or CPUs of a Ray instance this call starts.
         nthread: MuJoCo threads of each chunk's Batch.
         runner: ``module:function`` stepping a chunk.
@@ -94,9 +105,48 @@ def _guarded(chunk: Chunk, call) -> list[dict]:
                             f"{type(exc).__name__}: {exc}") from exc
 
 
+def pool_context() -> BaseContext:
+    """How local workers start: ``fork`` on Linux in a single-threaded process, else ``spawn``.
+
+    A forked worker inherits the imported modules and starts at once; forking is safe
+    only while no other thread could hold a lock the child needs, so any live Python
+    thread (a notebook kernel's, a caller's) means ``spawn``, and so does any platform
+    but Linux. The chunk code is the same either way, and so are the rows.
+    """
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        return get_context("fork")
+    return get_context("spawn")
+
+
+def usable_cpus() -> list[int]:
+    """The CPUs this process may run on (its affinity mask, where the OS has one), sorted."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
+def _pin_worker(counter: Any, cpus: list[int]) -> None:
+    """Pool initializer: pin this worker to the next CPU of ``cpus`` (``counter`` hands them out)."""
+    with counter.get_lock():
+        index = counter.value
+        counter.value += 1
+    os.sched_setaffinity(0, {cpus[index % len(cpus)]})
+
+
 def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator[tuple[Chunk, list[dict]]]:
-    """Spawned worker processes; at most ``2 * workers`` chunks in flight."""
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    """Worker processes (:func:`pool_context`); at most ``2 * workers`` chunks in flight.
+
+    With at most one worker per usable CPU, each worker is pinned to a CPU of its own: a
+    worker alternates between its numpy thread and MuJoCo's stepping thread, and left
+    free the scheduler now and then runs two workers' threads on one CPU while the other
+    idles (measured: 1024 runs in 2 workers, chunk times 2.02-2.40 s unpinned against
+    2.02-2.14 s pinned).
+    """
+    context, cpus = pool_context(), usable_cpus()
+    pin = hasattr(os, "sched_setaffinity") and 1 < workers <= len(cpus)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                               initializer=_pin_worker if pin else None,
+                               initargs=(context.Value("i", 0), cpus) if pin else ())
     todo, running = list(reversed(chunks)), {}
     try:
         while todo or running:

@@ -40,9 +40,9 @@ def initial_q(robot: Robot, runs: list[RunSpec]) -> NDArray:
         start = tuple(float(v) for v in run.start_m)
         if start not in cache:
             cache[start] = solve_ik(robot, scratch, np.array(start))
-        noise = run.noise_rad * np.random.default_rng(run.seed).standard_normal(robot.nv)
         q0[i] = cache[start]
-        q0[i, robot.qpos_index] += noise
+        if run.noise_rad:  # noise 0 adds exactly nothing: skip the generator (~15 us a run)
+            q0[i, robot.qpos_index] += run.noise_rad * np.random.default_rng(run.seed).standard_normal(robot.nv)
     return q0
 
 

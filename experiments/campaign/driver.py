@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .backends import DEFAULT_RUNNER, Chunk, execute
+from .backends import DEFAULT_RUNNER, Chunk, execute, usable_cpus
 from .dataset import RunDataset
 from .progress import Progress
 from .report import write_report
@@ -24,25 +24,34 @@ from .runspec import RunSpec
 from .spec import CampaignSpec
 from .spec_values import CampaignError
 
-__all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads"]
+__all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "default_workers"]
 
 
 @dataclass(frozen=True)
 class CampaignResult:
-    """What a call did: runs in the spec, run now, found done; the report's files."""
+    """What a call did: runs in the spec, run now, found done; the report's files.
+
+    ``run_wall_s`` is the wall time from the call until the last chunk was written [s]
+    (workers' start, stepping, the dataset; not the report), ``report_wall_s`` the report's.
+    """
 
     out_dir: Path
     total: int
     new: int
     resumed: int
     report_files: tuple[Path, ...]
+    run_wall_s: float = 0.0
+    report_wall_s: float = 0.0
 
 
-def make_chunks(runs: list[RunSpec], chunk_runs: int) -> list[Chunk]:
+def make_chunks(runs: list[RunSpec], chunk_runs: int, *, workers: int = 1) -> list[Chunk]:
     """Split runs into chunks of one group each, at most ``chunk_runs`` runs, sizes balanced.
 
-    A chunk's id is a hash of its run ids, so the same runs always give the same file name.
+    A campaign smaller than ``workers * chunk_runs`` gets smaller chunks, about
+    ``len(runs) / workers`` runs each, so that every worker has one. A chunk's id is a hash
+    of its run ids, so the same runs always give the same file name.
     """
+    chunk_runs = max(1, min(chunk_runs, math.ceil(len(runs) / max(1, workers))))
     groups: dict[tuple, list[RunSpec]] = {}
     for run in runs:
         groups.setdefault(run.group, []).append(run)
@@ -56,11 +65,16 @@ def make_chunks(runs: list[RunSpec], chunk_runs: int) -> list[Chunk]:
     return chunks
 
 
+def default_workers() -> int:
+    """Local worker processes by default: one per CPU this process may use."""
+    return len(usable_cpus())
+
+
 def default_threads(backend: str, workers: int) -> int:
     """MuJoCo threads per chunk: the CPUs shared among local workers; 1 per Ray task."""
     if backend == "ray":
         return 1
-    return max(1, (os.cpu_count() or 1) // max(1, workers))
+    return max(1, len(usable_cpus()) // max(1, workers))
 
 
 def _pending(spec: CampaignSpec, data: RunDataset, *, resume: bool, out: Path) -> tuple[list[RunSpec], int]:
@@ -76,7 +90,7 @@ def _pending(spec: CampaignSpec, data: RunDataset, *, resume: bool, out: Path) -
     return [r for r in spec.runs if r.run_id not in done], len(done)
 
 
-def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "local", workers: int = 1,
+def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "local", workers: int | None = None,
                  nthread: int | None = None, resume: bool = False, ray_address: str | None = None,
                  runner: str = DEFAULT_RUNNER, spec_text: str | None = None,
                  bar: bool | None = None) -> CampaignResult:
@@ -86,7 +100,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         spec: The validated campaign.
         out_dir: Output directory (created).
         backend: ``"local"`` or ``"ray"``.
-        workers: Local worker processes (0: in this process), or CPUs of a local Ray instance.
+        workers: Local worker processes (0: in this process), or CPUs of a local Ray instance;
+            default :func:`default_workers`.
         nthread: MuJoCo threads per chunk; default :func:`default_threads`.
         resume: Continue a campaign whose dataset is in ``out_dir``.
         ray_address: Existing Ray cluster (default ``RAY_ADDRESS``, else a local instance).
@@ -97,6 +112,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
     Raises:
         CampaignError: If ``out_dir`` holds another campaign, or one without ``resume``, or a chunk fails.
     """
+    start = time.perf_counter()
     out = Path(out_dir)
     data = RunDataset(out / "runs")
     pending, resumed = _pending(spec, data, resume=resume, out=out)
@@ -104,10 +120,11 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
     data.remove_temporaries()
     if spec_text is not None and not (out / "spec.toml").exists():
         (out / "spec.toml").write_text(spec_text, encoding="utf-8")
+    workers = default_workers() if workers is None else workers
     nthread = default_threads(backend, workers) if nthread is None else nthread
     progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
     try:
-        for (chunk_id, runs), rows in execute(make_chunks(pending, spec.chunk_runs), backend=backend,
+        for (chunk_id, runs), rows in execute(make_chunks(pending, spec.chunk_runs, workers=workers), backend=backend,
                                               workers=workers, nthread=nthread, runner=runner,
                                               mcap_dir=str(out / "mcap"), ray_address=ray_address):
             for row in rows:
@@ -116,6 +133,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
             progress.advance(len(runs))
     finally:
         progress.close(str(out))
+    ran = time.perf_counter()
     files = write_report(data.read(), out, name=spec.name)
     return CampaignResult(out_dir=out, total=len(spec.runs), new=progress.new, resumed=resumed,
-                          report_files=tuple(files))
+                          report_files=tuple(files), run_wall_s=ran - start,
+                          report_wall_s=time.perf_counter() - ran)

@@ -14,6 +14,14 @@ from tqdm import tqdm
 __all__ = ["Progress"]
 
 
+class _Bar(tqdm):
+    """tqdm without its monitor thread, which even a disabled bar starts: the campaign updates
+    the bar itself once per chunk, and a process with no thread but the main one may fork its
+    workers (:func:`~experiments.campaign.backends.pool_context`)."""
+
+    monitor_interval = 0
+
+
 class Progress:
     """Counts finished runs.
 
@@ -32,8 +40,8 @@ class Progress:
         self.new = 0
         self._start = time.perf_counter()
         show = self.stream.isatty() if bar is None else bar
-        self._bar = tqdm(total=total, initial=done, unit="run", desc=name, file=self.stream,
-                         disable=not show, dynamic_ncols=True, smoothing=0.1)
+        self._bar = _Bar(total=total, initial=done, unit="run", desc=name, file=self.stream,
+                         disable=not show, dynamic_ncols=True, smoothing=0.1, miniters=1)
 
     def advance(self, runs: int) -> None:
         """Count ``runs`` more finished runs."""
