@@ -1,12 +1,18 @@
 """Campaign throughput against raw ``Batch.step``, measured side by side in one run.
 
     python benchmarks/bench_campaign.py [--runs 1024] [--steps 1000] [--repeats 3] [--nthread 2]
+                                        [--workers N] [--controllers velocity,...] [--single]
 
 * raw: ``Batch(model, N, nthread, persistent=True)``, constant controls, ``steps`` calls of
   ``Batch.step(stage=mjSTAGE_VEL)``: the ceiling, in arm-steps/s;
-* campaign: ``run_chunk`` on N runs of the paper's example (T = steps h) per controller,
-  everything included (model, initial states, metrics; two overlapped halves, as a
-  campaign runs a chunk): arm-steps/s, runs/s, wall s and the ratio to raw.
+* campaign: :func:`~experiments.campaign.driver.run_campaign` on a spec of N runs of the
+  paper's example (T = steps h), as ``arm4dof campaign`` runs it by default: local worker
+  processes (one per CPU), chunks of ``campaign.chunk_runs``, rows to Parquet. Timed from the
+  call until the last chunk is written, worker start included, the report excluded
+  (``CampaignResult.run_wall_s``; the report's time is printed apart);
+* one process: :func:`~experiments.campaign.batch_runner.run_chunk` on all N runs in this
+  process, its two halves overlapped on threads (what a single worker with ``nthread`` threads
+  reaches; only with ``--single-process``).
 
 The paper's example (section 4) is the velocity criterion, eq 98, with W of eq 97; it is
 timed with both weights, ``model`` and ``paper``, and the goal of issue 6 section 4 (at
@@ -21,6 +27,7 @@ from __future__ import annotations
 import argparse
 import platform
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,7 +40,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 import controllers  # noqa: E402
 from assets import load_model  # noqa: E402
 from experiments.campaign.batch_runner import run_chunk  # noqa: E402
+from experiments.campaign.driver import default_workers, run_campaign  # noqa: E402
 from experiments.campaign.runspec import RunSpec  # noqa: E402
+from experiments.campaign.spec import parse_spec  # noqa: E402
+
+#: Fraction of raw ``Batch.step`` throughput the campaign must reach (issue 6, section 4).
+GOAL = 0.7
 
 
 def time_raw(n: int, steps: int, nthread: int) -> float:
@@ -49,12 +61,25 @@ def time_raw(n: int, steps: int, nthread: int) -> float:
     return time.perf_counter() - start
 
 
-#: Fraction of raw ``Batch.step`` throughput the campaign must reach (issue 6, section 4).
-GOAL = 0.7
+def paper_spec(name: str, weights: str | None, n: int, steps: int):
+    """A campaign of ``n`` runs of the paper's reach with one controller, lasting ``steps`` steps."""
+    sweep = {"controller": name, "duration_s": steps * load_model().opt.timestep, "seed": {"count": n}}
+    if weights is not None:
+        sweep["weights"] = weights
+    return parse_spec({"campaign": {"name": f"bench-{name}"}, "sweep": sweep})
 
 
-def time_campaign(name: str, weights: str | None, n: int, steps: int, nthread: int) -> float:
-    """Seconds for ``run_chunk`` on ``n`` runs of the paper's example lasting ``steps`` steps."""
+def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: int) -> tuple[float, float]:
+    """(run, report) wall seconds of ``arm4dof campaign`` on ``n`` runs of the paper's example."""
+    spec = paper_spec(name, weights, n, steps)
+    with tempfile.TemporaryDirectory() as out:
+        result = run_campaign(spec, out_dir=out, workers=workers, bar=False)
+    assert result.new == n
+    return result.run_wall_s, result.report_wall_s
+
+
+def time_one_process(name: str, weights: str | None, n: int, steps: int, nthread: int) -> float:
+    """Seconds for ``run_chunk`` on ``n`` runs in this process (two overlapped halves)."""
     h = load_model().opt.timestep
     runs = [RunSpec(run_id=f"{name}-{i}", controller=name, weights=weights, duration_s=steps * h)
             for i in range(n)]
@@ -65,34 +90,54 @@ def time_campaign(name: str, weights: str | None, n: int, steps: int, nthread: i
     return elapsed
 
 
-def cases() -> list[tuple[str, str | None]]:
+def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
     """(controller, weights): the paper's example with both weights first, then the rest."""
     rest = [(name, None) for name in sorted(controllers.CONTROLLERS) if name != "velocity"]
-    return [("velocity", "paper"), ("velocity", "model"), *rest]
+    todo = [("velocity", "paper"), ("velocity", "model"), *rest]
+    return [c for c in todo if names is None or c[0] in names]
 
 
-def campaign_table(args: argparse.Namespace) -> None:
-    """Print raw and per-controller campaign throughput with their ratio, and the verdict."""
-    todo = cases()
-    raw, camp, ratio = [], {c: [] for c in todo}, {c: [] for c in todo}
+def measure(args: argparse.Namespace) -> dict[str, dict]:
+    """Per case: lists of raw, campaign, report (and one-process) seconds and ratios, side by side."""
+    out = {c: {"raw": [], "campaign": [], "report": [], "ratio": [], "process": [], "process_ratio": []}
+           for c in cases(args.controllers)}
     for _ in range(args.repeats):
-        for case in todo:  # raw before every case: same conditions, side by side
-            raw.append(time_raw(args.runs, args.steps, args.nthread))
-            camp[case].append(time_campaign(*case, args.runs, args.steps, args.nthread))
-            ratio[case].append(raw[-1] / camp[case][-1])
+        for case, m in out.items():  # raw before every case: same conditions, side by side
+            m["raw"].append(time_raw(args.runs, args.steps, args.nthread))
+            run_s, report_s = time_campaign(*case, args.runs, args.steps, args.workers)
+            m["campaign"].append(run_s)
+            m["report"].append(report_s)
+            m["ratio"].append(m["raw"][-1] / run_s)
+            if args.single_process:
+                m["process"].append(time_one_process(*case, args.runs, args.steps, args.nthread))
+                m["process_ratio"].append(m["raw"][-1] / m["process"][-1])
+    return out
+
+
+def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
+    """The raw ceiling, the campaign per case with its ratio, and the verdict."""
     arm_steps = args.runs * args.steps
-    raw_s = float(np.median(raw))
+    raw = float(np.median([t for m in out.values() for t in m["raw"]]))
     print(f"raw Batch.step   N={args.runs}, {args.steps} steps, nthread={args.nthread}, constant controls: "
-          f"{raw_s:.3f} s, {arm_steps / raw_s / 1e6:.3f} M arm-steps/s (median of {len(raw)})")
-    print(f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6}")
-    for case in todo:
-        wall = float(np.median(camp[case]))
-        print(f"{case[0]:<18} {case[1] or '-':<8} {wall:>8.3f} {arm_steps / wall / 1e6:>14.3f} "
-              f"{args.runs / wall:>8.0f} {np.median(ratio[case]):>6.2f}")
-    worst = min(float(np.median(ratio[c])) for c in todo if c[0] == "velocity")
-    verdict = "meets" if worst >= GOAL else "misses"
-    print(f"verdict: the paper's example (velocity, weights paper and model) runs at {worst:.2f} of raw "
-          f"(worse of the two), {verdict} the {GOAL:.0%} goal")
+          f"{raw:.3f} s, {arm_steps / raw / 1e6:.3f} M arm-steps/s (median of {args.repeats * len(out)})")
+    print(f"campaign: {args.workers} local workers, run wall time (workers' start to the last Parquet part)")
+    head = f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6}"
+    print(head + (f" {'1-proc s':>9} {'ratio':>6}" if args.single_process else "") + f" {'report s':>9}")
+    for (name, weights), m in out.items():
+        wall = float(np.median(m["campaign"]))
+        line = (f"{name:<18} {weights or '-':<8} {wall:>8.3f} {arm_steps / wall / 1e6:>14.3f} "
+                f"{args.runs / wall:>8.0f} {np.median(m['ratio']):>6.2f}")
+        if args.single_process:
+            line += f" {np.median(m['process']):>9.3f} {np.median(m['process_ratio']):>6.2f}"
+        print(line + f" {np.median(m['report']):>9.2f}")
+    paper = [float(np.median(m["ratio"])) for c, m in out.items() if c[0] == "velocity"]
+    if paper:
+        worst = min(paper)
+        verdict = "meets" if worst >= GOAL else "misses"
+        print(f"verdict: the paper's example (velocity, weights paper and model) runs at {worst:.2f} of raw "
+              f"(worse of the two; per-repeat ratios {np.round(out[('velocity', 'paper')]['ratio'], 2).tolist()}"
+              f" and {np.round(out.get(('velocity', 'model'), {'ratio': []})['ratio'], 2).tolist()}), "
+              f"{verdict} the {GOAL:.0%} goal")
 
 
 def main() -> int:
@@ -101,12 +146,16 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=1024)
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--nthread", type=int, default=2)
+    parser.add_argument("--nthread", type=int, default=2, help="MuJoCo threads of the raw batch (and one process)")
+    parser.add_argument("--workers", type=int, default=default_workers(), help="campaign workers (default: CPUs)")
+    parser.add_argument("--controllers", type=lambda s: s.split(","), default=None,
+                        help="comma-separated controllers to time (default: all)")
+    parser.add_argument("--single-process", action="store_true", help="also run_chunk in this process")
     parser.add_argument("--single", action="store_true", help="also the µs/step table of bench_controllers")
     args = parser.parse_args()
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}, python {platform.python_version()}, "
           f"{platform.machine()}; medians over {args.repeats} repeats")
-    campaign_table(args)
+    print_table(args, measure(args))
     if args.single:
         from bench_controllers import main as controllers_main  # noqa: PLC0415
 
