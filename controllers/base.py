@@ -197,11 +197,12 @@ class Controller:
                 passes False to skip these per-step checks; a non-finite input then
                 propagates instead of raising ``ControllerInputError``.
         """
+        shape = state.tip_m.shape
         if validate:
             self._check_state(state)
             ref = Reference.of(ref.x_m, ref.xd_m_s, ref.xdd_m_s2, batch=state.batch_size)
-        elif any(np.shape(v) != state.tip_m.shape for v in (ref.x_m, ref.xd_m_s, ref.xdd_m_s2)):
-            ref = Reference(*(np.broadcast_to(v, state.tip_m.shape) for v in (ref.x_m, ref.xd_m_s, ref.xdd_m_s2)))
+        elif not (np.shape(ref.x_m) == np.shape(ref.xd_m_s) == np.shape(ref.xdd_m_s2) == shape):
+            ref = Reference(*(np.broadcast_to(v, shape) for v in (ref.x_m, ref.xd_m_s, ref.xdd_m_s2)))
         res = self.resolve(state, ref)
         torque = res.torque_nm
         if torque is None:
@@ -211,7 +212,7 @@ class Controller:
                 if res.q_rad is not state.q:  # q_r = q adds exactly nothing
                     qdd = qdd + self.kq * (res.q_rad - state.q)
             torque = inverse_dynamics(self.robot, state, qdd)
-        cmd = torque_to_voltage(self.robot, state, torque)
+        cmd = torque_to_voltage(self.robot, state, torque, check=validate)  # a checked state gives a finite torque
         return ControlResult(
             voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, torque_cmd_nm=torque,
             q_ref_rad=res.q_rad, qd_ref_rad_s=res.qd_rad_s, qdd_ref_rad_s2=res.qdd_rad_s2,

@@ -45,7 +45,7 @@ class MotorCommand:
     saturated: NDArray
 
 
-def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCommand:
+def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray, *, check: bool = True) -> MotorCommand:
     """Voltages for which the next ``mj_step`` applies ``torque_nm`` at the joints.
 
         u = R (tau / (N K) - (1 - E) i) / E + K N qd
@@ -54,13 +54,17 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
         robot: Motor constants and indices.
         state: The state the step starts from (joint velocity and current).
         torque_nm: Desired joint torques per dof [N m], ``(B, nv)``.
+        check: Check that the torque is finite and of the state's shape (False: a controller
+            computed it from inputs it checked).
 
     Returns:
         The clipped voltages, the torque they will actually produce and saturation flags.
     """
-    tau = check_finite("torque_nm", torque_nm)
-    if tau.shape != state.qd.shape:
-        raise ValueError(f"torque_nm must have shape {state.qd.shape}, got {tau.shape}")
+    tau = torque_nm
+    if check:
+        tau = check_finite("torque_nm", torque_nm)
+        if tau.shape != state.qd.shape:
+            raise ValueError(f"torque_nm must have shape {state.qd.shape}, got {tau.shape}")
     in_order = robot.act_in_dof_order  # actuator a drives dof a: no gathers
     tau_act = tau if in_order else tau[:, robot.act_dof]
     c = robot.tiled_constants(tau.shape[0])  # (B, n_act) constants: numpy's fast loops

@@ -73,10 +73,11 @@ class ChunkSim:
         self._reference_table()
         self.max_sq, self.sum_sq = np.zeros(n), np.zeros(n)  # max and sum of |x_ref - x|^2 [m^2]
         self.peak_tau, self.peak_u = np.zeros((n, nu)), np.zeros((n, nu))
-        self.energy, self.saturated = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.power_sum, self.saturated = np.zeros(n), np.zeros(n, dtype=np.int64)  # sum of u i [W]
         self.q_final = np.full((n, robot.nv), np.nan)
         self.diverged = np.zeros(n, dtype=bool)
         self._u_prev: NDArray | None = None
+        self._resets = 0
         self._warn = self._warnings()
         self._warn_total = int(self._warn.sum())
         self._start(initial_q(robot, runs))
@@ -123,6 +124,7 @@ class ChunkSim:
         if new.any():
             self.diverged |= new & (k <= self.n_steps)
             self.batch.reset(np.flatnonzero(new))  # a finite state keeps the controller running
+            self._resets += 1  # their clocks restart: the reference table no longer applies to all
 
     def _warnings(self) -> NDArray:
         """Counts of the divergence warnings per simulation, ``(B, 3)`` (a copy)."""
@@ -144,10 +146,16 @@ class ChunkSim:
         return State.from_batch(self.robot, self.fields)
 
     def reference(self, k: int, time_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """x, xd, xdd of every run at step k, whose clocks read ``time_s``, each ``(B, 3)``."""
-        if self._table is None or k >= len(self._times) or not (time_s == self._times[k]).all():
+        """x, xd, xdd of every run at step k, whose clocks read ``time_s``, each ``(B, 3)``.
+
+        Row k of the table while no run was reset (every clock reads ``self._times[k]``), else
+        for the clocks that still do; the reach itself otherwise.
+        """
+        if self._table is None or k >= len(self._times):
             return self.reach(time_s)
-        if len(self._table[0][k]) == 1:  # one reach for the batch: read-only views
+        if self._resets and not (time_s == self._times[k]).all():
+            return self.reach(time_s)
+        if len(self._table[0][k]) == 1:  # one reach for the batch
             return tuple(np.repeat(v[k], len(time_s), axis=0) for v in self._table)
         return tuple(v[k][self._reach_index] for v in self._table)
 
@@ -165,12 +173,11 @@ class ChunkSim:
             np.maximum(self.max_sq, sq, out=self.max_sq)
             self.sum_sq += sq
         if self._u_prev is not None:  # the current after step k-1 flows during that step
-            power = np.einsum("bi,bi->b", self._u_prev, state.current_a)
+            power = np.einsum("bi,bi->b", self._u_prev, state.current_a)  # [W]; times h in metrics
             if k - 1 < self._all_inside:
-                power *= self.h
-                self.energy += power
+                self.power_sum += power
             else:
-                self.energy += np.where(k - 1 < self.n_steps, power * self.h, 0.0)
+                self.power_sum += np.where(k - 1 < self.n_steps, power, 0.0)
         if k in self._end_steps:
             at_end = self.n_steps == k
             self.q_final[at_end] = state.q[at_end]
@@ -207,6 +214,7 @@ class ChunkSim:
     def metrics(self) -> list[dict[str, Any]]:
         """One dict of :data:`~experiments.campaign.runspec.METRIC_KEYS` per run; NaN where diverged."""
         rms, max_err = np.sqrt(self.sum_sq / (self.n_steps + 1)), np.sqrt(self.max_sq)
+        energy = self.power_sum * self.h  # integral of u i dt [J]
         out = []
         for i in range(len(self.n_steps)):
             bad = bool(self.diverged[i])
@@ -215,7 +223,7 @@ class ChunkSim:
             out.append({
                 "max_tip_error_m": val(max_err[i]), "rms_tip_error_m": val(rms[i]),
                 "q_final_rad": vec(self.q_final[i]), "peak_torque_nm": vec(self.peak_tau[i]),
-                "peak_voltage_v": vec(self.peak_u[i]), "electrical_energy_j": val(self.energy[i]),
+                "peak_voltage_v": vec(self.peak_u[i]), "electrical_energy_j": val(energy[i]),
                 "saturated_steps": int(self.saturated[i]), "diverged": bad,
             })
         return out
