@@ -111,7 +111,10 @@ def pool_context() -> BaseContext:
     A forked worker inherits the imported modules and starts at once; forking is safe
     only while no other thread could hold a lock the child needs, so any live Python
     thread (a notebook kernel's, a caller's) means ``spawn``, and so does any platform
-    but Linux. The chunk code is the same either way, and so are the rows.
+    but Linux. Threads of C libraries are not Python threads: OpenBLAS stops its pool
+    before a fork and starts it again on use (seen here: 2 threads before, 1 in parent and
+    child after), and MuJoCo's batch threads only wait between calls, on ``Batch`` objects
+    the child never touches. The chunk code is the same either way, and so are the rows.
     """
     if sys.platform.startswith("linux") and threading.active_count() == 1:
         return get_context("fork")
