@@ -212,7 +212,7 @@ class Controller:
                 if res.q_rad is not state.q:  # q_r = q adds exactly nothing
                     qdd = qdd + self.kq * (res.q_rad - state.q)
             torque = inverse_dynamics(self.robot, state, qdd)
-        cmd = torque_to_voltage(self.robot, state, torque, check=validate)  # a checked state gives a finite torque
+        cmd = torque_to_voltage(self.robot, state, torque, check=validate)  # trusted inputs: no torque check either
         return ControlResult(
             voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, torque_cmd_nm=torque,
             q_ref_rad=res.q_rad, qd_ref_rad_s=res.qd_rad_s, qdd_ref_rad_s2=res.qdd_rad_s2,

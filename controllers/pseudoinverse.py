@@ -71,7 +71,7 @@ class PinvSystem:
         # Only the lower triangle is read (factor, eigvalsh): no symmetrisation needed.
         self.inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
         self.damping = np.zeros(b)
-        factor = self._factor(self.inner)
+        factor = self._inner_factor(self.inner)
         # sigma^2 >= 1 / tr(inner^-1): rows past the threshold need no eigenvalues. A rounded
         # singular inner can come out indefinite, with a trace <= 0 (or NaN): near as well.
         bound = self._trace_inverse(factor) * threshold**2
@@ -80,11 +80,11 @@ class PinvSystem:
             sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
             ratio = np.clip(sigma / threshold, 0.0, 1.0)
             self.damping[near] = (1.0 - ratio**2) * max_damping**2
-            factor[1][near] = self._factor(self.inner[near] + self.damping[near, None, None] * np.eye(m))[1]
+            factor[1][near] = self._inner_factor(self.inner[near] + self.damping[near, None, None] * np.eye(m))[1]
         self.factor = factor
 
     @staticmethod
-    def _factor(inner: NDArray) -> tuple[str, NDArray]:
+    def _inner_factor(inner: NDArray) -> tuple[str, NDArray]:
         """``("inverse", inner^-1)`` for a 3-D task (closed form), else ``("lower_inverse", L^-1)``
         with ``inner = L L^T``: the factored form keeps the residual small for the larger, less
         well-conditioned systems (the energy criterion's kink adds a fourth row)."""
