@@ -1,7 +1,8 @@
 """Campaign throughput against raw ``Batch.step``, measured side by side in one run.
 
     python benchmarks/bench_campaign.py [--runs 1024] [--steps 1000] [--repeats 3] [--nthread 2]
-                                        [--workers N] [--controllers velocity,...] [--single]
+                                        [--workers N] [--controllers velocity,...] [--single-process]
+                                        [--single]
 
 * raw: ``Batch(model, N, nthread, persistent=True)``, constant controls, ``steps`` calls of
   ``Batch.step(stage=mjSTAGE_VEL)``: the ceiling, in arm-steps/s;
@@ -130,14 +131,13 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
         if args.single_process:
             line += f" {np.median(m['process']):>9.3f} {np.median(m['process_ratio']):>6.2f}"
         print(line + f" {np.median(m['report']):>9.2f}")
-    paper = [float(np.median(m["ratio"])) for c, m in out.items() if c[0] == "velocity"]
+    paper = {weights: m["ratio"] for (name, weights), m in out.items() if name == "velocity"}
     if paper:
-        worst = min(paper)
+        worst = min(float(np.median(r)) for r in paper.values())
+        spread = "; ".join(f"{w}: {np.round(r, 2).tolist()}" for w, r in paper.items())
         verdict = "meets" if worst >= GOAL else "misses"
         print(f"verdict: the paper's example (velocity, weights paper and model) runs at {worst:.2f} of raw "
-              f"(worse of the two; per-repeat ratios {np.round(out[('velocity', 'paper')]['ratio'], 2).tolist()}"
-              f" and {np.round(out.get(('velocity', 'model'), {'ratio': []})['ratio'], 2).tolist()}), "
-              f"{verdict} the {GOAL:.0%} goal")
+              f"(worse of the two; per-repeat ratios {spread}), {verdict} the {GOAL:.0%} goal")
 
 
 def main() -> int:

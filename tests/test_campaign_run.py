@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -111,33 +112,34 @@ def test_in_process_run_matches_the_worker_processes(small_local, tmp_path) -> N
     assert {k: metrics(r) for k, r in serial.items()} == {k: metrics(r) for k, r in parallel.items()}
 
 
+@contextlib.contextmanager
+def another_thread():
+    """A second Python thread, alive (waiting) for the duration of the block."""
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        other.join()
+
+
 def test_workers_fork_only_from_a_single_threaded_linux_process() -> None:
     progress = Progress("x", total=1, bar=False)  # the progress bar starts no monitor thread
     alone = threading.active_count() == 1
     expected = "fork" if sys.platform.startswith("linux") and alone else "spawn"
     assert pool_context().get_start_method() == expected
     progress.close("nowhere")
-    stop = threading.Event()
-    other = threading.Thread(target=stop.wait)
-    other.start()
-    try:
+    with another_thread():
         assert pool_context().get_start_method() == "spawn"
-    finally:
-        stop.set()
-        other.join()
 
 
 def test_spawned_workers_give_the_same_rows(small_local, tmp_path) -> None:
     path, out = small_local
-    stop = threading.Event()
-    other = threading.Thread(target=stop.wait)  # a live thread: the workers are spawned, not forked
-    other.start()
-    try:
+    with another_thread():  # a live thread: the workers are spawned, not forked
         assert pool_context().get_start_method() == "spawn"
         run_campaign(load_spec(path), out_dir=tmp_path / "spawned", workers=2, nthread=1, bar=False)
-    finally:
-        stop.set()
-        other.join()
     got, want = rows_by_id(tmp_path / "spawned"), rows_by_id(out)
     assert {k: metrics(r) for k, r in got.items()} == {k: metrics(r) for k, r in want.items()}
 
