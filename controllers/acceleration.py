@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .base import Controller, Reference, Resolution, check_gain
+from .base import Controller, Reference, Resolution, check_gain, task_commands
+from .linalg import half_quadratic
 from .robot import Robot
 from .state import State
 from .weights import synergy_matrix
@@ -46,11 +47,8 @@ class AccelerationController(Controller):
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve qdd by eq 63 plus null-space damping."""
-        xd_ref = ref.lagged_velocity(self.robot.model.opt.timestep)
-        xdd_cmd = (ref.xdd_m_s2 + self.kd * (xd_ref - state.tip_velocity_m_s)
-                   + self.kp * (ref.x_m - state.tip_m))
+        _, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kd=self.kd, kp=self.kp)
         offset = self.null_damping * np.einsum("ij,bj->bi", self.weight, state.qd)
         acc = self.pinv.solve(state.jac, self.weight, xdd_cmd - state.jac_dot_qd, offset=offset, check=False)
-        criterion = 0.5 * np.einsum("bi,ij,bj->b", acc.x, self.weight, acc.x)
         return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=acc.x,
-                          criterion=criterion, damping=acc.damping)
+                          criterion=half_quadratic(acc.x, self.weight), damping=acc.damping)

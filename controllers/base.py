@@ -3,7 +3,7 @@
 One control step, for a batch of B simulations::
 
     State + Reference --criterion--> joint reference (q_r, qd_r, qdd_r)
-    qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q)        (joint tracking, only where q_r is not q)
+    qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q)        (joint tracking; k_v = k_q = 0 without it)
     Q_u  = (M + h D) qdd* + qfrc_bias - qfrc_passive       (eq 53: a qdd + Gamma qd qd = Q^a + Q^u)
     Q_u  --motor inversion--> voltages                     (eqs 9-11)
 
@@ -20,12 +20,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ControllerInputError, check_finite
+from .jit import kernel
 from .motor import torque_to_voltage
 from .pseudoinverse import WeightedPinv
 from .robot import Robot
 from .state import State
 
-__all__ = ["Reference", "Resolution", "ControlResult", "Controller", "inverse_dynamics", "check_gain"]
+__all__ = ["Reference", "Resolution", "ControlResult", "Controller", "inverse_dynamics", "task_commands",
+           "check_gain"]
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,32 @@ class ControlResult:
         return out
 
 
+def task_commands(state: State, ref: Reference, timestep_s: float, *, kx: float = 0.0, kd: float = 0.0,
+                  kp: float = 0.0) -> tuple[NDArray, NDArray]:
+    """Commanded tip velocity and acceleration with feedback on the tip, ``(B, 3)`` each.
+
+        xd* = xd_ref(t - h/2) + k_x (x_ref - x),   xdd* = xdd_ref + k_d (xd_ref(t - h/2) - xd) + k_p (x_ref - x)
+
+    with the lagged reference velocity of :meth:`Reference.lagged_velocity`. The velocity
+    criteria use (k_x, k_d = k_x, k_p = 0), the acceleration-level ones (k_d, k_p).
+    """
+    return _task_commands(ref.x_m, ref.xd_m_s, ref.xdd_m_s2, state.tip_m, state.tip_velocity_m_s,
+                          0.5 * timestep_s, kx, kd, kp)
+
+
+@kernel
+def _task_commands(x_ref, xd_ref, xdd_ref, x, xd, half_h, kx, kd, kp):
+    b = x.shape[0]
+    xd_cmd, xdd_cmd = np.empty((b, 3)), np.empty((b, 3))
+    for s in range(b):
+        for i in range(3):
+            lagged = xd_ref[s, i] - half_h * xdd_ref[s, i]
+            error = x_ref[s, i] - x[s, i]
+            xd_cmd[s, i] = lagged + kx * error
+            xdd_cmd[s, i] = xdd_ref[s, i] + kd * (lagged - xd[s, i]) + kp * error
+    return xd_cmd, xdd_cmd
+
+
 def check_gain(name: str, value: float) -> float:
     """Return a finite, non-negative gain or raise ``ValueError`` naming it."""
     if not np.isfinite(value) or value < 0:
@@ -124,8 +152,27 @@ def inverse_dynamics(robot: Robot, state: State, qdd: NDArray) -> NDArray:
 
         Q_u = (M + h D) qdd + qfrc_bias - qfrc_passive
     """
-    h_damping = robot.tiled_constants(qdd.shape[0])["h_damping"]  # h D, diagonal: (h D) qdd = h D * qdd
-    return np.einsum("bij,bj->bi", state.mass, qdd) + h_damping * qdd + state.bias_nm - state.passive_nm
+    return _computed_torque(state.mass, robot.h_damping, state.bias_nm, state.passive_nm, qdd,
+                            state.qd, state.qd, state.q, state.q, 0.0, 0.0)
+
+
+@kernel
+def _computed_torque(mass, h_damping, bias, passive, qdd_r, qd_r, qd, q_r, q, kv, kq):
+    """Eq 53 for the tracked acceleration, ``(B, n)``; ``h_damping`` is the diagonal h D.
+
+        qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q),   Q_u = (M + h D) qdd* + qfrc_bias - qfrc_passive
+    """
+    b, n = qdd_r.shape
+    torque, qdd = np.empty((b, n)), np.empty(n)
+    for s in range(b):
+        for i in range(n):
+            qdd[i] = qdd_r[s, i] + kv * (qd_r[s, i] - qd[s, i]) + kq * (q_r[s, i] - q[s, i])
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += mass[s, i, j] * qdd[j]
+            torque[s, i] = acc + h_damping[i] * qdd[i] + bias[s, i] - passive[s, i]
+    return torque
 
 
 class Controller:
@@ -206,12 +253,9 @@ class Controller:
         res = self.resolve(state, ref)
         torque = res.torque_nm
         if torque is None:
-            qdd = res.qdd_rad_s2
-            if res.track_joint:
-                qdd = qdd + self.kv * (res.qd_rad_s - state.qd)
-                if res.q_rad is not state.q:  # q_r = q adds exactly nothing
-                    qdd = qdd + self.kq * (res.q_rad - state.q)
-            torque = inverse_dynamics(self.robot, state, qdd)
+            kv, kq = (self.kv, self.kq) if res.track_joint else (0.0, 0.0)
+            torque = _computed_torque(state.mass, self.robot.h_damping, state.bias_nm, state.passive_nm,
+                                      res.qdd_rad_s2, res.qd_rad_s, state.qd, res.q_rad, state.q, kv, kq)
         cmd = torque_to_voltage(self.robot, state, torque, check=validate)  # trusted inputs: no torque check either
         return ControlResult(
             voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, torque_cmd_nm=torque,

@@ -28,9 +28,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .base import Controller, Reference, Resolution, check_gain
+from .base import Controller, Reference, Resolution, check_gain, task_commands
 from .errors import check_finite, check_spd
-from .linalg import cho_inverse, cholesky, matvec
+from .linalg import cho_inverse, cholesky, half_quadratic, matvec
 from .robot import Robot
 from .state import State
 
@@ -93,9 +93,7 @@ class EnergyController(Controller):
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Solve eq 64 subject to eq 67 exactly; qdd from eq 74."""
         h = self.robot.model.opt.timestep
-        xd_ref = ref.lagged_velocity(h)
-        xdd_cmd = (ref.xdd_m_s2 + self.kd * (xd_ref - state.tip_velocity_m_s)
-                   + self.kp * (ref.x_m - state.tip_m))
+        _, xdd_cmd = task_commands(state, ref, h, kd=self.kd, kp=self.kp)
         mass = state.mass + h * np.diag(self.robot.implicit_damping)
         drift = state.bias_nm - state.passive_nm  # D of eq 67
         minv = cho_inverse(cholesky(mass))  # M^-1, symmetric
@@ -107,7 +105,6 @@ class EnergyController(Controller):
         c = self.kappa * (self.null_damping * state.qd - minv_drift)
         torque, _, damping = solve_energy_qp(self.pinv, a, b, weight, p, c)
         qdd = matvec(minv, torque) - minv_drift  # eq 74
-        criterion = (0.5 * np.einsum("bi,bi->b", torque @ self.weight, torque)
-                     + np.abs(np.einsum("bn,bn->b", p, torque)))
+        criterion = half_quadratic(torque, self.weight) + np.abs(np.einsum("bn,bn->b", p, torque))
         return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion,
                           damping=damping, torque_nm=torque)

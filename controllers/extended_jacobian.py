@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import Controller, Reference, Resolution, check_gain
+from .base import Controller, Reference, Resolution, check_gain, task_commands
 from .errors import ControllerInputError, SingularJacobianError, check_finite
 from .robot import Robot
 from .state import State
@@ -111,9 +111,7 @@ class ExtendedJacobianController(Controller):
         f, jf = self.constraint(state.q)
         j_ext = self._checked(state, jf)
         f = check_finite("synergy f(q)", f)
-        xd_ref = ref.lagged_velocity(self.robot.model.opt.timestep)
-        xd_cmd = xd_ref + self.kx * (ref.x_m - state.tip_m)
-        xdd_cmd = ref.xdd_m_s2 + self.kx * (xd_ref - state.tip_velocity_m_s)
+        xd_cmd, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kx=self.kx, kd=self.kx)
         qd_r = np.linalg.solve(j_ext, np.concatenate([xd_cmd, -self.kf * f], axis=1)[..., None])[..., 0]
         jd_qd = np.concatenate([np.einsum("bmn,bn->bm", state.jac_dot, qd_r),
                                 self._jdot_f_qd(state.q, qd_r)], axis=1)

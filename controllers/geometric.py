@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Reference, Resolution
+from .linalg import half_quadratic
 from .errors import check_spd
 from .robot import Robot
 from .state import State
@@ -61,6 +62,5 @@ class GeometricController(Controller):
         qdd_r = (q_next - 2.0 * self._q_now + self._q_prev) / (h * h)
         q_r = self._q_now
         self._q_prev, self._q_now = self._q_now, q_next
-        criterion = 0.5 * np.einsum("bi,ij,bj->b", step.x, self.weight, step.x)
-        return Resolution(q_rad=q_r, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion,
+        return Resolution(q_rad=q_r, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=half_quadratic(step.x, self.weight),
                           damping=step.damping, track_joint=True)

@@ -1,9 +1,11 @@
-"""Small dense linear algebra, batched over a leading axis, in elementwise numpy.
+"""Small dense linear algebra, batched over a leading axis.
 
 LAPACK through ``np.linalg`` pays a per-matrix overhead that dominates for the
-3x3 and 4x4 systems of the controllers; here each algorithm loops over the
+3x3 and 4x4 systems of the controllers. The general algorithms here loop over the
 matrix size n (in Python, generic in n) while every operation runs over the
-whole batch at once. Arrays are ``(B, n, n)`` matrices and ``(B, n, k)`` right-hand sides.
+whole batch at once; the 3x3 closed forms, which the pseudoinverse of a 3-D task
+uses every step, are compiled kernels (:mod:`controllers.jit`) that loop over the
+batch. Arrays are ``(B, n, n)`` matrices and ``(B, n, k)`` right-hand sides.
 
     A = L L^T                         (Cholesky, L lower triangular)
     L y = b,  L^T x = y               (forward and back substitution)
@@ -17,8 +19,10 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from .jit import kernel
+
 __all__ = ["cholesky", "solve_lower", "solve_lower_t", "cho_solve", "cho_inverse", "matvec", "batch_eye",
-           "inverse_lower", "sym3_inverse"]
+           "inverse_lower", "sym3_inverse", "gram3_inverse", "half_quadratic"]
 
 
 @lru_cache(maxsize=64)
@@ -90,34 +94,87 @@ def cho_inverse(chol: NDArray) -> NDArray:
     return 0.5 * (inv + np.swapaxes(inv, 1, 2))
 
 
-#: Lower-triangle entries (a, b, c, d, e, f) of a flattened symmetric 3x3 ``[[a, ., .], [b, d, .], [c, e, f]]``.
-_SYM3_LOWER = np.array([0, 3, 6, 4, 7, 8])
-#: Cofactors of that matrix, ``(d f - e e, c e - b f, b e - c d, a f - c c, b c - a e, a d - b b)``, as
-#: ``s[P] * s[Q] - s[R] * s[S]`` over the six entries ``s`` (the adjugate's lower triangle, same order).
-_SYM3_COFACTOR = np.array([[3, 2, 1, 0, 1, 0], [5, 4, 4, 5, 2, 3], [4, 1, 2, 2, 0, 1], [4, 5, 3, 2, 4, 1]])
-#: The six entries back to a full row-major 3x3.
-_SYM3_FULL = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
-
-
 def sym3_inverse(a: NDArray) -> NDArray:
     """Inverse of symmetric ``(B, 3, 3)`` in closed form, ``A^-1 = adj(A) / det(A)``, reading
     only the lower triangle; inf or NaN entries for a singular member instead of raising.
 
-    A handful of whole-batch operations, against a dozen for :func:`cholesky` and
+    One compiled pass, against a dozen whole-batch calls for :func:`cholesky` and
     :func:`inverse_lower`; its error grows with cond(A) rather than sqrt(cond(A)), which
     suits well-conditioned (damped) matrices such as the 3-D task's ``J W^-1 J^T``.
     """
-    b = a.shape[0]
-    if a.shape[1:] != (3, 3):
+    if a.ndim != 3 or a.shape[1:] != (3, 3):
         raise ValueError(f"sym3_inverse takes (B, 3, 3), got {a.shape}")
-    flat = a.reshape(b, 9)
-    factors = flat[:, _SYM3_LOWER[_SYM3_COFACTOR]]  # (B, 4, 6): P, Q, R, S in one gather
-    adj = factors[:, 0] * factors[:, 1]
-    adj -= factors[:, 2] * factors[:, 3]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        det = np.einsum("bi,bi->b", flat[:, _SYM3_LOWER[:3]], adj[:, :3])  # first column against its cofactors
-        adj /= det[:, None]
-    return adj[:, _SYM3_FULL].reshape(b, 3, 3)
+    return _sym3_inverse(np.asarray(a, dtype=float))[0]
+
+
+def gram3_inverse(a: NDArray, jac: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """``G = A J^T`` for ``(B, 3, n)`` A and J whose product is symmetric (``A = J W^-1``), its
+    closed-form inverse (as :func:`sym3_inverse`) and ``tr(G^-1)``, in one compiled pass.
+
+        G = A J^T,  G^-1 = adj(G) / det(G)
+
+    Only G's lower triangle is computed; the upper one mirrors it.
+    """
+    if a.ndim != 3 or a.shape[1] != 3 or a.shape != jac.shape:
+        raise ValueError(f"gram3_inverse takes two (B, 3, n), got {a.shape} and {jac.shape}")
+    return _gram3_inverse(a, jac)
+
+
+@kernel
+def _sym3_inverse_into(g, inv, trace, s):
+    """Write ``g[s]^-1`` into ``inv[s]`` and its trace into ``trace[s]``, from ``g[s]``'s lower triangle."""
+    a, b, c, d, e, f = g[s, 0, 0], g[s, 1, 0], g[s, 2, 0], g[s, 1, 1], g[s, 2, 1], g[s, 2, 2]
+    c0, c1, c2 = d * f - e * e, c * e - b * f, b * e - c * d  # cofactors: the adjugate's lower triangle
+    c3, c4, c5 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * c0 + b * c1 + c * c2
+    inv[s, 0, 0], inv[s, 1, 1], inv[s, 2, 2] = c0 / det, c3 / det, c5 / det
+    inv[s, 1, 0] = inv[s, 0, 1] = c1 / det
+    inv[s, 2, 0] = inv[s, 0, 2] = c2 / det
+    inv[s, 2, 1] = inv[s, 1, 2] = c4 / det
+    trace[s] = (c0 + c3 + c5) / det
+
+
+@kernel
+def _sym3_inverse(g):
+    inv, trace = np.empty(g.shape), np.empty(g.shape[0])
+    for s in range(g.shape[0]):
+        _sym3_inverse_into(g, inv, trace, s)
+    return inv, trace
+
+
+@kernel
+def _gram3_inverse(a, jac):
+    b, m, n = a.shape
+    gram, inv, trace = np.empty((b, 3, 3)), np.empty((b, 3, 3)), np.empty(b)
+    for s in range(b):
+        for i in range(3):
+            for j in range(i + 1):
+                acc = 0.0
+                for k in range(n):
+                    acc += a[s, i, k] * jac[s, j, k]
+                gram[s, i, j] = gram[s, j, i] = acc
+        _sym3_inverse_into(gram, inv, trace, s)
+    return gram, inv, trace
+
+
+def half_quadratic(x: NDArray, weight: NDArray) -> NDArray:
+    """``1/2 x^T W x`` per batch member for ``x`` ``(B, n)`` and a shared ``(n, n)`` W, ``(B,)``."""
+    return _half_quadratic(x, weight)
+
+
+@kernel
+def _half_quadratic(x, weight):
+    b, n = x.shape
+    out = np.empty(b)
+    for s in range(b):
+        acc = 0.0
+        for i in range(n):
+            row = 0.0
+            for j in range(n):
+                row += weight[i, j] * x[s, j]
+            acc += x[s, i] * row
+        out[s] = 0.5 * acc
+    return out
 
 
 def matvec(a: NDArray, x: NDArray) -> NDArray:

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import check_finite
+from .jit import kernel
 from .robot import Robot
 from .state import State
 
@@ -67,20 +68,30 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray, *, check: 
             raise ValueError(f"torque_nm must have shape {state.qd.shape}, got {tau.shape}")
     in_order = robot.act_in_dof_order  # actuator a drives dof a: no gathers
     tau_act = tau if in_order else tau[:, robot.act_dof]
-    c = robot.tiled_constants(tau.shape[0])  # (B, n_act) constants: numpy's fast loops
-    limit, neg_limit = c["limit"], c["neg_limit"]
-    tau_lim = np.minimum(np.maximum(tau_act, neg_limit), limit)  # np.clip, without its overhead
-    i_now = state.current_a
-    # Back-EMF K N qd; u = R/(N K E) tau - R (1 - E)/E i + K N qd; i+ = (1 - E) i + E/R (u - K N qd).
-    emf = c["KN"] * (state.qd if in_order else state.qd[:, robot.act_dof])
-    u = c["R_over_NKE"] * tau_lim
-    u -= c["R_one_minus_E_over_E"] * i_now
-    u += emf
-    u_clip = np.minimum(np.maximum(u, c["lo"]), c["hi"])
-    i_next = np.subtract(u_clip, emf, out=emf)
-    i_next *= c["E_over_R"]
-    i_next += c["one_minus_E"] * i_now
-    applied = np.minimum(np.maximum(c["NK"] * i_next, neg_limit), limit)
-    saturated = u_clip != u
-    saturated |= tau_lim != tau_act
-    return MotorCommand(voltage_v=u_clip, torque_nm=applied, saturated=saturated)
+    qd_act = state.qd if in_order else state.qd[:, robot.act_dof]
+    voltage, applied, saturated = _invert_motors(tau_act, qd_act, state.current_a, robot.motor_constants)
+    return MotorCommand(voltage_v=voltage, torque_nm=applied, saturated=saturated)
+
+
+@kernel
+def _invert_motors(tau, qd, current, consts):
+    """Voltages, applied torques and saturation flags for joint torques ``tau`` ``(B, n_act)``.
+
+    ``consts`` rows (per actuator, see :attr:`Robot.motor_constants`): torque limit N K i_max,
+    R / (N K E), R (1 - E) / E, K N, E / R, 1 - E, N K, voltage low and high.
+    """
+    b, n = tau.shape
+    voltage, applied = np.empty((b, n)), np.empty((b, n))
+    saturated = np.empty((b, n), dtype=np.bool_)
+    for s in range(b):
+        for a in range(n):
+            limit = consts[0, a]
+            tau_lim = min(max(tau[s, a], -limit), limit)
+            emf = consts[3, a] * qd[s, a]  # back-EMF K N qd
+            u = consts[1, a] * tau_lim - consts[2, a] * current[s, a] + emf
+            u_clip = min(max(u, consts[7, a]), consts[8, a])
+            i_next = (u_clip - emf) * consts[4, a] + consts[5, a] * current[s, a]
+            applied[s, a] = min(max(consts[6, a] * i_next, -limit), limit)
+            voltage[s, a] = u_clip
+            saturated[s, a] = u_clip != u or tau_lim != tau[s, a]
+    return voltage, applied, saturated

@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import check_finite, check_spd
-from .linalg import cho_inverse, cho_solve, cholesky, inverse_lower, matvec, sym3_inverse
+from .jit import kernel
+from .linalg import cho_inverse, cho_solve, cholesky, gram3_inverse, inverse_lower, sym3_inverse
 
 __all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
 
@@ -68,14 +69,19 @@ class PinvSystem:
         b, m, n = jac.shape
         self.jac, self.weight = jac, weight
         self.a = self.right_winv(jac)
-        # Only the lower triangle is read (factor, eigvalsh): no symmetrisation needed.
-        self.inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
         self.damping = np.zeros(b)
-        factor = self._inner_factor(self.inner)
+        if m == 3:  # a 3-D task: the inner matrix, its inverse and trace in one compiled pass
+            self.inner, inverse, trace = gram3_inverse(self.a, jac)
+            factor = ("inverse", inverse)
+        else:
+            # Only the lower triangle is read (factor, eigvalsh): no symmetrisation needed.
+            self.inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
+            factor = self._inner_factor(self.inner)
+            trace = self._trace_inverse(factor)
         # sigma^2 >= 1 / tr(inner^-1): rows past the threshold need no eigenvalues. A rounded
         # singular inner can come out indefinite, with a trace <= 0 (or NaN): near as well.
-        bound = self._trace_inverse(factor) * threshold**2
-        if b and not (bound.min() > 0.0 and bound.max() < 1.0):  # a NaN fails both: two reductions
+        if not _all_far(trace, threshold**2):
+            bound = trace * threshold**2
             near = ~((bound > 0.0) & (bound < 1.0))
             sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
             ratio = np.clip(sigma / threshold, 0.0, 1.0)
@@ -107,14 +113,6 @@ class PinvSystem:
             return (mat.reshape(-1, n) @ w).reshape(b, k, n)
         return np.swapaxes(cho_solve(w, np.swapaxes(mat, 1, 2)), 1, 2)
 
-    def multiplier(self, rhs: NDArray) -> NDArray:
-        """``lambda = (J W^-1 J^T + lambda^2 I)^-1 b``, ``(B, m)``, unchecked: the multiplier of
-        :meth:`solve` (whose ``x = A^T lambda``) for a trusted ``b``."""
-        kind, mat = self.factor
-        if kind == "inverse":
-            return matvec(mat, rhs)
-        return np.einsum("bkm,bk->bm", mat, matvec(mat, rhs))  # L^-T L^-1 b
-
     def _winv(self, v: NDArray) -> NDArray:
         """W^-1 v, ``(B, n)``."""
         kind, mat = self.weight
@@ -137,15 +135,64 @@ class PinvSystem:
             if b.shape != self.jac.shape[:2]:
                 raise ValueError(f"b must be {self.jac.shape[:2]}, got {b.shape}")
             offset = None if offset is None else check_finite("c", offset)
-        winv_c = None
-        if offset is not None:
-            winv_c = self._winv(offset)
-            b = b + matvec(self.jac, winv_c)
-        lam = self.multiplier(b)
-        x = np.einsum("bmn,bm->bn", self.a, lam)
-        if winv_c is not None:
-            x = x - winv_c
+        winv_c = _NO_OFFSET if offset is None else self._winv(offset)
+        kind, mat = self.factor
+        x, lam = _solve(self.a, self.jac, mat, kind == "lower_inverse", b, winv_c)
         return PinvResult(x=x, damping=self.damping, multiplier=lam, inner=self.inner)
+
+
+@kernel
+def _all_far(trace, threshold_sq):
+    """Whether ``0 < tr(inner^-1) threshold^2 < 1`` for every member (False on a NaN)."""
+    for s in range(trace.shape[0]):
+        bound = trace[s] * threshold_sq
+        if not (bound > 0.0 and bound < 1.0):
+            return False
+    return True
+
+
+#: ``winv_c`` of :func:`_solve` without a linear cost.
+_NO_OFFSET = np.empty((0, 0))
+
+
+@kernel
+def _solve(a, jac, factor, lower, rhs, winv_c):
+    """``(x, lambda)`` of :meth:`PinvSystem.solve` for ``A = J W^-1``, the factor of the inner
+    matrix (its inverse, or ``L^-1`` when ``lower``) and ``W^-1 c`` (no rows: c = 0).
+
+        lambda = F (b + J W^-1 c),  F = inverse or L^-T L^-1,   x = A^T lambda - W^-1 c
+    """
+    b, m, n = a.shape
+    has_offset = winv_c.shape[0] > 0
+    x, lam = np.empty((b, n)), np.empty((b, m))
+    rhs_c, y = np.empty(m), np.empty(m)
+    for s in range(b):
+        for i in range(m):
+            rhs_c[i] = rhs[s, i]
+            if has_offset:
+                acc = 0.0
+                for k in range(n):
+                    acc += jac[s, i, k] * winv_c[s, k]
+                rhs_c[i] += acc
+        for i in range(m):
+            acc = 0.0
+            for k in range(m):
+                acc += factor[s, i, k] * rhs_c[k]
+            y[i] = acc
+        for i in range(m):
+            if lower:  # L^-T y
+                acc = 0.0
+                for k in range(m):
+                    acc += factor[s, k, i] * y[k]
+                lam[s, i] = acc
+            else:
+                lam[s, i] = y[i]
+        for j in range(n):
+            acc = 0.0
+            for i in range(m):
+                acc += a[s, i, j] * lam[s, i]
+            x[s, j] = acc - winv_c[s, j] if has_offset else acc
+    return x, lam
 
 
 class WeightedPinv:

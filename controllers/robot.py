@@ -40,7 +40,6 @@ class Robot:
         self.site_body = int(model.site_bodyid[sid])
         self.site_root = int(model.body_rootid[self.site_body])
         self.site_dof_mask = self._dof_chain(model, self.site_body)
-        self.site_dof_masked = not self.site_dof_mask.all()  # some dof does not move the site
         one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         if model.nq != model.nv or any(int(t) not in one_dof for t in model.jnt_type):
             raise ControllerInputError("every joint must be a hinge or slide joint")
@@ -53,7 +52,6 @@ class Robot:
         dense[self.sparse_rows, self.sparse_cols] = np.arange(self.sparse_rows.size)
         dense[self.sparse_cols, self.sparse_rows] = np.arange(self.sparse_rows.size)
         self.dense_mass_index = dense.ravel()
-        self.dense_mass_padded = bool((self.dense_mass_index == self.sparse_rows.size).any())
         self._read_motors(model)
 
     @staticmethod
@@ -98,31 +96,24 @@ class Robot:
         elif m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
             damping[:] = 0.0
         self.implicit_damping = damping
+        self.h_damping = m.opt.timestep * damping  # h D of eq 53's (M + h D) qdd
 
-    def tiled_constants(self, batch: int) -> dict[str, NDArray]:
-        """Per-actuator constants of :func:`~controllers.motor.torque_to_voltage` and h D of
-        :func:`~controllers.base.inverse_dynamics`, each tiled to ``(batch, n)``.
+    @property
+    def motor_constants(self) -> NDArray:
+        """Per-actuator constants of :func:`~controllers.motor.torque_to_voltage`, ``(9, n_act)``.
 
-        Read-only and cached per batch size (a robot's constants are fixed). Same-shape
-        operands run numpy's contiguous loops, where an ``(n,)`` operand against ``(B, n)``
-        makes it loop n elements at a time.
+        Rows: torque limit N K i_max [N m], R / (N K E), R (1 - E) / E, K N, E / R, 1 - E,
+        N K, and the voltage range low and high [V]. Read-only and cached (a robot's
+        motors are fixed).
         """
-        cache = self.__dict__.setdefault("_tiled", {})
-        if batch not in cache:
-            limit = self.gear * self.force_limit_nm
-            consts = {"limit": limit, "neg_limit": -limit, "R": self.resistance_ohm, "K": self.motorconst,
-                      "N": self.gear, "E": self.current_gain, "NK": self.gear * self.motorconst,
-                      "one_minus_E": 1.0 - self.current_gain, "KN": self.motorconst * self.gear,
-                      "R_over_NKE": self.resistance_ohm / (self.gear * self.motorconst * self.current_gain),
-                      "R_one_minus_E_over_E": self.resistance_ohm * (1.0 - self.current_gain) / self.current_gain,
-                      "E_over_R": self.current_gain / self.resistance_ohm,
-                      "lo": self.ctrlrange_v[:, 0], "hi": self.ctrlrange_v[:, 1],
-                      "h_damping": self.model.opt.timestep * self.implicit_damping}
-            tiled = {k: np.tile(v, (batch, 1)) for k, v in consts.items()}
-            for v in tiled.values():
-                v.flags.writeable = False
-            cache[batch] = tiled
-        return cache[batch]
+        consts = self.__dict__.get("_motor_constants")
+        if consts is None:
+            n_k, e, r = self.gear * self.motorconst, self.current_gain, self.resistance_ohm
+            consts = np.stack([self.gear * self.force_limit_nm, r / (n_k * e), r * (1.0 - e) / e, n_k, e / r,
+                               1.0 - e, n_k, self.ctrlrange_v[:, 0], self.ctrlrange_v[:, 1]])
+            consts.flags.writeable = False
+            self.__dict__["_motor_constants"] = consts
+        return consts
 
     @property
     def nv(self) -> int:

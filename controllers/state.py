@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from .jit import kernel
 from .robot import Robot
 
 __all__ = ["State", "BATCH_FIELDS"]
@@ -26,21 +27,53 @@ BATCH_FIELDS = (
 )
 
 
-def _levi_civita() -> NDArray:
-    eps = np.zeros((3, 3, 3))
-    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
-    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
-    return eps
+@kernel
+def _batch_state(fields, dense_index, qpos_index, act_index, site, root, dof_mask):
+    """Every :class:`State` array of a batch, in one pass over its simulations.
 
+        M[i, j]      = M_rows[dense_index[i n + j]] (0 outside the sparsity structure)
+        J^T row d    = cdof_lin[d] + cdof_ang[d] x o,                    o = p - subtree_com[root]
+        Jdot^T row d = cdof_dot_lin[d] + cdof_dot_ang[d] x o + cdof_ang[d] x (J qd)
 
-#: ``v @ _SKEW`` is C(v) flattened, the (3, 3) matrix with ``a @ C(v) = a x v`` for row vectors a:
-#: C[j, i] = eps_ijk v_k.
-_SKEW = np.ascontiguousarray(_levi_civita().transpose(2, 1, 0)).reshape(3, 9)
-#: ``offset @ _TWIST + _TWIST_ONE`` is the (6, 3) matrix [[C(offset)], [I]] flattened: a cdof row
-#: (angular, linear) times it is the translational velocity of the point at ``offset``,
-#: ``linear + angular x offset``.
-_TWIST = np.concatenate([_SKEW, np.zeros((3, 9))], axis=1)
-_TWIST_ONE = np.concatenate([np.zeros(9), np.eye(3).ravel()])
+    ``fields`` is the tuple of :data:`BATCH_FIELDS`, in order; ``act_index`` is -1 for a motor
+    without inductance (current 0).
+    """
+    time, qpos, qvel, act, rows, bias, passive, cdof, cdof_dot, site_xpos, subtree_com = fields
+    b, n = qvel.shape
+    nnz, n_act = rows.shape[1], act_index.shape[0]
+    time_s, q, qd, current = np.empty(b), np.empty((b, n)), np.empty((b, n)), np.empty((b, n_act))
+    mass, jac, jac_dot = np.empty((b, n, n)), np.empty((b, 3, n)), np.empty((b, 3, n))
+    bias_nm, passive_nm, tip, tip_vel = np.empty((b, n)), np.empty((b, n)), np.empty((b, 3)), np.empty((b, 3))
+    for s in range(b):
+        time_s[s] = time[s]
+        for d in range(n):
+            q[s, d], qd[s, d] = qpos[s, qpos_index[d]], qvel[s, d]
+            bias_nm[s, d], passive_nm[s, d] = bias[s, d], passive[s, d]
+        for a in range(n_act):
+            current[s, a] = act[s, act_index[a]] if act_index[a] >= 0 else 0.0
+        for k in range(n * n):
+            mass[s, k // n, k % n] = rows[s, dense_index[k]] if dense_index[k] < nnz else 0.0
+        p0, p1, p2 = site_xpos[s, site, 0], site_xpos[s, site, 1], site_xpos[s, site, 2]
+        o0, o1, o2 = p0 - subtree_com[s, root, 0], p1 - subtree_com[s, root, 1], p2 - subtree_com[s, root, 2]
+        v0 = v1 = v2 = 0.0
+        for d in range(n):
+            w0, w1, w2 = cdof[s, d, 0], cdof[s, d, 1], cdof[s, d, 2]
+            j0 = (cdof[s, d, 3] + (w1 * o2 - w2 * o1)) * dof_mask[d]
+            j1 = (cdof[s, d, 4] + (w2 * o0 - w0 * o2)) * dof_mask[d]
+            j2 = (cdof[s, d, 5] + (w0 * o1 - w1 * o0)) * dof_mask[d]
+            jac[s, 0, d], jac[s, 1, d], jac[s, 2, d] = j0, j1, j2
+            v0 += j0 * qd[s, d]
+            v1 += j1 * qd[s, d]
+            v2 += j2 * qd[s, d]
+        for d in range(n):
+            w0, w1, w2 = cdof[s, d, 0], cdof[s, d, 1], cdof[s, d, 2]
+            a0, a1, a2 = cdof_dot[s, d, 0], cdof_dot[s, d, 1], cdof_dot[s, d, 2]
+            jac_dot[s, 0, d] = (cdof_dot[s, d, 3] + (a1 * o2 - a2 * o1) + (w1 * v2 - w2 * v1)) * dof_mask[d]
+            jac_dot[s, 1, d] = (cdof_dot[s, d, 4] + (a2 * o0 - a0 * o2) + (w2 * v0 - w0 * v2)) * dof_mask[d]
+            jac_dot[s, 2, d] = (cdof_dot[s, d, 5] + (a0 * o1 - a1 * o0) + (w0 * v1 - w1 * v0)) * dof_mask[d]
+        tip[s, 0], tip[s, 1], tip[s, 2] = p0, p1, p2
+        tip_vel[s, 0], tip_vel[s, 1], tip_vel[s, 2] = v0, v1, v2
+    return time_s, q, qd, current, mass, jac, jac_dot, bias_nm, passive_nm, tip, tip_vel
 
 
 @dataclass(frozen=True)
@@ -107,36 +140,18 @@ class State:
 
     @classmethod
     def from_batch(cls, robot: Robot, fields: dict[str, NDArray]) -> "State":
-        """Build from ``{name: Batch.bind(name)}`` for every name in :data:`BATCH_FIELDS`."""
-        # A handful of whole-batch operations per field: at large B a control step pays per
-        # numpy call, and batched matmuls of the small matrices beat elementwise cross products.
-        b, n = fields["M"].shape[0], robot.model.nv
-        rows = fields["M"]
-        if robot.dense_mass_padded:  # entries outside the sparsity structure read a column of zeros
-            rows = np.concatenate([rows, np.zeros((b, 1))], axis=1)
-        mass = rows[:, robot.dense_mass_index].reshape(b, n, n)
-        p = fields["site_xpos"][:, robot.site_id]
-        offset = p - fields["subtree_com"][:, robot.site_root]
-        cdof, cdof_dot, qd = fields["cdof"], fields["cdof_dot"], fields["qvel"]
-        # J^T rows: cdof_linear + cdof_angular x offset, so J = [[C(offset)], [I]]^T cdof^T.
-        twist_t = (offset @ _TWIST + _TWIST_ONE).reshape(b, 6, 3).swapaxes(1, 2)
-        jac = twist_t @ cdof.swapaxes(1, 2)
-        if robot.site_dof_masked:  # dofs that do not move the site
-            jac *= robot.site_dof_mask
-        p_dot = np.einsum("bij,bj->bi", jac, qd)
-        # Jdot^T rows: cdof_dot_linear + cdof_dot_angular x offset + cdof_angular x p_dot.
-        jac_dot = twist_t @ cdof_dot.swapaxes(1, 2)
-        jac_dot += (p_dot @ _SKEW).reshape(b, 3, 3).swapaxes(1, 2) @ cdof[..., :3].swapaxes(1, 2)
-        if robot.site_dof_masked:
-            jac_dot *= robot.site_dof_mask
-        state = cls(
-            time_s=np.array(fields["time"], dtype=float).reshape(-1),
-            q=fields["qpos"][:, robot.qpos_index], qd=np.array(qd),  # an index array: already a copy
-            current_a=robot.currents(fields["act"]), mass=mass, jac=jac, jac_dot=jac_dot,
-            bias_nm=np.array(fields["qfrc_bias"]), passive_nm=np.array(fields["qfrc_passive"]),
-            tip_m=np.array(p),
-        )
+        """Build from ``{name: Batch.bind(name)}`` for every name in :data:`BATCH_FIELDS`.
+
+        Every array comes from one compiled pass over the batch (``_batch_state``), copied out
+        of the live fields: M from its sparse rows, J and Jdot from ``cdof`` and ``cdof_dot``
+        about the tree's ``subtree_com``, as ``mj_jacSite`` and ``mj_jacDot`` compute them.
+        """
+        time_s, q, qd, current, mass, jac, jac_dot, bias, passive, tip, tip_vel = _batch_state(
+            tuple(fields[name] for name in BATCH_FIELDS), robot.dense_mass_index, robot.qpos_index,
+            robot.act_index, robot.site_id, robot.site_root, robot.site_dof_mask)
+        state = cls(time_s=time_s, q=q, qd=qd, current_a=current, mass=mass, jac=jac, jac_dot=jac_dot,
+                    bias_nm=bias, passive_nm=passive, tip_m=tip)
         # J qd of these J and qd, kept outside the dataclass fields: ``dataclasses.replace``
         # builds a new State without it, whose property then recomputes it from its own fields.
-        object.__setattr__(state, "_tip_velocity", p_dot)
+        object.__setattr__(state, "_tip_velocity", tip_vel)
         return state

@@ -16,8 +16,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .base import Controller, Reference, Resolution, check_gain
-from .linalg import matvec
+from .base import Controller, Reference, Resolution, check_gain, task_commands
+from .jit import kernel
+from .linalg import half_quadratic
 from .robot import Robot
 from .state import State
 from .weights import synergy_matrix
@@ -48,15 +49,35 @@ class VelocityController(Controller):
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve qd_r by eq 50 and its exact time derivative (eq 52)."""
-        xd_ref = ref.lagged_velocity(self.robot.model.opt.timestep)
-        xd_cmd = xd_ref + self.kx * (ref.x_m - state.tip_m)
-        xdd_cmd = ref.xdd_m_s2 + self.kx * (xd_ref - state.tip_velocity_m_s)
+        xd_cmd, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kx=self.kx, kd=self.kx)
         system = self.pinv.prepare(state.jac, self.weight, check=False)  # one factorisation, two solves
         vel = system.solve(xd_cmd, check=False)
         qd_r = vel.x
-        # offset c = -Jdot^T lambda adds the null-space term (I - J+ J) W^-1 Jdot^T lambda.
-        acc = system.solve(xdd_cmd - matvec(state.jac_dot, qd_r),
-                           offset=-np.einsum("bmn,bm->bn", state.jac_dot, vel.multiplier), check=False)
-        criterion = 0.5 * np.einsum("bi,bi->b", qd_r @ self.weight, qd_r)
-        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=acc.x, criterion=criterion,
-                          damping=vel.damping, track_joint=True)
+        rhs, offset = _derivative_terms(xdd_cmd, state.jac_dot, qd_r, vel.multiplier)
+        acc = system.solve(rhs, offset=offset, check=False)
+        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=acc.x,
+                          criterion=half_quadratic(qd_r, self.weight), damping=vel.damping, track_joint=True)
+
+
+@kernel
+def _derivative_terms(xdd_cmd, jac_dot, qd_r, multiplier):
+    """Right-hand side and linear cost of eq 52's exact derivative, ``(B, 3)`` and ``(B, n)``.
+
+        b = xdd* - Jdot qd_r,   c = -Jdot^T lambda
+
+    The offset c adds the null-space term (I - J+ J) W^-1 Jdot^T lambda.
+    """
+    bsz, m, n = jac_dot.shape
+    rhs, offset = np.empty((bsz, m)), np.empty((bsz, n))
+    for s in range(bsz):
+        for i in range(m):
+            acc = 0.0
+            for j in range(n):
+                acc += jac_dot[s, i, j] * qd_r[s, j]
+            rhs[s, i] = xdd_cmd[s, i] - acc
+        for j in range(n):
+            acc = 0.0
+            for i in range(m):
+                acc += jac_dot[s, i, j] * multiplier[s, i]
+            offset[s, j] = -acc
+    return rhs, offset

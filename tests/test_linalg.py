@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.linalg import cho_inverse, cho_solve, cholesky, inverse_lower, matvec, sym3_inverse
+from controllers.linalg import (cho_inverse, cho_solve, cholesky, gram3_inverse, half_quadratic, inverse_lower, matvec,
+                                sym3_inverse)
 
 B = 64
 
@@ -58,3 +59,28 @@ def test_matvec_is_the_batched_product():
     rng = np.random.default_rng(2)
     a, x = rng.normal(size=(B, 3, 5)), rng.normal(size=(B, 5))
     np.testing.assert_allclose(matvec(a, x), (a @ x[..., None])[..., 0], rtol=1e-13, atol=1e-13)
+
+
+def test_gram3_inverse_is_the_weighted_gram_matrix_its_inverse_and_trace():
+    rng = np.random.default_rng(5)
+    jac, w = rng.normal(size=(B, 3, 4)), spd(rng, 4)[0]
+    a = jac @ np.linalg.inv(w)
+    gram, inv, trace = gram3_inverse(a, jac)
+    expected = a @ np.swapaxes(jac, 1, 2)
+    np.testing.assert_allclose(gram, expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(gram, np.swapaxes(gram, 1, 2))  # mirrored exactly
+    np.testing.assert_allclose(inv, np.linalg.inv(expected), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(trace, np.trace(np.linalg.inv(expected), axis1=1, axis2=2), rtol=1e-9)
+
+
+def test_gram3_inverse_refuses_other_shapes():
+    with pytest.raises(ValueError, match=r"two \(B, 3, n\)"):
+        gram3_inverse(np.ones((2, 4, 4)), np.ones((2, 4, 4)))
+    with pytest.raises(ValueError, match=r"two \(B, 3, n\)"):
+        gram3_inverse(np.ones((2, 3, 4)), np.ones((2, 3, 5)))
+
+
+def test_half_quadratic_is_half_x_w_x():
+    rng = np.random.default_rng(6)
+    x, w = rng.normal(size=(B, 4)), spd(rng, 4)[0]
+    np.testing.assert_allclose(half_quadratic(x, w), 0.5 * np.einsum("bi,ij,bj->b", x, w, x), rtol=1e-12)

@@ -1,0 +1,69 @@
+"""The shared kernels of every criterion (tip feedback, eq 53, the motor inversion) against their formulas."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from controllers.base import Reference, inverse_dynamics, task_commands
+from controllers.motor import torque_to_voltage
+from controllers.robot import Robot
+from controllers.state import State
+
+B = 16
+
+
+@pytest.fixture(scope="module")
+def robot(arm) -> Robot:
+    return Robot(arm)
+
+
+@pytest.fixture(scope="module")
+def state(robot) -> State:
+    """B random states of the arm, stacked from MjData builds."""
+    rng, data, states = np.random.default_rng(3), mujoco.MjData(robot.model), []
+    for _ in range(B):
+        data.qpos[:] = rng.uniform(-1.0, 1.0, robot.nv)
+        data.qvel[:] = rng.uniform(-2.0, 2.0, robot.nv)
+        data.act[:] = rng.uniform(-1.0, 1.0, robot.model.na)
+        mujoco.mj_forward(robot.model, data)
+        states.append(State.from_data(robot, data))
+    return State(**{f.name: np.concatenate([getattr(s, f.name) for s in states])
+                    for f in dataclasses.fields(State)})
+
+
+def test_task_commands_are_the_feedback_laws(robot, state):
+    rng, h = np.random.default_rng(4), robot.model.opt.timestep
+    ref = Reference(*(rng.normal(size=(B, 3)) for _ in range(3)))
+    kx, kd, kp = 50.0, 60.0, 900.0
+    xd_cmd, xdd_cmd = task_commands(state, ref, h, kx=kx, kd=kd, kp=kp)
+    lagged = ref.xd_m_s - 0.5 * h * ref.xdd_m_s2
+    error, xd = ref.x_m - state.tip_m, np.einsum("bij,bj->bi", state.jac, state.qd)
+    np.testing.assert_allclose(xd_cmd, lagged + kx * error, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(xdd_cmd, ref.xdd_m_s2 + kd * (lagged - xd) + kp * error, rtol=1e-12, atol=1e-12)
+
+
+def test_inverse_dynamics_is_eq_53(robot, state):
+    qdd = np.random.default_rng(5).normal(size=(B, robot.nv))
+    expected = (np.einsum("bij,bj->bi", state.mass, qdd) + robot.model.opt.timestep * robot.implicit_damping * qdd
+                + state.bias_nm - state.passive_nm)
+    np.testing.assert_allclose(inverse_dynamics(robot, state, qdd), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_motor_inversion_is_the_closed_form_of_eqs_9_11(robot, state):
+    """u = R (tau / (N K) - (1 - E) i) / E + K N qd, clipped; the torque then applied is N K i+."""
+    tau = np.random.default_rng(6).normal(scale=40.0, size=(B, robot.nv))
+    cmd = torque_to_voltage(robot, state, tau)
+    r, k, n, e = robot.resistance_ohm, robot.motorconst, robot.gear, robot.current_gain
+    limit = n * robot.force_limit_nm
+    tau_lim = np.clip(tau, -limit, limit)
+    u = r * (tau_lim / (n * k) - (1 - e) * state.current_a) / e + k * n * state.qd
+    u_clip = np.clip(u, robot.ctrlrange_v[:, 0], robot.ctrlrange_v[:, 1])
+    i_next = (1 - e) * state.current_a + e / r * (u_clip - k * n * state.qd)
+    np.testing.assert_allclose(cmd.voltage_v, u_clip, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(cmd.torque_nm, np.clip(n * k * i_next, -limit, limit), rtol=1e-10, atol=1e-10)
+    np.testing.assert_array_equal(cmd.saturated, (np.abs(u_clip - u) > 1e-12) | (tau_lim != tau))
+    assert cmd.saturated.any() and not cmd.saturated.all()  # both branches are exercised
