@@ -100,9 +100,11 @@ def test_default_split_matches_serial_and_restores_switch_interval() -> None:
         assert a["run_id"] == b["run_id"]
 
 
-def test_reference_table_is_the_trajectory() -> None:
-    """The per-step reference table holds exactly what HumanLikeReach gives at the batch's clock."""
-    runs = [spec("velocity", i, duration_s=d) for i, d in enumerate((0.02, 0.03, 0.02))]
+@pytest.mark.parametrize("durations", [(0.02, 0.03, 0.02), (0.03, 0.03, 0.03)])
+def test_reference_table_is_the_trajectory(durations: tuple[float, ...]) -> None:
+    """The per-step reference table holds exactly what HumanLikeReach gives at the batch's clock,
+    for several reaches (a gather per step) and for one (a broadcast view of its rows)."""
+    runs = [spec("velocity", i, duration_s=d) for i, d in enumerate(durations)]
     model = scaled_model(1.0)
     robot = controllers.Robot(model)
     sim = ChunkSim(model, robot, runs, make_controller(runs[0], robot), nthread=1)

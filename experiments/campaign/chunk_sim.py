@@ -8,7 +8,6 @@ with each run masked to its own [0, T].
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import mujoco
@@ -17,12 +16,16 @@ from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
 from controllers import BATCH_FIELDS, Controller, Reference, Robot, State
+from controllers.jit import kernel
 from envs.task import DIVERGENCE_WARNINGS, solve_ik
 from envs.trajectory import PAPER_BUMP_M, HumanLikeReach
 
 from .runspec import RunSpec
 
 __all__ = ["ChunkSim"]
+
+#: ``u_prev`` of :func:`_observe_metrics` before the first control step (no rows: no power yet).
+_NO_VOLTAGE = np.empty((0, 0))
 
 _VEL = mujoco.mjtStage.mjSTAGE_VEL
 _DIVERGENCE_COLS = np.array(sorted(DIVERGENCE_WARNINGS))
@@ -68,7 +71,6 @@ class ChunkSim:
                                     np.array([r.end_m for r in runs], dtype=float),
                                     np.array([r.duration_s for r in runs], dtype=float), PAPER_BUMP_M)
         self.n_steps = np.array([int(round(r.duration_s / self.h)) for r in runs])
-        self._all_inside = int(self.n_steps.min())  # steps k <= this are inside every run's [0, T]
         self._end_steps = set(self.n_steps.tolist())
         self._reference_table()
         self.max_sq, self.sum_sq = np.zeros(n), np.zeros(n)  # max and sum of |x_ref - x|^2 [m^2]
@@ -101,6 +103,8 @@ class ChunkSim:
         if len(uniq) * len(times) <= 200_000:  # at most ~14 MB; else evaluate step by step
             distinct = HumanLikeReach(uniq[:, 0:3], uniq[:, 3:6], uniq[:, 6], PAPER_BUMP_M)
             self._table = distinct(times[:, None])  # 3 x (K + 1, G, 3)
+            if len(uniq) == 1:  # one reach for the batch: row k is a read-only (B, 3) view of it
+                self._table = tuple(np.broadcast_to(v, (len(times), len(index), 3)) for v in self._table)
 
     def _start(self, q0: NDArray) -> None:
         """Set q0, then qd0 = the controller's start velocity for xd_ref(0) (as ``consistent_start``)."""
@@ -133,14 +137,14 @@ class ChunkSim:
     def _read_state(self, k: int) -> State:
         """State k, after :meth:`_check_divergence` unless nothing can have diverged.
 
-        The common case costs four sums: a sum is finite only if every term is (a finite
-        state whose sum overflows just takes the exact check), and warning counts only grow
-        between resets, so an unchanged total means no new warning. ``State.q`` and
-        ``State.qd`` hold every qpos and qvel (a :class:`Robot` has hinge and slide joints only).
+        The common case is one compiled pass (:func:`_health`): every qpos, qvel and act is
+        finite, and the divergence warnings' total is unchanged (counts only grow between
+        resets, so an unchanged total means no new warning). ``State.q`` and ``State.qd``
+        hold every qpos and qvel (a :class:`Robot` has hinge and slide joints only).
         """
         state = State.from_batch(self.robot, self.fields)
-        total = state.q.sum() + state.qd.sum() + self.fields["act"].sum()
-        if math.isfinite(total) and self.batch.warning[:, _DIVERGENCE_SLICE, 1].sum() == self._warn_total:
+        finite, warn_total = _health(state.q, state.qd, self.fields["act"], self.batch.warning, _DIVERGENCE_COLS)
+        if finite and warn_total == self._warn_total:
             return state
         self._check_divergence(k)
         return State.from_batch(self.robot, self.fields)
@@ -155,29 +159,18 @@ class ChunkSim:
             return self.reach(time_s)
         if self._resets and not (time_s == self._times[k]).all():
             return self.reach(time_s)
-        if len(self._table[0][k]) == 1:  # one reach for the batch
-            return tuple(np.repeat(v[k], len(time_s), axis=0) for v in self._table)
+        if self._table[0].strides[1] == 0:  # one reach, broadcast over the batch
+            return tuple(v[k] for v in self._table)
         return tuple(v[k][self._reach_index] for v in self._table)
 
     def observe(self, k: int) -> tuple[State, tuple[NDArray, NDArray, NDArray]]:
         """Read state k (after k steps), add its terms to the metrics; return it and the reference."""
         state = self._read_state(k)
         ref = self.reference(k, state.time_s)
-        err_vec = ref[0] - state.tip_m
-        sq = np.einsum("bi,bi->b", err_vec, err_vec)
-        if k <= self._all_inside:  # no run has ended: no masks
-            np.maximum(self.max_sq, sq, out=self.max_sq)
-            self.sum_sq += sq
-        else:
-            sq = np.where(k <= self.n_steps, sq, 0.0)
-            np.maximum(self.max_sq, sq, out=self.max_sq)
-            self.sum_sq += sq
-        if self._u_prev is not None:  # the current after step k-1 flows during that step
-            power = np.einsum("bi,bi->b", self._u_prev, state.current_a)  # [W]; times h in metrics
-            if k - 1 < self._all_inside:
-                self.power_sum += power
-            else:
-                self.power_sum += np.where(k - 1 < self.n_steps, power, 0.0)
+        # The current after step k-1 flows during that step: u(k-1) . i(k) is its power.
+        u_prev = _NO_VOLTAGE if self._u_prev is None else self._u_prev
+        _observe_metrics(k, self.n_steps, ref[0], state.tip_m, u_prev, state.current_a,
+                         self.max_sq, self.sum_sq, self.power_sum)
         if k in self._end_steps:
             at_end = self.n_steps == k
             self.q_final[at_end] = state.q[at_end]
@@ -193,15 +186,8 @@ class ChunkSim:
         state, ref = self.observe(k)
         res = self.controller(state, Reference(*ref), validate=False)
         self.ctrl[:] = res.voltage_v
-        if k < self._all_inside:
-            np.maximum(self.peak_tau, np.abs(res.torque_nm), out=self.peak_tau)
-            np.maximum(self.peak_u, np.abs(res.voltage_v), out=self.peak_u)
-            self.saturated += res.any_saturated
-        else:
-            inside = (k < self.n_steps)[:, None]
-            self.peak_tau = np.maximum(self.peak_tau, np.where(inside, np.abs(res.torque_nm), 0.0))
-            self.peak_u = np.maximum(self.peak_u, np.where(inside, np.abs(res.voltage_v), 0.0))
-            self.saturated += res.any_saturated & inside[:, 0]
+        _control_metrics(k, self.n_steps, res.torque_nm, res.voltage_v, res.saturated,
+                         self.peak_tau, self.peak_u, self.saturated)
         self._u_prev = res.voltage_v
 
     def step(self) -> None:
@@ -227,3 +213,49 @@ class ChunkSim:
                 "saturated_steps": int(self.saturated[i]), "diverged": bad,
             })
         return out
+
+
+@kernel
+def _observe_metrics(k, n_steps, x_ref, tip, u_prev, current, max_sq, sum_sq, power_sum):
+    """Add state k's terms to each run still inside its [0, T] (in place).
+
+        |x_ref - x|^2 -> max_sq, sum_sq   (k <= K_run);     u(k-1) . i(k) -> power_sum   (k - 1 < K_run)
+    """
+    for s in range(n_steps.shape[0]):
+        if k <= n_steps[s]:
+            sq = (x_ref[s, 0] - tip[s, 0]) ** 2 + (x_ref[s, 1] - tip[s, 1]) ** 2 + (x_ref[s, 2] - tip[s, 2]) ** 2
+            max_sq[s] = max(max_sq[s], sq)
+            sum_sq[s] += sq
+        if u_prev.shape[0] and k - 1 < n_steps[s]:
+            power = 0.0  # [W]
+            for a in range(current.shape[1]):
+                power += u_prev[s, a] * current[s, a]
+            power_sum[s] += power
+
+
+@kernel
+def _control_metrics(k, n_steps, torque, voltage, saturated, peak_tau, peak_u, saturated_steps):
+    """Add step k's command to each run whose [0, T] it lies in (k < K_run): peaks and saturations."""
+    for s in range(n_steps.shape[0]):
+        if k < n_steps[s]:
+            any_saturated = False
+            for a in range(torque.shape[1]):
+                peak_tau[s, a] = max(peak_tau[s, a], abs(torque[s, a]))
+                peak_u[s, a] = max(peak_u[s, a], abs(voltage[s, a]))
+                any_saturated |= saturated[s, a]
+            saturated_steps[s] += any_saturated
+
+
+@kernel
+def _health(q, qd, act, warning, columns):
+    """``(finite, total)``: whether every q, qd and act is finite, and the sum of the warning
+    counts ``warning[:, columns, 1]``."""
+    finite, total = True, 0
+    for s in range(q.shape[0]):
+        for d in range(q.shape[1]):
+            finite &= np.isfinite(q[s, d]) and np.isfinite(qd[s, d])
+        for a in range(act.shape[1]):
+            finite &= np.isfinite(act[s, a])
+        for c in columns:
+            total += warning[s, c, 1]
+    return finite, total
