@@ -231,6 +231,54 @@ def test_local_workers_are_pinned_one_per_cpu(tmp_path, monkeypatch) -> None:
     assert os.sched_getaffinity(0) == set(usable_cpus())  # the parent itself is left free
 
 
+#: Where this module's ``warm_up`` notes its calls (pid and run ids); set by the test that reads it.
+WARM_NOTES = "ARM4DOF_TEST_WARM_FILE"
+
+
+def warm_up(runs):
+    """The runners of this module share this warm-up: note who called it, with which runs."""
+    if WARM_NOTES in os.environ:
+        with open(os.environ[WARM_NOTES], "a", encoding="utf-8") as f:
+            f.write(f"{os.getpid()} {' '.join(r.run_id for r in runs)}\n")
+
+
+def test_forking_parent_warms_up_once_before_the_workers(tmp_path, monkeypatch) -> None:
+    """With fork, the parent calls the runner module's warm_up on one run per chunk, before any
+    chunk runs; spawned workers would not inherit it, so it is skipped then."""
+    notes = tmp_path / "warm.txt"
+    monkeypatch.setenv(WARM_NOTES, str(notes))
+    monkeypatch.setenv("ARM4DOF_TEST_AFFINITY_DIR", str(tmp_path))
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("duration_s = 0.15", "duration_s = 0.01")))
+    chunks = make_chunks(list(spec.runs), spec.chunk_runs, workers=2)
+    run_campaign(spec, out_dir=tmp_path / "out", workers=2, nthread=1, runner=f"{__name__}:affinity_runner",
+                 bar=False)
+    if pool_context().get_start_method() != "fork":
+        assert not notes.exists()
+        return
+    (pid, *ids), = [line.split() for line in notes.read_text().splitlines()]
+    assert int(pid) == os.getpid() and ids == [runs[0].run_id for _, runs in chunks]
+
+
+def test_batch_runner_warm_up_compiles_the_kernels_once() -> None:
+    """In a fresh interpreter, warm_up leaves the batch kernels compiled and steps nothing the second time."""
+    code = """if True:
+        from controllers import state
+        from experiments.campaign import batch_runner
+        from experiments.campaign.runspec import RunSpec
+        runs = [RunSpec(run_id="a", controller="velocity"), RunSpec(run_id="b", controller="geometric")]
+        before = len(state._batch_state.signatures)
+        batch_runner.warm_up(runs)
+        after = len(state._batch_state.signatures)
+        calls = []
+        batch_runner.run_chunk = lambda *a, **k: calls.append(a)
+        batch_runner.warm_up(runs)
+        print(before, after, sorted(batch_runner._WARM), len(calls))
+    """
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["0", "1", "['geometric',", "'velocity']", "0"]
+
+
 def failing_runner(runs, *, nthread):
     raise FloatingPointError("boom")
 

@@ -136,6 +136,13 @@ def _pin_worker(counter: Any, cpus: list[int]) -> None:
     os.sched_setaffinity(0, {cpus[index % len(cpus)]})
 
 
+def _warm_up(runner: str, chunks: Sequence[Chunk]) -> None:
+    """Call the runner module's ``warm_up(runs)``, if it has one, on one run of each chunk."""
+    warm = getattr(import_module(runner.split(":")[0]), "warm_up", None)
+    if warm is not None:
+        warm([runs[0] for _, runs in chunks if runs])
+
+
 def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator[tuple[Chunk, list[dict]]]:
     """Worker processes (:func:`pool_context`); at most ``2 * workers`` chunks in flight.
 
@@ -146,6 +153,8 @@ def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator
     2.02-2.14 s pinned).
     """
     context, cpus = pool_context(), usable_cpus()
+    if context.get_start_method() == "fork":  # forked workers inherit what this process loaded
+        _warm_up(task["runner"], chunks)
     pin = hasattr(os, "sched_setaffinity") and 1 < workers <= len(cpus)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
                                initializer=_pin_worker if pin else None,

@@ -21,6 +21,7 @@ Each run lasts its own T; the chunk runs to the longest and each run's metrics
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import sys
 import threading
@@ -36,7 +37,7 @@ from experiments.reach import controller_options
 from .chunk_sim import ChunkSim
 from .runspec import RunSpec
 
-__all__ = ["run_chunk", "scaled_model", "make_controller", "MIN_SPLIT_RUNS", "SWITCH_INTERVAL_S"]
+__all__ = ["run_chunk", "warm_up", "scaled_model", "make_controller", "MIN_SPLIT_RUNS", "SWITCH_INTERVAL_S"]
 
 
 def scaled_model(motor_scale: float) -> mujoco.MjModel:
@@ -141,6 +142,31 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
         _run_overlapped(sims, n_steps)
     metrics = [m for s in sims for m in s.metrics()]
     return [{**run.row(), **m} for run, m in zip(runs, metrics)]
+
+
+def warm_up(runs: list[RunSpec]) -> None:
+    """Compile, or load from numba's cache, the kernels that chunks of these runs call.
+
+    Steps two tiny chunks of each controller among ``runs`` that this process has not warmed
+    up yet, one with a single reach and one with two (their reference arrays differ in
+    layout, and numba compiles a kernel per layout). The first kernel call of a process costs numba's start, about 0.4 s with
+    a warm cache (and a few seconds of compiling without one); a process that warms up
+    before it forks its workers pays it once, and every worker inherits the machine code.
+    """
+    first: dict[str, RunSpec] = {}
+    for run in runs:
+        if run.controller not in _WARM:
+            first.setdefault(run.controller, run)
+    for run in first.values():
+        h = scaled_model(run.motor_scale).opt.timestep
+        a, b = (dataclasses.replace(run, run_id=f"warm-{i}", duration_s=2 * h, mcap=False) for i in range(2))
+        run_chunk([a, b], nthread=1)  # one reach: its reference rows are broadcast views
+        run_chunk([a, dataclasses.replace(b, duration_s=3 * h)], nthread=1)  # two: gathered rows
+        _WARM.add(run.controller)
+
+
+#: Controllers whose kernels this process has run (:func:`warm_up`).
+_WARM: set[str] = set()
 
 
 def _run_serial(sim: ChunkSim, n_steps: int, numpy_lock: threading.Lock | None = None,
