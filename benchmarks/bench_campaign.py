@@ -17,10 +17,12 @@
 
 The paper's example (section 4) is the velocity criterion, eq 98, with W of eq 97; it is
 timed with both weights, ``model`` and ``paper``, and the goal of issue 6 section 4 (at
-least 70% of raw) is judged on it. Raw and each case alternate inside every repeat, so
-machine noise hits them alike; the figures are medians over the repeats, and each ratio
-is the median of the per-repeat ratios to the raw run timed just before. ``--single`` adds
-the single-simulation and per-sim batch µs/step table of ``bench_controllers.py``.
+least 70% of raw) is judged on it. Raw runs alternate with the cases (raw, case, raw, case,
+..., raw), so machine noise hits them alike; the figures are medians over the repeats, and
+each ratio is the median of the per-repeat ratios to the mean of the two raw runs beside
+the case. The kernels are compiled or loaded first, once, and that time is printed apart:
+the first campaign of a process pays it, later ones do not. ``--single`` adds the
+single-simulation and per-sim batch µs/step table of ``bench_controllers.py``.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 
 import controllers  # noqa: E402
 from assets import load_model  # noqa: E402
-from experiments.campaign.batch_runner import run_chunk  # noqa: E402
+from experiments.campaign.batch_runner import run_chunk, warm_up  # noqa: E402
 from experiments.campaign.driver import default_workers, run_campaign  # noqa: E402
 from experiments.campaign.runspec import RunSpec  # noqa: E402
 from experiments.campaign.spec import parse_spec  # noqa: E402
@@ -99,20 +101,37 @@ def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
 
 
 def measure(args: argparse.Namespace) -> dict[str, dict]:
-    """Per case: lists of raw, campaign, report (and one-process) seconds and ratios, side by side."""
+    """Per case: lists of raw, campaign, report (and one-process) seconds and ratios, side by side.
+
+    Raw runs before the first case and after every case; each case is judged against the mean
+    of the two raw runs on either side of it, so a burst of load on the shared machine weighs
+    on both sides of a ratio alike.
+    """
     out = {c: {"raw": [], "campaign": [], "report": [], "ratio": [], "process": [], "process_ratio": []}
            for c in cases(args.controllers)}
+    before = time_raw(args.runs, args.steps, args.nthread)
     for _ in range(args.repeats):
-        for case, m in out.items():  # raw before every case: same conditions, side by side
-            m["raw"].append(time_raw(args.runs, args.steps, args.nthread))
+        for case, m in out.items():
             run_s, report_s = time_campaign(*case, args.runs, args.steps, args.workers)
+            process_s = time_one_process(*case, args.runs, args.steps, args.nthread) if args.single_process else None
+            after = time_raw(args.runs, args.steps, args.nthread)
+            raw = 0.5 * (before + after)
+            m["raw"].append(raw)
             m["campaign"].append(run_s)
             m["report"].append(report_s)
-            m["ratio"].append(m["raw"][-1] / run_s)
-            if args.single_process:
-                m["process"].append(time_one_process(*case, args.runs, args.steps, args.nthread))
-                m["process_ratio"].append(m["raw"][-1] / m["process"][-1])
+            m["ratio"].append(raw / run_s)
+            if process_s is not None:
+                m["process"].append(process_s)
+                m["process_ratio"].append(raw / process_s)
+            before = after
     return out
+
+
+def time_warm_up(names: list[str] | None) -> float:
+    """Seconds for this process to compile or load the kernels of every case (once per process)."""
+    start = time.perf_counter()
+    warm_up([paper_spec(name, weights, 1, 2).runs[0] for name, weights in cases(names)])
+    return time.perf_counter() - start
 
 
 def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
@@ -120,7 +139,8 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
     arm_steps = args.runs * args.steps
     raw = float(np.median([t for m in out.values() for t in m["raw"]]))
     print(f"raw Batch.step   N={args.runs}, {args.steps} steps, nthread={args.nthread}, constant controls: "
-          f"{raw:.3f} s, {arm_steps / raw / 1e6:.3f} M arm-steps/s (median of {args.repeats * len(out)})")
+          f"{raw:.3f} s, {arm_steps / raw / 1e6:.3f} M arm-steps/s (median of the {args.repeats * len(out)} "
+          "means of the raw runs beside each case)")
     print(f"campaign: {args.workers} local workers, run wall time (workers' start to the last Parquet part)")
     head = f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6}"
     print(head + (f" {'1-proc s':>9} {'ratio':>6}" if args.single_process else "") + f" {'report s':>9}")
@@ -155,6 +175,8 @@ def main() -> int:
     args = parser.parse_args()
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}, python {platform.python_version()}, "
           f"{platform.machine()}; medians over {args.repeats} repeats")
+    print(f"kernels compiled or loaded once per process (numba; the first campaign pays it): "
+          f"{time_warm_up(args.controllers):.2f} s")
     print_table(args, measure(args))
     if args.single:
         from bench_controllers import main as controllers_main  # noqa: PLC0415
