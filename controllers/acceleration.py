@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .base import Controller, Reference, Resolution, check_gain, task_commands
+from .base import Controller, Reference, Resolution, check_gain
+from .feedback import task_commands
 from .linalg import half_quadratic
 from .robot import Robot
 from .state import State

@@ -1,6 +1,7 @@
-"""What every criterion shares: the reference, the result, feedback and eq 53.
+"""What every criterion shares: the reference, the result and the control step.
 
-One control step, for a batch of B simulations::
+One control step, for a batch of B simulations (tip feedback and eq 53 are the kernels of
+:mod:`controllers.feedback`)::
 
     State + Reference --criterion--> joint reference (q_r, qd_r, qdd_r)
     qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q)        (joint tracking; k_v = k_q = 0 without it)
@@ -20,14 +21,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ControllerInputError, check_finite
-from .jit import kernel
+from .feedback import computed_torque
 from .motor import torque_to_voltage
 from .pseudoinverse import WeightedPinv
 from .robot import Robot
 from .state import State
 
-__all__ = ["Reference", "Resolution", "ControlResult", "Controller", "inverse_dynamics", "task_commands",
-           "check_gain"]
+__all__ = ["Reference", "Resolution", "ControlResult", "Controller", "check_gain"]
 
 
 @dataclass(frozen=True)
@@ -114,65 +114,11 @@ class ControlResult:
         return out
 
 
-def task_commands(state: State, ref: Reference, timestep_s: float, *, kx: float = 0.0, kd: float = 0.0,
-                  kp: float = 0.0) -> tuple[NDArray, NDArray]:
-    """Commanded tip velocity and acceleration with feedback on the tip, ``(B, 3)`` each.
-
-        xd* = xd_ref(t - h/2) + k_x (x_ref - x),   xdd* = xdd_ref + k_d (xd_ref(t - h/2) - xd) + k_p (x_ref - x)
-
-    with the lagged reference velocity of :meth:`Reference.lagged_velocity`. The velocity
-    criteria use (k_x, k_d = k_x, k_p = 0), the acceleration-level ones (k_d, k_p).
-    """
-    return _task_commands(ref.x_m, ref.xd_m_s, ref.xdd_m_s2, state.tip_m, state.tip_velocity_m_s,
-                          0.5 * timestep_s, kx, kd, kp)
-
-
-@kernel
-def _task_commands(x_ref, xd_ref, xdd_ref, x, xd, half_h, kx, kd, kp):
-    b = x.shape[0]
-    xd_cmd, xdd_cmd = np.empty((b, 3)), np.empty((b, 3))
-    for s in range(b):
-        for i in range(3):
-            lagged = xd_ref[s, i] - half_h * xdd_ref[s, i]
-            error = x_ref[s, i] - x[s, i]
-            xd_cmd[s, i] = lagged + kx * error
-            xdd_cmd[s, i] = xdd_ref[s, i] + kd * (lagged - xd[s, i]) + kp * error
-    return xd_cmd, xdd_cmd
-
-
 def check_gain(name: str, value: float) -> float:
     """Return a finite, non-negative gain or raise ``ValueError`` naming it."""
     if not np.isfinite(value) or value < 0:
         raise ValueError(f"{name} must be finite and >= 0, got {value}")
     return float(value)
-
-
-def inverse_dynamics(robot: Robot, state: State, qdd: NDArray) -> NDArray:
-    """Joint torque that realises ``qdd`` in the next step (eq 53).
-
-        Q_u = (M + h D) qdd + qfrc_bias - qfrc_passive
-    """
-    return _computed_torque(state.mass, robot.h_damping, state.bias_nm, state.passive_nm, qdd,
-                            state.qd, state.qd, state.q, state.q, 0.0, 0.0)
-
-
-@kernel
-def _computed_torque(mass, h_damping, bias, passive, qdd_r, qd_r, qd, q_r, q, kv, kq):
-    """Eq 53 for the tracked acceleration, ``(B, n)``; ``h_damping`` is the diagonal h D.
-
-        qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q),   Q_u = (M + h D) qdd* + qfrc_bias - qfrc_passive
-    """
-    b, n = qdd_r.shape
-    torque, qdd = np.empty((b, n)), np.empty(n)
-    for s in range(b):
-        for i in range(n):
-            qdd[i] = qdd_r[s, i] + kv * (qd_r[s, i] - qd[s, i]) + kq * (q_r[s, i] - q[s, i])
-        for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += mass[s, i, j] * qdd[j]
-            torque[s, i] = acc + h_damping[i] * qdd[i] + bias[s, i] - passive[s, i]
-    return torque
 
 
 class Controller:
@@ -254,8 +200,7 @@ class Controller:
         torque = res.torque_nm
         if torque is None:
             kv, kq = (self.kv, self.kq) if res.track_joint else (0.0, 0.0)
-            torque = _computed_torque(state.mass, self.robot.h_damping, state.bias_nm, state.passive_nm,
-                                      res.qdd_rad_s2, res.qd_rad_s, state.qd, res.q_rad, state.q, kv, kq)
+            torque = computed_torque(self.robot, state, res.qdd_rad_s2, res.qd_rad_s, res.q_rad, kv=kv, kq=kq)
         cmd = torque_to_voltage(self.robot, state, torque, check=validate)  # trusted inputs: no torque check either
         return ControlResult(
             voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, torque_cmd_nm=torque,

@@ -28,7 +28,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .base import Controller, Reference, Resolution, check_gain, task_commands
+from .base import Controller, Reference, Resolution, check_gain
+from .feedback import task_commands
 from .errors import check_finite, check_spd
 from .linalg import cho_inverse, cholesky, half_quadratic, matvec
 from .robot import Robot

@@ -17,7 +17,8 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import Controller, Reference, Resolution, check_gain, task_commands
+from .base import Controller, Reference, Resolution, check_gain
+from .feedback import task_commands
 from .errors import ControllerInputError, SingularJacobianError, check_finite
 from .robot import Robot
 from .state import State

@@ -8,7 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers.base import Reference, inverse_dynamics, task_commands
+from controllers.base import Reference
+from controllers.feedback import inverse_dynamics, task_commands
 from controllers.motor import torque_to_voltage
 from controllers.robot import Robot
 from controllers.state import State

@@ -1,0 +1,82 @@
+"""Tip feedback and eq 53, shared by every criterion, as compiled kernels over the batch.
+
+    xd*  = xd_ref(t - h/2) + k_x (x_ref - x)                       (velocity-level criteria)
+    xdd* = xdd_ref + k_d (xd_ref(t - h/2) - xd) + k_p (x_ref - x)  (acceleration-level ones)
+    Q_u  = (M + h D) qdd* + qfrc_bias - qfrc_passive               (eq 53)
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .jit import kernel
+from .robot import Robot
+from .state import State
+
+if TYPE_CHECKING:  # base imports this module
+    from .base import Reference
+
+__all__ = ["task_commands", "inverse_dynamics", "computed_torque"]
+
+
+def task_commands(state: State, ref: Reference, timestep_s: float, *, kx: float = 0.0, kd: float = 0.0,
+                  kp: float = 0.0) -> tuple[NDArray, NDArray]:
+    """Commanded tip velocity and acceleration with feedback on the tip, ``(B, 3)`` each.
+
+        xd* = xd_ref(t - h/2) + k_x (x_ref - x),   xdd* = xdd_ref + k_d (xd_ref(t - h/2) - xd) + k_p (x_ref - x)
+
+    with the lagged reference velocity of :meth:`Reference.lagged_velocity`. The velocity
+    criteria use (k_x, k_d = k_x, k_p = 0), the acceleration-level ones (k_d, k_p).
+    """
+    return _task_commands(ref.x_m, ref.xd_m_s, ref.xdd_m_s2, state.tip_m, state.tip_velocity_m_s,
+                          0.5 * timestep_s, kx, kd, kp)
+
+
+@kernel
+def _task_commands(x_ref, xd_ref, xdd_ref, x, xd, half_h, kx, kd, kp):
+    b = x.shape[0]
+    xd_cmd, xdd_cmd = np.empty((b, 3)), np.empty((b, 3))
+    for s in range(b):
+        for i in range(3):
+            lagged = xd_ref[s, i] - half_h * xdd_ref[s, i]
+            error = x_ref[s, i] - x[s, i]
+            xd_cmd[s, i] = lagged + kx * error
+            xdd_cmd[s, i] = xdd_ref[s, i] + kd * (lagged - xd[s, i]) + kp * error
+    return xd_cmd, xdd_cmd
+
+
+def inverse_dynamics(robot: Robot, state: State, qdd: NDArray) -> NDArray:
+    """Joint torque that realises ``qdd`` in the next step (eq 53).
+
+        Q_u = (M + h D) qdd + qfrc_bias - qfrc_passive
+    """
+    return computed_torque(robot, state, qdd, state.qd, state.q, kv=0.0, kq=0.0)
+
+
+def computed_torque(robot: Robot, state: State, qdd_r: NDArray, qd_r: NDArray, q_r: NDArray, *,
+                    kv: float, kq: float) -> NDArray:
+    """Eq 53 for the joint reference tracked with gains k_v [1/s] and k_q [1/s^2], ``(B, n)`` [N m].
+
+        qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q),   Q_u = (M + h D) qdd* + qfrc_bias - qfrc_passive
+    """
+    return _computed_torque(state.mass, robot.h_damping, state.bias_nm, state.passive_nm, qdd_r, qd_r, state.qd,
+                            q_r, state.q, kv, kq)
+
+
+@kernel
+def _computed_torque(mass, h_damping, bias, passive, qdd_r, qd_r, qd, q_r, q, kv, kq):
+    """:func:`computed_torque`; ``h_damping`` is the diagonal of h D."""
+    b, n = qdd_r.shape
+    torque, qdd = np.empty((b, n)), np.empty(n)
+    for s in range(b):
+        for i in range(n):
+            qdd[i] = qdd_r[s, i] + kv * (qd_r[s, i] - qd[s, i]) + kq * (q_r[s, i] - q[s, i])
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += mass[s, i, j] * qdd[j]
+            torque[s, i] = acc + h_damping[i] * qdd[i] + bias[s, i] - passive[s, i]
+    return torque
