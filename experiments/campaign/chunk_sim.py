@@ -16,15 +16,15 @@ from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
 from controllers import BATCH_FIELDS, Controller, Reference, Robot, State
-from controllers.jit import kernel
 from envs.task import DIVERGENCE_WARNINGS, solve_ik
 from envs.trajectory import PAPER_BUMP_M, HumanLikeReach
 
+from .chunk_metrics import control_metrics, health, observe_metrics
 from .runspec import RunSpec
 
 __all__ = ["ChunkSim"]
 
-#: ``u_prev`` of :func:`_observe_metrics` before the first control step (no rows: no power yet).
+#: ``u_prev`` of :func:`~.chunk_metrics.observe_metrics` before the first control step (no rows: no power yet).
 _NO_VOLTAGE = np.empty((0, 0))
 
 _VEL = mujoco.mjtStage.mjSTAGE_VEL
@@ -137,13 +137,13 @@ class ChunkSim:
     def _read_state(self, k: int) -> State:
         """State k, after :meth:`_check_divergence` unless nothing can have diverged.
 
-        The common case is one compiled pass (:func:`_health`): every qpos, qvel and act is
+        The common case is one compiled pass (:func:`~.chunk_metrics.health`): every qpos, qvel and act is
         finite, and the divergence warnings' total is unchanged (counts only grow between
         resets, so an unchanged total means no new warning). ``State.q`` and ``State.qd``
         hold every qpos and qvel (a :class:`Robot` has hinge and slide joints only).
         """
         state = State.from_batch(self.robot, self.fields)
-        finite, warn_total = _health(state.q, state.qd, self.fields["act"], self.batch.warning, _DIVERGENCE_COLS)
+        finite, warn_total = health(state.q, state.qd, self.fields["act"], self.batch.warning, _DIVERGENCE_COLS)
         if finite and warn_total == self._warn_total:
             return state
         self._check_divergence(k)
@@ -169,7 +169,7 @@ class ChunkSim:
         ref = self.reference(k, state.time_s)
         # The current after step k-1 flows during that step: u(k-1) . i(k) is its power.
         u_prev = _NO_VOLTAGE if self._u_prev is None else self._u_prev
-        _observe_metrics(k, self.n_steps, ref[0], state.tip_m, u_prev, state.current_a,
+        observe_metrics(k, self.n_steps, ref[0], state.tip_m, u_prev, state.current_a,
                          self.max_sq, self.sum_sq, self.power_sum)
         if k in self._end_steps:
             at_end = self.n_steps == k
@@ -186,7 +186,7 @@ class ChunkSim:
         state, ref = self.observe(k)
         res = self.controller(state, Reference(*ref), validate=False)
         self.ctrl[:] = res.voltage_v
-        _control_metrics(k, self.n_steps, res.torque_nm, res.voltage_v, res.saturated,
+        control_metrics(k, self.n_steps, res.torque_nm, res.voltage_v, res.saturated,
                          self.peak_tau, self.peak_u, self.saturated)
         self._u_prev = res.voltage_v
 
@@ -214,48 +214,3 @@ class ChunkSim:
             })
         return out
 
-
-@kernel
-def _observe_metrics(k, n_steps, x_ref, tip, u_prev, current, max_sq, sum_sq, power_sum):
-    """Add state k's terms to each run still inside its [0, T] (in place).
-
-        |x_ref - x|^2 -> max_sq, sum_sq   (k <= K_run);     u(k-1) . i(k) -> power_sum   (k - 1 < K_run)
-    """
-    for s in range(n_steps.shape[0]):
-        if k <= n_steps[s]:
-            sq = (x_ref[s, 0] - tip[s, 0]) ** 2 + (x_ref[s, 1] - tip[s, 1]) ** 2 + (x_ref[s, 2] - tip[s, 2]) ** 2
-            max_sq[s] = max(max_sq[s], sq)
-            sum_sq[s] += sq
-        if u_prev.shape[0] and k - 1 < n_steps[s]:
-            power = 0.0  # [W]
-            for a in range(current.shape[1]):
-                power += u_prev[s, a] * current[s, a]
-            power_sum[s] += power
-
-
-@kernel
-def _control_metrics(k, n_steps, torque, voltage, saturated, peak_tau, peak_u, saturated_steps):
-    """Add step k's command to each run whose [0, T] it lies in (k < K_run): peaks and saturations."""
-    for s in range(n_steps.shape[0]):
-        if k < n_steps[s]:
-            any_saturated = False
-            for a in range(torque.shape[1]):
-                peak_tau[s, a] = max(peak_tau[s, a], abs(torque[s, a]))
-                peak_u[s, a] = max(peak_u[s, a], abs(voltage[s, a]))
-                any_saturated |= saturated[s, a]
-            saturated_steps[s] += any_saturated
-
-
-@kernel
-def _health(q, qd, act, warning, columns):
-    """``(finite, total)``: whether every q, qd and act is finite, and the sum of the warning
-    counts ``warning[:, columns, 1]``."""
-    finite, total = True, 0
-    for s in range(q.shape[0]):
-        for d in range(q.shape[1]):
-            finite &= np.isfinite(q[s, d]) and np.isfinite(qd[s, d])
-        for a in range(act.shape[1]):
-            finite &= np.isfinite(act[s, a])
-        for c in columns:
-            total += warning[s, c, 1]
-    return finite, total
