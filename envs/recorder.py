@@ -33,6 +33,7 @@ from mcap_protobuf.schema import register_schema
 from numpy.typing import NDArray
 
 from controllers.base import ControlResult
+from controllers.jit import in_numba
 from controllers.robot import Robot
 from controllers.state import State
 
@@ -144,7 +145,9 @@ class Recorder:
         return {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
 
     def _on_signal(self, signum: int, frame: Any) -> None:
-        if self._busy:  # never unwind through the writer: finish this write first
+        # Never unwind through the writer, nor through numba's runtime (an exception raised in a
+        # kernel call's Python becomes a SystemError): raise after the next write instead.
+        if self._busy or in_numba(frame):
             self._pending = signum
         else:
             raise RecordingInterrupted(signum)

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 from assets import ModelFileError
 from controllers.errors import ControllerInputError
+from controllers.jit import interrupt_cause
 from envs.gl_check import GLBackendError
 from envs.mcap_io import McapFileError
 from experiments.campaign.spec_values import CampaignError
@@ -82,6 +83,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as exc:
         print(f"arm4dof {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+    except SystemError as exc:  # Ctrl-C that landed inside a kernel call: surface it as itself
+        interrupt = interrupt_cause(exc)
+        if interrupt is None:
+            raise
+        raise interrupt from None
 
 
 if __name__ == "__main__":

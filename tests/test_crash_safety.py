@@ -10,10 +10,14 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
+from assets import load_model
+from controllers.jit import _NUMBA_DIR, in_numba, interrupt_cause
 from envs.mcap_io import check_mcap, decoded_messages, recover
+from envs.recorder import Recorder, RecordingInterrupted
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -55,3 +59,36 @@ def test_signal_closes_the_file(tmp_path, sig):
     assert len(per_step) == 1 and per_step.pop() > 0  # no step half-written
     res = recover(path)  # a complete file recovers whole
     assert res.messages == sum(counts.values())
+
+
+def _frame_in(filename: str) -> SimpleNamespace:
+    return SimpleNamespace(f_code=SimpleNamespace(co_filename=filename))
+
+
+def test_a_signal_inside_a_kernel_call_waits_for_the_next_write(tmp_path):
+    """A kernel call runs numba's Python while it boxes its results, where a raised signal would
+    come out as SystemError: the recorder defers it, and raises it once the file is safe."""
+    inside, outside = _frame_in(str(Path(_NUMBA_DIR, "core", "serialize.py"))), _frame_in(__file__)
+    assert in_numba(inside) and not in_numba(outside) and not in_numba(None)
+    rec = Recorder(tmp_path / "run.mcap", load_model())
+    rec._on_signal(signal.SIGINT, inside)  # deferred: no exception here
+    with pytest.raises(RecordingInterrupted):
+        rec.close()  # the summary and footer are written first
+    check_mcap(tmp_path / "run.mcap")
+    other = Recorder(tmp_path / "other.mcap", load_model())
+    try:
+        with pytest.raises(RecordingInterrupted):  # anywhere else: at once
+            other._on_signal(signal.SIGTERM, outside)
+    finally:
+        other.close()
+
+
+def test_interrupt_cause_finds_the_wrapped_keyboard_interrupt():
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as inner:
+            raise SystemError("returned a result with an exception set") from inner
+    except SystemError as exc:
+        assert isinstance(interrupt_cause(exc), KeyboardInterrupt)
+    assert interrupt_cause(SystemError("other")) is None
