@@ -37,6 +37,7 @@ def task_commands(state: State, ref: Reference, timestep_s: float, *, kx: float 
 
 @kernel
 def _task_commands(x_ref, xd_ref, xdd_ref, x, xd, half_h, kx, kd, kp):
+    """:func:`task_commands` on the arrays, with ``half_h`` = h / 2 [s]."""
     b = x.shape[0]
     xd_cmd, xdd_cmd = np.empty((b, 3)), np.empty((b, 3))
     for s in range(b):

@@ -136,6 +136,7 @@ def _sym3_inverse_into(g, inv, trace, s):
 
 @kernel
 def _sym3_inverse(g):
+    """:func:`sym3_inverse`, with the traces of the inverses."""
     inv, trace = np.empty(g.shape), np.empty(g.shape[0])
     for s in range(g.shape[0]):
         _sym3_inverse_into(g, inv, trace, s)
@@ -144,6 +145,7 @@ def _sym3_inverse(g):
 
 @kernel
 def _gram3_inverse(a, jac):
+    """:func:`gram3_inverse`."""
     b, m, n = a.shape
     gram, inv, trace = np.empty((b, 3, 3)), np.empty((b, 3, 3)), np.empty(b)
     for s in range(b):
@@ -164,6 +166,7 @@ def half_quadratic(x: NDArray, weight: NDArray) -> NDArray:
 
 @kernel
 def _half_quadratic(x, weight):
+    """:func:`half_quadratic`."""
     b, n = x.shape
     out = np.empty(b)
     for s in range(b):
