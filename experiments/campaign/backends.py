@@ -5,11 +5,12 @@ Every backend runs :func:`run_chunk_task` on each chunk and yields
 stops the campaign (the chunks already finished stay in the dataset).
 
 Local workers are processes, one per core by default, each stepping its chunk on
-one MuJoCo thread in turn with its numpy control step: the cores never wait for
+one MuJoCo thread in turn with its compiled control step: the cores never wait for
 each other, where threads of one process would take turns on the GIL. They are
 forked on Linux when this process runs no other Python thread (they start in
-about 10 ms, with every module already imported), else spawned (about 0.3 s of
-imports each); see :func:`pool_context`.
+about 10 ms, with every module imported and the kernels loaded by the runner's
+``warm_up`` in this process), else spawned (about 0.3 s of imports and 0.4 s of
+kernel loading each); see :func:`pool_context`.
 """
 
 from __future__ import annotations
