@@ -97,11 +97,13 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
     cost s per simulation and step, a step of the chunk costs ``max(c, (c + s) / 2)`` per
     simulation against ``c + s / 2`` in turn, and raw stepping on two threads ``s / 2``, so
     the campaign reaches ``s / (c + s)`` of raw at best (c <= s). Measured on the 2-core
-    benchmark machine for the velocity criterion at 512 runs a half: c = 1.0-1.3 us,
-    s = 2.8-3.0 us, plus 0.1-0.4 us of lock waits, i.e. about 0.6 of raw. The waits come
-    from the coupling: at equal cycle lengths both halves often want the GIL at once. A
-    campaign therefore runs one worker process per core by default, each calling this
-    with ``nthread=1`` (no split), which reaches the same bound without the waits.
+    benchmark machine for the velocity criterion at 512 runs a half, with the numpy
+    controllers: c = 1.0-1.3 us, s = 2.8-3.0 us, plus 0.1-0.4 us of lock waits, i.e. about
+    0.6 of raw; with the compiled kernels c is about 0.5 us and this split reaches 0.76-0.77
+    (``bench_campaign.py --single-process``). The waits come from the coupling: at equal
+    cycle lengths both halves often want the GIL at once. A campaign therefore runs one
+    worker process per core by default, each calling this with ``nthread=1`` (no split),
+    which reaches the same bound without the waits.
 
     **Switch interval.** A half whose ``Batch.step`` returns needs the GIL back to leave
     the call while the other half's numpy may hold it, and CPython makes a holder drop the
