@@ -32,9 +32,9 @@ __all__ = ["CampaignSpec", "CampaignError", "SpecError", "load_spec", "parse_spe
 
 #: Most runs one spec may expand to.
 MAX_RUNS = 1_000_000
-#: Default ``campaign.chunk_runs``: numpy pays per call, so one Batch of 512 runs costs about 1.0 us
-#: of numpy per run and step against 1.3 us for one of 256 (1024 velocity runs on 2 workers took
-#: 2.23 s in chunks of 512 against 2.43 s in chunks of 256); a killed campaign redoes at most one
+#: Default ``campaign.chunk_runs``: each control step pays a fixed Python cost per call, so larger
+#: batches amortise it (1024 velocity runs on 2 workers, medians of 4 side by side: 1.89 s in chunks
+#: of 512, 2.04 s in chunks of 256, 2.08 s in chunks of 128); a killed campaign redoes at most one
 #: chunk per worker.
 DEFAULT_CHUNK_RUNS = 512
 _CAMPAIGN_KEYS = ("name", "sampling", "samples", "sample_seed", "chunk_runs", "mcap")
