@@ -107,11 +107,7 @@ class ControlResult:
     @property
     def any_saturated(self) -> NDArray:
         """True where any actuator saturated, ``(B,)``."""
-        # An OR of the columns: numpy's reduction along a short last axis is several times slower.
-        out = self.saturated[..., 0].copy()
-        for column in range(1, self.saturated.shape[-1]):
-            out |= self.saturated[..., column]
-        return out
+        return self.saturated.any(axis=-1)
 
 
 def check_gain(name: str, value: float) -> float:
