@@ -28,10 +28,8 @@ __all__ = ["ChunkSim"]
 _NO_VOLTAGE = np.empty((0, 0))
 
 _VEL = mujoco.mjtStage.mjSTAGE_VEL
+#: Warning columns that mean a simulation diverged.
 _DIVERGENCE_COLS = np.array(sorted(DIVERGENCE_WARNINGS))
-#: The same columns as a slice when they are consecutive (a view instead of a gather).
-_DIVERGENCE_SLICE = (slice(int(_DIVERGENCE_COLS[0]), int(_DIVERGENCE_COLS[-1]) + 1)
-                     if np.all(np.diff(_DIVERGENCE_COLS) == 1) else _DIVERGENCE_COLS)
 
 
 def initial_q(robot: Robot, runs: list[RunSpec]) -> NDArray:
@@ -132,7 +130,7 @@ class ChunkSim:
 
     def _warnings(self) -> NDArray:
         """Counts of the divergence warnings per simulation, ``(B, 3)`` (a copy)."""
-        return np.array(self.batch.warning[:, _DIVERGENCE_SLICE, 1])
+        return self.batch.warning[:, _DIVERGENCE_COLS, 1]  # an index array: a copy
 
     def _read_state(self, k: int) -> State:
         """State k, after :meth:`_check_divergence` unless nothing can have diverged.
@@ -213,4 +211,3 @@ class ChunkSim:
                 "saturated_steps": int(self.saturated[i]), "diverged": bad,
             })
         return out
-
