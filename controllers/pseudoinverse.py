@@ -80,9 +80,8 @@ class PinvSystem:
             trace = self._trace_inverse(factor)
         # sigma^2 >= 1 / tr(inner^-1): rows past the threshold need no eigenvalues. A rounded
         # singular inner can come out indefinite, with a trace <= 0 (or NaN): near as well.
-        if not _all_far(trace, threshold**2):
-            bound = trace * threshold**2
-            near = ~((bound > 0.0) & (bound < 1.0))
+        near = _near_singular(trace, threshold**2)
+        if near.any():
             sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
             ratio = np.clip(sigma / threshold, 0.0, 1.0)
             self.damping[near] = (1.0 - ratio**2) * max_damping**2
@@ -142,13 +141,14 @@ class PinvSystem:
 
 
 @kernel
-def _all_far(trace, threshold_sq):
-    """Whether ``0 < tr(inner^-1) threshold^2 < 1`` for every member (False on a NaN)."""
+def _near_singular(trace, threshold_sq):
+    """Members whose bound ``tr(inner^-1) threshold^2`` is not inside (0, 1) (NaN included):
+    only there can sigma be below the threshold."""
+    near = np.empty(trace.shape[0], dtype=np.bool_)
     for s in range(trace.shape[0]):
         bound = trace[s] * threshold_sq
-        if not (bound > 0.0 and bound < 1.0):
-            return False
-    return True
+        near[s] = not (bound > 0.0 and bound < 1.0)
+    return near
 
 
 #: ``winv_c`` of :func:`_solve` without a linear cost.
