@@ -46,8 +46,8 @@ class Robot:
         self.qpos_index = np.asarray(model.jnt_qposadr[model.dof_jntid], dtype=int)
         self.sparse_rows = np.repeat(np.arange(model.nv), model.M_rownnz)
         self.sparse_cols = np.asarray(model.M_colind, dtype=int).copy()
-        # Index into the sparse M rows of each dense (nv, nv) entry; a column of zeros past them
-        # stands for the entries the sparsity structure leaves out.
+        # Index into the sparse M rows of each dense (nv, nv) entry; the index past them (their
+        # count) stands for the entries the sparsity structure leaves out, which are 0.
         dense = np.full((model.nv, model.nv), self.sparse_rows.size)
         dense[self.sparse_rows, self.sparse_cols] = np.arange(self.sparse_rows.size)
         dense[self.sparse_cols, self.sparse_rows] = np.arange(self.sparse_rows.size)
