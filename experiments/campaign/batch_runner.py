@@ -151,9 +151,10 @@ def warm_up(runs: list[RunSpec]) -> None:
 
     Steps two tiny chunks of each controller among ``runs`` that this process has not warmed
     up yet, one with a single reach and one with two (their reference arrays differ in
-    layout, and numba compiles a kernel per layout). The first kernel call of a process costs numba's start, about 0.4 s with
-    a warm cache (and a few seconds of compiling without one); a process that warms up
-    before it forks its workers pays it once, and every worker inherits the machine code.
+    layout, and numba compiles a kernel per layout). The first kernel call of a process
+    costs numba's start, about 0.4 s with a warm cache (and a few seconds of compiling
+    without one); a process that warms up before it forks its workers pays it once, and
+    every worker inherits the machine code.
     """
     first: dict[str, RunSpec] = {}
     for run in runs:
