@@ -10,13 +10,11 @@ from pathlib import Path
 
 import mujoco
 
+from arm4dof.errors import ModelFileError
+
 __all__ = ["ModelFileError", "model_path", "load_model"]
 
 _HERE = Path(__file__).resolve().parent
-
-
-class ModelFileError(ValueError):
-    """A model file is missing, unreadable or not valid MJCF; the message names the file."""
 
 
 def model_path(name: str = "arm4dof.xml") -> Path:

@@ -6,12 +6,12 @@
 
 * raw: ``Batch(model, N, nthread, persistent=True)``, constant controls, ``steps`` calls of
   ``Batch.step(stage=mjSTAGE_VEL)``: the ceiling, in arm-steps/s;
-* campaign: :func:`~experiments.campaign.driver.run_campaign` on a spec of N runs of the
+* campaign: :func:`~arm4dof.experiments.campaign.driver.run_campaign` on a spec of N runs of the
   paper's example (T = steps h), as ``arm4dof campaign`` runs it by default: local worker
   processes (one per CPU), chunks of ``campaign.chunk_runs``, rows to Parquet. Timed from the
   call until the last chunk is written, worker start included, the report excluded
   (``CampaignResult.run_wall_s``; the report's time is printed apart);
-* one process: :func:`~experiments.campaign.batch_runner.run_chunk` on all N runs in this
+* one process: :func:`~arm4dof.experiments.campaign.batch_runner.run_chunk` on all N runs in this
   process, its two halves overlapped on threads (what a single worker with ``nthread`` threads
   reaches; only with ``--single-process``).
 
@@ -38,14 +38,13 @@ import mujoco
 import numpy as np
 from mujoco.batch import Batch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
 
-import controllers  # noqa: E402
-from assets import load_model  # noqa: E402
-from experiments.campaign.batch_runner import run_chunk, warm_up  # noqa: E402
-from experiments.campaign.driver import default_workers, run_campaign  # noqa: E402
-from experiments.campaign.runspec import RunSpec  # noqa: E402
-from experiments.campaign.spec import parse_spec  # noqa: E402
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.experiments.campaign.batch_runner import run_chunk, warm_up
+from arm4dof.experiments.campaign.driver import default_workers, run_campaign
+from arm4dof.experiments.campaign.runspec import RunSpec
+from arm4dof.experiments.campaign.spec import parse_spec
 
 #: Fraction of raw ``Batch.step`` throughput the campaign must reach (issue 6, section 4).
 GOAL = 0.7

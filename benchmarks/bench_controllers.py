@@ -21,15 +21,14 @@ import mujoco
 import numpy as np
 from mujoco.batch import Batch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
 
-import controllers  # noqa: E402
-from assets import load_model  # noqa: E402
-from controllers.base import Reference  # noqa: E402
-from controllers.robot import Robot  # noqa: E402
-from controllers.state import BATCH_FIELDS, State  # noqa: E402
-from envs.simulate import consistent_start  # noqa: E402
-from envs.trajectory import HumanLikeReach  # noqa: E402
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import BATCH_FIELDS, State
+from arm4dof.envs.core.simulate import consistent_start
+from arm4dof.envs.core.trajectory import HumanLikeReach
 
 
 def time_single(robot: Robot, name: str, *, steps: int, repeats: int) -> np.ndarray:

@@ -22,11 +22,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import envs  # noqa: E402,F401 - registers Arm4DOF-v0
-from assets import load_model  # noqa: E402
-from envs.batched import BatchedArm4DOFEnv  # noqa: E402
+import arm4dof  # noqa: F401 - registers Arm4DOF-v0
+from arm4dof.assets import load_model
+from arm4dof.envs.gym.batched import BatchedArm4DOFEnv
 
 GOAL_BATCHED = 200_000.0
 

@@ -21,15 +21,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
 
-import controllers  # noqa: E402
-from assets import load_model  # noqa: E402
-from controllers.base import Reference  # noqa: E402
-from envs.recorder import Recorder, run_metadata  # noqa: E402
-from envs.simulate import consistent_start, simulate  # noqa: E402
-from envs.trajectory import HumanLikeReach  # noqa: E402
-from envs.video import TracedRenderer, VideoEncoder, as_trajectory, render_frames  # noqa: E402
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.controllers.base import Reference
+from arm4dof.envs.logs.recorder import Recorder, run_metadata
+from arm4dof.envs.core.simulate import consistent_start, simulate
+from arm4dof.envs.core.trajectory import HumanLikeReach
+from arm4dof.envs.render.video import TracedRenderer, VideoEncoder, as_trajectory, render_frames
 
 
 def record_times_ms(duration_s: float, image_rate_hz: float, tmp: Path) -> tuple[np.ndarray, float, object]:

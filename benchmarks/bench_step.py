@@ -18,9 +18,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
 
-from assets import load_model  # noqa: E402
+from arm4dof.assets import load_model
 
 
 def time_steps_us(model: mujoco.MjModel, *, steps: int, repeats: int) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Crash test of the MCAP recorder: SIGKILL a recording run mid-way, recover the file, count.
 
-The child records the paper's reach with :class:`envs.recorder.Recorder` in a plain loop and
+The child records the paper's reach with :class:`arm4dof.envs.logs.recorder.Recorder` in a plain loop and
 publishes, after every step, into a shared memory-mapped file: messages written, messages
 flushed, the wall time of the last flush and the simulated time. The shared page survives the
 SIGKILL, so the parent knows exactly what had been written when the child died.
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+
 
 FIELDS = ("written", "flushed", "last_flush_wall_ns", "sim_time_ns", "started")
 
@@ -37,12 +37,12 @@ def child(mcap: Path, shm: Path, duration_s: float) -> None:
     """Record a long reach, publishing the recorder's counters after every step."""
     import mujoco
 
-    import controllers
-    from assets import load_model
-    from controllers.base import Reference
-    from envs.recorder import Recorder, run_metadata
-    from envs.simulate import consistent_start, simulate
-    from envs.trajectory import HumanLikeReach
+    from arm4dof import controllers
+    from arm4dof.assets import load_model
+    from arm4dof.controllers.base import Reference
+    from arm4dof.envs.logs.recorder import Recorder, run_metadata
+    from arm4dof.envs.core.simulate import consistent_start, simulate
+    from arm4dof.envs.core.trajectory import HumanLikeReach
 
     stats = np.memmap(shm, dtype=np.int64, mode="r+", shape=(len(FIELDS),))
     model = load_model()
@@ -61,7 +61,7 @@ def child(mcap: Path, shm: Path, duration_s: float) -> None:
 
 def crash_once(workdir: Path, *, kill_after_s: float = 2.0, duration_s: float = 60.0) -> dict:
     """Start the child, SIGKILL it ``kill_after_s`` after its first step, recover, and count."""
-    from envs.mcap_io import decoded_messages, recover
+    from arm4dof.envs.logs.mcap_io import decoded_messages, recover
 
     mcap, shm = workdir / "crash.mcap", workdir / "crash.stats"
     np.memmap(shm, dtype=np.int64, mode="w+", shape=(len(FIELDS),)).flush()

@@ -1,9 +1,9 @@
 """Redundancy resolution by local optimisation (Lazarević 2005, section 3), batched.
 
-Every criterion is a :class:`~controllers.base.Controller`: call it with a
-:class:`~controllers.state.State` and a :class:`~controllers.base.Reference`
+Every criterion is a :class:`~arm4dof.controllers.base.Controller`: call it with a
+:class:`~arm4dof.controllers.state.State` and a :class:`~arm4dof.controllers.base.Reference`
 (both with a leading batch axis) and it returns a
-:class:`~controllers.base.ControlResult` with the motor voltages.
+:class:`~arm4dof.controllers.base.ControlResult` with the motor voltages.
 """
 
 from __future__ import annotations

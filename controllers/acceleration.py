@@ -34,7 +34,7 @@ class AccelerationController(Controller):
         kp: Task-space position gain [1/s^2].
         kd: Task-space velocity gain [1/s].
         null_damping: Null-space velocity damping k_n [1/s]; 0 gives eq 63 as printed.
-        **kwargs: Passed to :class:`~controllers.base.Controller`.
+        **kwargs: Passed to :class:`~arm4dof.controllers.base.Controller`.
     """
 
     name = "acceleration"

@@ -1,7 +1,7 @@
 """What every criterion shares: the reference, the result and the control step.
 
 One control step, for a batch of B simulations (tip feedback and eq 53 are the kernels of
-:mod:`controllers.feedback`)::
+:mod:`arm4dof.controllers.feedback`)::
 
     State + Reference --criterion--> joint reference (q_r, qd_r, qdd_r)
     qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q)        (joint tracking; k_v = k_q = 0 without it)

@@ -73,7 +73,7 @@ class EnergyController(Controller):
         kd: Task-space velocity gain [1/s].
         regularisation: kappa, weight of the acceleration-energy term [kg m^2]; 0 disables it.
         null_damping: k_n, velocity damping inside that term [1/s].
-        **kwargs: Damping options of :class:`~controllers.base.Controller`.
+        **kwargs: Damping options of :class:`~arm4dof.controllers.base.Controller`.
     """
 
     name = "energy"

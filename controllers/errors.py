@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from arm4dof.errors import ControllerInputError, SingularJacobianError
+
 __all__ = ["ControllerInputError", "SingularJacobianError", "check_finite", "check_spd"]
 
 
-class ControllerInputError(ValueError):
-    """An input to a controller is malformed: NaN/inf, a wrong shape, or a bad weight."""
 
 
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
@@ -42,6 +42,3 @@ def check_spd(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
     except np.linalg.LinAlgError as exc:
         raise ControllerInputError(f"{name} must be positive definite") from exc
 
-
-class SingularJacobianError(ArithmeticError):
-    """The extended Jacobian (eq 18) is singular: det J_EXT ~ 0, eq 19 has no solution."""

@@ -33,7 +33,7 @@ class GeometricController(Controller):
         robot: The arm.
         weight: Any SPD W of shape ``(n, n)``; default the identity.
         **kwargs: Gains ``kq`` [1/s^2], ``kv`` [1/s] and damping options of
-            :class:`~controllers.base.Controller`.
+            :class:`~arm4dof.controllers.base.Controller`.
     """
 
     name = "geometric"

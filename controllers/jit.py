@@ -4,7 +4,7 @@ A control step for B simulations is a chain of small operations on ``(B, 3, 4)``
 and ``(B, 4)`` arrays. As whole-batch numpy calls each costs 3-5 µs inside the
 stepping loop at B = 512 (per-call overhead, and caches that ``mj_step`` has just
 evicted), and a step needs over a hundred of them. The hot, shared parts (the
-kinematics of :meth:`~controllers.state.State.from_batch`, the 3x3 inner matrix of
+kinematics of :meth:`~arm4dof.controllers.state.State.from_batch`, the 3x3 inner matrix of
 the pseudoinverse and its solves, eq 53 and the motor inversion) are therefore
 numba kernels instead: one loop over the leading batch axis each, the same code for a
 batch of one (the environment) and of thousands (campaigns), so there is one

@@ -4,7 +4,7 @@ LAPACK through ``np.linalg`` pays a per-matrix overhead that dominates for the
 3x3 and 4x4 systems of the controllers. The general algorithms here loop over the
 matrix size n (in Python, generic in n) while every operation runs over the
 whole batch at once; the 3x3 closed forms, which the pseudoinverse of a 3-D task
-uses every step, are compiled kernels (:mod:`controllers.jit`) that loop over the
+uses every step, are compiled kernels (:mod:`arm4dof.controllers.jit`) that loop over the
 batch. Arrays are ``(B, n, n)`` matrices and ``(B, n, k)`` right-hand sides.
 
     A = L L^T                         (Cholesky, L lower triangular)

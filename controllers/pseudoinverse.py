@@ -2,7 +2,7 @@
 
     J_W^PI = W^-1 J^T (J W^-1 J^T)^-1                                    (eq 36)
 
-computed with the batched kernels of :mod:`controllers.linalg` (W by Cholesky, the
+computed with the batched kernels of :mod:`arm4dof.controllers.linalg` (W by Cholesky, the
 inner 3x3 ``J W^-1 J^T`` of a 3-D task in closed form), batched over a leading axis; a
 shared W is factored once, and one factorisation of J and W serves every right-hand
 side (:meth:`WeightedPinv.prepare`). Near a singular J the inner matrix becomes

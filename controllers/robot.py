@@ -100,7 +100,7 @@ class Robot:
 
     @property
     def motor_constants(self) -> NDArray:
-        """Per-actuator constants of :func:`~controllers.motor.torque_to_voltage`, ``(9, n_act)``.
+        """Per-actuator constants of :func:`~arm4dof.controllers.motor.torque_to_voltage`, ``(9, n_act)``.
 
         Rows: torque limit N K i_max [N m], R / (N K E), R (1 - E) / E, K N, E / R, 1 - E,
         N K, and the voltage range low and high [V]. Read-only and cached (a robot's

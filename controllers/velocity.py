@@ -37,7 +37,7 @@ class VelocityController(Controller):
         w: Synergy weights w_a of eq 42; default ones.
         kx: Task-space position feedback gain [1/s].
         kv: Joint velocity tracking gain [1/s].
-        **kwargs: Passed to :class:`~controllers.base.Controller`.
+        **kwargs: Passed to :class:`~arm4dof.controllers.base.Controller`.
     """
 
     name = "velocity"

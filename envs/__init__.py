@@ -1,29 +1,9 @@
-"""Gymnasium environments of arm4dof; importing this package registers ``Arm4DOF-v0``.
+"""The simulation and everything that reads it.
 
-Both ``gymnasium.make("envs:Arm4DOF-v0")`` (Gymnasium imports this package) and
-``import envs; gymnasium.make("Arm4DOF-v0")`` work. Entry points are strings, so
-importing ``envs`` loads neither MuJoCo nor the environment modules.
+Subpackages, each with one role:
 
-``gymnasium.make_vec("Arm4DOF-v0", n)`` defaults to the batched environment
-(``vectorization_mode="vector_entry_point"``, :mod:`envs.batched`);
-``"sync"`` and ``"async"`` give Gymnasium's own vector environments.
+* :mod:`arm4dof.envs.core`: the closed loop (rollout), its steppers, tasks and sinks.
+* :mod:`arm4dof.envs.gym`: the Gymnasium environments built on the rollout.
+* :mod:`arm4dof.envs.logs`: MCAP logs (recorder, reader, provenance record).
+* :mod:`arm4dof.envs.render`: offscreen rendering and video.
 """
-
-from __future__ import annotations
-
-import gymnasium
-
-from .gl_check import check_requested_backend
-
-__all__ = ["ENV_ID"]
-
-check_requested_backend()  # before anything imports mujoco, which reads MUJOCO_GL once
-
-ENV_ID = "Arm4DOF-v0"
-
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(
-        id=ENV_ID,
-        entry_point="envs.arm_env:Arm4DOFEnv",
-        vector_entry_point="envs.batched:BatchedArm4DOFEnv",
-    )

@@ -1,6 +1,6 @@
 """The ``arm4dof`` command line: one module per subcommand, registered by name.
 
-Each subcommand is a module ``experiments.cmd_<name>`` with two functions::
+Each subcommand is a module ``arm4dof.experiments.cmd_<name>`` with two functions::
 
     add_parser(subparsers) -> argparse.ArgumentParser   # declare its options
     run(args) -> int                                      # do the work, return the exit code
@@ -17,16 +17,16 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from assets import ModelFileError
-from controllers.errors import ControllerInputError
-from controllers.jit import interrupt_cause
-from envs.gl_check import GLBackendError
-from envs.mcap_io import McapFileError
-from experiments.campaign.spec_values import CampaignError
+from arm4dof.assets import ModelFileError
+from arm4dof.controllers.errors import ControllerInputError
+from arm4dof.controllers.jit import interrupt_cause
+from arm4dof.envs.render.gl_check import GLBackendError
+from arm4dof.envs.logs.mcap_io import McapFileError
+from arm4dof.experiments.campaign.spec_values import CampaignError
 
 __all__ = ["COMMANDS", "EXIT_USAGE", "USER_ERRORS", "build_parser", "main", "positive_float"]
 
-#: Subcommands, in help order; ``"x"`` is the module ``experiments.cmd_x``.
+#: Subcommands, in help order; ``"x"`` is the module ``arm4dof.experiments.cmd_x``.
 COMMANDS: list[str] = ["model", "run", "paper", "campaign", "video", "inspect", "recover"]
 
 #: Exit status for errors in the user's input (argparse uses the same).
@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        module = importlib.import_module(f"experiments.cmd_{name}")
+        module = importlib.import_module(f"arm4dof.experiments.cmd_{name}")
         module.add_parser(sub).set_defaults(run=module.run)
     return parser
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from experiments.campaign.backends import BACKENDS
-from experiments.campaign.spec import load_spec
+from arm4dof.experiments.campaign.backends import BACKENDS
+from arm4dof.experiments.campaign.spec import load_spec
 
 __all__ = ["add_parser", "run"]
 
@@ -45,7 +45,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     """Load the spec, run the campaign, print where the results are."""
-    from experiments.campaign.driver import run_campaign  # pyarrow, tqdm: only when a campaign runs
+    from arm4dof.experiments.campaign.driver import run_campaign  # pyarrow, tqdm: only when a campaign runs
 
     spec = load_spec(args.spec)
     out = args.out if args.out is not None else Path("results") / "campaigns" / spec.name

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from experiments import report
+from arm4dof.experiments import report
 
 __all__ = ["add_parser", "run", "format_info"]
 
@@ -45,7 +45,7 @@ def format_info(info: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Read every message of the file and print what it holds."""
-    from envs.mcap_io import run_info
+    from arm4dof.envs.logs.mcap_io import run_info
 
     info = run_info(args.file)
     print(json.dumps(report.jsonable(info)) if args.json else format_info(info))

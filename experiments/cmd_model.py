@@ -19,11 +19,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from assets import load_model, model_path
-from controllers.dynamics import Covariant
-from controllers.robot import Robot
-from controllers.weights import PAPER_S, synergy_weight
-from experiments import report
+from arm4dof.assets import load_model, model_path
+from arm4dof.controllers.dynamics import Covariant
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.weights import PAPER_S, synergy_weight
+from arm4dof.experiments import report
 
 __all__ = ["add_parser", "run", "model_facts", "declared_motorconst"]
 

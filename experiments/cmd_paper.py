@@ -14,10 +14,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from envs.gl_check import GLBackendError
-from experiments import paper_outputs as outputs
-from experiments.cli import positive_float
-from experiments.paper import PAPER_CONTROLLERS, run_paper
+from arm4dof.envs.render.gl_check import GLBackendError
+from arm4dof.experiments import paper_outputs as outputs
+from arm4dof.experiments.cli import positive_float
+from arm4dof.experiments.paper import PAPER_CONTROLLERS, run_paper
 
 __all__ = ["add_parser", "run"]
 

@@ -19,7 +19,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     """Recover and print how many messages were saved."""
-    from envs.mcap_io import recover
+    from arm4dof.envs.logs.mcap_io import recover
 
     res = recover(args.file, args.out)
     last = "no messages" if res.last_time_s is None else f"up to t = {res.last_time_s:.3f} s"

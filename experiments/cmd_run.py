@@ -13,11 +13,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import controllers
-from experiments import report
-from experiments.cli import positive_float
-from envs.recorder import RecordingInterrupted
-from experiments.reach import run_reach
+from arm4dof import controllers
+from arm4dof.experiments import report
+from arm4dof.experiments.cli import positive_float
+from arm4dof.envs.logs.recorder import RecordingInterrupted
+from arm4dof.experiments.reach import run_reach
 
 __all__ = ["add_parser", "run"]
 
@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"arm4dof run: {exc}; {args.mcap} was closed properly", file=sys.stderr)
         return 128 + exc.signum
     if args.video is not None:
-        from envs.video import write_video
+        from arm4dof.envs.render.video import write_video
 
         w, h = args.video_size
         frames = write_video(result.rollout, args.video, fps=args.video_fps, width=w, height=h,

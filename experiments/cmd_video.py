@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments.cli import EXIT_USAGE, positive_float
-from experiments.cmd_run import frame_size
+from arm4dof.experiments.cli import EXIT_USAGE, positive_float
+from arm4dof.experiments.cmd_run import frame_size
 
 __all__ = ["add_parser", "run"]
 
@@ -29,7 +29,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     """Render the run(s) and say how many frames were written."""
-    from envs.video import write_grid_video, write_video
+    from arm4dof.envs.render.video import write_grid_video, write_video
 
     problem = ("several --from runs need --grid" if len(args.sources) > 1 and not args.grid else
                f"--columns must be >= 1, got {args.columns}" if args.columns is not None and args.columns < 1

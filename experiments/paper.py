@@ -3,7 +3,7 @@
 Runs the reach of eqs 90-91 (T = 1 s) with the DC motors under the four
 criteria of section 3 and the extended-Jacobian variant (eqs 13-20), and
 collects per-step logs and the metrics of ``summary.json``. Writing files and
-plots lives in :mod:`experiments.paper_outputs`; this module only runs.
+plots lives in :mod:`arm4dof.experiments.paper_outputs`; this module only runs.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from typing import Callable
 
 import numpy as np
 
-from controllers.base import ControlResult
-from controllers.state import State
-from experiments.reach import ReachRun, run_reach
+from arm4dof.controllers.base import ControlResult
+from arm4dof.controllers.state import State
+from arm4dof.experiments.reach import ReachRun, run_reach
 
 __all__ = ["PAPER_CONTROLLERS", "PaperRun", "run_paper"]
 

@@ -1,6 +1,6 @@
 """Files of ``arm4dof paper``: summary.json, joints.csv, the two figures and comparison.md.
 
-Every number written here comes from :class:`experiments.paper.PaperRun`; the
+Every number written here comes from :class:`arm4dof.experiments.paper.PaperRun`; the
 figures and the table read the same arrays, so they cannot disagree.
 """
 
@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from assets import load_model, model_path
-from experiments import report
-from experiments.cmd_model import model_facts
-from experiments.paper import PaperRun
+from arm4dof.assets import load_model, model_path
+from arm4dof.experiments import report
+from arm4dof.experiments.cmd_model import model_facts
+from arm4dof.experiments.paper import PaperRun
 
 #: One line style per criterion, so that curves lying on top of each other stay visible.
 _STYLES = ("-", "-", "-", "--", "-.")
@@ -177,7 +177,7 @@ def write_comparison(out: Path, summary: dict[str, Any]) -> None:
 
 def write_video(out: Path, runs: list[PaperRun], *, fps: float = 30.0) -> int:
     """paper.mp4: the four criteria side by side (2 x 2), replayed from their logs; returns frames."""
-    from envs.video import write_grid_video
+    from arm4dof.envs.render.video import write_grid_video
 
     chosen = [r for r in runs if r.name in VIDEO_CONTROLLERS]
     tmp = out / "paper.tmp.mp4"

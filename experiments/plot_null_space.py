@@ -1,6 +1,6 @@
 """Plot of null-space damping: self-motion of the acceleration criterion over repeated reaches.
 
-    python -m experiments.plot_null_space [--out results/null_space.png] [--cycles 5]
+    python -m arm4dof.experiments.plot_null_space [--out results/null_space.png] [--cycles 5]
 
 The tip moves back and forth along a fixed direction (a sinusoid of amplitude
 ``AMPLITUDE_M`` and period ``PERIOD_S`` about the paper's start point) for several
@@ -19,12 +19,11 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
 
-from controllers.acceleration import AccelerationController  # noqa: E402
-from controllers.base import Reference  # noqa: E402
-from controllers.robot import Robot  # noqa: E402
-from controllers.state import State  # noqa: E402
+from arm4dof.controllers.acceleration import AccelerationController
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 
 PERIOD_S = 0.8
 AMPLITUDE_M = 0.08
@@ -89,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from assets import load_model
+    from arm4dof.assets import load_model
 
     model = load_model()
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)

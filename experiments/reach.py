@@ -15,12 +15,12 @@ from typing import Any
 import mujoco
 import numpy as np
 
-import controllers
-from assets import load_model
-from controllers.base import Reference
-from controllers.errors import ControllerInputError
-from envs.simulate import Rollout, consistent_start, simulate
-from envs.trajectory import HumanLikeReach
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.errors import ControllerInputError
+from arm4dof.envs.core.simulate import Rollout, consistent_start, simulate
+from arm4dof.envs.core.trajectory import HumanLikeReach
 
 __all__ = ["ReachRun", "run_reach", "controller_options"]
 
@@ -62,8 +62,8 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
         model_file: MJCF file; default the shipped arm.
         reach: Task reference; default the paper's, with duration ``duration_s``.
         on_step: Optional per-step callback ``(state, result)``.
-        mcap_path: Record the run to this MCAP file (``envs.recorder.record_run``).
-        record_options: Keyword options of ``envs.recorder.Recorder`` (image rate, cameras, ...).
+        mcap_path: Record the run to this MCAP file (``arm4dof.envs.logs.recorder.record_run``).
+        record_options: Keyword options of ``arm4dof.envs.logs.recorder.Recorder`` (image rate, cameras, ...).
     """
     if not np.isfinite(duration_s) or duration_s <= 0:
         raise ValueError(f"duration_s must be finite and > 0, got {duration_s}")
@@ -80,7 +80,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     if mcap_path is None:
         rollout = simulate(ctrl, data, reach=reach, duration_s=horizon, on_step=on_step)
     else:
-        from envs.recorder import record_run, run_metadata
+        from arm4dof.envs.logs.recorder import record_run, run_metadata
 
         meta = run_metadata(model, controller=name, weights=weight_name, duration_s=float(duration_s),
                             horizon_s=float(horizon), model_file=str(model_file or "assets/arm4dof.xml"))

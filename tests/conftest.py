@@ -7,7 +7,7 @@ from pathlib import Path
 import mujoco
 import pytest
 
-from assets import load_model
+from arm4dof.assets import load_model
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 

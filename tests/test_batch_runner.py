@@ -1,7 +1,7 @@
 """The campaign's batched runner against the single-simulation path of ``arm4dof run``.
 
 ``run_chunk`` steps many runs in ``mujoco.batch.Batch`` with one vectorised controller;
-for the same run it must report what :func:`experiments.reach.run_reach` reports on one
+for the same run it must report what :func:`arm4dof.experiments.reach.run_reach` reports on one
 ``MjData`` (the state builders differ only by rounding), whatever the batch size, the
 split into overlapped halves, or the other runs' durations.
 """
@@ -13,12 +13,12 @@ import sys
 import numpy as np
 import pytest
 
-import controllers
-from controllers import Reference, State
-from experiments.campaign.batch_runner import MIN_SPLIT_RUNS, make_controller, run_chunk, scaled_model
-from experiments.campaign.chunk_sim import ChunkSim
-from experiments.campaign.runspec import METRIC_KEYS, RunSpec
-from experiments.reach import run_reach
+from arm4dof import controllers
+from arm4dof.controllers import Reference, State
+from arm4dof.experiments.campaign.batch_runner import MIN_SPLIT_RUNS, make_controller, run_chunk, scaled_model
+from arm4dof.experiments.campaign.chunk_sim import ChunkSim
+from arm4dof.experiments.campaign.runspec import METRIC_KEYS, RunSpec
+from arm4dof.experiments.reach import run_reach
 
 VECTORS = ("q_final_rad", "peak_torque_nm", "peak_voltage_v")
 SCALARS = ("max_tip_error_m", "rms_tip_error_m", "electrical_energy_j")

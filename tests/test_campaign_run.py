@@ -16,15 +16,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from envs.mcap_io import run_info
-from experiments.campaign.backends import pool_context, usable_cpus
-from experiments.campaign.batch_runner import run_chunk
-from experiments.campaign.dataset import RunDataset
-from experiments.campaign.driver import make_chunks, run_campaign
-from experiments.campaign.progress import Progress
-from experiments.campaign.runspec import METRIC_KEYS
-from experiments.campaign.spec import CampaignError, load_spec, parse_spec
-from experiments.cli import main
+from arm4dof.envs.logs.mcap_io import run_info
+from arm4dof.experiments.campaign.backends import pool_context, usable_cpus
+from arm4dof.experiments.campaign.batch_runner import run_chunk
+from arm4dof.experiments.campaign.dataset import RunDataset
+from arm4dof.experiments.campaign.driver import make_chunks, run_campaign
+from arm4dof.experiments.campaign.progress import Progress
+from arm4dof.experiments.campaign.runspec import METRIC_KEYS
+from arm4dof.experiments.campaign.spec import CampaignError, load_spec, parse_spec
+from arm4dof.experiments.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -156,7 +156,7 @@ def test_chunks_spread_a_small_campaign_over_the_workers() -> None:
 
 def test_ray_backend_gives_the_same_rows(small_local, tmp_path) -> None:
     ray = pytest.importorskip("ray")
-    from experiments.campaign.backends import init_ray
+    from arm4dof.experiments.campaign.backends import init_ray
 
     path, out = small_local
     init_ray(workers=2)
@@ -262,9 +262,9 @@ def test_forking_parent_warms_up_once_before_the_workers(tmp_path, monkeypatch) 
 def test_batch_runner_warm_up_compiles_the_kernels_once() -> None:
     """In a fresh interpreter, warm_up leaves the batch kernels compiled and steps nothing the second time."""
     code = """if True:
-        from controllers import state
-        from experiments.campaign import batch_runner
-        from experiments.campaign.runspec import RunSpec
+        from arm4dof.controllers import state
+        from arm4dof.experiments.campaign import batch_runner
+        from arm4dof.experiments.campaign.runspec import RunSpec
         runs = [RunSpec(run_id="a", controller="velocity"), RunSpec(run_id="b", controller="geometric")]
         before = len(state._batch_state.signatures)
         batch_runner.warm_up(runs)

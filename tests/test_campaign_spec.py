@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from experiments.campaign.driver import make_chunks
-from experiments.campaign.spec import SpecError, load_spec, parse_spec
-from experiments.cli import main
+from arm4dof.experiments.campaign.driver import make_chunks
+from arm4dof.experiments.campaign.spec import SpecError, load_spec, parse_spec
+from arm4dof.experiments.cli import main
 
 SPECS = Path(__file__).resolve().parents[1] / "experiments" / "specs"
 

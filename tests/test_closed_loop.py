@@ -12,14 +12,14 @@ import mujoco
 import numpy as np
 import pytest
 
-import controllers
-from assets import model_path
-from controllers.base import Reference
-from controllers.pseudoinverse import WeightedPinv
-from controllers.robot import Robot
-from controllers.weights import synergy_matrix
-from envs.simulate import Rollout, consistent_start, simulate
-from envs.trajectory import HumanLikeReach
+from arm4dof import controllers
+from arm4dof.assets import model_path
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.pseudoinverse import WeightedPinv
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.weights import synergy_matrix
+from arm4dof.envs.core.simulate import Rollout, consistent_start, simulate
+from arm4dof.envs.core.trajectory import HumanLikeReach
 
 TIP_TOL_M = 1e-3
 REACH = HumanLikeReach()

@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-import controllers
-from controllers.base import Reference
-from controllers.errors import ControllerInputError
-from controllers.robot import Robot
-from controllers.state import State
+from arm4dof import controllers
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.errors import ControllerInputError
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 
 NAMES = sorted(controllers.CONTROLLERS)
 

@@ -14,10 +14,10 @@ from types import SimpleNamespace
 
 import pytest
 
-from assets import load_model
-from controllers.jit import _NUMBA_DIR, in_numba, interrupt_cause
-from envs.mcap_io import check_mcap, decoded_messages, recover
-from envs.recorder import Recorder, RecordingInterrupted
+from arm4dof.assets import load_model
+from arm4dof.controllers.jit import _NUMBA_DIR, in_numba, interrupt_cause
+from arm4dof.envs.logs.mcap_io import check_mcap, decoded_messages, recover
+from arm4dof.envs.logs.recorder import Recorder, RecordingInterrupted
 
 ROOT = Path(__file__).resolve().parent.parent
 

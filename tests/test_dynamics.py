@@ -12,8 +12,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers.dynamics import Covariant
-from controllers.robot import Robot
+from arm4dof.controllers.dynamics import Covariant
+from arm4dof.controllers.robot import Robot
 
 G = 9.81
 EX, EY, EZ = np.eye(3)

@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from controllers.base import Reference
-from controllers.energy import EnergyController, solve_energy_qp
-from controllers.pseudoinverse import WeightedPinv
-from controllers.robot import Robot
-from controllers.state import State
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.energy import EnergyController, solve_energy_qp
+from arm4dof.controllers.pseudoinverse import WeightedPinv
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 
 N_STATES = 240
 REL_TOL = 1e-6

@@ -15,14 +15,14 @@ import pytest
 from gymnasium.envs.mujoco.utils import check_mujoco_reset_state
 from gymnasium.utils.env_checker import check_env
 
-import controllers
-import envs  # noqa: F401 - registers Arm4DOF-v0
-from controllers import Robot
-from envs.arm_env import Arm4DOFEnv
-from envs.policy import ControllerPolicy
-from envs.render import GLBackendError, select_backend
-from envs.task import observation_slices
-from envs.trajectory import HumanLikeReach
+from arm4dof import controllers
+import arm4dof  # noqa: F401 - registers Arm4DOF-v0
+from arm4dof.controllers import Robot
+from arm4dof.envs.gym.arm_env import Arm4DOFEnv
+from arm4dof.envs.gym.policy import ControllerPolicy
+from arm4dof.envs.render.offscreen import GLBackendError, select_backend
+from arm4dof.envs.gym.task import observation_slices
+from arm4dof.envs.core.trajectory import HumanLikeReach
 
 ROOT = Path(__file__).resolve().parents[1]
 SL = observation_slices(4, 4)
@@ -44,10 +44,14 @@ def _state(env: gym.Env) -> np.ndarray:
     return out
 
 
-def test_make_without_prior_import() -> None:
-    code = ("import gymnasium, sys; assert 'envs' not in sys.modules; "
-            "e = gymnasium.make('envs:Arm4DOF-v0'); o, _ = e.reset(seed=0); print(o.shape)")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+def test_make_without_prior_import_beside_a_users_envs_folder(tmp_path) -> None:
+    """``arm4dof:Arm4DOF-v0`` works from a directory whose own ``envs/`` would shadow a top-level one."""
+    (tmp_path / "envs").mkdir()
+    (tmp_path / "envs" / "__init__.py").write_text("USERS_OWN = True\n")
+    code = ("import gymnasium, sys; assert 'arm4dof' not in sys.modules; "
+            "e = gymnasium.make('arm4dof:Arm4DOF-v0'); o, _ = e.reset(seed=0); print(o.shape); "
+            "import envs; assert envs.USERS_OWN")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "(24,)"
 

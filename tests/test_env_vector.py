@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from gymnasium.vector import AsyncVectorEnv, SyncVectorEnv
 
-import controllers
-import envs  # noqa: F401 - registers Arm4DOF-v0
-from controllers import Robot
-from envs.batched import BatchedArm4DOFEnv
-from envs.policy import ControllerPolicy
+from arm4dof import controllers
+import arm4dof  # noqa: F401 - registers Arm4DOF-v0
+from arm4dof.controllers import Robot
+from arm4dof.envs.gym.batched import BatchedArm4DOFEnv
+from arm4dof.envs.gym.policy import ControllerPolicy
 
 N = 3
 # 25-step episodes, so 80 steps cross three autoresets; noise makes every sub-env differ.

@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers.base import Reference
-from controllers.feedback import inverse_dynamics, task_commands
-from controllers.motor import torque_to_voltage
-from controllers.robot import Robot
-from controllers.state import State
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.feedback import inverse_dynamics, task_commands
+from arm4dof.controllers.motor import torque_to_voltage
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 
 B = 16
 

@@ -14,15 +14,15 @@ import mujoco
 import numpy as np
 import pytest
 
-import controllers
-from controllers.base import Reference
-from controllers.errors import SingularJacobianError
-from controllers.extended_jacobian import LinearSynergy, finger_coupling
-from controllers.robot import Robot
-from controllers.state import State
-from controllers.weights import model_s, synergy_weight
-from envs.simulate import Rollout, consistent_start, simulate
-from envs.trajectory import HumanLikeReach
+from arm4dof import controllers
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.errors import SingularJacobianError
+from arm4dof.controllers.extended_jacobian import LinearSynergy, finger_coupling
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
+from arm4dof.controllers.weights import model_s, synergy_weight
+from arm4dof.envs.core.simulate import Rollout, consistent_start, simulate
+from arm4dof.envs.core.trajectory import HumanLikeReach
 
 #: A bent arm7 pose, on the synergy manifold below (q3 = q5 = q7 = 0, q6 = -(2/3) q4).
 ARM7_START = np.array([0.3, 0.9, 0.0, -0.9, 0.0, 0.6, 0.0])

@@ -1,11 +1,11 @@
-"""The batched small-matrix kernels of controllers.linalg against LAPACK (numpy.linalg)."""
+"""The batched small-matrix kernels of arm4dof.controllers.linalg against LAPACK (numpy.linalg)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from controllers.linalg import (cho_inverse, cho_solve, cholesky, gram3_inverse, half_quadratic, inverse_lower, matvec,
+from arm4dof.controllers.linalg import (cho_inverse, cho_solve, cholesky, gram3_inverse, half_quadratic, inverse_lower, matvec,
                                 sym3_inverse)
 
 B = 64

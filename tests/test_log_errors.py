@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.cli import main
-from experiments.reach import run_reach
+from arm4dof.experiments.cli import main
+from arm4dof.experiments.reach import run_reach
 
 
 @pytest.fixture(scope="module")

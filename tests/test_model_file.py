@@ -1,6 +1,6 @@
 """Bad model files give a clear error naming the file; the CLI reports it in one line.
 
-Also runs ``python -m experiments.cli model --json`` once in a subprocess and checks
+Also runs ``python -m arm4dof.experiments.cli model --json`` once in a subprocess and checks
 its facts against the paper's numbers (eqs 96-97) and the motor datasheet.
 """
 
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from assets import ModelFileError, load_model, model_path
-from experiments.cli import main
+from arm4dof.assets import ModelFileError, load_model, model_path
+from arm4dof.experiments.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 BROKEN_XML = "<mujoco>\n  <worldbody>\n    <body name='a'>\n  </worldbody>\n</mujoco>\n"
@@ -53,7 +53,7 @@ def test_cli_reports_a_bad_model_in_one_line_and_exits_2(tmp_path, capsys, name,
 
 def test_cli_model_json_in_a_subprocess():
     proc = subprocess.run(
-        [sys.executable, "-m", "experiments.cli", "model", "--json"],
+        [sys.executable, "-m", "arm4dof.experiments.cli", "model", "--json"],
         cwd=REPO, capture_output=True, text=True, timeout=120, check=True,
     )
     facts = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -18,10 +18,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from assets import load_model, model_path
-from controllers.motor import torque_to_voltage
-from controllers.robot import Robot
-from controllers.state import State
+from arm4dof.assets import load_model, model_path
+from arm4dof.controllers.motor import torque_to_voltage
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 
 # maxon RE 40 148877, GP 42 C 156:1, ESCON 50/5 (5 A continuous): see assets/arm4dof.xml.
 R_OHM, KT, KE, L_H, B_NMS, GEAR, I_MAX_A, U_MAX_V = 1.16, 0.0603, 0.0604, 0.33e-3, 5.24e-6, 156.0, 5.0, 48.0

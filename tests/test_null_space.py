@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from experiments.plot_null_space import run_cycles
+from arm4dof.experiments.plot_null_space import run_cycles
 
 
 @pytest.fixture(scope="module")

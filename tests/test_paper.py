@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.cli import main
-from experiments.paper import PAPER_CONTROLLERS
-from experiments.paper_outputs import CSV_COLUMNS
+from arm4dof.experiments.cli import main
+from arm4dof.experiments.paper import PAPER_CONTROLLERS
+from arm4dof.experiments.paper_outputs import CSV_COLUMNS
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,7 @@ def test_video_is_a_2x2_grid_of_the_four_criteria(out: Path) -> None:
 
 
 def test_mcap_logs_agree_with_summary(out: Path) -> None:
-    from envs.mcap_io import run_info
+    from arm4dof.envs.logs.mcap_io import run_info
 
     summary = json.loads((out / "summary.json").read_text())["controllers"]
     for name in PAPER_CONTROLLERS:
@@ -60,8 +60,8 @@ def test_mcap_logs_agree_with_summary(out: Path) -> None:
 
 
 def test_without_opengl_everything_but_the_video_is_written(tmp_path: Path, monkeypatch, capsys) -> None:
-    from envs.gl_check import GLBackendError
-    from experiments import paper_outputs
+    from arm4dof.envs.render.gl_check import GLBackendError
+    from arm4dof.experiments import paper_outputs
 
     def no_gl(*args, **kwargs):
         raise GLBackendError("no OpenGL backend works here; install libegl1 or libosmesa6")

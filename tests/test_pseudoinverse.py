@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.pseudoinverse import WeightedPinv
+from arm4dof.controllers.pseudoinverse import WeightedPinv
 
 B, M, N = 64, 3, 4
 

@@ -12,11 +12,11 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from assets import load_model
-from envs.foxglove import CUSTOM_SCHEMAS
-from envs.run_metadata import model_sha256
-from experiments.cli import main
-from experiments.reach import run_reach
+from arm4dof.assets import load_model
+from arm4dof.envs.logs.foxglove import CUSTOM_SCHEMAS
+from arm4dof.envs.logs.provenance import model_sha256
+from arm4dof.experiments.cli import main
+from arm4dof.experiments.reach import run_reach
 
 STEPS = 200  # 0.2 s at 1 kHz
 PER_STEP = ("/joint_states", "/motors", "/tip", "/tip/reference", "/tf", "/controller")
@@ -144,9 +144,9 @@ def test_inspect_prints_counts_and_metrics(logged, capsys):
 def test_gymnasium_wrapper(tmp_path):
     import gymnasium as gym
 
-    import envs  # noqa: F401 - registers Arm4DOF-v0
-    from envs.mcap_io import run_info
-    from envs.record_wrapper import RecordMcap
+    import arm4dof  # noqa: F401 - registers Arm4DOF-v0
+    from arm4dof.envs.logs.mcap_io import run_info
+    from arm4dof.envs.gym.record_wrapper import RecordMcap
 
     env = RecordMcap(gym.make("Arm4DOF-v0"), tmp_path / "ep{episode}.mcap", policy="zero")
     env.reset(seed=7)

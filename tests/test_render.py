@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.passive_env_checker import env_render_passive_checker
 
-import envs  # noqa: F401 - registers Arm4DOF-v0
-from envs.render import GLBackendError, select_backend
+import arm4dof  # noqa: F401 - registers Arm4DOF-v0
+from arm4dof.envs.render.offscreen import GLBackendError, select_backend
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -94,7 +94,7 @@ def _run(code: str, **env_vars: str) -> subprocess.CompletedProcess:
 
 
 def test_no_noise_at_exit_without_close() -> None:
-    code = ("import gymnasium, envs; e = gymnasium.make('Arm4DOF-v0', render_mode='rgb_array', width=32, "
+    code = ("import gymnasium, arm4dof; e = gymnasium.make('arm4dof:Arm4DOF-v0', render_mode='rgb_array', width=32, "
             "height=32); e.reset(seed=0); print(e.render().shape)")
     out = _run(code)
     assert out.returncode == 0 and out.stdout.strip() == "(32, 32, 3)" and out.stderr == ""
@@ -102,7 +102,7 @@ def test_no_noise_at_exit_without_close() -> None:
 
 def test_mujoco_gl_is_honoured() -> None:
     # MUJOCO_GL=osmesa: either osmesa is installed and used, or a clear error names libosmesa6.
-    code = ("try:\n    import envs\n    from envs.render import select_backend\n    print(select_backend()[0])\n"
+    code = ("try:\n    import arm4dof\n    from arm4dof.envs.render.offscreen import select_backend\n    print(select_backend()[0])\n"
             "except Exception as e:\n    print('ERR', type(e).__name__, e)")
     out = _run(code, MUJOCO_GL="osmesa")
     assert out.stdout.startswith("osmesa") or (

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from assets import load_model
-from envs.trajectory import HumanLikeReach
+from arm4dof.assets import load_model
+from arm4dof.envs.core.trajectory import HumanLikeReach
 
 
 @pytest.fixture(scope="module")

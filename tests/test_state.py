@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from mujoco.batch import Batch
 
-from controllers.robot import Robot
-from controllers.state import BATCH_FIELDS, State
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import BATCH_FIELDS, State
 
 NSIM = 8
 

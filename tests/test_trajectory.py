@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from envs.trajectory import HumanLikeReach
+from arm4dof.envs.core.trajectory import HumanLikeReach
 
 
 def eq90_position_m(t: np.ndarray, x0, xk, T: float) -> np.ndarray:

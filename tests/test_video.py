@@ -6,9 +6,9 @@ import imageio.v2 as iio2
 import numpy as np
 import pytest
 
-from envs.video import write_grid_video, write_video
-from experiments.cli import main
-from experiments.reach import run_reach
+from arm4dof.envs.render.video import write_grid_video, write_video
+from arm4dof.experiments.cli import main
+from arm4dof.experiments.reach import run_reach
 
 
 def _frames(path):

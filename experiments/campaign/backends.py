@@ -37,7 +37,7 @@ __all__ = ["BACKENDS", "DEFAULT_RUNNER", "Chunk", "run_chunk_task", "execute", "
 BACKENDS = ("local", "ray")
 
 #: ``module:function`` that steps one chunk (``run_chunk(runs, *, nthread) -> list[dict]``).
-DEFAULT_RUNNER = "experiments.campaign.batch_runner:run_chunk"
+DEFAULT_RUNNER = "arm4dof.experiments.campaign.batch_runner:run_chunk"
 
 #: A chunk: its id and its runs (all of one RunSpec.group).
 Chunk = tuple[str, list[RunSpec]]
@@ -208,7 +208,4 @@ def init_ray(*, address: str | None = None, workers: int = 2) -> None:
     if address:
         ray.init(address=address, log_to_driver=False)
         return
-    root = str(Path(__file__).resolve().parents[2])
-    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-    ray.init(num_cpus=max(1, workers or 2), include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": path}})
+    ray.init(num_cpus=max(1, workers or 2), include_dashboard=False, log_to_driver=False)

@@ -6,7 +6,7 @@ every simulation at once::
 
     State.from_batch -> controller(state, Reference(t)) -> ctrl = voltages -> Batch.step(stage=VEL)
 
-which is :func:`envs.simulate.simulate` (``mj_step1 -> controller -> mj_step2``) batched:
+which is :func:`arm4dof.envs.core.simulate.simulate` (``mj_step1 -> controller -> mj_step2``) batched:
 ``Batch.step(stage=mjSTAGE_VEL)`` leaves the position and velocity stages current at the
 new state, as ``mj_step1`` does. A chunk of :data:`MIN_SPLIT_RUNS` runs or more runs as two
 halves on two ``Batch`` objects, each driven by its own thread, so that one half's numpy
@@ -14,8 +14,8 @@ work overlaps the other half's stepping (``Batch.step`` releases the GIL); see
 :func:`run_chunk`.
 
 Each run lasts its own T; the chunk runs to the longest and each run's metrics
-(:data:`~experiments.campaign.runspec.METRIC_KEYS`) cover its own [0, T], as
-:func:`experiments.reach.run_reach` computes them for one simulation.
+(:data:`~arm4dof.experiments.campaign.runspec.METRIC_KEYS`) cover its own [0, T], as
+:func:`arm4dof.experiments.reach.run_reach` computes them for one simulation.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-import controllers
-from assets import load_model
-from experiments.reach import controller_options
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.experiments.reach import controller_options
 
 from .chunk_sim import ChunkSim
 from .runspec import RunSpec

@@ -1,7 +1,7 @@
-"""Per-step bookkeeping of a :class:`~experiments.campaign.chunk_sim.ChunkSim`, as compiled kernels.
+"""Per-step bookkeeping of a :class:`~arm4dof.experiments.campaign.chunk_sim.ChunkSim`, as compiled kernels.
 
 Each is one pass over the batch, with each run masked to its own [0, T] (K_run steps):
-the running metrics of :func:`experiments.reach.run_reach` and the test that nothing
+the running metrics of :func:`arm4dof.experiments.reach.run_reach` and the test that nothing
 diverged since the last step.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.jit import kernel
+from arm4dof.controllers.jit import kernel
 
 __all__ = ["observe_metrics", "control_metrics", "health"]
 

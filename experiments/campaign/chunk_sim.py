@@ -1,7 +1,7 @@
 """One ``mujoco.batch.Batch`` of campaign runs: initial state, control step, metrics.
 
 :class:`ChunkSim` owns a batch, the runs' references and the running metrics of
-:func:`experiments.reach.run_reach` (max/rms tip error over the state at every
+:func:`arm4dof.experiments.reach.run_reach` (max/rms tip error over the state at every
 step and at T, peaks, ``∫ Σ u i dt``, saturated steps), accumulated step by step
 with each run masked to its own [0, T].
 """
@@ -15,9 +15,9 @@ import numpy as np
 from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
-from controllers import BATCH_FIELDS, Controller, Reference, Robot, State
-from envs.task import DIVERGENCE_WARNINGS, solve_ik
-from envs.trajectory import PAPER_BUMP_M, HumanLikeReach
+from arm4dof.controllers import BATCH_FIELDS, Controller, Reference, Robot, State
+from arm4dof.envs.gym.task import DIVERGENCE_WARNINGS, solve_ik
+from arm4dof.envs.core.trajectory import PAPER_BUMP_M, HumanLikeReach
 
 from .chunk_metrics import control_metrics, health, observe_metrics
 from .runspec import RunSpec
@@ -179,7 +179,7 @@ class ChunkSim:
 
         The controller skips its per-step input checks (``validate=False``): the state comes
         from a batch that :meth:`_read_state` keeps finite, the reference from a validated
-        :class:`~envs.trajectory.HumanLikeReach`.
+        :class:`~arm4dof.envs.core.trajectory.HumanLikeReach`.
         """
         state, ref = self.observe(k)
         res = self.controller(state, Reference(*ref), validate=False)
@@ -196,7 +196,7 @@ class ChunkSim:
             self.diverged[np.asarray(exc.ids, dtype=int)] = True
 
     def metrics(self) -> list[dict[str, Any]]:
-        """One dict of :data:`~experiments.campaign.runspec.METRIC_KEYS` per run; NaN where diverged."""
+        """One dict of :data:`~arm4dof.experiments.campaign.runspec.METRIC_KEYS` per run; NaN where diverged."""
         rms, max_err = np.sqrt(self.sum_sq / (self.n_steps + 1)), np.sqrt(self.max_sq)
         energy = self.power_sum * self.h  # integral of u i dt [J]
         out = []

@@ -18,11 +18,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-import controllers
-from controllers.base import Reference
-from envs.recorder import record_run, run_metadata
-from envs.simulate import consistent_start
-from envs.trajectory import PAPER_BUMP_M, HumanLikeReach
+from arm4dof import controllers
+from arm4dof.controllers.base import Reference
+from arm4dof.envs.logs.recorder import record_run, run_metadata
+from arm4dof.envs.core.simulate import consistent_start
+from arm4dof.envs.core.trajectory import PAPER_BUMP_M, HumanLikeReach
 
 from .batch_runner import make_controller, scaled_model
 from .chunk_sim import initial_q

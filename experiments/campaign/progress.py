@@ -17,7 +17,7 @@ __all__ = ["Progress"]
 class _Bar(tqdm):
     """tqdm without its monitor thread, which even a disabled bar starts: the campaign updates
     the bar itself once per chunk, and a process with no thread but the main one may fork its
-    workers (:func:`~experiments.campaign.backends.pool_context`)."""
+    workers (:func:`~arm4dof.experiments.campaign.backends.pool_context`)."""
 
     monitor_interval = 0
 

@@ -1,7 +1,7 @@
 """Validation of the values of a campaign spec: one checker per swept parameter.
 
 Every checker takes the dotted key it reads (for the error message) and the raw
-TOML value, and returns the value in :class:`~experiments.campaign.runspec.RunSpec`'s
+TOML value, and returns the value in :class:`~arm4dof.experiments.campaign.runspec.RunSpec`'s
 form or raises :class:`SpecError` naming the key and what is allowed.
 """
 
@@ -13,8 +13,9 @@ from collections.abc import Callable
 from functools import cache
 from typing import Any
 
-import controllers
-from controllers.base import Controller
+from arm4dof import controllers
+from arm4dof.errors import CampaignError, SpecError
+from arm4dof.controllers.base import Controller
 
 __all__ = ["CampaignError", "SpecError", "CHECKERS", "CONTROLLER_NAMES", "VECTOR_LENGTHS", "gain_names", "accepts"]
 
@@ -23,14 +24,6 @@ CONTROLLER_NAMES = tuple(controllers.CONTROLLERS)
 
 #: Number of joints of the shipped arm (length of w).
 N_JOINTS = 4
-
-
-class CampaignError(ValueError):
-    """A campaign cannot run as asked (the user can fix it): reported in one line, exit 2."""
-
-
-class SpecError(CampaignError):
-    """A campaign spec has a bad key, type or value; the message names it and what is allowed."""
 
 
 def _number(key: str, value: Any) -> float:

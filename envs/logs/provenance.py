@@ -11,7 +11,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from controllers.robot import Robot
+from arm4dof.controllers.robot import Robot
 
 __all__ = ["run_metadata", "model_sha256", "package_version"]
 

@@ -16,11 +16,11 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from controllers.base import Reference
-from controllers.pseudoinverse import WeightedPinv
-from controllers.robot import Robot
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.pseudoinverse import WeightedPinv
+from arm4dof.controllers.robot import Robot
 
-from .trajectory import PAPER_BUMP_M, HumanLikeReach
+from arm4dof.envs.core.trajectory import PAPER_BUMP_M, HumanLikeReach
 
 __all__ = ["RESET_OPTIONS", "DIVERGENCE_WARNINGS", "Episode", "RewardWeights", "observation_space",
            "observation_slices", "plan_episode", "solve_ik", "check_weight"]

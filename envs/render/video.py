@@ -1,13 +1,13 @@
 """H.264 video of runs: replay joint trajectories through the model, draw the paths, encode.
 
 Nothing here simulates: a frame sets ``qpos`` from a logged trajectory, runs
-``mj_forward`` and renders with :class:`envs.render.OffscreenRenderer`, adding the
+``mj_forward`` and renders with :class:`arm4dof.envs.render.offscreen.OffscreenRenderer`, adding the
 reference path (green) and the tip's trace so far (orange) to the scene as
 ``mjvScene`` user geoms. Frames are taken at ``t0 + k / fps``, so the video plays in
 real time, and are encoded as H.264 yuv420p through ``imageio-ffmpeg``.
 
-Sources are a :class:`envs.mcap_io.Trajectory`, a run log path (``.mcap``), or an
-:class:`envs.simulate.Rollout` (anything with ``time_s``, ``q_rad``, ``tip_m``, ``ref_m``).
+Sources are a :class:`arm4dof.envs.logs.mcap_io.Trajectory`, a run log path (``.mcap``), or an
+:class:`arm4dof.envs.core.simulate.Rollout` (anything with ``time_s``, ``q_rad``, ``tip_m``, ``ref_m``).
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from assets import load_model
+from arm4dof.assets import load_model
 
-from .mcap_io import Trajectory, read_trajectory
-from .render import OffscreenRenderer
+from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
+from arm4dof.envs.render.offscreen import OffscreenRenderer
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
            "write_grid_video", "VideoEncoder"]

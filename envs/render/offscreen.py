@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from .gl_check import APT_PACKAGES, GLBackendError, library_loads
+from arm4dof.envs.render.gl_check import APT_PACKAGES, GLBackendError, library_loads
 
 __all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer"]
 

@@ -1,12 +1,12 @@
 """Any controller from :mod:`controllers` as a policy: observation in, action out.
 
 The observation holds q, qd, the motor currents and the reference (see
-:class:`~envs.arm_env.Arm4DOFEnv`), which is all a controller needs: the adapter
+:class:`~arm4dof.envs.gym.arm_env.Arm4DOFEnv`), which is all a controller needs: the adapter
 rebuilds the dynamics (M, J, Jdot, bias and passive forces) from q and qd on
 its own ``MjData`` (one observation) or on its own persistent ``mujoco.batch.Batch``
 (a batch of observations, C threads), and calls the controller on the whole
-batch at once. The controller sees exactly the :class:`~controllers.state.State`
-that ``envs.simulate`` would give it at the same state.
+batch at once. The controller sees exactly the :class:`~arm4dof.controllers.state.State`
+that ``arm4dof.envs.core.simulate`` would give it at the same state.
 
 Example::
 
@@ -23,10 +23,10 @@ import numpy as np
 from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
-from controllers.base import Controller, Reference
-from controllers.state import BATCH_FIELDS, State
+from arm4dof.controllers.base import Controller, Reference
+from arm4dof.controllers.state import BATCH_FIELDS, State
 
-from .task import observation_slices
+from arm4dof.envs.gym.task import observation_slices
 
 __all__ = ["ControllerPolicy"]
 
@@ -37,7 +37,7 @@ class ControllerPolicy:
     """Map observations ``(D,)`` or ``(B, D)`` to voltages (or torques) with a controller.
 
     Args:
-        controller: Any :class:`~controllers.base.Controller`; its robot's model must be the env's.
+        controller: Any :class:`~arm4dof.controllers.base.Controller`; its robot's model must be the env's.
         action: ``"voltage"`` (the env's default action) or ``"torque"`` (the commanded
             joint torque, for an env made with ``action="torque"``).
         nthread: C threads of the internal batch used for ``(B, D)`` observations; 0 = all CPUs.

@@ -5,14 +5,14 @@ returns a :class:`BatchedArm4DOFEnv`. It gives exactly the observations of
 ``make_vec(..., vectorization_mode="sync")`` for the same seeds and actions:
 
 * each sub-environment has its own generator, seeded ``seed + i`` like ``SyncVectorEnv``,
-  and its episode is drawn by the same :func:`envs.task.plan_episode` code;
+  and its episode is drawn by the same :func:`arm4dof.envs.gym.task.plan_episode` code;
 * ``Batch.step(stage=mjSTAGE_VEL)`` is ``mj_step`` followed by the position and velocity
   stages, i.e. the single environment's ``mj_step2`` + ``mj_step1``, bit for bit;
 * autoreset is ``NEXT_STEP``, as in ``SyncVectorEnv``: the step after a sub-environment
   ends resets it (its action is ignored, reward 0, not done).
 
 Rewards and info agree to rounding (sums are vectorised here). ``info["warnings"]`` is an
-``(n, mjNWARNING)`` bool array (columns :data:`envs.task.WARNING_NAMES`) instead of names.
+``(n, mjNWARNING)`` bool array (columns :data:`arm4dof.envs.gym.task.WARNING_NAMES`) instead of names.
 Rendering is not supported: use the sync vector env for pixels.
 """
 
@@ -28,12 +28,12 @@ from gymnasium.vector.utils import batch_space
 from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
-from controllers.motor import torque_to_voltage
-from controllers.state import BATCH_FIELDS, State
+from arm4dof.controllers.motor import torque_to_voltage
+from arm4dof.controllers.state import BATCH_FIELDS, State
 
-from .arm_env import Arm4DOFEnv, check_action
-from .task import DIVERGENCE_WARNINGS, plan_episode
-from .trajectory import PAPER_BUMP_M, HumanLikeReach
+from arm4dof.envs.gym.arm_env import Arm4DOFEnv, check_action
+from arm4dof.envs.gym.task import DIVERGENCE_WARNINGS, plan_episode
+from arm4dof.envs.core.trajectory import PAPER_BUMP_M, HumanLikeReach
 
 __all__ = ["BatchedArm4DOFEnv"]
 
@@ -44,7 +44,7 @@ class BatchedArm4DOFEnv(VectorEnv):
     Args:
         num_envs: Number of sub-environments.
         nthread: C threads of the batch; 0 uses every CPU.
-        **env_kwargs: Keyword arguments of :class:`~envs.arm_env.Arm4DOFEnv`
+        **env_kwargs: Keyword arguments of :class:`~arm4dof.envs.gym.arm_env.Arm4DOFEnv`
             (``render_mode`` must be ``None``).
     """
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import ctypes
 import os
 
+from arm4dof.errors import GLBackendError
+
 __all__ = ["APT_PACKAGES", "LIBRARIES", "GLBackendError", "check_requested_backend"]
 
 #: Debian/Ubuntu packages each headless backend needs at run time.
@@ -23,10 +25,6 @@ LIBRARIES = {
     "egl": ("libEGL.so.1", "libEGL.so"),
     "osmesa": ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so"),
 }
-
-
-class GLBackendError(RuntimeError):
-    """No usable OpenGL backend; the message says what was tried and what to install."""
 
 
 def library_loads(backend: str) -> bool:

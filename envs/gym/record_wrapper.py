@@ -8,10 +8,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from . import foxglove as fx
-from .recorder import Recorder, _quat_of
-from .run_metadata import run_metadata
-from .task import observation_slices
+from arm4dof.envs.logs import foxglove as fx
+from arm4dof.envs.logs.recorder import Recorder, _quat_of
+from arm4dof.envs.logs.provenance import run_metadata
+from arm4dof.envs.gym.task import observation_slices
 
 __all__ = ["RecordMcap", "sample_from_env"]
 
@@ -38,7 +38,7 @@ class RecordMcap(gym.Wrapper):
         path_pattern: Output path; ``{episode}`` is replaced by the episode index (0, 1, ...).
             Without it only the latest episode is kept.
         policy: What drives the arm, for the metadata record (e.g. ``"ppo"``).
-        **recorder_options: Keyword options of :class:`envs.recorder.Recorder`.
+        **recorder_options: Keyword options of :class:`arm4dof.envs.logs.recorder.Recorder`.
     """
 
     def __init__(self, env: gym.Env, path_pattern: str | Path, *, policy: str = "policy",

@@ -18,10 +18,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.base import ControlResult, Controller, Reference
-from controllers.state import State
+from arm4dof.controllers.base import ControlResult, Controller, Reference
+from arm4dof.controllers.state import State
 
-from .trajectory import HumanLikeReach
+from arm4dof.envs.core.trajectory import HumanLikeReach
 
 __all__ = ["Rollout", "consistent_start", "simulate"]
 

@@ -23,14 +23,12 @@ from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 from numpy.typing import NDArray
 
+from arm4dof.errors import McapFileError
+
 __all__ = ["McapFileError", "Trajectory", "check_mcap", "decoded_messages", "read_trajectory",
            "run_info", "recover", "RecoverResult"]
 
 _READ_ERRORS = (McapError, ValueError, struct.error, EOFError, KeyError, IndexError)
-
-
-class McapFileError(ValueError):
-    """An MCAP file is missing, is not MCAP, or is truncated or corrupt; the message says which."""
 
 
 def check_mcap(path: str | Path) -> Path:

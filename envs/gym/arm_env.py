@@ -12,15 +12,15 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 from numpy.typing import ArrayLike, NDArray
 
-from assets import load_model
-from controllers.motor import torque_to_voltage
-from controllers.robot import Robot
-from controllers.state import State
+from arm4dof.assets import load_model
+from arm4dof.controllers.motor import torque_to_voltage
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 
-from .render import OffscreenRenderer
-from .task import (DIVERGENCE_WARNINGS, WARNING_NAMES, RewardWeights, observation_slices,
+from arm4dof.envs.render.offscreen import OffscreenRenderer
+from arm4dof.envs.gym.task import (DIVERGENCE_WARNINGS, WARNING_NAMES, RewardWeights, observation_slices,
                    observation_space, plan_episode)
-from .trajectory import PAPER_END_M, PAPER_START_M
+from arm4dof.envs.core.trajectory import PAPER_END_M, PAPER_START_M
 
 __all__ = ["Arm4DOFEnv", "check_action"]
 
@@ -60,7 +60,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
 
     With ``action="torque"`` the action is the joint torque tau of q1..q4 in
     ``[-h, h]``, h = N K i_max = 47.07 N m (eq 12), turned into voltages by
-    ``controllers.motor.torque_to_voltage`` (the inverse of eqs 9-11) at the start of the period.
+    ``arm4dof.controllers.motor.torque_to_voltage`` (the inverse of eqs 9-11) at the start of the period.
     With ``normalize_action=True`` the box is [-1, 1] and the action is scaled by the limit
     (48 V or h); Gymnasium's checker recommends such a box.
 

@@ -1,6 +1,6 @@
 """Crash-safe MCAP recording of a run: one file per run, log time = simulation time [ns].
 
-Layers: :mod:`envs.foxglove` builds messages, this module writes them, and the
+Layers: :mod:`arm4dof.envs.logs.foxglove` builds messages, this module writes them, and the
 physics loop only calls :meth:`Recorder.write_step` after each step (never inside it).
 
 Crash safety: messages go into zstd chunks; a background thread closes the open chunk
@@ -32,14 +32,14 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 from numpy.typing import NDArray
 
-from controllers.base import ControlResult
-from controllers.jit import in_numba
-from controllers.robot import Robot
-from controllers.state import State
+from arm4dof.controllers.base import ControlResult
+from arm4dof.controllers.jit import in_numba
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 
-from . import foxglove as fx
-from .render import OffscreenRenderer
-from .run_metadata import run_metadata
+from arm4dof.envs.logs import foxglove as fx
+from arm4dof.envs.render.offscreen import OffscreenRenderer
+from arm4dof.envs.logs.provenance import run_metadata
 
 __all__ = ["Recorder", "RecordingInterrupted", "record_run", "run_metadata", "sample_from_control"]
 
@@ -63,7 +63,7 @@ def _check(name: str, value: float, lo: float, hi: float = np.inf) -> float:
 
 
 class Recorder:
-    """Write one run to one MCAP file (Foxglove protobuf schemas; see :mod:`envs.foxglove`).
+    """Write one run to one MCAP file (Foxglove protobuf schemas; see :mod:`arm4dof.envs.logs.foxglove`).
 
     Args:
         path: Output ``.mcap`` file; opened (truncated) now, so a bad path fails before the run.
@@ -295,7 +295,7 @@ def sample_from_control(robot: Robot, data: mujoco.MjData, state: State, result:
 def record_run(path: str | Path, controller: Any, data: mujoco.MjData, *, reach: Any, duration_s: float,
                metadata: dict[str, str] | None = None, controller_name: str | None = None,
                on_step: Callable | None = None, **recorder_options: Any):
-    """Run :func:`envs.simulate.simulate` and record every step to ``path``; return the Rollout.
+    """Run :func:`arm4dof.envs.core.simulate.simulate` and record every step to ``path``; return the Rollout.
 
     Args:
         path: Output MCAP file.
@@ -307,7 +307,7 @@ def record_run(path: str | Path, controller: Any, data: mujoco.MjData, *, reach:
         on_step: Further per-step callback ``(state, result)``.
         **recorder_options: Keyword options of :class:`Recorder`.
     """
-    from .simulate import simulate
+    from arm4dof.envs.core.simulate import simulate
 
     model = controller.robot.model
     name = controller_name or type(controller).__name__

@@ -1,0 +1,22 @@
+"""arm4dof: redundancy resolution of a human-like reach (Lazarević 2005) on MuJoCo with DC motors.
+
+The repository's folders install as one package::
+
+    arm4dof.assets       the MJCF model and its loader
+    arm4dof.controllers  State, the criteria of section 3, eq 53, the motor inversion
+    arm4dof.envs         the simulation core, Gymnasium envs, MCAP logs, rendering and video
+    arm4dof.experiments  the ``arm4dof`` command line, the paper run, campaigns
+
+Importing the package registers the Gymnasium ids (``gymnasium.make("arm4dof:Arm4DOF-v0")``)
+with string entry points, so it loads neither MuJoCo nor the environment modules.
+"""
+
+from __future__ import annotations
+
+from .errors import Arm4dofError
+from .envs.gym.registration import register_envs
+from .version import __version__
+
+__all__ = ["Arm4dofError", "__version__"]
+
+register_envs()

@@ -1,0 +1,66 @@
+"""The exceptions of arm4dof: one root, :class:`Arm4dofError`, and a typed subclass per kind of fault.
+
+Each class also derives from the built-in exception it refines (``ValueError`` for bad
+input, ``RuntimeError`` for a failure at run time), so ``except ValueError`` keeps working.
+``exit_status`` is what the ``arm4dof`` command line exits with when it catches one:
+2 for a usage error (a bad flag, value, option or spec entry), 1 for a runtime failure
+(a missing or corrupt file, a model that cannot be driven, a failed run).
+"""
+
+from __future__ import annotations
+
+__all__ = ["Arm4dofError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
+           "McapFileError", "GLBackendError", "SingularJacobianError", "CampaignError", "SimulationError"]
+
+
+class Arm4dofError(Exception):
+    """Root of every error arm4dof raises on purpose."""
+
+    exit_status = 1
+
+
+class UsageError(Arm4dofError, ValueError):
+    """A value the caller chose is invalid: wrong shape, NaN or inf, out of range, unknown name."""
+
+    exit_status = 2
+
+
+class ControllerInputError(UsageError):
+    """An input to a controller is malformed: NaN/inf, a wrong shape, or a bad weight or gain."""
+
+
+class CampaignError(Arm4dofError, RuntimeError):
+    """A campaign cannot run or continue: a directory of another spec, a failed chunk, a missing backend."""
+
+
+class SpecError(UsageError, CampaignError):
+    """A campaign spec has a bad key, type or value; the message names it and what is allowed."""
+
+    exit_status = 2
+
+
+class ModelFileError(Arm4dofError, ValueError):
+    """A model file is missing, unreadable or not valid MJCF; the message names the file."""
+
+
+class ModelError(ControllerInputError):
+    """A model the criteria cannot drive: a joint that is not a hinge or slide, no such site,
+    an actuator that is not a joint-transmission ``<dcmotor>``."""
+
+    exit_status = 1
+
+
+class McapFileError(Arm4dofError, ValueError):
+    """An MCAP file is missing, is not MCAP, or is truncated or corrupt; the message says which."""
+
+
+class GLBackendError(Arm4dofError, RuntimeError):
+    """No usable OpenGL backend; the message says what was tried and what to install."""
+
+
+class SingularJacobianError(Arm4dofError, ArithmeticError):
+    """The extended Jacobian (eq 18) is singular: det J_EXT ~ 0, eq 19 has no solution."""
+
+
+class SimulationError(Arm4dofError, RuntimeError):
+    """A simulation could not be run to its end (it diverged where the caller asked for no divergence)."""
