@@ -24,7 +24,7 @@ from arm4dof.envs.render.gl_check import GLBackendError
 from arm4dof.envs.logs.mcap_io import McapFileError
 from arm4dof.experiments.campaign.spec_values import CampaignError
 
-__all__ = ["COMMANDS", "EXIT_USAGE", "USER_ERRORS", "build_parser", "main", "positive_float"]
+__all__ = ["COMMANDS", "EXIT_USAGE", "USER_ERRORS", "build_parser", "main"]
 
 #: Subcommands, in help order; ``"x"`` is the module ``arm4dof.experiments.cmd_x``.
 COMMANDS: list[str] = ["model", "run", "paper", "campaign", "video", "inspect", "recover"]
@@ -35,17 +35,6 @@ EXIT_USAGE = 2
 #: Exceptions reported as one line and exit status 2 instead of a traceback.
 USER_ERRORS: tuple[type[BaseException], ...] = (ModelFileError, ControllerInputError, CampaignError, OSError,
                                                  McapFileError, GLBackendError)
-
-
-def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0, else a usage error naming the value."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text!r}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,21 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Any
-
-import mujoco
-import numpy as np
 
 from arm4dof.assets import load_model, model_path
-from arm4dof.controllers.dynamics import Covariant
-from arm4dof.controllers.robot import Robot
-from arm4dof.controllers.weights import PAPER_S, synergy_weight
 from arm4dof.experiments import report
+from arm4dof.experiments.model_facts import model_facts
 
-__all__ = ["add_parser", "run", "model_facts", "declared_motorconst"]
+__all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -46,113 +38,3 @@ def run(args: argparse.Namespace) -> int:
     facts = model_facts(load_model(path), path=path, site=args.site)
     print(json.dumps(report.jsonable(facts)) if args.json else report.format_facts(facts))
     return 0
-
-
-def model_facts(model: mujoco.MjModel, *, path: Path, site: str = "H") -> dict[str, Any]:
-    """Collect every fact ``arm4dof model`` prints, in SI units.
-
-    Args:
-        model: The compiled model.
-        path: The MJCF file it came from (read again for the declared Kt, Ke).
-        site: Name of the tip site.
-    """
-    robot = Robot(model, site=site)
-    cov = Covariant(robot)
-    q0 = np.zeros(model.nv)
-    m_arm = cov.metric(q0, with_rotors=False)
-    s_model = np.diag(m_arm).copy()
-    facts: dict[str, Any] = {
-        "model_file": str(Path(path).resolve()),
-        "timestep_s": model.opt.timestep,
-        "integrator": mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_"),
-        "gravity_m_s2": model.opt.gravity.copy(),
-        "joints": [model.joint(j).name for j in model.dof_jntid],
-        "bodies": [{"name": model.body(b).name, "mass_kg": float(model.body_mass[b])}
-                   for b in range(1, model.nbody)],
-        "rotor_inertia_at_joint_kg_m2": cov.armature.copy(),
-        "mass_matrix_q0_with_rotors_kg_m2": cov.metric(q0, with_rotors=True),
-        "mass_matrix_q0_arm_kg_m2": m_arm,
-        "S_model_kg_m2": s_model,
-        "S_model_includes_rotor_inertia": False,
-        "S_paper_kg_m2": np.diag(PAPER_S).copy() if model.nv == PAPER_S.shape[0] else None,
-        "motors": motor_table(robot, declared_motorconst(Path(path))),
-        "eq12": eq12_margins(cov),
-    }
-    w = np.ones(model.nv)  # the example's synergy vector, w_a = 1 (section 4)
-    facts["W_model_kg_m2"] = synergy_weight(np.diag(s_model), w)
-    facts["W_paper_kg_m2"] = synergy_weight(PAPER_S, w) if facts["S_paper_kg_m2"] is not None else None
-    return facts
-
-
-def motor_table(robot: Robot, declared: dict[int, tuple[float, float]]) -> list[dict[str, Any]]:
-    """One row per actuator: electrical constants and what they give at the joint.
-
-        stall torque = N K U_max / R,   no-load speed = U_max / (K N),   tau_e = L / R
-
-    Args:
-        robot: Motor constants read from the model.
-        declared: ``{actuator index: (Kt, Ke)}`` as written in the MJCF; missing
-            entries report MuJoCo's single K for both.
-    """
-    m = robot.model
-    rows = []
-    for a in range(m.nu):
-        r, k, n = robot.resistance_ohm[a], robot.motorconst[a], robot.gear[a]
-        u_max = robot.ctrlrange_v[a, 1] if m.actuator_ctrllimited[a] else math.inf
-        kt, ke = declared.get(a, (k, k))
-        rows.append({
-            "name": m.actuator(a).name, "joint": m.joint(m.actuator_trnid[a, 0]).name,
-            "resistance_ohm": r, "inductance_h": robot.inductance_h[a],
-            "kt_nm_a": kt, "ke_v_s_rad": ke, "k_nm_a": k, "gear": n,
-            "rotor_inertia_kg_m2": m.actuator_armature[a], "viscous_friction_nm_s_rad": m.actuator_damping[a],
-            "voltage_max_v": u_max, "current_limit_a": robot.force_limit_nm[a] / k,
-            "stall_torque_joint_nm": n * k * u_max / r,
-            "torque_limit_joint_nm": n * robot.force_limit_nm[a],
-            "no_load_speed_joint_rad_s": u_max / (k * n),
-            "electrical_time_constant_s": robot.tau_e_s[a],
-        })
-    return rows
-
-
-def eq12_margins(cov: Covariant) -> list[dict[str, Any]]:
-    """Eq 12 per joint: g = sup |Q^a| (gravity at rest), h, h - g and h / g [N m]."""
-    c = cov.controllability()
-    names = [cov.model.joint(j).name for j in cov.model.dof_jntid]
-    return [
-        {"joint": name, "sup_noncontrol_nm": g, "limit_nm": h, "margin_nm": h - g,
-         "ratio": h / g if g > 0 else math.inf}
-        for name, g, h in zip(names, c.sup_noncontrol_nm, c.limit_nm)
-    ]
-
-
-def declared_motorconst(path: Path) -> dict[int, tuple[float, float]]:
-    """Kt and Ke as written in ``<dcmotor motorconst="Kt Ke">``, by actuator index.
-
-    MuJoCo compiles both into one K = sqrt(Kt Ke), so the declared pair is read
-    from the file, following ``class`` defaults. Best effort: a file that uses
-    ``<include>`` or ``nominal`` instead of ``motorconst`` yields fewer entries.
-    """
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError):
-        return {}
-    classes: dict[str, dict[str, str]] = {}
-
-    def walk(node: ET.Element, inherited: dict[str, str]) -> None:
-        for child in node.findall("default"):
-            own = child.find("dcmotor")
-            attrs = {**inherited, **(own.attrib if own is not None else {})}
-            classes[child.get("class", "main")] = attrs
-            walk(child, attrs)
-
-    walk(root, {})
-    actuators = [a for section in root.findall("actuator") for a in section]
-    out = {}
-    for index, act in enumerate(actuators):
-        if act.tag != "dcmotor":
-            continue
-        text = act.get("motorconst") or classes.get(act.get("class", "main"), {}).get("motorconst")
-        values = [float(v) for v in text.split()] if text else []
-        if len(values) == 2:
-            out[index] = (values[0], values[1])
-    return out

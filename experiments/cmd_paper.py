@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from arm4dof.envs.render.gl_check import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
-from arm4dof.experiments.cli import positive_float
+from arm4dof.experiments.argtypes import positive_float
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, run_paper
 
 __all__ = ["add_parser", "run"]

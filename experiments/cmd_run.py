@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
 
 from arm4dof import controllers
 from arm4dof.experiments import report
-from arm4dof.experiments.cli import positive_float
+from arm4dof.experiments.argtypes import frame_size, non_negative_float, positive_float
 from arm4dof.envs.logs.recorder import RecordingInterrupted
 from arm4dof.experiments.reach import run_reach
 
@@ -46,28 +45,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="video frame size, even numbers (default 640x480)")
     g.add_argument("--camera", default="reach", help="model camera of the video (default reach)")
     return p
-
-
-def non_negative_float(text: str) -> float:
-    """argparse type: a finite float >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text}")
-    return value
-
-
-def frame_size(text: str) -> tuple[int, int]:
-    """argparse type: ``WxH`` in pixels, both in 2..4096."""
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 320x240, got {text!r}") from None
-    if not (2 <= w <= 4096 and 2 <= h <= 4096):
-        raise argparse.ArgumentTypeError(f"size must be within 2..4096 px, got {text}")
-    return w, h
 
 
 def _text(summary: dict[str, Any]) -> str:

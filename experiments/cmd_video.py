@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from arm4dof.experiments.cli import EXIT_USAGE, positive_float
-from arm4dof.experiments.cmd_run import frame_size
+from arm4dof.experiments.argtypes import frame_size, positive_float
+from arm4dof.errors import UsageError
 
 __all__ = ["add_parser", "run"]
 
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
                else None)
     if problem:
         print(f"arm4dof video: error: {problem}", file=sys.stderr)
-        return EXIT_USAGE
+        return UsageError.exit_status
     if args.grid:
         w, h = args.size or (320, 240)
         n = write_grid_video(args.sources, args.out, columns=args.columns, fps=args.fps, tile_width=w,

@@ -16,7 +16,7 @@ import numpy as np
 
 from arm4dof.assets import load_model, model_path
 from arm4dof.experiments import report
-from arm4dof.experiments.cmd_model import model_facts
+from arm4dof.experiments.model_facts import model_facts
 from arm4dof.experiments.paper import PaperRun
 
 #: One line style per criterion, so that curves lying on top of each other stay visible.
