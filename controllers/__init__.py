@@ -1,22 +1,29 @@
 """Redundancy resolution by local optimisation (Lazarević 2005, section 3), batched.
 
 Every criterion is a :class:`~arm4dof.controllers.base.Controller`: call it with a
-:class:`~arm4dof.controllers.state.State` and a :class:`~arm4dof.controllers.base.Reference`
+:class:`~arm4dof.controllers.state.State` and a :class:`~arm4dof.controllers.reference.Reference`
 (both with a leading batch axis) and it returns a
 :class:`~arm4dof.controllers.base.ControlResult` with the motor voltages.
+
+The call trusts its inputs; arrays from outside go through
+:func:`~arm4dof.controllers.state.check_state` and :meth:`Reference.of` first, which raise
+:class:`ControllerInputError` naming the bad field. ``controller.options()`` is the record
+of every constructor option, such that ``make(robot=robot, **controller.options())``
+rebuilds it.
 """
 
 from __future__ import annotations
 
 from importlib import import_module
 
-from .base import ControlResult, Controller, Reference
+from .base import ControlResult, Controller
 from .errors import ControllerInputError
-from .robot import Robot
-from .state import BATCH_FIELDS, State
+from .reference import Reference
+from .robot import MotorConstants, Robot
+from .state import BATCH_FIELDS, State, check_state
 
-__all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "Reference",
-           "Robot", "State", "BATCH_FIELDS", "controller_class", "make"]
+__all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "MotorConstants", "Reference",
+           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "make"]
 
 #: Name -> "module:Class" of every criterion.
 CONTROLLERS = {
@@ -46,9 +53,10 @@ def make(name: str, robot: Robot, **options) -> Controller:
     Args:
         name: One of :data:`CONTROLLERS`.
         robot: The arm.
-        **options: Keyword options of that controller.
+        **options: Keyword options of that controller (e.g. a controller's ``options()``
+            without ``"name"``).
 
     Raises:
-        ControllerInputError: On an unknown name.
+        ControllerInputError: On an unknown name or a bad option.
     """
     return controller_class(name)(robot, **options)

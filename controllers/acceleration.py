@@ -11,15 +11,19 @@ under the same constraint, so it damps the self-motion and nothing else.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .base import Controller, Reference, Resolution, check_gain
+from .base import Controller, Resolution
+from .errors import check_gain
 from .feedback import task_commands
 from .linalg import half_quadratic
+from .reference import Reference
 from .robot import Robot
 from .state import State
-from .weights import synergy_matrix
+from .weights import synergy_matrix, weight_vector
 
 __all__ = ["AccelerationController"]
 
@@ -35,6 +39,9 @@ class AccelerationController(Controller):
         kd: Task-space velocity gain [1/s].
         null_damping: Null-space velocity damping k_n [1/s]; 0 gives eq 63 as printed.
         **kwargs: Passed to :class:`~arm4dof.controllers.base.Controller`.
+
+    Raises:
+        ControllerInputError: Naming a bad weight, ``w`` or gain.
     """
 
     name = "acceleration"
@@ -42,14 +49,22 @@ class AccelerationController(Controller):
     def __init__(self, robot: Robot, *, weights: str | ArrayLike = "model", w: ArrayLike | None = None,
                  kp: float = 900.0, kd: float = 60.0, null_damping: float = 10.0, **kwargs) -> None:
         super().__init__(robot, **kwargs)
-        self.weight = synergy_matrix(robot, weights=weights, w=w)
+        self.w = weight_vector(robot.nv, w)
+        self.weight = synergy_matrix(robot, weights=weights, w=self.w)
+        self.weights = weights if isinstance(weights, str) else self.weight.tolist()
         self.kp, self.kd = check_gain("kp", kp), check_gain("kd", kd)
         self.null_damping = check_gain("null_damping", null_damping)
+
+    def options(self) -> dict[str, Any]:
+        """:meth:`Controller.options` plus ``weights`` (the name, or W as a list), ``w``, the gains
+        and ``null_damping``."""
+        return {**super().options(), "weights": self.weights, "w": self.w.tolist(), "kp": self.kp,
+                "kd": self.kd, "null_damping": self.null_damping}
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve qdd by eq 63 plus null-space damping."""
         _, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kd=self.kd, kp=self.kp)
         offset = self.null_damping * np.einsum("ij,bj->bi", self.weight, state.qd)
-        acc = self.pinv.solve(state.jac, self.weight, xdd_cmd - state.jac_dot_qd, offset=offset, check=False)
+        acc = self.pinv.solve(state.jac, self.weight, xdd_cmd - state.jac_dot_qd, offset=offset)
         return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=acc.x,
                           criterion=half_quadratic(acc.x, self.weight), damping=acc.damping)

@@ -25,15 +25,19 @@ which keeps the problem a convex QP of the same form; kappa = 0 is eq 64 as prin
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .base import Controller, Reference, Resolution, check_gain
+from .base import Controller, Resolution
+from .errors import check_gain, check_weight
 from .feedback import task_commands
-from .errors import check_finite, check_spd
 from .linalg import cho_inverse, cholesky, half_quadratic, matvec
+from .reference import Reference
 from .robot import Robot
 from .state import State
+from .weights import weight_vector
 
 __all__ = ["EnergyController", "solve_energy_qp"]
 
@@ -74,6 +78,9 @@ class EnergyController(Controller):
         regularisation: kappa, weight of the acceleration-energy term [kg m^2]; 0 disables it.
         null_damping: k_n, velocity damping inside that term [1/s].
         **kwargs: Damping options of :class:`~arm4dof.controllers.base.Controller`.
+
+    Raises:
+        ControllerInputError: Naming a bad W, ``w`` or gain.
     """
 
     name = "energy"
@@ -82,14 +89,17 @@ class EnergyController(Controller):
                  kp: float = 900.0, kd: float = 60.0, regularisation: float = 1.0,
                  null_damping: float = 10.0, **kwargs) -> None:
         super().__init__(robot, **kwargs)
-        self.weight = np.eye(robot.nv) if weight is None else check_finite("W", weight)
-        check_spd("W", self.weight, robot.nv)
-        self.w = np.ones(robot.nv) if w is None else check_finite("w", w)
-        if self.w.shape != (robot.nv,):
-            raise ValueError(f"w must have shape ({robot.nv},), got {self.w.shape}")
+        self.weight = np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv)
+        self.w = weight_vector(robot.nv, w)
         self.kp, self.kd = check_gain("kp", kp), check_gain("kd", kd)
         self.kappa = check_gain("regularisation", regularisation)
         self.null_damping = check_gain("null_damping", null_damping)
+
+    def options(self) -> dict[str, Any]:
+        """:meth:`Controller.options` plus W as a list, ``w``, the gains, ``regularisation`` (kappa)
+        and ``null_damping`` (k_n)."""
+        return {**super().options(), "weight": self.weight.tolist(), "w": self.w.tolist(), "kp": self.kp,
+                "kd": self.kd, "regularisation": self.kappa, "null_damping": self.null_damping}
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Solve eq 64 subject to eq 67 exactly; qdd from eq 74."""

@@ -1,24 +1,46 @@
-"""Typed input checks shared by the controllers: every message names what was wrong."""
+"""Typed input checks for the edges of the controllers: every message names what was wrong.
+
+The constructors (gains, weights, synergy constraints), :meth:`Reference.of
+<arm4dof.controllers.reference.Reference.of>` and :func:`~arm4dof.controllers.state.check_state`
+call these on data that comes from a user; the control step itself trusts its inputs.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from arm4dof.errors import ControllerInputError, SingularJacobianError
+from arm4dof.errors import ControllerInputError, ModelError, SingularJacobianError
 
-__all__ = ["ControllerInputError", "SingularJacobianError", "check_finite", "check_spd"]
-
-
+__all__ = ["ControllerInputError", "ModelError", "SingularJacobianError", "check_finite", "check_gain",
+           "check_spd", "check_weight"]
 
 
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
     """Return ``value`` as a float array, or raise if it holds NaN or inf."""
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ControllerInputError(f"{name} must be an array of numbers: {exc}") from exc
     if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))
         raise ControllerInputError(f"{name} holds NaN or inf (first at index {tuple(bad[0])})")
     return arr
+
+
+def check_gain(name: str, value: float, *, positive: bool = False) -> float:
+    """Return ``value`` as a float that is finite and >= 0 (> 0 if ``positive``).
+
+    Raises:
+        ControllerInputError: Naming the gain, if it is not such a number.
+    """
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ControllerInputError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(number) or number < 0 or (positive and number == 0):
+        raise ControllerInputError(f"{name} must be finite and {'> 0' if positive else '>= 0'}, got {value}")
+    return number
 
 
 def check_spd(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
@@ -42,3 +64,15 @@ def check_spd(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
     except np.linalg.LinAlgError as exc:
         raise ControllerInputError(f"{name} must be positive definite") from exc
 
+
+def check_weight(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
+    """Return a criterion's weight matrix as a float ``(n, n)`` array after :func:`check_spd`.
+
+    Raises:
+        ControllerInputError: If it is not finite, not ``(n, n)``, not symmetric or not positive definite.
+    """
+    w = check_finite(name, value)
+    if w.shape != (n, n):
+        raise ControllerInputError(f"{name} must be ({n}, {n}), got {w.shape}")
+    check_spd(name, w, n)
+    return w

@@ -11,15 +11,17 @@ loop, as for the velocity criterion. Criterion value: I = |f|^2 / 2 (eq 21).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from .base import Controller, Reference, Resolution, check_gain
+from .base import Controller, Resolution
+from .errors import ControllerInputError, SingularJacobianError, check_finite, check_gain
 from .feedback import task_commands
-from .errors import ControllerInputError, SingularJacobianError, check_finite
+from .reference import Reference
 from .robot import Robot
 from .state import State
 
@@ -40,6 +42,24 @@ class LinearSynergy:
     matrix: NDArray
     offset: NDArray
 
+    @classmethod
+    def of(cls, n: int, matrix: ArrayLike, offset: ArrayLike) -> "LinearSynergy":
+        """Validate A ``(n - 3, n)`` and b ``(n - 3,)`` for an n-joint arm.
+
+        Raises:
+            ControllerInputError: Naming the part that is not finite or of the wrong shape.
+        """
+        a, b = check_finite("synergy matrix", matrix), check_finite("synergy offset", offset)
+        if a.shape != (n - 3, n) or b.shape != (n - 3,):
+            raise ControllerInputError(
+                f"synergy matrix must be ({n - 3}, {n}) and offset ({n - 3},); got {a.shape} and {b.shape}")
+        return cls(matrix=a, offset=b)
+
+    def options(self) -> dict[str, Any]:
+        """``{"matrix": A, "offset": b}`` as lists, the form the controller's ``constraint`` accepts."""
+        return {"matrix": np.asarray(self.matrix, dtype=float).tolist(),
+                "offset": np.asarray(self.offset, dtype=float).tolist()}
+
     def __call__(self, q: NDArray) -> tuple[NDArray, NDArray]:
         """Return ``(f, df/dq)`` of shapes ``(B, l)`` and ``(B, l, n)``."""
         f = np.einsum("ln,bn->bl", self.matrix, q) - self.offset
@@ -58,29 +78,49 @@ class ExtendedJacobianController(Controller):
 
     Args:
         robot: The arm.
-        constraint: ``q (B, n) -> (f (B, l), df/dq (B, l, n))`` with ``l = n - 3``;
-            default the finger-like coupling q_n = (2/3) q_{n-1} (the distal/proximal
-            interphalangeal ratio of a human finger; ratio 1 is singular at q = 0 for the
-            paper's arm, where joints 3 and 4 then move the tip in opposite directions).
+        constraint: ``q (B, n) -> (f (B, l), df/dq (B, l, n))`` with ``l = n - 3``, finite
+            wherever the arm goes, or ``{"matrix": A, "offset": b}`` for the
+            :class:`LinearSynergy` A q - b; default the finger-like coupling
+            q_n = (2/3) q_{n-1} (the distal/proximal interphalangeal ratio of a human
+            finger; ratio 1 is singular at q = 0 for the paper's arm, where joints 3
+            and 4 then move the tip in opposite directions).
         kx: Task-space position feedback gain [1/s].
         kf: Constraint feedback gain [1/s].
         kv: Joint velocity tracking gain [1/s].
         det_tol: |det J_EXT| below which eq 19 is refused.
+
+    Raises:
+        ControllerInputError: Naming a constraint of the wrong shape or a bad gain.
     """
 
     name = "extended_jacobian"
 
-    def __init__(self, robot: Robot, *, constraint: Constraint | None = None, kx: float = 50.0,
-                 kf: float = 50.0, kv: float = 60.0, det_tol: float = 1e-6, **kwargs) -> None:
+    def __init__(self, robot: Robot, *, constraint: Constraint | Mapping[str, ArrayLike] | None = None,
+                 kx: float = 50.0, kf: float = 50.0, kv: float = 60.0, det_tol: float = 1e-6, **kwargs) -> None:
         super().__init__(robot, kv=kv, **kwargs)
         n = robot.nv
+        if isinstance(constraint, Mapping):
+            constraint = LinearSynergy.of(n, constraint.get("matrix"), constraint.get("offset"))
         self.constraint = constraint or finger_coupling(n, leader=n - 2, follower=n - 1, ratio=2.0 / 3.0)
-        f, jf = self.constraint(np.zeros((1, n)))
+        f, jf = self.constraint(np.zeros((1, n)))  # a probe at q = 0: shapes and finiteness
+        f, jf = check_finite("synergy f(q)", f), check_finite("synergy df/dq", jf)
         if f.shape != (1, n - 3) or jf.shape != (1, n - 3, n):
             raise ControllerInputError(
                 f"constraint must give f (B, {n - 3}) and df/dq (B, {n - 3}, {n}); got {f.shape}, {jf.shape}")
         self.kx, self.kf = check_gain("kx", kx), check_gain("kf", kf)
         self.det_tol = check_gain("det_tol", det_tol)
+
+    def options(self) -> dict[str, Any]:
+        """:meth:`Controller.options` plus the constraint, the gains and ``det_tol``.
+
+        A :class:`LinearSynergy` (the default included) is ``{"matrix": A, "offset": b}``; any
+        other callable is named ``"module:qualname"``, which :func:`~arm4dof.controllers.make`
+        cannot rebuild.
+        """
+        c = self.constraint
+        named = f"{getattr(c, '__module__', '?')}:{getattr(c, '__qualname__', type(c).__qualname__)}"
+        return {**super().options(), "constraint": c.options() if isinstance(c, LinearSynergy) else named,
+                "kx": self.kx, "kf": self.kf, "det_tol": self.det_tol}
 
     def _jdot_f_qd(self, q: NDArray, qd: NDArray, eps: float = 1e-6) -> NDArray:
         """(d/dt df/dq) qd by a central difference along qd."""
@@ -98,7 +138,7 @@ class ExtendedJacobianController(Controller):
 
     def _checked(self, state: State, jf: NDArray) -> NDArray:
         """J_EXT = [J; df/dq] (eq 18), refused where |det J_EXT| < det_tol."""
-        j_ext = np.concatenate([state.jac, check_finite("synergy df/dq", jf)], axis=1)
+        j_ext = np.concatenate([state.jac, jf], axis=1)
         det = np.linalg.det(j_ext)
         if np.any(np.abs(det) < self.det_tol):
             i = int(np.argmin(np.abs(det)))
@@ -111,7 +151,6 @@ class ExtendedJacobianController(Controller):
         """Solve eq 19 for qd_r and its time derivative."""
         f, jf = self.constraint(state.q)
         j_ext = self._checked(state, jf)
-        f = check_finite("synergy f(q)", f)
         xd_cmd, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kx=self.kx, kd=self.kx)
         qd_r = np.linalg.solve(j_ext, np.concatenate([xd_cmd, -self.kf * f], axis=1)[..., None])[..., 0]
         jd_qd = np.concatenate([np.einsum("bmn,bn->bm", state.jac_dot, qd_r),

@@ -7,17 +7,13 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 from numpy.typing import NDArray
 
 from .jit import kernel
+from .reference import Reference
 from .robot import Robot
 from .state import State
-
-if TYPE_CHECKING:  # base imports this module
-    from .base import Reference
 
 __all__ = ["task_commands", "inverse_dynamics", "computed_torque"]
 

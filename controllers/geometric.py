@@ -14,12 +14,15 @@ follow q_r in every direction, the null space included.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .base import Controller, Reference, Resolution
+from .base import Controller, Resolution
+from .errors import check_weight
 from .linalg import half_quadratic
-from .errors import check_spd
+from .reference import Reference
 from .robot import Robot
 from .state import State
 
@@ -34,16 +37,22 @@ class GeometricController(Controller):
         weight: Any SPD W of shape ``(n, n)``; default the identity.
         **kwargs: Gains ``kq`` [1/s^2], ``kv`` [1/s] and damping options of
             :class:`~arm4dof.controllers.base.Controller`.
+
+    Raises:
+        ControllerInputError: On a W that is not SPD of the right size, or a bad option.
     """
 
     name = "geometric"
 
     def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, **kwargs) -> None:
         super().__init__(robot, **kwargs)
-        self.weight = np.eye(robot.nv) if weight is None else np.asarray(weight, dtype=float)
-        check_spd("W", self.weight, robot.nv)
+        self.weight = np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv)
         self._q_now: NDArray | None = None
         self._q_prev: NDArray | None = None
+
+    def options(self) -> dict[str, Any]:
+        """:meth:`Controller.options` plus the W used (the identity unless given)."""
+        return {**super().options(), "weight": self.weight.tolist()}
 
     def reset(self) -> None:
         """Forget the joint reference; the next call restarts it from the measured arm."""
@@ -56,7 +65,7 @@ class GeometricController(Controller):
             self._q_now, self._q_prev = state.q.copy(), state.q - h * state.qd
         x_next = ref.x_m + h * ref.xd_m_s + 0.5 * h * h * ref.xdd_m_s2
         predicted = state.tip_m + np.einsum("bmn,bn->bm", state.jac, self._q_now - state.q)
-        step = self.pinv.solve(state.jac, self.weight, x_next - predicted, check=False)
+        step = self.pinv.solve(state.jac, self.weight, x_next - predicted)
         q_next = self._q_now + step.x
         qd_r = (self._q_now - self._q_prev) / h
         qdd_r = (q_next - 2.0 * self._q_now + self._q_prev) / (h * h)

@@ -1,18 +1,24 @@
 """Compiled batch kernels: numba's ``njit`` with the options every kernel here shares.
 
 A control step for B simulations is a chain of small operations on ``(B, 3, 4)``
-and ``(B, 4)`` arrays. As whole-batch numpy calls each costs 3-5 µs inside the
-stepping loop at B = 512 (per-call overhead, and caches that ``mj_step`` has just
-evicted), and a step needs over a hundred of them. The hot, shared parts (the
-kinematics of :meth:`~arm4dof.controllers.state.State.from_batch`, the 3x3 inner matrix of
-the pseudoinverse and its solves, eq 53 and the motor inversion) are therefore
-numba kernels instead: one loop over the leading batch axis each, the same code for a
-batch of one (the environment) and of thousands (campaigns), so there is one
-implementation of the math.
+and ``(B, 4)`` arrays, each of which would be a separate whole-batch numpy call
+with its own per-call overhead. The hot, shared parts (the kinematics of
+:meth:`~arm4dof.controllers.state.State.from_batch`, the 3x3 inner matrix of the
+pseudoinverse and its solves, the tip feedback, eq 53 and the motor inversion) are
+therefore numba kernels: one loop over the leading batch axis each, the same code
+for a batch of one (the environment) and of thousands (campaigns), so there is one
+implementation of the math. ``docs/performance.md`` has the figures behind this choice.
+
+A kernel may take a ``NamedTuple`` of arrays (such as
+:class:`~arm4dof.controllers.robot.MotorConstants`) and read its fields by name.
 
 Options:
     cache: compiled once per machine, into ``__pycache__`` beside the source; later
-        processes (campaign workers, Ray tasks) load the machine code.
+        processes (campaign workers, Ray tasks) load the machine code. numba keys the
+        cache by the source file and its modification time, and the cached code names the
+        module it was compiled in: after the package moved without its files changing
+        (``controllers`` became ``arm4dof.controllers``), delete the ``*.nbi``/``*.nbc``
+        files there or loading fails with ``No module named 'controllers'``.
     error_model="numpy": a division by zero gives inf or NaN, as in numpy, instead of raising.
 """
 

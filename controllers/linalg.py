@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from .jit import kernel
 
 __all__ = ["cholesky", "solve_lower", "solve_lower_t", "cho_solve", "cho_inverse", "matvec", "batch_eye",
-           "inverse_lower", "sym3_inverse", "gram3_inverse", "half_quadratic"]
+           "inverse_lower", "sym3_inverse", "gram3_inverse", "half_quadratic", "right_mul"]
 
 
 @lru_cache(maxsize=64)
@@ -183,3 +183,29 @@ def _half_quadratic(x, weight):
 def matvec(a: NDArray, x: NDArray) -> NDArray:
     """``a x`` for stacks: ``(B, m, n) x (B, n) -> (B, m)`` (einsum: no BLAS call per matrix)."""
     return np.einsum("...mn,...n->...m", a, x)
+
+
+def right_mul(a: NDArray, w: NDArray) -> NDArray:
+    """``a w`` for a stack ``a`` ``(B, k, n)`` or ``(B, n)`` and one ``(n, n)`` matrix ``w``.
+
+    Each product is summed in the same order whatever B, so a simulation's numbers do not
+    depend on the size of its batch (a BLAS call on the stacked rows would block by size).
+    """
+    if a.ndim == 2:
+        return _right_mul(a[:, None, :], w)[:, 0, :]
+    return _right_mul(a, w)
+
+
+@kernel
+def _right_mul(a, w):
+    b, k, n = a.shape
+    out = np.empty((b, k, w.shape[1]))
+    for s in range(b):
+        for i in range(k):
+            for j in range(w.shape[1]):
+                acc = 0.0
+                for m in range(n):
+                    acc += a[s, i, m] * w[m, j]
+                out[s, i, j] = acc
+    return out
+

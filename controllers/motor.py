@@ -22,12 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import check_finite
 from .jit import kernel
 from .robot import Robot
 from .state import State
 
-__all__ = ["MotorCommand", "torque_to_voltage"]
+__all__ = ["MotorCommand", "torque_to_voltage", "voltage_to_torque"]
 
 
 @dataclass(frozen=True)
@@ -46,52 +45,84 @@ class MotorCommand:
     saturated: NDArray
 
 
-def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray, *, check: bool = True) -> MotorCommand:
+def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCommand:
     """Voltages for which the next ``mj_step`` applies ``torque_nm`` at the joints.
 
         u = R (tau / (N K) - (1 - E) i) / E + K N qd
 
+    The torque is clipped to the current limit first and the voltage to ``ctrlrange``; the
+    returned torque is the one the clipped voltage produces.
+
     Args:
         robot: Motor constants and indices.
         state: The state the step starts from (joint velocity and current).
-        torque_nm: Desired joint torques per dof [N m], ``(B, nv)``.
-        check: Check that the torque is finite and of the state's shape (False: a controller
-            computed it from inputs it checked).
+        torque_nm: Desired joint torques per dof [N m], finite, ``(B, nv)`` like ``state.qd``
+            (not checked: a controller computes it from a checked state).
 
     Returns:
         The clipped voltages, the torque they will actually produce and saturation flags.
     """
-    tau = torque_nm
-    if check:
-        tau = check_finite("torque_nm", torque_nm)
-        if tau.shape != state.qd.shape:
-            raise ValueError(f"torque_nm must have shape {state.qd.shape}, got {tau.shape}")
     in_order = robot.act_in_dof_order  # actuator a drives dof a: no gathers
-    tau_act = tau if in_order else tau[:, robot.act_dof]
+    tau_act = torque_nm if in_order else torque_nm[:, robot.act_dof]
     qd_act = state.qd if in_order else state.qd[:, robot.act_dof]
     voltage, applied, saturated = _invert_motors(tau_act, qd_act, state.current_a, robot.motor_constants)
     return MotorCommand(voltage_v=voltage, torque_nm=applied, saturated=saturated)
 
 
 @kernel
-def _invert_motors(tau, qd, current, consts):
+def _invert_motors(tau, qd, current, motors):
     """Voltages, applied torques and saturation flags for joint torques ``tau`` ``(B, n_act)``.
 
-    ``consts`` rows (per actuator, see :attr:`Robot.motor_constants`): torque limit N K i_max,
-    R / (N K E), R (1 - E) / E, K N, E / R, 1 - E, N K, voltage low and high.
+    ``motors`` is the robot's :class:`~arm4dof.controllers.robot.MotorConstants`.
     """
     b, n = tau.shape
     voltage, applied = np.empty((b, n)), np.empty((b, n))
     saturated = np.empty((b, n), dtype=np.bool_)
     for s in range(b):
         for a in range(n):
-            limit = consts[0, a]
+            limit = motors.torque_limit_nm[a]
             tau_lim = min(max(tau[s, a], -limit), limit)
-            emf = consts[3, a] * qd[s, a]  # back-EMF K N qd
-            u = consts[1, a] * tau_lim - consts[2, a] * current[s, a] + emf
-            u_clip = min(max(u, consts[7, a]), consts[8, a])
-            i_next = (u_clip - emf) * consts[4, a] + consts[5, a] * current[s, a]
-            applied[s, a] = min(max(consts[6, a] * i_next, -limit), limit)
-            voltage[s, a] = u_clip
-            saturated[s, a] = u_clip != u or tau_lim != tau[s, a]
+            emf = motors.emf_v_per_rad_s[a] * qd[s, a]  # back-EMF K N qd (eq 11)
+            u = motors.volts_per_nm[a] * tau_lim - motors.carry_ohm[a] * current[s, a] + emf
+            voltage[s, a], applied[s, a], u_clipped, _ = _apply(u, qd[s, a], current[s, a], motors, a)
+            saturated[s, a] = u_clipped or tau_lim != tau[s, a]
     return voltage, applied, saturated
+
+
+def voltage_to_torque(robot: Robot, state: State, voltage_v: NDArray) -> MotorCommand:
+    """The joint torque the next step applies for terminal voltages ``voltage_v`` ``(B, n_act)`` (eqs 9-11).
+
+        u' = clip(u, ctrlrange),   i+ = E/R (u' - K N qd) + (1 - E) i,   tau = clip(N K i+, +-N K i_max)
+
+    the same forward model that :func:`torque_to_voltage` inverts; ``saturated`` marks a clipped
+    voltage or torque.
+    """
+    qd_act = state.qd if robot.act_in_dof_order else state.qd[:, robot.act_dof]
+    voltage, applied, saturated = _forward_motors(voltage_v, qd_act, state.current_a, robot.motor_constants)
+    return MotorCommand(voltage_v=voltage, torque_nm=applied, saturated=saturated)
+
+
+@kernel
+def _forward_motors(u, qd, current, motors):
+    """Clipped voltages, applied torques and saturation flags for voltages ``u`` ``(B, n_act)``."""
+    b, n = u.shape
+    voltage, applied = np.empty((b, n)), np.empty((b, n))
+    saturated = np.empty((b, n), dtype=np.bool_)
+    for s in range(b):
+        for a in range(n):
+            voltage[s, a], applied[s, a], u_clipped, tau_clipped = _apply(u[s, a], qd[s, a], current[s, a], motors, a)
+            saturated[s, a] = u_clipped or tau_clipped
+    return voltage, applied, saturated
+
+
+@kernel
+def _apply(u, qd, current, motors, a):
+    """One motor's step for voltage ``u`` at joint speed ``qd`` and current ``i``: the clipped voltage, the
+    joint torque it applies, and whether the voltage or the torque was clipped."""
+    limit = motors.torque_limit_nm[a]
+    u_clip = min(max(u, motors.voltage_low_v[a]), motors.voltage_high_v[a])
+    emf = motors.emf_v_per_rad_s[a] * qd  # back-EMF K N qd (eq 11)
+    i_next = (u_clip - emf) * motors.amps_per_volt[a] + motors.current_kept[a] * current
+    tau = motors.nm_per_amp[a] * i_next
+    applied = min(max(tau, -limit), limit)
+    return u_clip, applied, u_clip != u, applied != tau

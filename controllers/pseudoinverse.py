@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import check_finite, check_spd
+from .errors import ControllerInputError, check_gain
 from .jit import kernel
-from .linalg import cho_inverse, cho_solve, cholesky, gram3_inverse, inverse_lower, sym3_inverse
+from .linalg import cho_inverse, cho_solve, cholesky, gram3_inverse, inverse_lower, right_mul, sym3_inverse
 
 __all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
 
@@ -107,36 +107,27 @@ class PinvSystem:
     def right_winv(self, mat: NDArray) -> NDArray:
         """``mat W^-1`` for stacked rows ``mat`` ``(B, k, n)`` (W symmetric): ``A = J W^-1`` for ``mat = J``."""
         kind, w = self.weight
-        b, k, n = mat.shape
         if kind == "inverse":
-            return (mat.reshape(-1, n) @ w).reshape(b, k, n)
+            return right_mul(mat, w)
         return np.swapaxes(cho_solve(w, np.swapaxes(mat, 1, 2)), 1, 2)
 
     def _winv(self, v: NDArray) -> NDArray:
         """W^-1 v, ``(B, n)``."""
         kind, mat = self.weight
-        return v @ mat if kind == "inverse" else cho_solve(mat, v[..., None])[..., 0]
+        return right_mul(v, mat) if kind == "inverse" else cho_solve(mat, v[..., None])[..., 0]
 
-    def solve(self, rhs: NDArray, *, offset: NDArray | None = None, check: bool = True) -> PinvResult:
+    def solve(self, rhs: NDArray, *, offset: NDArray | None = None) -> PinvResult:
         """Minimise ``1/2 x^T W x + c^T x`` subject to ``J x = b`` for this J and W.
 
             x = W^-1 J^T (J W^-1 J^T + lambda^2 I)^-1 (b + J W^-1 c) - W^-1 c
 
         Args:
-            rhs: b, ``(B, m)``.
-            offset: Optional linear cost c, ``(B, n)``.
-            check: Check b and c (finite, right shape); a controller whose inputs were
-                checked once per step passes False.
+            rhs: b, ``(B, m)`` float.
+            offset: Optional linear cost c, ``(B, n)`` float.
         """
-        b = rhs
-        if check:
-            b = check_finite("b", rhs)
-            if b.shape != self.jac.shape[:2]:
-                raise ValueError(f"b must be {self.jac.shape[:2]}, got {b.shape}")
-            offset = None if offset is None else check_finite("c", offset)
         winv_c = _NO_OFFSET if offset is None else self._winv(offset)
         kind, mat = self.factor
-        x, lam = _solve(self.a, self.jac, mat, kind == "lower_inverse", b, winv_c)
+        x, lam = _solve(self.a, self.jac, mat, kind == "lower_inverse", rhs, winv_c)
         return PinvResult(x=x, damping=self.damping, multiplier=lam, inner=self.inner)
 
 
@@ -198,57 +189,48 @@ def _solve(a, jac, factor, lower, rhs, winv_c):
 class WeightedPinv:
     """Weighted, damped pseudoinverse solver for ``J x = b`` minimising ``x^T W x``.
 
-    A shared ``(n, n)`` W is checked and factored once and reused on later calls.
+    A shared ``(n, n)`` W is factored once and reused on later calls. The arrays are
+    trusted: J ``(B, m, n)``, b ``(B, m)``, c ``(B, n)`` finite floats and W symmetric
+    (callers check a user's W with :func:`~arm4dof.controllers.errors.check_spd`).
 
     Args:
         threshold: sigma below which damping starts [units of the weighted J].
         max_damping: lambda at sigma = 0 (so lambda^2 <= max_damping^2).
 
     Raises:
-        ValueError: If an option is not finite and positive.
+        ControllerInputError: If an option is not finite and positive.
     """
 
     def __init__(self, *, threshold: float = 0.04, max_damping: float = 0.04) -> None:
-        for name, value in (("threshold", threshold), ("max_damping", max_damping)):
-            if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"{name} must be finite and > 0, got {value}")
-        self.threshold = float(threshold)
-        self.max_damping = float(max_damping)
+        self.threshold = check_gain("threshold", threshold, positive=True)
+        self.max_damping = check_gain("max_damping", max_damping, positive=True)
         self._winv: dict[bytes, NDArray] = {}
 
-    def _factor(self, weight: NDArray, n: int) -> tuple[str, NDArray]:
-        """Check W is SPD; W^-1 (cached) for a shared ``(n, n)`` W, else its Cholesky factor."""
+    def _factor(self, weight: NDArray) -> tuple[str, NDArray]:
+        """W^-1 (cached) for a shared ``(n, n)`` W, else the Cholesky factor of the batched W."""
         w = np.asarray(weight, dtype=float)
-        key = w.tobytes() if w.shape == (n, n) else None
-        if key is not None and key in self._winv:
-            return "inverse", self._winv[key]
-        chol = check_spd("W", w, n)
-        if key is None:
-            return "chol", chol
-        if len(self._winv) > 16:
-            self._winv.clear()
-        self._winv[key] = cho_inverse(chol[None])[0]
+        if w.ndim == 3:
+            return "chol", _cholesky(w)
+        key = w.tobytes()
+        if key not in self._winv:
+            if len(self._winv) > 16:
+                self._winv.clear()
+            self._winv[key] = cho_inverse(_cholesky(w)[None])[0]
         return "inverse", self._winv[key]
 
-    def prepare(self, jac: NDArray, weight: NDArray, *, check: bool = True) -> PinvSystem:
+    def prepare(self, jac: NDArray, weight: NDArray) -> PinvSystem:
         """Factor J and W once for several :meth:`PinvSystem.solve` calls.
 
         Args:
             jac: J, shape ``(B, m, n)``.
-            weight: W, SPD, shape ``(B, n, n)`` or ``(n, n)`` (always checked, once per W).
-            check: Check that J is finite (False: the caller checked it).
+            weight: W, SPD, shape ``(B, n, n)`` or ``(n, n)``.
 
         Raises:
-            ValueError: On non-finite input, mismatched shapes or a W that is not SPD.
+            ControllerInputError: If W is not positive definite.
         """
-        jac = check_finite("J", jac) if check else jac
-        if jac.ndim != 3:
-            raise ValueError(f"J must be (B, m, n); got {jac.shape}")
-        return PinvSystem(jac, self._factor(weight, jac.shape[2]), self.threshold, self.max_damping)
+        return PinvSystem(jac, self._factor(weight), self.threshold, self.max_damping)
 
-    def solve(
-        self, jac: NDArray, weight: NDArray, rhs: NDArray, *, offset: NDArray | None = None, check: bool = True
-    ) -> PinvResult:
+    def solve(self, jac: NDArray, weight: NDArray, rhs: NDArray, *, offset: NDArray | None = None) -> PinvResult:
         """Minimise ``1/2 x^T W x + c^T x`` subject to ``J x = b`` (damped near singularities).
 
             x = W^-1 J^T (J W^-1 J^T + lambda^2 I)^-1 (b + J W^-1 c) - W^-1 c
@@ -260,13 +242,16 @@ class WeightedPinv:
             weight: W, SPD, shape ``(B, n, n)`` or ``(n, n)``.
             rhs: b, shape ``(B, m)``.
             offset: Optional linear cost c, shape ``(B, n)``.
-            check: Check J, b and c (finite, matching shapes); False for inputs the caller checked.
 
         Raises:
-            ValueError: On non-finite input, mismatched shapes or a W that is not SPD.
+            ControllerInputError: If W is not positive definite.
         """
-        if check:
-            jac, rhs = check_finite("J", jac), check_finite("b", rhs)
-            if jac.ndim != 3 or rhs.shape != jac.shape[:2]:
-                raise ValueError(f"J must be (B, m, n) and b (B, m); got {jac.shape} and {rhs.shape}")
-        return self.prepare(jac, weight, check=check).solve(rhs, offset=offset, check=check)
+        return self.prepare(jac, weight).solve(rhs, offset=offset)
+
+
+def _cholesky(w: NDArray) -> NDArray:
+    """Lower Cholesky factor of W (LAPACK), ``ControllerInputError`` if it is not positive definite."""
+    try:
+        return np.linalg.cholesky(w)
+    except np.linalg.LinAlgError as exc:
+        raise ControllerInputError("W must be positive definite") from exc

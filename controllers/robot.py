@@ -8,24 +8,63 @@ a joint transmission.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ControllerInputError
+from .errors import ModelError
 
-__all__ = ["Robot"]
+__all__ = ["MotorConstants", "Robot"]
+
+
+class MotorConstants(NamedTuple):
+    """Per-actuator constants of the motor inversion (eqs 9-11), each ``(n_act,)`` and read-only.
+
+    With gear N, motor constant K = sqrt(Kt Ke), resistance R, current limit i_max and
+    E = 1 - exp(-h R / L) the fraction of the current's step response reached in one
+    step h (E = 1 without inductance L), the inversion of
+    :func:`~arm4dof.controllers.motor.torque_to_voltage` reads::
+
+        u   = volts_per_nm tau - carry_ohm i + emf_v_per_rad_s qd      = R (tau/(N K) - (1-E) i)/E + K N qd
+        i+  = amps_per_volt (u - emf_v_per_rad_s qd) + current_kept i  = E/R (u - K N qd) + (1-E) i
+        tau = nm_per_amp i+,  |tau| <= torque_limit_nm
+
+    A numba kernel takes the tuple as one argument and reads the fields by name.
+    """
+
+    #: N K i_max, the largest joint torque [N m].
+    torque_limit_nm: NDArray
+    #: R / (N K E) [V/(N m)]: the voltage per newton metre of commanded joint torque.
+    volts_per_nm: NDArray
+    #: R (1 - E) / E [Ohm]: the voltage per ampere of current carried over from the last step.
+    carry_ohm: NDArray
+    #: K N [V/(rad/s)]: back-EMF per joint speed (eq 11).
+    emf_v_per_rad_s: NDArray
+    #: E / R [A/V]: current gained in one step per volt across the winding.
+    amps_per_volt: NDArray
+    #: 1 - E [1]: fraction of the current that remains after one step.
+    current_kept: NDArray
+    #: N K [N m/A]: joint torque per ampere (eqs 10-11).
+    nm_per_amp: NDArray
+    #: Lower end of ``ctrlrange`` [V].
+    voltage_low_v: NDArray
+    #: Upper end of ``ctrlrange`` [V].
+    voltage_high_v: NDArray
 
 
 class Robot:
     """Static structure of an arm: indices, motor constants and the integrator's damping.
+
+    ``motor_constants`` holds the :class:`MotorConstants` of its motors, by name.
 
     Args:
         model: The compiled model.
         site: Name of the task-space site (the tip).
 
     Raises:
-        ControllerInputError: On an unknown site, a joint that is not hinge or
+        ModelError: On an unknown site, a joint that is not hinge or
             slide, or a dof without exactly one joint-transmission dcmotor.
     """
 
@@ -34,7 +73,7 @@ class Robot:
         sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
         if sid < 0:
             names = [model.site(i).name for i in range(model.nsite)]
-            raise ControllerInputError(f"unknown site {site!r}; the model has sites {names}")
+            raise ModelError(f"unknown site {site!r}; the model has sites {names}")
         self.site_name = site
         self.site_id = sid
         self.site_body = int(model.site_bodyid[sid])
@@ -42,7 +81,7 @@ class Robot:
         self.site_dof_mask = self._dof_chain(model, self.site_body)
         one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         if model.nq != model.nv or any(int(t) not in one_dof for t in model.jnt_type):
-            raise ControllerInputError("every joint must be a hinge or slide joint")
+            raise ModelError("every joint must be a hinge or slide joint")
         self.qpos_index = np.asarray(model.jnt_qposadr[model.dof_jntid], dtype=int)
         self.sparse_rows = np.repeat(np.arange(model.nv), model.M_rownnz)
         self.sparse_cols = np.asarray(model.M_colind, dtype=int).copy()
@@ -70,7 +109,7 @@ class Robot:
             m.actuator_trntype == mujoco.mjtTrn.mjTRN_JOINT)
         dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]]
         if not np.all(is_dc) or sorted(dofs.tolist()) != list(range(m.nv)):
-            raise ControllerInputError(
+            raise ModelError(
                 "each dof needs exactly one <dcmotor> with a joint transmission; "
                 f"actuated dofs {dofs.tolist()} of nv={m.nv}")
         self.act_dof = np.asarray(dofs, dtype=int)
@@ -97,22 +136,17 @@ class Robot:
             damping[:] = 0.0
         self.implicit_damping = damping
         self.h_damping = m.opt.timestep * damping  # h D of eq 53's (M + h D) qdd
+        self.motor_constants = self._motor_constants()
 
-    @property
-    def motor_constants(self) -> NDArray:
-        """Per-actuator constants of :func:`~arm4dof.controllers.motor.torque_to_voltage`, ``(9, n_act)``.
-
-        Rows: torque limit N K i_max [N m], R / (N K E), R (1 - E) / E, K N, E / R, 1 - E,
-        N K, and the voltage range low and high [V]. Read-only and cached (a robot's
-        motors are fixed).
-        """
-        consts = self.__dict__.get("_motor_constants")
-        if consts is None:
-            n_k, e, r = self.gear * self.motorconst, self.current_gain, self.resistance_ohm
-            consts = np.stack([self.gear * self.force_limit_nm, r / (n_k * e), r * (1.0 - e) / e, n_k, e / r,
-                               1.0 - e, n_k, self.ctrlrange_v[:, 0], self.ctrlrange_v[:, 1]])
-            consts.flags.writeable = False
-            self.__dict__["_motor_constants"] = consts
+    def _motor_constants(self) -> MotorConstants:
+        """The :class:`MotorConstants` of these motors, read-only (a robot's motors are fixed)."""
+        n_k, e, r = self.gear * self.motorconst, self.current_gain, self.resistance_ohm
+        consts = MotorConstants(
+            torque_limit_nm=self.gear * self.force_limit_nm, volts_per_nm=r / (n_k * e), carry_ohm=r * (1.0 - e) / e,
+            emf_v_per_rad_s=n_k, amps_per_volt=e / r, current_kept=1.0 - e, nm_per_amp=n_k,
+            voltage_low_v=self.ctrlrange_v[:, 0].copy(), voltage_high_v=self.ctrlrange_v[:, 1].copy())
+        for arr in consts:
+            arr.flags.writeable = False
         return consts
 
     @property

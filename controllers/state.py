@@ -5,6 +5,10 @@ from an ``MjData`` (a batch of one, with ``mj_fullM``, ``mj_jacSite`` and
 ``mj_jacDot``) or from the bound fields of a ``mujoco.batch.Batch`` (dense M
 from the sparse rows, J and Jdot from ``cdof``/``cdof_dot``). Both builders give
 the same numbers; the controllers never know which one ran.
+
+The controllers trust a State. :func:`check_state` is the check for one built from
+arrays that came from outside (an observation, a user's arrays): it names the first
+field of the wrong shape or holding NaN or inf.
 """
 
 from __future__ import annotations
@@ -15,10 +19,11 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from .errors import ControllerInputError, check_finite
 from .jit import kernel
 from .robot import Robot
 
-__all__ = ["State", "BATCH_FIELDS"]
+__all__ = ["State", "BATCH_FIELDS", "check_state"]
 
 #: Batch fields the batch builder reads; bind them all before the first step.
 BATCH_FIELDS = (
@@ -155,3 +160,28 @@ class State:
         # builds a new State without it, whose property then recomputes it from its own fields.
         object.__setattr__(state, "_tip_velocity", tip_vel)
         return state
+
+
+def check_state(robot: Robot, state: State) -> State:
+    """Return ``state`` if every field is finite and has its shape for ``robot``; else raise.
+
+    Shapes, with B = ``state.q.shape[0]``, n = ``robot.nv`` and n_act the motors: ``time_s``
+    ``(B,)``; ``q``, ``qd``, ``bias_nm``, ``passive_nm`` ``(B, n)``; ``current_a`` ``(B, n_act)``;
+    ``mass`` ``(B, n, n)``; ``jac``, ``jac_dot`` ``(B, 3, n)``; ``tip_m`` ``(B, 3)``.
+
+    Raises:
+        ControllerInputError: Naming the field (``state.<name>``) that is not finite or of the
+            wrong shape, or giving the joint count when ``q`` does not match the robot.
+    """
+    q = np.asarray(state.q)
+    b, n, n_act = q.shape[0] if q.ndim == 2 else -1, robot.nv, robot.gear.size
+    if q.shape[-1:] != (n,):
+        raise ControllerInputError(f"state has {q.shape[-1] if q.ndim else 0} joints, the robot {n}")
+    shapes = {"time_s": (b,), "q": (b, n), "qd": (b, n), "current_a": (b, n_act), "mass": (b, n, n),
+              "jac": (b, 3, n), "jac_dot": (b, 3, n), "bias_nm": (b, n), "passive_nm": (b, n), "tip_m": (b, 3)}
+    for name, shape in shapes.items():
+        value = check_finite(f"state.{name}", getattr(state, name))
+        if value.shape != shape:
+            raise ControllerInputError(
+                f"state.{name} must have shape {shape} for this {n}-joint robot, got {value.shape}")
+    return state

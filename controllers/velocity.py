@@ -13,16 +13,20 @@ of ``J_W^PI xd*`` adds the null-space term above, which this controller keeps.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .base import Controller, Reference, Resolution, check_gain
+from .base import Controller, Resolution
+from .errors import check_gain
 from .feedback import task_commands
 from .jit import kernel
 from .linalg import half_quadratic
+from .reference import Reference
 from .robot import Robot
 from .state import State
-from .weights import synergy_matrix
+from .weights import synergy_matrix, weight_vector
 
 __all__ = ["VelocityController"]
 
@@ -38,6 +42,9 @@ class VelocityController(Controller):
         kx: Task-space position feedback gain [1/s].
         kv: Joint velocity tracking gain [1/s].
         **kwargs: Passed to :class:`~arm4dof.controllers.base.Controller`.
+
+    Raises:
+        ControllerInputError: Naming a bad weight, ``w`` or gain.
     """
 
     name = "velocity"
@@ -45,17 +52,23 @@ class VelocityController(Controller):
     def __init__(self, robot: Robot, *, weights: str | ArrayLike = "model", w: ArrayLike | None = None,
                  kx: float = 50.0, kv: float = 60.0, **kwargs) -> None:
         super().__init__(robot, kv=kv, **kwargs)
-        self.weight = synergy_matrix(robot, weights=weights, w=w)
+        self.w = weight_vector(robot.nv, w)
+        self.weight = synergy_matrix(robot, weights=weights, w=self.w)
+        self.weights = weights if isinstance(weights, str) else self.weight.tolist()
         self.kx = check_gain("kx", kx)
+
+    def options(self) -> dict[str, Any]:
+        """:meth:`Controller.options` plus ``weights`` (the name, or W as a list), ``w`` and ``kx``."""
+        return {**super().options(), "weights": self.weights, "w": self.w.tolist(), "kx": self.kx}
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve qd_r by eq 50 and its exact time derivative (eq 52)."""
         xd_cmd, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kx=self.kx, kd=self.kx)
-        system = self.pinv.prepare(state.jac, self.weight, check=False)  # one factorisation, two solves
-        vel = system.solve(xd_cmd, check=False)
+        system = self.pinv.prepare(state.jac, self.weight)  # one factorisation, two solves
+        vel = system.solve(xd_cmd)
         qd_r = vel.x
         rhs, offset = _derivative_terms(xdd_cmd, state.jac_dot, qd_r, vel.multiplier)
-        acc = system.solve(rhs, offset=offset, check=False)
+        acc = system.solve(rhs, offset=offset)
         return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=acc.x,
                           criterion=half_quadratic(qd_r, self.weight), damping=vel.damping, track_joint=True)
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ControllerInputError, check_finite, check_spd
+from .errors import ControllerInputError, check_finite, check_spd, check_weight
 from .robot import Robot
 
-__all__ = ["PAPER_S", "PAPER_W", "synergy_weight", "model_s", "synergy_matrix"]
+__all__ = ["PAPER_S", "PAPER_W", "synergy_weight", "model_s", "synergy_matrix", "weight_vector"]
 
 #: Eq 96 as printed.
 PAPER_S = np.diag([8 / 3, 49 / 12, 4 / 3, 1 / 3])
@@ -42,6 +42,20 @@ def model_s(robot: Robot, q0: ArrayLike | None = None) -> NDArray:
     return np.diag(np.diag(Covariant(robot).metric(q, with_rotors=False)))
 
 
+def weight_vector(n: int, w: ArrayLike | None) -> NDArray:
+    """The synergy or power weights w_a (eqs 42, 64) as a float ``(n,)`` array; default ones.
+
+    Raises:
+        ControllerInputError: If ``w`` is not finite or not of shape ``(n,)``.
+    """
+    if w is None:
+        return np.ones(n)
+    out = check_finite("w", w)
+    if out.shape != (n,):
+        raise ControllerInputError(f"w must have shape ({n},), got {out.shape}")
+    return out
+
+
 def synergy_matrix(robot: Robot, *, weights: str | ArrayLike = "model", w: ArrayLike | None = None) -> NDArray:
     """The W a criterion uses, from a name or an explicit SPD matrix.
 
@@ -51,10 +65,10 @@ def synergy_matrix(robot: Robot, *, weights: str | ArrayLike = "model", w: Array
         w: Synergy weights (default ones); ignored for an explicit matrix.
 
     Raises:
-        ControllerInputError: On an unknown name or a matrix that is not SPD.
+        ControllerInputError: On an unknown name, a matrix that is not SPD or a bad ``w``.
     """
     n = robot.nv
-    w = np.ones(n) if w is None else check_finite("w", w)
+    w = weight_vector(n, w)
     if isinstance(weights, str):
         if weights == "model":
             out = synergy_weight(model_s(robot), w)
@@ -64,7 +78,6 @@ def synergy_matrix(robot: Robot, *, weights: str | ArrayLike = "model", w: Array
             out = synergy_weight(PAPER_S, w)
         else:
             raise ControllerInputError(f"unknown weights {weights!r}; use 'model', 'paper' or an SPD matrix")
-    else:
-        out = check_finite("W", weights)
-    check_spd("W", out, n)
-    return out
+        check_spd("W", out, n)
+        return out
+    return check_weight("W", weights, n)

@@ -1,20 +1,33 @@
-"""Bad input gives a typed error (ControllerInputError, a ValueError) whose message names the problem."""
+"""Bad input gives a typed error (ControllerInputError, a ValueError) whose message names the problem.
+
+Input is checked where it enters: the constructors (gains, weights, synergy constraints),
+``Reference.of`` and ``check_state``. The control step itself trusts its inputs.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import json
 
 import mujoco
 import numpy as np
 import pytest
 
 from arm4dof import controllers
-from arm4dof.controllers.base import Reference
 from arm4dof.controllers.errors import ControllerInputError
+from arm4dof.controllers.reference import Reference
 from arm4dof.controllers.robot import Robot
-from arm4dof.controllers.state import State
+from arm4dof.controllers.state import State, check_state
+from arm4dof.errors import ModelError
 
 NAMES = sorted(controllers.CONTROLLERS)
+#: The gains (non-negative numbers) each criterion takes, its base's included.
+BASE_GAINS = ["kq", "kv"]
+GAINS = {"geometric": BASE_GAINS, "velocity": BASE_GAINS + ["kx"],
+         "acceleration": BASE_GAINS + ["kp", "kd", "null_damping"],
+         "energy": BASE_GAINS + ["kp", "kd", "regularisation", "null_damping"],
+         "extended_jacobian": BASE_GAINS + ["kx", "kf", "det_tol"]}
 
 
 @pytest.fixture(scope="module")
@@ -46,46 +59,77 @@ def test_error_type_is_a_value_error():
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-@pytest.mark.parametrize("field", ["q", "qd", "mass", "jac", "jac_dot", "bias_nm", "passive_nm", "tip_m",
+@pytest.mark.parametrize("field", ["time_s", "q", "qd", "mass", "jac", "jac_dot", "bias_nm", "passive_nm", "tip_m",
                                    "current_a"])
-@pytest.mark.parametrize("name", NAMES)
-def test_non_finite_state_is_refused_by_name(robot, state, ref, name, field, bad):
+def test_non_finite_state_is_refused_by_name(robot, state, field, bad):
     value = getattr(state, field).copy()
     value.flat[0] = bad
     broken = dataclasses.replace(state, **{field: value})
     with pytest.raises(ControllerInputError, match=rf"state\.{field}\b.*NaN or inf"):
-        controllers.make(name, robot)(broken, ref)
+        check_state(robot, broken)
+
+
+def test_a_good_state_passes_unchanged(robot, state):
+    assert check_state(robot, state) is state
 
 
 @pytest.mark.parametrize("field", ["x_m", "xd_m_s", "xdd_m_s2"])
-@pytest.mark.parametrize("name", NAMES)
-def test_non_finite_target_is_refused_by_name(robot, state, ref, name, field):
+def test_non_finite_target_is_refused_by_name(state, ref, field):
     value = getattr(ref, field).copy()
     value[0, 1] = np.nan
     with pytest.raises(ControllerInputError, match=rf"{field}.*NaN or inf"):
-        controllers.make(name, robot)(state, dataclasses.replace(ref, **{field: value}))
+        Reference.of(**{**vars(ref), field: value}, batch=state.batch_size)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_wrong_target_shape(robot, state, ref, name):
+def test_wrong_target_shape(state, ref):
     with pytest.raises(ControllerInputError, match=r"x_m must be \(3,\)"):
-        controllers.make(name, robot)(state, dataclasses.replace(ref, x_m=np.zeros((1, 4))))
+        Reference.of(np.zeros((1, 4)), ref.xd_m_s, ref.xdd_m_s2, batch=state.batch_size)
     with pytest.raises(ControllerInputError, match=r"xd_m_s"):
-        controllers.make(name, robot)(state, dataclasses.replace(ref, xd_m_s=np.zeros((2, 3))))
+        Reference.of(ref.x_m, np.zeros((2, 3)), ref.xdd_m_s2, batch=state.batch_size)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_wrong_state_shape(robot, state, ref, name):
-    ctl = controllers.make(name, robot)
+def test_a_3_vector_target_is_broadcast(state, ref):
+    checked = Reference.of(ref.x_m[0], [0, 0, 0], ref.xdd_m_s2[0], batch=3)
+    assert all(v.shape == (3, 3) and v.dtype == float for v in vars(checked).values())
+
+
+def test_wrong_state_shape(robot, state):
     short = dataclasses.replace(state, q=state.q[:, :3], qd=state.qd[:, :3])
     with pytest.raises(ControllerInputError, match=r"3 joints.*4"):
-        ctl(short, ref)
+        check_state(robot, short)
+    with pytest.raises(ControllerInputError, match=r"state\.qd must have shape \(1, 4\)"):
+        check_state(robot, dataclasses.replace(state, qd=np.zeros((2, 4))))
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_wrong_jacobian_shape(robot, state, ref, name):
-    with pytest.raises(ControllerInputError, match=r"jac"):
-        controllers.make(name, robot)(dataclasses.replace(state, jac=state.jac[:, :2]), ref)
+def test_wrong_jacobian_shape(robot, state):
+    with pytest.raises(ControllerInputError, match=r"state\.jac must have shape"):
+        check_state(robot, dataclasses.replace(state, jac=state.jac[:, :2]))
+
+
+@pytest.mark.parametrize("value", [-1.0, np.nan, np.inf, "fast"])
+@pytest.mark.parametrize("name, gain", [(name, gain) for name in NAMES for gain in GAINS[name]])
+def test_bad_gain_is_refused_by_name(robot, name, gain, value):
+    with pytest.raises(ControllerInputError, match=rf"^{gain} must be"):
+        controllers.make(name, robot, **{gain: value})
+
+
+@pytest.mark.parametrize("option", ["sr_threshold", "sr_max_damping"])
+def test_damping_options_must_be_positive(robot, option):
+    with pytest.raises(ControllerInputError, match=rf"^{option} must be finite and > 0"):
+        controllers.make("velocity", robot, **{option: 0.0})
+
+
+@pytest.mark.parametrize("name", ["velocity", "acceleration", "energy"])
+def test_wrong_w_shape(robot, name):
+    with pytest.raises(ControllerInputError, match=r"w must have shape \(4,\)"):
+        controllers.make(name, robot, w=np.ones(3))
+
+
+def test_bad_synergy_constraint(robot):
+    with pytest.raises(ControllerInputError, match=r"synergy matrix must be \(1, 4\)"):
+        controllers.make("extended_jacobian", robot, constraint={"matrix": np.ones((2, 4)), "offset": [0.0, 0.0]})
+    with pytest.raises(ControllerInputError, match=r"constraint must give f \(B, 1\)"):
+        controllers.make("extended_jacobian", robot, constraint=lambda q: (q, q[:, None]))
 
 
 @pytest.mark.parametrize("weight, message", [
@@ -109,10 +153,60 @@ def test_unknown_weights_name(robot):
 
 
 def test_unknown_site(arm):
-    with pytest.raises(ControllerInputError, match=r"unknown site 'nope'.*'H'"):
+    with pytest.raises(ModelError, match=r"unknown site 'nope'.*'H'"):
         Robot(arm, site="nope")
 
 
 def test_unknown_controller_name(robot):
     with pytest.raises(ControllerInputError, match=r"unknown controller 'nope'.*velocity"):
         controllers.make("nope", robot)
+
+
+def _init_keywords(cls: type) -> set[str]:
+    """Keyword parameters of every ``__init__`` in the class's chain, without ``robot`` and ``**kwargs``."""
+    kinds = (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    out = set()
+    for klass in cls.__mro__[:-1]:  # not object
+        if "__init__" in vars(klass):
+            params = inspect.signature(klass.__init__).parameters.values()
+            out |= {p.name for p in params if p.kind in kinds and p.name not in ("self", "robot")}
+    return out
+
+
+def _changed(options: dict) -> dict:
+    """Every float option of ``options`` times 1.5, ``w`` to 1, 2, ...: no default left."""
+    out = {k: 1.5 * v for k, v in options.items() if isinstance(v, float)}
+    if "w" in options:
+        out["w"] = [float(i + 1) for i in range(len(options["w"]))]
+    return out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_options_hold_exactly_the_constructor_keywords(robot, name):
+    options = controllers.make(name, robot).options()
+    assert options["name"] == name
+    assert set(options) - {"name"} == _init_keywords(controllers.controller_class(name))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_options_round_trip_through_json_to_the_same_controller(robot, state, ref, name):
+    custom = _changed(controllers.make(name, robot).options())
+    ctl = controllers.make(name, robot, **custom)
+    options = ctl.options()
+    assert {key: options[key] for key in custom} == custom
+    again = controllers.make(robot=robot, **json.loads(json.dumps(options)))
+    assert again.options() == options
+    np.testing.assert_array_equal(again(state, ref).voltage_v, ctl(state, ref).voltage_v)
+
+
+@pytest.mark.parametrize("name, option", [("velocity", "weights"), ("acceleration", "weights")])
+def test_options_give_the_weights_as_chosen(robot, name, option):
+    assert controllers.make(name, robot).options()[option] == "model"
+    assert controllers.make(name, robot, weights="paper").options()[option] == "paper"
+    explicit = np.diag([1.0, 2.0, 3.0, 4.0])
+    assert controllers.make(name, robot, weights=explicit).options()[option] == explicit.tolist()
+
+
+def test_options_give_the_synergy_constraint(robot):
+    options = controllers.make("extended_jacobian", robot).options()
+    assert options["constraint"] == {"matrix": [[0.0, 0.0, -2.0 / 3.0, 1.0]], "offset": [0.0]}

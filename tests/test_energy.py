@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from arm4dof.controllers.base import Reference
+from arm4dof.controllers.reference import Reference
 from arm4dof.controllers.energy import EnergyController, solve_energy_qp
 from arm4dof.controllers.pseudoinverse import WeightedPinv
 from arm4dof.controllers.robot import Robot

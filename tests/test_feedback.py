@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm4dof.controllers.base import Reference
+from arm4dof.controllers.reference import Reference
 from arm4dof.controllers.feedback import inverse_dynamics, task_commands
 from arm4dof.controllers.motor import torque_to_voltage
 from arm4dof.controllers.robot import Robot

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from arm4dof.controllers.errors import ControllerInputError
 from arm4dof.controllers.pseudoinverse import WeightedPinv
 
 B, M, N = 64, 3, 4
@@ -142,3 +143,18 @@ def test_damped_solution_is_the_damped_least_squares_minimiser():
     assert lam2 > 0
     ref = np.linalg.solve(jac[0].T @ jac[0] + lam2 * np.eye(N), jac[0].T @ b[0])
     np.testing.assert_allclose(res.x[0], ref, rtol=1e-8, atol=1e-10)
+
+
+def test_a_weight_that_is_not_positive_definite_is_refused(problem):
+    with pytest.raises(ControllerInputError, match="W must be positive definite"):
+        WeightedPinv().solve(problem["jac"], -np.eye(N), problem["b"])
+    batched = np.broadcast_to(np.diag([1.0, 1.0, 1.0, -1.0]), (B, N, N))
+    with pytest.raises(ControllerInputError, match="W must be positive definite"):
+        WeightedPinv().solve(problem["jac"], batched, problem["b"])
+
+
+@pytest.mark.parametrize("option", ["threshold", "max_damping"])
+@pytest.mark.parametrize("value", [0.0, -1.0, np.nan])
+def test_options_must_be_positive(option, value):
+    with pytest.raises(ControllerInputError, match=rf"^{option} must be finite and > 0"):
+        WeightedPinv(**{option: value})

@@ -1,0 +1,64 @@
+"""The task-space reference a controller tracks at one instant, batched.
+
+    x_ref(t) [m],  xd_ref(t) [m/s],  xdd_ref(t) [m/s^2],  each (B, 3)
+    xd_ref(t - h/2) = xd_ref(t) - h/2 xdd_ref(t)     (to first order: see Reference.lagged_velocity)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ControllerInputError, check_finite
+
+__all__ = ["Reference"]
+
+_FIELDS = ("x_m", "xd_m_s", "xdd_m_s2")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Task-space reference at the current time: x [m], xd [m/s], xdd [m/s^2].
+
+    Each field is a float array of shape ``(B, 3)`` (a controller also broadcasts ``(3,)``).
+    The fields are not checked here: :meth:`of` is the validating constructor for arrays
+    from outside.
+    """
+
+    x_m: NDArray
+    xd_m_s: NDArray
+    xdd_m_s2: NDArray
+
+    def lagged_velocity(self, timestep_s: float) -> NDArray:
+        """xd_ref(t - h/2) = xd - h/2 xdd, to first order.
+
+        MuJoCo's semi-implicit Euler advances positions with the new velocity,
+        so the velocity in ``qvel`` at time t is the mean velocity of the step
+        that ended at t, i.e. the velocity at t - h/2. Comparing it with
+        ``xd_ref(t)`` would leave a tracking bias of order h xdd / k.
+        """
+        return self.xd_m_s - 0.5 * timestep_s * self.xdd_m_s2
+
+    def broadcast(self, batch: int) -> "Reference":
+        """This reference with every field broadcast to ``(batch, 3)`` (read-only views); no checks."""
+        shape = (batch, 3)
+        if np.shape(self.x_m) == np.shape(self.xd_m_s) == np.shape(self.xdd_m_s2) == shape:
+            return self
+        return Reference(*(np.broadcast_to(getattr(self, name), shape) for name in _FIELDS))
+
+    @classmethod
+    def of(cls, x_m: ArrayLike, xd_m_s: ArrayLike, xdd_m_s2: ArrayLike, *, batch: int) -> "Reference":
+        """Validate and broadcast a reference to ``(batch, 3)``.
+
+        Raises:
+            ControllerInputError: Naming the field that is not finite or not ``(3,)``/``(batch, 3)``.
+        """
+        arrs = []
+        for name, v in zip(_FIELDS, (x_m, xd_m_s, xdd_m_s2)):
+            a = check_finite(f"reference {name}", v)
+            if a.shape not in ((3,), (batch, 3)):
+                raise ControllerInputError(f"reference {name} must be (3,) or ({batch}, 3), got {a.shape}")
+            arrs.append(np.broadcast_to(a, (batch, 3)))
+        return cls(*arrs)
