@@ -5,12 +5,19 @@ input, ``RuntimeError`` for a failure at run time), so ``except ValueError`` kee
 ``exit_status`` is what the ``arm4dof`` command line exits with when it catches one:
 2 for a usage error (a bad flag, value, option or spec entry), 1 for a runtime failure
 (a missing or corrupt file, a model that cannot be driven, a failed run).
+
+:class:`Interrupted` is not an :class:`Arm4dofError`: it is a ``KeyboardInterrupt`` that
+carries the number of the signal that stopped the command (the command line exits with
+128 + that number).
 """
 
 from __future__ import annotations
 
+import signal
+
 __all__ = ["Arm4dofError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
-           "McapFileError", "GLBackendError", "SingularJacobianError", "CampaignError", "SimulationError"]
+           "McapFileError", "OutputDirError", "GLBackendError", "SingularJacobianError", "CampaignError", "SimulationError",
+           "Interrupted"]
 
 
 class Arm4dofError(Exception):
@@ -35,6 +42,12 @@ class CampaignError(Arm4dofError, RuntimeError):
 
 class SpecError(UsageError, CampaignError):
     """A campaign spec has a bad key, type or value; the message names it and what is allowed."""
+
+    exit_status = 2
+
+
+class OutputDirError(UsageError, CampaignError):
+    """An output directory that holds runs of another spec, or runs to continue without ``--resume``."""
 
     exit_status = 2
 
@@ -64,3 +77,15 @@ class SingularJacobianError(Arm4dofError, ArithmeticError):
 
 class SimulationError(Arm4dofError, RuntimeError):
     """A simulation could not be run to its end (it diverged where the caller asked for no divergence)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A signal asked the process to stop; ``signum`` is its number (SIGINT 2, SIGTERM 15)."""
+
+    def __init__(self, signum: int) -> None:
+        try:
+            name = signal.Signals(signum).name
+        except ValueError:
+            name = f"signal {signum}"
+        super().__init__(f"interrupted by {name}")
+        self.signum = int(signum)

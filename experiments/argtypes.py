@@ -1,37 +1,60 @@
-"""argparse value types shared by the subcommands: each turns a bad value into a usage error naming it."""
+"""argparse value types and flags shared by the subcommands.
+
+Each type turns a bad value into ``argparse.ArgumentTypeError``, which argparse reports as
+one line naming the option and exits with status 2 (a usage error).
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
 
-__all__ = ["positive_float", "non_negative_float", "frame_size"]
+__all__ = ["positive_float", "non_negative_float", "positive_int", "non_negative_int", "frame_size",
+           "add_json_flag"]
+
+
+def _number(text: str, kind: type) -> float | int:
+    try:
+        return kind(text)
+    except ValueError:
+        what = "an integer" if kind is int else "a number"
+        raise argparse.ArgumentTypeError(f"not {what}: {text!r}") from None
 
 
 def positive_float(text: str) -> float:
-    """argparse type: a finite number > 0, else a usage error naming the value."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (value > 0 and value < float("inf")):
+    """argparse type: a finite number > 0."""
+    value = _number(text, float)
+    if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text!r}")
     return value
 
 
 def non_negative_float(text: str) -> float:
-    """argparse type: a finite float >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text}")
+    """argparse type: a finite number >= 0."""
+    value = _number(text, float)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    value = _number(text, int)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    value = _number(text, int)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
     return value
 
 
 def frame_size(text: str) -> tuple[int, int]:
-    """argparse type: ``WxH`` in pixels, both in 2..4096."""
+    """argparse type: WxH in pixels, both in 2..4096."""
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -39,3 +62,9 @@ def frame_size(text: str) -> tuple[int, int]:
     if not (2 <= w <= 4096 and 2 <= h <= 4096):
         raise argparse.ArgumentTypeError(f"size must be within 2..4096 px, got {text}")
     return w, h
+
+
+def add_json_flag(parser: argparse.ArgumentParser) -> None:
+    """Add ``--json``: stdout then carries exactly one JSON object and every other line goes to stderr."""
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object on stdout; tables, progress and notes go to stderr")

@@ -5,36 +5,53 @@ Each subcommand is a module ``arm4dof.experiments.cmd_<name>`` with two function
     add_parser(subparsers) -> argparse.ArgumentParser   # declare its options
     run(args) -> int                                      # do the work, return the exit code
 
-Adding a subcommand is one entry in :data:`COMMANDS`. Errors the user can fix
-(a missing or malformed model file, a model the controllers cannot drive, an
-unreadable output path) print one line to stderr and exit with status 2.
+Adding a subcommand is one entry in :data:`COMMANDS`.
+
+Exit status of :func:`main`:
+
+* 0: success.
+* 1: a runtime failure: any :class:`~arm4dof.errors.Arm4dofError` whose ``exit_status`` is 1
+  (a missing or corrupt file, a model that cannot be driven, a failed run), or an ``OSError``
+  (an unreadable or unwritable path).
+* 2: a usage error: a bad flag or value (argparse), or an ``Arm4dofError`` whose ``exit_status`` is 2.
+* 128 + N: signal N stopped the command (SIGINT 130, SIGTERM 143). SIGTERM is turned into
+  the same unwinding as SIGINT while :func:`main` runs, so files are closed on the way out.
+
+Every failure prints one line, ``arm4dof COMMAND: error: ...``, on stderr and no traceback.
+With ``--json`` stdout carries exactly one JSON object: the command writes it to
+``args.json_out`` (the real stdout), and while it runs ``sys.stdout`` points at stderr, so
+any other line printed in the process lands on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
+from typing import Any
 
-from arm4dof.assets import ModelFileError
-from arm4dof.controllers.errors import ControllerInputError
+import mujoco
+
 from arm4dof.controllers.jit import interrupt_cause
-from arm4dof.envs.render.gl_check import GLBackendError
-from arm4dof.envs.logs.mcap_io import McapFileError
-from arm4dof.experiments.campaign.spec_values import CampaignError
+from arm4dof.errors import Arm4dofError, Interrupted
+from arm4dof.version import __version__
 
-__all__ = ["COMMANDS", "EXIT_USAGE", "USER_ERRORS", "build_parser", "main"]
+__all__ = ["COMMANDS", "EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "build_parser", "main", "version_text"]
 
 #: Subcommands, in help order; ``"x"`` is the module ``arm4dof.experiments.cmd_x``.
 COMMANDS: list[str] = ["model", "run", "paper", "campaign", "video", "inspect", "recover"]
 
-#: Exit status for errors in the user's input (argparse uses the same).
-EXIT_USAGE = 2
+#: Exit status of a success, of a runtime failure, and of a usage error (argparse uses 2 too).
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 
-#: Exceptions reported as one line and exit status 2 instead of a traceback.
-USER_ERRORS: tuple[type[BaseException], ...] = (ModelFileError, ControllerInputError, CampaignError, OSError,
-                                                 McapFileError, GLBackendError)
+
+def version_text() -> str:
+    """What ``arm4dof --version`` prints: this package's version and MuJoCo's."""
+    return f"arm4dof {__version__} (MuJoCo {mujoco.__version__})"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,9 +59,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="arm4dof",
         description="Human-like optimal control of a redundant 4-DOF arm (Lazarevic 2005) "
-        "on MuJoCo with DC motors.",
+        "on MuJoCo with DC motors. Exit status: 0 success, 1 runtime failure, 2 usage error, "
+        "128 + N when signal N stops a command.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=version_text(),
+                        help="print the arm4dof and MuJoCo versions and exit")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                help="what to do; 'arm4dof COMMAND --help' describes each")
     for name in COMMANDS:
         module = importlib.import_module(f"arm4dof.experiments.cmd_{name}")
         module.add_parser(sub).set_defaults(run=module.run)
@@ -56,6 +77,73 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """While the block runs (main thread only), SIGTERM raises :class:`Interrupted` like SIGINT."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the chosen command; with ``--json``, print-to-stdout goes to stderr while it runs."""
+    args.json_out = sys.stdout
+    try:
+        if not getattr(args, "json", False):
+            return int(args.run(args))
+        with contextlib.redirect_stdout(sys.stderr):
+            return int(args.run(args))
+    except SystemError as exc:  # Ctrl-C that landed inside a kernel call: surface it as itself
+        interrupt = interrupt_cause(exc)
+        if interrupt is None:
+            raise
+        raise interrupt from None
+
+
+def _exit_code(exc: SystemExit) -> int:
+    """The status of argparse's ``SystemExit`` (0 after --help or --version, 2 on a usage error)."""
+    return exc.code if isinstance(exc.code, int) else (EXIT_OK if exc.code is None else EXIT_USAGE)
+
+
+def _interrupted(prefix: str, exc: KeyboardInterrupt) -> int:
+    """Say which signal stopped the command; return 128 + its number (SIGINT when none is recorded)."""
+    signum = int(getattr(exc, "signum", signal.SIGINT))
+    try:
+        name = signal.Signals(signum).name
+    except ValueError:
+        name = f"signal {signum}"
+    print(f"{prefix}: interrupted by {name}", file=sys.stderr)
+    return 128 + signum
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    """Parse and run; map each failure the user can act on to one stderr line and its status."""
+    try:
+        args = build_parser().parse_args(None if argv is None else list(argv))
+    except SystemExit as exc:
+        return _exit_code(exc)
+    prefix = f"arm4dof {args.command}"
+    try:
+        return _dispatch(args)
+    except Arm4dofError as exc:
+        print(f"{prefix}: error: {_one_line(exc)}", file=sys.stderr)
+        return int(exc.exit_status)
+    except OSError as exc:
+        print(f"{prefix}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILURE
+    except KeyboardInterrupt as exc:  # SIGINT, SIGTERM (Interrupted), RecordingInterrupted
+        return _interrupted(prefix, exc)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line.
 
@@ -63,20 +151,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv: Arguments without the program name; ``None`` reads ``sys.argv[1:]``.
 
     Returns:
-        The exit status: 0 on success, 2 on a usage or input error.
+        The exit status (see the module docstring). Only programming errors raise out of
+        it, with their traceback.
     """
-    parser = build_parser()
-    args = parser.parse_args(None if argv is None else list(argv))
     try:
-        return int(args.run(args))
-    except USER_ERRORS as exc:
-        print(f"arm4dof {args.command}: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except SystemError as exc:  # Ctrl-C that landed inside a kernel call: surface it as itself
-        interrupt = interrupt_cause(exc)
-        if interrupt is None:
-            raise
-        raise interrupt from None
+        with _sigterm_as_interrupt():
+            return _run(argv)
+    except KeyboardInterrupt as exc:  # before a command was chosen, or past its handler
+        return _interrupted("arm4dof", exc)
 
 
 if __name__ == "__main__":

@@ -2,49 +2,57 @@
 
 Every run becomes one row of a Parquet dataset in ``--out`` (one file per finished
 chunk); ``--resume`` continues a killed campaign; at the end ``summary.md`` and
-plots are written. The spec format is in the README's "Campaigns" section.
+plots are written. The spec format is in the README's "Campaigns" section. With
+``--json`` stdout carries the fields of ``CampaignResult`` as one JSON object.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import sys
 from pathlib import Path
 
+from arm4dof.experiments import report
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_int
 from arm4dof.experiments.campaign.backends import BACKENDS
 from arm4dof.experiments.campaign.spec import load_spec
 
 __all__ = ["add_parser", "run"]
 
 
-def _count(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Declare ``arm4dof campaign SPEC [--out DIR] [--backend local|ray] [--workers N] [--threads N] [--resume]``."""
-    p = subparsers.add_parser("campaign", help="run a sweep of reaches from a TOML spec",
-                              description=__doc__.splitlines()[0])
+    """Declare ``arm4dof campaign SPEC [--out DIR] [--backend local|ray] [--workers N] [--threads N]``
+    ``[--ray-address ADDR] [--resume] [--json]``."""
+    p = subparsers.add_parser(
+        "campaign", help="run a sweep of reaches from a TOML spec",
+        description="Sweep the reach over a TOML spec on the batched path, locally or on Ray: one Parquet "
+                    "row per run, resumable, with a summary.md and plots at the end.")
     p.add_argument("spec", type=Path, metavar="SPEC.toml", help="campaign spec (see README, Campaigns)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory (default results/campaigns/<campaign name>)")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="local worker processes, or Ray tasks (default local)")
-    p.add_argument("--workers", type=_count, default=None, metavar="N",
+    p.add_argument("--workers", type=non_negative_int, default=None, metavar="N",
                    help="local worker processes, 0 = in this process; CPUs of a local Ray instance "
                         "(default: one per CPU)")
-    p.add_argument("--threads", type=_count, default=None, metavar="N",
+    p.add_argument("--threads", type=non_negative_int, default=None, metavar="N",
                    help="MuJoCo threads per chunk (default: CPUs / workers locally, 1 on Ray)")
     p.add_argument("--ray-address", default=None, metavar="ADDR",
                    help="existing Ray cluster (default $RAY_ADDRESS, else start a local instance)")
     p.add_argument("--resume", action="store_true", help="continue the campaign already in --out")
+    add_json_flag(p)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
-    """Load the spec, run the campaign, print where the results are."""
+    """Load the spec, run the campaign, print where the results are; return 0.
+
+    Raises:
+        SpecError: If the spec is not valid TOML or has a bad key, type or value (exit status 2).
+        OSError: If the spec cannot be read (exit status 1).
+        CampaignError: If ``--out`` holds another campaign or a chunk fails (exit status 1).
+    """
     from arm4dof.experiments.campaign.driver import run_campaign  # pyarrow, tqdm: only when a campaign runs
 
     spec = load_spec(args.spec)
@@ -53,5 +61,7 @@ def run(args: argparse.Namespace) -> int:
                           nthread=args.threads, resume=args.resume, ray_address=args.ray_address,
                           spec_text=args.spec.read_text(encoding="utf-8"))
     print(f"{result.total} runs ({result.new} new, {result.resumed} resumed) in {result.out_dir}; "
-          f"report: {', '.join(p.name for p in result.report_files)}")
+          f"report: {', '.join(p.name for p in result.report_files)}", file=sys.stderr if args.json else sys.stdout)
+    if args.json:
+        report.print_json(dataclasses.asdict(result), getattr(args, "json_out", None))
     return 0

@@ -3,20 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 from arm4dof.experiments import report
+from arm4dof.experiments.argtypes import add_json_flag
 
 __all__ = ["add_parser", "run", "format_info"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Declare ``arm4dof inspect FILE.mcap [--json]``."""
-    p = subparsers.add_parser("inspect", help="summarise an MCAP run log", description=__doc__)
-    p.add_argument("file", type=Path, metavar="FILE.mcap")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p = subparsers.add_parser(
+        "inspect", help="summarise an MCAP run log",
+        description="Summarise an MCAP run log: channels, schemas, message counts, duration, metadata "
+                    "and key metrics recomputed from the logged messages.")
+    p.add_argument("file", type=Path, metavar="FILE.mcap", help="the run log to read")
+    add_json_flag(p)
     return p
 
 
@@ -44,9 +47,16 @@ def format_info(info: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Read every message of the file and print what it holds."""
+    """Read every message of the file and print what it holds (text, or one JSON object); return 0.
+
+    Raises:
+        McapFileError: If the file is missing, not MCAP, truncated or corrupt (exit status 1).
+    """
     from arm4dof.envs.logs.mcap_io import run_info
 
     info = run_info(args.file)
-    print(json.dumps(report.jsonable(info)) if args.json else format_info(info))
+    if args.json:
+        report.print_json(info, getattr(args, "json_out", None))
+    else:
+        print(format_info(info))
     return 0

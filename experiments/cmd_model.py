@@ -4,17 +4,17 @@
     W = w w^T + S, w = (1, 1, 1, 1)                                     (eq 97)
     g_g = sup |Q^a_g| < h_g = N K i_max                                  (eq 12)
 
-Text by default; ``--json`` prints the same facts as one JSON object on one line.
+Text by default; ``--json`` prints the same facts as one JSON object on one line. Needs no OpenGL.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from arm4dof.assets import load_model, model_path
 from arm4dof.experiments import report
+from arm4dof.experiments.argtypes import add_json_flag
 from arm4dof.experiments.model_facts import model_facts
 
 __all__ = ["add_parser", "run"]
@@ -25,7 +25,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p = subparsers.add_parser(
         "model", help="print the model's facts",
         description="Print the model's facts: masses, M(q0), S, W of eq 97, the motor table and eq 12 margins.")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    add_json_flag(p)
     p.add_argument("--model", type=Path, default=None, metavar="PATH",
                    help="MJCF file to describe (default: the shipped assets/arm4dof.xml)")
     p.add_argument("--site", default="H", metavar="NAME", help="task-space site of the tip (default: H)")
@@ -33,8 +33,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the facts of ``args.model`` as text or JSON; return 0."""
+    """Print the facts of ``args.model`` as text or one JSON object; return 0.
+
+    Raises:
+        ModelFileError: If the file is missing or not valid MJCF (exit status 1).
+        ModelError: If the model has no such site or its actuators are not DC motors (exit status 1).
+    """
     path = model_path() if args.model is None else args.model
     facts = model_facts(load_model(path), path=path, site=args.site)
-    print(json.dumps(report.jsonable(facts)) if args.json else report.format_facts(facts))
+    if args.json:
+        report.print_json(facts, getattr(args, "json_out", None))
+    else:
+        print(report.format_facts(facts))
     return 0

@@ -2,7 +2,9 @@
 
 Writes summary.json, joints.csv, fig6_joints.png, tip_path.png, comparison.md,
 one MCAP log per controller and, unless ``--no-video``, paper.mp4 with the
-controllers side by side.
+controllers side by side (the only output that needs OpenGL). With ``--json`` stdout
+carries one JSON object: the summary (as in summary.json) plus ``out_dir`` and ``files``,
+the names of the files this run wrote; the per-controller lines go to stderr.
 """
 
 from __future__ import annotations
@@ -11,21 +13,25 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
-from arm4dof.envs.render.gl_check import GLBackendError
+from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
-from arm4dof.experiments.argtypes import positive_float
+from arm4dof.experiments import report
+from arm4dof.experiments.argtypes import add_json_flag, positive_float
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, run_paper
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Declare ``arm4dof paper [--out DIR] [--weights model|paper] [--no-video]``."""
-    p = subparsers.add_parser("paper", help="reproduce the paper's example with every criterion",
-                              description=__doc__.splitlines()[0])
+    """Declare ``arm4dof paper [--out DIR] [--weights model|paper] [--no-video] [--horizon-s S] [--json]``."""
+    p = subparsers.add_parser(
+        "paper", help="reproduce the paper's example with every criterion",
+        description="Run the paper's section 4 example under every criterion and write summary.json, "
+                    "joints.csv, the figures, comparison.md, one MCAP log per controller and paper.mp4.")
     p.add_argument("--out", type=Path, default=Path("results/paper"), metavar="DIR",
                    help="output directory (default: results/paper)")
     p.add_argument("--weights", choices=["model", "paper"], default="model",
@@ -33,6 +39,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--no-video", action="store_true", help="skip paper.mp4")
     p.add_argument("--horizon-s", type=positive_float, default=1.0, metavar="S",
                    help="simulated time [s] (default 1 = the whole reach; shorter truncates it)")
+    add_json_flag(p)
     return p
 
 
@@ -49,10 +56,31 @@ def _video(out: Path, runs, *, skip: bool, bar: tqdm) -> str:
     return ""
 
 
+def _stamps(out: Path) -> dict[str, int]:
+    """Modification time [ns] of each file directly in ``out``, by name."""
+    return {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.is_file()}
+
+
+def _print_results(args: argparse.Namespace, out: Path, summary: dict[str, Any], *, seconds: float,
+                   written: list[str]) -> None:
+    """The per-controller lines (stdout, or stderr with ``--json``), then the JSON object if asked for."""
+    text = sys.stderr if args.json else sys.stdout
+    print(f"wrote {out}/ in {seconds:.1f} s", file=text)
+    for name, m in summary["controllers"].items():
+        print(f"  {name:<18} max tip error {m['max_tip_error_m'] * 1e3:8.4f} mm   "
+              f"energy {m['electrical_energy_j']:8.3f} J", file=text)
+    if args.json:
+        report.print_json({**summary, "out_dir": out, "files": written}, getattr(args, "json_out", None))
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run the example and write every output."""
+    """Run the example, write every output and print the per-controller metrics; return 0.
+
+    Without OpenGL, paper.mp4 is skipped with a note on stderr and every other output is written.
+    """
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    before = _stamps(out)
     start = time.perf_counter()
     with tqdm(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="task", file=sys.stderr,
               disable=None) as bar:
@@ -69,10 +97,8 @@ def run(args: argparse.Namespace) -> int:
         bar.update()
         video_note = _video(out, runs, skip=args.no_video, bar=bar)
         bar.update()
-    print(f"wrote {out}/ in {time.perf_counter() - start:.1f} s")
     if video_note:
         print(video_note, file=sys.stderr)
-    for name, m in summary["controllers"].items():
-        print(f"  {name:<18} max tip error {m['max_tip_error_m'] * 1e3:8.4f} mm   "
-              f"energy {m['electrical_energy_j']:8.3f} J")
+    written = sorted(name for name, t in _stamps(out).items() if before.get(name) != t)
+    _print_results(args, out, summary, seconds=time.perf_counter() - start, written=written)
     return 0

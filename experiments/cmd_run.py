@@ -1,37 +1,42 @@
 """``arm4dof run``: the paper's reach (eqs 90-91) closed loop in MuJoCo at 1 kHz with the DC motors.
 
-Prints a readable summary; with ``--json`` the last stdout line is one JSON
-object with the run's metrics.
+Prints a readable summary on stdout; with ``--json`` stdout carries only one JSON object
+with the run's metrics and the summary table goes to stderr. OpenGL is used only for
+``--video`` and for camera images in ``--mcap`` (``--image-hz 0`` records none).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
 from arm4dof import controllers
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import frame_size, non_negative_float, positive_float
+from arm4dof.experiments.argtypes import add_json_flag, frame_size, non_negative_float, positive_float
 from arm4dof.envs.logs.recorder import RecordingInterrupted
 from arm4dof.experiments.reach import run_reach
 
 __all__ = ["add_parser", "run"]
+
+DESCRIPTION = ("Simulate the paper's reach (eqs 90-91) closed loop in MuJoCo at 1 kHz with the DC motors "
+               "and print its metrics. OpenGL is needed only for --video and for camera images in --mcap "
+               "(--image-hz 0 records none).")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Declare ``arm4dof run --controller NAME [--weights model|paper] [--duration-s T] [--json]``
     ``[--mcap FILE [--image-hz HZ] [--image-size WxH]] [--video FILE [--video-fps FPS] [--video-size WxH]]``."""
     p = subparsers.add_parser("run", help="simulate the paper's reach with one controller",
-                              description=__doc__.splitlines()[0])
+                              description=DESCRIPTION)
     p.add_argument("--controller", required=True, choices=sorted(controllers.CONTROLLERS),
                    help="redundancy-resolution criterion")
     p.add_argument("--weights", choices=["model", "paper"], default=None,
                    help="S of eq 96 for the synergy criteria: the model's diag M(q0) (default) or the paper's")
-    p.add_argument("--duration-s", type=positive_float, default=1.0, metavar="T", help="reach duration T [s] (default 1)")
-    p.add_argument("--json", action="store_true", help="end with one JSON object on the last line")
+    p.add_argument("--duration-s", type=positive_float, default=1.0, metavar="T",
+                   help="reach duration T [s] (default 1)")
+    add_json_flag(p)
     g = p.add_argument_group("logs and video")
     g.add_argument("--mcap", type=Path, metavar="FILE", help="record the run to FILE (MCAP, Foxglove schemas)")
     g.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
@@ -43,7 +48,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="video frame rate (default 30)")
     g.add_argument("--video-size", type=frame_size, default=(640, 480), metavar="WxH",
                    help="video frame size, even numbers (default 640x480)")
-    g.add_argument("--camera", default="reach", help="model camera of the video (default reach)")
+    g.add_argument("--camera", default="reach", metavar="NAME", help="model camera of the video (default reach)")
     return p
 
 
@@ -73,7 +78,11 @@ def _check_writable(path: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the reach and print its summary."""
+    """Run the reach and print its summary (text, or one JSON object with ``--json``); return the exit status.
+
+    A SIGINT or SIGTERM while recording closes the MCAP file properly and returns 128 + the
+    signal's number; without ``--mcap`` the command line's ``main`` maps the interrupt the same way.
+    """
     if args.video is not None:
         _check_writable(args.video)  # fail before simulating, not after
     options = {"image_rate_hz": args.image_hz, "image_width": args.image_size[0],
@@ -88,10 +97,12 @@ def run(args: argparse.Namespace) -> int:
         from arm4dof.envs.render.video import write_video
 
         w, h = args.video_size
-        frames = write_video(result.rollout, args.video, fps=args.video_fps, width=w, height=h,
+        frames = write_video(result.trace, args.video, fps=args.video_fps, width=w, height=h,
                              camera=args.camera, label=args.controller)
         print(f"video: {args.video} ({frames} frames, {w}x{h}, {args.video_fps:g} fps)", file=sys.stderr)
-    print(_text(result.summary))
     if args.json:
-        print(json.dumps(report.jsonable(result.summary)))
+        print(_text(result.summary), file=sys.stderr)
+        report.print_json(result.summary, getattr(args, "json_out", None))
+    else:
+        print(_text(result.summary))
     return 0

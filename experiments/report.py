@@ -1,23 +1,28 @@
 """Plain-text and JSON rendering for the command line: aligned tables, matrices, safe JSON.
 
-Numbers go through :func:`jsonable`, which turns numpy values into Python ones
-and non-finite floats (an unlimited voltage, h / 0) into ``null`` so that the
-output is strict JSON.
+Numbers go through :func:`jsonable`, which turns numpy values into Python ones,
+paths into strings and non-finite floats (an unlimited voltage, h / 0) into ``null``
+so that the output is strict JSON; :func:`print_json` writes it as one line.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
-__all__ = ["jsonable", "format_table", "format_matrix", "format_facts"]
+__all__ = ["jsonable", "print_json", "format_table", "format_matrix", "format_facts"]
 
 
 def jsonable(obj: Any) -> Any:
-    """Convert numpy arrays and scalars to lists and floats; inf and NaN to ``None``."""
+    """Convert numpy arrays and scalars to lists and floats, paths to strings; inf and NaN to ``None``."""
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
     if isinstance(obj, dict):
         return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple, np.ndarray)):
@@ -29,6 +34,12 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, (float, np.floating)):
         return float(obj) if math.isfinite(obj) else None
     return obj
+
+
+def print_json(obj: Any, stream: TextIO | None = None) -> None:
+    """Write ``jsonable(obj)`` as one line of strict JSON to ``stream`` (default ``sys.stdout``)."""
+    out = sys.stdout if stream is None else stream
+    print(json.dumps(jsonable(obj), allow_nan=False), file=out, flush=True)
 
 
 def _num(value: float, fmt: str) -> str:

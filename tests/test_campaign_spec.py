@@ -163,5 +163,5 @@ def test_bad_spec_on_the_command_line_is_one_line_and_exit_2(tmp_path: Path, cap
     bad.write_text("[sweep\n")
     assert main(["campaign", str(bad)]) == 2
     assert "not valid TOML" in capsys.readouterr().err
-    assert main(["campaign", str(tmp_path / "missing.toml")]) == 2
+    assert main(["campaign", str(tmp_path / "missing.toml")]) == 1  # a missing file: a runtime failure
     assert not (tmp_path / "out").exists()

@@ -1,4 +1,4 @@
-"""Bad input to the log commands: one clear line and exit status 2, never a traceback."""
+"""Bad files given to the log commands: one clear line and exit status 1 (a runtime failure), never a traceback."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def torn(tmp_path_factory):
 def _error(capsys, argv):
     code = main(argv)
     err = capsys.readouterr().err
-    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     return err
 
 

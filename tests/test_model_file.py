@@ -40,11 +40,11 @@ def test_unshipped_asset_name_raises():
 
 
 @pytest.mark.parametrize("name, content", [("bad.xml", BROKEN_XML), ("absent.xml", None)])
-def test_cli_reports_a_bad_model_in_one_line_and_exits_2(tmp_path, capsys, name, content):
+def test_cli_reports_a_bad_model_in_one_line_and_exits_1(tmp_path, capsys, name, content):
     path = tmp_path / name
     if content is not None:
         path.write_text(content)
-    assert main(["model", "--model", str(path)]) == 2
+    assert main(["model", "--model", str(path)]) == 1
     out, err = capsys.readouterr()
     assert out == ""
     assert err.endswith("\n") and err.count("\n") == 1, err

@@ -1,9 +1,16 @@
-"""Fail early and clearly when ``MUJOCO_GL`` names a backend whose system library is missing.
+"""Which system libraries each headless OpenGL backend needs, and a clear error when they are missing.
 
-``import mujoco`` builds its GL context class from ``MUJOCO_GL`` at import time; with
-``MUJOCO_GL=osmesa`` and no libOSMesa, MuJoCo 4.0.1 + PyOpenGL die inside that import with
-``AttributeError: 'NoneType' object has no attribute 'glGetError'``. This module imports
-neither MuJoCo nor PyOpenGL (only ``ctypes``, no subprocess), so ``envs`` can run it first.
+Nothing here runs at import: :func:`check_requested_backend` is called by
+:func:`arm4dof.envs.render.offscreen.select_backend` at the first render, so a
+``MUJOCO_GL`` that names a backend whose library is missing fails only when pixels
+are asked for. Simulation, logs without camera images and ``arm4dof model`` never
+touch OpenGL.
+
+With MuJoCo 4.1 and PyOpenGL 4.0, ``import mujoco`` under ``MUJOCO_GL=osmesa`` without
+libOSMesa succeeds (MuJoCo imports its OSMesa context class, whose library functions
+stay unresolved); creating a context is what fails. ``tests/test_gl_lazy.py`` checks
+that in a subprocess with the library hidden. This module imports neither MuJoCo nor
+PyOpenGL, only ``ctypes``.
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ import os
 
 from arm4dof.errors import GLBackendError
 
-__all__ = ["APT_PACKAGES", "LIBRARIES", "GLBackendError", "check_requested_backend"]
+__all__ = ["APT_PACKAGES", "LIBRARIES", "GLBackendError", "library_loads", "check_requested_backend"]
 
 #: Debian/Ubuntu packages each headless backend needs at run time.
 APT_PACKAGES = {
@@ -28,7 +35,7 @@ LIBRARIES = {
 
 
 def library_loads(backend: str) -> bool:
-    """True if one of the backend's libraries can be loaded with ``ctypes``."""
+    """True if one of the backend's libraries can be loaded with ``ctypes`` (or it needs none listed)."""
     for name in LIBRARIES.get(backend, ()):
         try:
             ctypes.CDLL(name)
@@ -38,14 +45,20 @@ def library_loads(backend: str) -> bool:
     return backend not in LIBRARIES
 
 
-def check_requested_backend() -> None:
-    """Raise :class:`GLBackendError` if ``MUJOCO_GL`` is egl/osmesa and its library is missing.
+def requested_backend() -> str:
+    """The backend ``MUJOCO_GL`` names, lower-cased; ``""`` when it is unset or blank."""
+    return os.environ.get("MUJOCO_GL", "").strip().lower()
 
-    Does nothing when ``MUJOCO_GL`` is unset (the default order is tried lazily at the first
-    render) or when MuJoCo is already imported (too late to matter).
+
+def check_requested_backend() -> None:
+    """Raise :class:`GLBackendError` if ``MUJOCO_GL`` is egl or osmesa and its library cannot load.
+
+    Does nothing when ``MUJOCO_GL`` is unset (the default order is tried at the first render)
+    or names another backend. Loads the library with ``ctypes``, so call it only when
+    something is about to render.
     """
-    backend = os.environ.get("MUJOCO_GL", "").strip().lower()
+    backend = requested_backend()
     if backend in LIBRARIES and not library_loads(backend):
         raise GLBackendError(
-            f"MUJOCO_GL={backend} but none of {LIBRARIES[backend]} can be loaded; install them with "
-            f"'apt-get install {APT_PACKAGES[backend]}', or unset MUJOCO_GL to let arm4dof choose.")
+            f"MUJOCO_GL={backend} but none of {', '.join(LIBRARIES[backend])} can be loaded; install "
+            f"them with 'apt-get install {APT_PACKAGES[backend]}', or unset MUJOCO_GL to let arm4dof choose")

@@ -5,7 +5,8 @@ MuJoCo's Python package picks its GL backend from ``MUJOCO_GL`` once, when
 environment imports ``mujoco`` long before anyone asks for pixels, so this
 module chooses the backend itself, at the first render, without subprocesses:
 
-1. ``MUJOCO_GL`` set: use exactly that backend (no fallback), fail clearly.
+1. ``MUJOCO_GL`` set: use exactly that backend (no fallback); if it is egl or osmesa
+   and its library cannot be loaded, :class:`GLBackendError` names the package.
 2. Otherwise try ``egl``, then ``osmesa``: import MuJoCo's context class for it
    (setting ``PYOPENGL_PLATFORM`` first, as PyOpenGL reads it once) and create
    a real context. The first that works is remembered for the process.
@@ -28,7 +29,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from arm4dof.envs.render.gl_check import APT_PACKAGES, GLBackendError, library_loads
+from arm4dof.envs.render.gl_check import (APT_PACKAGES, GLBackendError, check_requested_backend, library_loads,
+                                          requested_backend)
+from arm4dof.errors import UsageError
 
 __all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer"]
 
@@ -85,7 +88,8 @@ def select_backend() -> tuple[str, type]:
     global _chosen
     if _chosen is not None:
         return _chosen
-    requested = os.environ.get("MUJOCO_GL", "").strip().lower()
+    check_requested_backend()
+    requested = requested_backend()
     order = (requested,) if requested else _DEFAULT_ORDER
     errors = []
     for backend in order:
@@ -115,7 +119,7 @@ class OffscreenRenderer:
         max_geom: Scene capacity.
 
     Raises:
-        ValueError: On a size beyond the offscreen buffer or an unknown camera.
+        UsageError: On a size beyond the offscreen buffer or an unknown camera (a ``ValueError``).
         GLBackendError: If no GL backend works.
     """
 
@@ -138,19 +142,19 @@ class OffscreenRenderer:
         """Validate the image size and camera without touching OpenGL; return the camera.
 
         Raises:
-            ValueError: On a size beyond the model's offscreen buffer or an unknown camera.
+            UsageError: On a size beyond the model's offscreen buffer or an unknown camera.
         """
         buf_w, buf_h = model.vis.global_.offwidth, model.vis.global_.offheight
         if not (0 < width <= buf_w and 0 < height <= buf_h):
-            raise ValueError(f"width x height must be in 1..{buf_w} x 1..{buf_h} (the model's offscreen "
+            raise UsageError(f"width x height must be in 1..{buf_w} x 1..{buf_h} (the model's offscreen "
                              f"buffer), got {width} x {height}")
         cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) if isinstance(camera, str) \
             else int(camera)
         if isinstance(camera, str) and cam_id < 0:
             names = [model.camera(i).name for i in range(model.ncam)]
-            raise ValueError(f"unknown camera {camera!r}; the model has {names}")
+            raise UsageError(f"unknown camera {camera!r}; the model has {names}")
         if not -1 <= cam_id < model.ncam:
-            raise ValueError(f"camera id {cam_id} out of range [-1, {model.ncam})")
+            raise UsageError(f"camera id {cam_id} out of range [-1, {model.ncam})")
         cam = mujoco.MjvCamera()
         if cam_id == -1:
             cam.type = mujoco.mjtCamera.mjCAMERA_FREE

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.assets import load_model
+from arm4dof.errors import ModelError, UsageError
 
 from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
 from arm4dof.envs.render.offscreen import OffscreenRenderer
@@ -94,7 +95,7 @@ def frame_count(traj: Trajectory, fps: float) -> int:
 def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
     ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
     if min(ids, default=0) < 0:
-        raise ValueError(f"the model has no joint(s) {[n for n, i in zip(names, ids) if i < 0]}")
+        raise ModelError(f"the model has no joint(s) {[n for n, i in zip(names, ids) if i < 0]}")
     return model.jnt_qposadr[ids]
 
 
@@ -116,6 +117,7 @@ class VideoEncoder:
     """H.264 yuv420p writer (``imageio-ffmpeg``); checks the output path before starting ffmpeg.
 
     Raises:
+        UsageError: If the width or height is odd (a ``ValueError``).
         OSError: If ``out`` cannot be written.
     """
 
@@ -123,7 +125,7 @@ class VideoEncoder:
         import imageio_ffmpeg
 
         if width % 2 or height % 2:
-            raise ValueError(f"yuv420p needs an even width and height, got {width} x {height}")
+            raise UsageError(f"yuv420p needs an even width and height, got {width} x {height}")
         self.out = Path(out)
         try:
             open(self.out, "wb").close()
@@ -183,7 +185,7 @@ def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | 
     (an MCAP file's stem).
     """
     if not sources:
-        raise ValueError("write_grid_video needs at least one run")
+        raise UsageError("write_grid_video needs at least one run")
     m = model or load_model()
     trajs = [as_trajectory(s, m) for s in sources]
     cols = columns or int(np.ceil(np.sqrt(len(trajs))))

@@ -1,0 +1,262 @@
+"""The conventions of the ``arm4dof`` command line: exit status, ``--json``, ``--version``, help text.
+
+Commands run in-process through :func:`arm4dof.experiments.cli.main` (stdout and stderr
+captured); only the signal tests start a subprocess, since a signal needs a process of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import pytest
+
+import arm4dof
+from arm4dof.envs.logs.recorder import RecordingInterrupted
+from arm4dof.errors import Arm4dofError, Interrupted
+from arm4dof.experiments import cmd_model, report
+from arm4dof.experiments.cli import build_parser, main
+
+TINY_SPEC = """
+[campaign]
+name = "tiny"
+[sweep]
+controller = "velocity"
+duration_s = 0.05
+seed = [0, 1]
+"""
+
+
+def _json(capsys, argv: list[str]) -> tuple[dict, str]:
+    """Run ``argv`` with --json; return the one JSON object on stdout and the text on stderr."""
+    assert main(argv + ["--json"]) == 0
+    out, err = capsys.readouterr()
+    assert out.endswith("\n") and out.count("\n") == 1, out  # one line, one object
+    return json.loads(out), err
+
+
+def _fails(capsys, argv: list[str], status: int) -> str:
+    """Run ``argv``; check the exit status and that stderr is one line without a traceback."""
+    assert main(argv) == status
+    out, err = capsys.readouterr()
+    assert out == "" and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cli") / "run.mcap"
+    assert main(["run", "--controller", "velocity", "--duration-s", "0.05", "--mcap", str(path),
+                 "--image-hz", "0"]) == 0
+    return path
+
+
+# -- --version and help -------------------------------------------------------------------------
+
+def test_version(capsys) -> None:
+    assert main(["--version"]) == 0
+    out = capsys.readouterr().out
+    assert arm4dof.__version__ in out and mujoco.__version__ in out and "MuJoCo" in out
+
+
+def test_help_exits_0(capsys) -> None:
+    assert main(["--help"]) == 0 and "COMMAND" in capsys.readouterr().out
+
+
+MARKUP = ("``", ":mod:", ":class:", ":func:", ":data:", ":meth:")
+
+
+def _parsers(parser: argparse.ArgumentParser, prog: str = "arm4dof"):
+    """``(prog, parser)`` for the parser and, recursively, every subparser."""
+    yield prog, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, f"{prog} {name}")
+
+
+def _texts(parser: argparse.ArgumentParser):
+    """``(what, text)`` for every description, epilog and help string the parser prints."""
+    yield "description", parser.description
+    yield "epilog", parser.epilog
+    for group in parser._action_groups:
+        yield f"group {group.title!r}", group.description
+    for action in parser._actions:
+        yield f"{action.dest!r}", action.help
+        for choice in getattr(action, "_choices_actions", []):  # a subcommand's one-line help
+            yield f"subcommand {choice.dest!r}", choice.help
+
+
+def test_help_has_no_rest_markup_and_every_positional_has_help() -> None:
+    problems = []
+    for prog, parser in _parsers(build_parser()):
+        problems += [f"{prog}: {what} has reST markup: {text!r}" for what, text in _texts(parser)
+                     if text and any(mark in text for mark in MARKUP)]
+        problems += [f"{prog}: positional {a.dest!r} has no help" for a in parser._actions
+                     if not a.option_strings and not a.help]
+    assert len(list(_parsers(build_parser()))) == 8  # arm4dof and its seven commands
+    assert not problems, "\n".join(problems)
+
+
+# -- exit status --------------------------------------------------------------------------------
+
+def test_missing_files_exit_1(capsys, tmp_path) -> None:
+    assert "no such file" in _fails(capsys, ["inspect", str(tmp_path / "missing.mcap")], 1)
+    assert "absent.xml" in _fails(capsys, ["model", "--model", str(tmp_path / "absent.xml")], 1)
+    _fails(capsys, ["campaign", str(tmp_path / "missing.toml")], 1)  # OSError
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["run", "--controller", "velocity", "--duration-s", "-1"], "--duration-s"),
+    (["run", "--controller", "nope"], "--controller"),
+    (["run", "--controller", "velocity", "--no-such-flag"], "--no-such-flag"),
+    (["campaign", "x.toml", "--workers", "-1"], "--workers"),
+    (["video", "--from", "a.mcap", "--out", "v.mp4", "--columns", "0"], "--columns"),
+    (["run", "--controller", "velocity", "--video-size", "640x"], "--video-size"),
+], ids=["negative-duration", "unknown-controller", "unknown-flag", "negative-workers", "zero-columns",
+        "bad-size"])
+def test_bad_flags_exit_2(capsys, argv, option) -> None:
+    assert main(argv) == 2
+    assert option in capsys.readouterr().err
+
+
+def test_malformed_campaign_spec_exits_2(capsys, tmp_path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sweep\n")
+    assert "not valid TOML" in _fails(capsys, ["campaign", str(bad), "--out", str(tmp_path / "o")], 2)
+    bad.write_text("[sweep]\ncontroller = 'velocity'\nduration_s = -1\n")
+    assert "duration_s" in _fails(capsys, ["campaign", str(bad), "--out", str(tmp_path / "o")], 2)
+    assert not (tmp_path / "o").exists()
+
+
+def test_usage_errors_raised_by_commands_exit_2(capsys, run_log) -> None:
+    assert "--grid" in _fails(capsys, ["video", "--from", str(run_log), "--from", str(run_log),
+                                       "--out", str(run_log.with_suffix(".mp4"))], 2)
+    assert "overwrite" in _fails(capsys, ["recover", str(run_log), "--out", str(run_log)], 2)
+
+
+@pytest.mark.parametrize("status", [1, 2, 7])
+def test_any_arm4dof_error_maps_to_its_exit_status(capsys, monkeypatch, status) -> None:
+    class NewError(Arm4dofError):  # a class main() cannot have listed
+        exit_status = status
+
+    def fail(args):
+        raise NewError("line one\n  line two")
+
+    monkeypatch.setattr(cmd_model, "run", fail)
+    assert _fails(capsys, ["model"], status) == "arm4dof model: error: line one line two\n"
+
+
+def test_os_error_exits_1(capsys, tmp_path) -> None:
+    err = _fails(capsys, ["run", "--controller", "velocity", "--duration-s", "0.01",
+                          "--video", str(tmp_path / "no" / "dir" / "x.mp4")], 1)
+    assert "cannot write" in err
+
+
+def _interrupt_with(exc: BaseException):
+    def run(args):
+        raise exc
+    return run
+
+
+def _wrapped_interrupt() -> SystemError:
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as inner:
+            raise SystemError("returned a result with an exception set") from inner
+    except SystemError as exc:
+        return exc
+
+
+@pytest.mark.parametrize("exc, status, name", [
+    (KeyboardInterrupt(), 130, "SIGINT"), (Interrupted(signal.SIGTERM), 143, "SIGTERM"),
+    (RecordingInterrupted(signal.SIGTERM), 143, "SIGTERM"), (_wrapped_interrupt(), 130, "SIGINT"),
+], ids=["sigint", "sigterm", "recording", "inside-a-kernel"])
+def test_interrupts_exit_128_plus_the_signal(capsys, monkeypatch, exc, status, name) -> None:
+    monkeypatch.setattr(cmd_model, "run", _interrupt_with(exc))
+    assert _fails(capsys, ["model"], status) == f"arm4dof model: interrupted by {name}\n"
+
+
+def _sigterm_caught(pid: int) -> bool:
+    """True once the process has a handler for SIGTERM (main() installs it; the default kills)."""
+    status = Path(f"/proc/{pid}/status").read_text()
+    caught = int(next(line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:")), 16)
+    return bool(caught >> (signal.SIGTERM - 1) & 1)
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc/PID/status")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_stops_a_run_with_128_plus_n(tmp_path, sig) -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "arm4dof.experiments", "run", "--controller", "velocity",
+                             "--duration-s", "30"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 60
+        while proc.poll() is None and not _sigterm_caught(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(1.0)  # into the simulation (a 30 s reach takes several seconds of wall time)
+        assert proc.poll() is None, proc.communicate()
+        os.kill(proc.pid, sig)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 128 + sig, err
+    assert "Traceback" not in err and err.strip() == f"arm4dof run: interrupted by {signal.Signals(sig).name}"
+    assert out == ""
+
+
+# -- --json -------------------------------------------------------------------------------------
+
+def test_run_json(capsys) -> None:
+    summary, err = _json(capsys, ["run", "--controller", "velocity", "--duration-s", "0.05"])
+    assert summary["controller"] == "velocity" and summary["duration_s"] == 0.05
+    assert "max tip error [mm]" in err  # the table goes to stderr
+
+
+def test_model_json(capsys) -> None:
+    facts, err = _json(capsys, ["model"])
+    assert len(facts["S_model_kg_m2"]) == 4 and err == ""
+
+
+def test_inspect_and_recover_json(capsys, run_log, tmp_path) -> None:
+    info, _ = _json(capsys, ["inspect", str(run_log)])
+    assert info["counts"]["/joint_states"] > 0
+    res, err = _json(capsys, ["recover", str(run_log), "--out", str(tmp_path / "r.mcap")])
+    assert res["out"] == str(tmp_path / "r.mcap") and res["messages"] == info["messages"]
+    assert set(res) == {"out", "messages", "last_time_s", "stopped_by", "counts"} and "recovered" in err
+
+
+def test_campaign_json(capsys, tmp_path) -> None:
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY_SPEC)
+    res, err = _json(capsys, ["campaign", str(spec), "--out", str(tmp_path / "out"), "--workers", "0"])
+    assert res["out_dir"] == str(tmp_path / "out") and res["total"] == 2 and res["new"] == 2
+    assert all(isinstance(p, str) and Path(p).exists() for p in res["report_files"])
+    assert "2 runs" in err
+
+
+def test_paper_json(capsys, tmp_path) -> None:
+    res, err = _json(capsys, ["paper", "--no-video", "--horizon-s", "0.05", "--out", str(tmp_path)])
+    assert res["out_dir"] == str(tmp_path) and "velocity" in res["controllers"]
+    assert {"summary.json", "joints.csv", "velocity.mcap"} <= set(res["files"]) and "paper.mp4" not in res["files"]
+    assert "max tip error" in err
+
+
+def test_stray_prints_go_to_stderr_under_json(capsys, monkeypatch) -> None:
+    def noisy(args):
+        print("a library line that is not JSON")
+        report.print_json({"ok": True}, args.json_out)
+        return 0
+
+    monkeypatch.setattr(cmd_model, "run", noisy)
+    assert _json(capsys, ["model"]) == ({"ok": True}, "a library line that is not JSON\n")
