@@ -41,11 +41,15 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def write_summary(out: Path, runs: list[PaperRun], *, weights: str) -> dict[str, Any]:
-    """summary.json: weights, per-controller metrics, the S and W used, and the motor data."""
+    """summary.json: weights, per-controller metrics, the S and W used, and the motor data.
+
+    Each ``controllers.<name>`` entry also holds ``provenance``: that run's record
+    (:func:`arm4dof.envs.logs.provenance.provenance`, the same keys as its MCAP metadata).
+    """
     facts = model_facts(load_model(), path=model_path())
     summary = {
         "weights": weights,
-        "controllers": {r.name: r.metrics() for r in runs},
+        "controllers": {r.name: {**r.metrics(), "provenance": r.run.provenance} for r in runs},
         "S_kg_m2": facts["S_model_kg_m2"] if weights == "model" else facts["S_paper_kg_m2"],
         "W_kg_m2": facts["W_model_kg_m2"] if weights == "model" else facts["W_paper_kg_m2"],
         "weights_note": "S and W apply to the velocity and acceleration criteria; geometric and "
@@ -65,7 +69,7 @@ def write_joints_csv(out: Path, runs: list[PaperRun]) -> None:
         writer = csv.writer(fh)
         writer.writerow(CSV_COLUMNS)
         for r in runs:
-            ro = r.run.rollout
+            ro = r.run.trace
             block = np.column_stack([ro.time_s, ro.q_rad, ro.qd_rad_s, ro.torque_nm, ro.voltage_v,
                                      ro.current_a, ro.tip_m, ro.ref_m])
             for row in block:
@@ -83,7 +87,7 @@ def write_figures(out: Path, runs: list[PaperRun]) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     for j, ax in enumerate(axes.flat):
         for r, style in zip(runs, _STYLES):
-            ax.plot(r.run.rollout.time_s, r.run.rollout.q_rad[:, j], style, label=r.name)
+            ax.plot(r.run.trace.time_s, r.run.trace.q_rad[:, j], style, label=r.name)
         ax.set_title(f"q{j + 1}(t)")
         ax.set_ylabel("[rad]")
         ax.grid(alpha=0.3)
@@ -101,10 +105,10 @@ def _tip_figure(out: Path, runs: list[PaperRun], plt) -> None:
     """3D paths (they overlap at this scale) beside the tip error over time, where they do not."""
     fig = plt.figure(figsize=(12, 5.5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
-    ref = runs[0].run.rollout.ref_m
+    ref = runs[0].run.trace.ref_m
     ax.plot(*ref.T, "k--", lw=2.5, label="reference (eq 90)")
     for r, style in zip(runs, _STYLES):
-        ax.plot(*r.run.rollout.tip_m.T, style, lw=1, label=r.name)
+        ax.plot(*r.run.trace.tip_m.T, style, lw=1, label=r.name)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
@@ -112,7 +116,7 @@ def _tip_figure(out: Path, runs: list[PaperRun], plt) -> None:
     ax.set_title("Tip path")
     err_ax = fig.add_subplot(1, 2, 2)
     for r, style in zip(runs, _STYLES):
-        ro = r.run.rollout
+        ro = r.run.trace
         err_ax.semilogy(ro.time_s[1:], ro.tip_error_m[1:] * 1e3, style, lw=1.2,
                         label=f"{r.name} (max {r.run.summary['max_tip_error_m'] * 1e3:.3f} mm)")
     err_ax.axhline(1.0, color="grey", lw=0.8, ls=":")
@@ -181,7 +185,7 @@ def write_video(out: Path, runs: list[PaperRun], *, fps: float = 30.0) -> int:
 
     chosen = [r for r in runs if r.name in VIDEO_CONTROLLERS]
     tmp = out / "paper.tmp.mp4"
-    n = write_grid_video([r.run.rollout for r in chosen], tmp, columns=2, fps=fps,
+    n = write_grid_video([r.run.trace for r in chosen], tmp, columns=2, fps=fps,
                          labels=[r.name for r in chosen])
     os.replace(tmp, out / "paper.mp4")
     return n

@@ -1,39 +1,104 @@
 """The campaign's results: a Parquet dataset of one row per run, one file per chunk.
 
-Files are ``<root>/part-<chunk id>.parquet``. Each is written to a hidden
+Files are ``<out>/runs/part-<chunk id>.parquet``. Each is written to a hidden
 temporary file and moved into place with :func:`os.replace`, so a killed
 campaign never leaves a half-written part: a run is either done (its row is in
 a part) or not started. ``--resume`` reads the done run ids and skips them.
+
+**Columns** (:data:`SCHEMA`): every column is a scalar, so that pandas and pyarrow can
+group by any of them. A vector of n components (:data:`VECTORS`) is stored as n float
+columns ``<name>_1 .. <name>_n`` (1-based), e.g. ``end_m_1, end_m_2, end_m_3``; ``w_1 .. w_4``
+are null when the run used the default w. Each numeric keyword option any controller
+takes has a column ``gain_<option>`` (:data:`GAIN_OPTIONS`): the value the run's controller
+was built with (the swept one, else the controller's default), null when its controller
+has no such option. ``mcap_file`` is relative to the directory that holds ``runs/``
+(e.g. ``mcap/<run_id>.mcap``), null for a run without a log.
+
+**Provenance.** Each part's schema metadata holds :func:`campaign_provenance` under the
+key ``b"arm4dof"`` (:func:`arm4dof.envs.logs.provenance.parquet_metadata`): package version,
+git commit, MuJoCo version, hash and motors of the unscaled shipped model, the start rule
+(``arm4dof.envs.core.START_RULE``, with sigma_q = ``noise_rad``), the spec's name and the
+SHA-256 of its text. The per-run entries of the record (controller, its options, seed) are
+``None`` there; they are in the columns that its ``per_run_columns`` entry names, and
+``motor_scale`` scales the listed motors' R, K and torque limits.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import inspect
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .runspec import METRIC_KEYS
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.envs.core.task import START_RULE
+from arm4dof.envs.logs.provenance import from_parquet_metadata, parquet_metadata, provenance
 
-__all__ = ["SCHEMA", "RunDataset"]
+from .runspec import METRIC_KEYS, RunSpec
+from .spec_values import N_JOINTS, CampaignError
 
-_VEC = pa.list_(pa.float64())
+__all__ = ["SCHEMA", "VECTORS", "GAIN_OPTIONS", "RunDataset", "campaign_provenance",
+           "flatten_row", "numeric_options"]
 
-#: Columns of every part: RunSpec.row(), the metrics, then the campaign's own columns.
-SCHEMA = pa.schema([
-    ("run_id", pa.string()), ("controller", pa.string()), ("weights", pa.string()), ("w", _VEC),
-    ("gains", pa.string()), ("start_m", _VEC), ("end_m", _VEC), ("duration_s", pa.float64()),
-    ("motor_scale", pa.float64()), ("noise_rad", pa.float64()), ("seed", pa.int64()), ("mcap", pa.bool_()),
-    ("max_tip_error_m", pa.float64()), ("rms_tip_error_m", pa.float64()), ("q_final_rad", _VEC),
-    ("peak_torque_nm", _VEC), ("peak_voltage_v", _VEC), ("electrical_energy_j", pa.float64()),
-    ("saturated_steps", pa.int64()), ("diverged", pa.bool_()),
-    ("mcap_file", pa.string()), ("chunk_id", pa.string()), ("chunk_wall_time_s", pa.float64()),
-])
+_F, _I, _S, _B = pa.float64(), pa.int64(), pa.string(), pa.bool_()
 
-_EXTRA = ("mcap_file", "chunk_id", "chunk_wall_time_s")
-assert set(METRIC_KEYS) <= set(SCHEMA.names), "SCHEMA misses a metric of runspec.METRIC_KEYS"
+#: Columns before flattening, in order: (name, Arrow type, components); 0 components is a
+#: scalar column ``name``, n > 0 the float columns ``name_1 .. name_n``. The gain columns
+#: follow the run parameters. Adding a vector metric is one line here.
+_PARAMETERS = (("run_id", _S, 0), ("controller", _S, 0), ("weights", _S, 0), ("w", _F, N_JOINTS),
+               ("start_m", _F, 3), ("end_m", _F, 3), ("duration_s", _F, 0), ("motor_scale", _F, 0),
+               ("noise_rad", _F, 0), ("seed", _I, 0), ("mcap", _B, 0))
+_RESULTS = (("max_tip_error_m", _F, 0), ("rms_tip_error_m", _F, 0), ("q_final_rad", _F, N_JOINTS),
+            ("peak_torque_nm", _F, N_JOINTS), ("peak_voltage_v", _F, N_JOINTS), ("peak_current_a", _F, N_JOINTS),
+            ("electrical_energy_j", _F, 0), ("saturated_steps", _I, 0), ("diverged", _B, 0),
+            ("mcap_file", _S, 0), ("chunk_id", _S, 0), ("chunk_wall_time_s", _F, 0))
+
+#: Vector name -> number of components (columns ``name_1 .. name_n``).
+VECTORS = {name: n for name, _, n in _PARAMETERS + _RESULTS if n}
+
+#: Keys a row must carry; the other columns (the campaign's own) are null when a row lacks them.
+_REQUIRED = frozenset(RunSpec.__dataclass_fields__) | frozenset(METRIC_KEYS)
+assert {name for name, _, _ in _RESULTS} >= set(METRIC_KEYS), "a metric of METRIC_KEYS has no column"
+
+
+@functools.cache
+def numeric_options(controller: str) -> dict[str, float]:
+    """Keyword options with a numeric default of a controller class and its bases -> default.
+
+    The most derived class's default wins (``VelocityController`` passes its own ``kv`` up).
+    """
+    out: dict[str, float] = {}
+    for cls in controllers.controller_class(controller).__mro__:
+        if "__init__" not in vars(cls) or cls is object:
+            continue
+        for p in inspect.signature(cls.__init__).parameters.values():
+            numeric = isinstance(p.default, (int, float)) and not isinstance(p.default, bool)
+            if p.kind is p.KEYWORD_ONLY and numeric:
+                out.setdefault(p.name, float(p.default))
+    return out
+
+
+#: Every numeric option of any controller, sorted: one ``gain_<option>`` column each.
+GAIN_OPTIONS = tuple(sorted({k for name in controllers.CONTROLLERS for k in numeric_options(name)}))
+
+
+def _fields(spec: tuple) -> list[tuple[str, pa.DataType]]:
+    """The Arrow fields of ``(name, type, components)`` entries, vectors flattened."""
+    out = []
+    for name, dtype, n in spec:
+        out += [(name, dtype)] if n == 0 else [(f"{name}_{i}", dtype) for i in range(1, n + 1)]
+    return out
+
+
+#: Columns of every part: the run parameters, ``gain_*``, the metrics, then the campaign's own.
+SCHEMA = pa.schema(_fields(_PARAMETERS) + [(f"gain_{g}", _F) for g in GAIN_OPTIONS] + _fields(_RESULTS))
 
 
 def _clean(value: Any) -> Any:
@@ -41,15 +106,70 @@ def _clean(value: Any) -> Any:
     return value.tolist() if hasattr(value, "tolist") else value
 
 
+def _gains(row: Mapping[str, Any]) -> dict[str, float | None]:
+    """The ``gain_*`` columns of a row: its swept gains over its controller's defaults."""
+    defaults = numeric_options(row["controller"])
+    swept = dict(row.get("gains") or {})
+    unknown = sorted(set(swept) - set(defaults))
+    if unknown:
+        raise CampaignError(f"run {row['run_id']}: {row['controller']} has no numeric option {unknown[0]!r}")
+    return {f"gain_{g}": float(swept.get(g, defaults[g])) if g in defaults else None for g in GAIN_OPTIONS}
+
+
+def flatten_row(row: Mapping[str, Any], *, base: str | Path = ".") -> dict[str, Any]:
+    """One row of :data:`SCHEMA` from a runner's row (``RunSpec.row()`` merged with its metrics).
+
+    Vectors (lists or arrays, or ``None``) become their components; ``gains`` the ``gain_*``
+    columns; ``mcap_file`` (absolute, or relative to the current directory) becomes relative to ``base``.
+
+    Raises:
+        CampaignError: If a required key is missing, a vector has the wrong length, or a gain is unknown.
+    """
+    missing = sorted(_REQUIRED - set(row))
+    if missing:
+        raise CampaignError(f"the chunk runner returned no {missing[0]!r} for run {row.get('run_id', '?')}")
+    out: dict[str, Any] = {}
+    for name, _, n in _PARAMETERS + _RESULTS:
+        value = _clean(row.get(name))
+        if n == 0:
+            out[name] = value
+            continue
+        if value is not None and len(value) != n:
+            raise CampaignError(f"run {row['run_id']}: {name} has {len(value)} components, expected {n}")
+        out.update({f"{name}_{i + 1}": None if value is None else float(value[i]) for i in range(n)})
+    out.update(_gains(row))
+    if out["mcap_file"] is not None:
+        out["mcap_file"] = Path(os.path.relpath(os.path.abspath(out["mcap_file"]), os.path.abspath(base))).as_posix()
+    return out
+
+
+def campaign_provenance(name: str, spec_text: str | None) -> dict[str, Any]:
+    """The campaign-level provenance record stored in every part's schema metadata.
+
+    Args:
+        name: The spec's name.
+        spec_text: The spec file's text (its SHA-256 is recorded); ``None`` records ``None``.
+    """
+    per_run = {"controller": ["controller"], "seed": ["seed"], "motors": ["motor_scale"],
+               "start_rule": ["start_m_1", "start_m_2", "start_m_3", "noise_rad", "seed"],
+               "controller_options": ["weights", *(f"w_{i}" for i in range(1, N_JOINTS + 1)),
+                                      *(f"gain_{g}" for g in GAIN_OPTIONS)]}
+    digest = None if spec_text is None else hashlib.sha256(spec_text.encode()).hexdigest()
+    return provenance(load_model(), controller=None, options=None, start_rule=START_RULE, seed=None,
+                      spec_name=name, spec_sha256=digest, per_run_columns=per_run)
+
+
 class RunDataset:
     """The Parquet parts under one directory.
 
     Args:
-        root: Directory of the parts; created on the first write.
+        root: Directory of the parts (``<out>/runs``); created on the first write.
+        base: Directory ``mcap_file`` is stored relative to; default ``root``'s parent.
     """
 
-    def __init__(self, root: str | Path) -> None:
+    def __init__(self, root: str | Path, *, base: str | Path | None = None) -> None:
         self.root = Path(root)
+        self.base = Path(base) if base is not None else self.root.parent
 
     def parts(self) -> list[Path]:
         """The finished part files, sorted by name."""
@@ -62,10 +182,18 @@ class RunDataset:
             ids.update(pq.read_table(part, columns=["run_id"]).column("run_id").to_pylist())
         return ids
 
+    def provenance(self) -> dict[str, Any] | None:
+        """The provenance record of the first part (``None`` without parts or metadata)."""
+        parts = self.parts()
+        return from_parquet_metadata(pq.read_schema(parts[0]).metadata) if parts else None
+
     def read(self) -> pa.Table:
-        """Every row of every part (an empty table with :data:`SCHEMA` when there is none)."""
-        tables = [pq.read_table(p, schema=SCHEMA) for p in self.parts()]
-        return pa.concat_tables(tables) if tables else SCHEMA.empty_table()
+        """Every row of every part, with the first part's schema metadata (empty :data:`SCHEMA` if none)."""
+        parts = self.parts()
+        if not parts:
+            return SCHEMA.empty_table()
+        table = pa.concat_tables([pq.read_table(p, schema=SCHEMA) for p in parts])
+        return table.replace_schema_metadata(pq.read_schema(parts[0]).metadata)
 
     def remove_temporaries(self) -> int:
         """Delete temporary files a killed writer left behind; return how many."""
@@ -74,19 +202,21 @@ class RunDataset:
             path.unlink(missing_ok=True)
         return len(stale)
 
-    def write_chunk(self, chunk_id: str, rows: list[dict[str, Any]]) -> Path:
-        """Write one chunk's rows as one part, atomically.
+    def write_chunk(self, chunk_id: str, rows: list[Mapping[str, Any]], *,
+                    provenance: Mapping[str, Any] | None = None) -> Path:
+        """Write one chunk's rows (see :func:`flatten_row`) as one part, atomically.
+
+        Args:
+            chunk_id: Names the part, ``part-<chunk_id>.parquet``.
+            rows: The runner's rows.
+            provenance: Record stored in the schema metadata (normally :func:`campaign_provenance`).
 
         Raises:
-            ValueError: If a row misses a column of :data:`SCHEMA` (a runner that broke its contract).
+            CampaignError: If a row breaks the runner's contract (see :func:`flatten_row`).
         """
-        columns = {}
-        for name in SCHEMA.names:
-            missing = [r.get("run_id", "?") for r in rows if name not in r and name not in _EXTRA]
-            if missing:
-                raise ValueError(f"the chunk runner returned no {name!r} for run {missing[0]}")
-            columns[name] = [_clean(r.get(name)) for r in rows]
-        table = pa.Table.from_pydict(columns, schema=SCHEMA)
+        flat = [flatten_row(r, base=self.base) for r in rows]
+        schema = SCHEMA.with_metadata(parquet_metadata(provenance)) if provenance is not None else SCHEMA
+        table = pa.Table.from_pylist(flat, schema=schema)
         self.root.mkdir(parents=True, exist_ok=True)
         final = self.root / f"part-{chunk_id}.parquet"
         tmp = self.root / f".tmp-{chunk_id}-{os.getpid()}"

@@ -3,8 +3,9 @@
 Layout of the output directory::
 
     spec.toml         the spec as given (first run)
-    runs/part-*.parquet   the dataset, one part per finished chunk (dataset.RunDataset)
-    mcap/<run_id>.mcap    the runs the spec marks for MCAP (when the recorder is wired)
+    runs/part-*.parquet   the dataset, one part per finished chunk (dataset.RunDataset); each part's
+                          schema metadata holds the campaign's provenance (dataset.campaign_provenance)
+    mcap/<run_id>.mcap    the runs the spec marks for MCAP; the rows' mcap_file is this path, relative to out
     summary.md, *.png     the report (report.write_report)
 """
 
@@ -17,12 +18,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .backends import DEFAULT_RUNNER, Chunk, execute, usable_cpus
-from .dataset import RunDataset
+from .dataset import RunDataset, campaign_provenance
 from .progress import Progress
 from .report import write_report
 from .runspec import RunSpec
 from .spec import CampaignSpec
-from .spec_values import CampaignError
+from arm4dof.errors import CampaignError, OutputDirError
+
 
 __all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "default_workers"]
 
@@ -81,11 +83,11 @@ def _pending(spec: CampaignSpec, data: RunDataset, *, resume: bool, out: Path) -
     """The runs still to do and the number already done; refuse to mix campaigns."""
     done = data.done_ids()
     if done and not resume:
-        raise CampaignError(f"{out} already holds {len(done)} runs; pass --resume to continue, "
+        raise OutputDirError(f"{out} already holds {len(done)} runs; pass --resume to continue, "
                             "or choose another --out")
     unknown = done - {r.run_id for r in spec.runs}
     if unknown:
-        raise CampaignError(f"{out} holds {len(unknown)} runs that this spec does not define "
+        raise OutputDirError(f"{out} holds {len(unknown)} runs that this spec does not define "
                             f"(e.g. {sorted(unknown)[0]}); it belongs to another spec: choose another --out")
     return [r for r in spec.runs if r.run_id not in done], len(done)
 
@@ -106,7 +108,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         resume: Continue a campaign whose dataset is in ``out_dir``.
         ray_address: Existing Ray cluster (default ``RAY_ADDRESS``, else a local instance).
         runner: ``module:function`` that steps a chunk.
-        spec_text: The spec file's text, saved as ``spec.toml``.
+        spec_text: The spec file's text, saved as ``spec.toml``; its SHA-256 goes into the provenance.
         bar: Draw the progress bar; default when stderr is a terminal.
 
     Raises:
@@ -122,6 +124,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         (out / "spec.toml").write_text(spec_text, encoding="utf-8")
     workers = default_workers() if workers is None else workers
     nthread = default_threads(backend, workers) if nthread is None else nthread
+    record = campaign_provenance(spec.name, spec_text)
     progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
     try:
         for (chunk_id, runs), rows in execute(make_chunks(pending, spec.chunk_runs, workers=workers), backend=backend,
@@ -129,7 +132,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                                               mcap_dir=str(out / "mcap"), ray_address=ray_address):
             for row in rows:
                 row["chunk_id"] = chunk_id
-            data.write_chunk(chunk_id, rows)
+            data.write_chunk(chunk_id, rows, provenance=record)
             progress.advance(len(runs))
     finally:
         progress.close(str(out))

@@ -4,6 +4,10 @@
   controller (and weights, when several were swept);
 - ``error_by_parameter.png``: median RMS tip error against each swept numeric
   parameter (duration, motor scale, noise, gains), one line per controller.
+
+It reads the dataset's flat columns (``end_m_1``, ``gain_kx``, ...; see
+:mod:`~arm4dof.experiments.campaign.dataset`). Every sentence of ``summary.md`` is
+computed from the rows: counts, what was swept, and which series is lowest or highest.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from .dataset import GAIN_OPTIONS, VECTORS
 from .spec_values import CONTROLLER_NAMES
 
 __all__ = ["write_report", "swept_parameters"]
@@ -53,8 +58,21 @@ def _series_label(row: dict[str, Any], by_weights: bool) -> str:
     return f"{row['controller']} ({row['weights']})" if by_weights and row["weights"] else row["controller"]
 
 
+def _vector(row: dict[str, Any], name: str) -> tuple[float, ...] | None:
+    """A vector from its columns ``name_1 .. name_n``; ``None`` when they are all null."""
+    values = tuple(row.get(f"{name}_{i}") for i in range(1, VECTORS[name] + 1))
+    return None if all(v is None for v in values) else values
+
+
 def _gains(row: dict[str, Any]) -> dict[str, float]:
-    return {k: float(v) for k, v in (p.split("=") for p in row["gains"].split(",") if p)}
+    """The run's controller options from the ``gain_*`` columns (those its controller has)."""
+    return {g: row[f"gain_{g}"] for g in GAIN_OPTIONS if row.get(f"gain_{g}") is not None}
+
+
+def _swept_gains(row: dict[str, Any], swept: dict[str, int]) -> str:
+    """The gains swept for the row's controller, as ``kx=25, kv=60``, or ``defaults``."""
+    text = ", ".join(f"{g}={v:g}" for g, v in _gains(row).items() if f"{row['controller']}.{g}" in swept)
+    return text or "defaults"
 
 
 def swept_parameters(rows: list[dict[str, Any]]) -> dict[str, int]:
@@ -64,7 +82,7 @@ def swept_parameters(rows: list[dict[str, Any]]) -> dict[str, int]:
         for key in ("controller", "weights", *_SCALARS, "seed"):
             values[key].add(r[key])
         for key in _VECTORS:
-            values[key].add(tuple(r[key]) if r[key] is not None else None)
+            values[key].add(_vector(r, key))
         for g, v in _gains(r).items():
             values[f"{r['controller']}.{g}"].add(v)
     counts = {k: len(v - {None}) for k, v in values.items()}
@@ -88,12 +106,35 @@ def _table(rows: list[dict[str, Any]], by_weights: bool) -> list[str]:
         rms = np.array([r["rms_tip_error_m"] for r in ok]) * 1e3
         worst = np.array([r["max_tip_error_m"] for r in ok]) * 1e3
         energy = np.array([r["electrical_energy_j"] for r in ok])
-        u = max((max(r["peak_voltage_v"]) for r in ok), default=float("nan"))
+        u = max((max(_vector(r, "peak_voltage_v")) for r in ok), default=float("nan"))
         sat = sum(r["saturated_steps"] > 0 for r in group)
         stats = (f"{np.median(rms):.4g} | {worst.max():.4g} | {np.median(energy):.4g} | "
                  f"{energy.min():.4g} .. {energy.max():.4g} | {u:.3g}") if ok else "— | — | — | — | —"
         lines.append(f"| {label} | {len(group)} | {len(group) - len(ok)} | {stats} | {sat} |")
     return lines
+
+
+def _findings(rows: list[dict[str, Any]], by_weights: bool) -> str:
+    """Sentences on the runs that finished and on the series' medians, computed from the rows."""
+    ok = _finite(rows)
+    bad = len(rows) - len(ok)
+    text = [f"{bad} of {len(rows)} runs diverged or ended with a non-finite error." if bad
+            else f"All {len(rows)} runs ended with a finite error."]
+    series: dict[str, list[dict]] = defaultdict(list)
+    for r in ok:
+        series[_series_label(r, by_weights)].append(r)
+    rms = {k: float(np.median([r["rms_tip_error_m"] for r in g])) * 1e3 for k, g in series.items()}
+    energy = {k: float(np.median([r["electrical_energy_j"] for r in g])) for k, g in series.items()}
+    if len(series) == 1:
+        (label,) = series
+        text.append(f"`{label}`: median RMS tip error {rms[label]:.4g} mm, median energy {energy[label]:.4g} J.")
+    elif series:
+        lo, hi = min(rms, key=rms.get), max(rms, key=rms.get)
+        e_lo, e_hi = min(energy, key=energy.get), max(energy, key=energy.get)
+        text.append(f"The median RMS tip error is lowest for `{lo}` ({rms[lo]:.4g} mm) and highest for `{hi}` "
+                    f"({rms[hi]:.4g} mm); the median electrical energy is lowest for `{e_lo}` ({energy[e_lo]:.4g} J) "
+                    f"and highest for `{e_hi}` ({energy[e_hi]:.4g} J).")
+    return " ".join(text)
 
 
 def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weights: bool) -> str:
@@ -108,13 +149,14 @@ def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weight
     lines = [f"# Campaign {name}", "",
              f"{len(rows)} runs; swept: " + (", ".join(f"{k} ({n} values)" for k, n in swept.items()) or "nothing"),
              "", f"MCAP: {requested} runs marked, {logged} logged (the `mcap_file` column names each log)",
-             "", *_table(rows, by_weights), "", "## Lowest RMS tip error per controller", "",
+             "", *_table(rows, by_weights), "", _findings(rows, by_weights), "",
+             "## Lowest RMS tip error per controller", "",
              "| controller | run_id | rms error [mm] | energy [J] | duration [s] | motor scale | noise [rad] | gains |",
              "|---|---|---|---|---|---|---|---|"]
     for label, r in best.items():
         lines.append(f"| {label} | {r['run_id']} | {r['rms_tip_error_m'] * 1e3:.4g} | "
                      f"{r['electrical_energy_j']:.4g} | {r['duration_s']:g} | {r['motor_scale']:g} | "
-                     f"{r['noise_rad']:g} | {r['gains'] or 'defaults'} |")
+                     f"{r['noise_rad']:g} | {_swept_gains(r, swept)} |")
     lines += ["", "Plots: " + ", ".join(f"[{p.name}]({p.name})" for p in plots), ""]
     return "\n".join(lines)
 
@@ -141,7 +183,7 @@ def _plot_error_vs_energy(plt, rows: list[dict], path: Path, *, name: str, by_we
 def _parameter_values(rows: list[dict], param: str) -> list[float | None]:
     if "." in param:
         ctrl, gain = param.split(".")
-        return [_gains(r).get(gain) if r["controller"] == ctrl else None for r in rows]
+        return [r.get(f"gain_{gain}") if r["controller"] == ctrl else None for r in rows]
     return [r[param] for r in rows]
 
 

@@ -11,13 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from arm4dof.envs.core.metrics import METRIC_KEYS as CORE_METRIC_KEYS
+
 __all__ = ["RunSpec", "METRIC_KEYS"]
 
-#: Metrics every finished run reports (the keys of ``arm4dof run --json`` minus wall time).
-METRIC_KEYS = (
-    "max_tip_error_m", "rms_tip_error_m", "q_final_rad", "peak_torque_nm", "peak_voltage_v",
-    "electrical_energy_j", "saturated_steps", "diverged",
-)
+#: Metrics every finished run reports, in order: the core's (``arm4dof.envs.core.METRIC_KEYS``,
+#: the keys of ``arm4dof run --json`` minus wall time). Vector metrics are lists, one entry per
+#: joint or motor; the dataset stores them one column per component (``dataset.SCHEMA``).
+METRIC_KEYS = CORE_METRIC_KEYS
 
 
 @dataclass(frozen=True)
@@ -63,9 +64,13 @@ class RunSpec:
         return (self.controller, self.weights, self.w, tuple(sorted(self.gains.items())), self.motor_scale)
 
     def row(self) -> dict[str, Any]:
-        """The run's parameters as flat Parquet-friendly columns."""
+        """Every field by name: vectors as lists (``w`` ``None`` for ones), ``gains`` as a new dict.
+
+        The dataset (:func:`~arm4dof.experiments.campaign.dataset.flatten_row`) turns the vectors
+        into one column per component and ``gains`` into the ``gain_*`` columns.
+        """
         d = {f.name: getattr(self, f.name) for f in fields(self)}  # asdict() deep-copies: 10x slower
-        d["gains"] = ",".join(f"{k}={v:g}" for k, v in sorted(self.gains.items()))
+        d["gains"] = dict(sorted(self.gains.items()))
         d["w"] = list(self.w) if self.w is not None else None
         d["start_m"], d["end_m"] = list(self.start_m), list(self.end_m)
         return d
