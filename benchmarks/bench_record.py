@@ -2,7 +2,7 @@
 
     python benchmarks/bench_record.py [--duration-s 1.0] [--repeats 3]
 
-Times every ``Recorder.write_step`` call of a closed-loop run of the paper's reach
+Times every call of the MCAP recorder sink in a closed-loop run of the paper's reach
 (velocity criterion, 1 kHz): without images, and with 10 Hz 320x240 JPEG images from
 every model camera. Image steps are rare, so for those runs the mean per step is printed
 next to the median. Video: ``TracedRenderer.render_traced`` and ``VideoEncoder.write``
@@ -24,41 +24,48 @@ import numpy as np
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
-from arm4dof.controllers.base import Reference
-from arm4dof.envs.logs.recorder import Recorder, run_metadata
-from arm4dof.envs.core.simulate import consistent_start, simulate
-from arm4dof.envs.core.trajectory import HumanLikeReach
+from arm4dof.envs.core import DataStepper, ReachTask, Rollout, TraceSink
+from arm4dof.envs.logs.provenance import mcap_metadata, provenance
+from arm4dof.envs.logs.recorder import Recorder
+from arm4dof.envs.logs.sink import McapSink
 from arm4dof.envs.render.video import TracedRenderer, VideoEncoder, as_trajectory, render_frames
 
 
+class _Timed:
+    """A sink that times another sink's calls."""
+
+    def __init__(self, sink) -> None:
+        self.sink, self.times = sink, []
+
+    def __call__(self, record) -> None:
+        t0 = time.perf_counter()
+        self.sink(record)
+        self.times.append(time.perf_counter() - t0)
+
+
 def record_times_ms(duration_s: float, image_rate_hz: float, tmp: Path) -> tuple[np.ndarray, float, object]:
-    """Per-step ``write_step`` times [ms], the plain step time [ms] and the rollout of one run."""
+    """Per-sample recorder-sink times [ms], the rest of the control step [ms] and the trace of one run."""
     model = load_model()
     ctrl = controllers.make("velocity", controllers.Robot(model))
-    reach, data = HumanLikeReach(duration_s=duration_s), mujoco.MjData(model)
-    consistent_start(ctrl, data, Reference(*reach(0.0)))
-    times: list[float] = []
-    with Recorder(tmp / "bench.mcap", model, metadata=run_metadata(model, controller="velocity"),
+    task = ReachTask(timestep_s=model.opt.timestep, duration_s=duration_s)
+    trace = TraceSink()
+    with Recorder(tmp / "bench.mcap", model, metadata=mcap_metadata(provenance(model, controller="velocity", options=ctrl.options(), start_rule=None, seed=None)),
                   image_rate_hz=image_rate_hz) as rec:
-        def on_step(state, result):
-            t0 = time.perf_counter()
-            rec.write_step(data, state, result)
-            times.append(time.perf_counter() - t0)
-
+        timed = _Timed(McapSink(rec))
         t0 = time.perf_counter()
-        rollout = simulate(ctrl, data, reach=reach, duration_s=duration_s, on_step=on_step)
+        Rollout(DataStepper(model, ctrl.robot), task, ctrl, sinks=[trace, timed]).run()
         total = time.perf_counter() - t0
-    steps = len(times)
-    return np.array(times) * 1e3, (total - sum(times)) / steps * 1e3, rollout
+    times = timed.times
+    return np.array(times) * 1e3, (total - sum(times)) / len(times) * 1e3, trace.trace()
 
 
-def video_times_ms(rollout, tmp: Path, frames: int = 30) -> tuple[np.ndarray, np.ndarray]:
+def video_times_ms(trace, tmp: Path, frames: int = 30) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame render and encode times [ms] at 640x480, 30 fps."""
     model = load_model()
     renderer = TracedRenderer(model, width=640, height=480, camera="reach")
     enc = VideoEncoder(tmp / "bench.mp4", width=640, height=480, fps=30)
     render, encode = [], []
-    stream = render_frames(as_trajectory(rollout, model), renderer, fps=30, n_frames=frames)
+    stream = render_frames(as_trajectory(trace, model), renderer, fps=30, n_frames=frames)
     try:
         while True:
             t0 = time.perf_counter()

@@ -35,28 +35,24 @@ FIELDS = ("written", "flushed", "last_flush_wall_ns", "sim_time_ns", "started")
 
 def child(mcap: Path, shm: Path, duration_s: float) -> None:
     """Record a long reach, publishing the recorder's counters after every step."""
-    import mujoco
-
     from arm4dof import controllers
     from arm4dof.assets import load_model
-    from arm4dof.controllers.base import Reference
-    from arm4dof.envs.logs.recorder import Recorder, run_metadata
-    from arm4dof.envs.core.simulate import consistent_start, simulate
-    from arm4dof.envs.core.trajectory import HumanLikeReach
+    from arm4dof.envs.core import DataStepper, ReachTask, Rollout
+    from arm4dof.envs.logs.provenance import mcap_metadata, provenance
+    from arm4dof.envs.logs.recorder import Recorder
+    from arm4dof.envs.logs.sink import McapSink
 
     stats = np.memmap(shm, dtype=np.int64, mode="r+", shape=(len(FIELDS),))
     model = load_model()
     ctrl = controllers.make("velocity", controllers.Robot(model))
-    reach, data = HumanLikeReach(duration_s=duration_s), mujoco.MjData(model)
-    consistent_start(ctrl, data, Reference(*reach(0.0)))
-    with Recorder(mcap, model, metadata=run_metadata(model, controller="velocity"), controller="velocity") as rec:
-        def on_step(state, result):
-            rec.write_step(data, state, result)
+    with Recorder(mcap, model, metadata=mcap_metadata(provenance(model, controller="velocity", options=ctrl.options(), start_rule=None, seed=None)), controller="velocity") as rec:
+        def publish(record) -> None:
             stats[:4] = (rec.message_count, rec.flushed_message_count, int(rec.last_flush_wall_s * 1e9),
-                         int(round(float(state.time_s[0]) * 1e9)))
+                         int(round(float(record.state.time_s[0]) * 1e9)))
             stats[4] = 1
 
-        simulate(ctrl, data, reach=reach, duration_s=duration_s, on_step=on_step)
+        task = ReachTask(timestep_s=model.opt.timestep, duration_s=duration_s)
+        Rollout(DataStepper(model, ctrl.robot), task, ctrl, sinks=[McapSink(rec), publish]).run()
 
 
 def crash_once(workdir: Path, *, kill_after_s: float = 2.0, duration_s: float = 60.0) -> dict:
@@ -66,7 +62,7 @@ def crash_once(workdir: Path, *, kill_after_s: float = 2.0, duration_s: float = 
     mcap, shm = workdir / "crash.mcap", workdir / "crash.stats"
     np.memmap(shm, dtype=np.int64, mode="w+", shape=(len(FIELDS),)).flush()
     proc = subprocess.Popen([sys.executable, __file__, "--child", str(mcap), str(shm), str(duration_s)],
-                            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+                            cwd=ROOT)
     stats = np.memmap(shm, dtype=np.int64, mode="r", shape=(len(FIELDS),))
     deadline = time.monotonic() + 60
     while not stats[4] and proc.poll() is None and time.monotonic() < deadline:

@@ -14,8 +14,6 @@ from typing import Callable
 
 import numpy as np
 
-from arm4dof.controllers.base import ControlResult
-from arm4dof.controllers.state import State
 from arm4dof.experiments.reach import ReachRun, run_reach
 
 __all__ = ["PAPER_CONTROLLERS", "PaperRun", "run_paper"]
@@ -26,35 +24,32 @@ PAPER_CONTROLLERS = ("geometric", "extended_jacobian", "velocity", "acceleration
 
 @dataclass
 class PaperRun:
-    """One controller's run with the integrals ``summary.json`` reports.
+    """One controller's run (its trace and summary).
 
     Attributes:
         name: Controller name.
-        run: The run (per-step log and its summary).
-        kinetic_energy_j: 1/2 qd^T M qd per step, rotors included (eq 41) [J].
+        run: The run.
     """
 
     name: str
     run: ReachRun
-    kinetic_energy_j: np.ndarray
 
     def metrics(self) -> dict:
-        """The per-controller entry of ``summary.json``."""
-        s, ro = self.run.summary, self.run.rollout
-        h = float(ro.time_s[1] - ro.time_s[0]) if len(ro.time_s) > 1 else 0.0
-        keys = ("q_final_rad", "max_tip_error_m", "rms_tip_error_m", "peak_torque_nm",
-                "peak_voltage_v", "electrical_energy_j", "saturated_steps")
+        """The per-controller entry of ``summary.json``: the run's metrics and two integrals over its
+        steps k = 0..K-1, h sum 1/2 qd^T M qd [J s] (eq 41) and h sum criterion [criterion s]."""
+        s, tr = self.run.summary, self.run.trace
+        h = float(tr.time_s[1] - tr.time_s[0]) if len(tr.time_s) > 1 else 0.0
+        keys = ("q_final_rad", "max_tip_error_m", "rms_tip_error_m", "peak_torque_nm", "peak_voltage_v",
+                "peak_current_a", "electrical_energy_j", "saturated_steps", "diverged")
         out = {k: s[k] for k in keys}
         out["weights"] = s["weights"]
-        out["kinetic_energy_integral"] = float(np.sum(self.kinetic_energy_j) * h)  # [J s]
-        out["criterion_integral"] = float(np.sum(ro.criterion) * h)
+        out["kinetic_energy_integral"] = float(np.sum(tr.kinetic_energy_j[:-1]) * h)
+        out["criterion_integral"] = float(np.sum(tr.criterion[:-1]) * h)
         return out
 
 
 def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path | None = None,
-              image_hz: float = 10.0, progress: Callable[[str], None] | None = None,
-              on_step_factory: Callable[[str], Callable[[State, ControlResult], None] | None] | None = None,
-              ) -> list[PaperRun]:
+              image_hz: float = 10.0, progress: Callable[[str], None] | None = None) -> list[PaperRun]:
     """Run every controller of :data:`PAPER_CONTROLLERS` on the reach.
 
     Args:
@@ -63,25 +58,16 @@ def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path 
         mcap_dir: If given, each run is logged to ``<mcap_dir>/<controller>.mcap``.
         image_hz: Camera image rate of those logs [Hz]; 0 logs no images.
         progress: Called with each controller's name once its run is done.
-        on_step_factory: Optional per-controller extra callback (e.g. a recorder).
     """
     if weights not in ("model", "paper"):
         raise ValueError(f"weights must be 'model' or 'paper', got {weights!r}")
     runs = []
     for name in PAPER_CONTROLLERS:
-        energy: list[float] = []
-        extra = on_step_factory(name) if on_step_factory else None
-
-        def on_step(state: State, result: ControlResult, _e=energy, _x=extra) -> None:
-            _e.append(0.5 * float(state.qd[0] @ state.mass[0] @ state.qd[0]))
-            if _x is not None:
-                _x(state, result)
-
         w = weights if name in ("velocity", "acceleration") else None
         mcap = None if mcap_dir is None else Path(mcap_dir) / f"{name}.mcap"
-        run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, on_step=on_step,
-                        mcap_path=mcap, record_options={"image_rate_hz": image_hz})
-        runs.append(PaperRun(name=name, run=run, kinetic_energy_j=np.array(energy)))
+        run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, mcap_path=mcap,
+                        record_options={"image_rate_hz": image_hz})
+        runs.append(PaperRun(name=name, run=run))
         if progress:
             progress(name)
     return runs

@@ -21,9 +21,8 @@ from numpy.typing import NDArray
 
 
 from arm4dof.controllers.acceleration import AccelerationController
-from arm4dof.controllers.base import Reference
 from arm4dof.controllers.robot import Robot
-from arm4dof.controllers.state import State
+from arm4dof.envs.core import DataStepper, PathTask, Rollout
 
 PERIOD_S = 0.8
 AMPLITUDE_M = 0.08
@@ -39,41 +38,38 @@ def back_and_forth(t: float) -> tuple[NDArray, NDArray, NDArray]:
             -AMPLITUDE_M * w * w * s * DIRECTION)
 
 
-def _ref(t: float) -> Reference:
-    return Reference(*(v[None] for v in back_and_forth(t)))
+class _SelfMotion:
+    """Sink: per sample, q, |qd - J_W^PI J qd| (the W-self-motion), the tip error and saturation."""
+
+    def __init__(self, controller: AccelerationController) -> None:
+        self.controller = controller
+        self.log: dict[str, list] = {k: [] for k in ("time_s", "q", "self_motion", "tip_error_m", "saturated")}
+
+    def __call__(self, record) -> None:
+        s, r, ctl = record.state, record.result, self.controller
+        task_part = ctl.pinv.solve(s.jac, ctl.weight, s.tip_velocity_m_s).x
+        for key, value in (("time_s", s.time_s[0]), ("q", s.q[0]), ("self_motion", np.linalg.norm(s.qd[0] - task_part[0])),
+                           ("tip_error_m", np.linalg.norm(r.tip_error_m[0])), ("saturated", r.saturated[0].any())):
+            self.log[key].append(value)
 
 
 def run_cycles(model: mujoco.MjModel, *, null_damping: float, cycles: int = 5) -> dict[str, NDArray]:
     """Simulate ``cycles`` periods from q = 0 with the acceleration criterion.
 
     Returns:
-        time_s, self_motion (per step), drift_rad (|q(kT) - q(0)| for k = 1..cycles),
-        peak_self_motion (per cycle), tip_error_m, saturated.
+        time_s, q, self_motion, tip_error_m, saturated (per sample, t = 0..cycles P),
+        drift_rad (|q(kP) - q(0)| for k = 1..cycles), peak_self_motion (per cycle).
     """
     robot = Robot(model)
     ctl = AccelerationController(robot, null_damping=null_damping)
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    data.qvel[:] = ctl.start_velocity(State.from_data(robot, data), _ref(0.0))[0]
-    mujoco.mj_forward(model, data)
     per = int(round(PERIOD_S / model.opt.timestep))
-    log: dict[str, list] = {k: [] for k in ("time_s", "q", "self_motion", "tip_error_m", "saturated")}
-    for _ in range(per * cycles):
-        mujoco.mj_step1(model, data)
-        state = State.from_data(robot, data)
-        res = ctl(state, _ref(data.time))
-        task_part = ctl.pinv.solve(state.jac, ctl.weight, state.tip_velocity_m_s).x
-        log["time_s"].append(data.time)
-        log["q"].append(state.q[0])
-        log["self_motion"].append(np.linalg.norm(state.qd[0] - task_part[0]))
-        log["tip_error_m"].append(np.linalg.norm(res.tip_error_m[0]))
-        log["saturated"].append(res.saturated[0].any())
-        data.ctrl[:] = res.voltage_v[0]
-        mujoco.mj_step2(model, data)
-    out = {k: np.array(v) for k, v in log.items()}
-    q_end = np.append(out["q"][per::per], data.qpos[None, robot.qpos_index], axis=0)[:cycles]
-    out["drift_rad"] = np.linalg.norm(q_end - out["q"][0], axis=1)
-    out["peak_self_motion"] = out["self_motion"].reshape(cycles, per).max(axis=1)
+    task = PathTask(back_and_forth, timestep_s=model.opt.timestep, duration_s=cycles * PERIOD_S,
+                    q0_rad=np.zeros(robot.nv))
+    sink = _SelfMotion(ctl)
+    Rollout(DataStepper(model, robot), task, ctl, sinks=[sink]).run()
+    out = {k: np.array(v) for k, v in sink.log.items()}
+    out["drift_rad"] = np.linalg.norm(out["q"][per::per][:cycles] - out["q"][0], axis=1)
+    out["peak_self_motion"] = out["self_motion"][:per * cycles].reshape(cycles, per).max(axis=1)
     return out
 
 

@@ -1,7 +1,8 @@
-"""One closed-loop run of the paper's reach (eqs 90-91) with a named controller.
+"""One closed-loop run of the reach (eqs 90-91) with a named controller: ``arm4dof run`` and ``paper``.
 
-Shared by ``arm4dof run`` and the experiments built on it; it composes the
-layers below and holds no math of its own.
+It composes the core and holds no loop or metric of its own: a
+:class:`~arm4dof.envs.core.rollout.Rollout` on one ``MjData`` with the metrics sink, a
+trace for plots and video, and, when asked, the MCAP recorder as one more sink.
 """
 
 from __future__ import annotations
@@ -10,28 +11,31 @@ import inspect
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import mujoco
-import numpy as np
+from typing import Any, Sequence
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
-from arm4dof.controllers.base import Reference
-from arm4dof.controllers.errors import ControllerInputError
-from arm4dof.envs.core.simulate import Rollout, consistent_start, simulate
-from arm4dof.envs.core.trajectory import HumanLikeReach
+from arm4dof.errors import ControllerInputError
+from arm4dof.envs.core import START_RULE, DataStepper, MetricsSink, ReachTask, Rollout, Trace, TraceSink
+from arm4dof.envs.core.rollout import Sink
+from arm4dof.envs.logs.provenance import provenance
 
 __all__ = ["ReachRun", "run_reach", "controller_options"]
 
 
 @dataclass
 class ReachRun:
-    """A finished run: the per-step log, the final joint angles and the summary."""
+    """A finished run: its trace (samples k = 0..K), its summary (the metrics) and its provenance
+    record (:func:`~arm4dof.envs.logs.provenance.provenance`, also the MCAP log's metadata)."""
 
-    rollout: Rollout
-    q_final_rad: np.ndarray
+    trace: Trace
     summary: dict[str, Any]
+    provenance: dict[str, Any]
+
+    @property
+    def q_final_rad(self) -> list[float]:
+        """q at the end of the run [rad]."""
+        return self.summary["q_final_rad"]
 
 
 def controller_options(name: str, weights: str | None) -> tuple[dict[str, Any], str]:
@@ -48,11 +52,10 @@ def controller_options(name: str, weights: str | None) -> tuple[dict[str, Any], 
     return {}, "synergy constraint" if name == "extended_jacobian" else "identity"
 
 
-def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
-              model_file: Path | None = None, reach: HumanLikeReach | None = None,
-              horizon_s: float | None = None, on_step=None, mcap_path: Path | None = None,
-              record_options: dict[str, Any] | None = None) -> ReachRun:
-    """Simulate the reach closed loop in MuJoCo with the DC motors and summarise it.
+def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0, horizon_s: float | None = None,
+              model_file: Path | None = None, mcap_path: Path | None = None,
+              record_options: dict[str, Any] | None = None, sinks: Sequence[Sink] = ()) -> ReachRun:
+    """Simulate the paper's reach closed loop in MuJoCo with the DC motors and summarise it.
 
     Args:
         name: Controller name (see ``controllers.CONTROLLERS``).
@@ -60,44 +63,43 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
         duration_s: Duration T of the reach [s].
         horizon_s: Simulated time [s]; default T (a shorter horizon truncates the same reach).
         model_file: MJCF file; default the shipped arm.
-        reach: Task reference; default the paper's, with duration ``duration_s``.
-        on_step: Optional per-step callback ``(state, result)``.
-        mcap_path: Record the run to this MCAP file (``arm4dof.envs.logs.recorder.record_run``).
-        record_options: Keyword options of ``arm4dof.envs.logs.recorder.Recorder`` (image rate, cameras, ...).
+        mcap_path: Also log the run to this MCAP file.
+        record_options: Keyword options of :class:`~arm4dof.envs.logs.recorder.Recorder`.
+        sinks: Further sinks of the rollout.
     """
-    if not np.isfinite(duration_s) or duration_s <= 0:
-        raise ValueError(f"duration_s must be finite and > 0, got {duration_s}")
     model = load_model(model_file)
     options, weight_name = controller_options(name, weights)
-    ctrl = controllers.make(name, controllers.Robot(model), **options)
-    reach = reach or HumanLikeReach(duration_s=duration_s)
-    data = mujoco.MjData(model)
-    consistent_start(ctrl, data, Reference(*reach(0.0)))
+    robot = controllers.Robot(model)
+    ctrl = controllers.make(name, robot, **options)
+    task = ReachTask(timestep_s=model.opt.timestep, duration_s=duration_s, horizon_s=horizon_s)
+    metrics, trace = MetricsSink(task.n_steps, model.opt.timestep, n_joints=robot.nv,
+                                 n_motors=robot.gear.size), TraceSink(label=name)
+    rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])
+    record = provenance(model, controller=name, options=ctrl.options(), start_rule=START_RULE, seed=None,
+                        weights=weight_name, duration_s=float(duration_s),
+                        horizon_s=float(task.n_steps[0] * task.timestep_s),
+                        model_file=str(model_file or "assets/arm4dof.xml"))
     start = time.perf_counter()
-    horizon = duration_s if horizon_s is None else horizon_s
-    if not np.isfinite(horizon) or horizon <= 0:
-        raise ValueError(f"horizon_s must be finite and > 0, got {horizon}")
     if mcap_path is None:
-        rollout = simulate(ctrl, data, reach=reach, duration_s=horizon, on_step=on_step)
+        rollout.run()
     else:
-        from arm4dof.envs.logs.recorder import record_run, run_metadata
+        _run_recorded(rollout, mcap_path, name=name, record=record, record_options=record_options or {})
+    summary = {"controller": name, "weights": weight_name, "duration_s": float(duration_s),
+               **metrics.metrics(rollout.diverged)[0], "wall_time_s": time.perf_counter() - start}
+    return ReachRun(trace=trace.trace(), summary=summary, provenance=record)
 
-        meta = run_metadata(model, controller=name, weights=weight_name, duration_s=float(duration_s),
-                            horizon_s=float(horizon), model_file=str(model_file or "assets/arm4dof.xml"))
-        rollout = record_run(mcap_path, ctrl, data, reach=reach, duration_s=horizon, metadata=meta,
-                             on_step=on_step, controller_name=name, **(record_options or {}))
-    wall = time.perf_counter() - start
-    q_final = data.qpos[ctrl.robot.qpos_index].copy()
-    final_err = float(np.linalg.norm(reach(data.time)[0] - data.site_xpos[ctrl.robot.site_id]))
-    err = np.append(rollout.tip_error_m, final_err)
-    summary = {
-        "controller": name, "weights": weight_name, "duration_s": float(duration_s),
-        "q_final_rad": q_final.tolist(),
-        "max_tip_error_m": float(err.max()), "rms_tip_error_m": float(np.sqrt(np.mean(err**2))),
-        "peak_torque_nm": np.abs(rollout.torque_nm).max(axis=0).tolist(),
-        "peak_voltage_v": np.abs(rollout.voltage_v).max(axis=0).tolist(),
-        "electrical_energy_j": rollout.electrical_energy_j,
-        "saturated_steps": int(rollout.saturated.any(axis=1).sum()),
-        "wall_time_s": wall,
-    }
-    return ReachRun(rollout=rollout, q_final_rad=q_final, summary=summary)
+
+def _run_recorded(rollout: Rollout, path: Path, *, name: str, record: dict[str, Any],
+                  record_options: dict[str, Any]) -> None:
+    """Run ``rollout`` with the MCAP recorder as one more sink; the file is closed whatever happens."""
+    from arm4dof.envs.logs.provenance import mcap_metadata
+    from arm4dof.envs.logs.recorder import Recorder
+    from arm4dof.envs.logs.sink import McapSink
+
+    model = rollout.robot.model
+    with Recorder(path, model, metadata=mcap_metadata(record), controller=name, **record_options) as recorder:
+        rollout.sinks.append(McapSink(recorder))
+        try:
+            rollout.run()
+        finally:
+            rollout.sinks.pop()

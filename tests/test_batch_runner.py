@@ -2,8 +2,8 @@
 
 ``run_chunk`` steps many runs in ``mujoco.batch.Batch`` with one vectorised controller;
 for the same run it must report what :func:`arm4dof.experiments.reach.run_reach` reports on one
-``MjData`` (the state builders differ only by rounding), whatever the batch size, the
-split into overlapped halves, or the other runs' durations.
+``MjData``: the same rollout, the same state builder and the same metrics sink, so the same
+bits, whatever the batch size, the split into overlapped halves, or the other runs' durations.
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from arm4dof import controllers
-from arm4dof.controllers import Reference, State
+from arm4dof.envs.core import BatchStepper, ReachTask, Rollout
+from arm4dof.envs.core.metrics import METRIC_KEYS
 from arm4dof.experiments.campaign.batch_runner import MIN_SPLIT_RUNS, make_controller, run_chunk, scaled_model
-from arm4dof.experiments.campaign.chunk_sim import ChunkSim
-from arm4dof.experiments.campaign.runspec import METRIC_KEYS, RunSpec
+from arm4dof.experiments.campaign.runspec import RunSpec
 from arm4dof.experiments.reach import run_reach
 
-VECTORS = ("q_final_rad", "peak_torque_nm", "peak_voltage_v")
+VECTORS = ("q_final_rad", "peak_torque_nm", "peak_voltage_v", "peak_current_a")
 SCALARS = ("max_tip_error_m", "rms_tip_error_m", "electrical_energy_j")
 
 
@@ -38,15 +38,15 @@ def assert_same(a: dict, b: dict, rtol: float = 1e-9) -> None:
     assert a["saturated_steps"] == b["saturated_steps"]
 
 
-@pytest.mark.parametrize("name,weights", [("velocity", "model"), ("energy", None), ("geometric", None)])
-def test_matches_run_reach(name: str, weights: str | None) -> None:
-    """A run in a batch (with a shorter run beside it) reports what run_reach reports."""
-    runs = [spec(name, 0, weights=weights, duration_s=0.5), spec(name, 1, weights=weights, duration_s=0.3)]
+@pytest.mark.parametrize("name", sorted(controllers.CONTROLLERS))
+def test_matches_run_reach_to_the_bit(name: str) -> None:
+    """A run in a batch (with a shorter run beside it) reports exactly what run_reach reports."""
+    runs = [spec(name, 0, duration_s=0.5), spec(name, 1, duration_s=0.3)]
     row = run_chunk(runs)[0]
-    single = run_reach(name, weights=weights, duration_s=0.5).summary
-    assert_same(row, single)
-    assert not row["diverged"]
-    assert set(METRIC_KEYS) <= set(row) and row["run_id"] == f"{name}-0"
+    single = run_reach(name, duration_s=0.5).summary
+    for key in METRIC_KEYS:
+        assert row[key] == single[key], key
+    assert not row["diverged"] and row["run_id"] == f"{name}-0"
 
 
 def test_batch_of_one_equals_member_of_eight() -> None:
@@ -100,32 +100,28 @@ def test_default_split_matches_serial_and_restores_switch_interval() -> None:
         assert a["run_id"] == b["run_id"]
 
 
+class _ReferenceCheck:
+    """Sink: the reference each step got equals the reach evaluated at the batch's own clocks."""
+
+    def __init__(self, task: ReachTask) -> None:
+        self.task, self.steps = task, 0
+
+    def __call__(self, record) -> None:
+        want = self.task.reach(record.state.time_s)
+        for got, w in zip((record.ref.x_m, record.ref.xd_m_s, record.ref.xdd_m_s2), want):
+            np.testing.assert_array_equal(got, w)
+        self.steps += 1
+
+
 @pytest.mark.parametrize("durations", [(0.02, 0.03, 0.02), (0.03, 0.03, 0.03)])
 def test_reference_table_is_the_trajectory(durations: tuple[float, ...]) -> None:
     """The per-step reference table holds exactly what HumanLikeReach gives at the batch's clock,
     for several reaches (a gather per step) and for one (a broadcast view of its rows)."""
-    runs = [spec("velocity", i, duration_s=d) for i, d in enumerate(durations)]
     model = scaled_model(1.0)
     robot = controllers.Robot(model)
-    sim = ChunkSim(model, robot, runs, make_controller(runs[0], robot), nthread=1)
-    for k in range(31):
-        time_s = np.array(sim.fields["time"]).reshape(-1)
-        for got, want in zip(sim.reference(k, time_s), sim.reach(time_s)):
-            np.testing.assert_array_equal(got, want)
-        sim.control(k)
-        sim.step()
-
-
-def test_validate_false_changes_nothing() -> None:
-    """Skipping the per-step input checks (and passing the reference as (3,)) gives the same result."""
-    model = scaled_model(1.0)
-    robot = controllers.Robot(model)
-    for name in sorted(controllers.CONTROLLERS):
-        run = spec(name, 0)
-        sim = ChunkSim(model, robot, [run, run], make_controller(run, robot), nthread=1)
-        state = State.from_batch(robot, sim.fields)
-        ref = sim.reference(0, state.time_s)
-        checked = make_controller(run, robot)(state, Reference(*ref))
-        trusted = make_controller(run, robot)(state, Reference(*(v[0] for v in ref)), validate=False)
-        for field in ("voltage_v", "torque_nm", "qd_ref_rad_s", "tip_error_m"):
-            np.testing.assert_array_equal(getattr(checked, field), getattr(trusted, field), err_msg=f"{name} {field}")
+    task = ReachTask(timestep_s=model.opt.timestep, batch_size=3, duration_s=list(durations))
+    assert task._table is not None
+    check = _ReferenceCheck(task)
+    Rollout(BatchStepper(model, 3, nthread=1, robot=robot), task, make_controller(spec("velocity"), robot),
+            sinks=[check]).run()
+    assert check.steps == int(task.n_steps.max()) + 1

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import importlib.util
 import os
 import signal
 import subprocess
@@ -14,12 +16,14 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from arm4dof.envs.logs.mcap_io import run_info
 from arm4dof.experiments.campaign.backends import pool_context, usable_cpus
 from arm4dof.experiments.campaign.batch_runner import run_chunk
-from arm4dof.experiments.campaign.dataset import RunDataset
+from arm4dof.envs.logs.provenance import RECORD_KEYS, git_commit
+from arm4dof.experiments.campaign.dataset import VECTORS, RunDataset
 from arm4dof.experiments.campaign.driver import make_chunks, run_campaign
 from arm4dof.experiments.campaign.progress import Progress
 from arm4dof.experiments.campaign.runspec import METRIC_KEYS
@@ -67,7 +71,9 @@ def rows_by_id(out: Path) -> dict[str, dict]:
 
 
 def metrics(row: dict) -> tuple:
-    return tuple(np.round(np.ravel(row[k]).astype(float), 9).tolist() for k in METRIC_KEYS)
+    """The row's metrics, each vector gathered from its columns ``<name>_1 .. <name>_n``."""
+    values = [[row[f"{k}_{i}"] for i in range(1, VECTORS[k] + 1)] if k in VECTORS else row[k] for k in METRIC_KEYS]
+    return tuple(np.round(np.ravel(v).astype(float), 9).tolist() for v in values)
 
 
 @pytest.fixture(scope="module")
@@ -91,18 +97,42 @@ def test_local_campaign_writes_every_run_once_and_the_report(small_local) -> Non
         assert 0 < row["rms_tip_error_m"] <= row["max_tip_error_m"] < 10.0
         assert row["mcap"] == run.mcap and (row["mcap_file"] is not None) == run.mcap
         if run.mcap:  # the log, read back with the official reader, is this row's run
-            info = run_info(row["mcap_file"])
-            steps = int(round(run.duration_s / 1e-3))
-            assert info["counts"]["/joint_states"] == steps and info["metadata"]["arm4dof"]["run_id"] == run.run_id
-            assert info["metrics"]["max_tip_error_m"] <= row["max_tip_error_m"] * (1 + 1e-9)
-            assert info["metrics"]["max_tip_error_m"] >= 0.5 * row["max_tip_error_m"]
-            assert info["metrics"]["electrical_energy_j"] == pytest.approx(row["electrical_energy_j"], rel=1e-6)
+            assert row["mcap_file"] == f"mcap/{run.run_id}.mcap"  # relative to the directory holding runs/
+            info = run_info(out / row["mcap_file"])
+            samples = int(round(run.duration_s / 1e-3)) + 1  # t = 0 .. T
+            assert info["counts"]["/joint_states"] == samples
+            assert info["metadata"]["arm4dof"]["run_id"] == run.run_id
+            for key, value in info["metrics"].items():  # logged from the same batch: the same bits
+                got = [row[f"{key}_{i}"] for i in range(1, len(value) + 1)] if isinstance(value, list) else row[key]
+                assert got == value, key
     assert sum(r["mcap"] for r in rows.values()) == 2
     summary = (out / "summary.md").read_text()
     assert "8 runs" in summary and "| velocity | 4 |" in summary and "| acceleration | 4 |" in summary
     for png in ("error_vs_energy.png", "error_by_parameter.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "spec.toml").read_text() == SMALL
+
+
+def test_campaign_dataset_groups_by_flat_columns_and_carries_provenance(small_local) -> None:
+    path, out = small_local
+    table = pq.read_table(out / "runs")  # the directory, as a pyarrow or pandas user reads it
+    end = ["end_m_1", "end_m_2", "end_m_3"]
+    grouped = table.group_by(end).aggregate([("rms_tip_error_m", "count")]).to_pydict()
+    assert grouped["rms_tip_error_m_count"] == [8] and grouped["end_m_1"] == [1.2]
+    counts = table.group_by(["controller", "gain_kx"]).aggregate([("run_id", "count")]).to_pydict()
+    assert sorted(zip(counts["controller"], counts["gain_kx"], counts["run_id_count"]), key=str) == [
+        ("acceleration", None, 4), ("velocity", 50.0, 4)]
+    if importlib.util.find_spec("pandas"):  # pandas is optional: the same grouping through it
+        assert table.to_pandas().groupby(end)["rms_tip_error_m"].count().tolist() == [8]
+    rows = table.to_pylist()
+    assert all(r["gain_kp"] == 900.0 and r["gain_kd"] == 60.0 for r in rows if r["controller"] == "acceleration")
+    assert all(r["w_1"] is None and r["q_final_rad_4"] is not None for r in rows)
+    record = RunDataset(out / "runs").provenance()
+    assert record is not None and list(record)[:len(RECORD_KEYS)] == list(RECORD_KEYS)
+    assert record["spec_name"] == "small" and record["git_commit"] == git_commit() and record["seed"] is None
+    assert record["spec_sha256"] == hashlib.sha256(SMALL.encode()).hexdigest()
+    assert record["per_run_columns"]["seed"] == ["seed"]
+    assert "gain_kx" in record["per_run_columns"]["controller_options"]
 
 
 def test_in_process_run_matches_the_worker_processes(small_local, tmp_path) -> None:
@@ -209,7 +239,7 @@ def test_kill_and_resume_loses_and_repeats_nothing(tmp_path) -> None:
     assert len({r["chunk_id"] for r in rows.values()}) == total
 
 
-def affinity_runner(runs, *, nthread):
+def affinity_runner(runs, *, nthread, mcap_dir=None):
     """run_chunk, noting the CPUs this worker may run on in a file named by its pid."""
     cpus = " ".join(map(str, sorted(os.sched_getaffinity(0))))
     Path(os.environ["ARM4DOF_TEST_AFFINITY_DIR"], f"{os.getpid()}.txt").write_text(cpus)
@@ -279,11 +309,11 @@ def test_batch_runner_warm_up_compiles_the_kernels_once() -> None:
     assert out.stdout.split() == ["0", "1", "['geometric',", "'velocity']", "0"]
 
 
-def failing_runner(runs, *, nthread):
+def failing_runner(runs, *, nthread, mcap_dir=None):
     raise FloatingPointError("boom")
 
 
-def short_runner(runs, *, nthread):
+def short_runner(runs, *, nthread, mcap_dir=None):
     return []
 
 

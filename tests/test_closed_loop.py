@@ -18,29 +18,22 @@ from arm4dof.controllers.base import Reference
 from arm4dof.controllers.pseudoinverse import WeightedPinv
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.weights import synergy_matrix
-from arm4dof.envs.core.simulate import Rollout, consistent_start, simulate
+from arm4dof.envs.core import DataStepper, ReachTask, Rollout, Trace, simulate
 from arm4dof.envs.core.trajectory import HumanLikeReach
 
 TIP_TOL_M = 1e-3
 REACH = HumanLikeReach()
 
 
-def run(model: mujoco.MjModel, name: str, *, on_data=None, **options) -> Rollout:
-    """Simulate the paper's reach for 1 s with controller ``name``, from q = 0 at the consistent velocity.
-
-    Args:
-        on_data: Optional ``f(data, result)`` called after every ``mj_step2``.
-    """
+def run(model: mujoco.MjModel, name: str, **options) -> Trace:
+    """Simulate the paper's reach for 1 s with controller ``name``, from q = 0 at the consistent velocity."""
     ctl = controllers.make(name, Robot(model), **options)
-    data = mujoco.MjData(model)
-    consistent_start(ctl, data, Reference(*REACH(0.0)))
-    hook = None if on_data is None else (lambda state, res: on_data(data, res))
-    return simulate(ctl, data, reach=REACH, duration_s=1.0, on_step=hook)
+    return simulate(ctl, ReachTask(timestep_s=model.opt.timestep))
 
 
-def assert_tracks(model: mujoco.MjModel, ro: Rollout) -> None:
+def assert_tracks(model: mujoco.MjModel, ro: Trace) -> None:
     """Tip within 1 mm at all times, voltages in ctrlrange, no saturation, all finite."""
-    assert len(ro.time_s) == 1000
+    assert len(ro.time_s) == 1001 and ro.time_s[-1] == pytest.approx(1.0)
     assert np.all(np.isfinite(ro.q_rad)) and np.all(np.isfinite(ro.voltage_v))
     assert ro.tip_error_m.max() < TIP_TOL_M, f"max tip error {ro.tip_error_m.max():.3e} m"
     lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
@@ -89,13 +82,14 @@ def test_applied_joint_torque_equals_the_commanded_torque(arm, name, inductance)
         model, tol = arm, 1e-9
         assert model.na == 4 and np.all(model.actuator_dynprm[:, 0] > 0)
     errors: list[float] = []
-
-    def check(data: mujoco.MjData, res: controllers.ControlResult) -> None:
+    stepper = DataStepper(model)
+    rollout = Rollout(stepper, ReachTask(timestep_s=model.opt.timestep), controllers.make(name, stepper.robot))
+    rollout.start()
+    for _ in range(1000):
+        res = rollout.control().result
+        rollout.advance()  # qfrc_actuator now holds the torque of the step just taken
         assert not res.saturated.any()
-        errors.append(float(np.abs(data.qfrc_actuator - res.torque_cmd_nm[0]).max()))
-
-    ro = run(model, name, on_data=check)
-    assert ro.tip_error_m.max() < TIP_TOL_M
+        errors.append(float(np.abs(stepper.data.qfrc_actuator - res.torque_cmd_nm[0]).max()))
     assert len(errors) == 1000
     assert max(errors) < tol, f"max |qfrc_actuator - commanded| = {max(errors):.3e} N m"
 

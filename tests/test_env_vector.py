@@ -75,7 +75,7 @@ def test_batched_divergence_truncates_only_that_env(tmp_path, monkeypatch) -> No
     monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
     env = BatchedArm4DOFEnv(3)
     env.reset(seed=0)
-    env.batch.qvel[1] = 1e12
+    env.stepper.fields["qvel"][1] = 1e12
     obs, _, term, trunc, info = env.step(np.zeros((3, 4)))
     assert trunc.tolist() == [False, True, False] and not term.any()
     assert info["diverged"].tolist() == [False, True, False]

@@ -21,7 +21,7 @@ from arm4dof.controllers.extended_jacobian import LinearSynergy, finger_coupling
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 from arm4dof.controllers.weights import model_s, synergy_weight
-from arm4dof.envs.core.simulate import Rollout, consistent_start, simulate
+from arm4dof.envs.core import ReachTask, Trace, simulate
 from arm4dof.envs.core.trajectory import HumanLikeReach
 
 #: A bent arm7 pose, on the synergy manifold below (q3 = q5 = q7 = 0, q6 = -(2/3) q4).
@@ -37,13 +37,12 @@ def arm7_synergy() -> LinearSynergy:
 
 
 def rollout(model: mujoco.MjModel, name: str, reach: HumanLikeReach, q0: np.ndarray, duration_s: float,
-            **options) -> Rollout:
+            **options) -> Trace:
     """Run controller ``name`` on ``reach`` from ``q0`` at the consistent start velocity."""
     ctl = controllers.make(name, Robot(model), **options)
-    data = mujoco.MjData(model)
-    data.qpos[:] = q0
-    consistent_start(ctl, data, Reference(*reach(0.0)))
-    return simulate(ctl, data, reach=reach, duration_s=duration_s)
+    task = ReachTask(timestep_s=model.opt.timestep, start_m=reach.start_m, end_m=reach.end_m,
+                     duration_s=reach.duration_s, horizon_s=duration_s, q0_rad=q0, bump_m=reach.bump_m)
+    return simulate(ctl, task)
 
 
 def arm7_options(robot: Robot, name: str) -> dict:
@@ -64,7 +63,7 @@ def test_controllers_drive_the_7dof_arm_within_1_mm(arm7, name):
     reach = HumanLikeReach(start_m=start, end_m=start + np.array([0.1, -0.1, 0.05]), duration_s=1.0,
                            bump_m=(0.0, 0.2, -0.1))
     ro = rollout(arm7, name, reach, ARM7_START, 1.0, **arm7_options(robot, name))
-    assert ro.q_rad.shape == (1000, 7)
+    assert ro.q_rad.shape == (1001, 7)
     assert ro.tip_error_m.max() < 1e-3, f"max tip error {ro.tip_error_m.max():.3e} m"
     assert not ro.saturated.any()
     lo, hi = arm7.actuator_ctrlrange.T

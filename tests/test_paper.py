@@ -53,10 +53,10 @@ def test_mcap_logs_agree_with_summary(out: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())["controllers"]
     for name in PAPER_CONTROLLERS:
         info = run_info(out / f"{name}.mcap")  # the official reader, every message decoded
-        assert info["counts"]["/joint_states"] == 200 and not info["log_time_backwards"]
+        assert info["counts"]["/joint_states"] == 201 and not info["log_time_backwards"]  # t = 0 .. T
         assert info["metadata"]["arm4dof"]["controller"] == name
-        assert info["metrics"]["electrical_energy_j"] == pytest.approx(summary[name]["electrical_energy_j"],
-                                                                       rel=1e-9, abs=1e-12)
+        for key, value in info["metrics"].items():  # the same sink on the logged numbers: the same bits
+            assert value == summary[name][key], (name, key)
 
 
 def test_without_opengl_everything_but_the_video_is_written(tmp_path: Path, monkeypatch, capsys) -> None:
@@ -89,16 +89,20 @@ def test_summary_agrees_with_joints_csv(out: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())["controllers"]
     for name, cols in _csv(out).items():
         m = summary[name]
+        # Rows are the samples t = 0 .. T; the command of the last one is not applied.
         u = np.column_stack([cols[f"u{i}"] for i in range(1, 5)])
         cur = np.column_stack([cols[f"i{i}"] for i in range(1, 5)])
         tau = np.column_stack([cols[f"tau{i}"] for i in range(1, 5)])
         dt = float(np.diff(cols["t"]).mean())
-        np.testing.assert_allclose(np.abs(u).max(0), m["peak_voltage_v"], rtol=1e-12)
-        np.testing.assert_allclose(np.abs(tau).max(0), m["peak_torque_nm"], rtol=1e-12)
-        np.testing.assert_allclose(np.sum(u * cur) * dt, m["electrical_energy_j"], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(np.abs(u[:-1]).max(0), m["peak_voltage_v"], rtol=1e-12)
+        np.testing.assert_allclose(np.abs(tau[:-1]).max(0), m["peak_torque_nm"], rtol=1e-12)
+        np.testing.assert_allclose(np.abs(cur).max(0), m["peak_current_a"], rtol=1e-12)
+        # The current at the end of each step flowed during it: E = h sum u(k) i(k+1) (eq 9).
+        np.testing.assert_allclose(np.sum(u[:-1] * cur[1:]) * dt, m["electrical_energy_j"], rtol=1e-9, atol=1e-12)
         err = np.linalg.norm(np.column_stack([cols[c] - cols[c + "r"] for c in "xyz"]), axis=1)
         assert err.max() <= m["max_tip_error_m"] * (1 + 1e-9)
-        np.testing.assert_allclose(cols["t"][-1] + dt, 0.2, atol=1e-9)
+        np.testing.assert_allclose(np.sqrt(np.mean(err ** 2)), m["rms_tip_error_m"], rtol=1e-9)
+        np.testing.assert_allclose(cols["t"][-1], 0.2, atol=1e-9)
 
 
 def test_comparison_lists_every_criterion(out: Path) -> None:

@@ -18,7 +18,7 @@ from arm4dof.envs.logs.provenance import model_sha256
 from arm4dof.experiments.cli import main
 from arm4dof.experiments.reach import run_reach
 
-STEPS = 200  # 0.2 s at 1 kHz
+SAMPLES = 201  # 0.2 s at 1 kHz: t = 0, 1 ms, ..., 0.2 s
 PER_STEP = ("/joint_states", "/motors", "/tip", "/tip/reference", "/tf", "/controller")
 
 
@@ -42,8 +42,8 @@ def _topic(msgs, topic):
 def test_counts_per_topic(logged):
     _, _, msgs, _ = logged
     counts = {t: sum(1 for _, tt, _, _ in msgs if tt == t) for t in {t for _, t, _, _ in msgs}}
-    expected = {t: STEPS for t in PER_STEP} | {"/arm/scene": 1, "/camera/reach/image/compressed": 2,
-                                               "/camera/top/image/compressed": 2}
+    expected = {t: SAMPLES for t in PER_STEP} | {"/arm/scene": 1, "/camera/reach/image/compressed": 3,
+                                                 "/camera/top/image/compressed": 3}  # images at 0, 0.1, 0.2 s
     assert counts == expected
 
 
@@ -52,7 +52,7 @@ def test_log_times_are_sim_time_and_never_go_backwards(logged):
     times = np.array([t for _, _, t, _ in msgs])  # file order
     assert np.all(np.diff(times) >= 0)
     js = np.array([t for _, topic, t, _ in msgs if topic == "/joint_states"])
-    np.testing.assert_array_equal(js, np.round(run.rollout.time_s * 1e9).astype(np.int64))
+    np.testing.assert_array_equal(js, np.round(run.trace.time_s * 1e9).astype(np.int64))
 
 
 def test_schemas_are_foxglove_except_the_two_documented(logged):
@@ -66,15 +66,16 @@ def test_schemas_are_foxglove_except_the_two_documented(logged):
 
 def test_values_match_the_rollout(logged):
     _, run, msgs, _ = logged
-    r = run.rollout
+    r = run.trace
     q = np.array([[j.position for j in m.joints] for m in _topic(msgs, "/joint_states")])
     np.testing.assert_array_equal(q, r.q_rad)
     motors = _topic(msgs, "/motors")
     u = np.array([[m.voltage_v for m in s.motors] for s in motors])
     i = np.array([[m.current_a for m in s.motors] for s in motors])
     np.testing.assert_array_equal(u, r.voltage_v)
-    np.testing.assert_allclose(i, r.current_a, rtol=0, atol=1e-12)
-    assert np.sum(u * i) * 1e-3 == pytest.approx(r.electrical_energy_j, rel=1e-12)
+    np.testing.assert_array_equal(i, r.current_a)
+    # eq 9's energy, by hand: the current at the end of each step flowed during it
+    assert np.sum(u[:-1] * i[1:]) * 1e-3 == pytest.approx(run.summary["electrical_energy_j"], rel=1e-12)
     ref = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
                     for p in _topic(msgs, "/tip/reference")])
     np.testing.assert_allclose(ref, r.ref_m, atol=1e-12)
@@ -123,7 +124,9 @@ def test_scene_and_images(logged):
 def test_metadata_record(logged):
     _, _, _, meta = logged
     m = meta["arm4dof"]
-    assert m["controller"] == "energy" and m["weights"] == "identity" and m["seed"] == "none"
+    assert m["controller"] == "energy" and m["weights"] == "identity" and m["seed"] == "null"  # no random input
+    options = json.loads(m["controller_options"])  # every option that shaped the run, e.g. eq 64's regularisation
+    assert options["name"] == "energy" and "regularisation" in options and m["start_rule"]
     assert m["model_sha256"] == model_sha256(load_model())
     motors = json.loads(m["motors"])
     assert len(motors) == 4 and motors[0]["gear"] == 156.0 and m["package_version"]
@@ -133,9 +136,11 @@ def test_inspect_prints_counts_and_metrics(logged, capsys):
     path, run, _, _ = logged
     assert main(["inspect", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["counts"]["/joint_states"] == STEPS and info["log_time_backwards"] == 0
-    assert info["duration_s"] == pytest.approx(0.199)
-    assert info["metrics"]["max_tip_error_m"] == pytest.approx(run.rollout.tip_error_m.max(), rel=1e-12)
+    assert info["counts"]["/joint_states"] == SAMPLES and info["log_time_backwards"] == 0
+    assert info["duration_s"] == pytest.approx(0.2)
+    assert info["metrics"]["max_tip_error_m"] == pytest.approx(run.trace.tip_error_m.max(), rel=1e-12)
+    for key, value in info["metrics"].items():  # the same metrics sink, fed from the log: the same bits
+        assert value == run.summary[key], key
     assert main(["inspect", str(path)]) == 0
     text = capsys.readouterr().out
     assert "foxglove.JointStates" in text and "model_sha256" in text and "rms_tip_error_m" in text

@@ -28,7 +28,7 @@ def run_log(tmp_path_factory):
 
 def test_write_video_from_rollout(tmp_path, run_log):
     _, run = run_log
-    n = write_video(run.rollout, tmp_path / "a.mp4", fps=30, width=160, height=120)
+    n = write_video(run.trace, tmp_path / "a.mp4", fps=30, width=160, height=120)
     frames, meta = _frames(tmp_path / "a.mp4")
     assert n == 6 and frames.shape == (6, 120, 160, 3)  # 0.2 s x 30 fps, real time
     assert meta["codec"] == "h264" and meta["fps"] == pytest.approx(30)
@@ -50,6 +50,6 @@ def test_cli_replay_and_grid(tmp_path, run_log, capsys):
 
 def test_grid_pads_a_shorter_run(tmp_path, run_log):
     _, run = run_log
-    short = run_reach("velocity", duration_s=0.1).rollout
-    n = write_grid_video([run.rollout, short], tmp_path / "p.mp4", fps=30, tile_width=80, tile_height=60)
+    short = run_reach("velocity", duration_s=0.1).trace
+    n = write_grid_video([run.trace, short], tmp_path / "p.mp4", fps=30, tile_width=80, tile_height=60)
     assert n == 6 and _frames(tmp_path / "p.mp4")[0].shape == (6, 60, 160, 3)

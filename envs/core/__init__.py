@@ -1,1 +1,18 @@
-"""The simulation core: one closed loop (the rollout) over a stepper, with sinks as outputs."""
+"""The simulation core: one closed loop (the rollout) over a stepper, with sinks as outputs.
+
+    task (reference, start) --+
+    stepper (MjData | Batch) --+--> Rollout --> StepRecord per step --> sinks (metrics, trace, MCAP, ...)
+    policy (criterion | action) -+
+"""
+
+from .actions import ActionPolicy
+from .metrics import METRIC_KEYS, MetricsSink
+from .rollout import DIVERGENCE_WARNINGS, Rollout, StepRecord
+from .simulate import simulate
+from .stepper import BatchStepper, DataStepper
+from .task import START_RULE, PathTask, ReachTask, StartNoise, solve_ik
+from .trace import Trace, TraceSink
+
+__all__ = ["ActionPolicy", "BatchStepper", "DataStepper", "DIVERGENCE_WARNINGS", "METRIC_KEYS", "MetricsSink",
+           "PathTask", "ReachTask", "Rollout", "START_RULE", "StartNoise", "StepRecord", "Trace", "TraceSink",
+           "simulate", "solve_ik"]

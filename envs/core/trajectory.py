@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from arm4dof.errors import UsageError
+
 __all__ = ["HumanLikeReach", "PAPER_START_M", "PAPER_END_M", "PAPER_BUMP_M"]
 
 PAPER_START_M = (1.0, 1.0, 1.0)
@@ -25,9 +27,9 @@ PAPER_BUMP_M = (0.0, 2.0, -1.0)
 def _vec3(name: str, value: ArrayLike) -> NDArray[np.float64]:
     arr = np.asarray(value, dtype=float)
     if arr.shape[-1:] != (3,):
-        raise ValueError(f"{name} must have a trailing axis of length 3, got shape {arr.shape}")
+        raise UsageError(f"{name} must have a trailing axis of length 3, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr}")
+        raise UsageError(f"{name} must be finite, got {arr}")
     return arr
 
 
@@ -58,7 +60,7 @@ class HumanLikeReach:
         b = _vec3("bump_m", self.bump_m)
         T = np.asarray(self.duration_s, dtype=float)
         if not np.all(np.isfinite(T)) or np.any(T <= 0):
-            raise ValueError(f"duration_s must be finite and > 0, got {self.duration_s}")
+            raise UsageError(f"duration_s must be finite and > 0, got {self.duration_s}")
         object.__setattr__(self, "_arrays", (x0, xk, b, T))
 
     def __call__(self, t_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
@@ -73,7 +75,7 @@ class HumanLikeReach:
         x0, xk, b, T = self._arrays
         t = np.asarray(t_s, dtype=float)
         if not np.all(np.isfinite(t)):
-            raise ValueError("t_s must be finite")
+            raise UsageError("t_s must be finite")
         s = np.clip(t / T, 0.0, 1.0)
         inside = ((t >= 0) & (t <= T)).astype(float)
         alpha = s * s * (6.0 - 8.0 * s + 3.0 * s * s)

@@ -6,37 +6,61 @@ import math
 from typing import Any
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.assets import load_model
-from arm4dof.controllers.motor import torque_to_voltage
 from arm4dof.controllers.robot import Robot
-from arm4dof.controllers.state import State
-
-from arm4dof.envs.render.offscreen import OffscreenRenderer
-from arm4dof.envs.gym.task import (DIVERGENCE_WARNINGS, WARNING_NAMES, RewardWeights, observation_slices,
-                   observation_space, plan_episode)
+from arm4dof.envs.core import ActionPolicy, DataStepper, ReachTask, Rollout, StartNoise
+from arm4dof.envs.core.actions import ACTION_MODES
 from arm4dof.envs.core.trajectory import PAPER_END_M, PAPER_START_M
+from arm4dof.envs.gym.task import (WARNING_NAMES, Episode, RewardWeights, observation_slices,
+                                   observation_space, observe, outcome, plan_episode)
+from arm4dof.envs.render.offscreen import OffscreenRenderer
+from arm4dof.errors import UsageError
 
-__all__ = ["Arm4DOFEnv", "check_action"]
+__all__ = ["Arm4DOFEnv", "check_action", "control_period"]
 
-ACTION_MODES = ("voltage", "torque")
+
+def control_period(rollout: Rollout, frame_skip: int, active: NDArray | None = None) -> tuple[NDArray, NDArray]:
+    """Control and advance ``rollout`` ``frame_skip`` times with its policy's held action.
+
+    Returns:
+        The electrical energy h sum u . i drawn in the period, with i the current at the end of each
+        step (eq 9) [J], ``(B,)``, and which MuJoCo warnings were raised, ``(B, mjNWARNING)`` bool.
+    """
+    stepper, h = rollout.stepper, rollout.robot.model.opt.timestep
+    energy = np.zeros(rollout.batch_size)
+    warned = np.zeros(stepper.warnings.shape, dtype=bool)
+    for _ in range(frame_skip):
+        u = rollout.control().result.voltage_v
+        before = stepper.warnings.copy()
+        rollout.advance(active)
+        warned |= stepper.warnings > before
+        state, _ = rollout.observe()  # cached: the next control reads the same state
+        energy += h * np.sum(u * state.current_a, axis=-1)
+    if active is not None:
+        energy *= active
+        warned &= active[:, None]
+    return energy, warned
+
+
+class ActionError(UsageError):
+    """An action of the wrong shape, not numeric, or holding NaN or inf."""
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> NDArray:
-    """Return ``action`` as float64 or raise ``ValueError`` on a wrong shape, NaN or inf."""
+    """Return ``action`` as float64 or raise :class:`ActionError` on a wrong shape, NaN or inf."""
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"action must be numeric with shape {shape}: {exc}") from exc
+        raise ActionError(f"action must be numeric with shape {shape}: {exc}") from exc
     if a.shape != shape:
-        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+        raise ActionError(f"action must have shape {shape}, got {a.shape}")
     if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():  # sum: fast path
-        raise ValueError(f"action holds NaN or inf at {np.argwhere(~np.isfinite(a)).tolist()}: {a}")
+        raise ActionError(f"action holds NaN or inf at {np.argwhere(~np.isfinite(a)).tolist()}: {a}")
     return a
 
 
@@ -91,7 +115,8 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     ## Starting State
     q0 solves the inverse kinematics of x0 from ``qpos0`` (q0 = 0 for the paper's x0 = (1, 1, 1) m)
     unless given; qd0 = J^+ xd_ref(-h/2), the minimum-norm velocity on the reference (eq 50).
-    Then U(-noise, noise) is added to every q and every qd; currents start at 0.
+    Then ``noise * N(0, 1)`` is added to every q and every qd (the core's one start rule,
+    :mod:`arm4dof.envs.core.task`, drawn from the env's generator); currents start at 0.
     ``reset(options=...)`` accepts ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad``,
     ``qd0_rad_s`` and ``noise``; unknown keys raise ``ValueError``.
 
@@ -116,7 +141,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     | ``duration_s``      | 1.0              | T [s]                                          |
     | ``settle_s``        | 0.0              | extra time holding xk [s]                      |
     | ``q0_rad``          | ``None``         | initial q (default: inverse kinematics of x0)  |
-    | ``reset_noise_scale`` | 0.0            | half-width of the uniform noise on q0, qd0     |
+    | ``reset_noise_scale`` | 0.0            | standard deviation of the noise on q0, qd0     |
     | ``normalize_action`` | ``False``       | action box [-1, 1], scaled to the limits        |
     | ``tracking_weight``, ``energy_weight``, ``effort_weight`` | 1, 0, 0 | reward weights |
     | ``render_mode``     | ``None``         | ``"rgb_array"`` or ``"depth_array"`` (offscreen) |
@@ -126,7 +151,9 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     ``metadata["render_fps"]`` is round(1 / dt).
 
     ## Version History
-    * v0: Initial version (MuJoCo 4.0, Gymnasium 1.x, v5 conventions).
+    * v0: Initial version (MuJoCo 4.0, Gymnasium 1.x, v5 conventions). Since arm4dof 0.2 the start
+      noise is Gaussian with standard deviation ``reset_noise_scale`` (it was uniform), the
+      campaigns' noise model; with the default 0 nothing changed.
     """
 
     metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 1000}
@@ -145,13 +172,12 @@ class Arm4DOFEnv(gym.Env, EzPickle):
                           energy_weight=energy_weight, effort_weight=effort_weight, render_mode=render_mode,
                           width=width, height=height, camera=camera)
         if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
-            raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+            raise UsageError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
         if action not in ACTION_MODES:
-            raise ValueError(f"action must be one of {ACTION_MODES}, got {action!r}")
+            raise UsageError(f"action must be one of {ACTION_MODES}, got {action!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}")
+            raise UsageError(f"render_mode must be None or one of {self.metadata['render_modes']}")
         self.model = load_model(model_path)
-        self.data, self._scratch = mujoco.MjData(self.model), mujoco.MjData(self.model)
         self.robot = Robot(self.model)
         self.frame_skip, self.action_mode, self.render_mode = int(frame_skip), action, render_mode
         self.normalize_action = bool(normalize_action)
@@ -162,6 +188,10 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         OffscreenRenderer.check_args(self.model, **self._render_args)
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / self.dt))}
         self._setup_spaces()
+        self.stepper = DataStepper(self.model, self.robot)
+        self.data = self.stepper.data
+        self.policy = ActionPolicy(self.robot, 1, action)
+        self.rollout: Rollout | None = None
         self._renderer: OffscreenRenderer | None = None
         self.reset()  # validates the defaults now; gymnasium.make resets again before use
 
@@ -180,85 +210,57 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self._u_max = np.max(np.abs(r.ctrlrange_v), axis=1)
         self.observation_space = observation_space(nv, nu)
         self._slices = observation_slices(nv, nu)
-        self._has_current = r.act_index >= 0
-        self._current_src = r.act_index[self._has_current]
-        self._all_current = bool(self._has_current.all())
 
     @property
     def dt(self) -> float:
         """Control period [s]: ``timestep * frame_skip``."""
         return self.model.opt.timestep * self.frame_skip
 
+    def physical_action(self, action: Any, shape: tuple[int, ...]) -> NDArray:
+        """The action validated, clipped to the box and mapped to volts or newton metres."""
+        a = np.minimum(np.maximum(check_action(action, shape), self._low), self._high)
+        return self.action_offset + self.action_scale * a if self.normalize_action else a
+
+    def episode_task(self, ep: Episode) -> ReachTask:
+        """The core task of an episode."""
+        return ReachTask(timestep_s=self.model.opt.timestep, start_m=ep.start_m, end_m=ep.end_m,
+                         duration_s=ep.duration_s, horizon_s=ep.horizon_s, q0_rad=ep.q0_rad,
+                         qd0_rad_s=ep.qd0_rad_s)
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray, dict[str, Any]]:
         """Start an episode; see the class docstring for ``options``."""
         super().reset(seed=seed)
-        ep = plan_episode(self.robot, self._scratch, self._defaults, options, self.np_random, self.dt)
+        ep = plan_episode(self.model.nv, self._defaults, options, self.dt)
+        task = self.episode_task(ep)
+        self.rollout = Rollout(self.stepper, task, self.policy, noise=StartNoise(ep.noise, ep.noise),
+                               rngs=[self.np_random])
+        self.rollout.start()
         self.episode, self._k = ep, 0
-        self._ref = np.concatenate(ep.reach(np.arange(ep.n_steps + 1) * self.dt), axis=-1)
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        d.qpos[:], d.qvel[:] = ep.q0_rad, ep.qd0_rad_s
-        mujoco.mj_forward(m, d)
-        obs = self._obs()
+        obs = observe(self._slices, *self.rollout.observe())[0]
         return obs, {"tracking_error_m": self._error(obs), "n_steps": ep.n_steps}
-
-    def _currents(self) -> NDArray:
-        if self._all_current:
-            return self.data.act[self._current_src]
-        cur = np.zeros(self.model.nu)
-        cur[self._has_current] = self.data.act[self._current_src]
-        return cur
-
-    def _obs(self) -> NDArray:
-        d, sl = self.data, self._slices
-        obs = np.empty(self.observation_space.shape[0])
-        obs[sl["q_rad"]] = d.qpos[self.robot.qpos_index]
-        obs[sl["qd_rad_s"]] = d.qvel
-        obs[sl["current_a"]] = self._currents()
-        obs[sl["tip_m"]] = d.site_xpos[self.robot.site_id]
-        obs[sl["x_ref_m"].start:] = self._ref[min(self._k, self.episode.n_steps)]
-        return obs
 
     def _error(self, obs: NDArray) -> float:
         e = obs[self._slices["x_ref_m"]] - obs[self._slices["tip_m"]]
         return math.sqrt(float(e @ e))
 
-    def _voltage(self, action: Any) -> NDArray:
-        a = np.minimum(np.maximum(check_action(action, self.action_space.shape), self._low), self._high)
-        if self.normalize_action:
-            a = self.action_offset + self.action_scale * a
-        if self.action_mode == "voltage":
-            return a
-        state = State.from_data(self.robot, self.data)
-        return torque_to_voltage(self.robot, state, a[None]).voltage_v[0]
-
     def step(self, action: Any) -> tuple[NDArray, float, bool, bool, dict[str, Any]]:
-        """Apply the action for ``frame_skip`` physics steps (mj_step2 then mj_step1, so the
-        kinematics in the observation are those of the new state)."""
-        u = self._voltage(action)
-        m, d = self.model, self.data
-        warn0, energy = d.warning.number.copy(), 0.0
-        for _ in range(self.frame_skip):
-            d.ctrl[:] = u
-            mujoco.mj_step2(m, d)
-            mujoco.mj_step1(m, d)
-            energy += m.opt.timestep * float(u @ self._currents())
+        """Hold the action for ``frame_skip`` physics steps of the rollout; observe the new state."""
+        self.policy.set(self.physical_action(action, self.action_space.shape)[None])
+        energy, warned = control_period(self.rollout, self.frame_skip)
         self._k += 1
-        warned = np.flatnonzero(d.warning.number != warn0).tolist()
-        obs = self._obs()
-        diverged = not math.isfinite(float(obs.sum())) or any(w in DIVERGENCE_WARNINGS for w in warned)
-        if diverged:
+        obs = observe(self._slices, *self.rollout.observe())
+        diverged = bool(self.rollout.diverged[0])
+        if diverged or not np.isfinite(obs).all():
+            diverged = True
             obs = np.clip(np.nan_to_num(obs), self.observation_space.low, self.observation_space.high)
-        error = self._error(obs)
-        u_n = u / self._u_max
-        w = self.weights
-        terms = (-w.tracking_per_m * error, -w.energy_per_j * energy, -w.effort * float(u_n @ u_n))
+        u = self.stepper.ctrl
+        reward, info = outcome(self.weights, obs, self._slices, energy, u / self._u_max, self.dt)
+        info = {k: float(v[0]) for k, v in info.items()}
+        info["warnings"] = tuple(WARNING_NAMES[i] for i in np.flatnonzero(warned[0]))
+        info["diverged"] = diverged
         truncated = diverged or self._k >= self.episode.n_steps
-        info = {"tracking_error_m": error, "reward_tracking": terms[0], "reward_energy": terms[1],
-                "reward_effort": terms[2], "electrical_power_w": energy / self.dt, "energy_j": energy,
-                "warnings": tuple(WARNING_NAMES[i] for i in warned), "diverged": diverged}
-        return obs, terms[0] + terms[1] + terms[2], False, truncated, info
+        return obs[0], float(reward[0]), False, truncated, info
 
     def render(self) -> NDArray | None:
         """The current frame: RGB ``(H, W, 3)`` uint8 or depth ``(H, W)`` float32 [m]."""

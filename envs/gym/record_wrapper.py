@@ -1,4 +1,10 @@
-"""``RecordMcap``: a Gymnasium wrapper that logs each episode of ``Arm4DOF-v0`` to its own MCAP file."""
+"""``RecordMcap``: a Gymnasium wrapper that logs each episode of ``Arm4DOF-v0`` to its own MCAP file.
+
+The recorder is a sink on the environment's rollout: every physics step of the episode is
+logged (the same messages as ``arm4dof run --mcap``, less ``/controller``: an agent has no
+criterion), and when the episode ends, or is cut short by a reset or ``close``, its last state
+is logged with the held action's command.
+"""
 
 from __future__ import annotations
 
@@ -6,28 +12,13 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
-from arm4dof.envs.logs import foxglove as fx
-from arm4dof.envs.logs.recorder import Recorder, _quat_of
-from arm4dof.envs.logs.provenance import run_metadata
-from arm4dof.envs.gym.task import observation_slices
+from arm4dof.envs.core import START_RULE
+from arm4dof.envs.logs.provenance import mcap_metadata, provenance
+from arm4dof.envs.logs.recorder import Recorder
+from arm4dof.envs.logs.sink import McapSink
 
-__all__ = ["RecordMcap", "sample_from_env"]
-
-
-def sample_from_env(env: Any, obs: np.ndarray) -> fx.StepSample:
-    """The sample of an ``Arm4DOFEnv`` after ``reset`` or ``step`` (kinematics current at ``data.time``).
-
-    The voltage is the one held over the last period (``data.ctrl``), the torque the motors'
-    joint torque of the last physics step (``qfrc_actuator``), the current ``data.act``.
-    """
-    m, d, robot = env.model, env.data, env.robot
-    sl = observation_slices(m.nv, m.nu)
-    return fx.StepSample(time_s=float(d.time), q_rad=obs[sl["q_rad"]], qd_rad_s=obs[sl["qd_rad_s"]],
-                         torque_nm=d.qfrc_actuator[robot.act_dof].copy(), voltage_v=d.ctrl.copy(),
-                         current_a=obs[sl["current_a"]], tip_m=obs[sl["tip_m"]], ref_m=obs[sl["x_ref_m"]],
-                         tip_quat=_quat_of(d.site_xmat[robot.site_id]))
+__all__ = ["RecordMcap"]
 
 
 class RecordMcap(gym.Wrapper):
@@ -49,30 +40,37 @@ class RecordMcap(gym.Wrapper):
         self.recorder: Recorder | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Close the previous episode's file, start a new one and log the initial state."""
-        obs, info = self.env.reset(seed=seed, options=options)
+        """Close the previous episode's file, start a new one on the new episode's rollout."""
         self._close_recorder()
+        obs, info = self.env.reset(seed=seed, options=options)
         self._episode += 1
         base = self.env.unwrapped
-        meta = run_metadata(base.model, controller=self.policy, seed=seed, episode=self._episode,
-                            control_period_s=float(base.dt))
-        self.recorder = Recorder(self.path_pattern.format(episode=self._episode), base.model, metadata=meta,
+        env_options = {"action": base.action_mode, "normalize_action": base.normalize_action,
+                       "frame_skip": base.frame_skip, "reset_options": options or {}}
+        record = provenance(base.model, controller=self.policy, options=env_options, start_rule=START_RULE, seed=seed,
+                            episode=self._episode, control_period_s=float(base.dt))
+        self.recorder = Recorder(self.path_pattern.format(episode=self._episode), base.model,
+                                 metadata=mcap_metadata(record),
                                  controller=self.policy, **self._options)
-        self.recorder.write_sample(base.data, sample_from_env(base, np.asarray(obs)))
+        base.rollout.sinks.append(McapSink(self.recorder, diagnostics=False))
         return obs, info
 
     def step(self, action: Any):
-        """Step the env and log the new state."""
+        """Step the env; at the end of the episode log its final state."""
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if self.recorder is not None:
-            self.recorder.write_sample(self.env.unwrapped.data, sample_from_env(self.env.unwrapped,
-                                                                                np.asarray(obs)))
+        if terminated or truncated:
+            self._close_recorder()
         return obs, reward, terminated, truncated, info
 
     def _close_recorder(self) -> None:
+        """Log the episode's last state (one control of the held action, not applied) and close."""
         if self.recorder is not None:
-            self.recorder.close()
-            self.recorder = None
+            try:
+                self.env.unwrapped.rollout.control()
+            finally:
+                self.env.unwrapped.rollout.sinks.pop()
+                self.recorder.close()
+                self.recorder = None
 
     def close(self) -> None:
         """Close the open MCAP file and the environment."""

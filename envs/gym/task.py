@@ -1,9 +1,9 @@
-"""The reaching task shared by the single and the batched environment.
+"""The reaching task as both Gymnasium environments see it: episodes, observation, reward and info.
 
-Everything that decides *what* an episode is lives here, so ``Arm4DOFEnv`` and
-``BatchedArm4DOFEnv`` run the same code and give bit-identical episodes:
-the observation layout and bounds, the reset options, the initial state
-(inverse kinematics and a consistent start velocity) and the reward.
+Everything that decides what an episode is and what the agent is told lives here, written
+once over a leading batch axis, so that ``Arm4DOFEnv`` (B = 1) and ``BatchedArm4DOFEnv``
+run the same code and give bit-identical episodes. The simulation itself is the core's
+rollout; the start state follows its start rule (:mod:`arm4dof.envs.core.task`).
 """
 
 from __future__ import annotations
@@ -17,28 +17,24 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.base import Reference
-from arm4dof.controllers.pseudoinverse import WeightedPinv
-from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
+from arm4dof.errors import UsageError
 
-from arm4dof.envs.core.trajectory import PAPER_BUMP_M, HumanLikeReach
-
-__all__ = ["RESET_OPTIONS", "DIVERGENCE_WARNINGS", "Episode", "RewardWeights", "observation_space",
-           "observation_slices", "plan_episode", "solve_ik", "check_weight"]
+__all__ = ["RESET_OPTIONS", "WARNING_NAMES", "Episode", "RewardWeights", "check_weight", "observation_space",
+           "observation_slices", "observe", "plan_episode", "outcome"]
 
 #: Keys ``reset(options=...)`` accepts.
 RESET_OPTIONS = frozenset({"start_m", "end_m", "duration_s", "settle_s", "q0_rad", "qd0_rad_s", "noise"})
-#: MuJoCo warnings that mean the simulation diverged (MuJoCo then resets the data itself).
-DIVERGENCE_WARNINGS = frozenset(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-                                                  mujoco.mjtWarning.mjWARN_BADQACC))
+#: Names of MuJoCo's warnings, by index.
 WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING)))
 _BOUND = 1e9  # finite sentinel for unbounded quantities (angles, rates, currents, reference)
 
 
 def check_weight(name: str, value: float) -> float:
-    """Return a finite, non-negative float or raise ``ValueError`` naming it."""
+    """Return a finite, non-negative float or raise :class:`UsageError` naming it."""
     value = float(value)
     if not np.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        raise UsageError(f"{name} must be finite and >= 0, got {value}")
     return value
 
 
@@ -61,6 +57,16 @@ def observation_space(nv: int, nu: int) -> spaces.Box:
     return spaces.Box(-high, high, dtype=np.float64)
 
 
+def observe(slices: dict[str, slice], state: State, ref: Reference) -> NDArray:
+    """The observations ``(B, D)`` of a state and its reference."""
+    obs = np.empty((state.batch_size, slices["xdd_ref_m_s2"].stop))
+    for name, value in (("q_rad", state.q), ("qd_rad_s", state.qd), ("current_a", state.current_a),
+                        ("tip_m", state.tip_m), ("x_ref_m", ref.x_m), ("xd_ref_m_s", ref.xd_m_s),
+                        ("xdd_ref_m_s2", ref.xdd_m_s2)):
+        obs[:, slices[name]] = value
+    return obs
+
+
 @dataclass(frozen=True)
 class RewardWeights:
     """Weights of r = -w_x |x_ref - x| - w_E E_el - w_u sum (u / u_max)^2.
@@ -79,93 +85,66 @@ class RewardWeights:
         for name in ("tracking_per_m", "energy_per_j", "effort"):
             check_weight(name, getattr(self, name))
 
-    def terms(self, error_m: NDArray, energy_j: NDArray, u_norm: NDArray) -> tuple[NDArray, ...]:
-        """Reward terms ``(tracking, energy, effort)``, batched over leading axes."""
-        return (-self.tracking_per_m * error_m, -self.energy_per_j * energy_j,
-                -self.effort * np.sum(u_norm * u_norm, axis=-1))
+
+def outcome(weights: RewardWeights, obs: NDArray, slices: dict[str, slice], energy_j: NDArray, u_norm: NDArray,
+            dt_s: float) -> tuple[NDArray, dict[str, NDArray]]:
+    """Reward ``(B,)`` and the info arrays of one control period, from the observation after it."""
+    err = obs[:, slices["x_ref_m"]] - obs[:, slices["tip_m"]]
+    error = np.sqrt(np.sum(err * err, axis=-1))
+    terms = (-weights.tracking_per_m * error, -weights.energy_per_j * energy_j,
+             -weights.effort * np.sum(u_norm * u_norm, axis=-1))
+    info = {"tracking_error_m": error, "reward_tracking": terms[0], "reward_energy": terms[1],
+            "reward_effort": terms[2], "electrical_power_w": energy_j / dt_s, "energy_j": energy_j}
+    return terms[0] + terms[1] + terms[2], info
 
 
 @dataclass(frozen=True)
 class Episode:
-    """One episode's reference and initial state."""
+    """One episode's reach, length and start (noise not yet drawn).
 
-    reach: HumanLikeReach
+    Attributes:
+        start_m, end_m: x0, xk [m]. duration_s: T [s]. n_steps: control periods of T + settle.
+        q0_rad, qd0_rad_s: given start, or None for the start rule's. noise: sigma of the start noise.
+    """
+
+    start_m: NDArray
+    end_m: NDArray
+    duration_s: float
+    horizon_s: float
     n_steps: int
-    q0_rad: NDArray
-    qd0_rad_s: NDArray
+    q0_rad: NDArray | None
+    qd0_rad_s: NDArray | None
+    noise: float
 
 
 def _vector(name: str, value: ArrayLike, size: int) -> NDArray:
     arr = np.array(value, dtype=float).reshape(-1)
     if arr.shape != (size,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be {size} finite numbers, got {value!r}")
+        raise UsageError(f"{name} must be {size} finite numbers, got {value!r}")
     return arr
 
 
-def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: float = 1e-12) -> NDArray:
-    """Joint angles whose tip is at ``target_m``, by damped Newton from the model's ``qpos0``.
-
-    Raises:
-        ValueError: If the target is not reached to 1e-9 m (out of the workspace).
-    """
-    m = robot.model
-    q = m.qpos0.copy()
-    jac = np.zeros((3, m.nv))
-    for _ in range(100):
-        data.qpos[:] = q
-        mujoco.mj_fwdPosition(m, data)
-        err = target_m - data.site_xpos[robot.site_id]
-        if np.linalg.norm(err) <= tol_m:
-            return q
-        mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
-        q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
-    if np.linalg.norm(err) > 1e-9:
-        raise ValueError(f"start point {target_m} is out of reach (residual {np.linalg.norm(err):.3g} m)")
-    return q
-
-
-def _consistent_velocity(robot: Robot, data: mujoco.MjData, q: NDArray, reach: HumanLikeReach) -> NDArray:
-    """Minimum-norm qd with J qd = xd_ref(-h/2) (eq 50 at t = 0), so the tip starts on the reference."""
-    m = robot.model
-    data.qpos[:] = q
-    mujoco.mj_fwdPosition(m, data)
-    jac = np.zeros((3, m.nv))
-    mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
-    xd_lag = Reference(*reach(0.0)).lagged_velocity(m.opt.timestep)
-    return WeightedPinv().solve(jac[None], np.eye(m.nv), xd_lag[None]).x[0]
-
-
-def plan_episode(robot: Robot, scratch: mujoco.MjData, defaults: Mapping[str, Any],
-                 options: Mapping[str, Any] | None, rng: np.random.Generator, dt_s: float) -> Episode:
-    """Validate the reset options and draw the initial state.
-
-    The noise is ``U(-noise, noise)`` on every q (always drawn) and then on every qd,
-    in that order, so a seed fixes the episode.
+def plan_episode(nv: int, defaults: Mapping[str, Any], options: Mapping[str, Any] | None, dt_s: float) -> Episode:
+    """Validate the reset options over the defaults and describe the episode.
 
     Args:
-        robot: The arm.
-        scratch: An ``MjData`` this function may overwrite.
-        defaults: ``start_m``, ``end_m``, ``duration_s``, ``settle_s`` and ``noise``.
+        nv: Number of joints.
+        defaults: ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad`` and ``noise``.
         options: ``reset`` options, keys in :data:`RESET_OPTIONS`.
-        rng: The environment's generator.
         dt_s: Control period [s].
     """
     opts = dict(options or {})
     unknown = set(opts) - RESET_OPTIONS
     if unknown:
-        raise ValueError(f"unknown reset options {sorted(unknown)}; valid: {sorted(RESET_OPTIONS)}")
+        raise UsageError(f"unknown reset options {sorted(unknown)}; valid: {sorted(RESET_OPTIONS)}")
     cfg = {**defaults, **opts}
-    nv = robot.nv
-    start, end = _vector("start_m", cfg["start_m"], 3), _vector("end_m", cfg["end_m"], 3)
-    duration, settle = float(cfg["duration_s"]), check_weight("settle_s", cfg["settle_s"])
-    reach = HumanLikeReach(start, end, duration, PAPER_BUMP_M)
-    noise = check_weight("noise", cfg["noise"])
-    q0 = _vector("q0_rad", cfg["q0_rad"], nv) if cfg.get("q0_rad") is not None else solve_ik(robot, scratch, start)
-    q0 = q0 + rng.uniform(-noise, noise, nv)
-    if cfg.get("qd0_rad_s") is not None:
-        qd0 = _vector("qd0_rad_s", cfg["qd0_rad_s"], nv)
-    else:
-        qd0 = _consistent_velocity(robot, scratch, q0, reach)
-    qd0 = qd0 + rng.uniform(-noise, noise, nv)
+    duration = float(cfg["duration_s"])
+    if not np.isfinite(duration) or duration <= 0:
+        raise UsageError(f"duration_s must be finite and > 0, got {cfg['duration_s']!r}")
+    settle = check_weight("settle_s", cfg["settle_s"])
     n_steps = max(1, int(round((duration + settle) / dt_s)))
-    return Episode(reach=reach, n_steps=n_steps, q0_rad=q0, qd0_rad_s=qd0)
+    q0 = None if cfg.get("q0_rad") is None else _vector("q0_rad", cfg["q0_rad"], nv)
+    qd0 = None if cfg.get("qd0_rad_s") is None else _vector("qd0_rad_s", cfg["qd0_rad_s"], nv)
+    return Episode(start_m=_vector("start_m", cfg["start_m"], 3), end_m=_vector("end_m", cfg["end_m"], 3),
+                   duration_s=duration, horizon_s=duration + settle, n_steps=n_steps, q0_rad=q0, qd0_rad_s=qd0,
+                   noise=check_weight("noise", cfg["noise"]))

@@ -23,7 +23,7 @@ from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 from numpy.typing import NDArray
 
-from arm4dof.errors import McapFileError
+from arm4dof.errors import McapFileError, UsageError
 
 __all__ = ["McapFileError", "Trajectory", "check_mcap", "decoded_messages", "read_trajectory",
            "run_info", "recover", "RecoverResult"]
@@ -117,18 +117,27 @@ def read_trajectory(path: str | Path) -> Trajectory:
 
 
 def _metrics(per_topic: dict[str, list], timestep_s: float) -> dict[str, Any]:
+    """The run metrics of the logged samples, by the same sink as the run itself
+    (:class:`~arm4dof.envs.core.metrics.MetricsSink`): K = samples - 1; ``diverged`` is not logged,
+    and ``saturated_steps`` only where ``/controller`` was."""
+    from arm4dof.envs.core.metrics import MetricsSink
+
     tip, ref = np.array(per_topic["/tip"]), np.array(per_topic["/tip/reference"])
-    out: dict[str, Any] = {}
-    if len(tip) and len(tip) == len(ref):
-        err = np.linalg.norm(ref - tip, axis=1)
-        out.update(max_tip_error_m=float(err.max()), rms_tip_error_m=float(np.sqrt(np.mean(err**2))))
-    motors = np.array(per_topic["/motors"])  # (K, n, [u, i, tau])
-    if motors.size:
-        out["electrical_energy_j"] = float(np.sum(motors[..., 0] * motors[..., 1]) * timestep_s)
-        out["peak_torque_nm"] = np.abs(motors[..., 2]).max(axis=0).tolist()
-        out["peak_voltage_v"] = np.abs(motors[..., 0]).max(axis=0).tolist()
-    if per_topic["/controller"]:
-        out["saturated_steps"] = int(sum(per_topic["/controller"]))
+    motors, q = np.array(per_topic["/motors"]), np.array(per_topic["/joint_states"])  # (K+1, n, [u, i, tau])
+    n = len(tip)
+    if not n or not (len(ref) == len(motors) == len(q) == n):
+        return {}
+    saturated = np.array(per_topic["/controller"], dtype=bool).reshape(n, -1) if per_topic["/controller"] \
+        else np.zeros((n, motors.shape[1]), dtype=bool)
+    sink = MetricsSink([n - 1], timestep_s, n_joints=q.shape[1], n_motors=motors.shape[1])
+    voltage, current, torque = (np.ascontiguousarray(motors[..., j]) for j in range(3))
+    for k in range(n):
+        row = slice(k, k + 1)
+        sink.add(np.array([k]), ref[row], tip[row], current[row], q[row], torque[row], voltage[row], saturated[row])
+    out = sink.metrics()[0]
+    del out["diverged"]
+    if not per_topic["/controller"]:
+        del out["saturated_steps"]
     return out
 
 
@@ -140,7 +149,8 @@ def run_info(path: str | Path) -> dict[str, Any]:
     """
     counts: Counter[str] = Counter()
     channels: dict[str, dict[str, str]] = {}
-    per_topic: dict[str, list] = {k: [] for k in ("/tip", "/tip/reference", "/motors", "/controller")}
+    per_topic: dict[str, list] = {k: [] for k in ("/tip", "/tip/reference", "/motors", "/controller",
+                                                  "/joint_states")}
     first = last = None
     backwards = 0
     for channel, message, msg in decoded_messages(path):
@@ -154,7 +164,9 @@ def run_info(path: str | Path) -> dict[str, Any]:
         elif channel.topic == "/motors":
             per_topic["/motors"].append([[m.voltage_v, m.current_a, m.torque_nm] for m in msg.motors])
         elif channel.topic == "/controller":
-            per_topic["/controller"].append(msg.any_saturated)
+            per_topic["/controller"].append(list(msg.saturated))
+        elif channel.topic == "/joint_states":
+            per_topic["/joint_states"].append([j.position for j in msg.joints])
     meta = metadata_of(path)
     timestep = float(meta.get("arm4dof", {}).get("timestep_s", 0.001))
     return {"file": str(path), "messages": sum(counts.values()), "counts": dict(counts), "channels": channels,
@@ -200,6 +212,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoverResult:
 
     Raises:
         McapFileError: If ``path`` is missing or not MCAP at all.
+        UsageError: If ``out`` is ``path`` itself.
         OSError: If the output cannot be written.
     """
     p = Path(path)
@@ -211,7 +224,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoverResult:
     records, reason = _intact_records(p)
     dest = Path(out) if out is not None else p.with_name(p.stem + ".recovered.mcap")
     if dest.resolve() == p.resolve():
-        raise McapFileError("the recovered file must not overwrite the original")
+        raise UsageError(f"the recovered file must not overwrite the original: {p}")
     schemas, channels, counts, last = {}, {}, Counter(), None
     with open(dest, "wb") as stream:
         w = Writer(stream, compression=CompressionType.ZSTD)

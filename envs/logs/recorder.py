@@ -1,7 +1,8 @@
 """Crash-safe MCAP recording of a run: one file per run, log time = simulation time [ns].
 
-Layers: :mod:`arm4dof.envs.logs.foxglove` builds messages, this module writes them, and the
-physics loop only calls :meth:`Recorder.write_step` after each step (never inside it).
+Layers: :mod:`arm4dof.envs.logs.foxglove` builds messages, this module writes them, and
+:class:`arm4dof.envs.logs.sink.McapSink` feeds it the rollout's records (never from inside a
+physics step).
 
 Crash safety: messages go into zstd chunks; a background thread closes the open chunk
 and flushes it to the OS at least every ``flush_interval_s`` of wall time (default 1 s), so
@@ -10,11 +11,11 @@ rest back. While recording from the main thread, SIGTERM and SIGINT raise
 :class:`RecordingInterrupted` (a ``KeyboardInterrupt``) *between* writes, so the ``with``
 block unwinds and :meth:`Recorder.close` writes the summary and footer.
 
-Plain loop use::
+Use::
 
-    with Recorder("run.mcap", model, metadata=run_metadata(model, controller="energy")) as rec:
-        for ...:                       # mj_step1 -> state -> controller -> mj_step2
-            rec.write_step(data, state, result, ref_m=x_ref)
+    with Recorder("run.mcap", model, metadata=mcap_metadata(record), controller="energy") as rec:
+        rollout.sinks.append(McapSink(rec))
+        rollout.run()
 """
 
 from __future__ import annotations
@@ -24,24 +25,18 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import mujoco
 import numpy as np
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
-from numpy.typing import NDArray
-
-from arm4dof.controllers.base import ControlResult
 from arm4dof.controllers.jit import in_numba
 from arm4dof.controllers.robot import Robot
-from arm4dof.controllers.state import State
-
 from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.render.offscreen import OffscreenRenderer
-from arm4dof.envs.logs.provenance import run_metadata
 
-__all__ = ["Recorder", "RecordingInterrupted", "record_run", "run_metadata", "sample_from_control"]
+__all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
 
 _TOPICS = {"/joint_states": fx.JointStates, "/motors": fx.MotorStates, "/tip": fx.PoseInFrame,
            "/tip/reference": fx.PoseInFrame, "/tf": fx.FrameTransforms, "/arm/scene": fx.SceneUpdate,
@@ -68,7 +63,8 @@ class Recorder:
     Args:
         path: Output ``.mcap`` file; opened (truncated) now, so a bad path fails before the run.
         model: The model being simulated.
-        metadata: The ``arm4dof`` metadata record (see :func:`run_metadata`).
+        metadata: The ``arm4dof`` metadata record: :func:`~arm4dof.envs.logs.provenance.mcap_metadata`
+            of the run's provenance record.
         controller: Controller name put into ``/controller`` messages.
         image_rate_hz: JPEG camera images per simulated second on
             ``/camera/<name>/image/compressed``; 0 disables them (and OpenGL).
@@ -79,6 +75,8 @@ class Recorder:
         flush_interval_s: Longest wall time between flushes, in (0, 1] s.
         chunk_size_bytes: Chunk size that closes a chunk early.
         handle_signals: Turn SIGTERM/SIGINT into :class:`RecordingInterrupted` (main thread only).
+        flush_in_background: Flush from a thread of this recorder; False leaves :meth:`flush` to
+            the owner (one thread can then serve many recorders, see :class:`Flusher`).
 
     Raises:
         OSError: If ``path`` cannot be written. ValueError: On a bad option.
@@ -88,7 +86,8 @@ class Recorder:
                  controller: str = "", image_rate_hz: float = 0.0, cameras: list[str] | None = None,
                  image_width: int = 320, image_height: int = 240, jpeg_quality: int = 85,
                  scene_period_s: float = 1.0, flush_interval_s: float = 1.0,
-                 chunk_size_bytes: int = 512 * 1024, handle_signals: bool = True) -> None:
+                 chunk_size_bytes: int = 512 * 1024, handle_signals: bool = True,
+                 flush_in_background: bool = True) -> None:
         self.image_rate_hz = _check("image_rate_hz", image_rate_hz, 0.0)
         self.scene_period_s = _check("scene_period_s", scene_period_s, 1e-9)
         self.flush_interval_s = _check("flush_interval_s", flush_interval_s, 1e-3, 1.0)
@@ -115,7 +114,8 @@ class Recorder:
         self._busy, self._pending, self._closed = False, 0, False
         self._old_handlers = self._install_signals() if handle_signals else {}
         self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
-        self._flusher.start()
+        if flush_in_background:
+            self._flusher.start()
 
     def _open_writer(self, chunk_size: int, metadata: dict[str, str]) -> None:
         self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
@@ -209,11 +209,6 @@ class Recorder:
             self._busy = False
         self._raise_pending()
 
-    def write_step(self, data: mujoco.MjData, state: State, result: ControlResult,
-                   ref_m: NDArray | None = None) -> None:
-        """Log one control step of a batch-of-one closed loop (``data`` after ``mj_step2``)."""
-        self.write_sample(data, sample_from_control(self.robot, data, state, result, ref_m))
-
     def _images(self, data: mujoco.MjData, time_s: float, t_ns: int) -> list[tuple[str, Any]]:
         if self.image_rate_hz <= 0 or t_ns < self._next_image_ns:
             return []
@@ -248,7 +243,8 @@ class Recorder:
         self._busy = True
         try:
             self._stop.set()
-            self._flusher.join()
+            if self._flusher.is_alive():
+                self._flusher.join()
             with self._lock:
                 self._closed = True
                 self._writer.finish()
@@ -269,53 +265,26 @@ class Recorder:
         self.close()
 
 
-def _quat_of(mat: NDArray) -> NDArray:
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.asarray(mat, dtype=float).ravel())
-    return quat
+class Flusher:
+    """One background thread that flushes many recorders (made with ``flush_in_background=False``)
+    at least every ``interval_s`` of wall time; a context manager."""
 
+    def __init__(self, recorders: list[Recorder], interval_s: float = 1.0) -> None:
+        self.recorders, self.interval_s = recorders, _check("interval_s", interval_s, 1e-3, 1.0)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="mcap-flush-all", daemon=True)
 
-def sample_from_control(robot: Robot, data: mujoco.MjData, state: State, result: ControlResult,
-                        ref_m: NDArray | None = None) -> fx.StepSample:
-    """The sample of one control step: the state it started from, its command, and the current
-    at its end (``data`` after ``mj_step2``, whose kinematics are still those of ``state``).
+    def _loop(self) -> None:
+        while not self._stop.wait(self.interval_s / 2):
+            for rec in self.recorders:
+                rec.flush()
 
-    ``ref_m`` defaults to ``tip + tip_error`` (the reference the controller used).
-    """
-    current = robot.currents(data.act[None])[0] if robot.model.na else \
-        result.torque_nm[0] / (robot.gear * robot.motorconst)
-    ref = state.tip_m[0] + result.tip_error_m[0] if ref_m is None else np.asarray(ref_m).ravel()
-    return fx.StepSample(time_s=float(state.time_s[0]), q_rad=state.q[0], qd_rad_s=state.qd[0],
-                         torque_nm=result.torque_nm[0], voltage_v=result.voltage_v[0], current_a=current,
-                         tip_m=state.tip_m[0], ref_m=ref, tip_quat=_quat_of(data.site_xmat[robot.site_id]),
-                         criterion=float(result.criterion[0]), damping=float(result.damping[0]),
-                         saturated=result.saturated[0])
+    def __enter__(self) -> "Flusher":
+        if self.recorders:
+            self._thread.start()
+        return self
 
-
-def record_run(path: str | Path, controller: Any, data: mujoco.MjData, *, reach: Any, duration_s: float,
-               metadata: dict[str, str] | None = None, controller_name: str | None = None,
-               on_step: Callable | None = None, **recorder_options: Any):
-    """Run :func:`arm4dof.envs.core.simulate.simulate` and record every step to ``path``; return the Rollout.
-
-    Args:
-        path: Output MCAP file.
-        controller: The criterion (its ``robot.model`` is recorded).
-        data: MjData at the initial state.
-        reach: Task reference; duration_s: simulated time [s].
-        metadata: The metadata record; default :func:`run_metadata` with ``controller_name``.
-        controller_name: Name for ``/controller`` and the metadata; default the controller's class name.
-        on_step: Further per-step callback ``(state, result)``.
-        **recorder_options: Keyword options of :class:`Recorder`.
-    """
-    from arm4dof.envs.core.simulate import simulate
-
-    model = controller.robot.model
-    name = controller_name or type(controller).__name__
-    meta = metadata if metadata is not None else run_metadata(model, controller=name)
-    with Recorder(path, model, metadata=meta, controller=name, **recorder_options) as rec:
-        def hook(state: State, result: ControlResult) -> None:
-            rec.write_step(data, state, result, reach(float(state.time_s[0]))[0])
-            if on_step is not None:
-                on_step(state, result)
-
-        return simulate(controller, data, reach=reach, duration_s=duration_s, on_step=hook)
+    def __exit__(self, *exc: Any) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()

@@ -7,10 +7,11 @@ stops the campaign (the chunks already finished stay in the dataset).
 Local workers are processes, one per core by default, each stepping its chunk on
 one MuJoCo thread in turn with its compiled control step: the cores never wait for
 each other, where threads of one process would take turns on the GIL. They are
-forked on Linux when this process runs no other Python thread (they start in
-about 10 ms, with every module imported and the kernels loaded by the runner's
-``warm_up`` in this process), else spawned (about 0.3 s of imports and 0.4 s of
-kernel loading each); see :func:`pool_context`.
+forked on Linux when this process runs no other Python thread (a forked worker
+starts with every module imported and the kernels loaded by the runner's
+``warm_up`` in this process), else spawned (each worker then imports the modules
+and loads the kernels itself); see :func:`pool_context`. Start-up times are in
+``docs/performance.md``.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from importlib import import_module
 from multiprocessing import get_context
 from multiprocessing.context import BaseContext
-from pathlib import Path
 from typing import Any
 
 from .runspec import RunSpec
@@ -36,7 +36,7 @@ __all__ = ["BACKENDS", "DEFAULT_RUNNER", "Chunk", "run_chunk_task", "execute", "
 #: Backend names accepted by ``--backend``.
 BACKENDS = ("local", "ray")
 
-#: ``module:function`` that steps one chunk (``run_chunk(runs, *, nthread) -> list[dict]``).
+#: ``module:function`` that steps one chunk (``run_chunk(runs, *, nthread, mcap_dir) -> list[dict]``).
 DEFAULT_RUNNER = "arm4dof.experiments.campaign.batch_runner:run_chunk"
 
 #: A chunk: its id and its runs (all of one RunSpec.group).
@@ -45,22 +45,19 @@ Chunk = tuple[str, list[RunSpec]]
 
 def run_chunk_task(runs: list[RunSpec], *, nthread: int, runner: str = DEFAULT_RUNNER,
                    mcap_dir: str | None = None) -> list[dict[str, Any]]:
-    """Step one chunk with ``runner``, log its MCAP runs, and return one row per run.
+    """Step one chunk with ``runner`` (which logs its MCAP runs into ``mcap_dir`` as it steps them)
+    and return one row per run.
 
     Raises:
         RuntimeError: If the runner returns rows that do not match ``runs`` one to one.
     """
     module, name = runner.split(":")
     start = time.perf_counter()
-    rows = getattr(import_module(module), name)(runs, nthread=nthread)
+    rows = getattr(import_module(module), name)(runs, nthread=nthread, mcap_dir=mcap_dir)
     wall_s = time.perf_counter() - start
     if [r.get("run_id") for r in rows] != [r.run_id for r in runs]:
         raise RuntimeError(f"{runner} returned {len(rows)} rows for {len(runs)} runs, or out of order")
-    logged = {run.run_id for run in runs if run.mcap and mcap_dir}
-    if logged:  # the recorder (mcap, protobuf, renderer) is imported only by a chunk that logs
-        from .mcap_hook import record_mcap  # noqa: PLC0415
-    for run, row in zip(runs, rows):
-        row["mcap_file"] = record_mcap(run, Path(mcap_dir) / f"{run.run_id}.mcap") if run.run_id in logged else None
+    for row in rows:
         row["chunk_wall_time_s"] = wall_s
     return rows
 
@@ -113,9 +110,9 @@ def pool_context() -> BaseContext:
     only while no other thread could hold a lock the child needs, so any live Python
     thread (a notebook kernel's, a caller's) means ``spawn``, and so does any platform
     but Linux. Threads of C libraries are not Python threads: OpenBLAS stops its pool
-    before a fork and starts it again on use (seen here: 2 threads before, 1 in parent and
-    child after), and MuJoCo's batch threads only wait between calls, on ``Batch`` objects
-    the child never touches. The chunk code is the same either way, and so are the rows.
+    before a fork and starts it again on use, and MuJoCo's batch threads only wait
+    between calls, on ``Batch`` objects the child never touches. The chunk code is the
+    same either way, and so are the rows.
     """
     if sys.platform.startswith("linux") and threading.active_count() == 1:
         return get_context("fork")
@@ -150,8 +147,7 @@ def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator
     With at most one worker per usable CPU, each worker is pinned to a CPU of its own: a
     worker alternates between its numpy thread and MuJoCo's stepping thread, and left
     free the scheduler now and then runs two workers' threads on one CPU while the other
-    idles (measured: 1024 runs in 2 workers, chunk times 2.02-2.40 s unpinned against
-    2.02-2.14 s pinned).
+    idles, which makes chunk times spread (``docs/performance.md``).
     """
     context, cpus = pool_context(), usable_cpus()
     if context.get_start_method() == "fork":  # forked workers inherit what this process loaded

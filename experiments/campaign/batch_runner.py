@@ -1,21 +1,15 @@
-"""Run a chunk of campaign runs closed loop on ``mujoco.batch.Batch`` with one vectorised controller.
+"""Run a chunk of campaign runs as one rollout on ``mujoco.batch.Batch`` with one vectorised controller.
 
 All runs of a chunk share :attr:`RunSpec.group`, so they share the model, the
-controller options and therefore one controller object per batch. One step, for
-every simulation at once::
+controller options and therefore one controller object per batch. The chunk is a
+:class:`~arm4dof.envs.core.rollout.Rollout` of a :class:`~arm4dof.envs.core.stepper.BatchStepper`
+with the metrics sink and, for the runs the spec marks, the MCAP recorder as sinks on the
+same batch: a logged run is never simulated twice. Each run lasts its own T; the chunk
+runs to the longest, and each run's metrics and log cover its own [0, T].
 
-    State.from_batch -> controller(state, Reference(t)) -> ctrl = voltages -> Batch.step(stage=VEL)
-
-which is :func:`arm4dof.envs.core.simulate.simulate` (``mj_step1 -> controller -> mj_step2``) batched:
-``Batch.step(stage=mjSTAGE_VEL)`` leaves the position and velocity stages current at the
-new state, as ``mj_step1`` does. A chunk of :data:`MIN_SPLIT_RUNS` runs or more runs as two
-halves on two ``Batch`` objects, each driven by its own thread, so that one half's numpy
-work overlaps the other half's stepping (``Batch.step`` releases the GIL); see
-:func:`run_chunk`.
-
-Each run lasts its own T; the chunk runs to the longest and each run's metrics
-(:data:`~arm4dof.experiments.campaign.runspec.METRIC_KEYS`) cover its own [0, T], as
-:func:`arm4dof.experiments.reach.run_reach` computes them for one simulation.
+A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, runs as two halves
+on two batches driven from two Python threads (:func:`run_chunk`), so that one half's
+numpy work overlaps the other half's stepping (``Batch.step`` releases the GIL).
 """
 
 from __future__ import annotations
@@ -25,6 +19,7 @@ import dataclasses
 import os
 import sys
 import threading
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -32,9 +27,9 @@ import numpy as np
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
+from arm4dof.envs.core import START_RULE, BatchStepper, MetricsSink, ReachTask, Rollout, StartNoise
 from arm4dof.experiments.reach import controller_options
 
-from .chunk_sim import ChunkSim
 from .runspec import RunSpec
 
 __all__ = ["run_chunk", "warm_up", "scaled_model", "make_controller", "MIN_SPLIT_RUNS", "SWITCH_INTERVAL_S"]
@@ -77,53 +72,73 @@ def _halves(n: int, split: bool) -> list[slice]:
     return [slice(0, n // 2), slice(n // 2, n)]
 
 
-def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = None) -> list[dict[str, Any]]:
+def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], nthread: int,
+             recorders: dict[str, Any]) -> tuple[Rollout, MetricsSink]:
+    """The rollout of one batch of runs, with the metrics sink and the recorders of its logged runs."""
+    from arm4dof.envs.logs.sink import McapSink
+
+    h = model.opt.timestep
+    task = ReachTask(timestep_s=h, batch_size=len(runs), start_m=[r.start_m for r in runs],
+                     end_m=[r.end_m for r in runs], duration_s=[r.duration_s for r in runs])
+    metrics = MetricsSink(task.n_steps, h, n_joints=robot.nv, n_motors=robot.gear.size)
+    logs = [McapSink(recorders[r.run_id], member=i, n_steps=int(task.n_steps[i]))
+            for i, r in enumerate(runs) if r.run_id in recorders]
+    rollout = Rollout(BatchStepper(model, len(runs), nthread=nthread, robot=robot), task,
+                      make_controller(runs[0], robot), sinks=[metrics, *logs],
+                      noise=StartNoise(q_rad=[r.noise_rad for r in runs]), seeds=[r.seed for r in runs])
+    return rollout, metrics
+
+
+def _recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec],
+               mcap_dir: str | None) -> dict[str, Any]:
+    """An open recorder per run marked ``mcap``, closed by ``stack``; one flush thread serves them all.
+
+    Each log's metadata is its run's provenance record: the chunk's controller options, the
+    start rule, the run's seed, id and swept parameters.
+    """
+    logged = [r for r in runs if r.mcap and mcap_dir]
+    if not logged:
+        return {}
+    from arm4dof.envs.logs.provenance import mcap_metadata, provenance
+    from arm4dof.envs.logs.recorder import Flusher, Recorder
+
+    Path(mcap_dir).mkdir(parents=True, exist_ok=True)
+    base = provenance(model, controller=runs[0].controller, options=make_controller(runs[0], robot).options(),
+                      start_rule=START_RULE, seed=None)
+    out = {}
+    for run in logged:
+        record = {**base, "seed": run.seed, "run_id": run.run_id, "start_m": list(run.start_m),
+                  "end_m": list(run.end_m), "duration_s": run.duration_s, "motor_scale": run.motor_scale,
+                  "noise_rad": run.noise_rad}
+        out[run.run_id] = stack.enter_context(Recorder(
+            Path(mcap_dir) / f"{run.run_id}.mcap", model, metadata=mcap_metadata(record), controller=run.controller,
+            chunk_size_bytes=64 * 1024, handle_signals=False, flush_in_background=False))
+    stack.enter_context(Flusher(list(out.values())))
+    return out
+
+
+def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = None,
+              mcap_dir: str | None = None) -> list[dict[str, Any]]:
     """Simulate every run of a chunk in a batch and return one row per run.
 
-    **Overlap.** A control step is numpy work that holds the GIL (state, reference,
-    controller, metrics); ``Batch.step`` is C work that releases it. Run in turn, the cores
-    sit idle during the numpy part. With ``split`` the chunk runs as two halves A and B, each
-    on its own ``Batch`` (``max(1, nthread - 1)`` C threads: one core is left to numpy) and
-    with its own controller, each driven by its own Python thread (the calling thread
-    drives A, a worker thread B)::
-
-        thread A:  [numpy A(k)] [ step A(k) .............. ] [numpy A(k+1)] [ step A(k+1) ...
-        thread B:  .wait......  [numpy B(k)] [ step B(k) ............... ] [numpy B(k+1)] ...
-
-    A lock admits one half at a time to its numpy phase (the GIL serialises them anyway;
-    the lock keeps them from interleaving op by op, which makes both finish late and then
-    step side by side, i.e. take turns again), so one half's numpy runs while the other
-    half steps. Both cores are then busy: with numpy cost c and single-thread stepping
-    cost s per simulation and step, a step of the chunk costs ``max(c, (c + s) / 2)`` per
-    simulation against ``c + s / 2`` in turn, and raw stepping on two threads ``s / 2``, so
-    the campaign reaches ``s / (c + s)`` of raw at best (c <= s). Measured on the 2-core
-    benchmark machine for the velocity criterion at 512 runs a half, with the numpy
-    controllers: c = 1.0-1.3 us, s = 2.8-3.0 us, plus 0.1-0.4 us of lock waits, i.e. about
-    0.6 of raw; with the compiled kernels c is about 0.5 us and this split reaches 0.76-0.77
-    (``bench_campaign.py --single-process``). The waits come from the coupling: at equal
-    cycle lengths both halves often want the GIL at once. A campaign therefore runs one
-    worker process per core by default, each calling this with ``nthread=1`` (no split),
-    which reaches the same bound without the waits.
-
-    **Switch interval.** A half whose ``Batch.step`` returns needs the GIL back to leave
-    the call while the other half's numpy may hold it, and CPython makes a holder drop the
-    GIL for a waiting thread only after ``sys.getswitchinterval()``: 5 ms by default,
-    several whole numpy phases. For the duration of the overlap the interval is lowered to
-    :data:`SWITCH_INTERVAL_S` and restored afterwards (it is process-wide). Measured side by
-    side (1024 velocity runs, medians of 6): 0.57 of raw at 2e-4 s against 0.54 at 5 ms;
-    5e-5, 1e-4, 5e-4 and 1e-3 s did no better than 2e-4 s; without the lock, 0.48-0.50
-    whatever the interval, no better than taking turns.
-
-    Every half runs the same code on its own runs, so the numbers do not depend on the split.
+    **Overlap.** A control step is numpy work that holds the GIL; ``Batch.step`` is C work
+    that releases it. With ``split`` the chunk runs as two halves, each on its own batch of
+    ``max(1, nthread - 1)`` C threads and with its own controller, each driven by its own
+    Python thread; a lock admits one half at a time to its numpy phase, so that one half's
+    numpy runs while the other half steps. For the duration of the overlap the interpreter's
+    switch interval is lowered to :data:`SWITCH_INTERVAL_S` (a thread whose step returns gets
+    the GIL back sooner) and restored afterwards. Every half runs the same loop on its own
+    runs, so the numbers do not depend on the split (``docs/performance.md`` has the figures).
 
     Args:
         runs: Runs that all share one :attr:`RunSpec.group`.
         nthread: C threads in all; 0 uses every CPU.
         split: Overlap two halves as above; by default when the chunk has at least
             :data:`MIN_SPLIT_RUNS` runs and ``nthread`` allows two threads.
+        mcap_dir: Directory of the MCAP logs of the runs marked ``mcap`` (``<run_id>.mcap``).
 
     Returns:
-        ``RunSpec.row()`` merged with the metrics, in the order of ``runs``.
+        ``RunSpec.row()`` merged with the metrics and ``mcap_file``, in the order of ``runs``.
     """
     if not runs:
         return []
@@ -136,14 +151,16 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
     robot = controllers.Robot(model)
     halves = _halves(len(runs), split)
     per_batch = nthread if len(halves) == 1 else max(1, threads - 1)
-    sims = [ChunkSim(model, robot, runs[s], make_controller(runs[0], robot), nthread=per_batch) for s in halves]
-    n_steps = max(s.n_steps.max() for s in sims)
-    if len(sims) == 1:
-        _run_serial(sims[0], n_steps)
-    else:
-        _run_overlapped(sims, n_steps)
-    metrics = [m for s in sims for m in s.metrics()]
-    return [{**run.row(), **m} for run, m in zip(runs, metrics)]
+    with contextlib.ExitStack() as stack:
+        recorders = _recorders(stack, model, robot, runs, mcap_dir)
+        parts = [_rollout(model, robot, runs[s], per_batch, recorders) for s in halves]
+        if len(parts) == 1:
+            parts[0][0].run()
+        else:
+            _run_overlapped([rollout for rollout, _ in parts])
+    metrics = [m for rollout, sink in parts for m in sink.metrics(rollout.diverged)]
+    return [{**run.row(), **m, "mcap_file": str(recorders[run.run_id].path) if run.run_id in recorders else None}
+            for run, m in zip(runs, metrics)]
 
 
 def warm_up(runs: list[RunSpec]) -> None:
@@ -151,10 +168,8 @@ def warm_up(runs: list[RunSpec]) -> None:
 
     Steps two tiny chunks of each controller among ``runs`` that this process has not warmed
     up yet, one with a single reach and one with two (their reference arrays differ in
-    layout, and numba compiles a kernel per layout). The first kernel call of a process
-    costs numba's start, about 0.4 s with a warm cache (and a few seconds of compiling
-    without one); a process that warms up before it forks its workers pays it once, and
-    every worker inherits the machine code.
+    layout, and numba compiles a kernel per layout). A process that warms up before it forks
+    its workers pays numba's start once, and every worker inherits the machine code.
     """
     first: dict[str, RunSpec] = {}
     for run in runs:
@@ -172,38 +187,24 @@ def warm_up(runs: list[RunSpec]) -> None:
 _WARM: set[str] = set()
 
 
-def _run_serial(sim: ChunkSim, n_steps: int, numpy_lock: threading.Lock | None = None,
-                stop: threading.Event | None = None) -> None:
-    """Control and step one batch in turn; with ``numpy_lock``, hold it for the numpy phases."""
-    lock = numpy_lock or contextlib.nullcontext()
-    for k in range(n_steps):
-        with lock:
-            if stop is not None and stop.is_set():
-                return
-            sim.control(k)
-        sim.step()  # releases the GIL
-    with lock:
-        sim.observe(n_steps)
-
-
-def _run_overlapped(sims: list[ChunkSim], n_steps: int) -> None:
+def _run_overlapped(rollouts: list[Rollout]) -> None:
     """Drive each half from its own thread, numpy phases one at a time (see :func:`run_chunk`)."""
     lock, stop = threading.Lock(), threading.Event()
     failures: list[BaseException] = []
 
-    def drive(sim: ChunkSim) -> None:
+    def drive(rollout: Rollout) -> None:
         try:
-            _run_serial(sim, n_steps, lock, stop)
+            rollout.run(lock=lock, stop=stop)
         except BaseException as exc:  # noqa: BLE001 - re-raised by the calling thread
             failures.append(exc)
             stop.set()
 
     interval = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    worker = threading.Thread(target=drive, args=(sims[1],), name="run_chunk-half-B", daemon=True)
+    worker = threading.Thread(target=drive, args=(rollouts[1],), name="run_chunk-half-B", daemon=True)
     try:
         worker.start()
-        drive(sims[0])
+        drive(rollouts[0])
     finally:
         worker.join()
         sys.setswitchinterval(interval)

@@ -1,0 +1,202 @@
+"""The closed loop, written once: B simulations (B = 1 included) stepped through a stepper.
+
+One control step of a rollout, for every simulation at once::
+
+    observe:  State of the stepper -> divergence test -> reference x_ref(t) of the task
+    control:  policy(State, Reference) -> ControlResult (criterion, eq 53, motor inversion,
+              or an agent's action) -> ctrl = voltages -> every sink gets the StepRecord
+    advance:  one timestep of the stepper
+
+``run`` repeats control and advance for the task's longest run and ends with one more
+control at t = T, not applied, so that every sink also sees the final sample. Outputs
+(metrics, MCAP logs, traces for plots and video, dataset rows, environment observations)
+are sinks or readers of this loop; none steps MuJoCo itself.
+
+Divergence: a simulation whose state is not finite, that raised MuJoCo's BADQPOS, BADQVEL
+or BADQACC warning, or that the batch reported as failed, is flagged in :attr:`Rollout.diverged`
+(when this happens within its own [0, T]) and reset to the model's reference state, so
+that the rest of the batch runs on; the flag is the result, never an exception.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from arm4dof.controllers.base import ControlResult, Reference
+from arm4dof.controllers.state import State
+
+from .metrics import health
+from .stepper import Stepper
+from .task import StartNoise
+
+__all__ = ["DIVERGENCE_WARNINGS", "Policy", "Sink", "StepRecord", "Rollout"]
+
+#: Warnings that mean a simulation diverged (after them MuJoCo resets that simulation itself).
+DIVERGENCE_WARNINGS = np.array(sorted(int(w) for w in (
+    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)))
+
+
+class Policy(Protocol):
+    """What drives the arm: a criterion of :mod:`arm4dof.controllers`, or an agent's action."""
+
+    def __call__(self, state: State, ref: Reference) -> ControlResult: ...
+
+    def start_velocity(self, state: State, ref: Reference) -> NDArray: ...
+
+    def reset(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One instant of every simulation, as each sink receives it (arrays ``(B, ...)``; read, don't keep).
+
+    Attributes:
+        step: Steps each simulation has taken since its start, k, ``(B,)`` int; t = k h.
+        state: The state at t. ref: The reference at t. result: The policy's command at t
+            (at the final sample t = T it is computed but not applied).
+        diverged: Simulations that diverged so far, ``(B,)`` bool.
+    """
+
+    step: NDArray
+    state: State
+    ref: Reference
+    result: ControlResult
+    diverged: NDArray
+
+
+class Sink(Protocol):
+    """An output of a rollout: called with every :class:`StepRecord`, in order."""
+
+    def __call__(self, record: StepRecord) -> None: ...
+
+
+class Rollout:
+    """The closed loop of one stepper, task and policy, with sinks.
+
+    Args:
+        stepper: :class:`~.stepper.DataStepper` or :class:`~.stepper.BatchStepper`.
+        task: :class:`~.task.ReachTask` or :class:`~.task.PathTask` of the same batch size.
+        policy: A controller, or an action policy.
+        sinks: Outputs, called with every record.
+        noise: The start noise (see :mod:`.task`).
+        seeds: One seed per simulation for the start noise (default 0, 1, ..., B - 1).
+        rngs: Or the generators themselves, one per simulation (an environment's own).
+    """
+
+    def __init__(self, stepper: Stepper, task, policy: Policy, *, sinks: Sequence[Sink] = (),
+                 noise: StartNoise | None = None, seeds: Sequence[int | None] | None = None,
+                 rngs: Sequence[np.random.Generator] | None = None) -> None:
+        self.stepper, self.task, self.policy = stepper, task, policy
+        self.robot, self.batch_size = stepper.robot, stepper.batch_size
+        self.sinks, self.noise = list(sinks), noise or StartNoise()
+        n = self.batch_size
+        self.rngs = list(rngs) if rngs is not None else [
+            np.random.default_rng(s) for s in (range(n) if seeds is None else seeds)]
+        self.step_count = np.zeros(n, dtype=np.int64)
+        self.diverged = np.zeros(n, dtype=bool)
+        self._sync_k: int | None = 0  # the step count of every clock, None once they may differ
+        self._cached: tuple[State, Reference] | None = None
+        self._warn_total = 0
+
+    @property
+    def n_steps(self) -> NDArray:
+        """Steps of each simulation's run, K = round(T / h), ``(B,)``."""
+        return self.task.n_steps
+
+    def start(self, ids: NDArray | None = None) -> None:
+        """Put simulations ``ids`` (default all) at the task's start state (rule in :mod:`.task`)."""
+        everyone = ids is None
+        ids = np.arange(self.batch_size) if everyone else np.asarray(ids, dtype=np.int64)
+        nv = self.robot.nv
+        q0 = self.task.start_q(self.robot, ids) + self.noise.draw("q_rad", self.rngs, ids, nv)
+        self.stepper.set_state(ids, q0, np.zeros((len(ids), nv)))
+        state = self.stepper.state()
+        qd0 = self.task.start_qd(ids, self.policy.start_velocity(state, self.task.reference(state.time_s))[ids])
+        self.stepper.set_state(ids, q0, qd0 + self.noise.draw("qd_rad_s", self.rngs, ids, nv))
+        if everyone:
+            self.policy.reset()
+        self.step_count[ids], self.diverged[ids] = 0, False
+        self._sync_k = 0 if everyone or self._sync_k == 0 else None
+        self._warn_total, self._cached = -1, None  # the next observe tests every simulation (a start can fail)
+
+    def _divergence_warning_total(self) -> int:
+        return int(self.stepper.warnings[:, DIVERGENCE_WARNINGS].sum())
+
+    def observe(self) -> tuple[State, Reference]:
+        """The state and reference now (cached until the next :meth:`advance`), after the divergence test."""
+        if self._cached is None:
+            state = self.stepper.state()
+            finite, total = health(state.q, state.qd, self.stepper.fields["act"], self.stepper.warnings,
+                                   DIVERGENCE_WARNINGS)
+            if not finite or total != self._warn_total:
+                self._handle_divergence(state)
+                state = self.stepper.state()
+            self._cached = (state, self.task.reference(state.time_s, self._sync_k))
+        return self._cached
+
+    def _handle_divergence(self, state: State) -> None:
+        """Flag and reset the simulations that diverged since the last test."""
+        counts = self.stepper.warnings[:, DIVERGENCE_WARNINGS]
+        bad = ~(np.isfinite(state.q).all(axis=1) & np.isfinite(state.qd).all(axis=1)
+                & np.isfinite(self.stepper.fields["act"]).all(axis=1)) | (counts.sum(axis=1) > 0)
+        self._flag(bad)
+
+    def _flag(self, bad: NDArray) -> None:
+        new = bad & ~self.diverged
+        if new.any():
+            self.diverged |= new & (self.step_count <= self.n_steps)
+            self.stepper.reset(np.flatnonzero(bad))  # a finite state, so the batch runs on
+            self._sync_k = None
+        self._warn_total = self._divergence_warning_total()
+
+    def control(self) -> StepRecord:
+        """Run the policy on the current state, write its voltages, and feed every sink."""
+        state, ref = self.observe()
+        result = self.policy(state, ref)
+        self.stepper.ctrl[:] = result.voltage_v
+        record = StepRecord(self.step_count, state, ref, result, self.diverged)
+        for sink in self.sinks:
+            sink(record)
+        return record
+
+    def advance(self, active: NDArray | None = None) -> None:
+        """One timestep of the simulations in ``active`` (default all)."""
+        failed = self.stepper.step(active)
+        if failed.any():
+            self._flag(failed)
+        if active is None:
+            self.step_count += 1
+            self._sync_k = None if self._sync_k is None else self._sync_k + 1
+        else:
+            self.step_count[active] += 1
+            self._sync_k = None
+        self._cached = None
+
+    def run(self, n_steps: int | None = None, *, lock: threading.Lock | None = None,
+            stop: threading.Event | None = None) -> None:
+        """Start every simulation, then control and advance ``n_steps`` times (default the longest
+        run of the task) and control once more at the end.
+
+        Args:
+            lock: Held around each control (the numpy part), released while stepping, so that two
+                rollouts driven from two threads overlap one's numpy with the other's stepping.
+            stop: Return early once it is set (checked under ``lock``).
+        """
+        self.start()
+        n = int(self.n_steps.max()) if n_steps is None else int(n_steps)
+        guard = lock or contextlib.nullcontext()
+        for _ in range(n):
+            with guard:
+                if stop is not None and stop.is_set():
+                    return
+                self.control()
+            self.advance()
+        with guard:
+            self.control()

@@ -1,0 +1,155 @@
+"""Steppers: the only code that advances MuJoCo, for one ``MjData`` or a ``mujoco.batch.Batch``.
+
+Both keep one invariant: between calls, the position- and velocity-dependent fields
+(M, J through ``cdof``, ``qfrc_bias``, ``site_xpos``, ...) describe the current state, so
+the controller never reads kinematics one step old. Both expose the same fields, the
+``(B, ...)`` arrays of :data:`~arm4dof.controllers.state.BATCH_FIELDS`, to the one
+:meth:`State.from_batch <arm4dof.controllers.state.State.from_batch>` builder:
+
+* :class:`DataStepper` (B = 1): a step is ``mj_step2`` then ``mj_step1``; its fields are
+  ``(1, ...)`` views of the ``MjData`` arrays.
+* :class:`BatchStepper` (any B): a step is ``Batch.step(stage=mjSTAGE_VEL)`` on a persistent
+  batch, which is the same computation, bit for bit, on C threads; its fields are the
+  batch's bound arrays.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+from numpy.typing import NDArray
+
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import BATCH_FIELDS, State
+
+__all__ = ["Stepper", "DataStepper", "BatchStepper"]
+
+_VEL = mujoco.mjtStage.mjSTAGE_VEL
+
+
+class Stepper:
+    """What a rollout needs from a simulation of B arms.
+
+    Attributes:
+        model: The compiled model; robot: its :class:`Robot`; batch_size: B.
+        fields: ``{name: (B, ...) array}`` for every name in ``BATCH_FIELDS``, live.
+        ctrl: The ``(B, nu)`` control array the next step applies [V], live.
+        warnings: MuJoCo's warning counters, ``(B, mjNWARNING)``, live (reset with the simulation).
+    """
+
+    model: mujoco.MjModel
+    robot: Robot
+    batch_size: int
+    fields: dict[str, NDArray]
+    ctrl: NDArray
+    warnings: NDArray
+
+    def state(self) -> State:
+        """The :class:`State` of every simulation now (a copy)."""
+        return State.from_batch(self.robot, self.fields)
+
+    def set_state(self, ids: NDArray, qpos: NDArray, qvel: NDArray, act: NDArray | None = None) -> None:
+        """Reset simulations ``ids`` (time 0) to ``qpos``, ``qvel`` ``(len(ids), n)`` and the activations
+        ``act`` (the motor currents; default 0), and make their derived fields current."""
+        raise NotImplementedError
+
+    def reset(self, ids: NDArray) -> None:
+        """Reset simulations ``ids`` to the model's reference state (a finite state after a divergence)."""
+        raise NotImplementedError
+
+    def step(self, active: NDArray | None = None) -> NDArray:
+        """Advance the simulations (those in the bool mask ``active``; default all) by one timestep.
+
+        Returns:
+            A ``(B,)`` bool mask of the simulations MuJoCo itself reported as failed.
+        """
+        raise NotImplementedError
+
+
+class DataStepper(Stepper):
+    """One arm on one ``MjData`` (B = 1).
+
+    Args:
+        model: The compiled model.
+        robot: Its :class:`Robot` (built here when omitted).
+    """
+
+    def __init__(self, model: mujoco.MjModel, robot: Robot | None = None) -> None:
+        self.model, self.robot, self.batch_size = model, robot or Robot(model), 1
+        self.data = mujoco.MjData(model)
+        self._time = np.zeros(1)  # MjData.time is a Python float: mirrored into an array after each call
+        self.fields = {name: self._time if name == "time" else getattr(self.data, name)[None]
+                       for name in BATCH_FIELDS}
+        self.ctrl = self.data.ctrl[None]
+        self.warnings = self.data.warning.number[None]
+        mujoco.mj_forward(model, self.data)
+
+    def set_state(self, ids: NDArray, qpos: NDArray, qvel: NDArray, act: NDArray | None = None) -> None:
+        """Reset the data, set ``qpos``, ``qvel`` (and ``act``) and run ``mj_forward``."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:] = np.asarray(qpos).reshape(m.nq), np.asarray(qvel).reshape(m.nv)
+        if act is not None:
+            d.act[:] = np.asarray(act).reshape(m.na)
+        mujoco.mj_forward(m, d)
+        self._time[0] = d.time
+
+    def reset(self, ids: NDArray) -> None:
+        """``mj_resetData`` and ``mj_forward``."""
+        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+        self._time[0] = self.data.time
+
+    def step(self, active: NDArray | None = None) -> NDArray:
+        """``mj_step2`` (actuation, acceleration, integration) then ``mj_step1`` (the new state's
+        position and velocity stages); nothing happens where ``active`` is False."""
+        if active is None or active[0]:
+            mujoco.mj_step2(self.model, self.data)
+            mujoco.mj_step1(self.model, self.data)
+            self._time[0] = self.data.time
+        return np.zeros(1, dtype=bool)
+
+
+class BatchStepper(Stepper):
+    """B arms on one persistent ``mujoco.batch.Batch``.
+
+    Args:
+        model: The compiled model.
+        batch_size: Number of simulations B >= 1.
+        nthread: C threads of the batch; 0 uses every CPU.
+        robot: Its :class:`Robot` (built here when omitted).
+    """
+
+    def __init__(self, model: mujoco.MjModel, batch_size: int, *, nthread: int = 0,
+                 robot: Robot | None = None) -> None:
+        self.model, self.robot, self.batch_size = model, robot or Robot(model), int(batch_size)
+        self.batch = mjbatch.Batch(model, self.batch_size, int(nthread), persistent=True)
+        self.fields = {name: self.batch.bind(name) for name in BATCH_FIELDS}  # before the first call
+        self.ctrl = self.batch.bind("ctrl")
+        self.warnings = self.batch.warning[:, :, 1]
+        self.batch.forward()
+
+    def set_state(self, ids: NDArray, qpos: NDArray, qvel: NDArray, act: NDArray | None = None) -> None:
+        """``Batch.reset`` of ``ids``, then their ``qpos``, ``qvel`` (and ``act``) and ``Batch.forward``."""
+        ids = np.asarray(ids, dtype=np.int64)
+        if ids.size == 0:
+            return
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self.fields["qpos"][ids], self.fields["qvel"][ids] = qpos, qvel
+        if act is not None:
+            self.fields["act"][ids] = act
+        self.batch.forward(ids)
+
+    def reset(self, ids: NDArray) -> None:
+        """``Batch.reset`` of ``ids`` (with their derived fields)."""
+        self.batch.reset(np.asarray(ids, dtype=np.int64))
+
+    def step(self, active: NDArray | None = None) -> NDArray:
+        """``Batch.step(active, stage=mjSTAGE_VEL)``; a ``SimulationError`` marks its ids as failed."""
+        failed = np.zeros(self.batch_size, dtype=bool)
+        try:
+            self.batch.step(None if active is None else np.flatnonzero(active), stage=_VEL)
+        except mjbatch.SimulationError as exc:
+            failed[np.asarray(exc.ids, dtype=np.int64)] = True
+        return failed

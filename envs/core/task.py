@@ -1,0 +1,241 @@
+"""What a run asks of the arm: the tip reference over time, how long, and where it starts.
+
+A task serves B simulations at once. :class:`ReachTask` is the reach of eqs 90-91, one
+reach per simulation; :class:`PathTask` is any reference given as a function of time
+(the null-space plot's back-and-forth motion). The start rule, shared by every path
+(``arm4dof run``, campaigns, the environments)::
+
+    q0  = inverse kinematics of x_ref(0) from qpos0 (or given)  + sigma_q  N(0, 1)
+    qd0 = the policy's start velocity for xd_ref(0) at q0          + sigma_qd N(0, 1)
+
+The start velocity is the criterion's own (eq 50 with its W, eq 19 for the extended
+Jacobian), so that a reference that does not start at rest (eq 90 has xd(0) != 0) is
+followed from the first step. Noise is drawn from each simulation's own generator, q
+first, then qd, and only where its sigma is not 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from arm4dof.controllers.base import Reference
+from arm4dof.controllers.pseudoinverse import WeightedPinv
+from arm4dof.controllers.robot import Robot
+from arm4dof.errors import UsageError
+
+from .trajectory import PAPER_BUMP_M, HumanLikeReach
+
+__all__ = ["START_RULE", "StartNoise", "ReachTask", "PathTask", "solve_ik", "UnreachableTargetError"]
+
+#: The start rule in words, as provenance records name it.
+START_RULE = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); "
+              "qd0 = the policy's start velocity for xd_ref(-h/2) at q0 + sigma_qd N(0,1)")
+
+#: Largest number of (step, distinct reach) pairs tabulated ahead of a run (about 14 MB).
+_TABLE_LIMIT = 200_000
+
+
+class UnreachableTargetError(UsageError):
+    """A start point that inverse kinematics cannot reach (outside the workspace)."""
+
+
+def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: float = 1e-12) -> NDArray:
+    """Joint angles whose tip is at ``target_m``, by Newton steps of the minimum-norm pseudoinverse
+    from the model's ``qpos0``.
+
+    Raises:
+        UnreachableTargetError: If the target is not reached to 1e-9 m.
+    """
+    m = robot.model
+    q, jac, err = m.qpos0.copy(), np.zeros((3, m.nv)), np.full(3, np.inf)
+    for _ in range(100):
+        data.qpos[:] = q
+        mujoco.mj_fwdPosition(m, data)
+        err = target_m - data.site_xpos[robot.site_id]
+        if np.linalg.norm(err) <= tol_m:
+            return q
+        mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
+        q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
+    if np.linalg.norm(err) > 1e-9:
+        raise UnreachableTargetError(f"start point {np.round(target_m, 6).tolist()} m is out of reach "
+                                     f"(inverse kinematics residual {np.linalg.norm(err):.3g} m)")
+    return q
+
+
+@dataclass(frozen=True)
+class StartNoise:
+    """Standard deviations of the start noise, scalars or one per simulation ``(B,)``.
+
+    Attributes:
+        q_rad: On every joint angle [rad].
+        qd_rad_s: On every joint velocity [rad/s].
+    """
+
+    q_rad: ArrayLike = 0.0
+    qd_rad_s: ArrayLike = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("q_rad", "qd_rad_s"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise UsageError(f"start noise {name} must be finite and >= 0, got {getattr(self, name)!r}")
+
+    def draw(self, which: str, rngs: list[np.random.Generator], ids: NDArray, n: int) -> NDArray:
+        """``sigma * N(0, 1)`` for simulations ``ids``, ``(len(ids), n)``; zero rows draw nothing."""
+        sigma = np.broadcast_to(np.asarray(getattr(self, which), dtype=float), (len(rngs),))
+        out = np.zeros((len(ids), n))
+        for row, i in enumerate(ids):
+            if sigma[i] > 0:
+                out[row] = sigma[i] * rngs[i].standard_normal(n)
+        return out
+
+
+class _Task:
+    """Shared part of the tasks: step counts and the given start angles or velocities, per simulation."""
+
+    def __init__(self, timestep_s: float, run_s: ArrayLike, batch_size: int, q0_rad: ArrayLike | None,
+                 qd0_rad_s: ArrayLike | None = None) -> None:
+        self.timestep_s, self.batch_size = float(timestep_s), int(batch_size)
+        self.n_steps = np.zeros(self.batch_size, dtype=np.int64)
+        self._given: dict[str, NDArray | None] = {"q": None, "qd": None}
+        self._mask = {"q": np.zeros(self.batch_size, dtype=bool), "qd": np.zeros(self.batch_size, dtype=bool)}
+        self._set_common(np.arange(self.batch_size), run_s, q0_rad, qd0_rad_s)
+
+    def _set_common(self, ids: NDArray, run_s: ArrayLike, q0_rad: ArrayLike | None,
+                    qd0_rad_s: ArrayLike | None) -> None:
+        run = np.broadcast_to(np.asarray(run_s, dtype=float), (len(ids),))
+        if not np.all(np.isfinite(run)) or np.any(run <= 0):
+            raise UsageError(f"the run length (duration or horizon) must be finite and > 0 s, got {run_s!r}")
+        self.n_steps[ids] = np.maximum(1, np.round(run / self.timestep_s)).astype(np.int64)
+        for key, value in (("q", q0_rad), ("qd", qd0_rad_s)):
+            self._mask[key][ids] = value is not None
+            if value is not None:
+                value = np.atleast_2d(np.asarray(value, dtype=float))
+                if self._given[key] is None:
+                    self._given[key] = np.zeros((self.batch_size, value.shape[-1]))
+                self._given[key][ids] = value
+
+    def start_points_m(self, ids: NDArray) -> NDArray:
+        """x_ref(0) of simulations ``ids``, ``(len(ids), 3)``."""
+        raise NotImplementedError
+
+    def start_q(self, robot: Robot, ids: NDArray) -> NDArray:
+        """q0 without noise for simulations ``ids``: given, or IK of each distinct start point."""
+        scratch, cache = mujoco.MjData(robot.model), {}
+        out = np.empty((len(ids), robot.model.nq))
+        for row, (i, start) in enumerate(zip(ids, self.start_points_m(ids))):
+            if self._mask["q"][i]:
+                out[row] = self._given["q"][i]
+                continue
+            key = tuple(float(v) for v in start)
+            if key not in cache:
+                cache[key] = solve_ik(robot, scratch, np.array(key))
+            out[row] = cache[key]
+        return out
+
+    def start_qd(self, ids: NDArray, rule: NDArray) -> NDArray:
+        """qd0 without noise for simulations ``ids``: given where it was, else ``rule`` (the policy's)."""
+        mask = self._mask["qd"][ids]
+        return np.where(mask[:, None], self._given["qd"][ids], rule) if mask.any() else rule
+
+
+class PathTask(_Task):
+    """A reference given as a function of time, the same for every simulation.
+
+    Args:
+        path: ``t [s] -> (x [m], xd [m/s], xdd [m/s^2])``, each ``(3,)``.
+        timestep_s: The model's timestep [s]; duration_s: run length [s].
+        batch_size: B; q0_rad: start angles (default: IK of ``path(0)``).
+    """
+
+    def __init__(self, path: Callable[[float], tuple[NDArray, NDArray, NDArray]], *, timestep_s: float,
+                 duration_s: float, batch_size: int = 1, q0_rad: ArrayLike | None = None) -> None:
+        super().__init__(timestep_s, duration_s, batch_size, q0_rad)
+        self.path = path
+
+    def start_points_m(self, ids: NDArray) -> NDArray:
+        return np.broadcast_to(np.asarray(self.path(0.0)[0], dtype=float), (len(ids), 3))
+
+    def reference(self, time_s: NDArray, k: int | None = None) -> Reference:
+        """The reference at each simulation's clock ``time_s`` ``(B,)``."""
+        x, xd, xdd = (np.stack(v) for v in zip(*(self.path(float(t)) for t in time_s)))
+        return Reference(x, xd, xdd)
+
+
+class ReachTask(_Task):
+    """The human-like reach of eqs 90-91, one reach per simulation.
+
+    Args:
+        start_m, end_m: x0 and xk [m], ``(3,)`` or ``(B, 3)``.
+        duration_s: T [s], scalar or ``(B,)``.
+        horizon_s: How long each run lasts [s] (default T): K = round(horizon / h) steps; a
+            horizon past T holds x_k at rest, a shorter one truncates the reach.
+        timestep_s: The model's timestep h [s].
+        batch_size: B.
+        q0_rad: Start angles ``(n,)`` or ``(B, n)``; default the IK of x0.
+        qd0_rad_s: Start velocities ``(n,)`` or ``(B, n)``; default the policy's start velocity.
+        bump_m: The vector multiplying beta(t) in eq 90.
+    """
+
+    def __init__(self, *, timestep_s: float, batch_size: int = 1, start_m: ArrayLike = (1.0, 1.0, 1.0),
+                 end_m: ArrayLike = (1.2, 0.6, 1.1), duration_s: ArrayLike = 1.0,
+                 horizon_s: ArrayLike | None = None, q0_rad: ArrayLike | None = None,
+                 qd0_rad_s: ArrayLike | None = None, bump_m: ArrayLike = PAPER_BUMP_M) -> None:
+        super().__init__(timestep_s, duration_s if horizon_s is None else horizon_s, batch_size, q0_rad, qd0_rad_s)
+        shape = (self.batch_size, 3)
+        self.reach = HumanLikeReach(np.broadcast_to(np.asarray(start_m, float), shape).copy(),
+                                    np.broadcast_to(np.asarray(end_m, float), shape).copy(),
+                                    np.broadcast_to(np.asarray(duration_s, float), (self.batch_size,)).copy(),
+                                    bump_m)
+        self._tabulate()
+
+    def set_members(self, ids: NDArray, *, start_m: ArrayLike, end_m: ArrayLike, duration_s: ArrayLike,
+                    horizon_s: ArrayLike | None = None, q0_rad: ArrayLike | None = None,
+                    qd0_rad_s: ArrayLike | None = None) -> None:
+        """Give simulations ``ids`` new reaches (the batched environment's resets); the table goes."""
+        ids = np.asarray(ids, dtype=np.int64)
+        self._set_common(ids, duration_s if horizon_s is None else horizon_s, q0_rad, qd0_rad_s)
+        r = self.reach
+        start, end, duration = r.start_m.copy(), r.end_m.copy(), r.duration_s.copy()
+        start[ids], end[ids], duration[ids] = start_m, end_m, duration_s
+        self.reach, self._table = HumanLikeReach(start, end, duration, r.bump_m), None
+
+    def start_points_m(self, ids: NDArray) -> NDArray:
+        return self.reach.start_m[ids]
+
+    def _tabulate(self) -> None:
+        """The reference of every step k = 0..max K for each distinct reach, when it is small enough.
+
+        ``times[k]`` repeats MuJoCo's own clock (``time += h`` per step), so while every clock of
+        the batch reads ``times[k]`` row k is the reach at that time, the same arithmetic on the
+        same numbers, hence the same bits.
+        """
+        r = self.reach
+        keys = np.concatenate([r.start_m, r.end_m, r.duration_s[:, None]], axis=1)
+        uniq, index = np.unique(keys, axis=0, return_inverse=True)
+        times, t = np.empty(int(self.n_steps.max()) + 1), 0.0
+        for k in range(len(times)):
+            times[k], t = t, t + self.timestep_s
+        self._times, self._index, self._table = times, index.reshape(-1), None
+        if len(uniq) * len(times) <= _TABLE_LIMIT:
+            table = HumanLikeReach(uniq[:, 0:3], uniq[:, 3:6], uniq[:, 6], r.bump_m)(times[:, None])
+            if len(uniq) == 1:  # one reach for the batch: row k is a read-only (B, 3) view
+                table = tuple(np.broadcast_to(v, (len(times), self.batch_size, 3)) for v in table)
+            self._table = table
+
+    def reference(self, time_s: NDArray, k: int | None = None) -> Reference:
+        """The reference at each simulation's clock ``time_s`` ``(B,)``.
+
+        ``k`` is the step count shared by every clock, or None when they may differ (after a
+        reset); with it, the reference is a row of the table.
+        """
+        if k is None or self._table is None or k >= len(self._times):
+            return Reference(*self.reach(time_s))
+        if self._table[0].strides[1] == 0:
+            return Reference(*(v[k] for v in self._table))
+        return Reference(*(v[k][self._index] for v in self._table))

@@ -1,0 +1,77 @@
+"""Per-sample arrays of one simulation of a rollout: what plots, CSV files and videos read.
+
+A :class:`TraceSink` keeps simulation ``member``'s samples k = 0..K (the final sample at
+t = T included); :meth:`TraceSink.trace` returns them as a :class:`Trace`, each array with
+a leading axis of K + 1 samples. The command at the final sample is the one the policy
+computed there, which the run does not apply.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Trace", "TraceSink"]
+
+_FIELDS = ("time_s", "q_rad", "qd_rad_s", "current_a", "tip_m", "ref_m", "voltage_v", "torque_nm",
+           "criterion", "damping", "saturated", "kinetic_energy_j")
+
+
+@dataclass
+class Trace:
+    """One simulation's samples.
+
+    Attributes:
+        time_s: t [s]. q_rad, qd_rad_s: joint angles [rad] and velocities [rad/s].
+        current_a: motor currents at t [A]. tip_m, ref_m: measured and reference tip [m].
+        voltage_v, torque_nm: the command at t: voltages [V] and joint torques the motors apply [N m].
+        criterion, damping, saturated: the criterion's value, its damping and saturation flags.
+        kinetic_energy_j: 1/2 qd^T M qd, rotors included (eq 41) [J].
+        label: a caption (the controller's name, say).
+    """
+
+    time_s: NDArray
+    q_rad: NDArray
+    qd_rad_s: NDArray
+    current_a: NDArray
+    tip_m: NDArray
+    ref_m: NDArray
+    voltage_v: NDArray
+    torque_nm: NDArray
+    criterion: NDArray
+    damping: NDArray
+    saturated: NDArray
+    kinetic_energy_j: NDArray
+    label: str = ""
+
+    @property
+    def tip_error_m(self) -> NDArray:
+        """|x_ref - x| per sample [m]."""
+        return np.linalg.norm(self.ref_m - self.tip_m, axis=-1)
+
+
+class TraceSink:
+    """Collect simulation ``member``'s samples up to its own K (``n_steps``; None: every sample)."""
+
+    def __init__(self, member: int = 0, n_steps: int | None = None, label: str = "") -> None:
+        self.member, self.n_steps, self.label = int(member), n_steps, label
+        self._rows: dict[str, list] = {k: [] for k in _FIELDS}
+
+    def __call__(self, record) -> None:
+        i = self.member
+        if self.n_steps is not None and record.step[i] > self.n_steps:
+            return
+        s, r = record.state, record.result
+        qd = s.qd[i]
+        for key, value in (("time_s", s.time_s[i]), ("q_rad", s.q[i]), ("qd_rad_s", qd),
+                           ("current_a", s.current_a[i]), ("tip_m", s.tip_m[i]), ("ref_m", record.ref.x_m[i]),
+                           ("voltage_v", r.voltage_v[i]), ("torque_nm", r.torque_nm[i]),
+                           ("criterion", r.criterion[i]), ("damping", r.damping[i]),
+                           ("saturated", r.saturated[i]), ("kinetic_energy_j", 0.5 * qd @ s.mass[i] @ qd)):
+            self._rows[key].append(np.array(value, copy=True))
+
+    def trace(self) -> Trace:
+        """The samples collected so far."""
+        return Trace(**{k: np.array(v) for k, v in self._rows.items()}, label=self.label)
