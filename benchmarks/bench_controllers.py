@@ -2,11 +2,11 @@
 
     python benchmarks/bench_controllers.py [--repeats 7] [--steps 200] [--batch 1024]
 
-A control step is State build + controller call (criterion, eq 53, motor inversion).
-Single: ``State.from_data`` on an ``MjData``. Batch: ``State.from_batch`` on the bound
-fields of a ``mujoco.batch.Batch(persistent=True)`` (every name in ``BATCH_FIELDS``
-bound before the first call). Physics stepping is excluded; the state is advanced
-between timed calls so the numbers are from a live reach, not one frozen state.
+A control step is the rollout's ``control()``: the State build, the divergence test, the
+reference, the controller (criterion, eq 53, motor inversion) and the write of the
+voltages, the same code as ``arm4dof run`` (single: a ``DataStepper``) and campaigns
+(batch: a ``BatchStepper``). Physics stepping (``advance``) is excluded; the state is
+advanced between timed calls so the numbers are from a live reach, not one frozen state.
 """
 
 from __future__ import annotations
@@ -15,67 +15,31 @@ import argparse
 import platform
 import sys
 import time
-from pathlib import Path
 
 import mujoco
 import numpy as np
-from mujoco.batch import Batch
-
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
-from arm4dof.controllers.base import Reference
 from arm4dof.controllers.robot import Robot
-from arm4dof.controllers.state import BATCH_FIELDS, State
-from arm4dof.envs.core.simulate import consistent_start
-from arm4dof.envs.core.trajectory import HumanLikeReach
+from arm4dof.envs.core import BatchStepper, DataStepper, ReachTask, Rollout
 
 
-def time_single(robot: Robot, name: str, *, steps: int, repeats: int) -> np.ndarray:
-    """µs per control step on one MjData, one value per repeat (median over its steps)."""
-    m, reach = robot.model, HumanLikeReach()
+def time_control(robot: Robot, name: str, *, batch: int, steps: int, repeats: int) -> np.ndarray:
+    """µs per control step of the whole batch (a DataStepper for batch 1), one median per repeat."""
     out = np.empty(repeats)
     for r in range(repeats):
-        ctl = controllers.make(name, robot)
-        data = mujoco.MjData(m)
-        consistent_start(ctl, data, Reference(*reach(0.0)))
+        stepper = DataStepper(robot.model, robot) if batch == 1 else BatchStepper(robot.model, batch, nthread=2,
+                                                                                  robot=robot)
+        task = ReachTask(timestep_s=robot.model.opt.timestep, batch_size=batch)
+        rollout = Rollout(stepper, task, controllers.make(name, robot))
+        rollout.start()
         per = np.empty(steps)
         for k in range(steps):
-            mujoco.mj_step1(m, data)
-            x, xd, xdd = reach(data.time)
             t0 = time.perf_counter()
-            res = ctl(State.from_data(robot, data), Reference(x[None], xd[None], xdd[None]))
+            rollout.control()
             per[k] = time.perf_counter() - t0
-            data.ctrl[:] = res.voltage_v[0]
-            mujoco.mj_step2(m, data)
-        out[r] = np.median(per) * 1e6
-    return out
-
-
-def time_batch(robot: Robot, name: str, *, batch: int, steps: int, repeats: int) -> np.ndarray:
-    """µs per control step for the whole batch, one value per repeat."""
-    m, reach = robot.model, HumanLikeReach()
-    out = np.empty(repeats)
-    for r in range(repeats):
-        sim = Batch(m, batch, 2, persistent=True)
-        fields = {f: sim.bind(f) for f in BATCH_FIELDS}
-        ctrl = sim.bind("ctrl")
-        ctl = controllers.make(name, robot)
-        data = mujoco.MjData(m)
-        consistent_start(ctl, data, Reference(*reach(0.0)))
-        fields["qpos"][...] = data.qpos
-        fields["qvel"][...] = data.qvel
-        fields["act"][...] = data.act
-        sim.forward()
-        per = np.empty(steps)
-        for k in range(steps):
-            x, xd, xdd = reach(float(fields["time"][0]))
-            t0 = time.perf_counter()
-            res = ctl(State.from_batch(robot, fields), Reference.of(x, xd, xdd, batch=batch))
-            per[k] = time.perf_counter() - t0
-            ctrl[...] = res.voltage_v
-            sim.step()
-            sim.forward()
+            rollout.advance()
         out[r] = np.median(per) * 1e6
     return out
 
@@ -93,8 +57,8 @@ def main() -> int:
           f"{platform.machine()}; medians over {args.repeats} repeats")
     print(f"{'controller':<18} {'single µs/step':>15} {f'batch {args.batch} µs/step':>20} {'batch µs/sim':>13}")
     for name in sorted(controllers.CONTROLLERS):
-        single = np.median(time_single(robot, name, steps=args.steps, repeats=args.repeats))
-        whole = np.median(time_batch(robot, name, batch=args.batch, steps=args.batch_steps, repeats=args.repeats))
+        single = np.median(time_control(robot, name, batch=1, steps=args.steps, repeats=args.repeats))
+        whole = np.median(time_control(robot, name, batch=args.batch, steps=args.batch_steps, repeats=args.repeats))
         print(f"{name:<18} {single:>15.1f} {whole:>20.1f} {whole / args.batch:>13.2f}")
     return 0
 

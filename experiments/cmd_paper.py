@@ -20,14 +20,15 @@ from tqdm import tqdm
 from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, positive_float
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, run_paper
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Declare ``arm4dof paper [--out DIR] [--weights model|paper] [--no-video] [--horizon-s S] [--json]``."""
+    """Declare ``arm4dof paper [--out DIR] [--weights model|paper] [--no-video] [--horizon-s S] [--image-hz HZ]
+    [--json]``."""
     p = subparsers.add_parser(
         "paper", help="reproduce the paper's example with every criterion",
         description="Run the paper's section 4 example under every criterion and write summary.json, "
@@ -39,6 +40,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--no-video", action="store_true", help="skip paper.mp4")
     p.add_argument("--horizon-s", type=positive_float, default=1.0, metavar="S",
                    help="simulated time [s] (default 1 = the whole reach; shorter truncates it)")
+    p.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
+                   help="camera images per simulated second in the MCAP logs; 0: none (default 10)")
     add_json_flag(p)
     return p
 
@@ -88,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
             bar.set_postfix_str(name)
             bar.update()
 
-        runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out, progress=progress)
+        runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out, image_hz=args.image_hz,
+                         progress=progress)
         summary = outputs.write_summary(out, runs, weights=args.weights)
         outputs.write_joints_csv(out, runs)
         outputs.write_comparison(out, summary)

@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"video: {args.video} ({frames} frames, {w}x{h}, {args.video_fps:g} fps)", file=sys.stderr)
     if args.json:
         print(_text(result.summary), file=sys.stderr)
-        report.print_json(result.summary, getattr(args, "json_out", None))
+        report.print_json({**result.summary, "provenance": result.provenance}, getattr(args, "json_out", None))
     else:
         print(_text(result.summary))
     return 0

@@ -32,10 +32,8 @@ __all__ = ["CampaignSpec", "CampaignError", "SpecError", "load_spec", "parse_spe
 
 #: Most runs one spec may expand to.
 MAX_RUNS = 1_000_000
-#: Default ``campaign.chunk_runs``: each control step pays a fixed Python cost per call, so larger
-#: batches amortise it (1024 velocity runs on 2 workers, medians of 4 side by side: 1.89 s in chunks
-#: of 512, 2.04 s in chunks of 256, 2.08 s in chunks of 128); a killed campaign redoes at most one
-#: chunk per worker.
+#: Default ``campaign.chunk_runs``: each control step pays a fixed Python cost per call, which larger
+#: batches amortise (figures in docs/performance.md); a killed campaign redoes at most one chunk per worker.
 DEFAULT_CHUNK_RUNS = 512
 _CAMPAIGN_KEYS = ("name", "sampling", "samples", "sample_seed", "chunk_runs", "mcap")
 _TABLES = ("campaign", "sweep", "gains")
