@@ -9,8 +9,9 @@ therefore numba kernels: one loop over the leading batch axis each, the same cod
 for a batch of one (the environment) and of thousands (campaigns), so there is one
 implementation of the math. ``docs/performance.md`` has the figures behind this choice.
 
-A kernel may take a ``NamedTuple`` of arrays (such as
-:class:`~arm4dof.controllers.robot.MotorConstants`) and read its fields by name.
+A kernel may take a structured array (such as the
+:data:`~arm4dof.controllers.robot.MotorConstants` records) and read a record's fields by
+name: one argument, where a tuple of arrays would be unboxed array by array on every call.
 
 Options:
     cache: compiled once per machine, into ``__pycache__`` beside the source; later

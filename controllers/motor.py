@@ -73,17 +73,17 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
 def _invert_motors(tau, qd, current, motors):
     """Voltages, applied torques and saturation flags for joint torques ``tau`` ``(B, n_act)``.
 
-    ``motors`` is the robot's :class:`~arm4dof.controllers.robot.MotorConstants`.
+    ``motors`` holds the robot's :data:`~arm4dof.controllers.robot.MotorConstants` records.
     """
     b, n = tau.shape
     voltage, applied = np.empty((b, n)), np.empty((b, n))
     saturated = np.empty((b, n), dtype=np.bool_)
     for s in range(b):
         for a in range(n):
-            limit = motors.torque_limit_nm[a]
+            limit = motors[a].torque_limit_nm
             tau_lim = min(max(tau[s, a], -limit), limit)
-            emf = motors.emf_v_per_rad_s[a] * qd[s, a]  # back-EMF K N qd (eq 11)
-            u = motors.volts_per_nm[a] * tau_lim - motors.carry_ohm[a] * current[s, a] + emf
+            emf = motors[a].emf_v_per_rad_s * qd[s, a]  # back-EMF K N qd (eq 11)
+            u = motors[a].volts_per_nm * tau_lim - motors[a].carry_ohm * current[s, a] + emf
             voltage[s, a], applied[s, a], u_clipped, _ = _apply(u, qd[s, a], current[s, a], motors, a)
             saturated[s, a] = u_clipped or tau_lim != tau[s, a]
     return voltage, applied, saturated
@@ -119,10 +119,10 @@ def _forward_motors(u, qd, current, motors):
 def _apply(u, qd, current, motors, a):
     """One motor's step for voltage ``u`` at joint speed ``qd`` and current ``i``: the clipped voltage, the
     joint torque it applies, and whether the voltage or the torque was clipped."""
-    limit = motors.torque_limit_nm[a]
-    u_clip = min(max(u, motors.voltage_low_v[a]), motors.voltage_high_v[a])
-    emf = motors.emf_v_per_rad_s[a] * qd  # back-EMF K N qd (eq 11)
-    i_next = (u_clip - emf) * motors.amps_per_volt[a] + motors.current_kept[a] * current
-    tau = motors.nm_per_amp[a] * i_next
+    limit = motors[a].torque_limit_nm
+    u_clip = min(max(u, motors[a].voltage_low_v), motors[a].voltage_high_v)
+    emf = motors[a].emf_v_per_rad_s * qd  # back-EMF K N qd (eq 11)
+    i_next = (u_clip - emf) * motors[a].amps_per_volt + motors[a].current_kept * current
+    tau = motors[a].nm_per_amp * i_next
     applied = min(max(tau, -limit), limit)
     return u_clip, applied, u_clip != u, applied != tau

@@ -8,7 +8,6 @@ a joint transmission.
 
 from __future__ import annotations
 
-from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -19,45 +18,30 @@ from .errors import ModelError
 __all__ = ["MotorConstants", "Robot"]
 
 
-class MotorConstants(NamedTuple):
-    """Per-actuator constants of the motor inversion (eqs 9-11), each ``(n_act,)`` and read-only.
-
-    With gear N, motor constant K = sqrt(Kt Ke), resistance R, current limit i_max and
-    E = 1 - exp(-h R / L) the fraction of the current's step response reached in one
-    step h (E = 1 without inductance L), the inversion of
-    :func:`~arm4dof.controllers.motor.torque_to_voltage` reads::
-
-        u   = volts_per_nm tau - carry_ohm i + emf_v_per_rad_s qd      = R (tau/(N K) - (1-E) i)/E + K N qd
-        i+  = amps_per_volt (u - emf_v_per_rad_s qd) + current_kept i  = E/R (u - K N qd) + (1-E) i
-        tau = nm_per_amp i+,  |tau| <= torque_limit_nm
-
-    A numba kernel takes the tuple as one argument and reads the fields by name.
-    """
-
-    #: N K i_max, the largest joint torque [N m].
-    torque_limit_nm: NDArray
-    #: R / (N K E) [V/(N m)]: the voltage per newton metre of commanded joint torque.
-    volts_per_nm: NDArray
-    #: R (1 - E) / E [Ohm]: the voltage per ampere of current carried over from the last step.
-    carry_ohm: NDArray
-    #: K N [V/(rad/s)]: back-EMF per joint speed (eq 11).
-    emf_v_per_rad_s: NDArray
-    #: E / R [A/V]: current gained in one step per volt across the winding.
-    amps_per_volt: NDArray
-    #: 1 - E [1]: fraction of the current that remains after one step.
-    current_kept: NDArray
-    #: N K [N m/A]: joint torque per ampere (eqs 10-11).
-    nm_per_amp: NDArray
-    #: Lower end of ``ctrlrange`` [V].
-    voltage_low_v: NDArray
-    #: Upper end of ``ctrlrange`` [V].
-    voltage_high_v: NDArray
+#: Per-actuator constants of the motor inversion (eqs 9-11), one record per actuator, read by name.
+#:
+#: With gear N, motor constant K = sqrt(Kt Ke), resistance R, current limit i_max and
+#: E = 1 - exp(-h R / L) the fraction of the current's step response reached in one
+#: step h (E = 1 without inductance L), :func:`~arm4dof.controllers.motor.torque_to_voltage` reads::
+#:
+#:     u   = volts_per_nm tau - carry_ohm i + emf_v_per_rad_s qd      = R (tau/(N K) - (1-E) i)/E + K N qd
+#:     i+  = amps_per_volt (u - emf_v_per_rad_s qd) + current_kept i  = E/R (u - K N qd) + (1-E) i
+#:     tau = nm_per_amp i+,  |tau| <= torque_limit_nm
+#:
+#: Fields: ``torque_limit_nm`` N K i_max [N m]; ``volts_per_nm`` R / (N K E) [V/(N m)];
+#: ``carry_ohm`` R (1 - E) / E [Ohm]; ``emf_v_per_rad_s`` K N (eq 11); ``amps_per_volt`` E / R [A/V];
+#: ``current_kept`` 1 - E; ``nm_per_amp`` N K (eqs 10-11); ``voltage_low_v``, ``voltage_high_v`` the
+#: ``ctrlrange`` [V]. A structured array is one argument to a numba kernel, which reads a record's
+#: fields by name (``motors[a].torque_limit_nm``).
+MotorConstants = np.dtype([(name, np.float64) for name in (
+    "torque_limit_nm", "volts_per_nm", "carry_ohm", "emf_v_per_rad_s", "amps_per_volt", "current_kept",
+    "nm_per_amp", "voltage_low_v", "voltage_high_v")])
 
 
 class Robot:
     """Static structure of an arm: indices, motor constants and the integrator's damping.
 
-    ``motor_constants`` holds the :class:`MotorConstants` of its motors, by name.
+    ``motor_constants`` holds the :data:`MotorConstants` records of its motors, by name.
 
     Args:
         model: The compiled model.
@@ -138,15 +122,17 @@ class Robot:
         self.h_damping = m.opt.timestep * damping  # h D of eq 53's (M + h D) qdd
         self.motor_constants = self._motor_constants()
 
-    def _motor_constants(self) -> MotorConstants:
-        """The :class:`MotorConstants` of these motors, read-only (a robot's motors are fixed)."""
+    def _motor_constants(self) -> np.ndarray:
+        """The :data:`MotorConstants` records of these motors, read-only (a robot's motors are fixed)."""
         n_k, e, r = self.gear * self.motorconst, self.current_gain, self.resistance_ohm
-        consts = MotorConstants(
+        values = dict(
             torque_limit_nm=self.gear * self.force_limit_nm, volts_per_nm=r / (n_k * e), carry_ohm=r * (1.0 - e) / e,
             emf_v_per_rad_s=n_k, amps_per_volt=e / r, current_kept=1.0 - e, nm_per_amp=n_k,
-            voltage_low_v=self.ctrlrange_v[:, 0].copy(), voltage_high_v=self.ctrlrange_v[:, 1].copy())
-        for arr in consts:
-            arr.flags.writeable = False
+            voltage_low_v=self.ctrlrange_v[:, 0], voltage_high_v=self.ctrlrange_v[:, 1])
+        consts = np.empty(self.gear.size, dtype=MotorConstants)
+        for name, value in values.items():
+            consts[name] = value
+        consts.flags.writeable = False
         return consts
 
     @property

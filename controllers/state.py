@@ -144,16 +144,18 @@ class State:
         return cls(**{k: np.array(v, dtype=float)[None] for k, v in fields.items()})
 
     @classmethod
-    def from_batch(cls, robot: Robot, fields: dict[str, NDArray]) -> "State":
-        """Build from ``{name: Batch.bind(name)}`` for every name in :data:`BATCH_FIELDS`.
+    def from_batch(cls, robot: Robot, fields: dict[str, NDArray] | tuple[NDArray, ...]) -> "State":
+        """Build from ``{name: Batch.bind(name)}`` for every name in :data:`BATCH_FIELDS`, or from the
+        tuple of those arrays in that order (a stepper keeps it, as its arrays are live).
 
         Every array comes from one compiled pass over the batch (``_batch_state``), copied out
         of the live fields: M from its sparse rows, J and Jdot from ``cdof`` and ``cdof_dot``
         about the tree's ``subtree_com``, as ``mj_jacSite`` and ``mj_jacDot`` compute them.
         """
+        arrays = fields if isinstance(fields, tuple) else tuple(fields[name] for name in BATCH_FIELDS)
         time_s, q, qd, current, mass, jac, jac_dot, bias, passive, tip, tip_vel = _batch_state(
-            tuple(fields[name] for name in BATCH_FIELDS), robot.dense_mass_index, robot.qpos_index,
-            robot.act_index, robot.site_id, robot.site_root, robot.site_dof_mask)
+            arrays, robot.dense_mass_index, robot.qpos_index, robot.act_index, robot.site_id, robot.site_root,
+            robot.site_dof_mask)
         state = cls(time_s=time_s, q=q, qd=qd, current_a=current, mass=mass, jac=jac, jac_dot=jac_dot,
                     bias_nm=bias, passive_nm=passive, tip_m=tip)
         # J qd of these J and qd, kept outside the dataclass fields: ``dataclasses.replace``

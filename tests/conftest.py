@@ -28,3 +28,21 @@ def planar3() -> mujoco.MjModel:
 def arm7() -> mujoco.MjModel:
     """A 7-DOF hinge arm with the arm's dcmotors and a tip site."""
     return load_model(MODELS_DIR / "arm7.xml")
+
+
+def wrapped_keyboard_interrupt() -> SystemError:
+    """A ``SystemError`` whose cause is a ``KeyboardInterrupt``, as a signal inside a kernel call leaves it."""
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as inner:
+            raise SystemError("returned a result with an exception set") from inner
+    except SystemError as exc:
+        return exc
+
+
+@pytest.fixture
+def wrapped_interrupt() -> SystemError:
+    """:func:`wrapped_keyboard_interrupt`, as a fixture."""
+    return wrapped_keyboard_interrupt()
+

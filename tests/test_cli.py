@@ -23,6 +23,7 @@ from arm4dof.envs.logs.recorder import RecordingInterrupted
 from arm4dof.errors import Arm4dofError, Interrupted
 from arm4dof.experiments import cmd_model, report
 from arm4dof.experiments.cli import build_parser, main
+from conftest import wrapped_keyboard_interrupt
 
 TINY_SPEC = """
 [campaign]
@@ -166,19 +167,9 @@ def _interrupt_with(exc: BaseException):
     return run
 
 
-def _wrapped_interrupt() -> SystemError:
-    try:
-        try:
-            raise KeyboardInterrupt
-        except KeyboardInterrupt as inner:
-            raise SystemError("returned a result with an exception set") from inner
-    except SystemError as exc:
-        return exc
-
-
 @pytest.mark.parametrize("exc, status, name", [
     (KeyboardInterrupt(), 130, "SIGINT"), (Interrupted(signal.SIGTERM), 143, "SIGTERM"),
-    (RecordingInterrupted(signal.SIGTERM), 143, "SIGTERM"), (_wrapped_interrupt(), 130, "SIGINT"),
+    (RecordingInterrupted(signal.SIGTERM), 143, "SIGTERM"), (wrapped_keyboard_interrupt(), 130, "SIGINT"),
 ], ids=["sigint", "sigterm", "recording", "inside-a-kernel"])
 def test_interrupts_exit_128_plus_the_signal(capsys, monkeypatch, exc, status, name) -> None:
     monkeypatch.setattr(cmd_model, "run", _interrupt_with(exc))

@@ -83,12 +83,6 @@ def test_a_signal_inside_a_kernel_call_waits_for_the_next_write(tmp_path):
         other.close()
 
 
-def test_interrupt_cause_finds_the_wrapped_keyboard_interrupt():
-    try:
-        try:
-            raise KeyboardInterrupt
-        except KeyboardInterrupt as inner:
-            raise SystemError("returned a result with an exception set") from inner
-    except SystemError as exc:
-        assert isinstance(interrupt_cause(exc), KeyboardInterrupt)
+def test_interrupt_cause_finds_the_wrapped_keyboard_interrupt(wrapped_interrupt):
+    assert isinstance(interrupt_cause(wrapped_interrupt), KeyboardInterrupt)
     assert interrupt_cause(SystemError("other")) is None

@@ -145,13 +145,13 @@ def test_torque_to_voltage_realises_the_commanded_torque(inductance):
 def test_motor_constants_are_the_datasheet_by_name(arm):
     """Each named constant of the inversion against its formula in the datasheet numbers."""
     consts = Robot(arm).motor_constants
-    assert isinstance(consts, MotorConstants)
+    assert consts.dtype == MotorConstants and not consts.flags.writeable
     e = -np.expm1(-arm.opt.timestep * R_OHM / L_H)  # E = 1 - exp(-h R / L)
     expected = {"torque_limit_nm": GEAR * K * I_MAX_A, "volts_per_nm": R_OHM / (GEAR * K * e),
                 "carry_ohm": R_OHM * (1 - e) / e, "emf_v_per_rad_s": K * GEAR, "amps_per_volt": e / R_OHM,
                 "current_kept": 1 - e, "nm_per_amp": GEAR * K, "voltage_low_v": -U_MAX_V, "voltage_high_v": U_MAX_V}
-    assert set(expected) == set(MotorConstants._fields)
+    assert set(expected) == set(MotorConstants.names)
     for name, value in expected.items():
-        field = getattr(consts, name)
+        field = consts[name]
         assert field.shape == (arm.nu,) and not field.flags.writeable, name
         np.testing.assert_allclose(field, value, rtol=1e-9, err_msg=name)

@@ -1,8 +1,9 @@
 """State.from_batch (a ``mujoco.batch.Batch``) against State.from_data (``mj_*`` calls).
 
 Two independent routes to the same numbers: from_data uses ``mj_fullM``,
-``mj_jacSite`` and ``mj_jacDot``; from_batch rebuilds M from the sparse rows
-and J, Jdot from ``cdof`` and ``cdof_dot``. Checked on the shipped arm and on
+``mj_jacSite`` and ``mj_jacDot``; from_batch, the builder every stepper uses, rebuilds M
+from the sparse rows and J, Jdot from ``cdof`` and ``cdof_dot``. M and J agree to the bit,
+Jdot (the same sums in another order) to 1e-13. Checked on the shipped arm and on
 two test models (planar 3-link, 7-DOF), at random states including the time.
 """
 
@@ -62,7 +63,10 @@ def test_batch_and_data_builders_agree(name, request):
                 got = getattr(batched, field.name)[sim]
                 want = getattr(single, field.name)[0]
                 assert got.shape == want.shape, field.name
-                np.testing.assert_allclose(got, want, rtol=0, atol=1e-10, err_msg=field.name)
+                if field.name == "jac_dot":  # another order of the same sums as mj_jacDot
+                    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13, err_msg=field.name)
+                else:  # M is mj_fullM's, J is mj_jacSite's, bit for bit
+                    np.testing.assert_array_equal(got, want, err_msg=field.name)
 
 
 @pytest.mark.parametrize("name", ["arm", "planar3", "arm7"])

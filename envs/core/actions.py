@@ -64,9 +64,16 @@ class ActionPolicy:
         else:
             cmd = torque_to_voltage(self.robot, state, self.action)
             wanted = self.action
-        b, n = state.q.shape
-        zeros = np.zeros(b)
+        zero, zeros = self._zeros(state.q.shape)
         return ControlResult(voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, torque_cmd_nm=wanted,
-                             q_ref_rad=state.q, qd_ref_rad_s=state.qd, qdd_ref_rad_s2=np.zeros((b, n)),
-                             criterion=zeros, damping=zeros, saturated=cmd.saturated,
+                             q_ref_rad=state.q, qd_ref_rad_s=state.qd, qdd_ref_rad_s2=zeros,
+                             criterion=zero, damping=zero, saturated=cmd.saturated,
                              tip_error_m=ref.x_m - state.tip_m)
+
+    def _zeros(self, shape: tuple[int, int]) -> tuple[NDArray, NDArray]:
+        """Read-only zeros ``(B,)`` and ``(B, n)`` for the fields an action has no value for (kept)."""
+        if getattr(self, "_zero_shape", None) != shape:
+            zero, zeros = np.zeros(shape[0]), np.zeros(shape)
+            zero.flags.writeable = zeros.flags.writeable = False
+            self._zero_shape, self._zero_arrays = shape, (zero, zeros)
+        return self._zero_arrays

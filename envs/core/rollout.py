@@ -149,9 +149,9 @@ class Rollout:
         self._flag(bad)
 
     def _flag(self, bad: NDArray) -> None:
-        new = bad & ~self.diverged
-        if new.any():
-            self.diverged |= new & (self.step_count <= self.n_steps)
+        """Flag ``bad`` simulations that diverged within their own run, and reset every one of them."""
+        if bad.any():
+            self.diverged |= bad & (self.step_count <= self.n_steps)
             self.stepper.reset(np.flatnonzero(bad))  # a finite state, so the batch runs on
             self._sync_k = None
         self._warn_total = self._divergence_warning_total()
@@ -169,7 +169,7 @@ class Rollout:
     def advance(self, active: NDArray | None = None) -> None:
         """One timestep of the simulations in ``active`` (default all)."""
         failed = self.stepper.step(active)
-        if failed.any():
+        if failed is not None:
             self._flag(failed)
         if active is None:
             self.step_count += 1

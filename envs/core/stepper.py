@@ -47,7 +47,11 @@ class Stepper:
 
     def state(self) -> State:
         """The :class:`State` of every simulation now (a copy)."""
-        return State.from_batch(self.robot, self.fields)
+        return State.from_batch(self.robot, self._arrays)
+
+    def _keep_fields(self) -> None:
+        """Keep the live fields also as a tuple in ``BATCH_FIELDS`` order, the state builder's input."""
+        self._arrays = tuple(self.fields[name] for name in BATCH_FIELDS)
 
     def set_state(self, ids: NDArray, qpos: NDArray, qvel: NDArray, act: NDArray | None = None) -> None:
         """Reset simulations ``ids`` (time 0) to ``qpos``, ``qvel`` ``(len(ids), n)`` and the activations
@@ -58,11 +62,11 @@ class Stepper:
         """Reset simulations ``ids`` to the model's reference state (a finite state after a divergence)."""
         raise NotImplementedError
 
-    def step(self, active: NDArray | None = None) -> NDArray:
+    def step(self, active: NDArray | None = None) -> NDArray | None:
         """Advance the simulations (those in the bool mask ``active``; default all) by one timestep.
 
         Returns:
-            A ``(B,)`` bool mask of the simulations MuJoCo itself reported as failed.
+            A ``(B,)`` bool mask of the simulations MuJoCo itself reported as failed, or None if none did.
         """
         raise NotImplementedError
 
@@ -83,6 +87,7 @@ class DataStepper(Stepper):
                        for name in BATCH_FIELDS}
         self.ctrl = self.data.ctrl[None]
         self.warnings = self.data.warning.number[None]
+        self._keep_fields()
         mujoco.mj_forward(model, self.data)
 
     def set_state(self, ids: NDArray, qpos: NDArray, qvel: NDArray, act: NDArray | None = None) -> None:
@@ -101,14 +106,14 @@ class DataStepper(Stepper):
         mujoco.mj_forward(self.model, self.data)
         self._time[0] = self.data.time
 
-    def step(self, active: NDArray | None = None) -> NDArray:
+    def step(self, active: NDArray | None = None) -> None:
         """``mj_step2`` (actuation, acceleration, integration) then ``mj_step1`` (the new state's
-        position and velocity stages); nothing happens where ``active`` is False."""
+        position and velocity stages); nothing happens where ``active`` is False. MuJoCo resets a
+        failing ``MjData`` itself and warns, so nothing is reported here."""
         if active is None or active[0]:
             mujoco.mj_step2(self.model, self.data)
             mujoco.mj_step1(self.model, self.data)
             self._time[0] = self.data.time
-        return np.zeros(1, dtype=bool)
 
 
 class BatchStepper(Stepper):
@@ -128,6 +133,7 @@ class BatchStepper(Stepper):
         self.fields = {name: self.batch.bind(name) for name in BATCH_FIELDS}  # before the first call
         self.ctrl = self.batch.bind("ctrl")
         self.warnings = self.batch.warning[:, :, 1]
+        self._keep_fields()
         self.batch.forward()
 
     def set_state(self, ids: NDArray, qpos: NDArray, qvel: NDArray, act: NDArray | None = None) -> None:
@@ -145,11 +151,12 @@ class BatchStepper(Stepper):
         """``Batch.reset`` of ``ids`` (with their derived fields)."""
         self.batch.reset(np.asarray(ids, dtype=np.int64))
 
-    def step(self, active: NDArray | None = None) -> NDArray:
+    def step(self, active: NDArray | None = None) -> NDArray | None:
         """``Batch.step(active, stage=mjSTAGE_VEL)``; a ``SimulationError`` marks its ids as failed."""
-        failed = np.zeros(self.batch_size, dtype=bool)
         try:
             self.batch.step(None if active is None else np.flatnonzero(active), stage=_VEL)
         except mjbatch.SimulationError as exc:
+            failed = np.zeros(self.batch_size, dtype=bool)
             failed[np.asarray(exc.ids, dtype=np.int64)] = True
-        return failed
+            return failed
+        return None

@@ -221,10 +221,11 @@ class ReachTask(_Task):
         times, t = np.empty(int(self.n_steps.max()) + 1), 0.0
         for k in range(len(times)):
             times[k], t = t, t + self.timestep_s
-        self._times, self._index, self._table = times, index.reshape(-1), None
+        self._times, self._index, self._table, self._broadcast = times, index.reshape(-1), None, False
         if len(uniq) * len(times) <= _TABLE_LIMIT:
             table = HumanLikeReach(uniq[:, 0:3], uniq[:, 3:6], uniq[:, 6], r.bump_m)(times[:, None])
-            if len(uniq) == 1:  # one reach for the batch: row k is a read-only (B, 3) view
+            self._broadcast = len(uniq) == 1
+            if self._broadcast:  # one reach for the batch: row k is a read-only (B, 3) view
                 table = tuple(np.broadcast_to(v, (len(times), self.batch_size, 3)) for v in table)
             self._table = table
 
@@ -236,6 +237,8 @@ class ReachTask(_Task):
         """
         if k is None or self._table is None or k >= len(self._times):
             return Reference(*self.reach(time_s))
-        if self._table[0].strides[1] == 0:
-            return Reference(*(v[k] for v in self._table))
-        return Reference(*(v[k][self._index] for v in self._table))
+        x, xd, xdd = self._table
+        if self._broadcast:
+            return Reference(x[k], xd[k], xdd[k])
+        index = self._index
+        return Reference(x[k][index], xd[k][index], xdd[k][index])

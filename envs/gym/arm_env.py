@@ -16,7 +16,7 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.envs.core import ActionPolicy, DataStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.actions import ACTION_MODES
 from arm4dof.envs.core.trajectory import PAPER_END_M, PAPER_START_M
-from arm4dof.envs.gym.task import (WARNING_NAMES, Episode, RewardWeights, observation_slices,
+from arm4dof.envs.gym.task import (INFO_KEYS, WARNING_NAMES, Episode, RewardWeights, observation_slices,
                                    observation_space, observe, outcome, plan_episode)
 from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.errors import UsageError
@@ -40,7 +40,7 @@ def control_period(rollout: Rollout, frame_skip: int, active: NDArray | None = N
         rollout.advance(active)
         warned |= stepper.warnings > before
         state, _ = rollout.observe()  # cached: the next control reads the same state
-        energy += h * np.sum(u * state.current_a, axis=-1)
+        energy += h * np.add.reduce(u * state.current_a, axis=1)
     if active is not None:
         energy *= active
         warned &= active[:, None]
@@ -250,14 +250,10 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         energy, warned = control_period(self.rollout, self.frame_skip)
         self._k += 1
         obs = observe(self._slices, *self.rollout.observe())
-        diverged = bool(self.rollout.diverged[0])
-        if diverged or not np.isfinite(obs).all():
-            diverged = True
-            obs = np.clip(np.nan_to_num(obs), self.observation_space.low, self.observation_space.high)
-        u = self.stepper.ctrl
-        reward, info = outcome(self.weights, obs, self._slices, energy, u / self._u_max, self.dt)
-        info = {k: float(v[0]) for k, v in info.items()}
-        info["warnings"] = tuple(WARNING_NAMES[i] for i in np.flatnonzero(warned[0]))
+        diverged = bool(self.rollout.diverged[0])  # the rollout reset it: obs is of a finite state
+        reward, table = outcome(self.weights, obs, self._slices, energy, self.stepper.ctrl, self._u_max, self.dt)
+        info = dict(zip(INFO_KEYS, table[0].tolist()))
+        info["warnings"] = tuple(WARNING_NAMES[i] for i in np.flatnonzero(warned[0])) if warned.any() else ()
         info["diverged"] = diverged
         truncated = diverged or self._k >= self.episode.n_steps
         return obs[0], float(reward[0]), False, truncated, info

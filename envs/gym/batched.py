@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from arm4dof.envs.core import ActionPolicy, BatchStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
-from arm4dof.envs.gym.task import observe, outcome, plan_episode
+from arm4dof.envs.gym.task import INFO_KEYS, observe, outcome, plan_episode
 from arm4dof.errors import UsageError
 
 __all__ = ["BatchedArm4DOFEnv"]
@@ -127,14 +127,11 @@ class BatchedArm4DOFEnv(VectorEnv):
         energy, warned = control_period(self.rollout, self.env.frame_skip, active)
         self._k[active] += 1
         obs = observe(self.env._slices, *self.rollout.observe())
-        diverged = (self.rollout.diverged | ~np.isfinite(obs).all(axis=1)) & active
-        if diverged.any():
-            space = self.single_observation_space
-            obs[diverged] = np.clip(np.nan_to_num(obs[diverged]), space.low, space.high)
-        reward, infos = outcome(self.env.weights, obs, self.env._slices, energy, self.stepper.ctrl / self.env._u_max,
+        diverged = self.rollout.diverged & active  # the rollout reset them: obs is of finite states
+        reward, table = outcome(self.env.weights, obs, self.env._slices, energy, self.stepper.ctrl, self.env._u_max,
                                 self.dt)
         reward = np.where(active, reward, 0.0)
-        infos = {k: np.where(active, v, 0.0) for k, v in infos.items()}
+        infos = {k: np.where(active, table[:, j], 0.0) for j, k in enumerate(INFO_KEYS)}
         truncated = active & (diverged | (self._k >= self._n_steps))
         self._autoreset = truncated.copy()
         infos["warnings"], infos["diverged"] = warned, diverged

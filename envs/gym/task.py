@@ -17,11 +17,12 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.base import Reference
+from arm4dof.controllers.jit import kernel
 from arm4dof.controllers.state import State
 from arm4dof.errors import UsageError
 
 __all__ = ["RESET_OPTIONS", "WARNING_NAMES", "Episode", "RewardWeights", "check_weight", "observation_space",
-           "observation_slices", "observe", "plan_episode", "outcome"]
+           "observation_slices", "observe", "plan_episode", "outcome", "INFO_KEYS"]
 
 #: Keys ``reset(options=...)`` accepts.
 RESET_OPTIONS = frozenset({"start_m", "end_m", "duration_s", "settle_s", "q0_rad", "qd0_rad_s", "noise"})
@@ -86,16 +87,40 @@ class RewardWeights:
             check_weight(name, getattr(self, name))
 
 
-def outcome(weights: RewardWeights, obs: NDArray, slices: dict[str, slice], energy_j: NDArray, u_norm: NDArray,
-            dt_s: float) -> tuple[NDArray, dict[str, NDArray]]:
-    """Reward ``(B,)`` and the info arrays of one control period, from the observation after it."""
-    err = obs[:, slices["x_ref_m"]] - obs[:, slices["tip_m"]]
-    error = np.sqrt(np.sum(err * err, axis=-1))
-    terms = (-weights.tracking_per_m * error, -weights.energy_per_j * energy_j,
-             -weights.effort * np.sum(u_norm * u_norm, axis=-1))
-    info = {"tracking_error_m": error, "reward_tracking": terms[0], "reward_energy": terms[1],
-            "reward_effort": terms[2], "electrical_power_w": energy_j / dt_s, "energy_j": energy_j}
-    return terms[0] + terms[1] + terms[2], info
+#: Columns of :func:`outcome`'s info table, in order.
+INFO_KEYS = ("tracking_error_m", "reward_tracking", "reward_energy", "reward_effort", "electrical_power_w",
+             "energy_j")
+
+
+def outcome(weights: RewardWeights, obs: NDArray, slices: dict[str, slice], energy_j: NDArray, voltage_v: NDArray,
+            u_max_v: NDArray, dt_s: float) -> tuple[NDArray, NDArray]:
+    """Reward ``(B,)`` and the info table ``(B, len(INFO_KEYS))`` of one control period.
+
+        tracking = -w_x |x_ref - x|,   energy = -w_E E,   effort = -w_u sum (u / u_max)^2
+
+    from the observation after the period, the energy E drawn in it [J] and the held voltages.
+    """
+    return _outcome(obs, slices["x_ref_m"].start, slices["tip_m"].start, energy_j, voltage_v, u_max_v, dt_s,
+                    weights.tracking_per_m, weights.energy_per_j, weights.effort)
+
+
+@kernel
+def _outcome(obs, ref_at, tip_at, energy, voltage, u_max, dt, w_x, w_e, w_u):
+    b = obs.shape[0]
+    reward, table = np.empty(b), np.empty((b, 6))
+    for s in range(b):
+        sq, effort = 0.0, 0.0
+        for i in range(3):
+            d = obs[s, ref_at + i] - obs[s, tip_at + i]
+            sq += d * d
+        for a in range(voltage.shape[1]):
+            effort += (voltage[s, a] / u_max[a]) ** 2
+        error = np.sqrt(sq)
+        r_x, r_e, r_u = -w_x * error, -w_e * energy[s], -w_u * effort
+        reward[s] = r_x + r_e + r_u
+        table[s, 0], table[s, 1], table[s, 2], table[s, 3] = error, r_x, r_e, r_u
+        table[s, 4], table[s, 5] = energy[s] / dt, energy[s]
+    return reward, table
 
 
 @dataclass(frozen=True)
