@@ -198,14 +198,14 @@ def right_mul(a: NDArray, w: NDArray) -> NDArray:
 
 @kernel
 def _right_mul(a, w):
+    """``a w`` row by row; each entry sums over m in order, the inner loop runs along a row of ``w``."""
     b, k, n = a.shape
-    out = np.empty((b, k, w.shape[1]))
+    p = w.shape[1]
+    out = np.zeros((b, k, p))
     for s in range(b):
         for i in range(k):
-            for j in range(w.shape[1]):
-                acc = 0.0
-                for m in range(n):
-                    acc += a[s, i, m] * w[m, j]
-                out[s, i, j] = acc
+            for m in range(n):
+                x = a[s, i, m]
+                for j in range(p):
+                    out[s, i, j] += x * w[m, j]
     return out
-
