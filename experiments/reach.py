@@ -85,7 +85,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     else:
         _run_recorded(rollout, mcap_path, name=name, record=record, record_options=record_options or {})
     summary = {"controller": name, "weights": weight_name, "duration_s": float(duration_s),
-               **metrics.metrics(rollout.diverged)[0], "wall_time_s": time.perf_counter() - start}
+               **metrics.metrics()[0], "wall_time_s": time.perf_counter() - start}
     return ReachRun(trace=trace.trace(), summary=summary, provenance=record)
 
 

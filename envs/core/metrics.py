@@ -8,9 +8,11 @@ t = T included). Over that run:
                          end of step k-1 flowed during it)                                        [J]
     peak |torque|, |u|   over the commands of steps k = 0..K-1, per motor                      [N m], [V]
     peak |current|       over the samples k = 0..K, per motor                                   [A]
-    saturated steps      steps k < K in which any motor saturated (voltage or current limit)
+    saturated steps      steps k < K in which any motor saturated (voltage or current limit), up to
+                         a divergence
     q_final              q(t_K)                                                                 [rad]
-    diverged             the rollout's flag; every other metric is NaN then
+    diverged             the rollout flagged the simulation at a sample k <= K; every metric but
+                         the saturated steps is NaN then
 
 ``arm4dof run``, ``arm4dof inspect`` (from the logged messages), the campaign rows and
 ``arm4dof paper`` all compute them here, from the same numbers, so they agree to the bit.
@@ -33,12 +35,15 @@ METRIC_KEYS = ("max_tip_error_m", "rms_tip_error_m", "q_final_rad", "peak_torque
 
 
 @kernel
-def _accumulate(k, n_steps, x_ref, tip, current, q, torque, voltage, saturated, u_prev,
-                max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final):
+def _accumulate(k, n_steps, x_ref, tip, current, q, torque, voltage, saturated, u_prev, diverged,
+                max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run):
     """Add sample k of each simulation still inside its run (in place); see the module docstring."""
     for s in range(n_steps.shape[0]):
         ks, kk = k[s], n_steps[s]
-        if ks > kk:
+        if ks > kk or diverged_in_run[s]:
+            continue
+        if diverged[s]:
+            diverged_in_run[s] = True
             continue
         sq = (x_ref[s, 0] - tip[s, 0]) ** 2 + (x_ref[s, 1] - tip[s, 1]) ** 2 + (x_ref[s, 2] - tip[s, 2]) ** 2
         max_sq[s] = max(max_sq[s], sq)
@@ -92,24 +97,28 @@ class MetricsSink:
         self.peak_tau, self.peak_u, self.peak_i = (np.zeros((b, n_motors)) for _ in range(3))
         self.saturated = np.zeros(b, dtype=np.int64)
         self.q_final = np.full((b, n_joints), np.nan)
+        self.diverged = np.zeros(b, dtype=bool)
         self._u_prev = np.zeros((b, n_motors))
+        self._fine = np.zeros(b, dtype=bool)
 
     def add(self, k: NDArray, x_ref: NDArray, tip: NDArray, current: NDArray, q: NDArray, torque: NDArray,
-            voltage: NDArray, saturated: NDArray) -> None:
-        """Add one sample of every simulation (arrays ``(B, ...)``; ``k`` ``(B,)`` int)."""
+            voltage: NDArray, saturated: NDArray, diverged: NDArray | None = None) -> None:
+        """Add one sample of every simulation (arrays ``(B, ...)``; ``k`` ``(B,)`` int; ``diverged`` the
+        rollout's flags, default none)."""
         _accumulate(k, self.n_steps, x_ref, tip, current, q, torque, voltage, saturated, self._u_prev,
-                    self.max_sq, self.sum_sq, self.power_sum, self.peak_tau, self.peak_u, self.peak_i,
-                    self.saturated, self.q_final)
+                    self._fine if diverged is None else diverged, self.max_sq, self.sum_sq, self.power_sum,
+                    self.peak_tau, self.peak_u, self.peak_i, self.saturated, self.q_final, self.diverged)
         self._u_prev = voltage
 
     def __call__(self, record) -> None:
         """Add a :class:`~.rollout.StepRecord`."""
         s, r = record.state, record.result
-        self.add(record.step, record.ref.x_m, s.tip_m, s.current_a, s.q, r.torque_nm, r.voltage_v, r.saturated)
+        self.add(record.step, record.ref.x_m, s.tip_m, s.current_a, s.q, r.torque_nm, r.voltage_v, r.saturated,
+                 record.diverged)
 
-    def metrics(self, diverged: NDArray | None = None) -> list[dict[str, Any]]:
-        """One dict of :data:`METRIC_KEYS` per simulation; NaN where ``diverged``."""
-        bad = np.zeros(self.n_steps.size, dtype=bool) if diverged is None else np.asarray(diverged, dtype=bool)
+    def metrics(self) -> list[dict[str, Any]]:
+        """One dict of :data:`METRIC_KEYS` per simulation; NaN where it diverged within its run."""
+        bad = self.diverged
         rms = np.sqrt(self.sum_sq / (self.n_steps + 1))
         values = {"max_tip_error_m": np.sqrt(self.max_sq), "rms_tip_error_m": rms,
                   "q_final_rad": self.q_final, "peak_torque_nm": self.peak_tau, "peak_voltage_v": self.peak_u,

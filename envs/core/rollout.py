@@ -14,8 +14,10 @@ are sinks or readers of this loop; none steps MuJoCo itself.
 
 Divergence: a simulation whose state is not finite, that raised MuJoCo's BADQPOS, BADQVEL
 or BADQACC warning, or that the batch reported as failed, is flagged in :attr:`Rollout.diverged`
-(when this happens within its own [0, T]) and reset to the model's reference state, so
-that the rest of the batch runs on; the flag is the result, never an exception.
+and reset to the model's reference state on its own clock (the time it would have had), so
+that the rest of the batch runs on and its reference stays that of its time; the flag is the
+result, never an exception. Which divergences count for a run's metrics (those within its own
+[0, T]) is the metrics sink's rule.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ from numpy.typing import NDArray
 
 from arm4dof.controllers.base import ControlResult, Reference
 from arm4dof.controllers.state import State
+
+from arm4dof.errors import UsageError
 
 from .metrics import health
 from .stepper import Stepper
@@ -95,11 +99,13 @@ class Rollout:
                  rngs: Sequence[np.random.Generator] | None = None) -> None:
         self.stepper, self.task, self.policy = stepper, task, policy
         self.robot, self.batch_size = stepper.robot, stepper.batch_size
+        _check_pairing(stepper, task, seeds, rngs)
         self.sinks, self.noise = list(sinks), noise or StartNoise()
         n = self.batch_size
         self.rngs = list(rngs) if rngs is not None else [
             np.random.default_rng(s) for s in (range(n) if seeds is None else seeds)]
         self.step_count = np.zeros(n, dtype=np.int64)
+        self.clock_s = np.zeros(n)  # each simulation's time, summed as MuJoCo sums it (time += h)
         self.diverged = np.zeros(n, dtype=bool)
         self._sync_k: int | None = 0  # the step count of every clock, None once they may differ
         self._cached: tuple[State, Reference] | None = None
@@ -122,7 +128,7 @@ class Rollout:
         self.stepper.set_state(ids, q0, qd0 + self.noise.draw("qd_rad_s", self.rngs, ids, nv))
         if everyone:
             self.policy.reset()
-        self.step_count[ids], self.diverged[ids] = 0, False
+        self.step_count[ids], self.clock_s[ids], self.diverged[ids] = 0, 0.0, False
         self._sync_k = 0 if everyone or self._sync_k == 0 else None
         self._warn_total, self._cached = -1, None  # the next observe tests every simulation (a start can fail)
 
@@ -149,12 +155,17 @@ class Rollout:
         self._flag(bad)
 
     def _flag(self, bad: NDArray) -> None:
-        """Flag ``bad`` simulations that diverged within their own run, and reset every one of them."""
+        """Flag the ``bad`` simulations and reset them to a finite state on their own clocks."""
         if bad.any():
-            self.diverged |= bad & (self.step_count <= self.n_steps)
-            self.stepper.reset(np.flatnonzero(bad))  # a finite state, so the batch runs on
-            self._sync_k = None
+            self.diverged |= bad
+            ids = np.flatnonzero(bad)
+            self.stepper.reset(ids, self.clock_s[ids])
         self._warn_total = self._divergence_warning_total()
+
+    def invalidate(self) -> None:
+        """Forget the observed state: the next :meth:`observe` reads the stepper again (after the
+        caller wrote to it directly)."""
+        self._cached = None
 
     def control(self) -> StepRecord:
         """Run the policy on the current state, write its voltages, and feed every sink."""
@@ -169,14 +180,17 @@ class Rollout:
     def advance(self, active: NDArray | None = None) -> None:
         """One timestep of the simulations in ``active`` (default all)."""
         failed = self.stepper.step(active)
-        if failed is not None:
-            self._flag(failed)
+        h = self.task.timestep_s
         if active is None:
             self.step_count += 1
+            self.clock_s += h
             self._sync_k = None if self._sync_k is None else self._sync_k + 1
         else:
             self.step_count[active] += 1
+            self.clock_s[active] += h
             self._sync_k = None
+        if failed is not None:
+            self._flag(failed)
         self._cached = None
 
     def run(self, n_steps: int | None = None, *, lock: threading.Lock | None = None,
@@ -200,3 +214,15 @@ class Rollout:
             self.advance()
         with guard:
             self.control()
+
+
+def _check_pairing(stepper: Stepper, task, seeds, rngs) -> None:
+    """Raise :class:`UsageError` unless the stepper, the task and the generators fit together."""
+    b = stepper.batch_size
+    if task.batch_size != b:
+        raise UsageError(f"the task serves {task.batch_size} simulations, the stepper steps {b}")
+    if task.timestep_s != stepper.model.opt.timestep:
+        raise UsageError(f"the task's timestep {task.timestep_s} s is not the model's {stepper.model.opt.timestep} s")
+    for name, given in (("seeds", seeds), ("rngs", rngs)):
+        if given is not None and len(given) != b:
+            raise UsageError(f"{name} must have one entry per simulation ({b}), got {len(given)}")

@@ -58,8 +58,9 @@ class Stepper:
         ``act`` (the motor currents; default 0), and make their derived fields current."""
         raise NotImplementedError
 
-    def reset(self, ids: NDArray) -> None:
-        """Reset simulations ``ids`` to the model's reference state (a finite state after a divergence)."""
+    def reset(self, ids: NDArray, time_s: NDArray) -> None:
+        """Reset simulations ``ids`` to the model's reference state at their clocks ``time_s`` [s]
+        (a finite state after a divergence, on the same clock as the rest of the run)."""
         raise NotImplementedError
 
     def step(self, active: NDArray | None = None) -> NDArray | None:
@@ -100,9 +101,10 @@ class DataStepper(Stepper):
         mujoco.mj_forward(m, d)
         self._time[0] = d.time
 
-    def reset(self, ids: NDArray) -> None:
-        """``mj_resetData`` and ``mj_forward``."""
+    def reset(self, ids: NDArray, time_s: NDArray) -> None:
+        """``mj_resetData``, the clock, ``mj_forward``."""
         mujoco.mj_resetData(self.model, self.data)
+        self.data.time = float(np.asarray(time_s).reshape(-1)[0])
         mujoco.mj_forward(self.model, self.data)
         self._time[0] = self.data.time
 
@@ -147,9 +149,12 @@ class BatchStepper(Stepper):
             self.fields["act"][ids] = act
         self.batch.forward(ids)
 
-    def reset(self, ids: NDArray) -> None:
-        """``Batch.reset`` of ``ids`` (with their derived fields)."""
-        self.batch.reset(np.asarray(ids, dtype=np.int64))
+    def reset(self, ids: NDArray, time_s: NDArray) -> None:
+        """``Batch.reset`` of ``ids``, their clocks, ``Batch.forward``."""
+        ids = np.asarray(ids, dtype=np.int64)
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self.fields["time"][ids] = time_s
+        self.batch.forward(ids)
 
     def step(self, active: NDArray | None = None) -> NDArray | None:
         """``Batch.step(active, stage=mjSTAGE_VEL)``; a ``SimulationError`` marks its ids as failed."""

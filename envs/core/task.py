@@ -38,6 +38,8 @@ START_RULE = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); "
 
 #: Largest number of (step, distinct reach) pairs tabulated ahead of a run (about 14 MB).
 _TABLE_LIMIT = 200_000
+#: Most steps one run may last (about 28 simulated hours at 1 ms).
+MAX_STEPS = 100_000_000
 
 
 class UnreachableTargetError(UsageError):
@@ -109,9 +111,11 @@ class _Task:
     def _set_common(self, ids: NDArray, run_s: ArrayLike, q0_rad: ArrayLike | None,
                     qd0_rad_s: ArrayLike | None) -> None:
         run = np.broadcast_to(np.asarray(run_s, dtype=float), (len(ids),))
-        if not np.all(np.isfinite(run)) or np.any(run <= 0):
-            raise UsageError(f"the run length (duration or horizon) must be finite and > 0 s, got {run_s!r}")
-        self.n_steps[ids] = np.maximum(1, np.round(run / self.timestep_s)).astype(np.int64)
+        h = self.timestep_s
+        if not np.all(np.isfinite(run)) or np.any(run < h) or np.any(run > MAX_STEPS * h):
+            raise UsageError(f"the run length (duration or horizon) must be between one timestep ({h} s) and "
+                             f"{MAX_STEPS} timesteps, got {run_s!r} s")
+        self.n_steps[ids] = np.round(run / h).astype(np.int64)
         for key, value in (("q", q0_rad), ("qd", qd0_rad_s)):
             self._mask[key][ids] = value is not None
             if value is not None:
@@ -216,18 +220,20 @@ class ReachTask(_Task):
         same numbers, hence the same bits.
         """
         r = self.reach
+        self._times, self._table, self._broadcast = np.empty(0), None, False
         keys = np.concatenate([r.start_m, r.end_m, r.duration_s[:, None]], axis=1)
         uniq, index = np.unique(keys, axis=0, return_inverse=True)
-        times, t = np.empty(int(self.n_steps.max()) + 1), 0.0
-        for k in range(len(times)):
-            times[k], t = t, t + self.timestep_s
-        self._times, self._index, self._table, self._broadcast = times, index.reshape(-1), None, False
-        if len(uniq) * len(times) <= _TABLE_LIMIT:
-            table = HumanLikeReach(uniq[:, 0:3], uniq[:, 3:6], uniq[:, 6], r.bump_m)(times[:, None])
-            self._broadcast = len(uniq) == 1
-            if self._broadcast:  # one reach for the batch: row k is a read-only (B, 3) view
-                table = tuple(np.broadcast_to(v, (len(times), self.batch_size, 3)) for v in table)
-            self._table = table
+        steps = int(self.n_steps.max()) + 1
+        if len(uniq) * steps > _TABLE_LIMIT:
+            return
+        # 0, h, h + h, ...: added one by one, as MuJoCo advances its clock
+        times = np.add.accumulate(np.concatenate([[0.0], np.full(steps - 1, self.timestep_s)]))
+        self._times, self._index = times, index.reshape(-1)
+        table = HumanLikeReach(uniq[:, 0:3], uniq[:, 3:6], uniq[:, 6], r.bump_m)(times[:, None])
+        self._broadcast = len(uniq) == 1
+        if self._broadcast:  # one reach for the batch: row k is a read-only (B, 3) view
+            table = tuple(np.broadcast_to(v, (len(times), self.batch_size, 3)) for v in table)
+        self._table = table
 
     def reference(self, time_s: NDArray, k: int | None = None) -> Reference:
         """The reference at each simulation's clock ``time_s`` ``(B,)``.

@@ -6,6 +6,7 @@ import math
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
@@ -122,8 +123,10 @@ class Arm4DOFEnv(gym.Env, EzPickle):
 
     ## Episode End
     Never terminated. Truncated after round((T + settle) / dt) steps, or as soon as the simulation
-    diverges (NaN state, or MuJoCo's BADQPOS/BADQVEL/BADQACC warning, after which MuJoCo resets the
-    data itself): then ``info["diverged"]`` is True. ``info`` always holds ``tracking_error_m``,
+    diverges (NaN state, or MuJoCo's BADQPOS/BADQVEL/BADQACC warning): then ``info["diverged"]`` is
+    True, and the rollout has reset the arm to ``qpos0`` at rest on the episode's clock, so the
+    observation and reward of that step are those of the reset arm against x_ref(t). Write a state
+    with :meth:`set_state`. ``info`` always holds ``tracking_error_m``,
     ``reward_tracking``, ``reward_energy``, ``reward_effort``, ``electrical_power_w`` (mean
     sum u i over the step), ``energy_j``, ``warnings`` (names of the MuJoCo warnings raised in the
     step) and ``diverged``.
@@ -222,9 +225,9 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         return self.action_offset + self.action_scale * a if self.normalize_action else a
 
     def episode_task(self, ep: Episode) -> ReachTask:
-        """The core task of an episode."""
+        """The core task of an episode: its reach, run for its ``n_steps`` control periods."""
         return ReachTask(timestep_s=self.model.opt.timestep, start_m=ep.start_m, end_m=ep.end_m,
-                         duration_s=ep.duration_s, horizon_s=ep.horizon_s, q0_rad=ep.q0_rad,
+                         duration_s=ep.duration_s, horizon_s=ep.n_steps * self.dt, q0_rad=ep.q0_rad,
                          qd0_rad_s=ep.qd0_rad_s)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -232,17 +235,28 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         """Start an episode; see the class docstring for ``options``."""
         super().reset(seed=seed)
         ep = plan_episode(self.model.nv, self._defaults, options, self.dt)
-        task = self.episode_task(ep)
-        self.rollout = Rollout(self.stepper, task, self.policy, noise=StartNoise(ep.noise, ep.noise),
-                               rngs=[self.np_random])
-        self.rollout.start()
-        self.episode, self._k = ep, 0
+        rollout = Rollout(self.stepper, self.episode_task(ep), self.policy, noise=StartNoise(ep.noise, ep.noise),
+                          rngs=[self.np_random])
+        rollout.start()  # raises (an unreachable start, say) before the env changes
+        self.rollout, self.episode, self._k = rollout, ep, 0
         obs = observe(self._slices, *self.rollout.observe())[0]
         return obs, {"tracking_error_m": self._error(obs), "n_steps": ep.n_steps}
 
     def _error(self, obs: NDArray) -> float:
         e = obs[self._slices["x_ref_m"]] - obs[self._slices["tip_m"]]
         return math.sqrt(float(e @ e))
+
+    def set_state(self, qpos: ArrayLike, qvel: ArrayLike) -> None:
+        """Set the joint angles [rad] and velocities [rad/s] (currents kept), as Gymnasium's MuJoCo
+        environments do; write the state through this, not into ``data``, so the next step sees it."""
+        qpos, qvel = np.asarray(qpos, dtype=float), np.asarray(qvel, dtype=float)
+        if qpos.shape != (self.model.nq,) or qvel.shape != (self.model.nv,) or not (
+                np.isfinite(qpos).all() and np.isfinite(qvel).all()):
+            raise UsageError(f"qpos and qvel must be {self.model.nq} and {self.model.nv} finite numbers")
+        d = self.data
+        d.qpos[:], d.qvel[:] = qpos, qvel
+        mujoco.mj_forward(self.model, d)
+        self.rollout.invalidate()
 
     def step(self, action: Any) -> tuple[NDArray, float, bool, bool, dict[str, Any]]:
         """Hold the action for ``frame_skip`` physics steps of the rollout; observe the new state."""

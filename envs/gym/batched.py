@@ -22,13 +22,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import mujoco
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from arm4dof.envs.core import ActionPolicy, BatchStepper, ReachTask, Rollout, StartNoise
+from arm4dof.envs.core import ActionPolicy, BatchStepper, ReachTask, Rollout, StartNoise, solve_ik
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
 from arm4dof.envs.gym.task import INFO_KEYS, observe, outcome, plan_episode
 from arm4dof.errors import UsageError
@@ -67,7 +68,8 @@ class BatchedArm4DOFEnv(VectorEnv):
         self.policy = ActionPolicy(self.robot, n, self.env.action_mode)
         ep = plan_episode(self.model.nv, self.env._defaults, None, self.dt)
         self.task = ReachTask(timestep_s=self.model.opt.timestep, batch_size=n, start_m=ep.start_m,
-                              end_m=ep.end_m, duration_s=ep.duration_s, horizon_s=ep.horizon_s)
+                              end_m=ep.end_m, duration_s=ep.duration_s, horizon_s=ep.n_steps * self.dt)
+        self._scratch = mujoco.MjData(self.model)
         self.rollout = Rollout(self.stepper, self.task, self.policy,
                                rngs=[seeding.np_random(None)[0] for _ in range(n)])
         self._noise = np.zeros(n)
@@ -111,8 +113,10 @@ class BatchedArm4DOFEnv(VectorEnv):
         if ids.size == 0:
             return
         ep = plan_episode(self.model.nv, self.env._defaults, options, self.dt)
+        if ep.q0_rad is None:  # an unreachable start raises here, before any sub-environment changes
+            solve_ik(self.robot, self._scratch, ep.start_m)
         self.task.set_members(ids, start_m=ep.start_m, end_m=ep.end_m, duration_s=ep.duration_s,
-                              horizon_s=ep.horizon_s, q0_rad=ep.q0_rad, qd0_rad_s=ep.qd0_rad_s)
+                              horizon_s=ep.n_steps * self.dt, q0_rad=ep.q0_rad, qd0_rad_s=ep.qd0_rad_s)
         self._noise[ids], self._n_steps[ids], self._k[ids] = ep.noise, ep.n_steps, 0
         self.rollout.noise = StartNoise(self._noise, self._noise)
         self.rollout.start(ids)

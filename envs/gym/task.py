@@ -31,9 +31,17 @@ WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWar
 _BOUND = 1e9  # finite sentinel for unbounded quantities (angles, rates, currents, reference)
 
 
+def _number(name: str, value: Any) -> float:
+    """``value`` as a float, or :class:`UsageError` naming it."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be a number, got {value!r}") from None
+
+
 def check_weight(name: str, value: float) -> float:
     """Return a finite, non-negative float or raise :class:`UsageError` naming it."""
-    value = float(value)
+    value = _number(name, value)
     if not np.isfinite(value) or value < 0:
         raise UsageError(f"{name} must be finite and >= 0, got {value}")
     return value
@@ -135,7 +143,6 @@ class Episode:
     start_m: NDArray
     end_m: NDArray
     duration_s: float
-    horizon_s: float
     n_steps: int
     q0_rad: NDArray | None
     qd0_rad_s: NDArray | None
@@ -143,7 +150,10 @@ class Episode:
 
 
 def _vector(name: str, value: ArrayLike, size: int) -> NDArray:
-    arr = np.array(value, dtype=float).reshape(-1)
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be {size} finite numbers, got {value!r}") from None
     if arr.shape != (size,) or not np.all(np.isfinite(arr)):
         raise UsageError(f"{name} must be {size} finite numbers, got {value!r}")
     return arr
@@ -163,7 +173,7 @@ def plan_episode(nv: int, defaults: Mapping[str, Any], options: Mapping[str, Any
     if unknown:
         raise UsageError(f"unknown reset options {sorted(unknown)}; valid: {sorted(RESET_OPTIONS)}")
     cfg = {**defaults, **opts}
-    duration = float(cfg["duration_s"])
+    duration = _number("duration_s", cfg["duration_s"])
     if not np.isfinite(duration) or duration <= 0:
         raise UsageError(f"duration_s must be finite and > 0, got {cfg['duration_s']!r}")
     settle = check_weight("settle_s", cfg["settle_s"])
@@ -171,5 +181,5 @@ def plan_episode(nv: int, defaults: Mapping[str, Any], options: Mapping[str, Any
     q0 = None if cfg.get("q0_rad") is None else _vector("q0_rad", cfg["q0_rad"], nv)
     qd0 = None if cfg.get("qd0_rad_s") is None else _vector("qd0_rad_s", cfg["qd0_rad_s"], nv)
     return Episode(start_m=_vector("start_m", cfg["start_m"], 3), end_m=_vector("end_m", cfg["end_m"], 3),
-                   duration_s=duration, horizon_s=duration + settle, n_steps=n_steps, q0_rad=q0, qd0_rad_s=qd0,
+                   duration_s=duration, n_steps=n_steps, q0_rad=q0, qd0_rad_s=qd0,
                    noise=check_weight("noise", cfg["noise"]))

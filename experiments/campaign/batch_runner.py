@@ -158,7 +158,7 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
             parts[0][0].run()
         else:
             _run_overlapped([rollout for rollout, _ in parts])
-    metrics = [m for rollout, sink in parts for m in sink.metrics(rollout.diverged)]
+    metrics = [m for rollout, sink in parts for m in sink.metrics()]
     return [{**run.row(), **m, "mcap_file": str(recorders[run.run_id].path) if run.run_id in recorders else None}
             for run, m in zip(runs, metrics)]
 

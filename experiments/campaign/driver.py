@@ -46,12 +46,18 @@ class CampaignResult:
     report_wall_s: float = 0.0
 
 
+#: Most logged runs in one chunk: each keeps an MCAP file open while the chunk steps.
+MAX_LOGGED_PER_CHUNK = 64
+
+
 def make_chunks(runs: list[RunSpec], chunk_runs: int, *, workers: int = 1) -> list[Chunk]:
     """Split runs into chunks of one group each, at most ``chunk_runs`` runs, sizes balanced.
 
     A campaign smaller than ``workers * chunk_runs`` gets smaller chunks, about
-    ``len(runs) / workers`` runs each, so that every worker has one. A chunk's id is a hash
-    of its run ids, so the same runs always give the same file name.
+    ``len(runs) / workers`` runs each, so that every worker has one. A group with more than
+    :data:`MAX_LOGGED_PER_CHUNK` runs to log puts those in chunks of their own, at most that many
+    each, so a chunk never holds more MCAP files open. A chunk's id is a hash of its run ids,
+    so the same runs always give the same file name.
     """
     chunk_runs = max(1, min(chunk_runs, math.ceil(len(runs) / max(1, workers))))
     groups: dict[tuple, list[RunSpec]] = {}
@@ -59,12 +65,22 @@ def make_chunks(runs: list[RunSpec], chunk_runs: int, *, workers: int = 1) -> li
         groups.setdefault(run.group, []).append(run)
     chunks = []
     for members in groups.values():
-        pieces = math.ceil(len(members) / chunk_runs)
-        for k in range(pieces):
-            part = members[k * len(members) // pieces:(k + 1) * len(members) // pieces]
-            digest = hashlib.sha1("\n".join(r.run_id for r in part).encode()).hexdigest()[:16]
-            chunks.append((digest, part))
+        logged = [r for r in members if r.mcap]
+        if len(logged) <= MAX_LOGGED_PER_CHUNK:
+            chunks += _pieces(members, chunk_runs)
+        else:
+            chunks += _pieces([r for r in members if not r.mcap], chunk_runs)
+            chunks += _pieces(logged, min(chunk_runs, MAX_LOGGED_PER_CHUNK))
     return chunks
+
+
+def _pieces(members: list[RunSpec], size: int) -> list[Chunk]:
+    """``members`` in balanced chunks of at most ``size`` runs, each named by a hash of its run ids."""
+    pieces, out = math.ceil(len(members) / size), []
+    for k in range(pieces):
+        part = members[k * len(members) // pieces:(k + 1) * len(members) // pieces]
+        out.append((hashlib.sha1("\n".join(r.run_id for r in part).encode()).hexdigest()[:16], part))
+    return out
 
 
 def default_workers() -> int:

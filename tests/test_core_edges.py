@@ -1,0 +1,115 @@
+"""Edges of the simulation core and its environments, as a hostile user meets them.
+
+Each case failed once: a diverged step that scored the best reward, a divergence past the
+rollout's own end that went unflagged, a state written between steps that the next step
+ignored, a failed reset that left the environment half changed, mismatched parts that
+raised untyped errors, absurd run lengths, and a chunk that opened a file per logged run.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import arm4dof  # noqa: F401 - registers Arm4DOF-v0
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.envs.core import BatchStepper, DataStepper, ReachTask, Rollout
+from arm4dof.envs.core.trajectory import HumanLikeReach
+from arm4dof.envs.gym.batched import BatchedArm4DOFEnv
+from arm4dof.errors import UsageError
+from arm4dof.experiments.campaign.driver import MAX_LOGGED_PER_CHUNK, make_chunks
+from arm4dof.experiments.campaign.runspec import RunSpec
+
+X_REF = slice(15, 18)
+
+
+def test_a_diverged_step_keeps_its_reference_and_is_penalised(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
+    env = gym.make("arm4dof:Arm4DOF-v0", duration_s=0.05).unwrapped
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step(np.zeros(4))
+    env.set_state(env.data.qpos.copy(), np.full(4, 1e12))
+    obs, reward, _, truncated, info = env.step(np.zeros(4))
+    assert truncated and info["diverged"] and np.isfinite(obs).all()
+    assert env.data.time == pytest.approx(21e-3, abs=1e-12)  # reset on its own clock, not at t = 0
+    np.testing.assert_allclose(obs[X_REF], HumanLikeReach(duration_s=0.05)(21 * 1e-3)[0], atol=1e-12)
+    assert reward < -0.05 and info["tracking_error_m"] > 0.05  # the reset arm is far from x_ref(t)
+
+
+def test_a_divergence_is_flagged_whenever_it_happens(tmp_path, monkeypatch) -> None:
+    """Also past the episode's end, and with a frame skip whose periods overrun round(T / h)."""
+    monkeypatch.chdir(tmp_path)
+    env = gym.make("arm4dof:Arm4DOF-v0", duration_s=0.013, frame_skip=5).unwrapped
+    env.reset(seed=0)
+    assert env.rollout.n_steps[0] == 15  # three control periods of five steps
+    for _ in range(5):  # two periods past truncation
+        env.step(np.zeros(4))
+    env.set_state(env.data.qpos.copy(), np.full(4, 1e12))
+    assert env.step(np.zeros(4))[4]["diverged"]
+
+
+def test_set_state_is_what_the_next_step_starts_from() -> None:
+    env = gym.make("arm4dof:Arm4DOF-v0", action="torque").unwrapped
+    env.reset(seed=0)
+    env.set_state(env.data.qpos.copy(), np.array([2.0, -2.0, 1.0, 0.5]))
+    tau = np.array([10.0, -5.0, 3.0, 1.0])
+    env.step(tau)
+    np.testing.assert_allclose(env.data.qfrc_actuator, tau, rtol=0, atol=1e-9)  # eqs 9-11 at the new qd
+    with pytest.raises(UsageError, match="qpos"):
+        env.set_state(np.zeros(3), np.zeros(4))
+
+
+def test_a_failed_reset_leaves_the_single_env_as_it_was() -> None:
+    env = gym.make("arm4dof:Arm4DOF-v0").unwrapped
+    env.reset(seed=0)
+    before = env.rollout
+    with pytest.raises(UsageError, match="out of reach"):
+        env.reset(options={"start_m": [9.0, 0.0, 0.0]})
+    assert env.rollout is before
+    obs, *_ = env.step(np.zeros(4))
+    np.testing.assert_allclose(obs[X_REF], HumanLikeReach()(1e-3)[0], atol=1e-12)
+
+
+def test_a_failed_reset_leaves_the_batched_env_as_it_was() -> None:
+    env = BatchedArm4DOFEnv(2)
+    env.reset(seed=0)
+    with pytest.raises(UsageError, match="out of reach"):
+        env.reset(options={"start_m": [9.0, 0.0, 0.0], "reset_mask": np.array([True, False])})
+    obs, *_ = env.step(np.zeros((2, 4)))
+    np.testing.assert_allclose(obs[:, X_REF], np.tile(HumanLikeReach()(1e-3)[0], (2, 1)), atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [{"duration_s": None}, {"duration_s": [1.0, 2.0]}, {"noise": None},
+                                 {"end_m": "abc"}])
+def test_reset_options_of_the_wrong_type_are_usage_errors(bad) -> None:
+    env = gym.make("arm4dof:Arm4DOF-v0").unwrapped
+    with pytest.raises(UsageError):
+        env.reset(options=bad)
+
+
+def test_mismatched_parts_of_a_rollout_are_refused() -> None:
+    model = load_model()
+    ctl = controllers.make("velocity", controllers.Robot(model))
+    h = model.opt.timestep
+    with pytest.raises(UsageError, match="serves 2 simulations"):
+        Rollout(BatchStepper(model, 3, nthread=1), ReachTask(timestep_s=h, batch_size=2), ctl)
+    with pytest.raises(UsageError, match="timestep"):
+        Rollout(DataStepper(model), ReachTask(timestep_s=0.01), ctl)
+    with pytest.raises(UsageError, match="seeds"):
+        Rollout(DataStepper(model), ReachTask(timestep_s=h), ctl, seeds=[1, 2])
+
+
+@pytest.mark.parametrize("duration_s", [1e9, 1e-4, 0.0])
+def test_run_lengths_outside_one_step_to_1e8_steps_are_refused(duration_s) -> None:
+    with pytest.raises(UsageError, match="run length"):
+        ReachTask(timestep_s=1e-3, duration_s=duration_s)
+
+
+def test_a_chunk_holds_at_most_the_logged_run_limit() -> None:
+    runs = [RunSpec(run_id=f"r{i}", controller="velocity", seed=i, mcap=i % 2 == 0) for i in range(400)]
+    chunks = make_chunks(runs, 512)
+    assert sorted(r.run_id for _, part in chunks for r in part) == sorted(r.run_id for r in runs)
+    assert max(sum(r.mcap for r in part) for _, part in chunks) <= MAX_LOGGED_PER_CHUNK
