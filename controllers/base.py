@@ -36,7 +36,7 @@ from .state import State
 __all__ = ["Reference", "Resolution", "ControlResult", "Controller", "check_gain"]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # built every step: a slotted record, read-only by convention
 class Resolution:
     """A criterion's resolved joint reference and diagnostics, ``(B, n)`` / ``(B,)``."""
 
@@ -49,7 +49,7 @@ class Resolution:
     torque_nm: NDArray | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # built every step: a slotted record, read-only by convention
 class ControlResult:
     """One control step's command and diagnostics, batched.
 

@@ -29,7 +29,7 @@ from .state import State
 __all__ = ["MotorCommand", "torque_to_voltage", "voltage_to_torque"]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # built every step: a slotted record, read-only by convention
 class MotorCommand:
     """Voltages that realise a joint torque, per actuator, batched.
 

@@ -28,7 +28,7 @@ from .linalg import cho_inverse, cho_solve, cholesky, gram3_inverse, inverse_low
 __all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # built every step: a slotted record, read-only by convention
 class PinvResult:
     """A batch of weighted pseudoinverse solutions.
 

@@ -18,7 +18,7 @@ __all__ = ["Reference"]
 _FIELDS = ("x_m", "xd_m_s", "xdd_m_s2")
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # built every step: a slotted record, read-only by convention
 class Reference:
     """Task-space reference at the current time: x [m], xd [m/s], xdd [m/s^2].
 

@@ -78,7 +78,7 @@ def test_non_finite_target_is_refused_by_name(state, ref, field):
     value = getattr(ref, field).copy()
     value[0, 1] = np.nan
     with pytest.raises(ControllerInputError, match=rf"{field}.*NaN or inf"):
-        Reference.of(**{**vars(ref), field: value}, batch=state.batch_size)
+        Reference.of(**{**dataclasses.asdict(ref), field: value}, batch=state.batch_size)
 
 
 def test_wrong_target_shape(state, ref):
@@ -90,7 +90,7 @@ def test_wrong_target_shape(state, ref):
 
 def test_a_3_vector_target_is_broadcast(state, ref):
     checked = Reference.of(ref.x_m[0], [0, 0, 0], ref.xdd_m_s2[0], batch=3)
-    assert all(v.shape == (3, 3) and v.dtype == float for v in vars(checked).values())
+    assert all(v.shape == (3, 3) and v.dtype == float for v in dataclasses.asdict(checked).values())
 
 
 def test_wrong_state_shape(robot, state):

@@ -57,7 +57,7 @@ class Policy(Protocol):
     def reset(self) -> None: ...
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # built every step: a slotted record, read-only by convention
 class StepRecord:
     """One instant of every simulation, as each sink receives it (arrays ``(B, ...)``; read, don't keep).
 
