@@ -32,7 +32,6 @@ import platform
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import mujoco
 import numpy as np

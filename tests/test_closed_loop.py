@@ -14,7 +14,6 @@ import pytest
 
 from arm4dof import controllers
 from arm4dof.assets import model_path
-from arm4dof.controllers.base import Reference
 from arm4dof.controllers.pseudoinverse import WeightedPinv
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.weights import synergy_matrix

@@ -12,7 +12,6 @@ import json
 from pathlib import Path
 
 import pyarrow.parquet as pq
-import pytest
 from mcap.reader import make_reader
 
 from arm4dof.envs.core.metrics import METRIC_KEYS

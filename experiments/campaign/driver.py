@@ -17,14 +17,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from arm4dof.errors import OutputDirError
+
 from .backends import DEFAULT_RUNNER, Chunk, execute, usable_cpus
 from .dataset import RunDataset, campaign_provenance
 from .progress import Progress
 from .report import write_report
 from .runspec import RunSpec
 from .spec import CampaignSpec
-from arm4dof.errors import CampaignError, OutputDirError
-
 
 __all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "default_workers"]
 
