@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from arm4dof.envs.render.offscreen import RendererPool
 from arm4dof.experiments.reach import ReachRun, run_reach
 
 __all__ = ["PAPER_CONTROLLERS", "PaperRun", "run_paper"]
@@ -62,12 +63,13 @@ def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path 
     if weights not in ("model", "paper"):
         raise ValueError(f"weights must be 'model' or 'paper', got {weights!r}")
     runs = []
-    for name in PAPER_CONTROLLERS:
-        w = weights if name in ("velocity", "acceleration") else None
-        mcap = None if mcap_dir is None else Path(mcap_dir) / f"{name}.mcap"
-        run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, mcap_path=mcap,
-                        record_options={"image_rate_hz": image_hz})
-        runs.append(PaperRun(name=name, run=run))
-        if progress:
-            progress(name)
+    with RendererPool() as renderers:  # one GL context per camera for the five logs
+        for name in PAPER_CONTROLLERS:
+            w = weights if name in ("velocity", "acceleration") else None
+            mcap = None if mcap_dir is None else Path(mcap_dir) / f"{name}.mcap"
+            run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, mcap_path=mcap,
+                            record_options={"image_rate_hz": image_hz, "renderers": renderers})
+            runs.append(PaperRun(name=name, run=run))
+            if progress:
+                progress(name)
     return runs

@@ -34,7 +34,7 @@ from mcap_protobuf.schema import register_schema
 from arm4dof.controllers.jit import in_numba
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
-from arm4dof.envs.render.offscreen import OffscreenRenderer
+from arm4dof.envs.render.offscreen import OffscreenRenderer, RendererPool
 
 __all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
 
@@ -70,6 +70,10 @@ class Recorder:
             ``/camera/<name>/image/compressed``; 0 disables them (and OpenGL).
         cameras: Model camera names to image; default every named camera.
         image_width, image_height: Image size [px].
+        image_shadows: Draw shadows and reflections in the images (off by default: two to three
+            times faster to render, and a log's images are for orientation).
+        renderers: A :class:`~arm4dof.envs.render.offscreen.RendererPool` to take renderers from
+            (and leave open) instead of making this recorder's own.
         jpeg_quality: JPEG quality, 1-95.
         scene_period_s: Simulated time between ``/arm/scene`` repeats (sent at the first sample too).
         flush_interval_s: Longest wall time between flushes, in (0, 1] s.
@@ -87,7 +91,8 @@ class Recorder:
                  image_width: int = 320, image_height: int = 240, jpeg_quality: int = 85,
                  scene_period_s: float = 1.0, flush_interval_s: float = 1.0,
                  chunk_size_bytes: int = 512 * 1024, handle_signals: bool = True,
-                 flush_in_background: bool = True) -> None:
+                 flush_in_background: bool = True, image_shadows: bool = False,
+                 renderers: RendererPool | None = None) -> None:
         self.image_rate_hz = _check("image_rate_hz", image_rate_hz, 0.0)
         self.scene_period_s = _check("scene_period_s", scene_period_s, 1e-9)
         self.flush_interval_s = _check("flush_interval_s", flush_interval_s, 1e-3, 1.0)
@@ -109,6 +114,7 @@ class Recorder:
             raise OSError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
         self._open_writer(int(chunk_size_bytes), metadata or {})
         self._renderers: dict[str, OffscreenRenderer] = {}
+        self._pool, self._shadows = renderers, bool(image_shadows)
         self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed = False, 0, False
@@ -219,8 +225,11 @@ class Recorder:
             self._next_image_ns = int(round(self._image_k * 1e9 / self.image_rate_hz))
         out = []
         for cam in self.cameras:
-            if cam not in self._renderers:
-                self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0],
+            if cam not in self._renderers and self._pool is not None:
+                self._renderers[cam] = self._pool.get(self.model, width=self._size[0], height=self._size[1],
+                                                      camera=cam, shadows=self._shadows)
+            elif cam not in self._renderers:
+                self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0], shadows=self._shadows,
                                                          height=self._size[1], camera=cam)
             buf = io.BytesIO()
             Image.fromarray(self._renderers[cam].render(data)).save(buf, "JPEG", quality=self.jpeg_quality)
@@ -249,7 +258,7 @@ class Recorder:
                 self._closed = True
                 self._writer.finish()
                 self._stream.close()
-            for renderer in self._renderers.values():
+            for renderer in () if self._pool is not None else self._renderers.values():
                 renderer.close()
             for signum, handler in self._old_handlers.items():
                 signal.signal(signum, handler)

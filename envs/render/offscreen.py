@@ -33,7 +33,7 @@ from arm4dof.envs.render.gl_check import (APT_PACKAGES, GLBackendError, check_re
                                           requested_backend)
 from arm4dof.errors import UsageError
 
-__all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer"]
+__all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer", "RendererPool"]
 
 _DEFAULT_ORDER = ("egl", "osmesa")
 _chosen: tuple[str, type] | None = None
@@ -117,6 +117,7 @@ class OffscreenRenderer:
         height: Image height [px].
         camera: Camera name or id; -1 is MuJoCo's default free camera.
         max_geom: Scene capacity.
+        shadows: Draw shadows and reflections; False renders two to three times faster (log images).
 
     Raises:
         UsageError: On a size beyond the offscreen buffer or an unknown camera (a ``ValueError``).
@@ -124,13 +125,16 @@ class OffscreenRenderer:
     """
 
     def __init__(self, model: mujoco.MjModel, *, width: int, height: int, camera: int | str = -1,
-                 max_geom: int = 1000) -> None:
+                 max_geom: int = 1000, shadows: bool = True) -> None:
         self.camera = self.check_args(model, width=width, height=height, camera=camera)
         self.model, self.width, self.height = model, int(width), int(height)
         self.backend, cls = select_backend()
         self._gl: Any = cls(self.width, self.height)
         self._gl.make_current()
         self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
+        if not shadows:
+            self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._option = mujoco.MjvOption()
         self._con: Any = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
@@ -207,3 +211,39 @@ class OffscreenRenderer:
         if self._gl is not None:
             self._gl.free()
             self._gl = None
+
+
+class RendererPool:
+    """Renderers kept for reuse across runs of the same model (each costs a GL context to set up).
+
+    :meth:`get` returns one renderer per (model contents, size, camera, shadows); renderers of a
+    pool are closed by :meth:`close`, or on leaving its ``with`` block, never by their users.
+    """
+
+    def __init__(self) -> None:
+        self._renderers: dict[tuple, OffscreenRenderer] = {}
+
+    def get(self, model: mujoco.MjModel, *, width: int, height: int, camera: int | str,
+            shadows: bool = True) -> OffscreenRenderer:
+        """The pool's renderer for this model and view, made on first use."""
+        size = mujoco.mj_sizeModel(model)
+        buf = np.zeros(size, dtype=np.uint8)
+        mujoco.mj_saveModel(model, None, buf)
+        key = (hash(buf.tobytes()), int(width), int(height), camera, bool(shadows))
+        if key not in self._renderers:
+            self._renderers[key] = OffscreenRenderer(model, width=width, height=height, camera=camera,
+                                                     shadows=shadows)
+        return self._renderers[key]
+
+    def close(self) -> None:
+        """Close every renderer of the pool (idempotent)."""
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+    def __enter__(self) -> "RendererPool":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
