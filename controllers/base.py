@@ -33,7 +33,7 @@ from .reference import Reference
 from .robot import Robot
 from .state import State
 
-__all__ = ["Reference", "Resolution", "ControlResult", "Controller", "check_gain"]
+__all__ = ["Reference", "Resolution", "ControlResult", "Controller", "check_gain", "consistent_velocity"]
 
 
 @dataclass(slots=True)  # built every step: a slotted record, read-only by convention
@@ -86,6 +86,15 @@ class ControlResult:
         return self.saturated.any(axis=-1)
 
 
+def consistent_velocity(pinv: WeightedPinv, robot: Robot, state: State, ref: Reference,
+                        weight: NDArray | None = None) -> NDArray:
+    """qd0 = J_W^PI xd_ref(-h/2) (eq 50 with W, identity if None), ``(B, n)``: the joint velocity on
+    the reference, so that a run starts consistent with a reference not at rest (eq 90)."""
+    w = np.eye(robot.nv) if weight is None else weight
+    xd = ref.lagged_velocity(robot.model.opt.timestep)
+    return pinv.solve(state.jac, w, np.broadcast_to(xd, state.tip_m.shape)).x
+
+
 class Controller:
     """Base of the criteria: joint tracking, eq 53 and the motor inversion.
 
@@ -130,9 +139,7 @@ class Controller:
         Starting a run at this velocity makes the initial state consistent with a
         reference that does not start at rest (eq 90 has xd(0) != 0).
         """
-        weight = getattr(self, "weight", np.eye(self.robot.nv))
-        xd = ref.lagged_velocity(self.robot.model.opt.timestep)
-        return self.pinv.solve(state.jac, weight, np.broadcast_to(xd, state.tip_m.shape)).x
+        return consistent_velocity(self.pinv, self.robot, state, ref, getattr(self, "weight", None))
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve the redundancy for a state and a ``(B, 3)`` reference; each criterion implements this."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from arm4dof.controllers.base import ControlResult, Reference
+from arm4dof.controllers.base import ControlResult, Reference, consistent_velocity
 from arm4dof.controllers.motor import torque_to_voltage, voltage_to_torque
 from arm4dof.controllers.pseudoinverse import WeightedPinv
 from arm4dof.controllers.robot import Robot
@@ -53,8 +53,7 @@ class ActionPolicy:
 
     def start_velocity(self, state: State, ref: Reference) -> NDArray:
         """The minimum-norm joint velocity with J qd = xd_ref(-h/2) (eq 50 with W = I), ``(B, n)``."""
-        xd = ref.lagged_velocity(self.robot.model.opt.timestep)
-        return self._pinv.solve(state.jac, np.eye(self.robot.nv), np.broadcast_to(xd, state.tip_m.shape)).x
+        return consistent_velocity(self._pinv, self.robot, state, ref)
 
     def __call__(self, state: State, ref: Reference) -> ControlResult:
         """The held action's voltages, the joint torques they apply and the saturation flags."""
