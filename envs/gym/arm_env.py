@@ -239,12 +239,11 @@ class Arm4DOFEnv(gym.Env, EzPickle):
                           rngs=[self.np_random])
         rollout.start()  # raises (an unreachable start, say) before the env changes
         self.rollout, self.episode, self._k = rollout, ep, 0
-        obs = observe(self._slices, *self.rollout.observe())[0]
-        return obs, {"tracking_error_m": self._error(obs), "n_steps": ep.n_steps}
-
-    def _error(self, obs: NDArray) -> float:
-        e = obs[self._slices["x_ref_m"]] - obs[self._slices["tip_m"]]
-        return math.sqrt(float(e @ e))
+        obs = observe(self._slices, *self.rollout.observe())
+        _, table = outcome(self.weights, obs, self._slices, np.zeros(1), np.zeros((1, self.model.nu)), self._u_max,
+                           self.dt)
+        return obs[0], {"tracking_error_m": float(table[0, INFO_KEYS.index("tracking_error_m")]),
+                        "n_steps": ep.n_steps}
 
     def set_state(self, qpos: ArrayLike, qvel: ArrayLike) -> None:
         """Set the joint angles [rad] and velocities [rad/s] (currents kept), as Gymnasium's MuJoCo

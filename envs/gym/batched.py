@@ -113,10 +113,10 @@ class BatchedArm4DOFEnv(VectorEnv):
         if ids.size == 0:
             return
         ep = plan_episode(self.model.nv, self.env._defaults, options, self.dt)
-        if ep.q0_rad is None:  # an unreachable start raises here, before any sub-environment changes
-            solve_ik(self.robot, self._scratch, ep.start_m)
+        # the start rule's IK, solved once and here: an unreachable start raises before anything changes
+        q0 = ep.q0_rad if ep.q0_rad is not None else solve_ik(self.robot, self._scratch, ep.start_m)
         self.task.set_members(ids, start_m=ep.start_m, end_m=ep.end_m, duration_s=ep.duration_s,
-                              horizon_s=ep.n_steps * self.dt, q0_rad=ep.q0_rad, qd0_rad_s=ep.qd0_rad_s)
+                              horizon_s=ep.n_steps * self.dt, q0_rad=q0, qd0_rad_s=ep.qd0_rad_s)
         self._noise[ids], self._n_steps[ids], self._k[ids] = ep.noise, ep.n_steps, 0
         self.rollout.noise = StartNoise(self._noise, self._noise)
         self.rollout.start(ids)
