@@ -62,30 +62,32 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
     Returns:
         The clipped voltages, the torque they will actually produce and saturation flags.
     """
-    in_order = robot.act_in_dof_order  # actuator a drives dof a: no gathers
-    tau_act = torque_nm if in_order else torque_nm[:, robot.act_dof]
-    qd_act = state.qd if in_order else state.qd[:, robot.act_dof]
-    voltage, applied, saturated = _invert_motors(tau_act, qd_act, state.current_a, robot.motor_constants)
+    at = state.layout.offsets(state.batch_size)
+    voltage, applied, saturated = _invert_motors(torque_nm, state.buffer, at.qd, at.current_a, robot.act_dof,
+                                                 robot.motor_constants)
     return MotorCommand(voltage_v=voltage, torque_nm=applied, saturated=saturated)
 
 
 @kernel
-def _invert_motors(tau, qd, current, motors):
-    """Voltages, applied torques and saturation flags for joint torques ``tau`` ``(B, n_act)``.
+def _invert_motors(tau_dof, buffer, qd_at, current_at, act_dof, motors):
+    """Voltages, applied torques and saturation flags ``(B, n_act)`` for joint torques ``tau_dof`` ``(B, nv)``.
 
-    ``motors`` holds the robot's :data:`~arm4dof.controllers.robot.MotorConstants` records.
+    The joint speeds and currents are read from a state buffer (fields starting at ``qd_at`` and
+    ``current_at``); motor a drives dof ``act_dof[a]``, and ``motors`` holds the robot's
+    :data:`~arm4dof.controllers.robot.MotorConstants` records.
     """
-    b, n = tau.shape
+    b, nv, n = tau_dof.shape[0], tau_dof.shape[1], act_dof.shape[0]
     voltage, applied = np.empty((b, n)), np.empty((b, n))
     saturated = np.empty((b, n), dtype=np.bool_)
     for s in range(b):
         for a in range(n):
+            tau, qd, current = tau_dof[s, act_dof[a]], buffer[qd_at + s * nv + act_dof[a]], buffer[current_at + s * n + a]
             limit = motors[a].torque_limit_nm
-            tau_lim = min(max(tau[s, a], -limit), limit)
-            emf = motors[a].emf_v_per_rad_s * qd[s, a]  # back-EMF K N qd (eq 11)
-            u = motors[a].volts_per_nm * tau_lim - motors[a].carry_ohm * current[s, a] + emf
-            voltage[s, a], applied[s, a], u_clipped, _ = _apply(u, qd[s, a], current[s, a], motors, a)
-            saturated[s, a] = u_clipped or tau_lim != tau[s, a]
+            tau_lim = min(max(tau, -limit), limit)
+            emf = motors[a].emf_v_per_rad_s * qd  # back-EMF K N qd (eq 11)
+            u = motors[a].volts_per_nm * tau_lim - motors[a].carry_ohm * current + emf
+            voltage[s, a], applied[s, a], u_clipped, _ = _apply(u, qd, current, motors, a)
+            saturated[s, a] = u_clipped or tau_lim != tau
     return voltage, applied, saturated
 
 
@@ -97,20 +99,23 @@ def voltage_to_torque(robot: Robot, state: State, voltage_v: NDArray) -> MotorCo
     the same forward model that :func:`torque_to_voltage` inverts; ``saturated`` marks a clipped
     voltage or torque.
     """
-    qd_act = state.qd if robot.act_in_dof_order else state.qd[:, robot.act_dof]
-    voltage, applied, saturated = _forward_motors(voltage_v, qd_act, state.current_a, robot.motor_constants)
+    at = state.layout.offsets(state.batch_size)
+    voltage, applied, saturated = _forward_motors(voltage_v, state.buffer, at.qd, at.current_a, robot.nv,
+                                                  robot.act_dof, robot.motor_constants)
     return MotorCommand(voltage_v=voltage, torque_nm=applied, saturated=saturated)
 
 
 @kernel
-def _forward_motors(u, qd, current, motors):
-    """Clipped voltages, applied torques and saturation flags for voltages ``u`` ``(B, n_act)``."""
+def _forward_motors(u, buffer, qd_at, current_at, nv, act_dof, motors):
+    """Clipped voltages, applied torques and saturation flags for voltages ``u`` ``(B, n_act)``, the joint
+    speeds and currents read from a state buffer as in :func:`_invert_motors`."""
     b, n = u.shape
     voltage, applied = np.empty((b, n)), np.empty((b, n))
     saturated = np.empty((b, n), dtype=np.bool_)
     for s in range(b):
         for a in range(n):
-            voltage[s, a], applied[s, a], u_clipped, tau_clipped = _apply(u[s, a], qd[s, a], current[s, a], motors, a)
+            qd, current = buffer[qd_at + s * nv + act_dof[a]], buffer[current_at + s * n + a]
+            voltage[s, a], applied[s, a], u_clipped, tau_clipped = _apply(u[s, a], qd, current, motors, a)
             saturated[s, a] = u_clipped or tau_clipped
     return voltage, applied, saturated
 

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ModelError
+from .layout import layout_of
 
 __all__ = ["MotorConstants", "Robot"]
 
@@ -76,6 +77,7 @@ class Robot:
         dense[self.sparse_cols, self.sparse_rows] = np.arange(self.sparse_rows.size)
         self.dense_mass_index = dense.ravel()
         self._read_motors(model)
+        self.state_layout = layout_of(model.nv, self.gear.size)  #: Where a built State keeps its arrays.
 
     @staticmethod
     def _dof_chain(model: mujoco.MjModel, body: int) -> NDArray:
@@ -97,7 +99,6 @@ class Robot:
                 "each dof needs exactly one <dcmotor> with a joint transmission; "
                 f"actuated dofs {dofs.tolist()} of nv={m.nv}")
         self.act_dof = np.asarray(dofs, dtype=int)
-        self.act_in_dof_order = bool(np.array_equal(self.act_dof, np.arange(m.nv)))
         self.resistance_ohm = m.actuator_gainprm[:, 0].copy()
         self.motorconst = m.actuator_gainprm[:, 1].copy()  # K = sqrt(Kt Ke) [N m/A]
         self.tau_e_s = m.actuator_dynprm[:, 0].copy()  # L/R [s], 0 without inductance

@@ -13,14 +13,13 @@ field of the wrong shape or holding NaN or inf.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ControllerInputError, check_finite
 from .jit import kernel
+from .layout import STATE_FIELDS, StateLayout, layout_of
 from .robot import Robot
 
 __all__ = ["State", "BATCH_FIELDS", "check_state"]
@@ -33,57 +32,78 @@ BATCH_FIELDS = (
 
 
 @kernel
-def _batch_state(fields, dense_index, qpos_index, act_index, site, root, dof_mask):
-    """Every :class:`State` array of a batch, in one pass over its simulations.
+def _batch_state(time, qpos, qvel, act, rows, bias, passive, cdof, cdof_dot, site_xpos, subtree_com,
+                 dense_index, qpos_index, act_index, site, root, dof_mask, warnings, columns):
+    """Every :class:`State` array of a batch, in one pass over its simulations, as one flat buffer,
+    with its health: whether every q, qd and current is finite, and the sum of ``warnings[:, columns]``.
 
         M[i, j]      = M_rows[dense_index[i n + j]] (0 outside the sparsity structure)
         J^T row d    = cdof_lin[d] + cdof_ang[d] x o,                    o = p - subtree_com[root]
         Jdot^T row d = cdof_dot_lin[d] + cdof_dot_ang[d] x o + cdof_ang[d] x (J qd)
 
-    ``fields`` is the tuple of :data:`BATCH_FIELDS`, in order; ``act_index`` is -1 for a motor
-    without inductance (current 0).
+    The first arguments are the fields of :data:`BATCH_FIELDS`, in order (11 arrays as arguments
+    unbox faster than a tuple of them); ``act_index`` is -1 for a motor
+    without inductance (current 0). The buffer follows
+    :class:`~arm4dof.controllers.layout.StateLayout`.
     """
-    time, qpos, qvel, act, rows, bias, passive, cdof, cdof_dot, site_xpos, subtree_com = fields
     b, n = qvel.shape
     nnz, n_act = rows.shape[1], act_index.shape[0]
-    time_s, q, qd, current = np.empty(b), np.empty((b, n)), np.empty((b, n)), np.empty((b, n_act))
-    mass, jac, jac_dot = np.empty((b, n, n)), np.empty((b, 3, n)), np.empty((b, 3, n))
-    bias_nm, passive_nm, tip, tip_vel = np.empty((b, n)), np.empty((b, n)), np.empty((b, 3)), np.empty((b, 3))
+    o_q = b
+    o_qd = o_q + b * n
+    o_i = o_qd + b * n
+    o_m = o_i + b * n_act
+    o_j = o_m + b * n * n
+    o_jd = o_j + b * 3 * n
+    o_bias = o_jd + b * 3 * n
+    o_pass = o_bias + b * n
+    o_tip = o_pass + b * n
+    o_v = o_tip + b * 3
+    out = np.empty(o_v + b * 3)
+    total = 0
     for s in range(b):
-        time_s[s] = time[s]
+        for c in columns:
+            total += warnings[s, c]
+        out[s] = time[s]
         for d in range(n):
-            q[s, d], qd[s, d] = qpos[s, qpos_index[d]], qvel[s, d]
-            bias_nm[s, d], passive_nm[s, d] = bias[s, d], passive[s, d]
+            out[o_q + s * n + d], out[o_qd + s * n + d] = qpos[s, qpos_index[d]], qvel[s, d]
+            out[o_bias + s * n + d], out[o_pass + s * n + d] = bias[s, d], passive[s, d]
         for a in range(n_act):
-            current[s, a] = act[s, act_index[a]] if act_index[a] >= 0 else 0.0
+            out[o_i + s * n_act + a] = act[s, act_index[a]] if act_index[a] >= 0 else 0.0
         for k in range(n * n):
-            mass[s, k // n, k % n] = rows[s, dense_index[k]] if dense_index[k] < nnz else 0.0
+            out[o_m + s * n * n + k] = rows[s, dense_index[k]] if dense_index[k] < nnz else 0.0
         p0, p1, p2 = site_xpos[s, site, 0], site_xpos[s, site, 1], site_xpos[s, site, 2]
         o0, o1, o2 = p0 - subtree_com[s, root, 0], p1 - subtree_com[s, root, 1], p2 - subtree_com[s, root, 2]
         v0 = v1 = v2 = 0.0
+        jb, jdb = o_j + s * 3 * n, o_jd + s * 3 * n
         for d in range(n):
             w0, w1, w2 = cdof[s, d, 0], cdof[s, d, 1], cdof[s, d, 2]
             j0 = (cdof[s, d, 3] + (w1 * o2 - w2 * o1)) * dof_mask[d]
             j1 = (cdof[s, d, 4] + (w2 * o0 - w0 * o2)) * dof_mask[d]
             j2 = (cdof[s, d, 5] + (w0 * o1 - w1 * o0)) * dof_mask[d]
-            jac[s, 0, d], jac[s, 1, d], jac[s, 2, d] = j0, j1, j2
-            v0 += j0 * qd[s, d]
-            v1 += j1 * qd[s, d]
-            v2 += j2 * qd[s, d]
+            out[jb + d], out[jb + n + d], out[jb + 2 * n + d] = j0, j1, j2
+            qd = out[o_qd + s * n + d]
+            v0 += j0 * qd
+            v1 += j1 * qd
+            v2 += j2 * qd
         for d in range(n):
             w0, w1, w2 = cdof[s, d, 0], cdof[s, d, 1], cdof[s, d, 2]
             a0, a1, a2 = cdof_dot[s, d, 0], cdof_dot[s, d, 1], cdof_dot[s, d, 2]
-            jac_dot[s, 0, d] = (cdof_dot[s, d, 3] + (a1 * o2 - a2 * o1) + (w1 * v2 - w2 * v1)) * dof_mask[d]
-            jac_dot[s, 1, d] = (cdof_dot[s, d, 4] + (a2 * o0 - a0 * o2) + (w2 * v0 - w0 * v2)) * dof_mask[d]
-            jac_dot[s, 2, d] = (cdof_dot[s, d, 5] + (a0 * o1 - a1 * o0) + (w0 * v1 - w1 * v0)) * dof_mask[d]
-        tip[s, 0], tip[s, 1], tip[s, 2] = p0, p1, p2
-        tip_vel[s, 0], tip_vel[s, 1], tip_vel[s, 2] = v0, v1, v2
-    return time_s, q, qd, current, mass, jac, jac_dot, bias_nm, passive_nm, tip, tip_vel
+            out[jdb + d] = (cdof_dot[s, d, 3] + (a1 * o2 - a2 * o1) + (w1 * v2 - w2 * v1)) * dof_mask[d]
+            out[jdb + n + d] = (cdof_dot[s, d, 4] + (a2 * o0 - a0 * o2) + (w2 * v0 - w0 * v2)) * dof_mask[d]
+            out[jdb + 2 * n + d] = (cdof_dot[s, d, 5] + (a0 * o1 - a1 * o0) + (w0 * v1 - w1 * v0)) * dof_mask[d]
+        out[o_tip + 3 * s], out[o_tip + 3 * s + 1], out[o_tip + 3 * s + 2] = p0, p1, p2
+        out[o_v + 3 * s], out[o_v + 3 * s + 1], out[o_v + 3 * s + 2] = v0, v1, v2
+    finite = True
+    for k in range(o_q, o_m):  # q, qd and the currents
+        finite &= np.isfinite(out[k])
+    return out, finite, total
 
 
-@dataclass(frozen=True)
+_NAMES = tuple(name for name, _ in STATE_FIELDS)
+
+
 class State:
-    """Arm state at one instant, every array with a leading batch axis B.
+    """Arm state at one instant, every array with a leading batch axis B (read-only by convention).
 
     Attributes:
         time_s: Simulation time [s], ``(B,)``.
@@ -96,36 +116,72 @@ class State:
         bias_nm: ``qfrc_bias``: Coriolis/centrifugal plus gravity [N m], ``(B, n)``.
         passive_nm: ``qfrc_passive``: damping and springs [N m], ``(B, n)``.
         tip_m: Site position [m], ``(B, 3)``.
+        tip_velocity_m_s: Site velocity J qd [m/s], ``(B, 3)`` (derived, not a constructor argument).
+        buffer: Every field in one flat float64 array, laid out by ``layout``
+            (:class:`~arm4dof.controllers.layout.StateLayout`): what compiled kernels read.
+
+    A state from :meth:`from_batch` is its buffer, and makes a field's view only when the
+    field is first read (then keeps it). A state built from arrays keeps them, and packs a buffer (a copy)
+    only when one is asked for.
     """
 
-    time_s: NDArray
-    q: NDArray
-    qd: NDArray
-    current_a: NDArray
-    mass: NDArray
-    jac: NDArray
-    jac_dot: NDArray
-    bias_nm: NDArray
-    passive_nm: NDArray
-    tip_m: NDArray
+    FIELDS = _NAMES[:-1]  #: The constructor's arguments, in order.
+    __slots__ = tuple("_" + name for name in _NAMES) + ("_buffer", "_views", "layout", "batch_size")
+
+    def __init__(self, time_s: NDArray, q: NDArray, qd: NDArray, current_a: NDArray, mass: NDArray, jac: NDArray,
+                 jac_dot: NDArray, bias_nm: NDArray, passive_nm: NDArray, tip_m: NDArray) -> None:
+        self._time_s, self._q, self._qd, self._current_a, self._mass = time_s, q, qd, current_a, mass
+        self._jac, self._jac_dot, self._bias_nm, self._passive_nm = jac, jac_dot, bias_nm, passive_nm
+        self._tip_m, self._tip_velocity_m_s, self._buffer = tip_m, None, None
+        shape = np.shape(q)
+        self.batch_size = shape[0] if shape else 0
+        self.layout = layout_of(shape[-1] if shape else 0, np.shape(current_a)[-1] if np.ndim(current_a) else 0)
+
+    @classmethod
+    def _of_buffer(cls, buffer: NDArray, layout: StateLayout, batch_size: int) -> "State":
+        """A state whose fields are views of ``buffer``, made on first read."""
+        state = cls.__new__(cls)
+        state._time_s = state._q = state._qd = state._current_a = state._mass = state._jac = state._jac_dot = None
+        state._bias_nm = state._passive_nm = state._tip_m = state._tip_velocity_m_s = None
+        state._buffer, state.layout, state.batch_size = buffer, layout, batch_size
+        state._views = layout.views(batch_size)
+        return state
 
     @property
-    def batch_size(self) -> int:
-        """Number of simulations B."""
-        return self.q.shape[0]
+    def buffer(self) -> NDArray:
+        """Every field in one flat float64 array, laid out by ``layout`` (packed on first read for a
+        state built from arrays)."""
+        if self._buffer is None:
+            self._buffer = self.layout.pack({name: getattr(self, name) for name in _NAMES})
+            self._views = self.layout.views(self.batch_size)
+        return self._buffer
 
     @property
     def tip_velocity_m_s(self) -> NDArray:
         """Site velocity J qd [m/s], ``(B, 3)``."""
-        cached = self.__dict__.get("_tip_velocity")  # set by from_batch, which computes J qd anyway
-        if cached is not None:
-            return cached
-        return np.einsum("bij,bj->bi", self.jac, self.qd)
+        if self._tip_velocity_m_s is None:
+            self._tip_velocity_m_s = (self._view("tip_velocity_m_s") if self._buffer is not None
+                                      else np.einsum("bij,bj->bi", self.jac, self.qd))
+        return self._tip_velocity_m_s
+
+    def _view(self, name: str) -> NDArray:
+        where, shape = self._views[name]
+        return self._buffer[where].reshape(shape)
+
+    def __repr__(self) -> str:
+        return f"State(batch_size={self.batch_size}, time_s={self.time_s!r})"
 
     @property
     def jac_dot_qd(self) -> NDArray:
         """Jdot qd [m/s^2], the velocity part of the tip acceleration, ``(B, 3)``."""
         return np.einsum("bij,bj->bi", self.jac_dot, self.qd)
+
+    def replace(self, **changes: NDArray) -> "State":
+        """A new state with ``changes`` (constructor arguments); its J qd is recomputed from its own J and qd."""
+        unknown = set(changes) - set(self.FIELDS)
+        if unknown:
+            raise TypeError(f"State.replace got unknown fields {sorted(unknown)}")
+        return State(**{name: changes.get(name, getattr(self, name)) for name in self.FIELDS})
 
     @classmethod
     def from_data(cls, robot: Robot, data: mujoco.MjData) -> "State":
@@ -149,19 +205,45 @@ class State:
         tuple of those arrays in that order (a stepper keeps it, as its arrays are live).
 
         Every array comes from one compiled pass over the batch (``_batch_state``), copied out
-        of the live fields: M from its sparse rows, J and Jdot from ``cdof`` and ``cdof_dot``
-        about the tree's ``subtree_com``, as ``mj_jacSite`` and ``mj_jacDot`` compute them.
+        of the live fields into one new buffer: M from its sparse rows, J and Jdot from ``cdof``
+        and ``cdof_dot`` about the tree's ``subtree_com``, as ``mj_jacSite`` and ``mj_jacDot``
+        compute them, and J qd beside them.
         """
         arrays = fields if isinstance(fields, tuple) else tuple(fields[name] for name in BATCH_FIELDS)
-        time_s, q, qd, current, mass, jac, jac_dot, bias, passive, tip, tip_vel = _batch_state(
-            arrays, robot.dense_mass_index, robot.qpos_index, robot.act_index, robot.site_id, robot.site_root,
-            robot.site_dof_mask)
-        state = cls(time_s=time_s, q=q, qd=qd, current_a=current, mass=mass, jac=jac, jac_dot=jac_dot,
-                    bias_nm=bias, passive_nm=passive, tip_m=tip)
-        # J qd of these J and qd, kept outside the dataclass fields: ``dataclasses.replace``
-        # builds a new State without it, whose property then recomputes it from its own fields.
-        object.__setattr__(state, "_tip_velocity", tip_vel)
-        return state
+        b = arrays[2].shape[0]
+        return cls.with_health(robot, arrays, np.zeros((b, 1, 2), dtype=np.int32)[:, :, 1], _NO_COLUMNS)[0]
+
+    @classmethod
+    def with_health(cls, robot: Robot, arrays: tuple[NDArray, ...], warnings: NDArray, columns: NDArray
+                    ) -> tuple["State", bool, int]:
+        """:meth:`from_batch` of the tuple, with the health of the same pass: ``(state, finite, total)``,
+        whether every q, qd and current is finite and the sum of ``warnings[:, columns]`` (MuJoCo's
+        warning counters ``(B, mjNWARNING)`` and the columns that count)."""
+        buffer, finite, total = _batch_state(*arrays, robot.dense_mass_index, robot.qpos_index, robot.act_index,
+                                             robot.site_id, robot.site_root, robot.site_dof_mask, warnings, columns)
+        return cls._of_buffer(buffer, robot.state_layout, arrays[2].shape[0]), finite, total
+
+
+_NO_COLUMNS = np.zeros(0, dtype=np.int64)
+
+
+def _field(name: str) -> property:
+    """The property of field ``name``: its array, or its view of the buffer made on first read."""
+    slot = "_" + name
+
+    def get(self: State) -> NDArray:
+        value = getattr(self, slot)
+        if value is None:
+            value = self._view(name)
+            setattr(self, slot, value)
+        return value
+
+    return property(get, doc=f"See :class:`State` ({name}).")
+
+
+for _name in State.FIELDS:
+    setattr(State, _name, _field(_name))
+
 
 
 def check_state(robot: Robot, state: State) -> State:

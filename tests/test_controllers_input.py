@@ -64,7 +64,7 @@ def test_error_type_is_a_value_error():
 def test_non_finite_state_is_refused_by_name(robot, state, field, bad):
     value = getattr(state, field).copy()
     value.flat[0] = bad
-    broken = dataclasses.replace(state, **{field: value})
+    broken = state.replace(**{field: value})
     with pytest.raises(ControllerInputError, match=rf"state\.{field}\b.*NaN or inf"):
         check_state(robot, broken)
 
@@ -94,16 +94,16 @@ def test_a_3_vector_target_is_broadcast(state, ref):
 
 
 def test_wrong_state_shape(robot, state):
-    short = dataclasses.replace(state, q=state.q[:, :3], qd=state.qd[:, :3])
+    short = state.replace(q=state.q[:, :3], qd=state.qd[:, :3])
     with pytest.raises(ControllerInputError, match=r"3 joints.*4"):
         check_state(robot, short)
     with pytest.raises(ControllerInputError, match=r"state\.qd must have shape \(1, 4\)"):
-        check_state(robot, dataclasses.replace(state, qd=np.zeros((2, 4))))
+        check_state(robot, state.replace(qd=np.zeros((2, 4))))
 
 
 def test_wrong_jacobian_shape(robot, state):
     with pytest.raises(ControllerInputError, match=r"state\.jac must have shape"):
-        check_state(robot, dataclasses.replace(state, jac=state.jac[:, :2]))
+        check_state(robot, state.replace(jac=state.jac[:, :2]))
 
 
 @pytest.mark.parametrize("value", [-1.0, np.nan, np.inf, "fast"])

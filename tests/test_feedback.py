@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 
 import mujoco
 import numpy as np
@@ -32,8 +31,7 @@ def state(robot) -> State:
         data.act[:] = rng.uniform(-1.0, 1.0, robot.model.na)
         mujoco.mj_forward(robot.model, data)
         states.append(State.from_data(robot, data))
-    return State(**{f.name: np.concatenate([getattr(s, f.name) for s in states])
-                    for f in dataclasses.fields(State)})
+    return State(**{name: np.concatenate([getattr(s, name) for s in states]) for name in State.FIELDS})
 
 
 def test_task_commands_are_the_feedback_laws(robot, state):

@@ -9,7 +9,6 @@ two test models (planar 3-link, 7-DOF), at random states including the time.
 
 from __future__ import annotations
 
-import dataclasses
 
 import mujoco
 import numpy as np
@@ -59,14 +58,14 @@ def test_batch_and_data_builders_agree(name, request):
         assert batched.batch_size == NSIM
         for sim in range(NSIM):
             single = _from_data(robot, states, sim)
-            for field in dataclasses.fields(State):
-                got = getattr(batched, field.name)[sim]
-                want = getattr(single, field.name)[0]
-                assert got.shape == want.shape, field.name
-                if field.name == "jac_dot":  # another order of the same sums as mj_jacDot
-                    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13, err_msg=field.name)
+            for name in State.FIELDS + ("tip_velocity_m_s",):
+                got = getattr(batched, name)[sim]
+                want = getattr(single, name)[0]
+                assert got.shape == want.shape, name
+                if name in ("jac_dot", "tip_velocity_m_s"):  # the same sums in another order (mj_jacDot, einsum)
+                    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13, err_msg=name)
                 else:  # M is mj_fullM's, J is mj_jacSite's, bit for bit
-                    np.testing.assert_array_equal(got, want, err_msg=field.name)
+                    np.testing.assert_array_equal(got, want, err_msg=name)
 
 
 @pytest.mark.parametrize("name", ["arm", "planar3", "arm7"])

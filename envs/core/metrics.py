@@ -26,8 +26,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.controllers.jit import kernel
+from arm4dof.controllers.state import State
 
-__all__ = ["METRIC_KEYS", "MetricsSink", "health"]
+__all__ = ["METRIC_KEYS", "MetricsSink", "add_energy"]
 
 #: Metrics of every run, in order.
 METRIC_KEYS = ("max_tip_error_m", "rms_tip_error_m", "q_final_rad", "peak_torque_nm", "peak_voltage_v",
@@ -66,18 +67,21 @@ def _accumulate(k, n_steps, x_ref, tip, current, q, torque, voltage, saturated, 
                 q_final[s, d] = q[s, d]
 
 
+def add_energy(energy_j: NDArray, h_s: float, voltage_v: NDArray, state: State) -> None:
+    """``energy_j += h u . i`` for each simulation (in place): the electrical energy of one step, with
+    ``voltage_v`` u the voltages applied in it and ``state`` the state at its end (the current i that
+    flowed during it), as in the metrics' electrical energy above [J]."""
+    _add_energy(energy_j, h_s, voltage_v, state.buffer, state.layout.offsets(state.batch_size).current_a)
+
+
 @kernel
-def health(q, qd, act, warnings, columns):
-    """``(finite, total)``: whether every q, qd and act is finite, and the sum of ``warnings[:, columns]``."""
-    finite, total = True, 0
-    for s in range(q.shape[0]):
-        for d in range(q.shape[1]):
-            finite &= np.isfinite(q[s, d]) and np.isfinite(qd[s, d])
-        for a in range(act.shape[1]):
-            finite &= np.isfinite(act[s, a])
-        for c in columns:
-            total += warnings[s, c]
-    return finite, total
+def _add_energy(energy, h, voltage, buffer, current_at):
+    n = voltage.shape[1]
+    for s in range(energy.shape[0]):
+        power = 0.0  # [W]
+        for a in range(n):
+            power += voltage[s, a] * buffer[current_at + s * n + a]
+        energy[s] += h * power
 
 
 class MetricsSink:

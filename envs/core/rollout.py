@@ -32,11 +32,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.controllers.base import ControlResult, Reference
+from arm4dof.controllers.jit import kernel
 from arm4dof.controllers.state import State
 
 from arm4dof.errors import UsageError
 
-from .metrics import health
 from .stepper import Stepper
 from .task import StartNoise
 
@@ -110,6 +110,8 @@ class Rollout:
         self._sync_k: int | None = 0  # the step count of every clock, None once they may differ
         self._cached: tuple[State, Reference] | None = None
         self._warn_total = 0
+        self._everyone = np.ones(n, dtype=bool)
+        self._warnings_reset = np.zeros(stepper.warnings.shape, dtype=np.int64)  # counted before divergence resets
 
     @property
     def n_steps(self) -> NDArray:
@@ -129,8 +131,21 @@ class Rollout:
         if everyone:
             self.policy.reset()
         self.step_count[ids], self.clock_s[ids], self.diverged[ids] = 0, 0.0, False
+        self._warnings_reset[ids] = 0
         self._sync_k = 0 if everyone or self._sync_k == 0 else None
         self._warn_total, self._cached = -1, None  # the next observe tests every simulation (a start can fail)
+
+    def warning_counts(self) -> NDArray:
+        """MuJoCo's warning counters of each simulation since its start, those cleared by a divergence
+        reset included, ``(B, mjNWARNING)`` (a copy)."""
+        return _counts(self.stepper.warnings, self._warnings_reset)
+
+    def warnings_since(self, before: NDArray, active: NDArray | None = None) -> NDArray | None:
+        """Which warnings each simulation (of ``active``, default all) raised since :meth:`warning_counts`
+        gave ``before``, ``(B, mjNWARNING)`` bool, or None if none did."""
+        raised, any_raised = _raised(self.stepper.warnings, self._warnings_reset, before,
+                                     self._everyone if active is None else active)
+        return raised if any_raised else None
 
     def _divergence_warning_total(self) -> int:
         return int(self.stepper.warnings[:, DIVERGENCE_WARNINGS].sum())
@@ -138,9 +153,7 @@ class Rollout:
     def observe(self) -> tuple[State, Reference]:
         """The state and reference now (cached until the next :meth:`advance`), after the divergence test."""
         if self._cached is None:
-            state = self.stepper.state()
-            finite, total = health(state.q, state.qd, self.stepper.fields["act"], self.stepper.warnings,
-                                   DIVERGENCE_WARNINGS)
+            state, finite, total = self.stepper.state_and_health(DIVERGENCE_WARNINGS)
             if not finite or total != self._warn_total:
                 self._handle_divergence(state)
                 state = self.stepper.state()
@@ -159,6 +172,7 @@ class Rollout:
         if bad.any():
             self.diverged |= bad
             ids = np.flatnonzero(bad)
+            self._warnings_reset[ids] += self.stepper.warnings[ids]
             self.stepper.reset(ids, self.clock_s[ids])
         self._warn_total = self._divergence_warning_total()
 
@@ -180,14 +194,11 @@ class Rollout:
     def advance(self, active: NDArray | None = None) -> None:
         """One timestep of the simulations in ``active`` (default all)."""
         failed = self.stepper.step(active)
-        h = self.task.timestep_s
         if active is None:
-            self.step_count += 1
-            self.clock_s += h
+            _tick(self.step_count, self.clock_s, self.task.timestep_s, self._everyone)
             self._sync_k = None if self._sync_k is None else self._sync_k + 1
         else:
-            self.step_count[active] += 1
-            self.clock_s[active] += h
+            _tick(self.step_count, self.clock_s, self.task.timestep_s, active)
             self._sync_k = None
         if failed is not None:
             self._flag(failed)
@@ -214,6 +225,37 @@ class Rollout:
             self.advance()
         with guard:
             self.control()
+
+
+@kernel
+def _tick(step_count, clock_s, h, active):
+    """k += 1 and t += h (summed as MuJoCo sums its time) for the simulations in ``active`` (in place)."""
+    for s in range(step_count.shape[0]):
+        if active[s]:
+            step_count[s] += 1
+            clock_s[s] += h
+
+
+@kernel
+def _counts(now, reset):
+    """``now + reset`` as int64."""
+    out = np.empty(reset.shape, dtype=np.int64)
+    for s in range(reset.shape[0]):
+        for w in range(reset.shape[1]):
+            out[s, w] = now[s, w] + reset[s, w]
+    return out
+
+
+@kernel
+def _raised(now, reset, before, active):
+    """``(now + reset > before) & active`` per warning, and whether any is True."""
+    out, found = np.zeros(before.shape, dtype=np.bool_), False
+    for s in range(before.shape[0]):
+        if active[s]:
+            for w in range(before.shape[1]):
+                out[s, w] = now[s, w] + reset[s, w] > before[s, w]
+                found |= out[s, w]
+    return out, found
 
 
 def _check_pairing(stepper: Stepper, task, seeds, rngs) -> None:

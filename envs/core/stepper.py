@@ -26,6 +26,7 @@ from arm4dof.controllers.state import BATCH_FIELDS, State
 __all__ = ["Stepper", "DataStepper", "BatchStepper"]
 
 _VEL = mujoco.mjtStage.mjSTAGE_VEL
+_NO_WARNINGS = np.zeros(0, dtype=np.int64)
 
 
 class Stepper:
@@ -47,7 +48,12 @@ class Stepper:
 
     def state(self) -> State:
         """The :class:`State` of every simulation now (a copy)."""
-        return State.from_batch(self.robot, self._arrays)
+        return State.with_health(self.robot, self._arrays, self.warnings, _NO_WARNINGS)[0]
+
+    def state_and_health(self, columns: NDArray) -> tuple[State, bool, int]:
+        """:meth:`state` and, from the same pass, whether every q, qd and current is finite and the
+        sum of ``warnings[:, columns]``."""
+        return State.with_health(self.robot, self._arrays, self.warnings, columns)
 
     def _keep_fields(self) -> None:
         """Keep the live fields also as a tuple in ``BATCH_FIELDS`` order, the state builder's input."""

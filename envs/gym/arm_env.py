@@ -17,8 +17,9 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.envs.core import ActionPolicy, DataStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.actions import ACTION_MODES
 from arm4dof.envs.core.trajectory import PAPER_END_M, PAPER_START_M
-from arm4dof.envs.gym.task import (INFO_KEYS, WARNING_NAMES, Episode, RewardWeights, observation_slices,
-                                   observation_space, observe, outcome, plan_episode)
+from arm4dof.envs.core.metrics import add_energy
+from arm4dof.envs.gym.task import (INFO_KEYS, WARNING_NAMES, Episode, RewardWeights, Scoring, observation_slices,
+                                   observation_space, plan_episode)
 from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.errors import UsageError
 
@@ -29,22 +30,20 @@ def control_period(rollout: Rollout, frame_skip: int, active: NDArray | None = N
     """Control and advance ``rollout`` ``frame_skip`` times with its policy's held action.
 
     Returns:
-        The electrical energy h sum u . i drawn in the period, with i the current at the end of each
-        step (eq 9) [J], ``(B,)``, and which MuJoCo warnings were raised, ``(B, mjNWARNING)`` bool.
+        The electrical energy drawn in the period (:func:`~arm4dof.envs.core.metrics.add_energy`,
+        eq 9) [J], ``(B,)``, and which MuJoCo warnings were raised in it, ``(B, mjNWARNING)`` bool,
+        or None when none was.
     """
-    stepper, h = rollout.stepper, rollout.robot.model.opt.timestep
+    h = rollout.task.timestep_s
     energy = np.zeros(rollout.batch_size)
-    warned = np.zeros(stepper.warnings.shape, dtype=bool)
+    before = rollout.warning_counts()
     for _ in range(frame_skip):
         u = rollout.control().result.voltage_v
-        before = stepper.warnings.copy()
         rollout.advance(active)
-        warned |= stepper.warnings > before
-        state, _ = rollout.observe()  # cached: the next control reads the same state
-        energy += h * np.add.reduce(u * state.current_a, axis=1)
+        add_energy(energy, h, u, rollout.observe()[0])  # observed now, cached for the next control
+    warned = rollout.warnings_since(before, active)
     if active is not None:
         energy *= active
-        warned &= active[:, None]
     return energy, warned
 
 
@@ -60,7 +59,8 @@ def check_action(action: Any, shape: tuple[int, ...]) -> NDArray:
         raise ActionError(f"action must be numeric with shape {shape}: {exc}") from exc
     if a.shape != shape:
         raise ActionError(f"action must have shape {shape}, got {a.shape}")
-    if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():  # sum: fast path
+    flat = a.reshape(-1)
+    if not math.isfinite(flat.dot(flat)) and not np.isfinite(a).all():  # a . a: fast path (inf also on overflow)
         raise ActionError(f"action holds NaN or inf at {np.argwhere(~np.isfinite(a)).tolist()}: {a}")
     return a
 
@@ -191,6 +191,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         OffscreenRenderer.check_args(self.model, **self._render_args)
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / self.dt))}
         self._setup_spaces()
+        self.scoring = Scoring(self.robot.state_layout, self._slices, self.weights, self._u_max, self.dt)
         self.stepper = DataStepper(self.model, self.robot)
         self.data = self.stepper.data
         self.policy = ActionPolicy(self.robot, 1, action)
@@ -210,6 +211,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
             lo, hi = -np.ones(nu), np.ones(nu)
         self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
         self._low, self._high = self.action_space.low.astype(float), self.action_space.high.astype(float)
+        self._action_shape = self.action_space.shape
         self._u_max = np.max(np.abs(r.ctrlrange_v), axis=1)
         self.observation_space = observation_space(nv, nu)
         self._slices = observation_slices(nv, nu)
@@ -239,9 +241,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
                           rngs=[self.np_random])
         rollout.start()  # raises (an unreachable start, say) before the env changes
         self.rollout, self.episode, self._k = rollout, ep, 0
-        obs = observe(self._slices, *self.rollout.observe())
-        _, table = outcome(self.weights, obs, self._slices, np.zeros(1), np.zeros((1, self.model.nu)), self._u_max,
-                           self.dt)
+        obs, _, table = self.scoring(*self.rollout.observe(), np.zeros(1), np.zeros((1, self.model.nu)))
         return obs[0], {"tracking_error_m": float(table[0, INFO_KEYS.index("tracking_error_m")]),
                         "n_steps": ep.n_steps}
 
@@ -259,14 +259,13 @@ class Arm4DOFEnv(gym.Env, EzPickle):
 
     def step(self, action: Any) -> tuple[NDArray, float, bool, bool, dict[str, Any]]:
         """Hold the action for ``frame_skip`` physics steps of the rollout; observe the new state."""
-        self.policy.set(self.physical_action(action, self.action_space.shape)[None])
+        self.policy.set(self.physical_action(action, self._action_shape)[None])
         energy, warned = control_period(self.rollout, self.frame_skip)
         self._k += 1
-        obs = observe(self._slices, *self.rollout.observe())
+        obs, reward, table = self.scoring(*self.rollout.observe(), energy, self.stepper.ctrl)
         diverged = bool(self.rollout.diverged[0])  # the rollout reset it: obs is of a finite state
-        reward, table = outcome(self.weights, obs, self._slices, energy, self.stepper.ctrl, self._u_max, self.dt)
         info = dict(zip(INFO_KEYS, table[0].tolist()))
-        info["warnings"] = tuple(WARNING_NAMES[i] for i in np.flatnonzero(warned[0])) if warned.any() else ()
+        info["warnings"] = tuple(WARNING_NAMES[i] for i in np.flatnonzero(warned[0])) if warned is not None else ()
         info["diverged"] = diverged
         truncated = diverged or self._k >= self.episode.n_steps
         return obs[0], float(reward[0]), False, truncated, info

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from arm4dof.envs.core import ActionPolicy, BatchStepper, ReachTask, Rollout, StartNoise, solve_ik
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
-from arm4dof.envs.gym.task import INFO_KEYS, observe, outcome, plan_episode
+from arm4dof.envs.gym.task import INFO_KEYS, WARNING_NAMES, plan_episode
 from arm4dof.errors import UsageError
 
 __all__ = ["BatchedArm4DOFEnv"]
@@ -105,7 +105,7 @@ class BatchedArm4DOFEnv(VectorEnv):
                 self._seeded[i] = True
         self._reset_ids(ids, opts)
         self._autoreset[ids] = False
-        obs = observe(self.env._slices, *self.rollout.observe())
+        obs, _, _ = self.env.scoring(*self.rollout.observe(), np.zeros(self.num_envs), self.stepper.ctrl)
         return obs, {"n_steps": self._n_steps.copy(), "_n_steps": mask.copy()}
 
     def _reset_ids(self, ids: NDArray, options: dict[str, Any] | None) -> None:
@@ -130,14 +130,14 @@ class BatchedArm4DOFEnv(VectorEnv):
         self.policy.set(u)
         energy, warned = control_period(self.rollout, self.env.frame_skip, active)
         self._k[active] += 1
-        obs = observe(self.env._slices, *self.rollout.observe())
+        obs, reward, table = self.env.scoring(*self.rollout.observe(), energy, self.stepper.ctrl)
         diverged = self.rollout.diverged & active  # the rollout reset them: obs is of finite states
-        reward, table = outcome(self.env.weights, obs, self.env._slices, energy, self.stepper.ctrl, self.env._u_max,
-                                self.dt)
         reward = np.where(active, reward, 0.0)
         infos = {k: np.where(active, table[:, j], 0.0) for j, k in enumerate(INFO_KEYS)}
         truncated = active & (diverged | (self._k >= self._n_steps))
         self._autoreset = truncated.copy()
+        if warned is None:
+            warned = np.zeros((self.num_envs, len(WARNING_NAMES)), dtype=bool)
         infos["warnings"], infos["diverged"] = warned, diverged
         for key in list(infos):
             infos[f"_{key}"] = active.copy()

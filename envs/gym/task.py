@@ -18,11 +18,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.base import Reference
 from arm4dof.controllers.jit import kernel
+from arm4dof.controllers.layout import StateLayout
 from arm4dof.controllers.state import State
 from arm4dof.errors import UsageError
 
 __all__ = ["RESET_OPTIONS", "WARNING_NAMES", "Episode", "RewardWeights", "check_weight", "observation_space",
-           "observation_slices", "observe", "plan_episode", "outcome", "INFO_KEYS"]
+           "observation_slices", "plan_episode", "Scoring", "INFO_KEYS", "OBSERVED_STATE"]
 
 #: Keys ``reset(options=...)`` accepts.
 RESET_OPTIONS = frozenset({"start_m", "end_m", "duration_s", "settle_s", "q0_rad", "qd0_rad_s", "noise"})
@@ -66,16 +67,6 @@ def observation_space(nv: int, nu: int) -> spaces.Box:
     return spaces.Box(-high, high, dtype=np.float64)
 
 
-def observe(slices: dict[str, slice], state: State, ref: Reference) -> NDArray:
-    """The observations ``(B, D)`` of a state and its reference."""
-    obs = np.empty((state.batch_size, slices["xdd_ref_m_s2"].stop))
-    for name, value in (("q_rad", state.q), ("qd_rad_s", state.qd), ("current_a", state.current_a),
-                        ("tip_m", state.tip_m), ("x_ref_m", ref.x_m), ("xd_ref_m_s", ref.xd_m_s),
-                        ("xdd_ref_m_s2", ref.xdd_m_s2)):
-        obs[:, slices[name]] = value
-    return obs
-
-
 @dataclass(frozen=True)
 class RewardWeights:
     """Weights of r = -w_x |x_ref - x| - w_E E_el - w_u sum (u / u_max)^2.
@@ -95,31 +86,65 @@ class RewardWeights:
             check_weight(name, getattr(self, name))
 
 
-#: Columns of :func:`outcome`'s info table, in order.
+#: Columns of :class:`Scoring`'s info table, in order.
 INFO_KEYS = ("tracking_error_m", "reward_tracking", "reward_energy", "reward_effort", "electrical_power_w",
              "energy_j")
+#: Observation entries read from the state: (observation name, State field).
+OBSERVED_STATE = (("q_rad", "q"), ("qd_rad_s", "qd"), ("current_a", "current_a"), ("tip_m", "tip_m"))
 
 
-def outcome(weights: RewardWeights, obs: NDArray, slices: dict[str, slice], energy_j: NDArray, voltage_v: NDArray,
-            u_max_v: NDArray, dt_s: float) -> tuple[NDArray, NDArray]:
-    """Reward ``(B,)`` and the info table ``(B, len(INFO_KEYS))`` of one control period.
+class Scoring:
+    """The observation, reward and info table of one control period, for B simulations at once.
 
         tracking = -w_x |x_ref - x|,   energy = -w_E E,   effort = -w_u sum (u / u_max)^2
 
-    from the observation after the period, the energy E drawn in it [J] and the held voltages.
+    from the state and reference after the period, the energy E drawn in it [J] and the held
+    voltages u [V]; one compiled pass reads the state's buffer.
+
+    Args:
+        layout: The robot's state layout. slices: :func:`observation_slices`.
+        weights: The reward weights. u_max_v: Voltage limit per motor [V]. dt_s: The control period [s].
     """
-    return _outcome(obs, slices["x_ref_m"].start, slices["tip_m"].start, energy_j, voltage_v, u_max_v, dt_s,
-                    weights.tracking_per_m, weights.energy_per_j, weights.effort)
+
+    def __init__(self, layout: StateLayout, slices: dict[str, slice], weights: RewardWeights, u_max_v: NDArray,
+                 dt_s: float) -> None:
+        self.layout, self.slices, self.weights = layout, slices, weights
+        self.u_max_v, self.dt_s = np.asarray(u_max_v, dtype=float), float(dt_s)
+        self._plans: dict[int, NDArray] = {}
+        self._starts = tuple(slices[name].start for name in ("tip_m", "x_ref_m", "xd_ref_m_s", "xdd_ref_m_s2")) + (
+            slices["xdd_ref_m_s2"].stop,)
+        self._constants = (self.u_max_v, self.dt_s, weights.tracking_per_m, weights.energy_per_j, weights.effort)
+
+    def _plan(self, batch_size: int) -> NDArray:
+        """Rows (buffer offset, per-simulation size, observation start) of the observed state fields."""
+        plan = self._plans.get(batch_size)
+        if plan is None:
+            at = self.layout.offsets(batch_size)
+            plan = self._plans[batch_size] = np.array(
+                [(getattr(at, field), self.slices[name].stop - self.slices[name].start, self.slices[name].start)
+                 for name, field in OBSERVED_STATE], dtype=np.int64)
+        return plan
+
+    def __call__(self, state: State, ref: Reference, energy_j: NDArray, voltage_v: NDArray
+                 ) -> tuple[NDArray, NDArray, NDArray]:
+        """``(observation (B, D), reward (B,), info table (B, len(INFO_KEYS)))``."""
+        return _score(state.buffer, self._plan(state.batch_size), ref.x_m, ref.xd_m_s, ref.xdd_m_s2, *self._starts,
+                      energy_j, voltage_v, *self._constants)
 
 
 @kernel
-def _outcome(obs, ref_at, tip_at, energy, voltage, u_max, dt, w_x, w_e, w_u):
-    b = obs.shape[0]
-    reward, table = np.empty(b), np.empty((b, 6))
+def _score(buffer, plan, x, xd, xdd, tip, x_at, xd_at, xdd_at, size, energy, voltage, u_max, dt, w_x, w_e, w_u):
+    b = x.shape[0]
+    obs, reward, table = np.empty((b, size)), np.empty(b), np.empty((b, 6))
     for s in range(b):
+        for row in range(plan.shape[0]):
+            at, n, start = plan[row, 0], plan[row, 1], plan[row, 2]
+            for j in range(n):
+                obs[s, start + j] = buffer[at + s * n + j]
         sq, effort = 0.0, 0.0
         for i in range(3):
-            d = obs[s, ref_at + i] - obs[s, tip_at + i]
+            obs[s, x_at + i], obs[s, xd_at + i], obs[s, xdd_at + i] = x[s, i], xd[s, i], xdd[s, i]
+            d = x[s, i] - obs[s, tip + i]
             sq += d * d
         for a in range(voltage.shape[1]):
             effort += (voltage[s, a] / u_max[a]) ** 2
@@ -128,7 +153,7 @@ def _outcome(obs, ref_at, tip_at, energy, voltage, u_max, dt, w_x, w_e, w_u):
         reward[s] = r_x + r_e + r_u
         table[s, 0], table[s, 1], table[s, 2], table[s, 3] = error, r_x, r_e, r_u
         table[s, 4], table[s, 5] = energy[s] / dt, energy[s]
-    return reward, table
+    return obs, reward, table
 
 
 @dataclass(frozen=True)
