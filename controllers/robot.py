@@ -78,6 +78,9 @@ class Robot:
         self.dense_mass_index = dense.ravel()
         self._read_motors(model)
         self.state_layout = layout_of(model.nv, self.gear.size)  #: Where a built State keeps its arrays.
+        #: What the state kernel needs of the robot, in its argument order.
+        self.state_indices = (self.dense_mass_index, self.qpos_index, self.act_index, self.site_id, self.site_root,
+                              self.site_dof_mask)
 
     @staticmethod
     def _dof_chain(model: mujoco.MjModel, body: int) -> NDArray:

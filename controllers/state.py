@@ -219,8 +219,7 @@ class State:
         """:meth:`from_batch` of the tuple, with the health of the same pass: ``(state, finite, total)``,
         whether every q, qd and current is finite and the sum of ``warnings[:, columns]`` (MuJoCo's
         warning counters ``(B, mjNWARNING)`` and the columns that count)."""
-        buffer, finite, total = _batch_state(*arrays, robot.dense_mass_index, robot.qpos_index, robot.act_index,
-                                             robot.site_id, robot.site_root, robot.site_dof_mask, warnings, columns)
+        buffer, finite, total = _batch_state(*arrays, *robot.state_indices, warnings, columns)
         return cls._of_buffer(buffer, robot.state_layout, arrays[2].shape[0]), finite, total
 
 

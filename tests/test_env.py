@@ -165,6 +165,7 @@ def test_divergence_truncates_with_flag(tmp_path, monkeypatch) -> None:
     obs, _, term, trunc, info = env.step(np.zeros(4))
     assert trunc and not term and info["diverged"] and "mjWARN_BADQVEL" in info["warnings"]
     assert np.all(np.isfinite(obs))
+    assert env.step(np.zeros(4))[4]["warnings"] == ()  # reported once, in the step that raised it
 
 
 def test_reset_options() -> None:

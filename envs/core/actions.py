@@ -48,7 +48,7 @@ class ActionPolicy:
         b = int(batch_size)  # the limits per simulation: a ufunc on equal shapes skips broadcasting's overhead
         self._u_low, self._u_high = (np.tile(robot.ctrlrange_v[:, i], (b, 1)) for i in (0, 1))
         self._pinv = WeightedPinv()
-        self._zero_arrays = (np.zeros(0), np.zeros((0, 0)))
+        self._zero_arrays, self._nv = (np.zeros(0), np.zeros((0, 0))), robot.nv
         self.set(np.zeros((int(batch_size), robot.gear.size)))
 
     def set(self, action: NDArray) -> None:
@@ -67,7 +67,7 @@ class ActionPolicy:
 
     def __call__(self, state: State, ref: Reference) -> ControlResult | ActionResult:
         """The held action's voltages, the joint torques they apply and the saturation flags."""
-        zero, zeros = self._zeros(state.batch_size, self.robot.nv)
+        zero, zeros = self._zeros(state.batch_size, self._nv)
         if self.mode == "voltage":
             return ActionResult(self, state, ref, zero, zeros)
         cmd = torque_to_voltage(self.robot, state, self.action)

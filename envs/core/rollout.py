@@ -112,6 +112,7 @@ class Rollout:
         self._warn_total = 0
         self._everyone = np.ones(n, dtype=bool)
         self._warnings_reset = np.zeros(stepper.warnings.shape, dtype=np.int64)  # counted before divergence resets
+        self._warnings_seen = np.zeros(stepper.warnings.shape, dtype=np.int64)  # as of warnings_raised's last call
 
     @property
     def n_steps(self) -> NDArray:
@@ -131,19 +132,15 @@ class Rollout:
         if everyone:
             self.policy.reset()
         self.step_count[ids], self.clock_s[ids], self.diverged[ids] = 0, 0.0, False
-        self._warnings_reset[ids] = 0
+        self._warnings_reset[ids], self._warnings_seen[ids] = 0, self.stepper.warnings[ids]  # the start's own
         self._sync_k = 0 if everyone or self._sync_k == 0 else None
         self._warn_total, self._cached = -1, None  # the next observe tests every simulation (a start can fail)
 
-    def warning_counts(self) -> NDArray:
-        """MuJoCo's warning counters of each simulation since its start, those cleared by a divergence
-        reset included, ``(B, mjNWARNING)`` (a copy)."""
-        return _counts(self.stepper.warnings, self._warnings_reset)
-
-    def warnings_since(self, before: NDArray, active: NDArray | None = None) -> NDArray | None:
-        """Which warnings each simulation (of ``active``, default all) raised since :meth:`warning_counts`
-        gave ``before``, ``(B, mjNWARNING)`` bool, or None if none did."""
-        raised, any_raised = _raised(self.stepper.warnings, self._warnings_reset, before,
+    def warnings_raised(self, active: NDArray | None = None) -> NDArray | None:
+        """Which of MuJoCo's warnings each simulation (of ``active``, default all) raised since the last
+        call or its start, those a divergence reset cleared included: ``(B, mjNWARNING)`` bool, or
+        None if none was."""
+        raised, any_raised = _raised(self.stepper.warnings, self._warnings_reset, self._warnings_seen,
                                      self._everyone if active is None else active)
         return raised if any_raised else None
 
@@ -237,23 +234,16 @@ def _tick(step_count, clock_s, h, active):
 
 
 @kernel
-def _counts(now, reset):
-    """``now + reset`` as int64."""
-    out = np.empty(reset.shape, dtype=np.int64)
-    for s in range(reset.shape[0]):
-        for w in range(reset.shape[1]):
-            out[s, w] = now[s, w] + reset[s, w]
-    return out
-
-
-@kernel
-def _raised(now, reset, before, active):
-    """``(now + reset > before) & active`` per warning, and whether any is True."""
-    out, found = np.zeros(before.shape, dtype=np.bool_), False
-    for s in range(before.shape[0]):
+def _raised(now, reset, seen, active):
+    """Per warning of the ``active`` simulations, whether ``now + reset`` passed ``seen`` (then ``seen``
+    takes it, in place), and whether any did."""
+    out, found = np.zeros(seen.shape, dtype=np.bool_), False
+    for s in range(seen.shape[0]):
         if active[s]:
-            for w in range(before.shape[1]):
-                out[s, w] = now[s, w] + reset[s, w] > before[s, w]
+            for w in range(seen.shape[1]):
+                total = now[s, w] + reset[s, w]
+                out[s, w] = total > seen[s, w]
+                seen[s, w] = total
                 found |= out[s, w]
     return out, found
 

@@ -36,12 +36,11 @@ def control_period(rollout: Rollout, frame_skip: int, active: NDArray | None = N
     """
     h = rollout.task.timestep_s
     energy = np.zeros(rollout.batch_size)
-    before = rollout.warning_counts()
     for _ in range(frame_skip):
         u = rollout.control().result.voltage_v
         rollout.advance(active)
         add_energy(energy, h, u, rollout.observe()[0])  # observed now, cached for the next control
-    warned = rollout.warnings_since(before, active)
+    warned = rollout.warnings_raised(active)
     if active is not None:
         energy *= active
     return energy, warned
@@ -262,13 +261,14 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self.policy.set(self.physical_action(action, self._action_shape)[None])
         energy, warned = control_period(self.rollout, self.frame_skip)
         self._k += 1
-        obs, reward, table = self.scoring(*self.rollout.observe(), energy, self.stepper.ctrl)
+        obs, _, table = self.scoring(*self.rollout.observe(), energy, self.stepper.ctrl)
         diverged = bool(self.rollout.diverged[0])  # the rollout reset it: obs is of a finite state
-        info = dict(zip(INFO_KEYS, table[0].tolist()))
+        row = table[0].tolist()
+        info = dict(zip(INFO_KEYS, row))  # the row's last entry, past the keys, is the reward
         info["warnings"] = tuple(WARNING_NAMES[i] for i in np.flatnonzero(warned[0])) if warned is not None else ()
         info["diverged"] = diverged
         truncated = diverged or self._k >= self.episode.n_steps
-        return obs[0], float(reward[0]), False, truncated, info
+        return obs[0], row[-1], False, truncated, info
 
     def render(self) -> NDArray | None:
         """The current frame: RGB ``(H, W, 3)`` uint8 or depth ``(H, W)`` float32 [m]."""

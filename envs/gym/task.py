@@ -89,6 +89,7 @@ class RewardWeights:
 #: Columns of :class:`Scoring`'s info table, in order.
 INFO_KEYS = ("tracking_error_m", "reward_tracking", "reward_energy", "reward_effort", "electrical_power_w",
              "energy_j")
+_REWARD = len(INFO_KEYS)  # the score table's column past the info keys
 #: Observation entries read from the state: (observation name, State field).
 OBSERVED_STATE = (("q_rad", "q"), ("qd_rad_s", "qd"), ("current_a", "current_a"), ("tip_m", "tip_m"))
 
@@ -127,15 +128,17 @@ class Scoring:
 
     def __call__(self, state: State, ref: Reference, energy_j: NDArray, voltage_v: NDArray
                  ) -> tuple[NDArray, NDArray, NDArray]:
-        """``(observation (B, D), reward (B,), info table (B, len(INFO_KEYS)))``."""
-        return _score(state.buffer, self._plan(state.batch_size), ref.x_m, ref.xd_m_s, ref.xdd_m_s2, *self._starts,
+        """``(observation (B, D), reward (B,), info table (B, len(INFO_KEYS)))`` (the reward is a view of
+        the table's last column, past the info keys)."""
+        obs, table = _score(state.buffer, self._plan(state.batch_size), ref.x_m, ref.xd_m_s, ref.xdd_m_s2, *self._starts,
                       energy_j, voltage_v, *self._constants)
+        return obs, table[:, _REWARD], table
 
 
 @kernel
 def _score(buffer, plan, x, xd, xdd, tip, x_at, xd_at, xdd_at, size, energy, voltage, u_max, dt, w_x, w_e, w_u):
     b = x.shape[0]
-    obs, reward, table = np.empty((b, size)), np.empty(b), np.empty((b, 6))
+    obs, table = np.empty((b, size)), np.empty((b, 7))
     for s in range(b):
         for row in range(plan.shape[0]):
             at, n, start = plan[row, 0], plan[row, 1], plan[row, 2]
@@ -150,10 +153,9 @@ def _score(buffer, plan, x, xd, xdd, tip, x_at, xd_at, xdd_at, size, energy, vol
             effort += (voltage[s, a] / u_max[a]) ** 2
         error = np.sqrt(sq)
         r_x, r_e, r_u = -w_x * error, -w_e * energy[s], -w_u * effort
-        reward[s] = r_x + r_e + r_u
         table[s, 0], table[s, 1], table[s, 2], table[s, 3] = error, r_x, r_e, r_u
-        table[s, 4], table[s, 5] = energy[s] / dt, energy[s]
-    return obs, reward, table
+        table[s, 4], table[s, 5], table[s, 6] = energy[s] / dt, energy[s], r_x + r_e + r_u
+    return obs, table
 
 
 @dataclass(frozen=True)
