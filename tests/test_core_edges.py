@@ -8,14 +8,19 @@ raised untyped errors, absurd run lengths, and a chunk that opened a file per lo
 
 from __future__ import annotations
 
+import threading
+
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
 import arm4dof  # noqa: F401 - registers Arm4DOF-v0
 from arm4dof import controllers
 from arm4dof.assets import load_model
+from arm4dof.controllers.robot import Robot
 from arm4dof.envs.core import BatchStepper, DataStepper, ReachTask, Rollout
+from arm4dof.envs.core.task import UnreachableTargetError, solve_ik, start_angles
 from arm4dof.envs.core.trajectory import HumanLikeReach
 from arm4dof.envs.gym.batched import BatchedArm4DOFEnv
 from arm4dof.errors import UsageError
@@ -113,3 +118,26 @@ def test_a_chunk_holds_at_most_the_logged_run_limit() -> None:
     chunks = make_chunks(runs, 512)
     assert sorted(r.run_id for _, part in chunks for r in part) == sorted(r.run_id for r in runs)
     assert max(sum(r.mcap for r in part) for _, part in chunks) <= MAX_LOGGED_PER_CHUNK
+
+
+def test_remembered_start_angles_are_the_solvers_and_shared_safely() -> None:
+    robot = Robot(load_model(None))
+    targets = [np.array([1.0, 1.0, 1.0]), np.array([0.6, 1.4, 0.9]), np.array([1.1, 0.8, 1.2])]
+    want = [solve_ik(robot, mujoco.MjData(robot.model), t) for t in targets]
+    got: dict[int, list] = {}
+
+    def solve(worker: int) -> None:  # two threads, one robot: one scratch MjData behind a lock
+        got[worker] = [start_angles(robot, t) for t in targets * 20]
+
+    threads = [threading.Thread(target=solve, args=(w,)) for w in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for worker in got.values():
+        for q, expected in zip(worker, want * 20):
+            np.testing.assert_array_equal(q, expected)
+    assert not start_angles(robot, targets[0]).flags.writeable
+    for _ in range(2):  # a failure is not remembered: it raises every time
+        with pytest.raises(UnreachableTargetError):
+            start_angles(robot, [9.0, 9.0, 9.0])

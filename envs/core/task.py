@@ -16,6 +16,8 @@ first, then qd, and only where its sigma is not 0.
 
 from __future__ import annotations
 
+import threading
+import weakref
 from dataclasses import dataclass
 from typing import Callable
 
@@ -30,7 +32,7 @@ from arm4dof.errors import UsageError
 
 from .trajectory import PAPER_BUMP_M, HumanLikeReach
 
-__all__ = ["START_RULE", "StartNoise", "ReachTask", "PathTask", "solve_ik", "UnreachableTargetError"]
+__all__ = ["START_RULE", "StartNoise", "ReachTask", "PathTask", "solve_ik", "start_angles", "UnreachableTargetError"]
 
 #: The start rule in words, as provenance records name it.
 START_RULE = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); "
@@ -67,6 +69,26 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
         raise UnreachableTargetError(f"start point {np.round(target_m, 6).tolist()} m is out of reach "
                                      f"(inverse kinematics residual {np.linalg.norm(err):.3g} m)")
     return q
+
+
+_IK_MEMO: "weakref.WeakKeyDictionary[Robot, tuple[mujoco.MjData, dict]]" = weakref.WeakKeyDictionary()
+_IK_MEMO_SIZE = 4096
+_IK_LOCK = threading.Lock()
+
+
+def start_angles(robot: Robot, target_m: ArrayLike) -> NDArray:
+    """:func:`solve_ik` of ``target_m``, remembered per robot (the same target gives the same angles,
+    so an environment's resets solve it once); read-only ``(nq,)``."""
+    key = tuple(float(v) for v in np.asarray(target_m, dtype=float).reshape(3))
+    with _IK_LOCK:  # one scratch MjData per robot: rollouts on two threads may start at once
+        scratch, memo = _IK_MEMO.get(robot) or _IK_MEMO.setdefault(robot, (mujoco.MjData(robot.model), {}))
+        found = memo.get(key)
+        if found is None:
+            if len(memo) >= _IK_MEMO_SIZE:
+                memo.clear()
+            found = memo[key] = solve_ik(robot, scratch, np.array(key))
+            found.flags.writeable = False
+    return found
 
 
 @dataclass(frozen=True)
@@ -130,16 +152,9 @@ class _Task:
 
     def start_q(self, robot: Robot, ids: NDArray) -> NDArray:
         """q0 without noise for simulations ``ids``: given, or IK of each distinct start point."""
-        scratch, cache = mujoco.MjData(robot.model), {}
         out = np.empty((len(ids), robot.model.nq))
         for row, (i, start) in enumerate(zip(ids, self.start_points_m(ids))):
-            if self._mask["q"][i]:
-                out[row] = self._given["q"][i]
-                continue
-            key = tuple(float(v) for v in start)
-            if key not in cache:
-                cache[key] = solve_ik(robot, scratch, np.array(key))
-            out[row] = cache[key]
+            out[row] = self._given["q"][i] if self._mask["q"][i] else start_angles(robot, start)
         return out
 
     def start_qd(self, ids: NDArray, rule: NDArray) -> NDArray:

@@ -195,6 +195,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self.data = self.stepper.data
         self.policy = ActionPolicy(self.robot, 1, action)
         self.rollout: Rollout | None = None
+        self._task_memo: tuple[tuple, ReachTask] | None = None
         self._renderer: OffscreenRenderer | None = None
         self.reset()  # validates the defaults now; gymnasium.make resets again before use
 
@@ -226,10 +227,16 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         return self.action_offset + self.action_scale * a if self.normalize_action else a
 
     def episode_task(self, ep: Episode) -> ReachTask:
-        """The core task of an episode: its reach, run for its ``n_steps`` control periods."""
-        return ReachTask(timestep_s=self.model.opt.timestep, start_m=ep.start_m, end_m=ep.end_m,
+        """The core task of an episode: its reach, run for its ``n_steps`` control periods (the last
+        episode's task again when the reach and start are the same; a task does not change)."""
+        key = ep.task_key()
+        if self._task_memo is not None and self._task_memo[0] == key:
+            return self._task_memo[1]
+        task = ReachTask(timestep_s=self.model.opt.timestep, start_m=ep.start_m, end_m=ep.end_m,
                          duration_s=ep.duration_s, horizon_s=ep.n_steps * self.dt, q0_rad=ep.q0_rad,
                          qd0_rad_s=ep.qd0_rad_s)
+        self._task_memo = (key, task)
+        return task
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray, dict[str, Any]]:

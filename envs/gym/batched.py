@@ -22,14 +22,14 @@ from __future__ import annotations
 
 from typing import Any
 
-import mujoco
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from arm4dof.envs.core import ActionPolicy, BatchStepper, ReachTask, Rollout, StartNoise, solve_ik
+from arm4dof.envs.core import ActionPolicy, BatchStepper, ReachTask, Rollout, StartNoise
+from arm4dof.envs.core.task import start_angles
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
 from arm4dof.envs.gym.task import INFO_KEYS, WARNING_NAMES, plan_episode
 from arm4dof.errors import UsageError
@@ -69,7 +69,6 @@ class BatchedArm4DOFEnv(VectorEnv):
         ep = plan_episode(self.model.nv, self.env._defaults, None, self.dt)
         self.task = ReachTask(timestep_s=self.model.opt.timestep, batch_size=n, start_m=ep.start_m,
                               end_m=ep.end_m, duration_s=ep.duration_s, horizon_s=ep.n_steps * self.dt)
-        self._scratch = mujoco.MjData(self.model)
         self.rollout = Rollout(self.stepper, self.task, self.policy,
                                rngs=[seeding.np_random(None)[0] for _ in range(n)])
         self._noise = np.zeros(n)
@@ -114,7 +113,7 @@ class BatchedArm4DOFEnv(VectorEnv):
             return
         ep = plan_episode(self.model.nv, self.env._defaults, options, self.dt)
         # the start rule's IK, solved once and here: an unreachable start raises before anything changes
-        q0 = ep.q0_rad if ep.q0_rad is not None else solve_ik(self.robot, self._scratch, ep.start_m)
+        q0 = ep.q0_rad if ep.q0_rad is not None else start_angles(self.robot, ep.start_m)
         self.task.set_members(ids, start_m=ep.start_m, end_m=ep.end_m, duration_s=ep.duration_s,
                               horizon_s=ep.n_steps * self.dt, q0_rad=q0, qd0_rad_s=ep.qd0_rad_s)
         self._noise[ids], self._n_steps[ids], self._k[ids] = ep.noise, ep.n_steps, 0

@@ -175,6 +175,15 @@ class Episode:
     qd0_rad_s: NDArray | None
     noise: float
 
+    def task_key(self) -> tuple:
+        """What decides the episode's core task (all but the noise), as a hashable tuple."""
+        return (_key(self.start_m), _key(self.end_m), self.duration_s, self.n_steps, _key(self.q0_rad),
+                _key(self.qd0_rad_s))
+
+
+def _key(value: NDArray | None) -> tuple | None:
+    return None if value is None else tuple(np.asarray(value, dtype=float).ravel().tolist())
+
 
 def _vector(name: str, value: ArrayLike, size: int) -> NDArray:
     try:
