@@ -13,7 +13,6 @@ import argparse
 import statistics
 import sys
 import time
-import timeit
 
 import gymnasium as gym
 import mujoco
@@ -23,30 +22,41 @@ import arm4dof  # noqa: F401 - registers Arm4DOF-v0
 from arm4dof.envs.gym.batched import BatchedArm4DOFEnv
 
 
+STEPS = 900  # per zero-voltage episode
+
+
+def episode_us(env) -> float:
+    """µs per step of one episode of zero voltages after ``reset(seed=0)``."""
+    zero = np.zeros(4)
+    env.reset(seed=0)
+    start = time.perf_counter()
+    for _ in range(STEPS):
+        env.step(zero)
+    return (time.perf_counter() - start) / STEPS * 1e6
+
+
+def random_rate(env, actions: np.ndarray) -> float:
+    """Env-steps/s over ``actions``, resetting when an episode ends."""
+    env.reset(seed=1)
+    start = time.perf_counter()
+    for a in actions:
+        if env.step(a)[3]:
+            env.reset()
+    return len(actions) / (time.perf_counter() - start)
+
+
 def main() -> int:
     """Print the three figures and raw mj_step beside them."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
     env = gym.make("arm4dof:Arm4DOF-v0").unwrapped
-    zero = np.zeros(4)
-
-    def episode() -> None:
-        env.reset(seed=0)
-        for _ in range(900):
-            env.step(zero)
-
-    episode()
-    step_us = min(timeit.repeat(episode, number=1, repeat=args.repeats)) / 900 * 1e6
+    episode_us(env)
+    step_us = min(episode_us(env) for _ in range(args.repeats))
     actions = np.random.default_rng(0).uniform(-48.0, 48.0, (4000, 4))
 
     def single_rate() -> float:
-        env.reset(seed=1)
-        start = time.perf_counter()
-        for a in actions:
-            if env.step(a)[3]:
-                env.reset()
-        return len(actions) / (time.perf_counter() - start)
+        return random_rate(env, actions)
 
     vec = BatchedArm4DOFEnv(1024, nthread=2)
     vec.reset(seed=0)

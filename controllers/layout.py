@@ -13,7 +13,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["STATE_FIELDS", "Offsets", "StateLayout", "layout_of"]
+from .errors import ControllerInputError
+
+__all__ = ["FIELD_NAMES", "STATE_FIELDS", "Offsets", "StateLayout", "layout_of"]
 
 #: The arrays of a :class:`State`, in order, with their shape after the batch axis B in terms
 #: of n joints and n_act motors ("n" and "a"; digits are literal).
@@ -48,7 +50,7 @@ class StateLayout:
         field f (``i`` its flat index within one simulation) is ``buffer[offsets.f + s * size_f + i]``."""
         found = self._offsets.get(batch_size)
         if found is None:
-            found = self._offsets[batch_size] = Offsets(*(batch_size * self.spans[name][0] for name in _NAMES))
+            found = self._offsets[batch_size] = Offsets(*(batch_size * self.spans[name][0] for name in FIELD_NAMES))
         return found
 
     def views(self, batch_size: int) -> dict[str, tuple[slice, tuple[int, ...]]]:
@@ -60,13 +62,24 @@ class StateLayout:
                 for name, (a, b) in self.spans.items()}
         return found
 
-    def pack(self, arrays: dict[str, NDArray]) -> NDArray:
-        """The buffer of ``{field: (B, ...) array}`` for every field (a copy)."""
-        return np.concatenate([np.asarray(arrays[name], dtype=np.float64).reshape(-1) for name in _NAMES])
+    def check(self, arrays: dict[str, NDArray], batch_size: int) -> None:
+        """Raise :class:`ControllerInputError` naming the first field of ``arrays`` whose shape is not
+        ``(B,) + tail``."""
+        for name, value in arrays.items():
+            want = (batch_size,) + self.tails[name]
+            if np.shape(value) != want:
+                raise ControllerInputError(f"state.{name} must have shape {want} for {self.n} joints and "
+                                           f"{self.n_act} motors, got {np.shape(value)}")
+
+    def pack(self, arrays: dict[str, NDArray], batch_size: int) -> NDArray:
+        """The buffer of ``{field: (B, ...) array}`` for every field (a copy; shapes checked)."""
+        self.check(arrays, batch_size)
+        return np.concatenate([np.asarray(arrays[name], dtype=np.float64).reshape(-1) for name in FIELD_NAMES])
 
 
-_NAMES = tuple(name for name, _ in STATE_FIELDS)
-Offsets = NamedTuple("Offsets", [(name, int) for name in _NAMES])
+#: The field names, in order.
+FIELD_NAMES = tuple(name for name, _ in STATE_FIELDS)
+Offsets = NamedTuple("Offsets", [(name, int) for name in FIELD_NAMES])
 Offsets.__doc__ = "Start of each state field in a buffer of B simulations (:meth:`StateLayout.offsets`)."
 
 

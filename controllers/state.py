@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from .errors import ControllerInputError, check_finite
 from .jit import kernel
-from .layout import STATE_FIELDS, StateLayout, layout_of
+from .layout import FIELD_NAMES, StateLayout, layout_of
 from .robot import Robot
 
 __all__ = ["State", "BATCH_FIELDS", "check_state"]
@@ -99,7 +99,6 @@ def _batch_state(time, qpos, qvel, act, rows, bias, passive, cdof, cdof_dot, sit
     return out, finite, total
 
 
-_NAMES = tuple(name for name, _ in STATE_FIELDS)
 
 
 class State:
@@ -121,12 +120,12 @@ class State:
             (:class:`~arm4dof.controllers.layout.StateLayout`): what compiled kernels read.
 
     A state from :meth:`from_batch` is its buffer, and makes a field's view only when the
-    field is first read (then keeps it). A state built from arrays keeps them, and packs a buffer (a copy)
-    only when one is asked for.
+    field is first read (then keeps it). A state built from arrays keeps them, and packs a
+    buffer (a copy, shapes checked) only when one is asked for.
     """
 
-    FIELDS = _NAMES[:-1]  #: The constructor's arguments, in order.
-    __slots__ = tuple("_" + name for name in _NAMES) + ("_buffer", "_views", "layout", "batch_size")
+    FIELDS = FIELD_NAMES[:-1]  #: The constructor's arguments, in order.
+    __slots__ = tuple("_" + name for name in FIELD_NAMES) + ("_buffer", "_views", "layout", "batch_size")
 
     def __init__(self, time_s: NDArray, q: NDArray, qd: NDArray, current_a: NDArray, mass: NDArray, jac: NDArray,
                  jac_dot: NDArray, bias_nm: NDArray, passive_nm: NDArray, tip_m: NDArray) -> None:
@@ -152,7 +151,10 @@ class State:
         """Every field in one flat float64 array, laid out by ``layout`` (packed on first read for a
         state built from arrays)."""
         if self._buffer is None:
-            self._buffer = self.layout.pack({name: getattr(self, name) for name in _NAMES})
+            arrays = {name: getattr(self, name) for name in self.FIELDS}
+            self.layout.check(arrays, self.batch_size)  # before J qd is formed from them
+            arrays["tip_velocity_m_s"] = self.tip_velocity_m_s
+            self._buffer = self.layout.pack(arrays, self.batch_size)
             self._views = self.layout.views(self.batch_size)
         return self._buffer
 

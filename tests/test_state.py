@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from mujoco.batch import Batch
 
+from arm4dof.controllers.errors import ControllerInputError
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import BATCH_FIELDS, State
 
@@ -107,3 +108,26 @@ def test_builders_match_mujoco_independently(name, request):
     mass = batched.mass[0]
     np.testing.assert_allclose(mass, mass.T, atol=1e-14)
     assert np.all(np.linalg.eigvalsh(mass) > 0)
+
+
+@pytest.mark.parametrize("name", ["arm", "arm7"])
+def test_a_state_of_arrays_packs_the_buffer_a_built_state_has(name, request):
+    """The buffer a kernel reads is the same for a built state and one made from its arrays."""
+    model = request.getfixturevalue(name)
+    robot = Robot(model)
+    built = _from_batch(robot, _random_states(model, np.random.default_rng(8)))
+    copied = State(**{field: getattr(built, field).copy() for field in State.FIELDS})
+    offsets = robot.state_layout.offsets(NSIM)
+    derived = offsets.tip_velocity_m_s  # the last field: J qd, einsum's sum order for a state of arrays
+    np.testing.assert_array_equal(copied.buffer[:derived], built.buffer[:derived])
+    np.testing.assert_allclose(copied.buffer[derived:], built.buffer[derived:], rtol=0, atol=1e-13)
+    assert built.buffer.size == NSIM * robot.state_layout.size
+    np.testing.assert_array_equal(built.buffer[offsets.qd:offsets.qd + NSIM * model.nv], built.qd.ravel())
+
+
+def test_a_misshapen_state_of_arrays_is_refused_when_packed(arm):
+    robot = Robot(arm)
+    state = _from_batch(robot, _random_states(arm, np.random.default_rng(9)))
+    broken = state.replace(jac=state.jac[:, :, :3])
+    with pytest.raises(ControllerInputError, match=r"state\.jac must have shape \(8, 3, 4\)"):
+        broken.buffer
