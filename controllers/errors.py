@@ -24,7 +24,7 @@ def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
         raise ControllerInputError(f"{name} must be an array of numbers: {exc}") from exc
     if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))
-        raise ControllerInputError(f"{name} holds NaN or inf (first at index {tuple(bad[0])})")
+        raise ControllerInputError(f"{name} holds NaN or inf (first at index {tuple(int(i) for i in bad[0])})")
     return arr
 
 

@@ -27,11 +27,19 @@ def synergy_weight(s: ArrayLike, w: ArrayLike) -> NDArray:
     Args:
         s: S, ``(n, n)``.
         w: Synergy weights w_a, ``(n,)``.
+
+    Raises:
+        ControllerInputError: If S or w is not finite, the shapes differ, or w is so large that
+            W overflows.
     """
     s, w = check_finite("S", s), check_finite("w", w)
     if s.shape != (w.size, w.size):
         raise ControllerInputError(f"S must be ({w.size}, {w.size}) to match w, got {s.shape}")
-    return np.outer(w, w) + s
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = np.outer(w, w) + s
+    if not np.isfinite(out).all():
+        raise ControllerInputError(f"w = {w.tolist()} is too large: W = w w^T + S overflows to inf (eq 48)")
+    return out
 
 
 def model_s(robot: Robot, q0: ArrayLike | None = None) -> NDArray:
@@ -46,13 +54,18 @@ def weight_vector(n: int, w: ArrayLike | None) -> NDArray:
     """The synergy or power weights w_a (eqs 42, 64) as a float ``(n,)`` array; default ones.
 
     Raises:
-        ControllerInputError: If ``w`` is not finite or not of shape ``(n,)``.
+        ControllerInputError: If ``w`` is not finite, not of shape ``(n,)``, or so large that
+            w w^T (eq 48; eq 64's power terms square as well) overflows.
     """
     if w is None:
         return np.ones(n)
     out = check_finite("w", w)
     if out.shape != (n,):
         raise ControllerInputError(f"w must have shape ({n},), got {out.shape}")
+    with np.errstate(over="ignore"):
+        square = np.outer(out, out)
+    if not np.isfinite(square).all():
+        raise ControllerInputError(f"w = {out.tolist()} is too large: w w^T overflows to inf")
     return out
 
 

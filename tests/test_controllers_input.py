@@ -210,3 +210,16 @@ def test_options_give_the_weights_as_chosen(robot, name, option):
 def test_options_give_the_synergy_constraint(robot):
     options = controllers.make("extended_jacobian", robot).options()
     assert options["constraint"] == {"matrix": [[0.0, 0.0, -2.0 / 3.0, 1.0]], "offset": [0.0]}
+
+
+@pytest.mark.parametrize("name", ["velocity", "acceleration", "energy"])
+def test_a_w_whose_square_overflows_is_refused_by_name(robot, name):
+    with pytest.raises(ControllerInputError, match=r"w = \[1e\+200, .*\] is too large: w w\^T overflows"):
+        controllers.make(name, robot, w=[1e200] * 4)
+
+
+def test_non_finite_index_is_plain_numbers():
+    from arm4dof.controllers.errors import check_finite
+
+    with pytest.raises(ControllerInputError, match=r"first at index \(1, 0\)\)$"):
+        check_finite("W", [[1.0, 2.0], [np.inf, 1.0]])
