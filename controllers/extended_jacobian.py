@@ -25,7 +25,10 @@ from .reference import Reference
 from .robot import Robot
 from .state import State
 
-__all__ = ["LinearSynergy", "finger_coupling", "ExtendedJacobianController"]
+__all__ = ["LinearSynergy", "finger_coupling", "ExtendedJacobianController", "ON_SINGULAR"]
+
+#: Values of ``on_singular``: raise on a singular J_EXT, or damp it per batch member.
+ON_SINGULAR = ("raise", "damp")
 
 Constraint = Callable[[NDArray], tuple[NDArray, NDArray]]
 
@@ -87,16 +90,23 @@ class ExtendedJacobianController(Controller):
         kx: Task-space position feedback gain [1/s].
         kf: Constraint feedback gain [1/s].
         kv: Joint velocity tracking gain [1/s].
-        det_tol: |det J_EXT| below which eq 19 is refused.
+        det_tol: |det J_EXT| below which J_EXT counts as singular (eq 19 has no solution).
+        on_singular: What a singular J_EXT does: ``"raise"`` (default) raises
+            :class:`SingularJacobianError`; ``"damp"`` flags the batch members where it is
+            singular and solves those by damped least squares, as the other criteria do
+            (``J^T (J J^T + lambda^2 I)^-1``, lambda^2 from the smallest singular value as in
+            :mod:`~arm4dof.controllers.pseudoinverse`), reported in ``damping`` (> 0 exactly
+            there). The other members are solved exactly as with ``"raise"``.
 
     Raises:
-        ControllerInputError: Naming a constraint of the wrong shape or a bad gain.
+        ControllerInputError: Naming a constraint of the wrong shape, a bad gain or ``on_singular``.
     """
 
     name = "extended_jacobian"
 
     def __init__(self, robot: Robot, *, constraint: Constraint | Mapping[str, ArrayLike] | None = None,
-                 kx: float = 50.0, kf: float = 50.0, kv: float = 60.0, det_tol: float = 1e-6, **kwargs) -> None:
+                 kx: float = 50.0, kf: float = 50.0, kv: float = 60.0, det_tol: float = 1e-6,
+                 on_singular: str = "raise", **kwargs) -> None:
         super().__init__(robot, kv=kv, **kwargs)
         n = robot.nv
         if isinstance(constraint, Mapping):
@@ -109,6 +119,9 @@ class ExtendedJacobianController(Controller):
                 f"constraint must give f (B, {n - 3}) and df/dq (B, {n - 3}, {n}); got {f.shape}, {jf.shape}")
         self.kx, self.kf = check_gain("kx", kx), check_gain("kf", kf)
         self.det_tol = check_gain("det_tol", det_tol)
+        if on_singular not in ON_SINGULAR:
+            raise ControllerInputError(f"on_singular must be one of {list(ON_SINGULAR)}, got {on_singular!r}")
+        self.on_singular = on_singular
 
     def options(self) -> dict[str, Any]:
         """:meth:`Controller.options` plus the constraint, the gains and ``det_tol``.
@@ -120,7 +133,7 @@ class ExtendedJacobianController(Controller):
         c = self.constraint
         named = f"{getattr(c, '__module__', '?')}:{getattr(c, '__qualname__', type(c).__qualname__)}"
         return {**super().options(), "constraint": c.options() if isinstance(c, LinearSynergy) else named,
-                "kx": self.kx, "kf": self.kf, "det_tol": self.det_tol}
+                "kx": self.kx, "kf": self.kf, "det_tol": self.det_tol, "on_singular": self.on_singular}
 
     def _jdot_f_qd(self, q: NDArray, qd: NDArray, eps: float = 1e-6) -> NDArray:
         """(d/dt df/dq) qd by a central difference along qd."""
@@ -131,32 +144,65 @@ class ExtendedJacobianController(Controller):
     def start_velocity(self, state: State, ref: Reference) -> NDArray:
         """qd0 = J_EXT^-1 [xd_ref(-h/2); 0] (eq 19): the start velocity that keeps f(q) = 0."""
         _, jf = self.constraint(state.q)
-        j_ext = self._checked(state, jf)
+        j_ext, damping = self._extended(state, jf)
         xd = np.broadcast_to(ref.lagged_velocity(self.robot.model.opt.timestep), state.tip_m.shape)
-        rhs = np.concatenate([xd, np.zeros((state.batch_size, jf.shape[1]))], axis=1)
-        return np.linalg.solve(j_ext, rhs[..., None])[..., 0]
+        return _solve(j_ext, damping, np.concatenate([xd, np.zeros((state.batch_size, jf.shape[1]))], axis=1))
 
-    def _checked(self, state: State, jf: NDArray) -> NDArray:
-        """J_EXT = [J; df/dq] (eq 18), refused where |det J_EXT| < det_tol."""
+    def _extended(self, state: State, jf: NDArray) -> tuple[NDArray, NDArray]:
+        """J_EXT = [J; df/dq] (eq 18) and lambda^2 per member, > 0 where |det J_EXT| < det_tol.
+
+        Raises:
+            SingularJacobianError: Where J_EXT is singular, unless ``on_singular`` is ``"damp"``.
+        """
         j_ext = np.concatenate([state.jac, jf], axis=1)
         det = np.linalg.det(j_ext)
-        if np.any(np.abs(det) < self.det_tol):
+        near = np.abs(det) < self.det_tol
+        damping = np.zeros(state.batch_size)
+        if not near.any():
+            return j_ext, damping
+        if self.on_singular == "raise":
             i = int(np.argmin(np.abs(det)))
             raise SingularJacobianError(
                 f"det J_EXT = {det[i]:.3g} (|det| < {self.det_tol:g}) at q = {np.round(state.q[i], 4).tolist()}:"
                 " the synergy constraint and the task are dependent here (eq 19)")
-        return j_ext
+        damping[near] = self._damping(j_ext[near])
+        return j_ext, damping
+
+    def _damping(self, j_ext: NDArray) -> NDArray:
+        """lambda^2 = (1 - (sigma / threshold)^2) max_damping^2 for singular ``(k, n, n)`` J_EXT, > 0.
+
+        sigma is J_EXT's smallest singular value; the threshold is ``sr_threshold``, raised to
+        ``det_tol^(1/n)`` if that is larger: |det| >= sigma^n, so every J_EXT this is called for
+        has sigma below it, and a damping > 0.
+        """
+        n = j_ext.shape[-1]
+        sigma = np.linalg.svd(j_ext, compute_uv=False)[:, -1]
+        threshold = max(self.pinv.threshold, self.det_tol ** (1.0 / n))
+        return np.clip(1.0 - (sigma / threshold) ** 2, 1e-12, 1.0) * self.pinv.max_damping**2
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
-        """Solve eq 19 for qd_r and its time derivative."""
+        """Solve eq 19 for qd_r and its time derivative (damped where J_EXT is singular, see ``on_singular``)."""
         f, jf = self.constraint(state.q)
-        j_ext = self._checked(state, jf)
+        j_ext, damping = self._extended(state, jf)
         xd_cmd, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kx=self.kx, kd=self.kx)
-        qd_r = np.linalg.solve(j_ext, np.concatenate([xd_cmd, -self.kf * f], axis=1)[..., None])[..., 0]
+        qd_r = _solve(j_ext, damping, np.concatenate([xd_cmd, -self.kf * f], axis=1))
         jd_qd = np.concatenate([np.einsum("bmn,bn->bm", state.jac_dot, qd_r),
                                 self._jdot_f_qd(state.q, qd_r)], axis=1)
         rhs = np.concatenate([xdd_cmd, -self.kf * np.einsum("bln,bn->bl", jf, state.qd)], axis=1)
-        qdd_r = np.linalg.solve(j_ext, (rhs - jd_qd)[..., None])[..., 0]
+        qdd_r = _solve(j_ext, damping, rhs - jd_qd)
         return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r,
-                          criterion=0.5 * np.sum(f * f, axis=1), damping=np.zeros(state.batch_size),
-                          track_joint=True)
+                          criterion=0.5 * np.sum(f * f, axis=1), damping=damping, track_joint=True)
+
+
+def _solve(j_ext: NDArray, damping: NDArray, rhs: NDArray) -> NDArray:
+    """x with J_EXT x = rhs, ``(B, n)``; where ``damping`` lambda^2 > 0, x = J^T (J J^T + lambda^2 I)^-1 rhs."""
+    near = damping > 0
+    if not near.any():
+        return np.linalg.solve(j_ext, rhs[..., None])[..., 0]
+    out, far = np.empty(rhs.shape), ~near
+    if far.any():
+        out[far] = np.linalg.solve(j_ext[far], rhs[far][..., None])[..., 0]
+    j = j_ext[near]
+    inner = j @ np.swapaxes(j, 1, 2) + damping[near, None, None] * np.eye(j.shape[1])
+    out[near] = np.einsum("bmn,bm->bn", j, np.linalg.solve(inner, rhs[near][..., None])[..., 0])
+    return out

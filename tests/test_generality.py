@@ -16,7 +16,7 @@ import pytest
 
 from arm4dof import controllers
 from arm4dof.controllers.base import Reference
-from arm4dof.controllers.errors import SingularJacobianError
+from arm4dof.controllers.errors import ControllerInputError, SingularJacobianError
 from arm4dof.controllers.extended_jacobian import LinearSynergy, finger_coupling
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
@@ -124,3 +124,49 @@ def test_extended_jacobian_refuses_an_exactly_singular_synergy(arm):
         ctl.start_velocity(state, ref)
     # The same arm with the default ratio 2/3 is fine there.
     assert np.all(np.isfinite(controllers.make("extended_jacobian", robot)(state, ref).voltage_v))
+
+
+def _batch_state(model: mujoco.MjModel, robot: Robot, q: np.ndarray) -> State:
+    """The state of a batch at joint angles ``q`` ``(B, n)``, at rest."""
+    from arm4dof.envs.core import BatchStepper
+
+    stepper = BatchStepper(model, len(q), nthread=1, robot=robot)
+    stepper.set_state(np.arange(len(q)), q, np.zeros_like(q))
+    return stepper.state()
+
+
+def test_damped_extended_jacobian_flags_and_damps_only_the_singular_member(arm):
+    """on_singular="damp" (what a campaign batch uses): member 0 sits where det J_EXT = 0 (ratio 1
+    at q = 0), member 1 is regular. Member 0 is flagged (damping > 0) with a finite command;
+    member 1 gets exactly what it gets alone from the default controller, which still raises."""
+    robot = Robot(arm)
+    coupling = finger_coupling(4, leader=2, follower=3, ratio=1.0)
+    q = np.array([[0.0, 0.0, 0.0, 0.0], [0.1, -0.2, 0.3, 0.3]])
+    state, alone = _batch_state(arm, robot, q), _batch_state(arm, robot, q[1:])
+    ref = Reference(*(np.broadcast_to(v, (2, 3)).copy() for v in HumanLikeReach()(0.3)))
+    one_ref = Reference(*(v[1:] for v in (ref.x_m, ref.xd_m_s, ref.xdd_m_s2)))
+    damped = controllers.make("extended_jacobian", robot, constraint=coupling, on_singular="damp")
+    strict = controllers.make("extended_jacobian", robot, constraint=coupling)
+    with pytest.raises(SingularJacobianError, match=r"det J_EXT = 0"):
+        strict(state, ref)
+    result, single = damped(state, ref), strict(alone, one_ref)
+    assert np.all(np.isfinite(result.voltage_v)) and result.singular.tolist() == [True, False]
+    assert 0 < result.damping[0] <= damped.pinv.max_damping**2
+    np.testing.assert_array_equal(result.voltage_v[1], single.voltage_v[0])
+    np.testing.assert_array_equal(result.qd_ref_rad_s[1], single.qd_ref_rad_s[0])
+    start = damped.start_velocity(state, ref)
+    assert np.all(np.isfinite(start))
+    np.testing.assert_array_equal(start[1], strict.start_velocity(alone, one_ref)[0])
+    # the damped least-squares answer: J^T (J J^T + lambda^2 I)^-1 b, not an arbitrary finite one
+    j = np.concatenate([state.jac[0], coupling.matrix])
+    rhs = np.concatenate([ref.lagged_velocity(arm.opt.timestep)[0], [0.0]])
+    lam2 = damped._damping(j[None])[0]
+    np.testing.assert_allclose(start[0], j.T @ np.linalg.solve(j @ j.T + lam2 * np.eye(4), rhs), rtol=1e-12)
+
+
+def test_on_singular_is_checked_and_recorded(arm):
+    robot = Robot(arm)
+    with pytest.raises(ControllerInputError, match=r"on_singular must be one of \['raise', 'damp'\], got 'skip'"):
+        controllers.make("extended_jacobian", robot, on_singular="skip")
+    assert controllers.make("extended_jacobian", robot).options()["on_singular"] == "raise"
+    assert controllers.make("extended_jacobian", robot, on_singular="damp").options()["on_singular"] == "damp"
