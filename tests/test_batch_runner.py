@@ -125,3 +125,124 @@ def test_reference_table_is_the_trajectory(durations: tuple[float, ...]) -> None
     Rollout(BatchStepper(model, 3, nthread=1, robot=robot), task, make_controller(spec("velocity"), robot),
             sinks=[check]).run()
     assert check.steps == int(task.n_steps.max()) + 1
+
+
+# ---------------------------------------------------------------- a failing run stays in its row
+
+#: The end point of the run that a patched controller refuses to reach.
+POISON_M = (1.1, 0.7, 1.2)
+
+
+@pytest.fixture
+def poisoned(monkeypatch):
+    """The velocity criterion raises ``exc`` whenever a member's reference is within 1 mm of POISON_M
+    (only the run that reaches there gets so close), once that run is under way."""
+    from arm4dof.controllers.velocity import VelocityController
+
+    original = VelocityController.resolve
+
+    def install(exc: BaseException) -> None:
+        def resolve(self, state, ref):
+            if np.any(np.linalg.norm(ref.x_m - np.array(POISON_M), axis=1) < 1e-3):
+                raise exc
+            return original(self, state, ref)
+
+        monkeypatch.setattr(VelocityController, "resolve", resolve)
+
+    return install
+
+
+def _poison_runs(mcap: bool = False) -> list[RunSpec]:
+    runs = [spec("velocity", i, duration_s=0.08 + 0.01 * i, noise_rad=0.01, seed=i, mcap=mcap) for i in range(6)]
+    runs[3] = spec("velocity", 3, duration_s=0.05, end_m=POISON_M, mcap=mcap)
+    return runs
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_a_run_that_raises_fails_alone_and_the_others_keep_their_numbers(poisoned, split) -> None:
+    runs = _poison_runs()
+    healthy = run_chunk(runs[:3] + runs[4:], split=False)  # before the patch: the truth
+    poisoned(FloatingPointError("poisoned reach"))
+    rows = run_chunk(runs, split=split)
+    assert [r["run_id"] for r in rows] == [r.run_id for r in runs]
+    bad = rows.pop(3)
+    assert bad["status"] == "failed" and bad["error"] == "FloatingPointError: poisoned reach"
+    assert all(bad[k] is None for k in METRIC_KEYS)
+    for got, want in zip(rows, healthy):
+        assert got["status"] == "ok" and got["error"] == ""
+        assert {k: got[k] for k in METRIC_KEYS} == {k: want[k] for k in METRIC_KEYS}
+
+
+def test_a_failed_run_keeps_its_log_up_to_the_failure(poisoned, tmp_path) -> None:
+    """The failed run's MCAP file is closed properly (the official reader reads its summary) and
+    holds the samples before the failure; a healthy run's log is complete."""
+    from mcap.reader import make_reader
+
+    poisoned(FloatingPointError("poisoned reach"))
+    rows = run_chunk(_poison_runs(mcap=True), split=True, mcap_dir=str(tmp_path))
+
+    def joint_times(path: str) -> list[int]:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh)
+            assert reader.get_summary() is not None
+            return [m.log_time for _, _, m in reader.iter_messages(topics=["/joint_states"])]
+
+    bad, good = rows[3], rows[0]
+    assert bad["status"] == "failed" and bad["mcap_file"] == str(tmp_path / "velocity-3.mcap")
+    times = joint_times(bad["mcap_file"])
+    assert 0 < len(times) < 51 and times[0] == 0  # stopped before its 51st sample at T = 0.05 s
+    assert len(joint_times(good["mcap_file"])) == 81
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_an_interrupt_is_not_a_failed_run(poisoned, split) -> None:
+    poisoned(KeyboardInterrupt())
+    before = sys.getswitchinterval()
+    with pytest.raises(KeyboardInterrupt):
+        run_chunk(_poison_runs(), split=split)
+    assert sys.getswitchinterval() == before
+
+
+def test_options_the_controller_refuses_fail_every_run_of_the_chunk() -> None:
+    runs = [spec("velocity", i, w=(1e200,) * 4, seed=i) for i in range(3)]
+    rows = run_chunk(runs)
+    assert [r["status"] for r in rows] == ["failed"] * 3
+    assert all("ControllerInputError: w = [1e+200" in r["error"] and "overflows" in r["error"] for r in rows)
+    assert all(r["rms_tip_error_m"] is None and r["mcap_file"] is None for r in rows)
+
+
+def test_diverged_run_says_so_in_status_and_error() -> None:
+    runs = [spec("velocity", 0, duration_s=0.1), spec("velocity", 1, duration_s=0.1, noise_rad=1e200, seed=3)]
+    good, bad = run_chunk(runs)
+    assert (good["status"], good["error"]) == ("ok", "")
+    assert bad["status"] == "diverged" and "diverged" in bad["error"]
+
+
+#: The issue's singular reach: extended_jacobian passes det J_EXT ~ 0 near the end of this 5-s reach.
+SINGULAR_END_M = (-2.3579, 0.5183, 0.0)
+
+
+def test_singular_extended_jacobian_is_damped_in_a_batch_not_raised() -> None:
+    """Each run at the singular end is flagged (damping > 0) on some steps and finishes ok; the
+    regular run beside them gets the numbers of the single-run path, which still refuses the singular reach."""
+    from arm4dof.controllers.errors import SingularJacobianError
+    from arm4dof.envs.core import DataStepper
+
+    runs = [spec("extended_jacobian", i, end_m=SINGULAR_END_M, duration_s=5.0, noise_rad=0.001, seed=i)
+            for i in range(2)] + [spec("extended_jacobian", 2, duration_s=0.5)]
+    model = scaled_model(1.0)
+    robot = controllers.Robot(model)
+    flagged = []
+    task = ReachTask(timestep_s=model.opt.timestep, batch_size=3, end_m=[r.end_m for r in runs],
+                     duration_s=[r.duration_s for r in runs])
+    Rollout(BatchStepper(model, 3, nthread=1, robot=robot), task, make_controller(runs[0], robot),
+            sinks=[lambda rec: flagged.append(rec.result.singular & (rec.step <= task.n_steps))]).run()
+    assert np.any(flagged, axis=0).tolist() == [True, True, False]
+    rows = run_chunk(runs)
+    assert [r["status"] for r in rows] == ["ok"] * 3
+    assert all(np.isfinite(r["rms_tip_error_m"]) for r in rows)
+    single = run_reach("extended_jacobian", duration_s=0.5).summary
+    assert {k: rows[2][k] for k in METRIC_KEYS} == {k: single[k] for k in METRIC_KEYS}
+    one = ReachTask(timestep_s=model.opt.timestep, end_m=SINGULAR_END_M, duration_s=5.0)
+    with pytest.raises(SingularJacobianError, match=r"det J_EXT"):
+        Rollout(DataStepper(model, robot), one, controllers.make("extended_jacobian", robot)).run()

@@ -10,15 +10,24 @@ runs to the longest, and each run's metrics and log cover its own [0, T].
 A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, runs as two halves
 on two batches driven from two Python threads (:func:`run_chunk`), so that one half's
 numpy work overlaps the other half's stepping (``Batch.step`` releases the GIL).
+
+**Failures stay in their run.** Every row has a ``status``, ``"ok"``, ``"diverged"`` or
+``"failed"``, and an ``error`` text (empty when ok). A chunk whose controller cannot be built
+(a bad option of the group) fails every run with that error. A batch that raises while it
+steps is run again as two halves, and so on, until each run that raises is alone in its
+batch: that run's row is ``"failed"`` with the exception's text and null metrics, and every
+other run's row is what it would have been in any batch. Controllers are built for batches
+(:func:`make_controller`): a singular extended Jacobian is damped and flagged per member
+instead of raising.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
+import inspect
 import os
-import sys
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +39,12 @@ from arm4dof.assets import load_model
 from arm4dof.envs.core import START_RULE, BatchStepper, MetricsSink, ReachTask, Rollout, StartNoise
 from arm4dof.experiments.reach import controller_options
 
+from .outcome import failed_row, finished_row
+from .overlap import SWITCH_INTERVAL_S, drive, halves as _halves
 from .runspec import RunSpec
 
-__all__ = ["run_chunk", "warm_up", "scaled_model", "make_controller", "MIN_SPLIT_RUNS", "SWITCH_INTERVAL_S"]
+__all__ = ["run_chunk", "warm_up", "scaled_model", "make_controller", "batch_options", "MIN_SPLIT_RUNS",
+           "SWITCH_INTERVAL_S"]
 
 
 def scaled_model(motor_scale: float) -> mujoco.MjModel:
@@ -50,27 +62,26 @@ def scaled_model(motor_scale: float) -> mujoco.MjModel:
 
 
 def make_controller(run: RunSpec, robot: controllers.Robot) -> controllers.Controller:
-    """The run's controller: its name, weights, synergy weights w and gains."""
+    """The run's controller: its name, weights, synergy weights w and gains, built for a batch
+    (:func:`batch_options`)."""
     options, _ = controller_options(run.controller, run.weights)
     if run.w is not None:
         options["w"] = np.asarray(run.w, dtype=float)
     options.update(run.gains)
+    options.update(batch_options(run.controller))
     return controllers.make(run.controller, robot, **options)
+
+
+@functools.cache
+def batch_options(controller: str) -> dict[str, str]:
+    """Options a campaign sets on a controller that takes them: ``on_singular="damp"``, so that a
+    singular J_EXT flags and damps its batch member instead of raising for the whole batch."""
+    params = inspect.signature(controllers.controller_class(controller)).parameters
+    return {"on_singular": "damp"} if "on_singular" in params else {}
 
 
 #: Smallest chunk that :func:`run_chunk` splits into two overlapped halves by default.
 MIN_SPLIT_RUNS = 64
-
-#: ``sys.setswitchinterval`` while the two halves overlap (see :func:`run_chunk`).
-SWITCH_INTERVAL_S = 2e-4
-
-
-def _halves(n: int, split: bool) -> list[slice]:
-    """One slice for a small chunk, two halves otherwise."""
-    if not split or n < 2:
-        return [slice(0, n)]
-    return [slice(0, n // 2), slice(n // 2, n)]
-
 
 def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], nthread: int,
              recorders: dict[str, Any]) -> tuple[Rollout, MetricsSink]:
@@ -130,6 +141,9 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
     the GIL back sooner) and restored afterwards. Every half runs the same loop on its own
     runs, so the numbers do not depend on the split (``docs/performance.md`` has the figures).
 
+    **Failures** (an ``Exception``; an interrupt propagates) become ``"failed"`` rows as the
+    module docstring says; a half that fails does not stop the other.
+
     Args:
         runs: Runs that all share one :attr:`RunSpec.group`.
         nthread: C threads in all; 0 uses every CPU.
@@ -138,7 +152,8 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
         mcap_dir: Directory of the MCAP logs of the runs marked ``mcap`` (``<run_id>.mcap``).
 
     Returns:
-        ``RunSpec.row()`` merged with the metrics and ``mcap_file``, in the order of ``runs``.
+        ``RunSpec.row()`` merged with the metrics, ``mcap_file``, ``status`` and ``error``, in the
+        order of ``runs``.
     """
     if not runs:
         return []
@@ -147,20 +162,49 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
     threads = nthread or os.cpu_count() or 1
     if split is None:
         split = len(runs) >= MIN_SPLIT_RUNS and threads >= 2
-    model = scaled_model(runs[0].motor_scale)
-    robot = controllers.Robot(model)
+    try:
+        model = scaled_model(runs[0].motor_scale)
+        robot = controllers.Robot(model)
+        make_controller(runs[0], robot)  # the group's options, the same for every run: checked once
+    except Exception as exc:  # noqa: BLE001 - recorded in every row of the chunk
+        return [failed_row(run, exc) for run in runs]
+    return _simulate(model, robot, runs, _Budget(nthread, threads, mcap_dir), split)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Budget:
+    """What every batch of a chunk is given: C threads (``nthread`` for one batch, else shared by
+    two halves out of ``threads``) and the MCAP directory."""
+
+    nthread: int
+    threads: int
+    mcap_dir: str | None
+
+
+def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], budget: _Budget,
+              split: bool) -> list[dict[str, Any]]:
+    """The rows of ``runs``; a half that raises is simulated again in halves, a run that raises alone fails."""
     halves = _halves(len(runs), split)
-    per_batch = nthread if len(halves) == 1 else max(1, threads - 1)
+    per_batch = budget.nthread if len(halves) == 1 else max(1, budget.threads - 1)
     with contextlib.ExitStack() as stack:
-        recorders = _recorders(stack, model, robot, runs, mcap_dir)
-        parts = [_rollout(model, robot, runs[s], per_batch, recorders) for s in halves]
-        if len(parts) == 1:
-            parts[0][0].run()
+        recorders = _recorders(stack, model, robot, runs, budget.mcap_dir)
+        try:
+            parts = [_rollout(model, robot, runs[s], per_batch, recorders) for s in halves]
+        except Exception as exc:  # noqa: BLE001 - a run's task or start the batch could not take
+            parts, failures = [(None, None)] * len(halves), [exc] * len(halves)
         else:
-            _run_overlapped([rollout for rollout, _ in parts])
-    metrics = [m for rollout, sink in parts for m in sink.metrics()]
-    return [{**run.row(), **m, "mcap_file": str(recorders[run.run_id].path) if run.run_id in recorders else None}
-            for run, m in zip(runs, metrics)]
+            failures = drive([rollout for rollout, _ in parts])
+    logs = {run_id: str(rec.path) for run_id, rec in recorders.items()}
+    rows: list[dict[str, Any]] = []
+    for s, (_, sink), failure in zip(halves, parts, failures):
+        part = runs[s]
+        if failure is None:
+            rows += [finished_row(run, m, logs.get(run.run_id)) for run, m in zip(part, sink.metrics())]
+        elif len(part) == 1:
+            rows.append(failed_row(part[0], failure, logs.get(part[0].run_id)))
+        else:
+            rows += _simulate(model, robot, part, budget, split=True)
+    return rows
 
 
 def warm_up(runs: list[RunSpec]) -> None:
@@ -185,28 +229,3 @@ def warm_up(runs: list[RunSpec]) -> None:
 
 #: Controllers whose kernels this process has run (:func:`warm_up`).
 _WARM: set[str] = set()
-
-
-def _run_overlapped(rollouts: list[Rollout]) -> None:
-    """Drive each half from its own thread, numpy phases one at a time (see :func:`run_chunk`)."""
-    lock, stop = threading.Lock(), threading.Event()
-    failures: list[BaseException] = []
-
-    def drive(rollout: Rollout) -> None:
-        try:
-            rollout.run(lock=lock, stop=stop)
-        except BaseException as exc:  # noqa: BLE001 - re-raised by the calling thread
-            failures.append(exc)
-            stop.set()
-
-    interval = sys.getswitchinterval()
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    worker = threading.Thread(target=drive, args=(rollouts[1],), name="run_chunk-half-B", daemon=True)
-    try:
-        worker.start()
-        drive(rollouts[0])
-    finally:
-        worker.join()
-        sys.setswitchinterval(interval)
-    if failures:
-        raise failures[0]

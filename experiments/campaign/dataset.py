@@ -12,7 +12,8 @@ are null when the run used the default w. Each numeric keyword option any contro
 takes has a column ``gain_<option>`` (:data:`GAIN_OPTIONS`): the value the run's controller
 was built with (the swept one, else the controller's default), null when its controller
 has no such option. ``mcap_file`` is relative to the directory that holds ``runs/``
-(e.g. ``mcap/<run_id>.mcap``), null for a run without a log.
+(e.g. ``mcap/<run_id>.mcap``), null for a run without a log. ``status`` and ``error`` say how
+the run ended (:mod:`~arm4dof.experiments.campaign.outcome`).
 
 **Provenance.** Each part's schema metadata holds :func:`campaign_provenance` under the
 key ``b"arm4dof"`` (:func:`arm4dof.envs.logs.provenance.parquet_metadata`): package version,
@@ -58,7 +59,8 @@ _PARAMETERS = (("run_id", _S, 0), ("controller", _S, 0), ("weights", _S, 0), ("w
 _RESULTS = (("max_tip_error_m", _F, 0), ("rms_tip_error_m", _F, 0), ("q_final_rad", _F, N_JOINTS),
             ("peak_torque_nm", _F, N_JOINTS), ("peak_voltage_v", _F, N_JOINTS), ("peak_current_a", _F, N_JOINTS),
             ("electrical_energy_j", _F, 0), ("saturated_steps", _I, 0), ("diverged", _B, 0),
-            ("mcap_file", _S, 0), ("chunk_id", _S, 0), ("chunk_wall_time_s", _F, 0))
+            ("mcap_file", _S, 0), ("chunk_id", _S, 0), ("chunk_wall_time_s", _F, 0),
+            ("status", _S, 0), ("error", _S, 0))
 
 #: Vector name -> number of components (columns ``name_1 .. name_n``).
 VECTORS = {name: n for name, _, n in _PARAMETERS + _RESULTS if n}

@@ -1,0 +1,52 @@
+"""How a run of a campaign ended, as its row says: ``status`` and ``error``.
+
+``status`` is one of :data:`STATUSES`:
+
+- ``"ok"``: the run ran to its end; ``error`` is empty;
+- ``"diverged"``: it ran to its end but its simulation diverged within its run (the rollout
+  flagged it); its metrics are NaN and ``error`` says so;
+- ``"failed"``: it raised; ``error`` is the exception's type and message, and every metric
+  is null, since nothing was measured.
+
+The batch runner (:mod:`.batch_runner`) builds every row with :func:`finished_row` or
+:func:`failed_row`; the report reads a row's status with :func:`status_of`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from .runspec import METRIC_KEYS, RunSpec
+
+__all__ = ["STATUSES", "DIVERGED_ERROR", "finished_row", "failed_row", "status_of"]
+
+#: Values of a row's ``status``.
+STATUSES = ("ok", "diverged", "failed")
+
+#: ``error`` of a row whose simulation diverged.
+DIVERGED_ERROR = ("the simulation diverged (a non-finite state, or MuJoCo's BADQPOS, BADQVEL or BADQACC "
+                  "warning) within its run; its metrics are NaN")
+
+
+def finished_row(run: RunSpec, metrics: Mapping[str, Any], mcap_file: str | None) -> dict[str, Any]:
+    """The row of a run that ran to its end: ``"ok"``, or ``"diverged"`` with :data:`DIVERGED_ERROR`."""
+    diverged = bool(metrics["diverged"])
+    return {**run.row(), **metrics, "mcap_file": mcap_file, "status": "diverged" if diverged else "ok",
+            "error": DIVERGED_ERROR if diverged else ""}
+
+
+def failed_row(run: RunSpec, exc: BaseException, mcap_file: str | None = None) -> dict[str, Any]:
+    """The row of a run that raised ``exc``: ``"failed"``, ``"<type>: <message>"`` and null metrics;
+    ``mcap_file`` is its log up to the failure, if it had one."""
+    return {**run.row(), **dict.fromkeys(METRIC_KEYS), "mcap_file": mcap_file, "status": "failed",
+            "error": f"{type(exc).__name__}: {exc}"}
+
+
+def status_of(row: Mapping[str, Any]) -> str:
+    """A row's status; for a row without one (a runner of an older version) ``"diverged"`` or ``"ok"``."""
+    status = row.get("status")
+    if status is not None:
+        return status
+    return "diverged" if row.get("diverged") else "ok"
+

@@ -1,0 +1,74 @@
+"""Two rollouts of one chunk overlapped on two Python threads, and the outcome of each.
+
+A control step is numpy work that holds the GIL; ``Batch.step`` is C work that releases it.
+:func:`drive` runs two rollouts from two threads with a lock that admits one at a time to its
+numpy phase, so that one's numpy runs while the other steps (``run_chunk`` in
+:mod:`.batch_runner` says when a chunk is split). A rollout that raises an ``Exception`` is
+reported, not re-raised, and the other runs on; an interrupt stops both and propagates.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+
+from arm4dof.envs.core import Rollout
+
+__all__ = ["SWITCH_INTERVAL_S", "halves", "drive"]
+
+#: ``sys.setswitchinterval`` while two halves overlap.
+SWITCH_INTERVAL_S = 2e-4
+
+
+def halves(n: int, split: bool) -> list[slice]:
+    """One slice of n runs, or with ``split`` (and n >= 2) two halves."""
+    if not split or n < 2:
+        return [slice(0, n)]
+    return [slice(0, n // 2), slice(n // 2, n)]
+
+
+def drive(rollouts: list[Rollout]) -> list[Exception | None]:
+    """Run one rollout, or two overlapped (see the module docstring); per rollout, what it raised or None."""
+    if len(rollouts) == 1:
+        try:
+            rollouts[0].run()
+        except Exception as exc:  # noqa: BLE001 - the caller isolates the failing runs
+            return [exc]
+        return [None]
+    return _overlapped(rollouts)
+
+
+def _overlapped(rollouts: list[Rollout]) -> list[Exception | None]:
+    """Drive each half from its own thread, numpy phases one at a time (see the module docstring).
+
+    Returns what each half raised, or None: a half that raises an ``Exception`` lets the other
+    finish; any other ``BaseException`` (an interrupt) stops both and is re-raised here.
+    """
+    lock, stop = threading.Lock(), threading.Event()
+    failures: list[Exception | None] = [None, None]
+    fatal: list[BaseException] = []
+
+    def one(i: int) -> None:
+        try:
+            rollouts[i].run(lock=lock, stop=stop)
+        except Exception as exc:  # noqa: BLE001 - returned to the caller
+            failures[i] = exc
+        except BaseException as exc:  # noqa: BLE001 - re-raised by the calling thread
+            fatal.append(exc)
+            stop.set()
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    worker = threading.Thread(target=one, args=(1,), name="run_chunk-half-B", daemon=True)
+    try:
+        worker.start()
+        one(0)
+    except BaseException:  # an interrupt outside one(): the other half stops too
+        stop.set()
+        raise
+    finally:
+        worker.join()
+        sys.setswitchinterval(interval)
+    if fatal:
+        raise fatal[0]
+    return failures
