@@ -13,6 +13,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from arm4dof.errors import CampaignError
 from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import add_json_flag, non_negative_int
 from arm4dof.experiments.campaign.backends import BACKENDS
@@ -46,12 +47,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    """Load the spec, run the campaign, print where the results are; return 0.
+    """Load the spec, run the campaign, print where the results are and how many runs failed; return 0.
+
+    A run that fails is a row with status ``failed`` (the report lists them); the campaign goes on.
 
     Raises:
         SpecError: If the spec is not valid TOML or has a bad key, type or value (exit status 2).
         OSError: If the spec cannot be read (exit status 1).
-        CampaignError: If ``--out`` holds another campaign or a chunk fails (exit status 1).
+        CampaignError: If ``--out`` holds another campaign, a chunk's worker fails, or every run
+            failed (exit status 1; the report is written first).
     """
     from arm4dof.experiments.campaign.driver import run_campaign  # pyarrow, tqdm: only when a campaign runs
 
@@ -60,8 +64,12 @@ def run(args: argparse.Namespace) -> int:
     result = run_campaign(spec, out_dir=out, backend=args.backend, workers=args.workers,
                           nthread=args.threads, resume=args.resume, ray_address=args.ray_address,
                           spec_text=args.spec.read_text(encoding="utf-8"))
-    print(f"{result.total} runs ({result.new} new, {result.resumed} resumed) in {result.out_dir}; "
-          f"report: {', '.join(p.name for p in result.report_files)}", file=sys.stderr if args.json else sys.stdout)
+    print(f"{result.total} runs ({result.new} new, {result.resumed} resumed, {result.failed} failed) in "
+          f"{result.out_dir}; report: {', '.join(p.name for p in result.report_files)}",
+          file=sys.stderr if args.json else sys.stdout)
     if args.json:
         report.print_json(dataclasses.asdict(result), getattr(args, "json_out", None))
+    if result.total and result.failed == result.total:
+        raise CampaignError(f"every one of the {result.total} runs failed; {result.out_dir / 'summary.md'} "
+                            "lists their errors")
     return 0

@@ -325,3 +325,61 @@ def test_a_failing_chunk_stops_with_its_name(small_local, tmp_path, runner, mess
         run_campaign(load_spec(path), out_dir=tmp_path / "x", workers=0, runner=f"{__name__}:{runner}", bar=False)
     assert message in str(info.value)
     assert not RunDataset(tmp_path / "x" / "runs").parts()
+
+
+# Two of the four chunks hold a w the criteria refuse (w w^T overflows): their runs fail.
+PARTLY_BAD = """
+[campaign]
+name = "partly_bad"
+[sweep]
+controller = ["velocity", "acceleration"]
+w = [[1e200, 1e200, 1e200, 1e200], [1.0, 1.0, 1.0, 1.0]]
+duration_s = 0.05
+seed = [0, 1]
+"""
+
+
+def test_failed_runs_are_rows_and_the_campaign_finishes(tmp_path, capsys) -> None:
+    """In worker processes, the runs that raise become "failed" rows; every other run is done, the
+    report lists the failed ones, the campaign exits 0 with the count, and --resume finishes at once."""
+    path, out = write_spec(tmp_path, PARTLY_BAD), tmp_path / "out"
+    assert main(["campaign", str(path), "--out", str(out), "--workers", "2", "--threads", "1"]) == 0
+    assert "8 runs (8 new, 0 resumed, 4 failed)" in capsys.readouterr().out
+    rows = rows_by_id(out)
+    failed = {k for k, r in rows.items() if r["status"] == "failed"}
+    assert len(rows) == 8 and failed == {k for k, r in rows.items() if r["w_1"] == 1e200}
+    assert all("w w^T overflows" in rows[k]["error"] and rows[k]["rms_tip_error_m"] is None for k in failed)
+    assert all(r["status"] == "ok" and r["error"] == "" and r["rms_tip_error_m"] > 0
+               for k, r in rows.items() if k not in failed)
+    summary = (out / "summary.md").read_text()
+    assert "## Failed runs" in summary and all(f"| {rows[k]['controller']} | {k} | ControllerInputError: w = "
+                                               in summary for k in failed)
+    assert "| velocity | 4 | 2 | 0 |" in summary and "4 of 8 runs failed" in summary
+    assert main(["campaign", str(path), "--out", str(out), "--resume", "--workers", "0"]) == 0
+    assert "8 runs (0 new, 8 resumed, 4 failed)" in capsys.readouterr().out
+
+
+def test_a_campaign_whose_every_run_fails_exits_1_after_its_report(tmp_path) -> None:
+    bad = PARTLY_BAD.replace("[1e200, 1e200, 1e200, 1e200], [1.0, 1.0, 1.0, 1.0]", "[1e200, 1e200, 1e200, 1e200]")
+    path, out = write_spec(tmp_path, bad), tmp_path / "out"
+    cmd = [sys.executable, "-m", "experiments", "campaign", str(path), "--out", str(out), "--workers", "0"]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert "every one of the 4 runs failed" in proc.stderr and "Traceback" not in proc.stderr
+    assert "4 runs (4 new, 0 resumed, 4 failed)" in proc.stdout
+    assert (out / "summary.md").read_text().count("| ControllerInputError: w = ") == 4
+
+
+def test_the_singular_reach_of_issue_12_finishes(tmp_path) -> None:
+    """extended_jacobian at the reach that makes J_EXT singular: damped in the batch, every run done."""
+    spec = parse_spec(tomllib.loads("""
+        [sweep]
+        controller = ["extended_jacobian", "velocity"]
+        end_m = [-2.3579, 0.5183, 0.0]
+        duration_s = 5.0
+        seed = { count = 2 }
+        noise_rad = 0.001
+    """))
+    result = run_campaign(spec, out_dir=tmp_path / "out", workers=0, bar=False)
+    assert (result.total, result.new, result.failed) == (4, 4, 0)
+    assert [r["status"] for r in rows_by_id(tmp_path / "out").values()] == ["ok"] * 4

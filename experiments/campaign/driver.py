@@ -31,7 +31,8 @@ __all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "
 
 @dataclass(frozen=True)
 class CampaignResult:
-    """What a call did: runs in the spec, run now, found done; the report's files.
+    """What a call did: runs in the spec, run now, found done; the report's files; ``failed``, the
+    runs of the dataset whose row has status ``"failed"`` (those found done included).
 
     ``run_wall_s`` is the wall time from the call until the last chunk was written [s]
     (workers' start, stepping, the dataset; not the report), ``report_wall_s`` the report's.
@@ -44,6 +45,7 @@ class CampaignResult:
     report_files: tuple[Path, ...]
     run_wall_s: float = 0.0
     report_wall_s: float = 0.0
+    failed: int = 0
 
 
 #: Most logged runs in one chunk: each keeps an MCAP file open while the chunk steps.
@@ -153,7 +155,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
     finally:
         progress.close(str(out))
     ran = time.perf_counter()
-    files = write_report(data.read(), out, name=spec.name)
+    table = data.read()
+    files = write_report(table, out, name=spec.name)
     return CampaignResult(out_dir=out, total=len(spec.runs), new=progress.new, resumed=resumed,
                           report_files=tuple(files), run_wall_s=ran - start,
-                          report_wall_s=time.perf_counter() - ran)
+                          report_wall_s=time.perf_counter() - ran, failed=table.column("status").to_pylist().count("failed"))

@@ -8,6 +8,8 @@
 It reads the dataset's flat columns (``end_m_1``, ``gain_kx``, ...; see
 :mod:`~arm4dof.experiments.campaign.dataset`). Every sentence of ``summary.md`` is
 computed from the rows: counts, what was swept, and which series is lowest or highest.
+Runs whose ``status`` is ``"failed"`` are counted per series and listed, each with its
+``error``, in a section of their own; the statistics and plots are of the runs that finished.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 import pyarrow as pa
 
 from .dataset import GAIN_OPTIONS, VECTORS
+from .outcome import status_of
 from .spec_values import CONTROLLER_NAMES
 
 __all__ = ["write_report", "swept_parameters"]
@@ -90,7 +93,27 @@ def swept_parameters(rows: list[dict[str, Any]]) -> dict[str, int]:
 
 
 def _finite(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    return [r for r in rows if not r["diverged"] and np.isfinite(r["rms_tip_error_m"])]
+    """The runs that finished without diverging, with a finite error."""
+    return [r for r in rows if status_of(r) == "ok" and np.isfinite(r["rms_tip_error_m"])]
+
+
+def _failed(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r for r in rows if status_of(r) == "failed"]
+
+
+def _cell(text: str | None) -> str:
+    """Text as one Markdown table cell: one line, pipes escaped."""
+    return " ".join(str(text or "").split()).replace("|", "\\|")
+
+
+def _failed_section(rows: list[dict[str, Any]]) -> list[str]:
+    """The section that lists every failed run with its error (none without failed runs)."""
+    failed = _failed(rows)
+    if not failed:
+        return []
+    lines = ["## Failed runs", "", f"{len(failed)} runs raised an error and have no metrics.", "",
+             "| controller | run_id | error |", "|---|---|---|"]
+    return lines + [f"| {r['controller']} | {r['run_id']} | {_cell(r.get('error'))} |" for r in failed] + [""]
 
 
 def _table(rows: list[dict[str, Any]], by_weights: bool) -> list[str]:
@@ -98,28 +121,29 @@ def _table(rows: list[dict[str, Any]], by_weights: bool) -> list[str]:
     series: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
         series[_series_label(r, by_weights)].append(r)
-    lines = ["| controller | runs | diverged | rms error median [mm] | max error worst [mm] | "
+    lines = ["| controller | runs | failed | diverged | rms error median [mm] | max error worst [mm] | "
              "energy median [J] | energy range [J] | peak abs(u) max [V] | runs saturating |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for label, group in series.items():
-        ok = _finite(group)
+        ok, failed = _finite(group), len(_failed(group))
         rms = np.array([r["rms_tip_error_m"] for r in ok]) * 1e3
         worst = np.array([r["max_tip_error_m"] for r in ok]) * 1e3
         energy = np.array([r["electrical_energy_j"] for r in ok])
         u = max((max(_vector(r, "peak_voltage_v")) for r in ok), default=float("nan"))
-        sat = sum(r["saturated_steps"] > 0 for r in group)
+        sat = sum((r["saturated_steps"] or 0) > 0 for r in group)
         stats = (f"{np.median(rms):.4g} | {worst.max():.4g} | {np.median(energy):.4g} | "
                  f"{energy.min():.4g} .. {energy.max():.4g} | {u:.3g}") if ok else "— | — | — | — | —"
-        lines.append(f"| {label} | {len(group)} | {len(group) - len(ok)} | {stats} | {sat} |")
+        lines.append(f"| {label} | {len(group)} | {failed} | {len(group) - len(ok) - failed} | {stats} | {sat} |")
     return lines
 
 
 def _findings(rows: list[dict[str, Any]], by_weights: bool) -> str:
     """Sentences on the runs that finished and on the series' medians, computed from the rows."""
-    ok = _finite(rows)
-    bad = len(rows) - len(ok)
-    text = [f"{bad} of {len(rows)} runs diverged or ended with a non-finite error." if bad
-            else f"All {len(rows)} runs ended with a finite error."]
+    ok, failed = _finite(rows), len(_failed(rows))
+    bad = len(rows) - len(ok) - failed
+    text = [f"{failed} of {len(rows)} runs failed (listed below)." if failed else ""]
+    text.append(f"{bad} of {len(rows)} runs diverged or ended with a non-finite error." if bad
+                else f"All {len(rows) - failed} runs {'that finished ' if failed else ''}ended with a finite error.")
     series: dict[str, list[dict]] = defaultdict(list)
     for r in ok:
         series[_series_label(r, by_weights)].append(r)
@@ -134,7 +158,7 @@ def _findings(rows: list[dict[str, Any]], by_weights: bool) -> str:
         text.append(f"The median RMS tip error is lowest for `{lo}` ({rms[lo]:.4g} mm) and highest for `{hi}` "
                     f"({rms[hi]:.4g} mm); the median electrical energy is lowest for `{e_lo}` ({energy[e_lo]:.4g} J) "
                     f"and highest for `{e_hi}` ({energy[e_hi]:.4g} J).")
-    return " ".join(text)
+    return " ".join(t for t in text if t)
 
 
 def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weights: bool) -> str:
@@ -157,7 +181,7 @@ def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weight
         lines.append(f"| {label} | {r['run_id']} | {r['rms_tip_error_m'] * 1e3:.4g} | "
                      f"{r['electrical_energy_j']:.4g} | {r['duration_s']:g} | {r['motor_scale']:g} | "
                      f"{r['noise_rad']:g} | {_swept_gains(r, swept)} |")
-    lines += ["", "Plots: " + ", ".join(f"[{p.name}]({p.name})" for p in plots), ""]
+    lines += ["", *_failed_section(rows), "Plots: " + ", ".join(f"[{p.name}]({p.name})" for p in plots), ""]
     return "\n".join(lines)
 
 
