@@ -1,0 +1,143 @@
+"""Output files that never destroy inputs: clash checks, and writing through a temporary file.
+
+Two rules for every command that writes files:
+
+* :func:`check_outputs` refuses, before anything is opened for writing, an output that is
+  the same file as an input or as another output: the same path, a hard link or a symlink
+  (existing files are compared by ``os.stat``'s ``(st_dev, st_ino)``, which follows
+  symlinks; a file that does not exist yet by its resolved path).
+* :class:`AtomicOutput` hands out a temporary file beside the output and renames it onto the
+  output only when writing succeeded, so a failure or a kill never leaves a truncated or
+  0-byte file under the output's name (and never touches an older file of that name).
+
+The MCAP recorder is the one deliberate exception to the second rule: a run log is streamed
+to its own name, flushed every wall second, so that a killed run's log is there to recover.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from collections.abc import Mapping
+from pathlib import Path
+
+from arm4dof.errors import UsageError
+
+__all__ = ["file_identity", "check_outputs", "check_writable", "AtomicOutput", "write_atomic"]
+
+
+def file_identity(path: str | Path) -> tuple:
+    """What makes two paths the same file: ``(st_dev, st_ino)`` of an existing file (through
+    symlinks and hard links alike), else the resolved absolute path of the file to be."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return ("path", str(Path(path).resolve()))
+    return ("inode", st.st_dev, st.st_ino)
+
+
+def _flatten(named: Mapping[str, object]) -> list[tuple[str, Path]]:
+    out = []
+    for name, value in named.items():
+        for path in value if isinstance(value, (list, tuple)) else [value]:
+            if path is not None:
+                out.append((name, Path(path)))
+    return out
+
+
+def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | None = None) -> None:
+    """Refuse outputs that are the same file as an input or as another output.
+
+    Args:
+        outputs: What each output is called in messages (e.g. ``"--video"``) -> a path, a list
+            of paths, or None (not written).
+        inputs: The same for the files read.
+
+    Raises:
+        UsageError: Naming both paths and what each of them is.
+    """
+    seen: dict[tuple, tuple[str, Path]] = {}
+    for role, name, path in [("input", n, p) for n, p in _flatten(inputs or {})] + \
+                            [("output", n, p) for n, p in _flatten(outputs)]:
+        key = file_identity(path)
+        if key in seen and role == "output":
+            other_name, other = seen[key]
+            raise UsageError(f"{name} {path} is the same file as {other_name} {other}; "
+                             "writing it would overwrite the other: choose another path")
+        seen.setdefault(key, (name, path))
+
+
+def _temp_beside(final: Path) -> Path:
+    """Create (exclusively, with the usual permissions) a new empty hidden file beside ``final``,
+    keeping its suffix so that tools choosing a format by the extension still see it."""
+    while True:
+        tmp = final.with_name(f".{final.name}.{secrets.token_hex(4)}.partial{final.suffix}")
+        try:
+            with open(tmp, "xb"):
+                return tmp
+        except FileExistsError:
+            continue
+
+
+def check_writable(path: str | Path, what: str = "file") -> None:
+    """Fail now, without creating ``path``, if a file cannot be created beside it.
+
+    Raises:
+        OSError: Naming the path and why.
+    """
+    final = Path(path).resolve()
+    try:
+        _temp_beside(final).unlink()
+    except OSError as exc:
+        raise OSError(f"cannot write {what} {path}: {exc.strerror or exc}") from exc
+
+
+class AtomicOutput:
+    """A temporary file beside ``path`` that becomes ``path`` only on :meth:`commit`.
+
+    The temporary file (``tmp``, created empty now) lies in the directory of the resolved
+    ``path``, so a symlinked output keeps its link and its target is replaced. As a context
+    manager it yields ``tmp`` and commits when the block ends normally, discards when it
+    raises (any exception, KeyboardInterrupt included).
+
+    Raises:
+        OSError: If no file can be created there (naming ``what`` and ``path``).
+    """
+
+    def __init__(self, path: str | Path, what: str = "file") -> None:
+        self.path, self.final = Path(path), Path(path).resolve()
+        try:
+            self.tmp = _temp_beside(self.final)
+        except OSError as exc:
+            raise OSError(f"cannot write {what} {path}: {exc.strerror or exc}") from exc
+
+    def commit(self) -> None:
+        """Flush the temporary file to disk and rename it onto the output (discarding it on failure)."""
+        try:
+            with open(self.tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            os.replace(self.tmp, self.final)
+        except BaseException:
+            self.discard()
+            raise
+
+    def discard(self) -> None:
+        """Delete the temporary file; the output is left as it was."""
+        with contextlib.suppress(OSError):
+            self.tmp.unlink()
+
+    def __enter__(self) -> Path:
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def write_atomic(path: str | Path, data: str | bytes, what: str = "file") -> None:
+    """Write ``data`` (text as UTF-8) to ``path`` through an :class:`AtomicOutput`."""
+    with AtomicOutput(path, what) as tmp:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
