@@ -42,7 +42,8 @@ def format_info(info: dict[str, Any]) -> str:
         lines.append(f"metadata {name!r}:")
         lines += [f"  {k}: {v if len(v) < 200 else v[:197] + '...'}" for k, v in meta.items()]
     lines.append("metrics (from the logged messages):")
-    lines += [f"  {k}: {_value(v)}" for k, v in info["metrics"].items()]
+    lines += [f"  {k}: {_value(v)}" for k, v in info["metrics"].items()] or \
+        ["  none: samples are missing or incomplete (a recovered log with a gap?)"]
     return "\n".join(lines)
 
 

@@ -1,8 +1,10 @@
 """Reading run logs back: checks, joint trajectories, key metrics, and recovery of torn files.
 
 Everything goes through the official ``mcap`` reader with ``mcap-protobuf-support``'s
-decoder; every failure a user can cause (no such file, not MCAP, truncated) raises
-:class:`McapFileError` with a one-line message.
+decoder; every failure a user can cause (no such file, not MCAP, truncated, damaged) raises
+:class:`McapFileError` with a one-line message (for damage: where it is, from
+:func:`arm4dof.envs.logs.recovery.scan`). :func:`recover` lives in
+:mod:`arm4dof.envs.logs.recover_file`.
 """
 
 from __future__ import annotations
@@ -10,25 +12,42 @@ from __future__ import annotations
 import json
 import struct
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
-from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
+from mcap.records import Channel, Message
+from mcap.writer import MCAP0_MAGIC
+from google.protobuf.message import DecodeError
 from mcap_protobuf.decoder import DecoderFactory
+from zstandard import ZstdError
 from numpy.typing import NDArray
 
-from arm4dof.errors import McapFileError, UsageError
+from arm4dof.envs.logs.recover_file import RecoverResult, recover
+from arm4dof.errors import McapFileError
 
 __all__ = ["McapFileError", "Trajectory", "check_mcap", "decoded_messages", "read_trajectory",
            "run_info", "recover", "RecoverResult"]
 
-_READ_ERRORS = (McapError, ValueError, struct.error, EOFError, KeyError, IndexError)
+#: What the reader raises on damaged bytes: framing, CRC, zstd or lz4, protobuf, absurd sizes.
+_READ_ERRORS = (McapError, ValueError, struct.error, EOFError, KeyError, IndexError, ZstdError, DecodeError,
+                MemoryError, RuntimeError)
+
+
+def _corrupt(path: Path, exc: BaseException) -> McapFileError:
+    """One line for a file the reader failed on: where its damage is, and what to do."""
+    from arm4dof.envs.logs.recovery import describe_damage, scan
+
+    damage = scan(path).damage
+    hint = f"run 'arm4dof recover {path}' to save its intact chunks"
+    if not damage:
+        return McapFileError(f"{path} is corrupt ({type(exc).__name__}: {exc}) although every chunk checks: {hint}")
+    more = f" and {len(damage) - 1} more" if len(damage) > 1 else ""
+    return McapFileError(f"{path} is corrupt: {len(damage)} damaged stretch(es), at {describe_damage(damage[0])}"
+                         f"{more}; {hint}")
 
 
 def check_mcap(path: str | Path) -> Path:
@@ -66,7 +85,7 @@ def decoded_messages(path: str | Path, topics: list[str] | None = None) -> Itera
             for _, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
                 yield channel, message, decoded
     except _READ_ERRORS as exc:
-        raise McapFileError(f"{p} is corrupt: {type(exc).__name__}: {exc}") from exc
+        raise _corrupt(p, exc) from exc
 
 
 @dataclass
@@ -116,6 +135,17 @@ def read_trajectory(path: str | Path) -> Trajectory:
                       np.array(ref).reshape(-1, 3), label=Path(path).stem)
 
 
+def _contiguous(per_topic: dict[str, list], times_ns: list[int]) -> bool:
+    """Every per-sample topic has one message per sample, and no sample is missing: no spacing
+    exceeds 1.5 times the median (a recovered log that lost a chunk has a gap; metrics
+    integrated across it would be wrong)."""
+    n = len(per_topic["/tip"])
+    same = all(len(per_topic[t]) == n for t in ("/tip/reference", "/motors", "/joint_states"))
+    steps = np.diff(np.asarray(times_ns, dtype=np.int64))
+    gap = len(steps) > 0 and bool(np.any(steps > 1.5 * np.median(steps)))
+    return bool(n and same and len(per_topic["/controller"]) in (0, n) and not gap)
+
+
 def _metrics(per_topic: dict[str, list], timestep_s: float) -> dict[str, Any]:
     """The run metrics of the logged samples, by the same sink as the run itself
     (:class:`~arm4dof.envs.core.metrics.MetricsSink`): K = samples - 1; ``diverged`` is not logged,
@@ -125,8 +155,6 @@ def _metrics(per_topic: dict[str, list], timestep_s: float) -> dict[str, Any]:
     tip, ref = np.array(per_topic["/tip"]), np.array(per_topic["/tip/reference"])
     motors, q = np.array(per_topic["/motors"]), np.array(per_topic["/joint_states"])  # (K+1, n, [u, i, tau])
     n = len(tip)
-    if not n or not (len(ref) == len(motors) == len(q) == n):
-        return {}
     saturated = np.array(per_topic["/controller"], dtype=bool).reshape(n, -1) if per_topic["/controller"] \
         else np.zeros((n, motors.shape[1]), dtype=bool)
     sink = MetricsSink([n - 1], timestep_s, n_joints=q.shape[1], n_motors=motors.shape[1])
@@ -144,6 +172,9 @@ def _metrics(per_topic: dict[str, list], timestep_s: float) -> dict[str, Any]:
 def run_info(path: str | Path) -> dict[str, Any]:
     """Channels, schemas, message counts, duration, metadata and key metrics, decoding every message.
 
+    ``metrics`` is empty when a sample lacks a topic or samples are missing (e.g. a recovered
+    log that lost a chunk).
+
     Raises:
         McapFileError: On a bad file.
     """
@@ -152,7 +183,7 @@ def run_info(path: str | Path) -> dict[str, Any]:
     per_topic: dict[str, list] = {k: [] for k in ("/tip", "/tip/reference", "/motors", "/controller",
                                                   "/joint_states")}
     first = last = None
-    backwards = 0
+    backwards, sample_ns = 0, []
     for channel, message, msg in decoded_messages(path):
         counts[channel.topic] += 1
         channels.setdefault(channel.topic, {"schema": type(msg).DESCRIPTOR.full_name,
@@ -167,11 +198,13 @@ def run_info(path: str | Path) -> dict[str, Any]:
             per_topic["/controller"].append(list(msg.saturated))
         elif channel.topic == "/joint_states":
             per_topic["/joint_states"].append([j.position for j in msg.joints])
+            sample_ns.append(message.log_time)
     meta = metadata_of(path)
     timestep = float(meta.get("arm4dof", {}).get("timestep_s", 0.001))
+    metrics = _metrics(per_topic, timestep) if _contiguous(per_topic, sample_ns) else {}
     return {"file": str(path), "messages": sum(counts.values()), "counts": dict(counts), "channels": channels,
             "start_s": (first or 0) * 1e-9, "duration_s": ((last or 0) - (first or 0)) * 1e-9,
-            "log_time_backwards": int(backwards), "metadata": meta, "metrics": _metrics(per_topic, timestep)}
+            "log_time_backwards": int(backwards), "metadata": meta, "metrics": metrics}
 
 
 def metadata_of(path: str | Path) -> dict[str, dict[str, str]]:
@@ -181,71 +214,7 @@ def metadata_of(path: str | Path) -> dict[str, dict[str, str]]:
         with open(p, "rb") as f:
             return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
     except _READ_ERRORS as exc:
-        raise McapFileError(f"{p} is corrupt: {type(exc).__name__}: {exc}") from exc
-
-
-@dataclass
-class RecoverResult:
-    """What :func:`recover` saved: the new file, message and chunk-level counts, and why it stopped."""
-
-    out: Path
-    messages: int
-    last_time_s: float | None
-    stopped_by: str
-    counts: dict[str, int] = field(default_factory=dict)
-
-
-def _intact_records(path: Path) -> tuple[list, str]:
-    """Records up to the first torn or corrupt one (chunks are CRC-checked whole)."""
-    records, reason = [], "end of file"
-    with open(path, "rb") as f:
-        try:
-            for record in StreamReader(f, validate_crcs=True).records:
-                records.append(record)
-        except _READ_ERRORS as exc:
-            reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    return records, reason
-
-
-def recover(path: str | Path, out: str | Path | None = None) -> RecoverResult:
-    """Rebuild a torn MCAP file from its intact chunks into ``<stem>.recovered.mcap`` beside it.
-
-    Raises:
-        McapFileError: If ``path`` is missing or not MCAP at all.
-        UsageError: If ``out`` is ``path`` itself.
-        OSError: If the output cannot be written.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise McapFileError(f"no such file: {p}")
-    with open(p, "rb") as f:
-        if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
-            raise McapFileError(f"{p} is not an MCAP file (it does not start with the MCAP magic bytes)")
-    records, reason = _intact_records(p)
-    dest = Path(out) if out is not None else p.with_name(p.stem + ".recovered.mcap")
-    if dest.resolve() == p.resolve():
-        raise UsageError(f"the recovered file must not overwrite the original: {p}")
-    schemas, channels, counts, last = {}, {}, Counter(), None
-    with open(dest, "wb") as stream:
-        w = Writer(stream, compression=CompressionType.ZSTD)
-        w.start(library="arm4dof recover")
-        for r in records:
-            if isinstance(r, Schema) and r.id not in schemas:
-                schemas[r.id] = w.register_schema(r.name, r.encoding, r.data)
-            elif isinstance(r, Channel) and r.id not in channels:
-                channels[r.id] = (w.register_channel(r.topic, r.message_encoding, schemas.get(r.schema_id, 0),
-                                                     dict(r.metadata)), r.topic)
-            elif isinstance(r, Message) and r.channel_id in channels:
-                cid, topic = channels[r.channel_id]
-                w.add_message(cid, r.log_time, r.data, r.publish_time, r.sequence)
-                counts[topic] += 1
-                last = r.log_time
-            elif isinstance(r, Metadata):
-                w.add_metadata(r.name, dict(r.metadata))
-            elif isinstance(r, Attachment):
-                w.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
-        w.finish()
-    return RecoverResult(dest, sum(counts.values()), None if last is None else last * 1e-9, reason, dict(counts))
+        raise _corrupt(p, exc) from exc
 
 
 def metadata_json(meta: dict[str, str], key: str) -> Any:

@@ -1,0 +1,250 @@
+"""Recovery of torn or damaged MCAP run logs: keep every chunk that checks, skip the rest.
+
+:func:`scan` walks the file record by record, parsing each with the official ``mcap`` reader
+(:class:`mcap.stream_reader.StreamReader`) and opening each chunk with
+:func:`mcap.stream_reader.breakup_chunk` under CRC validation. A chunk that does not
+decompress or fails its CRC is skipped whole and remembered as a :class:`Damage`; the message
+indexes that follow it in the file (outside the chunk) tell how many messages it held and
+their log times. Where the record framing itself is broken (a damaged length or opcode),
+the walk resynchronises on the next zstd or lz4 chunk whose header is self-consistent. A
+file cut short ends in a damage that runs to its end.
+
+:func:`arm4dof.envs.logs.recover_file.recover` writes what the scan kept into a new file.
+"""
+
+from __future__ import annotations
+
+import io
+import mmap
+import struct
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, MessageIndex, Metadata, Schema, Statistics
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC
+
+__all__ = ["Damage", "Scan", "scan", "describe_damage"]
+
+#: A chunk that claims to inflate to more than this [bytes] has a damaged size field.
+MAX_CHUNK_BYTES = 1 << 30
+_OPCODES = frozenset(int(o) for o in Opcode)
+_COMP_AT = 37  # a chunk record's compression length: after opcode, length, start, end, size, CRC
+_CHUNK_HEAD = _COMP_AT + 4  # the bytes before the compression name
+#: The compression field of a chunk header: where the walk resynchronises.
+_MARKERS = (b"\x04\x00\x00\x00zstd", b"\x03\x00\x00\x00lz4")
+#: Records that a rebuilt file needs (indexes and the summary are written anew).
+_KEPT = (Schema, Channel, Message, Metadata, Attachment)
+
+
+@dataclass
+class Damage:
+    """One damaged stretch of the file, bytes ``[start_byte, end_byte)``, and what it held.
+
+    ``messages`` is the count the chunk's message indexes give (None: unknown). ``from_s`` ..
+    ``to_s`` [s, log time] bound the lost messages; ``exact`` says they are the first and last
+    lost message's times (from the indexes or the chunk header), otherwise the times of the
+    intact messages around the damage (None: no such message).
+    """
+
+    start_byte: int
+    end_byte: int
+    reason: str
+    messages: int | None = None
+    from_s: float | None = None
+    to_s: float | None = None
+    exact: bool = False
+    kept_before: int = field(default=0, repr=False, compare=False)  # intact messages before it
+
+
+@dataclass
+class Scan:
+    """What a walk found: the log times [ns] of the intact messages in file order, the damage,
+    whether the data section's end and the footer were reached, and the statistics record
+    if it is intact."""
+
+    times_ns: array = field(default_factory=lambda: array("q"))
+    damage: list[Damage] = field(default_factory=list)
+    footer: bool = False
+    data_end: bool = False
+    statistics: Statistics | None = None
+
+
+def _frame_end(mm: mmap.mmap, pos: int) -> int | None:
+    """End of the record at ``pos`` if its opcode is known and it fits in the file."""
+    if pos + 9 > len(mm) or mm[pos] not in _OPCODES:
+        return None
+    end = pos + 9 + struct.unpack_from("<Q", mm, pos + 1)[0]
+    return end if end <= len(mm) else None
+
+
+def _parse(mm: mmap.mmap, pos: int, end: int):
+    """The one record in ``mm[pos:end]``, read by the official reader; None if it does not parse."""
+    try:
+        return next(iter(StreamReader(io.BytesIO(mm[pos:end]), skip_magic=True, emit_chunks=True).records))
+    except Exception:  # noqa: BLE001 - any failure to parse damaged bytes means damage
+        return None
+
+
+def _chunk_records(chunk: Chunk) -> tuple[list, str]:
+    """The chunk's records if it decompresses and its CRC matches, else ``([], why)``."""
+    if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+        return [], f"the chunk claims {chunk.uncompressed_size} bytes uncompressed"
+    try:
+        return breakup_chunk(chunk, validate_crc=True), ""
+    except Exception as exc:  # noqa: BLE001 - ZstdError, CRCValidationError, struct.error, ...
+        return [], " ".join(f"{type(exc).__name__}: {exc}".split())
+
+
+def _is_chunk_at(mm: mmap.mmap, pos: int) -> bool:
+    """A chunk header at ``pos`` whose record length equals the sum of its fields."""
+    end = _frame_end(mm, pos)
+    if end is None or mm[pos] != Opcode.CHUNK or pos + _CHUNK_HEAD > end:
+        return False
+    comp = struct.unpack_from("<I", mm, pos + _COMP_AT)[0]
+    if pos + _CHUNK_HEAD + comp + 8 > end:
+        return False
+    data = struct.unpack_from("<Q", mm, pos + _CHUNK_HEAD + comp)[0]
+    return end - pos - 9 == 8 + 8 + 8 + 4 + 4 + comp + 8 + data
+
+
+def _next_chunk(mm: mmap.mmap, start: int) -> int | None:
+    """Offset of the first self-consistent zstd or lz4 chunk header at or after ``start``, or None."""
+    hits = {m: mm.find(m, start + _COMP_AT) for m in _MARKERS}
+    while any(h >= 0 for h in hits.values()):
+        marker, hit = min(((m, h) for m, h in hits.items() if h >= 0), key=lambda mh: mh[1])
+        if _is_chunk_at(mm, hit - _COMP_AT):
+            return hit - _COMP_AT
+        hits[marker] = mm.find(marker, hit + 1)
+    return None
+
+
+class _Walk:
+    """State of one pass over the file (see :func:`scan`)."""
+
+    def __init__(self, mm: mmap.mmap, sink: Callable[[object], None] | None) -> None:
+        self.mm, self.out, self.sink = mm, Scan(), sink
+        self.open_damage: Damage | None = None  # the last record was this damaged chunk
+
+    def skip(self, start: int) -> int | None:
+        """Skip unreadable bytes from ``start`` to the next chunk; return it (None: none left).
+
+        With no chunk left, a record that has a known opcode but runs past the end of the
+        file is a torn tail (the file was cut short)."""
+        mm, reason = self.mm, ""
+        if self.open_damage is not None and self.open_damage.end_byte == start:
+            # right after a damaged chunk: its length may be wrong too, so look inside it again
+            start, reason = self.open_damage.start_byte, self.open_damage.reason
+            self.out.damage.pop()
+        resume = _next_chunk(mm, start + 1)
+        if not reason:
+            torn = resume is None and (start + 9 > len(mm) or mm[start] in _OPCODES)
+            reason = "the file ends inside a record (torn)" if torn else "unreadable record framing"
+        damage = Damage(start, len(mm) if resume is None else resume, reason, kept_before=len(self.out.times_ns))
+        if self.out.data_end and resume is None:  # past the data section: only indexes and summary
+            damage.reason, damage.messages = f"{reason} in the summary section (rebuilt from the data)", 0
+        self.out.damage.append(damage)
+        self.open_damage = None
+        return resume
+
+    def take(self, record, start: int, end: int) -> None:
+        """Keep a parsed record; open a chunk; count a damaged chunk's messages from its indexes."""
+        if isinstance(record, MessageIndex):
+            self._count_lost(record)
+            return
+        self.open_damage = None
+        if isinstance(record, Chunk):
+            records, why = _chunk_records(record)
+            if why:
+                self.open_damage = Damage(start, end, why, kept_before=len(self.out.times_ns))
+                self.out.damage.append(self.open_damage)
+            for r in records:
+                self._keep(r)
+        elif isinstance(record, Statistics):
+            self.out.statistics = record
+        elif isinstance(record, Footer):
+            self.out.footer = True
+        elif isinstance(record, DataEnd):
+            self.out.data_end = True
+        else:
+            self._keep(record)
+
+    def _keep(self, record) -> None:
+        if isinstance(record, Message):
+            self.out.times_ns.append(record.log_time)
+        if isinstance(record, _KEPT) and self.sink is not None:
+            self.sink(record)
+
+    def _count_lost(self, index: MessageIndex) -> None:
+        d = self.open_damage
+        if d is None or not index.records:
+            return
+        lo, hi = min(t for t, _ in index.records) * 1e-9, max(t for t, _ in index.records) * 1e-9
+        d.messages = (d.messages or 0) + len(index.records)
+        d.from_s, d.to_s = (lo, hi) if not d.exact else (min(d.from_s, lo), max(d.to_s, hi))
+        d.exact = True
+
+
+def _header_times(mm: mmap.mmap, pos: int) -> tuple[float, float] | None:
+    """Message start and end times [s] of a chunk header at ``pos``, if there is one."""
+    if pos + 25 > len(mm) or mm[pos] != Opcode.CHUNK:
+        return None
+    start, end = struct.unpack_from("<QQ", mm, pos + 9)
+    return (start * 1e-9, end * 1e-9) if start <= end < 1 << 62 else None
+
+
+def _bound_times(out: Scan, mm: mmap.mmap) -> None:
+    """Give each damage without index times its chunk header's times if they fit between the
+    intact messages around it, else those messages' times."""
+    times = out.times_ns
+    for d in out.damage:
+        if d.exact:
+            continue
+        before = times[d.kept_before - 1] * 1e-9 if d.kept_before else None
+        after = times[d.kept_before] * 1e-9 if d.kept_before < len(times) else None
+        head = _header_times(mm, d.start_byte)
+        if head and (before is None or before <= head[0]) and (after is None or head[1] <= after):
+            d.from_s, d.to_s, d.exact = head[0], head[1], True
+        else:
+            d.from_s, d.to_s = before, after
+
+
+def scan(path: str | Path, sink: Callable[[object], None] | None = None) -> Scan:
+    """Walk an MCAP file (that starts with the magic); hand ``sink`` every intact schema, channel,
+    message, metadata and attachment record, in file order, as it is read.
+
+    Never raises on the file's content; only opening or mapping it can fail (``OSError``).
+    """
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        walk, pos = _Walk(mm, sink), len(MCAP0_MAGIC)
+        while pos is not None and pos < len(mm) and not walk.out.footer:
+            end = _frame_end(mm, pos)
+            record = None if end is None else _parse(mm, pos, end)
+            if record is None:
+                pos = walk.skip(pos)
+                continue
+            walk.take(record, pos, end)
+            pos = end
+        _bound_times(walk.out, mm)
+        return walk.out
+
+
+def describe_damage(d: Damage) -> str:
+    """One phrase: where, how many messages, which times, why."""
+    n = "an unknown number of messages" if d.messages is None else f"{d.messages} messages"
+    if d.messages == 0:
+        return f"bytes {d.start_byte}..{d.end_byte} (no messages): {d.reason}"
+    if d.exact:
+        when = f"t = {d.from_s:.3f} .. {d.to_s:.3f} s"
+    elif d.from_s is None and d.to_s is None:
+        when = "at unknown times"
+    elif d.to_s is None:
+        when = f"after t = {d.from_s:.3f} s"
+    elif d.from_s is None:
+        when = f"before t = {d.to_s:.3f} s"
+    else:
+        when = f"between t = {d.from_s:.3f} s and {d.to_s:.3f} s"
+    return f"bytes {d.start_byte}..{d.end_byte} ({n}, {when}): {d.reason}"
