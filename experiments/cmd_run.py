@@ -15,6 +15,7 @@ from typing import Any
 from arm4dof import controllers
 from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import add_json_flag, frame_size, non_negative_float, positive_float
+from arm4dof.envs.logs.outputs import check_outputs, check_writable
 from arm4dof.envs.logs.recorder import RecordingInterrupted
 from arm4dof.experiments.reach import run_reach
 
@@ -45,7 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="camera image size in the MCAP log (default 320x240)")
     g.add_argument("--video", type=Path, metavar="FILE", help="write an H.264 video of the run to FILE (.mp4)")
     g.add_argument("--video-fps", type=positive_float, default=30.0, metavar="FPS",
-                   help="video frame rate (default 30)")
+                   help="video frame rate, at most 1000 (default 30)")
     g.add_argument("--video-size", type=frame_size, default=(640, 480), metavar="WxH",
                    help="video frame size, even numbers (default 640x480)")
     g.add_argument("--camera", default="reach", metavar="NAME", help="model camera of the video (default reach)")
@@ -70,11 +71,18 @@ def _text(summary: dict[str, Any]) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
-def _check_writable(path: Path) -> None:
-    try:
-        open(path, "ab").close()
-    except OSError as exc:
-        raise OSError(f"cannot write {path}: {exc.strerror or exc}") from exc
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Everything about the outputs that can be known before simulating: --mcap and --video are
+    different files, the video's size, rate and camera are valid, its directory is writable.
+    Nothing is created (the MCAP recorder checks its own file and image options when it opens)."""
+    check_outputs({"--mcap": args.mcap, "--video": args.video})
+    if args.video is not None:
+        from arm4dof.assets import load_model
+        from arm4dof.envs.render.video import check_video_args
+
+        w, h = args.video_size
+        check_video_args(load_model(), width=w, height=h, fps=args.video_fps, camera=args.camera)
+        check_writable(args.video, "video file")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,9 +90,13 @@ def run(args: argparse.Namespace) -> int:
 
     A SIGINT or SIGTERM while recording closes the MCAP file properly and returns 128 + the
     signal's number; without ``--mcap`` the command line's ``main`` maps the interrupt the same way.
+
+    Raises:
+        UsageError: Before simulating: ``--mcap`` and ``--video`` are the same file, a bad video
+            size, rate or camera, or a duration whose trace would not fit in memory (exit status 2).
+        OSError: An output that cannot be written (exit status 1).
     """
-    if args.video is not None:
-        _check_writable(args.video)  # fail before simulating, not after
+    _check_outputs(args)  # fail before simulating, not after
     options = {"image_rate_hz": args.image_hz, "image_width": args.image_size[0],
                "image_height": args.image_size[1]}
     try:

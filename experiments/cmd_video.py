@@ -23,7 +23,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--grid", action="store_true", help="tile every --from run into one video")
     p.add_argument("--columns", type=positive_int, default=None, metavar="N",
                    help="grid columns (default ceil(sqrt(n)))")
-    p.add_argument("--fps", type=positive_float, default=30.0, metavar="FPS", help="frame rate (default 30)")
+    p.add_argument("--fps", type=positive_float, default=30.0, metavar="FPS", help="frame rate, at most 1000 (default 30)")
     p.add_argument("--size", type=frame_size, default=None, metavar="WxH",
                    help="frame size (tile size with --grid); default 640x480, 320x240 per tile")
     p.add_argument("--camera", default="reach", metavar="NAME", help="model camera (default reach)")
@@ -33,15 +33,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def run(args: argparse.Namespace) -> int:
     """Render the run(s) and say how many frames were written; return 0.
 
+    The video is written through a temporary file and renamed: a failure leaves no file (or the
+    previous one) at ``--out``.
+
     Raises:
-        UsageError: If several --from runs are given without --grid (exit status 2).
+        UsageError: If several --from runs are given without --grid, if --out is the same file
+            as a --from log (same path, hard link or symlink), or on a bad size, rate or camera
+            (exit status 2).
         McapFileError: If a log is missing, not MCAP or corrupt (exit status 1).
         GLBackendError: If no OpenGL backend works (exit status 1).
     """
+    from arm4dof.envs.logs.outputs import check_outputs
     from arm4dof.envs.render.video import write_grid_video, write_video
 
     if len(args.sources) > 1 and not args.grid:
         raise UsageError("several --from runs need --grid")
+    check_outputs({"--out": args.out}, {"--from": args.sources})
     if args.grid:
         w, h = args.size or (320, 240)
         n = write_grid_video(args.sources, args.out, columns=args.columns, fps=args.fps, tile_width=w,

@@ -1,20 +1,22 @@
 """Files of ``arm4dof paper``: summary.json, joints.csv, the two figures and comparison.md.
 
 Every number written here comes from :class:`arm4dof.experiments.paper.PaperRun`; the
-figures and the table read the same arrays, so they cannot disagree.
+figures and the table read the same arrays, so they cannot disagree. Each file is written
+through a temporary file and renamed (:mod:`arm4dof.envs.logs.outputs`): a killed run leaves
+the previous version or none, never half a file.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from arm4dof.assets import load_model, model_path
+from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
 from arm4dof.experiments import report
 from arm4dof.experiments.model_facts import model_facts
 from arm4dof.experiments.paper import PaperRun
@@ -31,13 +33,6 @@ VIDEO_CONTROLLERS = ("geometric", "velocity", "acceleration", "energy")
 CSV_COLUMNS = (["t", "controller"] + [f"q{i}" for i in range(1, 5)] + [f"qd{i}" for i in range(1, 5)]
                + [f"tau{i}" for i in range(1, 5)] + [f"u{i}" for i in range(1, 5)]
                + [f"i{i}" for i in range(1, 5)] + ["x", "y", "z", "xr", "yr", "zr"])
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file, so a kill never leaves half a file."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_summary(out: Path, runs: list[PaperRun], *, weights: str) -> dict[str, Any]:
@@ -58,14 +53,13 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str) -> dict[str,
         "units": {"kinetic_energy_integral": "J s", "criterion_integral": "criterion s",
                   "electrical_energy_j": "J (negative: net regeneration)"},
     }
-    _atomic_write(out / "summary.json", json.dumps(report.jsonable(summary), indent=2) + "\n")
+    write_atomic(out / "summary.json", json.dumps(report.jsonable(summary), indent=2) + "\n")
     return summary
 
 
 def write_joints_csv(out: Path, runs: list[PaperRun]) -> None:
     """joints.csv: one row per control step per controller, SI units."""
-    tmp = out / "joints.csv.tmp"
-    with tmp.open("w", newline="") as fh:
+    with AtomicOutput(out / "joints.csv") as tmp, tmp.open("w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(CSV_COLUMNS)
         for r in runs:
@@ -74,7 +68,6 @@ def write_joints_csv(out: Path, runs: list[PaperRun]) -> None:
                                      ro.current_a, ro.tip_m, ro.ref_m])
             for row in block:
                 writer.writerow([f"{row[0]:.6f}", r.name] + [repr(float(v)) for v in row[1:]])
-    os.replace(tmp, out / "joints.csv")
 
 
 def write_figures(out: Path, runs: list[PaperRun]) -> None:
@@ -96,7 +89,8 @@ def write_figures(out: Path, runs: list[PaperRun]) -> None:
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("Joint trajectories of the reach (eqs 90-91), one line per criterion (cf. Fig. 6)")
     fig.tight_layout()
-    fig.savefig(out / "fig6_joints.png", dpi=110)
+    with AtomicOutput(out / "fig6_joints.png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     _tip_figure(out, runs, plt)
 
@@ -126,7 +120,8 @@ def _tip_figure(out: Path, runs: list[PaperRun], plt) -> None:
     err_ax.grid(alpha=0.3, which="both")
     err_ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "tip_path.png", dpi=110)
+    with AtomicOutput(out / "tip_path.png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
 
 
@@ -176,7 +171,7 @@ def write_comparison(out: Path, summary: dict[str, Any]) -> None:
         f"Reach of eqs 90-91, T = 1 s, MuJoCo at 1 kHz with the DC motors; S of eq 96: `{summary['weights']}`.", "",
         *_table(metrics), "", _paragraph(metrics), "",
     ])
-    _atomic_write(out / "comparison.md", text)
+    write_atomic(out / "comparison.md", text)
 
 
 def write_video(out: Path, runs: list[PaperRun], *, fps: float = 30.0) -> int:
@@ -184,8 +179,5 @@ def write_video(out: Path, runs: list[PaperRun], *, fps: float = 30.0) -> int:
     from arm4dof.envs.render.video import write_grid_video
 
     chosen = [r for r in runs if r.name in VIDEO_CONTROLLERS]
-    tmp = out / "paper.tmp.mp4"
-    n = write_grid_video([r.run.trace for r in chosen], tmp, columns=2, fps=fps,
-                         labels=[r.name for r in chosen])
-    os.replace(tmp, out / "paper.mp4")
-    return n
+    return write_grid_video([r.run.trace for r in chosen], out / "paper.mp4", columns=2, fps=fps,
+                            labels=[r.name for r in chosen])

@@ -15,12 +15,12 @@ from typing import Any, Sequence
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
-from arm4dof.errors import ControllerInputError
+from arm4dof.errors import ControllerInputError, UsageError
 from arm4dof.envs.core import START_RULE, DataStepper, MetricsSink, ReachTask, Rollout, Trace, TraceSink
 from arm4dof.envs.core.rollout import Sink
 from arm4dof.envs.logs.provenance import provenance
 
-__all__ = ["ReachRun", "run_reach", "controller_options"]
+__all__ = ["ReachRun", "run_reach", "controller_options", "check_memory", "TRACE_BYTES_PER_SAMPLE"]
 
 
 @dataclass
@@ -52,6 +52,42 @@ def controller_options(name: str, weights: str | None) -> tuple[dict[str, Any], 
     return {}, "synergy constraint" if name == "extended_jacobian" else "identity"
 
 
+#: Peak memory per sample of a run [bytes]: the trace keeps every sample as small arrays and
+#: copies them into whole arrays at the end. Measured: 2.4 kB of peak RSS per sample over a
+#: 20 000-sample run (CPython 3.11, numpy 2); rounded up.
+TRACE_BYTES_PER_SAMPLE = 2500
+
+
+def available_memory_bytes() -> int | None:
+    """Memory this process may still take [bytes]: ``MemAvailable`` of ``/proc/meminfo``, capped
+    by a cgroup v2 ``memory.max``; None where neither can be read."""
+    found = []
+    try:
+        with open("/proc/meminfo") as fh:
+            found += [int(line.split()[1]) * 1024 for line in fh if line.startswith("MemAvailable:")]
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        with open("/sys/fs/cgroup/memory.max") as fh, open("/sys/fs/cgroup/memory.current") as cur:
+            found.append(int(fh.read()) - int(cur.read()))
+    except (OSError, ValueError):  # no cgroup v2, or "max"
+        pass
+    return min(found) if found else None
+
+
+def check_memory(n_samples: int, duration_s: float) -> None:
+    """Refuse, before simulating, a run whose trace would not fit in the memory available.
+
+    Raises:
+        UsageError: With the estimate, naming the duration.
+    """
+    need, free = n_samples * TRACE_BYTES_PER_SAMPLE, available_memory_bytes()
+    if free is not None and need > free:
+        raise UsageError(f"a run of {duration_s:g} s keeps {n_samples} samples in memory, about "
+                         f"{need / 2**30:.1f} GiB ({TRACE_BYTES_PER_SAMPLE} bytes each), but only "
+                         f"{free / 2**30:.1f} GiB is available: choose a shorter duration")
+
+
 def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0, horizon_s: float | None = None,
               model_file: Path | None = None, mcap_path: Path | None = None,
               record_options: dict[str, Any] | None = None, sinks: Sequence[Sink] = ()) -> ReachRun:
@@ -66,12 +102,17 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
         mcap_path: Also log the run to this MCAP file.
         record_options: Keyword options of :class:`~arm4dof.envs.logs.recorder.Recorder`.
         sinks: Further sinks of the rollout.
+
+    Raises:
+        UsageError: Before simulating, if the run's trace would not fit in memory
+            (:func:`check_memory`), or on a bad duration.
     """
     model = load_model(model_file)
     options, weight_name = controller_options(name, weights)
     robot = controllers.Robot(model)
     ctrl = controllers.make(name, robot, **options)
     task = ReachTask(timestep_s=model.opt.timestep, duration_s=duration_s, horizon_s=horizon_s)
+    check_memory(int(task.n_steps[0]) + 1, task.n_steps[0] * task.timestep_s)  # before any file is opened
     metrics, trace = MetricsSink(task.n_steps, model.opt.timestep, n_joints=robot.nv,
                                  n_motors=robot.gear.size), TraceSink(label=name)
     rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])

@@ -62,6 +62,9 @@ class Recorder:
 
     Args:
         path: Output ``.mcap`` file; opened (truncated) now, so a bad path fails before the run.
+            It is streamed in place, not through a temporary file: a killed run's log is there,
+            under its own name, for ``arm4dof recover``. Callers refuse a path that is one of
+            their inputs first (:func:`arm4dof.envs.logs.outputs.check_outputs`).
         model: The model being simulated.
         metadata: The ``arm4dof`` metadata record: :func:`~arm4dof.envs.logs.provenance.mcap_metadata`
             of the run's provenance record.
@@ -113,6 +116,7 @@ class Recorder:
         except OSError as exc:
             raise OSError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
         self._open_writer(int(chunk_size_bytes), metadata or {})
+        self._stream.flush()  # the magic, header and metadata are on disk before the first sample
         self._renderers: dict[str, OffscreenRenderer] = {}
         self._pool, self._shadows = renderers, bool(image_shadows)
         self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0

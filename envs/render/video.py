@@ -23,10 +23,11 @@ from arm4dof.assets import load_model
 from arm4dof.errors import ModelError, UsageError
 
 from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
+from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
 from arm4dof.envs.render.offscreen import OffscreenRenderer
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
-           "write_grid_video", "VideoEncoder"]
+           "write_grid_video", "VideoEncoder", "check_video_args", "MAX_FPS"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
 TRACE_RGBA = np.array([1.0, 0.5, 0.0, 1.0], dtype=np.float32)
@@ -113,29 +114,51 @@ def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_f
                                      label=traj.label if label is None else label)
 
 
+#: Highest frame rate [1/s]: the shipped arm is sampled at 1 kHz, so more frames only repeat poses.
+MAX_FPS = 1000.0
+
+
+def _check_even(width: int, height: int) -> None:
+    if width % 2 or height % 2:
+        raise UsageError(f"yuv420p needs an even width and height, got {width} x {height}")
+
+
+def check_video_args(model: mujoco.MjModel, *, width: int, height: int, fps: float, camera: str | int) -> None:
+    """Validate a video's frame size, frame rate and camera without OpenGL or any file.
+
+    Raises:
+        UsageError: On an odd or too large size, a frame rate outside (0, :data:`MAX_FPS`],
+            or an unknown camera.
+    """
+    if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise UsageError(f"the video frame rate must be in (0, {MAX_FPS:g}] fps, got {fps:g}")
+    _check_even(width, height)
+    OffscreenRenderer.check_args(model, width=width, height=height, camera=camera)
+
+
 class VideoEncoder:
-    """H.264 yuv420p writer (``imageio-ffmpeg``); checks the output path before starting ffmpeg.
+    """H.264 yuv420p writer (``imageio-ffmpeg``) into a temporary file beside ``out``, which
+    becomes ``out`` on :meth:`close`; :meth:`abort` (or a failure) leaves ``out`` as it was.
 
     Raises:
         UsageError: If the width or height is odd (a ``ValueError``).
-        OSError: If ``out`` cannot be written.
+        OSError: If no file can be written beside ``out``.
     """
 
     def __init__(self, out: str | Path, *, width: int, height: int, fps: float) -> None:
         import imageio_ffmpeg
 
-        if width % 2 or height % 2:
-            raise UsageError(f"yuv420p needs an even width and height, got {width} x {height}")
-        self.out = Path(out)
+        _check_even(width, height)
+        self.out, self._file = Path(out), AtomicOutput(out, "video file")
         try:
-            open(self.out, "wb").close()
-        except OSError as exc:
-            raise OSError(f"cannot write video file {self.out}: {exc.strerror or exc}") from exc
-        self._gen = imageio_ffmpeg.write_frames(str(self.out), (width, height), fps=fps, codec="libx264",
-                                                pix_fmt_in="rgb24", pix_fmt_out="yuv420p", quality=None,
-                                                macro_block_size=1, ffmpeg_log_level="error",
-                                                output_params=["-crf", "20", "-preset", "veryfast"])
-        self._gen.send(None)
+            self._gen = imageio_ffmpeg.write_frames(str(self._file.tmp), (width, height), fps=fps, codec="libx264",
+                                                    pix_fmt_in="rgb24", pix_fmt_out="yuv420p", quality=None,
+                                                    macro_block_size=1, ffmpeg_log_level="error",
+                                                    output_params=["-crf", "20", "-preset", "veryfast"])
+            self._gen.send(None)
+        except BaseException:
+            self._file.discard()
+            raise
         self.frames = 0
 
     def write(self, frame: NDArray) -> None:
@@ -144,35 +167,70 @@ class VideoEncoder:
         self.frames += 1
 
     def close(self) -> int:
-        """Finish the file; return the number of frames written."""
-        self._gen.close()
+        """Finish the file and put it in place; return the number of frames written."""
+        try:
+            self._gen.close()
+        except BaseException:
+            self._file.discard()
+            raise
+        self._file.commit()
         return self.frames
 
+    def abort(self) -> None:
+        """Stop ffmpeg and delete the unfinished file."""
+        try:
+            self._gen.close()
+        except Exception:  # noqa: BLE001 - the file is being thrown away
+            pass
+        self._file.discard()
 
-def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int = 640, height: int = 480,
-                camera: str | int = "reach", model: mujoco.MjModel | None = None, label: str | None = None) -> int:
-    """Write a real-time H.264 video of one run; return its frame count.
 
-    Args:
-        source: A Trajectory, an MCAP run log, or a Rollout.
-        out: Output ``.mp4``. fps: Frames per second. width, height: Frame size [px], even.
-        camera: Model camera. model: The model; default the shipped arm. label: Caption (default none).
-    """
-    m = model or load_model()
-    traj = as_trajectory(source, m)
-    renderer = TracedRenderer(m, width=width, height=height, camera=camera)
+def _log_paths(sources: Sequence[Any]) -> list[Path]:
+    return [Path(s) for s in sources if isinstance(s, (str, Path))]
+
+
+def _encode(frames: Iterator[NDArray], out: str | Path, *, width: int, height: int, fps: float,
+            renderer: OffscreenRenderer) -> int:
+    """Encode ``frames`` into ``out`` and close ``renderer``; on any failure ``out`` is untouched."""
     try:
         enc = VideoEncoder(out, width=width, height=height, fps=fps)
     except BaseException:
         renderer.close()
         raise
     try:
-        for frame in render_frames(traj, renderer, fps=fps, label=label or ""):
+        for frame in frames:
             enc.write(frame)
+    except BaseException:
+        enc.abort()
+        raise
     finally:
         renderer.close()
-        n = enc.close()
-    return n
+    return enc.close()
+
+
+def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int = 640, height: int = 480,
+                camera: str | int = "reach", model: mujoco.MjModel | None = None, label: str | None = None) -> int:
+    """Write a real-time H.264 video of one run; return its frame count.
+
+    The arguments are checked before the log is read, and ``out`` is written through a
+    temporary file: a failure leaves no file (or the old one) under its name.
+
+    Args:
+        source: A Trajectory, an MCAP run log, or a Rollout.
+        out: Output ``.mp4``. fps: Frames per second, at most :data:`MAX_FPS`. width, height:
+            Frame size [px], even. camera: Model camera. model: The model; default the shipped arm.
+        label: Caption (default none).
+
+    Raises:
+        UsageError: If ``out`` is the same file as the log, or on a bad size, rate or camera.
+    """
+    check_outputs({"the video": out}, {"the run log": _log_paths([source])})
+    m = model or load_model()
+    check_video_args(m, width=width, height=height, fps=fps, camera=camera)
+    traj = as_trajectory(source, m)
+    renderer = TracedRenderer(m, width=width, height=height, camera=camera)
+    return _encode(render_frames(traj, renderer, fps=fps, label=label or ""), out, width=width, height=height,
+                   fps=fps, renderer=renderer)
 
 
 def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | None = None, fps: float = 30.0,
@@ -182,31 +240,30 @@ def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | 
 
     Tiles fill rows of ``columns`` (default ceil(sqrt(n))); a run shorter than the longest
     holds its last pose. Each tile is captioned with ``labels[i]`` or the run's label
-    (an MCAP file's stem).
+    (an MCAP file's stem). Checks and the output file as in :func:`write_video`.
     """
     if not sources:
         raise UsageError("write_grid_video needs at least one run")
+    check_outputs({"the video": out}, {"a run log": _log_paths(sources)})
     m = model or load_model()
+    cols = columns or int(np.ceil(np.sqrt(len(sources))))
+    rows = int(np.ceil(len(sources) / cols))
+    check_video_args(m, width=tile_width, height=tile_height, fps=fps, camera=camera)
+    _check_even(cols * tile_width, rows * tile_height)
     trajs = [as_trajectory(s, m) for s in sources]
-    cols = columns or int(np.ceil(np.sqrt(len(trajs))))
-    rows = int(np.ceil(len(trajs) / cols))
     n = max(frame_count(t, fps) for t in trajs)
     renderer = TracedRenderer(m, width=tile_width, height=tile_height, camera=camera)
-    try:
-        enc = VideoEncoder(out, width=cols * tile_width, height=rows * tile_height, fps=fps)
-    except BaseException:
-        renderer.close()
-        raise
-    try:
-        streams = [render_frames(t, renderer, fps=fps, n_frames=n,
-                                 label=labels[i] if labels else None) for i, t in enumerate(trajs)]
-        canvas = np.zeros((rows * tile_height, cols * tile_width, 3), dtype=np.uint8)
-        for _ in range(n):
-            for i, stream in enumerate(streams):
-                r, c = divmod(i, cols)
-                canvas[r * tile_height:(r + 1) * tile_height, c * tile_width:(c + 1) * tile_width] = next(stream)
-            enc.write(canvas)
-    finally:
-        renderer.close()
-        n = enc.close()
-    return n
+    streams = [render_frames(t, renderer, fps=fps, n_frames=n, label=labels[i] if labels else None)
+               for i, t in enumerate(trajs)]
+    return _encode(_tiled(streams, n, cols, rows, tile_width, tile_height), out, width=cols * tile_width,
+                   height=rows * tile_height, fps=fps, renderer=renderer)
+
+
+def _tiled(streams: list[Iterator[NDArray]], n: int, cols: int, rows: int, w: int, h: int) -> Iterator[NDArray]:
+    """The ``n`` frames of the grid, one tile from each stream per frame."""
+    canvas = np.zeros((rows * h, cols * w, 3), dtype=np.uint8)
+    for _ in range(n):
+        for i, stream in enumerate(streams):
+            r, c = divmod(i, cols)
+            canvas[r * h:(r + 1) * h, c * w:(c + 1) * w] = next(stream)
+        yield canvas

@@ -1,0 +1,183 @@
+"""Outputs that never wipe inputs (issue 12, item 5, and item 6's bounds for ``run`` and ``video``).
+
+Truth: ``os.path.samefile`` and ``os.stat`` for file identity, the bytes of the inputs before and
+after, a real child process killed with SIGKILL, and the wall clock of a refused run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs, file_identity, write_atomic
+from arm4dof.errors import UsageError
+from arm4dof.experiments import cmd_run
+from arm4dof.experiments.cli import main
+from arm4dof.experiments.reach import TRACE_BYTES_PER_SAMPLE, run_reach
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("outputs") / "run.mcap"
+    run_reach("velocity", duration_s=0.05, mcap_path=path, record_options={"image_rate_hz": 0.0})
+    return path
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_file_identity_agrees_with_samefile(tmp_path):
+    a = tmp_path / "a.bin"
+    a.write_bytes(b"x")
+    (tmp_path / "hard").hardlink_to(a)
+    (tmp_path / "soft").symlink_to(a)
+    (tmp_path / "sub").mkdir()
+    for other in (tmp_path / "hard", tmp_path / "soft", tmp_path / "sub" / ".." / "a.bin"):
+        assert os.path.samefile(a, other) and file_identity(a) == file_identity(other)
+    b = tmp_path / "b.bin"
+    b.write_bytes(b"x")
+    assert not os.path.samefile(a, b) and file_identity(a) != file_identity(b)
+    # not yet existing: the same resolved path is the same file to be
+    assert file_identity(tmp_path / "new") == file_identity(tmp_path / "sub" / ".." / "new")
+    with pytest.raises(UsageError, match="--video .* is the same file as --mcap"):
+        check_outputs({"--mcap": tmp_path / "new", "--video": tmp_path / "sub" / ".." / "new"})
+    with pytest.raises(UsageError, match="--out .*soft is the same file as --from"):
+        check_outputs({"--out": tmp_path / "soft"}, {"--from": [b, a]})
+    check_outputs({"--out": tmp_path / "c"}, {"--from": [a, a, b]})  # reading one file twice is fine
+
+
+@pytest.mark.parametrize("how", ["same", "hard", "soft"])
+def test_video_out_never_overwrites_its_source(tmp_path, capsys, run_log, how):
+    src = tmp_path / "r.mcap"
+    src.write_bytes(run_log.read_bytes())
+    out = {"same": src, "hard": tmp_path / "h.mp4", "soft": tmp_path / "s.mp4"}[how]
+    if how == "hard":
+        out.hardlink_to(src)
+    elif how == "soft":
+        out.symlink_to(src)
+    before = _digest(src)
+    assert main(["video", "--from", str(src), "--out", str(out)]) == 2
+    assert "same file" in capsys.readouterr().err
+    assert _digest(src) == before and os.stat(src).st_size == len(run_log.read_bytes())
+
+
+def _no_simulation(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("simulated although the arguments were bad")
+    monkeypatch.setattr(cmd_run, "run_reach", refuse)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--mcap", "F", "--video", "F"], "same file"),
+    (["--mcap", "F", "--video", "./sub/../F"], "same file"),
+    (["--video", "v.mp4", "--camera", "nope"], "unknown camera 'nope'"),
+    (["--video", "v.mp4", "--video-fps", "1e12"], "frame rate"),
+    (["--video", "v.mp4", "--video-size", "641x480"], "even width"),
+])
+def test_run_refuses_bad_outputs_before_simulating(tmp_path, capsys, monkeypatch, extra, message):
+    _no_simulation(monkeypatch)
+    (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--controller", "velocity", *extra]) == 2
+    assert message in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sub"]  # nothing created, not even 0 bytes
+
+
+def test_run_refuses_a_duration_beyond_memory_with_the_estimate(capsys, monkeypatch):
+    from arm4dof.experiments import reach
+
+    monkeypatch.setattr(reach, "available_memory_bytes", lambda: 2**30)
+    start = time.perf_counter()
+    assert main(["run", "--controller", "velocity", "--duration-s", "1000"]) == 2
+    err = capsys.readouterr().err
+    assert time.perf_counter() - start < 5.0  # refused, not simulated
+    assert "1000001 samples" in err and f"{1000001 * TRACE_BYTES_PER_SAMPLE / 2**30:.1f} GiB" in err
+
+
+def test_the_memory_estimate_covers_a_real_run():
+    """The per-sample estimate bounds what a run really takes at its peak (tracemalloc)."""
+    import tracemalloc
+
+    run_reach("velocity", duration_s=0.01)  # compile and warm up first
+    tracemalloc.start()
+    try:
+        run_reach("velocity", duration_s=2.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak / 2001 <= TRACE_BYTES_PER_SAMPLE
+
+
+def test_a_failed_video_leaves_no_file(tmp_path, monkeypatch, run_log):
+    """A failure while encoding keeps the previous file and leaves no temporary file behind."""
+    from arm4dof.envs.render import video
+
+    out = tmp_path / "v.mp4"
+    out.write_bytes(b"previous video")
+
+    original = video.render_frames
+
+    def broken(*args, **kwargs):
+        for k, frame in enumerate(original(*args, **kwargs)):
+            if k == 2:
+                raise RuntimeError("renderer failed")
+            yield frame
+
+    monkeypatch.setattr(video, "render_frames", broken)
+    with pytest.raises(RuntimeError, match="renderer failed"):
+        video.write_video(run_log, out, width=64, height=48, fps=200)
+    assert out.read_bytes() == b"previous video" and [p.name for p in tmp_path.iterdir()] == ["v.mp4"]
+
+
+def test_atomic_output_survives_sigkill(tmp_path):
+    """A child killed with SIGKILL halfway through writing leaves the old file as it was."""
+    target = tmp_path / "summary.json"
+    target.write_text("old\n")
+    child = textwrap.dedent(f"""
+        import os, signal
+        from arm4dof.envs.logs.outputs import AtomicOutput
+        with AtomicOutput({str(target)!r}) as tmp:
+            tmp.write_text("half of the new")
+            os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    proc = subprocess.run([sys.executable, "-c", child], capture_output=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": os.environ.get("PYTHONPATH", "")})
+    assert proc.returncode == -signal.SIGKILL
+    assert target.read_text() == "old\n"
+
+
+def test_atomic_output_commits_and_discards(tmp_path):
+    target = tmp_path / "a.txt"
+    write_atomic(target, "one")
+    assert target.read_text() == "one"
+    with pytest.raises(KeyboardInterrupt):
+        with AtomicOutput(target) as tmp:
+            tmp.write_text("two")
+            raise KeyboardInterrupt
+    assert target.read_text() == "one" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+    link = tmp_path / "link.txt"
+    link.symlink_to(target)
+    write_atomic(link, "three")  # through a symlink: the link stays, its target is replaced
+    assert link.is_symlink() and target.read_text() == "three"
+
+
+def test_a_recording_starts_with_the_mcap_magic_on_disk(tmp_path, arm):
+    from arm4dof.envs.logs.recorder import Recorder
+
+    path = tmp_path / "r.mcap"
+    rec = Recorder(path, arm, flush_in_background=False, handle_signals=False)
+    try:
+        assert os.stat(path).st_size > 8 and path.read_bytes()[:8] == b"\x89MCAP0\r\n"
+    finally:
+        rec.close()
