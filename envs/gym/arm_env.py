@@ -118,7 +118,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     Then ``noise * N(0, 1)`` is added to every q and every qd (the core's one start rule,
     :mod:`arm4dof.envs.core.task`, drawn from the env's generator); currents start at 0.
     ``reset(options=...)`` accepts ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad``,
-    ``qd0_rad_s`` and ``noise``; unknown keys raise ``ValueError``.
+    ``qd0_rad_s`` and ``noise``; unknown keys, or options that are not a dict, raise ``ValueError``.
 
     ## Episode End
     Never terminated. Truncated after round((T + settle) / dt) steps, or as soon as the simulation
@@ -242,7 +242,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
               ) -> tuple[NDArray, dict[str, Any]]:
         """Start an episode; see the class docstring for ``options``."""
         super().reset(seed=seed)
-        ep = plan_episode(self.model.nv, self._defaults, options, self.dt)
+        ep = plan_episode(self.model.nv, self._defaults, options, self.dt, timestep_s=self.model.opt.timestep)
         rollout = Rollout(self.stepper, self.episode_task(ep), self.policy, noise=StartNoise(ep.noise, ep.noise),
                           rngs=[self.np_random])
         rollout.start()  # raises (an unreachable start, say) before the env changes

@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -31,7 +32,7 @@ from numpy.typing import NDArray
 from arm4dof.envs.core import ActionPolicy, BatchStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.task import start_angles
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
-from arm4dof.envs.gym.task import INFO_KEYS, WARNING_NAMES, plan_episode
+from arm4dof.envs.gym.task import INFO_KEYS, WARNING_NAMES, plan_episode, reset_options
 from arm4dof.errors import UsageError
 
 __all__ = ["BatchedArm4DOFEnv"]
@@ -66,7 +67,7 @@ class BatchedArm4DOFEnv(VectorEnv):
         n = self.num_envs
         self.stepper = BatchStepper(self.model, n, nthread=nthread, robot=self.robot)
         self.policy = ActionPolicy(self.robot, n, self.env.action_mode)
-        ep = plan_episode(self.model.nv, self.env._defaults, None, self.dt)
+        ep = plan_episode(self.model.nv, self.env._defaults, None, self.dt, timestep_s=self.model.opt.timestep)
         self.task = ReachTask(timestep_s=self.model.opt.timestep, batch_size=n, start_m=ep.start_m,
                               end_m=ep.end_m, duration_s=ep.duration_s, horizon_s=ep.n_steps * self.dt)
         self.rollout = Rollout(self.stepper, self.task, self.policy,
@@ -75,6 +76,7 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._k, self._n_steps = np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
         self._seeded = np.zeros(n, dtype=bool)
+        self._started = np.zeros(n, dtype=bool)  # reset at least once: step needs every one started
 
     @property
     def dt(self) -> float:
@@ -93,7 +95,8 @@ class BatchedArm4DOFEnv(VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray, dict[str, Any]]:
         """Reset every sub-environment (or those in ``options["reset_mask"]``), as SyncVectorEnv does."""
-        opts = dict(options or {})
+        self._check_open()
+        opts = reset_options(options)
         mask = np.asarray(opts.pop("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
         if mask.shape != (self.num_envs,):
             raise UsageError(f"reset_mask must have shape ({self.num_envs},), got {mask.shape}")
@@ -103,7 +106,7 @@ class BatchedArm4DOFEnv(VectorEnv):
                 self.rollout.rngs[i] = seeding.np_random(s)[0]
                 self._seeded[i] = True
         self._reset_ids(ids, opts)
-        self._autoreset[ids] = False
+        self._autoreset[ids], self._started[ids] = False, True
         obs, _, _ = self.env.scoring(*self.rollout.observe(), np.zeros(self.num_envs), self.stepper.ctrl)
         return obs, {"n_steps": self._n_steps.copy(), "_n_steps": mask.copy()}
 
@@ -111,7 +114,7 @@ class BatchedArm4DOFEnv(VectorEnv):
         """New episodes for ``ids`` (each from its own generator), started by the rollout."""
         if ids.size == 0:
             return
-        ep = plan_episode(self.model.nv, self.env._defaults, options, self.dt)
+        ep = plan_episode(self.model.nv, self.env._defaults, options, self.dt, timestep_s=self.model.opt.timestep)
         # the start rule's IK, solved once and here: an unreachable start raises before anything changes
         q0 = ep.q0_rad if ep.q0_rad is not None else start_angles(self.robot, ep.start_m)
         self.task.set_members(ids, start_m=ep.start_m, end_m=ep.end_m, duration_s=ep.duration_s,
@@ -121,7 +124,15 @@ class BatchedArm4DOFEnv(VectorEnv):
         self.rollout.start(ids)
 
     def step(self, actions: Any) -> tuple[NDArray, NDArray, NDArray, NDArray, dict[str, Any]]:
-        """Step every running sub-environment; reset those that ended in the previous step."""
+        """Step every running sub-environment; reset those that ended in the previous step.
+
+        Raises:
+            gymnasium.error.ResetNeeded: Before every sub-environment was reset once, or after :meth:`close`.
+        """
+        self._check_open()
+        if not self._started.all():
+            raise ResetNeeded(f"call reset() before step(): sub-environments {np.flatnonzero(~self._started).tolist()} "
+                              "were never reset")
         u = self.env.physical_action(actions, self.action_space.shape)
         resetting = self._autoreset.copy()
         self._reset_ids(np.flatnonzero(resetting), None)
@@ -142,6 +153,10 @@ class BatchedArm4DOFEnv(VectorEnv):
             infos[f"_{key}"] = active.copy()
         return obs, reward, np.zeros(self.num_envs, dtype=bool), truncated, infos
 
+    def _check_open(self) -> None:
+        if self.rollout is None:
+            raise ResetNeeded("the env is closed: make a new one")
+
     def close_extras(self, **kwargs: Any) -> None:
-        """Drop the batch (its threads and buffers go with it)."""
+        """Drop the batch (its threads and buffers go with it); step and reset then raise ``ResetNeeded``."""
         self.stepper = self.rollout = None

@@ -20,10 +20,11 @@ from arm4dof.controllers.base import Reference
 from arm4dof.controllers.jit import kernel
 from arm4dof.controllers.layout import StateLayout
 from arm4dof.controllers.state import State
+from arm4dof.envs.core.task import MAX_STEPS
 from arm4dof.errors import UsageError
 
 __all__ = ["RESET_OPTIONS", "WARNING_NAMES", "Episode", "RewardWeights", "check_weight", "observation_space",
-           "observation_slices", "plan_episode", "Scoring", "INFO_KEYS", "OBSERVED_STATE"]
+           "observation_slices", "plan_episode", "reset_options", "Scoring", "INFO_KEYS", "OBSERVED_STATE"]
 
 #: Keys ``reset(options=...)`` accepts.
 RESET_OPTIONS = frozenset({"start_m", "end_m", "duration_s", "settle_s", "q0_rad", "qd0_rad_s", "noise"})
@@ -195,16 +196,47 @@ def _vector(name: str, value: ArrayLike, size: int) -> NDArray:
     return arr
 
 
-def plan_episode(nv: int, defaults: Mapping[str, Any], options: Mapping[str, Any] | None, dt_s: float) -> Episode:
+def reset_options(options: Any) -> dict[str, Any]:
+    """``reset(options=...)`` as a new dict: None is no options; anything but a mapping is a
+    :class:`UsageError` naming what was given."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise UsageError(f"reset options must be a dict (keys {sorted(RESET_OPTIONS)} or reset_mask), "
+                         f"got {type(options).__name__} {options!r}")
+    return dict(options)
+
+
+def _episode_steps(duration_s: float, settle_s: float, dt_s: float, timestep_s: float) -> int:
+    """Control periods of an episode, round((T + settle) / dt) >= 1, or :class:`UsageError` when T is
+    shorter than one physics step or the episode longer than ``MAX_STEPS`` physics steps (the env's
+    memory does not grow with the episode: the reference is tabulated up to a fixed size)."""
+    if duration_s < timestep_s:
+        raise UsageError(f"duration_s must be at least one physics step ({timestep_s} s), got {duration_s!r} s")
+    total_s = duration_s + settle_s
+    n_steps = max(1, int(round(total_s / dt_s)))
+    physics_steps = n_steps * int(round(dt_s / timestep_s))
+    if physics_steps > MAX_STEPS:
+        raise UsageError(f"duration_s + settle_s = {total_s:g} s is {physics_steps:.3g} physics steps of "
+                         f"{timestep_s} s; an episode lasts at most {MAX_STEPS} ({MAX_STEPS * timestep_s:g} s)")
+    return n_steps
+
+
+def plan_episode(nv: int, defaults: Mapping[str, Any], options: Any, dt_s: float, *,
+                 timestep_s: float) -> Episode:
     """Validate the reset options over the defaults and describe the episode.
 
     Args:
         nv: Number of joints.
         defaults: ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad`` and ``noise``.
-        options: ``reset`` options, keys in :data:`RESET_OPTIONS`.
+        options: ``reset`` options, a mapping with keys in :data:`RESET_OPTIONS` (or None).
         dt_s: Control period [s].
+        timestep_s: Physics timestep h [s]: T >= h, and the episode at most ``MAX_STEPS`` of them.
+
+    Raises:
+        UsageError: Naming the first bad option.
     """
-    opts = dict(options or {})
+    opts = reset_options(options)
     unknown = set(opts) - RESET_OPTIONS
     if unknown:
         raise UsageError(f"unknown reset options {sorted(unknown)}; valid: {sorted(RESET_OPTIONS)}")
@@ -213,7 +245,7 @@ def plan_episode(nv: int, defaults: Mapping[str, Any], options: Mapping[str, Any
     if not np.isfinite(duration) or duration <= 0:
         raise UsageError(f"duration_s must be finite and > 0, got {cfg['duration_s']!r}")
     settle = check_weight("settle_s", cfg["settle_s"])
-    n_steps = max(1, int(round((duration + settle) / dt_s)))
+    n_steps = _episode_steps(duration, settle, dt_s, timestep_s)
     q0 = None if cfg.get("q0_rad") is None else _vector("q0_rad", cfg["q0_rad"], nv)
     qd0 = None if cfg.get("qd0_rad_s") is None else _vector("qd0_rad_s", cfg["qd0_rad_s"], nv)
     return Episode(start_m=_vector("start_m", cfg["start_m"], 3), end_m=_vector("end_m", cfg["end_m"], 3),
