@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import ModelError
 from .layout import layout_of
@@ -42,7 +42,9 @@ MotorConstants = np.dtype([(name, np.float64) for name in (
 class Robot:
     """Static structure of an arm: indices, motor constants and the integrator's damping.
 
-    ``motor_constants`` holds the :data:`MotorConstants` records of its motors, by name.
+    ``motor_constants`` holds the :data:`MotorConstants` records of its motors, by name;
+    ``current_limit_a`` their current limits i_max [A]; ``base_m`` and ``reach_m`` bound where the
+    site can go (:meth:`out_of_reach`).
 
     Args:
         model: The compiled model.
@@ -77,6 +79,7 @@ class Robot:
         dense[self.sparse_cols, self.sparse_rows] = np.arange(self.sparse_rows.size)
         self.dense_mass_index = dense.ravel()
         self._read_motors(model)
+        self.base_m, self.reach_m = self._workspace(model)
         self.state_layout = layout_of(model.nv, self.gear.size)  #: Where a built State keeps its arrays.
         #: What the state kernel needs of the robot, in its argument order.
         self.state_indices = (self.dense_mass_index, self.qpos_index, self.act_index, self.site_id, self.site_root,
@@ -93,6 +96,39 @@ class Robot:
             dof = int(model.dof_parentid[dof])
         return mask
 
+    def _workspace(self, m: mujoco.MjModel) -> tuple[NDArray, float]:
+        """The base (the anchor of the first joint that moves the site) [m] and the reach [m]: no q puts
+        the site farther from the base than the reach.
+
+        At ``qpos0``, the anchors of the site's joints, root first, then the site, form a chain of
+        segments; a hinge turns everything after it about an axis through its anchor, so no segment
+        changes length, and a slide can lengthen the chain by at most its travel (its range, or
+        without one an unbounded reach). The reach is the sum of the segments and the travels.
+        """
+        data = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, data)
+        joints = [int(m.dof_jntid[d]) for d in np.flatnonzero(self.site_dof_mask)]  # parents have lower ids
+        points = np.array([data.xanchor[j] for j in joints] + [data.site_xpos[self.site_id]])
+        reach = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+        for j in joints:
+            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE:
+                lo, hi = m.jnt_range[j] if m.jnt_limited[j] else (-np.inf, np.inf)
+                q0 = m.qpos0[m.jnt_qposadr[j]]
+                reach += max(abs(hi - q0), abs(q0 - lo))
+        return points[0].copy(), reach
+
+    def out_of_reach(self, points_m: ArrayLike) -> NDArray:
+        """Whether each point ``(..., 3)`` [m] lies farther from :attr:`base_m` than :attr:`reach_m`, so that
+        no q reaches it (a point inside may still be out of reach: a bound, not the workspace)."""
+        distance = np.linalg.norm(np.asarray(points_m, dtype=float) - self.base_m, axis=-1)
+        return distance > self.reach_m * (1.0 + 1e-12)
+
+    def applied_currents(self, current_a: ArrayLike) -> NDArray:
+        """The currents the motors apply [A], ``(..., n_act)``: the winding currents ``current_a`` (MuJoCo's
+        ``act``, integrated from eq 9 without a limit) clipped to +-:attr:`current_limit_a`, which is
+        the joint torque MuJoCo applies (``actuator_force``, clipped to ``forcerange``) over N K."""
+        return np.clip(current_a, -self.current_limit_a, self.current_limit_a)
+
     def _read_motors(self, m: mujoco.MjModel) -> None:
         is_dc = (m.actuator_gaintype == mujoco.mjtGain.mjGAIN_DCMOTOR) & (
             m.actuator_trntype == mujoco.mjtTrn.mjTRN_JOINT)
@@ -108,6 +144,7 @@ class Robot:
         self.gear = m.actuator_gear[:, 0].copy()
         self.ctrlrange_v = m.actuator_ctrlrange.copy()
         self.force_limit_nm = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)
+        self.current_limit_a = self.force_limit_nm / self.motorconst  #: i_max = K i_max / K [A], inf if unlimited
         h = m.opt.timestep
         with np.errstate(divide="ignore"):
             self.current_gain = np.where(self.tau_e_s > 0, -np.expm1(-h / self.tau_e_s), 1.0)

@@ -72,8 +72,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     robot = controllers.Robot(model)
     ctrl = controllers.make(name, robot, **options)
     task = ReachTask(timestep_s=model.opt.timestep, duration_s=duration_s, horizon_s=horizon_s)
-    metrics, trace = MetricsSink(task.n_steps, model.opt.timestep, n_joints=robot.nv,
-                                 n_motors=robot.gear.size), TraceSink(label=name)
+    metrics, trace = MetricsSink.for_task(task, robot), TraceSink(label=name, current_limit_a=robot.current_limit_a)
     rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])
     record = provenance(model, controller=name, options=ctrl.options(), start_rule=START_RULE, seed=None,
                         weights=weight_name, duration_s=float(duration_s),

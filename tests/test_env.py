@@ -138,7 +138,9 @@ def test_reward_terms_and_power() -> None:
     env.reset(seed=0)
     u = np.array([10.0, -5.0, 2.0, 0.0])
     obs, reward, term, trunc, info = env.step(u)
-    power = float(u @ obs[SL["current_a"]])  # P = sum u i (eq 9)
+    applied = np.clip(obs[SL["current_a"]], -5.0, 5.0)  # the winding current (10 V: 8.6 A) past the limit
+    assert np.abs(obs[SL["current_a"]]).max() > 5.0
+    power = float(u @ applied)  # P = sum u i (eq 9), with the current the motors apply
     assert info["electrical_power_w"] == pytest.approx(power, rel=1e-12)
     assert info["reward_energy"] == pytest.approx(-2.0 * power * 1e-3, rel=1e-12)
     assert info["reward_effort"] == pytest.approx(-0.5 * np.sum((u / 48) ** 2), rel=1e-12)

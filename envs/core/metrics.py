@@ -4,18 +4,31 @@ Each simulation s has its own run of K_s steps, samples k = 0..K_s (t = k h, the
 t = T included). Over that run:
 
     max, RMS tip error   sqrt(max_k e_k^2), sqrt(sum_k e_k^2 / (K + 1)),  e_k = |x_ref(t_k) - x(t_k)|  [m]
-    electrical energy    h sum_{k=1..K} u(k-1) . i(k)    (eq 9's input power; the current i(k) at the
-                         end of step k-1 flowed during it)                                        [J]
+    electrical energy    h sum_{k=1..K} u(k-1) . i(k)    (eq 9's input power; i(k) is the applied
+                         current at the end of step k-1, the one that flowed during it)         [J]
     peak |torque|, |u|   over the commands of steps k = 0..K-1, per motor                      [N m], [V]
-    peak |current|       over the samples k = 0..K, per motor                                   [A]
-    saturated steps      steps k < K in which any motor saturated (voltage or current limit), up to
-                         a divergence
+    peak |current|       over the applied currents of the samples k = 0..K, per motor           [A]
+    saturated steps      steps k < K in which any motor saturated, up to a divergence: the policy
+                         clipped the voltage or the torque, or MuJoCo's winding current at the
+                         step's end lies beyond the current limit (so the torque was clipped)
     q_final              q(t_K)                                                                 [rad]
     diverged             the rollout flagged the simulation at a sample k <= K; every metric but
                          the saturated steps is NaN then
+    unreachable          (only when the sink is given the task's flags) the reach's end point lies
+                         beyond the arm's reach (``Robot.out_of_reach``): known before the run starts
 
-``arm4dof run``, ``arm4dof inspect`` (from the logged messages), the campaign rows and
-``arm4dof paper`` all compute them here, from the same numbers, so they agree to the bit.
+**Applied current.** MuJoCo's dcmotor integrates the winding current (``act``, the state's
+``current_a``) from the voltage equation (eq 9) without a limit, and clips only the torque it
+applies to ``forcerange`` (K i_max). So the current that acts, and that every metric and log
+uses, is the applied current ``clip(i, -i_max, i_max)`` = ``actuator_force / K``
+(:meth:`~arm4dof.controllers.robot.Robot.applied_currents`); a state's ``current_a`` may exceed
+i_max (a reference the motors cannot follow), the applied current never does. The energy pairs
+the commanded voltage with the applied current; while the limit holds, a current-limited drive
+would lower its terminal voltage, which the model does not describe.
+
+``arm4dof run``, ``arm4dof inspect`` (from the logged messages, whose currents are the applied
+ones), the campaign rows and ``arm4dof paper`` all compute them here, from the same numbers,
+so they agree to the bit.
 """
 
 from __future__ import annotations
@@ -23,9 +36,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.jit import kernel
+from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 
 __all__ = ["METRIC_KEYS", "MetricsSink", "add_energy"]
@@ -34,10 +48,14 @@ __all__ = ["METRIC_KEYS", "MetricsSink", "add_energy"]
 METRIC_KEYS = ("max_tip_error_m", "rms_tip_error_m", "q_final_rad", "peak_torque_nm", "peak_voltage_v",
                "peak_current_a", "electrical_energy_j", "saturated_steps", "diverged")
 
+#: A winding current farther than this fraction past the limit means the step clipped the torque.
+_PAST_LIMIT = 1e-9
+
 
 @kernel
-def _accumulate(k, n_steps, x_ref, tip, current, q, torque, voltage, saturated, u_prev, diverged,
-                max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run):
+def _accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, saturated, u_prev, diverged,
+                max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run,
+                flagged_prev):
     """Add sample k of each simulation still inside its run (in place); see the module docstring."""
     for s in range(n_steps.shape[0]):
         ks, kk = k[s], n_steps[s]
@@ -49,12 +67,15 @@ def _accumulate(k, n_steps, x_ref, tip, current, q, torque, voltage, saturated, 
         sq = (x_ref[s, 0] - tip[s, 0]) ** 2 + (x_ref[s, 1] - tip[s, 1]) ** 2 + (x_ref[s, 2] - tip[s, 2]) ** 2
         max_sq[s] = max(max_sq[s], sq)
         sum_sq[s] += sq
-        power = 0.0  # [W]
+        power, past_limit = 0.0, False  # [W]; whether step k-1 ended beyond a current limit
         for a in range(current.shape[1]):
-            peak_i[s, a] = max(peak_i[s, a], abs(current[s, a]))
-            power += u_prev[s, a] * current[s, a]
+            i = min(max(current[s, a], -i_max[a]), i_max[a])  # the applied current
+            past_limit |= abs(current[s, a]) > i_max[a] * (1.0 + _PAST_LIMIT)
+            peak_i[s, a] = max(peak_i[s, a], abs(i))
+            power += u_prev[s, a] * i
         if ks >= 1:
             power_sum[s] += power
+            saturated_steps[s] += past_limit and not flagged_prev[s]  # step k-1, unless already counted
         if ks < kk:
             any_saturated = False
             for a in range(torque.shape[1]):
@@ -62,25 +83,27 @@ def _accumulate(k, n_steps, x_ref, tip, current, q, torque, voltage, saturated, 
                 peak_u[s, a] = max(peak_u[s, a], abs(voltage[s, a]))
                 any_saturated |= saturated[s, a]
             saturated_steps[s] += any_saturated
+            flagged_prev[s] = any_saturated
         else:
             for d in range(q.shape[1]):
                 q_final[s, d] = q[s, d]
 
 
-def add_energy(energy_j: NDArray, h_s: float, voltage_v: NDArray, state: State) -> None:
+def add_energy(energy_j: NDArray, h_s: float, voltage_v: NDArray, state: State, current_limit_a: NDArray) -> None:
     """``energy_j += h u . i`` for each simulation (in place): the electrical energy of one step, with
-    ``voltage_v`` u the voltages applied in it and ``state`` the state at its end (the current i that
-    flowed during it), as in the metrics' electrical energy above [J]."""
-    _add_energy(energy_j, h_s, voltage_v, state.buffer, state.layout.offsets(state.batch_size).current_a)
+    ``voltage_v`` u the voltages applied in it and i the applied current at its end (``state``'s current
+    clipped to ``current_limit_a``, the one that flowed during it), as in the electrical energy above [J]."""
+    _add_energy(energy_j, h_s, voltage_v, state.buffer, state.layout.offsets(state.batch_size).current_a,
+                current_limit_a)
 
 
 @kernel
-def _add_energy(energy, h, voltage, buffer, current_at):
+def _add_energy(energy, h, voltage, buffer, current_at, i_max):
     n = voltage.shape[1]
     for s in range(energy.shape[0]):
         power = 0.0  # [W]
         for a in range(n):
-            power += voltage[s, a] * buffer[current_at + s * n + a]
+            power += voltage[s, a] * min(max(buffer[current_at + s * n + a], -i_max[a]), i_max[a])
         energy[s] += h * power
 
 
@@ -91,12 +114,21 @@ class MetricsSink:
         n_steps: K of each simulation, ``(B,)``.
         timestep_s: h [s].
         n_joints, n_motors: Sizes of q and of the motor arrays.
+        current_limit_a: i_max per motor [A] (``Robot.current_limit_a``); default none, for currents
+            that are already the applied ones (a log's).
+        unreachable: The task's flags ``(B,)`` (``ReachTask.unreachable``), reported as ``unreachable``;
+            default not reported.
     """
 
-    def __init__(self, n_steps: NDArray, timestep_s: float, *, n_joints: int, n_motors: int) -> None:
+    def __init__(self, n_steps: NDArray, timestep_s: float, *, n_joints: int, n_motors: int,
+                 current_limit_a: ArrayLike | None = None, unreachable: ArrayLike | None = None) -> None:
         self.n_steps = np.asarray(n_steps, dtype=np.int64).reshape(-1)
         self.timestep_s = float(timestep_s)
         b = self.n_steps.size
+        self.current_limit_a = np.broadcast_to(np.inf if current_limit_a is None else np.asarray(
+            current_limit_a, dtype=float), (n_motors,)).copy()
+        self.unreachable = None if unreachable is None else np.broadcast_to(np.asarray(unreachable, dtype=bool),
+                                                                            (b,)).copy()
         self.max_sq, self.sum_sq, self.power_sum = np.zeros(b), np.zeros(b), np.zeros(b)
         self.peak_tau, self.peak_u, self.peak_i = (np.zeros((b, n_motors)) for _ in range(3))
         self.saturated = np.zeros(b, dtype=np.int64)
@@ -104,14 +136,24 @@ class MetricsSink:
         self.diverged = np.zeros(b, dtype=bool)
         self._u_prev = np.zeros((b, n_motors))
         self._fine = np.zeros(b, dtype=bool)
+        self._flagged_prev = np.zeros(b, dtype=bool)
+
+    @classmethod
+    def for_task(cls, task, robot: Robot) -> "MetricsSink":
+        """The sink of a rollout of ``task`` on ``robot``: its step counts, timestep, sizes, the motors'
+        current limits and, for a :class:`~.task.ReachTask`, its ``unreachable`` flags."""
+        flags = getattr(task, "unreachable", None)
+        return cls(task.n_steps, task.timestep_s, n_joints=robot.nv, n_motors=robot.gear.size,
+                   current_limit_a=robot.current_limit_a, unreachable=None if flags is None else flags(robot))
 
     def add(self, k: NDArray, x_ref: NDArray, tip: NDArray, current: NDArray, q: NDArray, torque: NDArray,
             voltage: NDArray, saturated: NDArray, diverged: NDArray | None = None) -> None:
-        """Add one sample of every simulation (arrays ``(B, ...)``; ``k`` ``(B,)`` int; ``diverged`` the
-        rollout's flags, default none)."""
-        _accumulate(k, self.n_steps, x_ref, tip, current, q, torque, voltage, saturated, self._u_prev,
-                    self._fine if diverged is None else diverged, self.max_sq, self.sum_sq, self.power_sum,
-                    self.peak_tau, self.peak_u, self.peak_i, self.saturated, self.q_final, self.diverged)
+        """Add one sample of every simulation (arrays ``(B, ...)``; ``k`` ``(B,)`` int; ``current`` the winding
+        currents, clipped here to the limit; ``diverged`` the rollout's flags, default none)."""
+        _accumulate(k, self.n_steps, x_ref, tip, current, self.current_limit_a, q, torque, voltage, saturated,
+                    self._u_prev, self._fine if diverged is None else diverged, self.max_sq, self.sum_sq,
+                    self.power_sum, self.peak_tau, self.peak_u, self.peak_i, self.saturated, self.q_final,
+                    self.diverged, self._flagged_prev)
         self._u_prev = voltage
 
     def __call__(self, record) -> None:
@@ -134,5 +176,7 @@ class MetricsSink:
                 x = np.full_like(v[i], np.nan) if bad[i] else v[i]
                 row[key] = x.tolist() if np.ndim(x) else float(x)
             row["saturated_steps"], row["diverged"] = int(self.saturated[i]), bool(bad[i])
+            if self.unreachable is not None:
+                row["unreachable"] = bool(self.unreachable[i])
             out.append(row)
         return out

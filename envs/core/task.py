@@ -227,6 +227,11 @@ class ReachTask(_Task):
     def start_points_m(self, ids: NDArray) -> NDArray:
         return self.reach.start_m[ids]
 
+    def unreachable(self, robot: Robot) -> NDArray:
+        """Which simulations' end points x_k lie beyond the arm's reach (:meth:`Robot.out_of_reach`), ``(B,)``:
+        known before the run, and the reach cannot end where it should."""
+        return robot.out_of_reach(self.reach.end_m)
+
     def _tabulate(self) -> None:
         """The reference of every step k = 0..max K for each distinct reach, when it is small enough.
 

@@ -25,7 +25,8 @@ class Trace:
 
     Attributes:
         time_s: t [s]. q_rad, qd_rad_s: joint angles [rad] and velocities [rad/s].
-        current_a: motor currents at t [A]. tip_m, ref_m: measured and reference tip [m].
+        current_a: applied motor currents at t [A] (the winding current clipped to the limit, see
+            :mod:`.metrics`). tip_m, ref_m: measured and reference tip [m].
         voltage_v, torque_nm: the command at t: voltages [V] and joint torques the motors apply [N m].
         criterion, damping, saturated: the criterion's value, its damping and saturation flags.
         kinetic_energy_j: 1/2 qd^T M qd, rotors included (eq 41) [J].
@@ -53,10 +54,16 @@ class Trace:
 
 
 class TraceSink:
-    """Collect simulation ``member``'s samples up to its own K (``n_steps``; None: every sample)."""
+    """Collect simulation ``member``'s samples up to its own K (``n_steps``; None: every sample).
 
-    def __init__(self, member: int = 0, n_steps: int | None = None, label: str = "") -> None:
+    ``current_limit_a`` is i_max per motor (``Robot.current_limit_a``): the trace keeps the applied
+    currents, the state's clipped to it; None keeps the state's currents as they are.
+    """
+
+    def __init__(self, member: int = 0, n_steps: int | None = None, label: str = "",
+                 current_limit_a: NDArray | None = None) -> None:
         self.member, self.n_steps, self.label = int(member), n_steps, label
+        self.current_limit_a = np.inf if current_limit_a is None else np.asarray(current_limit_a, dtype=float)
         self._rows: dict[str, list] = {k: [] for k in _FIELDS}
 
     def __call__(self, record) -> None:
@@ -66,7 +73,7 @@ class TraceSink:
         s, r = record.state, record.result
         qd = s.qd[i]
         for key, value in (("time_s", s.time_s[i]), ("q_rad", s.q[i]), ("qd_rad_s", qd),
-                           ("current_a", s.current_a[i]), ("tip_m", s.tip_m[i]), ("ref_m", record.ref.x_m[i]),
+                           ("current_a", np.clip(s.current_a[i], -self.current_limit_a, self.current_limit_a)), ("tip_m", s.tip_m[i]), ("ref_m", record.ref.x_m[i]),
                            ("voltage_v", r.voltage_v[i]), ("torque_nm", r.torque_nm[i]),
                            ("criterion", r.criterion[i]), ("damping", r.damping[i]),
                            ("saturated", r.saturated[i]), ("kinetic_energy_j", 0.5 * qd @ s.mass[i] @ qd)):

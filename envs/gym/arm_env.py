@@ -34,12 +34,12 @@ def control_period(rollout: Rollout, frame_skip: int, active: NDArray | None = N
         eq 9) [J], ``(B,)``, and which MuJoCo warnings were raised in it, ``(B, mjNWARNING)`` bool,
         or None when none was.
     """
-    h = rollout.task.timestep_s
+    h, limit = rollout.task.timestep_s, rollout.robot.current_limit_a
     energy = np.zeros(rollout.batch_size)
     for _ in range(frame_skip):
         u = rollout.control().result.voltage_v
         rollout.advance(active)
-        add_energy(energy, h, u, rollout.observe()[0])  # observed now, cached for the next control
+        add_energy(energy, h, u, rollout.observe()[0], limit)  # observed now, cached for the next control
     warned = rollout.warnings_raised(active)
     if active is not None:
         energy *= active
@@ -95,13 +95,15 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     |-------|-------------------------------------------|--------|
     | 0-3   | joint angles q1..q4                       | rad    |
     | 4-7   | joint velocities qd1..qd4                 | rad/s  |
-    | 8-11  | motor currents i1..i4 (``data.act``)      | A      |
+    | 8-11  | winding currents i1..i4 (``data.act``)    | A      |
     | 12-14 | tip position x (site ``H``)               | m      |
     | 15-17 | reference position x_ref(t)               | m      |
     | 18-20 | reference velocity xd_ref(t)              | m/s    |
     | 21-23 | reference acceleration xdd_ref(t)         | m/s^2  |
 
-    t = k dt is the time of the k-th control step (k = 0 after reset).
+    t = k dt is the time of the k-th control step (k = 0 after reset). The winding current is MuJoCo's
+    state, which may pass the 5 A limit; the motors apply it clipped to +-5 A (the torque is
+    clipped), and the energy term uses that applied current.
 
     ## Rewards
     ``reward = tracking + energy + effort``, each also in ``info``:
@@ -128,7 +130,8 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     with :meth:`set_state`. ``info`` always holds ``tracking_error_m``,
     ``reward_tracking``, ``reward_energy``, ``reward_effort``, ``electrical_power_w`` (mean
     sum u i over the step), ``energy_j``, ``warnings`` (names of the MuJoCo warnings raised in the
-    step) and ``diverged``.
+    step), ``diverged`` and ``unreachable`` (the episode's x_k lies farther from the arm's base than
+    its reach, so the tip cannot end there; also in ``reset``'s info).
 
     ## Arguments
     All keyword-only; ``gymnasium.make("Arm4DOF-v0", frame_skip=2, ...)``.
@@ -247,9 +250,10 @@ class Arm4DOFEnv(gym.Env, EzPickle):
                           rngs=[self.np_random])
         rollout.start()  # raises (an unreachable start, say) before the env changes
         self.rollout, self.episode, self._k = rollout, ep, 0
+        self._unreachable = bool(rollout.task.unreachable(self.robot)[0])
         obs, _, table = self.scoring(*self.rollout.observe(), np.zeros(1), np.zeros((1, self.model.nu)))
         return obs[0], {"tracking_error_m": float(table[0, INFO_KEYS.index("tracking_error_m")]),
-                        "n_steps": ep.n_steps}
+                        "n_steps": ep.n_steps, "unreachable": self._unreachable}
 
     def set_state(self, qpos: ArrayLike, qvel: ArrayLike) -> None:
         """Set the joint angles [rad] and velocities [rad/s] (currents kept), as Gymnasium's MuJoCo
@@ -273,7 +277,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         row = table[0].tolist()
         info = dict(zip(INFO_KEYS, row))  # the row's last entry, past the keys, is the reward
         info["warnings"] = tuple(WARNING_NAMES[i] for i in np.flatnonzero(warned[0])) if warned is not None else ()
-        info["diverged"] = diverged
+        info["diverged"], info["unreachable"] = diverged, self._unreachable
         truncated = diverged or self._k >= self.episode.n_steps
         return obs[0], row[-1], False, truncated, info
 

@@ -76,6 +76,7 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._k, self._n_steps = np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
         self._seeded = np.zeros(n, dtype=bool)
+        self._unreachable = np.zeros(n, dtype=bool)
         self._started = np.zeros(n, dtype=bool)  # reset at least once: step needs every one started
 
     @property
@@ -108,7 +109,8 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._reset_ids(ids, opts)
         self._autoreset[ids], self._started[ids] = False, True
         obs, _, _ = self.env.scoring(*self.rollout.observe(), np.zeros(self.num_envs), self.stepper.ctrl)
-        return obs, {"n_steps": self._n_steps.copy(), "_n_steps": mask.copy()}
+        return obs, {"n_steps": self._n_steps.copy(), "_n_steps": mask.copy(),
+                     "unreachable": self._unreachable.copy(), "_unreachable": mask.copy()}
 
     def _reset_ids(self, ids: NDArray, options: dict[str, Any] | None) -> None:
         """New episodes for ``ids`` (each from its own generator), started by the rollout."""
@@ -122,6 +124,7 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._noise[ids], self._n_steps[ids], self._k[ids] = ep.noise, ep.n_steps, 0
         self.rollout.noise = StartNoise(self._noise, self._noise)
         self.rollout.start(ids)
+        self._unreachable[ids] = self.task.unreachable(self.robot)[ids]
 
     def step(self, actions: Any) -> tuple[NDArray, NDArray, NDArray, NDArray, dict[str, Any]]:
         """Step every running sub-environment; reset those that ended in the previous step.
@@ -148,7 +151,7 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._autoreset = truncated.copy()
         if warned is None:
             warned = np.zeros((self.num_envs, len(WARNING_NAMES)), dtype=bool)
-        infos["warnings"], infos["diverged"] = warned, diverged
+        infos["warnings"], infos["diverged"], infos["unreachable"] = warned, diverged, self._unreachable.copy()
         for key in list(infos):
             infos[f"_{key}"] = active.copy()
         return obs, reward, np.zeros(self.num_envs, dtype=bool), truncated, infos

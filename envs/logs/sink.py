@@ -5,6 +5,8 @@ alone: the body frames (``/tf``), the tip orientation and the camera images come
 private ``MjData`` set to the recorded q (``mj_fwdPosition``), never from the stepper's. So
 a run logged by ``arm4dof run --mcap``, by ``arm4dof paper`` or from inside a campaign's
 batch gives the same messages for the same run, and logging never simulates anything again.
+The logged motor currents are the applied ones, clipped to the current limit
+(:meth:`~arm4dof.controllers.robot.Robot.applied_currents`), as in the run's metrics.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ class McapSink:
         mujoco.mj_fwdPosition(robot.model, d)
         mujoco.mju_mat2Quat(self._quat, d.site_xmat[robot.site_id])
         sample = fx.StepSample(time_s=float(s.time_s[i]), q_rad=s.q[i], qd_rad_s=s.qd[i],
-                               torque_nm=r.torque_nm[i], voltage_v=r.voltage_v[i], current_a=s.current_a[i],
+                               torque_nm=r.torque_nm[i], voltage_v=r.voltage_v[i], current_a=robot.applied_currents(s.current_a[i]),
                                tip_m=s.tip_m[i], ref_m=record.ref.x_m[i], tip_quat=self._quat.copy())
         if self.diagnostics:
             sample = dataclasses.replace(sample, criterion=float(r.criterion[i]), damping=float(r.damping[i]),

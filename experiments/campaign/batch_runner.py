@@ -80,7 +80,7 @@ def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec
     h = model.opt.timestep
     task = ReachTask(timestep_s=h, batch_size=len(runs), start_m=[r.start_m for r in runs],
                      end_m=[r.end_m for r in runs], duration_s=[r.duration_s for r in runs])
-    metrics = MetricsSink(task.n_steps, h, n_joints=robot.nv, n_motors=robot.gear.size)
+    metrics = MetricsSink.for_task(task, robot)  # applied currents, the unreachable flags
     logs = [McapSink(recorders[r.run_id], member=i, n_steps=int(task.n_steps[i]))
             for i, r in enumerate(runs) if r.run_id in recorders]
     rollout = Rollout(BatchStepper(model, len(runs), nthread=nthread, robot=robot), task,
