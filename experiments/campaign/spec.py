@@ -14,11 +14,7 @@ samples: ``weights``, ``w`` and gains apply only to controllers that take them.
 
 from __future__ import annotations
 
-import hashlib
-import itertools
-import json
 import tomllib
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,36 +22,18 @@ from typing import Any
 import numpy as np
 
 from .runspec import RunSpec
-from .spec_values import CHECKERS, CONTROLLER_NAMES, VECTOR_LENGTHS, CampaignError, SpecError, accepts, gain_names, non_negative
+from .spec_expand import Axis, controller_axes, grid, random_samples, select_mcap
+from .spec_limits import INT64_MAX, MAX_RUNS, check_memory, check_name, check_size, product
+from .spec_values import (CHECKERS, CONTROLLER_NAMES, VECTOR_LENGTHS, CampaignError, SpecError, accepts, gain_names,
+                          non_negative, timestep_s)
 
 __all__ = ["CampaignSpec", "CampaignError", "SpecError", "load_spec", "parse_spec", "MAX_RUNS", "DEFAULT_CHUNK_RUNS"]
 
-#: Most runs one spec may expand to.
-MAX_RUNS = 1_000_000
 #: Default ``campaign.chunk_runs``: each control step pays a fixed Python cost per call, which larger
 #: batches amortise (figures in docs/performance.md); a killed campaign redoes at most one chunk per worker.
 DEFAULT_CHUNK_RUNS = 512
 _CAMPAIGN_KEYS = ("name", "sampling", "samples", "sample_seed", "chunk_runs", "mcap")
 _TABLES = ("campaign", "sweep", "gains")
-
-
-@dataclass(frozen=True)
-class Axis:
-    """The values one parameter takes: a list, or a uniform (or log-uniform) range."""
-
-    values: tuple | None = None
-    low: Any = None
-    high: Any = None
-    log: bool = False
-
-    def draw(self, rng: np.random.Generator) -> Any:
-        """One random value: a uniform choice of the list, or a draw in the range."""
-        if self.values is not None:
-            return self.values[int(rng.integers(len(self.values)))]
-        lo, hi = np.asarray(self.low, dtype=float), np.asarray(self.high, dtype=float)
-        x = np.exp(rng.uniform(np.log(lo), np.log(hi))) if self.log else rng.uniform(lo, hi)
-        x = np.asarray(x)
-        return tuple(float(v) for v in x) if x.ndim else float(x)
 
 
 @dataclass(frozen=True)
@@ -72,12 +50,15 @@ def load_spec(path: str | Path) -> CampaignSpec:
     """Read and validate a TOML spec; the name defaults to the file's stem.
 
     Raises:
-        SpecError: On malformed TOML or any bad key, type or value.
+        SpecError: On a file that is not UTF-8, malformed TOML or any bad key, type or value.
         OSError: If the file cannot be read.
     """
     path = Path(path)
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+                        "save the spec as UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
     return parse_spec(doc, default_name=path.stem)
@@ -105,15 +86,17 @@ def _table(doc: dict, key: str) -> dict:
 def parse_spec(doc: dict[str, Any], *, default_name: str = "campaign") -> CampaignSpec:
     """Validate a parsed TOML document and expand it into runs.
 
+    The number of runs is counted, exactly and over every controller, before any is expanded
+    (at most ``MAX_RUNS``); the expanded spec's memory is estimated before it is returned
+    (:func:`~.spec_limits.check_memory`).
+
     Raises:
         SpecError: Naming the first bad key, type or value and what is allowed.
     """
     _unknown("", doc, _TABLES)
     camp, sweep, gains = (_table(doc, k) for k in _TABLES)
     _unknown("campaign.", camp, _CAMPAIGN_KEYS)
-    name = camp.get("name", default_name)
-    if not isinstance(name, str) or not name.strip() or "/" in name:
-        raise SpecError(f"campaign.name must be a non-empty string without '/', got {name!r}")
+    name = check_name(camp.get("name", default_name))
     sampling = camp.get("sampling", "grid")
     if sampling not in ("grid", "random"):
         raise SpecError(f"campaign.sampling must be 'grid' or 'random', got {sampling!r}")
@@ -122,14 +105,27 @@ def parse_spec(doc: dict[str, Any], *, default_name: str = "campaign") -> Campai
     if sampling == "random" and "samples" not in camp:
         raise SpecError("campaign.samples (runs per controller) is required with sampling = 'random'")
     axes, per_controller = _sweep_axes(sweep, gains, random=sampling == "random")
+    chunk_runs = _int("campaign.chunk_runs", camp.get("chunk_runs", DEFAULT_CHUNK_RUNS), 1)
+    mcap = camp.get("mcap", 0)
+    if mcap != "all":
+        mcap = _int("campaign.mcap (a count per controller, or 'all')", mcap, 0)
     if sampling == "grid":
-        runs = list(_grid(axes, per_controller))
+        check_size({n: _grid_size(n, axes, g) for n, g in per_controller.items()})
+        runs = list(grid(axes, per_controller))
     else:
+        samples = _int("campaign.samples", camp["samples"], 1)
+        check_size({n: samples for n in per_controller})
         rng = np.random.default_rng(_int("campaign.sample_seed", camp.get("sample_seed", 0), 0))
-        runs = list(_random(axes, per_controller, _int("campaign.samples", camp["samples"], 1), rng))
-    runs = _select_mcap(runs, camp.get("mcap", 0))
-    return CampaignSpec(name=name, sampling=sampling, runs=tuple(runs),
-                        chunk_runs=_int("campaign.chunk_runs", camp.get("chunk_runs", DEFAULT_CHUNK_RUNS), 1))
+        runs = list(random_samples(axes, per_controller, samples, rng))
+    runs = select_mcap(runs, mcap)
+    check_memory(runs, chunk_runs, timestep_s())
+    return CampaignSpec(name=name, sampling=sampling, runs=tuple(runs), chunk_runs=chunk_runs)
+
+
+def _grid_size(name: str, axes: dict[str, Axis], gains: dict[str, Axis]) -> int:
+    """Runs in controller ``name``'s grid: the exact product of the lengths of the axes it takes."""
+    keys, _ = controller_axes(name, axes, gains)
+    return product(len(axes[k].values) for k in keys) * product(len(a.values) for a in gains.values())
 
 
 def _axis(key: str, raw: Any, check, *, random: bool, vector: bool) -> Axis:
@@ -148,11 +144,13 @@ def _axis(key: str, raw: Any, check, *, random: bool, vector: bool) -> Axis:
 
 
 def _range_axis(key: str, raw: dict, check, *, random: bool) -> Axis:
-    if key.endswith("seed"):
+    if key.endswith("seed"):  # a range object: its length is known, its values are never listed
         _unknown(f"{key}.", raw, ("count", "start"))
         count = _int(f"{key}.count", raw.get("count"), 1)
         start = _int(f"{key}.start", raw.get("start", 0), 0)
-        return Axis(values=tuple(range(start, start + count)))
+        if start + count - 1 > INT64_MAX:
+            raise SpecError(f"{key}: seeds {start} .. {start + count - 1} pass the int64 limit {INT64_MAX}")
+        return Axis(values=range(start, start + count))
     if check is CHECKERS["controller"] or check is CHECKERS["weights"]:
         raise SpecError(f"{key} must be a string or a list of strings, got a table")
     _unknown(f"{key}.", raw, ("low", "high", "log"))
@@ -191,57 +189,3 @@ def _sweep_axes(sweep: dict, gains: dict, *, random: bool) -> tuple[dict[str, Ax
         per_controller[name] = {k: _axis(f"gains.{name}.{k}", v, non_negative, random=random, vector=False)
                                 for k, v in sorted(table.items())}
     return axes, per_controller
-
-
-def _make_run(controller: str, values: dict[str, Any], gains: dict[str, float], tag: str = "") -> RunSpec:
-    """A RunSpec with a stable id: a hash of its parameters (and ``tag``, a random sample's index)."""
-    params = {k: v for k, v in values.items() if k != "controller" and (k not in ("weights", "w")
-                                                                         or accepts(controller, k))}
-    if accepts(controller, "weights"):
-        params.setdefault("weights", "model")
-    key = json.dumps({"controller": controller, **params, "gains": gains, "tag": tag}, sort_keys=True)
-    run_id = f"{controller}-{hashlib.sha1(key.encode()).hexdigest()[:12]}"
-    return RunSpec(run_id=run_id, controller=controller, gains=dict(gains), **params)
-
-
-def _grid(axes: dict[str, Axis], per_controller: dict[str, dict[str, Axis]]) -> Iterator[RunSpec]:
-    common = [k for k in axes if k != "controller"]
-    for name in axes["controller"].values:
-        keys = [k for k in common if k not in ("weights", "w") or accepts(name, k)]
-        gain_keys = list(per_controller[name])
-        count = np.prod([len(axes[k].values) for k in keys] + [len(a.values) for a in per_controller[name].values()])
-        if count > MAX_RUNS:
-            raise SpecError(f"the grid for controller {name!r} has {int(count)} runs; at most {MAX_RUNS} allowed")
-        for combo in itertools.product(*(axes[k].values for k in keys),
-                                       *(per_controller[name][g].values for g in gain_keys)):
-            values = dict(zip(keys, combo[:len(keys)]))
-            yield _make_run(name, values, dict(zip(gain_keys, combo[len(keys):])))
-
-
-def _random(axes: dict[str, Axis], per_controller: dict[str, dict[str, Axis]], samples: int,
-            rng: np.random.Generator) -> Iterator[RunSpec]:
-    if samples * len(axes["controller"].values) > MAX_RUNS:
-        raise SpecError(f"campaign.samples = {samples} gives more than {MAX_RUNS} runs")
-    for name in axes["controller"].values:
-        keys = [k for k in axes if k != "controller" and (k not in ("weights", "w") or accepts(name, k))]
-        for i in range(samples):
-            values = {k: axes[k].draw(rng) for k in keys}
-            values.setdefault("seed", i)
-            gains = {g: a.draw(rng) for g, a in per_controller[name].items()}
-            yield _make_run(name, values, gains, tag=f"sample {i}")
-
-
-def _select_mcap(runs: list[RunSpec], mcap: Any) -> list[RunSpec]:
-    """Mark ``mcap`` runs per controller (evenly spaced, the first included), or ``"all"``."""
-    if mcap == "all":
-        return [RunSpec(**{**r.__dict__, "mcap": True}) for r in runs]
-    count = _int("campaign.mcap (a count per controller, or 'all')", mcap, 0)
-    by_controller: dict[str, list[int]] = {}
-    for i, r in enumerate(runs):
-        by_controller.setdefault(r.controller, []).append(i)
-    chosen = set()
-    for idx in by_controller.values():
-        picks = np.unique(np.round(np.linspace(0, len(idx) - 1, min(count, len(idx)))).astype(int))
-        if count:
-            chosen.update(idx[p] for p in picks)
-    return [RunSpec(**{**r.__dict__, "mcap": True}) if i in chosen else r for i, r in enumerate(runs)]

@@ -14,10 +14,15 @@ from functools import cache
 from typing import Any
 
 from arm4dof import controllers
-from arm4dof.errors import CampaignError, SpecError
+from arm4dof.assets import load_model
 from arm4dof.controllers.base import Controller
+from arm4dof.envs.core.task import MAX_STEPS
+from arm4dof.errors import CampaignError, SpecError
 
-__all__ = ["CampaignError", "SpecError", "CHECKERS", "CONTROLLER_NAMES", "VECTOR_LENGTHS", "gain_names", "accepts"]
+from .spec_limits import INT64_MAX
+
+__all__ = ["CampaignError", "SpecError", "CHECKERS", "CONTROLLER_NAMES", "VECTOR_LENGTHS", "gain_names", "accepts",
+           "timestep_s"]
 
 #: Names of the controllers a spec may sweep.
 CONTROLLER_NAMES = tuple(controllers.CONTROLLERS)
@@ -52,10 +57,27 @@ def non_negative(key: str, value: Any) -> float:
 
 
 def seed(key: str, value: Any) -> int:
-    """An integer >= 0."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise SpecError(f"{key} must be an integer >= 0, got {value!r}")
+    """An integer in [0, 2^63 - 1] (the dataset stores seeds as int64)."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= INT64_MAX:
+        raise SpecError(f"{key} must be an integer >= 0 and <= {INT64_MAX} (int64), got {value!r}")
     return value
+
+
+@cache
+def timestep_s() -> float:
+    """The physics timestep h of the shipped arm, which every campaign run simulates [s]."""
+    return float(load_model().opt.timestep)
+
+
+def duration(key: str, value: Any) -> float:
+    """A duration T [s] of one physics step h or more and at most ``MAX_STEPS`` of them."""
+    out, h = positive(key, value), timestep_s()
+    if out < h:
+        raise SpecError(f"{key} must be at least one physics step ({h} s), got {value!r}")
+    if out > MAX_STEPS * h:
+        raise SpecError(f"{key} = {value!r} s is {out / h:.3g} physics steps of {h} s; a run lasts at most "
+                        f"{MAX_STEPS} ({MAX_STEPS * h:g} s)")
+    return out
 
 
 def vector(length: int) -> Callable[[str, Any], tuple[float, ...]]:
@@ -83,7 +105,7 @@ CHECKERS: dict[str, Callable[[str, Any], Any]] = {
     "w": vector(N_JOINTS),
     "start_m": vector(3),
     "end_m": vector(3),
-    "duration_s": positive,
+    "duration_s": duration,
     "motor_scale": positive,
     "noise_rad": non_negative,
     "seed": seed,
