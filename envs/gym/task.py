@@ -202,7 +202,7 @@ def reset_options(options: Any) -> dict[str, Any]:
     if options is None:
         return {}
     if not isinstance(options, Mapping):
-        raise UsageError(f"reset options must be a dict (keys {sorted(RESET_OPTIONS)} or reset_mask), "
+        raise UsageError(f"reset options must be a dict with keys in {sorted(RESET_OPTIONS)}, "
                          f"got {type(options).__name__} {options!r}")
     return dict(options)
 
