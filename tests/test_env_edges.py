@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.error import ResetNeeded
+from gymnasium.error import ClosedEnvironmentError, ResetNeeded
 
 import arm4dof  # noqa: F401 - registers Arm4DOF-v0
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv
@@ -29,8 +29,9 @@ def test_batched_step_before_reset_raises_reset_needed(make) -> None:
     obs, *_ = env.step(np.zeros((2, 4)))
     assert obs.shape == (2, 24)
     env.close()
-    with pytest.raises(ResetNeeded, match="closed"):
-        env.step(np.zeros((2, 4)))
+    for call in (lambda: env.step(np.zeros((2, 4))), env.reset):
+        with pytest.raises(ClosedEnvironmentError, match="closed"):
+            call()
 
 
 def test_single_env_step_before_reset_raises_reset_needed() -> None:

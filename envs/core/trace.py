@@ -72,8 +72,9 @@ class TraceSink:
             return
         s, r = record.state, record.result
         qd = s.qd[i]
+        current = np.clip(s.current_a[i], -self.current_limit_a, self.current_limit_a)  # the applied current
         for key, value in (("time_s", s.time_s[i]), ("q_rad", s.q[i]), ("qd_rad_s", qd),
-                           ("current_a", np.clip(s.current_a[i], -self.current_limit_a, self.current_limit_a)), ("tip_m", s.tip_m[i]), ("ref_m", record.ref.x_m[i]),
+                           ("current_a", current), ("tip_m", s.tip_m[i]), ("ref_m", record.ref.x_m[i]),
                            ("voltage_v", r.voltage_v[i]), ("torque_nm", r.torque_nm[i]),
                            ("criterion", r.criterion[i]), ("damping", r.damping[i]),
                            ("saturated", r.saturated[i]), ("kinetic_energy_j", 0.5 * qd @ s.mass[i] @ qd)):

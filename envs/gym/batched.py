@@ -23,7 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium.error import ResetNeeded
+from gymnasium.error import ClosedEnvironmentError, ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -78,6 +78,7 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._seeded = np.zeros(n, dtype=bool)
         self._unreachable = np.zeros(n, dtype=bool)
         self._started = np.zeros(n, dtype=bool)  # reset at least once: step needs every one started
+        self._all_started = False
 
     @property
     def dt(self) -> float:
@@ -108,6 +109,7 @@ class BatchedArm4DOFEnv(VectorEnv):
                 self._seeded[i] = True
         self._reset_ids(ids, opts)
         self._autoreset[ids], self._started[ids] = False, True
+        self._all_started = bool(self._started.all())
         obs, _, _ = self.env.scoring(*self.rollout.observe(), np.zeros(self.num_envs), self.stepper.ctrl)
         return obs, {"n_steps": self._n_steps.copy(), "_n_steps": mask.copy(),
                      "unreachable": self._unreachable.copy(), "_unreachable": mask.copy()}
@@ -130,10 +132,11 @@ class BatchedArm4DOFEnv(VectorEnv):
         """Step every running sub-environment; reset those that ended in the previous step.
 
         Raises:
-            gymnasium.error.ResetNeeded: Before every sub-environment was reset once, or after :meth:`close`.
+            gymnasium.error.ResetNeeded: Before every sub-environment was reset once.
+            gymnasium.error.ClosedEnvironmentError: After :meth:`close`.
         """
         self._check_open()
-        if not self._started.all():
+        if not self._all_started:
             raise ResetNeeded(f"call reset() before step(): sub-environments {np.flatnonzero(~self._started).tolist()} "
                               "were never reset")
         u = self.env.physical_action(actions, self.action_space.shape)
@@ -158,8 +161,9 @@ class BatchedArm4DOFEnv(VectorEnv):
 
     def _check_open(self) -> None:
         if self.rollout is None:
-            raise ResetNeeded("the env is closed: make a new one")
+            raise ClosedEnvironmentError("the env is closed: make a new one")
 
     def close_extras(self, **kwargs: Any) -> None:
-        """Drop the batch (its threads and buffers go with it); step and reset then raise ``ResetNeeded``."""
+        """Drop the batch (its threads and buffers go with it); step and reset then raise
+        ``ClosedEnvironmentError``."""
         self.stepper = self.rollout = None

@@ -52,7 +52,8 @@ class McapSink:
         mujoco.mj_fwdPosition(robot.model, d)
         mujoco.mju_mat2Quat(self._quat, d.site_xmat[robot.site_id])
         sample = fx.StepSample(time_s=float(s.time_s[i]), q_rad=s.q[i], qd_rad_s=s.qd[i],
-                               torque_nm=r.torque_nm[i], voltage_v=r.voltage_v[i], current_a=robot.applied_currents(s.current_a[i]),
+                               torque_nm=r.torque_nm[i], voltage_v=r.voltage_v[i],
+                               current_a=robot.applied_currents(s.current_a[i]),
                                tip_m=s.tip_m[i], ref_m=record.ref.x_m[i], tip_quat=self._quat.copy())
         if self.diagnostics:
             sample = dataclasses.replace(sample, criterion=float(r.criterion[i]), damping=float(r.damping[i]),

@@ -90,10 +90,10 @@ def random_samples(axes: dict[str, Axis], per_controller: dict[str, dict[str, Ax
         if space is not None and space < samples:
             raise SpecError(f"campaign.samples = {samples}, but {name!r} has only {space} distinct parameter sets "
                             "(every parameter is a list); use sampling = 'grid', fewer samples, or a {low, high} range")
-        picks = _indices(rng, space, samples, [len(a.values) for a in chosen]) if (
-            space is not None and space <= _EXACT_SPACE) else None
+        exact = space is not None and space <= _EXACT_SPACE
+        picks = _indices(rng, space, samples, [len(a.values) for a in chosen]) if exact else None
         for i in range(samples):
-            drawn = [a.values[j] for a, j in zip(chosen, picks[i])] if picks is not None else [a.draw(rng) for a in chosen]
+            drawn = [a.values[j] for a, j in zip(chosen, picks[i])] if exact else [a.draw(rng) for a in chosen]
             values = dict(zip(keys, drawn[:len(keys)]))
             values.setdefault("seed", i)
             yield make_run(name, values, dict(zip(gain_keys, drawn[len(keys):])), tag=f"sample {i}")
