@@ -1,20 +1,27 @@
-"""The campaign dataset: flat scalar columns, gain columns, relative mcap_file, provenance, and the report."""
+"""The campaign dataset: flat scalar columns, gain columns, relative mcap_file, provenance, the report,
+and one row per run whatever parts exist."""
 
 from __future__ import annotations
 
 import importlib.util
 import os
+import shutil
+import tomllib
 
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from arm4dof.envs.core import START_RULE
 from arm4dof.envs.logs.provenance import RECORD_KEYS, from_parquet_metadata, mcap_metadata
 from arm4dof.errors import CampaignError
-from arm4dof.experiments.campaign.dataset import (GAIN_OPTIONS, SCHEMA, VECTORS, RunDataset, campaign_provenance,
-                                                  flatten_row)
+from arm4dof.experiments.campaign.dataset import (GAIN_OPTIONS, SCHEMA, VECTORS, VOLATILE, RunDataset,
+                                                  campaign_provenance, flatten_row, one_row_per_run)
+from arm4dof.experiments.campaign.driver import run_campaign
 from arm4dof.experiments.campaign.report import write_report
 from arm4dof.experiments.campaign.runspec import RunSpec
+from arm4dof.experiments.campaign.spec import parse_spec
+from arm4dof.experiments.cli import main
 
 ENDS = ((1.2, 0.6, 1.1), (1.1, 0.5, 1.0))
 
@@ -120,3 +127,66 @@ def test_report_reads_the_flat_columns(out) -> None:
     assert ("The median RMS tip error is lowest for `velocity` (2.5 mm) and highest for `acceleration` (5.5 mm); the "
             "median electrical energy is lowest for `acceleration` (5.5 J) and highest for `velocity` (8.5 J).") in text
     assert "All 6 runs ended with a finite error." in text and "2 logged" in text
+
+
+TINY = """
+[campaign]
+name = "tiny"
+[sweep]
+controller = "velocity"
+duration_s = 0.02
+noise_rad = 0.01
+seed = { count = 16 }
+"""
+
+
+def test_the_dataset_has_one_row_per_run_whatever_parts_exist(tmp_path) -> None:
+    """Parts of two chunkings of one spec (as two campaigns at once left them) read as one row per run."""
+    spec = parse_spec(tomllib.loads(TINY))
+    run_campaign(spec, out_dir=tmp_path / "a", workers=0, bar=False)  # one chunk of 16
+    run_campaign(spec, out_dir=tmp_path / "b", workers=2, nthread=1, bar=False)  # two chunks of 8
+    for part in RunDataset(tmp_path / "b" / "runs").parts():
+        shutil.copy(part, tmp_path / "a" / "runs")
+    assert pq.read_table(tmp_path / "a" / "runs").num_rows == 32  # what a plain reader sees
+    rows = RunDataset(tmp_path / "a" / "runs").read()
+    assert rows.num_rows == 16 and sorted(rows.column("run_id").to_pylist()) == sorted(r.run_id for r in spec.runs)
+    (tmp_path / "tiny.toml").write_text(TINY)
+    assert main(["campaign", str(tmp_path / "tiny.toml"), "--out", str(tmp_path / "a"), "--resume",
+                 "--workers", "0"]) == 0
+    assert "16 runs" in (tmp_path / "a" / "summary.md").read_text()
+
+
+def test_differing_rows_of_one_run_are_an_error_naming_them(tmp_path) -> None:
+    spec = parse_spec(tomllib.loads(TINY))
+    run_campaign(spec, out_dir=tmp_path, workers=0, bar=False)
+    data = RunDataset(tmp_path / "runs")
+    (part,) = data.parts()
+    table = pq.read_table(part)
+    energy = table.column("electrical_energy_j").to_pylist()
+    energy[3] *= 1 + 1e-12
+    changed = table.set_column(table.schema.get_field_index("electrical_energy_j"), "electrical_energy_j",
+                               pa.array(energy))
+    pq.write_table(changed.slice(2, 3), tmp_path / "runs" / "part-zcopy.parquet")
+    with pytest.raises(CampaignError, match=f"two different rows for run {table['run_id'][3]} "
+                                            rf"\({part.name} and part-zcopy.parquet\).*electrical_energy_j"):
+        data.read()
+    with pytest.raises(CampaignError, match="two different rows"):
+        data.done_ids()
+
+
+def test_rows_of_one_run_merge_when_only_the_chunk_differs(out) -> None:
+    """A run in two parts is one row, the first part's; a column unknown here is compared like the others."""
+    data = RunDataset(out / "runs")
+    again = pq.read_table(data.parts()[0]).slice(0, 2)
+    again = again.set_column(again.schema.get_field_index("chunk_id"), "chunk_id", pa.array(["c3", "c3"]))
+    pq.write_table(again, out / "runs" / "part-c3.parquet")
+    rows = data.read()
+    assert rows.num_rows == 6 and rows.column("run_id").to_pylist() == [r.run_id for r in _runs()]
+    assert rows.column("chunk_id").to_pylist()[:2] == [None, None]  # kept from part-c1, written without one
+    table = pa.table({"run_id": ["x", "y", "x"], "status": ["ok", "ok", "failed"], VOLATILE[1]: [1.0, 2.0, 3.0]})
+    with pytest.raises(CampaignError, match=r"run x \(p1 and p3\): they differ in status"):
+        one_row_per_run(table, ["p1", "p2", "p3"])
+    same = table.set_column(1, "status", pa.array(["ok", "ok", "ok"]))
+    assert one_row_per_run(same).column(VOLATILE[1]).to_pylist() == [1.0, 2.0]
+    nan = pa.table({"run_id": ["x", "x"], "v": [float("nan"), float("nan")]})
+    assert one_row_per_run(nan).num_rows == 1

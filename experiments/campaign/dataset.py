@@ -4,6 +4,8 @@ Files are ``<out>/runs/part-<chunk id>.parquet``. Each is written to a hidden
 temporary file and moved into place with :func:`os.replace`, so a killed
 campaign never leaves a half-written part: a run is either done (its row is in
 a part) or not started. ``--resume`` reads the done run ids and skips them.
+:meth:`RunDataset.read` gives one row per run id whatever parts exist: a run found in
+two parts (two chunkings of one spec) is one row if its rows agree, and an error if not.
 
 **Columns** (:data:`SCHEMA`): every column is a scalar, so that pandas and pyarrow can
 group by any of them. A vector of n components (:data:`VECTORS`) is stored as n float
@@ -41,11 +43,12 @@ from arm4dof.assets import load_model
 from arm4dof.envs.core.task import START_RULE
 from arm4dof.envs.logs.provenance import from_parquet_metadata, parquet_metadata, provenance
 
+from .dedupe import VOLATILE, one_row_per_run
 from .runspec import METRIC_KEYS, RunSpec
 from .spec_values import N_JOINTS, CampaignError
 
-__all__ = ["SCHEMA", "VECTORS", "GAIN_OPTIONS", "RunDataset", "campaign_provenance",
-           "flatten_row", "numeric_options"]
+__all__ = ["SCHEMA", "VECTORS", "GAIN_OPTIONS", "VOLATILE", "RunDataset", "campaign_provenance",
+           "flatten_row", "numeric_options", "one_row_per_run"]
 
 _F, _I, _S, _B = pa.float64(), pa.int64(), pa.string(), pa.bool_()
 
@@ -176,11 +179,17 @@ class RunDataset:
         return sorted(self.root.glob("part-*.parquet")) if self.root.is_dir() else []
 
     def done_ids(self) -> set[str]:
-        """Run ids that already have a row."""
-        ids: set[str] = set()
+        """Run ids that already have a row.
+
+        Raises:
+            CampaignError: If two parts hold differing rows for one run (see :meth:`read`).
+        """
+        ids: list[str] = []
         for part in self.parts():
-            ids.update(pq.read_table(part, columns=["run_id"]).column("run_id").to_pylist())
-        return ids
+            ids += pq.read_table(part, columns=["run_id"]).column("run_id").to_pylist()
+        if len(set(ids)) < len(ids):
+            self.read()  # a run in two parts: its rows must agree
+        return set(ids)
 
     def provenance(self) -> dict[str, Any] | None:
         """The provenance record of the first part (``None`` without parts or metadata)."""
@@ -188,11 +197,21 @@ class RunDataset:
         return from_parquet_metadata(pq.read_schema(parts[0]).metadata) if parts else None
 
     def read(self) -> pa.Table:
-        """Every row of every part, with the first part's schema metadata (empty :data:`SCHEMA` if none)."""
+        """One row per run id from all parts, with the first part's schema metadata (empty :data:`SCHEMA` if none).
+
+        Rows keep the order of the parts (sorted by name). A run found in several parts
+        (parts of two chunkings of one spec) keeps its row from the first of them, provided
+        its rows agree in every column but :data:`VOLATILE`; see :func:`one_row_per_run`.
+
+        Raises:
+            CampaignError: If rows of one run differ; the message names the run, the columns and the parts.
+        """
         parts = self.parts()
         if not parts:
             return SCHEMA.empty_table()
-        table = pa.concat_tables([pq.read_table(p, schema=SCHEMA) for p in parts])
+        tables = [pq.read_table(p, schema=SCHEMA) for p in parts]
+        sources = [p.name for p, t in zip(parts, tables) for _ in range(t.num_rows)]
+        table = one_row_per_run(pa.concat_tables(tables), sources)
         return table.replace_schema_metadata(pq.read_schema(parts[0]).metadata)
 
     def remove_temporaries(self) -> int:
