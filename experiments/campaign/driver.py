@@ -2,6 +2,7 @@
 
 Layout of the output directory::
 
+    .lock             held while a campaign runs here (outdir.OutputLock); its text is the holder's PID
     spec.toml         the spec as given (first run)
     runs/part-*.parquet   the dataset, one part per finished chunk (dataset.RunDataset); each part's
                           schema metadata holds the campaign's provenance (dataset.campaign_provenance)
@@ -21,6 +22,7 @@ from arm4dof.errors import OutputDirError
 
 from .backends import DEFAULT_RUNNER, Chunk, execute, usable_cpus
 from .dataset import RunDataset, campaign_provenance
+from .outdir import OutputLock
 from .progress import Progress
 from .report import write_report
 from .runspec import RunSpec
@@ -114,6 +116,9 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                  bar: bool | None = None) -> CampaignResult:
     """Run every run of ``spec`` not yet in ``out_dir``'s dataset, then write the report.
 
+    ``out_dir`` is locked for the whole call (:class:`~.outdir.OutputLock`): a second campaign
+    there fails at once, and a killed one leaves it unlocked.
+
     Args:
         spec: The validated campaign.
         out_dir: Output directory (created).
@@ -128,32 +133,33 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         bar: Draw the progress bar; default when stderr is a terminal.
 
     Raises:
+        OutputDirBusy: If another live campaign holds ``out_dir`` (the message names its PID).
         CampaignError: If ``out_dir`` holds another campaign, or one without ``resume``, or a chunk fails.
     """
     start = time.perf_counter()
     out = Path(out_dir)
-    data = RunDataset(out / "runs")
-    pending, resumed = _pending(spec, data, resume=resume, out=out)
-    out.mkdir(parents=True, exist_ok=True)
-    data.remove_temporaries()
-    if spec_text is not None and not (out / "spec.toml").exists():
-        (out / "spec.toml").write_text(spec_text, encoding="utf-8")
-    workers = default_workers() if workers is None else workers
-    nthread = default_threads(backend, workers) if nthread is None else nthread
-    record = campaign_provenance(spec.name, spec_text)
-    progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
-    try:
-        for (chunk_id, runs), rows in execute(make_chunks(pending, spec.chunk_runs, workers=workers), backend=backend,
-                                              workers=workers, nthread=nthread, runner=runner,
-                                              mcap_dir=str(out / "mcap"), ray_address=ray_address):
-            for row in rows:
-                row["chunk_id"] = chunk_id
-            data.write_chunk(chunk_id, rows, provenance=record)
-            progress.advance(len(runs))
-    finally:
-        progress.close(str(out))
-    ran = time.perf_counter()
-    files = write_report(data.read(), out, name=spec.name)
+    with OutputLock(out):
+        data = RunDataset(out / "runs")
+        pending, resumed = _pending(spec, data, resume=resume, out=out)
+        data.remove_temporaries()
+        if spec_text is not None and not (out / "spec.toml").exists():
+            (out / "spec.toml").write_text(spec_text, encoding="utf-8")
+        workers = default_workers() if workers is None else workers
+        nthread = default_threads(backend, workers) if nthread is None else nthread
+        record = campaign_provenance(spec.name, spec_text)
+        progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
+        try:
+            for (chunk_id, runs), rows in execute(make_chunks(pending, spec.chunk_runs, workers=workers),
+                                                  backend=backend, workers=workers, nthread=nthread, runner=runner,
+                                                  mcap_dir=str(out / "mcap"), ray_address=ray_address):
+                for row in rows:
+                    row["chunk_id"] = chunk_id
+                data.write_chunk(chunk_id, rows, provenance=record)
+                progress.advance(len(runs))
+        finally:
+            progress.close(str(out))
+        ran = time.perf_counter()
+        files = write_report(data.read(), out, name=spec.name)
     return CampaignResult(out_dir=out, total=len(spec.runs), new=progress.new, resumed=resumed,
                           report_files=tuple(files), run_wall_s=ran - start,
                           report_wall_s=time.perf_counter() - ran)

@@ -1,0 +1,83 @@
+"""One campaign per output directory: an advisory lock that names its holder and dies with it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from arm4dof.experiments.campaign.driver import run_campaign
+from arm4dof.experiments.campaign.outdir import OutputDirBusy, OutputLock
+from arm4dof.experiments.campaign.spec import parse_spec
+from arm4dof.experiments.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TINY = """
+[campaign]
+name = "tiny"
+[sweep]
+controller = "velocity"
+duration_s = 0.02
+noise_rad = 0.01
+seed = { count = 16 }
+"""
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def alive(pid: int) -> bool:
+    """``pid`` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_second_campaign_on_a_locked_directory_fails_at_once_naming_the_holder(tmp_path, capsys) -> None:
+    specs = [write(tmp_path / "tiny.toml", TINY), write(tmp_path / "other.toml", TINY.replace("16", "8"))]
+    out = tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
+                               "from arm4dof.experiments.campaign.outdir import OutputLock\n"
+                               f"with OutputLock({str(out)!r}):\n    print('locked', flush=True); time.sleep(60)"],
+                              cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        for spec in specs:  # the same spec, and another one
+            began = time.monotonic()
+            assert main(["campaign", str(spec), "--out", str(out), "--workers", "0"]) == 2
+            assert time.monotonic() - began < 5
+            assert f"in use by another campaign (PID {holder.pid}" in capsys.readouterr().err
+        assert not (out / "runs").exists()
+    finally:
+        holder.kill()  # the kernel drops the lock of a killed holder
+        holder.wait()
+    assert run_campaign(parse_spec(tomllib.loads(TINY)), out_dir=out, workers=0, bar=False).new == 16
+    with OutputLock(out), pytest.raises(OutputDirBusy, match=f"PID {os.getpid()}"):
+        run_campaign(parse_spec(tomllib.loads(TINY)), out_dir=out, workers=0, resume=True, bar=False)
+
+
+def test_a_forked_child_does_not_keep_the_lock(tmp_path) -> None:
+    ready_r, ready_w = os.pipe()
+    with OutputLock(tmp_path):
+        pid = os.fork()
+        if pid == 0:  # the child outlives the parent's hold
+            os.write(ready_w, b"x")  # past fork's hooks
+            time.sleep(3)
+            os._exit(0)
+        assert os.read(ready_r, 1) == b"x"
+    try:
+        with OutputLock(tmp_path):  # free again although the child still has the memory of it
+            assert alive(pid)
+    finally:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
