@@ -11,7 +11,8 @@ forked on Linux when this process runs no other Python thread (a forked worker
 starts with every module imported and the kernels loaded by the runner's
 ``warm_up`` in this process), else spawned (each worker then imports the modules
 and loads the kernels itself); see :func:`pool_context`. Start-up times are in
-``docs/performance.md``.
+``docs/performance.md``. A worker never outlives this process, and SIGINT and SIGTERM
+are this process's to handle (:mod:`~arm4dof.experiments.campaign.workers`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from typing import Any
 
 from .runspec import RunSpec
 from .spec_values import CampaignError
+from .workers import ParentWatch, init_worker, stop_workers
 
 __all__ = ["BACKENDS", "DEFAULT_RUNNER", "Chunk", "run_chunk_task", "execute", "init_ray", "pool_context",
            "usable_cpus"]
@@ -74,6 +76,9 @@ def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int
         runner: ``module:function`` stepping a chunk.
         mcap_dir: Directory of the MCAP logs of the runs marked ``mcap``.
         ray_address: Address of an existing Ray cluster; default ``RAY_ADDRESS``, else a local instance.
+
+    Closing the generator early (an interrupt, a failed chunk) stops the local workers at
+    once (:func:`~.workers.stop_workers`) and cancels the Ray tasks.
 
     Raises:
         CampaignError: On a bad option, a missing Ray, or a chunk that failed.
@@ -126,14 +131,6 @@ def usable_cpus() -> list[int]:
     return list(range(os.cpu_count() or 1))
 
 
-def _pin_worker(counter: Any, cpus: list[int]) -> None:
-    """Pool initializer: pin this worker to the next CPU of ``cpus`` (``counter`` hands them out)."""
-    with counter.get_lock():
-        index = counter.value
-        counter.value += 1
-    os.sched_setaffinity(0, {cpus[index % len(cpus)]})
-
-
 def _warm_up(runner: str, chunks: Sequence[Chunk]) -> None:
     """Call the runner module's ``warm_up(runs)``, if it has one, on one run of each chunk."""
     warm = getattr(import_module(runner.split(":")[0]), "warm_up", None)
@@ -150,13 +147,14 @@ def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator
     idles, which makes chunk times spread (``docs/performance.md``).
     """
     context, cpus = pool_context(), usable_cpus()
-    if context.get_start_method() == "fork":  # forked workers inherit what this process loaded
+    fork = context.get_start_method() == "fork"
+    if fork:  # forked workers inherit what this process loaded
         _warm_up(task["runner"], chunks)
     pin = hasattr(os, "sched_setaffinity") and 1 < workers <= len(cpus)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                               initializer=_pin_worker if pin else None,
-                               initargs=(context.Value("i", 0), cpus) if pin else ())
-    todo, running = list(reversed(chunks)), {}
+    watch = ParentWatch(fork=fork)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_worker,
+                               initargs=watch.initargs() + ((context.Value("i", 0), cpus) if pin else ()))
+    todo, running, finished = list(reversed(chunks)), {}, False
     try:
         while todo or running:
             while todo and len(running) < 2 * workers:
@@ -166,8 +164,12 @@ def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator
             for future in done:
                 chunk = running.pop(future)
                 yield chunk, _guarded(chunk, future.result)
+        finished = True
     finally:
+        if not finished:  # interrupted, a chunk failed, or the caller stopped: the chunks in flight are dropped
+            stop_workers(pool)
         pool.shutdown(wait=True, cancel_futures=True)
+        watch.close()
 
 
 def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int,

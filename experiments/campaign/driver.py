@@ -12,6 +12,7 @@ Layout of the output directory::
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import time
@@ -117,7 +118,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
     """Run every run of ``spec`` not yet in ``out_dir``'s dataset, then write the report.
 
     ``out_dir`` is locked for the whole call (:class:`~.outdir.OutputLock`): a second campaign
-    there fails at once, and a killed one leaves it unlocked.
+    there fails at once, and a killed one leaves it unlocked. If the call is interrupted or a
+    chunk fails, the local workers are stopped at once; the chunks written so far stay.
 
     Args:
         spec: The validated campaign.
@@ -148,14 +150,15 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         nthread = default_threads(backend, workers) if nthread is None else nthread
         record = campaign_provenance(spec.name, spec_text)
         progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
+        chunks = execute(make_chunks(pending, spec.chunk_runs, workers=workers), backend=backend, workers=workers,
+                         nthread=nthread, runner=runner, mcap_dir=str(out / "mcap"), ray_address=ray_address)
         try:
-            for (chunk_id, runs), rows in execute(make_chunks(pending, spec.chunk_runs, workers=workers),
-                                                  backend=backend, workers=workers, nthread=nthread, runner=runner,
-                                                  mcap_dir=str(out / "mcap"), ray_address=ray_address):
-                for row in rows:
-                    row["chunk_id"] = chunk_id
-                data.write_chunk(chunk_id, rows, provenance=record)
-                progress.advance(len(runs))
+            with contextlib.closing(chunks):  # stops the workers here, not whenever the generator is collected
+                for (chunk_id, runs), rows in chunks:
+                    for row in rows:
+                        row["chunk_id"] = chunk_id
+                    data.write_chunk(chunk_id, rows, provenance=record)
+                    progress.advance(len(runs))
         finally:
             progress.close(str(out))
         ran = time.perf_counter()

@@ -1,0 +1,132 @@
+"""Local worker processes that never outlive the campaign that started them.
+
+Each of these ends a worker whose parent is gone, within :data:`PARENT_POLL_S` at most:
+
+* On Linux, ``prctl(PR_SET_PDEATHSIG, SIGKILL)``: the kernel kills the worker as soon as
+  its parent exits, even by SIGKILL (a parent that died before the call is caught by
+  comparing ``os.getppid()`` with the PID it had).
+* A watch thread: a forked worker waits on the read end of a pipe whose write end only
+  the parent keeps (:class:`ParentWatch`); the read end turns readable (end of file) when
+  the parent is gone, however it died, and the worker then kills itself. A spawned worker,
+  which does not inherit the pipe, checks ``os.getppid()`` every :data:`PARENT_POLL_S`.
+
+Signals: a worker ignores SIGINT (a Ctrl-C at a terminal goes to the whole process group,
+and the parent decides what to do) and takes SIGTERM's default action, so that
+:func:`stop_workers` ends it at once, with no traceback. A worker killed in a chunk leaves
+no row (the parent writes rows) and only a staging directory of logs
+(:mod:`~arm4dof.experiments.campaign.outdir`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import select
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+__all__ = ["PARENT_POLL_S", "ParentWatch", "init_worker", "start_parent_watch", "stop_workers"]
+
+#: Longest time a worker takes to notice, without the kernel's help, that its parent is gone [s].
+PARENT_POLL_S = 0.5
+
+#: ``prctl`` option: the signal a process gets when its parent exits (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
+
+
+class ParentWatch:
+    """The pipe a pool's forked workers watch (``fork=False``: none, the workers poll their parent PID).
+
+    Made in the parent before the pool; :meth:`close` it once every worker has exited.
+    """
+
+    def __init__(self, *, fork: bool) -> None:
+        self.parent_pid = os.getpid()
+        self.read_fd, self.write_fd = os.pipe() if fork else (None, None)
+
+    def initargs(self) -> tuple[int, int | None, int | None]:
+        """What :func:`init_worker` takes first: the parent's PID and the two ends of the pipe."""
+        return self.parent_pid, self.read_fd, self.write_fd
+
+    def close(self) -> None:
+        """Close the parent's ends of the pipe."""
+        for fd in (self.read_fd, self.write_fd):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self.read_fd = self.write_fd = None
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGKILL this process when its parent exits (a no-op elsewhere)."""
+    if not sys.platform.startswith("linux"):
+        return
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+
+
+def _watch(parent_pid: int, read_fd: int | None) -> None:
+    """Kill this process once the pipe from the parent ends, or its parent PID changes."""
+    while True:
+        if read_fd is not None:
+            ready = select.select([read_fd], [], [], PARENT_POLL_S)[0]
+        else:
+            time.sleep(PARENT_POLL_S)
+            ready = []
+        if ready or os.getppid() != parent_pid:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+
+def start_parent_watch(parent_pid: int, read_fd: int | None, *, pdeathsig: bool = True) -> threading.Thread:
+    """Start the daemon thread of :func:`_watch` (and, with ``pdeathsig``, the kernel's watch);
+    kill this process now if its parent is already gone."""
+    if pdeathsig:
+        _die_with_parent()
+    if os.getppid() != parent_pid:
+        os.kill(os.getpid(), signal.SIGKILL)
+    thread = threading.Thread(target=_watch, args=(parent_pid, read_fd), name="parent-watch", daemon=True)
+    thread.start()
+    return thread
+
+
+def init_worker(parent_pid: int, read_fd: int | None, write_fd: int | None,
+                counter: Any = None, cpus: list[int] | None = None) -> None:
+    """Pool initializer: the signals and the parent watch above; pin to a CPU when ``counter`` is given.
+
+    ``read_fd``/``write_fd`` are the :class:`ParentWatch` pipe as a forked worker inherits it
+    (``None`` for a spawned one); the worker closes its copy of the write end. With
+    ``counter`` (a shared ``multiprocessing.Value``) the worker takes the next CPU of ``cpus``.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if write_fd is not None:
+        os.close(write_fd)
+    start_parent_watch(parent_pid, read_fd)
+    if counter is not None:
+        with counter.get_lock():
+            index = counter.value
+            counter.value += 1
+        os.sched_setaffinity(0, {cpus[index % len(cpus)]})
+
+
+def stop_workers(pool: Any, timeout_s: float = 2.0) -> None:
+    """End a ``ProcessPoolExecutor``'s workers now, chunks in flight or not.
+
+    SIGTERM first, then SIGKILL for any still alive after ``timeout_s``. The executor has
+    no public call for this before Python 3.14, so its ``_processes`` map is read.
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        with contextlib.suppress(OSError, ValueError):
+            proc.terminate()
+    deadline = time.monotonic() + timeout_s
+    for proc in procs:
+        with contextlib.suppress(OSError, ValueError, AssertionError):
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout_s)

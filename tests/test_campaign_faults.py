@@ -1,0 +1,164 @@
+"""Campaigns under faults: a killed parent, SIGTERM and Ctrl-C.
+Checked with real processes and signals and /proc."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from arm4dof.experiments.campaign.dataset import RunDataset
+from arm4dof.experiments.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "experiments", "campaign"]
+
+# Chunks of 4 logged runs of 1 s: a few seconds each, so that signals land inside chunks.
+SLOW = """
+[campaign]
+name = "slow"
+chunk_runs = 4
+mcap = "all"
+[sweep]
+controller = "velocity"
+duration_s = 1.0
+noise_rad = 0.01
+seed = { count = 24 }
+"""
+
+TINY = """
+[campaign]
+name = "tiny"
+[sweep]
+controller = "velocity"
+duration_s = 0.02
+noise_rad = 0.01
+seed = { count = 16 }
+"""
+
+
+def children(pid: int) -> list[int]:
+    """PIDs whose parent is ``pid``, from /proc."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """``pid`` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def wait_gone(pids: list[int], timeout_s: float) -> list[int]:
+    """Wait up to ``timeout_s`` for ``pids`` to end; return those still alive."""
+    deadline = time.monotonic() + timeout_s
+    while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    left = [p for p in pids if alive(p)]
+    for pid in left:  # do not leave them behind when the test fails
+        os.kill(pid, signal.SIGKILL)
+    return left
+
+
+def start(tmp_path: Path, text: str, *args: str) -> tuple[subprocess.Popen, Path, Path]:
+    """A campaign CLI in a process group of its own, with two local workers."""
+    spec, out = tmp_path / "spec.toml", tmp_path / "out"
+    spec.write_text(text)
+    proc = subprocess.Popen([*CLI, str(spec), "--out", str(out), "--workers", "2", "--threads", "1", *args],
+                            cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    return proc, spec, out
+
+
+def wait_for_parts(proc: subprocess.Popen, out: Path, n: int = 1, timeout_s: float = 120) -> list[int]:
+    """Wait until ``n`` parts are written; return the campaign's worker PIDs."""
+    deadline = time.monotonic() + timeout_s
+    while len(RunDataset(out / "runs").parts()) < n and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None, proc.stderr.read()
+    workers = children(proc.pid)
+    assert len(workers) == 2, workers
+    return workers
+
+
+def test_workers_die_within_2_s_of_a_killed_campaign(tmp_path) -> None:
+    proc, spec, out = start(tmp_path, SLOW)
+    try:
+        workers = wait_for_parts(proc, out)
+        time.sleep(0.5)  # inside the next chunks
+        proc.kill()  # the parent only, as kill -9 PID does
+    finally:
+        proc.wait(timeout=10)
+    assert wait_gone(workers, 2.0) == [], "workers outlived their campaign"
+    assert main(["campaign", str(spec), "--out", str(out), "--resume", "--workers", "2", "--threads", "1"]) == 0
+    rows = RunDataset(out / "runs").read().to_pylist()
+    assert len(rows) == 24 == len({r["run_id"] for r in rows})
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT", "SIGINT twice to the group"])
+def test_a_signal_keeps_the_chunks_stops_the_workers_and_prints_no_traceback(tmp_path, how) -> None:
+    proc, spec, out = start(tmp_path, SLOW)
+    try:
+        workers = wait_for_parts(proc, out)
+        signum = signal.SIGTERM if how == "SIGTERM" else signal.SIGINT
+        sent = time.monotonic()
+        if "group" in how:  # Ctrl-C, Ctrl-C at a terminal
+            os.killpg(proc.pid, signum)
+            time.sleep(0.3)
+            os.killpg(proc.pid, signum)
+        else:
+            os.kill(proc.pid, signum)
+        _, err = proc.communicate(timeout=30)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert wait_gone(workers, 2.0) == []
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert f"interrupted by {signum.name}" in err
+    codes = (128 + signum, -signal.SIGINT) if "twice" in how else (128 + signum,)  # a 2nd Ctrl-C while exiting
+    assert proc.returncode in codes, err
+    assert took < 10, f"took {took:.1f} s to stop"
+    done = RunDataset(out / "runs").done_ids()
+    assert done, "the finished chunks were lost"
+    assert main(["campaign", str(spec), "--out", str(out), "--resume", "--workers", "0", "--threads", "1"]) == 0
+    assert len(RunDataset(out / "runs").read()) == 24
+
+
+def test_the_parent_watch_ends_a_worker_without_the_kernels_help(tmp_path) -> None:
+    """Without PR_SET_PDEATHSIG: the pipe's end kills the watcher; so does a new parent PID."""
+    watch = "from arm4dof.experiments.campaign.workers import start_parent_watch as w; import os, time; "
+    read_fd, write_fd = os.pipe()
+    child = subprocess.Popen([sys.executable, "-c", watch + f"w(os.getppid(), {read_fd}, pdeathsig=False); "
+                              "time.sleep(60)"], cwd=ROOT, pass_fds=(read_fd,))
+    os.close(read_fd)
+    time.sleep(1.5)
+    assert child.poll() is None, "the watcher ended with its parent alive"
+    os.close(write_fd)  # what the parent's death does to the pipe
+    assert child.wait(timeout=2) == -signal.SIGKILL
+    pid_file = tmp_path / "pid"  # no pipe: a spawned worker's parent dies, it is reparented
+    code = watch + f"w(os.getppid(), None, pdeathsig=False); open({str(pid_file)!r}, 'w').write(str(os.getpid())); " \
+                   "time.sleep(60)"
+    middle = subprocess.Popen([sys.executable, "-c", "import subprocess, sys, time; "
+                               f"subprocess.Popen([sys.executable, '-c', {code!r}]); time.sleep(60)"], cwd=ROOT)
+    deadline = time.monotonic() + 60
+    while not (pid_file.exists() and pid_file.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    middle.kill()
+    middle.wait()
+    assert wait_gone([int(pid_file.read_text())], 2.0) == []
