@@ -1,5 +1,5 @@
-"""Campaigns under faults: a killed parent, SIGTERM and Ctrl-C.
-Checked with real processes and signals and /proc."""
+"""Campaigns under faults: a killed parent, SIGTERM and Ctrl-C, a killed or failed chunk's logs.
+Checked with real processes and signals, /proc and the official MCAP reader."""
 
 from __future__ import annotations
 
@@ -8,11 +8,15 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
+from arm4dof.experiments.campaign.backends import run_chunk_task
 from arm4dof.experiments.campaign.dataset import RunDataset
+from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,7 +99,15 @@ def wait_for_parts(proc: subprocess.Popen, out: Path, n: int = 1, timeout_s: flo
     return workers
 
 
-def test_workers_die_within_2_s_of_a_killed_campaign(tmp_path) -> None:
+def complete(path: Path) -> int:
+    """Messages of an MCAP file read with the official reader, summary and footer required."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None, f"{path} has no summary"
+        return sum(1 for _ in reader.iter_messages())
+
+
+def test_workers_die_within_2_s_of_a_killed_campaign_and_logs_appear_whole(tmp_path) -> None:
     proc, spec, out = start(tmp_path, SLOW)
     try:
         workers = wait_for_parts(proc, out)
@@ -104,9 +116,14 @@ def test_workers_die_within_2_s_of_a_killed_campaign(tmp_path) -> None:
     finally:
         proc.wait(timeout=10)
     assert wait_gone(workers, 2.0) == [], "workers outlived their campaign"
+    for log in (out / "mcap").glob("*.mcap"):  # a log under its final name is complete
+        complete(log)
     assert main(["campaign", str(spec), "--out", str(out), "--resume", "--workers", "2", "--threads", "1"]) == 0
     rows = RunDataset(out / "runs").read().to_pylist()
     assert len(rows) == 24 == len({r["run_id"] for r in rows})
+    for row in rows:
+        assert complete(out / row["mcap_file"]) > 0
+    assert not list((out / "mcap").glob(".tmp-*")), "a staging directory was left"
 
 
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGINT", "SIGINT twice to the group"])
@@ -162,3 +179,16 @@ def test_the_parent_watch_ends_a_worker_without_the_kernels_help(tmp_path) -> No
     middle.kill()
     middle.wait()
     assert wait_gone([int(pid_file.read_text())], 2.0) == []
+
+
+def logging_failure(runs, *, nthread, mcap_dir=None):
+    """A runner that writes half a log for its first run, then fails."""
+    Path(mcap_dir, f"{runs[0].run_id}.mcap").write_bytes(b"\x89MCAP0\r\n half")
+    raise FloatingPointError("boom")
+
+
+def test_a_failed_chunk_leaves_no_log_under_its_final_name(tmp_path) -> None:
+    runs = parse_spec(tomllib.loads(TINY.replace('name = "tiny"', 'name = "tiny"\nmcap = "all"'))).runs[:2]
+    with pytest.raises(FloatingPointError):
+        run_chunk_task(list(runs), nthread=1, runner=f"{__name__}:logging_failure", mcap_dir=str(tmp_path))
+    assert list(tmp_path.iterdir()) == []

@@ -28,6 +28,7 @@ from multiprocessing import get_context
 from multiprocessing.context import BaseContext
 from typing import Any
 
+from .outdir import publish_logs, staged_logs
 from .runspec import RunSpec
 from .spec_values import CampaignError
 from .workers import ParentWatch, init_worker, stop_workers
@@ -47,18 +48,23 @@ Chunk = tuple[str, list[RunSpec]]
 
 def run_chunk_task(runs: list[RunSpec], *, nthread: int, runner: str = DEFAULT_RUNNER,
                    mcap_dir: str | None = None) -> list[dict[str, Any]]:
-    """Step one chunk with ``runner`` (which logs its MCAP runs into ``mcap_dir`` as it steps them)
-    and return one row per run.
+    """Step one chunk with ``runner`` and return one row per run.
+
+    The runner logs the chunk's MCAP runs into a staging directory in ``mcap_dir`` as it
+    steps them; once it has returned, each complete log is moved to ``mcap_dir`` and its
+    row's ``mcap_file`` points there (:mod:`~arm4dof.experiments.campaign.outdir`).
 
     Raises:
         RuntimeError: If the runner returns rows that do not match ``runs`` one to one.
     """
     module, name = runner.split(":")
     start = time.perf_counter()
-    rows = getattr(import_module(module), name)(runs, nthread=nthread, mcap_dir=mcap_dir)
+    with staged_logs(mcap_dir, logged=any(r.mcap for r in runs)) as staging:
+        rows = getattr(import_module(module), name)(runs, nthread=nthread, mcap_dir=staging)
+        if [r.get("run_id") for r in rows] != [r.run_id for r in runs]:
+            raise RuntimeError(f"{runner} returned {len(rows)} rows for {len(runs)} runs, or out of order")
+        publish_logs(rows, staging, mcap_dir)
     wall_s = time.perf_counter() - start
-    if [r.get("run_id") for r in rows] != [r.run_id for r in runs]:
-        raise RuntimeError(f"{runner} returned {len(rows)} rows for {len(runs)} runs, or out of order")
     for row in rows:
         row["chunk_wall_time_s"] = wall_s
     return rows

@@ -7,6 +7,7 @@ Layout of the output directory::
     runs/part-*.parquet   the dataset, one part per finished chunk (dataset.RunDataset); each part's
                           schema metadata holds the campaign's provenance (dataset.campaign_provenance)
     mcap/<run_id>.mcap    the runs the spec marks for MCAP; the rows' mcap_file is this path, relative to out
+                          (written in mcap/.tmp-*/ and moved here when complete: outdir.publish_logs)
     summary.md, *.png     the report (report.write_report)
 """
 
@@ -23,7 +24,7 @@ from arm4dof.errors import OutputDirError
 
 from .backends import DEFAULT_RUNNER, Chunk, execute, usable_cpus
 from .dataset import RunDataset, campaign_provenance
-from .outdir import OutputLock
+from .outdir import OutputLock, remove_stale_logs
 from .progress import Progress
 from .report import write_report
 from .runspec import RunSpec
@@ -144,6 +145,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         data = RunDataset(out / "runs")
         pending, resumed = _pending(spec, data, resume=resume, out=out)
         data.remove_temporaries()
+        remove_stale_logs(out / "mcap")
         if spec_text is not None and not (out / "spec.toml").exists():
             (out / "spec.toml").write_text(spec_text, encoding="utf-8")
         workers = default_workers() if workers is None else workers

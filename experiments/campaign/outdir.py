@@ -1,4 +1,4 @@
-"""The campaign's output directory: one campaign at a time.
+"""The campaign's output directory: one campaign at a time, and MCAP logs that appear whole.
 
 **Lock.** :class:`OutputLock` takes an exclusive ``flock`` on ``<out>/.lock`` for as long as a
 campaign runs in ``<out>``, and writes its PID into the file. The kernel drops the lock when
@@ -7,12 +7,21 @@ worker processes forked from the holder close their copy at once (:func:`os.regi
 so the lock is the campaign's own and ends with it. A second campaign on a locked directory
 fails at once with :class:`OutputDirBusy`, which names the holder's PID. Without ``fcntl``
 (Windows) there is no lock.
+
+**Logs.** A chunk's runner writes its MCAP logs into a staging directory ``<mcap>/.tmp-*``
+(:func:`staged_logs`); when the chunk has finished, :func:`publish_logs` moves each complete
+log to ``<mcap>/<run_id>.mcap`` with :func:`os.replace`. A log under its final name was thus
+closed by the one process that wrote it; a killed chunk leaves only staging directories,
+which the next campaign in the directory removes (:func:`remove_stale_logs`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +32,13 @@ try:
 except ImportError:  # pragma: no cover - Windows
     fcntl = None
 
-__all__ = ["LOCK_NAME", "OutputDirBusy", "OutputLock"]
+__all__ = ["LOCK_NAME", "OutputDirBusy", "OutputLock", "staged_logs", "publish_logs", "remove_stale_logs"]
 
 #: The lock file inside the output directory.
 LOCK_NAME = ".lock"
+
+#: Prefix of the staging directories of MCAP logs.
+_STAGING = ".tmp-"
 
 #: Descriptors of the locks this process holds; a forked child closes its copies.
 _HELD: set[int] = set()
@@ -89,3 +101,58 @@ class OutputLock:
         with contextlib.suppress(OSError):
             os.ftruncate(fd, 0)
         os.close(fd)  # releases the lock
+
+
+@contextlib.contextmanager
+def staged_logs(mcap_dir: str | None, *, logged: bool = True) -> Iterator[str | None]:
+    """A fresh staging directory in ``mcap_dir`` for one chunk's logs, removed with what is left in it.
+
+    Yields ``mcap_dir`` itself when it is ``None`` or no run of the chunk is ``logged``.
+    """
+    if mcap_dir is None or not logged:
+        yield mcap_dir
+        return
+    Path(mcap_dir).mkdir(parents=True, exist_ok=True)
+    staging = tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-", dir=mcap_dir)
+    try:
+        yield staging
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _fsync(path: str | Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def publish_logs(rows: list[dict[str, Any]], staging: str | None, mcap_dir: str | None) -> None:
+    """Move the logs that ``rows`` name from ``staging`` to ``mcap_dir`` and point the rows at them.
+
+    Each log is flushed to disk, then renamed over any older log of its run; a row whose
+    ``mcap_file`` is not in ``staging`` is left alone.
+    """
+    if staging is None or staging == mcap_dir:
+        return
+    moved = False
+    for row in rows:
+        src = row.get("mcap_file")
+        if src is None or Path(src).resolve().parent != Path(staging).resolve():
+            continue
+        dest = Path(mcap_dir) / Path(src).name
+        _fsync(src)
+        os.replace(src, dest)
+        row["mcap_file"], moved = str(dest), True
+    if moved and os.name == "posix":
+        _fsync(mcap_dir)  # the renames themselves
+
+
+def remove_stale_logs(mcap_dir: str | Path) -> int:
+    """Delete the staging directories that killed chunks left in ``mcap_dir``; return how many."""
+    root = Path(mcap_dir)
+    stale = [p for p in root.glob(f"{_STAGING}*") if p.is_dir()] if root.is_dir() else []
+    for path in stale:
+        shutil.rmtree(path, ignore_errors=True)
+    return len(stale)
