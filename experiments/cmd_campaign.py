@@ -14,8 +14,9 @@ import sys
 from pathlib import Path
 
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, non_negative_int
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_int, positive_float
 from arm4dof.experiments.campaign.backends import BACKENDS
+from arm4dof.experiments.campaign.ray_connect import RAY_TIMEOUT_S
 from arm4dof.experiments.campaign.spec import load_spec
 
 __all__ = ["add_parser", "run"]
@@ -23,7 +24,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Declare ``arm4dof campaign SPEC [--out DIR] [--backend local|ray] [--workers N] [--threads N]``
-    ``[--ray-address ADDR] [--resume] [--json]``."""
+    ``[--ray-address ADDR] [--ray-timeout S] [--resume] [--json]``."""
     p = subparsers.add_parser(
         "campaign", help="run a sweep of reaches from a TOML spec",
         description="Sweep the reach over a TOML spec on the batched path, locally or on Ray: one Parquet "
@@ -40,6 +41,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="MuJoCo threads per chunk (default: CPUs / workers locally, 1 on Ray)")
     p.add_argument("--ray-address", default=None, metavar="ADDR",
                    help="existing Ray cluster (default $RAY_ADDRESS, else start a local instance)")
+    p.add_argument("--ray-timeout", type=positive_float, default=RAY_TIMEOUT_S, metavar="S",
+                   help=f"give up on a cluster that has not answered after S seconds (default {RAY_TIMEOUT_S:g})")
     p.add_argument("--resume", action="store_true", help="continue the campaign already in --out")
     add_json_flag(p)
     return p
@@ -51,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
     Raises:
         SpecError: If the spec is not valid TOML or has a bad key, type or value (exit status 2).
         OSError: If the spec cannot be read (exit status 1).
-        CampaignError: If ``--out`` holds another campaign or a chunk fails (exit status 1).
+        OutputDirError: If ``--out`` holds another spec's runs, runs without ``--resume``, or is in
+            use by another live campaign (exit status 2).
+        CampaignError: If a chunk fails, or the Ray cluster does not answer within ``--ray-timeout`` (exit status 1).
     """
     from arm4dof.experiments.campaign.driver import run_campaign  # pyarrow, tqdm: only when a campaign runs
 
@@ -59,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("results") / "campaigns" / spec.name
     result = run_campaign(spec, out_dir=out, backend=args.backend, workers=args.workers,
                           nthread=args.threads, resume=args.resume, ray_address=args.ray_address,
+                          ray_timeout_s=args.ray_timeout,
                           spec_text=args.spec.read_text(encoding="utf-8"))
     print(f"{result.total} runs ({result.new} new, {result.resumed} resumed) in {result.out_dir}; "
           f"report: {', '.join(p.name for p in result.report_files)}", file=sys.stderr if args.json else sys.stdout)

@@ -29,12 +29,13 @@ from multiprocessing.context import BaseContext
 from typing import Any
 
 from .outdir import publish_logs, staged_logs
+from .ray_connect import RAY_TIMEOUT_S, connect
 from .runspec import RunSpec
 from .spec_values import CampaignError
 from .workers import ParentWatch, init_worker, stop_workers
 
-__all__ = ["BACKENDS", "DEFAULT_RUNNER", "Chunk", "run_chunk_task", "execute", "init_ray", "pool_context",
-           "usable_cpus"]
+__all__ = ["BACKENDS", "DEFAULT_RUNNER", "RAY_TIMEOUT_S", "Chunk", "run_chunk_task", "execute", "init_ray",
+           "pool_context", "usable_cpus"]
 
 #: Backend names accepted by ``--backend``.
 BACKENDS = ("local", "ray")
@@ -71,7 +72,8 @@ def run_chunk_task(runs: list[RunSpec], *, nthread: int, runner: str = DEFAULT_R
 
 
 def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int, runner: str = DEFAULT_RUNNER,
-            mcap_dir: str | None = None, ray_address: str | None = None) -> Iterator[tuple[Chunk, list[dict]]]:
+            mcap_dir: str | None = None, ray_address: str | None = None,
+            ray_timeout_s: float = RAY_TIMEOUT_S) -> Iterator[tuple[Chunk, list[dict]]]:
     """Run every chunk on ``backend`` and yield each with its rows as it finishes.
 
     Args:
@@ -82,12 +84,13 @@ def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int
         runner: ``module:function`` stepping a chunk.
         mcap_dir: Directory of the MCAP logs of the runs marked ``mcap``.
         ray_address: Address of an existing Ray cluster; default ``RAY_ADDRESS``, else a local instance.
+        ray_timeout_s: Longest wait for that cluster to answer [s] (:func:`init_ray`).
 
     Closing the generator early (an interrupt, a failed chunk) stops the local workers at
     once (:func:`~.workers.stop_workers`) and cancels the Ray tasks.
 
     Raises:
-        CampaignError: On a bad option, a missing Ray, or a chunk that failed.
+        CampaignError: On a bad option, a missing Ray, an unreachable cluster, or a chunk that failed.
     """
     if backend not in BACKENDS:
         raise CampaignError(f"--backend must be one of {list(BACKENDS)}, got {backend!r}")
@@ -95,7 +98,7 @@ def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int
         raise CampaignError(f"--workers and --threads must be >= 0, got {workers} and {nthread}")
     task = {"nthread": nthread, "runner": runner, "mcap_dir": mcap_dir}
     if backend == "ray":
-        yield from _ray(chunks, task, workers=workers, address=ray_address)
+        yield from _ray(chunks, task, workers=workers, address=ray_address, timeout_s=ray_timeout_s)
     elif workers == 0:
         for chunk in chunks:
             yield chunk, _guarded(chunk, lambda c=chunk: run_chunk_task(c[1], **task))
@@ -178,8 +181,8 @@ def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator
         watch.close()
 
 
-def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int,
-         address: str | None) -> Iterator[tuple[Chunk, list[dict]]]:
+def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int, address: str | None,
+         timeout_s: float = RAY_TIMEOUT_S) -> Iterator[tuple[Chunk, list[dict]]]:
     """Ray tasks, one per chunk, on an existing cluster or a local instance started here."""
     try:
         import ray
@@ -187,7 +190,7 @@ def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int,
         raise CampaignError("--backend ray needs the ray package: pip install 'ray[default]'") from None
     started = not ray.is_initialized()
     if started:
-        init_ray(address=address or os.environ.get("RAY_ADDRESS"), workers=workers)
+        init_ray(address=address or os.environ.get("RAY_ADDRESS"), workers=workers, timeout_s=timeout_s)
     remote = ray.remote(num_cpus=max(1, task["nthread"]))(run_chunk_task)
     pending = {remote.remote(chunk[1], **task): chunk for chunk in chunks}
     try:
@@ -202,14 +205,18 @@ def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int,
             ray.shutdown()
 
 
-def init_ray(*, address: str | None = None, workers: int = 2) -> None:
-    """Connect to ``address``, or start a small local instance whose workers import this project.
+def init_ray(*, address: str | None = None, workers: int = 2, timeout_s: float = RAY_TIMEOUT_S) -> None:
+    """Connect to ``address`` within ``timeout_s`` [s] (:func:`~.ray_connect.connect`), or start a
+    small local instance whose workers import this project.
 
     A campaign that finds Ray already initialised uses that session and leaves it running.
+
+    Raises:
+        CampaignError: If the cluster at ``address`` has not answered within ``timeout_s``.
     """
     import ray
 
     if address:
-        ray.init(address=address, log_to_driver=False)
+        connect(address, timeout_s=timeout_s, log_to_driver=False)
         return
     ray.init(num_cpus=max(1, workers or 2), include_dashboard=False, log_to_driver=False)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from arm4dof.errors import OutputDirError
 
-from .backends import DEFAULT_RUNNER, Chunk, execute, usable_cpus
+from .backends import DEFAULT_RUNNER, RAY_TIMEOUT_S, Chunk, execute, usable_cpus
 from .dataset import RunDataset, campaign_provenance
 from .outdir import OutputLock, remove_stale_logs
 from .progress import Progress
@@ -114,7 +114,7 @@ def _pending(spec: CampaignSpec, data: RunDataset, *, resume: bool, out: Path) -
 
 def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "local", workers: int | None = None,
                  nthread: int | None = None, resume: bool = False, ray_address: str | None = None,
-                 runner: str = DEFAULT_RUNNER, spec_text: str | None = None,
+                 ray_timeout_s: float = RAY_TIMEOUT_S, runner: str = DEFAULT_RUNNER, spec_text: str | None = None,
                  bar: bool | None = None) -> CampaignResult:
     """Run every run of ``spec`` not yet in ``out_dir``'s dataset, then write the report.
 
@@ -131,6 +131,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         nthread: MuJoCo threads per chunk; default :func:`default_threads`.
         resume: Continue a campaign whose dataset is in ``out_dir``.
         ray_address: Existing Ray cluster (default ``RAY_ADDRESS``, else a local instance).
+        ray_timeout_s: Longest wait for that cluster to answer [s] (:func:`~.backends.init_ray`).
         runner: ``module:function`` that steps a chunk.
         spec_text: The spec file's text, saved as ``spec.toml``; its SHA-256 goes into the provenance.
         bar: Draw the progress bar; default when stderr is a terminal.
@@ -153,7 +154,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         record = campaign_provenance(spec.name, spec_text)
         progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
         chunks = execute(make_chunks(pending, spec.chunk_runs, workers=workers), backend=backend, workers=workers,
-                         nthread=nthread, runner=runner, mcap_dir=str(out / "mcap"), ray_address=ray_address)
+                         nthread=nthread, runner=runner, mcap_dir=str(out / "mcap"), ray_address=ray_address,
+                         ray_timeout_s=ray_timeout_s)
         try:
             with contextlib.closing(chunks):  # stops the workers here, not whenever the generator is collected
                 for (chunk_id, runs), rows in chunks:

@@ -1,0 +1,67 @@
+"""``--backend ray`` with a cluster that does not answer: a clear error within ``--ray-timeout``."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from arm4dof.experiments.campaign.ray_connect import RAY_TIMEOUT_S, host_port
+from arm4dof.experiments.cli import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "experiments", "campaign"]
+
+TINY = """
+[campaign]
+name = "tiny"
+[sweep]
+controller = "velocity"
+duration_s = 0.02
+seed = [0, 1]
+"""
+
+
+def closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("server, message", [(False, "cannot reach the Ray cluster"),
+                                             (True, "accepted a connection but did not answer")])
+def test_an_unreachable_ray_cluster_fails_within_the_timeout(tmp_path, server, message) -> None:
+    pytest.importorskip("ray")
+    listener = socket.create_server(("0.0.0.0", 0)) if server else None  # accepts, never answers
+    port = listener.getsockname()[1] if server else closed_port()
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    began = time.monotonic()
+    try:
+        done = subprocess.run([*CLI, str(spec), "--out", str(tmp_path / "out"), "--backend", "ray",
+                               "--ray-address", f"127.0.0.1:{port}", "--ray-timeout", "3"],
+                              cwd=ROOT, capture_output=True, text=True, timeout=120)
+    finally:
+        if listener is not None:
+            listener.close()
+    assert time.monotonic() - began < 20
+    assert done.returncode == 1 and message in done.stderr and f"127.0.0.1:{port}" in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_ray_timeout_option_defaults_under_30_s_and_is_checked(capsys) -> None:
+    args = build_parser().parse_args(["campaign", "x.toml"])
+    assert args.ray_timeout == RAY_TIMEOUT_S and 0 < RAY_TIMEOUT_S < 30
+    assert main(["campaign", "x.toml", "--ray-timeout", "0"]) == 2
+    assert "--ray-timeout" in capsys.readouterr().err
+
+
+def test_host_port_reads_the_address_forms_ray_takes() -> None:
+    assert host_port("10.0.0.5:6379") == ("10.0.0.5", 6379)
+    assert host_port("ray://head.example:10001") == ("head.example", 10001)
+    assert host_port("[::1]:6379") == ("::1", 6379)
+    assert host_port("auto") is None and host_port("local") is None and host_port("host:") is None
