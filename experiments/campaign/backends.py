@@ -11,7 +11,8 @@ forked on Linux when this process runs no other Python thread (a forked worker
 starts with every module imported and the kernels loaded by the runner's
 ``warm_up`` in this process), else spawned (each worker then imports the modules
 and loads the kernels itself); see :func:`pool_context`. Start-up times are in
-``docs/performance.md``.
+``docs/performance.md``. A worker never outlives this process, and SIGINT and SIGTERM
+are this process's to handle (:mod:`~arm4dof.experiments.campaign.workers`).
 """
 
 from __future__ import annotations
@@ -27,11 +28,14 @@ from multiprocessing import get_context
 from multiprocessing.context import BaseContext
 from typing import Any
 
+from .outdir import publish_logs, staged_logs
+from .ray_connect import RAY_TIMEOUT_S, connect
 from .runspec import RunSpec
 from .spec_values import CampaignError
+from .workers import ParentWatch, init_worker, stop_workers
 
-__all__ = ["BACKENDS", "DEFAULT_RUNNER", "Chunk", "run_chunk_task", "execute", "init_ray", "pool_context",
-           "usable_cpus"]
+__all__ = ["BACKENDS", "DEFAULT_RUNNER", "RAY_TIMEOUT_S", "Chunk", "run_chunk_task", "execute", "init_ray",
+           "pool_context", "usable_cpus"]
 
 #: Backend names accepted by ``--backend``.
 BACKENDS = ("local", "ray")
@@ -45,25 +49,31 @@ Chunk = tuple[str, list[RunSpec]]
 
 def run_chunk_task(runs: list[RunSpec], *, nthread: int, runner: str = DEFAULT_RUNNER,
                    mcap_dir: str | None = None) -> list[dict[str, Any]]:
-    """Step one chunk with ``runner`` (which logs its MCAP runs into ``mcap_dir`` as it steps them)
-    and return one row per run.
+    """Step one chunk with ``runner`` and return one row per run.
+
+    The runner logs the chunk's MCAP runs into a staging directory in ``mcap_dir`` as it
+    steps them; once it has returned, each complete log is moved to ``mcap_dir`` and its
+    row's ``mcap_file`` points there (:mod:`~arm4dof.experiments.campaign.outdir`).
 
     Raises:
         RuntimeError: If the runner returns rows that do not match ``runs`` one to one.
     """
     module, name = runner.split(":")
     start = time.perf_counter()
-    rows = getattr(import_module(module), name)(runs, nthread=nthread, mcap_dir=mcap_dir)
+    with staged_logs(mcap_dir, logged=any(r.mcap for r in runs)) as staging:
+        rows = getattr(import_module(module), name)(runs, nthread=nthread, mcap_dir=staging)
+        if [r.get("run_id") for r in rows] != [r.run_id for r in runs]:
+            raise RuntimeError(f"{runner} returned {len(rows)} rows for {len(runs)} runs, or out of order")
+        publish_logs(rows, staging, mcap_dir)
     wall_s = time.perf_counter() - start
-    if [r.get("run_id") for r in rows] != [r.run_id for r in runs]:
-        raise RuntimeError(f"{runner} returned {len(rows)} rows for {len(runs)} runs, or out of order")
     for row in rows:
         row["chunk_wall_time_s"] = wall_s
     return rows
 
 
 def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int, runner: str = DEFAULT_RUNNER,
-            mcap_dir: str | None = None, ray_address: str | None = None) -> Iterator[tuple[Chunk, list[dict]]]:
+            mcap_dir: str | None = None, ray_address: str | None = None,
+            ray_timeout_s: float = RAY_TIMEOUT_S) -> Iterator[tuple[Chunk, list[dict]]]:
     """Run every chunk on ``backend`` and yield each with its rows as it finishes.
 
     Args:
@@ -74,9 +84,13 @@ def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int
         runner: ``module:function`` stepping a chunk.
         mcap_dir: Directory of the MCAP logs of the runs marked ``mcap``.
         ray_address: Address of an existing Ray cluster; default ``RAY_ADDRESS``, else a local instance.
+        ray_timeout_s: Longest wait for that cluster to answer [s] (:func:`init_ray`).
+
+    Closing the generator early (an interrupt, a failed chunk) stops the local workers at
+    once (:func:`~.workers.stop_workers`) and cancels the Ray tasks.
 
     Raises:
-        CampaignError: On a bad option, a missing Ray, or a chunk that failed.
+        CampaignError: On a bad option, a missing Ray, an unreachable cluster, or a chunk that failed.
     """
     if backend not in BACKENDS:
         raise CampaignError(f"--backend must be one of {list(BACKENDS)}, got {backend!r}")
@@ -84,7 +98,7 @@ def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int
         raise CampaignError(f"--workers and --threads must be >= 0, got {workers} and {nthread}")
     task = {"nthread": nthread, "runner": runner, "mcap_dir": mcap_dir}
     if backend == "ray":
-        yield from _ray(chunks, task, workers=workers, address=ray_address)
+        yield from _ray(chunks, task, workers=workers, address=ray_address, timeout_s=ray_timeout_s)
     elif workers == 0:
         for chunk in chunks:
             yield chunk, _guarded(chunk, lambda c=chunk: run_chunk_task(c[1], **task))
@@ -126,14 +140,6 @@ def usable_cpus() -> list[int]:
     return list(range(os.cpu_count() or 1))
 
 
-def _pin_worker(counter: Any, cpus: list[int]) -> None:
-    """Pool initializer: pin this worker to the next CPU of ``cpus`` (``counter`` hands them out)."""
-    with counter.get_lock():
-        index = counter.value
-        counter.value += 1
-    os.sched_setaffinity(0, {cpus[index % len(cpus)]})
-
-
 def _warm_up(runner: str, chunks: Sequence[Chunk]) -> None:
     """Call the runner module's ``warm_up(runs)``, if it has one, on one run of each chunk."""
     warm = getattr(import_module(runner.split(":")[0]), "warm_up", None)
@@ -150,13 +156,14 @@ def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator
     idles, which makes chunk times spread (``docs/performance.md``).
     """
     context, cpus = pool_context(), usable_cpus()
-    if context.get_start_method() == "fork":  # forked workers inherit what this process loaded
+    fork = context.get_start_method() == "fork"
+    if fork:  # forked workers inherit what this process loaded
         _warm_up(task["runner"], chunks)
     pin = hasattr(os, "sched_setaffinity") and 1 < workers <= len(cpus)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                               initializer=_pin_worker if pin else None,
-                               initargs=(context.Value("i", 0), cpus) if pin else ())
-    todo, running = list(reversed(chunks)), {}
+    watch = ParentWatch(fork=fork)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_worker,
+                               initargs=watch.initargs() + ((context.Value("i", 0), cpus) if pin else ()))
+    todo, running, finished = list(reversed(chunks)), {}, False
     try:
         while todo or running:
             while todo and len(running) < 2 * workers:
@@ -166,12 +173,16 @@ def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator
             for future in done:
                 chunk = running.pop(future)
                 yield chunk, _guarded(chunk, future.result)
+        finished = True
     finally:
+        if not finished:  # interrupted, a chunk failed, or the caller stopped: the chunks in flight are dropped
+            stop_workers(pool)
         pool.shutdown(wait=True, cancel_futures=True)
+        watch.close()
 
 
-def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int,
-         address: str | None) -> Iterator[tuple[Chunk, list[dict]]]:
+def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int, address: str | None,
+         timeout_s: float = RAY_TIMEOUT_S) -> Iterator[tuple[Chunk, list[dict]]]:
     """Ray tasks, one per chunk, on an existing cluster or a local instance started here."""
     try:
         import ray
@@ -179,7 +190,7 @@ def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int,
         raise CampaignError("--backend ray needs the ray package: pip install 'ray[default]'") from None
     started = not ray.is_initialized()
     if started:
-        init_ray(address=address or os.environ.get("RAY_ADDRESS"), workers=workers)
+        init_ray(address=address or os.environ.get("RAY_ADDRESS"), workers=workers, timeout_s=timeout_s)
     remote = ray.remote(num_cpus=max(1, task["nthread"]))(run_chunk_task)
     pending = {remote.remote(chunk[1], **task): chunk for chunk in chunks}
     try:
@@ -194,14 +205,18 @@ def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int,
             ray.shutdown()
 
 
-def init_ray(*, address: str | None = None, workers: int = 2) -> None:
-    """Connect to ``address``, or start a small local instance whose workers import this project.
+def init_ray(*, address: str | None = None, workers: int = 2, timeout_s: float = RAY_TIMEOUT_S) -> None:
+    """Connect to ``address`` within ``timeout_s`` [s] (:func:`~.ray_connect.connect`), or start a
+    small local instance whose workers import this project.
 
     A campaign that finds Ray already initialised uses that session and leaves it running.
+
+    Raises:
+        CampaignError: If the cluster at ``address`` has not answered within ``timeout_s``.
     """
     import ray
 
     if address:
-        ray.init(address=address, log_to_driver=False)
+        connect(address, timeout_s=timeout_s, log_to_driver=False)
         return
     ray.init(num_cpus=max(1, workers or 2), include_dashboard=False, log_to_driver=False)

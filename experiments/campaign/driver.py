@@ -2,15 +2,18 @@
 
 Layout of the output directory::
 
+    .lock             held while a campaign runs here (outdir.OutputLock); its text is the holder's PID
     spec.toml         the spec as given (first run)
     runs/part-*.parquet   the dataset, one part per finished chunk (dataset.RunDataset); each part's
                           schema metadata holds the campaign's provenance (dataset.campaign_provenance)
     mcap/<run_id>.mcap    the runs the spec marks for MCAP; the rows' mcap_file is this path, relative to out
+                          (written in mcap/.tmp-*/ and moved here when complete: outdir.publish_logs)
     summary.md, *.png     the report (report.write_report)
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import time
@@ -19,8 +22,9 @@ from pathlib import Path
 
 from arm4dof.errors import OutputDirError
 
-from .backends import DEFAULT_RUNNER, Chunk, execute, usable_cpus
+from .backends import DEFAULT_RUNNER, RAY_TIMEOUT_S, Chunk, execute, usable_cpus
 from .dataset import RunDataset, campaign_provenance
+from .outdir import OutputLock, remove_stale_logs
 from .progress import Progress
 from .report import write_report
 from .runspec import RunSpec
@@ -112,9 +116,13 @@ def _pending(spec: CampaignSpec, data: RunDataset, *, resume: bool, out: Path) -
 
 def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "local", workers: int | None = None,
                  nthread: int | None = None, resume: bool = False, ray_address: str | None = None,
-                 runner: str = DEFAULT_RUNNER, spec_text: str | None = None,
+                 ray_timeout_s: float = RAY_TIMEOUT_S, runner: str = DEFAULT_RUNNER, spec_text: str | None = None,
                  bar: bool | None = None) -> CampaignResult:
     """Run every run of ``spec`` not yet in ``out_dir``'s dataset, then write the report.
+
+    ``out_dir`` is locked for the whole call (:class:`~.outdir.OutputLock`): a second campaign
+    there fails at once, and a killed one leaves it unlocked. If the call is interrupted or a
+    chunk fails, the local workers are stopped at once; the chunks written so far stay.
 
     Args:
         spec: The validated campaign.
@@ -125,38 +133,44 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         nthread: MuJoCo threads per chunk; default :func:`default_threads`.
         resume: Continue a campaign whose dataset is in ``out_dir``.
         ray_address: Existing Ray cluster (default ``RAY_ADDRESS``, else a local instance).
+        ray_timeout_s: Longest wait for that cluster to answer [s] (:func:`~.backends.init_ray`).
         runner: ``module:function`` that steps a chunk.
         spec_text: The spec file's text, saved as ``spec.toml``; its SHA-256 goes into the provenance.
         bar: Draw the progress bar; default when stderr is a terminal.
 
     Raises:
+        OutputDirBusy: If another live campaign holds ``out_dir`` (the message names its PID).
         CampaignError: If ``out_dir`` holds another campaign, or one without ``resume``, or a chunk fails.
     """
     start = time.perf_counter()
     out = Path(out_dir)
-    data = RunDataset(out / "runs")
-    pending, resumed = _pending(spec, data, resume=resume, out=out)
-    out.mkdir(parents=True, exist_ok=True)
-    data.remove_temporaries()
-    if spec_text is not None and not (out / "spec.toml").exists():
-        (out / "spec.toml").write_text(spec_text, encoding="utf-8")
-    workers = default_workers() if workers is None else workers
-    nthread = default_threads(backend, workers) if nthread is None else nthread
-    record = campaign_provenance(spec.name, spec_text)
-    progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
-    try:
-        for (chunk_id, runs), rows in execute(make_chunks(pending, spec.chunk_runs, workers=workers), backend=backend,
-                                              workers=workers, nthread=nthread, runner=runner,
-                                              mcap_dir=str(out / "mcap"), ray_address=ray_address):
-            for row in rows:
-                row["chunk_id"] = chunk_id
-            data.write_chunk(chunk_id, rows, provenance=record)
-            progress.advance(len(runs))
-    finally:
-        progress.close(str(out))
-    ran = time.perf_counter()
-    table = data.read()
-    files = write_report(table, out, name=spec.name)
+    with OutputLock(out):
+        data = RunDataset(out / "runs")
+        pending, resumed = _pending(spec, data, resume=resume, out=out)
+        data.remove_temporaries()
+        remove_stale_logs(out / "mcap")
+        if spec_text is not None and not (out / "spec.toml").exists():
+            (out / "spec.toml").write_text(spec_text, encoding="utf-8")
+        workers = default_workers() if workers is None else workers
+        nthread = default_threads(backend, workers) if nthread is None else nthread
+        record = campaign_provenance(spec.name, spec_text)
+        progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
+        chunks = execute(make_chunks(pending, spec.chunk_runs, workers=workers), backend=backend, workers=workers,
+                         nthread=nthread, runner=runner, mcap_dir=str(out / "mcap"), ray_address=ray_address,
+                         ray_timeout_s=ray_timeout_s)
+        try:
+            with contextlib.closing(chunks):  # stops the workers here, not whenever the generator is collected
+                for (chunk_id, runs), rows in chunks:
+                    for row in rows:
+                        row["chunk_id"] = chunk_id
+                    data.write_chunk(chunk_id, rows, provenance=record)
+                    progress.advance(len(runs))
+        finally:
+            progress.close(str(out))
+        ran = time.perf_counter()
+        table = data.read()
+        files = write_report(table, out, name=spec.name)
     return CampaignResult(out_dir=out, total=len(spec.runs), new=progress.new, resumed=resumed,
                           report_files=tuple(files), run_wall_s=ran - start,
-                          report_wall_s=time.perf_counter() - ran, failed=table.column("status").to_pylist().count("failed"))
+                          report_wall_s=time.perf_counter() - ran,
+                          failed=table.column("status").to_pylist().count("failed"))
