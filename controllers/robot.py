@@ -80,6 +80,7 @@ class Robot:
         self.dense_mass_index = dense.ravel()
         self._read_motors(model)
         self.base_m, self.reach_m = self._workspace(model)
+        self._reach_range: tuple[float, float] | None = None
         self.state_layout = layout_of(model.nv, self.gear.size)  #: Where a built State keeps its arrays.
         #: What the state kernel needs of the robot, in its argument order.
         self.state_indices = (self.dense_mass_index, self.qpos_index, self.act_index, self.site_id, self.site_root,
@@ -118,10 +119,22 @@ class Robot:
         return points[0].copy(), reach
 
     def out_of_reach(self, points_m: ArrayLike) -> NDArray:
-        """Whether each point ``(..., 3)`` [m] lies farther from :attr:`base_m` than :attr:`reach_m`, so that
-        no q reaches it (a point inside may still be out of reach: a bound, not the workspace)."""
+        """Whether each point ``(..., 3)`` [m] lies outside the shell of distances from :attr:`base_m` that
+        the site can take (:attr:`reach_range_m`, with 0.1 mm of slack), so that no q reaches it. A point
+        inside the shell may still be out of reach (the shell is a bound, not the workspace)."""
         distance = np.linalg.norm(np.asarray(points_m, dtype=float) - self.base_m, axis=-1)
-        return distance > self.reach_m * (1.0 + 1e-12)
+        near, far = self.reach_range_m
+        return (distance > far + _REACH_SLACK_M) | (distance < near - _REACH_SLACK_M)
+
+    @property
+    def reach_range_m(self) -> tuple[float, float]:
+        """The least and the greatest distance of the site from :attr:`base_m` over the joints' ranges
+        (unlimited hinges over a full turn) [m], computed once: the extremes of 4096 random
+        configurations, each refined by projected gradient steps on the distance (d|p|/dq = p^T J / |p|),
+        the greatest capped by :attr:`reach_m`, the chain bound."""
+        if self._reach_range is None:
+            self._reach_range = _distance_range(self)
+        return self._reach_range
 
     def applied_currents(self, current_a: ArrayLike) -> NDArray:
         """The currents the motors apply [A], ``(..., n_act)``: the winding currents ``current_a`` (MuJoCo's
@@ -202,3 +215,39 @@ class Robot:
         out = np.zeros((act.shape[0], self.gear.size))
         out[:, has] = act[:, self.act_index[has]]
         return out
+
+
+_REACH_SLACK_M = 1e-4  # what the refined extremes may miss the true ones by, and then some
+
+
+def _distance_range(robot: Robot, samples: int = 4096, refine: int = 8, steps: int = 60) -> tuple[float, float]:
+    """:attr:`Robot.reach_range_m`: sampled extremes of |p(q) - base|, refined by gradient steps."""
+    m, data = robot.model, mujoco.MjData(robot.model)
+    lo, hi = np.where(m.jnt_limited[:, None], m.jnt_range, [-np.pi, np.pi]).T
+    lo, hi = lo[m.dof_jntid], hi[m.dof_jntid]  # one entry per dof (hinges and slides: nq = nv)
+    jac = np.zeros((3, m.nv))
+
+    def distance(q: NDArray, grad: bool = False):
+        data.qpos[robot.qpos_index] = q
+        mujoco.mj_fwdPosition(m, data)
+        arm = data.site_xpos[robot.site_id] - robot.base_m
+        d = float(np.linalg.norm(arm))
+        if not grad:
+            return d
+        mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
+        return d, (arm @ jac) / max(d, 1e-12)
+
+    qs = np.random.default_rng(0).uniform(lo, hi, (samples, m.nv))
+    dists = np.array([distance(q) for q in qs])
+    found = []
+    for sign, picks in ((1.0, np.argsort(dists)[-refine:]), (-1.0, np.argsort(dists)[:refine])):
+        best = dists[picks[-1] if sign > 0 else picks[0]]
+        for q in qs[picks]:
+            q = q.copy()
+            for _ in range(steps):
+                d, g = distance(q, grad=True)
+                best = max(best, d) if sign > 0 else min(best, d)
+                q = np.clip(q + sign * 0.2 * g, lo, hi)
+        found.append(best)
+    far, near = found
+    return max(0.0, near), min(far, robot.reach_m)

@@ -111,18 +111,23 @@ def test_the_reach_bounds_every_configuration(model_file) -> None:
     model = load_model(model_file)
     robot, data = Robot(model), mujoco.MjData(model)
     lo, hi = np.where(model.jnt_limited[:, None], model.jnt_range, [-np.pi, np.pi]).T
-    rng, farthest = np.random.default_rng(1), 0.0
+    rng, seen = np.random.default_rng(1), []
     for _ in range(2000):
         data.qpos[:] = rng.uniform(lo, hi)
         mujoco.mj_kinematics(model, data)
-        farthest = max(farthest, float(np.linalg.norm(data.site_xpos[robot.site_id] - robot.base_m)))
+        seen.append(float(np.linalg.norm(data.site_xpos[robot.site_id] - robot.base_m)))
         assert not robot.out_of_reach(data.site_xpos[robot.site_id])
-    assert 0.75 * robot.reach_m < farthest <= robot.reach_m
-    if model_file is None:  # three 1 m segments from the shoulder (Table 1)
+    near, far = robot.reach_range_m
+    assert near <= min(seen) and max(seen) <= far <= robot.reach_m
+    assert far - max(seen) < 0.05 * far  # the shell is tight, not just a bound
+    if model_file is None:  # three 1 m segments from the shoulder (Table 1); q2's segment stays level and
+        # the last two meet at a right angle, so the tip is between sqrt(2) - 1 and sqrt(2) + 1 m away
         assert robot.reach_m == pytest.approx(3.0) and np.allclose(robot.base_m, 0.0)
+        assert robot.reach_range_m == pytest.approx((np.sqrt(2) - 1, np.sqrt(2) + 1), abs=1e-6)
+        assert robot.out_of_reach([[2.6, 0, 0], [0, 2.9, 0], [0, 0, 0]]).all()  # within 3 m, yet out of reach
 
 
-FAR_M = (2.5, 1.5, 1.0)  # 3.08 m from the shoulder: beyond the 3 m reach
+FAR_M = (2.5, 1.5, 1.0)  # 3.08 m from the shoulder: beyond the 2.41 m reach
 
 
 def test_a_target_beyond_the_reach_is_flagged_in_run_rows_and_env_info(tmp_path: Path, capsys) -> None:
