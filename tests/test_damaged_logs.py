@@ -134,3 +134,13 @@ def test_recover_refuses_to_overwrite_the_original_through_a_link(tmp_path, caps
         assert main(["recover", str(src), "--out", str(out)]) == 2
         assert "same file" in capsys.readouterr().err
     assert src.read_bytes() == data
+
+
+def test_a_damaged_schema_is_one_line_from_inspect(tmp_path, capsys, good):
+    """A schema record whose name no longer matches its dependencies: protobuf refuses to build it."""
+    _, data, *_ = good
+    at = data.find(b"foxglove/Vector3.proto")
+    assert at > 0
+    path = _damage(tmp_path, data, at + 2, b"v")
+    line = _one_error_line(capsys, ["inspect", path])
+    assert "is corrupt" in line

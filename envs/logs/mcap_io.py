@@ -33,8 +33,10 @@ __all__ = ["McapFileError", "Trajectory", "check_mcap", "decoded_messages", "rea
            "run_info", "recover", "RecoverResult"]
 
 #: What the reader raises on damaged bytes: framing, CRC, zstd or lz4, protobuf, absurd sizes.
+#: What reading a damaged file raises; TypeError is protobuf's for a schema record whose bytes were
+#: damaged ("Couldn't build proto file into descriptor pool").
 _READ_ERRORS = (McapError, ValueError, struct.error, EOFError, KeyError, IndexError, ZstdError, DecodeError,
-                MemoryError, RuntimeError)
+                MemoryError, RuntimeError, TypeError)
 
 
 def _corrupt(path: Path, exc: BaseException) -> McapFileError:
