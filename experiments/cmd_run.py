@@ -78,9 +78,10 @@ def _check_outputs(args: argparse.Namespace) -> None:
     check_outputs({"--mcap": args.mcap, "--video": args.video})
     if args.video is not None:
         from arm4dof.assets import load_model
-        from arm4dof.envs.render.video import check_video_args
+        from arm4dof.envs.render.video import check_video_args, check_video_path
 
         w, h = args.video_size
+        check_video_path(args.video)
         check_video_args(load_model(), width=w, height=h, fps=args.video_fps, camera=args.camera)
         check_writable(args.video, "video file")
 

@@ -84,6 +84,8 @@ def _no_simulation(monkeypatch):
     (["--video", "v.mp4", "--camera", "nope"], "unknown camera 'nope'"),
     (["--video", "v.mp4", "--video-fps", "1e12"], "frame rate"),
     (["--video", "v.mp4", "--video-size", "641x480"], "even width"),
+    (["--video", "clip"], "must end in one of .mp4"),
+    (["--video", "sub"], "is a directory"),
 ])
 def test_run_refuses_bad_outputs_before_simulating(tmp_path, capsys, monkeypatch, extra, message):
     _no_simulation(monkeypatch)
@@ -181,3 +183,10 @@ def test_a_recording_starts_with_the_mcap_magic_on_disk(tmp_path, arm):
         assert os.stat(path).st_size > 8 and path.read_bytes()[:8] == b"\x89MCAP0\r\n"
     finally:
         rec.close()
+
+
+def test_a_grid_too_wide_to_encode_is_refused_before_rendering(tmp_path, capsys, run_log):
+    out = tmp_path / "g.mp4"
+    argv = ["video", "--grid", "--from", str(run_log), "--from", str(run_log), "--columns", "100", "--out", str(out)]
+    assert main(argv) == 2
+    assert "larger than 8192 px" in capsys.readouterr().err and not out.exists()

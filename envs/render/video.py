@@ -27,7 +27,8 @@ from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
 from arm4dof.envs.render.offscreen import OffscreenRenderer
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
-           "write_grid_video", "VideoEncoder", "check_video_args", "MAX_FPS"]
+           "write_grid_video", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
+           "MAX_FRAME_PX", "VIDEO_SUFFIXES"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
 TRACE_RGBA = np.array([1.0, 0.5, 0.0, 1.0], dtype=np.float32)
@@ -116,11 +117,30 @@ def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_f
 
 #: Highest frame rate [1/s]: the shipped arm is sampled at 1 kHz, so more frames only repeat poses.
 MAX_FPS = 1000.0
+#: Containers the H.264 encoder writes, by file suffix.
+VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
+#: Largest frame side of a video [px] (a grid's whole frame included).
+MAX_FRAME_PX = 8192
 
 
 def _check_even(width: int, height: int) -> None:
     if width % 2 or height % 2:
         raise UsageError(f"yuv420p needs an even width and height, got {width} x {height}")
+    if max(width, height) > MAX_FRAME_PX:
+        raise UsageError(f"a video frame of {width} x {height} px is larger than {MAX_FRAME_PX} px on a side")
+
+
+def check_video_path(out: str | Path) -> None:
+    """Refuse a video output that is a directory or whose suffix names no container the encoder writes.
+
+    Raises:
+        UsageError: Naming the path and the suffixes that work.
+    """
+    path = Path(out)
+    if path.is_dir():
+        raise UsageError(f"the video output {path} is a directory; give a file such as {path / 'run.mp4'}")
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise UsageError(f"the video output {path} must end in one of {', '.join(VIDEO_SUFFIXES)}")
 
 
 def check_video_args(model: mujoco.MjModel, *, width: int, height: int, fps: float, camera: str | int) -> None:
@@ -225,6 +245,7 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
         UsageError: If ``out`` is the same file as the log, or on a bad size, rate or camera.
     """
     check_outputs({"the video": out}, {"the run log": _log_paths([source])})
+    check_video_path(out)
     m = model or load_model()
     check_video_args(m, width=width, height=height, fps=fps, camera=camera)
     traj = as_trajectory(source, m)
@@ -245,6 +266,7 @@ def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | 
     if not sources:
         raise UsageError("write_grid_video needs at least one run")
     check_outputs({"the video": out}, {"a run log": _log_paths(sources)})
+    check_video_path(out)
     m = model or load_model()
     cols = columns or int(np.ceil(np.sqrt(len(sources))))
     rows = int(np.ceil(len(sources) / cols))
