@@ -19,6 +19,8 @@ from arm4dof.experiments.campaign.dataset import RunDataset
 from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
+from campaign_helpers import TINY, alive
+
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "experiments", "campaign"]
 
@@ -35,16 +37,6 @@ noise_rad = 0.01
 seed = { count = 24 }
 """
 
-TINY = """
-[campaign]
-name = "tiny"
-[sweep]
-controller = "velocity"
-duration_s = 0.02
-noise_rad = 0.01
-seed = { count = 16 }
-"""
-
 
 def children(pid: int) -> list[int]:
     """PIDs whose parent is ``pid``, from /proc."""
@@ -57,14 +49,6 @@ def children(pid: int) -> list[int]:
         if int(fields[1]) == pid:
             out.append(int(stat.parent.name))
     return out
-
-
-def alive(pid: int) -> bool:
-    """``pid`` exists and is not a zombie."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def wait_gone(pids: list[int], timeout_s: float) -> list[int]:

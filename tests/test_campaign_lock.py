@@ -17,30 +17,14 @@ from arm4dof.experiments.campaign.outdir import OutputDirBusy, OutputLock
 from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+from campaign_helpers import TINY, alive
 
-TINY = """
-[campaign]
-name = "tiny"
-[sweep]
-controller = "velocity"
-duration_s = 0.02
-noise_rad = 0.01
-seed = { count = 16 }
-"""
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def write(path: Path, text: str) -> Path:
     path.write_text(text)
     return path
-
-
-def alive(pid: int) -> bool:
-    """``pid`` exists and is not a zombie."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def test_a_second_campaign_on_a_locked_directory_fails_at_once_naming_the_holder(tmp_path, capsys) -> None:

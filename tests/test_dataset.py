@@ -23,6 +23,8 @@ from arm4dof.experiments.campaign.runspec import RunSpec
 from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
+from campaign_helpers import TINY
+
 ENDS = ((1.2, 0.6, 1.1), (1.1, 0.5, 1.0))
 
 
@@ -127,17 +129,6 @@ def test_report_reads_the_flat_columns(out) -> None:
     assert ("The median RMS tip error is lowest for `velocity` (2.5 mm) and highest for `acceleration` (5.5 mm); the "
             "median electrical energy is lowest for `acceleration` (5.5 J) and highest for `velocity` (8.5 J).") in text
     assert "All 6 runs ended with a finite error." in text and "2 logged" in text
-
-
-TINY = """
-[campaign]
-name = "tiny"
-[sweep]
-controller = "velocity"
-duration_s = 0.02
-noise_rad = 0.01
-seed = { count = 16 }
-"""
 
 
 def test_the_dataset_has_one_row_per_run_whatever_parts_exist(tmp_path) -> None:
