@@ -383,3 +383,15 @@ def test_the_singular_reach_of_issue_12_finishes(tmp_path) -> None:
     result = run_campaign(spec, out_dir=tmp_path / "out", workers=0, bar=False)
     assert (result.total, result.new, result.failed) == (4, 4, 0)
     assert [r["status"] for r in rows_by_id(tmp_path / "out").values()] == ["ok"] * 4
+
+
+def test_a_finite_run_with_a_non_finite_metric_is_failed_not_ok(tmp_path, capsys):
+    """kx = 1e308 overflows the command to inf while the state stays finite: the energy is NaN."""
+    spec = tmp_path / "kx.toml"
+    spec.write_text('[campaign]\nname = "kx"\n[sweep]\ncontroller = "velocity"\nduration_s = 0.01\n'
+                    'seed = [0]\n[gains.velocity]\nkx = [1e308, 50.0]\n')
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"]) == 0
+    rows = {r["gain_kx"]: r for r in RunDataset(tmp_path / "o" / "runs").read().to_pylist()}
+    assert rows[50.0]["status"] == "ok" and rows[50.0]["error"] == ""
+    assert rows[1e308]["status"] == "failed" and "electrical_energy_j" in rows[1e308]["error"]
+    assert "1 failed" in capsys.readouterr().out

@@ -114,6 +114,12 @@ def test_a_campaign_name_is_a_file_name(name: str) -> None:
         parse_spec({"campaign": {"name": name}, "sweep": {"controller": "velocity"}})
 
 
+def test_a_campaign_name_too_long_for_a_file_system_is_refused() -> None:
+    with pytest.raises(SpecError, match="at most 200 bytes, got 300"):
+        parse_spec({"campaign": {"name": "n" * 300}, "sweep": {"controller": "velocity"}})
+    parse_spec({"campaign": {"name": "é" * 100}, "sweep": {"controller": "velocity"}})  # 200 bytes: fine
+
+
 def test_a_campaign_named_dotdot_writes_nothing(monkeypatch, tmp_path: Path, capsys) -> None:
     (tmp_path / "work").mkdir()
     monkeypatch.chdir(tmp_path / "work")

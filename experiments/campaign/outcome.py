@@ -5,8 +5,9 @@
 - ``"ok"``: the run ran to its end; ``error`` is empty;
 - ``"diverged"``: it ran to its end but its simulation diverged within its run (the rollout
   flagged it); its metrics are NaN and ``error`` says so;
-- ``"failed"``: it raised; ``error`` is the exception's type and message, and every metric
-  is null, since nothing was measured.
+- ``"failed"``: it raised (``error`` is the exception's type and message, and every metric
+  is null, since nothing was measured), or its state stayed finite while a metric did not
+  (``error`` names the metrics, which are kept).
 
 The batch runner (:mod:`.batch_runner`) builds every row with :func:`finished_row` or
 :func:`failed_row`; the report reads a row's status with :func:`status_of`.
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from typing import Any
+
+import numpy as np
 
 from .runspec import METRIC_KEYS, RunSpec
 
@@ -30,10 +33,18 @@ DIVERGED_ERROR = ("the simulation diverged (a non-finite state, or MuJoCo's BADQ
 
 
 def finished_row(run: RunSpec, metrics: Mapping[str, Any], mcap_file: str | None) -> dict[str, Any]:
-    """The row of a run that ran to its end: ``"ok"``, or ``"diverged"`` with :data:`DIVERGED_ERROR`."""
-    diverged = bool(metrics["diverged"])
-    return {**run.row(), **metrics, "mcap_file": mcap_file, "status": "diverged" if diverged else "ok",
-            "error": DIVERGED_ERROR if diverged else ""}
+    """The row of a run that ran to its end: ``"ok"``; ``"diverged"`` with :data:`DIVERGED_ERROR`; or
+    ``"failed"`` when its state stayed finite but a metric did not (an absurd gain can overflow the
+    command), naming those metrics."""
+    row = {**run.row(), **metrics, "mcap_file": mcap_file, "status": "ok", "error": ""}
+    if bool(metrics["diverged"]):
+        row.update(status="diverged", error=DIVERGED_ERROR)
+    else:
+        bad = [key for key, value in metrics.items() if not np.all(np.isfinite(np.asarray(value, dtype=float)))]
+        if bad:
+            row.update(status="failed", error=f"the run's state stayed finite but {', '.join(bad)} did not "
+                                              "(a command that overflowed?)")
+    return row
 
 
 def failed_row(run: RunSpec, exc: BaseException, mcap_file: str | None = None) -> dict[str, Any]:

@@ -38,17 +38,22 @@ BASE_BYTES = 300_000_000
 #: Most logged runs in one chunk; ``driver.MAX_LOGGED_PER_CHUNK``, repeated here so that reading a
 #: spec does not import the driver (pyarrow); a test checks that they agree.
 MAX_LOGGED_PER_CHUNK = 64
+#: Longest campaign name [bytes of UTF-8]: a file name of 255 bytes, less room for suffixes.
+MAX_NAME_BYTES = 200
 
 
 def check_name(name: object) -> str:
     """``campaign.name`` as given, or :class:`SpecError` unless it is one plain file name: not empty,
-    not ``.`` or ``..``, without a path separator or a control character (NUL, newline, ...)."""
+    not ``.`` or ``..``, without a path separator or a control character (NUL, newline, ...), and at
+    most :data:`MAX_NAME_BYTES` bytes of UTF-8 (file systems refuse longer names)."""
     bad = not isinstance(name, str) or not name.strip() or name in (".", "..")
     if not bad:
         bad = any(c in "/\\" or ord(c) < 32 or ord(c) == 127 for c in name)
     if bad:
         raise SpecError(f"campaign.name must be a file name (not '.' or '..', no '/', '\\', NUL, newline or "
                         f"other control character), got {name!r}")
+    if len(name.encode("utf-8")) > MAX_NAME_BYTES:
+        raise SpecError(f"campaign.name must be at most {MAX_NAME_BYTES} bytes, got {len(name.encode('utf-8'))}")
     return name
 
 
