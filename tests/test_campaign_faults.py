@@ -176,3 +176,24 @@ def test_a_failed_chunk_leaves_no_log_under_its_final_name(tmp_path) -> None:
     with pytest.raises(FloatingPointError):
         run_chunk_task(list(runs), nthread=1, runner=f"{__name__}:logging_failure", mcap_dir=str(tmp_path))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_worker_forked_under_held_signals_never_runs_the_parents_handlers():
+    """SIGTERM sent between the fork and the initializer waits, then takes the default action."""
+    from arm4dof.experiments.campaign.workers import ParentWatch, init_worker, signals_held
+
+    watch = ParentWatch(fork=True)
+    previous = signal.signal(signal.SIGTERM, lambda *_: os._exit(42))  # what the command line's handler stands for
+    try:
+        with signals_held():
+            pid = os.fork()
+            if pid == 0:  # the child: a signal now must not reach the inherited handler
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.2)
+                init_worker(*watch.initargs())  # unblocks: the pending SIGTERM kills the child here
+                os._exit(0)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    _, status = os.waitpid(pid, 0)
+    watch.close()
+    assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGTERM, status

@@ -32,7 +32,7 @@ from .outdir import publish_logs, staged_logs
 from .ray_connect import RAY_TIMEOUT_S, connect
 from .runspec import RunSpec
 from .spec_values import CampaignError
-from .workers import ParentWatch, init_worker, stop_workers
+from .workers import ParentWatch, init_worker, signals_held, stop_workers
 
 __all__ = ["BACKENDS", "DEFAULT_RUNNER", "RAY_TIMEOUT_S", "Chunk", "run_chunk_task", "execute", "init_ray",
            "pool_context", "usable_cpus"]
@@ -168,7 +168,8 @@ def _processes(chunks: Sequence[Chunk], task: dict, *, workers: int) -> Iterator
         while todo or running:
             while todo and len(running) < 2 * workers:
                 chunk = todo.pop()
-                running[pool.submit(run_chunk_task, chunk[1], **task)] = chunk
+                with signals_held():  # a submit may fork the workers
+                    running[pool.submit(run_chunk_task, chunk[1], **task)] = chunk
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
                 chunk = running.pop(future)

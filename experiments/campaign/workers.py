@@ -29,7 +29,7 @@ import threading
 import time
 from typing import Any
 
-__all__ = ["PARENT_POLL_S", "ParentWatch", "init_worker", "start_parent_watch", "stop_workers"]
+__all__ = ["PARENT_POLL_S", "ParentWatch", "init_worker", "signals_held", "start_parent_watch", "stop_workers"]
 
 #: Longest time a worker takes to notice, without the kernel's help, that its parent is gone [s].
 PARENT_POLL_S = 0.5
@@ -93,6 +93,21 @@ def start_parent_watch(parent_pid: int, read_fd: int | None, *, pdeathsig: bool 
     return thread
 
 
+@contextlib.contextmanager
+def signals_held():
+    """Block SIGINT and SIGTERM in this thread while it forks workers: a forked child would otherwise
+    run the command line's handlers (and print a traceback) if a signal came before
+    :func:`init_worker` replaced them; the child starts with them blocked and unblocks them there."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def init_worker(parent_pid: int, read_fd: int | None, write_fd: int | None,
                 counter: Any = None, cpus: list[int] | None = None) -> None:
     """Pool initializer: the signals and the parent watch above; pin to a CPU when ``counter`` is given.
@@ -103,6 +118,8 @@ def init_worker(parent_pid: int, read_fd: int | None, write_fd: int | None,
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):  # held by signals_held() around the fork
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     if write_fd is not None:
         os.close(write_fd)
     start_parent_watch(parent_pid, read_fd)
