@@ -41,10 +41,6 @@ class StateLayout:
         self._offsets: dict[int, Offsets] = {}
         self._views: dict[int, dict] = {}
 
-    def span(self, batch_size: int, first: str, last: str | None = None) -> tuple[int, int]:
-        """``(start, stop)`` of the fields ``first`` to ``last`` (inclusive) in a buffer of ``batch_size``."""
-        return batch_size * self.spans[first][0], batch_size * self.spans[last or first][1]
-
     def offsets(self, batch_size: int) -> "Offsets":
         """Where each field starts in a buffer of ``batch_size`` simulations: element ``(s, i)`` of
         field f (``i`` its flat index within one simulation) is ``buffer[offsets.f + s * size_f + i]``."""

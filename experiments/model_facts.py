@@ -75,7 +75,7 @@ def motor_table(robot: Robot, declared: dict[int, tuple[float, float]]) -> list[
             "resistance_ohm": r, "inductance_h": robot.inductance_h[a],
             "kt_nm_a": kt, "ke_v_s_rad": ke, "k_nm_a": k, "gear": n,
             "rotor_inertia_kg_m2": m.actuator_armature[a], "viscous_friction_nm_s_rad": m.actuator_damping[a],
-            "voltage_max_v": u_max, "current_limit_a": robot.force_limit_nm[a] / k,
+            "voltage_max_v": u_max, "current_limit_a": robot.current_limit_a[a],
             "stall_torque_joint_nm": n * k * u_max / r,
             "torque_limit_joint_nm": n * robot.force_limit_nm[a],
             "no_load_speed_joint_rad_s": u_max / (k * n),
