@@ -157,7 +157,7 @@ class Robot:
         self.gear = m.actuator_gear[:, 0].copy()
         self.ctrlrange_v = m.actuator_ctrlrange.copy()
         self.force_limit_nm = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)
-        self.current_limit_a = self.force_limit_nm / self.motorconst  #: i_max = K i_max / K [A], inf if unlimited
+        self.current_limit_a = _datasheet_limit(self.force_limit_nm / self.motorconst)  #: i_max [A], inf if unlimited
         h = m.opt.timestep
         with np.errstate(divide="ignore"):
             self.current_gain = np.where(self.tau_e_s > 0, -np.expm1(-h / self.tau_e_s), 1.0)
@@ -251,3 +251,13 @@ def _distance_range(robot: Robot, samples: int = 4096, refine: int = 8, steps: i
         found.append(best)
     far, near = found
     return max(0.0, near), min(far, robot.reach_m)
+
+
+def _datasheet_limit(limit_a: NDArray) -> NDArray:
+    """i_max [A] as the model states it: MuJoCo keeps only the torque limit K i_max (``forcerange``),
+    and K i_max / K can come back one rounding off the stated value (5.000000000000001 A for 5 A
+    when K is scaled). A ratio within 4 ulps of a 12-significant-digit number is that number;
+    any other ratio is kept as it is, so the limit never moves by more than 4 ulps."""
+    stated = np.array([float(f"{x:.12g}") for x in limit_a.tolist()])
+    return np.where(np.abs(stated - limit_a) <= 4 * np.spacing(np.abs(limit_a)), stated, limit_a)
+

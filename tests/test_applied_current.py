@@ -151,3 +151,17 @@ def test_a_target_beyond_the_reach_is_flagged_in_run_rows_and_env_info(tmp_path:
     vec.reset(seed=0, options={"reset_mask": np.array([False, True])})
     assert vec.step(np.zeros((2, 4)))[4]["unreachable"].tolist() == [True, False]
     vec.close()
+
+
+@pytest.mark.parametrize("scale", [0.7, 0.8, 1.1])
+def test_scaled_motors_keep_the_stated_current_limit_exactly(scale: float) -> None:
+    """K i_max / K rounds to 5.000000000000001 A (0.7) or 4.999999999999999 A (0.8, 1.1) when R, K
+    and the torque limit are scaled; the limit is the model's 5 A, and no saturated run reports more."""
+    from arm4dof.experiments.campaign.batch_runner import scaled_model
+
+    model = scaled_model(scale)
+    ratio = model.actuator_forcerange[:, 1] / model.actuator_gainprm[:, 1]
+    assert np.all(np.abs(ratio - LIMIT_A) <= 4 * np.spacing(LIMIT_A))  # MuJoCo's own figure, a rounding off
+    assert Robot(model).current_limit_a.tolist() == [LIMIT_A] * model.nu
+    rows = run_chunk([RunSpec(run_id="s", controller="velocity", duration_s=SHORT_S, motor_scale=scale)], nthread=1)
+    assert max(rows[0]["peak_current_a"]) == LIMIT_A and rows[0]["saturated_steps"] > 0
