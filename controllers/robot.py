@@ -260,4 +260,3 @@ def _datasheet_limit(limit_a: NDArray) -> NDArray:
     any other ratio is kept as it is, so the limit never moves by more than 4 ulps."""
     stated = np.array([float(f"{x:.12g}") for x in limit_a.tolist()])
     return np.where(np.abs(stated - limit_a) <= 4 * np.spacing(np.abs(limit_a)), stated, limit_a)
-
