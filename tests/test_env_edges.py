@@ -38,6 +38,34 @@ def test_single_env_step_before_reset_raises_reset_needed() -> None:
     env = gym.make("Arm4DOF-v0", **KW)
     with pytest.raises(ResetNeeded):
         env.step(np.zeros(4))
+    with pytest.raises(ResetNeeded):  # the class itself, without Gymnasium's OrderEnforcing
+        Arm4DOFEnv(**KW).step(np.zeros(4))
+
+
+def test_a_failed_first_reset_leaves_the_env_needing_a_reset_then_working() -> None:
+    """Gymnasium's OrderEnforcing and PassiveEnvChecker both count a reset that raised as done; the
+    env itself refuses to step until a reset succeeds, and the registered env has no passive checker
+    to be left broken (with it, the step after the good reset raised TypeError). A later failed
+    reset leaves the running episode as it was (``test_core_edges``)."""
+    env = gym.make("Arm4DOF-v0", **KW)
+    with pytest.raises(UsageError, match="reset options"):
+        env.reset(options="abc")
+    with pytest.raises(ResetNeeded, match="no reset has succeeded"):
+        env.step(np.zeros(4))
+    env.reset(seed=0)
+    for _ in range(3):
+        obs, reward, *_ = env.step(np.zeros(4))
+    assert obs.shape == (24,) and np.isfinite(reward)
+
+
+def test_the_single_env_refuses_step_reset_and_set_state_after_close() -> None:
+    env = gym.make("Arm4DOF-v0", **KW)
+    env.reset(seed=0)
+    env.close()
+    env.close()  # idempotent
+    for call in (lambda: env.step(np.zeros(4)), env.reset, lambda: env.unwrapped.set_state(np.zeros(4), np.zeros(4))):
+        with pytest.raises(ClosedEnvironmentError, match="closed"):
+            call()
 
 
 @pytest.mark.parametrize("bad", ["abc", 5, ["start_m"], ("duration_s", 1.0)], ids=repr)

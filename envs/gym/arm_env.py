@@ -9,6 +9,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ClosedEnvironmentError, ResetNeeded
 from gymnasium.utils import EzPickle
 from numpy.typing import ArrayLike, NDArray
 
@@ -200,7 +201,8 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self.rollout: Rollout | None = None
         self._task_memo: tuple[tuple, ReachTask] | None = None
         self._renderer: OffscreenRenderer | None = None
-        self.reset()  # validates the defaults now; gymnasium.make resets again before use
+        self.reset()  # validates the defaults now
+        self._ready = False  # until the caller's own reset succeeds (Gymnasium's wrappers mark it before)
 
     def _setup_spaces(self) -> None:
         r, nv, nu = self.robot, self.model.nv, self.model.nu
@@ -243,13 +245,20 @@ class Arm4DOFEnv(gym.Env, EzPickle):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray, dict[str, Any]]:
-        """Start an episode; see the class docstring for ``options``."""
+        """Start an episode; see the class docstring for ``options``.
+
+        Raises:
+            UsageError: On bad ``options``, or a start out of reach; the env is left as it was (the
+                episode of the last reset that succeeded goes on; with none, ``step`` raises ``ResetNeeded``).
+            gymnasium.error.ClosedEnvironmentError: After :meth:`close`.
+        """
+        self._check_open()
         super().reset(seed=seed)
         ep = plan_episode(self.model.nv, self._defaults, options, self.dt, timestep_s=self.model.opt.timestep)
         rollout = Rollout(self.stepper, self.episode_task(ep), self.policy, noise=StartNoise(ep.noise, ep.noise),
                           rngs=[self.np_random])
         rollout.start()  # raises (an unreachable start, say) before the env changes
-        self.rollout, self.episode, self._k = rollout, ep, 0
+        self.rollout, self.episode, self._k, self._ready = rollout, ep, 0, True
         self._unreachable = bool(rollout.task.unreachable(self.robot)[0])
         obs, _, table = self.scoring(*self.rollout.observe(), np.zeros(1), np.zeros((1, self.model.nu)))
         return obs[0], {"tracking_error_m": float(table[0, INFO_KEYS.index("tracking_error_m")]),
@@ -258,6 +267,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     def set_state(self, qpos: ArrayLike, qvel: ArrayLike) -> None:
         """Set the joint angles [rad] and velocities [rad/s] (currents kept), as Gymnasium's MuJoCo
         environments do; write the state through this, not into ``data``, so the next step sees it."""
+        self._check_open()
         qpos, qvel = np.asarray(qpos, dtype=float), np.asarray(qvel, dtype=float)
         if qpos.shape != (self.model.nq,) or qvel.shape != (self.model.nv,) or not (
                 np.isfinite(qpos).all() and np.isfinite(qvel).all()):
@@ -268,7 +278,15 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self.rollout.invalidate()
 
     def step(self, action: Any) -> tuple[NDArray, float, bool, bool, dict[str, Any]]:
-        """Hold the action for ``frame_skip`` physics steps of the rollout; observe the new state."""
+        """Hold the action for ``frame_skip`` physics steps of the rollout; observe the new state.
+
+        Raises:
+            ActionError: On a wrong shape, NaN or inf.
+            gymnasium.error.ResetNeeded: Before a reset succeeded (Gymnasium's wrappers count one that raised).
+            gymnasium.error.ClosedEnvironmentError: After :meth:`close`.
+        """
+        if not self._ready:
+            self._check_ready()
         self.policy.set(self.physical_action(action, self._action_shape)[None])
         energy, warned = control_period(self.rollout, self.frame_skip)
         self._k += 1
@@ -290,8 +308,18 @@ class Arm4DOFEnv(gym.Env, EzPickle):
             self._renderer = OffscreenRenderer(self.model, **self._render_args)
         return self._renderer.render(self.data, depth=self.render_mode == "depth_array")
 
+    def _check_open(self) -> None:
+        if self.stepper is None:
+            raise ClosedEnvironmentError("the env is closed: make a new one")
+
+    def _check_ready(self) -> None:
+        self._check_open()
+        raise ResetNeeded("call reset() before step(): no reset has succeeded yet")
+
     def close(self) -> None:
-        """Free the renderer now (idempotent)."""
+        """Free the renderer and the simulation (idempotent); step and reset then raise
+        ``ClosedEnvironmentError``."""
+        self._ready, self.stepper = False, None
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

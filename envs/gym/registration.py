@@ -5,6 +5,12 @@
 is imported until an environment is made. ``gymnasium.make_vec("arm4dof:Arm4DOF-v0", n)``
 defaults to the batched environment (``vectorization_mode="vector_entry_point"``,
 :mod:`arm4dof.envs.gym.batched`); ``"sync"`` and ``"async"`` give Gymnasium's own.
+
+``gymnasium.make`` adds no passive env checker here (``disable_env_checker=True``): Gymnasium's
+``PassiveEnvChecker`` marks its first reset as checked before that reset returns, so a first
+reset that raises (bad options, say) leaves it failing every later step with a ``TypeError``.
+The tests run Gymnasium's full ``gymnasium.utils.env_checker.check_env`` on the env instead;
+``gymnasium.make(..., disable_env_checker=False)`` brings the passive checker back.
 """
 
 from __future__ import annotations
@@ -20,4 +26,4 @@ def register_envs() -> None:
     """Register every id of this package once (a second call does nothing)."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="arm4dof.envs.gym.arm_env:Arm4DOFEnv",
-                           vector_entry_point="arm4dof.envs.gym.batched:BatchedArm4DOFEnv")
+                           vector_entry_point="arm4dof.envs.gym.batched:BatchedArm4DOFEnv", disable_env_checker=True)
