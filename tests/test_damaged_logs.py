@@ -5,8 +5,10 @@ undamaged file: which messages each chunk holds, and what the recovered file hol
 from __future__ import annotations
 
 import random
+import struct
 
 import pytest
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.records import Chunk, Message
@@ -144,3 +146,69 @@ def test_a_damaged_schema_is_one_line_from_inspect(tmp_path, capsys, good):
     path = _damage(tmp_path, data, at + 2, b"v")
     line = _one_error_line(capsys, ["inspect", path])
     assert "is corrupt" in line
+
+
+def _summary_record(data: bytes, opcode: Opcode = Opcode.SCHEMA) -> tuple[int, int]:
+    """Offset and length of the first such record after the data section's end (no CRC there)."""
+    pos, past_data = 8, False
+    while pos < len(data) - 8:
+        op, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        past_data |= op == Opcode.DATA_END
+        if past_data and op == opcode:
+            return pos, length
+        pos += 9 + length
+    raise AssertionError(f"no {opcode.name} record in the summary section")
+
+
+def test_a_damaged_summary_copy_of_a_schema_is_reported_and_not_used(tmp_path, capsys, good):
+    """The summary repeats each schema outside any chunk, with no CRC of its own: a damaged copy is
+    named (it said "nothing was lost"), and the recovered file keeps the chunk's intact copy."""
+    _, data, every, *_ = good
+    at, length = _summary_record(data)
+    bad = _damage(tmp_path, data, at + 9 + length // 2, b"\xff\xfe\xfd")
+    assert main(["recover", bad]) == 0
+    out = capsys.readouterr().out
+    assert "nothing was lost" not in out and "lost 0 messages" in out
+    assert f"bytes {at}..{at + 9 + length}" in out and "damaged copy of schema" in out
+    assert _recovered(tmp_path / "c.recovered.mcap") == every  # decodes with the official reader
+    assert main(["inspect", str(tmp_path / "c.recovered.mcap")]) == 0
+
+
+def test_a_schema_known_only_from_a_damaged_summary_copy_is_dropped_with_its_messages(tmp_path, good):
+    """Chunk 0 (which holds the first copies of the schemas) damaged, and the summary's copy of a
+    schema too: that schema does not build, so it is not written, and nor are its channel's messages."""
+    _, data, every, chunks, offsets = good
+    at, length = _summary_record(data)
+    b = bytearray(data)
+    b[offsets[0] + 200:offsets[0] + 216] = bytes(range(16))
+    b[at + 9 + length // 2:at + 9 + length // 2 + 3] = b"\xff\xfe\xfd"
+    (tmp_path / "c.mcap").write_bytes(bytes(b))
+    res = recover(tmp_path / "c.mcap")
+    texts = [d["text"] for d in res.damage]
+    assert any("does not parse" in t for t in texts), texts
+    got = _recovered(res.out)
+    assert set(got) < set(every) - set(chunks[0]) and all(every[k] == v for k, v in got.items())
+    assert res.lost_messages == len(every) - len(got)  # the statistics record counts what was dropped
+
+
+def test_damaged_summary_statistics_fail_the_summary_crc_and_are_not_trusted(tmp_path, good):
+    _, data, every, *_ = good
+    pos, _ = _summary_record(data, Opcode.STATISTICS)
+    bad = _damage(tmp_path, data, pos + 9, struct.pack("<Q", 10**12))  # message_count
+    res = recover(bad)
+    assert [d["reason"] for d in res.damage] == ["the summary section fails its CRC (rebuilt from the data)"]
+    assert res.messages == len(every) and res.lost_messages == 0
+
+
+def test_a_torn_chunk_whose_header_times_are_damaged_is_bounded_by_the_messages(tmp_path, capsys, good):
+    """A torn last chunk whose header claims an end at 4e9 s: the loss is reported after the last
+    intact message, not over the header's times."""
+    _, data, _, chunks, offsets = good
+    b = bytearray(data[: offsets[4] + 500])
+    b[offsets[4] + 17:offsets[4] + 25] = struct.pack("<Q", 4 * 10**18)  # 4e9 s
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(bytes(b))
+    assert main(["recover", str(cut)]) == 0
+    out = capsys.readouterr().out
+    last_kept = max(t for c in chunks[:4] for t in c.values()) * 1e-9
+    assert f"after t = {last_kept:.3f} s" in out and "4000000000" not in out

@@ -9,6 +9,12 @@ their log times. Where the record framing itself is broken (a damaged length or 
 the walk resynchronises on the next zstd or lz4 chunk whose header is self-consistent. A
 file cut short ends in a damage that runs to its end.
 
+Records outside chunks (the summary section's copies of the schemas and channels) carry no CRC:
+a copy that differs from the first one read is damage and is not used, and a schema first met
+there must parse (a protobuf ``FileDescriptorSet`` that builds, or JSON) to be kept. The times
+of a damaged chunk come from its message indexes; its header's times (no CRC either) are used
+only where intact messages, or the intact statistics record, bound them on both sides.
+
 :func:`arm4dof.envs.logs.recover_file.recover` writes what the scan kept into a new file.
 """
 
@@ -26,6 +32,8 @@ from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, MessageIndex, Metadata, Schema, Statistics
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import MCAP0_MAGIC
+
+from .unchecked import bound_times, schema_fault, summary_intact
 
 __all__ = ["Damage", "Scan", "scan", "describe_damage"]
 
@@ -128,6 +136,23 @@ class _Walk:
     def __init__(self, mm: mmap.mmap, sink: Callable[[object], None] | None) -> None:
         self.mm, self.out, self.sink = mm, Scan(), sink
         self.open_damage: Damage | None = None  # the last record was this damaged chunk
+        self.first_copies: dict[tuple[str, int], Schema | Channel] = {}  # the first copy read of each
+        self.footer_at: tuple[int, Footer] | None = None
+        self.span_s = 0.0  # the longest time span of an intact chunk [s]
+
+    def check_summary(self) -> None:
+        """Distrust the statistics record if the summary section fails the footer's CRC, and say so
+        unless a damage already lies in that section."""
+        if self.footer_at is None:
+            return
+        pos, footer = self.footer_at
+        start = footer.summary_start
+        if summary_intact(self.mm, pos, footer):
+            return
+        self.out.statistics = None
+        if not any(start <= d.start_byte < pos for d in self.out.damage):
+            self.out.damage.append(Damage(start, pos, "the summary section fails its CRC (rebuilt from the data)",
+                                          messages=0, kept_before=len(self.out.times_ns)))
 
     def skip(self, start: int) -> int | None:
         """Skip unreadable bytes from ``start`` to the next chunk; return it (None: none left).
@@ -156,8 +181,16 @@ class _Walk:
             self._count_lost(record)
             return
         self.open_damage = None
-        if isinstance(record, Chunk):
+        if isinstance(record, (Schema, Channel)):
+            why = self._unchecked_copy(record)
+            if why:
+                self.out.damage.append(Damage(start, end, why, messages=0, kept_before=len(self.out.times_ns)))
+            else:
+                self._keep(record)
+        elif isinstance(record, Chunk):
             records, why = _chunk_records(record)
+            if not why:
+                self.span_s = max(self.span_s, (record.message_end_time - record.message_start_time) * 1e-9)
             if why:
                 self.open_damage = Damage(start, end, why, kept_before=len(self.out.times_ns))
                 self.out.damage.append(self.open_damage)
@@ -166,13 +199,24 @@ class _Walk:
         elif isinstance(record, Statistics):
             self.out.statistics = record
         elif isinstance(record, Footer):
-            self.out.footer = True
+            self.out.footer, self.footer_at = True, (start, record)
         elif isinstance(record, DataEnd):
             self.out.data_end = True
         else:
             self._keep(record)
 
+    def _unchecked_copy(self, record: Schema | Channel) -> str:
+        """Why a schema or channel record read outside any chunk (no CRC) is not to be used; "" if it is."""
+        kind = "schema" if isinstance(record, Schema) else "channel"
+        first = self.first_copies.get((kind, record.id))
+        if first is not None:
+            return "" if first == record else f"a damaged copy of {kind} {record.id} (it differs from the first one)"
+        why = schema_fault(record) if isinstance(record, Schema) else ""
+        return f"schema {record.id} does not parse ({why})" if why else ""
+
     def _keep(self, record) -> None:
+        if isinstance(record, (Schema, Channel)):
+            self.first_copies.setdefault(("schema" if isinstance(record, Schema) else "channel", record.id), record)
         if isinstance(record, Message):
             self.out.times_ns.append(record.log_time)
         if isinstance(record, _KEPT) and self.sink is not None:
@@ -186,30 +230,6 @@ class _Walk:
         d.messages = (d.messages or 0) + len(index.records)
         d.from_s, d.to_s = (lo, hi) if not d.exact else (min(d.from_s, lo), max(d.to_s, hi))
         d.exact = True
-
-
-def _header_times(mm: mmap.mmap, pos: int) -> tuple[float, float] | None:
-    """Message start and end times [s] of a chunk header at ``pos``, if there is one."""
-    if pos + 25 > len(mm) or mm[pos] != Opcode.CHUNK:
-        return None
-    start, end = struct.unpack_from("<QQ", mm, pos + 9)
-    return (start * 1e-9, end * 1e-9) if start <= end < 1 << 62 else None
-
-
-def _bound_times(out: Scan, mm: mmap.mmap) -> None:
-    """Give each damage without index times its chunk header's times if they fit between the
-    intact messages around it, else those messages' times."""
-    times = out.times_ns
-    for d in out.damage:
-        if d.exact:
-            continue
-        before = times[d.kept_before - 1] * 1e-9 if d.kept_before else None
-        after = times[d.kept_before] * 1e-9 if d.kept_before < len(times) else None
-        head = _header_times(mm, d.start_byte)
-        if head and (before is None or before <= head[0]) and (after is None or head[1] <= after):
-            d.from_s, d.to_s, d.exact = head[0], head[1], True
-        else:
-            d.from_s, d.to_s = before, after
 
 
 def scan(path: str | Path, sink: Callable[[object], None] | None = None) -> Scan:
@@ -228,7 +248,8 @@ def scan(path: str | Path, sink: Callable[[object], None] | None = None) -> Scan
                 continue
             walk.take(record, pos, end)
             pos = end
-        _bound_times(walk.out, mm)
+        walk.check_summary()
+        bound_times(walk.out, mm, walk.span_s)
         return walk.out
 
 
