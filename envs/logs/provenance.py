@@ -149,3 +149,24 @@ def from_parquet_metadata(metadata: Mapping[bytes, bytes] | None) -> dict[str, A
     if not metadata or PARQUET_KEY not in metadata:
         return None
     return json.loads(metadata[PARQUET_KEY])
+
+
+#: Name of the metadata record that a run log's recorder writes when it closes.
+END_RECORD = "arm4dof.end"
+
+
+def run_ending(exc: BaseException | None, last_sample_s: float | None) -> dict[str, str]:
+    """The :data:`END_RECORD` of a log closed after ``exc`` (None: its run's block ended normally).
+
+    ``outcome`` is ``"closed"``, ``"interrupted"`` (a signal, named in ``reason``) or ``"failed"``
+    (the exception in ``reason``); ``last_sample_s`` is the simulation time of the last logged
+    sample [s] ("" if none was), so a reader knows how much of ``duration_s`` the log covers.
+    """
+    if exc is None:
+        outcome, reason = "closed", ""
+    elif isinstance(exc, KeyboardInterrupt):
+        outcome, reason = "interrupted", str(exc) or "interrupted by SIGINT"
+    else:
+        outcome, reason = "failed", " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+    return {"outcome": outcome, "reason": reason,
+            "last_sample_s": "" if last_sample_s is None else repr(float(last_sample_s))}

@@ -34,6 +34,7 @@ from mcap_protobuf.schema import register_schema
 from arm4dof.controllers.jit import in_numba
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
+from arm4dof.envs.logs.provenance import END_RECORD, run_ending
 from arm4dof.envs.render.offscreen import OffscreenRenderer, RendererPool
 
 __all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
@@ -249,8 +250,10 @@ class Recorder:
             signum, self._pending = self._pending, 0
             raise RecordingInterrupted(signum)
 
-    def close(self) -> int:
-        """Write the summary and footer and close the file (idempotent); return the message count."""
+    def close(self, exc: BaseException | None = None) -> int:
+        """Write the end record (:func:`~arm4dof.envs.logs.provenance.run_ending` of ``exc``, the
+        exception that ended the run, if one did), the summary and the footer, and close the file
+        (idempotent); return the message count."""
         if self._closed:
             return self.message_count
         self._busy = True
@@ -260,6 +263,8 @@ class Recorder:
                 self._flusher.join()
             with self._lock:
                 self._closed = True
+                last_s = self._last_ns * 1e-9 if self._last_ns >= 0 else None
+                self._writer.add_metadata(END_RECORD, run_ending(exc, last_s))
                 self._writer.finish()
                 self._stream.close()
             for renderer in () if self._pool is not None else self._renderers.values():
@@ -274,8 +279,8 @@ class Recorder:
     def __enter__(self) -> "Recorder":
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+    def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
+        self.close(exc)
 
 
 class Flusher:
