@@ -113,7 +113,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     ctrl = controllers.make(name, robot, **options)
     task = ReachTask(timestep_s=model.opt.timestep, duration_s=duration_s, horizon_s=horizon_s)
     check_memory(int(task.n_steps[0]) + 1, task.n_steps[0] * task.timestep_s)  # before any file is opened
-    metrics, trace = MetricsSink.for_task(task, robot), TraceSink(label=name, current_limit_a=robot.current_limit_a)
+    metrics, trace = MetricsSink.for_task(task, robot), TraceSink(robot, label=name)
     rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])
     record = provenance(model, controller=name, options=ctrl.options(), start_rule=START_RULE, seed=None,
                         weights=weight_name, duration_s=float(duration_s),

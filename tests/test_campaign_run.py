@@ -231,11 +231,11 @@ def test_kill_and_resume_loses_and_repeats_nothing(tmp_path) -> None:
     assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
     done_at_kill = len(parts.done_ids())
     assert 0 < done_at_kill < total, f"killed with {done_at_kill} of {total} runs done"
-    (out / "runs" / ".tmp-deadbeef-1").write_bytes(b"PAR1 half a file")  # as a kill during a write leaves
+    (out / "runs" / ".part-deadbeef.parquet.0a1b2c3d.partial.parquet").write_bytes(b"PAR1 half a file")  # as a kill leaves
     assert main(["campaign", str(path), "--out", str(out), "--resume", "--workers", "0", "--threads", "1"]) == 0
     rows = rows_by_id(out)
     assert set(rows) == {r.run_id for r in load_spec(path).runs}
-    assert not list((out / "runs").glob(".tmp-*"))
+    assert not list((out / "runs").glob(".*.partial*"))
     assert len({r["chunk_id"] for r in rows.values()}) == total
 
 

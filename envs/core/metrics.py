@@ -53,6 +53,13 @@ _PAST_LIMIT = 1e-9
 
 
 @kernel
+def _applied(current_a, limit_a):
+    """The current one motor applies [A]: its winding current clipped to +-i_max, as
+    ``Robot.applied_currents`` gives it outside the kernels."""
+    return min(max(current_a, -limit_a), limit_a)
+
+
+@kernel
 def _accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, saturated, u_prev, diverged,
                 max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run,
                 flagged_prev):
@@ -69,7 +76,7 @@ def _accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, satu
         sum_sq[s] += sq
         power, past_limit = 0.0, False  # [W]; whether step k-1 ended beyond a current limit
         for a in range(current.shape[1]):
-            i = min(max(current[s, a], -i_max[a]), i_max[a])  # the applied current
+            i = _applied(current[s, a], i_max[a])
             past_limit |= abs(current[s, a]) > i_max[a] * (1.0 + _PAST_LIMIT)
             peak_i[s, a] = max(peak_i[s, a], abs(i))
             power += u_prev[s, a] * i
@@ -103,7 +110,7 @@ def _add_energy(energy, h, voltage, buffer, current_at, i_max):
     for s in range(energy.shape[0]):
         power = 0.0  # [W]
         for a in range(n):
-            power += voltage[s, a] * min(max(buffer[current_at + s * n + a], -i_max[a]), i_max[a])
+            power += voltage[s, a] * _applied(buffer[current_at + s * n + a], i_max[a])
         energy[s] += h * power
 
 

@@ -26,6 +26,6 @@ def simulate(policy: Policy, task, *, stepper: Stepper | None = None, sinks: Seq
         sinks: Further sinks. noise: The start noise. member: Whose trace.
     """
     stepper = stepper or DataStepper(policy.robot.model, policy.robot)
-    trace = TraceSink(member, int(task.n_steps[member]))
+    trace = TraceSink(policy.robot, member, int(task.n_steps[member]))
     Rollout(stepper, task, policy, sinks=[trace, *sinks], noise=noise).run()
     return trace.trace()

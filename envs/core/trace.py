@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from arm4dof.controllers.robot import Robot
+
 __all__ = ["Trace", "TraceSink"]
 
 _FIELDS = ("time_s", "q_rad", "qd_rad_s", "current_a", "tip_m", "ref_m", "voltage_v", "torque_nm",
@@ -56,14 +58,12 @@ class Trace:
 class TraceSink:
     """Collect simulation ``member``'s samples up to its own K (``n_steps``; None: every sample).
 
-    ``current_limit_a`` is i_max per motor (``Robot.current_limit_a``): the trace keeps the applied
-    currents, the state's clipped to it; None keeps the state's currents as they are.
+    The trace keeps the currents the motors apply (``robot.applied_currents``: the winding
+    currents clipped to i_max), as the metrics and the logs do.
     """
 
-    def __init__(self, member: int = 0, n_steps: int | None = None, label: str = "",
-                 current_limit_a: NDArray | None = None) -> None:
-        self.member, self.n_steps, self.label = int(member), n_steps, label
-        self.current_limit_a = np.inf if current_limit_a is None else np.asarray(current_limit_a, dtype=float)
+    def __init__(self, robot: Robot, member: int = 0, n_steps: int | None = None, label: str = "") -> None:
+        self.robot, self.member, self.n_steps, self.label = robot, int(member), n_steps, label
         self._rows: dict[str, list] = {k: [] for k in _FIELDS}
 
     def __call__(self, record) -> None:
@@ -72,7 +72,7 @@ class TraceSink:
             return
         s, r = record.state, record.result
         qd = s.qd[i]
-        current = np.clip(s.current_a[i], -self.current_limit_a, self.current_limit_a)  # the applied current
+        current = self.robot.applied_currents(s.current_a[i])
         for key, value in (("time_s", s.time_s[i]), ("q_rad", s.q[i]), ("qd_rad_s", qd),
                            ("current_a", current), ("tip_m", s.tip_m[i]), ("ref_m", record.ref.x_m[i]),
                            ("voltage_v", r.voltage_v[i]), ("torque_nm", r.torque_nm[i]),

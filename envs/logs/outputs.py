@@ -80,6 +80,12 @@ def _temp_beside(final: Path) -> Path:
             continue
 
 
+def stale_partials(directory: str | Path) -> list[Path]:
+    """The temporary files of :class:`AtomicOutput` that a killed writer left in ``directory``."""
+    d = Path(directory)
+    return sorted(p for p in d.glob(".*.partial*") if p.is_file()) if d.is_dir() else []
+
+
 def check_writable(path: str | Path, what: str = "file") -> None:
     """Fail now, without creating ``path``, if a file cannot be created beside it.
 

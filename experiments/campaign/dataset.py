@@ -42,6 +42,7 @@ import pyarrow.parquet as pq
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.envs.core.task import START_RULE
+from arm4dof.envs.logs.outputs import AtomicOutput, stale_partials
 from arm4dof.envs.logs.provenance import from_parquet_metadata, parquet_metadata, provenance
 
 from .dedupe import VOLATILE, one_row_per_run
@@ -219,7 +220,7 @@ class RunDataset:
 
     def remove_temporaries(self) -> int:
         """Delete temporary files a killed writer left behind; return how many."""
-        stale = list(self.root.glob(".tmp-*")) if self.root.is_dir() else []
+        stale = stale_partials(self.root)
         for path in stale:
             path.unlink(missing_ok=True)
         return len(stale)
@@ -241,10 +242,6 @@ class RunDataset:
         table = pa.Table.from_pylist(flat, schema=schema)
         self.root.mkdir(parents=True, exist_ok=True)
         final = self.root / f"part-{chunk_id}.parquet"
-        tmp = self.root / f".tmp-{chunk_id}-{os.getpid()}"
-        with open(tmp, "wb") as fh:
-            pq.write_table(table, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, final)
+        with AtomicOutput(final, "dataset part") as tmp:
+            pq.write_table(table, tmp)
         return final
