@@ -16,6 +16,9 @@ Exit status of :func:`main`:
 * 2: a usage error: a bad flag or value (argparse), or an ``Arm4dofError`` whose ``exit_status`` is 2.
 * 128 + N: signal N stopped the command (SIGINT 130, SIGTERM 143). SIGTERM is turned into
   the same unwinding as SIGINT while :func:`main` runs, so files are closed on the way out.
+  Before :func:`main` runs, while Python starts and imports the package (this module imports
+  nothing heavier; the commands are imported inside it), a signal gets Python's default
+  handling: SIGINT a ``KeyboardInterrupt`` traceback, SIGTERM a silent end.
 
 Every failure prints one line, ``arm4dof COMMAND: error: ...``, on stderr and no traceback.
 With ``--json`` stdout carries exactly one JSON object: the command writes it to
@@ -34,9 +37,6 @@ import threading
 from collections.abc import Iterator, Sequence
 from typing import Any
 
-import mujoco
-
-from arm4dof.controllers.jit import interrupt_cause
 from arm4dof.errors import Arm4dofError, Interrupted
 from arm4dof.version import __version__
 
@@ -51,6 +51,8 @@ EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 
 def version_text() -> str:
     """What ``arm4dof --version`` prints: this package's version and MuJoCo's."""
+    import mujoco
+
     return f"arm4dof {__version__} (MuJoCo {mujoco.__version__})"
 
 
@@ -103,6 +105,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         with contextlib.redirect_stdout(sys.stderr):
             return int(args.run(args))
     except SystemError as exc:  # Ctrl-C that landed inside a kernel call: surface it as itself
+        from arm4dof.controllers.jit import interrupt_cause
+
         interrupt = interrupt_cause(exc)
         if interrupt is None:
             raise
