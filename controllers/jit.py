@@ -25,37 +25,13 @@ Options:
 
 from __future__ import annotations
 
-from pathlib import Path
-from types import FrameType
-
 import numba
 
-__all__ = ["kernel", "in_numba", "interrupt_cause"]
+from arm4dof.interrupts import in_numba, interrupt_cause  # noqa: F401 - re-exported
 
-_NUMBA_DIR = str(Path(numba.__file__).resolve().parent)
+__all__ = ["kernel", "in_numba", "interrupt_cause"]
 
 
 def kernel(func):
     """Compile ``func`` with numba: ``njit(cache=True, error_model="numpy")``."""
     return numba.njit(cache=True, error_model="numpy")(func)
-
-
-def in_numba(frame: FrameType | None) -> bool:
-    """Whether ``frame`` (a signal handler's) is numba's own Python code.
-
-    A kernel call runs a little Python while it boxes its results (numba unpickles them
-    there); an exception that a signal handler raises at that point comes out of the call
-    as a ``SystemError``, so a handler should defer instead.
-    """
-    return frame is not None and frame.f_code.co_filename.startswith(_NUMBA_DIR)
-
-
-def interrupt_cause(exc: BaseException) -> KeyboardInterrupt | None:
-    """The ``KeyboardInterrupt`` a ``SystemError`` from a kernel call wraps (see :func:`in_numba`), if any."""
-    seen: set[int] = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, KeyboardInterrupt):
-            return exc
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__
-    return None

@@ -14,8 +14,9 @@ Exit status of :func:`main`:
   (a missing or corrupt file, a model that cannot be driven, a failed run), or an ``OSError``
   (an unreadable or unwritable path).
 * 2: a usage error: a bad flag or value (argparse), or an ``Arm4dofError`` whose ``exit_status`` is 2.
-* 128 + N: signal N stopped the command (SIGINT 130, SIGTERM 143). SIGTERM is turned into
-  the same unwinding as SIGINT while :func:`main` runs, so files are closed on the way out.
+* 128 + N: signal N stopped the command (SIGINT 130, SIGTERM 143). While :func:`main` runs both
+  raise :class:`~arm4dof.errors.Interrupted` (:func:`arm4dof.interrupts.interrupts_raised`, which
+  waits for a kernel call to finish boxing its results), so files are closed on the way out.
   Before :func:`main` runs, while Python starts and imports the package (this module imports
   nothing heavier; the commands are imported inside it), a signal gets Python's default
   handling: SIGINT a ``KeyboardInterrupt`` traceback, SIGTERM a silent end.
@@ -33,11 +34,10 @@ import contextlib
 import importlib
 import signal
 import sys
-import threading
-from collections.abc import Iterator, Sequence
-from typing import Any
+from collections.abc import Sequence
 
-from arm4dof.errors import Arm4dofError, Interrupted
+from arm4dof.errors import Arm4dofError
+from arm4dof.interrupts import interrupt_cause, interrupts_raised
 from arm4dof.version import __version__
 
 __all__ = ["COMMANDS", "EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "build_parser", "main", "version_text"]
@@ -79,23 +79,6 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise Interrupted(signum)
-
-
-@contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """While the block runs (main thread only), SIGTERM raises :class:`Interrupted` like SIGINT."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def _dispatch(args: argparse.Namespace) -> int:
     """Run the chosen command; with ``--json``, print-to-stdout goes to stderr while it runs."""
     args.json_out = sys.stdout
@@ -105,8 +88,6 @@ def _dispatch(args: argparse.Namespace) -> int:
         with contextlib.redirect_stdout(sys.stderr):
             return int(args.run(args))
     except SystemError as exc:  # Ctrl-C that landed inside a kernel call: surface it as itself
-        from arm4dof.controllers.jit import interrupt_cause
-
         interrupt = interrupt_cause(exc)
         if interrupt is None:
             raise
@@ -159,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         it, with their traceback.
     """
     try:
-        with _sigterm_as_interrupt():
+        with interrupts_raised():
             return _run(argv)
     except KeyboardInterrupt as exc:  # before a command was chosen, or past its handler
         return _interrupted("arm4dof", exc)

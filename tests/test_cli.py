@@ -186,14 +186,16 @@ def _sigterm_caught(pid: int) -> bool:
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc/PID/status")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_stops_a_run_with_128_plus_n(tmp_path, sig) -> None:
+    log = tmp_path / "run.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "arm4dof.experiments", "run", "--controller", "velocity",
-                             "--duration-s", "30"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--duration-s", "30", "--mcap", str(log), "--image-hz", "0"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        deadline = time.monotonic() + 60
-        while proc.poll() is None and not _sigterm_caught(proc.pid) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        time.sleep(1.0)  # into the simulation (a 30 s reach takes several seconds of wall time)
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and not (_sigterm_caught(proc.pid) and log.exists() and log.stat().st_size > 20_000) \
+                and time.monotonic() < deadline:
+            time.sleep(0.02)  # until the simulation runs: its log has its first flushed chunk
         assert proc.poll() is None, proc.communicate()
         os.kill(proc.pid, sig)
         out, err = proc.communicate(timeout=60)
@@ -202,7 +204,8 @@ def test_a_signal_stops_a_run_with_128_plus_n(tmp_path, sig) -> None:
             proc.kill()
             proc.communicate()
     assert proc.returncode == 128 + sig, err
-    assert "Traceback" not in err and err.strip() == f"arm4dof run: interrupted by {signal.Signals(sig).name}"
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert err.strip() == f"arm4dof run: interrupted by {signal.Signals(sig).name}; {log} was closed properly"
     assert out == ""
 
 

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import pytest
 
 from arm4dof.assets import load_model
-from arm4dof.controllers.jit import _NUMBA_DIR, in_numba, interrupt_cause
+from arm4dof.interrupts import _NUMBA_DIR, in_numba, interrupt_cause
 from arm4dof.envs.logs.mcap_io import check_mcap, decoded_messages, recover
 from arm4dof.envs.logs.recorder import Recorder, RecordingInterrupted
 

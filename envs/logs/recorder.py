@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
-from arm4dof.controllers.jit import in_numba
+from arm4dof.interrupts import in_numba
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending

@@ -28,6 +28,8 @@ from multiprocessing import get_context
 from multiprocessing.context import BaseContext
 from typing import Any
 
+from arm4dof.interrupts import reraise_interrupt
+
 from .outdir import publish_logs, staged_logs
 from .ray_connect import RAY_TIMEOUT_S, connect
 from .runspec import RunSpec
@@ -113,6 +115,7 @@ def _guarded(chunk: Chunk, call) -> list[dict]:
     except CampaignError:
         raise
     except Exception as exc:
+        reraise_interrupt(exc)
         raise CampaignError(f"chunk {chunk[0]} ({len(chunk[1])} runs from {chunk[1][0].run_id}) failed: "
                             f"{type(exc).__name__}: {exc}") from exc
 

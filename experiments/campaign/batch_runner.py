@@ -38,6 +38,7 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.envs.core import START_RULE, BatchStepper, MetricsSink, ReachTask, Rollout, StartNoise
 from arm4dof.experiments.reach import controller_options
+from arm4dof.interrupts import reraise_interrupt
 
 from .outcome import failed_row, finished_row
 from .overlap import SWITCH_INTERVAL_S, drive, halves as _halves
@@ -167,6 +168,7 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
         robot = controllers.Robot(model)
         make_controller(runs[0], robot)  # the group's options, the same for every run: checked once
     except Exception as exc:  # noqa: BLE001 - recorded in every row of the chunk
+        reraise_interrupt(exc)
         return [failed_row(run, exc) for run in runs]
     return _simulate(model, robot, runs, _Budget(nthread, threads, mcap_dir), split)
 
@@ -191,6 +193,7 @@ def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpe
         try:
             parts = [_rollout(model, robot, runs[s], per_batch, recorders) for s in halves]
         except Exception as exc:  # noqa: BLE001 - a run's task or start the batch could not take
+            reraise_interrupt(exc)
             parts, failures = [(None, None)] * len(halves), [exc] * len(halves)
         else:
             failures = drive([rollout for rollout, _ in parts])

@@ -13,6 +13,7 @@ import sys
 import threading
 
 from arm4dof.envs.core import Rollout
+from arm4dof.interrupts import interrupt_cause, reraise_interrupt
 
 __all__ = ["SWITCH_INTERVAL_S", "halves", "drive"]
 
@@ -33,6 +34,7 @@ def drive(rollouts: list[Rollout]) -> list[Exception | None]:
         try:
             rollouts[0].run()
         except Exception as exc:  # noqa: BLE001 - the caller isolates the failing runs
+            reraise_interrupt(exc)  # a signal that landed in a kernel call is not a failed run
             return [exc]
         return [None]
     return _overlapped(rollouts)
@@ -51,11 +53,13 @@ def _overlapped(rollouts: list[Rollout]) -> list[Exception | None]:
     def one(i: int) -> None:
         try:
             rollouts[i].run(lock=lock, stop=stop)
-        except Exception as exc:  # noqa: BLE001 - returned to the caller
-            failures[i] = exc
-        except BaseException as exc:  # noqa: BLE001 - re-raised by the calling thread
-            fatal.append(exc)
-            stop.set()
+        except BaseException as exc:  # noqa: BLE001 - an Exception is returned, an interrupt re-raised
+            cause = interrupt_cause(exc)
+            if isinstance(exc, Exception) and cause is None:
+                failures[i] = exc
+            else:
+                fatal.append(cause or exc)
+                stop.set()
 
     interval = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
