@@ -32,6 +32,7 @@ CONTROLLERS = {
     "velocity": "velocity:VelocityController",
     "acceleration": "acceleration:AccelerationController",
     "energy": "energy:EnergyController",
+    "energy_regularised": "energy:RegularisedEnergyController",
 }
 
 

@@ -11,8 +11,17 @@ The problem is convex but has a kink where p^T Q = 0. Its minimiser is one of:
 
 If Q+ is valid it is optimal, since |p^T Q| >= p^T Q everywhere and the two
 agree at Q+ (likewise Q-). Each is an equality-constrained QP, solved with
-the weighted pseudoinverse of A = J M^-1 (eq 73); no fixed-point iteration
-on sgn() (eqs 70-72) is needed.
+the weighted pseudoinverse of A = J M^-1 (eq 73): ``solver="exact"``, the default.
+
+``solver="sgn"`` is the paper's own route: the stationarity condition (eq 70) with
+sigma = sgn(p^T Q) held fixed gives Q in closed form (eqs 71-72, the Q+ or Q- above),
+and the iteration sigma_k+1 = sgn(p^T Q(sigma_k)) from sigma_0 = sgn(p^T Q(0)) looks
+for a sigma that reproduces itself. Eq 70 as printed writes the term elementwise,
+sgn(qd^a) sgn(Q^a) qd^a, which is the gradient of sum_a |qd^a Q^a|, not of eq 64; the
+iteration here uses eq 64's own gradient, sigma p. With sigma in {-1, 0, 1} it ends in
+at most three solves: at a fixed point (the exact minimiser), or in a cycle between +1
+and -1 at the kink, where no sigma is self-consistent; there it takes the iterate of
+lower eq 64 cost and counts the cycle (:attr:`EnergyController.sgn_cycles`).
 
 Minimum torque alone lets gravity drive self-motion in the null space (the arm
 "falls" where that costs no torque). The option ``null_damping`` adds
@@ -21,17 +30,20 @@ Minimum torque alone lets gravity drive self-motion in the null space (the arm
     W' = W + kappa M^-1,   c = kappa (k_n qd - M^-1 D)
 
 which keeps the problem a convex QP of the same form; kappa = 0 is eq 64 as printed.
+Two names: ``energy`` is eq 64 as printed (kappa = 0); ``energy_regularised`` is
+the same criterion with kappa = 1 kg m^2 and k_n = 10 1/s by default.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
-from .errors import check_gain, check_weight
+from .errors import ControllerInputError, check_gain, check_weight
 from .feedback import task_commands
 from .linalg import cho_inverse, cholesky, half_quadratic, matvec
 from .reference import Reference
@@ -39,7 +51,16 @@ from .robot import Robot
 from .state import State
 from .weights import weight_vector
 
-__all__ = ["EnergyController", "solve_energy_qp"]
+__all__ = ["SOLVERS", "EnergyController", "EnergyProblem", "RegularisedEnergyController", "eq64_cost",
+           "solve_energy_qp", "solve_energy_sgn"]
+
+#: Ways to solve eq 64: the exact three-case QP, or the paper's sgn fixed point (eqs 70-72).
+SOLVERS = ("exact", "sgn")
+
+
+def eq64_cost(torque_nm: NDArray, weight: NDArray, p: NDArray) -> NDArray:
+    """Eq 64: 1/2 Q^T W Q + |p^T Q| per batch member, ``(B,)``."""
+    return half_quadratic(torque_nm, weight) + np.abs(np.einsum("bn,bn->b", p, torque_nm))
 
 
 def solve_energy_qp(pinv, a: NDArray, b: NDArray, weight: NDArray, p: NDArray, c: NDArray | None = None):
@@ -66,6 +87,62 @@ def solve_energy_qp(pinv, a: NDArray, b: NDArray, weight: NDArray, p: NDArray, c
     return q, case, damping
 
 
+@dataclass(frozen=True)
+class EnergyProblem:
+    """One step's QP, batched: minimise 1/2 Q^T W Q + c^T Q + |p^T Q| s.t. A Q = b (eqs 64, 67),
+    with A = J M^-1, p = w qd, and, for eq 74, M^-1 and M^-1 D."""
+
+    a: NDArray
+    b: NDArray
+    weight: NDArray
+    p: NDArray
+    c: NDArray
+    minv: NDArray
+    minv_drift: NDArray
+
+
+def _objective(q: NDArray, weight: NDArray, p: NDArray, c: NDArray) -> NDArray:
+    """1/2 Q^T W Q + c^T Q + |p^T Q|, W ``(n, n)`` or ``(B, n, n)``."""
+    quad = half_quadratic(q, weight) if weight.ndim == 2 else 0.5 * np.einsum("bi,bij,bj->b", q, weight, q)
+    return quad + np.einsum("bn,bn->b", c, q) + np.abs(np.einsum("bn,bn->b", p, q))
+
+
+def solve_energy_sgn(pinv, a: NDArray, b: NDArray, weight: NDArray, p: NDArray, c: NDArray, max_iter: int = 8):
+    """The sgn fixed point of eqs 70-72 (module docstring), batched.
+
+    Q_k = Q(sigma_k-1) by eq 72, sigma_k = sgn(p^T Q_k), until sigma repeats itself (a fixed
+    point: Q_k) or an earlier value (a cycle: the one of Q_k, Q_k-1 of lower objective
+    1/2 Q^T W Q + c^T Q + |p^T Q|, eq 64 when c = 0).
+
+    Returns:
+        ``(Q, iterations, cycled, damping)``: the torque, the solves after Q(0) each member took,
+        whether it ended in a cycle, and the damping of its chosen solve.
+    """
+    system, rows = pinv.prepare(a, weight), np.arange(len(b))
+    first = system.solve(b, offset=c)
+    q, damping = first.x, first.damping
+    sigma = np.sign(np.einsum("bn,bn->b", p, q)).astype(int)
+    seen = np.zeros((len(b), 3), dtype=bool)
+    seen[rows, sigma + 1] = True
+    iterations, cycled = np.zeros(len(b), dtype=int), np.zeros(len(b), dtype=bool)
+    running = sigma != 0  # sgn(p^T Q(0)) = 0: Q(0) already minimises eq 64
+    for _ in range(max_iter):
+        if not running.any():
+            break
+        sol = system.solve(b, offset=c + sigma[:, None] * p)
+        nxt = np.sign(np.einsum("bn,bn->b", p, sol.x)).astype(int)
+        iterations += running
+        loop = running & (nxt != sigma) & seen[rows, nxt + 1]
+        keep_old = loop & (_objective(q, weight, p, c) <= _objective(sol.x, weight, p, c))
+        take = running & ~keep_old
+        q, damping = np.where(take[:, None], sol.x, q), np.where(take, sol.damping, damping)
+        cycled |= loop
+        running &= (nxt != sigma) & ~loop
+        seen[rows, nxt + 1] = True
+        sigma = nxt
+    return q, iterations, cycled, damping
+
+
 class EnergyController(Controller):
     """Minimum weighted torque plus absolute mechanical power (eq 64), closed loop on the tip.
 
@@ -75,20 +152,32 @@ class EnergyController(Controller):
         w: Power weights w_a of eq 64; default ones.
         kp: Task-space position gain [1/s^2].
         kd: Task-space velocity gain [1/s].
-        regularisation: kappa, weight of the acceleration-energy term [kg m^2]; 0 disables it.
-        null_damping: k_n, velocity damping inside that term [1/s].
+        regularisation: kappa, weight of the acceleration-energy term [kg m^2]; 0 (the default
+            here) is eq 64 as printed.
+        null_damping: k_n, velocity damping inside that term [1/s] (no effect when kappa = 0).
+        solver: ``"exact"`` (the three-case QP) or ``"sgn"`` (the paper's fixed point, eqs 70-72);
+            with ``"sgn"`` the counts :attr:`sgn_iterations` and :attr:`sgn_cycles` grow each step.
         **kwargs: Damping options of :class:`~arm4dof.controllers.base.Controller`.
 
     Raises:
-        ControllerInputError: Naming a bad W, ``w`` or gain.
+        ControllerInputError: Naming a bad W, ``w``, gain or solver.
     """
 
     name = "energy"
+    #: Default kappa [kg m^2] and k_n [1/s] of this name.
+    default_regularisation, default_null_damping = 0.0, 10.0
 
     def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, w: ArrayLike | None = None,
-                 kp: float = 900.0, kd: float = 60.0, regularisation: float = 1.0,
-                 null_damping: float = 10.0, **kwargs) -> None:
+                 kp: float = 900.0, kd: float = 60.0, regularisation: float | None = None,
+                 null_damping: float | None = None, solver: str = "exact", **kwargs) -> None:
         super().__init__(robot, **kwargs)
+        if solver not in SOLVERS:
+            raise ControllerInputError(f"solver must be one of {list(SOLVERS)}, got {solver!r}")
+        self.solver = solver
+        #: Solves after Q(0), summed over members and steps, and the (member, step)s that cycled (``"sgn"``).
+        self.sgn_iterations, self.sgn_cycles, self.sgn_steps = 0, 0, 0
+        regularisation = self.default_regularisation if regularisation is None else regularisation
+        null_damping = self.default_null_damping if null_damping is None else null_damping
         self.weight = np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv)
         self.w = weight_vector(robot.nv, w)
         self.kp, self.kd = check_gain("kp", kp), check_gain("kd", kd)
@@ -99,23 +188,42 @@ class EnergyController(Controller):
         """:meth:`Controller.options` plus W as a list, ``w``, the gains, ``regularisation`` (kappa)
         and ``null_damping`` (k_n)."""
         return {**super().options(), "weight": self.weight.tolist(), "w": self.w.tolist(), "kp": self.kp,
-                "kd": self.kd, "regularisation": self.kappa, "null_damping": self.null_damping}
+                "kd": self.kd, "regularisation": self.kappa, "null_damping": self.null_damping,
+                "solver": self.solver}
 
-    def resolve(self, state: State, ref: Reference) -> Resolution:
-        """Solve eq 64 subject to eq 67 exactly; qdd from eq 74."""
+    def problem(self, state: State, ref: Reference) -> EnergyProblem:
+        """The QP of this step: eq 64 (with kappa's term) subject to eq 67, as :class:`EnergyProblem`."""
         h = self.robot.model.opt.timestep
         _, xdd_cmd = task_commands(state, ref, h, kd=self.kd, kp=self.kp)
         mass = state.mass + h * np.diag(self.robot.implicit_damping)
         drift = state.bias_nm - state.passive_nm  # D of eq 67
         minv = cho_inverse(cholesky(mass))  # M^-1, symmetric
-        a = state.jac @ minv  # J M^-1
         minv_drift = matvec(minv, drift)
-        b = xdd_cmd - state.jac_dot_qd + matvec(state.jac, minv_drift)
-        p = self.w * state.qd
-        weight = self.weight + self.kappa * minv
-        c = self.kappa * (self.null_damping * state.qd - minv_drift)
-        torque, _, damping = solve_energy_qp(self.pinv, a, b, weight, p, c)
-        qdd = matvec(minv, torque) - minv_drift  # eq 74
-        criterion = half_quadratic(torque, self.weight) + np.abs(np.einsum("bn,bn->b", p, torque))
-        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion,
-                          damping=damping, torque_nm=torque)
+        return EnergyProblem(a=state.jac @ minv, b=xdd_cmd - state.jac_dot_qd + matvec(state.jac, minv_drift),
+                             weight=self.weight + self.kappa * minv, p=self.w * state.qd,
+                             c=self.kappa * (self.null_damping * state.qd - minv_drift), minv=minv,
+                             minv_drift=minv_drift)
+
+    def resolve(self, state: State, ref: Reference) -> Resolution:
+        """Solve eq 64 subject to eq 67 with :attr:`solver`; qdd from eq 74."""
+        qp = self.problem(state, ref)
+        if self.solver == "exact":
+            torque, _, damping = solve_energy_qp(self.pinv, qp.a, qp.b, qp.weight, qp.p, qp.c)
+        else:
+            torque, iterations, cycled, damping = solve_energy_sgn(self.pinv, qp.a, qp.b, qp.weight, qp.p, qp.c)
+            self.sgn_iterations += int(iterations.sum())
+            self.sgn_cycles += int(cycled.sum())
+            self.sgn_steps += len(qp.b)
+        qdd = matvec(qp.minv, torque) - qp.minv_drift  # eq 74
+        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd,
+                          criterion=eq64_cost(torque, self.weight, qp.p), damping=damping, torque_nm=torque)
+
+
+class RegularisedEnergyController(EnergyController):
+    """Eq 64 plus kappa/2 |qdd + k_n qd|^2_M (module docstring), with kappa = 1 kg m^2 and
+    k_n = 10 1/s unless given: the arm's null-space self-motion is damped, at the price of a
+    torque above eq 64's optimum. Its ``criterion`` is still eq 64's value, for comparison."""
+
+    name = "energy_regularised"
+    default_regularisation, default_null_damping = 1.0, 10.0
+

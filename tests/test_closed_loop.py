@@ -42,9 +42,25 @@ def assert_tracks(model: mujoco.MjModel, ro: Trace) -> None:
     np.testing.assert_allclose(ro.tip_m[-1], REACH.end_m, atol=TIP_TOL_M)
 
 
-@pytest.mark.parametrize("name", sorted(controllers.CONTROLLERS))
+#: Eq 64 as printed (kappa = 0) leaves the null space to gravity: see the test of its own below.
+SMOOTH = sorted(set(controllers.CONTROLLERS) - {"energy"})
+
+
+@pytest.mark.parametrize("name", SMOOTH)
 def test_every_controller_tracks_the_paper_reach_within_1_mm(arm, name):
     assert_tracks(arm, run(arm, name))
+
+
+def test_eq64_as_printed_tracks_but_its_self_motion_saturates_the_motors_at_the_end(arm):
+    """kappa = 0: the tip stays within 1 mm, but nothing damps the null space; the arm swings
+    (|qd4| past 4 rad/s, q4 past -3 rad) and the last steps need more than the motors give."""
+    ro = run(arm, "energy")
+    assert ro.tip_error_m.max() < TIP_TOL_M
+    steps = np.flatnonzero(ro.saturated.any(axis=1))
+    assert 0 < len(steps) < 50 and steps.min() > 900, steps
+    assert np.abs(ro.qd_rad_s[:, 3]).max() > 4.0 and ro.q_rad[-1, 3] < -3.0
+    reg = run(arm, "energy_regularised")
+    assert np.abs(reg.qd_rad_s).max() < 2.0 and not reg.saturated.any()
 
 
 @pytest.mark.parametrize("name", ["velocity", "acceleration"])
@@ -66,7 +82,7 @@ def arm_with_inductance(inductance_h: float) -> mujoco.MjModel:
 
 
 @pytest.mark.parametrize("inductance", ["off", "on"])
-@pytest.mark.parametrize("name", ["geometric", "energy"])
+@pytest.mark.parametrize("name", ["geometric", "energy", "energy_regularised"])
 def test_applied_joint_torque_equals_the_commanded_torque(arm, name, inductance):
     """qfrc_actuator after mj_step2 equals the criterion's torque: 1e-6 N m with L = 0, 1e-9 with L on.
 
@@ -84,12 +100,12 @@ def test_applied_joint_torque_equals_the_commanded_torque(arm, name, inductance)
     stepper = DataStepper(model)
     rollout = Rollout(stepper, ReachTask(timestep_s=model.opt.timestep), controllers.make(name, stepper.robot))
     rollout.start()
-    for _ in range(1000):
+    for _ in range(900):  # eq 64 as printed saturates past step 980 (above)
         res = rollout.control().result
         rollout.advance()  # qfrc_actuator now holds the torque of the step just taken
         assert not res.saturated.any()
         errors.append(float(np.abs(stepper.data.qfrc_actuator - res.torque_cmd_nm[0]).max()))
-    assert len(errors) == 1000
+    assert len(errors) == 900
     assert max(errors) < tol, f"max |qfrc_actuator - commanded| = {max(errors):.3e} N m"
 
 

@@ -27,6 +27,7 @@ BASE_GAINS = ["kq", "kv"]
 GAINS = {"geometric": BASE_GAINS, "velocity": BASE_GAINS + ["kx"],
          "acceleration": BASE_GAINS + ["kp", "kd", "null_damping"],
          "energy": BASE_GAINS + ["kp", "kd", "regularisation", "null_damping"],
+         "energy_regularised": BASE_GAINS + ["kp", "kd", "regularisation", "null_damping"],
          "extended_jacobian": BASE_GAINS + ["kx", "kf", "det_tol"]}
 
 
