@@ -2,8 +2,15 @@
 
     I = 1/2 Delta q^T W Delta q  subject to  Delta x = J Delta q                 (eqs 27-28)
     Delta q = J_W^PI Delta x                                                     (eq 35)
-    qd_r = (q_r(t) - q_r(t - h)) / h,  qdd_r = (q_r(t + h) - 2 q_r(t) + q_r(t - h)) / h^2  (eq 37)
+    qd_r = (q_r(t) - q_r(t - h)) / h                                             (eq 37)
+    qdd_r = (qd_r(t) - qd_r(t - h)) / h = (q_r(t) - 2 q_r(t - h) + q_r(t - 2h)) / h^2   (eq 37, "backward")
+       or (q_r(t + h) - 2 q_r(t) + q_r(t - h)) / h^2                                 ("central", the default)
     Q_u from the dynamic model (eq 38/53) with qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q)
+
+Eq 37 differences backwards twice, so its qdd_r(t) is the acceleration of t - h: the
+printed form lags the joint reference by one step, which the joint PD then corrects. The
+central difference (the one step ahead is known: it is q_r(t + h) of eq 35) has no lag;
+``difference="backward"`` gives eq 37 as printed. The README's table lists what each costs.
 
 The controller keeps its own joint reference q_r and steps it each control
 period towards the next reference point, linearised about the measured arm:
@@ -20,13 +27,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
-from .errors import check_weight
+from .errors import ControllerInputError, check_weight
 from .linalg import half_quadratic
 from .reference import Reference
 from .robot import Robot
 from .state import State
 
-__all__ = ["GeometricController"]
+__all__ = ["DIFFERENCES", "GeometricController"]
+
+#: Ways to form qdd_r from the joint reference (module docstring).
+DIFFERENCES = ("central", "backward")
 
 
 class GeometricController(Controller):
@@ -35,6 +45,7 @@ class GeometricController(Controller):
     Args:
         robot: The arm.
         weight: Any SPD W of shape ``(n, n)``; default the identity.
+        difference: ``"central"`` (default) or ``"backward"`` (eq 37 as printed) for qdd_r.
         **kwargs: Gains ``kq`` [1/s^2], ``kv`` [1/s] and damping options of
             :class:`~arm4dof.controllers.base.Controller`.
 
@@ -44,32 +55,40 @@ class GeometricController(Controller):
 
     name = "geometric"
 
-    def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, **kwargs) -> None:
+    def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, difference: str = "central",
+                 **kwargs) -> None:
         super().__init__(robot, **kwargs)
         self.weight = np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv)
+        if difference not in DIFFERENCES:
+            raise ControllerInputError(f"difference must be one of {list(DIFFERENCES)}, got {difference!r}")
+        self.difference = difference
         self._q_now: NDArray | None = None
         self._q_prev: NDArray | None = None
+        self._qd_prev: NDArray | None = None
 
     def options(self) -> dict[str, Any]:
-        """:meth:`Controller.options` plus the W used (the identity unless given)."""
-        return {**super().options(), "weight": self.weight.tolist()}
+        """:meth:`Controller.options` plus the W used (the identity unless given) and ``difference``."""
+        return {**super().options(), "weight": self.weight.tolist(), "difference": self.difference}
 
     def reset(self) -> None:
         """Forget the joint reference; the next call restarts it from the measured arm."""
-        self._q_now = self._q_prev = None
+        self._q_now = self._q_prev = self._qd_prev = None
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Advance q_r by eq 35 and difference it by eq 37."""
         h = self.robot.model.opt.timestep
         if self._q_now is None or self._q_now.shape != state.q.shape:
-            self._q_now, self._q_prev = state.q.copy(), state.q - h * state.qd
+            self._q_now, self._q_prev, self._qd_prev = state.q.copy(), state.q - h * state.qd, state.qd.copy()
         x_next = ref.x_m + h * ref.xd_m_s + 0.5 * h * h * ref.xdd_m_s2
         predicted = state.tip_m + np.einsum("bmn,bn->bm", state.jac, self._q_now - state.q)
         step = self.pinv.solve(state.jac, self.weight, x_next - predicted)
         q_next = self._q_now + step.x
         qd_r = (self._q_now - self._q_prev) / h
-        qdd_r = (q_next - 2.0 * self._q_now + self._q_prev) / (h * h)
+        if self.difference == "central":
+            qdd_r = (q_next - 2.0 * self._q_now + self._q_prev) / (h * h)
+        else:
+            qdd_r = (qd_r - self._qd_prev) / h
         q_r = self._q_now
-        self._q_prev, self._q_now = self._q_now, q_next
+        self._q_prev, self._q_now, self._qd_prev = self._q_now, q_next, qd_r
         return Resolution(q_rad=q_r, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=half_quadratic(step.x, self.weight),
                           damping=step.damping, track_joint=True)
