@@ -164,20 +164,16 @@ class EnergyController(Controller):
     """
 
     name = "energy"
-    #: Default kappa [kg m^2] and k_n [1/s] of this name.
-    default_regularisation, default_null_damping = 0.0, 10.0
 
     def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, w: ArrayLike | None = None,
-                 kp: float = 900.0, kd: float = 60.0, regularisation: float | None = None,
-                 null_damping: float | None = None, solver: str = "exact", **kwargs) -> None:
+                 kp: float = 900.0, kd: float = 60.0, regularisation: float = 0.0,
+                 null_damping: float = 10.0, solver: str = "exact", **kwargs) -> None:
         super().__init__(robot, **kwargs)
         if solver not in SOLVERS:
             raise ControllerInputError(f"solver must be one of {list(SOLVERS)}, got {solver!r}")
         self.solver = solver
         #: Solves after Q(0), summed over members and steps, and the (member, step)s that cycled (``"sgn"``).
         self.sgn_iterations, self.sgn_cycles, self.sgn_steps = 0, 0, 0
-        regularisation = self.default_regularisation if regularisation is None else regularisation
-        null_damping = self.default_null_damping if null_damping is None else null_damping
         self.weight = np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv)
         self.w = weight_vector(robot.nv, w)
         self.kp, self.kd = check_gain("kp", kp), check_gain("kd", kd)
@@ -225,5 +221,7 @@ class RegularisedEnergyController(EnergyController):
     torque above eq 64's optimum. Its ``criterion`` is still eq 64's value, for comparison."""
 
     name = "energy_regularised"
-    default_regularisation, default_null_damping = 1.0, 10.0
+
+    def __init__(self, robot: Robot, *, regularisation: float = 1.0, null_damping: float = 10.0, **kwargs) -> None:
+        super().__init__(robot, regularisation=regularisation, null_damping=null_damping, **kwargs)
 

@@ -21,7 +21,7 @@ from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
 from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float
-from arm4dof.experiments.paper import PAPER_CONTROLLERS, run_paper
+from arm4dof.experiments.paper import PAPER_CONTROLLERS, paper_check, run_paper
 
 __all__ = ["add_parser", "run"]
 
@@ -93,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
         runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out, image_hz=args.image_hz,
                          progress=progress)
-        summary = outputs.write_summary(out, runs, weights=args.weights)
+        check = paper_check(runs, weights=args.weights)
+        summary = outputs.write_summary(out, runs, weights=args.weights, check=check)
         outputs.write_joints_csv(out, runs)
         outputs.write_comparison(out, summary)
         bar.set_postfix_str("figures")

@@ -1,9 +1,12 @@
 """The paper's section 4 example, closed loop in MuJoCo, once per criterion: ``arm4dof paper``.
 
 Runs the reach of eqs 90-91 (T = 1 s) with the DC motors under the four
-criteria of section 3 and the extended-Jacobian variant (eqs 13-20), and
-collects per-step logs and the metrics of ``summary.json``. Writing files and
-plots lives in :mod:`arm4dof.experiments.paper_outputs`; this module only runs.
+criteria of section 3, the extended-Jacobian variant (eqs 13-20) and eq 64's
+regularised variant, and collects per-step logs and the metrics of ``summary.json``.
+The energy runs carry an :class:`~arm4dof.experiments.energy_study.Eq64Probe` (eq 64's
+optimum at each of their states); :func:`paper_check` sets the velocity criterion's q(T)
+beside the dynamics-free joint path of eq 50 for both S. Writing files and plots lives
+in :mod:`arm4dof.experiments.paper_outputs`; this module only runs.
 """
 
 from __future__ import annotations
@@ -14,13 +17,20 @@ from typing import Callable
 
 import numpy as np
 
+from arm4dof import controllers
+from arm4dof.assets import load_model
 from arm4dof.envs.render.offscreen import RendererPool
-from arm4dof.experiments.reach import ReachRun, run_reach
+from arm4dof.experiments.energy_study import Eq64Probe
+from arm4dof.experiments.kinematic_reference import kinematic_q_final
+from arm4dof.experiments.reach import ReachRun, controller_options, run_reach
 
-__all__ = ["PAPER_CONTROLLERS", "PaperRun", "run_paper"]
+__all__ = ["PAPER_CONTROLLERS", "PaperRun", "paper_check", "run_paper"]
 
-#: The four criteria of section 3 and the extended-Jacobian variant, in the paper's order.
-PAPER_CONTROLLERS = ("geometric", "extended_jacobian", "velocity", "acceleration", "energy")
+#: The four criteria of section 3, the extended-Jacobian variant and eq 64's regularised
+#: variant, in the paper's order.
+PAPER_CONTROLLERS = ("geometric", "extended_jacobian", "velocity", "acceleration", "energy", "energy_regularised")
+#: The runs that carry an eq 64 probe.
+_PROBED = ("energy", "energy_regularised")
 
 
 @dataclass
@@ -34,6 +44,8 @@ class PaperRun:
 
     name: str
     run: ReachRun
+    eq64_excess: dict | None = None
+    sgn: dict | None = None
 
     def metrics(self) -> dict:
         """The per-controller entry of ``summary.json``: the run's metrics and two integrals over its
@@ -44,6 +56,11 @@ class PaperRun:
                 "peak_current_a", "electrical_energy_j", "saturated_steps", "diverged")
         out = {k: s[k] for k in keys}
         out["weights"] = s["weights"]
+        out["options"] = self.run.provenance["controller_options"]
+        if self.eq64_excess is not None:
+            out["eq64_excess_over_optimum"], out["sgn_iteration_at_its_states"] = self.eq64_excess, self.sgn
+        out["kinetic_energy_start_j"] = float(tr.kinetic_energy_j[0])
+        out["qd_final_norm_rad_s"] = float(np.linalg.norm(tr.qd_rad_s[-1]))
         out["kinetic_energy_integral"] = float(np.sum(tr.kinetic_energy_j[:-1]) * h)
         out["criterion_integral"] = float(np.sum(tr.criterion[:-1]) * h)
         return out
@@ -67,9 +84,40 @@ def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path 
         for name in PAPER_CONTROLLERS:
             w = weights if name in ("velocity", "acceleration") else None
             mcap = None if mcap_dir is None else Path(mcap_dir) / f"{name}.mcap"
+            probe = _probe(name) if name in _PROBED else None
             run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, mcap_path=mcap,
-                            record_options={"image_rate_hz": image_hz, "renderers": renderers})
-            runs.append(PaperRun(name=name, run=run))
+                            record_options={"image_rate_hz": image_hz, "renderers": renderers},
+                            sinks=[probe] if probe else ())
+            runs.append(PaperRun(name=name, run=run, eq64_excess=probe.excess() if probe else None,
+                                 sgn=probe.tally.summary() if probe else None))
             if progress:
                 progress(name)
     return runs
+
+
+def _probe(name: str) -> Eq64Probe:
+    """Eq 64 as printed, posed with the options ``name`` runs with, on the shipped arm."""
+    robot = controllers.Robot(load_model())
+    return Eq64Probe(robot, controllers.make(name, robot, **controller_options(name, None)[0]))
+
+
+def paper_check(runs: list[PaperRun], *, weights: str) -> dict:
+    """The velocity criterion's q(T) against the dynamics-free joint path of eq 50 (RK4,
+    :func:`~arm4dof.experiments.kinematic_reference.kinematic_q_final`) for both S of eq 96:
+    the run of ``weights`` from ``runs`` and one more closed-loop run with the other S.
+
+    Both are taken at the runs' last sample (T, or the shorter horizon of the runs).
+
+    Returns ``{S: {"kinematic_q_final_rad", "closed_loop_q_final_rad", "difference_rad", "time_s"}}``.
+    """
+    out, model = {}, load_model()
+    velocity = next(r for r in runs if r.name == "velocity")
+    horizon = float(velocity.run.trace.time_s[-1])  # the reach's T, or the shorter horizon asked for
+    for s in ("model", "paper"):
+        q_run = velocity.run.summary["q_final_rad"] if s == weights else \
+            run_reach("velocity", weights=s, duration_s=1.0, horizon_s=horizon).summary["q_final_rad"]
+        q_kin = kinematic_q_final(model, weights=s, until_s=horizon)
+        out[s] = {"kinematic_q_final_rad": q_kin.tolist(), "closed_loop_q_final_rad": list(q_run),
+                  "difference_rad": float(np.abs(np.asarray(q_run) - q_kin).max()), "time_s": horizon}
+    return out
+

@@ -39,12 +39,18 @@ def test_every_output_exists(out: Path) -> None:
     assert not list(out.glob("*.tmp*"))
 
 
-def test_video_is_a_2x2_grid_of_the_four_criteria(out: Path) -> None:
+def test_video_is_a_3x2_grid_of_every_criterion_in_slow_motion(out: Path) -> None:
     import imageio.v3 as iio
 
+    from arm4dof.experiments.paper_outputs import VIDEO_FPS, VIDEO_SPEED
+
+    assert VIDEO_SPEED <= 0.25  # a 1 s reach lasts at least 4 s
     frames = iio.imread(out / "paper.mp4")
-    assert frames.shape == (6, 480, 640, 3)  # 0.2 s at 30 fps, four 320x240 tiles
+    assert frames.shape == (19, 480, 960, 3)  # 0.2 s at 24 fps played at 0.25x: six 320x240 tiles
+    assert len(frames) / VIDEO_FPS >= 0.2 / VIDEO_SPEED - 1 / VIDEO_FPS
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1  # the arms move
+    clock = frames[:, 200:240, 0:200].astype(int)  # the bottom-left corner of the first tile: the clock
+    assert np.abs(clock[-1] - clock[0]).mean() > 1.0
 
 
 def test_mcap_logs_agree_with_summary(out: Path) -> None:
@@ -83,6 +89,10 @@ def test_summary_keys_and_matrices(out: Path) -> None:
     for m in summary["controllers"].values():
         assert len(m["q_final_rad"]) == len(m["peak_torque_nm"]) == len(m["peak_voltage_v"]) == 4
         assert m["max_tip_error_m"] < 1e-3 and m["saturated_steps"] == 0
+        assert m["options"]["name"] in PAPER_CONTROLLERS  # every option that shaped the run
+    assert summary["controllers"]["energy"]["options"]["regularisation"] == 0.0  # eq 64 as printed
+    assert summary["controllers"]["energy_regularised"]["options"]["regularisation"] == 1.0
+    assert summary["run"]["integrator"].startswith("mjINT_") and summary["run"]["timestep_s"] == 1e-3
 
 
 def test_summary_agrees_with_joints_csv(out: Path) -> None:
@@ -110,3 +120,25 @@ def test_comparison_lists_every_criterion(out: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())["controllers"]
     for name, m in summary.items():
         assert f"| {name} |" in text and f"{m['max_tip_error_m'] * 1e3:.4f}" in text
+    assert "κ = 0 kg m²" in text and "κ = 1 kg m²" in text  # both energy variants name their kappa
+
+
+def test_comparison_checks_eq50_for_both_s_and_its_sentences_follow_the_numbers(out: Path) -> None:
+    from arm4dof.experiments.paper_report import comparison_text
+
+    summary = json.loads((out / "summary.json").read_text())
+    check = summary["paper_check"]
+    assert set(check) == {"model", "paper"}
+    for s, c in check.items():  # the closed loop against eq 50 without dynamics, both at t = 0.2 s
+        assert c["difference_rad"] == pytest.approx(np.abs(np.subtract(c["closed_loop_q_final_rad"],
+                                                                       c["kinematic_q_final_rad"])).max())
+        assert f"| {s} |" in (out / "comparison.md").read_text() and c["time_s"] == pytest.approx(0.2)
+        assert c["difference_rad"] < 1e-4
+    text = comparison_text(summary)
+    assert text == (out / "comparison.md").read_text()
+    m = summary["controllers"]
+    best = min(m, key=lambda n: m[n]["max_tip_error_m"])
+    assert f"`{best}` tracks most closely" in text
+    other = next(n for n in m if n != best)  # make another criterion the closest: the sentence follows
+    m[other]["max_tip_error_m"] = 0.0
+    assert f"`{other}` tracks most closely" in comparison_text(summary)

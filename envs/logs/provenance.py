@@ -32,7 +32,7 @@ __all__ = ["RECORD_KEYS", "PARQUET_KEY", "provenance", "mcap_metadata", "parquet
 
 #: Keys every record has, in this order; extra entries follow them.
 RECORD_KEYS = ("package_version", "git_commit", "mujoco_version", "model_sha256", "controller",
-               "controller_options", "start_rule", "seed", "motors", "timestep_s")
+               "controller_options", "start_rule", "seed", "motors", "timestep_s", "integrator")
 
 #: The Parquet schema-metadata key holding the record.
 PARQUET_KEY = b"arm4dof"
@@ -128,7 +128,7 @@ def provenance(model: mujoco.MjModel, *, controller: str | None, options: Mappin
         "model_sha256": model_sha256(model), "controller": controller,
         "controller_options": None if options is None else jsonable(options), "start_rule": start_rule,
         "seed": None if seed is None else int(seed), "motors": motor_data(model),
-        "timestep_s": float(model.opt.timestep),
+        "timestep_s": float(model.opt.timestep), "integrator": mujoco.mjtIntegrator(model.opt.integrator).name,
     }
     record.update(jsonable(extra))
     return record

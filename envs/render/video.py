@@ -55,8 +55,10 @@ class TracedRenderer(OffscreenRenderer):
             scn.ngeom += 1
 
     def render_traced(self, data: mujoco.MjData, *, path_m: NDArray | None = None,
-                      trace_m: NDArray | None = None, label: str = "") -> NDArray:
-        """RGB ``(H, W, 3)`` of ``data`` with the reference path, the trace and a caption."""
+                      trace_m: NDArray | None = None, label: str = "", note: str = "",
+                      trace_rgba: NDArray | None = None) -> NDArray:
+        """RGB ``(H, W, 3)`` of ``data`` with the reference path, the trace (in ``trace_rgba``), a
+        caption at the top left and a ``note`` (a clock, say) at the bottom left."""
         if self.closed:
             raise RuntimeError("render_traced() called after close()")
         self._gl.make_current()
@@ -65,11 +67,11 @@ class TracedRenderer(OffscreenRenderer):
         if path_m is not None:
             self._polyline(np.asarray(path_m), PATH_RGBA, 0.008)
         if trace_m is not None:
-            self._polyline(np.asarray(trace_m), TRACE_RGBA, 0.006)
+            self._polyline(np.asarray(trace_m), TRACE_RGBA if trace_rgba is None else trace_rgba, 0.006)
         mujoco.mjr_render(self._rect, self._scene, self._con)
-        if label:
-            mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT, self._rect,
-                               label, "", self._con)
+        for text, corner in ((label, mujoco.mjtGridPos.mjGRID_TOPLEFT), (note, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT)):
+            if text:
+                mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, corner, self._rect, text, "", self._con)
         rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
         mujoco.mjr_readPixels(rgb, None, self._rect, self._con)
         return np.flipud(rgb).copy()
@@ -102,17 +104,21 @@ def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
 
 
 def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_frames: int | None = None,
-                  label: str | None = None) -> Iterator[NDArray]:
-    """Yield the real-time frames of ``traj``; past its end, repeat its last pose."""
+                  label: str | None = None, speed: float = 1.0, clock: bool = False,
+                  trace_rgba: NDArray | None = None) -> Iterator[NDArray]:
+    """Yield the frames of ``traj`` played at ``speed`` (0.25: four times slower than real time);
+    past its end, repeat its last pose. With ``clock``, each frame shows its simulated time."""
     model = renderer.model
     data, qadr = mujoco.MjData(model), _qpos_index(model, traj.joint_names)
-    n = frame_count(traj, fps) if n_frames is None else n_frames
+    n = frame_count(traj, fps / speed) if n_frames is None else n_frames
     for k in range(n):
-        i = max(0, int(np.searchsorted(traj.time_s, traj.time_s[0] + k / fps + 1e-12, "right")) - 1)
+        t = traj.time_s[0] + k * speed / fps
+        i = max(0, int(np.searchsorted(traj.time_s, t + 1e-12, "right")) - 1)
         data.qpos[qadr] = traj.q_rad[i]
         mujoco.mj_forward(model, data)
-        yield renderer.render_traced(data, path_m=traj.ref_m, trace_m=traj.tip_m[: i + 1],
-                                     label=traj.label if label is None else label)
+        note = f"t = {traj.time_s[i]:.3f} s" + (f"  ({speed:g}x)" if speed != 1.0 else "") if clock else ""
+        yield renderer.render_traced(data, path_m=traj.ref_m, trace_m=traj.tip_m[: i + 1], note=note,
+                                     label=traj.label if label is None else label, trace_rgba=trace_rgba)
 
 
 #: Highest frame rate [1/s]: the shipped arm is sampled at 1 kHz, so more frames only repeat poses.
@@ -256,13 +262,19 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
 
 def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | None = None, fps: float = 30.0,
                      tile_width: int = 320, tile_height: int = 240, camera: str | int = "reach",
-                     model: mujoco.MjModel | None = None, labels: Sequence[str] | None = None) -> int:
-    """Write several runs side by side in one real-time video; return its frame count.
+                     model: mujoco.MjModel | None = None, labels: Sequence[str] | None = None,
+                     speed: float = 1.0, clock: bool = False,
+                     trace_rgbas: Sequence[Sequence[float]] | None = None, shadows: bool = True) -> int:
+    """Write several runs side by side in one video at ``speed`` (1: real time); return its frames.
 
     Tiles fill rows of ``columns`` (default ceil(sqrt(n))); a run shorter than the longest
     holds its last pose. Each tile is captioned with ``labels[i]`` or the run's label
-    (an MCAP file's stem). Checks and the output file as in :func:`write_video`.
+    (an MCAP file's stem), draws its tip trace in ``trace_rgbas[i]`` and, with ``clock``, its
+    simulated time. ``shadows=False`` skips shadows and reflections (four to five times faster
+    with software OpenGL). Checks and the output file as in :func:`write_video`.
     """
+    if not (np.isfinite(speed) and 1e-3 <= speed <= 1e3):
+        raise UsageError(f"speed must be in [0.001, 1000], got {speed}")
     if not sources:
         raise UsageError("write_grid_video needs at least one run")
     check_outputs({"the video": out}, {"a run log": _log_paths(sources)})
@@ -273,10 +285,11 @@ def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | 
     check_video_args(m, width=tile_width, height=tile_height, fps=fps, camera=camera)
     _check_even(cols * tile_width, rows * tile_height)
     trajs = [as_trajectory(s, m) for s in sources]
-    n = max(frame_count(t, fps) for t in trajs)
-    renderer = TracedRenderer(m, width=tile_width, height=tile_height, camera=camera)
-    streams = [render_frames(t, renderer, fps=fps, n_frames=n, label=labels[i] if labels else None)
-               for i, t in enumerate(trajs)]
+    n = max(frame_count(t, fps / speed) for t in trajs)
+    renderer = TracedRenderer(m, width=tile_width, height=tile_height, camera=camera, shadows=shadows)
+    colours = [None if trace_rgbas is None else np.asarray(c, dtype=np.float32) for c in trace_rgbas or trajs]
+    streams = [render_frames(t, renderer, fps=fps, n_frames=n, label=labels[i] if labels else None, speed=speed,
+                             clock=clock, trace_rgba=colours[i]) for i, t in enumerate(trajs)]
     return _encode(_tiled(streams, n, cols, rows, tile_width, tile_height), out, width=cols * tile_width,
                    height=rows * tile_height, fps=fps, renderer=renderer)
 

@@ -22,6 +22,8 @@ import numpy as np
 import pyarrow as pa
 
 from .dataset import GAIN_OPTIONS, VECTORS
+from arm4dof.experiments.palette import colour
+
 from .outcome import status_of
 from .spec_values import CONTROLLER_NAMES
 
@@ -31,15 +33,28 @@ _SCALARS = ("duration_s", "motor_scale", "noise_rad")
 _VECTORS = ("w", "start_m", "end_m")
 
 
-_COLOURS = {"geometric": "tab:green", "extended_jacobian": "tab:purple", "velocity": "tab:blue",
-            "acceleration": "tab:orange", "energy": "tab:red"}
 _MARKERS = {None: "o", "model": "o", "paper": "s"}
 
 
 def _style(label: str) -> dict[str, str]:
     """One colour per controller, one marker per weights, the same in every plot."""
     name, _, weights = label.partition(" (")
-    return {"color": _COLOURS.get(name, "tab:gray"), "marker": _MARKERS.get(weights.rstrip(")") or None, "D")}
+    return {"color": colour(name), "marker": _MARKERS.get(weights.rstrip(")") or None, "D")}
+
+
+#: Suffix of a parameter's name -> its unit on an axis.
+_UNITS = {"_s": "s", "_rad": "rad", "_m": "m", "_v": "V", "_a": "A", "_nm": "N m", "_hz": "Hz"}
+
+
+def _axis_label(param: str) -> str:
+    """``duration_s`` -> ``duration [s]``; a gain (``...kx``) its unit; a factor ``[1]``."""
+    for suffix, unit in _UNITS.items():
+        if param.endswith(suffix):
+            return f"{param[: -len(suffix)].replace('_', ' ')} [{unit}]"
+    units = {"kx": "1/s", "kp": "1/s^2", "kd": "1/s", "kq": "1/s^2", "kv": "1/s", "kf": "1/s",
+             "regularisation": "kg m^2", "null_damping": "1/s", "motor_scale": "1"}
+    unit = units.get(param.rpartition(".")[2])
+    return param.replace("_", " ") + (f" [{unit}]" if unit else "")
 
 
 def _log_axis(ax) -> None:
@@ -228,7 +243,7 @@ def _plot_error_by_parameter(plt, rows: list[dict], path: Path, *, by_weights: b
             xs = sorted(points)
             ax.plot(xs, [np.median(points[x]) for x in xs], ms=5, label=label, **_style(label))
         _log_axis(ax)
-        ax.set_xlabel(param)
+        ax.set_xlabel(_axis_label(param))
         ax.set_title(f"error against {param}", fontsize=10)
         ax.set_ylabel("median RMS tip error [mm]")
         ax.legend(fontsize=8)

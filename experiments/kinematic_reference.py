@@ -1,0 +1,56 @@
+"""The paper's joint motion without dynamics: qd = J_W^PI xd_ref(t) integrated by RK4 (eqs 36, 50).
+
+This is what the velocity criterion asks for before any motor, controller or step of MuJoCo's
+integrator enters: the reach's joint path as the paper's section 3.2 defines it. It uses
+MuJoCo only for the kinematics J(q) (``mj_jacSite``) and numpy for J_W^PI =
+W^-1 J^T (J W^-1 J^T)^-1, so it shares no code with the controllers' pseudoinverse or loop;
+``arm4dof paper`` compares the closed loop's q(T) with it.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.weights import synergy_matrix
+from arm4dof.envs.core.trajectory import HumanLikeReach
+
+__all__ = ["kinematic_q_final", "pinv_velocity"]
+
+
+def pinv_velocity(model: mujoco.MjModel, data: mujoco.MjData, site_id: int, q: NDArray, weight_inv: NDArray,
+                  xd: NDArray) -> NDArray:
+    """qd = W^-1 J^T (J W^-1 J^T)^-1 xd at configuration ``q`` (eq 36 applied to eq 50)."""
+    data.qpos[:] = q
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    jac = np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, data, jac, None, site_id)
+    wj = weight_inv @ jac.T
+    return wj @ np.linalg.solve(jac @ wj, xd)
+
+
+def kinematic_q_final(model: mujoco.MjModel, *, weights: str = "model", q0_rad: NDArray | None = None,
+                      reach: HumanLikeReach | None = None, until_s: float | None = None, steps: int = 400) -> NDArray:
+    """q(until_s) [rad] (default q(T)) of qd = J_W^PI xd_ref(t) from ``q0_rad`` (default qpos0, where
+    the tip is at x0), RK4 with ``steps`` steps, along the reach (default the paper's eqs 90-91,
+    T = 1 s), W of eq 97 with the named S."""
+    robot, data = Robot(model), mujoco.MjData(model)
+    reach = reach or HumanLikeReach()
+    weight_inv = np.linalg.inv(synergy_matrix(robot, weights=weights))
+    q = np.array(model.qpos0 if q0_rad is None else q0_rad, dtype=float)
+    h = float(reach.duration_s if until_s is None else until_s) / steps
+
+    def f(t: float, q_now: NDArray) -> NDArray:
+        return pinv_velocity(model, data, robot.site_id, q_now, weight_inv, np.asarray(reach(t)[1], dtype=float))
+
+    for k in range(steps):
+        t = k * h
+        k1 = f(t, q)
+        k2 = f(t + h / 2, q + h / 2 * k1)
+        k3 = f(t + h / 2, q + h / 2 * k2)
+        k4 = f(t + h, q + h * k3)
+        q = q + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return q
