@@ -11,13 +11,10 @@ import json
 import mmap
 import struct
 import zlib
-from typing import TYPE_CHECKING
+from typing import Any
 
 from mcap.opcode import Opcode
 from mcap.records import Footer, Schema
-
-if TYPE_CHECKING:
-    from .recovery import Scan
 
 __all__ = ["bound_times", "header_times", "plausible", "schema_fault", "summary_intact"]
 
@@ -68,10 +65,10 @@ def plausible(head: tuple[float, float], low: float | None, high: float | None, 
     return 0 <= head[0] - low <= span_s if high is None else 0 <= high - head[1] <= span_s
 
 
-def bound_times(out: Scan, mm: mmap.mmap, span_s: float) -> None:
-    """Give each damage without index times its chunk header's times where they are plausible
-    (:func:`plausible`; bounds from the intact messages around it, else the statistics record),
-    else the times of those messages."""
+def bound_times(out: Any, mm: mmap.mmap, span_s: float) -> None:
+    """Give each damage of ``out`` (a :class:`~.recovery.Scan`) without index times its chunk
+    header's times where they are plausible (:func:`plausible`; bounds from the intact messages
+    around it, else the statistics record), else the times of those messages."""
     times, stats = out.times_ns, out.statistics
     first, last = (stats.message_start_time * 1e-9, stats.message_end_time * 1e-9) if stats else (None, None)
     for d in out.damage:
