@@ -54,7 +54,7 @@ def test_a_huge_seed_range_is_refused_without_allocating_it() -> None:
             spec("[sweep]\ncontroller = 'velocity'\nseed = { count = 1000000000000 }\n")
         # A random sample picks from the range without listing it, and the picks are distinct.
         runs = spec("[campaign]\nsampling = 'random'\nsamples = 5\n[sweep]\ncontroller = 'velocity'\n"
-                    "seed = { count = 1000000000000, start = 7 }\n").runs
+                    "seed = { count = 1000000000000, start = 7 }\nnoise_rad = 0.01\n").runs
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
@@ -63,7 +63,7 @@ def test_a_huge_seed_range_is_refused_without_allocating_it() -> None:
 
 
 def test_random_samples_are_distinct_parameter_sets_or_refused() -> None:
-    head = "[campaign]\nsampling = 'random'\nsamples = {}\n[sweep]\ncontroller = 'velocity'\n"
+    head = "[campaign]\nsampling = 'random'\nsamples = {}\n[sweep]\ncontroller = 'velocity'\nnoise_rad = 0.01\n"
     with pytest.raises(SpecError, match="samples = 50, but 'velocity' has only 2 distinct parameter sets"):
         spec(head.format(50) + "seed = 0\nduration_s = [1.0, 2.0]\n")
     runs = spec(head.format(6) + "seed = [0, 1, 2]\nduration_s = [1.0, 2.0]\n").runs
@@ -72,6 +72,21 @@ def test_random_samples_are_distinct_parameter_sets_or_refused() -> None:
         runs = spec(head.format(3).replace("samples = 3", f"samples = 3\nsample_seed = {sample_seed}")
                     + "seed = [0, 1]\nduration_s = [1.0, 2.0]\n").runs
         assert len({(r.seed, r.duration_s) for r in runs}) == 3
+
+
+@pytest.mark.parametrize("seeds", ["", "seed = [0, 1, 2]\n"], ids=["seed-by-sample", "seeds-listed"])
+def test_without_start_noise_a_seed_makes_no_sample_distinct(seeds: str) -> None:
+    """50 samples over motor_scale = [1, 2] were 50 runs with 2 distinct results: with noise_rad 0 (or
+    absent) the seed changes nothing, so only the 2 motor scales count."""
+    text = ("[campaign]\nsampling = 'random'\nsamples = {}\n[sweep]\ncontroller = 'velocity'\n"
+            "motor_scale = [1.0, 2.0]\n" + seeds)
+    for noise in ("", "noise_rad = 0.0\n", "noise_rad = [0.0]\n"):
+        with pytest.raises(SpecError, match="only 2 distinct parameter sets.*the seed changes nothing"):
+            spec(text.format(50) + noise)
+    runs = spec(text.format(2)).runs  # as many samples as sets: each set once
+    assert sorted(r.motor_scale for r in runs) == [1.0, 2.0]
+    with_noise = 6 if seeds else 50  # with noise the seed counts: 3 listed x 2 scales, or one per sample
+    assert len(spec(text.format(with_noise) + "noise_rad = 0.01\n").runs) == with_noise
 
 
 @pytest.mark.parametrize("value, message", [

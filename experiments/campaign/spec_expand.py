@@ -77,23 +77,31 @@ def grid(axes: dict[str, Axis], per_controller: dict[str, dict[str, Axis]]) -> I
 def random_samples(axes: dict[str, Axis], per_controller: dict[str, dict[str, Axis]], samples: int,
                    rng: np.random.Generator) -> Iterator[RunSpec]:
     """``samples`` runs per controller, each a draw of every axis it takes (seed: the sample's index
-    unless swept).
+    unless swept). Without start noise (``noise_rad`` absent or every value 0) the seed changes
+    nothing, so it does not count towards the distinct parameter sets.
 
     Raises:
         SpecError: If a controller whose axes are all lists has fewer parameter sets than ``samples``.
     """
+    noise = axes.get("noise_rad")
+    seedless = noise is None or (noise.values is not None and not any(np.any(np.asarray(v)) for v in noise.values))
     for name in axes["controller"].values:
         keys, gain_keys = controller_axes(name, axes, per_controller[name])
         chosen = [axes[k] for k in keys] + [per_controller[name][g] for g in gain_keys]
-        finite = "seed" in axes and all(a.values is not None for a in chosen)
-        space = product(len(a.values) for a in chosen) if finite else None
+        counted = [a is not axes.get("seed") or not seedless for a in chosen]
+        finite = ("seed" in axes or seedless) and all(a.values is not None for a, c in zip(chosen, counted) if c)
+        space = product(len(a.values) for a, c in zip(chosen, counted) if c) if finite else None
         if space is not None and space < samples:
             raise SpecError(f"campaign.samples = {samples}, but {name!r} has only {space} distinct parameter sets "
-                            "(every parameter is a list); use sampling = 'grid', fewer samples, or a {low, high} range")
+                            "(every parameter is a list" + (", and without noise_rad the seed changes nothing"
+                                                             if seedless else "") +
+                            "); use sampling = 'grid', fewer samples, or a {low, high} range")
         exact = space is not None and space <= _EXACT_SPACE
-        picks = _indices(rng, space, samples, [len(a.values) for a in chosen]) if exact else None
+        picks = iter(_indices(rng, space, samples, [len(a.values) for a, c in zip(chosen, counted) if c])) \
+            if exact else None
         for i in range(samples):
-            drawn = [a.values[j] for a, j in zip(chosen, picks[i])] if exact else [a.draw(rng) for a in chosen]
+            pick = iter(next(picks)) if exact else None
+            drawn = [a.values[next(pick)] if exact and c else a.draw(rng) for a, c in zip(chosen, counted)]
             values = dict(zip(keys, drawn[:len(keys)]))
             values.setdefault("seed", i)
             yield make_run(name, values, dict(zip(gain_keys, drawn[len(keys):])), tag=f"sample {i}")
