@@ -14,7 +14,9 @@ rebuilds it.
 
 from __future__ import annotations
 
+import inspect
 from importlib import import_module
+from typing import Any
 
 from .base import ControlResult, Controller
 from .errors import ControllerInputError
@@ -23,7 +25,7 @@ from .robot import MotorConstants, Robot
 from .state import BATCH_FIELDS, State, check_state
 
 __all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "MotorConstants", "Reference",
-           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "make"]
+           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "controller_options", "make"]
 
 #: Name -> "module:Class" of every criterion.
 CONTROLLERS = {
@@ -60,3 +62,18 @@ def make(name: str, robot: Robot, **options) -> Controller:
         ControllerInputError: On an unknown name or a bad option.
     """
     return controller_class(name)(robot, **options)
+
+
+def controller_options(name: str, weights: str | None = None) -> tuple[dict[str, Any], str]:
+    """Keyword options for :func:`make` as ``arm4dof run`` builds a criterion, and the name of the weight
+    actually used (``"model"`` by default for the synergy criteria).
+
+    Raises:
+        ControllerInputError: If ``weights`` is given for a criterion without synergy weights.
+    """
+    params = inspect.signature(controller_class(name)).parameters
+    if "weights" in params:
+        return {"weights": weights or "model"}, weights or "model"
+    if weights is not None:
+        raise ControllerInputError(f"controller {name!r} has no synergy weights; drop --weights")
+    return {}, "synergy constraint" if name == "extended_jacobian" else "identity"

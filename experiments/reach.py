@@ -7,15 +7,15 @@ trace for plots and video, and, when asked, the MCAP recorder as one more sink.
 
 from __future__ import annotations
 
-import inspect
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
 from arm4dof import controllers
+from arm4dof.controllers import controller_options
 from arm4dof.assets import load_model
-from arm4dof.errors import ControllerInputError, UsageError
+from arm4dof.errors import UsageError
 from arm4dof.envs.core import START_RULE, DataStepper, MetricsSink, ReachTask, Rollout, Trace, TraceSink
 from arm4dof.envs.core.rollout import Sink
 from arm4dof.envs.logs.provenance import provenance
@@ -36,20 +36,6 @@ class ReachRun:
     def q_final_rad(self) -> list[float]:
         """q at the end of the run [rad]."""
         return self.summary["q_final_rad"]
-
-
-def controller_options(name: str, weights: str | None) -> tuple[dict[str, Any], str]:
-    """Keyword options for ``controllers.make`` and the name of the weight actually used.
-
-    Raises:
-        ControllerInputError: If ``weights`` is given for a criterion without synergy weights.
-    """
-    params = inspect.signature(controllers.controller_class(name)).parameters
-    if "weights" in params:
-        return {"weights": weights or "model"}, weights or "model"
-    if weights is not None:
-        raise ControllerInputError(f"controller {name!r} has no synergy weights; drop --weights")
-    return {}, "synergy constraint" if name == "extended_jacobian" else "identity"
 
 
 #: Peak memory per sample of a run [bytes]: the trace keeps every sample as small arrays and

@@ -16,7 +16,7 @@ from arm4dof.assets import load_model
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.core import ActionPolicy, DataStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.actions import ACTION_MODES
-from arm4dof.envs.core.trajectory import PAPER_END_M, PAPER_START_M
+from arm4dof.envs.core.trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M
 from arm4dof.envs.core.metrics import add_energy
 from arm4dof.envs.gym.task import (INFO_KEYS, WARNING_NAMES, Episode, RewardWeights, Scoring, observation_slices,
                                    observation_space, plan_episode)
@@ -196,7 +196,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self.scoring = Scoring(self.robot.state_layout, self._slices, self.weights, self._u_max, self.dt)
         self.stepper = DataStepper(self.model, self.robot)
         self.data = self.stepper.data
-        self.policy = ActionPolicy(self.robot, 1, action)
+        self.policy = self.make_policy(1)
         self.rollout: Rollout | None = None
         self._task_memo: tuple[tuple, ReachTask] | None = None
         self._renderer: OffscreenRenderer | None = None
@@ -219,6 +219,28 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self.observation_space = observation_space(nv, nu)
         self._slices = observation_slices(nv, nu)
 
+    #: Whether the env truncates an episode after its ``n_steps`` (v0); v1 leaves that to ``TimeLimit``.
+    truncates_itself = True
+    #: The b of eq 90 [m] of every episode's reach.
+    bump_m = PAPER_BUMP_M
+
+    def make_policy(self, batch_size: int):
+        """The rollout's policy for ``batch_size`` simulations: the agent's action (v1 adds the residual mode)."""
+        return ActionPolicy(self.robot, batch_size, self.action_mode)
+
+    def episode_options(self, rng: np.random.Generator, options: Any) -> Any:
+        """The reset options of an episode, drawn from ``rng`` where the task draws (v1's random reaches)."""
+        return options
+
+    def score(self, rollout: Rollout, energy_j: NDArray, voltage_v: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """Observation ``(B, D)``, reward ``(B,)`` and info table of ``rollout``'s current state
+        (:class:`~arm4dof.envs.gym.task.Scoring`)."""
+        return self.scoring(*rollout.observe(), energy_j, voltage_v)
+
+    def extra_info(self, obs: NDArray) -> dict[str, NDArray]:
+        """Info entries ``(B,)`` beyond the score table's (none in v0)."""
+        return {}
+
     @property
     def dt(self) -> float:
         """Control period [s]: ``timestep * frame_skip``."""
@@ -237,7 +259,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
             return self._task_memo[1]
         task = ReachTask(timestep_s=self.model.opt.timestep, start_m=ep.start_m, end_m=ep.end_m,
                          duration_s=ep.duration_s, horizon_s=ep.n_steps * self.dt, q0_rad=ep.q0_rad,
-                         qd0_rad_s=ep.qd0_rad_s)
+                         qd0_rad_s=ep.qd0_rad_s, bump_m=self.bump_m)
         self._task_memo = (key, task)
         return task
 
@@ -245,14 +267,16 @@ class Arm4DOFEnv(gym.Env, EzPickle):
               ) -> tuple[NDArray, dict[str, Any]]:
         """Start an episode; see the class docstring for ``options``."""
         super().reset(seed=seed)
+        options = self.episode_options(self.np_random, options)
         ep = plan_episode(self.model.nv, self._defaults, options, self.dt, timestep_s=self.model.opt.timestep)
         rollout = Rollout(self.stepper, self.episode_task(ep), self.policy, noise=StartNoise(ep.noise, ep.noise),
                           rngs=[self.np_random])
         rollout.start()  # raises (an unreachable start, say) before the env changes
         self.rollout, self.episode, self._k = rollout, ep, 0
         self._unreachable = bool(rollout.task.unreachable(self.robot)[0])
-        obs, _, table = self.scoring(*self.rollout.observe(), np.zeros(1), np.zeros((1, self.model.nu)))
-        return obs[0], {"tracking_error_m": float(table[0, INFO_KEYS.index("tracking_error_m")]),
+        obs, _, table = self.score(self.rollout, np.zeros(1), np.zeros((1, self.model.nu)))
+        extra = {k: float(v[0]) for k, v in self.extra_info(obs).items()}
+        return obs[0], {"tracking_error_m": float(table[0, INFO_KEYS.index("tracking_error_m")]), **extra,
                         "n_steps": ep.n_steps, "unreachable": self._unreachable}
 
     def set_state(self, qpos: ArrayLike, qvel: ArrayLike) -> None:
@@ -272,13 +296,14 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self.policy.set(self.physical_action(action, self._action_shape)[None])
         energy, warned = control_period(self.rollout, self.frame_skip)
         self._k += 1
-        obs, _, table = self.scoring(*self.rollout.observe(), energy, self.stepper.ctrl)
+        obs, _, table = self.score(self.rollout, energy, self.stepper.ctrl)
         diverged = bool(self.rollout.diverged[0])  # the rollout reset it: obs is of a finite state
         row = table[0].tolist()
         info = dict(zip(INFO_KEYS, row))  # the row's last entry, past the keys, is the reward
+        info.update((k, float(v[0])) for k, v in self.extra_info(obs).items())
         info["warnings"] = tuple(WARNING_NAMES[i] for i in np.flatnonzero(warned[0])) if warned is not None else ()
         info["diverged"], info["unreachable"] = diverged, self._unreachable
-        truncated = diverged or self._k >= self.episode.n_steps
+        truncated = diverged or (self.truncates_itself and self._k >= self.episode.n_steps)
         return obs[0], row[-1], False, truncated, info
 
     def render(self) -> NDArray | None:

@@ -20,6 +20,7 @@ Rendering is not supported: use the sync vector env for pixels.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -29,13 +30,23 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from arm4dof.envs.core import ActionPolicy, BatchStepper, ReachTask, Rollout, StartNoise
+from arm4dof.envs.core import BatchStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.task import start_angles
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
-from arm4dof.envs.gym.task import INFO_KEYS, WARNING_NAMES, plan_episode, reset_options
+from arm4dof.envs.gym.arm_env_v1 import Arm4DOFEnvV1
+from arm4dof.envs.gym.task import INFO_KEYS, WARNING_NAMES, Episode, plan_episode, reset_options
 from arm4dof.errors import UsageError
 
-__all__ = ["BatchedArm4DOFEnv"]
+__all__ = ["BatchedArm4DOFEnv", "BatchedArm4DOFEnvV1"]
+
+
+def _episode_limit(value: Any) -> int | None:
+    """``max_episode_steps`` of ``make_vec`` (None: no limit), or :class:`UsageError`."""
+    if value is None:
+        return None
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+        raise UsageError(f"max_episode_steps must be an integer >= 1 or None, got {value!r}")
+    return int(value)
 
 
 class BatchedArm4DOFEnv(VectorEnv):
@@ -44,19 +55,23 @@ class BatchedArm4DOFEnv(VectorEnv):
     Args:
         num_envs: Number of sub-environments.
         nthread: C threads of the batch; 0 uses every CPU.
-        **env_kwargs: Keyword arguments of :class:`~arm4dof.envs.gym.arm_env.Arm4DOFEnv`
-            (``render_mode`` must be ``None``).
+        max_episode_steps: Truncate every episode after this many steps (``make_vec`` passes the
+            registered one, as ``TimeLimit`` does for the single env); None: no limit of its own.
+        **env_kwargs: Keyword arguments of :attr:`env_class` (``render_mode`` must be ``None``).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    #: The single environment whose episodes, spaces and scores the batch runs.
+    env_class = Arm4DOFEnv
 
-    def __init__(self, num_envs: int = 1, *, nthread: int = 0, **env_kwargs: Any) -> None:
+    def __init__(self, num_envs: int = 1, *, nthread: int = 0, max_episode_steps: int | None = None,
+                 **env_kwargs: Any) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise UsageError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if env_kwargs.get("render_mode") is not None:
             raise UsageError("the batched env does not render; use vectorization_mode='sync' for pixels")
-        env_kwargs.pop("max_episode_steps", None)
-        self.env = Arm4DOFEnv(**env_kwargs)  # prototype: spaces, defaults, reward weights
+        self.max_episode_steps = _episode_limit(max_episode_steps)
+        self.env = self.env_class(**env_kwargs)  # prototype: spaces, defaults, reward weights
         self.robot, self.model = self.env.robot, self.env.model
         self.num_envs, self.render_mode = int(num_envs), None
         self.single_action_space = self.env.action_space
@@ -66,10 +81,11 @@ class BatchedArm4DOFEnv(VectorEnv):
         self.metadata = {**self.metadata, "render_fps": self.env.metadata["render_fps"]}
         n = self.num_envs
         self.stepper = BatchStepper(self.model, n, nthread=nthread, robot=self.robot)
-        self.policy = ActionPolicy(self.robot, n, self.env.action_mode)
+        self.policy = self.env.make_policy(n)
         ep = plan_episode(self.model.nv, self.env._defaults, None, self.dt, timestep_s=self.model.opt.timestep)
         self.task = ReachTask(timestep_s=self.model.opt.timestep, batch_size=n, start_m=ep.start_m,
-                              end_m=ep.end_m, duration_s=ep.duration_s, horizon_s=ep.n_steps * self.dt)
+                              end_m=ep.end_m, duration_s=ep.duration_s, horizon_s=ep.n_steps * self.dt,
+                              bump_m=self.env.bump_m)
         self.rollout = Rollout(self.stepper, self.task, self.policy,
                                rngs=[seeding.np_random(None)[0] for _ in range(n)])
         self._noise = np.zeros(n)
@@ -110,20 +126,29 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._reset_ids(ids, opts)
         self._autoreset[ids], self._started[ids] = False, True
         self._all_started = bool(self._started.all())
-        obs, _, _ = self.env.scoring(*self.rollout.observe(), np.zeros(self.num_envs), self.stepper.ctrl)
-        return obs, {"n_steps": self._n_steps.copy(), "_n_steps": mask.copy(),
-                     "unreachable": self._unreachable.copy(), "_unreachable": mask.copy()}
+        obs, _, _ = self.env.score(self.rollout, np.zeros(self.num_envs), self.stepper.ctrl)
+        info = {"n_steps": self._n_steps.copy(), "unreachable": self._unreachable.copy(), **self.env.extra_info(obs)}
+        return obs, {**info, **{f"_{k}": mask.copy() for k in info}}
 
     def _reset_ids(self, ids: NDArray, options: dict[str, Any] | None) -> None:
         """New episodes for ``ids`` (each from its own generator), started by the rollout."""
         if ids.size == 0:
             return
-        ep = plan_episode(self.model.nv, self.env._defaults, options, self.dt, timestep_s=self.model.opt.timestep)
-        # the start rule's IK, solved once and here: an unreachable start raises before anything changes
-        q0 = ep.q0_rad if ep.q0_rad is not None else start_angles(self.robot, ep.start_m)
-        self.task.set_members(ids, start_m=ep.start_m, end_m=ep.end_m, duration_s=ep.duration_s,
-                              horizon_s=ep.n_steps * self.dt, q0_rad=q0, qd0_rad_s=ep.qd0_rad_s)
-        self._noise[ids], self._n_steps[ids], self._k[ids] = ep.noise, ep.n_steps, 0
+        eps = [self._plan(self.env.episode_options(self.rollout.rngs[i], options)) for i in ids]
+        if all(ep.qd0_rad_s is None for ep in eps) or all(ep.qd0_rad_s is not None for ep in eps):
+            eps = [eps]  # one set_members call
+        else:
+            eps = [[ep] for ep in eps]
+        at = 0
+        for group in eps:
+            part, at = ids[at:at + len(group)], at + len(group)
+            stack = lambda name: np.stack([getattr(ep, name) for ep in group])  # noqa: E731
+            self.task.set_members(part, start_m=stack("start_m"), end_m=stack("end_m"),
+                                  duration_s=stack("duration_s"), horizon_s=stack("n_steps") * self.dt,
+                                  q0_rad=stack("q0_rad"),
+                                  qd0_rad_s=None if group[0].qd0_rad_s is None else stack("qd0_rad_s"))
+            self._noise[part], self._n_steps[part] = stack("noise"), stack("n_steps")
+        self._k[ids] = 0
         self.rollout.noise = StartNoise(self._noise, self._noise)
         self.rollout.start(ids)
         self._unreachable[ids] = self.task.unreachable(self.robot)[ids]
@@ -146,11 +171,15 @@ class BatchedArm4DOFEnv(VectorEnv):
         self.policy.set(u)
         energy, warned = control_period(self.rollout, self.env.frame_skip, active)
         self._k[active] += 1
-        obs, reward, table = self.env.scoring(*self.rollout.observe(), energy, self.stepper.ctrl)
+        obs, reward, table = self.env.score(self.rollout, energy, self.stepper.ctrl)
         diverged = self.rollout.diverged & active  # the rollout reset them: obs is of finite states
         reward = np.where(active, reward, 0.0)
         infos = {k: np.where(active, table[:, j], 0.0) for j, k in enumerate(INFO_KEYS)}
-        truncated = active & (diverged | (self._k >= self._n_steps))
+        infos.update((k, np.where(active, v, 0.0)) for k, v in self.env.extra_info(obs).items())
+        ended = self._k >= self._n_steps if self.env.truncates_itself else np.zeros(self.num_envs, dtype=bool)
+        if self.max_episode_steps is not None:
+            ended |= self._k >= self.max_episode_steps
+        truncated = active & (diverged | ended)
         self._autoreset = truncated.copy()
         if warned is None:
             warned = np.zeros((self.num_envs, len(WARNING_NAMES)), dtype=bool)
@@ -158,6 +187,12 @@ class BatchedArm4DOFEnv(VectorEnv):
         for key in list(infos):
             infos[f"_{key}"] = active.copy()
         return obs, reward, np.zeros(self.num_envs, dtype=bool), truncated, infos
+
+    def _plan(self, options: Any) -> Episode:
+        """One sub-environment's episode, its start angles solved (the start rule's IK, remembered):
+        an unreachable start raises before anything changes."""
+        ep = plan_episode(self.model.nv, self.env._defaults, options, self.dt, timestep_s=self.model.opt.timestep)
+        return ep if ep.q0_rad is not None else replace(ep, q0_rad=start_angles(self.robot, ep.start_m))
 
     def _check_open(self) -> None:
         if self.rollout is None:
@@ -167,3 +202,10 @@ class BatchedArm4DOFEnv(VectorEnv):
         """Drop the batch (its threads and buffers go with it); step and reset then raise
         ``ClosedEnvironmentError``."""
         self.stepper = self.rollout = None
+
+
+class BatchedArm4DOFEnvV1(BatchedArm4DOFEnv):
+    """``Arm4DOF-v1`` on one batch (:class:`~arm4dof.envs.gym.arm_env_v1.Arm4DOFEnvV1`); ``make_vec`` passes the
+    registered ``max_episode_steps``, at which every sub-environment truncates."""
+
+    env_class = Arm4DOFEnvV1

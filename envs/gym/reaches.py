@@ -1,0 +1,84 @@
+"""The tasks of ``Arm4DOF-v1``: the paper's reach, or random reachable reaches, and the goal features.
+
+``task="paper"`` is the reach of eqs 90-91 (x0 = (1, 1, 1) m, xk = (1.2, 0.6, 1.1) m, T = 1 s,
+b = (0, 2, -1) m). ``task="random"`` draws, from the episode's generator, in this order:
+
+* start angles q0 ~ U[-1, 1] rad per joint, and x0 = the tip at q0 (so x0 is reachable and the
+  start needs no inverse kinematics);
+* a direction u uniform on the sphere and a distance d ~ U[0.1, 0.5] m, xk = x0 + d u, drawn
+  again (at most 100 times) until every point of the segment x0-xk, at 11 samples, lies
+  between 0.7 and 2.1 m from the shoulder (inside the 0.41-2.41 m shell, away from
+  its stretched and folded edges);
+* the duration T ~ U[0.5, 1.5] s.
+
+Random reaches use eq 90 with b = 0 (only alpha(t) of eq 91): they start and end at rest.
+The goal features appended to v1's observation let one policy serve every reach:
+x_ref(t) - x (3, [m]), xk - x (3, [m]) and the phase min(t / T, 1) (1, [-]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from arm4dof.controllers.robot import Robot
+from arm4dof.envs.core.trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M
+from arm4dof.errors import UsageError
+
+__all__ = ["TASKS", "GOAL_FEATURES", "RandomReaches", "task_bump_m", "goal_features"]
+
+#: Task names of ``Arm4DOF-v1``.
+TASKS = ("paper", "random")
+#: Names and sizes of the goal features appended to the observation, in order.
+GOAL_FEATURES = (("x_ref_minus_tip_m", 3), ("goal_minus_tip_m", 3), ("phase", 1))
+
+
+def task_bump_m(task: str) -> tuple[float, float, float]:
+    """The b of eq 90 for a task: the paper's (0, 2, -1) m, or 0 for random reaches."""
+    if task not in TASKS:
+        raise UsageError(f"task must be one of {TASKS}, got {task!r}")
+    return PAPER_BUMP_M if task == "paper" else (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class RandomReaches:
+    """The ranges of ``task="random"`` (see the module docstring).
+
+    Attributes:
+        q_range_rad: Bound of the uniform start angles [rad]. distance_m: Range of |xk - x0| [m].
+        duration_s: Range of T [s]. shell_m: Allowed distances of the path from the shoulder [m].
+    """
+
+    q_range_rad: float = 1.0
+    distance_m: tuple[float, float] = (0.1, 0.5)
+    duration_s: tuple[float, float] = (0.5, 1.5)
+    shell_m: tuple[float, float] = (0.7, 2.1)
+
+    def draw(self, robot: Robot, scratch: mujoco.MjData, rng: np.random.Generator) -> dict:
+        """One reach as ``reset`` options: ``q0_rad``, ``start_m``, ``end_m``, ``duration_s``."""
+        m = robot.model
+        for _ in range(100):
+            q0 = rng.uniform(-self.q_range_rad, self.q_range_rad, m.nq)
+            scratch.qpos[:] = q0
+            mujoco.mj_kinematics(m, scratch)
+            x0 = scratch.site_xpos[robot.site_id].copy()
+            u = rng.standard_normal(3)
+            xk = x0 + rng.uniform(*self.distance_m) * u / np.linalg.norm(u)
+            path = x0 + np.linspace(0.0, 1.0, 11)[:, None] * (xk - x0)
+            r = np.linalg.norm(path - robot.base_m, axis=1)
+            if r.min() >= self.shell_m[0] and r.max() <= self.shell_m[1]:
+                return {"q0_rad": q0, "start_m": x0, "end_m": xk, "duration_s": float(rng.uniform(*self.duration_s))}
+        raise UsageError("no random reach inside the shell in 100 draws: check the ranges")
+
+
+#: The paper's reach as ``reset`` options.
+PAPER_REACH = {"start_m": PAPER_START_M, "end_m": PAPER_END_M, "duration_s": 1.0}
+
+
+def goal_features(tip_m: NDArray, x_ref_m: NDArray, end_m: NDArray, time_s: NDArray, duration_s: NDArray) -> NDArray:
+    """``(B, 7)``: x_ref - x [m], xk - x [m], min(t / T, 1) [-] (:data:`GOAL_FEATURES`)."""
+    phase = np.minimum(time_s / duration_s, 1.0)[:, None]
+    return np.concatenate([x_ref_m - tip_m, end_m - tip_m, phase], axis=1)
