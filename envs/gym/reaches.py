@@ -5,10 +5,10 @@ b = (0, 2, -1) m). ``task="random"`` draws, from the episode's generator, in thi
 
 * start angles q0 ~ U[-1, 1] rad per joint, and x0 = the tip at q0 (so x0 is reachable and the
   start needs no inverse kinematics);
-* a direction u uniform on the sphere and a distance d ~ U[0.1, 0.5] m, xk = x0 + d u, drawn
-  again (at most 100 times) until every point of the segment x0-xk, at 11 samples, lies
-  between 0.7 and 2.1 m from the shoulder (inside the 0.41-2.41 m shell, away from
-  its stretched and folded edges);
+* an end pose qk = q0 + U[-0.5, 0.5] rad per joint and xk = the tip at qk (so xk is reachable),
+  q0 and qk drawn again (at most 100 times) until |xk - x0| is in [0.1, 0.5] m and every point
+  of the segment x0-xk, at 11 samples, lies between 0.7 and 2.1 m from the shoulder (inside
+  the 0.41-2.41 m shell, away from its stretched and folded edges);
 * the duration T ~ U[0.5, 1.5] s.
 
 Random reaches use eq 90 with b = 0 (only alpha(t) of eq 91): they start and end at rest.
@@ -48,28 +48,34 @@ class RandomReaches:
     """The ranges of ``task="random"`` (see the module docstring).
 
     Attributes:
-        q_range_rad: Bound of the uniform start angles [rad]. distance_m: Range of |xk - x0| [m].
+        q_range_rad: Bound of the uniform start angles [rad]. dq_range_rad: Bound of the uniform joint
+            offset of the end pose [rad]. distance_m: Range of |xk - x0| [m].
         duration_s: Range of T [s]. shell_m: Allowed distances of the path from the shoulder [m].
     """
 
     q_range_rad: float = 1.0
+    dq_range_rad: float = 0.5
     distance_m: tuple[float, float] = (0.1, 0.5)
     duration_s: tuple[float, float] = (0.5, 1.5)
     shell_m: tuple[float, float] = (0.7, 2.1)
+
+    @staticmethod
+    def _tip(robot: Robot, scratch: mujoco.MjData, q: NDArray) -> NDArray:
+        scratch.qpos[:] = q
+        mujoco.mj_kinematics(robot.model, scratch)
+        return scratch.site_xpos[robot.site_id].copy()
 
     def draw(self, robot: Robot, scratch: mujoco.MjData, rng: np.random.Generator) -> dict:
         """One reach as ``reset`` options: ``q0_rad``, ``start_m``, ``end_m``, ``duration_s``."""
         m = robot.model
         for _ in range(100):
             q0 = rng.uniform(-self.q_range_rad, self.q_range_rad, m.nq)
-            scratch.qpos[:] = q0
-            mujoco.mj_kinematics(m, scratch)
-            x0 = scratch.site_xpos[robot.site_id].copy()
-            u = rng.standard_normal(3)
-            xk = x0 + rng.uniform(*self.distance_m) * u / np.linalg.norm(u)
+            qk = q0 + rng.uniform(-self.dq_range_rad, self.dq_range_rad, m.nq)
+            x0, xk = (self._tip(robot, scratch, q) for q in (q0, qk))
             path = x0 + np.linspace(0.0, 1.0, 11)[:, None] * (xk - x0)
             r = np.linalg.norm(path - robot.base_m, axis=1)
-            if r.min() >= self.shell_m[0] and r.max() <= self.shell_m[1]:
+            d = np.linalg.norm(xk - x0)
+            if self.distance_m[0] <= d <= self.distance_m[1] and r.min() >= self.shell_m[0] and r.max() <= self.shell_m[1]:
                 return {"q0_rad": q0, "start_m": x0, "end_m": xk, "duration_s": float(rng.uniform(*self.duration_s))}
         raise UsageError("no random reach inside the shell in 100 draws: check the ranges")
 

@@ -1,0 +1,131 @@
+"""Train PPO or SAC on ``Arm4DOF-v1`` random reaches (direct or residual), with a learning curve.
+
+Needs the ``[rl]`` extra. N training envs step in one batch (:class:`~arm4dof.envs.gym.sb3_vec.BatchVecEnv`),
+observations and rewards are normalised by SB3's ``VecNormalize``. Every ``eval_every`` steps
+the deterministic policy is evaluated on fixed random reaches (:mod:`arm4dof.experiments.rl_eval`,
+seed ``EVAL_SEED + 1``); at the end on the evaluation reaches (``EVAL_SEED``) against the
+baselines. Outputs in ``out``: ``curve.csv``, ``curve.png``, ``policy.zip``, ``vecnormalize.pkl``,
+``summary.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from arm4dof.envs.gym.registration import ENV_ID_V1
+from arm4dof.errors import UsageError
+from arm4dof.experiments.rl_eval import EVAL_SEED, baselines, evaluate
+
+__all__ = ["ALGOS", "CURVE_COLUMNS", "HYPERPARAMETERS", "learned", "train"]
+
+ALGOS = ("ppo", "sac")
+#: Columns of ``curve.csv``.
+CURVE_COLUMNS = ("steps", "wall_s", "final_goal_error_m", "mean_tracking_error_m", "energy_j", "episode_return")
+#: Hyperparameters per algorithm (SB3 keyword arguments).
+HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "ppo": dict(n_steps=256, batch_size=512, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
+                clip_range=0.2, ent_coef=0.0, policy_kwargs=dict(net_arch=[256, 256], log_std_init=-1.0)),
+    "sac": dict(learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.99, learning_starts=5_000,
+                train_freq=1, gradient_steps=1, policy_kwargs=dict(net_arch=[256, 256])),
+}
+
+
+def _sb3():
+    try:
+        import stable_baselines3
+        import torch
+    except ImportError as exc:
+        raise UsageError(f"training needs the rl extra: pip install 'arm4dof[rl]' ({exc})") from None
+    return stable_baselines3, torch
+
+
+def learned(mode: str, row: dict[str, float], reference: dict[str, float]) -> bool:
+    """The targets of issue 14: direct, final tip error <= 5 cm; residual, mean tracking < 1 mm with less
+    electrical energy than the controller alone (``reference``)."""
+    if mode == "direct":
+        return row["final_goal_error_m"] <= 0.05
+    return row["mean_tracking_error_m"] < 1e-3 and row["energy_j"] < reference["energy_j"]
+
+
+def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_envs: int = 16, seed: int = 0,
+          out: Path = Path("results/train"), base_controller: str = "velocity", nthread: int = 1,
+          eval_every: int = 50_000, eval_episodes: int = 64) -> dict[str, Any]:
+    """Train, write the curve and the policy, evaluate; return the summary (also ``summary.json``)."""
+    if mode not in ("direct", "residual") or algo not in ALGOS:
+        raise UsageError(f"mode must be direct or residual and algo one of {ALGOS}, got {mode!r}, {algo!r}")
+    sb3, torch = _sb3()
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from arm4dof.envs.gym.sb3_vec import BatchVecEnv
+
+    torch.set_num_threads(max(1, nthread))
+    out.mkdir(parents=True, exist_ok=True)
+    bc = base_controller if mode == "residual" else None
+    vec = BatchVecEnv(gym.make_vec(f"arm4dof:{ENV_ID_V1}", n_envs, task="random", base_controller=bc,
+                                   nthread=nthread))
+    vec.seed(seed)
+    hp = HYPERPARAMETERS[algo]
+    vec = VecNormalize(VecMonitor(vec), norm_obs=True, norm_reward=True, gamma=hp["gamma"])
+    cls = sb3.PPO if algo == "ppo" else sb3.SAC
+    model = cls("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)
+    act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
+    curve, start = [], time.perf_counter()
+
+    class Curve(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps // eval_every > (self.num_timesteps - self.training_env.num_envs) // eval_every:
+                row = evaluate(act, base_controller=bc, episodes=32, seed=EVAL_SEED + 1, nthread=nthread).row()
+                curve.append({"steps": self.num_timesteps, "wall_s": time.perf_counter() - start, **row})
+                print(f"{self.num_timesteps:>9} steps {curve[-1]['wall_s']:7.0f} s  final error "
+                      f"{row['final_goal_error_m'] * 1e3:8.2f} mm  tracking {row['mean_tracking_error_m'] * 1e3:8.3f} mm"
+                      f"  energy {row['energy_j']:7.3f} J", flush=True)
+            return True
+
+    model.learn(steps, callback=Curve())
+    train_s = time.perf_counter() - start
+    model.save(out / "policy.zip")
+    vec.save(str(out / "vecnormalize.pkl"))
+    final = evaluate(act, base_controller=bc, episodes=eval_episodes, nthread=nthread).row()
+    base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread).items()}
+    reference = base["zero action" if mode == "residual" else "velocity controller"]
+    first = next((r["steps"] for r in curve if learned(mode, r, reference)), None)
+    summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": steps, "n_envs": n_envs, "seed": seed,
+               "train_wall_s": train_s, "steps_to_target": first, "target_reached": learned(mode, final, reference),
+               "policy": final, "baselines": base, "hyperparameters": hp}
+    _write(out, curve, summary)
+    return summary
+
+
+def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) -> None:
+    """``curve.csv``, ``curve.png`` and ``summary.json``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(out / "curve.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CURVE_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(curve)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    steps = [r["steps"] for r in curve]
+    a.semilogy(steps, [r["final_goal_error_m"] * 1e3 for r in curve], "o-", label="policy")
+    b.plot(steps, [r["energy_j"] for r in curve], "o-", label="policy")
+    for name, row in summary["baselines"].items():
+        a.axhline(max(row["final_goal_error_m"] * 1e3, 1e-6), ls="--", lw=1, label=name, color=f"C{len(a.lines)}")
+        b.axhline(row["energy_j"], ls="--", lw=1, label=name, color=f"C{len(b.lines)}")
+    a.set(xlabel="training steps", ylabel="final tip error [mm] (32 random reaches)", title=summary["mode"])
+    b.set(xlabel="training steps", ylabel="electrical energy per episode [J]", title=summary["mode"])
+    a.legend(fontsize=8), b.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "curve.png", dpi=120)
+    plt.close(fig)

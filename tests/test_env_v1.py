@@ -1,0 +1,236 @@
+"""Arm4DOF-v1: defaults and v5 conventions, tasks, the residual mode against ``arm4dof run``, the batched env."""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import arm4dof  # noqa: F401 - registers the ids
+from arm4dof.controllers.errors import ControllerInputError
+from arm4dof.envs.gym.arm_env import ActionError
+from arm4dof.envs.gym.arm_env_v1 import NoDisplayError
+from arm4dof.envs.gym.registration import V1_MAX_EPISODE_STEPS
+from arm4dof.errors import UsageError
+from arm4dof.experiments.reach import run_reach
+
+ID = "arm4dof:Arm4DOF-v1"
+
+
+def _run(env: gym.Env, actions, n: int):
+    out = []
+    for k in range(n):
+        out.append(env.step(actions(k)))
+    return out
+
+
+def test_defaults_follow_the_v5_conventions() -> None:
+    env = gym.make(ID)
+    assert env.spec.max_episode_steps == V1_MAX_EPISODE_STEPS == 200
+    box = env.action_space
+    assert box.dtype == np.float32 and (box.low == -1).all() and (box.high == 1).all()
+    assert np.isinf(env.observation_space.low).all() and np.isinf(env.observation_space.high).all()
+    assert env.unwrapped.dt == 0.01 and env.unwrapped.model.opt.timestep == 0.001  # 100 Hz control, 1 kHz physics
+    assert env.metadata["render_fps"] == 100
+    assert "Version History" in type(env.unwrapped).__doc__ and "v1:" in type(env.unwrapped).__doc__
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (31,) and env.observation_space.contains(obs)
+    np.testing.assert_array_equal(obs[27:30], np.array([1.2, 0.6, 1.1]) - obs[12:15])  # goal xk - x
+    assert info["goal_error_m"] == pytest.approx(np.linalg.norm(obs[27:30]))
+
+
+def test_time_limit_truncates_and_the_env_does_not() -> None:
+    for limit in (200, 250):
+        env = gym.make(ID, max_episode_steps=limit)
+        env.reset(seed=0)
+        steps = _run(env, lambda k: np.zeros(4), limit)
+        assert [s[3] for s in steps] == [False] * (limit - 1) + [True]
+        assert not any(s[2] for s in steps)
+
+
+def test_direct_action_is_the_scaled_voltage() -> None:
+    env = gym.make(ID).unwrapped
+    env.reset(seed=0)
+    env.step(np.array([0.5, -0.25, 0.0, 1.5]))  # 1.5 is clipped to 1
+    np.testing.assert_array_equal(env.data.ctrl, [24.0, -12.0, 0.0, 48.0])
+
+
+@pytest.mark.parametrize("name", ["velocity", "energy"])
+def test_residual_with_zero_action_is_arm4dof_run_bit_for_bit(name: str) -> None:
+    """The independent truth is ``arm4dof run``'s own code path (run_reach), its q(T) and energy."""
+    run = run_reach(name)
+    env = gym.make(ID, base_controller=name)
+    obs, _ = env.reset(seed=3)
+    steps = _run(env, lambda k: np.zeros(4), 100)  # T = 1 s at 100 Hz
+    q_t = steps[-1][0][:4]
+    assert q_t.tolist() == run.q_final_rad
+    energy = sum(s[4]["energy_j"] for s in steps)
+    assert energy == pytest.approx(run.summary["electrical_energy_j"], rel=1e-12, abs=1e-12)
+    assert max(s[4]["tracking_error_m"] for s in steps) <= run.summary["max_tip_error_m"]
+
+
+def test_residual_action_adds_the_bounded_torque() -> None:
+    env = gym.make(ID, base_controller="velocity", residual_scale_nm=2.0).unwrapped
+    env.reset(seed=0)
+    state, ref = env.rollout.observe()
+    base = env.policy.controller(state, ref).torque_cmd_nm
+    env.policy.set(env.physical_action([0.5, -1.0, 3.0, 0.0], (4,))[None])  # 3 clipped to 1
+    res = env.policy(state, ref)
+    np.testing.assert_allclose(res.torque_cmd_nm - base, [[1.0, -2.0, 2.0, 0.0]], rtol=0, atol=1e-12)
+    zero = gym.make(ID, base_controller="velocity").unwrapped
+    zero.reset(seed=0)
+    a = _run(zero, lambda k: np.zeros(4), 30)[-1][0]
+    env.reset(seed=0)
+    b = _run(env, lambda k: np.full(4, 0.5), 30)[-1][0]
+    assert not np.array_equal(a[:4], b[:4])  # the correction acts
+
+
+def test_random_reaches_are_seedable_reachable_and_in_range() -> None:
+    env = gym.make(ID, task="random").unwrapped
+    reaches = []
+    for seed in (1, 1, 2):
+        env.reset(seed=seed)
+        r = env.rollout.task.reach
+        reaches.append((r.start_m[0].copy(), r.end_m[0].copy(), float(r.duration_s[0])))
+    assert all(np.array_equal(a, b) for a, b in zip(reaches[0][:2], reaches[1][:2])) and reaches[0][2] == reaches[1][2]
+    assert not np.array_equal(reaches[0][1], reaches[2][1])
+    ctl = gym.make(ID, task="random", base_controller="velocity").unwrapped
+    for seed in range(6):
+        obs, _ = ctl.reset(seed=seed)
+        r = ctl.rollout.task.reach
+        assert 0.1 <= np.linalg.norm(r.end_m[0] - r.start_m[0]) <= 0.5 and 0.5 <= r.duration_s[0] <= 1.5
+        np.testing.assert_allclose(obs[12:15], r.start_m[0], atol=1e-12)  # starts on its reach, at rest
+        assert np.abs(obs[4:8]).max() < 0.01  # at rest up to the start rule's xd_ref(-h/2) = -(h/2) xdd_ref(0)
+        steps = _run(ctl, lambda k: np.zeros(4), V1_MAX_EPISODE_STEPS)
+        assert steps[-1][4]["goal_error_m"] < 1e-3  # the criterion reaches it, so it is reachable
+
+
+def test_batched_v1_equals_sync_and_truncates_at_the_registered_limit() -> None:
+    n, steps = 3, V1_MAX_EPISODE_STEPS + 3
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (steps, n, 4))
+    envs = [gym.make_vec(ID, n, task="random", vectorization_mode=m) for m in ("vector_entry_point", "sync")]
+    outs = []
+    for env in envs:
+        obs, _ = env.reset(seed=5)
+        rows = [(obs, None, None)]
+        for a in actions:
+            obs, reward, _, truncated, _ = env.step(a)
+            rows.append((obs, reward, truncated))
+        outs.append(rows)
+    for (o1, r1, t1), (o2, r2, t2) in zip(*outs):
+        np.testing.assert_array_equal(o1, o2)
+        if r1 is not None:
+            np.testing.assert_array_equal(r1, r2)
+            np.testing.assert_array_equal(t1, t2)
+    truncated_at = [k for k, (_, _, t) in enumerate(outs[0]) if t is not None and t.any()]
+    assert truncated_at == [V1_MAX_EPISODE_STEPS]
+
+
+def test_make_vec_max_episode_steps_reaches_the_batched_v0() -> None:
+    env = gym.make_vec("arm4dof:Arm4DOF-v0", 2, max_episode_steps=5)
+    env.reset(seed=0)
+    truncated = [env.step(np.zeros((2, 4)))[3].all() for _ in range(5)]
+    assert truncated == [False] * 4 + [True]
+
+
+def test_bad_arguments_raise_typed_errors() -> None:
+    with pytest.raises(UsageError, match="task"):
+        gym.make(ID, task="circle")
+    with pytest.raises(ControllerInputError, match="unknown controller"):
+        gym.make(ID, base_controller="pid")
+    with pytest.raises(UsageError, match="camera_name or camera_id"):
+        gym.make(ID, camera_name="reach", camera_id=0)
+    with pytest.raises(UsageError, match="residual_scale_nm"):
+        gym.make(ID, base_controller="velocity", residual_scale_nm=float("nan"))
+    env = gym.make(ID, base_controller="velocity")
+    env.reset(seed=0)
+    with pytest.raises(ActionError):
+        env.step(np.array([0.0, np.nan, 0.0, 0.0]))
+    with pytest.raises(ActionError):
+        env.step(np.zeros(3))
+
+
+def test_v5_kwarg_names() -> None:
+    env = gym.make(ID, xml_file=None, camera_name="top", width=64, height=48).unwrapped
+    assert env._render_args == {"width": 64, "height": 48, "camera": "top"}
+    assert gym.make(ID, camera_id=0).unwrapped._render_args["camera"] == 0
+
+
+def test_human_mode_without_a_display_is_a_clear_error(monkeypatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if os.sys.platform in ("darwin", "win32"):
+        pytest.skip("a display always exists there")
+    with pytest.raises(NoDisplayError, match="display"):
+        gym.make(ID, render_mode="human")
+
+
+#: The only warnings Gymnasium's check_env gives on +-inf observation bounds (Reacher-v5 gets the same two).
+INF_BOUND_WARNINGS = ("observation space minimum value is -infinity", "observation space maximum value is infinity")
+
+
+def test_gymnasium_check_env_warns_only_about_the_inf_bounds() -> None:
+    """Issue 14 asks for +-inf observation bounds, and Gymnasium 1.x's checker always warns about them."""
+    from gymnasium.utils.env_checker import check_env
+
+    for kwargs in ({}, {"task": "random", "base_controller": "velocity"}):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(gym.make(ID, **kwargs).unwrapped, skip_render_check=True)
+        messages = [str(w.message) for w in caught]
+        assert len(messages) == 2 and all(any(k in m for m in messages) for k in INF_BOUND_WARNINGS), messages
+
+
+def test_sb3_check_env_has_no_warnings() -> None:
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(ID).unwrapped, warn=True)
+
+
+def test_wrappers_work_on_the_defaults() -> None:
+    from gymnasium.wrappers import FlattenObservation, NormalizeObservation, RecordEpisodeStatistics, TimeLimit
+
+    env = RecordEpisodeStatistics(NormalizeObservation(FlattenObservation(TimeLimit(gym.make(ID).unwrapped, 7))))
+    obs, _ = env.reset(seed=0)
+    for k in range(7):
+        obs, _, terminated, truncated, info = env.step(env.action_space.sample())
+    assert truncated and not terminated and info["episode"]["l"] == 7 and obs.shape == (31,)
+    assert np.all(np.isfinite(obs)) and np.abs(obs).max() < 10  # normalised
+
+
+def test_record_video_on_the_defaults(tmp_path) -> None:
+    from arm4dof.envs.render.offscreen import GLBackendError, select_backend
+
+    try:
+        select_backend()
+    except GLBackendError as exc:  # pragma: no cover - depends on the machine
+        pytest.skip(f"no OpenGL: {exc}")
+    pytest.importorskip("moviepy")  # RecordVideo's writer (in the test extra)
+    import imageio.v2 as imageio
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(gym.make(ID, render_mode="rgb_array", width=160, height=128, max_episode_steps=20),
+                      str(tmp_path / "videos"), episode_trigger=lambda e: True, disable_logger=True)
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step(np.zeros(4))
+    env.close()
+    reader = imageio.get_reader(next((tmp_path / "videos").glob("*.mp4")))
+    assert round(reader.get_meta_data()["fps"]) == 100  # the control rate, not 1 kHz
+    assert reader.count_frames() == 21  # the reset frame and one per 10 ms step
+
+
+def test_v1_pickles_with_its_own_kwargs() -> None:
+    import pickle
+
+    env = gym.make(ID, task="random", base_controller="velocity", residual_scale_nm=3.0).unwrapped
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.task_name == "random" and clone.residual_scale_nm == 3.0 and clone.base_controller == "velocity"
+    assert clone.bump_m == (0.0, 0.0, 0.0) and clone.observation_space == env.observation_space
