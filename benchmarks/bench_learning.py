@@ -15,6 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
+from arm4dof.experiments.cmd_train import env_kwargs
 from arm4dof.experiments.train import train
 
 
@@ -43,13 +44,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=50_000)
     p.add_argument("--out", type=Path, default=Path("results/learning"))
+    p.add_argument("--energy-weight", type=float, default=None, help="v1's energy_weight [1/J]")
+    p.add_argument("--residual-scale-nm", type=float, default=None, help="v1's residual_scale_nm [N m]")
     p.add_argument("--table", type=Path, nargs="+", metavar="DIR", help="print the table of finished runs")
     args = p.parse_args()
     if args.table:
         print(table(args.table))
         return
     s = train(mode=args.mode, algo=args.algo, steps=args.steps, n_envs=args.n_envs, seed=args.seed, out=args.out,
-              eval_every=args.eval_every)
+              eval_every=args.eval_every, env_kwargs=env_kwargs(args))
     print(table([args.out]))
     print(f"curve: {args.out / 'curve.png'}  target reached: {s['target_reached']}")
 

@@ -2,8 +2,8 @@
 
 Needs the ``[rl]`` extra. N training envs step in one batch (:class:`~arm4dof.envs.gym.sb3_vec.BatchVecEnv`),
 observations and rewards are normalised by SB3's ``VecNormalize``. Every ``eval_every`` steps
-the deterministic policy is evaluated on fixed random reaches (:mod:`arm4dof.experiments.rl_eval`,
-seed ``EVAL_SEED + 1``); at the end on the evaluation reaches (``EVAL_SEED``) against the
+the deterministic policy is evaluated on 32 fixed random reaches (:mod:`arm4dof.experiments.rl_eval`,
+seed :data:`CURVE_SEED`); at the end on the evaluation reaches (``EVAL_SEED``) against the
 baselines. Outputs in ``out``: ``curve.csv``, ``curve.png``, ``policy.zip``, ``vecnormalize.pkl``,
 ``summary.json``.
 """
@@ -26,6 +26,9 @@ from arm4dof.experiments.rl_eval import EVAL_SEED, baselines, evaluate
 __all__ = ["ALGOS", "CURVE_COLUMNS", "HYPERPARAMETERS", "learned", "train"]
 
 ALGOS = ("ppo", "sac")
+#: Seed of the curve's evaluation reaches: sub-env i draws from seed + i, so these 32 share none with
+#: the final evaluation's (``EVAL_SEED`` + 0..63) nor with training's (seed + 0..n_envs - 1).
+CURVE_SEED = EVAL_SEED + 10_000
 #: Columns of ``curve.csv``.
 CURVE_COLUMNS = ("steps", "wall_s", "final_goal_error_m", "mean_tracking_error_m", "energy_j", "episode_return")
 #: Hyperparameters per algorithm (SB3 keyword arguments).
@@ -56,8 +59,17 @@ def learned(mode: str, row: dict[str, float], reference: dict[str, float]) -> bo
 
 def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_envs: int = 16, seed: int = 0,
           out: Path = Path("results/train"), base_controller: str = "velocity", nthread: int = 1,
-          eval_every: int = 50_000, eval_episodes: int = 64) -> dict[str, Any]:
-    """Train, write the curve and the policy, evaluate; return the summary (also ``summary.json``)."""
+          eval_every: int = 50_000, eval_episodes: int = 64, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Train, write the curve and the policy, evaluate; return the summary (also ``summary.json``).
+
+    The curve and its baselines (``curve_baselines``) are on the curve's 32 reaches, the final
+    evaluation and ``baselines`` on the evaluation's; ``steps_to_target`` is the first curve point
+    that meets :func:`learned`.
+
+    ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
+    training and the policy's evaluation envs; the baselines always run v1's defaults (their
+    tip errors and energies do not depend on the reward weights).
+    """
     if mode not in ("direct", "residual") or algo not in ALGOS:
         raise UsageError(f"mode must be direct or residual and algo one of {ALGOS}, got {mode!r}, {algo!r}")
     sb3, torch = _sb3()
@@ -69,20 +81,24 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     torch.set_num_threads(max(1, nthread))
     out.mkdir(parents=True, exist_ok=True)
     bc = base_controller if mode == "residual" else None
+    kw = dict(env_kwargs or {})
     vec = BatchVecEnv(gym.make_vec(f"arm4dof:{ENV_ID_V1}", n_envs, task="random", base_controller=bc,
-                                   nthread=nthread))
+                                   nthread=nthread, **kw))
     vec.seed(seed)
     hp = HYPERPARAMETERS[algo]
     vec = VecNormalize(VecMonitor(vec), norm_obs=True, norm_reward=True, gamma=hp["gamma"])
     cls = sb3.PPO if algo == "ppo" else sb3.SAC
     model = cls("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)
     act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
+    on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=32, seed=CURVE_SEED,
+                                                 nthread=nthread).items()}
     curve, start = [], time.perf_counter()
 
     class Curve(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps // eval_every > (self.num_timesteps - self.training_env.num_envs) // eval_every:
-                row = evaluate(act, base_controller=bc, episodes=32, seed=EVAL_SEED + 1, nthread=nthread).row()
+                row = evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,
+                               env_kwargs=kw).row()
                 curve.append({"steps": self.num_timesteps, "wall_s": time.perf_counter() - start, **row})
                 print(f"{self.num_timesteps:>9} steps {curve[-1]['wall_s']:7.0f} s  final error "
                       f"{row['final_goal_error_m'] * 1e3:8.2f} mm  tracking {row['mean_tracking_error_m'] * 1e3:8.3f} mm"
@@ -93,13 +109,14 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     train_s = time.perf_counter() - start
     model.save(out / "policy.zip")
     vec.save(str(out / "vecnormalize.pkl"))
-    final = evaluate(act, base_controller=bc, episodes=eval_episodes, nthread=nthread).row()
+    final = evaluate(act, base_controller=bc, episodes=eval_episodes, nthread=nthread, env_kwargs=kw).row()
     base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread).items()}
-    reference = base["zero action" if mode == "residual" else "velocity controller"]
-    first = next((r["steps"] for r in curve if learned(mode, r, reference)), None)
+    reference = "zero action" if mode == "residual" else "velocity controller"
+    first = next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None)
     summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": steps, "n_envs": n_envs, "seed": seed,
-               "train_wall_s": train_s, "steps_to_target": first, "target_reached": learned(mode, final, reference),
-               "policy": final, "baselines": base, "hyperparameters": hp}
+               "train_wall_s": train_s, "steps_to_target": first, "target_reached": learned(mode, final, base[reference]),
+               "env_kwargs": kw, "policy": final, "baselines": base, "curve_baselines": on_curve,
+               "hyperparameters": hp}
     _write(out, curve, summary)
     return summary
 
@@ -120,7 +137,7 @@ def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) ->
     steps = [r["steps"] for r in curve]
     a.semilogy(steps, [r["final_goal_error_m"] * 1e3 for r in curve], "o-", label="policy")
     b.plot(steps, [r["energy_j"] for r in curve], "o-", label="policy")
-    for name, row in summary["baselines"].items():
+    for name, row in summary["curve_baselines"].items():
         a.axhline(max(row["final_goal_error_m"] * 1e3, 1e-6), ls="--", lw=1, label=name, color=f"C{len(a.lines)}")
         b.axhline(row["energy_j"], ls="--", lw=1, label=name, color=f"C{len(b.lines)}")
     a.set(xlabel="training steps", ylabel="final tip error [mm] (32 random reaches)", title=summary["mode"])

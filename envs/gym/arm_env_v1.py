@@ -15,7 +15,7 @@ from arm4dof.envs.core import ActionPolicy, Rollout
 from arm4dof.envs.core.residual import ResidualPolicy
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, check_action
 from arm4dof.envs.gym.reaches import GOAL_FEATURES, PAPER_REACH, RandomReaches, goal_features, task_bump_m
-from arm4dof.envs.render.human import HumanViewer, NoDisplayError, has_display
+from arm4dof.envs.render.human import HumanViewer, NoDisplayError, require_display
 from arm4dof.errors import UsageError
 
 __all__ = ["Arm4DOFEnvV1", "DIRECT_WEIGHTS", "RESIDUAL_WEIGHTS", "NoDisplayError"]
@@ -123,9 +123,8 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
         if camera_name is not None and camera_id is not None:
             raise UsageError("give camera_name or camera_id, not both")
         camera = camera_name if camera_name is not None else (camera_id if camera_id is not None else "reach")
-        if render_mode == "human" and not has_display():
-            raise NoDisplayError("render_mode='human' needs a display (DISPLAY or WAYLAND_DISPLAY is not set); "
-                                 "use render_mode='rgb_array' and RecordVideo on a headless machine")
+        if render_mode == "human":
+            require_display()
         self._scratch, self._viewer = None, None
         super().__init__(model_path=xml_file, frame_skip=frame_skip, action=action, settle_s=settle_s,
                          reset_noise_scale=reset_noise_scale, normalize_action=True, tracking_weight=w[0],

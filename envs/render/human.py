@@ -9,7 +9,7 @@ import mujoco
 
 from arm4dof.errors import UsageError
 
-__all__ = ["NoDisplayError", "HumanViewer", "has_display"]
+__all__ = ["NoDisplayError", "HumanViewer", "has_display", "require_display"]
 
 
 class NoDisplayError(UsageError):
@@ -21,6 +21,13 @@ def has_display() -> bool:
     return sys.platform in ("darwin", "win32") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def require_display() -> None:
+    """Raise :class:`NoDisplayError` unless :func:`has_display`."""
+    if not has_display():
+        raise NoDisplayError("render_mode='human' needs a display (DISPLAY or WAYLAND_DISPLAY is not set); "
+                             "use render_mode='rgb_array' and RecordVideo on a headless machine")
+
+
 class HumanViewer:
     """A window on one ``MjData`` (``mujoco.viewer.launch_passive``), refreshed by :meth:`sync`.
 
@@ -29,9 +36,7 @@ class HumanViewer:
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, camera_id: int) -> None:
-        if not has_display():
-            raise NoDisplayError("render_mode='human' needs a display (DISPLAY or WAYLAND_DISPLAY is not set); "
-                                 "use render_mode='rgb_array' and RecordVideo on a headless machine")
+        require_display()
         import mujoco.viewer
 
         self._handle = mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)

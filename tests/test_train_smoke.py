@@ -1,0 +1,46 @@
+"""A short SB3 training smoke test on the batched env (skipped without the ``[rl]`` extra) and the VecEnv adapter."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import arm4dof  # noqa: E402,F401 - registers the ids
+from arm4dof.envs.gym.registration import V1_MAX_EPISODE_STEPS  # noqa: E402
+from arm4dof.envs.gym.sb3_vec import BatchVecEnv  # noqa: E402
+from arm4dof.experiments.cli import main  # noqa: E402
+
+
+def test_vec_env_resets_ended_envs_in_the_same_step() -> None:
+    vec = BatchVecEnv(gym.make_vec("arm4dof:Arm4DOF-v1", 2, task="random"))
+    vec.seed(4)
+    first = vec.reset()
+    single = gym.make("arm4dof:Arm4DOF-v1", task="random")
+    np.testing.assert_array_equal(first[1], single.reset(seed=5)[0])  # sub-env i is seeded seed + i
+    for k in range(V1_MAX_EPISODE_STEPS):
+        obs, reward, done, infos = vec.step(np.zeros((2, 4), dtype=np.float32))
+        assert reward.shape == (2,) and done.all() == (k == V1_MAX_EPISODE_STEPS - 1)
+    assert all(i["TimeLimit.truncated"] and i["terminal_observation"].shape == (31,) for i in infos)
+    assert not np.array_equal(obs, np.stack([i["terminal_observation"] for i in infos]))  # new episodes
+    assert infos[0]["goal_error_m"] > 0
+
+
+def test_arm4dof_train_smoke(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    status = main(["train", "--steps", "512", "--n-envs", "4", "--eval-every", "256", "--eval-episodes", "4",
+                   "--out", str(out), "--json"])
+    assert status == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert {"zero action", "random action", "velocity controller"} <= set(summary["baselines"])
+    assert summary["baselines"]["velocity controller"]["final_goal_error_m"] < 1e-3
+    for name in ("curve.csv", "curve.png", "policy.zip", "vecnormalize.pkl", "summary.json"):
+        assert (out / name).stat().st_size > 0
+    rows = (out / "curve.csv").read_text().splitlines()
+    assert rows[0].startswith("steps,wall_s,final_goal_error_m")
+    steps = [int(r.split(",")[0]) for r in rows[1:]]  # every 256 steps, to the end of PPO's last rollout
+    assert steps == list(range(256, steps[-1] + 1, 256)) and steps[-1] >= 512
