@@ -45,6 +45,7 @@ def main() -> None:
     p.add_argument("--eval-every", type=int, default=50_000)
     p.add_argument("--out", type=Path, default=Path("results/learning"))
     p.add_argument("--energy-weight", type=float, default=None, help="v1's energy_weight [1/J]")
+    p.add_argument("--effort-weight", type=float, default=None, help="v1's effort_weight [-]")
     p.add_argument("--residual-scale-nm", type=float, default=None, help="v1's residual_scale_nm [N m]")
     p.add_argument("--table", type=Path, nargs="+", metavar="DIR", help="print the table of finished runs")
     args = p.parse_args()

@@ -36,9 +36,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="evaluate the deterministic policy every N steps for the curve (default 50000)")
     p.add_argument("--eval-episodes", type=positive_int, default=64, help="final evaluation reaches (default 64)")
     p.add_argument("--energy-weight", type=non_negative_float, default=None, metavar="W",
-                   help="reward weight per joule (default: v1's, 10 /J residual, 0 direct)")
+                   help="reward weight per joule (default: v1's, 50 /J residual, 0 direct)")
+    p.add_argument("--effort-weight", type=non_negative_float, default=None, metavar="W",
+                   help="reward weight of sum (u / u_max)^2 (default: v1's, 0.01 direct, 0 residual)")
     p.add_argument("--residual-scale-nm", type=positive_float, default=None, metavar="NM",
-                   help="torque of a full residual action per joint [N m] (default: v1's, 5)")
+                   help="torque of a full residual action per joint [N m] (default: v1's, 10)")
     p.add_argument("--out", type=Path, default=Path("results/train"), help="output directory")
     add_json_flag(p)
     return p
@@ -46,7 +48,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def env_kwargs(args: argparse.Namespace) -> dict[str, float]:
     """The ``Arm4DOF-v1`` arguments given on the command line (the residual scale only in the residual mode)."""
-    out = {} if args.energy_weight is None else {"energy_weight": args.energy_weight}
+    out = {k: getattr(args, k) for k in ("energy_weight", "effort_weight") if getattr(args, k) is not None}
     if args.residual_scale_nm is not None:
         if args.mode != "residual":
             raise UsageError("--residual-scale-nm is an option of --mode residual")

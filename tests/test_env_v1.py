@@ -234,3 +234,16 @@ def test_v1_pickles_with_its_own_kwargs() -> None:
     clone = pickle.loads(pickle.dumps(env))
     assert clone.task_name == "random" and clone.residual_scale_nm == 3.0 and clone.base_controller == "velocity"
     assert clone.bump_m == (0.0, 0.0, 0.0) and clone.observation_space == env.observation_space
+
+
+def test_train_without_the_rl_extra_is_a_usage_error(capsys) -> None:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("the rl extra is installed here")
+    from arm4dof.experiments.cli import main
+
+    assert main(["train", "--steps", "10"]) == 2
+    assert "pip install 'arm4dof[rl]'" in capsys.readouterr().err

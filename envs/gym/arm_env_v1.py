@@ -23,8 +23,8 @@ __all__ = ["Arm4DOFEnvV1", "DIRECT_WEIGHTS", "RESIDUAL_WEIGHTS", "NoDisplayError
 #: Default reward weights (tracking [1/m], energy [1/J], effort [-]) of the direct mode: 0.2 m of tip
 #: error costs 1 per step, a full voltage on every motor 0.04.
 DIRECT_WEIGHTS = (5.0, 0.0, 0.01)
-#: Of the residual mode: 1 mm of tip error costs 1 per step, 0.1 J drawn in a step 1.
-RESIDUAL_WEIGHTS = (1000.0, 10.0, 0.0)
+#: Of the residual mode: 1 mm of tip error costs 1 per step, 20 mJ drawn in a step 1.
+RESIDUAL_WEIGHTS = (1000.0, 50.0, 0.0)
 
 
 class Arm4DOFEnvV1(Arm4DOFEnv):
@@ -68,7 +68,7 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     ## Rewards
     Dense, O(1) per step: ``reward = reward_tracking + reward_energy + reward_effort`` (v0's terms,
     each in ``info``) with mode-dependent default weights: direct ``tracking_weight=5`` /m,
-    ``effort_weight=0.01``; residual ``tracking_weight=1000`` /m, ``energy_weight=10`` /J. ``info``
+    ``effort_weight=0.01``; residual ``tracking_weight=1000`` /m, ``energy_weight=50`` /J. ``info``
     also holds ``goal_error_m`` = |xk - x| [m]. Baselines (direct, ``task="random"``, 200 steps):
     see ``docs/rl.md``.
 
@@ -84,7 +84,7 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     | ``frame_skip`` | 10 | physics steps per action: 100 Hz control, 1 kHz physics |
     | ``task`` | ``"paper"`` | ``"paper"`` or ``"random"`` |
     | ``base_controller`` | ``None`` | criterion of the residual mode (``controllers.CONTROLLERS``) |
-    | ``residual_scale_nm`` | 5.0 | torque of a full residual action per joint [N m] |
+    | ``residual_scale_nm`` | 10.0 | torque of a full residual action per joint [N m] |
     | ``action`` | ``"voltage"`` | direct mode: ``"voltage"`` or ``"torque"`` |
     | ``settle_s`` | 1.0 | time after T in ``info["n_steps"]`` and the reference table [s] |
     | ``reset_noise_scale`` | 0.0 | standard deviation of the noise on q0, qd0 |
@@ -106,7 +106,7 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     truncates_itself = False
 
     def __init__(self, *, xml_file: str | None = None, frame_skip: int = 10, task: str = "paper",
-                 base_controller: str | None = None, residual_scale_nm: float = 5.0, action: str = "voltage",
+                 base_controller: str | None = None, residual_scale_nm: float = 10.0, action: str = "voltage",
                  settle_s: float = 1.0, reset_noise_scale: float = 0.0, tracking_weight: float | None = None,
                  energy_weight: float | None = None, effort_weight: float | None = None,
                  render_mode: str | None = None, width: int = 480, height: int = 480,
