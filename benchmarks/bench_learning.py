@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 from arm4dof.experiments.cmd_train import env_kwargs
-from arm4dof.experiments.train import train
+from arm4dof.experiments.train import replot, train
 
 
 def table(dirs: list[Path]) -> str:
@@ -48,7 +48,12 @@ def main() -> None:
     p.add_argument("--effort-weight", type=float, default=None, help="v1's effort_weight [-]")
     p.add_argument("--residual-scale-nm", type=float, default=None, help="v1's residual_scale_nm [N m]")
     p.add_argument("--table", type=Path, nargs="+", metavar="DIR", help="print the table of finished runs")
+    p.add_argument("--replot", type=Path, nargs="+", metavar="DIR", help="draw curve.png of finished runs again")
     args = p.parse_args()
+    if args.replot:
+        for d in args.replot:
+            replot(d)
+        return
     if args.table:
         print(table(args.table))
         return

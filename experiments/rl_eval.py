@@ -65,14 +65,14 @@ def evaluate(act: Callable[[NDArray], NDArray], *, base_controller: str | None =
 
 
 def baselines(*, base_controller: str | None = None, episodes: int = 64, seed: int = EVAL_SEED,
-              nthread: int = 0) -> dict[str, EvalResult]:
-    """Zero action and uniform random actions in the mode's env, and the velocity controller (the
-    residual env with zero action) on the same reaches."""
+              nthread: int = 0, env_kwargs: dict[str, Any] | None = None) -> dict[str, EvalResult]:
+    """Zero action and uniform random actions in the mode's env (with ``env_kwargs``, e.g. the residual
+    scale a random action is multiplied by), and the velocity controller (the residual env with zero
+    action and v1's defaults) on the same reaches."""
     rng = np.random.default_rng(seed)
-    out = {"zero action": evaluate(lambda o: np.zeros((len(o), 4)), base_controller=base_controller,
-                                   episodes=episodes, seed=seed, nthread=nthread),
-           "random action": evaluate(lambda o: rng.uniform(-1, 1, (len(o), 4)), base_controller=base_controller,
-                                     episodes=episodes, seed=seed, nthread=nthread)}
+    same = dict(base_controller=base_controller, episodes=episodes, seed=seed, nthread=nthread, env_kwargs=env_kwargs)
+    out = {"zero action": evaluate(lambda o: np.zeros((len(o), 4)), **same),
+           "random action": evaluate(lambda o: rng.uniform(-1, 1, (len(o), 4)), **same)}
     if base_controller != "velocity":
         out["velocity controller"] = evaluate(lambda o: np.zeros((len(o), 4)), base_controller="velocity",
                                               episodes=episodes, seed=seed, nthread=nthread)

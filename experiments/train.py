@@ -23,7 +23,7 @@ from arm4dof.envs.gym.registration import ENV_ID_V1
 from arm4dof.errors import UsageError
 from arm4dof.experiments.rl_eval import EVAL_SEED, baselines, evaluate
 
-__all__ = ["ALGOS", "CURVE_COLUMNS", "HYPERPARAMETERS", "learned", "train"]
+__all__ = ["ALGOS", "CURVE_COLUMNS", "HYPERPARAMETERS", "learned", "replot", "train"]
 
 ALGOS = ("ppo", "sac")
 #: Seed of the curve's evaluation reaches: sub-env i draws from seed + i, so these 32 share none with
@@ -67,8 +67,7 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     that meets :func:`learned`.
 
     ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
-    training and the policy's evaluation envs; the baselines always run v1's defaults (their
-    tip errors and energies do not depend on the reward weights).
+    training, the policy's evaluation and the zero and random baselines (:func:`baselines`).
     """
     if mode not in ("direct", "residual") or algo not in ALGOS:
         raise UsageError(f"mode must be direct or residual and algo one of {ALGOS}, got {mode!r}, {algo!r}")
@@ -91,7 +90,7 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     model = cls("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)
     act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
     on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=32, seed=CURVE_SEED,
-                                                 nthread=nthread).items()}
+                                                 nthread=nthread, env_kwargs=kw).items()}
     curve, start = [], time.perf_counter()
 
     class Curve(BaseCallback):
@@ -110,7 +109,8 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     model.save(out / "policy.zip")
     vec.save(str(out / "vecnormalize.pkl"))
     final = evaluate(act, base_controller=bc, episodes=eval_episodes, nthread=nthread, env_kwargs=kw).row()
-    base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread).items()}
+    base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread,
+                                             env_kwargs=kw).items()}
     reference = "zero action" if mode == "residual" else "velocity controller"
     first = next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None)
     summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": steps, "n_envs": n_envs, "seed": seed,
@@ -119,6 +119,13 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
                "hyperparameters": hp}
     _write(out, curve, summary)
     return summary
+
+
+def replot(out: Path) -> None:
+    """Write ``curve.png`` again from a finished run's ``curve.csv`` and ``summary.json``."""
+    with open(out / "curve.csv", newline="") as fh:
+        curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+    _write(out, curve, json.loads((out / "summary.json").read_text()))
 
 
 def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) -> None:
@@ -138,11 +145,14 @@ def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) ->
     a.semilogy(steps, [r["final_goal_error_m"] * 1e3 for r in curve], "o-", label="policy")
     b.plot(steps, [r["energy_j"] for r in curve], "o-", label="policy")
     for name, row in summary["curve_baselines"].items():
+        name = f"{name} ({summary['base_controller']} alone)" if name == "zero action" and summary["base_controller"] else name
         a.axhline(max(row["final_goal_error_m"] * 1e3, 1e-6), ls="--", lw=1, label=name, color=f"C{len(a.lines)}")
         b.axhline(row["energy_j"], ls="--", lw=1, label=name, color=f"C{len(b.lines)}")
     a.set(xlabel="training steps", ylabel="final tip error [mm] (32 random reaches)", title=summary["mode"])
     b.set(xlabel="training steps", ylabel="electrical energy per episode [J]", title=summary["mode"])
-    a.legend(fontsize=8), b.legend(fontsize=8)
+    for ax in (a, b):
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "curve.png", dpi=120)
     plt.close(fig)
