@@ -72,39 +72,19 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     if mode not in ("direct", "residual") or algo not in ALGOS:
         raise UsageError(f"mode must be direct or residual and algo one of {ALGOS}, got {mode!r}, {algo!r}")
     sb3, torch = _sb3()
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
-    from arm4dof.envs.gym.sb3_vec import BatchVecEnv
-
     torch.set_num_threads(max(1, nthread))
     out.mkdir(parents=True, exist_ok=True)
     bc = base_controller if mode == "residual" else None
-    kw = dict(env_kwargs or {})
-    vec = BatchVecEnv(gym.make_vec(f"arm4dof:{ENV_ID_V1}", n_envs, task="random", base_controller=bc,
-                                   nthread=nthread, **kw))
-    vec.seed(seed)
-    hp = HYPERPARAMETERS[algo]
-    vec = VecNormalize(VecMonitor(vec), norm_obs=True, norm_reward=True, gamma=hp["gamma"])
-    cls = sb3.PPO if algo == "ppo" else sb3.SAC
-    model = cls("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)
+    kw, hp = dict(env_kwargs or {}), HYPERPARAMETERS[algo]
+    vec = _training_env(n_envs, seed, bc, nthread, kw, hp["gamma"])
+    model = (sb3.PPO if algo == "ppo" else sb3.SAC)("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)
     act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
     on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=32, seed=CURVE_SEED,
                                                  nthread=nthread, env_kwargs=kw).items()}
     curve, start = [], time.perf_counter()
-
-    class Curve(BaseCallback):
-        def _on_step(self) -> bool:
-            if self.num_timesteps // eval_every > (self.num_timesteps - self.training_env.num_envs) // eval_every:
-                row = evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,
-                               env_kwargs=kw).row()
-                curve.append({"steps": self.num_timesteps, "wall_s": time.perf_counter() - start, **row})
-                print(f"{self.num_timesteps:>9} steps {curve[-1]['wall_s']:7.0f} s  final error "
-                      f"{row['final_goal_error_m'] * 1e3:8.2f} mm  tracking {row['mean_tracking_error_m'] * 1e3:8.3f} mm"
-                      f"  energy {row['energy_j']:7.3f} J", flush=True)
-            return True
-
-    model.learn(steps, callback=Curve())
+    probe = lambda: evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
+                             env_kwargs=kw).row()
+    model.learn(steps, callback=_curve_callback(eval_every, probe, curve, start))
     train_s = time.perf_counter() - start
     model.save(out / "policy.zip")
     vec.save(str(out / "vecnormalize.pkl"))
@@ -119,6 +99,37 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
                "hyperparameters": hp}
     _write(out, curve, summary)
     return summary
+
+
+def _training_env(n_envs: int, seed: int, base_controller: str | None, nthread: int, env_kwargs: dict[str, Any],
+                  gamma: float):
+    """``n_envs`` random-reach envs in one batch, as SB3's ``VecEnv``, with episode statistics and
+    normalised observations and rewards."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from arm4dof.envs.gym.sb3_vec import BatchVecEnv
+
+    vec = BatchVecEnv(gym.make_vec(f"arm4dof:{ENV_ID_V1}", n_envs, task="random", base_controller=base_controller,
+                                   nthread=nthread, **env_kwargs))
+    vec.seed(seed)
+    return VecNormalize(VecMonitor(vec), norm_obs=True, norm_reward=True, gamma=gamma)
+
+
+def _curve_callback(every: int, probe, curve: list[dict[str, float]], start: float):
+    """An SB3 callback that appends ``probe()`` (an evaluation row) to ``curve`` every ``every`` steps and prints it."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Curve(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps // every > (self.num_timesteps - self.training_env.num_envs) // every:
+                row = probe()
+                curve.append({"steps": self.num_timesteps, "wall_s": time.perf_counter() - start, **row})
+                print(f"{self.num_timesteps:>9} steps {curve[-1]['wall_s']:7.0f} s  final error "
+                      f"{row['final_goal_error_m'] * 1e3:8.2f} mm  tracking {row['mean_tracking_error_m'] * 1e3:8.3f} mm"
+                      f"  energy {row['energy_j']:7.3f} J", flush=True)
+            return True
+
+    return Curve()
 
 
 def replot(out: Path) -> None:

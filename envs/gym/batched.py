@@ -134,20 +134,13 @@ class BatchedArm4DOFEnv(VectorEnv):
         """New episodes for ``ids`` (each from its own generator), started by the rollout."""
         if ids.size == 0:
             return
+        # one options dict for every id, so qd0_rad_s is given for all of them or for none
         eps = [self._plan(self.env.episode_options(self.rollout.rngs[i], options)) for i in ids]
-        if all(ep.qd0_rad_s is None for ep in eps) or all(ep.qd0_rad_s is not None for ep in eps):
-            eps = [eps]  # one set_members call
-        else:
-            eps = [[ep] for ep in eps]
-        at = 0
-        for group in eps:
-            part, at = ids[at:at + len(group)], at + len(group)
-            stack = lambda name: np.stack([getattr(ep, name) for ep in group])  # noqa: E731
-            self.task.set_members(part, start_m=stack("start_m"), end_m=stack("end_m"),
-                                  duration_s=stack("duration_s"), horizon_s=stack("n_steps") * self.dt,
-                                  q0_rad=stack("q0_rad"),
-                                  qd0_rad_s=None if group[0].qd0_rad_s is None else stack("qd0_rad_s"))
-            self._noise[part], self._n_steps[part] = stack("noise"), stack("n_steps")
+        stack = lambda name: np.stack([getattr(ep, name) for ep in eps])  # noqa: E731
+        self.task.set_members(ids, start_m=stack("start_m"), end_m=stack("end_m"), duration_s=stack("duration_s"),
+                              horizon_s=stack("n_steps") * self.dt, q0_rad=stack("q0_rad"),
+                              qd0_rad_s=None if eps[0].qd0_rad_s is None else stack("qd0_rad_s"))
+        self._noise[ids], self._n_steps[ids] = stack("noise"), stack("n_steps")
         self._k[ids] = 0
         self.rollout.noise = StartNoise(self._noise, self._noise)
         self.rollout.start(ids)
