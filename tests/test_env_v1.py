@@ -247,3 +247,42 @@ def test_train_without_the_rl_extra_is_a_usage_error(capsys) -> None:
 
     assert main(["train", "--steps", "10"]) == 2
     assert "pip install 'arm4dof[rl]'" in capsys.readouterr().err
+
+
+def test_human_mode_syncs_mujocos_viewer_every_step(monkeypatch) -> None:
+    """With a display, render_mode="human" opens ``mujoco.viewer.launch_passive`` on the env's data (faked here:
+    no window can open in the test) and shows every step."""
+    import contextlib
+
+    import mujoco.viewer
+
+    opened = []
+
+    class Handle:
+        cam = mujoco.MjvCamera()
+        syncs = 0
+
+        def lock(self):
+            return contextlib.nullcontext()
+
+        def sync(self):
+            Handle.syncs += 1
+
+        def close(self):
+            opened.append("closed")
+
+    def launch(model, data, **kwargs):
+        opened.append((model, data, kwargs))
+        return Handle()
+
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(mujoco.viewer, "launch_passive", launch)
+    env = gym.make(ID, render_mode="human", camera_name="top")
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.zeros(4))
+    base = env.unwrapped
+    assert opened[0][0] is base.model and opened[0][1] is base.data and Handle.syncs == 3
+    assert Handle.cam.fixedcamid == mujoco.mj_name2id(base.model, mujoco.mjtObj.mjOBJ_CAMERA, "top")
+    env.close()
+    assert opened[-1] == "closed"
