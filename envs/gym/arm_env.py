@@ -156,6 +156,8 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     ``metadata["render_fps"]`` is round(1 / dt).
 
     ## Version History
+    * v1 (``Arm4DOF-v1``, :class:`~arm4dof.envs.gym.arm_env_v1.Arm4DOFEnvV1`): 100 Hz, [-1, 1] actions, registered
+      ``max_episode_steps``, goal features, random reaches, a residual mode; v0 below is unchanged.
     * v0: Initial version (MuJoCo 4.0, Gymnasium 1.x, v5 conventions). Since arm4dof 0.2 the start
       noise is Gaussian with standard deviation ``reset_noise_scale`` (it was uniform), the
       campaigns' noise model; with the default 0 nothing changed.
