@@ -152,6 +152,11 @@ def test_bad_arguments_raise_typed_errors() -> None:
         env.step(np.array([0.0, np.nan, 0.0, 0.0]))
     with pytest.raises(ActionError):
         env.step(np.zeros(3))
+    random = gym.make(ID, task="random")
+    with pytest.raises(UsageError, match="reset options must be a dict"):
+        random.reset(seed=0, options=[("end_m", (1, 1, 1))])
+    obs, _ = random.reset(seed=0, options={"end_m": (1.2, 1.0, 1.0)})  # a given option overrides the draw
+    np.testing.assert_allclose(obs[27:30], np.array([1.2, 1.0, 1.0]) - obs[12:15], atol=1e-15)
 
 
 def test_v5_kwarg_names() -> None:

@@ -15,6 +15,7 @@ from arm4dof.envs.core import ActionPolicy, Rollout
 from arm4dof.envs.core.residual import ResidualPolicy
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, check_action
 from arm4dof.envs.gym.reaches import GOAL_FEATURES, PAPER_REACH, RandomReaches, goal_features, task_bump_m
+from arm4dof.envs.gym.task import reset_options
 from arm4dof.envs.render.human import HumanViewer, NoDisplayError, require_display
 from arm4dof.errors import UsageError
 
@@ -162,8 +163,8 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
             return options
         if self._scratch is None:
             self._scratch = mujoco.MjData(self.model)
-        drawn = self.reaches.draw(self.robot, self._scratch, rng)
-        return drawn if options is None else {**drawn, **options}  # plan_episode checks the options' type
+        given = reset_options(options)  # a UsageError for anything but a mapping, before drawing
+        return {**self.reaches.draw(self.robot, self._scratch, rng), **given}
 
     def score(self, rollout: Rollout, energy_j: NDArray, voltage_v: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """v0's observation with the goal features appended, its reward and info table."""
