@@ -28,7 +28,7 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.envs.core.trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M
 from arm4dof.errors import UsageError
 
-__all__ = ["TASKS", "GOAL_FEATURES", "RandomReaches", "task_bump_m", "goal_features"]
+__all__ = ["TASKS", "GOAL_FEATURES", "PAPER_REACH", "RandomReaches", "task_bump_m", "goal_features"]
 
 #: Task names of ``Arm4DOF-v1``.
 TASKS = ("paper", "random")
