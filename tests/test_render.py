@@ -94,7 +94,8 @@ def _run(code: str, **env_vars: str) -> subprocess.CompletedProcess:
 
 
 def test_no_noise_at_exit_without_close() -> None:
-    code = ("import gymnasium, arm4dof; e = gymnasium.make('arm4dof:Arm4DOF-v0', render_mode='rgb_array', width=32, "
+    # v1, the current version: making v0 prints Gymnasium's "out of date" DeprecationWarning since v1 exists
+    code = ("import gymnasium, arm4dof; e = gymnasium.make('arm4dof:Arm4DOF-v1', render_mode='rgb_array', width=32, "
             "height=32); e.reset(seed=0); print(e.render().shape)")
     out = _run(code)
     assert out.returncode == 0 and out.stdout.strip() == "(32, 32, 3)" and out.stderr == ""
