@@ -1,0 +1,169 @@
+"""Train PPO or SAC on ``Arm4DOF-v1`` random reaches (direct or residual), with a learning curve.
+
+Needs the ``[rl]`` extra. N training envs step in one batch (:class:`~arm4dof.envs.gym.sb3_vec.BatchVecEnv`),
+observations and rewards are normalised by SB3's ``VecNormalize``. Every ``eval_every`` steps
+the deterministic policy is evaluated on 32 fixed random reaches (:mod:`arm4dof.experiments.rl_eval`,
+seed :data:`CURVE_SEED`); at the end on the evaluation reaches (``EVAL_SEED``) against the
+baselines. Outputs in ``out``: ``curve.csv``, ``curve.png``, ``policy.zip``, ``vecnormalize.pkl``,
+``summary.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from arm4dof.envs.gym.registration import ENV_ID_V1
+from arm4dof.errors import UsageError
+from arm4dof.experiments.rl_eval import EVAL_SEED, baselines, evaluate
+
+__all__ = ["ALGOS", "CURVE_COLUMNS", "HYPERPARAMETERS", "learned", "replot", "train"]
+
+ALGOS = ("ppo", "sac")
+#: Seed of the curve's evaluation reaches: sub-env i draws from seed + i, so these 32 share none with
+#: the final evaluation's (``EVAL_SEED`` + 0..63) nor with training's (seed + 0..n_envs - 1).
+CURVE_SEED = EVAL_SEED + 10_000
+#: Columns of ``curve.csv``.
+CURVE_COLUMNS = ("steps", "wall_s", "final_goal_error_m", "mean_tracking_error_m", "energy_j", "episode_return")
+#: Hyperparameters per algorithm (SB3 keyword arguments).
+HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "ppo": dict(n_steps=256, batch_size=512, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
+                clip_range=0.2, ent_coef=0.0, policy_kwargs=dict(net_arch=[256, 256], log_std_init=-1.0)),
+    "sac": dict(learning_rate=3e-4, buffer_size=300_000, batch_size=256, gamma=0.99, learning_starts=5_000,
+                train_freq=1, gradient_steps=1, policy_kwargs=dict(net_arch=[256, 256])),
+}
+
+
+def _sb3():
+    try:
+        import stable_baselines3
+        import torch
+    except ImportError as exc:
+        raise UsageError(f"training needs the rl extra: pip install 'arm4dof[rl]' ({exc})") from None
+    return stable_baselines3, torch
+
+
+def learned(mode: str, row: dict[str, float], reference: dict[str, float]) -> bool:
+    """The targets of issue 14: direct, final tip error <= 5 cm; residual, mean tracking < 1 mm with less
+    electrical energy than the controller alone (``reference``)."""
+    if mode == "direct":
+        return row["final_goal_error_m"] <= 0.05
+    return row["mean_tracking_error_m"] < 1e-3 and row["energy_j"] < reference["energy_j"]
+
+
+def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_envs: int = 16, seed: int = 0,
+          out: Path = Path("results/train"), base_controller: str = "velocity", nthread: int = 1,
+          eval_every: int = 50_000, eval_episodes: int = 64, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Train, write the curve and the policy, evaluate; return the summary (also ``summary.json``).
+
+    The curve and its baselines (``curve_baselines``) are on the curve's 32 reaches, the final
+    evaluation and ``baselines`` on the evaluation's; ``steps_to_target`` is the first curve point
+    that meets :func:`learned`.
+
+    ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
+    training, the policy's evaluation and the zero and random baselines (:func:`baselines`).
+    """
+    if mode not in ("direct", "residual") or algo not in ALGOS:
+        raise UsageError(f"mode must be direct or residual and algo one of {ALGOS}, got {mode!r}, {algo!r}")
+    sb3, torch = _sb3()
+    torch.set_num_threads(max(1, nthread))
+    out.mkdir(parents=True, exist_ok=True)
+    bc = base_controller if mode == "residual" else None
+    kw, hp = dict(env_kwargs or {}), HYPERPARAMETERS[algo]
+    vec = _training_env(n_envs, seed, bc, nthread, kw, hp["gamma"])
+    model = (sb3.PPO if algo == "ppo" else sb3.SAC)("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)
+    act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
+    on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=32, seed=CURVE_SEED,
+                                                 nthread=nthread, env_kwargs=kw).items()}
+    curve, start = [], time.perf_counter()
+    probe = lambda: evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
+                             env_kwargs=kw).row()
+    model.learn(steps, callback=_curve_callback(eval_every, probe, curve, start))
+    train_s = time.perf_counter() - start
+    model.save(out / "policy.zip")
+    vec.save(str(out / "vecnormalize.pkl"))
+    final = evaluate(act, base_controller=bc, episodes=eval_episodes, nthread=nthread, env_kwargs=kw).row()
+    base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread,
+                                             env_kwargs=kw).items()}
+    reference = "zero action" if mode == "residual" else "velocity controller"
+    first = next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None)
+    summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": steps, "n_envs": n_envs, "seed": seed,
+               "train_wall_s": train_s, "steps_to_target": first, "target_reached": learned(mode, final, base[reference]),
+               "env_kwargs": kw, "policy": final, "baselines": base, "curve_baselines": on_curve,
+               "hyperparameters": hp}
+    _write(out, curve, summary)
+    return summary
+
+
+def _training_env(n_envs: int, seed: int, base_controller: str | None, nthread: int, env_kwargs: dict[str, Any],
+                  gamma: float):
+    """``n_envs`` random-reach envs in one batch, as SB3's ``VecEnv``, with episode statistics and
+    normalised observations and rewards."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from arm4dof.envs.gym.sb3_vec import BatchVecEnv
+
+    vec = BatchVecEnv(gym.make_vec(f"arm4dof:{ENV_ID_V1}", n_envs, task="random", base_controller=base_controller,
+                                   nthread=nthread, **env_kwargs))
+    vec.seed(seed)
+    return VecNormalize(VecMonitor(vec), norm_obs=True, norm_reward=True, gamma=gamma)
+
+
+def _curve_callback(every: int, probe, curve: list[dict[str, float]], start: float):
+    """An SB3 callback that appends ``probe()`` (an evaluation row) to ``curve`` every ``every`` steps and prints it."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Curve(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps // every > (self.num_timesteps - self.training_env.num_envs) // every:
+                row = probe()
+                curve.append({"steps": self.num_timesteps, "wall_s": time.perf_counter() - start, **row})
+                print(f"{self.num_timesteps:>9} steps {curve[-1]['wall_s']:7.0f} s  final error "
+                      f"{row['final_goal_error_m'] * 1e3:8.2f} mm  tracking {row['mean_tracking_error_m'] * 1e3:8.3f} mm"
+                      f"  energy {row['energy_j']:7.3f} J", flush=True)
+            return True
+
+    return Curve()
+
+
+def replot(out: Path) -> None:
+    """Write ``curve.png`` again from a finished run's ``curve.csv`` and ``summary.json``."""
+    with open(out / "curve.csv", newline="") as fh:
+        curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+    _write(out, curve, json.loads((out / "summary.json").read_text()))
+
+
+def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) -> None:
+    """``curve.csv``, ``curve.png`` and ``summary.json``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(out / "curve.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CURVE_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(curve)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    steps = [r["steps"] for r in curve]
+    a.semilogy(steps, [r["final_goal_error_m"] * 1e3 for r in curve], "o-", label="policy")
+    b.plot(steps, [r["energy_j"] for r in curve], "o-", label="policy")
+    for name, row in summary["curve_baselines"].items():
+        name = f"{name} ({summary['base_controller']} alone)" if name == "zero action" and summary["base_controller"] else name
+        a.axhline(max(row["final_goal_error_m"] * 1e3, 1e-6), ls="--", lw=1, label=name, color=f"C{len(a.lines)}")
+        b.axhline(row["energy_j"], ls="--", lw=1, label=name, color=f"C{len(b.lines)}")
+    a.set(xlabel="training steps", ylabel="final tip error [mm] (32 random reaches)", title=summary["mode"])
+    b.set(xlabel="training steps", ylabel="electrical energy per episode [J]", title=summary["mode"])
+    for ax in (a, b):
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "curve.png", dpi=120)
+    plt.close(fig)
