@@ -179,7 +179,6 @@ def test_eq52_null_space_term_is_the_time_derivative_of_the_pinv_solution(arm):
         worst = max(worst, np.abs(res.qdd_rad_s2[0] - fd).max())
         largest_null = max(largest_null, np.abs(null).max())
     assert worst < 1e-8, f"velocity qdd_r differs from d/dt J_W^PI xd by {worst:.3e} rad/s^2"  # measured 9e-11
-    print(f"eq 52: worst {worst:.2e} rad/s^2, largest null-space term {largest_null:.2e} rad/s^2")
     assert largest_null > 0.1, largest_null  # a sign error would show as 2 |null| >> the tolerance
 
 
