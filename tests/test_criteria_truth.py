@@ -57,7 +57,7 @@ def test_jacobian_of_eq89_is_mujocos_and_the_states(arm):
         worst = np.maximum(worst, [np.abs(state.tip_m[0] - pt.tip(q)).max(),
                                    max(np.abs(state.jac[0] - pt.jacobian(q)).max(), np.abs(jac - pt.jacobian(q)).max()),
                                    np.abs(state.jac_dot[0] - pt.jacobian_dot(q, qd)).max()])
-    assert np.all(worst < 1e-12), worst  # measured: 4e-16, 6e-16, 2e-15
+    assert np.all(worst < 1e-12), worst  # measured: about 1e-15 each
 
 
 def test_jacobian_of_eq89_is_its_finite_difference():
@@ -91,10 +91,10 @@ def test_reach_of_eqs90_91_is_human_like_reach(duration_s):
 @pytest.mark.parametrize("weights", ["model", "paper"])
 def test_controller_w_is_eqs96_97_or_the_thin_rods(arm, name, weights):
     weight = controllers.make(name, Robot(arm), weights=weights).weight
+    truth = pt.W_EQ97 if weights == "paper" else pt.synergy_w(TRUE_S[weights])
+    err = np.abs(weight - truth).max()
     # The model's rods carry 1e-12 kg m^2 about their own axis (MuJoCo refuses zero): a22 sees it.
-    np.testing.assert_allclose(weight, pt.synergy_w(TRUE_S[weights]), rtol=0, atol=1e-11)
-    if weights == "paper":
-        np.testing.assert_allclose(weight, pt.W_EQ97, rtol=0, atol=1e-15)
+    assert err < (1e-15 if weights == "paper" else 1e-11), f"{name} W ({weights}) is {err:.3e} kg m^2 off"
 
 
 def test_arm4dof_model_reports_the_w_the_controllers_use(arm):
@@ -103,7 +103,8 @@ def test_arm4dof_model_reports_the_w_the_controllers_use(arm):
     np.testing.assert_allclose(facts["S_paper_kg_m2"], np.diag(pt.S_EQ96), atol=1e-15)
     for weights in ("model", "paper"):
         used = controllers.make("velocity", Robot(arm), weights=weights).weight
-        np.testing.assert_allclose(facts[f"W_{weights}_kg_m2"], used, rtol=0, atol=1e-14)
+        err = np.abs(facts[f"W_{weights}_kg_m2"] - used).max()
+        assert err < 1e-14, f"arm4dof model reports a W ({weights}) {err:.3e} kg m^2 from the controllers'"
 
 
 @pytest.fixture(scope="module")
@@ -187,7 +188,7 @@ def test_acceleration_resolution_is_the_kkt_minimiser_of_its_criterion(arm):
     with k_n > 0 the null-space part of qd decays (the damping sign)."""
     robot = Robot(arm)
     ctl = controllers.make("acceleration", robot, weights="model")
-    weight, kn, worst = pt.synergy_w(TRUE_S["model"]), ctl.null_damping, 0.0
+    weight, kn, worst, power = pt.synergy_w(TRUE_S["model"]), ctl.null_damping, 0.0, []
     rng = np.random.default_rng(5)
     for t, q, qd_task, _, ref in _states_along_motions(robot, 20, seed=12):
         jac = pt.jacobian(q)
@@ -200,8 +201,8 @@ def test_acceleration_resolution_is_the_kkt_minimiser_of_its_criterion(arm):
         np.testing.assert_allclose(truth, pt.acceleration_rhs(q, qd, pt.reach(t)[2], weight, kn), atol=1e-10)
         res = ctl.resolve(state, ref)
         worst = max(worst, np.abs(res.qdd_rad_s2[0] - truth).max())
-        # The self-motion (W-orthogonal null part of qd) is damped at rate k_n.
+        # The self-motion (the null-space part of qd) is braked: its W-power is negative.
         projector = np.eye(4) - pt.pinv_w(jac, weight) @ jac
-        self_motion = projector @ qd
-        assert self_motion @ weight @ (projector @ res.qdd_rad_s2[0]) < 0
-    assert worst < 1e-9, f"acceleration qdd differs from the KKT solve by {worst:.3e} rad/s^2"
+        power.append((projector @ qd) @ weight @ (projector @ res.qdd_rad_s2[0]))
+    assert worst < 1e-9, f"acceleration qdd differs from the KKT solve by {worst:.3e} rad/s^2"  # measured 3e-12
+    assert max(power) < 0, f"the null-space damping accelerates self-motion (power up to {max(power):.3e})"

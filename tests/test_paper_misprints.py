@@ -120,3 +120,20 @@ def test_eq70_gradient_of_the_power_term_is_one_scalar_sign():
         np.testing.assert_allclose(fd, np.sign(np.sum(w * qd * torque)) * w * qd, atol=1e-6)
         differs += np.abs(fd - np.sign(qd) * np.sign(torque) * qd).max() > 1e-3
     assert differs > 40, differs
+
+
+def test_corrected_entries_are_the_derivatives_of_eq89():
+    """The four entries as docs/paper-notes.md corrects them."""
+    rng = np.random.default_rng(5)
+    for q in rng.uniform(-np.pi, np.pi, (50, 4)):
+        s1, s2, s3, s4 = np.sin(q)
+        c1, c2, c3, c4 = np.cos(q)
+        jac = pt.jacobian(q)
+        corrected = {
+            (0, 0): c1 * (s3 - 1) - s1 * s2 * c3 - s1 * c4 * c2 - s1 * s2 * s3 * s4 - s4 * c1 * c3,  # c4, not c1
+            (0, 3): -c1 * c2 * s4 + c1 * s2 * s3 * c4 - s1 * c3 * c4,  # the middle term is missing
+            (1, 1): s1 * (c2 * c3 - s2 * c4 + s4 * c2 * s3),  # s4 is missing
+            (1, 2): -c1 * (c3 + s3 * s4) + s1 * s2 * (s4 * c3 - s3),  # two signs and an s4
+        }
+        for (i, j), value in corrected.items():
+            assert abs(jac[i, j] - value) < 1e-14, (i + 1, j + 1)
