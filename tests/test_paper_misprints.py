@@ -137,3 +137,21 @@ def test_corrected_entries_are_the_derivatives_of_eq89():
         }
         for (i, j), value in corrected.items():
             assert abs(jac[i, j] - value) < 1e-14, (i + 1, j + 1)
+
+
+def test_every_test_the_notes_cite_exists():
+    """docs/paper-notes.md backs each statement with ``tests/file.py::test`` (or ``::test`` for the
+    file named just before): each one must be a test function of that file."""
+    from pathlib import Path
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "docs" / "paper-notes.md").read_text()
+    cited, current = [], None
+    for file, name in re.findall(r"`(tests/\w+\.py)?::(\w+)`", text):
+        current = file or current
+        cited.append((current, name))
+    assert len(cited) > 20, cited
+    for file, name in cited:
+        source = (root / file).read_text()
+        assert re.search(rf"^def {name}\(", source, re.M), f"{file}::{name} is cited but not defined"
