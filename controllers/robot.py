@@ -168,6 +168,8 @@ class Robot:
         # damping for Euler; implicitfast/implicit also linearise the back-EMF, G^2 E K^2 / R.
         damping = m.dof_damping.copy()
         damping[self.act_dof] += self.gear**2 * m.actuator_damping
+        #: Viscous friction per dof, joint damping + N^2 (rotor damping) [N m s/rad]: the power it takes is qd^T D qd.
+        self.viscous_damping = damping.copy()
         if m.opt.integrator in (mujoco.mjtIntegrator.mjINT_IMPLICITFAST, mujoco.mjtIntegrator.mjINT_IMPLICIT):
             damping[self.act_dof] += self.gear**2 * self.current_gain * self.motorconst**2 / self.resistance_ohm
         elif m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:

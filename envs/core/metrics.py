@@ -16,6 +16,8 @@ t = T included). Over that run:
                          the saturated steps is NaN then
     unreachable          (only when the sink is given the task's flags) the reach's end point lies
                          beyond the arm's reach (``Robot.out_of_reach``): known before the run starts
+    energy_balance       (only when the sink is given the robot) the run's energy terms [J], one dict of
+                         :data:`~.energy.ENERGY_TERMS` (:mod:`.energy` defines them)
 
 **Applied current.** MuJoCo's dcmotor integrates the winding current (``act``, the state's
 ``current_a``) from the voltage equation (eq 9) without a limit, and clips only the torque it
@@ -41,6 +43,8 @@ from numpy.typing import ArrayLike, NDArray
 from arm4dof.controllers.jit import kernel
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
+
+from .energy import EnergyTerms
 
 __all__ = ["METRIC_KEYS", "MetricsSink", "add_energy"]
 
@@ -125,10 +129,12 @@ class MetricsSink:
             that are already the applied ones (a log's).
         unreachable: The task's flags ``(B,)`` (``ReachTask.unreachable``), reported as ``unreachable``;
             default not reported.
+        robot: The arm, to report ``energy_balance`` (:mod:`.energy`; :meth:`__call__` only); default not reported.
     """
 
     def __init__(self, n_steps: NDArray, timestep_s: float, *, n_joints: int, n_motors: int,
-                 current_limit_a: ArrayLike | None = None, unreachable: ArrayLike | None = None) -> None:
+                 current_limit_a: ArrayLike | None = None, unreachable: ArrayLike | None = None,
+                 robot: Robot | None = None) -> None:
         self.n_steps = np.asarray(n_steps, dtype=np.int64).reshape(-1)
         self.timestep_s = float(timestep_s)
         b = self.n_steps.size
@@ -144,14 +150,16 @@ class MetricsSink:
         self._u_prev = np.zeros((b, n_motors))
         self._fine = np.zeros(b, dtype=bool)
         self._flagged_prev = np.zeros(b, dtype=bool)
+        self.energy = None if robot is None else EnergyTerms(robot, self.n_steps, self.timestep_s)
 
     @classmethod
     def for_task(cls, task, robot: Robot) -> "MetricsSink":
         """The sink of a rollout of ``task`` on ``robot``: its step counts, timestep, sizes, the motors'
-        current limits and, for a :class:`~.task.ReachTask`, its ``unreachable`` flags."""
+        current limits, the energy balance and, for a :class:`~.task.ReachTask`, its ``unreachable`` flags."""
         flags = getattr(task, "unreachable", None)
         return cls(task.n_steps, task.timestep_s, n_joints=robot.nv, n_motors=robot.gear.size,
-                   current_limit_a=robot.current_limit_a, unreachable=None if flags is None else flags(robot))
+                   current_limit_a=robot.current_limit_a, unreachable=None if flags is None else flags(robot),
+                   robot=robot)
 
     def add(self, k: NDArray, x_ref: NDArray, tip: NDArray, current: NDArray, q: NDArray, torque: NDArray,
             voltage: NDArray, saturated: NDArray, diverged: NDArray | None = None) -> None:
@@ -168,6 +176,8 @@ class MetricsSink:
         s, r = record.state, record.result
         self.add(record.step, record.ref.x_m, s.tip_m, s.current_a, s.q, r.torque_nm, r.voltage_v, r.saturated,
                  record.diverged)
+        if self.energy is not None:
+            self.energy.add(record.step, self.diverged, s.current_a, s.q, s.qd, s.mass)
 
     def metrics(self) -> list[dict[str, Any]]:
         """One dict of :data:`METRIC_KEYS` per simulation; NaN where it diverged within its run."""
@@ -176,6 +186,8 @@ class MetricsSink:
         values = {"max_tip_error_m": np.sqrt(self.max_sq), "rms_tip_error_m": rms,
                   "q_final_rad": self.q_final, "peak_torque_nm": self.peak_tau, "peak_voltage_v": self.peak_u,
                   "peak_current_a": self.peak_i, "electrical_energy_j": self.power_sum * self.timestep_s}
+        balances = None if self.energy is None else self.energy.balances(values["electrical_energy_j"],
+                                                                         self.q_final, bad)
         out = []
         for i in range(self.n_steps.size):
             row: dict[str, Any] = {}
@@ -185,5 +197,7 @@ class MetricsSink:
             row["saturated_steps"], row["diverged"] = int(self.saturated[i]), bool(bad[i])
             if self.unreachable is not None:
                 row["unreachable"] = bool(self.unreachable[i])
+            if balances is not None:
+                row["energy_balance"] = balances[i]
             out.append(row)
         return out

@@ -1,0 +1,128 @@
+"""The energy balance of a run, accumulated by the metrics sink (:class:`~.metrics.MetricsSink`).
+
+Over simulation s's run of K steps (samples k = 0..K, h the timestep), with i_a the applied
+currents, i_w the winding currents (MuJoCo's ``act``), R, L the windings' resistance and
+inductance, D = joint damping + N^2 (rotor damping) the viscous friction per joint, M the mass
+matrix with the rotors (armature) and P(q) = -sum_b m_b g . c_b the gravity potential::
+
+    electrical_j     h sum_{k=1..K} u(k-1) . i_a(k)        eq 9's input power (the metrics' electrical energy)
+    copper_loss_j    h sum_{k=1..K} sum_a R_a i_a(k)^2
+    friction_loss_j  h sum_{k=1..K} qd(k)^T D qd(k)
+    kinetic_j        1/2 qd^T M qd  at K  minus at 0        (eq 41, rotors included)
+    potential_j      P(q(K)) - P(q(0))
+    inductive_j      sum_a 1/2 L_a (i_w(K)^2 - i_w(0)^2)
+    residual_j       electrical - (kinetic + potential + copper + friction + inductive)
+
+**How MuJoCo 4 steps it** (``integrator="Euler"``, ``actearly``): step k holds u(k-1) and
+integrates the winding current exactly over the step with the back-EMF K N qd frozen at the
+step's start; the joint torque N K i_a(k) of the step uses the current at its end; the velocity
+update is implicit in D ((M + h D) qdd = tau - bias - D qd), so the friction of the step acts
+at its end velocity qd(k), and q advances with qd(k). Sample k's current and velocity are
+therefore the ones that acted during step k-1, which is why every sum pairs them with u(k-1).
+
+**The residual** is what this time discretisation leaves: each step's power terms are
+evaluated at one end of the step while M, gravity and the back-EMF are frozen at the other,
+which misses O(h^2) per step, O(h) over a run of fixed duration (first order, as the
+integrator is). A term dropped from the balance leaves a residual that does not shrink with h.
+
+**Saturation.** While a winding current lies beyond i_max the torque uses i_max, but the
+winding keeps integrating eq 9 with the commanded voltage. Every term here uses the applied
+current, so over such steps the balance stops closing: the residual then also holds the
+energy a current-limited drive would have dissipated by lowering its voltage, and it is a
+discretisation error only for runs with ``saturated_steps == 0``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from arm4dof.controllers.jit import kernel
+from arm4dof.controllers.robot import Robot
+
+__all__ = ["ENERGY_TERMS", "EnergyTerms", "potential_energy_j"]
+
+#: Keys of a run's ``energy_balance`` [J], in order.
+ENERGY_TERMS = ("electrical_j", "kinetic_j", "potential_j", "copper_loss_j", "friction_loss_j", "inductive_j",
+                "residual_j")
+
+
+def potential_energy_j(model: mujoco.MjModel, q_rad: NDArray) -> NDArray:
+    """P(q) = -sum_b m_b g . c_b(q) for each row of ``q_rad`` ``(B, nq)`` [J] (c_b the bodies' centres of mass)."""
+    data = mujoco.MjData(model)
+    out = np.empty(len(q_rad))
+    for s, q in enumerate(np.asarray(q_rad, dtype=float)):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        out[s] = -float(model.body_mass @ (data.xipos @ model.opt.gravity))
+    return out
+
+
+@kernel
+def _accumulate(k, n_steps, diverged, current_w, i_max, qd, mass, resistance, inductance, damping,
+                copper, friction, ke_start, ke_end, ind_start, ind_end):
+    """Add sample k of each simulation inside its run and not diverged (in place); see the module docstring."""
+    for s in range(n_steps.shape[0]):
+        ks = k[s]
+        if ks > n_steps[s] or diverged[s]:
+            continue
+        ke, ind = 0.0, 0.0
+        for i in range(qd.shape[1]):
+            acc = 0.0
+            for j in range(qd.shape[1]):
+                acc += mass[s, i, j] * qd[s, j]
+            ke += 0.5 * qd[s, i] * acc
+        for a in range(current_w.shape[1]):
+            ind += 0.5 * inductance[a] * current_w[s, a] ** 2
+        if ks == 0:
+            ke_start[s], ind_start[s] = ke, ind
+        if ks == n_steps[s]:
+            ke_end[s], ind_end[s] = ke, ind
+        if ks >= 1:
+            for a in range(current_w.shape[1]):
+                i = min(max(current_w[s, a], -i_max[a]), i_max[a])
+                copper[s] += resistance[a] * i * i
+            for d in range(qd.shape[1]):
+                friction[s] += damping[d] * qd[s, d] ** 2
+
+
+class EnergyTerms:
+    """The per-sample part of the balance for B simulations: loss sums, start and end energies, q(0).
+
+    Args:
+        robot: The arm (R, L, i_max, the viscous damping, the model for P(q)).
+        n_steps: K of each simulation ``(B,)``.
+        timestep_s: h [s].
+    """
+
+    def __init__(self, robot: Robot, n_steps: NDArray, timestep_s: float) -> None:
+        self.robot, self.n_steps, self.timestep_s = robot, n_steps, float(timestep_s)
+        b = n_steps.size
+        self.copper, self.friction = np.zeros(b), np.zeros(b)
+        self.ke_start, self.ke_end, self.ind_start, self.ind_end = (np.full(b, np.nan) for _ in range(4))
+        self.q_start = np.full((b, robot.nv), np.nan)
+
+    def add(self, k: NDArray, diverged: NDArray, current_w: NDArray, q: NDArray, qd: NDArray, mass: NDArray) -> None:
+        """Add one sample (``diverged`` the sink's flags of a divergence within each run)."""
+        r = self.robot
+        _accumulate(k, self.n_steps, diverged, current_w, r.current_limit_a, qd, mass, r.resistance_ohm,
+                    r.inductance_h, r.viscous_damping, self.copper, self.friction, self.ke_start, self.ke_end,
+                    self.ind_start, self.ind_end)
+        first = (k == 0) & ~diverged
+        if first.any():
+            self.q_start[first] = q[first]
+
+    def balances(self, electrical_j: NDArray, q_final: NDArray, bad: NDArray) -> list[dict[str, Any]]:
+        """One ``{term: J}`` dict of :data:`ENERGY_TERMS` per simulation; NaN where ``bad``."""
+        h, model = self.timestep_s, self.robot.model
+        pe = potential_energy_j(model, np.where(np.isfinite(q_final), q_final, 0.0)) - potential_energy_j(
+            model, np.where(np.isfinite(self.q_start), self.q_start, 0.0))
+        terms = {"electrical_j": electrical_j, "kinetic_j": self.ke_end - self.ke_start, "potential_j": pe,
+                 "copper_loss_j": h * self.copper, "friction_loss_j": h * self.friction,
+                 "inductive_j": self.ind_end - self.ind_start}
+        terms["residual_j"] = electrical_j - sum(terms[t] for t in ENERGY_TERMS[1:-1])
+        return [{t: float("nan") if bad[s] else float(terms[t][s]) for t in ENERGY_TERMS}
+                for s in range(self.n_steps.size)]
