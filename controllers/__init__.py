@@ -18,12 +18,14 @@ from importlib import import_module
 
 from .base import ControlResult, Controller
 from .errors import ControllerInputError
+from .feedback import FEEDBACK_GAINS
 from .reference import Reference
 from .robot import MotorConstants, Robot
 from .state import BATCH_FIELDS, State, check_state
 
 __all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "MotorConstants", "Reference",
-           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "make"]
+           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "make",
+           "FEEDBACK_GAINS", "without_feedback"]
 
 #: Name -> "module:Class" of every criterion.
 CONTROLLERS = {
@@ -60,3 +62,11 @@ def make(name: str, robot: Robot, **options) -> Controller:
         ControllerInputError: On an unknown name or a bad option.
     """
     return controller_class(name)(robot, **options)
+
+
+def without_feedback(controller: Controller) -> Controller:
+    """The same criterion with every gain of :data:`FEEDBACK_GAINS` it has at 0 (open loop), else as
+    ``controller.options()`` says."""
+    options = controller.options()
+    options.update({g: 0.0 for g in FEEDBACK_GAINS if g in options})
+    return make(robot=controller.robot, **options)

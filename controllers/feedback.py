@@ -15,7 +15,12 @@ from .reference import Reference
 from .robot import Robot
 from .state import State
 
-__all__ = ["task_commands", "inverse_dynamics", "computed_torque"]
+__all__ = ["FEEDBACK_GAINS", "task_commands", "inverse_dynamics", "computed_torque"]
+
+#: Every option of a criterion that multiplies a tracking error: the tip's (k_x, k_p, k_d), the joint
+#: reference's (k_q, k_v) and the synergy constraint's (k_f). All at 0 is the open-loop scheme of the
+#: paper. ``null_damping`` is not one: it damps self-motion (eq 63's missing term), not an error.
+FEEDBACK_GAINS = ("kx", "kp", "kd", "kq", "kv", "kf")
 
 
 def task_commands(state: State, ref: Reference, timestep_s: float, *, kx: float = 0.0, kd: float = 0.0,

@@ -37,6 +37,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="S of eq 96 for the synergy criteria: the model's diag M(q0) (default) or the paper's")
     p.add_argument("--duration-s", type=positive_float, default=1.0, metavar="T",
                    help="reach duration T [s] (default 1)")
+    p.add_argument("--timestep-ms", type=positive_float, default=None, metavar="H",
+                   help="simulation timestep h [ms] (default the model's, 1)")
+    p.add_argument("--feedback", choices=["on", "off"], default="on",
+                   help="off: every feedback gain of the criterion (kx, kp, kd, kq, kv, kf) at 0, open loop")
+    p.add_argument("--start", choices=["consistent", "rest"], default="consistent",
+                   help="consistent (default): eq 90 from the criterion's own qd(0); rest: qd(0) = 0 on eq 90 "
+                        "blended to rest at t = 0 (C2, over the first 0.2 T)")
     add_json_flag(p)
     g = p.add_argument_group("logs and video")
     g.add_argument("--mcap", type=Path, metavar="FILE", help="record the run to FILE (MCAP, Foxglove schemas)")
@@ -63,12 +70,24 @@ def _text(summary: dict[str, Any]) -> str:
         ("final q [rad]", " ".join(f"{v:+.4f}" for v in summary["q_final_rad"])),
         ("peak |torque| [N m]", " ".join(f"{v:.2f}" for v in summary["peak_torque_nm"])),
         ("peak |voltage| [V]", " ".join(f"{v:.2f}" for v in summary["peak_voltage_v"])),
+        ("timestep [ms]", f"{summary['timestep_s'] * 1e3:g}"),
+        ("start, feedback", f"{summary['start']}, {summary['feedback']}"),
         ("electrical energy [J]", f"{summary['electrical_energy_j']:.3f}"),
+        *_balance_rows(summary.get("energy_balance")),
         ("saturated steps", str(summary["saturated_steps"])),
         ("wall time [s]", f"{summary['wall_time_s']:.2f}"),
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _balance_rows(balance: dict[str, float] | None) -> list[tuple[str, str]]:
+    """The energy balance's terms [J] as summary rows, the losses (copper + friction) first."""
+    if balance is None:
+        return []
+    losses = balance["copper_loss_j"] + balance["friction_loss_j"]
+    return [("losses: copper + friction [J]", f"{losses:.4f}")] + [
+        (f"  {key.removesuffix('_j').replace('_', ' ')} [J]", f"{value:+.4f}") for key, value in balance.items()]
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
@@ -102,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
                "image_height": args.image_size[1]}
     try:
         result = run_reach(args.controller, weights=args.weights, duration_s=args.duration_s,
-                           mcap_path=args.mcap, record_options=options)
+                           mcap_path=args.mcap, record_options=options, feedback=args.feedback, start=args.start,
+                           timestep_s=None if args.timestep_ms is None else args.timestep_ms * 1e-3)
     except RecordingInterrupted as exc:
         print(f"arm4dof run: {exc}; {args.mcap} was closed properly", file=sys.stderr)
         return 128 + exc.signum

@@ -13,14 +13,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.errors import ControllerInputError, UsageError
-from arm4dof.envs.core import START_RULE, DataStepper, MetricsSink, ReachTask, Rollout, Trace, TraceSink
+from arm4dof.envs.core import START_RULES, DataStepper, MetricsSink, ReachTask, Rollout, Trace, TraceSink
 from arm4dof.envs.core.rollout import Sink
 from arm4dof.envs.logs.provenance import provenance
 
-__all__ = ["ReachRun", "run_reach", "controller_options", "check_memory", "TRACE_BYTES_PER_SAMPLE"]
+__all__ = ["ReachRun", "run_reach", "controller_options", "check_memory", "reach_task", "TRACE_BYTES_PER_SAMPLE",
+           "FEEDBACK_MODES"]
+
+#: ``feedback`` of a run: every gain as the criterion has it, or every :data:`~arm4dof.controllers.FEEDBACK_GAINS` at 0.
+FEEDBACK_MODES = ("on", "off")
 
 
 @dataclass
@@ -88,9 +94,38 @@ def check_memory(n_samples: int, duration_s: float) -> None:
                          f"{free / 2**30:.1f} GiB is available: choose a shorter duration")
 
 
+def reach_task(start: str, *, n_joints: int, timestep_s: float, duration_s: float,
+               horizon_s: float | None = None) -> ReachTask:
+    """The paper's reach under start rule ``start`` (a key of :data:`~arm4dof.envs.core.START_RULES`):
+    ``consistent`` is eq 90 from the criterion's own start velocity, ``rest`` the blended reach
+    (``rest_blend`` = :data:`~arm4dof.envs.core.task.REST_BLEND`) from qd0 = 0.
+
+    Raises:
+        UsageError: On an unknown start rule.
+    """
+    from arm4dof.envs.core.task import REST_BLEND
+
+    if start not in START_RULES:
+        raise UsageError(f"start must be one of {sorted(START_RULES)}, got {start!r}")
+    rest = start == "rest"
+    return ReachTask(timestep_s=timestep_s, duration_s=duration_s, horizon_s=horizon_s,
+                     rest_blend=REST_BLEND if rest else 0.0, qd0_rad_s=np.zeros(n_joints) if rest else None)
+
+
+def _controller(name: str, robot: controllers.Robot, weights: str | None, feedback: str):
+    """The criterion ``name`` with its default options and ``feedback`` (a :data:`FEEDBACK_MODES`), and the
+    name of its weights."""
+    if feedback not in FEEDBACK_MODES:
+        raise UsageError(f"feedback must be one of {list(FEEDBACK_MODES)}, got {feedback!r}")
+    options, weight_name = controller_options(name, weights)
+    ctrl = controllers.make(name, robot, **options)
+    return (ctrl if feedback == "on" else controllers.without_feedback(ctrl)), weight_name
+
+
 def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0, horizon_s: float | None = None,
               model_file: Path | None = None, mcap_path: Path | None = None,
-              record_options: dict[str, Any] | None = None, sinks: Sequence[Sink] = ()) -> ReachRun:
+              record_options: dict[str, Any] | None = None, sinks: Sequence[Sink] = (),
+              timestep_s: float | None = None, feedback: str = "on", start: str = "consistent") -> ReachRun:
     """Simulate the paper's reach closed loop in MuJoCo with the DC motors and summarise it.
 
     Args:
@@ -102,30 +137,39 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
         mcap_path: Also log the run to this MCAP file.
         record_options: Keyword options of :class:`~arm4dof.envs.logs.recorder.Recorder`.
         sinks: Further sinks of the rollout.
+        timestep_s: The model's ``opt.timestep`` h [s]; default the model's (1 ms). The reach is sampled
+            at every step of the new h (K = round(T / h)), and the motors' step response follows h.
+        feedback: ``"on"``, or ``"off"``: every feedback gain of the criterion at 0 (:data:`FEEDBACK_MODES`).
+        start: The start rule, ``"consistent"`` (default) or ``"rest"`` (:func:`reach_task`).
 
     Raises:
         UsageError: Before simulating, if the run's trace would not fit in memory
-            (:func:`check_memory`), or on a bad duration.
+            (:func:`check_memory`), or on a bad duration, timestep, feedback or start rule.
     """
     model = load_model(model_file)
-    options, weight_name = controller_options(name, weights)
+    if timestep_s is not None:
+        if not (np.isfinite(timestep_s) and 0 < timestep_s <= duration_s):
+            raise UsageError(f"timestep_s must be in (0, T], got {timestep_s!r}")
+        model.opt.timestep = float(timestep_s)
     robot = controllers.Robot(model)
-    ctrl = controllers.make(name, robot, **options)
-    task = ReachTask(timestep_s=model.opt.timestep, duration_s=duration_s, horizon_s=horizon_s)
+    ctrl, weight_name = _controller(name, robot, weights, feedback)
+    task = reach_task(start, n_joints=robot.nv, timestep_s=model.opt.timestep, duration_s=duration_s,
+                      horizon_s=horizon_s)
     check_memory(int(task.n_steps[0]) + 1, task.n_steps[0] * task.timestep_s)  # before any file is opened
     metrics, trace = MetricsSink.for_task(task, robot), TraceSink(robot, label=name)
     rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])
-    record = provenance(model, controller=name, options=ctrl.options(), start_rule=START_RULE, seed=None,
-                        weights=weight_name, duration_s=float(duration_s),
+    record = provenance(model, controller=name, options=ctrl.options(), start_rule=START_RULES[start], seed=None,
+                        weights=weight_name, duration_s=float(duration_s), start=start, feedback=feedback,
                         horizon_s=float(task.n_steps[0] * task.timestep_s),
                         model_file=str(model_file or "assets/arm4dof.xml"))
-    start = time.perf_counter()
+    began = time.perf_counter()
     if mcap_path is None:
         rollout.run()
     else:
         _run_recorded(rollout, mcap_path, name=name, record=record, record_options=record_options or {})
     summary = {"controller": name, "weights": weight_name, "duration_s": float(duration_s),
-               **metrics.metrics()[0], "wall_time_s": time.perf_counter() - start}
+               "timestep_s": float(model.opt.timestep), "start": start, "start_rule": START_RULES[start],
+               "feedback": feedback, **metrics.metrics()[0], "wall_time_s": time.perf_counter() - began}
     return ReachRun(trace=trace.trace(), summary=summary, provenance=record)
 
 

@@ -10,9 +10,10 @@ from .metrics import METRIC_KEYS, MetricsSink
 from .rollout import DIVERGENCE_WARNINGS, Rollout, StepRecord
 from .simulate import simulate
 from .stepper import BatchStepper, DataStepper
-from .task import START_RULE, PathTask, ReachTask, StartNoise, solve_ik
+from .task import START_RULE, START_RULE_REST, START_RULES, PathTask, ReachTask, StartNoise, solve_ik
 from .trace import Trace, TraceSink
 
 __all__ = ["ActionPolicy", "BatchStepper", "DataStepper", "DIVERGENCE_WARNINGS", "METRIC_KEYS", "MetricsSink",
-           "PathTask", "ReachTask", "Rollout", "START_RULE", "StartNoise", "StepRecord", "Trace", "TraceSink",
+           "PathTask", "ReachTask", "Rollout", "START_RULE", "START_RULE_REST", "START_RULES", "StartNoise",
+           "StepRecord", "Trace", "TraceSink",
            "simulate", "solve_ik"]

@@ -32,11 +32,22 @@ from arm4dof.errors import UsageError
 
 from .trajectory import PAPER_BUMP_M, HumanLikeReach
 
-__all__ = ["START_RULE", "StartNoise", "ReachTask", "PathTask", "solve_ik", "start_angles", "UnreachableTargetError"]
+__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "StartNoise", "ReachTask", "PathTask", "solve_ik", "start_angles", "UnreachableTargetError"]
 
 #: The start rule in words, as provenance records name it.
 START_RULE = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); "
               "qd0 = the policy's start velocity for xd_ref(-h/2) at q0 + sigma_qd N(0,1)")
+
+#: s_b of the reach that starts at rest (``ReachTask(rest_blend=...)``, ``HumanLikeReach``).
+REST_BLEND = 0.2
+
+#: The start rule of ``--start rest``: every criterion from the same state, on a reference at rest at t = 0.
+START_RULE_REST = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); qd0 = 0 + sigma_qd N(0,1); "
+                   f"x_ref = eq 90 - g(t/T) b, g(s) = s (1 - s/s_b)^3 on [0, s_b], s_b = {REST_BLEND} "
+                   "(C2, xd_ref(0) = 0; eq 90 from t = s_b T)")
+
+#: Start rules by name: ``consistent`` (the default, :data:`START_RULE`) and ``rest`` (:data:`START_RULE_REST`).
+START_RULES = {"consistent": START_RULE, "rest": START_RULE_REST}
 
 #: Largest number of (step, distinct reach) pairs tabulated ahead of a run (about 14 MB).
 _TABLE_LIMIT = 200_000
@@ -199,18 +210,20 @@ class ReachTask(_Task):
         q0_rad: Start angles ``(n,)`` or ``(B, n)``; default the IK of x0.
         qd0_rad_s: Start velocities ``(n,)`` or ``(B, n)``; default the policy's start velocity.
         bump_m: The vector multiplying beta(t) in eq 90.
+        rest_blend: s_b of a reach that starts at rest (:class:`~.trajectory.HumanLikeReach`); default 0, eq 90.
     """
 
     def __init__(self, *, timestep_s: float, batch_size: int = 1, start_m: ArrayLike = (1.0, 1.0, 1.0),
                  end_m: ArrayLike = (1.2, 0.6, 1.1), duration_s: ArrayLike = 1.0,
                  horizon_s: ArrayLike | None = None, q0_rad: ArrayLike | None = None,
-                 qd0_rad_s: ArrayLike | None = None, bump_m: ArrayLike = PAPER_BUMP_M) -> None:
+                 qd0_rad_s: ArrayLike | None = None, bump_m: ArrayLike = PAPER_BUMP_M,
+                 rest_blend: float = 0.0) -> None:
         super().__init__(timestep_s, duration_s if horizon_s is None else horizon_s, batch_size, q0_rad, qd0_rad_s)
         shape = (self.batch_size, 3)
         self.reach = HumanLikeReach(np.broadcast_to(np.asarray(start_m, float), shape).copy(),
                                     np.broadcast_to(np.asarray(end_m, float), shape).copy(),
                                     np.broadcast_to(np.asarray(duration_s, float), (self.batch_size,)).copy(),
-                                    bump_m)
+                                    bump_m, rest_blend)
         self._tabulate()
 
     def set_members(self, ids: NDArray, *, start_m: ArrayLike, end_m: ArrayLike, duration_s: ArrayLike,
@@ -222,7 +235,7 @@ class ReachTask(_Task):
         r = self.reach
         start, end, duration = r.start_m.copy(), r.end_m.copy(), r.duration_s.copy()
         start[ids], end[ids], duration[ids] = start_m, end_m, duration_s
-        self.reach, self._table = HumanLikeReach(start, end, duration, r.bump_m), None
+        self.reach, self._table = HumanLikeReach(start, end, duration, r.bump_m, r.rest_blend), None
 
     def start_points_m(self, ids: NDArray) -> NDArray:
         return self.reach.start_m[ids]
@@ -249,7 +262,7 @@ class ReachTask(_Task):
         # 0, h, h + h, ...: added one by one, as MuJoCo advances its clock
         times = np.add.accumulate(np.concatenate([[0.0], np.full(steps - 1, self.timestep_s)]))
         self._times, self._index = times, index.reshape(-1)
-        table = HumanLikeReach(uniq[:, 0:3], uniq[:, 3:6], uniq[:, 6], r.bump_m)(times[:, None])
+        table = HumanLikeReach(uniq[:, 0:3], uniq[:, 3:6], uniq[:, 6], r.bump_m, r.rest_blend)(times[:, None])
         self._broadcast = len(uniq) == 1
         if self._broadcast:  # one reach for the batch: row k is a read-only (B, 3) view
             table = tuple(np.broadcast_to(v, (len(times), self.batch_size, 3)) for v in table)
