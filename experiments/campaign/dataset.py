@@ -7,14 +7,16 @@ a part) or not started. ``--resume`` reads the done run ids and skips them.
 :meth:`RunDataset.read` gives one row per run id whatever parts exist: a run found in
 two parts (two chunkings of one spec) is one row if its rows agree, and an error if not.
 
-**Columns** (:data:`SCHEMA`): every column is a scalar, so that pandas and pyarrow can
+**Columns** (:data:`SCHEMA`): every column but ``energy_balance`` is a scalar, so that pandas and pyarrow can
 group by any of them. A vector of n components (:data:`VECTORS`) is stored as n float
 columns ``<name>_1 .. <name>_n`` (1-based), e.g. ``end_m_1, end_m_2, end_m_3``; ``w_1 .. w_4``
 are null when the run used the default w. Each numeric keyword option any controller
 takes has a column ``gain_<option>`` (:data:`GAIN_OPTIONS`): the value the run's controller
 was built with (the swept one, else the controller's default), null when its controller
 has no such option. ``mcap_file`` is relative to the directory that holds ``runs/``
-(e.g. ``mcap/<run_id>.mcap``), null for a run without a log. ``status`` and ``error`` say how
+(e.g. ``mcap/<run_id>.mcap``), null for a run without a log. ``energy_balance`` is the one
+struct column: the run's energy terms [J] (:data:`~arm4dof.envs.core.energy.ENERGY_TERMS`), null
+for a failed run. ``status`` and ``error`` say how
 the run ended (:mod:`~arm4dof.experiments.campaign.outcome`).
 
 **Provenance.** Each part's schema metadata holds :func:`campaign_provenance` under the
@@ -41,6 +43,7 @@ import pyarrow.parquet as pq
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
+from arm4dof.envs.core.energy import ENERGY_TERMS
 from arm4dof.envs.core.task import START_RULE
 from arm4dof.envs.logs.outputs import AtomicOutput, stale_partials
 from arm4dof.envs.logs.provenance import from_parquet_metadata, parquet_metadata, provenance
@@ -63,7 +66,7 @@ _PARAMETERS = (("run_id", _S, 0), ("controller", _S, 0), ("weights", _S, 0), ("w
 _RESULTS = (("max_tip_error_m", _F, 0), ("rms_tip_error_m", _F, 0), ("q_final_rad", _F, N_JOINTS),
             ("peak_torque_nm", _F, N_JOINTS), ("peak_voltage_v", _F, N_JOINTS), ("peak_current_a", _F, N_JOINTS),
             ("electrical_energy_j", _F, 0), ("saturated_steps", _I, 0), ("diverged", _B, 0),
-            ("unreachable", _B, 0),
+            ("unreachable", _B, 0), ("energy_balance", pa.struct([(t, _F) for t in ENERGY_TERMS]), 0),
             ("mcap_file", _S, 0), ("chunk_id", _S, 0), ("chunk_wall_time_s", _F, 0),
             ("status", _S, 0), ("error", _S, 0))
 

@@ -23,7 +23,9 @@ VOLATILE = ("chunk_id", "chunk_wall_time_s")
 
 
 def _same(a: Any, b: Any) -> bool:
-    """Equal, NaN equal to NaN."""
+    """Equal, NaN equal to NaN (also inside a struct column's dicts)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
     return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
 
 

@@ -40,7 +40,8 @@ def finished_row(run: RunSpec, metrics: Mapping[str, Any], mcap_file: str | None
     if bool(metrics["diverged"]):
         row.update(status="diverged", error=DIVERGED_ERROR)
     else:
-        bad = [key for key, value in metrics.items() if not np.all(np.isfinite(np.asarray(value, dtype=float)))]
+        bad = [key for key, value in metrics.items() if not np.all(np.isfinite(np.asarray(
+            list(value.values()) if isinstance(value, Mapping) else value, dtype=float)))]
         if bad:
             row.update(status="failed", error=f"the run's state stayed finite but {', '.join(bad)} did not "
                                               "(a command that overflowed?)")
