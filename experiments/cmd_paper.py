@@ -42,6 +42,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="simulated time [s] (default 1 = the whole reach; shorter truncates it)")
     p.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
                    help="camera images per simulated second in the MCAP logs; 0: none (default 10)")
+    p.add_argument("--start", choices=["consistent", "rest"], default="consistent",
+                   help="consistent (default): each criterion from its own qd(0) on eq 90; rest: every criterion "
+                        "from qd(0) = 0 on eq 90 blended to rest at t = 0")
+    p.add_argument("--feedback-study", action="store_true",
+                   help="also run every criterion with feedback on and off at h = 2, 1, 0.5, 0.25 ms (40 runs, "
+                        "minutes) and add the tables to comparison.md")
     add_json_flag(p)
     return p
 
@@ -57,6 +63,16 @@ def _video(out: Path, runs, *, skip: bool, bar: tqdm) -> str:
         return (f"arm4dof paper: paper.mp4 not written: {' '.join(str(exc).split())} "
                 "(every other output is complete; --no-video skips the video)")
     return ""
+
+
+def _study(args: argparse.Namespace, bar: tqdm) -> list[str] | None:
+    """The comparison.md lines of the open/closed-loop study with ``--feedback-study``, else None."""
+    if not args.feedback_study:
+        return None
+    from arm4dof.experiments import feedback_study
+
+    rows, wall = feedback_study.timed_study(start=args.start, progress=bar.set_postfix_str)
+    return feedback_study.comparison_section(rows, wall)
 
 
 def _stamps(out: Path) -> dict[str, int]:
@@ -92,10 +108,10 @@ def run(args: argparse.Namespace) -> int:
             bar.update()
 
         runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out, image_hz=args.image_hz,
-                         progress=progress)
+                         progress=progress, start=args.start)
         summary = outputs.write_summary(out, runs, weights=args.weights)
         outputs.write_joints_csv(out, runs)
-        outputs.write_comparison(out, summary)
+        outputs.write_comparison(out, summary, _study(args, bar))
         bar.set_postfix_str("figures")
         outputs.write_figures(out, runs)
         bar.update()

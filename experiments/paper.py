@@ -41,7 +41,8 @@ class PaperRun:
         s, tr = self.run.summary, self.run.trace
         h = float(tr.time_s[1] - tr.time_s[0]) if len(tr.time_s) > 1 else 0.0
         keys = ("q_final_rad", "max_tip_error_m", "rms_tip_error_m", "peak_torque_nm", "peak_voltage_v",
-                "peak_current_a", "electrical_energy_j", "saturated_steps", "diverged")
+                "peak_current_a", "electrical_energy_j", "saturated_steps", "diverged", "energy_balance",
+                "start", "start_rule")
         out = {k: s[k] for k in keys}
         out["weights"] = s["weights"]
         out["kinetic_energy_integral"] = float(np.sum(tr.kinetic_energy_j[:-1]) * h)
@@ -50,7 +51,8 @@ class PaperRun:
 
 
 def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path | None = None,
-              image_hz: float = 10.0, progress: Callable[[str], None] | None = None) -> list[PaperRun]:
+              image_hz: float = 10.0, progress: Callable[[str], None] | None = None,
+              start: str = "consistent") -> list[PaperRun]:
     """Run every controller of :data:`PAPER_CONTROLLERS` on the reach.
 
     Args:
@@ -59,6 +61,7 @@ def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path 
         mcap_dir: If given, each run is logged to ``<mcap_dir>/<controller>.mcap``.
         image_hz: Camera image rate of those logs [Hz]; 0 logs no images.
         progress: Called with each controller's name once its run is done.
+        start: The start rule, ``"consistent"`` or ``"rest"`` (:func:`~arm4dof.experiments.reach.reach_task`).
     """
     if weights not in ("model", "paper"):
         raise ValueError(f"weights must be 'model' or 'paper', got {weights!r}")
@@ -67,7 +70,7 @@ def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path 
         for name in PAPER_CONTROLLERS:
             w = weights if name in ("velocity", "acceleration") else None
             mcap = None if mcap_dir is None else Path(mcap_dir) / f"{name}.mcap"
-            run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, mcap_path=mcap,
+            run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, mcap_path=mcap, start=start,
                             record_options={"image_rate_hz": image_hz, "renderers": renderers})
             runs.append(PaperRun(name=name, run=run))
             if progress:

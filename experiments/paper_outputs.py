@@ -19,6 +19,7 @@ from arm4dof.assets import load_model, model_path
 from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
 from arm4dof.experiments import report
 from arm4dof.experiments.model_facts import model_facts
+from arm4dof.experiments.energy_section import energy_section, losses_sentence
 from arm4dof.experiments.paper import PaperRun
 
 #: One line style per criterion, so that curves lying on top of each other stay visible.
@@ -148,9 +149,7 @@ def _paragraph(metrics: dict[str, dict]) -> str:
     sentences = [
         f"All criteria put the tip on the same path (largest error {max(m['max_tip_error_m'] for m in metrics.values()) * 1e3:.3f} mm), "
         "so they differ only in how they use the arm's one redundant degree of freedom.",
-        f"`{by('max_tip_error_m')[0]}` tracks most closely; `{by('electrical_energy_j')[0]}` draws the least electrical energy "
-        f"({metrics[by('electrical_energy_j')[0]]['electrical_energy_j']:.3f} J) and `{by('electrical_energy_j')[-1]}` the most "
-        f"({metrics[by('electrical_energy_j')[-1]]['electrical_energy_j']:.3f} J).",
+        f"`{by('max_tip_error_m')[0]}` tracks most closely. {losses_sentence(metrics)}",
         f"`{by('kinetic_energy_integral')[0]}` moves with the least kinetic energy over the reach "
         f"(∫E_k dt = {metrics[by('kinetic_energy_integral')[0]]['kinetic_energy_integral']:.3f} J s).",
         f"The final postures differ most for `{most_apart}`, up to {spread[most_apart]:.3f} rad from "
@@ -163,13 +162,16 @@ def _paragraph(metrics: dict[str, dict]) -> str:
     return " ".join(sentences)
 
 
-def write_comparison(out: Path, summary: dict[str, Any]) -> None:
-    """comparison.md: the metrics table and one paragraph on what differs between the criteria."""
+def write_comparison(out: Path, summary: dict[str, Any], study: list[str] | None = None) -> None:
+    """comparison.md: the metrics table, one paragraph on what differs between the criteria, their energy
+    balance and, when given, the lines of the open/closed-loop study
+    (:func:`~arm4dof.experiments.feedback_study.comparison_section`)."""
     metrics = summary["controllers"]
+    start_rule = next(iter(metrics.values()))["start_rule"]
     text = "\n".join([
         "# The paper's example (section 4) under each criterion", "",
         f"Reach of eqs 90-91, T = 1 s, MuJoCo at 1 kHz with the DC motors; S of eq 96: `{summary['weights']}`.", "",
-        *_table(metrics), "", _paragraph(metrics), "",
+        *_table(metrics), "", _paragraph(metrics), "", *energy_section(metrics, start_rule), *(study or []),
     ])
     write_atomic(out / "comparison.md", text)
 

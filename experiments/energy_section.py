@@ -1,0 +1,55 @@
+"""The energy balance of each criterion in comparison.md: the criteria compared by their losses.
+
+Raw electrical energy does not compare criteria: each starts from its own q̇(0) (the default
+start rule), and the kinetic energy it starts with flows back into the supply. The losses
+(copper + viscous friction, :mod:`arm4dof.envs.core.energy`) are what the motion costs
+whatever it starts from; with ``--start rest`` every criterion starts from q̇ = 0 as well.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+__all__ = ["losses_j", "losses_table", "losses_sentence", "energy_section"]
+
+_COLUMNS = ("electrical_j", "kinetic_j", "potential_j", "copper_loss_j", "friction_loss_j", "inductive_j",
+            "residual_j")
+
+
+def losses_j(metrics: Mapping[str, Any]) -> float:
+    """Copper + friction loss of a run [J] (from its ``energy_balance``)."""
+    b = metrics["energy_balance"]
+    return b["copper_loss_j"] + b["friction_loss_j"]
+
+
+def losses_table(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """One line per criterion: its losses and every term of its balance [J]."""
+    head = "| criterion | losses [J] | " + " | ".join(f"{c.removesuffix('_j').replace('_', ' ')} [J]"
+                                                     for c in _COLUMNS) + " |"
+    lines = [head, "|---|" + "---|" * (len(_COLUMNS) + 1)]
+    for name, m in metrics.items():
+        b = m["energy_balance"]
+        lines.append(f"| {name} | {losses_j(m):.3f} | " + " | ".join(f"{b[c]:+.4f}" for c in _COLUMNS) + " |")
+    return lines
+
+
+def losses_sentence(metrics: Mapping[str, Mapping[str, Any]]) -> str:
+    """Which criterion loses least and most, and which draws least electrical energy, from the numbers."""
+    by_loss = sorted(metrics, key=lambda n: losses_j(metrics[n]))
+    by_elec = sorted(metrics, key=lambda n: metrics[n]["energy_balance"]["electrical_j"])
+    lo, hi, e = by_loss[0], by_loss[-1], by_elec[0]
+    ke = {n: -metrics[n]["energy_balance"]["kinetic_j"] for n in metrics}
+    text = (f"By losses `{lo}` is the most economical ({losses_j(metrics[lo]):.3f} J) and `{hi}` the most "
+            f"wasteful ({losses_j(metrics[hi]):.3f} J).")
+    if e != lo:
+        text += (f" `{e}` draws the least electrical energy ({metrics[e]['energy_balance']['electrical_j']:.3f} J) "
+                 f"because {ke[e]:.3f} J of kinetic energy it started with flowed back into the supply.")
+    return text
+
+
+def energy_section(metrics: Mapping[str, Mapping[str, Any]], start_rule: str) -> list[str]:
+    """The comparison.md section: the balance table, the sentence, and what the terms mean."""
+    return ["## Energy balance", "",
+            f"Start rule: {start_rule}. Terms in J over the run (ΔKE, ΔPE and Δ½Li² from t = 0 to T; the "
+            "losses are ∫R i² dt + ∫q̇ᵀD q̇ dt; the residual is electrical minus every other term).", "",
+            *losses_table(metrics), "", losses_sentence(metrics), ""]

@@ -1,0 +1,148 @@
+"""Open against closed loop, and the energy balance's residual, over the timestep h.
+
+Each criterion of :data:`~arm4dof.experiments.paper.PAPER_CONTROLLERS` runs the paper's reach
+(T = 1 s) at every h of :data:`TIMESTEPS_S`, with its feedback gains as they are and with every
+one of them at 0 (``arm4dof run --feedback off``). The observed order of a quantity e(h) is
+the least-squares slope of log e against log h; an error e = C h^p has order p.
+
+:func:`run_study` runs the grid, :func:`feedback_table` and :func:`residual_table` give the
+Markdown tables, :func:`comparison_section` the section ``arm4dof paper --feedback-study`` writes
+into comparison.md; ``benchmarks/h_study.py`` prints the tables and the wall time.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from arm4dof.experiments.paper import PAPER_CONTROLLERS
+from arm4dof.experiments.reach import FEEDBACK_MODES, run_reach
+
+__all__ = ["TIMESTEPS_S", "run_study", "observed_order", "feedback_table", "residual_table", "balance_ratio",
+           "comparison_section"]
+
+#: The timesteps of the study [s]: 2, 1, 0.5 and 0.25 ms.
+TIMESTEPS_S = (2e-3, 1e-3, 5e-4, 2.5e-4)
+
+
+def run_study(controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,
+              feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent",
+              progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """One row per (criterion, feedback, h): the run's summary (metrics, ``energy_balance``,
+    ``timestep_s``, ``feedback``, ``start``) without its trace, each criterion with its default options."""
+    rows = []
+    for name in controllers:
+        for mode in feedback:
+            for h in timesteps_s:
+                run = run_reach(name, timestep_s=h, feedback=mode, start=start)
+                rows.append(run.summary)
+                if progress:
+                    progress(f"{name} feedback {mode} h {h * 1e3:g} ms")
+    return rows
+
+
+def observed_order(h: Sequence[float], values: Sequence[float]) -> float:
+    """The least-squares slope of log |values| against log h (NaN with fewer than two positive values)."""
+    h, v = np.asarray(h, dtype=float), np.abs(np.asarray(values, dtype=float))
+    keep = v > 0
+    if keep.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(h[keep]), np.log(v[keep]), 1)[0])
+
+
+def balance_ratio(balance: dict[str, float]) -> tuple[float, float]:
+    """``(|residual|, sum of |terms|)`` of an ``energy_balance`` [J]: the terms without the residual."""
+    total = sum(abs(v) for k, v in balance.items() if k != "residual_j")
+    return abs(balance["residual_j"]), total
+
+
+def _series(rows: list[dict[str, Any]], name: str, mode: str) -> list[dict[str, Any]]:
+    """The rows of one criterion and feedback mode, coarsest h first."""
+    return sorted((r for r in rows if r["controller"] == name and r["feedback"] == mode),
+                  key=lambda r: -r["timestep_s"])
+
+
+def _names(rows: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(r["controller"] for r in rows))
+
+
+def feedback_table(rows: list[dict[str, Any]]) -> list[str]:
+    """Max tip error [mm] with feedback on and off at each h, and its observed order, one line per
+    criterion and mode."""
+    hs = sorted({r["timestep_s"] for r in rows}, reverse=True)
+    lines = ["| criterion | feedback | " + " | ".join(f"h = {h * 1e3:g} ms" for h in hs) + " | order in h |",
+             "|---|---|" + "---|" * (len(hs) + 1)]
+    for name in _names(rows):
+        for mode in FEEDBACK_MODES:
+            series = _series(rows, name, mode)
+            if not series:
+                continue
+            errors = [r["max_tip_error_m"] for r in series]
+            cells = " | ".join(f"{e * 1e3:.4g}" for e in errors)
+            order = observed_order([r["timestep_s"] for r in series], errors)
+            lines.append(f"| {name} | {mode} | {cells} | {order:.2f} |")
+    return lines
+
+
+def residual_table(rows: list[dict[str, Any]], feedback: str = "on") -> list[str]:
+    """The balance's residual per criterion and h: |residual|, sum of |terms|, their ratio, the order of
+    |residual| from the next coarser h, the saturated steps."""
+    lines = ["| criterion | h [ms] | residual [J] | Σ\\|terms\\| [J] | ratio | order | saturated steps |",
+             "|---|---|---|---|---|---|---|"]
+    for name in _names(rows):
+        prev = None
+        for r in _series(rows, name, feedback):
+            res, total = balance_ratio(r["energy_balance"])
+            h = r["timestep_s"]
+            order = "" if prev is None else f"{observed_order([prev[0], h], [prev[1], res]):.2f}"
+            lines.append(f"| {name} | {h * 1e3:g} | {r['energy_balance']['residual_j']:+.3e} | {total:.3f} | "
+                         f"{res / total:.2e} | {order} | {r['saturated_steps']} |")
+            prev = (h, res)
+    return lines
+
+
+def _summary_sentence(rows: list[dict[str, Any]]) -> str:
+    """What the tables show, from their numbers."""
+    off = [r for r in rows if r["feedback"] == "off"]
+    on = [r for r in rows if r["feedback"] == "on"]
+    if not off or not on:
+        return ""
+    h1 = min({r["timestep_s"] for r in rows}, key=lambda h: abs(h - 1e-3))
+    e_off = [r["max_tip_error_m"] * 1e3 for r in off if r["timestep_s"] == h1]
+    e_on = [r["max_tip_error_m"] * 1e3 for r in on if r["timestep_s"] == h1]
+    orders = [observed_order([r["timestep_s"] for r in s], [r["max_tip_error_m"] for r in s])
+              for s in (_series(rows, n, "off") for n in _names(rows)) if s]
+    text = (f"At h = {h1 * 1e3:g} ms the open-loop error is {min(e_off):.3g}-{max(e_off):.3g} mm, against "
+            f"{min(e_on):.3g}-{max(e_on):.3g} mm with feedback; open loop its observed order in h is "
+            f"{min(orders):.2f}-{max(orders):.2f}.")
+    same = [n for n in _names(rows) if _series(rows, n, "off") and _series(rows, n, "on")
+            and _series(rows, n, "off")[0]["max_tip_error_m"] < 1.5 * _series(rows, n, "on")[0]["max_tip_error_m"]]
+    if same:
+        text += (f" For {', '.join(f'`{n}`' for n in same)} the gains change the error by less than half: the "
+                 "geometric criterion's Δx starts from the measured tip, feedback that no gain switches off.")
+    return text
+
+
+def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) -> list[str]:
+    """The comparison.md section: both tables, a sentence from their numbers and how to re-run it."""
+    out = ["## Open loop against closed loop", "",
+           "The paper's scheme is open loop. Each criterion below runs with its feedback gains as shipped "
+           "(`on`) and with every gain of `kx, kp, kd, kq, kv, kf` at 0 (`off`, `arm4dof run --feedback off`); "
+           "max tip error [mm] at each timestep h, and its observed order in h (least-squares slope of log error "
+           "against log h).", "", *feedback_table(rows), "", _summary_sentence(rows), "",
+           "## Energy balance residual against h", "",
+           "The residual of the energy balance (feedback on) is the time discretisation's error: it should "
+           "shrink at the integrator's order (Euler: 1) while every term stays.", "", *residual_table(rows), ""]
+    if wall_s is not None:
+        out += [f"The study took {wall_s:.1f} s (re-run: `arm4dof paper --feedback-study`, or "
+                "`python benchmarks/h_study.py`).", ""]
+    return out
+
+
+def timed_study(**kwargs) -> tuple[list[dict[str, Any]], float]:
+    """:func:`run_study` and its wall time [s]."""
+    began = time.perf_counter()
+    rows = run_study(**kwargs)
+    return rows, time.perf_counter() - began
