@@ -1,0 +1,81 @@
+"""``--feedback off`` (every tracking gain at 0), ``--start rest`` (qd0 = 0 on a reach that starts at rest)
+and the open/closed-loop study's order in h."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.envs.core.trajectory import HumanLikeReach
+from arm4dof.experiments.cli import main
+from arm4dof.experiments.feedback_study import feedback_table, observed_order
+from arm4dof.experiments.reach import controller_options, run_reach
+
+NAMES = sorted(controllers.CONTROLLERS)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_feedback_off_zeroes_every_gain_and_nothing_else(name) -> None:
+    robot = controllers.Robot(load_model())
+    ctrl = controllers.make(name, robot, **controller_options(name, None)[0])
+    before, after = ctrl.options(), controllers.without_feedback(ctrl).options()
+    gains = {k for k, v in before.items() if k.startswith("k") and isinstance(v, float)}
+    assert gains and gains <= set(controllers.FEEDBACK_GAINS), "a gain FEEDBACK_GAINS does not know"
+    assert any(before[g] != 0 for g in gains)
+    assert all(after[g] == 0.0 for g in gains)
+    assert {k: v for k, v in after.items() if k not in gains} == {k: v for k, v in before.items() if k not in gains}
+    run = run_reach(name, horizon_s=0.003, feedback="off")
+    assert run.summary["feedback"] == "off" and run.provenance["feedback"] == "off"
+    assert all(run.provenance["controller_options"][g] == 0.0 for g in gains)
+
+
+def test_open_loop_error_is_first_order_in_h() -> None:
+    """With every gain at 0 the velocity criterion's error halves with h (Euler's first order) and is
+    far above the closed loop's."""
+    off = {h: run_reach("velocity", timestep_s=h, feedback="off").summary["max_tip_error_m"] for h in (2e-3, 1e-3)}
+    on = run_reach("velocity", timestep_s=1e-3).summary["max_tip_error_m"]
+    assert 0.9 < observed_order(list(off), list(off.values())) < 1.1
+    assert off[1e-3] > 10 * on
+
+
+def test_observed_order_and_table_from_known_errors() -> None:
+    hs = [2e-3, 1e-3, 5e-4]
+    assert observed_order(hs, [3.0 * h**2 for h in hs]) == pytest.approx(2.0)
+    rows = [{"controller": "c", "feedback": f, "timestep_s": h, "max_tip_error_m": (7.0 if f == "off" else 1.0) * h}
+            for f in ("on", "off") for h in hs]
+    table = feedback_table(rows)
+    assert table[2].endswith("| 1.00 |") and "| c | off | 14 | 7 | 3.5 |" in table[3]
+
+
+def test_the_rest_reach_starts_at_rest_is_c2_and_is_eq_90_after_the_blend() -> None:
+    blend, plain = HumanLikeReach(rest_blend=0.2), HumanLikeReach()
+    x0, xd0, _ = blend(0.0)
+    assert np.array_equal(x0, plain(0.0)[0]) and np.array_equal(xd0, np.zeros(3))
+    t = np.linspace(0.2, 1.0, 50)
+    for a, b in zip(blend(t), plain(t)):
+        assert np.allclose(a, b, atol=1e-15)
+    h = 1e-6  # C2: the derivatives are those of x, and xdd is continuous at s_b
+    ts = np.linspace(1e-3, 0.999, 997)
+    x, xd, xdd = blend(ts)
+    assert np.allclose((blend(ts + h)[0] - blend(ts - h)[0]) / (2 * h), xd, atol=1e-6)
+    assert np.allclose((blend(ts + h)[1] - blend(ts - h)[1]) / (2 * h), xdd, atol=1e-4)
+    assert np.allclose(blend(0.2 - 1e-9)[2], blend(0.2 + 1e-9)[2], atol=1e-6)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_start_rest_starts_every_criterion_at_rest(name) -> None:
+    run = run_reach(name, horizon_s=0.003, start="rest")
+    assert np.array_equal(run.trace.qd_rad_s[0], np.zeros(4))
+    assert run.summary["start"] == "rest" and "qd0 = 0" in run.provenance["start_rule"]
+
+
+def test_cli_records_the_options(capsys) -> None:
+    assert main(["run", "--controller", "energy", "--duration-s", "0.01", "--feedback", "off", "--start", "rest",
+                 "--timestep-ms", "0.5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["feedback"], out["start"], out["timestep_s"]) == ("off", "rest", 5e-4)
+    assert out["provenance"]["controller_options"]["kp"] == 0.0 and "residual_j" in out["energy_balance"]
