@@ -62,8 +62,8 @@ def potential_energy_j(model: mujoco.MjModel, q_rad: NDArray) -> NDArray:
 
 
 @kernel
-def _accumulate(k, n_steps, diverged, current_w, i_max, qd, mass, resistance, inductance, damping,
-                copper, friction, ke_start, ke_end, ind_start, ind_end):
+def _accumulate(k, n_steps, diverged, current_w, i_max, q, qd, mass, resistance, inductance, damping,
+                copper, friction, ke_start, ke_end, ind_start, ind_end, q_start):
     """Add sample k of each simulation inside its run and not diverged (in place); see the module docstring."""
     for s in range(n_steps.shape[0]):
         ks = k[s]
@@ -79,6 +79,8 @@ def _accumulate(k, n_steps, diverged, current_w, i_max, qd, mass, resistance, in
             ind += 0.5 * inductance[a] * current_w[s, a] ** 2
         if ks == 0:
             ke_start[s], ind_start[s] = ke, ind
+            for d in range(q.shape[1]):
+                q_start[s, d] = q[s, d]
         if ks == n_steps[s]:
             ke_end[s], ind_end[s] = ke, ind
         if ks >= 1:
@@ -108,12 +110,9 @@ class EnergyTerms:
     def add(self, k: NDArray, diverged: NDArray, current_w: NDArray, q: NDArray, qd: NDArray, mass: NDArray) -> None:
         """Add one sample (``diverged`` the sink's flags of a divergence within each run)."""
         r = self.robot
-        _accumulate(k, self.n_steps, diverged, current_w, r.current_limit_a, qd, mass, r.resistance_ohm,
+        _accumulate(k, self.n_steps, diverged, current_w, r.current_limit_a, q, qd, mass, r.resistance_ohm,
                     r.inductance_h, r.viscous_damping, self.copper, self.friction, self.ke_start, self.ke_end,
-                    self.ind_start, self.ind_end)
-        first = (k == 0) & ~diverged
-        if first.any():
-            self.q_start[first] = q[first]
+                    self.ind_start, self.ind_end, self.q_start)
 
     def balances(self, electrical_j: NDArray, q_final: NDArray, bad: NDArray) -> list[dict[str, Any]]:
         """One ``{term: J}`` dict of :data:`ENERGY_TERMS` per simulation; NaN where ``bad``."""
