@@ -41,7 +41,7 @@ def losses_sentence(metrics: Mapping[str, Mapping[str, Any]]) -> str:
     ke = {n: -metrics[n]["energy_balance"]["kinetic_j"] for n in metrics}
     text = (f"By losses `{lo}` is the most economical ({losses_j(metrics[lo]):.3f} J) and `{hi}` the most "
             f"wasteful ({losses_j(metrics[hi]):.3f} J).")
-    if e != lo:
+    if e != lo and ke[e] > 0:
         text += (f" `{e}` draws the least electrical energy ({metrics[e]['energy_balance']['electrical_j']:.3f} J) "
                  f"because {ke[e]:.3f} J of kinetic energy it started with flowed back into the supply.")
     return text

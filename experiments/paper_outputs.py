@@ -19,7 +19,7 @@ from arm4dof.assets import load_model, model_path
 from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
 from arm4dof.experiments import report
 from arm4dof.experiments.model_facts import model_facts
-from arm4dof.experiments.energy_section import energy_section, losses_sentence
+from arm4dof.experiments.energy_section import energy_section
 from arm4dof.experiments.paper import PaperRun
 
 #: One line style per criterion, so that curves lying on top of each other stay visible.
@@ -149,7 +149,8 @@ def _paragraph(metrics: dict[str, dict]) -> str:
     sentences = [
         f"All criteria put the tip on the same path (largest error {max(m['max_tip_error_m'] for m in metrics.values()) * 1e3:.3f} mm), "
         "so they differ only in how they use the arm's one redundant degree of freedom.",
-        f"`{by('max_tip_error_m')[0]}` tracks most closely. {losses_sentence(metrics)}",
+        f"`{by('max_tip_error_m')[0]}` tracks most closely (the energy balance below compares the criteria's "
+        "losses; raw electrical energy depends on each criterion's start velocity).",
         f"`{by('kinetic_energy_integral')[0]}` moves with the least kinetic energy over the reach "
         f"(∫E_k dt = {metrics[by('kinetic_energy_integral')[0]]['kinetic_energy_integral']:.3f} J s).",
         f"The final postures differ most for `{most_apart}`, up to {spread[most_apart]:.3f} rad from "

@@ -119,3 +119,16 @@ def test_the_parquet_column_reads_back(tmp_path) -> None:
     back = {r["run_id"]: r["energy_balance"] for r in data.read().to_pylist()}
     for row in rows:
         assert back[row["run_id"]] == row["energy_balance"] and list(back[row["run_id"]]) == list(ENERGY_TERMS)
+
+
+def test_the_losses_sentence_follows_the_numbers() -> None:
+    from arm4dof.experiments.energy_section import losses_sentence
+
+    def m(elec, ke, copper, friction):
+        return {"energy_balance": {"electrical_j": elec, "kinetic_j": ke, "copper_loss_j": copper,
+                                   "friction_loss_j": friction}}
+
+    text = losses_sentence({"a": m(-3.0, -7.0, 3.5, 0.5), "b": m(1.0, -1.0, 1.5, 0.1), "c": m(0.5, -2.0, 2.0, 0.2)})
+    assert text.startswith("By losses `b` is the most economical (1.600 J) and `a` the most wasteful (4.000 J).")
+    assert "`a` draws the least electrical energy (-3.000 J) because 7.000 J" in text
+    assert "draws" not in losses_sentence({"a": m(0.0, 0.0, 1.0, 0.0), "b": m(1.0, 0.0, 2.0, 0.0)})

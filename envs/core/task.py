@@ -32,7 +32,8 @@ from arm4dof.errors import UsageError
 
 from .trajectory import PAPER_BUMP_M, HumanLikeReach
 
-__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "StartNoise", "ReachTask", "PathTask", "solve_ik", "start_angles", "UnreachableTargetError"]
+__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "StartNoise", "ReachTask", "PathTask",
+           "solve_ik", "start_angles", "UnreachableTargetError"]
 
 #: The start rule in words, as provenance records name it.
 START_RULE = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); "
@@ -43,8 +44,8 @@ REST_BLEND = 0.2
 
 #: The start rule of ``--start rest``: every criterion from the same state, on a reference at rest at t = 0.
 START_RULE_REST = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); qd0 = 0 + sigma_qd N(0,1); "
-                   f"x_ref = eq 90 - g(t/T) b, g(s) = s (1 - s/s_b)^3 on [0, s_b], s_b = {REST_BLEND} "
-                   "(C2, xd_ref(0) = 0; eq 90 from t = s_b T)")
+                   "x_ref = eq 90 - g(t/T) b, g(s) = s (1 - s/s_b)^3 (1 + (3 - 2 s_b) s/s_b) on [0, s_b], "
+                   f"s_b = {REST_BLEND} (C2, xd_ref(0) = 0; eq 90 from t = s_b T)")
 
 #: Start rules by name: ``consistent`` (the default, :data:`START_RULE`) and ``rest`` (:data:`START_RULE_REST`).
 START_RULES = {"consistent": START_RULE, "rest": START_RULE_REST}
