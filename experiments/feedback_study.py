@@ -104,25 +104,29 @@ def residual_table(rows: list[dict[str, Any]], feedback: str = "on") -> list[str
 
 
 def _summary_sentence(rows: list[dict[str, Any]]) -> str:
-    """What the tables show, from their numbers."""
-    off = [r for r in rows if r["feedback"] == "off"]
-    on = [r for r in rows if r["feedback"] == "on"]
-    if not off or not on:
-        return ""
-    h1 = min({r["timestep_s"] for r in rows}, key=lambda h: abs(h - 1e-3))
-    e_off = [r["max_tip_error_m"] * 1e3 for r in off if r["timestep_s"] == h1]
-    e_on = [r["max_tip_error_m"] * 1e3 for r in on if r["timestep_s"] == h1]
-    orders = [observed_order([r["timestep_s"] for r in s], [r["max_tip_error_m"] for r in s])
-              for s in (_series(rows, n, "off") for n in _names(rows)) if s]
-    text = (f"At h = {h1 * 1e3:g} ms the open-loop error is {min(e_off):.3g}-{max(e_off):.3g} mm, against "
-            f"{min(e_on):.3g}-{max(e_on):.3g} mm with feedback; open loop its observed order in h is "
-            f"{min(orders):.2f}-{max(orders):.2f}.")
-    same = [n for n in _names(rows) if _series(rows, n, "off") and _series(rows, n, "on")
-            and _series(rows, n, "off")[0]["max_tip_error_m"] < 1.5 * _series(rows, n, "on")[0]["max_tip_error_m"]]
+    """What the tables show, from their numbers: the criteria whose gains change the error (by more
+    than half at the coarsest h), their open- and closed-loop errors at the h nearest 1 ms and the
+    open loop's order, then the criteria whose gains do not."""
+    both = [n for n in _names(rows) if _series(rows, n, "off") and _series(rows, n, "on")]
+    coarse = {n: (_series(rows, n, "off")[0]["max_tip_error_m"], _series(rows, n, "on")[0]["max_tip_error_m"])
+              for n in both}
+    same = [n for n in both if coarse[n][0] < 1.5 * coarse[n][1]]
+    moved = [n for n in both if n not in same]
+    text = ""
+    if moved:
+        h1 = min({r["timestep_s"] for r in rows}, key=lambda h: abs(h - 1e-3))
+        at = {(r["controller"], r["feedback"]): r["max_tip_error_m"] * 1e3 for r in rows if r["timestep_s"] == h1}
+        e_off, e_on = [at[n, "off"] for n in moved], [at[n, "on"] for n in moved]
+        orders = [observed_order([r["timestep_s"] for r in s], [r["max_tip_error_m"] for r in s])
+                  for s in (_series(rows, n, "off") for n in moved)]
+        text = (f"For {', '.join(f'`{n}`' for n in moved)}, at h = {h1 * 1e3:g} ms the open-loop error is "
+                f"{min(e_off):.3g}-{max(e_off):.3g} mm, against {min(e_on):.3g}-{max(e_on):.3g} mm with feedback; "
+                f"open loop its observed order in h is {min(orders):.2f}-{max(orders):.2f}.")
     if same:
-        text += (f" For {', '.join(f'`{n}`' for n in same)} the gains change the error by less than half: the "
-                 "geometric criterion's Δx starts from the measured tip, feedback that no gain switches off.")
-    return text
+        text += f" For {', '.join(f'`{n}`' for n in same)} the gains change the error by less than half."
+        if "geometric" in same:
+            text += " The geometric criterion's Δx starts from the measured tip, feedback that no gain switches off."
+    return text.strip()
 
 
 def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) -> list[str]:

@@ -12,7 +12,7 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.envs.core.trajectory import HumanLikeReach
 from arm4dof.experiments.cli import main
-from arm4dof.experiments.feedback_study import feedback_table, observed_order
+from arm4dof.experiments.feedback_study import comparison_section, feedback_table, observed_order
 from arm4dof.experiments.reach import controller_options, run_reach
 
 NAMES = sorted(controllers.CONTROLLERS)
@@ -49,6 +49,12 @@ def test_observed_order_and_table_from_known_errors() -> None:
             for f in ("on", "off") for h in hs]
     table = feedback_table(rows)
     assert table[2].endswith("| 1.00 |") and "| c | off | 14 | 7 | 3.5 |" in table[3]
+    rows += [{**r, "controller": "geometric", "max_tip_error_m": r["timestep_s"]} for r in rows]
+    for r in rows:
+        r.update(saturated_steps=0, energy_balance={"electrical_j": 1.0, "residual_j": r["timestep_s"]})
+    text = comparison_section(rows)[6]
+    assert text.startswith("For `c`, at h = 1 ms the open-loop error is 7-7 mm, against 1-1 mm with feedback")
+    assert "For `geometric` the gains change the error by less than half." in text
 
 
 def test_the_rest_reach_starts_at_rest_is_c2_and_is_eq_90_after_the_blend() -> None:
