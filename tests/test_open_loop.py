@@ -52,7 +52,7 @@ def test_observed_order_and_table_from_known_errors() -> None:
     rows += [{**r, "controller": "geometric", "max_tip_error_m": r["timestep_s"]} for r in rows]
     for r in rows:
         r.update(saturated_steps=0, energy_balance={"electrical_j": 1.0, "residual_j": r["timestep_s"]})
-    text = comparison_section(rows)[6]
+    text = next(line for line in comparison_section(rows) if line.startswith("For "))
     assert text.startswith("For `c`, at h = 1 ms the open-loop error is 7-7 mm, against 1-1 mm with feedback")
     assert "For `geometric` the gains change the error by less than half." in text
 
