@@ -20,12 +20,14 @@ from typing import Any
 
 from .base import ControlResult, Controller
 from .errors import ControllerInputError
+from .feedback import FEEDBACK_GAINS
 from .reference import Reference
 from .robot import MotorConstants, Robot
 from .state import BATCH_FIELDS, State, check_state
 
 __all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "MotorConstants", "Reference",
-           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "controller_options", "make"]
+           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "controller_options", "make",
+           "FEEDBACK_GAINS", "without_feedback"]
 
 #: Name -> "module:Class" of every criterion.
 CONTROLLERS = {
@@ -78,3 +80,11 @@ def controller_options(name: str, weights: str | None = None) -> tuple[dict[str,
     if weights is not None:
         raise ControllerInputError(f"controller {name!r} has no synergy weights; drop --weights")
     return {}, "synergy constraint" if name == "extended_jacobian" else "identity"
+
+
+def without_feedback(controller: Controller) -> Controller:
+    """The same criterion with every gain of :data:`FEEDBACK_GAINS` it has at 0 (open loop), else as
+    ``controller.options()`` says."""
+    options = controller.options()
+    options.update({g: 0.0 for g in FEEDBACK_GAINS if g in options})
+    return make(robot=controller.robot, **options)

@@ -20,6 +20,7 @@ from arm4dof.assets import load_model, model_path
 from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
 from arm4dof.experiments import report
 from arm4dof.experiments.model_facts import model_facts
+from arm4dof.experiments.energy_section import energy_section
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, PaperRun
 from arm4dof.experiments.paper_report import comparison_text
 from arm4dof.experiments.palette import colour, linestyle, rgba
@@ -139,9 +140,13 @@ def _tip_figure(out: Path, runs: list[PaperRun], plt) -> None:
     plt.close(fig)
 
 
-def write_comparison(out: Path, summary: dict[str, Any]) -> None:
-    """comparison.md (:func:`~arm4dof.experiments.paper_report.comparison_text`)."""
-    write_atomic(out / "comparison.md", comparison_text(summary))
+def write_comparison(out: Path, summary: dict[str, Any], study: list[str] | None = None) -> None:
+    """comparison.md (:func:`~arm4dof.experiments.paper_report.comparison_text`), with the criteria's
+    energy balance (:func:`~arm4dof.experiments.energy_section.energy_section`) and, when given, the
+    lines of the open/closed-loop study (:func:`~arm4dof.experiments.feedback_study.comparison_section`)."""
+    metrics = summary["controllers"]
+    start_rule = next(iter(metrics.values()))["start_rule"]
+    write_atomic(out / "comparison.md", comparison_text(summary, [*energy_section(metrics, start_rule), *(study or [])]))
 
 
 def write_video(out: Path, runs: list[PaperRun], *, fps: float = VIDEO_FPS, speed: float = VIDEO_SPEED) -> int:

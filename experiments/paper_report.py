@@ -119,8 +119,8 @@ def _eq64_sentences(metrics: dict[str, dict]) -> list[str]:
     return out
 
 
-def comparison_text(summary: dict[str, Any]) -> str:
-    """The whole of comparison.md."""
+def comparison_text(summary: dict[str, Any], extra: list[str] | None = None) -> str:
+    """The whole of comparison.md; ``extra`` lines (the energy balance, a study) follow the criteria."""
     metrics, check = summary["controllers"], summary["paper_check"]
     run = summary["run"]
     return "\n".join([
@@ -131,6 +131,7 @@ def comparison_text(summary: dict[str, Any]) -> str:
         "## The criteria side by side (the paper has no such comparison)", "",
         *_criteria_table(metrics), "", " ".join(_criteria_sentences(metrics)), "",
         *([" ".join(_eq64_sentences(metrics)), ""] if _eq64_sentences(metrics) else []),
+        *(extra or []),
         "## Misprints", "",
         "The printed Jacobian (eqs 93-95) and other misprints are listed in `docs/paper-notes.md`, each with the "
         "test that shows it; the project computes J with MuJoCo and never uses the printed entries.", "",

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
 from arm4dof.envs.gym.registration import ENV_ID_V1
 from arm4dof.errors import UsageError
