@@ -25,8 +25,8 @@ from arm4dof.experiments.paper import PAPER_CONTROLLERS, PaperRun
 from arm4dof.experiments.paper_report import comparison_text
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
-__all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "write_summary", "write_joints_csv", "write_figures",
-           "write_comparison", "write_video"]
+__all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "write_joints_csv",
+           "write_figures", "write_comparison", "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.
 VIDEO_CONTROLLERS = PAPER_CONTROLLERS
@@ -144,9 +144,14 @@ def write_comparison(out: Path, summary: dict[str, Any], study: list[str] | None
     """comparison.md (:func:`~arm4dof.experiments.paper_report.comparison_text`), with the criteria's
     energy balance (:func:`~arm4dof.experiments.energy_section.energy_section`) and, when given, the
     lines of the open/closed-loop study (:func:`~arm4dof.experiments.feedback_study.comparison_section`)."""
+    write_atomic(out / "comparison.md", comparison_markdown(summary, study))
+
+
+def comparison_markdown(summary: dict[str, Any], study: list[str] | None = None) -> str:
+    """The text of comparison.md (see :func:`write_comparison`)."""
     metrics = summary["controllers"]
     start_rule = next(iter(metrics.values()))["start_rule"]
-    write_atomic(out / "comparison.md", comparison_text(summary, [*energy_section(metrics, start_rule), *(study or [])]))
+    return comparison_text(summary, [*energy_section(metrics, start_rule), *(study or [])])
 
 
 def write_video(out: Path, runs: list[PaperRun], *, fps: float = VIDEO_FPS, speed: float = VIDEO_SPEED) -> int:

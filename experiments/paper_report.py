@@ -40,7 +40,9 @@ def describe_options(options: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
-def _paper_section(check: dict[str, dict]) -> list[str]:
+def _paper_section(check: dict[str, dict] | None) -> list[str]:
+    if not check:
+        return ["## What the paper reports", "", "The check against eq 50 was not run for these results.", ""]
     t = next(iter(check.values()))["time_s"]
     rows = [f"| S of eq 96 | q(t = {t:g} s), eq 50 integrated by RK4 [rad] | q(t = {t:g} s), closed loop [rad] | "
             "largest difference [rad] |", "|---|---|---|---|"]
@@ -121,7 +123,7 @@ def _eq64_sentences(metrics: dict[str, dict]) -> list[str]:
 
 def comparison_text(summary: dict[str, Any], extra: list[str] | None = None) -> str:
     """The whole of comparison.md; ``extra`` lines (the energy balance, a study) follow the criteria."""
-    metrics, check = summary["controllers"], summary["paper_check"]
+    metrics, check = summary["controllers"], summary.get("paper_check")
     run = summary["run"]
     return "\n".join([
         "# The paper's example (section 4) in MuJoCo", "",

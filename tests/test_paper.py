@@ -124,7 +124,7 @@ def test_comparison_lists_every_criterion(out: Path) -> None:
 
 
 def test_comparison_checks_eq50_for_both_s_and_its_sentences_follow_the_numbers(out: Path) -> None:
-    from arm4dof.experiments.paper_report import comparison_text
+    from arm4dof.experiments.paper_outputs import comparison_markdown as comparison_text
 
     summary = json.loads((out / "summary.json").read_text())
     check = summary["paper_check"]
