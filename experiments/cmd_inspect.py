@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from arm4dof.envs.logs.provenance import END_RECORD
+from arm4dof.errors import McapFileError
 from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import add_json_flag
 
@@ -73,8 +74,11 @@ def run(args: argparse.Namespace) -> int:
     Raises:
         McapFileError: If the file is missing, not MCAP, truncated or corrupt (exit status 1).
     """
-    from arm4dof.envs.logs.mcap_io import run_info
+    from arm4dof.envs.logs.mcap_io import damage_report, run_info
 
+    damage = damage_report(args.file)  # what recover would find, said before anything is read
+    if damage:
+        raise McapFileError(damage)
     info = run_info(args.file)
     if args.json:
         report.print_json(info, getattr(args, "json_out", None))

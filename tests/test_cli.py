@@ -228,8 +228,8 @@ def test_inspect_and_recover_json(capsys, run_log, tmp_path) -> None:
     res, err = _json(capsys, ["recover", str(run_log), "--out", str(tmp_path / "r.mcap")])
     assert res["out"] == str(tmp_path / "r.mcap") and res["messages"] == info["messages"]
     assert set(res) == {"out", "messages", "first_time_s", "last_time_s", "stopped_by", "counts", "lost_messages",
-                        "damage"} and "recovered" in err
-    assert res["lost_messages"] == 0 and res["damage"] == [] and res["stopped_by"] == "the footer"
+                        "damage", "repairs"} and "recovered" in err
+    assert res["lost_messages"] == 0 and res["damage"] == res["repairs"] == [] and res["stopped_by"] == "the footer"
 
 
 def test_campaign_json(capsys, tmp_path) -> None:

@@ -27,6 +27,7 @@ from zstandard import ZstdError
 from numpy.typing import NDArray
 
 from arm4dof.envs.logs.recover_file import RecoverResult, recover
+from arm4dof.envs.logs.outputs import check_regular
 from arm4dof.errors import McapFileError
 
 __all__ = ["McapFileError", "Trajectory", "check_mcap", "decoded_messages", "read_trajectory",
@@ -52,6 +53,27 @@ def _corrupt(path: Path, exc: BaseException) -> McapFileError:
                          f"{more}; {hint}")
 
 
+#: A footer record's bytes: opcode, length and its three fields.
+_FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
+
+
+def damage_report(path: str | Path) -> str | None:
+    """One line on what :func:`~arm4dof.envs.logs.recovery.scan` finds damaged or repaired in a
+    complete file (``inspect`` says what ``recover`` would), or None when it finds nothing."""
+    from arm4dof.envs.logs.recovery import describe_damage, scan
+
+    p = check_mcap(path)
+    found = scan(p)
+    hint = f"run 'arm4dof recover {p}' to save its intact chunks"
+    if found.damage:
+        more = f" and {len(found.damage) - 1} more" if len(found.damage) > 1 else ""
+        return (f"{p} is corrupt: {len(found.damage)} damaged stretch(es), at {describe_damage(found.damage[0])}"
+                f"{more}; {hint}")
+    if found.repairs:
+        return f"{p} is damaged but every record is whole: {'; '.join(found.repairs)}; {hint}"
+    return None
+
+
 def check_mcap(path: str | Path) -> Path:
     """Return ``path`` if it is a complete MCAP file (both magics present).
 
@@ -59,8 +81,7 @@ def check_mcap(path: str | Path) -> Path:
         McapFileError: Missing, not MCAP, or torn (with a hint to ``arm4dof recover``).
     """
     p = Path(path)
-    if not p.is_file():
-        raise McapFileError(f"no such file: {p}")
+    check_regular(p)
     size = p.stat().st_size
     with open(p, "rb") as f:
         head = f.read(len(MCAP0_MAGIC))
@@ -68,7 +89,7 @@ def check_mcap(path: str | Path) -> Path:
         tail = f.read()
     if head != MCAP0_MAGIC:
         raise McapFileError(f"{p} is not an MCAP file (it does not start with the MCAP magic bytes)")
-    if size < 2 * len(MCAP0_MAGIC) or tail != MCAP0_MAGIC:
+    if size < 2 * len(MCAP0_MAGIC) + _FOOTER_BYTES or tail != MCAP0_MAGIC:
         raise McapFileError(f"{p} is truncated or was not closed (no footer); "
                             f"run 'arm4dof recover {p}' to save its intact chunks")
     return p

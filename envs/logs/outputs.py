@@ -46,8 +46,23 @@ def _flatten(named: Mapping[str, object]) -> list[tuple[str, Path]]:
     return out
 
 
+def check_regular(path: Path) -> None:
+    """Refuse an input that is missing, a directory, or not a regular file (a FIFO, a device).
+
+    Raises:
+        McapFileError: Saying which.
+    """
+    from arm4dof.errors import McapFileError
+
+    if path.is_file():
+        return
+    if not path.exists():
+        raise McapFileError(f"no such file: {path}")
+    raise McapFileError(f"{path} is {'a directory' if path.is_dir() else 'not a regular file'}, not a run log")
+
+
 def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | None = None) -> None:
-    """Refuse outputs that are the same file as an input or as another output.
+    """Refuse outputs that are the same file as an input or as another output, or an existing directory.
 
     Args:
         outputs: What each output is called in messages (e.g. ``"--video"``) -> a path, a list
@@ -60,6 +75,8 @@ def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | 
     seen: dict[tuple, tuple[str, Path]] = {}
     for role, name, path in [("input", n, p) for n, p in _flatten(inputs or {})] + \
                             [("output", n, p) for n, p in _flatten(outputs)]:
+        if role == "output" and Path(path).is_dir():
+            raise UsageError(f"{name} {path} is a directory: give a file name")
         key = file_identity(path)
         if key in seen and role == "output":
             other_name, other = seen[key]

@@ -16,11 +16,16 @@ from pathlib import Path
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
-from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
+from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs, check_regular
+from arm4dof.envs.logs.provenance import END_RECORD
 from arm4dof.envs.logs.recovery import Damage, Scan, describe_damage, scan
 from arm4dof.errors import McapFileError
 
 __all__ = ["RecoverResult", "recover", "lost_text"]
+
+#: The end record's reason in a rebuilt log whose own end record did not survive.
+_NO_END = ("no end record survived (the run was killed before it closed its log, or the record was damaged); "
+           "rebuilt by arm4dof recover")
 
 
 @dataclass
@@ -35,6 +40,7 @@ class RecoverResult:
         lost_messages: Messages lost in total (the file's statistics record, else the damaged
             chunks' message indexes; None: unknown, e.g. a torn tail or a file with no footer).
         damage: Each damaged stretch (:class:`~arm4dof.envs.logs.recovery.Damage` as a dict).
+        repairs: Damaged bytes whose records were kept whole (a chunk whose CRC still checks).
     """
 
     out: Path
@@ -45,6 +51,7 @@ class RecoverResult:
     first_time_s: float | None = None
     lost_messages: int | None = 0
     damage: list[dict] = field(default_factory=list)
+    repairs: list[str] = field(default_factory=list)
 
 
 class _Rebuild:
@@ -63,6 +70,7 @@ class _Rebuild:
         self.waiting: list[Message] = []
         self.counts: Counter[str] = Counter()
         self.first = self.last = None
+        self.ended = False  # an end record was copied
 
     def __call__(self, r) -> None:
         if isinstance(r, Schema) and r.id not in self.schemas:
@@ -73,6 +81,7 @@ class _Rebuild:
         elif isinstance(r, Message):
             self._message(r) if r.channel_id in self.channels else self.waiting.append(r)
         elif isinstance(r, Metadata):
+            self.ended |= r.name == END_RECORD
             self.w.add_metadata(r.name, dict(r.metadata))
         elif isinstance(r, Attachment):
             self.w.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
@@ -98,6 +107,9 @@ class _Rebuild:
         late = [m for m in self.waiting if m.channel_id in self.channels]
         for m in late:
             self._message(m)
+        if not self.ended:  # the run never closed its log, or its end record was lost: say so
+            self.w.add_metadata(END_RECORD, {"outcome": "unknown", "reason": _NO_END, "last_sample_s": "" if
+                                             self.last is None else repr(self.last * 1e-9)})
         self.w.finish()
         return len(self.waiting) - len(late)
 
@@ -128,8 +140,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoverResult:
         OSError: If the output cannot be written.
     """
     p = Path(path)
-    if not p.is_file():
-        raise McapFileError(f"no such file: {p}")
+    check_regular(p)
     dest = Path(out) if out is not None else p.with_name(p.stem + ".recovered.mcap")
     check_outputs({"the recovered file": dest}, {"the original": p})
     with open(p, "rb") as f:
@@ -140,10 +151,13 @@ def recover(path: str | Path, out: str | Path | None = None) -> RecoverResult:
         found = scan(p, rebuild)
         dropped = rebuild.finish()
     written = sum(rebuild.counts.values())
+    lost = _lost(found, written, dropped)
+    if lost == 0:  # the statistics record counts every message as saved: no stretch held any
+        for d in found.damage:
+            d.messages = 0 if d.messages is None else d.messages
     return RecoverResult(dest, written, _seconds(rebuild.last), _stopped_by(found, p.stat().st_size),
-                         dict(rebuild.counts), first_time_s=_seconds(rebuild.first),
-                         lost_messages=_lost(found, written, dropped),
-                         damage=[_as_dict(d) for d in found.damage])
+                         dict(rebuild.counts), first_time_s=_seconds(rebuild.first), lost_messages=lost,
+                         damage=[_as_dict(d) for d in found.damage], repairs=list(found.repairs))
 
 
 def _seconds(ns: int | None) -> float | None:
@@ -155,7 +169,12 @@ def _as_dict(d: Damage) -> dict:
 
 
 def lost_text(res: RecoverResult) -> str:
-    """One sentence on what was lost: nothing, or the count and each damaged stretch."""
+    """One sentence on what was lost: nothing, or the count and each damaged stretch (and what was repaired)."""
+    fixed = "; repaired: " + "; ".join(res.repairs) if res.repairs else ""
+    return _lost_part(res) + fixed
+
+
+def _lost_part(res: RecoverResult) -> str:
     if not res.damage:
         return "nothing was lost" if res.lost_messages == 0 else \
             "no damaged chunk, but the file has no footer: what was to follow its last byte is unknown"

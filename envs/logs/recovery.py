@@ -20,9 +20,7 @@ only where intact messages, or the intact statistics record, bound them on both 
 
 from __future__ import annotations
 
-import io
 import mmap
-import struct
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,20 +28,13 @@ from pathlib import Path
 
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, MessageIndex, Metadata, Schema, Statistics
-from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import MCAP0_MAGIC
 
+from .resync import OPCODES, chunk_records, frame_end, is_chunk_at, metadata_in, next_chunk, parse
 from .unchecked import bound_times, schema_fault, summary_intact
 
 __all__ = ["Damage", "Scan", "scan", "describe_damage"]
 
-#: A chunk that claims to inflate to more than this [bytes] has a damaged size field.
-MAX_CHUNK_BYTES = 1 << 30
-_OPCODES = frozenset(int(o) for o in Opcode)
-_COMP_AT = 37  # a chunk record's compression length: after opcode, length, start, end, size, CRC
-_CHUNK_HEAD = _COMP_AT + 4  # the bytes before the compression name
-#: The compression field of a chunk header: where the walk resynchronises.
-_MARKERS = (b"\x04\x00\x00\x00zstd", b"\x03\x00\x00\x00lz4")
 #: Records that a rebuilt file needs (indexes and the summary are written anew).
 _KEPT = (Schema, Channel, Message, Metadata, Attachment)
 
@@ -70,64 +61,16 @@ class Damage:
 
 @dataclass
 class Scan:
-    """What a walk found: the log times [ns] of the intact messages in file order, the damage,
-    whether the data section's end and the footer were reached, and the statistics record
-    if it is intact."""
+    """What a walk found: the log times [ns] of the intact messages in file order, the damage, the
+    repairs (a damaged header field of a chunk whose CRC still checks), whether the data
+    section's end and the footer were reached, and the statistics record if it is intact."""
 
     times_ns: array = field(default_factory=lambda: array("q"))
     damage: list[Damage] = field(default_factory=list)
+    repairs: list[str] = field(default_factory=list)  # damaged bytes whose records were kept whole
     footer: bool = False
     data_end: bool = False
     statistics: Statistics | None = None
-
-
-def _frame_end(mm: mmap.mmap, pos: int) -> int | None:
-    """End of the record at ``pos`` if its opcode is known and it fits in the file."""
-    if pos + 9 > len(mm) or mm[pos] not in _OPCODES:
-        return None
-    end = pos + 9 + struct.unpack_from("<Q", mm, pos + 1)[0]
-    return end if end <= len(mm) else None
-
-
-def _parse(mm: mmap.mmap, pos: int, end: int):
-    """The one record in ``mm[pos:end]``, read by the official reader; None if it does not parse."""
-    try:
-        return next(iter(StreamReader(io.BytesIO(mm[pos:end]), skip_magic=True, emit_chunks=True).records))
-    except Exception:  # noqa: BLE001 - any failure to parse damaged bytes means damage
-        return None
-
-
-def _chunk_records(chunk: Chunk) -> tuple[list, str]:
-    """The chunk's records if it decompresses and its CRC matches, else ``([], why)``."""
-    if chunk.uncompressed_size > MAX_CHUNK_BYTES:
-        return [], f"the chunk claims {chunk.uncompressed_size} bytes uncompressed"
-    try:
-        return breakup_chunk(chunk, validate_crc=True), ""
-    except Exception as exc:  # noqa: BLE001 - ZstdError, CRCValidationError, struct.error, ...
-        return [], " ".join(f"{type(exc).__name__}: {exc}".split())
-
-
-def _is_chunk_at(mm: mmap.mmap, pos: int) -> bool:
-    """A chunk header at ``pos`` whose record length equals the sum of its fields."""
-    end = _frame_end(mm, pos)
-    if end is None or mm[pos] != Opcode.CHUNK or pos + _CHUNK_HEAD > end:
-        return False
-    comp = struct.unpack_from("<I", mm, pos + _COMP_AT)[0]
-    if pos + _CHUNK_HEAD + comp + 8 > end:
-        return False
-    data = struct.unpack_from("<Q", mm, pos + _CHUNK_HEAD + comp)[0]
-    return end - pos - 9 == 8 + 8 + 8 + 4 + 4 + comp + 8 + data
-
-
-def _next_chunk(mm: mmap.mmap, start: int) -> int | None:
-    """Offset of the first self-consistent zstd or lz4 chunk header at or after ``start``, or None."""
-    hits = {m: mm.find(m, start + _COMP_AT) for m in _MARKERS}
-    while any(h >= 0 for h in hits.values()):
-        marker, hit = min(((m, h) for m, h in hits.items() if h >= 0), key=lambda mh: mh[1])
-        if _is_chunk_at(mm, hit - _COMP_AT):
-            return hit - _COMP_AT
-        hits[marker] = mm.find(marker, hit + 1)
-    return None
 
 
 class _Walk:
@@ -137,6 +80,7 @@ class _Walk:
         self.mm, self.out, self.sink = mm, Scan(), sink
         self.open_damage: Damage | None = None  # the last record was this damaged chunk
         self.first_copies: dict[tuple[str, int], Schema | Channel] = {}  # the first copy read of each
+        self.last_record: tuple[int, int] | None = None  # extent of the last non-chunk record parsed
         self.footer_at: tuple[int, Footer] | None = None
         self.span_s = 0.0  # the longest time span of an intact chunk [s]
 
@@ -164,15 +108,27 @@ class _Walk:
             # right after a damaged chunk: its length may be wrong too, so look inside it again
             start, reason = self.open_damage.start_byte, self.open_damage.reason
             self.out.damage.pop()
-        resume = _next_chunk(mm, start + 1)
+        elif self.last_record is not None and self.last_record[1] == start:
+            # right after a record that parsed: its length may be too long, so look inside it too
+            back = next_chunk(mm, self.last_record[0] + 1)
+            if back is not None and back < start:
+                self.out.damage.append(Damage(self.last_record[0], back, "a record's length runs into the next "
+                                              "chunk (its length field is damaged; the record was kept)",
+                                              messages=0, kept_before=len(self.out.times_ns)))
+                self.last_record = None
+                return back
+        resume = next_chunk(mm, start + 1)
         if not reason:
-            torn = resume is None and (start + 9 > len(mm) or mm[start] in _OPCODES)
+            torn = resume is None and (start + 9 > len(mm) or mm[start] in OPCODES)
             reason = "the file ends inside a record (torn)" if torn else "unreadable record framing"
+        for _, record in metadata_in(mm, start, len(mm) if resume is None else resume):
+            self._keep(record)
+            reason += f"; its metadata record {record.name!r} was found whole and kept"
         damage = Damage(start, len(mm) if resume is None else resume, reason, kept_before=len(self.out.times_ns))
         if self.out.data_end and resume is None:  # past the data section: only indexes and summary
             damage.reason, damage.messages = f"{reason} in the summary section (rebuilt from the data)", 0
         self.out.damage.append(damage)
-        self.open_damage = None
+        self.open_damage = self.last_record = None
         return resume
 
     def take(self, record, start: int, end: int) -> None:
@@ -180,7 +136,7 @@ class _Walk:
         if isinstance(record, MessageIndex):
             self._count_lost(record)
             return
-        self.open_damage = None
+        self.open_damage, self.last_record = None, None if isinstance(record, Chunk) else (start, end)
         if isinstance(record, (Schema, Channel)):
             why = self._unchecked_copy(record)
             if why:
@@ -188,7 +144,9 @@ class _Walk:
             else:
                 self._keep(record)
         elif isinstance(record, Chunk):
-            records, why = _chunk_records(record)
+            records, why, repaired = chunk_records(record)
+            if repaired:
+                self.out.repairs.append(f"the chunk at byte {start}: {repaired}; its CRC checks, so it was kept")
             if not why:
                 self.span_s = max(self.span_s, (record.message_end_time - record.message_start_time) * 1e-9)
             if why:
@@ -241,8 +199,14 @@ def scan(path: str | Path, sink: Callable[[object], None] | None = None) -> Scan
     with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         walk, pos = _Walk(mm, sink), len(MCAP0_MAGIC)
         while pos is not None and pos < len(mm) and not walk.out.footer:
-            end = _frame_end(mm, pos)
-            record = None if end is None else _parse(mm, pos, end)
+            end = frame_end(mm, pos)
+            record = None if end is None else parse(mm, pos, end)
+            if record is None and mm[pos] != Opcode.CHUNK and is_chunk_at(mm, pos, any_opcode=True):
+                end = frame_end(mm, pos, any_opcode=True)  # a chunk whose opcode byte alone is damaged
+                record = parse(mm, pos, end, opcode=Opcode.CHUNK)
+                if record is not None:
+                    walk.out.repairs.append(f"the record at byte {pos}: its opcode byte was damaged; it is a whole "
+                                            "chunk, read as one")
             if record is None:
                 pos = walk.skip(pos)
                 continue
