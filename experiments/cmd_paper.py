@@ -45,9 +45,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--start", choices=["consistent", "rest"], default="consistent",
                    help="consistent (default): each criterion from its own qd(0) on eq 90; rest: every criterion "
                         "from qd(0) = 0 on eq 90 blended to rest at t = 0")
-    p.add_argument("--feedback-study", action="store_true",
-                   help="also run every criterion with feedback on and off at h = 2, 1, 0.5, 0.25 ms (40 runs, "
-                        "minutes) and add the tables to comparison.md")
+    study = p.add_mutually_exclusive_group()
+    study.add_argument("--feedback-study", action="store_true",
+                       help="run every criterion, not only velocity, with feedback on and off at h = 2, 1, 0.5 and "
+                            "0.25 ms for comparison.md's open-loop tables (48 runs instead of 8; a minute or more)")
+    study.add_argument("--no-feedback-study", action="store_true",
+                       help="leave the open-loop tables out of comparison.md (8 runs, a few seconds, fewer)")
     add_json_flag(p)
     return p
 
@@ -65,14 +68,16 @@ def _video(out: Path, runs, *, skip: bool, bar: tqdm) -> str:
     return ""
 
 
-def _study(args: argparse.Namespace, bar: tqdm) -> list[str] | None:
-    """The comparison.md lines of the open/closed-loop study with ``--feedback-study``, else None."""
-    if not args.feedback_study:
+def _study(args: argparse.Namespace, bar: tqdm) -> dict | None:
+    """The open/closed-loop study's rows and wall time [s]: the velocity criterion (the paper's
+    example) by default, every criterion with ``--feedback-study``, none with ``--no-feedback-study``."""
+    if args.no_feedback_study:
         return None
     from arm4dof.experiments import feedback_study
 
-    rows, wall = feedback_study.timed_study(start=args.start, progress=bar.set_postfix_str)
-    return feedback_study.comparison_section(rows, wall)
+    names = PAPER_CONTROLLERS if args.feedback_study else ("velocity",)
+    rows, wall = feedback_study.timed_study(controllers=names, start=args.start, progress=bar.set_postfix_str)
+    return {"rows": rows, "wall_s": wall}
 
 
 def _stamps(out: Path) -> dict[str, int]:
@@ -110,9 +115,9 @@ def run(args: argparse.Namespace) -> int:
         runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out, image_hz=args.image_hz,
                          progress=progress, start=args.start)
         check = paper_check(runs, weights=args.weights)
-        summary = outputs.write_summary(out, runs, weights=args.weights, check=check)
+        summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=_study(args, bar))
         outputs.write_joints_csv(out, runs)
-        outputs.write_comparison(out, summary, _study(args, bar))
+        outputs.write_comparison(out, summary)
         bar.set_postfix_str("figures")
         outputs.write_figures(out, runs)
         bar.update()

@@ -140,7 +140,7 @@ def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) 
            "The residual of the energy balance (feedback on) is the time discretisation's error: it should "
            "shrink at the integrator's order (Euler: 1) while every term stays.", "", *residual_table(rows), ""]
     if wall_s is not None:
-        out += [f"The study took {wall_s:.1f} s (re-run: `arm4dof paper --feedback-study`, or "
+        out += [f"The study took {wall_s:.1f} s (every criterion: `arm4dof paper --feedback-study`, or "
                 "`python benchmarks/h_study.py`).", ""]
     return out
 

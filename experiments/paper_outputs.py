@@ -38,9 +38,11 @@ CSV_COLUMNS = (["t", "controller"] + [f"q{i}" for i in range(1, 5)] + [f"qd{i}" 
                + [f"i{i}" for i in range(1, 5)] + ["x", "y", "z", "xr", "yr", "zr"])
 
 
-def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict | None = None) -> dict[str, Any]:
+def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict | None = None,
+                  study: dict | None = None) -> dict[str, Any]:
     """summary.json: weights, the run's setting, per-controller metrics and options, the S and W
-    used, the motor data, and ``paper_check`` (:func:`~arm4dof.experiments.paper.paper_check`).
+    used, the motor data, ``paper_check`` (:func:`~arm4dof.experiments.paper.paper_check`) and
+    ``feedback_study`` (the open/closed-loop runs' summaries and wall time, or None).
 
     Each ``controllers.<name>`` entry also holds ``provenance``: that run's record
     (:func:`arm4dof.envs.logs.provenance.provenance`, the same keys as its MCAP metadata).
@@ -53,6 +55,7 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict 
         "run": {"duration_s": runs[0].run.summary["duration_s"], "timestep_s": first["timestep_s"],
                 "integrator": mujoco.mjtIntegrator(model.opt.integrator).name, "start_rule": first["start_rule"]},
         "paper_check": check,
+        "feedback_study": study,
         "controllers": {r.name: {**r.metrics(), "provenance": r.run.provenance} for r in runs},
         "S_kg_m2": facts["S_model_kg_m2"] if weights == "model" else facts["S_paper_kg_m2"],
         "W_kg_m2": facts["W_model_kg_m2"] if weights == "model" else facts["W_paper_kg_m2"],
@@ -140,18 +143,21 @@ def _tip_figure(out: Path, runs: list[PaperRun], plt) -> None:
     plt.close(fig)
 
 
-def write_comparison(out: Path, summary: dict[str, Any], study: list[str] | None = None) -> None:
+def write_comparison(out: Path, summary: dict[str, Any]) -> None:
     """comparison.md (:func:`~arm4dof.experiments.paper_report.comparison_text`), with the criteria's
     energy balance (:func:`~arm4dof.experiments.energy_section.energy_section`) and, when given, the
     lines of the open/closed-loop study (:func:`~arm4dof.experiments.feedback_study.comparison_section`)."""
-    write_atomic(out / "comparison.md", comparison_markdown(summary, study))
+    write_atomic(out / "comparison.md", comparison_markdown(summary))
 
 
-def comparison_markdown(summary: dict[str, Any], study: list[str] | None = None) -> str:
-    """The text of comparison.md (see :func:`write_comparison`)."""
-    metrics = summary["controllers"]
+def comparison_markdown(summary: dict[str, Any]) -> str:
+    """The text of comparison.md (see :func:`write_comparison`), from ``summary`` alone."""
+    from arm4dof.experiments.feedback_study import comparison_section
+
+    metrics, study = summary["controllers"], summary.get("feedback_study")
     start_rule = next(iter(metrics.values()))["start_rule"]
-    return comparison_text(summary, [*energy_section(metrics, start_rule), *(study or [])])
+    lines = comparison_section(study["rows"], study["wall_s"]) if study else []
+    return comparison_text(summary, [*energy_section(metrics, start_rule), *lines])
 
 
 def write_video(out: Path, runs: list[PaperRun], *, fps: float = VIDEO_FPS, speed: float = VIDEO_SPEED) -> int:

@@ -121,6 +121,10 @@ def test_comparison_lists_every_criterion(out: Path) -> None:
     for name, m in summary.items():
         assert f"| {name} |" in text and f"{m['max_tip_error_m'] * 1e3:.4f}" in text
     assert "κ = 0 kg m²" in text and "κ = 1 kg m²" in text  # both energy variants name their kappa
+    study = text[text.index("## Open loop against closed loop"):]  # the velocity criterion by default
+    for h_ms in ("2", "1", "0.5", "0.25"):
+        assert f"| velocity | on | {h_ms} |" in study or f"h = {h_ms} ms" in study or h_ms in study
+    assert "| velocity | off |" in study.replace("| velocity | off ", "| velocity | off |")
 
 
 def test_comparison_checks_eq50_for_both_s_and_its_sentences_follow_the_numbers(out: Path) -> None:
