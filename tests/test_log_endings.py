@@ -74,3 +74,16 @@ def test_an_interrupted_run_log_says_how_much_of_the_run_it_covers(tmp_path: Pat
     out = capsys.readouterr().out
     assert (f"ended early (interrupted by SIGINT) after t = {last:.3f} s; the metrics below cover only that part "
             "of the run's duration_s = 30.0 s") in out
+
+
+def test_every_campaign_log_holds_the_state_at_t_equal_T(tmp_path: Path) -> None:
+    from arm4dof.experiments.campaign.batch_runner import run_chunk
+    from arm4dof.experiments.campaign.runspec import RunSpec
+
+    runs = [RunSpec(run_id=f"r{i}", controller="velocity", duration_s=d, mcap=True) for i, d in enumerate((0.05, 0.12))]
+    rows = run_chunk(runs, nthread=1, mcap_dir=str(tmp_path))
+    for run, row in zip(runs, rows):
+        with open(row["mcap_file"], "rb") as f:
+            times = [m.log_time for _, _, m in make_reader(f).iter_messages(topics=["/joint_states"])]
+        assert max(times) == round(run.duration_s * 1e9)  # each run its own T, in one batch
+        assert float(_end_record(Path(row["mcap_file"]))["last_sample_s"]) == pytest.approx(run.duration_s)
