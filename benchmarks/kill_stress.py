@@ -32,6 +32,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from campaign_helpers import alive, children  # noqa: E402 - the tests' /proc readers
+
 SPEC = """[campaign]
 name = "stress"
 mcap = "all"
@@ -48,27 +51,6 @@ SPAWN = ("import sys, threading, time; threading.Thread(target=time.sleep, args=
          "from arm4dof.experiments.cli import main; sys.exit(main(sys.argv[1:]))")
 SIGNALS = {"KILL": (signal.SIGKILL, False), "TERM": (signal.SIGTERM, False), "INT": (signal.SIGINT, False),
            "INT-group": (signal.SIGINT, True)}
-
-
-def children(pid: int) -> list[int]:
-    """PIDs whose parent is ``pid`` (read from /proc)."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
-    return out
-
-
-def alive(pid: int) -> bool:
-    """The process exists and is not a zombie."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def trial(rng: random.Random, spec: Path, work: Path, k: int) -> dict:

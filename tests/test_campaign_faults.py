@@ -19,7 +19,7 @@ from arm4dof.experiments.campaign.dataset import RunDataset
 from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
-from campaign_helpers import TINY, alive
+from campaign_helpers import TINY, alive, children
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "experiments", "campaign"]
@@ -36,19 +36,6 @@ duration_s = 1.0
 noise_rad = 0.01
 seed = { count = 24 }
 """
-
-
-def children(pid: int) -> list[int]:
-    """PIDs whose parent is ``pid``, from /proc."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
-    return out
 
 
 def wait_gone(pids: list[int], timeout_s: float) -> list[int]:
