@@ -36,6 +36,7 @@ the same criterion with kappa = 1 kg m^2 and k_n = 10 1/s by default.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from typing import Any
 
@@ -221,7 +222,15 @@ class RegularisedEnergyController(EnergyController):
     torque above eq 64's optimum. Its ``criterion`` is still eq 64's value, for comparison."""
 
     name = "energy_regularised"
+    #: kappa [kg m^2] and k_n [1/s] unless given.
+    DEFAULTS = {"regularisation": 1.0, "null_damping": 10.0}
 
-    def __init__(self, robot: Robot, *, regularisation: float = 1.0, null_damping: float = 10.0, **kwargs) -> None:
-        super().__init__(robot, regularisation=regularisation, null_damping=null_damping, **kwargs)
+    def __init__(self, robot: Robot, **kwargs) -> None:
+        super().__init__(robot, **{**self.DEFAULTS, **kwargs})
+
+
+# Every option of EnergyController, with this name's defaults: what a campaign may sweep and record.
+RegularisedEnergyController.__init__.__signature__ = inspect.signature(EnergyController.__init__).replace(
+    parameters=[p.replace(default=RegularisedEnergyController.DEFAULTS.get(p.name, p.default))
+                for p in inspect.signature(EnergyController.__init__).parameters.values()])
 

@@ -26,6 +26,7 @@ from arm4dof.controllers.energy import EnergyController, eq64_cost, solve_energy
 from arm4dof.controllers.reference import Reference
 from arm4dof.controllers.state import State
 from arm4dof.envs.core.rollout import StepRecord
+from arm4dof.experiments.argtypes import positive_int
 
 __all__ = ["Eq64Probe", "SgnTally", "random_states", "main"]
 
@@ -140,7 +141,7 @@ def _paper_reach() -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="the sgn fixed point of eqs 70-72 against the exact solver")
-    ap.add_argument("--states", type=int, default=2000, help="random states [count]")
+    ap.add_argument("--states", type=positive_int, default=2000, help="random states [count, >= 1]")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     robot = controllers.Robot(load_model())
