@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
 
         runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out, image_hz=args.image_hz,
                          progress=progress, start=args.start)
-        check = paper_check(runs, weights=args.weights)
+        check = paper_check(runs, weights=args.weights, start=args.start)
         summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=_study(args, bar))
         outputs.write_joints_csv(out, runs)
         outputs.write_comparison(out, summary)

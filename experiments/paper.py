@@ -19,6 +19,8 @@ import numpy as np
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
+from arm4dof.envs.core.task import REST_BLEND
+from arm4dof.envs.core.trajectory import HumanLikeReach
 from arm4dof.envs.render.offscreen import RendererPool
 from arm4dof.experiments.energy_study import Eq64Probe
 from arm4dof.experiments.kinematic_reference import kinematic_q_final
@@ -104,7 +106,7 @@ def _probe(name: str) -> Eq64Probe:
     return Eq64Probe(robot, controllers.make(name, robot, **controller_options(name, None)[0]))
 
 
-def paper_check(runs: list[PaperRun], *, weights: str) -> dict:
+def paper_check(runs: list[PaperRun], *, weights: str, start: str = "consistent") -> dict:
     """The velocity criterion's q(T) against the dynamics-free joint path of eq 50 (RK4,
     :func:`~arm4dof.experiments.kinematic_reference.kinematic_q_final`) for both S of eq 96:
     the run of ``weights`` from ``runs`` and one more closed-loop run with the other S.
@@ -116,11 +118,13 @@ def paper_check(runs: list[PaperRun], *, weights: str) -> dict:
     out, model = {}, load_model()
     velocity = next(r for r in runs if r.name == "velocity")
     horizon = float(velocity.run.trace.time_s[-1])  # the reach's T, or the shorter horizon asked for
+    reach = HumanLikeReach(rest_blend=REST_BLEND if start == "rest" else 0.0)  # the reference the runs followed
     for s in ("model", "paper"):
         q_run = velocity.run.summary["q_final_rad"] if s == weights else \
-            run_reach("velocity", weights=s, duration_s=1.0, horizon_s=horizon).summary["q_final_rad"]
-        q_kin = kinematic_q_final(model, weights=s, until_s=horizon)
+            run_reach("velocity", weights=s, duration_s=1.0, horizon_s=horizon, start=start).summary["q_final_rad"]
+        q_kin = kinematic_q_final(model, weights=s, until_s=horizon, reach=reach)
         out[s] = {"kinematic_q_final_rad": q_kin.tolist(), "closed_loop_q_final_rad": list(q_run),
-                  "difference_rad": float(np.abs(np.asarray(q_run) - q_kin).max()), "time_s": horizon}
+                  "difference_rad": float(np.abs(np.asarray(q_run) - q_kin).max()), "time_s": horizon,
+                  "reference": "eq 90 blended to rest" if start == "rest" else "eq 90"}
     return out
 

@@ -40,6 +40,20 @@ def describe_options(options: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
+#: The paper's misprints (facts of the paper, not results of a run; docs/paper-notes.md has a test for each).
+_MISPRINTS = (
+    "- Eqs 93-95: the Jacobian entries j11, j14, j22 and j23 are not the derivatives of eq 89 (at q = 0 the printed "
+    "j23 is +1, the true one -1); the project takes J from MuJoCo.",
+    "- Eq 96: a22 is printed 49/12 kg m²; three 1 kg, 1 m thin rods give 5/3 (`--weights paper` keeps the printed S).",
+    "- Eq 52 (and A9): the second term is multiplied by I - J J_W^PI, which is 0 for a full-rank J; the derivative "
+    "of J_W^PI xd has a null-space term instead, which the velocity criterion keeps.",
+    "- Appendix A inverts J^T W J, which has rank 3 at most for the 3x4 J.",
+    "- Eqs 75, 78, 81, 84: the skew matrix in Rodrigues' formula carries the exponent -2; only its square makes sense.",
+    "- Eq 70: the gradient of eq 64's absolute-value term is written sgn(qd) sgn(Q_u) qd, entry by entry; the "
+    "gradient is one sign, sgn(sum w qd Q), times w qd (the weights w also drop out from eq 68 on).",
+)
+
+
 def _paper_section(check: dict[str, dict] | None) -> list[str]:
     if not check:
         return ["## What the paper reports", "", "The check against eq 50 was not run for these results.", ""]
@@ -58,7 +72,9 @@ def _paper_section(check: dict[str, dict] | None) -> list[str]:
         "`arm4dof.experiments.kinematic_reference`), against the closed loop's q(T) in MuJoCo.", "",
         *rows, "",
         f"At t = {t:g} s the closed loop lies within {check[worst]['difference_rad']:.1e} rad of eq 50's path for "
-        f"both S (the larger difference with S = {worst}).", "",
+        f"both S (the larger difference with S = {worst}); both follow {check[worst].get('reference', 'eq 90')}, "
+        "and the path's W = w wᵀ + S is built from S typed in (`kinematic_reference.S_KG_M2`), not by the "
+        "controllers' code.", "",
     ]
 
 
@@ -79,19 +95,21 @@ def _criteria_table(metrics: dict[str, dict]) -> list[str]:
     return lines
 
 
-def _criteria_sentences(metrics: dict[str, dict]) -> list[str]:
+def _criteria_sentences(metrics: dict[str, dict], run: dict[str, Any]) -> list[str]:
     by = lambda key: sorted(metrics, key=lambda n: metrics[n][key])  # noqa: E731
     ke0 = {n: m["kinetic_energy_start_j"] for n, m in metrics.items()}
     moving = {n: m["qd_final_norm_rad_s"] for n, m in metrics.items()}
     saturated = [n for n, m in metrics.items() if m["saturated_steps"]]
     out = [f"The largest tip error of any criterion is {max(m['max_tip_error_m'] for m in metrics.values()) * 1e3:.3f} "
-           f"mm (`{by('max_tip_error_m')[-1]}`); `{by('max_tip_error_m')[0]}` tracks most closely.",
-           f"The criteria start from their own joint velocity, with kinetic energies from {min(ke0.values()):.2f} J "
-           f"(`{min(ke0, key=ke0.get)}`) to {max(ke0.values()):.2f} J (`{max(ke0, key=ke0.get)}`), which the drives "
-           "can return to the supply: raw electrical energy does not rank them.",
-           f"At t = T the arm is still moving in its null space under `{max(moving, key=moving.get)}` "
-           f"(|q̇(T)| = {max(moving.values()):.3f} rad/s); the least is {min(moving.values()):.3f} rad/s "
-           f"(`{min(moving, key=moving.get)}`)."]
+           f"mm (`{by('max_tip_error_m')[-1]}`); `{by('max_tip_error_m')[0]}` tracks most closely."]
+    if max(ke0.values()) - min(ke0.values()) > 1e-3 * max(1.0, max(ke0.values())):
+        out.append(f"The criteria start with kinetic energies from {min(ke0.values()):.2f} J (`{min(ke0, key=ke0.get)}`) "
+                   f"to {max(ke0.values()):.2f} J (`{max(ke0, key=ke0.get)}`), which the drives can return to the "
+                   "supply: raw electrical energy does not rank them.")
+    at_end = run["horizon_s"] >= run["duration_s"] - 1e-12  # the reference is at rest: what moves is self-motion
+    where = "in its null space at t = T" if at_end else f"at the last sample, t = {run['horizon_s']:g} s of T = {run['duration_s']:g} s,"
+    out.append(f"The arm moves fastest {where} under `{max(moving, key=moving.get)}` (|q̇| = {max(moving.values()):.3f} "
+               f"rad/s) and slowest under `{min(moving, key=moving.get)}` ({min(moving.values()):.3f} rad/s).")
     if saturated:
         out.append("The motors saturate under " + ", ".join(f"`{n}` ({metrics[n]['saturated_steps']} steps)"
                                                           for n in saturated) + ".")
@@ -131,12 +149,12 @@ def comparison_text(summary: dict[str, Any], extra: list[str] | None = None) -> 
         f"with the DC motors of eqs 9-11; S of eq 96: `{summary['weights']}`; start: {run['start_rule']}.", "",
         *_paper_section(check),
         "## The criteria side by side (the paper has no such comparison)", "",
-        *_criteria_table(metrics), "", " ".join(_criteria_sentences(metrics)), "",
+        *_criteria_table(metrics), "", " ".join(_criteria_sentences(metrics, run)), "",
         *([" ".join(_eq64_sentences(metrics)), ""] if _eq64_sentences(metrics) else []),
         *(extra or []),
         "## Misprints", "",
-        "The printed Jacobian (eqs 93-95) and other misprints are listed in `docs/paper-notes.md`, each with the "
-        "test that shows it; the project computes J with MuJoCo and never uses the printed entries.", "",
+        *_MISPRINTS, "",
+        "`docs/paper-notes.md` gives each with the test that shows it.", "",
         "## Beyond the paper", "",
         "DC motors with inductance and current limits in the loop (eqs 9-12); tip feedback (the gains in the "
         "options column; the paper's scheme is open loop); the extended Jacobian (eqs 13-20) run closed loop; "

@@ -33,7 +33,9 @@ def _metrics(k: int) -> dict:
     return {"max_tip_error_m": 2e-3 * (k + 1), "rms_tip_error_m": 1e-3 * (k + 1), "q_final_rad": [0.1 * k] * 4,
             "peak_torque_nm": [1.0, 2.0, 3.0, 4.0], "peak_voltage_v": [5.0, 6.0, 7.0, 8.0 + k],
             "peak_current_a": [0.5, 0.25 * k, 1.0, 2.0], "electrical_energy_j": 10.0 - k, "saturated_steps": 0,
-            "diverged": False}
+            "diverged": False,
+            "energy_balance": {"electrical_j": 10.0 - k, "kinetic_j": -2.0, "potential_j": 1.0, "copper_loss_j": 9.0 - k,
+                               "friction_loss_j": 2.0, "inductive_j": 0.0, "residual_j": 0.0}}
 
 
 def _runs() -> list[RunSpec]:
@@ -124,10 +126,11 @@ def test_report_reads_the_flat_columns(out) -> None:
     assert [f.name for f in files] == ["summary.md", "error_vs_energy.png", "error_by_parameter.png"]
     assert "velocity.kx (2 values)" in text and "end_m (2 values)" in text
     assert "| velocity | 4 | 0 |" in text and "| acceleration | 2 | 0 |" in text
-    assert "| velocity | v0 | 1 | 10 |" in text and "kx=25 |" in text  # best velocity run and its swept gain
-    # medians: velocity rms 2.5 mm, energy 8.5 J; acceleration rms 5.5 mm, energy 5.5 J
+    assert "| velocity | v0 | 1 | 11 |" in text and "kx=25 |" in text  # best velocity run (losses 11 J), swept gain
+    # medians: velocity rms 2.5 mm, losses 9.5 J; acceleration rms 5.5 mm, losses 6.5 J (copper 9 - k + friction 2)
     assert ("The median RMS tip error is lowest for `velocity` (2.5 mm) and highest for `acceleration` (5.5 mm); the "
-            "median electrical energy is lowest for `acceleration` (5.5 J) and highest for `velocity` (8.5 J).") in text
+            "median energy lost (copper + friction) is lowest for `acceleration` (6.5 J) and highest for `velocity` "
+            "(9.5 J).") in text
     assert "All 6 runs ended with a finite error." in text and "2 logged" in text
 
 

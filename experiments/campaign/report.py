@@ -1,6 +1,7 @@
 """The campaign report: ``summary.md`` and PNG plots (matplotlib, Agg) from the dataset.
 
-- ``error_vs_energy.png``: RMS tip error against electrical energy, one series per
+- ``error_vs_energy.png``: RMS tip error against the energy lost (copper + friction, from the
+  row's ``energy_balance``: raw electrical energy depends on the start's kinetic energy), one series per
   controller (and weights, when several were swept);
 - ``error_by_parameter.png``: median RMS tip error against each swept numeric
   parameter (duration, motor scale, noise, gains), one line per controller.
@@ -22,6 +23,7 @@ import numpy as np
 import pyarrow as pa
 
 from .dataset import GAIN_OPTIONS, VECTORS
+from arm4dof.experiments.energy_section import losses_j as _row_losses
 from arm4dof.experiments.palette import colour
 
 from .outcome import status_of
@@ -131,23 +133,30 @@ def _failed_section(rows: list[dict[str, Any]]) -> list[str]:
     return lines + [f"| {r['controller']} | {r['run_id']} | {_cell(r.get('error'))} |" for r in failed] + [""]
 
 
+def losses_j(row: dict[str, Any]) -> float:
+    """Copper + friction loss of a row [J] (its ``energy_balance``; NaN without one)."""
+    return _row_losses(row) if row.get("energy_balance") else float("nan")
+
+
 def _table(rows: list[dict[str, Any]], by_weights: bool) -> list[str]:
     """Markdown rows of the per-series statistics."""
     series: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
         series[_series_label(r, by_weights)].append(r)
     lines = ["| controller | runs | failed | diverged | rms error median [mm] | max error worst [mm] | "
-             "energy median [J] | energy range [J] | peak abs(u) max [V] | runs saturating |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "losses median [J] | losses range [J] | electrical median [J] | peak abs(u) max [V] | runs saturating |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for label, group in series.items():
         ok, failed = _finite(group), len(_failed(group))
         rms = np.array([r["rms_tip_error_m"] for r in ok]) * 1e3
         worst = np.array([r["max_tip_error_m"] for r in ok]) * 1e3
-        energy = np.array([r["electrical_energy_j"] for r in ok])
+        lost = np.array([losses_j(r) for r in ok])
+        electrical = np.array([r["electrical_energy_j"] for r in ok])
         u = max((max(_vector(r, "peak_voltage_v")) for r in ok), default=float("nan"))
         sat = sum((r["saturated_steps"] or 0) > 0 for r in group)
-        stats = (f"{np.median(rms):.4g} | {worst.max():.4g} | {np.median(energy):.4g} | "
-                 f"{energy.min():.4g} .. {energy.max():.4g} | {u:.3g}") if ok else "— | — | — | — | —"
+        stats = (f"{np.median(rms):.4g} | {worst.max():.4g} | {np.median(lost):.4g} | "
+                 f"{lost.min():.4g} .. {lost.max():.4g} | {np.median(electrical):.4g} | {u:.3g}") if ok \
+            else "— | — | — | — | — | —"
         lines.append(f"| {label} | {len(group)} | {failed} | {len(group) - len(ok) - failed} | {stats} | {sat} |")
     return lines
 
@@ -163,16 +172,16 @@ def _findings(rows: list[dict[str, Any]], by_weights: bool) -> str:
     for r in ok:
         series[_series_label(r, by_weights)].append(r)
     rms = {k: float(np.median([r["rms_tip_error_m"] for r in g])) * 1e3 for k, g in series.items()}
-    energy = {k: float(np.median([r["electrical_energy_j"] for r in g])) for k, g in series.items()}
+    energy = {k: float(np.median([losses_j(r) for r in g])) for k, g in series.items()}
     if len(series) == 1:
         (label,) = series
-        text.append(f"`{label}`: median RMS tip error {rms[label]:.4g} mm, median energy {energy[label]:.4g} J.")
+        text.append(f"`{label}`: median RMS tip error {rms[label]:.4g} mm, median losses {energy[label]:.4g} J.")
     elif series:
         lo, hi = min(rms, key=rms.get), max(rms, key=rms.get)
         e_lo, e_hi = min(energy, key=energy.get), max(energy, key=energy.get)
         text.append(f"The median RMS tip error is lowest for `{lo}` ({rms[lo]:.4g} mm) and highest for `{hi}` "
-                    f"({rms[hi]:.4g} mm); the median electrical energy is lowest for `{e_lo}` ({energy[e_lo]:.4g} J) "
-                    f"and highest for `{e_hi}` ({energy[e_hi]:.4g} J).")
+                    f"({rms[hi]:.4g} mm); the median energy lost (copper + friction) is lowest for `{e_lo}` "
+                    f"({energy[e_lo]:.4g} J) and highest for `{e_hi}` ({energy[e_hi]:.4g} J).")
     return " ".join(t for t in text if t)
 
 
@@ -190,11 +199,11 @@ def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weight
              "", f"MCAP: {requested} runs marked, {logged} logged (the `mcap_file` column names each log)",
              "", *_table(rows, by_weights), "", _findings(rows, by_weights), "",
              "## Lowest RMS tip error per controller", "",
-             "| controller | run_id | rms error [mm] | energy [J] | duration [s] | motor scale | noise [rad] | gains |",
+             "| controller | run_id | rms error [mm] | losses [J] | duration [s] | motor scale | noise [rad] | gains |",
              "|---|---|---|---|---|---|---|---|"]
     for label, r in best.items():
         lines.append(f"| {label} | {r['run_id']} | {r['rms_tip_error_m'] * 1e3:.4g} | "
-                     f"{r['electrical_energy_j']:.4g} | {r['duration_s']:g} | {r['motor_scale']:g} | "
+                     f"{losses_j(r):.4g} | {r['duration_s']:g} | {r['motor_scale']:g} | "
                      f"{r['noise_rad']:g} | {_swept_gains(r, swept)} |")
     lines += ["", *_failed_section(rows), "Plots: " + ", ".join(f"[{p.name}]({p.name})" for p in plots), ""]
     return "\n".join(lines)
@@ -204,14 +213,15 @@ def _plot_error_vs_energy(plt, rows: list[dict], path: Path, *, name: str, by_we
     fig, ax = plt.subplots(figsize=(10, 5.5), dpi=120)
     series: dict[str, list[dict]] = defaultdict(list)
     for r in _finite(rows):
-        series[_series_label(r, by_weights)].append(r)
+        if np.isfinite(losses_j(r)):
+            series[_series_label(r, by_weights)].append(r)
     for label, group in series.items():
-        ax.scatter([r["electrical_energy_j"] for r in group], [r["rms_tip_error_m"] * 1e3 for r in group],
+        ax.scatter([losses_j(r) for r in group], [r["rms_tip_error_m"] * 1e3 for r in group],
                    label=f"{label} ({len(group)})", s=28, alpha=0.75, **_style(label))
     _log_axis(ax)
-    ax.set_xlabel("electrical energy ∫ Σ u i dt [J]  (negative: the drives regenerate)")
+    ax.set_xlabel("energy lost: copper ∫ R i² dt + friction ∫ q̇ᵀ D q̇ dt [J]")
     ax.set_ylabel("RMS tip error [mm]")
-    ax.set_title(f"Campaign {name}: tracking error against electrical energy")
+    ax.set_title(f"Campaign {name}: tracking error against energy lost")
     ax.legend(title="controller (runs)", fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path)
