@@ -51,6 +51,12 @@ def test_video_is_a_3x2_grid_of_every_criterion_in_slow_motion(out: Path) -> Non
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1  # the arms move
     clock = frames[:, 200:240, 0:200].astype(int)  # the bottom-left corner of the first tile: the clock
     assert np.abs(clock[-1] - clock[0]).mean() > 1.0
+    from arm4dof.experiments.palette import rgba
+
+    for i, name in enumerate(PAPER_CONTROLLERS):  # each tile's swatch (top right) is its controller's colour
+        r, c = divmod(i, 3)
+        swatch = frames[-1, r * 240 + 12:r * 240 + 20, c * 320 + 300:c * 320 + 308].reshape(-1, 3).mean(axis=0)
+        np.testing.assert_allclose(swatch, np.array(rgba(name)[:3]) * 255, atol=25)
 
 
 def test_mcap_logs_agree_with_summary(out: Path) -> None:

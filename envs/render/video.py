@@ -57,8 +57,9 @@ class TracedRenderer(OffscreenRenderer):
     def render_traced(self, data: mujoco.MjData, *, path_m: NDArray | None = None,
                       trace_m: NDArray | None = None, label: str = "", note: str = "",
                       trace_rgba: NDArray | None = None) -> NDArray:
-        """RGB ``(H, W, 3)`` of ``data`` with the reference path, the trace (in ``trace_rgba``), a
-        caption at the top left and a ``note`` (a clock, say) at the bottom left."""
+        """RGB ``(H, W, 3)`` of ``data`` with the reference path, the trace (in ``trace_rgba``, also
+        shown as a swatch at the top right), a caption at the top left and a ``note`` (a clock, say)
+        at the bottom left."""
         if self.closed:
             raise RuntimeError("render_traced() called after close()")
         self._gl.make_current()
@@ -69,6 +70,10 @@ class TracedRenderer(OffscreenRenderer):
         if trace_m is not None:
             self._polyline(np.asarray(trace_m), TRACE_RGBA if trace_rgba is None else trace_rgba, 0.006)
         mujoco.mjr_render(self._rect, self._scene, self._con)
+        if trace_rgba is not None:  # the run's colour, as a swatch in the top right corner beside the caption
+            side = max(8, self.height // 12)
+            swatch = mujoco.MjrRect(self.width - side - 6, self.height - side - 6, side, side)
+            mujoco.mjr_rectangle(swatch, *(float(c) for c in trace_rgba[:3]), 1.0)
         for text, corner in ((label, mujoco.mjtGridPos.mjGRID_TOPLEFT), (note, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT)):
             if text:
                 mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, corner, self._rect, text, "", self._con)
@@ -107,13 +112,14 @@ def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_f
                   label: str | None = None, speed: float = 1.0, clock: bool = False,
                   trace_rgba: NDArray | None = None) -> Iterator[NDArray]:
     """Yield the frames of ``traj`` played at ``speed`` (0.25: four times slower than real time);
-    past its end, repeat its last pose. With ``clock``, each frame shows its simulated time."""
+    past its end, repeat its last pose; the last frame always shows the last sample (t = T). With
+    ``clock``, each frame shows its simulated time."""
     model = renderer.model
     data, qadr = mujoco.MjData(model), _qpos_index(model, traj.joint_names)
     n = frame_count(traj, fps / speed) if n_frames is None else n_frames
     for k in range(n):
         t = traj.time_s[0] + k * speed / fps
-        i = max(0, int(np.searchsorted(traj.time_s, t + 1e-12, "right")) - 1)
+        i = max(0, int(np.searchsorted(traj.time_s, t + 1e-12, "right")) - 1) if k < n - 1 else len(traj.time_s) - 1
         data.qpos[qadr] = traj.q_rad[i]
         mujoco.mj_forward(model, data)
         note = f"t = {traj.time_s[i]:.3f} s" + (f"  ({speed:g}x)" if speed != 1.0 else "") if clock else ""
