@@ -67,6 +67,26 @@ def available_memory_bytes() -> int | None:
     return min(found) if found else None
 
 
+#: Largest physics step [s]: well above the motors' L/R (0.28 ms) already, and Euler's energy
+#: residual grows with h (docs: README "Energy balance"); a coarser h is a setting error.
+MAX_TIMESTEP_S = 0.01
+
+
+def check_timestep(timestep_s: float, span_s: float) -> None:
+    """Refuse a step that is not in (0, :data:`MAX_TIMESTEP_S`] or does not divide the run's span
+    ``span_s`` [s] into whole steps (the run would end before T and its log miss t = T).
+
+    Raises:
+        UsageError: Naming the step and the span.
+    """
+    if not (np.isfinite(timestep_s) and 0 < timestep_s <= MAX_TIMESTEP_S):
+        raise UsageError(f"timestep_s must be in (0, {MAX_TIMESTEP_S}] s, got {timestep_s:g}")
+    steps = span_s / timestep_s
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise UsageError(f"timestep_s = {timestep_s:g} s does not divide the run's {span_s:g} s into whole steps "
+                         f"({steps:.4f}); choose h = {span_s / max(1, round(steps)):g} s, say")
+
+
 def check_memory(n_samples: int, duration_s: float) -> None:
     """Refuse, before simulating, a run whose trace would not fit in the memory available.
 
@@ -134,8 +154,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     """
     model = load_model(model_file)
     if timestep_s is not None:
-        if not (np.isfinite(timestep_s) and 0 < timestep_s <= duration_s):
-            raise UsageError(f"timestep_s must be in (0, T], got {timestep_s!r}")
+        check_timestep(timestep_s, duration_s if horizon_s is None else horizon_s)
         model.opt.timestep = float(timestep_s)
     robot = controllers.Robot(model)
     ctrl, weight_name = _controller(name, robot, weights, feedback)

@@ -85,3 +85,16 @@ def test_cli_records_the_options(capsys) -> None:
     out = json.loads(capsys.readouterr().out)
     assert (out["feedback"], out["start"], out["timestep_s"]) == ("off", "rest", 5e-4)
     assert out["provenance"]["controller_options"]["kp"] == 0.0 and "residual_j" in out["energy_balance"]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--timestep-ms", "0.3"], "does not divide the run's 1 s into whole steps"),  # it ended at 0.9999 s
+    (["--timestep-ms", "700"], r"timestep_s must be in \(0, 0.01\] s, got 0.7"),  # one 0.7 s step, -1033 J residual
+])
+def test_a_timestep_that_cannot_reach_t_equal_T_or_is_absurd_is_refused(capsys, argv, message) -> None:
+    import re
+
+    from arm4dof.experiments.cli import main
+
+    assert main(["run", "--controller", "velocity", *argv]) == 2
+    assert re.search(message, capsys.readouterr().err)
