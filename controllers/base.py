@@ -128,6 +128,15 @@ class Controller:
         return {"name": self.name, "kq": self.kq, "kv": self.kv,
                 "sr_threshold": self.pinv.threshold, "sr_max_damping": self.pinv.max_damping}
 
+    def record(self) -> dict[str, Any]:
+        """:meth:`options` plus what they resolve to, for the record: ``"W"``, the weight matrix the
+        criterion uses, when it has one (a synergy criterion's ``weights`` is only a name)."""
+        out = self.options()
+        weight = getattr(self, "weight", None)
+        if weight is not None:
+            out["W"] = np.asarray(weight).tolist()
+        return out
+
     def reset(self) -> None:
         """Forget any internal reference (stateful criteria override this)."""
 

@@ -165,7 +165,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])
     record = provenance(model, controller=name, options=ctrl.options(), start_rule=START_RULES[start], seed=None,
                         weights=weight_name, duration_s=float(duration_s), start=start, feedback=feedback,
-                        horizon_s=float(task.n_steps[0] * task.timestep_s),
+                        horizon_s=float(task.n_steps[0] * task.timestep_s), controller_W=ctrl.record().get("W"),
                         model_file=str(model_file or "assets/arm4dof.xml"))
     began = time.perf_counter()
     if mcap_path is None:

@@ -8,10 +8,12 @@ import os
 import shutil
 import tomllib
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from arm4dof.assets import load_model
 from arm4dof.envs.core import START_RULE
 from arm4dof.envs.logs.provenance import RECORD_KEYS, from_parquet_metadata, mcap_metadata
 from arm4dof.errors import CampaignError
@@ -184,3 +186,23 @@ def test_rows_of_one_run_merge_when_only_the_chunk_differs(out) -> None:
     assert one_row_per_run(same).column(VOLATILE[1]).to_pylist() == [1.0, 2.0]
     nan = pa.table({"run_id": ["x", "x"], "v": [float("nan"), float("nan")]})
     assert one_row_per_run(nan).num_rows == 1
+
+
+def test_every_row_names_every_option_of_its_controller(tmp_path) -> None:
+    """String options (solver, difference, on_singular) and the resolved W were in no column."""
+    import json
+
+    from arm4dof import controllers as ctl
+    from arm4dof.experiments.campaign.batch_runner import run_chunk
+
+    runs = [RunSpec(run_id=f"{n}", controller=n, duration_s=0.01) for n in ("geometric", "energy", "extended_jacobian",
+                                                                          "velocity")]
+    data = RunDataset(tmp_path / "runs")
+    for run in runs:
+        data.write_chunk(run.run_id, run_chunk([run], nthread=1))
+    rows = {r["run_id"]: json.loads(r["controller_options"]) for r in data.read().to_pylist()}
+    assert rows["geometric"]["difference"] == "central" and rows["energy"]["solver"] == "exact"
+    assert rows["extended_jacobian"]["on_singular"] == "damp"  # what a campaign's batches use
+    robot = ctl.Robot(load_model())
+    np.testing.assert_array_equal(rows["velocity"]["W"], ctl.make("velocity", robot).weight)  # S resolved, not a name
+    assert rows["energy"]["regularisation"] == 0.0

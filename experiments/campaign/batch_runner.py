@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import functools
 import inspect
 import os
@@ -38,6 +39,7 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.envs.core import START_RULE, BatchStepper, MetricsSink, ReachTask, Rollout, StartNoise
 from arm4dof.experiments.reach import controller_options
+from arm4dof.envs.logs.provenance import jsonable
 from arm4dof.interrupts import reraise_interrupt
 
 from .outcome import failed_row, finished_row
@@ -166,11 +168,14 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
     try:
         model = scaled_model(runs[0].motor_scale)
         robot = controllers.Robot(model)
-        make_controller(runs[0], robot)  # the group's options, the same for every run: checked once
+        record = json.dumps(jsonable(make_controller(runs[0], robot).record()))  # the group's options: checked once
     except Exception as exc:  # noqa: BLE001 - recorded in every row of the chunk
         reraise_interrupt(exc)
         return [failed_row(run, exc) for run in runs]
-    return _simulate(model, robot, runs, _Budget(nthread, threads, mcap_dir), split)
+    rows = _simulate(model, robot, runs, _Budget(nthread, threads, mcap_dir), split)
+    for row in rows:
+        row["controller_options"] = record  # every option the runs' controller was built with, W resolved
+    return rows
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,7 +17,10 @@ has no such option. ``mcap_file`` is relative to the directory that holds ``runs
 (e.g. ``mcap/<run_id>.mcap``), null for a run without a log. ``energy_balance`` is the one
 struct column: the run's energy terms [J] (:data:`~arm4dof.envs.core.energy.ENERGY_TERMS`), null
 for a failed run. ``status`` and ``error`` say how
-the run ended (:mod:`~arm4dof.experiments.campaign.outcome`).
+the run ended (:mod:`~arm4dof.experiments.campaign.outcome`). ``controller_options`` is the JSON of
+every option the run's controller was built with (``Controller.record()``: solver, difference,
+constraint, ``on_singular``, ... and the W its weights resolve to), null for a run refused before
+its controller was built.
 
 **Provenance.** Each part's schema metadata holds :func:`campaign_provenance` under the
 key ``b"arm4dof"`` (:func:`arm4dof.envs.logs.provenance.parquet_metadata`): package version,
@@ -68,7 +71,7 @@ _RESULTS = (("max_tip_error_m", _F, 0), ("rms_tip_error_m", _F, 0), ("q_final_ra
             ("electrical_energy_j", _F, 0), ("saturated_steps", _I, 0), ("diverged", _B, 0),
             ("unreachable", _B, 0), ("energy_balance", pa.struct([(t, _F) for t in ENERGY_TERMS]), 0),
             ("mcap_file", _S, 0), ("chunk_id", _S, 0), ("chunk_wall_time_s", _F, 0),
-            ("status", _S, 0), ("error", _S, 0))
+            ("status", _S, 0), ("error", _S, 0), ("controller_options", _S, 0))
 
 #: Vector name -> number of components (columns ``name_1 .. name_n``).
 VECTORS = {name: n for name, _, n in _PARAMETERS + _RESULTS if n}
