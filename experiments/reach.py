@@ -19,6 +19,7 @@ from arm4dof.controllers import controller_options
 from arm4dof.assets import load_model
 from arm4dof.errors import UsageError
 from arm4dof.envs.core import START_RULES, DataStepper, MetricsSink, ReachTask, Rollout, Trace, TraceSink
+from arm4dof.envs.core.memory import available_memory_bytes
 from arm4dof.envs.core.rollout import Sink
 from arm4dof.envs.logs.provenance import provenance
 
@@ -48,23 +49,6 @@ class ReachRun:
 #: copies them into whole arrays at the end. Measured: 2.4 kB of peak RSS per sample over a
 #: 20 000-sample run (CPython 3.11, numpy 2); rounded up.
 TRACE_BYTES_PER_SAMPLE = 2500
-
-
-def available_memory_bytes() -> int | None:
-    """Memory this process may still take [bytes]: ``MemAvailable`` of ``/proc/meminfo``, capped
-    by a cgroup v2 ``memory.max``; None where neither can be read."""
-    found = []
-    try:
-        with open("/proc/meminfo") as fh:
-            found += [int(line.split()[1]) * 1024 for line in fh if line.startswith("MemAvailable:")]
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        with open("/sys/fs/cgroup/memory.max") as fh, open("/sys/fs/cgroup/memory.current") as cur:
-            found.append(int(fh.read()) - int(cur.read()))
-    except (OSError, ValueError):  # no cgroup v2, or "max"
-        pass
-    return min(found) if found else None
 
 
 def check_memory(n_samples: int, duration_s: float) -> None:

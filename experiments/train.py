@@ -39,6 +39,20 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 }
 
 
+#: Floats per env and step in PPO's rollout buffer (float32): the observation (31), the action (4),
+#: reward, episode start, value, log-probability, advantage and return.
+ROLLOUT_FLOATS = 31 + 4 + 6
+
+
+def _check_n_envs(n_envs: int, algo: str) -> None:
+    """Refuse, before anything is allocated or written, ``n_envs`` beyond the memory available: the batch's
+    :data:`~arm4dof.envs.gym.batched.BYTES_PER_ENV` plus, for PPO, its rollout of ``n_steps`` per env."""
+    from arm4dof.envs.gym.batched import check_num_envs
+
+    rollout = HYPERPARAMETERS["ppo"]["n_steps"] * ROLLOUT_FLOATS * 4 if algo == "ppo" else 0
+    check_num_envs(n_envs, rollout, what="n_envs")
+
+
 def _sb3():
     try:
         import stable_baselines3
@@ -65,11 +79,15 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     evaluation and ``baselines`` on the evaluation's; ``steps_to_target`` is the first curve point
     that meets :func:`learned`.
 
+    Raises:
+        UsageError: On a bad mode or algo, or ``n_envs`` that would not fit in the memory available.
+
     ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
     training, the policy's evaluation and the zero and random baselines (:func:`baselines`).
     """
     if mode not in ("direct", "residual") or algo not in ALGOS:
         raise UsageError(f"mode must be direct or residual and algo one of {ALGOS}, got {mode!r}, {algo!r}")
+    _check_n_envs(n_envs, algo)
     sb3, torch = _sb3()
     torch.set_num_threads(max(1, nthread))
     out.mkdir(parents=True, exist_ok=True)

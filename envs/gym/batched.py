@@ -31,13 +31,31 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from arm4dof.envs.core import BatchStepper, ReachTask, Rollout, StartNoise
+from arm4dof.envs.core.memory import require_memory
 from arm4dof.envs.core.task import start_angles
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
 from arm4dof.envs.gym.arm_env_v1 import Arm4DOFEnvV1
 from arm4dof.envs.gym.task import INFO_KEYS, WARNING_NAMES, Episode, plan_episode, reset_options
 from arm4dof.errors import UsageError
 
-__all__ = ["BatchedArm4DOFEnv", "BatchedArm4DOFEnvV1"]
+__all__ = ["BatchedArm4DOFEnv", "BatchedArm4DOFEnvV1", "BYTES_PER_ENV", "check_num_envs"]
+
+#: Memory of one sub-environment [bytes]: its ``MjData`` in the batch, its rollout state and policy.
+#: Measured: 180 kB of RSS per env after a step of ``make_vec(..., 4000)`` (v0, v1 and residual
+#: alike; 246 kB of peak RSS per env, the interpreter included); rounded up.
+BYTES_PER_ENV = 250_000
+
+
+def check_num_envs(num_envs: Any, extra_bytes_per_env: int = 0, what: str = "num_envs") -> int:
+    """``num_envs`` as an int, or :class:`UsageError` for anything but an integer >= 1, and, before
+    anything is allocated, for a batch (at :data:`BYTES_PER_ENV` plus ``extra_bytes_per_env`` each)
+    larger than the memory available (:func:`~arm4dof.envs.core.memory.available_memory_bytes`)."""
+    if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+        raise UsageError(f"{what} must be an integer >= 1, got {num_envs!r}")
+    each = BYTES_PER_ENV + extra_bytes_per_env
+    require_memory(int(num_envs) * each, f"{what} = {num_envs} envs at {each / 1e3:.0f} kB each",
+                   f"choose a smaller {what}")
+    return int(num_envs)
 
 
 def _episode_limit(value: Any) -> int | None:
@@ -53,7 +71,8 @@ class BatchedArm4DOFEnv(VectorEnv):
     """``num_envs`` arms in one rollout on MuJoCo's batch API.
 
     Args:
-        num_envs: Number of sub-environments.
+        num_envs: Number of sub-environments; more than the memory available holds
+            (:data:`BYTES_PER_ENV` each) is a :class:`UsageError` before anything is allocated.
         nthread: C threads of the batch; 0 uses every CPU.
         max_episode_steps: Truncate every episode after this many steps (``make_vec`` passes the
             registered one, as ``TimeLimit`` does for the single env); None: no limit of its own.
@@ -66,8 +85,7 @@ class BatchedArm4DOFEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, *, nthread: int = 0, max_episode_steps: int | None = None,
                  **env_kwargs: Any) -> None:
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise UsageError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        num_envs = check_num_envs(num_envs)
         if env_kwargs.get("render_mode") is not None:
             raise UsageError("the batched env does not render; use vectorization_mode='sync' for pixels")
         self.max_episode_steps = _episode_limit(max_episode_steps)
