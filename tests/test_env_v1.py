@@ -174,6 +174,65 @@ def test_human_mode_without_a_display_is_a_clear_error(monkeypatch) -> None:
         gym.make(ID, render_mode="human")
 
 
+HUMAN_SCRIPT = """
+import gymnasium as gym, numpy as np, arm4dof
+from arm4dof.envs.gym.arm_env_v1 import NoDisplayError
+try:
+    env = gym.make("arm4dof:Arm4DOF-v1", render_mode="human")
+    env.reset(seed=0)
+    env.step(np.zeros(4))
+    print("opened")
+except NoDisplayError as exc:
+    print("refused:", exc)
+"""
+
+
+def test_human_mode_on_an_unreachable_display_is_a_clear_error_not_an_exit(tmp_path) -> None:
+    """A stale DISPLAY (SSH): GLFW cannot open it, and MuJoCo's viewer would exit the interpreter."""
+    import subprocess
+    import sys
+
+    if sys.platform in ("darwin", "win32"):
+        pytest.skip("no X11 DISPLAY there")
+    env = {**os.environ, "DISPLAY": ":4242", "PYTHONWARNINGS": "ignore"}
+    env.pop("WAYLAND_DISPLAY", None)
+    done = subprocess.run([sys.executable, "-c", HUMAN_SCRIPT], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("refused: render_mode='human' needs a display (DISPLAY=':4242'"), done.stdout
+    assert "GLFW cannot initialise" in done.stdout and "rgb_array" in done.stdout
+
+
+def test_render_modes_list_human_only_where_a_display_is_usable(monkeypatch) -> None:
+    from arm4dof.envs.render import human
+
+    monkeypatch.setattr(human, "_probe", lambda display, wayland: "GLFW cannot initialise: faked")
+    monkeypatch.setenv("DISPLAY", ":99")
+    assert gym.make(ID).unwrapped.metadata["render_modes"] == ["rgb_array", "depth_array"]
+    monkeypatch.setattr(human, "_probe", lambda display, wayland: None)
+    assert gym.make(ID).unwrapped.metadata["render_modes"] == ["human", "rgb_array", "depth_array"]
+
+
+def test_gymnasium_check_env_with_its_render_check_passes_headless(monkeypatch) -> None:
+    """The default check_env renders every mode in metadata["render_modes"]: headless, "human" is not listed."""
+    from gymnasium.utils.env_checker import check_env
+
+    from arm4dof.envs.render.offscreen import GLBackendError, select_backend
+
+    try:
+        select_backend()
+    except GLBackendError as exc:  # pragma: no cover - depends on the machine
+        pytest.skip(f"no OpenGL: {exc}")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if os.sys.platform in ("darwin", "win32"):
+        pytest.skip("a display always exists there")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gym.make(ID, width=64, height=48).unwrapped)
+    messages = [str(w.message) for w in caught]
+    assert len(messages) == 2 and all(any(k in m for m in messages) for k in INF_BOUND_WARNINGS), messages
+
+
 #: The only warnings Gymnasium's check_env gives on +-inf observation bounds (Reacher-v5 gets the same two).
 INF_BOUND_WARNINGS = ("observation space minimum value is -infinity", "observation space maximum value is infinity")
 
@@ -280,7 +339,10 @@ def test_human_mode_syncs_mujocos_viewer_every_step(monkeypatch) -> None:
         opened.append((model, data, kwargs))
         return Handle()
 
+    from arm4dof.envs.render import human
+
     monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(human, "_probe", lambda display, wayland: None)  # the display "works"
     monkeypatch.setattr(mujoco.viewer, "launch_passive", launch)
     env = gym.make(ID, render_mode="human", camera_name="top")
     env.reset(seed=0)

@@ -16,7 +16,7 @@ from arm4dof.envs.core.residual import ResidualPolicy
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, check_action
 from arm4dof.envs.gym.reaches import GOAL_FEATURES, PAPER_REACH, RandomReaches, goal_features, task_bump_m
 from arm4dof.envs.gym.task import reset_options
-from arm4dof.envs.render.human import HumanViewer, NoDisplayError, require_display
+from arm4dof.envs.render.human import HumanViewer, NoDisplayError, has_display, require_display
 from arm4dof.errors import UsageError
 
 __all__ = ["Arm4DOFEnvV1", "DIRECT_WEIGHTS", "RESIDUAL_WEIGHTS", "NoDisplayError"]
@@ -94,7 +94,10 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     | ``width``, ``height`` | 480, 480 | image size [px] |
     | ``camera_name``, ``camera_id`` | ``None`` | camera (at most one; default the ``"reach"`` camera) |
 
-    ``metadata["render_fps"]`` is the control rate, round(1 / (1 ms * frame_skip)).
+    ``metadata["render_fps"]`` is the control rate, round(1 / (1 ms * frame_skip)). An env's
+    ``metadata["render_modes"]`` lists ``"human"`` only where a window can open
+    (:func:`~arm4dof.envs.render.human.has_display`: GLFW initialises on the display), so Gymnasium's
+    ``check_env``, which renders every listed mode, passes headless; the class's lists it for ``gym.make``.
 
     ## Version History
     * v1: 100 Hz control (``frame_skip=10``), [-1, 1] actions, registered ``max_episode_steps``,
@@ -131,6 +134,8 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
                          reset_noise_scale=reset_noise_scale, normalize_action=True, tracking_weight=w[0],
                          energy_weight=w[1], effort_weight=w[2], render_mode=render_mode, width=width,
                          height=height, camera=camera, **PAPER_REACH)
+        if not has_display():  # after require_display, so render_mode="human" keeps it
+            self.metadata = {**self.metadata, "render_modes": [m for m in self.metadata["render_modes"] if m != "human"]}
         EzPickle.__init__(self, xml_file=xml_file, frame_skip=frame_skip, task=task, base_controller=base_controller,
                           residual_scale_nm=residual_scale_nm, action=action, settle_s=settle_s,
                           reset_noise_scale=reset_noise_scale, tracking_weight=tracking_weight,
