@@ -28,12 +28,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--base-controller", choices=sorted(controllers.CONTROLLERS), default="velocity",
                    help="criterion of the residual mode (default velocity)")
     p.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
-    p.add_argument("--steps", type=positive_int, default=200_000, help="training steps (default 200000)")
+    p.add_argument("--steps", type=positive_int, default=200_000,
+                   help="env steps to train at least (default 200000); PPO trains whole rollouts of 256 x --n-envs "
+                        "steps, SAC whole batch steps of --n-envs, so it rounds up; the outputs record the steps trained")
     p.add_argument("--n-envs", type=positive_int, default=16, help="training envs in one batch (default 16)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=positive_int, default=1, help="torch and batch threads (default 1)")
     p.add_argument("--eval-every", type=positive_int, default=50_000, metavar="N",
-                   help="evaluate the deterministic policy every N steps for the curve (default 50000)")
+                   help="evaluate the deterministic policy for the curve at the first batch step at or past each "
+                        "multiple of N steps (default 50000)")
     p.add_argument("--eval-episodes", type=positive_int, default=64, help="final evaluation reaches (default 64)")
     p.add_argument("--energy-weight", type=non_negative_float, default=None, metavar="W",
                    help="reward weight per joule (default: v1's, 50 /J residual, 0 direct)")
@@ -70,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         report.print_json(s, getattr(args, "json_out", None))
         return 0
-    print(f"{args.algo} {args.mode}: {args.steps} steps in {s['train_wall_s']:.0f} s; outputs in {args.out}")
+    print(f"{args.algo} {args.mode}: {s['steps']} steps (--steps {args.steps}, rounded up to whole "
+          f"{'rollouts' if args.algo == 'ppo' else 'batch steps'}) in {s['train_wall_s']:.0f} s; outputs in {args.out}")
     for name, row in {"policy": s["policy"], **s["baselines"]}.items():
         print(f"  {name:<20} final tip error {row['final_goal_error_m'] * 1e3:9.3f} mm  "
               f"tracking {row['mean_tracking_error_m'] * 1e3:8.3f} mm  energy {row['energy_j']:8.3f} J")

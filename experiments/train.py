@@ -75,6 +75,12 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
           eval_every: int = 50_000, eval_episodes: int = 64, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train, write the curve and the policy, evaluate; return the summary (also ``summary.json``).
 
+    ``steps`` is a request: SB3 trains whole batch steps of ``n_envs`` env steps, and PPO whole rollouts
+    of ``n_steps`` x ``n_envs`` (256 x 16 = 4096 by default), so the run ends at the first such multiple
+    at or past ``steps``. The summary's ``steps`` is what was trained (the model's ``num_timesteps``),
+    ``steps_requested`` the request. A curve point is taken at the first batch step at or past each
+    multiple of ``eval_every``, and its ``steps`` is the env steps trained by then.
+
     The curve and its baselines (``curve_baselines``) are on the curve's 32 reaches, the final
     evaluation and ``baselines`` on the evaluation's; ``steps_to_target`` is the first curve point
     that meets :func:`learned`.
@@ -110,7 +116,8 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
                                              env_kwargs=kw).items()}
     reference = "zero action" if mode == "residual" else "velocity controller"
     first = next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None)
-    summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": steps, "n_envs": n_envs, "seed": seed,
+    summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": int(model.num_timesteps),
+               "steps_requested": steps, "n_envs": n_envs, "seed": seed,
                "train_wall_s": train_s, "steps_to_target": first, "target_reached": learned(mode, final, base[reference]),
                "env_kwargs": kw, "policy": final, "baselines": base, "curve_baselines": on_curve,
                "hyperparameters": hp}

@@ -33,9 +33,12 @@ def test_vec_env_resets_ended_envs_in_the_same_step() -> None:
 def test_arm4dof_train_smoke(tmp_path, capsys) -> None:
     out = tmp_path / "run"
     status = main(["train", "--steps", "512", "--n-envs", "4", "--eval-every", "256", "--eval-episodes", "4",
-                   "--out", str(out), "--json"])
+                   "--out", str(out)])
     assert status == 0
-    summary = json.loads(capsys.readouterr().out)
+    summary = json.loads((out / "summary.json").read_text())
+    # PPO trains whole rollouts of 256 x 4 steps: 1024 trained for 512 asked, and every output says 1024
+    assert summary["steps"] == 1024 and summary["steps_requested"] == 512
+    assert "\nppo direct: 1024 steps (--steps 512, rounded up to whole rollouts) in" in capsys.readouterr().out
     assert {"zero action", "random action", "velocity controller"} <= set(summary["baselines"])
     assert summary["baselines"]["velocity controller"]["final_goal_error_m"] < 1e-3
     for name in ("curve.csv", "curve.png", "policy.zip", "vecnormalize.pkl", "summary.json"):
@@ -43,4 +46,4 @@ def test_arm4dof_train_smoke(tmp_path, capsys) -> None:
     rows = (out / "curve.csv").read_text().splitlines()
     assert rows[0].startswith("steps,wall_s,final_goal_error_m")
     steps = [int(r.split(",")[0]) for r in rows[1:]]  # every 256 steps, to the end of PPO's last rollout
-    assert steps == list(range(256, steps[-1] + 1, 256)) and steps[-1] >= 512
+    assert steps == list(range(256, 1025, 256))
