@@ -30,18 +30,24 @@ class ResidualPolicy:
     Args:
         controller: The criterion (its robot is the arm's).
         batch_size: B.
-        scale_nm: Torque of a full action (|a| = 1) per joint [N m], > 0.
+        scale_nm: Torque of a full action (|a| = 1) per joint [N m], > 0 and at most the largest joint
+            torque a motor can give (``robot.joint_torque_limit_nm``, h = 47.07 N m on the shipped arm):
+            beyond it a full correction saturates every motor.
 
     Raises:
-        UsageError: On a scale that is not a positive finite number.
+        UsageError: On a scale that is not a number in (0, h], naming ``residual_scale_nm``.
     """
 
     name = "residual"
 
     def __init__(self, controller: Controller, batch_size: int, scale_nm: float) -> None:
-        scale = float(scale_nm)
-        if not np.isfinite(scale) or scale <= 0:
-            raise UsageError(f"residual_scale_nm must be finite and > 0, got {scale_nm!r}")
+        limits = np.asarray(controller.robot.joint_torque_limit_nm, dtype=float)
+        limit = float(limits[np.isfinite(limits)].max()) if np.isfinite(limits).any() else np.inf
+        number = isinstance(scale_nm, (int, float, np.integer, np.floating)) and not isinstance(scale_nm, bool)
+        scale = float(scale_nm) if number else np.nan
+        if not (np.isfinite(scale) and 0 < scale <= limit):
+            raise UsageError(f"residual_scale_nm must be a number of N m in (0, {limit:.4g}] (the largest joint "
+                             f"torque of the motors), got {scale_nm!r}")
         self.controller, self.robot, self.scale_nm = controller, controller.robot, scale
         self.set(np.zeros((int(batch_size), self.robot.nv)))
 

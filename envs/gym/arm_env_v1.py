@@ -19,8 +19,10 @@ from arm4dof.envs.gym.task import reset_options
 from arm4dof.envs.render.human import HumanViewer, NoDisplayError, has_display, require_display
 from arm4dof.errors import UsageError
 
-__all__ = ["Arm4DOFEnvV1", "DIRECT_WEIGHTS", "RESIDUAL_WEIGHTS", "NoDisplayError"]
+__all__ = ["Arm4DOFEnvV1", "DIRECT_WEIGHTS", "RESIDUAL_WEIGHTS", "RESIDUAL_SCALE_NM", "NoDisplayError"]
 
+#: Default ``residual_scale_nm`` of the residual mode [N m].
+RESIDUAL_SCALE_NM = 10.0
 #: Default reward weights (tracking [1/m], energy [1/J], effort [-]) of the direct mode: 0.2 m of tip
 #: error costs 1 per step, a full voltage on every motor 0.04.
 DIRECT_WEIGHTS = (5.0, 0.0, 0.01)
@@ -85,7 +87,7 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     | ``frame_skip`` | 10 | physics steps per action: 100 Hz control, 1 kHz physics |
     | ``task`` | ``"paper"`` | ``"paper"`` or ``"random"`` |
     | ``base_controller`` | ``None`` | criterion of the residual mode (``controllers.CONTROLLERS``) |
-    | ``residual_scale_nm`` | 10.0 | torque of a full residual action per joint [N m] |
+    | ``residual_scale_nm`` | 10.0 | residual mode only: torque of a full action per joint, in (0, 47.07] [N m] |
     | ``action`` | ``"voltage"`` | direct mode: ``"voltage"`` or ``"torque"`` |
     | ``settle_s`` | 1.0 | time after T in ``info["n_steps"]`` and the reference table [s] |
     | ``reset_noise_scale`` | 0.0 | standard deviation of the noise on q0, qd0 |
@@ -110,7 +112,7 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     truncates_itself = False
 
     def __init__(self, *, xml_file: str | None = None, frame_skip: int = 10, task: str = "paper",
-                 base_controller: str | None = None, residual_scale_nm: float = 10.0, action: str = "voltage",
+                 base_controller: str | None = None, residual_scale_nm: float | None = None, action: str = "voltage",
                  settle_s: float = 1.0, reset_noise_scale: float = 0.0, tracking_weight: float | None = None,
                  energy_weight: float | None = None, effort_weight: float | None = None,
                  render_mode: str | None = None, width: int = 480, height: int = 480,
@@ -120,6 +122,10 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
             controllers.controller_class(base_controller)  # an unknown name raises here
             if action != "voltage":
                 raise UsageError("the residual mode's action is a torque correction: drop action=")
+            residual_scale_nm = RESIDUAL_SCALE_NM if residual_scale_nm is None else residual_scale_nm
+        elif residual_scale_nm is not None:
+            raise UsageError(f"residual_scale_nm is an option of the residual mode (give base_controller=...); "
+                             f"the direct mode has none, got residual_scale_nm={residual_scale_nm!r}")
         self.base_controller, self.residual_scale_nm = base_controller, residual_scale_nm
         defaults = RESIDUAL_WEIGHTS if base_controller else DIRECT_WEIGHTS
         given = (tracking_weight, energy_weight, effort_weight)
