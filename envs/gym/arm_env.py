@@ -159,6 +159,10 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     ## Version History
     * v1 (``Arm4DOF-v1``, :class:`~arm4dof.envs.gym.arm_env_v1.Arm4DOFEnvV1`): 100 Hz, [-1, 1] actions, registered
       ``max_episode_steps``, goal features, random reaches, a residual mode; v0 below is unchanged.
+      Since v1 exists, ``gymnasium.make("arm4dof:Arm4DOF-v0")`` emits Gymnasium's own
+      ``DeprecationWarning`` ("Arm4DOF-v0 is out of date"), as for any id with a newer version; v0's
+      numbers did not change. Where warnings are errors (pytest ``-W error``, ``simplefilter("error")``),
+      filter it: ``warnings.filterwarnings("ignore", ".*Arm4DOF-v0 is out of date", DeprecationWarning)``.
     * v0: Initial version (MuJoCo 4.0, Gymnasium 1.x, v5 conventions). Since arm4dof 0.2 the start
       noise is Gaussian with standard deviation ``reset_noise_scale`` (it was uniform), the
       campaigns' noise model; with the default 0 nothing changed.

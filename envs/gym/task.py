@@ -215,10 +215,15 @@ def _episode_steps(duration_s: float, settle_s: float, dt_s: float, timestep_s: 
         raise UsageError(f"duration_s must be at least one physics step ({timestep_s} s), got {duration_s!r} s")
     total_s = duration_s + settle_s
     n_steps = max(1, int(round(total_s / dt_s)))
-    physics_steps = n_steps * int(round(dt_s / timestep_s))
+    frame_skip = int(round(dt_s / timestep_s))
+    limit = f"an episode lasts at most {MAX_STEPS} physics steps ({MAX_STEPS * timestep_s:g} s)"
+    if frame_skip > MAX_STEPS:  # one control step alone is too long, whatever the episode's duration
+        raise UsageError(f"frame_skip = {frame_skip} makes one control step {dt_s:g} s ({frame_skip} physics "
+                         f"steps of {timestep_s} s); {limit}: choose a smaller frame_skip")
+    physics_steps = n_steps * frame_skip
     if physics_steps > MAX_STEPS:
-        raise UsageError(f"duration_s + settle_s = {total_s:g} s is {physics_steps:.3g} physics steps of "
-                         f"{timestep_s} s; an episode lasts at most {MAX_STEPS} ({MAX_STEPS * timestep_s:g} s)")
+        raise UsageError(f"duration_s + settle_s = {total_s:g} s is {n_steps} control steps of {dt_s:g} s "
+                         f"(frame_skip = {frame_skip}), {physics_steps:.3g} physics steps of {timestep_s} s; {limit}")
     return n_steps
 
 
