@@ -25,8 +25,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                                           "write the learning curve (CSV, PNG) and the policy, and evaluate it.")
     p.add_argument("--mode", choices=["direct", "residual"], default="direct",
                    help="direct: the action is the voltages; residual: a torque correction on --base-controller")
-    p.add_argument("--base-controller", choices=sorted(controllers.CONTROLLERS), default="velocity",
-                   help="criterion of the residual mode (default velocity)")
+    p.add_argument("--base-controller", choices=sorted(controllers.CONTROLLERS), default=None,
+                   help="criterion of the residual mode (default velocity); refused with --mode direct")
     p.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
     p.add_argument("--steps", type=positive_int, default=200_000,
                    help="env steps to train at least (default 200000); PPO trains whole rollouts of 256 x --n-envs "

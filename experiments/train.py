@@ -53,6 +53,16 @@ def _check_n_envs(n_envs: int, algo: str) -> None:
     check_num_envs(n_envs, rollout, what="n_envs")
 
 
+def _make_out(out: Path) -> None:
+    """Make the output directory ``out``, or :class:`UsageError` naming it (an existing file, say)."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"out (--out) must be a directory, and {out} is a file: give another path")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot make the output directory {out} (--out): {exc.strerror}") from None
+
+
 def _sb3():
     try:
         import stable_baselines3
@@ -71,7 +81,7 @@ def learned(mode: str, row: dict[str, float], reference: dict[str, float]) -> bo
 
 
 def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_envs: int = 16, seed: int = 0,
-          out: Path = Path("results/train"), base_controller: str = "velocity", nthread: int = 1,
+          out: Path = Path("results/train"), base_controller: str | None = None, nthread: int = 1,
           eval_every: int = 50_000, eval_episodes: int = 64, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train, write the curve and the policy, evaluate; return the summary (also ``summary.json``).
 
@@ -86,18 +96,23 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     that meets :func:`learned`.
 
     Raises:
-        UsageError: On a bad mode or algo, or ``n_envs`` that would not fit in the memory available.
+        UsageError: On a bad mode or algo, a base controller in the direct mode (the residual mode's default
+            is velocity), ``n_envs`` that would not fit in the memory available, or an ``out`` that is not
+            a directory and cannot be made one.
 
     ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
     training, the policy's evaluation and the zero and random baselines (:func:`baselines`).
     """
     if mode not in ("direct", "residual") or algo not in ALGOS:
         raise UsageError(f"mode must be direct or residual and algo one of {ALGOS}, got {mode!r}, {algo!r}")
+    if mode == "direct" and base_controller is not None:
+        raise UsageError(f"base_controller (--base-controller {base_controller}) is an option of the residual mode; "
+                         "the direct mode has none: drop it or give --mode residual")
+    bc = (base_controller or "velocity") if mode == "residual" else None
     _check_n_envs(n_envs, algo)
+    _make_out(out)
     sb3, torch = _sb3()
     torch.set_num_threads(max(1, nthread))
-    out.mkdir(parents=True, exist_ok=True)
-    bc = base_controller if mode == "residual" else None
     kw, hp = dict(env_kwargs or {}), HYPERPARAMETERS[algo]
     vec = _training_env(n_envs, seed, bc, nthread, kw, hp["gamma"])
     model = (sb3.PPO if algo == "ppo" else sb3.SAC)("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)

@@ -36,3 +36,45 @@ def test_train_refuses_n_envs_beyond_memory_before_writing(tmp_path, capsys) -> 
     err = capsys.readouterr().err
     assert "n_envs = 1000000000 envs at" in err and "GiB" in err and "choose a smaller n_envs" in err
     assert not out.exists()
+
+
+def test_residual_scale_nm_is_checked_in_both_modes_and_named() -> None:
+    for value in (-1.0, float("nan"), 3.0):  # the direct mode has no residual: a value would be ignored
+        with pytest.raises(UsageError, match="residual_scale_nm is an option of the residual mode"):
+            gym.make(ID, residual_scale_nm=value)
+    for value in (1e300, 47.08, 0.0, -1.0, float("nan"), float("inf"), "abc", True, [10.0]):
+        with pytest.raises(UsageError, match=r"residual_scale_nm must be a number of N m in \(0, 47\.07\]"):
+            gym.make(ID, base_controller="velocity", residual_scale_nm=value)
+    assert gym.make(ID, base_controller="velocity", residual_scale_nm=47.07).unwrapped.residual_scale_nm == 47.07
+    assert gym.make(ID, base_controller="velocity").unwrapped.residual_scale_nm == 10.0
+
+
+@pytest.mark.filterwarnings("ignore:.*out of date:DeprecationWarning")
+def test_a_huge_frame_skip_is_blamed_on_frame_skip() -> None:
+    """frame_skip = 1e9 makes one control step of 1e6 s; the 2 s episode is not 1e9 physics steps long."""
+    message = r"frame_skip = 1000000000 makes one control step 1e\+06 s \(1000000000 physics steps of 0\.001 s\)"
+    for make in (lambda: gym.make(ID, frame_skip=10**9), lambda: gym.make_vec(ID, 2, frame_skip=10**9),
+                 lambda: gym.make("arm4dof:Arm4DOF-v0", frame_skip=10**9)):
+        with pytest.raises(UsageError, match=message):
+            make().reset(seed=0)
+    env = gym.make(ID)
+    with pytest.raises(UsageError, match=r"duration_s \+ settle_s = 1e\+06 s is 100000000 control steps of 0\.01 s"):
+        env.reset(seed=0, options={"duration_s": 1e6 - 1})
+
+
+def test_train_refuses_a_base_controller_in_the_direct_mode(tmp_path, capsys) -> None:
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "run"
+    assert main(["train", "--mode", "direct", "--base-controller", "energy", "--steps", "1", "--n-envs", "1",
+                 "--eval-episodes", "1", "--out", str(out)]) == 2
+    assert "--base-controller energy) is an option of the residual mode" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_train_out_must_be_a_directory(tmp_path, capsys) -> None:
+    pytest.importorskip("stable_baselines3")
+    afile = tmp_path / "afile"
+    afile.write_text("mine\n")
+    assert main(["train", "--steps", "1", "--n-envs", "1", "--eval-episodes", "1", "--out", str(afile)]) == 2
+    assert f"out (--out) must be a directory, and {afile} is a file" in capsys.readouterr().err
+    assert afile.read_text() == "mine\n"
