@@ -29,8 +29,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="criterion of the residual mode (default velocity); refused with --mode direct")
     p.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
     p.add_argument("--steps", type=positive_int, default=200_000,
-                   help="env steps to train at least (default 200000); PPO trains whole rollouts of 256 x --n-envs "
-                        "steps, SAC whole batch steps of --n-envs, so it rounds up; the outputs record the steps trained")
+                   help="env steps to train at least (default 200000); PPO trains whole rollouts of 256 x "
+                        "--n-envs steps, SAC whole batch steps of --n-envs, so it rounds up; the outputs record "
+                        "the steps trained")
     p.add_argument("--n-envs", type=positive_int, default=16, help="training envs in one batch (default 16)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=positive_int, default=1, help="torch and batch threads (default 1)")

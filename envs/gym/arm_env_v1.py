@@ -141,7 +141,8 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
                          energy_weight=w[1], effort_weight=w[2], render_mode=render_mode, width=width,
                          height=height, camera=camera, **PAPER_REACH)
         if not has_display():  # after require_display, so render_mode="human" keeps it
-            self.metadata = {**self.metadata, "render_modes": [m for m in self.metadata["render_modes"] if m != "human"]}
+            modes = [m for m in self.metadata["render_modes"] if m != "human"]
+            self.metadata = {**self.metadata, "render_modes": modes}
         EzPickle.__init__(self, xml_file=xml_file, frame_skip=frame_skip, task=task, base_controller=base_controller,
                           residual_scale_nm=residual_scale_nm, action=action, settle_s=settle_s,
                           reset_noise_scale=reset_noise_scale, tracking_weight=tracking_weight,
