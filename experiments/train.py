@@ -39,6 +39,30 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 }
 
 
+#: Floats per env and step in PPO's rollout buffer (float32): the observation (31), the action (4),
+#: reward, episode start, value, log-probability, advantage and return.
+ROLLOUT_FLOATS = 31 + 4 + 6
+
+
+def _check_n_envs(n_envs: int, algo: str) -> None:
+    """Refuse, before anything is allocated or written, ``n_envs`` beyond the memory available: the batch's
+    :data:`~arm4dof.envs.gym.batched.BYTES_PER_ENV` plus, for PPO, its rollout of ``n_steps`` per env."""
+    from arm4dof.envs.gym.batched import check_num_envs
+
+    rollout = HYPERPARAMETERS["ppo"]["n_steps"] * ROLLOUT_FLOATS * 4 if algo == "ppo" else 0
+    check_num_envs(n_envs, rollout, what="n_envs")
+
+
+def _make_out(out: Path) -> None:
+    """Make the output directory ``out``, or :class:`UsageError` naming it (an existing file, say)."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"out (--out) must be a directory, and {out} is a file: give another path")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot make the output directory {out} (--out): {exc.strerror}") from None
+
+
 def _sb3():
     try:
         import stable_baselines3
@@ -57,23 +81,38 @@ def learned(mode: str, row: dict[str, float], reference: dict[str, float]) -> bo
 
 
 def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_envs: int = 16, seed: int = 0,
-          out: Path = Path("results/train"), base_controller: str = "velocity", nthread: int = 1,
+          out: Path = Path("results/train"), base_controller: str | None = None, nthread: int = 1,
           eval_every: int = 50_000, eval_episodes: int = 64, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train, write the curve and the policy, evaluate; return the summary (also ``summary.json``).
+
+    ``steps`` is a request: SB3 trains whole batch steps of ``n_envs`` env steps, and PPO whole rollouts
+    of ``n_steps`` x ``n_envs`` (256 x 16 = 4096 by default), so the run ends at the first such multiple
+    at or past ``steps``. The summary's ``steps`` is what was trained (the model's ``num_timesteps``),
+    ``steps_requested`` the request. A curve point is taken at the first batch step at or past each
+    multiple of ``eval_every``, and its ``steps`` is the env steps trained by then.
 
     The curve and its baselines (``curve_baselines``) are on the curve's 32 reaches, the final
     evaluation and ``baselines`` on the evaluation's; ``steps_to_target`` is the first curve point
     that meets :func:`learned`.
+
+    Raises:
+        UsageError: On a bad mode or algo, a base controller in the direct mode (the residual mode's default
+            is velocity), ``n_envs`` that would not fit in the memory available, or an ``out`` that is not
+            a directory and cannot be made one.
 
     ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
     training, the policy's evaluation and the zero and random baselines (:func:`baselines`).
     """
     if mode not in ("direct", "residual") or algo not in ALGOS:
         raise UsageError(f"mode must be direct or residual and algo one of {ALGOS}, got {mode!r}, {algo!r}")
+    if mode == "direct" and base_controller is not None:
+        raise UsageError(f"base_controller (--base-controller {base_controller}) is an option of the residual mode; "
+                         "the direct mode has none: drop it or give --mode residual")
+    bc = (base_controller or "velocity") if mode == "residual" else None
+    _check_n_envs(n_envs, algo)
+    _make_out(out)
     sb3, torch = _sb3()
     torch.set_num_threads(max(1, nthread))
-    out.mkdir(parents=True, exist_ok=True)
-    bc = base_controller if mode == "residual" else None
     kw, hp = dict(env_kwargs or {}), HYPERPARAMETERS[algo]
     vec = _training_env(n_envs, seed, bc, nthread, kw, hp["gamma"])
     model = (sb3.PPO if algo == "ppo" else sb3.SAC)("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)
@@ -92,7 +131,8 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
                                              env_kwargs=kw).items()}
     reference = "zero action" if mode == "residual" else "velocity controller"
     first = next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None)
-    summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": steps, "n_envs": n_envs, "seed": seed,
+    summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": int(model.num_timesteps),
+               "steps_requested": steps, "n_envs": n_envs, "seed": seed,
                "train_wall_s": train_s, "steps_to_target": first, "target_reached": learned(mode, final, base[reference]),
                "env_kwargs": kw, "policy": final, "baselines": base, "curve_baselines": on_curve,
                "hyperparameters": hp}
