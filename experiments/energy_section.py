@@ -42,8 +42,10 @@ def losses_sentence(metrics: Mapping[str, Mapping[str, Any]]) -> str:
     text = (f"By losses `{lo}` is the most economical ({losses_j(metrics[lo]):.3f} J) and `{hi}` the most "
             f"wasteful ({losses_j(metrics[hi]):.3f} J).")
     if e != lo and ke[e] > 0:
+        net = {n: metrics[n]["energy_balance"]["electrical_j"] + ke[n] for n in metrics}  # with no KE handed back
+        cause = "because" if min(net, key=net.get) != e else "while"
         text += (f" `{e}` draws the least electrical energy ({metrics[e]['energy_balance']['electrical_j']:.3f} J) "
-                 f"because {ke[e]:.3f} J of kinetic energy it started with flowed back into the supply.")
+                 f"{cause} {ke[e]:.3f} J of kinetic energy it started with flowed back into the supply.")
     return text
 
 

@@ -132,3 +132,6 @@ def test_the_losses_sentence_follows_the_numbers() -> None:
     assert text.startswith("By losses `b` is the most economical (1.600 J) and `a` the most wasteful (4.000 J).")
     assert "`a` draws the least electrical energy (-3.000 J) because 7.000 J" in text
     assert "draws" not in losses_sentence({"a": m(0.0, 0.0, 1.0, 0.0), "b": m(1.0, 0.0, 2.0, 0.0)})
+    # without the kinetic energy it handed back `a` would still draw the least: no "because"
+    text = losses_sentence({"a": m(-3.0, -0.5, 3.5, 0.5), "b": m(1.0, -1.0, 1.5, 0.1)})
+    assert "`a` draws the least electrical energy (-3.000 J) while 0.500 J" in text
