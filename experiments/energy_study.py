@@ -107,7 +107,7 @@ def random_states(n: int, seed: int = 0, *, model: mujoco.MjModel | None = None)
         data.qvel[:] = rng.normal(0.0, 1.0, model.nv)
         mujoco.mj_forward(model, data)
         states.append(State.from_data(robot, data))
-    state = State.stack(states) if hasattr(State, "stack") else _stack(states)
+    state = _stack(states)
     ref = Reference(x_m=state.tip_m.copy(), xd_m_s=rng.normal(0.0, 0.5, (n, 3)),
                     xdd_m_s2=rng.normal(0.0, 2.0, (n, 3)))
     return state, ref

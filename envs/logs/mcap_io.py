@@ -40,17 +40,28 @@ _READ_ERRORS = (McapError, ValueError, struct.error, EOFError, KeyError, IndexEr
                 MemoryError, RuntimeError, TypeError)
 
 
+def _recover_hint(path: Path) -> str:
+    return f"run 'arm4dof recover {path}' to save its intact chunks"
+
+
+def _damage_line(path: Path, found) -> str | None:
+    """One line naming the first damaged stretch of a :func:`~arm4dof.envs.logs.recovery.scan`
+    (and how many more), or None if it found none."""
+    from arm4dof.envs.logs.recovery import describe_damage
+
+    if not found.damage:
+        return None
+    more = f" and {len(found.damage) - 1} more" if len(found.damage) > 1 else ""
+    return (f"{path} is corrupt: {len(found.damage)} damaged stretch(es), at {describe_damage(found.damage[0])}"
+            f"{more}; {_recover_hint(path)}")
+
+
 def _corrupt(path: Path, exc: BaseException) -> McapFileError:
     """One line for a file the reader failed on: where its damage is, and what to do."""
-    from arm4dof.envs.logs.recovery import describe_damage, scan
+    from arm4dof.envs.logs.recovery import scan
 
-    damage = scan(path).damage
-    hint = f"run 'arm4dof recover {path}' to save its intact chunks"
-    if not damage:
-        return McapFileError(f"{path} is corrupt ({type(exc).__name__}: {exc}) although every chunk checks: {hint}")
-    more = f" and {len(damage) - 1} more" if len(damage) > 1 else ""
-    return McapFileError(f"{path} is corrupt: {len(damage)} damaged stretch(es), at {describe_damage(damage[0])}"
-                         f"{more}; {hint}")
+    return McapFileError(_damage_line(path, scan(path)) or f"{path} is corrupt ({type(exc).__name__}: {exc}) "
+                         f"although every chunk checks: {_recover_hint(path)}")
 
 
 #: A footer record's bytes: opcode, length and its three fields.
@@ -60,18 +71,13 @@ _FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
 def damage_report(path: str | Path) -> str | None:
     """One line on what :func:`~arm4dof.envs.logs.recovery.scan` finds damaged or repaired in a
     complete file (``inspect`` says what ``recover`` would), or None when it finds nothing."""
-    from arm4dof.envs.logs.recovery import describe_damage, scan
+    from arm4dof.envs.logs.recovery import scan
 
     p = check_mcap(path)
     found = scan(p)
-    hint = f"run 'arm4dof recover {p}' to save its intact chunks"
-    if found.damage:
-        more = f" and {len(found.damage) - 1} more" if len(found.damage) > 1 else ""
-        return (f"{p} is corrupt: {len(found.damage)} damaged stretch(es), at {describe_damage(found.damage[0])}"
-                f"{more}; {hint}")
-    if found.repairs:
-        return f"{p} is damaged but every record is whole: {'; '.join(found.repairs)}; {hint}"
-    return None
+    if found.repairs and not found.damage:
+        return f"{p} is damaged but every record is whole: {'; '.join(found.repairs)}; {_recover_hint(p)}"
+    return _damage_line(p, found)
 
 
 def check_mcap(path: str | Path) -> Path:
