@@ -5,8 +5,11 @@ that a signal handler raises there comes out of the call as a ``SystemError``, w
 isolates failures (a campaign's failing runs) would take for a failed run and carry on. So:
 
 * :func:`interrupts_raised` installs handlers that raise :class:`~arm4dof.errors.Interrupted`,
-  except inside numba's code, where they defer it and try again every :data:`RETRY_S` with a
-  ``SIGALRM`` timer until the main thread is out of it;
+  except while numba's code is on the main thread's stack (a kernel call's boxing, or a first
+  compilation, see :func:`in_numba`), where they defer it and try again every :data:`RETRY_S`
+  with a ``SIGALRM`` timer until the main thread is out of it. A signal during a fresh clone's
+  compilation therefore takes effect at a pause between two kernels' compilations, seconds
+  later rather than at once;
 * :func:`reraise_interrupt` is for ``except Exception`` blocks: it re-raises an interrupt that a
   ``SystemError`` wraps (from a handler that does not defer, such as Python's default SIGINT one).
 
@@ -28,21 +31,34 @@ from .errors import Interrupted
 __all__ = ["RETRY_S", "in_numba", "interrupt_cause", "interrupts_raised", "reraise_interrupt"]
 
 #: Interval of the retries of a deferred interrupt [s].
-RETRY_S = 0.002
+RETRY_S = 0.0005
 
 
-def _numba_dir() -> str | None:
-    spec = importlib.util.find_spec("numba")
+def _package_dir(name: str) -> str | None:
+    spec = importlib.util.find_spec(name)
     return str(Path(spec.origin).resolve().parent) if spec is not None and spec.origin else None
 
 
-_NUMBA_DIR = _numba_dir()
+_NUMBA_DIR = _package_dir("numba")
+#: numba's folder and llvmlite's: code in which a raised interrupt is unsafe (see :func:`in_numba`).
+_COMPILER_DIRS = tuple(d for d in (_NUMBA_DIR, _package_dir("llvmlite")) if d is not None)
 
 
 def in_numba(frame: FrameType | None) -> bool:
-    """Whether ``frame`` (a signal handler's) is numba's own Python code, where an exception
-    raised by the handler would come out of the kernel call as a ``SystemError``."""
-    return frame is not None and _NUMBA_DIR is not None and frame.f_code.co_filename.startswith(_NUMBA_DIR)
+    """Whether ``frame`` (a signal handler's) or any frame below it on the stack is numba's or
+    llvmlite's own Python code.
+
+    There an exception raised by the handler would come out of a kernel call as a
+    ``SystemError``, or, during a first compilation, unwind numba's compiler half-way (a later
+    call then fails with "no compiled object yet") or be caught by it and lost. A compilation
+    calls into the standard library and llvmlite, so the frame that the signal interrupts is often
+    not numba's own: the whole stack is looked at.
+    """
+    while frame is not None:
+        if frame.f_code.co_filename.startswith(_COMPILER_DIRS):
+            return True
+        frame = getattr(frame, "f_back", None)
+    return False
 
 
 def interrupt_cause(exc: BaseException) -> KeyboardInterrupt | None:
