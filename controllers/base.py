@@ -30,10 +30,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ControllerInputError, check_gain
-from .feedback import computed_torque, inverse_dynamics, joint_command
+from .feedback import inverse_dynamics, joint_command
 from .limits import (VELOCITY_LIMIT_GAIN_PER_S, add_cost, braking_deceleration, check_limit_options, clamp_acceleration,
                      limit_cost)
-from .motor import torque_to_voltage
+from .motor import command
 from .pseudoinverse import WeightedPinv
 from .reference import Reference
 from .robot import Robot
@@ -101,7 +101,7 @@ def consistent_velocity(pinv: WeightedPinv, robot: Robot, state: State, ref: Ref
     the reference, so that a run starts consistent with a reference not at rest (eq 90)."""
     w = np.eye(robot.nv) if weight is None else weight
     xd = ref.lagged_velocity(robot.model.opt.timestep)
-    return pinv.solve(state.jac, w, np.broadcast_to(xd, state.tip_m.shape)).x
+    return pinv.solve(state.jac, w, np.array(np.broadcast_to(xd, state.tip_m.shape))).x  # writeable, as every b
 
 
 class Controller:
@@ -201,18 +201,21 @@ class Controller:
         """
         ref = ref.broadcast(state.batch_size)
         res = self.resolve(state, ref)
-        torque = res.torque_nm
-        if torque is None:
+        clamped, clamp = None, self.robot.limits.any and self.limit_clamp
+        if res.torque_nm is not None:
+            torque = res.torque_nm
+        else:  # eq 53, and unless the clamp may change the torque, its voltages in the same pass
             kv, kq = (self.kv, self.kq) if res.track_joint else (0.0, 0.0)
-            torque = computed_torque(self.robot, state, res.qdd_rad_s2, res.qd_rad_s, res.q_rad, kv=kv, kq=kq)
-        clamped = None
-        if self.robot.limits.any and self.limit_clamp:
+            _, torque, voltage, applied, saturated = command(self.robot, state, qdd_r=res.qdd_rad_s2,
+                                                             qd_r=res.qd_rad_s, q_r=res.q_rad, kv=kv, kq=kq)
+        if clamp:
             torque, clamped = self._clamp(state, res, torque)
-        cmd = torque_to_voltage(self.robot, state, torque)
+        if clamp or res.torque_nm is not None:
+            _, _, voltage, applied, saturated = command(self.robot, state, torque_nm=torque)
         return ControlResult(
-            voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, torque_cmd_nm=torque,
+            voltage_v=voltage, torque_nm=applied, torque_cmd_nm=torque,
             q_ref_rad=res.q_rad, qd_ref_rad_s=res.qd_rad_s, qdd_ref_rad_s2=res.qdd_rad_s2,
-            criterion=res.criterion, damping=res.damping, saturated=cmd.saturated,
+            criterion=res.criterion, damping=res.damping, saturated=saturated,
             tip_error_m=ref.x_m - state.tip_m, limit_clamped=clamped,
         )
 
@@ -221,7 +224,7 @@ class Controller:
         next state would leave a range (eq 53's qdd* of :func:`~arm4dof.controllers.feedback.joint_command`, clipped,
         and the torque that realises it there), and where it was clipped ``(B,)``."""
         if res.torque_nm is None and res.track_joint:
-            qdd = joint_command(state, res.qdd_rad_s2, res.qd_rad_s, res.q_rad, kv=self.kv, kq=self.kq)
+            qdd = joint_command(self.robot, state, res.qdd_rad_s2, res.qd_rad_s, res.q_rad, kv=self.kv, kq=self.kq)
         else:
             qdd = res.qdd_rad_s2  # the acceleration the torque realises (eq 74 for the energy criteria)
         decel = braking_deceleration(self.robot.joint_torque_limit_nm, state.mass)

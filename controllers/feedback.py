@@ -1,4 +1,5 @@
-"""Tip feedback and eq 53, shared by every criterion, as compiled kernels over the batch.
+"""Tip feedback and eq 53, shared by every criterion, over the batch (eq 53 is computed by
+:func:`~arm4dof.controllers.motor.command`, in the kernel that also inverts the motors).
 
     xd*  = xd_ref(t - h/2) + k_x (x_ref - x)                       (velocity-level criteria)
     xdd* = xdd_ref + k_d (xd_ref(t - h/2) - xd) + k_p (x_ref - x)  (acceleration-level ones)
@@ -11,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .jit import kernel
+from .motor import command
 from .reference import Reference
 from .robot import Robot
 from .state import State
@@ -58,10 +60,11 @@ def inverse_dynamics(robot: Robot, state: State, qdd: NDArray) -> NDArray:
     return computed_torque(robot, state, qdd, state.qd, state.q, kv=0.0, kq=0.0)
 
 
-def joint_command(state: State, qdd_r: NDArray, qd_r: NDArray, q_r: NDArray, *, kv: float, kq: float) -> NDArray:
+def joint_command(robot: Robot, state: State, qdd_r: NDArray, qd_r: NDArray, q_r: NDArray, *, kv: float,
+                  kq: float) -> NDArray:
     """qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q), the joint acceleration eq 53 realises, ``(B, n)``
     [rad/s^2], for the joint reference tracked with gains k_v [1/s] and k_q [1/s^2]."""
-    return _joint_command(qdd_r, qd_r, state.qd, q_r, state.q, kv, kq)
+    return command(robot, state, qdd_r=qdd_r, qd_r=qd_r, q_r=q_r, kv=kv, kq=kq)[0]
 
 
 def computed_torque(robot: Robot, state: State, qdd_r: NDArray, qd_r: NDArray, q_r: NDArray, *,
@@ -69,31 +72,7 @@ def computed_torque(robot: Robot, state: State, qdd_r: NDArray, qd_r: NDArray, q
     """Eq 53 for the joint reference tracked with gains k_v [1/s] and k_q [1/s^2], ``(B, n)`` [N m].
 
         qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q),   Q_u = (M + h D) qdd* + qfrc_bias - qfrc_passive
+
+    (:func:`~arm4dof.controllers.motor.command` computes it, with the voltages of the control step.)
     """
-    return _computed_torque(state.mass, robot.h_damping, state.bias_nm, state.passive_nm, qdd_r, qd_r, state.qd,
-                            q_r, state.q, kv, kq)
-
-
-@kernel
-def _joint_command(qdd_r, qd_r, qd, q_r, q, kv, kq):
-    """:func:`joint_command` on the arrays."""
-    b, n = qdd_r.shape
-    qdd = np.empty((b, n))
-    for s in range(b):
-        for i in range(n):
-            qdd[s, i] = qdd_r[s, i] + kv * (qd_r[s, i] - qd[s, i]) + kq * (q_r[s, i] - q[s, i])
-    return qdd
-
-
-@kernel
-def _computed_torque(mass, h_damping, bias, passive, qdd_r, qd_r, qd, q_r, q, kv, kq):
-    """:func:`computed_torque`; ``h_damping`` is the diagonal of h D."""
-    b, n = qdd_r.shape
-    torque, qdd = np.empty((b, n)), _joint_command(qdd_r, qd_r, qd, q_r, q, kv, kq)
-    for s in range(b):
-        for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += mass[s, i, j] * qdd[s, j]
-            torque[s, i] = acc + h_damping[i] * qdd[s, i] + bias[s, i] - passive[s, i]
-    return torque
+    return command(robot, state, qdd_r=qdd_r, qd_r=qd_r, q_r=q_r, kv=kv, kq=kq)[1]

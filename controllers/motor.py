@@ -26,7 +26,7 @@ from .jit import kernel
 from .robot import Robot
 from .state import State
 
-__all__ = ["MotorCommand", "torque_to_voltage", "voltage_to_torque"]
+__all__ = ["MotorCommand", "NO_ARRAY", "command", "torque_to_voltage", "voltage_to_torque", "writeable_c"]
 
 
 @dataclass(slots=True)  # built every step: a slotted record, read-only by convention
@@ -62,33 +62,73 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
     Returns:
         The clipped voltages, the torque they will actually produce and saturation flags.
     """
-    at = state.layout.offsets(state.batch_size)
-    voltage, applied, saturated = _invert_motors(torque_nm, state.buffer, at.qd, at.current_a, robot.act_dof,
-                                                 robot.motor_constants)
-    return MotorCommand(voltage_v=voltage, torque_nm=applied, saturated=saturated)
+    cmd = command(robot, state, torque_nm=writeable_c(torque_nm))
+    return MotorCommand(voltage_v=cmd[2], torque_nm=cmd[3], saturated=cmd[4])
+
+
+#: The placeholder of an array a :func:`command` does not use (no rows).
+NO_ARRAY = np.empty((0, 0))
+
+
+def writeable_c(a: NDArray) -> NDArray:
+    """``a`` if it is a C-ordered, writeable float64 array, else such a copy: what the kernels here are
+    compiled for (numba compiles a kernel again for each other layout, dtype or read-only flag)."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=np.float64, order="C")
+
+
+def command(robot: Robot, state: State, *, qdd_r: NDArray = NO_ARRAY, qd_r: NDArray = NO_ARRAY,
+            q_r: NDArray = NO_ARRAY, kv: float = 0.0, kq: float = 0.0, torque_nm: NDArray = NO_ARRAY):
+    """The end of a control step in one compiled pass: eq 53's torque for the joint reference, unless
+    ``torque_nm`` is given, then the voltages that apply it.
+
+        qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q),   Q_u = (M + h D) qdd* + qfrc_bias - qfrc_passive
+        u = R (tau / (N K) - (1 - E) i) / E + K N qd     (tau = Q_u clipped to the current limit)
+
+    Arrays ``(B, n)`` float64, C-ordered and writeable (one compiled version of the kernel); an
+    array not used is :data:`NO_ARRAY`.
+
+    Returns:
+        ``(qdd*, Q_u, voltage, applied torque, saturated)``; ``qdd*`` has no rows when ``torque_nm``
+        is given, and ``Q_u`` is then ``torque_nm``.
+    """
+    return _command(state.buffer, state.layout.offsets(state.batch_size), robot.h_damping, qdd_r, qd_r, q_r,
+                    kv, kq, torque_nm, robot.act_dof, robot.motor_constants)
 
 
 @kernel
-def _invert_motors(tau_dof, buffer, qd_at, current_at, act_dof, motors):
-    """Voltages, applied torques and saturation flags ``(B, n_act)`` for joint torques ``tau_dof`` ``(B, nv)``.
-
-    The joint speeds and currents are read from a state buffer (fields starting at ``qd_at`` and
-    ``current_at``); motor a drives dof ``act_dof[a]``, and ``motors`` holds the robot's
-    :data:`~arm4dof.controllers.robot.MotorConstants` records.
-    """
-    b, nv, n = tau_dof.shape[0], tau_dof.shape[1], act_dof.shape[0]
+def _command(buffer, at, h_damping, qdd_r, qd_r, q_r, kv, kq, torque_in, act_dof, motors):
+    """:func:`command` on a state buffer (fields at the :class:`~arm4dof.controllers.layout.Offsets`
+    ``at``); motor a drives dof ``act_dof[a]``, ``motors`` holds the robot's
+    :data:`~arm4dof.controllers.robot.MotorConstants` records."""
+    nv, n = h_damping.shape[0], act_dof.shape[0]
+    given = torque_in.shape[0] > 0
+    b = torque_in.shape[0] if given else qdd_r.shape[0]
+    qdd = np.empty((0 if given else b, nv))
+    torque = torque_in if given else np.empty((b, nv))
     voltage, applied = np.empty((b, n)), np.empty((b, n))
     saturated = np.empty((b, n), dtype=np.bool_)
     for s in range(b):
+        if not given:
+            for i in range(nv):
+                qdd[s, i] = (qdd_r[s, i] + kv * (qd_r[s, i] - buffer[at.qd + s * nv + i])
+                             + kq * (q_r[s, i] - buffer[at.q + s * nv + i]))
+            for i in range(nv):
+                acc = 0.0
+                for j in range(nv):
+                    acc += buffer[at.mass + (s * nv + i) * nv + j] * qdd[s, j]
+                torque[s, i] = (acc + h_damping[i] * qdd[s, i] + buffer[at.bias_nm + s * nv + i]
+                                - buffer[at.passive_nm + s * nv + i])
         for a in range(n):
-            tau, qd, current = tau_dof[s, act_dof[a]], buffer[qd_at + s * nv + act_dof[a]], buffer[current_at + s * n + a]
+            tau, qd, current = torque[s, act_dof[a]], buffer[at.qd + s * nv + act_dof[a]], buffer[at.current_a + s * n + a]
             limit = motors[a].torque_limit_nm
             tau_lim = min(max(tau, -limit), limit)
             emf = motors[a].emf_v_per_rad_s * qd  # back-EMF K N qd (eq 11)
             u = motors[a].volts_per_nm * tau_lim - motors[a].carry_ohm * current + emf
             voltage[s, a], applied[s, a], u_clipped, _ = _apply(u, qd, current, motors, a)
             saturated[s, a] = u_clipped or tau_lim != tau
-    return voltage, applied, saturated
+    return qdd, torque, voltage, applied, saturated
 
 
 def voltage_to_torque(robot: Robot, state: State, voltage_v: NDArray) -> MotorCommand:

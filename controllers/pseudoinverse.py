@@ -109,7 +109,8 @@ class PinvSystem:
         kind, w = self.weight
         if kind == "inverse":
             return right_mul(mat, w)
-        return np.swapaxes(cho_solve(w, np.swapaxes(mat, 1, 2)), 1, 2)
+        # C order, as from right_mul: the kernels that read A then have one compiled version.
+        return np.ascontiguousarray(np.swapaxes(cho_solve(w, np.swapaxes(mat, 1, 2)), 1, 2))
 
     def _winv(self, v: NDArray) -> NDArray:
         """W^-1 v, ``(B, n)``."""

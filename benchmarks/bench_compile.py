@@ -1,0 +1,181 @@
+"""What numba's first compilation adds to a fresh clone: each command cold (empty cache), then warm.
+
+    python benchmarks/bench_compile.py [--tree DIR ...] [--repeats 2] [--commands NAME ...] [--list]
+
+Each package tree (default: the one this script belongs to; give several, e.g. a checkout of
+main and this one, for a before/after side by side: their runs are interleaved) is copied as
+a fresh clone has it (the files ``git ls-files`` lists, so no ``__pycache__`` and no cached
+kernels) into a temporary directory, and each command runs there as a new process: first cold
+(numba compiles every kernel the command reaches and writes its cache), then warm (the same
+command again, loading the cache). The extra first-run cost is cold minus warm, a median over
+``--repeats`` fresh copies. Raw ``mj_step`` and raw ``Batch.step`` are timed in this process
+as anchors. ``--list`` adds, per tree and command, numba's compile events of one cold run
+(seconds per compiled signature, nested compiles included in their caller's time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+from mujoco import batch as mjbatch
+
+HERE = Path(__file__).resolve().parent.parent
+COMMANDS = {
+    "run velocity": ["run", "--controller", "velocity", "--duration-s", "1"],
+    "run energy": ["run", "--controller", "energy", "--duration-s", "1"],
+    "paper --no-video": ["paper", "--no-video"],
+    "paper": ["paper"],
+}
+
+#: Runs the CLI in a child process with numba's compile events recorded; prints them as one JSON line.
+_LISTING = """
+import json, sys, time
+from numba.core import event
+rec = event.RecordingListener()
+event.register("numba:compile", rec)
+from arm4dof.experiments.cli import main
+try:
+    main(sys.argv[1:])
+except SystemExit:
+    pass
+starts, rows = {}, []
+for ts, ev in rec.buffer:
+    func = ev.data["dispatcher"].py_func
+    key = (func.__module__ + "." + func.__qualname__, str(ev.data.get("args")))
+    if ev.is_start:
+        starts[key] = ts
+    else:
+        start = starts.pop(key, ts)
+        rows.append((ts - start, *key, start, ts))
+print("COMPILES " + json.dumps(rows))
+"""
+
+
+def fresh_copy(tree: Path, root: Path) -> Path:
+    """Copy the files git tracks in ``tree`` to ``root/arm4dof``; return ``root`` (the PYTHONPATH)."""
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=tree, check=True, capture_output=True).stdout
+    dest = root / "arm4dof"
+    for name in files.decode().split("\0"):
+        if name and (tree / name).is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            (dest / name).write_bytes((tree / name).read_bytes())
+    return root
+
+
+def _child(pythonpath: Path, argv: list[str], cwd: Path) -> tuple[float, str]:
+    """Wall seconds and stdout of ``python ARGV`` in a new process; exits naming the failure."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env["PYTHONPATH"] = str(pythonpath)
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, *argv], cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(argv)} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
+    return wall, proc.stdout
+
+
+def cold_warm(tree: Path, args: list[str]) -> tuple[float, float]:
+    """Wall seconds of ``arm4dof ARGS`` on a fresh copy of ``tree``, cold then warm."""
+    with tempfile.TemporaryDirectory(prefix="arm4dof-fresh-") as tmp:
+        root = fresh_copy(tree, Path(tmp))
+        cwd = Path(tmp) / "cwd"
+        cwd.mkdir()
+        argv = ["-m", "arm4dof.experiments", *args]
+        return _child(root, argv, cwd)[0], _child(root, argv, cwd)[0]
+
+
+def compile_listing(tree: Path, args: list[str]) -> list[tuple[float, str, str, float, float]]:
+    """numba's compiles of one cold ``arm4dof ARGS`` on a fresh copy: (seconds, function, signature,
+    start, end), longest first."""
+    with tempfile.TemporaryDirectory(prefix="arm4dof-fresh-") as tmp:
+        root = fresh_copy(tree, Path(tmp))
+        cwd = Path(tmp) / "cwd"
+        cwd.mkdir()
+        out = _child(root, ["-c", _LISTING, *args], cwd)[1]
+    line = next(row for row in out.splitlines() if row.startswith("COMPILES "))
+    return sorted((tuple(row) for row in json.loads(line[len("COMPILES "):])), reverse=True)
+
+
+def raw_anchors() -> tuple[float, float]:
+    """µs per raw ``mj_step`` (one MjData) and per simulation of a raw ``Batch.step`` of 1024, 1 thread."""
+    from arm4dof.assets import load_model
+    model = load_model()
+    data = mujoco.MjData(model)
+    start = time.perf_counter()
+    for _ in range(2000):
+        mujoco.mj_step(model, data)
+    single = (time.perf_counter() - start) / 2000 * 1e6
+    b = mjbatch.Batch(model, 1024, 1, persistent=True)
+    b.forward()
+    start = time.perf_counter()
+    for _ in range(20):
+        b.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
+    return single, (time.perf_counter() - start) / 20 / 1024 * 1e6
+
+
+def compile_wall(rows: list[tuple[float, str, str, float, float]]) -> float:
+    """Seconds spent compiling: the union of the compile intervals (a nested compile counts once)."""
+    total, reach = 0.0, float("-inf")
+    for start, end in sorted((row[3], row[4]) for row in rows):
+        if end > reach:
+            total += end - max(start, reach)
+            reach = end
+    return total
+
+
+def print_listing(trees: list[Path], names: list[str]) -> None:
+    """The compile events of one cold run per tree and command, user kernels first."""
+    for name in names:
+        for tree in trees:
+            rows = compile_listing(tree, COMMANDS[name])
+            own = [r for r in rows if r[1].startswith("arm4dof.")]
+            print(f"\n{name} on {tree}: {len(own)} arm4dof kernel compiles ({len(rows)} with numba's own), "
+                  f"{compile_wall(rows):.2f} s compiling (nested compiles count in their caller's time too)")
+            for seconds, func, sig, *_ in own:
+                print(f"  {seconds:6.3f}  {func.removeprefix('arm4dof.')}  {sig[:90]}")
+
+
+def main() -> int:
+    """Copy the trees, time each command cold and warm, print the table with the raw anchors."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tree", type=Path, nargs="+", default=[HERE],
+                        help="git trees of the package to copy (default: this one); several are interleaved")
+    parser.add_argument("--repeats", type=int, default=2,
+                        help="fresh copies per command and tree (median); 0 with --list: the listing only")
+    parser.add_argument("--commands", nargs="+", choices=list(COMMANDS), default=list(COMMANDS),
+                        help="commands to time (default: all)")
+    parser.add_argument("--list", action="store_true", help="also list numba's compiles of one cold run")
+    args = parser.parse_args()
+    if args.repeats < (0 if args.list else 1):
+        parser.error("--repeats must be at least 1 (or 0 with --list)")
+    single, per_sim = raw_anchors()
+    print(f"anchors: raw mj_step {single:.2f} µs, raw Batch.step {per_sim:.2f} µs/sim (1024, 1 thread)")
+    if args.repeats:
+        print(f"medians over {args.repeats} fresh copies\n"
+              f"{'command':<18} {'tree':<30} {'cold [s]':>9} {'warm [s]':>9} {'extra [s]':>10}")
+    for name in args.commands if args.repeats else ():
+        times = {tree: ([], []) for tree in args.tree}
+        for _ in range(args.repeats):
+            for tree, (cold, warm) in times.items():
+                c, w = cold_warm(tree, COMMANDS[name])
+                cold.append(c)
+                warm.append(w)
+        for tree, (cold, warm) in times.items():
+            c, w = statistics.median(cold), statistics.median(warm)
+            print(f"{name:<18} {str(tree)[-30:]:<30} {c:>9.2f} {w:>9.2f} {c - w:>10.2f}", flush=True)
+    if args.list:
+        print_listing(args.tree, args.commands)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
