@@ -107,9 +107,10 @@ def sym3_inverse(a: NDArray) -> NDArray:
     return _sym3_inverse(np.asarray(a, dtype=float))[0]
 
 
-def gram3_inverse(a: NDArray, jac: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+def gram3_inverse(a: NDArray, jac: NDArray, bound: float = 1.0) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """``G = A J^T`` for ``(B, 3, n)`` A and J whose product is symmetric (``A = J W^-1``), its
-    closed-form inverse (as :func:`sym3_inverse`) and ``tr(G^-1)``, in one compiled pass.
+    closed-form inverse (as :func:`sym3_inverse`), ``tr(G^-1)`` and where ``bound tr(G^-1)`` is
+    not inside (0, 1) (NaN included: the pseudoinverse's near-singularity test), in one compiled pass.
 
         G = A J^T,  G^-1 = adj(G) / det(G)
 
@@ -117,7 +118,7 @@ def gram3_inverse(a: NDArray, jac: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """
     if a.ndim != 3 or a.shape[1] != 3 or a.shape != jac.shape:
         raise ValueError(f"gram3_inverse takes two (B, 3, n), got {a.shape} and {jac.shape}")
-    return _gram3_inverse(a, jac)
+    return _gram3_inverse(a, jac, float(bound))
 
 
 @kernel
@@ -144,10 +145,11 @@ def _sym3_inverse(g):
 
 
 @kernel
-def _gram3_inverse(a, jac):
+def _gram3_inverse(a, jac, bound):
     """:func:`gram3_inverse`."""
     b, m, n = a.shape
     gram, inv, trace = np.empty((b, 3, 3)), np.empty((b, 3, 3)), np.empty(b)
+    outside = np.empty(b, dtype=np.bool_)
     for s in range(b):
         for i in range(3):
             for j in range(i + 1):
@@ -156,7 +158,9 @@ def _gram3_inverse(a, jac):
                     acc += a[s, i, k] * jac[s, j, k]
                 gram[s, i, j] = gram[s, j, i] = acc
         _sym3_inverse_into(gram, inv, trace, s)
-    return gram, inv, trace
+        scaled = trace[s] * bound
+        outside[s] = not (scaled > 0.0 and scaled < 1.0)
+    return gram, inv, trace, outside
 
 
 def half_quadratic(x: NDArray, weight: NDArray) -> NDArray:

@@ -70,17 +70,17 @@ class PinvSystem:
         self.jac, self.weight = jac, weight
         self.a = self.right_winv(jac)
         self.damping = np.zeros(b)
-        if m == 3:  # a 3-D task: the inner matrix, its inverse and trace in one compiled pass
-            self.inner, inverse, trace = gram3_inverse(self.a, jac)
+        # sigma^2 >= 1 / tr(inner^-1): rows past the threshold need no eigenvalues. A rounded
+        # singular inner can come out indefinite, with a trace <= 0 (or NaN): near as well.
+        if m == 3:  # a 3-D task: the inner matrix, its inverse and the test in one compiled pass
+            self.inner, inverse, _, near = gram3_inverse(self.a, jac, threshold**2)
             factor = ("inverse", inverse)
         else:
             # Only the lower triangle is read (factor, eigvalsh): no symmetrisation needed.
             self.inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
             factor = self._inner_factor(self.inner)
-            trace = self._trace_inverse(factor)
-        # sigma^2 >= 1 / tr(inner^-1): rows past the threshold need no eigenvalues. A rounded
-        # singular inner can come out indefinite, with a trace <= 0 (or NaN): near as well.
-        near = _near_singular(trace, threshold**2)
+            bound = self._trace_inverse(factor) * threshold**2
+            near = ~((bound > 0.0) & (bound < 1.0))
         if near.any():
             sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
             ratio = np.clip(sigma / threshold, 0.0, 1.0)
@@ -130,17 +130,6 @@ class PinvSystem:
         kind, mat = self.factor
         x, lam = _solve(self.a, self.jac, mat, kind == "lower_inverse", rhs, winv_c)
         return PinvResult(x=x, damping=self.damping, multiplier=lam, inner=self.inner)
-
-
-@kernel
-def _near_singular(trace, threshold_sq):
-    """Members whose bound ``tr(inner^-1) threshold^2`` is not inside (0, 1) (NaN included):
-    only there can sigma be below the threshold."""
-    near = np.empty(trace.shape[0], dtype=np.bool_)
-    for s in range(trace.shape[0]):
-        bound = trace[s] * threshold_sq
-        near[s] = not (bound > 0.0 and bound < 1.0)
-    return near
 
 
 #: ``winv_c`` of :func:`_solve` without a linear cost.

@@ -65,12 +65,20 @@ def test_gram3_inverse_is_the_weighted_gram_matrix_its_inverse_and_trace():
     rng = np.random.default_rng(5)
     jac, w = rng.normal(size=(B, 3, 4)), spd(rng, 4)[0]
     a = jac @ np.linalg.inv(w)
-    gram, inv, trace = gram3_inverse(a, jac)
+    gram, inv, trace, outside = gram3_inverse(a, jac)
     expected = a @ np.swapaxes(jac, 1, 2)
     np.testing.assert_allclose(gram, expected, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(gram, np.swapaxes(gram, 1, 2))  # mirrored exactly
     np.testing.assert_allclose(inv, np.linalg.inv(expected), rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(trace, np.trace(np.linalg.inv(expected), axis1=1, axis2=2), rtol=1e-9)
+    np.testing.assert_array_equal(outside, ~((trace > 0) & (trace < 1)))
+
+
+def test_gram3_inverse_flags_where_the_scaled_trace_leaves_the_unit_interval():
+    jac = np.zeros((4, 3, 4))
+    jac[:, [0, 1, 2], [0, 1, 2]] = [[1.0], [0.5], [1e-9], [np.nan]]  # G = diag(s^2): tr(G^-1) = 3 / s^2
+    outside = gram3_inverse(jac, jac, bound=0.25)[3]
+    np.testing.assert_array_equal(outside, [False, True, True, True])  # 0.75, 3, huge, NaN
 
 
 def test_gram3_inverse_refuses_other_shapes():
