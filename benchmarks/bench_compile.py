@@ -10,7 +10,8 @@ kernels) into a temporary directory, and each command runs there as a new proces
 command again, loading the cache). The extra first-run cost is cold minus warm, a median over
 ``--repeats`` fresh copies. Raw ``mj_step`` and raw ``Batch.step`` are timed in this process
 as anchors. ``--list`` adds, per tree and command, numba's compile events of one cold run
-(seconds per compiled signature, nested compiles included in their caller's time).
+(CPU seconds of the compiling thread per compiled signature, nested compiles included in their
+caller's time; CPU time, unlike wall time, hardly changes when other processes load the machine).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -40,23 +42,25 @@ COMMANDS = {
 _LISTING = """
 import json, sys, time
 from numba.core import event
-rec = event.RecordingListener()
-event.register("numba:compile", rec)
+
+class Listener(event.Listener):  # CPU seconds of this thread: steadier than wall time on a loaded machine
+    def __init__(self):
+        self.rows, self.starts = [], {}
+    def on_start(self, ev):
+        self.starts[id(ev.data["dispatcher"]), str(ev.data.get("args"))] = time.thread_time()
+    def on_end(self, ev):
+        func, args = ev.data["dispatcher"], str(ev.data.get("args"))
+        start, end = self.starts.pop((id(func), args)), time.thread_time()
+        self.rows.append((end - start, func.py_func.__module__ + "." + func.py_func.__qualname__, args, start, end))
+
+listener = Listener()
+event.register("numba:compile", listener)
 from arm4dof.experiments.cli import main
 try:
     main(sys.argv[1:])
 except SystemExit:
     pass
-starts, rows = {}, []
-for ts, ev in rec.buffer:
-    func = ev.data["dispatcher"].py_func
-    key = (func.__module__ + "." + func.__qualname__, str(ev.data.get("args")))
-    if ev.is_start:
-        starts[key] = ts
-    else:
-        start = starts.pop(key, ts)
-        rows.append((ts - start, *key, start, ts))
-print("COMPILES " + json.dumps(rows))
+print("COMPILES " + json.dumps(listener.rows))
 """
 
 
@@ -71,26 +75,31 @@ def fresh_copy(tree: Path, root: Path) -> Path:
     return root
 
 
-def _child(pythonpath: Path, argv: list[str], cwd: Path) -> tuple[float, str]:
-    """Wall seconds and stdout of ``python ARGV`` in a new process; exits naming the failure."""
+def _child(pythonpath: Path, argv: list[str], cwd: Path) -> tuple[float, float, str]:
+    """Wall and CPU (user + system) seconds and stdout of ``python ARGV`` in a new process; exits
+    naming the failure. CPU time is the steadier figure on a loaded machine."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
     env["PYTHONPATH"] = str(pythonpath)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.run([sys.executable, *argv], cwd=cwd, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(argv)} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
-    return wall, proc.stdout
+    return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, proc.stdout
 
 
-def cold_warm(tree: Path, args: list[str]) -> tuple[float, float]:
-    """Wall seconds of ``arm4dof ARGS`` on a fresh copy of ``tree``, cold then warm."""
+def cold_warm(tree: Path, args: list[str]) -> tuple[float, float, float, float]:
+    """Wall and CPU seconds of ``arm4dof ARGS`` on a fresh copy of ``tree``: cold wall, warm wall,
+    cold CPU, warm CPU."""
     with tempfile.TemporaryDirectory(prefix="arm4dof-fresh-") as tmp:
         root = fresh_copy(tree, Path(tmp))
         cwd = Path(tmp) / "cwd"
         cwd.mkdir()
         argv = ["-m", "arm4dof.experiments", *args]
-        return _child(root, argv, cwd)[0], _child(root, argv, cwd)[0]
+        cold, warm = _child(root, argv, cwd), _child(root, argv, cwd)
+        return cold[0], warm[0], cold[1], warm[1]
 
 
 def compile_listing(tree: Path, args: list[str]) -> list[tuple[float, str, str, float, float]]:
@@ -100,7 +109,7 @@ def compile_listing(tree: Path, args: list[str]) -> list[tuple[float, str, str, 
         root = fresh_copy(tree, Path(tmp))
         cwd = Path(tmp) / "cwd"
         cwd.mkdir()
-        out = _child(root, ["-c", _LISTING, *args], cwd)[1]
+        out = _child(root, ["-c", _LISTING, *args], cwd)[2]
     line = next(row for row in out.splitlines() if row.startswith("COMPILES "))
     return sorted((tuple(row) for row in json.loads(line[len("COMPILES "):])), reverse=True)
 
@@ -123,7 +132,7 @@ def raw_anchors() -> tuple[float, float]:
 
 
 def compile_wall(rows: list[tuple[float, str, str, float, float]]) -> float:
-    """Seconds spent compiling: the union of the compile intervals (a nested compile counts once)."""
+    """CPU seconds spent compiling: the union of the compile intervals (a nested compile counts once)."""
     total, reach = 0.0, float("-inf")
     for start, end in sorted((row[3], row[4]) for row in rows):
         if end > reach:
@@ -139,7 +148,7 @@ def print_listing(trees: list[Path], names: list[str]) -> None:
             rows = compile_listing(tree, COMMANDS[name])
             own = [r for r in rows if r[1].startswith("arm4dof.")]
             print(f"\n{name} on {tree}: {len(own)} arm4dof kernel compiles ({len(rows)} with numba's own), "
-                  f"{compile_wall(rows):.2f} s compiling (nested compiles count in their caller's time too)")
+                  f"{compile_wall(rows):.2f} CPU s compiling (nested compiles count in their caller's time too)")
             for seconds, func, sig, *_ in own:
                 print(f"  {seconds:6.3f}  {func.removeprefix('arm4dof.')}  {sig[:90]}")
 
@@ -160,18 +169,20 @@ def main() -> int:
     single, per_sim = raw_anchors()
     print(f"anchors: raw mj_step {single:.2f} µs, raw Batch.step {per_sim:.2f} µs/sim (1024, 1 thread)")
     if args.repeats:
-        print(f"medians over {args.repeats} fresh copies\n"
-              f"{'command':<18} {'tree':<30} {'cold [s]':>9} {'warm [s]':>9} {'extra [s]':>10}")
+        print(f"medians over {args.repeats} fresh copies; extra = cold - warm, wall and CPU (user + system)\n"
+              f"{'command':<18} {'tree':<30} {'cold [s]':>9} {'warm [s]':>9} {'extra [s]':>10} "
+              f"{'CPU cold':>9} {'CPU warm':>9} {'CPU extra':>10}")
     for name in args.commands if args.repeats else ():
-        times = {tree: ([], []) for tree in args.tree}
+        times = {tree: [] for tree in args.tree}
         for _ in range(args.repeats):
-            for tree, (cold, warm) in times.items():
-                c, w = cold_warm(tree, COMMANDS[name])
-                cold.append(c)
-                warm.append(w)
-        for tree, (cold, warm) in times.items():
-            c, w = statistics.median(cold), statistics.median(warm)
-            print(f"{name:<18} {str(tree)[-30:]:<30} {c:>9.2f} {w:>9.2f} {c - w:>10.2f}", flush=True)
+            for tree, rows in times.items():
+                rows.append(cold_warm(tree, COMMANDS[name]))
+        for tree, rows in times.items():
+            c, w, cc, cw = (statistics.median(column) for column in zip(*rows))
+            extra = statistics.median(r[0] - r[1] for r in rows)
+            cpu_extra = statistics.median(r[2] - r[3] for r in rows)
+            print(f"{name:<18} {str(tree)[-30:]:<30} {c:>9.2f} {w:>9.2f} {extra:>10.2f} {cc:>9.2f} {cw:>9.2f} "
+                  f"{cpu_extra:>10.2f}", flush=True)
     if args.list:
         print_listing(args.tree, args.commands)
     return 0
