@@ -1,0 +1,183 @@
+"""Compile the kernels a command needs in a second process while the command runs (fresh clone only).
+
+On a fresh clone numba compiles each kernel the first time a process calls it, one after
+another, and caches it (:mod:`~arm4dof.controllers.jit`). :func:`background` starts, when a
+kernel that the named criteria need is missing from that cache, one helper process that
+compiles them in the reverse of the order a run first calls them, each with the one signature
+a run uses (the manifest ``kernels.json`` beside this file). The run compiles from the front,
+the helper from the back; each loads from numba's cache whatever the other has written by
+then (numba writes an entry atomically and reads the index at each load), so on two cores
+they meet about halfway. Nothing changes in what is computed: the helper only fills the cache
+the run would have filled, and a kernel it has not reached yet the run compiles itself.
+
+The manifest is the first-call order and the argument types of one cold run of each
+criterion (``python -m arm4dof.controllers.precompile --write``); ``tests/test_precompile.py``
+checks that it still names every kernel a run compiles, with the signature it uses.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+MANIFEST = Path(__file__).with_name("kernels.json")
+#: Set to 0 in the environment to start no helper process.
+SWITCH = "ARM4DOF_PRECOMPILE"
+_SCALARS = {"float64": 0.0, "int64": 0, "bool": False}
+
+
+def argument_spec(ty) -> list[Any]:
+    """A JSON description of one numba argument type, from which :func:`sample` rebuilds a value."""
+    from numba.core import types
+    from numba.np.numpy_support import as_dtype
+    if isinstance(ty, types.Array):
+        dtype = as_dtype(ty.dtype)
+        descr = dtype.descr if dtype.fields else dtype.str
+        return ["array", descr, bool(dtype.isalignedstruct), ty.ndim, ty.layout, not ty.mutable]
+    if isinstance(ty, types.NamedUniTuple):
+        cls = ty.instance_class
+        return ["namedtuple", cls.__module__, cls.__qualname__, ty.count, str(ty.dtype)]
+    if str(ty) in _SCALARS:
+        return ["scalar", str(ty)]
+    raise TypeError(f"no argument spec for numba type {ty}")
+
+
+def sample(spec: list[Any]) -> Any:
+    """A value of the numba type :func:`argument_spec` described (contents zero)."""
+    kind = spec[0]
+    if kind == "array":
+        descr, aligned, ndim, layout, readonly = spec[1:]
+        dtype = np.dtype([tuple(f) for f in descr] if isinstance(descr, list) else descr, align=aligned)
+        value = np.zeros((1,) * ndim, dtype=dtype, order="F" if layout == "F" else "C")
+        value.setflags(write=not readonly)
+        return value
+    if kind == "namedtuple":
+        cls = getattr(importlib.import_module(spec[1]), spec[2])
+        return cls(*([_SCALARS[spec[4]]] * spec[3]))
+    return _SCALARS[spec[1]]
+
+
+def load_manifest() -> dict[str, list[list[Any]]]:
+    """``{criterion: [[module, kernel, [argument specs]], ...]}`` in first-call order (empty if unreadable)."""
+    try:
+        return json.loads(MANIFEST.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def needed(criteria: Sequence[str]) -> list[list[Any]]:
+    """The manifest's kernels of ``criteria``, each once, in the order a run of them first calls them."""
+    manifest, seen, out = load_manifest(), set(), []
+    for name in criteria:
+        for entry in manifest.get(name, []):
+            key = json.dumps(entry)
+            if key not in seen:
+                seen.add(key)
+                out.append(entry)
+    return out
+
+
+def _dispatcher(entry: list[Any]):
+    """The numba dispatcher a manifest entry names."""
+    return getattr(importlib.import_module(entry[0]), entry[1])
+
+
+def is_cached(entry: list[Any]) -> bool:
+    """Whether numba's cache holds this kernel's index file (not a proof that the signature is in it)."""
+    try:
+        return os.path.exists(_dispatcher(entry)._cache._cache_file._index_path)
+    except Exception:  # a numba without these internals: say cached, so that nothing is started
+        return True
+
+
+def compile_entries(entries: list[list[Any]]) -> None:
+    """Compile (or load from the cache) each entry with its signature, in the given order."""
+    import numba
+    for entry in entries:
+        _dispatcher(entry).compile(tuple(numba.typeof(sample(spec)) for spec in entry[2]))
+
+
+@contextlib.contextmanager
+def background(criteria: Sequence[str]) -> Iterator[subprocess.Popen | None]:
+    """Within the block, a helper process compiles the kernels of ``criteria`` from the back of their
+    first-call order when any of them is not cached yet (and :data:`SWITCH` is not 0); on leaving, it is stopped (SIGINT: numba removes
+    a half-written entry). Yields the process, or None when nothing needed compiling."""
+    entries = [] if os.environ.get(SWITCH, "1") == "0" else needed(criteria)
+    proc = None
+    if entries and not all(is_cached(e) for e in entries):
+        proc = subprocess.Popen([sys.executable, "-m", "arm4dof.controllers.precompile", *criteria],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        yield proc
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def capture(criterion: str) -> list[list[Any]]:
+    """The kernels a 2-step ``arm4dof run`` of ``criterion`` compiles, in first-call order (run this in a
+    process whose numba cache is empty, e.g. with ``NUMBA_CACHE_DIR`` set to a new directory)."""
+    from numba.core import event
+
+    from arm4dof.experiments.cli import main
+    order: list[list[Any]] = []
+
+    class _Listener(event.Listener):
+        def on_start(self, ev):
+            func = ev.data["dispatcher"]
+            if func.py_func.__module__.startswith("arm4dof."):
+                order.append([func.py_func.__module__, func.py_func.__name__,
+                              [argument_spec(t) for t in ev.data["args"]]])
+
+        def on_end(self, ev):
+            pass
+
+    with event.install_listener("numba:compile", _Listener()), open(os.devnull, "w") as sink, \
+            contextlib.redirect_stdout(sink):
+        main(["run", "--controller", criterion, "--duration-s", "0.002"])
+    return order
+
+
+def _main(argv: list[str]) -> int:
+    """``--write``: capture every criterion in a child process each and write the manifest; else compile
+    the kernels of the criteria named, from the back (the helper of :func:`background`)."""
+    if argv[:1] == ["--write"]:
+        import tempfile
+
+        from arm4dof.controllers import CONTROLLERS
+        manifest = {}
+        for name in CONTROLLERS:
+            with tempfile.TemporaryDirectory() as cache:
+                out = subprocess.run([sys.executable, "-m", "arm4dof.controllers.precompile", "--capture", name],
+                                     env={**os.environ, "NUMBA_CACHE_DIR": cache}, check=True,
+                                     capture_output=True, text=True).stdout
+            manifest[name] = json.loads(out.splitlines()[-1])
+        MANIFEST.write_text(json.dumps(manifest, indent=1) + "\n")
+        return 0
+    if argv[:1] == ["--capture"]:
+        print(json.dumps(capture(argv[1])))
+        return 0
+    try:
+        os.nice(5)  # the run itself comes first
+        compile_entries(needed(argv)[::-1])
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))
