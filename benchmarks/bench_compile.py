@@ -1,11 +1,12 @@
 """What numba's first compilation adds to a fresh clone: each command cold (empty cache), then warm.
 
-    python benchmarks/bench_compile.py [--tree DIR ...] [--repeats 2] [--commands NAME ...] [--list]
+    python benchmarks/bench_compile.py [--tree DIR[@KEY=VALUE,...] ...] [--repeats 2] [--commands NAME ...] [--list]
 
 Each package tree (default: the one this script belongs to; give several, e.g. a checkout of
 main and this one, for a before/after side by side: their runs are interleaved) is copied as
 a fresh clone has it (the files ``git ls-files`` lists, so no ``__pycache__`` and no cached
-kernels) into a temporary directory, and each command runs there as a new process: first cold
+kernels) into a temporary directory (``DIR@ARM4DOF_PRECOMPILE=0`` runs that tree with the variable
+set: here, without the helper process of :mod:`arm4dof.controllers.precompile`), and each command runs there as a new process: first cold
 (numba compiles every kernel the command reaches and writes its cache), then warm (the same
 command again, loading the cache). The extra first-run cost is cold minus warm, a median over
 ``--repeats`` fresh copies. Raw ``mj_step`` and raw ``Batch.step`` are timed in this process
@@ -75,11 +76,20 @@ def fresh_copy(tree: Path, root: Path) -> Path:
     return root
 
 
-def _child(pythonpath: Path, argv: list[str], cwd: Path) -> tuple[float, float, str]:
-    """Wall and CPU (user + system) seconds and stdout of ``python ARGV`` in a new process; exits
-    naming the failure. CPU time is the steadier figure on a loaded machine."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-    env["PYTHONPATH"] = str(pythonpath)
+def parse_tree(text: str) -> tuple[Path, dict[str, str]]:
+    """``DIR`` or ``DIR@KEY=VALUE,...``: a tree and the environment variables its runs get."""
+    path, _, assignments = text.partition("@")
+    env = dict(item.split("=", 1) for item in assignments.split(",") if "=" in item)
+    if assignments and len(env) != len(assignments.split(",")):
+        raise argparse.ArgumentTypeError(f"expected DIR@KEY=VALUE,..., got {text!r}")
+    return Path(path), env
+
+
+def _child(pythonpath: Path, argv: list[str], cwd: Path, extra_env: dict[str, str]) -> tuple[float, float, str]:
+    """Wall and CPU (user + system, waited-for children included) seconds and stdout of ``python ARGV``
+    in a new process; exits naming the failure. CPU time is the steadier figure on a loaded machine."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "ARM4DOF_"))}
+    env.update(extra_env, PYTHONPATH=str(pythonpath))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.run([sys.executable, *argv], cwd=cwd, env=env, capture_output=True, text=True)
@@ -90,26 +100,26 @@ def _child(pythonpath: Path, argv: list[str], cwd: Path) -> tuple[float, float, 
     return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, proc.stdout
 
 
-def cold_warm(tree: Path, args: list[str]) -> tuple[float, float, float, float]:
+def cold_warm(tree: tuple[Path, dict[str, str]], args: list[str]) -> tuple[float, float, float, float]:
     """Wall and CPU seconds of ``arm4dof ARGS`` on a fresh copy of ``tree``: cold wall, warm wall,
     cold CPU, warm CPU."""
     with tempfile.TemporaryDirectory(prefix="arm4dof-fresh-") as tmp:
-        root = fresh_copy(tree, Path(tmp))
+        root = fresh_copy(tree[0], Path(tmp))
         cwd = Path(tmp) / "cwd"
         cwd.mkdir()
         argv = ["-m", "arm4dof.experiments", *args]
-        cold, warm = _child(root, argv, cwd), _child(root, argv, cwd)
+        cold, warm = _child(root, argv, cwd, tree[1]), _child(root, argv, cwd, tree[1])
         return cold[0], warm[0], cold[1], warm[1]
 
 
-def compile_listing(tree: Path, args: list[str]) -> list[tuple[float, str, str, float, float]]:
-    """numba's compiles of one cold ``arm4dof ARGS`` on a fresh copy: (seconds, function, signature,
-    start, end), longest first."""
+def compile_listing(tree: tuple[Path, dict[str, str]], args: list[str]) -> list[tuple[float, str, str, float, float]]:
+    """numba's compiles in one cold ``arm4dof ARGS`` process on a fresh copy (not its helper's, if any):
+    (seconds, function, signature, start, end), longest first."""
     with tempfile.TemporaryDirectory(prefix="arm4dof-fresh-") as tmp:
-        root = fresh_copy(tree, Path(tmp))
+        root = fresh_copy(tree[0], Path(tmp))
         cwd = Path(tmp) / "cwd"
         cwd.mkdir()
-        out = _child(root, ["-c", _LISTING, *args], cwd)[2]
+        out = _child(root, ["-c", _LISTING, *args], cwd, tree[1])[2]
     line = next(row for row in out.splitlines() if row.startswith("COMPILES "))
     return sorted((tuple(row) for row in json.loads(line[len("COMPILES "):])), reverse=True)
 
@@ -141,13 +151,19 @@ def compile_wall(rows: list[tuple[float, str, str, float, float]]) -> float:
     return total
 
 
-def print_listing(trees: list[Path], names: list[str]) -> None:
+def label(tree: tuple[Path, dict[str, str]]) -> str:
+    """A tree's name in the tables: its last path parts and its variables."""
+    extra = ",".join(f"{k}={v}" for k, v in tree[1].items())
+    return (str(tree[0])[-30 + len(extra) + 1:] + "@" + extra) if extra else str(tree[0])[-30:]
+
+
+def print_listing(trees: list[tuple[Path, dict[str, str]]], names: list[str]) -> None:
     """The compile events of one cold run per tree and command, user kernels first."""
     for name in names:
         for tree in trees:
             rows = compile_listing(tree, COMMANDS[name])
             own = [r for r in rows if r[1].startswith("arm4dof.")]
-            print(f"\n{name} on {tree}: {len(own)} arm4dof kernel compiles ({len(rows)} with numba's own), "
+            print(f"\n{name} on {label(tree)}: {len(own)} arm4dof kernel compiles ({len(rows)} with numba's own), "
                   f"{compile_wall(rows):.2f} CPU s compiling (nested compiles count in their caller's time too)")
             for seconds, func, sig, *_ in own:
                 print(f"  {seconds:6.3f}  {func.removeprefix('arm4dof.')}  {sig[:90]}")
@@ -156,8 +172,9 @@ def print_listing(trees: list[Path], names: list[str]) -> None:
 def main() -> int:
     """Copy the trees, time each command cold and warm, print the table with the raw anchors."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tree", type=Path, nargs="+", default=[HERE],
-                        help="git trees of the package to copy (default: this one); several are interleaved")
+    parser.add_argument("--tree", type=parse_tree, nargs="+", default=[(HERE, {})], metavar="DIR[@KEY=VALUE,...]",
+                        help="git trees of the package to copy (default: this one), each with environment "
+                             "variables for its runs (e.g. DIR@ARM4DOF_PRECOMPILE=0); several are interleaved")
     parser.add_argument("--repeats", type=int, default=2,
                         help="fresh copies per command and tree (median); 0 with --list: the listing only")
     parser.add_argument("--commands", nargs="+", choices=list(COMMANDS), default=list(COMMANDS),
@@ -173,15 +190,15 @@ def main() -> int:
               f"{'command':<18} {'tree':<30} {'cold [s]':>9} {'warm [s]':>9} {'extra [s]':>10} "
               f"{'CPU cold':>9} {'CPU warm':>9} {'CPU extra':>10}")
     for name in args.commands if args.repeats else ():
-        times = {tree: [] for tree in args.tree}
+        times = [(tree, []) for tree in args.tree]
         for _ in range(args.repeats):
-            for tree, rows in times.items():
+            for tree, rows in times:
                 rows.append(cold_warm(tree, COMMANDS[name]))
-        for tree, rows in times.items():
+        for tree, rows in times:
             c, w, cc, cw = (statistics.median(column) for column in zip(*rows))
             extra = statistics.median(r[0] - r[1] for r in rows)
             cpu_extra = statistics.median(r[2] - r[3] for r in rows)
-            print(f"{name:<18} {str(tree)[-30:]:<30} {c:>9.2f} {w:>9.2f} {extra:>10.2f} {cc:>9.2f} {cw:>9.2f} "
+            print(f"{name:<18} {label(tree):<30} {c:>9.2f} {w:>9.2f} {extra:>10.2f} {cc:>9.2f} {cw:>9.2f} "
                   f"{cpu_extra:>10.2f}", flush=True)
     if args.list:
         print_listing(args.tree, args.commands)

@@ -41,7 +41,7 @@ def argument_spec(ty) -> list[Any]:
     from numba.np.numpy_support import as_dtype
     if isinstance(ty, types.Array):
         dtype = as_dtype(ty.dtype)
-        descr = dtype.descr if dtype.fields else dtype.str
+        descr = [list(field) for field in dtype.descr] if dtype.fields else dtype.str
         return ["array", descr, bool(dtype.isalignedstruct), ty.ndim, ty.layout, not ty.mutable]
     if isinstance(ty, types.NamedUniTuple):
         cls = ty.instance_class
@@ -57,7 +57,10 @@ def sample(spec: list[Any]) -> Any:
     if kind == "array":
         descr, aligned, ndim, layout, readonly = spec[1:]
         dtype = np.dtype([tuple(f) for f in descr] if isinstance(descr, list) else descr, align=aligned)
-        value = np.zeros((1,) * ndim, dtype=dtype, order="F" if layout == "F" else "C")
+        if layout == "A":  # every second element of a (3, ...) block: contiguous neither way
+            value = np.zeros((3,) * ndim, dtype=dtype)[(slice(None, None, 2),) * ndim]
+        else:
+            value = np.zeros((1,) * ndim, dtype=dtype, order=layout)
         value.setflags(write=not readonly)
         return value
     if kind == "namedtuple":
@@ -67,11 +70,23 @@ def sample(spec: list[Any]) -> Any:
 
 
 def load_manifest() -> dict[str, list[list[Any]]]:
-    """``{criterion: [[module, kernel, [argument specs]], ...]}`` in first-call order (empty if unreadable)."""
+    """``{criterion: [[module, kernel, [argument specs]], ...]}`` in first-call order (empty if unreadable).
+
+    The file holds each kernel once (``"kernels"``: ``"module:kernel"`` -> its argument specs) and each
+    criterion's first-call order of them (``"order"``)."""
     try:
-        return json.loads(MANIFEST.read_text())
-    except (OSError, ValueError):
+        data = json.loads(MANIFEST.read_text())
+        return {name: [[*key.split(":"), data["kernels"][key]] for key in keys] for name, keys in data["order"].items()}
+    except (OSError, ValueError, KeyError, TypeError):
         return {}
+
+
+def write_manifest(manifest: dict[str, list[list[Any]]]) -> None:
+    """Write :func:`load_manifest`'s mapping to :data:`MANIFEST`, one kernel a line."""
+    kernels = {f"{m}:{k}": spec for entries in manifest.values() for m, k, spec in entries}
+    order = {name: [f"{m}:{k}" for m, k, _ in entries] for name, entries in manifest.items()}
+    lines = ",\n".join(f"  {json.dumps(key)}: {json.dumps(spec)}" for key, spec in kernels.items())
+    MANIFEST.write_text('{"kernels": {\n' + lines + '\n },\n "order": ' + json.dumps(order, indent=1) + "}\n")
 
 
 def needed(criteria: Sequence[str]) -> list[list[Any]]:
@@ -166,7 +181,7 @@ def _main(argv: list[str]) -> int:
                                      env={**os.environ, "NUMBA_CACHE_DIR": cache}, check=True,
                                      capture_output=True, text=True).stdout
             manifest[name] = json.loads(out.splitlines()[-1])
-        MANIFEST.write_text(json.dumps(manifest, indent=1) + "\n")
+        write_manifest(manifest)
         return 0
     if argv[:1] == ["--capture"]:
         print(json.dumps(capture(argv[1])))
