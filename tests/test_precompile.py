@@ -99,3 +99,14 @@ def test_the_helper_loads_or_compiles_every_entry_it_is_given():
     for module, name, specs in entries[-2:]:
         dispatcher = getattr(__import__(module, fromlist=[name]), name)
         assert tuple(numba.typeof(precompile.sample(s)) for s in specs) in dispatcher.signatures
+
+
+def test_a_missing_or_malformed_manifest_starts_nothing(monkeypatch, tmp_path):
+    bad = tmp_path / "kernels.json"
+    for text in (None, "not json", '{"order": {"velocity": ["x:y"]}}', '{"kernels": {}, "order": {"velocity": ["x:y"]}}'):
+        if text is not None:
+            bad.write_text(text)
+        monkeypatch.setattr(precompile, "MANIFEST", bad)
+        assert precompile.needed(["velocity"]) == []
+        with precompile.background(["velocity"]) as proc:
+            assert proc is None
