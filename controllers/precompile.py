@@ -6,12 +6,13 @@ kernel that the named criteria need is missing from that cache, one helper proce
 compiles them in the reverse of the order a run first calls them, each with the one signature
 a run uses (the manifest ``kernels.json`` beside this file). The run compiles from the front,
 the helper from the back; each loads from numba's cache whatever the other has written by
-then (numba writes an entry atomically and reads the index at each load), so on two cores
-they meet about halfway. Nothing changes in what is computed: the helper only fills the cache
+then (numba writes an entry atomically and reads the index at each load), so on two free
+cores they meet about halfway. On a busy machine (no CPU free by the load average) no helper
+is started: it would only compete with the run. Nothing changes in what is computed: the helper only fills the cache
 the run would have filled, and a kernel it has not reached yet the run compiles itself.
 
 The manifest is the first-call order and the argument types of one cold run of each
-criterion (``python -m arm4dof.controllers.precompile --write``); ``tests/test_precompile.py``
+criterion (``python -m arm4dof.experiments.kernel_manifest`` writes it); ``tests/test_precompile.py``
 checks that it still names every kernel a run compiles, with the signature it uses.
 """
 
@@ -121,14 +122,24 @@ def compile_entries(entries: list[list[Any]]) -> None:
         _dispatcher(entry).compile(tuple(numba.typeof(sample(spec)) for spec in entry[2]))
 
 
+def core_free() -> bool:
+    """Whether the 1-minute load average leaves a CPU free: without one the helper's compiles only compete
+    with the run's (measured: the first run slower by 2-4 s at a load of 4 on 2 CPUs)."""
+    try:
+        return os.getloadavg()[0] <= (os.cpu_count() or 1) - 1
+    except OSError:  # no load average on this platform
+        return False
+
+
 @contextlib.contextmanager
 def background(criteria: Sequence[str]) -> Iterator[subprocess.Popen | None]:
     """Within the block, a helper process compiles the kernels of ``criteria`` from the back of their
-    first-call order when any of them is not cached yet (and :data:`SWITCH` is not 0); on leaving, it is stopped (SIGINT: numba removes
+    first-call order when any of them is not cached yet, a CPU is free (:func:`core_free`) and :data:`SWITCH`
+    is not 0; on leaving, it is stopped (SIGINT: numba removes
     a half-written entry). Yields the process, or None when nothing needed compiling."""
     entries = [] if os.environ.get(SWITCH, "1") == "0" else needed(criteria)
     proc = None
-    if entries and not all(is_cached(e) for e in entries):
+    if entries and core_free() and not all(is_cached(e) for e in entries):
         proc = subprocess.Popen([sys.executable, "-m", "arm4dof.controllers.precompile", *criteria],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -143,49 +154,8 @@ def background(criteria: Sequence[str]) -> Iterator[subprocess.Popen | None]:
                 proc.wait()
 
 
-def capture(criterion: str) -> list[list[Any]]:
-    """The kernels a 2-step ``arm4dof run`` of ``criterion`` compiles, in first-call order (run this in a
-    process whose numba cache is empty, e.g. with ``NUMBA_CACHE_DIR`` set to a new directory)."""
-    from numba.core import event
-
-    from arm4dof.experiments.cli import main
-    order: list[list[Any]] = []
-
-    class _Listener(event.Listener):
-        def on_start(self, ev):
-            func = ev.data["dispatcher"]
-            if func.py_func.__module__.startswith("arm4dof."):
-                order.append([func.py_func.__module__, func.py_func.__name__,
-                              [argument_spec(t) for t in ev.data["args"]]])
-
-        def on_end(self, ev):
-            pass
-
-    with event.install_listener("numba:compile", _Listener()), open(os.devnull, "w") as sink, \
-            contextlib.redirect_stdout(sink):
-        main(["run", "--controller", criterion, "--duration-s", "0.002"])
-    return order
-
-
 def _main(argv: list[str]) -> int:
-    """``--write``: capture every criterion in a child process each and write the manifest; else compile
-    the kernels of the criteria named, from the back (the helper of :func:`background`)."""
-    if argv[:1] == ["--write"]:
-        import tempfile
-
-        from arm4dof.controllers import CONTROLLERS
-        manifest = {}
-        for name in CONTROLLERS:
-            with tempfile.TemporaryDirectory() as cache:
-                out = subprocess.run([sys.executable, "-m", "arm4dof.controllers.precompile", "--capture", name],
-                                     env={**os.environ, "NUMBA_CACHE_DIR": cache}, check=True,
-                                     capture_output=True, text=True).stdout
-            manifest[name] = json.loads(out.splitlines()[-1])
-        write_manifest(manifest)
-        return 0
-    if argv[:1] == ["--capture"]:
-        print(json.dumps(capture(argv[1])))
-        return 0
+    """Compile the kernels of the criteria named, from the back (the helper of :func:`background`)."""
     try:
         os.nice(5)  # the run itself comes first
         compile_entries(needed(argv)[::-1])

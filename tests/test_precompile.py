@@ -53,7 +53,7 @@ def test_every_kernel_a_run_calls_has_one_signature_and_it_is_the_manifests(comp
                 listed[f"{module}:{name}"].append(spec)
     many = {k: v for k, v in compiled.items() if len(v) > 1}
     assert not many, f"kernels compiled more than once: {sorted(many)}"
-    # Regenerate with: python -m arm4dof.controllers.precompile --write. (A kernel only kernels call, such as
+    # Regenerate with: python -m arm4dof.experiments.kernel_manifest. (A kernel only kernels call, such as
     # motor._apply, is listed from a cold run; loaded from the cache with its caller, it shows no signature.)
     assert {k: listed.get(k) for k in compiled} == compiled
     assert all(len(v) == 1 for v in listed.values())
@@ -84,7 +84,19 @@ def test_no_helper_when_everything_is_cached_or_when_switched_off(monkeypatch):
         assert proc is None
 
 
+def test_no_helper_when_no_cpu_is_free(monkeypatch):
+    monkeypatch.setattr(precompile, "is_cached", lambda entry: False)
+    monkeypatch.delenv(precompile.SWITCH, raising=False)
+    monkeypatch.setattr(precompile.os, "getloadavg", lambda: (float(precompile.os.cpu_count()), 0.0, 0.0))
+    assert not precompile.core_free()
+    with precompile.background(["velocity"]) as proc:
+        assert proc is None
+    monkeypatch.setattr(precompile.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert precompile.core_free() == (precompile.os.cpu_count() > 1)
+
+
 def test_a_cold_cache_starts_the_helper_and_leaving_the_block_stops_it(monkeypatch):
+    monkeypatch.setattr(precompile, "core_free", lambda: True)
     monkeypatch.setattr(precompile, "is_cached", lambda entry: False)
     monkeypatch.delenv(precompile.SWITCH, raising=False)
     with precompile.background(["velocity"]) as proc:
