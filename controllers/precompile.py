@@ -31,7 +31,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 MANIFEST = Path(__file__).with_name("kernels.json")
-#: Set to 0 in the environment to start no helper process.
+#: In the environment: 0 starts no helper process, 1 starts it whatever the load; unset, only when a CPU is free.
 SWITCH = "ARM4DOF_PRECOMPILE"
 _SCALARS = {"float64": 0.0, "int64": 0, "bool": False}
 
@@ -134,12 +134,13 @@ def core_free() -> bool:
 @contextlib.contextmanager
 def background(criteria: Sequence[str]) -> Iterator[subprocess.Popen | None]:
     """Within the block, a helper process compiles the kernels of ``criteria`` from the back of their
-    first-call order when any of them is not cached yet, a CPU is free (:func:`core_free`) and :data:`SWITCH`
-    is not 0; on leaving, it is stopped (SIGINT: numba removes
+    first-call order when any of them is not cached yet and a CPU is free (:func:`core_free`), or whatever
+    the load with :data:`SWITCH` at 1 (never at 0); on leaving, it is stopped (SIGINT: numba removes
     a half-written entry). Yields the process, or None when nothing needed compiling."""
-    entries = [] if os.environ.get(SWITCH, "1") == "0" else needed(criteria)
+    switch = os.environ.get(SWITCH, "")
+    entries = [] if switch == "0" else needed(criteria)
     proc = None
-    if entries and core_free() and not all(is_cached(e) for e in entries):
+    if entries and (switch == "1" or core_free()) and not all(is_cached(e) for e in entries):
         proc = subprocess.Popen([sys.executable, "-m", "arm4dof.controllers.precompile", *criteria],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -91,6 +91,9 @@ def test_no_helper_when_no_cpu_is_free(monkeypatch):
     assert not precompile.core_free()
     with precompile.background(["velocity"]) as proc:
         assert proc is None
+    monkeypatch.setenv(precompile.SWITCH, "1")  # whatever the load
+    with precompile.background(["velocity"]) as proc:
+        assert proc is not None
     monkeypatch.setattr(precompile.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert precompile.core_free() == (precompile.os.cpu_count() > 1)
 
