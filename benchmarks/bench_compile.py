@@ -5,12 +5,12 @@
 Each package tree (default: the one this script belongs to; give several, e.g. a checkout of
 main and this one, for a before/after side by side: their runs are interleaved) is copied as
 a fresh clone has it (the files ``git ls-files`` lists, so no ``__pycache__`` and no cached
-kernels) into a temporary directory (``DIR@ARM4DOF_PRECOMPILE=0`` runs that tree with the variable
-set: here, without the helper process of :mod:`arm4dof.controllers.precompile`), and each command runs there as a new process: first cold
+kernels) into a temporary directory (``DIR@KEY=VALUE`` runs that tree with the variable set, e.g.
+``DIR@NUMBA_OPT=0``), and each command runs there as a new process: first cold
 (numba compiles every kernel the command reaches and writes its cache), then warm (the same
 command again, loading the cache). The extra first-run cost is cold minus warm, a median over
 ``--repeats`` fresh copies. Raw ``mj_step`` and raw ``Batch.step`` are timed in this process
-as anchors. ``--list`` adds, per tree and command, numba's compile events of one cold run
+as anchors, before and after the figures. ``--list`` adds, per tree and command, numba's compile events of one cold run
 (CPU seconds of the compiling thread per compiled signature, nested compiles included in their
 caller's time; CPU time, unlike wall time, hardly changes when other processes load the machine).
 """
@@ -113,7 +113,7 @@ def cold_warm(tree: tuple[Path, dict[str, str]], args: list[str]) -> tuple[float
 
 
 def compile_listing(tree: tuple[Path, dict[str, str]], args: list[str]) -> list[tuple[float, str, str, float, float]]:
-    """numba's compiles in one cold ``arm4dof ARGS`` process on a fresh copy (not its helper's, if any):
+    """numba's compiles in one cold ``arm4dof ARGS`` process on a fresh copy:
     (seconds, function, signature, start, end), longest first."""
     with tempfile.TemporaryDirectory(prefix="arm4dof-fresh-") as tmp:
         root = fresh_copy(tree[0], Path(tmp))
@@ -139,6 +139,13 @@ def raw_anchors() -> tuple[float, float]:
     for _ in range(20):
         b.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
     return single, (time.perf_counter() - start) / 20 / 1024 * 1e6
+
+
+def print_anchors(when: str) -> None:
+    """Print :func:`raw_anchors`, measured now, ``when`` (before or after) the figures."""
+    single, per_sim = raw_anchors()
+    print(f"anchors {when}: raw mj_step {single:.2f} µs, raw Batch.step {per_sim:.2f} µs/sim (1024, 1 thread)",
+          flush=True)
 
 
 def compile_wall(rows: list[tuple[float, str, str, float, float]]) -> float:
@@ -174,7 +181,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tree", type=parse_tree, nargs="+", default=[(HERE, {})], metavar="DIR[@KEY=VALUE,...]",
                         help="git trees of the package to copy (default: this one), each with environment "
-                             "variables for its runs (e.g. DIR@ARM4DOF_PRECOMPILE=0); several are interleaved")
+                             "variables for its runs (e.g. DIR@NUMBA_OPT=0); several are interleaved")
     parser.add_argument("--repeats", type=int, default=2,
                         help="fresh copies per command and tree (median); 0 with --list: the listing only")
     parser.add_argument("--commands", nargs="+", choices=list(COMMANDS), default=list(COMMANDS),
@@ -183,8 +190,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.repeats < (0 if args.list else 1):
         parser.error("--repeats must be at least 1 (or 0 with --list)")
-    single, per_sim = raw_anchors()
-    print(f"anchors: raw mj_step {single:.2f} µs, raw Batch.step {per_sim:.2f} µs/sim (1024, 1 thread)")
+    print_anchors("before")
     if args.repeats:
         print(f"medians over {args.repeats} fresh copies; extra = cold - warm, wall and CPU (user + system)\n"
               f"{'command':<18} {'tree':<30} {'cold [s]':>9} {'warm [s]':>9} {'extra [s]':>10} "
@@ -202,6 +208,7 @@ def main() -> int:
                   f"{cpu_extra:>10.2f}", flush=True)
     if args.list:
         print_listing(args.tree, args.commands)
+    print_anchors("after")  # the load drifts over a long run: anchors on both sides of the figures
     return 0
 
 

@@ -112,16 +112,6 @@ def _interrupted(prefix: str, exc: KeyboardInterrupt) -> int:
     return 128 + signum
 
 
-def _compile_beside(args: argparse.Namespace) -> contextlib.AbstractContextManager:
-    """For ``paper`` and ``run``, :func:`arm4dof.controllers.precompile.background` with the criteria they run
-    (a helper process compiles their kernels on a fresh clone); a no-op for the other commands."""
-    criteria = {"run": [getattr(args, "controller", None)], "paper": ["all"]}.get(args.command)
-    if criteria is None:
-        return contextlib.nullcontext()
-    from arm4dof.controllers import CONTROLLERS, precompile
-    return precompile.background(list(CONTROLLERS) if criteria == ["all"] else criteria)
-
-
 def _run(argv: Sequence[str] | None) -> int:
     """Parse and run; map each failure the user can act on to one stderr line and its status."""
     try:
@@ -135,8 +125,7 @@ def _run(argv: Sequence[str] | None) -> int:
         return _exit_code(exc)
     prefix = f"arm4dof {args.command}"
     try:
-        with _compile_beside(args):
-            return _dispatch(args)
+        return _dispatch(args)
     except Arm4dofError as exc:
         print(f"{prefix}: error: {_one_line(exc)}", file=sys.stderr)
         return int(exc.exit_status)
