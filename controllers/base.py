@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ControllerInputError, check_gain
-from .feedback import inverse_dynamics, joint_command
+from .feedback import inverse_dynamics
 from .limits import (VELOCITY_LIMIT_GAIN_PER_S, add_cost, braking_deceleration, check_limit_options, clamp_acceleration,
                      limit_cost)
 from .motor import command
@@ -201,32 +201,30 @@ class Controller:
         """
         ref = ref.broadcast(state.batch_size)
         res = self.resolve(state, ref)
-        clamped, clamp = None, self.robot.limits.any and self.limit_clamp
-        if res.torque_nm is not None:
-            torque = res.torque_nm
-        else:  # eq 53, and unless the clamp may change the torque, its voltages in the same pass
+        clamp = self.robot.limits.any and self.limit_clamp
+        if res.torque_nm is None:  # eq 53, and unless the clamp may change the torque, its voltages in the same pass
             kv, kq = (self.kv, self.kq) if res.track_joint else (0.0, 0.0)
-            _, torque, voltage, applied, saturated = command(self.robot, state, qdd_r=res.qdd_rad_s2,
-                                                             qd_r=res.qd_rad_s, q_r=res.q_rad, kv=kv, kq=kq)
+            step = command(self.robot, state, qdd_r=res.qdd_rad_s2, qd_r=res.qd_rad_s, q_r=res.q_rad, kv=kv, kq=kq,
+                           invert=not clamp)
+            torque, qdd = step.torque_cmd_nm, (step.qdd_rad_s2 if res.track_joint else res.qdd_rad_s2)
+        else:  # qdd: the acceleration the torque realises (eq 74 for the energy criteria)
+            step, torque, qdd = None, res.torque_nm, res.qdd_rad_s2
+        clamped = None
         if clamp:
-            torque, clamped = self._clamp(state, res, torque)
-        if clamp or res.torque_nm is not None:
-            _, _, voltage, applied, saturated = command(self.robot, state, torque_nm=torque)
+            torque, clamped = self._clamp(state, qdd, torque)
+        if step is None or clamp:
+            step = command(self.robot, state, torque_nm=torque)
         return ControlResult(
-            voltage_v=voltage, torque_nm=applied, torque_cmd_nm=torque,
+            voltage_v=step.voltage_v, torque_nm=step.torque_nm, torque_cmd_nm=torque,
             q_ref_rad=res.q_rad, qd_ref_rad_s=res.qd_rad_s, qdd_ref_rad_s2=res.qdd_rad_s2,
-            criterion=res.criterion, damping=res.damping, saturated=saturated,
+            criterion=res.criterion, damping=res.damping, saturated=step.saturated,
             tip_error_m=ref.x_m - state.tip_m, limit_clamped=clamped,
         )
 
-    def _clamp(self, state: State, res: Resolution, torque: NDArray) -> tuple[NDArray, NDArray]:
-        """The torque with qdd* clipped by :func:`~arm4dof.controllers.limits.clamp_acceleration` where the
-        next state would leave a range (eq 53's qdd* of :func:`~arm4dof.controllers.feedback.joint_command`, clipped,
-        and the torque that realises it there), and where it was clipped ``(B,)``."""
-        if res.torque_nm is None and res.track_joint:
-            qdd = joint_command(self.robot, state, res.qdd_rad_s2, res.qd_rad_s, res.q_rad, kv=self.kv, kq=self.kq)
-        else:
-            qdd = res.qdd_rad_s2  # the acceleration the torque realises (eq 74 for the energy criteria)
+    def _clamp(self, state: State, qdd: NDArray, torque: NDArray) -> tuple[NDArray, NDArray]:
+        """The torque with the joint acceleration ``qdd`` it realises (eq 53's qdd*) clipped by
+        :func:`~arm4dof.controllers.limits.clamp_acceleration` where the next state would leave a range,
+        and the torque that realises the clipped one there; and where it was clipped ``(B,)``."""
         decel = braking_deceleration(self.robot.joint_torque_limit_nm, state.mass)
         clipped, clamped = clamp_acceleration(self.robot.limits, state.q, state.qd, qdd,
                                               self.robot.model.opt.timestep, decel)

@@ -17,7 +17,7 @@ from .reference import Reference
 from .robot import Robot
 from .state import State
 
-__all__ = ["FEEDBACK_GAINS", "task_commands", "inverse_dynamics", "computed_torque", "joint_command"]
+__all__ = ["FEEDBACK_GAINS", "task_commands", "inverse_dynamics", "computed_torque"]
 
 #: Every option of a criterion that multiplies a tracking error: the tip's (k_x, k_p, k_d), the joint
 #: reference's (k_q, k_v) and the synergy constraint's (k_f). All at 0 is the open-loop scheme of the
@@ -60,13 +60,6 @@ def inverse_dynamics(robot: Robot, state: State, qdd: NDArray) -> NDArray:
     return computed_torque(robot, state, qdd, state.qd, state.q, kv=0.0, kq=0.0)
 
 
-def joint_command(robot: Robot, state: State, qdd_r: NDArray, qd_r: NDArray, q_r: NDArray, *, kv: float,
-                  kq: float) -> NDArray:
-    """qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q), the joint acceleration eq 53 realises, ``(B, n)``
-    [rad/s^2], for the joint reference tracked with gains k_v [1/s] and k_q [1/s^2]."""
-    return command(robot, state, qdd_r=qdd_r, qd_r=qd_r, q_r=q_r, kv=kv, kq=kq)[0]
-
-
 def computed_torque(robot: Robot, state: State, qdd_r: NDArray, qd_r: NDArray, q_r: NDArray, *,
                     kv: float, kq: float) -> NDArray:
     """Eq 53 for the joint reference tracked with gains k_v [1/s] and k_q [1/s^2], ``(B, n)`` [N m].
@@ -75,4 +68,4 @@ def computed_torque(robot: Robot, state: State, qdd_r: NDArray, qd_r: NDArray, q
 
     (:func:`~arm4dof.controllers.motor.command` computes it, with the voltages of the control step.)
     """
-    return command(robot, state, qdd_r=qdd_r, qd_r=qd_r, q_r=q_r, kv=kv, kq=kq)[1]
+    return command(robot, state, qdd_r=qdd_r, qd_r=qd_r, q_r=q_r, kv=kv, kq=kq, invert=False).torque_cmd_nm

@@ -32,6 +32,9 @@ from arm4dof.interrupts import in_numba, interrupt_cause  # noqa: F401 - re-expo
 __all__ = ["kernel", "in_numba", "interrupt_cause"]
 
 
-def kernel(func):
-    """Compile ``func`` with numba: ``njit(cache=True, error_model="numpy")``."""
-    return numba.njit(cache=True, error_model="numpy")(func)
+def kernel(func=None, *, inline: bool = False):
+    """Compile ``func`` with numba: ``njit(cache=True, error_model="numpy")``. ``@kernel(inline=True)``:
+    a kernel that other kernels inline (numba's ``inline="always"``), so it is not compiled once more
+    for them; called from Python, it compiles as any other."""
+    options = dict(cache=True, error_model="numpy", inline="always" if inline else "never")
+    return numba.njit(**options) if func is None else numba.njit(**options)(func)

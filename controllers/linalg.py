@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from .jit import kernel
 
 __all__ = ["cholesky", "solve_lower", "solve_lower_t", "cho_solve", "cho_inverse", "matvec", "batch_eye",
-           "inverse_lower", "sym3_inverse", "gram3_inverse", "half_quadratic", "right_mul"]
+           "inverse_lower", "sym3_inverse", "gram3_inverse", "outside_unit", "half_quadratic", "right_mul"]
 
 
 @lru_cache(maxsize=64)
@@ -149,7 +149,6 @@ def _gram3_inverse(a, jac, bound):
     """:func:`gram3_inverse`."""
     b, m, n = a.shape
     gram, inv, trace = np.empty((b, 3, 3)), np.empty((b, 3, 3)), np.empty(b)
-    outside = np.empty(b, dtype=np.bool_)
     for s in range(b):
         for i in range(3):
             for j in range(i + 1):
@@ -158,9 +157,23 @@ def _gram3_inverse(a, jac, bound):
                     acc += a[s, i, k] * jac[s, j, k]
                 gram[s, i, j] = gram[s, j, i] = acc
         _sym3_inverse_into(gram, inv, trace, s)
+    return gram, inv, trace, _outside_unit(trace, bound)
+
+
+def outside_unit(trace: NDArray, bound: float) -> NDArray:
+    """Where ``bound trace`` is not inside (0, 1), NaN included, ``(B,)`` (the pseudoinverse's
+    near-singularity test on ``tr(G^-1)``; :func:`gram3_inverse` returns it for a 3-D task)."""
+    return _outside_unit(np.ascontiguousarray(trace, dtype=np.float64), float(bound))
+
+
+@kernel(inline=True)
+def _outside_unit(trace, bound):
+    """:func:`outside_unit`."""
+    outside = np.empty(trace.shape[0], dtype=np.bool_)
+    for s in range(trace.shape[0]):
         scaled = trace[s] * bound
         outside[s] = not (scaled > 0.0 and scaled < 1.0)
-    return gram, inv, trace, outside
+    return outside
 
 
 def half_quadratic(x: NDArray, weight: NDArray) -> NDArray:

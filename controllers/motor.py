@@ -18,6 +18,7 @@ forces, so the motor inversion only has to produce the current. Inverting::
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,7 +27,7 @@ from .jit import kernel
 from .robot import Robot
 from .state import State
 
-__all__ = ["MotorCommand", "NO_ARRAY", "command", "torque_to_voltage", "voltage_to_torque", "writeable_c"]
+__all__ = ["MotorCommand", "NO_ARRAY", "StepCommand", "command", "torque_to_voltage", "voltage_to_torque", "writeable_c"]
 
 
 @dataclass(slots=True)  # built every step: a slotted record, read-only by convention
@@ -63,7 +64,7 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
         The clipped voltages, the torque they will actually produce and saturation flags.
     """
     cmd = command(robot, state, torque_nm=writeable_c(torque_nm))
-    return MotorCommand(voltage_v=cmd[2], torque_nm=cmd[3], saturated=cmd[4])
+    return MotorCommand(voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, saturated=cmd.saturated)
 
 
 #: The placeholder of an array a :func:`command` does not use (no rows).
@@ -78,27 +79,43 @@ def writeable_c(a: NDArray) -> NDArray:
     return np.array(a, dtype=np.float64, order="C")
 
 
+class StepCommand(NamedTuple):
+    """What :func:`command` computed; an array it did not compute has no rows.
+
+    Attributes:
+        qdd_rad_s2: qdd* of eq 53 [rad/s^2], ``(B, nv)``.
+        torque_cmd_nm: Q_u of eq 53, or the torque given [N m], ``(B, nv)``.
+        voltage_v: Terminal voltages, clipped to ``ctrlrange`` [V], ``(B, n_act)``.
+        torque_nm: Joint torque the motors apply with these voltages [N m], ``(B, n_act)``.
+        saturated: Where the voltage or the torque was clipped, ``(B, n_act)``.
+    """
+
+    qdd_rad_s2: NDArray
+    torque_cmd_nm: NDArray
+    voltage_v: NDArray
+    torque_nm: NDArray
+    saturated: NDArray
+
+
 def command(robot: Robot, state: State, *, qdd_r: NDArray = NO_ARRAY, qd_r: NDArray = NO_ARRAY,
-            q_r: NDArray = NO_ARRAY, kv: float = 0.0, kq: float = 0.0, torque_nm: NDArray = NO_ARRAY):
+            q_r: NDArray = NO_ARRAY, kv: float = 0.0, kq: float = 0.0, torque_nm: NDArray = NO_ARRAY,
+            invert: bool = True) -> StepCommand:
     """The end of a control step in one compiled pass: eq 53's torque for the joint reference, unless
-    ``torque_nm`` is given, then the voltages that apply it.
+    ``torque_nm`` is given, then (if ``invert``) the voltages that apply it.
 
         qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q),   Q_u = (M + h D) qdd* + qfrc_bias - qfrc_passive
         u = R (tau / (N K) - (1 - E) i) / E + K N qd     (tau = Q_u clipped to the current limit)
 
     Arrays ``(B, n)`` float64, C-ordered and writeable (one compiled version of the kernel); an
-    array not used is :data:`NO_ARRAY`.
-
-    Returns:
-        ``(qdd*, Q_u, voltage, applied torque, saturated)``; ``qdd*`` has no rows when ``torque_nm``
-        is given, and ``Q_u`` is then ``torque_nm``.
+    array not used is :data:`NO_ARRAY`. ``qdd_rad_s2`` has no rows when ``torque_nm`` is given (and
+    ``torque_cmd_nm`` is ``torque_nm``), the motor fields none when not ``invert``.
     """
-    return _command(state.buffer, state.layout.offsets(state.batch_size), robot.h_damping, qdd_r, qd_r, q_r,
-                    kv, kq, torque_nm, robot.act_dof, robot.motor_constants)
+    return StepCommand(*_command(state.buffer, state.layout.offsets(state.batch_size), robot.h_damping, qdd_r,
+                                 qd_r, q_r, kv, kq, torque_nm, bool(invert), robot.act_dof, robot.motor_constants))
 
 
 @kernel
-def _command(buffer, at, h_damping, qdd_r, qd_r, q_r, kv, kq, torque_in, act_dof, motors):
+def _command(buffer, at, h_damping, qdd_r, qd_r, q_r, kv, kq, torque_in, invert, act_dof, motors):
     """:func:`command` on a state buffer (fields at the :class:`~arm4dof.controllers.layout.Offsets`
     ``at``); motor a drives dof ``act_dof[a]``, ``motors`` holds the robot's
     :data:`~arm4dof.controllers.robot.MotorConstants` records."""
@@ -107,8 +124,8 @@ def _command(buffer, at, h_damping, qdd_r, qd_r, q_r, kv, kq, torque_in, act_dof
     b = torque_in.shape[0] if given else qdd_r.shape[0]
     qdd = np.empty((0 if given else b, nv))
     torque = torque_in if given else np.empty((b, nv))
-    voltage, applied = np.empty((b, n)), np.empty((b, n))
-    saturated = np.empty((b, n), dtype=np.bool_)
+    voltage, applied = np.empty((b if invert else 0, n)), np.empty((b if invert else 0, n))
+    saturated = np.empty((b if invert else 0, n), dtype=np.bool_)
     for s in range(b):
         if not given:
             for i in range(nv):
@@ -120,7 +137,7 @@ def _command(buffer, at, h_damping, qdd_r, qd_r, q_r, kv, kq, torque_in, act_dof
                     acc += buffer[at.mass + (s * nv + i) * nv + j] * qdd[s, j]
                 torque[s, i] = (acc + h_damping[i] * qdd[s, i] + buffer[at.bias_nm + s * nv + i]
                                 - buffer[at.passive_nm + s * nv + i])
-        for a in range(n):
+        for a in range(n if invert else 0):
             tau, qd, current = torque[s, act_dof[a]], buffer[at.qd + s * nv + act_dof[a]], buffer[at.current_a + s * n + a]
             limit = motors[a].torque_limit_nm
             tau_lim = min(max(tau, -limit), limit)

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from .errors import ControllerInputError, check_gain
 from .jit import kernel
-from .linalg import cho_inverse, cho_solve, cholesky, gram3_inverse, inverse_lower, right_mul, sym3_inverse
+from .linalg import cho_inverse, cho_solve, cholesky, gram3_inverse, inverse_lower, outside_unit, right_mul, sym3_inverse
 
 __all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
 
@@ -79,8 +79,7 @@ class PinvSystem:
             # Only the lower triangle is read (factor, eigvalsh): no symmetrisation needed.
             self.inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
             factor = self._inner_factor(self.inner)
-            bound = self._trace_inverse(factor) * threshold**2
-            near = ~((bound > 0.0) & (bound < 1.0))
+            near = outside_unit(self._trace_inverse(factor), threshold**2)
         if near.any():
             sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
             ratio = np.clip(sigma / threshold, 0.0, 1.0)

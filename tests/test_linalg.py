@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from arm4dof.controllers.linalg import (cho_inverse, cho_solve, cholesky, gram3_inverse, half_quadratic, inverse_lower, matvec,
-                                sym3_inverse)
+                                outside_unit, sym3_inverse)
 
 B = 64
 
@@ -79,6 +79,16 @@ def test_gram3_inverse_flags_where_the_scaled_trace_leaves_the_unit_interval():
     jac[:, [0, 1, 2], [0, 1, 2]] = [[1.0], [0.5], [1e-9], [np.nan]]  # G = diag(s^2): tr(G^-1) = 3 / s^2
     outside = gram3_inverse(jac, jac, bound=0.25)[3]
     np.testing.assert_array_equal(outside, [False, True, True, True])  # 0.75, 3, huge, NaN
+
+
+def test_outside_unit_is_the_test_gram3_inverse_applies_for_other_task_sizes():
+    trace = np.array([0.5, 0.0, 1.0, -1.0, np.nan, 2.0, 3.9, np.inf])
+    np.testing.assert_array_equal(outside_unit(trace, 1.0), [False, True, True, True, True, True, True, True])
+    np.testing.assert_array_equal(outside_unit(trace, 0.25), [False, True, False, True, True, False, False, True])
+    jac = np.random.default_rng(2).normal(size=(16, 3, 4)) * np.geomspace(1e-3, 1.0, 16)[:, None, None]
+    _, _, trace3, outside = gram3_inverse(jac, jac, bound=0.01)
+    np.testing.assert_array_equal(outside, outside_unit(trace3, 0.01))
+    assert outside.any() and not outside.all()
 
 
 def test_gram3_inverse_refuses_other_shapes():
