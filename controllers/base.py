@@ -202,17 +202,16 @@ class Controller:
         ref = ref.broadcast(state.batch_size)
         res = self.resolve(state, ref)
         clamp = self.robot.limits.any and self.limit_clamp
-        if res.torque_nm is None:  # eq 53, and unless the clamp may change the torque, its voltages in the same pass
+        if res.torque_nm is None:  # eq 53 and its voltages in one pass
             kv, kq = (self.kv, self.kq) if res.track_joint else (0.0, 0.0)
-            step = command(self.robot, state, qdd_r=res.qdd_rad_s2, qd_r=res.qd_rad_s, q_r=res.q_rad, kv=kv, kq=kq,
-                           invert=not clamp)
+            step = command(self.robot, state, qdd_r=res.qdd_rad_s2, qd_r=res.qd_rad_s, q_r=res.q_rad, kv=kv, kq=kq)
             torque, qdd = step.torque_cmd_nm, (step.qdd_rad_s2 if res.track_joint else res.qdd_rad_s2)
         else:  # qdd: the acceleration the torque realises (eq 74 for the energy criteria)
             step, torque, qdd = None, res.torque_nm, res.qdd_rad_s2
         clamped = None
         if clamp:
             torque, clamped = self._clamp(state, qdd, torque)
-        if step is None or clamp:
+        if step is None or (clamped is not None and clamped.any()):  # the voltages of a changed torque
             step = command(self.robot, state, torque_nm=torque)
         return ControlResult(
             voltage_v=step.voltage_v, torque_nm=step.torque_nm, torque_cmd_nm=torque,
