@@ -9,7 +9,7 @@ import pytest
 
 from arm4dof.controllers.reference import Reference
 from arm4dof.controllers.feedback import inverse_dynamics, task_commands
-from arm4dof.controllers.motor import torque_to_voltage
+from arm4dof.controllers.motor import command, torque_to_voltage
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 
@@ -66,3 +66,20 @@ def test_motor_inversion_is_the_closed_form_of_eqs_9_11(robot, state):
     np.testing.assert_allclose(cmd.torque_nm, np.clip(n * k * i_next, -limit, limit), rtol=1e-10, atol=1e-10)
     np.testing.assert_array_equal(cmd.saturated, (np.abs(u_clip - u) > 1e-12) | (tau_lim != tau))
     assert cmd.saturated.any() and not cmd.saturated.all()  # both branches are exercised
+
+
+def test_one_pass_of_eq_53_and_the_inversion_is_the_two_steps_apart(robot, state):
+    """command(): qdd* and Q_u of eq 53 for a joint reference with gains, then the voltages of Q_u, equal
+    eq 53 computed from the formula and torque_to_voltage of it; without ``invert`` no motor fields."""
+    rng, kv, kq = np.random.default_rng(7), 20.0, 100.0
+    qdd_r, qd_r, q_r = (rng.normal(size=(B, robot.nv)) for _ in range(3))
+    step = command(robot, state, qdd_r=qdd_r, qd_r=qd_r, q_r=q_r, kv=kv, kq=kq)
+    qdd = qdd_r + kv * (qd_r - state.qd) + kq * (q_r - state.q)
+    np.testing.assert_allclose(step.qdd_rad_s2, qdd, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(step.torque_cmd_nm, inverse_dynamics(robot, state, qdd), rtol=1e-12, atol=1e-10)
+    apart = torque_to_voltage(robot, state, step.torque_cmd_nm)
+    for name in ("voltage_v", "torque_nm", "saturated"):
+        np.testing.assert_array_equal(getattr(step, name), getattr(apart, name))
+    bare = command(robot, state, qdd_r=qdd_r, qd_r=qd_r, q_r=q_r, kv=kv, kq=kq, invert=False)
+    np.testing.assert_array_equal(bare.torque_cmd_nm, step.torque_cmd_nm)
+    assert bare.voltage_v.shape[0] == bare.torque_nm.shape[0] == bare.saturated.shape[0] == 0
