@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from .jit import kernel
 
 __all__ = ["cholesky", "solve_lower", "solve_lower_t", "cho_solve", "cho_inverse", "matvec", "batch_eye",
-           "inverse_lower", "sym3_inverse", "gram3_inverse", "half_quadratic", "right_mul"]
+           "inverse_lower", "sym3_inverse", "gram3_inverse", "outside_unit", "half_quadratic", "right_mul"]
 
 
 @lru_cache(maxsize=64)
@@ -107,9 +107,10 @@ def sym3_inverse(a: NDArray) -> NDArray:
     return _sym3_inverse(np.asarray(a, dtype=float))[0]
 
 
-def gram3_inverse(a: NDArray, jac: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+def gram3_inverse(a: NDArray, jac: NDArray, bound: float = 1.0) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """``G = A J^T`` for ``(B, 3, n)`` A and J whose product is symmetric (``A = J W^-1``), its
-    closed-form inverse (as :func:`sym3_inverse`) and ``tr(G^-1)``, in one compiled pass.
+    closed-form inverse (as :func:`sym3_inverse`), ``tr(G^-1)`` and where ``bound tr(G^-1)`` is
+    not inside (0, 1) (NaN included: the pseudoinverse's near-singularity test), in one compiled pass.
 
         G = A J^T,  G^-1 = adj(G) / det(G)
 
@@ -117,7 +118,7 @@ def gram3_inverse(a: NDArray, jac: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """
     if a.ndim != 3 or a.shape[1] != 3 or a.shape != jac.shape:
         raise ValueError(f"gram3_inverse takes two (B, 3, n), got {a.shape} and {jac.shape}")
-    return _gram3_inverse(a, jac)
+    return _gram3_inverse(a, jac, float(bound))
 
 
 @kernel
@@ -144,7 +145,7 @@ def _sym3_inverse(g):
 
 
 @kernel
-def _gram3_inverse(a, jac):
+def _gram3_inverse(a, jac, bound):
     """:func:`gram3_inverse`."""
     b, m, n = a.shape
     gram, inv, trace = np.empty((b, 3, 3)), np.empty((b, 3, 3)), np.empty(b)
@@ -156,7 +157,23 @@ def _gram3_inverse(a, jac):
                     acc += a[s, i, k] * jac[s, j, k]
                 gram[s, i, j] = gram[s, j, i] = acc
         _sym3_inverse_into(gram, inv, trace, s)
-    return gram, inv, trace
+    return gram, inv, trace, _outside_unit(trace, bound)
+
+
+def outside_unit(trace: NDArray, bound: float) -> NDArray:
+    """Where ``bound trace`` is not inside (0, 1), NaN included, ``(B,)`` (the pseudoinverse's
+    near-singularity test on ``tr(G^-1)``; :func:`gram3_inverse` returns it for a 3-D task)."""
+    return _outside_unit(np.ascontiguousarray(trace, dtype=np.float64), float(bound))
+
+
+@kernel(inline=True)
+def _outside_unit(trace, bound):
+    """:func:`outside_unit`."""
+    outside = np.empty(trace.shape[0], dtype=np.bool_)
+    for s in range(trace.shape[0]):
+        scaled = trace[s] * bound
+        outside[s] = not (scaled > 0.0 and scaled < 1.0)
+    return outside
 
 
 def half_quadratic(x: NDArray, weight: NDArray) -> NDArray:
