@@ -3,8 +3,10 @@
 Writes summary.json, joints.csv, fig6_joints.png, tip_path.png, comparison.md,
 one MCAP log per controller and, unless ``--no-video``, paper.mp4 with the
 controllers side by side (the only output that needs OpenGL). With ``--json`` stdout
-carries one JSON object: the summary (as in summary.json) plus ``out_dir`` and ``files``,
-the names of the files this run wrote; the per-controller lines go to stderr.
+carries one JSON object: the summary (as in summary.json) plus ``out_dir``, ``files`` (the
+names of the files this run wrote) and ``phase_end_s`` (when each phase ended, seconds after
+the start; the phases overlap in the worker processes, so these are not durations); the
+per-controller lines go to stderr.
 """
 
 from __future__ import annotations
@@ -20,15 +22,16 @@ from tqdm import tqdm
 from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float
-from arm4dof.experiments.paper import PAPER_CONTROLLERS, paper_check, run_paper
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int
+from arm4dof.experiments.paper import PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper
+from arm4dof.experiments.paper_pool import PaperPool
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Declare ``arm4dof paper [--out DIR] [--weights model|paper] [--no-video] [--horizon-s S] [--image-hz HZ]
-    [--json]``."""
+    [--workers N] [--json]``."""
     p = subparsers.add_parser(
         "paper", help="reproduce the paper's example with every criterion",
         description="Run the paper's section 4 example under every criterion and write summary.json, "
@@ -51,24 +54,27 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                             "0.25 ms for comparison.md's open-loop tables (48 runs instead of 8; a minute or more)")
     study.add_argument("--no-feedback-study", action="store_true",
                        help="leave the open-loop tables out of comparison.md (8 runs, a few seconds, fewer)")
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                   help="worker processes for the runs, figures and video frames (default: one per usable CPU)")
     add_json_flag(p)
     return p
 
 
-def _video(out: Path, runs, *, skip: bool, bar: tqdm) -> str:
-    """Write paper.mp4 unless skipped; without OpenGL, say so and keep every other output."""
+def _video(out: Path, runs, *, skip: bool, bar: tqdm, pool: PaperPool) -> str:
+    """Write paper.mp4 unless skipped (its frames drawn in ``pool``); without OpenGL, say so and keep
+    every other output."""
     if skip:
         return ""
     bar.set_postfix_str("paper.mp4")
     try:
-        outputs.write_video(out, runs)
+        outputs.write_video(out, runs, submit=pool.submit)
     except GLBackendError as exc:
         return (f"arm4dof paper: paper.mp4 not written: {' '.join(str(exc).split())} "
                 "(every other output is complete; --no-video skips the video)")
     return ""
 
 
-def _study(args: argparse.Namespace, bar: tqdm) -> dict | None:
+def _study(args: argparse.Namespace, bar: tqdm, pool: PaperPool) -> dict | None:
     """The open/closed-loop study's rows and wall time [s]: the velocity criterion (the paper's
     example) by default, every criterion with ``--feedback-study``, none with ``--no-feedback-study``."""
     if args.no_feedback_study:
@@ -76,7 +82,8 @@ def _study(args: argparse.Namespace, bar: tqdm) -> dict | None:
     from arm4dof.experiments import feedback_study
 
     names = PAPER_CONTROLLERS if args.feedback_study else ("velocity",)
-    rows, wall = feedback_study.timed_study(controllers=names, start=args.start, progress=bar.set_postfix_str)
+    rows, wall = feedback_study.timed_study(controllers=names, start=args.start, progress=bar.set_postfix_str,
+                                            pool=pool)
     return {"rows": rows, "wall_s": wall}
 
 
@@ -94,35 +101,55 @@ def _print_results(args: argparse.Namespace, out: Path, summary: dict[str, Any],
         print(f"  {name:<18} max tip error {m['max_tip_error_m'] * 1e3:8.4f} mm   "
               f"energy {m['electrical_energy_j']:8.3f} J", file=text)
     if args.json:
-        report.print_json({**summary, "out_dir": out, "files": written}, getattr(args, "json_out", None))
+        report.print_json({**summary, "out_dir": out, "files": written,
+                           "phase_end_s": getattr(args, "phase_end_s", None)}, getattr(args, "json_out", None))
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the example, write every output and print the per-controller metrics; return 0.
 
-    Without OpenGL, paper.mp4 is skipped with a note on stderr and every other output is written.
+    The runs, the figures and the video's frames are jobs of a :class:`PaperPool` (``--workers``
+    processes); this process collects them in order and writes the files. Without OpenGL, paper.mp4
+    is skipped with a note on stderr and every other output is written.
     """
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     before = _stamps(out)
     start = time.perf_counter()
-    with tqdm(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="task", file=sys.stderr,
-              disable=None) as bar:
-        def progress(name: str) -> None:
-            bar.set_postfix_str(name)
-            bar.update()
+    phases: dict[str, float] = {}  # when each phase ended [s after the start], for --json and benchmarks
 
-        runs = run_paper(weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out, image_hz=args.image_hz,
-                         progress=progress, start=args.start)
-        check = paper_check(runs, weights=args.weights, start=args.start)
-        summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=_study(args, bar))
-        outputs.write_joints_csv(out, runs)
-        outputs.write_comparison(out, summary)
-        bar.set_postfix_str("figures")
-        outputs.write_figures(out, runs)
-        bar.update()
-        video_note = _video(out, runs, skip=args.no_video, bar=bar)
-        bar.update()
+    def done(phase: str) -> None:
+        phases[phase] = time.perf_counter() - start
+
+    with PaperPool(args.workers) as pool:
+        futures = submit_paper(pool, weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out,
+                               image_hz=args.image_hz, start=args.start)  # first: forks before tqdm's thread
+        other = pool.submit(check_run, other_weights(args.weights), args.horizon_s, args.start)
+        with tqdm(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="task", file=sys.stderr,
+                  disable=None) as bar:
+            study = _study(args, bar, pool)
+            done("feedback_study")
+            runs = []
+            for name, future in futures.items():
+                runs.append(future.result())
+                bar.set_postfix_str(name)
+                bar.update()
+            done("runs_and_mcap")
+            figures = outputs.write_figures(out, runs, submit=pool.submit)
+            check = paper_check(runs, weights=args.weights, start=args.start, other_q_final_rad=other.result())
+            summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study)
+            outputs.write_joints_csv(out, runs)
+            outputs.write_comparison(out, summary)
+            done("summary_csv_comparison")
+            video_note = _video(out, runs, skip=args.no_video, bar=bar, pool=pool)
+            done("video")
+            bar.update()
+            bar.set_postfix_str("figures")
+            for future in figures:
+                future.result()
+            done("figures")
+            bar.update()
+    args.phase_end_s = phases
     if video_note:
         print(video_note, file=sys.stderr)
     written = sorted(name for name, t in _stamps(out).items() if before.get(name) != t)

@@ -12,7 +12,6 @@ into comparison.md; ``benchmarks/h_study.py`` prints the tables and the wall tim
 
 from __future__ import annotations
 
-import time
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -20,7 +19,7 @@ import numpy as np
 from arm4dof.experiments.paper import PAPER_CONTROLLERS
 from arm4dof.experiments.reach import FEEDBACK_MODES, run_reach
 
-__all__ = ["TIMESTEPS_S", "run_study", "observed_order", "feedback_table", "residual_table", "balance_ratio",
+__all__ = ["TIMESTEPS_S", "run_study", "study_grid", "study_row", "submit_study", "observed_order", "feedback_table", "residual_table", "balance_ratio",
            "comparison_section"]
 
 #: The timesteps of the study [s]: 2, 1, 0.5 and 0.25 ms.
@@ -29,18 +28,40 @@ TIMESTEPS_S = (2e-3, 1e-3, 5e-4, 2.5e-4)
 
 def run_study(controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,
               feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent",
-              progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+              progress: Callable[[str], None] | None = None, pool: Any = None) -> list[dict[str, Any]]:
     """One row per (criterion, feedback, h): the run's summary (metrics, ``energy_balance``,
-    ``timestep_s``, ``feedback``, ``start``) without its trace, each criterion with its default options."""
+    ``timestep_s``, ``feedback``, ``start``) without its trace, each criterion with its default options.
+
+    With ``pool`` (a :class:`~arm4dof.experiments.paper_pool.PaperPool`) the runs go to its workers
+    (:func:`submit_study`); the rows are the same, in the same order."""
+    futures = submit_study(pool, controllers, timesteps_s, feedback, start=start) if pool is not None else None
     rows = []
-    for name in controllers:
-        for mode in feedback:
-            for h in timesteps_s:
-                run = run_reach(name, timestep_s=h, feedback=mode, start=start)
-                rows.append(run.summary)
-                if progress:
-                    progress(f"{name} feedback {mode} h {h * 1e3:g} ms")
+    for i, (name, mode, h) in enumerate(study_grid(controllers, timesteps_s, feedback)):
+        rows.append(study_row(name, mode, h, start) if futures is None else futures[i].result())
+        if progress:
+            progress(f"{name} feedback {mode} h {h * 1e3:g} ms")
     return rows
+
+
+def study_grid(controllers: Sequence[str], timesteps_s: Sequence[float],
+               feedback: Sequence[str]) -> list[tuple[str, str, float]]:
+    """The study's (criterion, feedback mode, h [s]) in the order of its rows."""
+    return [(name, mode, h) for name in controllers for mode in feedback for h in timesteps_s]
+
+
+def study_row(name: str, mode: str, timestep_s: float, start: str) -> dict[str, Any]:
+    """One row of :func:`run_study`: the summary of criterion ``name``'s run at h = ``timestep_s``."""
+    return run_reach(name, timestep_s=timestep_s, feedback=mode, start=start).summary
+
+
+def submit_study(pool: Any, controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,
+                 feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent") -> list:
+    """Submit each row of :func:`run_study` to ``pool``, the finest h (the costliest run) first; return
+    the futures in the order of the rows."""
+    grid = study_grid(controllers, timesteps_s, feedback)
+    order = sorted(range(len(grid)), key=lambda i: grid[i][2])
+    futures = {i: pool.submit(study_row, *grid[i], start) for i in order}
+    return [futures[i] for i in range(len(grid))]
 
 
 def observed_order(h: Sequence[float], values: Sequence[float]) -> float:
@@ -140,13 +161,13 @@ def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) 
            "The residual of the energy balance (feedback on) is the time discretisation's error: it should "
            "shrink at the integrator's order (Euler: 1) while every term stays.", "", *residual_table(rows), ""]
     if wall_s is not None:
-        out += [f"The study took {wall_s:.1f} s (every criterion: `arm4dof paper --feedback-study`, or "
-                "`python benchmarks/h_study.py`).", ""]
+        out += [f"The study's runs took {wall_s:.1f} s of simulation (every criterion: "
+                "`arm4dof paper --feedback-study`, or `python benchmarks/h_study.py`).", ""]
     return out
 
 
 def timed_study(**kwargs) -> tuple[list[dict[str, Any]], float]:
-    """:func:`run_study` and its wall time [s]."""
-    began = time.perf_counter()
+    """:func:`run_study` and the wall time its runs took [s], summed over the runs (their
+    ``wall_time_s``: the same whether they ran one after another or side by side in a pool)."""
     rows = run_study(**kwargs)
-    return rows, time.perf_counter() - began
+    return rows, float(sum(r["wall_time_s"] for r in rows))

@@ -11,6 +11,7 @@ in :mod:`arm4dof.experiments.paper_outputs`; this module only runs.
 
 from __future__ import annotations
 
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -21,12 +22,13 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.envs.core.task import REST_BLEND
 from arm4dof.envs.core.trajectory import HumanLikeReach
-from arm4dof.envs.render.offscreen import RendererPool
+from arm4dof.envs.render.offscreen import process_renderers
 from arm4dof.experiments.energy_study import Eq64Probe
 from arm4dof.experiments.kinematic_reference import kinematic_q_final
+from arm4dof.experiments.paper_pool import PaperPool
 from arm4dof.experiments.reach import ReachRun, controller_options, run_reach
 
-__all__ = ["PAPER_CONTROLLERS", "PaperRun", "paper_check", "run_paper"]
+__all__ = ["PAPER_CONTROLLERS", "PaperRun", "check_run", "other_weights", "paper_check", "paper_run", "run_paper", "submit_paper"]
 
 #: The four criteria of section 3, the extended-Jacobian variant and eq 64's regularised
 #: variant, in the paper's order.
@@ -71,7 +73,7 @@ class PaperRun:
 
 def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path | None = None,
               image_hz: float = 10.0, progress: Callable[[str], None] | None = None,
-              start: str = "consistent") -> list[PaperRun]:
+              start: str = "consistent", pool: PaperPool | None = None) -> list[PaperRun]:
     """Run every controller of :data:`PAPER_CONTROLLERS` on the reach.
 
     Args:
@@ -81,23 +83,55 @@ def run_paper(*, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path 
         image_hz: Camera image rate of those logs [Hz]; 0 logs no images.
         progress: Called with each controller's name once its run is done.
         start: The start rule, ``"consistent"`` or ``"rest"`` (:func:`~arm4dof.experiments.reach.reach_task`).
+        pool: Run the criteria in these worker processes (:func:`submit_paper`); default one after another here.
     """
-    if weights not in ("model", "paper"):
-        raise ValueError(f"weights must be 'model' or 'paper', got {weights!r}")
-    runs = []
-    with RendererPool() as renderers:  # one GL context per camera for the five logs
-        for name in PAPER_CONTROLLERS:
-            w = weights if name in ("velocity", "acceleration") else None
-            mcap = None if mcap_dir is None else Path(mcap_dir) / f"{name}.mcap"
-            probe = _probe(name) if name in _PROBED else None
-            run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, mcap_path=mcap, start=start,
-                            record_options={"image_rate_hz": image_hz, "renderers": renderers},
-                            sinks=[probe] if probe else ())
-            runs.append(PaperRun(name=name, run=run, eq64_excess=probe.excess() if probe else None,
-                                 sgn=probe.tally.summary() if probe else None))
+    if pool is not None:
+        futures = submit_paper(pool, weights=weights, horizon_s=horizon_s, mcap_dir=mcap_dir, image_hz=image_hz,
+                               start=start)
+        runs = []
+        for name, future in futures.items():
+            runs.append(future.result())
             if progress:
                 progress(name)
+        return runs
+    _check_weights(weights)
+    runs = []
+    for name in PAPER_CONTROLLERS:
+        runs.append(paper_run(name, weights=weights, horizon_s=horizon_s, mcap_dir=mcap_dir, image_hz=image_hz,
+                              start=start))
+        if progress:
+            progress(name)
     return runs
+
+
+def submit_paper(pool: PaperPool, *, weights: str = "model", horizon_s: float = 1.0, mcap_dir: Path | None = None,
+                 image_hz: float = 10.0, start: str = "consistent") -> dict[str, Future]:
+    """Submit :func:`paper_run` of every controller to ``pool``, the costliest (the probed energy runs)
+    first; return the futures in the order of :data:`PAPER_CONTROLLERS`."""
+    _check_weights(weights)
+    order = sorted(PAPER_CONTROLLERS, key=lambda n: n not in _PROBED)
+    futures = {name: pool.submit(paper_run, name, weights=weights, horizon_s=horizon_s, mcap_dir=mcap_dir,
+                                 image_hz=image_hz, start=start) for name in order}
+    return {name: futures[name] for name in PAPER_CONTROLLERS}
+
+
+def _check_weights(weights: str) -> None:
+    if weights not in ("model", "paper"):
+        raise ValueError(f"weights must be 'model' or 'paper', got {weights!r}")
+
+
+def paper_run(name: str, *, weights: str, horizon_s: float, mcap_dir: Path | None, image_hz: float,
+              start: str) -> PaperRun:
+    """One controller's run of :func:`run_paper` (its MCAP log's images drawn by this process's
+    renderers, :func:`~arm4dof.envs.render.offscreen.process_renderers`)."""
+    w = weights if name in ("velocity", "acceleration") else None
+    mcap = None if mcap_dir is None else Path(mcap_dir) / f"{name}.mcap"
+    probe = _probe(name) if name in _PROBED else None
+    run = run_reach(name, weights=w, duration_s=1.0, horizon_s=horizon_s, mcap_path=mcap, start=start,
+                    record_options={"image_rate_hz": image_hz, "renderers": process_renderers()},
+                    sinks=[probe] if probe else ())
+    return PaperRun(name=name, run=run, eq64_excess=probe.excess() if probe else None,
+                    sgn=probe.tally.summary() if probe else None)
 
 
 def _probe(name: str) -> Eq64Probe:
@@ -106,10 +140,12 @@ def _probe(name: str) -> Eq64Probe:
     return Eq64Probe(robot, controllers.make(name, robot, **controller_options(name, None)[0]))
 
 
-def paper_check(runs: list[PaperRun], *, weights: str, start: str = "consistent") -> dict:
+def paper_check(runs: list[PaperRun], *, weights: str, start: str = "consistent",
+                other_q_final_rad: list[float] | None = None) -> dict:
     """The velocity criterion's q(T) against the dynamics-free joint path of eq 50 (RK4,
     :func:`~arm4dof.experiments.kinematic_reference.kinematic_q_final`) for both S of eq 96:
-    the run of ``weights`` from ``runs`` and one more closed-loop run with the other S.
+    the run of ``weights`` from ``runs`` and one more closed-loop run with the other S
+    (:func:`check_run`; ``other_q_final_rad``: its q(T), if it was run already, say in a worker).
 
     Both are taken at the runs' last sample (T, or the shorter horizon of the runs).
 
@@ -120,11 +156,23 @@ def paper_check(runs: list[PaperRun], *, weights: str, start: str = "consistent"
     horizon = float(velocity.run.trace.time_s[-1])  # the reach's T, or the shorter horizon asked for
     reach = HumanLikeReach(rest_blend=REST_BLEND if start == "rest" else 0.0)  # the reference the runs followed
     for s in ("model", "paper"):
-        q_run = velocity.run.summary["q_final_rad"] if s == weights else \
-            run_reach("velocity", weights=s, duration_s=1.0, horizon_s=horizon, start=start).summary["q_final_rad"]
+        if s == weights:
+            q_run = velocity.run.summary["q_final_rad"]
+        else:
+            q_run = check_run(s, horizon, start) if other_q_final_rad is None else other_q_final_rad
         q_kin = kinematic_q_final(model, weights=s, until_s=horizon, reach=reach)
         out[s] = {"kinematic_q_final_rad": q_kin.tolist(), "closed_loop_q_final_rad": list(q_run),
                   "difference_rad": float(np.abs(np.asarray(q_run) - q_kin).max()), "time_s": horizon,
                   "reference": "eq 90 blended to rest" if start == "rest" else "eq 90"}
     return out
 
+
+def check_run(weights: str, horizon_s: float, start: str) -> list[float]:
+    """q(T) [rad] of the velocity criterion's closed-loop run with S = ``weights`` up to ``horizon_s`` (the
+    paper runs' horizon gives the same samples), for :func:`paper_check`."""
+    return run_reach("velocity", weights=weights, duration_s=1.0, horizon_s=horizon_s, start=start).summary["q_final_rad"]
+
+
+def other_weights(weights: str) -> str:
+    """The S of eq 96 that :func:`paper_check` runs besides ``weights``."""
+    return "paper" if weights == "model" else "model"

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import csv
 import json
+from concurrent.futures import Future
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import mujoco
 import numpy as np
@@ -26,12 +27,14 @@ from arm4dof.experiments.paper_report import comparison_text
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
 __all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "write_joints_csv",
-           "write_figures", "write_comparison", "write_video"]
+           "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.
 VIDEO_CONTROLLERS = PAPER_CONTROLLERS
 #: paper.mp4's playback speed (0.25: a 1 s reach lasts 4 s) and frame rate [1/s].
 VIDEO_SPEED, VIDEO_FPS = 0.25, 24.0
+#: Whether paper.mp4's tiles are anti-aliased (multisampled); off, they take about half the render time.
+VIDEO_MULTISAMPLE = False
 
 CSV_COLUMNS = (["t", "controller"] + [f"q{i}" for i in range(1, 5)] + [f"qd{i}" for i in range(1, 5)]
                + [f"tau{i}" for i in range(1, 5)] + [f"u{i}" for i in range(1, 5)]
@@ -83,14 +86,31 @@ def write_joints_csv(out: Path, runs: list[PaperRun]) -> None:
                 writer.writerow([f"{row[0]:.6f}", r.name] + [repr(float(v)) for v in row[1:]])
 
 
-def write_figures(out: Path, runs: list[PaperRun]) -> None:
-    """fig6_joints.png (q_i(t), the counterpart of Fig. 6, over each criterion's difference from the
-    velocity criterion, where the curves overlap) and tip_path.png (3D paths and the tip error)."""
+def write_figures(out: Path, runs: list[PaperRun], *, submit: Callable[..., Future] | None = None) -> list[Future]:
+    """fig6_joints.png (:func:`write_joint_figure`) and tip_path.png (:func:`write_tip_figure`); with
+    ``submit`` (a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s, say) each is drawn in a worker
+    and their futures are returned, else both are written before this returns ([])."""
+    jobs = (write_joint_figure, write_tip_figure)
+    if submit is not None:
+        return [submit(job, out, runs) for job in jobs]
+    for job in jobs:
+        job(out, runs)
+    return []
+
+
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def write_joint_figure(out: Path, runs: list[PaperRun]) -> None:
+    """fig6_joints.png: q_i(t), the counterpart of Fig. 6, over each criterion's difference from the
+    velocity criterion, where the curves overlap."""
+    plt = _pyplot()
     base = next((r for r in runs if r.name == "velocity"), runs[0])
     fig, axes = plt.subplots(2, 4, figsize=(16, 7), sharex=True)
     for j in range(axes.shape[1]):
@@ -110,11 +130,11 @@ def write_figures(out: Path, runs: list[PaperRun]) -> None:
     with AtomicOutput(out / "fig6_joints.png") as tmp:
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
-    _tip_figure(out, runs, plt)
 
 
-def _tip_figure(out: Path, runs: list[PaperRun], plt) -> None:
-    """3D paths (they overlap at this scale) beside the tip error over time, where they do not."""
+def write_tip_figure(out: Path, runs: list[PaperRun]) -> None:
+    """tip_path.png: 3D paths (they overlap at this scale) beside the tip error over time, where they do not."""
+    plt = _pyplot()
     fig = plt.figure(figsize=(12, 5.5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ref = runs[0].run.trace.ref_m
@@ -161,12 +181,15 @@ def comparison_markdown(summary: dict[str, Any]) -> str:
     return comparison_text(summary, [*energy_section(metrics, start_rule), *lines])
 
 
-def write_video(out: Path, runs: list[PaperRun], *, fps: float = VIDEO_FPS, speed: float = VIDEO_SPEED) -> int:
+def write_video(out: Path, runs: list[PaperRun], *, fps: float = VIDEO_FPS, speed: float = VIDEO_SPEED,
+                submit: Callable[..., Future] | None = None) -> int:
     """paper.mp4: every criterion side by side (3 columns), at ``speed`` with a clock, each tip trace
-    in its criterion's colour, without shadows (a fifth of the render time); returns the frame count."""
+    in its criterion's colour, without shadows (a fifth of the render time) and, unless
+    :data:`VIDEO_MULTISAMPLE`, without anti-aliasing; returns the frame count.
+    With ``submit``, the frames are drawn in workers (:func:`~arm4dof.envs.render.video.write_grid_video`)."""
     from arm4dof.envs.render.video import write_grid_video
 
     chosen = [r for r in runs if r.name in VIDEO_CONTROLLERS]
     return write_grid_video([r.run.trace for r in chosen], out / "paper.mp4", columns=3, fps=fps, speed=speed,
                             clock=True, labels=[r.name for r in chosen], trace_rgbas=[rgba(r.name) for r in chosen],
-                            shadows=False)
+                            shadows=False, multisample=VIDEO_MULTISAMPLE, submit=submit)

@@ -76,6 +76,8 @@ class Recorder:
         image_width, image_height: Image size [px].
         image_shadows: Draw shadows and reflections in the images (off by default: two to three
             times faster to render, and a log's images are for orientation).
+        image_multisample: Anti-alias the images (off by default: about half the render time with
+            software OpenGL, for thumbnails).
         renderers: A :class:`~arm4dof.envs.render.offscreen.RendererPool` to take renderers from
             (and leave open) instead of making this recorder's own.
         jpeg_quality: JPEG quality, 1-95.
@@ -96,7 +98,7 @@ class Recorder:
                  scene_period_s: float = 1.0, flush_interval_s: float = 1.0,
                  chunk_size_bytes: int = 512 * 1024, handle_signals: bool = True,
                  flush_in_background: bool = True, image_shadows: bool = False,
-                 renderers: RendererPool | None = None) -> None:
+                 image_multisample: bool = False, renderers: RendererPool | None = None) -> None:
         self.image_rate_hz = _check("image_rate_hz", image_rate_hz, 0.0)
         self.scene_period_s = _check("scene_period_s", scene_period_s, 1e-9)
         self.flush_interval_s = _check("flush_interval_s", flush_interval_s, 1e-3, 1.0)
@@ -119,7 +121,7 @@ class Recorder:
         self._open_writer(int(chunk_size_bytes), metadata or {})
         self._stream.flush()  # the magic, header and metadata are on disk before the first sample
         self._renderers: dict[str, OffscreenRenderer] = {}
-        self._pool, self._shadows = renderers, bool(image_shadows)
+        self._pool, self._view = renderers, {"shadows": bool(image_shadows), "multisample": bool(image_multisample)}
         self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed = False, 0, False
@@ -232,10 +234,10 @@ class Recorder:
         for cam in self.cameras:
             if cam not in self._renderers and self._pool is not None:
                 self._renderers[cam] = self._pool.get(self.model, width=self._size[0], height=self._size[1],
-                                                      camera=cam, shadows=self._shadows)
+                                                      camera=cam, **self._view)
             elif cam not in self._renderers:
-                self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0], shadows=self._shadows,
-                                                         height=self._size[1], camera=cam)
+                self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0], height=self._size[1],
+                                                         camera=cam, **self._view)
             buf = io.BytesIO()
             Image.fromarray(self._renderers[cam].render(data)).save(buf, "JPEG", quality=self.jpeg_quality)
             topic = f"/camera/{cam}/image/compressed"

@@ -33,7 +33,8 @@ from arm4dof.envs.render.gl_check import (APT_PACKAGES, GLBackendError, check_re
                                           requested_backend)
 from arm4dof.errors import UsageError
 
-__all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer", "RendererPool"]
+__all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer", "RendererPool",
+           "process_renderers"]
 
 _DEFAULT_ORDER = ("egl", "osmesa")
 _chosen: tuple[str, type] | None = None
@@ -118,6 +119,8 @@ class OffscreenRenderer:
         camera: Camera name or id; -1 is MuJoCo's default free camera.
         max_geom: Scene capacity.
         shadows: Draw shadows and reflections; False renders two to three times faster (log images).
+        multisample: Anti-alias with the model's ``offsamples``; False draws one sample per pixel
+            (jagged edges, about half the time with software OpenGL: thumbnails).
 
     Raises:
         UsageError: On a size beyond the offscreen buffer or an unknown camera (a ``ValueError``).
@@ -125,7 +128,7 @@ class OffscreenRenderer:
     """
 
     def __init__(self, model: mujoco.MjModel, *, width: int, height: int, camera: int | str = -1,
-                 max_geom: int = 1000, shadows: bool = True) -> None:
+                 max_geom: int = 1000, shadows: bool = True, multisample: bool = True) -> None:
         self.camera = self.check_args(model, width=width, height=height, camera=camera)
         self.model, self.width, self.height = model, int(width), int(height)
         self.backend, cls = select_backend()
@@ -136,7 +139,12 @@ class OffscreenRenderer:
             self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._option = mujoco.MjvOption()
-        self._con: Any = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        samples = model.vis.quality.offsamples  # read by MjrContext only, so the caller's model is restored
+        model.vis.quality.offsamples = samples if multisample else 0
+        try:
+            self._con: Any = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        finally:
+            model.vis.quality.offsamples = samples
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
@@ -216,23 +224,25 @@ class OffscreenRenderer:
 class RendererPool:
     """Renderers kept for reuse across runs of the same model (each costs a GL context to set up).
 
-    :meth:`get` returns one renderer per (model contents, size, camera, shadows); renderers of a
-    pool are closed by :meth:`close`, or on leaving its ``with`` block, never by their users.
+    :meth:`get` returns one renderer per (renderer class, model contents, size, camera, shadows,
+    multisample);
+    renderers of a pool are closed by :meth:`close`, or on leaving its ``with`` block, never by their users.
     """
 
     def __init__(self) -> None:
         self._renderers: dict[tuple, OffscreenRenderer] = {}
 
     def get(self, model: mujoco.MjModel, *, width: int, height: int, camera: int | str,
-            shadows: bool = True) -> OffscreenRenderer:
-        """The pool's renderer for this model and view, made on first use."""
+            shadows: bool = True, multisample: bool = True,
+            kind: type[OffscreenRenderer] = OffscreenRenderer) -> OffscreenRenderer:
+        """The pool's renderer of class ``kind`` for this model and view, made on first use."""
         size = mujoco.mj_sizeModel(model)
         buf = np.zeros(size, dtype=np.uint8)
         mujoco.mj_saveModel(model, None, buf)
-        key = (hash(buf.tobytes()), int(width), int(height), camera, bool(shadows))
+        key = (kind, hash(buf.tobytes()), int(width), int(height), camera, bool(shadows), bool(multisample))
         if key not in self._renderers:
-            self._renderers[key] = OffscreenRenderer(model, width=width, height=height, camera=camera,
-                                                     shadows=shadows)
+            self._renderers[key] = kind(model, width=width, height=height, camera=camera, shadows=shadows,
+                                        multisample=multisample)
         return self._renderers[key]
 
     def close(self) -> None:
@@ -247,3 +257,16 @@ class RendererPool:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
+
+_process_pool: RendererPool | None = None
+
+
+def process_renderers() -> RendererPool:
+    """This process's :class:`RendererPool` (one renderer per view for the life of the process: a
+    worker that draws many jobs sets each GL context up once), made on first use. Its contexts end
+    with the process (MuJoCo's EGL module ends the display at exit, before any exit hook could
+    free them), or earlier with its :meth:`~RendererPool.close`."""
+    global _process_pool
+    if _process_pool is None:
+        _process_pool = RendererPool()
+    return _process_pool

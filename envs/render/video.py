@@ -12,8 +12,10 @@ Sources are a :class:`arm4dof.envs.logs.mcap_io.Trajectory`, a run log path (``.
 
 from __future__ import annotations
 
+from concurrent.futures import Future
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import mujoco
 import numpy as np
@@ -24,13 +26,14 @@ from arm4dof.errors import ModelError, UsageError
 
 from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
 from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
-from arm4dof.envs.render.offscreen import OffscreenRenderer
+from arm4dof.envs.render.offscreen import OffscreenRenderer, process_renderers
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
-           "write_grid_video", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
+           "write_grid_video", "GridPlan", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
            "MAX_FRAME_PX", "VIDEO_SUFFIXES"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
+_ZERO3, _EYE9 = np.zeros(3), np.eye(3).ravel()
 TRACE_RGBA = np.array([1.0, 0.5, 0.0, 1.0], dtype=np.float32)
 
 
@@ -48,8 +51,7 @@ class TracedRenderer(OffscreenRenderer):
             if scn.ngeom >= scn.maxgeom:
                 return
             geom = scn.geoms[scn.ngeom]
-            mujoco.mjv_initGeom(geom, self.LINE_TYPE, np.zeros(3), np.zeros(3),
-                                np.eye(3).ravel(), rgba)
+            mujoco.mjv_initGeom(geom, self.LINE_TYPE, _ZERO3, _ZERO3, _EYE9, rgba)
             width = radius_m if self.LINE_TYPE == mujoco.mjtGeom.mjGEOM_CAPSULE else 3.0  # lines: pixels
             mujoco.mjv_connector(geom, self.LINE_TYPE, width, a, b)
             scn.ngeom += 1
@@ -110,14 +112,14 @@ def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
 
 def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_frames: int | None = None,
                   label: str | None = None, speed: float = 1.0, clock: bool = False,
-                  trace_rgba: NDArray | None = None) -> Iterator[NDArray]:
-    """Yield the frames of ``traj`` played at ``speed`` (0.25: four times slower than real time);
-    past its end, repeat its last pose; the last frame always shows the last sample (t = T). With
-    ``clock``, each frame shows its simulated time."""
+                  trace_rgba: NDArray | None = None, first: int = 0, stop: int | None = None) -> Iterator[NDArray]:
+    """Yield the frames ``first`` to ``stop`` (default all ``n_frames``) of ``traj`` played at ``speed``
+    (0.25: four times slower than real time); past its end, repeat its last pose; the last frame always
+    shows the last sample (t = T). With ``clock``, each frame shows its simulated time."""
     model = renderer.model
     data, qadr = mujoco.MjData(model), _qpos_index(model, traj.joint_names)
     n = frame_count(traj, fps / speed) if n_frames is None else n_frames
-    for k in range(n):
+    for k in range(first, n if stop is None else min(stop, n)):
         t = traj.time_s[0] + k * speed / fps
         i = max(0, int(np.searchsorted(traj.time_s, t + 1e-12, "right")) - 1) if k < n - 1 else len(traj.time_s) - 1
         data.qpos[qadr] = traj.q_rad[i]
@@ -222,12 +224,13 @@ def _log_paths(sources: Sequence[Any]) -> list[Path]:
 
 
 def _encode(frames: Iterator[NDArray], out: str | Path, *, width: int, height: int, fps: float,
-            renderer: OffscreenRenderer) -> int:
-    """Encode ``frames`` into ``out`` and close ``renderer``; on any failure ``out`` is untouched."""
+            renderer: OffscreenRenderer | None = None) -> int:
+    """Encode ``frames`` into ``out`` and close ``renderer`` (if given); on any failure ``out`` is untouched."""
     try:
         enc = VideoEncoder(out, width=width, height=height, fps=fps)
     except BaseException:
-        renderer.close()
+        if renderer is not None:
+            renderer.close()
         raise
     try:
         for frame in frames:
@@ -236,7 +239,8 @@ def _encode(frames: Iterator[NDArray], out: str | Path, *, width: int, height: i
         enc.abort()
         raise
     finally:
-        renderer.close()
+        if renderer is not None:
+            renderer.close()
     return enc.close()
 
 
@@ -266,45 +270,110 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
                    fps=fps, renderer=renderer)
 
 
-def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | None = None, fps: float = 30.0,
-                     tile_width: int = 320, tile_height: int = 240, camera: str | int = "reach",
-                     model: mujoco.MjModel | None = None, labels: Sequence[str] | None = None,
-                     speed: float = 1.0, clock: bool = False,
-                     trace_rgbas: Sequence[Sequence[float]] | None = None, shadows: bool = True) -> int:
-    """Write several runs side by side in one video at ``speed`` (1: real time); return its frames.
+@dataclass
+class GridPlan:
+    """What a grid video draws: checked runs and settings (see :func:`write_grid_video`); picklable,
+    so that worker processes can draw its frames (:func:`grid_frames`)."""
 
-    Tiles fill rows of ``columns`` (default ceil(sqrt(n))); a run shorter than the longest
-    holds its last pose. Each tile is captioned with ``labels[i]`` or the run's label
-    (an MCAP file's stem), draws its tip trace in ``trace_rgbas[i]`` and, with ``clock``, its
-    simulated time. ``shadows=False`` skips shadows and reflections (four to five times faster
-    with software OpenGL). Checks and the output file as in :func:`write_video`.
+    trajs: list[Trajectory]
+    model: mujoco.MjModel
+    cols: int
+    rows: int
+    tile_width: int
+    tile_height: int
+    camera: str | int
+    fps: float
+    speed: float
+    clock: bool
+    labels: list[str | None]
+    colours: list[NDArray | None]
+    shadows: bool
+    multisample: bool
+    n_frames: int
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """The whole frame's (width, height) [px]."""
+        return self.cols * self.tile_width, self.rows * self.tile_height
+
+
+def grid_plan(sources: Sequence[Any], *, columns: int | None = None, fps: float = 30.0, tile_width: int = 320,
+              tile_height: int = 240, camera: str | int = "reach", model: mujoco.MjModel | None = None,
+              labels: Sequence[str] | None = None, speed: float = 1.0, clock: bool = False,
+              trace_rgbas: Sequence[Sequence[float]] | None = None, shadows: bool = True,
+              multisample: bool = True) -> GridPlan:
+    """Check the arguments of :func:`write_grid_video` (but its output) and read its runs.
+
+    Raises:
+        UsageError: On a bad speed, size, rate or camera, or no run.
     """
     if not (np.isfinite(speed) and 1e-3 <= speed <= 1e3):
         raise UsageError(f"speed must be in [0.001, 1000], got {speed}")
     if not sources:
         raise UsageError("write_grid_video needs at least one run")
-    check_outputs({"the video": out}, {"a run log": _log_paths(sources)})
-    check_video_path(out)
     m = model or load_model()
     cols = columns or int(np.ceil(np.sqrt(len(sources))))
     rows = int(np.ceil(len(sources) / cols))
     check_video_args(m, width=tile_width, height=tile_height, fps=fps, camera=camera)
     _check_even(cols * tile_width, rows * tile_height)
     trajs = [as_trajectory(s, m) for s in sources]
-    n = max(frame_count(t, fps / speed) for t in trajs)
-    renderer = TracedRenderer(m, width=tile_width, height=tile_height, camera=camera, shadows=shadows)
     colours = [None if trace_rgbas is None else np.asarray(c, dtype=np.float32) for c in trace_rgbas or trajs]
-    streams = [render_frames(t, renderer, fps=fps, n_frames=n, label=labels[i] if labels else None, speed=speed,
-                             clock=clock, trace_rgba=colours[i]) for i, t in enumerate(trajs)]
-    return _encode(_tiled(streams, n, cols, rows, tile_width, tile_height), out, width=cols * tile_width,
-                   height=rows * tile_height, fps=fps, renderer=renderer)
+    return GridPlan(trajs=trajs, model=m, cols=cols, rows=rows, tile_width=int(tile_width),
+                    tile_height=int(tile_height), camera=camera, fps=float(fps), speed=float(speed), clock=bool(clock),
+                    labels=[labels[i] if labels else None for i in range(len(trajs))], colours=colours,
+                    shadows=bool(shadows), multisample=bool(multisample),
+                    n_frames=max(frame_count(t, fps / speed) for t in trajs))
 
 
-def _tiled(streams: list[Iterator[NDArray]], n: int, cols: int, rows: int, w: int, h: int) -> Iterator[NDArray]:
-    """The ``n`` frames of the grid, one tile from each stream per frame."""
-    canvas = np.zeros((rows * h, cols * w, 3), dtype=np.uint8)
-    for _ in range(n):
-        for i, stream in enumerate(streams):
-            r, c = divmod(i, cols)
-            canvas[r * h:(r + 1) * h, c * w:(c + 1) * w] = next(stream)
-        yield canvas
+def grid_frames(plan: GridPlan, first: int, stop: int) -> list[NDArray]:
+    """Frames ``first`` to ``stop`` of ``plan``'s video, drawn with this process's renderer for its view
+    (:func:`~arm4dof.envs.render.offscreen.process_renderers`)."""
+    renderer = process_renderers().get(plan.model, width=plan.tile_width, height=plan.tile_height,
+                                       camera=plan.camera, shadows=plan.shadows, multisample=plan.multisample,
+                                       kind=TracedRenderer)
+    stop = min(stop, plan.n_frames)
+    w, h = plan.tile_width, plan.tile_height
+    frames = [np.zeros((plan.rows * h, plan.cols * w, 3), dtype=np.uint8) for _ in range(first, stop)]
+    for i, traj in enumerate(plan.trajs):
+        r, c = divmod(i, plan.cols)
+        tiles = render_frames(traj, renderer, fps=plan.fps, n_frames=plan.n_frames, label=plan.labels[i],
+                              speed=plan.speed, clock=plan.clock, trace_rgba=plan.colours[i], first=first, stop=stop)
+        for frame, tile in zip(frames, tiles):
+            frame[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
+    return frames
+
+
+#: Frames per job when a grid video is drawn in worker processes.
+GRID_CHUNK_FRAMES = 8
+
+
+def write_grid_video(sources: Sequence[Any], out: str | Path, *, submit: Callable[..., Future] | None = None,
+                     **options: Any) -> int:
+    """Write several runs side by side in one video at ``speed`` (1: real time); return its frames.
+
+    ``options`` are :func:`grid_plan`'s: ``columns`` (default ceil(sqrt(n))), ``fps``, ``tile_width``,
+    ``tile_height``, ``camera``, ``model``, ``labels``, ``speed``, ``clock``, ``trace_rgbas``, ``shadows``
+    and ``multisample``. Tiles fill rows of ``columns``; a run shorter than the longest holds its last pose.
+    Each tile is captioned with ``labels[i]`` or the run's label (an MCAP file's stem), draws its tip
+    trace in ``trace_rgbas[i]`` and, with ``clock``, its simulated time. ``shadows=False`` skips shadows
+    and reflections (four to five times faster with software OpenGL), ``multisample=False`` anti-aliasing
+    (about half the rest). With ``submit`` (an executor's
+    ``submit``, say a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s), the frames are drawn in
+    its workers, :data:`GRID_CHUNK_FRAMES` a job, and encoded here in order. Checks and the output file
+    as in :func:`write_video`.
+    """
+    check_outputs({"the video": out}, {"a run log": _log_paths(sources)})
+    check_video_path(out)
+    plan = grid_plan(sources, **options)
+    starts = range(0, plan.n_frames, GRID_CHUNK_FRAMES)
+    if submit is None:
+        chunks = (grid_frames(plan, k, k + GRID_CHUNK_FRAMES) for k in starts)
+    else:
+        futures = [submit(grid_frames, plan, k, k + GRID_CHUNK_FRAMES) for k in starts]
+        chunks = (f.result() for f in futures)
+    width, height = plan.size
+    try:
+        return _encode((frame for chunk in chunks for frame in chunk), out, width=width, height=height, fps=plan.fps)
+    finally:
+        for future in [] if submit is None else futures:
+            future.cancel()

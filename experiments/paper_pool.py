@@ -1,0 +1,92 @@
+"""Worker processes for ``arm4dof paper``: its runs, figures and video frames side by side.
+
+The paper run is many independent jobs: six criteria's runs (each with its MCAP log), the
+second S's velocity run of eq 50's check, the open/closed-loop study's runs, two figures and
+the video's frames. :class:`PaperPool` runs them in worker processes (one per usable CPU by
+default), so that rendering and plotting never wait for a simulation, nor a simulation for
+them; every job is the same function the serial path calls, so the outputs are the same.
+
+Workers never outlive the command: they are started with the campaign's guards
+(:mod:`arm4dof.experiments.campaign.workers`: the parent-death signal and a watch on the
+parent, SIGINT ignored outside a recording), and leaving the ``with`` block on an error or an
+interrupt stops them at once. A worker keeps one renderer per view for its whole life
+(:func:`~arm4dof.envs.render.offscreen.process_renderers`): each GL context is set up once per
+process, not once per job.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import Future, ProcessPoolExecutor
+from typing import Any, Callable
+
+from arm4dof.errors import UsageError
+
+__all__ = ["PaperPool", "default_workers"]
+
+def default_workers() -> int:
+    """One worker per CPU this process may use, at least one."""
+    from arm4dof.experiments.campaign.backends import usable_cpus
+
+    return max(1, len(usable_cpus()))
+
+
+def _init(*initargs: Any) -> None:
+    """Worker initializer: the campaign's guards, and one llvmpipe thread per worker (the workers
+    already fill the CPUs) unless the user chose a number."""
+    from arm4dof.experiments.campaign.workers import init_worker
+
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    init_worker(*initargs)
+
+
+class PaperPool:
+    """A process pool for the paper run's jobs; a context manager.
+
+    Args:
+        workers: Worker processes, 1 to 64.
+
+    Raises:
+        UsageError: On a worker count out of range.
+    """
+
+    def __init__(self, workers: int | None = None) -> None:
+        from arm4dof.experiments.campaign.backends import pool_context
+        from arm4dof.experiments.campaign.workers import ParentWatch
+
+        self.workers = default_workers() if workers is None else workers
+        if not (isinstance(self.workers, int) and 1 <= self.workers <= 64):
+            raise UsageError(f"workers must be an integer in 1..64, got {workers!r}")
+        context = pool_context()
+        self._watch = ParentWatch(fork=context.get_start_method() == "fork")
+        self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(
+            max_workers=self.workers, mp_context=context, initializer=_init, initargs=self._watch.initargs())
+
+    def submit(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Future:
+        """Run ``fn(*args, **kwargs)`` in a worker; the first call starts the workers."""
+        from arm4dof.experiments.campaign.workers import signals_held
+
+        if self._pool is None:
+            raise RuntimeError("submit() after the pool was closed")
+        with signals_held():  # the first submit forks the workers
+            return self._pool.submit(fn, *args, **kwargs)
+
+    def close(self, *, stop: bool = False) -> None:
+        """Wait for the jobs in flight and end the workers; ``stop``: drop the queued jobs and end
+        the workers now (an error or an interrupt). Idempotent."""
+        from arm4dof.experiments.campaign.workers import stop_workers
+
+        if self._pool is None:
+            return
+        pool, self._pool = self._pool, None
+        if stop:
+            pool.shutdown(wait=False, cancel_futures=True)
+            stop_workers(pool)
+        pool.shutdown(wait=True, cancel_futures=True)
+        self._watch.close()
+
+    def __enter__(self) -> "PaperPool":
+        return self
+
+    def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
+        self.close(stop=exc is not None)
