@@ -133,7 +133,10 @@ class Robot:
         configurations, each refined by projected gradient steps on the distance (d|p|/dq = p^T J / |p|),
         the greatest capped by :attr:`reach_m`, the chain bound."""
         if self._reach_range is None:
-            self._reach_range = _distance_range(self)
+            key = (_model_bytes(self.model), self.site_id)  # the same arm in each run of a process: search once
+            if key not in _REACH_RANGES:
+                _REACH_RANGES[key] = _distance_range(self)
+            self._reach_range = _REACH_RANGES[key]
         return self._reach_range
 
     def applied_currents(self, current_a: ArrayLike) -> NDArray:
@@ -220,6 +223,19 @@ class Robot:
 
 
 _REACH_SLACK_M = 1e-4  # what the refined extremes may miss the true ones by, and then some
+
+
+#: :attr:`Robot.reach_range_m` by (model contents, site): deterministic, and 0.05-0.1 s to search.
+_REACH_RANGES: dict[tuple[bytes, int], tuple[float, float]] = {}
+
+
+def _model_bytes(model: mujoco.MjModel) -> bytes:
+    """A digest of the model's contents (``mj_saveModel``), as a key."""
+    import hashlib
+
+    buf = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    return hashlib.blake2b(buf, digest_size=20).digest()
 
 
 def _distance_range(robot: Robot, samples: int = 4096, refine: int = 8, steps: int = 60) -> tuple[float, float]:

@@ -98,6 +98,12 @@ def write_figures(out: Path, runs: list[PaperRun], *, submit: Callable[..., Futu
     return []
 
 
+#: The figures' margins, fixed: what tight_layout chose for the paper run's figures, a little wider
+#: (tight_layout measures every tick label and cost 0.6-0.9 s a figure, docs/performance.md).
+_JOINT_MARGINS = {"left": 0.055, "right": 0.99, "bottom": 0.085, "top": 0.93, "wspace": 0.28, "hspace": 0.13}
+_TIP_MARGINS = {"left": 0.02, "right": 0.985, "bottom": 0.11, "top": 0.93, "wspace": 0.2}
+
+
 def _pyplot():
     import matplotlib
 
@@ -126,7 +132,7 @@ def write_joint_figure(out: Path, runs: list[PaperRun]) -> None:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("Joint angles along the reach of eqs 90-91, one colour per criterion (Fig. 6 shows velocity only)")
-    fig.tight_layout()
+    fig.subplots_adjust(**_JOINT_MARGINS)
     with AtomicOutput(out / "fig6_joints.png") as tmp:
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
@@ -158,7 +164,7 @@ def write_tip_figure(out: Path, runs: list[PaperRun]) -> None:
     err_ax.set_title("Tip error (1 mm dotted)")
     err_ax.grid(alpha=0.3, which="both")
     err_ax.legend(fontsize=7)
-    fig.tight_layout()
+    fig.subplots_adjust(**_TIP_MARGINS)
     with AtomicOutput(out / "tip_path.png") as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
