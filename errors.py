@@ -89,3 +89,6 @@ class Interrupted(KeyboardInterrupt):
             name = f"signal {signum}"
         super().__init__(f"interrupted by {name}")
         self.signum = int(signum)
+
+    def __reduce__(self):  # rebuilt from its signal, so that it crosses a process pool intact
+        return type(self), (self.signum,)

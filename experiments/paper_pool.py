@@ -6,7 +6,9 @@ the video's frames. :class:`PaperPool` runs them in worker processes (one per us
 default), so that rendering and plotting never wait for a simulation, nor a simulation for
 them; every job is the same function the serial path calls, so the outputs are the same.
 
-Workers never outlive the command: they are started with the campaign's guards
+Workers are forked when that is safe (:func:`~arm4dof.experiments.campaign.backends.pool_context`,
+and no GL backend loaded here, :func:`gl_in_use`), else spawned. They never outlive the
+command: they are started with the campaign's guards
 (:mod:`arm4dof.experiments.campaign.workers`: the parent-death signal and a watch on the
 parent, SIGINT ignored outside a recording), and leaving the ``with`` block on an error or an
 interrupt stops them at once. A worker keeps one renderer per view for its whole life
@@ -17,18 +19,27 @@ process, not once per job.
 from __future__ import annotations
 
 import os
+import sys
 from concurrent.futures import Future, ProcessPoolExecutor
+from multiprocessing import get_context
 from typing import Any, Callable
 
 from arm4dof.errors import UsageError
 
-__all__ = ["PaperPool", "default_workers"]
+__all__ = ["PaperPool", "default_workers", "gl_in_use"]
 
 def default_workers() -> int:
     """One worker per CPU this process may use, at least one."""
     from arm4dof.experiments.campaign.backends import usable_cpus
 
     return max(1, len(usable_cpus()))
+
+
+def gl_in_use() -> bool:
+    """Whether this process has loaded one of MuJoCo's GL backends. A forked child inherits the GL
+    driver's state but not its threads (llvmpipe's rasterizer threads): its first render would wait
+    for them forever, so such a process spawns its workers instead of forking them."""
+    return any(f"mujoco.{backend}" in sys.modules for backend in ("egl", "osmesa", "glfw"))
 
 
 def _init(*initargs: Any) -> None:
@@ -57,7 +68,7 @@ class PaperPool:
         self.workers = default_workers() if workers is None else workers
         if not (isinstance(self.workers, int) and 1 <= self.workers <= 64):
             raise UsageError(f"workers must be an integer in 1..64, got {workers!r}")
-        context = pool_context()
+        context = pool_context() if not gl_in_use() else get_context("spawn")
         self._watch = ParentWatch(fork=context.get_start_method() == "fork")
         self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(
             max_workers=self.workers, mp_context=context, initializer=_init, initargs=self._watch.initargs())

@@ -51,6 +51,9 @@ class RecordingInterrupted(KeyboardInterrupt):
         super().__init__(f"interrupted by {signal.Signals(signum).name}")
         self.signum = signum
 
+    def __reduce__(self):  # rebuilt from its signal, so that it crosses a process pool intact
+        return type(self), (self.signum,)
+
 
 def _check(name: str, value: float, lo: float, hi: float = np.inf) -> float:
     if not np.isfinite(value) or not lo <= value <= hi:

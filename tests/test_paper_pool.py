@@ -1,0 +1,122 @@
+"""``arm4dof paper``'s worker processes: the same outputs as one process, and no worker left behind.
+
+Checked against the serial path (the same job functions called in this process), with real
+processes and signals, /proc and the official MCAP reader.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from arm4dof.envs.logs.recorder import RecordingInterrupted
+from arm4dof.envs.render import video
+from arm4dof.errors import Interrupted, UsageError
+from arm4dof.experiments import feedback_study
+from arm4dof.experiments.paper import paper_run
+from arm4dof.experiments.paper_pool import PaperPool
+from arm4dof.experiments.reach import run_reach
+
+from campaign_helpers import alive, children
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _pids_gone(pids: list[int], timeout_s: float) -> list[int]:
+    """Wait up to ``timeout_s`` for ``pids`` to end; return (and kill) those still alive."""
+    deadline = time.monotonic() + timeout_s
+    while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    left = [p for p in pids if alive(p)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    return left
+
+
+def test_a_run_in_a_worker_is_the_run_in_this_process(tmp_path: Path) -> None:
+    kwargs = {"weights": "model", "horizon_s": 0.05, "image_hz": 0.0, "start": "consistent"}
+    here = paper_run("energy", mcap_dir=None, **kwargs)
+    with PaperPool(2) as pool:
+        there = pool.submit(paper_run, "energy", mcap_dir=tmp_path, **kwargs).result()
+        rows = feedback_study.run_study(("velocity",), (2e-3, 1e-3), ("off",), pool=pool)
+    assert np.array_equal(here.run.trace.q_rad, there.run.trace.q_rad)
+    assert here.eq64_excess == there.eq64_excess and here.sgn == there.sgn
+    assert [r["timestep_s"] for r in rows] == [2e-3, 1e-3]  # the order of the rows, not of completion
+    assert rows[1]["max_tip_error_m"] == run_reach("velocity", timestep_s=1e-3, feedback="off").summary[
+        "max_tip_error_m"]
+    with open(tmp_path / "energy.mcap", "rb") as fh:
+        assert make_reader(fh).get_summary() is not None  # closed by its worker
+
+
+def test_video_frames_drawn_in_workers_are_the_frames_drawn_here() -> None:
+    runs = [run_reach(n, horizon_s=0.1).trace for n in ("velocity", "energy")]
+    plan = video.grid_plan(runs, columns=2, fps=20, tile_width=64, tile_height=48, speed=0.5, clock=True,
+                           shadows=False, multisample=False)
+    here = video.grid_frames(plan, 0, plan.n_frames)
+    with PaperPool(2) as pool:
+        chunks = [pool.submit(video.grid_frames, plan, k, k + 3) for k in range(0, plan.n_frames, 3)]
+        there = [f for c in chunks for f in c.result()]
+    assert len(there) == len(here) == plan.n_frames
+    assert all(np.array_equal(a, b) for a, b in zip(here, there))
+    assert not np.array_equal(here[0], here[-1])  # the arm moved: frames follow the run's states
+
+
+def test_interrupts_cross_the_pool_as_themselves() -> None:
+    for exc in (RecordingInterrupted(signal.SIGINT), Interrupted(signal.SIGTERM)):
+        back = pickle.loads(pickle.dumps(exc))
+        assert type(back) is type(exc) and back.signum == exc.signum and str(back) == str(exc)
+
+
+@pytest.mark.parametrize("workers", [0, 65, 1.5])
+def test_a_bad_worker_count_is_refused(workers) -> None:
+    with pytest.raises(UsageError, match="workers"):
+        PaperPool(workers)
+
+
+def _paper(tmp_path: Path) -> subprocess.Popen:
+    """``arm4dof paper`` without the video, in a process group of its own."""
+    return subprocess.Popen([sys.executable, "-m", "experiments", "paper", "--out", str(tmp_path), "--no-video",
+                             "--workers", "2"], cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _workers(proc: subprocess.Popen, tmp_path: Path, timeout_s: float = 60) -> list[int]:
+    """Wait until the run's first log has data; return its worker PIDs."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(p.stat().st_size > 20_000 for p in tmp_path.glob("*.mcap")) and len(children(proc.pid)) >= 2:
+            return children(proc.pid)
+        time.sleep(0.02)
+    raise AssertionError(f"no worker started: {proc.stderr.read() if proc.poll() is not None else ''}")
+
+
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGINT to the group"])
+def test_a_stopped_paper_run_leaves_no_worker(tmp_path: Path, how: str) -> None:
+    proc = _paper(tmp_path)
+    try:
+        workers = _workers(proc, tmp_path)
+        if how == "SIGKILL":
+            proc.kill()  # the parent only, as kill -9 PID does
+        else:
+            os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C at a terminal
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert _pids_gone(workers, 3.0) == [], "workers outlived the paper run"
+    if how != "SIGKILL":
+        assert proc.returncode == 128 + signal.SIGINT, err
+        assert "Traceback" not in err and "interrupted by SIGINT" in err, err
+        for log in tmp_path.glob("*.mcap"):  # each log that a worker was writing was closed by its recorder
+            with open(log, "rb") as fh:
+                assert make_reader(fh).get_summary() is not None, log.name
