@@ -29,7 +29,7 @@ import numpy as np
 
 from arm4dof.assets import load_model
 
-__all__ = ["mj_step_us", "batch_step_us", "numpy_loop_us", "reacher_us", "mink_us", "anchors", "print_anchors"]
+__all__ = ["mj_step_repeats", "mj_step_us", "batch_step_us", "numpy_loop_us", "reacher_us", "mink_us", "anchors", "print_anchors"]
 
 
 def _median_us(run: Callable[[], int], repeats: int) -> float:
@@ -43,18 +43,25 @@ def _median_us(run: Callable[[], int], repeats: int) -> float:
     return statistics.median(out)
 
 
-def mj_step_us(steps: int = 2000, repeats: int = 5, model: mujoco.MjModel | None = None) -> float:
-    """Raw ``mj_step`` [µs per step] at a quarter of the top voltage (the dcmotor dynamics run)."""
-    m = model or load_model()
-    d = mujoco.MjData(m)
-
-    def run() -> int:
-        mujoco.mj_resetData(m, d)
-        d.ctrl[:] = 0.25 * m.actuator_ctrlrange[:, 1]
+def mj_step_repeats(model: mujoco.MjModel, *, steps: int, repeats: int) -> np.ndarray:
+    """Raw ``mj_step`` [µs per step], one value per repeat (after an untimed one): each repeat resets the
+    data, sets a quarter of the top voltage (so the dcmotor current dynamics run) and times ``steps`` calls."""
+    data = mujoco.MjData(model)
+    out = np.empty(repeats)
+    for r in range(-1, repeats):
+        mujoco.mj_resetData(model, data)
+        data.ctrl[:] = 0.25 * model.actuator_ctrlrange[:, 1]
+        start = time.perf_counter()
         for _ in range(steps):
-            mujoco.mj_step(m, d)
-        return steps
-    return _median_us(run, repeats)
+            mujoco.mj_step(model, data)
+        if r >= 0:
+            out[r] = (time.perf_counter() - start) / steps * 1e6
+    return out
+
+
+def mj_step_us(steps: int = 2000, repeats: int = 5, model: mujoco.MjModel | None = None) -> float:
+    """The median of :func:`mj_step_repeats` [µs per step]."""
+    return float(np.median(mj_step_repeats(model or load_model(), steps=steps, repeats=repeats)))
 
 
 def batch_step_us(n: int = 1024, steps: int = 20, nthread: int = 2, repeats: int = 5) -> float:

@@ -109,4 +109,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
+    from anchors import print_anchors  # the same run's anchors: benchmarks/anchors.py
+
     main()
+    print_anchors()

@@ -85,4 +85,8 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from anchors import print_anchors  # the same run's anchors: benchmarks/anchors.py
+
+    status = main()
+    print_anchors()
+    sys.exit(status)

@@ -12,34 +12,13 @@ from __future__ import annotations
 import argparse
 import platform
 import sys
-import time
 
 import mujoco
 import numpy as np
 
 
+from anchors import mj_step_repeats as time_steps_us
 from arm4dof.assets import load_model
-
-
-def time_steps_us(model: mujoco.MjModel, *, steps: int, repeats: int) -> np.ndarray:
-    """Microseconds per ``mj_step``, one value per repeat.
-
-    Args:
-        model: The model to step.
-        steps: ``mj_step`` calls per repeat.
-        repeats: Number of timed repeats (one untimed warm-up runs first).
-    """
-    data = mujoco.MjData(model)
-    out = np.empty(repeats)
-    for r in range(-1, repeats):
-        mujoco.mj_resetData(model, data)
-        data.ctrl[:] = 0.25 * model.actuator_ctrlrange[:, 1]
-        start = time.perf_counter()
-        for _ in range(steps):
-            mujoco.mj_step(model, data)
-        if r >= 0:
-            out[r] = (time.perf_counter() - start) / steps * 1e6
-    return out
 
 
 def main() -> int:
@@ -60,4 +39,8 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from anchors import print_anchors  # the same run's anchors: benchmarks/anchors.py
+
+    status = main()
+    print_anchors()
+    sys.exit(status)

@@ -32,4 +32,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from anchors import print_anchors  # the same run's anchors: benchmarks/anchors.py
+
     main()
+    print_anchors()
