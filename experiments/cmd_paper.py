@@ -60,14 +60,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
-def _video(out: Path, runs, *, skip: bool, bar: tqdm, pool: PaperPool) -> str:
-    """Write paper.mp4 unless skipped (its frames drawn in ``pool``); without OpenGL, say so and keep
-    every other output."""
-    if skip:
+def _video(out: Path, runs, *, jobs, bar: tqdm) -> str:
+    """Write paper.mp4 from ``jobs`` (:func:`~arm4dof.experiments.paper_outputs.start_video`, None if
+    skipped); without OpenGL, say so and keep every other output."""
+    if jobs is None:
         return ""
     bar.set_postfix_str("paper.mp4")
     try:
-        outputs.write_video(out, runs, submit=pool.submit)
+        outputs.write_video(out, runs, jobs=jobs)
     except GLBackendError as exc:
         return (f"arm4dof paper: paper.mp4 not written: {' '.join(str(exc).split())} "
                 "(every other output is complete; --no-video skips the video)")
@@ -136,12 +136,13 @@ def run(args: argparse.Namespace) -> int:
                 bar.update()
             done("runs_and_mcap")
             figures = outputs.write_figures(out, runs, submit=pool.submit)
+            video = None if args.no_video else outputs.start_video(runs, submit=pool.submit)
             check = paper_check(runs, weights=args.weights, start=args.start, other_q_final_rad=other.result())
             summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study)
             outputs.write_joints_csv(out, runs)
             outputs.write_comparison(out, summary)
             done("summary_csv_comparison")
-            video_note = _video(out, runs, skip=args.no_video, bar=bar, pool=pool)
+            video_note = _video(out, runs, jobs=video, bar=bar)
             done("video")
             bar.update()
             bar.set_postfix_str("figures")

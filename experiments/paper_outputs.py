@@ -27,7 +27,7 @@ from arm4dof.experiments.paper_report import comparison_text
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
 __all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "write_joints_csv",
-           "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "write_video"]
+           "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video", "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.
 VIDEO_CONTROLLERS = PAPER_CONTROLLERS
@@ -187,15 +187,25 @@ def comparison_markdown(summary: dict[str, Any]) -> str:
     return comparison_text(summary, [*energy_section(metrics, start_rule), *lines])
 
 
-def write_video(out: Path, runs: list[PaperRun], *, fps: float = VIDEO_FPS, speed: float = VIDEO_SPEED,
-                submit: Callable[..., Future] | None = None) -> int:
-    """paper.mp4: every criterion side by side (3 columns), at ``speed`` with a clock, each tip trace
-    in its criterion's colour, without shadows (a fifth of the render time) and, unless
-    :data:`VIDEO_MULTISAMPLE`, without anti-aliasing; returns the frame count.
-    With ``submit``, the frames are drawn in workers (:func:`~arm4dof.envs.render.video.write_grid_video`)."""
-    from arm4dof.envs.render.video import write_grid_video
+def start_video(runs: list[PaperRun], *, submit: Callable[..., Future] | None = None, fps: float = VIDEO_FPS,
+                speed: float = VIDEO_SPEED):
+    """paper.mp4's frames (:class:`~arm4dof.envs.render.video.GridJobs`): every criterion side by side
+    (3 columns), at ``speed`` with a clock, each tip trace in its criterion's colour, without shadows
+    (a fifth of the render time) and, unless :data:`VIDEO_MULTISAMPLE`, without anti-aliasing; drawn
+    in ``submit``'s workers from now on, or later here."""
+    from arm4dof.envs.render.video import GridJobs, grid_plan
 
     chosen = [r for r in runs if r.name in VIDEO_CONTROLLERS]
-    return write_grid_video([r.run.trace for r in chosen], out / "paper.mp4", columns=3, fps=fps, speed=speed,
-                            clock=True, labels=[r.name for r in chosen], trace_rgbas=[rgba(r.name) for r in chosen],
-                            shadows=False, multisample=VIDEO_MULTISAMPLE, submit=submit)
+    plan = grid_plan([r.run.trace for r in chosen], columns=3, fps=fps, speed=speed, clock=True,
+                     labels=[r.name for r in chosen], trace_rgbas=[rgba(r.name) for r in chosen], shadows=False,
+                     multisample=VIDEO_MULTISAMPLE)
+    return GridJobs(plan, submit)
+
+
+def write_video(out: Path, runs: list[PaperRun], *, jobs=None, **options: Any) -> int:
+    """Write paper.mp4 (:func:`start_video` of ``runs`` and ``options``, or its ``jobs`` started
+    already); returns the frame count."""
+    from arm4dof.envs.logs.outputs import check_outputs
+
+    check_outputs({"the video": out / "paper.mp4"}, {})
+    return (jobs or start_video(runs, **options)).write(out / "paper.mp4")

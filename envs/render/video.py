@@ -29,7 +29,7 @@ from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
 from arm4dof.envs.render.offscreen import OffscreenRenderer, process_renderers
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
-           "write_grid_video", "GridPlan", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
+           "write_grid_video", "GridPlan", "GridJobs", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
            "MAX_FRAME_PX", "VIDEO_SUFFIXES"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
@@ -347,6 +347,39 @@ def grid_frames(plan: GridPlan, first: int, stop: int) -> list[NDArray]:
 GRID_CHUNK_FRAMES = 8
 
 
+class GridJobs:
+    """A grid video's frames in the making: :data:`GRID_CHUNK_FRAMES` a job, submitted now to
+    ``submit`` (an executor's, say a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s), or drawn
+    here as :meth:`write` asks for them (``submit`` None); :meth:`write` encodes them in order."""
+
+    def __init__(self, plan: GridPlan, submit: Callable[..., Future] | None = None) -> None:
+        self.plan = plan
+        starts = range(0, plan.n_frames, GRID_CHUNK_FRAMES)
+        self._starts = list(starts)
+        self._futures = None if submit is None else [submit(grid_frames, plan, k, k + GRID_CHUNK_FRAMES)
+                                                     for k in starts]
+
+    def _frames(self) -> Iterator[NDArray]:
+        for i, k in enumerate(self._starts):
+            chunk = grid_frames(self.plan, k, k + GRID_CHUNK_FRAMES) if self._futures is None else \
+                self._futures[i].result()
+            yield from chunk
+
+    def cancel(self) -> None:
+        """Drop the jobs not started yet."""
+        for future in self._futures or ():
+            future.cancel()
+
+    def write(self, out: str | Path) -> int:
+        """Encode every frame into ``out`` (through a temporary file; a failure leaves ``out`` as it was);
+        return the frame count."""
+        width, height = self.plan.size
+        try:
+            return _encode(self._frames(), out, width=width, height=height, fps=self.plan.fps)
+        finally:
+            self.cancel()
+
+
 def write_grid_video(sources: Sequence[Any], out: str | Path, *, submit: Callable[..., Future] | None = None,
                      **options: Any) -> int:
     """Write several runs side by side in one video at ``speed`` (1: real time); return its frames.
@@ -357,23 +390,9 @@ def write_grid_video(sources: Sequence[Any], out: str | Path, *, submit: Callabl
     Each tile is captioned with ``labels[i]`` or the run's label (an MCAP file's stem), draws its tip
     trace in ``trace_rgbas[i]`` and, with ``clock``, its simulated time. ``shadows=False`` skips shadows
     and reflections (four to five times faster with software OpenGL), ``multisample=False`` anti-aliasing
-    (about half the rest). With ``submit`` (an executor's
-    ``submit``, say a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s), the frames are drawn in
-    its workers, :data:`GRID_CHUNK_FRAMES` a job, and encoded here in order. Checks and the output file
-    as in :func:`write_video`.
+    (about half the rest). With ``submit``, the frames are drawn in its workers (:class:`GridJobs`).
+    Checks and the output file as in :func:`write_video`.
     """
     check_outputs({"the video": out}, {"a run log": _log_paths(sources)})
     check_video_path(out)
-    plan = grid_plan(sources, **options)
-    starts = range(0, plan.n_frames, GRID_CHUNK_FRAMES)
-    if submit is None:
-        chunks = (grid_frames(plan, k, k + GRID_CHUNK_FRAMES) for k in starts)
-    else:
-        futures = [submit(grid_frames, plan, k, k + GRID_CHUNK_FRAMES) for k in starts]
-        chunks = (f.result() for f in futures)
-    width, height = plan.size
-    try:
-        return _encode((frame for chunk in chunks for frame in chunk), out, width=width, height=height, fps=plan.fps)
-    finally:
-        for future in [] if submit is None else futures:
-            future.cancel()
+    return GridJobs(grid_plan(sources, **options), submit).write(out)
