@@ -236,8 +236,10 @@ class Recorder:
         out = []
         for cam in self.cameras:
             if cam not in self._renderers and self._pool is not None:
+                from arm4dof.envs.render.video import TracedRenderer  # render() as its base's; a video of the
+                # same view in this process (arm4dof paper's workers) then shares its GL context
                 self._renderers[cam] = self._pool.get(self.model, width=self._size[0], height=self._size[1],
-                                                      camera=cam, **self._view)
+                                                      camera=cam, kind=TracedRenderer, **self._view)
             elif cam not in self._renderers:
                 self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0], height=self._size[1],
                                                          camera=cam, **self._view)
