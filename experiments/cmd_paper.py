@@ -55,7 +55,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     study.add_argument("--no-feedback-study", action="store_true",
                        help="leave the open-loop tables out of comparison.md (8 runs, a few seconds, fewer)")
     p.add_argument("--workers", type=positive_int, default=None, metavar="N",
-                   help="worker processes for the runs, figures and video frames (default: one per usable CPU)")
+                   help="worker processes for the runs, figures and video frames (default: one per usable CPU "
+                        "that the load average leaves idle, at least one)")
     add_json_flag(p)
     return p
 

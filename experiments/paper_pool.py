@@ -2,9 +2,10 @@
 
 The paper run is many independent jobs: six criteria's runs (each with its MCAP log), the
 second S's velocity run of eq 50's check, the open/closed-loop study's runs, two figures and
-the video's frames. :class:`PaperPool` runs them in worker processes (one per usable CPU by
-default), so that rendering and plotting never wait for a simulation, nor a simulation for
-them; every job is the same function the serial path calls, so the outputs are the same.
+the video's frames. :class:`PaperPool` runs them in worker processes (by default one per
+usable CPU that the load leaves idle, :func:`default_workers`), so that with free CPUs rendering
+and plotting never wait for a simulation, nor a simulation for them; every job is the same
+function the serial path calls, so the outputs are the same.
 
 Workers are forked when that is safe (:func:`~arm4dof.experiments.campaign.backends.pool_context`,
 and no GL backend loaded here, :func:`gl_in_use`), else spawned. They never outlive the
@@ -29,10 +30,16 @@ from arm4dof.errors import UsageError
 __all__ = ["PaperPool", "default_workers", "gl_in_use"]
 
 def default_workers() -> int:
-    """One worker per CPU this process may use, at least one."""
+    """One worker per usable CPU that the 1-minute load average leaves idle, at least one: a worker
+    only pays off on a free CPU (each sets up its own GL contexts and loads the kernels)."""
     from arm4dof.experiments.campaign.backends import usable_cpus
 
-    return max(1, len(usable_cpus()))
+    cpus = len(usable_cpus())
+    try:
+        busy = os.getloadavg()[0]
+    except OSError:  # no load average on this platform
+        busy = 0.0
+    return max(1, min(cpus, int(cpus - busy + 0.5)))
 
 
 def gl_in_use() -> bool:

@@ -120,3 +120,13 @@ def test_a_stopped_paper_run_leaves_no_worker(tmp_path: Path, how: str) -> None:
         for log in tmp_path.glob("*.mcap"):  # each log that a worker was writing was closed by its recorder
             with open(log, "rb") as fh:
                 assert make_reader(fh).get_summary() is not None, log.name
+
+
+def test_the_default_takes_the_cpus_the_load_leaves_idle(monkeypatch) -> None:
+    from arm4dof.experiments import paper_pool
+    from arm4dof.experiments.campaign import backends
+
+    monkeypatch.setattr(backends, "usable_cpus", lambda: [0, 1, 2, 3])
+    for load, expected in ((0.0, 4), (1.4, 3), (2.6, 1), (9.0, 1)):
+        monkeypatch.setattr(paper_pool.os, "getloadavg", lambda load=load: (load, load, load))
+        assert paper_pool.default_workers() == expected
