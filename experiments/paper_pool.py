@@ -20,14 +20,27 @@ process, not once per job.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Any, Callable
 
-from arm4dof.errors import UsageError
+from arm4dof.errors import Interrupted, UsageError
 
-__all__ = ["PaperPool", "default_workers", "gl_in_use"]
+__all__ = ["POLL_S", "Job", "PaperPool", "default_workers", "gl_in_use"]
+
+#: Longest time the parent waits for a job without waking [s]. A signal's Python handler runs in the main
+#: thread only; the kernel may deliver the signal to another thread (tqdm's, the pool's), and a wait on a
+#: lock without a timeout would then hold the handler back until that job was done.
+POLL_S = 0.05
+
+#: How often a stopping pool sends its workers SIGTERM again [s]: long enough for an interrupted recording
+#: to be in its close (which holds further signals) before the next one.
+_RESEND_S = 0.25
+
+#: Set in a worker once a job of it was interrupted: the worker was asked to stop, so it starts no more jobs.
+_stopping = False
 
 def default_workers() -> int:
     """One worker per usable CPU that the 1-minute load average leaves idle, at least one: a worker
@@ -58,6 +71,43 @@ def _init(*initargs: Any) -> None:
     init_worker(*initargs)
 
 
+def _run_job(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
+    """A job in a worker: ``fn(*args, **kwargs)``, unless an earlier job of this worker was interrupted
+    (:func:`~arm4dof.experiments.campaign.workers.stop_workers`' SIGTERM reached a recording, which
+    closed its log and raised): then this queued job does not start."""
+    global _stopping
+    if _stopping:
+        raise Interrupted(signal.SIGTERM)
+    try:
+        return fn(*args, **kwargs)
+    except KeyboardInterrupt:
+        _stopping = True
+        raise
+
+
+class Job:
+    """A job's future, waited for in steps of :data:`POLL_S` so that a signal to this process stops the wait."""
+
+    def __init__(self, future: Future) -> None:
+        self._future = future
+
+    def result(self) -> Any:
+        """The job's result (or its exception, raised here)."""
+        while True:
+            try:
+                return self._future.result(timeout=POLL_S)
+            except TimeoutError:
+                continue
+
+    def cancel(self) -> bool:
+        """Drop the job if it has not started."""
+        return self._future.cancel()
+
+    def done(self) -> bool:
+        """Whether the job has ended."""
+        return self._future.done()
+
+
 class PaperPool:
     """A process pool for the paper run's jobs; a context manager.
 
@@ -80,14 +130,14 @@ class PaperPool:
         self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(
             max_workers=self.workers, mp_context=context, initializer=_init, initargs=self._watch.initargs())
 
-    def submit(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Future:
+    def submit(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Job:
         """Run ``fn(*args, **kwargs)`` in a worker; the first call starts the workers."""
         from arm4dof.experiments.campaign.workers import signals_held
 
         if self._pool is None:
             raise RuntimeError("submit() after the pool was closed")
         with signals_held():  # the first submit forks the workers
-            return self._pool.submit(fn, *args, **kwargs)
+            return Job(self._pool.submit(_run_job, fn, args, kwargs))
 
     def close(self, *, stop: bool = False) -> None:
         """Wait for the jobs in flight and end the workers; ``stop``: drop the queued jobs and end
@@ -97,9 +147,8 @@ class PaperPool:
         if self._pool is None:
             return
         pool, self._pool = self._pool, None
-        if stop:
-            pool.shutdown(wait=False, cancel_futures=True)
-            stop_workers(pool)
+        if stop:  # the workers first: shutdown() forgets them
+            stop_workers(pool, resend_s=_RESEND_S)
         pool.shutdown(wait=True, cancel_futures=True)
         self._watch.close()
 

@@ -122,6 +122,33 @@ def test_a_stopped_paper_run_leaves_no_worker(tmp_path: Path, how: str) -> None:
                 assert make_reader(fh).get_summary() is not None, log.name
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_parent_alone_stops_the_run(tmp_path: Path, signum: int) -> None:
+    """``kill PID`` (or a service manager's SIGTERM) reaches the parent only: the workers must be stopped
+    by it, no queued run may start after the signal, and each log already begun keeps its summary."""
+    proc = _paper(tmp_path)
+    try:
+        workers = _workers(proc, tmp_path)
+        logs_then = {p.name for p in tmp_path.glob("*.mcap")}
+        sent = time.monotonic()
+        os.kill(proc.pid, signum)
+        _, err = proc.communicate(timeout=60)
+        took_s = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert _pids_gone(workers, 3.0) == [], "workers outlived the paper run"
+    assert proc.returncode == 128 + signum, err
+    assert "Traceback" not in err and f"interrupted by {signal.Signals(signum).name}" in err, err
+    # The run takes 10 s or more after its first log has data; stopping is a matter of one log's close.
+    assert took_s < 8.0, f"the parent exited {took_s:.1f} s after the signal"
+    assert {p.name for p in tmp_path.glob("*.mcap")} <= logs_then, "a queued run started after the signal"
+    for log in tmp_path.glob("*.mcap"):
+        with open(log, "rb") as fh:
+            assert make_reader(fh).get_summary() is not None, log.name
+
+
 def test_the_default_takes_the_cpus_the_load_leaves_idle(monkeypatch) -> None:
     from arm4dof.experiments import paper_pool
     from arm4dof.experiments.campaign import backends

@@ -130,20 +130,34 @@ def init_worker(parent_pid: int, read_fd: int | None, write_fd: int | None,
         os.sched_setaffinity(0, {cpus[index % len(cpus)]})
 
 
-def stop_workers(pool: Any, timeout_s: float = 2.0) -> None:
-    """End a ``ProcessPoolExecutor``'s workers now, chunks in flight or not.
+def stop_workers(pool: Any, timeout_s: float = 2.0, *, resend_s: float | None = None) -> None:
+    """End a ``ProcessPoolExecutor``'s workers now, chunks in flight or not (call it before the
+    executor's ``shutdown``, which forgets its processes).
 
-    SIGTERM first, then SIGKILL for any still alive after ``timeout_s``. The executor has
-    no public call for this before Python 3.14, so its ``_processes`` map is read.
+    SIGTERM first, then SIGKILL for any still alive after ``timeout_s``. With ``resend_s``, SIGTERM
+    again every ``resend_s`` meanwhile: a worker whose recording took the first one (its handler
+    closes the log, then puts the default action back) ends at the next. The executor has no
+    public call for this before Python 3.14, so its ``_processes`` map is read.
     """
     procs = list((getattr(pool, "_processes", None) or {}).values())
-    for proc in procs:
-        with contextlib.suppress(OSError, ValueError):
-            proc.terminate()
     deadline = time.monotonic() + timeout_s
+    while True:
+        for proc in procs:
+            with contextlib.suppress(OSError, ValueError, AssertionError):
+                if proc.is_alive():
+                    proc.terminate()
+        if resend_s is None or time.monotonic() >= deadline or not any(_alive(p) for p in procs):
+            break
+        time.sleep(resend_s)
     for proc in procs:
         with contextlib.suppress(OSError, ValueError, AssertionError):
             proc.join(max(0.0, deadline - time.monotonic()))
             if proc.is_alive():
                 proc.kill()
                 proc.join(timeout_s)
+
+
+def _alive(proc: Any) -> bool:
+    with contextlib.suppress(OSError, ValueError, AssertionError):
+        return proc.is_alive()
+    return False
