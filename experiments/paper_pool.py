@@ -3,13 +3,15 @@
 The paper run is many independent jobs: six criteria's runs (each with its MCAP log), the
 second S's velocity run of eq 50's check, the open/closed-loop study's runs, two figures and
 the video's frames. :class:`PaperPool` runs them in worker processes (by default one per
-usable CPU that the load leaves idle, :func:`default_workers`), so that with free CPUs rendering
-and plotting never wait for a simulation, nor a simulation for them; every job is the same
-function the serial path calls, so the outputs are the same.
+usable CPU, :func:`default_workers`), so that rendering and plotting never wait for a
+simulation, nor a simulation for them; every job is the same function the serial path calls,
+so the outputs are the same.
 
-Workers are forked when that is safe (:func:`~arm4dof.experiments.campaign.backends.pool_context`,
-and no GL backend loaded here, :func:`gl_in_use`), else spawned. They never outlive the
-command: they are started with the campaign's guards
+Workers are forked when that is safe (:func:`~arm4dof.experiments.campaign.backends.pool_context`:
+Linux, no other Python thread; and no GL context was ever created in this process,
+:func:`~arm4dof.envs.render.offscreen.gl_context_made`), else spawned. ``arm4dof paper`` never
+renders in its parent, so its workers are forked: they inherit its imports and loaded kernels.
+They never outlive the command: they are started with the campaign's guards
 (:mod:`arm4dof.experiments.campaign.workers`: the parent-death signal and a watch on the
 parent, SIGINT ignored outside a recording), and leaving the ``with`` block on an error or an
 interrupt stops them at once. A worker keeps one renderer per view for its whole life
@@ -21,14 +23,13 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Any, Callable
 
 from arm4dof.errors import Interrupted, UsageError
 
-__all__ = ["POLL_S", "Job", "PaperPool", "default_workers", "gl_in_use"]
+__all__ = ["POLL_S", "Job", "PaperPool", "default_workers"]
 
 #: Longest time the parent waits for a job without waking [s]. A signal's Python handler runs in the main
 #: thread only; the kernel may deliver the signal to another thread (tqdm's, the pool's), and a wait on a
@@ -43,23 +44,16 @@ _RESEND_S = 0.25
 _stopping = False
 
 def default_workers() -> int:
-    """One worker per usable CPU that the 1-minute load average leaves idle, at least one: a worker
-    only pays off on a free CPU (each sets up its own GL contexts and loads the kernels)."""
+    """One worker per CPU this process may use (its affinity mask).
+
+    The load average is not consulted: it is a minute-long average that counts this command's own
+    previous runs and workers, so on an idle machine it would make the next run serial. On a machine
+    that other work keeps busy, ``--workers 1`` spares the second set-up (each worker loads its
+    kernels and GL contexts).
+    """
     from arm4dof.experiments.campaign.backends import usable_cpus
 
-    cpus = len(usable_cpus())
-    try:
-        busy = os.getloadavg()[0]
-    except OSError:  # no load average on this platform
-        busy = 0.0
-    return max(1, min(cpus, int(cpus - busy + 0.5)))
-
-
-def gl_in_use() -> bool:
-    """Whether this process has loaded one of MuJoCo's GL backends. A forked child inherits the GL
-    driver's state but not its threads (llvmpipe's rasterizer threads): its first render would wait
-    for them forever, so such a process spawns its workers instead of forking them."""
-    return any(f"mujoco.{backend}" in sys.modules for backend in ("egl", "osmesa", "glfw"))
+    return max(1, min(64, len(usable_cpus())))
 
 
 def _init(*initargs: Any) -> None:
@@ -119,13 +113,15 @@ class PaperPool:
     """
 
     def __init__(self, workers: int | None = None) -> None:
+        from arm4dof.envs.render.offscreen import gl_context_made
         from arm4dof.experiments.campaign.backends import pool_context
         from arm4dof.experiments.campaign.workers import ParentWatch
 
         self.workers = default_workers() if workers is None else workers
         if not (isinstance(self.workers, int) and 1 <= self.workers <= 64):
             raise UsageError(f"workers must be an integer in 1..64, got {workers!r}")
-        context = pool_context() if not gl_in_use() else get_context("spawn")
+        context = get_context("spawn") if gl_context_made() else pool_context()
+        self.start_method = context.get_start_method()  # "fork" or "spawn"
         self._watch = ParentWatch(fork=context.get_start_method() == "fork")
         self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(
             max_workers=self.workers, mp_context=context, initializer=_init, initargs=self._watch.initargs())

@@ -149,11 +149,45 @@ def test_a_signal_to_the_parent_alone_stops_the_run(tmp_path: Path, signum: int)
             assert make_reader(fh).get_summary() is not None, log.name
 
 
-def test_the_default_takes_the_cpus_the_load_leaves_idle(monkeypatch) -> None:
+def test_the_default_takes_every_usable_cpu_whatever_the_load(monkeypatch) -> None:
     from arm4dof.experiments import paper_pool
     from arm4dof.experiments.campaign import backends
 
-    monkeypatch.setattr(backends, "usable_cpus", lambda: [0, 1, 2, 3])
-    for load, expected in ((0.0, 4), (1.4, 3), (2.6, 1), (9.0, 1)):
-        monkeypatch.setattr(paper_pool.os, "getloadavg", lambda load=load: (load, load, load))
+    monkeypatch.setattr(paper_pool.os, "getloadavg", lambda: (9.0, 9.0, 9.0), raising=False)
+    for cpus, expected in (([0], 1), ([0, 1], 2), (list(range(100)), 64)):
+        monkeypatch.setattr(backends, "usable_cpus", lambda cpus=cpus: cpus)
         assert paper_pool.default_workers() == expected
+
+
+_FORK_SCRIPT = """
+import sys
+from arm4dof.envs.render import offscreen
+from arm4dof.experiments import paper_pool
+from arm4dof.experiments.cli import main
+
+made = []
+class Pool(paper_pool.PaperPool):
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        made.append(self.start_method)
+paper_pool.PaperPool = Pool
+import arm4dof.experiments.cmd_paper as cmd
+cmd.PaperPool = Pool
+rc = main(["paper", "--out", sys.argv[1], "--horizon-s", "0.05", "--no-feedback-study", "--workers", "2"])
+print(rc, made, offscreen.gl_context_made())
+from arm4dof.assets import load_model
+offscreen.OffscreenRenderer(load_model(), width=16, height=16)
+print(Pool(1).start_method)
+"""
+
+
+def test_the_paper_run_forks_its_workers_until_this_process_has_a_gl_context(tmp_path: Path) -> None:
+    """The parent of ``arm4dof paper`` renders nothing, so its workers are forked (and they render the video
+    and the logs' images); once a process has made a GL context, its pools spawn."""
+    out = subprocess.run([sys.executable, "-c", _FORK_SCRIPT, str(tmp_path)], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    first, second = out.stdout.split("\n")[-3:-1]
+    assert first == "0 ['fork'] False", out.stdout
+    assert second == "spawn", out.stdout
+    assert (tmp_path / "paper.mp4").stat().st_size > 0

@@ -34,10 +34,26 @@ from arm4dof.envs.render.gl_check import (APT_PACKAGES, GLBackendError, check_re
 from arm4dof.errors import UsageError
 
 __all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer", "RendererPool",
-           "process_renderers"]
+           "process_renderers", "gl_context_made"]
 
 _DEFAULT_ORDER = ("egl", "osmesa")
 _chosen: tuple[str, type] | None = None
+_context_made = False  # set by _new_context: this process has created a GL context (its driver's threads run)
+
+
+def _new_context(cls: type, width: int, height: int) -> Any:
+    """A GL context of ``cls``, recorded for :func:`gl_context_made`."""
+    global _context_made
+    _context_made = True
+    return cls(width, height)
+
+
+def gl_context_made() -> bool:
+    """Whether this process has created a GL context (a probe's or a renderer's, even if freed since).
+    Importing ``mujoco`` loads its GL modules but creates none; a context starts the driver's threads
+    (llvmpipe's rasterizers), which a forked child does not inherit, so its first render would wait for
+    them forever: a process for which this is true must spawn its workers, not fork them."""
+    return _context_made
 
 
 def _context_class(backend: str) -> type:
@@ -69,7 +85,7 @@ def _probe(backend: str) -> type:
     if not library_loads(backend):
         raise OSError(f"its system library cannot be loaded (apt-get install {APT_PACKAGES[backend]})")
     cls = _context_class(backend)
-    ctx = cls(1, 1)
+    ctx = _new_context(cls, 1, 1)
     try:
         ctx.make_current()
     finally:
@@ -132,7 +148,7 @@ class OffscreenRenderer:
         self.camera = self.check_args(model, width=width, height=height, camera=camera)
         self.model, self.width, self.height = model, int(width), int(height)
         self.backend, cls = select_backend()
-        self._gl: Any = cls(self.width, self.height)
+        self._gl: Any = _new_context(cls, self.width, self.height)
         self._gl.make_current()
         self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
         if not shadows:
