@@ -53,3 +53,46 @@ def test_grid_pads_a_shorter_run(tmp_path, run_log):
     short = run_reach("velocity", duration_s=0.1).trace
     n = write_grid_video([run.trace, short], tmp_path / "p.mp4", fps=30, tile_width=80, tile_height=60)
     assert n == 6 and _frames(tmp_path / "p.mp4")[0].shape == (6, 60, 160, 3)
+
+
+def _segment_distance(p, a, b):
+    """Distance from point p to the segment a-b (independent of the simplifier's chord formula)."""
+    ab = b - a
+    s = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-300), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + s * ab)))
+
+
+def test_a_simplified_polyline_stays_within_its_tolerance():
+    from arm4dof.envs.render.video import simplify_polyline
+
+    t = np.linspace(0.0, 2.0 * np.pi, 400)
+    helix = np.column_stack([np.cos(t), np.sin(t), 0.1 * t])
+    for tol in (1e-2, 1e-3):
+        idx = simplify_polyline(helix, tol)
+        assert idx[0] == 0 and idx[-1] == len(helix) - 1 and np.all(np.diff(idx) > 0)
+        for a, b in zip(idx[:-1], idx[1:]):
+            assert all(_segment_distance(helix[k], helix[a], helix[b]) <= tol for k in range(a + 1, b))
+    assert len(simplify_polyline(helix, 1e-3)) > len(simplify_polyline(helix, 1e-2)) > 4
+    line = np.outer(np.linspace(0, 1, 50), [1.0, 2.0, 3.0])
+    assert list(simplify_polyline(line, 1e-9)) == [0, 49]  # a straight line needs its two ends only
+    assert list(simplify_polyline(np.zeros((5, 3)), 1e-3)) == [0, 4]  # no length, no crash
+
+
+def test_a_pixel_at_the_reach_camera_matches_its_field_of_view():
+    mujoco = pytest.importorskip("mujoco")
+    from arm4dof.assets import load_model
+    from arm4dof.envs.render.video import TracedRenderer
+
+    model = load_model()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    try:
+        renderer = TracedRenderer(model, width=320, height=240, camera="reach", shadows=False, multisample=False)
+    except Exception as exc:  # noqa: BLE001 - no OpenGL here
+        pytest.skip(f"no OpenGL: {exc}")
+    cam = model.camera("reach")
+    eye = data.cam_xpos[cam.id]
+    point = eye + 2.0 * data.cam_xmat[cam.id].reshape(3, 3)[:, 2] * -1.0  # 2 m straight ahead
+    expected = 2.0 * 2.0 * np.tan(np.radians(model.cam_fovy[cam.id]) / 2) / 240
+    assert renderer.pixel_size_m(data, point[None, :]) == pytest.approx(expected, rel=1e-3)
+    renderer.close()

@@ -29,7 +29,8 @@ from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
 from arm4dof.envs.render.offscreen import OffscreenRenderer, process_renderers
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
-           "write_grid_video", "GridPlan", "GridJobs", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
+           "write_grid_video", "GridPlan", "GridJobs", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES",
+           "POLYLINE_TOLERANCE_PX", "simplify_polyline", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
            "MAX_FRAME_PX", "VIDEO_SUFFIXES"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
@@ -55,6 +56,15 @@ class TracedRenderer(OffscreenRenderer):
             width = radius_m if self.LINE_TYPE == mujoco.mjtGeom.mjGEOM_CAPSULE else 3.0  # lines: pixels
             mujoco.mjv_connector(geom, self.LINE_TYPE, width, a, b)
             scn.ngeom += 1
+
+    def pixel_size_m(self, data: mujoco.MjData, points: NDArray) -> float:
+        """Side [m] of one pixel of this renderer's image at the nearest of ``points`` [m] (N x 3),
+        as its camera sees ``data``: the frustum's height at unit distance, over the image height."""
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self.camera,
+                               mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
+        eye = self._scene.camera[0]
+        nearest_m = float(np.min(np.linalg.norm(np.asarray(points) - np.asarray(eye.pos), axis=1)))
+        return (eye.frustum_top - eye.frustum_bottom) / eye.frustum_near * nearest_m / self.height
 
     def render_traced(self, data: mujoco.MjData, *, path_m: NDArray | None = None,
                       trace_m: NDArray | None = None, label: str = "", note: str = "",
@@ -110,23 +120,64 @@ def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
     return model.jnt_qposadr[ids]
 
 
+#: How far a drawn polyline may pass from the samples it stands for, in pixels of the image.
+POLYLINE_TOLERANCE_PX = 0.25
+
+
+def simplify_polyline(points: NDArray, tolerance_m: float) -> NDArray:
+    """Indices of the vertices of ``points`` (N x 3) [m] that keep every dropped point within ``tolerance_m``
+    of the segment between the kept vertices around it (Ramer-Douglas-Peucker); the first and last always."""
+    points = np.asarray(points, dtype=float)
+    keep = np.zeros(len(points), dtype=bool)
+    keep[[0, -1]] = True
+    spans = [(0, len(points) - 1)]
+    while spans:
+        a, b = spans.pop()
+        if b <= a + 1:
+            continue
+        chord, rel = points[b] - points[a], points[a + 1:b] - points[a]
+        length = float(np.linalg.norm(chord))
+        dist = np.linalg.norm(np.cross(rel, chord / length) if length > 0 else rel, axis=1)
+        k = int(np.argmax(dist))
+        if dist[k] > tolerance_m:
+            keep[a + 1 + k] = True
+            spans += [(a, a + 1 + k), (a + 1 + k, b)]
+    return np.flatnonzero(keep)
+
+
 def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_frames: int | None = None,
                   label: str | None = None, speed: float = 1.0, clock: bool = False,
                   trace_rgba: NDArray | None = None, first: int = 0, stop: int | None = None) -> Iterator[NDArray]:
     """Yield the frames ``first`` to ``stop`` (default all ``n_frames``) of ``traj`` played at ``speed``
     (0.25: four times slower than real time); past its end, repeat its last pose; the last frame always
-    shows the last sample (t = T). With ``clock``, each frame shows its simulated time."""
+    shows the last sample (t = T). With ``clock``, each frame shows its simulated time.
+
+    The reference path and the tip's trace so far are drawn through the vertices that
+    :func:`simplify_polyline` keeps at :data:`POLYLINE_TOLERANCE_PX` of a pixel (each segment is a draw call).
+    """
     model = renderer.model
     data, qadr = mujoco.MjData(model), _qpos_index(model, traj.joint_names)
     n = frame_count(traj, fps / speed) if n_frames is None else n_frames
+    path_idx, trace_idx = _simplified(traj, renderer, data, qadr)
     for k in range(first, n if stop is None else min(stop, n)):
         t = traj.time_s[0] + k * speed / fps
         i = max(0, int(np.searchsorted(traj.time_s, t + 1e-12, "right")) - 1) if k < n - 1 else len(traj.time_s) - 1
         data.qpos[qadr] = traj.q_rad[i]
         mujoco.mj_forward(model, data)
         note = f"t = {traj.time_s[i]:.3f} s" + (f"  ({speed:g}x)" if speed != 1.0 else "") if clock else ""
-        yield renderer.render_traced(data, path_m=traj.ref_m, trace_m=traj.tip_m[: i + 1], note=note,
+        trace = np.append(trace_idx[trace_idx < i], i)
+        yield renderer.render_traced(data, path_m=traj.ref_m[path_idx], trace_m=traj.tip_m[trace], note=note,
                                      label=traj.label if label is None else label, trace_rgba=trace_rgba)
+
+
+def _simplified(traj: Trajectory, renderer: TracedRenderer, data: mujoco.MjData, qadr: NDArray) -> tuple[NDArray, NDArray]:
+    """:func:`simplify_polyline`'s vertices of ``traj``'s reference path and tip trace, at
+    :data:`POLYLINE_TOLERANCE_PX` of a pixel where the camera sees them nearest (at the first pose)."""
+    data.qpos[qadr] = traj.q_rad[0]
+    mujoco.mj_forward(renderer.model, data)
+    both = np.concatenate([traj.ref_m, traj.tip_m])
+    tolerance_m = POLYLINE_TOLERANCE_PX * renderer.pixel_size_m(data, both)
+    return simplify_polyline(traj.ref_m, tolerance_m), simplify_polyline(traj.tip_m, tolerance_m)
 
 
 #: Highest frame rate [1/s]: the shipped arm is sampled at 1 kHz, so more frames only repeat poses.
