@@ -98,12 +98,6 @@ def write_figures(out: Path, runs: list[PaperRun], *, submit: Callable[..., Futu
     return []
 
 
-#: The figures' margins, fixed: what tight_layout chose for the paper run's figures, a little wider
-#: (tight_layout measures every tick label and cost 0.6-0.9 s a figure, docs/performance.md).
-_JOINT_MARGINS = {"left": 0.055, "right": 0.99, "bottom": 0.085, "top": 0.93, "wspace": 0.28, "hspace": 0.13}
-_TIP_MARGINS = {"left": 0.02, "right": 0.985, "bottom": 0.11, "top": 0.93, "wspace": 0.2}
-
-
 def _pyplot():
     import matplotlib
 
@@ -118,7 +112,7 @@ def write_joint_figure(out: Path, runs: list[PaperRun]) -> None:
     velocity criterion, where the curves overlap."""
     plt = _pyplot()
     base = next((r for r in runs if r.name == "velocity"), runs[0])
-    fig, axes = plt.subplots(2, 4, figsize=(16, 7), sharex=True)
+    fig, axes = plt.subplots(2, 4, figsize=(16, 7), sharex=True, layout="constrained")  # margins from the labels
     for j in range(axes.shape[1]):
         for r in runs:
             t, q = r.run.trace.time_s, r.run.trace.q_rad[:, j]
@@ -132,7 +126,6 @@ def write_joint_figure(out: Path, runs: list[PaperRun]) -> None:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("Joint angles along the reach of eqs 90-91, one colour per criterion (Fig. 6 shows velocity only)")
-    fig.subplots_adjust(**_JOINT_MARGINS)
     with AtomicOutput(out / "fig6_joints.png") as tmp:
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
@@ -141,7 +134,7 @@ def write_joint_figure(out: Path, runs: list[PaperRun]) -> None:
 def write_tip_figure(out: Path, runs: list[PaperRun]) -> None:
     """tip_path.png: 3D paths (they overlap at this scale) beside the tip error over time, where they do not."""
     plt = _pyplot()
-    fig = plt.figure(figsize=(12, 5.5))
+    fig = plt.figure(figsize=(12, 5.5), layout="constrained")  # margins from the labels drawn
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ref = runs[0].run.trace.ref_m
     ax.plot(*ref.T, "k--", lw=2.5, label="reference (eq 90)")
@@ -164,7 +157,6 @@ def write_tip_figure(out: Path, runs: list[PaperRun]) -> None:
     err_ax.set_title("Tip error (1 mm dotted)")
     err_ax.grid(alpha=0.3, which="both")
     err_ax.legend(fontsize=7)
-    fig.subplots_adjust(**_TIP_MARGINS)
     with AtomicOutput(out / "tip_path.png") as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

@@ -1,0 +1,51 @@
+"""The paper run's figures: every label is inside the image and clear of the other axes, whatever the
+numbers' widths (the margins come from matplotlib's constrained layout, not from fixed fractions)."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from arm4dof.experiments import paper_outputs
+from arm4dof.experiments.paper import paper_run
+
+
+@pytest.fixture(scope="module")
+def runs():
+    kwargs = {"weights": "model", "horizon_s": 0.05, "mcap_dir": None, "image_hz": 0.0, "start": "consistent"}
+    return [paper_run(name, **kwargs) for name in ("velocity", "energy")]
+
+
+def _wide(runs, scale: float):
+    """Copies of ``runs`` whose joint angles are scaled by ``scale`` (wider tick labels than the paper's)."""
+    out = copy.deepcopy(runs)
+    for r in out:
+        r.run.trace.q_rad = r.run.trace.q_rad * scale + 0.001 * scale
+        r.run.trace.tip_m = r.run.trace.tip_m * scale
+    return out
+
+
+@pytest.mark.parametrize("write", [paper_outputs.write_joint_figure, paper_outputs.write_tip_figure])
+@pytest.mark.parametrize("scale", [1.0, -123456.789, 1e-7])
+def test_every_label_of_a_figure_is_inside_it(tmp_path: Path, runs, write, scale, monkeypatch) -> None:
+    import matplotlib.pyplot as plt
+
+    figures = []
+    real_close = plt.close
+    monkeypatch.setattr(plt, "close", lambda fig=None: figures.append(fig))
+    write(tmp_path, _wide(runs, scale))
+    (fig,) = figures
+    renderer = fig.canvas.get_renderer()
+    box = fig.bbox
+    try:
+        drawn = [ax.get_tightbbox(renderer) for ax in fig.axes]  # the axes with their drawn labels and ticks
+        assert not [(a, b) for a in range(len(drawn)) for b in range(a + 1, len(drawn)) if drawn[a].overlaps(drawn[b])]
+        drawn += [t.get_window_extent(renderer) for t in fig.texts if t.get_text()]  # the suptitle
+        for extent in drawn:
+            assert box.x0 - 1 <= extent.x0 and extent.x1 <= box.x1 + 1, (extent, box)
+            assert box.y0 - 1 <= extent.y0 and extent.y1 <= box.y1 + 1, (extent, box)
+    finally:
+        real_close(fig)
