@@ -27,7 +27,7 @@ from arm4dof.experiments.paper_report import comparison_text
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
 __all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "write_joints_csv",
-           "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video", "write_video"]
+           "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video", "video_settings", "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.
 VIDEO_CONTROLLERS = PAPER_CONTROLLERS
@@ -42,10 +42,11 @@ CSV_COLUMNS = (["t", "controller"] + [f"q{i}" for i in range(1, 5)] + [f"qd{i}" 
 
 
 def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict | None = None,
-                  study: dict | None = None) -> dict[str, Any]:
+                  study: dict | None = None, video: dict | None = None) -> dict[str, Any]:
     """summary.json: weights, the run's setting, per-controller metrics and options, the S and W
-    used, the motor data, ``paper_check`` (:func:`~arm4dof.experiments.paper.paper_check`) and
-    ``feedback_study`` (the open/closed-loop runs' summaries and wall time, or None).
+    used, the motor data, ``paper_check`` (:func:`~arm4dof.experiments.paper.paper_check`),
+    ``feedback_study`` (the open/closed-loop runs' summaries and wall time, or None) and ``video``
+    (paper.mp4's settings, :func:`video_settings`, or None when no video is written).
 
     Each ``controllers.<name>`` entry also holds ``provenance``: that run's record
     (:func:`arm4dof.envs.logs.provenance.provenance`, the same keys as its MCAP metadata).
@@ -60,6 +61,7 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict 
                 "integrator": mujoco.mjtIntegrator(model.opt.integrator).name, "start_rule": first["start_rule"]},
         "paper_check": check,
         "feedback_study": study,
+        "video": video,
         "controllers": {r.name: {**r.metrics(), "provenance": r.run.provenance} for r in runs},
         "S_kg_m2": facts["S_model_kg_m2"] if weights == "model" else facts["S_paper_kg_m2"],
         "W_kg_m2": facts["W_model_kg_m2"] if weights == "model" else facts["W_paper_kg_m2"],
@@ -197,6 +199,21 @@ def start_video(runs: list[PaperRun], *, submit: Callable[..., Future] | None = 
                      labels=[r.name for r in chosen], trace_rgbas=[rgba(r.name) for r in chosen], shadows=False,
                      multisample=VIDEO_MULTISAMPLE)
     return GridJobs(plan, submit)
+
+
+def video_settings(jobs) -> dict[str, Any]:
+    """What shaped paper.mp4 (``jobs`` from :func:`start_video`): its frame and tile sizes, the tiles'
+    order, frame rate, playback speed, frame count and the render settings."""
+    from arm4dof.envs.render.video import ENCODER_SETTINGS, POLYLINE_TOLERANCE_PX
+
+    plan = jobs.plan
+    width, height = plan.size
+    return {"width_px": width, "height_px": height, "fps": plan.fps, "speed": plan.speed, "frames": plan.n_frames,
+            "tiles": {"columns": plan.cols, "rows": plan.rows, "width_px": plan.tile_width,
+                      "height_px": plan.tile_height, "order": list(plan.labels)},
+            "camera": plan.camera, "shadows": plan.shadows, "reflections": plan.shadows,
+            "multisample": plan.multisample, "encoder": dict(ENCODER_SETTINGS),
+            "polyline_tolerance_px": POLYLINE_TOLERANCE_PX}
 
 
 def write_video(out: Path, runs: list[PaperRun], *, jobs=None, **options: Any) -> int:

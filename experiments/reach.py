@@ -216,6 +216,7 @@ def _run_recorded(rollout: Rollout, path: Path, *, name: str, record: dict[str, 
     model = rollout.robot.model
     with Recorder(path, model, metadata=mcap_metadata(record), controller=name, site=rollout.robot.site_name,
                   **record_options) as recorder:
+        record["images"] = recorder.image_settings  # as in the log's metadata: the record names what shaped it
         rollout.sinks.append(McapSink(recorder))
         try:
             rollout.run()

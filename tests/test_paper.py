@@ -47,6 +47,12 @@ def test_video_is_a_3x2_grid_of_every_criterion_in_slow_motion(out: Path) -> Non
     assert VIDEO_SPEED <= 0.25  # a 1 s reach lasts at least 4 s
     frames = iio.imread(out / "paper.mp4")
     assert frames.shape == (19, 480, 960, 3)  # 0.2 s at 24 fps played at 0.25x: six 320x240 tiles
+    video = json.loads((out / "summary.json").read_text())["video"]  # summary.json names what shaped the video
+    assert (video["frames"], video["height_px"], video["width_px"]) == frames.shape[:3]
+    assert (video["tiles"]["rows"] * video["tiles"]["height_px"], video["tiles"]["columns"] * video["tiles"]["width_px"]) \
+        == frames.shape[1:3] and video["tiles"]["order"] == list(PAPER_CONTROLLERS)
+    assert iio.immeta(out / "paper.mp4")["fps"] == pytest.approx(video["fps"]) and video["speed"] == VIDEO_SPEED
+    assert video["multisample"] is False and video["shadows"] is False and video["encoder"]["codec"] == "libx264"
     assert len(frames) / VIDEO_FPS >= 0.2 / VIDEO_SPEED - 1 / VIDEO_FPS
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1  # the arms move
     clock = frames[:, 200:240, 0:200].astype(int)  # the bottom-left corner of the first tile: the clock
@@ -67,6 +73,9 @@ def test_mcap_logs_agree_with_summary(out: Path) -> None:
         info = run_info(out / f"{name}.mcap")  # the official reader, every message decoded
         assert info["counts"]["/joint_states"] == 201 and not info["log_time_backwards"]  # t = 0 .. T
         assert info["metadata"]["arm4dof"]["controller"] == name
+        images = json.loads(info["metadata"]["arm4dof"]["images"])  # the settings of the log's camera images
+        assert images == summary[name]["provenance"]["images"] and images["rate_hz"] == 10.0
+        assert images["multisample"] is False and (images["width_px"], images["height_px"]) == (320, 240)
         for key, value in info["metrics"].items():  # the same sink on the logged numbers: the same bits
             assert value == summary[name][key], (name, key)
 
@@ -83,6 +92,7 @@ def test_without_opengl_everything_but_the_video_is_written(tmp_path: Path, monk
     err = capsys.readouterr().err
     assert "paper.mp4 not written" in err and "libegl1" in err
     assert (tmp_path / "summary.json").exists() and not (tmp_path / "paper.mp4").exists()
+    assert json.loads((tmp_path / "summary.json").read_text())["video"] is None  # no settings of a video not written
 
 
 def test_summary_keys_and_matrices(out: Path) -> None:

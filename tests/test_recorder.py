@@ -130,6 +130,10 @@ def test_metadata_record(logged):
     assert m["model_sha256"] == model_sha256(load_model())
     motors = json.loads(m["motors"])
     assert len(motors) == 4 and motors[0]["gear"] == 156.0 and m["package_version"]
+    images = json.loads(m["images"])  # the settings that shaped the camera images (decoded above: 160 x 120)
+    assert images == {"rate_hz": 10.0, "cameras": ["reach", "top"], "width_px": 160, "height_px": 120,
+                      "shadows": False, "reflections": False, "multisample": False, "jpeg_quality": 85}
+    assert logged[1].provenance["images"] == images  # the run's record (summary.json's provenance) names them too
 
 
 def test_inspect_prints_counts_and_metrics(logged, capsys):

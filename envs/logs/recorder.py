@@ -21,6 +21,7 @@ Use::
 from __future__ import annotations
 
 import io
+import json
 import signal
 import threading
 import time
@@ -71,7 +72,8 @@ class Recorder:
             their inputs first (:func:`arm4dof.envs.logs.outputs.check_outputs`).
         model: The model being simulated.
         metadata: The ``arm4dof`` metadata record: :func:`~arm4dof.envs.logs.provenance.mcap_metadata`
-            of the run's provenance record.
+            of the run's provenance record. The recorder adds ``images``: :attr:`image_settings` as
+            JSON (rate, cameras, size, shadows and reflections, multisampling, JPEG quality).
         controller: Controller name put into ``/controller`` messages.
         site: The task site the run tracks (the logged tip); None: the model's default (``H``).
         image_rate_hz: JPEG camera images per simulated second on
@@ -123,10 +125,14 @@ class Recorder:
             self._stream = open(self.path, "wb")
         except OSError as exc:
             raise OSError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
-        self._open_writer(int(chunk_size_bytes), metadata or {})
-        self._stream.flush()  # the magic, header and metadata are on disk before the first sample
         self._renderers: dict[str, OffscreenRenderer] = {}
         self._pool, self._view = renderers, {"shadows": bool(image_shadows), "multisample": bool(image_multisample)}
+        self.image_settings = {"rate_hz": self.image_rate_hz, "cameras": list(self.cameras) if self.image_rate_hz > 0
+                               else [], "width_px": self._size[0], "height_px": self._size[1],
+                               "shadows": self._view["shadows"], "reflections": self._view["shadows"],
+                               "multisample": self._view["multisample"], "jpeg_quality": self.jpeg_quality}
+        self._open_writer(int(chunk_size_bytes), {**(metadata or {}), "images": json.dumps(self.image_settings)})
+        self._stream.flush()  # the magic, header and metadata are on disk before the first sample
         self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed = False, 0, False

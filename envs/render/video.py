@@ -30,7 +30,7 @@ from arm4dof.envs.render.offscreen import OffscreenRenderer, process_renderers
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
            "write_grid_video", "GridPlan", "GridJobs", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES",
-           "POLYLINE_TOLERANCE_PX", "simplify_polyline", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
+           "POLYLINE_TOLERANCE_PX", "simplify_polyline", "ENCODER_SETTINGS", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
            "MAX_FRAME_PX", "VIDEO_SUFFIXES"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
@@ -221,6 +221,10 @@ def check_video_args(model: mujoco.MjModel, *, width: int, height: int, fps: flo
     OffscreenRenderer.check_args(model, width=width, height=height, camera=camera)
 
 
+#: The H.264 encoder's settings (ffmpeg's libx264), as every video is written.
+ENCODER_SETTINGS = {"codec": "libx264", "pix_fmt": "yuv420p", "crf": 20, "preset": "veryfast"}
+
+
 class VideoEncoder:
     """H.264 yuv420p writer (``imageio-ffmpeg``) into a temporary file beside ``out``, which
     becomes ``out`` on :meth:`close`; :meth:`abort` (or a failure) leaves ``out`` as it was.
@@ -236,10 +240,11 @@ class VideoEncoder:
         _check_even(width, height)
         self.out, self._file = Path(out), AtomicOutput(out, "video file")
         try:
-            self._gen = imageio_ffmpeg.write_frames(str(self._file.tmp), (width, height), fps=fps, codec="libx264",
-                                                    pix_fmt_in="rgb24", pix_fmt_out="yuv420p", quality=None,
+            enc = ENCODER_SETTINGS
+            self._gen = imageio_ffmpeg.write_frames(str(self._file.tmp), (width, height), fps=fps, codec=enc["codec"],
+                                                    pix_fmt_in="rgb24", pix_fmt_out=enc["pix_fmt"], quality=None,
                                                     macro_block_size=1, ffmpeg_log_level="error",
-                                                    output_params=["-crf", "20", "-preset", "veryfast"])
+                                                    output_params=["-crf", str(enc["crf"]), "-preset", enc["preset"]])
             self._gen.send(None)
         except BaseException:
             self._file.discard()
