@@ -83,17 +83,45 @@ class Eq64Probe:
         keys = ("weight", "w", "kp", "kd", "kq", "kv", "sr_threshold", "sr_max_damping")
         options = {k: v for k, v in (like.options() if like is not None else {}).items() if k in keys}
         self.ctrl = EnergyController(robot, regularisation=0.0, **options)
-        self.tally, self.run_cost, self.optimum = SgnTally(), [], []
+        self._tally, self.run_cost, self.optimum = SgnTally(), [], []
+        self._states: list[State] = []  # the run's states, references and torques, solved together
+        self._refs: list[Reference] = []
+        self._torques: list[NDArray] = []
 
     def __call__(self, record: StepRecord) -> None:
-        best, p = _solve_both(self.ctrl, record.state, record.ref, self.tally)
-        self.optimum.append(float(best[0]))
-        self.run_cost.append(float(eq64_cost(record.result.torque_cmd_nm, self.ctrl.weight, p)[0]))
+        self._states.append(_copy_state(record.state))
+        self._refs.append(Reference(*(np.array(v, dtype=float) for v in
+                                      (record.ref.x_m, record.ref.xd_m_s, record.ref.xdd_m_s2))))
+        self._torques.append(np.array(record.result.torque_cmd_nm, dtype=float))
+
+    def _solve(self) -> None:
+        """Solve eq 64 at the states taken since the last call, as one batch (each member is its own
+        problem: the batched solvers treat the rows independently)."""
+        if not self._states:
+            return
+        state, ref = _stack(self._states), Reference(*(np.concatenate([getattr(r, f) for r in self._refs])
+                                                        for f in ("x_m", "xd_m_s", "xdd_m_s2")))
+        best, p = _solve_both(self.ctrl, state, ref, self._tally)
+        self.optimum += best.tolist()
+        self.run_cost += eq64_cost(np.concatenate(self._torques), self.ctrl.weight, p).tolist()
+        self._states, self._refs, self._torques = [], [], []
+
+    @property
+    def tally(self) -> SgnTally:
+        """The sgn iteration's tally over every state taken so far."""
+        self._solve()
+        return self._tally
 
     def excess(self) -> dict:
         """The run's eq 64 cost over the optimum at the same state, (run - optimum) / optimum."""
+        self._solve()
         ratio = (np.asarray(self.run_cost) - self.optimum) / np.maximum(self.optimum, 1e-300)
         return {"median": float(np.median(ratio)), "max": float(ratio.max()), "steps": int(len(ratio))}
+
+
+def _copy_state(state: State) -> State:
+    """``state`` with its own arrays (a rollout's record may reuse its buffers)."""
+    return state.replace(**{f: np.array(getattr(state, f)) for f in state.FIELDS})
 
 
 def random_states(n: int, seed: int = 0, *, model: mujoco.MjModel | None = None) -> tuple[State, Reference]:

@@ -82,6 +82,7 @@ def test_random_states_of_the_arm_agree_with_the_exact_solver(arm):
 
 
 def test_the_probe_finds_the_regularised_torque_above_the_eq64_optimum_and_eq64_on_it(arm):
+    from arm4dof.assets import load_model
     from arm4dof.envs.core import DataStepper, ReachTask, Rollout
 
     excess = {}
@@ -94,3 +95,25 @@ def test_the_probe_finds_the_regularised_torque_above_the_eq64_optimum_and_eq64_
         excess[name] = probe.excess()
     assert abs(excess["energy"]["max"]) < 1e-9  # the run is the optimum it is compared with
     assert excess["energy_regularised"]["median"] > 0.05  # kappa's term costs eq 64 something
+
+
+def test_the_probe_solved_as_one_batch_is_the_probe_solved_state_by_state():
+    """Eq64Probe keeps a run's states and solves them together; each must get its own problem's answer."""
+    from arm4dof.assets import load_model
+    from arm4dof.envs.core import DataStepper, ReachTask, Rollout
+    from arm4dof.experiments.energy_study import Eq64Probe, SgnTally, _solve_both
+
+    model = load_model()
+    robot = controllers.Robot(model)
+    ctrl = controllers.make("energy_regularised", robot)
+    probe, seen = Eq64Probe(robot, ctrl), []
+
+    class Keep:  # the states as the probe saw them, one by one
+        def __call__(self, record):
+            seen.append(_solve_both(probe.ctrl, record.state, record.ref, SgnTally())[0][0])
+
+    Rollout(DataStepper(model, robot), ReachTask(timestep_s=model.opt.timestep, duration_s=0.05), ctrl,
+            sinks=[probe, Keep()]).run()
+    assert len(probe.tally.iterations) == len(seen) == 51
+    np.testing.assert_allclose(probe.optimum, seen, rtol=1e-12)
+    assert probe.excess()["steps"] == 51
