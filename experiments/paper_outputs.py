@@ -90,13 +90,13 @@ def write_joints_csv(out: Path, runs: list[PaperRun]) -> None:
 
 def write_figures(out: Path, runs: list[PaperRun], *, submit: Callable[..., Future] | None = None) -> list[Future]:
     """fig6_joints.png (:func:`write_joint_figure`) and tip_path.png (:func:`write_tip_figure`); with
-    ``submit`` (a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s, say) each is drawn in a worker
-    and their futures are returned, else both are written before this returns ([])."""
-    jobs = (write_joint_figure, write_tip_figure)
+    ``submit`` (a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s, say) both are drawn by one
+    worker (matplotlib's import and first draw, about a second of CPU, are then paid once) and the
+    job's future is returned, else both are written before this returns ([])."""
     if submit is not None:
-        return [submit(job, out, runs) for job in jobs]
-    for job in jobs:
-        job(out, runs)
+        return [submit(write_figures, out, runs)]
+    write_joint_figure(out, runs)
+    write_tip_figure(out, runs)
     return []
 
 
