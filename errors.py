@@ -17,7 +17,8 @@ import signal
 
 __all__ = ["Arm4dofError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
            "McapFileError", "OutputDirError", "ConfigFileError", "GLBackendError", "SingularJacobianError",
-           "CampaignError", "SimulationError", "MissingExtraError", "SolverError", "Interrupted"]
+           "CampaignError", "SimulationError", "MissingExtraError", "SolverError", "WorkerError",
+           "Interrupted"]
 
 
 class Arm4dofError(Exception):
@@ -90,6 +91,10 @@ class MissingExtraError(Arm4dofError, ImportError):
 
 class SolverError(Arm4dofError, RuntimeError):
     """A numerical solver did not reach a solution (an infeasible problem, say); the message gives its status."""
+
+
+class WorkerError(Arm4dofError, RuntimeError):
+    """A worker process ended before its job was done (killed, out of memory); the message names the job."""
 
 
 class Interrupted(KeyboardInterrupt):

@@ -24,10 +24,11 @@ from __future__ import annotations
 import os
 import signal
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import Any, Callable
 
-from arm4dof.errors import Interrupted, UsageError
+from arm4dof.errors import Interrupted, UsageError, WorkerError
 
 __all__ = ["POLL_S", "Job", "PaperPool", "default_workers"]
 
@@ -79,19 +80,31 @@ def _run_job(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
         raise
 
 
+def _brief(args: tuple) -> str:
+    """A job's first argument when it is a name (a criterion's), for messages."""
+    return f"({args[0]!r})" if args and isinstance(args[0], str) else ""
+
+
 class Job:
     """A job's future, waited for in steps of :data:`POLL_S` so that a signal to this process stops the wait."""
 
-    def __init__(self, future: Future) -> None:
-        self._future = future
+    def __init__(self, future: Future, name: str = "a job") -> None:
+        self._future, self.name = future, name
 
     def result(self) -> Any:
-        """The job's result (or its exception, raised here)."""
+        """The job's result (or its exception, raised here).
+
+        Raises:
+            WorkerError: If a worker process ended without a result (killed, say): the pool is then broken.
+        """
         while True:
             try:
                 return self._future.result(timeout=POLL_S)
             except TimeoutError:
                 continue
+            except BrokenProcessPool as exc:
+                raise WorkerError(f"a worker process ended before {self.name} was done ({exc}); the files "
+                                  "written so far are whole, and a new run writes them all again") from None
 
     def cancel(self) -> bool:
         """Drop the job if it has not started."""
@@ -133,7 +146,7 @@ class PaperPool:
         if self._pool is None:
             raise RuntimeError("submit() after the pool was closed")
         with signals_held():  # the first submit forks the workers
-            return Job(self._pool.submit(_run_job, fn, args, kwargs))
+            return Job(self._pool.submit(_run_job, fn, args, kwargs), f"{fn.__name__}{_brief(args)}")
 
     def close(self, *, stop: bool = False) -> None:
         """Wait for the jobs in flight and end the workers; ``stop``: drop the queued jobs and end

@@ -149,6 +149,21 @@ def test_a_signal_to_the_parent_alone_stops_the_run(tmp_path: Path, signum: int)
             assert make_reader(fh).get_summary() is not None, log.name
 
 
+def test_a_killed_worker_ends_the_run_with_a_clear_error(tmp_path: Path) -> None:
+    proc = _paper(tmp_path)
+    try:
+        workers = _workers(proc, tmp_path)
+        os.kill(workers[0], signal.SIGKILL)  # the OOM killer, say
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert _pids_gone(workers, 3.0) == [], "workers outlived the paper run"
+    assert proc.returncode == 1 and "Traceback" not in err, err
+    assert "error: a worker process ended before" in err, err
+
+
 def test_the_default_takes_every_usable_cpu_whatever_the_load(monkeypatch) -> None:
     from arm4dof.experiments import paper_pool
     from arm4dof.experiments.campaign import backends
