@@ -99,39 +99,14 @@ def _workers(proc: subprocess.Popen, tmp_path: Path, timeout_s: float = 60) -> l
     raise AssertionError(f"no worker started: {proc.stderr.read() if proc.poll() is not None else ''}")
 
 
-@pytest.mark.parametrize("how", ["SIGKILL", "SIGINT to the group"])
-def test_a_stopped_paper_run_leaves_no_worker(tmp_path: Path, how: str) -> None:
+def _stopped(tmp_path: Path, act) -> tuple[subprocess.Popen, str, list[int], set[str], float]:
+    """Start the paper run, call ``act(proc, workers)`` once its first log has data, wait for the end;
+    return the process, its stderr, the workers, the logs there were at ``act`` and the seconds it took."""
     proc = _paper(tmp_path)
     try:
         workers = _workers(proc, tmp_path)
-        if how == "SIGKILL":
-            proc.kill()  # the parent only, as kill -9 PID does
-        else:
-            os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C at a terminal
-        _, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert _pids_gone(workers, 3.0) == [], "workers outlived the paper run"
-    if how != "SIGKILL":
-        assert proc.returncode == 128 + signal.SIGINT, err
-        assert "Traceback" not in err and "interrupted by SIGINT" in err, err
-        for log in tmp_path.glob("*.mcap"):  # each log that a worker was writing was closed by its recorder
-            with open(log, "rb") as fh:
-                assert make_reader(fh).get_summary() is not None, log.name
-
-
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_to_the_parent_alone_stops_the_run(tmp_path: Path, signum: int) -> None:
-    """``kill PID`` (or a service manager's SIGTERM) reaches the parent only: the workers must be stopped
-    by it, no queued run may start after the signal, and each log already begun keeps its summary."""
-    proc = _paper(tmp_path)
-    try:
-        workers = _workers(proc, tmp_path)
-        logs_then = {p.name for p in tmp_path.glob("*.mcap")}
-        sent = time.monotonic()
-        os.kill(proc.pid, signum)
+        logs_then, sent = {p.name for p in tmp_path.glob("*.mcap")}, time.monotonic()
+        act(proc, workers)
         _, err = proc.communicate(timeout=60)
         took_s = time.monotonic() - sent
     finally:
@@ -139,27 +114,45 @@ def test_a_signal_to_the_parent_alone_stops_the_run(tmp_path: Path, signum: int)
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert _pids_gone(workers, 3.0) == [], "workers outlived the paper run"
+    return proc, err, workers, logs_then, took_s
+
+
+def _every_log_has_its_summary(tmp_path: Path) -> None:
+    for log in tmp_path.glob("*.mcap"):  # each log that a worker was writing was closed by its recorder
+        with open(log, "rb") as fh:
+            assert make_reader(fh).get_summary() is not None, log.name
+
+
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGINT to the group"])
+def test_a_stopped_paper_run_leaves_no_worker(tmp_path: Path, how: str) -> None:
+    def act(proc, workers):
+        if how == "SIGKILL":
+            proc.kill()  # the parent only, as kill -9 PID does
+        else:
+            os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C at a terminal
+
+    proc, err, *_ = _stopped(tmp_path, act)
+    if how != "SIGKILL":
+        assert proc.returncode == 128 + signal.SIGINT, err
+        assert "Traceback" not in err and "interrupted by SIGINT" in err, err
+        _every_log_has_its_summary(tmp_path)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_parent_alone_stops_the_run(tmp_path: Path, signum: int) -> None:
+    """``kill PID`` (or a service manager's SIGTERM) reaches the parent only: the workers must be stopped
+    by it, no queued run may start after the signal, and each log already begun keeps its summary."""
+    proc, err, _, logs_then, took_s = _stopped(tmp_path, lambda proc, workers: os.kill(proc.pid, signum))
     assert proc.returncode == 128 + signum, err
     assert "Traceback" not in err and f"interrupted by {signal.Signals(signum).name}" in err, err
     # The run takes 10 s or more after its first log has data; stopping is a matter of one log's close.
     assert took_s < 8.0, f"the parent exited {took_s:.1f} s after the signal"
     assert {p.name for p in tmp_path.glob("*.mcap")} <= logs_then, "a queued run started after the signal"
-    for log in tmp_path.glob("*.mcap"):
-        with open(log, "rb") as fh:
-            assert make_reader(fh).get_summary() is not None, log.name
+    _every_log_has_its_summary(tmp_path)
 
 
 def test_a_killed_worker_ends_the_run_with_a_clear_error(tmp_path: Path) -> None:
-    proc = _paper(tmp_path)
-    try:
-        workers = _workers(proc, tmp_path)
-        os.kill(workers[0], signal.SIGKILL)  # the OOM killer, say
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert _pids_gone(workers, 3.0) == [], "workers outlived the paper run"
+    proc, err, *_ = _stopped(tmp_path, lambda proc, workers: os.kill(workers[0], signal.SIGKILL))  # OOM killer
     assert proc.returncode == 1 and "Traceback" not in err, err
     assert "error: a worker process ended before" in err, err
 
