@@ -115,11 +115,17 @@ def run(args: argparse.Namespace) -> int:
     is skipped with a note on stderr and every other output is written.
     """
     out: Path = args.out
-    with OutputLock(out):  # a second paper run on the same --out is refused, not interleaved into its logs
-        return _run_locked(args, out)
+    pool = PaperPool(args.workers)  # checks --workers before anything is written; starts workers at the first job
+    try:
+        # The lock refuses a second paper run on the same --out instead of interleaving it into the logs;
+        # it is released after the pool has stopped its workers.
+        with OutputLock(out), pool:
+            return _run_locked(args, out, pool)
+    finally:
+        pool.close()
 
 
-def _run_locked(args: argparse.Namespace, out: Path) -> int:
+def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool) -> int:
     """:func:`run` once ``out`` is locked."""
     before = _stamps(out)
     start = time.perf_counter()
@@ -128,38 +134,37 @@ def _run_locked(args: argparse.Namespace, out: Path) -> int:
     def done(phase: str) -> None:
         phases[phase] = time.perf_counter() - start
 
-    with PaperPool(args.workers) as pool:
-        futures = submit_paper(pool, weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out,
-                               image_hz=args.image_hz, start=args.start)  # first: forks before tqdm's thread
-        other = pool.submit(check_run, other_weights(args.weights), args.horizon_s, args.start)
-        with tqdm(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="task", file=sys.stderr,
-                  disable=None) as bar:
-            study = _study(args, bar, pool)
-            done("feedback_study")
-            runs = []
-            for name, future in futures.items():
-                runs.append(future.result())
-                bar.set_postfix_str(name)
-                bar.update()
-            done("runs_and_mcap")
-            figures = outputs.write_figures(out, runs, submit=pool.submit)
-            video = None if args.no_video else outputs.start_video(runs, submit=pool.submit)
-            check = paper_check(runs, weights=args.weights, start=args.start, other_q_final_rad=other.result())
-            settings = None if video is None else outputs.video_settings(video)
-            summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study, video=settings)
-            outputs.write_joints_csv(out, runs)
-            outputs.write_comparison(out, summary)
-            done("summary_csv_comparison")
-            video_note = _video(out, runs, jobs=video, bar=bar)
-            if video_note:  # no paper.mp4: summary.json names no video settings
-                summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study)
-            done("video")
+    futures = submit_paper(pool, weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out,
+                           image_hz=args.image_hz, start=args.start)  # first: forks before tqdm's thread
+    other = pool.submit(check_run, other_weights(args.weights), args.horizon_s, args.start)
+    with tqdm(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="task", file=sys.stderr,
+              disable=None) as bar:
+        study = _study(args, bar, pool)
+        done("feedback_study")
+        runs = []
+        for name, future in futures.items():
+            runs.append(future.result())
+            bar.set_postfix_str(name)
             bar.update()
-            bar.set_postfix_str("figures")
-            for future in figures:
-                future.result()
-            done("figures")
-            bar.update()
+        done("runs_and_mcap")
+        figures = outputs.write_figures(out, runs, submit=pool.submit)
+        video = None if args.no_video else outputs.start_video(runs, submit=pool.submit)
+        check = paper_check(runs, weights=args.weights, start=args.start, other_q_final_rad=other.result())
+        settings = None if video is None else outputs.video_settings(video)
+        summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study, video=settings)
+        outputs.write_joints_csv(out, runs)
+        outputs.write_comparison(out, summary)
+        done("summary_csv_comparison")
+        video_note = _video(out, runs, jobs=video, bar=bar)
+        if video_note:  # no paper.mp4: summary.json names no video settings
+            summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study)
+        done("video")
+        bar.update()
+        bar.set_postfix_str("figures")
+        for future in figures:
+            future.result()
+        done("figures")
+        bar.update()
     args.phase_end_s = phases
     if video_note:
         print(video_note, file=sys.stderr)
