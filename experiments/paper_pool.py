@@ -44,13 +44,14 @@ _RESEND_S = 0.25
 #: Set in a worker once a job of it was interrupted: the worker was asked to stop, so it starts no more jobs.
 _stopping = False
 
+
 def default_workers() -> int:
     """One worker per CPU this process may use (its affinity mask).
 
     The load average is not consulted: it is a minute-long average that counts this command's own
     previous runs and workers, so on an idle machine it would make the next run serial. On a machine
-    that other work keeps busy, ``--workers 1`` spares the second set-up (each worker loads its
-    kernels and GL contexts).
+    that other work keeps busy, ``--workers 1`` spares the second worker's set-up (its GL contexts;
+    the kernels are inherited from the parent, :func:`~arm4dof.experiments.paper.warm_up`).
     """
     from arm4dof.experiments.campaign.backends import usable_cpus
 
@@ -103,8 +104,8 @@ class Job:
             except TimeoutError:
                 continue
             except BrokenProcessPool as exc:
-                raise WorkerError(f"a worker process ended before {self.name} was done ({exc}); the files "
-                                  "written so far are whole, and a new run writes them all again") from None
+                raise WorkerError(f"a worker process ended before {self.name} was done ({exc}); a log it was "
+                                  "writing is left for `arm4dof recover`, and a new run writes every file again") from None
 
     def cancel(self) -> bool:
         """Drop the job if it has not started."""

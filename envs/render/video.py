@@ -27,6 +27,7 @@ from arm4dof.errors import ModelError, UsageError
 from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
 from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
 from arm4dof.envs.render.offscreen import OffscreenRenderer, process_renderers
+from arm4dof.envs.render.polyline import POLYLINE_TOLERANCE_PX, simplify_polyline
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
            "write_grid_video", "GridPlan", "GridJobs", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES",
@@ -118,31 +119,6 @@ def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
     if min(ids, default=0) < 0:
         raise ModelError(f"the model has no joint(s) {[n for n, i in zip(names, ids) if i < 0]}")
     return model.jnt_qposadr[ids]
-
-
-#: How far a drawn polyline may pass from the samples it stands for, in pixels of the image.
-POLYLINE_TOLERANCE_PX = 0.25
-
-
-def simplify_polyline(points: NDArray, tolerance_m: float) -> NDArray:
-    """Indices of the vertices of ``points`` (N x 3) [m] that keep every dropped point within ``tolerance_m``
-    of the segment between the kept vertices around it (Ramer-Douglas-Peucker); the first and last always."""
-    points = np.asarray(points, dtype=float)
-    keep = np.zeros(len(points), dtype=bool)
-    keep[[0, -1]] = True
-    spans = [(0, len(points) - 1)]
-    while spans:
-        a, b = spans.pop()
-        if b <= a + 1:
-            continue
-        chord, rel = points[b] - points[a], points[a + 1:b] - points[a]
-        length = float(np.linalg.norm(chord))
-        dist = np.linalg.norm(np.cross(rel, chord / length) if length > 0 else rel, axis=1)
-        k = int(np.argmax(dist))
-        if dist[k] > tolerance_m:
-            keep[a + 1 + k] = True
-            spans += [(a, a + 1 + k), (a + 1 + k, b)]
-    return np.flatnonzero(keep)
 
 
 def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_frames: int | None = None,
