@@ -116,7 +116,9 @@ def run(args: argparse.Namespace) -> int:
     is skipped with a note on stderr and every other output is written.
     """
     out: Path = args.out
-    pool = PaperPool(args.workers)  # checks --workers before anything is written; starts workers at the first job
+    # Checks --workers before anything is written; starts workers at the first job. Forked: this is a fresh CLI
+    # process and nothing has rendered in it yet (the pool is made before any GL context could be).
+    pool = PaperPool(args.workers, fork=True)
     try:
         # The lock refuses a second paper run on the same --out instead of interleaving it into the logs;
         # it is released after the pool has stopped its workers.

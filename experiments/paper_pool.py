@@ -7,10 +7,15 @@ usable CPU, :func:`default_workers`), so that rendering and plotting never wait 
 simulation, nor a simulation for them; every job is the same function the serial path calls,
 so the outputs are the same.
 
-Workers are forked when that is safe (:func:`~arm4dof.experiments.campaign.backends.pool_context`:
-Linux, no other Python thread; and no GL context was ever created in this process,
-:func:`~arm4dof.envs.render.offscreen.gl_context_made`), else spawned. ``arm4dof paper`` never
-renders in its parent, so its workers are forked: they inherit its imports and loaded kernels.
+Workers are spawned unless the caller asks for a fork (``PaperPool(fork=True)``), which only a caller
+that knows no GL context exists in its process may do: a forked child of a process whose GL driver
+has started its threads (llvmpipe's rasterizers, from any library's context: MuJoCo's
+``mujoco.Renderer``, Gymnasium's, arm4dof's) waits for them forever at its first render, and that
+cannot be detected in general. ``arm4dof paper`` asks: it is a fresh process that creates its pool
+before anything renders, so its workers inherit its imports and loaded kernels. A fork asked for is
+still refused (spawned) when it is unsafe as far as arm4dof can see:
+:func:`~arm4dof.experiments.campaign.backends.pool_context` (Linux, no other Python thread) or a GL
+context arm4dof made in this process (:func:`~arm4dof.envs.render.offscreen.gl_context_made`).
 They never outlive the command: they are started with the campaign's guards
 (:mod:`arm4dof.experiments.campaign.workers`: the parent-death signal and a watch on the
 parent, SIGINT ignored outside a recording), and leaving the ``with`` block on an error or an
@@ -121,12 +126,16 @@ class PaperPool:
 
     Args:
         workers: Worker processes, 1 to 64.
+        fork: Fork the workers instead of spawning them; only for a caller that guarantees no GL context
+            exists in this process (see the module docstring). Refused (spawn) when
+            :func:`~arm4dof.envs.render.offscreen.gl_context_made` or ``pool_context()`` rule it out;
+            :attr:`start_method` says which was used.
 
     Raises:
         UsageError: On a worker count out of range.
     """
 
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, *, fork: bool = False) -> None:
         from arm4dof.envs.render.offscreen import gl_context_made
         from arm4dof.experiments.campaign.backends import pool_context
         from arm4dof.experiments.campaign.workers import ParentWatch
@@ -134,7 +143,7 @@ class PaperPool:
         self.workers = default_workers() if workers is None else workers
         if not (isinstance(self.workers, int) and 1 <= self.workers <= 64):
             raise UsageError(f"workers must be an integer in 1..64, got {workers!r}")
-        context = get_context("spawn") if gl_context_made() else pool_context()
+        context = pool_context() if fork and not gl_context_made() else get_context("spawn")
         self.start_method = context.get_start_method()  # "fork" or "spawn"
         self._watch = ParentWatch(fork=context.get_start_method() == "fork")
         self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(

@@ -181,21 +181,25 @@ class Pool(paper_pool.PaperPool):
 paper_pool.PaperPool = Pool
 import arm4dof.experiments.cmd_paper as cmd
 cmd.PaperPool = Pool
+print("=", Pool(1).start_method, Pool(1, fork=True).start_method)
+made.clear()
 rc = main(["paper", "--out", sys.argv[1], "--horizon-s", "0.05", "--no-feedback-study", "--workers", "2"])
-print(rc, made, offscreen.gl_context_made())
+print("=", rc, made, offscreen.gl_context_made())
 from arm4dof.assets import load_model
 offscreen.OffscreenRenderer(load_model(), width=16, height=16)
-print(Pool(1).start_method)
+print("=", Pool(1, fork=True).start_method)
 """
 
 
-def test_the_paper_run_forks_its_workers_until_this_process_has_a_gl_context(tmp_path: Path) -> None:
-    """The parent of ``arm4dof paper`` renders nothing, so its workers are forked (and they render the video
-    and the logs' images); once a process has made a GL context, its pools spawn."""
+def test_only_the_paper_command_forks_its_workers_and_never_after_a_gl_context(tmp_path: Path) -> None:
+    """``arm4dof paper`` asks for a fork (its parent renders nothing; the workers render the video and the
+    logs' images); any other pool spawns unless asked, since another library's GL context (``mujoco.Renderer``)
+    is invisible to arm4dof; a fork asked for is refused once arm4dof has made a context."""
     out = subprocess.run([sys.executable, "-c", _FORK_SCRIPT, str(tmp_path)], cwd=tmp_path, capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    first, second = out.stdout.split("\n")[-3:-1]
-    assert first == "0 ['fork'] False", out.stdout
-    assert second == "spawn", out.stdout
+    asked, paper, refused = [line[2:] for line in out.stdout.splitlines() if line.startswith("= ")]
+    assert asked == "spawn fork", out.stdout
+    assert paper == "0 ['fork'] False", out.stdout
+    assert refused == "spawn", out.stdout
     assert (tmp_path / "paper.mp4").stat().st_size > 0

@@ -52,7 +52,10 @@ def gl_context_made() -> bool:
     """Whether this process has created a GL context (a probe's or a renderer's, even if freed since).
     Importing ``mujoco`` loads its GL modules but creates none; a context starts the driver's threads
     (llvmpipe's rasterizers), which a forked child does not inherit, so its first render would wait for
-    them forever: a process for which this is true must spawn its workers, not fork them."""
+    them forever: a process for which this is true must spawn its workers, not fork them. It sees only the
+    contexts made through this module, not another library's (``mujoco.Renderer``, Gymnasium's), so a
+    false value does not prove that forking is safe: :class:`~arm4dof.experiments.paper_pool.PaperPool`
+    forks only when its caller asks."""
     return _context_made
 
 
