@@ -156,14 +156,16 @@ def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool) -> int:
         figures = outputs.write_figures(out, runs, submit=pool.submit)
         video = None if args.no_video else outputs.start_video(runs, submit=pool.submit)
         check = paper_check(runs, weights=args.weights, start=args.start, other_q_final_rad=other.result())
-        settings = None if video is None else outputs.video_settings(video)
-        summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study, video=settings)
+        # summary.json names a video only once paper.mp4 is closed: null while it is made, and for good when
+        # it is not written (no GL, --no-video) or the run is stopped first.
+        summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study)
         outputs.write_joints_csv(out, runs)
         outputs.write_comparison(out, summary)
         done("summary_csv_comparison")
         video_note = _video(out, runs, jobs=video, bar=bar)
-        if video_note:  # no paper.mp4: summary.json names no video settings
-            summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study)
+        if video is not None and not video_note:
+            summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study,
+                                            video=outputs.video_settings(video))
         done("video")
         bar.update()
         bar.set_postfix_str("figures")

@@ -46,7 +46,8 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict 
     """summary.json: weights, the run's setting, per-controller metrics and options, the S and W
     used, the motor data, ``paper_check`` (:func:`~arm4dof.experiments.paper.paper_check`),
     ``feedback_study`` (the open/closed-loop runs' summaries and wall time, or None) and ``video``
-    (paper.mp4's settings, :func:`video_settings`, or None when no video is written).
+    (paper.mp4's settings, :func:`video_settings`, once paper.mp4 is closed; None before, or when no
+    video is written).
 
     Each ``controllers.<name>`` entry also holds ``provenance``: that run's record
     (:func:`arm4dof.envs.logs.provenance.provenance`, the same keys as its MCAP metadata).

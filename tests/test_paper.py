@@ -95,6 +95,26 @@ def test_without_opengl_everything_but_the_video_is_written(tmp_path: Path, monk
     assert json.loads((tmp_path / "summary.json").read_text())["video"] is None  # no settings of a video not written
 
 
+def test_summary_names_no_video_until_paper_mp4_is_closed(tmp_path: Path, monkeypatch) -> None:
+    """A run stopped while paper.mp4 is made leaves a summary.json whose ``video`` is null: it never
+    describes a video that was not written (nor an older paper.mp4 left in --out)."""
+    import signal
+
+    from arm4dof.errors import Interrupted
+    from arm4dof.experiments import paper_outputs
+
+    seen = []
+
+    def stopped(*args, **kwargs):
+        seen.append(json.loads((tmp_path / "summary.json").read_text())["video"])
+        raise Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(paper_outputs, "write_video", stopped)
+    assert main(["paper", "--out", str(tmp_path), "--horizon-s", "0.01", "--no-feedback-study"]) == 128 + signal.SIGTERM
+    assert seen == [None]
+    assert json.loads((tmp_path / "summary.json").read_text())["video"] is None
+
+
 def test_summary_keys_and_matrices(out: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["weights"] == "model" and set(summary["controllers"]) == set(PAPER_CONTROLLERS)
