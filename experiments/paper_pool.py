@@ -49,6 +49,13 @@ _RESEND_S = 0.25
 #: Set in a worker once a job of it was interrupted: the worker was asked to stop, so it starts no more jobs.
 _stopping = False
 
+#: Bytes of a job's name in the pool's record of running jobs (one slot per worker, shared memory).
+_NAME_BYTES = 96
+
+#: In a worker: the pool's shared record and this worker's slot in it (set by :func:`_init`).
+_record: Any = None
+_slot = 0
+
 
 def default_workers() -> int:
     """One worker per CPU this process may use (its affinity mask).
@@ -63,27 +70,47 @@ def default_workers() -> int:
     return max(1, min(64, len(usable_cpus())))
 
 
-def _init(*initargs: Any) -> None:
-    """Worker initializer: the campaign's guards, and one llvmpipe thread per worker (the workers
-    already fill the CPUs) unless the user chose a number."""
+def _init(record: Any, counter: Any, *initargs: Any) -> None:
+    """Worker initializer: this worker's slot in ``record`` (the next of ``counter``), the campaign's guards,
+    and one llvmpipe thread per worker (the workers already fill the CPUs) unless the user chose a number."""
     from arm4dof.experiments.campaign.workers import init_worker
 
+    global _record, _slot
+    with counter.get_lock():
+        _record, _slot = record, counter.value % (len(record) // _NAME_BYTES)
+        counter.value += 1
     os.environ.setdefault("LP_NUM_THREADS", "1")
     init_worker(*initargs)
 
 
-def _run_job(fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
-    """A job in a worker: ``fn(*args, **kwargs)``, unless an earlier job of this worker was interrupted
-    (:func:`~arm4dof.experiments.campaign.workers.stop_workers`' SIGTERM reached a recording, which
-    closed its log and raised): then this queued job does not start."""
+def _mark(name: str) -> None:
+    """Record in this worker's slot the job it is running ("" for none)."""
+    if _record is not None:
+        start = _slot * _NAME_BYTES
+        _record[start:start + _NAME_BYTES] = name.encode()[:_NAME_BYTES].ljust(_NAME_BYTES, b"\0")
+
+
+def _running(record: Any) -> list[str]:
+    """The names of the jobs the workers are running, from the pool's shared ``record``."""
+    names = (bytes(record[i:i + _NAME_BYTES]).rstrip(b"\0") for i in range(0, len(record), _NAME_BYTES))
+    return [name.decode(errors="replace") for name in names if name]
+
+
+def _run_job(fn: Callable[..., Any], args: tuple, kwargs: dict, name: str) -> Any:
+    """A job in a worker: ``fn(*args, **kwargs)``, recorded as running under ``name`` meanwhile, unless an
+    earlier job of this worker was interrupted (:func:`~arm4dof.experiments.campaign.workers.stop_workers`'
+    SIGTERM reached a recording, which closed its log and raised): then this queued job does not start."""
     global _stopping
     if _stopping:
         raise Interrupted(signal.SIGTERM)
+    _mark(name)
     try:
         return fn(*args, **kwargs)
     except KeyboardInterrupt:
         _stopping = True
         raise
+    finally:
+        _mark("")
 
 
 def _brief(args: tuple) -> str:
@@ -94,23 +121,24 @@ def _brief(args: tuple) -> str:
 class Job:
     """A job's future, waited for in steps of :data:`POLL_S` so that a signal to this process stops the wait."""
 
-    def __init__(self, future: Future, name: str = "a job") -> None:
-        self._future, self.name = future, name
+    def __init__(self, future: Future, name: str = "a job", running: Callable[[], list[str]] = list) -> None:
+        self._future, self.name, self._running = future, name, running
 
     def result(self) -> Any:
         """The job's result (or its exception, raised here).
 
         Raises:
             WorkerError: If a worker process ended without a result (killed, say): the pool is then broken.
+                The message names the jobs the workers were running then (not this job, which may only
+                have been queued).
         """
         while True:
             try:
                 return self._future.result(timeout=POLL_S)
             except TimeoutError:
                 continue
-            except BrokenProcessPool as exc:
-                raise WorkerError(f"a worker process ended before {self.name} was done ({exc}); a log it was "
-                                  "writing is left for `arm4dof recover`, and a new run writes every file again") from None
+            except BrokenProcessPool:
+                raise WorkerError(_broken_message(self._running())) from None
 
     def cancel(self) -> bool:
         """Drop the job if it has not started."""
@@ -119,6 +147,14 @@ class Job:
     def done(self) -> bool:
         """Whether the job has ended."""
         return self._future.done()
+
+
+def _broken_message(running: list[str]) -> str:
+    """What :class:`WorkerError` says when a worker ended with ``running`` (job names) in progress."""
+    jobs = ", ".join(running) if running else "a job"
+    verb = "were" if len(running) > 1 else "was"
+    return (f"a worker process ended (killed?) while {jobs} {verb} running, so the run stopped; an MCAP log "
+            "left without its summary is for `arm4dof recover`, and a new run writes every output again")
 
 
 class PaperPool:
@@ -146,8 +182,10 @@ class PaperPool:
         context = pool_context() if fork and not gl_context_made() else get_context("spawn")
         self.start_method = context.get_start_method()  # "fork" or "spawn"
         self._watch = ParentWatch(fork=context.get_start_method() == "fork")
+        self._record = context.RawArray("c", self.workers * _NAME_BYTES)  # the job each worker runs
+        initargs = (self._record, context.Value("i", 0), *self._watch.initargs())
         self._pool: ProcessPoolExecutor | None = ProcessPoolExecutor(
-            max_workers=self.workers, mp_context=context, initializer=_init, initargs=self._watch.initargs())
+            max_workers=self.workers, mp_context=context, initializer=_init, initargs=initargs)
 
     def submit(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Job:
         """Run ``fn(*args, **kwargs)`` in a worker; the first call starts the workers."""
@@ -155,8 +193,9 @@ class PaperPool:
 
         if self._pool is None:
             raise RuntimeError("submit() after the pool was closed")
+        name = f"{fn.__name__}{_brief(args)}"
         with signals_held():  # the first submit forks the workers
-            return Job(self._pool.submit(_run_job, fn, args, kwargs), f"{fn.__name__}{_brief(args)}")
+            return Job(self._pool.submit(_run_job, fn, args, kwargs, name), name, lambda: _running(self._record))
 
     def close(self, *, stop: bool = False) -> None:
         """Wait for the jobs in flight and end the workers; ``stop``: drop the queued jobs and end

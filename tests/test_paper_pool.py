@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
 import signal
 import subprocess
 import sys
@@ -153,8 +154,11 @@ def test_a_signal_to_the_parent_alone_stops_the_run(tmp_path: Path, signum: int)
 
 def test_a_killed_worker_ends_the_run_with_a_clear_error(tmp_path: Path) -> None:
     proc, err, *_ = _stopped(tmp_path, lambda proc, workers: os.kill(workers[0], signal.SIGKILL))  # OOM killer
-    assert proc.returncode == 1 and "Traceback" not in err, err
-    assert "error: a worker process ended before" in err, err
+    assert proc.returncode == 1 and "Traceback" not in err and "No frames have been written" not in err, err
+    message = next(line for line in err.splitlines() if "error: a worker process ended" in line)
+    running = re.findall(r"paper_run\('(\w+)'\)", message)  # the jobs running then, not the first one queued
+    assert running and all((tmp_path / f"{name}.mcap").exists() for name in running), (message, os.listdir(tmp_path))
+    assert "arm4dof recover" in message and "whole" not in message, message
 
 
 def test_the_default_takes_every_usable_cpu_whatever_the_load(monkeypatch) -> None:

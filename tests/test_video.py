@@ -96,3 +96,15 @@ def test_a_pixel_at_the_reach_camera_matches_its_field_of_view():
     expected = 2.0 * 2.0 * np.tan(np.radians(model.cam_fovy[cam.id]) / 2) / 240
     assert renderer.pixel_size_m(data, point[None, :]) == pytest.approx(expected, rel=1e-3)
     renderer.close()
+
+
+def test_an_aborted_video_is_deleted_without_a_stray_warning(tmp_path, caplog) -> None:
+    """Aborting before any frame (a worker stopped while the first frames render) leaves no file and says
+    nothing: imageio-ffmpeg's "No frames have been written" is about a file that is being deleted."""
+    from arm4dof.envs.render.video import VideoEncoder
+
+    enc = VideoEncoder(tmp_path / "v.mp4", width=16, height=16, fps=10.0)
+    with caplog.at_level("WARNING"):
+        enc.abort()
+    assert not (tmp_path / "v.mp4").exists() and list(tmp_path.iterdir()) == []
+    assert caplog.records == [], [r.getMessage() for r in caplog.records]

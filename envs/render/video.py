@@ -243,11 +243,18 @@ class VideoEncoder:
         return self.frames
 
     def abort(self) -> None:
-        """Stop ffmpeg and delete the unfinished file."""
+        """Stop ffmpeg and delete the unfinished file (without imageio-ffmpeg's warning that it has no frames:
+        it is being thrown away)."""
+        import logging
+
+        log = logging.getLogger("imageio_ffmpeg")
+        was, log.disabled = log.disabled, True
         try:
             self._gen.close()
         except Exception:  # noqa: BLE001 - the file is being thrown away
             pass
+        finally:
+            log.disabled = was
         self._file.discard()
 
 
