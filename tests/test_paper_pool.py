@@ -83,11 +83,17 @@ def test_a_bad_worker_count_is_refused(workers) -> None:
         PaperPool(workers)
 
 
+def _sigint_default() -> None:
+    """In the child before exec: SIGINT's default action, whatever this suite inherited (``nohup ... &``
+    starts it with SIGINT ignored, and the run keeps an inherited SIG_IGN by design)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _paper(tmp_path: Path) -> subprocess.Popen:
-    """``arm4dof paper`` without the video, in a process group of its own."""
+    """``arm4dof paper`` without the video, in a process group of its own, with SIGINT's default action."""
     return subprocess.Popen([sys.executable, "-m", "experiments", "paper", "--out", str(tmp_path), "--no-video",
                              "--workers", "2"], cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
 
 
 def _workers(proc: subprocess.Popen, tmp_path: Path, timeout_s: float = 60) -> list[int]:
