@@ -166,3 +166,37 @@ def test_gymnasium_wrapper(tmp_path):
     first, second = run_info(tmp_path / "ep0.mcap"), run_info(tmp_path / "ep1.mcap")
     assert first["counts"]["/joint_states"] == 11 and second["counts"]["/joint_states"] == 1
     assert first["metadata"]["arm4dof"]["seed"] == "7" and "/controller" not in first["counts"]
+
+
+def test_the_images_are_drawn_with_the_multisampling_the_metadata_names(logged):
+    """Multisampling changes the pixels (so it can be checked), and the log's first reach-camera image is the
+    one-sample-per-pixel render its metadata says (``multisample: false``), not the anti-aliased one."""
+    from arm4dof.envs.render.offscreen import OffscreenRenderer
+
+    _, run, msgs, meta = logged
+    assert json.loads(meta["arm4dof"]["images"])["multisample"] is False
+    model = load_model()
+    assert model.vis.quality.offsamples > 0  # the anti-aliased render really has several samples
+    data = mujoco.MjData(model)
+    data.qpos[:] = run.trace.q_rad[0]
+    mujoco.mj_forward(model, data)
+    drawn = {}
+    for multisample in (True, False):
+        renderer = OffscreenRenderer(model, width=160, height=120, camera="reach", shadows=False,
+                                     multisample=multisample)
+        drawn[multisample] = renderer.render(data).astype(float)
+        renderer.close()
+    edges = np.abs(drawn[True] - drawn[False]).max(axis=2) > 24  # the pixels anti-aliasing changes
+    assert edges.sum() >= 10, edges.sum()
+    logged_image = iio.imread(io.BytesIO(_topic(msgs, "/camera/reach/image/compressed")[0].data)).astype(float)
+    off, on = (np.abs(logged_image - _jpeg(drawn[m], quality=85)).max() for m in (False, True))
+    assert off <= 1 < on, (off, on)  # the same JPEG encoder on the same pixels (1: decoder rounding)
+
+
+def _jpeg(rgb, *, quality: int):
+    """``rgb`` through JPEG at ``quality`` (Pillow's encoder, as the recorder's), decoded."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(rgb.astype(np.uint8)).save(buf, "JPEG", quality=quality)
+    return iio.imread(io.BytesIO(buf.getvalue())).astype(float)
