@@ -108,3 +108,42 @@ def test_an_aborted_video_is_deleted_without_a_stray_warning(tmp_path, caplog) -
         enc.abort()
     assert not (tmp_path / "v.mp4").exists() and list(tmp_path.iterdir()) == []
     assert caplog.records == [], [r.getMessage() for r in caplog.records]
+
+
+def test_each_frame_draws_the_tip_trace_so_far():
+    """A tip trace along a half circle in the reach camera's image plane: each frame of ``render_frames``
+    shows the whole trace up to its sample (the same pixels as every sample drawn, to the simplification's
+    quarter pixel), more of it frame by frame."""
+    import mujoco
+
+    from arm4dof.assets import load_model
+    from arm4dof.envs.logs.mcap_io import Trajectory
+    from arm4dof.envs.render.video import TracedRenderer, render_frames
+
+    model = load_model()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    cam = model.camera("reach").id
+    right, up, back = data.cam_xmat[cam].reshape(3, 3).T  # the camera looks along -back
+    centre = data.cam_xpos[cam] - 1.5 * back
+    angle = np.linspace(0.0, np.pi, 101)
+    tip = centre + 0.3 * (np.cos(angle)[:, None] * right + np.sin(angle)[:, None] * up)
+    traj = Trajectory(time_s=np.linspace(0.0, 1.0, 101), joint_names=[model.joint(j).name for j in range(model.njnt)],
+                      q_rad=np.zeros((101, model.njnt)), tip_m=tip, ref_m=np.repeat(centre[None], 101, axis=0))
+    renderer = TracedRenderer(model, width=160, height=120, camera="reach", shadows=False, multisample=False)
+    try:
+        frames = list(render_frames(traj, renderer, fps=10.0))
+        drawn, wrong = [], []
+        for k, frame in enumerate(frames):
+            i = 100 if k == len(frames) - 1 else 10 * k  # the frame's sample (t = k / 10 s), the last one's t = T
+            bare = renderer.render_traced(data, path_m=traj.ref_m[[0, -1]])
+            every = renderer.render_traced(data, path_m=traj.ref_m[[0, -1]], trace_m=tip[:i + 1])
+            drawn.append(int((np.abs(frame.astype(int) - bare).max(axis=2) > 32).sum()))
+            wrong.append(int((np.abs(frame.astype(int) - every).max(axis=2) > 32).sum()))
+    finally:
+        renderer.close()
+    assert len(frames) >= 10 and drawn[0] == 0 and drawn[-1] > 150, drawn  # ~0.3 m * pi at ~1.5 m: 150+ px
+    assert all(b >= a for a, b in zip(drawn, drawn[1:])) and drawn[5] < drawn[-1], drawn
+    # the simplified polyline rasterises a few edge pixels differently (at most 8 % here; the chord from the
+    # first sample to the current one, say, would differ in more pixels than the trace has)
+    assert all(w <= 0.15 * d for w, d in zip(wrong, drawn)), (wrong, drawn)
