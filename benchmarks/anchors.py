@@ -29,7 +29,8 @@ import numpy as np
 
 from arm4dof.assets import load_model
 
-__all__ = ["mj_step_repeats", "mj_step_us", "batch_step_us", "numpy_loop_us", "reacher_us", "mink_us", "anchors", "print_anchors"]
+__all__ = ["mj_step_repeats", "mj_step_us", "batch_step_us", "numpy_loop_us", "reacher_us", "mink_us", "anchors",
+           "print_anchors"]
 
 
 def _median_us(run: Callable[[], int], repeats: int) -> float:

@@ -8,8 +8,8 @@ and cached: warm). With ``--base-pkg DIR`` (a directory whose ``arm4dof`` is ano
 say main before a change) its runs alternate with this checkout's, so that both see the same
 load of this shared machine. Prints the median and the spread of the wall times and the median
 CPU time (user + system, the workers' included: on an idle machine of C cores the wall time is
-at least CPU / C), the ratios base / this, when each phase of the last run ended (``phase_end_s`` of its JSON; the phases
-overlap in the worker processes) and :func:`anchors.print_anchors`.
+at least CPU / C), the ratios base / this, when each phase of the last run ended (``phase_end_s``
+of its JSON; the phases overlap in the worker processes) and :func:`anchors.print_anchors`.
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ def main() -> None:
     print("\n".join(study.residual_table(rows)), "\n")
     at_1ms = {r["controller"]: r for r in rows if r["feedback"] == "on" and r["timestep_s"] == 1e-3}
     print("\n".join(losses_table(at_1ms)), "\n")
-    print(f"simulation time {wall:.1f} s summed over {len(rows)} runs")
+    print(f"{wall:.1f} s elapsed, {study.runs_wall_s_sum(rows):.1f} s of wall time summed over {len(rows)} runs")
 
 
 if __name__ == "__main__":

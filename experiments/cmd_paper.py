@@ -57,8 +57,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     study.add_argument("--no-feedback-study", action="store_true",
                        help="leave the open-loop tables out of comparison.md (8 runs, a few seconds, fewer)")
     p.add_argument("--workers", type=positive_int, default=None, metavar="N",
-                   help="worker processes for the runs, figures and video frames (default: one per usable CPU "
-                        "that the load average leaves idle, at least one)")
+                   help="worker processes for the runs, figures and video frames, 1-64 (default: one per CPU "
+                        "this process may use, whatever the load)")
     add_json_flag(p)
     return p
 
@@ -78,8 +78,9 @@ def _video(out: Path, runs, *, jobs, bar: tqdm) -> str:
 
 
 def _study(args: argparse.Namespace, bar: tqdm, pool: PaperPool) -> dict | None:
-    """The open/closed-loop study's rows and wall time [s]: the velocity criterion (the paper's
-    example) by default, every criterion with ``--feedback-study``, none with ``--no-feedback-study``."""
+    """The open/closed-loop study's rows, its elapsed time ``wall_s`` and its runs' wall times summed
+    ``runs_wall_s_sum`` [s]: the velocity criterion (the paper's example) by default, every criterion with
+    ``--feedback-study``, none with ``--no-feedback-study``."""
     if args.no_feedback_study:
         return None
     from arm4dof.experiments import feedback_study
@@ -87,7 +88,7 @@ def _study(args: argparse.Namespace, bar: tqdm, pool: PaperPool) -> dict | None:
     names = PAPER_CONTROLLERS if args.feedback_study else ("velocity",)
     rows, wall = feedback_study.timed_study(controllers=names, start=args.start, progress=bar.set_postfix_str,
                                             pool=pool)
-    return {"rows": rows, "wall_s": wall}
+    return {"rows": rows, "wall_s": wall, "runs_wall_s_sum": feedback_study.runs_wall_s_sum(rows)}
 
 
 def _stamps(out: Path) -> dict[str, int]:

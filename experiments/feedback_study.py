@@ -12,6 +12,7 @@ into comparison.md; ``benchmarks/h_study.py`` prints the tables and the wall tim
 
 from __future__ import annotations
 
+import time
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -19,8 +20,8 @@ import numpy as np
 from arm4dof.experiments.paper import PAPER_CONTROLLERS
 from arm4dof.experiments.reach import FEEDBACK_MODES, run_reach
 
-__all__ = ["TIMESTEPS_S", "run_study", "study_grid", "study_row", "submit_study", "observed_order", "feedback_table", "residual_table", "balance_ratio",
-           "comparison_section"]
+__all__ = ["TIMESTEPS_S", "run_study", "study_grid", "study_row", "submit_study", "observed_order", "feedback_table",
+           "residual_table", "balance_ratio", "comparison_section", "timed_study", "runs_wall_s_sum"]
 
 #: The timesteps of the study [s]: 2, 1, 0.5 and 0.25 ms.
 TIMESTEPS_S = (2e-3, 1e-3, 5e-4, 2.5e-4)
@@ -151,7 +152,8 @@ def _summary_sentence(rows: list[dict[str, Any]]) -> str:
 
 
 def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) -> list[str]:
-    """The comparison.md section: both tables, a sentence from their numbers and how to re-run it."""
+    """The comparison.md section: both tables, a sentence from their numbers and how to re-run it; with
+    ``wall_s`` (:func:`timed_study`'s elapsed time [s]) also the time the runs took."""
     out = ["## Open loop against closed loop", "",
            "The paper's scheme is open loop. Each criterion below runs with its feedback gains as shipped "
            "(`on`) and with every gain of `kx, kp, kd, kq, kv, kf` at 0 (`off`, `arm4dof run --feedback off`); "
@@ -161,13 +163,22 @@ def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) 
            "The residual of the energy balance (feedback on) is the time discretisation's error: it should "
            "shrink at the integrator's order (Euler: 1) while every term stays.", "", *residual_table(rows), ""]
     if wall_s is not None:
-        out += [f"The study's runs took {wall_s:.1f} s of simulation (every criterion: "
-                "`arm4dof paper --feedback-study`, or `python benchmarks/h_study.py`).", ""]
+        out += [f"The study's {len(rows)} runs took {runs_wall_s_sum(rows):.1f} s of wall time summed over the runs, "
+                f"and {wall_s:.1f} s elapsed from their start to the last one's end (in the worker processes, beside "
+                "the paper's other jobs; every criterion: `arm4dof paper --feedback-study`, or "
+                "`python benchmarks/h_study.py`).", ""]
     return out
 
 
 def timed_study(**kwargs) -> tuple[list[dict[str, Any]], float]:
-    """:func:`run_study` and the wall time its runs took [s], summed over the runs (their
-    ``wall_time_s``: the same whether they ran one after another or side by side in a pool)."""
+    """:func:`run_study` and the time it took [s], elapsed from its start to its last row (with a pool, the
+    workers may run other jobs meanwhile: :func:`runs_wall_s_sum` is the runs' own)."""
+    began = time.perf_counter()
     rows = run_study(**kwargs)
-    return rows, float(sum(r["wall_time_s"] for r in rows))
+    return rows, time.perf_counter() - began
+
+
+def runs_wall_s_sum(rows: list[dict[str, Any]]) -> float:
+    """The study's runs' own wall times (``wall_time_s``), summed [s]: the same whether they ran one after
+    another or side by side in a pool, but longer when they share the CPUs with other work."""
+    return float(sum(r["wall_time_s"] for r in rows))

@@ -23,6 +23,7 @@ from arm4dof.assets import load_model
 from arm4dof.envs.core.task import REST_BLEND
 from arm4dof.envs.core.trajectory import HumanLikeReach
 from arm4dof.envs.render.offscreen import process_renderers
+from arm4dof.errors import UsageError
 from arm4dof.experiments.energy_study import Eq64Probe
 from arm4dof.experiments.kinematic_reference import kinematic_q_final
 from arm4dof.experiments.paper_pool import PaperPool
@@ -125,8 +126,13 @@ def warm_up(*, weights: str = "model", start: str = "consistent") -> None:
 
 
 def _check_weights(weights: str) -> None:
+    """Refuse an S of eq 96 other than the model's or the paper's.
+
+    Raises:
+        UsageError: Naming the value (a ``ValueError``).
+    """
     if weights not in ("model", "paper"):
-        raise ValueError(f"weights must be 'model' or 'paper', got {weights!r}")
+        raise UsageError(f"weights must be 'model' or 'paper', got {weights!r}")
 
 
 def paper_run(name: str, *, weights: str, horizon_s: float, mcap_dir: Path | None, image_hz: float,
@@ -179,7 +185,8 @@ def paper_check(runs: list[PaperRun], *, weights: str, start: str = "consistent"
 def check_run(weights: str, horizon_s: float, start: str) -> list[float]:
     """q(T) [rad] of the velocity criterion's closed-loop run with S = ``weights`` up to ``horizon_s`` (the
     paper runs' horizon gives the same samples), for :func:`paper_check`."""
-    return run_reach("velocity", weights=weights, duration_s=1.0, horizon_s=horizon_s, start=start).summary["q_final_rad"]
+    run = run_reach("velocity", weights=weights, duration_s=1.0, horizon_s=horizon_s, start=start)
+    return run.summary["q_final_rad"]
 
 
 def other_weights(weights: str) -> str:

@@ -49,8 +49,9 @@ def test_video_is_a_3x2_grid_of_every_criterion_in_slow_motion(out: Path) -> Non
     assert frames.shape == (19, 480, 960, 3)  # 0.2 s at 24 fps played at 0.25x: six 320x240 tiles
     video = json.loads((out / "summary.json").read_text())["video"]  # summary.json names what shaped the video
     assert (video["frames"], video["height_px"], video["width_px"]) == frames.shape[:3]
-    assert (video["tiles"]["rows"] * video["tiles"]["height_px"], video["tiles"]["columns"] * video["tiles"]["width_px"]) \
-        == frames.shape[1:3] and video["tiles"]["order"] == list(PAPER_CONTROLLERS)
+    tiles = video["tiles"]
+    assert (tiles["rows"] * tiles["height_px"], tiles["columns"] * tiles["width_px"]) == frames.shape[1:3]
+    assert tiles["order"] == list(PAPER_CONTROLLERS)
     assert iio.immeta(out / "paper.mp4")["fps"] == pytest.approx(video["fps"]) and video["speed"] == VIDEO_SPEED
     assert video["multisample"] is False and video["shadows"] is False and video["encoder"]["codec"] == "libx264"
     assert len(frames) / VIDEO_FPS >= 0.2 / VIDEO_SPEED - 1 / VIDEO_FPS
@@ -113,6 +114,15 @@ def test_summary_names_no_video_until_paper_mp4_is_closed(tmp_path: Path, monkey
     assert main(["paper", "--out", str(tmp_path), "--horizon-s", "0.01", "--no-feedback-study"]) == 128 + signal.SIGTERM
     assert seen == [None]
     assert json.loads((tmp_path / "summary.json").read_text())["video"] is None
+
+
+def test_the_study_names_its_elapsed_time_and_its_runs_summed_wall_time(out: Path) -> None:
+    study = json.loads((out / "summary.json").read_text())["feedback_study"]
+    total = sum(row["wall_time_s"] for row in study["rows"])
+    assert study["runs_wall_s_sum"] == pytest.approx(total, rel=1e-12) and study["wall_s"] > 0
+    text = (out / "comparison.md").read_text()
+    assert (f"runs took {total:.1f} s of wall time summed over the runs, and {study['wall_s']:.1f} s elapsed"
+            in text), text
 
 
 def test_summary_keys_and_matrices(out: Path) -> None:
@@ -182,3 +192,11 @@ def test_comparison_checks_eq50_for_both_s_and_its_sentences_follow_the_numbers(
     other = next(n for n in m if n != best)  # make another criterion the closest: the sentence follows
     m[other]["max_tip_error_m"] = 0.0
     assert f"`{other}` tracks most closely" in comparison_text(summary)
+
+
+def test_an_unknown_s_is_a_usage_error() -> None:
+    from arm4dof.errors import UsageError
+    from arm4dof.experiments.paper import run_paper
+
+    with pytest.raises(UsageError, match="'model' or 'paper'"):
+        run_paper(weights="identity", horizon_s=0.01)
