@@ -28,7 +28,8 @@ from arm4dof.envs.core import DataStepper, ReachTask, Rollout, TraceSink
 from arm4dof.envs.logs.provenance import mcap_metadata, provenance
 from arm4dof.envs.logs.recorder import Recorder
 from arm4dof.envs.logs.sink import McapSink
-from arm4dof.envs.render.video import TracedRenderer, VideoEncoder, as_trajectory, render_frames
+from arm4dof.envs.render.encoder import VideoEncoder
+from arm4dof.envs.render.video import TracedRenderer, as_trajectory, render_frames
 
 
 class _Timed:

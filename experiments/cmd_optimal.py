@@ -160,7 +160,7 @@ def _run_locked(args: argparse.Namespace, reach: HumanLikeReach, out: Path) -> i
 def _video(out: Path, comparisons) -> None:
     """optimal.mp4: every playback side by side, at a quarter of real time, like paper.mp4; without OpenGL
     a note on stderr (every other output is written already)."""
-    from arm4dof.envs.render.video import write_grid_video
+    from arm4dof.envs.render.grid import write_grid_video
     from arm4dof.errors import GLBackendError
     from arm4dof.experiments.palette import rgba
 

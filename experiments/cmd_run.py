@@ -195,7 +195,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
     Nothing is created (the MCAP recorder checks its own file and image options when it opens)."""
     check_outputs({"--mcap": args.mcap, "--video": args.video})
     if args.video is not None:
-        from arm4dof.envs.render.video import check_video_args, check_video_path
+        from arm4dof.envs.render.encoder import check_video_args, check_video_path
 
         w, h = args.video_size
         check_video_path(args.video)

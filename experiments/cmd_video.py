@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
         GLBackendError: If no OpenGL backend works (exit status 1).
     """
     from arm4dof.envs.logs.outputs import check_outputs
-    from arm4dof.envs.render.video import write_grid_video, write_video
+    from arm4dof.envs.render.grid import write_grid_video
+    from arm4dof.envs.render.video import write_video
 
     if len(args.sources) > 1 and not args.grid:
         raise UsageError("several --from runs need --grid")

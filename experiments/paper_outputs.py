@@ -27,7 +27,8 @@ from arm4dof.experiments.paper_report import comparison_text
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
 __all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "write_joints_csv",
-           "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video", "video_settings", "write_video"]
+           "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video", "video_settings",
+           "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.
 VIDEO_CONTROLLERS = PAPER_CONTROLLERS
@@ -45,7 +46,8 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict 
                   study: dict | None = None, video: dict | None = None) -> dict[str, Any]:
     """summary.json: weights, the run's setting, per-controller metrics and options, the S and W
     used, the motor data, ``paper_check`` (:func:`~arm4dof.experiments.paper.paper_check`),
-    ``feedback_study`` (the open/closed-loop runs' summaries and wall time, or None) and ``video``
+    ``feedback_study`` (the open/closed-loop runs' summaries, ``wall_s`` elapsed and ``runs_wall_s_sum``, the
+    runs' own wall times summed [s]; or None) and ``video``
     (paper.mp4's settings, :func:`video_settings`, once paper.mp4 is closed; None before, or when no
     video is written).
 
@@ -189,11 +191,11 @@ def comparison_markdown(summary: dict[str, Any], optimal: dict[str, Any] | None 
 
 def start_video(runs: list[PaperRun], *, submit: Callable[..., Future] | None = None, fps: float = VIDEO_FPS,
                 speed: float = VIDEO_SPEED):
-    """paper.mp4's frames (:class:`~arm4dof.envs.render.video.GridJobs`): every criterion side by side
+    """paper.mp4's frames (:class:`~arm4dof.envs.render.grid.GridJobs`): every criterion side by side
     (3 columns), at ``speed`` with a clock, each tip trace in its criterion's colour, without shadows
     (a fifth of the render time) and, unless :data:`VIDEO_MULTISAMPLE`, without anti-aliasing; drawn
     in ``submit``'s workers from now on, or later here."""
-    from arm4dof.envs.render.video import GridJobs, grid_plan
+    from arm4dof.envs.render.grid import GridJobs, grid_plan
 
     chosen = [r for r in runs if r.name in VIDEO_CONTROLLERS]
     plan = grid_plan([r.run.trace for r in chosen], columns=3, fps=fps, speed=speed, clock=True,
@@ -205,7 +207,8 @@ def start_video(runs: list[PaperRun], *, submit: Callable[..., Future] | None = 
 def video_settings(jobs) -> dict[str, Any]:
     """What shaped paper.mp4 (``jobs`` from :func:`start_video`): its frame and tile sizes, the tiles'
     order, frame rate, playback speed, frame count and the render settings."""
-    from arm4dof.envs.render.video import ENCODER_SETTINGS, POLYLINE_TOLERANCE_PX
+    from arm4dof.envs.render.encoder import ENCODER_SETTINGS
+    from arm4dof.envs.render.polyline import POLYLINE_TOLERANCE_PX
 
     plan = jobs.plan
     width, height = plan.size

@@ -20,7 +20,7 @@ import pytest
 from mcap.reader import make_reader
 
 from arm4dof.envs.logs.recorder import RecordingInterrupted
-from arm4dof.envs.render import video
+from arm4dof.envs.render import grid
 from arm4dof.errors import Interrupted, UsageError
 from arm4dof.experiments import feedback_study
 from arm4dof.experiments.paper import paper_run
@@ -60,11 +60,11 @@ def test_a_run_in_a_worker_is_the_run_in_this_process(tmp_path: Path) -> None:
 
 def test_video_frames_drawn_in_workers_are_the_frames_drawn_here() -> None:
     runs = [run_reach(n, horizon_s=0.1).trace for n in ("velocity", "energy")]
-    plan = video.grid_plan(runs, columns=2, fps=20, tile_width=64, tile_height=48, speed=0.5, clock=True,
+    plan = grid.grid_plan(runs, columns=2, fps=20, tile_width=64, tile_height=48, speed=0.5, clock=True,
                            shadows=False, multisample=False)
-    here = video.grid_frames(plan, 0, plan.n_frames)
+    here = grid.grid_frames(plan, 0, plan.n_frames)
     with PaperPool(2) as pool:
-        chunks = [pool.submit(video.grid_frames, plan, k, k + 3) for k in range(0, plan.n_frames, 3)]
+        chunks = [pool.submit(grid.grid_frames, plan, k, k + 3) for k in range(0, plan.n_frames, 3)]
         there = [f for c in chunks for f in c.result()]
     assert len(there) == len(here) == plan.n_frames
     assert all(np.array_equal(a, b) for a, b in zip(here, there))

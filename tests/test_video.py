@@ -6,7 +6,8 @@ import imageio.v2 as iio2
 import numpy as np
 import pytest
 
-from arm4dof.envs.render.video import write_grid_video, write_video
+from arm4dof.envs.render.grid import write_grid_video
+from arm4dof.envs.render.video import write_video
 from arm4dof.experiments.cli import main
 from arm4dof.experiments.reach import run_reach
 
@@ -101,7 +102,7 @@ def test_a_pixel_at_the_reach_camera_matches_its_field_of_view():
 def test_an_aborted_video_is_deleted_without_a_stray_warning(tmp_path, caplog) -> None:
     """Aborting before any frame (a worker stopped while the first frames render) leaves no file and says
     nothing: imageio-ffmpeg's "No frames have been written" is about a file that is being deleted."""
-    from arm4dof.envs.render.video import VideoEncoder
+    from arm4dof.envs.render.encoder import VideoEncoder
 
     enc = VideoEncoder(tmp_path / "v.mp4", width=16, height=16, fps=10.0)
     with caplog.at_level("WARNING"):

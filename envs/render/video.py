@@ -4,7 +4,8 @@ Nothing here simulates: a frame sets ``qpos`` from a logged trajectory, runs
 ``mj_forward`` and renders with :class:`arm4dof.envs.render.offscreen.OffscreenRenderer`, adding the
 reference path (green) and the tip's trace so far (orange) to the scene as
 ``mjvScene`` user geoms. Frames are taken at ``t0 + k / fps``, so the video plays in
-real time, and are encoded as H.264 yuv420p through ``imageio-ffmpeg``.
+real time, and are encoded as H.264 yuv420p (:mod:`arm4dof.envs.render.encoder`). Several runs
+side by side in one video: :mod:`arm4dof.envs.render.grid`.
 
 Sources are a :class:`arm4dof.envs.logs.mcap_io.Trajectory`, a run log path (``.mcap``), or an
 :class:`arm4dof.envs.core.simulate.Rollout` (anything with ``time_s``, ``q_rad``, ``tip_m``, ``ref_m``).
@@ -12,27 +13,24 @@ Sources are a :class:`arm4dof.envs.logs.mcap_io.Trajectory`, a run log path (``.
 
 from __future__ import annotations
 
-from concurrent.futures import Future
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.assets import load_model
-from arm4dof.errors import ModelError, UsageError
+from arm4dof.errors import ModelError
 
 from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
-from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
-from arm4dof.envs.render.offscreen import OffscreenRenderer, process_renderers
+from arm4dof.envs.logs.outputs import check_outputs
+from arm4dof.envs.render.encoder import check_video_args, check_video_path, encode_frames
+from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.envs.render.polyline import POLYLINE_TOLERANCE_PX, simplify_polyline
 
-__all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
-           "write_grid_video", "GridPlan", "GridJobs", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES",
-           "POLYLINE_TOLERANCE_PX", "simplify_polyline", "ENCODER_SETTINGS", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
-           "MAX_FRAME_PX", "VIDEO_SUFFIXES"]
+__all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video", "log_paths",
+           "POLYLINE_TOLERANCE_PX", "simplify_polyline"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
 _ZERO3, _EYE9 = np.zeros(3), np.eye(3).ravel()
@@ -146,7 +144,8 @@ def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_f
                                      label=traj.label if label is None else label, trace_rgba=trace_rgba)
 
 
-def _simplified(traj: Trajectory, renderer: TracedRenderer, data: mujoco.MjData, qadr: NDArray) -> tuple[NDArray, NDArray]:
+def _simplified(traj: Trajectory, renderer: TracedRenderer, data: mujoco.MjData,
+                qadr: NDArray) -> tuple[NDArray, NDArray]:
     """:func:`simplify_polyline`'s vertices of ``traj``'s reference path and tip trace, at
     :data:`POLYLINE_TOLERANCE_PX` of a pixel where the camera sees them nearest (at the first pose)."""
     data.qpos[qadr] = traj.q_rad[0]
@@ -156,131 +155,10 @@ def _simplified(traj: Trajectory, renderer: TracedRenderer, data: mujoco.MjData,
     return simplify_polyline(traj.ref_m, tolerance_m), simplify_polyline(traj.tip_m, tolerance_m)
 
 
-#: Highest frame rate [1/s]: the shipped arm is sampled at 1 kHz, so more frames only repeat poses.
-MAX_FPS = 1000.0
-#: Containers the H.264 encoder writes, by file suffix.
-VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
-#: Largest frame side of a video [px] (a grid's whole frame included).
-MAX_FRAME_PX = 8192
-
-
-def _check_even(width: int, height: int) -> None:
-    if width % 2 or height % 2:
-        raise UsageError(f"yuv420p needs an even width and height, got {width} x {height}")
-    if max(width, height) > MAX_FRAME_PX:
-        raise UsageError(f"a video frame of {width} x {height} px is larger than {MAX_FRAME_PX} px on a side")
-
-
-def check_video_path(out: str | Path) -> None:
-    """Refuse a video output that is a directory or whose suffix names no container the encoder writes.
-
-    Raises:
-        UsageError: Naming the path and the suffixes that work.
-    """
-    path = Path(out)
-    if path.is_dir():
-        raise UsageError(f"the video output {path} is a directory; give a file such as {path / 'run.mp4'}")
-    if path.suffix.lower() not in VIDEO_SUFFIXES:
-        raise UsageError(f"the video output {path} must end in one of {', '.join(VIDEO_SUFFIXES)}")
-
-
-def check_video_args(model: mujoco.MjModel, *, width: int, height: int, fps: float, camera: str | int) -> None:
-    """Validate a video's frame size, frame rate and camera without OpenGL or any file.
-
-    Raises:
-        UsageError: On an odd or too large size, a frame rate outside (0, :data:`MAX_FPS`],
-            or an unknown camera.
-    """
-    if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise UsageError(f"the video frame rate must be in (0, {MAX_FPS:g}] fps, got {fps:g}")
-    _check_even(width, height)
-    OffscreenRenderer.check_args(model, width=width, height=height, camera=camera)
-
-
-#: The H.264 encoder's settings (ffmpeg's libx264), as every video is written.
-ENCODER_SETTINGS = {"codec": "libx264", "pix_fmt": "yuv420p", "crf": 20, "preset": "veryfast"}
-
-
-class VideoEncoder:
-    """H.264 yuv420p writer (``imageio-ffmpeg``) into a temporary file beside ``out``, which
-    becomes ``out`` on :meth:`close`; :meth:`abort` (or a failure) leaves ``out`` as it was.
-
-    Raises:
-        UsageError: If the width or height is odd (a ``ValueError``).
-        OSError: If no file can be written beside ``out``.
-    """
-
-    def __init__(self, out: str | Path, *, width: int, height: int, fps: float) -> None:
-        import imageio_ffmpeg
-
-        _check_even(width, height)
-        self.out, self._file = Path(out), AtomicOutput(out, "video file")
-        try:
-            enc = ENCODER_SETTINGS
-            self._gen = imageio_ffmpeg.write_frames(str(self._file.tmp), (width, height), fps=fps, codec=enc["codec"],
-                                                    pix_fmt_in="rgb24", pix_fmt_out=enc["pix_fmt"], quality=None,
-                                                    macro_block_size=1, ffmpeg_log_level="error",
-                                                    output_params=["-crf", str(enc["crf"]), "-preset", enc["preset"]])
-            self._gen.send(None)
-        except BaseException:
-            self._file.discard()
-            raise
-        self.frames = 0
-
-    def write(self, frame: NDArray) -> None:
-        """Append one RGB ``(H, W, 3)`` uint8 frame."""
-        self._gen.send(np.ascontiguousarray(frame, dtype=np.uint8))
-        self.frames += 1
-
-    def close(self) -> int:
-        """Finish the file and put it in place; return the number of frames written."""
-        try:
-            self._gen.close()
-        except BaseException:
-            self._file.discard()
-            raise
-        self._file.commit()
-        return self.frames
-
-    def abort(self) -> None:
-        """Stop ffmpeg and delete the unfinished file (without imageio-ffmpeg's warning that it has no frames:
-        it is being thrown away)."""
-        import logging
-
-        log = logging.getLogger("imageio_ffmpeg")
-        was, log.disabled = log.disabled, True
-        try:
-            self._gen.close()
-        except Exception:  # noqa: BLE001 - the file is being thrown away
-            pass
-        finally:
-            log.disabled = was
-        self._file.discard()
-
-
-def _log_paths(sources: Sequence[Any]) -> list[Path]:
+def log_paths(sources: Sequence[Any]) -> list[Path]:
+    """The sources that are files (run logs), as paths: what a video must not overwrite."""
     return [Path(s) for s in sources if isinstance(s, (str, Path))]
 
-
-def _encode(frames: Iterator[NDArray], out: str | Path, *, width: int, height: int, fps: float,
-            renderer: OffscreenRenderer | None = None) -> int:
-    """Encode ``frames`` into ``out`` and close ``renderer`` (if given); on any failure ``out`` is untouched."""
-    try:
-        enc = VideoEncoder(out, width=width, height=height, fps=fps)
-    except BaseException:
-        if renderer is not None:
-            renderer.close()
-        raise
-    try:
-        for frame in frames:
-            enc.write(frame)
-    except BaseException:
-        enc.abort()
-        raise
-    finally:
-        if renderer is not None:
-            renderer.close()
-    return enc.close()
 
 
 def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int = 640, height: int = 480,
@@ -292,146 +170,18 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
 
     Args:
         source: A Trajectory, an MCAP run log, or a Rollout.
-        out: Output ``.mp4``. fps: Frames per second, at most :data:`MAX_FPS`. width, height:
-            Frame size [px], even. camera: Model camera. model: The model; default the shipped arm.
+        out: Output ``.mp4``. fps: Frames per second, at most :data:`~arm4dof.envs.render.encoder.MAX_FPS`.
+            width, height: Frame size [px], even. camera: Model camera. model: The model; default the shipped arm.
         label: Caption (default none).
 
     Raises:
         UsageError: If ``out`` is the same file as the log, or on a bad size, rate or camera.
     """
-    check_outputs({"the video": out}, {"the run log": _log_paths([source])})
+    check_outputs({"the video": out}, {"the run log": log_paths([source])})
     check_video_path(out)
     m = model or load_model()
     check_video_args(m, width=width, height=height, fps=fps, camera=camera)
     traj = as_trajectory(source, m)
     renderer = TracedRenderer(m, width=width, height=height, camera=camera)
-    return _encode(render_frames(traj, renderer, fps=fps, label=label or ""), out, width=width, height=height,
+    return encode_frames(render_frames(traj, renderer, fps=fps, label=label or ""), out, width=width, height=height,
                    fps=fps, renderer=renderer)
-
-
-@dataclass
-class GridPlan:
-    """What a grid video draws: checked runs and settings (see :func:`write_grid_video`); picklable,
-    so that worker processes can draw its frames (:func:`grid_frames`)."""
-
-    trajs: list[Trajectory]
-    model: mujoco.MjModel
-    cols: int
-    rows: int
-    tile_width: int
-    tile_height: int
-    camera: str | int
-    fps: float
-    speed: float
-    clock: bool
-    labels: list[str | None]
-    colours: list[NDArray | None]
-    shadows: bool
-    multisample: bool
-    n_frames: int
-
-    @property
-    def size(self) -> tuple[int, int]:
-        """The whole frame's (width, height) [px]."""
-        return self.cols * self.tile_width, self.rows * self.tile_height
-
-
-def grid_plan(sources: Sequence[Any], *, columns: int | None = None, fps: float = 30.0, tile_width: int = 320,
-              tile_height: int = 240, camera: str | int = "reach", model: mujoco.MjModel | None = None,
-              labels: Sequence[str] | None = None, speed: float = 1.0, clock: bool = False,
-              trace_rgbas: Sequence[Sequence[float]] | None = None, shadows: bool = True,
-              multisample: bool = True) -> GridPlan:
-    """Check the arguments of :func:`write_grid_video` (but its output) and read its runs.
-
-    Raises:
-        UsageError: On a bad speed, size, rate or camera, or no run.
-    """
-    if not (np.isfinite(speed) and 1e-3 <= speed <= 1e3):
-        raise UsageError(f"speed must be in [0.001, 1000], got {speed}")
-    if not sources:
-        raise UsageError("write_grid_video needs at least one run")
-    m = model or load_model()
-    cols = columns or int(np.ceil(np.sqrt(len(sources))))
-    rows = int(np.ceil(len(sources) / cols))
-    check_video_args(m, width=tile_width, height=tile_height, fps=fps, camera=camera)
-    _check_even(cols * tile_width, rows * tile_height)
-    trajs = [as_trajectory(s, m) for s in sources]
-    colours = [None if trace_rgbas is None else np.asarray(c, dtype=np.float32) for c in trace_rgbas or trajs]
-    return GridPlan(trajs=trajs, model=m, cols=cols, rows=rows, tile_width=int(tile_width),
-                    tile_height=int(tile_height), camera=camera, fps=float(fps), speed=float(speed), clock=bool(clock),
-                    labels=[labels[i] if labels else None for i in range(len(trajs))], colours=colours,
-                    shadows=bool(shadows), multisample=bool(multisample),
-                    n_frames=max(frame_count(t, fps / speed) for t in trajs))
-
-
-def grid_frames(plan: GridPlan, first: int, stop: int) -> list[NDArray]:
-    """Frames ``first`` to ``stop`` of ``plan``'s video, drawn with this process's renderer for its view
-    (:func:`~arm4dof.envs.render.offscreen.process_renderers`)."""
-    renderer = process_renderers().get(plan.model, width=plan.tile_width, height=plan.tile_height,
-                                       camera=plan.camera, shadows=plan.shadows, multisample=plan.multisample,
-                                       kind=TracedRenderer)
-    stop = min(stop, plan.n_frames)
-    w, h = plan.tile_width, plan.tile_height
-    frames = [np.zeros((plan.rows * h, plan.cols * w, 3), dtype=np.uint8) for _ in range(first, stop)]
-    for i, traj in enumerate(plan.trajs):
-        r, c = divmod(i, plan.cols)
-        tiles = render_frames(traj, renderer, fps=plan.fps, n_frames=plan.n_frames, label=plan.labels[i],
-                              speed=plan.speed, clock=plan.clock, trace_rgba=plan.colours[i], first=first, stop=stop)
-        for frame, tile in zip(frames, tiles):
-            frame[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
-    return frames
-
-
-#: Frames per job when a grid video is drawn in worker processes.
-GRID_CHUNK_FRAMES = 8
-
-
-class GridJobs:
-    """A grid video's frames in the making: :data:`GRID_CHUNK_FRAMES` a job, submitted now to
-    ``submit`` (an executor's, say a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s), or drawn
-    here as :meth:`write` asks for them (``submit`` None); :meth:`write` encodes them in order."""
-
-    def __init__(self, plan: GridPlan, submit: Callable[..., Future] | None = None) -> None:
-        self.plan = plan
-        starts = range(0, plan.n_frames, GRID_CHUNK_FRAMES)
-        self._starts = list(starts)
-        self._futures = None if submit is None else [submit(grid_frames, plan, k, k + GRID_CHUNK_FRAMES)
-                                                     for k in starts]
-
-    def _frames(self) -> Iterator[NDArray]:
-        for i, k in enumerate(self._starts):
-            chunk = grid_frames(self.plan, k, k + GRID_CHUNK_FRAMES) if self._futures is None else \
-                self._futures[i].result()
-            yield from chunk
-
-    def cancel(self) -> None:
-        """Drop the jobs not started yet."""
-        for future in self._futures or ():
-            future.cancel()
-
-    def write(self, out: str | Path) -> int:
-        """Encode every frame into ``out`` (through a temporary file; a failure leaves ``out`` as it was);
-        return the frame count."""
-        width, height = self.plan.size
-        try:
-            return _encode(self._frames(), out, width=width, height=height, fps=self.plan.fps)
-        finally:
-            self.cancel()
-
-
-def write_grid_video(sources: Sequence[Any], out: str | Path, *, submit: Callable[..., Future] | None = None,
-                     **options: Any) -> int:
-    """Write several runs side by side in one video at ``speed`` (1: real time); return its frames.
-
-    ``options`` are :func:`grid_plan`'s: ``columns`` (default ceil(sqrt(n))), ``fps``, ``tile_width``,
-    ``tile_height``, ``camera``, ``model``, ``labels``, ``speed``, ``clock``, ``trace_rgbas``, ``shadows``
-    and ``multisample``. Tiles fill rows of ``columns``; a run shorter than the longest holds its last pose.
-    Each tile is captioned with ``labels[i]`` or the run's label (an MCAP file's stem), draws its tip
-    trace in ``trace_rgbas[i]`` and, with ``clock``, its simulated time. ``shadows=False`` skips shadows
-    and reflections (four to five times faster with software OpenGL), ``multisample=False`` anti-aliasing
-    (about half the rest). With ``submit``, the frames are drawn in its workers (:class:`GridJobs`).
-    Checks and the output file as in :func:`write_video`.
-    """
-    check_outputs({"the video": out}, {"a run log": _log_paths(sources)})
-    check_video_path(out)
-    return GridJobs(grid_plan(sources, **options), submit).write(out)

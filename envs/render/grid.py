@@ -1,0 +1,155 @@
+"""Several runs side by side in one video: a grid of tiles, one run each, drawn in chunks of frames.
+
+:func:`grid_plan` checks the arguments and reads the runs into a picklable :class:`GridPlan`;
+:func:`grid_frames` draws a range of its frames (in a worker process, say); :class:`GridJobs` submits
+the chunks and encodes them in order; :func:`write_grid_video` does all three.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from arm4dof.assets import load_model
+from arm4dof.envs.logs.mcap_io import Trajectory
+from arm4dof.envs.logs.outputs import check_outputs
+from arm4dof.envs.render.encoder import check_even_size, check_video_args, check_video_path, encode_frames
+from arm4dof.envs.render.offscreen import process_renderers
+from arm4dof.envs.render.video import TracedRenderer, as_trajectory, frame_count, log_paths, render_frames
+from arm4dof.errors import UsageError
+
+__all__ = ["GridPlan", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES", "GridJobs", "write_grid_video"]
+
+
+@dataclass
+class GridPlan:
+    """What a grid video draws: checked runs and settings (see :func:`write_grid_video`); picklable,
+    so that worker processes can draw its frames (:func:`grid_frames`)."""
+
+    trajs: list[Trajectory]
+    model: mujoco.MjModel
+    cols: int
+    rows: int
+    tile_width: int
+    tile_height: int
+    camera: str | int
+    fps: float
+    speed: float
+    clock: bool
+    labels: list[str | None]
+    colours: list[NDArray | None]
+    shadows: bool
+    multisample: bool
+    n_frames: int
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """The whole frame's (width, height) [px]."""
+        return self.cols * self.tile_width, self.rows * self.tile_height
+
+
+def grid_plan(sources: Sequence[Any], *, columns: int | None = None, fps: float = 30.0, tile_width: int = 320,
+              tile_height: int = 240, camera: str | int = "reach", model: mujoco.MjModel | None = None,
+              labels: Sequence[str] | None = None, speed: float = 1.0, clock: bool = False,
+              trace_rgbas: Sequence[Sequence[float]] | None = None, shadows: bool = True,
+              multisample: bool = True) -> GridPlan:
+    """Check the arguments of :func:`write_grid_video` (but its output) and read its runs.
+
+    Raises:
+        UsageError: On a bad speed, size, rate or camera, or no run.
+    """
+    if not (np.isfinite(speed) and 1e-3 <= speed <= 1e3):
+        raise UsageError(f"speed must be in [0.001, 1000], got {speed}")
+    if not sources:
+        raise UsageError("write_grid_video needs at least one run")
+    m = model or load_model()
+    cols = columns or int(np.ceil(np.sqrt(len(sources))))
+    rows = int(np.ceil(len(sources) / cols))
+    check_video_args(m, width=tile_width, height=tile_height, fps=fps, camera=camera)
+    check_even_size(cols * tile_width, rows * tile_height)
+    trajs = [as_trajectory(s, m) for s in sources]
+    colours = [None if trace_rgbas is None else np.asarray(c, dtype=np.float32) for c in trace_rgbas or trajs]
+    return GridPlan(trajs=trajs, model=m, cols=cols, rows=rows, tile_width=int(tile_width),
+                    tile_height=int(tile_height), camera=camera, fps=float(fps), speed=float(speed), clock=bool(clock),
+                    labels=[labels[i] if labels else None for i in range(len(trajs))], colours=colours,
+                    shadows=bool(shadows), multisample=bool(multisample),
+                    n_frames=max(frame_count(t, fps / speed) for t in trajs))
+
+
+def grid_frames(plan: GridPlan, first: int, stop: int) -> list[NDArray]:
+    """Frames ``first`` to ``stop`` of ``plan``'s video, drawn with this process's renderer for its view
+    (:func:`~arm4dof.envs.render.offscreen.process_renderers`)."""
+    renderer = process_renderers().get(plan.model, width=plan.tile_width, height=plan.tile_height,
+                                       camera=plan.camera, shadows=plan.shadows, multisample=plan.multisample,
+                                       kind=TracedRenderer)
+    stop = min(stop, plan.n_frames)
+    w, h = plan.tile_width, plan.tile_height
+    frames = [np.zeros((plan.rows * h, plan.cols * w, 3), dtype=np.uint8) for _ in range(first, stop)]
+    for i, traj in enumerate(plan.trajs):
+        r, c = divmod(i, plan.cols)
+        tiles = render_frames(traj, renderer, fps=plan.fps, n_frames=plan.n_frames, label=plan.labels[i],
+                              speed=plan.speed, clock=plan.clock, trace_rgba=plan.colours[i], first=first, stop=stop)
+        for frame, tile in zip(frames, tiles):
+            frame[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
+    return frames
+
+
+#: Frames per job when a grid video is drawn in worker processes.
+GRID_CHUNK_FRAMES = 8
+
+
+class GridJobs:
+    """A grid video's frames in the making: :data:`GRID_CHUNK_FRAMES` a job, submitted now to
+    ``submit`` (an executor's, say a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s), or drawn
+    here as :meth:`write` asks for them (``submit`` None); :meth:`write` encodes them in order."""
+
+    def __init__(self, plan: GridPlan, submit: Callable[..., Future] | None = None) -> None:
+        self.plan = plan
+        starts = range(0, plan.n_frames, GRID_CHUNK_FRAMES)
+        self._starts = list(starts)
+        self._futures = None if submit is None else [submit(grid_frames, plan, k, k + GRID_CHUNK_FRAMES)
+                                                     for k in starts]
+
+    def _frames(self) -> Iterator[NDArray]:
+        for i, k in enumerate(self._starts):
+            chunk = grid_frames(self.plan, k, k + GRID_CHUNK_FRAMES) if self._futures is None else \
+                self._futures[i].result()
+            yield from chunk
+
+    def cancel(self) -> None:
+        """Drop the jobs not started yet."""
+        for future in self._futures or ():
+            future.cancel()
+
+    def write(self, out: str | Path) -> int:
+        """Encode every frame into ``out`` (through a temporary file; a failure leaves ``out`` as it was);
+        return the frame count."""
+        width, height = self.plan.size
+        try:
+            return encode_frames(self._frames(), out, width=width, height=height, fps=self.plan.fps)
+        finally:
+            self.cancel()
+
+
+def write_grid_video(sources: Sequence[Any], out: str | Path, *, submit: Callable[..., Future] | None = None,
+                     **options: Any) -> int:
+    """Write several runs side by side in one video at ``speed`` (1: real time); return its frames.
+
+    ``options`` are :func:`grid_plan`'s: ``columns`` (default ceil(sqrt(n))), ``fps``, ``tile_width``,
+    ``tile_height``, ``camera``, ``model``, ``labels``, ``speed``, ``clock``, ``trace_rgbas``, ``shadows``
+    and ``multisample``. Tiles fill rows of ``columns``; a run shorter than the longest holds its last pose.
+    Each tile is captioned with ``labels[i]`` or the run's label (an MCAP file's stem), draws its tip
+    trace in ``trace_rgbas[i]`` and, with ``clock``, its simulated time. ``shadows=False`` skips shadows
+    and reflections (four to five times faster with software OpenGL), ``multisample=False`` anti-aliasing
+    (about half the rest). With ``submit``, the frames are drawn in its workers (:class:`GridJobs`).
+    Checks and the output file as in :func:`write_video`.
+    """
+    check_outputs({"the video": out}, {"a run log": log_paths(sources)})
+    check_video_path(out)
+    return GridJobs(grid_plan(sources, **options), submit).write(out)
