@@ -206,7 +206,7 @@ def start_video(runs: list[PaperRun], *, submit: Callable[..., Future] | None = 
 
 def video_settings(jobs) -> dict[str, Any]:
     """What shaped paper.mp4 (``jobs`` from :func:`start_video`): its frame and tile sizes, the tiles'
-    order, frame rate, playback speed, frame count and the render settings."""
+    order and trace colours (RGBA), frame rate, playback speed, frame count, the clock and the render settings."""
     from arm4dof.envs.render.encoder import ENCODER_SETTINGS
     from arm4dof.envs.render.polyline import POLYLINE_TOLERANCE_PX
 
@@ -214,8 +214,9 @@ def video_settings(jobs) -> dict[str, Any]:
     width, height = plan.size
     return {"width_px": width, "height_px": height, "fps": plan.fps, "speed": plan.speed, "frames": plan.n_frames,
             "tiles": {"columns": plan.cols, "rows": plan.rows, "width_px": plan.tile_width,
-                      "height_px": plan.tile_height, "order": list(plan.labels)},
-            "camera": plan.camera, "shadows": plan.shadows, "reflections": plan.shadows,
+                      "height_px": plan.tile_height, "order": list(plan.labels),
+                      "trace_rgba": [None if c is None else [round(float(x), 6) for x in c] for c in plan.colours]},
+            "clock": plan.clock, "camera": plan.camera, "shadows": plan.shadows, "reflections": plan.shadows,
             "multisample": plan.multisample, "encoder": dict(ENCODER_SETTINGS),
             "polyline_tolerance_px": POLYLINE_TOLERANCE_PX}
 

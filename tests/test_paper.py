@@ -51,7 +51,9 @@ def test_video_is_a_3x2_grid_of_every_criterion_in_slow_motion(out: Path) -> Non
     assert (video["frames"], video["height_px"], video["width_px"]) == frames.shape[:3]
     tiles = video["tiles"]
     assert (tiles["rows"] * tiles["height_px"], tiles["columns"] * tiles["width_px"]) == frames.shape[1:3]
-    assert tiles["order"] == list(PAPER_CONTROLLERS)
+    assert tiles["order"] == list(PAPER_CONTROLLERS) and video["clock"] is True
+    from arm4dof.experiments.palette import rgba  # each tile's trace in its criterion's colour, as drawn
+    assert tiles["trace_rgba"] == [pytest.approx(list(rgba(name)), abs=1e-6) for name in PAPER_CONTROLLERS]
     assert iio.immeta(out / "paper.mp4")["fps"] == pytest.approx(video["fps"]) and video["speed"] == VIDEO_SPEED
     assert video["multisample"] is False and video["shadows"] is False and video["encoder"]["codec"] == "libx264"
     assert len(frames) / VIDEO_FPS >= 0.2 / VIDEO_SPEED - 1 / VIDEO_FPS
