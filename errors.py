@@ -17,7 +17,8 @@ import signal
 
 __all__ = ["Arm4dofError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
            "McapFileError", "OutputDirError", "ConfigFileError", "GLBackendError", "SingularJacobianError",
-           "CampaignError", "SimulationError", "MissingExtraError", "SolverError", "Interrupted"]
+           "CampaignError", "SimulationError", "MissingExtraError", "SolverError", "WorkerError",
+           "Interrupted"]
 
 
 class Arm4dofError(Exception):
@@ -92,6 +93,10 @@ class SolverError(Arm4dofError, RuntimeError):
     """A numerical solver did not reach a solution (an infeasible problem, say); the message gives its status."""
 
 
+class WorkerError(Arm4dofError, RuntimeError):
+    """A worker process ended before its job was done (killed, out of memory); the message names the job."""
+
+
 class Interrupted(KeyboardInterrupt):
     """A signal asked the process to stop; ``signum`` is its number (SIGINT 2, SIGTERM 15)."""
 
@@ -102,3 +107,6 @@ class Interrupted(KeyboardInterrupt):
             name = f"signal {signum}"
         super().__init__(f"interrupted by {name}")
         self.signum = int(signum)
+
+    def __reduce__(self):  # rebuilt from its signal, so that it crosses a process pool intact
+        return type(self), (self.signum,)

@@ -20,8 +20,8 @@ import numpy as np
 from arm4dof.experiments.paper import PAPER_CONTROLLERS
 from arm4dof.experiments.reach import FEEDBACK_MODES, run_reach
 
-__all__ = ["TIMESTEPS_S", "run_study", "observed_order", "feedback_table", "residual_table", "balance_ratio",
-           "comparison_section"]
+__all__ = ["TIMESTEPS_S", "run_study", "study_grid", "study_row", "submit_study", "observed_order", "feedback_table",
+           "residual_table", "balance_ratio", "comparison_section", "timed_study", "runs_wall_s_sum"]
 
 #: The timesteps of the study [s]: 2, 1, 0.5 and 0.25 ms.
 TIMESTEPS_S = (2e-3, 1e-3, 5e-4, 2.5e-4)
@@ -29,18 +29,40 @@ TIMESTEPS_S = (2e-3, 1e-3, 5e-4, 2.5e-4)
 
 def run_study(controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,
               feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent",
-              progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+              progress: Callable[[str], None] | None = None, pool: Any = None) -> list[dict[str, Any]]:
     """One row per (criterion, feedback, h): the run's summary (metrics, ``energy_balance``,
-    ``timestep_s``, ``feedback``, ``start``) without its trace, each criterion with its default options."""
+    ``timestep_s``, ``feedback``, ``start``) without its trace, each criterion with its default options.
+
+    With ``pool`` (a :class:`~arm4dof.experiments.paper_pool.PaperPool`) the runs go to its workers
+    (:func:`submit_study`); the rows are the same, in the same order."""
+    futures = submit_study(pool, controllers, timesteps_s, feedback, start=start) if pool is not None else None
     rows = []
-    for name in controllers:
-        for mode in feedback:
-            for h in timesteps_s:
-                run = run_reach(name, timestep_s=h, feedback=mode, start=start)
-                rows.append(run.summary)
-                if progress:
-                    progress(f"{name} feedback {mode} h {h * 1e3:g} ms")
+    for i, (name, mode, h) in enumerate(study_grid(controllers, timesteps_s, feedback)):
+        rows.append(study_row(name, mode, h, start) if futures is None else futures[i].result())
+        if progress:
+            progress(f"{name} feedback {mode} h {h * 1e3:g} ms")
     return rows
+
+
+def study_grid(controllers: Sequence[str], timesteps_s: Sequence[float],
+               feedback: Sequence[str]) -> list[tuple[str, str, float]]:
+    """The study's (criterion, feedback mode, h [s]) in the order of its rows."""
+    return [(name, mode, h) for name in controllers for mode in feedback for h in timesteps_s]
+
+
+def study_row(name: str, mode: str, timestep_s: float, start: str) -> dict[str, Any]:
+    """One row of :func:`run_study`: the summary of criterion ``name``'s run at h = ``timestep_s``."""
+    return run_reach(name, timestep_s=timestep_s, feedback=mode, start=start).summary
+
+
+def submit_study(pool: Any, controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,
+                 feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent") -> list:
+    """Submit each row of :func:`run_study` to ``pool``, the finest h (the costliest run) first; return
+    the futures in the order of the rows."""
+    grid = study_grid(controllers, timesteps_s, feedback)
+    order = sorted(range(len(grid)), key=lambda i: grid[i][2])
+    futures = {i: pool.submit(study_row, *grid[i], start) for i in order}
+    return [futures[i] for i in range(len(grid))]
 
 
 def observed_order(h: Sequence[float], values: Sequence[float]) -> float:
@@ -130,7 +152,8 @@ def _summary_sentence(rows: list[dict[str, Any]]) -> str:
 
 
 def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) -> list[str]:
-    """The comparison.md section: both tables, a sentence from their numbers and how to re-run it."""
+    """The comparison.md section: both tables, a sentence from their numbers and how to re-run it; with
+    ``wall_s`` (:func:`timed_study`'s elapsed time [s]) also the time the runs took."""
     out = ["## Open loop against closed loop", "",
            "The paper's scheme is open loop. Each criterion below runs with its feedback gains as shipped "
            "(`on`) and with every gain of `kx, kp, kd, kq, kv, kf` at 0 (`off`, `arm4dof run --feedback off`); "
@@ -140,13 +163,22 @@ def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) 
            "The residual of the energy balance (feedback on) is the time discretisation's error: it should "
            "shrink at the integrator's order (Euler: 1) while every term stays.", "", *residual_table(rows), ""]
     if wall_s is not None:
-        out += [f"The study took {wall_s:.1f} s (every criterion: `arm4dof paper --feedback-study`, or "
+        out += [f"The study's {len(rows)} runs took {runs_wall_s_sum(rows):.1f} s of wall time summed over the runs, "
+                f"and {wall_s:.1f} s elapsed from their start to the last one's end (in the worker processes, beside "
+                "the paper's other jobs; every criterion: `arm4dof paper --feedback-study`, or "
                 "`python benchmarks/h_study.py`).", ""]
     return out
 
 
 def timed_study(**kwargs) -> tuple[list[dict[str, Any]], float]:
-    """:func:`run_study` and its wall time [s]."""
+    """:func:`run_study` and the time it took [s], elapsed from its start to its last row (with a pool, the
+    workers may run other jobs meanwhile: :func:`runs_wall_s_sum` is the runs' own)."""
     began = time.perf_counter()
     rows = run_study(**kwargs)
     return rows, time.perf_counter() - began
+
+
+def runs_wall_s_sum(rows: list[dict[str, Any]]) -> float:
+    """The study's runs' own wall times (``wall_time_s``), summed [s]: the same whether they ran one after
+    another or side by side in a pool, but longer when they share the CPUs with other work."""
+    return float(sum(r["wall_time_s"] for r in rows))

@@ -47,6 +47,15 @@ def test_video_is_a_3x2_grid_of_every_criterion_in_slow_motion(out: Path) -> Non
     assert VIDEO_SPEED <= 0.25  # a 1 s reach lasts at least 4 s
     frames = iio.imread(out / "paper.mp4")
     assert frames.shape == (19, 480, 960, 3)  # 0.2 s at 24 fps played at 0.25x: six 320x240 tiles
+    video = json.loads((out / "summary.json").read_text())["video"]  # summary.json names what shaped the video
+    assert (video["frames"], video["height_px"], video["width_px"]) == frames.shape[:3]
+    tiles = video["tiles"]
+    assert (tiles["rows"] * tiles["height_px"], tiles["columns"] * tiles["width_px"]) == frames.shape[1:3]
+    assert tiles["order"] == list(PAPER_CONTROLLERS) and video["clock"] is True
+    from arm4dof.experiments.palette import rgba  # each tile's trace in its criterion's colour, as drawn
+    assert tiles["trace_rgba"] == [pytest.approx(list(rgba(name)), abs=1e-6) for name in PAPER_CONTROLLERS]
+    assert iio.immeta(out / "paper.mp4")["fps"] == pytest.approx(video["fps"]) and video["speed"] == VIDEO_SPEED
+    assert video["multisample"] is False and video["shadows"] is False and video["encoder"]["codec"] == "libx264"
     assert len(frames) / VIDEO_FPS >= 0.2 / VIDEO_SPEED - 1 / VIDEO_FPS
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1  # the arms move
     clock = frames[:, 200:240, 0:200].astype(int)  # the bottom-left corner of the first tile: the clock
@@ -67,6 +76,9 @@ def test_mcap_logs_agree_with_summary(out: Path) -> None:
         info = run_info(out / f"{name}.mcap")  # the official reader, every message decoded
         assert info["counts"]["/joint_states"] == 201 and not info["log_time_backwards"]  # t = 0 .. T
         assert info["metadata"]["arm4dof"]["controller"] == name
+        images = json.loads(info["metadata"]["arm4dof"]["images"])  # the settings of the log's camera images
+        assert images == summary[name]["provenance"]["images"] and images["rate_hz"] == 10.0
+        assert images["multisample"] is False and (images["width_px"], images["height_px"]) == (320, 240)
         for key, value in info["metrics"].items():  # the same sink on the logged numbers: the same bits
             assert value == summary[name][key], (name, key)
 
@@ -83,6 +95,36 @@ def test_without_opengl_everything_but_the_video_is_written(tmp_path: Path, monk
     err = capsys.readouterr().err
     assert "paper.mp4 not written" in err and "libegl1" in err
     assert (tmp_path / "summary.json").exists() and not (tmp_path / "paper.mp4").exists()
+    assert json.loads((tmp_path / "summary.json").read_text())["video"] is None  # no settings of a video not written
+
+
+def test_summary_names_no_video_until_paper_mp4_is_closed(tmp_path: Path, monkeypatch) -> None:
+    """A run stopped while paper.mp4 is made leaves a summary.json whose ``video`` is null: it never
+    describes a video that was not written (nor an older paper.mp4 left in --out)."""
+    import signal
+
+    from arm4dof.errors import Interrupted
+    from arm4dof.experiments import paper_outputs
+
+    seen = []
+
+    def stopped(*args, **kwargs):
+        seen.append(json.loads((tmp_path / "summary.json").read_text())["video"])
+        raise Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(paper_outputs, "write_video", stopped)
+    assert main(["paper", "--out", str(tmp_path), "--horizon-s", "0.01", "--no-feedback-study"]) == 128 + signal.SIGTERM
+    assert seen == [None]
+    assert json.loads((tmp_path / "summary.json").read_text())["video"] is None
+
+
+def test_the_study_names_its_elapsed_time_and_its_runs_summed_wall_time(out: Path) -> None:
+    study = json.loads((out / "summary.json").read_text())["feedback_study"]
+    total = sum(row["wall_time_s"] for row in study["rows"])
+    assert study["runs_wall_s_sum"] == pytest.approx(total, rel=1e-12) and study["wall_s"] > 0
+    text = (out / "comparison.md").read_text()
+    assert (f"runs took {total:.1f} s of wall time summed over the runs, and {study['wall_s']:.1f} s elapsed"
+            in text), text
 
 
 def test_summary_keys_and_matrices(out: Path) -> None:
@@ -152,3 +194,11 @@ def test_comparison_checks_eq50_for_both_s_and_its_sentences_follow_the_numbers(
     other = next(n for n in m if n != best)  # make another criterion the closest: the sentence follows
     m[other]["max_tip_error_m"] = 0.0
     assert f"`{other}` tracks most closely" in comparison_text(summary)
+
+
+def test_an_unknown_s_is_a_usage_error() -> None:
+    from arm4dof.errors import UsageError
+    from arm4dof.experiments.paper import run_paper
+
+    with pytest.raises(UsageError, match="'model' or 'paper'"):
+        run_paper(weights="identity", horizon_s=0.01)

@@ -6,7 +6,8 @@ import imageio.v2 as iio2
 import numpy as np
 import pytest
 
-from arm4dof.envs.render.video import write_grid_video, write_video
+from arm4dof.envs.render.grid import write_grid_video
+from arm4dof.envs.render.video import write_video
 from arm4dof.experiments.cli import main
 from arm4dof.experiments.reach import run_reach
 
@@ -53,3 +54,97 @@ def test_grid_pads_a_shorter_run(tmp_path, run_log):
     short = run_reach("velocity", duration_s=0.1).trace
     n = write_grid_video([run.trace, short], tmp_path / "p.mp4", fps=30, tile_width=80, tile_height=60)
     assert n == 6 and _frames(tmp_path / "p.mp4")[0].shape == (6, 60, 160, 3)
+
+
+def _segment_distance(p, a, b):
+    """Distance from point p to the segment a-b (independent of the simplifier's chord formula)."""
+    ab = b - a
+    s = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-300), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + s * ab)))
+
+
+def test_a_simplified_polyline_stays_within_its_tolerance():
+    from arm4dof.envs.render.video import simplify_polyline
+
+    t = np.linspace(0.0, 2.0 * np.pi, 400)
+    helix = np.column_stack([np.cos(t), np.sin(t), 0.1 * t])
+    for tol in (1e-2, 1e-3):
+        idx = simplify_polyline(helix, tol)
+        assert idx[0] == 0 and idx[-1] == len(helix) - 1 and np.all(np.diff(idx) > 0)
+        for a, b in zip(idx[:-1], idx[1:]):
+            assert all(_segment_distance(helix[k], helix[a], helix[b]) <= tol for k in range(a + 1, b))
+    assert len(simplify_polyline(helix, 1e-3)) > len(simplify_polyline(helix, 1e-2)) > 4
+    line = np.outer(np.linspace(0, 1, 50), [1.0, 2.0, 3.0])
+    assert list(simplify_polyline(line, 1e-9)) == [0, 49]  # a straight line needs its two ends only
+    assert list(simplify_polyline(np.zeros((5, 3)), 1e-3)) == [0, 4]  # no length, no crash
+
+
+def test_a_pixel_at_the_reach_camera_matches_its_field_of_view():
+    mujoco = pytest.importorskip("mujoco")
+    from arm4dof.assets import load_model
+    from arm4dof.envs.render.video import TracedRenderer
+
+    model = load_model()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    try:
+        renderer = TracedRenderer(model, width=320, height=240, camera="reach", shadows=False, multisample=False)
+    except Exception as exc:  # noqa: BLE001 - no OpenGL here
+        pytest.skip(f"no OpenGL: {exc}")
+    cam = model.camera("reach")
+    eye = data.cam_xpos[cam.id]
+    point = eye + 2.0 * data.cam_xmat[cam.id].reshape(3, 3)[:, 2] * -1.0  # 2 m straight ahead
+    expected = 2.0 * 2.0 * np.tan(np.radians(model.cam_fovy[cam.id]) / 2) / 240
+    assert renderer.pixel_size_m(data, point[None, :]) == pytest.approx(expected, rel=1e-3)
+    renderer.close()
+
+
+def test_an_aborted_video_is_deleted_without_a_stray_warning(tmp_path, caplog) -> None:
+    """Aborting before any frame (a worker stopped while the first frames render) leaves no file and says
+    nothing: imageio-ffmpeg's "No frames have been written" is about a file that is being deleted."""
+    from arm4dof.envs.render.encoder import VideoEncoder
+
+    enc = VideoEncoder(tmp_path / "v.mp4", width=16, height=16, fps=10.0)
+    with caplog.at_level("WARNING"):
+        enc.abort()
+    assert not (tmp_path / "v.mp4").exists() and list(tmp_path.iterdir()) == []
+    assert caplog.records == [], [r.getMessage() for r in caplog.records]
+
+
+def test_each_frame_draws_the_tip_trace_so_far():
+    """A tip trace along a half circle in the reach camera's image plane: each frame of ``render_frames``
+    shows the whole trace up to its sample (the same pixels as every sample drawn, to the simplification's
+    quarter pixel), more of it frame by frame."""
+    import mujoco
+
+    from arm4dof.assets import load_model
+    from arm4dof.envs.logs.mcap_io import Trajectory
+    from arm4dof.envs.render.video import TracedRenderer, render_frames
+
+    model = load_model()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    cam = model.camera("reach").id
+    right, up, back = data.cam_xmat[cam].reshape(3, 3).T  # the camera looks along -back
+    centre = data.cam_xpos[cam] - 1.5 * back
+    angle = np.linspace(0.0, np.pi, 101)
+    tip = centre + 0.3 * (np.cos(angle)[:, None] * right + np.sin(angle)[:, None] * up)
+    traj = Trajectory(time_s=np.linspace(0.0, 1.0, 101), joint_names=[model.joint(j).name for j in range(model.njnt)],
+                      q_rad=np.zeros((101, model.njnt)), tip_m=tip, ref_m=np.repeat(centre[None], 101, axis=0))
+    renderer = TracedRenderer(model, width=160, height=120, camera="reach", shadows=False, multisample=False)
+    try:
+        frames = list(render_frames(traj, renderer, fps=10.0))
+        drawn, wrong = [], []
+        for k, frame in enumerate(frames):
+            i = 100 if k == len(frames) - 1 else 10 * k  # the frame's sample (t = k / 10 s), the last one's t = T
+            bare = renderer.render_traced(data, path_m=traj.ref_m[[0, -1]])
+            every = renderer.render_traced(data, path_m=traj.ref_m[[0, -1]], trace_m=tip[:i + 1])
+            drawn.append(int((np.abs(frame.astype(int) - bare).max(axis=2) > 32).sum()))
+            wrong.append(int((np.abs(frame.astype(int) - every).max(axis=2) > 32).sum()))
+    finally:
+        renderer.close()
+    assert len(frames) >= 10 and drawn[0] == 0 and drawn[-1] > 150, drawn  # ~0.3 m * pi at ~1.5 m: 150+ px
+    assert all(b >= a for a, b in zip(drawn, drawn[1:])) and drawn[5] < drawn[-1], drawn
+    # the simplified polyline rasterises a few edge pixels differently (at most 8 % here; the chord from the
+    # first sample to the current one, say, would differ in more pixels than the trace has)
+    assert all(w <= 0.15 * d for w, d in zip(wrong, drawn)), (wrong, drawn)

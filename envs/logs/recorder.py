@@ -21,6 +21,7 @@ Use::
 from __future__ import annotations
 
 import io
+import json
 import signal
 import threading
 import time
@@ -51,6 +52,9 @@ class RecordingInterrupted(KeyboardInterrupt):
         super().__init__(f"interrupted by {signal.Signals(signum).name}")
         self.signum = signum
 
+    def __reduce__(self):  # rebuilt from its signal, so that it crosses a process pool intact
+        return type(self), (self.signum,)
+
 
 def _check(name: str, value: float, lo: float, hi: float = np.inf) -> float:
     if not np.isfinite(value) or not lo <= value <= hi:
@@ -68,7 +72,8 @@ class Recorder:
             their inputs first (:func:`arm4dof.envs.logs.outputs.check_outputs`).
         model: The model being simulated.
         metadata: The ``arm4dof`` metadata record: :func:`~arm4dof.envs.logs.provenance.mcap_metadata`
-            of the run's provenance record.
+            of the run's provenance record. The recorder adds ``images``: :attr:`image_settings` as
+            JSON (rate, cameras, size, shadows and reflections, multisampling, JPEG quality).
         controller: Controller name put into ``/controller`` messages.
         site: The task site the run tracks (the logged tip); None: the model's default (``H``).
         image_rate_hz: JPEG camera images per simulated second on
@@ -77,6 +82,8 @@ class Recorder:
         image_width, image_height: Image size [px].
         image_shadows: Draw shadows and reflections in the images (off by default: two to three
             times faster to render, and a log's images are for orientation).
+        image_multisample: Anti-alias the images (off by default: about half the render time with
+            software OpenGL, for thumbnails).
         renderers: A :class:`~arm4dof.envs.render.offscreen.RendererPool` to take renderers from
             (and leave open) instead of making this recorder's own.
         jpeg_quality: JPEG quality, 1-95.
@@ -97,7 +104,8 @@ class Recorder:
                  scene_period_s: float = 1.0, flush_interval_s: float = 1.0,
                  chunk_size_bytes: int = 512 * 1024, handle_signals: bool = True,
                  flush_in_background: bool = True, image_shadows: bool = False,
-                 renderers: RendererPool | None = None, site: str | None = None) -> None:
+                 image_multisample: bool = False, renderers: RendererPool | None = None,
+                 site: str | None = None) -> None:
         self.image_rate_hz = _check("image_rate_hz", image_rate_hz, 0.0)
         self.scene_period_s = _check("scene_period_s", scene_period_s, 1e-9)
         self.flush_interval_s = _check("flush_interval_s", flush_interval_s, 1e-3, 1.0)
@@ -117,10 +125,14 @@ class Recorder:
             self._stream = open(self.path, "wb")
         except OSError as exc:
             raise OSError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
-        self._open_writer(int(chunk_size_bytes), metadata or {})
-        self._stream.flush()  # the magic, header and metadata are on disk before the first sample
         self._renderers: dict[str, OffscreenRenderer] = {}
-        self._pool, self._shadows = renderers, bool(image_shadows)
+        self._pool, self._view = renderers, {"shadows": bool(image_shadows), "multisample": bool(image_multisample)}
+        self.image_settings = {"rate_hz": self.image_rate_hz, "cameras": list(self.cameras) if self.image_rate_hz > 0
+                               else [], "width_px": self._size[0], "height_px": self._size[1],
+                               "shadows": self._view["shadows"], "reflections": self._view["shadows"],
+                               "multisample": self._view["multisample"], "jpeg_quality": self.jpeg_quality}
+        self._open_writer(int(chunk_size_bytes), {**(metadata or {}), "images": json.dumps(self.image_settings)})
+        self._stream.flush()  # the magic, header and metadata are on disk before the first sample
         self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed = False, 0, False
@@ -232,11 +244,13 @@ class Recorder:
         out = []
         for cam in self.cameras:
             if cam not in self._renderers and self._pool is not None:
+                from arm4dof.envs.render.video import TracedRenderer  # render() as its base's; a video of the
+                # same view in this process (arm4dof paper's workers) then shares its GL context
                 self._renderers[cam] = self._pool.get(self.model, width=self._size[0], height=self._size[1],
-                                                      camera=cam, shadows=self._shadows)
+                                                      camera=cam, kind=TracedRenderer, **self._view)
             elif cam not in self._renderers:
-                self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0], shadows=self._shadows,
-                                                         height=self._size[1], camera=cam)
+                self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0], height=self._size[1],
+                                                         camera=cam, **self._view)
             buf = io.BytesIO()
             Image.fromarray(self._renderers[cam].render(data)).save(buf, "JPEG", quality=self.jpeg_quality)
             topic = f"/camera/{cam}/image/compressed"

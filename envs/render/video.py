@@ -4,7 +4,8 @@ Nothing here simulates: a frame sets ``qpos`` from a logged trajectory, runs
 ``mj_forward`` and renders with :class:`arm4dof.envs.render.offscreen.OffscreenRenderer`, adding the
 reference path (green) and the tip's trace so far (orange) to the scene as
 ``mjvScene`` user geoms. Frames are taken at ``t0 + k / fps``, so the video plays in
-real time, and are encoded as H.264 yuv420p through ``imageio-ffmpeg``.
+real time, and are encoded as H.264 yuv420p (:mod:`arm4dof.envs.render.encoder`). Several runs
+side by side in one video: :mod:`arm4dof.envs.render.grid`.
 
 Sources are a :class:`arm4dof.envs.logs.mcap_io.Trajectory`, a run log path (``.mcap``), or an
 :class:`arm4dof.envs.core.simulate.Rollout` (anything with ``time_s``, ``q_rad``, ``tip_m``, ``ref_m``).
@@ -20,17 +21,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.assets import load_model
-from arm4dof.errors import ModelError, UsageError
+from arm4dof.errors import ModelError
 
 from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
-from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs
+from arm4dof.envs.logs.outputs import check_outputs
+from arm4dof.envs.render.encoder import check_video_args, check_video_path, encode_frames
 from arm4dof.envs.render.offscreen import OffscreenRenderer
+from arm4dof.envs.render.polyline import POLYLINE_TOLERANCE_PX, simplify_polyline
 
-__all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
-           "write_grid_video", "VideoEncoder", "check_video_args", "check_video_path", "MAX_FPS",
-           "MAX_FRAME_PX", "VIDEO_SUFFIXES"]
+__all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video", "log_paths",
+           "POLYLINE_TOLERANCE_PX", "simplify_polyline"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
+_ZERO3, _EYE9 = np.zeros(3), np.eye(3).ravel()
 TRACE_RGBA = np.array([1.0, 0.5, 0.0, 1.0], dtype=np.float32)
 
 
@@ -48,11 +51,19 @@ class TracedRenderer(OffscreenRenderer):
             if scn.ngeom >= scn.maxgeom:
                 return
             geom = scn.geoms[scn.ngeom]
-            mujoco.mjv_initGeom(geom, self.LINE_TYPE, np.zeros(3), np.zeros(3),
-                                np.eye(3).ravel(), rgba)
+            mujoco.mjv_initGeom(geom, self.LINE_TYPE, _ZERO3, _ZERO3, _EYE9, rgba)
             width = radius_m if self.LINE_TYPE == mujoco.mjtGeom.mjGEOM_CAPSULE else 3.0  # lines: pixels
             mujoco.mjv_connector(geom, self.LINE_TYPE, width, a, b)
             scn.ngeom += 1
+
+    def pixel_size_m(self, data: mujoco.MjData, points: NDArray) -> float:
+        """Side [m] of one pixel of this renderer's image at the nearest of ``points`` [m] (N x 3),
+        as its camera sees ``data``: the frustum's height at unit distance, over the image height."""
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self.camera,
+                               mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
+        eye = self._scene.camera[0]
+        nearest_m = float(np.min(np.linalg.norm(np.asarray(points) - np.asarray(eye.pos), axis=1)))
+        return (eye.frustum_top - eye.frustum_bottom) / eye.frustum_near * nearest_m / self.height
 
     def render_traced(self, data: mujoco.MjData, *, path_m: NDArray | None = None,
                       trace_m: NDArray | None = None, label: str = "", note: str = "",
@@ -110,134 +121,44 @@ def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
 
 def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_frames: int | None = None,
                   label: str | None = None, speed: float = 1.0, clock: bool = False,
-                  trace_rgba: NDArray | None = None) -> Iterator[NDArray]:
-    """Yield the frames of ``traj`` played at ``speed`` (0.25: four times slower than real time);
-    past its end, repeat its last pose; the last frame always shows the last sample (t = T). With
-    ``clock``, each frame shows its simulated time."""
+                  trace_rgba: NDArray | None = None, first: int = 0, stop: int | None = None) -> Iterator[NDArray]:
+    """Yield the frames ``first`` to ``stop`` (default all ``n_frames``) of ``traj`` played at ``speed``
+    (0.25: four times slower than real time); past its end, repeat its last pose; the last frame always
+    shows the last sample (t = T). With ``clock``, each frame shows its simulated time.
+
+    The reference path and the tip's trace so far are drawn through the vertices that
+    :func:`simplify_polyline` keeps at :data:`POLYLINE_TOLERANCE_PX` of a pixel (each segment is a draw call).
+    """
     model = renderer.model
     data, qadr = mujoco.MjData(model), _qpos_index(model, traj.joint_names)
     n = frame_count(traj, fps / speed) if n_frames is None else n_frames
-    for k in range(n):
+    path_idx, trace_idx = _simplified(traj, renderer, data, qadr)
+    for k in range(first, n if stop is None else min(stop, n)):
         t = traj.time_s[0] + k * speed / fps
         i = max(0, int(np.searchsorted(traj.time_s, t + 1e-12, "right")) - 1) if k < n - 1 else len(traj.time_s) - 1
         data.qpos[qadr] = traj.q_rad[i]
         mujoco.mj_forward(model, data)
         note = f"t = {traj.time_s[i]:.3f} s" + (f"  ({speed:g}x)" if speed != 1.0 else "") if clock else ""
-        yield renderer.render_traced(data, path_m=traj.ref_m, trace_m=traj.tip_m[: i + 1], note=note,
+        trace = np.append(trace_idx[trace_idx < i], i)
+        yield renderer.render_traced(data, path_m=traj.ref_m[path_idx], trace_m=traj.tip_m[trace], note=note,
                                      label=traj.label if label is None else label, trace_rgba=trace_rgba)
 
 
-#: Highest frame rate [1/s]: the shipped arm is sampled at 1 kHz, so more frames only repeat poses.
-MAX_FPS = 1000.0
-#: Containers the H.264 encoder writes, by file suffix.
-VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
-#: Largest frame side of a video [px] (a grid's whole frame included).
-MAX_FRAME_PX = 8192
+def _simplified(traj: Trajectory, renderer: TracedRenderer, data: mujoco.MjData,
+                qadr: NDArray) -> tuple[NDArray, NDArray]:
+    """:func:`simplify_polyline`'s vertices of ``traj``'s reference path and tip trace, at
+    :data:`POLYLINE_TOLERANCE_PX` of a pixel where the camera sees them nearest (at the first pose)."""
+    data.qpos[qadr] = traj.q_rad[0]
+    mujoco.mj_forward(renderer.model, data)
+    both = np.concatenate([traj.ref_m, traj.tip_m])
+    tolerance_m = POLYLINE_TOLERANCE_PX * renderer.pixel_size_m(data, both)
+    return simplify_polyline(traj.ref_m, tolerance_m), simplify_polyline(traj.tip_m, tolerance_m)
 
 
-def _check_even(width: int, height: int) -> None:
-    if width % 2 or height % 2:
-        raise UsageError(f"yuv420p needs an even width and height, got {width} x {height}")
-    if max(width, height) > MAX_FRAME_PX:
-        raise UsageError(f"a video frame of {width} x {height} px is larger than {MAX_FRAME_PX} px on a side")
-
-
-def check_video_path(out: str | Path) -> None:
-    """Refuse a video output that is a directory or whose suffix names no container the encoder writes.
-
-    Raises:
-        UsageError: Naming the path and the suffixes that work.
-    """
-    path = Path(out)
-    if path.is_dir():
-        raise UsageError(f"the video output {path} is a directory; give a file such as {path / 'run.mp4'}")
-    if path.suffix.lower() not in VIDEO_SUFFIXES:
-        raise UsageError(f"the video output {path} must end in one of {', '.join(VIDEO_SUFFIXES)}")
-
-
-def check_video_args(model: mujoco.MjModel, *, width: int, height: int, fps: float, camera: str | int) -> None:
-    """Validate a video's frame size, frame rate and camera without OpenGL or any file.
-
-    Raises:
-        UsageError: On an odd or too large size, a frame rate outside (0, :data:`MAX_FPS`],
-            or an unknown camera.
-    """
-    if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise UsageError(f"the video frame rate must be in (0, {MAX_FPS:g}] fps, got {fps:g}")
-    _check_even(width, height)
-    OffscreenRenderer.check_args(model, width=width, height=height, camera=camera)
-
-
-class VideoEncoder:
-    """H.264 yuv420p writer (``imageio-ffmpeg``) into a temporary file beside ``out``, which
-    becomes ``out`` on :meth:`close`; :meth:`abort` (or a failure) leaves ``out`` as it was.
-
-    Raises:
-        UsageError: If the width or height is odd (a ``ValueError``).
-        OSError: If no file can be written beside ``out``.
-    """
-
-    def __init__(self, out: str | Path, *, width: int, height: int, fps: float) -> None:
-        import imageio_ffmpeg
-
-        _check_even(width, height)
-        self.out, self._file = Path(out), AtomicOutput(out, "video file")
-        try:
-            self._gen = imageio_ffmpeg.write_frames(str(self._file.tmp), (width, height), fps=fps, codec="libx264",
-                                                    pix_fmt_in="rgb24", pix_fmt_out="yuv420p", quality=None,
-                                                    macro_block_size=1, ffmpeg_log_level="error",
-                                                    output_params=["-crf", "20", "-preset", "veryfast"])
-            self._gen.send(None)
-        except BaseException:
-            self._file.discard()
-            raise
-        self.frames = 0
-
-    def write(self, frame: NDArray) -> None:
-        """Append one RGB ``(H, W, 3)`` uint8 frame."""
-        self._gen.send(np.ascontiguousarray(frame, dtype=np.uint8))
-        self.frames += 1
-
-    def close(self) -> int:
-        """Finish the file and put it in place; return the number of frames written."""
-        try:
-            self._gen.close()
-        except BaseException:
-            self._file.discard()
-            raise
-        self._file.commit()
-        return self.frames
-
-    def abort(self) -> None:
-        """Stop ffmpeg and delete the unfinished file."""
-        try:
-            self._gen.close()
-        except Exception:  # noqa: BLE001 - the file is being thrown away
-            pass
-        self._file.discard()
-
-
-def _log_paths(sources: Sequence[Any]) -> list[Path]:
+def log_paths(sources: Sequence[Any]) -> list[Path]:
+    """The sources that are files (run logs), as paths: what a video must not overwrite."""
     return [Path(s) for s in sources if isinstance(s, (str, Path))]
 
-
-def _encode(frames: Iterator[NDArray], out: str | Path, *, width: int, height: int, fps: float,
-            renderer: OffscreenRenderer) -> int:
-    """Encode ``frames`` into ``out`` and close ``renderer``; on any failure ``out`` is untouched."""
-    try:
-        enc = VideoEncoder(out, width=width, height=height, fps=fps)
-    except BaseException:
-        renderer.close()
-        raise
-    try:
-        for frame in frames:
-            enc.write(frame)
-    except BaseException:
-        enc.abort()
-        raise
-    finally:
-        renderer.close()
-    return enc.close()
 
 
 def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int = 640, height: int = 480,
@@ -249,62 +170,18 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
 
     Args:
         source: A Trajectory, an MCAP run log, or a Rollout.
-        out: Output ``.mp4``. fps: Frames per second, at most :data:`MAX_FPS`. width, height:
-            Frame size [px], even. camera: Model camera. model: The model; default the shipped arm.
+        out: Output ``.mp4``. fps: Frames per second, at most :data:`~arm4dof.envs.render.encoder.MAX_FPS`.
+            width, height: Frame size [px], even. camera: Model camera. model: The model; default the shipped arm.
         label: Caption (default none).
 
     Raises:
         UsageError: If ``out`` is the same file as the log, or on a bad size, rate or camera.
     """
-    check_outputs({"the video": out}, {"the run log": _log_paths([source])})
+    check_outputs({"the video": out}, {"the run log": log_paths([source])})
     check_video_path(out)
     m = model or load_model()
     check_video_args(m, width=width, height=height, fps=fps, camera=camera)
     traj = as_trajectory(source, m)
     renderer = TracedRenderer(m, width=width, height=height, camera=camera)
-    return _encode(render_frames(traj, renderer, fps=fps, label=label or ""), out, width=width, height=height,
+    return encode_frames(render_frames(traj, renderer, fps=fps, label=label or ""), out, width=width, height=height,
                    fps=fps, renderer=renderer)
-
-
-def write_grid_video(sources: Sequence[Any], out: str | Path, *, columns: int | None = None, fps: float = 30.0,
-                     tile_width: int = 320, tile_height: int = 240, camera: str | int = "reach",
-                     model: mujoco.MjModel | None = None, labels: Sequence[str] | None = None,
-                     speed: float = 1.0, clock: bool = False,
-                     trace_rgbas: Sequence[Sequence[float]] | None = None, shadows: bool = True) -> int:
-    """Write several runs side by side in one video at ``speed`` (1: real time); return its frames.
-
-    Tiles fill rows of ``columns`` (default ceil(sqrt(n))); a run shorter than the longest
-    holds its last pose. Each tile is captioned with ``labels[i]`` or the run's label
-    (an MCAP file's stem), draws its tip trace in ``trace_rgbas[i]`` and, with ``clock``, its
-    simulated time. ``shadows=False`` skips shadows and reflections (four to five times faster
-    with software OpenGL). Checks and the output file as in :func:`write_video`.
-    """
-    if not (np.isfinite(speed) and 1e-3 <= speed <= 1e3):
-        raise UsageError(f"speed must be in [0.001, 1000], got {speed}")
-    if not sources:
-        raise UsageError("write_grid_video needs at least one run")
-    check_outputs({"the video": out}, {"a run log": _log_paths(sources)})
-    check_video_path(out)
-    m = model or load_model()
-    cols = columns or int(np.ceil(np.sqrt(len(sources))))
-    rows = int(np.ceil(len(sources) / cols))
-    check_video_args(m, width=tile_width, height=tile_height, fps=fps, camera=camera)
-    _check_even(cols * tile_width, rows * tile_height)
-    trajs = [as_trajectory(s, m) for s in sources]
-    n = max(frame_count(t, fps / speed) for t in trajs)
-    renderer = TracedRenderer(m, width=tile_width, height=tile_height, camera=camera, shadows=shadows)
-    colours = [None if trace_rgbas is None else np.asarray(c, dtype=np.float32) for c in trace_rgbas or trajs]
-    streams = [render_frames(t, renderer, fps=fps, n_frames=n, label=labels[i] if labels else None, speed=speed,
-                             clock=clock, trace_rgba=colours[i]) for i, t in enumerate(trajs)]
-    return _encode(_tiled(streams, n, cols, rows, tile_width, tile_height), out, width=cols * tile_width,
-                   height=rows * tile_height, fps=fps, renderer=renderer)
-
-
-def _tiled(streams: list[Iterator[NDArray]], n: int, cols: int, rows: int, w: int, h: int) -> Iterator[NDArray]:
-    """The ``n`` frames of the grid, one tile from each stream per frame."""
-    canvas = np.zeros((rows * h, cols * w, 3), dtype=np.uint8)
-    for _ in range(n):
-        for i, stream in enumerate(streams):
-            r, c = divmod(i, cols)
-            canvas[r * h:(r + 1) * h, c * w:(c + 1) * w] = next(stream)
-        yield canvas
