@@ -9,8 +9,8 @@ kernels) into a temporary directory (``DIR@KEY=VALUE`` runs that tree with the v
 ``DIR@NUMBA_OPT=0``), and each command runs there as a new process: first cold
 (numba compiles every kernel the command reaches and writes its cache), then warm (the same
 command again, loading the cache). The extra first-run cost is cold minus warm, a median over
-``--repeats`` fresh copies. Raw ``mj_step`` and raw ``Batch.step`` are timed in this process
-as anchors, before and after the figures. ``--list`` adds, per tree and command, numba's compile events of one cold run
+``--repeats`` fresh copies. The anchors of ``benchmarks/anchors.py`` are measured in this process
+before and after the figures. ``--list`` adds, per tree and command, numba's compile events of one cold run
 (CPU seconds of the compiling thread per compiled signature, nested compiles included in their
 caller's time; CPU time, unlike wall time, hardly changes when other processes load the machine).
 """
@@ -28,8 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import mujoco
-from mujoco import batch as mjbatch
+from anchors import print_anchors  # benchmarks/anchors.py, the same run's anchors
 
 HERE = Path(__file__).resolve().parent.parent
 COMMANDS = {
@@ -124,30 +123,6 @@ def compile_listing(tree: tuple[Path, dict[str, str]], args: list[str]) -> list[
     return sorted((tuple(row) for row in json.loads(line[len("COMPILES "):])), reverse=True)
 
 
-def raw_anchors() -> tuple[float, float]:
-    """µs per raw ``mj_step`` (one MjData) and per simulation of a raw ``Batch.step`` of 1024, 1 thread."""
-    from arm4dof.assets import load_model
-    model = load_model()
-    data = mujoco.MjData(model)
-    start = time.perf_counter()
-    for _ in range(2000):
-        mujoco.mj_step(model, data)
-    single = (time.perf_counter() - start) / 2000 * 1e6
-    b = mjbatch.Batch(model, 1024, 1, persistent=True)
-    b.forward()
-    start = time.perf_counter()
-    for _ in range(20):
-        b.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
-    return single, (time.perf_counter() - start) / 20 / 1024 * 1e6
-
-
-def print_anchors(when: str) -> None:
-    """Print :func:`raw_anchors`, measured now, ``when`` (before or after) the figures."""
-    single, per_sim = raw_anchors()
-    print(f"anchors {when}: raw mj_step {single:.2f} µs, raw Batch.step {per_sim:.2f} µs/sim (1024, 1 thread)",
-          flush=True)
-
-
 def compile_wall(rows: list[tuple[float, str, str, float, float]]) -> float:
     """CPU seconds spent compiling: the union of the compile intervals (a nested compile counts once)."""
     total, reach = 0.0, float("-inf")
@@ -190,7 +165,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.repeats < (0 if args.list else 1):
         parser.error("--repeats must be at least 1 (or 0 with --list)")
-    print_anchors("before")
+    print_anchors()  # the load drifts over a long run: anchors on both sides of the figures
     if args.repeats:
         print(f"medians over {args.repeats} fresh copies; extra = cold - warm, wall and CPU (user + system)\n"
               f"{'command':<18} {'tree':<30} {'cold [s]':>9} {'warm [s]':>9} {'extra [s]':>10} "
@@ -208,7 +183,7 @@ def main() -> int:
                   f"{cpu_extra:>10.2f}", flush=True)
     if args.list:
         print_listing(args.tree, args.commands)
-    print_anchors("after")  # the load drifts over a long run: anchors on both sides of the figures
+    print_anchors()
     return 0
 
 
