@@ -83,6 +83,30 @@ def test_a_signal_inside_a_kernel_call_waits_for_the_next_write(tmp_path):
         other.close()
 
 
+def test_a_signal_before_the_constructor_ends_leaves_no_handler_behind(tmp_path, monkeypatch):
+    """A SIGTERM that the recorder's own handler takes while its constructor is still running (a
+    paper worker asked to stop as it opens its next log) ends that constructor: the handlers go
+    back to what they were, and the log is closed with the interrupt as its end."""
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+
+    def signal_now(thread):
+        signal.getsignal(signal.SIGTERM)(signal.SIGTERM, None)  # as if it came now: our handler raises
+
+    monkeypatch.setattr("arm4dof.envs.logs.recorder.threading.Thread.start", signal_now)
+    with pytest.raises(RecordingInterrupted):
+        Recorder(tmp_path / "run.mcap", load_model())
+    assert {s: signal.getsignal(s) for s in before} == before
+    check_mcap(tmp_path / "run.mcap")
+    ends = _metadata(tmp_path / "run.mcap", "arm4dof.end")
+    assert [e["outcome"] for e in ends] == ["interrupted"] and "SIGTERM" in ends[0]["reason"], ends
+
+
+def _metadata(path: Path, name: str) -> list[dict[str, str]]:
+    from mcap.reader import make_reader
+    with open(path, "rb") as f:
+        return [dict(m.metadata) for m in make_reader(f).iter_metadata() if m.name == name]
+
+
 def test_interrupt_cause_finds_the_wrapped_keyboard_interrupt(wrapped_interrupt):
     assert isinstance(interrupt_cause(wrapped_interrupt), KeyboardInterrupt)
     assert interrupt_cause(SystemError("other")) is None

@@ -125,6 +125,21 @@ class Recorder:
             self._stream = open(self.path, "wb")
         except OSError as exc:
             raise OSError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
+        self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
+        self._lock, self._stop = threading.Lock(), threading.Event()
+        self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
+        self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
+        try:
+            self._start(renderers, image_shadows, image_multisample, chunk_size_bytes, metadata,
+                        handle_signals, flush_in_background)
+        except BaseException as exc:  # an interrupt (our own handler's, once installed) or a failure
+            self._abandon(exc)
+            raise
+
+    def _start(self, renderers: RendererPool | None, image_shadows: bool, image_multisample: bool,
+               chunk_size_bytes: int, metadata: dict[str, str] | None, handle_signals: bool,
+               flush_in_background: bool) -> None:
+        """The constructor past opening the file: the writer, the signal handlers, the flusher."""
         self._renderers: dict[str, OffscreenRenderer] = {}
         self._pool, self._view = renderers, {"shadows": bool(image_shadows), "multisample": bool(image_multisample)}
         self.image_settings = {"rate_hz": self.image_rate_hz, "cameras": list(self.cameras) if self.image_rate_hz > 0
@@ -133,13 +148,20 @@ class Recorder:
                                "multisample": self._view["multisample"], "jpeg_quality": self.jpeg_quality}
         self._open_writer(int(chunk_size_bytes), {**(metadata or {}), "images": json.dumps(self.image_settings)})
         self._stream.flush()  # the magic, header and metadata are on disk before the first sample
-        self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
-        self._lock, self._stop = threading.Lock(), threading.Event()
-        self._busy, self._pending, self._closed = False, 0, False
-        self._old_handlers = self._install_signals() if handle_signals else {}
-        self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
+        if handle_signals:
+            self._install_signals()
         if flush_in_background:
             self._flusher.start()
+
+    def _abandon(self, exc: BaseException) -> None:
+        """A constructor that did not finish: its handlers go back, its log gets what it has (closed,
+        with ``exc`` as its end), so that no handler of a recorder nobody holds is left installed."""
+        if hasattr(self, "_writer"):
+            self.close(exc)
+            return
+        for signum, handler in self._old_handlers.items():
+            signal.signal(signum, handler)
+        self._stream.close()
 
     def _open_writer(self, chunk_size: int, metadata: dict[str, str]) -> None:
         self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
@@ -163,10 +185,14 @@ class Recorder:
 
     # -- crash safety -------------------------------------------------------------------------
 
-    def _install_signals(self) -> dict[int, Any]:
+    def _install_signals(self) -> None:
+        """Handle SIGTERM and SIGINT (main thread only), each old handler recorded before its
+        replacement is installed, so that :meth:`close` restores every one it replaced."""
         if threading.current_thread() is not threading.main_thread():
-            return {}
-        return {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+            return
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            self._old_handlers[signum] = signal.getsignal(signum)
+            signal.signal(signum, self._on_signal)
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         # Never unwind through the writer, nor through numba's runtime (an exception raised in a
