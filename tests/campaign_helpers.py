@@ -1,7 +1,10 @@
-"""What the campaign fault tests share: a tiny spec and a process probe."""
+"""What the process-fault tests (campaigns, the paper pool) share: a tiny spec and process probes."""
 
 from __future__ import annotations
 
+import os
+import signal
+import time
 from pathlib import Path
 
 #: 16 velocity runs of 20 ms: a campaign that takes a second or two.
@@ -35,3 +38,15 @@ def children(pid: int) -> list[int]:
         if int(fields[1]) == pid:
             out.append(int(stat.parent.name))
     return out
+
+
+def wait_gone(pids: list[int], timeout_s: float) -> list[int]:
+    """Wait up to ``timeout_s`` for ``pids`` to end; return those still alive (and SIGKILL them,
+    so that a failing test leaves nothing behind)."""
+    deadline = time.monotonic() + timeout_s
+    while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    left = [p for p in pids if alive(p)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    return left

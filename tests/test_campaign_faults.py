@@ -19,7 +19,7 @@ from arm4dof.experiments.campaign.dataset import RunDataset
 from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
-from campaign_helpers import TINY, alive, children
+from campaign_helpers import TINY, children, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "experiments", "campaign"]
@@ -36,17 +36,6 @@ duration_s = 1.0
 noise_rad = 0.01
 seed = { count = 24 }
 """
-
-
-def wait_gone(pids: list[int], timeout_s: float) -> list[int]:
-    """Wait up to ``timeout_s`` for ``pids`` to end; return those still alive."""
-    deadline = time.monotonic() + timeout_s
-    while any(alive(p) for p in pids) and time.monotonic() < deadline:
-        time.sleep(0.02)
-    left = [p for p in pids if alive(p)]
-    for pid in left:  # do not leave them behind when the test fails
-        os.kill(pid, signal.SIGKILL)
-    return left
 
 
 def start(tmp_path: Path, text: str, *args: str) -> tuple[subprocess.Popen, Path, Path]:

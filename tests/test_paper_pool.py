@@ -27,20 +27,9 @@ from arm4dof.experiments.paper import paper_run
 from arm4dof.experiments.paper_pool import PaperPool
 from arm4dof.experiments.reach import run_reach
 
-from campaign_helpers import alive, children
+from campaign_helpers import children, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _pids_gone(pids: list[int], timeout_s: float) -> list[int]:
-    """Wait up to ``timeout_s`` for ``pids`` to end; return (and kill) those still alive."""
-    deadline = time.monotonic() + timeout_s
-    while any(alive(p) for p in pids) and time.monotonic() < deadline:
-        time.sleep(0.02)
-    left = [p for p in pids if alive(p)]
-    for pid in left:
-        os.kill(pid, signal.SIGKILL)
-    return left
 
 
 def test_a_run_in_a_worker_is_the_run_in_this_process(tmp_path: Path) -> None:
@@ -120,7 +109,7 @@ def _stopped(tmp_path: Path, act) -> tuple[subprocess.Popen, str, list[int], set
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert _pids_gone(workers, 3.0) == [], "workers outlived the paper run"
+    assert wait_gone(workers, 3.0) == [], "workers outlived the paper run"
     return proc, err, workers, logs_then, took_s
 
 
