@@ -101,6 +101,19 @@ def test_a_signal_before_the_constructor_ends_leaves_no_handler_behind(tmp_path,
     assert [e["outcome"] for e in ends] == ["interrupted"] and "SIGTERM" in ends[0]["reason"], ends
 
 
+def test_a_second_signal_waits_while_the_first_interrupt_unwinds(tmp_path):
+    """A stopping pool repeats its SIGTERM: a second signal while the first interrupt unwinds
+    towards close() must not cut that short, or the handlers would stay installed and the log open."""
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    rec = Recorder(tmp_path / "run.mcap", load_model())
+    with pytest.raises(RecordingInterrupted):
+        rec._on_signal(signal.SIGINT, None)  # the first: raised at once
+    rec._on_signal(signal.SIGTERM, None)  # the repeat: deferred, nothing raised here
+    rec.close(RecordingInterrupted(signal.SIGINT))  # the interrupt is already on its way: not raised again
+    assert {s: signal.getsignal(s) for s in before} == before
+    check_mcap(tmp_path / "run.mcap")
+
+
 def _metadata(path: Path, name: str) -> list[dict[str, str]]:
     from mcap.reader import make_reader
     with open(path, "rb") as f:

@@ -128,6 +128,7 @@ class Recorder:
         self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
+        self._raised = False  # an interrupt already raised: later signals wait for close()
         self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
         try:
             self._start(renderers, image_shadows, image_multisample, chunk_size_bytes, metadata,
@@ -196,10 +197,13 @@ class Recorder:
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         # Never unwind through the writer, nor through numba's runtime (an exception raised in a
-        # kernel call's Python becomes a SystemError): raise after the next write instead.
-        if self._busy or in_numba(frame):
+        # kernel call's Python becomes a SystemError): raise after the next write instead. Once
+        # one interrupt is on its way out, a second (a stopping pool's repeated SIGTERM) waits: it
+        # must not cut short the unwinding before close() has restored the handlers.
+        if self._busy or self._raised or in_numba(frame):
             self._pending = signum
         else:
+            self._raised = True
             raise RecordingInterrupted(signum)
 
     def _flush_loop(self) -> None:
@@ -288,16 +292,17 @@ class Recorder:
 
     def _raise_pending(self) -> None:
         if self._pending:
-            signum, self._pending = self._pending, 0
+            signum, self._pending, self._raised = self._pending, 0, True
             raise RecordingInterrupted(signum)
 
     def close(self, exc: BaseException | None = None) -> int:
         """Write the end record (:func:`~arm4dof.envs.logs.provenance.run_ending` of ``exc``, the
         exception that ended the run, if one did), the summary and the footer, and close the file
-        (idempotent); return the message count."""
+        (idempotent); return the message count. A signal deferred meanwhile is raised at the end,
+        unless an interrupt was raised already (the one that is ending the run)."""
+        self._busy = True  # first: from here on a signal waits for the end of close()
         if self._closed:
             return self.message_count
-        self._busy = True
         try:
             self._stop.set()
             if self._flusher.is_alive():
@@ -314,6 +319,8 @@ class Recorder:
                 signal.signal(signum, handler)
         finally:
             self._busy = False
+        if self._raised:
+            self._pending = 0
         self._raise_pending()
         return self.message_count
 
