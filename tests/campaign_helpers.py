@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import subprocess
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 #: 16 velocity runs of 20 ms: a campaign that takes a second or two.
@@ -50,3 +53,15 @@ def wait_gone(pids: list[int], timeout_s: float) -> list[int]:
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     return left
+
+
+@contextlib.contextmanager
+def group_reaped(proc: subprocess.Popen) -> Iterator[subprocess.Popen]:
+    """Within the block, ``proc`` (the leader of its own process group) runs; on leaving, a group
+    that is still running is SIGKILLed and reaped, so that a failing test leaves nothing behind."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()

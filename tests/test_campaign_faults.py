@@ -19,7 +19,7 @@ from arm4dof.experiments.campaign.dataset import RunDataset
 from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
-from campaign_helpers import TINY, children, wait_gone
+from campaign_helpers import TINY, children, group_reaped, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "experiments", "campaign"]
@@ -89,7 +89,7 @@ def test_workers_die_within_2_s_of_a_killed_campaign_and_logs_appear_whole(tmp_p
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGINT", "SIGINT twice to the group"])
 def test_a_signal_keeps_the_chunks_stops_the_workers_and_prints_no_traceback(tmp_path, how) -> None:
     proc, spec, out = start(tmp_path, SLOW)
-    try:
+    with group_reaped(proc):
         workers = wait_for_parts(proc, out)
         signum = signal.SIGTERM if how == "SIGTERM" else signal.SIGINT
         sent = time.monotonic()
@@ -101,10 +101,6 @@ def test_a_signal_keeps_the_chunks_stops_the_workers_and_prints_no_traceback(tmp
             os.kill(proc.pid, signum)
         _, err = proc.communicate(timeout=30)
         took = time.monotonic() - sent
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
     assert wait_gone(workers, 2.0) == []
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert f"interrupted by {signum.name}" in err

@@ -27,7 +27,7 @@ from arm4dof.experiments.paper import paper_run
 from arm4dof.experiments.paper_pool import PaperPool
 from arm4dof.experiments.reach import run_reach
 
-from campaign_helpers import children, wait_gone
+from campaign_helpers import children, group_reaped, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -98,17 +98,12 @@ def _workers(proc: subprocess.Popen, tmp_path: Path, timeout_s: float = 60) -> l
 def _stopped(tmp_path: Path, act) -> tuple[subprocess.Popen, str, list[int], set[str], float]:
     """Start the paper run, call ``act(proc, workers)`` once its first log has data, wait for the end;
     return the process, its stderr, the workers, the logs there were at ``act`` and the seconds it took."""
-    proc = _paper(tmp_path)
-    try:
+    with group_reaped(_paper(tmp_path)) as proc:
         workers = _workers(proc, tmp_path)
         logs_then, sent = {p.name for p in tmp_path.glob("*.mcap")}, time.monotonic()
         act(proc, workers)
         _, err = proc.communicate(timeout=60)
         took_s = time.monotonic() - sent
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
     assert wait_gone(workers, 3.0) == [], "workers outlived the paper run"
     return proc, err, workers, logs_then, took_s
 
