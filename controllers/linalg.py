@@ -4,8 +4,8 @@ LAPACK through ``np.linalg`` pays a per-matrix overhead that dominates for the
 3x3 and 4x4 systems of the controllers. The general algorithms here loop over the
 matrix size n (in Python, generic in n) while every operation runs over the
 whole batch at once; the 3x3 closed forms, which the pseudoinverse of a 3-D task
-uses every step, are compiled kernels (:mod:`arm4dof.controllers.jit`) that loop over the
-batch. Arrays are ``(B, n, n)`` matrices and ``(B, n, k)`` right-hand sides.
+uses every step, are compiled kernels (``controllers/_linalg.pyx``, built at install) that loop
+over the batch. Arrays are ``(B, n, n)`` matrices and ``(B, n, k)`` right-hand sides.
 
     A = L L^T                         (Cholesky, L lower triangular)
     L y = b,  L^T x = y               (forward and back substitution)
@@ -19,7 +19,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit import kernel
+from . import _linalg  # compiled at install: controllers/_linalg.pyx
 
 __all__ = ["cholesky", "solve_lower", "solve_lower_t", "cho_solve", "cho_inverse", "matvec", "batch_eye",
            "inverse_lower", "sym3_inverse", "gram3_inverse", "outside_unit", "half_quadratic", "right_mul"]
@@ -104,7 +104,7 @@ def sym3_inverse(a: NDArray) -> NDArray:
     """
     if a.ndim != 3 or a.shape[1:] != (3, 3):
         raise ValueError(f"sym3_inverse takes (B, 3, 3), got {a.shape}")
-    return _sym3_inverse(np.asarray(a, dtype=float))[0]
+    return _linalg.sym3_inverse(np.ascontiguousarray(a, dtype=float))[0]
 
 
 def gram3_inverse(a: NDArray, jac: NDArray, bound: float = 1.0) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -114,87 +114,23 @@ def gram3_inverse(a: NDArray, jac: NDArray, bound: float = 1.0) -> tuple[NDArray
 
         G = A J^T,  G^-1 = adj(G) / det(G)
 
-    Only G's lower triangle is computed; the upper one mirrors it.
+    Only G's lower triangle is computed; the upper one mirrors it. A and J must be C-ordered float64.
     """
     if a.ndim != 3 or a.shape[1] != 3 or a.shape != jac.shape:
         raise ValueError(f"gram3_inverse takes two (B, 3, n), got {a.shape} and {jac.shape}")
-    return _gram3_inverse(a, jac, float(bound))
-
-
-@kernel
-def _sym3_inverse_into(g, inv, trace, s):
-    """Write ``g[s]^-1`` into ``inv[s]`` and its trace into ``trace[s]``, from ``g[s]``'s lower triangle."""
-    a, b, c, d, e, f = g[s, 0, 0], g[s, 1, 0], g[s, 2, 0], g[s, 1, 1], g[s, 2, 1], g[s, 2, 2]
-    c0, c1, c2 = d * f - e * e, c * e - b * f, b * e - c * d  # cofactors: the adjugate's lower triangle
-    c3, c4, c5 = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * c0 + b * c1 + c * c2
-    inv[s, 0, 0], inv[s, 1, 1], inv[s, 2, 2] = c0 / det, c3 / det, c5 / det
-    inv[s, 1, 0] = inv[s, 0, 1] = c1 / det
-    inv[s, 2, 0] = inv[s, 0, 2] = c2 / det
-    inv[s, 2, 1] = inv[s, 1, 2] = c4 / det
-    trace[s] = (c0 + c3 + c5) / det
-
-
-@kernel
-def _sym3_inverse(g):
-    """:func:`sym3_inverse`, with the traces of the inverses."""
-    inv, trace = np.empty(g.shape), np.empty(g.shape[0])
-    for s in range(g.shape[0]):
-        _sym3_inverse_into(g, inv, trace, s)
-    return inv, trace
-
-
-@kernel
-def _gram3_inverse(a, jac, bound):
-    """:func:`gram3_inverse`."""
-    b, m, n = a.shape
-    gram, inv, trace = np.empty((b, 3, 3)), np.empty((b, 3, 3)), np.empty(b)
-    for s in range(b):
-        for i in range(3):
-            for j in range(i + 1):
-                acc = 0.0
-                for k in range(n):
-                    acc += a[s, i, k] * jac[s, j, k]
-                gram[s, i, j] = gram[s, j, i] = acc
-        _sym3_inverse_into(gram, inv, trace, s)
-    return gram, inv, trace, _outside_unit(trace, bound)
+    return _linalg.gram3_inverse(a, jac, float(bound))
 
 
 def outside_unit(trace: NDArray, bound: float) -> NDArray:
     """Where ``bound trace`` is not inside (0, 1), NaN included, ``(B,)`` (the pseudoinverse's
     near-singularity test on ``tr(G^-1)``; :func:`gram3_inverse` returns it for a 3-D task)."""
-    return _outside_unit(np.ascontiguousarray(trace, dtype=np.float64), float(bound))
-
-
-@kernel(inline=True)
-def _outside_unit(trace, bound):
-    """:func:`outside_unit`."""
-    outside = np.empty(trace.shape[0], dtype=np.bool_)
-    for s in range(trace.shape[0]):
-        scaled = trace[s] * bound
-        outside[s] = not (scaled > 0.0 and scaled < 1.0)
-    return outside
+    return _linalg.outside_unit(np.ascontiguousarray(trace, dtype=np.float64), float(bound))
 
 
 def half_quadratic(x: NDArray, weight: NDArray) -> NDArray:
-    """``1/2 x^T W x`` per batch member for ``x`` ``(B, n)`` and a shared ``(n, n)`` W, ``(B,)``."""
-    return _half_quadratic(x, weight)
-
-
-@kernel
-def _half_quadratic(x, weight):
-    """:func:`half_quadratic`."""
-    b, n = x.shape
-    out = np.empty(b)
-    for s in range(b):
-        acc = 0.0
-        for i in range(n):
-            row = 0.0
-            for j in range(n):
-                row += weight[i, j] * x[s, j]
-            acc += x[s, i] * row
-        out[s] = 0.5 * acc
-    return out
+    """``1/2 x^T W x`` per batch member for ``x`` ``(B, n)`` and a shared ``(n, n)`` W, ``(B,)``
+    (C-ordered float64)."""
+    return _linalg.half_quadratic(x, weight)
 
 
 def matvec(a: NDArray, x: NDArray) -> NDArray:
@@ -203,26 +139,11 @@ def matvec(a: NDArray, x: NDArray) -> NDArray:
 
 
 def right_mul(a: NDArray, w: NDArray) -> NDArray:
-    """``a w`` for a stack ``a`` ``(B, k, n)`` or ``(B, n)`` and one ``(n, n)`` matrix ``w``.
+    """``a w`` for a stack ``a`` ``(B, k, n)`` or ``(B, n)`` and one ``(n, n)`` matrix ``w`` (C-ordered float64).
 
     Each product is summed in the same order whatever B, so a simulation's numbers do not
     depend on the size of its batch (a BLAS call on the stacked rows would block by size).
     """
     if a.ndim == 2:
-        return _right_mul(a[:, None, :], w)[:, 0, :]
-    return _right_mul(a, w)
-
-
-@kernel
-def _right_mul(a, w):
-    """``a w`` row by row; each entry sums over m in order, the inner loop runs along a row of ``w``."""
-    b, k, n = a.shape
-    p = w.shape[1]
-    out = np.zeros((b, k, p))
-    for s in range(b):
-        for i in range(k):
-            for m in range(n):
-                x = a[s, i, m]
-                for j in range(p):
-                    out[s, i, j] += x * w[m, j]
-    return out
+        return _linalg.right_mul(a[:, None, :], w)[:, 0, :]
+    return _linalg.right_mul(a, w)

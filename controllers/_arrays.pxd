@@ -1,0 +1,71 @@
+# Argument checks and allocation shared by the Cython kernel modules (cimported, compiled into each).
+#
+# A kernel reads its arrays through raw pointers, so each array argument is checked once per call:
+# a numpy array of float64 (or int64, bool), C-contiguous, of the expected number of dimensions, and
+# writeable when the kernel writes into it. A mismatch raises TypeError naming the argument. Shapes
+# are the callers' contract (the Python wrappers), as they were for the numba kernels.
+
+cimport numpy as cnp
+
+
+cdef inline cnp.ndarray _checked(object a, int ndim, int typenum, bint out, str name):
+    if not cnp.PyArray_Check(a):
+        raise TypeError(f"{name} must be a numpy array, got {type(a).__name__}")
+    cdef cnp.ndarray arr = <cnp.ndarray> a
+    if cnp.PyArray_TYPE(arr) != typenum or not cnp.PyArray_IS_C_CONTIGUOUS(arr) or cnp.PyArray_NDIM(arr) != ndim:
+        obj = <object> arr
+        raise TypeError(f"{name} must be a C-contiguous {cnp.PyArray_DescrFromType(typenum)} array of {ndim} "
+                        f"dimensions, got {obj.dtype} of shape {obj.shape} (C-contiguous: "
+                        f"{bool(cnp.PyArray_IS_C_CONTIGUOUS(arr))})")
+    if out and not cnp.PyArray_ISWRITEABLE(arr):
+        raise TypeError(f"{name} must be writeable")
+    return arr
+
+
+cdef inline double* f64(object a, int ndim, str name) except NULL:
+    """The data of a C-contiguous float64 array of ``ndim`` dimensions, read only."""
+    return <double*> cnp.PyArray_DATA(_checked(a, ndim, cnp.NPY_FLOAT64, False, name))
+
+
+cdef inline double* f64_out(object a, int ndim, str name) except NULL:
+    """As :func:`f64`, for an array the kernel writes into."""
+    return <double*> cnp.PyArray_DATA(_checked(a, ndim, cnp.NPY_FLOAT64, True, name))
+
+
+cdef inline cnp.npy_intp dim(object a, int i):
+    """Length of axis ``i`` of a checked array."""
+    return cnp.PyArray_DIM(<cnp.ndarray> a, i)
+
+
+cdef inline cnp.ndarray empty_f64(int nd, cnp.npy_intp d0, cnp.npy_intp d1=0, cnp.npy_intp d2=0):
+    """A new C-ordered float64 array of shape ``(d0,)``, ``(d0, d1)`` or ``(d0, d1, d2)``."""
+    cdef cnp.npy_intp dims[3]
+    dims[0], dims[1], dims[2] = d0, d1, d2
+    return cnp.PyArray_EMPTY(nd, dims, cnp.NPY_FLOAT64, 0)
+
+
+cdef inline cnp.ndarray empty_bool(cnp.npy_intp d0, cnp.npy_intp d1=0, int nd=1):
+    """A new C-ordered bool array of shape ``(d0,)`` or ``(d0, d1)``."""
+    cdef cnp.npy_intp dims[2]
+    dims[0], dims[1] = d0, d1
+    return cnp.PyArray_EMPTY(nd, dims, cnp.NPY_BOOL, 0)
+
+
+cdef inline cnp.int64_t* i64(object a, int ndim, str name) except NULL:
+    """The data of a C-contiguous int64 array of ``ndim`` dimensions, read only."""
+    return <cnp.int64_t*> cnp.PyArray_DATA(_checked(a, ndim, cnp.NPY_INT64, False, name))
+
+
+cdef inline cnp.int64_t* i64_out(object a, int ndim, str name) except NULL:
+    """As :func:`i64`, for an array the kernel writes into."""
+    return <cnp.int64_t*> cnp.PyArray_DATA(_checked(a, ndim, cnp.NPY_INT64, True, name))
+
+
+cdef inline cnp.npy_bool* flags(object a, int ndim, str name) except NULL:
+    """The data of a C-contiguous bool array of ``ndim`` dimensions, read only."""
+    return <cnp.npy_bool*> cnp.PyArray_DATA(_checked(a, ndim, cnp.NPY_BOOL, False, name))
+
+
+cdef inline cnp.npy_bool* flags_out(object a, int ndim, str name) except NULL:
+    """As :func:`flags`, for an array the kernel writes into."""
+    return <cnp.npy_bool*> cnp.PyArray_DATA(_checked(a, ndim, cnp.NPY_BOOL, True, name))

@@ -1,0 +1,122 @@
+"""Compiled kernels of :mod:`arm4dof.controllers.linalg` (Cython, built at install; see setup.py).
+
+Each kernel loops over the leading batch axis B of C-ordered float64 arrays and sums every product in
+the same order whatever B, so a simulation's numbers do not depend on the size of its batch.
+"""
+
+cimport numpy as cnp
+from libc.math cimport isnan
+
+from _arrays cimport dim, empty_bool, empty_f64, f64, f64_out
+
+cnp.import_array()
+
+
+cdef inline void _sym3_inverse_at(const double* g, double* inv, double* trace, Py_ssize_t s) noexcept nogil:
+    """``g[s]^-1`` into ``inv[s]`` and its trace into ``trace[s]``, from ``g[s]``'s lower triangle.
+
+        G^-1 = adj(G) / det(G)
+    """
+    cdef const double* m = g + 9 * s
+    cdef double* o = inv + 9 * s
+    cdef double a = m[0], b = m[3], c = m[6], d = m[4], e = m[7], f = m[8]
+    cdef double c0 = d * f - e * e, c1 = c * e - b * f, c2 = b * e - c * d  # the adjugate's lower triangle
+    cdef double c3 = a * f - c * c, c4 = b * c - a * e, c5 = a * d - b * b
+    cdef double det = a * c0 + b * c1 + c * c2
+    o[0], o[4], o[8] = c0 / det, c3 / det, c5 / det
+    o[3] = o[1] = c1 / det
+    o[6] = o[2] = c2 / det
+    o[7] = o[5] = c4 / det
+    trace[s] = (c0 + c3 + c5) / det
+
+
+def sym3_inverse(g):
+    """``(G^-1, tr(G^-1))`` of symmetric ``(B, 3, 3)`` G (lower triangle read), ``(B, 3, 3)`` and ``(B,)``."""
+    cdef const double* gp = f64(g, 3, "g")
+    cdef Py_ssize_t b = dim(g, 0), s
+    inv, trace = empty_f64(3, b, 3, 3), empty_f64(1, b)
+    cdef double* ip = f64_out(inv, 3, "inv")
+    cdef double* tp = f64_out(trace, 1, "trace")
+    for s in range(b):
+        _sym3_inverse_at(gp, ip, tp, s)
+    return inv, trace
+
+
+cdef inline void _outside_unit_into(const double* trace, double bound, cnp.npy_bool* out, Py_ssize_t b) noexcept nogil:
+    cdef Py_ssize_t s
+    cdef double scaled
+    for s in range(b):
+        scaled = trace[s] * bound
+        out[s] = not (scaled > 0.0 and scaled < 1.0)  # NaN: outside
+
+
+def outside_unit(trace, double bound):
+    """Where ``bound trace[s]`` is not inside (0, 1), NaN included, ``(B,)`` bool."""
+    cdef const double* tp = f64(trace, 1, "trace")
+    cdef Py_ssize_t b = dim(trace, 0)
+    out = empty_bool(b)
+    _outside_unit_into(tp, bound, <cnp.npy_bool*> cnp.PyArray_DATA(out), b)
+    return out
+
+
+def gram3_inverse(a, jac, double bound):
+    """``(G, G^-1, tr(G^-1), outside)`` for ``G = A J^T`` of ``(B, 3, n)`` A and J whose product is
+    symmetric (only G's lower triangle is summed; the upper one mirrors it), ``outside`` as
+    :func:`outside_unit` of the traces."""
+    cdef const double* ap = f64(a, 3, "a")
+    cdef const double* jp = f64(jac, 3, "jac")
+    cdef Py_ssize_t b = dim(a, 0), n = dim(a, 2), s, i, j, k
+    gram, inv, trace, outside = empty_f64(3, b, 3, 3), empty_f64(3, b, 3, 3), empty_f64(1, b), empty_bool(b)
+    cdef double* gp = <double*> cnp.PyArray_DATA(gram)
+    cdef double* ip = <double*> cnp.PyArray_DATA(inv)
+    cdef double* tp = <double*> cnp.PyArray_DATA(trace)
+    cdef double acc
+    for s in range(b):
+        for i in range(3):
+            for j in range(i + 1):
+                acc = 0.0
+                for k in range(n):
+                    acc += ap[(s * 3 + i) * n + k] * jp[(s * 3 + j) * n + k]
+                gp[s * 9 + i * 3 + j] = acc
+                gp[s * 9 + j * 3 + i] = acc
+        _sym3_inverse_at(gp, ip, tp, s)
+    _outside_unit_into(tp, bound, <cnp.npy_bool*> cnp.PyArray_DATA(outside), b)
+    return gram, inv, trace, outside
+
+
+def half_quadratic(x, weight):
+    """``1/2 x[s]^T W x[s]`` for ``(B, n)`` x and one ``(n, n)`` W, ``(B,)``."""
+    cdef const double* xp = f64(x, 2, "x")
+    cdef const double* wp = f64(weight, 2, "weight")
+    cdef Py_ssize_t b = dim(x, 0), n = dim(x, 1), s, i, j
+    out = empty_f64(1, b)
+    cdef double* op = <double*> cnp.PyArray_DATA(out)
+    cdef double acc, row
+    for s in range(b):
+        acc = 0.0
+        for i in range(n):
+            row = 0.0
+            for j in range(n):
+                row += wp[i * n + j] * xp[s * n + j]
+            acc += xp[s * n + i] * row
+        op[s] = 0.5 * acc
+    return out
+
+
+def right_mul(a, w):
+    """``a[s] w`` for ``(B, k, n)`` a and one ``(n, p)`` w, ``(B, k, p)``; each entry sums over n in order."""
+    cdef const double* ap = f64(a, 3, "a")
+    cdef const double* wp = f64(w, 2, "w")
+    cdef Py_ssize_t b = dim(a, 0), k = dim(a, 1), n = dim(a, 2), p = dim(w, 1), s, i, m, j
+    out = empty_f64(3, b, k, p)
+    cdef double* op = <double*> cnp.PyArray_DATA(out)
+    cdef double x
+    for s in range(b * k * p):
+        op[s] = 0.0
+    for s in range(b):
+        for i in range(k):
+            for m in range(n):
+                x = ap[(s * k + i) * n + m]
+                for j in range(p):
+                    op[(s * k + i) * p + j] += x * wp[m * p + j]
+    return out

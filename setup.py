@@ -1,0 +1,37 @@
+"""Build step of arm4dof: the compiled kernels, ahead of time.
+
+Every ``*.pyx`` file under the package folders listed in :data:`KERNEL_DIRS` is a Cython module of
+kernels; it is translated to C and compiled here, when the package is installed (``pip install``,
+editable or not, and ``pip wheel``), so that no kernel is compiled when a run starts. This needs a
+C compiler and the Python headers (Debian: ``gcc`` and ``python3-dev``). The rest of the package
+metadata is in ``pyproject.toml``.
+"""
+
+from pathlib import Path
+
+import numpy
+from Cython.Build import cythonize
+from setuptools import Extension, setup
+
+ROOT = Path(__file__).resolve().parent
+#: Package folders (relative to the repository root, which is the package ``arm4dof``) with kernels.
+KERNEL_DIRS = ("controllers", "envs/core", "envs/gym")
+#: Cython options of every kernel module: no bounds or negative-index checks (the Python wrappers check
+#: shapes), C division (a float divided by zero gives inf or NaN, as numpy does).
+DIRECTIVES = {"language_level": 3, "boundscheck": False, "wraparound": False, "cdivision": True,
+              "initializedcheck": False, "embedsignature": True}
+
+
+def kernel_extensions() -> list[Extension]:
+    """One extension ``arm4dof.<folder>.<stem>`` per ``*.pyx`` in :data:`KERNEL_DIRS`."""
+    found = []
+    for folder in KERNEL_DIRS:
+        for pyx in sorted((ROOT / folder).glob("*.pyx")):
+            rel = pyx.relative_to(ROOT)
+            found.append(Extension("arm4dof." + ".".join(rel.with_suffix("").parts), [rel.as_posix()],
+                                   include_dirs=[numpy.get_include(), str(ROOT / "controllers")],
+                                   define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")]))
+    return cythonize(found, compiler_directives=DIRECTIVES, include_path=[str(ROOT / "controllers")], quiet=True)
+
+
+setup(ext_modules=kernel_extensions())
