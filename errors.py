@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import signal
 
-__all__ = ["Arm4dofError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
+__all__ = ["Arm4dofError", "KernelBuildError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
            "McapFileError", "OutputDirError", "ConfigFileError", "GLBackendError", "SingularJacobianError",
            "CampaignError", "SimulationError", "MissingExtraError", "SolverError", "WorkerError",
            "Interrupted"]
@@ -71,6 +71,10 @@ class ModelError(ControllerInputError):
 
 class McapFileError(Arm4dofError, ValueError):
     """An MCAP file is missing, is not MCAP, or is truncated or corrupt; the message says which."""
+
+
+class KernelBuildError(Arm4dofError, ImportError):
+    """The compiled kernels are missing or were built from other sources (rebuild: ``pip install -e .``)."""
 
 
 class GLBackendError(Arm4dofError, RuntimeError):

@@ -7,6 +7,7 @@ C compiler and the Python headers (Debian: ``gcc`` and ``python3-dev``). The res
 metadata is in ``pyproject.toml``.
 """
 
+import importlib.util
 from pathlib import Path
 
 import numpy
@@ -16,6 +17,10 @@ from setuptools import Extension, setup
 ROOT = Path(__file__).resolve().parent
 #: Package folders (relative to the repository root, which is the package ``arm4dof``) with kernels.
 KERNEL_DIRS = ("controllers", "envs/core", "envs/gym")
+# The source hash built into each module (controllers/source_hash.py, loaded by path: the package is not built yet).
+_spec = importlib.util.spec_from_file_location("source_hash", ROOT / "controllers" / "source_hash.py")
+source_hash = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(source_hash)
 #: Cython options of every kernel module: no bounds or negative-index checks (the Python wrappers check
 #: shapes), C division (a float divided by zero gives inf or NaN, as numpy does).
 DIRECTIVES = {"language_level": 3, "boundscheck": False, "wraparound": False, "cdivision": True,
@@ -23,14 +28,17 @@ DIRECTIVES = {"language_level": 3, "boundscheck": False, "wraparound": False, "c
 
 
 def kernel_extensions() -> list[Extension]:
-    """One extension ``arm4dof.<folder>.<stem>`` per ``*.pyx`` in :data:`KERNEL_DIRS`."""
+    """One extension ``arm4dof.<folder>.<stem>`` per ``*.pyx`` in :data:`KERNEL_DIRS`, carrying its
+    source hash (``SOURCE_SHA256``)."""
     found = []
     for folder in KERNEL_DIRS:
         for pyx in sorted((ROOT / folder).glob("*.pyx")):
             rel = pyx.relative_to(ROOT)
+            macros = [("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION"),
+                      ("ARM4DOF_SOURCE_SHA256", f'"{source_hash.source_sha256(pyx)}"')]
             found.append(Extension("arm4dof." + ".".join(rel.with_suffix("").parts), [rel.as_posix()],
                                    include_dirs=[numpy.get_include(), str(ROOT / "controllers")],
-                                   define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")]))
+                                   define_macros=macros))
     return cythonize(found, compiler_directives=DIRECTIVES, include_path=[str(ROOT / "controllers")], quiet=True)
 
 

@@ -69,3 +69,14 @@ cdef inline cnp.npy_bool* flags(object a, int ndim, str name) except NULL:
 cdef inline cnp.npy_bool* flags_out(object a, int ndim, str name) except NULL:
     """As :func:`flags`, for an array the kernel writes into."""
     return <cnp.npy_bool*> cnp.PyArray_DATA(_checked(a, ndim, cnp.NPY_BOOL, True, name))
+
+
+# The SHA-256 of the module's sources (its .pyx and this file) when it was compiled, set by setup.py:
+# :mod:`arm4dof.controllers.compiled` compares it with the sources beside it at import (a stale build).
+cdef extern from *:
+    """
+    #ifndef ARM4DOF_SOURCE_SHA256
+    #define ARM4DOF_SOURCE_SHA256 ""
+    #endif
+    """
+    const char* ARM4DOF_SOURCE_SHA256

@@ -7,9 +7,10 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 from libc.math cimport isnan
 
-from _arrays cimport dim, empty_bool, empty_f64, f64, f64_out
+from _arrays cimport ARM4DOF_SOURCE_SHA256, dim, empty_bool, empty_f64, f64, f64_out
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()
 
 
 cdef inline void _sym3_inverse_at(const double* g, double* inv, double* trace, Py_ssize_t s) noexcept nogil:

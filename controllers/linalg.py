@@ -19,7 +19,9 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _linalg  # compiled at install: controllers/_linalg.pyx
+from .compiled import kernels
+
+_linalg = kernels("controllers._linalg")  # controllers/_linalg.pyx, compiled at install
 
 __all__ = ["cholesky", "solve_lower", "solve_lower_t", "cho_solve", "cho_inverse", "matvec", "batch_eye",
            "inverse_lower", "sym3_inverse", "gram3_inverse", "outside_unit", "half_quadratic", "right_mul"]

@@ -1,0 +1,43 @@
+"""Import of the compiled kernel modules, with a check that the build matches its sources.
+
+The kernels are Cython modules (``*.pyx`` beside the Python modules) that ``setup.py`` compiles when
+the package is installed. :func:`kernels` imports one and raises :class:`~arm4dof.errors.KernelBuildError`
+when it was never built (a source tree used without installing it) or was built from other sources
+than the ``.pyx`` beside it (edited, or checked out at another commit, since the last build): calling
+stale machine code would run other math than the source shows. An installed wheel ships no ``.pyx``,
+so there is nothing to compare and the module is used as built.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from types import ModuleType
+
+from arm4dof.errors import KernelBuildError
+
+from .source_hash import source_sha256
+
+__all__ = ["kernels"]
+
+_PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+_REBUILD = "pip install -e . (or python setup.py build_ext --inplace) in the repository"
+
+
+def kernels(name: str) -> ModuleType:
+    """The compiled module ``arm4dof.<name>`` (``name`` like ``"controllers._linalg"``), checked.
+
+    Raises:
+        KernelBuildError: If it is not built, or its build is not of the sources beside it.
+    """
+    pyx = _PACKAGE_ROOT.joinpath(*name.split(".")).with_suffix(".pyx")
+    try:
+        module = importlib.import_module(f"arm4dof.{name}")
+    except ImportError as exc:
+        raise KernelBuildError(f"the compiled kernels arm4dof.{name} are not built ({exc}); they are compiled "
+                               f"when the package is installed: {_REBUILD} (needs gcc and the Python "
+                               "headers, Debian: apt-get install gcc python3-dev)") from exc
+    if pyx.is_file() and getattr(module, "SOURCE_SHA256", None) != source_sha256(pyx):
+        raise KernelBuildError(f"the compiled kernels {module.__file__} were built from other sources than "
+                               f"{pyx} (edited or checked out since): rebuild them with {_REBUILD}")
+    return module

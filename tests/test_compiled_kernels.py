@@ -1,0 +1,88 @@
+"""The compiled kernels (Cython, built at install) check every array argument at the call.
+
+A kernel reads its arrays through raw pointers, so an array of the wrong dtype, layout or number
+of dimensions, or a read-only output, must raise a TypeError that names the argument instead of
+reading or writing the wrong memory.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import arm4dof
+from arm4dof.controllers import _linalg
+
+ROOT = Path(arm4dof.__file__).parent
+
+
+def test_every_kernel_module_is_compiled():
+    """Every *.pyx beside the package's modules imports as an extension (built at install), not as source."""
+    sources = sorted(p for d in ("controllers", "envs/core", "envs/gym") for p in (ROOT / d).glob("*.pyx"))
+    assert sources, "no kernel sources found"
+    for pyx in sources:
+        name = "arm4dof." + ".".join(pyx.relative_to(ROOT).with_suffix("").parts)
+        module = importlib.import_module(name)
+        assert Path(module.__file__).suffix == ".so", f"{name} loaded from {module.__file__}"
+
+
+@pytest.mark.parametrize("bad, message", [
+    (np.zeros((2, 3, 4), dtype=np.float32), "a must be a C-contiguous float64 array of 3 dimensions"),
+    (np.zeros((2, 4, 3)).transpose(0, 2, 1), "C-contiguous: False"),
+    (np.zeros((3, 4)), "of 3 dimensions, got float64 of shape (3, 4)"),
+    ([[[0.0] * 4] * 3], "a must be a numpy array, got list"),
+])
+def test_a_bad_array_argument_is_named(bad, message):
+    jac = np.zeros((2, 3, 4))
+    with pytest.raises(TypeError) as err:
+        _linalg.gram3_inverse(bad, jac, 1.0)
+    assert message in str(err.value)
+
+
+def test_the_second_argument_is_named_too():
+    with pytest.raises(TypeError, match="^jac must be"):
+        _linalg.gram3_inverse(np.zeros((2, 3, 4)), np.zeros((2, 3, 4), dtype=np.int64), 1.0)
+
+
+def test_results_are_new_c_ordered_arrays():
+    """The kernels return fresh arrays: writing into one leaves the inputs and later results alone."""
+    rng = np.random.default_rng(0)
+    jac = rng.normal(size=(5, 3, 4))
+    gram, inv, trace, outside = _linalg.gram3_inverse(jac, jac, 1e-3)
+    np.testing.assert_allclose(gram, jac @ np.swapaxes(jac, 1, 2), rtol=1e-13)
+    np.testing.assert_allclose(inv, np.linalg.inv(gram), rtol=1e-9)
+    np.testing.assert_allclose(trace, np.trace(np.linalg.inv(gram), axis1=1, axis2=2), rtol=1e-9)
+    assert outside.dtype == np.bool_ and outside.shape == (5,)
+    for out in (gram, inv, trace, outside):
+        assert out.flags.c_contiguous and out.flags.writeable and out.flags.owndata
+    gram[:] = 0.0
+    again = _linalg.gram3_inverse(jac, jac, 1e-3)[0]
+    assert np.abs(again).max() > 0
+
+
+def test_a_stale_build_is_refused(monkeypatch):
+    """A build whose recorded source hash differs from the .pyx beside it (edited since) is not used."""
+    from arm4dof.controllers import compiled
+    from arm4dof.errors import KernelBuildError
+
+    assert compiled.kernels("controllers._linalg") is _linalg
+    monkeypatch.setattr(compiled, "source_sha256", lambda pyx: "0" * 64)
+    with pytest.raises(KernelBuildError, match="built from other sources than .*_linalg.pyx"):
+        compiled.kernels("controllers._linalg")
+
+
+def test_a_missing_build_names_the_remedy():
+    from arm4dof.controllers import compiled
+    from arm4dof.errors import KernelBuildError
+
+    with pytest.raises(KernelBuildError, match="are not built .*pip install -e .*gcc python3-dev"):
+        compiled.kernels("controllers._no_such_kernels")
+
+
+def test_the_recorded_hash_is_the_hash_of_the_sources():
+    from arm4dof.controllers.source_hash import source_sha256
+
+    assert _linalg.SOURCE_SHA256 == source_sha256(ROOT / "controllers" / "_linalg.pyx")
