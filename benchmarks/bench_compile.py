@@ -1,18 +1,20 @@
-"""What numba's first compilation adds to a fresh clone: each command cold (empty cache), then warm.
+"""What compiling costs a fresh clone: each command's first run (cold) against its second (warm), and the build.
 
     python benchmarks/bench_compile.py [--tree DIR[@KEY=VALUE,...] ...] [--repeats 2] [--commands NAME ...] [--list]
 
 Each package tree (default: the one this script belongs to; give several, e.g. a checkout of
 main and this one, for a before/after side by side: their runs are interleaved) is copied as
-a fresh clone has it (the files ``git ls-files`` lists, so no ``__pycache__`` and no cached
-kernels) into a temporary directory (``DIR@KEY=VALUE`` runs that tree with the variable set, e.g.
-``DIR@NUMBA_OPT=0``), and each command runs there as a new process: first cold
-(numba compiles every kernel the command reaches and writes its cache), then warm (the same
-command again, loading the cache). The extra first-run cost is cold minus warm, a median over
-``--repeats`` fresh copies. The anchors of ``benchmarks/anchors.py`` are measured in this process
-before and after the figures. ``--list`` adds, per tree and command, numba's compile events of one cold run
-(CPU seconds of the compiling thread per compiled signature, nested compiles included in their
-caller's time; CPU time, unlike wall time, hardly changes when other processes load the machine).
+a fresh clone has it (the files ``git ls-files`` lists, so no ``__pycache__``, no cached
+kernels and no built extensions) into a temporary directory (``DIR@KEY=VALUE`` runs that tree with
+the variable set, e.g. ``DIR@NUMBA_OPT=0``). A tree with a ``setup.py`` then has its kernels
+compiled there as an install does (``setup.py build_ext --inplace``: the build columns), and each
+command runs there as a new process: first cold (a tree with numba kernels compiles every kernel
+the command reaches and writes numba's cache), then warm (the same command again). The extra
+first-run cost is cold minus warm, a median over ``--repeats`` fresh copies. The anchors of
+``benchmarks/anchors.py`` are measured in this process before and after the figures. ``--list``
+adds, per tree and command, numba's compile events of one cold run (CPU seconds of the compiling
+thread per compiled signature, nested compiles included in their caller's time; CPU time, unlike
+wall time, hardly changes when other processes load the machine).
 """
 
 from __future__ import annotations
@@ -41,7 +43,11 @@ COMMANDS = {
 #: Runs the CLI in a child process with numba's compile events recorded; prints them as one JSON line.
 _LISTING = """
 import json, sys, time
-from numba.core import event
+try:
+    from numba.core import event
+except ImportError:  # a tree without numba kernels, in an environment without numba
+    print("COMPILES []")
+    raise SystemExit(0)
 
 class Listener(event.Listener):  # CPU seconds of this thread: steadier than wall time on a loaded machine
     def __init__(self):
@@ -64,15 +70,20 @@ print("COMPILES " + json.dumps(listener.rows))
 """
 
 
-def fresh_copy(tree: Path, root: Path) -> Path:
-    """Copy the files git tracks in ``tree`` to ``root/arm4dof``; return ``root`` (the PYTHONPATH)."""
+def fresh_copy(tree: Path, root: Path) -> tuple[Path, float, float]:
+    """Copy the files git tracks in ``tree`` to ``root/arm4dof`` and build its compiled kernels there as an
+    install does (``setup.py build_ext --inplace``, when the tree has a setup.py); return ``root`` (the
+    PYTHONPATH) and the build's wall and CPU seconds (0 for a tree without a build step)."""
     files = subprocess.run(["git", "ls-files", "-z"], cwd=tree, check=True, capture_output=True).stdout
     dest = root / "arm4dof"
     for name in files.decode().split("\0"):
         if name and (tree / name).is_file():
             (dest / name).parent.mkdir(parents=True, exist_ok=True)
             (dest / name).write_bytes((tree / name).read_bytes())
-    return root
+    if not (dest / "setup.py").is_file():
+        return root, 0.0, 0.0
+    wall, cpu, _ = _child(root, ["setup.py", "build_ext", "--inplace", "-q"], dest, {})
+    return root, wall, cpu
 
 
 def parse_tree(text: str) -> tuple[Path, dict[str, str]]:
@@ -99,23 +110,23 @@ def _child(pythonpath: Path, argv: list[str], cwd: Path, extra_env: dict[str, st
     return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime, proc.stdout
 
 
-def cold_warm(tree: tuple[Path, dict[str, str]], args: list[str]) -> tuple[float, float, float, float]:
+def cold_warm(tree: tuple[Path, dict[str, str]], args: list[str]) -> tuple[float, ...]:
     """Wall and CPU seconds of ``arm4dof ARGS`` on a fresh copy of ``tree``: cold wall, warm wall,
-    cold CPU, warm CPU."""
+    cold CPU, warm CPU, then the install-time build's wall and CPU seconds."""
     with tempfile.TemporaryDirectory(prefix="arm4dof-fresh-") as tmp:
-        root = fresh_copy(tree[0], Path(tmp))
+        root, build_wall, build_cpu = fresh_copy(tree[0], Path(tmp))
         cwd = Path(tmp) / "cwd"
         cwd.mkdir()
         argv = ["-m", "arm4dof.experiments", *args]
         cold, warm = _child(root, argv, cwd, tree[1]), _child(root, argv, cwd, tree[1])
-        return cold[0], warm[0], cold[1], warm[1]
+        return cold[0], warm[0], cold[1], warm[1], build_wall, build_cpu
 
 
 def compile_listing(tree: tuple[Path, dict[str, str]], args: list[str]) -> list[tuple[float, str, str, float, float]]:
     """numba's compiles in one cold ``arm4dof ARGS`` process on a fresh copy:
     (seconds, function, signature, start, end), longest first."""
     with tempfile.TemporaryDirectory(prefix="arm4dof-fresh-") as tmp:
-        root = fresh_copy(tree[0], Path(tmp))
+        root = fresh_copy(tree[0], Path(tmp))[0]
         cwd = Path(tmp) / "cwd"
         cwd.mkdir()
         out = _child(root, ["-c", _LISTING, *args], cwd, tree[1])[2]
@@ -169,18 +180,18 @@ def main() -> int:
     if args.repeats:
         print(f"medians over {args.repeats} fresh copies; extra = cold - warm, wall and CPU (user + system)\n"
               f"{'command':<18} {'tree':<30} {'cold [s]':>9} {'warm [s]':>9} {'extra [s]':>10} "
-              f"{'CPU cold':>9} {'CPU warm':>9} {'CPU extra':>10}")
+              f"{'CPU cold':>9} {'CPU warm':>9} {'CPU extra':>10} {'build [s]':>10} {'build CPU':>10}")
     for name in args.commands if args.repeats else ():
         times = [(tree, []) for tree in args.tree]
         for _ in range(args.repeats):
             for tree, rows in times:
                 rows.append(cold_warm(tree, COMMANDS[name]))
         for tree, rows in times:
-            c, w, cc, cw = (statistics.median(column) for column in zip(*rows))
+            c, w, cc, cw, bw, bc = (statistics.median(column) for column in zip(*rows))
             extra = statistics.median(r[0] - r[1] for r in rows)
             cpu_extra = statistics.median(r[2] - r[3] for r in rows)
             print(f"{name:<18} {label(tree):<30} {c:>9.2f} {w:>9.2f} {extra:>10.2f} {cc:>9.2f} {cw:>9.2f} "
-                  f"{cpu_extra:>10.2f}", flush=True)
+                  f"{cpu_extra:>10.2f} {bw:>10.2f} {bc:>10.2f}", flush=True)
     if args.list:
         print_listing(args.tree, args.commands)
     print_anchors()
