@@ -59,6 +59,9 @@ by the criterion's own command (voltage or current) or the winding's current lag
 joint can still leave its range with the clamp on. The metrics count such samples
 (``limit_violated_steps``) and ``arm4dof run`` warns of them. Without a motor on a joint (a_max not
 finite and positive) only d / tau applies.
+
+The gradient and the clamp are compiled kernels (``controllers/_limits.pyx``, built at install) that
+loop over the batch.
 """
 
 from __future__ import annotations
@@ -69,8 +72,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _limits  # compiled at install: controllers/_limits.pyx
 from .errors import ControllerInputError, check_gain
-from .jit import kernel
 
 __all__ = ["ACCELERATION_LIMIT_GAIN_PER_S2", "D_MIN", "VELOCITY_LIMIT_GAIN_PER_S", "JointLimits", "add_cost", "braking_deceleration", "check_limit_options", "clamp_acceleration", "limit_cost",
            "limit_gradient", "limit_margin_rad"]
@@ -92,7 +95,8 @@ ACCELERATION_LIMIT_GAIN_PER_S2 = 50.0
 @dataclass(frozen=True)
 class JointLimits:
     """The ranges of a model's dofs, ``(n,)`` each: ``low_rad``/``high_rad`` [rad, or m for a slide] and
-    ``limited`` (False: no range, its entries are -inf/+inf). ``any`` is whether one dof is limited."""
+    ``limited`` (False: no range, its entries are -inf/+inf). ``any`` is whether one dof is limited.
+    The fields are stored as C-ordered float64 and bool arrays, the layout the compiled kernels read."""
 
     low_rad: NDArray
     high_rad: NDArray
@@ -108,7 +112,10 @@ class JointLimits:
         return cls(low_rad=low, high_rad=high, limited=limited)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_any", bool(np.asarray(self.limited).any()))  # read every control step
+        for name in ("low_rad", "high_rad"):
+            object.__setattr__(self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float64))
+        object.__setattr__(self, "limited", np.ascontiguousarray(self.limited, dtype=np.bool_))
+        object.__setattr__(self, "_any", bool(self.limited.any()))  # read every control step
 
     @property
     def any(self) -> bool:
@@ -116,29 +123,14 @@ class JointLimits:
         return self._any
 
 
-@kernel
-def limit_gradient(q, low, high, limited, margin, out):
-    """dP/dq of one sample (module docstring) into ``out`` ``(n,)``; 0 on unlimited joints."""
-    for j in range(q.shape[0]):
-        out[j] = 0.0
-        if not limited[j]:
-            continue
-        half = 0.5 * (high[j] - low[j])
-        offset = q[j] - 0.5 * (high[j] + low[j])
-        d = max(1.0 - abs(offset) / half, D_MIN)
-        if d < margin:
-            out[j] = (1.0 if offset >= 0.0 else -1.0) * (1.0 / d - 1.0 / margin) / half
+def limit_gradient(q: NDArray, low: NDArray, high: NDArray, limited: NDArray, margin: float, out: NDArray) -> None:
+    """dP/dq of one sample (module docstring) into ``out`` ``(n,)``; 0 on unlimited joints.
 
+        dP/dq_j = sgn(q_j - c_j) (1 / d_j - 1 / d0) / r_j,   d_j = max(1 - |q_j - c_j| / r_j, D_MIN)
 
-@kernel
-def _limit_cost(q, low, high, limited, margin, gain):
-    """``gain dP/dq`` of every sample, ``(B, n)``."""
-    out = np.empty(q.shape)
-    for s in range(q.shape[0]):
-        limit_gradient(q[s], low, high, limited, margin, out[s])
-        for j in range(q.shape[1]):
-            out[s, j] *= gain
-    return out
+    ``q``, ``low``, ``high`` and ``out`` are C-ordered float64 ``(n,)``, ``limited`` bool ``(n,)``; ``margin`` is d0.
+    """
+    _limits.limit_gradient(q, low, high, limited, float(margin), D_MIN, out)
 
 
 def limit_cost(limits: JointLimits, q: NDArray, gain: float, margin: float,
@@ -148,7 +140,8 @@ def limit_cost(limits: JointLimits, q: NDArray, gain: float, margin: float,
     when no dof is limited or the gain is 0."""
     if not limits.any or gain == 0.0:
         return None
-    cost = _limit_cost(q, limits.low_rad, limits.high_rad, limits.limited, margin, gain)
+    cost = _limits.limit_cost(np.ascontiguousarray(q, dtype=np.float64), limits.low_rad, limits.high_rad,
+                              limits.limited, float(margin), D_MIN, float(gain))
     if metric is None:
         return cost
     return np.einsum("ii->i" if metric.ndim == 2 else "bii->bi", metric) * cost
@@ -159,32 +152,6 @@ def add_cost(offset: NDArray | None, cost: NDArray | None) -> NDArray | None:
     if cost is None:
         return offset
     return cost if offset is None else offset + cost
-
-
-@kernel
-def _speed_bound(dist, speed, decel, h, brake):
-    """v_max(d) of the module docstring [rad/s] at the distance ``dist`` left to a limit, for a joint at
-    ``speed`` towards it: above sqrt(2 a_max d) it slows at 2 a_max, the drive's full N K i_max / M_jj."""
-    if dist <= 0.0 or not decel > 0.0 or not np.isfinite(decel):
-        return dist / brake
-    return min(dist / brake, max(np.sqrt(2.0 * decel * dist), speed - 2.0 * decel * h))
-
-
-@kernel
-def _clamp(q, qd, qdd, low, high, limited, decel, h, brake):
-    """qdd clipped per sample so that qd + h qdd lies in [-v_max(q - low), v_max(high - q)], and which
-    samples it clipped."""
-    out, clamped = qdd.copy(), np.zeros(q.shape[0], dtype=np.bool_)
-    for s in range(q.shape[0]):
-        for j in range(q.shape[1]):
-            if not limited[j]:
-                continue
-            lo = (-_speed_bound(q[s, j] - low[j], -qd[s, j], decel[s, j], h, brake) - qd[s, j]) / h
-            hi = (_speed_bound(high[j] - q[s, j], qd[s, j], decel[s, j], h, brake) - qd[s, j]) / h
-            if qdd[s, j] < lo or qdd[s, j] > hi:
-                out[s, j] = min(max(qdd[s, j], lo), hi)
-                clamped[s] = True
-    return out, clamped
 
 
 def braking_deceleration(torque_limit_nm: NDArray, mass: NDArray) -> NDArray:
@@ -199,8 +166,9 @@ def clamp_acceleration(limits: JointLimits, q: NDArray, qd: NDArray, qdd: NDArra
     towards a limit is at most v_max(d) (the next Euler step stays inside the limits, and braking starts
     while ``decel_rad_s2`` ``(B, n)``, a_max of :func:`braking_deceleration`, can stop the joint), and per
     sample whether it clipped anything ``(B,)``."""
-    return _clamp(q, qd, qdd, limits.low_rad, limits.high_rad, limits.limited, decel_rad_s2, h_s,
-                  max(BRAKE_S, h_s))
+    q, qd, qdd, decel = (np.ascontiguousarray(a, dtype=np.float64) for a in (q, qd, qdd, decel_rad_s2))
+    return _limits.clamp(q, qd, qdd, limits.low_rad, limits.high_rad, limits.limited, decel, float(h_s),
+                         float(max(BRAKE_S, h_s)))
 
 
 def limit_margin_rad(limits: JointLimits, q: NDArray) -> NDArray:
