@@ -45,8 +45,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from arm4dof.controllers.jit import kernel
 from arm4dof.controllers.robot import Robot
+
+from . import _energy  # compiled at install: envs/core/_energy.pyx
 
 __all__ = ["ENERGY_TERMS", "EnergyTerms", "potential_energy_j"]
 
@@ -66,36 +67,6 @@ def potential_energy_j(model: mujoco.MjModel, q_rad: NDArray) -> NDArray:
     return out
 
 
-@kernel
-def _accumulate(k, n_steps, diverged, current_w, i_max, q, qd, mass, resistance, inductance, damping,
-                copper, friction, ke_start, ke_end, ind_start, ind_end, q_start):
-    """Add sample k of each simulation inside its run and not diverged (in place); see the module docstring."""
-    for s in range(n_steps.shape[0]):
-        ks = k[s]
-        if ks > n_steps[s] or diverged[s]:
-            continue
-        ke, ind = 0.0, 0.0
-        for i in range(qd.shape[1]):
-            acc = 0.0
-            for j in range(qd.shape[1]):
-                acc += mass[s, i, j] * qd[s, j]
-            ke += 0.5 * qd[s, i] * acc
-        for a in range(current_w.shape[1]):
-            ind += 0.5 * inductance[a] * current_w[s, a] ** 2
-        if ks == 0:
-            ke_start[s], ind_start[s] = ke, ind
-            for d in range(q.shape[1]):
-                q_start[s, d] = q[s, d]
-        if ks == n_steps[s]:
-            ke_end[s], ind_end[s] = ke, ind
-        if ks >= 1:
-            for a in range(current_w.shape[1]):
-                i = min(max(current_w[s, a], -i_max[a]), i_max[a])
-                copper[s] += resistance[a] * i * i
-            for d in range(qd.shape[1]):
-                friction[s] += damping[d] * qd[s, d] ** 2
-
-
 class EnergyTerms:
     """The per-sample part of the balance for B simulations: loss sums, start and end energies, q(0).
 
@@ -113,11 +84,14 @@ class EnergyTerms:
         self.q_start = np.full((b, robot.nv), np.nan)
 
     def add(self, k: NDArray, diverged: NDArray, current_w: NDArray, q: NDArray, qd: NDArray, mass: NDArray) -> None:
-        """Add one sample (``diverged`` the sink's flags of a divergence within each run)."""
+        """Add one sample (``diverged`` the sink's flags of a divergence within each run; any layout, the
+        kernel reads C-ordered copies)."""
         r = self.robot
-        _accumulate(k, self.n_steps, diverged, current_w, r.current_limit_a, q, qd, mass, r.resistance_ohm,
-                    r.inductance_h, r.viscous_damping, self.copper, self.friction, self.ke_start, self.ke_end,
-                    self.ind_start, self.ind_end, self.q_start)
+        k, diverged = np.ascontiguousarray(k, dtype=np.int64), np.ascontiguousarray(diverged, dtype=bool)
+        current_w, q, qd, mass = (np.ascontiguousarray(a, dtype=np.float64) for a in (current_w, q, qd, mass))
+        _energy.accumulate(k, self.n_steps, diverged, current_w, r.current_limit_a, q, qd, mass, r.resistance_ohm,
+                           r.inductance_h, r.viscous_damping, self.copper, self.friction, self.ke_start, self.ke_end,
+                           self.ind_start, self.ind_end, self.q_start)
 
     def balances(self, electrical_j: NDArray, q_final: NDArray, bad: NDArray) -> list[dict[str, Any]]:
         """One ``{term: J}`` dict of :data:`ENERGY_TERMS` per simulation; NaN where ``bad``."""

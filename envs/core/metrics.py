@@ -46,11 +46,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from arm4dof.controllers.jit import kernel
 from arm4dof.controllers.limits import limit_margin_rad
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 
+from . import _metrics  # compiled at install: envs/core/_metrics.pyx
 from .energy import EnergyTerms
 
 __all__ = ["METRIC_KEYS", "MetricsSink", "add_energy"]
@@ -63,66 +63,13 @@ METRIC_KEYS = ("max_tip_error_m", "rms_tip_error_m", "q_final_rad", "peak_torque
 _PAST_LIMIT = 1e-9
 
 
-@kernel
-def _applied(current_a, limit_a):
-    """The current one motor applies [A]: its winding current clipped to +-i_max, as
-    ``Robot.applied_currents`` gives it outside the kernels."""
-    return min(max(current_a, -limit_a), limit_a)
-
-
-@kernel
-def _accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, saturated, u_prev, diverged,
-                max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run,
-                flagged_prev):
-    """Add sample k of each simulation still inside its run (in place); see the module docstring."""
-    for s in range(n_steps.shape[0]):
-        ks, kk = k[s], n_steps[s]
-        if ks > kk or diverged_in_run[s]:
-            continue
-        if diverged[s]:
-            diverged_in_run[s] = True
-            continue
-        sq = (x_ref[s, 0] - tip[s, 0]) ** 2 + (x_ref[s, 1] - tip[s, 1]) ** 2 + (x_ref[s, 2] - tip[s, 2]) ** 2
-        max_sq[s] = max(max_sq[s], sq)
-        sum_sq[s] += sq
-        power, past_limit = 0.0, False  # [W]; whether step k-1 ended beyond a current limit
-        for a in range(current.shape[1]):
-            i = _applied(current[s, a], i_max[a])
-            past_limit |= abs(current[s, a]) > i_max[a] * (1.0 + _PAST_LIMIT)
-            peak_i[s, a] = max(peak_i[s, a], abs(i))
-            power += u_prev[s, a] * i
-        if ks >= 1:
-            power_sum[s] += power
-            saturated_steps[s] += past_limit and not flagged_prev[s]  # step k-1, unless already counted
-        if ks < kk:
-            any_saturated = False
-            for a in range(torque.shape[1]):
-                peak_tau[s, a] = max(peak_tau[s, a], abs(torque[s, a]))
-                peak_u[s, a] = max(peak_u[s, a], abs(voltage[s, a]))
-                any_saturated |= saturated[s, a]
-            saturated_steps[s] += any_saturated
-            flagged_prev[s] = any_saturated
-        else:
-            for d in range(q.shape[1]):
-                q_final[s, d] = q[s, d]
-
-
 def add_energy(energy_j: NDArray, h_s: float, voltage_v: NDArray, state: State, current_limit_a: NDArray) -> None:
     """``energy_j += h u . i`` for each simulation (in place): the electrical energy of one step, with
     ``voltage_v`` u the voltages applied in it and i the applied current at its end (``state``'s current
-    clipped to ``current_limit_a``, the one that flowed during it), as in the electrical energy above [J]."""
-    _add_energy(energy_j, h_s, voltage_v, state.buffer, state.layout.offsets(state.batch_size).current_a,
-                current_limit_a)
-
-
-@kernel
-def _add_energy(energy, h, voltage, buffer, current_at, i_max):
-    n = voltage.shape[1]
-    for s in range(energy.shape[0]):
-        power = 0.0  # [W]
-        for a in range(n):
-            power += voltage[s, a] * _applied(buffer[current_at + s * n + a], i_max[a])
-        energy[s] += h * power
+    clipped to ``current_limit_a``, the one that flowed during it), as in the electrical energy above [J].
+    ``energy_j`` must be a C-ordered float64 array (written in place)."""
+    _metrics.add_energy(energy_j, h_s, np.ascontiguousarray(voltage_v, dtype=np.float64), state.buffer,
+                        state.layout.offsets(state.batch_size).current_a, current_limit_a)
 
 
 class MetricsSink:
@@ -174,11 +121,16 @@ class MetricsSink:
     def add(self, k: NDArray, x_ref: NDArray, tip: NDArray, current: NDArray, q: NDArray, torque: NDArray,
             voltage: NDArray, saturated: NDArray, diverged: NDArray | None = None) -> None:
         """Add one sample of every simulation (arrays ``(B, ...)``; ``k`` ``(B,)`` int; ``current`` the winding
-        currents, clipped here to the limit; ``diverged`` the rollout's flags, default none)."""
-        _accumulate(k, self.n_steps, x_ref, tip, current, self.current_limit_a, q, torque, voltage, saturated,
-                    self._u_prev, self._fine if diverged is None else diverged, self.max_sq, self.sum_sq,
-                    self.power_sum, self.peak_tau, self.peak_u, self.peak_i, self.saturated, self.q_final,
-                    self.diverged, self._flagged_prev)
+        currents, clipped here to the limit; ``diverged`` the rollout's flags, default none). Any layout is
+        taken (a batch's reference rows may be broadcast views); the kernel reads C-ordered copies."""
+        k, saturated = np.ascontiguousarray(k, dtype=np.int64), np.ascontiguousarray(saturated, dtype=bool)
+        x_ref, tip, current, q, torque, voltage = (np.ascontiguousarray(a, dtype=np.float64)
+                                                   for a in (x_ref, tip, current, q, torque, voltage))
+        diverged = self._fine if diverged is None else np.ascontiguousarray(diverged, dtype=bool)
+        _metrics.accumulate(k, self.n_steps, x_ref, tip, current, self.current_limit_a, q, torque, voltage, saturated,
+                            self._u_prev, diverged, self.max_sq, self.sum_sq, self.power_sum, self.peak_tau,
+                            self.peak_u, self.peak_i, self.saturated, self.q_final, self.diverged,
+                            self._flagged_prev, _PAST_LIMIT)
         self._u_prev = voltage
 
     def __call__(self, record) -> None:

@@ -32,11 +32,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.controllers.base import ControlResult, Reference
-from arm4dof.controllers.jit import kernel
 from arm4dof.controllers.state import State
 
 from arm4dof.errors import UsageError
 
+from . import _rollout  # compiled at install: envs/core/_rollout.pyx
 from .stepper import Stepper
 from .task import StartNoise
 
@@ -140,8 +140,9 @@ class Rollout:
         """Which of MuJoCo's warnings each simulation (of ``active``, default all) raised since the last
         call or its start, those a divergence reset cleared included: ``(B, mjNWARNING)`` bool, or
         None if none was."""
-        raised, any_raised = _raised(self.stepper.warnings, self._warnings_reset, self._warnings_seen,
-                                     self._everyone if active is None else active)
+        now = np.ascontiguousarray(self.stepper.warnings, dtype=np.int64)  # MuJoCo's int counters, maybe strided
+        raised, any_raised = _rollout.raised(now, self._warnings_reset, self._warnings_seen,
+                                             self._everyone if active is None else active)
         return raised if any_raised else None
 
     def _divergence_warning_total(self) -> int:
@@ -192,10 +193,10 @@ class Rollout:
         """One timestep of the simulations in ``active`` (default all)."""
         failed = self.stepper.step(active)
         if active is None:
-            _tick(self.step_count, self.clock_s, self.task.timestep_s, self._everyone)
+            _rollout.tick(self.step_count, self.clock_s, self.task.timestep_s, self._everyone)
             self._sync_k = None if self._sync_k is None else self._sync_k + 1
         else:
-            _tick(self.step_count, self.clock_s, self.task.timestep_s, active)
+            _rollout.tick(self.step_count, self.clock_s, self.task.timestep_s, active)
             self._sync_k = None
         if failed is not None:
             self._flag(failed)
@@ -222,30 +223,6 @@ class Rollout:
             self.advance()
         with guard:
             self.control()
-
-
-@kernel
-def _tick(step_count, clock_s, h, active):
-    """k += 1 and t += h (summed as MuJoCo sums its time) for the simulations in ``active`` (in place)."""
-    for s in range(step_count.shape[0]):
-        if active[s]:
-            step_count[s] += 1
-            clock_s[s] += h
-
-
-@kernel
-def _raised(now, reset, seen, active):
-    """Per warning of the ``active`` simulations, whether ``now + reset`` passed ``seen`` (then ``seen``
-    takes it, in place), and whether any did."""
-    out, found = np.zeros(seen.shape, dtype=np.bool_), False
-    for s in range(seen.shape[0]):
-        if active[s]:
-            for w in range(seen.shape[1]):
-                total = now[s, w] + reset[s, w]
-                out[s, w] = total > seen[s, w]
-                seen[s, w] = total
-                found |= out[s, w]
-    return out, found
 
 
 def _check_pairing(stepper: Stepper, task, seeds, rngs) -> None:

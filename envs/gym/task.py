@@ -17,11 +17,12 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.base import Reference
-from arm4dof.controllers.jit import kernel
 from arm4dof.controllers.layout import StateLayout
 from arm4dof.controllers.state import State
 from arm4dof.envs.core.task import MAX_STEPS
 from arm4dof.errors import UsageError
+
+from . import _task  # compiled at install: envs/gym/_task.pyx
 
 __all__ = ["RESET_OPTIONS", "WARNING_NAMES", "Episode", "RewardWeights", "check_weight", "observation_space",
            "observation_slices", "plan_episode", "reset_options", "Scoring", "INFO_KEYS", "OBSERVED_STATE"]
@@ -131,32 +132,12 @@ class Scoring:
                  ) -> tuple[NDArray, NDArray, NDArray]:
         """``(observation (B, D), reward (B,), info table (B, len(INFO_KEYS)))`` (the reward is a view of
         the table's last column, past the info keys)."""
-        obs, table = _score(state.buffer, self._plan(state.batch_size), ref.x_m, ref.xd_m_s, ref.xdd_m_s2, *self._starts,
-                      energy_j, voltage_v, *self._constants)
+        # C-ordered copies where needed: a batch's ctrl array is strided, a shared reach's rows broadcast
+        x, xd, xdd, energy, u = (np.ascontiguousarray(a, dtype=np.float64)
+                                 for a in (ref.x_m, ref.xd_m_s, ref.xdd_m_s2, energy_j, voltage_v))
+        obs, table = _task.score(state.buffer, self._plan(state.batch_size), x, xd, xdd, *self._starts, energy, u,
+                                 *self._constants)
         return obs, table[:, _REWARD], table
-
-
-@kernel
-def _score(buffer, plan, x, xd, xdd, tip, x_at, xd_at, xdd_at, size, energy, voltage, u_max, dt, w_x, w_e, w_u):
-    b = x.shape[0]
-    obs, table = np.empty((b, size)), np.empty((b, 7))
-    for s in range(b):
-        for row in range(plan.shape[0]):
-            at, n, start = plan[row, 0], plan[row, 1], plan[row, 2]
-            for j in range(n):
-                obs[s, start + j] = buffer[at + s * n + j]
-        sq, effort = 0.0, 0.0
-        for i in range(3):
-            obs[s, x_at + i], obs[s, xd_at + i], obs[s, xdd_at + i] = x[s, i], xd[s, i], xdd[s, i]
-            d = x[s, i] - obs[s, tip + i]
-            sq += d * d
-        for a in range(voltage.shape[1]):
-            effort += (voltage[s, a] / u_max[a]) ** 2
-        error = np.sqrt(sq)
-        r_x, r_e, r_u = -w_x * error, -w_e * energy[s], -w_u * effort
-        table[s, 0], table[s, 1], table[s, 2], table[s, 3] = error, r_x, r_e, r_u
-        table[s, 4], table[s, 5], table[s, 6] = energy[s] / dt, energy[s], r_x + r_e + r_u
-    return obs, table
 
 
 @dataclass(frozen=True)

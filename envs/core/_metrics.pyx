@@ -1,0 +1,139 @@
+"""Compiled kernels of :mod:`arm4dof.envs.core.metrics` (Cython, built at install; see setup.py).
+
+Each kernel loops over the simulations s of C-ordered arrays with a leading batch axis B and updates
+the sink's accumulators in place; every sum runs over the motors in order, so a simulation's metrics
+do not depend on the size of its batch.
+"""
+
+cimport numpy as cnp
+from libc.math cimport fabs
+
+from _arrays cimport dim, f64, f64_out, flags, flags_out, i64, i64_out
+
+cnp.import_array()
+
+
+cdef inline double _max(double acc, double v) noexcept nogil:
+    """Python's ``max(acc, v)``: ``v`` only if it is greater (a NaN ``v`` leaves ``acc``)."""
+    return v if v > acc else acc
+
+
+cdef inline double _min(double acc, double v) noexcept nogil:
+    """Python's ``min(acc, v)``: ``v`` only if it is smaller."""
+    return v if v < acc else acc
+
+
+cdef inline double _applied(double current_a, double limit_a) noexcept nogil:
+    """The current one motor applies [A]: its winding current clipped to +-i_max (NaN stays NaN), as
+    ``Robot.applied_currents`` gives it outside the kernels."""
+    return _min(_max(current_a, -limit_a), limit_a)
+
+
+cdef inline double _tip_error_sq(const double* x_ref, const double* tip) noexcept nogil:
+    """``|x_ref - x|^2`` of one sample [m^2], summed over x, y, z in order."""
+    cdef double dx = x_ref[0] - tip[0], dy = x_ref[1] - tip[1], dz = x_ref[2] - tip[2]
+    return dx * dx + dy * dy + dz * dz
+
+
+cdef inline double _sample_currents(const double* current, const double* i_max, const double* u_prev, double* peak_i,
+                                    Py_ssize_t n, double past_limit, bint* beyond) noexcept nogil:
+    """One simulation's power ``u(k-1) . i(k)`` [W] with i the applied currents; ``peak_i`` takes their
+    magnitudes; ``beyond``: whether a winding current lay past its limit by more than ``past_limit``."""
+    cdef double power = 0.0, i
+    cdef bint past = False
+    cdef Py_ssize_t a
+    for a in range(n):
+        i = _applied(current[a], i_max[a])
+        past = past | (fabs(current[a]) > i_max[a] * (1.0 + past_limit))
+        peak_i[a] = _max(peak_i[a], fabs(i))
+        power += u_prev[a] * i
+    beyond[0] = past
+    return power
+
+
+cdef inline bint _step_commands(const double* torque, const double* voltage, const cnp.npy_bool* saturated,
+                                double* peak_tau, double* peak_u, Py_ssize_t n) noexcept nogil:
+    """``peak_tau`` and ``peak_u`` take one simulation's command; whether any motor saturated in it."""
+    cdef bint any_saturated = False
+    cdef Py_ssize_t a
+    for a in range(n):
+        peak_tau[a] = _max(peak_tau[a], fabs(torque[a]))
+        peak_u[a] = _max(peak_u[a], fabs(voltage[a]))
+        any_saturated = any_saturated | saturated[a]
+    return any_saturated
+
+
+def accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, saturated, u_prev, diverged, max_sq,
+               sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run, flagged_prev,
+               double past_limit):
+    """Add sample k of each simulation still inside its run (in place; see :mod:`arm4dof.envs.core.metrics`).
+
+    ``k``, ``n_steps`` and ``saturated_steps`` ``(B,)`` int64; ``diverged``, ``diverged_in_run`` and
+    ``flagged_prev`` ``(B,)`` bool; ``saturated`` ``(B, n)`` bool; the rest float64, ``(B, 3)`` positions,
+    ``(B, n)`` per motor or joint, ``(n,)`` ``i_max`` and ``(B,)`` sums.
+    """
+    cdef const cnp.int64_t* kp = i64(k, 1, "k")
+    cdef const cnp.int64_t* kkp = i64(n_steps, 1, "n_steps")
+    cdef const double* xp = f64(x_ref, 2, "x_ref")
+    cdef const double* tp = f64(tip, 2, "tip")
+    cdef const double* cp = f64(current, 2, "current")
+    cdef const double* ip = f64(i_max, 1, "i_max")
+    cdef const double* qp = f64(q, 2, "q")
+    cdef const double* taup = f64(torque, 2, "torque")
+    cdef const double* up = f64(voltage, 2, "voltage")
+    cdef const cnp.npy_bool* satp = flags(saturated, 2, "saturated")
+    cdef const double* upp = f64(u_prev, 2, "u_prev")
+    cdef const cnp.npy_bool* divp = flags(diverged, 1, "diverged")
+    cdef double* maxp = f64_out(max_sq, 1, "max_sq")
+    cdef double* sump = f64_out(sum_sq, 1, "sum_sq")
+    cdef double* powp = f64_out(power_sum, 1, "power_sum")
+    cdef double* ptp = f64_out(peak_tau, 2, "peak_tau")
+    cdef double* pup = f64_out(peak_u, 2, "peak_u")
+    cdef double* pip = f64_out(peak_i, 2, "peak_i")
+    cdef cnp.int64_t* ssp = i64_out(saturated_steps, 1, "saturated_steps")
+    cdef double* qfp = f64_out(q_final, 2, "q_final")
+    cdef cnp.npy_bool* dirp = flags_out(diverged_in_run, 1, "diverged_in_run")
+    cdef cnp.npy_bool* fpp = flags_out(flagged_prev, 1, "flagged_prev")
+    cdef Py_ssize_t b = dim(n_steps, 0), nc = dim(current, 1), nt = dim(torque, 1), nq = dim(q, 1), s, d
+    cdef double sq, power
+    cdef bint beyond, any_saturated
+    cdef cnp.int64_t ks, kk
+    for s in range(b):
+        ks, kk = kp[s], kkp[s]
+        if ks > kk or dirp[s]:
+            continue
+        if divp[s]:
+            dirp[s] = True
+            continue
+        sq = _tip_error_sq(xp + s * dim(x_ref, 1), tp + s * dim(tip, 1))
+        maxp[s] = _max(maxp[s], sq)
+        sump[s] += sq
+        power = _sample_currents(cp + s * nc, ip, upp + s * dim(u_prev, 1), pip + s * dim(peak_i, 1), nc,
+                                 past_limit, &beyond)
+        if ks >= 1:  # step k-1 ended here: its energy, and its saturation unless the policy's flag counted it
+            powp[s] += power
+            ssp[s] += beyond and not fpp[s]
+        if ks < kk:
+            any_saturated = _step_commands(taup + s * nt, up + s * dim(voltage, 1), satp + s * dim(saturated, 1),
+                                           ptp + s * dim(peak_tau, 1), pup + s * dim(peak_u, 1), nt)
+            ssp[s] += any_saturated
+            fpp[s] = any_saturated
+        else:
+            for d in range(nq):
+                qfp[s * dim(q_final, 1) + d] = qp[s * nq + d]
+
+
+def add_energy(energy, double h, voltage, buffer, cnp.int64_t current_at, i_max):
+    """``energy[s] += h sum_a u[s, a] i[s, a]`` (in place), i the winding currents read from the state's
+    ``buffer`` at ``current_at + s n + a`` (n the motors of ``voltage``) clipped to ``i_max`` [J]."""
+    cdef double* ep = f64_out(energy, 1, "energy")
+    cdef const double* up = f64(voltage, 2, "voltage")
+    cdef const double* bp = f64(buffer, 1, "buffer")
+    cdef const double* ip = f64(i_max, 1, "i_max")
+    cdef Py_ssize_t b = dim(energy, 0), n = dim(voltage, 1), s, a
+    cdef double power
+    for s in range(b):
+        power = 0.0  # [W]
+        for a in range(n):
+            power += up[s * n + a] * _applied(bp[current_at + s * n + a], ip[a])
+        ep[s] += h * power

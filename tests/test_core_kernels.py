@@ -1,0 +1,62 @@
+"""The compiled kernels of the simulation core and the environments' scoring, at their Python wrappers.
+
+A kernel reads C-ordered arrays through raw pointers; the wrappers hand it what the rollout produces,
+whatever its layout: a chunk of runs of one reach gets broadcast reference rows, a batch's ctrl and
+warning counters are strided views. A wrong array at a kernel itself is a TypeError naming it (a
+campaign chunk whose batch raised was simulated again run by run, which hid the first such case).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from arm4dof.envs.core import _metrics, _rollout
+from arm4dof.envs.core.metrics import MetricsSink
+from arm4dof.experiments.campaign import batch_runner
+from arm4dof.experiments.campaign.runspec import RunSpec
+
+
+def _sink_metrics(strided: bool) -> list[dict]:
+    """Metrics of 3 samples of 2 simulations, their reference rows broadcast and the voltages strided or not."""
+    sink = MetricsSink([2, 2], 1e-3, n_joints=2, n_motors=2, current_limit_a=[4.0, 4.0])
+    rng = np.random.default_rng(3)
+    for k in range(3):
+        x_ref = np.broadcast_to(rng.normal(size=3), (2, 3))
+        tip, current, q, torque = rng.normal(size=(2, 3)), 3 * rng.normal(size=(2, 2)), rng.normal(size=(2, 2)), \
+            rng.normal(size=(2, 2))
+        voltage = rng.normal(size=(2, 2, 2))[:, :, 0]
+        saturated = np.zeros((2, 2), dtype=bool)
+        if not strided:
+            x_ref, voltage = x_ref.copy(), voltage.copy()
+        sink.add(np.full(2, k), x_ref, tip, current, q, torque, voltage, saturated)
+    return sink.metrics()
+
+
+def test_the_sink_takes_broadcast_and_strided_arrays_with_the_same_bits() -> None:
+    assert _sink_metrics(strided=True) == _sink_metrics(strided=False)
+
+
+def test_a_chunk_of_one_reach_runs_as_one_batch(monkeypatch) -> None:
+    """Two runs of one reach share broadcast reference rows; the chunk must not fall back to runs alone."""
+    batches = []
+    original = batch_runner._rollout
+    monkeypatch.setattr(batch_runner, "_rollout", lambda model, robot, runs, *a: batches.append(len(runs)) or
+                        original(model, robot, runs, *a))
+    run = RunSpec(run_id="a", controller="velocity", duration_s=0.003, mcap=False)
+    rows = batch_runner.run_chunk([run, dataclasses.replace(run, run_id="b")], nthread=1, split=False)
+    assert [r["status"] for r in rows] == ["ok", "ok"] and batches == [2]
+    assert rows[0]["max_tip_error_m"] == rows[1]["max_tip_error_m"]
+
+
+def test_a_kernel_names_the_argument_of_the_wrong_kind() -> None:
+    with pytest.raises(TypeError, match="step_count"):
+        _rollout.tick(np.zeros(2), np.zeros(2), 1e-3, np.ones(2, dtype=bool))
+    with pytest.raises(TypeError, match="clock_s must be writeable"):
+        clock = np.zeros(2)
+        clock.flags.writeable = False
+        _rollout.tick(np.zeros(2, dtype=np.int64), clock, 1e-3, np.ones(2, dtype=bool))
+    with pytest.raises(TypeError, match="buffer"):
+        _metrics.add_energy(np.zeros(1), 1e-3, np.zeros((1, 2)), np.zeros((3, 2)), 0, np.ones(2))
