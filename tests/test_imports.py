@@ -1,8 +1,9 @@
 """The package's import structure, read from the source with ``ast`` (nothing is imported).
 
-Every ``.py`` file of ``arm4dof`` (the repository root and its package folders) is parsed;
-each import statement, wherever it sits (module level, inside a function, under
-``if TYPE_CHECKING:``), becomes an edge A -> B to the module B it names:
+Every ``.py`` file of ``arm4dof`` (the repository root and its package folders) is parsed
+(a compiled kernel module, ``_name.pyx``, is a module that imports nothing); each import
+statement, wherever it sits (module level, inside a function, under ``if TYPE_CHECKING:``),
+becomes an edge A -> B to the module B it names:
 
     import arm4dof.x.y             -> arm4dof.x.y
     from arm4dof.x import y        -> arm4dof.x.y if that is a module, else arm4dof.x
@@ -38,7 +39,7 @@ def _module_files() -> dict[str, Path]:
         if path.name != "__init__.py":
             files[f"{PACKAGE}.{path.stem}"] = path
     for sub in SUBPACKAGES:
-        for path in sorted((ROOT / sub).rglob("*.py")):
+        for path in sorted([*(ROOT / sub).rglob("*.py"), *(ROOT / sub).rglob("*.pyx")]):
             parts = path.relative_to(ROOT).with_suffix("").parts
             if any(not (ROOT.joinpath(*parts[:i]) / "__init__.py").exists() for i in range(1, len(parts))):
                 continue  # not inside a package
@@ -79,6 +80,8 @@ def _graph() -> tuple[dict[str, set[str]], dict[str, set[str]]]:
     edges: dict[str, set[str]] = {m: set() for m in MODULES}
     external: dict[str, set[str]] = {m: set() for m in MODULES}
     for module, path in MODULES.items():
+        if path.suffix == ".pyx":
+            continue  # a compiled kernel module: a leaf (its cimports are C declarations)
         for name in _imported(module, ast.parse(path.read_text(), str(path))):
             if name == PACKAGE or name.startswith(PACKAGE + "."):
                 target = name
