@@ -1,8 +1,9 @@
 """The package's import structure, read from the source with ``ast`` (nothing is imported).
 
-Every ``.py`` file of ``arm4dof`` (the repository root and its package folders) is parsed;
-each import statement, wherever it sits (module level, inside a function, under
-``if TYPE_CHECKING:``), becomes an edge A -> B to the module B it names:
+Every ``.py`` file of ``arm4dof`` (the repository root and its package folders) is parsed
+(a compiled kernel module, ``_name.pyx``, is a module that imports nothing); each import
+statement, wherever it sits (module level, inside a function, under ``if TYPE_CHECKING:``),
+becomes an edge A -> B to the module B it names:
 
     import arm4dof.x.y             -> arm4dof.x.y
     from arm4dof.x import y        -> arm4dof.x.y if that is a module, else arm4dof.x
