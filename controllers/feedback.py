@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit import kernel
+from . import _feedback  # compiled at install: controllers/_feedback.pyx
 from .motor import command
 from .reference import Reference
 from .robot import Robot
@@ -34,22 +34,10 @@ def task_commands(state: State, ref: Reference, timestep_s: float, *, kx: float 
     with the lagged reference velocity of :meth:`Reference.lagged_velocity`. The velocity
     criteria use (k_x, k_d = k_x, k_p = 0), the acceleration-level ones (k_d, k_p).
     """
-    return _task_commands(ref.x_m, ref.xd_m_s, ref.xdd_m_s2, state.tip_m, state.tip_velocity_m_s,
-                          0.5 * timestep_s, kx, kd, kp)
-
-
-@kernel
-def _task_commands(x_ref, xd_ref, xdd_ref, x, xd, half_h, kx, kd, kp):
-    """:func:`task_commands` on the arrays, with ``half_h`` = h / 2 [s]."""
-    b = x.shape[0]
-    xd_cmd, xdd_cmd = np.empty((b, 3)), np.empty((b, 3))
-    for s in range(b):
-        for i in range(3):
-            lagged = xd_ref[s, i] - half_h * xdd_ref[s, i]
-            error = x_ref[s, i] - x[s, i]
-            xd_cmd[s, i] = lagged + kx * error
-            xdd_cmd[s, i] = xdd_ref[s, i] + kd * (lagged - xd[s, i]) + kp * error
-    return xd_cmd, xdd_cmd
+    c = np.ascontiguousarray  # the compiled kernel reads C-ordered float64 (a broadcast reference is copied)
+    return _feedback.task_commands(c(ref.x_m, dtype=np.float64), c(ref.xd_m_s, dtype=np.float64),
+                                   c(ref.xdd_m_s2, dtype=np.float64), c(state.tip_m, dtype=np.float64),
+                                   c(state.tip_velocity_m_s, dtype=np.float64), 0.5 * timestep_s, kx, kd, kp)
 
 
 def inverse_dynamics(robot: Robot, state: State, qdd: NDArray) -> NDArray:

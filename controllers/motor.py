@@ -23,11 +23,11 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit import kernel
+from . import _motor  # compiled at install: controllers/_motor.pyx
 from .robot import Robot
 from .state import State
 
-__all__ = ["MotorCommand", "NO_ARRAY", "StepCommand", "command", "torque_to_voltage", "voltage_to_torque", "writeable_c"]
+__all__ = ["MotorCommand", "NO_ARRAY", "StepCommand", "command", "torque_to_voltage", "voltage_to_torque"]
 
 
 @dataclass(slots=True)  # built every step: a slotted record, read-only by convention
@@ -63,20 +63,12 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
     Returns:
         The clipped voltages, the torque they will actually produce and saturation flags.
     """
-    cmd = command(robot, state, torque_nm=writeable_c(torque_nm))
+    cmd = command(robot, state, torque_nm=np.ascontiguousarray(torque_nm, dtype=np.float64))
     return MotorCommand(voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, saturated=cmd.saturated)
 
 
 #: The placeholder of an array a :func:`command` does not use (no rows).
 NO_ARRAY = np.empty((0, 0))
-
-
-def writeable_c(a: NDArray) -> NDArray:
-    """``a`` if it is a C-ordered, writeable float64 array, else such a copy: what the kernels here are
-    compiled for (numba compiles a kernel again for each other layout, dtype or read-only flag)."""
-    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
-        return a
-    return np.array(a, dtype=np.float64, order="C")
 
 
 class StepCommand(NamedTuple):
@@ -106,46 +98,13 @@ def command(robot: Robot, state: State, *, qdd_r: NDArray = NO_ARRAY, qd_r: NDAr
         qdd* = qdd_r + k_v (qd_r - qd) + k_q (q_r - q),   Q_u = (M + h D) qdd* + qfrc_bias - qfrc_passive
         u = R (tau / (N K) - (1 - E) i) / E + K N qd     (tau = Q_u clipped to the current limit)
 
-    Arrays ``(B, n)`` float64, C-ordered and writeable (one compiled version of the kernel); an
-    array not used is :data:`NO_ARRAY`. ``qdd_rad_s2`` has no rows when ``torque_nm`` is given (and
-    ``torque_cmd_nm`` is ``torque_nm``), the motor fields none when not ``invert``.
+    Arrays ``(B, n)`` float64 and C-ordered (the compiled kernel, ``controllers/_motor.pyx``, reads
+    them so and raises TypeError naming one that is not); an array not used is :data:`NO_ARRAY`.
+    ``qdd_rad_s2`` has no rows when ``torque_nm`` is given (and ``torque_cmd_nm`` is ``torque_nm``),
+    the motor fields none when not ``invert``.
     """
-    return StepCommand(*_command(state.buffer, state.layout.offsets(state.batch_size), robot.h_damping, qdd_r,
-                                 qd_r, q_r, kv, kq, torque_nm, bool(invert), robot.act_dof, robot.motor_constants))
-
-
-@kernel
-def _command(buffer, at, h_damping, qdd_r, qd_r, q_r, kv, kq, torque_in, invert, act_dof, motors):
-    """:func:`command` on a state buffer (fields at the :class:`~arm4dof.controllers.layout.Offsets`
-    ``at``); motor a drives dof ``act_dof[a]``, ``motors`` holds the robot's
-    :data:`~arm4dof.controllers.robot.MotorConstants` records."""
-    nv, n = h_damping.shape[0], act_dof.shape[0]
-    given = torque_in.shape[0] > 0
-    b = torque_in.shape[0] if given else qdd_r.shape[0]
-    qdd = np.empty((0 if given else b, nv))
-    torque = torque_in if given else np.empty((b, nv))
-    voltage, applied = np.empty((b if invert else 0, n)), np.empty((b if invert else 0, n))
-    saturated = np.empty((b if invert else 0, n), dtype=np.bool_)
-    for s in range(b):
-        if not given:
-            for i in range(nv):
-                qdd[s, i] = (qdd_r[s, i] + kv * (qd_r[s, i] - buffer[at.qd + s * nv + i])
-                             + kq * (q_r[s, i] - buffer[at.q + s * nv + i]))
-            for i in range(nv):
-                acc = 0.0
-                for j in range(nv):
-                    acc += buffer[at.mass + (s * nv + i) * nv + j] * qdd[s, j]
-                torque[s, i] = (acc + h_damping[i] * qdd[s, i] + buffer[at.bias_nm + s * nv + i]
-                                - buffer[at.passive_nm + s * nv + i])
-        for a in range(n if invert else 0):
-            tau, qd, current = torque[s, act_dof[a]], buffer[at.qd + s * nv + act_dof[a]], buffer[at.current_a + s * n + a]
-            limit = motors[a].torque_limit_nm
-            tau_lim = min(max(tau, -limit), limit)
-            emf = motors[a].emf_v_per_rad_s * qd  # back-EMF K N qd (eq 11)
-            u = motors[a].volts_per_nm * tau_lim - motors[a].carry_ohm * current + emf
-            voltage[s, a], applied[s, a], u_clipped, _ = _apply(u, qd, current, motors, a)
-            saturated[s, a] = u_clipped or tau_lim != tau
-    return qdd, torque, voltage, applied, saturated
+    return StepCommand(*_motor.command(state.buffer, state.layout.offsets(state.batch_size), robot.h_damping, qdd_r,
+                                       qd_r, q_r, kv, kq, torque_nm, invert, robot.act_dof, robot.motor_constants))
 
 
 def voltage_to_torque(robot: Robot, state: State, voltage_v: NDArray) -> MotorCommand:
@@ -157,34 +116,7 @@ def voltage_to_torque(robot: Robot, state: State, voltage_v: NDArray) -> MotorCo
     voltage or torque.
     """
     at = state.layout.offsets(state.batch_size)
-    voltage, applied, saturated = _forward_motors(voltage_v, state.buffer, at.qd, at.current_a, robot.nv,
-                                                  robot.act_dof, robot.motor_constants)
+    voltage, applied, saturated = _motor.forward_motors(np.ascontiguousarray(voltage_v, dtype=np.float64),
+                                                        state.buffer, at.qd, at.current_a, robot.nv,
+                                                        robot.act_dof, robot.motor_constants)
     return MotorCommand(voltage_v=voltage, torque_nm=applied, saturated=saturated)
-
-
-@kernel
-def _forward_motors(u, buffer, qd_at, current_at, nv, act_dof, motors):
-    """Clipped voltages, applied torques and saturation flags for voltages ``u`` ``(B, n_act)``, the joint
-    speeds and currents read from a state buffer as in :func:`_invert_motors`."""
-    b, n = u.shape
-    voltage, applied = np.empty((b, n)), np.empty((b, n))
-    saturated = np.empty((b, n), dtype=np.bool_)
-    for s in range(b):
-        for a in range(n):
-            qd, current = buffer[qd_at + s * nv + act_dof[a]], buffer[current_at + s * n + a]
-            voltage[s, a], applied[s, a], u_clipped, tau_clipped = _apply(u[s, a], qd, current, motors, a)
-            saturated[s, a] = u_clipped or tau_clipped
-    return voltage, applied, saturated
-
-
-@kernel
-def _apply(u, qd, current, motors, a):
-    """One motor's step for voltage ``u`` at joint speed ``qd`` and current ``i``: the clipped voltage, the
-    joint torque it applies, and whether the voltage or the torque was clipped."""
-    limit = motors[a].torque_limit_nm
-    u_clip = min(max(u, motors[a].voltage_low_v), motors[a].voltage_high_v)
-    emf = motors[a].emf_v_per_rad_s * qd  # back-EMF K N qd (eq 11)
-    i_next = (u_clip - emf) * motors[a].amps_per_volt + motors[a].current_kept * current
-    tau = motors[a].nm_per_amp * i_next
-    applied = min(max(tau, -limit), limit)
-    return u_clip, applied, u_clip != u, applied != tau

@@ -35,8 +35,8 @@ __all__ = ["MotorConstants", "Robot"]
 #: Fields: ``torque_limit_nm`` N K i_max [N m]; ``volts_per_nm`` R / (N K E) [V/(N m)];
 #: ``carry_ohm`` R (1 - E) / E [Ohm]; ``emf_v_per_rad_s`` K N (eq 11); ``amps_per_volt`` E / R [A/V];
 #: ``current_kept`` 1 - E; ``nm_per_amp`` N K (eqs 10-11); ``voltage_low_v``, ``voltage_high_v`` the
-#: ``ctrlrange`` [V]. A structured array is one argument to a numba kernel, which reads a record's
-#: fields by name (``motors[a].torque_limit_nm``).
+#: ``ctrlrange`` [V]. The compiled kernels (``controllers/_motor.pyx``) take the structured array as one
+#: argument and read each record as a C struct of these fields (the dtype is checked at the call).
 MotorConstants = np.dtype([(name, np.float64) for name in (
     "torque_limit_nm", "volts_per_nm", "carry_ohm", "emf_v_per_rad_s", "amps_per_volt", "current_kept",
     "nm_per_amp", "voltage_low_v", "voltage_high_v")])

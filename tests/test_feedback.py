@@ -9,6 +9,7 @@ import pytest
 
 from arm4dof.controllers.reference import Reference
 from arm4dof.controllers.feedback import inverse_dynamics, task_commands
+from arm4dof.controllers import _motor
 from arm4dof.controllers.motor import command, torque_to_voltage
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
@@ -83,3 +84,23 @@ def test_one_pass_of_eq_53_and_the_inversion_is_the_two_steps_apart(robot, state
     bare = command(robot, state, qdd_r=qdd_r, qd_r=qd_r, q_r=q_r, kv=kv, kq=kq, invert=False)
     np.testing.assert_array_equal(bare.torque_cmd_nm, step.torque_cmd_nm)
     assert bare.voltage_v.shape[0] == bare.torque_nm.shape[0] == bare.saturated.shape[0] == 0
+
+
+def test_the_compiled_kernels_name_an_array_of_another_layout(robot, state):
+    """A kernel reads its arrays as C-ordered float64: another layout, dtype or motor record is a TypeError
+    naming the argument; the wrappers that take any array (task_commands, torque_to_voltage) copy it."""
+    qdd_r = np.zeros((robot.nv, B)).T  # Fortran-ordered
+    with pytest.raises(TypeError, match="qdd_r"):
+        command(robot, state, qdd_r=qdd_r, qd_r=state.qd, q_r=state.q)
+    with pytest.raises(TypeError, match="torque_in"):
+        command(robot, state, torque_nm=np.zeros((B, robot.nv), dtype=np.float32))
+    other = np.dtype([(name, np.float64) for name in reversed(robot.motor_constants.dtype.names)])
+    with pytest.raises(TypeError, match="motors"):
+        _motor.forward_motors(np.zeros((B, robot.gear.size)), state.buffer, 0, 0, robot.nv, robot.act_dof,
+                              np.zeros(robot.gear.size, dtype=other))
+    tau = np.random.default_rng(8).normal(size=(robot.nv, B)).T
+    np.testing.assert_array_equal(torque_to_voltage(robot, state, tau).voltage_v,
+                                  torque_to_voltage(robot, state, tau.copy()).voltage_v)
+    ref = Reference(*(np.broadcast_to(np.array([0.1, 0.2, 0.3]), (B, 3)) for _ in range(3)))
+    xd_cmd, _ = task_commands(state, ref, 0.002, kx=1.0)
+    np.testing.assert_allclose(xd_cmd, ref.xd_m_s - 0.001 * ref.xdd_m_s2 + (ref.x_m - state.tip_m), rtol=1e-15)

@@ -31,6 +31,7 @@ print(json.dumps(out))
 def test_every_kernel_a_run_of_each_criterion_calls_has_one_signature():
     out = subprocess.run([sys.executable, "-c", _SIGNATURES], check=True, capture_output=True, text=True).stdout
     compiled = json.loads(out.splitlines()[-1])
-    assert "arm4dof.controllers.motor:_command" in compiled  # the probe sees the kernels
+    # the probe sees the kernels: every run builds its states with this one (motor's are Cython now)
+    assert "arm4dof.controllers.state:_batch_state" in compiled
     many = {k: v for k, v in compiled.items() if len(v) > 1}
     assert not many, f"kernels compiled for more than one signature: {many}"
