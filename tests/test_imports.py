@@ -9,9 +9,6 @@ becomes an edge A -> B to the module B it names:
     from arm4dof.x import y        -> arm4dof.x.y if that is a module, else arm4dof.x
     from .y import z (in arm4dof.x.w) -> arm4dof.x.y.z or arm4dof.x.y, the same way
 
-A compiled kernel module (``_name.pyx`` beside ``name.py``, built at install) is a module of the
-graph with no imports of its own: its Cython source only cimports numpy and ``_arrays.pxd``.
-
 Only the module named counts: importing ``arm4dof.errors`` runs the root ``__init__`` first,
 but that is the import system loading a parent, not an import between modules, so no
 edge to parent packages is added. The checks:
