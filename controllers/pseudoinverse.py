@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _pinv  # compiled at install: controllers/_pinv.pyx
 from .errors import ControllerInputError, check_gain
-from .jit import kernel
 from .linalg import cho_inverse, cho_solve, cholesky, gram3_inverse, inverse_lower, outside_unit, right_mul, sym3_inverse
 
 __all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
@@ -66,6 +66,7 @@ class PinvSystem:
     """
 
     def __init__(self, jac: NDArray, weight: tuple[str, NDArray], threshold: float, max_damping: float) -> None:
+        jac = np.ascontiguousarray(jac, dtype=float)  # the compiled kernels read C-ordered float64
         b, m, n = jac.shape
         self.jac, self.weight = jac, weight
         self.a = self.right_winv(jac)
@@ -85,7 +86,7 @@ class PinvSystem:
             ratio = np.clip(sigma / threshold, 0.0, 1.0)
             self.damping[near] = (1.0 - ratio**2) * max_damping**2
             factor[1][near] = self._inner_factor(self.inner[near] + self.damping[near, None, None] * np.eye(m))[1]
-        self.factor = factor
+        self.factor = factor[0], np.ascontiguousarray(factor[1])  # inverse_lower's L^-1 is not C-ordered
 
     @staticmethod
     def _inner_factor(inner: NDArray) -> tuple[str, NDArray]:
@@ -125,54 +126,15 @@ class PinvSystem:
             rhs: b, ``(B, m)`` float.
             offset: Optional linear cost c, ``(B, n)`` float.
         """
-        winv_c = _NO_OFFSET if offset is None else self._winv(offset)
+        winv_c = _NO_OFFSET if offset is None else np.ascontiguousarray(self._winv(offset))
         kind, mat = self.factor
-        x, lam = _solve(self.a, self.jac, mat, kind == "lower_inverse", rhs, winv_c)
+        x, lam = _pinv.solve(self.a, self.jac, mat, kind == "lower_inverse", np.ascontiguousarray(rhs, dtype=float),
+                             winv_c)
         return PinvResult(x=x, damping=self.damping, multiplier=lam, inner=self.inner)
 
 
-#: ``winv_c`` of :func:`_solve` without a linear cost.
+#: ``winv_c`` of ``_pinv.solve`` without a linear cost: no rows.
 _NO_OFFSET = np.empty((0, 0))
-
-
-@kernel
-def _solve(a, jac, factor, lower, rhs, winv_c):
-    """``(x, lambda)`` of :meth:`PinvSystem.solve` for ``A = J W^-1``, the factor of the inner
-    matrix (its inverse, or ``L^-1`` when ``lower``) and ``W^-1 c`` (no rows: c = 0).
-
-        lambda = F (b + J W^-1 c),  F = inverse or L^-T L^-1,   x = A^T lambda - W^-1 c
-    """
-    b, m, n = a.shape
-    has_offset = winv_c.shape[0] > 0
-    x, lam = np.empty((b, n)), np.empty((b, m))
-    rhs_c, y = np.empty(m), np.empty(m)
-    for s in range(b):
-        for i in range(m):
-            rhs_c[i] = rhs[s, i]
-            if has_offset:
-                acc = 0.0
-                for k in range(n):
-                    acc += jac[s, i, k] * winv_c[s, k]
-                rhs_c[i] += acc
-        for i in range(m):
-            acc = 0.0
-            for k in range(m):
-                acc += factor[s, i, k] * rhs_c[k]
-            y[i] = acc
-        for i in range(m):
-            if lower:  # L^-T y
-                acc = 0.0
-                for k in range(m):
-                    acc += factor[s, k, i] * y[k]
-                lam[s, i] = acc
-            else:
-                lam[s, i] = y[i]
-        for j in range(n):
-            acc = 0.0
-            for i in range(m):
-                acc += a[s, i, j] * lam[s, i]
-            x[s, j] = acc - winv_c[s, j] if has_offset else acc
-    return x, lam
 
 
 class WeightedPinv:

@@ -88,9 +88,9 @@ class Robot:
         self.base_m, self.reach_m = self._workspace(model)
         self._reach_range: tuple[float, float] | None = None
         self.state_layout = layout_of(model.nv, self.gear.size)  #: Where a built State keeps its arrays.
-        #: What the state kernel needs of the robot, in its argument order.
-        self.state_indices = (self.dense_mass_index, self.qpos_index, self.act_index, self.site_id, self.site_root,
-                              self.site_dof_mask)
+        #: What the state kernel needs of the robot, in its argument order (its index arrays int64).
+        self.state_indices = (self.dense_mass_index, self.qpos_index, self.act_index.astype(np.int64), self.site_id,
+                              self.site_root, self.site_dof_mask)
 
     @staticmethod
     def _dof_chain(model: mujoco.MjModel, body: int) -> NDArray:

@@ -17,8 +17,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _state  # compiled at install: controllers/_state.pyx
 from .errors import ControllerInputError, check_finite
-from .jit import kernel
 from .layout import FIELD_NAMES, StateLayout, layout_of
 from .robot import Robot
 
@@ -29,76 +29,6 @@ BATCH_FIELDS = (
     "time", "qpos", "qvel", "act", "M", "qfrc_bias", "qfrc_passive",
     "cdof", "cdof_dot", "site_xpos", "subtree_com",
 )
-
-
-@kernel
-def _batch_state(time, qpos, qvel, act, rows, bias, passive, cdof, cdof_dot, site_xpos, subtree_com,
-                 dense_index, qpos_index, act_index, site, root, dof_mask, warnings, columns):
-    """Every :class:`State` array of a batch, in one pass over its simulations, as one flat buffer,
-    with its health: whether every q, qd and current is finite, and the sum of ``warnings[:, columns]``.
-
-        M[i, j]      = M_rows[dense_index[i n + j]] (0 outside the sparsity structure)
-        J^T row d    = cdof_lin[d] + cdof_ang[d] x o,                    o = p - subtree_com[root]
-        Jdot^T row d = cdof_dot_lin[d] + cdof_dot_ang[d] x o + cdof_ang[d] x (J qd)
-
-    The first arguments are the fields of :data:`BATCH_FIELDS`, in order (11 arrays as arguments
-    unbox faster than a tuple of them); ``act_index`` is -1 for a motor
-    without inductance (current 0). The buffer follows
-    :class:`~arm4dof.controllers.layout.StateLayout`.
-    """
-    b, n = qvel.shape
-    nnz, n_act = rows.shape[1], act_index.shape[0]
-    o_q = b
-    o_qd = o_q + b * n
-    o_i = o_qd + b * n
-    o_m = o_i + b * n_act
-    o_j = o_m + b * n * n
-    o_jd = o_j + b * 3 * n
-    o_bias = o_jd + b * 3 * n
-    o_pass = o_bias + b * n
-    o_tip = o_pass + b * n
-    o_v = o_tip + b * 3
-    out = np.empty(o_v + b * 3)
-    total = 0
-    for s in range(b):
-        for c in columns:
-            total += warnings[s, c]
-        out[s] = time[s]
-        for d in range(n):
-            out[o_q + s * n + d], out[o_qd + s * n + d] = qpos[s, qpos_index[d]], qvel[s, d]
-            out[o_bias + s * n + d], out[o_pass + s * n + d] = bias[s, d], passive[s, d]
-        for a in range(n_act):
-            out[o_i + s * n_act + a] = act[s, act_index[a]] if act_index[a] >= 0 else 0.0
-        for k in range(n * n):
-            out[o_m + s * n * n + k] = rows[s, dense_index[k]] if dense_index[k] < nnz else 0.0
-        p0, p1, p2 = site_xpos[s, site, 0], site_xpos[s, site, 1], site_xpos[s, site, 2]
-        o0, o1, o2 = p0 - subtree_com[s, root, 0], p1 - subtree_com[s, root, 1], p2 - subtree_com[s, root, 2]
-        v0 = v1 = v2 = 0.0
-        jb, jdb = o_j + s * 3 * n, o_jd + s * 3 * n
-        for d in range(n):
-            w0, w1, w2 = cdof[s, d, 0], cdof[s, d, 1], cdof[s, d, 2]
-            j0 = (cdof[s, d, 3] + (w1 * o2 - w2 * o1)) * dof_mask[d]
-            j1 = (cdof[s, d, 4] + (w2 * o0 - w0 * o2)) * dof_mask[d]
-            j2 = (cdof[s, d, 5] + (w0 * o1 - w1 * o0)) * dof_mask[d]
-            out[jb + d], out[jb + n + d], out[jb + 2 * n + d] = j0, j1, j2
-            qd = out[o_qd + s * n + d]
-            v0 += j0 * qd
-            v1 += j1 * qd
-            v2 += j2 * qd
-        for d in range(n):
-            w0, w1, w2 = cdof[s, d, 0], cdof[s, d, 1], cdof[s, d, 2]
-            a0, a1, a2 = cdof_dot[s, d, 0], cdof_dot[s, d, 1], cdof_dot[s, d, 2]
-            out[jdb + d] = (cdof_dot[s, d, 3] + (a1 * o2 - a2 * o1) + (w1 * v2 - w2 * v1)) * dof_mask[d]
-            out[jdb + n + d] = (cdof_dot[s, d, 4] + (a2 * o0 - a0 * o2) + (w2 * v0 - w0 * v2)) * dof_mask[d]
-            out[jdb + 2 * n + d] = (cdof_dot[s, d, 5] + (a0 * o1 - a1 * o0) + (w0 * v1 - w1 * v0)) * dof_mask[d]
-        out[o_tip + 3 * s], out[o_tip + 3 * s + 1], out[o_tip + 3 * s + 2] = p0, p1, p2
-        out[o_v + 3 * s], out[o_v + 3 * s + 1], out[o_v + 3 * s + 2] = v0, v1, v2
-    finite = True
-    for k in range(o_q, o_m):  # q, qd and the currents
-        finite &= np.isfinite(out[k])
-    return out, finite, total
-
-
 
 
 class State:
@@ -206,10 +136,17 @@ class State:
         """Build from ``{name: Batch.bind(name)}`` for every name in :data:`BATCH_FIELDS`, or from the
         tuple of those arrays in that order (a stepper keeps it, as its arrays are live).
 
-        Every array comes from one compiled pass over the batch (``_batch_state``), copied out
+        Every array comes from one compiled pass over the batch (``_state.batch_state``), copied out
         of the live fields into one new buffer: M from its sparse rows, J and Jdot from ``cdof``
         and ``cdof_dot`` about the tree's ``subtree_com``, as ``mj_jacSite`` and ``mj_jacDot``
-        compute them, and J qd beside them.
+        compute them, and J qd beside them:
+
+            M[i, j]      = M_rows[dense_index[i n + j]] (0 outside the sparsity structure)
+            J^T row d    = cdof_lin[d] + cdof_ang[d] x o,                    o = p - subtree_com[root]
+            Jdot^T row d = cdof_dot_lin[d] + cdof_dot_ang[d] x o + cdof_ang[d] x (J qd)
+
+        The fields are float64 arrays whose members ``a[s]`` are C-ordered (the batch axis may have
+        any stride, as a ``Batch``'s bound ``qpos`` has); another layout raises TypeError.
         """
         arrays = fields if isinstance(fields, tuple) else tuple(fields[name] for name in BATCH_FIELDS)
         b = arrays[2].shape[0]
@@ -220,8 +157,8 @@ class State:
                     ) -> tuple["State", bool, int]:
         """:meth:`from_batch` of the tuple, with the health of the same pass: ``(state, finite, total)``,
         whether every q, qd and current is finite and the sum of ``warnings[:, columns]`` (MuJoCo's
-        warning counters ``(B, mjNWARNING)`` and the columns that count)."""
-        buffer, finite, total = _batch_state(*arrays, *robot.state_indices, warnings, columns)
+        warning counters, int32 ``(B, mjNWARNING)`` at any strides, and the int64 columns that count)."""
+        buffer, finite, total = _state.batch_state(*arrays, *robot.state_indices, warnings, columns)
         return cls._of_buffer(buffer, robot.state_layout, arrays[2].shape[0]), finite, total
 
 

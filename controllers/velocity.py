@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import _velocity  # compiled at install: controllers/_velocity.pyx
 from .base import Controller, Resolution
 from .errors import check_gain
 from .feedback import task_commands
-from .jit import kernel
 from .linalg import half_quadratic
 from .reference import Reference
 from .robot import Robot
@@ -72,31 +72,10 @@ class VelocityController(Controller):
         system = self.pinv.prepare(state.jac, self.weight)  # one factorisation, two solves
         vel = system.solve(xd_cmd, offset=self.limit_cost(state, metric=self.weight))
         qd_r = vel.x
-        rhs, offset = _derivative_terms(xdd_cmd, state.jac_dot, qd_r, vel.multiplier)
+        # Eq 52's exact derivative: b = xdd* - Jdot qd_r and the cost c = -Jdot^T lambda, whose solve adds
+        # the null-space term (I - J+ J) W^-1 Jdot^T lambda.
+        rhs, offset = _velocity.derivative_terms(np.ascontiguousarray(xdd_cmd, dtype=float),
+                                                 np.ascontiguousarray(state.jac_dot, dtype=float), qd_r, vel.multiplier)
         acc = system.solve(rhs, offset=offset)
         return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=acc.x,
                           criterion=half_quadratic(qd_r, self.weight), damping=vel.damping, track_joint=True)
-
-
-@kernel
-def _derivative_terms(xdd_cmd, jac_dot, qd_r, multiplier):
-    """Right-hand side and linear cost of eq 52's exact derivative, ``(B, 3)`` and ``(B, n)``.
-
-        b = xdd* - Jdot qd_r,   c = -Jdot^T lambda
-
-    The offset c adds the null-space term (I - J+ J) W^-1 Jdot^T lambda.
-    """
-    bsz, m, n = jac_dot.shape
-    rhs, offset = np.empty((bsz, m)), np.empty((bsz, n))
-    for s in range(bsz):
-        for i in range(m):
-            acc = 0.0
-            for j in range(n):
-                acc += jac_dot[s, i, j] * qd_r[s, j]
-            rhs[s, i] = xdd_cmd[s, i] - acc
-        for j in range(n):
-            acc = 0.0
-            for i in range(m):
-                acc += jac_dot[s, i, j] * multiplier[s, i]
-            offset[s, j] = -acc
-    return rhs, offset

@@ -292,13 +292,13 @@ def test_forking_parent_warms_up_once_before_the_workers(tmp_path, monkeypatch) 
 def test_batch_runner_warm_up_compiles_the_kernels_once() -> None:
     """In a fresh interpreter, warm_up leaves the batch kernels compiled and steps nothing the second time."""
     code = """if True:
-        from arm4dof.controllers import state
+        from arm4dof.controllers import motor
         from arm4dof.experiments.campaign import batch_runner
         from arm4dof.experiments.campaign.runspec import RunSpec
         runs = [RunSpec(run_id="a", controller="velocity"), RunSpec(run_id="b", controller="geometric")]
-        before = len(state._batch_state.signatures)
+        before = len(motor._command.signatures)
         batch_runner.warm_up(runs)
-        after = len(state._batch_state.signatures)
+        after = len(motor._command.signatures)
         calls = []
         batch_runner.run_chunk = lambda *a, **k: calls.append(a)
         batch_runner.warm_up(runs)
