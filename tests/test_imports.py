@@ -8,7 +8,8 @@ each import statement, wherever it sits (module level, inside a function, under
     from arm4dof.x import y        -> arm4dof.x.y if that is a module, else arm4dof.x
     from .y import z (in arm4dof.x.w) -> arm4dof.x.y.z or arm4dof.x.y, the same way
 
-Only the module named counts: importing ``arm4dof.errors`` runs the root ``__init__`` first,
+A compiled kernel module (``_<name>.pyx``, built at install) is a module of the graph too, one that
+imports nothing of the package (its ``cimport`` lines are C declarations). Only the module named counts: importing ``arm4dof.errors`` runs the root ``__init__`` first,
 but that is the import system loading a parent, not an import between modules, so no
 edge to parent packages is added. The checks:
 
@@ -38,7 +39,7 @@ def _module_files() -> dict[str, Path]:
         if path.name != "__init__.py":
             files[f"{PACKAGE}.{path.stem}"] = path
     for sub in SUBPACKAGES:
-        for path in sorted((ROOT / sub).rglob("*.py")):
+        for path in sorted([*(ROOT / sub).rglob("*.py"), *(ROOT / sub).rglob("*.pyx")]):
             parts = path.relative_to(ROOT).with_suffix("").parts
             if any(not (ROOT.joinpath(*parts[:i]) / "__init__.py").exists() for i in range(1, len(parts))):
                 continue  # not inside a package
@@ -79,6 +80,8 @@ def _graph() -> tuple[dict[str, set[str]], dict[str, set[str]]]:
     edges: dict[str, set[str]] = {m: set() for m in MODULES}
     external: dict[str, set[str]] = {m: set() for m in MODULES}
     for module, path in MODULES.items():
+        if path.suffix == ".pyx":
+            continue  # compiled: no Python-level imports of the package
         for name in _imported(module, ast.parse(path.read_text(), str(path))):
             if name == PACKAGE or name.startswith(PACKAGE + "."):
                 target = name
@@ -167,6 +170,7 @@ def test_the_graph_sees_relative_function_level_and_type_checking_imports():
     assert "arm4dof.controllers.dynamics" in EDGES["arm4dof.controllers.weights"]  # inside a function
     assert "arm4dof.envs.gym.registration" in EDGES["arm4dof"]
     assert "arm4dof" not in EDGES["arm4dof.controllers.errors"]  # no edge to the parent package
+    assert EDGES["arm4dof.controllers.linalg"] == {"arm4dof.controllers._linalg"}  # from . import _linalg
 
 
 def test_cycle_finder_reports_a_cycle():
