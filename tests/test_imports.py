@@ -9,7 +9,8 @@ becomes an edge A -> B to the module B it names:
     from arm4dof.x import y        -> arm4dof.x.y if that is a module, else arm4dof.x
     from .y import z (in arm4dof.x.w) -> arm4dof.x.y.z or arm4dof.x.y, the same way
 
-Only the module named counts: importing ``arm4dof.errors`` runs the root ``__init__`` first,
+A compiled kernel module (``_<name>.pyx``, built at install) is a module of the graph too, one that
+imports nothing of the package (its ``cimport`` lines are C declarations). Only the module named counts: importing ``arm4dof.errors`` runs the root ``__init__`` first,
 but that is the import system loading a parent, not an import between modules, so no
 edge to parent packages is added. The checks:
 
