@@ -8,6 +8,7 @@ metadata is in ``pyproject.toml``.
 """
 
 import importlib.util
+import os
 from pathlib import Path
 
 import numpy
@@ -39,7 +40,11 @@ def kernel_extensions() -> list[Extension]:
             found.append(Extension("arm4dof." + ".".join(rel.with_suffix("").parts), [rel.as_posix()],
                                    include_dirs=[numpy.get_include(), str(ROOT / "controllers")],
                                    define_macros=macros))
-    return cythonize(found, compiler_directives=DIRECTIVES, include_path=[str(ROOT / "controllers")], quiet=True)
+    return cythonize(found, compiler_directives=DIRECTIVES, include_path=[str(ROOT / "controllers")], quiet=True,
+                     nthreads=_CPUS)
 
 
-setup(ext_modules=kernel_extensions())
+#: Modules translated and compiled side by side, one per CPU.
+_CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+setup(ext_modules=kernel_extensions(), options={"build_ext": {"parallel": _CPUS}})

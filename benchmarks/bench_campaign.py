@@ -20,8 +20,7 @@ timed with both weights, ``model`` and ``paper``, and the goal of issue 6 sectio
 least 70% of raw) is judged on it. Raw runs alternate with the cases (raw, case, raw, case,
 ..., raw), so machine noise hits them alike; the figures are medians over the repeats, and
 each ratio is the median of the per-repeat ratios to the mean of the two raw runs beside
-the case. The kernels are compiled or loaded first, once, and that time is printed apart:
-the first campaign of a process pays it, later ones do not. ``--single`` adds the
+the case. ``--single`` adds the
 single-simulation and per-sim batch µs/step table of ``bench_controllers.py``.
 """
 
@@ -40,7 +39,7 @@ from mujoco.batch import Batch
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
-from arm4dof.experiments.campaign.batch_runner import run_chunk, warm_up
+from arm4dof.experiments.campaign.batch_runner import run_chunk
 from arm4dof.experiments.campaign.driver import default_workers, run_campaign
 from arm4dof.experiments.campaign.runspec import RunSpec
 from arm4dof.experiments.campaign.spec import parse_spec
@@ -125,13 +124,6 @@ def measure(args: argparse.Namespace) -> dict[str, dict]:
     return out
 
 
-def time_warm_up(names: list[str] | None) -> float:
-    """Seconds for this process to compile or load the kernels of every case (once per process)."""
-    start = time.perf_counter()
-    warm_up([paper_spec(name, weights, 1, 2).runs[0] for name, weights in cases(names)])
-    return time.perf_counter() - start
-
-
 def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
     """The raw ceiling, the campaign per case with its ratio, and the verdict."""
     arm_steps = args.runs * args.steps
@@ -173,8 +165,6 @@ def main() -> int:
     args = parser.parse_args()
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}, python {platform.python_version()}, "
           f"{platform.machine()}; medians over {args.repeats} repeats")
-    print(f"kernels compiled or loaded once per process (numba; the first campaign pays it): "
-          f"{time_warm_up(args.controllers):.2f} s")
     print_table(args, measure(args))
     if args.single:
         from bench_controllers import main as controllers_main  # noqa: PLC0415

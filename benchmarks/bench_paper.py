@@ -3,8 +3,8 @@
     python benchmarks/bench_paper.py [--repeats 3] [--base-pkg DIR] [--no-video] [--workers N]
 
 Each repeat runs the command line ``python -m arm4dof.experiments paper --json`` in a fresh
-process into a temporary directory, after one untimed run (numba's kernels are then compiled
-and cached: warm). With ``--base-pkg DIR`` (a directory whose ``arm4dof`` is another checkout,
+process into a temporary directory, after one untimed run (what a first run leaves behind is
+then in place: warm). With ``--base-pkg DIR`` (a directory whose ``arm4dof`` is another checkout,
 say main before a change) its runs alternate with this checkout's, so that both see the same
 load of this shared machine. Prints the median and the spread of the wall times and the median
 CPU time (user + system, the workers' included: on an idle machine of C cores the wall time is

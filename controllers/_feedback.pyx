@@ -6,8 +6,10 @@ The tip feedback of every criterion, one batch member at a time over C-ordered `
 cimport numpy as cnp
 
 from _arrays cimport dim, empty_f64, f64
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 def task_commands(x_ref, xd_ref, xdd_ref, x, xd, double half_h, double kx, double kd, double kp):

@@ -10,8 +10,10 @@ cimport numpy as cnp
 from libc.math cimport fabs, isfinite, sqrt
 
 from _arrays cimport dim, empty_bool, empty_f64, f64, f64_out, flags
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 cdef inline double _max(double a, double b) noexcept nogil:

@@ -9,8 +9,10 @@ Every batch member is computed on its own, in the same order whatever B.
 cimport numpy as cnp
 
 from _arrays cimport dim, empty_bool, empty_f64, f64, f64_out, i64
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 ctypedef packed struct Motor:

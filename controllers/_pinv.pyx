@@ -7,8 +7,10 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 
 from _arrays cimport dim, empty_f64, f64
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 cdef inline void _multiplier_at(const double* jac, const double* factor, bint lower, const double* rhs,

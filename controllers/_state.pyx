@@ -10,8 +10,10 @@ cimport numpy as cnp
 from libc.math cimport isfinite
 
 from _arrays cimport dim, empty_f64, f64, i64
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 cdef inline const char* _members(object a, int ndim, str name, Py_ssize_t* step) except NULL:

@@ -7,8 +7,10 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 
 from _arrays cimport dim, empty_f64, f64
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 def derivative_terms(xdd_cmd, jac_dot, qd_r, multiplier):

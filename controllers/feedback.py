@@ -11,11 +11,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _feedback  # compiled at install: controllers/_feedback.pyx
+from .compiled import kernels
 from .motor import command
 from .reference import Reference
 from .robot import Robot
 from .state import State
+
+_feedback = kernels("controllers._feedback")  # controllers/_feedback.pyx, compiled at install
 
 __all__ = ["FEEDBACK_GAINS", "task_commands", "inverse_dynamics", "computed_torque"]
 

@@ -72,8 +72,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _limits  # compiled at install: controllers/_limits.pyx
+from .compiled import kernels
 from .errors import ControllerInputError, check_gain
+
+_limits = kernels("controllers._limits")  # controllers/_limits.pyx, compiled at install
 
 __all__ = ["ACCELERATION_LIMIT_GAIN_PER_S2", "D_MIN", "VELOCITY_LIMIT_GAIN_PER_S", "JointLimits", "add_cost", "braking_deceleration", "check_limit_options", "clamp_acceleration", "limit_cost",
            "limit_gradient", "limit_margin_rad"]

@@ -23,9 +23,11 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _motor  # compiled at install: controllers/_motor.pyx
+from .compiled import kernels
 from .robot import Robot
 from .state import State
+
+_motor = kernels("controllers._motor")  # controllers/_motor.pyx, compiled at install
 
 __all__ = ["MotorCommand", "NO_ARRAY", "StepCommand", "command", "torque_to_voltage", "voltage_to_torque"]
 

@@ -21,9 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _pinv  # compiled at install: controllers/_pinv.pyx
+from .compiled import kernels
 from .errors import ControllerInputError, check_gain
 from .linalg import cho_inverse, cho_solve, cholesky, gram3_inverse, inverse_lower, outside_unit, right_mul, sym3_inverse
+
+_pinv = kernels("controllers._pinv")  # controllers/_pinv.pyx, compiled at install
 
 __all__ = ["PinvResult", "PinvSystem", "WeightedPinv"]
 

@@ -17,10 +17,12 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _state  # compiled at install: controllers/_state.pyx
+from .compiled import kernels
 from .errors import ControllerInputError, check_finite
 from .layout import FIELD_NAMES, StateLayout, layout_of
 from .robot import Robot
+
+_state = kernels("controllers._state")  # controllers/_state.pyx, compiled at install
 
 __all__ = ["State", "BATCH_FIELDS", "check_state"]
 

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import _velocity  # compiled at install: controllers/_velocity.pyx
+from .compiled import kernels
 from .base import Controller, Resolution
 from .errors import check_gain
 from .feedback import task_commands
@@ -32,6 +32,8 @@ from .reference import Reference
 from .robot import Robot
 from .state import State
 from .weights import synergy_matrix, weight_vector
+
+_velocity = kernels("controllers._velocity")  # controllers/_velocity.pyx, compiled at install
 
 __all__ = ["VelocityController"]
 

@@ -24,8 +24,7 @@ from arm4dof.experiments import paper_outputs as outputs
 from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int
 from arm4dof.experiments.campaign.outdir import OutputLock
-from arm4dof.experiments.paper import (PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper,
-                                       warm_up)
+from arm4dof.experiments.paper import PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper
 from arm4dof.experiments.paper_pool import PaperPool
 
 __all__ = ["add_parser", "run"]
@@ -138,9 +137,6 @@ def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool) -> int:
     def done(phase: str) -> None:
         phases[phase] = time.perf_counter() - start
 
-    if pool.start_method == "fork":
-        warm_up(weights=args.weights, start=args.start)  # once here, not once per worker
-    done("warm_up")
     futures = submit_paper(pool, weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out,
                            image_hz=args.image_hz, start=args.start)  # first: forks before tqdm's thread
     other = pool.submit(check_run, other_weights(args.weights), args.horizon_s, args.start)

@@ -30,7 +30,7 @@ from arm4dof.experiments.paper_pool import PaperPool
 from arm4dof.experiments.reach import ReachRun, controller_options, run_reach
 
 __all__ = ["PAPER_CONTROLLERS", "PaperRun", "check_run", "other_weights", "paper_check", "paper_run", "run_paper",
-           "submit_paper", "warm_up"]
+           "submit_paper"]
 
 #: The four criteria of section 3, the extended-Jacobian variant and eq 64's regularised
 #: variant, in the paper's order.
@@ -115,14 +115,6 @@ def submit_paper(pool: PaperPool, *, weights: str = "model", horizon_s: float = 
     futures = {name: pool.submit(paper_run, name, weights=weights, horizon_s=horizon_s, mcap_dir=mcap_dir,
                                  image_hz=image_hz, start=start) for name in order}
     return {name: futures[name] for name in PAPER_CONTROLLERS}
-
-
-def warm_up(*, weights: str = "model", start: str = "consistent") -> None:
-    """Compile, or load from numba's cache, the kernels of every job of the paper run, here: two steps of
-    each criterion (the energy runs' eq 64 probe included). Workers forked afterwards inherit the
-    machine code, instead of each compiling (a fresh clone) or loading it again."""
-    for name in PAPER_CONTROLLERS:
-        paper_run(name, weights=weights, horizon_s=2e-3, mcap_dir=None, image_hz=0.0, start=start)
 
 
 def _check_weights(weights: str) -> None:

@@ -62,8 +62,7 @@ def default_workers() -> int:
 
     The load average is not consulted: it is a minute-long average that counts this command's own
     previous runs and workers, so on an idle machine it would make the next run serial. On a machine
-    that other work keeps busy, ``--workers 1`` spares the second worker's set-up (its GL contexts;
-    the kernels are inherited from the parent, :func:`~arm4dof.experiments.paper.warm_up`).
+    that other work keeps busy, ``--workers 1`` spares the second worker's set-up (its GL contexts).
     """
     from arm4dof.experiments.campaign.backends import usable_cpus
 

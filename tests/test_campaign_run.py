@@ -289,26 +289,6 @@ def test_forking_parent_warms_up_once_before_the_workers(tmp_path, monkeypatch) 
     assert int(pid) == os.getpid() and ids == [runs[0].run_id for _, runs in chunks]
 
 
-def test_batch_runner_warm_up_compiles_the_kernels_once() -> None:
-    """In a fresh interpreter, warm_up leaves the batch kernels compiled and steps nothing the second time."""
-    code = """if True:
-        from arm4dof.controllers import motor
-        from arm4dof.experiments.campaign import batch_runner
-        from arm4dof.experiments.campaign.runspec import RunSpec
-        runs = [RunSpec(run_id="a", controller="velocity"), RunSpec(run_id="b", controller="geometric")]
-        before = len(motor._command.signatures)
-        batch_runner.warm_up(runs)
-        after = len(motor._command.signatures)
-        calls = []
-        batch_runner.run_chunk = lambda *a, **k: calls.append(a)
-        batch_runner.warm_up(runs)
-        print(before, after, sorted(batch_runner._WARM), len(calls))
-    """
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["0", "1", "['geometric',", "'velocity']", "0"]
-
-
 def failing_runner(runs, *, nthread, mcap_dir=None):
     raise FloatingPointError("boom")
 

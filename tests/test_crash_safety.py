@@ -10,12 +10,11 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 
 from arm4dof.assets import load_model
-from arm4dof.interrupts import _NUMBA_DIR, in_numba, interrupt_cause
+from arm4dof.interrupts import interrupt_cause
 from arm4dof.envs.logs.mcap_io import check_mcap, decoded_messages, recover
 from arm4dof.envs.logs.recorder import Recorder, RecordingInterrupted
 
@@ -61,24 +60,20 @@ def test_signal_closes_the_file(tmp_path, sig):
     assert res.messages == sum(counts.values())
 
 
-def _frame_in(filename: str) -> SimpleNamespace:
-    return SimpleNamespace(f_code=SimpleNamespace(co_filename=filename))
-
-
-def test_a_signal_inside_a_kernel_call_waits_for_the_next_write(tmp_path):
-    """A kernel call runs numba's Python while it boxes its results, where a raised signal would
-    come out as SystemError: the recorder defers it, and raises it once the file is safe."""
-    inside, outside = _frame_in(str(Path(_NUMBA_DIR, "core", "serialize.py"))), _frame_in(__file__)
-    assert in_numba(inside) and not in_numba(outside) and not in_numba(None)
+def test_a_signal_during_a_write_waits_for_its_end(tmp_path):
+    """A signal while the recorder writes a sample is deferred, and raised once the file is safe;
+    anywhere else it is raised at once."""
     rec = Recorder(tmp_path / "run.mcap", load_model())
-    rec._on_signal(signal.SIGINT, inside)  # deferred: no exception here
+    rec._busy = True  # inside write_sample
+    rec._on_signal(signal.SIGINT, None)  # deferred: no exception here
+    rec._busy = False
     with pytest.raises(RecordingInterrupted):
         rec.close()  # the summary and footer are written first
     check_mcap(tmp_path / "run.mcap")
     other = Recorder(tmp_path / "other.mcap", load_model())
     try:
         with pytest.raises(RecordingInterrupted):  # anywhere else: at once
-            other._on_signal(signal.SIGTERM, outside)
+            other._on_signal(signal.SIGTERM, None)
     finally:
         other.close()
 

@@ -9,8 +9,7 @@ becomes an edge A -> B to the module B it names:
     from arm4dof.x import y        -> arm4dof.x.y if that is a module, else arm4dof.x
     from .y import z (in arm4dof.x.w) -> arm4dof.x.y.z or arm4dof.x.y, the same way
 
-A compiled kernel module (``_<name>.pyx``, built at install) is a module of the graph too, one that
-imports nothing of the package (its ``cimport`` lines are C declarations). Only the module named counts: importing ``arm4dof.errors`` runs the root ``__init__`` first,
+Only the module named counts: importing ``arm4dof.errors`` runs the root ``__init__`` first,
 but that is the import system loading a parent, not an import between modules, so no
 edge to parent packages is added. The checks:
 
@@ -171,7 +170,6 @@ def test_the_graph_sees_relative_function_level_and_type_checking_imports():
     assert "arm4dof.controllers.dynamics" in EDGES["arm4dof.controllers.weights"]  # inside a function
     assert "arm4dof.envs.gym.registration" in EDGES["arm4dof"]
     assert "arm4dof" not in EDGES["arm4dof.controllers.errors"]  # no edge to the parent package
-    assert EDGES["arm4dof.controllers.linalg"] == {"arm4dof.controllers._linalg"}  # from . import _linalg
 
 
 def test_cycle_finder_reports_a_cycle():

@@ -8,8 +8,10 @@ terms do not depend on the size of its batch.
 cimport numpy as cnp
 
 from _arrays cimport dim, f64, f64_out, flags, i64
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 cdef inline double _kinetic(const double* mass, Py_ssize_t row, const double* qd, Py_ssize_t n) noexcept nogil:

@@ -9,8 +9,10 @@ cimport numpy as cnp
 from libc.math cimport fabs
 
 from _arrays cimport dim, f64, f64_out, flags, flags_out, i64, i64_out
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 cdef inline double _max(double acc, double v) noexcept nogil:

@@ -6,8 +6,10 @@ Each kernel loops over the simulations s of C-ordered arrays with a leading batc
 cimport numpy as cnp
 
 from _arrays cimport dim, f64_out, flags, i64, i64_out
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
 def tick(step_count, clock_s, double h, active):

@@ -47,7 +47,9 @@ from numpy.typing import NDArray
 
 from arm4dof.controllers.robot import Robot
 
-from . import _energy  # compiled at install: envs/core/_energy.pyx
+from arm4dof.controllers.compiled import kernels
+
+_energy = kernels("envs.core._energy")  # envs/core/_energy.pyx, compiled at install
 
 __all__ = ["ENERGY_TERMS", "EnergyTerms", "potential_energy_j"]
 

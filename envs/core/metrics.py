@@ -50,8 +50,10 @@ from arm4dof.controllers.limits import limit_margin_rad
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 
-from . import _metrics  # compiled at install: envs/core/_metrics.pyx
+from arm4dof.controllers.compiled import kernels
 from .energy import EnergyTerms
+
+_metrics = kernels("envs.core._metrics")  # envs/core/_metrics.pyx, compiled at install
 
 __all__ = ["METRIC_KEYS", "MetricsSink", "add_energy"]
 

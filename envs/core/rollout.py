@@ -36,9 +36,11 @@ from arm4dof.controllers.state import State
 
 from arm4dof.errors import UsageError
 
-from . import _rollout  # compiled at install: envs/core/_rollout.pyx
+from arm4dof.controllers.compiled import kernels
 from .stepper import Stepper
 from .task import StartNoise
+
+_rollout = kernels("envs.core._rollout")  # envs/core/_rollout.pyx, compiled at install
 
 __all__ = ["DIVERGENCE_WARNINGS", "Policy", "Sink", "StepRecord", "Rollout"]
 

@@ -8,8 +8,10 @@ cimport numpy as cnp
 from libc.math cimport sqrt
 
 from _arrays cimport dim, empty_f64, f64, i64
+from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 cdef enum:
     _COLUMNS = 7  # of the score table: the six info keys, then the reward

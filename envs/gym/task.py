@@ -22,7 +22,9 @@ from arm4dof.controllers.state import State
 from arm4dof.envs.core.task import MAX_STEPS
 from arm4dof.errors import UsageError
 
-from . import _task  # compiled at install: envs/gym/_task.pyx
+from arm4dof.controllers.compiled import kernels
+
+_task = kernels("envs.gym._task")  # envs/gym/_task.pyx, compiled at install
 
 __all__ = ["RESET_OPTIONS", "WARNING_NAMES", "Episode", "RewardWeights", "check_weight", "observation_space",
            "observation_slices", "plan_episode", "reset_options", "Scoring", "INFO_KEYS", "OBSERVED_STATE"]

@@ -32,7 +32,6 @@ import mujoco
 import numpy as np
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
-from arm4dof.interrupts import in_numba
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending
@@ -196,11 +195,10 @@ class Recorder:
             signal.signal(signum, self._on_signal)
 
     def _on_signal(self, signum: int, frame: Any) -> None:
-        # Never unwind through the writer, nor through numba's runtime (an exception raised in a
-        # kernel call's Python becomes a SystemError): raise after the next write instead. Once
+        # Never unwind through the writer: raise after the next write instead. Once
         # one interrupt is on its way out, a second (a stopping pool's repeated SIGTERM) waits: it
         # must not cut short the unwinding before close() has restored the handlers.
-        if self._busy or self._raised or in_numba(frame):
+        if self._busy or self._raised:
             self._pending = signum
         else:
             self._raised = True

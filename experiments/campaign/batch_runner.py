@@ -47,7 +47,7 @@ from .outcome import failed_row, finished_row
 from .overlap import SWITCH_INTERVAL_S, drive, halves as _halves
 from .runspec import RunSpec
 
-__all__ = ["run_chunk", "warm_up", "scaled_model", "make_controller", "batch_options", "MIN_SPLIT_RUNS",
+__all__ = ["run_chunk", "scaled_model", "make_controller", "batch_options", "MIN_SPLIT_RUNS",
            "SWITCH_INTERVAL_S"]
 
 
@@ -234,27 +234,3 @@ def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpe
         else:
             rows += _simulate(model, robot, part, budget, split=True)
     return rows
-
-
-def warm_up(runs: list[RunSpec]) -> None:
-    """Compile, or load from numba's cache, the kernels that chunks of these runs call.
-
-    Steps two tiny chunks of each controller among ``runs`` that this process has not warmed
-    up yet, one with a single reach and one with two (their reference arrays differ in
-    layout, and numba compiles a kernel per layout). A process that warms up before it forks
-    its workers pays numba's start once, and every worker inherits the machine code.
-    """
-    first: dict[str, RunSpec] = {}
-    for run in runs:
-        if run.controller not in _WARM:
-            first.setdefault(run.controller, run)
-    for run in first.values():
-        h = scaled_model(run.motor_scale, run.model_source()).opt.timestep
-        a, b = (dataclasses.replace(run, run_id=f"warm-{i}", duration_s=2 * h, mcap=False) for i in range(2))
-        run_chunk([a, b], nthread=1)  # one reach: its reference rows are broadcast views
-        run_chunk([a, dataclasses.replace(b, duration_s=3 * h)], nthread=1)  # two: gathered rows
-        _WARM.add(run.controller)
-
-
-#: Controllers whose kernels this process has run (:func:`warm_up`).
-_WARM: set[str] = set()

@@ -33,7 +33,7 @@ INT64_MAX = 2**63 - 1
 RUN_BYTES = 200_000
 #: Memory an open MCAP log keeps per logged step [bytes] (measured 12 bytes: the writer's chunk index).
 LOG_BYTES_PER_STEP = 16
-#: A worker's memory before its first chunk [bytes]: interpreter, numpy, numba, MuJoCo, the reference table.
+#: A worker's memory before its first chunk [bytes]: interpreter, numpy, MuJoCo, the compiled kernels, the reference table.
 BASE_BYTES = 300_000_000
 #: Most logged runs in one chunk; ``driver.MAX_LOGGED_PER_CHUNK``, repeated here so that reading a
 #: spec does not import the driver (pyarrow); a test checks that they agree.
