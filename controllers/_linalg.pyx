@@ -5,7 +5,7 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 """
 
 cimport numpy as cnp
-from libc.math cimport isnan
+from libc.math cimport isnan, sqrt
 
 from _arrays cimport ARM4DOF_SOURCE_SHA256, dim, empty_bool, empty_f64, f64, f64_out
 
@@ -120,4 +120,78 @@ def right_mul(a, w):
                 x = ap[(s * k + i) * n + m]
                 for j in range(p):
                     op[(s * k + i) * p + j] += x * wp[m * p + j]
+    return out
+
+
+def cholesky(a):
+    """Lower Cholesky factor L of each SPD ``(B, n, n)`` A (``A = L L^T``, lower triangle of A read);
+    NaN from the first pivot that is not positive on, as the square root of a negative number gives.
+
+        L_jj = sqrt(A_jj - sum_k<j L_jk^2),   L_ij = (A_ij - sum_k<j L_ik L_jk) / L_jj   (i > j)
+    """
+    cdef const double* ap = f64(a, 3, "a")
+    cdef Py_ssize_t b = dim(a, 0), n = dim(a, 1), s, i, j, k, base
+    out = empty_f64(3, b, n, n)
+    cdef double* lp = <double*> cnp.PyArray_DATA(out)
+    cdef double acc, d
+    for s in range(b * n * n):
+        lp[s] = 0.0
+    for s in range(b):
+        base = s * n * n
+        for j in range(n):
+            acc = 0.0
+            for k in range(j):
+                acc += lp[base + j * n + k] * lp[base + j * n + k]
+            d = sqrt(ap[base + j * n + j] - acc)
+            lp[base + j * n + j] = d
+            for i in range(j + 1, n):
+                acc = 0.0
+                for k in range(j):
+                    acc += lp[base + i * n + k] * lp[base + j * n + k]
+                lp[base + i * n + j] = (ap[base + i * n + j] - acc) / d
+    return out
+
+
+def solve_lower(chol, rhs, bint shared):
+    """``y`` with ``L y = b`` by forward substitution, for lower triangular L ``(B, n, n)`` (``(n, n)`` when
+    ``shared``: one L for every member) and ``b`` ``(B, n, k)``.
+
+        y_i = (b_i - sum_j<i L_ij y_j) / L_ii
+    """
+    cdef const double* lp = f64(chol, 2 if shared else 3, "chol")
+    cdef const double* bp = f64(rhs, 3, "rhs")
+    cdef Py_ssize_t b = dim(rhs, 0), n = dim(rhs, 1), m = dim(rhs, 2), s, i, j, c, lb, yb
+    out = empty_f64(3, b, n, m)
+    cdef double* yp = <double*> cnp.PyArray_DATA(out)
+    cdef double acc
+    for s in range(b):
+        lb, yb = 0 if shared else s * n * n, s * n * m
+        for i in range(n):
+            for c in range(m):
+                acc = 0.0
+                for j in range(i):
+                    acc += lp[lb + i * n + j] * yp[yb + j * m + c]
+                yp[yb + i * m + c] = (bp[yb + i * m + c] - acc) / lp[lb + i * n + i]
+    return out
+
+
+def solve_lower_t(chol, rhs, bint shared):
+    """``x`` with ``L^T x = y`` by back substitution; arguments as :func:`solve_lower`.
+
+        x_i = (y_i - sum_j>i L_ji x_j) / L_ii
+    """
+    cdef const double* lp = f64(chol, 2 if shared else 3, "chol")
+    cdef const double* yp = f64(rhs, 3, "rhs")
+    cdef Py_ssize_t b = dim(rhs, 0), n = dim(rhs, 1), m = dim(rhs, 2), s, i, j, c, lb, xb
+    out = empty_f64(3, b, n, m)
+    cdef double* xp = <double*> cnp.PyArray_DATA(out)
+    cdef double acc
+    for s in range(b):
+        lb, xb = 0 if shared else s * n * n, s * n * m
+        for i in range(n - 1, -1, -1):
+            for c in range(m):
+                acc = 0.0
+                for j in range(i + 1, n):
+                    acc += lp[lb + j * n + i] * xp[xb + j * m + c]
+                xp[xb + i * m + c] = (yp[xb + i * m + c] - acc) / lp[lb + i * n + i]
     return out

@@ -1,11 +1,11 @@
 """Small dense linear algebra, batched over a leading axis.
 
 LAPACK through ``np.linalg`` pays a per-matrix overhead that dominates for the
-3x3 and 4x4 systems of the controllers. The general algorithms here loop over the
-matrix size n (in Python, generic in n) while every operation runs over the
-whole batch at once; the 3x3 closed forms, which the pseudoinverse of a 3-D task
-uses every step, are compiled kernels (``controllers/_linalg.pyx``, built at install) that loop
-over the batch. Arrays are ``(B, n, n)`` matrices and ``(B, n, k)`` right-hand sides.
+3x3 and 4x4 systems of the controllers. The Cholesky factor, the triangular solves and the 3x3
+closed forms, which the pseudoinverse of a 3-D task uses every step, are compiled kernels
+(``controllers/_linalg.pyx``, built at install) that loop over the batch; the inverse of a
+triangular factor loops over the matrix size n in Python while every operation runs over the
+whole batch at once. Arrays are ``(B, n, n)`` matrices and ``(B, n, k)`` right-hand sides.
 
     A = L L^T                         (Cholesky, L lower triangular)
     L y = b,  L^T x = y               (forward and back substitution)
@@ -37,28 +37,13 @@ def batch_eye(b: int, n: int) -> NDArray:
 
 def cholesky(a: NDArray) -> NDArray:
     """Lower Cholesky factor of SPD matrices ``(B, n, n)``; NaN in rows that are not positive definite."""
-    n = a.shape[-1]
-    chol = np.zeros(a.shape)
-    with np.errstate(invalid="ignore"):
-        for j in range(n):
-            row = chol[:, j, :j]
-            d = np.sqrt(a[:, j, j] - np.einsum("bk,bk->b", row, row) if j else a[:, 0, 0])
-            chol[:, j, j] = d
-            if j + 1 < n:
-                below = a[:, j + 1:, j] - np.einsum("bik,bk->bi", chol[:, j + 1:, :j], row) if j else a[:, 1:, 0]
-                chol[:, j + 1:, j] = below / d[:, None]
-    return chol
+    return _linalg.cholesky(np.ascontiguousarray(a, dtype=np.float64))
 
 
 def solve_lower(chol: NDArray, b: NDArray) -> NDArray:
     """Solve ``L y = b`` by forward substitution; ``chol`` ``(B, n, n)`` or ``(n, n)``, ``b`` ``(B, n, k)``."""
-    if chol.ndim == 2:
-        chol = np.broadcast_to(chol, (b.shape[0],) + chol.shape)
-    y = np.empty(b.shape)
-    for i in range(b.shape[1]):
-        acc = b[:, i] - np.einsum("bk,bkj->bj", chol[:, i, :i], y[:, :i]) if i else b[:, i]
-        y[:, i] = acc / chol[:, i, i, None]
-    return y
+    return _linalg.solve_lower(np.ascontiguousarray(chol, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64),
+                               chol.ndim == 2)
 
 
 def inverse_lower(chol: NDArray) -> NDArray:
@@ -75,14 +60,8 @@ def inverse_lower(chol: NDArray) -> NDArray:
 
 def solve_lower_t(chol: NDArray, y: NDArray) -> NDArray:
     """Solve ``L^T x = y`` by back substitution; shapes as :func:`solve_lower`."""
-    if chol.ndim == 2:
-        chol = np.broadcast_to(chol, (y.shape[0],) + chol.shape)
-    n = y.shape[1]
-    x = np.empty(y.shape)
-    for i in range(n - 1, -1, -1):
-        acc = y[:, i] - np.einsum("bk,bkj->bj", chol[:, i + 1:, i], x[:, i + 1:]) if i + 1 < n else y[:, i]
-        x[:, i] = acc / chol[:, i, i, None]
-    return x
+    return _linalg.solve_lower_t(np.ascontiguousarray(chol, dtype=np.float64),
+                                 np.ascontiguousarray(y, dtype=np.float64), chol.ndim == 2)
 
 
 def cho_solve(chol: NDArray, b: NDArray) -> NDArray:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from arm4dof.controllers.linalg import (cho_inverse, cho_solve, cholesky, gram3_inverse, half_quadratic, inverse_lower, matvec,
+                                solve_lower, solve_lower_t,
                                 outside_unit, sym3_inverse)
 
 B = 64
@@ -102,3 +103,20 @@ def test_half_quadratic_is_half_x_w_x():
     rng = np.random.default_rng(6)
     x, w = rng.normal(size=(B, 4)), spd(rng, 4)[0]
     np.testing.assert_allclose(half_quadratic(x, w), 0.5 * np.einsum("bi,ij,bj->b", x, w, x), rtol=1e-12)
+
+
+def test_one_shared_factor_solves_like_its_broadcast_copy():
+    """A ``(n, n)`` L (one factor for the batch) gives what the same L repeated per member gives."""
+    rng = np.random.default_rng(7)
+    chol = np.linalg.cholesky(spd(rng, 4)[0])
+    rhs = rng.normal(size=(B, 4, 3))
+    stacked = np.broadcast_to(chol, (B, 4, 4))
+    assert np.array_equal(solve_lower(chol, rhs), solve_lower(stacked, rhs))
+    assert np.array_equal(solve_lower_t(chol, rhs), solve_lower_t(stacked, rhs))
+    np.testing.assert_allclose(cho_solve(chol, rhs), np.linalg.solve(chol @ chol.T, rhs), rtol=1e-9, atol=1e-9)
+
+
+def test_a_matrix_that_is_not_positive_definite_gives_nan_from_its_first_bad_pivot():
+    chol = cholesky(np.array([[[4.0, 2.0, 0.0], [2.0, 0.5, 0.0], [0.0, 0.0, 1.0]]]))  # 0.5 - 1^2 < 0
+    assert chol[0, 0, 0] == 2.0 and chol[0, 1, 0] == 1.0 and chol[0, 2, 0] == 0.0
+    assert np.isnan(chol[0, 1:, 1:][np.tril_indices(2)]).all()  # the bad pivot and every entry after it
