@@ -9,6 +9,9 @@ metadata is in ``pyproject.toml``.
 
 import importlib.util
 import os
+import shlex
+import shutil
+import sysconfig
 from pathlib import Path
 
 import numpy
@@ -26,6 +29,18 @@ _spec.loader.exec_module(source_hash)
 #: shapes), C division (a float divided by zero gives inf or NaN, as numpy does).
 DIRECTIVES = {"language_level": 3, "boundscheck": False, "wraparound": False, "cdivision": True,
               "initializedcheck": False, "embedsignature": True}
+
+
+def check_toolchain() -> None:
+    """Stop with what to install when there is no C compiler or no Python headers, before a long build
+    that would fail with a compiler's own message."""
+    compiler = shlex.split(os.environ.get("CC") or sysconfig.get_config_var("CC") or "gcc")[0]
+    missing = [] if shutil.which(compiler) else [f"a C compiler ({compiler!r} is not on PATH)"]
+    if not (Path(sysconfig.get_paths()["include"]) / "Python.h").is_file():
+        missing.append(f"the Python headers (no Python.h in {sysconfig.get_paths()['include']})")
+    if missing:
+        raise SystemExit("arm4dof compiles its kernels when it is installed and needs " + " and ".join(missing)
+                         + "; on Debian: apt-get install gcc python3-dev")
 
 
 def kernel_extensions() -> list[Extension]:
@@ -47,4 +62,5 @@ def kernel_extensions() -> list[Extension]:
 #: Modules translated and compiled side by side, one per CPU.
 _CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
+check_toolchain()
 setup(ext_modules=kernel_extensions(), options={"build_ext": {"parallel": _CPUS}})

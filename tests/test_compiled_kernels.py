@@ -86,3 +86,17 @@ def test_the_recorded_hash_is_the_hash_of_the_sources():
     from arm4dof.controllers.source_hash import source_sha256
 
     assert _linalg.SOURCE_SHA256 == source_sha256(ROOT / "controllers" / "_linalg.pyx")
+
+
+@pytest.mark.skipif(not (ROOT / "setup.py").is_file(), reason="an installed wheel: no build step")
+def test_an_install_without_a_compiler_says_what_to_install():
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "CC": "/nonexistent/cc"}
+    out = subprocess.run([sys.executable, "setup.py", "build_ext", "--inplace"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0
+    assert "needs a C compiler ('/nonexistent/cc' is not on PATH)" in out.stderr
+    assert "apt-get install gcc python3-dev" in out.stderr
