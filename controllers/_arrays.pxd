@@ -71,6 +71,16 @@ cdef inline cnp.npy_bool* flags_out(object a, int ndim, str name) except NULL:
     return <cnp.npy_bool*> cnp.PyArray_DATA(_checked(a, ndim, cnp.NPY_BOOL, True, name))
 
 
+cdef inline double py_max(double acc, double v) noexcept nogil:
+    """Python's ``max(acc, v)``: ``v`` only if it is greater (a NaN ``v`` leaves ``acc``, a NaN ``acc`` stays)."""
+    return v if v > acc else acc
+
+
+cdef inline double py_min(double acc, double v) noexcept nogil:
+    """Python's ``min(acc, v)``: ``v`` only if it is smaller."""
+    return v if v < acc else acc
+
+
 # The SHA-256 of the module's sources (its .pyx and this file) when it was compiled, set by setup.py:
 # :mod:`arm4dof.controllers.compiled` compares it with the sources beside it at import (a stale build).
 cdef extern from *:

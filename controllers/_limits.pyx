@@ -10,18 +10,10 @@ cimport numpy as cnp
 from libc.math cimport fabs, isfinite, sqrt
 
 from _arrays cimport dim, empty_bool, empty_f64, f64, f64_out, flags
-from _arrays cimport ARM4DOF_SOURCE_SHA256
+from _arrays cimport ARM4DOF_SOURCE_SHA256, py_max, py_min
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
-
-
-cdef inline double _max(double a, double b) noexcept nogil:
-    return b if b > a else a
-
-
-cdef inline double _min(double a, double b) noexcept nogil:
-    return b if b < a else a
 
 
 cdef inline void _gradient_into(const double* q, const double* low, const double* high,
@@ -39,7 +31,7 @@ cdef inline void _gradient_into(const double* q, const double* low, const double
             continue
         half = 0.5 * (high[j] - low[j])
         offset = q[j] - 0.5 * (high[j] + low[j])
-        d = _max(1.0 - fabs(offset) / half, d_min)
+        d = py_max(1.0 - fabs(offset) / half, d_min)
         if d < margin:
             out[j] = (1.0 if offset >= 0.0 else -1.0) * (1.0 / d - 1.0 / margin) / half
 
@@ -78,7 +70,7 @@ cdef inline double _speed_bound(double dist, double speed, double decel, double 
     """
     if dist <= 0.0 or not decel > 0.0 or not isfinite(decel):
         return dist / brake
-    return _min(dist / brake, _max(sqrt(2.0 * decel * dist), speed - 2.0 * decel * h))
+    return py_min(dist / brake, py_max(sqrt(2.0 * decel * dist), speed - 2.0 * decel * h))
 
 
 def clamp(q, qd, qdd, low, high, limited, decel, double h, double brake):
@@ -106,6 +98,6 @@ def clamp(q, qd, qdd, low, high, limited, decel, double h, double brake):
             lo = (-_speed_bound(qp[k] - lp[j], -vp[k], dp[k], h, brake) - vp[k]) / h
             hi = (_speed_bound(hp[j] - qp[k], vp[k], dp[k], h, brake) - vp[k]) / h
             if ap[k] < lo or ap[k] > hi:
-                op[k] = _min(_max(ap[k], lo), hi)
+                op[k] = py_min(py_max(ap[k], lo), hi)
                 cp[s] = True
     return out, clamped

@@ -9,26 +9,16 @@ cimport numpy as cnp
 from libc.math cimport fabs
 
 from _arrays cimport dim, f64, f64_out, flags, flags_out, i64, i64_out
-from _arrays cimport ARM4DOF_SOURCE_SHA256
+from _arrays cimport ARM4DOF_SOURCE_SHA256, py_max, py_min
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
-cdef inline double _max(double acc, double v) noexcept nogil:
-    """Python's ``max(acc, v)``: ``v`` only if it is greater (a NaN ``v`` leaves ``acc``)."""
-    return v if v > acc else acc
-
-
-cdef inline double _min(double acc, double v) noexcept nogil:
-    """Python's ``min(acc, v)``: ``v`` only if it is smaller."""
-    return v if v < acc else acc
-
-
 cdef inline double _applied(double current_a, double limit_a) noexcept nogil:
     """The current one motor applies [A]: its winding current clipped to +-i_max (NaN stays NaN), as
     ``Robot.applied_currents`` gives it outside the kernels."""
-    return _min(_max(current_a, -limit_a), limit_a)
+    return py_min(py_max(current_a, -limit_a), limit_a)
 
 
 cdef inline double _tip_error_sq(const double* x_ref, const double* tip) noexcept nogil:
@@ -47,7 +37,7 @@ cdef inline double _sample_currents(const double* current, const double* i_max, 
     for a in range(n):
         i = _applied(current[a], i_max[a])
         past = past | (fabs(current[a]) > i_max[a] * (1.0 + past_limit))
-        peak_i[a] = _max(peak_i[a], fabs(i))
+        peak_i[a] = py_max(peak_i[a], fabs(i))
         power += u_prev[a] * i
     beyond[0] = past
     return power
@@ -59,8 +49,8 @@ cdef inline bint _step_commands(const double* torque, const double* voltage, con
     cdef bint any_saturated = False
     cdef Py_ssize_t a
     for a in range(n):
-        peak_tau[a] = _max(peak_tau[a], fabs(torque[a]))
-        peak_u[a] = _max(peak_u[a], fabs(voltage[a]))
+        peak_tau[a] = py_max(peak_tau[a], fabs(torque[a]))
+        peak_u[a] = py_max(peak_u[a], fabs(voltage[a]))
         any_saturated = any_saturated | saturated[a]
     return any_saturated
 
@@ -108,7 +98,7 @@ def accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, satur
             dirp[s] = True
             continue
         sq = _tip_error_sq(xp + s * dim(x_ref, 1), tp + s * dim(tip, 1))
-        maxp[s] = _max(maxp[s], sq)
+        maxp[s] = py_max(maxp[s], sq)
         sump[s] += sq
         power = _sample_currents(cp + s * nc, ip, upp + s * dim(u_prev, 1), pip + s * dim(peak_i, 1), nc,
                                  past_limit, &beyond)
