@@ -3,7 +3,7 @@
 # A kernel reads its arrays through raw pointers, so each array argument is checked once per call:
 # a numpy array of float64 (or int64, bool), C-contiguous, of the expected number of dimensions, and
 # writeable when the kernel writes into it. A mismatch raises TypeError naming the argument. Shapes
-# are the callers' contract (the Python wrappers), as they were for the numba kernels.
+# that one array's extents imply for another are checked with :func:`expect` (a ValueError naming both).
 
 cimport numpy as cnp
 
@@ -35,6 +35,13 @@ cdef inline double* f64_out(object a, int ndim, str name) except NULL:
 cdef inline cnp.npy_intp dim(object a, int i):
     """Length of axis ``i`` of a checked array."""
     return cnp.PyArray_DIM(<cnp.ndarray> a, i)
+
+
+cdef inline int expect(object a, int axis, cnp.npy_intp size, str name) except -1:
+    """Raise ValueError unless axis ``axis`` of checked array ``a`` has ``size`` entries (what the kernel reads)."""
+    if cnp.PyArray_DIM(<cnp.ndarray> a, axis) != size:
+        raise ValueError(f"{name} must have {size} entries along axis {axis}, got shape {(<object> a).shape}")
+    return 0
 
 
 cdef inline cnp.ndarray empty_f64(int nd, cnp.npy_intp d0, cnp.npy_intp d1=0, cnp.npy_intp d2=0):

@@ -7,7 +7,7 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 from libc.math cimport isnan, sqrt
 
-from _arrays cimport ARM4DOF_SOURCE_SHA256, dim, empty_bool, empty_f64, f64, f64_out
+from _arrays cimport ARM4DOF_SOURCE_SHA256, dim, empty_bool, empty_f64, expect, f64, f64_out
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()
@@ -34,6 +34,8 @@ cdef inline void _sym3_inverse_at(const double* g, double* inv, double* trace, P
 def sym3_inverse(g):
     """``(G^-1, tr(G^-1))`` of symmetric ``(B, 3, 3)`` G (lower triangle read), ``(B, 3, 3)`` and ``(B,)``."""
     cdef const double* gp = f64(g, 3, "g")
+    expect(g, 1, 3, "g")
+    expect(g, 2, 3, "g")
     cdef Py_ssize_t b = dim(g, 0), s
     inv, trace = empty_f64(3, b, 3, 3), empty_f64(1, b)
     cdef double* ip = f64_out(inv, 3, "inv")
@@ -67,6 +69,9 @@ def gram3_inverse(a, jac, double bound):
     cdef const double* ap = f64(a, 3, "a")
     cdef const double* jp = f64(jac, 3, "jac")
     cdef Py_ssize_t b = dim(a, 0), n = dim(a, 2), s, i, j, k
+    expect(a, 1, 3, "a")
+    for i in range(3):
+        expect(jac, i, dim(a, i), "jac (as a)")
     gram, inv, trace, outside = empty_f64(3, b, 3, 3), empty_f64(3, b, 3, 3), empty_f64(1, b), empty_bool(b)
     cdef double* gp = <double*> cnp.PyArray_DATA(gram)
     cdef double* ip = <double*> cnp.PyArray_DATA(inv)
@@ -90,6 +95,8 @@ def half_quadratic(x, weight):
     cdef const double* xp = f64(x, 2, "x")
     cdef const double* wp = f64(weight, 2, "weight")
     cdef Py_ssize_t b = dim(x, 0), n = dim(x, 1), s, i, j
+    expect(weight, 0, n, "weight")
+    expect(weight, 1, n, "weight")
     out = empty_f64(1, b)
     cdef double* op = <double*> cnp.PyArray_DATA(out)
     cdef double acc, row
@@ -109,6 +116,7 @@ def right_mul(a, w):
     cdef const double* ap = f64(a, 3, "a")
     cdef const double* wp = f64(w, 2, "w")
     cdef Py_ssize_t b = dim(a, 0), k = dim(a, 1), n = dim(a, 2), p = dim(w, 1), s, i, m, j
+    expect(w, 0, n, "w")
     out = empty_f64(3, b, k, p)
     cdef double* op = <double*> cnp.PyArray_DATA(out)
     cdef double x
@@ -131,6 +139,7 @@ def cholesky(a):
     """
     cdef const double* ap = f64(a, 3, "a")
     cdef Py_ssize_t b = dim(a, 0), n = dim(a, 1), s, i, j, k, base
+    expect(a, 2, n, "a")
     out = empty_f64(3, b, n, n)
     cdef double* lp = <double*> cnp.PyArray_DATA(out)
     cdef double acc, d
@@ -152,6 +161,15 @@ def cholesky(a):
     return out
 
 
+cdef int _check_factor(object chol, bint shared, Py_ssize_t b, Py_ssize_t n) except -1:
+    """A triangular factor's extents against its right-hand side's ``(b, n, k)``."""
+    if not shared:
+        expect(chol, 0, b, "chol (as rhs)")
+    expect(chol, 1 - shared, n, "chol (as rhs)")
+    expect(chol, 2 - shared, n, "chol (as rhs)")
+    return 0
+
+
 def solve_lower(chol, rhs, bint shared):
     """``y`` with ``L y = b`` by forward substitution, for lower triangular L ``(B, n, n)`` (``(n, n)`` when
     ``shared``: one L for every member) and ``b`` ``(B, n, k)``.
@@ -161,6 +179,7 @@ def solve_lower(chol, rhs, bint shared):
     cdef const double* lp = f64(chol, 2 if shared else 3, "chol")
     cdef const double* bp = f64(rhs, 3, "rhs")
     cdef Py_ssize_t b = dim(rhs, 0), n = dim(rhs, 1), m = dim(rhs, 2), s, i, j, c, lb, yb
+    _check_factor(chol, shared, b, n)
     out = empty_f64(3, b, n, m)
     cdef double* yp = <double*> cnp.PyArray_DATA(out)
     cdef double acc
@@ -183,6 +202,7 @@ def solve_lower_t(chol, rhs, bint shared):
     cdef const double* lp = f64(chol, 2 if shared else 3, "chol")
     cdef const double* yp = f64(rhs, 3, "rhs")
     cdef Py_ssize_t b = dim(rhs, 0), n = dim(rhs, 1), m = dim(rhs, 2), s, i, j, c, lb, xb
+    _check_factor(chol, shared, b, n)
     out = empty_f64(3, b, n, m)
     cdef double* xp = <double*> cnp.PyArray_DATA(out)
     cdef double acc

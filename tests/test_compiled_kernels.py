@@ -100,3 +100,17 @@ def test_an_install_without_a_compiler_says_what_to_install():
     assert out.returncode != 0
     assert "needs a C compiler ('/nonexistent/cc' is not on PATH)" in out.stderr
     assert "apt-get install gcc python3-dev" in out.stderr
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: _linalg.gram3_inverse(np.zeros((2, 3, 4)), np.zeros((2, 3, 5)), 1.0), "jac (as a) must have 4 entries along axis 2"),
+    (lambda: _linalg.solve_lower(np.zeros((3, 3)), np.zeros((2, 4, 1)), True), "chol (as rhs) must have 4 entries"),
+    (lambda: _linalg.solve_lower_t(np.zeros((1, 4, 4)), np.zeros((2, 4, 1)), False), "must have 2 entries along axis 0"),
+    (lambda: _linalg.half_quadratic(np.zeros((2, 4)), np.zeros((3, 3))), "weight must have 4 entries"),
+    (lambda: _linalg.right_mul(np.zeros((2, 3, 4)), np.zeros((3, 4))), "w must have 4 entries along axis 0"),
+    (lambda: _linalg.cholesky(np.zeros((2, 3, 4))), "a must have 3 entries along axis 2"),
+])
+def test_extents_that_do_not_match_are_refused_before_any_read(call, message):
+    """The kernels read through pointers: one array's extents implied by another's are checked first."""
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        call()
