@@ -6,7 +6,7 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 
 cimport numpy as cnp
 
-from _arrays cimport dim, empty_f64, f64
+from _arrays cimport dim, empty_f64, expect, f64
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -56,6 +56,16 @@ def solve(a, jac, factor, bint lower, rhs, winv_c):
     cdef const double* cp = f64(winv_c, 2, "winv_c")
     cdef Py_ssize_t b = dim(a, 0), m = dim(a, 1), n = dim(a, 2), s, i, j
     cdef bint has_offset = dim(winv_c, 0) > 0
+    for i in range(3):
+        expect(jac, i, dim(a, i), "jac (as a)")
+    expect(factor, 0, b, "factor")
+    expect(factor, 1, m, "factor")
+    expect(factor, 2, m, "factor")
+    expect(rhs, 0, b, "rhs")
+    expect(rhs, 1, m, "rhs")
+    if has_offset:
+        expect(winv_c, 0, b, "winv_c")
+        expect(winv_c, 1, n, "winv_c")
     x, lam, scratch = empty_f64(2, b, n), empty_f64(2, b, m), empty_f64(1, 2 * m)
     cdef double* xp = <double*> cnp.PyArray_DATA(x)
     cdef double* lp = <double*> cnp.PyArray_DATA(lam)

@@ -6,7 +6,7 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 
 cimport numpy as cnp
 
-from _arrays cimport dim, empty_f64, f64
+from _arrays cimport dim, empty_f64, expect, f64
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -24,6 +24,12 @@ def derivative_terms(xdd_cmd, jac_dot, qd_r, multiplier):
     cdef const double* qp = f64(qd_r, 2, "qd_r")
     cdef const double* lp = f64(multiplier, 2, "multiplier")
     cdef Py_ssize_t bsz = dim(jac_dot, 0), m = dim(jac_dot, 1), n = dim(jac_dot, 2), s, i, j
+    expect(xdd_cmd, 0, bsz, "xdd_cmd")
+    expect(xdd_cmd, 1, m, "xdd_cmd")
+    expect(qd_r, 0, bsz, "qd_r")
+    expect(qd_r, 1, n, "qd_r")
+    expect(multiplier, 0, bsz, "multiplier")
+    expect(multiplier, 1, m, "multiplier")
     rhs, offset = empty_f64(2, bsz, m), empty_f64(2, bsz, n)
     cdef double* rp = <double*> cnp.PyArray_DATA(rhs)
     cdef double* op = <double*> cnp.PyArray_DATA(offset)
