@@ -55,6 +55,9 @@ def kernel_extensions() -> list[Extension]:
             found.append(Extension("arm4dof." + ".".join(rel.with_suffix("").parts), [rel.as_posix()],
                                    include_dirs=[numpy.get_include(), str(ROOT / "controllers")],
                                    define_macros=macros))
+    if not found:
+        raise SystemExit(f"no kernel sources (*.pyx) under {', '.join(KERNEL_DIRS)} in {ROOT}: this tree cannot be "
+                         "built (a source distribution made without MANIFEST.in?)")
     return cythonize(found, compiler_directives=DIRECTIVES, include_path=[str(ROOT / "controllers")], quiet=True,
                      nthreads=_CPUS)
 

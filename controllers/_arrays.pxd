@@ -88,7 +88,7 @@ cdef inline double py_min(double acc, double v) noexcept nogil:
     return v if v < acc else acc
 
 
-# The SHA-256 of the module's sources (its .pyx and this file) when it was compiled, set by setup.py:
+# The SHA-256 of the module's sources (its .pyx, this file and setup.py) when it was compiled, set by setup.py:
 # :mod:`arm4dof.controllers.compiled` compares it with the sources beside it at import (a stale build).
 cdef extern from *:
     """

@@ -8,7 +8,7 @@ Every batch member is computed on its own, in the same order whatever B.
 
 cimport numpy as cnp
 
-from _arrays cimport dim, empty_bool, empty_f64, f64, f64_out, i64
+from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out, i64
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -118,6 +118,21 @@ cdef inline void _invert(const double* torque, Py_ssize_t nt, const double* buff
         saturated[s * n + a] = u_clipped or tau_lim != tau
 
 
+cdef int _check_drive(object buffer, Py_ssize_t need, object act_dof, object motors, Py_ssize_t nv) except -1:
+    """The state buffer holds ``need`` floats, each motor's dof is one of ``nv`` joints, and there is one
+    motor record per entry of ``act_dof``."""
+    cdef Py_ssize_t a, n = dim(act_dof, 0)
+    cdef const cnp.int64_t* ap = <const cnp.int64_t*> cnp.PyArray_DATA(<cnp.ndarray> act_dof)
+    if dim(buffer, 0) < need:
+        raise ValueError(f"buffer has {dim(buffer, 0)} floats, the state needs {need}")
+    if len(motors) != n:
+        raise ValueError(f"motors has {len(motors)} records for {n} motors (act_dof)")
+    for a in range(n):
+        if not 0 <= ap[a] < nv:
+            raise ValueError(f"act_dof[{a}] = {ap[a]} is not a joint of {nv}")
+    return 0
+
+
 def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torque_in, bint invert, act_dof,
             motors):
     """``(qdd*, Q_u, voltage, applied, saturated)`` of :func:`arm4dof.controllers.motor.command` on a state
@@ -138,6 +153,17 @@ def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torqu
     cdef bint given = dim(torque_in, 0) > 0
     cdef Py_ssize_t b = dim(torque_in, 0) if given else dim(qdd_r, 0)
     cdef Py_ssize_t rows = b if invert else 0
+    _check_drive(buffer, max(q_at + b * nv, qd_at + b * nv, current_at + b * n, mass_at + b * nv * nv,
+                             bias_at + b * nv, passive_at + b * nv), act_dof, motors, nv)
+    if given:
+        expect(torque_in, 1, nv, "torque_in")
+    else:
+        expect(qdd_r, 0, b, "qdd_r")
+        expect(qdd_r, 1, nv, "qdd_r")
+        expect(qd_r, 0, b, "qd_r")
+        expect(qd_r, 1, nv, "qd_r")
+        expect(q_r, 0, b, "q_r")
+        expect(q_r, 1, nv, "q_r")
     qdd = empty_f64(2, 0 if given else b, nv)
     torque = torque_in if given else empty_f64(2, b, nv)
     voltage, applied, saturated = empty_f64(2, rows, n), empty_f64(2, rows, n), empty_bool(rows, n, 2)
@@ -167,6 +193,8 @@ def forward_motors(u, buffer, Py_ssize_t qd_at, Py_ssize_t current_at, Py_ssize_
     cdef const cnp.int64_t* ap = i64(act_dof, 1, "act_dof")
     cdef const Motor* mp = _motors(motors)
     cdef Py_ssize_t b = dim(u, 0), n = dim(u, 1), s, a
+    expect(act_dof, 0, n, "act_dof (as u's motors)")
+    _check_drive(buffer, max(qd_at + b * nv, current_at + b * n), act_dof, motors, nv)
     voltage, applied, saturated = empty_f64(2, b, n), empty_f64(2, b, n), empty_bool(b, n, 2)
     cdef double* vp = <double*> cnp.PyArray_DATA(voltage)
     cdef double* pp = <double*> cnp.PyArray_DATA(applied)

@@ -17,9 +17,10 @@ __all__ = ["ControllerInputError", "ModelError", "SingularJacobianError", "check
 
 
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    """Return ``value`` as a float array, or raise if it holds NaN or inf."""
+    """Return ``value`` as a C-ordered float64 array, or raise if it holds NaN or inf."""
     try:
-        arr = np.asarray(value, dtype=float)
+        arr = np.asarray(value, dtype=np.float64)
+        arr = arr if arr.flags.c_contiguous else arr.copy(order="C")  # 0-d stays 0-d
     except (TypeError, ValueError) as exc:
         raise ControllerInputError(f"{name} must be an array of numbers: {exc}") from exc
     if not np.isfinite(arr).all():

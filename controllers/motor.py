@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .compiled import kernels
+from .errors import ControllerInputError
 from .robot import Robot
 from .state import State
 
@@ -65,7 +66,7 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
     Returns:
         The clipped voltages, the torque they will actually produce and saturation flags.
     """
-    cmd = command(robot, state, torque_nm=np.ascontiguousarray(torque_nm, dtype=np.float64))
+    cmd = command(robot, state, torque_nm=_rows_of(state, "torque_nm", torque_nm, robot.nv))
     return MotorCommand(voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, saturated=cmd.saturated)
 
 
@@ -109,6 +110,19 @@ def command(robot: Robot, state: State, *, qdd_r: NDArray = NO_ARRAY, qd_r: NDAr
                                        qd_r, q_r, kv, kq, torque_nm, invert, robot.act_dof, robot.motor_constants))
 
 
+def _rows_of(state: State, name: str, value: NDArray, width: int) -> NDArray:
+    """``value`` as a C-ordered float64 ``(B, width)`` array for ``state``'s B simulations.
+
+    Raises:
+        ControllerInputError: Naming ``name`` and the shape it must have.
+    """
+    arr = np.ascontiguousarray(value, dtype=np.float64)
+    if arr.shape != (state.batch_size, width):
+        raise ControllerInputError(f"{name} must have shape ({state.batch_size}, {width}) for this state, "
+                                   f"got {arr.shape}")
+    return arr
+
+
 def voltage_to_torque(robot: Robot, state: State, voltage_v: NDArray) -> MotorCommand:
     """The joint torque the next step applies for terminal voltages ``voltage_v`` ``(B, n_act)`` (eqs 9-11).
 
@@ -118,7 +132,7 @@ def voltage_to_torque(robot: Robot, state: State, voltage_v: NDArray) -> MotorCo
     voltage or torque.
     """
     at = state.layout.offsets(state.batch_size)
-    voltage, applied, saturated = _motor.forward_motors(np.ascontiguousarray(voltage_v, dtype=np.float64),
+    voltage, applied, saturated = _motor.forward_motors(_rows_of(state, "voltage_v", voltage_v, robot.act_dof.size),
                                                         state.buffer, at.qd, at.current_a, robot.nv,
                                                         robot.act_dof, robot.motor_constants)
     return MotorCommand(voltage_v=voltage, torque_nm=applied, saturated=saturated)

@@ -33,6 +33,16 @@ BATCH_FIELDS = (
 )
 
 
+def _as_float64(value: NDArray) -> NDArray:
+    """``value`` as a C-ordered float64 array, what the compiled kernels read (no copy when it is one); a
+    value numpy cannot convert is kept as it is, for :func:`check_state` to name."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return value
+    return arr if arr.flags.c_contiguous else arr.copy(order="C")
+
+
 class State:
     """Arm state at one instant, every array with a leading batch axis B (read-only by convention).
 
@@ -52,8 +62,8 @@ class State:
             (:class:`~arm4dof.controllers.layout.StateLayout`): what compiled kernels read.
 
     A state from :meth:`from_batch` is its buffer, and makes a field's view only when the
-    field is first read (then keeps it). A state built from arrays keeps them, and packs a
-    buffer (a copy, shapes checked) only when one is asked for.
+    field is first read (then keeps it). A state built from arrays keeps them as C-ordered float64
+    (converted when they are not), and packs a buffer (a copy, shapes checked) only when one is asked for.
     """
 
     FIELDS = FIELD_NAMES[:-1]  #: The constructor's arguments, in order.
@@ -61,6 +71,8 @@ class State:
 
     def __init__(self, time_s: NDArray, q: NDArray, qd: NDArray, current_a: NDArray, mass: NDArray, jac: NDArray,
                  jac_dot: NDArray, bias_nm: NDArray, passive_nm: NDArray, tip_m: NDArray) -> None:
+        time_s, q, qd, current_a, mass, jac, jac_dot, bias_nm, passive_nm, tip_m = (
+            _as_float64(a) for a in (time_s, q, qd, current_a, mass, jac, jac_dot, bias_nm, passive_nm, tip_m))
         self._time_s, self._q, self._qd, self._current_a, self._mass = time_s, q, qd, current_a, mass
         self._jac, self._jac_dot, self._bias_nm, self._passive_nm = jac, jac_dot, bias_nm, passive_nm
         self._tip_m, self._tip_velocity_m_s, self._buffer = tip_m, None, None

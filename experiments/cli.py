@@ -89,7 +89,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             return int(args.run(args))
         with contextlib.redirect_stdout(sys.stderr):
             return int(args.run(args))
-    except SystemError as exc:  # Ctrl-C that landed inside a kernel call: surface it as itself
+    except SystemError as exc:  # an interrupt that C code wrapped (its handler raised in a callback): as itself
         interrupt = interrupt_cause(exc)
         if interrupt is None:
             raise

@@ -114,3 +114,35 @@ def test_extents_that_do_not_match_are_refused_before_any_read(call, message):
     """The kernels read through pointers: one array's extents implied by another's are checked first."""
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         call()
+
+
+def test_public_motor_functions_name_a_wrong_batch():
+    """The motor model's public functions check the arrays a user passes against the state's shape."""
+    import mujoco
+
+    from arm4dof.assets import load_model
+    from arm4dof.controllers.motor import torque_to_voltage, voltage_to_torque
+    from arm4dof.controllers.robot import Robot
+    from arm4dof.controllers.state import State
+    from arm4dof.errors import ControllerInputError
+
+    model = load_model()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    robot = Robot(model)
+    state = State.from_data(robot, data)
+    with pytest.raises(ControllerInputError, match=r"voltage_v must have shape \(1, 4\) for this state, got \(1, 4000\)"):
+        voltage_to_torque(robot, state, np.ones((1, 4000)))
+    with pytest.raises(ControllerInputError, match=r"torque_nm must have shape \(1, 4\) for this state, got \(1000000, 4\)"):
+        torque_to_voltage(robot, state, np.ones((10**6, 4)))
+
+
+def test_a_state_from_other_arrays_is_kept_as_c_ordered_float64():
+    """A state built from int, float32 or Fortran-ordered arrays holds what the kernels read."""
+    from arm4dof.controllers.state import State
+
+    q = np.asfortranarray(np.zeros((4, 2), dtype=np.float32)).T  # (2, 4), not C-ordered
+    state = State(np.zeros(2), q, np.zeros((2, 4), dtype=int), np.zeros((2, 4)), np.zeros((2, 4, 4)),
+                  np.zeros((2, 3, 4)), np.zeros((2, 3, 4)), np.zeros((2, 4)), np.zeros((2, 4)), np.zeros((2, 3)))
+    for value in (state.q, state.qd):
+        assert value.dtype == np.float64 and value.flags.c_contiguous
