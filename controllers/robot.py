@@ -35,8 +35,8 @@ __all__ = ["MotorConstants", "Robot"]
 #: Fields: ``torque_limit_nm`` N K i_max [N m]; ``volts_per_nm`` R / (N K E) [V/(N m)];
 #: ``carry_ohm`` R (1 - E) / E [Ohm]; ``emf_v_per_rad_s`` K N (eq 11); ``amps_per_volt`` E / R [A/V];
 #: ``current_kept`` 1 - E; ``nm_per_amp`` N K (eqs 10-11); ``voltage_low_v``, ``voltage_high_v`` the
-#: ``ctrlrange`` [V]. A structured array is one argument to a numba kernel, which reads a record's
-#: fields by name (``motors[a].torque_limit_nm``).
+#: ``ctrlrange`` [V]. The compiled kernels (``controllers/_motor.pyx``) take the structured array as one
+#: argument and read each record as a C struct of these fields (the dtype is checked at the call).
 MotorConstants = np.dtype([(name, np.float64) for name in (
     "torque_limit_nm", "volts_per_nm", "carry_ohm", "emf_v_per_rad_s", "amps_per_volt", "current_kept",
     "nm_per_amp", "voltage_low_v", "voltage_high_v")])
@@ -88,9 +88,9 @@ class Robot:
         self.base_m, self.reach_m = self._workspace(model)
         self._reach_range: tuple[float, float] | None = None
         self.state_layout = layout_of(model.nv, self.gear.size)  #: Where a built State keeps its arrays.
-        #: What the state kernel needs of the robot, in its argument order.
-        self.state_indices = (self.dense_mass_index, self.qpos_index, self.act_index, self.site_id, self.site_root,
-                              self.site_dof_mask)
+        #: What the state kernel needs of the robot, in its argument order (its index arrays int64).
+        self.state_indices = (self.dense_mass_index, self.qpos_index, self.act_index.astype(np.int64), self.site_id,
+                              self.site_root, self.site_dof_mask)
 
     @staticmethod
     def _dof_chain(model: mujoco.MjModel, body: int) -> NDArray:

@@ -1,0 +1,69 @@
+"""Build step of arm4dof: the compiled kernels, ahead of time.
+
+Every ``*.pyx`` file under the package folders listed in :data:`KERNEL_DIRS` is a Cython module of
+kernels; it is translated to C and compiled here, when the package is installed (``pip install``,
+editable or not, and ``pip wheel``), so that no kernel is compiled when a run starts. This needs a
+C compiler and the Python headers (Debian: ``gcc`` and ``python3-dev``). The rest of the package
+metadata is in ``pyproject.toml``.
+"""
+
+import importlib.util
+import os
+import shlex
+import shutil
+import sysconfig
+from pathlib import Path
+
+import numpy
+from Cython.Build import cythonize
+from setuptools import Extension, setup
+
+ROOT = Path(__file__).resolve().parent
+#: Package folders (relative to the repository root, which is the package ``arm4dof``) with kernels.
+KERNEL_DIRS = ("controllers", "envs/core", "envs/gym")
+# The source hash built into each module (controllers/source_hash.py, loaded by path: the package is not built yet).
+_spec = importlib.util.spec_from_file_location("source_hash", ROOT / "controllers" / "source_hash.py")
+source_hash = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(source_hash)
+#: Cython options of every kernel module: no bounds or negative-index checks (the Python wrappers check
+#: shapes), C division (a float divided by zero gives inf or NaN, as numpy does).
+DIRECTIVES = {"language_level": 3, "boundscheck": False, "wraparound": False, "cdivision": True,
+              "initializedcheck": False, "embedsignature": True}
+
+
+def check_toolchain() -> None:
+    """Stop with what to install when there is no C compiler or no Python headers, before a long build
+    that would fail with a compiler's own message."""
+    compiler = shlex.split(os.environ.get("CC") or sysconfig.get_config_var("CC") or "gcc")[0]
+    missing = [] if shutil.which(compiler) else [f"a C compiler ({compiler!r} is not on PATH)"]
+    if not (Path(sysconfig.get_paths()["include"]) / "Python.h").is_file():
+        missing.append(f"the Python headers (no Python.h in {sysconfig.get_paths()['include']})")
+    if missing:
+        raise SystemExit("arm4dof compiles its kernels when it is installed and needs " + " and ".join(missing)
+                         + "; on Debian: apt-get install gcc python3-dev")
+
+
+def kernel_extensions() -> list[Extension]:
+    """One extension ``arm4dof.<folder>.<stem>`` per ``*.pyx`` in :data:`KERNEL_DIRS`, carrying its
+    source hash (``SOURCE_SHA256``)."""
+    found = []
+    for folder in KERNEL_DIRS:
+        for pyx in sorted((ROOT / folder).glob("*.pyx")):
+            rel = pyx.relative_to(ROOT)
+            macros = [("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION"),
+                      ("ARM4DOF_SOURCE_SHA256", f'"{source_hash.source_sha256(pyx)}"')]
+            found.append(Extension("arm4dof." + ".".join(rel.with_suffix("").parts), [rel.as_posix()],
+                                   include_dirs=[numpy.get_include(), str(ROOT / "controllers")],
+                                   define_macros=macros))
+    if not found:
+        raise SystemExit(f"no kernel sources (*.pyx) under {', '.join(KERNEL_DIRS)} in {ROOT}: this tree cannot be "
+                         "built (a source distribution made without MANIFEST.in?)")
+    return cythonize(found, compiler_directives=DIRECTIVES, include_path=[str(ROOT / "controllers")], quiet=True,
+                     nthreads=_CPUS)
+
+
+#: Modules translated and compiled side by side, one per CPU.
+_CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+check_toolchain()
+setup(ext_modules=kernel_extensions(), options={"build_ext": {"parallel": _CPUS}})

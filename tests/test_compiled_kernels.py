@@ -1,0 +1,148 @@
+"""The compiled kernels (Cython, built at install) check every array argument at the call.
+
+A kernel reads its arrays through raw pointers, so an array of the wrong dtype, layout or number
+of dimensions, or a read-only output, must raise a TypeError that names the argument instead of
+reading or writing the wrong memory.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import arm4dof
+from arm4dof.controllers import _linalg
+
+ROOT = Path(arm4dof.__file__).parent
+
+
+def test_every_kernel_module_is_compiled():
+    """Every *.pyx beside the package's modules imports as an extension (built at install), not as source."""
+    sources = sorted(p for d in ("controllers", "envs/core", "envs/gym") for p in (ROOT / d).glob("*.pyx"))
+    assert sources, "no kernel sources found"
+    for pyx in sources:
+        name = "arm4dof." + ".".join(pyx.relative_to(ROOT).with_suffix("").parts)
+        module = importlib.import_module(name)
+        assert Path(module.__file__).suffix == ".so", f"{name} loaded from {module.__file__}"
+
+
+@pytest.mark.parametrize("bad, message", [
+    (np.zeros((2, 3, 4), dtype=np.float32), "a must be a C-contiguous float64 array of 3 dimensions"),
+    (np.zeros((2, 4, 3)).transpose(0, 2, 1), "C-contiguous: False"),
+    (np.zeros((3, 4)), "of 3 dimensions, got float64 of shape (3, 4)"),
+    ([[[0.0] * 4] * 3], "a must be a numpy array, got list"),
+])
+def test_a_bad_array_argument_is_named(bad, message):
+    jac = np.zeros((2, 3, 4))
+    with pytest.raises(TypeError) as err:
+        _linalg.gram3_inverse(bad, jac, 1.0)
+    assert message in str(err.value)
+
+
+def test_the_second_argument_is_named_too():
+    with pytest.raises(TypeError, match="^jac must be"):
+        _linalg.gram3_inverse(np.zeros((2, 3, 4)), np.zeros((2, 3, 4), dtype=np.int64), 1.0)
+
+
+def test_results_are_new_c_ordered_arrays():
+    """The kernels return fresh arrays: writing into one leaves the inputs and later results alone."""
+    rng = np.random.default_rng(0)
+    jac = rng.normal(size=(5, 3, 4))
+    gram, inv, trace, outside = _linalg.gram3_inverse(jac, jac, 1e-3)
+    np.testing.assert_allclose(gram, jac @ np.swapaxes(jac, 1, 2), rtol=1e-13)
+    np.testing.assert_allclose(inv, np.linalg.inv(gram), rtol=1e-9)
+    np.testing.assert_allclose(trace, np.trace(np.linalg.inv(gram), axis1=1, axis2=2), rtol=1e-9)
+    assert outside.dtype == np.bool_ and outside.shape == (5,)
+    for out in (gram, inv, trace, outside):
+        assert out.flags.c_contiguous and out.flags.writeable and out.flags.owndata
+    gram[:] = 0.0
+    again = _linalg.gram3_inverse(jac, jac, 1e-3)[0]
+    assert np.abs(again).max() > 0
+
+
+def test_a_stale_build_is_refused(monkeypatch):
+    """A build whose recorded source hash differs from the .pyx beside it (edited since) is not used."""
+    from arm4dof.controllers import compiled
+    from arm4dof.errors import KernelBuildError
+
+    assert compiled.kernels("controllers._linalg") is _linalg
+    monkeypatch.setattr(compiled, "source_sha256", lambda pyx: "0" * 64)
+    with pytest.raises(KernelBuildError, match="built from other sources than .*_linalg.pyx"):
+        compiled.kernels("controllers._linalg")
+
+
+def test_a_missing_build_names_the_remedy():
+    from arm4dof.controllers import compiled
+    from arm4dof.errors import KernelBuildError
+
+    with pytest.raises(KernelBuildError, match="are not built .*pip install -e .*gcc python3-dev"):
+        compiled.kernels("controllers._no_such_kernels")
+
+
+def test_the_recorded_hash_is_the_hash_of_the_sources():
+    from arm4dof.controllers.source_hash import source_sha256
+
+    assert _linalg.SOURCE_SHA256 == source_sha256(ROOT / "controllers" / "_linalg.pyx")
+
+
+@pytest.mark.skipif(not (ROOT / "setup.py").is_file(), reason="an installed wheel: no build step")
+def test_an_install_without_a_compiler_says_what_to_install():
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "CC": "/nonexistent/cc"}
+    out = subprocess.run([sys.executable, "setup.py", "build_ext", "--inplace"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0
+    assert "needs a C compiler ('/nonexistent/cc' is not on PATH)" in out.stderr
+    assert "apt-get install gcc python3-dev" in out.stderr
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: _linalg.gram3_inverse(np.zeros((2, 3, 4)), np.zeros((2, 3, 5)), 1.0), "jac (as a) must have 4 entries along axis 2"),
+    (lambda: _linalg.solve_lower(np.zeros((3, 3)), np.zeros((2, 4, 1)), True), "chol (as rhs) must have 4 entries"),
+    (lambda: _linalg.solve_lower_t(np.zeros((1, 4, 4)), np.zeros((2, 4, 1)), False), "must have 2 entries along axis 0"),
+    (lambda: _linalg.half_quadratic(np.zeros((2, 4)), np.zeros((3, 3))), "weight must have 4 entries"),
+    (lambda: _linalg.right_mul(np.zeros((2, 3, 4)), np.zeros((3, 4))), "w must have 4 entries along axis 0"),
+    (lambda: _linalg.cholesky(np.zeros((2, 3, 4))), "a must have 3 entries along axis 2"),
+])
+def test_extents_that_do_not_match_are_refused_before_any_read(call, message):
+    """The kernels read through pointers: one array's extents implied by another's are checked first."""
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        call()
+
+
+def test_public_motor_functions_name_a_wrong_batch():
+    """The motor model's public functions check the arrays a user passes against the state's shape."""
+    import mujoco
+
+    from arm4dof.assets import load_model
+    from arm4dof.controllers.motor import torque_to_voltage, voltage_to_torque
+    from arm4dof.controllers.robot import Robot
+    from arm4dof.controllers.state import State
+    from arm4dof.errors import ControllerInputError
+
+    model = load_model()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    robot = Robot(model)
+    state = State.from_data(robot, data)
+    with pytest.raises(ControllerInputError, match=r"voltage_v must have shape \(1, 4\) for this state, got \(1, 4000\)"):
+        voltage_to_torque(robot, state, np.ones((1, 4000)))
+    with pytest.raises(ControllerInputError, match=r"torque_nm must have shape \(1, 4\) for this state, got \(1000000, 4\)"):
+        torque_to_voltage(robot, state, np.ones((10**6, 4)))
+
+
+def test_a_state_from_other_arrays_is_kept_as_c_ordered_float64():
+    """A state built from int, float32 or Fortran-ordered arrays holds what the kernels read."""
+    from arm4dof.controllers.state import State
+
+    q = np.asfortranarray(np.zeros((4, 2), dtype=np.float32)).T  # (2, 4), not C-ordered
+    state = State(np.zeros(2), q, np.zeros((2, 4), dtype=int), np.zeros((2, 4)), np.zeros((2, 4, 4)),
+                  np.zeros((2, 3, 4)), np.zeros((2, 3, 4)), np.zeros((2, 4)), np.zeros((2, 4)), np.zeros((2, 3)))
+    for value in (state.q, state.qd):
+        assert value.dtype == np.float64 and value.flags.c_contiguous
