@@ -123,6 +123,9 @@ def _run(argv: Sequence[str] | None) -> int:
         args = build_parser().parse_args(None if argv is None else list(argv))
     except SystemExit as exc:
         return _exit_code(exc)
+    except Arm4dofError as exc:  # a command module that cannot load (its compiled kernels not built)
+        print(f"arm4dof: error: {_one_line(exc)}", file=sys.stderr)
+        return int(exc.exit_status)
     prefix = f"arm4dof {args.command}"
     try:
         return _dispatch(args)

@@ -146,3 +146,17 @@ def test_a_state_from_other_arrays_is_kept_as_c_ordered_float64():
                   np.zeros((2, 3, 4)), np.zeros((2, 3, 4)), np.zeros((2, 4)), np.zeros((2, 4)), np.zeros((2, 3)))
     for value in (state.q, state.qd):
         assert value.dtype == np.float64 and value.flags.c_contiguous
+
+
+def test_the_command_line_names_a_missing_build_in_one_line(monkeypatch, capsys):
+    """A command module whose kernels cannot load stops the CLI with one error line, not a traceback."""
+    from arm4dof.errors import KernelBuildError
+    from arm4dof.experiments import cli
+
+    def unbuilt():
+        raise KernelBuildError("the compiled kernels arm4dof.envs.core._metrics are not built")
+
+    monkeypatch.setattr(cli, "build_parser", unbuilt)
+    assert cli.main(["--help"]) == 1
+    err = capsys.readouterr().err
+    assert err == "arm4dof: error: the compiled kernels arm4dof.envs.core._metrics are not built\n"
