@@ -14,8 +14,6 @@ import shutil
 import sysconfig
 from pathlib import Path
 
-import numpy
-from Cython.Build import cythonize
 from setuptools import Extension, setup
 
 ROOT = Path(__file__).resolve().parent
@@ -25,6 +23,8 @@ KERNEL_DIRS = ("controllers", "envs/core", "envs/gym")
 _spec = importlib.util.spec_from_file_location("source_hash", ROOT / "controllers" / "source_hash.py")
 source_hash = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(source_hash)
+#: The files besides its .pyx that every module's hash covers: a module older than one of them is rebuilt.
+_HASHED = [p.relative_to(ROOT).as_posix() for p in (source_hash.SHARED_PXD, source_hash.SETUP_PY)]
 #: Cython options of every kernel module: no bounds or negative-index checks (the Python wrappers check
 #: shapes), C division (a float divided by zero gives inf or NaN, as numpy does).
 DIRECTIVES = {"language_level": 3, "boundscheck": False, "wraparound": False, "cdivision": True,
@@ -45,7 +45,11 @@ def check_toolchain() -> None:
 
 def kernel_extensions() -> list[Extension]:
     """One extension ``arm4dof.<folder>.<stem>`` per ``*.pyx`` in :data:`KERNEL_DIRS`, carrying its
-    source hash (``SOURCE_SHA256``)."""
+    source hash (``SOURCE_SHA256``). Cython and numpy are imported here, after :func:`check_toolchain`:
+    pip installs both into the build's environment (pyproject.toml's build requirements)."""
+    import numpy
+    from Cython.Build import cythonize
+
     found = []
     for folder in KERNEL_DIRS:
         for pyx in sorted((ROOT / folder).glob("*.pyx")):
@@ -54,7 +58,7 @@ def kernel_extensions() -> list[Extension]:
                       ("ARM4DOF_SOURCE_SHA256", f'"{source_hash.source_sha256(pyx)}"')]
             found.append(Extension("arm4dof." + ".".join(rel.with_suffix("").parts), [rel.as_posix()],
                                    include_dirs=[numpy.get_include(), str(ROOT / "controllers")],
-                                   define_macros=macros))
+                                   define_macros=macros, depends=_HASHED))  # newer than the module: rebuilt
     if not found:
         raise SystemExit(f"no kernel sources (*.pyx) under {', '.join(KERNEL_DIRS)} in {ROOT}: this tree cannot be "
                          "built (a source distribution made without MANIFEST.in?)")
