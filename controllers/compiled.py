@@ -15,11 +15,14 @@ import importlib
 from pathlib import Path
 from types import ModuleType
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from arm4dof.errors import KernelBuildError
 
 from .source_hash import source_sha256
 
-__all__ = ["kernels"]
+__all__ = ["as_c_float64", "kernels"]
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 _REBUILD = "pip install -e . (or python setup.py build_ext --inplace) in the repository"
@@ -42,3 +45,11 @@ def kernels(name: str) -> ModuleType:
         raise KernelBuildError(f"the compiled kernels {module.__file__} were built from other sources than "
                                f"{pyx} (edited or checked out since): rebuild them with {_REBUILD}")
     return module
+
+
+def as_c_float64(value: ArrayLike) -> NDArray[np.float64]:
+    """``value`` as a C-ordered float64 array, what the kernels read: no copy when it is one, and a 0-d
+    value stays 0-d (``np.ascontiguousarray`` makes it 1-d). Raises numpy's TypeError or ValueError for a
+    value that is not numbers."""
+    arr = np.asarray(value, dtype=np.float64)
+    return arr if arr.flags.c_contiguous else arr.copy(order="C")

@@ -12,6 +12,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.errors import ControllerInputError, ModelError, SingularJacobianError
 
+from .compiled import as_c_float64
+
 __all__ = ["ControllerInputError", "ModelError", "SingularJacobianError", "check_finite", "check_gain",
            "check_spd", "check_weight"]
 
@@ -19,8 +21,7 @@ __all__ = ["ControllerInputError", "ModelError", "SingularJacobianError", "check
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
     """Return ``value`` as a C-ordered float64 array, or raise if it holds NaN or inf."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
-        arr = arr if arr.flags.c_contiguous else arr.copy(order="C")  # 0-d stays 0-d
+        arr = as_c_float64(value)
     except (TypeError, ValueError) as exc:
         raise ControllerInputError(f"{name} must be an array of numbers: {exc}") from exc
     if not np.isfinite(arr).all():

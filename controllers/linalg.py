@@ -47,10 +47,10 @@ def solve_lower(chol: NDArray, b: NDArray) -> NDArray:
 
 
 def inverse_lower(chol: NDArray) -> NDArray:
-    """``L^-1`` of lower triangular ``(B, n, n)``, by forward substitution on the identity,
+    """``L^-1`` of lower triangular ``(B, n, n)``, C-ordered, by forward substitution on the identity,
     column-oriented: one division and one rank-1 update of the rows below per step."""
     n = chol.shape[-1]
-    y = np.array(batch_eye(*chol.shape[:2]))
+    y = np.array(batch_eye(*chol.shape[:2]), order="C")  # a copy of the broadcast identity keeps its strides
     for i in range(n):
         y[:, i] /= chol[:, i, i, None]
         if i + 1 < n:

@@ -88,7 +88,7 @@ class PinvSystem:
             ratio = np.clip(sigma / threshold, 0.0, 1.0)
             self.damping[near] = (1.0 - ratio**2) * max_damping**2
             factor[1][near] = self._inner_factor(self.inner[near] + self.damping[near, None, None] * np.eye(m))[1]
-        self.factor = factor[0], np.ascontiguousarray(factor[1])  # inverse_lower's L^-1 is not C-ordered
+        self.factor = factor
 
     @staticmethod
     def _inner_factor(inner: NDArray) -> tuple[str, NDArray]:
@@ -111,7 +111,7 @@ class PinvSystem:
         kind, w = self.weight
         if kind == "inverse":
             return right_mul(mat, w)
-        # C order, as from right_mul: the kernels that read A then have one compiled version.
+        # C order, as from right_mul: the compiled kernels that read A take C-ordered arrays only.
         return np.ascontiguousarray(np.swapaxes(cho_solve(w, np.swapaxes(mat, 1, 2)), 1, 2))
 
     def _winv(self, v: NDArray) -> NDArray:

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from .compiled import kernels
+from .compiled import as_c_float64, kernels
 from .errors import ControllerInputError, check_finite
 from .layout import FIELD_NAMES, StateLayout, layout_of
 from .robot import Robot
@@ -37,10 +37,9 @@ def _as_float64(value: NDArray) -> NDArray:
     """``value`` as a C-ordered float64 array, what the compiled kernels read (no copy when it is one); a
     value numpy cannot convert is kept as it is, for :func:`check_state` to name."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        return as_c_float64(value)
     except (TypeError, ValueError):
         return value
-    return arr if arr.flags.c_contiguous else arr.copy(order="C")
 
 
 class State:
