@@ -169,3 +169,26 @@ def test_a_worker_forked_under_held_signals_never_runs_the_parents_handlers():
     _, status = os.waitpid(pid, 0)
     watch.close()
     assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGTERM, status
+
+
+def test_stopping_workers_that_left_half_a_result_does_not_hang_shutdown() -> None:
+    """A worker ended while it wrote its result leaves part of a message in the executor's result pipe;
+    after stop_workers the executor's shutdown still returns (the pool ends as broken) instead of its
+    manager thread waiting for the rest of the message forever."""
+    import struct
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+
+    from arm4dof.experiments.campaign.backends import pool_context
+    from arm4dof.experiments.campaign.workers import stop_workers
+
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=pool_context())
+    assert pool.submit(abs, -1).result(timeout=60) == 1  # the worker runs
+    writer = pool._result_queue._writer
+    os.write(writer.fileno(), struct.pack("!i", 1000) + b"x" * 10)  # a header for 1000 bytes, then 10 of them
+    time.sleep(0.2)  # the manager thread is now reading the rest
+    stop_workers(pool)
+    done = threading.Thread(target=pool.shutdown, kwargs={"wait": True}, daemon=True)
+    done.start()
+    done.join(20)
+    assert not done.is_alive(), "shutdown(wait=True) still waits for the rest of a half-written result"

@@ -155,6 +155,19 @@ def stop_workers(pool: Any, timeout_s: float = 2.0, *, resend_s: float | None = 
             if proc.is_alive():
                 proc.kill()
                 proc.join(timeout_s)
+    _close_result_writer(pool)
+
+
+def _close_result_writer(pool: Any) -> None:
+    """Close this process's write end of the executor's result pipe, once its workers are gone.
+
+    A worker ended while it wrote a result leaves part of a message in the pipe; the executor's
+    manager thread then waits for the rest forever, and ``shutdown(wait=True)`` with it (a stopped
+    ``arm4dof paper`` that never exits). With no write end left open it reads end-of-file instead and
+    ends the pool as broken. Like ``_processes``, the queue is the executor's private state."""
+    writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+    with contextlib.suppress(OSError, AttributeError):
+        writer.close()
 
 
 def _alive(proc: Any) -> bool:
