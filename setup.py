@@ -24,7 +24,7 @@ _spec = importlib.util.spec_from_file_location("source_hash", ROOT / "controller
 source_hash = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(source_hash)
 #: The files besides its .pyx that every module's hash covers: a module older than one of them is rebuilt.
-_HASHED = [p.relative_to(ROOT).as_posix() for p in (source_hash.SHARED_PXD, source_hash.SETUP_PY)]
+_HASHED = [p.relative_to(ROOT).as_posix() for p in (*source_hash.SHARED_PXD, source_hash.SETUP_PY)]
 #: Cython options of every kernel module: no bounds or negative-index checks (the Python wrappers check
 #: shapes), C division (a float divided by zero gives inf or NaN, as numpy does).
 DIRECTIVES = {"language_level": 3, "boundscheck": False, "wraparound": False, "cdivision": True,

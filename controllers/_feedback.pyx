@@ -6,6 +6,7 @@ The tip feedback of every criterion, one batch member at a time over C-ordered `
 cimport numpy as cnp
 
 from _arrays cimport dim, empty_f64, f64
+from _small cimport task_feedback_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -22,16 +23,11 @@ def task_commands(x_ref, xd_ref, xdd_ref, x, xd, double half_h, double kx, doubl
     cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
     cdef const double* xp = f64(x, 2, "x")
     cdef const double* dp = f64(xd, 2, "xd")
-    cdef Py_ssize_t b = dim(x, 0), s, i, k
+    cdef Py_ssize_t b = dim(x, 0), s
     xd_cmd, xdd_cmd = empty_f64(2, b, 3), empty_f64(2, b, 3)
     cdef double* op = <double*> cnp.PyArray_DATA(xd_cmd)
     cdef double* pp = <double*> cnp.PyArray_DATA(xdd_cmd)
-    cdef double lagged, error
     for s in range(b):
-        for i in range(3):
-            k = s * 3 + i
-            lagged = vp[k] - half_h * ap[k]  # the reference velocity at t - h/2
-            error = rp[k] - xp[k]
-            op[k] = lagged + kx * error
-            pp[k] = ap[k] + kd * (lagged - dp[k]) + kp * error
+        task_feedback_at(rp + 3 * s, vp + 3 * s, ap + 3 * s, xp + 3 * s, dp + 3 * s, half_h, kx, kd, kp, op + 3 * s,
+                         pp + 3 * s)
     return xd_cmd, xdd_cmd

@@ -8,27 +8,10 @@ cimport numpy as cnp
 from libc.math cimport isnan, sqrt
 
 from _arrays cimport ARM4DOF_SOURCE_SHA256, dim, empty_bool, empty_f64, expect, f64, f64_out
+from _small cimport half_quadratic_at, outside_unit_of, right_mul_rows_at, sym3_inverse_into
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()
-
-
-cdef inline void _sym3_inverse_at(const double* g, double* inv, double* trace, Py_ssize_t s) noexcept nogil:
-    """``g[s]^-1`` into ``inv[s]`` and its trace into ``trace[s]``, from ``g[s]``'s lower triangle.
-
-        G^-1 = adj(G) / det(G)
-    """
-    cdef const double* m = g + 9 * s
-    cdef double* o = inv + 9 * s
-    cdef double a = m[0], b = m[3], c = m[6], d = m[4], e = m[7], f = m[8]
-    cdef double c0 = d * f - e * e, c1 = c * e - b * f, c2 = b * e - c * d  # the adjugate's lower triangle
-    cdef double c3 = a * f - c * c, c4 = b * c - a * e, c5 = a * d - b * b
-    cdef double det = a * c0 + b * c1 + c * c2
-    o[0], o[4], o[8] = c0 / det, c3 / det, c5 / det
-    o[3] = o[1] = c1 / det
-    o[6] = o[2] = c2 / det
-    o[7] = o[5] = c4 / det
-    trace[s] = (c0 + c3 + c5) / det
 
 
 def sym3_inverse(g):
@@ -41,16 +24,14 @@ def sym3_inverse(g):
     cdef double* ip = f64_out(inv, 3, "inv")
     cdef double* tp = f64_out(trace, 1, "trace")
     for s in range(b):
-        _sym3_inverse_at(gp, ip, tp, s)
+        sym3_inverse_into(gp + 9 * s, ip + 9 * s, tp + s)
     return inv, trace
 
 
 cdef inline void _outside_unit_into(const double* trace, double bound, cnp.npy_bool* out, Py_ssize_t b) noexcept nogil:
     cdef Py_ssize_t s
-    cdef double scaled
     for s in range(b):
-        scaled = trace[s] * bound
-        out[s] = not (scaled > 0.0 and scaled < 1.0)  # NaN: outside
+        out[s] = outside_unit_of(trace[s], bound)
 
 
 def outside_unit(trace, double bound):
@@ -85,7 +66,7 @@ def gram3_inverse(a, jac, double bound):
                     acc += ap[(s * 3 + i) * n + k] * jp[(s * 3 + j) * n + k]
                 gp[s * 9 + i * 3 + j] = acc
                 gp[s * 9 + j * 3 + i] = acc
-        _sym3_inverse_at(gp, ip, tp, s)
+        sym3_inverse_into(gp + 9 * s, ip + 9 * s, tp + s)
     _outside_unit_into(tp, bound, <cnp.npy_bool*> cnp.PyArray_DATA(outside), b)
     return gram, inv, trace, outside
 
@@ -99,15 +80,8 @@ def half_quadratic(x, weight):
     expect(weight, 1, n, "weight")
     out = empty_f64(1, b)
     cdef double* op = <double*> cnp.PyArray_DATA(out)
-    cdef double acc, row
     for s in range(b):
-        acc = 0.0
-        for i in range(n):
-            row = 0.0
-            for j in range(n):
-                row += wp[i * n + j] * xp[s * n + j]
-            acc += xp[s * n + i] * row
-        op[s] = 0.5 * acc
+        op[s] = half_quadratic_at(xp + s * n, wp, n)
     return out
 
 
@@ -115,19 +89,12 @@ def right_mul(a, w):
     """``a[s] w`` for ``(B, k, n)`` a and one ``(n, p)`` w, ``(B, k, p)``; each entry sums over n in order."""
     cdef const double* ap = f64(a, 3, "a")
     cdef const double* wp = f64(w, 2, "w")
-    cdef Py_ssize_t b = dim(a, 0), k = dim(a, 1), n = dim(a, 2), p = dim(w, 1), s, i, m, j
+    cdef Py_ssize_t b = dim(a, 0), k = dim(a, 1), n = dim(a, 2), p = dim(w, 1), s
     expect(w, 0, n, "w")
     out = empty_f64(3, b, k, p)
     cdef double* op = <double*> cnp.PyArray_DATA(out)
-    cdef double x
-    for s in range(b * k * p):
-        op[s] = 0.0
     for s in range(b):
-        for i in range(k):
-            for m in range(n):
-                x = ap[(s * k + i) * n + m]
-                for j in range(p):
-                    op[(s * k + i) * p + j] += x * wp[m * p + j]
+        right_mul_rows_at(ap + s * k * n, wp, k, n, p, op + s * k * p)
     return out
 
 

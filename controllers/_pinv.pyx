@@ -7,39 +7,11 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 
 from _arrays cimport dim, empty_f64, expect, f64
+from _small cimport pinv3_prepare_at, pinv_solve_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
-
-
-cdef inline void _multiplier_at(const double* jac, const double* factor, bint lower, const double* rhs,
-                                const double* winv_c, bint has_offset, double* rhs_c, double* y, double* lam,
-                                Py_ssize_t m, Py_ssize_t n) noexcept nogil:
-    """One member's lambda = F (b + J W^-1 c) into ``lam``, ``F`` the inverse or ``L^-T L^-1``
-    (``factor`` is ``L^-1`` when ``lower``); ``rhs_c`` and ``y`` are scratch rows of m."""
-    cdef Py_ssize_t i, k
-    cdef double acc
-    for i in range(m):
-        rhs_c[i] = rhs[i]
-        if has_offset:
-            acc = 0.0
-            for k in range(n):
-                acc += jac[i * n + k] * winv_c[k]
-            rhs_c[i] += acc
-    for i in range(m):
-        acc = 0.0
-        for k in range(m):
-            acc += factor[i * m + k] * rhs_c[k]
-        y[i] = acc
-    for i in range(m):
-        if lower:  # L^-T y
-            acc = 0.0
-            for k in range(m):
-                acc += factor[k * m + i] * y[k]
-            lam[i] = acc
-        else:
-            lam[i] = y[i]
 
 
 def solve(a, jac, factor, bint lower, rhs, winv_c):
@@ -70,13 +42,27 @@ def solve(a, jac, factor, bint lower, rhs, winv_c):
     cdef double* xp = <double*> cnp.PyArray_DATA(x)
     cdef double* lp = <double*> cnp.PyArray_DATA(lam)
     cdef double* sp = <double*> cnp.PyArray_DATA(scratch)
-    cdef double acc
     for s in range(b):
-        _multiplier_at(jp + s * m * n, fp + s * m * m, lower, bp + s * m, cp + s * n if has_offset else cp,
-                       has_offset, sp, sp + m, lp + s * m, m, n)
-        for j in range(n):
-            acc = 0.0
-            for i in range(m):
-                acc += ap[(s * m + i) * n + j] * lp[s * m + i]
-            xp[s * n + j] = acc - cp[s * n + j] if has_offset else acc
+        pinv_solve_at(ap + s * m * n, jp + s * m * n, fp + s * m * m, lower, bp + s * m,
+                      cp + s * n if has_offset else NULL, sp, xp + s * n, lp + s * m, m, n)
     return x, lam
+
+
+def prepare3(jac, winv, double threshold, double max_damping):
+    """``(A, G, F, lambda^2)`` for ``(B, 3, n)`` J and one ``(n, n)`` W^-1: ``(B, 3, n)`` A = J W^-1,
+    ``(B, 3, 3)`` G = A J^T, ``(B, 3, 3)`` F = (G + lambda^2 I)^-1 and ``(B,)`` lambda^2, the damping of
+    each member (0 away from a singular J; see ``pinv3_prepare_at`` in ``_small.pxd``)."""
+    cdef const double* jp = f64(jac, 3, "jac")
+    cdef const double* wp = f64(winv, 2, "winv")
+    cdef Py_ssize_t b = dim(jac, 0), n = dim(jac, 2), s
+    expect(jac, 1, 3, "jac")
+    expect(winv, 0, n, "winv")
+    expect(winv, 1, n, "winv")
+    a, inner, inv, damping = empty_f64(3, b, 3, n), empty_f64(3, b, 3, 3), empty_f64(3, b, 3, 3), empty_f64(1, b)
+    cdef double* ap = <double*> cnp.PyArray_DATA(a)
+    cdef double* gp = <double*> cnp.PyArray_DATA(inner)
+    cdef double* ip = <double*> cnp.PyArray_DATA(inv)
+    cdef double* dp = <double*> cnp.PyArray_DATA(damping)
+    for s in range(b):
+        dp[s] = pinv3_prepare_at(jp + s * 3 * n, wp, n, threshold, max_damping, ap + s * 3 * n, gp + s * 9, ip + s * 9)
+    return a, inner, inv, damping

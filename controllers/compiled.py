@@ -3,7 +3,7 @@
 The kernels are Cython modules (``*.pyx`` beside the Python modules) that ``setup.py`` compiles when
 the package is installed. :func:`kernels` imports one and raises :class:`~arm4dof.errors.KernelBuildError`
 when it was never built (a source tree used without installing it) or was built from other sources
-than the ``.pyx`` beside it, the shared ``_arrays.pxd`` or ``setup.py`` (edited, or checked out at another
+than the ``.pyx`` beside it, the shared ``.pxd`` declarations or ``setup.py`` (edited, or checked out at another
 commit, since the last build): calling
 stale machine code would run other math than the source shows. An installed wheel ships no ``.pyx``,
 so there is nothing to compare and the module is used as built.

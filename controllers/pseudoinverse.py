@@ -71,6 +71,10 @@ class PinvSystem:
         jac = np.ascontiguousarray(jac, dtype=float)  # the compiled kernels read C-ordered float64
         b, m, n = jac.shape
         self.jac, self.weight = jac, weight
+        if m == 3 and weight[0] == "inverse":  # a 3-D task with a shared W: every step below in one compiled pass
+            self.a, self.inner, inverse, self.damping = _pinv.prepare3(jac, weight[1], threshold, max_damping)
+            self.factor = ("inverse", inverse)
+            return
         self.a = self.right_winv(jac)
         self.damping = np.zeros(b)
         # sigma^2 >= 1 / tr(inner^-1): rows past the threshold need no eigenvalues. A rounded

@@ -131,6 +131,26 @@ def test_damping_is_zero_away_from_and_positive_near_a_singularity():
     assert np.all(np.linalg.norm(res.x[damped], axis=1) <= bound * (1 + 1e-9))
 
 
+@pytest.mark.parametrize("shared", [True, False], ids=["shared-W", "batched-W"])
+def test_damping_follows_its_formula_with_lapack_eigenvalues(shared):
+    """lambda^2 = (1 - min(sigma / threshold, 1)^2) max_damping^2 with sigma^2 the least eigenvalue of
+    J W^-1 J^T from LAPACK: the shared-W kernel finds it in closed form, the batched-W path by eigvalsh."""
+    rng = np.random.default_rng(11)
+    threshold, max_damping = 0.04, 0.05
+    sigmas = np.array([[1.0, 0.5, s] for s in (0.039, 0.02, 0.01, 1e-3, 1e-5, 0.0)] + [[0.03, 0.03, 0.03]])
+    u, _ = np.linalg.qr(rng.normal(size=(M, M)))
+    v, _ = np.linalg.qr(rng.normal(size=(N, N)))
+    jac = np.einsum("ij,bj,kj->bik", u, sigmas, v[:, :M])
+    w = np.diag(rng.uniform(0.5, 2.0, N))
+    weight = w if shared else np.broadcast_to(w, (len(jac), N, N))
+    res = WeightedPinv(threshold=threshold, max_damping=max_damping).solve(jac, weight, rng.normal(size=(len(jac), M)))
+    winv = np.linalg.inv(w)
+    lam = np.linalg.eigvalsh(np.einsum("bmi,ij,bnj->bmn", jac, winv, jac))[:, 0]
+    ratio = np.minimum(np.sqrt(np.clip(lam, 0.0, None)) / threshold, 1.0)
+    np.testing.assert_allclose(res.damping, (1.0 - ratio**2) * max_damping**2, rtol=0, atol=1e-14)
+    assert np.all(res.damping > 0)
+
+
 def test_damped_solution_is_the_damped_least_squares_minimiser():
     """Near a singularity x minimises |J x - b|^2 + lambda^2 x^T W x (W = I), the DLS criterion."""
     rng = np.random.default_rng(5)
