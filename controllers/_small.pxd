@@ -2,7 +2,7 @@
 # time, on raw pointers to C-ordered float64 rows. Each function sums in a fixed order, so a member's
 # numbers do not depend on the batch it is in.
 
-from libc.math cimport acos, cos, sqrt
+from libc.math cimport acos, cos, fabs, sqrt
 
 cdef extern from *:
     """
@@ -114,18 +114,13 @@ cdef inline void right_mul_rows_at(const double* a, const double* w, Py_ssize_t 
                 out[i * p + j] += x * w[m * p + j]
 
 
-cdef inline double pinv3_prepare_at(const double* jac, const double* winv, Py_ssize_t n, double threshold,
-                                    double max_damping, double* a, double* inner, double* inv) noexcept nogil:
-    """Factor one member's 3-row J with a shared W (given as W^-1) for :func:`pinv_solve_at`; returns lambda^2.
-
-        A = J W^-1 into ``a`` (3, n),   G = A J^T into ``inner`` (3, 3),   (G + lambda^2 I)^-1 into ``inv``
-
-    lambda^2 is 0 unless the trace bound sigma^2 >= 1 / tr(G^-1) leaves sigma < ``threshold`` possible;
-    then it is :func:`sr_damping` of G's smallest eigenvalue.
-    """
+cdef inline bint pinv3_gram_at(const double* jac, const double* winv, Py_ssize_t n, double threshold, double* a,
+                               double* inner, double* inv) noexcept nogil:
+    """The undamped part of :func:`pinv3_prepare_at`: A = J W^-1 into ``a``, G = A J^T into ``inner`` and
+    G^-1 into ``inv``; returns whether the trace bound sigma^2 >= 1 / tr(G^-1) leaves sigma < ``threshold``
+    possible (then :func:`pinv3_damp_at` needs G's smallest eigenvalue)."""
     cdef Py_ssize_t i, j, k
-    cdef double acc, trace, damping = 0.0
-    cdef double shifted[9]
+    cdef double acc, trace
     right_mul_rows_at(jac, winv, 3, n, n, a)
     for i in range(3):
         for j in range(i + 1):
@@ -135,15 +130,36 @@ cdef inline double pinv3_prepare_at(const double* jac, const double* winv, Py_ss
             inner[i * 3 + j] = acc
             inner[j * 3 + i] = acc
     sym3_inverse_into(inner, inv, &trace)
-    if outside_unit_of(trace, threshold * threshold):
-        damping = sr_damping(sym3_min_eigenvalue(inner), threshold, max_damping)
-        for i in range(9):
-            shifted[i] = inner[i]
-        shifted[0] += damping
-        shifted[4] += damping
-        shifted[8] += damping
-        sym3_inverse_into(shifted, inv, &trace)
+    return outside_unit_of(trace, threshold * threshold)
+
+
+cdef inline double pinv3_damp_at(const double* inner, double lam_min, double threshold, double max_damping,
+                                 double* inv) noexcept nogil:
+    """lambda^2 = :func:`sr_damping` of G's smallest eigenvalue ``lam_min``, and (G + lambda^2 I)^-1 into ``inv``."""
+    cdef Py_ssize_t i
+    cdef double trace, damping = sr_damping(lam_min, threshold, max_damping)
+    cdef double shifted[9]
+    for i in range(9):
+        shifted[i] = inner[i]
+    shifted[0] += damping
+    shifted[4] += damping
+    shifted[8] += damping
+    sym3_inverse_into(shifted, inv, &trace)
     return damping
+
+
+cdef inline double pinv3_prepare_at(const double* jac, const double* winv, Py_ssize_t n, double threshold,
+                                    double max_damping, double* a, double* inner, double* inv) noexcept nogil:
+    """Factor one member's 3-row J with a shared W (given as W^-1) for :func:`pinv_solve_at`; returns lambda^2.
+
+        A = J W^-1 into ``a`` (3, n),   G = A J^T into ``inner`` (3, 3),   (G + lambda^2 I)^-1 into ``inv``
+
+    lambda^2 is 0 unless the trace bound sigma^2 >= 1 / tr(G^-1) leaves sigma < ``threshold`` possible;
+    then it is :func:`sr_damping` of G's smallest eigenvalue (:func:`sym3_min_eigenvalue`, closed form).
+    """
+    if pinv3_gram_at(jac, winv, n, threshold, a, inner, inv):
+        return pinv3_damp_at(inner, sym3_min_eigenvalue(inner), threshold, max_damping, inv)
+    return 0.0
 
 
 cdef inline void pinv_multiplier_at(const double* jac, const double* factor, bint lower, const double* rhs,
@@ -190,3 +206,145 @@ cdef inline void pinv_solve_at(const double* a, const double* jac, const double*
         for i in range(m):
             acc += a[i * n + j] * lam[i]
         x[j] = acc - winv_c[j] if winv_c != NULL else acc
+
+
+# n x n members: a Cholesky factor, its inverse, the least eigenvalue, and the pseudoinverse's factor for any m.
+
+cdef inline bint cholesky_at(const double* a, Py_ssize_t n, double* l) noexcept nogil:
+    """Lower Cholesky factor L of one symmetric ``(n, n)`` A (lower triangle read; L's upper triangle zeroed)
+    into ``l``; false if a pivot is not positive (NaN from there on, as the square root of a negative gives).
+
+        L_jj = sqrt(A_jj - sum_k<j L_jk^2),   L_ij = (A_ij - sum_k<j L_ik L_jk) / L_jj   (i > j)
+    """
+    cdef Py_ssize_t i, j, k
+    cdef double acc, d
+    cdef bint ok = True
+    for i in range(n * n):
+        l[i] = 0.0
+    for j in range(n):
+        acc = 0.0
+        for k in range(j):
+            acc += l[j * n + k] * l[j * n + k]
+        d = sqrt(a[j * n + j] - acc)
+        ok = ok and d > 0.0
+        l[j * n + j] = d
+        for i in range(j + 1, n):
+            acc = 0.0
+            for k in range(j):
+                acc += l[i * n + k] * l[j * n + k]
+            l[i * n + j] = (a[i * n + j] - acc) / d
+    return ok
+
+
+cdef inline double lower_inverse_at(const double* l, Py_ssize_t n, double* out) noexcept nogil:
+    """``L^-1`` of one lower triangular ``(n, n)`` L into ``out`` (forward substitution on the identity's
+    columns; upper triangle zero); returns ``|L^-1|_F^2``, which is ``tr((L L^T)^-1)``.
+
+        X_jj = 1 / L_jj,   X_ij = -(sum_j<=k<i L_ik X_kj) / L_ii   (i > j)
+    """
+    cdef Py_ssize_t i, j, k
+    cdef double acc, frob = 0.0
+    for i in range(n):
+        for j in range(n):
+            if j > i:
+                out[i * n + j] = 0.0
+                continue
+            acc = 1.0 if i == j else 0.0
+            for k in range(j, i):
+                acc -= l[i * n + k] * out[k * n + j]
+            out[i * n + j] = acc / l[i * n + i]
+            frob += out[i * n + j] * out[i * n + j]
+    return frob
+
+
+cdef inline void gram_of_lower_inverse_at(const double* linv, Py_ssize_t n, double* out) noexcept nogil:
+    """``(L L^T)^-1 = L^-T L^-1`` into ``out`` ``(n, n)`` from ``L^-1`` (exactly symmetric: each entry summed once)."""
+    cdef Py_ssize_t i, j, k
+    cdef double acc
+    for i in range(n):
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(i, n):  # L^-1 is lower triangular: rows k >= max(i, j) = i
+                acc += linv[k * n + i] * linv[k * n + j]
+            out[i * n + j] = acc
+            out[j * n + i] = acc
+
+
+cdef inline double sym_min_eigenvalue_at(const double* a, Py_ssize_t n, double* work) noexcept nogil:
+    """The smallest eigenvalue of one symmetric ``(n, n)`` A (lower triangle read) by cyclic Jacobi rotations
+    on a copy in ``work`` (n^2 floats): each rotation zeroes one off-diagonal pair, sweeps repeat until the
+    off-diagonal part is below 1e-18 of the diagonal's norm (at most 50 sweeps). A NaN entry gives NaN.
+
+        A <- R^T A R,  R the rotation in plane (p, q) by t = tan(phi), t^2 + 2 theta t - 1 = 0,
+        theta = (A_qq - A_pp) / (2 A_pq), the root of smaller magnitude
+    """
+    cdef Py_ssize_t i, j, k, p, q, sweep
+    cdef double off, diag, theta, t, c, s, x, y, least
+    for i in range(n):
+        for j in range(i + 1):
+            work[i * n + j] = a[i * n + j]
+            work[j * n + i] = a[i * n + j]
+    for sweep in range(50):
+        off, diag = 0.0, 0.0
+        for i in range(n):
+            diag += work[i * n + i] * work[i * n + i]
+            for j in range(i):
+                off += work[i * n + j] * work[i * n + j]
+        if off != off or diag != diag:  # a NaN entry
+            return off + diag
+        if not off > 1e-36 * diag:  # converged
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                if work[p * n + q] == 0.0:
+                    continue
+                theta = (work[q * n + q] - work[p * n + p]) / (2.0 * work[p * n + q])
+                t = 1.0 / (fabs(theta) + sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):  # columns p, q of A R
+                    x, y = work[k * n + p], work[k * n + q]
+                    work[k * n + p], work[k * n + q] = c * x - s * y, s * x + c * y
+                for k in range(n):  # rows p, q of R^T (A R)
+                    x, y = work[p * n + k], work[q * n + k]
+                    work[p * n + k], work[q * n + k] = c * x - s * y, s * x + c * y
+                work[p * n + q] = work[q * n + p] = 0.0  # what the rotation zeroes, up to rounding
+    least = work[0]
+    for i in range(1, n):
+        if work[i * n + i] < least:
+            least = work[i * n + i]
+    return least
+
+
+cdef inline double pinv_prepare_at(const double* jac, const double* winv, Py_ssize_t m, Py_ssize_t n,
+                                   double threshold, double max_damping, double* a, double* inner, double* factor,
+                                   double* work) noexcept nogil:
+    """Factor one member's ``m``-row J with its W (given as W^-1) for :func:`pinv_solve_at` (``lower``);
+    returns lambda^2. ``work``: 2 m^2 floats.
+
+        A = J W^-1 into ``a`` (m, n),   G = A J^T into ``inner``,   L^-1 of G + lambda^2 I = L L^T into ``factor``
+
+    lambda^2 is 0 unless the bound sigma^2 >= 1 / |L^-1|_F^2 (of G itself) leaves sigma < ``threshold``
+    possible; then it is :func:`sr_damping` of G's smallest eigenvalue (:func:`sym_min_eigenvalue_at`).
+    """
+    cdef Py_ssize_t i, j, k
+    cdef double acc, damping = 0.0
+    right_mul_rows_at(jac, winv, m, n, n, a)
+    for i in range(m):
+        for j in range(m):
+            acc = 0.0
+            for k in range(n):
+                acc += a[i * n + k] * jac[j * n + k]
+            inner[i * m + j] = acc
+    cholesky_at(inner, m, work)
+    if outside_unit_of(lower_inverse_at(work, m, factor), threshold * threshold):
+        damping = sr_damping(sym_min_eigenvalue_at(inner, m, work), threshold, max_damping)
+        for i in range(m * m):
+            work[m * m + i] = inner[i]
+        for i in range(m):
+            work[m * m + i * m + i] += damping
+        cholesky_at(work + m * m, m, work)
+        lower_inverse_at(work, m, factor)
+    return damping

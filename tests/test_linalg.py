@@ -120,3 +120,34 @@ def test_a_matrix_that_is_not_positive_definite_gives_nan_from_its_first_bad_piv
     chol = cholesky(np.array([[[4.0, 2.0, 0.0], [2.0, 0.5, 0.0], [0.0, 0.0, 1.0]]]))  # 0.5 - 1^2 < 0
     assert chol[0, 0, 0] == 2.0 and chol[0, 1, 0] == 1.0 and chol[0, 2, 0] == 0.0
     assert np.isnan(chol[0, 1:, 1:][np.tril_indices(2)]).all()  # the bad pivot and every entry after it
+
+
+def test_jacobi_least_eigenvalue_matches_lapack_for_any_size_and_spectrum():
+    """``sym_min_eigenvalue`` (cyclic Jacobi, _small.pxd) against LAPACK's eigvalsh: random symmetric
+    matrices of sizes 1-6, indefinite ones, and ones with two tiny clustered eigenvalues (where the 3x3
+    closed form loses digits), to rounding of the largest entry; only the lower triangle is read."""
+    from arm4dof.controllers import _linalg
+
+    rng = np.random.default_rng(41)
+    for n in range(1, 7):
+        x = rng.normal(size=(50, n, n))
+        sym = x + np.swapaxes(x, 1, 2)  # indefinite
+        q = np.linalg.qr(rng.normal(size=(50, n, n)))[0]
+        spectrum = np.sort(10.0 ** rng.uniform(-9, 1, size=(50, n)), axis=1)
+        spectrum[:, :2] = spectrum[:, :1] * (1 + 1e-3 * rng.random((50, 1)))[:, :min(n, 2)]
+        clustered = np.einsum("bij,bj,bkj->bik", q, spectrum, q)
+        for a in (sym, clustered):
+            want = np.linalg.eigvalsh(a)[:, 0]
+            upper_garbage = a + np.triu(rng.normal(size=(n, n)), 1)  # the strict upper triangle is never read
+            got = _linalg.sym_min_eigenvalue(np.ascontiguousarray(upper_garbage))
+            scale = np.abs(a).max(axis=(1, 2))
+            assert np.all(np.abs(got - want) <= 1e-14 * scale), (n, np.max(np.abs(got - want) / scale))
+
+
+def test_jacobi_least_eigenvalue_of_a_nan_matrix_is_nan():
+    from arm4dof.controllers import _linalg
+
+    a = np.eye(4)[None].copy()
+    a[0, 2, 1] = np.nan
+    assert np.isnan(_linalg.sym_min_eigenvalue(a)[0])
+    assert _linalg.sym_min_eigenvalue(np.full((1, 1, 1), 3.0))[0] == 3.0
