@@ -11,7 +11,11 @@ The problem is convex but has a kink where p^T Q = 0. Its minimiser is one of:
 
 If Q+ is valid it is optimal, since |p^T Q| >= p^T Q everywhere and the two
 agree at Q+ (likewise Q-). Each is an equality-constrained QP, solved with
-the weighted pseudoinverse of A = J M^-1 (eq 73): ``solver="exact"``, the default.
+the weighted pseudoinverse of A = J M^-1 (eq 73): ``solver="exact"``, the default. Q+ and Q- share
+one factorisation of A and W; the kink is the same solve with the row p^T Q = 0 added (m = 4). Near a
+singular A (or [A; p^T]) the solve is damped by the rule of :mod:`~arm4dof.controllers.pseudoinverse`.
+The whole step, the QP's build from the state's buffer, the three cases, eq 74 and eq 64's value, is one
+compiled pass over the batch (``controllers/_energy.pyx``), and :func:`solve_energy_qp` runs its solver.
 
 ``solver="sgn"`` is the paper's own route: the stationarity condition (eq 70) with
 sigma = sgn(p^T Q) held fixed gives Q in closed form (eqs 71-72, the Q+ or Q- above),
@@ -47,14 +51,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
+from .compiled import as_c_float64, kernels
 from .errors import ControllerInputError, check_gain, check_weight
-from .feedback import task_commands
 from .limits import ACCELERATION_LIMIT_GAIN_PER_S2
-from .linalg import cho_inverse, cholesky, half_quadratic, matvec
+from .linalg import half_quadratic, matvec
 from .reference import Reference
 from .robot import Robot
 from .state import State
 from .weights import weight_vector
+
+_energy = kernels("controllers._energy")  # controllers/_energy.pyx, compiled at install
 
 __all__ = ["SOLVERS", "EnergyController", "EnergyProblem", "RegularisedEnergyController", "eq64_cost",
            "solve_energy_qp", "solve_energy_sgn"]
@@ -64,31 +70,28 @@ SOLVERS = ("exact", "sgn")
 
 
 def eq64_cost(torque_nm: NDArray, weight: NDArray, p: NDArray) -> NDArray:
-    """Eq 64: 1/2 Q^T W Q + |p^T Q| per batch member, ``(B,)``."""
-    return half_quadratic(torque_nm, weight) + np.abs(np.einsum("bn,bn->b", p, torque_nm))
+    """Eq 64: 1/2 Q^T W Q + |p^T Q| per batch member, ``(B,)`` (``(B, n)`` Q and p, one ``(n, n)`` W)."""
+    return _energy.eq64_cost(as_c_float64(torque_nm), as_c_float64(weight), as_c_float64(p))
 
 
 def solve_energy_qp(pinv, a: NDArray, b: NDArray, weight: NDArray, p: NDArray, c: NDArray | None = None):
-    """Exact minimiser of ``1/2 Q^T W Q + c^T Q + |p^T Q|`` s.t. ``A Q = b``, batched.
+    """Exact minimiser of ``1/2 Q^T W Q + c^T Q + |p^T Q|`` s.t. ``A Q = b``, batched (module docstring).
+
+    The compiled member solver of the control step (``controllers/_energy.pyx``): Q+ and Q- on one
+    factorisation of A and W (``pinv``'s threshold and damping), the kink as the same solve with the row
+    p^T Q = 0 added. A ``(B, m, n)``, b ``(B, m)``, W ``(n, n)`` or ``(B, n, n)``, p and c ``(B, n)``.
 
     Returns:
         ``(Q, case, damping)`` with ``case`` 1 (Q+), -1 (Q-) or 0 (kink), per batch member.
+
+    Raises:
+        ControllerInputError: If W (a member's) is not positive definite.
     """
     c = np.zeros_like(p) if c is None else c
-    system = pinv.prepare(a, weight)  # Q+ and Q- share A and W: one factorisation
-    plus = system.solve(b, offset=c + p)
-    minus = system.solve(b, offset=c - p)
-    s_plus, s_minus = np.einsum("bn,bn->b", p, plus.x), np.einsum("bn,bn->b", p, minus.x)
-    case = np.where(s_plus >= 0, 1, np.where(s_minus <= 0, -1, 0))
-    q = np.where((case == 1)[:, None], plus.x, minus.x)
-    damping = np.where(case == 1, plus.damping, minus.damping)
-    kink = np.flatnonzero(case == 0)
-    if kink.size:
-        w = weight if weight.ndim == 2 else weight[kink]
-        a_k = np.concatenate([a[kink], p[kink, None, :]], axis=1)
-        b_k = np.concatenate([b[kink], np.zeros((kink.size, 1))], axis=1)
-        sol = pinv.solve(a_k, w, b_k, offset=c[kink])
-        q[kink], damping[kink] = sol.x, sol.damping
+    q, case, damping, not_spd = _energy.solve_qp(as_c_float64(a), as_c_float64(b), as_c_float64(weight),
+                                                 as_c_float64(p), as_c_float64(c), pinv.threshold, pinv.max_damping)
+    if not_spd.any():
+        raise ControllerInputError(f"W must be positive definite (not for member {int(np.argmax(not_spd))})")
     return q, case, damping
 
 
@@ -182,11 +185,13 @@ class EnergyController(Controller):
         self.solver = solver
         #: Solves after Q(0), summed over members and steps, and the (member, step)s that cycled (``"sgn"``).
         self.sgn_iterations, self.sgn_cycles, self.sgn_steps = 0, 0, 0
-        self.weight = np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv)
-        self.w = weight_vector(robot.nv, w)
+        self.weight = as_c_float64(np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv))
+        self.w = as_c_float64(weight_vector(robot.nv, w))
         self.kp, self.kd = check_gain("kp", kp), check_gain("kd", kd)
         self.kappa = check_gain("regularisation", regularisation)
         self.null_damping = check_gain("null_damping", null_damping)
+        self._half_h = 0.5 * robot.model.opt.timestep  # [s]
+        self._h_damping = as_c_float64(robot.model.opt.timestep * robot.implicit_damping)  # h D of M + h D
 
     def options(self) -> dict[str, Any]:
         """:meth:`Controller.options` plus W as a list, ``w``, the gains, ``regularisation`` (kappa)
@@ -195,31 +200,43 @@ class EnergyController(Controller):
                 "kd": self.kd, "regularisation": self.kappa, "null_damping": self.null_damping,
                 "solver": self.solver}
 
+    def _step_args(self, state: State, ref: Reference) -> tuple:
+        """The compiled step's arguments for this state and its ``(B, 3)`` reference (the barrier's cost
+        g diag(W' M) dP/dq computed here, on a limited model only)."""
+        mass = lambda: state.mass + np.diag(self._h_damping)  # noqa: E731 (M' = M + h D, read only when limited)
+        limit = self.limit_cost(state, metric=lambda: self.weight @ mass() + self.kappa * np.eye(self.robot.nv))
+        c = np.ascontiguousarray  # free for the C-ordered float64 a reference usually is
+        return (state.buffer, state.layout.offsets(state.batch_size), state.batch_size, self._h_damping,
+                c(ref.x_m, dtype=np.float64), c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64),
+                self._half_h, self.kd, self.kp, self.weight, self.w, self.kappa, self.null_damping,
+                _NO_COST if limit is None else as_c_float64(limit))
+
     def problem(self, state: State, ref: Reference) -> EnergyProblem:
-        """The QP of this step: eq 64 (with kappa's term) subject to eq 67, as :class:`EnergyProblem`."""
-        h = self.robot.model.opt.timestep
-        _, xdd_cmd = task_commands(state, ref, h, kd=self.kd, kp=self.kp)
-        mass = state.mass + h * np.diag(self.robot.implicit_damping)
-        drift = state.bias_nm - state.passive_nm  # D of eq 67
-        minv = cho_inverse(cholesky(mass))  # M^-1, symmetric
-        minv_drift = matvec(minv, drift)
-        return EnergyProblem(a=state.jac @ minv, b=xdd_cmd - state.jac_dot_qd + matvec(state.jac, minv_drift),
-                             weight=self.weight + self.kappa * minv, p=self.w * state.qd,
-                             c=self.limit_cost(state, self.kappa * (self.null_damping * state.qd - minv_drift),
-                                              metric=lambda: self.weight @ mass + self.kappa * np.eye(self.robot.nv)),
-                             minv=minv,
-                             minv_drift=minv_drift)
+        """The QP of this step: eq 64 (with kappa's term) subject to eq 67, as :class:`EnergyProblem`, built by
+        the compiled kernel that :meth:`resolve` solves it in."""
+        a, b, weight, p, c, minv, minv_drift = _energy.problem(*self._step_args(state, ref.broadcast(state.batch_size)))
+        return EnergyProblem(a=a, b=b, weight=weight, p=p, c=c, minv=minv, minv_drift=minv_drift)
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
-        """Solve eq 64 subject to eq 67 with :attr:`solver`; qdd from eq 74."""
+        """Solve eq 64 subject to eq 67 with :attr:`solver`; qdd from eq 74.
+
+        ``"exact"``: one compiled pass over the batch (build, three-case solve, eq 74, eq 64's value).
+        ``"sgn"``: the same compiled build, then :func:`solve_energy_sgn` (numpy, for comparison).
+        """
+        if self.solver == "sgn":
+            return self._resolve_sgn(state, ref)
+        torque, qdd, criterion, damping, _ = _energy.step(*self._step_args(state, ref), self.pinv.threshold,
+                                                          self.pinv.max_damping)
+        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion, damping=damping,
+                          torque_nm=torque)
+
+    def _resolve_sgn(self, state: State, ref: Reference) -> Resolution:
+        """:meth:`resolve` with the paper's fixed point (eqs 70-72), counting its solves and cycles."""
         qp = self.problem(state, ref)
-        if self.solver == "exact":
-            torque, _, damping = solve_energy_qp(self.pinv, qp.a, qp.b, qp.weight, qp.p, qp.c)
-        else:
-            torque, iterations, cycled, damping = solve_energy_sgn(self.pinv, qp.a, qp.b, qp.weight, qp.p, qp.c)
-            self.sgn_iterations += int(iterations.sum())
-            self.sgn_cycles += int(cycled.sum())
-            self.sgn_steps += len(qp.b)
+        torque, iterations, cycled, damping = solve_energy_sgn(self.pinv, qp.a, qp.b, qp.weight, qp.p, qp.c)
+        self.sgn_iterations += int(iterations.sum())
+        self.sgn_cycles += int(cycled.sum())
+        self.sgn_steps += len(qp.b)
         qdd = matvec(qp.minv, torque) - qp.minv_drift  # eq 74
         return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd,
                           criterion=eq64_cost(torque, self.weight, qp.p), damping=damping, torque_nm=torque)
@@ -237,6 +254,9 @@ class RegularisedEnergyController(EnergyController):
     def __init__(self, robot: Robot, **kwargs) -> None:
         super().__init__(robot, **{**self.DEFAULTS, **kwargs})
 
+
+#: The compiled step's barrier cost on a model without limited joints: no rows, none.
+_NO_COST = np.empty((0, 0))
 
 # Every option of EnergyController, with this name's defaults: what a campaign may sweep and record.
 RegularisedEnergyController.__init__.__signature__ = inspect.signature(EnergyController.__init__).replace(

@@ -33,7 +33,9 @@ def test_the_sgn_iteration_finds_the_optimum_off_the_kink_and_cycles_at_it():
     assert kink.sum() >= N // 2 and not (cycled & ~kink).any()  # it cycles only at the kink, and there
     lucky = kink & ~cycled  # unless p^T Q(0) is exactly 0 (a constructed kink): then Q(0) is the optimum
     assert lucky.sum() <= 3 and np.all(iterations[lucky] == 0)
-    np.testing.assert_allclose(sgn[~cycled], exact[~cycled], rtol=1e-12, atol=1e-12)
+    # the same minimiser by two factorisations (sgn: the numpy pseudoinverse's triangular solves with W; the
+    # exact solver: the compiled member solve with W^-1), equal to the rounding of these W and A (cond(W) <~ 150)
+    np.testing.assert_allclose(sgn[~cycled], exact[~cycled], rtol=1e-10, atol=1e-12)
     assert set(iterations[~kink].tolist()) <= {1, 2} and np.all(iterations[cycled] == 2)
     for i in np.flatnonzero(cycled):  # at the kink: a smooth piece, costlier than the true optimum
         _, best = slsqp_reference(a[i], b[i], w[i], p[i], c[i], exact[i])

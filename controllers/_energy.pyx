@@ -1,0 +1,345 @@
+"""Compiled kernels of :mod:`arm4dof.controllers.energy` (Cython, built at install; see setup.py).
+
+One control step of the energy criteria (eqs 64-74) for every batch member in one pass: the QP's build
+from the state's flat buffer (fields at the :class:`~arm4dof.controllers.layout.Offsets`) and its exact
+three-case solve. Every member is computed on its own, in the same order whatever B; scratch is
+allocated once per call.
+"""
+
+cimport numpy as cnp
+from libc.math cimport fabs
+
+from _arrays cimport dim, empty_bool, empty_f64, expect, f64
+from _small cimport (cholesky_at, gram_of_lower_inverse_at, half_quadratic_at, lower_inverse_at, pinv3_damp_at,
+                     pinv3_gram_at, pinv_prepare_at, pinv_solve_at, right_mul_rows_at, sym_min_eigenvalue_at,
+                     task_feedback_at)
+from _arrays cimport ARM4DOF_SOURCE_SHA256
+
+cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
+
+# Case of the minimiser (module docstring of energy.py): Q+, Q- or the kink p^T Q = 0.
+DEF PLUS = 1
+DEF MINUS = -1
+DEF KINK = 0
+
+
+cdef struct Fields:
+    # Where the fields the QP reads start in the state buffer (Offsets of B members).
+    Py_ssize_t qd, mass, jac, jac_dot, bias, passive, tip, tip_velocity
+
+
+cdef struct Gains:
+    # The controller's constants: h/2 [s], k_d [1/s], k_p [1/s^2], kappa [kg m^2], k_n [1/s].
+    double half_h, kd, kp, kappa, k_n
+
+
+cdef inline double _dot(const double* x, const double* y, Py_ssize_t n) noexcept nogil:
+    cdef Py_ssize_t i
+    cdef double acc = 0.0
+    for i in range(n):
+        acc += x[i] * y[i]
+    return acc
+
+
+cdef inline void _matvec(const double* a, const double* x, Py_ssize_t m, Py_ssize_t n, double* out) noexcept nogil:
+    """``a x`` for ``(m, n)`` a."""
+    cdef Py_ssize_t i
+    for i in range(m):
+        out[i] = _dot(a + i * n, x, n)
+
+
+cdef inline bint _spd_inverse_at(const double* a, Py_ssize_t n, double* work, double* out) noexcept nogil:
+    """``A^-1 = L^-T L^-1`` of one SPD ``(n, n)`` A into ``out``, ``work`` 2 n^2 floats; false if not SPD."""
+    cdef bint ok = cholesky_at(a, n, work)
+    lower_inverse_at(work, n, work + n * n)
+    gram_of_lower_inverse_at(work + n * n, n, out)
+    return ok
+
+
+cdef inline void _problem_at(const double* buf, Fields at, Py_ssize_t s, Py_ssize_t n, const double* h_damping,
+                             const double* x_ref, const double* xd_ref, const double* xdd_ref, Gains g,
+                             const double* w, const double* limit, double* work, double* a, double* rhs,
+                             double* minv, double* minv_drift, double* p, double* c) noexcept nogil:
+    """Member ``s``'s QP of eqs 64 and 67 (``limit`` NULL: no barrier cost), ``work`` 3 n^2 + n + 6 floats:
+
+        M' = M + h D,  D = bias - passive,  A = J M'^-1,  b = xdd* - Jdot qd + J M'^-1 D,
+        p = w qd,  c = kappa (k_n qd - M'^-1 D) + limit
+    """
+    cdef Py_ssize_t i, j
+    cdef const double* qd = buf + at.qd + s * n
+    cdef const double* jac = buf + at.jac + s * 3 * n
+    cdef double* mass = work
+    cdef double* drift = work + 3 * n * n
+    cdef double* xdd = drift + n
+    for i in range(n * n):
+        mass[i] = buf[at.mass + s * n * n + i]
+    for i in range(n):
+        mass[i * n + i] += h_damping[i]
+        drift[i] = buf[at.bias + s * n + i] - buf[at.passive + s * n + i]
+    _spd_inverse_at(mass, n, work + n * n, minv)
+    _matvec(minv, drift, n, n, minv_drift)
+    right_mul_rows_at(jac, minv, 3, n, n, a)
+    task_feedback_at(x_ref + 3 * s, xd_ref + 3 * s, xdd_ref + 3 * s, buf + at.tip + 3 * s,
+                     buf + at.tip_velocity + 3 * s, g.half_h, 0.0, g.kd, g.kp, xdd + 3, xdd)
+    for i in range(3):
+        rhs[i] = xdd[i] - _dot(buf + at.jac_dot + (s * 3 + i) * n, qd, n) + _dot(jac + i * n, minv_drift, n)
+    for j in range(n):
+        p[j] = w[j] * qd[j]
+        c[j] = g.kappa * (g.k_n * qd[j] - minv_drift[j])
+        if limit != NULL:
+            c[j] += limit[s * n + j]
+
+
+cdef inline void _weighted_at(const double* weight, const double* minv, double kappa, Py_ssize_t n,
+                              double* out) noexcept nogil:
+    """W' = W + kappa M'^-1 (eq 74's term in the weight)."""
+    cdef Py_ssize_t i
+    for i in range(n * n):
+        out[i] = weight[i] + kappa * minv[i]
+
+
+cdef inline void _winv_offset(const double* winv, const double* c, const double* p, double sign, Py_ssize_t n,
+                              double* tmp, double* out) noexcept nogil:
+    """``W^-1 (c + sign p)`` (the rows summed as ``v W^-1``, W^-1 symmetric)."""
+    cdef Py_ssize_t i
+    for i in range(n):
+        tmp[i] = c[i] + sign * p[i]
+    right_mul_rows_at(tmp, winv, 1, n, n, out)
+
+
+cdef inline int _solve_at(const double* a, const double* rhs, const double* winv, const double* p, const double* c,
+                          Py_ssize_t m, Py_ssize_t n, double threshold, double max_damping, double* work, double* q,
+                          double* damping) noexcept nogil:
+    """One member's exact minimiser of 1/2 Q^T W Q + c^T Q + |p^T Q| s.t. A Q = b (``winv`` its W^-1) into
+    ``q``, its lambda^2 into ``damping[0]``; returns the case. ``work``: :func:`_solve_work` floats.
+
+    Q+ and Q- share one factorisation (for m = 3 that of ``pinv3_prepare_at``, but with G's least eigenvalue
+    by Jacobi rotations, exact to rounding where the closed form loses digits on two small clustered ones;
+    else ``pinv_prepare_at``); Q+ if
+    p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink: the same solve with the row p^T Q = 0 added.
+    """
+    cdef Py_ssize_t k = m + 1, i, j
+    cdef double* aw = work
+    cdef double* inner = aw + k * n
+    cdef double* factor = inner + k * k
+    cdef double* scratch = factor + k * k  # 2 k^2: prepare's, then the solves' 2 k
+    cdef double* lam = scratch + 2 * k * k
+    cdef double* tmp = lam + k
+    cdef double* winv_c = tmp + n
+    cdef double* minus = winv_c + n
+    cdef double* rows = minus + n  # the kink's A and b
+    cdef bint three = m == 3
+    if three:
+        damping[0] = 0.0
+        if pinv3_gram_at(a, winv, n, threshold, aw, inner, factor):
+            damping[0] = pinv3_damp_at(inner, sym_min_eigenvalue_at(inner, 3, scratch), threshold, max_damping, factor)
+    else:
+        damping[0] = pinv_prepare_at(a, winv, m, n, threshold, max_damping, aw, inner, factor, scratch)
+    _winv_offset(winv, c, p, 1.0, n, tmp, winv_c)
+    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, q, lam, m, n)
+    if _dot(p, q, n) >= 0.0:
+        return PLUS
+    _winv_offset(winv, c, p, -1.0, n, tmp, winv_c)
+    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, minus, lam, m, n)
+    for j in range(n):
+        q[j] = minus[j]
+    if _dot(p, q, n) <= 0.0:
+        return MINUS
+    for i in range(m * n):
+        rows[i] = a[i]
+    for j in range(n):
+        rows[m * n + j] = p[j]
+    for i in range(m):
+        rows[k * n + i] = rhs[i]
+    rows[k * n + m] = 0.0
+    damping[0] = pinv_prepare_at(rows, winv, k, n, threshold, max_damping, aw, inner, factor, scratch)
+    _winv_offset(winv, c, p, 0.0, n, tmp, winv_c)
+    pinv_solve_at(aw, rows, factor, True, rows + k * n, winv_c, scratch, q, lam, k, n)
+    return KINK
+
+
+cdef inline Py_ssize_t _solve_work(Py_ssize_t m, Py_ssize_t n) noexcept nogil:
+    """Floats of :func:`_solve_at`'s ``work``."""
+    return (m + 1) * n + 4 * (m + 1) * (m + 1) + (m + 1) + 3 * n + (m + 1) * (n + 1)
+
+
+cdef inline double _eq64_at(const double* q, const double* weight, const double* p, Py_ssize_t n) noexcept nogil:
+    """Eq 64: 1/2 Q^T W Q + |p^T Q|."""
+    return half_quadratic_at(q, weight, n) + fabs(_dot(p, q, n))
+
+
+cdef inline cnp.ndarray _empty_i64(cnp.npy_intp b):
+    """A new int64 array of shape ``(b,)``."""
+    return cnp.PyArray_EMPTY(1, &b, cnp.NPY_INT64, 0)
+
+
+cdef Fields _fields(object buffer, object at, Py_ssize_t b, Py_ssize_t n) except *:
+    """The offsets the QP reads, after checking that ``buffer`` holds each of those fields of ``b`` members."""
+    cdef Fields f
+    f.qd, f.mass, f.jac, f.jac_dot = at.qd, at.mass, at.jac, at.jac_dot
+    f.bias, f.passive, f.tip, f.tip_velocity = at.bias_nm, at.passive_nm, at.tip_m, at.tip_velocity_m_s
+    cdef Py_ssize_t need = max(f.qd + b * n, f.mass + b * n * n, f.jac + 3 * b * n, f.jac_dot + 3 * b * n,
+                               f.bias + b * n, f.passive + b * n, f.tip + 3 * b, f.tip_velocity + 3 * b)
+    if dim(buffer, 0) < need or min(f.qd, f.mass, f.jac, f.jac_dot, f.bias, f.passive, f.tip, f.tip_velocity) < 0:
+        raise ValueError(f"buffer has {dim(buffer, 0)} floats, the state's fields at {at} need {need}")
+    return f
+
+
+cdef int _check_step(object x_ref, object xd_ref, object xdd_ref, object weight, object w, object limit,
+                     Py_ssize_t b, Py_ssize_t n) except -1:
+    """The reference rows are ``(B, 3)``, W ``(n, n)``, w ``(n,)`` and the barrier cost ``(B, n)`` or empty."""
+    for arr, name in ((x_ref, "x_ref"), (xd_ref, "xd_ref"), (xdd_ref, "xdd_ref")):
+        expect(arr, 0, b, name + " (as batch)")
+        expect(arr, 1, 3, name)
+    expect(weight, 0, n, "weight (as h_damping)")
+    expect(weight, 1, n, "weight (as h_damping)")
+    expect(w, 0, n, "w (as h_damping)")
+    if dim(limit, 0) > 0:
+        expect(limit, 0, b, "limit (as batch)")
+        expect(limit, 1, n, "limit (as h_damping)")
+    return 0
+
+
+def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,
+         double kappa, double k_n, limit, double threshold, double max_damping):
+    """``(Q, qdd, criterion, lambda^2, case)`` of one control step of the energy criterion for ``batch``
+    members and their ``(B, 3)`` references, each ``(B, n)`` or ``(B,)``, from a state buffer with fields at
+    ``at`` (the :class:`~arm4dof.controllers.layout.Offsets` of B members):
+    the QP of eqs 64 and 67 with W' = W + kappa M'^-1 (:func:`problem`), solved exactly
+    (:func:`solve_qp`), qdd = M'^-1 Q - M'^-1 D (eq 74) and eq 64's value 1/2 Q^T W Q + |p^T Q|.
+    ``h_damping`` is h D_implicit ``(n,)``, ``limit`` the barrier's ``(B, n)`` cost (no rows: none).
+    """
+    cdef const double* bp = f64(buffer, 1, "buffer")
+    cdef const double* hp = f64(h_damping, 1, "h_damping")
+    cdef const double* xp = f64(x_ref, 2, "x_ref")
+    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
+    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
+    cdef const double* wp = f64(weight, 2, "weight")
+    cdef const double* pw = f64(w, 1, "w")
+    cdef const double* lp = f64(limit, 2, "limit")
+    cdef Py_ssize_t b = batch, n = dim(h_damping, 0), s, i
+    _check_step(x_ref, xd_ref, xdd_ref, weight, w, limit, b, n)
+    cdef Fields fields = _fields(buffer, at, b, n)
+    cdef Gains g = Gains(half_h, kd, kp, kappa, k_n)
+    torque, qdd, criterion, damping = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b), empty_f64(1, b)
+    case = _empty_i64(b)
+    cdef Py_ssize_t member = 3 * n + 3 + 4 * n + 3 * n * n  # A, b, minv_drift, p, c, M'^-1 and W', W'^-1
+    cdef Py_ssize_t solve_at = member + 3 * n * n + n + 6
+    work = empty_f64(1, solve_at + _solve_work(3, n))
+    cdef double* wk = <double*> cnp.PyArray_DATA(work)
+    cdef double* a = wk
+    cdef double* rhs = a + 3 * n
+    cdef double* drift = rhs + 3
+    cdef double* p = drift + n
+    cdef double* c = p + n
+    cdef double* minv = c + n
+    cdef double* wprime = minv + n * n
+    cdef double* winv = wprime + n * n
+    cdef double* qp = <double*> cnp.PyArray_DATA(torque)
+    cdef double* ddp = <double*> cnp.PyArray_DATA(qdd)
+    cdef double* cp = <double*> cnp.PyArray_DATA(criterion)
+    cdef double* dp = <double*> cnp.PyArray_DATA(damping)
+    cdef cnp.int64_t* kp_ = <cnp.int64_t*> cnp.PyArray_DATA(case)
+    cdef bint shared = kappa == 0.0
+    if shared:  # W' = W for every member: one inverse
+        _spd_inverse_at(wp, n, wk + member, winv)
+    for s in range(b):
+        _problem_at(bp, fields, s, n, hp, xp, vp, ap, g, pw, lp if dim(limit, 0) > 0 else NULL, wk + member, a, rhs,
+                    minv, drift, p, c)
+        if not shared:
+            _weighted_at(wp, minv, kappa, n, wprime)
+            _spd_inverse_at(wprime, n, wk + member, winv)
+        kp_[s] = _solve_at(a, rhs, winv, p, c, 3, n, threshold, max_damping, wk + solve_at, qp + s * n, dp + s)
+        _matvec(minv, qp + s * n, n, n, ddp + s * n)
+        for i in range(n):
+            ddp[s * n + i] -= drift[i]  # eq 74
+        cp[s] = _eq64_at(qp + s * n, wp, p, n)
+    return torque, qdd, criterion, damping, case
+
+
+def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,
+            double kappa, double k_n, limit):
+    """``(A, b, W', p, c, M'^-1, M'^-1 D)`` of the step's QP, ``(B, 3, n)``, ``(B, 3)``, ``(B, n, n)``,
+    ``(B, n)``, ``(B, n)``, ``(B, n, n)`` and ``(B, n)``: what :func:`step` builds and solves, arguments as there."""
+    cdef const double* bp = f64(buffer, 1, "buffer")
+    cdef const double* hp = f64(h_damping, 1, "h_damping")
+    cdef const double* xp = f64(x_ref, 2, "x_ref")
+    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
+    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
+    cdef const double* wp = f64(weight, 2, "weight")
+    cdef const double* pw = f64(w, 1, "w")
+    cdef const double* lp = f64(limit, 2, "limit")
+    cdef Py_ssize_t b = batch, n = dim(h_damping, 0), s
+    _check_step(x_ref, xd_ref, xdd_ref, weight, w, limit, b, n)
+    cdef Fields fields = _fields(buffer, at, b, n)
+    cdef Gains g = Gains(half_h, kd, kp, kappa, k_n)
+    a, rhs, wprime, p, c = empty_f64(3, b, 3, n), empty_f64(2, b, 3), empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(2, b, n)
+    minv, drift, work = empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(1, 3 * n * n + n + 6)
+    cdef double* a_ = <double*> cnp.PyArray_DATA(a)
+    cdef double* r_ = <double*> cnp.PyArray_DATA(rhs)
+    cdef double* w_ = <double*> cnp.PyArray_DATA(wprime)
+    cdef double* p_ = <double*> cnp.PyArray_DATA(p)
+    cdef double* c_ = <double*> cnp.PyArray_DATA(c)
+    cdef double* m_ = <double*> cnp.PyArray_DATA(minv)
+    cdef double* d_ = <double*> cnp.PyArray_DATA(drift)
+    cdef double* wk = <double*> cnp.PyArray_DATA(work)
+    for s in range(b):
+        _problem_at(bp, fields, s, n, hp, xp, vp, ap, g, pw, lp if dim(limit, 0) > 0 else NULL, wk, a_ + s * 3 * n,
+                    r_ + s * 3, m_ + s * n * n, d_ + s * n, p_ + s * n, c_ + s * n)
+        _weighted_at(wp, m_ + s * n * n, kappa, n, w_ + s * n * n)
+    return a, rhs, wprime, p, c, minv, drift
+
+
+def solve_qp(a, rhs, weight, p, c, double threshold, double max_damping):
+    """``(Q, case, lambda^2, not_spd)`` of min 1/2 Q^T W Q + c^T Q + |p^T Q| s.t. A Q = b for ``(B, m, n)`` A,
+    ``(B, m)`` b, one ``(n, n)`` W or ``(B, n, n)`` W, ``(B, n)`` p and c: ``(B, n)``, ``(B,)`` int64 (1: Q+,
+    -1: Q-, 0: the kink), ``(B,)`` and ``(B,)`` bool, where W (a member's, or the shared one) is not
+    positive definite (its Q is then NaN or meaningless)."""
+    cdef const double* ap = f64(a, 3, "a")
+    cdef const double* bp = f64(rhs, 2, "rhs")
+    cdef bint shared = not (cnp.PyArray_Check(weight) and cnp.PyArray_NDIM(<cnp.ndarray> weight) == 3)
+    cdef const double* wp = f64(weight, 2 if shared else 3, "weight")
+    cdef const double* pp = f64(p, 2, "p")
+    cdef const double* cp = f64(c, 2, "c")
+    cdef Py_ssize_t b = dim(a, 0), m = dim(a, 1), n = dim(a, 2), s
+    for arr, name in ((rhs, "rhs"), (p, "p"), (c, "c")):
+        expect(arr, 0, b, name + " (as a)")
+        expect(arr, 1, m if arr is rhs else n, name + " (as a)")
+    if not shared:
+        expect(weight, 0, b, "weight (as a)")
+    expect(weight, 1 - shared, n, "weight (as a)")
+    expect(weight, 2 - shared, n, "weight (as a)")
+    q, damping, bad, case = empty_f64(2, b, n), empty_f64(1, b), empty_bool(b), _empty_i64(b)
+    work = empty_f64(1, n * n + 2 * n * n + _solve_work(m, n))
+    cdef double* winv = <double*> cnp.PyArray_DATA(work)
+    cdef double* wk = winv + n * n
+    cdef double* qp = <double*> cnp.PyArray_DATA(q)
+    cdef double* dp = <double*> cnp.PyArray_DATA(damping)
+    cdef cnp.npy_bool* badp = <cnp.npy_bool*> cnp.PyArray_DATA(bad)
+    cdef cnp.int64_t* kp_ = <cnp.int64_t*> cnp.PyArray_DATA(case)
+    cdef bint ok = _spd_inverse_at(wp, n, wk, winv) if shared else True
+    for s in range(b):
+        if not shared:
+            ok = _spd_inverse_at(wp + s * n * n, n, wk, winv)
+        badp[s] = not ok
+        kp_[s] = _solve_at(ap + s * m * n, bp + s * m, winv, pp + s * n, cp + s * n, m, n, threshold, max_damping,
+                           wk + 2 * n * n, qp + s * n, dp + s)
+    return q, case, damping, bad
+
+
+def eq64_cost(q, weight, p):
+    """Eq 64, 1/2 Q^T W Q + |p^T Q|, ``(B,)`` for ``(B, n)`` Q and p and one ``(n, n)`` W."""
+    cdef const double* qp = f64(q, 2, "q")
+    cdef const double* wp = f64(weight, 2, "weight")
+    cdef const double* pp = f64(p, 2, "p")
+    cdef Py_ssize_t b = dim(q, 0), n = dim(q, 1), s
+    expect(weight, 0, n, "weight (as q)")
+    expect(weight, 1, n, "weight (as q)")
+    expect(p, 0, b, "p (as q)")
+    expect(p, 1, n, "p (as q)")
+    out = empty_f64(1, b)
+    cdef double* op = <double*> cnp.PyArray_DATA(out)
+    for s in range(b):
+        op[s] = _eq64_at(qp + s * n, wp, pp + s * n, n)
+    return out
