@@ -201,6 +201,42 @@ cdef int _check_step(object x_ref, object xd_ref, object xdd_ref, object weight,
     return 0
 
 
+cdef struct Member:
+    # One member's rows in the step's scratch: its QP (A, b, M'^-1 D, p, c, M'^-1, W', W'^-1), the build's
+    # work (:func:`_problem_at`) and the solve's (:func:`_solve_at`).
+    double* a
+    double* rhs
+    double* drift
+    double* p
+    double* c
+    double* minv
+    double* wprime
+    double* winv
+    double* work
+    double* solve
+
+
+cdef inline Py_ssize_t _MEMBER_FLOATS(Py_ssize_t n) noexcept nogil:
+    """Floats of a :c:type:`Member` before its solve's work."""
+    return 3 * n + 3 + 3 * n + 3 * n * n + (3 * n * n + n + 6)
+
+
+cdef inline Member _member(double* wk, Py_ssize_t n) noexcept nogil:
+    """The :c:type:`Member` rows carved from ``wk`` (:func:`_MEMBER_FLOATS` floats, then the solve's)."""
+    cdef Member m
+    m.a = wk
+    m.rhs = m.a + 3 * n
+    m.drift = m.rhs + 3
+    m.p = m.drift + n
+    m.c = m.p + n
+    m.minv = m.c + n
+    m.wprime = m.minv + n * n
+    m.winv = m.wprime + n * n
+    m.work = m.winv + n * n
+    m.solve = m.work + 3 * n * n + n + 6
+    return m
+
+
 def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,
          double kappa, double k_n, limit, double threshold, double max_damping):
     """``(Q, qdd, criterion, lambda^2, case)`` of one control step of the energy criterion for ``batch``
@@ -224,18 +260,8 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     cdef Gains g = Gains(half_h, kd, kp, kappa, k_n)
     torque, qdd, criterion, damping = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b), empty_f64(1, b)
     case = _empty_i64(b)
-    cdef Py_ssize_t member = 3 * n + 3 + 4 * n + 3 * n * n  # A, b, minv_drift, p, c, M'^-1 and W', W'^-1
-    cdef Py_ssize_t solve_at = member + 3 * n * n + n + 6
-    work = empty_f64(1, solve_at + _solve_work(3, n))
-    cdef double* wk = <double*> cnp.PyArray_DATA(work)
-    cdef double* a = wk
-    cdef double* rhs = a + 3 * n
-    cdef double* drift = rhs + 3
-    cdef double* p = drift + n
-    cdef double* c = p + n
-    cdef double* minv = c + n
-    cdef double* wprime = minv + n * n
-    cdef double* winv = wprime + n * n
+    work = empty_f64(1, _MEMBER_FLOATS(n) + _solve_work(3, n))
+    cdef Member mem = _member(<double*> cnp.PyArray_DATA(work), n)
     cdef double* qp = <double*> cnp.PyArray_DATA(torque)
     cdef double* ddp = <double*> cnp.PyArray_DATA(qdd)
     cdef double* cp = <double*> cnp.PyArray_DATA(criterion)
@@ -243,18 +269,19 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     cdef cnp.int64_t* kp_ = <cnp.int64_t*> cnp.PyArray_DATA(case)
     cdef bint shared = kappa == 0.0
     if shared:  # W' = W for every member: one inverse
-        _spd_inverse_at(wp, n, wk + member, winv)
+        _spd_inverse_at(wp, n, mem.work, mem.winv)
     for s in range(b):
-        _problem_at(bp, fields, s, n, hp, xp, vp, ap, g, pw, lp if dim(limit, 0) > 0 else NULL, wk + member, a, rhs,
-                    minv, drift, p, c)
+        _problem_at(bp, fields, s, n, hp, xp, vp, ap, g, pw, lp if dim(limit, 0) > 0 else NULL, mem.work, mem.a,
+                    mem.rhs, mem.minv, mem.drift, mem.p, mem.c)
         if not shared:
-            _weighted_at(wp, minv, kappa, n, wprime)
-            _spd_inverse_at(wprime, n, wk + member, winv)
-        kp_[s] = _solve_at(a, rhs, winv, p, c, 3, n, threshold, max_damping, wk + solve_at, qp + s * n, dp + s)
-        _matvec(minv, qp + s * n, n, n, ddp + s * n)
+            _weighted_at(wp, mem.minv, kappa, n, mem.wprime)
+            _spd_inverse_at(mem.wprime, n, mem.work, mem.winv)
+        kp_[s] = _solve_at(mem.a, mem.rhs, mem.winv, mem.p, mem.c, 3, n, threshold, max_damping, mem.solve,
+                           qp + s * n, dp + s)
+        _matvec(mem.minv, qp + s * n, n, n, ddp + s * n)
         for i in range(n):
-            ddp[s * n + i] -= drift[i]  # eq 74
-        cp[s] = _eq64_at(qp + s * n, wp, p, n)
+            ddp[s * n + i] -= mem.drift[i]  # eq 74
+        cp[s] = _eq64_at(qp + s * n, wp, mem.p, n)
     return torque, qdd, criterion, damping, case
 
 
