@@ -34,6 +34,22 @@ cdef struct Gains:
     double half_h, kd, kp, kappa, k_n
 
 
+cdef struct Inputs:
+    # A step's checked arguments (:func:`_inputs`): B members of n joints, the buffer and where its fields
+    # are, h D_implicit, the (B, 3) reference rows, W, w, the barrier's (B, n) cost (NULL: none), the gains.
+    Py_ssize_t b, n
+    const double* buf
+    Fields at
+    const double* h_damping
+    const double* x_ref
+    const double* xd_ref
+    const double* xdd_ref
+    const double* weight
+    const double* w
+    const double* limit
+    Gains g
+
+
 cdef inline double _dot(const double* x, const double* y, Py_ssize_t n) noexcept nogil:
     cdef Py_ssize_t i
     cdef double acc = 0.0
@@ -57,38 +73,37 @@ cdef inline bint _spd_inverse_at(const double* a, Py_ssize_t n, double* work, do
     return ok
 
 
-cdef inline void _problem_at(const double* buf, Fields at, Py_ssize_t s, Py_ssize_t n, const double* h_damping,
-                             const double* x_ref, const double* xd_ref, const double* xdd_ref, Gains g,
-                             const double* w, const double* limit, double* work, double* a, double* rhs,
-                             double* minv, double* minv_drift, double* p, double* c) noexcept nogil:
-    """Member ``s``'s QP of eqs 64 and 67 (``limit`` NULL: no barrier cost), ``work`` 3 n^2 + n + 6 floats:
+cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, double* work, double* a, double* rhs, double* minv,
+                             double* minv_drift, double* p, double* c) noexcept nogil:
+    """Member ``s``'s QP of eqs 64 and 67 (``inp.limit`` NULL: no barrier cost), ``work`` 3 n^2 + n + 6 floats:
 
         M' = M + h D,  D = bias - passive,  A = J M'^-1,  b = xdd* - Jdot qd + J M'^-1 D,
         p = w qd,  c = kappa (k_n qd - M'^-1 D) + limit
     """
-    cdef Py_ssize_t i, j
-    cdef const double* qd = buf + at.qd + s * n
-    cdef const double* jac = buf + at.jac + s * 3 * n
+    cdef Py_ssize_t i, j, n = inp.n
+    cdef const double* buf = inp.buf
+    cdef const double* qd = buf + inp.at.qd + s * n
+    cdef const double* jac = buf + inp.at.jac + s * 3 * n
     cdef double* mass = work
     cdef double* drift = work + 3 * n * n
     cdef double* xdd = drift + n
     for i in range(n * n):
-        mass[i] = buf[at.mass + s * n * n + i]
+        mass[i] = buf[inp.at.mass + s * n * n + i]
     for i in range(n):
-        mass[i * n + i] += h_damping[i]
-        drift[i] = buf[at.bias + s * n + i] - buf[at.passive + s * n + i]
+        mass[i * n + i] += inp.h_damping[i]
+        drift[i] = buf[inp.at.bias + s * n + i] - buf[inp.at.passive + s * n + i]
     _spd_inverse_at(mass, n, work + n * n, minv)
     _matvec(minv, drift, n, n, minv_drift)
     right_mul_rows_at(jac, minv, 3, n, n, a)
-    task_feedback_at(x_ref + 3 * s, xd_ref + 3 * s, xdd_ref + 3 * s, buf + at.tip + 3 * s,
-                     buf + at.tip_velocity + 3 * s, g.half_h, 0.0, g.kd, g.kp, xdd + 3, xdd)
+    task_feedback_at(inp.x_ref + 3 * s, inp.xd_ref + 3 * s, inp.xdd_ref + 3 * s, buf + inp.at.tip + 3 * s,
+                     buf + inp.at.tip_velocity + 3 * s, inp.g.half_h, 0.0, inp.g.kd, inp.g.kp, xdd + 3, xdd)
     for i in range(3):
-        rhs[i] = xdd[i] - _dot(buf + at.jac_dot + (s * 3 + i) * n, qd, n) + _dot(jac + i * n, minv_drift, n)
+        rhs[i] = xdd[i] - _dot(buf + inp.at.jac_dot + (s * 3 + i) * n, qd, n) + _dot(jac + i * n, minv_drift, n)
     for j in range(n):
-        p[j] = w[j] * qd[j]
-        c[j] = g.kappa * (g.k_n * qd[j] - minv_drift[j])
-        if limit != NULL:
-            c[j] += limit[s * n + j]
+        p[j] = inp.w[j] * qd[j]
+        c[j] = inp.g.kappa * (inp.g.k_n * qd[j] - minv_drift[j])
+        if inp.limit != NULL:
+            c[j] += inp.limit[s * n + j]
 
 
 cdef inline void _weighted_at(const double* weight, const double* minv, double kappa, Py_ssize_t n,
@@ -186,19 +201,31 @@ cdef Fields _fields(object buffer, object at, Py_ssize_t b, Py_ssize_t n) except
     return f
 
 
-cdef int _check_step(object x_ref, object xd_ref, object xdd_ref, object weight, object w, object limit,
-                     Py_ssize_t b, Py_ssize_t n) except -1:
-    """The reference rows are ``(B, 3)``, W ``(n, n)``, w ``(n,)`` and the barrier cost ``(B, n)`` or empty."""
+cdef Inputs _inputs(object buffer, object at, Py_ssize_t batch, object h_damping, object x_ref, object xd_ref,
+                   object xdd_ref, double half_h, double kd, double kp, object weight, object w, double kappa,
+                   double k_n, object limit) except *:
+    """A step's arguments, checked: each a C-contiguous float64 array, the reference rows ``(B, 3)``, W
+    ``(n, n)``, w ``(n,)`` and the barrier's cost ``(B, n)`` or without rows (none), n from ``h_damping``."""
+    cdef Inputs inp
+    inp.buf, inp.h_damping = f64(buffer, 1, "buffer"), f64(h_damping, 1, "h_damping")
+    inp.x_ref, inp.xd_ref = f64(x_ref, 2, "x_ref"), f64(xd_ref, 2, "xd_ref")
+    inp.xdd_ref, inp.weight = f64(xdd_ref, 2, "xdd_ref"), f64(weight, 2, "weight")
+    inp.w, inp.limit = f64(w, 1, "w"), f64(limit, 2, "limit")
+    inp.b, inp.n = batch, dim(h_damping, 0)
     for arr, name in ((x_ref, "x_ref"), (xd_ref, "xd_ref"), (xdd_ref, "xdd_ref")):
-        expect(arr, 0, b, name + " (as batch)")
+        expect(arr, 0, inp.b, name + " (as batch)")
         expect(arr, 1, 3, name)
-    expect(weight, 0, n, "weight (as h_damping)")
-    expect(weight, 1, n, "weight (as h_damping)")
-    expect(w, 0, n, "w (as h_damping)")
+    expect(weight, 0, inp.n, "weight (as h_damping)")
+    expect(weight, 1, inp.n, "weight (as h_damping)")
+    expect(w, 0, inp.n, "w (as h_damping)")
     if dim(limit, 0) > 0:
-        expect(limit, 0, b, "limit (as batch)")
-        expect(limit, 1, n, "limit (as h_damping)")
-    return 0
+        expect(limit, 0, inp.b, "limit (as batch)")
+        expect(limit, 1, inp.n, "limit (as h_damping)")
+    else:
+        inp.limit = NULL
+    inp.at = _fields(buffer, at, inp.b, inp.n)
+    inp.g = Gains(half_h, kd, kp, kappa, k_n)
+    return inp
 
 
 cdef struct Member:
@@ -246,18 +273,9 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     (:func:`solve_qp`), qdd = M'^-1 Q - M'^-1 D (eq 74) and eq 64's value 1/2 Q^T W Q + |p^T Q|.
     ``h_damping`` is h D_implicit ``(n,)``, ``limit`` the barrier's ``(B, n)`` cost (no rows: none).
     """
-    cdef const double* bp = f64(buffer, 1, "buffer")
-    cdef const double* hp = f64(h_damping, 1, "h_damping")
-    cdef const double* xp = f64(x_ref, 2, "x_ref")
-    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
-    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
-    cdef const double* wp = f64(weight, 2, "weight")
-    cdef const double* pw = f64(w, 1, "w")
-    cdef const double* lp = f64(limit, 2, "limit")
-    cdef Py_ssize_t b = batch, n = dim(h_damping, 0), s, i
-    _check_step(x_ref, xd_ref, xdd_ref, weight, w, limit, b, n)
-    cdef Fields fields = _fields(buffer, at, b, n)
-    cdef Gains g = Gains(half_h, kd, kp, kappa, k_n)
+    cdef Inputs inp = _inputs(buffer, at, batch, h_damping, x_ref, xd_ref, xdd_ref, half_h, kd, kp, weight, w, kappa,
+                              k_n, limit)
+    cdef Py_ssize_t b = inp.b, n = inp.n, s, i
     torque, qdd, criterion, damping = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b), empty_f64(1, b)
     case = _empty_i64(b)
     work = empty_f64(1, _MEMBER_FLOATS(n) + _solve_work(3, n))
@@ -269,19 +287,18 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     cdef cnp.int64_t* kp_ = <cnp.int64_t*> cnp.PyArray_DATA(case)
     cdef bint shared = kappa == 0.0
     if shared:  # W' = W for every member: one inverse
-        _spd_inverse_at(wp, n, mem.work, mem.winv)
+        _spd_inverse_at(inp.weight, n, mem.work, mem.winv)
     for s in range(b):
-        _problem_at(bp, fields, s, n, hp, xp, vp, ap, g, pw, lp if dim(limit, 0) > 0 else NULL, mem.work, mem.a,
-                    mem.rhs, mem.minv, mem.drift, mem.p, mem.c)
+        _problem_at(&inp, s, mem.work, mem.a, mem.rhs, mem.minv, mem.drift, mem.p, mem.c)
         if not shared:
-            _weighted_at(wp, mem.minv, kappa, n, mem.wprime)
+            _weighted_at(inp.weight, mem.minv, kappa, n, mem.wprime)
             _spd_inverse_at(mem.wprime, n, mem.work, mem.winv)
         kp_[s] = _solve_at(mem.a, mem.rhs, mem.winv, mem.p, mem.c, 3, n, threshold, max_damping, mem.solve,
                            qp + s * n, dp + s)
         _matvec(mem.minv, qp + s * n, n, n, ddp + s * n)
         for i in range(n):
             ddp[s * n + i] -= mem.drift[i]  # eq 74
-        cp[s] = _eq64_at(qp + s * n, wp, mem.p, n)
+        cp[s] = _eq64_at(qp + s * n, inp.weight, mem.p, n)
     return torque, qdd, criterion, damping, case
 
 
@@ -289,18 +306,9 @@ def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, dou
             double kappa, double k_n, limit):
     """``(A, b, W', p, c, M'^-1, M'^-1 D)`` of the step's QP, ``(B, 3, n)``, ``(B, 3)``, ``(B, n, n)``,
     ``(B, n)``, ``(B, n)``, ``(B, n, n)`` and ``(B, n)``: what :func:`step` builds and solves, arguments as there."""
-    cdef const double* bp = f64(buffer, 1, "buffer")
-    cdef const double* hp = f64(h_damping, 1, "h_damping")
-    cdef const double* xp = f64(x_ref, 2, "x_ref")
-    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
-    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
-    cdef const double* wp = f64(weight, 2, "weight")
-    cdef const double* pw = f64(w, 1, "w")
-    cdef const double* lp = f64(limit, 2, "limit")
-    cdef Py_ssize_t b = batch, n = dim(h_damping, 0), s
-    _check_step(x_ref, xd_ref, xdd_ref, weight, w, limit, b, n)
-    cdef Fields fields = _fields(buffer, at, b, n)
-    cdef Gains g = Gains(half_h, kd, kp, kappa, k_n)
+    cdef Inputs inp = _inputs(buffer, at, batch, h_damping, x_ref, xd_ref, xdd_ref, half_h, kd, kp, weight, w, kappa,
+                              k_n, limit)
+    cdef Py_ssize_t b = inp.b, n = inp.n, s
     a, rhs, wprime, p, c = empty_f64(3, b, 3, n), empty_f64(2, b, 3), empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(2, b, n)
     minv, drift, work = empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(1, 3 * n * n + n + 6)
     cdef double* a_ = <double*> cnp.PyArray_DATA(a)
@@ -312,9 +320,8 @@ def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, dou
     cdef double* d_ = <double*> cnp.PyArray_DATA(drift)
     cdef double* wk = <double*> cnp.PyArray_DATA(work)
     for s in range(b):
-        _problem_at(bp, fields, s, n, hp, xp, vp, ap, g, pw, lp if dim(limit, 0) > 0 else NULL, wk, a_ + s * 3 * n,
-                    r_ + s * 3, m_ + s * n * n, d_ + s * n, p_ + s * n, c_ + s * n)
-        _weighted_at(wp, m_ + s * n * n, kappa, n, w_ + s * n * n)
+        _problem_at(&inp, s, wk, a_ + s * 3 * n, r_ + s * 3, m_ + s * n * n, d_ + s * n, p_ + s * n, c_ + s * n)
+        _weighted_at(inp.weight, m_ + s * n * n, kappa, n, w_ + s * n * n)
     return a, rhs, wprime, p, c, minv, drift
 
 
