@@ -10,9 +10,8 @@ cimport numpy as cnp
 from libc.math cimport fabs
 
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64
-from _small cimport (cholesky_at, gram_of_lower_inverse_at, half_quadratic_at, lower_inverse_at, pinv3_damp_at,
-                     pinv3_gram_at, pinv_prepare_at, pinv_solve_at, right_mul_rows_at, sym_min_eigenvalue_at,
-                     task_feedback_at)
+from _small cimport (dot_at, half_quadratic_at, matvec_at, pinv3_damp_at, pinv3_gram_at, pinv_prepare_at,
+                     pinv_solve_at, right_mul_rows_at, spd_inverse_at, sym_min_eigenvalue_at, task_feedback_at)
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -50,29 +49,6 @@ cdef struct Inputs:
     Gains g
 
 
-cdef inline double _dot(const double* x, const double* y, Py_ssize_t n) noexcept nogil:
-    cdef Py_ssize_t i
-    cdef double acc = 0.0
-    for i in range(n):
-        acc += x[i] * y[i]
-    return acc
-
-
-cdef inline void _matvec(const double* a, const double* x, Py_ssize_t m, Py_ssize_t n, double* out) noexcept nogil:
-    """``a x`` for ``(m, n)`` a."""
-    cdef Py_ssize_t i
-    for i in range(m):
-        out[i] = _dot(a + i * n, x, n)
-
-
-cdef inline bint _spd_inverse_at(const double* a, Py_ssize_t n, double* work, double* out) noexcept nogil:
-    """``A^-1 = L^-T L^-1`` of one SPD ``(n, n)`` A into ``out``, ``work`` 2 n^2 floats; false if not SPD."""
-    cdef bint ok = cholesky_at(a, n, work)
-    lower_inverse_at(work, n, work + n * n)
-    gram_of_lower_inverse_at(work + n * n, n, out)
-    return ok
-
-
 cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, double* work, double* a, double* rhs, double* minv,
                              double* minv_drift, double* p, double* c) noexcept nogil:
     """Member ``s``'s QP of eqs 64 and 67 (``inp.limit`` NULL: no barrier cost), ``work`` 3 n^2 + n + 6 floats:
@@ -92,13 +68,13 @@ cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, double* work, doub
     for i in range(n):
         mass[i * n + i] += inp.h_damping[i]
         drift[i] = buf[inp.at.bias + s * n + i] - buf[inp.at.passive + s * n + i]
-    _spd_inverse_at(mass, n, work + n * n, minv)
-    _matvec(minv, drift, n, n, minv_drift)
+    spd_inverse_at(mass, n, work + n * n, minv)
+    matvec_at(minv, drift, n, n, minv_drift)
     right_mul_rows_at(jac, minv, 3, n, n, a)
     task_feedback_at(inp.x_ref + 3 * s, inp.xd_ref + 3 * s, inp.xdd_ref + 3 * s, buf + inp.at.tip + 3 * s,
                      buf + inp.at.tip_velocity + 3 * s, inp.g.half_h, 0.0, inp.g.kd, inp.g.kp, xdd + 3, xdd)
     for i in range(3):
-        rhs[i] = xdd[i] - _dot(buf + inp.at.jac_dot + (s * 3 + i) * n, qd, n) + _dot(jac + i * n, minv_drift, n)
+        rhs[i] = xdd[i] - dot_at(buf + inp.at.jac_dot + (s * 3 + i) * n, qd, n) + dot_at(jac + i * n, minv_drift, n)
     for j in range(n):
         p[j] = inp.w[j] * qd[j]
         c[j] = inp.g.kappa * (inp.g.k_n * qd[j] - minv_drift[j])
@@ -153,13 +129,13 @@ cdef inline int _solve_at(const double* a, const double* rhs, const double* winv
         damping[0] = pinv_prepare_at(a, winv, m, n, threshold, max_damping, aw, inner, factor, scratch)
     _winv_offset(winv, c, p, 1.0, n, tmp, winv_c)
     pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, q, lam, m, n)
-    if _dot(p, q, n) >= 0.0:
+    if dot_at(p, q, n) >= 0.0:
         return PLUS
     _winv_offset(winv, c, p, -1.0, n, tmp, winv_c)
     pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, minus, lam, m, n)
     for j in range(n):
         q[j] = minus[j]
-    if _dot(p, q, n) <= 0.0:
+    if dot_at(p, q, n) <= 0.0:
         return MINUS
     for i in range(m * n):
         rows[i] = a[i]
@@ -181,7 +157,7 @@ cdef inline Py_ssize_t _solve_work(Py_ssize_t m, Py_ssize_t n) noexcept nogil:
 
 cdef inline double _eq64_at(const double* q, const double* weight, const double* p, Py_ssize_t n) noexcept nogil:
     """Eq 64: 1/2 Q^T W Q + |p^T Q|."""
-    return half_quadratic_at(q, weight, n) + fabs(_dot(p, q, n))
+    return half_quadratic_at(q, weight, n) + fabs(dot_at(p, q, n))
 
 
 cdef inline cnp.ndarray _empty_i64(cnp.npy_intp b):
@@ -287,15 +263,15 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     cdef cnp.int64_t* kp_ = <cnp.int64_t*> cnp.PyArray_DATA(case)
     cdef bint shared = kappa == 0.0
     if shared:  # W' = W for every member: one inverse
-        _spd_inverse_at(inp.weight, n, mem.work, mem.winv)
+        spd_inverse_at(inp.weight, n, mem.work, mem.winv)
     for s in range(b):
         _problem_at(&inp, s, mem.work, mem.a, mem.rhs, mem.minv, mem.drift, mem.p, mem.c)
         if not shared:
             _weighted_at(inp.weight, mem.minv, kappa, n, mem.wprime)
-            _spd_inverse_at(mem.wprime, n, mem.work, mem.winv)
+            spd_inverse_at(mem.wprime, n, mem.work, mem.winv)
         kp_[s] = _solve_at(mem.a, mem.rhs, mem.winv, mem.p, mem.c, 3, n, threshold, max_damping, mem.solve,
                            qp + s * n, dp + s)
-        _matvec(mem.minv, qp + s * n, n, n, ddp + s * n)
+        matvec_at(mem.minv, qp + s * n, n, n, ddp + s * n)
         for i in range(n):
             ddp[s * n + i] -= mem.drift[i]  # eq 74
         cp[s] = _eq64_at(qp + s * n, inp.weight, mem.p, n)
@@ -352,10 +328,10 @@ def solve_qp(a, rhs, weight, p, c, double threshold, double max_damping):
     cdef double* dp = <double*> cnp.PyArray_DATA(damping)
     cdef cnp.npy_bool* badp = <cnp.npy_bool*> cnp.PyArray_DATA(bad)
     cdef cnp.int64_t* kp_ = <cnp.int64_t*> cnp.PyArray_DATA(case)
-    cdef bint ok = _spd_inverse_at(wp, n, wk, winv) if shared else True
+    cdef bint ok = spd_inverse_at(wp, n, wk, winv) if shared else True
     for s in range(b):
         if not shared:
-            ok = _spd_inverse_at(wp + s * n * n, n, wk, winv)
+            ok = spd_inverse_at(wp + s * n * n, n, wk, winv)
         badp[s] = not ok
         kp_[s] = _solve_at(ap + s * m * n, bp + s * m, winv, pp + s * n, cp + s * n, m, n, threshold, max_damping,
                            wk + 2 * n * n, qp + s * n, dp + s)

@@ -270,6 +270,31 @@ cdef inline void gram_of_lower_inverse_at(const double* linv, Py_ssize_t n, doub
             out[j * n + i] = acc
 
 
+cdef inline bint spd_inverse_at(const double* a, Py_ssize_t n, double* work, double* out) noexcept nogil:
+    """``A^-1 = L^-T L^-1`` of one symmetric positive definite ``(n, n)`` A (lower triangle read) into ``out``
+    by :func:`cholesky_at`; ``work``: 2 n^2 floats. False if A is not positive definite (NaN entries then)."""
+    cdef bint ok = cholesky_at(a, n, work)
+    lower_inverse_at(work, n, work + n * n)
+    gram_of_lower_inverse_at(work + n * n, n, out)
+    return ok
+
+
+cdef inline double dot_at(const double* x, const double* y, Py_ssize_t n) noexcept nogil:
+    """x^T y of two rows of n, summed in order."""
+    cdef Py_ssize_t i
+    cdef double acc = 0.0
+    for i in range(n):
+        acc += x[i] * y[i]
+    return acc
+
+
+cdef inline void matvec_at(const double* a, const double* x, Py_ssize_t m, Py_ssize_t n, double* out) noexcept nogil:
+    """``a x`` into ``out`` (m) for one ``(m, n)`` a, each row by :func:`dot_at`."""
+    cdef Py_ssize_t i
+    for i in range(m):
+        out[i] = dot_at(a + i * n, x, n)
+
+
 cdef inline double sym_min_eigenvalue_at(const double* a, Py_ssize_t n, double* work) noexcept nogil:
     """The smallest eigenvalue of one symmetric ``(n, n)`` A (lower triangle read) by cyclic Jacobi rotations
     on a copy in ``work`` (n^2 floats): each rotation zeroes one off-diagonal pair, sweeps repeat until the
