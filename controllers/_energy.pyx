@@ -188,6 +188,8 @@ cdef Inputs _inputs(object buffer, object at, Py_ssize_t batch, object h_damping
     inp.xdd_ref, inp.weight = f64(xdd_ref, 2, "xdd_ref"), f64(weight, 2, "weight")
     inp.w, inp.limit = f64(w, 1, "w"), f64(limit, 2, "limit")
     inp.b, inp.n = batch, dim(h_damping, 0)
+    if inp.n < 1:
+        raise ValueError("h_damping must have one entry per joint, got none")
     for arr, name in ((x_ref, "x_ref"), (xd_ref, "xd_ref"), (xdd_ref, "xdd_ref")):
         expect(arr, 0, inp.b, name + " (as batch)")
         expect(arr, 1, 3, name)
@@ -313,6 +315,8 @@ def solve_qp(a, rhs, weight, p, c, double threshold, double max_damping):
     cdef const double* pp = f64(p, 2, "p")
     cdef const double* cp = f64(c, 2, "c")
     cdef Py_ssize_t b = dim(a, 0), m = dim(a, 1), n = dim(a, 2), s
+    if m < 1 or n < 1:
+        raise ValueError(f"a must have at least one row and one column per member, got shape {a.shape}")
     for arr, name in ((rhs, "rhs"), (p, "p"), (c, "c")):
         expect(arr, 0, b, name + " (as a)")
         expect(arr, 1, m if arr is rhs else n, name + " (as a)")

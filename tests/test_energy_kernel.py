@@ -156,6 +156,7 @@ def _step_args(arm, batch=2):
     (0, np.zeros(10), ValueError, "buffer has 10 floats"),
     (2, 3, ValueError, "x_ref \\(as batch\\) must have 3 entries along axis 0"),
     (3, np.zeros(3), ValueError, "weight \\(as h_damping\\) must have 3 entries"),
+    (3, np.zeros(0), ValueError, "h_damping must have one entry per joint"),
     (4, np.zeros((2, 3), dtype=np.float32), TypeError, "x_ref must be a C-contiguous"),
     (6, np.zeros((1, 3)), ValueError, "xdd_ref \\(as batch\\) must have 2 entries"),
     (11, np.ones(3), ValueError, "w \\(as h_damping\\) must have 4 entries"),
@@ -180,5 +181,7 @@ def test_the_qp_kernel_names_a_bad_argument():
         _energy.solve_qp(a, b, w, p, np.zeros((2, 5)), 0.04, 0.04)
     with pytest.raises(TypeError, match="weight must be a numpy array"):
         _energy.solve_qp(a, b, [[1.0]], p, c, 0.04, 0.04)
+    with pytest.raises(ValueError, match="at least one row and one column"):
+        _energy.solve_qp(np.zeros((2, 0, 4)), np.zeros((2, 0)), w, p, c, 0.04, 0.04)
     with pytest.raises(ValueError, match="p \\(as q\\) must have 2 entries"):
         _energy.eq64_cost(np.zeros((2, 4)), w, np.zeros((3, 4)))
