@@ -107,8 +107,8 @@ cdef inline int _solve_at(const double* a, const double* rhs, const double* winv
 
     Q+ and Q- share one factorisation (for m = 3 that of ``pinv3_prepare_at``, but with G's least eigenvalue
     by Jacobi rotations, exact to rounding where the closed form loses digits on two small clustered ones;
-    else ``pinv_prepare_at``); Q+ if
-    p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink: the same solve with the row p^T Q = 0 added.
+    else ``pinv_prepare_at``). Q+ if p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink: the same solve
+    with the row p^T Q = 0 added (m + 1 rows, ``pinv_prepare_at``: Cholesky, |L^-1|_F^2 test, Jacobi).
     """
     cdef Py_ssize_t k = m + 1, i, j
     cdef double* aw = work
