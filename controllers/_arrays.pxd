@@ -97,3 +97,27 @@ cdef extern from *:
     #endif
     """
     const char* ARM4DOF_SOURCE_SHA256
+
+
+cdef inline const double* state_buffer(object buffer, object at, Py_ssize_t b, Py_ssize_t n) except NULL:
+    """The data of a state buffer of ``b`` simulations of ``n`` joints laid out at the ``Offsets`` ``at``
+    (controllers/layout.py), after checking that its q block is ``b n`` floats and that it holds every
+    field up to the last one (``tip_velocity_m_s``, three floats a simulation)."""
+    cdef const double* bp = f64(buffer, 1, "buffer")
+    cdef Py_ssize_t need = at.tip_velocity_m_s + 3 * b
+    if at.qd - at.q != b * n:
+        raise ValueError(f"the state's offsets are for {(at.qd - at.q) // max(b, 1)} joints of {b} simulations, "
+                         f"the kernel's arrays for {n}")
+    if dim(buffer, 0) < need:
+        raise ValueError(f"buffer has {dim(buffer, 0)} floats, a state of {b} simulations needs {need}")
+    return bp
+
+
+cdef inline const double* rows_or_null(object a, Py_ssize_t b, Py_ssize_t n, str name) except? NULL:
+    """The data of an optional ``(b, n)`` float64 array, NULL for one with no rows (absent)."""
+    cdef const double* p = f64(a, 2, name)
+    if dim(a, 0) == 0:
+        return NULL
+    expect(a, 0, b, name)
+    expect(a, 1, n, name)
+    return p

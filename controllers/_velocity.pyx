@@ -1,48 +1,87 @@
 """Compiled kernel of :mod:`arm4dof.controllers.velocity` (Cython, built at install; see setup.py).
 
-The kernel loops over the leading batch axis B of C-ordered float64 arrays and sums every product in
-the same order whatever B, so a simulation's numbers do not depend on the size of its batch.
+The whole resolution of one control step (eqs 50 and 52) for every batch member, reading the state's flat
+buffer; each member is computed on its own with the functions of ``_small.pxd``, in the same order whatever B.
 """
 
 cimport numpy as cnp
 
-from _arrays cimport dim, empty_f64, expect, f64
+from _arrays cimport dim, empty_f64, expect, f64, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
+from _small cimport half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at, task_feedback_at
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
 
 
-def derivative_terms(xdd_cmd, jac_dot, qd_r, multiplier):
-    """Right-hand side and linear cost of eq 52's exact derivative, ``(B, m)`` and ``(B, n)``, for
-    ``(B, m)`` xdd*, ``(B, m, n)`` Jdot, ``(B, n)`` qd_r and ``(B, m)`` lambda of the first solve.
-
-        b = xdd* - Jdot qd_r,   c = -Jdot^T lambda
-    """
-    cdef const double* xp = f64(xdd_cmd, 2, "xdd_cmd")
-    cdef const double* jp = f64(jac_dot, 3, "jac_dot")
-    cdef const double* qp = f64(qd_r, 2, "qd_r")
-    cdef const double* lp = f64(multiplier, 2, "multiplier")
-    cdef Py_ssize_t bsz = dim(jac_dot, 0), m = dim(jac_dot, 1), n = dim(jac_dot, 2), s, i, j
-    expect(xdd_cmd, 0, bsz, "xdd_cmd")
-    expect(xdd_cmd, 1, m, "xdd_cmd")
-    expect(qd_r, 0, bsz, "qd_r")
-    expect(qd_r, 1, n, "qd_r")
-    expect(multiplier, 0, bsz, "multiplier")
-    expect(multiplier, 1, m, "multiplier")
-    rhs, offset = empty_f64(2, bsz, m), empty_f64(2, bsz, n)
-    cdef double* rp = <double*> cnp.PyArray_DATA(rhs)
-    cdef double* op = <double*> cnp.PyArray_DATA(offset)
+cdef inline void _derivative_terms(const double* xdd_cmd, const double* jac_dot, const double* qd_r,
+                                   const double* lam, double* rhs, double* offset, Py_ssize_t n) noexcept nogil:
+    """Eq 52's right-hand side and linear cost for one member: b = xdd* - Jdot qd_r, c = -Jdot^T lambda."""
+    cdef Py_ssize_t i, j
     cdef double acc
-    for s in range(bsz):
-        for i in range(m):
-            acc = 0.0
-            for j in range(n):
-                acc += jp[(s * m + i) * n + j] * qp[s * n + j]
-            rp[s * m + i] = xp[s * m + i] - acc
+    for i in range(3):
+        acc = 0.0
         for j in range(n):
-            acc = 0.0
-            for i in range(m):
-                acc += jp[(s * m + i) * n + j] * lp[s * m + i]
-            op[s * n + j] = -acc
-    return rhs, offset
+            acc += jac_dot[i * n + j] * qd_r[j]
+        rhs[i] = xdd_cmd[i] - acc
+    for j in range(n):
+        acc = 0.0
+        for i in range(3):
+            acc += jac_dot[i * n + j] * lam[i]
+        offset[j] = -acc
+
+
+def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double half_h, double kx,
+            double threshold, double max_damping):
+    """``(qd_r, qdd_r, criterion, damping)``, ``(B, n)``, ``(B, n)``, ``(B,)``, ``(B,)``, of the velocity
+    criterion for a state buffer (fields at the ``Offsets`` ``at``), ``(B, 3)`` reference rows, the shared
+    W^-1 and W ``(n, n)`` and the barrier's ``(B, n)`` cost c (no rows: none):
+
+        xd* = xd_ref(t - h/2) + k_x (x_ref - x),   xdd* = xdd_ref + k_x (xd_ref(t - h/2) - xd)
+        qd_r = J_W^PI xd* with the cost c                                        (eq 50)
+        qdd_r = solve of b = xdd* - Jdot qd_r with the cost -Jdot^T lambda        (eq 52, exact)
+        criterion = 1/2 qd_r^T W qd_r                                           (eq 42)
+    """
+    cdef const double* rp = f64(x_ref, 2, "x_ref")
+    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
+    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
+    cdef const double* wip = f64(winv, 2, "winv")
+    cdef const double* wp = f64(weight, 2, "weight")
+    cdef Py_ssize_t b = dim(x_ref, 0), n = dim(winv, 0), s
+    for name, arr in (("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
+        expect(arr, 0, b, name)
+    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
+        expect(arr, 1, 3, name)
+    for name, arr in (("winv", winv), ("weight", weight)):
+        expect(arr, 1, n, name)
+    expect(weight, 0, n, "weight")
+    cdef const double* cp = rows_or_null(limit_cost, b, n, "limit_cost")
+    cdef const double* bp = state_buffer(buffer, at, b, n)
+    cdef Py_ssize_t jac_at = at.jac, jd_at = at.jac_dot, tip_at = at.tip_m, tv_at = at.tip_velocity_m_s
+    qd_r, qdd_r, criterion, damping = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b), empty_f64(1, b)
+    work = empty_f64(1, 5 * n + 39)  # one member's scratch, laid out below
+    cdef double* qp = <double*> cnp.PyArray_DATA(qd_r)
+    cdef double* ddp = <double*> cnp.PyArray_DATA(qdd_r)
+    cdef double* crp = <double*> cnp.PyArray_DATA(criterion)
+    cdef double* dap = <double*> cnp.PyArray_DATA(damping)
+    cdef double* a = <double*> cnp.PyArray_DATA(work)
+    cdef double* inner = a + 3 * n
+    cdef double* inv = inner + 9
+    cdef double* wc = inv + 9  # W^-1 c, then W^-1 of eq 52's cost (n each)
+    cdef double* off = wc + n
+    cdef double* cmd = off + n  # xd*, xdd*, eq 52's b, lambda (3 each)
+    cdef double* scratch = cmd + 12  # 2 m
+    cdef double* cmd2 = scratch + 6
+    for s in range(b):
+        task_feedback_at(rp + 3 * s, vp + 3 * s, ap + 3 * s, bp + tip_at + 3 * s, bp + tv_at + 3 * s, half_h, kx, kx,
+                         0.0, cmd, cmd + 3)
+        dap[s] = pinv3_prepare_at(bp + jac_at + 3 * n * s, wip, n, threshold, max_damping, a, inner, inv)
+        if cp != NULL:
+            right_mul_rows_at(cp + n * s, wip, 1, n, n, wc)
+        pinv_solve_at(a, bp + jac_at + 3 * n * s, inv, False, cmd, wc if cp != NULL else NULL, scratch, qp + n * s,
+                      cmd + 9, 3, n)
+        _derivative_terms(cmd + 3, bp + jd_at + 3 * n * s, qp + n * s, cmd + 9, cmd + 6, off, n)
+        right_mul_rows_at(off, wip, 1, n, n, wc)
+        pinv_solve_at(a, bp + jac_at + 3 * n * s, inv, False, cmd + 6, wc, scratch, ddp + n * s, cmd2, 3, n)
+        crp[s] = half_quadratic_at(qp + n * s, wp, n)
+    return qd_r, qdd_r, criterion, damping

@@ -20,14 +20,16 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .base import Controller, Resolution
+from .compiled import kernels
 from .errors import check_gain
-from .feedback import task_commands
 from .limits import ACCELERATION_LIMIT_GAIN_PER_S2
-from .linalg import half_quadratic
+from .motor import NO_ARRAY
 from .reference import Reference
 from .robot import Robot
 from .state import State
 from .weights import synergy_matrix, weight_vector
+
+_acceleration = kernels("controllers._acceleration")  # controllers/_acceleration.pyx, compiled at install
 
 __all__ = ["AccelerationController"]
 
@@ -69,9 +71,12 @@ class AccelerationController(Controller):
                 "kd": self.kd, "null_damping": self.null_damping}
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
-        """Resolve qdd by eq 63 plus null-space damping."""
-        _, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kd=self.kd, kp=self.kp)
-        offset = self.limit_cost(state, self.null_damping * np.einsum("ij,bj->bi", self.weight, state.qd), metric=self.weight)
-        acc = self.pinv.solve(state.jac, self.weight, xdd_cmd - state.jac_dot_qd, offset=offset)
-        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=acc.x,
-                          criterion=half_quadratic(acc.x, self.weight), damping=acc.damping)
+        """Resolve qdd by eq 63 plus null-space damping, in one compiled pass (``controllers/_acceleration.pyx``)."""
+        c = np.ascontiguousarray
+        cost = self.limit_cost(state, metric=self.weight)
+        qdd, criterion, damping = _acceleration.resolve(
+            state.buffer, state.layout.offsets(state.batch_size), c(ref.x_m, dtype=np.float64),
+            c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64), self.pinv.inverse_of(self.weight),
+            self.weight, NO_ARRAY if cost is None else c(cost, dtype=np.float64), 0.5 * self.robot.model.opt.timestep,
+            self.kd, self.kp, self.null_damping, self.pinv.threshold, self.pinv.max_damping)
+        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion, damping=damping)

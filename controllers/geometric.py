@@ -29,11 +29,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
+from .compiled import kernels
 from .errors import ControllerInputError, check_weight
-from .linalg import half_quadratic
+from .motor import NO_ARRAY
 from .reference import Reference
 from .robot import Robot
 from .state import State
+
+_geometric = kernels("controllers._geometric")  # controllers/_geometric.pyx, compiled at install
 
 __all__ = ["DIFFERENCES", "GeometricController"]
 
@@ -77,20 +80,18 @@ class GeometricController(Controller):
         self._q_now = self._q_prev = self._qd_prev = None
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
-        """Advance q_r by eq 35 and difference it by eq 37."""
-        h = self.robot.model.opt.timestep
+        """Advance q_r by eq 35 and difference it by eq 37, in one compiled pass (``controllers/_geometric.pyx``)."""
+        h, c = self.robot.model.opt.timestep, np.ascontiguousarray
         if self._q_now is None or self._q_now.shape != state.q.shape:
-            self._q_now, self._q_prev, self._qd_prev = state.q.copy(), state.q - h * state.qd, state.qd.copy()
-        x_next = ref.x_m + h * ref.xd_m_s + 0.5 * h * h * ref.xdd_m_s2
-        predicted = state.tip_m + np.einsum("bmn,bn->bm", state.jac, self._q_now - state.q)
-        step = self.pinv.solve(state.jac, self.weight, x_next - predicted, offset=self.limit_cost(state, scale=h, metric=self.weight))
-        q_next = self._q_now + step.x
-        qd_r = (self._q_now - self._q_prev) / h
-        if self.difference == "central":
-            qdd_r = (q_next - 2.0 * self._q_now + self._q_prev) / (h * h)
-        else:
-            qdd_r = (qd_r - self._qd_prev) / h
+            self._q_now, self._q_prev, self._qd_prev = c(state.q), c(state.q - h * state.qd), c(state.qd)
+        cost = self.limit_cost(state, scale=h, metric=self.weight)
+        q_next, qd_r, qdd_r, criterion, damping = _geometric.resolve(
+            state.buffer, state.layout.offsets(state.batch_size), c(ref.x_m, dtype=np.float64),
+            c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64), self._q_now, self._q_prev,
+            self._qd_prev, self.pinv.inverse_of(self.weight), self.weight,
+            NO_ARRAY if cost is None else c(cost, dtype=np.float64), h, self.difference == "central",
+            self.pinv.threshold, self.pinv.max_damping)
         q_r = self._q_now
         self._q_prev, self._q_now, self._qd_prev = self._q_now, q_next, qd_r
-        return Resolution(q_rad=q_r, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=half_quadratic(step.x, self.weight),
-                          damping=step.damping, track_joint=True)
+        return Resolution(q_rad=q_r, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
+                          track_joint=True)

@@ -168,12 +168,22 @@ class WeightedPinv:
         w = np.asarray(weight, dtype=float)
         if w.ndim == 3:
             return "chol", _cholesky(w)
-        key = w.tobytes()
-        if key not in self._winv:
+        return "inverse", self.inverse_of(w)
+
+    def inverse_of(self, weight: NDArray) -> NDArray:
+        """W^-1 of a shared SPD ``(n, n)`` W, C-ordered float64, cached by W's bytes (a criterion's fixed W is
+        inverted once); the same object is returned for the same W.
+
+        Raises:
+            ControllerInputError: If W is not positive definite.
+        """
+        key = weight.tobytes()
+        found = self._winv.get(key)
+        if found is None:
             if len(self._winv) > 16:
                 self._winv.clear()
-            self._winv[key] = cho_inverse(_cholesky(w)[None])[0]
-        return "inverse", self._winv[key]
+            found = self._winv[key] = np.ascontiguousarray(cho_inverse(_cholesky(np.asarray(weight, dtype=float))[None])[0])
+        return found
 
     def prepare(self, jac: NDArray, weight: NDArray) -> PinvSystem:
         """Factor J and W once for several :meth:`PinvSystem.solve` calls.

@@ -18,6 +18,11 @@ __all__ = ["Reference"]
 _FIELDS = ("x_m", "xd_m_s", "xdd_m_s2")
 
 
+def _shape(value) -> tuple[int, ...]:
+    """``value.shape`` of an array (read every step: the attribute, not :func:`numpy.shape`), else np.shape."""
+    return value.shape if type(value) is np.ndarray else np.shape(value)
+
+
 @dataclass(slots=True)  # built every step: a slotted record, read-only by convention
 class Reference:
     """Task-space reference at the current time: x [m], xd [m/s], xdd [m/s^2].
@@ -44,7 +49,7 @@ class Reference:
     def broadcast(self, batch: int) -> "Reference":
         """This reference with every field broadcast to ``(batch, 3)`` (read-only views); no checks."""
         shape = (batch, 3)
-        if np.shape(self.x_m) == np.shape(self.xd_m_s) == np.shape(self.xdd_m_s2) == shape:
+        if _shape(self.x_m) == shape and _shape(self.xd_m_s) == shape and _shape(self.xdd_m_s2) == shape:
             return self
         return Reference(*(np.broadcast_to(getattr(self, name), shape) for name in _FIELDS))
 

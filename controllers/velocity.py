@@ -26,8 +26,7 @@ from numpy.typing import ArrayLike
 from .compiled import kernels
 from .base import Controller, Resolution
 from .errors import check_gain
-from .feedback import task_commands
-from .linalg import half_quadratic
+from .motor import NO_ARRAY
 from .reference import Reference
 from .robot import Robot
 from .state import State
@@ -69,15 +68,14 @@ class VelocityController(Controller):
         return {**super().options(), "weights": self.weights, "w": self.w.tolist(), "kx": self.kx}
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
-        """Resolve qd_r by eq 50 and its exact time derivative (eq 52)."""
-        xd_cmd, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kx=self.kx, kd=self.kx)
-        system = self.pinv.prepare(state.jac, self.weight)  # one factorisation, two solves
-        vel = system.solve(xd_cmd, offset=self.limit_cost(state, metric=self.weight))
-        qd_r = vel.x
-        # Eq 52's exact derivative: b = xdd* - Jdot qd_r and the cost c = -Jdot^T lambda, whose solve adds
-        # the null-space term (I - J+ J) W^-1 Jdot^T lambda.
-        rhs, offset = _velocity.derivative_terms(np.ascontiguousarray(xdd_cmd, dtype=float),
-                                                 np.ascontiguousarray(state.jac_dot, dtype=float), qd_r, vel.multiplier)
-        acc = system.solve(rhs, offset=offset)
-        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=acc.x,
-                          criterion=half_quadratic(qd_r, self.weight), damping=vel.damping, track_joint=True)
+        """Resolve qd_r by eq 50 and its exact time derivative (eq 52), in one compiled pass
+        (``controllers/_velocity.pyx``)."""
+        c = np.ascontiguousarray
+        cost = self.limit_cost(state, metric=self.weight)
+        qd_r, qdd_r, criterion, damping = _velocity.resolve(
+            state.buffer, state.layout.offsets(state.batch_size), c(ref.x_m, dtype=np.float64),
+            c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64), self.pinv.inverse_of(self.weight),
+            self.weight, NO_ARRAY if cost is None else c(cost, dtype=np.float64), 0.5 * self.robot.model.opt.timestep,
+            self.kx, self.pinv.threshold, self.pinv.max_damping)
+        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
+                          track_joint=True)

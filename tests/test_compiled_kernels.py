@@ -160,3 +160,36 @@ def test_the_command_line_names_a_missing_build_in_one_line(monkeypatch, capsys)
     assert cli.main(["--help"]) == 1
     err = capsys.readouterr().err
     assert err == "arm4dof: error: the compiled kernels arm4dof.envs.core._metrics are not built\n"
+
+
+def _fused_inputs(batch: int = 2):
+    """A live state of ``batch`` paper arms and the arguments every fused criterion kernel shares."""
+    from arm4dof.assets import load_model
+    from arm4dof.controllers.robot import Robot
+    from arm4dof.envs.core import BatchStepper
+
+    robot = Robot(load_model())
+    state = BatchStepper(robot.model, batch, nthread=1, robot=robot).state()
+    rows = [np.full((batch, 3), v) for v in (1.0, 0.1, 0.01)]
+    return state, rows, np.eye(robot.nv)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"buffer": lambda s: s.buffer[:-1]}, "buffer has"),
+    ({"at": lambda s: s.layout.offsets(1)}, "offsets are for"),
+    ({"winv": lambda s: np.eye(5), "weight": lambda s: np.eye(5)}, "offsets are for 4 joints of 2 simulations, the kernel's arrays for 5"),
+    ({"limit_cost": lambda s: np.zeros((3, 4))}, "limit_cost must have 2 entries along axis 0"),
+    ({"weight": lambda s: np.eye(3)}, "weight must have 4 entries along axis 1"),
+    ({"x_ref": lambda s: np.zeros((2, 4))}, "x_ref must have 3 entries along axis 1"),
+])
+def test_a_fused_criterion_kernel_refuses_a_state_or_array_that_does_not_fit(change, message):
+    """The velocity step reads the state buffer through pointers at the Offsets it is given: a buffer too short,
+    offsets of another batch or joint count, or an array of other extents is refused before any read."""
+    from arm4dof.controllers.compiled import kernels
+
+    state, (x, xd, xdd), w = _fused_inputs()
+    args = {"buffer": state.buffer, "at": state.layout.offsets(2), "x_ref": x, "xd_ref": xd, "xdd_ref": xdd, "winv": w,
+            "weight": w, "limit_cost": np.empty((0, 0))}
+    args.update({k: f(state) for k, f in change.items()})
+    with pytest.raises(ValueError, match=message):
+        kernels("controllers._velocity").resolve(*args.values(), 5e-4, 50.0, 0.04, 0.04)

@@ -1,0 +1,86 @@
+"""Compiled kernel of :mod:`arm4dof.controllers.acceleration` (Cython, built at install; see setup.py).
+
+The whole resolution of one control step (eq 63 with null-space damping) for every batch member, reading the
+state's flat buffer; each member is computed on its own with the functions of ``_small.pxd``.
+"""
+
+cimport numpy as cnp
+
+from _arrays cimport dim, empty_f64, expect, f64, rows_or_null, state_buffer
+from _arrays cimport ARM4DOF_SOURCE_SHA256
+from _small cimport half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at, task_feedback_at
+
+cnp.import_array()
+SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
+
+
+cdef inline void _problem_at(const double* xdd_cmd, const double* jac_dot, const double* qd, const double* w,
+                             double null_damping, const double* limit_cost, double* rhs, double* cost,
+                             Py_ssize_t n) noexcept nogil:
+    """One member's right-hand side b = xdd* - Jdot qd and linear cost c = k_n W qd (+ the barrier's)."""
+    cdef Py_ssize_t i, j
+    cdef double acc
+    for i in range(3):
+        acc = 0.0
+        for j in range(n):
+            acc += jac_dot[i * n + j] * qd[j]
+        rhs[i] = xdd_cmd[i] - acc
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += w[i * n + j] * qd[j]
+        cost[i] = null_damping * acc
+        if limit_cost != NULL:
+            cost[i] += limit_cost[i]
+
+
+def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double half_h, double kd, double kp,
+            double null_damping, double threshold, double max_damping):
+    """``(qdd, criterion, damping)``, ``(B, n)``, ``(B,)``, ``(B,)``, of the acceleration criterion for a
+    state buffer (fields at the ``Offsets`` ``at``), ``(B, 3)`` reference rows, the shared W^-1 and W
+    ``(n, n)`` and the barrier's ``(B, n)`` cost (no rows: none):
+
+        xdd* = xdd_ref + k_d (xd_ref(t - h/2) - xd) + k_p (x_ref - x)
+        qdd = argmin 1/2 qdd^T W qdd + c^T qdd  s.t.  J qdd = xdd* - Jdot qd,   c = k_n W qd (+ barrier)
+            = J_W^PI (xdd* - Jdot qd) - (I - J_W^PI J) k_n qd                     (eq 63 + damping)
+        criterion = 1/2 qdd^T W qdd                                              (eq 55)
+    """
+    cdef const double* rp = f64(x_ref, 2, "x_ref")
+    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
+    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
+    cdef const double* wip = f64(winv, 2, "winv")
+    cdef const double* wp = f64(weight, 2, "weight")
+    cdef Py_ssize_t b = dim(x_ref, 0), n = dim(winv, 0), s
+    for name, arr in (("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
+        expect(arr, 0, b, name)
+    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
+        expect(arr, 1, 3, name)
+    for name, arr in (("winv", winv), ("weight", weight)):
+        expect(arr, 1, n, name)
+    expect(weight, 0, n, "weight")
+    cdef const double* lp = rows_or_null(limit_cost, b, n, "limit_cost")
+    cdef const double* bp = state_buffer(buffer, at, b, n)
+    cdef Py_ssize_t qd_at = at.qd, jac_at = at.jac, jd_at = at.jac_dot, tip_at = at.tip_m
+    cdef Py_ssize_t tv_at = at.tip_velocity_m_s
+    qdd, criterion, damping = empty_f64(2, b, n), empty_f64(1, b), empty_f64(1, b)
+    work = empty_f64(1, 5 * n + 36)  # one member's scratch, laid out below
+    cdef double* qp = <double*> cnp.PyArray_DATA(qdd)
+    cdef double* crp = <double*> cnp.PyArray_DATA(criterion)
+    cdef double* dap = <double*> cnp.PyArray_DATA(damping)
+    cdef double* a = <double*> cnp.PyArray_DATA(work)
+    cdef double* inner = a + 3 * n
+    cdef double* inv = inner + 9
+    cdef double* cost = inv + 9  # c, then W^-1 c (n each)
+    cdef double* wc = cost + n
+    cdef double* cmd = wc + n  # xd* (unused), xdd*, b, lambda (3 each)
+    cdef double* scratch = cmd + 12  # 2 m
+    for s in range(b):
+        task_feedback_at(rp + 3 * s, vp + 3 * s, ap + 3 * s, bp + tip_at + 3 * s, bp + tv_at + 3 * s, half_h, 0.0, kd,
+                         kp, cmd, cmd + 3)
+        _problem_at(cmd + 3, bp + jd_at + 3 * n * s, bp + qd_at + n * s, wp, null_damping,
+                    lp + n * s if lp != NULL else NULL, cmd + 6, cost, n)
+        dap[s] = pinv3_prepare_at(bp + jac_at + 3 * n * s, wip, n, threshold, max_damping, a, inner, inv)
+        right_mul_rows_at(cost, wip, 1, n, n, wc)
+        pinv_solve_at(a, bp + jac_at + 3 * n * s, inv, False, cmd + 6, wc, scratch, qp + n * s, cmd + 9, 3, n)
+        crp[s] = half_quadratic_at(qp + n * s, wp, n)
+    return qdd, criterion, damping
