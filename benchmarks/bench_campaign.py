@@ -2,7 +2,7 @@
 
     python benchmarks/bench_campaign.py [--runs 1024] [--steps 1000] [--repeats 3] [--nthread 2]
                                         [--workers N] [--controllers velocity,...] [--single-process]
-                                        [--single]
+                                        [--single] [--cli]
 
 * raw: ``Batch(model, N, nthread, persistent=True)``, constant controls, ``steps`` calls of
   ``Batch.step(stage=mjSTAGE_VEL)``: the ceiling, in arm-steps/s;
@@ -20,7 +20,10 @@ timed with both weights, ``model`` and ``paper``, and the goal of issue 6 sectio
 least 70% of raw) is judged on it. Raw runs alternate with the cases (raw, case, raw, case,
 ..., raw), so machine noise hits them alike; the figures are medians over the repeats, and
 each ratio is the median of the per-repeat ratios to the mean of the two raw runs beside
-the case. ``--single`` adds the
+the case. ``--cli`` times the command line instead, end to end (process start, import, workers, Parquet
+parts and report, into a new directory): ``python -m arm4dof.experiments campaign SPEC --out DIR`` on
+the same spec written to a TOML file, in turns with a raw process (``python -c``: import mujoco and
+arm4dof's model, make the batch, step it), so that both pay a process start. ``--single`` adds the
 single-simulation and per-sim batch µs/step table of ``bench_controllers.py``.
 """
 
@@ -28,9 +31,11 @@ from __future__ import annotations
 
 import argparse
 import platform
+import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -88,6 +93,51 @@ def time_one_process(name: str, weights: str | None, n: int, steps: int, nthread
     elapsed = time.perf_counter() - start
     assert len(rows) == n and not any(r["diverged"] for r in rows)
     return elapsed
+
+
+RAW_PROCESS = """
+import mujoco
+from mujoco.batch import Batch
+from arm4dof.assets import load_model
+model = load_model()
+batch = Batch(model, {n}, {nthread}, persistent=True)
+batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
+for _ in range({steps}):
+    batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
+"""
+
+
+def time_process(cmd: list[str]) -> float:
+    """Wall seconds of a new process running ``cmd``, from its start to its exit (it must succeed)."""
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def measure_cli(args: argparse.Namespace) -> None:
+    """``arm4dof campaign`` end to end against a raw process, in turns; prints one line per case."""
+    raw_cmd = [sys.executable, "-c", RAW_PROCESS.format(n=args.runs, nthread=args.nthread, steps=args.steps)]
+    print(f"command line, end to end: {args.runs} runs x {args.steps} steps, {args.workers} workers; raw: a process "
+          f"stepping Batch(N={args.runs}, nthread={args.nthread}); each ratio against the raw runs on either side")
+    print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'CLI s':>7} {'ratio':>6}  per repeat")
+    with tempfile.TemporaryDirectory() as tmp:
+        before = time_process(raw_cmd)
+        for k, (name, weights) in enumerate(cases(args.controllers)):
+            spec = Path(tmp) / f"{name}-{weights}.toml"
+            sweep = f'controller = "{name}"\nduration_s = {args.steps * load_model().opt.timestep!r}\n'
+            sweep += f'seed = {{ count = {args.runs} }}\n' + (f'weights = "{weights}"\n' if weights else "")
+            spec.write_text(f'[campaign]\nname = "bench-cli"\nmcap = 0\n\n[sweep]\n{sweep}')
+            raws, clis = [], []
+            for r in range(args.repeats):
+                cli = time_process([sys.executable, "-m", "arm4dof.experiments", "campaign", str(spec), "--out",
+                                    str(Path(tmp) / f"out-{k}-{r}"), "--workers", str(args.workers)])
+                after = time_process(raw_cmd)
+                raws.append(0.5 * (before + after))
+                clis.append(cli)
+                before = after
+            ratios = [raw / cli for raw, cli in zip(raws, clis)]
+            print(f"{name:<18} {weights or '-':<8} {np.median(raws):>7.2f} {np.median(clis):>7.2f} "
+                  f"{np.median(ratios):>6.2f}  {np.round(ratios, 2).tolist()}")
 
 
 def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
@@ -162,9 +212,13 @@ def main() -> int:
                         help="comma-separated controllers to time (default: all)")
     parser.add_argument("--single-process", action="store_true", help="also run_chunk in this process")
     parser.add_argument("--single", action="store_true", help="also the µs/step table of bench_controllers")
+    parser.add_argument("--cli", action="store_true", help="time the command line end to end instead")
     args = parser.parse_args()
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}, python {platform.python_version()}, "
           f"{platform.machine()}; medians over {args.repeats} repeats")
+    if args.cli:
+        measure_cli(args)
+        return 0
     print_table(args, measure(args))
     if args.single:
         from bench_controllers import main as controllers_main  # noqa: PLC0415
