@@ -2,7 +2,7 @@
 # time, on raw pointers to C-ordered float64 rows. Each function sums in a fixed order, so a member's
 # numbers do not depend on the batch it is in.
 
-from libc.math cimport acos, cos, sqrt
+from libc.math cimport acos, cos, fabs, sqrt
 
 cdef extern from *:
     """
@@ -190,3 +190,56 @@ cdef inline void pinv_solve_at(const double* a, const double* jac, const double*
         for i in range(m):
             acc += a[i * n + j] * lam[i]
         x[j] = acc - winv_c[j] if winv_c != NULL else acc
+
+
+cdef inline double lu_factor_at(double* a, Py_ssize_t n, Py_ssize_t* piv) noexcept nogil:
+    """LU factorisation with partial pivoting of one ``(n, n)`` matrix, in place: P A = L U.
+
+    ``a`` then holds U on and above the diagonal and L (unit diagonal, not stored) below it; ``piv[k]`` is the
+    row swapped with row k at step k (the first row of largest |entry| in column k, as LAPACK's getrf picks).
+    Returns det A = sign(P) prod diag(U): 0 when a column has no nonzero pivot (the factor then cannot solve;
+    that column is left uneliminated), NaN for NaN entries.
+    """
+    cdef Py_ssize_t i, j, k, p
+    cdef double det = 1.0, big, v, pivot, factor
+    for k in range(n):
+        p, big = k, fabs(a[k * n + k])
+        for i in range(k + 1, n):
+            v = fabs(a[i * n + k])
+            if v > big:
+                p, big = i, v
+        piv[k] = p
+        if p != k:
+            for j in range(n):
+                a[k * n + j], a[p * n + j] = a[p * n + j], a[k * n + j]
+            det = -det
+        pivot = a[k * n + k]
+        det *= pivot
+        if pivot == 0.0:
+            continue
+        for i in range(k + 1, n):
+            factor = a[i * n + k] / pivot
+            a[i * n + k] = factor
+            for j in range(k + 1, n):
+                a[i * n + j] -= factor * a[k * n + j]
+    return det
+
+
+cdef inline void lu_solve_at(const double* lu, const Py_ssize_t* piv, Py_ssize_t n, double* x) noexcept nogil:
+    """Solve A x = b in place (``x`` holds b on entry) with :func:`lu_factor_at`'s factor of A: the row swaps,
+    then L y = P b forwards and U x = y backwards."""
+    cdef Py_ssize_t i, j, k
+    cdef double acc
+    for k in range(n):
+        if piv[k] != k:
+            x[k], x[piv[k]] = x[piv[k]], x[k]
+    for i in range(n):
+        acc = x[i]
+        for j in range(i):
+            acc -= lu[i * n + j] * x[j]
+        x[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for j in range(i + 1, n):
+            acc -= lu[i * n + j] * x[j]
+        x[i] = acc / lu[i * n + i]
