@@ -35,10 +35,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
 from .errors import ControllerInputError, SingularJacobianError, check_finite, check_gain
-from .feedback import task_commands
+from .compiled import kernels
 from .reference import Reference
 from .robot import Robot
 from .state import State
+
+_kernel = kernels("controllers._extended_jacobian")  # controllers/_extended_jacobian.pyx, compiled at install
+_NO_DAMPING = np.zeros(0)  # lambda^2 not known: the kernel stops at a singular member
+_NONE_1D, _NONE_2D = np.zeros(0), np.zeros((0, 0))  # no offset b; no barrier cost (nor shift)
 
 __all__ = ["LinearSynergy", "default_synergy", "finger_coupling", "ExtendedJacobianController", "ON_SINGULAR"]
 
@@ -183,6 +187,7 @@ class ExtendedJacobianController(Controller):
             raise ControllerInputError(f"on_singular must be one of {list(ON_SINGULAR)}, got {on_singular!r}")
         self.on_singular = on_singular
         self._shift: NDArray | None = None  # s, the barrier's shift of the synergy rows (module docstring)
+        self._linear: tuple | None = None  # a LinearSynergy's arrays as the kernel reads them (see _synergy)
 
     def reset(self) -> None:
         """Forget the barrier's shift s of the synergy rows."""
@@ -201,42 +206,65 @@ class ExtendedJacobianController(Controller):
                 "kx": self.kx, "kf": self.kf, "det_tol": self.det_tol, "on_singular": self.on_singular}
 
     def _jdot_f_qd(self, q: NDArray, qd: NDArray, eps: float = 1e-6) -> NDArray:
-        """(d/dt df/dq) qd by a central difference along qd."""
+        """(d/dt df/dq) qd of a callable constraint by a central difference along qd, ``(B, l)`` C-ordered."""
         _, jp = self.constraint(q + eps * qd)
         _, jm = self.constraint(q - eps * qd)
-        return np.einsum("bln,bn->bl", (jp - jm) / (2 * eps), qd)
+        return np.ascontiguousarray(np.einsum("bln,bn->bl", (jp - jm) / (2 * eps), qd), dtype=np.float64)
+
+    def _synergy(self, state: State) -> tuple[NDArray, NDArray, NDArray, Callable[[NDArray], NDArray] | None]:
+        """How the kernel gets the synergy: ``(df/dq, f, b, curvature)`` (see controllers/_extended_jacobian.pyx).
+
+        A :class:`LinearSynergy`: A ``(1, l, n)`` for every member, f = A q - b computed in the kernel (``f``
+        has no rows) and no curvature, (d/dt df/dq) qd_r being exactly 0. Another callable: its f ``(B, l)``
+        and df/dq ``(B, l, n)`` at the state's q, and :meth:`_jdot_f_qd` at that q as the curvature.
+        """
+        c = self.constraint
+        if type(c) is LinearSynergy:
+            found = self._linear
+            if found is None or found[0] is not c:
+                a = np.ascontiguousarray(c.matrix, dtype=np.float64)
+                found = self._linear = (c, a[None], np.empty((0, a.shape[0])),
+                                        np.ascontiguousarray(c.offset, dtype=np.float64))
+            return found[1], found[2], found[3], None
+        q = state.q
+        f, jf = c(q)
+        as_c = np.ascontiguousarray
+        return as_c(jf, dtype=np.float64), as_c(f, dtype=np.float64), _NONE_1D, lambda qd_r: self._jdot_f_qd(q, qd_r)
 
     def start_velocity(self, state: State, ref: Reference) -> NDArray:
-        """qd0 = J_EXT^-1 [xd_ref(-h/2); 0] (eq 19): the start velocity that keeps f(q) = 0."""
-        _, jf = self.constraint(state.q)
-        j_ext, damping = self._extended(state, jf)
+        """qd0 = J_EXT^-1 [xd_ref(-h/2); 0] (eq 19): the start velocity that keeps f(q) = 0 (damped where
+        J_EXT is singular, see ``on_singular``)."""
+        synergy, b = self._synergy(state)[0], state.batch_size
         xd = np.broadcast_to(ref.lagged_velocity(self.robot.model.opt.timestep), state.tip_m.shape)
-        return _solve(j_ext, damping, np.concatenate([xd, np.zeros((state.batch_size, jf.shape[1]))], axis=1))
+        rhs = np.ascontiguousarray(np.concatenate([xd, np.zeros((b, synergy.shape[1]))], axis=1), dtype=np.float64)
+        args = (state.buffer, state.layout.offsets(b), synergy)
+        x, near, det = _kernel.solve(*args, _NO_DAMPING, rhs, self.det_tol)
+        if x is None:
+            x = _kernel.solve(*args, self._singular(state, synergy, near, det), rhs, self.det_tol)[0]
+        return x
 
-    def _extended(self, state: State, jf: NDArray) -> tuple[NDArray, NDArray]:
-        """J_EXT = [J; df/dq] (eq 18) and lambda^2 per member, > 0 where |det J_EXT| < det_tol.
+    def _singular(self, state: State, synergy: NDArray, near: NDArray, det: NDArray) -> NDArray:
+        """lambda^2 per member, ``(B,)``, for a batch with singular members ``near`` (|det J_EXT| < det_tol or
+        det = 0): :meth:`_damping` there, 0 elsewhere.
 
         Raises:
-            SingularJacobianError: Where J_EXT is singular, unless ``on_singular`` is ``"damp"``.
+            SingularJacobianError: Unless ``on_singular`` is ``"damp"``.
         """
-        j_ext = np.concatenate([state.jac, jf], axis=1)
-        det = np.linalg.det(j_ext)
-        near = np.abs(det) < self.det_tol
-        damping = np.zeros(state.batch_size)
-        if not near.any():
-            return j_ext, damping
         if self.on_singular == "raise":
             i = int(np.argmin(np.abs(det)))
             raise SingularJacobianError(
                 f"det J_EXT = {det[i]:.3g} (|det| < {self.det_tol:g}) at q = {np.round(state.q[i], 4).tolist()}:"
                 " the synergy constraint and the task are dependent here (eq 19)")
+        damping = np.zeros(state.batch_size)
+        j_ext = _kernel.extended(state.buffer, state.layout.offsets(state.batch_size), synergy, state.batch_size)
         damping[near] = self._damping(j_ext[near])
-        return j_ext, damping
+        return damping
 
     def _damping(self, j_ext: NDArray) -> NDArray:
         """lambda^2 = (1 - (sigma / threshold)^2) max_damping^2 for singular ``(k, n, n)`` J_EXT, > 0.
 
-        sigma is J_EXT's smallest singular value; the threshold is ``sr_threshold``, raised to
+        sigma is J_EXT's smallest singular value (numpy's SVD: the documented path of the rare singular
+        members, which the kernel then solves damped); the threshold is ``sr_threshold``, raised to
         ``det_tol^(1/n)`` if that is larger: |det| >= sigma^n, so every J_EXT this is called for
         has sigma below it, and a damping > 0.
         """
@@ -246,53 +274,25 @@ class ExtendedJacobianController(Controller):
         return np.clip(1.0 - (sigma / threshold) ** 2, 1e-12, 1.0) * self.pinv.max_damping**2
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
-        """Solve eq 19 for qd_r and its time derivative (damped where J_EXT is singular, see ``on_singular``)."""
-        f, jf = self.constraint(state.q)
-        j_ext, damping = self._extended(state, jf)
-        xd_cmd, xdd_cmd = task_commands(state, ref, self.robot.model.opt.timestep, kx=self.kx, kd=self.kx)
-        rows = -self.kf * f
-        cost = self.limit_cost(state)
-        if cost is not None:  # the barrier moves the synergy's manifold: f -> f - s, ds/dt = -y
-            push = _null_coordinates(_null_basis(j_ext, damping), cost)
-            if self._shift is None or self._shift.shape != push.shape:
-                self._shift = f.copy()  # the manifold through the start pose
-            self._shift = self._shift - self.robot.model.opt.timestep * push
-            rows = rows + self.kf * self._shift - push
-        qd_r = _solve(j_ext, damping, np.concatenate([xd_cmd, rows], axis=1))
-        jd_qd = np.concatenate([np.einsum("bmn,bn->bm", state.jac_dot, qd_r),
-                                self._jdot_f_qd(state.q, qd_r)], axis=1)
-        rhs = np.concatenate([xdd_cmd, -self.kf * np.einsum("bln,bn->bl", jf, state.qd)], axis=1)
-        qdd_r = _solve(j_ext, damping, rhs - jd_qd)
-        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r,
-                          criterion=0.5 * np.sum(f * f, axis=1), damping=damping, track_joint=True)
-
-
-def _null_basis(j_ext: NDArray, damping: NDArray) -> NDArray:
-    """Z = J_EXT^-1 [0; I_l], ``(B, n, l)``: column i moves synergy row i alone and keeps the tip."""
-    b, n, _ = j_ext.shape
-    columns = []
-    for row in range(3, n):
-        unit = np.zeros((b, n))
-        unit[:, row] = 1.0
-        columns.append(_solve(j_ext, damping, unit))
-    return np.stack(columns, axis=2)
-
-
-def _null_coordinates(z: NDArray, cost: NDArray) -> NDArray:
-    """y = (Z^T Z)^-1 Z^T c, ``(B, l)``: Z y is the orthogonal projection of c onto the null space Z spans."""
-    gram = np.einsum("bnk,bnl->bkl", z, z)
-    return np.linalg.solve(gram, np.einsum("bnl,bn->bl", z, cost)[..., None])[..., 0]
-
-
-def _solve(j_ext: NDArray, damping: NDArray, rhs: NDArray) -> NDArray:
-    """x with J_EXT x = rhs, ``(B, n)``; where ``damping`` lambda^2 > 0, x = J^T (J J^T + lambda^2 I)^-1 rhs."""
-    near = damping > 0
-    if not near.any():
-        return np.linalg.solve(j_ext, rhs[..., None])[..., 0]
-    out, far = np.empty(rhs.shape), ~near
-    if far.any():
-        out[far] = np.linalg.solve(j_ext[far], rhs[far][..., None])[..., 0]
-    j = j_ext[near]
-    inner = j @ np.swapaxes(j, 1, 2) + damping[near, None, None] * np.eye(j.shape[1])
-    out[near] = np.einsum("bmn,bm->bn", j, np.linalg.solve(inner, rhs[near][..., None])[..., 0])
-    return out
+        """Solve eq 19 for qd_r and its time derivative in one kernel call (two where J_EXT is singular
+        and ``on_singular`` is ``"damp"``: the second with the singular members' lambda^2)."""
+        synergy, f, offset, curvature = self._synergy(state)
+        b, l, c = state.batch_size, synergy.shape[1], np.ascontiguousarray
+        cost, shift, fresh = self.limit_cost(state), _NONE_2D, False
+        if cost is None:
+            cost = _NONE_2D
+        else:  # the barrier moves the synergy's manifold: f -> f - s, ds/dt = -y (module docstring)
+            cost, shift = c(cost, dtype=np.float64), self._shift
+            if shift is None or shift.shape != (b, l):
+                shift, fresh = np.empty((b, l)), True  # s starts at f: the manifold through the start pose
+        args = (state.buffer, state.layout.offsets(b), c(ref.x_m, dtype=np.float64), c(ref.xd_m_s, dtype=np.float64),
+                c(ref.xdd_m_s2, dtype=np.float64), synergy, f, offset, curvature)
+        gains = (self.robot.model.opt.timestep, self.kx, self.kf, self.det_tol)
+        out = _kernel.resolve(*args, _NO_DAMPING, cost, shift, fresh, *gains)
+        if out[0] is None:  # out[3:] = (near, det): nothing done yet, the shift untouched
+            out = _kernel.resolve(*args, self._singular(state, synergy, *out[3:]), cost, shift, fresh, *gains)
+        qd_r, qdd_r, criterion, damping, _ = out
+        if cost.shape[0]:
+            self._shift = shift
+        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
+                          track_joint=True)
