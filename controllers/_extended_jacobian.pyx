@@ -18,7 +18,7 @@ members are singular, for the caller to raise or to find their lambda^2.
 cimport numpy as cnp
 from libc.math cimport fabs
 from libc.stdlib cimport free, malloc
-from libc.string cimport memcpy
+from libc.string cimport memcpy, memset
 
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out
 from _small cimport lu_factor_at, lu_solve_at, task_feedback_at
@@ -260,6 +260,48 @@ cdef object _copy_damping(const double* dp, Py_ssize_t b):
     return out
 
 
+cdef struct Inputs:  # the step's arrays other than the state, checked (NULL: not given)
+    const double* x_ref
+    const double* xd_ref
+    const double* xdd_ref
+    const double* jf  # df/dq of member 0
+    Py_ssize_t js  # floats between members' df/dq (0: shared)
+    const double* f  # NULL: f = (df/dq) q - offset
+    const double* offset
+    const double* damping
+    const double* cost
+    double* shift
+
+
+cdef int _inputs(object x_ref, object xd_ref, object xdd_ref, object synergy, object f, object offset,
+                 object damping, object cost, object shift, Inputs* out) except -1:
+    """Check :func:`resolve`'s arrays against B = len(x_ref) and n = synergy.shape[2], and point ``out`` at them."""
+    out.x_ref, out.xd_ref, out.xdd_ref = f64(x_ref, 2, "x_ref"), f64(xd_ref, 2, "xd_ref"), f64(xdd_ref, 2, "xdd_ref")
+    cdef Py_ssize_t b = dim(x_ref, 0)
+    out.js = _synergy_stride(synergy, b)
+    cdef Py_ssize_t n = dim(synergy, 2), l = dim(synergy, 1)
+    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
+        expect(arr, 0, b, name)
+        expect(arr, 1, 3, name)
+    out.jf, out.f, out.offset = f64(synergy, 3, "synergy"), f64(f, 2, "f"), f64(offset, 1, "offset")
+    expect(f, 1, l, "f")
+    if dim(f, 0) > 0:
+        expect(f, 0, b, "f")
+    else:
+        out.f = NULL
+        expect(offset, 0, l, "offset")
+    out.damping, out.cost, out.shift = _damping_of(damping, b), f64(cost, 2, "cost"), NULL
+    if dim(cost, 0) == 0:
+        out.cost = NULL
+        return 0
+    expect(cost, 0, b, "cost")
+    expect(cost, 1, n, "cost")
+    out.shift = f64_out(shift, 2, "shift")
+    expect(shift, 0, b, "shift")
+    expect(shift, 1, l, "shift")
+    return 0
+
+
 def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, damping, cost, shift, bint fresh,
             double h, double kx, double kf, double det_tol):
     """One step of every member: ``(qd_r, qdd_r, criterion, damping, det)``, ``(B, n)``, ``(B, n)``, ``(B,)`` x 3.
@@ -274,58 +316,37 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     If a member is singular (|det J_EXT| < ``det_tol`` or 0) and ``damping`` is ``(0,)``, nothing else is done
     and the result is ``(None, None, None, near, det)``, ``near`` the ``(B,)`` flags.
     """
-    cdef const double* rx = f64(x_ref, 2, "x_ref")
-    cdef const double* rv = f64(xd_ref, 2, "xd_ref")
-    cdef const double* ra = f64(xdd_ref, 2, "xdd_ref")
-    cdef Py_ssize_t b = dim(x_ref, 0), js = _synergy_stride(synergy, b), n = dim(synergy, 2), l = n - 3, s
-    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
-        expect(arr, 0, b, name)
-        expect(arr, 1, 3, name)
-    cdef const double* jf = f64(synergy, 3, "synergy")
-    cdef const double* fp = f64(f, 2, "f")
-    cdef const double* op = f64(offset, 1, "offset")
-    expect(f, 1, l, "f")
-    if dim(f, 0) > 0:
-        expect(f, 0, b, "f")
-    else:
-        fp = NULL
-        expect(offset, 0, l, "offset")
-    cdef const double* dp = _damping_of(damping, b)
-    cdef const double* cp = f64(cost, 2, "cost")
-    cdef double* sp = NULL
-    if dim(cost, 0) > 0:
-        expect(cost, 0, b, "cost")
-        expect(cost, 1, n, "cost")
-        sp = f64_out(shift, 2, "shift")
-        expect(shift, 0, b, "shift")
-        expect(shift, 1, l, "shift")
-    else:
-        cp = NULL
+    cdef Inputs a
+    memset(&a, 0, sizeof(Inputs))
+    _inputs(x_ref, xd_ref, xdd_ref, synergy, f, offset, damping, cost, shift, &a)
+    cdef Py_ssize_t b = dim(x_ref, 0), n = dim(synergy, 2), s
     cdef Fields st
     _fields(buffer, at, b, n, &st)
     det, near = empty_f64(1, b), empty_bool(b)
+    qd_r, qdd_r, criterion = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b)
+    cdef double* qp = <double*> cnp.PyArray_DATA(qd_r)
     cdef Factors fa
     _allocate(&fa, b, n)
     try:
-        if _factor_all(&st, jf, js, b, n, dp, det_tol, &fa, <double*> cnp.PyArray_DATA(det),
-                       <cnp.npy_bool*> cnp.PyArray_DATA(near)) and dp == NULL:
+        if _factor_all(&st, a.jf, a.js, b, n, a.damping, det_tol, &fa, <double*> cnp.PyArray_DATA(det),
+                       <cnp.npy_bool*> cnp.PyArray_DATA(near)) and a.damping == NULL:
             return None, None, None, near, det
-        qd_r, qdd_r, criterion = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b)
         for s in range(b):
             (<double*> cnp.PyArray_DATA(criterion))[s] = _velocity_at(
-                &st, jf + js * s, fp, op, rx, rv, ra, cp, sp, fresh, n, dp != NULL and dp[s] > 0.0, h, kx, kf, &fa,
-                s, <double*> cnp.PyArray_DATA(qd_r))
+                &st, a.jf + a.js * s, a.f, a.offset, a.x_ref, a.xd_ref, a.xdd_ref, a.cost, a.shift, fresh, n,
+                a.damping != NULL and a.damping[s] > 0.0, h, kx, kf, &fa, s, qp)
         bend = None if curvature is None else curvature(qd_r)
-        cv = NULL if bend is None else f64(bend, 2, "curvature(qd_r)")
         if bend is not None:
+            f64(bend, 2, "curvature(qd_r)")
             expect(bend, 0, b, "curvature(qd_r)")
-            expect(bend, 1, l, "curvature(qd_r)")
+            expect(bend, 1, n - 3, "curvature(qd_r)")
         for s in range(b):
-            _acceleration_at(&st, jf + js * s, cv, n, dp != NULL and dp[s] > 0.0, kf, &fa, s,
-                             <double*> cnp.PyArray_DATA(qd_r), <double*> cnp.PyArray_DATA(qdd_r))
+            _acceleration_at(&st, a.jf + a.js * s, NULL if bend is None else <double*> cnp.PyArray_DATA(bend), n,
+                             a.damping != NULL and a.damping[s] > 0.0, kf, &fa, s, qp,
+                             <double*> cnp.PyArray_DATA(qdd_r))
     finally:
         _release(&fa)
-    return qd_r, qdd_r, criterion, _copy_damping(dp, b), det
+    return qd_r, qdd_r, criterion, _copy_damping(a.damping, b), det
 
 
 def solve(buffer, at, synergy, damping, rhs, double det_tol):

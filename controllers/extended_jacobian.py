@@ -21,6 +21,11 @@ the tip alone. The shift s moves the manifold k_f pulls towards along with the a
 that k_f does not undo the push: without it the arm would only lean y / k_f off the manifold. s starts
 at f(q(0)), so that on a limited arm the synergy holds about the start pose (a start strictly inside the
 ranges, e.g. the paper's arm with ``--joint-limits human``, need not lie on f = 0).
+
+The whole step (J_EXT, its LU factor and determinant, the tip feedback, the barrier's Z, y and s, both
+solves and I) is one compiled kernel, ``controllers/_extended_jacobian.pyx``, fed either way that
+:meth:`ExtendedJacobianController._synergy` says; only the barrier's cost (limited models) and, for a
+singular member under ``on_singular="damp"``, its lambda^2 (numpy's SVD) are computed in Python.
 """
 
 from __future__ import annotations
@@ -34,8 +39,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
-from .errors import ControllerInputError, SingularJacobianError, check_finite, check_gain
 from .compiled import kernels
+from .errors import ControllerInputError, SingularJacobianError, check_finite, check_gain
 from .reference import Reference
 from .robot import Robot
 from .state import State
