@@ -58,6 +58,8 @@ cdef int _fields(object buffer, object at, Py_ssize_t b, Py_ssize_t n, Fields* o
                                at.tip_m + 3 * b, at.tip_velocity_m_s + 3 * b)
     if dim(buffer, 0) < need:
         raise ValueError(f"buffer has {dim(buffer, 0)} floats, the state of {b} members and {n} joints needs {need}")
+    if min(at.q, at.qd, at.jac, at.jac_dot, at.tip_m, at.tip_velocity_m_s) < 0:
+        raise ValueError(f"state offsets must be >= 0, got {at}")
     out.q, out.qd, out.jac, out.jac_dot = bp + <Py_ssize_t> at.q, bp + <Py_ssize_t> at.qd, bp + <Py_ssize_t> at.jac, \
         bp + <Py_ssize_t> at.jac_dot
     out.tip, out.tip_velocity = bp + <Py_ssize_t> at.tip_m, bp + <Py_ssize_t> at.tip_velocity_m_s

@@ -156,13 +156,15 @@ class ExtendedJacobianController(Controller):
         kx: Task-space position feedback gain [1/s].
         kf: Constraint feedback gain [1/s].
         kv: Joint velocity tracking gain [1/s].
-        det_tol: |det J_EXT| below which J_EXT counts as singular (eq 19 has no solution).
+        det_tol: |det J_EXT| below which J_EXT counts as singular (eq 19 has no solution); a determinant of
+            exactly 0 counts as singular whatever ``det_tol`` (0 included).
         on_singular: What a singular J_EXT does: ``"raise"`` (default) raises
             :class:`SingularJacobianError`; ``"damp"`` flags the batch members where it is
             singular and solves those by damped least squares, as the other criteria do
             (``J^T (J J^T + lambda^2 I)^-1``, lambda^2 from the smallest singular value as in
             :mod:`~arm4dof.controllers.pseudoinverse`), reported in ``damping`` (> 0 exactly
-            there). The other members are solved exactly as with ``"raise"``.
+            there). The other members are solved exactly as with ``"raise"``. lambda^2 comes from
+            numpy's SVD of those members' J_EXT; the kernel then solves the step again with it.
 
     Raises:
         ControllerInputError: Naming a constraint of the wrong shape, a bad gain or ``on_singular``.

@@ -129,6 +129,7 @@ def test_a_raise_leaves_the_barrier_shift_alone():
     ({"cost": np.zeros((2, 3))}, ValueError, "cost must have 4 entries along axis 1"),
     ({"cost": np.zeros((2, 4)), "shift": np.zeros((2, 1), dtype=np.float32)}, TypeError, "shift must be"),
     ({"buffer": np.zeros(10)}, ValueError, "buffer has 10 floats"),
+    ({"at": lambda at: at._replace(q=-8)}, ValueError, "state offsets must be >= 0"),
     ({"curvature": lambda qd: np.zeros((2, 2))}, ValueError, r"curvature\(qd_r\) must have 1 entries"),
 ])
 def test_kernel_arguments_are_checked_and_named(arm, change, error, message):
@@ -138,5 +139,16 @@ def test_kernel_arguments_are_checked_and_named(arm, change, error, message):
             "offset": np.zeros(1), "curvature": None, "damping": np.zeros(0), "cost": np.zeros((0, 0)),
             "shift": np.zeros((0, 0)), "fresh": False, "h": 1e-3, "kx": 50.0, "kf": 50.0, "det_tol": 1e-6}
     kernel.resolve(**args)  # the unchanged arguments are fine
+    if "at" in change:  # offsets made from the good ones
+        change = {"at": change["at"](args["at"])}
     with pytest.raises(error, match=message):
         kernel.resolve(**{**args, **change})
+
+
+def test_an_exactly_singular_j_ext_raises_even_with_det_tol_zero(arm):
+    """det J_EXT = 0 (ratio 1 at q = 0) is singular for det_tol = 0 too: the typed error, not an inf or NaN step."""
+    coupling = finger_coupling(4, leader=2, follower=3, ratio=1.0)
+    state, ref = batch(arm, np.zeros((1, 4)), np.zeros((1, 4))), random_batch(arm, 1)[1]
+    ctl = controllers.make("extended_jacobian", Robot(arm), constraint=coupling, det_tol=0.0)
+    with pytest.raises(SingularJacobianError, match=r"det J_EXT = -?0 \(\|det\| < 0\)"):
+        ctl.resolve(state, ref)
