@@ -327,6 +327,9 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     det, near = empty_f64(1, b), empty_bool(b)
     qd_r, qdd_r, criterion = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b)
     cdef double* qp = <double*> cnp.PyArray_DATA(qd_r)
+    cdef double* ap = <double*> cnp.PyArray_DATA(qdd_r)
+    cdef double* ip = <double*> cnp.PyArray_DATA(criterion)
+    cdef const double* cv
     cdef Factors fa
     _allocate(&fa, b, n)
     try:
@@ -334,18 +337,17 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
                        <cnp.npy_bool*> cnp.PyArray_DATA(near)) and a.damping == NULL:
             return None, None, None, near, det
         for s in range(b):
-            (<double*> cnp.PyArray_DATA(criterion))[s] = _velocity_at(
+            ip[s] = _velocity_at(
                 &st, a.jf + a.js * s, a.f, a.offset, a.x_ref, a.xd_ref, a.xdd_ref, a.cost, a.shift, fresh, n,
                 a.damping != NULL and a.damping[s] > 0.0, h, kx, kf, &fa, s, qp)
-        bend = None if curvature is None else curvature(qd_r)
-        if bend is not None:
-            f64(bend, 2, "curvature(qd_r)")
+        cv = NULL
+        if curvature is not None:  # (d/dt df/dq) qd_r of a callable synergy, now that qd_r is known
+            bend = curvature(qd_r)
+            cv = f64(bend, 2, "curvature(qd_r)")
             expect(bend, 0, b, "curvature(qd_r)")
             expect(bend, 1, n - 3, "curvature(qd_r)")
         for s in range(b):
-            _acceleration_at(&st, a.jf + a.js * s, NULL if bend is None else <double*> cnp.PyArray_DATA(bend), n,
-                             a.damping != NULL and a.damping[s] > 0.0, kf, &fa, s, qp,
-                             <double*> cnp.PyArray_DATA(qdd_r))
+            _acceleration_at(&st, a.jf + a.js * s, cv, n, a.damping != NULL and a.damping[s] > 0.0, kf, &fa, s, qp, ap)
     finally:
         _release(&fa)
     return qd_r, qdd_r, criterion, _copy_damping(a.damping, b), det
