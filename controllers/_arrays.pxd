@@ -105,6 +105,8 @@ cdef inline const double* state_buffer(object buffer, object at, Py_ssize_t b, P
     field up to the last one (``tip_velocity_m_s``, three floats a simulation)."""
     cdef const double* bp = f64(buffer, 1, "buffer")
     cdef Py_ssize_t need = at.tip_velocity_m_s + 3 * b
+    if min(at) < 0:
+        raise ValueError(f"state offsets must be >= 0, got {at}")
     if at.qd - at.q != b * n:
         raise ValueError(f"the state's offsets are for {(at.qd - at.q) // max(b, 1)} joints of {b} simulations, "
                          f"the kernel's arrays for {n}")

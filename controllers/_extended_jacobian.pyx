@@ -20,7 +20,7 @@ from libc.math cimport fabs
 from libc.stdlib cimport free, malloc
 from libc.string cimport memcpy, memset
 
-from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out
+from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out, state_buffer
 from _small cimport lu_factor_at, lu_solve_at, task_feedback_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
@@ -53,13 +53,7 @@ cdef struct Factors:  # per-call scratch: each member's J_EXT, the factor its so
 
 cdef int _fields(object buffer, object at, Py_ssize_t b, Py_ssize_t n, Fields* out) except -1:
     """Point ``out`` at the fields of a state buffer of ``b`` members and ``n`` joints (its length checked)."""
-    cdef const double* bp = f64(buffer, 1, "buffer")
-    cdef Py_ssize_t need = max(at.q + b * n, at.qd + b * n, at.jac + 3 * b * n, at.jac_dot + 3 * b * n,
-                               at.tip_m + 3 * b, at.tip_velocity_m_s + 3 * b)
-    if dim(buffer, 0) < need:
-        raise ValueError(f"buffer has {dim(buffer, 0)} floats, the state of {b} members and {n} joints needs {need}")
-    if min(at.q, at.qd, at.jac, at.jac_dot, at.tip_m, at.tip_velocity_m_s) < 0:
-        raise ValueError(f"state offsets must be >= 0, got {at}")
+    cdef const double* bp = state_buffer(buffer, at, b, n)
     out.q, out.qd, out.jac, out.jac_dot = bp + <Py_ssize_t> at.q, bp + <Py_ssize_t> at.qd, bp + <Py_ssize_t> at.jac, \
         bp + <Py_ssize_t> at.jac_dot
     out.tip, out.tip_velocity = bp + <Py_ssize_t> at.tip_m, bp + <Py_ssize_t> at.tip_velocity_m_s
