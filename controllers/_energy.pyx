@@ -9,7 +9,7 @@ allocated once per call.
 cimport numpy as cnp
 from libc.math cimport fabs
 
-from _arrays cimport dim, empty_bool, empty_f64, expect, f64
+from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
 from _small cimport (dot_at, half_quadratic_at, matvec_at, pinv3_damp_at, pinv3_gram_at, pinv_prepare_at,
                      pinv_solve_at, right_mul_rows_at, spd_inverse_at, sym_min_eigenvalue_at, task_feedback_at)
 from _arrays cimport ARM4DOF_SOURCE_SHA256
@@ -165,15 +165,11 @@ cdef inline cnp.ndarray _empty_i64(cnp.npy_intp b):
     return cnp.PyArray_EMPTY(1, &b, cnp.NPY_INT64, 0)
 
 
-cdef Fields _fields(object buffer, object at, Py_ssize_t b, Py_ssize_t n) except *:
-    """The offsets the QP reads, after checking that ``buffer`` holds each of those fields of ``b`` members."""
+cdef inline Fields _fields(object at) except *:
+    """The offsets the QP reads (the buffer is checked by ``state_buffer``)."""
     cdef Fields f
     f.qd, f.mass, f.jac, f.jac_dot = at.qd, at.mass, at.jac, at.jac_dot
     f.bias, f.passive, f.tip, f.tip_velocity = at.bias_nm, at.passive_nm, at.tip_m, at.tip_velocity_m_s
-    cdef Py_ssize_t need = max(f.qd + b * n, f.mass + b * n * n, f.jac + 3 * b * n, f.jac_dot + 3 * b * n,
-                               f.bias + b * n, f.passive + b * n, f.tip + 3 * b, f.tip_velocity + 3 * b)
-    if dim(buffer, 0) < need or min(f.qd, f.mass, f.jac, f.jac_dot, f.bias, f.passive, f.tip, f.tip_velocity) < 0:
-        raise ValueError(f"buffer has {dim(buffer, 0)} floats, the state's fields at {at} need {need}")
     return f
 
 
@@ -183,10 +179,10 @@ cdef Inputs _inputs(object buffer, object at, Py_ssize_t batch, object h_damping
     """A step's arguments, checked: each a C-contiguous float64 array, the reference rows ``(B, 3)``, W
     ``(n, n)``, w ``(n,)`` and the barrier's cost ``(B, n)`` or without rows (none), n from ``h_damping``."""
     cdef Inputs inp
-    inp.buf, inp.h_damping = f64(buffer, 1, "buffer"), f64(h_damping, 1, "h_damping")
+    inp.h_damping = f64(h_damping, 1, "h_damping")
     inp.x_ref, inp.xd_ref = f64(x_ref, 2, "x_ref"), f64(xd_ref, 2, "xd_ref")
     inp.xdd_ref, inp.weight = f64(xdd_ref, 2, "xdd_ref"), f64(weight, 2, "weight")
-    inp.w, inp.limit = f64(w, 1, "w"), f64(limit, 2, "limit")
+    inp.w = f64(w, 1, "w")
     inp.b, inp.n = batch, dim(h_damping, 0)
     if inp.n < 1:
         raise ValueError("h_damping must have one entry per joint, got none")
@@ -196,12 +192,9 @@ cdef Inputs _inputs(object buffer, object at, Py_ssize_t batch, object h_damping
     expect(weight, 0, inp.n, "weight (as h_damping)")
     expect(weight, 1, inp.n, "weight (as h_damping)")
     expect(w, 0, inp.n, "w (as h_damping)")
-    if dim(limit, 0) > 0:
-        expect(limit, 0, inp.b, "limit (as batch)")
-        expect(limit, 1, inp.n, "limit (as h_damping)")
-    else:
-        inp.limit = NULL
-    inp.at = _fields(buffer, at, inp.b, inp.n)
+    inp.limit = rows_or_null(limit, inp.b, inp.n, "limit")
+    inp.buf = state_buffer(buffer, at, inp.b, inp.n)
+    inp.at = _fields(at)
     inp.g = Gains(half_h, kd, kp, kappa, k_n)
     return inp
 

@@ -160,12 +160,14 @@ def _step_args(arm, batch=2):
     (4, np.zeros((2, 3), dtype=np.float32), TypeError, "x_ref must be a C-contiguous"),
     (6, np.zeros((1, 3)), ValueError, "xdd_ref \\(as batch\\) must have 2 entries"),
     (11, np.ones(3), ValueError, "w \\(as h_damping\\) must have 4 entries"),
-    (14, np.zeros((2, 3)), ValueError, "limit \\(as h_damping\\) must have 4 entries along axis 1"),
+    (14, np.zeros((2, 3)), ValueError, "limit must have 4 entries along axis 1"),
+    (14, np.zeros((3, 4)), ValueError, "limit must have 2 entries along axis 0"),
+    (1, None, ValueError, "state offsets must be >= 0"),
     (14, np.zeros((2, 4)).T, TypeError, "limit must be a C-contiguous"),
 ])
 def test_the_step_kernel_names_a_bad_argument(arm, index, value, error, message):
     args = _step_args(arm)
-    args[index] = value
+    args[index] = args[1]._replace(q=-1) if value is None else value  # None: offsets that are not a state's
     for kernel, used in ((_energy.step, args), (_energy.problem, args[:-2])):
         with pytest.raises(error, match=message):
             kernel(*used)
