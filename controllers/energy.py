@@ -203,8 +203,10 @@ class EnergyController(Controller):
     def _step_args(self, state: State, ref: Reference) -> tuple:
         """The compiled step's arguments for this state and its ``(B, 3)`` reference (the barrier's cost
         g diag(W' M) dP/dq computed here, on a limited model only)."""
-        mass = lambda: state.mass + np.diag(self._h_damping)  # noqa: E731 (M' = M + h D, read only when limited)
-        limit = self.limit_cost(state, metric=lambda: self.weight @ mass() + self.kappa * np.eye(self.robot.nv))
+        def metric() -> NDArray:  # W' M' = W M' + kappa I with M' = M + h D, built on a limited model only
+            return self.weight @ (state.mass + np.diag(self._h_damping)) + self.kappa * np.eye(self.robot.nv)
+
+        limit = self.limit_cost(state, metric=metric)
         c = np.ascontiguousarray  # free for the C-ordered float64 a reference usually is
         return (state.buffer, state.layout.offsets(state.batch_size), state.batch_size, self._h_damping,
                 c(ref.x_m, dtype=np.float64), c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64),
