@@ -10,8 +10,8 @@ cimport numpy as cnp
 from libc.math cimport fabs
 
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
-from _small cimport (dot_at, half_quadratic_at, matvec_at, pinv3_damp_at, pinv3_gram_at, pinv_prepare_at,
-                     pinv_solve_at, right_mul_rows_at, spd_inverse_at, sym_min_eigenvalue_at, task_feedback_at)
+from _small cimport (dot_at, half_quadratic_at, matvec_at, pinv3_prepare_at, pinv_prepare_at, pinv_solve_at,
+                     right_mul_rows_at, spd_inverse_at, task_feedback_at)
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -105,9 +105,7 @@ cdef inline int _solve_at(const double* a, const double* rhs, const double* winv
     """One member's exact minimiser of 1/2 Q^T W Q + c^T Q + |p^T Q| s.t. A Q = b (``winv`` its W^-1) into
     ``q``, its lambda^2 into ``damping[0]``; returns the case. ``work``: :func:`_solve_work` floats.
 
-    Q+ and Q- share one factorisation (for m = 3 that of ``pinv3_prepare_at``, but with G's least eigenvalue
-    by Jacobi rotations, exact to rounding where the closed form loses digits on two small clustered ones;
-    else ``pinv_prepare_at``). Q+ if p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink: the same solve
+    Q+ and Q- share one factorisation (``pinv3_prepare_at`` for m = 3, else ``pinv_prepare_at``). Q+ if p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink: the same solve
     with the row p^T Q = 0 added (m + 1 rows, ``pinv_prepare_at``: Cholesky, |L^-1|_F^2 test, Jacobi).
     """
     cdef Py_ssize_t k = m + 1, i, j
@@ -122,9 +120,7 @@ cdef inline int _solve_at(const double* a, const double* rhs, const double* winv
     cdef double* rows = minus + n  # the kink's A and b
     cdef bint three = m == 3
     if three:
-        damping[0] = 0.0
-        if pinv3_gram_at(a, winv, n, threshold, aw, inner, factor):
-            damping[0] = pinv3_damp_at(inner, sym_min_eigenvalue_at(inner, 3, scratch), threshold, max_damping, factor)
+        damping[0] = pinv3_prepare_at(a, winv, n, threshold, max_damping, aw, inner, factor)
     else:
         damping[0] = pinv_prepare_at(a, winv, m, n, threshold, max_damping, aw, inner, factor, scratch)
     _winv_offset(winv, c, p, 1.0, n, tmp, winv_c)

@@ -2,13 +2,7 @@
 # time, on raw pointers to C-ordered float64 rows. Each function sums in a fixed order, so a member's
 # numbers do not depend on the batch it is in.
 
-from libc.math cimport acos, cos, fabs, sqrt
-
-cdef extern from *:
-    """
-    #define ARM4DOF_TWO_PI_3 2.0943951023931954923
-    """
-    const double ARM4DOF_TWO_PI_3
+from libc.math cimport fabs, sqrt
 
 
 cdef inline void sym3_inverse_into(const double* m, double* o, double* trace) noexcept nogil:
@@ -27,27 +21,52 @@ cdef inline void sym3_inverse_into(const double* m, double* o, double* trace) no
     trace[0] = (c0 + c3 + c5) / det
 
 
-cdef inline double sym3_min_eigenvalue(const double* m) noexcept nogil:
-    """The smallest eigenvalue of a symmetric 3x3 G (lower triangle read), in closed form.
+cdef inline double sym_min_eigenvalue_at(const double* a, Py_ssize_t n, double* work) noexcept nogil:
+    """The smallest eigenvalue of one symmetric ``(n, n)`` A (lower triangle read) by cyclic Jacobi rotations
+    on a copy in ``work`` (n^2 floats): each rotation zeroes one off-diagonal pair, sweeps repeat until the
+    off-diagonal part is below 1e-18 of the diagonal's norm (at most 50 sweeps). A NaN entry gives NaN.
 
-    With q = tr(G) / 3, p = sqrt(tr((G - q I)^2) / 6) and r = det((G - q I) / p) / 2 in [-1, 1], the
-    eigenvalues are q + 2 p cos(acos(r) / 3 + 2 pi k / 3); k = 1 is the smallest. Its error is of the
-    order of the rounding of G's largest entry, absolute.
+        A <- R^T A R,  R the rotation in plane (p, q) by t = tan(phi), t^2 + 2 theta t - 1 = 0,
+        theta = (A_qq - A_pp) / (2 A_pq), the root of smaller magnitude
     """
-    cdef double a = m[0], b = m[3], c = m[6], d = m[4], e = m[7], f = m[8]
-    cdef double off = b * b + c * c + e * e
-    cdef double q = (a + d + f) / 3.0
-    cdef double aq = a - q, dq = d - q, fq = f - q
-    cdef double p = sqrt((aq * aq + dq * dq + fq * fq + 2.0 * off) / 6.0)
-    if not p > 0.0:  # a multiple of the identity (or NaN)
-        return q
-    aq, dq, fq, b, c, e = aq / p, dq / p, fq / p, b / p, c / p, e / p
-    cdef double r = 0.5 * (aq * (dq * fq - e * e) - b * (b * fq - e * c) + c * (b * e - dq * c))
-    if r < -1.0:
-        r = -1.0
-    elif r > 1.0:
-        r = 1.0
-    return q + 2.0 * p * cos(acos(r) / 3.0 + ARM4DOF_TWO_PI_3)
+    cdef Py_ssize_t i, j, k, p, q, sweep
+    cdef double off, diag, theta, t, c, s, x, y, least
+    for i in range(n):
+        for j in range(i + 1):
+            work[i * n + j] = a[i * n + j]
+            work[j * n + i] = a[i * n + j]
+    for sweep in range(50):
+        off, diag = 0.0, 0.0
+        for i in range(n):
+            diag += work[i * n + i] * work[i * n + i]
+            for j in range(i):
+                off += work[i * n + j] * work[i * n + j]
+        if off != off or diag != diag:  # a NaN entry
+            return off + diag
+        if not off > 1e-36 * diag:  # converged
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                if work[p * n + q] == 0.0:
+                    continue
+                theta = (work[q * n + q] - work[p * n + p]) / (2.0 * work[p * n + q])
+                t = 1.0 / (fabs(theta) + sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):  # columns p, q of A R
+                    x, y = work[k * n + p], work[k * n + q]
+                    work[k * n + p], work[k * n + q] = c * x - s * y, s * x + c * y
+                for k in range(n):  # rows p, q of R^T (A R)
+                    x, y = work[p * n + k], work[q * n + k]
+                    work[p * n + k], work[q * n + k] = c * x - s * y, s * x + c * y
+                work[p * n + q] = work[q * n + p] = 0.0  # what the rotation zeroes, up to rounding
+    least = work[0]
+    for i in range(1, n):
+        if work[i * n + i] < least:
+            least = work[i * n + i]
+    return least
 
 
 cdef inline double sr_damping(double lam_min, double threshold, double max_damping) noexcept nogil:
@@ -155,10 +174,11 @@ cdef inline double pinv3_prepare_at(const double* jac, const double* winv, Py_ss
         A = J W^-1 into ``a`` (3, n),   G = A J^T into ``inner`` (3, 3),   (G + lambda^2 I)^-1 into ``inv``
 
     lambda^2 is 0 unless the trace bound sigma^2 >= 1 / tr(G^-1) leaves sigma < ``threshold`` possible;
-    then it is :func:`sr_damping` of G's smallest eigenvalue (:func:`sym3_min_eigenvalue`, closed form).
+    then it is :func:`sr_damping` of G's smallest eigenvalue (:func:`sym_min_eigenvalue_at`).
     """
+    cdef double work[9]
     if pinv3_gram_at(jac, winv, n, threshold, a, inner, inv):
-        return pinv3_damp_at(inner, sym3_min_eigenvalue(inner), threshold, max_damping, inv)
+        return pinv3_damp_at(inner, sym_min_eigenvalue_at(inner, 3, work), threshold, max_damping, inv)
     return 0.0
 
 
@@ -293,54 +313,6 @@ cdef inline void matvec_at(const double* a, const double* x, Py_ssize_t m, Py_ss
     cdef Py_ssize_t i
     for i in range(m):
         out[i] = dot_at(a + i * n, x, n)
-
-
-cdef inline double sym_min_eigenvalue_at(const double* a, Py_ssize_t n, double* work) noexcept nogil:
-    """The smallest eigenvalue of one symmetric ``(n, n)`` A (lower triangle read) by cyclic Jacobi rotations
-    on a copy in ``work`` (n^2 floats): each rotation zeroes one off-diagonal pair, sweeps repeat until the
-    off-diagonal part is below 1e-18 of the diagonal's norm (at most 50 sweeps). A NaN entry gives NaN.
-
-        A <- R^T A R,  R the rotation in plane (p, q) by t = tan(phi), t^2 + 2 theta t - 1 = 0,
-        theta = (A_qq - A_pp) / (2 A_pq), the root of smaller magnitude
-    """
-    cdef Py_ssize_t i, j, k, p, q, sweep
-    cdef double off, diag, theta, t, c, s, x, y, least
-    for i in range(n):
-        for j in range(i + 1):
-            work[i * n + j] = a[i * n + j]
-            work[j * n + i] = a[i * n + j]
-    for sweep in range(50):
-        off, diag = 0.0, 0.0
-        for i in range(n):
-            diag += work[i * n + i] * work[i * n + i]
-            for j in range(i):
-                off += work[i * n + j] * work[i * n + j]
-        if off != off or diag != diag:  # a NaN entry
-            return off + diag
-        if not off > 1e-36 * diag:  # converged
-            break
-        for p in range(n - 1):
-            for q in range(p + 1, n):
-                if work[p * n + q] == 0.0:
-                    continue
-                theta = (work[q * n + q] - work[p * n + p]) / (2.0 * work[p * n + q])
-                t = 1.0 / (fabs(theta) + sqrt(theta * theta + 1.0))
-                if theta < 0.0:
-                    t = -t
-                c = 1.0 / sqrt(t * t + 1.0)
-                s = t * c
-                for k in range(n):  # columns p, q of A R
-                    x, y = work[k * n + p], work[k * n + q]
-                    work[k * n + p], work[k * n + q] = c * x - s * y, s * x + c * y
-                for k in range(n):  # rows p, q of R^T (A R)
-                    x, y = work[p * n + k], work[q * n + k]
-                    work[p * n + k], work[q * n + k] = c * x - s * y, s * x + c * y
-                work[p * n + q] = work[q * n + p] = 0.0  # what the rotation zeroes, up to rounding
-    least = work[0]
-    for i in range(1, n):
-        if work[i * n + i] < least:
-            least = work[i * n + i]
-    return least
 
 
 cdef inline double pinv_prepare_at(const double* jac, const double* winv, Py_ssize_t m, Py_ssize_t n,

@@ -134,10 +134,11 @@ def test_damping_is_zero_away_from_and_positive_near_a_singularity():
 @pytest.mark.parametrize("shared", [True, False], ids=["shared-W", "batched-W"])
 def test_damping_follows_its_formula_with_lapack_eigenvalues(shared):
     """lambda^2 = (1 - min(sigma / threshold, 1)^2) max_damping^2 with sigma^2 the least eigenvalue of
-    J W^-1 J^T from LAPACK: the shared-W kernel finds it in closed form, the batched-W path by eigvalsh."""
+    J W^-1 J^T from LAPACK: the shared-W kernel finds it by Jacobi rotations, the batched-W path by eigvalsh."""
     rng = np.random.default_rng(11)
     threshold, max_damping = 0.04, 0.05
-    sigmas = np.array([[1.0, 0.5, s] for s in (0.039, 0.02, 0.01, 1e-3, 1e-5, 0.0)] + [[0.03, 0.03, 0.03]])
+    sigmas = np.array([[1.0, 0.5, s] for s in (0.039, 0.02, 0.01, 1e-3, 1e-5, 0.0)]
+                      + [[0.03, 0.03, 0.03], [1.0, 0.02, 0.02 + 1e-9], [1.0, 1e-4, 1e-4 + 1e-12]])  # clusters
     u, _ = np.linalg.qr(rng.normal(size=(M, M)))
     v, _ = np.linalg.qr(rng.normal(size=(N, N)))
     jac = np.einsum("ij,bj,kj->bik", u, sigmas, v[:, :M])
