@@ -99,20 +99,63 @@ cdef extern from *:
     const char* ARM4DOF_SOURCE_SHA256
 
 
-cdef inline const double* state_buffer(object buffer, object at, Py_ssize_t b, Py_ssize_t n) except NULL:
-    """The data of a state buffer of ``b`` simulations of ``n`` joints laid out at the ``Offsets`` ``at``
-    (controllers/layout.py), after checking that its q block is ``b n`` floats and that it holds every
-    field up to the last one (``tip_velocity_m_s``, three floats a simulation)."""
-    cdef const double* bp = f64(buffer, 1, "buffer")
-    cdef Py_ssize_t need = at.tip_velocity_m_s + 3 * b
+from cpython.ref cimport PyObject, Py_INCREF, Py_XDECREF
+
+cdef extern from *:
+    """
+    /* The last Offsets found consistent, for b simulations of n joints, held (a reference owned here) so that
+       its address cannot be reused. */
+    static PyObject* arm4dof_checked_offsets = NULL;
+    static Py_ssize_t arm4dof_checked_b = -1, arm4dof_checked_n = -1;
+    """
+    PyObject* arm4dof_checked_offsets
+    Py_ssize_t arm4dof_checked_b, arm4dof_checked_n
+
+
+cdef inline int _check_offsets(object at, Py_ssize_t b, Py_ssize_t n) except -1:
+    """Raise ValueError unless ``at`` is the layout of controllers/layout.py for ``b`` simulations of ``n``
+    joints: the fields back to back in their order from 0, each ``b`` times its size (``n_act`` motors
+    from the current block). Checked once per Offsets object, then trusted by identity."""
+    global arm4dof_checked_offsets, arm4dof_checked_b, arm4dof_checked_n
+    if <PyObject*> at == arm4dof_checked_offsets and b == arm4dof_checked_b and n == arm4dof_checked_n:
+        return 0  # a NamedTuple is immutable: checked once for this b and n
     if min(at) < 0:
         raise ValueError(f"state offsets must be >= 0, got {at}")
     if at.qd - at.q != b * n:
         raise ValueError(f"the state's offsets are for {(at.qd - at.q) // max(b, 1)} joints of {b} simulations, "
                          f"the kernel's arrays for {n}")
+    cdef Py_ssize_t n_act = (at.mass - at.current_a) // max(b, 1)
+    cdef tuple sizes = (1, n, n, n_act, n * n, 3 * n, 3 * n, n, n, 3, 3)
+    cdef Py_ssize_t k, start = 0
+    for k in range(len(sizes)):
+        if at[k] != start:
+            raise ValueError(f"state offsets {at} are not the layout of {b} simulations of {n} joints and "
+                             f"{n_act} motors (field {k} should start at {start})")
+        start += b * <Py_ssize_t> sizes[k]
+    Py_INCREF(at)
+    Py_XDECREF(arm4dof_checked_offsets)
+    arm4dof_checked_offsets, arm4dof_checked_b, arm4dof_checked_n = <PyObject*> at, b, n
+    return 0
+
+
+cdef inline const double* state_buffer(object buffer, object at, Py_ssize_t b, Py_ssize_t n) except NULL:
+    """The data of a state buffer of ``b`` simulations of ``n`` joints laid out at the ``Offsets`` ``at``
+    (controllers/layout.py), after checking that the offsets are that layout and that the buffer holds
+    every field, up to the last one (``tip_velocity_m_s``, three floats a simulation)."""
+    cdef const double* bp = f64(buffer, 1, "buffer")
+    _check_offsets(at, b, n)
+    cdef Py_ssize_t need = at.tip_velocity_m_s + 3 * b
     if dim(buffer, 0) < need:
         raise ValueError(f"buffer has {dim(buffer, 0)} floats, a state of {b} simulations needs {need}")
     return bp
+
+
+cdef inline const double* rows(object a, Py_ssize_t b, Py_ssize_t n, str name) except? NULL:
+    """The data of a required ``(b, n)`` float64 array (any b, 0 included)."""
+    cdef const double* p = f64(a, 2, name)
+    expect(a, 0, b, name)
+    expect(a, 1, n, name)
+    return p
 
 
 cdef inline const double* rows_or_null(object a, Py_ssize_t b, Py_ssize_t n, str name) except? NULL:

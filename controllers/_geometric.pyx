@@ -6,7 +6,7 @@ flat buffer; each member is computed on its own with the functions of ``_small.p
 
 cimport numpy as cnp
 
-from _arrays cimport dim, empty_f64, expect, f64, rows_or_null, state_buffer
+from _arrays cimport dim, empty_f64, expect, f64, rows, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 from _small cimport half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at
 
@@ -66,11 +66,9 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, we
     for name, arr in (("winv", winv), ("weight", weight)):
         expect(arr, 1, n, name)
     expect(weight, 0, n, "weight")
-    cdef const double* np_ = rows_or_null(q_now, b, n, "q_now")
-    cdef const double* pp = rows_or_null(q_prev, b, n, "q_prev")
-    cdef const double* dp = rows_or_null(qd_prev, b, n, "qd_prev")
-    if np_ == NULL or pp == NULL or dp == NULL:
-        raise ValueError(f"q_now, q_prev and qd_prev must have {b} rows")
+    cdef const double* np_ = rows(q_now, b, n, "q_now")
+    cdef const double* pp = rows(q_prev, b, n, "q_prev")
+    cdef const double* dp = rows(qd_prev, b, n, "qd_prev")
     cdef const double* lp = rows_or_null(limit_cost, b, n, "limit_cost")
     cdef const double* bp = state_buffer(buffer, at, b, n)
     cdef Py_ssize_t q_at = at.q, jac_at = at.jac, tip_at = at.tip_m

@@ -7,7 +7,7 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 
 from _arrays cimport ARM4DOF_SOURCE_SHA256, dim, empty_bool, empty_f64, expect, f64, f64_out
-from _small cimport (cholesky_at, half_quadratic_at, outside_unit_of, right_mul_rows_at, sym3_inverse_into,
+from _small cimport (cholesky_at, half_quadratic_at, may_be_near, outside_unit_of, right_mul_rows_at, sym3_inverse_into,
                      sym_min_eigenvalue_at)
 
 cnp.import_array()
@@ -44,20 +44,22 @@ def outside_unit(trace, double bound):
 
 
 def gram3_inverse(a, jac, double bound):
-    """``(G, G^-1, tr(G^-1), outside)`` for ``G = A J^T`` of ``(B, 3, n)`` A and J whose product is
-    symmetric (only G's lower triangle is summed; the upper one mirrors it), ``outside`` as
-    :func:`outside_unit` of the traces."""
+    """``(G, G^-1, tr(G^-1), near)`` for ``G = A J^T`` of ``(B, 3, n)`` A and J whose product is
+    symmetric (only G's lower triangle is summed; the upper one mirrors it), ``near`` where ``may_be_near``
+    (``_small.pxd``, with ``bound`` = threshold^2) cannot rule out a smallest singular value below the
+    threshold."""
     cdef const double* ap = f64(a, 3, "a")
     cdef const double* jp = f64(jac, 3, "jac")
     cdef Py_ssize_t b = dim(a, 0), n = dim(a, 2), s, i, j, k
     expect(a, 1, 3, "a")
     for i in range(3):
         expect(jac, i, dim(a, i), "jac (as a)")
-    gram, inv, trace, outside = empty_f64(3, b, 3, 3), empty_f64(3, b, 3, 3), empty_f64(1, b), empty_bool(b)
+    gram, inv, trace, near = empty_f64(3, b, 3, 3), empty_f64(3, b, 3, 3), empty_f64(1, b), empty_bool(b)
     cdef double* gp = <double*> cnp.PyArray_DATA(gram)
     cdef double* ip = <double*> cnp.PyArray_DATA(inv)
     cdef double* tp = <double*> cnp.PyArray_DATA(trace)
-    cdef double acc
+    cdef cnp.npy_bool* np_ = <cnp.npy_bool*> cnp.PyArray_DATA(near)
+    cdef double acc, det
     for s in range(b):
         for i in range(3):
             for j in range(i + 1):
@@ -66,9 +68,9 @@ def gram3_inverse(a, jac, double bound):
                     acc += ap[(s * 3 + i) * n + k] * jp[(s * 3 + j) * n + k]
                 gp[s * 9 + i * 3 + j] = acc
                 gp[s * 9 + j * 3 + i] = acc
-        sym3_inverse_into(gp + 9 * s, ip + 9 * s, tp + s)
-    _outside_unit_into(tp, bound, <cnp.npy_bool*> cnp.PyArray_DATA(outside), b)
-    return gram, inv, trace, outside
+        det = sym3_inverse_into(gp + 9 * s, ip + 9 * s, tp + s)
+        np_[s] = may_be_near(tp[s], det, gp[s * 9] + gp[s * 9 + 4] + gp[s * 9 + 8], 3, bound)
+    return gram, inv, trace, near
 
 
 def half_quadratic(x, weight):

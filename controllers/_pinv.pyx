@@ -7,7 +7,7 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 
 from _arrays cimport dim, empty_f64, expect, f64
-from _small cimport pinv3_prepare_at, pinv_solve_at
+from _small cimport pinv3_prepare_at, pinv_solve_at, sr_damping, sym_min_eigenvalue_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -66,3 +66,17 @@ def prepare3(jac, winv, double threshold, double max_damping):
     for s in range(b):
         dp[s] = pinv3_prepare_at(jp + s * 3 * n, wp, n, threshold, max_damping, ap + s * 3 * n, gp + s * 9, ip + s * 9)
     return a, inner, inv, damping
+
+
+def damping_of(inner, double threshold, double max_damping):
+    """lambda^2 ``(B,)`` of damped least squares for ``(B, m, m)`` symmetric G = J W^-1 J^T (lower triangle
+    read): ``sr_damping`` of each G's least eigenvalue (Jacobi rotations), the rule every criterion uses."""
+    cdef const double* gp = f64(inner, 3, "inner")
+    cdef Py_ssize_t b = dim(inner, 0), m = dim(inner, 1), s
+    expect(inner, 2, m, "inner")
+    out, work = empty_f64(1, b), empty_f64(1, m * m)
+    cdef double* op = <double*> cnp.PyArray_DATA(out)
+    cdef double* wp = <double*> cnp.PyArray_DATA(work)
+    for s in range(b):
+        op[s] = sr_damping(sym_min_eigenvalue_at(gp + s * m * m, m, wp), threshold, max_damping)
+    return out

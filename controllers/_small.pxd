@@ -5,8 +5,8 @@
 from libc.math cimport fabs, sqrt
 
 
-cdef inline void sym3_inverse_into(const double* m, double* o, double* trace) noexcept nogil:
-    """``G^-1`` of a symmetric 3x3 G (lower triangle read) into ``o`` and its trace into ``trace[0]``.
+cdef inline double sym3_inverse_into(const double* m, double* o, double* trace) noexcept nogil:
+    """``G^-1`` of a symmetric 3x3 G (lower triangle read) into ``o`` and its trace into ``trace[0]``; returns det G.
 
         G^-1 = adj(G) / det(G)
     """
@@ -19,6 +19,7 @@ cdef inline void sym3_inverse_into(const double* m, double* o, double* trace) no
     o[6] = o[2] = c2 / det
     o[7] = o[5] = c4 / det
     trace[0] = (c0 + c3 + c5) / det
+    return det
 
 
 cdef inline double sym_min_eigenvalue_at(const double* a, Py_ssize_t n, double* work) noexcept nogil:
@@ -90,6 +91,20 @@ cdef inline bint outside_unit_of(double trace, double bound) noexcept nogil:
     return not (scaled > 0.0 and scaled < 1.0)
 
 
+cdef inline bint may_be_near(double inverse_trace, double det, double trace, Py_ssize_t m, double bound) noexcept nogil:
+    """Whether sigma < threshold cannot be ruled out for a symmetric PSD ``(m, m)`` G = J W^-1 J^T from its
+    inverse's trace ``inverse_trace``, its determinant ``det`` and its trace ``trace`` (``bound`` = threshold^2):
+    the bound sigma^2 >= 1 / tr(G^-1) fails (:func:`outside_unit_of`), or det G <= 1e-10 tr(G)^m, which every
+    G of condition number >= 1e10 meets (det <= lambda_min tr^(m-1)): there the computed inverse of a
+    rank-deficient G is rounding noise of any size, and its trace proves nothing. Then the caller finds G's
+    least eigenvalue, which decides the damping exactly; a NaN anywhere counts as near."""
+    cdef Py_ssize_t i
+    cdef double scale = 1.0
+    for i in range(m):
+        scale *= trace
+    return outside_unit_of(inverse_trace, bound) or not det > 1e-10 * scale
+
+
 cdef inline void task_feedback_at(const double* x_ref, const double* xd_ref, const double* xdd_ref,
                                   const double* x, const double* xd, double half_h, double kx, double kd,
                                   double kp, double* xd_cmd, double* xdd_cmd) noexcept nogil:
@@ -136,8 +151,8 @@ cdef inline void right_mul_rows_at(const double* a, const double* w, Py_ssize_t 
 cdef inline bint pinv3_gram_at(const double* jac, const double* winv, Py_ssize_t n, double threshold, double* a,
                                double* inner, double* inv) noexcept nogil:
     """The undamped part of :func:`pinv3_prepare_at`: A = J W^-1 into ``a``, G = A J^T into ``inner`` and
-    G^-1 into ``inv``; returns whether the trace bound sigma^2 >= 1 / tr(G^-1) leaves sigma < ``threshold``
-    possible (then :func:`pinv3_damp_at` needs G's smallest eigenvalue)."""
+    G^-1 into ``inv``; returns whether sigma < ``threshold`` cannot be ruled out (:func:`may_be_near`; then
+    :func:`pinv3_damp_at` needs G's smallest eigenvalue)."""
     cdef Py_ssize_t i, j, k
     cdef double acc, trace
     right_mul_rows_at(jac, winv, 3, n, n, a)
@@ -148,8 +163,8 @@ cdef inline bint pinv3_gram_at(const double* jac, const double* winv, Py_ssize_t
                 acc += a[i * n + k] * jac[j * n + k]
             inner[i * 3 + j] = acc
             inner[j * 3 + i] = acc
-    sym3_inverse_into(inner, inv, &trace)
-    return outside_unit_of(trace, threshold * threshold)
+    cdef double det = sym3_inverse_into(inner, inv, &trace)
+    return may_be_near(trace, det, inner[0] + inner[4] + inner[8], 3, threshold * threshold)
 
 
 cdef inline double pinv3_damp_at(const double* inner, double lam_min, double threshold, double max_damping,
@@ -173,8 +188,8 @@ cdef inline double pinv3_prepare_at(const double* jac, const double* winv, Py_ss
 
         A = J W^-1 into ``a`` (3, n),   G = A J^T into ``inner`` (3, 3),   (G + lambda^2 I)^-1 into ``inv``
 
-    lambda^2 is 0 unless the trace bound sigma^2 >= 1 / tr(G^-1) leaves sigma < ``threshold`` possible;
-    then it is :func:`sr_damping` of G's smallest eigenvalue (:func:`sym_min_eigenvalue_at`).
+    lambda^2 is 0 unless :func:`may_be_near` cannot rule out sigma < ``threshold``; then it is
+    :func:`sr_damping` of G's smallest eigenvalue (:func:`sym_min_eigenvalue_at`).
     """
     cdef double work[9]
     if pinv3_gram_at(jac, winv, n, threshold, a, inner, inv):
@@ -323,8 +338,8 @@ cdef inline double pinv_prepare_at(const double* jac, const double* winv, Py_ssi
 
         A = J W^-1 into ``a`` (m, n),   G = A J^T into ``inner``,   L^-1 of G + lambda^2 I = L L^T into ``factor``
 
-    lambda^2 is 0 unless the bound sigma^2 >= 1 / |L^-1|_F^2 (of G itself) leaves sigma < ``threshold``
-    possible; then it is :func:`sr_damping` of G's smallest eigenvalue (:func:`sym_min_eigenvalue_at`).
+    lambda^2 is 0 unless :func:`may_be_near` (with tr(G^-1) = |L^-1|_F^2 and det G from L) cannot rule out
+    sigma < ``threshold``; then it is :func:`sr_damping` of G's smallest eigenvalue (:func:`sym_min_eigenvalue_at`).
     """
     cdef Py_ssize_t i, j, k
     cdef double acc, damping = 0.0
@@ -336,7 +351,11 @@ cdef inline double pinv_prepare_at(const double* jac, const double* winv, Py_ssi
                 acc += a[i * n + k] * jac[j * n + k]
             inner[i * m + j] = acc
     cholesky_at(inner, m, work)
-    if outside_unit_of(lower_inverse_at(work, m, factor), threshold * threshold):
+    cdef double det = 1.0, trace = 0.0
+    for i in range(m):
+        det *= work[i * m + i] * work[i * m + i]
+        trace += inner[i * m + i]
+    if may_be_near(lower_inverse_at(work, m, factor), det, trace, m, threshold * threshold):
         damping = sr_damping(sym_min_eigenvalue_at(inner, m, work), threshold, max_damping)
         for i in range(m * m):
             work[m * m + i] = inner[i]

@@ -212,11 +212,12 @@ class ExtendedJacobianController(Controller):
         return {**super().options(), "constraint": c.options() if isinstance(c, LinearSynergy) else named,
                 "kx": self.kx, "kf": self.kf, "det_tol": self.det_tol, "on_singular": self.on_singular}
 
-    def _jdot_f_qd(self, q: NDArray, qd: NDArray, eps: float = 1e-6) -> NDArray:
-        """(d/dt df/dq) qd of a callable constraint by a central difference along qd, ``(B, l)`` C-ordered."""
+    def _jdot_f_qd(self, q: NDArray, qd: NDArray, qd_r: NDArray, eps: float = 1e-6) -> NDArray:
+        """(d/dt df/dq) qd_r of a callable constraint, ``(B, l)`` C-ordered: d/dt df/dq along the arm's motion qd
+        by a central difference, as Jdot is the task rows' derivative along qd."""
         _, jp = self.constraint(q + eps * qd)
         _, jm = self.constraint(q - eps * qd)
-        return np.ascontiguousarray(np.einsum("bln,bn->bl", (jp - jm) / (2 * eps), qd), dtype=np.float64)
+        return np.ascontiguousarray(np.einsum("bln,bn->bl", (jp - jm) / (2 * eps), qd_r), dtype=np.float64)
 
     def _synergy(self, state: State) -> tuple[NDArray, NDArray, NDArray, Callable[[NDArray], NDArray] | None]:
         """How the kernel gets the synergy: ``(df/dq, f, b, curvature)`` (see controllers/_extended_jacobian.pyx).
@@ -236,7 +237,7 @@ class ExtendedJacobianController(Controller):
         q = state.q
         f, jf = c(q)
         as_c = np.ascontiguousarray
-        return as_c(jf, dtype=np.float64), as_c(f, dtype=np.float64), _NONE_1D, lambda qd_r: self._jdot_f_qd(q, qd_r)
+        return as_c(jf, dtype=np.float64), as_c(f, dtype=np.float64), _NONE_1D, lambda qd_r: self._jdot_f_qd(q, state.qd, qd_r)
 
     def start_velocity(self, state: State, ref: Reference) -> NDArray:
         """qd0 = J_EXT^-1 [xd_ref(-h/2); 0] (eq 19): the start velocity that keeps f(q) = 0 (damped where

@@ -83,7 +83,9 @@ class GeometricController(Controller):
         """Advance q_r by eq 35 and difference it by eq 37, in one compiled pass (``controllers/_geometric.pyx``)."""
         h, c = self.robot.model.opt.timestep, np.ascontiguousarray
         if self._q_now is None or self._q_now.shape != state.q.shape:
-            self._q_now, self._q_prev, self._qd_prev = c(state.q), c(state.q - h * state.qd), c(state.qd)
+            # copies: a state built from a caller's arrays keeps them, and q_r must not follow later edits of them
+            self._q_now, self._q_prev = np.array(state.q, dtype=np.float64), c(state.q - h * state.qd, dtype=np.float64)
+            self._qd_prev = np.array(state.qd, dtype=np.float64)
         cost = self.limit_cost(state, scale=h, metric=self.weight)
         q_next, qd_r, qdd_r, criterion, damping = _geometric.resolve(
             state.buffer, state.layout.offsets(state.batch_size), c(ref.x_m, dtype=np.float64),

@@ -8,8 +8,9 @@ shared W is factored once, and one factorisation of J and W serves every right-h
 side (:meth:`WeightedPinv.prepare`). Near a singular J the inner matrix becomes
 ``J W^-1 J^T + lambda^2 I`` (damped least squares); the damping switches on only
 when the smallest singular value sigma of the weighted Jacobian ``J L^-T``
-(``W = L L^T``) falls below ``threshold`` (eigenvalues are computed only where the
-bound ``sigma^2 >= 1 / tr((J W^-1 J^T)^-1)`` cannot rule that out):
+(``W = L L^T``) falls below ``threshold`` (the least eigenvalue of ``J W^-1 J^T`` is found, by
+Jacobi rotations, only where the bound ``sigma^2 >= 1 / tr((J W^-1 J^T)^-1)`` cannot rule that out,
+or where ``det <= 1e-10 tr^m`` says the inverse whose trace it takes is not to be trusted):
 
     lambda^2 = (1 - (sigma / threshold)^2) max_damping^2   if sigma < threshold, else 0
 """
@@ -86,11 +87,11 @@ class PinvSystem:
             # Only the lower triangle is read (factor, eigvalsh): no symmetrisation needed.
             self.inner = self.a @ np.ascontiguousarray(np.swapaxes(jac, 1, 2))  # contiguous operands: fast matmul
             factor = self._inner_factor(self.inner)
-            near = outside_unit(self._trace_inverse(factor), threshold**2)
+            with np.errstate(invalid="ignore", over="ignore"):  # a NaN state: near, as in the kernels
+                scale = np.einsum("bii->b", self.inner) ** m
+                near = outside_unit(self._trace_inverse(factor), threshold**2) | ~(np.linalg.det(self.inner) > 1e-10 * scale)
         if near.any():
-            sigma = np.sqrt(np.clip(np.linalg.eigvalsh(self.inner[near])[:, 0], 0.0, None))
-            ratio = np.clip(sigma / threshold, 0.0, 1.0)
-            self.damping[near] = (1.0 - ratio**2) * max_damping**2
+            self.damping[near] = _pinv.damping_of(np.ascontiguousarray(self.inner[near]), threshold, max_damping)
             factor[1][near] = self._inner_factor(self.inner[near] + self.damping[near, None, None] * np.eye(m))[1]
         self.factor = factor
 

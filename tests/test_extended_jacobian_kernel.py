@@ -34,7 +34,7 @@ def random_batch(model, b: int, seed: int = 0):
 
 
 def curved(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """f = q4 - 0.6 sin q3 - 0.1 q2^2, a synergy with a curvature: (d/dt df/dq) v = 0.6 sin(q3) v3^2 - 0.2 v2^2."""
+    """f = q4 - 0.6 sin q3 - 0.1 q2^2, a synergy with a curvature: (d/dt df/dq) v = 0.6 sin(q3) qd3 v3 - 0.2 qd2 v2."""
     f = (q[:, 3] - 0.6 * np.sin(q[:, 2]) - 0.1 * q[:, 1] ** 2)[:, None]
     jf = np.zeros((len(q), 1, q.shape[1]))
     jf[:, 0, 3], jf[:, 0, 2], jf[:, 0, 1] = 1.0, -0.6 * np.cos(q[:, 2]), -0.2 * q[:, 1]
@@ -56,7 +56,8 @@ def test_lu_solve_and_determinant_match_lapack(arm):
 
 def test_the_step_solves_eq_18_rows_with_the_curvature_of_a_callable_synergy(arm):
     """qd_r and qdd_r of the callable feed satisfy J_EXT qd_r = [xd*; -k_f f] and
-    J_EXT qdd_r = [xdd* - Jdot qd_r; -k_f (df/dq) qd - (d/dt df/dq) qd_r], the last term analytic."""
+    J_EXT qdd_r = [xdd* - Jdot qd_r; -k_f (df/dq) qd - (d/dt df/dq) qd_r], the last term analytic, d/dt df/dq
+    taken along the arm's motion qd (as Jdot is for the task rows)."""
     state, ref = random_batch(arm, 5)
     ctl = controllers.make("extended_jacobian", Robot(arm), constraint=curved)
     res = ctl.resolve(state, ref)
@@ -70,7 +71,8 @@ def test_the_step_solves_eq_18_rows_with_the_curvature_of_a_callable_synergy(arm
     acc = np.einsum("bij,bj->bi", j_ext, res.qdd_rad_s2)
     xdd = ref.xdd_m_s2 + ctl.kx * (lagged - state.tip_velocity_m_s)
     np.testing.assert_allclose(acc[:, :3], xdd - np.einsum("bij,bj->bi", state.jac_dot, v), rtol=1e-9, atol=1e-9)
-    bend = 0.6 * np.sin(q[:, 2]) * v[:, 2] ** 2 - 0.2 * v[:, 1] ** 2
+    qd = state.qd
+    bend = 0.6 * np.sin(q[:, 2]) * qd[:, 2] * v[:, 2] - 0.2 * qd[:, 1] * v[:, 1]
     assert np.abs(bend).max() > 1e-2  # the term matters here
     np.testing.assert_allclose(acc[:, 3], -ctl.kf * np.einsum("bn,bn->b", jf[:, 0], state.qd) - bend,
                                rtol=1e-6, atol=1e-6)  # central difference, eps = 1e-6
