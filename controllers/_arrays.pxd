@@ -166,3 +166,30 @@ cdef inline const double* rows_or_null(object a, Py_ssize_t b, Py_ssize_t n, str
     expect(a, 0, b, name)
     expect(a, 1, n, name)
     return p
+
+
+cdef struct Task:
+    # The arguments every 3-row pseudoinverse criterion's step takes besides the state: the reference rows
+    # (x, xd, xdd: (b, 3) each) and its shared weight W with W^-1 ((n, n) each).
+    const double* x_ref
+    const double* xd_ref
+    const double* xdd_ref
+    const double* winv
+    const double* weight
+    Py_ssize_t b
+    Py_ssize_t n
+
+
+cdef inline int task_inputs(object x_ref, object xd_ref, object xdd_ref, object winv, object weight,
+                            Task* out) except -1:
+    """Check and point ``out`` at a criterion step's reference rows and weights (b from x_ref, n from winv)."""
+    out.x_ref, out.xd_ref, out.xdd_ref = f64(x_ref, 2, "x_ref"), f64(xd_ref, 2, "xd_ref"), f64(xdd_ref, 2, "xdd_ref")
+    out.winv, out.weight = f64(winv, 2, "winv"), f64(weight, 2, "weight")
+    out.b, out.n = dim(x_ref, 0), dim(winv, 0)
+    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
+        expect(arr, 0, out.b, name)
+        expect(arr, 1, 3, name)
+    expect(winv, 1, out.n, "winv")
+    expect(weight, 0, out.n, "weight")
+    expect(weight, 1, out.n, "weight")
+    return 0

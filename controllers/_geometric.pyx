@@ -6,7 +6,7 @@ flat buffer; each member is computed on its own with the functions of ``_small.p
 
 cimport numpy as cnp
 
-from _arrays cimport dim, empty_f64, expect, f64, rows, rows_or_null, state_buffer
+from _arrays cimport Task, empty_f64, task_inputs, rows, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 from _small cimport half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at
 
@@ -53,19 +53,14 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, we
                                           or (qd_r - qd_r(t - h)) / h (backward, eq 37 as printed)
         criterion = 1/2 Delta q^T W Delta q
     """
-    cdef const double* rp = f64(x_ref, 2, "x_ref")
-    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
-    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
-    cdef const double* wip = f64(winv, 2, "winv")
-    cdef const double* wp = f64(weight, 2, "weight")
-    cdef Py_ssize_t b = dim(x_ref, 0), n = dim(winv, 0), s
-    for name, arr in (("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
-        expect(arr, 0, b, name)
-    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
-        expect(arr, 1, 3, name)
-    for name, arr in (("winv", winv), ("weight", weight)):
-        expect(arr, 1, n, name)
-    expect(weight, 0, n, "weight")
+    cdef Task t
+    task_inputs(x_ref, xd_ref, xdd_ref, winv, weight, &t)
+    cdef const double* rp = t.x_ref
+    cdef const double* vp = t.xd_ref
+    cdef const double* ap = t.xdd_ref
+    cdef const double* wip = t.winv
+    cdef const double* wp = t.weight
+    cdef Py_ssize_t b = t.b, n = t.n, s
     cdef const double* np_ = rows(q_now, b, n, "q_now")
     cdef const double* pp = rows(q_prev, b, n, "q_prev")
     cdef const double* dp = rows(qd_prev, b, n, "qd_prev")

@@ -6,7 +6,7 @@ buffer; each member is computed on its own with the functions of ``_small.pxd``,
 
 cimport numpy as cnp
 
-from _arrays cimport dim, empty_f64, expect, f64, rows_or_null, state_buffer
+from _arrays cimport Task, empty_f64, task_inputs, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 from _small cimport half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at, task_feedback_at
 
@@ -42,19 +42,14 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
         qdd_r = solve of b = xdd* - Jdot qd_r with the cost -Jdot^T lambda        (eq 52, exact)
         criterion = 1/2 qd_r^T W qd_r                                           (eq 42)
     """
-    cdef const double* rp = f64(x_ref, 2, "x_ref")
-    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
-    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
-    cdef const double* wip = f64(winv, 2, "winv")
-    cdef const double* wp = f64(weight, 2, "weight")
-    cdef Py_ssize_t b = dim(x_ref, 0), n = dim(winv, 0), s
-    for name, arr in (("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
-        expect(arr, 0, b, name)
-    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
-        expect(arr, 1, 3, name)
-    for name, arr in (("winv", winv), ("weight", weight)):
-        expect(arr, 1, n, name)
-    expect(weight, 0, n, "weight")
+    cdef Task t
+    task_inputs(x_ref, xd_ref, xdd_ref, winv, weight, &t)
+    cdef const double* rp = t.x_ref
+    cdef const double* vp = t.xd_ref
+    cdef const double* ap = t.xdd_ref
+    cdef const double* wip = t.winv
+    cdef const double* wp = t.weight
+    cdef Py_ssize_t b = t.b, n = t.n, s
     cdef const double* cp = rows_or_null(limit_cost, b, n, "limit_cost")
     cdef const double* bp = state_buffer(buffer, at, b, n)
     cdef Py_ssize_t jac_at = at.jac, jd_at = at.jac_dot, tip_at = at.tip_m, tv_at = at.tip_velocity_m_s

@@ -179,7 +179,7 @@ def _fused_inputs(batch: int = 2):
     ({"at": lambda s: s.layout.offsets(1)}, "offsets are for"),
     ({"winv": lambda s: np.eye(5), "weight": lambda s: np.eye(5)}, "offsets are for 4 joints of 2 simulations, the kernel's arrays for 5"),
     ({"limit_cost": lambda s: np.zeros((3, 4))}, "limit_cost must have 2 entries along axis 0"),
-    ({"weight": lambda s: np.eye(3)}, "weight must have 4 entries along axis 1"),
+    ({"weight": lambda s: np.eye(3)}, "weight must have 4 entries along axis 0"),
     ({"x_ref": lambda s: np.zeros((2, 4))}, "x_ref must have 3 entries along axis 1"),
 ])
 def test_a_fused_criterion_kernel_refuses_a_state_or_array_that_does_not_fit(change, message):
