@@ -5,6 +5,7 @@ flat buffer; each member is computed on its own with the functions of ``_small.p
 """
 
 cimport numpy as cnp
+from libc.string cimport memset
 
 from _arrays cimport Task, empty_f64, task_inputs, rows, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
@@ -54,12 +55,8 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, we
         criterion = 1/2 Delta q^T W Delta q
     """
     cdef Task t
+    memset(&t, 0, sizeof(Task))  # filled by task_inputs (gcc cannot see that it returns only once it has)
     task_inputs(x_ref, xd_ref, xdd_ref, winv, weight, &t)
-    cdef const double* rp = t.x_ref
-    cdef const double* vp = t.xd_ref
-    cdef const double* ap = t.xdd_ref
-    cdef const double* wip = t.winv
-    cdef const double* wp = t.weight
     cdef Py_ssize_t b = t.b, n = t.n, s
     cdef const double* np_ = rows(q_now, b, n, "q_now")
     cdef const double* pp = rows(q_prev, b, n, "q_prev")
@@ -83,13 +80,13 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, we
     cdef double* rhs = step + n  # Delta x, lambda (3 each)
     cdef double* scratch = rhs + 6  # 2 m
     for s in range(b):
-        _task_step_at(rp + 3 * s, vp + 3 * s, ap + 3 * s, bp + tip_at + 3 * s, bp + jac_at + 3 * n * s, np_ + n * s,
+        _task_step_at(t.x_ref + 3 * s, t.xd_ref + 3 * s, t.xdd_ref + 3 * s, bp + tip_at + 3 * s, bp + jac_at + 3 * n * s, np_ + n * s,
                       bp + q_at + n * s, h, rhs, n)
-        dap[s] = pinv3_prepare_at(bp + jac_at + 3 * n * s, wip, n, threshold, max_damping, a, inner, inv)
+        dap[s] = pinv3_prepare_at(bp + jac_at + 3 * n * s, t.winv, n, threshold, max_damping, a, inner, inv)
         if lp != NULL:
-            right_mul_rows_at(lp + n * s, wip, 1, n, n, wc)
+            right_mul_rows_at(lp + n * s, t.winv, 1, n, n, wc)
         pinv_solve_at(a, bp + jac_at + 3 * n * s, inv, False, rhs, wc if lp != NULL else NULL, scratch, step,
                       rhs + 3, 3, n)
         _differences_at(np_ + n * s, pp + n * s, dp + n * s, step, h, central, xp + n * s, vrp + n * s, arp + n * s, n)
-        crp[s] = half_quadratic_at(step, wp, n)
+        crp[s] = half_quadratic_at(step, t.weight, n)
     return q_next, qd_r, qdd_r, criterion, damping

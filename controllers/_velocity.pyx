@@ -5,6 +5,7 @@ buffer; each member is computed on its own with the functions of ``_small.pxd``,
 """
 
 cimport numpy as cnp
+from libc.string cimport memset
 
 from _arrays cimport Task, empty_f64, task_inputs, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
@@ -43,12 +44,8 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
         criterion = 1/2 qd_r^T W qd_r                                           (eq 42)
     """
     cdef Task t
+    memset(&t, 0, sizeof(Task))  # filled by task_inputs (gcc cannot see that it returns only once it has)
     task_inputs(x_ref, xd_ref, xdd_ref, winv, weight, &t)
-    cdef const double* rp = t.x_ref
-    cdef const double* vp = t.xd_ref
-    cdef const double* ap = t.xdd_ref
-    cdef const double* wip = t.winv
-    cdef const double* wp = t.weight
     cdef Py_ssize_t b = t.b, n = t.n, s
     cdef const double* cp = rows_or_null(limit_cost, b, n, "limit_cost")
     cdef const double* bp = state_buffer(buffer, at, b, n)
@@ -68,15 +65,15 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
     cdef double* scratch = cmd + 12  # 2 m
     cdef double* cmd2 = scratch + 6
     for s in range(b):
-        task_feedback_at(rp + 3 * s, vp + 3 * s, ap + 3 * s, bp + tip_at + 3 * s, bp + tv_at + 3 * s, half_h, kx, kx,
+        task_feedback_at(t.x_ref + 3 * s, t.xd_ref + 3 * s, t.xdd_ref + 3 * s, bp + tip_at + 3 * s, bp + tv_at + 3 * s, half_h, kx, kx,
                          0.0, cmd, cmd + 3)
-        dap[s] = pinv3_prepare_at(bp + jac_at + 3 * n * s, wip, n, threshold, max_damping, a, inner, inv)
+        dap[s] = pinv3_prepare_at(bp + jac_at + 3 * n * s, t.winv, n, threshold, max_damping, a, inner, inv)
         if cp != NULL:
-            right_mul_rows_at(cp + n * s, wip, 1, n, n, wc)
+            right_mul_rows_at(cp + n * s, t.winv, 1, n, n, wc)
         pinv_solve_at(a, bp + jac_at + 3 * n * s, inv, False, cmd, wc if cp != NULL else NULL, scratch, qp + n * s,
                       cmd + 9, 3, n)
         _derivative_terms(cmd + 3, bp + jd_at + 3 * n * s, qp + n * s, cmd + 9, cmd + 6, off, n)
-        right_mul_rows_at(off, wip, 1, n, n, wc)
+        right_mul_rows_at(off, t.winv, 1, n, n, wc)
         pinv_solve_at(a, bp + jac_at + 3 * n * s, inv, False, cmd + 6, wc, scratch, ddp + n * s, cmd2, 3, n)
-        crp[s] = half_quadratic_at(qp + n * s, wp, n)
+        crp[s] = half_quadratic_at(qp + n * s, t.weight, n)
     return qd_r, qdd_r, criterion, damping
