@@ -20,8 +20,8 @@ They never outlive the command: they are started with the campaign's guards
 (:mod:`arm4dof.experiments.campaign.workers`: the parent-death signal and a watch on the
 parent, SIGINT ignored outside a recording), and leaving the ``with`` block on an error or an
 interrupt stops them at once. A worker keeps one renderer per view for its whole life
-(:func:`~arm4dof.envs.render.offscreen.process_renderers`): each GL context is set up once per
-process, not once per job.
+(:func:`~arm4dof.envs.render.offscreen.process_renderers`), both cameras' in one GL context: it is
+set up once per process, not once per job or camera.
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+import pytest
 
 from arm4dof.assets import load_model
 from arm4dof.envs.render.offscreen import OffscreenRenderer, RendererPool
@@ -48,3 +49,34 @@ def test_images_without_shadows_draw_the_same_arm() -> None:
     arm_b = np.abs(b - background).sum(axis=2) > 60
     overlap = (arm_a & arm_b).sum() / max(1, arm_b.sum())
     assert arm_b.sum() > 50 and overlap > 0.5
+
+
+def test_the_cameras_of_one_size_share_one_render_context(monkeypatch) -> None:
+    """A second camera costs no GL or render context of its own, and draws what its own renderer draws."""
+    from arm4dof.envs.render import offscreen
+
+    model, made = load_model(), []
+    new_context = offscreen._new_context
+    monkeypatch.setattr(offscreen, "_new_context", lambda *a: made.append(a) or new_context(*a))
+    data = _posed(model)
+    with RendererPool() as pool:
+        reach = pool.get(model, width=64, height=48, camera="reach", shadows=False)
+        offscreen.select_backend()  # the backend's probe context is made by now, not counted below
+        made.clear()
+        top = pool.get(model, width=64, height=48, camera="top", shadows=False)
+        assert made == [] and top is not reach and top._con is reach._con
+        assert pool.get(model, width=64, height=48, camera="top", shadows=False) is top
+        alone = OffscreenRenderer(model, width=64, height=48, camera="top", shadows=False)
+        try:
+            np.testing.assert_array_equal(top.render(data), alone.render(data))  # the view's own camera
+            np.testing.assert_array_equal(reach.render(data), pool.get(load_model(), width=64, height=48,
+                                                                       camera="reach", shadows=False).render(data))
+        finally:
+            alone.close()
+        assert not np.array_equal(top.render(data), reach.render(data))
+        top.close()  # a view's close leaves the context to its renderer
+        assert not top.closed and not reach.closed
+        reach.render(data)
+    assert reach.closed and top.closed
+    with pytest.raises(RuntimeError):
+        top.render(data)

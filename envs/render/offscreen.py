@@ -21,6 +21,7 @@ simulation never leaves it pointing at stale buffers (black frames, #1002).
 
 from __future__ import annotations
 
+import copy
 import os
 import sys
 from typing import Any
@@ -150,6 +151,7 @@ class OffscreenRenderer:
                  max_geom: int = 1000, shadows: bool = True, multisample: bool = True) -> None:
         self.camera = self.check_args(model, width=width, height=height, camera=camera)
         self.model, self.width, self.height = model, int(width), int(height)
+        self._owner: OffscreenRenderer | None = None  # a view's renderer (see view())
         self.backend, cls = select_backend()
         self._gl: Any = _new_context(cls, self.width, self.height)
         self._gl.make_current()
@@ -196,8 +198,26 @@ class OffscreenRenderer:
 
     @property
     def closed(self) -> bool:
-        """True after :meth:`close`."""
-        return self._con is None
+        """True after :meth:`close` (of the renderer a view was made from, for a view)."""
+        return (self._owner or self)._con is None
+
+    def view(self, camera: int | str) -> "OffscreenRenderer":
+        """This renderer seen from another ``camera`` of its model: a renderer of the same class, size and
+        settings that shares this one's GL context, MuJoCo render context and scene, so it costs no set-up
+        (the render context, about 0.15 s of CPU with software OpenGL, is the price of a renderer). A view
+        is closed with this renderer; its own :meth:`close` does nothing. Views of one renderer draw one
+        after another (one GL context), never from two threads at once.
+
+        Raises:
+            UsageError: On an unknown camera.
+            RuntimeError: After :meth:`close`.
+        """
+        if self.closed:
+            raise RuntimeError("view() called after close()")
+        cam = self.check_args(self.model, width=self.width, height=self.height, camera=camera)
+        other = copy.copy(self)
+        other.camera, other._owner = cam, self._owner or self
+        return other
 
     def render(self, data: mujoco.MjData, *, depth: bool = False) -> NDArray:
         """Render ``data`` as a fresh array.
@@ -230,7 +250,9 @@ class OffscreenRenderer:
         return (near * far / (near + raw.astype(np.float64) * (far - near))).astype(np.float32)
 
     def close(self) -> None:
-        """Free the MuJoCo and GL contexts now; calling it again does nothing."""
+        """Free the MuJoCo and GL contexts now; calling it again, or on a view, does nothing."""
+        if self._owner is not None:
+            return
         if self._con is not None:
             self._gl.make_current()
             self._con.free()
@@ -244,12 +266,13 @@ class RendererPool:
     """Renderers kept for reuse across runs of the same model (each costs a GL context to set up).
 
     :meth:`get` returns one renderer per (renderer class, model contents, size, camera, shadows,
-    multisample);
-    renderers of a pool are closed by :meth:`close`, or on leaving its ``with`` block, never by their users.
+    multisample); the cameras of one (class, model contents, size, shadows, multisample) share one GL
+    and render context (:meth:`OffscreenRenderer.view`). Renderers of a pool are closed by
+    :meth:`close`, or on leaving its ``with`` block, never by their users.
     """
 
     def __init__(self) -> None:
-        self._renderers: dict[tuple, OffscreenRenderer] = {}
+        self._renderers: dict[tuple, dict[int | str, OffscreenRenderer]] = {}  # by context, then camera
 
     def get(self, model: mujoco.MjModel, *, width: int, height: int, camera: int | str,
             shadows: bool = True, multisample: bool = True,
@@ -258,16 +281,19 @@ class RendererPool:
         size = mujoco.mj_sizeModel(model)
         buf = np.zeros(size, dtype=np.uint8)
         mujoco.mj_saveModel(model, None, buf)
-        key = (kind, hash(buf.tobytes()), int(width), int(height), camera, bool(shadows), bool(multisample))
-        if key not in self._renderers:
-            self._renderers[key] = kind(model, width=width, height=height, camera=camera, shadows=shadows,
-                                        multisample=multisample)
-        return self._renderers[key]
+        key = (kind, hash(buf.tobytes()), int(width), int(height), bool(shadows), bool(multisample))
+        views = self._renderers.setdefault(key, {})
+        if camera not in views:
+            first = next(iter(views.values()), None)
+            views[camera] = kind(model, width=width, height=height, camera=camera, shadows=shadows,
+                                 multisample=multisample) if first is None else first.view(camera)
+        return views[camera]
 
     def close(self) -> None:
         """Close every renderer of the pool (idempotent)."""
-        for renderer in self._renderers.values():
-            renderer.close()
+        for views in self._renderers.values():
+            for renderer in views.values():
+                renderer.close()
         self._renderers.clear()
 
     def __enter__(self) -> "RendererPool":
@@ -281,8 +307,9 @@ _process_pool: RendererPool | None = None
 
 
 def process_renderers() -> RendererPool:
-    """This process's :class:`RendererPool` (one renderer per view for the life of the process: a
-    worker that draws many jobs sets each GL context up once), made on first use. Its contexts end
+    """This process's :class:`RendererPool` (one renderer per view for the life of the process, the
+    views of one image size sharing one GL context: a worker that draws many jobs sets it up once),
+    made on first use. Its contexts end
     with the process (MuJoCo's EGL module ends the display at exit, before any exit hook could
     free them), or earlier with its :meth:`~RendererPool.close`."""
     global _process_pool
