@@ -87,8 +87,7 @@ def write_joints_csv(out: Path, runs: list[PaperRun]) -> None:
             ro = r.run.trace
             block = np.column_stack([ro.time_s, ro.q_rad, ro.qd_rad_s, ro.torque_nm, ro.voltage_v,
                                      ro.current_a, ro.tip_m, ro.ref_m])
-            for row in block:
-                writer.writerow([f"{row[0]:.6f}", r.name] + [repr(float(v)) for v in row[1:]])
+            writer.writerows([f"{row[0]:.6f}", r.name, *map(repr, row[1:])] for row in block.tolist())
 
 
 def write_figures(out: Path, runs: list[PaperRun], *, submit: Callable[..., Future] | None = None) -> list[Future]:

@@ -49,3 +49,26 @@ def test_every_label_of_a_figure_is_inside_it(tmp_path: Path, runs, write, scale
             assert box.y0 - 1 <= extent.y0 and extent.y1 <= box.y1 + 1, (extent, box)
     finally:
         real_close(fig)
+
+
+def test_joints_csv_gives_back_every_sample_bit_for_bit(tmp_path: Path, runs) -> None:
+    """joints.csv: the columns in order, one CRLF row per sample and controller (the csv module's
+    dialect), t to the microsecond and every other value as the float that was simulated, exactly."""
+    import csv
+
+    paper_outputs.write_joints_csv(tmp_path, runs)
+    raw = (tmp_path / "joints.csv").read_bytes()
+    assert raw.endswith(b"\r\n") and raw.count(b"\r\n") == 1 + sum(len(r.run.trace.time_s) for r in runs)
+    with (tmp_path / "joints.csv").open(newline="") as fh:
+        header, *rows = list(csv.reader(fh))
+    assert header == paper_outputs.CSV_COLUMNS
+    k = 0
+    for r in runs:
+        tr = r.run.trace
+        want = np.column_stack([tr.q_rad, tr.qd_rad_s, tr.torque_nm, tr.voltage_v, tr.current_a, tr.tip_m, tr.ref_m])
+        mine = rows[k:k + len(tr.time_s)]
+        k += len(tr.time_s)
+        assert {row[1] for row in mine} == {r.name}
+        assert [row[0] for row in mine] == ["%.6f" % t for t in tr.time_s]
+        got = np.array([[float(v) for v in row[2:]] for row in mine])
+        assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64))
