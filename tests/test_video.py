@@ -148,3 +148,21 @@ def test_each_frame_draws_the_tip_trace_so_far():
     # the simplified polyline rasterises a few edge pixels differently (at most 8 % here; the chord from the
     # first sample to the current one, say, would differ in more pixels than the trace has)
     assert all(w <= 0.15 * d for w, d in zip(wrong, drawn)), (wrong, drawn)
+
+
+def test_the_encoder_uses_the_settings_it_names(tmp_path) -> None:
+    """x264 writes the options it encoded with into the stream: those of ENCODER_SETTINGS (one thread, the
+    preset's, the crf), and the frames decode to what was sent, within H.264's loss at that crf."""
+    from arm4dof.envs.render.encoder import ENCODER_SETTINGS, VideoEncoder
+
+    rng = np.random.default_rng(3)
+    sent = [np.repeat(np.repeat(rng.integers(0, 256, (6, 8, 3), dtype=np.uint8), 40, 0), 40, 1) for _ in range(5)]
+    enc = VideoEncoder(tmp_path / "v.mp4", width=320, height=240, fps=10.0)  # x264 would take 3 threads
+    for frame in sent:
+        enc.write(frame)
+    assert enc.close() == 5
+    raw = (tmp_path / "v.mp4").read_bytes()
+    options = raw[raw.index(b"options: "):].split(b"\x00")[0].decode().split()
+    assert f"threads={ENCODER_SETTINGS['threads']}" in options and f"crf={ENCODER_SETTINGS['crf']:.1f}" in options
+    got, _ = _frames(tmp_path / "v.mp4")
+    assert got.shape == (5, 240, 320, 3) and np.abs(got.astype(int) - np.array(sent, int)).mean() < 12

@@ -67,8 +67,9 @@ def check_video_args(model: mujoco.MjModel, *, width: int, height: int, fps: flo
     OffscreenRenderer.check_args(model, width=width, height=height, camera=camera)
 
 
-#: The H.264 encoder's settings (ffmpeg's libx264), as every video is written.
-ENCODER_SETTINGS = {"codec": "libx264", "pix_fmt": "yuv420p", "crf": 20, "preset": "veryfast"}
+#: The H.264 encoder's settings (ffmpeg's libx264), as every video is written. One encoder thread: the
+#: frames come from a renderer slower than the encoder, and x264's threads would only add their own CPU.
+ENCODER_SETTINGS = {"codec": "libx264", "pix_fmt": "yuv420p", "crf": 20, "preset": "veryfast", "threads": 1}
 
 
 class VideoEncoder:
@@ -90,7 +91,8 @@ class VideoEncoder:
             self._gen = imageio_ffmpeg.write_frames(str(self._file.tmp), (width, height), fps=fps, codec=enc["codec"],
                                                     pix_fmt_in="rgb24", pix_fmt_out=enc["pix_fmt"], quality=None,
                                                     macro_block_size=1, ffmpeg_log_level="error",
-                                                    output_params=["-crf", str(enc["crf"]), "-preset", enc["preset"]])
+                                                    output_params=["-crf", str(enc["crf"]), "-preset", enc["preset"],
+                                                                   "-threads", str(enc["threads"])])
             self._gen.send(None)
         except BaseException:
             self._file.discard()
