@@ -200,3 +200,51 @@ def _jpeg(rgb, *, quality: int):
     buf = io.BytesIO()
     Image.fromarray(rgb.astype(np.uint8)).save(buf, "JPEG", quality=quality)
     return iio.imread(io.BytesIO(buf.getvalue())).astype(float)
+
+
+def test_every_message_carries_its_own_sample(logged):
+    """The recorder refills one message per topic: each decoded message still holds its own instant
+    (stamp = log time) and its own values, none left over from the sample before."""
+    _, run, msgs, _ = logged
+    r = run.trace
+    for _, topic, log_ns, d in msgs:
+        if topic == "/tf":
+            assert all(t.timestamp.ToNanoseconds() == log_ns for t in d.transforms)
+        elif topic in PER_STEP:
+            assert d.timestamp.ToNanoseconds() == log_ns, topic
+    assert all([j.name for j in m.joints] == ["q1", "q2", "q3", "q4"] for m in _topic(msgs, "/joint_states"))
+    ctrl = _topic(msgs, "/controller")
+    np.testing.assert_array_equal(np.array([list(c.saturated) for c in ctrl]), r.saturated)
+    motors = _topic(msgs, "/motors")
+    power = np.array([[m.electrical_power_w for m in s.motors] for s in motors])
+    np.testing.assert_array_equal(power, r.voltage_v * r.current_a)
+
+
+def test_a_refilled_message_is_the_message_built_anew() -> None:
+    """Each builder's message refilled in place serialises to the bytes of the same message built anew,
+    after a sample with other values (other saturation flags, an orientation, then none)."""
+    from arm4dof.envs.logs import foxglove as fx
+
+    model, rng = load_model(), np.random.default_rng(5)
+    data = mujoco.MjData(model)
+    names, body = ["q1", "q2", "q3", "q4"], fx.body_names(model)
+
+    def sample(t, saturated):
+        v = {k: rng.normal(size=4) for k in ("q_rad", "qd_rad_s", "torque_nm", "voltage_v", "current_a")}
+        return fx.StepSample(time_s=t, tip_m=rng.normal(size=3), ref_m=rng.normal(size=3),
+                             tip_quat=rng.normal(size=4), criterion=float(rng.normal()),
+                             damping=float(rng.uniform() > 0.5), saturated=saturated, **v)
+
+    def build(s, msgs):
+        data.qpos[:] = s.q_rad
+        mujoco.mj_kinematics(model, data)
+        return [fx.joint_states(names, s, s.torque_nm, msgs[0]), fx.motor_states(names, s, msgs[1]),
+                fx.controller_state("energy", s, msgs[2]), fx.tip_pose(s.time_s, s.tip_m, s.tip_quat, msgs[3]),
+                fx.tip_pose(s.time_s, s.ref_m, None, msgs[4]), fx.frame_transforms(model, data, body, s.time_s, msgs[5])]
+
+    kept = build(sample(0.001, np.array([True, False, True, True])), [None] * 6)
+    for s in (sample(1234.5678915, None), sample(0.0, np.array([False, True, False, False]))):
+        refilled = [m.SerializeToString() for m in build(s, kept)]
+        fresh = [m.SerializeToString() for m in build(s, [None] * 6)]
+        assert refilled == fresh
+    assert kept[4].pose.orientation.w == 1.0 and kept[4].pose.orientation.x == 0.0  # the reference: no orientation

@@ -110,62 +110,87 @@ def _ns(time_s: float) -> int:
     return int(round(time_s * 1e9))
 
 
-def joint_states(names: list[str], s: StepSample, effort_nm: NDArray) -> JointStates:
+def _stamp(timestamp, time_s: float) -> None:
+    """Set a ``google.protobuf.Timestamp`` to ``time_s`` [s], rounded to the nanosecond (as its
+    ``FromNanoseconds``, without the call)."""
+    timestamp.seconds, timestamp.nanos = divmod(_ns(time_s), 1_000_000_000)
+
+
+# Each builder below makes its message, or, given ``msg`` (one it made before for the same names),
+# sets that message's fields in place: a recorder serialises each message before the next sample, so
+# it refills one message per topic instead of building new protobuf objects at every sample. Both
+# give the same bytes.
+
+def joint_states(names: list[str], s: StepSample, effort_nm: NDArray, msg: JointStates | None = None
+                 ) -> JointStates:
     """``foxglove.JointStates``: position [rad], velocity [rad/s] and effort [N m] per joint."""
-    msg = JointStates()
-    msg.timestamp.FromNanoseconds(_ns(s.time_s))
-    for name, q, qd, tau in zip(names, s.q_rad, s.qd_rad_s, effort_nm):
-        msg.joints.add(name=name, position=float(q), velocity=float(qd), effort=float(tau))
+    if msg is None:
+        msg = JointStates()
+        for name in names:
+            msg.joints.add(name=name)
+    _stamp(msg.timestamp, s.time_s)
+    for joint, q, qd, tau in zip(msg.joints, s.q_rad.tolist(), s.qd_rad_s.tolist(), effort_nm.tolist()):
+        joint.position, joint.velocity, joint.effort = q, qd, tau
     return msg
 
 
-def motor_states(names: list[str], s: StepSample):
+def motor_states(names: list[str], s: StepSample, msg=None):
     """``arm4dof.MotorStates``: voltage [V], current [A], joint torque [N m], power u i [W]."""
-    msg = MotorStates()
-    msg.timestamp.FromNanoseconds(_ns(s.time_s))
-    for name, u, i, tau in zip(names, s.voltage_v, s.current_a, s.torque_nm):
-        msg.motors.add(name=name, voltage_v=float(u), current_a=float(i), torque_nm=float(tau),
-                       electrical_power_w=float(u * i))
+    if msg is None:
+        msg = MotorStates()
+        for name in names:
+            msg.motors.add(name=name)
+    _stamp(msg.timestamp, s.time_s)
+    for motor, u, i, tau in zip(msg.motors, s.voltage_v.tolist(), s.current_a.tolist(), s.torque_nm.tolist()):
+        motor.voltage_v, motor.current_a, motor.torque_nm, motor.electrical_power_w = u, i, tau, u * i
     return msg
 
 
-def controller_state(controller: str, s: StepSample):
+def controller_state(controller: str, s: StepSample, msg=None):
     """``arm4dof.ControllerState``: the criterion, the damping, the saturation flags, |x_ref - x| [m]."""
-    sat = np.zeros(0, bool) if s.saturated is None else np.asarray(s.saturated, bool)
-    msg = ControllerState(controller=controller, criterion=float(s.criterion), damping=float(s.damping),
-                          singular=bool(s.damping > 0), any_saturated=bool(sat.any()),
-                          tip_error_m=float(np.linalg.norm(s.ref_m - s.tip_m)))
-    msg.timestamp.FromNanoseconds(_ns(s.time_s))
-    msg.saturated.extend(bool(v) for v in sat)
+    sat = [] if s.saturated is None else np.asarray(s.saturated, bool).tolist()
+    if msg is None:
+        msg = ControllerState(controller=controller)
+    msg.criterion, msg.damping, msg.singular = float(s.criterion), float(s.damping), bool(s.damping > 0)
+    msg.any_saturated, msg.tip_error_m = any(sat), float(np.linalg.norm(s.ref_m - s.tip_m))
+    _stamp(msg.timestamp, s.time_s)
+    del msg.saturated[:]
+    msg.saturated.extend(sat)
     return msg
 
 
-def tip_pose(time_s: float, position_m: NDArray, quat_wxyz: NDArray | None = None) -> PoseInFrame:
+def tip_pose(time_s: float, position_m: NDArray, quat_wxyz: NDArray | None = None,
+             msg: PoseInFrame | None = None) -> PoseInFrame:
     """``foxglove.PoseInFrame`` in ``world``; identity orientation when ``quat_wxyz`` is None."""
-    msg = PoseInFrame(frame_id=WORLD)
-    msg.timestamp.FromNanoseconds(_ns(time_s))
+    if msg is None:
+        msg = PoseInFrame(frame_id=WORLD)
+    _stamp(msg.timestamp, time_s)
     p = msg.pose.position
-    p.x, p.y, p.z = (float(v) for v in position_m)
-    w, x, y, z = (1.0, 0.0, 0.0, 0.0) if quat_wxyz is None else (float(v) for v in quat_wxyz)
+    p.x, p.y, p.z = np.asarray(position_m, dtype=float).tolist()
+    w, x, y, z = (1.0, 0.0, 0.0, 0.0) if quat_wxyz is None else np.asarray(quat_wxyz, dtype=float).tolist()
     o = msg.pose.orientation
     o.w, o.x, o.y, o.z = w, x, y, z
     return msg
 
 
-def frame_transforms(model: mujoco.MjModel, data: mujoco.MjData, names: list[str], time_s: float
-                     ) -> FrameTransforms:
+def frame_transforms(model: mujoco.MjModel, data: mujoco.MjData, names: list[str], time_s: float,
+                     msg: FrameTransforms | None = None) -> FrameTransforms:
     """``foxglove.FrameTransforms``: every body's pose relative to its parent body (from xpos/xquat)."""
-    msg, ns = FrameTransforms(), _ns(time_s)
+    parents = model.body_parentid.tolist()
+    if msg is None:
+        msg = FrameTransforms()
+        for b in range(1, model.nbody):
+            msg.transforms.add(parent_frame_id=names[parents[b]], child_frame_id=names[b])
     inv, rel_q, rel_p = np.zeros(4), np.zeros(4), np.zeros(3)
-    for b in range(1, model.nbody):
-        parent = int(model.body_parentid[b])
+    seconds, nanos = divmod(_ns(time_s), 1_000_000_000)
+    for b, tf in enumerate(msg.transforms, start=1):
+        parent = parents[b]
         mujoco.mju_negQuat(inv, data.xquat[parent])
         mujoco.mju_mulQuat(rel_q, inv, data.xquat[b])
         mujoco.mju_rotVecQuat(rel_p, data.xpos[b] - data.xpos[parent], inv)
-        tf = msg.transforms.add(parent_frame_id=names[parent], child_frame_id=names[b])
-        tf.timestamp.FromNanoseconds(ns)
-        tf.translation.x, tf.translation.y, tf.translation.z = (float(v) for v in rel_p)
-        tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = (float(v) for v in rel_q)
+        tf.timestamp.seconds, tf.timestamp.nanos = seconds, nanos
+        tf.translation.x, tf.translation.y, tf.translation.z = rel_p.tolist()
+        tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = rel_q.tolist()
     return msg
 
 

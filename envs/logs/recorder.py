@@ -169,6 +169,7 @@ class Recorder:
         self._writer.add_metadata("arm4dof", {str(k): str(v) for k, v in metadata.items()})
         self._channels: dict[str, int] = {}
         self._schema_ids: dict[str, int] = {}
+        self._messages: dict[str, Any] = {}  # the last message of each topic, refilled by the next sample
         self.message_counts: dict[str, int] = {}
         self.message_count = self.flushed_message_count = 0
         self.last_flush_wall_s, self._dirty = time.time(), False
@@ -219,6 +220,7 @@ class Recorder:
     # -- writing ------------------------------------------------------------------------------
 
     def _put(self, topic: str, msg: Any, t_ns: int) -> None:
+        self._messages.setdefault(topic, msg)
         self._writer.add_message(self._channels[topic], log_time=t_ns, data=msg.SerializeToString(),
                                  publish_time=t_ns, sequence=self.message_counts[topic])
         self.message_counts[topic] += 1
@@ -243,14 +245,15 @@ class Recorder:
             images = self._images(data, s.time_s, t_ns)
             effort = np.zeros(self.model.nv)
             effort[self.robot.act_dof] = s.torque_nm
+            m = self._messages  # one message per topic, refilled at each sample (each is serialised in _put)
             with self._lock:
-                self._put("/joint_states", fx.joint_states(self._joints, s, effort), t_ns)
-                self._put("/motors", fx.motor_states(self._motors, s), t_ns)
-                self._put("/tip", fx.tip_pose(s.time_s, s.tip_m, s.tip_quat), t_ns)
-                self._put("/tip/reference", fx.tip_pose(s.time_s, s.ref_m), t_ns)
-                self._put("/tf", fx.frame_transforms(self.model, data, self._names, s.time_s), t_ns)
+                self._put("/joint_states", fx.joint_states(self._joints, s, effort, m.get("/joint_states")), t_ns)
+                self._put("/motors", fx.motor_states(self._motors, s, m.get("/motors")), t_ns)
+                self._put("/tip", fx.tip_pose(s.time_s, s.tip_m, s.tip_quat, m.get("/tip")), t_ns)
+                self._put("/tip/reference", fx.tip_pose(s.time_s, s.ref_m, None, m.get("/tip/reference")), t_ns)
+                self._put("/tf", fx.frame_transforms(self.model, data, self._names, s.time_s, m.get("/tf")), t_ns)
                 if s.criterion is not None:
-                    self._put("/controller", fx.controller_state(self.controller, s), t_ns)
+                    self._put("/controller", fx.controller_state(self.controller, s, m.get("/controller")), t_ns)
                 if t_ns >= self._next_scene_ns:
                     self._put("/arm/scene", fx.scene_update(self.model, self._names, s.time_s), t_ns)
                     self._next_scene_ns = t_ns + int(round(self.scene_period_s * 1e9))
