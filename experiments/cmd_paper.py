@@ -119,16 +119,20 @@ def run(args: argparse.Namespace) -> int:
     # Checks --workers before anything is written; starts workers at the first job. Forked: this is a fresh CLI
     # process and nothing has rendered in it yet (the pool is made before any GL context could be).
     pool = PaperPool(args.workers, fork=True)
+    # The video's frames come back through memory the workers inherit (made before the first job forks them).
+    shared = outputs.video_frames_memory() if pool.start_method == "fork" and not args.no_video else None
     try:
         # The lock refuses a second paper run on the same --out instead of interleaving it into the logs;
         # it is released after the pool has stopped its workers.
         with OutputLock(out), pool:
-            return _run_locked(args, out, pool)
+            return _run_locked(args, out, pool, shared)
     finally:
         pool.close()
+        if shared is not None:
+            shared.close()
 
 
-def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool) -> int:
+def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool, shared=None) -> int:
     """:func:`run` once ``out`` is locked."""
     before = _stamps(out)
     start = time.perf_counter()
@@ -151,7 +155,7 @@ def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool) -> int:
             bar.update()
         done("runs_and_mcap")
         figures = outputs.write_figures(out, runs, submit=pool.submit)
-        video = None if args.no_video else outputs.start_video(runs, submit=pool.submit)
+        video = None if args.no_video else outputs.start_video(runs, submit=pool.submit, shared=shared)
         check = paper_check(runs, weights=args.weights, start=args.start, other_q_final_rad=other.result())
         # summary.json names a video only once paper.mp4 is closed: null while it is made, and for good when
         # it is not written (no GL, --no-video) or the run is stopped first.

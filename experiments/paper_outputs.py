@@ -28,7 +28,7 @@ from arm4dof.experiments.palette import colour, linestyle, rgba
 
 __all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "write_joints_csv",
            "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video",
-           "video_settings", "write_video"]
+           "video_frames_memory", "video_settings", "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.
 VIDEO_CONTROLLERS = PAPER_CONTROLLERS
@@ -36,6 +36,10 @@ VIDEO_CONTROLLERS = PAPER_CONTROLLERS
 VIDEO_SPEED, VIDEO_FPS = 0.25, 24.0
 #: Whether paper.mp4's tiles are anti-aliased (multisampled); off, they take about half the render time.
 VIDEO_MULTISAMPLE = False
+#: paper.mp4's tile columns and tile size (width, height) [px].
+VIDEO_COLUMNS, VIDEO_TILE_PX = 3, (320, 240)
+#: Chunks of paper.mp4's frames in flight between the workers and this process (:func:`video_frames_memory`).
+VIDEO_SLOTS = 8
 
 CSV_COLUMNS = (["t", "controller"] + [f"q{i}" for i in range(1, 5)] + [f"qd{i}" for i in range(1, 5)]
                + [f"tau{i}" for i in range(1, 5)] + [f"u{i}" for i in range(1, 5)]
@@ -189,18 +193,33 @@ def comparison_markdown(summary: dict[str, Any], optimal: dict[str, Any] | None 
 
 
 def start_video(runs: list[PaperRun], *, submit: Callable[..., Future] | None = None, fps: float = VIDEO_FPS,
-                speed: float = VIDEO_SPEED):
+                speed: float = VIDEO_SPEED, shared=None):
     """paper.mp4's frames (:class:`~arm4dof.envs.render.grid.GridJobs`): every criterion side by side
-    (3 columns), at ``speed`` with a clock, each tip trace in its criterion's colour, without shadows
-    (a fifth of the render time) and, unless :data:`VIDEO_MULTISAMPLE`, without anti-aliasing; drawn
-    in ``submit``'s workers from now on, or later here."""
+    (:data:`VIDEO_COLUMNS` columns of :data:`VIDEO_TILE_PX` tiles), at ``speed`` with a clock, each tip
+    trace in its criterion's colour, without shadows (a fifth of the render time) and, unless
+    :data:`VIDEO_MULTISAMPLE`, without anti-aliasing; drawn in ``submit``'s workers from now on (handed
+    back through ``shared``, a :func:`video_frames_memory` made before they were forked, if given), or
+    later here."""
     from arm4dof.envs.render.grid import GridJobs, grid_plan
 
     chosen = [r for r in runs if r.name in VIDEO_CONTROLLERS]
-    plan = grid_plan([r.run.trace for r in chosen], columns=3, fps=fps, speed=speed, clock=True,
+    plan = grid_plan([r.run.trace for r in chosen], columns=VIDEO_COLUMNS, fps=fps, speed=speed, clock=True,
                      labels=[r.name for r in chosen], trace_rgbas=[rgba(r.name) for r in chosen], shadows=False,
-                     multisample=VIDEO_MULTISAMPLE)
-    return GridJobs(plan, submit)
+                     multisample=VIDEO_MULTISAMPLE, tile_width=VIDEO_TILE_PX[0], tile_height=VIDEO_TILE_PX[1])
+    return GridJobs(plan, submit, shared)
+
+
+def video_frames_memory():
+    """Shared memory for paper.mp4's frames drawn in forked workers
+    (:class:`~arm4dof.envs.render.shared_frames.SharedFrames`): :data:`VIDEO_SLOTS` chunks of
+    :data:`~arm4dof.envs.render.grid.GRID_CHUNK_FRAMES` frames of every criterion's tile; make it
+    before the workers are forked, close it after they end."""
+    from arm4dof.envs.render.grid import GRID_CHUNK_FRAMES
+    from arm4dof.envs.render.shared_frames import SharedFrames
+
+    rows = -(-len(VIDEO_CONTROLLERS) // VIDEO_COLUMNS)
+    frame_bytes = VIDEO_COLUMNS * VIDEO_TILE_PX[0] * rows * VIDEO_TILE_PX[1] * 3
+    return SharedFrames(GRID_CHUNK_FRAMES * frame_bytes, VIDEO_SLOTS)
 
 
 def video_settings(jobs) -> dict[str, Any]:

@@ -21,10 +21,12 @@ from arm4dof.envs.logs.mcap_io import Trajectory
 from arm4dof.envs.logs.outputs import check_outputs
 from arm4dof.envs.render.encoder import check_even_size, check_video_args, check_video_path, encode_frames
 from arm4dof.envs.render.offscreen import process_renderers
+from arm4dof.envs.render.shared_frames import SharedFrames, put_frames
 from arm4dof.envs.render.video import TracedRenderer, as_trajectory, frame_count, log_paths, render_frames
 from arm4dof.errors import UsageError
 
-__all__ = ["GridPlan", "grid_plan", "grid_frames", "GRID_CHUNK_FRAMES", "GridJobs", "write_grid_video"]
+__all__ = ["GridPlan", "grid_plan", "grid_frames", "grid_frames_to_slot", "GRID_CHUNK_FRAMES", "GridJobs",
+           "write_grid_video"]
 
 
 @dataclass
@@ -104,27 +106,57 @@ def grid_frames(plan: GridPlan, first: int, stop: int) -> list[NDArray]:
 GRID_CHUNK_FRAMES = 8
 
 
+def grid_frames_to_slot(plan: GridPlan, first: int, stop: int, key: int, slot: int) -> tuple[int, ...]:
+    """:func:`grid_frames` in a forked worker, the frames copied into ``slot`` of the parent's
+    :class:`~arm4dof.envs.render.shared_frames.SharedFrames` ``key`` instead of returned; returns their shape."""
+    return put_frames(key, slot, grid_frames(plan, first, stop))
+
+
 class GridJobs:
     """A grid video's frames in the making: :data:`GRID_CHUNK_FRAMES` a job, submitted now to
     ``submit`` (an executor's, say a :class:`~arm4dof.experiments.paper_pool.PaperPool`'s), or drawn
-    here as :meth:`write` asks for them (``submit`` None); :meth:`write` encodes them in order."""
+    here as :meth:`write` asks for them (``submit`` None); :meth:`write` encodes them in order.
 
-    def __init__(self, plan: GridPlan, submit: Callable[..., Future] | None = None) -> None:
+    With ``shared`` (made before ``submit``'s workers were forked) the workers put each chunk into one
+    of its slots instead of returning it (:func:`grid_frames_to_slot`), and at most ``shared.slots``
+    chunks are in flight: the next is submitted once the frames of one have been encoded. A chunk that
+    does not fit a slot is returned as without ``shared``.
+    """
+
+    def __init__(self, plan: GridPlan, submit: Callable[..., Future] | None = None,
+                 shared: SharedFrames | None = None) -> None:
         self.plan = plan
-        starts = range(0, plan.n_frames, GRID_CHUNK_FRAMES)
-        self._starts = list(starts)
-        self._futures = None if submit is None else [submit(grid_frames, plan, k, k + GRID_CHUNK_FRAMES)
-                                                     for k in starts]
+        self._starts = list(range(0, plan.n_frames, GRID_CHUNK_FRAMES))
+        width, height = plan.size
+        fits = shared is not None and submit is not None and shared.fits(GRID_CHUNK_FRAMES, height, width)
+        self._submit, self._shared = submit, shared if fits else None
+        self._futures: dict[int, Future] | None = None if submit is None else {}
+        window = len(self._starts) if self._shared is None else self._shared.slots
+        for i in range(min(window, len(self._starts)) if submit is not None else 0):
+            self._submit_chunk(i)
+
+    def _submit_chunk(self, i: int) -> None:
+        k = self._starts[i]
+        if self._shared is None:
+            self._futures[i] = self._submit(grid_frames, self.plan, k, k + GRID_CHUNK_FRAMES)
+        else:
+            self._futures[i] = self._submit(grid_frames_to_slot, self.plan, k, k + GRID_CHUNK_FRAMES, self._shared.key,
+                                            i % self._shared.slots)
 
     def _frames(self) -> Iterator[NDArray]:
         for i, k in enumerate(self._starts):
-            chunk = grid_frames(self.plan, k, k + GRID_CHUNK_FRAMES) if self._futures is None else \
-                self._futures[i].result()
-            yield from chunk
+            if self._futures is None:
+                yield from grid_frames(self.plan, k, k + GRID_CHUNK_FRAMES)
+            elif self._shared is None:
+                yield from self._futures.pop(i).result()
+            else:
+                yield from self._shared.frames(i % self._shared.slots, self._futures.pop(i).result())
+                if i + self._shared.slots < len(self._starts):  # this slot's frames are encoded: reuse it
+                    self._submit_chunk(i + self._shared.slots)
 
     def cancel(self) -> None:
         """Drop the jobs not started yet."""
-        for future in self._futures or ():
+        for future in (self._futures or {}).values():
             future.cancel()
 
     def write(self, out: str | Path) -> int:
