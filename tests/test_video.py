@@ -166,3 +166,33 @@ def test_the_encoder_uses_the_settings_it_names(tmp_path) -> None:
     assert f"threads={ENCODER_SETTINGS['threads']}" in options and f"crf={ENCODER_SETTINGS['crf']:.1f}" in options
     got, _ = _frames(tmp_path / "v.mp4")
     assert got.shape == (5, 240, 320, 3) and np.abs(got.astype(int) - np.array(sent, int)).mean() < 12
+
+
+def test_a_grid_plan_draws_the_frames_its_tiles_would_draw_alone(run_log):
+    """The polylines' vertices a grid plan finds once (without GL) are those each tile's renderer finds,
+    and a chunk of the grid has each tile's own frames, pixel for pixel."""
+    from arm4dof.envs.render.grid import grid_frames, grid_plan
+    from arm4dof.envs.render.offscreen import process_renderers
+    import mujoco
+
+    from arm4dof.envs.render.video import (POLYLINE_TOLERANCE_PX, TracedRenderer, as_trajectory, render_frames,
+                                           simplify_polyline)
+
+    path, run = run_log
+    plan = grid_plan([path, run.trace], columns=2, fps=10.0, tile_width=96, tile_height=72, shadows=False,
+                     multisample=False, labels=["a", "b"])
+    renderer = process_renderers().get(plan.model, width=96, height=72, camera="reach", shadows=False,
+                                       multisample=False, kind=TracedRenderer)
+    for traj, (path_idx, trace_idx) in zip(plan.trajs, plan.vertices):
+        data = mujoco.MjData(plan.model)
+        data.qpos[:] = traj.q_rad[0]
+        mujoco.mj_forward(plan.model, data)
+        tol = POLYLINE_TOLERANCE_PX * renderer.pixel_size_m(data, np.concatenate([traj.ref_m, traj.tip_m]))
+        assert list(path_idx) == list(simplify_polyline(traj.ref_m, tol)) and len(trace_idx) >= 2
+        assert list(trace_idx) == list(simplify_polyline(traj.tip_m, tol))
+    chunk = grid_frames(plan, 1, 3)
+    for i, traj in enumerate(plan.trajs):
+        alone = list(render_frames(as_trajectory(traj), renderer, fps=10.0, n_frames=plan.n_frames,
+                                   label=plan.labels[i], first=1, stop=3))
+        for frame, tile in zip(chunk, alone):
+            np.testing.assert_array_equal(frame[:, 96 * i:96 * (i + 1)], tile)

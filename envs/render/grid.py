@@ -22,7 +22,8 @@ from arm4dof.envs.logs.outputs import check_outputs
 from arm4dof.envs.render.encoder import check_even_size, check_video_args, check_video_path, encode_frames
 from arm4dof.envs.render.offscreen import process_renderers
 from arm4dof.envs.render.shared_frames import SharedFrames, put_frames
-from arm4dof.envs.render.video import TracedRenderer, as_trajectory, frame_count, log_paths, render_frames
+from arm4dof.envs.render.video import (TracedRenderer, as_trajectory, frame_count, log_paths, render_frames,
+                                       simplified_vertices)
 from arm4dof.errors import UsageError
 
 __all__ = ["GridPlan", "grid_plan", "grid_frames", "grid_frames_to_slot", "GRID_CHUNK_FRAMES", "GridJobs",
@@ -49,6 +50,7 @@ class GridPlan:
     shadows: bool
     multisample: bool
     n_frames: int
+    vertices: list[tuple[NDArray, NDArray]]  # per run: the path's and the trace's drawn vertices (indices)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -77,11 +79,13 @@ def grid_plan(sources: Sequence[Any], *, columns: int | None = None, fps: float 
     check_even_size(cols * tile_width, rows * tile_height)
     trajs = [as_trajectory(s, m) for s in sources]
     colours = [None if trace_rgbas is None else np.asarray(c, dtype=np.float32) for c in trace_rgbas or trajs]
+    cam = TracedRenderer.check_args(m, width=tile_width, height=tile_height, camera=camera)
+    vertices = [simplified_vertices(t, m, cam, int(tile_height)) for t in trajs]  # once, not in every chunk
     return GridPlan(trajs=trajs, model=m, cols=cols, rows=rows, tile_width=int(tile_width),
                     tile_height=int(tile_height), camera=camera, fps=float(fps), speed=float(speed), clock=bool(clock),
                     labels=[labels[i] if labels else None for i in range(len(trajs))], colours=colours,
                     shadows=bool(shadows), multisample=bool(multisample),
-                    n_frames=max(frame_count(t, fps / speed) for t in trajs))
+                    n_frames=max(frame_count(t, fps / speed) for t in trajs), vertices=vertices)
 
 
 def grid_frames(plan: GridPlan, first: int, stop: int) -> list[NDArray]:
@@ -96,7 +100,8 @@ def grid_frames(plan: GridPlan, first: int, stop: int) -> list[NDArray]:
     for i, traj in enumerate(plan.trajs):
         r, c = divmod(i, plan.cols)
         tiles = render_frames(traj, renderer, fps=plan.fps, n_frames=plan.n_frames, label=plan.labels[i],
-                              speed=plan.speed, clock=plan.clock, trace_rgba=plan.colours[i], first=first, stop=stop)
+                              speed=plan.speed, clock=plan.clock, trace_rgba=plan.colours[i], first=first, stop=stop,
+                              vertices=plan.vertices[i])
         for frame, tile in zip(frames, tiles):
             frame[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
     return frames

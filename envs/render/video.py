@@ -30,7 +30,7 @@ from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.envs.render.polyline import POLYLINE_TOLERANCE_PX, simplify_polyline
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video", "log_paths",
-           "POLYLINE_TOLERANCE_PX", "simplify_polyline"]
+           "POLYLINE_TOLERANCE_PX", "simplify_polyline", "simplified_vertices", "pixel_size_m"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
 _ZERO3, _EYE9 = np.zeros(3), np.eye(3).ravel()
@@ -57,13 +57,8 @@ class TracedRenderer(OffscreenRenderer):
             scn.ngeom += 1
 
     def pixel_size_m(self, data: mujoco.MjData, points: NDArray) -> float:
-        """Side [m] of one pixel of this renderer's image at the nearest of ``points`` [m] (N x 3),
-        as its camera sees ``data``: the frustum's height at unit distance, over the image height."""
-        mujoco.mjv_updateScene(self.model, data, self._option, None, self.camera,
-                               mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
-        eye = self._scene.camera[0]
-        nearest_m = float(np.min(np.linalg.norm(np.asarray(points) - np.asarray(eye.pos), axis=1)))
-        return (eye.frustum_top - eye.frustum_bottom) / eye.frustum_near * nearest_m / self.height
+        """:func:`pixel_size_m` of this renderer's camera and image height."""
+        return pixel_size_m(self.model, data, self.camera, self.height, points, scene=self._scene)
 
     def render_traced(self, data: mujoco.MjData, *, path_m: NDArray | None = None,
                       trace_m: NDArray | None = None, label: str = "", note: str = "",
@@ -91,6 +86,18 @@ class TracedRenderer(OffscreenRenderer):
         rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
         mujoco.mjr_readPixels(rgb, None, self._rect, self._con)
         return np.flipud(rgb).copy()
+
+
+def pixel_size_m(model: mujoco.MjModel, data: mujoco.MjData, camera: mujoco.MjvCamera, height: int, points: NDArray,
+                 *, scene: mujoco.MjvScene | None = None) -> float:
+    """Side [m] of one pixel of an image ``height`` px high at the nearest of ``points`` [m] (N x 3), as
+    ``camera`` sees ``data``: the frustum's height at unit distance, over the image height. Needs no GL
+    (``scene``: one to reuse, else a small one is made)."""
+    scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 10) if scene is None else scene
+    mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), None, camera, mujoco.mjtCatBit.mjCAT_ALL.value, scene)
+    eye = scene.camera[0]
+    nearest_m = float(np.min(np.linalg.norm(np.asarray(points) - np.asarray(eye.pos), axis=1)))
+    return (eye.frustum_top - eye.frustum_bottom) / eye.frustum_near * nearest_m / height
 
 
 def as_trajectory(source: Any, model: mujoco.MjModel | None = None) -> Trajectory:
@@ -121,18 +128,20 @@ def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
 
 def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_frames: int | None = None,
                   label: str | None = None, speed: float = 1.0, clock: bool = False,
-                  trace_rgba: NDArray | None = None, first: int = 0, stop: int | None = None) -> Iterator[NDArray]:
+                  trace_rgba: NDArray | None = None, first: int = 0, stop: int | None = None,
+                  vertices: tuple[NDArray, NDArray] | None = None) -> Iterator[NDArray]:
     """Yield the frames ``first`` to ``stop`` (default all ``n_frames``) of ``traj`` played at ``speed``
     (0.25: four times slower than real time); past its end, repeat its last pose; the last frame always
     shows the last sample (t = T). With ``clock``, each frame shows its simulated time.
 
     The reference path and the tip's trace so far are drawn through the vertices that
-    :func:`simplify_polyline` keeps at :data:`POLYLINE_TOLERANCE_PX` of a pixel (each segment is a draw call).
+    :func:`simplify_polyline` keeps at :data:`POLYLINE_TOLERANCE_PX` of a pixel (each segment is a draw call):
+    ``vertices``, if given (:func:`simplified_vertices` for this renderer's camera and height), else found here.
     """
     model = renderer.model
     data, qadr = mujoco.MjData(model), _qpos_index(model, traj.joint_names)
     n = frame_count(traj, fps / speed) if n_frames is None else n_frames
-    path_idx, trace_idx = _simplified(traj, renderer, data, qadr)
+    path_idx, trace_idx = vertices or simplified_vertices(traj, model, renderer.camera, renderer.height)
     for k in range(first, n if stop is None else min(stop, n)):
         t = traj.time_s[0] + k * speed / fps
         i = max(0, int(np.searchsorted(traj.time_s, t + 1e-12, "right")) - 1) if k < n - 1 else len(traj.time_s) - 1
@@ -144,14 +153,16 @@ def render_frames(traj: Trajectory, renderer: TracedRenderer, *, fps: float, n_f
                                      label=traj.label if label is None else label, trace_rgba=trace_rgba)
 
 
-def _simplified(traj: Trajectory, renderer: TracedRenderer, data: mujoco.MjData,
-                qadr: NDArray) -> tuple[NDArray, NDArray]:
+def simplified_vertices(traj: Trajectory, model: mujoco.MjModel, camera: mujoco.MjvCamera,
+                        height: int) -> tuple[NDArray, NDArray]:
     """:func:`simplify_polyline`'s vertices of ``traj``'s reference path and tip trace, at
-    :data:`POLYLINE_TOLERANCE_PX` of a pixel where the camera sees them nearest (at the first pose)."""
-    data.qpos[qadr] = traj.q_rad[0]
-    mujoco.mj_forward(renderer.model, data)
+    :data:`POLYLINE_TOLERANCE_PX` of a pixel of an image ``height`` px high where ``camera`` sees them
+    nearest (at the first pose); no GL needed."""
+    data = mujoco.MjData(model)
+    data.qpos[_qpos_index(model, traj.joint_names)] = traj.q_rad[0]
+    mujoco.mj_forward(model, data)
     both = np.concatenate([traj.ref_m, traj.tip_m])
-    tolerance_m = POLYLINE_TOLERANCE_PX * renderer.pixel_size_m(data, both)
+    tolerance_m = POLYLINE_TOLERANCE_PX * pixel_size_m(model, data, camera, height, both)
     return simplify_polyline(traj.ref_m, tolerance_m), simplify_polyline(traj.tip_m, tolerance_m)
 
 
