@@ -11,8 +11,6 @@ The logged motor currents are the applied ones, clipped to the current limit
 
 from __future__ import annotations
 
-import dataclasses
-
 import mujoco
 import numpy as np
 
@@ -51,11 +49,10 @@ class McapSink:
         d.qpos[robot.qpos_index], d.qvel[:] = s.q[i], s.qd[i]
         mujoco.mj_fwdPosition(robot.model, d)
         mujoco.mju_mat2Quat(self._quat, d.site_xmat[robot.site_id])
+        diagnostics = {"criterion": float(r.criterion[i]), "damping": float(r.damping[i]),
+                       "saturated": r.saturated[i]} if self.diagnostics else {}
         sample = fx.StepSample(time_s=float(s.time_s[i]), q_rad=s.q[i], qd_rad_s=s.qd[i],
                                torque_nm=r.torque_nm[i], voltage_v=r.voltage_v[i],
                                current_a=robot.applied_currents(s.current_a[i]),
-                               tip_m=s.tip_m[i], ref_m=record.ref.x_m[i], tip_quat=self._quat.copy())
-        if self.diagnostics:
-            sample = dataclasses.replace(sample, criterion=float(r.criterion[i]), damping=float(r.damping[i]),
-                                         saturated=r.saturated[i])
+                               tip_m=s.tip_m[i], ref_m=record.ref.x_m[i], tip_quat=self._quat.copy(), **diagnostics)
         self.recorder.write_sample(d, sample)
