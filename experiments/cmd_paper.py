@@ -165,8 +165,7 @@ def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool, shared=Non
         done("summary_csv_comparison")
         video_note = _video(out, runs, jobs=video, bar=bar)
         if video is not None and not video_note:
-            summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study,
-                                            video=outputs.video_settings(video))
+            summary = outputs.summary_with_video(out, summary, outputs.video_settings(video))
         done("video")
         bar.update()
         bar.set_postfix_str("figures")

@@ -26,8 +26,8 @@ from arm4dof.experiments.paper import PAPER_CONTROLLERS, PaperRun
 from arm4dof.experiments.paper_report import comparison_text
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
-__all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "write_joints_csv",
-           "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video",
+__all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "summary_with_video",
+           "write_joints_csv", "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video",
            "video_frames_memory", "video_settings", "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.
@@ -78,6 +78,13 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict 
         "units": {"kinetic_energy_integral": "J s", "criterion_integral": "criterion s",
                   "electrical_energy_j": "J (negative: net regeneration)"},
     }
+    return summary_with_video(out, summary, video)
+
+
+def summary_with_video(out: Path, summary: dict[str, Any], video: dict | None) -> dict[str, Any]:
+    """Write summary.json as ``summary`` (of :func:`write_summary`) with ``video`` in its place; return it.
+    Once paper.mp4 is closed this names it without computing the rest again."""
+    summary = {**summary, "video": video}
     write_atomic(out / "summary.json", json.dumps(report.jsonable(summary), indent=2) + "\n")
     return summary
 

@@ -72,3 +72,18 @@ def test_joints_csv_gives_back_every_sample_bit_for_bit(tmp_path: Path, runs) ->
         assert [row[0] for row in mine] == ["%.6f" % t for t in tr.time_s]
         got = np.array([[float(v) for v in row[2:]] for row in mine])
         assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
+def test_naming_the_video_later_writes_the_summary_of_a_run_with_it(tmp_path: Path, runs) -> None:
+    """summary.json rewritten with the video's settings once paper.mp4 is closed is the file
+    write_summary writes when given them from the start, byte for byte."""
+    import json
+
+    video = {"frames": 3, "encoder": {"threads": 1}}
+    paper_outputs.write_summary(tmp_path, runs, weights="model", video=video)
+    whole = (tmp_path / "summary.json").read_bytes()
+    first = paper_outputs.write_summary(tmp_path, runs, weights="model")
+    assert json.loads((tmp_path / "summary.json").read_text())["video"] is None
+    later = paper_outputs.summary_with_video(tmp_path, first, video)
+    assert (tmp_path / "summary.json").read_bytes() == whole and later["video"] == video
+    assert list(later) == list(first)  # the keys in the same order
