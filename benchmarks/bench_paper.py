@@ -117,6 +117,7 @@ def main() -> int:
         w, c = walls[name], cpus[name]
         print(f"  {name:<5} wall {statistics.median(w):6.2f} s median (min {min(w):.2f}, max {max(w):.2f}), "
               f"CPU {statistics.median(c):6.2f} s median (workers included)   {pkg}")
+        print(f"        each run in turn: wall {' '.join(f'{x:.2f}' for x in w)} s, CPU {' '.join(f'{x:.2f}' for x in c)} s")
     if args.base_pkg:
         print(f"  base / this: wall {statistics.median(walls['base']) / statistics.median(walls['this']):.2f}, "
               f"CPU {statistics.median(cpus['base']) / statistics.median(cpus['this']):.2f}")
