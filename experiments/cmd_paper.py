@@ -119,9 +119,9 @@ def run(args: argparse.Namespace) -> int:
     # Checks --workers before anything is written; starts workers at the first job. Forked: this is a fresh CLI
     # process and nothing has rendered in it yet (the pool is made before any GL context could be).
     pool = PaperPool(args.workers, fork=True)
-    # The video's frames come back through memory the workers inherit (made before the first job forks them).
-    shared = outputs.video_frames_memory() if pool.start_method == "fork" and not args.no_video else None
+    shared = None
     try:
+        shared = _frames_memory(args, pool)
         # The lock refuses a second paper run on the same --out instead of interleaving it into the logs;
         # it is released after the pool has stopped its workers.
         with OutputLock(out), pool:
@@ -130,6 +130,18 @@ def run(args: argparse.Namespace) -> int:
         pool.close()
         if shared is not None:
             shared.close()
+
+
+def _frames_memory(args: argparse.Namespace, pool: PaperPool):
+    """Memory the forked workers inherit for the video's frames (made before the first job forks them);
+    None when the workers are spawned, no video is made, or the memory cannot be mapped (the frames then
+    come back through the pool's result pipe)."""
+    if pool.start_method != "fork" or args.no_video:
+        return None
+    try:
+        return outputs.video_frames_memory()
+    except OSError:
+        return None
 
 
 def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool, shared=None) -> int:
