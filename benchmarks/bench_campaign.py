@@ -23,7 +23,9 @@ each ratio is the median of the per-repeat ratios to the mean of the two raw run
 the case. ``--cli`` times the command line instead, end to end (process start, import, workers, Parquet
 parts and report, into a new directory): ``python -m arm4dof.experiments campaign SPEC --out DIR`` on
 the same spec written to a TOML file, in turns with a raw process (``python -c``: import mujoco and
-arm4dof's model, make the batch, step it), so that both pay a process start. ``--single`` adds the
+arm4dof's model, then make and step each of the campaign's chunks, ``campaign.chunk_runs`` arms a batch,
+one after another: the same batches, since one batch of every run is slower per arm), so that both pay a
+process start. ``--single`` adds the
 single-simulation and per-sim batch µs/step table of ``bench_controllers.py``.
 """
 
@@ -47,7 +49,7 @@ from arm4dof.assets import load_model
 from arm4dof.experiments.campaign.batch_runner import run_chunk
 from arm4dof.experiments.campaign.driver import default_workers, run_campaign
 from arm4dof.experiments.campaign.runspec import RunSpec
-from arm4dof.experiments.campaign.spec import parse_spec
+from arm4dof.experiments.campaign.spec import DEFAULT_CHUNK_RUNS, parse_spec
 
 #: Fraction of raw ``Batch.step`` throughput the campaign must reach (issue 6, section 4).
 GOAL = 0.7
@@ -100,10 +102,11 @@ import mujoco
 from mujoco.batch import Batch
 from arm4dof.assets import load_model
 model = load_model()
-batch = Batch(model, {n}, {nthread}, persistent=True)
-batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
-for _ in range({steps}):
-    batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
+for start in range(0, {n}, {chunk}):
+    batch = Batch(model, min({chunk}, {n} - start), {nthread}, persistent=True)
+    batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
+    for _ in range({steps}):
+        batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
 """
 
 
@@ -116,9 +119,11 @@ def time_process(cmd: list[str]) -> float:
 
 def measure_cli(args: argparse.Namespace) -> None:
     """``arm4dof campaign`` end to end against a raw process, in turns; prints one line per case."""
-    raw_cmd = [sys.executable, "-c", RAW_PROCESS.format(n=args.runs, nthread=args.nthread, steps=args.steps)]
-    print(f"command line, end to end: {args.runs} runs x {args.steps} steps, {args.workers} workers; raw: a process "
-          f"stepping Batch(N={args.runs}, nthread={args.nthread}); each ratio against the raw runs on either side")
+    chunk = DEFAULT_CHUNK_RUNS
+    raw_cmd = [sys.executable, "-c", RAW_PROCESS.format(n=args.runs, chunk=chunk, nthread=args.nthread, steps=args.steps)]
+    print(f"command line, end to end: {args.runs} runs x {args.steps} steps, {args.workers} workers, chunks of {chunk}; "
+          f"raw: a process stepping the same chunks one after another, Batch(N={chunk}, nthread={args.nthread}) each "
+          f"(one batch of all {args.runs} steps slower per arm); each ratio against the raw runs on either side")
     print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'CLI s':>7} {'ratio':>6}  per repeat")
     with tempfile.TemporaryDirectory() as tmp:
         before = time_process(raw_cmd)
