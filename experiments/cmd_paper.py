@@ -19,6 +19,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from arm4dof.envs.logs.outputs import stale_partials
 from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
 from arm4dof.experiments import report
@@ -124,8 +125,13 @@ def run(args: argparse.Namespace) -> int:
         shared = _frames_memory(args, pool)
         # The lock refuses a second paper run on the same --out instead of interleaving it into the logs;
         # it is released after the pool has stopped its workers.
-        with OutputLock(out), pool:
-            return _run_locked(args, out, pool, shared)
+        with OutputLock(out):
+            try:
+                with pool:
+                    return _run_locked(args, out, pool, shared)
+            finally:  # the workers are stopped: a figure or video they were saving when stopped left its temporary
+                for stale in stale_partials(out):
+                    stale.unlink(missing_ok=True)
     finally:
         pool.close()
         if shared is not None:

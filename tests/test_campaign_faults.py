@@ -192,3 +192,38 @@ def test_stopping_workers_that_left_half_a_result_does_not_hang_shutdown() -> No
     done.start()
     done.join(20)
     assert not done.is_alive(), "shutdown(wait=True) still waits for the rest of a half-written result"
+
+
+def test_stopping_workers_silences_only_the_executors_cancelled_future_error():
+    """stop_workers installs a threading.excepthook that drops the InvalidStateError CPython's executor
+    manager thread raises on an already-cancelled future, and passes every other thread error on."""
+    import threading
+    from concurrent.futures import InvalidStateError, ProcessPoolExecutor
+
+    from arm4dof.experiments.campaign.workers import stop_workers
+
+    previous, seen = threading.excepthook, []
+    threading.excepthook = lambda args: seen.append(str(args.exc_value))
+    try:
+        with ProcessPoolExecutor(1) as pool:
+            stop_workers(pool, timeout_s=0.5)
+        installed = threading.excepthook
+
+        class _ExecutorManagerThread(threading.Thread):
+            def run(self):
+                raise InvalidStateError("CANCELLED: <Future at 0x0 state=cancelled>")
+
+        class Other(threading.Thread):
+            def run(self):
+                raise InvalidStateError("from another thread")
+
+        for cls in (_ExecutorManagerThread, Other):
+            t = cls()
+            t.start()
+            t.join()
+        assert seen == ["from another thread"]
+        with ProcessPoolExecutor(1) as pool:
+            stop_workers(pool, timeout_s=0.5)
+        assert threading.excepthook is installed  # installed once
+    finally:
+        threading.excepthook = previous

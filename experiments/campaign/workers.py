@@ -27,6 +27,7 @@ import signal
 import sys
 import threading
 import time
+from concurrent.futures import InvalidStateError
 from typing import Any
 
 __all__ = ["PARENT_POLL_S", "ParentWatch", "init_worker", "signals_held", "start_parent_watch", "stop_workers"]
@@ -139,6 +140,7 @@ def stop_workers(pool: Any, timeout_s: float = 2.0, *, resend_s: float | None = 
     closes the log, then puts the default action back) ends at the next. The executor has no
     public call for this before Python 3.14, so its ``_processes`` map is read.
     """
+    _quiet_cancelled_futures()
     procs = list((getattr(pool, "_processes", None) or {}).values())
     deadline = time.monotonic() + timeout_s
     while True:
@@ -156,6 +158,26 @@ def stop_workers(pool: Any, timeout_s: float = 2.0, *, resend_s: float | None = 
                 proc.kill()
                 proc.join(timeout_s)
     _close_result_writer(pool)
+
+
+def _quiet_cancelled_futures() -> None:
+    """Keep CPython's executor manager thread from printing a traceback after :func:`stop_workers`.
+
+    Ending a pool whose workers were stopped, that thread sets ``BrokenProcessPool`` on every pending
+    future, those already cancelled included, which raises ``InvalidStateError`` (CPython 3.11) and ends
+    the thread with a traceback on stderr after a clean stop. This adds a ``threading.excepthook`` that
+    drops exactly that error of exactly that thread and passes everything else on (installed once)."""
+    previous = threading.excepthook
+    if getattr(previous, "arm4dof_quiet_cancelled", False):
+        return
+
+    def hook(args: Any) -> None:
+        if isinstance(args.exc_value, InvalidStateError) and type(args.thread).__name__ == "_ExecutorManagerThread":
+            return
+        previous(args)
+
+    hook.arm4dof_quiet_cancelled = True
+    threading.excepthook = hook
 
 
 def _close_result_writer(pool: Any) -> None:
