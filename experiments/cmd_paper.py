@@ -130,12 +130,24 @@ def run(args: argparse.Namespace) -> int:
                 with pool:
                     return _run_locked(args, out, pool, shared)
             finally:  # the workers are stopped: a figure or video they were saving when stopped left its temporary
-                for stale in stale_partials(out):
-                    stale.unlink(missing_ok=True)
+                _remove_own_partials(out)
     finally:
         pool.close()
         if shared is not None:
             shared.close()
+
+
+#: The files ``arm4dof paper`` writes into ``--out`` (besides one MCAP log per controller).
+OWN_OUTPUTS = ("summary.json", "joints.csv", "comparison.md", "fig6_joints.png", "tip_path.png", "paper.mp4")
+
+
+def _remove_own_partials(out: Path) -> None:
+    """Remove the temporaries of this command's own outputs in ``out`` (a writer stopped while it saved one,
+    now or in an earlier killed run), and only those: another command writing into ``out`` keeps its own."""
+    own = {*OWN_OUTPUTS, *(f"{name}.mcap" for name in PAPER_CONTROLLERS)}
+    for stale in stale_partials(out):
+        if stale.name[1:].split(".partial", 1)[0].rsplit(".", 1)[0] in own:  # .<output>.<hex>.partial<suffix>
+            stale.unlink(missing_ok=True)
 
 
 def _frames_memory(args: argparse.Namespace, pool: PaperPool):

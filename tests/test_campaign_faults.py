@@ -227,3 +227,36 @@ def test_stopping_workers_silences_only_the_executors_cancelled_future_error():
         assert threading.excepthook is installed  # installed once
     finally:
         threading.excepthook = previous
+
+
+_BIG_JOB_STOP = """
+import time
+from concurrent.futures import ProcessPoolExecutor
+from arm4dof.experiments.campaign.workers import stop_workers
+
+def hold(payload):
+    time.sleep(60)
+
+if __name__ == "__main__":
+    pool = ProcessPoolExecutor(1)
+    futures = [pool.submit(hold, b"x" * 8_000_000) for _ in range(3)]  # far more than a pipe holds
+    time.sleep(1.0)  # the worker holds the first job; the feeder is writing the next into the pipe
+    for f in futures:
+        f.cancel()
+    stop_workers(pool, timeout_s=1.0)
+    pool.shutdown(wait=True, cancel_futures=True)
+    print("stopped")
+"""
+
+
+def test_a_process_whose_workers_were_stopped_mid_job_transfer_exits(tmp_path):
+    """Jobs larger than a pipe (a video job's plan is 2.5 MB) leave the executor's feeder thread writing to
+    workers that are gone; after stop_workers the process still exits instead of joining that thread forever."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "stop_big.py"
+    script.write_text(_BIG_JOB_STOP)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "stopped" in done.stdout and "Traceback" not in done.stderr

@@ -190,3 +190,19 @@ def test_a_grid_too_wide_to_encode_is_refused_before_rendering(tmp_path, capsys,
     argv = ["video", "--grid", "--from", str(run_log), "--from", str(run_log), "--columns", "100", "--out", str(out)]
     assert main(argv) == 2
     assert "larger than 8192 px" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_full_disk_is_reported_naming_the_output(tmp_path):
+    """A write error that names no file (ENOSPC) comes out of AtomicOutput naming the output; nothing is left."""
+    import errno
+
+    target = tmp_path / "fig.png"
+    with pytest.raises(OSError) as info:
+        with AtomicOutput(target):
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert info.value.errno == errno.ENOSPC and info.value.filename == str(target)
+    assert str(target) in str(info.value)
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(PermissionError):  # an error that already names its file is kept as it is
+        with AtomicOutput(target):
+            raise PermissionError(errno.EACCES, "Permission denied", "/elsewhere")

@@ -101,7 +101,7 @@ def test_without_opengl_everything_but_the_video_is_written(tmp_path: Path, monk
 def test_summary_names_no_video_until_paper_mp4_is_closed(tmp_path: Path, monkeypatch) -> None:
     """A run stopped while paper.mp4 is made leaves a summary.json whose ``video`` is null: it never
     describes a video that was not written (nor an older paper.mp4 left in --out); and no temporary file of
-    an output, its own or one an earlier killed run left, stays in --out."""
+    its own outputs, made now or left by an earlier killed run, stays in --out, while another command's does."""
     import signal
 
     from arm4dof.errors import Interrupted
@@ -115,11 +115,12 @@ def test_summary_names_no_video_until_paper_mp4_is_closed(tmp_path: Path, monkey
         raise Interrupted(signal.SIGTERM)
 
     (tmp_path / ".fig6_joints.png.12345678.partial.png").write_bytes(b"")  # left by an earlier, killed run
+    (tmp_path / ".replay.mp4.abcdef12.partial.mp4").write_bytes(b"")  # another command's, still being written
     monkeypatch.setattr(paper_outputs, "write_video", stopped)
     assert main(["paper", "--out", str(tmp_path), "--horizon-s", "0.01", "--no-feedback-study"]) == 128 + signal.SIGTERM
     assert seen == [None]
     assert json.loads((tmp_path / "summary.json").read_text())["video"] is None
-    assert sorted(p.name for p in tmp_path.glob(".*partial*")) == []  # no temporary outlives the run
+    assert sorted(p.name for p in tmp_path.glob(".*partial*")) == [".replay.mp4.abcdef12.partial.mp4"]  # only others
 
 
 def test_the_study_names_its_elapsed_time_and_its_runs_summed_wall_time(out: Path) -> None:

@@ -122,7 +122,8 @@ class AtomicOutput:
     The temporary file (``tmp``, created empty now) lies in the directory of the resolved
     ``path``, so a symlinked output keeps its link and its target is replaced. As a context
     manager it yields ``tmp`` and commits when the block ends normally, discards when it
-    raises (any exception, KeyboardInterrupt included).
+    raises (any exception, KeyboardInterrupt included); an OSError that names no file (a full disk's
+    ENOSPC from a write) is raised again naming ``path``.
 
     Raises:
         OSError: If no file can be created there (naming ``what`` and ``path``).
@@ -136,13 +137,15 @@ class AtomicOutput:
             raise OSError(f"cannot write {what} {path}: {exc.strerror or exc}") from exc
 
     def commit(self) -> None:
-        """Flush the temporary file to disk and rename it onto the output (discarding it on failure)."""
+        """Flush the temporary file to disk and rename it onto the output (discarding it on failure; an
+        OSError that names no file, a full disk's, is raised again naming the output)."""
         try:
             with open(self.tmp, "rb+") as fh:
                 os.fsync(fh.fileno())
             os.replace(self.tmp, self.final)
-        except BaseException:
+        except BaseException as exc:
             self.discard()
+            _raise_naming(exc, self.path)
             raise
 
     def discard(self) -> None:
@@ -156,8 +159,15 @@ class AtomicOutput:
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             self.commit()
-        else:
-            self.discard()
+            return
+        self.discard()
+        _raise_naming(exc, self.path)
+
+
+def _raise_naming(exc: BaseException, path: Path) -> None:
+    """Raise an OSError that names no file (ENOSPC from a write, say) again, naming the output ``path``."""
+    if isinstance(exc, OSError) and exc.filename is None and exc.errno is not None:
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
 
 
 def write_atomic(path: str | Path, data: str | bytes, what: str = "file") -> None:

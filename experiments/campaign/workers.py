@@ -158,6 +158,7 @@ def stop_workers(pool: Any, timeout_s: float = 2.0, *, resend_s: float | None = 
                 proc.kill()
                 proc.join(timeout_s)
     _close_result_writer(pool)
+    _release_call_queue(pool)
 
 
 def _quiet_cancelled_futures() -> None:
@@ -166,18 +167,36 @@ def _quiet_cancelled_futures() -> None:
     Ending a pool whose workers were stopped, that thread sets ``BrokenProcessPool`` on every pending
     future, those already cancelled included, which raises ``InvalidStateError`` (CPython 3.11) and ends
     the thread with a traceback on stderr after a clean stop. This adds a ``threading.excepthook`` that
-    drops exactly that error of exactly that thread and passes everything else on (installed once)."""
+    drops exactly that error (an ``InvalidStateError`` naming a cancelled future) of exactly that thread
+    and passes everything else on. It is installed once and stays: the error comes from the executor's
+    own shutdown, after this call has returned."""
     previous = threading.excepthook
     if getattr(previous, "arm4dof_quiet_cancelled", False):
         return
 
     def hook(args: Any) -> None:
-        if isinstance(args.exc_value, InvalidStateError) and type(args.thread).__name__ == "_ExecutorManagerThread":
-            return
+        if (isinstance(args.exc_value, InvalidStateError) and type(args.thread).__name__ == "_ExecutorManagerThread"
+                and str(args.exc_value).startswith(("CANCELLED:", "CANCELLED_AND_NOTIFIED:"))):
+            return  # set_exception on a cancelled future: "<state>: <Future ...>"
         previous(args)
 
     hook.arm4dof_quiet_cancelled = True
     threading.excepthook = hook
+
+
+def _release_call_queue(pool: Any) -> None:
+    """Unblock the executor's call-queue feeder once the workers are gone, and let the process exit without it.
+
+    A job larger than the pipe (a video job's plan is about 2.5 MB) leaves the feeder thread half-way through
+    writing it to workers that no longer read, and the interpreter's exit joins that thread forever (a
+    stopped ``arm4dof paper`` that printed its message and never exited). Closing this process's read end
+    leaves the pipe without a reader, so the write fails (the executor ignores that EPIPE), and
+    ``cancel_join_thread`` drops the exit's join. The queue is the executor's private state."""
+    queue = getattr(pool, "_call_queue", None)
+    with contextlib.suppress(OSError, AttributeError):
+        queue._reader.close()
+    with contextlib.suppress(AttributeError):
+        queue.cancel_join_thread()
 
 
 def _close_result_writer(pool: Any) -> None:
