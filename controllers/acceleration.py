@@ -16,14 +16,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 from numpy.typing import ArrayLike
 
 from .base import Controller, Resolution
-from .compiled import kernels
+from .compiled import kernels, optional_rows
 from .errors import check_gain
 from .limits import ACCELERATION_LIMIT_GAIN_PER_S2
-from .motor import NO_ARRAY
 from .reference import Reference
 from .robot import Robot
 from .state import State
@@ -72,11 +70,9 @@ class AccelerationController(Controller):
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve qdd by eq 63 plus null-space damping, in one compiled pass (``controllers/_acceleration.pyx``)."""
-        c = np.ascontiguousarray
         cost = self.limit_cost(state, metric=self.weight)
         qdd, criterion, damping = _acceleration.resolve(
-            state.buffer, state.layout.offsets(state.batch_size), c(ref.x_m, dtype=np.float64),
-            c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64), self.pinv.inverse_of(self.weight),
-            self.weight, NO_ARRAY if cost is None else c(cost, dtype=np.float64), 0.5 * self.robot.model.opt.timestep,
+            state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self.pinv.inverse_of(self.weight),
+            self.weight, optional_rows(cost), 0.5 * self.robot.model.opt.timestep,
             self.kd, self.kp, self.null_damping, self.pinv.threshold, self.pinv.max_damping)
         return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion, damping=damping)

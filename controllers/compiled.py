@@ -47,6 +47,15 @@ def kernels(name: str) -> ModuleType:
     return module
 
 
+#: The array a kernel takes for an optional ``(B, n)`` argument that is absent: no rows.
+NO_ARRAY = np.empty((0, 0))
+
+
+def optional_rows(value: NDArray | None) -> NDArray[np.float64]:
+    """An optional kernel argument: ``value`` as :func:`as_c_float64` gives it, or :data:`NO_ARRAY` for None."""
+    return NO_ARRAY if value is None else as_c_float64(value)
+
+
 def as_c_float64(value: ArrayLike) -> NDArray[np.float64]:
     """``value`` as a C-ordered float64 array, what the kernels read: no copy when it is one, and a 0-d
     value stays 0-d (``np.ascontiguousarray`` makes it 1-d). Raises numpy's TypeError or ValueError for a

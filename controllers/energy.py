@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
-from .compiled import as_c_float64, kernels
+from .compiled import as_c_float64, kernels, optional_rows
 from .errors import ControllerInputError, check_gain, check_weight
 from .limits import ACCELERATION_LIMIT_GAIN_PER_S2
 from .linalg import half_quadratic, matvec
@@ -207,11 +207,9 @@ class EnergyController(Controller):
             return self.weight @ (state.mass + np.diag(self._h_damping)) + self.kappa * np.eye(self.robot.nv)
 
         limit = self.limit_cost(state, metric=metric)
-        c = np.ascontiguousarray  # free for the C-ordered float64 a reference usually is
         return (state.buffer, state.layout.offsets(state.batch_size), state.batch_size, self._h_damping,
-                c(ref.x_m, dtype=np.float64), c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64),
-                self._half_h, self.kd, self.kp, self.weight, self.w, self.kappa, self.null_damping,
-                _NO_COST if limit is None else as_c_float64(limit))
+                *ref.rows(), self._half_h, self.kd, self.kp, self.weight, self.w, self.kappa, self.null_damping,
+                optional_rows(limit))
 
     def problem(self, state: State, ref: Reference) -> EnergyProblem:
         """The QP of this step: eq 64 (with kappa's term) subject to eq 67, as :class:`EnergyProblem`, built by
@@ -258,7 +256,6 @@ class RegularisedEnergyController(EnergyController):
 
 
 #: The compiled step's barrier cost on a model without limited joints: no rows, none.
-_NO_COST = np.empty((0, 0))
 
 # Every option of EnergyController, with this name's defaults: what a campaign may sweep and record.
 RegularisedEnergyController.__init__.__signature__ = inspect.signature(EnergyController.__init__).replace(

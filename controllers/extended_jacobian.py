@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
-from .compiled import kernels
+from .compiled import NO_ARRAY, kernels, optional_rows
 from .errors import ControllerInputError, SingularJacobianError, check_finite, check_gain
 from .reference import Reference
 from .robot import Robot
@@ -47,7 +47,7 @@ from .state import State
 
 _kernel = kernels("controllers._extended_jacobian")  # controllers/_extended_jacobian.pyx, compiled at install
 _NO_DAMPING = np.zeros(0)  # lambda^2 not known: the kernel stops at a singular member
-_NONE_1D, _NONE_2D = np.zeros(0), np.zeros((0, 0))  # no offset b; no barrier cost (nor shift)
+_NONE_1D = np.zeros(0)  # no offset b
 
 __all__ = ["LinearSynergy", "default_synergy", "finger_coupling", "ExtendedJacobianController", "ON_SINGULAR"]
 
@@ -285,16 +285,13 @@ class ExtendedJacobianController(Controller):
         """Solve eq 19 for qd_r and its time derivative in one kernel call (two where J_EXT is singular
         and ``on_singular`` is ``"damp"``: the second with the singular members' lambda^2)."""
         synergy, f, offset, curvature = self._synergy(state)
-        b, l, c = state.batch_size, synergy.shape[1], np.ascontiguousarray
-        cost, shift, fresh = self.limit_cost(state), _NONE_2D, False
-        if cost is None:
-            cost = _NONE_2D
-        else:  # the barrier moves the synergy's manifold: f -> f - s, ds/dt = -y (module docstring)
-            cost, shift = c(cost, dtype=np.float64), self._shift
+        b, l = state.batch_size, synergy.shape[1]
+        cost, shift, fresh = optional_rows(self.limit_cost(state)), NO_ARRAY, False
+        if cost.shape[0]:  # the barrier moves the synergy's manifold: f -> f - s, ds/dt = -y (module docstring)
+            shift = self._shift
             if shift is None or shift.shape != (b, l):
                 shift, fresh = np.empty((b, l)), True  # s starts at f: the manifold through the start pose
-        args = (state.buffer, state.layout.offsets(b), c(ref.x_m, dtype=np.float64), c(ref.xd_m_s, dtype=np.float64),
-                c(ref.xdd_m_s2, dtype=np.float64), synergy, f, offset, curvature)
+        args = (state.buffer, state.layout.offsets(b), *ref.rows(), synergy, f, offset, curvature)
         gains = (self.robot.model.opt.timestep, self.kx, self.kf, self.det_tol)
         out = _kernel.resolve(*args, _NO_DAMPING, cost, shift, fresh, *gains)
         if out[0] is None:  # out[3:] = (near, det): nothing done yet, the shift untouched

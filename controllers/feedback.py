@@ -8,10 +8,9 @@
 
 from __future__ import annotations
 
-import numpy as np
 from numpy.typing import NDArray
 
-from .compiled import kernels
+from .compiled import as_c_float64, kernels
 from .motor import command
 from .reference import Reference
 from .robot import Robot
@@ -36,10 +35,8 @@ def task_commands(state: State, ref: Reference, timestep_s: float, *, kx: float 
     with the lagged reference velocity of :meth:`Reference.lagged_velocity`. The velocity
     criteria use (k_x, k_d = k_x, k_p = 0), the acceleration-level ones (k_d, k_p).
     """
-    c = np.ascontiguousarray  # the compiled kernel reads C-ordered float64 (a broadcast reference is copied)
-    return _feedback.task_commands(c(ref.x_m, dtype=np.float64), c(ref.xd_m_s, dtype=np.float64),
-                                   c(ref.xdd_m_s2, dtype=np.float64), c(state.tip_m, dtype=np.float64),
-                                   c(state.tip_velocity_m_s, dtype=np.float64), 0.5 * timestep_s, kx, kd, kp)
+    return _feedback.task_commands(*ref.rows(), as_c_float64(state.tip_m), as_c_float64(state.tip_velocity_m_s),
+                                   0.5 * timestep_s, kx, kd, kp)
 
 
 def inverse_dynamics(robot: Robot, state: State, qdd: NDArray) -> NDArray:

@@ -29,9 +29,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .base import Controller, Resolution
-from .compiled import kernels
+from .compiled import kernels, optional_rows
 from .errors import ControllerInputError, check_weight
-from .motor import NO_ARRAY
 from .reference import Reference
 from .robot import Robot
 from .state import State
@@ -88,10 +87,9 @@ class GeometricController(Controller):
             self._qd_prev = np.array(state.qd, dtype=np.float64)
         cost = self.limit_cost(state, scale=h, metric=self.weight)
         q_next, qd_r, qdd_r, criterion, damping = _geometric.resolve(
-            state.buffer, state.layout.offsets(state.batch_size), c(ref.x_m, dtype=np.float64),
-            c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64), self._q_now, self._q_prev,
+            state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self._q_now, self._q_prev,
             self._qd_prev, self.pinv.inverse_of(self.weight), self.weight,
-            NO_ARRAY if cost is None else c(cost, dtype=np.float64), h, self.difference == "central",
+            optional_rows(cost), h, self.difference == "central",
             self.pinv.threshold, self.pinv.max_damping)
         q_r = self._q_now
         self._q_prev, self._q_now, self._qd_prev = self._q_now, q_next, qd_r

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .compiled import kernels
+from .compiled import NO_ARRAY, kernels  # NO_ARRAY: an array a command does not use
 from .errors import ControllerInputError
 from .robot import Robot
 from .state import State
@@ -70,8 +70,6 @@ def torque_to_voltage(robot: Robot, state: State, torque_nm: NDArray) -> MotorCo
     return MotorCommand(voltage_v=cmd.voltage_v, torque_nm=cmd.torque_nm, saturated=cmd.saturated)
 
 
-#: The placeholder of an array a :func:`command` does not use (no rows).
-NO_ARRAY = np.empty((0, 0))
 
 
 class StepCommand(NamedTuple):

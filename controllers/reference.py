@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .compiled import as_c_float64
 from .errors import ControllerInputError, check_finite
 
 __all__ = ["Reference"]
@@ -45,6 +46,10 @@ class Reference:
         ``xd_ref(t)`` would leave a tracking bias of order h xdd / k.
         """
         return self.xd_m_s - 0.5 * timestep_s * self.xdd_m_s2
+
+    def rows(self) -> tuple[NDArray, NDArray, NDArray]:
+        """x, xd and xdd as the compiled kernels read them: C-ordered float64 (no copy when they are)."""
+        return as_c_float64(self.x_m), as_c_float64(self.xd_m_s), as_c_float64(self.xdd_m_s2)
 
     def broadcast(self, batch: int) -> "Reference":
         """This reference with every field broadcast to ``(batch, 3)`` (read-only views); no checks."""

@@ -20,13 +20,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 from numpy.typing import ArrayLike
 
-from .compiled import kernels
+from .compiled import kernels, optional_rows
 from .base import Controller, Resolution
 from .errors import check_gain
-from .motor import NO_ARRAY
 from .reference import Reference
 from .robot import Robot
 from .state import State
@@ -70,12 +68,10 @@ class VelocityController(Controller):
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve qd_r by eq 50 and its exact time derivative (eq 52), in one compiled pass
         (``controllers/_velocity.pyx``)."""
-        c = np.ascontiguousarray
         cost = self.limit_cost(state, metric=self.weight)
         qd_r, qdd_r, criterion, damping = _velocity.resolve(
-            state.buffer, state.layout.offsets(state.batch_size), c(ref.x_m, dtype=np.float64),
-            c(ref.xd_m_s, dtype=np.float64), c(ref.xdd_m_s2, dtype=np.float64), self.pinv.inverse_of(self.weight),
-            self.weight, NO_ARRAY if cost is None else c(cost, dtype=np.float64), 0.5 * self.robot.model.opt.timestep,
+            state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self.pinv.inverse_of(self.weight),
+            self.weight, optional_rows(cost), 0.5 * self.robot.model.opt.timestep,
             self.kx, self.pinv.threshold, self.pinv.max_damping)
         return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
                           track_joint=True)
