@@ -144,10 +144,8 @@ OWN_OUTPUTS = ("summary.json", "joints.csv", "comparison.md", "fig6_joints.png",
 def _remove_own_partials(out: Path) -> None:
     """Remove the temporaries of this command's own outputs in ``out`` (a writer stopped while it saved one,
     now or in an earlier killed run), and only those: another command writing into ``out`` keeps its own."""
-    own = {*OWN_OUTPUTS, *(f"{name}.mcap" for name in PAPER_CONTROLLERS)}
-    for stale in stale_partials(out):
-        if stale.name[1:].split(".partial", 1)[0].rsplit(".", 1)[0] in own:  # .<output>.<hex>.partial<suffix>
-            stale.unlink(missing_ok=True)
+    for stale in stale_partials(out, of=(*OWN_OUTPUTS, *(f"{name}.mcap" for name in PAPER_CONTROLLERS))):
+        stale.unlink(missing_ok=True)
 
 
 def _frames_memory(args: argparse.Namespace, pool: PaperPool):

@@ -19,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from arm4dof.errors import UsageError
@@ -97,10 +97,16 @@ def _temp_beside(final: Path) -> Path:
             continue
 
 
-def stale_partials(directory: str | Path) -> list[Path]:
-    """The temporary files of :class:`AtomicOutput` that a killed writer left in ``directory``."""
+def stale_partials(directory: str | Path, of: Iterable[str] | None = None) -> list[Path]:
+    """The temporary files of :class:`AtomicOutput` that a killed writer left in ``directory``; with ``of``,
+    only those of outputs with these file names (``.<name>.<hex>.partial<suffix>``, as :func:`_temp_beside`
+    names them)."""
     d = Path(directory)
-    return sorted(p for p in d.glob(".*.partial*") if p.is_file()) if d.is_dir() else []
+    found = sorted(p for p in d.glob(".*.partial*") if p.is_file()) if d.is_dir() else []
+    if of is None:
+        return found
+    names = set(of)
+    return [p for p in found if p.name[1:].split(".partial", 1)[0].rsplit(".", 1)[0] in names]
 
 
 def check_writable(path: str | Path, what: str = "file") -> None:
