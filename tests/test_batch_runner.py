@@ -16,7 +16,9 @@ import pytest
 from arm4dof import controllers
 from arm4dof.envs.core import BatchStepper, ReachTask, Rollout
 from arm4dof.envs.core.metrics import METRIC_KEYS
+from arm4dof.experiments.campaign import batch_runner
 from arm4dof.experiments.campaign.batch_runner import MIN_SPLIT_RUNS, make_controller, run_chunk, scaled_model
+from arm4dof.experiments.campaign.overlap import pieces
 from arm4dof.experiments.campaign.runspec import RunSpec
 from arm4dof.experiments.reach import run_reach
 
@@ -246,3 +248,39 @@ def test_singular_extended_jacobian_is_damped_in_a_batch_not_raised() -> None:
     one = ReachTask(timestep_s=model.opt.timestep, end_m=SINGULAR_END_M, duration_s=5.0)
     with pytest.raises(SingularJacobianError, match=r"det J_EXT"):
         Rollout(DataStepper(model, robot), one, controllers.make("extended_jacobian", robot)).run()
+
+
+@pytest.mark.parametrize("n, size, split", [(1, 64, False), (1, 64, True), (2, 64, True), (7, 2, False), (7, 2, True),
+                                            (512, 64, False), (512, 64, True), (100, 64, True), (3, 1, True)])
+def test_pieces_cover_the_chunk_in_order_in_batches_of_at_most_size(n: int, size: int, split: bool) -> None:
+    """Consecutive, in order, each at most ``size`` runs and within one run of the others; with ``split``
+    driven two at a time and never one batch for two runs or more (a failed batch comes back smaller)."""
+    groups = pieces(n, size, split)
+    slices = [s for group in groups for s in group]
+    assert [i for s in slices for i in range(n)[s]] == list(range(n))
+    lengths = [s.stop - s.start for s in slices]
+    assert max(lengths) <= max(size, 1) and max(lengths) - min(lengths) <= 1
+    assert all(len(g) == (2 if split and n >= 2 else 1) for g in groups[:-1])
+    if split and n >= 2:
+        assert len(slices) >= 2
+
+
+def test_a_chunk_in_small_batches_gives_the_rows_of_one_batch(monkeypatch) -> None:
+    """Stepping a chunk as consecutive batches (alone or two at a time) changes no run's numbers."""
+    runs = [spec("energy", i, duration_s=0.04 + 0.01 * (i % 3), noise_rad=0.01, seed=i) for i in range(7)]
+    whole = run_chunk(runs, nthread=1, split=False)
+    monkeypatch.setattr(batch_runner, "BATCH_RUNS", 2)
+    sizes: list[int] = []
+
+    def stepper(model, batch_size, **kw):
+        sizes.append(batch_size)
+        return BatchStepper(model, batch_size, **kw)
+
+    monkeypatch.setattr(batch_runner, "BatchStepper", stepper)
+    for split in (False, True):
+        sizes.clear()
+        rows = run_chunk(runs, nthread=2, split=split)
+        assert sum(sizes) == len(runs) and max(sizes) == 2, sizes
+        assert [r["run_id"] for r in rows] == [r.run_id for r in runs]
+        for got, want in zip(rows, whole):
+            assert {k: got[k] for k in METRIC_KEYS} == {k: want[k] for k in METRIC_KEYS}

@@ -1,15 +1,18 @@
-"""Run a chunk of campaign runs as one rollout on ``mujoco.batch.Batch`` with one vectorised controller.
+"""Run a chunk of campaign runs as rollouts on ``mujoco.batch.Batch`` with one vectorised controller.
 
 All runs of a chunk share :attr:`RunSpec.group`, so they share the model, the
-controller options and therefore one controller object per batch. The chunk is a
+controller options and therefore one controller object per batch. A batch is a
 :class:`~arm4dof.envs.core.rollout.Rollout` of a :class:`~arm4dof.envs.core.stepper.BatchStepper`
 with the metrics sink and, for the runs the spec marks, the MCAP recorder as sinks on the
-same batch: a logged run is never simulated twice. Each run lasts its own T; the chunk
-runs to the longest, and each run's metrics and log cover its own [0, T].
+same batch: a logged run is never simulated twice. Each run lasts its own T; a batch
+runs to its longest, and each run's metrics and log cover its own [0, T].
 
-A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, runs as two halves
-on two batches driven from two Python threads (:func:`run_chunk`), so that one half's
-numpy work overlaps the other half's stepping (``Batch.step`` releases the GIL).
+A chunk steps its runs in consecutive batches of at most :data:`BATCH_RUNS` (sizes within one
+run of each other), so that a batch's ``MjData`` stay in a core's cache from one step to the
+next. A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, drives its
+batches two at a time from two Python threads (:func:`run_chunk`), so that one batch's
+control step overlaps the other's stepping (``Batch.step`` releases the GIL). A run's numbers
+do not depend on the batches it was stepped in.
 
 **Failures stay in their run.** Every row has a ``status``, ``"ok"``, ``"diverged"`` or
 ``"failed"``, and an ``error`` text (empty when ok). A chunk whose controller cannot be built
@@ -44,11 +47,11 @@ from arm4dof.envs.logs.provenance import jsonable
 from arm4dof.interrupts import reraise_interrupt
 
 from .outcome import failed_row, finished_row
-from .overlap import SWITCH_INTERVAL_S, drive, halves as _halves
+from .overlap import SWITCH_INTERVAL_S, drive, pieces as _pieces
 from .runspec import RunSpec
 
-__all__ = ["run_chunk", "scaled_model", "make_controller", "batch_options", "MIN_SPLIT_RUNS",
-           "SWITCH_INTERVAL_S"]
+__all__ = ["run_chunk", "scaled_model", "make_controller", "batch_options", "warm_up", "MIN_SPLIT_RUNS",
+           "BATCH_RUNS", "SWITCH_INTERVAL_S"]
 
 
 def scaled_model(motor_scale: float, source: ModelSource | None = None) -> mujoco.MjModel:
@@ -99,19 +102,43 @@ def batch_options(controller: str) -> dict[str, str]:
     return {"on_singular": "damp"} if "on_singular" in params else {}
 
 
+def warm_up(runs: list[RunSpec]) -> None:
+    """Do once, in the process that forks the workers, what each would otherwise do first: per group of
+    ``runs`` its robot's reach range (:attr:`~arm4dof.controllers.robot.Robot.reach_range_m`, a search kept
+    per model in the process) and, when a run logs, the MCAP modules' import. A group that cannot be built
+    is left to its chunk, which fails its runs with the reason."""
+    for run in {r.group: r for r in runs}.values():
+        try:
+            source = run.model_source()
+            model = scaled_model(run.motor_scale, source)
+            controllers.Robot(model, site=task_site(model, source.site)).reach_range_m
+        except Exception as exc:  # noqa: BLE001 - reported by the chunk itself
+            reraise_interrupt(exc)
+    if any(r.mcap for r in runs):
+        import arm4dof.envs.logs.sink  # noqa: F401, PLC0415 - imported once before the fork
+
+
 #: Smallest chunk that :func:`run_chunk` splits into two overlapped halves by default.
 MIN_SPLIT_RUNS = 64
+
+#: Most runs in one ``Batch``: a bigger chunk steps its runs as consecutive batches of at most this many
+#: (:func:`~.overlap.pieces`), so that a batch's ``MjData`` stay in a core's cache from one step to the next
+#: (``benchmarks/bench_campaign.py`` prints the stepping rate per batch size; ``docs/performance.md``).
+BATCH_RUNS = 64
 
 def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], nthread: int,
              recorders: dict[str, Any]) -> tuple[Rollout, MetricsSink]:
     """The rollout of one batch of runs, with the metrics sink and the recorders of its logged runs."""
-    from arm4dof.envs.logs.sink import McapSink
-
     h = model.opt.timestep
     task = ReachTask(timestep_s=h, batch_size=len(runs), **_reaches(robot, runs))
     metrics = MetricsSink.for_task(task, robot)  # applied currents, the unreachable flags
-    logs = [McapSink(recorders[r.run_id], member=i, n_steps=int(task.n_steps[i]))
-            for i, r in enumerate(runs) if r.run_id in recorders]
+    logged = [(i, recorders[r.run_id]) for i, r in enumerate(runs) if r.run_id in recorders]
+    if logged:
+        from arm4dof.envs.logs.sink import McapSink  # the MCAP modules: only for a batch that logs
+
+        logs = [McapSink(recorder, member=i, n_steps=int(task.n_steps[i])) for i, recorder in logged]
+    else:
+        logs = []
     rollout = Rollout(BatchStepper(model, len(runs), nthread=nthread, robot=robot), task,
                       make_controller(runs[0], robot), sinks=[metrics, *logs],
                       noise=StartNoise(q_rad=[r.noise_rad for r in runs]), seeds=[r.seed for r in runs])
@@ -148,24 +175,27 @@ def _recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: contro
 
 def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = None,
               mcap_dir: str | None = None) -> list[dict[str, Any]]:
-    """Simulate every run of a chunk in a batch and return one row per run.
+    """Simulate every run of a chunk in batches and return one row per run.
+
+    **Batches.** The runs are stepped in consecutive batches of at most :data:`BATCH_RUNS`
+    (:func:`~.overlap.pieces`), one after another.
 
     **Overlap.** A control step is numpy work that holds the GIL; ``Batch.step`` is C work
-    that releases it. With ``split`` the chunk runs as two halves, each on its own batch of
-    ``max(1, nthread - 1)`` C threads and with its own controller, each driven by its own
-    Python thread; a lock admits one half at a time to its numpy phase, so that one half's
-    numpy runs while the other half steps. For the duration of the overlap the interpreter's
-    switch interval is lowered to :data:`SWITCH_INTERVAL_S` (a thread whose step returns gets
-    the GIL back sooner) and restored afterwards. Every half runs the same loop on its own
-    runs, so the numbers do not depend on the split (``docs/performance.md`` has the figures).
+    that releases it. With ``split`` the batches run two at a time, each on ``max(1, nthread - 1)``
+    C threads and with its own controller, each driven by its own Python thread; a lock admits
+    one at a time to its numpy phase, so that one batch's numpy runs while the other steps. For
+    the duration of the overlap the interpreter's switch interval is lowered to
+    :data:`SWITCH_INTERVAL_S` (a thread whose step returns gets the GIL back sooner) and restored
+    afterwards. Every batch runs the same loop on its own runs, so the numbers depend neither on
+    the batches nor on the split (``docs/performance.md`` has the figures).
 
     **Failures** (an ``Exception``; an interrupt propagates) become ``"failed"`` rows as the
-    module docstring says; a half that fails does not stop the other.
+    module docstring says; a batch that fails does not stop the others.
 
     Args:
         runs: Runs that all share one :attr:`RunSpec.group`.
         nthread: C threads in all; 0 uses every CPU.
-        split: Overlap two halves as above; by default when the chunk has at least
+        split: Overlap two batches at a time as above; by default when the chunk has at least
             :data:`MIN_SPLIT_RUNS` runs and ``nthread`` allows two threads.
         mcap_dir: Directory of the MCAP logs of the runs marked ``mcap`` (``<run_id>.mcap``).
 
@@ -206,31 +236,39 @@ class _Budget:
 
 def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], budget: _Budget,
               split: bool) -> list[dict[str, Any]]:
-    """The rows of ``runs``; a half that raises is simulated again in halves, a run that raises alone fails."""
-    halves = _halves(len(runs), split)
-    per_batch = budget.nthread if len(halves) == 1 else max(1, budget.threads - 1)
+    """The rows of ``runs``, stepped in the batches of :func:`~.overlap.pieces`; a batch that raises is
+    simulated again in smaller ones, a run that raises alone fails."""
     with contextlib.ExitStack() as stack:
         recorders = _recorders(stack, model, robot, runs, budget.mcap_dir)
-        parts, failures = [], []
-        for s in halves:  # each half on its own: a run's task or start that fails fails its half only
-            try:
-                parts.append(_rollout(model, robot, runs[s], per_batch, recorders))
-                failures.append(None)
-            except Exception as exc:  # noqa: BLE001 - a run's task or start the batch could not take
-                reraise_interrupt(exc)
-                parts.append((None, None))
-                failures.append(exc)
-        built = [i for i, f in enumerate(failures) if f is None]
-        for i, failure in zip(built, drive([parts[i][0] for i in built]) if built else []):
-            failures[i] = failure
+        outcomes = [outcome for group in _pieces(len(runs), BATCH_RUNS, split)
+                    for outcome in _run_group(model, robot, runs, group, budget, recorders)]
     logs = {run_id: str(rec.path) for run_id, rec in recorders.items()}
     rows: list[dict[str, Any]] = []
-    for s, (_, sink), failure in zip(halves, parts, failures):
+    for s, metrics, failure in outcomes:
         part = runs[s]
         if failure is None:
-            rows += [finished_row(run, m, logs.get(run.run_id)) for run, m in zip(part, sink.metrics())]
+            rows += [finished_row(run, m, logs.get(run.run_id)) for run, m in zip(part, metrics)]
         elif len(part) == 1:
             rows.append(failed_row(part[0], failure, logs.get(part[0].run_id)))
         else:
             rows += _simulate(model, robot, part, budget, split=True)
     return rows
+
+
+def _run_group(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], group: list[slice],
+               budget: _Budget, recorders: dict[str, Any]) -> list[tuple[slice, list | None, Exception | None]]:
+    """Build and drive the batches of ``group`` (one, or two overlapped): per batch, its slice, its runs'
+    metrics and what it raised (a run's task or start that the batch could not take fails that batch only)."""
+    per_batch = budget.nthread if len(group) == 1 else max(1, budget.threads - 1)
+    built: list[tuple[slice, Rollout, MetricsSink]] = []
+    outcomes: list[tuple[slice, list | None, Exception | None]] = []
+    for s in group:
+        try:
+            built.append((s, *_rollout(model, robot, runs[s], per_batch, recorders)))
+        except Exception as exc:  # noqa: BLE001 - that batch fails, and is run again in smaller ones
+            reraise_interrupt(exc)
+            outcomes.append((s, None, exc))
+    failures = drive([rollout for _, rollout, _ in built]) if built else []
+    outcomes += [(s, sink.metrics() if failure is None else None, failure)
+                 for (s, _, sink), failure in zip(built, failures)]
+    return sorted(outcomes, key=lambda o: o[0].start)

@@ -15,17 +15,26 @@ import threading
 from arm4dof.envs.core import Rollout
 from arm4dof.interrupts import interrupt_cause, reraise_interrupt
 
-__all__ = ["SWITCH_INTERVAL_S", "halves", "drive"]
+__all__ = ["SWITCH_INTERVAL_S", "pieces", "drive"]
 
 #: ``sys.setswitchinterval`` while two halves overlap.
 SWITCH_INTERVAL_S = 2e-4
 
 
-def halves(n: int, split: bool) -> list[slice]:
-    """One slice of n runs, or with ``split`` (and n >= 2) two halves."""
-    if not split or n < 2:
-        return [slice(0, n)]
-    return [slice(0, n // 2), slice(n // 2, n)]
+def pieces(n: int, size: int, split: bool) -> list[list[slice]]:
+    """The batches of a chunk of n runs, in the order they run: consecutive slices of at most ``size``
+    runs (sizes within one of each other), each alone, or with ``split`` (and n >= 2) at least two,
+    an even number, driven two at a time.
+
+    A failed batch of m >= 2 runs is run again with ``split``, so it always comes back in smaller ones.
+    """
+    count = max(1, -(-n // max(1, size)))
+    if split and n >= 2:
+        count = min(n, max(2, count + count % 2))
+    bounds = [k * n // count for k in range(count + 1)]
+    slices = [slice(a, b) for a, b in zip(bounds, bounds[1:])]
+    step = 2 if split and n >= 2 else 1
+    return [slices[k:k + step] for k in range(0, len(slices), step)]
 
 
 def drive(rollouts: list[Rollout]) -> list[Exception | None]:
