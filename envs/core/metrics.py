@@ -163,20 +163,15 @@ class MetricsSink:
                   "peak_current_a": self.peak_i, "electrical_energy_j": self.power_sum * self.timestep_s}
         balances = None if self.energy is None else self.energy.balances(values["electrical_energy_j"],
                                                                          self.q_final, bad)
-        out = []
-        for i in range(self.n_steps.size):
-            row: dict[str, Any] = {}
-            for key, v in values.items():
-                x = np.full_like(v[i], np.nan) if bad[i] else v[i]
-                row[key] = x.tolist() if np.ndim(x) else float(x)
-            row["saturated_steps"], row["diverged"] = int(self.saturated[i]), bool(bad[i])
-            if self.unreachable is not None:
-                row["unreachable"] = bool(self.unreachable[i])
-            if balances is not None:
-                row["energy_balance"] = balances[i]
-            if self.limits is not None:
-                row["limit_clamped_steps"] = int(self.clamped_steps[i])
-                row["min_limit_margin_rad"] = float("nan") if bad[i] else float(self.min_margin[i])
-                row["limit_violated_steps"] = int(self.violated_steps[i])
-            out.append(row)
-        return out
+        columns = {key: np.where(bad.reshape((-1,) + (1,) * (np.ndim(v) - 1)), np.nan, v).tolist()
+                   for key, v in values.items()}  # Python floats, NaN where the run diverged
+        columns["saturated_steps"], columns["diverged"] = self.saturated.tolist(), bad.tolist()
+        if self.unreachable is not None:
+            columns["unreachable"] = self.unreachable.tolist()
+        if balances is not None:
+            columns["energy_balance"] = balances
+        if self.limits is not None:
+            columns["limit_clamped_steps"] = self.clamped_steps.tolist()
+            columns["min_limit_margin_rad"] = np.where(bad, np.nan, self.min_margin).tolist()
+            columns["limit_violated_steps"] = self.violated_steps.tolist()
+        return [dict(zip(columns, row)) for row in zip(*columns.values())]

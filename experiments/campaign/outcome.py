@@ -15,10 +15,9 @@ The batch runner (:mod:`.batch_runner`) builds every row with :func:`finished_ro
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
-
-import numpy as np
 
 from .runspec import METRIC_KEYS, RunSpec
 
@@ -40,12 +39,21 @@ def finished_row(run: RunSpec, metrics: Mapping[str, Any], mcap_file: str | None
     if bool(metrics["diverged"]):
         row.update(status="diverged", error=DIVERGED_ERROR)
     else:
-        bad = [key for key, value in metrics.items() if not np.all(np.isfinite(np.asarray(
-            list(value.values()) if isinstance(value, Mapping) else value, dtype=float)))]
+        bad = [key for key, value in metrics.items() if not _finite(value)]
         if bad:
             row.update(status="failed", error=f"the run's state stayed finite but {', '.join(bad)} did not "
                                               "(a command that overflowed?)")
     return row
+
+
+def _finite(value: Any) -> bool:
+    """Whether every number of a metric (a number, a list of numbers, or a mapping of term to number) is
+    finite; None is not."""
+    if isinstance(value, Mapping):
+        value = list(value.values())
+    if isinstance(value, (list, tuple)):
+        return all(_finite(v) for v in value)
+    return value is not None and math.isfinite(value)
 
 
 def failed_row(run: RunSpec, exc: BaseException, mcap_file: str | None = None) -> dict[str, Any]:
