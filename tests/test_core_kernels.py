@@ -60,3 +60,32 @@ def test_a_kernel_names_the_argument_of_the_wrong_kind() -> None:
         _rollout.tick(np.zeros(2, dtype=np.int64), clock, 1e-3, np.ones(2, dtype=bool))
     with pytest.raises(TypeError, match="buffer"):
         _metrics.add_energy(np.zeros(1), 1e-3, np.zeros((1, 2)), np.zeros((3, 2)), 0, np.ones(2))
+
+
+def test_the_sink_reads_a_record_from_the_state_buffer_as_add_reads_arrays() -> None:
+    """A rollout's record (fields read from the state's buffer by the kernels) and the same samples handed to
+    ``add`` and the energy terms as arrays leave every accumulator with the same bits."""
+    from arm4dof import controllers
+    from arm4dof.assets import load_model
+    from arm4dof.envs.core import BatchStepper, ReachTask, Rollout
+
+    robot = controllers.Robot(load_model())
+    task = ReachTask(timestep_s=robot.model.opt.timestep, batch_size=3, duration_s=[0.01, 0.02, 0.015])
+    sink = MetricsSink.for_task(task, robot)
+    twin = MetricsSink.for_task(task, robot)
+
+    def by_arrays(record) -> None:
+        s, r = record.state, record.result
+        twin.add(record.step, record.ref.x_m, s.tip_m, s.current_a, s.q, r.torque_nm, r.voltage_v, r.saturated,
+                 record.diverged)
+        twin.energy.add(record.step, twin.diverged, s.current_a, s.q, s.qd, s.mass)
+
+    rollout = Rollout(BatchStepper(robot.model, 3, nthread=1, robot=robot), task,
+                      controllers.make("energy", robot), sinks=[sink, by_arrays])
+    rollout.run()
+    assert sink.peak_tau.any() and np.isfinite(sink.energy.ke_end).all()
+    for name in ("max_sq", "sum_sq", "power_sum", "peak_tau", "peak_u", "peak_i", "saturated", "q_final"):
+        np.testing.assert_array_equal(getattr(sink, name), getattr(twin, name), err_msg=name)
+    for name in ("copper", "friction", "ke_start", "ke_end", "ind_start", "ind_end", "q_start"):
+        np.testing.assert_array_equal(getattr(sink.energy, name), getattr(twin.energy, name), err_msg=name)
+    assert sink.metrics() == twin.metrics()

@@ -8,7 +8,7 @@ do not depend on the size of its batch.
 cimport numpy as cnp
 from libc.math cimport fabs
 
-from _arrays cimport dim, f64, f64_out, flags, flags_out, i64, i64_out
+from _arrays cimport dim, expect, f64, f64_out, flags, flags_out, i64, i64_out, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256, py_max, py_min
 
 cnp.import_array()
@@ -55,25 +55,61 @@ cdef inline bint _step_commands(const double* torque, const double* voltage, con
     return any_saturated
 
 
-def accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, saturated, u_prev, diverged, max_sq,
-               sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run, flagged_prev,
-               double past_limit):
-    """Add sample k of each simulation still inside its run (in place; see :mod:`arm4dof.envs.core.metrics`).
+cdef struct Samples:
+    # one sample of every simulation: row s of each field at ``field + s * field_step``
+    const double* x_ref
+    const double* tip
+    const double* current
+    const double* q
+    const double* torque
+    const double* voltage
+    const cnp.npy_bool* saturated
+    Py_ssize_t x_step, tip_step, current_step, q_step, torque_step, voltage_step, saturated_step
+    Py_ssize_t n_current, n_torque, n_q
 
-    ``k``, ``n_steps`` and ``saturated_steps`` ``(B,)`` int64; ``diverged``, ``diverged_in_run`` and
-    ``flagged_prev`` ``(B,)`` bool; ``saturated`` ``(B, n)`` bool; the rest float64, ``(B, 3)`` positions,
-    ``(B, n)`` per motor or joint, ``(n,)`` ``i_max`` and ``(B,)`` sums.
-    """
+
+cdef void _accumulate(Samples* x, Py_ssize_t b, const cnp.int64_t* kp, const cnp.int64_t* kkp, const double* ip,
+                      const double* upp, Py_ssize_t u_step, const cnp.npy_bool* divp, double* maxp, double* sump,
+                      double* powp, double* ptp, double* pup, double* pip, Py_ssize_t peak_step, cnp.int64_t* ssp,
+                      double* qfp, Py_ssize_t qf_step, cnp.npy_bool* dirp, cnp.npy_bool* fpp,
+                      double past_limit) noexcept nogil:
+    """Sample k of each simulation still inside its run (see :func:`accumulate`)."""
+    cdef Py_ssize_t s, d
+    cdef double sq, power
+    cdef bint beyond, any_saturated
+    cdef cnp.int64_t ks, kk
+    for s in range(b):
+        ks, kk = kp[s], kkp[s]
+        if ks > kk or dirp[s]:
+            continue
+        if divp[s]:
+            dirp[s] = True
+            continue
+        sq = _tip_error_sq(x.x_ref + s * x.x_step, x.tip + s * x.tip_step)
+        maxp[s] = py_max(maxp[s], sq)
+        sump[s] += sq
+        power = _sample_currents(x.current + s * x.current_step, ip, upp + s * u_step, pip + s * peak_step,
+                                 x.n_current, past_limit, &beyond)
+        if ks >= 1:  # step k-1 ended here: its energy, and its saturation unless the policy's flag counted it
+            powp[s] += power
+            ssp[s] += beyond and not fpp[s]
+        if ks < kk:
+            any_saturated = _step_commands(x.torque + s * x.torque_step, x.voltage + s * x.voltage_step,
+                                           x.saturated + s * x.saturated_step, ptp + s * peak_step,
+                                           pup + s * peak_step, x.n_torque)
+            ssp[s] += any_saturated
+            fpp[s] = any_saturated
+        else:
+            for d in range(x.n_q):
+                qfp[s * qf_step + d] = x.q[s * x.q_step + d]
+
+
+cdef _add(Samples* x, k, n_steps, i_max, u_prev, diverged, max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i,
+          saturated_steps, q_final, diverged_in_run, flagged_prev, double past_limit):
+    """Check the sink's own arrays and run :func:`_accumulate` on ``x``."""
     cdef const cnp.int64_t* kp = i64(k, 1, "k")
     cdef const cnp.int64_t* kkp = i64(n_steps, 1, "n_steps")
-    cdef const double* xp = f64(x_ref, 2, "x_ref")
-    cdef const double* tp = f64(tip, 2, "tip")
-    cdef const double* cp = f64(current, 2, "current")
     cdef const double* ip = f64(i_max, 1, "i_max")
-    cdef const double* qp = f64(q, 2, "q")
-    cdef const double* taup = f64(torque, 2, "torque")
-    cdef const double* up = f64(voltage, 2, "voltage")
-    cdef const cnp.npy_bool* satp = flags(saturated, 2, "saturated")
     cdef const double* upp = f64(u_prev, 2, "u_prev")
     cdef const cnp.npy_bool* divp = flags(diverged, 1, "diverged")
     cdef double* maxp = f64_out(max_sq, 1, "max_sq")
@@ -86,33 +122,54 @@ def accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, satur
     cdef double* qfp = f64_out(q_final, 2, "q_final")
     cdef cnp.npy_bool* dirp = flags_out(diverged_in_run, 1, "diverged_in_run")
     cdef cnp.npy_bool* fpp = flags_out(flagged_prev, 1, "flagged_prev")
-    cdef Py_ssize_t b = dim(n_steps, 0), nc = dim(current, 1), nt = dim(torque, 1), nq = dim(q, 1), s, d
-    cdef double sq, power
-    cdef bint beyond, any_saturated
-    cdef cnp.int64_t ks, kk
-    for s in range(b):
-        ks, kk = kp[s], kkp[s]
-        if ks > kk or dirp[s]:
-            continue
-        if divp[s]:
-            dirp[s] = True
-            continue
-        sq = _tip_error_sq(xp + s * dim(x_ref, 1), tp + s * dim(tip, 1))
-        maxp[s] = py_max(maxp[s], sq)
-        sump[s] += sq
-        power = _sample_currents(cp + s * nc, ip, upp + s * dim(u_prev, 1), pip + s * dim(peak_i, 1), nc,
-                                 past_limit, &beyond)
-        if ks >= 1:  # step k-1 ended here: its energy, and its saturation unless the policy's flag counted it
-            powp[s] += power
-            ssp[s] += beyond and not fpp[s]
-        if ks < kk:
-            any_saturated = _step_commands(taup + s * nt, up + s * dim(voltage, 1), satp + s * dim(saturated, 1),
-                                           ptp + s * dim(peak_tau, 1), pup + s * dim(peak_u, 1), nt)
-            ssp[s] += any_saturated
-            fpp[s] = any_saturated
-        else:
-            for d in range(nq):
-                qfp[s * dim(q_final, 1) + d] = qp[s * nq + d]
+    _accumulate(x, dim(n_steps, 0), kp, kkp, ip, upp, dim(u_prev, 1), divp, maxp, sump, powp, ptp, pup, pip,
+                dim(peak_tau, 1), ssp, qfp, dim(q_final, 1), dirp, fpp, past_limit)
+
+
+def accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, saturated, u_prev, diverged, max_sq,
+               sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run, flagged_prev,
+               double past_limit):
+    """Add sample k of each simulation still inside its run (in place; see :mod:`arm4dof.envs.core.metrics`).
+
+    ``k``, ``n_steps`` and ``saturated_steps`` ``(B,)`` int64; ``diverged``, ``diverged_in_run`` and
+    ``flagged_prev`` ``(B,)`` bool; ``saturated`` ``(B, n)`` bool; the rest float64, ``(B, 3)`` positions,
+    ``(B, n)`` per motor or joint, ``(n,)`` ``i_max`` and ``(B,)`` sums.
+    """
+    cdef Samples x
+    x.x_ref, x.x_step = f64(x_ref, 2, "x_ref"), dim(x_ref, 1)
+    x.tip, x.tip_step = f64(tip, 2, "tip"), dim(tip, 1)
+    x.current, x.current_step, x.n_current = f64(current, 2, "current"), dim(current, 1), dim(current, 1)
+    x.q, x.q_step, x.n_q = f64(q, 2, "q"), dim(q, 1), dim(q, 1)
+    _commands(&x, torque, voltage, saturated)
+    _add(&x, k, n_steps, i_max, u_prev, diverged, max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i,
+         saturated_steps, q_final, diverged_in_run, flagged_prev, past_limit)
+
+
+def accumulate_state(k, n_steps, x_ref, buffer, at, torque, voltage, saturated, i_max, u_prev, diverged, max_sq,
+                     sum_sq, power_sum, peak_tau, peak_u, peak_i, saturated_steps, q_final, diverged_in_run,
+                     flagged_prev, double past_limit):
+    """:func:`accumulate` with the tip, the winding currents and q read from a state buffer (fields at the
+    ``Offsets`` ``at``, controllers/layout.py) instead of arrays of their own."""
+    cdef Py_ssize_t b = dim(n_steps, 0), n = dim(q_final, 1)
+    cdef const double* bp = state_buffer(buffer, at, b, n)
+    cdef Py_ssize_t n_act = (at.mass - at.current_a) // max(b, 1)
+    cdef Samples x
+    x.x_ref, x.x_step = f64(x_ref, 2, "x_ref"), dim(x_ref, 1)
+    expect(x_ref, 0, b, "x_ref")
+    x.tip, x.tip_step = bp + <Py_ssize_t> at.tip_m, 3
+    x.current, x.current_step, x.n_current = bp + <Py_ssize_t> at.current_a, n_act, n_act
+    x.q, x.q_step, x.n_q = bp + <Py_ssize_t> at.q, n, n
+    _commands(&x, torque, voltage, saturated)
+    _add(&x, k, n_steps, i_max, u_prev, diverged, max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i,
+         saturated_steps, q_final, diverged_in_run, flagged_prev, past_limit)
+
+
+cdef int _commands(Samples* x, torque, voltage, saturated) except -1:
+    """The command fields of ``x``: the torque, the voltages and the saturation flags of one step."""
+    x.torque, x.torque_step, x.n_torque = f64(torque, 2, "torque"), dim(torque, 1), dim(torque, 1)
+    x.voltage, x.voltage_step = f64(voltage, 2, "voltage"), dim(voltage, 1)
+    x.saturated, x.saturated_step = flags(saturated, 2, "saturated"), dim(saturated, 1)
+    return 0
 
 
 def add_energy(energy, double h, voltage, buffer, cnp.int64_t current_at, i_max):

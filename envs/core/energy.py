@@ -95,6 +95,13 @@ class EnergyTerms:
                            r.inductance_h, r.viscous_damping, self.copper, self.friction, self.ke_start, self.ke_end,
                            self.ind_start, self.ind_end, self.q_start)
 
+    def add_state(self, k: NDArray, diverged: NDArray, buffer: NDArray, at) -> None:
+        """:meth:`add` with the currents, q, qd and M read from a state's buffer at the ``Offsets`` ``at``."""
+        r = self.robot
+        _energy.accumulate_state(k, self.n_steps, diverged, buffer, at, r.current_limit_a, r.resistance_ohm,
+                                 r.inductance_h, r.viscous_damping, self.copper, self.friction, self.ke_start,
+                                 self.ke_end, self.ind_start, self.ind_end, self.q_start)
+
     def balances(self, electrical_j: NDArray, q_final: NDArray, bad: NDArray) -> list[dict[str, Any]]:
         """One ``{term: J}`` dict of :data:`ENERGY_TERMS` per simulation; NaN where ``bad``."""
         h, model = self.timestep_s, self.robot.model

@@ -50,7 +50,7 @@ from arm4dof.controllers.limits import limit_margin_rad
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 
-from arm4dof.controllers.compiled import kernels
+from arm4dof.controllers.compiled import as_c_float64, kernels
 from .energy import EnergyTerms
 
 _metrics = kernels("envs.core._metrics")  # envs/core/_metrics.pyx, compiled at install
@@ -136,12 +136,20 @@ class MetricsSink:
         self._u_prev = voltage
 
     def __call__(self, record) -> None:
-        """Add a :class:`~.rollout.StepRecord`."""
+        """Add a :class:`~.rollout.StepRecord`: :meth:`add`'s sums, with the state's fields read from its
+        buffer by the kernels."""
         s, r = record.state, record.result
-        self.add(record.step, record.ref.x_m, s.tip_m, s.current_a, s.q, r.torque_nm, r.voltage_v, r.saturated,
-                 record.diverged)
+        at = s.layout.offsets(s.batch_size)
+        voltage = as_c_float64(r.voltage_v)
+        _metrics.accumulate_state(record.step, self.n_steps, as_c_float64(record.ref.x_m), s.buffer, at,
+                                  as_c_float64(r.torque_nm), voltage, np.ascontiguousarray(r.saturated, dtype=bool),
+                                  self.current_limit_a,
+                                  self._u_prev, record.diverged, self.max_sq, self.sum_sq, self.power_sum,
+                                  self.peak_tau, self.peak_u, self.peak_i, self.saturated, self.q_final,
+                                  self.diverged, self._flagged_prev, _PAST_LIMIT)
+        self._u_prev = voltage
         if self.energy is not None:
-            self.energy.add(record.step, self.diverged, s.current_a, s.q, s.qd, s.mass)
+            self.energy.add_state(record.step, self.diverged, s.buffer, at)
         if self.limits is not None:
             self._add_limits(record.step, s.q, r.limit_clamped)
 

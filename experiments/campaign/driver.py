@@ -26,7 +26,7 @@ from .backends import DEFAULT_RUNNER, RAY_TIMEOUT_S, Chunk, execute, usable_cpus
 from .dataset import RunDataset, campaign_provenance
 from .outdir import OutputLock, remove_stale_logs
 from .progress import Progress
-from .report import write_report
+from .report import load_plotting, write_report
 from .runspec import RunSpec
 from .spec import CampaignSpec
 
@@ -173,9 +173,10 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         record = campaign_provenance(spec.name, spec_text, model)
         _same_model(data, record, out)
         progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
-        chunks = execute(make_chunks(pending, spec.chunk_runs, workers=workers), backend=backend, workers=workers,
-                         nthread=nthread, runner=runner, mcap_dir=str(out / "mcap"), ray_address=ray_address,
-                         ray_timeout_s=ray_timeout_s)
+        todo = make_chunks(pending, spec.chunk_runs, workers=workers)
+        chunks = execute(todo, backend=backend, workers=workers, nthread=nthread, runner=runner,
+                         mcap_dir=str(out / "mcap"), ray_address=ray_address, ray_timeout_s=ray_timeout_s)
+        left, plotting = len(todo), None
         try:
             with contextlib.closing(chunks):  # stops the workers here, not whenever the generator is collected
                 for (chunk_id, runs), rows in chunks:
@@ -183,6 +184,9 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                         row["chunk_id"] = chunk_id
                     data.write_chunk(chunk_id, rows, provenance=record)
                     progress.advance(len(runs))
+                    left -= 1
+                    if plotting is None and backend == "local" and 0 < left < workers:  # a worker is idle
+                        plotting = load_plotting()
         finally:
             progress.close(str(out))
         ran = time.perf_counter()

@@ -15,6 +15,7 @@ Runs whose ``status`` is ``"failed"`` are counted per series and listed, each wi
 
 from __future__ import annotations
 
+import threading
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ from arm4dof.experiments.palette import colour
 from .outcome import status_of
 from .spec_values import CONTROLLER_NAMES
 
-__all__ = ["write_report", "swept_parameters"]
+__all__ = ["write_report", "load_plotting", "swept_parameters"]
 
 _SCALARS = ("duration_s", "motor_scale", "noise_rad")
 _VECTORS = ("w", "start_m", "end_m")
@@ -78,9 +79,15 @@ def _series_label(row: dict[str, Any], by_weights: bool) -> str:
     return f"{row['controller']} ({row['weights']})" if by_weights and row["weights"] else row["controller"]
 
 
-def _vector(row: dict[str, Any], name: str) -> tuple[float, ...] | None:
-    """A vector from its columns ``name_1 .. name_n``; ``None`` when they are all null."""
-    n = sum(1 for key in row if key.startswith(f"{name}_") and key.removeprefix(f"{name}_").isdigit()) or VECTORS[name]
+def _width(row: dict[str, Any], name: str) -> int:
+    """How many columns ``name_1 .. name_n`` the rows have (those of ``row``; else the schema's width)."""
+    return sum(1 for key in row if key.startswith(f"{name}_") and key.removeprefix(f"{name}_").isdigit()) or VECTORS[name]
+
+
+def _vector(row: dict[str, Any], name: str, width: int | None = None) -> tuple[float, ...] | None:
+    """A vector from its columns ``name_1 .. name_n`` (n = ``width``, by default counted in the row);
+    ``None`` when they are all null."""
+    n = _width(row, name) if width is None else width
     values = tuple(row.get(f"{name}_{i}") for i in range(1, n + 1))
     return None if all(v is None for v in values) else values
 
@@ -99,11 +106,12 @@ def _swept_gains(row: dict[str, Any], swept: dict[str, int]) -> str:
 def swept_parameters(rows: list[dict[str, Any]]) -> dict[str, int]:
     """Parameters with more than one value across the rows -> number of values (gains as ``ctrl.k``)."""
     values: dict[str, set] = defaultdict(set)
+    widths = {key: _width(rows[0], key) for key in _VECTORS} if rows else {}  # one table: the same columns
     for r in rows:
         for key in ("controller", "weights", *_SCALARS, "seed"):
             values[key].add(r[key])
-        for key in _VECTORS:
-            values[key].add(_vector(r, key))
+        for key, width in widths.items():
+            values[key].add(_vector(r, key, width))
         for g, v in _gains(r).items():
             values[f"{r['controller']}.{g}"].add(v)
     counts = {k: len(v - {None}) for k, v in values.items()}
@@ -153,7 +161,8 @@ def _table(rows: list[dict[str, Any]], by_weights: bool) -> list[str]:
         worst = np.array([r["max_tip_error_m"] for r in ok]) * 1e3
         lost = np.array([losses_j(r) for r in ok])
         electrical = np.array([r["electrical_energy_j"] for r in ok])
-        u = max((max(_vector(r, "peak_voltage_v")) for r in ok), default=float("nan"))
+        width = _width(ok[0], "peak_voltage_v") if ok else 0
+        u = max((max(_vector(r, "peak_voltage_v", width)) for r in ok), default=float("nan"))
         sat = sum((r["saturated_steps"] or 0) > 0 for r in group)
         stats = (f"{np.median(rms):.4g} | {worst.max():.4g} | {np.median(lost):.4g} | "
                  f"{lost.min():.4g} .. {lost.max():.4g} | {np.median(electrical):.4g} | {u:.3g}") if ok \
@@ -280,15 +289,30 @@ def _plot_error_by_parameter(plt, rows: list[dict], path: Path, *, by_weights: b
     return path
 
 
-def write_report(table: pa.Table, out_dir: str | Path, *, name: str) -> list[Path]:
-    """Write ``summary.md`` and the plots into ``out_dir``; return the files written."""
+def _pyplot():
+    """``matplotlib.pyplot`` on the Agg backend, or None when the plots extra is not installed (summary only)."""
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-    except ImportError:  # the plots extra is not installed: summary only
-        plt = None
+    except ImportError:
+        return None
+    return plt
+
+
+def load_plotting() -> threading.Thread:
+    """Import the plotting modules on a daemon thread and return it: a campaign starts it once a CPU has no
+    chunk left to step, so that :func:`write_report` finds them loaded (an import that is still running
+    when the report starts is waited for, as any import is)."""
+    thread = threading.Thread(target=_pyplot, name="arm4dof-report-imports", daemon=True)
+    thread.start()
+    return thread
+
+
+def write_report(table: pa.Table, out_dir: str | Path, *, name: str) -> list[Path]:
+    """Write ``summary.md`` and the plots into ``out_dir``; return the files written."""
+    plt = _pyplot()
     out = Path(out_dir)
     order = {name: i for i, name in enumerate(CONTROLLER_NAMES)}
     rows = sorted(table.to_pylist(), key=lambda r: (order.get(r["controller"], 99), r["weights"] or "", r["run_id"]))
