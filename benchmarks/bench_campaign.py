@@ -6,6 +6,9 @@
 
 * raw: ``Batch(model, N, nthread, persistent=True)``, constant controls, ``steps`` calls of
   ``Batch.step(stage=mjSTAGE_VEL)``: the ceiling, in arm-steps/s;
+* raw, same batches: one Python thread per worker, each stepping its share of the N arms in
+  consecutive batches of ``batch_runner.BATCH_RUNS`` on one C thread, as the campaign's workers step
+  them (smaller batches stay in cache, so this ceiling is higher: the like-for-like one);
 * campaign: :func:`~arm4dof.experiments.campaign.driver.run_campaign` on a spec of N runs of the
   paper's example (T = steps h), as ``arm4dof campaign`` runs it by default: local worker
   processes (one per CPU), chunks of ``campaign.chunk_runs``, rows to Parquet. Timed from the
@@ -36,6 +39,7 @@ import platform
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -46,13 +50,16 @@ from mujoco.batch import Batch
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
-from arm4dof.experiments.campaign.batch_runner import run_chunk
+from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS, run_chunk
 from arm4dof.experiments.campaign.driver import default_workers, run_campaign
 from arm4dof.experiments.campaign.runspec import RunSpec
 from arm4dof.experiments.campaign.spec import DEFAULT_CHUNK_RUNS, parse_spec
 
 #: Fraction of raw ``Batch.step`` throughput the campaign must reach (issue 6, section 4).
 GOAL = 0.7
+
+#: Fraction every criterion's campaign must reach in process (issue 15, goal 2).
+EVERY_GOAL = 0.85
 
 
 def time_raw(n: int, steps: int, nthread: int) -> float:
@@ -65,6 +72,33 @@ def time_raw(n: int, steps: int, nthread: int) -> float:
     start = time.perf_counter()
     for _ in range(steps):
         batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
+    return time.perf_counter() - start
+
+
+def time_raw_batches(n: int, steps: int, size: int, lanes: int) -> float:
+    """Seconds for ``lanes`` Python threads, each stepping its share of ``n`` arms in consecutive batches of at
+    most ``size`` on one C thread (``steps`` raw steps each, constant voltages): the raw stepping of the
+    batches a campaign's workers step (``Batch.step`` releases the GIL, so the lanes run side by side)."""
+    model = load_model()
+    shares = [len(range(n)[k::lanes]) for k in range(lanes)]
+    batches = [[Batch(model, min(size, share - k), 1, persistent=True) for k in range(0, share, size)]
+               for share in shares]
+    for lane in batches:
+        for batch in lane:
+            batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
+            batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
+
+    def run(lane: list) -> None:
+        for batch in lane:
+            for _ in range(steps):
+                batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
+
+    threads = [threading.Thread(target=run, args=(lane,)) for lane in batches]
+    start = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
     return time.perf_counter() - start
 
 
@@ -152,26 +186,36 @@ def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
     return [c for c in todo if names is None or c[0] in names]
 
 
+def time_raws(args: argparse.Namespace) -> tuple[float, float]:
+    """(one batch of every run on ``nthread`` threads, the campaign's own batches side by side) raw seconds."""
+    lanes = max(1, args.workers)
+    return (time_raw(args.runs, args.steps, args.nthread),
+            time_raw_batches(args.runs, args.steps, BATCH_RUNS, lanes))
+
+
 def measure(args: argparse.Namespace) -> dict[str, dict]:
     """Per case: lists of raw, campaign, report (and one-process) seconds and ratios, side by side.
 
     Raw runs before the first case and after every case; each case is judged against the mean
     of the two raw runs on either side of it, so a burst of load on the shared machine weighs
-    on both sides of a ratio alike.
+    on both sides of a ratio alike. Both raw references are timed each time: one batch of every
+    run (the issue's ceiling) and the batches the campaign steps (like for like).
     """
-    out = {c: {"raw": [], "campaign": [], "report": [], "ratio": [], "process": [], "process_ratio": []}
-           for c in cases(args.controllers)}
-    before = time_raw(args.runs, args.steps, args.nthread)
+    keys = ("raw", "same", "campaign", "report", "ratio", "same_ratio", "process", "process_ratio")
+    out = {c: {k: [] for k in keys} for c in cases(args.controllers)}
+    before = time_raws(args)
     for _ in range(args.repeats):
         for case, m in out.items():
             run_s, report_s = time_campaign(*case, args.runs, args.steps, args.workers)
             process_s = time_one_process(*case, args.runs, args.steps, args.nthread) if args.single_process else None
-            after = time_raw(args.runs, args.steps, args.nthread)
-            raw = 0.5 * (before + after)
+            after = time_raws(args)
+            raw, same = 0.5 * (before[0] + after[0]), 0.5 * (before[1] + after[1])
             m["raw"].append(raw)
+            m["same"].append(same)
             m["campaign"].append(run_s)
             m["report"].append(report_s)
             m["ratio"].append(raw / run_s)
+            m["same_ratio"].append(same / run_s)
             if process_s is not None:
                 m["process"].append(process_s)
                 m["process_ratio"].append(raw / process_s)
@@ -180,19 +224,25 @@ def measure(args: argparse.Namespace) -> dict[str, dict]:
 
 
 def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
-    """The raw ceiling, the campaign per case with its ratio, and the verdict."""
+    """The raw ceilings, the campaign per case with its ratios to both, and the verdicts."""
     arm_steps = args.runs * args.steps
     raw = float(np.median([t for m in out.values() for t in m["raw"]]))
+    same = float(np.median([t for m in out.values() for t in m["same"]]))
+    lanes = max(1, args.workers)
     print(f"raw Batch.step   N={args.runs}, {args.steps} steps, nthread={args.nthread}, constant controls: "
           f"{raw:.3f} s, {arm_steps / raw / 1e6:.3f} M arm-steps/s (median of the {args.repeats * len(out)} "
           "means of the raw runs beside each case)")
-    print(f"campaign: {args.workers} local workers, run wall time (workers' start to the last Parquet part)")
-    head = f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6}"
+    print(f"raw, same batches: {lanes} threads side by side, each stepping its share in consecutive batches of "
+          f"{BATCH_RUNS} on one C thread, as the campaign's workers do: {same:.3f} s, "
+          f"{arm_steps / same / 1e6:.3f} M arm-steps/s")
+    print(f"campaign: {args.workers} local workers, run wall time (workers' start to the last Parquet part); "
+          "ratio: raw one batch / campaign; same: raw same batches / campaign")
+    head = f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6} {'same':>6}"
     print(head + (f" {'1-proc s':>9} {'ratio':>6}" if args.single_process else "") + f" {'report s':>9}")
     for (name, weights), m in out.items():
         wall = float(np.median(m["campaign"]))
         line = (f"{name:<18} {weights or '-':<8} {wall:>8.3f} {arm_steps / wall / 1e6:>14.3f} "
-                f"{args.runs / wall:>8.0f} {np.median(m['ratio']):>6.2f}")
+                f"{args.runs / wall:>8.0f} {np.median(m['ratio']):>6.2f} {np.median(m['same_ratio']):>6.2f}")
         if args.single_process:
             line += f" {np.median(m['process']):>9.3f} {np.median(m['process_ratio']):>6.2f}"
         print(line + f" {np.median(m['report']):>9.2f}")
@@ -203,6 +253,12 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
         verdict = "meets" if worst >= GOAL else "misses"
         print(f"verdict: the paper's example (velocity, weights paper and model) runs at {worst:.2f} of raw "
               f"(worse of the two; per-repeat ratios {spread}), {verdict} the {GOAL:.0%} goal")
+    for key, against in (("ratio", "one batch of every run"), ("same_ratio", "the same batches")):
+        (name, weights), worst = min(((c, float(np.median(m[key]))) for c, m in out.items()), key=lambda x: x[1])
+        verdict = "meet" if worst >= EVERY_GOAL else "miss"
+        print(f"verdict: against raw stepping of {against}, the slowest case ({name}"
+              f"{', ' + weights if weights else ''}) runs at {worst:.2f}: the campaigns {verdict} the "
+              f"{EVERY_GOAL:.0%} goal for every criterion")
 
 
 def main() -> int:
