@@ -143,6 +143,25 @@ for start in range(0, {n}, {chunk}):
         batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
 """
 
+RAW_SAME_PROCESS = """
+import threading
+import mujoco
+from mujoco.batch import Batch
+from arm4dof.assets import load_model
+model = load_model()
+def lane(share):
+    for start in range(0, share, {size}):
+        batch = Batch(model, min({size}, share - start), 1, persistent=True)
+        batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
+        for _ in range({steps}):
+            batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
+threads = [threading.Thread(target=lane, args=(len(range({n})[k::{lanes}]),)) for k in range({lanes})]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+"""
+
 
 def time_process(cmd: list[str]) -> float:
     """Wall seconds of a new process running ``cmd``, from its start to its exit (it must succeed)."""
@@ -152,31 +171,38 @@ def time_process(cmd: list[str]) -> float:
 
 
 def measure_cli(args: argparse.Namespace) -> None:
-    """``arm4dof campaign`` end to end against a raw process, in turns; prints one line per case."""
-    chunk = DEFAULT_CHUNK_RUNS
-    raw_cmd = [sys.executable, "-c", RAW_PROCESS.format(n=args.runs, chunk=chunk, nthread=args.nthread, steps=args.steps)]
+    """``arm4dof campaign`` end to end against two raw processes, in turns; prints one line per case."""
+    chunk, lanes = DEFAULT_CHUNK_RUNS, max(1, args.workers)
+    raw_cmds = ([sys.executable, "-c", RAW_PROCESS.format(n=args.runs, chunk=chunk, nthread=args.nthread,
+                                                          steps=args.steps)],
+                [sys.executable, "-c", RAW_SAME_PROCESS.format(n=args.runs, size=BATCH_RUNS, lanes=lanes,
+                                                               steps=args.steps)])
     print(f"command line, end to end: {args.runs} runs x {args.steps} steps, {args.workers} workers, chunks of {chunk}; "
           f"raw: a process stepping the same chunks one after another, Batch(N={chunk}, nthread={args.nthread}) each "
-          f"(one batch of all {args.runs} steps slower per arm); each ratio against the raw runs on either side")
-    print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'CLI s':>7} {'ratio':>6}  per repeat")
+          f"(one batch of all {args.runs} steps slower per arm); same: a process stepping the campaign's own batches "
+          f"of {BATCH_RUNS}, {lanes} threads side by side; each ratio against the raw runs on either side")
+    print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'same s':>7} {'CLI s':>7} {'ratio':>6} {'same':>6}  per repeat")
     with tempfile.TemporaryDirectory() as tmp:
-        before = time_process(raw_cmd)
+        before = [time_process(cmd) for cmd in raw_cmds]
         for k, (name, weights) in enumerate(cases(args.controllers)):
             spec = Path(tmp) / f"{name}-{weights}.toml"
             sweep = f'controller = "{name}"\nduration_s = {args.steps * load_model().opt.timestep!r}\n'
             sweep += f'seed = {{ count = {args.runs} }}\n' + (f'weights = "{weights}"\n' if weights else "")
             spec.write_text(f'[campaign]\nname = "bench-cli"\nmcap = 0\n\n[sweep]\n{sweep}')
-            raws, clis = [], []
+            raws, sames, clis = [], [], []
             for r in range(args.repeats):
                 cli = time_process([sys.executable, "-m", "arm4dof.experiments", "campaign", str(spec), "--out",
                                     str(Path(tmp) / f"out-{k}-{r}"), "--workers", str(args.workers)])
-                after = time_process(raw_cmd)
-                raws.append(0.5 * (before + after))
+                after = [time_process(cmd) for cmd in raw_cmds]
+                raws.append(0.5 * (before[0] + after[0]))
+                sames.append(0.5 * (before[1] + after[1]))
                 clis.append(cli)
                 before = after
             ratios = [raw / cli for raw, cli in zip(raws, clis)]
-            print(f"{name:<18} {weights or '-':<8} {np.median(raws):>7.2f} {np.median(clis):>7.2f} "
-                  f"{np.median(ratios):>6.2f}  {np.round(ratios, 2).tolist()}")
+            same = [raw / cli for raw, cli in zip(sames, clis)]
+            print(f"{name:<18} {weights or '-':<8} {np.median(raws):>7.2f} {np.median(sames):>7.2f} "
+                  f"{np.median(clis):>7.2f} {np.median(ratios):>6.2f} {np.median(same):>6.2f}  "
+                  f"{np.round(ratios, 2).tolist()} {np.round(same, 2).tolist()}")
 
 
 def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
