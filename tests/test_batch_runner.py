@@ -266,7 +266,7 @@ def test_pieces_cover_the_chunk_in_order_in_batches_of_at_most_size(n: int, size
 
 
 def test_a_chunk_in_small_batches_gives_the_rows_of_one_batch(monkeypatch) -> None:
-    """Stepping a chunk as consecutive batches (alone or two at a time) changes no run's numbers."""
+    """Stepping a chunk as consecutive small batches, or as two overlapped halves, changes no run's numbers."""
     runs = [spec("energy", i, duration_s=0.04 + 0.01 * (i % 3), noise_rad=0.01, seed=i) for i in range(7)]
     whole = run_chunk(runs, nthread=1, split=False)
     monkeypatch.setattr(batch_runner, "BATCH_RUNS", 2)
@@ -280,7 +280,7 @@ def test_a_chunk_in_small_batches_gives_the_rows_of_one_batch(monkeypatch) -> No
     for split in (False, True):
         sizes.clear()
         rows = run_chunk(runs, nthread=2, split=split)
-        assert sum(sizes) == len(runs) and max(sizes) == 2, sizes
+        assert sizes == ([3, 4] if split else [1, 2, 2, 2]), sizes  # overlapped: two halves; else batches of 2
         assert [r["run_id"] for r in rows] == [r.run_id for r in runs]
         for got, want in zip(rows, whole):
             assert {k: got[k] for k in METRIC_KEYS} == {k: want[k] for k in METRIC_KEYS}

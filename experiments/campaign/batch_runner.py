@@ -9,10 +9,11 @@ runs to its longest, and each run's metrics and log cover its own [0, T].
 
 A chunk steps its runs in consecutive batches of at most :data:`BATCH_RUNS` (sizes within one
 run of each other), so that a batch's ``MjData`` stay in a core's cache from one step to the
-next. A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, drives its
-batches two at a time from two Python threads (:func:`run_chunk`), so that one batch's
-control step overlaps the other's stepping (``Batch.step`` releases the GIL). A run's numbers
-do not depend on the batches it was stepped in.
+next. A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, runs instead
+as two halves driven from two Python threads (:func:`run_chunk`), so that one half's control
+step overlaps the other's stepping (``Batch.step`` releases the GIL); there the control steps
+take turns on one GIL, and two big batches beat many small ones. A run's numbers do not
+depend on the batches it was stepped in.
 
 **Failures stay in their run.** Every row has a ``status``, ``"ok"``, ``"diverged"`` or
 ``"failed"``, and an ``error`` text (empty when ok). A chunk whose controller cannot be built
@@ -177,13 +178,13 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
               mcap_dir: str | None = None) -> list[dict[str, Any]]:
     """Simulate every run of a chunk in batches and return one row per run.
 
-    **Batches.** The runs are stepped in consecutive batches of at most :data:`BATCH_RUNS`
-    (:func:`~.overlap.pieces`), one after another.
+    **Batches.** Without ``split`` the runs are stepped in consecutive batches of at most
+    :data:`BATCH_RUNS` (:func:`~.overlap.pieces`), one after another.
 
     **Overlap.** A control step is numpy work that holds the GIL; ``Batch.step`` is C work
-    that releases it. With ``split`` the batches run two at a time, each on ``max(1, nthread - 1)``
+    that releases it. With ``split`` the chunk runs as two halves, each on ``max(1, nthread - 1)``
     C threads and with its own controller, each driven by its own Python thread; a lock admits
-    one at a time to its numpy phase, so that one batch's numpy runs while the other steps. For
+    one at a time to its numpy phase, so that one half's numpy runs while the other steps. For
     the duration of the overlap the interpreter's switch interval is lowered to
     :data:`SWITCH_INTERVAL_S` (a thread whose step returns gets the GIL back sooner) and restored
     afterwards. Every batch runs the same loop on its own runs, so the numbers depend neither on
@@ -195,7 +196,7 @@ def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = Non
     Args:
         runs: Runs that all share one :attr:`RunSpec.group`.
         nthread: C threads in all; 0 uses every CPU.
-        split: Overlap two batches at a time as above; by default when the chunk has at least
+        split: Overlap two halves as above; by default when the chunk has at least
             :data:`MIN_SPLIT_RUNS` runs and ``nthread`` allows two threads.
         mcap_dir: Directory of the MCAP logs of the runs marked ``mcap`` (``<run_id>.mcap``).
 
@@ -236,11 +237,12 @@ class _Budget:
 
 def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], budget: _Budget,
               split: bool) -> list[dict[str, Any]]:
-    """The rows of ``runs``, stepped in the batches of :func:`~.overlap.pieces`; a batch that raises is
-    simulated again in smaller ones, a run that raises alone fails."""
+    """The rows of ``runs``, stepped in the batches of :func:`~.overlap.pieces` (two halves with ``split``);
+    a batch that raises is simulated again in smaller ones, a run that raises alone fails."""
     with contextlib.ExitStack() as stack:
         recorders = _recorders(stack, model, robot, runs, budget.mcap_dir)
-        outcomes = [outcome for group in _pieces(len(runs), BATCH_RUNS, split)
+        size = len(runs) if split else BATCH_RUNS  # two overlapped halves share one GIL: big batches
+        outcomes = [outcome for group in _pieces(len(runs), size, split)
                     for outcome in _run_group(model, robot, runs, group, budget, recorders)]
     logs = {run_id: str(rec.path) for run_id, rec in recorders.items()}
     rows: list[dict[str, Any]] = []

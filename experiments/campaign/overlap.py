@@ -1,4 +1,5 @@
-"""Two rollouts of one chunk overlapped on two Python threads, and the outcome of each.
+"""The batches a chunk is stepped in, two rollouts of one chunk overlapped on two Python threads, and the
+outcome of each.
 
 A control step is numpy work that holds the GIL; ``Batch.step`` is C work that releases it.
 :func:`drive` runs two rollouts from two threads with a lock that admits one at a time to its
