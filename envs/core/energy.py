@@ -84,23 +84,24 @@ class EnergyTerms:
         self.copper, self.friction = np.zeros(b), np.zeros(b)
         self.ke_start, self.ke_end, self.ind_start, self.ind_end = (np.full(b, np.nan) for _ in range(4))
         self.q_start = np.full((b, robot.nv), np.nan)
+        # i_max, R, L and D, read once: the robot does not change during a rollout
+        self._constants = tuple(np.ascontiguousarray(c, dtype=np.float64) for c in (
+            robot.current_limit_a, robot.resistance_ohm, robot.inductance_h, robot.viscous_damping))
 
     def add(self, k: NDArray, diverged: NDArray, current_w: NDArray, q: NDArray, qd: NDArray, mass: NDArray) -> None:
         """Add one sample (``diverged`` the sink's flags of a divergence within each run; any layout, the
         kernel reads C-ordered copies)."""
-        r = self.robot
+        i_max, resistance, inductance, damping = self._constants
         k, diverged = np.ascontiguousarray(k, dtype=np.int64), np.ascontiguousarray(diverged, dtype=bool)
         current_w, q, qd, mass = (np.ascontiguousarray(a, dtype=np.float64) for a in (current_w, q, qd, mass))
-        _energy.accumulate(k, self.n_steps, diverged, current_w, r.current_limit_a, q, qd, mass, r.resistance_ohm,
-                           r.inductance_h, r.viscous_damping, self.copper, self.friction, self.ke_start, self.ke_end,
-                           self.ind_start, self.ind_end, self.q_start)
+        _energy.accumulate(k, self.n_steps, diverged, current_w, i_max, q, qd, mass, resistance, inductance, damping,
+                           self.copper, self.friction, self.ke_start, self.ke_end, self.ind_start, self.ind_end,
+                           self.q_start)
 
     def add_state(self, k: NDArray, diverged: NDArray, buffer: NDArray, at) -> None:
         """:meth:`add` with the currents, q, qd and M read from a state's buffer at the ``Offsets`` ``at``."""
-        r = self.robot
-        _energy.accumulate_state(k, self.n_steps, diverged, buffer, at, r.current_limit_a, r.resistance_ohm,
-                                 r.inductance_h, r.viscous_damping, self.copper, self.friction, self.ke_start,
-                                 self.ke_end, self.ind_start, self.ind_end, self.q_start)
+        _energy.accumulate_state(k, self.n_steps, diverged, buffer, at, *self._constants, self.copper, self.friction,
+                                 self.ke_start, self.ke_end, self.ind_start, self.ind_end, self.q_start)
 
     def balances(self, electrical_j: NDArray, q_final: NDArray, bad: NDArray) -> list[dict[str, Any]]:
         """One ``{term: J}`` dict of :data:`ENERGY_TERMS` per simulation; NaN where ``bad``."""
