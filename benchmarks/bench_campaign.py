@@ -51,14 +51,16 @@ from mujoco.batch import Batch
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS, run_chunk
-from arm4dof.experiments.campaign.driver import default_workers, run_campaign
+from arm4dof.experiments.campaign.driver import default_workers, make_chunks, run_campaign
+from arm4dof.experiments.campaign.overlap import pieces
 from arm4dof.experiments.campaign.runspec import RunSpec
 from arm4dof.experiments.campaign.spec import DEFAULT_CHUNK_RUNS, parse_spec
 
 #: Fraction of raw ``Batch.step`` throughput the campaign must reach (issue 6, section 4).
 GOAL = 0.7
 
-#: Fraction every criterion's campaign must reach in process (issue 15, goal 2).
+#: Fraction every criterion's campaign must reach, run_campaign called in this process with its local workers
+#: (issue 15, goal 2; the command line end to end is ``--cli``).
 EVERY_GOAL = 0.85
 
 
@@ -75,14 +77,23 @@ def time_raw(n: int, steps: int, nthread: int) -> float:
     return time.perf_counter() - start
 
 
-def time_raw_batches(n: int, steps: int, size: int, lanes: int) -> float:
-    """Seconds for ``lanes`` Python threads, each stepping its share of ``n`` arms in consecutive batches of at
-    most ``size`` on one C thread (``steps`` raw steps each, constant voltages): the raw stepping of the
-    batches a campaign's workers step (``Batch.step`` releases the GIL, so the lanes run side by side)."""
+def campaign_batches(n: int, workers: int) -> list[list[int]]:
+    """Per worker, the sizes of the batches a campaign of ``n`` runs steps: :func:`make_chunks`' chunks dealt
+    to the workers in turn, each cut into batches by :func:`pieces` (a worker's chunk is not split)."""
+    spec = paper_spec("velocity", None, n, 1)
+    lanes: list[list[int]] = [[] for _ in range(max(1, workers))]
+    for k, (_, runs) in enumerate(make_chunks(list(spec.runs), spec.chunk_runs, workers=workers)):
+        lanes[k % len(lanes)] += [s.stop - s.start for group in pieces(len(runs), BATCH_RUNS, False) for s in group]
+    return lanes
+
+
+def time_raw_batches(lanes: list[list[int]], steps: int) -> float:
+    """Seconds for one Python thread per lane, each stepping its batches (sizes from :func:`campaign_batches`)
+    one after another on one C thread, ``steps`` raw steps each at constant voltages; the batches are made
+    before the clock starts, as :func:`time_raw` makes its batch (``Batch.step`` releases the GIL, so the
+    lanes run side by side)."""
     model = load_model()
-    shares = [len(range(n)[k::lanes]) for k in range(lanes)]
-    batches = [[Batch(model, min(size, share - k), 1, persistent=True) for k in range(0, share, size)]
-               for share in shares]
+    batches = [[Batch(model, size, 1, persistent=True) for size in lane] for lane in lanes]
     for lane in batches:
         for batch in lane:
             batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
@@ -149,13 +160,13 @@ import mujoco
 from mujoco.batch import Batch
 from arm4dof.assets import load_model
 model = load_model()
-def lane(share):
-    for start in range(0, share, {size}):
-        batch = Batch(model, min({size}, share - start), 1, persistent=True)
+def lane(sizes):
+    for size in sizes:
+        batch = Batch(model, size, 1, persistent=True)
         batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
         for _ in range({steps}):
             batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
-threads = [threading.Thread(target=lane, args=(len(range({n})[k::{lanes}]),)) for k in range({lanes})]
+threads = [threading.Thread(target=lane, args=(sizes,)) for sizes in {lanes!r}]
 for t in threads:
     t.start()
 for t in threads:
@@ -172,15 +183,17 @@ def time_process(cmd: list[str]) -> float:
 
 def measure_cli(args: argparse.Namespace) -> None:
     """``arm4dof campaign`` end to end against two raw processes, in turns; prints one line per case."""
-    chunk, lanes = DEFAULT_CHUNK_RUNS, max(1, args.workers)
+    chunk = DEFAULT_CHUNK_RUNS
     raw_cmds = ([sys.executable, "-c", RAW_PROCESS.format(n=args.runs, chunk=chunk, nthread=args.nthread,
                                                           steps=args.steps)],
-                [sys.executable, "-c", RAW_SAME_PROCESS.format(n=args.runs, size=BATCH_RUNS, lanes=lanes,
+                [sys.executable, "-c", RAW_SAME_PROCESS.format(lanes=campaign_batches(args.runs, args.workers),
                                                                steps=args.steps)])
     print(f"command line, end to end: {args.runs} runs x {args.steps} steps, {args.workers} workers, chunks of {chunk}; "
           f"raw: a process stepping the same chunks one after another, Batch(N={chunk}, nthread={args.nthread}) each "
           f"(one batch of all {args.runs} steps slower per arm); same: a process stepping the campaign's own batches "
-          f"of {BATCH_RUNS}, {lanes} threads side by side; each ratio against the raw runs on either side")
+          f"(at most {BATCH_RUNS} arms, those of make_chunks and pieces), one thread per worker side by side, the "
+          f"batches made inside the timed process as the campaign makes them; each ratio against the raw runs on "
+          f"either side")
     print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'same s':>7} {'CLI s':>7} {'ratio':>6} {'same':>6}  per repeat")
     with tempfile.TemporaryDirectory() as tmp:
         before = [time_process(cmd) for cmd in raw_cmds]
@@ -214,9 +227,8 @@ def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
 
 def time_raws(args: argparse.Namespace) -> tuple[float, float]:
     """(one batch of every run on ``nthread`` threads, the campaign's own batches side by side) raw seconds."""
-    lanes = max(1, args.workers)
     return (time_raw(args.runs, args.steps, args.nthread),
-            time_raw_batches(args.runs, args.steps, BATCH_RUNS, lanes))
+            time_raw_batches(campaign_batches(args.runs, args.workers), args.steps))
 
 
 def measure(args: argparse.Namespace) -> dict[str, dict]:
@@ -254,12 +266,11 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
     arm_steps = args.runs * args.steps
     raw = float(np.median([t for m in out.values() for t in m["raw"]]))
     same = float(np.median([t for m in out.values() for t in m["same"]]))
-    lanes = max(1, args.workers)
     print(f"raw Batch.step   N={args.runs}, {args.steps} steps, nthread={args.nthread}, constant controls: "
           f"{raw:.3f} s, {arm_steps / raw / 1e6:.3f} M arm-steps/s (median of the {args.repeats * len(out)} "
           "means of the raw runs beside each case)")
-    print(f"raw, same batches: {lanes} threads side by side, each stepping its share in consecutive batches of "
-          f"{BATCH_RUNS} on one C thread, as the campaign's workers do: {same:.3f} s, "
+    print(f"raw, same batches: one thread per worker side by side, each stepping the batches (at most {BATCH_RUNS} "
+          f"arms) of its chunks on one C thread, as the campaign's workers do: {same:.3f} s, "
           f"{arm_steps / same / 1e6:.3f} M arm-steps/s")
     print(f"campaign: {args.workers} local workers, run wall time (workers' start to the last Parquet part); "
           "ratio: raw one batch / campaign; same: raw same batches / campaign")
@@ -282,9 +293,10 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
     for key, against in (("ratio", "one batch of every run"), ("same_ratio", "the same batches")):
         (name, weights), worst = min(((c, float(np.median(m[key]))) for c, m in out.items()), key=lambda x: x[1])
         verdict = "meet" if worst >= EVERY_GOAL else "miss"
+        scope = "every criterion" if len(out) == len(cases(None)) else f"the {len(out)} cases run"
         print(f"verdict: against raw stepping of {against}, the slowest case ({name}"
               f"{', ' + weights if weights else ''}) runs at {worst:.2f}: the campaigns {verdict} the "
-              f"{EVERY_GOAL:.0%} goal for every criterion")
+              f"{EVERY_GOAL:.0%} goal for {scope}")
 
 
 def main() -> int:

@@ -139,7 +139,7 @@ class Robot:
         configurations, each refined by projected gradient steps on the distance (d|p|/dq = p^T J / |p|),
         the greatest capped by :attr:`reach_m`, the chain bound."""
         if self._reach_range is None:
-            key = (_model_bytes(self.model), self.site_id)  # the same arm in each run of a process: search once
+            key = (_geometry_key(self.model), self.site_id)  # the same arm in each run of a process: search once
             if key not in _REACH_RANGES:
                 _REACH_RANGES[key] = _distance_range(self)
             self._reach_range = _REACH_RANGES[key]
@@ -258,17 +258,28 @@ def _check_actuators(m: mujoco.MjModel) -> None:
 _REACH_SLACK_M = 1e-4  # what the refined extremes may miss the true ones by, and then some
 
 
-#: :attr:`Robot.reach_range_m` by (model contents, site): deterministic, and 0.05-0.1 s to search.
+#: :attr:`Robot.reach_range_m` by (the model's geometry, site): deterministic, and 0.02-0.1 s to search.
 _REACH_RANGES: dict[tuple[bytes, int], tuple[float, float]] = {}
 
+#: The model fields the search reads, through ``mj_fwdPosition`` and ``mj_jacSite``: the kinematic tree, the
+#: joints and their ranges, the sites and the bodies' inertial frames. Motors (gains, force and control
+#: ranges) are not among them, so models that differ only in their motors share one search.
+_GEOMETRY_FIELDS = ("body_parentid", "body_rootid", "body_pos", "body_quat", "body_ipos", "body_iquat", "body_mass",
+                    "body_jntnum", "body_jntadr", "jnt_type", "jnt_bodyid", "jnt_pos", "jnt_axis", "jnt_qposadr",
+                    "jnt_dofadr", "jnt_limited", "jnt_range", "dof_jntid", "dof_bodyid", "qpos0", "site_bodyid",
+                    "site_pos", "site_quat")
 
-def _model_bytes(model: mujoco.MjModel) -> bytes:
-    """A digest of the model's contents (``mj_saveModel``), as a key."""
+
+def _geometry_key(model: mujoco.MjModel) -> bytes:
+    """A digest of the fields of :data:`_GEOMETRY_FIELDS`, as a key."""
     import hashlib
 
-    buf = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
-    mujoco.mj_saveModel(model, None, buf)
-    return hashlib.blake2b(buf, digest_size=20).digest()
+    digest = hashlib.blake2b(digest_size=20)
+    for name in _GEOMETRY_FIELDS:
+        value = np.ascontiguousarray(getattr(model, name))
+        digest.update(f"{name}:{value.dtype}:{value.shape}".encode())
+        digest.update(value.tobytes())
+    return digest.digest()
 
 
 def _distance_range(robot: Robot, samples: int = 4096, refine: int = 8, steps: int = 60) -> tuple[float, float]:

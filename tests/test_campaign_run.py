@@ -375,3 +375,47 @@ def test_a_finite_run_with_a_non_finite_metric_is_failed_not_ok(tmp_path, capsys
     assert rows[50.0]["status"] == "ok" and rows[50.0]["error"] == ""
     assert rows[1e308]["status"] == "failed" and "electrical_energy_j" in rows[1e308]["error"]
     assert "1 failed" in capsys.readouterr().out
+
+
+def last_chunk_fails_runner(runs, *, nthread, mcap_dir=None):
+    """run_chunk, except that the chunk of the campaign's last seed fails, after the others have finished."""
+    if any(r.seed == 2 for r in runs):
+        time.sleep(0.5)
+        raise FloatingPointError("late failure")
+    return run_chunk(runs, nthread=nthread)
+
+
+def test_a_failed_campaign_leaves_no_thread_behind(tmp_path, monkeypatch) -> None:
+    """The plotting modules' import thread, started once a worker had no chunk left, is over when the call
+    returns, even by a failed chunk: a later campaign in this process may fork its workers again."""
+    from arm4dof.experiments.campaign import driver
+
+    started = []
+
+    def slow_plotting():
+        thread = threading.Thread(target=time.sleep, args=(1.0,), daemon=True)
+        thread.start()
+        started.append(thread)
+        return thread
+
+    monkeypatch.setattr(driver, "load_plotting", slow_plotting)
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("duration_s = 0.15", "duration_s = 0.01")
+                                    .replace("count = 16", "count = 3")))
+    with pytest.raises(CampaignError, match="late failure"):
+        run_campaign(spec, out_dir=tmp_path / "out", workers=2, nthread=1, bar=False,
+                     runner=f"{__name__}:last_chunk_fails_runner")
+    assert len(started) == 1 and not started[0].is_alive()
+    assert threading.active_count() == 1
+
+
+def test_the_report_reads_vectors_as_wide_as_the_rows_columns() -> None:
+    """A 7-joint model's rows carry w_1 .. w_7: synergy weights that differ only in w_7 are a swept parameter,
+    and the peak voltage of the table is the largest of all seven motors."""
+    from arm4dof.experiments.campaign import report
+
+    base = {"controller": "velocity", "weights": None, "duration_s": 1.0, "motor_scale": 1.0, "noise_rad": 0.0,
+            "seed": 0, "start_m_1": 0.0, "start_m_2": 1.0, "start_m_3": 0.0, "end_m_1": 1.0, "end_m_2": 0.0,
+            "end_m_3": 0.0, **{f"w_{i}": 1.0 for i in range(1, 8)}}
+    rows = [dict(base), {**base, "w_7": 2.0}]
+    assert report.swept_parameters(rows) == {"w": 2}
+    assert report._vector(rows[1], "w") == (1.0,) * 6 + (2.0,)

@@ -89,3 +89,27 @@ def test_the_sink_reads_a_record_from_the_state_buffer_as_add_reads_arrays() -> 
     for name in ("copper", "friction", "ke_start", "ke_end", "ind_start", "ind_end", "q_start"):
         np.testing.assert_array_equal(getattr(sink.energy, name), getattr(twin.energy, name), err_msg=name)
     assert sink.metrics() == twin.metrics()
+
+
+@pytest.mark.parametrize("bad", ["x_ref", "torque", "u_prev", "i_max", "peak_i"])
+def test_the_state_path_of_the_sink_refuses_an_array_of_the_wrong_shape_by_name(bad) -> None:
+    """The kernel reads its arrays through raw pointers: an array whose shape does not fit the batch is a
+    ValueError naming it, not a read or write past its end."""
+    from arm4dof import controllers
+    from arm4dof.assets import load_model
+    from arm4dof.envs.core import BatchStepper
+
+    robot = controllers.Robot(load_model())
+    b, n = 3, robot.nv
+    state = BatchStepper(robot.model, b, nthread=1, robot=robot).state()
+    sink = MetricsSink(np.full(b, 5), 1e-3, n_joints=n, n_motors=n, current_limit_a=robot.current_limit_a)
+    args = {"x_ref": np.zeros((b, 3)), "torque": np.zeros((b, n)), "u_prev": sink._u_prev, "i_max": sink.current_limit_a,
+            "peak_i": sink.peak_i}
+    args[bad] = np.zeros((b + 1, 3)) if bad == "x_ref" else np.zeros((2 * n,)) if bad == "i_max" \
+        else np.zeros((b, n + 1))
+    with pytest.raises(ValueError, match=bad):
+        _metrics.accumulate_state(np.zeros(b, dtype=np.int64), sink.n_steps, args["x_ref"], state.buffer,
+                                  state.layout.offsets(b), args["torque"], np.zeros((b, n)),
+                                  np.zeros((b, n), dtype=bool), args["i_max"], args["u_prev"], np.zeros(b, dtype=bool),
+                                  sink.max_sq, sink.sum_sq, sink.power_sum, sink.peak_tau, sink.peak_u, args["peak_i"],
+                                  sink.saturated, sink.q_final, sink.diverged, sink._flagged_prev, 0.0)

@@ -122,7 +122,18 @@ cdef _add(Samples* x, k, n_steps, i_max, u_prev, diverged, max_sq, sum_sq, power
     cdef double* qfp = f64_out(q_final, 2, "q_final")
     cdef cnp.npy_bool* dirp = flags_out(diverged_in_run, 1, "diverged_in_run")
     cdef cnp.npy_bool* fpp = flags_out(flagged_prev, 1, "flagged_prev")
-    _accumulate(x, dim(n_steps, 0), kp, kkp, ip, upp, dim(u_prev, 1), divp, maxp, sump, powp, ptp, pup, pip,
+    cdef Py_ssize_t b = dim(n_steps, 0), n_act = x.n_current
+    for name, arr in (("k", k), ("diverged", diverged), ("max_sq", max_sq), ("sum_sq", sum_sq),
+                      ("power_sum", power_sum), ("saturated_steps", saturated_steps),
+                      ("diverged_in_run", diverged_in_run), ("flagged_prev", flagged_prev)):
+        expect(arr, 0, b, name)
+    for name, arr in (("u_prev", u_prev), ("peak_tau", peak_tau), ("peak_u", peak_u), ("peak_i", peak_i)):
+        expect(arr, 0, b, name)
+        expect(arr, 1, n_act, name)
+    expect(i_max, 0, n_act, "i_max")
+    expect(q_final, 0, b, "q_final")
+    expect(q_final, 1, x.n_q, "q_final")
+    _accumulate(x, b, kp, kkp, ip, upp, dim(u_prev, 1), divp, maxp, sump, powp, ptp, pup, pip,
                 dim(peak_tau, 1), ssp, qfp, dim(q_final, 1), dirp, fpp, past_limit)
 
 
@@ -136,11 +147,14 @@ def accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, satur
     ``(B, n)`` per motor or joint, ``(n,)`` ``i_max`` and ``(B,)`` sums.
     """
     cdef Samples x
-    x.x_ref, x.x_step = f64(x_ref, 2, "x_ref"), dim(x_ref, 1)
-    x.tip, x.tip_step = f64(tip, 2, "tip"), dim(tip, 1)
+    cdef Py_ssize_t b = dim(n_steps, 0)
+    x.x_ref, x.x_step = _positions(x_ref, b, "x_ref"), 3
+    x.tip, x.tip_step = _positions(tip, b, "tip"), 3
     x.current, x.current_step, x.n_current = f64(current, 2, "current"), dim(current, 1), dim(current, 1)
     x.q, x.q_step, x.n_q = f64(q, 2, "q"), dim(q, 1), dim(q, 1)
-    _commands(&x, torque, voltage, saturated)
+    expect(current, 0, b, "current")
+    expect(q, 0, b, "q")
+    _commands(&x, torque, voltage, saturated, b)
     _add(&x, k, n_steps, i_max, u_prev, diverged, max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i,
          saturated_steps, q_final, diverged_in_run, flagged_prev, past_limit)
 
@@ -154,22 +168,33 @@ def accumulate_state(k, n_steps, x_ref, buffer, at, torque, voltage, saturated, 
     cdef const double* bp = state_buffer(buffer, at, b, n)
     cdef Py_ssize_t n_act = (at.mass - at.current_a) // max(b, 1)
     cdef Samples x
-    x.x_ref, x.x_step = f64(x_ref, 2, "x_ref"), dim(x_ref, 1)
-    expect(x_ref, 0, b, "x_ref")
+    x.x_ref, x.x_step = _positions(x_ref, b, "x_ref"), 3
     x.tip, x.tip_step = bp + <Py_ssize_t> at.tip_m, 3
     x.current, x.current_step, x.n_current = bp + <Py_ssize_t> at.current_a, n_act, n_act
     x.q, x.q_step, x.n_q = bp + <Py_ssize_t> at.q, n, n
-    _commands(&x, torque, voltage, saturated)
+    _commands(&x, torque, voltage, saturated, b)
     _add(&x, k, n_steps, i_max, u_prev, diverged, max_sq, sum_sq, power_sum, peak_tau, peak_u, peak_i,
          saturated_steps, q_final, diverged_in_run, flagged_prev, past_limit)
 
 
-cdef int _commands(Samples* x, torque, voltage, saturated) except -1:
-    """The command fields of ``x``: the torque, the voltages and the saturation flags of one step."""
+cdef int _commands(Samples* x, torque, voltage, saturated, Py_ssize_t b) except -1:
+    """The command fields of ``x``: the torque, the voltages and the saturation flags of one step, ``(b, n)`` each
+    with n the motors of the currents already in ``x``."""
     x.torque, x.torque_step, x.n_torque = f64(torque, 2, "torque"), dim(torque, 1), dim(torque, 1)
     x.voltage, x.voltage_step = f64(voltage, 2, "voltage"), dim(voltage, 1)
     x.saturated, x.saturated_step = flags(saturated, 2, "saturated"), dim(saturated, 1)
+    for name, arr in (("torque", torque), ("voltage", voltage), ("saturated", saturated)):
+        expect(arr, 0, b, name)
+        expect(arr, 1, x.n_current, name)
     return 0
+
+
+cdef const double* _positions(object a, Py_ssize_t b, str name) except NULL:
+    """The data of a ``(b, 3)`` float64 array of points [m]."""
+    cdef const double* p = f64(a, 2, name)
+    expect(a, 0, b, name)
+    expect(a, 1, 3, name)
+    return p
 
 
 def add_energy(energy, double h, voltage, buffer, cnp.int64_t current_at, i_max):

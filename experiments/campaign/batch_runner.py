@@ -104,14 +104,15 @@ def batch_options(controller: str) -> dict[str, str]:
 
 
 def warm_up(runs: list[RunSpec]) -> None:
-    """Do once, in the process that forks the workers, what each would otherwise do first: per group of
-    ``runs`` its robot's reach range (:attr:`~arm4dof.controllers.robot.Robot.reach_range_m`, a search kept
-    per model in the process) and, when a run logs, the MCAP modules' import. A group that cannot be built
-    is left to its chunk, which fails its runs with the reason."""
-    for run in {r.group: r for r in runs}.values():
+    """Do once, in the process that forks the workers, what each would otherwise do first: per model of
+    ``runs`` (file, site, joint ranges, attached motors) its robot's reach range
+    (:attr:`~arm4dof.controllers.robot.Robot.reach_range_m`, kept per geometry in the process, so every motor
+    scale of it shares the search) and, when a run logs, the MCAP modules' import. A model that cannot be
+    built is left to its chunks, which fail their runs with the reason."""
+    for run in {(r.model_file, r.site, r.joint_limits, r.attach_motors): r for r in runs}.values():
         try:
             source = run.model_source()
-            model = scaled_model(run.motor_scale, source)
+            model = source.build()[0]
             controllers.Robot(model, site=task_site(model, source.site)).reach_range_m
         except Exception as exc:  # noqa: BLE001 - reported by the chunk itself
             reraise_interrupt(exc)

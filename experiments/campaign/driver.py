@@ -189,6 +189,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                         plotting = load_plotting()
         finally:
             progress.close(str(out))
+            if plotting is not None:  # never outlives the call: a later campaign here may fork its workers
+                plotting.join()
         ran = time.perf_counter()
         table = data.read()
         files = write_report(table, out, name=spec.name)

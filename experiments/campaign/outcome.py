@@ -47,10 +47,12 @@ def finished_row(run: RunSpec, metrics: Mapping[str, Any], mcap_file: str | None
 
 
 def _finite(value: Any) -> bool:
-    """Whether every number of a metric (a number, a list of numbers, or a mapping of term to number) is
-    finite; None is not."""
+    """Whether every number of a metric (a number, a list or numpy array of numbers, or a mapping of term to
+    number) is finite; None is not."""
     if isinstance(value, Mapping):
         value = list(value.values())
+    elif hasattr(value, "tolist"):  # a numpy array or scalar
+        value = value.tolist()
     if isinstance(value, (list, tuple)):
         return all(_finite(v) for v in value)
     return value is not None and math.isfinite(value)

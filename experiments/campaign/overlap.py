@@ -24,8 +24,8 @@ SWITCH_INTERVAL_S = 2e-4
 
 def pieces(n: int, size: int, split: bool) -> list[list[slice]]:
     """The batches of a chunk of n runs, in the order they run: consecutive slices of at most ``size``
-    runs (sizes within one of each other), each alone, or with ``split`` (and n >= 2) at least two,
-    an even number, driven two at a time.
+    runs (sizes within one of each other), each alone, or with ``split`` (and n >= 2) at least two, driven
+    two at a time (an even number of them, unless there are fewer runs than that: then one batch a run).
 
     A failed batch of m >= 2 runs is run again with ``split``, so it always comes back in smaller ones.
     """
