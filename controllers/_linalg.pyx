@@ -7,8 +7,7 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 
 from _arrays cimport ARM4DOF_SOURCE_SHA256, dim, empty_bool, empty_f64, expect, f64, f64_out
-from _small cimport (cholesky_at, half_quadratic_at, may_be_near, outside_unit_of, right_mul_rows_at, sym3_inverse_into,
-                     sym_min_eigenvalue_at)
+from _small cimport cholesky_at, half_quadratic_at, may_be_near, outside_unit_of, right_mul_rows_at, sym3_inverse_into
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()
@@ -169,18 +168,4 @@ def solve_lower_t(chol, rhs, bint shared):
                 for j in range(i + 1, n):
                     acc += lp[lb + j * n + i] * xp[xb + j * m + c]
                 xp[xb + i * m + c] = (yp[xb + i * m + c] - acc) / lp[lb + i * n + i]
-    return out
-
-
-def sym_min_eigenvalue(a):
-    """The smallest eigenvalue of each symmetric ``(B, n, n)`` A (lower triangle read), ``(B,)``, by cyclic
-    Jacobi rotations (``sym_min_eigenvalue_at`` in ``_small.pxd``)."""
-    cdef const double* ap = f64(a, 3, "a")
-    cdef Py_ssize_t b = dim(a, 0), n = dim(a, 1), s
-    expect(a, 2, n, "a")
-    out, work = empty_f64(1, b), empty_f64(1, n * n)
-    cdef double* op = <double*> cnp.PyArray_DATA(out)
-    cdef double* wp = <double*> cnp.PyArray_DATA(work)
-    for s in range(b):
-        op[s] = sym_min_eigenvalue_at(ap + s * n * n, n, wp)
     return out

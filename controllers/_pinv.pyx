@@ -68,15 +68,27 @@ def prepare3(jac, winv, double threshold, double max_damping):
     return a, inner, inv, damping
 
 
-def damping_of(inner, double threshold, double max_damping):
-    """lambda^2 ``(B,)`` of damped least squares for ``(B, m, m)`` symmetric G = J W^-1 J^T (lower triangle
-    read): ``sr_damping`` of each G's least eigenvalue (Jacobi rotations), the rule every criterion uses."""
-    cdef const double* gp = f64(inner, 3, "inner")
-    cdef Py_ssize_t b = dim(inner, 0), m = dim(inner, 1), s
-    expect(inner, 2, m, "inner")
-    out, work = empty_f64(1, b), empty_f64(1, m * m)
+def sym_min_eigenvalue(a):
+    """The smallest eigenvalue of each symmetric ``(B, n, n)`` A (lower triangle read), ``(B,)``, by cyclic
+    Jacobi rotations (``sym_min_eigenvalue_at`` in ``_small.pxd``): what :func:`damping_of` damps."""
+    cdef const double* ap = f64(a, 3, "a")
+    cdef Py_ssize_t b = dim(a, 0), n = dim(a, 1), s
+    expect(a, 2, n, "a")
+    out, work = empty_f64(1, b), empty_f64(1, n * n)
     cdef double* op = <double*> cnp.PyArray_DATA(out)
     cdef double* wp = <double*> cnp.PyArray_DATA(work)
     for s in range(b):
-        op[s] = sr_damping(sym_min_eigenvalue_at(gp + s * m * m, m, wp), threshold, max_damping)
+        op[s] = sym_min_eigenvalue_at(ap + s * n * n, n, wp)
+    return out
+
+
+def damping_of(inner, double threshold, double max_damping):
+    """lambda^2 ``(B,)`` of damped least squares for ``(B, m, m)`` symmetric G = J W^-1 J^T (lower triangle
+    read): ``sr_damping`` of each G's least eigenvalue (:func:`sym_min_eigenvalue`), the rule every criterion
+    uses."""
+    out = sym_min_eigenvalue(inner)
+    cdef double* op = <double*> cnp.PyArray_DATA(out)
+    cdef Py_ssize_t s
+    for s in range(dim(out, 0)):
+        op[s] = sr_damping(op[s], threshold, max_damping)
     return out

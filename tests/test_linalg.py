@@ -126,7 +126,7 @@ def test_jacobi_least_eigenvalue_matches_lapack_for_any_size_and_spectrum():
     """``sym_min_eigenvalue`` (cyclic Jacobi, _small.pxd) against LAPACK's eigvalsh: random symmetric
     matrices of sizes 1-6, indefinite ones, and ones with two tiny clustered eigenvalues (where the 3x3
     closed form loses digits), to rounding of the largest entry; only the lower triangle is read."""
-    from arm4dof.controllers import _linalg
+    from arm4dof.controllers import _pinv
 
     rng = np.random.default_rng(41)
     for n in range(1, 7):
@@ -139,15 +139,15 @@ def test_jacobi_least_eigenvalue_matches_lapack_for_any_size_and_spectrum():
         for a in (sym, clustered):
             want = np.linalg.eigvalsh(a)[:, 0]
             upper_garbage = a + np.triu(rng.normal(size=(n, n)), 1)  # the strict upper triangle is never read
-            got = _linalg.sym_min_eigenvalue(np.ascontiguousarray(upper_garbage))
+            got = _pinv.sym_min_eigenvalue(np.ascontiguousarray(upper_garbage))
             scale = np.abs(a).max(axis=(1, 2))
             assert np.all(np.abs(got - want) <= 1e-14 * scale), (n, np.max(np.abs(got - want) / scale))
 
 
 def test_jacobi_least_eigenvalue_of_a_nan_matrix_is_nan():
-    from arm4dof.controllers import _linalg
+    from arm4dof.controllers import _pinv
 
     a = np.eye(4)[None].copy()
     a[0, 2, 1] = np.nan
-    assert np.isnan(_linalg.sym_min_eigenvalue(a)[0])
-    assert _linalg.sym_min_eigenvalue(np.full((1, 1, 1), 3.0))[0] == 3.0
+    assert np.isnan(_pinv.sym_min_eigenvalue(a)[0])
+    assert _pinv.sym_min_eigenvalue(np.full((1, 1, 1), 3.0))[0] == 3.0
