@@ -112,6 +112,12 @@ cdef extern from *:
     Py_ssize_t arm4dof_checked_b, arm4dof_checked_n
 
 
+cdef inline Py_ssize_t motors_of(object at, Py_ssize_t b):
+    """The motors of a state laid out at the ``Offsets`` ``at`` for ``b`` simulations: the current block's
+    length per simulation."""
+    return (at.mass - at.current_a) // max(b, 1)
+
+
 cdef inline int _check_offsets(object at, Py_ssize_t b, Py_ssize_t n) except -1:
     """Raise ValueError unless ``at`` is the layout of controllers/layout.py for ``b`` simulations of ``n``
     joints: the fields back to back in their order from 0, each ``b`` times its size (``n_act`` motors
@@ -124,7 +130,7 @@ cdef inline int _check_offsets(object at, Py_ssize_t b, Py_ssize_t n) except -1:
     if at.qd - at.q != b * n:
         raise ValueError(f"the state's offsets are for {(at.qd - at.q) // max(b, 1)} joints of {b} simulations, "
                          f"the kernel's arrays for {n}")
-    cdef Py_ssize_t n_act = (at.mass - at.current_a) // max(b, 1)
+    cdef Py_ssize_t n_act = motors_of(at, b)
     cdef tuple sizes = (1, n, n, n_act, n * n, 3 * n, 3 * n, n, n, 3, 3)
     cdef Py_ssize_t k, start = 0
     for k in range(len(sizes)):

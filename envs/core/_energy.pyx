@@ -7,7 +7,7 @@ terms do not depend on the size of its batch.
 
 cimport numpy as cnp
 
-from _arrays cimport dim, f64, f64_out, flags, i64, state_buffer
+from _arrays cimport dim, f64, f64_out, flags, i64, motors_of, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -128,7 +128,7 @@ def accumulate_state(k, n_steps, diverged, buffer, at, i_max, resistance, induct
     ``Offsets`` ``at``, controllers/layout.py) instead of arrays of their own."""
     cdef Py_ssize_t b = dim(n_steps, 0), n = dim(q_start, 1)
     cdef const double* bp = state_buffer(buffer, at, b, n)
-    cdef Py_ssize_t n_act = (at.mass - at.current_a) // max(b, 1)
+    cdef Py_ssize_t n_act = motors_of(at, b)
     cdef Fields x
     x.current_w, x.current_step, x.na = bp + <Py_ssize_t> at.current_a, n_act, n_act
     x.q, x.q_step, x.nq = bp + <Py_ssize_t> at.q, n, n

@@ -8,7 +8,7 @@ do not depend on the size of its batch.
 cimport numpy as cnp
 from libc.math cimport fabs
 
-from _arrays cimport dim, expect, f64, f64_out, flags, flags_out, i64, i64_out, state_buffer
+from _arrays cimport dim, expect, f64, f64_out, flags, flags_out, i64, i64_out, motors_of, rows, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256, py_max, py_min
 
 cnp.import_array()
@@ -148,8 +148,8 @@ def accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, satur
     """
     cdef Samples x
     cdef Py_ssize_t b = dim(n_steps, 0)
-    x.x_ref, x.x_step = _positions(x_ref, b, "x_ref"), 3
-    x.tip, x.tip_step = _positions(tip, b, "tip"), 3
+    x.x_ref, x.x_step = rows(x_ref, b, 3, "x_ref"), 3
+    x.tip, x.tip_step = rows(tip, b, 3, "tip"), 3
     x.current, x.current_step, x.n_current = f64(current, 2, "current"), dim(current, 1), dim(current, 1)
     x.q, x.q_step, x.n_q = f64(q, 2, "q"), dim(q, 1), dim(q, 1)
     expect(current, 0, b, "current")
@@ -166,9 +166,9 @@ def accumulate_state(k, n_steps, x_ref, buffer, at, torque, voltage, saturated, 
     ``Offsets`` ``at``, controllers/layout.py) instead of arrays of their own."""
     cdef Py_ssize_t b = dim(n_steps, 0), n = dim(q_final, 1)
     cdef const double* bp = state_buffer(buffer, at, b, n)
-    cdef Py_ssize_t n_act = (at.mass - at.current_a) // max(b, 1)
+    cdef Py_ssize_t n_act = motors_of(at, b)
     cdef Samples x
-    x.x_ref, x.x_step = _positions(x_ref, b, "x_ref"), 3
+    x.x_ref, x.x_step = rows(x_ref, b, 3, "x_ref"), 3
     x.tip, x.tip_step = bp + <Py_ssize_t> at.tip_m, 3
     x.current, x.current_step, x.n_current = bp + <Py_ssize_t> at.current_a, n_act, n_act
     x.q, x.q_step, x.n_q = bp + <Py_ssize_t> at.q, n, n
@@ -187,14 +187,6 @@ cdef int _commands(Samples* x, torque, voltage, saturated, Py_ssize_t b) except 
         expect(arr, 0, b, name)
         expect(arr, 1, x.n_current, name)
     return 0
-
-
-cdef const double* _positions(object a, Py_ssize_t b, str name) except NULL:
-    """The data of a ``(b, 3)`` float64 array of points [m]."""
-    cdef const double* p = f64(a, 2, name)
-    expect(a, 0, b, name)
-    expect(a, 1, 3, name)
-    return p
 
 
 def add_energy(energy, double h, voltage, buffer, cnp.int64_t current_at, i_max):
