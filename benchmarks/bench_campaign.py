@@ -65,16 +65,8 @@ EVERY_GOAL = 0.85
 
 
 def time_raw(n: int, steps: int, nthread: int) -> float:
-    """Seconds for ``steps`` raw batch steps of ``n`` arms at constant voltages."""
-    model = load_model()
-    batch = Batch(model, n, nthread, persistent=True)
-    ctrl = batch.bind("ctrl")
-    ctrl[:] = 0.25 * model.actuator_ctrlrange[:, 1]
-    batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
-    start = time.perf_counter()
-    for _ in range(steps):
-        batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
-    return time.perf_counter() - start
+    """Seconds for ``steps`` raw batch steps of ``n`` arms at constant voltages, one batch on ``nthread`` threads."""
+    return time_raw_batches([[n]], steps, nthread)
 
 
 def campaign_batches(n: int, workers: int) -> list[list[int]]:
@@ -87,13 +79,13 @@ def campaign_batches(n: int, workers: int) -> list[list[int]]:
     return lanes
 
 
-def time_raw_batches(lanes: list[list[int]], steps: int) -> float:
-    """Seconds for one Python thread per lane, each stepping its batches (sizes from :func:`campaign_batches`)
-    one after another on one C thread, ``steps`` raw steps each at constant voltages; the batches are made
-    before the clock starts, as :func:`time_raw` makes its batch (``Batch.step`` releases the GIL, so the
-    lanes run side by side)."""
+def time_raw_batches(lanes: list[list[int]], steps: int, nthread: int = 1) -> float:
+    """Seconds for one Python thread per lane, each stepping its batches (of the sizes given, e.g. from
+    :func:`campaign_batches`) one after another on ``nthread`` C threads, ``steps`` raw steps each at constant
+    voltages; the batches are made before the clock starts (``Batch.step`` releases the GIL, so the lanes run
+    side by side)."""
     model = load_model()
-    batches = [[Batch(model, size, 1, persistent=True) for size in lane] for lane in lanes]
+    batches = [[Batch(model, size, nthread, persistent=True) for size in lane] for lane in lanes]
     for lane in batches:
         for batch in lane:
             batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
@@ -143,18 +135,6 @@ def time_one_process(name: str, weights: str | None, n: int, steps: int, nthread
 
 
 RAW_PROCESS = """
-import mujoco
-from mujoco.batch import Batch
-from arm4dof.assets import load_model
-model = load_model()
-for start in range(0, {n}, {chunk}):
-    batch = Batch(model, min({chunk}, {n} - start), {nthread}, persistent=True)
-    batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
-    for _ in range({steps}):
-        batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
-"""
-
-RAW_SAME_PROCESS = """
 import threading
 import mujoco
 from mujoco.batch import Batch
@@ -162,7 +142,7 @@ from arm4dof.assets import load_model
 model = load_model()
 def lane(sizes):
     for size in sizes:
-        batch = Batch(model, size, 1, persistent=True)
+        batch = Batch(model, size, {nthread}, persistent=True)
         batch.bind("ctrl")[:] = 0.25 * model.actuator_ctrlrange[:, 1]
         for _ in range({steps}):
             batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
@@ -184,10 +164,10 @@ def time_process(cmd: list[str]) -> float:
 def measure_cli(args: argparse.Namespace) -> None:
     """``arm4dof campaign`` end to end against two raw processes, in turns; prints one line per case."""
     chunk = DEFAULT_CHUNK_RUNS
-    raw_cmds = ([sys.executable, "-c", RAW_PROCESS.format(n=args.runs, chunk=chunk, nthread=args.nthread,
-                                                          steps=args.steps)],
-                [sys.executable, "-c", RAW_SAME_PROCESS.format(lanes=campaign_batches(args.runs, args.workers),
-                                                               steps=args.steps)])
+    chunks = [[min(chunk, args.runs - start) for start in range(0, args.runs, chunk)]]  # one lane, one after another
+    raw_cmds = ([sys.executable, "-c", RAW_PROCESS.format(lanes=chunks, nthread=args.nthread, steps=args.steps)],
+                [sys.executable, "-c", RAW_PROCESS.format(lanes=campaign_batches(args.runs, args.workers), nthread=1,
+                                                          steps=args.steps)])
     print(f"command line, end to end: {args.runs} runs x {args.steps} steps, {args.workers} workers, chunks of {chunk}; "
           f"raw: a process stepping the same chunks one after another, Batch(N={chunk}, nthread={args.nthread}) each "
           f"(one batch of all {args.runs} steps slower per arm); same: a process stepping the campaign's own batches "
