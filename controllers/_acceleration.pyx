@@ -9,7 +9,8 @@ from libc.string cimport memset
 
 from _arrays cimport Task, empty_f64, task_inputs, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
-from _small cimport half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at, task_feedback_at
+from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at,
+                     task_feedback_at)
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
@@ -19,18 +20,10 @@ cdef inline void _problem_at(const double* xdd_cmd, const double* jac_dot, const
                              double null_damping, const double* limit_cost, double* rhs, double* cost,
                              Py_ssize_t n) noexcept nogil:
     """One member's right-hand side b = xdd* - Jdot qd and linear cost c = k_n W qd (+ the barrier's)."""
-    cdef Py_ssize_t i, j
-    cdef double acc
-    for i in range(3):
-        acc = 0.0
-        for j in range(n):
-            acc += jac_dot[i * n + j] * qd[j]
-        rhs[i] = xdd_cmd[i] - acc
+    cdef Py_ssize_t i
+    drift_rhs_at(xdd_cmd, jac_dot, qd, n, rhs)
     for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += w[i * n + j] * qd[j]
-        cost[i] = null_damping * acc
+        cost[i] = null_damping * dot_at(w + i * n, qd, n)
         if limit_cost != NULL:
             cost[i] += limit_cost[i]
 

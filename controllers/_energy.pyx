@@ -10,7 +10,7 @@ cimport numpy as cnp
 from libc.math cimport fabs
 
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
-from _small cimport (dot_at, half_quadratic_at, matvec_at, pinv3_prepare_at, pinv_prepare_at, pinv_solve_at,
+from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, matvec_at, pinv3_prepare_at, pinv_prepare_at, pinv_solve_at,
                      right_mul_rows_at, spd_inverse_at, task_feedback_at)
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
@@ -73,8 +73,9 @@ cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, double* work, doub
     right_mul_rows_at(jac, minv, 3, n, n, a)
     task_feedback_at(inp.x_ref + 3 * s, inp.xd_ref + 3 * s, inp.xdd_ref + 3 * s, buf + inp.at.tip + 3 * s,
                      buf + inp.at.tip_velocity + 3 * s, inp.g.half_h, 0.0, inp.g.kd, inp.g.kp, xdd + 3, xdd)
+    drift_rhs_at(xdd, buf + inp.at.jac_dot + s * 3 * n, qd, n, rhs)
     for i in range(3):
-        rhs[i] = xdd[i] - dot_at(buf + inp.at.jac_dot + (s * 3 + i) * n, qd, n) + dot_at(jac + i * n, minv_drift, n)
+        rhs[i] += dot_at(jac + i * n, minv_drift, n)
     for j in range(n):
         p[j] = inp.w[j] * qd[j]
         c[j] = inp.g.kappa * (inp.g.k_n * qd[j] - minv_drift[j])

@@ -21,7 +21,7 @@ from libc.stdlib cimport free, malloc
 from libc.string cimport memcpy, memset
 
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out, state_buffer
-from _small cimport lu_factor_at, lu_solve_at, task_feedback_at
+from _small cimport drift_rhs_at, lu_factor_at, lu_solve_at, task_feedback_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -224,11 +224,7 @@ cdef inline void _acceleration_at(const Fields* st, const double* jf, const doub
     c = (d/dt df/dq) qd_r from ``curvature[s]`` (NULL: 0, a linear synergy)."""
     cdef Py_ssize_t l = n - 3, i, j
     cdef double acc
-    for i in range(3):
-        acc = 0.0
-        for j in range(n):
-            acc += st.jac_dot[n * (3 * s + i) + j] * qd_r[n * s + j]
-        fa.v[i] = fa.xdd[3 * s + i] - acc
+    drift_rhs_at(fa.xdd + 3 * s, st.jac_dot + 3 * n * s, qd_r + n * s, n, fa.v)
     for i in range(l):
         acc = 0.0
         for j in range(n):

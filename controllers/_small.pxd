@@ -323,6 +323,15 @@ cdef inline double dot_at(const double* x, const double* y, Py_ssize_t n) noexce
     return acc
 
 
+cdef inline void drift_rhs_at(const double* xdd_cmd, const double* jac_dot, const double* qd, Py_ssize_t n,
+                              double* rhs) noexcept nogil:
+    """The task's acceleration right-hand side ``b = xdd* - Jdot qd`` (3) of one member, each row of the
+    ``(3, n)`` Jdot by :func:`dot_at`."""
+    cdef Py_ssize_t i
+    for i in range(3):
+        rhs[i] = xdd_cmd[i] - dot_at(jac_dot + i * n, qd, n)
+
+
 cdef inline void matvec_at(const double* a, const double* x, Py_ssize_t m, Py_ssize_t n, double* out) noexcept nogil:
     """``a x`` into ``out`` (m) for one ``(m, n)`` a, each row by :func:`dot_at`."""
     cdef Py_ssize_t i

@@ -9,7 +9,8 @@ from libc.string cimport memset
 
 from _arrays cimport Task, empty_f64, task_inputs, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
-from _small cimport half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at, task_feedback_at
+from _small cimport (drift_rhs_at, half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at,
+                     task_feedback_at)
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
@@ -20,11 +21,7 @@ cdef inline void _derivative_terms(const double* xdd_cmd, const double* jac_dot,
     """Eq 52's right-hand side and linear cost for one member: b = xdd* - Jdot qd_r, c = -Jdot^T lambda."""
     cdef Py_ssize_t i, j
     cdef double acc
-    for i in range(3):
-        acc = 0.0
-        for j in range(n):
-            acc += jac_dot[i * n + j] * qd_r[j]
-        rhs[i] = xdd_cmd[i] - acc
+    drift_rhs_at(xdd_cmd, jac_dot, qd_r, n, rhs)
     for j in range(n):
         acc = 0.0
         for i in range(3):
