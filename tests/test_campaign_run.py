@@ -408,6 +408,28 @@ def test_a_failed_campaign_leaves_no_thread_behind(tmp_path, monkeypatch) -> Non
     assert threading.active_count() == 1
 
 
+class _SlowJoin:
+    """A stand-in for the plotting import's thread whose join takes ``seconds``."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+
+    def join(self) -> None:
+        time.sleep(self.seconds)
+
+
+def test_the_wait_for_the_plotting_import_counts_as_the_reports_time(tmp_path, monkeypatch) -> None:
+    """run_wall_s ends when the last chunk is written: waiting for the plotting modules (the report's) is
+    report_wall_s, so a campaign whose chunks end together is not charged for the import."""
+    from arm4dof.experiments.campaign import driver
+
+    monkeypatch.setattr(driver, "load_plotting", lambda: _SlowJoin(2.0))
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("duration_s = 0.15", "duration_s = 0.01")
+                                    .replace("count = 16", "count = 3")))
+    result = run_campaign(spec, out_dir=tmp_path / "out", workers=2, nthread=1, bar=False)
+    assert result.new == 3 and result.report_wall_s >= 2.0
+
+
 def test_the_report_reads_vectors_as_wide_as_the_rows_columns() -> None:
     """A 7-joint model's rows carry w_1 .. w_7: synergy weights that differ only in w_7 are a swept parameter,
     and the peak voltage of the table is the largest of all seven motors."""

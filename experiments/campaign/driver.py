@@ -187,11 +187,11 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                     left -= 1
                     if plotting is None and backend == "local" and 0 < left < workers:  # a worker is idle
                         plotting = load_plotting()
+            ran = time.perf_counter()  # the last chunk is written: what follows is the report's
         finally:
             progress.close(str(out))
             if plotting is not None:  # never outlives the call: a later campaign here may fork its workers
                 plotting.join()
-        ran = time.perf_counter()
         table = data.read()
         files = write_report(table, out, name=spec.name)
     return CampaignResult(out_dir=out, total=len(spec.runs), new=progress.new, resumed=resumed,
