@@ -180,6 +180,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     task = reach_task(start, n_joints=robot.nv, timestep_s=model.opt.timestep, duration_s=duration_s,
                       horizon_s=horizon_s, reach=reach)
     check_memory(int(task.n_steps[0]) + 1, task.n_steps[0] * task.timestep_s)  # before any file is opened
+    task.start_q(robot, np.zeros(1, dtype=np.int64))  # so is an unreachable start (its IK is remembered for the run)
     metrics, trace = MetricsSink.for_task(task, robot), TraceSink(robot, label=name)
     rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])
     record = provenance(model, controller=name, options=ctrl.options(), start_rule=START_RULES[start], seed=None,

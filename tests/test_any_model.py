@@ -215,6 +215,16 @@ def test_cli_reach_flags_task_file_and_start_rule(tmp_path, capsys):
     assert main(["run", "--controller", "velocity", "--model", str(tmp_path / "none.xml")]) == 1
 
 
+def test_an_unreachable_start_is_refused_before_the_log_is_created(tmp_path, capsys):
+    """A start point that inverse kinematics cannot reach is an error (exit 2) naming it, and no MCAP file
+    is left behind, as for an unreachable end point."""
+    log = tmp_path / "run.mcap"
+    assert main(["run", "--controller", "velocity", "--start", "0.1,0.1,0.1", "--end", "0.3,0.3,0.3",
+                 "--mcap", str(log), "--image-hz", "0"]) == 2
+    assert "start point [0.1, 0.1, 0.1] m is out of reach" in capsys.readouterr().err
+    assert not log.exists()
+
+
 def test_paper_run_is_unchanged_by_the_new_flags(capsys):
     """The paper's arm without flags: no model/reach entries in the summary, eq 90's bits."""
     plain = run_reach("velocity", duration_s=0.1).summary
