@@ -433,11 +433,11 @@ def test_the_wait_for_the_plotting_import_counts_as_the_reports_time(tmp_path, m
 def test_the_report_reads_vectors_as_wide_as_the_rows_columns() -> None:
     """A 7-joint model's rows carry w_1 .. w_7: synergy weights that differ only in w_7 are a swept parameter,
     and the peak voltage of the table is the largest of all seven motors."""
-    from arm4dof.experiments.campaign import report
+    from arm4dof.experiments.campaign import report, report_rows
 
     base = {"controller": "velocity", "weights": None, "duration_s": 1.0, "motor_scale": 1.0, "noise_rad": 0.0,
             "seed": 0, "start_m_1": 0.0, "start_m_2": 1.0, "start_m_3": 0.0, "end_m_1": 1.0, "end_m_2": 0.0,
             "end_m_3": 0.0, **{f"w_{i}": 1.0 for i in range(1, 8)}}
     rows = [dict(base), {**base, "w_7": 2.0}]
     assert report.swept_parameters(rows) == {"w": 2}
-    assert report._vector(rows[1], "w") == (1.0,) * 6 + (2.0,)
+    assert report_rows.vector(rows[1], "w") == (1.0,) * 6 + (2.0,)

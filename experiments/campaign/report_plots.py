@@ -1,0 +1,131 @@
+"""The campaign report's plots (matplotlib, Agg): ``error_vs_energy.png`` and ``error_by_parameter.png``
+(see :mod:`.report`), and the plotting modules' import, which a campaign may start early."""
+
+from __future__ import annotations
+
+import threading
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from arm4dof.experiments.palette import colour
+
+from .report_rows import SCALARS, finished_runs, losses_j, series_label, swept_parameters
+
+__all__ = ["plot_error_vs_energy", "plot_error_by_parameter", "pyplot", "load_plotting"]
+
+_MARKERS = {None: "o", "model": "o", "paper": "s"}
+
+
+def _style(label: str) -> dict[str, str]:
+    """One colour per controller, one marker per weights, the same in every plot."""
+    name, _, weights = label.partition(" (")
+    return {"color": colour(name), "marker": _MARKERS.get(weights.rstrip(")") or None, "D")}
+
+
+#: Suffix of a parameter's name -> its unit on an axis.
+_UNITS = {"_s": "s", "_rad": "rad", "_m": "m", "_v": "V", "_a": "A", "_nm": "N m", "_hz": "Hz"}
+
+
+def _axis_label(param: str) -> str:
+    """``duration_s`` -> ``duration [s]``; a gain (``...kx``) its unit; a factor ``[1]``."""
+    for suffix, unit in _UNITS.items():
+        if param.endswith(suffix):
+            return f"{param[: -len(suffix)].replace('_', ' ')} [{unit}]"
+    units = {"kx": "1/s", "kp": "1/s^2", "kd": "1/s", "kq": "1/s^2", "kv": "1/s", "kf": "1/s",
+             "regularisation": "kg m^2", "null_damping": "1/s", "motor_scale": "1"}
+    unit = units.get(param.rpartition(".")[2])
+    return param.replace("_", " ") + (f" [{unit}]" if unit else "")
+
+
+def _log_axis(ax) -> None:
+    """A log y axis labelled with plain numbers (0.5, 2, 10), minor ticks only over short ranges."""
+    from matplotlib import ticker
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    def minor(v: float, _: int) -> str:
+        lo, hi = ax.get_ylim()
+        mantissa = round(v / 10 ** np.floor(np.log10(v)), 6)
+        return f"{v:g}" if np.log10(hi / lo) <= 2 and mantissa in (2, 3, 5) else ""
+
+    ax.yaxis.set_minor_formatter(ticker.FuncFormatter(minor))
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def plot_error_vs_energy(plt, rows: list[dict], path: Path, *, name: str, by_weights: bool) -> Path:
+    fig, ax = plt.subplots(figsize=(10, 5.5), dpi=120)
+    series: dict[str, list[dict]] = defaultdict(list)
+    for r in finished_runs(rows):
+        if np.isfinite(losses_j(r)):
+            series[series_label(r, by_weights)].append(r)
+    for label, group in series.items():
+        ax.scatter([losses_j(r) for r in group], [r["rms_tip_error_m"] * 1e3 for r in group],
+                   label=f"{label} ({len(group)})", s=28, alpha=0.75, **_style(label))
+    _log_axis(ax)
+    ax.set_xlabel("energy lost: copper ∫ R i² dt + friction ∫ q̇ᵀ D q̇ dt [J]")
+    ax.set_ylabel("RMS tip error [mm]")
+    ax.set_title(f"Campaign {name}: tracking error against energy lost")
+    ax.legend(title="controller (runs)", fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _parameter_values(rows: list[dict], param: str) -> list[float | None]:
+    if "." in param:
+        ctrl, gain = param.split(".")
+        return [r.get(f"gain_{gain}") if r["controller"] == ctrl else None for r in rows]
+    return [r[param] for r in rows]
+
+
+def plot_error_by_parameter(plt, rows: list[dict], path: Path, *, by_weights: bool) -> Path | None:
+    params = [p for p in swept_parameters(rows) if p in SCALARS or "." in p]
+    ok = finished_runs(rows)
+    if not params or not ok:
+        return None
+    cols = min(3, len(params))
+    nrows = -(-len(params) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.6 * nrows), dpi=120, squeeze=False)
+    for ax, param in zip(axes.flat, params):
+        by_series: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+        for r, v in zip(ok, _parameter_values(ok, param)):
+            if v is not None:
+                by_series[series_label(r, by_weights)][v].append(r["rms_tip_error_m"] * 1e3)
+        for label, points in by_series.items():
+            xs = sorted(points)
+            ax.plot(xs, [np.median(points[x]) for x in xs], ms=5, label=label, **_style(label))
+        _log_axis(ax)
+        ax.set_xlabel(_axis_label(param))
+        ax.set_title(f"error against {param}", fontsize=10)
+        ax.set_ylabel("median RMS tip error [mm]")
+        ax.legend(fontsize=8)
+    for ax in list(axes.flat)[len(params):]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend, or None when the plots extra is not installed (summary only)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    return plt
+
+
+def load_plotting() -> threading.Thread:
+    """Import the plotting modules on a daemon thread and return it: a campaign starts it once a CPU has no
+    chunk left to step, so that :func:`write_report` finds them loaded (an import that is still running
+    when the report starts is waited for, as any import is)."""
+    thread = threading.Thread(target=pyplot, name="arm4dof-report-imports", daemon=True)
+    thread.start()
+    return thread

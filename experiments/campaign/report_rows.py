@@ -1,0 +1,73 @@
+"""The campaign report's reading of the dataset's rows: series, vectors from their flat columns, the swept
+parameters, which runs finished, their losses. Shared by the summary (:mod:`.report`) and its plots
+(:mod:`.report_plots`)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+
+from arm4dof.experiments.energy_section import losses_j as _row_losses
+
+from .dataset import GAIN_OPTIONS, VECTORS
+from .outcome import status_of
+
+__all__ = ["SCALARS", "VECTOR_PARAMETERS", "series_label", "vector_width", "vector", "gains", "swept_parameters",
+           "finished_runs", "failed_runs", "losses_j"]
+
+SCALARS = ("duration_s", "motor_scale", "noise_rad")
+
+VECTOR_PARAMETERS = ("w", "start_m", "end_m")
+
+
+def series_label(row: dict[str, Any], by_weights: bool) -> str:
+    return f"{row['controller']} ({row['weights']})" if by_weights and row["weights"] else row["controller"]
+
+
+def vector_width(row: dict[str, Any], name: str) -> int:
+    """How many columns ``name_1 .. name_n`` the rows have (those of ``row``; else the schema's width)."""
+    return sum(1 for key in row if key.startswith(f"{name}_") and key.removeprefix(f"{name}_").isdigit()) or VECTORS[name]
+
+
+def vector(row: dict[str, Any], name: str, width: int | None = None) -> tuple[float, ...] | None:
+    """A vector from its columns ``name_1 .. name_n`` (n = ``width``, by default counted in the row);
+    ``None`` when they are all null."""
+    n = vector_width(row, name) if width is None else width
+    values = tuple(row.get(f"{name}_{i}") for i in range(1, n + 1))
+    return None if all(v is None for v in values) else values
+
+
+def gains(row: dict[str, Any]) -> dict[str, float]:
+    """The run's controller options from the ``gain_*`` columns (those its controller has)."""
+    return {g: row[f"gain_{g}"] for g in GAIN_OPTIONS if row.get(f"gain_{g}") is not None}
+
+
+def swept_parameters(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """Parameters with more than one value across the rows -> number of values (gains as ``ctrl.k``)."""
+    values: dict[str, set] = defaultdict(set)
+    widths = {key: vector_width(rows[0], key) for key in VECTOR_PARAMETERS} if rows else {}  # one table: the same columns
+    for r in rows:
+        for key in ("controller", "weights", *SCALARS, "seed"):
+            values[key].add(r[key])
+        for key, width in widths.items():
+            values[key].add(vector(r, key, width))
+        for g, v in gains(r).items():
+            values[f"{r['controller']}.{g}"].add(v)
+    counts = {k: len(v - {None}) for k, v in values.items()}
+    return {k: n for k, n in counts.items() if n > 1}
+
+
+def finished_runs(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The runs that finished without diverging, with a finite error."""
+    return [r for r in rows if status_of(r) == "ok" and np.isfinite(r["rms_tip_error_m"])]
+
+
+def failed_runs(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r for r in rows if status_of(r) == "failed"]
+
+
+def losses_j(row: dict[str, Any]) -> float:
+    """Copper + friction loss of a row [J] (its ``energy_balance``; NaN without one)."""
+    return _row_losses(row) if row.get("energy_balance") else float("nan")
