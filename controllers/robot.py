@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ModelError
 from .layout import layout_of
 from .limits import JointLimits
+from .reach_range import reach_range
 
 __all__ = ["MotorConstants", "Robot"]
 
@@ -139,10 +140,7 @@ class Robot:
         configurations, each refined by projected gradient steps on the distance (d|p|/dq = p^T J / |p|),
         the greatest capped by :attr:`reach_m`, the chain bound."""
         if self._reach_range is None:
-            key = (_geometry_key(self.model), self.site_id)  # the same arm in each run of a process: search once
-            if key not in _REACH_RANGES:
-                _REACH_RANGES[key] = _distance_range(self)
-            self._reach_range = _REACH_RANGES[key]
+            self._reach_range = reach_range(self.model, self.site_id, self.qpos_index, self.base_m, self.reach_m)
         return self._reach_range
 
     def applied_currents(self, current_a: ArrayLike) -> NDArray:
@@ -256,63 +254,6 @@ def _check_actuators(m: mujoco.MjModel) -> None:
 
 
 _REACH_SLACK_M = 1e-4  # what the refined extremes may miss the true ones by, and then some
-
-
-#: :attr:`Robot.reach_range_m` by (the model's geometry, site): deterministic, and 0.02-0.1 s to search.
-_REACH_RANGES: dict[tuple[bytes, int], tuple[float, float]] = {}
-
-#: The model fields the search reads, through ``mj_fwdPosition`` and ``mj_jacSite``: the kinematic tree, the
-#: joints and their ranges, the sites and the bodies' inertial frames. Motors (gains, force and control
-#: ranges) are not among them, so models that differ only in their motors share one search.
-_GEOMETRY_FIELDS = ("body_parentid", "body_rootid", "body_pos", "body_quat", "body_ipos", "body_iquat", "body_mass",
-                    "body_jntnum", "body_jntadr", "jnt_type", "jnt_bodyid", "jnt_pos", "jnt_axis", "jnt_qposadr",
-                    "jnt_dofadr", "jnt_limited", "jnt_range", "dof_jntid", "dof_bodyid", "qpos0", "site_bodyid",
-                    "site_pos", "site_quat")
-
-
-def _geometry_key(model: mujoco.MjModel) -> bytes:
-    """A digest of the fields of :data:`_GEOMETRY_FIELDS`, as a key."""
-    import hashlib
-
-    digest = hashlib.blake2b(digest_size=20)
-    for name in _GEOMETRY_FIELDS:
-        value = np.ascontiguousarray(getattr(model, name))
-        digest.update(f"{name}:{value.dtype}:{value.shape}".encode())
-        digest.update(value.tobytes())
-    return digest.digest()
-
-
-def _distance_range(robot: Robot, samples: int = 4096, refine: int = 8, steps: int = 60) -> tuple[float, float]:
-    """:attr:`Robot.reach_range_m`: sampled extremes of |p(q) - base|, refined by gradient steps."""
-    m, data = robot.model, mujoco.MjData(robot.model)
-    lo, hi = np.where(m.jnt_limited[:, None], m.jnt_range, [-np.pi, np.pi]).T
-    lo, hi = lo[m.dof_jntid], hi[m.dof_jntid]  # one entry per dof (hinges and slides: nq = nv)
-    jac = np.zeros((3, m.nv))
-
-    def distance(q: NDArray, grad: bool = False):
-        data.qpos[robot.qpos_index] = q
-        mujoco.mj_fwdPosition(m, data)
-        arm = data.site_xpos[robot.site_id] - robot.base_m
-        d = float(np.linalg.norm(arm))
-        if not grad:
-            return d
-        mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
-        return d, (arm @ jac) / max(d, 1e-12)
-
-    qs = np.random.default_rng(0).uniform(lo, hi, (samples, m.nv))
-    dists = np.array([distance(q) for q in qs])
-    found = []
-    for sign, picks in ((1.0, np.argsort(dists)[-refine:]), (-1.0, np.argsort(dists)[:refine])):
-        best = dists[picks[-1] if sign > 0 else picks[0]]
-        for q in qs[picks]:
-            q = q.copy()
-            for _ in range(steps):
-                d, g = distance(q, grad=True)
-                best = max(best, d) if sign > 0 else min(best, d)
-                q = np.clip(q + sign * 0.2 * g, lo, hi)
-        found.append(best)
-    far, near = found
-    return max(0.0, near), min(far, robot.reach_m)
 
 
 def _datasheet_limit(limit_a: NDArray) -> NDArray:

@@ -398,13 +398,13 @@ def test_campaign_attaches_motors_to_a_model_with_other_actuators(tmp_path):
 def test_the_reach_range_is_searched_once_per_geometry(monkeypatch) -> None:
     """Models that differ only in their motors (a campaign's motor_scale) share one search of the reach range;
     another joint range is another geometry, searched again."""
-    from arm4dof.controllers import robot as robot_module
+    from arm4dof.controllers import reach_range as search_module
     from arm4dof.experiments.campaign.batch_runner import scaled_model
 
-    monkeypatch.setattr(robot_module, "_REACH_RANGES", {})
+    monkeypatch.setattr(search_module, "_REACH_RANGES", {})
     calls = []
-    search = robot_module._distance_range
-    monkeypatch.setattr(robot_module, "_distance_range", lambda r: calls.append(r) or search(r))
+    search = search_module._distance_range
+    monkeypatch.setattr(search_module, "_distance_range", lambda *args: calls.append(args) or search(*args))
     ranges = [controllers.Robot(scaled_model(scale)).reach_range_m for scale in (1.0, 0.5, 3.0)]
     assert len(calls) == 1 and ranges[0] == ranges[1] == ranges[2]
     limited = controllers.Robot(scaled_model(1.0, ModelSource(joint_limits="human")))
