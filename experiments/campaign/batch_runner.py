@@ -41,12 +41,13 @@ import numpy as np
 
 from arm4dof import controllers
 from arm4dof.assets.build import ModelSource, task_site
-from arm4dof.envs.core import START_RULE, BatchStepper, MetricsSink, ReachTask, Rollout, StartNoise
+from arm4dof.envs.core import BatchStepper, MetricsSink, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.model_reach import model_reach
 from arm4dof.experiments.reach import controller_options
 from arm4dof.envs.logs.provenance import jsonable
 from arm4dof.interrupts import reraise_interrupt
 
+from .chunk_logs import open_recorders
 from .outcome import failed_row, finished_row
 from .overlap import SWITCH_INTERVAL_S, drive, pieces as _pieces
 from .runspec import RunSpec
@@ -147,34 +148,6 @@ def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec
     return rollout, metrics
 
 
-def _recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec],
-               mcap_dir: str | None) -> dict[str, Any]:
-    """An open recorder per run marked ``mcap``, closed by ``stack``; one flush thread serves them all.
-
-    Each log's metadata is its run's provenance record: the chunk's controller options, the
-    start rule, the run's seed, id and swept parameters.
-    """
-    logged = [r for r in runs if r.mcap and mcap_dir]
-    if not logged:
-        return {}
-    from arm4dof.envs.logs.provenance import mcap_metadata, provenance
-    from arm4dof.envs.logs.recorder import Flusher, Recorder
-
-    Path(mcap_dir).mkdir(parents=True, exist_ok=True)
-    base = provenance(model, controller=runs[0].controller, options=make_controller(runs[0], robot).options(),
-                      start_rule=START_RULE, seed=None)
-    out = {}
-    for run in logged:
-        record = {**base, "seed": run.seed, "run_id": run.run_id, "start_m": list(run.start_m),
-                  "end_m": list(run.end_m), "duration_s": run.duration_s, "motor_scale": run.motor_scale,
-                  "noise_rad": run.noise_rad}
-        out[run.run_id] = stack.enter_context(Recorder(
-            Path(mcap_dir) / f"{run.run_id}.mcap", model, metadata=mcap_metadata(record), controller=run.controller,
-            site=robot.site_name, chunk_size_bytes=64 * 1024, handle_signals=False, flush_in_background=False))
-    stack.enter_context(Flusher(list(out.values())))
-    return out
-
-
 def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = None,
               mcap_dir: str | None = None) -> list[dict[str, Any]]:
     """Simulate every run of a chunk in batches and return one row per run.
@@ -241,7 +214,9 @@ def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpe
     """The rows of ``runs``, stepped in the batches of :func:`~.overlap.pieces` (two halves with ``split``);
     a batch that raises is simulated again in smaller ones, a run that raises alone fails."""
     with contextlib.ExitStack() as stack:
-        recorders = _recorders(stack, model, robot, runs, budget.mcap_dir)
+        logged = [r for r in runs if r.mcap] if budget.mcap_dir else []
+        recorders = open_recorders(stack, model, robot, logged, Path(budget.mcap_dir),
+                                   make_controller(runs[0], robot).options()) if logged else {}
         size = len(runs) if split else BATCH_RUNS  # two overlapped halves share one GIL: big batches
         outcomes = [outcome for group in _pieces(len(runs), size, split)
                     for outcome in _run_group(model, robot, runs, group, budget, recorders)]
