@@ -10,8 +10,9 @@ cimport numpy as cnp
 from libc.math cimport fabs
 
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
-from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, matvec_at, pinv3_prepare_at, pinv_prepare_at, pinv_solve_at,
-                     right_mul_rows_at, spd_inverse_at, task_feedback_at)
+from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, matvec_at, right_mul_rows_at, spd_inverse_at,
+                     task_feedback_at)
+from _small_pinv cimport pinv3_prepare_at, pinv_prepare_at, pinv_solve_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()

@@ -7,7 +7,8 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 
 from _arrays cimport ARM4DOF_SOURCE_SHA256, dim, empty_bool, empty_f64, expect, f64, f64_out
-from _small cimport cholesky_at, half_quadratic_at, may_be_near, outside_unit_of, right_mul_rows_at, sym3_inverse_into
+from _small cimport cholesky_at, half_quadratic_at, right_mul_rows_at, sym3_inverse_into
+from _small_pinv cimport may_be_near, outside_unit_of
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()

@@ -7,7 +7,8 @@ the same order whatever B, so a simulation's numbers do not depend on the size o
 cimport numpy as cnp
 
 from _arrays cimport dim, empty_f64, expect, f64
-from _small cimport pinv3_prepare_at, pinv_solve_at, sr_damping, sym_min_eigenvalue_at
+from _small cimport sym_min_eigenvalue_at
+from _small_pinv cimport pinv3_prepare_at, pinv_solve_at, sr_damping
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()

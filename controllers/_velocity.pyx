@@ -9,8 +9,8 @@ from libc.string cimport memset
 
 from _arrays cimport Task, empty_f64, task_inputs, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
-from _small cimport (drift_rhs_at, half_quadratic_at, pinv3_prepare_at, pinv_solve_at, right_mul_rows_at,
-                     task_feedback_at)
+from _small cimport drift_rhs_at, half_quadratic_at, right_mul_rows_at, task_feedback_at
+from _small_pinv cimport pinv3_prepare_at, pinv_solve_at
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)

@@ -92,7 +92,7 @@ def gram3_inverse(a: NDArray, jac: NDArray, bound: float = 1.0) -> tuple[NDArray
     """``G = A J^T`` for ``(B, 3, n)`` A and J whose product is symmetric (``A = J W^-1``), its
     closed-form inverse (as :func:`sym3_inverse`), ``tr(G^-1)`` and where the pseudoinverse's
     near-singularity test (``bound`` = threshold^2) cannot rule out sigma < threshold: ``bound tr(G^-1)``
-    not inside (0, 1), NaN included, or det G <= 1e-10 tr(G)^3 (``may_be_near`` in ``_small.pxd``), in one
+    not inside (0, 1), NaN included, or det G <= 1e-10 tr(G)^3 (``may_be_near`` in ``_small_pinv.pxd``), in one
     compiled pass.
 
         G = A J^T,  G^-1 = adj(G) / det(G)
