@@ -441,3 +441,33 @@ def test_the_report_reads_vectors_as_wide_as_the_rows_columns() -> None:
     rows = [dict(base), {**base, "w_7": 2.0}]
     assert report.swept_parameters(rows) == {"w": 2}
     assert report_rows.vector(rows[1], "w") == (1.0,) * 6 + (2.0,)
+
+
+def test_more_workers_than_memory_holds_are_refused_before_anything_is_written(tmp_path) -> None:
+    """--workers 100000 would fork 100000 processes of about 0.3 GB each: refused, naming the limit, and no
+    output directory is made."""
+    from arm4dof.errors import UsageError
+
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("count = 16", "count = 3")))
+    with pytest.raises(UsageError, match=r"--workers 100000 is more than this machine holds.*at most \d+ workers"):
+        run_campaign(spec, out_dir=tmp_path / "out", workers=100_000, nthread=1, bar=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_pool_has_no_more_processes_than_chunks(tmp_path, monkeypatch) -> None:
+    """Workers beyond the chunks would only idle (a forked pool starts them all at once): 3 runs in 3 chunks with
+    --workers 8 start 3 processes."""
+    from arm4dof.experiments.campaign import backends
+
+    sizes = []
+    real = backends.ProcessPoolExecutor
+
+    def pool(*args, max_workers, **kwargs):
+        sizes.append(max_workers)
+        return real(*args, max_workers=max_workers, **kwargs)
+
+    monkeypatch.setattr(backends, "ProcessPoolExecutor", pool)
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("duration_s = 0.15", "duration_s = 0.01")
+                                    .replace("count = 16", "count = 3")))
+    result = run_campaign(spec, out_dir=tmp_path / "out", workers=8, nthread=1, bar=False)
+    assert result.new == 3 and sizes == [3]

@@ -104,8 +104,8 @@ def execute(chunks: Sequence[Chunk], *, backend: str, workers: int, nthread: int
     elif workers == 0:
         for chunk in chunks:
             yield chunk, _guarded(chunk, lambda c=chunk: run_chunk_task(c[1], **task))
-    else:
-        yield from _processes(chunks, task, workers=workers)
+    else:  # never more processes than chunks: a fork of the pool starts every one of them at once
+        yield from _processes(chunks, task, workers=max(1, min(workers, len(chunks))))
 
 
 def _guarded(chunk: Chunk, call) -> list[dict]:

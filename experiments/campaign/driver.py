@@ -29,6 +29,8 @@ from .progress import Progress
 from .report import load_plotting, write_report
 from .runspec import RunSpec
 from .spec import CampaignSpec
+from .spec_limits import check_workers
+from .spec_values import timestep_s
 
 __all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "default_workers"]
 
@@ -154,9 +156,13 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
     Raises:
         OutputDirBusy: If another live campaign holds ``out_dir`` (the message names its PID).
         CampaignError: If ``out_dir`` holds another campaign, or one without ``resume``, or a chunk fails.
+        UsageError: If this machine's memory cannot hold ``workers`` local processes (before anything is written).
     """
     start = time.perf_counter()
     out = Path(out_dir)
+    workers = default_workers() if workers is None else workers
+    if backend == "local" and workers > 0:  # processes of this machine: refused before anything is written
+        check_workers(workers, spec.runs, spec.chunk_runs, timestep_s())
     with OutputLock(out):
         data = RunDataset(out / "runs")
         pending, resumed = _pending(spec, data, resume=resume, out=out)
@@ -164,7 +170,6 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         remove_stale_logs(out / "mcap")
         if spec_text is not None and not (out / "spec.toml").exists():
             (out / "spec.toml").write_text(spec_text, encoding="utf-8")
-        workers = default_workers() if workers is None else workers
         nthread = default_threads(backend, workers) if nthread is None else nthread
         first = spec.runs[0] if spec.runs else None
         shipped = first is None or (first.model_file, first.joint_limits, first.attach_motors) == (None, "model", None)

@@ -18,12 +18,12 @@ import math
 import os
 from collections.abc import Iterable, Sequence
 
-from arm4dof.errors import SpecError
+from arm4dof.errors import SpecError, UsageError
 
 from .runspec import RunSpec
 
 __all__ = ["MAX_RUNS", "INT64_MAX", "RUN_BYTES", "LOG_BYTES_PER_STEP", "BASE_BYTES", "MAX_LOGGED_PER_CHUNK",
-           "check_name", "check_size", "memory_budget_bytes", "estimate_memory", "check_memory"]
+           "check_name", "check_size", "memory_budget_bytes", "estimate_memory", "check_memory", "check_workers"]
 
 #: Most runs one spec may expand to, over all its controllers.
 MAX_RUNS = 1_000_000
@@ -107,3 +107,16 @@ def check_memory(runs: Sequence[RunSpec], chunk_runs: int, timestep_s: float) ->
         raise SpecError(f"the campaign needs about {need / 1e9:.1f} GB per worker ({words}); this machine has "
                         f"{have / 1e9:.1f} GB: lower campaign.chunk_runs, campaign.mcap or sweep.duration_s")
     return need
+
+
+def check_workers(workers: int, runs: Sequence[RunSpec], chunk_runs: int, timestep_s: float) -> int:
+    """``workers`` local worker processes, or :class:`~arm4dof.errors.UsageError` when this machine's memory
+    (:func:`memory_budget_bytes`) cannot hold that many at :func:`estimate_memory` each."""
+    need, words = estimate_memory(runs, chunk_runs, timestep_s)
+    have = memory_budget_bytes()
+    most = max(1, have // max(1, need))
+    if workers > most:
+        raise UsageError(f"--workers {workers} is more than this machine holds: a worker needs about "
+                         f"{need / 1e9:.2g} GB ({words}) and there are {have / 1e9:.1f} GB, room for at most "
+                         f"{most} workers")
+    return workers
