@@ -191,9 +191,11 @@ def _balance_rows(balance: dict[str, float] | None) -> list[tuple[str, str]]:
 
 def _check_outputs(args: argparse.Namespace) -> None:
     """Everything about the outputs that can be known before simulating: --mcap and --video are
-    different files, the video's size, rate and camera are valid, its directory is writable.
-    Nothing is created (the MCAP recorder checks its own file and image options when it opens)."""
-    check_outputs({"--mcap": args.mcap, "--video": args.video})
+    different files and neither is an input (--model, --task, --attach-motors), the video's size, rate and
+    camera are valid, its directory is writable. Nothing is created (the MCAP recorder checks its own file
+    and image options when it opens)."""
+    check_outputs({"--mcap": args.mcap, "--video": args.video},
+                  {"--model": args.model, "--task": args.task, "--attach-motors": args.attach_motors})
     if args.video is not None:
         from arm4dof.envs.render.encoder import check_video_args, check_video_path
 

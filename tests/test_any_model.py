@@ -409,3 +409,16 @@ def test_the_reach_range_is_searched_once_per_geometry(monkeypatch) -> None:
     assert len(calls) == 1 and ranges[0] == ranges[1] == ranges[2]
     limited = controllers.Robot(scaled_model(1.0, ModelSource(joint_limits="human")))
     assert limited.reach_range_m != ranges[0] and len(calls) == 2
+
+
+@pytest.mark.parametrize("flag", ["--model", "--task", "--attach-motors"])
+def test_the_log_may_not_overwrite_an_input_file(tmp_path, capsys, flag):
+    """--mcap naming the run's own model, task file or motor datasheet is refused (exit 2) before anything is
+    written: the input file keeps its bytes."""
+    source = tmp_path / "input.file"
+    text = b"[reach]\nduration_s = 0.01\n"  # a valid task file (the task is read first); refused before any use
+    source.write_bytes(text)
+    assert main(["run", "--controller", "velocity", "--duration-s", "0.01", "--image-hz", "0", flag, str(source),
+                 "--mcap", str(source)]) == 2
+    assert f"--mcap {source} is the same file as {flag} {source}" in capsys.readouterr().err
+    assert source.read_bytes() == text
