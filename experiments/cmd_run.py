@@ -155,6 +155,7 @@ def _text(summary: dict[str, Any], options: dict[str, Any] | None = None) -> str
         ("electrical energy [J]", f"{summary['electrical_energy_j']:.3f}"),
         *_balance_rows(summary.get("energy_balance")),
         ("saturated steps", str(summary["saturated_steps"])),
+        *([("diverged", "yes: every metric is NaN")] if summary.get("diverged") else []),
         *([("joint limits: least margin [rad], clamped, past a limit",
             f"{summary['min_limit_margin_rad']:.4f}, {summary['limit_clamped_steps']}, "
             f"{summary['limit_violated_steps']}")]
@@ -170,6 +171,17 @@ def _text(summary: dict[str, Any], options: dict[str, Any] | None = None) -> str
 
 def _point(p: list[float]) -> str:
     return "(" + ", ".join(f"{v:.4g}" for v in p) + ")"
+
+
+def _report_divergence(summary: dict[str, Any]) -> int:
+    """The exit status of a finished run: 0, or 1 with a line on stderr when the simulation diverged (its
+    metrics are then NaN: the state stopped being finite, or MuJoCo warned of an unstable step)."""
+    if not summary.get("diverged"):
+        return 0
+    print(f"arm4dof run: error: the simulation diverged (a non-finite state, or MuJoCo's BADQPOS, BADQVEL or "
+          f"BADQACC warning) within its {summary['duration_s']:g} s: every metric is NaN; try a smaller "
+          "--timestep-ms, lower gains or a reach the arm can follow", file=sys.stderr)
+    return 1
 
 
 def _warn_limits(summary: dict[str, Any]) -> None:
@@ -215,6 +227,8 @@ def run(args: argparse.Namespace) -> int:
         UsageError: Before simulating: ``--mcap`` and ``--video`` are the same file, a bad video
             size, rate or camera, or a duration whose trace would not fit in memory (exit status 2).
         OSError: An output that cannot be written (exit status 1).
+
+    A run that diverged prints its summary (metrics NaN) and a line saying so, and returns 1.
     """
     reach = _reach_args(args)  # a bad flag or task file before anything else
     _check_outputs(args)  # fail before simulating, not after
@@ -240,4 +254,4 @@ def run(args: argparse.Namespace) -> int:
         report.print_json({**result.summary, "provenance": result.provenance}, getattr(args, "json_out", None))
     else:
         print(_text(result.summary, result.provenance["controller_options"]))
-    return 0
+    return _report_divergence(result.summary)

@@ -422,3 +422,14 @@ def test_the_log_may_not_overwrite_an_input_file(tmp_path, capsys, flag):
                  "--mcap", str(source)]) == 2
     assert f"--mcap {source} is the same file as {flag} {source}" in capsys.readouterr().err
     assert source.read_bytes() == text
+
+
+def test_a_run_that_diverges_says_so_and_exits_1(tmp_path, capsys):
+    """A reach the arm cannot follow (a bump of 10^6 m) makes the simulation diverge: the summary's metrics are NaN
+    and it has a diverged row, stderr says so, and the exit status is 1, not 0."""
+    task = tmp_path / "far.toml"
+    task.write_text("[reach]\nbump_m = [1e6, 0, 0]\n")
+    assert main(["run", "--controller", "velocity", "--duration-s", "0.1", "--task", str(task)]) == 1
+    out, err = capsys.readouterr()
+    assert "yes: every metric is NaN" in out and "nan" in out
+    assert "arm4dof run: error: the simulation diverged" in err
