@@ -48,3 +48,20 @@ def test_truncated(torn, capsys, tmp_path):
     assert main(["recover", str(torn)]) == 0
     assert "recovered" in capsys.readouterr().out
     assert main(["inspect", str(torn.with_name("cut.recovered.mcap"))]) == 0
+
+
+def test_a_foreign_mcap_file_is_not_called_corrupt(tmp_path, capsys):
+    """An intact MCAP file another program wrote (JSON messages) is named as not an arm4dof log, with its
+    channel's encoding, and the user is not sent to recover a file that is whole."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema = writer.register_schema(name="x", encoding="jsonschema", data=b"{}")
+        channel = writer.register_channel(topic="/a", message_encoding="json", schema_id=schema)
+        writer.add_message(channel, log_time=0, data=b"{}", publish_time=0)
+        writer.finish()
+    err = _error(capsys, ["inspect", str(path)])
+    assert "is an MCAP file but not an arm4dof log" in err and "/a (json)" in err and "recover" not in err

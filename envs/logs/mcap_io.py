@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
-from mcap.exceptions import McapError
+from mcap.exceptions import DecoderNotFoundError, McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.writer import MCAP0_MAGIC
@@ -113,8 +113,25 @@ def decoded_messages(path: str | Path, topics: list[str] | None = None) -> Itera
             reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
             for _, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
                 yield channel, message, decoded
+    except DecoderNotFoundError as exc:  # whole, but written by something else
+        raise _foreign(p, exc) from exc
     except _READ_ERRORS as exc:
         raise _corrupt(p, exc) from exc
+
+
+def _foreign(path: Path, exc: DecoderNotFoundError) -> McapFileError:
+    """One line for an intact MCAP file whose messages are not protobuf: it is not an arm4dof log."""
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        channels = [] if summary is None else list(summary.channels.values())
+    except _READ_ERRORS:
+        channels = []
+    found = sorted({f"{c.topic} ({c.message_encoding or 'no encoding'})" for c in channels
+                    if c.message_encoding != "protobuf"})
+    where = (", ".join(found[:3]) + (f" and {len(found) - 3} more" if len(found) > 3 else "")) if found else str(exc)
+    return McapFileError(f"{path} is an MCAP file but not an arm4dof log: its messages are not protobuf ({where}); "
+                         "arm4dof reads the logs it writes")
 
 
 @dataclass
