@@ -39,7 +39,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="local worker processes, 0 = in this process; CPUs of a local Ray instance "
                         "(default: one per CPU)")
     p.add_argument("--threads", type=non_negative_int, default=None, metavar="N",
-                   help="MuJoCo threads per chunk (default: CPUs / workers locally, 1 on Ray)")
+                   help="MuJoCo threads per chunk, 0: every CPU (default: CPUs / workers locally, 1 on Ray)")
     p.add_argument("--ray-address", default=None, metavar="ADDR",
                    help="existing Ray cluster (default $RAY_ADDRESS, else start a local instance)")
     p.add_argument("--ray-timeout", type=positive_float, default=RAY_TIMEOUT_S, metavar="S",
