@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.error import ClosedEnvironmentError, ResetNeeded
 
 import arm4dof  # noqa: F401 - registers Arm4DOF-v0
-from arm4dof.envs.gym.arm_env import Arm4DOFEnv
+from arm4dof.envs.gym.arm_env import ActionError, Arm4DOFEnv
 from arm4dof.envs.gym.batched import BatchedArm4DOFEnv
 from arm4dof.errors import UsageError
 
@@ -91,3 +94,49 @@ def test_episode_lengths_outside_one_step_to_the_step_limit_are_refused(kwargs, 
         env.reset(options=kwargs)
     with pytest.raises(UsageError, match=message):
         BatchedArm4DOFEnv(2, **kwargs)
+
+
+def test_a_non_finite_action_error_is_short_whatever_the_batch_size() -> None:
+    """The message counts the bad entries and names the first five, not all of them (nor the array)."""
+    env = gym.make_vec("arm4dof:Arm4DOF-v1", 1024)
+    env.reset(seed=0)
+    bad = np.zeros((1024, 4))
+    bad[3, 1], bad[1000:, :] = np.inf, np.nan
+    with pytest.raises(ActionError) as info:
+        env.step(bad)
+    message = str(info.value)
+    assert len(message) < 300, message
+    assert "97 of 4096" in message and "[3, 1]" in message and "[1000, 0]" in message
+    assert "[1023, 3]" not in message  # past the first five
+    env.close()
+    single = Arm4DOFEnv(**KW)
+    single.reset(seed=0)
+    with pytest.raises(ActionError, match=r"1 of 4 entries, at \[2\]=nan$"):
+        single.step(np.array([0.0, 0.0, np.nan, 0.0]))
+
+
+@pytest.mark.parametrize("bad, dtype", [(np.array([0.0, 1j, 0.0, 0.0]), "complex128"),
+                                        (np.array([True, False, True, False]), "bool"),
+                                        ([True, False, True, False], "bool"),
+                                        (np.array(["1", "0", "0", "0"]), "<U1")], ids=str)
+def test_complex_bool_and_text_actions_are_refused_naming_the_dtype(bad, dtype) -> None:
+    env = Arm4DOFEnv(**KW)
+    env.reset(seed=0)
+    with pytest.raises(ActionError, match=f"real numbers.*{dtype}"):
+        env.step(bad)
+    for fine in (np.zeros(4, np.float32), np.zeros(4, np.int64), [0, 0.0, 0, 0], np.zeros(4).astype(">f8")):
+        env.step(fine)  # every real dtype is still taken
+
+
+@pytest.mark.parametrize("copy_env", [copy.deepcopy, lambda env: pickle.loads(pickle.dumps(env))],
+                         ids=["deepcopy", "pickle"])
+@pytest.mark.parametrize("env_id", ["arm4dof:Arm4DOF-v0", "arm4dof:Arm4DOF-v1"])
+def test_a_copied_env_starts_unreset_and_says_so(copy_env, env_id) -> None:
+    env = gym.make(env_id, **(KW if env_id.endswith("v0") else {})).unwrapped
+    env.reset(seed=0)
+    env.step(np.zeros(4))
+    clone = copy_env(env)
+    with pytest.raises(ResetNeeded, match=r"call reset\(\).*copied or unpickled environment starts un-reset"):
+        clone.step(np.zeros(4))
+    clone.reset(seed=0)
+    assert np.isfinite(clone.step(np.zeros(4))[1])

@@ -38,8 +38,8 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     the defaults and the conventions, and adds tasks and a residual mode.
 
     ## Action Space
-    ``Box(-1, 1, (4,), float32)``; out-of-range actions are clipped, NaN, inf or a wrong shape
-    raise ``ActionError``. Held for ``frame_skip`` physics steps (1 ms each).
+    ``Box(-1, 1, (4,), float32)``; out-of-range actions are clipped, NaN, inf, a wrong shape or a
+    bool, complex or text dtype raise ``ActionError``. Held for ``frame_skip`` physics steps (1 ms each).
 
     * **direct** (``base_controller=None``): the motor voltages u = 48 V * a (``action="voltage"``)
       or the joint torques tau = 47.07 N m * a (``action="torque"``).
