@@ -150,6 +150,9 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     :mod:`arm4dof.envs.core.task`, drawn from the env's generator); currents start at 0.
     ``reset(options=...)`` accepts ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad``,
     ``qd0_rad_s`` and ``noise``; unknown keys, or options that are not a dict, raise ``ValueError``.
+    A copy (``copy.deepcopy``) or an unpickled env is rebuilt from its constructor arguments
+    (``EzPickle``, as Gymnasium's MuJoCo envs are), without the episode, state or generator: it starts
+    un-reset, and its ``step`` raises ``ResetNeeded`` until ``reset()`` is called.
 
     ## Episode End
     Never terminated. Truncated after round((T + settle) / dt) steps, or as soon as the simulation
@@ -389,7 +392,8 @@ class Arm4DOFEnv(gym.Env, EzPickle):
 
     def _check_ready(self) -> None:
         self._check_open()
-        raise ResetNeeded("call reset() before step(): no reset has succeeded yet")
+        raise ResetNeeded("call reset() before step(): no reset has succeeded yet on this env (a copied or "
+                          "unpickled environment starts un-reset: it is rebuilt from its arguments)")
 
     def close(self) -> None:
         """Free the renderer and the simulation (idempotent); step and reset then raise

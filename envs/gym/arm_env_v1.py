@@ -79,6 +79,8 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     Never terminated. The env does not truncate itself: the registered ``max_episode_steps=200``
     (2 s at 100 Hz; ``TimeLimit``, and the batched env) does; after T the reference holds xk.
     A diverged simulation truncates at once, as in v0.
+    A copied or unpickled env starts un-reset, as in v0 (rebuilt from its arguments): call ``reset()``
+    before stepping it.
 
     ## Arguments
     | Parameter | Default | Description |
