@@ -51,7 +51,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         "(qd(T) = 0, as the rest-to-rest models of minimum jerk / torque change; qdd(T) stays free)")
     p.add_argument("--mcap", action="store_true", help="log each playback to DIR/optimal_<cost>.mcap")
     p.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
-                   help="camera images per simulated second in the MCAP logs; 0: none (default 10)")
+                   help="camera images per simulated second in the MCAP logs, at most 1/h; 0: none (default 10)")
     p.add_argument("--video", action="store_true", help="write DIR/optimal.mp4, the playbacks side by side")
     add_json_flag(p)
     return p

@@ -46,7 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--horizon-s", type=positive_float, default=1.0, metavar="S",
                    help="simulated time [s] (default 1 = the whole reach; shorter truncates it)")
     p.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
-                   help="camera images per simulated second in the MCAP logs; 0: none (default 10)")
+                   help="camera images per simulated second in the MCAP logs, at most 1/h; 0: none (default 10)")
     p.add_argument("--start", "--start-rule", dest="start", choices=["consistent", "rest"], default="consistent",
                    help="consistent (default): each criterion from its own qd(0) on eq 90; rest: every criterion "
                         "from qd(0) = 0 on eq 90 blended to rest at t = 0")

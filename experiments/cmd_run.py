@@ -78,7 +78,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     g = p.add_argument_group("logs and video")
     g.add_argument("--mcap", type=Path, metavar="FILE", help="record the run to FILE (MCAP, Foxglove schemas)")
     g.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
-                   help="camera images per simulated second in the MCAP log; 0: none (default 10)")
+                   help="camera images per simulated second in the MCAP log, at most 1/h; 0: none (default 10)")
     g.add_argument("--image-size", type=frame_size, default=(320, 240), metavar="WxH",
                    help="camera image size in the MCAP log (default 320x240)")
     g.add_argument("--video", type=Path, metavar="FILE", help="write an H.264 video of the run to FILE (.mp4)")

@@ -248,3 +248,21 @@ def test_a_refilled_message_is_the_message_built_anew() -> None:
         fresh = [m.SerializeToString() for m in build(s, [None] * 6)]
         assert refilled == fresh
     assert kept[4].pose.orientation.w == 1.0 and kept[4].pose.orientation.x == 0.0  # the reference: no orientation
+
+
+def test_an_image_rate_above_the_physics_rate_is_refused(tmp_path, capsys) -> None:
+    """At most one image per physics step: above 1/h the metadata's rate_hz would not be what was logged."""
+    from arm4dof.envs.logs.recorder import Recorder
+    from arm4dof.errors import UsageError
+
+    model = load_model()
+    model.opt.timestep = 0.002  # 500 Hz physics: the limit follows the model's h
+    with pytest.raises(UsageError, match=r"image_rate_hz.*600.*500 Hz"):
+        Recorder(tmp_path / "a.mcap", model, image_rate_hz=600.0)
+    assert not (tmp_path / "a.mcap").exists()  # refused before the file is opened
+    path = tmp_path / "b.mcap"
+    assert main(["run", "--controller", "velocity", "--duration-s", "0.01", "--mcap", str(path),
+                 "--image-hz", "1e9"]) == 2
+    err = capsys.readouterr().err
+    assert "--image-hz" in err and "1e+09" in err and "1000 Hz" in err and "Traceback" not in err, err
+    assert not path.exists()

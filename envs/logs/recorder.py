@@ -36,6 +36,7 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending
 from arm4dof.envs.render.offscreen import OffscreenRenderer, RendererPool
+from arm4dof.errors import UsageError
 
 __all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
 
@@ -57,8 +58,18 @@ class RecordingInterrupted(KeyboardInterrupt):
 
 def _check(name: str, value: float, lo: float, hi: float = np.inf) -> float:
     if not np.isfinite(value) or not lo <= value <= hi:
-        raise ValueError(f"{name} must be in [{lo}, {hi}], got {value}")
+        raise UsageError(f"{name} must be in [{lo}, {hi}], got {value}")
     return float(value)
+
+
+def _check_image_rate(rate_hz: float, timestep_s: float) -> float:
+    """``rate_hz`` [Hz], or :class:`UsageError` above the physics rate 1/h: images are drawn at
+    physics steps, so a higher rate would log one a step while the metadata named the higher rate."""
+    rate_hz = _check("image_rate_hz", rate_hz, 0.0)
+    if rate_hz > 1.0 / timestep_s:
+        raise UsageError(f"image_rate_hz (--image-hz) {rate_hz:g} Hz is above the physics rate 1/h = "
+                         f"{1.0 / timestep_s:g} Hz (h = {timestep_s:g} s): at most one image per physics step")
+    return rate_hz
 
 
 class Recorder:
@@ -76,7 +87,7 @@ class Recorder:
         controller: Controller name put into ``/controller`` messages.
         site: The task site the run tracks (the logged tip); None: the model's default (``H``).
         image_rate_hz: JPEG camera images per simulated second on
-            ``/camera/<name>/image/compressed``; 0 disables them (and OpenGL).
+            ``/camera/<name>/image/compressed``, at most the physics rate 1/h; 0 disables them (and OpenGL).
         cameras: Model camera names to image; default every named camera.
         image_width, image_height: Image size [px].
         image_shadows: Draw shadows and reflections in the images (off by default: two to three
@@ -94,7 +105,7 @@ class Recorder:
             the owner (one thread can then serve many recorders, see :class:`Flusher`).
 
     Raises:
-        OSError: If ``path`` cannot be written. ValueError: On a bad option.
+        OSError: If ``path`` cannot be written. UsageError: On a bad option (a ``ValueError``).
     """
 
     def __init__(self, path: str | Path, model: mujoco.MjModel, *, metadata: dict[str, str] | None = None,
@@ -105,7 +116,7 @@ class Recorder:
                  flush_in_background: bool = True, image_shadows: bool = False,
                  image_multisample: bool = False, renderers: RendererPool | None = None,
                  site: str | None = None) -> None:
-        self.image_rate_hz = _check("image_rate_hz", image_rate_hz, 0.0)
+        self.image_rate_hz = _check_image_rate(image_rate_hz, model.opt.timestep)
         self.scene_period_s = _check("scene_period_s", scene_period_s, 1e-9)
         self.flush_interval_s = _check("flush_interval_s", flush_interval_s, 1e-3, 1.0)
         self.jpeg_quality = int(_check("jpeg_quality", jpeg_quality, 1, 95))
