@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 from arm4dof.experiments.campaign.backends import run_chunk_task
 from arm4dof.experiments.campaign.dataset import RunDataset
 from arm4dof.experiments.campaign.spec import parse_spec
+from arm4dof.errors import CampaignError
 from arm4dof.experiments.cli import main
 
 from campaign_helpers import TINY, children, group_reaped, wait_gone
@@ -260,3 +261,40 @@ def test_a_process_whose_workers_were_stopped_mid_job_transfer_exits(tmp_path):
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert "stopped" in done.stdout and "Traceback" not in done.stderr
+
+
+def _damage(part: Path, how: str) -> None:
+    """Truncate ``part`` to ``how``'s size ("truncate N"), or overwrite 10 bytes inside it ("overwrite N")."""
+    verb, at = how.split()
+    if verb == "truncate":
+        os.truncate(part, int(at))
+        return
+    data = bytearray(part.read_bytes())
+    data[int(at):int(at) + 10] = b"X" * 10
+    part.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("how", ["truncate 0", "truncate 1", "truncate 2000", "overwrite 100", "overwrite 1000",
+                                 "overwrite 3000"])
+def test_a_damaged_part_is_named_with_what_to_do_and_never_skipped(tmp_path, capsys, how) -> None:
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY.replace('name = "tiny"', 'name = "tiny"\nchunk_runs = 8'))
+    out = tmp_path / "out"
+    argv = ["campaign", str(spec), "--out", str(out), "--resume", "--workers", "0", "--threads", "1"]
+    assert main(argv) == 0
+    part = RunDataset(out / "runs").parts()[0]
+    _damage(part, how)
+    capsys.readouterr()
+    assert main(argv) == 1  # a damaged file: a runtime failure
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"dataset part {part} cannot be read" in err and "delete it" in err and "--resume" in err, err
+    data = RunDataset(out / "runs")
+    for read in (data.done_ids, data.read) + ((data.provenance,) if how.startswith("truncate") else ()):
+        with pytest.raises(CampaignError, match=f"dataset part {part} cannot be read"):
+            read()
+    part.unlink()  # what the message says: its 8 runs are run again
+    assert main(argv) == 0
+    assert "8 new, 8 resumed" in capsys.readouterr().out
+    assert sorted(RunDataset(out / "runs").read().column("run_id").to_pylist()) == \
+        sorted(r.run_id for r in parse_spec(tomllib.loads(spec.read_text())).runs)

@@ -3,7 +3,9 @@
 Files are ``<out>/runs/part-<chunk id>.parquet``. Each is written to a hidden
 temporary file and moved into place with :func:`os.replace`, so a killed
 campaign never leaves a half-written part: a run is either done (its row is in
-a part) or not started. ``--resume`` reads the done run ids and skips them.
+a part) or not started. ``--resume`` reads the done run ids and skips them. Each part stores a
+CRC-32 per page, checked when it is read; a part that cannot be read (truncated or overwritten
+after it was written) is an error naming it, never skipped: delete it and resume to run its runs again.
 :meth:`RunDataset.read` gives one row per run id whatever parts exist: a run found in
 two parts (two chunkings of one spec) is one row if its rows agree, and an error if not.
 
@@ -37,7 +39,8 @@ import functools
 import hashlib
 import inspect
 import os
-from collections.abc import Mapping
+import re
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -202,6 +205,24 @@ def campaign_provenance(name: str, spec_text: str | None, model: mujoco.MjModel 
                       spec_name=name, spec_sha256=digest, per_run_columns=per_run)
 
 
+def _read_part(part: Path, read: Callable[..., Any], **options: Any) -> Any:
+    """``read(part, **options)`` (``pq.read_table`` or ``pq.read_schema``), a table's pages checked against
+    their CRC-32 where the writer stored one.
+
+    Raises:
+        CampaignError: If the part cannot be read (truncated, overwritten, not Parquet), naming it and
+            what to do. Parts are renamed into place whole, so such a part was damaged afterwards.
+    """
+    if read is pq.read_table:
+        options["page_checksum_verification"] = True
+    try:
+        return read(part, **options)
+    except (pa.ArrowException, OSError) as exc:
+        reason = re.sub(r"^Could not open Parquet input source '.*?': ", "", " ".join(str(exc).split()))
+        raise CampaignError(f"dataset part {part} cannot be read ({reason}); it was damaged after it was "
+                            "written: delete it and run again with --resume, which runs its runs again") from None
+
+
 class RunDataset:
     """The Parquet parts under one directory.
 
@@ -222,19 +243,25 @@ class RunDataset:
         """Run ids that already have a row.
 
         Raises:
-            CampaignError: If two parts hold differing rows for one run (see :meth:`read`).
+            CampaignError: If two parts hold differing rows for one run (see :meth:`read`), or a part
+                cannot be read (the message names it).
         """
         ids: list[str] = []
         for part in self.parts():
-            ids += pq.read_table(part, columns=["run_id"]).column("run_id").to_pylist()
+            # every column, not only run_id: a damaged page fails here, before any run, not in the report
+            ids += _read_part(part, pq.read_table).column("run_id").to_pylist()
         if len(set(ids)) < len(ids):
             self.read()  # a run in two parts: its rows must agree
         return set(ids)
 
     def provenance(self) -> dict[str, Any] | None:
-        """The provenance record of the first part (``None`` without parts or metadata)."""
+        """The provenance record of the first part (``None`` without parts or metadata).
+
+        Raises:
+            CampaignError: If that part cannot be read (the message names it).
+        """
         parts = self.parts()
-        return from_parquet_metadata(pq.read_schema(parts[0]).metadata) if parts else None
+        return from_parquet_metadata(_read_part(parts[0], pq.read_schema).metadata) if parts else None
 
     def read(self) -> pa.Table:
         """One row per run id from all parts, with the first part's schema metadata (empty :data:`SCHEMA` if none).
@@ -244,17 +271,19 @@ class RunDataset:
         its rows agree in every column but :data:`VOLATILE`; see :func:`one_row_per_run`.
 
         Raises:
-            CampaignError: If rows of one run differ; the message names the run, the columns and the parts.
+            CampaignError: If rows of one run differ (the message names the run, the columns and the parts),
+                or a part cannot be read (the message names it).
         """
         parts = self.parts()
         if not parts:
             return SCHEMA.empty_table()
-        names = pq.read_schema(parts[0]).names  # one arm per campaign: its joints from the first part
+        first = _read_part(parts[0], pq.read_schema)
+        names = first.names  # one arm per campaign: its joints from the first part
         columns_of = schema(sum(1 for c in names if c.startswith("q_final_rad_")) or N_JOINTS)
-        tables = [pq.read_table(p, schema=columns_of) for p in parts]
+        tables = [_read_part(p, pq.read_table, schema=columns_of) for p in parts]
         sources = [p.name for p, t in zip(parts, tables) for _ in range(t.num_rows)]
         table = one_row_per_run(pa.concat_tables(tables), sources)
-        return table.replace_schema_metadata(pq.read_schema(parts[0]).metadata)
+        return table.replace_schema_metadata(first.metadata)
 
     def remove_temporaries(self) -> int:
         """Delete temporary files a killed writer left behind; return how many."""
@@ -283,5 +312,5 @@ class RunDataset:
         self.root.mkdir(parents=True, exist_ok=True)
         final = self.root / f"part-{chunk_id}.parquet"
         with AtomicOutput(final, "dataset part") as tmp:
-            pq.write_table(table, tmp)
+            pq.write_table(table, tmp, write_page_checksum=True)
         return final
