@@ -114,6 +114,21 @@ def test_missing_files_exit_1(capsys, tmp_path) -> None:
     _fails(capsys, ["campaign", str(tmp_path / "missing.toml")], 1)  # OSError
 
 
+@pytest.mark.parametrize("command", ["campaign", "paper"])
+def test_an_out_that_cannot_be_a_directory_is_named_in_words(capsys, tmp_path, command) -> None:
+    spec = tmp_path / "tiny.toml"
+    spec.write_text('[sweep]\ncontroller = "velocity"\nduration_s = 0.02\n')
+    afile = tmp_path / "afile"
+    afile.write_text("keep me")
+    argv = ["campaign", str(spec), "--workers", "0"] if command == "campaign" else ["paper", "--no-video"]
+    for out, status, says in [(afile, 2, f"--out {afile} is a file, not a directory: give a directory"),
+                              (afile / "sub", 2, f"inside {afile}, which is a file, not a directory"),
+                              (Path("/proc/x"), 1, "cannot write --out directory /proc/x: No such file or directory")]:
+        err = _fails(capsys, argv + ["--out", str(out)], status)
+        assert says in err and "Errno" not in err, err
+    assert afile.read_text() == "keep me"
+
+
 @pytest.mark.parametrize("argv, option", [
     (["run", "--controller", "velocity", "--duration-s", "-1"], "--duration-s"),
     (["run", "--controller", "nope"], "--controller"),

@@ -61,17 +61,33 @@ def check_regular(path: Path) -> None:
     raise McapFileError(f"{path} is {'a directory' if path.is_dir() else 'not a regular file'}, not a run log")
 
 
-def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | None = None) -> None:
-    """Refuse outputs that are the same file as an input or as another output, or an existing directory.
+def _existing_ancestor(path: Path) -> Path:
+    """``path`` if it exists, else its nearest ancestor that does (the current directory at worst)."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | None = None, *,
+                  directories: Mapping[str, object] | None = None) -> None:
+    """Refuse outputs that are the same file as an input or as another output, or an existing directory;
+    and output directories that are, or would lie inside, something that is not a directory.
 
     Args:
         outputs: What each output is called in messages (e.g. ``"--video"``) -> a path, a list
             of paths, or None (not written).
         inputs: The same for the files read.
+        directories: The same for output directories (e.g. ``"--out"``), existing or to be created.
 
     Raises:
-        UsageError: Naming both paths and what each of them is.
+        UsageError: Naming the option, the path and what is wrong with it.
     """
+    for name, path in _flatten(directories or {}):
+        found = _existing_ancestor(path)
+        if not found.is_dir():
+            what = "" if found == Path(os.path.abspath(path)) else f" inside {found}, which"
+            raise UsageError(f"{name} {path}{what} is a file, not a directory: give a directory")
     seen: dict[tuple, tuple[str, Path]] = {}
     for role, name, path in [("input", n, p) for n, p in _flatten(inputs or {})] + \
                             [("output", n, p) for n, p in _flatten(outputs)]:
@@ -109,13 +125,17 @@ def stale_partials(directory: str | Path, of: Iterable[str] | None = None) -> li
     return [p for p in found if p.name[1:].split(".partial", 1)[0].rsplit(".", 1)[0] in names]
 
 
-def check_writable(path: str | Path, what: str = "file") -> None:
-    """Fail now, without creating ``path``, if a file cannot be created beside it.
+def check_writable(path: str | Path, what: str = "file", *, directory: bool = False) -> None:
+    """Fail now, without creating ``path``, if a file cannot be created beside it; with ``directory``, if
+    ``path`` cannot be a directory that takes files (one is created in it, or in its nearest existing
+    ancestor when it does not exist yet, and removed; :func:`check_outputs` refuses a file there).
 
     Raises:
         OSError: Naming the path and why.
     """
     final = Path(path).resolve()
+    if directory:
+        final = _existing_ancestor(final) / ".arm4dof-check"
     try:
         _temp_beside(final).unlink()
     except OSError as exc:

@@ -25,6 +25,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from arm4dof.envs.logs.outputs import check_outputs, check_writable
 from arm4dof.errors import OutputDirError
 
 try:
@@ -64,7 +65,8 @@ class OutputLock:
 
     Raises:
         OutputDirBusy: On entry, if another process holds the lock (not waiting for it).
-        OSError: If the lock file cannot be created.
+        UsageError: On entry, if ``out`` is a file or lies inside one (naming ``--out``).
+        OSError: If ``out`` or the lock file cannot be created (naming ``--out`` and why).
     """
 
     def __init__(self, out: str | Path) -> None:
@@ -73,6 +75,8 @@ class OutputLock:
         self._fd: int | None = None
 
     def __enter__(self) -> "OutputLock":
+        check_outputs({}, directories={"--out": self.out})  # a file there: a usage error naming it
+        check_writable(self.out, "--out directory", directory=True)  # /proc/x: an OSError in words
         if fcntl is None:  # pragma: no cover - Windows
             return self
         self.out.mkdir(parents=True, exist_ok=True)
