@@ -16,7 +16,7 @@ from __future__ import annotations
 import signal
 
 __all__ = ["Arm4dofError", "KernelBuildError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
-           "McapFileError", "OutputDirError", "ConfigFileError", "GLBackendError", "SingularJacobianError",
+           "McapFileError", "OutputDirError", "ConfigFileError", "InputFileError", "GLBackendError", "SingularJacobianError",
            "CampaignError", "SimulationError", "MissingExtraError", "SolverError", "WorkerError",
            "Interrupted"]
 
@@ -58,8 +58,14 @@ class ModelFileError(Arm4dofError, ValueError):
 
 
 class ConfigFileError(UsageError):
-    """A task or motor-datasheet file (TOML) is missing, not TOML, or has a bad key, type or value; the
+    """A task or motor-datasheet file (TOML) is not TOML, or has a bad key, type or value; the
     message names the file and the key."""
+
+
+class InputFileError(Arm4dofError, OSError):
+    """An input file the user named (a task file, a motor datasheet, a campaign spec) is missing, a directory
+    or cannot be read; the message names the file and why. A runtime failure (exit 1) like any missing file;
+    what the file holds, once read, is checked by :class:`ConfigFileError` or :class:`SpecError` (exit 2)."""
 
 
 class ModelError(ControllerInputError):

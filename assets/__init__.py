@@ -43,6 +43,8 @@ def load_model(path: str | Path | None = None) -> mujoco.MjModel:
             message names the file and carries MuJoCo's own error text.
     """
     file = model_path() if path is None else Path(path)
+    if file.is_dir():
+        raise ModelFileError(f"model file {file} is a directory: give an MJCF file")
     if not file.is_file():
         raise ModelFileError(f"model file not found: {file}")
     try:

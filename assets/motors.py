@@ -107,7 +107,8 @@ def load_datasheet(path: str | Path) -> Datasheet:
     """Read and validate a datasheet file.
 
     Raises:
-        ConfigFileError: If it is missing, not TOML, or malformed, naming the file and the key.
+        ConfigFileError: If it is not TOML, or malformed, naming the file and the key (exit 2).
+        InputFileError: If it is missing or unreadable, naming the file (exit 1).
     """
     return parse_datasheet(read_toml(path, "motor datasheet"), source=str(path))
 

@@ -11,19 +11,18 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from arm4dof.errors import ConfigFileError, UsageError
+from arm4dof.errors import ConfigFileError, InputFileError, UsageError
 
 __all__ = ["read_toml", "check_keys", "number", "vector"]
 
 
-def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileError, *,
-              read_errors: bool = True) -> dict[str, Any]:
+def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileError) -> dict[str, Any]:
     """The TOML document of ``path``, ``what`` naming the kind of file in messages.
 
     Raises:
-        error: If the file is not UTF-8 or not TOML, naming it; also if it is missing or unreadable,
-            unless ``read_errors`` is False.
-        OSError: If the file cannot be read and ``read_errors`` is False (a runtime failure, not bad input).
+        error: If the file is not UTF-8 or not TOML, naming it (a usage error, exit 2).
+        InputFileError: If it is missing, a directory or unreadable, naming it and why (a runtime failure,
+            exit 1, as every missing file is).
     """
     path = Path(path)
     try:
@@ -32,9 +31,7 @@ def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileE
         raise error(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
                     f"save the {what} as UTF-8") from None
     except OSError as exc:
-        if not read_errors:
-            raise
-        raise error(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
+        raise InputFileError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     Raises:
         SpecError: If the spec is not valid TOML or has a bad key, type or value (exit status 2).
-        OSError: If the spec cannot be read (exit status 1).
+        InputFileError: If the spec is missing or cannot be read (exit status 1).
         OutputDirError: If ``--out`` holds another spec's runs, runs without ``--resume``, or is in
             use by another live campaign (exit status 2).
         CampaignError: If a chunk's worker fails, the Ray cluster does not answer within ``--ray-timeout``, or

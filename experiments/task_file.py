@@ -46,6 +46,7 @@ def load_task(path: str | Path) -> dict[str, Any]:
     """Read and validate a task file (:func:`parse_task`).
 
     Raises:
-        ConfigFileError: If it is missing, unreadable, not TOML or malformed, naming the file.
+        ConfigFileError: If it is not TOML or malformed, naming the file (exit 2).
+        InputFileError: If it is missing or unreadable, naming the file (exit 1).
     """
     return parse_task(read_toml(path, "task file"), source=str(path))

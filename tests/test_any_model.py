@@ -350,7 +350,7 @@ def test_env_attaches_motors_from_a_datasheet(tmp_path):
     shipped arm's actuators, so the first observation after reset is the same."""
     import gymnasium as gym
 
-    from arm4dof.errors import ConfigFileError
+    from arm4dof.errors import InputFileError
 
     sheet = tmp_path / "maxon.toml"
     sheet.write_text(MAXON)
@@ -358,7 +358,7 @@ def test_env_attaches_motors_from_a_datasheet(tmp_path):
         plain, attached = gym.make(env_id), gym.make(env_id, attach_motors=str(sheet))
         np.testing.assert_array_equal(attached.unwrapped.model.actuator_gear, plain.unwrapped.model.actuator_gear)
         np.testing.assert_array_equal(attached.reset(seed=0)[0], plain.reset(seed=0)[0])
-        with pytest.raises(ConfigFileError, match="cannot be read"):  # the sheet is read, not ignored
+        with pytest.raises(InputFileError, match="cannot be read"):  # the sheet is read, not ignored
             gym.make(env_id, attach_motors=str(tmp_path / "nope.toml"))
 
 

@@ -109,9 +109,21 @@ def test_help_has_no_rest_markup_and_every_positional_has_help() -> None:
 # -- exit status --------------------------------------------------------------------------------
 
 def test_missing_files_exit_1(capsys, tmp_path) -> None:
+    """Every input file that is missing or a directory: exit 1 (a runtime failure, as the README says),
+    one line naming the file and the reason in words."""
     assert "no such file" in _fails(capsys, ["inspect", str(tmp_path / "missing.mcap")], 1)
     assert "absent.xml" in _fails(capsys, ["model", "--model", str(tmp_path / "absent.xml")], 1)
-    _fails(capsys, ["campaign", str(tmp_path / "missing.toml")], 1)  # OSError
+    missing = str(tmp_path / "missing.toml")
+    run = ["run", "--controller", "velocity"]
+    for argv, says in [(["campaign", missing], f"spec {missing} cannot be read: No such file or directory"),
+                       (["campaign", str(tmp_path)], f"spec {tmp_path} cannot be read: Is a directory"),
+                       (run + ["--task", missing], f"task file {missing} cannot be read: No such file"),
+                       (run + ["--task", str(tmp_path)], f"task file {tmp_path} cannot be read: Is a directory"),
+                       (run + ["--attach-motors", missing], f"motor datasheet {missing} cannot be read: No such"),
+                       (run + ["--model", str(tmp_path / "absent.xml")], "model file not found"),
+                       (run + ["--model", str(tmp_path)], f"model file {tmp_path} is a directory: give an MJCF")]:
+        err = _fails(capsys, argv, 1)
+        assert says in err and "Errno" not in err, err
 
 
 @pytest.mark.parametrize("command", ["campaign", "paper"])

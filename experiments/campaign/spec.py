@@ -55,10 +55,10 @@ def load_spec(path: str | Path) -> CampaignSpec:
 
     Raises:
         SpecError: On a file that is not UTF-8, malformed TOML or any bad key, type or value.
-        OSError: If the file cannot be read.
+        InputFileError: If the file is missing or cannot be read (an ``OSError``, exit 1).
     """
     path = Path(path)
-    return parse_spec(read_toml(path, "spec", SpecError, read_errors=False), default_name=path.stem)
+    return parse_spec(read_toml(path, "spec", SpecError), default_name=path.stem)
 
 
 def _unknown(where: str, keys: Any, allowed: tuple[str, ...]) -> None:
