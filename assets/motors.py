@@ -83,9 +83,9 @@ class Datasheet:
         return MotorSpec(**values)
 
 
-def _motor_table(where: str, table: Any) -> dict[str, float]:
-    check_keys(where, table, REQUIRED + OPTIONAL)
-    return {k: number(f"{where}.{k}", v, minimum=0.0, strict=k in _STRICT) for k, v in table.items()}
+def _motor_table(source: str, at: str, table: Any) -> dict[str, float]:
+    check_keys(source, table, REQUIRED + OPTIONAL, at=at)
+    return {k: number(f"{source}: {at}.{k}", v, minimum=0.0, strict=k in _STRICT) for k, v in table.items()}
 
 
 def parse_datasheet(doc: dict[str, Any], source: str = "datasheet") -> Datasheet:
@@ -95,11 +95,11 @@ def parse_datasheet(doc: dict[str, Any], source: str = "datasheet") -> Datasheet
         ConfigFileError: On an unknown table or key, or a value that is not a finite number in range.
     """
     check_keys(source, doc, ("default", "joint"))
-    default = _motor_table(f"{source}: default", doc.get("default", {}))
+    default = _motor_table(source, "default", doc.get("default", {}))
     tables = doc.get("joint", {})
     if not isinstance(tables, dict):
         raise ConfigFileError(f"{source}: joint must be tables [joint.<name>], got {tables!r}")
-    joints = {name: _motor_table(f"{source}: joint.{name}", table) for name, table in tables.items()}
+    joints = {name: _motor_table(source, f"joint.{name}", table) for name, table in tables.items()}
     return Datasheet(source=source, default=default, joints=joints)
 
 

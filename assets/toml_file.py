@@ -38,17 +38,28 @@ def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileE
         raise error(f"{path}: not valid TOML: {exc}") from None
 
 
-def check_keys(where: str, table: Any, allowed: tuple[str, ...], error: type[UsageError] = ConfigFileError) -> dict:
-    """``table`` as a dict whose keys are all in ``allowed``.
+def check_keys(where: str, table: Any, allowed: tuple[str, ...], error: type[UsageError] = ConfigFileError, *,
+               at: str = "") -> dict:
+    """``table`` as a dict whose keys are all in ``allowed``: the one check, and the one wording, of the
+    keys of every TOML file a user writes.
+
+    Args:
+        where: The file, as messages name it (``""``: none).
+        table: The table read.
+        allowed: Its keys.
+        at: The table's dotted name in the file (``"reach"``, ``"gains.velocity"``; ``""``: the document).
 
     Raises:
-        error: On a value that is not a table, or an unknown key, naming ``where`` and what is allowed.
+        error: On a value that is not a table, or an unknown key, e.g. ``t.toml: unknown key 'reach.foo';
+            allowed: ...`` (the whole dotted name quoted).
     """
+    prefix = f"{where}: " if where else ""
     if not isinstance(table, dict):
-        raise error(f"{where} must be a table, got {table!r}")
+        raise error(f"{prefix}{at or 'the document'} must be a table, got {table!r}")
     for key in table:
         if key not in allowed:
-            raise error(f"unknown key {where}.{key}; allowed: {', '.join(allowed)}")
+            name = f"{at}.{key}" if at else key
+            raise error(f"{prefix}unknown key {name!r}; allowed: {', '.join(allowed)}")
     return table
 
 

@@ -34,7 +34,7 @@ def parse_task(doc: dict[str, Any], source: str = "task file") -> dict[str, Any]
             duration that is not a finite number > 0; the message names the file and the key.
     """
     check_keys(source, doc, ("reach",))
-    reach = check_keys(f"{source}: reach", doc.get("reach", {}), TASK_KEYS)
+    reach = check_keys(source, doc.get("reach", {}), TASK_KEYS, at="reach")
     out: dict[str, Any] = {}
     for key, value in reach.items():
         where = f"{source}: reach.{key}"

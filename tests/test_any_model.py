@@ -131,7 +131,7 @@ def test_out_of_reach_target_and_bad_files(tmp_path):
 
 @pytest.mark.parametrize("text, match", [
     ("[default]\nresistance_ohm = -1.0\n", r"default.resistance_ohm must be a finite number > 0"),
-    ("[default]\nohms = 1.0\n", r"unknown key .*default.ohms"),
+    ("[default]\nohms = 1.0\n", r"m.toml: unknown key 'default.ohms'; allowed: resistance_ohm"),
     ("[default]\nresistance_ohm = 1.0\n", r"joint 'j0' has no torque_constant_nm_per_a"),
     (MAXON + "[joint.elbow]\ngear = 3\n", r"no joint 'elbow'"),
     ("[default\n", "not valid TOML"),

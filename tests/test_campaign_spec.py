@@ -109,7 +109,7 @@ def test_example_specs_load(path: Path) -> None:
 
 BAD = [
     ("[sweeps]\ncontroller = 'velocity'", "unknown key 'sweeps'"),
-    ("[sweep]\ncontroller = 'velocity'\nduration = 1.0", "unknown key sweep.'duration'"),
+    ("[sweep]\ncontroller = 'velocity'\nduration = 1.0", "unknown key 'sweep.duration'"),
     ("[sweep]\nduration_s = 1.0", "sweep.controller is required"),
     ("[sweep]\ncontroller = 'fast'", "sweep.controller must be one of"),
     ("[sweep]\ncontroller = ['velocity', 'fast']", "sweep.controller[1] must be one of"),
@@ -132,18 +132,18 @@ BAD = [
     ("[campaign]\nsampling = 'random'\nsamples = 2\n[sweep]\ncontroller = 'velocity'\n"
      "duration_s = { low = 2.0, high = 1.0 }", "sweep.duration_s needs low <= high"),
     ("[campaign]\nsampling = 'random'\nsamples = 2\n[sweep]\ncontroller = 'velocity'\n"
-     "duration_s = { low = 1.0, top = 2.0 }", "unknown key sweep.duration_s.'top'"),
+     "duration_s = { low = 1.0, top = 2.0 }", "unknown key 'sweep.duration_s.top'"),
     ("[campaign]\nsampling = 'random'\n[sweep]\ncontroller = 'velocity'", "campaign.samples"),
     ("[campaign]\nsampling = 'latin'\n[sweep]\ncontroller = 'velocity'", "campaign.sampling must be 'grid' or 'random'"),
     ("[campaign]\nsamples = 3\n[sweep]\ncontroller = 'velocity'", "need sampling = 'random'"),
     ("[campaign]\nchunk_runs = 0\n[sweep]\ncontroller = 'velocity'", "campaign.chunk_runs must be an integer >= 1"),
     ("[campaign]\nmcap = 'some'\n[sweep]\ncontroller = 'velocity'", "campaign.mcap"),
-    ("[campaign]\nworkers = 2\n[sweep]\ncontroller = 'velocity'", "unknown key campaign.'workers'"),
+    ("[campaign]\nworkers = 2\n[sweep]\ncontroller = 'velocity'", "unknown key 'campaign.workers'"),
     ("[campaign]\nname = 'a/b'\n[sweep]\ncontroller = 'velocity'", "campaign.name"),
-    ("[sweep]\ncontroller = 'velocity'\n[gains.energy]\nkp = 1.0", "unknown key gains.'energy'"),
-    ("[sweep]\ncontroller = 'velocity'\n[gains.velocity]\nkp = 1.0", "unknown key gains.velocity.'kp'; allowed: kq, kv, kx"),
+    ("[sweep]\ncontroller = 'velocity'\n[gains.energy]\nkp = 1.0", "unknown key 'gains.energy'"),
+    ("[sweep]\ncontroller = 'velocity'\n[gains.velocity]\nkp = 1.0", "unknown key 'gains.velocity.kp'; allowed: kq, kv, kx"),
     ("[sweep]\ncontroller = 'velocity'\n[gains.velocity]\nkx = -1.0", "gains.velocity.kx must be >= 0"),
-    ("[sweep]\ncontroller = 'velocity'\ngains = 1", "unknown key sweep.'gains'"),
+    ("[sweep]\ncontroller = 'velocity'\ngains = 1", "unknown key 'sweep.gains'"),
 ]
 
 

@@ -126,6 +126,24 @@ def test_missing_files_exit_1(capsys, tmp_path) -> None:
         assert says in err and "Errno" not in err, err
 
 
+def test_unknown_keys_are_worded_alike_in_task_files_datasheets_and_specs(capsys, tmp_path) -> None:
+    """One wording: the whole dotted key quoted, after the file where messages name it, then what is allowed."""
+    files = {"t.toml": "[reach]\nfoo = 1\n", "m.toml": "[default]\nfoo = 1\n",
+             "s.toml": "[sweep]\ncontroller = 'velocity'\nfoo = 1\n", "top.toml": "foo = 1\n"}
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    run = ["run", "--controller", "velocity"]
+    for argv, says in [(run + ["--task", str(tmp_path / "t.toml")], f"{tmp_path / 't.toml'}: unknown key 'reach.foo'; "
+                        "allowed: start_m, end_m"),
+                       (run + ["--task", str(tmp_path / "top.toml")], f"{tmp_path / 'top.toml'}: unknown key 'foo'; "
+                        "allowed: reach"),
+                       (run + ["--attach-motors", str(tmp_path / "m.toml")], f"{tmp_path / 'm.toml'}: unknown key "
+                        "'default.foo'; allowed: resistance_ohm"),
+                       (["campaign", str(tmp_path / "s.toml")], "error: unknown key 'sweep.foo'; allowed: controller"),
+                       (["campaign", str(tmp_path / "top.toml")], "error: unknown key 'foo'; allowed: campaign")]:
+        assert says in _fails(capsys, argv, 2)
+
+
 @pytest.mark.parametrize("command", ["campaign", "paper"])
 def test_an_out_that_cannot_be_a_directory_is_named_in_words(capsys, tmp_path, command) -> None:
     spec = tmp_path / "tiny.toml"

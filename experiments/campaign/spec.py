@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from arm4dof.assets.toml_file import read_toml
+from arm4dof.assets.toml_file import check_keys, read_toml
 
 from .runspec import RunSpec
 from .spec_expand import Axis, controller_axes, grid, random_samples, select_mcap
@@ -61,10 +61,10 @@ def load_spec(path: str | Path) -> CampaignSpec:
     return parse_spec(read_toml(path, "spec", SpecError), default_name=path.stem)
 
 
-def _unknown(where: str, keys: Any, allowed: tuple[str, ...]) -> None:
-    for key in keys:
-        if key not in allowed:
-            raise SpecError(f"unknown key {where}{key!r}; allowed: {', '.join(allowed)}")
+def _unknown(at: str, table: dict, allowed: tuple[str, ...]) -> None:
+    """Refuse a key of the table ``at`` (dotted, ``""``: the document) not in ``allowed``, worded as every
+    TOML file's (:func:`~arm4dof.assets.toml_file.check_keys`)."""
+    check_keys("", table, allowed, SpecError, at=at)
 
 
 def _int(key: str, value: Any, minimum: int) -> int:
@@ -92,7 +92,7 @@ def parse_spec(doc: dict[str, Any], *, default_name: str = "campaign") -> Campai
     """
     _unknown("", doc, _TABLES)
     camp, sweep, gains = (_table(doc, k) for k in _TABLES)
-    _unknown("campaign.", camp, _CAMPAIGN_KEYS)
+    _unknown("campaign", camp, _CAMPAIGN_KEYS)
     name = check_name(camp.get("name", default_name))
     sampling = camp.get("sampling", "grid")
     if sampling not in ("grid", "random"):
@@ -144,7 +144,7 @@ def _axis(key: str, raw: Any, check, *, random: bool, vector: bool) -> Axis:
 
 def _range_axis(key: str, raw: dict, check, *, random: bool) -> Axis:
     if key.endswith("seed"):  # a range object: its length is known, its values are never listed
-        _unknown(f"{key}.", raw, ("count", "start"))
+        _unknown(key, raw, ("count", "start"))
         count = _int(f"{key}.count", raw.get("count"), 1)
         start = _int(f"{key}.start", raw.get("start", 0), 0)
         if start + count - 1 > INT64_MAX:
@@ -152,7 +152,7 @@ def _range_axis(key: str, raw: dict, check, *, random: bool) -> Axis:
         return Axis(values=range(start, start + count))
     if check is CHECKERS["controller"] or check is CHECKERS["weights"]:
         raise SpecError(f"{key} must be a string or a list of strings, got a table")
-    _unknown(f"{key}.", raw, ("low", "high", "log"))
+    _unknown(key, raw, ("low", "high", "log"))
     if not random:
         raise SpecError(f"{key}: a {{low, high}} range needs campaign.sampling = 'random'; a grid takes a list")
     if "low" not in raw or "high" not in raw:
@@ -169,7 +169,7 @@ def _range_axis(key: str, raw: dict, check, *, random: bool) -> Axis:
 def _sweep_axes(sweep: dict, gains: dict, *, random: bool, n_joints: int = N_JOINTS
                 ) -> tuple[dict[str, Axis], dict[str, dict[str, Axis]]]:
     """The common axes and, per controller, its gain axes (``w`` of ``n_joints`` numbers)."""
-    _unknown("sweep.", sweep, tuple(CHECKERS))
+    _unknown("sweep", sweep, tuple(CHECKERS))
     if "controller" not in sweep:
         raise SpecError(f"sweep.controller is required: one or a list of {list(CONTROLLER_NAMES)}")
     checkers = {**CHECKERS, "w": vector(n_joints)}
@@ -180,13 +180,13 @@ def _sweep_axes(sweep: dict, gains: dict, *, random: bool, n_joints: int = N_JOI
         if option in axes and not any(accepts(n, option) for n in names):
             takers = [n for n in CONTROLLER_NAMES if accepts(n, option)]
             raise SpecError(f"sweep.{option} applies to {takers}; none of sweep.controller {list(names)} takes it")
-    _unknown("gains.", gains, names)
+    _unknown("gains", gains, names)
     per_controller = {}
     for name in names:
         table = gains.get(name, {})
         if not isinstance(table, dict):
             raise SpecError(f"gains.{name} must be a table ([gains.{name}])")
-        _unknown(f"gains.{name}.", table, gain_names(name))
+        _unknown(f"gains.{name}", table, gain_names(name))
         per_controller[name] = {k: _axis(f"gains.{name}.{k}", v, non_negative, random=random, vector=False)
                                 for k, v in sorted(table.items())}
     return axes, per_controller
