@@ -102,13 +102,15 @@ def _exit_code(exc: SystemExit) -> int:
 
 
 def _interrupted(prefix: str, exc: KeyboardInterrupt) -> int:
-    """Say which signal stopped the command; return 128 + its number (SIGINT when none is recorded)."""
+    """Say, in one line, which signal stopped the command and what the command noted on the way out (its
+    ``__notes__``: a campaign's runs done); return 128 + its number (SIGINT when none is recorded)."""
     signum = int(getattr(exc, "signum", signal.SIGINT))
     try:
         name = signal.Signals(signum).name
     except ValueError:
         name = f"signal {signum}"
-    print(f"{prefix}: interrupted by {name}", file=sys.stderr)
+    notes = "".join(f"; {_one_line(note)}" for note in getattr(exc, "__notes__", ()))
+    print(f"{prefix}: interrupted by {name}{notes}", file=sys.stderr)
     return 128 + signum
 
 

@@ -105,6 +105,10 @@ def test_a_signal_keeps_the_chunks_stops_the_workers_and_prints_no_traceback(tmp
     assert wait_gone(workers, 2.0) == []
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert f"interrupted by {signum.name}" in err
+    if "twice" not in how:  # one line, as the README says: the signal, the runs done so far, how to go on
+        assert err.count("\n") == 1 and err.startswith(f"arm4dof campaign: interrupted by {signum.name}; "
+                                                        "campaign slow: "), err
+        assert "/24 runs done" in err and err.rstrip().endswith("; --resume continues"), err
     codes = (128 + signum, -signal.SIGINT) if "twice" in how else (128 + signum,)  # a 2nd Ctrl-C while exiting
     assert proc.returncode in codes, err
     assert took < 10, f"took {took:.1f} s to stop"

@@ -188,8 +188,12 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                     if plotting is None and backend == "local" and 0 < left < workers:  # a worker is idle
                         plotting = load_plotting()
             ran = time.perf_counter()  # the last chunk is written: what follows is the report's
+        except KeyboardInterrupt as exc:  # SIGINT, SIGTERM: the command line's one line gives the signal, then this
+            exc.add_note(f"{progress.close(str(out), show=False)}; --resume continues")
+            raise
         finally:
-            progress.close(str(out))
+            if not progress.closed:
+                progress.close(str(out))
             if plotting is not None:  # never outlives the call: a later campaign here may fork its workers
                 plotting.join()
         table = data.read()

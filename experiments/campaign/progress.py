@@ -37,7 +37,7 @@ class Progress:
                  bar: bool | None = None) -> None:
         self.name, self.total, self.resumed = name, total, done
         self.stream = stream or sys.stderr
-        self.new = 0
+        self.new, self.closed = 0, False
         self._start = time.perf_counter()
         show = self.stream.isatty() if bar is None else bar
         self._bar = _Bar(total=total, initial=done, unit="run", desc=name, file=self.stream,
@@ -53,12 +53,14 @@ class Progress:
         """Wall time since the start [s]."""
         return time.perf_counter() - self._start
 
-    def close(self, out: str) -> str:
-        """Close the bar and print (and return) the final line."""
+    def close(self, out: str, *, show: bool = True) -> str:
+        """Close the bar and return the final line, printing it if ``show``; ``closed`` is then True."""
+        self.closed = True
         self._bar.close()
         rate = self.new / self.elapsed_s if self.elapsed_s > 0 else 0.0
         resumed = f", {self.resumed} resumed" if self.resumed else ""
         line = (f"campaign {self.name}: {self.resumed + self.new}/{self.total} runs done "
                 f"({self.new} new in {self.elapsed_s:.1f} s, {rate:.1f} runs/s{resumed}) -> {out}")
-        print(line, file=self.stream, flush=True)
+        if show:
+            print(line, file=self.stream, flush=True)
         return line
