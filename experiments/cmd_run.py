@@ -114,7 +114,7 @@ def _reach_args(args: argparse.Namespace) -> dict[str, Any]:
 
     Raises:
         UsageError: When ``--start RULE`` and ``--start-rule`` disagree.
-        ConfigFileError: On a bad task file.
+        ConfigFileError: On a bad task file (exit 2); InputFileError: on a missing one (exit 1).
     """
     rule, start_m = args.start_rule, None
     if isinstance(args.start, str):
