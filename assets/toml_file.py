@@ -11,19 +11,18 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from arm4dof.errors import ConfigFileError, UsageError
+from arm4dof.errors import ConfigFileError, InputFileError, UsageError
 
 __all__ = ["read_toml", "check_keys", "number", "vector"]
 
 
-def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileError, *,
-              read_errors: bool = True) -> dict[str, Any]:
+def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileError) -> dict[str, Any]:
     """The TOML document of ``path``, ``what`` naming the kind of file in messages.
 
     Raises:
-        error: If the file is not UTF-8 or not TOML, naming it; also if it is missing or unreadable,
-            unless ``read_errors`` is False.
-        OSError: If the file cannot be read and ``read_errors`` is False (a runtime failure, not bad input).
+        error: If the file is not UTF-8 or not TOML, naming it (a usage error, exit 2).
+        InputFileError: If it is missing, a directory or unreadable, naming it and why (a runtime failure,
+            exit 1, as every missing file is).
     """
     path = Path(path)
     try:
@@ -32,26 +31,35 @@ def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileE
         raise error(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
                     f"save the {what} as UTF-8") from None
     except OSError as exc:
-        if not read_errors:
-            raise
-        raise error(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
+        raise InputFileError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: not valid TOML: {exc}") from None
 
 
-def check_keys(where: str, table: Any, allowed: tuple[str, ...], error: type[UsageError] = ConfigFileError) -> dict:
-    """``table`` as a dict whose keys are all in ``allowed``.
+def check_keys(where: str, table: Any, allowed: tuple[str, ...], error: type[UsageError] = ConfigFileError, *,
+               at: str = "") -> dict:
+    """``table`` as a dict whose keys are all in ``allowed``: the one check, and the one wording, of the
+    keys of every TOML file a user writes.
+
+    Args:
+        where: The file, as messages name it (``""``: none).
+        table: The table read.
+        allowed: Its keys.
+        at: The table's dotted name in the file (``"reach"``, ``"gains.velocity"``; ``""``: the document).
 
     Raises:
-        error: On a value that is not a table, or an unknown key, naming ``where`` and what is allowed.
+        error: On a value that is not a table, or an unknown key, e.g. ``t.toml: unknown key 'reach.foo';
+            allowed: ...`` (the whole dotted name quoted).
     """
+    prefix = f"{where}: " if where else ""
     if not isinstance(table, dict):
-        raise error(f"{where} must be a table, got {table!r}")
+        raise error(f"{prefix}{at or 'the document'} must be a table, got {table!r}")
     for key in table:
         if key not in allowed:
-            raise error(f"unknown key {where}.{key}; allowed: {', '.join(allowed)}")
+            name = f"{at}.{key}" if at else key
+            raise error(f"{prefix}unknown key {name!r}; allowed: {', '.join(allowed)}")
     return table
 
 

@@ -34,7 +34,7 @@ def parse_task(doc: dict[str, Any], source: str = "task file") -> dict[str, Any]
             duration that is not a finite number > 0; the message names the file and the key.
     """
     check_keys(source, doc, ("reach",))
-    reach = check_keys(f"{source}: reach", doc.get("reach", {}), TASK_KEYS)
+    reach = check_keys(source, doc.get("reach", {}), TASK_KEYS, at="reach")
     out: dict[str, Any] = {}
     for key, value in reach.items():
         where = f"{source}: reach.{key}"
@@ -46,6 +46,7 @@ def load_task(path: str | Path) -> dict[str, Any]:
     """Read and validate a task file (:func:`parse_task`).
 
     Raises:
-        ConfigFileError: If it is missing, unreadable, not TOML or malformed, naming the file.
+        ConfigFileError: If it is not TOML or malformed, naming the file (exit 2).
+        InputFileError: If it is missing or unreadable, naming the file (exit 1).
     """
     return parse_task(read_toml(path, "task file"), source=str(path))

@@ -131,7 +131,7 @@ def test_out_of_reach_target_and_bad_files(tmp_path):
 
 @pytest.mark.parametrize("text, match", [
     ("[default]\nresistance_ohm = -1.0\n", r"default.resistance_ohm must be a finite number > 0"),
-    ("[default]\nohms = 1.0\n", r"unknown key .*default.ohms"),
+    ("[default]\nohms = 1.0\n", r"m.toml: unknown key 'default.ohms'; allowed: resistance_ohm"),
     ("[default]\nresistance_ohm = 1.0\n", r"joint 'j0' has no torque_constant_nm_per_a"),
     (MAXON + "[joint.elbow]\ngear = 3\n", r"no joint 'elbow'"),
     ("[default\n", "not valid TOML"),
@@ -350,7 +350,7 @@ def test_env_attaches_motors_from_a_datasheet(tmp_path):
     shipped arm's actuators, so the first observation after reset is the same."""
     import gymnasium as gym
 
-    from arm4dof.errors import ConfigFileError
+    from arm4dof.errors import InputFileError
 
     sheet = tmp_path / "maxon.toml"
     sheet.write_text(MAXON)
@@ -358,7 +358,7 @@ def test_env_attaches_motors_from_a_datasheet(tmp_path):
         plain, attached = gym.make(env_id), gym.make(env_id, attach_motors=str(sheet))
         np.testing.assert_array_equal(attached.unwrapped.model.actuator_gear, plain.unwrapped.model.actuator_gear)
         np.testing.assert_array_equal(attached.reset(seed=0)[0], plain.reset(seed=0)[0])
-        with pytest.raises(ConfigFileError, match="cannot be read"):  # the sheet is read, not ignored
+        with pytest.raises(InputFileError, match="cannot be read"):  # the sheet is read, not ignored
             gym.make(env_id, attach_motors=str(tmp_path / "nope.toml"))
 
 

@@ -109,9 +109,54 @@ def test_help_has_no_rest_markup_and_every_positional_has_help() -> None:
 # -- exit status --------------------------------------------------------------------------------
 
 def test_missing_files_exit_1(capsys, tmp_path) -> None:
+    """Every input file that is missing or a directory: exit 1 (a runtime failure, as the README says),
+    one line naming the file and the reason in words."""
     assert "no such file" in _fails(capsys, ["inspect", str(tmp_path / "missing.mcap")], 1)
     assert "absent.xml" in _fails(capsys, ["model", "--model", str(tmp_path / "absent.xml")], 1)
-    _fails(capsys, ["campaign", str(tmp_path / "missing.toml")], 1)  # OSError
+    missing = str(tmp_path / "missing.toml")
+    run = ["run", "--controller", "velocity"]
+    for argv, says in [(["campaign", missing], f"spec {missing} cannot be read: No such file or directory"),
+                       (["campaign", str(tmp_path)], f"spec {tmp_path} cannot be read: Is a directory"),
+                       (run + ["--task", missing], f"task file {missing} cannot be read: No such file"),
+                       (run + ["--task", str(tmp_path)], f"task file {tmp_path} cannot be read: Is a directory"),
+                       (run + ["--attach-motors", missing], f"motor datasheet {missing} cannot be read: No such"),
+                       (run + ["--model", str(tmp_path / "absent.xml")], "model file not found"),
+                       (run + ["--model", str(tmp_path)], f"model file {tmp_path} is a directory: give an MJCF")]:
+        err = _fails(capsys, argv, 1)
+        assert says in err and "Errno" not in err, err
+
+
+def test_unknown_keys_are_worded_alike_in_task_files_datasheets_and_specs(capsys, tmp_path) -> None:
+    """One wording: the whole dotted key quoted, after the file where messages name it, then what is allowed."""
+    files = {"t.toml": "[reach]\nfoo = 1\n", "m.toml": "[default]\nfoo = 1\n",
+             "s.toml": "[sweep]\ncontroller = 'velocity'\nfoo = 1\n", "top.toml": "foo = 1\n"}
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    run = ["run", "--controller", "velocity"]
+    for argv, says in [(run + ["--task", str(tmp_path / "t.toml")], f"{tmp_path / 't.toml'}: unknown key 'reach.foo'; "
+                        "allowed: start_m, end_m"),
+                       (run + ["--task", str(tmp_path / "top.toml")], f"{tmp_path / 'top.toml'}: unknown key 'foo'; "
+                        "allowed: reach"),
+                       (run + ["--attach-motors", str(tmp_path / "m.toml")], f"{tmp_path / 'm.toml'}: unknown key "
+                        "'default.foo'; allowed: resistance_ohm"),
+                       (["campaign", str(tmp_path / "s.toml")], "error: unknown key 'sweep.foo'; allowed: controller"),
+                       (["campaign", str(tmp_path / "top.toml")], "error: unknown key 'foo'; allowed: campaign")]:
+        assert says in _fails(capsys, argv, 2)
+
+
+@pytest.mark.parametrize("command", ["campaign", "paper"])
+def test_an_out_that_cannot_be_a_directory_is_named_in_words(capsys, tmp_path, command) -> None:
+    spec = tmp_path / "tiny.toml"
+    spec.write_text('[sweep]\ncontroller = "velocity"\nduration_s = 0.02\n')
+    afile = tmp_path / "afile"
+    afile.write_text("keep me")
+    argv = ["campaign", str(spec), "--workers", "0"] if command == "campaign" else ["paper", "--no-video"]
+    for out, status, says in [(afile, 2, f"--out {afile} is a file, not a directory: give a directory"),
+                              (afile / "sub", 2, f"inside {afile}, which is a file, not a directory"),
+                              (Path("/proc/x"), 1, "cannot write --out directory /proc/x: No such file or directory")]:
+        err = _fails(capsys, argv + ["--out", str(out)], status)
+        assert says in err and "Errno" not in err, err
+    assert afile.read_text() == "keep me"
 
 
 @pytest.mark.parametrize("argv, option", [
