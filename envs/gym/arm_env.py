@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
@@ -20,12 +19,13 @@ from arm4dof.envs.core.actions import ACTION_MODES
 from arm4dof.envs.core.model_reach import model_reach
 from arm4dof.envs.core.trajectory import PAPER_BUMP_M
 from arm4dof.envs.core.metrics import add_energy
+from arm4dof.envs.gym.action_check import ActionError, check_action
 from arm4dof.envs.gym.task import (INFO_KEYS, WARNING_NAMES, Episode, RewardWeights, Scoring, observation_slices,
                                    observation_space, plan_episode)
 from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.errors import UsageError
 
-__all__ = ["Arm4DOFEnv", "check_action", "control_period"]
+__all__ = ["Arm4DOFEnv", "ActionError", "check_action", "control_period"]
 
 
 def control_period(rollout: Rollout, frame_skip: int, active: NDArray | None = None) -> tuple[NDArray, NDArray]:
@@ -46,50 +46,6 @@ def control_period(rollout: Rollout, frame_skip: int, active: NDArray | None = N
     if active is not None:
         energy *= active
     return energy, warned
-
-
-class ActionError(UsageError):
-    """An action of the wrong shape, not real numbers (a bool, complex or text dtype), or holding NaN or inf."""
-
-
-_FLOAT64 = np.dtype(np.float64)
-#: The most positions of NaN or inf entries an :class:`ActionError` lists.
-SHOWN_POSITIONS = 5
-
-
-def check_action(action: Any, shape: tuple[int, ...]) -> NDArray:
-    """Return ``action`` as float64 or raise :class:`ActionError`: a wrong shape, NaN or inf, or not
-    real numbers (a bool, complex or text dtype; any integer or float dtype is converted)."""
-    a = action if type(action) is np.ndarray and action.dtype is _FLOAT64 else _as_float64(action, shape)
-    if a.shape != shape:
-        raise ActionError(f"action must have shape {shape}, got {a.shape}")
-    flat = a.reshape(-1)
-    if not math.isfinite(flat.dot(flat)) and not np.isfinite(a).all():  # a . a: fast path (inf also on overflow)
-        raise ActionError(_non_finite(a))
-    return a
-
-
-def _as_float64(action: Any, shape: tuple[int, ...]) -> NDArray:
-    """``action`` (not a float64 array) as float64, if its dtype holds real numbers."""
-    try:
-        a = np.asarray(action)
-    except (TypeError, ValueError) as exc:
-        raise ActionError(f"action must be real numbers with shape {shape}: {exc}") from exc
-    if a.dtype.kind not in "fiu" and a.dtype != object:  # bool (0/1 volts?), complex, text, dates
-        raise ActionError(f"action must be real numbers (an integer or float dtype), got dtype {a.dtype}")
-    try:
-        return a.astype(np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ActionError(f"action must be real numbers with shape {shape}: {exc}") from exc
-
-
-def _non_finite(a: NDArray) -> str:
-    """The message of an action holding NaN or inf: how many, and the first few positions (not the array)."""
-    bad = ~np.isfinite(a)
-    where = np.argwhere(bad)
-    shown = ", ".join(f"{p.tolist()}={a[tuple(p)]}" for p in where[:SHOWN_POSITIONS])
-    more = ", ..." if len(where) > SHOWN_POSITIONS else ""
-    return f"action holds NaN or inf in {len(where)} of {a.size} entries, at {shown}{more}"
 
 
 class Arm4DOFEnv(gym.Env, EzPickle):
