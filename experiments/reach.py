@@ -23,6 +23,7 @@ from arm4dof.envs.core import START_RULES, DataStepper, MetricsSink, ReachTask, 
 from arm4dof.envs.core.memory import available_memory_bytes
 from arm4dof.envs.core.model_reach import model_reach, require_reachable
 from arm4dof.envs.core.rollout import Sink
+from arm4dof.envs.core.task import start_rule_text
 from arm4dof.envs.logs.provenance import provenance
 
 __all__ = ["ReachRun", "run_reach", "controller_options", "check_memory", "reach_task", "TRACE_BYTES_PER_SAMPLE",
@@ -183,7 +184,8 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     task.start_q(robot, np.zeros(1, dtype=np.int64))  # so is an unreachable start (its IK is remembered for the run)
     metrics, trace = MetricsSink.for_task(task, robot), TraceSink(robot, label=name)
     rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])
-    record = provenance(model, controller=name, options=ctrl.options(), start_rule=START_RULES[start], seed=None,
+    rule = start_rule_text(start, rollout.noise)  # the rule with its noise's values (none here: 0)
+    record = provenance(model, controller=name, options=ctrl.options(), start_rule=rule, seed=None,
                         weights=weight_name, duration_s=float(duration_s), start=start, feedback=feedback,
                         horizon_s=float(task.n_steps[0] * task.timestep_s), controller_W=ctrl.record().get("W"),
                         **source.record(site), reach=_reach_record(reach))
@@ -193,7 +195,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
     else:
         _run_recorded(rollout, mcap_path, name=name, record=record, record_options=record_options or {})
     summary = {"controller": name, "weights": weight_name, "duration_s": float(duration_s),
-               "timestep_s": float(model.opt.timestep), "start": start, "start_rule": START_RULES[start],
+               "timestep_s": float(model.opt.timestep), "start": start, "start_rule": rule,
                "feedback": feedback, **metrics.metrics()[0], "wall_time_s": time.perf_counter() - began}
     if source != ModelSource(path=source.path) or not source.paper or any(v is not None for v in (start_m, end_m, bump_m)):
         summary.update(source.record(site), reach=_reach_record(reach))

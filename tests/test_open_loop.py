@@ -98,3 +98,15 @@ def test_a_timestep_that_cannot_reach_t_equal_T_or_is_absurd_is_refused(capsys, 
 
     assert main(["run", "--controller", "velocity", *argv]) == 2
     assert re.search(message, capsys.readouterr().err)
+
+
+def test_the_recorded_start_rule_carries_its_noise_values():
+    """The start rule in a run's summary and provenance gives the values of sigma_q and sigma_qd it names (none:
+    0), and a noisy start writes its own."""
+    from arm4dof.envs.core.task import START_RULES, StartNoise, start_rule_text
+
+    run = run_reach("velocity", duration_s=0.01)
+    assert run.summary["start_rule"] == run.provenance["start_rule"] == \
+        START_RULES["consistent"] + " (sigma_q = 0 rad, sigma_qd = 0 rad/s)"
+    assert start_rule_text("rest", StartNoise(q_rad=0.01, qd_rad_s=[0.02, 0.03])).endswith(
+        "(sigma_q = 0.01 rad, sigma_qd = [0.02, 0.03] rad/s)")

@@ -34,7 +34,7 @@ from arm4dof.errors import UsageError
 
 from .trajectory import PAPER_BUMP_M, HumanLikeReach
 
-__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "StartNoise", "ReachTask", "PathTask",
+__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "start_rule_text", "REST_BLEND", "StartNoise", "ReachTask", "PathTask",
            "solve_ik", "start_angles", "UnreachableTargetError"]
 
 #: The start rule in words, as provenance records name it.
@@ -133,6 +133,15 @@ class StartNoise:
             if sigma[i] > 0:
                 out[row] = sigma[i] * rngs[i].standard_normal(n)
         return out
+
+
+def start_rule_text(name: str, noise: StartNoise | None = None) -> str:
+    """Start rule ``name`` (a key of :data:`START_RULES`) as a run records it: the rule with the values of its
+    start noise's standard deviations written after it (sigma_q [rad], sigma_qd [rad/s]; 0 without noise)."""
+    noise = noise or StartNoise()
+    sigmas = [np.asarray(v, dtype=float) for v in (noise.q_rad, noise.qd_rad_s)]
+    q, qd = (f"{float(v):g}" if v.ndim == 0 else str(v.tolist()) for v in sigmas)
+    return f"{START_RULES[name]} (sigma_q = {q} rad, sigma_qd = {qd} rad/s)"
 
 
 class _Task:
