@@ -63,6 +63,17 @@ def test_batched_reset_mask_and_seed_list() -> None:
     assert np.array_equal(obs2[1], single.reset(seed=5)[0]) and not np.array_equal(obs2[0], obs[0])
 
 
+@pytest.mark.parametrize("seed, said", [("a", "got 'a'"), ([1], "got 1 seeds"), (True, "got True"),
+                                         (-1, "got -1"), ([1, "x"], "got 'x'"), ([3, -2], "got -2")])
+def test_batched_bad_seeds_are_named(seed, said) -> None:
+    """A seed that is not None, an int >= 0 or a list of one per env is refused naming what was given (it said
+    "got 1" for "a", or left Gymnasium's own error for -1)."""
+    from arm4dof.errors import UsageError
+
+    with pytest.raises(UsageError, match=said):
+        BatchedArm4DOFEnv(2).reset(seed=seed)
+
+
 def test_batched_bad_actions() -> None:
     env = BatchedArm4DOFEnv(2)
     env.reset(seed=0)

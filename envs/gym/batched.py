@@ -120,13 +120,25 @@ class BatchedArm4DOFEnv(VectorEnv):
         return self.env.dt
 
     def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
+        """One seed (or None) per sub-environment: ``seed + i`` for an int, as SyncVectorEnv does.
+
+        Raises:
+            UsageError: For a seed that is not None, a non-negative int or a list of one per sub-environment.
+        """
         if seed is None:
             return [None] * self.num_envs
-        if isinstance(seed, (int, np.integer)):
-            return [int(seed) + i for i in range(self.num_envs)]
-        if len(seed) != self.num_envs:
-            raise UsageError(f"seed must be None, an int or {self.num_envs} seeds, got {len(seed)}")
-        return list(seed)
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
+        elif isinstance(seed, (list, tuple, np.ndarray)) and len(seed) == self.num_envs:
+            seeds = list(seed)
+        else:
+            got = f"{len(seed)} seeds" if isinstance(seed, (list, tuple, np.ndarray)) else repr(seed)
+            raise UsageError(f"seed must be None, an int or a list of {self.num_envs} seeds, got {got}")
+        bad = [s for s in seeds if s is not None and not (isinstance(s, (int, np.integer)) and s >= 0
+                                                          and not isinstance(s, (bool, np.bool_)))]
+        if bad:
+            raise UsageError(f"a seed must be None or an int >= 0, got {bad[0]!r}")
+        return seeds
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray, dict[str, Any]]:
