@@ -16,7 +16,7 @@ from __future__ import annotations
 import signal
 
 __all__ = ["Arm4dofError", "KernelBuildError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
-           "McapFileError", "OutputDirError", "ConfigFileError", "InputFileError", "GLBackendError", "SingularJacobianError",
+           "McapFileError", "OutputDirError", "ConfigFileError", "InputFileError", "OutputFileError", "GLBackendError", "SingularJacobianError",
            "CampaignError", "SimulationError", "MissingExtraError", "SolverError", "WorkerError",
            "Interrupted"]
 
@@ -66,6 +66,11 @@ class InputFileError(Arm4dofError, OSError):
     """An input file the user named (a task file, a motor datasheet, a campaign spec) is missing, a directory
     or cannot be read; the message names the file and why. A runtime failure (exit 1) like any missing file;
     what the file holds, once read, is checked by :class:`ConfigFileError` or :class:`SpecError` (exit 2)."""
+
+
+class OutputFileError(Arm4dofError, OSError):
+    """An output file cannot be created: its directory is missing, not writable, or not a directory; the
+    message names the file and why. A runtime failure (exit 1), the output side of :class:`InputFileError`."""
 
 
 class ModelError(ControllerInputError):

@@ -168,6 +168,37 @@ def test_gymnasium_wrapper(tmp_path):
     assert first["metadata"]["arm4dof"]["seed"] == "7" and "/controller" not in first["counts"]
 
 
+def test_gymnasium_wrapper_keeps_every_episode_and_checks_its_arguments_up_front(tmp_path):
+    """A path without {episode} gets the index before its suffix (as RecordVideo names its files), so a second
+    episode does not overwrite the first; a bad pattern, recorder keyword or directory is a typed error at once."""
+    import gymnasium as gym
+
+    import arm4dof  # noqa: F401 - registers the envs
+    from arm4dof.envs.gym.record_wrapper import RecordMcap
+    from arm4dof.envs.logs.mcap_io import run_info
+    from arm4dof.errors import Arm4dofError, OutputFileError, UsageError
+
+    env = RecordMcap(gym.make("arm4dof:Arm4DOF-v1", max_episode_steps=5), tmp_path / "rec.mcap")
+    for seed in (3, 4):
+        env.reset(seed=seed)
+        for _ in range(5):
+            env.step(np.zeros(4, np.float32))
+    env.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec-episode-0.mcap", "rec-episode-1.mcap"]
+    assert [run_info(tmp_path / f"rec-episode-{i}.mcap")["metadata"]["arm4dof"]["seed"] for i in (0, 1)] == ["3", "4"]
+    for kwargs, error, said in (({"path_pattern": tmp_path / "x{bogus}.mcap"}, UsageError, "got {bogus}"),
+                                ({"path_pattern": tmp_path / "x{.mcap"}, UsageError, "literal brace"),
+                                ({"path_pattern": tmp_path, }, UsageError, "is a directory"),
+                                ({"path_pattern": tmp_path / "x.mcap", "image_hz": 5}, UsageError,
+                                 "image_hz is not a recorder option; allowed: cameras"),
+                                ({"path_pattern": tmp_path / "x.mcap", "site": "H"}, UsageError, "sets the recorder's site"),
+                                ({"path_pattern": tmp_path / "no" / "x.mcap"}, OutputFileError, "No such file")):
+        with pytest.raises(error, match=said) as raised:
+            RecordMcap(gym.make("arm4dof:Arm4DOF-v1"), **kwargs)
+        assert isinstance(raised.value, Arm4dofError) and "\n" not in str(raised.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec-episode-0.mcap", "rec-episode-1.mcap"]  # none made
+
+
 def test_the_images_are_drawn_with_the_multisampling_the_metadata_names(logged):
     """Multisampling changes the pixels (so it can be checked), and the log's first reach-camera image is the
     one-sample-per-pixel render its metadata says (``multisample: false``), not the anti-aliased one."""

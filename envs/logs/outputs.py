@@ -22,7 +22,7 @@ import secrets
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
-from arm4dof.errors import UsageError
+from arm4dof.errors import OutputFileError, UsageError
 
 __all__ = ["file_identity", "check_outputs", "check_writable", "AtomicOutput", "write_atomic"]
 
@@ -131,7 +131,7 @@ def check_writable(path: str | Path, what: str = "file", *, directory: bool = Fa
     ancestor when it does not exist yet, and removed; :func:`check_outputs` refuses a file there).
 
     Raises:
-        OSError: Naming the path and why.
+        OutputFileError: Naming the path and why (an ``OSError``).
     """
     final = Path(path).resolve()
     if directory:
@@ -139,7 +139,7 @@ def check_writable(path: str | Path, what: str = "file", *, directory: bool = Fa
     try:
         _temp_beside(final).unlink()
     except OSError as exc:
-        raise OSError(f"cannot write {what} {path}: {exc.strerror or exc}") from exc
+        raise OutputFileError(f"cannot write {what} {path}: {exc.strerror or exc}") from exc
 
 
 class AtomicOutput:

@@ -36,7 +36,7 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending
 from arm4dof.envs.render.offscreen import OffscreenRenderer, RendererPool
-from arm4dof.errors import UsageError
+from arm4dof.errors import OutputFileError, UsageError
 
 __all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
 
@@ -105,7 +105,7 @@ class Recorder:
             the owner (one thread can then serve many recorders, see :class:`Flusher`).
 
     Raises:
-        OSError: If ``path`` cannot be written. UsageError: On a bad option (a ``ValueError``).
+        OutputFileError: If ``path`` cannot be written (an ``OSError``). UsageError: On a bad option (a ``ValueError``).
     """
 
     def __init__(self, path: str | Path, model: mujoco.MjModel, *, metadata: dict[str, str] | None = None,
@@ -134,7 +134,7 @@ class Recorder:
         try:
             self._stream = open(self.path, "wb")
         except OSError as exc:
-            raise OSError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
+            raise OutputFileError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
         self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
