@@ -9,8 +9,11 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["positive_float", "non_negative_float", "positive_int", "non_negative_int", "frame_size",
+__all__ = ["positive_float", "non_negative_float", "positive_int", "non_negative_int", "seed", "frame_size",
            "add_json_flag"]
+
+#: The largest seed: NumPy's legacy ``np.random.seed`` (which Stable-Baselines3 calls) takes 0 .. 2**32 - 1.
+SEED_MAX = 2**32 - 1
 
 
 def _number(text: str, kind: type) -> float | int:
@@ -50,6 +53,14 @@ def non_negative_int(text: str) -> int:
     value = _number(text, int)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def seed(text: str) -> int:
+    """argparse type: an integer seed in 0 .. 2**32 - 1 (:data:`SEED_MAX`)."""
+    value = _number(text, int)
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be in 0 .. 2**32 - 1 = {SEED_MAX}, got {value}")
     return value
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from arm4dof import controllers
 from arm4dof.errors import UsageError
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int, seed
 
 __all__ = ["add_parser", "run"]
 
@@ -33,8 +33,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         "--n-envs steps, SAC whole batch steps of --n-envs, so it rounds up; the outputs record "
                         "the steps trained")
     p.add_argument("--n-envs", type=positive_int, default=16, help="training envs in one batch (default 16)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=positive_int, default=1, help="torch and batch threads (default 1)")
+    p.add_argument("--seed", type=seed, default=0,
+                   help="seed of the training, 0 .. 2**32 - 1 (default 0)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch and batch threads, 1-64 (default 1)")
     p.add_argument("--eval-every", type=positive_int, default=50_000, metavar="N",
                    help="evaluate the deterministic policy for the curve at the first batch step at or past each "
                         "multiple of N steps (default 50000)")

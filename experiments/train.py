@@ -44,13 +44,25 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 ROLLOUT_FLOATS = 31 + 4 + 6
 
 
-def _check_n_envs(n_envs: int, algo: str) -> None:
-    """Refuse, before anything is allocated or written, ``n_envs`` beyond the memory available: the batch's
-    :data:`~arm4dof.envs.gym.batched.BYTES_PER_ENV` plus, for PPO, its rollout of ``n_steps`` per env."""
+#: Most torch and batch threads: as ``arm4dof paper --workers`` (far more crashed torch at start).
+MAX_THREADS = 64
+
+
+def _check_sizes(n_envs: int, algo: str, eval_episodes: int, seed: int, nthread: int) -> None:
+    """Refuse, before anything is allocated or written, ``n_envs`` beyond the memory available (the batch's
+    :data:`~arm4dof.envs.gym.batched.BYTES_PER_ENV` plus, for PPO, its rollout of ``n_steps`` per env), an
+    ``eval_episodes`` batch beyond it (evaluated only after the training), a seed outside 0 .. 2**32 - 1 and
+    threads outside 1 .. :data:`MAX_THREADS`."""
     from arm4dof.envs.gym.batched import check_num_envs
+    from arm4dof.experiments.argtypes import SEED_MAX
 
     rollout = HYPERPARAMETERS["ppo"]["n_steps"] * ROLLOUT_FLOATS * 4 if algo == "ppo" else 0
     check_num_envs(n_envs, rollout, what="n_envs")
+    check_num_envs(eval_episodes, what="eval_episodes (--eval-episodes)")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+        raise UsageError(f"seed (--seed) must be an integer in 0 .. 2**32 - 1 = {SEED_MAX}, got {seed!r}")
+    if isinstance(nthread, bool) or not isinstance(nthread, int) or not 1 <= nthread <= MAX_THREADS:
+        raise UsageError(f"nthread (--threads) must be an integer in 1 .. {MAX_THREADS}, got {nthread!r}")
 
 
 def _make_out(out: Path) -> None:
@@ -97,7 +109,8 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
 
     Raises:
         UsageError: On a bad mode or algo, a base controller in the direct mode (the residual mode's default
-            is velocity), ``n_envs`` that would not fit in the memory available, or an ``out`` that is not
+            is velocity), ``n_envs`` or ``eval_episodes`` that would not fit in the memory available, a seed
+            outside 0 .. 2**32 - 1, ``nthread`` outside 1 .. 64, or an ``out`` that is not
             a directory and cannot be made one.
 
     ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
@@ -109,7 +122,7 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
         raise UsageError(f"base_controller (--base-controller {base_controller}) is an option of the residual mode; "
                          "the direct mode has none: drop it or give --mode residual")
     bc = (base_controller or "velocity") if mode == "residual" else None
-    _check_n_envs(n_envs, algo)
+    _check_sizes(n_envs, algo, eval_episodes, seed, nthread)
     _make_out(out)
     sb3, torch = _sb3()
     torch.set_num_threads(max(1, nthread))

@@ -78,3 +78,24 @@ def test_train_out_must_be_a_directory(tmp_path, capsys) -> None:
     assert main(["train", "--steps", "1", "--n-envs", "1", "--eval-episodes", "1", "--out", str(afile)]) == 2
     assert f"out (--out) must be a directory, and {afile} is a file" in capsys.readouterr().err
     assert afile.read_text() == "mine\n"
+
+
+def test_train_refuses_a_bad_seed_threads_or_eval_batch_before_writing(tmp_path, capsys) -> None:
+    """--seed outside NumPy's 0 .. 2**32 - 1 crashed SB3 after --out was made; --threads 1e8 crashed torch;
+    --eval-episodes beyond memory failed only after the training: each a usage error up front, nothing written."""
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "run"
+    small = ["--steps", "16", "--n-envs", "2", "--eval-episodes", "1", "--out", str(out)]
+    for flags, said in ((["--seed", "-1"], "argument --seed: must be in 0 .. 2**32 - 1 = 4294967295, got -1"),
+                        (["--seed", str(2**32)], "must be in 0 .. 2**32 - 1 = 4294967295, got 4294967296"),
+                        (["--threads", "100000000"], "nthread (--threads) must be an integer in 1 .. 64"),
+                        (["--eval-episodes", "1000000000"], "choose a smaller eval_episodes (--eval-episodes)")):
+        assert main(["train", *small, *flags]) == 2, flags
+        err = capsys.readouterr().err
+        assert said in err and "Traceback" not in err, (flags, err)
+        assert not out.exists(), flags
+    from arm4dof.experiments.train import train
+
+    with pytest.raises(UsageError, match=r"seed \(--seed\) must be an integer in 0 \.\. 2\*\*32 - 1"):
+        train(steps=16, n_envs=2, eval_episodes=1, seed=-1, out=out)
+    assert not out.exists()
