@@ -3,7 +3,8 @@
 Writes ``optimal.json`` (per cost: local and global cost, their ratio, the playback's tip error, q(T),
 the energy balance, IPOPT's record; and every option that shaped them) and ``optimal_joints.png`` into
 ``--out``; with ``--mcap`` one MCAP log per playback, with ``--video`` ``optimal.mp4``. When ``--out``
-holds a paper run's ``summary.json``, its ``comparison.md`` is rendered again with the new section.
+holds a paper run's ``summary.json``, its ``comparison.md`` is rendered again with the new section, which
+names every option (S, T, the horizon, the start rule, the reach) in which the paper run differs from these.
 Needs the optional extra ``optimal`` (CasADi with IPOPT).
 """
 
@@ -67,7 +68,9 @@ def _is_paper_summary(summary) -> bool:
 
 def _rerender_comparison(out: Path) -> bool:
     """comparison.md again from DIR's summary.json (which now finds optimal.json); False without a summary
-    or with one that is not a paper run's (then a note on stderr says so)."""
+    or with one that is not a paper run's (then a note on stderr says so). Where the paper run's options
+    differ from this run's, a note on stderr names them, as the section does."""
+    from arm4dof.experiments.optimal.report import paper_differences, read_optimal
     from arm4dof.experiments.paper_outputs import write_comparison
 
     try:
@@ -81,6 +84,11 @@ def _rerender_comparison(out: Path) -> bool:
               file=sys.stderr)
         return False
     write_comparison(out, summary)
+    optimal = read_optimal(out)
+    differ = paper_differences(summary, optimal["options"]) if optimal else []
+    if differ:
+        print(f"arm4dof optimal: note: not like for like with the paper run in {out}: {'; '.join(differ)} "
+              "(comparison.md's section says so)", file=sys.stderr)
     return True
 
 

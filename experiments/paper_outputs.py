@@ -195,7 +195,7 @@ def comparison_markdown(summary: dict[str, Any], optimal: dict[str, Any] | None 
     metrics, study = summary["controllers"], summary.get("feedback_study")
     start_rule = next(iter(metrics.values()))["start_rule"]
     lines = comparison_section(study["rows"], study["wall_s"]) if study else []
-    extra = optimal_section(optimal) if optimal else []
+    extra = optimal_section(optimal, summary) if optimal else []
     return comparison_text(summary, [*energy_section(metrics, start_rule), *lines, *extra])
 
 

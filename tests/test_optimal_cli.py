@@ -113,9 +113,13 @@ def test_optimal_writes_its_json_figure_and_the_comparison_section(tmp_path, cap
     assert json.loads((tmp_path / "optimal.json").read_text())["criteria"]["jerk"]["ratio"] == entry["ratio"]
     assert (tmp_path / "optimal_joints.png").stat().st_size > 10_000
     text = (tmp_path / "comparison.md").read_text()
-    assert "\n".join(optimal_section(printed)) in text and f"{entry['ratio']:.4f}" in text and "WARNING" in text
+    assert "\n".join(optimal_section(printed, _tiny_summary())) in text and f"{entry['ratio']:.4f}" in text and "WARNING" in text
     assert "Under all 1 costs" not in text and "least under `jerk`" not in text and "the one cost computed" in text
     assert "The motor-control model (`jerk`) has no local criterion" in text
+    assert "**Not like for like:**" in text and "T [s] 0.8 here, 1 there" in text  # T = 0.8 s beside a 1 s run
+    assert "end_rule" not in text and "end_rule" not in printed["options"]["start_rule"]  # no field name as text
+    assert printed["options"]["local_run_settings"] == {"weights": "model", "duration_s": 0.8, "horizon_s": 0.8,
+                                                        "start": "consistent", "feedback": "on"}
     (tmp_path / "summary.json").write_text('{"controllers": 3}')  # not a paper run's: a note, not a failure
     from arm4dof.experiments.cmd_optimal import _rerender_comparison
 
@@ -132,6 +136,28 @@ def _tiny_summary() -> dict:
     return {"controllers": {"velocity": metrics}, "weights": "model", "paper_check": None,
             "run": {"duration_s": 1.0, "horizon_s": 1.0, "timestep_s": 0.001, "integrator": "mjINT_EULER",
                     "start_rule": "consistent"}}
+
+
+def test_the_section_names_every_way_the_paper_run_beside_it_differs():
+    """An optimal.json (S = model, T = 1 s) beside a paper run of --weights paper --horizon-s 0.3 --start rest:
+    the section's first sentence names the three, each with both values; beside a like run it says nothing."""
+    from arm4dof.experiments.optimal.report import paper_differences
+
+    reach = {"equation": "eq 90-91", "duration_s": 1.0, "start_m": [1.0, 1.0, 1.0], "end_m": [1.2, 0.6, 1.1],
+             "bump_m": [0.0, 2.0, -1.0]}
+    opts = {"reach": reach, "local_run_settings": {"weights": "model", "duration_s": 1.0, "horizon_s": 1.0,
+                                                   "start": "consistent", "feedback": "on"}}
+    like = _tiny_summary()
+    like["controllers"]["velocity"].update(start="consistent", provenance={"feedback": "on", "reach": dict(reach)})
+    assert paper_differences(like, opts) == []
+    unlike = json.loads(json.dumps(like))
+    unlike["weights"], unlike["run"]["horizon_s"] = "paper", 0.3000000000000002
+    unlike["controllers"]["velocity"]["start"] = "rest"
+    unlike["controllers"]["velocity"]["provenance"]["reach"]["end_m"] = [1.1, 0.6, 1.1]
+    assert paper_differences(unlike, opts) == [
+        "S (--weights) `model` here, `paper` there", "the horizon [s] (--horizon-s) 1 here, 0.3 there",
+        "the start rule (--start) `consistent` here, `rest` there", "end point (1.200, 0.600, 1.100) m here, "
+        "(1.100, 0.600, 1.100) m there"]
 
 
 def test_a_second_run_into_a_busy_directory_is_refused(tmp_path, capsys):

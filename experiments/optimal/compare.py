@@ -234,6 +234,13 @@ def compare_criteria(names: Sequence[str], *, intervals: int = 100, reach: Human
     return out, record
 
 
+def _run_settings(provenance: dict[str, Any]) -> dict[str, Any]:
+    """What a paper run is compared on (:func:`~.report.paper_differences`): the S of the synergy criteria, T,
+    the horizon [s], the start rule and the feedback of the local runs (``provenance``: one of theirs)."""
+    return {"weights": controller_options("velocity")[1], "duration_s": provenance["duration_s"],
+            "horizon_s": provenance["horizon_s"], "start": provenance["start"], "feedback": provenance["feedback"]}
+
+
 def _record(names, intervals, reach, settings, weights, locals_, player_options, ca) -> dict[str, Any]:
     """The options block of optimal.json: solver, grid, scheme, start rule, weights, the local runs' options."""
     return {
@@ -250,8 +257,7 @@ def _record(names, intervals, reach, settings, weights, locals_, player_options,
         "path_constraint": "tip(q_k) = x_ref(t_k) at every knot; between knots the spline's distance from eq 90 is "
                            f"measured at {DENSE_POINTS_PER_INTERVAL} points per interval and flagged above "
                            f"{PATH_TOLERANCE_M:g} m",
-        "start_rule": "q(0) = the local runs' q0 (IK of x_ref(0)); qd(0) free subject to J(q0) qd(0) = xd_ref(0); "
-                      "the end: end_rule",
+        "start_rule": "q(0) = the local runs' q0 (IK of x_ref(0)); qd(0) free subject to J(q0) qd(0) = xd_ref(0)",
         "motor_limits": "|tau| <= N K i_max; u = (R tau + L dtau/dt) / (N K) + K N qd in ctrlrange at every "
                         "quadrature point (inductance kept; dtau/dt from the quadratic through the interval's "
                         "three torques)",
@@ -263,6 +269,7 @@ def _record(names, intervals, reach, settings, weights, locals_, player_options,
                                "the 1 kHz log (or every 5th sample) differenced three times by central "
                                "differences and interpolated linearly to the quadrature points",
         "local_runs": {n: r.provenance["controller_options"] for n, r in locals_.items()},
+        "local_run_settings": _run_settings(next(iter(locals_.values())).provenance),
         "playback": {"controller": "playback (controllers/playback.py): eq 53 on the optimum's spline with the "
                                    "feedback gains that act in the cost's local run (compare.local_feedback)",
                      "options": player_options,

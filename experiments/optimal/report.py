@@ -10,9 +10,11 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from arm4dof.envs.logs.outputs import AtomicOutput
 
-__all__ = ["OPTIMAL_JSON", "read_optimal", "optimal_section", "write_figure"]
+__all__ = ["OPTIMAL_JSON", "read_optimal", "optimal_section", "paper_differences", "write_figure"]
 
 #: The file ``arm4dof optimal`` writes into its output directory.
 OPTIMAL_JSON = "optimal.json"
@@ -101,8 +103,38 @@ def _sentences(criteria: dict[str, dict]) -> list[str]:
     return out
 
 
-def optimal_section(data: dict[str, Any]) -> list[str]:
-    """comparison.md's lines for an optimal.json (:func:`read_optimal`).
+def paper_differences(summary: dict[str, Any], opts: dict[str, Any]) -> list[str]:
+    """How the runs of optimal.json (its ``options``) differ from the paper run of ``summary`` (summary.json):
+    S (``--weights``), T, the horizon (``--horizon-s``), the start rule (``--start``), the feedback and the
+    reach's points, each as 'what: here, there'; empty when they agree on everything both record."""
+    ours, run = opts.get("local_run_settings") or {}, summary.get("run") or {}
+    first = next(iter(summary["controllers"].values()))
+    reach = (first.get("provenance") or {}).get("reach") or {}
+    theirs = {"weights": summary.get("weights"), "duration_s": run.get("duration_s"), "horizon_s": run.get("horizon_s"),
+              "start": first.get("start"), "feedback": (first.get("provenance") or {}).get("feedback")}
+    ours = {"duration_s": opts["reach"]["duration_s"], "horizon_s": opts["reach"]["duration_s"], **ours}
+    names = {"weights": "S (--weights)", "duration_s": "T [s]", "horizon_s": "the horizon [s] (--horizon-s)",
+             "start": "the start rule (--start)", "feedback": "the feedback"}
+    out = [f"{names[k]} {_show(ours[k])} here, {_show(theirs[k])} there" for k in names
+           if ours.get(k) is not None and theirs[k] is not None and not _same(ours[k], theirs[k])]
+    out += [f"{k.removesuffix('_m')} point {_vec(opts['reach'][k])} m here, {_vec(reach[k])} m there"
+            for k in ("start_m", "end_m", "bump_m") if reach.get(k) is not None and not _same(opts["reach"][k], reach[k])]
+    return out
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, str) or isinstance(b, str):
+        return a == b
+    return bool(np.allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float), rtol=1e-9, atol=1e-9))
+
+
+def _show(value) -> str:
+    return f"`{value}`" if isinstance(value, str) else f"{value:g}"
+
+
+def optimal_section(data: dict[str, Any], paper: dict[str, Any] | None = None) -> list[str]:
+    """comparison.md's lines for an optimal.json (:func:`read_optimal`); with ``paper`` (the summary.json of the
+    paper run the section goes beside), a first sentence naming every way the two differ (:func:`paper_differences`).
 
     Raises:
         ValueError: When it holds no criteria (KeyError, TypeError where it is malformed).
@@ -111,8 +143,11 @@ def optimal_section(data: dict[str, Any]) -> list[str]:
     if not criteria:
         raise ValueError("optimal.json holds no criteria")
     r = opts["reach"]
+    differ = paper_differences(paper, opts) if paper else []
     return [
         "## The whole-reach optimum beside the local criteria (`arm4dof optimal`)", "",
+        *([f"**Not like for like:** this section's runs (its local runs are its own, not the paper run's above) "
+           f"differ from the paper run above in {'; '.join(differ)}.", ""] if differ else []),
         f"Each cost integrated over the reach of eq 90 from {_vec(r['start_m'])} to {_vec(r['end_m'])} m (bump "
         f"{_vec(r['bump_m'])} m, T = {r['duration_s']:g} s) and minimised by {opts['solver']} (N = {opts['intervals']} intervals, "
         f"tol = {opts['tolerances']['tol']:g}); {opts['path_constraint']}; start: {opts['start_rule']}; motor limits: "
