@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import math
 
+from arm4dof.errors import UsageError
+
 __all__ = ["positive_float", "non_negative_float", "positive_int", "non_negative_int", "seed", "frame_size",
-           "add_json_flag"]
+           "add_json_flag", "one_start_rule"]
 
 #: The largest seed: NumPy's legacy ``np.random.seed`` (which Stable-Baselines3 calls) takes 0 .. 2**32 - 1.
 SEED_MAX = 2**32 - 1
@@ -73,6 +75,18 @@ def frame_size(text: str) -> tuple[int, int]:
     if not (2 <= w <= 4096 and 2 <= h <= 4096):
         raise argparse.ArgumentTypeError(f"size must be within 2..4096 px, got {text}")
     return w, h
+
+
+def one_start_rule(start: str | None, start_rule: str | None) -> str | None:
+    """The start rule of ``--start RULE`` and ``--start-rule RULE``: the one given, or both when they agree
+    (None: neither given).
+
+    Raises:
+        UsageError: When both are given and disagree (argparse would silently keep the last).
+    """
+    if start is not None and start_rule is not None and start != start_rule:
+        raise UsageError(f"--start {start} and --start-rule {start_rule} disagree: give one")
+    return start if start is not None else start_rule
 
 
 def add_json_flag(parser: argparse.ArgumentParser) -> None:

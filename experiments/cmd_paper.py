@@ -23,7 +23,7 @@ from arm4dof.envs.logs.outputs import stale_partials
 from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, one_start_rule, positive_float, positive_int
 from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper
 from arm4dof.experiments.paper_pool import PaperPool
@@ -47,9 +47,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="simulated time [s] (default 1 = the whole reach; shorter truncates it)")
     p.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
                    help="camera images per simulated second in the MCAP logs, at most 1/h; 0: none (default 10)")
-    p.add_argument("--start", "--start-rule", dest="start", choices=["consistent", "rest"], default="consistent",
+    p.add_argument("--start", choices=["consistent", "rest"], default=None,
                    help="consistent (default): each criterion from its own qd(0) on eq 90; rest: every criterion "
                         "from qd(0) = 0 on eq 90 blended to rest at t = 0")
+    p.add_argument("--start-rule", choices=["consistent", "rest"], default=None,
+                   help="the same as --start (as arm4dof run's); both given must agree")
     study = p.add_mutually_exclusive_group()
     study.add_argument("--feedback-study", action="store_true",
                        help="run every criterion, not only velocity, with feedback on and off at h = 2, 1, 0.5 and "
@@ -115,7 +117,11 @@ def run(args: argparse.Namespace) -> int:
     The runs, the figures and the video's frames are jobs of a :class:`PaperPool` (``--workers``
     processes); this process collects them in order and writes the files. Without OpenGL, paper.mp4
     is skipped with a note on stderr and every other output is written.
+
+    Raises:
+        UsageError: When ``--start`` and ``--start-rule`` disagree (before anything is written).
     """
+    args.start = one_start_rule(args.start, getattr(args, "start_rule", None)) or "consistent"
     out: Path = args.out
     # Checks --workers before anything is written; starts workers at the first job. Forked: this is a fresh CLI
     # process and nothing has rendered in it yet (the pool is made before any GL context could be).

@@ -21,7 +21,7 @@ from typing import Any
 
 from arm4dof import controllers
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, frame_size, non_negative_float, positive_float
+from arm4dof.experiments.argtypes import add_json_flag, frame_size, non_negative_float, one_start_rule, positive_float
 from arm4dof.envs.logs.outputs import check_outputs, check_writable
 from arm4dof.envs.logs.recorder import RecordingInterrupted
 from arm4dof.experiments.reach import run_reach
@@ -118,9 +118,7 @@ def _reach_args(args: argparse.Namespace) -> dict[str, Any]:
     """
     rule, start_m = args.start_rule, None
     if isinstance(args.start, str):
-        if rule is not None and rule != args.start:
-            raise UsageError(f"--start {args.start} and --start-rule {rule} disagree: give one")
-        rule = args.start
+        rule = one_start_rule(args.start, rule)
     elif args.start is not None:
         start_m = args.start
     task = {} if args.task is None else load_task(args.task)

@@ -207,3 +207,16 @@ def test_an_unknown_s_is_a_usage_error() -> None:
 
     with pytest.raises(UsageError, match="'model' or 'paper'"):
         run_paper(weights="identity", horizon_s=0.01)
+
+
+def test_start_and_start_rule_that_disagree_are_refused_as_by_arm4dof_run(tmp_path: Path, capsys) -> None:
+    """paper kept the last of --start rest --start-rule consistent (one dest); now the check of arm4dof run:
+    a usage error before anything is written, and the two flags agreeing or alone are the rule."""
+    out = tmp_path / "p"
+    assert main(["paper", "--start", "rest", "--start-rule", "consistent", "--out", str(out)]) == 2
+    assert "--start rest and --start-rule consistent disagree: give one" in capsys.readouterr().err
+    assert not out.exists()
+    fast = ["--horizon-s", "0.01", "--no-video", "--no-feedback-study", "--image-hz", "0", "--workers", "1", "--json"]
+    assert main(["paper", "--start-rule", "rest", "--start", "rest", "--out", str(out), *fast]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert {m["start"] for m in summary["controllers"].values()} == {"rest"}
