@@ -51,12 +51,13 @@ def run(args: argparse.Namespace) -> int:
     """Run the study and print it (the table, or one JSON object); write ``--out``'s files; return 0.
 
     Raises:
-        UsageError: On an unknown criterion or reach, or a horizon past :data:`MAX_HORIZON_S` (exit status 2).
+        UsageError: On an unknown criterion or reach, an empty list of either, a horizon past :data:`MAX_HORIZON_S`,
+            or an ``--out`` that is a file or lies inside one (exit status 2).
         OSError: If ``--out`` cannot be written (exit status 1), found before anything is simulated.
     """
     from tqdm import tqdm
 
-    from arm4dof.envs.logs.outputs import check_writable
+    from arm4dof.envs.logs.outputs import check_outputs, check_writable
     from arm4dof.experiments import arm7_report
     from arm4dof.experiments.arm7_study import REACHES, VARIANTS, run_study, study_summary
 
@@ -65,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     if args.horizon_s is not None and args.horizon_s > MAX_HORIZON_S:
         raise UsageError(f"--horizon-s must be at most {MAX_HORIZON_S:g} s, got {args.horizon_s:g}")
     if args.out is not None:
+        check_outputs({}, directories={"--out": args.out})  # a file there: a usage error naming it, as paper's
+        check_writable(args.out, "--out directory", directory=True)  # /proc/x: an OutputFileError in words
         args.out.mkdir(parents=True, exist_ok=True)
         check_writable(args.out / arm7_report.JSON_NAME, "the study's summary")
     total = len(names) * len(reaches) * len(VARIANTS)
@@ -84,7 +87,9 @@ def run(args: argparse.Namespace) -> int:
 def _names(flag: str, text: str, known) -> list[str]:
     """The names of a comma-separated ``flag``, in order, each once, all of ``known``."""
     names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise UsageError(f"{flag} {text!r} names nothing: give one or more of {', '.join(sorted(known))}, comma-separated")
     unknown = sorted(set(names) - set(known))
-    if not names or unknown:
-        raise UsageError(f"{flag}: unknown {unknown or 'empty list'}; choose from {sorted(known)}")
+    if unknown:
+        raise UsageError(f"{flag}: unknown {', '.join(unknown)}; choose from {', '.join(sorted(known))}")
     return list(dict.fromkeys(names))

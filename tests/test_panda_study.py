@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from pathlib import Path
+
 import pytest
 
 from arm4dof.experiments import arm7_report, cli
@@ -57,12 +59,26 @@ def test_bad_arguments_exit_2_without_a_traceback(argv, capsys):
     assert "error" in err and "Traceback" not in err
 
 
-def test_an_unwritable_out_exits_1_in_one_line_before_simulating(tmp_path, capsys):
+def test_an_out_that_is_a_file_exits_2_and_an_unwritable_one_1_in_one_line_before_simulating(tmp_path, capsys):
+    """--out through the check of paper's and campaign's (check_outputs directories=): a file, or a path inside
+    one, is a usage error naming it; a directory that cannot be made (under /proc) a runtime error."""
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
-    assert cli.main(["arm7", "--out", str(blocker / "sub"), "--controllers", "geometric"]) == 1
-    err = capsys.readouterr().err
-    assert err.startswith("arm4dof arm7: error:") and err.count("\n") == 1 and "arm4dof arm7:  " not in err
+    for out, status, said in ((blocker, 2, f"--out {blocker} is a file, not a directory: give a directory"),
+                              (blocker / "sub", 2, f"inside {blocker}, which is a file, not a directory"),
+                              (Path("/proc/arm4dof-no-such-dir"), 1, "cannot write --out directory /proc/")):
+        assert cli.main(["arm7", "--out", str(out), "--controllers", "geometric"]) == status, out
+        err = capsys.readouterr().err
+        assert err.startswith("arm4dof arm7: error:") and err.count("\n") == 1 and said in err, err
+    assert blocker.read_text() == "not a directory"
+
+
+def test_an_empty_list_says_it_is_empty_and_what_is_allowed(capsys):
+    for flag, allowed in (("--controllers", "acceleration, energy"), ("--reaches", "default, fold")):
+        for text in ("", " , "):
+            assert cli.main(["arm7", flag, text]) == 2
+            err = capsys.readouterr().err
+            assert f"{flag} {text!r} names nothing: give one or more of {allowed}" in err and "unknown" not in err
 
 
 def test_margins_match_the_trace_and_the_published_ranges(robot):
