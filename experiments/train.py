@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import json
+import numbers
 import time
 from pathlib import Path
 from typing import Any
@@ -59,9 +60,9 @@ def _check_sizes(n_envs: int, algo: str, eval_episodes: int, seed: int, nthread:
     rollout = HYPERPARAMETERS["ppo"]["n_steps"] * ROLLOUT_FLOATS * 4 if algo == "ppo" else 0
     check_num_envs(n_envs, rollout, what="n_envs")
     check_num_envs(eval_episodes, what="eval_episodes (--eval-episodes)")
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= SEED_MAX:
         raise UsageError(f"seed (--seed) must be an integer in 0 .. 2**32 - 1 = {SEED_MAX}, got {seed!r}")
-    if isinstance(nthread, bool) or not isinstance(nthread, int) or not 1 <= nthread <= MAX_THREADS:
+    if isinstance(nthread, bool) or not isinstance(nthread, numbers.Integral) or not 1 <= nthread <= MAX_THREADS:
         raise UsageError(f"nthread (--threads) must be an integer in 1 .. {MAX_THREADS}, got {nthread!r}")
 
 
