@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 __all__ = ["positive_float", "non_negative_float", "positive_int", "non_negative_int", "frame_size",
-           "add_json_flag"]
+           "output_path", "add_json_flag"]
 
 
 def _number(text: str, kind: type) -> float | int:
@@ -62,6 +63,13 @@ def frame_size(text: str) -> tuple[int, int]:
     if not (2 <= w <= 4096 and 2 <= h <= 4096):
         raise argparse.ArgumentTypeError(f"size must be within 2..4096 px, got {text}")
     return w, h
+
+
+def output_path(text: str) -> Path:
+    """argparse type of ``--out``: a non-empty path (``""`` would silently be the current directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"must be a path, got an empty one ({text!r})")
+    return Path(text)
 
 
 def add_json_flag(parser: argparse.ArgumentParser) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 from arm4dof import controllers
 from arm4dof.errors import UsageError
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, positive_float
+from arm4dof.experiments.argtypes import add_json_flag, positive_float, output_path
 
 __all__ = ["add_parser", "run"]
 
@@ -34,7 +34,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p = subparsers.add_parser("arm7", help="the criteria on the Franka Emika Panda (7 joints, limited)",
                               description=DESCRIPTION)
     add_json_flag(p)
-    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+    p.add_argument("--out", type=output_path, default=None, metavar="DIR",
                    help="also write arm7_study.json, arm7_study.md and arm7_<reach>.png here")
     p.add_argument("--horizon-s", type=positive_float, default=None, metavar="S",
                    help=f"simulate S s of the 1 s reach (at most {MAX_HORIZON_S:g}; default 1)")

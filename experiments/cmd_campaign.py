@@ -15,7 +15,7 @@ from pathlib import Path
 
 from arm4dof.errors import CampaignError
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, non_negative_int, positive_float
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_int, positive_float, output_path
 from arm4dof.experiments.campaign.backends import BACKENDS
 from arm4dof.experiments.campaign.ray_connect import RAY_TIMEOUT_S
 from arm4dof.experiments.campaign.spec import load_spec
@@ -31,7 +31,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description="Sweep the reach over a TOML spec on the batched path, locally or on Ray: one Parquet "
                     "row per run, resumable, with a summary.md and plots at the end.")
     p.add_argument("spec", type=Path, metavar="SPEC.toml", help="campaign spec (see README, Campaigns)")
-    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+    p.add_argument("--out", type=output_path, default=None, metavar="DIR",
                    help="output directory (default results/campaigns/<campaign name>)")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="local worker processes, or Ray tasks (default local)")

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from arm4dof.envs.logs.outputs import write_atomic
 from arm4dof.experiments import report
 from arm4dof.envs.core.trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M, HumanLikeReach
-from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int, output_path
 from arm4dof.experiments.optimal import CRITERIA
 from arm4dof.experiments.optimal.report import OPTIMAL_JSON
 
@@ -35,7 +35,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description="Minimise each cost over the whole reach (CasADi + IPOPT, direct transcription) subject to the "
                     "tip on eq 90 and the motor limits, play each optimum back in MuJoCo through the motors, and "
                     "write optimal.json, optimal_joints.png and, where DIR holds a paper run, comparison.md.")
-    p.add_argument("--out", type=Path, default=Path("results/paper"), metavar="DIR",
+    p.add_argument("--out", type=output_path, default=Path("results/paper"), metavar="DIR",
                    help="output directory (default results/paper, beside arm4dof paper's files)")
     p.add_argument("--criteria", nargs="+", choices=list(CRITERIA), default=list(CRITERIA), metavar="NAME",
                    help=f"costs to optimise (default all: {' '.join(CRITERIA)})")

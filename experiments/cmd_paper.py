@@ -23,7 +23,7 @@ from arm4dof.envs.logs.outputs import stale_partials
 from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int
+from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int, output_path
 from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper
 from arm4dof.experiments.paper_pool import PaperPool
@@ -38,7 +38,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "paper", help="reproduce the paper's example with every criterion",
         description="Run the paper's section 4 example under every criterion and write summary.json, "
                     "joints.csv, the figures, comparison.md, one MCAP log per controller and paper.mp4.")
-    p.add_argument("--out", type=Path, default=Path("results/paper"), metavar="DIR",
+    p.add_argument("--out", type=output_path, default=Path("results/paper"), metavar="DIR",
                    help="output directory (default: results/paper)")
     p.add_argument("--weights", choices=["model", "paper"], default="model",
                    help="S of eq 96: the model's diag M(q0) (default) or the paper's printed one")

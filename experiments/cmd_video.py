@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from arm4dof.errors import UsageError
-from arm4dof.experiments.argtypes import frame_size, positive_float, positive_int
+from arm4dof.experiments.argtypes import frame_size, positive_float, positive_int, output_path
 
 __all__ = ["add_parser", "run"]
 
@@ -19,7 +19,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                     "(no re-simulation); needs OpenGL (EGL or OSMesa).")
     p.add_argument("--from", dest="sources", type=Path, action="append", required=True, metavar="RUN.mcap",
                    help="a run log; repeat it with --grid for several runs side by side")
-    p.add_argument("--out", type=Path, required=True, metavar="OUT.mp4", help="output video")
+    p.add_argument("--out", type=output_path, required=True, metavar="OUT.mp4", help="output video")
     p.add_argument("--grid", action="store_true", help="tile every --from run into one video")
     p.add_argument("--columns", type=positive_int, default=None, metavar="N",
                    help="grid columns (default ceil(sqrt(n)))")

@@ -166,11 +166,19 @@ def test_an_out_that_cannot_be_a_directory_is_named_in_words(capsys, tmp_path, c
     (["campaign", "x.toml", "--workers", "-1"], "--workers"),
     (["video", "--from", "a.mcap", "--out", "v.mp4", "--columns", "0"], "--columns"),
     (["run", "--controller", "velocity", "--video-size", "640x"], "--video-size"),
+    (["paper", "--out", ""], "--out"),
+    (["arm7", "--out", ""], "--out"),
+    (["optimal", "--out", " "], "--out"),
+    (["campaign", "x.toml", "--out", ""], "--out"),
+    (["video", "--from", "a.mcap", "--out", ""], "--out"),
 ], ids=["negative-duration", "unknown-controller", "unknown-flag", "negative-workers", "zero-columns",
-        "bad-size"])
+        "bad-size", "empty-paper-out", "empty-arm7-out", "blank-optimal-out", "empty-campaign-out",
+        "empty-video-out"])
 def test_bad_flags_exit_2(capsys, argv, option) -> None:
     assert main(argv) == 2
-    assert option in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert option in err and len(err.strip().splitlines()[-1]) > 0
+    assert "empty" in err or not any(a.isspace() or not a for a in argv)  # not taken for "."
 
 
 def test_malformed_campaign_spec_exits_2(capsys, tmp_path) -> None:
