@@ -196,3 +196,51 @@ def test_a_grid_plan_draws_the_frames_its_tiles_would_draw_alone(run_log):
                                    label=plan.labels[i], first=1, stop=3))
         for frame, tile in zip(chunk, alone):
             np.testing.assert_array_equal(frame[:, 96 * i:96 * (i + 1)], tile)
+
+
+def _rewritten(src, dst, change):
+    """Copy the run log ``src`` to ``dst`` message by message through the official writer, each decoded
+    message passed through ``change(topic, index, msg)`` (return None to drop it)."""
+    from mcap_protobuf.writer import Writer
+
+    from arm4dof.envs.logs.mcap_io import decoded_messages
+
+    counts: dict[str, int] = {}
+    with open(dst, "wb") as fh:
+        writer = Writer(fh)
+        for channel, message, msg in decoded_messages(src):
+            k = counts[channel.topic] = counts.get(channel.topic, -1) + 1
+            msg = change(channel.topic, k, msg)
+            if msg is not None:
+                writer.write_message(channel.topic, msg, log_time=message.log_time, publish_time=message.log_time)
+        writer.finish()
+    return dst
+
+
+def _set_first(topic, value, at=2):
+    """A ``change`` for :func:`_rewritten` setting sample ``at`` of ``topic`` (its first coordinate) to ``value``."""
+    def change(t, k, msg):
+        if t == topic and k == at:
+            if t == "/joint_states":
+                msg.joints[0].position = value
+            else:
+                msg.pose.position.x = value
+        return msg
+    return change
+
+
+@pytest.mark.parametrize("name, change, says", [
+    ("no-tip", lambda t, k, m: None if t in ("/tip", "/tip/reference") else m,
+     "lacks /tip and /tip/reference samples"),
+    ("nan-q", _set_first("/joint_states", float("nan")), "/joint_states samples, the first at t = 0.002000 s"),
+    ("huge-q", _set_first("/joint_states", 1e300), "/joint_states samples, the first at t = 0.002000 s"),
+    ("nan-tip", _set_first("/tip", float("nan")), "/tip samples, the first at t = 0.002000 s"),
+    ("inf-ref", _set_first("/tip/reference", float("inf")), "/tip/reference samples, the first at t = 0.002000 s"),
+])
+def test_a_log_that_cannot_be_replayed_is_refused_in_one_line(tmp_path, run_log, capsys, name, change, says):
+    path, _ = run_log
+    bad = _rewritten(path, tmp_path / f"{name}.mcap", change)
+    assert main(["video", "--from", str(bad), "--out", str(tmp_path / "x.mp4"), "--size", "80x60"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert says in err and str(bad) in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "x.mp4").exists()

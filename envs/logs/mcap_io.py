@@ -165,7 +165,9 @@ def read_trajectory(path: str | Path) -> Trajectory:
     """Decode ``/joint_states``, ``/tip`` and ``/tip/reference`` of a run log.
 
     Raises:
-        McapFileError: On a bad file or a file with no joint states.
+        McapFileError: On a bad file, a file with no joint states, a ``/tip`` or ``/tip/reference``
+            sample missing (one of each per joint-state sample), or a sample that is NaN, infinite or
+            beyond :data:`MAX_SAMPLE_ABS`, naming the topic and the first bad sample's time.
     """
     t, q, tip, ref, names = [], [], [], [], []
     for channel, message, msg in decoded_messages(path, ["/joint_states", "/tip", "/tip/reference"]):
@@ -177,8 +179,35 @@ def read_trajectory(path: str | Path) -> Trajectory:
             (tip if channel.topic == "/tip" else ref).append(_xyz(msg))
     if not q:
         raise McapFileError(f"{path} has no /joint_states messages to replay")
-    return Trajectory(np.array(t), names, np.array(q), np.array(tip).reshape(-1, 3),
+    per_topic = {"/joint_states": q, "/tip": tip, "/tip/reference": ref}
+    missing = [topic for topic, rows in per_topic.items() if len(rows) != len(t)]
+    if missing:
+        counts = ", ".join(f"{len(rows)} {topic}" for topic, rows in per_topic.items())
+        raise McapFileError(f"{path} lacks {' and '.join(missing)} samples ({counts}): a replay needs one of "
+                            "each per /joint_states sample")
+    time_s = np.array(t)
+    for topic, rows in per_topic.items():
+        _check_samples(path, topic, time_s, np.array(rows, dtype=float))
+    return Trajectory(time_s, names, np.array(q), np.array(tip).reshape(-1, 3),
                       np.array(ref).reshape(-1, 3), label=Path(path).stem)
+
+
+#: Largest magnitude of a logged joint angle [rad] or tip coordinate [m] a replay accepts: far beyond any
+#: arm's reach or turn, and well below where sin and cos of an angle lose every digit.
+MAX_SAMPLE_ABS = 1e6
+
+
+def _check_samples(path: str | Path, topic: str, time_s: NDArray, values: NDArray) -> None:
+    """Refuse samples of ``topic`` that are NaN, infinite or beyond :data:`MAX_SAMPLE_ABS`, naming the first.
+
+    Raises:
+        McapFileError: Naming the file, the topic and the first bad sample's log time [s].
+    """
+    bad = ~np.isfinite(values) | (np.abs(np.nan_to_num(values, nan=0.0)) > MAX_SAMPLE_ABS)
+    rows = np.flatnonzero(bad.reshape(len(values), -1).any(axis=1))
+    if rows.size:
+        raise McapFileError(f"{path} has non-finite or absurd (|value| > {MAX_SAMPLE_ABS:g}) {topic} samples, "
+                            f"the first at t = {time_s[rows[0]]:.6f} s: it cannot be replayed")
 
 
 def _contiguous(per_topic: dict[str, list], times_ns: list[int]) -> bool:
