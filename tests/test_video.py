@@ -244,3 +244,38 @@ def test_a_log_that_cannot_be_replayed_is_refused_in_one_line(tmp_path, run_log,
     err = capsys.readouterr().err.strip()
     assert says in err and str(bad) in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_a_log_is_replayed_on_the_model_it_names_and_only_if_that_file_is_unchanged(tmp_path, capsys):
+    """A log of another arm replays on its recorded model file (checked by hash), or on --model."""
+    import shutil
+
+    from conftest import MODELS_DIR
+
+    model = tmp_path / "arm7.xml"
+    shutil.copy(MODELS_DIR / "arm7.xml", model)
+    log = tmp_path / "a7.mcap"
+    run_reach("velocity", duration_s=0.05, model_file=model, mcap_path=log, record_options={"image_rate_hz": 0.0})
+    video = ["video", "--from", str(log), "--size", "80x60", "--out"]
+    assert main(video + [str(tmp_path / "one.mp4")]) == 0
+    assert main(video + [str(tmp_path / "grid.mp4"), "--from", str(log), "--grid"]) == 0
+    assert _frames(tmp_path / "grid.mp4")[0].shape == (2, 60, 160, 3)
+    capsys.readouterr()
+    text = model.read_text()
+    model.write_text(text.replace("<geom", '<geom rgba="1 0 0 1"', 1))  # edited: compiles to another model
+    assert main(video + [str(tmp_path / "x.mp4")]) == 1
+    assert f"recorded on {model} (sha256" in capsys.readouterr().err
+    moved = model.rename(tmp_path / "moved.xml")
+    assert main(video + [str(tmp_path / "x.mp4")]) == 1
+    assert f"recorded on {model}, which is missing: give the model with --model" in capsys.readouterr().err
+    assert main(video + [str(tmp_path / "x.mp4"), "--model", str(moved)]) == 0
+    assert main(video + [str(tmp_path / "x.mp4"), "--from", str(log), "--grid", "--from",
+                         str(tmp_path / "one.mp4")]) == 1  # not a log: still one line
+    capsys.readouterr()
+    shipped = tmp_path / "shipped.mcap"
+    run_reach("velocity", duration_s=0.01, mcap_path=shipped, record_options={"image_rate_hz": 0.0})
+    assert main(video + [str(tmp_path / "x.mp4"), "--model", str(moved), "--from", str(shipped), "--grid"]) == 1
+    assert "no joint(s)" in capsys.readouterr().err  # --model applies to every run
+    model.write_text(text)
+    assert main(video + [str(tmp_path / "x.mp4"), "--from", str(shipped), "--grid"]) == 2
+    assert "recorded on different ones" in capsys.readouterr().err

@@ -23,7 +23,7 @@ from arm4dof.envs.render.encoder import check_even_size, check_video_args, check
 from arm4dof.envs.render.offscreen import process_renderers
 from arm4dof.envs.render.shared_frames import SharedFrames, put_frames
 from arm4dof.envs.render.video import (TracedRenderer, as_trajectory, frame_count, log_paths, render_frames,
-                                       simplified_vertices)
+                                       default_camera, simplified_vertices, source_model)
 from arm4dof.errors import UsageError
 
 __all__ = ["GridPlan", "grid_plan", "grid_frames", "grid_frames_to_slot", "GRID_CHUNK_FRAMES", "GridJobs",
@@ -59,20 +59,23 @@ class GridPlan:
 
 
 def grid_plan(sources: Sequence[Any], *, columns: int | None = None, fps: float = 30.0, tile_width: int = 320,
-              tile_height: int = 240, camera: str | int = "reach", model: mujoco.MjModel | None = None,
+              tile_height: int = 240, camera: str | int | None = None, model: mujoco.MjModel | None = None,
               labels: Sequence[str] | None = None, speed: float = 1.0, clock: bool = False,
               trace_rgbas: Sequence[Sequence[float]] | None = None, shadows: bool = True,
               multisample: bool = True) -> GridPlan:
     """Check the arguments of :func:`write_grid_video` (but its output) and read its runs.
 
     Raises:
-        UsageError: On a bad speed, size, rate or camera, or no run.
+        UsageError: On a bad speed, size, rate or camera, or no run; without ``model``, if the run logs
+            among ``sources`` were recorded on different models.
+        ModelFileError: If the model a log names is missing or has changed (:func:`source_model`).
     """
     if not (np.isfinite(speed) and 1e-3 <= speed <= 1e3):
         raise UsageError(f"speed must be in [0.001, 1000], got {speed}")
     if not sources:
         raise UsageError("write_grid_video needs at least one run")
-    m = model or load_model()
+    m = model or _one_model(sources)
+    camera = default_camera(m, camera)
     cols = columns or int(np.ceil(np.sqrt(len(sources))))
     rows = int(np.ceil(len(sources) / cols))
     check_video_args(m, width=tile_width, height=tile_height, fps=fps, camera=camera)
@@ -86,6 +89,25 @@ def grid_plan(sources: Sequence[Any], *, columns: int | None = None, fps: float 
                     labels=[labels[i] if labels else None for i in range(len(trajs))], colours=colours,
                     shadows=bool(shadows), multisample=bool(multisample),
                     n_frames=max(frame_count(t, fps / speed) for t in trajs), vertices=vertices)
+
+
+def _one_model(sources: Sequence[Any]) -> mujoco.MjModel:
+    """The model every source is replayed on (:func:`source_model`: a log's own, else the shipped arm).
+
+    Raises:
+        UsageError: If they differ (a grid's tiles share one model).
+    """
+    from arm4dof.envs.logs.provenance import model_sha256
+
+    logs = log_paths(sources)
+    models = [source_model(p) for p in logs] + ([load_model()] if len(logs) < len(sources) else [])
+    hashes = [model_sha256(m) for m in models]
+    if len(set(hashes)) > 1:
+        names = [str(p) for p in logs] + (["the other runs (the shipped arm)"] if len(logs) < len(sources) else [])
+        groups = {h: [n for n, k in zip(names, hashes) if k == h] for h in dict.fromkeys(hashes)}
+        raise UsageError("a grid replays every run on one model, but these were recorded on different ones: "
+                         + "; ".join(f"{', '.join(v)} (sha256 {h[:12]}...)" for h, v in groups.items()))
+    return models[0]
 
 
 def grid_frames(plan: GridPlan, first: int, stop: int) -> list[NDArray]:

@@ -30,7 +30,7 @@ from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.envs.render.polyline import POLYLINE_TOLERANCE_PX, simplify_polyline
 
 __all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video", "log_paths",
-           "POLYLINE_TOLERANCE_PX", "simplify_polyline", "simplified_vertices", "pixel_size_m"]
+           "POLYLINE_TOLERANCE_PX", "simplify_polyline", "source_model", "default_camera", "simplified_vertices", "pixel_size_m"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
 _ZERO3, _EYE9 = np.zeros(3), np.eye(3).ravel()
@@ -166,6 +166,26 @@ def simplified_vertices(traj: Trajectory, model: mujoco.MjModel, camera: mujoco.
     return simplify_polyline(traj.ref_m, tolerance_m), simplify_polyline(traj.tip_m, tolerance_m)
 
 
+def source_model(source: Any, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
+    """The model to replay ``source`` on: ``model`` if given; for a run log, the model it was recorded on
+    (:func:`~arm4dof.envs.logs.log_model.log_model`); else the shipped arm."""
+    if model is not None:
+        return model
+    if isinstance(source, (str, Path)):
+        from arm4dof.envs.logs.log_model import log_model
+
+        return log_model(source)
+    return load_model()
+
+
+def default_camera(model: mujoco.MjModel, camera: str | int | None) -> str | int:
+    """``camera``; for None, the model's camera ``reach`` (the shipped arm's) or, if it has none, MuJoCo's
+    free camera (-1)."""
+    if camera is not None:
+        return camera
+    return "reach" if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "reach") >= 0 else -1
+
+
 def log_paths(sources: Sequence[Any]) -> list[Path]:
     """The sources that are files (run logs), as paths: what a video must not overwrite."""
     return [Path(s) for s in sources if isinstance(s, (str, Path))]
@@ -173,7 +193,7 @@ def log_paths(sources: Sequence[Any]) -> list[Path]:
 
 
 def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int = 640, height: int = 480,
-                camera: str | int = "reach", model: mujoco.MjModel | None = None, label: str | None = None) -> int:
+                camera: str | int | None = None, model: mujoco.MjModel | None = None, label: str | None = None) -> int:
     """Write a real-time H.264 video of one run; return its frame count.
 
     The arguments are checked before the log is read, and ``out`` is written through a
@@ -182,15 +202,18 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
     Args:
         source: A Trajectory, an MCAP run log, or a Rollout.
         out: Output ``.mp4``. fps: Frames per second, at most :data:`~arm4dof.envs.render.encoder.MAX_FPS`.
-            width, height: Frame size [px], even. camera: Model camera. model: The model; default the shipped arm.
+            width, height: Frame size [px], even. camera: Model camera (None: :func:`default_camera`). model: The model; default the one a
+            run log was recorded on (:func:`source_model`), the shipped arm for a Trajectory or Rollout.
         label: Caption (default none).
 
     Raises:
         UsageError: If ``out`` is the same file as the log, or on a bad size, rate or camera.
+        ModelFileError: If the model a log names is missing or has changed (:func:`source_model`).
     """
     check_outputs({"the video": out}, {"the run log": log_paths([source])})
     check_video_path(out)
-    m = model or load_model()
+    m = source_model(source, model)
+    camera = default_camera(m, camera)
     check_video_args(m, width=width, height=height, fps=fps, camera=camera)
     traj = as_trajectory(source, m)
     renderer = TracedRenderer(m, width=width, height=height, camera=camera)
