@@ -19,7 +19,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from arm4dof.envs.logs.outputs import stale_partials
+from arm4dof.envs.logs.outputs import check_outputs, stale_partials
 from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
 from arm4dof.experiments import report
@@ -72,6 +72,7 @@ def _video(out: Path, runs, *, jobs, bar: tqdm) -> str:
     try:
         outputs.write_video(out, runs, jobs=jobs)
     except GLBackendError as exc:
+        (out / "paper.mp4").unlink(missing_ok=True)  # an earlier run's: not of this run
         return (f"arm4dof paper: paper.mp4 not written: {' '.join(str(exc).split())} "
                 "(every other output is complete; --no-video skips the video)")
     return ""
@@ -96,6 +97,11 @@ def _stamps(out: Path) -> dict[str, int]:
     return {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.is_file()}
 
 
+def _written(out: Path, before: dict[str, int]) -> list[str]:
+    """The names of the files in ``out`` written since ``before`` (:func:`_stamps`), sorted."""
+    return sorted(name for name, t in _stamps(out).items() if before.get(name) != t)
+
+
 def _print_results(args: argparse.Namespace, out: Path, summary: dict[str, Any], *, seconds: float,
                    written: list[str]) -> None:
     """The per-controller lines (stdout, or stderr with ``--json``), then the JSON object if asked for."""
@@ -117,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
     is skipped with a note on stderr and every other output is written.
     """
     out: Path = args.out
+    check_outputs({"--out file": [out / name for name in _outputs(args)]}, directories={"--out": out})
     # Checks --workers before anything is written; starts workers at the first job. Forked: this is a fresh CLI
     # process and nothing has rendered in it yet (the pool is made before any GL context could be).
     pool = PaperPool(args.workers, fork=True)
@@ -141,6 +148,22 @@ def run(args: argparse.Namespace) -> int:
 OWN_OUTPUTS = ("summary.json", "joints.csv", "comparison.md", "fig6_joints.png", "tip_path.png", "paper.mp4")
 
 
+def _outputs(args: argparse.Namespace) -> list[str]:
+    """The names of the files this run writes into ``--out``: :data:`OWN_OUTPUTS` (paper.mp4 unless
+    ``--no-video``) and one MCAP log per controller."""
+    return [*(name for name in OWN_OUTPUTS if name != "paper.mp4" or not args.no_video),
+            *(f"{name}.mcap" for name in PAPER_CONTROLLERS)]
+
+
+def _remove_stale(out: Path, keep: list[str]) -> None:
+    """Remove the outputs of an earlier paper run in ``out`` that this run does not write (not in ``keep``),
+    so that no file of another run is left beside this run's; and its summary.json, which describes MCAP logs
+    this run is about to overwrite (until this run writes its own, ``out`` has none)."""
+    for name in OWN_OUTPUTS:
+        if name not in keep or name == "summary.json":
+            (out / name).unlink(missing_ok=True)
+
+
 def _remove_own_partials(out: Path) -> None:
     """Remove the temporaries of this command's own outputs in ``out`` (a writer stopped while it saved one,
     now or in an earlier killed run), and only those: another command writing into ``out`` keeps its own."""
@@ -162,6 +185,7 @@ def _frames_memory(args: argparse.Namespace, pool: PaperPool):
 
 def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool, shared=None) -> int:
     """:func:`run` once ``out`` is locked."""
+    _remove_stale(out, _outputs(args))
     before = _stamps(out)
     start = time.perf_counter()
     phases: dict[str, float] = {}  # when each phase ended [s after the start], for --json and benchmarks
@@ -187,7 +211,8 @@ def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool, shared=Non
         check = paper_check(runs, weights=args.weights, start=args.start, other_q_final_rad=other.result())
         # summary.json names a video only once paper.mp4 is closed: null while it is made, and for good when
         # it is not written (no GL, --no-video) or the run is stopped first.
-        summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study)
+        summary = outputs.write_summary(out, runs, weights=args.weights, check=check, study=study,
+                                        files=sorted({*_written(out, before), "summary.json"}))
         outputs.write_joints_csv(out, runs)
         outputs.write_comparison(out, summary)
         done("summary_csv_comparison")
@@ -204,6 +229,7 @@ def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool, shared=Non
     args.phase_end_s = phases
     if video_note:
         print(video_note, file=sys.stderr)
-    written = sorted(name for name, t in _stamps(out).items() if before.get(name) != t)
+    summary = outputs.summary_with_video(out, summary, summary["video"], files=_written(out, before))
+    written = _written(out, before)
     _print_results(args, out, summary, seconds=time.perf_counter() - start, written=written)
     return 0

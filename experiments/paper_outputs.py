@@ -47,13 +47,16 @@ CSV_COLUMNS = (["t", "controller"] + [f"q{i}" for i in range(1, 5)] + [f"qd{i}" 
 
 
 def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict | None = None,
-                  study: dict | None = None, video: dict | None = None) -> dict[str, Any]:
+                  study: dict | None = None, video: dict | None = None,
+                  files: list[str] | None = None) -> dict[str, Any]:
     """summary.json: weights, the run's setting, per-controller metrics and options, the S and W
     used, the motor data, ``paper_check`` (:func:`~arm4dof.experiments.paper.paper_check`),
     ``feedback_study`` (the open/closed-loop runs' summaries, ``wall_s`` elapsed and ``runs_wall_s_sum``, the
     runs' own wall times summed [s]; or None) and ``video``
     (paper.mp4's settings, :func:`video_settings`, once paper.mp4 is closed; None before, or when no
-    video is written).
+    video is written) and ``files``: the names of the files in ``out`` that this run has written so far
+    (``arm4dof paper`` rewrites it once every output is written; a file beside summary.json that it does
+    not list is not of this run; None when not given).
 
     Each ``controllers.<name>`` entry also holds ``provenance``: that run's record
     (:func:`arm4dof.envs.logs.provenance.provenance`, the same keys as its MCAP metadata).
@@ -69,6 +72,7 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict 
         "paper_check": check,
         "feedback_study": study,
         "video": video,
+        "files": files,
         "controllers": {r.name: {**r.metrics(), "provenance": r.run.provenance} for r in runs},
         "S_kg_m2": facts["S_model_kg_m2"] if weights == "model" else facts["S_paper_kg_m2"],
         "W_kg_m2": facts["W_model_kg_m2"] if weights == "model" else facts["W_paper_kg_m2"],
@@ -81,10 +85,11 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict 
     return summary_with_video(out, summary, video)
 
 
-def summary_with_video(out: Path, summary: dict[str, Any], video: dict | None) -> dict[str, Any]:
-    """Write summary.json as ``summary`` (of :func:`write_summary`) with ``video`` in its place; return it.
-    Once paper.mp4 is closed this names it without computing the rest again."""
-    summary = {**summary, "video": video}
+def summary_with_video(out: Path, summary: dict[str, Any], video: dict | None, *,
+                       files: list[str] | None = None) -> dict[str, Any]:
+    """Write summary.json as ``summary`` (of :func:`write_summary`) with ``video`` (and ``files``, if given) in
+    its place; return it. Once paper.mp4 is closed this names it without computing the rest again."""
+    summary = {**summary, "video": video, **({} if files is None else {"files": files})}
     write_atomic(out / "summary.json", json.dumps(report.jsonable(summary), indent=2) + "\n")
     return summary
 

@@ -207,3 +207,48 @@ def test_an_unknown_s_is_a_usage_error() -> None:
 
     with pytest.raises(UsageError, match="'model' or 'paper'"):
         run_paper(weights="identity", horizon_s=0.01)
+
+
+def test_a_rerun_leaves_no_file_of_an_earlier_run_unnamed(tmp_path: Path, monkeypatch) -> None:
+    """summary.json's ``files`` names exactly the files of its run: a rerun stopped before joints.csv lists
+    only what it wrote, and a rerun with --no-video removes the older paper.mp4."""
+    import signal
+
+    from arm4dof.errors import Interrupted
+    from arm4dof.experiments import paper_outputs
+
+    for name in ("paper.mp4", "joints.csv", "summary.json"):
+        (tmp_path / name).write_text("an earlier run's")
+
+    def stopped(*args, **kwargs):
+        raise Interrupted(signal.SIGTERM)
+
+    argv = ["paper", "--out", str(tmp_path), "--horizon-s", "0.01", "--no-feedback-study"]
+    with monkeypatch.context() as m:
+        m.setattr(paper_outputs, "write_joints_csv", stopped)
+        assert main(argv + ["--no-video"]) == 128 + signal.SIGTERM
+    logs = [f"{c}.mcap" for c in PAPER_CONTROLLERS]
+    assert json.loads((tmp_path / "summary.json").read_text())["files"] == sorted([*logs, "summary.json"])
+    assert (tmp_path / "joints.csv").read_text() == "an earlier run's"  # there, but not named
+    assert not (tmp_path / "paper.mp4").exists()  # --no-video: the earlier one is not left as if of this run
+    (tmp_path / "paper.mp4").write_text("an earlier run's")
+    assert main(argv + ["--no-video"]) == 0
+    files = json.loads((tmp_path / "summary.json").read_text())["files"]
+    on_disk = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))
+    assert files == on_disk == sorted([*logs, "summary.json", "joints.csv", "comparison.md", "fig6_joints.png",
+                                       "tip_path.png"])
+
+
+def test_outputs_that_are_one_file_are_refused_before_anything_runs(tmp_path: Path, capsys) -> None:
+    """Two outputs of one run linked to one file (here outside --out) would overwrite each other: refused."""
+    important = tmp_path / "important.txt"
+    important.write_text("keep me")
+    out = tmp_path / "sym"
+    out.mkdir()
+    for name in ("velocity.mcap", "summary.json"):
+        (out / name).symlink_to(important)
+    assert main(["paper", "--out", str(out), "--no-video", "--horizon-s", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert "is the same file as --out file" in err and len(err.strip().splitlines()) == 1, err
+    assert important.read_text() == "keep me" and sorted(p.name for p in out.iterdir()) == ["summary.json",
+                                                                                         "velocity.mcap"]
