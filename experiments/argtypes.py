@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 from arm4dof.errors import UsageError
 
 __all__ = ["positive_float", "non_negative_float", "positive_int", "non_negative_int", "seed", "frame_size",
-           "add_json_flag", "one_start_rule"]
+           "output_path", "add_json_flag", "one_start_rule"]
 
 #: The largest seed: NumPy's legacy ``np.random.seed`` (which Stable-Baselines3 calls) takes 0 .. 2**32 - 1.
 SEED_MAX = 2**32 - 1
@@ -87,6 +88,13 @@ def one_start_rule(start: str | None, start_rule: str | None) -> str | None:
     if start is not None and start_rule is not None and start != start_rule:
         raise UsageError(f"--start {start} and --start-rule {start_rule} disagree: give one")
     return start if start is not None else start_rule
+
+
+def output_path(text: str) -> Path:
+    """argparse type of ``--out``: a non-empty path (``""`` would silently be the current directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"must be a path, got an empty one ({text!r})")
+    return Path(text)
 
 
 def add_json_flag(parser: argparse.ArgumentParser) -> None:
