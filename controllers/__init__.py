@@ -26,7 +26,7 @@ from .robot import MotorConstants, Robot
 from .state import BATCH_FIELDS, State, check_state
 
 __all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "MotorConstants", "Reference",
-           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "controller_options", "make",
+           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "controller_options", "make", "option_names",
            "FEEDBACK_GAINS", "without_feedback"]
 
 #: Name -> "module:Class" of every criterion.
@@ -46,7 +46,7 @@ def controller_class(name: str) -> type[Controller]:
     Raises:
         ControllerInputError: On an unknown name.
     """
-    if name not in CONTROLLERS:
+    if not isinstance(name, str) or name not in CONTROLLERS:
         raise ControllerInputError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
     module, cls = CONTROLLERS[name].split(":")
     return getattr(import_module(f"{__name__}.{module}"), cls)
@@ -62,9 +62,28 @@ def make(name: str, robot: Robot, **options) -> Controller:
             without ``"name"``).
 
     Raises:
-        ControllerInputError: On an unknown name or a bad option.
+        ControllerInputError: On an unknown name, a robot that is not a :class:`Robot`, an option the
+            controller does not have (naming the controller and listing its options) or a bad option's value.
     """
-    return controller_class(name)(robot, **options)
+    cls = controller_class(name)
+    accepted = option_names(cls)
+    unknown = sorted(set(options) - set(accepted))
+    if unknown:
+        raise ControllerInputError(f"controller {name!r} has no option {', '.join(map(repr, unknown))}; "
+                                   f"its options are {', '.join(accepted)}")
+    return cls(robot, **options)
+
+
+def option_names(cls: type[Controller]) -> list[str]:
+    """The keyword options of a controller class: its constructor's and those it passes on to its bases'."""
+    names: list[str] = []
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass) or not issubclass(klass, Controller):
+            continue
+        for p in inspect.signature(klass.__init__).parameters.values():
+            if p.kind is p.KEYWORD_ONLY and p.name not in names:
+                names.append(p.name)
+    return names
 
 
 def controller_options(name: str, weights: str | None = None) -> tuple[dict[str, Any], str]:

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
@@ -123,7 +124,8 @@ class Controller:
             False shows what the criterion alone does).
 
     Raises:
-        ControllerInputError: Naming an option that is not a finite number in range.
+        ControllerInputError: Naming an option that is not a finite number in range, or a robot that is
+            not a :class:`~arm4dof.controllers.robot.Robot`.
     """
 
     name = "base"
@@ -133,6 +135,9 @@ class Controller:
     def __init__(self, robot: Robot, *, kq: float = 400.0, kv: float = 40.0,
                  sr_threshold: float = 0.04, sr_max_damping: float = 0.04, limit_gain: float | None = VELOCITY_LIMIT_GAIN_PER_S,
                  limit_margin: float = 0.25, limit_clamp: bool = True) -> None:
+        if not isinstance(robot, Robot):
+            hint = ": wrap it as arm4dof.controllers.Robot(model)" if isinstance(robot, mujoco.MjModel) else ""
+            raise ControllerInputError(f"robot must be an arm4dof.controllers.Robot, got {type(robot).__name__}{hint}")
         self.robot = robot
         self.kq, self.kv = check_gain("kq", kq), check_gain("kv", kv)
         self.limit_gain, self.limit_margin = check_limit_options(

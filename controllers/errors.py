@@ -20,6 +20,8 @@ __all__ = ["ControllerInputError", "ModelError", "SingularJacobianError", "check
 
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
     """Return ``value`` as a C-ordered float64 array, or raise if it holds NaN or inf."""
+    if value is None:  # numpy would make it a NaN
+        raise ControllerInputError(f"{name} must be an array of numbers, got None")
     try:
         arr = as_c_float64(value)
     except (TypeError, ValueError) as exc:
@@ -34,8 +36,11 @@ def check_gain(name: str, value: float, *, positive: bool = False) -> float:
     """Return ``value`` as a float that is finite and >= 0 (> 0 if ``positive``).
 
     Raises:
-        ControllerInputError: Naming the gain, if it is not such a number.
+        ControllerInputError: Naming the gain, if it is not such a number (a string or a bool is not one,
+            though ``float`` would convert ``"50"`` and ``True``).
     """
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        raise ControllerInputError(f"{name} must be a number, got {value!r}")
     try:
         number = float(value)
     except (TypeError, ValueError):

@@ -141,6 +141,24 @@ def held_joints(robot: Robot, q_rad: NDArray) -> NDArray:
     return np.setdiff1d(np.arange(robot.nv), free)
 
 
+def _as_constraint(n: int, constraint: Any) -> Constraint:
+    """``constraint`` as a callable: a ``{"matrix": A, "offset": b}`` mapping becomes its :class:`LinearSynergy`.
+
+    Raises:
+        ControllerInputError: On a mapping without exactly those two keys, or a value that is neither.
+    """
+    if isinstance(constraint, Mapping):
+        keys = set(constraint)
+        if keys != {"matrix", "offset"}:
+            raise ControllerInputError(f"constraint as a mapping needs the keys 'matrix' (A, ({n - 3}, {n})) and "
+                                       f"'offset' (b, ({n - 3},)), got {sorted(map(str, keys))}")
+        return LinearSynergy.of(n, constraint["matrix"], constraint["offset"])
+    if not callable(constraint):
+        raise ControllerInputError(f"constraint must be a function q -> (f, df/dq) or {{'matrix': A, 'offset': b}} "
+                                   f"with A ({n - 3}, {n}) and b ({n - 3},), got {type(constraint).__name__}")
+    return constraint
+
+
 class ExtendedJacobianController(Controller):
     """Resolve redundancy by synergy constraints and the square extended Jacobian.
 
@@ -180,9 +198,7 @@ class ExtendedJacobianController(Controller):
         if n < 4:
             raise ControllerInputError(f"extended_jacobian needs a redundant arm (n >= 4 joints for the 3-D task); "
                                        f"this arm has {n}")
-        if isinstance(constraint, Mapping):
-            constraint = LinearSynergy.of(n, constraint.get("matrix"), constraint.get("offset"))
-        self.constraint = constraint or default_synergy(robot)
+        self.constraint = default_synergy(robot) if constraint is None else _as_constraint(n, constraint)
         f, jf = self.constraint(np.zeros((1, n)))  # a probe at q = 0: shapes and finiteness
         f, jf = check_finite("synergy f(q)", f), check_finite("synergy df/dq", jf)
         if f.shape != (1, n - 3) or jf.shape != (1, n - 3, n):

@@ -63,8 +63,11 @@ class Reference:
         """Validate and broadcast a reference to ``(batch, 3)``.
 
         Raises:
-            ControllerInputError: Naming the field that is not finite or not ``(3,)``/``(batch, 3)``.
+            ControllerInputError: On a ``batch`` that is not an integer >= 1; naming the field that is
+                missing (None), not finite or not ``(3,)``/``(batch, 3)``.
         """
+        if isinstance(batch, (bool, np.bool_)) or not isinstance(batch, (int, np.integer)) or batch < 1:
+            raise ControllerInputError(f"reference batch must be an integer >= 1, got {batch!r}")
         arrs = []
         for name, v in zip(_FIELDS, (x_m, xd_m_s, xdd_m_s2)):
             a = check_finite(f"reference {name}", v)

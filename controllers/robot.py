@@ -55,11 +55,14 @@ class Robot:
         site: Name of the task-space site (the tip).
 
     Raises:
-        ModelError: On an unknown site, a joint that is not hinge or
+        ModelError: On a model that is not an ``MjModel``, an unknown site, a joint that is not hinge or
             slide, or a dof without exactly one joint-transmission dcmotor.
     """
 
     def __init__(self, model: mujoco.MjModel, *, site: str = "H") -> None:
+        if not isinstance(model, mujoco.MjModel):
+            raise ModelError(f"Robot needs a compiled mujoco.MjModel, got {type(model).__name__}: load one first, "
+                             "e.g. arm4dof.assets.load_model(path)")
         self.model = model
         if not isinstance(site, str):  # mj_name2id would crash the interpreter on None
             raise ModelError(f"site must be a site's name (a string), got {site!r}")

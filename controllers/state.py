@@ -205,18 +205,24 @@ def check_state(robot: Robot, state: State) -> State:
     ``mass`` ``(B, n, n)``; ``jac``, ``jac_dot`` ``(B, 3, n)``; ``tip_m`` ``(B, 3)``.
 
     Raises:
-        ControllerInputError: Naming the field (``state.<name>``) that is not finite or of the
-            wrong shape, or giving the joint count when ``q`` does not match the robot.
+        ControllerInputError: On a ``state`` that is not a :class:`State`; naming the field
+            (``state.<name>``) that is not finite or of the wrong shape, with the shape it must have
+            (and the joint count when ``q`` is ``(B, m)`` with m not the robot's).
     """
-    q = np.asarray(state.q)
-    b, n, n_act = q.shape[0] if q.ndim == 2 else -1, robot.nv, robot.gear.size
-    if q.shape[-1:] != (n,):
-        raise ControllerInputError(f"state has {q.shape[-1] if q.ndim else 0} joints, the robot {n}")
+    if not isinstance(state, State):
+        raise ControllerInputError(f"state must be an arm4dof.controllers.State, got {type(state).__name__}")
+    shape, n, n_act = np.shape(state.q), robot.nv, robot.gear.size  # before check_finite: None reads as NaN
+    if len(shape) != 2 or shape[1] != n or shape[0] < 1:
+        joints = f" ({shape[1]} joints, the robot {n})" if len(shape) == 2 and shape[1] != n else ""
+        raise ControllerInputError(
+            f"state.q must have shape (B, {n}) with B >= 1 for this {n}-joint robot, got {shape}{joints}")
+    b = shape[0]
     shapes = {"time_s": (b,), "q": (b, n), "qd": (b, n), "current_a": (b, n_act), "mass": (b, n, n),
               "jac": (b, 3, n), "jac_dot": (b, 3, n), "bias_nm": (b, n), "passive_nm": (b, n), "tip_m": (b, 3)}
     for name, shape in shapes.items():
-        value = check_finite(f"state.{name}", getattr(state, name))
-        if value.shape != shape:
+        value = getattr(state, name)
+        if np.shape(value) != shape:  # first: a field given as None reads as a NaN of shape ()
             raise ControllerInputError(
-                f"state.{name} must have shape {shape} for this {n}-joint robot, got {value.shape}")
+                f"state.{name} must have shape {shape} for this {n}-joint robot, got {np.shape(value)}")
+        check_finite(f"state.{name}", value)
     return state

@@ -224,3 +224,68 @@ def test_non_finite_index_is_plain_numbers():
 
     with pytest.raises(ControllerInputError, match=r"first at index \(1, 0\)\)$"):
         check_finite("W", [[1.0, 2.0], [np.inf, 1.0]])
+
+
+@pytest.mark.parametrize("option", ["foo", "kX"])
+def test_an_unknown_option_names_the_controller_and_its_options(robot, option):
+    with pytest.raises(ControllerInputError, match=rf"^controller 'velocity' has no option '{option}'; "
+                                                   r"its options are .*\bkx\b.*\blimit_clamp\b"):
+        controllers.make("velocity", robot, **{option: 1})
+
+
+@pytest.mark.parametrize("value", ["50", True, np.bool_(True), b"5"])
+def test_a_gain_given_as_a_string_or_a_bool_is_refused(robot, value):
+    with pytest.raises(ControllerInputError, match=r"^kx must be a number, got"):
+        controllers.make("velocity", robot, kx=value)
+
+
+@pytest.mark.parametrize("constraint, message", [
+    ("nope", r"^constraint must be a function q -> \(f, df/dq\) or .*got str"),
+    (np.ones((3, 4)), r"^constraint must be a function .*got ndarray"),
+    ({"matrix": [[1.0, 2.0]]}, r"^constraint as a mapping needs the keys 'matrix'.*'offset'.*got \['matrix'\]"),
+    ({"matrix": None, "offset": [0.0]}, r"^synergy matrix must be an array of numbers, got None"),
+])
+def test_a_constraint_that_is_neither_a_function_nor_a_synergy_is_refused(robot, constraint, message):
+    with pytest.raises(ControllerInputError, match=message):
+        controllers.make("extended_jacobian", robot, constraint=constraint)
+
+
+def test_a_controller_needs_a_robot_not_a_model(arm):
+    with pytest.raises(ControllerInputError, match=r"^robot must be an arm4dof.controllers.Robot, got NoneType"):
+        controllers.make("velocity", None)
+    with pytest.raises(ControllerInputError, match=r"got MjModel: wrap it as arm4dof.controllers.Robot\(model\)"):
+        controllers.make("velocity", arm)
+
+
+@pytest.mark.parametrize("model", [None, "assets/arm4dof.xml"])
+def test_a_robot_needs_a_compiled_model(model):
+    with pytest.raises(ModelError, match=r"^Robot needs a compiled mujoco.MjModel, got .*load_model\(path\)"):
+        Robot(model)
+
+
+@pytest.mark.parametrize("q, got", [(np.zeros(4), r"\(4,\)"), (np.zeros((1, 4, 1)), r"\(1, 4, 1\)"),
+                                    (np.zeros((0, 4)), r"\(0, 4\)"), (None, r"\(\)")])
+def test_a_state_q_of_the_wrong_rank_names_q_and_the_shape_wanted(robot, state, q, got):
+    with pytest.raises(ControllerInputError, match=rf"^state\.q must have shape \(B, 4\) .*got {got}$"):
+        check_state(robot, state.replace(q=q))
+
+
+def test_a_state_field_given_as_none_names_the_field_and_its_shape(robot, state):
+    with pytest.raises(ControllerInputError, match=r"^state\.qd must have shape \(1, 4\) .*got \(\)$"):
+        check_state(robot, state.replace(qd=None))
+
+
+def test_check_state_refuses_what_is_not_a_state(robot, state):
+    with pytest.raises(ControllerInputError, match=r"^state must be an arm4dof.controllers.State, got dict"):
+        check_state(robot, {name: getattr(state, name) for name in State.FIELDS})
+
+
+def test_a_reference_field_given_as_none_is_named(state):
+    with pytest.raises(ControllerInputError, match=r"^reference x_m must be an array of numbers, got None"):
+        Reference.of(None, np.zeros(3), np.zeros(3), batch=1)
+
+
+@pytest.mark.parametrize("batch", [0, -1, "2", 1.0, True])
+def test_a_reference_batch_must_be_a_positive_integer(batch):
+    with pytest.raises(ControllerInputError, match=r"^reference batch must be an integer >= 1, got"):
+        Reference.of(np.ones(3), np.zeros(3), np.zeros(3), batch=batch)
