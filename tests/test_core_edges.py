@@ -107,6 +107,54 @@ def test_mismatched_parts_of_a_rollout_are_refused() -> None:
         Rollout(DataStepper(model), ReachTask(timestep_s=h), ctl, seeds=[1, 2])
 
 
+def test_a_policy_for_another_model_or_none_is_refused_by_the_rollout(arm7) -> None:
+    model = load_model()
+    h = model.opt.timestep
+    for policy in (controllers.make("velocity", controllers.Robot(arm7)), None):
+        with pytest.raises(UsageError, match=r"^the policy (was built for a model with \(nv, nu\) = \(7, 7\), the "
+                                             r"stepper steps one with \(4, 4\)|must be a controller .*NoneType)"):
+            Rollout(BatchStepper(model, 2, nthread=1), ReachTask(timestep_s=h, batch_size=2), policy)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"batch_size": 0}, r"^batch_size must be an integer >= 1, got 0$"),
+    ({"batch_size": 2.0}, r"^batch_size must be an integer >= 1, got 2\.0$"),
+    ({"timestep_s": 0}, r"^timestep_s must be a finite number > 0 \[s\].*got 0$"),
+    ({"timestep_s": float("nan")}, r"^timestep_s must be a finite number > 0"),
+    ({"batch_size": 3, "start_m": np.zeros((2, 3))}, r"^start_m must have shape \(3,\) or \(3, 3\), got \(2, 3\)$"),
+    ({"batch_size": 3, "duration_s": [1.0, 1.0]}, r"must be a number or have shape \(3,\), got \(2,\)$"),
+    ({"batch_size": 2, "q0_rad": np.zeros((3, 4))}, r"^q0_rad must have shape \(n,\) or \(2, n\), got \(3, 4\)$"),
+])
+def test_a_reach_task_names_the_argument_and_the_shape_wanted(kwargs, message) -> None:
+    with pytest.raises(UsageError, match=message):
+        ReachTask(**{"timestep_s": 1e-3, **kwargs})
+
+
+def test_start_angles_of_the_wrong_length_are_refused_before_the_run() -> None:
+    model = load_model()
+    ctl = controllers.make("velocity", controllers.Robot(model))
+    task = ReachTask(timestep_s=model.opt.timestep, q0_rad=[0.0, 0.0])
+    with pytest.raises(UsageError, match=r"^q0_rad must have 4 entries per simulation for this model"):
+        Rollout(DataStepper(model), task, ctl)
+
+
+@pytest.mark.parametrize("batch", [0, -1, 1.5, True])
+def test_a_batch_stepper_needs_an_integer_batch(batch) -> None:
+    with pytest.raises(UsageError, match=r"^batch_size must be an integer >= 1"):
+        BatchStepper(load_model(), batch)
+
+
+def test_a_batch_stepper_beyond_memory_is_refused_with_the_estimate(monkeypatch) -> None:
+    from arm4dof.envs.core import memory
+    from arm4dof.envs.core.stepper import BYTES_PER_SIMULATION
+
+    monkeypatch.setattr(memory, "available_memory_bytes", lambda: 10 * BYTES_PER_SIMULATION)
+    assert BatchStepper(load_model(), 10, nthread=1).batch_size == 10
+    with pytest.raises(UsageError, match=r"^batch_size = 11 simulations at 200 kB each need about .* GiB.*"
+                                         r"choose a smaller batch_size"):
+        BatchStepper(load_model(), 11)
+
+
 @pytest.mark.parametrize("duration_s", [1e9, 1e-4, 0.0])
 def test_run_lengths_outside_one_step_to_1e8_steps_are_refused(duration_s) -> None:
     with pytest.raises(UsageError, match="run length"):

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 from arm4dof.errors import UsageError
 
-__all__ = ["available_memory_bytes", "require_memory"]
+__all__ = ["available_memory_bytes", "check_count", "require_memory"]
 
 
 def available_memory_bytes() -> int | None:
@@ -31,3 +35,14 @@ def require_memory(need_bytes: int, what: str, advice: str) -> None:
     if free is not None and need_bytes > free:
         raise UsageError(f"{what} need about {need_bytes / 2**30:.3g} GiB, but only {free / 2**30:.1f} GiB "
                          f"is available: {advice}")
+
+
+def check_count(count: Any, what: str, bytes_each: int, unit: str) -> int:
+    """``count`` as an int, or :class:`UsageError` for anything but an integer >= 1 and, before anything is
+    allocated, for ``count`` times ``bytes_each`` past :func:`require_memory`; ``what`` names the argument,
+    ``unit`` what it counts ("envs", "simulations")."""
+    if not isinstance(count, (int, np.integer)) or isinstance(count, (bool, np.bool_)) or count < 1:
+        raise UsageError(f"{what} must be an integer >= 1, got {count!r}")
+    require_memory(int(count) * bytes_each, f"{what} = {count} {unit} at {bytes_each / 1e3:.0f} kB each",
+                   f"choose a smaller {what}")
+    return int(count)

@@ -101,7 +101,7 @@ class Rollout:
                  rngs: Sequence[np.random.Generator] | None = None) -> None:
         self.stepper, self.task, self.policy = stepper, task, policy
         self.robot, self.batch_size = stepper.robot, stepper.batch_size
-        _check_pairing(stepper, task, seeds, rngs)
+        _check_pairing(stepper, task, policy, seeds, rngs)
         self.sinks, self.noise = list(sinks), noise or StartNoise()
         n = self.batch_size
         self.rngs = list(rngs) if rngs is not None else [
@@ -227,9 +227,16 @@ class Rollout:
             self.control()
 
 
-def _check_pairing(stepper: Stepper, task, seeds, rngs) -> None:
-    """Raise :class:`UsageError` unless the stepper, the task and the generators fit together."""
+def _check_pairing(stepper: Stepper, task, policy, seeds, rngs) -> None:
+    """Raise :class:`UsageError` unless the stepper, the task, the policy and the generators fit together."""
     b = stepper.batch_size
+    if not callable(policy):
+        raise UsageError(f"the policy must be a controller or an action policy (callable), got {type(policy).__name__}")
+    robot, model = getattr(policy, "robot", None), stepper.model
+    if robot is not None and (robot.model.nv, robot.model.nu) != (model.nv, model.nu):
+        raise UsageError(f"the policy was built for a model with (nv, nu) = {(robot.model.nv, robot.model.nu)}, "
+                         f"the stepper steps one with {(model.nv, model.nu)}: build it on the stepper's robot")
+    task.check_robot(stepper.robot)
     if task.batch_size != b:
         raise UsageError(f"the task serves {task.batch_size} simulations, the stepper steps {b}")
     if task.timestep_s != stepper.model.opt.timestep:

@@ -23,7 +23,14 @@ from numpy.typing import NDArray
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import BATCH_FIELDS, State
 
-__all__ = ["Stepper", "DataStepper", "BatchStepper"]
+from .memory import check_count
+
+__all__ = ["BYTES_PER_SIMULATION", "Stepper", "DataStepper", "BatchStepper"]
+
+#: Memory of one simulation of a :class:`BatchStepper` [bytes]. Measured: 173 kB of RSS per simulation after
+#: ``Batch.forward`` of 20000 simulations of the 4-DOF arm (its ``MjData`` buffer 8 kB, the rest the batch's
+#: per-simulation arena pages); rounded up.
+BYTES_PER_SIMULATION = 200_000
 
 _VEL = mujoco.mjtStage.mjSTAGE_VEL
 _NO_WARNINGS = np.zeros(0, dtype=np.int64)
@@ -132,11 +139,16 @@ class BatchStepper(Stepper):
         batch_size: Number of simulations B >= 1.
         nthread: C threads of the batch; 0 uses every CPU.
         robot: Its :class:`Robot` (built here when omitted).
+
+    Raises:
+        UsageError: For a ``batch_size`` that is not an integer >= 1, or whose batch (at
+            :data:`BYTES_PER_SIMULATION` each) would not fit in the memory available, before allocating it.
     """
 
     def __init__(self, model: mujoco.MjModel, batch_size: int, *, nthread: int = 0,
                  robot: Robot | None = None) -> None:
-        self.model, self.robot, self.batch_size = model, robot or Robot(model), int(batch_size)
+        self.robot = robot or Robot(model)
+        self.model, self.batch_size = model, check_count(batch_size, "batch_size", BYTES_PER_SIMULATION, "simulations")
         self.batch = mjbatch.Batch(model, self.batch_size, int(nthread), persistent=True)
         self.fields = {name: self.batch.bind(name) for name in BATCH_FIELDS}  # before the first call
         self.ctrl = self.batch.bind("ctrl")

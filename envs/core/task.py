@@ -140,6 +140,11 @@ class _Task:
 
     def __init__(self, timestep_s: float, run_s: ArrayLike, batch_size: int, q0_rad: ArrayLike | None,
                  qd0_rad_s: ArrayLike | None = None) -> None:
+        if isinstance(timestep_s, (bool, np.bool_)) or not isinstance(timestep_s, (int, float, np.number)) \
+                or not np.isfinite(timestep_s) or timestep_s <= 0:
+            raise UsageError(f"timestep_s must be a finite number > 0 [s] (the model's timestep), got {timestep_s!r}")
+        if isinstance(batch_size, (bool, np.bool_)) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+            raise UsageError(f"batch_size must be an integer >= 1, got {batch_size!r}")
         self.timestep_s, self.batch_size = float(timestep_s), int(batch_size)
         self.n_steps = np.zeros(self.batch_size, dtype=np.int64)
         self._given: dict[str, NDArray | None] = {"q": None, "qd": None}
@@ -148,19 +153,27 @@ class _Task:
 
     def _set_common(self, ids: NDArray, run_s: ArrayLike, q0_rad: ArrayLike | None,
                     qd0_rad_s: ArrayLike | None) -> None:
-        run = np.broadcast_to(np.asarray(run_s, dtype=float), (len(ids),))
+        run = _per_simulation("the run length (duration_s or horizon_s)", run_s, len(ids))
         h = self.timestep_s
         if not np.all(np.isfinite(run)) or np.any(run < h) or np.any(run > MAX_STEPS * h):
             raise UsageError(f"the run length (duration or horizon) must be between one timestep ({h} s) and "
                              f"{MAX_STEPS} timesteps, got {run_s!r} s")
         self.n_steps[ids] = np.round(run / h).astype(np.int64)
-        for key, value in (("q", q0_rad), ("qd", qd0_rad_s)):
+        for key, name, value in (("q", "q0_rad", q0_rad), ("qd", "qd0_rad_s", qd0_rad_s)):
             self._mask[key][ids] = value is not None
             if value is not None:
-                value = np.atleast_2d(np.asarray(value, dtype=float))
+                value = _per_member(name, value, len(ids))
                 if self._given[key] is None:
                     self._given[key] = np.zeros((self.batch_size, value.shape[-1]))
                 self._given[key][ids] = value
+
+    def check_robot(self, robot: Robot) -> None:
+        """Raise :class:`UsageError` unless the given start angles have ``nq`` entries and velocities ``nv``."""
+        for key, name, size in (("q", "q0_rad", robot.model.nq), ("qd", "qd0_rad_s", robot.model.nv)):
+            given = self._given[key]
+            if given is not None and given.shape[-1] != size:
+                raise UsageError(f"{name} must have {size} entries per simulation for this model ((n,) or "
+                                 f"(B, n) with n = {size}), got {given.shape[-1]}")
 
     def start_points_m(self, ids: NDArray) -> NDArray:
         """x_ref(0) of simulations ``ids``, ``(len(ids), 3)``."""
@@ -177,6 +190,30 @@ class _Task:
         """qd0 without noise for simulations ``ids``: given where it was, else ``rule`` (the policy's)."""
         mask = self._mask["qd"][ids]
         return np.where(mask[:, None], self._given["qd"][ids], rule) if mask.any() else rule
+
+
+def _per_member(name: str, value: ArrayLike, batch: int, size: int | None = None) -> NDArray:
+    """``value`` as a float ``(batch, size)`` array from ``(size,)`` or ``(batch, size)`` (``size`` None: any
+    one length), or :class:`UsageError` naming ``name``, its shape and the shapes wanted."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be an array of numbers, got {value!r}") from None
+    n = "n" if size is None else size
+    if arr.ndim not in (1, 2) or (arr.ndim == 2 and arr.shape[0] != batch) or arr.shape[-1] != (size or arr.shape[-1]):
+        raise UsageError(f"{name} must have shape ({n},) or ({batch}, {n}), got {arr.shape}")
+    return np.broadcast_to(arr, (batch, arr.shape[-1]))
+
+
+def _per_simulation(name: str, value: ArrayLike, batch: int) -> NDArray:
+    """``value`` as a float ``(batch,)`` array from a number or ``(batch,)``, or :class:`UsageError`."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be a number or {batch} numbers, got {value!r}") from None
+    if arr.shape not in ((), (batch,)):
+        raise UsageError(f"{name} must be a number or have shape ({batch},), got {arr.shape}")
+    return np.broadcast_to(arr, (batch,))
 
 
 class PathTask(_Task):
@@ -224,10 +261,10 @@ class ReachTask(_Task):
                  qd0_rad_s: ArrayLike | None = None, bump_m: ArrayLike = PAPER_BUMP_M,
                  rest_blend: float = 0.0) -> None:
         super().__init__(timestep_s, duration_s if horizon_s is None else horizon_s, batch_size, q0_rad, qd0_rad_s)
-        shape = (self.batch_size, 3)
-        self.reach = HumanLikeReach(np.broadcast_to(np.asarray(start_m, float), shape).copy(),
-                                    np.broadcast_to(np.asarray(end_m, float), shape).copy(),
-                                    np.broadcast_to(np.asarray(duration_s, float), (self.batch_size,)).copy(),
+        b = self.batch_size
+        self.reach = HumanLikeReach(_per_member("start_m", start_m, b, 3).copy(),
+                                    _per_member("end_m", end_m, b, 3).copy(),
+                                    _per_simulation("duration_s", duration_s, b).copy(),
                                     bump_m, rest_blend)
         self._tabulate()
 

@@ -31,7 +31,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from arm4dof.envs.core import BatchStepper, ReachTask, Rollout, StartNoise
-from arm4dof.envs.core.memory import require_memory
+from arm4dof.envs.core.memory import check_count
 from arm4dof.envs.core.task import start_angles
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
 from arm4dof.envs.gym.arm_env_v1 import Arm4DOFEnvV1
@@ -50,12 +50,7 @@ def check_num_envs(num_envs: Any, extra_bytes_per_env: int = 0, what: str = "num
     """``num_envs`` as an int, or :class:`UsageError` for anything but an integer >= 1, and, before
     anything is allocated, for a batch (at :data:`BYTES_PER_ENV` plus ``extra_bytes_per_env`` each)
     larger than the memory available (:func:`~arm4dof.envs.core.memory.available_memory_bytes`)."""
-    if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
-        raise UsageError(f"{what} must be an integer >= 1, got {num_envs!r}")
-    each = BYTES_PER_ENV + extra_bytes_per_env
-    require_memory(int(num_envs) * each, f"{what} = {num_envs} envs at {each / 1e3:.0f} kB each",
-                   f"choose a smaller {what}")
-    return int(num_envs)
+    return check_count(num_envs, what, BYTES_PER_ENV + extra_bytes_per_env, "envs")
 
 
 def _episode_limit(value: Any) -> int | None:
