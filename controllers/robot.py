@@ -56,7 +56,9 @@ class Robot:
 
     Raises:
         ModelError: On a model that is not an ``MjModel``, an unknown site, a joint that is not hinge or
-            slide, or a dof without exactly one joint-transmission dcmotor.
+            slide, a dof without exactly one joint-transmission dcmotor, or a motor with a zero or
+            non-finite gear, a resistance, motor constant or current limit not > 0, or a ctrlrange
+            that is unlimited, empty or inverted.
     """
 
     def __init__(self, model: mujoco.MjModel, *, site: str = "H") -> None:
@@ -241,7 +243,8 @@ def _check_joints(m: mujoco.MjModel) -> None:
 
 
 def _check_actuators(m: mujoco.MjModel) -> None:
-    """Refuse actuators that are not joint-transmission dcmotors and dofs without exactly one, naming them."""
+    """Refuse actuators that are not joint-transmission dcmotors, motors whose constants the inversion (eqs 9-11)
+    cannot use (:func:`_check_motor_values`) and dofs without exactly one, naming them."""
     for a in range(m.nu):
         dc = m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_DCMOTOR
         if not dc or m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
@@ -249,11 +252,34 @@ def _check_actuators(m: mujoco.MjModel) -> None:
             raise ModelError(f"actuator {_name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r} is not a <dcmotor> on a joint "
                              f"(gain type {gain}): the criteria drive DC motors by voltage; replace the actuators "
                              "with dcmotors (arm4dof run --attach-motors DATASHEET.toml)")
+    for a in range(m.nu):
+        _check_motor_values(m, a)
     dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]].tolist()
     if sorted(dofs) != list(range(m.nv)):
         missing = [_name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[d])) for d in range(m.nv) if d not in dofs]
         raise ModelError(f"each dof needs exactly one <dcmotor> with a joint transmission; actuated dofs {dofs} of "
                          f"nv={m.nv} (joints without one: {missing}; --attach-motors adds them)")
+
+
+def _check_motor_values(m: mujoco.MjModel, a: int) -> None:
+    """Refuse dcmotor ``a`` with a zero or non-finite gear N, a resistance R or motor constant K that is not
+    finite and > 0, a ``ctrlrange`` that is unlimited, empty or inverted, or a current limit that is not > 0,
+    naming the actuator and the value."""
+    name = _name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+    gear, (r, k), (low, high) = float(m.actuator_gear[a, 0]), m.actuator_gainprm[a, :2], m.actuator_ctrlrange[a]
+    problem = None
+    if not np.isfinite(gear) or gear == 0:
+        problem = f"gear {gear:g}: the gear ratio N must be finite and not 0"
+    elif not (np.isfinite(r) and r > 0) or not (np.isfinite(k) and k > 0):
+        problem = f"resistance {r:g} Ohm and motorconst {k:g} N m/A: both must be finite and > 0"
+    elif not m.actuator_ctrllimited[a]:
+        problem = f"no ctrlrange (ctrlrange=\"{low:g} {high:g}\" leaves it unlimited): give the drive's voltage range"
+    elif not (np.isfinite(low) and np.isfinite(high) and low < high):
+        problem = f"ctrlrange [{low:g}, {high:g}] V: the voltage range must be finite with low < high"
+    elif m.actuator_forcelimited[a] and not (np.isfinite(m.actuator_forcerange[a, 1]) and m.actuator_forcerange[a, 1] > 0):
+        problem = f"current limit {m.actuator_forcerange[a, 1] / k:g} A (saturation): it must be finite and > 0"
+    if problem is not None:
+        raise ModelError(f"actuator {name!r} has {problem}")
 
 
 _REACH_SLACK_M = 1e-4  # what the refined extremes may miss the true ones by, and then some
@@ -265,4 +291,5 @@ def _datasheet_limit(limit_a: NDArray) -> NDArray:
     when K is scaled). A ratio within 4 ulps of a 12-significant-digit number is that number;
     any other ratio is kept as it is, so the limit never moves by more than 4 ulps."""
     stated = np.array([float(f"{x:.12g}") for x in limit_a.tolist()])
-    return np.where(np.abs(stated - limit_a) <= 4 * np.spacing(np.abs(limit_a)), stated, limit_a)
+    with np.errstate(invalid="ignore"):  # inf - inf of an unlimited motor: kept as it is
+        return np.where(np.abs(stated - limit_a) <= 4 * np.spacing(np.abs(limit_a)), stated, limit_a)

@@ -83,6 +83,34 @@ def _arm7_with(tmp_path: Path, actuator: str) -> Path:
     return path
 
 
+@pytest.mark.parametrize("old, new, message", [
+    ('gear="156"', 'gear="0"', "gear 0: the gear ratio N must be finite and not 0"),
+    ('ctrlrange="-48 48"', 'ctrlrange="0 0"', 'no ctrlrange (ctrlrange="0 0" leaves it unlimited)'),
+])
+def test_a_dcmotor_without_gear_or_voltage_range_is_refused_by_the_cli(tmp_path, capsys, old, new, message):
+    path = tmp_path / "bad.xml"
+    path.write_text(Path("tests/models/planar3.xml").read_text().replace(old, new, 1))
+    for argv in (["model", "--model", str(path)],
+                 ["run", "--controller", "velocity", "--model", str(path), "--end=1.2,0,0.3", "--duration-s", "0.2"]):
+        assert main(argv) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"error: actuator 'm1' has {message}" in err
+
+
+@pytest.mark.parametrize("field, column, value, message", [
+    ("actuator_gear", 0, np.inf, r"gear inf: the gear ratio N must be finite and not 0"),
+    ("actuator_gainprm", 0, 0.0, r"resistance 0 Ohm and motorconst 0.06035 N m/A: both must be finite and > 0"),
+    ("actuator_gainprm", 1, -1.0, r"resistance 1.16 Ohm and motorconst -1 N m/A"),
+    ("actuator_ctrlrange", 0, 60.0, r"ctrlrange \[60, 48\] V: the voltage range must be finite with low < high"),
+    ("actuator_forcerange", 1, 0.0, r"current limit 0 A \(saturation\): it must be finite and > 0"),
+])
+def test_motor_constants_the_inversion_cannot_use_are_refused_by_name(field, column, value, message):
+    model = load_model()
+    getattr(model, field)[2, column] = value
+    with pytest.raises(ModelError, match=rf"^actuator 'm3' has {message}"):
+        controllers.Robot(model)
+
+
 @pytest.mark.parametrize("kind", ["motor", "position"])
 def test_other_actuators_are_refused_and_attach_motors_makes_them_run(tmp_path, kind):
     path = _arm7_with(tmp_path, kind)
