@@ -94,6 +94,11 @@ class Rollout:
         noise: The start noise (see :mod:`.task`).
         seeds: One seed per simulation for the start noise (default 0, 1, ..., B - 1).
         rngs: Or the generators themselves, one per simulation (an environment's own).
+
+    Raises:
+        UsageError: If the task's batch or timestep is not the stepper's, the policy is not callable or was
+            built for a model of another (nv, nu), the task's given start angles or velocities do not fit
+            the model, or ``seeds``/``rngs`` do not have one entry per simulation.
     """
 
     def __init__(self, stepper: Stepper, task, policy: Policy, *, sinks: Sequence[Sink] = (),

@@ -193,14 +193,15 @@ class _Task:
 
 
 def _per_member(name: str, value: ArrayLike, batch: int, size: int | None = None) -> NDArray:
-    """``value`` as a float ``(batch, size)`` array from ``(size,)`` or ``(batch, size)`` (``size`` None: any
-    one length), or :class:`UsageError` naming ``name``, its shape and the shapes wanted."""
+    """``value`` as a float ``(batch, size)`` array from ``(size,)``, ``(1, size)`` or ``(batch, size)`` (``size``
+    None: any one length), or :class:`UsageError` naming ``name``, its shape and the shapes wanted."""
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise UsageError(f"{name} must be an array of numbers, got {value!r}") from None
     n = "n" if size is None else size
-    if arr.ndim not in (1, 2) or (arr.ndim == 2 and arr.shape[0] != batch) or arr.shape[-1] != (size or arr.shape[-1]):
+    rows_fit = arr.ndim == 1 or (arr.ndim == 2 and arr.shape[0] in (1, batch))
+    if not rows_fit or (size is not None and arr.shape[-1] != size):
         raise UsageError(f"{name} must have shape ({n},) or ({batch}, {n}), got {arr.shape}")
     return np.broadcast_to(arr, (batch, arr.shape[-1]))
 
@@ -211,7 +212,7 @@ def _per_simulation(name: str, value: ArrayLike, batch: int) -> NDArray:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise UsageError(f"{name} must be a number or {batch} numbers, got {value!r}") from None
-    if arr.shape not in ((), (batch,)):
+    if arr.shape not in ((), (1,), (batch,)):
         raise UsageError(f"{name} must be a number or have shape ({batch},), got {arr.shape}")
     return np.broadcast_to(arr, (batch,))
 
