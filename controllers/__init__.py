@@ -26,7 +26,8 @@ from .robot import MotorConstants, Robot
 from .state import BATCH_FIELDS, State, check_state
 
 __all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "MotorConstants", "Reference",
-           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "controller_options", "make", "option_names",
+           "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "controller_options", "make",
+           "option_names",
            "FEEDBACK_GAINS", "without_feedback"]
 
 #: Name -> "module:Class" of every criterion.

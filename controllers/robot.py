@@ -276,8 +276,8 @@ def _check_motor_values(m: mujoco.MjModel, a: int) -> None:
         problem = f"no ctrlrange (ctrlrange=\"{low:g} {high:g}\" leaves it unlimited): give the drive's voltage range"
     elif not (np.isfinite(low) and np.isfinite(high) and low < high):
         problem = f"ctrlrange [{low:g}, {high:g}] V: the voltage range must be finite with low < high"
-    elif m.actuator_forcelimited[a] and not (np.isfinite(m.actuator_forcerange[a, 1]) and m.actuator_forcerange[a, 1] > 0):
-        problem = f"current limit {m.actuator_forcerange[a, 1] / k:g} A (saturation): it must be finite and > 0"
+    elif m.actuator_forcelimited[a] and not (np.isfinite(limit := m.actuator_forcerange[a, 1]) and limit > 0):
+        problem = f"current limit {limit / k:g} A (saturation): it must be finite and > 0"
     if problem is not None:
         raise ModelError(f"actuator {name!r} has {problem}")
 
