@@ -65,7 +65,7 @@ def test_contacts_are_refused():
 
 _ONE_JOINT = """<mujoco>{option}<worldbody><body {body}><joint name="j" type="hinge" axis="0 1 0" {joint}/>
 <inertial pos="0.5 0 0" mass="1" diaginertia="0.1 0.1 0.1"/><site name="H" pos="1 0 0"/></body></worldbody>
-<actuator><dcmotor joint="j" resistance="1" motorconst="0.1" saturation="0 5 0"/></actuator></mujoco>"""
+<actuator><dcmotor joint="j" resistance="1" motorconst="0.1" saturation="0 5 0" ctrlrange="-48 48"/></actuator></mujoco>"""
 
 
 def test_gauss_quadrature_is_exact_to_degree_five():
