@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["reach_range"]
+__all__ = ["geometry_key", "reach_range"]
 
 
 def reach_range(model: mujoco.MjModel, site_id: int, qpos_index: NDArray, base_m: NDArray,
@@ -19,7 +19,7 @@ def reach_range(model: mujoco.MjModel, site_id: int, qpos_index: NDArray, base_m
     """The least and the greatest distance of site ``site_id`` from ``base_m`` [m] over the joints' ranges
     (:func:`_distance_range`; ``qpos_index`` the joints' qpos entries, ``reach_m`` the chain's bound), kept
     by (the model's geometry, the site): the same arm in each run of a process is searched once."""
-    key = (_geometry_key(model), site_id)
+    key = (geometry_key(model), site_id)
     if key not in _REACH_RANGES:
         _REACH_RANGES[key] = _distance_range(model, site_id, qpos_index, base_m, reach_m)
     return _REACH_RANGES[key]
@@ -37,7 +37,7 @@ _GEOMETRY_FIELDS = ("body_parentid", "body_rootid", "body_pos", "body_quat", "bo
                     "site_pos", "site_quat")
 
 
-def _geometry_key(model: mujoco.MjModel) -> bytes:
+def geometry_key(model: mujoco.MjModel) -> bytes:
     """A digest of the fields of :data:`_GEOMETRY_FIELDS`, as a key."""
     digest = hashlib.blake2b(digest_size=20)
     for name in _GEOMETRY_FIELDS:

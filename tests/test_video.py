@@ -6,6 +6,7 @@ import imageio.v2 as iio2
 import numpy as np
 import pytest
 
+from arm4dof.assets.build import ModelSource
 from arm4dof.envs.render.grid import write_grid_video
 from arm4dof.envs.render.video import write_video
 from arm4dof.experiments.cli import main
@@ -217,6 +218,30 @@ def _rewritten(src, dst, change):
     return dst
 
 
+def _with_metadata(src, dst, **entries):
+    """Copy the run log ``src`` to ``dst`` record for record with the official reader and writer, its ``arm4dof``
+    metadata's ``entries`` replaced."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        reader, writer = make_reader(fin), Writer(fout)
+        writer.start()
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages():
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                               schemas[schema.id], channel.metadata)
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        for record in reader.iter_metadata():
+            data = {**record.metadata, **entries} if record.name == "arm4dof" else record.metadata
+            writer.add_metadata(record.name, data)
+        writer.finish()
+    return dst
+
+
 def _set_first(topic, value, at=2):
     """A ``change`` for :func:`_rewritten` setting sample ``at`` of ``topic`` (its first coordinate) to ``value``."""
     def change(t, k, msg):
@@ -279,3 +304,30 @@ def test_a_log_is_replayed_on_the_model_it_names_and_only_if_that_file_is_unchan
     model.write_text(text)
     assert main(video + [str(tmp_path / "x.mp4"), "--from", str(shipped), "--grid"]) == 2
     assert "recorded on different ones" in capsys.readouterr().err
+
+
+def test_logs_of_one_arm_replay_whatever_their_timestep_ranges_or_record(tmp_path, capsys):
+    """The shipped arm's logs replay on it as shipped: one recorded with another timestep, one with the human
+    joint ranges and one whose recorded hash is not today's (another MuJoCo, an edited asset) all replay, alone and
+    side by side in a grid; a foreign arm recorded at another timestep replays on its unchanged file."""
+    import shutil
+
+    from conftest import MODELS_DIR
+
+    logs = []
+    for name, options in (("h05", {"timestep_s": 0.0005}), ("human", {"source": ModelSource(joint_limits="human")}),
+                          ("plain", {})):
+        logs.append(tmp_path / f"{name}.mcap")
+        run_reach("velocity", duration_s=0.02, mcap_path=logs[-1], record_options={"image_rate_hz": 0.0}, **options)
+    old = _with_metadata(logs[-1], tmp_path / "old.mcap", model_sha256="0" * 64)
+    video = ["video", "--size", "80x60", "--out"]
+    for log in (*logs, old):
+        assert main(video + [str(tmp_path / f"{log.stem}.mp4"), "--from", str(log)]) == 0, capsys.readouterr().err
+    grid = [x for log in (*logs, old) for x in ("--from", str(log))]
+    assert main(video + [str(tmp_path / "grid.mp4"), "--grid", *grid]) == 0, capsys.readouterr().err
+    model = tmp_path / "arm7.xml"
+    shutil.copy(MODELS_DIR / "arm7.xml", model)
+    log7 = tmp_path / "a7.mcap"
+    run_reach("velocity", duration_s=0.02, model_file=model, timestep_s=0.0005, mcap_path=log7,
+              record_options={"image_rate_hz": 0.0})
+    assert main(video + [str(tmp_path / "a7.mp4"), "--from", str(log7)]) == 0, capsys.readouterr().err

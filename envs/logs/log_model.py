@@ -3,7 +3,9 @@
 A log of ``arm4dof run`` names its model in the ``arm4dof`` metadata record: ``model_file`` (the MJCF
 file as given, or ``assets/...`` for a shipped one), ``attach_motors``, ``joint_limits`` and
 ``model_sha256`` (of the compiled model, :func:`~arm4dof.envs.logs.provenance.model_sha256`).
-:func:`log_model` builds that model again and replays on it only if its hash is the recorded one.
+:func:`log_model` builds a foreign model again and replays on it only if its hash is the recorded one; a log of
+the shipped arm (or of no named model) replays on the shipped arm as it is, whatever its joint ranges, motors or
+timestep (the replay reads only the joint angles and the tip).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def log_model(log: str | Path) -> mujoco.MjModel:
     log = Path(log)
     record = metadata_of(log).get("arm4dof", {})
     model_file = record.get("model_file")
-    if not model_file:
+    if not model_file or _is_shipped_arm(model_file):  # replayed on the arm as shipped, whatever its options
         return load_model()
     motors = metadata_json(record, "attach_motors")
     found = [p for p in model_candidates(model_file, log) if p.is_file()]
@@ -58,8 +60,18 @@ def log_model(log: str | Path) -> mujoco.MjModel:
     datasheet = None if motors is None else load_datasheet(Path(motors))
     for path in found:
         model = build_model(path, motors=datasheet, joint_limits=record.get("joint_limits") or "model")
+        if record.get("timestep_s"):  # a run's --timestep-ms is part of the compiled model it hashed
+            model.opt.timestep = float(record["timestep_s"])
         hashes.append(model_sha256(model))
         if wanted is None or hashes[-1] == wanted:
             return model
     raise ModelFileError(f"{log} was recorded on {model_file} (sha256 {wanted[:12]}...), which has changed since "
                          f"({found[0]} compiles to sha256 {hashes[0][:12]}...): give the recorded model with --model")
+
+
+def _is_shipped_arm(model_file: str) -> bool:
+    """Whether a recorded ``model_file`` is the arm this package ships (``assets/arm4dof.xml``)."""
+    from arm4dof.assets import model_path
+
+    shipped = model_path().resolve()
+    return any(p.resolve() == shipped for p in model_candidates(model_file, Path(".")) if p.is_file())

@@ -95,18 +95,18 @@ def _one_model(sources: Sequence[Any]) -> mujoco.MjModel:
     """The model every source is replayed on (:func:`source_model`: a log's own, else the shipped arm).
 
     Raises:
-        UsageError: If they differ (a grid's tiles share one model).
+        UsageError: If their kinematic trees differ (a grid's tiles share one model).
     """
-    from arm4dof.envs.logs.provenance import model_sha256
+    from arm4dof.controllers.reach_range import geometry_key
 
     logs = log_paths(sources)
     models = [source_model(p) for p in logs] + ([load_model()] if len(logs) < len(sources) else [])
-    hashes = [model_sha256(m) for m in models]
+    hashes = [geometry_key(m).hex() for m in models]  # the kinematic tree: motors, ranges and timestep may differ
     if len(set(hashes)) > 1:
         names = [str(p) for p in logs] + (["the other runs (the shipped arm)"] if len(logs) < len(sources) else [])
         groups = {h: [n for n, k in zip(names, hashes) if k == h] for h in dict.fromkeys(hashes)}
         raise UsageError("a grid replays every run on one model, but these were recorded on different ones: "
-                         + "; ".join(f"{', '.join(v)} (sha256 {h[:12]}...)" for h, v in groups.items()))
+                         + "; ".join(f"{', '.join(v)} (geometry {h[:12]}...)" for h, v in groups.items()))
     return models[0]
 
 
