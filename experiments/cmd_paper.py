@@ -12,6 +12,7 @@ per-controller lines go to stderr.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -126,9 +127,14 @@ def run(args: argparse.Namespace) -> int:
     is skipped with a note on stderr and every other output is written.
 
     Raises:
-        UsageError: When ``--start`` and ``--start-rule`` disagree (before anything is written).
+        UsageError: When ``--start`` and ``--start-rule`` disagree, or ``--image-hz`` is above the physics
+            rate (before anything is written or removed).
     """
+    from arm4dof.assets import load_model
+    from arm4dof.envs.logs.recorder import check_image_rate  # MCAP's modules: only when the command runs
+
     args.start = one_start_rule(args.start, getattr(args, "start_rule", None)) or "consistent"
+    check_image_rate(args.image_hz, load_model().opt.timestep)  # as the runs' recorders will, before any removal
     out: Path = args.out
     check_outputs({"--out file": [out / name for name in _outputs(args)]}, directories={"--out": out})
     # Checks --workers before anything is written; starts workers at the first job. Forked: this is a fresh CLI
@@ -165,10 +171,23 @@ def _outputs(args: argparse.Namespace) -> list[str]:
 def _remove_stale(out: Path, keep: list[str]) -> None:
     """Remove the outputs of an earlier paper run in ``out`` that this run does not write (not in ``keep``),
     so that no file of another run is left beside this run's; and its summary.json, which describes MCAP logs
-    this run is about to overwrite (until this run writes its own, ``out`` has none)."""
+    this run is about to overwrite (until this run writes its own, ``out`` has none). Only files that the
+    earlier run's summary.json lists as its own (``files``) are removed: a file of the same name that no paper
+    run wrote, or one beside a summary without that list, is left as it is."""
+    earlier = _earlier_files(out / "summary.json")
     for name in OWN_OUTPUTS:
-        if name not in keep or name == "summary.json":
+        if name in earlier and (name not in keep or name == "summary.json"):
             (out / name).unlink(missing_ok=True)
+
+
+def _earlier_files(summary: Path) -> set[str]:
+    """The files an earlier paper run's ``summary`` names as its own (with itself), or none when there is no
+    such summary (missing, not JSON, or without a ``files`` list)."""
+    try:
+        files = json.loads(summary.read_text(encoding="utf-8")).get("files")
+    except (OSError, ValueError, AttributeError):
+        return set()
+    return {*files, summary.name} if isinstance(files, list) and all(isinstance(f, str) for f in files) else set()
 
 
 def _remove_own_partials(out: Path) -> None:

@@ -230,8 +230,9 @@ def test_a_rerun_leaves_no_file_of_an_earlier_run_unnamed(tmp_path: Path, monkey
     from arm4dof.errors import Interrupted
     from arm4dof.experiments import paper_outputs
 
-    for name in ("paper.mp4", "joints.csv", "summary.json"):
+    for name in ("paper.mp4", "joints.csv"):
         (tmp_path / name).write_text("an earlier run's")
+    (tmp_path / "summary.json").write_text(json.dumps({"files": ["joints.csv", "paper.mp4", "summary.json"]}))
 
     def stopped(*args, **kwargs):
         raise Interrupted(signal.SIGTERM)
@@ -244,7 +245,9 @@ def test_a_rerun_leaves_no_file_of_an_earlier_run_unnamed(tmp_path: Path, monkey
     assert json.loads((tmp_path / "summary.json").read_text())["files"] == sorted([*logs, "summary.json"])
     assert (tmp_path / "joints.csv").read_text() == "an earlier run's"  # there, but not named
     assert not (tmp_path / "paper.mp4").exists()  # --no-video: the earlier one is not left as if of this run
-    (tmp_path / "paper.mp4").write_text("an earlier run's")
+    (tmp_path / "paper.mp4").write_text("an earlier run's")  # as if that run had made it: its summary lists it
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    (tmp_path / "summary.json").write_text(json.dumps({**summary, "files": [*summary["files"], "paper.mp4"]}))
     assert main(argv + ["--no-video"]) == 0
     files = json.loads((tmp_path / "summary.json").read_text())["files"]
     on_disk = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))
@@ -265,3 +268,18 @@ def test_outputs_that_are_one_file_are_refused_before_anything_runs(tmp_path: Pa
     assert "is the same file as --out file" in err and len(err.strip().splitlines()) == 1, err
     assert important.read_text() == "keep me" and sorted(p.name for p in out.iterdir()) == ["summary.json",
                                                                                          "velocity.mcap"]
+
+
+def test_a_rerun_removes_only_what_an_earlier_run_listed_and_only_once_its_flags_are_checked(tmp_path: Path) -> None:
+    """A bad flag is refused before anything in --out is removed; a paper.mp4 or summary.json that no paper run
+    listed as its own (a user's file of that name) is left where it is."""
+    (tmp_path / "summary.json").write_text(json.dumps({"files": ["summary.json", "paper.mp4"]}))
+    (tmp_path / "paper.mp4").write_text("an earlier run's")
+    assert main(["paper", "--out", str(tmp_path), "--image-hz", "1e9", "--horizon-s", "0.01"]) == 2
+    assert (tmp_path / "summary.json").exists() and (tmp_path / "paper.mp4").exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "paper.mp4").write_text("the user's")
+    (mine / "summary.json").write_text("{}")
+    assert main(["paper", "--out", str(mine), "--no-video", "--horizon-s", "0.01", "--no-feedback-study"]) == 0
+    assert (mine / "paper.mp4").read_text() == "the user's"

@@ -38,7 +38,7 @@ from arm4dof.envs.logs.provenance import END_RECORD, run_ending
 from arm4dof.envs.render.offscreen import OffscreenRenderer, RendererPool
 from arm4dof.errors import OutputFileError, UsageError
 
-__all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
+__all__ = ["Flusher", "Recorder", "RecordingInterrupted", "check_image_rate"]
 
 _TOPICS = {"/joint_states": fx.JointStates, "/motors": fx.MotorStates, "/tip": fx.PoseInFrame,
            "/tip/reference": fx.PoseInFrame, "/tf": fx.FrameTransforms, "/arm/scene": fx.SceneUpdate,
@@ -62,7 +62,7 @@ def _check(name: str, value: float, lo: float, hi: float = np.inf) -> float:
     return float(value)
 
 
-def _check_image_rate(rate_hz: float, timestep_s: float) -> float:
+def check_image_rate(rate_hz: float, timestep_s: float) -> float:
     """``rate_hz`` [Hz], or :class:`UsageError` above the physics rate 1/h: images are drawn at
     physics steps, so a higher rate would log one a step while the metadata named the higher rate."""
     rate_hz = _check("image_rate_hz", rate_hz, 0.0)
@@ -116,7 +116,7 @@ class Recorder:
                  flush_in_background: bool = True, image_shadows: bool = False,
                  image_multisample: bool = False, renderers: RendererPool | None = None,
                  site: str | None = None) -> None:
-        self.image_rate_hz = _check_image_rate(image_rate_hz, model.opt.timestep)
+        self.image_rate_hz = check_image_rate(image_rate_hz, model.opt.timestep)
         self.scene_period_s = _check("scene_period_s", scene_period_s, 1e-9)
         self.flush_interval_s = _check("flush_interval_s", flush_interval_s, 1e-3, 1.0)
         self.jpeg_quality = int(_check("jpeg_quality", jpeg_quality, 1, 95))
