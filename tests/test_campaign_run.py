@@ -448,10 +448,24 @@ def test_more_workers_than_memory_holds_are_refused_before_anything_is_written(t
     output directory is made."""
     from arm4dof.errors import UsageError
 
-    spec = parse_spec(tomllib.loads(KILLABLE.replace("count = 16", "count = 3")))
-    with pytest.raises(UsageError, match=r"--workers 100000 is more than this machine holds.*at most \d+ workers"):
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("count = 16", "count = 1000")))
+    with pytest.raises(UsageError, match=r"--workers 100000 is more than this machine holds: 1000 processes.*"
+                                         r"at most \d+ workers"):
         run_campaign(spec, out_dir=tmp_path / "out", workers=100_000, nthread=1, bar=False)
     assert not (tmp_path / "out").exists()
+
+
+def test_the_worker_bound_counts_the_processes_that_start_and_lowers_the_default(tmp_path, monkeypatch) -> None:
+    """--workers 100000 on 3 runs starts at most 3 processes: accepted. On a machine with more CPUs than its memory
+    holds workers for, the default is lowered to what it holds instead of refused as a flag never given."""
+    from arm4dof.experiments.campaign import driver, spec_limits
+
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("count = 16", "count = 3")))
+    assert driver.local_workers(100_000, spec) == 100_000
+    monkeypatch.setattr(driver, "default_workers", lambda: 128)
+    need, _ = spec_limits.estimate_memory(spec.runs, spec.chunk_runs, driver.timestep_s())
+    monkeypatch.setattr(spec_limits, "memory_budget_bytes", lambda: 4 * need)
+    assert driver.local_workers(None, spec) == 4
 
 
 def test_the_pool_has_no_more_processes_than_chunks(tmp_path, monkeypatch) -> None:

@@ -29,7 +29,7 @@ from .progress import Progress
 from .report import load_plotting, write_report
 from .runspec import RunSpec
 from .spec import CampaignSpec
-from .spec_limits import check_workers
+from .spec_limits import check_workers, most_workers
 from .spec_values import timestep_s
 
 __all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "default_workers"]
@@ -96,6 +96,21 @@ def default_workers() -> int:
     return len(usable_cpus())
 
 
+def local_workers(workers: int | None, spec: CampaignSpec) -> int:
+    """Local worker processes for ``spec``: ``workers`` (default :func:`default_workers`, lowered to what the
+    machine's memory holds), of which at most one per run can have a chunk.
+
+    Raises:
+        UsageError: If the machine's memory cannot hold the processes the ``workers`` given would start
+            (:func:`~.spec_limits.check_workers`).
+    """
+    if workers == 0:
+        return 0
+    if workers is None:
+        return max(1, min(default_workers(), most_workers(spec.runs, spec.chunk_runs, timestep_s())))
+    return check_workers(workers, spec.runs, spec.chunk_runs, timestep_s())
+
+
 def default_threads(backend: str, workers: int) -> int:
     """MuJoCo threads per chunk: the CPUs shared among local workers; 1 per Ray task."""
     if backend == "ray":
@@ -160,9 +175,10 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
     """
     start = time.perf_counter()
     out = Path(out_dir)
-    workers = default_workers() if workers is None else workers
-    if backend == "local" and workers > 0:  # processes of this machine: refused before anything is written
-        check_workers(workers, spec.runs, spec.chunk_runs, timestep_s())
+    if backend == "local":  # processes of this machine: bounded by its memory before anything is written
+        workers = local_workers(workers, spec)
+    else:
+        workers = default_workers() if workers is None else workers
     with OutputLock(out):
         data = RunDataset(out / "runs")
         pending, resumed = _pending(spec, data, resume=resume, out=out)

@@ -23,7 +23,7 @@ from arm4dof.errors import SpecError, UsageError
 from .runspec import RunSpec
 
 __all__ = ["MAX_RUNS", "INT64_MAX", "RUN_BYTES", "LOG_BYTES_PER_STEP", "BASE_BYTES", "MAX_LOGGED_PER_CHUNK",
-           "check_name", "check_size", "memory_budget_bytes", "estimate_memory", "check_memory", "check_workers"]
+           "check_name", "check_size", "memory_budget_bytes", "estimate_memory", "check_memory", "most_workers", "check_workers"]
 
 #: Most runs one spec may expand to, over all its controllers.
 MAX_RUNS = 1_000_000
@@ -109,14 +109,21 @@ def check_memory(runs: Sequence[RunSpec], chunk_runs: int, timestep_s: float) ->
     return need
 
 
+def most_workers(runs: Sequence[RunSpec], chunk_runs: int, timestep_s: float) -> int:
+    """How many local worker processes this machine's memory (:func:`memory_budget_bytes`) holds at
+    :func:`estimate_memory` each (at least 1)."""
+    return max(1, memory_budget_bytes() // max(1, estimate_memory(runs, chunk_runs, timestep_s)[0]))
+
+
 def check_workers(workers: int, runs: Sequence[RunSpec], chunk_runs: int, timestep_s: float) -> int:
     """``workers`` local worker processes, or :class:`~arm4dof.errors.UsageError` when this machine's memory
-    (:func:`memory_budget_bytes`) cannot hold that many at :func:`estimate_memory` each."""
-    need, words = estimate_memory(runs, chunk_runs, timestep_s)
-    have = memory_budget_bytes()
-    most = max(1, have // max(1, need))
-    if workers > most:
-        raise UsageError(f"--workers {workers} is more than this machine holds: a worker needs about "
-                         f"{need / 1e9:.2g} GB ({words}) and there are {have / 1e9:.1f} GB, room for at most "
-                         f"{most} workers")
+    (:func:`memory_budget_bytes`) cannot hold, at :func:`estimate_memory` each, the processes they start: at
+    most one per run (each has a chunk of its own at most)."""
+    started = min(workers, max(1, len(runs)))
+    most = most_workers(runs, chunk_runs, timestep_s)
+    if started > most:
+        need, words = estimate_memory(runs, chunk_runs, timestep_s)
+        raise UsageError(f"--workers {workers} is more than this machine holds: {started} processes of about "
+                         f"{need / 1e9:.2g} GB each ({words}) and there are {memory_budget_bytes() / 1e9:.1f} GB, "
+                         f"room for at most {most} workers")
     return workers
