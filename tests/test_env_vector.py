@@ -74,6 +74,13 @@ def test_batched_bad_seeds_are_named(seed, said) -> None:
         BatchedArm4DOFEnv(2).reset(seed=seed)
 
 
+def test_batched_seeds_may_be_numpy_ints() -> None:
+    """A list of seeds holding numpy integers seeds each env as the same Python ints do."""
+    a, _ = BatchedArm4DOFEnv(3, **KW).reset(seed=[1, None, np.int32(2)])
+    b, _ = BatchedArm4DOFEnv(3, **KW).reset(seed=[1, None, 2])
+    assert np.array_equal(a[[0, 2]], b[[0, 2]])
+
+
 def test_batched_bad_actions() -> None:
     env = BatchedArm4DOFEnv(2)
     env.reset(seed=0)

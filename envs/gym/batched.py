@@ -133,7 +133,7 @@ class BatchedArm4DOFEnv(VectorEnv):
                                                           and not isinstance(s, (bool, np.bool_)))]
         if bad:
             raise UsageError(f"a seed must be None or an int >= 0, got {bad[0]!r}")
-        return seeds
+        return [None if s is None else int(s) for s in seeds]  # Gymnasium's generators take Python ints only
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray, dict[str, Any]]:
