@@ -102,6 +102,8 @@ def test_local_campaign_writes_every_run_once_and_the_report(small_local) -> Non
             samples = int(round(run.duration_s / 1e-3)) + 1  # t = 0 .. T
             assert info["counts"]["/joint_states"] == samples
             assert info["metadata"]["arm4dof"]["run_id"] == run.run_id
+            assert info["metadata"]["arm4dof"]["start_rule"].endswith(f"(sigma_q = {run.noise_rad:g} rad, "
+                                                                      "sigma_qd = 0 rad/s)")
             for key, value in info["metrics"].items():  # logged from the same batch: the same bits
                 got = [row[f"{key}_{i}"] for i in range(1, len(value) + 1)] if isinstance(value, list) else row[key]
                 assert got == value, key

@@ -9,7 +9,8 @@ from typing import Any
 import mujoco
 
 from arm4dof import controllers
-from arm4dof.envs.core import START_RULE
+from arm4dof.envs.core import START_RULE, StartNoise
+from arm4dof.envs.core.task import start_rule_text
 
 from .runspec import RunSpec
 
@@ -22,7 +23,7 @@ def open_recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: co
     ``stack``; one flush thread serves them all.
 
     Each log's metadata is its run's provenance record: the chunk's controller ``options``, the
-    start rule, the run's seed, id and swept parameters.
+    start rule with the run's noise (``noise_rad`` as sigma_q), the run's seed, id and swept parameters.
     """
     from arm4dof.envs.logs.provenance import mcap_metadata, provenance
     from arm4dof.envs.logs.recorder import Flusher, Recorder
@@ -33,7 +34,7 @@ def open_recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: co
     for run in logged:
         record = {**base, "seed": run.seed, "run_id": run.run_id, "start_m": list(run.start_m),
                   "end_m": list(run.end_m), "duration_s": run.duration_s, "motor_scale": run.motor_scale,
-                  "noise_rad": run.noise_rad}
+                  "noise_rad": run.noise_rad, "start_rule": start_rule_text("consistent", StartNoise(q_rad=run.noise_rad))}
         out[run.run_id] = stack.enter_context(Recorder(
             mcap_dir / f"{run.run_id}.mcap", model, metadata=mcap_metadata(record), controller=run.controller,
             site=robot.site_name, chunk_size_bytes=64 * 1024, handle_signals=False, flush_in_background=False))
