@@ -300,7 +300,7 @@ def test_a_log_is_replayed_on_the_model_it_names_and_only_if_that_file_is_unchan
     shipped = tmp_path / "shipped.mcap"
     run_reach("velocity", duration_s=0.01, mcap_path=shipped, record_options={"image_rate_hz": 0.0})
     assert main(video + [str(tmp_path / "x.mp4"), "--model", str(moved), "--from", str(shipped), "--grid"]) == 1
-    assert "no joint(s)" in capsys.readouterr().err  # --model applies to every run
+    assert "recorded on another model; give that one with --model" in capsys.readouterr().err  # for every run
     model.write_text(text)
     assert main(video + [str(tmp_path / "x.mp4"), "--from", str(shipped), "--grid"]) == 2
     assert "recorded on different ones" in capsys.readouterr().err

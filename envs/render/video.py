@@ -122,7 +122,8 @@ def frame_count(traj: Trajectory, fps: float) -> int:
 def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
     ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
     if min(ids, default=0) < 0:
-        raise ModelError(f"the model has no joint(s) {[n for n, i in zip(names, ids) if i < 0]}")
+        raise ModelError(f"the model has no joint(s) {[n for n, i in zip(names, ids) if i < 0]} of the log: it was "
+                         "recorded on another model; give that one with --model")
     return model.jnt_qposadr[ids]
 
 
