@@ -262,13 +262,15 @@ def _check_actuators(m: mujoco.MjModel) -> None:
 
 
 def _check_motor_values(m: mujoco.MjModel, a: int) -> None:
-    """Refuse dcmotor ``a`` with a zero or non-finite gear N, a resistance R or motor constant K that is not
+    """Refuse dcmotor ``a`` whose control is not its terminal voltage (``input``), with a zero or non-finite gear N, a resistance R or motor constant K that is not
     finite and > 0, a ``ctrlrange`` that is unlimited, empty or inverted, or a current limit that is not > 0,
     naming the actuator and the value."""
     name = _name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
     gear, (r, k), (low, high) = float(m.actuator_gear[a, 0]), m.actuator_gainprm[a, :2], m.actuator_ctrlrange[a]
-    problem = None
-    if not np.isfinite(gear) or gear == 0:
+    problem, given = None, mujoco.mj_actuatorInputName(m, a, 0)
+    if given != "voltage":  # the motor inversion writes terminal voltages into ctrl
+        problem = f"input {given!r}: the controllers command its terminal voltage, input=\"voltage\" (the default)"
+    elif not np.isfinite(gear) or gear == 0:
         problem = f"gear {gear:g}: the gear ratio N must be finite and not 0"
     elif not (np.isfinite(r) and r > 0) or not (np.isfinite(k) and k > 0):
         problem = f"resistance {r:g} Ohm and motorconst {k:g} N m/A: both must be finite and > 0"

@@ -86,6 +86,7 @@ def _arm7_with(tmp_path: Path, actuator: str) -> Path:
 @pytest.mark.parametrize("old, new, message", [
     ('gear="156"', 'gear="0"', "gear 0: the gear ratio N must be finite and not 0"),
     ('ctrlrange="-48 48"', 'ctrlrange="0 0"', 'no ctrlrange (ctrlrange="0 0" leaves it unlimited)'),
+    ('ctrlrange="-48 48"', 'ctrlrange="-48 48" input="pos"', "input 'pos': the controllers command its terminal voltage"),
 ])
 def test_a_dcmotor_without_gear_or_voltage_range_is_refused_by_the_cli(tmp_path, capsys, old, new, message):
     path = tmp_path / "bad.xml"
