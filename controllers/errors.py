@@ -10,12 +10,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from arm4dof.errors import ControllerInputError, ModelError, SingularJacobianError
+from arm4dof.errors import ControllerInputError, ModelError, SingularJacobianError, UsageError
 
 from .compiled import as_c_float64
 
 __all__ = ["ControllerInputError", "ModelError", "SingularJacobianError", "check_finite", "check_gain",
-           "check_spd", "check_weight"]
+           "check_positive_int", "check_spd", "check_weight"]
 
 
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
@@ -48,6 +48,14 @@ def check_gain(name: str, value: float, *, positive: bool = False) -> float:
     if not np.isfinite(number) or number < 0 or (positive and number == 0):
         raise ControllerInputError(f"{name} must be finite and {'> 0' if positive else '>= 0'}, got {value}")
     return number
+
+
+def check_positive_int(name: str, value: object, *, error: type[UsageError] = ControllerInputError) -> int:
+    """Return ``value`` as an int, or raise ``error`` naming ``name`` for anything but an integer >= 1 (a bool
+    included): a batch size, a count."""
+    if not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_)) or value < 1:
+        raise error(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
 
 
 def check_spd(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:

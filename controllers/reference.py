@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .compiled import as_c_float64
-from .errors import ControllerInputError, check_finite
+from .errors import ControllerInputError, check_finite, check_positive_int
 
 __all__ = ["Reference"]
 
@@ -66,8 +66,7 @@ class Reference:
             ControllerInputError: On a ``batch`` that is not an integer >= 1; naming the field that is
                 missing (None), not finite or not ``(3,)``/``(batch, 3)``.
         """
-        if isinstance(batch, (bool, np.bool_)) or not isinstance(batch, (int, np.integer)) or batch < 1:
-            raise ControllerInputError(f"reference batch must be an integer >= 1, got {batch!r}")
+        batch = check_positive_int("reference batch", batch)
         arrs = []
         for name, v in zip(_FIELDS, (x_m, xd_m_s, xdd_m_s2)):
             a = check_finite(f"reference {name}", v)

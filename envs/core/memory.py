@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
+from arm4dof.controllers.errors import check_positive_int
 from arm4dof.errors import UsageError
 
-__all__ = ["available_memory_bytes", "check_count", "positive_count", "require_memory"]
+__all__ = ["available_memory_bytes", "check_count", "require_memory"]
 
 
 def available_memory_bytes() -> int | None:
@@ -41,15 +40,7 @@ def check_count(count: Any, what: str, bytes_each: int, unit: str) -> int:
     """``count`` as an int, or :class:`UsageError` for anything but an integer >= 1 and, before anything is
     allocated, for ``count`` times ``bytes_each`` past :func:`require_memory`; ``what`` names the argument,
     ``unit`` what it counts ("envs", "simulations")."""
-    count = positive_count(count, what)
+    count = check_positive_int(what, count, error=UsageError)
     require_memory(count * bytes_each, f"{what} = {count} {unit} at {bytes_each / 1e3:.0f} kB each",
                    f"choose a smaller {what}")
     return count
-
-
-def positive_count(count: Any, what: str) -> int:
-    """``count`` as an int, or :class:`UsageError` naming ``what`` for anything but an integer >= 1 (a bool
-    included)."""
-    if not isinstance(count, (int, np.integer)) or isinstance(count, (bool, np.bool_)) or count < 1:
-        raise UsageError(f"{what} must be an integer >= 1, got {count!r}")
-    return int(count)

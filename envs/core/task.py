@@ -28,11 +28,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.base import Reference
+from arm4dof.controllers.errors import check_positive_int
 from arm4dof.controllers.pseudoinverse import WeightedPinv
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
-from .memory import positive_count
 from .trajectory import PAPER_BUMP_M, HumanLikeReach
 
 __all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "start_rule_text", "REST_BLEND", "StartNoise", "ReachTask", "PathTask",
@@ -153,7 +153,7 @@ class _Task:
         if isinstance(timestep_s, (bool, np.bool_)) or not isinstance(timestep_s, (int, float, np.number)) \
                 or not np.isfinite(timestep_s) or timestep_s <= 0:
             raise UsageError(f"timestep_s must be a finite number > 0 [s] (the model's timestep), got {timestep_s!r}")
-        self.timestep_s, self.batch_size = float(timestep_s), positive_count(batch_size, "batch_size")
+        self.timestep_s, self.batch_size = float(timestep_s), check_positive_int("batch_size", batch_size, error=UsageError)
         self.n_steps = np.zeros(self.batch_size, dtype=np.int64)
         self._given: dict[str, NDArray | None] = {"q": None, "qd": None}
         self._mask = {"q": np.zeros(self.batch_size, dtype=bool), "qd": np.zeros(self.batch_size, dtype=bool)}
