@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     """
     from tqdm import tqdm
 
-    from arm4dof.envs.logs.outputs import check_outputs, check_writable
+    from arm4dof.envs.logs.outputs import check_output_dir, check_writable
     from arm4dof.experiments import arm7_report
     from arm4dof.experiments.arm7_study import REACHES, VARIANTS, run_study, study_summary
 
@@ -66,8 +66,7 @@ def run(args: argparse.Namespace) -> int:
     if args.horizon_s is not None and args.horizon_s > MAX_HORIZON_S:
         raise UsageError(f"--horizon-s must be at most {MAX_HORIZON_S:g} s, got {args.horizon_s:g}")
     if args.out is not None:
-        check_outputs({}, directories={"--out": args.out})  # a file there: a usage error naming it, as paper's
-        check_writable(args.out, "--out directory", directory=True)  # /proc/x: an OutputFileError in words
+        check_output_dir(args.out)  # as paper's and campaign's: a file there exits 2, /proc/x 1, in words
         args.out.mkdir(parents=True, exist_ok=True)
         check_writable(args.out / arm7_report.JSON_NAME, "the study's summary")
     total = len(names) * len(reaches) * len(VARIANTS)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from arm4dof.errors import OutputFileError, UsageError
 
-__all__ = ["file_identity", "check_outputs", "check_writable", "AtomicOutput", "write_atomic"]
+__all__ = ["file_identity", "check_outputs", "check_writable", "check_output_dir", "AtomicOutput", "write_atomic"]
 
 
 def file_identity(path: str | Path) -> tuple:
@@ -140,6 +140,14 @@ def check_writable(path: str | Path, what: str = "file", *, directory: bool = Fa
         _temp_beside(final).unlink()
     except OSError as exc:
         raise OutputFileError(f"cannot write {what} {path}: {exc.strerror or exc}") from exc
+
+
+def check_output_dir(out: str | Path, name: str = "--out") -> None:
+    """Fail now, creating nothing, unless ``out`` can be an output directory: not a file nor inside one
+    (:func:`check_outputs`, a usage error) and writable (:func:`check_writable`, an ``OSError``); ``name``
+    is what messages call it."""
+    check_outputs({}, directories={name: out})
+    check_writable(out, f"{name} directory", directory=True)
 
 
 class AtomicOutput:

@@ -25,7 +25,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from arm4dof.envs.logs.outputs import check_outputs, check_writable
+from arm4dof.envs.logs.outputs import check_output_dir
 from arm4dof.errors import OutputDirError
 
 try:
@@ -75,8 +75,7 @@ class OutputLock:
         self._fd: int | None = None
 
     def __enter__(self) -> "OutputLock":
-        check_outputs({}, directories={"--out": self.out})  # a file there: a usage error naming it
-        check_writable(self.out, "--out directory", directory=True)  # /proc/x: an OSError in words
+        check_output_dir(self.out)  # a file there: a usage error; /proc/x: an OSError, both naming --out
         if fcntl is None:  # pragma: no cover - Windows
             return self
         self.out.mkdir(parents=True, exist_ok=True)
