@@ -50,7 +50,7 @@ def log_model(log: str | Path) -> mujoco.MjModel:
     log = Path(log)
     record = metadata_of(log).get("arm4dof", {})
     model_file = record.get("model_file")
-    if not model_file or _is_shipped_arm(model_file):  # replayed on the arm as shipped, whatever its options
+    if not model_file or _is_shipped_arm(model_file, log):  # replayed on the arm as shipped, whatever its options
         return load_model()
     motors = metadata_json(record, "attach_motors")
     found = [p for p in model_candidates(model_file, log) if p.is_file()]
@@ -69,9 +69,10 @@ def log_model(log: str | Path) -> mujoco.MjModel:
                          f"({found[0]} compiles to sha256 {hashes[0][:12]}...): give the recorded model with --model")
 
 
-def _is_shipped_arm(model_file: str) -> bool:
-    """Whether a recorded ``model_file`` is the arm this package ships (``assets/arm4dof.xml``)."""
+def _is_shipped_arm(model_file: str, log: Path) -> bool:
+    """Whether a recorded ``model_file`` (looked for as :func:`model_candidates` says) is the arm this package
+    ships (``assets/arm4dof.xml``)."""
     from arm4dof.assets import model_path
 
     shipped = model_path().resolve()
-    return any(p.resolve() == shipped for p in model_candidates(model_file, Path(".")) if p.is_file())
+    return any(p.resolve() == shipped for p in model_candidates(model_file, log) if p.is_file())
