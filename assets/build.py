@@ -8,6 +8,7 @@ paper's arm the ranges of :mod:`~arm4dof.assets.human_limits`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ from . import load_model, model_path
 from .human_limits import HUMAN_RANGES_DEG, joint_ranges_rad, with_joint_ranges
 from .motors import Datasheet, attach_motors, load_datasheet
 
-__all__ = ["JOINT_LIMITS", "ModelSource", "build_model", "is_paper_model", "task_site"]
+__all__ = ["JOINT_LIMITS", "ModelSource", "build_model", "is_paper_model", "scale_motors", "task_site"]
 
 #: Values of ``joint_limits``: the model's own ranges (``"model"``; the paper's arm has none) or
 #: :data:`~arm4dof.assets.human_limits.HUMAN_RANGES_DEG` (``"human"``, the paper's arm).
@@ -65,6 +66,23 @@ def build_model(path: str | Path | None = None, *, motors: Datasheet | None = No
         return spec.compile()
     except ValueError as exc:
         raise ModelFileError(f"{file} does not compile with the changes asked for: {exc}") from exc
+
+
+def scale_motors(model: mujoco.MjModel, motor_scale: float) -> mujoco.MjModel:
+    """``model`` (changed in place and returned) with its motors' R, K and torque limit multiplied by ``motor_scale``.
+
+    R and K are ``actuator_gainprm[:, 0:2]``; the torque limit is ``actuator_forcerange`` (motor side,
+    K i_max, so it follows K). A campaign's ``motor_scale`` axis builds its models so, and a log of such a
+    run is replayed on a model scaled the same way.
+
+    Raises:
+        UsageError: If ``motor_scale`` is not finite and > 0.
+    """
+    if not math.isfinite(motor_scale) or motor_scale <= 0:
+        raise UsageError(f"motor_scale must be finite and > 0, got {motor_scale}")
+    model.actuator_gainprm[:, 0:2] *= motor_scale
+    model.actuator_forcerange[:] *= motor_scale
+    return model
 
 
 def task_site(model: mujoco.MjModel, site: str | None = None) -> str:

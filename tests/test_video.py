@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import imageio.v2 as iio2
 import numpy as np
 import pytest
@@ -331,3 +333,48 @@ def test_logs_of_one_arm_replay_whatever_their_timestep_ranges_or_record(tmp_pat
     run_reach("velocity", duration_s=0.02, model_file=model, timestep_s=0.0005, mcap_path=log7,
               record_options={"image_rate_hz": 0.0})
     assert main(video + [str(tmp_path / "a7.mp4"), "--from", str(log7)]) == 0, capsys.readouterr().err
+
+
+def test_campaign_and_env_logs_of_a_foreign_arm_replay_on_their_recorded_model(tmp_path, capsys):
+    """A campaign's log (here with scaled motors) and an env's RecordMcap log name their model as a run's log
+    does; each replays on it without --model, its hash checked; a malformed recorded motor_scale is one line."""
+    import shutil
+    import tomllib
+
+    from conftest import MODELS_DIR
+
+    from arm4dof.envs.gym.arm_env import Arm4DOFEnv
+    from arm4dof.envs.gym.record_wrapper import RecordMcap
+    from arm4dof.envs.logs.log_model import log_model
+    from arm4dof.envs.logs.mcap_io import metadata_of
+    from arm4dof.envs.logs.provenance import model_sha256
+    from arm4dof.experiments.campaign.batch_runner import run_chunk
+    from arm4dof.experiments.campaign.spec import parse_spec
+
+    model = tmp_path / "arm7.xml"
+    shutil.copy(MODELS_DIR / "arm7.xml", model)
+    spec = parse_spec(tomllib.loads(f'[campaign]\nmodel = "{model}"\nmcap = 1\n[sweep]\ncontroller = "velocity"\n'
+                                    'duration_s = 0.02\nmotor_scale = [2.5]\n'))
+    (row,) = run_chunk(list(spec.runs), nthread=1, mcap_dir=str(tmp_path / "mcap"))
+    campaign_log = Path(row["mcap_file"])
+    env = RecordMcap(Arm4DOFEnv(model_path=str(model)), str(tmp_path / "env.mcap"), policy="zero",
+                     image_rate_hz=0.0)
+    env.reset(seed=0)
+    env.step(np.zeros(env.action_space.shape))
+    env.close()
+    env_log = tmp_path / "env-episode-0.mcap"
+    for log, scale in ((campaign_log, 2.5), (env_log, None)):
+        record = metadata_of(log)["arm4dof"]
+        assert record["model_file"] == str(model)
+        rebuilt = log_model(log)
+        assert model_sha256(rebuilt) == record["model_sha256"] and rebuilt.nv == 7
+        if scale is not None:  # the motors as the run had them: the scaled R of the shipped file's motors
+            from arm4dof.assets.build import build_model
+
+            assert np.allclose(rebuilt.actuator_gainprm[:, 0], scale * build_model(model).actuator_gainprm[:, 0])
+        assert main(["video", "--from", str(log), "--size", "80x60", "--out", str(tmp_path / f"{log.stem}.mp4")]) == 0
+    capsys.readouterr()
+    bad = _with_metadata(campaign_log, tmp_path / "bad.mcap", motor_scale="-1")
+    assert main(["video", "--from", str(bad), "--size", "80x60", "--out", str(tmp_path / "bad.mp4")]) == 1
+    err = capsys.readouterr().err
+    assert "records motor_scale -1, which is not a number > 0" in err and len(err.splitlines()) == 1, err

@@ -182,7 +182,8 @@ class Arm4DOFEnv(gym.Env, EzPickle):
             raise UsageError(f"action must be one of {ACTION_MODES}, got {action!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise UsageError(f"render_mode must be None or one of {self.metadata['render_modes']}")
-        source = ModelSource(path=model_path, site=site, joint_limits=joint_limits, motors_file=attach_motors)
+        self.model_source = source = ModelSource(path=model_path, site=site, joint_limits=joint_limits,
+                                                 motors_file=attach_motors)
         self.model, site = source.build()
         self.robot = Robot(self.model, site=site)
         reach = model_reach(self.robot, paper=source.paper, start_m=start_m, end_m=end_m, duration_s=duration_s)

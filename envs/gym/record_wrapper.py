@@ -108,7 +108,8 @@ class RecordMcap(gym.Wrapper):
         env_options = {"action": base.action_mode, "normalize_action": base.normalize_action,
                        "frame_skip": base.frame_skip, "reset_options": options or {}}
         record = provenance(base.model, controller=self.policy, options=env_options, start_rule=START_RULE, seed=seed,
-                            episode=self._episode, control_period_s=float(base.dt))
+                            episode=self._episode, control_period_s=float(base.dt),
+                            **base.model_source.record(base.robot.site_name))
         self.recorder = Recorder(self.path_pattern.format(episode=self._episode), base.model,
                                  metadata=mcap_metadata(record), site=base.robot.site_name,
                                  controller=self.policy, **self._options)

@@ -2,7 +2,8 @@
 
 A log of ``arm4dof run`` names its model in the ``arm4dof`` metadata record: ``model_file`` (the MJCF
 file as given, or ``assets/...`` for a shipped one), ``attach_motors``, ``joint_limits`` and
-``model_sha256`` (of the compiled model, :func:`~arm4dof.envs.logs.provenance.model_sha256`).
+``model_sha256`` (of the compiled model, :func:`~arm4dof.envs.logs.provenance.model_sha256`); a campaign run's
+log also names its ``motor_scale``, and a log of a Gymnasium env (``RecordMcap``) names its env's model so too.
 :func:`log_model` builds a foreign model again and replays on it only if its hash is the recorded one; a log of
 the shipped arm (or of no named model) replays on the shipped arm as it is, whatever its joint ranges, motors or
 timestep (the replay reads only the joint angles and the tip).
@@ -10,6 +11,7 @@ timestep (the replay reads only the joint angles and the tip).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -42,7 +44,7 @@ def log_model(log: str | Path) -> mujoco.MjModel:
         McapFileError: If ``log`` is not a readable run log.
     """
     from arm4dof.assets import load_model
-    from arm4dof.assets.build import build_model
+    from arm4dof.assets.build import build_model, scale_motors
     from arm4dof.assets.motors import load_datasheet
     from arm4dof.envs.logs.mcap_io import metadata_json, metadata_of
     from arm4dof.envs.logs.provenance import model_sha256
@@ -56,17 +58,35 @@ def log_model(log: str | Path) -> mujoco.MjModel:
     found = [p for p in model_candidates(model_file, log) if p.is_file()]
     if not found:
         raise ModelFileError(f"{log} was recorded on {model_file}, which is missing: give the model with --model")
-    wanted, hashes = record.get("model_sha256"), []
+    wanted, hashes, scale = record.get("model_sha256"), [], _motor_scale(record, log)
     datasheet = None if motors is None else load_datasheet(Path(motors))
     for path in found:
         model = build_model(path, motors=datasheet, joint_limits=record.get("joint_limits") or "model")
         if record.get("timestep_s"):  # a run's --timestep-ms is part of the compiled model it hashed
             model.opt.timestep = float(record["timestep_s"])
+        if scale != 1.0:  # a campaign's motor_scale axis, likewise
+            scale_motors(model, scale)
         hashes.append(model_sha256(model))
         if wanted is None or hashes[-1] == wanted:
             return model
     raise ModelFileError(f"{log} was recorded on {model_file} (sha256 {wanted[:12]}...), which has changed since "
                          f"({found[0]} compiles to sha256 {hashes[0][:12]}...): give the recorded model with --model")
+
+
+def _motor_scale(record: dict, log: Path) -> float:
+    """The recorded ``motor_scale`` (1 when there is none).
+
+    Raises:
+        ModelFileError: If it is not a finite number > 0.
+    """
+    from arm4dof.envs.logs.mcap_io import metadata_json
+
+    scale = metadata_json(record, "motor_scale")
+    if scale is None:
+        return 1.0
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
+        raise ModelFileError(f"{log} records motor_scale {scale!r}, which is not a number > 0: give the model with --model")
+    return float(scale)
 
 
 def _is_shipped_arm(model_file: str, log: Path) -> bool:

@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 
 from arm4dof import controllers
-from arm4dof.assets.build import ModelSource, task_site
+from arm4dof.assets.build import ModelSource, scale_motors, task_site
 from arm4dof.envs.core import BatchStepper, MetricsSink, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.model_reach import model_reach
 from arm4dof.experiments.reach import controller_options
@@ -57,17 +57,9 @@ __all__ = ["run_chunk", "scaled_model", "make_controller", "batch_options", "war
 
 
 def scaled_model(motor_scale: float, source: ModelSource | None = None) -> mujoco.MjModel:
-    """The model (default the shipped arm) with its motors' R, K and torque limit multiplied by ``motor_scale``.
-
-    R and K are ``actuator_gainprm[:, 0:2]``; the torque limit is ``actuator_forcerange``
-    (motor side, K i_max, so it follows K).
-    """
-    if not np.isfinite(motor_scale) or motor_scale <= 0:
-        raise ValueError(f"motor_scale must be finite and > 0, got {motor_scale}")
-    model = (source or ModelSource()).build()[0]
-    model.actuator_gainprm[:, 0:2] *= motor_scale
-    model.actuator_forcerange[:] *= motor_scale
-    return model
+    """The model of ``source`` (default the shipped arm) with its motors scaled by ``motor_scale``
+    (:func:`~arm4dof.assets.build.scale_motors`: R, K and the torque limit)."""
+    return scale_motors((source or ModelSource()).build()[0], motor_scale)
 
 
 def _reaches(robot: controllers.Robot, runs: list[RunSpec]) -> dict[str, Any]:

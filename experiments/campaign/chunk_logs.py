@@ -23,7 +23,9 @@ def open_recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: co
     ``stack``; one flush thread serves them all.
 
     Each log's metadata is its run's provenance record: the chunk's controller ``options``, the
-    start rule with the run's noise (``noise_rad`` as sigma_q), the run's seed, id and swept parameters.
+    start rule with the run's noise (``noise_rad`` as sigma_q), the run's seed, id and swept parameters, and
+    its model as ``arm4dof run`` records it (``model_file``, ``site``, ``attach_motors``, ``joint_limits``; with
+    ``motor_scale``, what :func:`~arm4dof.envs.logs.log_model.log_model` needs to build it again).
     """
     from arm4dof.envs.logs.provenance import mcap_metadata, provenance
     from arm4dof.envs.logs.recorder import Flusher, Recorder
@@ -34,7 +36,8 @@ def open_recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: co
     for run in logged:
         record = {**base, "seed": run.seed, "run_id": run.run_id, "start_m": list(run.start_m),
                   "end_m": list(run.end_m), "duration_s": run.duration_s, "motor_scale": run.motor_scale,
-                  "noise_rad": run.noise_rad, "start_rule": start_rule_text("consistent", StartNoise(q_rad=run.noise_rad))}
+                  "noise_rad": run.noise_rad, "start_rule": start_rule_text("consistent", StartNoise(q_rad=run.noise_rad)),
+                  **run.model_source().record(robot.site_name)}
         out[run.run_id] = stack.enter_context(Recorder(
             mcap_dir / f"{run.run_id}.mcap", model, metadata=mcap_metadata(record), controller=run.controller,
             site=robot.site_name, chunk_size_bytes=64 * 1024, handle_signals=False, flush_in_background=False))
