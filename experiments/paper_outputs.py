@@ -41,9 +41,10 @@ VIDEO_COLUMNS, VIDEO_TILE_PX = 3, (320, 240)
 #: Chunks of paper.mp4's frames in flight between the workers and this process (:func:`video_frames_memory`).
 VIDEO_SLOTS = 8
 
-CSV_COLUMNS = (["t", "controller"] + [f"q{i}" for i in range(1, 5)] + [f"qd{i}" for i in range(1, 5)]
-               + [f"tau{i}" for i in range(1, 5)] + [f"u{i}" for i in range(1, 5)]
-               + [f"i{i}" for i in range(1, 5)] + ["x", "y", "z", "xr", "yr", "zr"])
+#: joints.csv's header: each column's unit is in its name (rad, rad/s, N m, V, A, m).
+CSV_COLUMNS = (["t_s", "controller"] + [f"q{i}_rad" for i in range(1, 5)] + [f"qd{i}_rad_s" for i in range(1, 5)]
+               + [f"tau{i}_nm" for i in range(1, 5)] + [f"u{i}_v" for i in range(1, 5)]
+               + [f"i{i}_a" for i in range(1, 5)] + ["x_m", "y_m", "z_m", "x_ref_m", "y_ref_m", "z_ref_m"])
 
 
 def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict | None = None,

@@ -153,19 +153,19 @@ def test_summary_agrees_with_joints_csv(out: Path) -> None:
     for name, cols in _csv(out).items():
         m = summary[name]
         # Rows are the samples t = 0 .. T; the command of the last one is not applied.
-        u = np.column_stack([cols[f"u{i}"] for i in range(1, 5)])
-        cur = np.column_stack([cols[f"i{i}"] for i in range(1, 5)])
-        tau = np.column_stack([cols[f"tau{i}"] for i in range(1, 5)])
-        dt = float(np.diff(cols["t"]).mean())
+        u = np.column_stack([cols[f"u{i}_v"] for i in range(1, 5)])
+        cur = np.column_stack([cols[f"i{i}_a"] for i in range(1, 5)])
+        tau = np.column_stack([cols[f"tau{i}_nm"] for i in range(1, 5)])
+        dt = float(np.diff(cols["t_s"]).mean())
         np.testing.assert_allclose(np.abs(u[:-1]).max(0), m["peak_voltage_v"], rtol=1e-12)
         np.testing.assert_allclose(np.abs(tau[:-1]).max(0), m["peak_torque_nm"], rtol=1e-12)
         np.testing.assert_allclose(np.abs(cur).max(0), m["peak_current_a"], rtol=1e-12)
         # The current at the end of each step flowed during it: E = h sum u(k) i(k+1) (eq 9).
         np.testing.assert_allclose(np.sum(u[:-1] * cur[1:]) * dt, m["electrical_energy_j"], rtol=1e-9, atol=1e-12)
-        err = np.linalg.norm(np.column_stack([cols[c] - cols[c + "r"] for c in "xyz"]), axis=1)
+        err = np.linalg.norm(np.column_stack([cols[f"{c}_m"] - cols[f"{c}_ref_m"] for c in "xyz"]), axis=1)
         assert err.max() <= m["max_tip_error_m"] * (1 + 1e-9)
         np.testing.assert_allclose(np.sqrt(np.mean(err ** 2)), m["rms_tip_error_m"], rtol=1e-9)
-        np.testing.assert_allclose(cols["t"][-1], 0.2, atol=1e-9)
+        np.testing.assert_allclose(cols["t_s"][-1], 0.2, atol=1e-9)
 
 
 def test_comparison_lists_every_criterion(out: Path) -> None:

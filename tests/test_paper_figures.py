@@ -87,3 +87,14 @@ def test_naming_the_video_later_writes_the_summary_of_a_run_with_it(tmp_path: Pa
     later = paper_outputs.summary_with_video(tmp_path, first, video)
     assert (tmp_path / "summary.json").read_bytes() == whole and later["video"] == video
     assert list(later) == list(first)  # the keys in the same order
+
+
+def test_every_joints_csv_column_names_its_si_unit() -> None:
+    """Each numeric column's name ends in its unit, and the unit is the quantity's: angles rad, rates rad/s,
+    torques N m, voltages V, currents A, positions m, time s."""
+    units = {"t": "s", "q": "rad", "qd": "rad_s", "tau": "nm", "u": "v", "i": "a", "x": "m", "y": "m", "z": "m"}
+    for name in paper_outputs.CSV_COLUMNS:
+        if name == "controller":
+            continue
+        quantity = name.split("_")[0].rstrip("1234")
+        assert name.endswith("_" + units[quantity]), name
