@@ -5,7 +5,10 @@ observations and rewards are normalised by SB3's ``VecNormalize``. Every ``eval_
 the deterministic policy is evaluated on 32 fixed random reaches (:mod:`arm4dof.experiments.rl_eval`,
 seed :data:`CURVE_SEED`); at the end on the evaluation reaches (``EVAL_SEED``) against the
 baselines. Outputs in ``out``: ``curve.csv``, ``curve.png``, ``policy.zip``, ``vecnormalize.pkl``,
-``summary.json``.
+``summary.json``, each written atomically. At every curve point ``curve.csv`` (the points so far) and the
+policy with its normalisation (``policy.zip``, ``vecnormalize.pkl``: a checkpoint) are written, so a run
+that is killed keeps its curve and its last checkpoint; ``summary.json`` (and ``curve.png``) come only with
+the finished run (an earlier run's are removed when a run starts in the same ``out``).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from typing import Any
 import gymnasium as gym
 
 from arm4dof.envs.gym.registration import ENV_ID_V1
+from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
 from arm4dof.errors import UsageError
 from arm4dof.experiments.rl_eval import EVAL_SEED, baselines, evaluate
 
@@ -125,6 +129,8 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     bc = (base_controller or "velocity") if mode == "residual" else None
     _check_sizes(n_envs, algo, eval_episodes, seed, nthread)
     _make_out(out)
+    for stale in ("summary.json", "curve.png"):  # an earlier run's, which this one replaces: never beside a new curve
+        (out / stale).unlink(missing_ok=True)
     sb3, torch = _sb3()
     torch.set_num_threads(max(1, nthread))
     kw, hp = dict(env_kwargs or {}), HYPERPARAMETERS[algo]
@@ -136,10 +142,10 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     curve, start = [], time.perf_counter()
     probe = lambda: evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
                              env_kwargs=kw).row()
-    model.learn(steps, callback=_curve_callback(eval_every, probe, curve, start))
+    checkpoint = lambda: (_write_curve(out, curve), _save_policy(out, model, vec))  # noqa: E731
+    model.learn(steps, callback=_curve_callback(eval_every, probe, curve, start, checkpoint))
     train_s = time.perf_counter() - start
-    model.save(out / "policy.zip")
-    vec.save(str(out / "vecnormalize.pkl"))
+    _save_policy(out, model, vec)
     final = evaluate(act, base_controller=bc, episodes=eval_episodes, nthread=nthread, env_kwargs=kw).row()
     base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread,
                                              env_kwargs=kw).items()}
@@ -168,8 +174,9 @@ def _training_env(n_envs: int, seed: int, base_controller: str | None, nthread: 
     return VecNormalize(VecMonitor(vec), norm_obs=True, norm_reward=True, gamma=gamma)
 
 
-def _curve_callback(every: int, probe, curve: list[dict[str, float]], start: float):
-    """An SB3 callback that appends ``probe()`` (an evaluation row) to ``curve`` every ``every`` steps and prints it."""
+def _curve_callback(every: int, probe, curve: list[dict[str, float]], start: float, checkpoint):
+    """An SB3 callback that appends ``probe()`` (an evaluation row) to ``curve`` every ``every`` steps, prints it
+    and calls ``checkpoint()``."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Curve(BaseCallback):
@@ -180,6 +187,7 @@ def _curve_callback(every: int, probe, curve: list[dict[str, float]], start: flo
                 print(f"{self.num_timesteps:>9} steps {curve[-1]['wall_s']:7.0f} s  final error "
                       f"{row['final_goal_error_m'] * 1e3:8.2f} mm  tracking {row['mean_tracking_error_m'] * 1e3:8.3f} mm"
                       f"  energy {row['energy_j']:7.3f} J", flush=True)
+                checkpoint()
             return True
 
     return Curve()
@@ -192,18 +200,31 @@ def replot(out: Path) -> None:
     _write(out, curve, json.loads((out / "summary.json").read_text()))
 
 
+def _save_policy(out: Path, model, vec) -> None:
+    """``policy.zip`` and ``vecnormalize.pkl``, each replaced atomically."""
+    with AtomicOutput(out / "policy.zip", "policy") as tmp:
+        model.save(tmp)
+    with AtomicOutput(out / "vecnormalize.pkl", "normalisation") as tmp:
+        vec.save(str(tmp))
+
+
+def _write_curve(out: Path, curve: list[dict[str, float]]) -> None:
+    """``curve.csv``: the points so far, replaced atomically."""
+    with AtomicOutput(out / "curve.csv", "learning curve") as tmp, tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CURVE_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(curve)
+
+
 def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) -> None:
-    """``curve.csv``, ``curve.png`` and ``summary.json``."""
+    """``curve.csv``, ``curve.png`` and ``summary.json``, each atomically."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with open(out / "curve.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CURVE_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(curve)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    _write_curve(out, curve)
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n", "summary")
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     steps = [r["steps"] for r in curve]
     a.semilogy(steps, [r["final_goal_error_m"] * 1e3 for r in curve], "o-", label="policy")
@@ -218,5 +239,6 @@ def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) ->
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "curve.png", dpi=120)
+    with AtomicOutput(out / "curve.png", "figure") as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)

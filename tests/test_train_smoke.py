@@ -47,3 +47,51 @@ def test_arm4dof_train_smoke(tmp_path, capsys) -> None:
     assert rows[0].startswith("steps,wall_s,final_goal_error_m")
     steps = [int(r.split(",")[0]) for r in rows[1:]]  # every 256 steps, to the end of PPO's last rollout
     assert steps == list(range(256, 1025, 256))
+
+
+def test_a_killed_training_keeps_its_curve_and_last_checkpoint(tmp_path) -> None:
+    """SIGTERM mid-run: exit 143, curve.csv holds the points taken so far, policy.zip and vecnormalize.pkl are the
+    last checkpoint's and load, no summary.json (the run did not finish; an earlier run's is gone), no partials."""
+    import os
+    import pickle
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")  # an earlier run's
+    proc = subprocess.Popen([sys.executable, "-m", "arm4dof.experiments", "train", "--steps", "10000000", "--n-envs",
+                             "4", "--eval-every", "1024", "--eval-episodes", "4", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and not _rows(out / "curve.csv"):
+            assert proc.poll() is None, proc.stderr.read().decode()
+            time.sleep(0.2)
+        assert _rows(out / "curve.csv"), "no curve point within 240 s"
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 143
+    finally:
+        proc.kill()
+    rows = _rows(out / "curve.csv")
+    assert rows and all(float(r["steps"]) >= 1024 for r in rows)
+    assert not (out / "summary.json").exists() and not list(out.glob(".*partial*"))
+    PPO.load(out / "policy.zip", device="cpu")
+    with open(out / "vecnormalize.pkl", "rb") as fh:
+        assert isinstance(pickle.load(fh), VecNormalize)
+
+
+def _rows(path):
+    import csv
+
+    try:
+        with open(path, newline="") as fh:
+            return list(csv.DictReader(fh))
+    except FileNotFoundError:
+        return []
