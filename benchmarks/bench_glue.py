@@ -33,6 +33,7 @@ from anchors import print_anchors
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.assets.build import task_site
+from arm4dof.envs.core import BatchStepper
 from arm4dof.experiments.campaign.batch_runner import _rollout, scaled_model
 from arm4dof.experiments.campaign.runspec import RunSpec
 
@@ -80,7 +81,8 @@ def batch(name: str, weights: str | None, size: int):
             for i in range(size)]
     source = runs[0].model_source()
     model = scaled_model(1.0, source)
-    rollout, _ = _rollout(model, controllers.Robot(model, site=task_site(model, source.site)), runs, 1, {})
+    robot = controllers.Robot(model, site=task_site(model, source.site))
+    rollout, _ = _rollout(model, robot, runs, {}, BatchStepper(model, size, nthread=1, robot=robot))
     rollout.start()
     for _ in range(200):
         rollout.control()

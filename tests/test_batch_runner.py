@@ -270,17 +270,27 @@ def test_a_chunk_in_small_batches_gives_the_rows_of_one_batch(monkeypatch) -> No
     runs = [spec("energy", i, duration_s=0.04 + 0.01 * (i % 3), noise_rad=0.01, seed=i) for i in range(7)]
     whole = run_chunk(runs, nthread=1, split=False)
     monkeypatch.setattr(batch_runner, "BATCH_RUNS", 2)
-    sizes: list[int] = []
+    made: list[int] = []
+    stepped: list[tuple[int, int]] = []  # (batch size, id of its stepper)
 
     def stepper(model, batch_size, **kw):
-        sizes.append(batch_size)
+        made.append(batch_size)
         return BatchStepper(model, batch_size, **kw)
 
+    def rollout(model, robot, part, recorders, on):
+        stepped.append((len(part), id(on)))
+        return make_rollout(model, robot, part, recorders, on)
+
+    make_rollout = batch_runner._rollout
     monkeypatch.setattr(batch_runner, "BatchStepper", stepper)
+    monkeypatch.setattr(batch_runner, "_rollout", rollout)
     for split in (False, True):
-        sizes.clear()
+        made.clear(), stepped.clear()
         rows = run_chunk(runs, nthread=2, split=split)
-        assert sizes == ([3, 4] if split else [1, 2, 2, 2]), sizes  # overlapped: two halves; else batches of 2
+        # overlapped: two halves; else batches of 2, the three of 2 on one stepper (reset by each rollout's start)
+        assert [size for size, _ in stepped] == ([3, 4] if split else [1, 2, 2, 2]), stepped
+        assert made == ([3, 4] if split else [1, 2]), made
+        assert split or len({on for size, on in stepped if size == 2}) == 1
         assert [r["run_id"] for r in rows] == [r.run_id for r in runs]
         for got, want in zip(rows, whole):
             assert {k: got[k] for k in METRIC_KEYS} == {k: want[k] for k in METRIC_KEYS}

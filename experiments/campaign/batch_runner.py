@@ -9,7 +9,7 @@ runs to its longest, and each run's metrics and log cover its own [0, T].
 
 A chunk steps its runs in consecutive batches of at most :data:`BATCH_RUNS` (sizes within one
 run of each other), so that a batch's ``MjData`` stay in a core's cache from one step to the
-next. A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, runs instead
+next; batches of one size step on one reused ``Batch``, reset by each rollout's start. A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, runs instead
 as two halves driven from two Python threads (:func:`run_chunk`), so that one half's control
 step overlaps the other's stepping (``Batch.step`` releases the GIL); there the control steps
 take turns on one GIL, and two big batches beat many small ones. A run's numbers do not
@@ -121,9 +121,10 @@ MIN_SPLIT_RUNS = 64
 #: (``benchmarks/bench_campaign.py`` prints the stepping rate per batch size; ``docs/performance.md``).
 BATCH_RUNS = 64
 
-def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], nthread: int,
-             recorders: dict[str, Any]) -> tuple[Rollout, MetricsSink]:
-    """The rollout of one batch of runs, with the metrics sink and the recorders of its logged runs."""
+def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], recorders: dict[str, Any],
+             stepper: BatchStepper) -> tuple[Rollout, MetricsSink]:
+    """The rollout of one batch of runs on ``stepper`` (of their number of simulations), with the metrics sink
+    and the recorders of its logged runs."""
     h = model.opt.timestep
     task = ReachTask(timestep_s=h, batch_size=len(runs), **_reaches(robot, runs))
     metrics = MetricsSink.for_task(task, robot)  # applied currents, the unreachable flags
@@ -134,10 +135,28 @@ def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec
         logs = [McapSink(recorder, member=i, n_steps=int(task.n_steps[i])) for i, recorder in logged]
     else:
         logs = []
-    rollout = Rollout(BatchStepper(model, len(runs), nthread=nthread, robot=robot), task,
-                      make_controller(runs[0], robot), sinks=[metrics, *logs],
+    rollout = Rollout(stepper, task, make_controller(runs[0], robot), sinks=[metrics, *logs],
                       noise=StartNoise(q_rad=[r.noise_rad for r in runs]), seeds=[r.seed for r in runs])
     return rollout, metrics
+
+
+class _Steppers:
+    """The chunk's batches, kept from one group of :func:`~.overlap.pieces` to the next: the k-th batch of a group
+    with B runs on T threads steps on the same ``BatchStepper`` as the k-th of an earlier group with the same B
+    and T (``Rollout.start`` resets every simulation of it, so a run's numbers do not depend on the reuse; a
+    ``Batch`` takes milliseconds to make). A batch that failed gets a new one."""
+
+    def __init__(self, model: mujoco.MjModel, robot: controllers.Robot) -> None:
+        self.model, self.robot, self._kept = model, robot, {}
+
+    def get(self, k: int, size: int, nthread: int) -> BatchStepper:
+        key = (k, size, nthread)
+        if key not in self._kept:
+            self._kept[key] = BatchStepper(self.model, size, nthread=nthread, robot=self.robot)
+        return self._kept[key]
+
+    def drop(self, stepper: BatchStepper) -> None:
+        self._kept = {key: kept for key, kept in self._kept.items() if kept is not stepper}
 
 
 def run_chunk(runs: list[RunSpec], *, nthread: int = 0, split: bool | None = None,
@@ -210,8 +229,9 @@ def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpe
         recorders = open_recorders(stack, model, robot, logged, Path(budget.mcap_dir),
                                    make_controller(runs[0], robot).options()) if logged else {}
         size = len(runs) if split else BATCH_RUNS  # two overlapped halves share one GIL: big batches
+        steppers = _Steppers(model, robot)
         outcomes = [outcome for group in _pieces(len(runs), size, split)
-                    for outcome in _run_group(model, robot, runs, group, budget, recorders)]
+                    for outcome in _run_group(model, robot, runs, group, budget, recorders, steppers)]
     logs = {run_id: str(rec.path) for run_id, rec in recorders.items()}
     rows: list[dict[str, Any]] = []
     for s, metrics, failure in outcomes:
@@ -226,19 +246,23 @@ def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpe
 
 
 def _run_group(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], group: list[slice],
-               budget: _Budget, recorders: dict[str, Any]) -> list[tuple[slice, list | None, Exception | None]]:
+               budget: _Budget, recorders: dict[str, Any], steppers: _Steppers
+               ) -> list[tuple[slice, list | None, Exception | None]]:
     """Build and drive the batches of ``group`` (one, or two overlapped): per batch, its slice, its runs'
     metrics and what it raised (a run's task or start that the batch could not take fails that batch only)."""
     per_batch = budget.nthread if len(group) == 1 else max(1, budget.threads - 1)
     built: list[tuple[slice, Rollout, MetricsSink]] = []
     outcomes: list[tuple[slice, list | None, Exception | None]] = []
-    for s in group:
+    for k, s in enumerate(group):
         try:
-            built.append((s, *_rollout(model, robot, runs[s], per_batch, recorders)))
+            stepper = steppers.get(k, s.stop - s.start, per_batch)
+            built.append((s, *_rollout(model, robot, runs[s], recorders, stepper)))
         except Exception as exc:  # noqa: BLE001 - that batch fails, and is run again in smaller ones
             reraise_interrupt(exc)
             outcomes.append((s, None, exc))
     failures = drive([rollout for _, rollout, _ in built]) if built else []
-    outcomes += [(s, sink.metrics() if failure is None else None, failure)
-                 for (s, _, sink), failure in zip(built, failures)]
+    for (s, rollout, sink), failure in zip(built, failures):
+        if failure is not None:
+            steppers.drop(rollout.stepper)
+        outcomes.append((s, sink.metrics() if failure is None else None, failure))
     return sorted(outcomes, key=lambda o: o[0].start)
