@@ -20,7 +20,7 @@ import numpy as np
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
-from arm4dof.envs.core.task import REST_BLEND
+from arm4dof.envs.core.start import REST_BLEND
 from arm4dof.envs.core.trajectory import HumanLikeReach
 from arm4dof.envs.render.offscreen import process_renderers
 from arm4dof.errors import UsageError

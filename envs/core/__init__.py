@@ -10,7 +10,8 @@ from .metrics import METRIC_KEYS, MetricsSink
 from .rollout import DIVERGENCE_WARNINGS, Rollout, StepRecord
 from .simulate import simulate
 from .stepper import BatchStepper, DataStepper
-from .task import START_RULE, START_RULE_REST, START_RULES, PathTask, ReachTask, StartNoise, solve_ik
+from .start import START_RULE, START_RULE_REST, START_RULES, StartNoise, solve_ik
+from .task import PathTask, ReachTask
 from .trace import Trace, TraceSink
 
 __all__ = ["ActionPolicy", "BatchStepper", "DataStepper", "DIVERGENCE_WARNINGS", "METRIC_KEYS", "MetricsSink",

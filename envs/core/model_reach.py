@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
-from .task import UnreachableTargetError, solve_ik
+from .start import UnreachableTargetError, solve_ik
 from .trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M, _vec3
 
 __all__ = ["DEFAULT_REACH_M", "DEFAULT_REACH_DIRECTION", "START_INSIDE", "inside_start", "require_inside", "model_reach", "require_reachable"]

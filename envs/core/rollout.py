@@ -38,7 +38,7 @@ from arm4dof.errors import UsageError
 
 from arm4dof.controllers.compiled import kernels
 from .stepper import Stepper
-from .task import StartNoise
+from .start import StartNoise
 
 _rollout = kernels("envs.core._rollout")  # envs/core/_rollout.pyx, compiled at install
 

@@ -9,7 +9,7 @@ from typing import Sequence
 
 from .rollout import Policy, Rollout, Sink
 from .stepper import DataStepper, Stepper
-from .task import StartNoise
+from .start import StartNoise
 from .trace import Trace, TraceSink
 
 __all__ = ["simulate"]

@@ -10,7 +10,7 @@ import mujoco
 
 from arm4dof import controllers
 from arm4dof.envs.core import START_RULE, StartNoise
-from arm4dof.envs.core.task import start_rule_text
+from arm4dof.envs.core.start import start_rule_text
 
 from .runspec import RunSpec
 

@@ -33,7 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from arm4dof.assets import load_model
-from arm4dof.envs.core.task import START_RULE
+from arm4dof.envs.core.start import START_RULE
 from arm4dof.envs.logs.outputs import AtomicOutput, stale_partials
 from arm4dof.envs.logs.provenance import from_parquet_metadata, parquet_metadata, provenance
 

@@ -21,7 +21,7 @@ import numpy as np
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.controllers.playback import JointSpline, PlaybackController
-from arm4dof.envs.core.task import start_angles
+from arm4dof.envs.core.start import start_angles
 from arm4dof.envs.core.trajectory import HumanLikeReach
 from arm4dof.errors import UsageError
 from arm4dof.experiments.reach import ReachRun, controller_options, run_reach
