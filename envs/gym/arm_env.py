@@ -103,7 +103,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     q0 solves the inverse kinematics of x0 from ``qpos0`` (q0 = 0 for the paper's x0 = (1, 1, 1) m)
     unless given; qd0 = J^+ xd_ref(-h/2), the minimum-norm velocity on the reference (eq 50).
     Then ``noise * N(0, 1)`` is added to every q and every qd (the core's one start rule,
-    :mod:`arm4dof.envs.core.task`, drawn from the env's generator); currents start at 0.
+    :mod:`arm4dof.envs.core.start`, drawn from the env's generator); currents start at 0.
     ``reset(options=...)`` accepts ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad``,
     ``qd0_rad_s`` and ``noise``; unknown keys, or options that are not a dict, raise ``ValueError``.
     A copy (``copy.deepcopy``) or an unpickled env is rebuilt from its constructor arguments

@@ -3,7 +3,7 @@
 Everything that decides what an episode is and what the agent is told lives here, written
 once over a leading batch axis, so that ``Arm4DOFEnv`` (B = 1) and ``BatchedArm4DOFEnv``
 run the same code and give bit-identical episodes. The simulation itself is the core's
-rollout; the start state follows its start rule (:mod:`arm4dof.envs.core.task`).
+rollout; the start state follows its start rule (:mod:`arm4dof.envs.core.start`).
 """
 
 from __future__ import annotations
