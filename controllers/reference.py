@@ -52,10 +52,19 @@ class Reference:
         return as_c_float64(self.x_m), as_c_float64(self.xd_m_s), as_c_float64(self.xdd_m_s2)
 
     def broadcast(self, batch: int) -> "Reference":
-        """This reference with every field broadcast to ``(batch, 3)`` (read-only views); no checks."""
+        """This reference with every field broadcast to ``(batch, 3)`` (read-only views); values are not checked.
+
+        Raises:
+            ControllerInputError: Naming the field whose shape is not ``(3,)``, ``(1, 3)`` or ``(batch, 3)`` (a
+                reference of another batch, say), and the state's batch.
+        """
         shape = (batch, 3)
         if _shape(self.x_m) == shape and _shape(self.xd_m_s) == shape and _shape(self.xdd_m_s2) == shape:
             return self
+        for name in _FIELDS:
+            if _shape(getattr(self, name)) not in ((3,), (1, 3), shape):
+                raise ControllerInputError(f"reference {name} must be (3,) or {shape} for a state of {batch} "
+                                           f"simulations, got {_shape(getattr(self, name))}")
         return Reference(*(np.broadcast_to(getattr(self, name), shape) for name in _FIELDS))
 
     @classmethod

@@ -89,6 +89,17 @@ def test_wrong_target_shape(state, ref):
         Reference.of(ref.x_m, np.zeros((2, 3)), ref.xdd_m_s2, batch=state.batch_size)
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_a_reference_of_another_batch_is_refused_by_name(robot, state, ref, name):
+    """A reference for 2 simulations given straight to a controller stepping 3 names its field and both batches
+    (it was numpy's broadcast error)."""
+    states = State(*(np.repeat(getattr(state, f), 3, axis=0) for f in State.FIELDS))
+    wrong = Reference(np.repeat(ref.x_m, 2, axis=0), np.zeros((3, 3)), np.zeros((3, 3)))
+    with pytest.raises(ControllerInputError, match=r"reference x_m must be \(3,\) or \(3, 3\) for a state of 3 "
+                                                   r"simulations, got \(2, 3\)"):
+        controllers.make(name, robot)(states, wrong)
+
+
 def test_a_3_vector_target_is_broadcast(state, ref):
     checked = Reference.of(ref.x_m[0], [0, 0, 0], ref.xdd_m_s2[0], batch=3)
     assert all(v.shape == (3, 3) and v.dtype == float for v in dataclasses.asdict(checked).values())
