@@ -20,7 +20,6 @@ Use::
 
 from __future__ import annotations
 
-import io
 import json
 import signal
 import threading
@@ -35,8 +34,9 @@ from mcap_protobuf.schema import register_schema
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending
-from arm4dof.envs.render.offscreen import OffscreenRenderer, RendererPool
-from arm4dof.errors import OutputFileError, UsageError
+from arm4dof.envs.logs.camera_images import CameraImages, check_image_rate, check_range
+from arm4dof.envs.render.offscreen import RendererPool
+from arm4dof.errors import OutputFileError
 
 __all__ = ["Flusher", "Recorder", "RecordingInterrupted", "check_image_rate"]
 
@@ -54,22 +54,6 @@ class RecordingInterrupted(KeyboardInterrupt):
 
     def __reduce__(self):  # rebuilt from its signal, so that it crosses a process pool intact
         return type(self), (self.signum,)
-
-
-def _check(name: str, value: float, lo: float, hi: float = np.inf) -> float:
-    if not np.isfinite(value) or not lo <= value <= hi:
-        raise UsageError(f"{name} must be in [{lo}, {hi}], got {value}")
-    return float(value)
-
-
-def check_image_rate(rate_hz: float, timestep_s: float) -> float:
-    """``rate_hz`` [Hz], or :class:`UsageError` above the physics rate 1/h: images are drawn at
-    physics steps, so a higher rate would log one a step while the metadata named the higher rate."""
-    rate_hz = _check("image_rate_hz", rate_hz, 0.0)
-    if rate_hz > 1.0 / timestep_s:
-        raise UsageError(f"image_rate_hz (--image-hz) {rate_hz:g} Hz is above the physics rate 1/h = "
-                         f"{1.0 / timestep_s:g} Hz (h = {timestep_s:g} s): at most one image per physics step")
-    return rate_hz
 
 
 class Recorder:
@@ -116,17 +100,12 @@ class Recorder:
                  flush_in_background: bool = True, image_shadows: bool = False,
                  image_multisample: bool = False, renderers: RendererPool | None = None,
                  site: str | None = None) -> None:
-        self.image_rate_hz = check_image_rate(image_rate_hz, model.opt.timestep)
-        self.scene_period_s = _check("scene_period_s", scene_period_s, 1e-9)
-        self.flush_interval_s = _check("flush_interval_s", flush_interval_s, 1e-3, 1.0)
-        self.jpeg_quality = int(_check("jpeg_quality", jpeg_quality, 1, 95))
-        self.cameras = [model.camera(i).name for i in range(model.ncam) if model.camera(i).name] \
-            if cameras is None else list(cameras)
-        if self.image_rate_hz > 0:
-            for cam in self.cameras:
-                OffscreenRenderer.check_args(model, width=image_width, height=image_height, camera=cam)
+        self.images = CameraImages(model, rate_hz=image_rate_hz, cameras=cameras, width=image_width,
+                                   height=image_height, quality=jpeg_quality, shadows=image_shadows,
+                                   multisample=image_multisample, pool=renderers)
+        self.scene_period_s = check_range("scene_period_s", scene_period_s, 1e-9)
+        self.flush_interval_s = check_range("flush_interval_s", flush_interval_s, 1e-3, 1.0)
         self.model, self.robot, self.controller = model, Robot(model) if site is None else Robot(model, site=site), controller
-        self._size = (int(image_width), int(image_height))
         self._names = fx.body_names(model)
         self._joints = [model.joint(int(j)).name or f"joint{j}" for j in model.dof_jntid]
         self._motors = [model.actuator(i).name or f"motor{i}" for i in range(model.nu)]
@@ -135,28 +114,21 @@ class Recorder:
             self._stream = open(self.path, "wb")
         except OSError as exc:
             raise OutputFileError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
-        self._last_ns, self._next_scene_ns, self._next_image_ns, self._image_k = -1, 0, 0, 0
+        self._last_ns, self._next_scene_ns = -1, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
         self._raised = False  # an interrupt already raised: later signals wait for close()
         self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
         try:
-            self._start(renderers, image_shadows, image_multisample, chunk_size_bytes, metadata,
-                        handle_signals, flush_in_background)
+            self._start(chunk_size_bytes, metadata, handle_signals, flush_in_background)
         except BaseException as exc:  # an interrupt (our own handler's, once installed) or a failure
             self._abandon(exc)
             raise
 
-    def _start(self, renderers: RendererPool | None, image_shadows: bool, image_multisample: bool,
-               chunk_size_bytes: int, metadata: dict[str, str] | None, handle_signals: bool,
+    def _start(self, chunk_size_bytes: int, metadata: dict[str, str] | None, handle_signals: bool,
                flush_in_background: bool) -> None:
         """The constructor past opening the file: the writer, the signal handlers, the flusher."""
-        self._renderers: dict[str, OffscreenRenderer] = {}
-        self._pool, self._view = renderers, {"shadows": bool(image_shadows), "multisample": bool(image_multisample)}
-        self.image_settings = {"rate_hz": self.image_rate_hz, "cameras": list(self.cameras) if self.image_rate_hz > 0
-                               else [], "width_px": self._size[0], "height_px": self._size[1],
-                               "shadows": self._view["shadows"], "reflections": self._view["shadows"],
-                               "multisample": self._view["multisample"], "jpeg_quality": self.jpeg_quality}
+        self.image_settings = self.images.settings
         self._open_writer(int(chunk_size_bytes), {**(metadata or {}), "images": json.dumps(self.image_settings)})
         self._stream.flush()  # the magic, header and metadata are on disk before the first sample
         if handle_signals:
@@ -276,30 +248,16 @@ class Recorder:
         self._raise_pending()
 
     def _images(self, data: mujoco.MjData, time_s: float, t_ns: int) -> list[tuple[str, Any]]:
-        if self.image_rate_hz <= 0 or t_ns < self._next_image_ns:
+        """The camera images due at ``t_ns`` (:class:`~.camera_images.CameraImages`), as messages by topic."""
+        if not self.images.due(t_ns):
             return []
-        from PIL import Image  # pillow: imageio's own image backend
-
-        while self._next_image_ns <= t_ns:  # image k is due at k / rate, on the first step after it
-            self._image_k += 1
-            self._next_image_ns = int(round(self._image_k * 1e9 / self.image_rate_hz))
         out = []
-        for cam in self.cameras:
-            if cam not in self._renderers and self._pool is not None:
-                from arm4dof.envs.render.video import TracedRenderer  # render() as its base's; a video of the
-                # same view in this process (arm4dof paper's workers) then shares its GL context
-                self._renderers[cam] = self._pool.get(self.model, width=self._size[0], height=self._size[1],
-                                                      camera=cam, kind=TracedRenderer, **self._view)
-            elif cam not in self._renderers:
-                self._renderers[cam] = OffscreenRenderer(self.model, width=self._size[0], height=self._size[1],
-                                                         camera=cam, **self._view)
-            buf = io.BytesIO()
-            Image.fromarray(self._renderers[cam].render(data)).save(buf, "JPEG", quality=self.jpeg_quality)
+        for cam, jpeg in self.images.jpegs(data):
             topic = f"/camera/{cam}/image/compressed"
             if topic not in self._channels:
                 with self._lock:
                     self._register(topic, fx.CompressedImage)
-            out.append((topic, fx.compressed_image(time_s, f"camera/{cam}", buf.getvalue())))
+            out.append((topic, fx.compressed_image(time_s, f"camera/{cam}", jpeg)))
         return out
 
     def _raise_pending(self) -> None:
@@ -325,8 +283,7 @@ class Recorder:
                 self._writer.add_metadata(END_RECORD, run_ending(exc, last_s))
                 self._writer.finish()
                 self._stream.close()
-            for renderer in () if self._pool is not None else self._renderers.values():
-                renderer.close()
+            self.images.close()
             for signum, handler in self._old_handlers.items():
                 signal.signal(signum, handler)
         finally:
@@ -348,7 +305,7 @@ class Flusher:
     at least every ``interval_s`` of wall time; a context manager."""
 
     def __init__(self, recorders: list[Recorder], interval_s: float = 1.0) -> None:
-        self.recorders, self.interval_s = recorders, _check("interval_s", interval_s, 1e-3, 1.0)
+        self.recorders, self.interval_s = recorders, check_range("interval_s", interval_s, 1e-3, 1.0)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="mcap-flush-all", daemon=True)
 
