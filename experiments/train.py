@@ -24,6 +24,7 @@ import gymnasium as gym
 
 from arm4dof.envs.gym.registration import ENV_ID_V1
 from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
+from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.errors import UsageError
 from arm4dof.experiments.rl_eval import EVAL_SEED, baselines, evaluate
 
@@ -117,6 +118,7 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
             is velocity), ``n_envs`` or ``eval_episodes`` that would not fit in the memory available, a seed
             outside 0 .. 2**32 - 1, ``nthread`` outside 1 .. 64, or an ``out`` that is not
             a directory and cannot be made one.
+        OutputDirBusy: If another arm4dof process holds ``out`` (a training, a campaign, a paper run).
 
     ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
     training, the policy's evaluation and the zero and random baselines (:func:`baselines`).
@@ -129,8 +131,15 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     bc = (base_controller or "velocity") if mode == "residual" else None
     _check_sizes(n_envs, algo, eval_episodes, seed, nthread)
     _make_out(out)
-    for stale in ("summary.json", "curve.png"):  # an earlier run's, which this one replaces: never beside a new curve
-        (out / stale).unlink(missing_ok=True)
+    with OutputLock(out):  # a second run on the same --out is refused, naming this one's PID
+        for stale in ("summary.json", "curve.png"):  # an earlier run's, which this one replaces: never beside a new curve
+            (out / stale).unlink(missing_ok=True)
+        return _train(mode, algo, steps, n_envs, seed, out, bc, nthread, eval_every, eval_episodes, env_kwargs)
+
+
+def _train(mode: str, algo: str, steps: int, n_envs: int, seed: int, out: Path, bc: str | None, nthread: int,
+           eval_every: int, eval_episodes: int, env_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+    """:func:`train` past its checks, in its locked ``out``."""
     sb3, torch = _sb3()
     torch.set_num_threads(max(1, nthread))
     kw, hp = dict(env_kwargs or {}), HYPERPARAMETERS[algo]

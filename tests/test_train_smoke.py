@@ -95,3 +95,15 @@ def _rows(path):
             return list(csv.DictReader(fh))
     except FileNotFoundError:
         return []
+
+
+def test_a_training_refuses_an_out_another_process_holds(tmp_path, capsys) -> None:
+    """Two trainings on one --out would interleave their checkpoints: the second is refused, naming the holder."""
+    from arm4dof.experiments.campaign.outdir import OutputLock
+
+    out = tmp_path / "run"
+    with OutputLock(out):
+        assert main(["train", "--steps", "512", "--n-envs", "4", "--out", str(out)]) == 2  # as a campaign's
+    err = capsys.readouterr().err
+    assert "is in use by another arm4dof process" in err and len(err.strip().splitlines()) == 1, err
+    assert not (out / "curve.csv").exists()
