@@ -1,8 +1,9 @@
 """``arm4dof train``: PPO or SAC on ``Arm4DOF-v1`` random reaches, direct or residual (needs the ``[rl]`` extra).
 
 Writes ``curve.csv``, ``curve.png``, ``policy.zip``, ``vecnormalize.pkl`` and ``summary.json`` to
-``--out`` (:func:`arm4dof.experiments.train.train`) and prints the final evaluation against the
-baselines (zero action, random actions, the velocity controller).
+``--out`` (:func:`arm4dof.experiments.train.train`), a checkpoint at every curve point (``--resume``
+continues a killed training from it), and prints the final evaluation against the baselines (zero
+action, random actions, the velocity controller).
 """
 
 from __future__ import annotations
@@ -47,6 +48,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--residual-scale-nm", type=positive_float, default=None, metavar="NM",
                    help="torque of a full residual action per joint [N m] (default: v1's, 10)")
     p.add_argument("--out", type=Path, default=Path("results/train"), help="output directory")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the killed training in --out from its last checkpoint to --steps (the same "
+                        "other flags; refused for a finished one)")
     add_json_flag(p)
     return p
 
@@ -71,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
 
     s = train(mode=args.mode, algo=args.algo, steps=args.steps, n_envs=args.n_envs, seed=args.seed, out=args.out,
               base_controller=args.base_controller, nthread=args.threads, eval_every=args.eval_every,
-              eval_episodes=args.eval_episodes, env_kwargs=env_kwargs(args))
+              eval_episodes=args.eval_episodes, env_kwargs=env_kwargs(args), resume=args.resume)
     if args.json:
         report.print_json(s, getattr(args, "json_out", None))
         return 0

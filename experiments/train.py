@@ -5,10 +5,11 @@ observations and rewards are normalised by SB3's ``VecNormalize``. Every ``eval_
 the deterministic policy is evaluated on 32 fixed random reaches (:mod:`arm4dof.experiments.rl_eval`,
 seed :data:`CURVE_SEED`); at the end on the evaluation reaches (``EVAL_SEED``) against the
 baselines. Outputs in ``out``: ``curve.csv``, ``curve.png``, ``policy.zip``, ``vecnormalize.pkl``,
-``summary.json``, each written atomically. At every curve point ``curve.csv`` (the points so far) and the
-policy with its normalisation (``policy.zip``, ``vecnormalize.pkl``: a checkpoint) are written, so a run
-that is killed keeps its curve and its last checkpoint; ``summary.json`` (and ``curve.png``) come only with
-the finished run (an earlier run's are removed when a run starts in the same ``out``).
+``summary.json``, each written atomically. At every curve point a checkpoint is written (the curve so far,
+the policy and its normalisation, ``checkpoint.json``: :mod:`~arm4dof.experiments.train_checkpoint`), so a
+run that is killed keeps its curve and its last checkpoint, and ``resume`` continues it; ``summary.json``
+(and ``curve.png``) come only with the finished run (an earlier run's are removed when a new run starts in
+the same ``out``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import gymnasium as gym
 from arm4dof.envs.gym.registration import ENV_ID_V1
 from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
 from arm4dof.experiments.campaign.outdir import OutputLock
+from arm4dof.experiments.train_checkpoint import CHECKPOINT, Resumed, read_checkpoint, save_policy, write_checkpoint, write_curve
 from arm4dof.errors import UsageError
 from arm4dof.experiments.rl_eval import EVAL_SEED, baselines, evaluate
 
@@ -100,7 +102,8 @@ def learned(mode: str, row: dict[str, float], reference: dict[str, float]) -> bo
 
 def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_envs: int = 16, seed: int = 0,
           out: Path = Path("results/train"), base_controller: str | None = None, nthread: int = 1,
-          eval_every: int = 50_000, eval_episodes: int = 64, env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+          eval_every: int = 50_000, eval_episodes: int = 64, env_kwargs: dict[str, Any] | None = None,
+          resume: bool = False) -> dict[str, Any]:
     """Train, write the curve and the policy, evaluate; return the summary (also ``summary.json``).
 
     ``steps`` is a request: SB3 trains whole batch steps of ``n_envs`` env steps, and PPO whole rollouts
@@ -113,12 +116,20 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     evaluation and ``baselines`` on the evaluation's; ``steps_to_target`` is the first curve point
     that meets :func:`learned`.
 
+    ``resume`` continues the killed training in ``out`` from its last checkpoint
+    (:mod:`~arm4dof.experiments.train_checkpoint`) to ``steps``, with the same settings: the policy, its
+    normalisation and the curve so far are the checkpoint's; the training envs start again from ``seed``, so
+    the result is not bit for bit that of an uninterrupted run (``summary.json`` says ``resumed_from_steps``).
+    SAC's replay buffer is not in the checkpoint (it may hold hundreds of MB): a resumed SAC refills it from
+    its resumed steps.
+
     Raises:
         UsageError: On a bad mode or algo, a base controller in the direct mode (the residual mode's default
             is velocity), ``n_envs`` or ``eval_episodes`` that would not fit in the memory available, a seed
             outside 0 .. 2**32 - 1, ``nthread`` outside 1 .. 64, or an ``out`` that is not
             a directory and cannot be made one.
         OutputDirBusy: If another arm4dof process holds ``out`` (a training, a campaign, a paper run).
+        UsageError: With ``resume``, as :func:`~arm4dof.experiments.train_checkpoint.read_checkpoint` says.
 
     ``env_kwargs`` (``Arm4DOF-v1`` arguments such as ``energy_weight`` or ``residual_scale_nm``) apply to the
     training, the policy's evaluation and the zero and random baselines (:func:`baselines`).
@@ -131,37 +142,52 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     bc = (base_controller or "velocity") if mode == "residual" else None
     _check_sizes(n_envs, algo, eval_episodes, seed, nthread)
     _make_out(out)
+    kw = dict(env_kwargs or {})
+    settings = json.loads(json.dumps({"mode": mode, "algo": algo, "n_envs": n_envs, "seed": seed, "base_controller": bc,
+                                      "eval_every": eval_every, "env_kwargs": kw, "hyperparameters": HYPERPARAMETERS[algo]}))
     with OutputLock(out):  # a second run on the same --out is refused, naming this one's PID
-        for stale in ("summary.json", "curve.png"):  # an earlier run's, which this one replaces: never beside a new curve
-            (out / stale).unlink(missing_ok=True)
-        return _train(mode, algo, steps, n_envs, seed, out, bc, nthread, eval_every, eval_episodes, env_kwargs)
+        if resume:
+            resumed = read_checkpoint(out, settings)
+        else:
+            resumed = None
+            for stale in ("summary.json", "curve.png", CHECKPOINT):  # an earlier run's, which this one replaces
+                (out / stale).unlink(missing_ok=True)
+        return _train(settings, steps, out, nthread, eval_episodes, resumed)
 
 
-def _train(mode: str, algo: str, steps: int, n_envs: int, seed: int, out: Path, bc: str | None, nthread: int,
-           eval_every: int, eval_episodes: int, env_kwargs: dict[str, Any] | None) -> dict[str, Any]:
-    """:func:`train` past its checks, in its locked ``out``."""
+def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_episodes: int,
+           resumed: Resumed | None) -> dict[str, Any]:
+    """:func:`train` past its checks, in its locked ``out`` (from the checkpoint ``resumed``, if given)."""
     sb3, torch = _sb3()
     torch.set_num_threads(max(1, nthread))
-    kw, hp = dict(env_kwargs or {}), HYPERPARAMETERS[algo]
-    vec = _training_env(n_envs, seed, bc, nthread, kw, hp["gamma"])
-    model = (sb3.PPO if algo == "ppo" else sb3.SAC)("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **hp)
+    mode, algo, bc, kw = settings["mode"], settings["algo"], settings["base_controller"], settings["env_kwargs"]
+    hp = HYPERPARAMETERS[algo]
+    vec = _training_env(settings["n_envs"], settings["seed"], bc, nthread, kw, hp["gamma"],
+                        None if resumed is None else out / "vecnormalize.pkl")
+    algorithm = sb3.PPO if algo == "ppo" else sb3.SAC
+    model = algorithm("MlpPolicy", vec, seed=settings["seed"], device="cpu", verbose=0, **hp) if resumed is None \
+        else algorithm.load(out / "policy.zip", env=vec, device="cpu")
     act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
     on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=32, seed=CURVE_SEED,
                                                  nthread=nthread, env_kwargs=kw).items()}
-    curve, start = [], time.perf_counter()
+    curve = [] if resumed is None else list(resumed.curve)
+    start = time.perf_counter() - (curve[-1]["wall_s"] if curve else 0.0)  # a resumed curve's clock goes on
     probe = lambda: evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
                              env_kwargs=kw).row()
-    checkpoint = lambda: (_write_curve(out, curve), _save_policy(out, model, vec))  # noqa: E731
-    model.learn(steps, callback=_curve_callback(eval_every, probe, curve, start, checkpoint))
+    checkpoint = lambda: write_checkpoint(out, settings, model, vec, curve, CURVE_COLUMNS)  # noqa: E731
+    done = 0 if resumed is None else resumed.steps
+    model.learn(max(0, steps - done), callback=_curve_callback(settings["eval_every"], probe, curve, start, checkpoint),
+                reset_num_timesteps=resumed is None)
     train_s = time.perf_counter() - start
-    _save_policy(out, model, vec)
+    save_policy(out, model, vec)
     final = evaluate(act, base_controller=bc, episodes=eval_episodes, nthread=nthread, env_kwargs=kw).row()
     base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread,
                                              env_kwargs=kw).items()}
     reference = "zero action" if mode == "residual" else "velocity controller"
     first = next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None)
     summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": int(model.num_timesteps),
-               "steps_requested": steps, "n_envs": n_envs, "seed": seed,
+               "steps_requested": steps, "n_envs": settings["n_envs"], "seed": settings["seed"],
+               "resumed_from_steps": None if resumed is None else resumed.steps,
                "train_wall_s": train_s, "steps_to_target": first, "target_reached": learned(mode, final, base[reference]),
                "env_kwargs": kw, "policy": final, "baselines": base, "curve_baselines": on_curve,
                "hyperparameters": hp}
@@ -170,9 +196,9 @@ def _train(mode: str, algo: str, steps: int, n_envs: int, seed: int, out: Path, 
 
 
 def _training_env(n_envs: int, seed: int, base_controller: str | None, nthread: int, env_kwargs: dict[str, Any],
-                  gamma: float):
+                  gamma: float, normalisation: Path | None = None):
     """``n_envs`` random-reach envs in one batch, as SB3's ``VecEnv``, with episode statistics and
-    normalised observations and rewards."""
+    normalised observations and rewards (the statistics of ``normalisation``, a saved ``VecNormalize``, if given)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from arm4dof.envs.gym.sb3_vec import BatchVecEnv
@@ -180,6 +206,8 @@ def _training_env(n_envs: int, seed: int, base_controller: str | None, nthread: 
     vec = BatchVecEnv(gym.make_vec(f"arm4dof:{ENV_ID_V1}", n_envs, task="random", base_controller=base_controller,
                                    nthread=nthread, **env_kwargs))
     vec.seed(seed)
+    if normalisation is not None:
+        return VecNormalize.load(str(normalisation), VecMonitor(vec))
     return VecNormalize(VecMonitor(vec), norm_obs=True, norm_reward=True, gamma=gamma)
 
 
@@ -209,22 +237,6 @@ def replot(out: Path) -> None:
     _write(out, curve, json.loads((out / "summary.json").read_text()))
 
 
-def _save_policy(out: Path, model, vec) -> None:
-    """``policy.zip`` and ``vecnormalize.pkl``, each replaced atomically."""
-    with AtomicOutput(out / "policy.zip", "policy") as tmp:
-        model.save(tmp)
-    with AtomicOutput(out / "vecnormalize.pkl", "normalisation") as tmp:
-        vec.save(str(tmp))
-
-
-def _write_curve(out: Path, curve: list[dict[str, float]]) -> None:
-    """``curve.csv``: the points so far, replaced atomically."""
-    with AtomicOutput(out / "curve.csv", "learning curve") as tmp, tmp.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CURVE_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(curve)
-
-
 def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) -> None:
     """``curve.csv``, ``curve.png`` and ``summary.json``, each atomically."""
     import matplotlib
@@ -232,7 +244,7 @@ def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    _write_curve(out, curve)
+    write_curve(out, curve, CURVE_COLUMNS)
     write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n", "summary")
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     steps = [r["steps"] for r in curve]

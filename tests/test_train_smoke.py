@@ -49,9 +49,10 @@ def test_arm4dof_train_smoke(tmp_path, capsys) -> None:
     assert steps == list(range(256, 1025, 256))
 
 
-def test_a_killed_training_keeps_its_curve_and_last_checkpoint(tmp_path) -> None:
-    """SIGTERM mid-run: exit 143, curve.csv holds the points taken so far, policy.zip and vecnormalize.pkl are the
-    last checkpoint's and load, no summary.json (the run did not finish; an earlier run's is gone), no partials."""
+def test_a_killed_training_keeps_its_curve_and_checkpoint_and_resumes(tmp_path, capsys) -> None:
+    """SIGTERM mid-run: exit 143, curve.csv holds the points taken so far, the checkpoint loads, no summary.json
+    (the run did not finish; an earlier run's is gone), no partials. --resume with other settings is refused
+    naming them; with the same ones it continues from the checkpoint to --steps, the killed run's curve first."""
     import os
     import pickle
     import signal
@@ -65,26 +66,44 @@ def test_a_killed_training_keeps_its_curve_and_last_checkpoint(tmp_path) -> None
     out = tmp_path / "run"
     out.mkdir()
     (out / "summary.json").write_text("{}")  # an earlier run's
-    proc = subprocess.Popen([sys.executable, "-m", "arm4dof.experiments", "train", "--steps", "10000000", "--n-envs",
-                             "4", "--eval-every", "1024", "--eval-episodes", "4", "--out", str(out)],
+    flags = ["--n-envs", "4", "--eval-every", "1024", "--eval-episodes", "4", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-m", "arm4dof.experiments", "train", "--steps", "10000000", *flags],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"})
     try:
         deadline = time.monotonic() + 240
-        while time.monotonic() < deadline and not _rows(out / "curve.csv"):
+        while time.monotonic() < deadline and not (out / "checkpoint.json").exists():
             assert proc.poll() is None, proc.stderr.read().decode()
-            time.sleep(0.2)
-        assert _rows(out / "curve.csv"), "no curve point within 240 s"
-        time.sleep(0.5)
+            time.sleep(0.1)
+        assert (out / "checkpoint.json").exists(), "no checkpoint within 240 s"
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=60) == 143
     finally:
         proc.kill()
-    rows = _rows(out / "curve.csv")
-    assert rows and all(float(r["steps"]) >= 1024 for r in rows)
+    killed = _rows(out / "curve.csv")
+    assert killed and all(float(r["steps"]) >= 1024 for r in killed)
     assert not (out / "summary.json").exists() and not list(out.glob(".*partial*"))
     PPO.load(out / "policy.zip", device="cpu")
     with open(out / "vecnormalize.pkl", "rb") as fh:
         assert isinstance(pickle.load(fh), VecNormalize)
+    assert main(["train", "--steps", "4096", "--seed", "3", *flags, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "other settings (seed: 0 there, 3 now)" in err and len(err.strip().splitlines()) == 1, err
+    at_kill = json.loads((out / "checkpoint.json").read_text())
+    done, points = int(at_kill["steps"]), int(at_kill["curve_points"])
+    assert main(["train", "--steps", str(done + 1024), *flags, "--resume"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_from_steps"] == done and summary["steps"] >= done + 1024
+    curve = _rows(out / "curve.csv")
+    assert curve[:points] == killed[:points] and len(curve) > points  # the checkpoint's points, then new ones
+    steps = [int(r["steps"]) for r in curve]
+    assert steps == sorted(set(steps)) and steps[-1] >= done + 1024
+    assert main(["train", "--steps", "8192", *flags, "--resume"]) == 2
+    assert "holds a finished training" in capsys.readouterr().err
+
+
+def test_resume_without_a_checkpoint_is_refused(tmp_path, capsys) -> None:
+    assert main(["train", "--steps", "512", "--n-envs", "4", "--out", str(tmp_path / "none"), "--resume"]) == 2
+    assert "has no training checkpoint (checkpoint.json) to resume: drop --resume" in capsys.readouterr().err
 
 
 def _rows(path):
