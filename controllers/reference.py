@@ -24,6 +24,12 @@ def _shape(value) -> tuple[int, ...]:
     return value.shape if type(value) is np.ndarray else np.shape(value)
 
 
+def _check_shape(name: str, shape: tuple[int, ...], batch: int) -> None:
+    """Raise :class:`ControllerInputError` unless a reference field's ``shape`` is ``(3,)`` or ``(batch, 3)``."""
+    if shape not in ((3,), (batch, 3)):
+        raise ControllerInputError(f"reference {name} must be (3,) or ({batch}, 3) for {batch} simulations, got {shape}")
+
+
 @dataclass(slots=True)  # built every step: a slotted record, read-only by convention
 class Reference:
     """Task-space reference at the current time: x [m], xd [m/s], xdd [m/s^2].
@@ -55,16 +61,14 @@ class Reference:
         """This reference with every field broadcast to ``(batch, 3)`` (read-only views); values are not checked.
 
         Raises:
-            ControllerInputError: Naming the field whose shape is not ``(3,)``, ``(1, 3)`` or ``(batch, 3)`` (a
-                reference of another batch, say), and the state's batch.
+            ControllerInputError: Naming the field whose shape is neither ``(3,)`` nor ``(batch, 3)`` (a reference
+                of another batch, say), as :meth:`of` does.
         """
         shape = (batch, 3)
         if _shape(self.x_m) == shape and _shape(self.xd_m_s) == shape and _shape(self.xdd_m_s2) == shape:
             return self
         for name in _FIELDS:
-            if _shape(getattr(self, name)) not in ((3,), (1, 3), shape):
-                raise ControllerInputError(f"reference {name} must be (3,) or {shape} for a state of {batch} "
-                                           f"simulations, got {_shape(getattr(self, name))}")
+            _check_shape(name, _shape(getattr(self, name)), batch)
         return Reference(*(np.broadcast_to(getattr(self, name), shape) for name in _FIELDS))
 
     @classmethod
@@ -79,7 +83,6 @@ class Reference:
         arrs = []
         for name, v in zip(_FIELDS, (x_m, xd_m_s, xdd_m_s2)):
             a = check_finite(f"reference {name}", v)
-            if a.shape not in ((3,), (batch, 3)):
-                raise ControllerInputError(f"reference {name} must be (3,) or ({batch}, 3), got {a.shape}")
+            _check_shape(name, a.shape, batch)
             arrs.append(np.broadcast_to(a, (batch, 3)))
         return cls(*arrs)

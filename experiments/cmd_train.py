@@ -79,8 +79,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         report.print_json(s, getattr(args, "json_out", None))
         return 0
-    print(f"{args.algo} {args.mode}: {s['steps']} steps (--steps {args.steps}, rounded up to whole "
-          f"{'rollouts' if args.algo == 'ppo' else 'batch steps'}) in {s['train_wall_s']:.0f} s; outputs in {args.out}")
+    how = (f"resumed at {s['resumed_from_steps']}, --steps {args.steps}" if s["resumed_from_steps"] is not None
+           else f"--steps {args.steps}, rounded up to whole {'rollouts' if args.algo == 'ppo' else 'batch steps'}")
+    print(f"{args.algo} {args.mode}: {s['steps']} steps ({how}) in {s['train_wall_s']:.0f} s; outputs in {args.out}")
     for name, row in {"policy": s["policy"], **s["baselines"]}.items():
         print(f"  {name:<20} final tip error {row['final_goal_error_m'] * 1e3:9.3f} mm  "
               f"tracking {row['mean_tracking_error_m'] * 1e3:8.3f} mm  energy {row['energy_j']:8.3f} J")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import numbers
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,8 @@ import gymnasium as gym
 from arm4dof.envs.gym.registration import ENV_ID_V1
 from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
 from arm4dof.experiments.campaign.outdir import OutputLock
-from arm4dof.experiments.train_checkpoint import CHECKPOINT, Resumed, read_checkpoint, save_policy, write_checkpoint, write_curve
+from arm4dof.experiments.train_checkpoint import (CHECKPOINT, CHECKPOINTS, Resumed, check_fresh, read_checkpoint,
+                                                  save_policy, write_checkpoint)
 from arm4dof.errors import UsageError
 from arm4dof.experiments.rl_eval import EVAL_SEED, baselines, evaluate
 
@@ -141,18 +143,32 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
                          "the direct mode has none: drop it or give --mode residual")
     bc = (base_controller or "velocity") if mode == "residual" else None
     _check_sizes(n_envs, algo, eval_episodes, seed, nthread)
-    _make_out(out)
     kw = dict(env_kwargs or {})
     settings = json.loads(json.dumps({"mode": mode, "algo": algo, "n_envs": n_envs, "seed": seed, "base_controller": bc,
                                       "eval_every": eval_every, "env_kwargs": kw, "hyperparameters": HYPERPARAMETERS[algo]}))
+    if resume and not out.is_dir():
+        raise UsageError(f"{out} has no training checkpoint ({CHECKPOINT}) to resume: drop --resume")
+    _make_out(out)
     with OutputLock(out):  # a second run on the same --out is refused, naming this one's PID
-        if resume:
-            resumed = read_checkpoint(out, settings)
-        else:
-            resumed = None
-            for stale in ("summary.json", "curve.png", CHECKPOINT):  # an earlier run's, which this one replaces
-                (out / stale).unlink(missing_ok=True)
+        resumed = read_checkpoint(out, settings) if resume else _fresh(out)
         return _train(settings, steps, out, nthread, eval_episodes, resumed)
+
+
+def _fresh(out: Path) -> None:
+    """Make ``out`` ready for a new training: refused over an unfinished one or another command's summary.json; a
+    finished training's outputs there are removed (they are never left beside a new, unfinished curve)."""
+    check_fresh(out)
+    summary = out / "summary.json"
+    if summary.is_file():
+        try:
+            ours = "algo" in json.loads(summary.read_text())
+        except (OSError, ValueError, TypeError):
+            ours = False
+        if not ours:
+            raise UsageError(f"{out} holds a summary.json that is not a training's: give another --out")
+        for name in ("summary.json", "curve.png", "curve.csv", "policy.zip", "vecnormalize.pkl", CHECKPOINT):
+            (out / name).unlink(missing_ok=True)
+    shutil.rmtree(out / CHECKPOINTS, ignore_errors=True)
 
 
 def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_episodes: int,
@@ -163,10 +179,8 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
     mode, algo, bc, kw = settings["mode"], settings["algo"], settings["base_controller"], settings["env_kwargs"]
     hp = HYPERPARAMETERS[algo]
     vec = _training_env(settings["n_envs"], settings["seed"], bc, nthread, kw, hp["gamma"],
-                        None if resumed is None else out / "vecnormalize.pkl")
-    algorithm = sb3.PPO if algo == "ppo" else sb3.SAC
-    model = algorithm("MlpPolicy", vec, seed=settings["seed"], device="cpu", verbose=0, **hp) if resumed is None \
-        else algorithm.load(out / "policy.zip", env=vec, device="cpu")
+                        None if resumed is None else resumed.files / "vecnormalize.pkl")
+    model = _model(sb3, settings, vec, resumed)
     act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
     on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=32, seed=CURVE_SEED,
                                                  nthread=nthread, env_kwargs=kw).items()}
@@ -174,25 +188,42 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
     start = time.perf_counter() - (curve[-1]["wall_s"] if curve else 0.0)  # a resumed curve's clock goes on
     probe = lambda: evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
                              env_kwargs=kw).row()
-    checkpoint = lambda: write_checkpoint(out, settings, model, vec, curve, CURVE_COLUMNS)  # noqa: E731
+
+    def checkpoint() -> None:
+        write_curve(out, curve)
+        write_checkpoint(out, settings, model, vec, curve)
+
     done = 0 if resumed is None else resumed.steps
     model.learn(max(0, steps - done), callback=_curve_callback(settings["eval_every"], probe, curve, start, checkpoint),
                 reset_num_timesteps=resumed is None)
     train_s = time.perf_counter() - start
+    checkpoint()  # the learning's end: a kill during the evaluation below resumes to the evaluation alone
     save_policy(out, model, vec)
     final = evaluate(act, base_controller=bc, episodes=eval_episodes, nthread=nthread, env_kwargs=kw).row()
     base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread,
                                              env_kwargs=kw).items()}
     reference = "zero action" if mode == "residual" else "velocity controller"
-    first = next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None)
     summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": int(model.num_timesteps),
                "steps_requested": steps, "n_envs": settings["n_envs"], "seed": settings["seed"],
-               "resumed_from_steps": None if resumed is None else resumed.steps,
-               "train_wall_s": train_s, "steps_to_target": first, "target_reached": learned(mode, final, base[reference]),
-               "env_kwargs": kw, "policy": final, "baselines": base, "curve_baselines": on_curve,
-               "hyperparameters": hp}
+               "resumed_from_steps": None if resumed is None else resumed.steps, "train_wall_s": train_s,
+               "steps_to_target": next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None),
+               "target_reached": learned(mode, final, base[reference]), "env_kwargs": kw, "policy": final,
+               "baselines": base, "curve_baselines": on_curve, "hyperparameters": hp}
     _write(out, curve, summary)
     return summary
+
+
+def _model(sb3, settings: dict[str, Any], vec, resumed: Resumed | None):
+    """A new PPO or SAC on ``vec``, or the checkpoint's policy; a resumed SAC, whose replay buffer is not in the
+    checkpoint, collects ``learning_starts`` steps again before it learns."""
+    algorithm = sb3.PPO if settings["algo"] == "ppo" else sb3.SAC
+    hp = HYPERPARAMETERS[settings["algo"]]
+    if resumed is None:
+        return algorithm("MlpPolicy", vec, seed=settings["seed"], device="cpu", verbose=0, **hp)
+    model = algorithm.load(resumed.files / "policy.zip", env=vec, device="cpu")
+    if "learning_starts" in hp:
+        model.learning_starts = int(model.num_timesteps) + hp["learning_starts"]
+    return model
 
 
 def _training_env(n_envs: int, seed: int, base_controller: str | None, nthread: int, env_kwargs: dict[str, Any],
@@ -237,6 +268,14 @@ def replot(out: Path) -> None:
     _write(out, curve, json.loads((out / "summary.json").read_text()))
 
 
+def write_curve(out: Path, curve: list[dict[str, float]]) -> None:
+    """``curve.csv``: the points so far, replaced atomically (also at every curve point, to watch a training)."""
+    with AtomicOutput(out / "curve.csv", "learning curve") as tmp, tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CURVE_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(curve)
+
+
 def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) -> None:
     """``curve.csv``, ``curve.png`` and ``summary.json``, each atomically."""
     import matplotlib
@@ -244,7 +283,7 @@ def _write(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    write_curve(out, curve, CURVE_COLUMNS)
+    write_curve(out, curve)
     write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n", "summary")
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     steps = [r["steps"] for r in curve]

@@ -95,8 +95,8 @@ def test_a_reference_of_another_batch_is_refused_by_name(robot, state, ref, name
     (it was numpy's broadcast error)."""
     states = State(*(np.repeat(getattr(state, f), 3, axis=0) for f in State.FIELDS))
     wrong = Reference(np.repeat(ref.x_m, 2, axis=0), np.zeros((3, 3)), np.zeros((3, 3)))
-    with pytest.raises(ControllerInputError, match=r"reference x_m must be \(3,\) or \(3, 3\) for a state of 3 "
-                                                   r"simulations, got \(2, 3\)"):
+    with pytest.raises(ControllerInputError, match=r"reference x_m must be \(3,\) or \(3, 3\) for 3 simulations, "
+                                                   r"got \(2, 3\)"):
         controllers.make(name, robot)(states, wrong)
 
 

@@ -65,7 +65,7 @@ def test_a_killed_training_keeps_its_curve_and_checkpoint_and_resumes(tmp_path, 
 
     out = tmp_path / "run"
     out.mkdir()
-    (out / "summary.json").write_text("{}")  # an earlier run's
+    (out / "summary.json").write_text(json.dumps({"algo": "ppo", "mode": "direct"}))  # an earlier, finished run's
     flags = ["--n-envs", "4", "--eval-every", "1024", "--eval-episodes", "4", "--out", str(out)]
     proc = subprocess.Popen([sys.executable, "-m", "arm4dof.experiments", "train", "--steps", "10000000", *flags],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -81,15 +81,17 @@ def test_a_killed_training_keeps_its_curve_and_checkpoint_and_resumes(tmp_path, 
         proc.kill()
     killed = _rows(out / "curve.csv")
     assert killed and all(float(r["steps"]) >= 1024 for r in killed)
-    assert not (out / "summary.json").exists() and not list(out.glob(".*partial*"))
-    PPO.load(out / "policy.zip", device="cpu")
-    with open(out / "vecnormalize.pkl", "rb") as fh:
+    assert not (out / "summary.json").exists() and not list(out.rglob(".*partial*"))
+    at_kill = json.loads((out / "checkpoint.json").read_text())
+    PPO.load(out / at_kill["files"] / "policy.zip", device="cpu")
+    with open(out / at_kill["files"] / "vecnormalize.pkl", "rb") as fh:
         assert isinstance(pickle.load(fh), VecNormalize)
     assert main(["train", "--steps", "4096", "--seed", "3", *flags, "--resume"]) == 2
     err = capsys.readouterr().err
     assert "other settings (seed: 0 there, 3 now)" in err and len(err.strip().splitlines()) == 1, err
-    at_kill = json.loads((out / "checkpoint.json").read_text())
-    done, points = int(at_kill["steps"]), int(at_kill["curve_points"])
+    assert main(["train", "--steps", "4096", *flags]) == 2  # a new training would replace the unfinished one
+    assert "holds an unfinished training (checkpoint.json): continue it with --resume" in capsys.readouterr().err
+    done, points = int(at_kill["steps"]), len(at_kill["curve"])
     assert main(["train", "--steps", str(done + 1024), *flags, "--resume"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["resumed_from_steps"] == done and summary["steps"] >= done + 1024

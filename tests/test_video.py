@@ -374,7 +374,11 @@ def test_campaign_and_env_logs_of_a_foreign_arm_replay_on_their_recorded_model(t
             assert np.allclose(rebuilt.actuator_gainprm[:, 0], scale * build_model(model).actuator_gainprm[:, 0])
         assert main(["video", "--from", str(log), "--size", "80x60", "--out", str(tmp_path / f"{log.stem}.mp4")]) == 0
     capsys.readouterr()
-    bad = _with_metadata(campaign_log, tmp_path / "bad.mcap", motor_scale="-1")
-    assert main(["video", "--from", str(bad), "--size", "80x60", "--out", str(tmp_path / "bad.mp4")]) == 1
-    err = capsys.readouterr().err
-    assert "records motor_scale -1, which is not a number > 0" in err and len(err.splitlines()) == 1, err
+    for value, says in (("-1", "records an unusable motor_scale (motor_scale must be finite and > 0, got -1.0)"),
+                        ("Infinity", "records an unusable motor_scale (motor_scale must be finite and > 0, got inf)"),
+                        ('"2.5"', "records motor_scale '2.5', which is not a number"),
+                        ("2", "compiles with the recorded motor_scale 2 to sha256")):  # not the run's: named
+        bad = _with_metadata(campaign_log, tmp_path / "bad.mcap", motor_scale=value)
+        assert main(["video", "--from", str(bad), "--size", "80x60", "--out", str(tmp_path / "bad.mp4")]) == 1
+        err = capsys.readouterr().err
+        assert says in err and len(err.splitlines()) == 1, err

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import mujoco
 
-from arm4dof.errors import ModelFileError
+from arm4dof.errors import ModelFileError, UsageError
 
 __all__ = ["log_model", "model_candidates"]
 
@@ -65,27 +65,33 @@ def log_model(log: str | Path) -> mujoco.MjModel:
         if record.get("timestep_s"):  # a run's --timestep-ms is part of the compiled model it hashed
             model.opt.timestep = float(record["timestep_s"])
         if scale != 1.0:  # a campaign's motor_scale axis, likewise
-            scale_motors(model, scale)
+            try:
+                scale_motors(model, scale)
+            except UsageError as exc:
+                raise ModelFileError(f"{log} records an unusable motor_scale ({exc}): give the model with "
+                                     "--model") from None
         hashes.append(model_sha256(model))
         if wanted is None or hashes[-1] == wanted:
             return model
+    scaled = "" if scale == 1.0 else f" with the recorded motor_scale {scale:g}"
     raise ModelFileError(f"{log} was recorded on {model_file} (sha256 {wanted[:12]}...), which has changed since "
-                         f"({found[0]} compiles to sha256 {hashes[0][:12]}...): give the recorded model with --model")
+                         f"({found[0]} compiles{scaled} to sha256 {hashes[0][:12]}...): give the recorded model with "
+                         "--model")
 
 
 def _motor_scale(record: dict, log: Path) -> float:
     """The recorded ``motor_scale`` (1 when there is none).
 
     Raises:
-        ModelFileError: If it is not a finite number > 0.
+        ModelFileError: If it is not a number (:func:`~arm4dof.assets.build.scale_motors` checks its range).
     """
     from arm4dof.envs.logs.mcap_io import metadata_json
 
     scale = metadata_json(record, "motor_scale")
     if scale is None:
         return 1.0
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
-        raise ModelFileError(f"{log} records motor_scale {scale!r}, which is not a number > 0: give the model with --model")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)):
+        raise ModelFileError(f"{log} records motor_scale {scale!r}, which is not a number: give the model with --model")
     return float(scale)
 
 
