@@ -8,15 +8,16 @@ The repository's folders install as one package::
     arm4dof.experiments  the ``arm4dof`` command line, the paper run, campaigns
 
 Importing the package registers the Gymnasium ids (``gymnasium.make("arm4dof:Arm4DOF-v0")``)
-with string entry points, so it loads neither MuJoCo nor the environment modules.
+with string entry points, once Gymnasium is imported (at once if it already is): it loads neither
+Gymnasium, MuJoCo nor the environment modules (:mod:`arm4dof.envs.gym.registration`).
 """
 
 from __future__ import annotations
 
 from .errors import Arm4dofError
-from .envs.gym.registration import register_envs
+from .envs.gym.registration import register_when_gymnasium_loads
 from .version import __version__
 
 __all__ = ["Arm4dofError", "__version__"]
 
-register_envs()
+register_when_gymnasium_loads()
