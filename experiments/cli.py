@@ -41,7 +41,8 @@ from arm4dof.errors import Arm4dofError
 from arm4dof.interrupts import interrupt_cause, interrupts_raised
 from arm4dof.version import __version__
 
-__all__ = ["COMMANDS", "EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "build_parser", "main", "version_text"]
+__all__ = ["COMMANDS", "EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "build_parser", "chosen_command", "main",
+           "version_text"]
 
 #: Subcommands, in help order; ``"x"`` is the module ``arm4dof.experiments.cmd_x``.
 COMMANDS: list[str] = ["model", "run", "paper", "campaign", "video", "inspect", "recover", "train", "arm7",
@@ -58,8 +59,13 @@ def version_text() -> str:
     return f"arm4dof {__version__} (MuJoCo {mujoco.__version__})"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the top-level parser with every registered subcommand."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Build the top-level parser with every registered subcommand, or with ``command``'s alone.
+
+    Each subcommand's module is imported to declare its options, so :func:`main` builds only the one
+    its arguments start with (:func:`chosen_command`): a campaign does not import the MCAP, paper or
+    training modules. Without a command (``--help``, ``--version``, none, an unknown one) it builds all.
+    """
     parser = argparse.ArgumentParser(
         prog="arm4dof",
         description="Human-like optimal control of a redundant 4-DOF arm (Lazarevic 2005) "
@@ -70,10 +76,20 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print the arm4dof and MuJoCo versions and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 help="what to do; 'arm4dof COMMAND --help' describes each")
-    for name in COMMANDS:
+    for name in COMMANDS if command is None else [command]:
         module = importlib.import_module(f"arm4dof.experiments.cmd_{name}")
         module.add_parser(sub).set_defaults(run=module.run)
     return parser
+
+
+def chosen_command(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` starts with, else ``None``.
+
+    The top level has no option that takes a value, so a command name in first place is the
+    command, and parsing never reaches another subcommand's parser: the one-command parser of
+    :func:`build_parser` parses, fails and helps exactly as the full one does.
+    """
+    return argv[0] if argv and argv[0] in COMMANDS else None
 
 
 def _one_line(exc: BaseException) -> str:
@@ -122,7 +138,8 @@ def _run(argv: Sequence[str] | None) -> int:
         print(f"arm4dof: error: {_one_line(exc)}", file=sys.stderr)
         return int(exc.exit_status)
     try:
-        args = build_parser().parse_args(None if argv is None else list(argv))
+        argv = sys.argv[1:] if argv is None else list(argv)
+        args = build_parser(chosen_command(argv)).parse_args(argv)
     except SystemExit as exc:
         return _exit_code(exc)
     except Arm4dofError as exc:  # a command module that cannot load (its compiled kernels not built)

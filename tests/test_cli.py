@@ -22,7 +22,7 @@ import arm4dof
 from arm4dof.envs.logs.recorder import RecordingInterrupted
 from arm4dof.errors import Arm4dofError, Interrupted
 from arm4dof.experiments import cmd_model, report
-from arm4dof.experiments.cli import build_parser, main
+from arm4dof.experiments.cli import COMMANDS, build_parser, chosen_command, main
 from conftest import wrapped_keyboard_interrupt
 
 TINY_SPEC = """
@@ -104,6 +104,32 @@ def test_help_has_no_rest_markup_and_every_positional_has_help() -> None:
                      if not a.option_strings and not a.help]
     assert len(list(_parsers(build_parser()))) == 11  # arm4dof and its ten commands
     assert not problems, "\n".join(problems)
+
+
+def _subparser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    return dict(_parsers(parser))[f"arm4dof {name}"]
+
+
+def test_the_one_command_parser_parses_and_helps_as_the_full_one() -> None:
+    """What :func:`main` builds for ``arm4dof CMD ...`` (that command alone) prints the same help and
+    usage as the full parser, at the top level and for the command."""
+    full = build_parser()
+    assert [chosen_command(a) for a in (["campaign", "x"], ["--help"], [], ["nosuch"], ["-h", "run"])] == \
+        ["campaign", None, None, None, None]
+    for name in COMMANDS:
+        one = build_parser(name)
+        assert [prog for prog, _ in _parsers(one)] == ["arm4dof", f"arm4dof {name}"]
+        assert one.format_usage() == full.format_usage()
+        assert _subparser(one, name).format_help() == _subparser(full, name).format_help()
+
+
+def test_a_command_imports_its_own_module_only() -> None:
+    code = ("import sys; from arm4dof.experiments.cli import main; assert main(['campaign', '--help']) == 0; "
+            "print(sorted(m for m in sys.modules if m.startswith('arm4dof.experiments.cmd_')), "
+            "'gymnasium' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "['arm4dof.experiments.cmd_campaign'] False"
 
 
 # -- exit status --------------------------------------------------------------------------------

@@ -153,7 +153,7 @@ def test_the_command_line_names_a_missing_build_in_one_line(monkeypatch, capsys)
     from arm4dof.errors import KernelBuildError
     from arm4dof.experiments import cli
 
-    def unbuilt():
+    def unbuilt(command=None):
         raise KernelBuildError("the compiled kernels arm4dof.envs.core._metrics are not built")
 
     monkeypatch.setattr(cli, "build_parser", unbuilt)
