@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import tomllib
 from collections import Counter
 from pathlib import Path
@@ -50,6 +52,30 @@ def test_run_ids_are_unique_and_stable_under_reordering() -> None:
         'controller = ["geometric", "velocity", "energy"]', 'controller = ["energy", "geometric", "velocity"]')
     assert sorted(r.run_id for r in spec(reordered).runs) == sorted(ids)
     assert {r.run_id for r in spec("[campaign]\nmcap = 2\n" + GRID).runs} == set(ids)
+
+
+def _documented_id(run, tag: str = "") -> str:
+    """The run id as :func:`~arm4dof.experiments.campaign.spec_expand.make_run` documents it, recomputed
+    from the RunSpec of a spec that sets duration_s and seed and sweeps weights, w and gains where taken."""
+    params = {"duration_s": run.duration_s, "seed": run.seed}
+    params.update({} if run.weights is None else {"weights": run.weights})
+    params.update({} if run.w is None else {"w": list(run.w)})
+    text = json.dumps({"controller": run.controller, **params, "gains": run.gains, "tag": tag}, sort_keys=True)
+    return f"{run.controller}-{hashlib.sha1(text.encode('utf-8')).hexdigest()[:12]}"
+
+
+def test_run_ids_are_the_documented_hash_and_what_earlier_versions_gave() -> None:
+    """Resume matches runs by id: the ids of every run are the documented SHA-1, and a few are pinned as
+    the code at 24d64d3 computed them (a change here orphans every earlier campaign)."""
+    runs = spec(GRID).runs
+    assert [_documented_id(r) for r in runs] == [r.run_id for r in runs]
+    assert [runs[i].run_id for i in (0, 7, 65)] == ["geometric-67d8581169c2", "velocity-b6ad5cb83272",
+                                                    "energy-57621a69c712"]
+    sampled = spec('[campaign]\nsampling = "random"\nsamples = 4\n[sweep]\ncontroller = "energy_regularised"\n'
+                   'duration_s = { low = 0.5, high = 1.5 }').runs
+    assert [_documented_id(r, f"sample {i}") for i, r in enumerate(sampled)] == [r.run_id for r in sampled]
+    assert (sampled[0].run_id, sampled[3].run_id) == ("energy_regularised-4998d98be200",
+                                                      "energy_regularised-0f3d7df78c82")
 
 
 def test_scalars_fix_and_defaults_fill() -> None:

@@ -54,13 +54,25 @@ def controller_axes(name: str, axes: dict[str, Axis], gains: dict[str, Axis]) ->
     return keys, list(gains)
 
 
+#: The JSON a run id hashes: ``json.dumps(..., sort_keys=True)``'s, one encoder for every run.
+_KEY_JSON = json.JSONEncoder(sort_keys=True)
+
+
 def make_run(controller: str, values: dict[str, Any], gains: dict[str, float], tag: str = "") -> RunSpec:
-    """A RunSpec with a stable id: a hash of its parameters (and ``tag``, a random sample's index)."""
-    params = {k: v for k, v in values.items() if k != "controller" and (k not in ("weights", "w")
-                                                                         or accepts(controller, k))}
-    if accepts(controller, "weights"):
+    """A RunSpec with a stable id: a hash of its parameters (and ``tag``, a random sample's index).
+
+    The id is ``<controller>-`` and the first 12 hex digits of the SHA-1 of the UTF-8 JSON text
+    ``json.dumps({"controller": controller, **params, "gains": gains, "tag": tag}, sort_keys=True)``, where
+    ``params`` is ``values`` without ``controller`` and without ``weights`` or ``w`` for a controller that
+    does not take them, with ``weights`` ``"model"`` by default for one that does. ``--resume`` matches runs
+    by this id: changing what it hashes makes every earlier campaign's runs unknown.
+    """
+    takes_weights, takes_w = accepts(controller, "weights"), accepts(controller, "w")
+    params = {k: v for k, v in values.items() if k != "controller" and (takes_weights if k == "weights" else
+                                                                         takes_w if k == "w" else True)}
+    if takes_weights:
         params.setdefault("weights", "model")
-    key = json.dumps({"controller": controller, **params, "gains": gains, "tag": tag}, sort_keys=True)
+    key = _KEY_JSON.encode({"controller": controller, **params, "gains": gains, "tag": tag})
     run_id = f"{controller}-{hashlib.sha1(key.encode()).hexdigest()[:12]}"
     return RunSpec(run_id=run_id, controller=controller, gains=dict(gains), **params)
 

@@ -126,6 +126,7 @@ def gain_names(name: str) -> tuple[str, ...]:
     return tuple(sorted(names))
 
 
+@cache
 def accepts(name: str, option: str) -> bool:
     """Whether controller ``name`` takes the keyword option ``option`` (``weights`` or ``w``)."""
     return option in inspect.signature(controllers.controller_class(name)).parameters
