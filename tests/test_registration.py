@@ -13,13 +13,13 @@ import textwrap
 #: Checks every id against what :func:`register_envs` declares, and makes each of them.
 CHECK_IDS = textwrap.dedent("""
     import gymnasium
-    from arm4dof.envs.gym.registration import ENV_ID, ENV_ID_V1, V1_MAX_EPISODE_STEPS, _RegisterAfterImport
+    from arm4dof.envs.gym.registration import ENV_ID, ENV_ID_V1, V1_MAX_EPISODE_STEPS, _ours
     v0, v1 = gymnasium.spec(ENV_ID), gymnasium.spec(ENV_ID_V1)
     assert v0.entry_point == "arm4dof.envs.gym.arm_env:Arm4DOFEnv", v0
     assert v1.entry_point == "arm4dof.envs.gym.arm_env_v1:Arm4DOFEnvV1", v1
     assert v1.vector_entry_point == "arm4dof.envs.gym.batched:BatchedArm4DOFEnvV1", v1
     assert v1.max_episode_steps == V1_MAX_EPISODE_STEPS and v0.max_episode_steps is None
-    assert not any(isinstance(f, _RegisterAfterImport) for f in sys.meta_path), sys.meta_path
+    assert not any(_ours(f) for f in sys.meta_path), sys.meta_path
     assert type(gymnasium.__spec__.loader).__module__ != "arm4dof.envs.gym.registration"
     assert type(gymnasium.__loader__) is type(gymnasium.__spec__.loader)
     env = gymnasium.make(ENV_ID_V1)
@@ -59,5 +59,20 @@ def test_a_namespaced_id_imports_arm4dof() -> None:
         import sys, gymnasium
         vec = gymnasium.make_vec("arm4dof:Arm4DOF-v1", 2)
         assert "arm4dof" in sys.modules and type(vec).__name__ == "BatchedArm4DOFEnvV1"
+    """) + CHECK_IDS
+    assert _python(code) == "ok"
+
+
+def test_a_second_copy_of_the_module_neither_loops_nor_registers_twice() -> None:
+    """The same file imported under another name (pytest's root package does that) defers to the first."""
+    code = textwrap.dedent("""
+        import importlib.util, sys
+        import arm4dof
+        from arm4dof.envs.gym import registration
+        spec = importlib.util.spec_from_file_location("copy_of_registration", registration.__file__)
+        copy = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(copy)
+        copy.register_when_gymnasium_loads()
+        assert sum(map(registration._ours, sys.meta_path)) == 1, sys.meta_path
     """) + CHECK_IDS
     assert _python(code) == "ok"

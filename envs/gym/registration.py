@@ -58,8 +58,14 @@ def register_when_gymnasium_loads() -> None:
     """Register the ids now if Gymnasium is imported, else right after its import (idempotent)."""
     if getattr(sys.modules.get("gymnasium"), "registry", None) is not None:
         register_envs()
-    elif not any(isinstance(f, _RegisterAfterImport) for f in sys.meta_path):
+    elif not any(_ours(f) for f in sys.meta_path):
         sys.meta_path.insert(0, _RegisterAfterImport())
+
+
+def _ours(finder: Any) -> bool:
+    """Whether ``finder`` is a :class:`_RegisterAfterImport`, also of another copy of this module (the same
+    file imported under a second name when a test runs from the repository root)."""
+    return getattr(finder, "registers_arm4dof", False)
 
 
 class _RegisterAfterImport(importlib.abc.MetaPathFinder):
@@ -68,12 +74,14 @@ class _RegisterAfterImport(importlib.abc.MetaPathFinder):
     ``sys.meta_path`` only then: a mere ``importlib.util.find_spec("gymnasium")`` (a check that it is
     installed) imports nothing and keeps it waiting for the real import."""
 
+    registers_arm4dof = True
+
     def find_spec(self, name: str, path: Any, target: Any = None) -> Any:
         if name != "gymnasium":
             return None
         for finder in sys.meta_path:
             find = getattr(finder, "find_spec", None)
-            spec = None if finder is self or find is None else find(name, path, target)
+            spec = None if _ours(finder) or find is None else find(name, path, target)
             if spec is not None:
                 break
         else:
@@ -102,6 +110,6 @@ class _Loader(importlib.abc.Loader):
     def exec_module(self, module: Any) -> None:
         module.__loader__ = module.__spec__.loader = self.loader
         self.loader.exec_module(module)
-        for finder in [f for f in sys.meta_path if isinstance(f, _RegisterAfterImport)]:
+        for finder in [f for f in sys.meta_path if _ours(f)]:
             sys.meta_path.remove(finder)
         register_envs()
