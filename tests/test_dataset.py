@@ -26,6 +26,7 @@ from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
 from campaign_helpers import TINY
+from conftest import MODELS_DIR
 
 ENDS = ((1.2, 0.6, 1.1), (1.1, 0.5, 1.0))
 
@@ -120,6 +121,19 @@ def test_a_row_breaking_the_contract_is_refused(change, message) -> None:
     change(row)
     with pytest.raises(CampaignError, match=message):
         flatten_row(row)
+
+
+def test_a_chunk_takes_numpy_values_and_refuses_rows_of_two_arms(tmp_path) -> None:
+    """A runner's numpy vectors and scalars are stored as the numbers they hold; one part is one arm."""
+    row = {**_runs()[0].row(), **_metrics(1), "mcap_file": None}
+    row.update(q_final_rad=np.array([0.5, -0.25, 1.0, 2.0]), saturated_steps=np.int64(7), diverged=np.bool_(False))
+    data = RunDataset(tmp_path / "runs")
+    (stored,) = pq.read_table(data.write_chunk("np", [row])).to_pylist()
+    assert [stored[f"q_final_rad_{i}"] for i in range(1, 5)] == [0.5, -0.25, 1.0, 2.0]
+    assert stored["saturated_steps"] == 7 and stored["diverged"] is False
+    other = {**row, "model_file": str(MODELS_DIR / "arm7.xml"), "q_final_rad": [0.0] * 7}
+    with pytest.raises(CampaignError, match="different numbers of joints"):
+        data.write_chunk("two", [row, other])
 
 
 def test_report_reads_the_flat_columns(out) -> None:

@@ -37,7 +37,8 @@ from arm4dof.envs.core.task import START_RULE
 from arm4dof.envs.logs.outputs import AtomicOutput, stale_partials
 from arm4dof.envs.logs.provenance import from_parquet_metadata, parquet_metadata, provenance
 
-from .dataset_rows import GAIN_OPTIONS, SCHEMA, VECTORS, flatten_row, numeric_options, row_joints, schema
+from .dataset_rows import (GAIN_OPTIONS, SCHEMA, VECTORS, flatten_row, flatten_rows, numeric_options, row_joints,
+                           schema)
 from .dedupe import VOLATILE, one_row_per_run
 from .spec_values import N_JOINTS, CampaignError
 
@@ -151,7 +152,7 @@ class RunDataset:
 
     def write_chunk(self, chunk_id: str, rows: list[Mapping[str, Any]], *,
                     provenance: Mapping[str, Any] | None = None) -> Path:
-        """Write one chunk's rows (see :func:`flatten_row`) as one part, atomically.
+        """Write one chunk's rows (see :func:`flatten_rows`) as one part, atomically.
 
         Args:
             chunk_id: Names the part, ``part-<chunk_id>.parquet``.
@@ -159,13 +160,13 @@ class RunDataset:
             provenance: Record stored in the schema metadata (normally :func:`campaign_provenance`).
 
         Raises:
-            CampaignError: If a row breaks the runner's contract (see :func:`flatten_row`).
+            CampaignError: If a row breaks the runner's contract (see :func:`flatten_rows`).
         """
-        flat = [flatten_row(r, base=self.base) for r in rows]
+        flat = flatten_rows(rows, base=self.base)
         columns_of = schema(row_joints(rows[0])) if rows else SCHEMA
         if provenance is not None:
             columns_of = columns_of.with_metadata(parquet_metadata(provenance))
-        table = pa.Table.from_pylist(flat, schema=columns_of)
+        table = pa.Table.from_pydict(flat, schema=columns_of)
         self.root.mkdir(parents=True, exist_ok=True)
         final = self.root / f"part-{chunk_id}.parquet"
         with AtomicOutput(final, "dataset part") as tmp:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 import inspect
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,8 @@ from arm4dof.envs.core.energy import ENERGY_TERMS
 from .runspec import METRIC_KEYS, RunSpec
 from .spec_values import N_JOINTS, CampaignError
 
-__all__ = ["SCHEMA", "VECTORS", "GAIN_OPTIONS", "columns", "schema", "flatten_row", "numeric_options", "row_joints"]
+__all__ = ["SCHEMA", "VECTORS", "GAIN_OPTIONS", "columns", "schema", "flatten_row", "flatten_rows", "numeric_options",
+           "row_joints"]
 
 _F, _I, _S, _B = pa.float64(), pa.int64(), pa.string(), pa.bool_()
 
@@ -119,43 +120,83 @@ def _model_joints(model_file: str) -> int:
     return load_model(model_file).nv
 
 
-def _clean(value: Any) -> Any:
-    """Numpy arrays and scalars as Python lists and numbers, as Arrow takes them."""
-    return value.tolist() if hasattr(value, "tolist") else value
+def _column(rows: Sequence[Mapping[str, Any]], name: str) -> list[Any]:
+    """Every row's ``name`` (``None`` where it has none), numpy arrays and scalars as Python lists and
+    numbers, as Arrow takes them."""
+    return [v.tolist() if hasattr(v, "tolist") else v for v in (r.get(name) for r in rows)]
+
+
+@functools.cache
+def _layout(n_joints: int) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """Per entry of :func:`columns`: its name and its flat columns (``()`` for a scalar column)."""
+    return tuple((name, tuple(f"{name}_{i}" for i in range(1, n + 1))) for name, _, n in columns(n_joints))
+
+
+@functools.cache
+def _default_gains(controller: str) -> dict[str, float | None]:
+    """The ``gain_*`` columns of a run of ``controller`` that sweeps no gain (its defaults; null where it
+    has no such option)."""
+    defaults = numeric_options(controller)
+    return {f"gain_{g}": float(defaults[g]) if g in defaults else None for g in GAIN_OPTIONS}
 
 
 def _gains(row: Mapping[str, Any]) -> dict[str, float | None]:
     """The ``gain_*`` columns of a row: its swept gains over its controller's defaults."""
-    defaults = numeric_options(row["controller"])
-    swept = dict(row.get("gains") or {})
-    unknown = sorted(set(swept) - set(defaults))
-    if unknown:
-        raise CampaignError(f"run {row['run_id']}: {row['controller']} has no numeric option {unknown[0]!r}")
-    return {f"gain_{g}": float(swept.get(g, defaults[g])) if g in defaults else None for g in GAIN_OPTIONS}
+    out = dict(_default_gains(row["controller"]))
+    swept = row.get("gains")
+    if swept:
+        unknown = sorted(set(swept) - set(numeric_options(row["controller"])))
+        if unknown:
+            raise CampaignError(f"run {row['run_id']}: {row['controller']} has no numeric option {unknown[0]!r}")
+        out.update({f"gain_{g}": float(v) for g, v in swept.items()})
+    return out
 
 
-def flatten_row(row: Mapping[str, Any], *, base: str | Path = ".") -> dict[str, Any]:
-    """One row of :data:`SCHEMA` from a runner's row (``RunSpec.row()`` merged with its metrics).
+def _vector_columns(rows: Sequence[Mapping[str, Any]], name: str, parts: tuple[str, ...]) -> dict[str, list]:
+    """The columns ``parts`` of vector ``name``: each component as a float, null for a ``None`` vector."""
+    values = _column(rows, name)
+    for r, v in zip(rows, values):
+        if v is not None and len(v) != len(parts):
+            raise CampaignError(f"run {r['run_id']}: {name} has {len(v)} components, expected {len(parts)}")
+    return {part: [None if v is None else float(v[i]) for v in values] for i, part in enumerate(parts)}
+
+
+def flatten_rows(rows: Sequence[Mapping[str, Any]], *, base: str | Path = ".") -> dict[str, list[Any]]:
+    """The columns of :func:`schema` (one list each, a row's value at its index) from a chunk's runner rows
+    (``RunSpec.row()`` merged with its metrics), all of one arm.
 
     Vectors (lists or arrays, or ``None``) become their components; ``gains`` the ``gain_*``
     columns; ``mcap_file`` (absolute, or relative to the current directory) becomes relative to ``base``.
 
     Raises:
-        CampaignError: If a required key is missing, a vector has the wrong length, or a gain is unknown.
+        CampaignError: If a required key is missing, a vector has the wrong length, a gain is unknown, or
+            the rows are of arms with different numbers of joints.
     """
-    missing = sorted(_REQUIRED - set(row))
-    if missing:
-        raise CampaignError(f"the chunk runner returned no {missing[0]!r} for run {row.get('run_id', '?')}")
-    out: dict[str, Any] = {}
-    for name, _, n in columns(row_joints(row)):
-        value = _clean(row.get(name))
-        if n == 0:
-            out[name] = value
-            continue
-        if value is not None and len(value) != n:
-            raise CampaignError(f"run {row['run_id']}: {name} has {len(value)} components, expected {n}")
-        out.update({f"{name}_{i + 1}": None if value is None else float(value[i]) for i in range(n)})
-    out.update(_gains(row))
-    if out["mcap_file"] is not None:
-        out["mcap_file"] = Path(os.path.relpath(os.path.abspath(out["mcap_file"]), os.path.abspath(base))).as_posix()
+    for r in rows:
+        missing = _REQUIRED.difference(r)
+        if missing:
+            raise CampaignError(f"the chunk runner returned no {min(missing)!r} for run {r.get('run_id', '?')}")
+    n_joints = row_joints(rows[0]) if rows else N_JOINTS
+    if any(row_joints(r) != n_joints for r in rows):
+        raise CampaignError(f"the rows of one chunk are of arms with different numbers of joints (run "
+                            f"{rows[0]['run_id']} has {n_joints})")
+    out: dict[str, list[Any]] = {}
+    for name, parts in _layout(n_joints):
+        if parts:
+            out.update(_vector_columns(rows, name, parts))
+        else:
+            out[name] = _column(rows, name)
+    gains = [_gains(r) for r in rows]
+    out.update({f"gain_{g}": [row[f"gain_{g}"] for row in gains] for g in GAIN_OPTIONS})
+    out["mcap_file"] = [None if f is None else Path(os.path.relpath(os.path.abspath(f), os.path.abspath(base))).as_posix()
+                        for f in out["mcap_file"]]
     return out
+
+
+def flatten_row(row: Mapping[str, Any], *, base: str | Path = ".") -> dict[str, Any]:
+    """One row of :data:`SCHEMA` from a runner's row: :func:`flatten_rows` of that row alone, by column name.
+
+    Raises:
+        CampaignError: As :func:`flatten_rows`.
+    """
+    return {name: values[0] for name, values in flatten_rows([row], base=base).items()}
