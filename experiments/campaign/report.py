@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from .report_plots import load_plotting, plot_error_by_parameter, plot_error_vs_energy, pyplot
+from .report_plots import figure_class, load_plotting, plot_error_by_parameter, plot_error_vs_energy
 from .report_rows import failed_runs, finished_runs, gains, losses_j, series_label, swept_parameters, vector, vector_width
 from .spec_values import CONTROLLER_NAMES
 
@@ -112,8 +112,7 @@ def _model_line(rows: list[dict[str, Any]]) -> str:
     return line + (f"; {past} runs left a joint range (`limit_violated_steps` > 0)" if past else "")
 
 
-def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weights: bool) -> str:
-    swept = swept_parameters(rows)
+def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weights: bool, swept: dict[str, int]) -> str:
     requested = sum(r["mcap"] for r in rows)
     logged = sum(r["mcap_file"] is not None for r in rows)
     best = {}
@@ -138,16 +137,18 @@ def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weight
 
 def write_report(table: pa.Table, out_dir: str | Path, *, name: str) -> list[Path]:
     """Write ``summary.md`` and the plots into ``out_dir``; return the files written."""
-    plt = pyplot()
+    figure = figure_class()
     out = Path(out_dir)
     order = {name: i for i, name in enumerate(CONTROLLER_NAMES)}
     rows = sorted(table.to_pylist(), key=lambda r: (order.get(r["controller"], 99), r["weights"] or "", r["run_id"]))
     by_weights = len({r["weights"] for r in rows if r["weights"]}) > 1
+    swept = swept_parameters(rows)
     plots = []
-    if plt is not None and finished_runs(rows):
-        plots.append(plot_error_vs_energy(plt, rows, out / "error_vs_energy.png", name=name, by_weights=by_weights))
-        extra = plot_error_by_parameter(plt, rows, out / "error_by_parameter.png", by_weights=by_weights)
+    if figure is not None and finished_runs(rows):
+        plots.append(plot_error_vs_energy(figure, rows, out / "error_vs_energy.png", name=name, by_weights=by_weights))
+        extra = plot_error_by_parameter(figure, rows, out / "error_by_parameter.png", by_weights=by_weights,
+                                        swept=swept)
         plots += [extra] if extra else []
     summary = out / "summary.md"
-    summary.write_text(_summary(rows, name, plots, by_weights), encoding="utf-8")
+    summary.write_text(_summary(rows, name, plots, by_weights, swept), encoding="utf-8")
     return [summary, *plots]

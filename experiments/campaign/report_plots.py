@@ -1,5 +1,8 @@
 """The campaign report's plots (matplotlib, Agg): ``error_vs_energy.png`` and ``error_by_parameter.png``
-(see :mod:`.report`), and the plotting modules' import, which a campaign may start early."""
+(see :mod:`.report`), and the plotting modules' import, which a campaign may start early.
+
+Figures are ``matplotlib.figure.Figure`` objects drawn on the Agg canvas directly, without
+``matplotlib.pyplot`` (whose import and figure manager add about 0.15 s and draw the same pixels)."""
 
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from arm4dof.experiments.palette import colour
 
 from .report_rows import SCALARS, finished_runs, losses_j, series_label, swept_parameters
 
-__all__ = ["plot_error_vs_energy", "plot_error_by_parameter", "pyplot", "load_plotting"]
+__all__ = ["plot_error_vs_energy", "plot_error_by_parameter", "figure_class", "load_plotting"]
 
 _MARKERS = {None: "o", "model": "o", "paper": "s"}
 
@@ -54,8 +57,19 @@ def _log_axis(ax) -> None:
     ax.grid(True, which="both", alpha=0.3)
 
 
-def plot_error_vs_energy(plt, rows: list[dict], path: Path, *, name: str, by_weights: bool) -> Path:
-    fig, ax = plt.subplots(figsize=(10, 5.5), dpi=120)
+def _figure(figure, **options):
+    """A ``figure(**options)`` on its own Agg canvas."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = figure(**options)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def plot_error_vs_energy(figure, rows: list[dict], path: Path, *, name: str, by_weights: bool) -> Path:
+    """RMS tip error against the energy lost, one series per controller; ``figure`` is :func:`figure_class`'s."""
+    fig = _figure(figure, figsize=(10, 5.5), dpi=120)
+    ax = fig.subplots()
     series: dict[str, list[dict]] = defaultdict(list)
     for r in finished_runs(rows):
         if np.isfinite(losses_j(r)):
@@ -70,7 +84,6 @@ def plot_error_vs_energy(plt, rows: list[dict], path: Path, *, name: str, by_wei
     ax.legend(title="controller (runs)", fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 
@@ -81,14 +94,18 @@ def _parameter_values(rows: list[dict], param: str) -> list[float | None]:
     return [r[param] for r in rows]
 
 
-def plot_error_by_parameter(plt, rows: list[dict], path: Path, *, by_weights: bool) -> Path | None:
-    params = [p for p in swept_parameters(rows) if p in SCALARS or "." in p]
+def plot_error_by_parameter(figure, rows: list[dict], path: Path, *, by_weights: bool,
+                            swept: dict[str, int] | None = None) -> Path | None:
+    """Median RMS tip error against each swept numeric parameter (``swept``: :func:`swept_parameters` of
+    ``rows``, computed when not given); ``None`` (no file) when none was swept."""
+    params = [p for p in (swept_parameters(rows) if swept is None else swept) if p in SCALARS or "." in p]
     ok = finished_runs(rows)
     if not params or not ok:
         return None
     cols = min(3, len(params))
     nrows = -(-len(params) // cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.6 * nrows), dpi=120, squeeze=False)
+    fig = _figure(figure, figsize=(4.6 * cols, 3.6 * nrows), dpi=120)
+    axes = fig.subplots(nrows, cols, squeeze=False)
     for ax, param in zip(axes.flat, params):
         by_series: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
         for r, v in zip(ok, _parameter_values(ok, param)):
@@ -106,26 +123,24 @@ def plot_error_by_parameter(plt, rows: list[dict], path: Path, *, by_weights: bo
         ax.set_visible(False)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 
-def pyplot():
-    """``matplotlib.pyplot`` on the Agg backend, or None when the plots extra is not installed (summary only)."""
+def figure_class():
+    """``matplotlib.figure.Figure`` with the Agg canvas imported, or None when the plots extra is not
+    installed (summary only)."""
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.backends import backend_agg  # noqa: F401 - the canvas _figure puts each figure on
+        from matplotlib.figure import Figure
     except ImportError:
         return None
-    return plt
+    return Figure
 
 
 def load_plotting() -> threading.Thread:
     """Import the plotting modules on a daemon thread and return it: a campaign starts it once a CPU has no
     chunk left to step, so that :func:`write_report` finds them loaded (an import that is still running
     when the report starts is waited for, as any import is)."""
-    thread = threading.Thread(target=pyplot, name="arm4dof-report-imports", daemon=True)
+    thread = threading.Thread(target=figure_class, name="arm4dof-report-imports", daemon=True)
     thread.start()
     return thread
