@@ -4,6 +4,7 @@ parameters, which runs finished, their losses. Shared by the summary (:mod:`.rep
 
 from __future__ import annotations
 
+import functools
 from collections import defaultdict
 from typing import Any
 
@@ -31,17 +32,25 @@ def vector_width(row: dict[str, Any], name: str) -> int:
     return sum(1 for key in row if key.startswith(f"{name}_") and key.removeprefix(f"{name}_").isdigit()) or VECTORS[name]
 
 
+@functools.cache
+def _vector_columns(name: str, width: int) -> tuple[str, ...]:
+    return tuple(f"{name}_{i}" for i in range(1, width + 1))
+
+
 def vector(row: dict[str, Any], name: str, width: int | None = None) -> tuple[float, ...] | None:
     """A vector from its columns ``name_1 .. name_n`` (n = ``width``, by default counted in the row);
     ``None`` when they are all null."""
-    n = vector_width(row, name) if width is None else width
-    values = tuple(row.get(f"{name}_{i}") for i in range(1, n + 1))
-    return None if all(v is None for v in values) else values
+    values = tuple(map(row.get, _vector_columns(name, vector_width(row, name) if width is None else width)))
+    return None if values.count(None) == len(values) else values
+
+
+#: ``(option, column)`` of every ``gain_*`` column.
+_GAIN_COLUMNS = tuple((g, f"gain_{g}") for g in GAIN_OPTIONS)
 
 
 def gains(row: dict[str, Any]) -> dict[str, float]:
     """The run's controller options from the ``gain_*`` columns (those its controller has)."""
-    return {g: row[f"gain_{g}"] for g in GAIN_OPTIONS if row.get(f"gain_{g}") is not None}
+    return {g: row[column] for g, column in _GAIN_COLUMNS if row.get(column) is not None}
 
 
 def swept_parameters(rows: list[dict[str, Any]]) -> dict[str, int]:
