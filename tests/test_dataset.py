@@ -136,6 +136,22 @@ def test_a_chunk_takes_numpy_values_and_refuses_rows_of_two_arms(tmp_path) -> No
         data.write_chunk("two", [row, other])
 
 
+def test_parts_written_here_are_read_from_memory_as_the_files_hold_them(out) -> None:
+    """read() of the object that wrote the parts equals a read of the files by a fresh one, schema metadata
+    included; once a part's file is replaced by other rows, the new file is read, not the memory."""
+    data = RunDataset(out / "runs")
+    record = campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(_runs())]
+    data.write_chunk("c1", rows[:4], provenance=record)
+    data.write_chunk("c2", rows[4:], provenance=record)
+    assert data.read().equals(RunDataset(out / "runs").read(), check_metadata=True)
+    assert data._table(data.parts()[0], SCHEMA) is data._written["part-c1.parquet"][1]
+    RunDataset(out / "runs").write_chunk("c2", [{**rows[4], "rms_tip_error_m": 1.0}], provenance=record)
+    table = data.read()
+    assert table.equals(RunDataset(out / "runs").read(), check_metadata=True) and table.num_rows == 5
+    assert 1.0 in table.column("rms_tip_error_m").to_pylist()
+
+
 def test_report_reads_the_flat_columns(out) -> None:
     files = write_report(RunDataset(out / "runs").read(), out, name="unit")
     text = (out / "summary.md").read_text()

@@ -4,7 +4,8 @@ Files are ``<out>/runs/part-<chunk id>.parquet``. Each is written to a hidden
 temporary file and moved into place with :func:`os.replace`, so a killed
 campaign never leaves a half-written part: a run is either done (its row is in
 a part) or not started. ``--resume`` reads the done run ids and skips them. Each part stores a
-CRC-32 per page, checked when it is read; a part that cannot be read (truncated or overwritten
+CRC-32 per page, checked when it is read (the report of a campaign takes the parts it wrote itself from
+memory); a part that cannot be read (truncated or overwritten
 after it was written) is an error naming it, never skipped: delete it and resume to run its runs again.
 :meth:`RunDataset.read` gives one row per run id whatever parts exist: a run found in
 two parts (two chunkings of one spec) is one row if its rows agree, and an error if not.
@@ -92,6 +93,9 @@ class RunDataset:
     def __init__(self, root: str | Path, *, base: str | Path | None = None) -> None:
         self.root = Path(root)
         self.base = Path(base) if base is not None else self.root.parent
+        #: Part name -> (its file's identity when written, the table written): parts :meth:`write_chunk` wrote
+        #: and whose file is still that one are not read back by :meth:`read`.
+        self._written: dict[str, tuple[tuple[int, ...], pa.Table]] = {}
 
     def parts(self) -> list[Path]:
         """The finished part files, sorted by name."""
@@ -124,7 +128,8 @@ class RunDataset:
     def read(self) -> pa.Table:
         """One row per run id from all parts, with the first part's schema metadata (empty :data:`SCHEMA` if none).
 
-        Rows keep the order of the parts (sorted by name). A run found in several parts
+        A part this object wrote is taken from memory while its file is the one written (:meth:`_table`);
+        the others are read. Rows keep the order of the parts (sorted by name). A run found in several parts
         (parts of two chunkings of one spec) keeps its row from the first of them, provided
         its rows agree in every column but :data:`VOLATILE`; see :func:`one_row_per_run`.
 
@@ -138,10 +143,18 @@ class RunDataset:
         first = _read_part(parts[0], pq.read_schema)
         names = first.names  # one arm per campaign: its joints from the first part
         columns_of = schema(sum(1 for c in names if c.startswith("q_final_rad_")) or N_JOINTS)
-        tables = [_read_part(p, pq.read_table, schema=columns_of) for p in parts]
+        tables = [self._table(p, columns_of) for p in parts]
         sources = [p.name for p, t in zip(parts, tables) for _ in range(t.num_rows)]
         table = one_row_per_run(pa.concat_tables(tables), sources)
         return table.replace_schema_metadata(first.metadata)
+
+    def _table(self, part: Path, columns_of: pa.Schema) -> pa.Table:
+        """The rows of ``part`` as :data:`SCHEMA`'s ``columns_of``: the table this object wrote there, while the
+        file is still the one it wrote (same inode, size and modification time), else read from the file."""
+        written = self._written.get(part.name)
+        if written is not None and written[0] == _identity(part) and written[1].schema.equals(columns_of):
+            return written[1]
+        return _read_part(part, pq.read_table, schema=columns_of)
 
     def remove_temporaries(self) -> int:
         """Delete temporary files a killed writer left behind; return how many."""
@@ -171,4 +184,11 @@ class RunDataset:
         final = self.root / f"part-{chunk_id}.parquet"
         with AtomicOutput(final, "dataset part") as tmp:
             pq.write_table(table, tmp, write_page_checksum=True)
+        self._written[final.name] = (_identity(final), table.replace_schema_metadata(None))
         return final
+
+
+def _identity(path: Path) -> tuple[int, ...]:
+    """What tells a file from the one that was at ``path`` before: inode, size, modification time [ns]."""
+    st = path.stat()
+    return st.st_ino, st.st_size, st.st_mtime_ns
