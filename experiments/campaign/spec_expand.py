@@ -139,8 +139,7 @@ def select_mcap(runs: list[RunSpec], count: int | str) -> list[RunSpec]:
     for i, r in enumerate(runs):
         by_controller.setdefault(r.controller, []).append(i)
     chosen = set()
-    for idx in by_controller.values():
-        picks = np.unique(np.round(np.linspace(0, len(idx) - 1, min(count, len(idx)))).astype(int))
-        if count:
-            chosen.update(idx[p] for p in picks)
+    for idx in by_controller.values() if count else ():  # (np.unique's first call imports numpy.ma: 17 ms)
+        picks = set(np.round(np.linspace(0, len(idx) - 1, min(count, len(idx)))).astype(int).tolist())
+        chosen.update(idx[p] for p in picks)
     return [RunSpec(**{**r.__dict__, "mcap": True}) if i in chosen else r for i, r in enumerate(runs)]
