@@ -1,7 +1,5 @@
-"""``python -m experiments`` runs the ``arm4dof`` command line."""
+"""``python -m arm4dof.experiments`` runs the ``arm4dof`` command line."""
 
-import sys
+from arm4dof.experiments.cli import script_main
 
-from arm4dof.experiments.cli import main
-
-sys.exit(main())
+script_main()

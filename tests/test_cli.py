@@ -132,6 +132,16 @@ def test_a_command_imports_its_own_module_only() -> None:
     assert out.stdout.strip().splitlines()[-1] == "['arm4dof.experiments.cmd_campaign'] False"
 
 
+def test_the_script_exits_with_mains_status_and_its_output_whole() -> None:
+    """``python -m arm4dof.experiments`` (:func:`~arm4dof.experiments.cli.script_main`, which freezes the
+    collector before exit): the status is main's, and stdout's one JSON object arrives complete."""
+    cli = [sys.executable, "-m", "arm4dof.experiments"]
+    done = subprocess.run(cli + ["model", "--json"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and json.loads(done.stdout)["joints"] == ["q1", "q2", "q3", "q4"], done.stderr
+    done = subprocess.run(cli + ["nosuch"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "invalid choice: 'nosuch'" in done.stderr
+
+
 # -- exit status --------------------------------------------------------------------------------
 
 def test_missing_files_exit_1(capsys, tmp_path) -> None:
