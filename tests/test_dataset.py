@@ -26,6 +26,7 @@ from arm4dof.experiments.campaign.spec import parse_spec
 from arm4dof.experiments.cli import main
 
 from campaign_helpers import TINY
+from conftest import MODELS_DIR
 
 ENDS = ((1.2, 0.6, 1.1), (1.1, 0.5, 1.0))
 
@@ -120,6 +121,35 @@ def test_a_row_breaking_the_contract_is_refused(change, message) -> None:
     change(row)
     with pytest.raises(CampaignError, match=message):
         flatten_row(row)
+
+
+def test_a_chunk_takes_numpy_values_and_refuses_rows_of_two_arms(tmp_path) -> None:
+    """A runner's numpy vectors and scalars are stored as the numbers they hold; one part is one arm."""
+    row = {**_runs()[0].row(), **_metrics(1), "mcap_file": None}
+    row.update(q_final_rad=np.array([0.5, -0.25, 1.0, 2.0]), saturated_steps=np.int64(7), diverged=np.bool_(False))
+    data = RunDataset(tmp_path / "runs")
+    (stored,) = pq.read_table(data.write_chunk("np", [row])).to_pylist()
+    assert [stored[f"q_final_rad_{i}"] for i in range(1, 5)] == [0.5, -0.25, 1.0, 2.0]
+    assert stored["saturated_steps"] == 7 and stored["diverged"] is False
+    other = {**row, "model_file": str(MODELS_DIR / "arm7.xml"), "q_final_rad": [0.0] * 7}
+    with pytest.raises(CampaignError, match="different numbers of joints"):
+        data.write_chunk("two", [row, other])
+
+
+def test_parts_written_here_are_read_from_memory_as_the_files_hold_them(out) -> None:
+    """read() of the object that wrote the parts equals a read of the files by a fresh one, schema metadata
+    included; once a part's file is replaced by other rows, the new file is read, not the memory."""
+    data = RunDataset(out / "runs")
+    record = campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(_runs())]
+    data.write_chunk("c1", rows[:4], provenance=record)
+    data.write_chunk("c2", rows[4:], provenance=record)
+    assert data.read().equals(RunDataset(out / "runs").read(), check_metadata=True)
+    assert data._table(data.parts()[0], SCHEMA) is data._written["part-c1.parquet"][1]
+    RunDataset(out / "runs").write_chunk("c2", [{**rows[4], "rms_tip_error_m": 1.0}], provenance=record)
+    table = data.read()
+    assert table.equals(RunDataset(out / "runs").read(), check_metadata=True) and table.num_rows == 5
+    assert 1.0 in table.column("rms_tip_error_m").to_pylist()
 
 
 def test_report_reads_the_flat_columns(out) -> None:
