@@ -50,14 +50,14 @@ cdef struct Inputs:
     Gains g
 
 
-cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, double* work, double* a, double* rhs, double* minv,
-                             double* minv_drift, double* p, double* c) noexcept nogil:
+cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, Py_ssize_t n, double* work, double* a, double* rhs,
+                             double* minv, double* minv_drift, double* p, double* c) noexcept nogil:
     """Member ``s``'s QP of eqs 64 and 67 (``inp.limit`` NULL: no barrier cost), ``work`` 3 n^2 + n + 6 floats:
 
         M' = M + h D,  D = bias - passive,  A = J M'^-1,  b = xdd* - Jdot qd + J M'^-1 D,
         p = w qd,  c = kappa (k_n qd - M'^-1 D) + limit
     """
-    cdef Py_ssize_t i, j, n = inp.n
+    cdef Py_ssize_t i, j
     cdef const double* buf = inp.buf
     cdef const double* qd = buf + inp.at.qd + s * n
     cdef const double* jac = buf + inp.at.jac + s * 3 * n
@@ -233,6 +233,25 @@ cdef inline Member _member(double* wk, Py_ssize_t n) noexcept nogil:
     return m
 
 
+cdef inline int _member_at(const Inputs* inp, Py_ssize_t s, Py_ssize_t n, const Member* mem, bint shared,
+                           double threshold, double max_damping, double* q, double* qdd, double* criterion,
+                           double* damping) noexcept nogil:
+    """Member ``s``'s step into its rows of the results (``n`` joints; ``shared``: ``mem.winv`` already holds
+    W^-1, kappa = 0): the QP's build, its solve, eq 74 and eq 64's value; returns the case."""
+    cdef Py_ssize_t i
+    _problem_at(inp, s, n, mem.work, mem.a, mem.rhs, mem.minv, mem.drift, mem.p, mem.c)
+    if not shared:
+        _weighted_at(inp.weight, mem.minv, inp.g.kappa, n, mem.wprime)
+        spd_inverse_at(mem.wprime, n, mem.work, mem.winv)
+    cdef int case = _solve_at(mem.a, mem.rhs, mem.winv, mem.p, mem.c, 3, n, threshold, max_damping, mem.solve, q,
+                              damping)
+    matvec_at(mem.minv, q, n, n, qdd)
+    for i in range(n):
+        qdd[i] -= mem.drift[i]  # eq 74
+    criterion[0] = _eq64_at(q, inp.weight, mem.p, n)
+    return case
+
+
 def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,
          double kappa, double k_n, limit, double threshold, double max_damping):
     """``(Q, qdd, criterion, lambda^2, case)`` of one control step of the energy criterion for ``batch``
@@ -257,17 +276,12 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     cdef bint shared = kappa == 0.0
     if shared:  # W' = W for every member: one inverse
         spd_inverse_at(inp.weight, n, mem.work, mem.winv)
-    for s in range(b):
-        _problem_at(&inp, s, mem.work, mem.a, mem.rhs, mem.minv, mem.drift, mem.p, mem.c)
-        if not shared:
-            _weighted_at(inp.weight, mem.minv, kappa, n, mem.wprime)
-            spd_inverse_at(mem.wprime, n, mem.work, mem.winv)
-        kp_[s] = _solve_at(mem.a, mem.rhs, mem.winv, mem.p, mem.c, 3, n, threshold, max_damping, mem.solve,
-                           qp + s * n, dp + s)
-        matvec_at(mem.minv, qp + s * n, n, n, ddp + s * n)
-        for i in range(n):
-            ddp[s * n + i] -= mem.drift[i]  # eq 74
-        cp[s] = _eq64_at(qp + s * n, inp.weight, mem.p, n)
+    if n == 4:  # the paper's arm: every loop of a member at a constant length, which the compiler unrolls
+        for s in range(b):
+            kp_[s] = _member_at(&inp, s, 4, &mem, shared, threshold, max_damping, qp + s * 4, ddp + s * 4, cp + s, dp + s)
+    else:
+        for s in range(b):
+            kp_[s] = _member_at(&inp, s, n, &mem, shared, threshold, max_damping, qp + s * n, ddp + s * n, cp + s, dp + s)
     return torque, qdd, criterion, damping, case
 
 
@@ -289,7 +303,7 @@ def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, dou
     cdef double* d_ = <double*> cnp.PyArray_DATA(drift)
     cdef double* wk = <double*> cnp.PyArray_DATA(work)
     for s in range(b):
-        _problem_at(&inp, s, wk, a_ + s * 3 * n, r_ + s * 3, m_ + s * n * n, d_ + s * n, p_ + s * n, c_ + s * n)
+        _problem_at(&inp, s, n, wk, a_ + s * 3 * n, r_ + s * 3, m_ + s * n * n, d_ + s * n, p_ + s * n, c_ + s * n)
         _weighted_at(inp.weight, m_ + s * n * n, kappa, n, w_ + s * n * n)
     return a, rhs, wprime, p, c, minv, drift
 
