@@ -12,7 +12,7 @@ from libc.math cimport fabs
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
 from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, matvec_at, right_mul_rows_at, spd_inverse_at,
                      task_feedback_at)
-from _small_pinv cimport pinv3_prepare_at, pinv_prepare_at, pinv_solve_at
+from _small_pinv cimport may_be_near, pinv3_prepare_at, pinv_prepare_at, pinv_solve_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -22,6 +22,10 @@ SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers
 DEF PLUS = 1
 DEF MINUS = -1
 DEF KINK = 0
+# Largest bound tr(G4) tr(G4^-1) on the condition number of the kink's 4-row system for which the kink is
+# taken from the 3-row factor (:func:`_kink_on_factor`): within 1e-12 relative of the 4-row solve below it
+# (random QPs against a 50-digit solve; the paper's reach has at most 5.5e2), the 4-row solve above.
+DEF KINK_CONDITION = 1e3
 
 
 cdef struct Fields:
@@ -101,40 +105,49 @@ cdef inline void _winv_offset(const double* winv, const double* c, const double*
     right_mul_rows_at(tmp, winv, 1, n, n, out)
 
 
-cdef inline int _solve_at(const double* a, const double* rhs, const double* winv, const double* p, const double* c,
-                          Py_ssize_t m, Py_ssize_t n, double threshold, double max_damping, double* work, double* q,
-                          double* damping) noexcept nogil:
-    """One member's exact minimiser of 1/2 Q^T W Q + c^T Q + |p^T Q| s.t. A Q = b (``winv`` its W^-1) into
-    ``q``, its lambda^2 into ``damping[0]``; returns the case. ``work``: :func:`_solve_work` floats.
+cdef inline double _sym3_det(const double* g) noexcept nogil:
+    """det G of a symmetric 3x3 G (lower triangle read), expanded along its first column."""
+    return (g[0] * (g[4] * g[8] - g[7] * g[7]) + g[3] * (g[6] * g[7] - g[3] * g[8])
+            + g[6] * (g[3] * g[7] - g[6] * g[4]))
 
-    Q+ and Q- share one factorisation (``pinv3_prepare_at`` for m = 3, else ``pinv_prepare_at``). Q+ if p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink: the same solve
-    with the row p^T Q = 0 added (m + 1 rows, ``pinv_prepare_at``: Cholesky, |L^-1|_F^2 test, Jacobi).
+
+cdef inline bint _kink_on_factor(const double* inner, const double* inv, const double* lam_plus,
+                                 const double* lam_minus, double plus, double minus, const double* p,
+                                 const double* winv, Py_ssize_t n, double threshold) noexcept nogil:
+    """Whether the kink may be taken from the undamped 3-row factor (``inner`` = G, ``inv`` = G^-1): the
+    kink's 4-row G4 = [A; p^T] W^-1 [A; p^T]^T is not near a singularity (:func:`may_be_near`) and its
+    condition number is below :data:`KINK_CONDITION` (bounded by tr(G4) tr(G4^-1)). Both from the solves
+    of the costs c + p and c - p (multipliers ``lam_plus``, ``lam_minus``; ``plus`` = p^T Q+, ``minus`` =
+    p^T Q-) by the Schur complement of G in G4 (u = A W^-1 p, d = p^T W^-1 p; the cost c + sigma p's solve
+    is Q_c + sigma Q_p, so Q_p = (Q+ - Q-) / 2):
+
+        s = d - u^T G^-1 u = -p^T Q_p = (p^T Q- - p^T Q+) / 2,   G^-1 u = (lambda+ - lambda-) / 2,
+        det G4 = s det G,   tr(G4^-1) = tr(G^-1) + (1 + |G^-1 u|^2) / s,   tr G4 = tr G + d
     """
+    cdef Py_ssize_t i
+    cdef double schur = 0.5 * (minus - plus), norm2 = 0.0, x
+    for i in range(3):
+        x = 0.5 * (lam_plus[i] - lam_minus[i])
+        norm2 += x * x
+    cdef double inverse_trace = inv[0] + inv[4] + inv[8] + (1.0 + norm2) / schur
+    cdef double trace = inner[0] + inner[4] + inner[8] + 2.0 * half_quadratic_at(p, winv, n)
+    return (not may_be_near(inverse_trace, _sym3_det(inner) * schur, trace, 4, threshold * threshold)
+            and trace * inverse_trace < KINK_CONDITION)
+
+
+cdef inline int _kink_rows_at(const double* a, const double* rhs, const double* winv, const double* p, const double* c,
+                              Py_ssize_t m, Py_ssize_t n, double threshold, double max_damping, double* work,
+                              double* q, double* damping) noexcept nogil:
+    """The kink as its own system: the solve with the row p^T Q = 0 added to A Q = b (m + 1 rows,
+    ``pinv_prepare_at``: Cholesky, |L^-1|_F^2 test, Jacobi, damped by the same rule). Returns KINK."""
     cdef Py_ssize_t k = m + 1, i, j
     cdef double* aw = work
     cdef double* inner = aw + k * n
     cdef double* factor = inner + k * k
-    cdef double* scratch = factor + k * k  # 2 k^2: prepare's, then the solves' 2 k
+    cdef double* scratch = factor + k * k  # 2 k^2: prepare's, then the solve's 2 k
     cdef double* lam = scratch + 2 * k * k
-    cdef double* tmp = lam + k
-    cdef double* winv_c = tmp + n
-    cdef double* minus = winv_c + n
-    cdef double* rows = minus + n  # the kink's A and b
-    cdef bint three = m == 3
-    if three:
-        damping[0] = pinv3_prepare_at(a, winv, n, threshold, max_damping, aw, inner, factor)
-    else:
-        damping[0] = pinv_prepare_at(a, winv, m, n, threshold, max_damping, aw, inner, factor, scratch)
-    _winv_offset(winv, c, p, 1.0, n, tmp, winv_c)
-    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, q, lam, m, n)
-    if dot_at(p, q, n) >= 0.0:
-        return PLUS
-    _winv_offset(winv, c, p, -1.0, n, tmp, winv_c)
-    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, minus, lam, m, n)
-    for j in range(n):
-        q[j] = minus[j]
-    if dot_at(p, q, n) <= 0.0:
-        return MINUS
+    cdef double* winv_c = lam + k
+    cdef double* rows = winv_c + n  # the kink's A and b
     for i in range(m * n):
         rows[i] = a[i]
     for j in range(n):
@@ -143,14 +156,67 @@ cdef inline int _solve_at(const double* a, const double* rhs, const double* winv
         rows[k * n + i] = rhs[i]
     rows[k * n + m] = 0.0
     damping[0] = pinv_prepare_at(rows, winv, k, n, threshold, max_damping, aw, inner, factor, scratch)
-    _winv_offset(winv, c, p, 0.0, n, tmp, winv_c)
+    right_mul_rows_at(c, winv, 1, n, n, winv_c)
     pinv_solve_at(aw, rows, factor, True, rows + k * n, winv_c, scratch, q, lam, k, n)
     return KINK
 
 
+cdef inline int _solve_at(const double* a, const double* rhs, const double* winv, const double* p, const double* c,
+                          Py_ssize_t m, Py_ssize_t n, double threshold, double max_damping, double* work, double* q,
+                          double* damping) noexcept nogil:
+    """One member's exact minimiser of 1/2 Q^T W Q + c^T Q + |p^T Q| s.t. A Q = b (``winv`` its W^-1) into
+    ``q``, its lambda^2 into ``damping[0]``; returns the case. ``work``: :func:`_solve_work` floats.
+
+    Q+ and Q- share one factorisation (``pinv3_prepare_at`` for m = 3, else ``pinv_prepare_at``). Q+ if
+    p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink p^T Q = 0. The solves of the costs c + sigma p on one
+    factor are affine in sigma, so the minimiser on the same rows with p^T Q = 0 added is the point of the
+    segment from Q- to Q+ where p^T Q = 0 (both weights in (0, 1)),
+
+        Q0 = (p^T Q- Q+ - p^T Q+ Q-) / (p^T Q- - p^T Q+)
+
+    which is the kink when neither system is damped. It is taken for m = 3 with the factor undamped and the
+    kink's 4-row system neither near a singularity nor ill-conditioned (:func:`_kink_on_factor`; the weights
+    come from p^T Q+- and lose digits as the 4-row system's condition grows). Otherwise the 4-row system is
+    solved and damped on its own (:func:`_kink_rows_at`).
+    """
+    cdef Py_ssize_t k = m + 1, j
+    cdef double* aw = work
+    cdef double* inner = aw + k * n
+    cdef double* factor = inner + k * k
+    cdef double* scratch = factor + k * k  # 2 k^2: prepare's, then the solves' 2 k
+    cdef double* lam = scratch + 2 * k * k
+    cdef double* lam_minus = lam + k
+    cdef double* tmp = lam_minus + k
+    cdef double* winv_c = tmp + n
+    cdef double* minus = winv_c + n
+    cdef bint three = m == 3
+    if three:
+        damping[0] = pinv3_prepare_at(a, winv, n, threshold, max_damping, aw, inner, factor)
+    else:
+        damping[0] = pinv_prepare_at(a, winv, m, n, threshold, max_damping, aw, inner, factor, scratch)
+    _winv_offset(winv, c, p, 1.0, n, tmp, winv_c)
+    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, q, lam, m, n)
+    cdef double plus_rate = dot_at(p, q, n), minus_rate
+    if plus_rate >= 0.0:
+        return PLUS
+    _winv_offset(winv, c, p, -1.0, n, tmp, winv_c)
+    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, minus, lam_minus, m, n)
+    minus_rate = dot_at(p, minus, n)
+    if minus_rate <= 0.0:
+        for j in range(n):
+            q[j] = minus[j]
+        return MINUS
+    if three and damping[0] == 0.0 and _kink_on_factor(inner, factor, lam, lam_minus, plus_rate, minus_rate, p, winv,
+                                                       n, threshold):
+        for j in range(n):
+            q[j] = (minus_rate * q[j] - plus_rate * minus[j]) / (minus_rate - plus_rate)
+        return KINK
+    return _kink_rows_at(a, rhs, winv, p, c, m, n, threshold, max_damping, work, q, damping)
+
+
 cdef inline Py_ssize_t _solve_work(Py_ssize_t m, Py_ssize_t n) noexcept nogil:
-    """Floats of :func:`_solve_at`'s ``work``."""
-    return (m + 1) * n + 4 * (m + 1) * (m + 1) + (m + 1) + 3 * n + (m + 1) * (n + 1)
+    """Floats of :func:`_solve_at`'s ``work`` (also :func:`_kink_rows_at`'s)."""
+    return (m + 1) * n + 4 * (m + 1) * (m + 1) + 2 * (m + 1) + 3 * n + (m + 1) * (n + 1)
 
 
 cdef inline double _eq64_at(const double* q, const double* weight, const double* p, Py_ssize_t n) noexcept nogil:

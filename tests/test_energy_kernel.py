@@ -53,6 +53,45 @@ def test_the_kink_of_a_near_singular_task_is_the_damped_four_row_solve():
     assert checked >= 10, checked
 
 
+def _row_space_kinks(rng, count, eps):
+    """Kink problems whose 4-row system [A; p^T] nears a singularity as ``eps`` -> 0 while A does not:
+    p = A^T y + eps r, y chosen so that p^T Q_c = 0 (Q_c: the solve of the cost c alone), which puts the
+    minimiser on the kink (p^T Q+ < 0 < p^T Q-)."""
+    rows = []
+    for _ in range(count):
+        a, b, w, _, c = random_problem(rng, kink=False)
+        q_c = EXACT.solve(a[None], w, b[None], offset=c[None]).x[0]
+        y, r = rng.normal(size=3), rng.normal(size=4)
+        y = y - (y @ b + eps * (r @ q_c)) / (b @ b) * b
+        rows.append((a, b, w, a.T @ y + eps * r, c))
+    return (np.stack(x) for x in zip(*rows))
+
+
+@pytest.mark.parametrize("eps, scale", [(1.0, 1.0), (0.1, 1.0), (0.02, 1.0), (0.5, 0.2)])
+def test_the_kink_is_the_four_row_solve_damped_by_its_own_rule(eps, scale):
+    """Every kink member, whether taken from the 3-row factor or solved as its own system, is the dense 4-row
+    solve with the damping of that system's least singular value (none for most at eps = 1, all at 0.02).
+    ``scale`` shrinks A, b and p alike: then some 4-row systems are damped though well conditioned (only the
+    near-singularity test, not the condition bound, sends them to their own damped solve)."""
+    pinv = WeightedPinv()
+    a, b, w, p, c = _row_space_kinks(np.random.default_rng(21), 60, eps)
+    a, b, p = scale * a, scale * b, scale * p
+    q, case, damping = solve_energy_qp(pinv, a, b, w, p, c)
+    kinks = np.flatnonzero(case == 0)
+    assert len(kinks) >= 45
+    damped = 0
+    for i in kinks:
+        ak, bk = np.vstack([a[i], p[i]]), np.append(b[i], 0.0)
+        want, want_damping = damped_solve(ak, w[i], bk, c[i], pinv.threshold, pinv.max_damping)
+        damped += want_damping > 0
+        assert damping[i] == pytest.approx(want_damping, rel=1e-9, abs=1e-15)
+        np.testing.assert_allclose(q[i], want, rtol=1e-9, atol=1e-11 * np.abs(want).max())
+    if scale == 1.0:
+        assert {1.0: damped < 20, 0.1: 0 < damped < len(kinks), 0.02: damped == len(kinks)}[eps], damped
+    else:
+        assert 0 < damped < len(kinks), damped
+
+
 def test_a_task_of_two_rows_goes_through_the_general_factor_and_is_optimal():
     """m = 2 (and its kink, m = 3 through the Cholesky factor): the optimum SLSQP finds."""
     rng = np.random.default_rng(12)
