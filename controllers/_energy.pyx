@@ -26,6 +26,8 @@ DEF KINK = 0
 # taken from the 3-row factor (:func:`_kink_on_factor`): within 1e-12 relative of the 4-row solve below it
 # (random QPs against a 50-digit solve; the paper's reach has at most 5.5e2), the 4-row solve above.
 DEF KINK_CONDITION = 1e3
+# Floats of a 4-joint member's scratch on the stack (:func:`_paper_members_at`; checked at import).
+DEF PAPER_FLOATS = 264
 
 
 cdef struct Fields:
@@ -56,7 +58,7 @@ cdef struct Inputs:
 
 cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, Py_ssize_t n, double* work, double* a, double* rhs,
                              double* minv, double* minv_drift, double* p, double* c) noexcept nogil:
-    """Member ``s``'s QP of eqs 64 and 67 (``inp.limit`` NULL: no barrier cost), ``work`` 3 n^2 + n + 6 floats:
+    """Member ``s``'s QP of eqs 64 and 67 (``inp.limit`` NULL: no barrier cost), ``work`` 3 n^2 + 2 n + 6 floats:
 
         M' = M + h D,  D = bias - passive,  A = J M'^-1,  b = xdd* - Jdot qd + J M'^-1 D,
         p = w qd,  c = kappa (k_n qd - M'^-1 D) + limit
@@ -66,7 +68,7 @@ cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, Py_ssize_t n, doub
     cdef const double* qd = buf + inp.at.qd + s * n
     cdef const double* jac = buf + inp.at.jac + s * 3 * n
     cdef double* mass = work
-    cdef double* drift = work + 3 * n * n
+    cdef double* drift = work + 3 * n * n + n  # after M' and the inverse's work (2 n^2 + n)
     cdef double* xdd = drift + n
     for i in range(n * n):
         mass[i] = buf[inp.at.mass + s * n * n + i]
@@ -280,7 +282,7 @@ cdef struct Member:
 
 cdef inline Py_ssize_t _MEMBER_FLOATS(Py_ssize_t n) noexcept nogil:
     """Floats of a :c:type:`Member` before its solve's work."""
-    return 3 * n + 3 + 3 * n + 3 * n * n + (3 * n * n + n + 6)
+    return 3 * n + 3 + 3 * n + 3 * n * n + (3 * n * n + 2 * n + 6)
 
 
 cdef inline Member _member(double* wk, Py_ssize_t n) noexcept nogil:
@@ -295,7 +297,7 @@ cdef inline Member _member(double* wk, Py_ssize_t n) noexcept nogil:
     m.wprime = m.minv + n * n
     m.winv = m.wprime + n * n
     m.work = m.winv + n * n
-    m.solve = m.work + 3 * n * n + n + 6
+    m.solve = m.work + 3 * n * n + 2 * n + 6
     return m
 
 
@@ -318,6 +320,43 @@ cdef inline int _member_at(const Inputs* inp, Py_ssize_t s, Py_ssize_t n, const 
     return case
 
 
+cdef struct Results:
+    # A step's result rows: Q and qdd (B, n), the criterion, lambda^2 and the case (B,).
+    double* q
+    double* qdd
+    double* criterion
+    double* damping
+    cnp.int64_t* case
+
+
+cdef inline void _members_at(const Inputs* inp, Py_ssize_t n, const Member* mem, bint shared, double threshold,
+                             double max_damping, const Results* out) noexcept nogil:
+    """Every member's :func:`_member_at` in turn (``n`` joints) into ``out``."""
+    cdef Py_ssize_t s
+    for s in range(inp.b):
+        out.case[s] = _member_at(inp, s, n, mem, shared, threshold, max_damping, out.q + s * n, out.qdd + s * n,
+                                 out.criterion + s, out.damping + s)
+
+
+cdef void _paper_members_at(const Inputs* inp, const double* winv, bint shared, double threshold, double max_damping,
+                            const Results* out) noexcept nogil:
+    """:func:`_members_at` for n = 4, the paper's arm (``winv``: W^-1 when ``shared``), with its scratch on the
+    stack: every loop of a member then has a constant length, which the compiler unrolls, and the scratch is
+    memory no other pointer reaches, which it can keep in registers. The same operations in the same order."""
+    cdef double work[PAPER_FLOATS]
+    cdef Member mem = _member(work, 4)
+    cdef Py_ssize_t i
+    if shared:
+        for i in range(16):
+            mem.winv[i] = winv[i]
+    _members_at(inp, 4, &mem, shared, threshold, max_damping, out)
+
+
+if _MEMBER_FLOATS(4) + _solve_work(3, 4) > PAPER_FLOATS:
+    raise ImportError(f"_energy: PAPER_FLOATS is below the {_MEMBER_FLOATS(4) + _solve_work(3, 4)} floats of a "
+                      "member of 4 joints")
+
+
 def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,
          double kappa, double k_n, limit, double threshold, double max_damping):
     """``(Q, qdd, criterion, lambda^2, case)`` of one control step of the energy criterion for ``batch``
@@ -329,25 +368,22 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     """
     cdef Inputs inp = _inputs(buffer, at, batch, h_damping, x_ref, xd_ref, xdd_ref, half_h, kd, kp, weight, w, kappa,
                               k_n, limit)
-    cdef Py_ssize_t b = inp.b, n = inp.n, s, i
+    cdef Py_ssize_t b = inp.b, n = inp.n
     torque, qdd, criterion, damping = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b), empty_f64(1, b)
     case = _empty_i64(b)
     work = empty_f64(1, _MEMBER_FLOATS(n) + _solve_work(3, n))
     cdef Member mem = _member(<double*> cnp.PyArray_DATA(work), n)
-    cdef double* qp = <double*> cnp.PyArray_DATA(torque)
-    cdef double* ddp = <double*> cnp.PyArray_DATA(qdd)
-    cdef double* cp = <double*> cnp.PyArray_DATA(criterion)
-    cdef double* dp = <double*> cnp.PyArray_DATA(damping)
-    cdef cnp.int64_t* kp_ = <cnp.int64_t*> cnp.PyArray_DATA(case)
+    cdef Results out
+    out.q, out.qdd = <double*> cnp.PyArray_DATA(torque), <double*> cnp.PyArray_DATA(qdd)
+    out.criterion, out.damping = <double*> cnp.PyArray_DATA(criterion), <double*> cnp.PyArray_DATA(damping)
+    out.case = <cnp.int64_t*> cnp.PyArray_DATA(case)
     cdef bint shared = kappa == 0.0
     if shared:  # W' = W for every member: one inverse
         spd_inverse_at(inp.weight, n, mem.work, mem.winv)
-    if n == 4:  # the paper's arm: every loop of a member at a constant length, which the compiler unrolls
-        for s in range(b):
-            kp_[s] = _member_at(&inp, s, 4, &mem, shared, threshold, max_damping, qp + s * 4, ddp + s * 4, cp + s, dp + s)
+    if n == 4:
+        _paper_members_at(&inp, mem.winv, shared, threshold, max_damping, &out)
     else:
-        for s in range(b):
-            kp_[s] = _member_at(&inp, s, n, &mem, shared, threshold, max_damping, qp + s * n, ddp + s * n, cp + s, dp + s)
+        _members_at(&inp, n, &mem, shared, threshold, max_damping, &out)
     return torque, qdd, criterion, damping, case
 
 
@@ -359,7 +395,7 @@ def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, dou
                               k_n, limit)
     cdef Py_ssize_t b = inp.b, n = inp.n, s
     a, rhs, wprime, p, c = empty_f64(3, b, 3, n), empty_f64(2, b, 3), empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(2, b, n)
-    minv, drift, work = empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(1, 3 * n * n + n + 6)
+    minv, drift, work = empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(1, 3 * n * n + 2 * n + 6)
     cdef double* a_ = <double*> cnp.PyArray_DATA(a)
     cdef double* r_ = <double*> cnp.PyArray_DATA(rhs)
     cdef double* w_ = <double*> cnp.PyArray_DATA(wprime)
@@ -396,7 +432,7 @@ def solve_qp(a, rhs, weight, p, c, double threshold, double max_damping):
     expect(weight, 1 - shared, n, "weight (as a)")
     expect(weight, 2 - shared, n, "weight (as a)")
     q, damping, bad, case = empty_f64(2, b, n), empty_f64(1, b), empty_bool(b), _empty_i64(b)
-    work = empty_f64(1, n * n + 2 * n * n + _solve_work(m, n))
+    work = empty_f64(1, n * n + 2 * n * n + n + _solve_work(m, n))
     cdef double* winv = <double*> cnp.PyArray_DATA(work)
     cdef double* wk = winv + n * n
     cdef double* qp = <double*> cnp.PyArray_DATA(q)
@@ -409,7 +445,7 @@ def solve_qp(a, rhs, weight, p, c, double threshold, double max_damping):
             ok = spd_inverse_at(wp + s * n * n, n, wk, winv)
         badp[s] = not ok
         kp_[s] = _solve_at(ap + s * m * n, bp + s * m, winv, pp + s * n, cp + s * n, m, n, threshold, max_damping,
-                           wk + 2 * n * n, qp + s * n, dp + s)
+                           wk + 2 * n * n + n, qp + s * n, dp + s)
     return q, case, damping, bad
 
 

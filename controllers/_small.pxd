@@ -115,14 +115,16 @@ cdef inline void right_mul_rows_at(const double* a, const double* w, Py_ssize_t 
 
 # n x n members: a Cholesky factor, its inverse and the SPD inverse.
 
-cdef inline bint cholesky_at(const double* a, Py_ssize_t n, double* l) noexcept nogil:
+cdef inline bint cholesky_into(const double* a, Py_ssize_t n, double* l, double* recip) noexcept nogil:
     """Lower Cholesky factor L of one symmetric ``(n, n)`` A (lower triangle read; L's upper triangle zeroed)
     into ``l``; false if a pivot is not positive (NaN from there on, as the square root of a negative gives).
+    With ``recip`` (n floats, else NULL) also 1 / L_jj into it, a column's entries then multiplied by that
+    rather than divided by L_jj (one division a column; within an ulp of the quotient).
 
         L_jj = sqrt(A_jj - sum_k<j L_jk^2),   L_ij = (A_ij - sum_k<j L_ik L_jk) / L_jj   (i > j)
     """
     cdef Py_ssize_t i, j, k
-    cdef double acc, d
+    cdef double acc, d, r = 0.0
     cdef bint ok = True
     for i in range(n * n):
         l[i] = 0.0
@@ -133,17 +135,26 @@ cdef inline bint cholesky_at(const double* a, Py_ssize_t n, double* l) noexcept 
         d = sqrt(a[j * n + j] - acc)
         ok = ok and d > 0.0
         l[j * n + j] = d
+        if recip != NULL:
+            r = 1.0 / d
+            recip[j] = r
         for i in range(j + 1, n):
             acc = 0.0
             for k in range(j):
                 acc += l[i * n + k] * l[j * n + k]
-            l[i * n + j] = (a[i * n + j] - acc) / d
+            l[i * n + j] = (a[i * n + j] - acc) * r if recip != NULL else (a[i * n + j] - acc) / d
     return ok
 
 
-cdef inline double lower_inverse_at(const double* l, Py_ssize_t n, double* out) noexcept nogil:
+cdef inline bint cholesky_at(const double* a, Py_ssize_t n, double* l) noexcept nogil:
+    """:func:`cholesky_into` dividing by each pivot (no reciprocals)."""
+    return cholesky_into(a, n, l, NULL)
+
+
+cdef inline double lower_inverse_into(const double* l, const double* recip, Py_ssize_t n, double* out) noexcept nogil:
     """``L^-1`` of one lower triangular ``(n, n)`` L into ``out`` (forward substitution on the identity's
-    columns; upper triangle zero); returns ``|L^-1|_F^2``, which is ``tr((L L^T)^-1)``.
+    columns; upper triangle zero); returns ``|L^-1|_F^2``, which is ``tr((L L^T)^-1)``. With ``recip``
+    (1 / L_ii, from :func:`cholesky_into`; else NULL) a row is multiplied by it rather than divided by L_ii.
 
         X_jj = 1 / L_jj,   X_ij = -(sum_j<=k<i L_ik X_kj) / L_ii   (i > j)
     """
@@ -157,9 +168,14 @@ cdef inline double lower_inverse_at(const double* l, Py_ssize_t n, double* out) 
             acc = 1.0 if i == j else 0.0
             for k in range(j, i):
                 acc -= l[i * n + k] * out[k * n + j]
-            out[i * n + j] = acc / l[i * n + i]
+            out[i * n + j] = acc * recip[i] if recip != NULL else acc / l[i * n + i]
             frob += out[i * n + j] * out[i * n + j]
     return frob
+
+
+cdef inline double lower_inverse_at(const double* l, Py_ssize_t n, double* out) noexcept nogil:
+    """:func:`lower_inverse_into` dividing by each diagonal entry (no reciprocals)."""
+    return lower_inverse_into(l, NULL, n, out)
 
 
 cdef inline void gram_of_lower_inverse_at(const double* linv, Py_ssize_t n, double* out) noexcept nogil:
@@ -177,9 +193,10 @@ cdef inline void gram_of_lower_inverse_at(const double* linv, Py_ssize_t n, doub
 
 cdef inline bint spd_inverse_at(const double* a, Py_ssize_t n, double* work, double* out) noexcept nogil:
     """``A^-1 = L^-T L^-1`` of one symmetric positive definite ``(n, n)`` A (lower triangle read) into ``out``
-    by :func:`cholesky_at`; ``work``: 2 n^2 floats. False if A is not positive definite (NaN entries then)."""
-    cdef bint ok = cholesky_at(a, n, work)
-    lower_inverse_at(work, n, work + n * n)
+    by :func:`cholesky_into` with reciprocal pivots (n divisions in all); ``work``: 2 n^2 + n floats. False if
+    A is not positive definite (NaN entries then)."""
+    cdef bint ok = cholesky_into(a, n, work, work + 2 * n * n)
+    lower_inverse_into(work, work + 2 * n * n, n, work + n * n)
     gram_of_lower_inverse_at(work + n * n, n, out)
     return ok
 
