@@ -138,9 +138,9 @@ cdef inline void _barrier_at(const double* j_ext, const double* lu, const Py_ssi
     lu_solve_at(fa.gram, fa.gpiv, l, fa.y)
 
 
-cdef Py_ssize_t _factor_all(const Fields* st, const double* jf, Py_ssize_t js, Py_ssize_t b, Py_ssize_t n,
-                            const double* damping, double det_tol, Factors* fa, double* det,
-                            cnp.npy_bool* near) noexcept nogil:
+cdef inline Py_ssize_t _factor_all(const Fields* st, const double* jf, Py_ssize_t js, Py_ssize_t b, Py_ssize_t n,
+                                   const double* damping, double det_tol, Factors* fa, double* det,
+                                   cnp.npy_bool* near) noexcept nogil:
     """J_EXT and its factor for every member, det J_EXT into ``det``; returns how many are singular
     (|det| < ``det_tol`` or det = 0, flagged in ``near``). ``damping`` NULL: every lambda^2 is 0."""
     cdef Py_ssize_t s, count = 0
@@ -294,6 +294,25 @@ cdef int _inputs(object x_ref, object xd_ref, object xdd_ref, object synergy, ob
     return 0
 
 
+cdef inline void _velocities_at(const Fields* st, const Inputs* a, bint fresh, Py_ssize_t b, Py_ssize_t n, double h,
+                                double kx, double kf, Factors* fa, double* qd_r, double* criterion) noexcept nogil:
+    """Every member's :func:`_velocity_at` in turn (``n`` joints): qd_r into ``qd_r``, I into ``criterion``."""
+    cdef Py_ssize_t s
+    for s in range(b):
+        criterion[s] = _velocity_at(st, a.jf + a.js * s, a.f, a.offset, a.x_ref, a.xd_ref, a.xdd_ref, a.cost, a.shift,
+                                    fresh, n, a.damping != NULL and a.damping[s] > 0.0, h, kx, kf, fa, s, qd_r)
+
+
+cdef inline void _accelerations_at(const Fields* st, const Inputs* a, const double* curvature, Py_ssize_t b,
+                                   Py_ssize_t n, double kf, Factors* fa, const double* qd_r,
+                                   double* qdd_r) noexcept nogil:
+    """Every member's :func:`_acceleration_at` in turn (``n`` joints) into ``qdd_r``."""
+    cdef Py_ssize_t s
+    for s in range(b):
+        _acceleration_at(st, a.jf + a.js * s, curvature, n, a.damping != NULL and a.damping[s] > 0.0, kf, fa, s, qd_r,
+                         qdd_r)
+
+
 def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, damping, cost, shift, bint fresh,
             double h, double kx, double kf, double det_tol):
     """One step of every member: ``(qd_r, qdd_r, criterion, damping, det)``, ``(B, n)``, ``(B, n)``, ``(B,)`` x 3.
@@ -311,7 +330,7 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     cdef Inputs a
     memset(&a, 0, sizeof(Inputs))
     _inputs(x_ref, xd_ref, xdd_ref, synergy, f, offset, damping, cost, shift, &a)
-    cdef Py_ssize_t b = dim(x_ref, 0), n = dim(synergy, 2), s
+    cdef Py_ssize_t b = dim(x_ref, 0), n = dim(synergy, 2), singular
     cdef Fields st
     _fields(buffer, at, b, n, &st)
     det, near = empty_f64(1, b), empty_bool(b)
@@ -322,22 +341,28 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     cdef const double* cv
     cdef Factors fa
     _allocate(&fa, b, n)
+    cdef double* dp = <double*> cnp.PyArray_DATA(det)
+    cdef cnp.npy_bool* np_ = <cnp.npy_bool*> cnp.PyArray_DATA(near)
+    cdef bint paper = n == 4  # the paper's arm: every loop of a member at a constant length, which the compiler unrolls
     try:
-        if _factor_all(&st, a.jf, a.js, b, n, a.damping, det_tol, &fa, <double*> cnp.PyArray_DATA(det),
-                       <cnp.npy_bool*> cnp.PyArray_DATA(near)) and a.damping == NULL:
+        singular = (_factor_all(&st, a.jf, a.js, b, 4, a.damping, det_tol, &fa, dp, np_) if paper
+                    else _factor_all(&st, a.jf, a.js, b, n, a.damping, det_tol, &fa, dp, np_))
+        if singular and a.damping == NULL:
             return None, None, None, near, det
-        for s in range(b):
-            ip[s] = _velocity_at(
-                &st, a.jf + a.js * s, a.f, a.offset, a.x_ref, a.xd_ref, a.xdd_ref, a.cost, a.shift, fresh, n,
-                a.damping != NULL and a.damping[s] > 0.0, h, kx, kf, &fa, s, qp)
+        if paper:
+            _velocities_at(&st, &a, fresh, b, 4, h, kx, kf, &fa, qp, ip)
+        else:
+            _velocities_at(&st, &a, fresh, b, n, h, kx, kf, &fa, qp, ip)
         cv = NULL
         if curvature is not None:  # (d/dt df/dq) qd_r of a callable synergy, now that qd_r is known
             bend = curvature(qd_r)
             cv = f64(bend, 2, "curvature(qd_r)")
             expect(bend, 0, b, "curvature(qd_r)")
             expect(bend, 1, n - 3, "curvature(qd_r)")
-        for s in range(b):
-            _acceleration_at(&st, a.jf + a.js * s, cv, n, a.damping != NULL and a.damping[s] > 0.0, kf, &fa, s, qp, ap)
+        if paper:
+            _accelerations_at(&st, &a, cv, b, 4, kf, &fa, qp, ap)
+        else:
+            _accelerations_at(&st, &a, cv, b, n, kf, &fa, qp, ap)
     finally:
         _release(&fa)
     return qd_r, qdd_r, criterion, _copy_damping(a.damping, b), det
