@@ -9,6 +9,8 @@ allocated once per call.
 cimport numpy as cnp
 from libc.math cimport fabs
 
+from cpython.ref cimport PyObject, Py_INCREF, Py_XDECREF
+
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
 from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, matvec_at, right_mul_rows_at, spd_inverse_at,
                      task_feedback_at)
@@ -231,11 +233,24 @@ cdef inline cnp.ndarray _empty_i64(cnp.npy_intp b):
     return cnp.PyArray_EMPTY(1, &b, cnp.NPY_INT64, 0)
 
 
+# The Fields of the last Offsets read, and that Offsets object, whose reference is held here so that its
+# address cannot be reused while it is the one compared with.
+cdef Fields _last_fields
+cdef PyObject* _last_at = NULL
+
+
 cdef inline Fields _fields(object at) except *:
-    """The offsets the QP reads (the buffer is checked by ``state_buffer``)."""
+    """The offsets the QP reads (``at`` checked by ``state_buffer``), read once per Offsets object: a
+    NamedTuple is immutable."""
+    global _last_fields, _last_at
+    if <PyObject*> at == _last_at:
+        return _last_fields
     cdef Fields f
     f.qd, f.mass, f.jac, f.jac_dot = at.qd, at.mass, at.jac, at.jac_dot
     f.bias, f.passive, f.tip, f.tip_velocity = at.bias_nm, at.passive_nm, at.tip_m, at.tip_velocity_m_s
+    Py_INCREF(at)
+    Py_XDECREF(_last_at)
+    _last_fields, _last_at = f, <PyObject*> at
     return f
 
 
@@ -329,27 +344,25 @@ cdef struct Results:
     cnp.int64_t* case
 
 
-cdef inline void _members_at(const Inputs* inp, Py_ssize_t n, const Member* mem, bint shared, double threshold,
-                             double max_damping, const Results* out) noexcept nogil:
-    """Every member's :func:`_member_at` in turn (``n`` joints) into ``out``."""
+cdef inline void _members_at(const Inputs* inp, Py_ssize_t n, const Member* mem, double threshold, double max_damping,
+                             const Results* out) noexcept nogil:
+    """Every member's :func:`_member_at` in turn (``n`` joints) into ``out``, in ``mem``'s scratch."""
     cdef Py_ssize_t s
+    cdef bint shared = inp.g.kappa == 0.0
+    if shared:  # W' = W for every member: one inverse
+        spd_inverse_at(inp.weight, n, mem.work, mem.winv)
     for s in range(inp.b):
         out.case[s] = _member_at(inp, s, n, mem, shared, threshold, max_damping, out.q + s * n, out.qdd + s * n,
                                  out.criterion + s, out.damping + s)
 
 
-cdef void _paper_members_at(const Inputs* inp, const double* winv, bint shared, double threshold, double max_damping,
-                            const Results* out) noexcept nogil:
-    """:func:`_members_at` for n = 4, the paper's arm (``winv``: W^-1 when ``shared``), with its scratch on the
-    stack: every loop of a member then has a constant length, which the compiler unrolls, and the scratch is
-    memory no other pointer reaches, which it can keep in registers. The same operations in the same order."""
+cdef void _paper_members_at(const Inputs* inp, double threshold, double max_damping, const Results* out) noexcept nogil:
+    """:func:`_members_at` for n = 4, the paper's arm, with its scratch on the stack: every loop of a member
+    then has a constant length, which the compiler unrolls, and the scratch is memory no other pointer
+    reaches, which it can keep in registers. The same operations in the same order."""
     cdef double work[PAPER_FLOATS]
     cdef Member mem = _member(work, 4)
-    cdef Py_ssize_t i
-    if shared:
-        for i in range(16):
-            mem.winv[i] = winv[i]
-    _members_at(inp, 4, &mem, shared, threshold, max_damping, out)
+    _members_at(inp, 4, &mem, threshold, max_damping, out)
 
 
 if _MEMBER_FLOATS(4) + _solve_work(3, 4) > PAPER_FLOATS:
@@ -371,19 +384,17 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     cdef Py_ssize_t b = inp.b, n = inp.n
     torque, qdd, criterion, damping = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b), empty_f64(1, b)
     case = _empty_i64(b)
-    work = empty_f64(1, _MEMBER_FLOATS(n) + _solve_work(3, n))
-    cdef Member mem = _member(<double*> cnp.PyArray_DATA(work), n)
     cdef Results out
     out.q, out.qdd = <double*> cnp.PyArray_DATA(torque), <double*> cnp.PyArray_DATA(qdd)
     out.criterion, out.damping = <double*> cnp.PyArray_DATA(criterion), <double*> cnp.PyArray_DATA(damping)
     out.case = <cnp.int64_t*> cnp.PyArray_DATA(case)
-    cdef bint shared = kappa == 0.0
-    if shared:  # W' = W for every member: one inverse
-        spd_inverse_at(inp.weight, n, mem.work, mem.winv)
+    cdef Member mem
     if n == 4:
-        _paper_members_at(&inp, mem.winv, shared, threshold, max_damping, &out)
+        _paper_members_at(&inp, threshold, max_damping, &out)
     else:
-        _members_at(&inp, n, &mem, shared, threshold, max_damping, &out)
+        work = empty_f64(1, _MEMBER_FLOATS(n) + _solve_work(3, n))
+        mem = _member(<double*> cnp.PyArray_DATA(work), n)
+        _members_at(&inp, n, &mem, threshold, max_damping, &out)
     return torque, qdd, criterion, damping, case
 
 

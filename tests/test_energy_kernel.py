@@ -127,6 +127,8 @@ def test_a_member_gets_the_same_numbers_alone_and_in_a_batch(arm):
                       Reference(ref.x_m[7:8], ref.xd_m_s[7:8], ref.xdd_m_s2[7:8]))
         assert np.array_equal(single.torque_cmd_nm[0], whole.torque_cmd_nm[7])
         assert np.array_equal(single.qdd_ref_rad_s2[0], whole.qdd_ref_rad_s2[7])
+        again = ctrl(state, ref)  # the batch's own layout again, after another one's (the kernel caches one)
+        assert np.array_equal(again.torque_cmd_nm, whole.torque_cmd_nm)
 
 
 def test_the_qp_build_is_eqs_64_67_and_74_with_the_barrier_cost_on_a_limited_arm():
