@@ -3,7 +3,8 @@
 One control step of the energy criteria (eqs 64-74) for every batch member in one pass: the QP's build
 from the state's flat buffer (fields at the :class:`~arm4dof.controllers.layout.Offsets`) and its exact
 three-case solve. Every member is computed on its own, in the same order whatever B; scratch is
-allocated once per call.
+allocated once per call (on the stack for the paper's 4 joints, whose member loops are then compiled at
+that constant length).
 """
 
 cimport numpy as cnp
