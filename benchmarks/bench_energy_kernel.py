@@ -12,7 +12,8 @@ directory as a module of its own name, records the arguments of ``_energy.step``
   of Q+, Q- and the kink);
 * ``B = 1``: the paper's reach of one arm, every third step;
 
-then times both kernels on the same calls in turns (µs per call, median and min of the rounds) and compares
+then times both kernels on the same calls in turns (µs per call, median and min of the rounds, and the median
+of the rounds' ratios, which a changing load of the machine shifts least) and compares
 their results on every call: the largest relative difference of a member's row (|new - base|_inf /
 |base|_inf) of Q, qdd, the criterion and lambda^2, and the members whose case (Q+, Q-, kink) differs.
 """
@@ -141,7 +142,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         base = build_base(args.base_rev, Path(tmp))
     print(f"_energy.step, µs per call: base = {args.base_rev}, new = this tree; medians (min) of {args.repeats} "
-          "rounds in turns")
+          "rounds in turns; base/new: the median of each round's ratio (a round times both within milliseconds)")
     for name in args.controllers.split(","):
         for label, calls in call_sets(name).items():
             times = {"base": [], "new": []}
@@ -149,9 +150,10 @@ def main() -> int:
                 times["base"].append(per_call_us(base.step, calls))
                 times["new"].append(per_call_us(_energy.step, calls))
             b, n = (statistics.median(times[k]) for k in ("base", "new"))
+            paired = statistics.median(x / y for x, y in zip(times["base"], times["new"]))
             worst, mismatch, cases = differences(base, calls[:334])
             print(f"{name:<19} {label:<9} base {b:6.2f} ({min(times['base']):6.2f})  new {n:6.2f} "
-                  f"({min(times['new']):6.2f})  base/new {b / n:4.2f}   cases + {cases[0]} - {cases[1]} kink "
+                  f"({min(times['new']):6.2f})  base/new {paired:4.2f}   cases + {cases[0]} - {cases[1]} kink "
                   f"{cases[2]}; max rel. diff " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items())
                   + f"; case differs {mismatch}", flush=True)
     print()
