@@ -3,16 +3,19 @@
 One control step of the energy criteria (eqs 64-74) for every batch member in one pass: the QP's build
 from the state's flat buffer (fields at the :class:`~arm4dof.controllers.layout.Offsets`) and its exact
 three-case solve. Every member is computed on its own, in the same order whatever B; scratch is
-allocated once per call.
+allocated once per call (on the stack for the paper's 4 joints, whose member loops are then compiled at
+that constant length).
 """
 
 cimport numpy as cnp
 from libc.math cimport fabs
 
+from cpython.ref cimport PyObject, Py_INCREF, Py_XDECREF
+
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
 from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, matvec_at, right_mul_rows_at, spd_inverse_at,
                      task_feedback_at)
-from _small_pinv cimport pinv3_prepare_at, pinv_prepare_at, pinv_solve_at
+from _small_pinv cimport may_be_near, pinv3_prepare_at, pinv_prepare_at, pinv_solve_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -22,6 +25,12 @@ SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers
 DEF PLUS = 1
 DEF MINUS = -1
 DEF KINK = 0
+# Largest bound tr(G4) tr(G4^-1) on the condition number of the kink's 4-row system for which the kink is
+# taken from the 3-row factor (:func:`_kink_on_factor`): within 1e-12 relative of the 4-row solve below it
+# (random QPs against a 50-digit solve; the paper's reach has at most 5.5e2), the 4-row solve above.
+DEF KINK_CONDITION = 1e3
+# Floats of a 4-joint member's scratch on the stack (:func:`_paper_members_at`; checked at import).
+DEF PAPER_FLOATS = 264
 
 
 cdef struct Fields:
@@ -50,19 +59,19 @@ cdef struct Inputs:
     Gains g
 
 
-cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, double* work, double* a, double* rhs, double* minv,
-                             double* minv_drift, double* p, double* c) noexcept nogil:
-    """Member ``s``'s QP of eqs 64 and 67 (``inp.limit`` NULL: no barrier cost), ``work`` 3 n^2 + n + 6 floats:
+cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, Py_ssize_t n, double* work, double* a, double* rhs,
+                             double* minv, double* minv_drift, double* p, double* c) noexcept nogil:
+    """Member ``s``'s QP of eqs 64 and 67 (``inp.limit`` NULL: no barrier cost), ``work`` 3 n^2 + 2 n + 6 floats:
 
         M' = M + h D,  D = bias - passive,  A = J M'^-1,  b = xdd* - Jdot qd + J M'^-1 D,
         p = w qd,  c = kappa (k_n qd - M'^-1 D) + limit
     """
-    cdef Py_ssize_t i, j, n = inp.n
+    cdef Py_ssize_t i, j
     cdef const double* buf = inp.buf
     cdef const double* qd = buf + inp.at.qd + s * n
     cdef const double* jac = buf + inp.at.jac + s * 3 * n
     cdef double* mass = work
-    cdef double* drift = work + 3 * n * n
+    cdef double* drift = work + 3 * n * n + n  # after M' and the inverse's work (2 n^2 + n)
     cdef double* xdd = drift + n
     for i in range(n * n):
         mass[i] = buf[inp.at.mass + s * n * n + i]
@@ -101,40 +110,49 @@ cdef inline void _winv_offset(const double* winv, const double* c, const double*
     right_mul_rows_at(tmp, winv, 1, n, n, out)
 
 
-cdef inline int _solve_at(const double* a, const double* rhs, const double* winv, const double* p, const double* c,
-                          Py_ssize_t m, Py_ssize_t n, double threshold, double max_damping, double* work, double* q,
-                          double* damping) noexcept nogil:
-    """One member's exact minimiser of 1/2 Q^T W Q + c^T Q + |p^T Q| s.t. A Q = b (``winv`` its W^-1) into
-    ``q``, its lambda^2 into ``damping[0]``; returns the case. ``work``: :func:`_solve_work` floats.
+cdef inline double _sym3_det(const double* g) noexcept nogil:
+    """det G of a symmetric 3x3 G (lower triangle read), expanded along its first column."""
+    return (g[0] * (g[4] * g[8] - g[7] * g[7]) + g[3] * (g[6] * g[7] - g[3] * g[8])
+            + g[6] * (g[3] * g[7] - g[6] * g[4]))
 
-    Q+ and Q- share one factorisation (``pinv3_prepare_at`` for m = 3, else ``pinv_prepare_at``). Q+ if p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink: the same solve
-    with the row p^T Q = 0 added (m + 1 rows, ``pinv_prepare_at``: Cholesky, |L^-1|_F^2 test, Jacobi).
+
+cdef inline bint _kink_on_factor(const double* inner, const double* inv, const double* lam_plus,
+                                 const double* lam_minus, double plus, double minus, const double* p,
+                                 const double* winv, Py_ssize_t n, double threshold) noexcept nogil:
+    """Whether the kink may be taken from the undamped 3-row factor (``inner`` = G, ``inv`` = G^-1): the
+    kink's 4-row G4 = [A; p^T] W^-1 [A; p^T]^T is not near a singularity (:func:`may_be_near`) and its
+    condition number is below :data:`KINK_CONDITION` (bounded by tr(G4) tr(G4^-1)). Both from the solves
+    of the costs c + p and c - p (multipliers ``lam_plus``, ``lam_minus``; ``plus`` = p^T Q+, ``minus`` =
+    p^T Q-) by the Schur complement of G in G4 (u = A W^-1 p, d = p^T W^-1 p; the cost c + sigma p's solve
+    is Q_c + sigma Q_p, so Q_p = (Q+ - Q-) / 2):
+
+        s = d - u^T G^-1 u = -p^T Q_p = (p^T Q- - p^T Q+) / 2,   G^-1 u = (lambda+ - lambda-) / 2,
+        det G4 = s det G,   tr(G4^-1) = tr(G^-1) + (1 + |G^-1 u|^2) / s,   tr G4 = tr G + d
     """
+    cdef Py_ssize_t i
+    cdef double schur = 0.5 * (minus - plus), norm2 = 0.0, x
+    for i in range(3):
+        x = 0.5 * (lam_plus[i] - lam_minus[i])
+        norm2 += x * x
+    cdef double inverse_trace = inv[0] + inv[4] + inv[8] + (1.0 + norm2) / schur
+    cdef double trace = inner[0] + inner[4] + inner[8] + 2.0 * half_quadratic_at(p, winv, n)
+    return (not may_be_near(inverse_trace, _sym3_det(inner) * schur, trace, 4, threshold * threshold)
+            and trace * inverse_trace < KINK_CONDITION)
+
+
+cdef inline int _kink_rows_at(const double* a, const double* rhs, const double* winv, const double* p, const double* c,
+                              Py_ssize_t m, Py_ssize_t n, double threshold, double max_damping, double* work,
+                              double* q, double* damping) noexcept nogil:
+    """The kink as its own system: the solve with the row p^T Q = 0 added to A Q = b (m + 1 rows,
+    ``pinv_prepare_at``: Cholesky, |L^-1|_F^2 test, Jacobi, damped by the same rule). Returns KINK."""
     cdef Py_ssize_t k = m + 1, i, j
     cdef double* aw = work
     cdef double* inner = aw + k * n
     cdef double* factor = inner + k * k
-    cdef double* scratch = factor + k * k  # 2 k^2: prepare's, then the solves' 2 k
+    cdef double* scratch = factor + k * k  # 2 k^2: prepare's, then the solve's 2 k
     cdef double* lam = scratch + 2 * k * k
-    cdef double* tmp = lam + k
-    cdef double* winv_c = tmp + n
-    cdef double* minus = winv_c + n
-    cdef double* rows = minus + n  # the kink's A and b
-    cdef bint three = m == 3
-    if three:
-        damping[0] = pinv3_prepare_at(a, winv, n, threshold, max_damping, aw, inner, factor)
-    else:
-        damping[0] = pinv_prepare_at(a, winv, m, n, threshold, max_damping, aw, inner, factor, scratch)
-    _winv_offset(winv, c, p, 1.0, n, tmp, winv_c)
-    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, q, lam, m, n)
-    if dot_at(p, q, n) >= 0.0:
-        return PLUS
-    _winv_offset(winv, c, p, -1.0, n, tmp, winv_c)
-    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, minus, lam, m, n)
-    for j in range(n):
-        q[j] = minus[j]
-    if dot_at(p, q, n) <= 0.0:
-        return MINUS
+    cdef double* winv_c = lam + k
+    cdef double* rows = winv_c + n  # the kink's A and b
     for i in range(m * n):
         rows[i] = a[i]
     for j in range(n):
@@ -143,14 +161,67 @@ cdef inline int _solve_at(const double* a, const double* rhs, const double* winv
         rows[k * n + i] = rhs[i]
     rows[k * n + m] = 0.0
     damping[0] = pinv_prepare_at(rows, winv, k, n, threshold, max_damping, aw, inner, factor, scratch)
-    _winv_offset(winv, c, p, 0.0, n, tmp, winv_c)
+    right_mul_rows_at(c, winv, 1, n, n, winv_c)
     pinv_solve_at(aw, rows, factor, True, rows + k * n, winv_c, scratch, q, lam, k, n)
     return KINK
 
 
+cdef inline int _solve_at(const double* a, const double* rhs, const double* winv, const double* p, const double* c,
+                          Py_ssize_t m, Py_ssize_t n, double threshold, double max_damping, double* work, double* q,
+                          double* damping) noexcept nogil:
+    """One member's exact minimiser of 1/2 Q^T W Q + c^T Q + |p^T Q| s.t. A Q = b (``winv`` its W^-1) into
+    ``q``, its lambda^2 into ``damping[0]``; returns the case. ``work``: :func:`_solve_work` floats.
+
+    Q+ and Q- share one factorisation (``pinv3_prepare_at`` for m = 3, else ``pinv_prepare_at``). Q+ if
+    p^T Q+ >= 0, else Q- if p^T Q- <= 0, else the kink p^T Q = 0. The solves of the costs c + sigma p on one
+    factor are affine in sigma, so the minimiser on the same rows with p^T Q = 0 added is the point of the
+    segment from Q- to Q+ where p^T Q = 0 (both weights in (0, 1)),
+
+        Q0 = (p^T Q- Q+ - p^T Q+ Q-) / (p^T Q- - p^T Q+)
+
+    which is the kink when neither system is damped. It is taken for m = 3 with the factor undamped and the
+    kink's 4-row system neither near a singularity nor ill-conditioned (:func:`_kink_on_factor`; the weights
+    come from p^T Q+- and lose digits as the 4-row system's condition grows). Otherwise the 4-row system is
+    solved and damped on its own (:func:`_kink_rows_at`).
+    """
+    cdef Py_ssize_t k = m + 1, j
+    cdef double* aw = work
+    cdef double* inner = aw + k * n
+    cdef double* factor = inner + k * k
+    cdef double* scratch = factor + k * k  # 2 k^2: prepare's, then the solves' 2 k
+    cdef double* lam = scratch + 2 * k * k
+    cdef double* lam_minus = lam + k
+    cdef double* tmp = lam_minus + k
+    cdef double* winv_c = tmp + n
+    cdef double* minus = winv_c + n
+    cdef bint three = m == 3
+    if three:
+        damping[0] = pinv3_prepare_at(a, winv, n, threshold, max_damping, aw, inner, factor)
+    else:
+        damping[0] = pinv_prepare_at(a, winv, m, n, threshold, max_damping, aw, inner, factor, scratch)
+    _winv_offset(winv, c, p, 1.0, n, tmp, winv_c)
+    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, q, lam, m, n)
+    cdef double plus_rate = dot_at(p, q, n), minus_rate
+    if plus_rate >= 0.0:
+        return PLUS
+    _winv_offset(winv, c, p, -1.0, n, tmp, winv_c)
+    pinv_solve_at(aw, a, factor, not three, rhs, winv_c, scratch, minus, lam_minus, m, n)
+    minus_rate = dot_at(p, minus, n)
+    if minus_rate <= 0.0:
+        for j in range(n):
+            q[j] = minus[j]
+        return MINUS
+    if three and damping[0] == 0.0 and _kink_on_factor(inner, factor, lam, lam_minus, plus_rate, minus_rate, p, winv,
+                                                       n, threshold):
+        for j in range(n):
+            q[j] = (minus_rate * q[j] - plus_rate * minus[j]) / (minus_rate - plus_rate)
+        return KINK
+    return _kink_rows_at(a, rhs, winv, p, c, m, n, threshold, max_damping, work, q, damping)
+
+
 cdef inline Py_ssize_t _solve_work(Py_ssize_t m, Py_ssize_t n) noexcept nogil:
-    """Floats of :func:`_solve_at`'s ``work``."""
-    return (m + 1) * n + 4 * (m + 1) * (m + 1) + (m + 1) + 3 * n + (m + 1) * (n + 1)
+    """Floats of :func:`_solve_at`'s ``work`` (also :func:`_kink_rows_at`'s)."""
+    return (m + 1) * n + 4 * (m + 1) * (m + 1) + 2 * (m + 1) + 3 * n + (m + 1) * (n + 1)
 
 
 cdef inline double _eq64_at(const double* q, const double* weight, const double* p, Py_ssize_t n) noexcept nogil:
@@ -163,11 +234,24 @@ cdef inline cnp.ndarray _empty_i64(cnp.npy_intp b):
     return cnp.PyArray_EMPTY(1, &b, cnp.NPY_INT64, 0)
 
 
+# The Fields of the last Offsets read, and that Offsets object, whose reference is held here so that its
+# address cannot be reused while it is the one compared with.
+cdef Fields _last_fields
+cdef PyObject* _last_at = NULL
+
+
 cdef inline Fields _fields(object at) except *:
-    """The offsets the QP reads (the buffer is checked by ``state_buffer``)."""
+    """The offsets the QP reads (``at`` checked by ``state_buffer``), read once per Offsets object: a
+    NamedTuple is immutable."""
+    global _last_fields, _last_at
+    if <PyObject*> at == _last_at:
+        return _last_fields
     cdef Fields f
     f.qd, f.mass, f.jac, f.jac_dot = at.qd, at.mass, at.jac, at.jac_dot
     f.bias, f.passive, f.tip, f.tip_velocity = at.bias_nm, at.passive_nm, at.tip_m, at.tip_velocity_m_s
+    Py_INCREF(at)
+    Py_XDECREF(_last_at)
+    _last_fields, _last_at = f, <PyObject*> at
     return f
 
 
@@ -214,7 +298,7 @@ cdef struct Member:
 
 cdef inline Py_ssize_t _MEMBER_FLOATS(Py_ssize_t n) noexcept nogil:
     """Floats of a :c:type:`Member` before its solve's work."""
-    return 3 * n + 3 + 3 * n + 3 * n * n + (3 * n * n + n + 6)
+    return 3 * n + 3 + 3 * n + 3 * n * n + (3 * n * n + 2 * n + 6)
 
 
 cdef inline Member _member(double* wk, Py_ssize_t n) noexcept nogil:
@@ -229,8 +313,62 @@ cdef inline Member _member(double* wk, Py_ssize_t n) noexcept nogil:
     m.wprime = m.minv + n * n
     m.winv = m.wprime + n * n
     m.work = m.winv + n * n
-    m.solve = m.work + 3 * n * n + n + 6
+    m.solve = m.work + 3 * n * n + 2 * n + 6
     return m
+
+
+cdef inline int _member_at(const Inputs* inp, Py_ssize_t s, Py_ssize_t n, const Member* mem, bint shared,
+                           double threshold, double max_damping, double* q, double* qdd, double* criterion,
+                           double* damping) noexcept nogil:
+    """Member ``s``'s step into its rows of the results (``n`` joints; ``shared``: ``mem.winv`` already holds
+    W^-1, kappa = 0): the QP's build, its solve, eq 74 and eq 64's value; returns the case."""
+    cdef Py_ssize_t i
+    _problem_at(inp, s, n, mem.work, mem.a, mem.rhs, mem.minv, mem.drift, mem.p, mem.c)
+    if not shared:
+        _weighted_at(inp.weight, mem.minv, inp.g.kappa, n, mem.wprime)
+        spd_inverse_at(mem.wprime, n, mem.work, mem.winv)
+    cdef int case = _solve_at(mem.a, mem.rhs, mem.winv, mem.p, mem.c, 3, n, threshold, max_damping, mem.solve, q,
+                              damping)
+    matvec_at(mem.minv, q, n, n, qdd)
+    for i in range(n):
+        qdd[i] -= mem.drift[i]  # eq 74
+    criterion[0] = _eq64_at(q, inp.weight, mem.p, n)
+    return case
+
+
+cdef struct Results:
+    # A step's result rows: Q and qdd (B, n), the criterion, lambda^2 and the case (B,).
+    double* q
+    double* qdd
+    double* criterion
+    double* damping
+    cnp.int64_t* case
+
+
+cdef inline void _members_at(const Inputs* inp, Py_ssize_t n, const Member* mem, double threshold, double max_damping,
+                             const Results* out) noexcept nogil:
+    """Every member's :func:`_member_at` in turn (``n`` joints) into ``out``, in ``mem``'s scratch."""
+    cdef Py_ssize_t s
+    cdef bint shared = inp.g.kappa == 0.0
+    if shared:  # W' = W for every member: one inverse
+        spd_inverse_at(inp.weight, n, mem.work, mem.winv)
+    for s in range(inp.b):
+        out.case[s] = _member_at(inp, s, n, mem, shared, threshold, max_damping, out.q + s * n, out.qdd + s * n,
+                                 out.criterion + s, out.damping + s)
+
+
+cdef void _paper_members_at(const Inputs* inp, double threshold, double max_damping, const Results* out) noexcept nogil:
+    """:func:`_members_at` for n = 4, the paper's arm, with its scratch on the stack: every loop of a member
+    then has a constant length, which the compiler unrolls, and the scratch is memory no other pointer
+    reaches, which it can keep in registers. The same operations in the same order."""
+    cdef double work[PAPER_FLOATS]
+    cdef Member mem = _member(work, 4)
+    _members_at(inp, 4, &mem, threshold, max_damping, out)
+
+
+if _MEMBER_FLOATS(4) + _solve_work(3, 4) > PAPER_FLOATS:
+    raise ImportError(f"_energy: PAPER_FLOATS is below the {_MEMBER_FLOATS(4) + _solve_work(3, 4)} floats of a "
+                      "member of 4 joints")
 
 
 def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,
@@ -244,30 +382,20 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     """
     cdef Inputs inp = _inputs(buffer, at, batch, h_damping, x_ref, xd_ref, xdd_ref, half_h, kd, kp, weight, w, kappa,
                               k_n, limit)
-    cdef Py_ssize_t b = inp.b, n = inp.n, s, i
+    cdef Py_ssize_t b = inp.b, n = inp.n
     torque, qdd, criterion, damping = empty_f64(2, b, n), empty_f64(2, b, n), empty_f64(1, b), empty_f64(1, b)
     case = _empty_i64(b)
-    work = empty_f64(1, _MEMBER_FLOATS(n) + _solve_work(3, n))
-    cdef Member mem = _member(<double*> cnp.PyArray_DATA(work), n)
-    cdef double* qp = <double*> cnp.PyArray_DATA(torque)
-    cdef double* ddp = <double*> cnp.PyArray_DATA(qdd)
-    cdef double* cp = <double*> cnp.PyArray_DATA(criterion)
-    cdef double* dp = <double*> cnp.PyArray_DATA(damping)
-    cdef cnp.int64_t* kp_ = <cnp.int64_t*> cnp.PyArray_DATA(case)
-    cdef bint shared = kappa == 0.0
-    if shared:  # W' = W for every member: one inverse
-        spd_inverse_at(inp.weight, n, mem.work, mem.winv)
-    for s in range(b):
-        _problem_at(&inp, s, mem.work, mem.a, mem.rhs, mem.minv, mem.drift, mem.p, mem.c)
-        if not shared:
-            _weighted_at(inp.weight, mem.minv, kappa, n, mem.wprime)
-            spd_inverse_at(mem.wprime, n, mem.work, mem.winv)
-        kp_[s] = _solve_at(mem.a, mem.rhs, mem.winv, mem.p, mem.c, 3, n, threshold, max_damping, mem.solve,
-                           qp + s * n, dp + s)
-        matvec_at(mem.minv, qp + s * n, n, n, ddp + s * n)
-        for i in range(n):
-            ddp[s * n + i] -= mem.drift[i]  # eq 74
-        cp[s] = _eq64_at(qp + s * n, inp.weight, mem.p, n)
+    cdef Results out
+    out.q, out.qdd = <double*> cnp.PyArray_DATA(torque), <double*> cnp.PyArray_DATA(qdd)
+    out.criterion, out.damping = <double*> cnp.PyArray_DATA(criterion), <double*> cnp.PyArray_DATA(damping)
+    out.case = <cnp.int64_t*> cnp.PyArray_DATA(case)
+    cdef Member mem
+    if n == 4:
+        _paper_members_at(&inp, threshold, max_damping, &out)
+    else:
+        work = empty_f64(1, _MEMBER_FLOATS(n) + _solve_work(3, n))
+        mem = _member(<double*> cnp.PyArray_DATA(work), n)
+        _members_at(&inp, n, &mem, threshold, max_damping, &out)
     return torque, qdd, criterion, damping, case
 
 
@@ -279,7 +407,7 @@ def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, dou
                               k_n, limit)
     cdef Py_ssize_t b = inp.b, n = inp.n, s
     a, rhs, wprime, p, c = empty_f64(3, b, 3, n), empty_f64(2, b, 3), empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(2, b, n)
-    minv, drift, work = empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(1, 3 * n * n + n + 6)
+    minv, drift, work = empty_f64(3, b, n, n), empty_f64(2, b, n), empty_f64(1, 3 * n * n + 2 * n + 6)
     cdef double* a_ = <double*> cnp.PyArray_DATA(a)
     cdef double* r_ = <double*> cnp.PyArray_DATA(rhs)
     cdef double* w_ = <double*> cnp.PyArray_DATA(wprime)
@@ -289,7 +417,7 @@ def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, dou
     cdef double* d_ = <double*> cnp.PyArray_DATA(drift)
     cdef double* wk = <double*> cnp.PyArray_DATA(work)
     for s in range(b):
-        _problem_at(&inp, s, wk, a_ + s * 3 * n, r_ + s * 3, m_ + s * n * n, d_ + s * n, p_ + s * n, c_ + s * n)
+        _problem_at(&inp, s, n, wk, a_ + s * 3 * n, r_ + s * 3, m_ + s * n * n, d_ + s * n, p_ + s * n, c_ + s * n)
         _weighted_at(inp.weight, m_ + s * n * n, kappa, n, w_ + s * n * n)
     return a, rhs, wprime, p, c, minv, drift
 
@@ -316,7 +444,7 @@ def solve_qp(a, rhs, weight, p, c, double threshold, double max_damping):
     expect(weight, 1 - shared, n, "weight (as a)")
     expect(weight, 2 - shared, n, "weight (as a)")
     q, damping, bad, case = empty_f64(2, b, n), empty_f64(1, b), empty_bool(b), _empty_i64(b)
-    work = empty_f64(1, n * n + 2 * n * n + _solve_work(m, n))
+    work = empty_f64(1, n * n + 2 * n * n + n + _solve_work(m, n))
     cdef double* winv = <double*> cnp.PyArray_DATA(work)
     cdef double* wk = winv + n * n
     cdef double* qp = <double*> cnp.PyArray_DATA(q)
@@ -329,7 +457,7 @@ def solve_qp(a, rhs, weight, p, c, double threshold, double max_damping):
             ok = spd_inverse_at(wp + s * n * n, n, wk, winv)
         badp[s] = not ok
         kp_[s] = _solve_at(ap + s * m * n, bp + s * m, winv, pp + s * n, cp + s * n, m, n, threshold, max_damping,
-                           wk + 2 * n * n, qp + s * n, dp + s)
+                           wk + 2 * n * n + n, qp + s * n, dp + s)
     return q, case, damping, bad
 
 
