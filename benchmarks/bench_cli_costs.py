@@ -28,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from anchors import print_anchors
+
 #: Run in the timed process: notes the wall clock at the first submit and at each part written, then runs
 #: the checkout's ``python -m arm4dof.experiments`` as that command would, and writes the notes to OUT.t.
 HARNESS = """
@@ -92,6 +94,7 @@ def main() -> None:
     if "base" in median:
         print(f"{'this/base':<9}" + "".join(f"{median['this'][k] / median['base'][k]:>10.3f}"
                                              for k in ("start", "stepping", "end", "fixed", "total")))
+    print_anchors()
 
 
 if __name__ == "__main__":
