@@ -236,3 +236,17 @@ def test_every_row_names_every_option_of_its_controller(tmp_path) -> None:
     robot = ctl.Robot(load_model())
     np.testing.assert_array_equal(rows["velocity"]["W"], ctl.make("velocity", robot).weight)  # S resolved, not a name
     assert rows["energy"]["regularisation"] == 0.0
+
+
+def test_the_parts_kept_in_memory_stay_within_their_bound(out, monkeypatch) -> None:
+    """Past KEEP_WRITTEN_BYTES the parts are not kept (the campaign's process does not grow with a million-run
+    campaign): they are read back, and read() is the same table."""
+    from arm4dof.experiments.campaign import dataset
+
+    rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(_runs())]
+    data2 = RunDataset(out / "runs2")
+    data2.write_chunk("c1", rows[:4])
+    monkeypatch.setattr(dataset, "KEEP_WRITTEN_BYTES", data2._kept_bytes + 1)
+    data2.write_chunk("c2", rows[4:])
+    assert list(data2._written) == ["part-c1.parquet"]  # the second would pass the bound: read back
+    assert data2.read().equals(RunDataset(out / "runs2").read())

@@ -96,6 +96,7 @@ class RunDataset:
         #: Part name -> (its file's identity when written, the table written): parts :meth:`write_chunk` wrote
         #: and whose file is still that one are not read back by :meth:`read`.
         self._written: dict[str, tuple[tuple[int, ...], pa.Table]] = {}
+        self._kept_bytes = 0  # of the tables in _written, at most KEEP_WRITTEN_BYTES
 
     def parts(self) -> list[Path]:
         """The finished part files, sorted by name."""
@@ -184,8 +185,16 @@ class RunDataset:
         final = self.root / f"part-{chunk_id}.parquet"
         with AtomicOutput(final, "dataset part") as tmp:
             pq.write_table(table, tmp, write_page_checksum=True)
-        self._written[final.name] = (_identity(final), table.replace_schema_metadata(None))
+        if self._kept_bytes + table.nbytes <= KEEP_WRITTEN_BYTES:  # past it, later parts are read back
+            self._written[final.name] = (_identity(final), table.replace_schema_metadata(None))
+            self._kept_bytes += table.nbytes
         return final
+
+
+#: Most bytes of written parts a :class:`RunDataset` keeps in memory for :meth:`RunDataset.read` (about 1 kB a run,
+#: so some 60 000 runs); the parts past it are read back from their files, so that the campaign's own process
+#: does not grow with the campaign.
+KEEP_WRITTEN_BYTES = 64 * 1024 * 1024
 
 
 def _identity(path: Path) -> tuple[int, ...]:
