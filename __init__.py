@@ -9,15 +9,17 @@ The repository's folders install as one package::
 
 Importing the package registers the Gymnasium ids (``gymnasium.make("arm4dof:Arm4DOF-v0")``)
 with string entry points, once Gymnasium is imported (at once if it already is): it loads neither
-Gymnasium, MuJoCo nor the environment modules (:mod:`arm4dof.envs.gym.registration`).
+Gymnasium, MuJoCo nor the environment modules (:mod:`arm4dof.envs.gym.registration`). Where another import
+hook claims Gymnasium's import first (a type-checking hook over every package, say), call
+:func:`register_envs` once after importing Gymnasium.
 """
 
 from __future__ import annotations
 
 from .errors import Arm4dofError
-from .envs.gym.registration import register_when_gymnasium_loads
+from .envs.gym.registration import register_envs, register_when_gymnasium_loads
 from .version import __version__
 
-__all__ = ["Arm4dofError", "__version__"]
+__all__ = ["Arm4dofError", "__version__", "register_envs"]
 
 register_when_gymnasium_loads()

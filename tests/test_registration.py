@@ -76,3 +76,24 @@ def test_a_second_copy_of_the_module_neither_loops_nor_registers_twice() -> None
         assert sum(map(registration._ours, sys.meta_path)) == 1, sys.meta_path
     """) + CHECK_IDS
     assert _python(code) == "ok"
+
+
+def test_under_a_hook_that_claims_gymnasium_first_register_envs_registers_the_ids() -> None:
+    """An import hook ahead of arm4dof's that finds Gymnasium itself leaves the ids unregistered (documented);
+    ``arm4dof.register_envs()`` then registers them."""
+    code = textwrap.dedent("""
+        import importlib.abc, importlib.machinery, sys
+        import arm4dof
+
+        class Claims(importlib.abc.MetaPathFinder):  # what a checker's hook over every package does
+            def find_spec(self, name, path, target=None):
+                if name.split(".")[0] == "gymnasium":
+                    return importlib.machinery.PathFinder.find_spec(name, path, target)
+                return None
+
+        sys.meta_path.insert(0, Claims())
+        import gymnasium
+        assert "Arm4DOF-v1" not in gymnasium.registry
+        arm4dof.register_envs()
+    """) + CHECK_IDS.replace("assert not any(_ours(f) for f in sys.meta_path), sys.meta_path\n", "")
+    assert _python(code) == "ok"

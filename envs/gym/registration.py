@@ -11,6 +11,10 @@ and every way of reaching the ids keeps working:
 * ``import gymnasium; import arm4dof`` (registered at once);
 * ``gymnasium.make("arm4dof:Arm4DOF-v1")`` alone (Gymnasium imports ``arm4dof``, which registers).
 
+The finder is asked only if no finder before it on ``sys.meta_path`` claims ``gymnasium``: an import hook
+inserted ahead of it that finds Gymnasium itself (typeguard's, beartype's claw over every package) leaves the
+ids unregistered, and :func:`register_envs` (``arm4dof.register_envs()``) must then be called once.
+
 Gymnasium 1.x has no plugin entry point group that it loads on import (gym 0.2x's ``gym.envs``
 plugins were dropped), hence the finder. Entry points are strings, so nothing heavier than
 Gymnasium is imported until an environment is made. ``gymnasium.make_vec("arm4dof:Arm4DOF-v1", n)``
