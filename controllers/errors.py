@@ -50,11 +50,25 @@ def check_gain(name: str, value: float, *, positive: bool = False) -> float:
     return number
 
 
+def _is_int(value: object) -> bool:
+    """Whether ``value`` is a Python or numpy integer, and not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def check_positive_int(name: str, value: object, *, error: type[UsageError] = ControllerInputError) -> int:
     """Return ``value`` as an int, or raise ``error`` naming ``name`` for anything but an integer >= 1 (a bool
     included): a batch size, a count."""
-    if not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_)) or value < 1:
+    if not _is_int(value) or value < 1:
         raise error(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def check_int_in(name: str, value: object, low: int, high: int, *, shown: str | None = None,
+                 error: type[UsageError] = UsageError) -> int:
+    """Return ``value`` as an int, or raise ``error`` naming ``name`` for anything but an integer in
+    ``low .. high`` (a bool included); ``shown`` is the range as the message writes it (default ``low .. high``)."""
+    if not _is_int(value) or not low <= value <= high:
+        raise error(f"{name} must be an integer in {shown or f'{low} .. {high}'}, got {value!r}")
     return int(value)
 
 

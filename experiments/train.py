@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import csv
 import json
-import numbers
 import shutil
 import time
 from pathlib import Path
@@ -63,16 +62,15 @@ def _check_sizes(n_envs: int, algo: str, eval_episodes: int, seed: int, nthread:
     :data:`~arm4dof.envs.gym.batched.BYTES_PER_ENV` plus, for PPO, its rollout of ``n_steps`` per env), an
     ``eval_episodes`` batch beyond it (evaluated only after the training), a seed outside 0 .. 2**32 - 1 and
     threads outside 1 .. :data:`MAX_THREADS`."""
+    from arm4dof.controllers.errors import check_int_in
     from arm4dof.envs.gym.batched import check_num_envs
     from arm4dof.experiments.argtypes import SEED_MAX
 
     rollout = HYPERPARAMETERS["ppo"]["n_steps"] * ROLLOUT_FLOATS * 4 if algo == "ppo" else 0
     check_num_envs(n_envs, rollout, what="n_envs")
     check_num_envs(eval_episodes, what="eval_episodes (--eval-episodes)")
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= SEED_MAX:
-        raise UsageError(f"seed (--seed) must be an integer in 0 .. 2**32 - 1 = {SEED_MAX}, got {seed!r}")
-    if isinstance(nthread, bool) or not isinstance(nthread, numbers.Integral) or not 1 <= nthread <= MAX_THREADS:
-        raise UsageError(f"nthread (--threads) must be an integer in 1 .. {MAX_THREADS}, got {nthread!r}")
+    check_int_in("seed (--seed)", seed, 0, SEED_MAX, shown=f"0 .. 2**32 - 1 = {SEED_MAX}")
+    check_int_in("nthread (--threads)", nthread, 1, MAX_THREADS)
 
 
 def _make_out(out: Path) -> None:

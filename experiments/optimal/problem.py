@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from arm4dof.controllers.errors import check_int_in
 from arm4dof.controllers.playback import JointSpline
 from arm4dof.errors import Interrupted, SolverError, UsageError
 
@@ -66,8 +67,7 @@ def check_problem(robot, reach, intervals) -> None:
     Raises:
         UsageError: Naming the one that failed.
     """
-    if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) or not 2 <= intervals <= MAX_INTERVALS:
-        raise UsageError(f"intervals must be an integer in [2, {MAX_INTERVALS}], got {intervals!r}")
+    check_int_in("intervals", intervals, 2, MAX_INTERVALS, shown=f"[2, {MAX_INTERVALS}]")
     duration, h = float(np.asarray(reach.duration_s)), float(robot.model.opt.timestep)
     if duration < MIN_DURATION_S:
         raise UsageError(f"the reach's duration must be at least {MIN_DURATION_S:g} s, got {duration:g} s")
