@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
             rate (before anything is written or removed).
     """
     from arm4dof.assets import load_model
-    from arm4dof.envs.logs.recorder import check_image_rate  # MCAP's modules: only when the command runs
+    from arm4dof.envs.logs.camera_images import check_image_rate  # imported only when the command runs
 
     args.start = one_start_rule(args.start, getattr(args, "start_rule", None)) or "consistent"
     check_image_rate(args.image_hz, load_model().opt.timestep)  # as the runs' recorders will, before any removal

@@ -34,11 +34,11 @@ from mcap_protobuf.schema import register_schema
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending
-from arm4dof.envs.logs.camera_images import CameraImages, check_image_rate, check_range
+from arm4dof.envs.logs.camera_images import CameraImages, check_range
 from arm4dof.envs.render.offscreen import RendererPool
 from arm4dof.errors import OutputFileError
 
-__all__ = ["Flusher", "Recorder", "RecordingInterrupted", "check_image_rate"]
+__all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
 
 _TOPICS = {"/joint_states": fx.JointStates, "/motors": fx.MotorStates, "/tip": fx.PoseInFrame,
            "/tip/reference": fx.PoseInFrame, "/tf": fx.FrameTransforms, "/arm/scene": fx.SceneUpdate,
