@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import inspect
 from importlib import import_module
-from typing import Any
+from typing import Any, Iterator
 
 from .base import ControlResult, Controller
 from .errors import ControllerInputError
@@ -27,7 +27,7 @@ from .state import BATCH_FIELDS, State, check_state
 
 __all__ = ["CONTROLLERS", "ControlResult", "Controller", "ControllerInputError", "MotorConstants", "Reference",
            "Robot", "State", "BATCH_FIELDS", "check_state", "controller_class", "controller_options", "make",
-           "option_names",
+           "keyword_parameters", "option_names",
            "FEEDBACK_GAINS", "without_feedback"]
 
 #: Name -> "module:Class" of every criterion.
@@ -75,16 +75,17 @@ def make(name: str, robot: Robot, **options) -> Controller:
     return cls(robot, **options)
 
 
+def keyword_parameters(cls: type[Controller]) -> Iterator[inspect.Parameter]:
+    """The keyword-only parameters of the constructors of a controller class and of its bases, the most derived
+    class's first (an option a class passes on to its base appears once per constructor that declares it)."""
+    for klass in cls.__mro__:
+        if "__init__" in vars(klass) and issubclass(klass, Controller):
+            yield from (p for p in inspect.signature(klass.__init__).parameters.values() if p.kind is p.KEYWORD_ONLY)
+
+
 def option_names(cls: type[Controller]) -> list[str]:
     """The keyword options of a controller class: its constructor's and those it passes on to its bases'."""
-    names: list[str] = []
-    for klass in cls.__mro__:
-        if "__init__" not in vars(klass) or not issubclass(klass, Controller):
-            continue
-        for p in inspect.signature(klass.__init__).parameters.values():
-            if p.kind is p.KEYWORD_ONLY and p.name not in names:
-                names.append(p.name)
-    return names
+    return list(dict.fromkeys(p.name for p in keyword_parameters(cls)))
 
 
 def controller_options(name: str, weights: str | None = None) -> tuple[dict[str, Any], str]:

@@ -19,7 +19,6 @@ its controller was built.
 from __future__ import annotations
 
 import functools
-import inspect
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -76,13 +75,9 @@ def numeric_options(controller: str) -> dict[str, float]:
     The most derived class's default wins (``VelocityController`` passes its own ``kv`` up).
     """
     out: dict[str, float] = {}
-    for cls in controllers.controller_class(controller).__mro__:
-        if "__init__" not in vars(cls) or cls is object:
-            continue
-        for p in inspect.signature(cls.__init__).parameters.values():
-            numeric = isinstance(p.default, (int, float)) and not isinstance(p.default, bool)
-            if p.kind is p.KEYWORD_ONLY and numeric:
-                out.setdefault(p.name, float(p.default))
+    for p in controllers.keyword_parameters(controllers.controller_class(controller)):
+        if isinstance(p.default, (int, float)) and not isinstance(p.default, bool):
+            out.setdefault(p.name, float(p.default))
     return out
 
 
