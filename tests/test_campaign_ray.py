@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -42,9 +43,12 @@ def test_an_unreachable_ray_cluster_fails_within_the_timeout(tmp_path, server, m
     spec.write_text(TINY)
     began = time.monotonic()
     try:
+        # Ray 2.61 and later refuse at once, on the client, to connect without an auth token unless told the
+        # cluster has none: told so, it waits on the silent server as older versions do.
         done = subprocess.run([*CLI, str(spec), "--out", str(tmp_path / "out"), "--backend", "ray",
                                "--ray-address", f"127.0.0.1:{port}", "--ray-timeout", "3"],
-                              cwd=ROOT, capture_output=True, text=True, timeout=120)
+                              cwd=ROOT, capture_output=True, text=True, timeout=120,
+                              env={**os.environ, "RAY_AUTH_MODE": "disabled"})
     finally:
         if listener is not None:
             listener.close()
