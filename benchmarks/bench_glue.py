@@ -1,6 +1,6 @@
 """What the loop's Python costs a campaign batch: one step of the loop against the compiled calls it makes.
 
-    python benchmarks/bench_glue.py [--batch 64] [--controllers velocity,energy] [--repeats 15]
+    python benchmarks/bench_glue.py [--batch 128] [--controllers velocity,energy] [--repeats 15]
 
 For each criterion this builds the batch a campaign worker steps (``batch_runner._rollout``, B runs of
 the paper's example), runs it 200 steps, and then times, in turns, per step of B arms:
@@ -34,7 +34,7 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.assets.build import task_site
 from arm4dof.envs.core import BatchStepper
-from arm4dof.experiments.campaign.batch_runner import _rollout, scaled_model
+from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS, _rollout, scaled_model
 from arm4dof.experiments.campaign.runspec import RunSpec
 
 CASES = (("velocity", "paper"), ("velocity", "model"), ("acceleration", None), ("energy", None),
@@ -127,7 +127,8 @@ def measure(name: str, weights: str | None, size: int, repeats: int, steps: int)
 def main() -> int:
     """Parse options, run the benchmark and print its numbers."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batch", type=int, default=64, help="arms in the batch (a campaign's BATCH_RUNS)")
+    parser.add_argument("--batch", type=int, default=BATCH_RUNS,
+                        help="arms in the batch (default a campaign's, BATCH_RUNS)")
     parser.add_argument("--controllers", default=None, help="comma-separated criteria (default all)")
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--steps", type=int, default=500, help="steps per timing")

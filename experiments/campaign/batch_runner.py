@@ -8,11 +8,13 @@ same batch: a logged run is never simulated twice. Each run lasts its own T; a b
 runs to its longest, and each run's metrics and log cover its own [0, T].
 
 A chunk steps its runs in consecutive batches of at most :data:`BATCH_RUNS` (sizes within one
-run of each other), so that a batch's ``MjData`` stay in a core's cache from one step to the
-next; batches of one size step on one reused ``Batch``, reset by each rollout's start. A chunk of :data:`MIN_SPLIT_RUNS` runs or more, given two or more threads, runs instead
-as two halves driven from two Python threads (:func:`run_chunk`), so that one half's control
-step overlaps the other's stepping (``Batch.step`` releases the GIL); there the control steps
-take turns on one GIL, and two big batches beat many small ones. A run's numbers do not
+run of each other): big enough to share the loop's per-step Python among many arms, small enough
+that a batch's ``MjData`` stay in cache from one step to the next; batches of one size step on one
+reused ``Batch``, reset by each rollout's start. A chunk of :data:`MIN_SPLIT_RUNS` runs or more,
+given two or more threads, runs instead as two halves driven from two Python threads
+(:func:`run_chunk`), so that one half's control step overlaps the other's stepping (``Batch.step``
+releases the GIL); there the control steps take turns on one GIL, and two big batches beat many
+small ones. A run's numbers do not
 depend on the batches it was stepped in.
 
 **Failures stay in their run.** Every row has a ``status``, ``"ok"``, ``"diverged"`` or
@@ -117,9 +119,10 @@ def warm_up(runs: list[RunSpec]) -> None:
 MIN_SPLIT_RUNS = 64
 
 #: Most runs in one ``Batch``: a bigger chunk steps its runs as consecutive batches of at most this many
-#: (:func:`~.overlap.pieces`), so that a batch's ``MjData`` stay in a core's cache from one step to the next
-#: (``benchmarks/bench_campaign.py`` prints the stepping rate per batch size; ``docs/performance.md``).
-BATCH_RUNS = 64
+#: (:func:`~.overlap.pieces`). The loop's Python costs the same per step whatever B, so a batch should be
+#: big, and small enough that its ``MjData`` stay in cache from one step to the next (``docs/performance.md``
+#: has the figures per batch size, for two hosts).
+BATCH_RUNS = 128
 
 def _rollout(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpec], recorders: dict[str, Any],
              stepper: BatchStepper) -> tuple[Rollout, MetricsSink]:
