@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
-from .start import UnreachableTargetError, solve_ik
+from .start import UnreachableTargetError, beyond_reach_text, solve_ik
 from .trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M, _vec3
 
 __all__ = ["DEFAULT_REACH_M", "DEFAULT_REACH_DIRECTION", "START_INSIDE", "inside_start", "require_inside", "model_reach", "require_reachable"]
@@ -34,15 +34,9 @@ def require_reachable(robot: Robot, end_m: ArrayLike) -> None:
         UnreachableTargetError: Naming the point, its distance from the base and the shell the site can reach.
     """
     end = np.asarray(end_m, dtype=float).reshape(3)
-    with np.errstate(over="ignore", invalid="ignore"):  # a point of 1e308 m is out of reach, not an overflow
-        far_off, offset = robot.out_of_reach(end), end - robot.base_m
-        scale = float(np.abs(offset).max())  # |offset| without squaring 1e300 to inf
-        distance = scale * float(np.linalg.norm(offset / scale)) if 0.0 < scale < np.inf else scale
-    if far_off:
-        near, far = robot.reach_range_m
-        raise UnreachableTargetError(
-            f"end point {end.tolist()} m is out of reach: it is {distance:.4g} m from the base "
-            f"{np.round(robot.base_m, 6).tolist()} m, and site {robot.site_name!r} stays {near:.4g}-{far:.4g} m from it")
+    beyond = beyond_reach_text(robot, end)
+    if beyond is not None:
+        raise UnreachableTargetError(f"end point {end.tolist()} m is out of reach: {beyond}")
 
 
 def require_inside(robot: Robot, q_rad: np.ndarray, what: str) -> None:

@@ -20,8 +20,8 @@ from arm4dof.controllers.pseudoinverse import WeightedPinv
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
-__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "StartNoise", "UnreachableTargetError",
-           "solve_ik", "start_angles", "start_rule_text"]
+__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "IK_RETRY_SEEDS", "StartNoise",
+           "UnreachableTargetError", "beyond_reach_text", "solve_ik", "start_angles", "start_rule_text"]
 
 #: The start rule in words, as provenance records name it.
 START_RULE = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); "
@@ -44,15 +44,19 @@ class UnreachableTargetError(UsageError):
 
 def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: float = 1e-12,
              seed_rad: NDArray | None = None) -> NDArray:
-    """Joint angles whose tip is at ``target_m``, by Newton steps of the minimum-norm pseudoinverse
-    from ``seed_rad`` (default the model's ``qpos0``).
+    """Joint angles whose tip is at ``target_m`` [m] to ``tol_m`` (accepted at 1e-9 m): first 100 Newton steps
+    of the minimum-norm pseudoinverse from ``seed_rad`` (default the model's ``qpos0``); if they fail, and the
+    point lies inside the reach band (:meth:`Robot.out_of_reach`), damped least squares (:func:`_damped_ik`)
+    from that seed and then from each of :data:`IK_RETRY_SEEDS` fixed configurations in the joint ranges.
+    The result depends only on the robot, the target and the seed.
 
     Raises:
-        UnreachableTargetError: If the target is not reached to 1e-9 m.
+        UnreachableTargetError: Naming the point [m]: beyond the reach band (its distance from the base and the
+            band's bounds), or inside it but reached by no attempt (the best residual [m] and the seeds tried).
     """
     m = robot.model
-    q = (m.qpos0 if seed_rad is None else np.asarray(seed_rad, dtype=float)).copy()
-    jac, err = np.zeros((3, m.nv)), np.full(3, np.inf)
+    seed = (m.qpos0 if seed_rad is None else np.asarray(seed_rad, dtype=float)).copy()
+    q, jac, err = seed.copy(), np.zeros((3, m.nv)), np.full(3, np.inf)
     for _ in range(100):
         data.qpos[:] = q
         mujoco.mj_fwdPosition(m, data)
@@ -61,10 +65,109 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
             return q
         mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
         q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
-    if np.linalg.norm(err) > 1e-9:
-        raise UnreachableTargetError(f"start point {np.round(target_m, 6).tolist()} m is out of reach "
-                                     f"(inverse kinematics residual {np.linalg.norm(err):.3g} m)")
-    return q
+    if np.linalg.norm(err) <= 1e-9:
+        return q
+    return _retry_ik(robot, data, np.asarray(target_m, dtype=float), tol_m, seed, float(np.linalg.norm(err)))
+
+
+#: How many fixed configurations :func:`solve_ik` retries from after the given seed.
+IK_RETRY_SEEDS = 32
+
+
+def _retry_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, tol_m: float, seed_rad: NDArray,
+              best_m: float) -> NDArray:
+    """:func:`_damped_ik` from ``seed_rad``, then from each fixed seed, the first to reach ``target_m``."""
+    if not np.isfinite(target_m).all():
+        raise UnreachableTargetError(f"start point {target_m.tolist()} m is not 3 finite numbers")
+    beyond = beyond_reach_text(robot, target_m)
+    if beyond is not None:
+        raise UnreachableTargetError(f"start point {_metres(target_m)} m is out of reach: {beyond}")
+    lo, hi = _ranges_rad(robot)
+    free = np.isinf(lo)
+    box_lo, box_hi = np.where(free, -np.pi, lo), np.where(free, np.pi, hi)
+    seeds = np.random.default_rng(0).uniform(box_lo, box_hi, (IK_RETRY_SEEDS, robot.model.nv))
+    for seed in (np.clip(seed_rad, lo, hi), *seeds):
+        q, residual_m = _damped_ik(robot, data, target_m, seed, lo, hi, tol_m)
+        if residual_m <= 1e-9:
+            return q
+        best_m = min(best_m, residual_m) if np.isfinite(best_m) else residual_m
+    near, far = robot.reach_range_m
+    raise UnreachableTargetError(
+        f"start point {_metres(target_m)} m: inverse kinematics found no joint angles that reach it from "
+        f"{IK_RETRY_SEEDS + 1} seeds (the given one or qpos0, and {IK_RETRY_SEEDS} fixed ones); the tip came "
+        f"within {best_m:.3g} m of it. It is {_distance_m(robot, target_m):.4g} m from the base "
+        f"{_metres(robot.base_m)} m, inside the {near:.4g}-{far:.4g} m band of site {robot.site_name!r}, "
+        f"but that band bounds the reach and is not the workspace: the point may lie outside it")
+
+
+def _damped_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, q: NDArray, lo: NDArray, hi: NDArray,
+               tol_m: float, steps: int = 300) -> tuple[NDArray, float]:
+    """Damped least squares (Levenberg-Marquardt) on the tip error e, kept in the joint ranges [lo, hi]:
+
+        dq = J^T (J J^T + (|e|^2 / 2 + mu) I)^-1 e
+
+    with the error-dependent damping |e|^2 / 2 [m^2], which vanishes at the solution (so the last steps are
+    Newton's), and mu [m^2], raised tenfold while a step does not lower |e| and lowered tenfold when one does.
+    Returns the best q and its residual |e| [m] after ``steps`` steps, once |e| <= ``tol_m``, or once 25 steps
+    lowered |e|^2 by less than 1 %."""
+    m, jac, mu = robot.model, np.zeros((3, robot.model.nv)), 0.0
+    err = _tip_error(robot, data, target_m, q)
+    for k in range(steps):
+        cost = float(err @ err)
+        if cost <= tol_m * tol_m:
+            break
+        if k % 25 == 0:  # a stall: a local minimum of |e| away from the target
+            if k and cost > 0.99 * before:
+                break
+            before = cost
+        mujoco.mj_jacSite(m, data, jac, None, robot.site_id)  # data is at q (_tip_error)
+        step = jac.T @ np.linalg.solve(jac @ jac.T + (0.5 * cost + mu) * np.eye(3), err)
+        trial = np.clip(q + step, lo, hi)
+        trial_err = _tip_error(robot, data, target_m, trial)
+        if trial_err @ trial_err < cost:
+            q, err, mu = trial, trial_err, 0.1 * mu
+        else:
+            mu = max(10.0 * mu, 1e-9 * _distance_m(robot, target_m) ** 2 + 1e-12)
+            _tip_error(robot, data, target_m, q)
+    return q, float(np.linalg.norm(err))
+
+
+def _tip_error(robot: Robot, data: mujoco.MjData, target_m: NDArray, q: NDArray) -> NDArray:
+    """``target_m - p(q)`` [m], leaving ``data`` at ``q``."""
+    data.qpos[:] = q
+    mujoco.mj_fwdPosition(robot.model, data)
+    return target_m - data.site_xpos[robot.site_id]
+
+
+def _ranges_rad(robot: Robot) -> tuple[NDArray, NDArray]:
+    """Each dof's range [rad] (or [m] for a slide), -inf..inf where the joint is not limited."""
+    lim = robot.limits
+    return np.where(lim.limited, lim.low_rad, -np.inf), np.where(lim.limited, lim.high_rad, np.inf)
+
+
+def beyond_reach_text(robot: Robot, point_m: ArrayLike) -> str | None:
+    """Why ``point_m`` [m] lies beyond the reach band (:meth:`Robot.out_of_reach`): its distance from the base and
+    the band's bounds; None inside the band."""
+    point = np.asarray(point_m, dtype=float).reshape(3)
+    with np.errstate(over="ignore", invalid="ignore"):  # a point of 1e308 m is out of reach, not an overflow
+        far_off = bool(robot.out_of_reach(point))
+    if not far_off:
+        return None
+    near, far = robot.reach_range_m
+    return (f"it is {_distance_m(robot, point):.4g} m from the base {_metres(robot.base_m)} m, and site "
+            f"{robot.site_name!r} stays {near:.4g}-{far:.4g} m from it")
+
+
+def _distance_m(robot: Robot, point_m: NDArray) -> float:
+    """|point - base| [m], without squaring 1e300 to inf."""
+    offset = np.asarray(point_m, dtype=float) - robot.base_m
+    with np.errstate(over="ignore", invalid="ignore"):
+        scale = float(np.abs(offset).max())
+        return scale * float(np.linalg.norm(offset / scale)) if 0.0 < scale < np.inf else scale
+
+
+def _metres(point_m: NDArray) -> list[float]:
+    return np.round(np.asarray(point_m, dtype=float), 6).tolist()
 
 
 _IK_MEMO: "weakref.WeakKeyDictionary[Robot, tuple[mujoco.MjData, dict]]" = weakref.WeakKeyDictionary()
