@@ -1,7 +1,8 @@
 """The reach a model gets unless told, and the check that its end point can be reached.
 
 The paper's arm keeps eq 90. Any other model reaches from the site at its first keyframe (q = 0
-without one) 0.2 m along (1, 1, -1)/sqrt(3), in T = 1 s, with eq 91's timing alpha(t) and no bump
+without one) 0.2 m along (1, 1, -1)/sqrt(3) (or, where that end point is out of reach, along the
+next direction of :func:`default_end`), in T = 1 s, with eq 91's timing alpha(t) and no bump
 (b = 0 in eq 90, so it starts and ends at rest). The result is the keywords of the one reach
 representation, :class:`~.task.ReachTask`.
 """
@@ -18,7 +19,8 @@ from arm4dof.errors import UsageError
 from .start import UnreachableTargetError, beyond_reach_text, solve_ik
 from .trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M, _vec3
 
-__all__ = ["DEFAULT_REACH_M", "DEFAULT_REACH_DIRECTION", "START_INSIDE", "inside_start", "require_inside", "model_reach", "require_reachable"]
+__all__ = ["DEFAULT_REACH_M", "DEFAULT_REACH_DIRECTION", "START_INSIDE", "default_end", "inside_start", "require_inside",
+           "model_reach", "require_reachable"]
 
 #: Length [m] and direction of a model's default reach when it is not the paper's arm (:func:`model_reach`).
 DEFAULT_REACH_M = 0.2
@@ -89,6 +91,43 @@ def inside_start(robot: Robot, x0_m: np.ndarray, step_rad: float = 0.02, max_ste
                                  f"inside the joint limits within {max_steps} self-motion steps")
 
 
+def default_end(robot: Robot, seed_rad: np.ndarray) -> np.ndarray:
+    """A model's default end point [m]: :data:`DEFAULT_REACH_M` from the site at ``seed_rad`` along the first of
+    these directions whose end point inverse kinematics reaches from ``seed_rad``: :data:`DEFAULT_REACH_DIRECTION`
+    d; where J there does not span d, d's part in the directions the tip can move in (the span of J, a planar
+    arm's plane), normalised, and its opposite; -d.
+
+    Raises:
+        UnreachableTargetError: If none is reached, naming the directions tried.
+    """
+    m, data = robot.model, mujoco.MjData(robot.model)
+    data.qpos[:] = seed_rad
+    mujoco.mj_fwdPosition(m, data)
+    tip, jac = data.site_xpos[robot.site_id].copy(), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
+    u, sv, _ = np.linalg.svd(jac)
+    span = u[:, sv > 1e-9 * max(float(sv.max()), 1e-300)]
+    d = np.asarray(DEFAULT_REACH_DIRECTION)
+    moved = span @ (span.T @ d)
+    tried = [d, -d]
+    if np.linalg.norm(moved - d) > 1e-9 and np.linalg.norm(moved) > 1e-9:  # J does not span d's direction
+        tried[1:1] = [moved / np.linalg.norm(moved), -moved / np.linalg.norm(moved)]
+    for direction in tried:
+        end = tip + DEFAULT_REACH_M * direction
+        try:
+            solve_ik(robot, mujoco.MjData(m), end, seed_rad=seed_rad)
+        except UnreachableTargetError:
+            continue
+        return end
+    raise UnreachableTargetError(
+        f"the model's default end point, {DEFAULT_REACH_M:g} m from the site's {_metres(tip)} m at its first keyframe "
+        f"along {[_metres(v) for v in tried]}, is out of reach along each: give an end point (--end X,Y,Z, end_m)")
+
+
+def _metres(point: np.ndarray) -> list[float]:
+    return np.round(point, 6).tolist()
+
+
 def model_reach(robot: Robot, *, paper: bool, start_m: ArrayLike | None = None, end_m: ArrayLike | None = None,
                 duration_s: float | None = None, bump_m: ArrayLike | None = None) -> dict:
     """The :class:`ReachTask` keywords (``start_m``, ``end_m``, ``duration_s``, ``bump_m``, ``q0_rad``) of a
@@ -97,12 +136,14 @@ def model_reach(robot: Robot, *, paper: bool, start_m: ArrayLike | None = None, 
     The paper's arm (``paper``): eq 90, x0 = (1, 1, 1) m, xk = (1.2, 0.6, 1.1) m, b = (0, 2, -1) m, T = 1 s,
     q0 by the start rule (IK from ``qpos0``); with limited joints (``--joint-limits human``) q0 is
     :func:`inside_start`'s pose, on the same x0 but :data:`START_INSIDE` of each range inside it. Any other model: q0 its first keyframe (``qpos0`` without
-    one), x0 the site there, xk = x0 + :data:`DEFAULT_REACH_M` :data:`DEFAULT_REACH_DIRECTION`, b = 0,
+    one), x0 the site there, xk = x0 + :data:`DEFAULT_REACH_M` :data:`DEFAULT_REACH_DIRECTION` (or the next
+    direction :func:`default_end` tries, where that xk is out of reach), b = 0,
     T = 1 s; a given x0 is solved for by IK from that q0.
 
     Raises:
         UsageError: If a given point is not 3 finite numbers.
-        UnreachableTargetError: If a given x0 is out of reach of the IK, or the start pose is outside a joint range.
+        UnreachableTargetError: If a given x0 is out of reach of the IK, the start pose is outside a joint range, or
+            no default xk is reached (:func:`default_end`).
     """
     m = robot.model
     given = {"start_m": start_m, "end_m": end_m, "bump_m": bump_m}
@@ -119,7 +160,7 @@ def model_reach(robot: Robot, *, paper: bool, start_m: ArrayLike | None = None, 
         data.qpos[:] = seed
         mujoco.mj_kinematics(m, data)
         tip = data.site_xpos[robot.site_id].copy()
-        out = {"start_m": tuple(tip), "end_m": tuple(tip + DEFAULT_REACH_M * np.asarray(DEFAULT_REACH_DIRECTION)),
+        out = {"start_m": tuple(tip), "end_m": None if end_m is not None else tuple(default_end(robot, seed)),
                "bump_m": (0.0, 0.0, 0.0), "q0_rad": seed}
         if start_m is not None:
             out["q0_rad"] = solve_ik(robot, data, np.asarray(start_m, dtype=float), seed_rad=seed)
