@@ -105,7 +105,8 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                         "'consistent' or 'rest' is the start rule, as --start-rule")
     g.add_argument("--end", type=point, default=None, metavar="X,Y,Z",
                    help="end point xk [m] (default eq 90's (1.2,0.6,1.1), else 0.2 m along (1,1,-1)/sqrt 3 from "
-                        "the keyframe's tip, also when --start is given)")
+                        "the keyframe's tip, or along the next reachable direction (README: Any model), also "
+                        "when --start is given)")
     g.add_argument("--task", type=Path, metavar="FILE", help="task file (TOML) with the reach (README: Any model)")
 
 

@@ -133,7 +133,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
     | ``frame_skip``      | 1                | physics steps per control step; dt = 1 ms x frame_skip |
     | ``action``          | ``"voltage"``    | ``"voltage"`` or ``"torque"``                  |
     | ``start_m``         | ``None``         | x0 [m]: (1, 1, 1); another model's keyframe tip |
-    | ``end_m``           | ``None``         | xk [m]: (1.2, 0.6, 1.1); else x0 + 0.2 m (1, 1, -1)/sqrt 3 |
+    | ``end_m``           | ``None``         | xk [m]: (1.2, 0.6, 1.1); else x0 + 0.2 m (1, 1, -1)/sqrt 3 (``default_end``) |
     | ``duration_s``      | 1.0              | T [s]                                          |
     | ``settle_s``        | 0.0              | extra time holding xk [s]                      |
     | ``q0_rad``          | ``None``         | initial q (default: inverse kinematics of x0)  |
