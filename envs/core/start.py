@@ -76,7 +76,8 @@ IK_RETRY_SEEDS = 32
 
 def _retry_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, tol_m: float, seed_rad: NDArray,
               best_m: float) -> NDArray:
-    """:func:`_damped_ik` from ``seed_rad``, then from each fixed seed, the first to reach ``target_m``."""
+    """:func:`_damped_ik` from ``seed_rad``, then from each of the fixed seeds (uniform in the joint ranges, an
+    unlimited joint over [-pi, pi] rad; the same for every call), the first to reach ``target_m``."""
     if not np.isfinite(target_m).all():
         raise UnreachableTargetError(f"start point {target_m.tolist()} m is not 3 finite numbers")
     beyond = beyond_reach_text(robot, target_m)
