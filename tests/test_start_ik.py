@@ -101,3 +101,13 @@ def test_planar3s_default_end_point_is_reachable_and_run():
     assert np.linalg.norm(_tip(robot, q) - end) <= 1e-9
     run = run_reach("geometric", source=ModelSource(path="tests/models/planar3.xml"))
     assert run.summary["max_tip_error_m"] < 1e-4
+
+
+def test_a_campaign_on_planar3_takes_the_reachable_default_end():
+    import tomllib
+
+    from arm4dof.experiments.campaign.spec import parse_spec
+
+    spec = parse_spec(tomllib.loads('[campaign]\nmodel = "tests/models/planar3.xml"\n[sweep]\ncontroller = "geometric"\n'))
+    reach = model_reach(_robot("tests/models/planar3.xml"), paper=False)
+    assert [tuple(r.end_m) for r in spec.runs] == [reach["end_m"]] and reach["end_m"][1] == 0.0

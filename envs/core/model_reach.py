@@ -95,11 +95,8 @@ def default_end(robot: Robot, seed_rad: np.ndarray) -> np.ndarray:
     """A model's default end point [m]: :data:`DEFAULT_REACH_M` from the site at ``seed_rad`` along the first of
     these directions whose end point inverse kinematics reaches from ``seed_rad``: :data:`DEFAULT_REACH_DIRECTION`
     d; where J there does not span d, d's part in the directions the tip can move in (the span of J, a planar
-    arm's plane), normalised, and its opposite; -d.
-
-    Raises:
-        UnreachableTargetError: If none is reached, naming the directions tried.
-    """
+    arm's plane), normalised, and its opposite; -d. If none is reached, d's end point, which a run's end point
+    check (:func:`require_reachable`) then judges."""
     m, data = robot.model, mujoco.MjData(robot.model)
     data.qpos[:] = seed_rad
     mujoco.mj_fwdPosition(m, data)
@@ -119,13 +116,7 @@ def default_end(robot: Robot, seed_rad: np.ndarray) -> np.ndarray:
         except UnreachableTargetError:
             continue
         return end
-    raise UnreachableTargetError(
-        f"the model's default end point, {DEFAULT_REACH_M:g} m from the site's {_metres(tip)} m at its first keyframe "
-        f"along {[_metres(v) for v in tried]}, is out of reach along each: give an end point (--end X,Y,Z, end_m)")
-
-
-def _metres(point: np.ndarray) -> list[float]:
-    return np.round(point, 6).tolist()
+    return tip + DEFAULT_REACH_M * d
 
 
 def model_reach(robot: Robot, *, paper: bool, start_m: ArrayLike | None = None, end_m: ArrayLike | None = None,
@@ -142,8 +133,7 @@ def model_reach(robot: Robot, *, paper: bool, start_m: ArrayLike | None = None, 
 
     Raises:
         UsageError: If a given point is not 3 finite numbers.
-        UnreachableTargetError: If a given x0 is out of reach of the IK, the start pose is outside a joint range, or
-            no default xk is reached (:func:`default_end`).
+        UnreachableTargetError: If a given x0 is out of reach of the IK, or the start pose is outside a joint range.
     """
     m = robot.model
     given = {"start_m": start_m, "end_m": end_m, "bump_m": bump_m}

@@ -72,7 +72,7 @@ def _reaches(robot: controllers.Robot, runs: list[RunSpec]) -> dict[str, Any]:
            "duration_s": [r.duration_s for r in runs]}
     source = runs[0].model_source()
     if not source.paper:
-        reaches = [model_reach(robot, paper=False, start_m=r.start_m) for r in runs]
+        reaches = [model_reach(robot, paper=False, start_m=r.start_m, end_m=r.end_m) for r in runs]
         out.update(bump_m=reaches[0]["bump_m"], q0_rad=[r["q0_rad"] for r in reaches])
     elif robot.limits.any:  # the paper's arm with human ranges: each start strictly inside, as in arm4dof run
         out["q0_rad"] = [model_reach(robot, paper=True, start_m=r.start_m)["q0_rad"] for r in runs]
