@@ -194,6 +194,39 @@ def test_a_failed_run_keeps_its_log_up_to_the_failure(poisoned, tmp_path) -> Non
     times = joint_times(bad["mcap_file"])
     assert 0 < len(times) < 51 and times[0] == 0  # stopped before its 51st sample at T = 0.05 s
     assert len(joint_times(good["mcap_file"])) == 81
+    assert log_end(bad["mcap_file"])["outcome"] == "failed"
+    assert log_end(bad["mcap_file"])["reason"] == "FloatingPointError: poisoned reach"
+    assert log_end(good["mcap_file"])["outcome"] == "closed"
+
+
+def log_end(path: str) -> dict[str, str]:
+    """The ``arm4dof.end`` record of the MCAP log at ``path``."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        return next(m.metadata for m in make_reader(fh).iter_metadata() if m.name == "arm4dof.end")
+
+
+def test_a_run_that_raises_in_a_full_batch_fails_alone(poisoned, tmp_path) -> None:
+    """A chunk of more than BATCH_RUNS runs on one thread: the run that raises, in its second batch, fails alone,
+    every other run (logged ones too, every message decoded) has the numbers of the chunk without the poison."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    n, bad = batch_runner.BATCH_RUNS + 2, batch_runner.BATCH_RUNS - 3
+    runs = [spec("velocity", i, duration_s=0.02 + 0.01 * (i % 2), noise_rad=0.01, seed=i, mcap=i in (1, bad - 1, n - 1))
+            for i in range(n)]
+    runs[bad] = spec("velocity", bad, duration_s=0.03, end_m=POISON_M, mcap=True)
+    healthy = run_chunk(runs, nthread=1, split=False)
+    poisoned(FloatingPointError("poisoned reach"))
+    rows = run_chunk(runs, nthread=1, split=False, mcap_dir=str(tmp_path))
+    assert [r["status"] for r in rows] == ["failed" if i == bad else "ok" for i in range(n)]
+    for i, (got, want) in enumerate(zip(rows, healthy)):
+        assert i == bad or {k: got[k] for k in METRIC_KEYS} == {k: want[k] for k in METRIC_KEYS}, i
+    for i in (1, bad - 1, bad, n - 1):
+        with open(rows[i]["mcap_file"], "rb") as fh:
+            assert sum(1 for _ in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()) > 0
+        assert log_end(rows[i]["mcap_file"])["outcome"] == ("failed" if i == bad else "closed"), i
 
 
 @pytest.mark.parametrize("split", [False, True])

@@ -21,7 +21,8 @@ depend on the batches it was stepped in.
 ``"failed"``, and an ``error`` text (empty when ok). A chunk whose controller cannot be built
 (a bad option of the group) fails every run with that error. A batch that raises while it
 steps is run again as two halves, and so on, until each run that raises is alone in its
-batch: that run's row is ``"failed"`` with the exception's text and null metrics, and every
+batch: that run's row is ``"failed"`` with the exception's text and null metrics (its log, if it
+has one, ends in an ``arm4dof.end`` record that names the exception), and every
 other run's row is what it would have been in any batch. Controllers are built for batches
 (:func:`make_controller`): a singular extended Jacobian is damped and flagged per member
 instead of raising.
@@ -235,6 +236,9 @@ def _simulate(model: mujoco.MjModel, robot: controllers.Robot, runs: list[RunSpe
         steppers = _Steppers(model, robot)
         outcomes = [outcome for group in _pieces(len(runs), size, split)
                     for outcome in _run_group(model, robot, runs, group, budget, recorders, steppers)]
+        for s, _, failure in outcomes:  # a run that failed alone: its log's end record names the error
+            if failure is not None and s.stop - s.start == 1 and runs[s.start].run_id in recorders:
+                recorders[runs[s.start].run_id].close(failure)
     logs = {run_id: str(rec.path) for run_id, rec in recorders.items()}
     rows: list[dict[str, Any]] = []
     for s, metrics, failure in outcomes:
