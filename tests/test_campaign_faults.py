@@ -11,6 +11,8 @@ import time
 import tomllib
 from pathlib import Path
 
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
 
@@ -302,3 +304,26 @@ def test_a_damaged_part_is_named_with_what_to_do_and_never_skipped(tmp_path, cap
     assert "8 new, 8 resumed" in capsys.readouterr().out
     assert sorted(RunDataset(out / "runs").read().column("run_id").to_pylist()) == \
         sorted(r.run_id for r in parse_spec(tomllib.loads(spec.read_text())).runs)
+
+
+@pytest.mark.parametrize("stray", ["foreign parquet", "directory"])
+def test_a_file_under_a_parts_name_that_no_campaign_wrote_is_named_not_a_traceback(tmp_path, capsys, stray) -> None:
+    """Another program's Parquet file, or a directory, named like a part: --resume and read() name it (exit 1);
+    read() never returns a row without a run_id for it."""
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    out = tmp_path / "out"
+    argv = ["campaign", str(spec), "--out", str(out), "--resume", "--workers", "0", "--threads", "1"]
+    assert main(argv) == 0
+    part = out / "runs" / "part-zz-stray.parquet"
+    if stray == "directory":
+        part.mkdir()
+    else:
+        pq.write_table(pa.table({"a": [1, 2]}), part)
+    capsys.readouterr()
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and f"dataset part {part}" in err, err
+    for read in (RunDataset(out / "runs").done_ids, RunDataset(out / "runs").read):
+        with pytest.raises(CampaignError, match=f"dataset part {part}"):
+            read()

@@ -7,6 +7,7 @@ a part) or not started. ``--resume`` reads the done run ids and skips them. Each
 CRC-32 per page, checked when it is read (the report of a campaign takes the parts it wrote itself from
 memory); a part that cannot be read (truncated or overwritten
 after it was written) is an error naming it, never skipped: delete it and resume to run its runs again.
+So is a directory or a Parquet file without a ``run_id`` column under a part's name.
 :meth:`RunDataset.read` gives one row per run id whatever parts exist: a run found in
 two parts (two chunkings of one spec) is one row if its rows agree, and an error if not.
 
@@ -70,16 +71,26 @@ def _read_part(part: Path, read: Callable[..., Any], **options: Any) -> Any:
 
     Raises:
         CampaignError: If the part cannot be read (truncated, overwritten, not Parquet), naming it and
-            what to do. Parts are renamed into place whole, so such a part was damaged afterwards.
+            what to do. Parts are renamed into place whole, so such a part was damaged afterwards. Also if it
+            is not a regular file or has no ``run_id`` column (a directory or another program's Parquet
+            file under a part's name), naming it.
     """
     if read is pq.read_table:
         options["page_checksum_verification"] = True
     try:
-        return read(part, **options)
+        if part.is_dir():  # pyarrow would read a directory as an empty dataset
+            raise CampaignError(f"dataset part {part} is a directory, not a part a campaign wrote: move it out "
+                                f"of {part.parent}")
+        got = read(part, **options)
+        names = got.names if isinstance(got, pa.Schema) else pq.read_schema(part).names  # the file's own columns
     except (pa.ArrowException, OSError) as exc:
         reason = re.sub(r"^Could not open Parquet input source '.*?': ", "", " ".join(str(exc).split()))
         raise CampaignError(f"dataset part {part} cannot be read ({reason}); it was damaged after it was "
                             "written: delete it and run again with --resume, which runs its runs again") from None
+    if "run_id" not in names:
+        raise CampaignError(f"dataset part {part} has no run_id column, so it is not a part a campaign wrote: "
+                            f"move it out of {part.parent}")
+    return got
 
 
 class RunDataset:
