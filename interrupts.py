@@ -20,7 +20,7 @@ from types import FrameType
 
 from .errors import Interrupted
 
-__all__ = ["interrupt_cause", "interrupts_raised", "reraise_interrupt"]
+__all__ = ["interrupt_cause", "interrupts_raised", "received_signal", "reraise_interrupt"]
 
 def interrupt_cause(exc: BaseException) -> KeyboardInterrupt | None:
     """The ``KeyboardInterrupt`` that ``exc`` is or wraps (as cause or context), if any."""
@@ -40,10 +40,22 @@ def reraise_interrupt(exc: BaseException) -> None:
         raise cause from None
 
 
+#: The last signal a handler of :func:`interrupts_raised` received (None: none yet).
+_received: list[int | None] = [None]
+
+
+def received_signal() -> int | None:
+    """The number of the last signal that a handler of :func:`interrupts_raised` turned into ``Interrupted``,
+    or None: what a bare ``KeyboardInterrupt`` stands for when a library (Ray's ``ray.wait``) caught the
+    ``Interrupted`` and raised a ``KeyboardInterrupt`` of its own."""
+    return _received[0]
+
+
 class _Handler:
-    """Raise ``Interrupted`` for the signal."""
+    """Raise ``Interrupted`` for the signal (and note it, :func:`received_signal`)."""
 
     def __call__(self, signum: int, frame: FrameType | None) -> None:
+        _received[0] = int(signum)
         raise Interrupted(signum)
 
 

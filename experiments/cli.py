@@ -40,7 +40,7 @@ from typing import NoReturn
 
 from arm4dof.envs.render.gl_check import check_backend_name
 from arm4dof.errors import Arm4dofError
-from arm4dof.interrupts import interrupt_cause, interrupts_raised
+from arm4dof.interrupts import interrupt_cause, interrupts_raised, received_signal
 from arm4dof.version import __version__
 
 __all__ = ["COMMANDS", "EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "build_parser", "chosen_command", "main",
@@ -121,8 +121,10 @@ def _exit_code(exc: SystemExit) -> int:
 
 def _interrupted(prefix: str, exc: KeyboardInterrupt) -> int:
     """Say, in one line, which signal stopped the command and what the command noted on the way out (its
-    ``__notes__``: a campaign's runs done); return 128 + its number (SIGINT when none is recorded)."""
-    signum = int(getattr(exc, "signum", signal.SIGINT))
+    ``__notes__``: a campaign's runs done); return 128 + its number: ``exc.signum``, else the signal last
+    received (:func:`~arm4dof.interrupts.received_signal`; a library may re-raise it as a bare
+    ``KeyboardInterrupt``), else SIGINT."""
+    signum = int(getattr(exc, "signum", None) or received_signal() or signal.SIGINT)
     try:
         name = signal.Signals(signum).name
     except ValueError:

@@ -69,3 +69,41 @@ def test_host_port_reads_the_address_forms_ray_takes() -> None:
     assert host_port("ray://head.example:10001") == ("head.example", 10001)
     assert host_port("[::1]:6379") == ("::1", 6379)
     assert host_port("auto") is None and host_port("local") is None and host_port("host:") is None
+
+
+#: Chunks of 4 runs of 1 s: a few seconds of Ray tasks, so that a signal lands among them.
+SLOW = """
+[campaign]
+name = "slow"
+chunk_runs = 4
+[sweep]
+controller = "velocity"
+duration_s = 1.0
+seed = { count = 24 }
+"""
+
+
+def test_sigterm_stops_a_ray_campaign_as_it_stops_a_local_one(tmp_path) -> None:
+    """SIGTERM once a part is written: one line naming SIGTERM, status 143, no stack dump, the parts kept (Ray's
+    handlers, set by ray.init, exited with 1, and ray.wait turned the signal into a bare KeyboardInterrupt)."""
+    pytest.importorskip("ray")
+    from arm4dof.experiments.campaign.dataset import RunDataset
+
+    from campaign_helpers import group_reaped
+
+    spec, out = tmp_path / "slow.toml", tmp_path / "out"
+    spec.write_text(SLOW)
+    proc = subprocess.Popen([*CLI, str(spec), "--out", str(out), "--backend", "ray", "--workers", "2"], cwd=ROOT,
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    with group_reaped(proc):
+        deadline = time.monotonic() + 120
+        while not RunDataset(out / "runs").parts() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.stderr.read()
+        proc.terminate()
+        _, err = proc.communicate(timeout=60)
+    last = err.rstrip().splitlines()[-1]
+    assert proc.returncode == 143, err
+    assert last.startswith("arm4dof campaign: interrupted by SIGTERM; campaign slow: "), err
+    assert last.endswith("; --resume continues") and "SIGTERM received" not in err, err
+    assert RunDataset(out / "runs").done_ids()

@@ -17,7 +17,9 @@ are this process's to handle (:mod:`~arm4dof.experiments.campaign.workers`).
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import sys
 import threading
 import time
@@ -215,12 +217,34 @@ def init_ray(*, address: str | None = None, workers: int = 2, timeout_s: float =
 
     A campaign that finds Ray already initialised uses that session and leaves it running.
 
+    This process's SIGINT and SIGTERM handlers are put back afterwards (:func:`_signals_kept`): ``ray.init``
+    replaces them (a local instance's SIGTERM handler exits with status 1; a connection installs a C handler
+    that prints a stack dump), and a campaign's interrupt must stay one line with its own exit status.
+
     Raises:
         CampaignError: If the cluster at ``address`` has not answered within ``timeout_s``.
     """
     import ray
 
-    if address:
-        connect(address, timeout_s=timeout_s, log_to_driver=False)
+    with _signals_kept():
+        if address:
+            connect(address, timeout_s=timeout_s, log_to_driver=False)
+            return
+        ray.init(num_cpus=max(1, workers or 2), include_dashboard=False, log_to_driver=False)
+
+
+@contextlib.contextmanager
+def _signals_kept() -> Iterator[None]:
+    """On leaving, the SIGINT and SIGTERM handlers (set from Python) are those of the block's start, installed
+    again even if unchanged at the Python level (a C library may have replaced them); off the main thread
+    nothing is done."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
         return
-    ray.init(num_cpus=max(1, workers or 2), include_dashboard=False, log_to_driver=False)
+    kept = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for signum, handler in kept.items():
+            if handler is not None:  # None: installed outside Python, nothing to restore
+                signal.signal(signum, handler)
