@@ -66,7 +66,7 @@ def interrupts_raised() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    handler = _Handler()
+    handler, _received[0] = _Handler(), None  # a signal of an earlier block is not this one's
     chosen = [signal.SIGTERM]
     if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
         chosen.append(signal.SIGINT)

@@ -30,6 +30,22 @@ def test_a_signal_raises_interrupted_at_once_and_the_handlers_are_restored() -> 
     assert {sig: signal.getsignal(sig) for sig in before} == before
 
 
+def test_a_bare_keyboard_interrupt_is_reported_as_the_signal_received(capsys) -> None:
+    """A library that caught the Interrupted and raised a KeyboardInterrupt of its own (Ray's ray.wait) does not
+    turn a SIGTERM into SIGINT; a later block does not inherit an earlier block's signal."""
+    from arm4dof.experiments.cli import _interrupted
+    from arm4dof.interrupts import received_signal
+
+    with interrupts_raised():
+        with pytest.raises(Interrupted):
+            signal.raise_signal(signal.SIGTERM)
+        assert _interrupted("arm4dof x", KeyboardInterrupt()) == 143
+    assert "interrupted by SIGTERM" in capsys.readouterr().err
+    with interrupts_raised():
+        assert received_signal() is None
+        assert _interrupted("arm4dof x", KeyboardInterrupt()) == 130
+
+
 def test_an_ignored_sigint_stays_ignored() -> None:
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
