@@ -75,3 +75,19 @@ def test_a_second_paper_run_on_a_locked_directory_fails_before_simulating(tmp_pa
         assert time.monotonic() - began < 5
     assert f"in use by another arm4dof process (PID {os.getpid()}" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing of the refused run
+
+
+@pytest.mark.parametrize("inside", ["runs", "runs/x", "mcap"])
+def test_a_campaign_inside_another_campaigns_runs_or_logs_is_refused(tmp_path, capsys, inside) -> None:
+    """Its parts and report would land in the first campaign's dataset: pq.read_table(DIR/runs) reads
+    subdirectories and fails on a PNG; --out beside them (a sibling of runs/) is fine."""
+    spec = write(tmp_path / "tiny.toml", TINY)
+    first = tmp_path / "first"
+    assert main(["campaign", str(spec), "--out", str(first), "--workers", "0"]) == 0
+    before = sorted(p.relative_to(first) for p in first.rglob("*"))
+    capsys.readouterr()
+    assert main(["campaign", str(spec), "--out", str(first / inside), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert f"the {inside.split('/')[0]}/ of the campaign in {first}" in err and err.count("\n") == 1, err
+    assert sorted(p.relative_to(first) for p in first.rglob("*")) == before
+    assert main(["campaign", str(spec), "--out", str(first / "beside"), "--workers", "0"]) == 0

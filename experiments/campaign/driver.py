@@ -24,7 +24,7 @@ from arm4dof.errors import OutputDirError
 
 from .backends import DEFAULT_RUNNER, RAY_TIMEOUT_S, Chunk, execute, usable_cpus
 from .dataset import RunDataset, campaign_provenance
-from .outdir import OutputLock, remove_stale_logs
+from .outdir import OutputLock, check_outside_campaigns, remove_stale_logs
 from .progress import Progress
 from .report import load_plotting, write_report
 from .runspec import RunSpec
@@ -179,6 +179,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         workers = local_workers(workers, spec)
     else:
         workers = default_workers() if workers is None else workers
+    check_outside_campaigns(out)
     with OutputLock(out):
         data = RunDataset(out / "runs")
         pending, resumed = _pending(spec, data, resume=resume, out=out)

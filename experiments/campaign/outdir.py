@@ -33,7 +33,8 @@ try:
 except ImportError:  # pragma: no cover - Windows
     fcntl = None
 
-__all__ = ["LOCK_NAME", "OutputDirBusy", "OutputLock", "staged_logs", "publish_logs", "remove_stale_logs"]
+__all__ = ["LOCK_NAME", "OutputDirBusy", "OutputLock", "check_outside_campaigns", "staged_logs", "publish_logs",
+           "remove_stale_logs"]
 
 #: The lock file inside the output directory.
 LOCK_NAME = ".lock"
@@ -54,6 +55,21 @@ def _close_held_in_child() -> None:
 
 if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_close_held_in_child)
+
+
+#: The subdirectories of a campaign's directory that its own files fill: another campaign's --out never lies in them.
+_OWN_SUBDIRS = ("runs", "mcap")
+
+
+def check_outside_campaigns(out: str | Path) -> None:
+    """Nothing, or :class:`~arm4dof.errors.OutputDirError` when ``out`` lies in the ``runs/`` or ``mcap/`` of another
+    campaign's directory (one holding a ``spec.toml`` and a :data:`LOCK_NAME`): its files would be mixed into that
+    campaign's dataset (a Parquet reader of ``runs/`` reads subdirectories too) or logs."""
+    path = Path(out).resolve()
+    for inner, parent in zip((path, *path.parents), path.parents):
+        if inner.name in _OWN_SUBDIRS and (parent / "spec.toml").is_file() and (parent / LOCK_NAME).is_file():
+            raise OutputDirError(f"--out {out} is inside {inner}, the {inner.name}/ of the campaign in {parent}: "
+                                 "choose a directory outside it")
 
 
 class OutputDirBusy(OutputDirError):
