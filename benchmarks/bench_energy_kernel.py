@@ -6,8 +6,8 @@
 Builds ``controllers/_energy.pyx`` of ``--base-rev`` (with that revision's shared ``.pxd``) in a temporary
 directory as a module of its own name, records the arguments of ``_energy.step`` in three sets of calls,
 
-* ``step 200``: a campaign batch (64 runs of the paper's example, one C thread) 200 steps in, the call
-  ``bench_glue.py`` replays, repeated;
+* ``step 200``: a batch as a campaign builds it, of 64 runs of the paper's example on one C thread (fixed here,
+  whatever ``BATCH_RUNS`` is), 200 steps in, the call ``bench_glue.py --batch 64`` replays, repeated;
 * ``run``: every third step of such a batch's whole 1000-step run, start noise 0.02 rad (the run's own mix
   of Q+, Q- and the kink);
 * ``B = 1``: the paper's reach of one arm, every third step;
