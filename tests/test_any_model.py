@@ -356,15 +356,21 @@ def test_reach_inputs_refused_before_any_ik():
     import gymnasium as gym
 
     from arm4dof.assets.build import build_model
-    from arm4dof.envs.core.model_reach import model_reach, require_reachable
+    from arm4dof.envs.core.model_reach import model_reach, require_inside, require_reachable
     from arm4dof.envs.core.task import UnreachableTargetError
     from arm4dof.errors import ModelError, UsageError
 
     with pytest.raises(ModelError, match="joint_limits='human' is the paper's arm"):
         build_model("assets/panda.xml", joint_limits="human")
     panda = controllers.Robot(build_model("assets/panda.xml"), site="flange")
+    outside = panda.model.qpos0.copy()
+    outside[3] = -5.02  # beyond q4's range
     with pytest.raises(UnreachableTargetError, match=r"puts joint 'q4' at -5.02\d* rad, outside its range"):
-        model_reach(panda, paper=False, start_m=(-0.5, 0.0, 0.3))
+        require_inside(panda, outside, "the start point")
+    # Newton from the keyframe reaches (-0.5, 0, 0.3) with q4 at -5.02 rad; the retries find angles inside the ranges
+    q0 = np.asarray(model_reach(panda, paper=False, start_m=(-0.5, 0.0, 0.3))["q0_rad"])
+    lim = panda.limits
+    assert np.all((q0 >= lim.low_rad) | ~lim.limited) and np.all((q0 <= lim.high_rad) | ~lim.limited)
     for bad in ((1, 2), "abc", (1, 1, 1, 1), (np.nan, 0, 0)):
         with pytest.raises(UsageError):
             model_reach(panda, paper=False, start_m=bad)

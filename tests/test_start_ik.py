@@ -16,7 +16,7 @@ from arm4dof.assets.build import ModelSource, build_model, task_site
 from arm4dof.controllers import Robot
 from arm4dof.controllers.pseudoinverse import WeightedPinv
 from arm4dof.envs.core.model_reach import model_reach, require_reachable
-from arm4dof.envs.core.start import UnreachableTargetError, solve_ik, start_angles
+from arm4dof.envs.core.start import UnreachableTargetError, outside_ranges, solve_ik, start_angles
 
 #: (model, which bound, a q [rad] whose tip lies within 0.2 mm inside that bound of the reach band).
 NEAR_BOUND = [
@@ -111,3 +111,18 @@ def test_a_campaign_on_planar3_takes_the_reachable_default_end():
     spec = parse_spec(tomllib.loads('[campaign]\nmodel = "tests/models/planar3.xml"\n[sweep]\ncontroller = "geometric"\n'))
     reach = model_reach(_robot("tests/models/planar3.xml"), paper=False)
     assert [tuple(r.end_m) for r in spec.runs] == [reach["end_m"]] and reach["end_m"][1] == 0.0
+
+
+@pytest.mark.parametrize("path, limits", [("assets/arm4dof.xml", "human"), ("assets/panda.xml", "model")])
+def test_a_point_reached_inside_the_joint_ranges_gets_angles_inside_them(path, limits):
+    """Tips of random q inside the ranges: Newton from qpos0 reaches most of them outside a range (the human ranges
+    of the shipped arm, panda's own); the angles returned reach each point, inside every range."""
+    model = build_model(path, joint_limits=limits)
+    robot = Robot(model, site=task_site(model))
+    lim, rng = robot.limits, np.random.default_rng(1)
+    low, high = np.where(lim.limited, lim.low_rad, -np.pi), np.where(lim.limited, lim.high_rad, np.pi)
+    for q_in in rng.uniform(low, high, (12, model.nv)):
+        target = _tip(robot, q_in)
+        q = solve_ik(robot, mujoco.MjData(model), target)
+        assert np.linalg.norm(_tip(robot, q) - target) <= 1e-9
+        assert not outside_ranges(robot, q).any(), (q_in, q)

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
-from .start import UnreachableTargetError, beyond_reach_text, solve_ik
+from .start import UnreachableTargetError, beyond_reach_text, outside_ranges, solve_ik
 from .trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M, _vec3
 
 __all__ = ["DEFAULT_REACH_M", "DEFAULT_REACH_DIRECTION", "START_INSIDE", "default_end", "inside_start", "require_inside",
@@ -47,8 +47,7 @@ def require_inside(robot: Robot, q_rad: np.ndarray, what: str) -> None:
     Raises:
         UnreachableTargetError: Naming the joint, its angle and its range.
     """
-    lim = robot.limits
-    outside = lim.limited & ((q_rad < lim.low_rad) | (q_rad > lim.high_rad))
+    lim, outside = robot.limits, outside_ranges(robot, q_rad)
     if outside.any():
         j = int(np.flatnonzero(outside)[0])
         name = robot.model.joint(int(robot.model.dof_jntid[j])).name

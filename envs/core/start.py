@@ -21,7 +21,8 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
 __all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "IK_RETRY_SEEDS", "StartNoise",
-           "UnreachableTargetError", "beyond_reach_text", "solve_ik", "start_angles", "start_rule_text"]
+           "UnreachableTargetError", "beyond_reach_text", "outside_ranges", "solve_ik", "start_angles",
+           "start_rule_text"]
 
 #: The start rule in words, as provenance records name it.
 START_RULE = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); "
@@ -48,7 +49,9 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
     of the minimum-norm pseudoinverse from ``seed_rad`` (default the model's ``qpos0``); if they fail, and the
     point lies inside the reach band (:meth:`Robot.out_of_reach`), damped least squares (:func:`_damped_ik`)
     from that seed and then from each of :data:`IK_RETRY_SEEDS` fixed configurations in the joint ranges.
-    The result depends only on the robot, the target and the seed.
+    Newton's angles that reach the point outside a joint range are replaced by the retries' (inside the ranges)
+    when one of them reaches it, and kept otherwise, for the caller's range check to name the joint. The result
+    depends only on the robot, the target and the seed.
 
     Raises:
         UnreachableTargetError: Naming the point [m]: beyond the reach band (its distance from the base and the
@@ -62,12 +65,24 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
         mujoco.mj_fwdPosition(m, data)
         err = target_m - data.site_xpos[robot.site_id]
         if np.linalg.norm(err) <= tol_m:
-            return q
+            break
         mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
         q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
-    if np.linalg.norm(err) <= 1e-9:
+    target, residual_m = np.asarray(target_m, dtype=float), float(np.linalg.norm(err))
+    if residual_m > 1e-9:
+        return _retry_ik(robot, data, target, tol_m, seed, residual_m)
+    if not outside_ranges(robot, q).any():
         return q
-    return _retry_ik(robot, data, np.asarray(target_m, dtype=float), tol_m, seed, float(np.linalg.norm(err)))
+    try:  # reached outside a joint range: angles inside the ranges, if any seed finds them
+        return _retry_ik(robot, data, target, tol_m, seed, np.inf)
+    except UnreachableTargetError:
+        return q
+
+
+def outside_ranges(robot: Robot, q_rad: NDArray) -> NDArray:
+    """Which dofs of ``q_rad`` [rad] lie outside their joint ranges (limited dofs only), ``(nv,)`` bool."""
+    lim = robot.limits
+    return lim.limited & ((q_rad < lim.low_rad) | (q_rad > lim.high_rad))
 
 
 #: How many fixed configurations :func:`solve_ik` retries from after the given seed.
