@@ -126,3 +126,11 @@ def test_a_point_reached_inside_the_joint_ranges_gets_angles_inside_them(path, l
         q = solve_ik(robot, mujoco.MjData(model), target)
         assert np.linalg.norm(_tip(robot, q) - target) <= 1e-9
         assert not outside_ranges(robot, q).any(), (q_in, q)
+
+
+@pytest.mark.parametrize("target", [(np.nan, 0.0, 0.0), (np.inf, 0.0, 0.0), (-np.inf, np.inf, 0.0)])
+def test_a_target_that_is_not_finite_is_refused_not_solved_to_nan(target):
+    """Newton's residual is NaN there, which no tolerance test rejects; the angles must not come back NaN."""
+    robot = _robot("assets/arm4dof.xml")
+    with np.errstate(invalid="ignore", over="ignore"), pytest.raises(UnreachableTargetError, match="not 3 finite"):
+        solve_ik(robot, mujoco.MjData(robot.model), np.array(target))

@@ -69,7 +69,7 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
         mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
         q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
     target, residual_m = np.asarray(target_m, dtype=float), float(np.linalg.norm(err))
-    if residual_m > 1e-9:
+    if not residual_m <= 1e-9:  # also a NaN residual (a NaN or infinite target), which _retry_ik refuses
         return _retry_ik(robot, data, target, tol_m, seed, residual_m)
     if not outside_ranges(robot, q).any():
         return q
