@@ -140,3 +140,21 @@ def test_a_copied_env_starts_unreset_and_says_so(copy_env, env_id) -> None:
         clone.step(np.zeros(4))
     clone.reset(seed=0)
     assert np.isfinite(clone.step(np.zeros(4))[1])
+
+
+@pytest.mark.parametrize("kwargs", [{"joint_limits": "human"}, {"model_path": "assets/panda.xml"}], ids=str)
+def test_a_reset_start_without_q0_starts_the_tip_there(kwargs):
+    """The model's default reach carries its q0 (the paper's arm with human ranges, another model's keyframe);
+    a reset that moves the start without giving q0_rad solves it, and the tip starts on x_ref(0)."""
+    import mujoco
+
+    env = gym.make("Arm4DOF-v0", **kwargs).unwrapped
+    data = mujoco.MjData(env.model)
+    data.qpos[:] = env.model.qpos0 + 0.3
+    mujoco.mj_kinematics(env.model, data)
+    start = data.site_xpos[env.robot.site_id].copy()
+    _, info = env.reset(seed=0, options={"start_m": start, "end_m": start})
+    assert info["tracking_error_m"] < 1e-9
+    _, info = env.reset(seed=0)  # the default start keeps its default q0
+    assert info["tracking_error_m"] < 1e-9
+    env.close()

@@ -216,7 +216,8 @@ def plan_episode(nv: int, defaults: Mapping[str, Any], options: Any, dt_s: float
 
     Args:
         nv: Number of joints.
-        defaults: ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad`` and ``noise``.
+        defaults: ``start_m``, ``end_m``, ``duration_s``, ``settle_s``, ``q0_rad`` and ``noise``; the default
+            ``q0_rad`` goes with the default ``start_m`` only (a reset that moves the start without a q0 gets IK).
         options: ``reset`` options, a mapping with keys in :data:`RESET_OPTIONS` (or None).
         dt_s: Control period [s].
         timestep_s: Physics timestep h [s]: T >= h, and the episode at most ``MAX_STEPS`` of them.
@@ -234,8 +235,11 @@ def plan_episode(nv: int, defaults: Mapping[str, Any], options: Any, dt_s: float
         raise UsageError(f"duration_s must be finite and > 0, got {cfg['duration_s']!r}")
     settle = check_weight("settle_s", cfg["settle_s"])
     n_steps = _episode_steps(duration, settle, dt_s, timestep_s)
+    start = _vector("start_m", cfg["start_m"], 3)
+    if "q0_rad" not in opts and not np.array_equal(start, np.asarray(defaults["start_m"], dtype=float)):
+        cfg["q0_rad"] = None  # the default q0 belongs to the default start: a moved start is solved by IK
     q0 = None if cfg.get("q0_rad") is None else _vector("q0_rad", cfg["q0_rad"], nv)
     qd0 = None if cfg.get("qd0_rad_s") is None else _vector("qd0_rad_s", cfg["qd0_rad_s"], nv)
-    return Episode(start_m=_vector("start_m", cfg["start_m"], 3), end_m=_vector("end_m", cfg["end_m"], 3),
+    return Episode(start_m=start, end_m=_vector("end_m", cfg["end_m"], 3),
                    duration_s=duration, n_steps=n_steps, q0_rad=q0, qd0_rad_s=qd0,
                    noise=check_weight("noise", cfg["noise"]))
