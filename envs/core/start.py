@@ -20,8 +20,8 @@ from arm4dof.controllers.pseudoinverse import WeightedPinv
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
-__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "IK_RETRY_SEEDS", "StartNoise",
-           "UnreachableTargetError", "beyond_reach_text", "outside_ranges", "solve_ik", "start_angles",
+__all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "IK_RANGE_SEEDS", "IK_RETRY_SEEDS",
+           "StartNoise", "UnreachableTargetError", "beyond_reach_text", "outside_ranges", "solve_ik", "start_angles",
            "start_rule_text"]
 
 #: The start rule in words, as provenance records name it.
@@ -49,9 +49,10 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
     of the minimum-norm pseudoinverse from ``seed_rad`` (default the model's ``qpos0``); if they fail, and the
     point lies inside the reach band (:meth:`Robot.out_of_reach`), damped least squares (:func:`_damped_ik`)
     from that seed and then from each of :data:`IK_RETRY_SEEDS` fixed configurations in the joint ranges.
-    Newton's angles that reach the point outside a joint range are replaced by the retries' (inside the ranges)
-    when one of them reaches it, and kept otherwise, for the caller's range check to name the joint. The result
-    depends only on the robot, the target and the seed.
+    Newton's angles that reach the point outside a joint range are replaced by the retries' (inside the ranges,
+    from the seed and the first :data:`IK_RANGE_SEEDS` fixed ones) when one of them reaches it, and kept
+    otherwise, for the caller's range check to name the joint. The result depends only on the robot, the target
+    and the seed.
 
     Raises:
         UnreachableTargetError: Naming the point [m]: beyond the reach band (its distance from the base and the
@@ -73,8 +74,8 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
         return _retry_ik(robot, data, target, tol_m, seed, residual_m)
     if not outside_ranges(robot, q).any():
         return q
-    try:  # reached outside a joint range: angles inside the ranges, if any seed finds them
-        return _retry_ik(robot, data, target, tol_m, seed, np.inf)
+    try:  # reached outside a joint range: angles inside the ranges, if one of the first seeds finds them
+        return _retry_ik(robot, data, target, tol_m, seed, np.inf, IK_RANGE_SEEDS)
     except UnreachableTargetError:
         return q
 
@@ -88,11 +89,16 @@ def outside_ranges(robot: Robot, q_rad: NDArray) -> NDArray:
 #: How many fixed configurations :func:`solve_ik` retries from after the given seed.
 IK_RETRY_SEEDS = 32
 
+#: How many of them it tries for angles inside the joint ranges when Newton's reach the point outside one (the
+#: first ones of the same set): a point reached only outside the ranges pays for these alone.
+IK_RANGE_SEEDS = 8
+
 
 def _retry_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, tol_m: float, seed_rad: NDArray,
-              best_m: float) -> NDArray:
-    """:func:`_damped_ik` from ``seed_rad``, then from each of the fixed seeds (uniform in the joint ranges, an
-    unlimited joint over [-pi, pi] rad; the same for every call), the first to reach ``target_m``."""
+              best_m: float, count: int = IK_RETRY_SEEDS) -> NDArray:
+    """:func:`_damped_ik` from ``seed_rad``, then from each of the first ``count`` fixed seeds (uniform in the
+    joint ranges, an unlimited joint over [-pi, pi] rad; the same for every call), the first to reach
+    ``target_m``."""
     if not np.isfinite(target_m).all():
         raise UnreachableTargetError(f"start point {target_m.tolist()} m is not 3 finite numbers")
     beyond = beyond_reach_text(robot, target_m)
@@ -102,7 +108,7 @@ def _retry_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, tol_m: float
     free = np.isinf(lo)
     box_lo, box_hi = np.where(free, -np.pi, lo), np.where(free, np.pi, hi)
     seeds = np.random.default_rng(0).uniform(box_lo, box_hi, (IK_RETRY_SEEDS, robot.model.nv))
-    for seed in (np.clip(seed_rad, lo, hi), *seeds):
+    for seed in (np.clip(seed_rad, lo, hi), *seeds[:count]):
         q, residual_m = _damped_ik(robot, data, target_m, seed, lo, hi, tol_m)
         if residual_m <= 1e-9:
             return q
@@ -110,7 +116,7 @@ def _retry_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, tol_m: float
     near, far = robot.reach_range_m
     raise UnreachableTargetError(
         f"start point {_metres(target_m)} m: inverse kinematics found no joint angles that reach it from "
-        f"{IK_RETRY_SEEDS + 1} seeds (the given one or qpos0, and {IK_RETRY_SEEDS} fixed ones); the tip came "
+        f"{count + 1} seeds (the given one or qpos0, and {count} fixed ones); the tip came "
         f"within {best_m:.3g} m of it. It is {_distance_m(robot, target_m):.4g} m from the base "
         f"{_metres(robot.base_m)} m, inside the {near:.4g}-{far:.4g} m band of site {robot.site_name!r}, "
         f"but that band bounds the reach and is not the workspace: the point may lie outside it")
