@@ -205,10 +205,18 @@ def _ray(chunks: Sequence[Chunk], task: dict, *, workers: int, address: str | No
             chunk = pending.pop(done[0])
             yield chunk, _guarded(chunk, lambda ref=done[0]: ray.get(ref))
     finally:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        if started:
+        if started:  # ends every task of the instance started here; no cancel (see _cancel_unfinished)
             ray.shutdown()
+        elif pending:
+            _cancel_unfinished(ray, list(pending))
+
+
+def _cancel_unfinished(ray: Any, refs: list) -> None:
+    """Cancel the tasks of ``refs`` that have not finished: a forced cancel of a task whose reply is on its way
+    trips an internal check of Ray's core (2.61), which aborts this process with a stack dump."""
+    _, running = ray.wait(refs, num_returns=len(refs), timeout=0)
+    for ref in running:
+        ray.cancel(ref, force=True)
 
 
 def init_ray(*, address: str | None = None, workers: int = 2, timeout_s: float = RAY_TIMEOUT_S) -> None:
