@@ -111,7 +111,7 @@ def default_end(robot: Robot, seed_rad: np.ndarray) -> np.ndarray:
     for direction in tried:
         end = tip + DEFAULT_REACH_M * direction
         try:
-            solve_ik(robot, mujoco.MjData(m), end, seed_rad=seed_rad)
+            solve_ik(robot, data, end, seed_rad=seed_rad)  # tip and J are copied out of data already
         except UnreachableTargetError:
             continue
         return end

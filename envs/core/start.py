@@ -62,9 +62,7 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
     seed = (m.qpos0 if seed_rad is None else np.asarray(seed_rad, dtype=float)).copy()
     q, jac, err = seed.copy(), np.zeros((3, m.nv)), np.full(3, np.inf)
     for _ in range(100):
-        data.qpos[:] = q
-        mujoco.mj_fwdPosition(m, data)
-        err = target_m - data.site_xpos[robot.site_id]
+        err = _tip_error(robot, data, target_m, q)
         if np.linalg.norm(err) <= tol_m:
             break
         mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
@@ -104,7 +102,7 @@ def _retry_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, tol_m: float
     beyond = beyond_reach_text(robot, target_m)
     if beyond is not None:
         raise UnreachableTargetError(f"start point {_metres(target_m)} m is out of reach: {beyond}")
-    lo, hi = _ranges_rad(robot)
+    lo, hi = robot.limits.low_rad, robot.limits.high_rad  # -inf/+inf where a dof is not limited
     free = np.isinf(lo)
     box_lo, box_hi = np.where(free, -np.pi, lo), np.where(free, np.pi, hi)
     seeds = np.random.default_rng(0).uniform(box_lo, box_hi, (IK_RETRY_SEEDS, robot.model.nv))
@@ -133,6 +131,7 @@ def _damped_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, q: NDArray,
     Returns the best q and its residual |e| [m] after ``steps`` steps, once |e| <= ``tol_m``, or once 25 steps
     lowered |e|^2 by less than 1 %."""
     m, jac, mu = robot.model, np.zeros((3, robot.model.nv)), 0.0
+    mu_floor = 1e-9 * _distance_m(robot, target_m) ** 2 + 1e-12  # [m^2], the first damping of a refused step
     err = _tip_error(robot, data, target_m, q)
     for k in range(steps):
         cost = float(err @ err)
@@ -149,7 +148,7 @@ def _damped_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, q: NDArray,
         if trial_err @ trial_err < cost:
             q, err, mu = trial, trial_err, 0.1 * mu
         else:
-            mu = max(10.0 * mu, 1e-9 * _distance_m(robot, target_m) ** 2 + 1e-12)
+            mu = max(10.0 * mu, mu_floor)
             _tip_error(robot, data, target_m, q)
     return q, float(np.linalg.norm(err))
 
@@ -159,12 +158,6 @@ def _tip_error(robot: Robot, data: mujoco.MjData, target_m: NDArray, q: NDArray)
     data.qpos[:] = q
     mujoco.mj_fwdPosition(robot.model, data)
     return target_m - data.site_xpos[robot.site_id]
-
-
-def _ranges_rad(robot: Robot) -> tuple[NDArray, NDArray]:
-    """Each dof's range [rad] (or [m] for a slide), -inf..inf where the joint is not limited."""
-    lim = robot.limits
-    return np.where(lim.limited, lim.low_rad, -np.inf), np.where(lim.limited, lim.high_rad, np.inf)
 
 
 def beyond_reach_text(robot: Robot, point_m: ArrayLike) -> str | None:
