@@ -11,6 +11,7 @@ from _arrays cimport Task, empty_f64, task_inputs, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 from _small cimport dot_at, drift_rhs_at, half_quadratic_at, right_mul_rows_at, task_feedback_at
 from _small_pinv cimport pinv3_prepare_at, pinv_solve_at
+from _drive cimport drive_after
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
@@ -29,7 +30,7 @@ cdef inline void _problem_at(const double* xdd_cmd, const double* jac_dot, const
 
 
 def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double half_h, double kd, double kp,
-            double null_damping, double threshold, double max_damping):
+            double null_damping, double threshold, double max_damping, drive=None):
     """``(qdd, criterion, damping)``, ``(B, n)``, ``(B,)``, ``(B,)``, of the acceleration criterion for a
     state buffer (fields at the ``Offsets`` ``at``), ``(B, 3)`` reference rows, the shared W^-1 and W
     ``(n, n)`` and the barrier's ``(B, n)`` cost (no rows: none):
@@ -38,6 +39,10 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
         qdd = argmin 1/2 qdd^T W qdd + c^T qdd  s.t.  J qdd = xdd* - Jdot qd,   c = k_n W qd (+ barrier)
             = J_W^PI (xdd* - Jdot qd) - (I - J_W^PI J) k_n qd                     (eq 63 + damping)
         criterion = 1/2 qdd^T W qdd                                              (eq 55)
+
+    With ``drive`` (the tuple of ``Controller.drive_args``), the end of the step follows in the same call:
+    ``(qdd*, Q_u, voltage, applied, saturated, tip_error)`` of ``_drive.pxd``'s ``drive_step`` for the joint
+    reference (q, qd, qdd), appended to the result.
     """
     cdef Task t
     memset(&t, 0, sizeof(Task))  # filled by task_inputs (gcc cannot see that it returns only once it has)
@@ -68,4 +73,6 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
         right_mul_rows_at(cost, t.winv, 1, n, n, wc)
         pinv_solve_at(a, bp + jac_at + 3 * n * s, inv, False, cmd + 6, wc, scratch, qp + n * s, cmd + 9, 3, n)
         crp[s] = half_quadratic_at(qp + n * s, t.weight, n)
-    return qdd, criterion, damping
+    if drive is None:
+        return qdd, criterion, damping
+    return (qdd, criterion, damping) + drive_after(drive, bp, at, b, n, qp, bp + qd_at, bp + <Py_ssize_t> at.q, t.x_ref)

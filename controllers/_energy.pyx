@@ -12,6 +12,7 @@ from libc.math cimport fabs
 
 from cpython.ref cimport PyObject, Py_INCREF, Py_XDECREF
 
+from _drive cimport drive_after
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
 from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, matvec_at, right_mul_rows_at, spd_inverse_at,
                      task_feedback_at)
@@ -372,13 +373,17 @@ if _MEMBER_FLOATS(4) + _solve_work(3, 4) > PAPER_FLOATS:
 
 
 def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,
-         double kappa, double k_n, limit, double threshold, double max_damping):
+         double kappa, double k_n, limit, double threshold, double max_damping, drive=None):
     """``(Q, qdd, criterion, lambda^2, case)`` of one control step of the energy criterion for ``batch``
     members and their ``(B, 3)`` references, each ``(B, n)`` or ``(B,)``, from a state buffer with fields at
     ``at`` (the :class:`~arm4dof.controllers.layout.Offsets` of B members):
     the QP of eqs 64 and 67 with W' = W + kappa M'^-1 (:func:`problem`), solved exactly
     (:func:`solve_qp`), qdd = M'^-1 Q - M'^-1 D (eq 74) and eq 64's value 1/2 Q^T W Q + |p^T Q|.
     ``h_damping`` is h D_implicit ``(n,)``, ``limit`` the barrier's ``(B, n)`` cost (no rows: none).
+
+    With ``drive`` (the tuple of ``Controller.drive_args``), the motor inversion of Q and x_ref - x follow in
+    the same call: ``(qdd*, Q_u, voltage, applied, saturated, tip_error)`` of ``_drive.pxd``'s ``drive_step``
+    with Q given (qdd* has no rows), appended to the result.
     """
     cdef Inputs inp = _inputs(buffer, at, batch, h_damping, x_ref, xd_ref, xdd_ref, half_h, kd, kp, weight, w, kappa,
                               k_n, limit)
@@ -396,7 +401,10 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
         work = empty_f64(1, _MEMBER_FLOATS(n) + _solve_work(3, n))
         mem = _member(<double*> cnp.PyArray_DATA(work), n)
         _members_at(&inp, n, &mem, threshold, max_damping, &out)
-    return torque, qdd, criterion, damping, case
+    if drive is None:
+        return torque, qdd, criterion, damping, case
+    return (torque, qdd, criterion, damping, case) + drive_after(drive, inp.buf, at, b, n, NULL, NULL, NULL,
+                                                                 inp.x_ref, torque)
 
 
 def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,

@@ -11,6 +11,7 @@ from _arrays cimport Task, empty_f64, task_inputs, rows, rows_or_null, state_buf
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 from _small cimport half_quadratic_at, right_mul_rows_at
 from _small_pinv cimport pinv3_prepare_at, pinv_solve_at
+from _drive cimport drive_after
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
@@ -44,7 +45,7 @@ cdef inline void _differences_at(const double* q_now, const double* q_prev, cons
 
 
 def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, weight, limit_cost, double h,
-            bint central, double threshold, double max_damping):
+            bint central, double threshold, double max_damping, drive=None):
     """``(q_next, qd_r, qdd_r, criterion, damping)``, ``(B, n)`` x 3, ``(B,)``, ``(B,)``: one step of the
     geometric criterion's joint reference q_r (``q_now``, with ``q_prev`` = q_r(t - h) and ``qd_prev`` the
     last qd_r, each ``(B, n)``) for a state buffer (fields at the ``Offsets`` ``at``), ``(B, 3)`` reference
@@ -54,6 +55,10 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, we
         qd_r = (q_r - q_r(t - h)) / h,  qdd_r = (q_r(t + h) - 2 q_r + q_r(t - h)) / h^2 (central)
                                           or (qd_r - qd_r(t - h)) / h (backward, eq 37 as printed)
         criterion = 1/2 Delta q^T W Delta q
+
+    With ``drive`` (the tuple of ``Controller.drive_args``), the end of the step follows in the same call:
+    ``(qdd*, Q_u, voltage, applied, saturated, tip_error)`` of ``_drive.pxd``'s ``drive_step`` for the joint
+    reference (``q_now``, qd_r, qdd_r), appended to the result.
     """
     cdef Task t
     memset(&t, 0, sizeof(Task))  # filled by task_inputs (gcc cannot see that it returns only once it has)
@@ -90,4 +95,6 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, we
                       rhs + 3, 3, n)
         _differences_at(np_ + n * s, pp + n * s, dp + n * s, step, h, central, xp + n * s, vrp + n * s, arp + n * s, n)
         crp[s] = half_quadratic_at(step, t.weight, n)
-    return q_next, qd_r, qdd_r, criterion, damping
+    if drive is None:
+        return q_next, qd_r, qdd_r, criterion, damping
+    return (q_next, qd_r, qdd_r, criterion, damping) + drive_after(drive, bp, at, b, n, arp, vrp, np_, t.x_ref)

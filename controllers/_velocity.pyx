@@ -11,6 +11,7 @@ from _arrays cimport Task, empty_f64, task_inputs, rows_or_null, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 from _small cimport drift_rhs_at, half_quadratic_at, right_mul_rows_at, task_feedback_at
 from _small_pinv cimport pinv3_prepare_at, pinv_solve_at
+from _drive cimport drive_after
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
@@ -30,7 +31,7 @@ cdef inline void _derivative_terms(const double* xdd_cmd, const double* jac_dot,
 
 
 def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double half_h, double kx,
-            double threshold, double max_damping):
+            double threshold, double max_damping, drive=None):
     """``(qd_r, qdd_r, criterion, damping)``, ``(B, n)``, ``(B, n)``, ``(B,)``, ``(B,)``, of the velocity
     criterion for a state buffer (fields at the ``Offsets`` ``at``), ``(B, 3)`` reference rows, the shared
     W^-1 and W ``(n, n)`` and the barrier's ``(B, n)`` cost c (no rows: none):
@@ -39,6 +40,10 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
         qd_r = J_W^PI xd* with the cost c                                        (eq 50)
         qdd_r = solve of b = xdd* - Jdot qd_r with the cost -Jdot^T lambda        (eq 52, exact)
         criterion = 1/2 qd_r^T W qd_r                                           (eq 42)
+
+    With ``drive`` (the tuple of ``Controller.drive_args``), the end of the step follows in the same call:
+    ``(qdd*, Q_u, voltage, applied, saturated, tip_error)`` of ``_drive.pxd``'s ``drive_step`` for the joint
+    reference (q, qd_r, qdd_r), appended to the result.
     """
     cdef Task t
     memset(&t, 0, sizeof(Task))  # filled by task_inputs (gcc cannot see that it returns only once it has)
@@ -73,4 +78,6 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
         right_mul_rows_at(off, t.winv, 1, n, n, wc)
         pinv_solve_at(a, bp + jac_at + 3 * n * s, inv, False, cmd + 6, wc, scratch, ddp + n * s, cmd2, 3, n)
         crp[s] = half_quadratic_at(qp + n * s, t.weight, n)
-    return qd_r, qdd_r, criterion, damping
+    if drive is None:
+        return qd_r, qdd_r, criterion, damping
+    return (qd_r, qdd_r, criterion, damping) + drive_after(drive, bp, at, b, n, ddp, qp, bp + <Py_ssize_t> at.q, t.x_ref)

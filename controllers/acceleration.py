@@ -50,6 +50,7 @@ class AccelerationController(Controller):
     """
 
     name = "acceleration"
+    ENDS_STEP = True
     LIMIT_GAIN = ACCELERATION_LIMIT_GAIN_PER_S2
 
     def __init__(self, robot: Robot, *, weights: str | ArrayLike = "model", w: ArrayLike | None = None,
@@ -70,9 +71,15 @@ class AccelerationController(Controller):
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve qdd by eq 63 plus null-space damping, in one compiled pass (``controllers/_acceleration.pyx``)."""
+        return self._resolve(state, ref)[0]
+
+    def _resolve(self, state: State, ref: Reference, drive: bool = False) -> tuple[Resolution, tuple]:
+        """:meth:`resolve`, and with ``drive`` the end of the step from the same call (``ENDS_STEP``)."""
         cost = self.limit_cost(state, metric=self.weight)
-        qdd, criterion, damping = _acceleration.resolve(
+        qdd, criterion, damping, *end = _acceleration.resolve(
             state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self.pinv.inverse_of(self.weight),
-            self.weight, optional_rows(cost), 0.5 * self.robot.model.opt.timestep,
-            self.kd, self.kp, self.null_damping, self.pinv.threshold, self.pinv.max_damping)
-        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion, damping=damping)
+            self.weight, optional_rows(cost), 0.5 * self.robot.timestep_s,
+            self.kd, self.kp, self.null_damping, self.pinv.threshold, self.pinv.max_damping,
+            self.drive_args(False) if drive else None)
+        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion,
+                          damping=damping), tuple(end)

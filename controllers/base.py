@@ -8,6 +8,12 @@ One control step, for a batch of B simulations (tip feedback and eq 53 are the k
     Q_u  = (M + h D) qdd* + qfrc_bias - qfrc_passive       (eq 53: a qdd + Gamma qd qd = Q^a + Q^u)
     Q_u  --motor inversion--> voltages                     (eqs 9-11)
 
+A criterion that says ``ENDS_STEP`` (velocity, acceleration, geometric, the energy criteria's exact
+solve) runs eq 53 and the motor inversion inside its own kernel call, on the same numbers in the same
+order (``controllers/_drive.pxd``), so that the whole step is one compiled call; the general path
+above stays for the others, for a subclass or patch with its own ``resolve`` and where the joint-limit
+clamp may change the torque.
+
 ``h D`` is the velocity derivative MuJoCo's integrator folds into the mass
 matrix (the motors' reflected viscous friction under Euler), so the realised
 acceleration is exactly ``qdd*``.
@@ -131,6 +137,11 @@ class Controller:
     name = "base"
     #: Default ``limit_gain`` of this criterion [1/s] (velocity level; the acceleration level's is in 1/s^2).
     LIMIT_GAIN = VELOCITY_LIMIT_GAIN_PER_S
+    #: Whether the criterion's kernel can end the step itself, eq 53 and the motor inversion in the same compiled
+    #: call as the resolution: its ``_resolve(state, ref, drive=True)`` then returns the resolution with that
+    #: call's ``(qdd*, Q_u, voltage, applied, saturated, tip_error)`` (see :meth:`drive_args`).
+    ENDS_STEP = False
+    _ends_with = None  # the resolve of the class that said ENDS_STEP (__init_subclass__)
 
     def __init__(self, robot: Robot, *, kq: float = 400.0, kv: float = 40.0,
                  sr_threshold: float = 0.04, sr_max_damping: float = 0.04, limit_gain: float | None = VELOCITY_LIMIT_GAIN_PER_S,
@@ -147,6 +158,13 @@ class Controller:
         self.limit_clamp = bool(limit_clamp)
         self.pinv = WeightedPinv(threshold=check_gain("sr_threshold", sr_threshold, positive=True),
                                  max_damping=check_gain("sr_max_damping", sr_max_damping, positive=True))
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        """Note the ``resolve`` that a class saying ``ENDS_STEP`` stands for: a subclass or a patch with another
+        ``resolve`` ends the step the general way, so that its own resolution is the one used."""
+        super().__init_subclass__(**kwargs)
+        if cls.__dict__.get("ENDS_STEP"):
+            cls._ends_with = cls.resolve
 
     def options(self) -> dict[str, Any]:
         """Every constructor option with the value this controller uses, JSON-able.
@@ -196,6 +214,12 @@ class Controller:
         """Resolve the redundancy for a state and a ``(B, 3)`` reference; each criterion implements this."""
         raise NotImplementedError
 
+    def drive_args(self, track_joint: bool) -> tuple:
+        """``(h D, motor dofs, motor records, k_v, k_q)``: what a criterion's kernel reads to end the step
+        itself (eq 53 with the joint gains when ``track_joint``, else with none, then the motor inversion)."""
+        kv, kq = (self.kv, self.kq) if track_joint else (0.0, 0.0)
+        return self.robot.h_damping, self.robot.act_dof, self.robot.motor_constants, kv, kq
+
     def __call__(self, state: State, ref: Reference) -> ControlResult:
         """Compute one control step for every simulation in the batch.
 
@@ -205,8 +229,15 @@ class Controller:
             ref: Its reference, each field ``(3,)`` or ``(B, 3)`` and finite (see :meth:`Reference.of`).
         """
         ref = ref.broadcast(state.batch_size)
-        res = self.resolve(state, ref)
         clamp = self.robot.limits.any and self.limit_clamp
+        kind = type(self)
+        if self.ENDS_STEP and kind.resolve is kind._ends_with and not clamp:  # the step in one compiled call
+            res, (_, torque, voltage, applied, saturated, tip_error) = self._resolve(state, ref, True)
+            return ControlResult(
+                voltage_v=voltage, torque_nm=applied, torque_cmd_nm=torque, q_ref_rad=res.q_rad,
+                qd_ref_rad_s=res.qd_rad_s, qdd_ref_rad_s2=res.qdd_rad_s2, criterion=res.criterion,
+                damping=res.damping, saturated=saturated, tip_error_m=tip_error)
+        res = self.resolve(state, ref)
         if res.torque_nm is None:  # eq 53 and its voltages in one pass
             kv, kq = (self.kv, self.kq) if res.track_joint else (0.0, 0.0)
             step = command(self.robot, state, qdd_r=res.qdd_rad_s2, qd_r=res.qd_rad_s, q_r=res.q_rad, kv=kv, kq=kq)

@@ -173,6 +173,7 @@ class EnergyController(Controller):
     """
 
     name = "energy"
+    ENDS_STEP = True
     LIMIT_GAIN = ACCELERATION_LIMIT_GAIN_PER_S2
 
     def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, w: ArrayLike | None = None,
@@ -183,6 +184,8 @@ class EnergyController(Controller):
         if solver not in SOLVERS:
             raise ControllerInputError(f"solver must be one of {list(SOLVERS)}, got {solver!r}")
         self.solver = solver
+        # the exact solve ends the step in its kernel; the paper's fixed point does not
+        self.ENDS_STEP = type(self).ENDS_STEP and solver == "exact"
         #: Solves after Q(0), summed over members and steps, and the (member, step)s that cycled (``"sgn"``).
         self.sgn_iterations, self.sgn_cycles, self.sgn_steps = 0, 0, 0
         self.weight = as_c_float64(np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv))
@@ -225,10 +228,16 @@ class EnergyController(Controller):
         """
         if self.solver == "sgn":
             return self._resolve_sgn(state, ref)
-        torque, qdd, criterion, damping, _ = _energy.step(*self._step_args(state, ref), self.pinv.threshold,
-                                                          self.pinv.max_damping)
+        return self._resolve(state, ref)[0]
+
+    def _resolve(self, state: State, ref: Reference, drive: bool = False) -> tuple[Resolution, tuple]:
+        """:meth:`resolve` with ``"exact"``, and with ``drive`` the end of the step from the same call
+        (``ENDS_STEP``)."""
+        torque, qdd, criterion, damping, _, *end = _energy.step(
+            *self._step_args(state, ref), self.pinv.threshold, self.pinv.max_damping,
+            self.drive_args(False) if drive else None)
         return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion, damping=damping,
-                          torque_nm=torque)
+                          torque_nm=torque), tuple(end)
 
     def _resolve_sgn(self, state: State, ref: Reference) -> Resolution:
         """:meth:`resolve` with the paper's fixed point (eqs 70-72), counting its solves and cycles."""

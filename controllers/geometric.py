@@ -58,6 +58,7 @@ class GeometricController(Controller):
     """
 
     name = "geometric"
+    ENDS_STEP = True
 
     def __init__(self, robot: Robot, *, weight: ArrayLike | None = None, difference: str = "central",
                  **kwargs) -> None:
@@ -80,18 +81,22 @@ class GeometricController(Controller):
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Advance q_r by eq 35 and difference it by eq 37, in one compiled pass (``controllers/_geometric.pyx``)."""
-        h, c = self.robot.model.opt.timestep, np.ascontiguousarray
+        return self._resolve(state, ref)[0]
+
+    def _resolve(self, state: State, ref: Reference, drive: bool = False) -> tuple[Resolution, tuple]:
+        """:meth:`resolve`, and with ``drive`` the end of the step from the same call (``ENDS_STEP``)."""
+        h, c = self.robot.timestep_s, np.ascontiguousarray
         if self._q_now is None or self._q_now.shape != state.q.shape:
             # copies: a state built from a caller's arrays keeps them, and q_r must not follow later edits of them
             self._q_now, self._q_prev = np.array(state.q, dtype=np.float64), c(state.q - h * state.qd, dtype=np.float64)
             self._qd_prev = np.array(state.qd, dtype=np.float64)
         cost = self.limit_cost(state, scale=h, metric=self.weight)
-        q_next, qd_r, qdd_r, criterion, damping = _geometric.resolve(
+        q_next, qd_r, qdd_r, criterion, damping, *end = _geometric.resolve(
             state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self._q_now, self._q_prev,
             self._qd_prev, self.pinv.inverse_of(self.weight), self.weight,
             optional_rows(cost), h, self.difference == "central",
-            self.pinv.threshold, self.pinv.max_damping)
+            self.pinv.threshold, self.pinv.max_damping, self.drive_args(True) if drive else None)
         q_r = self._q_now
         self._q_prev, self._q_now, self._qd_prev = self._q_now, q_next, qd_r
         return Resolution(q_rad=q_r, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
-                          track_joint=True)
+                          track_joint=True), tuple(end)

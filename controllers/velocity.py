@@ -52,6 +52,7 @@ class VelocityController(Controller):
     """
 
     name = "velocity"
+    ENDS_STEP = True
 
     def __init__(self, robot: Robot, *, weights: str | ArrayLike = "model", w: ArrayLike | None = None,
                  kx: float = 50.0, kv: float = 60.0, **kwargs) -> None:
@@ -68,10 +69,14 @@ class VelocityController(Controller):
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Resolve qd_r by eq 50 and its exact time derivative (eq 52), in one compiled pass
         (``controllers/_velocity.pyx``)."""
+        return self._resolve(state, ref)[0]
+
+    def _resolve(self, state: State, ref: Reference, drive: bool = False) -> tuple[Resolution, tuple]:
+        """:meth:`resolve`, and with ``drive`` the end of the step from the same call (``ENDS_STEP``)."""
         cost = self.limit_cost(state, metric=self.weight)
-        qd_r, qdd_r, criterion, damping = _velocity.resolve(
+        qd_r, qdd_r, criterion, damping, *end = _velocity.resolve(
             state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self.pinv.inverse_of(self.weight),
-            self.weight, optional_rows(cost), 0.5 * self.robot.model.opt.timestep,
-            self.kx, self.pinv.threshold, self.pinv.max_damping)
+            self.weight, optional_rows(cost), 0.5 * self.robot.timestep_s,
+            self.kx, self.pinv.threshold, self.pinv.max_damping, self.drive_args(True) if drive else None)
         return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
-                          track_joint=True)
+                          track_joint=True), tuple(end)

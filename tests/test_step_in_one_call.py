@@ -1,0 +1,160 @@
+"""A criterion whose kernel ends the step itself (``ENDS_STEP``): eq 53 and the motor inversion in the same
+compiled call as the resolution, against the general path (resolve, then ``motor.command``) and numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.assets.build import build_model
+from arm4dof.controllers import base, motor
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.velocity import VelocityController, _velocity
+from arm4dof.controllers.compiled import optional_rows
+from arm4dof.envs.core import BatchStepper, DataStepper, ReachTask, Rollout, StartNoise
+
+ENDING = ("velocity", "acceleration", "geometric", "energy", "energy_regularised")
+FIELDS = ("voltage_v", "torque_nm", "torque_cmd_nm", "q_ref_rad", "qd_ref_rad_s", "qdd_ref_rad_s2", "criterion",
+          "damping", "saturated", "tip_error_m", "limit_clamped")
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot(load_model())
+
+
+def general(ctl):
+    """The same controller, made to end its step the general way."""
+    ctl.ENDS_STEP = False
+    return ctl
+
+
+def rollout(robot, name, b):
+    stepper = DataStepper(robot.model, robot) if b == 1 else BatchStepper(robot.model, b, nthread=1, robot=robot)
+    task = ReachTask(timestep_s=robot.model.opt.timestep, batch_size=b)
+    return Rollout(stepper, task, controllers.make(name, robot), noise=StartNoise(q_rad=0.1, qd_rad_s=0.5))
+
+
+@pytest.mark.parametrize("b", [1, 7])
+@pytest.mark.parametrize("name", ENDING)
+def test_one_call_equals_the_general_path_bit_for_bit_along_a_reach(robot, name, b):
+    run = rollout(robot, name, b)
+    assert run.policy.ENDS_STEP
+    twin = general(controllers.make(name, robot))  # fed the same states: geometric's own q_r moves alike
+    run.start()
+    for _ in range(60):
+        record = run.control()
+        other = twin(record.state, record.ref)
+        for field in FIELDS:
+            mine, theirs = getattr(record.result, field), getattr(other, field)
+            assert (mine is None) == (theirs is None), field
+            if mine is not None:
+                assert np.array_equal(mine, theirs), field
+        run.advance()
+    assert not run.diverged.any()
+
+
+@pytest.mark.parametrize("name", ENDING)
+def test_the_step_is_eq_53_and_the_motor_model_recomputed_with_numpy(robot, name):
+    run = rollout(robot, name, 5)
+    run.start()
+    for _ in range(20):
+        run.control()
+        run.advance()
+    state, ref = run.observe()
+    result = run.policy(state, ref)
+    hd = robot.h_damping
+    if name.startswith("energy"):  # its own torque; eq 74 gives the acceleration it realises
+        qdd = result.qdd_ref_rad_s2
+    else:
+        track = name != "acceleration"
+        kv, kq = (run.policy.kv, run.policy.kq) if track else (0.0, 0.0)
+        qdd = result.qdd_ref_rad_s2 + kv * (result.qd_ref_rad_s - state.qd) + kq * (result.q_ref_rad - state.q)
+    torque = np.einsum("bij,bj->bi", state.mass, qdd) + hd * qdd + state.bias_nm - state.passive_nm
+    np.testing.assert_allclose(result.torque_cmd_nm, torque, rtol=1e-9, atol=1e-9)
+    forward = motor.voltage_to_torque(robot, state, result.voltage_v)
+    np.testing.assert_array_equal(forward.torque_nm, result.torque_nm)
+    np.testing.assert_array_equal(result.tip_error_m, ref.x_m - state.tip_m)
+
+
+def test_the_one_call_does_not_go_through_motor_command(robot, monkeypatch):
+    run = rollout(robot, "velocity", 3)
+    run.start()
+    state, ref = run.observe()
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("motor.command called")
+
+    monkeypatch.setattr(base, "command", refuse)
+    run.policy(state, ref)  # no second pass
+    with pytest.raises(AssertionError, match="motor.command called"):
+        general(run.policy)(state, ref)
+
+
+def test_a_clamping_limited_model_ends_the_step_the_general_way(monkeypatch):
+    robot = Robot(build_model(joint_limits="human"))
+    ctl = controllers.make("velocity", robot)
+    assert ctl.ENDS_STEP and ctl.limit_clamp
+    stepper = BatchStepper(robot.model, 2, nthread=1, robot=robot)
+    calls = []
+    real = base.command
+    monkeypatch.setattr(base, "command", lambda *a, **k: calls.append(1) or real(*a, **k))
+    task = ReachTask(timestep_s=robot.model.opt.timestep, batch_size=2)
+    state = stepper.state()
+    result = ctl(state, task.reference(state.time_s))
+    assert calls and result.limit_clamped is not None
+
+
+def test_a_subclass_with_its_own_resolution_is_not_bypassed(robot):
+    class Scaled(VelocityController):
+        def resolve(self, state, ref):
+            res = super().resolve(state, ref)
+            res.qdd_rad_s2 = 2.0 * res.qdd_rad_s2
+            return res
+
+    plain, scaled = VelocityController(robot), Scaled(robot)
+    run = rollout(robot, "velocity", 2)
+    run.start()
+    state, ref = run.observe()
+    np.testing.assert_array_equal(scaled(state, ref).qdd_ref_rad_s2, 2.0 * plain(state, ref).qdd_ref_rad_s2)
+
+
+def test_the_paper_fixed_point_solver_ends_the_step_the_general_way(robot):
+    assert controllers.make("energy", robot).ENDS_STEP
+    assert not controllers.make("energy", robot, solver="sgn").ENDS_STEP
+
+
+def test_a_malformed_drive_argument_is_refused_by_the_kernel(robot):
+    ctl = VelocityController(robot)
+    run = rollout(robot, "velocity", 2)
+    run.start()
+    state, ref = run.observe()
+    args = (state.buffer, state.layout.offsets(2), *ref.broadcast(2).rows(), ctl.pinv.inverse_of(ctl.weight),
+            ctl.weight, optional_rows(None), 0.0005, ctl.kx, ctl.pinv.threshold, ctl.pinv.max_damping)
+    with pytest.raises(TypeError, match="drive must be the tuple"):
+        _velocity.resolve(*args, (robot.h_damping, robot.act_dof))
+    bad_dofs = np.array([0, 1, 2, 9], dtype=np.int64)
+    with pytest.raises(ValueError, match=r"act_dof\[3\] = 9 is not a joint of 4"):
+        _velocity.resolve(*args, (robot.h_damping, bad_dofs, robot.motor_constants, 1.0, 1.0))
+    with pytest.raises(ValueError, match="h_damping has 3 entries for 4 joints"):
+        _velocity.resolve(*args, (robot.h_damping[:3].copy(), robot.act_dof, robot.motor_constants, 1.0, 1.0))
+    with pytest.raises(TypeError, match="MotorConstants"):
+        _velocity.resolve(*args, (robot.h_damping, robot.act_dof, np.zeros(4), 1.0, 1.0))
+
+
+def test_a_patched_resolution_is_not_bypassed(robot, monkeypatch):
+    run = rollout(robot, "acceleration", 2)
+    run.start()
+    state, ref = run.observe()
+    want = run.policy(state, ref).qdd_ref_rad_s2
+    original = type(run.policy).resolve
+
+    def doubled(self, state, ref):
+        res = original(self, state, ref)
+        res.qdd_rad_s2 = 2.0 * res.qdd_rad_s2
+        return res
+
+    monkeypatch.setattr(type(run.policy), "resolve", doubled)
+    np.testing.assert_array_equal(run.policy(state, ref).qdd_ref_rad_s2, 2.0 * want)
