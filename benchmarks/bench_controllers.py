@@ -7,6 +7,10 @@ reference, the controller (criterion, eq 53, motor inversion) and the write of t
 voltages, the same code as ``arm4dof run`` (single: a ``DataStepper``) and campaigns
 (batch: a ``BatchStepper``). Physics stepping (``advance``) is excluded; the state is
 advanced between timed calls so the numbers are from a live reach, not one frozen state.
+
+A criterion whose kernel ends the step itself (``ENDS_STEP``: the resolution, eq 53 and the motor
+inversion in one compiled call) is also timed with that turned off, in turns with it (``general``:
+the resolution's call, then ``motor.command``'s), so the gain of the one call is a ratio from one run.
 """
 
 from __future__ import annotations
@@ -25,22 +29,26 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.envs.core import BatchStepper, DataStepper, ReachTask, Rollout
 
 
-def time_control(robot: Robot, name: str, *, batch: int, steps: int, repeats: int) -> np.ndarray:
-    """µs per control step of the whole batch (a DataStepper for batch 1), one median per repeat."""
-    out = np.empty(repeats)
+def time_control(robot: Robot, name: str, *, batch: int, steps: int, repeats: int) -> dict[str, np.ndarray]:
+    """µs per control step of the whole batch (a DataStepper for batch 1), one median per repeat:
+    ``{"step": ...}``, and ``"general"`` beside it, timed in turns, for a criterion that ends its step itself."""
+    paths = ("step", "general") if controllers.make(name, robot).ENDS_STEP else ("step",)
+    out = {path: np.empty(repeats) for path in paths}
     for r in range(repeats):
-        stepper = DataStepper(robot.model, robot) if batch == 1 else BatchStepper(robot.model, batch, nthread=2,
-                                                                                  robot=robot)
-        task = ReachTask(timestep_s=robot.model.opt.timestep, batch_size=batch)
-        rollout = Rollout(stepper, task, controllers.make(name, robot))
-        rollout.start()
-        per = np.empty(steps)
-        for k in range(steps):
-            t0 = time.perf_counter()
-            rollout.control()
-            per[k] = time.perf_counter() - t0
-            rollout.advance()
-        out[r] = np.median(per) * 1e6
+        for path in paths:
+            stepper = DataStepper(robot.model, robot) if batch == 1 else BatchStepper(robot.model, batch, nthread=2,
+                                                                                      robot=robot)
+            task = ReachTask(timestep_s=robot.model.opt.timestep, batch_size=batch)
+            rollout = Rollout(stepper, task, controllers.make(name, robot))
+            rollout.policy.ENDS_STEP = path == "step"
+            rollout.start()
+            per = np.empty(steps)
+            for k in range(steps):
+                t0 = time.perf_counter()
+                rollout.control()
+                per[k] = time.perf_counter() - t0
+                rollout.advance()
+            out[path][r] = np.median(per) * 1e6
     return out
 
 
@@ -55,11 +63,20 @@ def main() -> int:
     robot = Robot(load_model())
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}, python {platform.python_version()}, "
           f"{platform.machine()}; medians over {args.repeats} repeats")
-    print(f"{'controller':<18} {'single µs/step':>15} {f'batch {args.batch} µs/step':>20} {'batch µs/sim':>13}")
+    print(f"{'controller':<18} {'single µs/step':>15} {'general':>8} {'ratio':>6} {f'batch {args.batch} µs/step':>20} "
+          f"{'general':>8} {'ratio':>6} {'batch µs/sim':>13}")
     for name in sorted(controllers.CONTROLLERS):
-        single = np.median(time_control(robot, name, batch=1, steps=args.steps, repeats=args.repeats))
-        whole = np.median(time_control(robot, name, batch=args.batch, steps=args.batch_steps, repeats=args.repeats))
-        print(f"{name:<18} {single:>15.1f} {whole:>20.1f} {whole / args.batch:>13.2f}")
+        cells = []
+        for batch, steps in ((1, args.steps), (args.batch, args.batch_steps)):
+            times = {path: np.median(t) for path, t in time_control(robot, name, batch=batch, steps=steps,
+                                                                      repeats=args.repeats).items()}
+            general = times.get("general")
+            cells.append((times["step"], "-" if general is None else f"{general:.1f}",
+                          "-" if general is None else f"{times['step'] / general:.2f}"))
+        (single, g1, r1), (whole, g2, r2) = cells
+        print(f"{name:<18} {single:>15.1f} {g1:>8} {r1:>6} {whole:>20.1f} {g2:>8} {r2:>6} {whole / args.batch:>13.2f}")
+    print("general: the same step ended by motor.command after the resolution's call (ENDS_STEP off), in turns; "
+          "ratio = one call / general")
     return 0
 
 
