@@ -56,9 +56,8 @@ def optional_rows(value: NDArray | None) -> NDArray[np.float64]:
     return NO_ARRAY if value is None else as_c_float64(value)
 
 
-def as_c_float64(value: ArrayLike) -> NDArray[np.float64]:
-    """``value`` as a C-ordered float64 array, what the kernels read: no copy when it is one, and a 0-d
-    value stays 0-d (``np.ascontiguousarray`` makes it 1-d). Raises numpy's TypeError or ValueError for a
-    value that is not numbers."""
-    arr = np.asarray(value, dtype=np.float64)
-    return arr if arr.flags.c_contiguous else arr.copy(order="C")
+#: ``as_c_float64(value)``: ``value`` as a C-ordered float64 array, what the kernels read, with no copy when it
+#: is one (an ``ndarray`` itself of native float64, C-contiguous); a 0-d value stays 0-d. Raises numpy's TypeError
+#: or ValueError for a value that is not numbers. Compiled (``controllers/_convert.pyx``): it runs before every
+#: kernel call.
+as_c_float64 = kernels("controllers._convert").as_c_float64
