@@ -81,5 +81,4 @@ class AccelerationController(Controller):
             self.weight, optional_rows(cost), 0.5 * self.robot.timestep_s,
             self.kd, self.kp, self.null_damping, self.pinv.threshold, self.pinv.max_damping,
             self.drive_args(False) if drive else None)
-        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion,
-                          damping=damping), tuple(end)
+        return Resolution(state.q, state.qd, qdd, criterion, damping), tuple(end)  # by position: built every step

@@ -236,8 +236,7 @@ class EnergyController(Controller):
         torque, qdd, criterion, damping, _, *end = _energy.step(
             *self._step_args(state, ref), self.pinv.threshold, self.pinv.max_damping,
             self.drive_args(False) if drive else None)
-        return Resolution(q_rad=state.q, qd_rad_s=state.qd, qdd_rad_s2=qdd, criterion=criterion, damping=damping,
-                          torque_nm=torque), tuple(end)
+        return Resolution(state.q, state.qd, qdd, criterion, damping, False, torque), tuple(end)  # by position
 
     def _resolve_sgn(self, state: State, ref: Reference) -> Resolution:
         """:meth:`resolve` with the paper's fixed point (eqs 70-72), counting its solves and cycles."""

@@ -98,5 +98,4 @@ class GeometricController(Controller):
             self.pinv.threshold, self.pinv.max_damping, self.drive_args(True) if drive else None)
         q_r = self._q_now
         self._q_prev, self._q_now, self._qd_prev = self._q_now, q_next, qd_r
-        return Resolution(q_rad=q_r, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
-                          track_joint=True), tuple(end)
+        return Resolution(q_r, qd_r, qdd_r, criterion, damping, True), tuple(end)  # by position: built every step

@@ -78,5 +78,4 @@ class VelocityController(Controller):
             state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self.pinv.inverse_of(self.weight),
             self.weight, optional_rows(cost), 0.5 * self.robot.timestep_s,
             self.kx, self.pinv.threshold, self.pinv.max_damping, self.drive_args(True) if drive else None)
-        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
-                          track_joint=True), tuple(end)
+        return Resolution(state.q, qd_r, qdd_r, criterion, damping, True), tuple(end)  # by position: built every step

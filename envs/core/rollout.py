@@ -162,7 +162,8 @@ class Rollout:
             if not finite or total != self._warn_total:
                 self._handle_divergence(state)
                 state = self.stepper.state()
-            self._cached = (state, self.task.reference(state.time_s, self._sync_k))
+            # the stepper's live clocks, whose values state.time_s copies (read now, not kept; no view to make)
+            self._cached = (state, self.task.reference(self.stepper.fields["time"], self._sync_k))
         return self._cached
 
     def _handle_divergence(self, state: State) -> None:
