@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import platform
-import sys
 import time
 
 import mujoco
@@ -52,8 +51,24 @@ def time_control(robot: Robot, name: str, *, batch: int, steps: int, repeats: in
     return out
 
 
-def main() -> int:
-    """Parse options, time every controller and print the table."""
+#: Issue 15's goal 1 [µs], with the plain numpy step it was set beside (34 µs on the day it was measured): the
+#: ratios to that anchor are what carries over to another host.
+GOAL_US = {"geometric": 15.0, "velocity": 15.0, "acceleration": 15.0, "energy": 30.0, "extended_jacobian": 30.0}
+GOAL_NUMPY_US = 34.0
+
+
+def print_goal(single_us: dict[str, float], numpy_us: float) -> None:
+    """Each criterion's single step against goal 1, in µs and as a fraction of this run's plain numpy step."""
+    print(f"\ngoal 1 (issue 15): single step <= goal µs, i.e. <= goal / {GOAL_NUMPY_US:.0f} of the plain numpy step "
+          f"(its anchor when the goal was set); this run's numpy step: {numpy_us:.1f} µs")
+    for name, goal in GOAL_US.items():
+        us, ratio, limit = single_us[name], single_us[name] / numpy_us, goal / GOAL_NUMPY_US
+        print(f"  {name:<18} {us:6.1f} µs (goal {goal:4.0f}: {'met' if us <= goal else 'not met'})   "
+              f"{ratio:5.2f} of numpy (goal {limit:.2f}: {'met' if ratio <= limit else 'not met'})")
+
+
+def main() -> dict[str, float]:
+    """Parse options, time every controller and print the table; return each single step's µs."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--steps", type=int, default=200)
@@ -65,6 +80,7 @@ def main() -> int:
           f"{platform.machine()}; medians over {args.repeats} repeats")
     print(f"{'controller':<18} {'single µs/step':>15} {'general':>8} {'ratio':>6} {f'batch {args.batch} µs/step':>20} "
           f"{'general':>8} {'ratio':>6} {'batch µs/sim':>13}")
+    singles: dict[str, float] = {}
     for name in sorted(controllers.CONTROLLERS):
         cells = []
         for batch, steps in ((1, args.steps), (args.batch, args.batch_steps)):
@@ -74,15 +90,16 @@ def main() -> int:
             cells.append((times["step"], "-" if general is None else f"{general:.1f}",
                           "-" if general is None else f"{times['step'] / general:.2f}"))
         (single, g1, r1), (whole, g2, r2) = cells
+        singles[name] = single
         print(f"{name:<18} {single:>15.1f} {g1:>8} {r1:>6} {whole:>20.1f} {g2:>8} {r2:>6} {whole / args.batch:>13.2f}")
     print("general: the same step ended by motor.command after the resolution's call (ENDS_STEP off), in turns; "
           "ratio = one call / general")
-    return 0
+    return singles
 
 
 if __name__ == "__main__":
     from anchors import print_anchors  # the same run's anchors: benchmarks/anchors.py
 
-    status = main()
-    print_anchors()
-    sys.exit(status)
+    singles = main()
+    found = print_anchors()
+    print_goal(singles, found["plain numpy control step, velocity [µs/step]"])
