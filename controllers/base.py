@@ -232,7 +232,8 @@ class Controller:
         ref = ref.broadcast(state.batch_size)
         clamp = self.robot.limits.any and self.limit_clamp
         kind = type(self)
-        if self.ENDS_STEP and kind.resolve is kind._ends_with and not clamp:  # the step in one compiled call
+        # the step in one compiled call, unless a subclass, a patch of the class or of this instance resolves
+        if self.ENDS_STEP and kind.resolve is kind._ends_with and "resolve" not in self.__dict__ and not clamp:
             res, (_, torque, voltage, applied, saturated, tip_error) = self._resolve(state, ref, True)
             return ControlResult(voltage, applied, torque, res.q_rad, res.qd_rad_s, res.qdd_rad_s2,  # by position:
                                  res.criterion, res.damping, saturated, tip_error)  # 1.3 µs less than by name
