@@ -181,11 +181,7 @@ class EnergyController(Controller):
                  null_damping: float = 10.0, solver: str = "exact",
                  limit_gain: float | None = ACCELERATION_LIMIT_GAIN_PER_S2, **kwargs) -> None:
         super().__init__(robot, limit_gain=limit_gain, **kwargs)
-        if solver not in SOLVERS:
-            raise ControllerInputError(f"solver must be one of {list(SOLVERS)}, got {solver!r}")
-        self.solver = solver
-        # the exact solve ends the step in its kernel; the paper's fixed point does not
-        self.ENDS_STEP = type(self).ENDS_STEP and solver == "exact"
+        self.solver = solver  # checked, and ENDS_STEP set, by the property
         #: Solves after Q(0), summed over members and steps, and the (member, step)s that cycled (``"sgn"``).
         self.sgn_iterations, self.sgn_cycles, self.sgn_steps = 0, 0, 0
         self.weight = as_c_float64(np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv))
@@ -195,6 +191,19 @@ class EnergyController(Controller):
         self.null_damping = check_gain("null_damping", null_damping)
         self._half_h = 0.5 * robot.model.opt.timestep  # [s]
         self._h_damping = as_c_float64(robot.model.opt.timestep * robot.implicit_damping)  # h D of M + h D
+
+    @property
+    def solver(self) -> str:
+        """``"exact"`` or ``"sgn"``: the solve each step runs (settable; raises ControllerInputError on another)."""
+        return self._solver
+
+    @solver.setter
+    def solver(self, value: str) -> None:
+        if value not in SOLVERS:
+            raise ControllerInputError(f"solver must be one of {list(SOLVERS)}, got {value!r}")
+        self._solver = value
+        # the exact solve ends the step in its kernel; the paper's fixed point does not
+        self.ENDS_STEP = type(self).ENDS_STEP and value == "exact"
 
     def options(self) -> dict[str, Any]:
         """:meth:`Controller.options` plus W as a list, ``w``, the gains, ``regularisation`` (kappa)
