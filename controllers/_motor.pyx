@@ -27,7 +27,8 @@ def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torqu
             motors):
     """``(qdd*, Q_u, voltage, applied, saturated)`` of :func:`arm4dof.controllers.motor.command` on a state
     buffer (fields at the :class:`~arm4dof.controllers.layout.Offsets` ``at``): eq 53 unless ``torque_in``
-    has rows (then qdd* has none and Q_u is ``torque_in``), then, if ``invert``, the motor inversion, motor
+    is given, any shape but ``NO_ARRAY``'s ``(0, 0)`` (then qdd* has no rows and Q_u is ``torque_in``, an empty
+    batch's ``(0, nv)`` too), then, if ``invert``, the motor inversion, motor
     a driving dof ``act_dof[a]``. A result not computed has no rows."""
     cdef Drive d
     cdef const double* bp = f64(buffer, 1, "buffer")
@@ -40,7 +41,7 @@ def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torqu
     cdef Py_ssize_t q_at = at.q, qd_at = at.qd, current_at = at.current_a, mass_at = at.mass
     cdef Py_ssize_t bias_at = at.bias_nm, passive_at = at.passive_nm
     cdef Py_ssize_t nv = d.nv, n = d.n, s
-    cdef bint given = dim(torque_in, 0) > 0
+    cdef bint given = dim(torque_in, 0) > 0 or dim(torque_in, 1) > 0  # (0, nv): given, for an empty batch
     cdef Py_ssize_t b = dim(torque_in, 0) if given else dim(qdd_r, 0)
     cdef Py_ssize_t rows = b if invert else 0
     _check_buffer(buffer, max(q_at + b * nv, qd_at + b * nv, current_at + b * n, mass_at + b * nv * nv,
