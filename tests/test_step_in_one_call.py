@@ -11,6 +11,7 @@ from arm4dof.assets import load_model
 from arm4dof.assets.build import build_model
 from arm4dof.controllers import base, motor
 from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 from arm4dof.controllers.velocity import VelocityController, _velocity
 from arm4dof.controllers.compiled import optional_rows
 from arm4dof.envs.core import BatchStepper, DataStepper, ReachTask, Rollout, StartNoise
@@ -158,3 +159,46 @@ def test_a_patched_resolution_is_not_bypassed(robot, monkeypatch):
 
     monkeypatch.setattr(type(run.policy), "resolve", doubled)
     np.testing.assert_array_equal(run.policy(state, ref).qdd_ref_rad_s2, 2.0 * want)
+
+
+def test_a_resolution_patched_on_the_instance_is_not_bypassed(robot):
+    run = rollout(robot, "velocity", 2)
+    run.start()
+    state, ref = run.observe()
+    want, original = run.policy(state, ref).qdd_ref_rad_s2, run.policy.resolve
+
+    def doubled(state, ref):
+        res = original(state, ref)
+        res.qdd_rad_s2 = 2.0 * res.qdd_rad_s2
+        return res
+
+    run.policy.resolve = doubled
+    np.testing.assert_array_equal(run.policy(state, ref).qdd_ref_rad_s2, 2.0 * want)
+
+
+def test_a_solver_changed_after_construction_is_the_one_that_runs(robot):
+    run = rollout(robot, "energy", 2)
+    run.start()
+    state, ref = run.observe()
+    ctl = run.policy
+    ctl.solver = "sgn"
+    ctl(state, ref)
+    assert not ctl.ENDS_STEP and ctl.sgn_steps > 0  # the fixed point ran and counted its step
+    ctl.solver = "exact"
+    assert ctl.ENDS_STEP
+    with pytest.raises(controllers.ControllerInputError, match="solver must be one of"):
+        ctl.solver = "newton"
+
+
+@pytest.mark.parametrize("name", ENDING)
+def test_an_empty_batch_ends_its_step_alike_on_both_paths(robot, name):
+    n, na = robot.model.nv, robot.act_dof.size
+    shapes = [(0,), (0, n), (0, n), (0, na), (0, n, n), (0, 3, n), (0, 3, n), (0, n), (0, n), (0, 3)]
+    state = State(*(np.zeros(shape) for shape in shapes))
+    ref = base.Reference(np.zeros(3), np.zeros(3), np.zeros(3))
+    one, other = controllers.make(name, robot)(state, ref), general(controllers.make(name, robot))(state, ref)
+    for field in FIELDS:
+        mine, theirs = getattr(one, field), getattr(other, field)
+        assert (mine is None) == (theirs is None), field
+        if mine is not None:
+            assert mine.shape == theirs.shape and mine.shape[0] == 0, field
