@@ -162,10 +162,13 @@ class Controller:
 
     def __init_subclass__(cls, **kwargs) -> None:
         """Note the ``resolve`` that a class saying ``ENDS_STEP`` stands for: a subclass or a patch with another
-        ``resolve`` ends the step the general way, so that its own resolution is the one used."""
+        ``resolve`` ends the step the general way, so that its own resolution is the one used. A class that
+        says it with a ``resolve`` of its own but an inherited ``_resolve`` (the kernel call, which would skip that
+        ``resolve``) stands for none."""
         super().__init_subclass__(**kwargs)
         if cls.__dict__.get("ENDS_STEP"):
-            cls._ends_with = cls.resolve
+            own_call = "_resolve" in cls.__dict__ or "resolve" not in cls.__dict__
+            cls._ends_with = cls.resolve if own_call else None
 
     def options(self) -> dict[str, Any]:
         """Every constructor option with the value this controller uses, JSON-able.

@@ -202,3 +202,19 @@ def test_an_empty_batch_ends_its_step_alike_on_both_paths(robot, name):
         assert (mine is None) == (theirs is None), field
         if mine is not None:
             assert mine.shape == theirs.shape and mine.shape[0] == 0, field
+
+
+def test_a_subclass_saying_ends_step_with_only_its_own_resolve_is_not_bypassed(robot):
+    class Mine(VelocityController):
+        ENDS_STEP = True  # as the parent says, but the kernel call (_resolve) is the parent's, not this resolve
+
+        def resolve(self, state, ref):
+            res = super().resolve(state, ref)
+            res.qdd_rad_s2 = 2.0 * res.qdd_rad_s2
+            return res
+
+    run = rollout(robot, "velocity", 2)
+    run.start()
+    state, ref = run.observe()
+    want = VelocityController(robot)(state, ref).qdd_ref_rad_s2
+    np.testing.assert_array_equal(Mine(robot)(state, ref).qdd_ref_rad_s2, 2.0 * want)
