@@ -10,9 +10,9 @@ One control step, for a batch of B simulations (tip feedback and eq 53 are the k
 
 A criterion that says ``ENDS_STEP`` (velocity, acceleration, geometric, the energy criteria's exact
 solve) runs eq 53 and the motor inversion inside its own kernel call, on the same numbers in the same
-order (``controllers/_drive.pxd``), so that the whole step is one compiled call; the general path
-above stays for the others, for a subclass or patch with its own ``resolve`` and where the joint-limit
-clamp may change the torque.
+order (``controllers/_drive.pxd``), so that the whole step is one compiled call (and a second only where
+the joint-limit clamp changes a torque); the general path above stays for the others and for a subclass
+or patch with its own ``resolve``.
 
 ``h D`` is the velocity derivative MuJoCo's integrator folds into the mass
 matrix (the motors' reflected viscous friction under Euler), so the realised
@@ -233,31 +233,35 @@ class Controller:
             ref: Its reference, each field ``(3,)`` or ``(B, 3)`` and finite (see :meth:`Reference.of`).
         """
         ref = ref.broadcast(state.batch_size)
-        clamp = self.robot.limits.any and self.limit_clamp
-        kind = type(self)
-        # the step in one compiled call, unless a subclass, a patch of the class or of this instance resolves
-        if self.ENDS_STEP and kind.resolve is kind._ends_with and "resolve" not in self.__dict__ and not clamp:
-            res, (_, torque, voltage, applied, saturated, tip_error) = self._resolve(state, ref, True)
-            return ControlResult(voltage, applied, torque, res.q_rad, res.qd_rad_s, res.qdd_rad_s2,  # by position:
-                                 res.criterion, res.damping, saturated, tip_error)  # 1.3 µs less than by name
-        res = self.resolve(state, ref)
-        if res.torque_nm is None:  # eq 53 and its voltages in one pass
-            kv, kq = (self.kv, self.kq) if res.track_joint else (0.0, 0.0)
-            step = command(self.robot, state, qdd_r=res.qdd_rad_s2, qd_r=res.qd_rad_s, q_r=res.q_rad, kv=kv, kq=kq)
-            torque, qdd = step.torque_cmd_nm, (step.qdd_rad_s2 if res.track_joint else res.qdd_rad_s2)
-        else:  # qdd: the acceleration the torque realises (eq 74 for the energy criteria)
-            step, torque, qdd = None, res.torque_nm, res.qdd_rad_s2
+        res, qdd, torque, motors, tip_error = self._step(state, ref)
         clamped = None
-        if clamp:
+        if self.robot.limits.any and self.limit_clamp:
             torque, clamped = self._clamp(state, qdd, torque)
-        if step is None or (clamped is not None and clamped.any()):  # the voltages of a changed torque
+        if motors is None or (clamped is not None and clamped.any()):  # the voltages of a changed torque
             step = command(self.robot, state, torque_nm=torque)
-        return ControlResult(
-            voltage_v=step.voltage_v, torque_nm=step.torque_nm, torque_cmd_nm=torque,
-            q_ref_rad=res.q_rad, qd_ref_rad_s=res.qd_rad_s, qdd_ref_rad_s2=res.qdd_rad_s2,
-            criterion=res.criterion, damping=res.damping, saturated=step.saturated,
-            tip_error_m=ref.x_m - state.tip_m, limit_clamped=clamped,
-        )
+            motors = step.voltage_v, step.torque_nm, step.saturated
+        voltage, applied, saturated = motors
+        return ControlResult(voltage, applied, torque, res.q_rad, res.qd_rad_s, res.qdd_rad_s2,  # by position:
+                             res.criterion, res.damping, saturated, tip_error, clamped)  # 1.3 µs less than by name
+
+    def _step(self, state: State, ref: Reference) -> tuple[Resolution, NDArray, NDArray, tuple | None, NDArray]:
+        """The resolution and the end of the step before the clamp: ``(res, qdd, Q_u, motors, x_ref - x)``, qdd the
+        acceleration the torque realises (eq 53's qdd*, or the criterion's own: eq 74 for the energy criteria) and
+        ``motors`` the ``(voltage, applied, saturated)`` of Q_u, or None where the criterion gave its torque and
+        the motors are still to be inverted. One compiled call where the criterion ends the step itself, unless
+        a subclass or a patch of the class or of this instance has its own ``resolve``."""
+        kind = type(self)
+        if self.ENDS_STEP and kind.resolve is kind._ends_with and "resolve" not in self.__dict__:
+            res, (qdd_star, torque, voltage, applied, saturated, tip_error) = self._resolve(state, ref, True)
+            return res, qdd_star if res.track_joint else res.qdd_rad_s2, torque, (voltage, applied, saturated), \
+                tip_error
+        res = self.resolve(state, ref)
+        if res.torque_nm is not None:
+            return res, res.qdd_rad_s2, res.torque_nm, None, ref.x_m - state.tip_m
+        kv, kq = (self.kv, self.kq) if res.track_joint else (0.0, 0.0)  # eq 53 and its voltages in one pass
+        step = command(self.robot, state, qdd_r=res.qdd_rad_s2, qd_r=res.qd_rad_s, q_r=res.q_rad, kv=kv, kq=kq)
+        return (res, step.qdd_rad_s2 if res.track_joint else res.qdd_rad_s2, step.torque_cmd_nm,
+                (step.voltage_v, step.torque_nm, step.saturated), ref.x_m - state.tip_m)
 
     def _clamp(self, state: State, qdd: NDArray, torque: NDArray) -> tuple[NDArray, NDArray]:
         """The torque with the joint acceleration ``qdd`` it realises (eq 53's qdd*) clipped by

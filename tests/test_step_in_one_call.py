@@ -10,6 +10,7 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.assets.build import build_model
 from arm4dof.controllers import base, motor
+from arm4dof.controllers.reference import Reference
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 from arm4dof.controllers.velocity import VelocityController, _velocity
@@ -94,18 +95,28 @@ def test_the_one_call_does_not_go_through_motor_command(robot, monkeypatch):
         general(run.policy)(state, ref)
 
 
-def test_a_clamping_limited_model_ends_the_step_the_general_way(monkeypatch):
+@pytest.mark.parametrize("name", ENDING)
+def test_on_a_limited_model_the_clamp_follows_the_one_call_as_it_follows_the_general_path(name, monkeypatch):
+    """Arms driven hard at their upper limits: the clamp clips some members; the one call then inverts the
+    motors again for the changed torques only (a second call), and every field is the general path's."""
     robot = Robot(build_model(joint_limits="human"))
-    ctl = controllers.make("velocity", robot)
-    assert ctl.ENDS_STEP and ctl.limit_clamp
-    stepper = BatchStepper(robot.model, 2, nthread=1, robot=robot)
+    b, rng = 6, np.random.default_rng(3)
+    stepper = BatchStepper(robot.model, b, nthread=1, robot=robot)
+    hard = (np.arange(b) % 2 == 1)[:, None]  # odd members at their limits and moving on, even ones mid-range at rest
+    middle = 0.5 * (robot.limits.low_rad + robot.limits.high_rad)
+    q = np.where(hard, robot.limits.high_rad - rng.uniform(0.001, 0.05, (b, robot.nv)), middle)
+    stepper.set_state(np.arange(b), q, rng.uniform(0.5, 3.0, (b, robot.nv)) * hard)
+    state = stepper.state()
+    ref = Reference(state.tip_m.copy(), np.zeros((b, 3)), np.zeros((b, 3)))  # hold the tips where they are
     calls = []
     real = base.command
-    monkeypatch.setattr(base, "command", lambda *a, **k: calls.append(1) or real(*a, **k))
-    task = ReachTask(timestep_s=robot.model.opt.timestep, batch_size=2)
-    state = stepper.state()
-    result = ctl(state, task.reference(state.time_s))
-    assert calls and result.limit_clamped is not None
+    monkeypatch.setattr(base, "command", lambda *a, **k: calls.append(k) or real(*a, **k))
+    one = controllers.make(name, robot)(state, ref)
+    assert one.limit_clamped.any() and not one.limit_clamped.all()
+    assert len(calls) == 1 and set(calls[0]) == {"torque_nm"}  # the clamp's re-inversion, nothing else
+    other = general(controllers.make(name, robot))(state, ref)
+    for field in FIELDS:
+        assert np.array_equal(getattr(one, field), getattr(other, field)), field
 
 
 def test_a_subclass_with_its_own_resolution_is_not_bypassed(robot):
