@@ -145,19 +145,21 @@ cdef inline void invert_at(const double* torque, const double* qd, const double*
 
 cdef inline tuple drive_step(const double* bp, object at, Py_ssize_t b, const Drive* d, const double* qdd_r,
                              const double* qd_r, const double* q_r, double kv, double kq, const double* x_ref,
-                             object torque_in=None):
+                             object torque_in=None, bint invert=True):
     """``(qdd*, Q_u, voltage, applied, saturated, tip_error)``, ``(b, nv)`` x 2, ``(b, n)`` x 3, ``(b, 3)``: the
     end of a step for the joint reference rows ``qdd_r``, ``qd_r``, ``q_r`` ``(b, nv)`` on a checked state
     buffer (fields at the ``Offsets`` ``at``): eq 53, the motor inversion and x_ref - x for the ``(b, 3)`` rows
     ``x_ref``. Given the torques ``torque_in`` (a C-ordered float64 ``(b, nv)`` array), Q_u is that array, qdd*
-    has no rows and eq 53 is not run (the reference rows are not read)."""
+    has no rows and eq 53 is not run (the reference rows are not read). A result not computed has no rows: the
+    motors' without ``invert``, the tip error for a NULL ``x_ref``."""
     cdef Py_ssize_t nv = d.nv, n = d.n, s, i
     cdef Py_ssize_t q_at = at.q, qd_at = at.qd, current_at = at.current_a, mass_at = at.mass
     cdef Py_ssize_t bias_at = at.bias_nm, passive_at = at.passive_nm, tip_at = at.tip_m
     cdef bint given = torque_in is not None
-    qdd, tip_error = empty_f64(2, 0 if given else b, nv), empty_f64(2, b, 3)
+    cdef Py_ssize_t rows = b if invert else 0
+    qdd, tip_error = empty_f64(2, 0 if given else b, nv), empty_f64(2, b if x_ref != NULL else 0, 3)
     torque = torque_in if given else empty_f64(2, b, nv)
-    voltage, applied, saturated = empty_f64(2, b, n), empty_f64(2, b, n), empty_bool(b, n, 2)
+    voltage, applied, saturated = empty_f64(2, rows, n), empty_f64(2, rows, n), empty_bool(rows, n, 2)
     cdef double* qddp = <double*> cnp.PyArray_DATA(qdd)
     cdef double* tp = <double*> cnp.PyArray_DATA(torque)
     cdef double* ep = <double*> cnp.PyArray_DATA(tip_error)
@@ -169,8 +171,10 @@ cdef inline tuple drive_step(const double* bp, object at, Py_ssize_t b, const Dr
             eq53_at(bp + q_at + nv * s, bp + qd_at + nv * s, bp + mass_at + nv * nv * s, bp + bias_at + nv * s,
                     bp + passive_at + nv * s, d.h_damping, qdd_r + nv * s, qd_r + nv * s, q_r + nv * s, kv, kq,
                     qddp + nv * s, tp + nv * s, nv)
-        invert_at(tp + nv * s, bp + qd_at + nv * s, bp + current_at + n * s, d, vp + n * s, pp + n * s, sp + n * s)
-        for i in range(3):
+        if invert:
+            invert_at(tp + nv * s, bp + qd_at + nv * s, bp + current_at + n * s, d, vp + n * s, pp + n * s,
+                      sp + n * s)
+        for i in range(3 if x_ref != NULL else 0):
             ep[3 * s + i] = x_ref[3 * s + i] - bp[tip_at + 3 * s + i]
     return qdd, torque, voltage, applied, saturated, tip_error
 

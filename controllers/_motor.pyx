@@ -10,7 +10,7 @@ cimport numpy as cnp
 
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64
 from _arrays cimport ARM4DOF_SOURCE_SHA256
-from _drive cimport Drive, apply_motor, drive_inputs, eq53_at, invert_at
+from _drive cimport Drive, apply_motor, drive_inputs, drive_step
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
@@ -37,13 +37,12 @@ def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torqu
     cdef const double* rp = f64(qdd_r, 2, "qdd_r")
     cdef const double* dp = f64(qd_r, 2, "qd_r")
     cdef const double* qp = f64(q_r, 2, "q_r")
-    cdef const double* tin = f64(torque_in, 2, "torque_in")
+    f64(torque_in, 2, "torque_in")
     cdef Py_ssize_t q_at = at.q, qd_at = at.qd, current_at = at.current_a, mass_at = at.mass
     cdef Py_ssize_t bias_at = at.bias_nm, passive_at = at.passive_nm
-    cdef Py_ssize_t nv = d.nv, n = d.n, s
+    cdef Py_ssize_t nv = d.nv, n = d.n
     cdef bint given = dim(torque_in, 0) > 0 or dim(torque_in, 1) > 0  # (0, nv): given, for an empty batch
     cdef Py_ssize_t b = dim(torque_in, 0) if given else dim(qdd_r, 0)
-    cdef Py_ssize_t rows = b if invert else 0
     _check_buffer(buffer, max(q_at + b * nv, qd_at + b * nv, current_at + b * n, mass_at + b * nv * nv,
                               bias_at + b * nv, passive_at + b * nv))
     if given:
@@ -52,23 +51,8 @@ def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torqu
         for name, arr in (("qdd_r", qdd_r), ("qd_r", qd_r), ("q_r", q_r)):
             expect(arr, 0, b, name)
             expect(arr, 1, nv, name)
-    qdd = empty_f64(2, 0 if given else b, nv)
-    torque = torque_in if given else empty_f64(2, b, nv)
-    voltage, applied, saturated = empty_f64(2, rows, n), empty_f64(2, rows, n), empty_bool(rows, n, 2)
-    cdef double* qddp = <double*> cnp.PyArray_DATA(qdd)
-    cdef double* tout = NULL if given else <double*> cnp.PyArray_DATA(torque)  # eq 53 writes here
-    cdef const double* tp = tin if given else tout
-    cdef double* vp = <double*> cnp.PyArray_DATA(voltage)
-    cdef double* pp = <double*> cnp.PyArray_DATA(applied)
-    cdef cnp.npy_bool* sp = <cnp.npy_bool*> cnp.PyArray_DATA(saturated)
-    for s in range(b):
-        if not given:
-            eq53_at(bp + q_at + nv * s, bp + qd_at + nv * s, bp + mass_at + nv * nv * s, bp + bias_at + nv * s,
-                    bp + passive_at + nv * s, d.h_damping, rp + nv * s, dp + nv * s, qp + nv * s, kv, kq,
-                    qddp + nv * s, tout + nv * s, nv)
-        if invert:
-            invert_at(tp + nv * s, bp + qd_at + nv * s, bp + current_at + n * s, &d, vp + n * s, pp + n * s,
-                      sp + n * s)
+    qdd, torque, voltage, applied, saturated, _ = drive_step(bp, at, b, &d, rp, dp, qp, kv, kq, NULL,
+                                                             torque_in if given else None, invert)
     return qdd, torque, voltage, applied, saturated
 
 
