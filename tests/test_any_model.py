@@ -140,6 +140,15 @@ def test_slide_joints_are_driven(tmp_path):
     assert run_reach("velocity", source=ModelSource(path=path)).summary["max_tip_error_m"] < 1e-3
 
 
+def test_a_slide_joint_outside_its_range_is_named_in_metres(tmp_path):
+    from arm4dof.envs.core.model_reach import require_inside
+    from arm4dof.envs.core.task import UnreachableTargetError
+
+    robot = controllers.Robot(load_model(_mjcf(tmp_path, joint='type="slide" axis="0 1 0" range="-0.2 0.2"')), site="tip")
+    with pytest.raises(UnreachableTargetError, match=r"puts joint 'j0' at 0.5 m, outside its range \[-0.2, 0.2\] m"):
+        require_inside(robot, np.array([0.5, 1.0, -0.5]), "the start point")
+
+
 def test_missing_sites_are_named(tmp_path):
     with pytest.raises(ModelError, match="no site"):
         run_reach("velocity", source=ModelSource(path=_mjcf(tmp_path, site=False)), duration_s=0.01)

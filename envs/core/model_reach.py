@@ -45,15 +45,16 @@ def require_inside(robot: Robot, q_rad: np.ndarray, what: str) -> None:
     """Refuse a start pose outside a joint range (the limit handling cannot bring it back inside).
 
     Raises:
-        UnreachableTargetError: Naming the joint, its angle and its range.
+        UnreachableTargetError: Naming the joint, its position and its range (rad, or m for a slide joint).
     """
     lim, outside = robot.limits, outside_ranges(robot, q_rad)
     if outside.any():
         j = int(np.flatnonzero(outside)[0])
-        name = robot.model.joint(int(robot.model.dof_jntid[j])).name
+        joint = robot.model.joint(int(robot.model.dof_jntid[j]))
+        unit = "m" if int(joint.type[0]) == mujoco.mjtJoint.mjJNT_SLIDE else "rad"  # a slide's range is a length
         raise UnreachableTargetError(
-            f"{what} puts joint {name!r} at {q_rad[j]:.4g} rad, outside its range [{lim.low_rad[j]:.4g}, "
-            f"{lim.high_rad[j]:.4g}] rad: give a start inside the joint limits")
+            f"{what} puts joint {joint.name!r} at {q_rad[j]:.4g} {unit}, outside its range [{lim.low_rad[j]:.4g}, "
+            f"{lim.high_rad[j]:.4g}] {unit}: give a start inside the joint limits")
 
 
 def inside_start(robot: Robot, x0_m: np.ndarray, step_rad: float = 0.02, max_steps: int = 500) -> np.ndarray:
