@@ -20,6 +20,7 @@ from libc.math cimport fabs
 from libc.stdlib cimport free, malloc
 from libc.string cimport memcpy, memset
 
+from _drive cimport drive_after
 from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out, state_buffer
 from _small cimport drift_rhs_at, lu_factor_at, lu_solve_at, task_feedback_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
@@ -314,7 +315,7 @@ cdef inline void _accelerations_at(const Fields* st, const Inputs* a, const doub
 
 
 def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, damping, cost, shift, bint fresh,
-            double h, double kx, double kf, double det_tol):
+            double h, double kx, double kf, double det_tol, drive=None):
     """One step of every member: ``(qd_r, qdd_r, criterion, damping, det)``, ``(B, n)``, ``(B, n)``, ``(B,)`` x 3.
 
     Args: the state ``buffer`` and its ``at`` offsets; the reference ``(B, 3)`` x_ref, xd_ref, xdd_ref;
@@ -326,6 +327,10 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
 
     If a member is singular (|det J_EXT| < ``det_tol`` or 0) and ``damping`` is ``(0,)``, nothing else is done
     and the result is ``(None, None, None, near, det)``, ``near`` the ``(B,)`` flags.
+
+    With ``drive`` (the tuple of ``Controller.drive_args``), the end of the step follows in the same call:
+    ``(qdd*, Q_u, voltage, applied, saturated, tip_error)`` of ``_drive.pxd``'s ``drive_step`` for the joint
+    reference (q, qd_r, qdd_r), appended to the result (not to the singular members' early one).
     """
     cdef Inputs a
     memset(&a, 0, sizeof(Inputs))
@@ -365,7 +370,10 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
             _accelerations_at(&st, &a, cv, b, n, kf, &fa, qp, ap)
     finally:
         _release(&fa)
-    return qd_r, qdd_r, criterion, _copy_damping(a.damping, b), det
+    if drive is None:
+        return qd_r, qdd_r, criterion, _copy_damping(a.damping, b), det
+    return (qd_r, qdd_r, criterion, _copy_damping(a.damping, b), det) + drive_after(
+        drive, f64(buffer, 1, "buffer"), at, b, n, ap, qp, st.q, a.x_ref)  # the buffer _fields checked
 
 
 def solve(buffer, at, synergy, damping, rhs, double det_tol):

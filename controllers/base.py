@@ -8,8 +8,8 @@ One control step, for a batch of B simulations (tip feedback and eq 53 are the k
     Q_u  = (M + h D) qdd* + qfrc_bias - qfrc_passive       (eq 53: a qdd + Gamma qd qd = Q^a + Q^u)
     Q_u  --motor inversion--> voltages                     (eqs 9-11)
 
-A criterion that says ``ENDS_STEP`` (velocity, acceleration, geometric, the energy criteria's exact
-solve) runs eq 53 and the motor inversion inside its own kernel call, on the same numbers in the same
+A criterion that says ``ENDS_STEP`` (every one but ``solver="sgn"``'s energy criteria and playback) runs
+eq 53 and the motor inversion inside its own kernel call, on the same numbers in the same
 order (``controllers/_drive.pxd``), so that the whole step is one compiled call (and a second only where
 the joint-limit clamp changes a torque); the general path above stays for the others and for a subclass
 or patch with its own ``resolve``.

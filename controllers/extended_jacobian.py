@@ -189,6 +189,7 @@ class ExtendedJacobianController(Controller):
     """
 
     name = "extended_jacobian"
+    ENDS_STEP = True
 
     def __init__(self, robot: Robot, *, constraint: Constraint | Mapping[str, ArrayLike] | None = None,
                  kx: float = 50.0, kf: float = 50.0, kv: float = 60.0, det_tol: float = 1e-6,
@@ -300,6 +301,10 @@ class ExtendedJacobianController(Controller):
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Solve eq 19 for qd_r and its time derivative in one kernel call (two where J_EXT is singular
         and ``on_singular`` is ``"damp"``: the second with the singular members' lambda^2)."""
+        return self._resolve(state, ref)[0]
+
+    def _resolve(self, state: State, ref: Reference, drive: bool = False) -> tuple[Resolution, tuple]:
+        """:meth:`resolve`, and with ``drive`` the end of the step from the same (last) call (``ENDS_STEP``)."""
         synergy, f, offset, curvature = self._synergy(state)
         b, l = state.batch_size, synergy.shape[1]
         cost, shift, fresh = optional_rows(self.limit_cost(state)), NO_ARRAY, False
@@ -308,12 +313,11 @@ class ExtendedJacobianController(Controller):
             if shift is None or shift.shape != (b, l):
                 shift, fresh = np.empty((b, l)), True  # s starts at f: the manifold through the start pose
         args = (state.buffer, state.layout.offsets(b), *ref.rows(), synergy, f, offset, curvature)
-        gains = (self.robot.model.opt.timestep, self.kx, self.kf, self.det_tol)
+        gains = (self.robot.timestep_s, self.kx, self.kf, self.det_tol, self.drive_args(True) if drive else None)
         out = _kernel.resolve(*args, _NO_DAMPING, cost, shift, fresh, *gains)
         if out[0] is None:  # out[3:] = (near, det): nothing done yet, the shift untouched
             out = _kernel.resolve(*args, self._singular(state, synergy, *out[3:]), cost, shift, fresh, *gains)
-        qd_r, qdd_r, criterion, damping, _ = out
+        qd_r, qdd_r, criterion, damping, _, *end = out
         if cost.shape[0]:
             self._shift = shift
-        return Resolution(q_rad=state.q, qd_rad_s=qd_r, qdd_rad_s2=qdd_r, criterion=criterion, damping=damping,
-                          track_joint=True)
+        return Resolution(state.q, qd_r, qdd_r, criterion, damping, True), tuple(end)  # by position: built every step

@@ -17,7 +17,7 @@ from arm4dof.controllers.velocity import VelocityController, _velocity
 from arm4dof.controllers.compiled import optional_rows
 from arm4dof.envs.core import BatchStepper, DataStepper, ReachTask, Rollout, StartNoise
 
-ENDING = ("velocity", "acceleration", "geometric", "energy", "energy_regularised")
+ENDING = ("velocity", "acceleration", "geometric", "energy", "energy_regularised", "extended_jacobian")
 FIELDS = ("voltage_v", "torque_nm", "torque_cmd_nm", "q_ref_rad", "qd_ref_rad_s", "qdd_ref_rad_s2", "criterion",
           "damping", "saturated", "tip_error_m", "limit_clamped")
 
@@ -229,3 +229,21 @@ def test_a_subclass_saying_ends_step_with_only_its_own_resolve_is_not_bypassed(r
     state, ref = run.observe()
     want = VelocityController(robot)(state, ref).qdd_ref_rad_s2
     np.testing.assert_array_equal(Mine(robot)(state, ref).qdd_ref_rad_s2, 2.0 * want)
+
+
+def test_a_damped_singular_extended_jacobian_member_ends_its_step_as_the_general_path(robot):
+    """Member 0 has det J_EXT = 0 (ratio 1 at q = 0): the kernel runs twice, the second time damped, and the
+    one call's end of the step comes from that second call."""
+    from arm4dof.controllers.extended_jacobian import finger_coupling
+
+    coupling = finger_coupling(4, leader=2, follower=3, ratio=1.0)
+    stepper = BatchStepper(robot.model, 2, nthread=1, robot=robot)
+    stepper.set_state(np.arange(2), np.array([[0.0] * 4, [0.1, -0.2, 0.3, 0.3]]), np.zeros((2, 4)))
+    state = stepper.state()
+    ref = Reference(*(np.random.default_rng(4).normal(0.0, s, (2, 3)) for s in (0.3, 0.5, 2.0)))
+    one = controllers.make("extended_jacobian", robot, constraint=coupling, on_singular="damp")(state, ref)
+    other = general(controllers.make("extended_jacobian", robot, constraint=coupling, on_singular="damp"))(state, ref)
+    assert one.damping[0] > 0 and one.damping[1] == 0
+    for field in FIELDS:
+        mine, theirs = getattr(one, field), getattr(other, field)
+        assert (mine is None and theirs is None) or np.array_equal(mine, theirs), field
