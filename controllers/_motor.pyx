@@ -29,7 +29,8 @@ def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torqu
     buffer (fields at the :class:`~arm4dof.controllers.layout.Offsets` ``at``): eq 53 unless ``torque_in``
     is given, any shape but ``NO_ARRAY``'s ``(0, 0)`` (then qdd* has no rows and Q_u is ``torque_in``, an empty
     batch's ``(0, nv)`` too), then, if ``invert``, the motor inversion, motor
-    a driving dof ``act_dof[a]``. A result not computed has no rows."""
+    a driving dof ``act_dof[a]``. A result not computed has no rows. The arrays used have one row per
+    simulation of the state (ValueError naming the array otherwise)."""
     cdef Drive d
     cdef const double* bp = f64(buffer, 1, "buffer")
     f64(h_damping, 1, "h_damping")  # its length is the joints'
@@ -43,6 +44,9 @@ def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torqu
     cdef Py_ssize_t nv = d.nv, n = d.n
     cdef bint given = dim(torque_in, 0) > 0 or dim(torque_in, 1) > 0  # (0, nv): given, for an empty batch
     cdef Py_ssize_t b = dim(torque_in, 0) if given else dim(qdd_r, 0)
+    if at.qd - at.q != b * nv:  # one row per simulation: more would read other fields as members' state
+        raise ValueError(f"{'torque_in' if given else 'qdd_r'} has {b} rows for a state of "
+                         f"{(at.qd - at.q) // nv} simulations")
     _check_buffer(buffer, max(q_at + b * nv, qd_at + b * nv, current_at + b * n, mass_at + b * nv * nv,
                               bias_at + b * nv, passive_at + b * nv))
     if given:

@@ -104,3 +104,14 @@ def test_the_compiled_kernels_name_an_array_of_another_layout(robot, state):
     ref = Reference(*(np.broadcast_to(np.array([0.1, 0.2, 0.3]), (B, 3)) for _ in range(3)))
     xd_cmd, _ = task_commands(state, ref, 0.002, kx=1.0)
     np.testing.assert_allclose(xd_cmd, ref.xd_m_s - 0.001 * ref.xdd_m_s2 + (ref.x_m - state.tip_m), rtol=1e-15)
+
+
+@pytest.mark.parametrize("rows", [B - 1, 2 * B])
+def test_command_refuses_arrays_of_another_batch_than_the_state(robot, state, rows):
+    """One row per simulation of the state: more rows read other fields' floats as those members' state (every
+    block is B members long), fewer return a shorter command without a word."""
+    with pytest.raises(ValueError, match=rf"torque_in has {rows} rows for a state of {B} simulations"):
+        command(robot, state, torque_nm=np.zeros((rows, robot.nv)))
+    with pytest.raises(ValueError, match=rf"qdd_r has {rows} rows for a state of {B} simulations"):
+        command(robot, state, qdd_r=np.zeros((rows, robot.nv)), qd_r=np.zeros((rows, robot.nv)),
+                q_r=np.zeros((rows, robot.nv)), invert=False)
