@@ -254,7 +254,10 @@ class ExtendedJacobianController(Controller):
         q = state.q
         f, jf = c(q)
         as_c = np.ascontiguousarray
-        return as_c(jf, dtype=np.float64), as_c(f, dtype=np.float64), _NONE_1D, lambda qd_r: self._jdot_f_qd(q, state.qd, qd_r)
+        # f without rows (B = 0) is the kernel's "f = A q - b": then a b of l zeros, which no member reads
+        offset = _NONE_1D if state.batch_size else np.zeros(np.shape(jf)[1])
+        curvature = lambda qd_r: self._jdot_f_qd(q, state.qd, qd_r)  # noqa: E731
+        return as_c(jf, dtype=np.float64), as_c(f, dtype=np.float64), offset, curvature
 
     def start_velocity(self, state: State, ref: Reference) -> NDArray:
         """qd0 = J_EXT^-1 [xd_ref(-h/2); 0] (eq 19): the start velocity that keeps f(q) = 0 (damped where

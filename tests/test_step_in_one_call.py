@@ -247,3 +247,21 @@ def test_a_damped_singular_extended_jacobian_member_ends_its_step_as_the_general
     for field in FIELDS:
         mine, theirs = getattr(one, field), getattr(other, field)
         assert (mine is None and theirs is None) or np.array_equal(mine, theirs), field
+
+
+def test_an_empty_batch_with_a_callable_synergy_ends_its_step_on_both_paths(robot):
+    """A callable constraint's f has no rows for B = 0, which the kernel read as 'f = A q - b' and asked for b."""
+    def bent(q):
+        jf = np.zeros((q.shape[0], 1, 4))
+        jf[:, 0, 3], jf[:, 0, 2] = 1.0, -0.5 * np.cos(q[:, 2])
+        return q[:, 3:] - 0.5 * np.sin(q[:, 2:3]), jf
+
+    n, na = robot.model.nv, robot.act_dof.size
+    shapes = [(0,), (0, n), (0, n), (0, na), (0, n, n), (0, 3, n), (0, 3, n), (0, n), (0, n), (0, 3)]
+    state = State(*(np.zeros(shape) for shape in shapes))
+    ref = base.Reference(np.zeros(3), np.zeros(3), np.zeros(3))
+    for ctl in (controllers.make("extended_jacobian", robot, constraint=bent),
+                general(controllers.make("extended_jacobian", robot, constraint=bent))):
+        result = ctl(state, ref)
+        assert result.voltage_v.shape == (0, na) and result.qdd_ref_rad_s2.shape == (0, n)
+        assert ctl.start_velocity(state, ref).shape == (0, n)
