@@ -108,7 +108,7 @@ def consistent_velocity(pinv: WeightedPinv, robot: Robot, state: State, ref: Ref
     """qd0 = J_W^PI xd_ref(-h/2) (eq 50 with W, identity if None), ``(B, n)``: the joint velocity on
     the reference, so that a run starts consistent with a reference not at rest (eq 90)."""
     w = np.eye(robot.nv) if weight is None else weight
-    xd = ref.lagged_velocity(robot.model.opt.timestep)
+    xd = ref.lagged_velocity(robot.timestep_s)
     return pinv.solve(state.jac, w, np.array(np.broadcast_to(xd, state.tip_m.shape))).x  # writeable, as every b
 
 
@@ -269,7 +269,7 @@ class Controller:
         and the torque that realises the clipped one there; and where it was clipped ``(B,)``."""
         decel = braking_deceleration(self.robot.joint_torque_limit_nm, state.mass)
         clipped, clamped = clamp_acceleration(self.robot.limits, state.q, state.qd, qdd,
-                                              self.robot.model.opt.timestep, decel)
+                                              self.robot.timestep_s, decel)
         if clamped.any():
             torque = np.where(clamped[:, None], inverse_dynamics(self.robot, state, clipped), torque)
         return torque, clamped

@@ -189,8 +189,8 @@ class EnergyController(Controller):
         self.kp, self.kd = check_gain("kp", kp), check_gain("kd", kd)
         self.kappa = check_gain("regularisation", regularisation)
         self.null_damping = check_gain("null_damping", null_damping)
-        self._half_h = 0.5 * robot.model.opt.timestep  # [s]
-        self._h_damping = as_c_float64(robot.model.opt.timestep * robot.implicit_damping)  # h D of M + h D
+        self._half_h = 0.5 * robot.timestep_s  # [s]
+        self._h_damping = as_c_float64(robot.timestep_s * robot.implicit_damping)  # h D of M + h D
 
     @property
     def solver(self) -> str:

@@ -263,7 +263,7 @@ class ExtendedJacobianController(Controller):
         """qd0 = J_EXT^-1 [xd_ref(-h/2); 0] (eq 19): the start velocity that keeps f(q) = 0 (damped where
         J_EXT is singular, see ``on_singular``)."""
         synergy, b = self._synergy(state)[0], state.batch_size
-        xd = np.broadcast_to(ref.lagged_velocity(self.robot.model.opt.timestep), state.tip_m.shape)
+        xd = np.broadcast_to(ref.lagged_velocity(self.robot.timestep_s), state.tip_m.shape)
         rhs = np.ascontiguousarray(np.concatenate([xd, np.zeros((b, synergy.shape[1]))], axis=1), dtype=np.float64)
         args = (state.buffer, state.layout.offsets(b), synergy)
         x, near, det = _kernel.solve(*args, _NO_DAMPING, rhs, self.det_tol)

@@ -155,13 +155,13 @@ class PlaybackController(Controller):
     def start_velocity(self, state: State, ref: Reference) -> np.ndarray:
         """The trajectory's qd(t0 - h/2) = qd_0 - (h/2) qdd_0, for every batch member: ``qvel`` at t0 is
         the mean velocity of the step before it, as the criteria's start from xd_ref(-h/2)."""
-        tr, h = self.trajectory, self.robot.model.opt.timestep
+        tr, h = self.trajectory, self.robot.timestep_s
         return np.broadcast_to(tr.qd_rad_s[0] - 0.5 * h * tr.qdd_rad_s2[0], state.qd.shape).copy()
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """The spline at each member's time: (q_r(t), qd_r(t - h/2), qdd_r(t)) with the tip feedback mapped to
         the joints (module docstring), tracked with (k_q, k_v)."""
-        h = self.robot.model.opt.timestep
+        h = self.robot.timestep_s
         q, qd, qdd = self.trajectory(state.time_s)
         qd = qd - 0.5 * h * qdd  # qd_r(t - h/2) to first order, as Reference.lagged_velocity
         if self.kx or self.kp or self.kd:

@@ -165,7 +165,9 @@ class Robot:
         self.ctrlrange_v = m.actuator_ctrlrange.copy()
         self.force_limit_nm = np.where(m.actuator_forcelimited, m.actuator_forcerange[:, 1], np.inf)
         self.current_limit_a = _datasheet_limit(self.force_limit_nm / self.motorconst)  #: i_max [A], inf if unlimited
-        h = self.timestep_s = m.opt.timestep  #: The timestep the motor constants and h D are for [s].
+        #: The timestep h [s] the motor constants and h D are for, which every controller on this robot steps
+        #: with (a model whose ``opt.timestep`` changes afterwards needs a new Robot).
+        h = self.timestep_s = m.opt.timestep
         with np.errstate(divide="ignore"):
             self.current_gain = np.where(self.tau_e_s > 0, -np.expm1(-h / self.tau_e_s), 1.0)
         self.act_index = np.where(self.tau_e_s > 0, m.actuator_actadr + m.actuator_actnum - 1, -1)
