@@ -134,3 +134,18 @@ def test_a_target_that_is_not_finite_is_refused_not_solved_to_nan(target):
     robot = _robot("assets/arm4dof.xml")
     with np.errstate(invalid="ignore", over="ignore"), pytest.raises(UnreachableTargetError, match="not 3 finite"):
         solve_ik(robot, mujoco.MjData(robot.model), np.array(target))
+
+
+def test_a_default_end_reached_only_outside_the_ranges_is_refused(tmp_path):
+    """planar3 with every joint bending one way only (0 to 1 rad about y): the tip never rises above the base,
+    so the default reach's end in its plane that IK reaches needs angles outside the ranges."""
+    text = open("tests/models/planar3.xml", encoding="utf-8").read()
+    for j in ("j1", "j2", "j3"):
+        text = text.replace(f'<joint name="{j}"/>', f'<joint name="{j}" range="0 1"/>')
+    path = tmp_path / "planar3_one_way.xml"
+    path.write_text(text, encoding="utf-8")
+    robot = Robot(build_model(path), site="H")
+    assert robot.limits.limited.all()
+    with pytest.raises(UnreachableTargetError, match=r"no default end point 0.2 m from the start is reached with the "
+                                                     r"joints inside their ranges \(the tip reaches \[1.235569"):
+        model_reach(robot, paper=False)

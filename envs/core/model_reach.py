@@ -93,10 +93,14 @@ def inside_start(robot: Robot, x0_m: np.ndarray, step_rad: float = 0.02, max_ste
 
 def default_end(robot: Robot, seed_rad: np.ndarray) -> np.ndarray:
     """A model's default end point [m]: :data:`DEFAULT_REACH_M` from the site at ``seed_rad`` along the first of
-    these directions whose end point inverse kinematics reaches from ``seed_rad``: :data:`DEFAULT_REACH_DIRECTION`
-    d; where J there does not span d, d's part in the directions the tip can move in (the span of J, a planar
-    arm's plane), normalised, and its opposite; -d. If none is reached, d's end point, which a run's end point
-    check (:func:`require_reachable`) then judges."""
+    these directions whose end point inverse kinematics reaches from ``seed_rad`` with every joint inside its
+    range: :data:`DEFAULT_REACH_DIRECTION` d; where J there does not span d, d's part in the directions the tip
+    can move in (the span of J, a planar arm's plane), normalised, and its opposite; -d. If none is reached at
+    all, d's end point, which a run's end point check (:func:`require_reachable`) then judges.
+
+    Raises:
+        UnreachableTargetError: If the only ends reached need angles outside the joint ranges (naming the first).
+    """
     m, data = robot.model, mujoco.MjData(robot.model)
     data.qpos[:] = seed_rad
     mujoco.mj_fwdPosition(m, data)
@@ -109,13 +113,20 @@ def default_end(robot: Robot, seed_rad: np.ndarray) -> np.ndarray:
     tried = [d, -d]
     if np.linalg.norm(moved - d) > 1e-9 and np.linalg.norm(moved) > 1e-9:  # J does not span d's direction
         tried[1:1] = [moved / np.linalg.norm(moved), -moved / np.linalg.norm(moved)]
+    outside = None  # the first end reached only with angles outside the ranges
     for direction in tried:
         end = tip + DEFAULT_REACH_M * direction
         try:
-            solve_ik(robot, data, end, seed_rad=seed_rad)  # tip and J are copied out of data already
+            q = solve_ik(robot, data, end, seed_rad=seed_rad)  # tip and J are copied out of data already
         except UnreachableTargetError:
             continue
-        return end
+        if not outside_ranges(robot, q).any():
+            return end
+        outside = end if outside is None else outside
+    if outside is not None:
+        raise UnreachableTargetError(
+            f"no default end point {DEFAULT_REACH_M} m from the start is reached with the joints inside their ranges "
+            f"(the tip reaches {np.round(outside, 6).tolist()} m only outside them): give an end point")
     return tip + DEFAULT_REACH_M * d
 
 
