@@ -27,26 +27,10 @@ import numpy as np
 from anchors import print_anchors
 from arm4dof.assets.build import build_model, task_site
 from arm4dof.controllers import Robot
-from arm4dof.controllers.pseudoinverse import WeightedPinv
-from arm4dof.envs.core.start import UnreachableTargetError, outside_ranges, solve_ik
+from arm4dof.envs.core.start import UnreachableTargetError, newton_ik, outside_ranges, solve_ik
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = (("assets/arm4dof.xml", "human"), ("assets/panda.xml", "model"))
-
-
-def newton_only(robot: Robot, target_m: np.ndarray) -> np.ndarray | None:
-    """The angles of 100 Newton steps from ``qpos0`` (solve_ik's first attempt), or None if they miss by 1e-9 m."""
-    m, data = robot.model, mujoco.MjData(robot.model)
-    q, jac = m.qpos0.copy(), np.zeros((3, m.nv))
-    for _ in range(100):
-        data.qpos[:] = q
-        mujoco.mj_fwdPosition(m, data)
-        err = target_m - data.site_xpos[robot.site_id]
-        if np.linalg.norm(err) <= 1e-12:
-            break
-        mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
-        q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
-    return q if np.linalg.norm(err) <= 1e-9 else None
 
 
 def tip_m(robot: Robot, q_rad: np.ndarray) -> np.ndarray:
@@ -62,8 +46,8 @@ def one_set(robot: Robot, qs: np.ndarray) -> str:
     times_ms = []
     for q_in in qs:
         target = tip_m(robot, q_in)
-        q_newton = newton_only(robot, target)
-        newton_out += q_newton is not None and bool(outside_ranges(robot, q_newton).any())
+        q_newton, residual_m = newton_ik(robot, mujoco.MjData(robot.model), target, robot.model.qpos0)
+        newton_out += residual_m <= 1e-9 and bool(outside_ranges(robot, q_newton).any())
         start = time.perf_counter()
         try:
             q = solve_ik(robot, mujoco.MjData(robot.model), target)

@@ -21,8 +21,8 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
 __all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "REST_BLEND", "IK_RANGE_SEEDS", "IK_RETRY_SEEDS",
-           "StartNoise", "UnreachableTargetError", "beyond_reach_text", "outside_ranges", "solve_ik", "start_angles",
-           "start_rule_text"]
+           "StartNoise", "UnreachableTargetError", "beyond_reach_text", "newton_ik", "outside_ranges", "solve_ik",
+           "start_angles", "start_rule_text"]
 
 #: The start rule in words, as provenance records name it.
 START_RULE = ("q0 = IK of x_ref(0) from qpos0 (or given) + sigma_q N(0,1); "
@@ -58,16 +58,9 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
         UnreachableTargetError: Naming the point [m]: beyond the reach band (its distance from the base and the
             band's bounds), or inside it but reached by no attempt (the best residual [m] and the seeds tried).
     """
-    m = robot.model
-    seed = (m.qpos0 if seed_rad is None else np.asarray(seed_rad, dtype=float)).copy()
-    q, jac, err = seed.copy(), np.zeros((3, m.nv)), np.full(3, np.inf)
-    for _ in range(100):
-        err = _tip_error(robot, data, target_m, q)
-        if np.linalg.norm(err) <= tol_m:
-            break
-        mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
-        q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
-    target, residual_m = np.asarray(target_m, dtype=float), float(np.linalg.norm(err))
+    seed = (robot.model.qpos0 if seed_rad is None else np.asarray(seed_rad, dtype=float)).copy()
+    q, residual_m = newton_ik(robot, data, target_m, seed, tol_m)
+    target = np.asarray(target_m, dtype=float)
     if not residual_m <= 1e-9:  # also a NaN residual (a NaN or infinite target), which _retry_ik refuses
         return _retry_ik(robot, data, target, tol_m, seed, residual_m)
     if not outside_ranges(robot, q).any():
@@ -76,6 +69,21 @@ def solve_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, *, tol_m: flo
         return _retry_ik(robot, data, target, tol_m, seed, np.inf, IK_RANGE_SEEDS)
     except UnreachableTargetError:
         return q
+
+
+def newton_ik(robot: Robot, data: mujoco.MjData, target_m: NDArray, seed_rad: NDArray, tol_m: float = 1e-12
+              ) -> tuple[NDArray, float]:
+    """:func:`solve_ik`'s first attempt: up to 100 Newton steps of the minimum-norm pseudoinverse from ``seed_rad``,
+    stopped once the tip error is at most ``tol_m`` [m]; the angles and their residual [m] (NaN for a NaN target)."""
+    m = robot.model
+    q, jac, err = np.array(seed_rad, dtype=float), np.zeros((3, m.nv)), np.full(3, np.inf)
+    for _ in range(100):
+        err = _tip_error(robot, data, target_m, q)
+        if np.linalg.norm(err) <= tol_m:
+            break
+        mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
+        q = q + WeightedPinv().solve(jac[None], np.eye(m.nv), err[None]).x[0]
+    return q, float(np.linalg.norm(err))
 
 
 def outside_ranges(robot: Robot, q_rad: NDArray) -> NDArray:
