@@ -190,7 +190,6 @@ class EnergyController(Controller):
         self.kappa = check_gain("regularisation", regularisation)
         self.null_damping = check_gain("null_damping", null_damping)
         self._half_h = 0.5 * robot.timestep_s  # [s]
-        self._h_damping = as_c_float64(robot.timestep_s * robot.implicit_damping)  # h D of M + h D
 
     @property
     def solver(self) -> str:
@@ -216,10 +215,10 @@ class EnergyController(Controller):
         """The compiled step's arguments for this state and its ``(B, 3)`` reference (the barrier's cost
         g diag(W' M) dP/dq computed here, on a limited model only)."""
         def metric() -> NDArray:  # W' M' = W M' + kappa I with M' = M + h D, built on a limited model only
-            return self.weight @ (state.mass + np.diag(self._h_damping)) + self.kappa * np.eye(self.robot.nv)
+            return self.weight @ (state.mass + np.diag(self.robot.h_damping)) + self.kappa * np.eye(self.robot.nv)
 
         limit = self.limit_cost(state, metric=metric)
-        return (state.buffer, state.layout.offsets(state.batch_size), state.batch_size, self._h_damping,
+        return (state.buffer, state.layout.offsets(state.batch_size), state.batch_size, self.robot.h_damping,
                 *ref.rows(), self._half_h, self.kd, self.kp, self.weight, self.w, self.kappa, self.null_damping,
                 optional_rows(limit))
 
