@@ -33,6 +33,22 @@ def general(ctl):
     return ctl
 
 
+def assert_same_results(one, other):
+    """Every field of two ControlResults: both None, or equal arrays (shape and every bit)."""
+    for field in FIELDS:
+        mine, theirs = getattr(one, field), getattr(other, field)
+        assert (mine is None) == (theirs is None), field
+        if mine is not None:
+            assert np.array_equal(mine, theirs), field
+
+
+def empty_state(robot):
+    """A state of no simulations (B = 0), and a (3,) reference."""
+    n, na = robot.model.nv, robot.act_dof.size
+    shapes = [(0,), (0, n), (0, n), (0, na), (0, n, n), (0, 3, n), (0, 3, n), (0, n), (0, n), (0, 3)]
+    return State(*(np.zeros(shape) for shape in shapes)), base.Reference(np.zeros(3), np.zeros(3), np.zeros(3))
+
+
 def rollout(robot, name, b):
     stepper = DataStepper(robot.model, robot) if b == 1 else BatchStepper(robot.model, b, nthread=1, robot=robot)
     task = ReachTask(timestep_s=robot.model.opt.timestep, batch_size=b)
@@ -49,11 +65,7 @@ def test_one_call_equals_the_general_path_bit_for_bit_along_a_reach(robot, name,
     for _ in range(60):
         record = run.control()
         other = twin(record.state, record.ref)
-        for field in FIELDS:
-            mine, theirs = getattr(record.result, field), getattr(other, field)
-            assert (mine is None) == (theirs is None), field
-            if mine is not None:
-                assert np.array_equal(mine, theirs), field
+        assert_same_results(record.result, other)
         run.advance()
     assert not run.diverged.any()
 
@@ -115,8 +127,7 @@ def test_on_a_limited_model_the_clamp_follows_the_one_call_as_it_follows_the_gen
     assert one.limit_clamped.any() and not one.limit_clamped.all()
     assert len(calls) == 1 and set(calls[0]) == {"torque_nm"}  # the clamp's re-inversion, nothing else
     other = general(controllers.make(name, robot))(state, ref)
-    for field in FIELDS:
-        assert np.array_equal(getattr(one, field), getattr(other, field)), field
+    assert_same_results(one, other)
 
 
 def test_a_subclass_with_its_own_resolution_is_not_bypassed(robot):
@@ -203,16 +214,10 @@ def test_a_solver_changed_after_construction_is_the_one_that_runs(robot):
 
 @pytest.mark.parametrize("name", ENDING)
 def test_an_empty_batch_ends_its_step_alike_on_both_paths(robot, name):
-    n, na = robot.model.nv, robot.act_dof.size
-    shapes = [(0,), (0, n), (0, n), (0, na), (0, n, n), (0, 3, n), (0, 3, n), (0, n), (0, n), (0, 3)]
-    state = State(*(np.zeros(shape) for shape in shapes))
-    ref = base.Reference(np.zeros(3), np.zeros(3), np.zeros(3))
+    state, ref = empty_state(robot)
     one, other = controllers.make(name, robot)(state, ref), general(controllers.make(name, robot))(state, ref)
-    for field in FIELDS:
-        mine, theirs = getattr(one, field), getattr(other, field)
-        assert (mine is None) == (theirs is None), field
-        if mine is not None:
-            assert mine.shape == theirs.shape and mine.shape[0] == 0, field
+    assert_same_results(one, other)
+    assert all(getattr(one, field) is None or getattr(one, field).shape[0] == 0 for field in FIELDS)
 
 
 def test_a_subclass_saying_ends_step_with_only_its_own_resolve_is_not_bypassed(robot):
@@ -244,9 +249,7 @@ def test_a_damped_singular_extended_jacobian_member_ends_its_step_as_the_general
     one = controllers.make("extended_jacobian", robot, constraint=coupling, on_singular="damp")(state, ref)
     other = general(controllers.make("extended_jacobian", robot, constraint=coupling, on_singular="damp"))(state, ref)
     assert one.damping[0] > 0 and one.damping[1] == 0
-    for field in FIELDS:
-        mine, theirs = getattr(one, field), getattr(other, field)
-        assert (mine is None and theirs is None) or np.array_equal(mine, theirs), field
+    assert_same_results(one, other)
 
 
 def test_an_empty_batch_with_a_callable_synergy_ends_its_step_on_both_paths(robot):
@@ -257,9 +260,7 @@ def test_an_empty_batch_with_a_callable_synergy_ends_its_step_on_both_paths(robo
         return q[:, 3:] - 0.5 * np.sin(q[:, 2:3]), jf
 
     n, na = robot.model.nv, robot.act_dof.size
-    shapes = [(0,), (0, n), (0, n), (0, na), (0, n, n), (0, 3, n), (0, 3, n), (0, n), (0, n), (0, 3)]
-    state = State(*(np.zeros(shape) for shape in shapes))
-    ref = base.Reference(np.zeros(3), np.zeros(3), np.zeros(3))
+    state, ref = empty_state(robot)
     for ctl in (controllers.make("extended_jacobian", robot, constraint=bent),
                 general(controllers.make("extended_jacobian", robot, constraint=bent))):
         result = ctl(state, ref)
