@@ -15,6 +15,7 @@ import sysconfig
 from pathlib import Path
 
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
 
 ROOT = Path(__file__).resolve().parent
 #: Package folders (relative to the repository root, which is the package ``arm4dof``) with kernels.
@@ -66,8 +67,29 @@ def kernel_extensions() -> list[Extension]:
                      nthreads=_CPUS)
 
 
+class ReusingBuildExt(build_ext):
+    """``build_ext`` that takes a module already built in place (next to its .pyx, by an earlier install or
+    ``setup.py build_ext --inplace``) when that file carries the source hash this build would give it.
+
+    pip builds every install in a new temporary directory, so without this each ``pip install -e .`` and
+    ``pip wheel .`` compiles every kernel again. The hash covers the module's .pyx, the shared .pxd files
+    and this script (:mod:`controllers.source_hash`); ``--force`` compiles anyway."""
+
+    def build_extension(self, ext: Extension) -> None:
+        target = Path(self.get_ext_fullpath(ext.name))
+        built_in_place = ROOT.joinpath(*Path(self.get_ext_filename(ext.name)).parts[1:])
+        sha256 = dict(ext.define_macros)["ARM4DOF_SOURCE_SHA256"].strip('"').encode()
+        if not self.force and built_in_place.is_file() and built_in_place != target.resolve() \
+                and sha256 in built_in_place.read_bytes():
+            self.mkpath(str(target.parent))
+            self.copy_file(str(built_in_place), str(target))
+            return
+        super().build_extension(ext)
+
+
 #: Modules translated and compiled side by side, one per CPU.
 _CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 check_toolchain()
-setup(ext_modules=kernel_extensions(), options={"build_ext": {"parallel": _CPUS}})
+setup(ext_modules=kernel_extensions(), cmdclass={"build_ext": ReusingBuildExt},
+      options={"build_ext": {"parallel": _CPUS}})

@@ -102,6 +102,26 @@ def test_an_install_without_a_compiler_says_what_to_install():
     assert "apt-get install gcc python3-dev" in out.stderr
 
 
+@pytest.mark.skipif(not (ROOT / "setup.py").is_file(), reason="an installed wheel: no build step")
+def test_a_build_takes_the_modules_already_built_with_the_same_sources(tmp_path):
+    """A second build (pip builds each install in a new directory) copies each in-place module that carries
+    the sources' hash, compiling nothing, and its files are those modules byte for byte."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "setup.py", "build_ext", "--build-lib", str(tmp_path / "lib"),
+                          "--build-temp", str(tmp_path / "temp")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "gcc" not in out.stdout + out.stderr and not (tmp_path / "temp").exists(), "a module was compiled"
+    folders = [ROOT / d for d in ("controllers", "envs/core", "envs/gym")]
+    in_place = sorted(p for d in folders for p in d.glob("_*.so"))
+    built = sorted((tmp_path / "lib" / "arm4dof").rglob("_*.so"))
+    assert len(built) == len(in_place) == sum(len(list(d.glob("*.pyx"))) for d in folders)
+    for a, b in zip(in_place, built):
+        assert a.name == b.name and a.read_bytes() == b.read_bytes()
+
+
 @pytest.mark.parametrize("call, message", [
     (lambda: _linalg.gram3_inverse(np.zeros((2, 3, 4)), np.zeros((2, 3, 5)), 1.0), "jac (as a) must have 4 entries along axis 2"),
     (lambda: _linalg.solve_lower(np.zeros((3, 3)), np.zeros((2, 4, 1)), True), "chol (as rhs) must have 4 entries"),
