@@ -69,7 +69,7 @@ def kernel_extensions() -> list[Extension]:
 
 class ReusingBuildExt(build_ext):
     """``build_ext`` that takes a module already built in place (next to its .pyx, by an earlier install or
-    ``setup.py build_ext --inplace``) when that file carries the source hash this build would give it.
+    ``setup.py build_ext --inplace``) when that file loads and carries the source hash this build would give it.
 
     pip builds every install in a new temporary directory, so without this each ``pip install -e .`` and
     ``pip wheel .`` compiles every kernel again. The hash covers the module's .pyx, the shared .pxd files
@@ -78,13 +78,41 @@ class ReusingBuildExt(build_ext):
     def build_extension(self, ext: Extension) -> None:
         target = Path(self.get_ext_fullpath(ext.name))
         built_in_place = ROOT.joinpath(*Path(self.get_ext_filename(ext.name)).parts[1:])
-        sha256 = dict(ext.define_macros)["ARM4DOF_SOURCE_SHA256"].strip('"').encode()
+        sha256 = dict(ext.define_macros)["ARM4DOF_SOURCE_SHA256"].strip('"')
         if not self.force and built_in_place.is_file() and built_in_place != target.resolve() \
-                and sha256 in built_in_place.read_bytes():
+                and _loads_with_hash(built_in_place, ext.name, sha256):
             self.mkpath(str(target.parent))
             self.copy_file(str(built_in_place), str(target))
             return
         super().build_extension(ext)
+
+
+def _whole_elf(path: Path) -> bool:
+    """Whether ``path`` is an ELF file as long as its header says: its section headers, which the linker
+    writes last, end inside it. A module cut short (a build or copy killed midway) fails this, though
+    the loader may still map its first pages."""
+    data = path.read_bytes()
+    if len(data) < 64 or data[:4] != b"\x7fELF" or data[4] not in (1, 2) or data[5] not in (1, 2):
+        return False
+    order = "little" if data[5] == 1 else "big"
+    at = (0x28, 8, 0x3A) if data[4] == 2 else (0x20, 4, 0x2E)  # e_shoff, its size, e_shentsize (64/32-bit)
+    shoff = int.from_bytes(data[at[0]:at[0] + at[1]], order)
+    shentsize, shnum = (int.from_bytes(data[k:k + 2], order) for k in (at[2], at[2] + 2))
+    return shoff > 0 and len(data) >= shoff + shentsize * shnum
+
+
+def _loads_with_hash(path: Path, name: str, sha256: str) -> bool:
+    """Whether the module file at ``path`` is whole, loads and its ``SOURCE_SHA256`` is ``sha256`` (the
+    check ``controllers/compiled.py`` makes at import). A torn or foreign file fails and is compiled again."""
+    if not _whole_elf(path):
+        return False
+    spec = importlib.util.spec_from_file_location(name, path)
+    try:
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    except Exception:  # noqa: BLE001 - any failure to load means: build it
+        return False
+    return getattr(module, "SOURCE_SHA256", None) == sha256
 
 
 #: Modules translated and compiled side by side, one per CPU.

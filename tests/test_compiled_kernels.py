@@ -103,23 +103,38 @@ def test_an_install_without_a_compiler_says_what_to_install():
 
 
 @pytest.mark.skipif(not (ROOT / "setup.py").is_file(), reason="an installed wheel: no build step")
-def test_a_build_takes_the_modules_already_built_with_the_same_sources(tmp_path):
-    """A second build (pip builds each install in a new directory) copies each in-place module that carries
-    the sources' hash, compiling nothing, and its files are those modules byte for byte."""
+def test_a_build_takes_the_modules_already_built_with_the_same_sources_and_compiles_a_torn_one(tmp_path):
+    """A second build (pip builds each install in a new directory) copies each in-place module that loads
+    and carries the sources' hash, byte for byte; a module file cut short is compiled again."""
+    import shutil
     import subprocess
     import sys
 
+    tree = tmp_path / "tree"
+    shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".git", ".venv", "build", "results", "__pycache__",
+                                                              "*.egg-info", "*.mcap", "*.mp4"))
+    folders = ("controllers", "envs/core", "envs/gym")
+    in_place = sorted(p for d in folders for p in (tree / d).glob("_*.so"))
+    assert len(in_place) == sum(len(list((tree / d).glob("*.pyx"))) for d in folders)
+    whole = {p.name: p.read_bytes() for p in in_place}
+    torn = next(p for p in in_place if p.name.startswith("_limits."))
+    torn.write_bytes(whole[torn.name][: len(whole[torn.name]) // 2])  # the source hash is still in the first half
     out = subprocess.run([sys.executable, "setup.py", "build_ext", "--build-lib", str(tmp_path / "lib"),
-                          "--build-temp", str(tmp_path / "temp")], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+                          "--build-temp", str(tmp_path / "temp")], cwd=tree, capture_output=True, text=True,
+                         timeout=300)
     assert out.returncode == 0, out.stderr
-    assert "gcc" not in out.stdout + out.stderr and not (tmp_path / "temp").exists(), "a module was compiled"
-    folders = [ROOT / d for d in ("controllers", "envs/core", "envs/gym")]
-    in_place = sorted(p for d in folders for p in d.glob("_*.so"))
-    built = sorted((tmp_path / "lib" / "arm4dof").rglob("_*.so"))
-    assert len(built) == len(in_place) == sum(len(list(d.glob("*.pyx"))) for d in folders)
-    for a, b in zip(in_place, built):
-        assert a.name == b.name and a.read_bytes() == b.read_bytes()
+    compiled = [line for line in (out.stdout + out.stderr).splitlines() if " -c " in line and "gcc" in line]
+    assert len(compiled) == 1 and "_limits.c" in compiled[0], compiled
+    built = {p.name: p for p in (tmp_path / "lib" / "arm4dof").rglob("_*.so")}
+    assert sorted(built) == sorted(whole)
+    for name, data in whole.items():
+        if name != torn.name:
+            assert built[name].read_bytes() == data, f"{name} was not the in-place module"
+    loaded = subprocess.run([sys.executable, "-c", "import importlib.util as u, sys; s = u.spec_from_file_location("
+                             "'arm4dof.controllers._limits', sys.argv[1]); m = u.module_from_spec(s); "
+                             "s.loader.exec_module(m); print(m.SOURCE_SHA256)", str(built[torn.name])],
+                            capture_output=True, text=True, timeout=60)
+    assert loaded.returncode == 0 and loaded.stdout.strip() in whole[torn.name].decode("latin-1"), loaded.stderr
 
 
 @pytest.mark.parametrize("call, message", [
