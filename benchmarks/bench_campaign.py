@@ -18,6 +18,12 @@
   process, its two halves overlapped on threads (what a single worker with ``nthread`` threads
   reaches; only with ``--single-process``).
 
+Beside each wall-time ratio a CPU-time one (``cpu``): user plus system seconds of the raw stepping
+threads against those of the campaign's worker processes (``--cli``: of each whole process tree). On a
+shared machine other tenants stretch wall time far more than the work done, so the CPU ratio is the
+steadier measure of what the campaign adds to raw stepping; it still moves with cache and clock
+contention.
+
 The paper's example (section 4) is the velocity criterion, eq 98, with W of eq 97; it is
 timed with both weights, ``model`` and ``paper``, and the goal of issue 6 section 4 (at
 least 70% of raw) is judged on it. Raw runs alternate with the cases (raw, case, raw, case,
@@ -36,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -62,6 +69,13 @@ GOAL = 0.7
 #: Fraction every criterion's campaign must reach, run_campaign called in this process with its local workers
 #: (issue 15, goal 2; the command line end to end is ``--cli``).
 EVERY_GOAL = 0.85
+
+
+def cpu_s(who: int) -> float:
+    """User plus system CPU seconds of this process (``resource.RUSAGE_SELF``, every thread) or of its
+    children that have been waited for (``RUSAGE_CHILDREN``, theirs included)."""
+    usage = resource.getrusage(who)
+    return usage.ru_utime + usage.ru_stime
 
 
 def time_raw(n: int, steps: int, nthread: int) -> float:
@@ -97,12 +111,17 @@ def time_raw_batches(lanes: list[list[int]], steps: int, nthread: int = 1) -> fl
                 batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL)
 
     threads = [threading.Thread(target=run, args=(lane,)) for lane in batches]
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), cpu_s(resource.RUSAGE_SELF)
     for t in threads:
         t.start()
     for t in threads:
         t.join()
+    LAST_CPU_S[0] = cpu_s(resource.RUSAGE_SELF) - cpu
     return time.perf_counter() - start
+
+
+#: CPU seconds of the last :func:`time_raw_batches` call (this process's threads while they stepped).
+LAST_CPU_S = [0.0]
 
 
 def paper_spec(name: str, weights: str | None, n: int, steps: int):
@@ -113,13 +132,15 @@ def paper_spec(name: str, weights: str | None, n: int, steps: int):
     return parse_spec({"campaign": {"name": f"bench-{name}"}, "sweep": sweep})
 
 
-def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: int) -> tuple[float, float]:
-    """(run, report) wall seconds of ``arm4dof campaign`` on ``n`` runs of the paper's example."""
+def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: int) -> tuple[float, float, float]:
+    """(run, report) wall seconds of ``arm4dof campaign`` on ``n`` runs of the paper's example, and the CPU
+    seconds of its worker processes (start, import and stepping; reaped when the campaign ends)."""
     spec = paper_spec(name, weights, n, steps)
+    before = cpu_s(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as out:
         result = run_campaign(spec, out_dir=out, workers=workers, bar=False)
     assert result.new == n
-    return result.run_wall_s, result.report_wall_s
+    return result.run_wall_s, result.report_wall_s, cpu_s(resource.RUSAGE_CHILDREN) - before
 
 
 def time_one_process(name: str, weights: str | None, n: int, steps: int, nthread: int) -> float:
@@ -154,11 +175,12 @@ for t in threads:
 """
 
 
-def time_process(cmd: list[str]) -> float:
-    """Wall seconds of a new process running ``cmd``, from its start to its exit (it must succeed)."""
-    start = time.perf_counter()
+def time_process(cmd: list[str]) -> tuple[float, float]:
+    """Wall seconds of a new process running ``cmd``, from its start to its exit (it must succeed), and the
+    CPU seconds of it and of every child it waited for."""
+    start, cpu = time.perf_counter(), cpu_s(resource.RUSAGE_CHILDREN)
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, cpu_s(resource.RUSAGE_CHILDREN) - cpu
 
 
 def measure_cli(args: argparse.Namespace) -> None:
@@ -174,7 +196,10 @@ def measure_cli(args: argparse.Namespace) -> None:
           f"(at most {BATCH_RUNS} arms, those of make_chunks and pieces), one thread per worker side by side, the "
           f"batches made inside the timed process as the campaign makes them; each ratio against the raw runs on "
           f"either side")
-    print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'same s':>7} {'CLI s':>7} {'ratio':>6} {'same':>6}  per repeat")
+    print("CPU: user + system seconds of the process and of the children it waited for (the CLI's workers), "
+          "so that other load on the machine weighs less on it than on wall time; cpu ratio = raw CPU / CLI CPU")
+    print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'same s':>7} {'CLI s':>7} {'ratio':>6} {'same':>6} "
+          f"{'CLI cpu':>8} {'cpu':>6} {'cpu same':>8}  per repeat")
     with tempfile.TemporaryDirectory() as tmp:
         before = [time_process(cmd) for cmd in raw_cmds]
         for k, (name, weights) in enumerate(cases(args.controllers)):
@@ -182,20 +207,30 @@ def measure_cli(args: argparse.Namespace) -> None:
             sweep = f'controller = "{name}"\nduration_s = {args.steps * load_model().opt.timestep!r}\n'
             sweep += f'seed = {{ count = {args.runs} }}\n' + (f'weights = "{weights}"\n' if weights else "")
             spec.write_text(f'[campaign]\nname = "bench-cli"\nmcap = 0\n\n[sweep]\n{sweep}')
-            raws, sames, clis = [], [], []
+            rows: dict[str, list[float]] = {key: [] for key in ("raw", "same", "cli", "raw_cpu", "same_cpu", "cli_cpu")}
             for r in range(args.repeats):
                 cli = time_process([sys.executable, "-m", "arm4dof.experiments", "campaign", str(spec), "--out",
                                     str(Path(tmp) / f"out-{k}-{r}"), "--workers", str(args.workers)])
                 after = [time_process(cmd) for cmd in raw_cmds]
-                raws.append(0.5 * (before[0] + after[0]))
-                sames.append(0.5 * (before[1] + after[1]))
-                clis.append(cli)
+                for key, i, j in (("raw", 0, 0), ("same", 1, 0), ("raw_cpu", 0, 1), ("same_cpu", 1, 1)):
+                    rows[key].append(0.5 * (before[i][j] + after[i][j]))
+                rows["cli"].append(cli[0])
+                rows["cli_cpu"].append(cli[1])
                 before = after
-            ratios = [raw / cli for raw, cli in zip(raws, clis)]
-            same = [raw / cli for raw, cli in zip(sames, clis)]
-            print(f"{name:<18} {weights or '-':<8} {np.median(raws):>7.2f} {np.median(sames):>7.2f} "
-                  f"{np.median(clis):>7.2f} {np.median(ratios):>6.2f} {np.median(same):>6.2f}  "
-                  f"{np.round(ratios, 2).tolist()} {np.round(same, 2).tolist()}")
+            print_cli_case(name, weights, rows)
+
+
+def print_cli_case(name: str, weights: str | None, rows: dict[str, list[float]]) -> None:
+    """One line of ``--cli``'s table: medians of the times and of the per-repeat ratios, then the ratios."""
+    def ratios(raw: str, cli: str) -> list[float]:
+        return [a / b for a, b in zip(rows[raw], rows[cli])]
+
+    wall, same, cpu, cpu_same = (ratios("raw", "cli"), ratios("same", "cli"), ratios("raw_cpu", "cli_cpu"),
+                                 ratios("same_cpu", "cli_cpu"))
+    print(f"{name:<18} {weights or '-':<8} {np.median(rows['raw']):>7.2f} {np.median(rows['same']):>7.2f} "
+          f"{np.median(rows['cli']):>7.2f} {np.median(wall):>6.2f} {np.median(same):>6.2f} "
+          f"{np.median(rows['cli_cpu']):>8.2f} {np.median(cpu):>6.2f} {np.median(cpu_same):>8.2f}  "
+          f"{np.round(wall, 2).tolist()} {np.round(same, 2).tolist()} cpu {np.round(cpu_same, 2).tolist()}")
 
 
 def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
@@ -205,10 +240,11 @@ def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
     return [c for c in todo if names is None or c[0] in names]
 
 
-def time_raws(args: argparse.Namespace) -> tuple[float, float]:
-    """(one batch of every run on ``nthread`` threads, the campaign's own batches side by side) raw seconds."""
-    return (time_raw(args.runs, args.steps, args.nthread),
-            time_raw_batches(campaign_batches(args.runs, args.workers), args.steps))
+def time_raws(args: argparse.Namespace) -> tuple[float, float, float]:
+    """(one batch of every run on ``nthread`` threads, the campaign's own batches side by side) raw seconds,
+    and the CPU seconds of the second."""
+    one = time_raw(args.runs, args.steps, args.nthread)
+    return one, time_raw_batches(campaign_batches(args.runs, args.workers), args.steps), LAST_CPU_S[0]
 
 
 def measure(args: argparse.Namespace) -> dict[str, dict]:
@@ -219,21 +255,22 @@ def measure(args: argparse.Namespace) -> dict[str, dict]:
     on both sides of a ratio alike. Both raw references are timed each time: one batch of every
     run (the issue's ceiling) and the batches the campaign steps (like for like).
     """
-    keys = ("raw", "same", "campaign", "report", "ratio", "same_ratio", "process", "process_ratio")
+    keys = ("raw", "same", "campaign", "report", "ratio", "same_ratio", "cpu_ratio", "process", "process_ratio")
     out = {c: {k: [] for k in keys} for c in cases(args.controllers)}
     before = time_raws(args)
     for _ in range(args.repeats):
         for case, m in out.items():
-            run_s, report_s = time_campaign(*case, args.runs, args.steps, args.workers)
+            run_s, report_s, workers_cpu_s = time_campaign(*case, args.runs, args.steps, args.workers)
             process_s = time_one_process(*case, args.runs, args.steps, args.nthread) if args.single_process else None
             after = time_raws(args)
-            raw, same = 0.5 * (before[0] + after[0]), 0.5 * (before[1] + after[1])
+            raw, same, same_cpu = (0.5 * (a + b) for a, b in zip(before, after))
             m["raw"].append(raw)
             m["same"].append(same)
             m["campaign"].append(run_s)
             m["report"].append(report_s)
             m["ratio"].append(raw / run_s)
             m["same_ratio"].append(same / run_s)
+            m["cpu_ratio"].append(same_cpu / workers_cpu_s)
             if process_s is not None:
                 m["process"].append(process_s)
                 m["process_ratio"].append(raw / process_s)
@@ -253,13 +290,17 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
           f"arms) of its chunks on one C thread, as the campaign's workers do: {same:.3f} s, "
           f"{arm_steps / same / 1e6:.3f} M arm-steps/s")
     print(f"campaign: {args.workers} local workers, run wall time (workers' start to the last Parquet part); "
-          "ratio: raw one batch / campaign; same: raw same batches / campaign")
-    head = f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6} {'same':>6}"
+          "ratio: raw one batch / campaign; same: raw same batches / campaign; cpu: CPU seconds of raw same batches "
+          "(the stepping threads) / CPU seconds of the campaign's workers (start, import and stepping), which other "
+          "load on the machine sways less than wall time")
+    head = (f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6} "
+            f"{'same':>6} {'cpu':>6}")
     print(head + (f" {'1-proc s':>9} {'ratio':>6}" if args.single_process else "") + f" {'report s':>9}")
     for (name, weights), m in out.items():
         wall = float(np.median(m["campaign"]))
         line = (f"{name:<18} {weights or '-':<8} {wall:>8.3f} {arm_steps / wall / 1e6:>14.3f} "
-                f"{args.runs / wall:>8.0f} {np.median(m['ratio']):>6.2f} {np.median(m['same_ratio']):>6.2f}")
+                f"{args.runs / wall:>8.0f} {np.median(m['ratio']):>6.2f} {np.median(m['same_ratio']):>6.2f} "
+                f"{np.median(m['cpu_ratio']):>6.2f}")
         if args.single_process:
             line += f" {np.median(m['process']):>9.3f} {np.median(m['process_ratio']):>6.2f}"
         print(line + f" {np.median(m['report']):>9.2f}")
@@ -270,7 +311,8 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
         verdict = "meets" if worst >= GOAL else "misses"
         print(f"verdict: the paper's example (velocity, weights paper and model) runs at {worst:.2f} of raw "
               f"(worse of the two; per-repeat ratios {spread}), {verdict} the {GOAL:.0%} goal")
-    for key, against in (("ratio", "one batch of every run"), ("same_ratio", "the same batches")):
+    for key, against in (("ratio", "one batch of every run"), ("same_ratio", "the same batches"),
+                         ("cpu_ratio", "the same batches in CPU seconds")):
         (name, weights), worst = min(((c, float(np.median(m[key]))) for c, m in out.items()), key=lambda x: x[1])
         verdict = "meet" if worst >= EVERY_GOAL else "miss"
         scope = "every criterion" if len(out) == len(cases(None)) else f"the {len(out)} cases run"
