@@ -75,9 +75,13 @@ class ReusingBuildExt(build_ext):
     ``pip wheel .`` compiles every kernel again. The hash covers the module's .pyx, the shared .pxd files
     and this script (:mod:`controllers.source_hash`); ``--force`` compiles anyway."""
 
+    def in_place(self, ext: Extension) -> Path:
+        """Where ``--inplace`` puts the module: beside its .pyx (the repository root is the package)."""
+        return ROOT.joinpath(*Path(self.get_ext_filename(ext.name)).parts[1:])
+
     def build_extension(self, ext: Extension) -> None:
         target = Path(self.get_ext_fullpath(ext.name))
-        built_in_place = ROOT.joinpath(*Path(self.get_ext_filename(ext.name)).parts[1:])
+        built_in_place = self.in_place(ext)
         sha256 = dict(ext.define_macros)["ARM4DOF_SOURCE_SHA256"].strip('"')
         if not self.force and built_in_place.is_file() and built_in_place != target.resolve() \
                 and _loads_with_hash(built_in_place, ext.name, sha256):
@@ -85,6 +89,21 @@ class ReusingBuildExt(build_ext):
             self.copy_file(str(built_in_place), str(target))
             return
         super().build_extension(ext)
+
+    def copy_extensions_to_source(self) -> None:
+        """``--inplace`` and editable installs: put each built module beside its .pyx as a new file renamed over
+        the old one, so that a process importing it meanwhile finds the old module or the new one, whole
+        (setuptools deletes the old file, then writes the new one); a module already there byte for byte is
+        left as it is."""
+        for ext in self.extensions:
+            built, in_place = Path(self.build_lib, self.get_ext_filename(ext.name)), self.in_place(ext)
+            data = built.read_bytes()
+            if in_place.is_file() and in_place.read_bytes() == data:
+                continue
+            staged = in_place.with_name(f".{in_place.name}.{os.getpid()}.tmp")
+            staged.write_bytes(data)
+            staged.chmod(built.stat().st_mode)
+            os.replace(staged, in_place)
 
 
 def _whole_elf(path: Path) -> bool:

@@ -102,13 +102,28 @@ def test_an_install_without_a_compiler_says_what_to_install():
     assert "apt-get install gcc python3-dev" in out.stderr
 
 
+def _sources_hash_of(module_file: Path, name: str) -> str:
+    """``SOURCE_SHA256`` of the module file, loaded in a new interpreter."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", "import importlib.util as u, sys; s = u.spec_from_file_location("
+                          f"{name!r}, sys.argv[1]); m = u.module_from_spec(s); s.loader.exec_module(m); "
+                          "print(m.SOURCE_SHA256)", str(module_file)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
 @pytest.mark.skipif(not (ROOT / "setup.py").is_file(), reason="an installed wheel: no build step")
 def test_a_build_takes_the_modules_already_built_with_the_same_sources_and_compiles_a_torn_one(tmp_path):
-    """A second build (pip builds each install in a new directory) copies each in-place module that loads
-    and carries the sources' hash, byte for byte; a module file cut short is compiled again."""
+    """A second build (pip builds each install in a new directory) copies each in-place module that is whole,
+    loads and carries the sources' hash, byte for byte, and leaves its file alone (the same inode: setuptools
+    would delete and write it again); a module file cut short is compiled again and put in place."""
     import shutil
     import subprocess
     import sys
+
+    from arm4dof.controllers.source_hash import source_sha256
 
     tree = tmp_path / "tree"
     shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".git", ".venv", "build", "results", "__pycache__",
@@ -116,25 +131,27 @@ def test_a_build_takes_the_modules_already_built_with_the_same_sources_and_compi
     folders = ("controllers", "envs/core", "envs/gym")
     in_place = sorted(p for d in folders for p in (tree / d).glob("_*.so"))
     assert len(in_place) == sum(len(list((tree / d).glob("*.pyx"))) for d in folders)
-    whole = {p.name: p.read_bytes() for p in in_place}
+    whole = {p.relative_to(tree): (p.read_bytes(), p.stat().st_ino) for p in in_place}  # two are named _energy
     torn = next(p for p in in_place if p.name.startswith("_limits."))
-    torn.write_bytes(whole[torn.name][: len(whole[torn.name]) // 2])  # the source hash is still in the first half
-    out = subprocess.run([sys.executable, "setup.py", "build_ext", "--build-lib", str(tmp_path / "lib"),
+    key = torn.relative_to(tree)
+    torn.write_bytes(whole[key][0][: len(whole[key][0]) // 2])  # the source hash is in the first half
+    out = subprocess.run([sys.executable, "setup.py", "build_ext", "--inplace", "--build-lib", str(tmp_path / "lib"),
                           "--build-temp", str(tmp_path / "temp")], cwd=tree, capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0, out.stderr
     compiled = [line for line in (out.stdout + out.stderr).splitlines() if " -c " in line and "gcc" in line]
     assert len(compiled) == 1 and "_limits.c" in compiled[0], compiled
-    built = {p.name: p for p in (tmp_path / "lib" / "arm4dof").rglob("_*.so")}
+    built = {p.relative_to(tmp_path / "lib" / "arm4dof"): p for p in (tmp_path / "lib" / "arm4dof").rglob("_*.so")}
     assert sorted(built) == sorted(whole)
-    for name, data in whole.items():
-        if name != torn.name:
-            assert built[name].read_bytes() == data, f"{name} was not the in-place module"
-    loaded = subprocess.run([sys.executable, "-c", "import importlib.util as u, sys; s = u.spec_from_file_location("
-                             "'arm4dof.controllers._limits', sys.argv[1]); m = u.module_from_spec(s); "
-                             "s.loader.exec_module(m); print(m.SOURCE_SHA256)", str(built[torn.name])],
-                            capture_output=True, text=True, timeout=60)
-    assert loaded.returncode == 0 and loaded.stdout.strip() in whole[torn.name].decode("latin-1"), loaded.stderr
+    for path in in_place:
+        rel = path.relative_to(tree)
+        data, inode = whole[rel]
+        if path != torn:
+            assert built[rel].read_bytes() == data == path.read_bytes(), f"{rel} is not the one in place"
+            assert path.stat().st_ino == inode, f"{rel} was written again"
+    assert torn.stat().st_ino != whole[key][1] and torn.read_bytes() == built[key].read_bytes()
+    assert _sources_hash_of(torn, "arm4dof.controllers._limits") == source_sha256(tree / "controllers" / "_limits.pyx")
+    assert not list(tree.rglob(".*.tmp")), "a staged module was left"
 
 
 @pytest.mark.parametrize("call, message", [
