@@ -7,7 +7,9 @@ C compiler and the Python headers (Debian: ``gcc`` and ``python3-dev``). The res
 metadata is in ``pyproject.toml``.
 """
 
+import hashlib
 import importlib.util
+import json
 import os
 import shlex
 import shutil
@@ -69,22 +71,34 @@ def kernel_extensions() -> list[Extension]:
 
 class ReusingBuildExt(build_ext):
     """``build_ext`` that takes a module already built in place (next to its .pyx, by an earlier install or
-    ``setup.py build_ext --inplace``) when that file loads and carries the source hash this build would give it.
+    ``setup.py build_ext --inplace``) when that file loads, carries the source hash this build would give it
+    and its stamp (:func:`_write_stamp`) names this build's configuration and the file's own bytes.
 
     pip builds every install in a new temporary directory, so without this each ``pip install -e .`` and
     ``pip wheel .`` compiles every kernel again. The hash covers the module's .pyx, the shared .pxd files
-    and this script (:mod:`controllers.source_hash`); ``--force`` compiles anyway."""
+    and this script (:mod:`controllers.source_hash`); the stamp covers the compiler and linker commands (CC,
+    CFLAGS, LDFLAGS, ... as this build would run them) and the numpy and Cython versions, so a module built
+    otherwise, or changed since, is compiled again; ``--force`` compiles anyway."""
 
     def in_place(self, ext: Extension) -> Path:
         """Where ``--inplace`` puts the module: beside its .pyx (the repository root is the package)."""
         return ROOT.joinpath(*Path(self.get_ext_filename(ext.name)).parts[1:])
+
+    def build_key(self, ext: Extension) -> str:
+        """What besides the sources shapes the module: compile and link commands, numpy and Cython versions."""
+        import Cython
+        import numpy
+
+        commands = [getattr(self.compiler, name, None) for name in ("compiler_so", "linker_so")]
+        return json.dumps({"commands": commands, "extra": [ext.extra_compile_args, ext.extra_link_args],
+                           "numpy": numpy.__version__, "cython": Cython.__version__}, sort_keys=True)
 
     def build_extension(self, ext: Extension) -> None:
         target = Path(self.get_ext_fullpath(ext.name))
         built_in_place = self.in_place(ext)
         sha256 = dict(ext.define_macros)["ARM4DOF_SOURCE_SHA256"].strip('"')
         if not self.force and built_in_place.is_file() and built_in_place != target.resolve() \
-                and _loads_with_hash(built_in_place, ext.name, sha256):
+                and _stamped(built_in_place, self.build_key(ext)) and _loads_with_hash(built_in_place, ext.name, sha256):
             self.mkpath(str(target.parent))
             self.copy_file(str(built_in_place), str(target))
             return
@@ -93,17 +107,56 @@ class ReusingBuildExt(build_ext):
     def copy_extensions_to_source(self) -> None:
         """``--inplace`` and editable installs: put each built module beside its .pyx as a new file renamed over
         the old one, so that a process importing it meanwhile finds the old module or the new one, whole
-        (setuptools deletes the old file, then writes the new one); a module already there byte for byte is
-        left as it is."""
+        (setuptools deletes the old file, then writes the new one), then its stamp; a module already there
+        byte for byte is left as it is."""
         for ext in self.extensions:
             built, in_place = Path(self.build_lib, self.get_ext_filename(ext.name)), self.in_place(ext)
             data = built.read_bytes()
-            if in_place.is_file() and in_place.read_bytes() == data:
-                continue
-            staged = in_place.with_name(f".{in_place.name}.{os.getpid()}.tmp")
-            staged.write_bytes(data)
-            staged.chmod(built.stat().st_mode)
-            os.replace(staged, in_place)
+            if _read_or_none(in_place) != data:
+                _replace(in_place, data, built.stat().st_mode)
+            key = self.build_key(ext)
+            if not _stamped(in_place, key):
+                _write_stamp(in_place, key, data)
+
+
+def _read_or_none(path: Path) -> bytes | None:
+    """The bytes of ``path``, or None when it is missing or cannot be read (permissions, a directory)."""
+    try:
+        return path.read_bytes()
+    except OSError:
+        return None
+
+
+def _replace(path: Path, data: bytes, mode: int) -> None:
+    """Write ``data`` to a new file beside ``path`` and rename it over ``path`` (one step for a reader)."""
+    staged = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    staged.write_bytes(data)
+    staged.chmod(mode)
+    os.replace(staged, path)
+
+
+def _stamp_path(module: Path) -> Path:
+    """The stamp of an in-place module: beside it, its name plus ``.build``."""
+    return module.with_name(module.name + ".build")
+
+
+def _write_stamp(module: Path, key: str, data: bytes) -> None:
+    """Record beside ``module`` the build configuration ``key`` it was built with and the SHA-256 of its bytes."""
+    stamp = json.dumps({"build": json.loads(key), "sha256": hashlib.sha256(data).hexdigest()}, sort_keys=True)
+    _replace(_stamp_path(module), stamp.encode(), 0o644)
+
+
+def _stamped(module: Path, key: str) -> bool:
+    """Whether ``module``'s stamp names the build configuration ``key`` and the module's bytes as they are now
+    (a module built with other flags, another numpy or Cython, copied in by hand, or damaged since fails)."""
+    stamp, data = _read_or_none(_stamp_path(module)), _read_or_none(module)
+    if stamp is None or data is None:
+        return False
+    try:
+        recorded = json.loads(stamp)
+        return recorded["build"] == json.loads(key) and recorded["sha256"] == hashlib.sha256(data).hexdigest()
+    except (ValueError, KeyError, TypeError):
+        return False
 
 
 def _whole_elf(path: Path) -> bool:
@@ -123,7 +176,10 @@ def _whole_elf(path: Path) -> bool:
 def _loads_with_hash(path: Path, name: str, sha256: str) -> bool:
     """Whether the module file at ``path`` is whole, loads and its ``SOURCE_SHA256`` is ``sha256`` (the
     check ``controllers/compiled.py`` makes at import). A torn or foreign file fails and is compiled again."""
-    if not _whole_elf(path):
+    try:
+        if not _whole_elf(path):
+            return False
+    except OSError:  # unreadable: compiled again, as setuptools would
         return False
     spec = importlib.util.spec_from_file_location(name, path)
     try:

@@ -8,6 +8,7 @@ reading or writing the wrong memory.
 from __future__ import annotations
 
 import importlib
+import os
 from pathlib import Path
 
 import numpy as np
@@ -114,43 +115,92 @@ def _sources_hash_of(module_file: Path, name: str) -> str:
     return out.stdout.strip()
 
 
-@pytest.mark.skipif(not (ROOT / "setup.py").is_file(), reason="an installed wheel: no build step")
-def test_a_build_takes_the_modules_already_built_with_the_same_sources_and_compiles_a_torn_one(tmp_path):
-    """A second build (pip builds each install in a new directory) copies each in-place module that is whole,
-    loads and carries the sources' hash, byte for byte, and leaves its file alone (the same inode: setuptools
-    would delete and write it again); a module file cut short is compiled again and put in place."""
+#: Runs setup.py with every read of the files named in ARM4DOF_TEST_UNREADABLE failing as an unreadable file's
+#: does for a user who is not root (the tests may run as root, who reads any file).
+_UNREADABLE_SETUP = """
+import os, pathlib, runpy, sys
+unreadable, read = set(os.environ["ARM4DOF_TEST_UNREADABLE"].split(os.pathsep)), pathlib.Path.read_bytes
+def read_bytes(self):
+    if str(self) in unreadable:
+        raise PermissionError(13, "Permission denied", str(self))
+    return read(self)
+pathlib.Path.read_bytes = read_bytes
+sys.argv = ["setup.py", *sys.argv[1:]]
+runpy.run_path("setup.py", run_name="__main__")
+"""
+
+
+def _copy_built_tree(tmp_path: Path) -> Path:
+    """A copy of the repository whose in-place modules carry their stamps (built once here if they do not)."""
     import shutil
+    import subprocess
+    import sys
+
+    tree = tmp_path / "tree"
+    shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".git", ".venv", "build", "results", "__pycache__",
+                                                              "*.egg-info", "*.mcap", "*.mp4"))
+    if not all(p.with_name(p.name + ".build").is_file() for p in _in_place(tree)):
+        out = subprocess.run([sys.executable, "setup.py", "build_ext", "--inplace", "--build-lib", str(tmp_path / "l0"),
+                              "--build-temp", str(tmp_path / "t0")], cwd=tree, capture_output=True, text=True,
+                             timeout=600)
+        assert out.returncode == 0, out.stderr
+    return tree
+
+
+def _in_place(tree: Path) -> list[Path]:
+    """The kernel modules built in place in ``tree``, sorted."""
+    return sorted(p for d in ("controllers", "envs/core", "envs/gym") for p in (tree / d).glob("_*.so"))
+
+
+@pytest.mark.skipif(not (ROOT / "setup.py").is_file(), reason="an installed wheel: no build step")
+def test_a_build_takes_the_modules_already_built_with_the_same_sources_and_compiles_a_damaged_one(tmp_path):
+    """A second build (pip builds each install in a new directory) copies each in-place module that is whole,
+    loads, carries the sources' hash and matches its stamp, byte for byte, and leaves its file alone (the same
+    inode: setuptools would delete and write it again). A module cut short, one with a byte changed where the
+    loader never looks, one built with other compiler flags (its stamp says so) and one this user cannot read
+    are compiled again and put in place."""
+    import json
     import subprocess
     import sys
 
     from arm4dof.controllers.source_hash import source_sha256
 
-    tree = tmp_path / "tree"
-    shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".git", ".venv", "build", "results", "__pycache__",
-                                                              "*.egg-info", "*.mcap", "*.mp4"))
-    folders = ("controllers", "envs/core", "envs/gym")
-    in_place = sorted(p for d in folders for p in (tree / d).glob("_*.so"))
-    assert len(in_place) == sum(len(list((tree / d).glob("*.pyx"))) for d in folders)
+    tree = _copy_built_tree(tmp_path)
+    in_place = _in_place(tree)
+    assert len(in_place) == sum(len(list((tree / d).glob("*.pyx"))) for d in ("controllers", "envs/core", "envs/gym"))
     whole = {p.relative_to(tree): (p.read_bytes(), p.stat().st_ino) for p in in_place}  # two are named _energy
-    torn = next(p for p in in_place if p.name.startswith("_limits."))
-    key = torn.relative_to(tree)
-    torn.write_bytes(whole[key][0][: len(whole[key][0]) // 2])  # the source hash is in the first half
-    out = subprocess.run([sys.executable, "setup.py", "build_ext", "--inplace", "--build-lib", str(tmp_path / "lib"),
-                          "--build-temp", str(tmp_path / "temp")], cwd=tree, capture_output=True, text=True,
-                         timeout=300)
+    damaged = {stem: next(p for p in in_place if p.name.startswith(f"{stem}.") and "controllers" in p.parts)
+               for stem in ("_limits", "_pinv", "_feedback", "_state")}
+    data = whole[damaged["_limits"].relative_to(tree)][0]
+    damaged["_limits"].write_bytes(data[: len(data) // 2])  # the source hash is in the first half
+    data = bytearray(whole[damaged["_pinv"].relative_to(tree)][0])
+    data[data.index(b"GCC: (") + 1] ^= 0x20  # in .comment: the module still loads, with its hash
+    damaged["_pinv"].write_bytes(bytes(data))
+    stamp = damaged["_feedback"].with_name(damaged["_feedback"].name + ".build")
+    record = json.loads(stamp.read_text())
+    record["build"]["commands"][0].append("-O0")  # as if built with CFLAGS=-O0
+    stamp.write_text(json.dumps(record))
+    env = {**os.environ, "ARM4DOF_TEST_UNREADABLE": str(damaged["_state"])}
+    out = subprocess.run([sys.executable, "-c", _UNREADABLE_SETUP, "build_ext", "--inplace", "--build-lib",
+                          str(tmp_path / "lib"), "--build-temp", str(tmp_path / "temp")], cwd=tree, env=env,
+                         capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
-    compiled = [line for line in (out.stdout + out.stderr).splitlines() if " -c " in line and "gcc" in line]
-    assert len(compiled) == 1 and "_limits.c" in compiled[0], compiled
+    compiled = sorted(Path(line.split(" -c ")[1].split()[0]).stem for line in (out.stdout + out.stderr).splitlines()
+                      if " -c " in line and "gcc" in line)
+    assert compiled == sorted(damaged), compiled
     built = {p.relative_to(tmp_path / "lib" / "arm4dof"): p for p in (tmp_path / "lib" / "arm4dof").rglob("_*.so")}
     assert sorted(built) == sorted(whole)
     for path in in_place:
         rel = path.relative_to(tree)
         data, inode = whole[rel]
-        if path != torn:
+        if path in damaged.values():
+            assert path.read_bytes() == built[rel].read_bytes(), f"{rel} is not the one compiled"
+            assert json.loads(path.with_name(path.name + ".build").read_text())["build"]["commands"][0][-1] != "-O0"
+        else:
             assert built[rel].read_bytes() == data == path.read_bytes(), f"{rel} is not the one in place"
             assert path.stat().st_ino == inode, f"{rel} was written again"
-    assert torn.stat().st_ino != whole[key][1] and torn.read_bytes() == built[key].read_bytes()
-    assert _sources_hash_of(torn, "arm4dof.controllers._limits") == source_sha256(tree / "controllers" / "_limits.pyx")
+    limits = damaged["_limits"]
+    assert _sources_hash_of(limits, "arm4dof.controllers._limits") == source_sha256(tree / "controllers" / "_limits.pyx")
     assert not list(tree.rglob(".*.tmp")), "a staged module was left"
 
 
