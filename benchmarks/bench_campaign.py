@@ -19,7 +19,8 @@
   reaches; only with ``--single-process``).
 
 Beside each wall-time ratio a CPU-time one (``cpu``): user plus system seconds of the raw stepping
-threads against those of the campaign's worker processes (``--cli``: of each whole process tree). On a
+threads against those of the campaign until its report starts, its worker processes' and this process's
+(``--cli``: of each whole process tree). On a
 shared machine other tenants stretch wall time far more than the work done, so the CPU ratio is the
 steadier measure of what the campaign adds to raw stepping; it still moves with cache and clock
 contention.
@@ -58,6 +59,7 @@ from mujoco.batch import Batch
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS, run_chunk
+from arm4dof.experiments.campaign import driver
 from arm4dof.experiments.campaign.driver import default_workers, make_chunks, run_campaign
 from arm4dof.experiments.campaign.overlap import pieces
 from arm4dof.experiments.campaign.runspec import RunSpec
@@ -134,13 +136,25 @@ def paper_spec(name: str, weights: str | None, n: int, steps: int):
 
 def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: int) -> tuple[float, float, float]:
     """(run, report) wall seconds of ``arm4dof campaign`` on ``n`` runs of the paper's example, and the CPU
-    seconds of its worker processes (start, import and stepping; reaped when the campaign ends)."""
+    seconds of the campaign until its report starts: its worker processes' (start, import and stepping;
+    reaped when the campaign ends) and this process's (chunking, warm-up, rows to Parquet), as the run wall
+    time counts both."""
     spec = paper_spec(name, weights, n, steps)
-    before = cpu_s(resource.RUSAGE_CHILDREN)
-    with tempfile.TemporaryDirectory() as out:
-        result = run_campaign(spec, out_dir=out, workers=workers, bar=False)
-    assert result.new == n
-    return result.run_wall_s, result.report_wall_s, cpu_s(resource.RUSAGE_CHILDREN) - before
+    write_report, report_cpu = driver.write_report, []
+
+    def timed_report(*args, **kwargs):
+        report_cpu.append(cpu_s(resource.RUSAGE_SELF))
+        return write_report(*args, **kwargs)
+
+    before, own = cpu_s(resource.RUSAGE_CHILDREN), cpu_s(resource.RUSAGE_SELF)
+    driver.write_report = timed_report
+    try:
+        with tempfile.TemporaryDirectory() as out:
+            result = run_campaign(spec, out_dir=out, workers=workers, bar=False)
+    finally:
+        driver.write_report = write_report
+    assert result.new == n and len(report_cpu) == 1
+    return result.run_wall_s, result.report_wall_s, cpu_s(resource.RUSAGE_CHILDREN) - before + report_cpu[0] - own
 
 
 def time_one_process(name: str, weights: str | None, n: int, steps: int, nthread: int) -> float:
@@ -260,7 +274,7 @@ def measure(args: argparse.Namespace) -> dict[str, dict]:
     before = time_raws(args)
     for _ in range(args.repeats):
         for case, m in out.items():
-            run_s, report_s, workers_cpu_s = time_campaign(*case, args.runs, args.steps, args.workers)
+            run_s, report_s, campaign_cpu_s = time_campaign(*case, args.runs, args.steps, args.workers)
             process_s = time_one_process(*case, args.runs, args.steps, args.nthread) if args.single_process else None
             after = time_raws(args)
             raw, same, same_cpu = (0.5 * (a + b) for a, b in zip(before, after))
@@ -270,7 +284,7 @@ def measure(args: argparse.Namespace) -> dict[str, dict]:
             m["report"].append(report_s)
             m["ratio"].append(raw / run_s)
             m["same_ratio"].append(same / run_s)
-            m["cpu_ratio"].append(same_cpu / workers_cpu_s)
+            m["cpu_ratio"].append(same_cpu / campaign_cpu_s)
             if process_s is not None:
                 m["process"].append(process_s)
                 m["process_ratio"].append(raw / process_s)
@@ -291,7 +305,8 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
           f"{arm_steps / same / 1e6:.3f} M arm-steps/s")
     print(f"campaign: {args.workers} local workers, run wall time (workers' start to the last Parquet part); "
           "ratio: raw one batch / campaign; same: raw same batches / campaign; cpu: CPU seconds of raw same batches "
-          "(the stepping threads) / CPU seconds of the campaign's workers (start, import and stepping), which other "
+          "(the stepping threads) / CPU seconds of the campaign before its report (its workers' start, import and "
+          "stepping, and this process's share: chunks, warm-up, Parquet), which other "
           "load on the machine sways less than wall time")
     head = (f"{'controller':<18} {'weights':<8} {'wall s':>8} {'M arm-steps/s':>14} {'runs/s':>8} {'ratio':>6} "
             f"{'same':>6} {'cpu':>6}")
