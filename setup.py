@@ -18,6 +18,7 @@ from pathlib import Path
 
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
+from setuptools.command.build_py import build_py
 
 ROOT = Path(__file__).resolve().parent
 #: Package folders (relative to the repository root, which is the package ``arm4dof``) with kernels.
@@ -119,6 +120,15 @@ class ReusingBuildExt(build_ext):
                 _write_stamp(in_place, key, data)
 
 
+class BuildPyWithoutSetup(build_py):
+    """``build_py`` that leaves this script out: the repository root is the package ``arm4dof``, so it would
+    ship as the module ``arm4dof.setup``, whose import starts a build."""
+
+    def find_package_modules(self, package: str, package_dir: str) -> list[tuple[str, str, str]]:
+        found = super().find_package_modules(package, package_dir)
+        return [m for m in found if not (m[0] == "arm4dof" and m[1] == "setup")]
+
+
 def _read_or_none(path: Path) -> bytes | None:
     """The bytes of ``path``, or None when it is missing or cannot be read (permissions, a directory)."""
     try:
@@ -194,5 +204,5 @@ def _loads_with_hash(path: Path, name: str, sha256: str) -> bool:
 _CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 check_toolchain()
-setup(ext_modules=kernel_extensions(), cmdclass={"build_ext": ReusingBuildExt},
+setup(ext_modules=kernel_extensions(), cmdclass={"build_ext": ReusingBuildExt, "build_py": BuildPyWithoutSetup},
       options={"build_ext": {"parallel": _CPUS}})
