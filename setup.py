@@ -72,34 +72,35 @@ def kernel_extensions() -> list[Extension]:
 
 class ReusingBuildExt(build_ext):
     """``build_ext`` that takes a module already built in place (next to its .pyx, by an earlier install or
-    ``setup.py build_ext --inplace``) when that file loads, carries the source hash this build would give it
-    and its stamp (:func:`_write_stamp`) names this build's configuration and the file's own bytes.
+    ``setup.py build_ext --inplace``) when its stamp (the ``.so.build`` file beside it) names what this build
+    would compile it from and with, and the file's own bytes.
 
     pip builds every install in a new temporary directory, so without this each ``pip install -e .`` and
-    ``pip wheel .`` compiles every kernel again. The hash covers the module's .pyx, the shared .pxd files
-    and this script (:mod:`controllers.source_hash`); the stamp covers the compiler and linker commands (CC,
-    CFLAGS, LDFLAGS, ... as this build would run them) and the numpy and Cython versions, so a module built
-    otherwise, or changed since, is compiled again; ``--force`` compiles anyway."""
+    ``pip wheel .`` compiles every kernel again. The stamp records the hash of the module's sources (its .pyx,
+    the shared .pxd files and this script: :mod:`controllers.source_hash`), the compiler and linker commands
+    (CC, CFLAGS, LDFLAGS, ... as this build would run them), the numpy and Cython versions, and the SHA-256
+    of the module file; a module built otherwise, changed or cut short since, or unreadable is compiled again.
+    ``--force`` compiles anyway."""
 
     def in_place(self, ext: Extension) -> Path:
         """Where ``--inplace`` puts the module: beside its .pyx (the repository root is the package)."""
         return ROOT.joinpath(*Path(self.get_ext_filename(ext.name)).parts[1:])
 
-    def build_key(self, ext: Extension) -> str:
-        """What besides the sources shapes the module: compile and link commands, numpy and Cython versions."""
+    def build_key(self, ext: Extension) -> dict:
+        """What shapes the module: its sources' hash, compile and link commands, numpy and Cython versions."""
         import Cython
         import numpy
 
         commands = [getattr(self.compiler, name, None) for name in ("compiler_so", "linker_so")]
-        return json.dumps({"commands": commands, "extra": [ext.extra_compile_args, ext.extra_link_args],
-                           "numpy": numpy.__version__, "cython": Cython.__version__}, sort_keys=True)
+        key = {"sources": dict(ext.define_macros)["ARM4DOF_SOURCE_SHA256"].strip('"'), "commands": commands,
+               "extra": [ext.extra_compile_args, ext.extra_link_args],
+               "numpy": numpy.__version__, "cython": Cython.__version__}
+        return json.loads(json.dumps(key))  # as a stamp file reads back (tuples become lists)
 
     def build_extension(self, ext: Extension) -> None:
         target = Path(self.get_ext_fullpath(ext.name))
         built_in_place = self.in_place(ext)
-        sha256 = dict(ext.define_macros)["ARM4DOF_SOURCE_SHA256"].strip('"')
-        if not self.force and built_in_place.is_file() and built_in_place != target.resolve() \
-                and _stamped(built_in_place, self.build_key(ext)) and _loads_with_hash(built_in_place, ext.name, sha256):
+        if not self.force and built_in_place != target.resolve() and _stamped(built_in_place, self.build_key(ext)):
             self.mkpath(str(target.parent))
             self.copy_file(str(built_in_place), str(target))
             return
@@ -115,9 +116,9 @@ class ReusingBuildExt(build_ext):
             data = built.read_bytes()
             if _read_or_none(in_place) != data:
                 _replace(in_place, data, built.stat().st_mode)
-            key = self.build_key(ext)
-            if not _stamped(in_place, key):
-                _write_stamp(in_place, key, data)
+            stamp = _stamp(self.build_key(ext), data)
+            if _recorded(in_place) != stamp:
+                _replace(_stamp_path(in_place), json.dumps(stamp, sort_keys=True).encode(), 0o644)
 
 
 class BuildPyWithoutSetup(build_py):
@@ -150,54 +151,24 @@ def _stamp_path(module: Path) -> Path:
     return module.with_name(module.name + ".build")
 
 
-def _write_stamp(module: Path, key: str, data: bytes) -> None:
-    """Record beside ``module`` the build configuration ``key`` it was built with and the SHA-256 of its bytes."""
-    stamp = json.dumps({"build": json.loads(key), "sha256": hashlib.sha256(data).hexdigest()}, sort_keys=True)
-    _replace(_stamp_path(module), stamp.encode(), 0o644)
+def _stamp(key: dict, data: bytes) -> dict:
+    """The stamp of a module file with bytes ``data`` built as ``key`` says."""
+    return {"build": key, "sha256": hashlib.sha256(data).hexdigest()}
 
 
-def _stamped(module: Path, key: str) -> bool:
-    """Whether ``module``'s stamp names the build configuration ``key`` and the module's bytes as they are now
-    (a module built with other flags, another numpy or Cython, copied in by hand, or damaged since fails)."""
-    stamp, data = _read_or_none(_stamp_path(module)), _read_or_none(module)
-    if stamp is None or data is None:
-        return False
+def _recorded(module: Path) -> dict | None:
+    """The stamp beside ``module`` as written, or None when there is none or it cannot be read or parsed."""
+    stamp = _read_or_none(_stamp_path(module))
     try:
-        recorded = json.loads(stamp)
-        return recorded["build"] == json.loads(key) and recorded["sha256"] == hashlib.sha256(data).hexdigest()
-    except (ValueError, KeyError, TypeError):
-        return False
+        return None if stamp is None else json.loads(stamp)
+    except ValueError:
+        return None
 
 
-def _whole_elf(path: Path) -> bool:
-    """Whether ``path`` is an ELF file as long as its header says: its section headers, which the linker
-    writes last, end inside it. A module cut short (a build or copy killed midway) fails this, though
-    the loader may still map its first pages."""
-    data = path.read_bytes()
-    if len(data) < 64 or data[:4] != b"\x7fELF" or data[4] not in (1, 2) or data[5] not in (1, 2):
-        return False
-    order = "little" if data[5] == 1 else "big"
-    at = (0x28, 8, 0x3A) if data[4] == 2 else (0x20, 4, 0x2E)  # e_shoff, its size, e_shentsize (64/32-bit)
-    shoff = int.from_bytes(data[at[0]:at[0] + at[1]], order)
-    shentsize, shnum = (int.from_bytes(data[k:k + 2], order) for k in (at[2], at[2] + 2))
-    return shoff > 0 and len(data) >= shoff + shentsize * shnum
-
-
-def _loads_with_hash(path: Path, name: str, sha256: str) -> bool:
-    """Whether the module file at ``path`` is whole, loads and its ``SOURCE_SHA256`` is ``sha256`` (the
-    check ``controllers/compiled.py`` makes at import). A torn or foreign file fails and is compiled again."""
-    try:
-        if not _whole_elf(path):
-            return False
-    except OSError:  # unreadable: compiled again, as setuptools would
-        return False
-    spec = importlib.util.spec_from_file_location(name, path)
-    try:
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    except Exception:  # noqa: BLE001 - any failure to load means: build it
-        return False
-    return getattr(module, "SOURCE_SHA256", None) == sha256
+def _stamped(module: Path, key: dict) -> bool:
+    """Whether ``module``'s stamp names the build ``key`` and the module's bytes as they are now."""
+    data = _read_or_none(module)
+    return data is not None and _recorded(module) == _stamp(key, data)
 
 
 #: Modules translated and compiled side by side, one per CPU.

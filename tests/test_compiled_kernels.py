@@ -154,8 +154,8 @@ def _in_place(tree: Path) -> list[Path]:
 
 @pytest.mark.skipif(not (ROOT / "setup.py").is_file(), reason="an installed wheel: no build step")
 def test_a_build_takes_the_modules_already_built_with_the_same_sources_and_compiles_a_damaged_one(tmp_path):
-    """A second build (pip builds each install in a new directory) copies each in-place module that is whole,
-    loads, carries the sources' hash and matches its stamp, byte for byte, and leaves its file alone (the same
+    """A second build (pip builds each install in a new directory) copies each in-place module whose stamp
+    names its sources' hash, the build's flags and the file's bytes, byte for byte, and leaves its file alone (the same
     inode: setuptools would delete and write it again). A module cut short, one with a byte changed where the
     loader never looks, one built with other compiler flags (its stamp says so) and one this user cannot read
     are compiled again and put in place."""
