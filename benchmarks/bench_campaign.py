@@ -79,7 +79,7 @@ def cpu_s(who: int) -> float:
 
 def time_raw(n: int, steps: int, nthread: int) -> float:
     """Seconds for ``steps`` raw batch steps of ``n`` arms at constant voltages, one batch on ``nthread`` threads."""
-    return time_raw_batches([[n]], steps, nthread)
+    return time_raw_batches([[n]], steps, nthread)[0]
 
 
 def campaign_batches(n: int, workers: int) -> list[list[int]]:
@@ -92,11 +92,11 @@ def campaign_batches(n: int, workers: int) -> list[list[int]]:
     return lanes
 
 
-def time_raw_batches(lanes: list[list[int]], steps: int, nthread: int = 1) -> float:
-    """Seconds for one Python thread per lane, each stepping its batches (of the sizes given, e.g. from
-    :func:`campaign_batches`) one after another on ``nthread`` C threads, ``steps`` raw steps each at constant
-    voltages; the batches are made before the clock starts (``Batch.step`` releases the GIL, so the lanes run
-    side by side)."""
+def time_raw_batches(lanes: list[list[int]], steps: int, nthread: int = 1) -> tuple[float, float]:
+    """Wall seconds, and this process's CPU seconds (every thread), for one Python thread per lane, each
+    stepping its batches (of the sizes given, e.g. from :func:`campaign_batches`) one after another on
+    ``nthread`` C threads, ``steps`` raw steps each at constant voltages; the batches are made before the
+    clock starts (``Batch.step`` releases the GIL, so the lanes run side by side)."""
     model = load_model()
     batches = [[Batch(model, size, nthread, persistent=True) for size in lane] for lane in lanes]
     for lane in batches:
@@ -115,12 +115,7 @@ def time_raw_batches(lanes: list[list[int]], steps: int, nthread: int = 1) -> fl
         t.start()
     for t in threads:
         t.join()
-    LAST_CPU_S[0] = cpu_s(resource.RUSAGE_SELF) - cpu
-    return time.perf_counter() - start
-
-
-#: CPU seconds of the last :func:`time_raw_batches` call (this process's threads while they stepped).
-LAST_CPU_S = [0.0]
+    return time.perf_counter() - start, cpu_s(resource.RUSAGE_SELF) - cpu
 
 
 def paper_spec(name: str, weights: str | None, n: int, steps: int):
@@ -176,8 +171,8 @@ def cases(names: list[str] | None) -> list[tuple[str, str | None]]:
 def time_raws(args: argparse.Namespace) -> tuple[float, float, float]:
     """(one batch of every run on ``nthread`` threads, the campaign's own batches side by side) raw seconds,
     and the CPU seconds of the second."""
-    one = time_raw(args.runs, args.steps, args.nthread)
-    return one, time_raw_batches(campaign_batches(args.runs, args.workers), args.steps), LAST_CPU_S[0]
+    return (time_raw(args.runs, args.steps, args.nthread),
+            *time_raw_batches(campaign_batches(args.runs, args.workers), args.steps))
 
 
 def measure(args: argparse.Namespace) -> dict[str, dict]:
