@@ -50,3 +50,38 @@ def test_reach_camera_frames_the_whole_reach(model: mujoco.MjModel) -> None:
     px = np.array([_pixel(model, data, cam, p, w, h) for p in points])
     assert np.all((px[:, 0] > 0.05 * w) & (px[:, 0] < 0.95 * w)), px
     assert np.all((px[:, 1] > 0.05 * h) & (px[:, 1] < 0.95 * h)), px
+
+
+@pytest.mark.parametrize("name", ["arm4dof.xml", "panda.xml"])
+def test_the_floor_drawn_in_coarse_quads_looks_as_in_fine_ones(name: str) -> None:
+    # The plane's third size only sets how many quads it is drawn with; under a directional light
+    # the picture must not depend on it, so the shipped coarse grid (fast in software OpenGL) must
+    # give the image of a 0.1 m grid: without shadows (log images, paper.mp4) to within 1 of 255,
+    # with them everywhere but a few shadow-map speckles.
+    from arm4dof.assets import model_path
+    from arm4dof.envs.render.offscreen import GLBackendError, OffscreenRenderer
+
+    shipped = load_model(model_path(name))
+    floor = shipped.geom("floor").id
+    assert shipped.geom_size[floor, 2] >= 0.5  # coarse, or this test compares a grid with itself
+    fine = load_model(model_path(name))
+    fine.geom_size[floor, 2] = 0.1
+    images = {}
+    try:
+        for label, model in (("shipped", shipped), ("fine", fine)):
+            data = mujoco.MjData(model)
+            data.qpos[:] = np.linspace(0.3, -0.6, model.nq)
+            mujoco.mj_forward(model, data)
+            for shadows in (False, True):
+                renderer = OffscreenRenderer(model, width=160, height=120, shadows=shadows, multisample=shadows)
+                try:
+                    for cam in range(model.ncam):
+                        images[label, shadows, cam] = renderer.view(cam).render(data).astype(int)
+                finally:
+                    renderer.close()
+    except GLBackendError as exc:  # pragma: no cover - depends on the machine
+        pytest.skip(f"no GL backend: {exc}")
+    for (label, shadows, cam), image in images.items():
+        if label == "fine":
+            diff = np.abs(images["shipped", shadows, cam] - image).max(axis=-1)
+            assert diff.max() <= 1 if not shadows else (diff > 4).mean() < 0.005, (name, shadows, cam)
