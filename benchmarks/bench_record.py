@@ -49,7 +49,7 @@ def record_times_ms(duration_s: float, image_rate_hz: float, tmp: Path) -> tuple
     model = load_model()
     ctrl = controllers.make("velocity", controllers.Robot(model))
     task = ReachTask(timestep_s=model.opt.timestep, duration_s=duration_s)
-    trace = TraceSink()
+    trace = TraceSink(ctrl.robot)
     with Recorder(tmp / "bench.mcap", model, metadata=mcap_metadata(provenance(model, controller="velocity", options=ctrl.options(), start_rule=None, seed=None)),
                   image_rate_hz=image_rate_hz) as rec:
         timed = _Timed(McapSink(rec))

@@ -59,12 +59,18 @@ class TraceSink:
     """Collect simulation ``member``'s samples up to its own K (``n_steps``; None: every sample).
 
     The trace keeps the currents the motors apply (``robot.applied_currents``: the winding
-    currents clipped to i_max), as the metrics and the logs do.
+    currents clipped to i_max), as the metrics and the logs do. Each field is one array, made at
+    the first sample with room for ``n_steps + 1`` samples (or :data:`FIRST_ROWS`) and doubled
+    when full, so that a sample costs a row's copy, not an array of its own.
     """
+
+    #: Rows made at the first sample when ``n_steps`` is not given.
+    FIRST_ROWS = 1024
 
     def __init__(self, robot: Robot, member: int = 0, n_steps: int | None = None, label: str = "") -> None:
         self.robot, self.member, self.n_steps, self.label = robot, int(member), n_steps, label
-        self._rows: dict[str, list] = {k: [] for k in _FIELDS}
+        self._buf: dict[str, NDArray] = {}
+        self._n = 0
 
     def __call__(self, record) -> None:
         i = self.member
@@ -72,14 +78,29 @@ class TraceSink:
             return
         s, r = record.state, record.result
         qd = s.qd[i]
-        current = self.robot.applied_currents(s.current_a[i])
-        for key, value in (("time_s", s.time_s[i]), ("q_rad", s.q[i]), ("qd_rad_s", qd),
-                           ("current_a", current), ("tip_m", s.tip_m[i]), ("ref_m", record.ref.x_m[i]),
-                           ("voltage_v", r.voltage_v[i]), ("torque_nm", r.torque_nm[i]),
-                           ("criterion", r.criterion[i]), ("damping", r.damping[i]),
-                           ("saturated", r.saturated[i]), ("kinetic_energy_j", 0.5 * qd @ s.mass[i] @ qd)):
-            self._rows[key].append(np.array(value, copy=True))
+        row = {"time_s": s.time_s[i], "q_rad": s.q[i], "qd_rad_s": qd,
+               "current_a": self.robot.applied_currents(s.current_a[i]), "tip_m": s.tip_m[i],
+               "ref_m": record.ref.x_m[i], "voltage_v": r.voltage_v[i], "torque_nm": r.torque_nm[i],
+               "criterion": r.criterion[i], "damping": r.damping[i], "saturated": r.saturated[i],
+               "kinetic_energy_j": 0.5 * qd @ s.mass[i] @ qd}
+        if not self._buf or self._n == len(self._buf["time_s"]):
+            self._grow(row)
+        n = self._n
+        for key, value in row.items():
+            self._buf[key][n] = value
+        self._n = n + 1
+
+    def _grow(self, row: dict) -> None:
+        """Make the arrays (first sample: ``n_steps + 1`` or :data:`FIRST_ROWS` rows), or double them."""
+        rows = 2 * self._n if self._buf else (self.FIRST_ROWS if self.n_steps is None else self.n_steps + 1)
+        for key, value in row.items():
+            value = np.asarray(value)
+            grown = np.empty((max(rows, 1), *value.shape), dtype=value.dtype)
+            if key in self._buf:
+                grown[:self._n] = self._buf[key][:self._n]
+            self._buf[key] = grown
 
     def trace(self) -> Trace:
-        """The samples collected so far."""
-        return Trace(**{k: np.array(v) for k, v in self._rows.items()}, label=self.label)
+        """The samples collected so far, in arrays of the caller's own (later samples do not change them)."""
+        return Trace(**{k: (self._buf[k][:self._n].copy() if self._buf else np.empty(0)) for k in _FIELDS},
+                     label=self.label)
