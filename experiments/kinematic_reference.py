@@ -48,14 +48,17 @@ def kinematic_q_final(model: mujoco.MjModel, *, weights: str = "model", q0_rad: 
     q = np.array(model.qpos0 if q0_rad is None else q0_rad, dtype=float)
     h = float(reach.duration_s if until_s is None else until_s) / steps
 
-    def f(t: float, q_now: NDArray) -> NDArray:
-        return pinv_velocity(model, data, robot.site_id, q_now, weight_inv, np.asarray(reach(t)[1], dtype=float))
+    # xd_ref at every time RK4 asks for, in one call of the reach: t_k, t_k + h/2 and t_k + h.
+    t_k = np.arange(steps) * h
+    xd_start, xd_mid, xd_end = (np.asarray(reach(t)[1], dtype=float) for t in (t_k, t_k + h / 2, t_k + h))
+
+    def f(q_now: NDArray, xd: NDArray) -> NDArray:
+        return pinv_velocity(model, data, robot.site_id, q_now, weight_inv, xd)
 
     for k in range(steps):
-        t = k * h
-        k1 = f(t, q)
-        k2 = f(t + h / 2, q + h / 2 * k1)
-        k3 = f(t + h / 2, q + h / 2 * k2)
-        k4 = f(t + h, q + h * k3)
+        k1 = f(q, xd_start[k])
+        k2 = f(q + h / 2 * k1, xd_mid[k])
+        k3 = f(q + h / 2 * k2, xd_mid[k])
+        k4 = f(q + h * k3, xd_end[k])
         q = q + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return q
