@@ -52,7 +52,7 @@ def study_grid(controllers: Sequence[str], timesteps_s: Sequence[float],
 
 def study_row(name: str, mode: str, timestep_s: float, start: str) -> dict[str, Any]:
     """One row of :func:`run_study`: the summary of criterion ``name``'s run at h = ``timestep_s``."""
-    return run_reach(name, timestep_s=timestep_s, feedback=mode, start=start).summary
+    return run_reach(name, timestep_s=timestep_s, feedback=mode, start=start, keep_trace=False).summary
 
 
 def submit_study(pool: Any, controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,

@@ -35,10 +35,11 @@ FEEDBACK_MODES = ("on", "off")
 
 @dataclass
 class ReachRun:
-    """A finished run: its trace (samples k = 0..K), its summary (the metrics) and its provenance
-    record (:func:`~arm4dof.envs.logs.provenance.provenance`, also the MCAP log's metadata)."""
+    """A finished run: its trace (samples k = 0..K; None when the run was asked to keep none), its summary
+    (the metrics) and its provenance record (:func:`~arm4dof.envs.logs.provenance.provenance`, also the MCAP
+    log's metadata)."""
 
-    trace: Trace
+    trace: Trace | None
     summary: dict[str, Any]
     provenance: dict[str, Any]
 
@@ -141,7 +142,8 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
               record_options: dict[str, Any] | None = None, sinks: Sequence[Sink] = (),
               timestep_s: float | None = None, feedback: str = "on", start: str = "consistent",
               source: ModelSource | None = None, start_m: ArrayLike | None = None, end_m: ArrayLike | None = None,
-              bump_m: ArrayLike | None = None, controller: controllers.Controller | None = None) -> ReachRun:
+              bump_m: ArrayLike | None = None, controller: controllers.Controller | None = None,
+              keep_trace: bool = True) -> ReachRun:
     """Simulate a reach (the paper's, unless the model or the points say otherwise) closed loop in MuJoCo
     with the DC motors and summarise it.
 
@@ -164,6 +166,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
         start: The start rule, ``"consistent"`` (default) or ``"rest"`` (:func:`reach_task`).
         controller: A controller built on a robot of this model, run instead of ``name``'s (which then only
             labels the run; its weights are recorded as ``"none"``); ``feedback`` and ``weights`` do not apply.
+        keep_trace: Keep the samples (``ReachRun.trace``); False: only the summary (a study's row).
 
     Raises:
         UsageError: Before simulating, if the run's trace would not fit in memory
@@ -182,8 +185,10 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
                       horizon_s=horizon_s, reach=reach)
     check_memory(int(task.n_steps[0]) + 1, task.n_steps[0] * task.timestep_s)  # before any file is opened
     task.start_q(robot, np.zeros(1, dtype=np.int64))  # so is an unreachable start (its IK is remembered for the run)
-    metrics, trace = MetricsSink.for_task(task, robot), TraceSink(robot, label=name)
-    rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, trace, *sinks])
+    metrics = MetricsSink.for_task(task, robot)
+    trace = TraceSink(robot, n_steps=int(task.n_steps[0]), label=name) if keep_trace else None
+    kept = [] if trace is None else [trace]
+    rollout = Rollout(DataStepper(model, robot), task, ctrl, sinks=[metrics, *kept, *sinks])
     rule = start_rule_text(start, rollout.noise)  # the rule with its noise's values (none here: 0)
     record = provenance(model, controller=name, options=ctrl.options(), start_rule=rule, seed=None,
                         weights=weight_name, duration_s=float(duration_s), start=start, feedback=feedback,
@@ -199,7 +204,7 @@ def run_reach(name: str, *, weights: str | None = None, duration_s: float = 1.0,
                "feedback": feedback, **metrics.metrics()[0], "wall_time_s": time.perf_counter() - began}
     if source != ModelSource(path=source.path) or not source.paper or any(v is not None for v in (start_m, end_m, bump_m)):
         summary.update(source.record(site), reach=_reach_record(reach))
-    return ReachRun(trace=trace.trace(), summary=summary, provenance=record)
+    return ReachRun(trace=None if trace is None else trace.trace(), summary=summary, provenance=record)
 
 
 def _reach_record(reach: dict[str, Any]) -> dict[str, Any]:
