@@ -8,6 +8,7 @@ import pytest
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.envs.core import DataStepper, ReachTask, Rollout, TraceSink
+from arm4dof.errors import UsageError
 
 
 class _Copies:
@@ -69,3 +70,17 @@ def test_a_trace_taken_half_way_holds_the_samples_so_far_in_arrays_of_its_own(ru
 def test_a_trace_of_no_sample_is_empty() -> None:
     trace = TraceSink(controllers.Robot(load_model())).trace()
     assert trace.time_s.shape == (0,) and trace.q_rad.size == 0
+
+
+@pytest.mark.parametrize("n_steps", [20.0, np.float64(20), -1, True, "20"])
+def test_a_bad_n_steps_is_refused_when_the_sink_is_made_naming_it(n_steps) -> None:
+    # Not at the first sample, mid-rollout, as numpy's TypeError of an array of 21.0 rows.
+    with pytest.raises(UsageError, match="n_steps"):
+        TraceSink(controllers.Robot(load_model()), n_steps=n_steps)
+
+
+def test_an_integer_n_steps_of_numpy_is_taken(run) -> None:
+    robot, task, sized, _, _ = run
+    sink = TraceSink(robot, n_steps=task.n_steps[0])  # np.int64, as a task holds it
+    Rollout(DataStepper(robot.model, robot), task, controllers.make("velocity", robot), sinks=[sink]).run()
+    np.testing.assert_array_equal(sink.trace().q_rad, sized.q_rad)

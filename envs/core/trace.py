@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.controllers.robot import Robot
+from arm4dof.errors import UsageError
 
 __all__ = ["Trace", "TraceSink"]
 
@@ -62,13 +63,17 @@ class TraceSink:
     currents clipped to i_max), as the metrics and the logs do. Each field is one array, made at
     the first sample with room for ``n_steps + 1`` samples (or :data:`FIRST_ROWS`) and doubled
     when full, so that a sample costs a row's copy, not an array of its own.
+
+    Raises:
+        UsageError: If ``n_steps`` is neither None nor an integer >= 0 (a bool or a float included),
+            when the sink is made rather than at its first sample.
     """
 
     #: Rows made at the first sample when ``n_steps`` is not given.
     FIRST_ROWS = 1024
 
     def __init__(self, robot: Robot, member: int = 0, n_steps: int | None = None, label: str = "") -> None:
-        self.robot, self.member, self.n_steps, self.label = robot, int(member), n_steps, label
+        self.robot, self.member, self.n_steps, self.label = robot, int(member), _check_n_steps(n_steps), label
         self._buf: dict[str, NDArray] = {}
         self._n = 0
 
@@ -104,3 +109,12 @@ class TraceSink:
         """The samples collected so far, in arrays of the caller's own (later samples do not change them)."""
         return Trace(**{k: (self._buf[k][:self._n].copy() if self._buf else np.empty(0)) for k in _FIELDS},
                      label=self.label)
+
+
+def _check_n_steps(n_steps: object) -> int | None:
+    """``n_steps`` as an int (it sizes the arrays), or :class:`UsageError` naming it."""
+    if n_steps is None:
+        return None
+    if not isinstance(n_steps, (int, np.integer)) or isinstance(n_steps, (bool, np.bool_)) or n_steps < 0:
+        raise UsageError(f"n_steps must be None or an integer >= 0 (the member's K), got {n_steps!r}")
+    return int(n_steps)
