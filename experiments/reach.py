@@ -49,9 +49,10 @@ class ReachRun:
         return self.summary["q_final_rad"]
 
 
-#: Peak memory per sample of a run [bytes]: the trace keeps every sample as small arrays and
-#: copies them into whole arrays at the end. Measured: 2.4 kB of peak RSS per sample over a
-#: 20 000-sample run (CPython 3.11, numpy 2); rounded up.
+#: Bound on a run's memory per sample [bytes], what :func:`check_memory` refuses by: the trace
+#: holds a row of every field per sample (244 bytes for the 4-DOF arm, 367 for a 7-DOF one), twice
+#: at the end (the sink's arrays and the copy :meth:`~arm4dof.envs.core.TraceSink.trace` returns).
+#: The bound is generous; tests/test_outputs.py checks it against a real run's peak.
 TRACE_BYTES_PER_SAMPLE = 2500
 
 
