@@ -64,11 +64,8 @@
     <light name="key" pos="2 -2 5" dir="-0.3 0.4 -1" directional="true" diffuse="0.8 0.8 0.8"/>
     <!-- No point of the arm can be farther than 3 m (three 1 m segments) from the origin: the
          floor at z = -3.05 m is out of reach. The arm hangs from a mount at the shoulder
-         (the origin), which it only touches at joints 1-2. The plane's third size is the
-         spacing of the quads it is drawn with [m]: 1 m gives 144 quads where 0.1 m gave 14 400,
-         the same picture under the directional light (tests/test_scene.py), in about 60% of
-         the software-OpenGL render time. -->
-    <geom name="floor" type="plane" pos="0 0 -3.05" size="6 6 1" material="grid"/>
+         (the origin), which it only touches at joints 1-2. -->
+    <geom name="floor" type="plane" pos="0 0 -3.05" size="6 6 0.1" material="grid"/>
     <geom name="mount" type="sphere" pos="0 0 0" size="0.09" rgba="0.3 0.3 0.33 1"/>
     <camera name="reach" pos="3.2 -2.2 2.4" xyaxes="0.7071 0.7071 0 -0.313 0.313 0.8967" fovy="36"/>
     <camera name="top" pos="0.6 0.5 5.0" xyaxes="1 0 0 0 1 0" fovy="45"/>

@@ -92,8 +92,7 @@
 
   <worldbody>
     <light name="key" pos="1 -1 3" dir="-0.3 0.3 -1" directional="true" diffuse="0.8 0.8 0.8"/>
-    <!-- Drawn in 0.5 m quads (the third size): the same picture as 0.1 m under a directional light. -->
-    <geom name="floor" type="plane" size="2 2 0.5" material="grid"/>
+    <geom name="floor" type="plane" size="2 2 0.1" material="grid"/>
     <camera name="reach" pos="1.9 -1.3 1.2" xyaxes="0.5646 0.8254 0 -0.3 0.2052 0.9316" fovy="40"/>
     <!-- link0, the base, welded to the world: from the floor to joint 1's frame. -->
     <geom name="link0" class="link" fromto="0 0 0 0 0 0.333" size="0.06"/>

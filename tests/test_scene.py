@@ -52,36 +52,66 @@ def test_reach_camera_frames_the_whole_reach(model: mujoco.MjModel) -> None:
     assert np.all((px[:, 1] > 0.05 * h) & (px[:, 1] < 0.95 * h)), px
 
 
-@pytest.mark.parametrize("name", ["arm4dof.xml", "panda.xml"])
-def test_the_floor_drawn_in_coarse_quads_looks_as_in_fine_ones(name: str) -> None:
-    # The plane's third size only sets how many quads it is drawn with; under a directional light
-    # the picture must not depend on it, so the shipped coarse grid (fast in software OpenGL) must
-    # give the image of a 0.1 m grid: without shadows (log images, paper.mp4) to within 1 of 255,
-    # with them everywhere but a few shadow-map speckles.
-    from arm4dof.assets import model_path
+def _images(model: mujoco.MjModel, *, width: int, height: int) -> dict:
+    """Every camera's image (the free one included) without and with shadows, by (shadows, camera)."""
     from arm4dof.envs.render.offscreen import GLBackendError, OffscreenRenderer
 
-    shipped = load_model(model_path(name))
-    floor = shipped.geom("floor").id
-    assert shipped.geom_size[floor, 2] >= 0.5  # coarse, or this test compares a grid with itself
-    fine = load_model(model_path(name))
-    fine.geom_size[floor, 2] = 0.1
+    data = mujoco.MjData(model)
+    data.qpos[:] = np.linspace(0.3, -0.6, model.nq)
+    mujoco.mj_forward(model, data)
     images = {}
     try:
-        for label, model in (("shipped", shipped), ("fine", fine)):
-            data = mujoco.MjData(model)
-            data.qpos[:] = np.linspace(0.3, -0.6, model.nq)
-            mujoco.mj_forward(model, data)
-            for shadows in (False, True):
-                renderer = OffscreenRenderer(model, width=160, height=120, shadows=shadows, multisample=shadows)
-                try:
-                    for cam in range(model.ncam):
-                        images[label, shadows, cam] = renderer.view(cam).render(data).astype(int)
-                finally:
-                    renderer.close()
+        for shadows in (False, True):
+            renderer = OffscreenRenderer(model, width=width, height=height, shadows=shadows, multisample=shadows)
+            try:
+                for cam in range(-1, model.ncam):
+                    view = renderer if cam == -1 else renderer.view(cam)
+                    images[shadows, cam] = view.render(data).astype(int)
+            finally:
+                renderer.close()
     except GLBackendError as exc:  # pragma: no cover - depends on the machine
         pytest.skip(f"no GL backend: {exc}")
-    for (label, shadows, cam), image in images.items():
-        if label == "fine":
-            diff = np.abs(images["shipped", shadows, cam] - image).max(axis=-1)
-            assert diff.max() <= 1 if not shadows else (diff > 4).mean() < 0.005, (name, shadows, cam)
+    return images
+
+
+@pytest.mark.parametrize("name, width, height", [("arm4dof.xml", 160, 120), ("arm4dof.xml", 640, 480),
+                                                 ("panda.xml", 160, 120)])
+def test_the_floor_drawn_in_coarse_quads_looks_as_in_the_models_own(name, width, height, monkeypatch) -> None:
+    # Under the models' directional lights the renderer draws each floor in 12 quads a side instead of the
+    # MJCF's 0.1 m grid (planes.py); the picture must be the one of the model's own grid: without shadows
+    # (log images, paper.mp4) to within 1 of 255 but for a few pixels on triangle edges; with shadows and
+    # reflections to within 4 (a fifth of the top camera's floor is 2-4 levels off) but for a few shadow-map
+    # speckles. The model is left as it was.
+    from arm4dof.assets import model_path
+    from arm4dof.envs.logs.provenance import model_sha256
+    from arm4dof.envs.render import planes
+
+    model = load_model(model_path(name))
+    floor, before = model.geom("floor").id, model_sha256(model)
+    assert planes.plane_spacing_m(model)[floor] > 2 * model.geom_size[floor, 2]  # coarser, or nothing is tested
+    coarse = _images(model, width=width, height=height)
+    assert model_sha256(model) == before
+    monkeypatch.setattr(planes, "PLANE_QUADS_PER_SIDE", 10**9)  # the model's own grid
+    own = _images(model, width=width, height=height)
+    for key, image in own.items():
+        diff = np.abs(coarse[key] - image).max(axis=-1)
+        shadows = key[0]
+        assert (diff > (4 if shadows else 1)).mean() < (0.005 if shadows else 1e-4), (name, key)
+
+
+def test_only_finite_planes_under_directional_light_get_a_coarser_grid() -> None:
+    from arm4dof.envs.render.planes import PLANE_QUADS_PER_SIDE, plane_spacing_m
+
+    spec = mujoco.MjSpec.from_string("""<mujoco><worldbody>
+      <light directional="true" dir="0 0 -1"/>
+      <geom name="floor" type="plane" size="3 1 0.05"/><geom name="sea" type="plane" size="0 0 0.05"/>
+      <geom name="coarse" type="plane" size="1 1 2"/><geom name="box" type="box" size="0.1 0.2 0.3"/>
+    </worldbody></mujoco>""")
+    model = spec.compile()
+    spacing = plane_spacing_m(model)
+    assert spacing[model.geom("floor").id] == pytest.approx(6.0 / PLANE_QUADS_PER_SIDE)  # the longer side
+    for name, value in (("sea", 0.05), ("coarse", 2.0), ("box", 0.3)):  # infinite, coarser already, not a plane
+        assert spacing[model.geom(name).id] == value
+    spec.worldbody.add_light(type=mujoco.mjtLightType.mjLIGHT_SPOT, pos=[0, 0, 2])
+    spotlit = spec.compile()
+    np.testing.assert_array_equal(plane_spacing_m(spotlit), spotlit.geom_size[:, 2])

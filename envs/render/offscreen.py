@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from arm4dof.envs.render.gl_check import (APT_PACKAGES, GLBackendError, check_requested_backend, library_loads,
                                           requested_backend)
+from arm4dof.envs.render.planes import plane_spacing_m
 from arm4dof.errors import UsageError
 
 __all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer", "RendererPool",
@@ -142,6 +143,9 @@ class OffscreenRenderer:
         multisample: Anti-alias with the model's ``offsamples``; False draws one sample per pixel
             (jagged edges, about half the time with software OpenGL: thumbnails).
 
+    Planes are drawn with the grid of :func:`~arm4dof.envs.render.planes.plane_spacing_m` (coarser than the
+    model's under directional lights only, where the picture is the same); the model itself is left as it was.
+
     Raises:
         UsageError: On a size beyond the offscreen buffer or an unknown camera (a ``ValueError``).
         GLBackendError: If no GL backend works.
@@ -160,12 +164,14 @@ class OffscreenRenderer:
             self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._option = mujoco.MjvOption()
-        samples = model.vis.quality.offsamples  # read by MjrContext only, so the caller's model is restored
+        # Read by MjrContext only, so the caller's model is restored: the samples, and the planes' grids (planes.py)
+        samples, spacing = model.vis.quality.offsamples, model.geom_size[:, 2].copy()
         model.vis.quality.offsamples = samples if multisample else 0
+        model.geom_size[:, 2] = plane_spacing_m(model)
         try:
             self._con: Any = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
         finally:
-            model.vis.quality.offsamples = samples
+            model.vis.quality.offsamples, model.geom_size[:, 2] = samples, spacing
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
