@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 
 __all__ = ["PLANE_QUADS_PER_SIDE", "plane_spacing_m"]
 
-#: Fewest quads along a finite plane's longer side that a context made under directional light draws it with
-#: (more where the model's own spacing is coarser already).
+#: Most quads along a finite plane's longer side that a context made under directional light draws it with
+#: (fewer where the model's own spacing is coarser already).
 PLANE_QUADS_PER_SIDE = 12
 
 
