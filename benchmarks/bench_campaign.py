@@ -56,7 +56,6 @@ from mujoco.batch import Batch
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS, run_chunk
-from arm4dof.experiments.campaign import driver
 from arm4dof.experiments.campaign.driver import default_workers, make_chunks, run_campaign
 from arm4dof.experiments.campaign.overlap import pieces
 from arm4dof.experiments.campaign.runspec import RunSpec
@@ -128,25 +127,13 @@ def paper_spec(name: str, weights: str | None, n: int, steps: int):
 
 def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: int) -> tuple[float, float, float]:
     """(run, report) wall seconds of ``arm4dof campaign`` on ``n`` runs of the paper's example, and the CPU
-    seconds of the campaign until its report starts: its worker processes' (start, import and stepping;
-    reaped when the campaign ends) and this process's (chunking, warm-up, rows to Parquet), as the run wall
-    time counts both."""
+    seconds of the campaign until its report starts (``CampaignResult.run_cpu_s``: its worker processes'
+    start, import and stepping, and this process's chunking, warm-up and rows to Parquet)."""
     spec = paper_spec(name, weights, n, steps)
-    write_report, report_cpu = driver.write_report, []
-
-    def timed_report(*args, **kwargs):
-        report_cpu.append(cpu_s(resource.RUSAGE_SELF))
-        return write_report(*args, **kwargs)
-
-    before, own = cpu_s(resource.RUSAGE_CHILDREN), cpu_s(resource.RUSAGE_SELF)
-    driver.write_report = timed_report
-    try:
-        with tempfile.TemporaryDirectory() as out:
-            result = run_campaign(spec, out_dir=out, workers=workers, bar=False)
-    finally:
-        driver.write_report = write_report
-    assert result.new == n and len(report_cpu) == 1
-    return result.run_wall_s, result.report_wall_s, cpu_s(resource.RUSAGE_CHILDREN) - before + report_cpu[0] - own
+    with tempfile.TemporaryDirectory() as out:
+        result = run_campaign(spec, out_dir=out, workers=workers, bar=False)
+    assert result.new == n
+    return result.run_wall_s, result.report_wall_s, result.run_cpu_s
 
 
 def time_one_process(name: str, weights: str | None, n: int, steps: int, nthread: int) -> float:

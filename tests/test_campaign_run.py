@@ -432,6 +432,30 @@ def test_the_wait_for_the_plotting_import_counts_as_the_reports_time(tmp_path, m
     assert result.new == 3 and result.report_wall_s >= 2.0
 
 
+BUSY_CPU_S = 0.4  # CPU seconds each chunk of busy_runner spends before it steps
+
+
+def busy_runner(runs, *, nthread, mcap_dir=None):
+    """run_chunk after spinning BUSY_CPU_S of this worker's CPU time."""
+    end = time.process_time() + BUSY_CPU_S
+    while time.process_time() < end:
+        pass
+    return run_chunk(runs, nthread=nthread)
+
+
+def test_run_cpu_s_counts_the_workers_cpu_time(tmp_path) -> None:
+    """run_cpu_s holds the local workers' CPU time, not only this process's: three chunks that each spin
+    BUSY_CPU_S in a worker make at least 3 BUSY_CPU_S, and the span it covers ends before the report."""
+    spec = parse_spec(tomllib.loads(KILLABLE.replace("duration_s = 0.15", "duration_s = 0.01")
+                                    .replace("count = 16", "count = 3")))
+    own = time.process_time()
+    result = run_campaign(spec, out_dir=tmp_path / "out", workers=2, nthread=1, bar=False,
+                          runner=f"{__name__}:busy_runner")
+    assert result.new == 3
+    assert result.run_cpu_s >= 3 * BUSY_CPU_S
+    assert time.process_time() - own < 3 * BUSY_CPU_S  # the spinning was not this process's
+
+
 def test_the_report_reads_vectors_as_wide_as_the_rows_columns() -> None:
     """A 7-joint model's rows carry w_1 .. w_7: synergy weights that differ only in w_7 are a swept parameter,
     and the peak voltage of the table is the largest of all seven motors."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import math
+import resource
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +43,9 @@ class CampaignResult:
 
     ``run_wall_s`` is the wall time from the call until the last chunk was written [s]
     (workers' start, stepping, the dataset; not the report), ``report_wall_s`` the report's.
+    ``run_cpu_s`` is the CPU time (user + system) [s] of the same span: this process's (every thread,
+    whatever else it runs meanwhile) and its local worker processes' (reaped once they stop, before
+    the report; a Ray cluster's are not counted).
     """
 
     out_dir: Path
@@ -52,6 +56,13 @@ class CampaignResult:
     run_wall_s: float = 0.0
     report_wall_s: float = 0.0
     failed: int = 0
+    run_cpu_s: float = 0.0
+
+
+def _cpu_s() -> float:
+    """User + system CPU time [s] of this process and of its children that were waited for."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 #: Most logged runs in one chunk: each keeps an MCAP file open while the chunk steps.
@@ -173,7 +184,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         CampaignError: If ``out_dir`` holds another campaign, or one without ``resume``, or a chunk fails.
         UsageError: If this machine's memory cannot hold ``workers`` local processes (before anything is written).
     """
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), _cpu_s()
     out = Path(out_dir)
     if backend == "local":  # processes of this machine: bounded by its memory before anything is written
         workers = local_workers(workers, spec)
@@ -209,7 +220,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                     left -= 1
                     if plotting is None and backend == "local" and 0 < left < workers:  # a worker is idle
                         plotting = load_plotting()
-            ran = time.perf_counter()  # the last chunk is written: what follows is the report's
+            ran, cpu_ran = time.perf_counter(), _cpu_s()  # the last chunk written, the workers reaped: the rest is the report
         except KeyboardInterrupt as exc:  # SIGINT, SIGTERM: the command line's one line gives the signal, then this
             exc.add_note(f"{progress.close(str(out), show=False)}; --resume continues")
             raise
@@ -222,5 +233,5 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         files = write_report(table, out, name=spec.name)
     return CampaignResult(out_dir=out, total=len(spec.runs), new=progress.new, resumed=resumed,
                           report_files=tuple(files), run_wall_s=ran - start,
-                          report_wall_s=time.perf_counter() - ran,
+                          report_wall_s=time.perf_counter() - ran, run_cpu_s=cpu_ran - cpu_start,
                           failed=table.column("status").to_pylist().count("failed"))
