@@ -174,12 +174,43 @@ cdef inline const double* rows_or_null(object a, Py_ssize_t b, Py_ssize_t n, str
     return p
 
 
+cdef inline Py_ssize_t ref_batch(object a):
+    """B of an array of reference rows: the length of its first axis if it is a 2-D array, else 0 (whatever
+    it is, :func:`ref_rows` then names what is wrong with it)."""
+    return dim(a, 0) if cnp.PyArray_Check(a) and cnp.PyArray_NDIM(<cnp.ndarray> a) == 2 else 0
+
+
+cdef inline const double* ref_rows(object a, Py_ssize_t b, str name, Py_ssize_t* step) except NULL:
+    """The data of a ``(b, 3)`` float64 array of reference rows, each row's three floats adjacent and the rows
+    at any stride, whose length in floats goes into ``step`` (0: one row broadcast to every member, as
+    ``numpy.broadcast_to`` makes it; 3: C-ordered). TypeError or ValueError naming ``name`` otherwise."""
+    if not cnp.PyArray_Check(a):
+        raise TypeError(f"{name} must be a numpy array, got {type(a).__name__}")
+    cdef cnp.ndarray arr = <cnp.ndarray> a
+    cdef bint empty = cnp.PyArray_NDIM(arr) == 2 and cnp.PyArray_SIZE(arr) == 0  # no entries: any strides
+    cdef bint rows_apart = cnp.PyArray_NDIM(arr) == 2 and cnp.PyArray_DIM(arr, 0) > 1  # as numpy: else any stride
+    if (cnp.PyArray_TYPE(arr) != cnp.NPY_FLOAT64 or cnp.PyArray_NDIM(arr) != 2 or not cnp.PyArray_ISNOTSWAPPED(arr)
+            or not cnp.PyArray_ISALIGNED(arr) or not empty and (cnp.PyArray_STRIDE(arr, 1) != 8
+                                                               or rows_apart and cnp.PyArray_STRIDE(arr, 0) % 8)):
+        obj = <object> arr
+        raise TypeError(f"{name} must be a float64 array of 2 dimensions with adjacent entries in each row, "
+                        f"got {obj.dtype} of shape {obj.shape} and strides {obj.strides}")
+    expect(a, 0, b, name)
+    expect(a, 1, 3, name)
+    step[0] = cnp.PyArray_STRIDE(arr, 0) // 8 if rows_apart else 0
+    return <const double*> cnp.PyArray_DATA(arr)
+
+
 cdef struct Task:
     # The arguments every 3-row pseudoinverse criterion's step takes besides the state: the reference rows
-    # (x, xd, xdd: (b, 3) each) and its shared weight W with W^-1 ((n, n) each).
+    # (x, xd, xdd: (b, 3) each, member s's row at s times its step in floats: ref_rows) and its shared
+    # weight W with W^-1 ((n, n) each).
     const double* x_ref
     const double* xd_ref
     const double* xdd_ref
+    Py_ssize_t x_step
+    Py_ssize_t xd_step
+    Py_ssize_t xdd_step
     const double* winv
     const double* weight
     Py_ssize_t b
@@ -188,13 +219,14 @@ cdef struct Task:
 
 cdef inline int task_inputs(object x_ref, object xd_ref, object xdd_ref, object winv, object weight,
                             Task* out) except -1:
-    """Check and point ``out`` at a criterion step's reference rows and weights (b from x_ref, n from winv)."""
-    out.x_ref, out.xd_ref, out.xdd_ref = f64(x_ref, 2, "x_ref"), f64(xd_ref, 2, "xd_ref"), f64(xdd_ref, 2, "xdd_ref")
+    """Check and point ``out`` at a criterion step's reference rows (:func:`ref_rows`) and weights (b from
+    x_ref, n from winv)."""
     out.winv, out.weight = f64(winv, 2, "winv"), f64(weight, 2, "weight")
-    out.b, out.n = dim(x_ref, 0), dim(winv, 0)
-    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
-        expect(arr, 0, out.b, name)
-        expect(arr, 1, 3, name)
+    out.n = dim(winv, 0)
+    out.b = ref_batch(x_ref)
+    out.x_ref = ref_rows(x_ref, out.b, "x_ref", &out.x_step)
+    out.xd_ref = ref_rows(xd_ref, out.b, "xd_ref", &out.xd_step)
+    out.xdd_ref = ref_rows(xdd_ref, out.b, "xdd_ref", &out.xdd_step)
     expect(winv, 1, out.n, "winv")
     expect(weight, 0, out.n, "weight")
     expect(weight, 1, out.n, "weight")

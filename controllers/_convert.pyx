@@ -26,3 +26,17 @@ def as_c_float64(value):
             return value
     converted = np.asarray(value, dtype=np.float64)
     return converted if converted.flags.c_contiguous else converted.copy(order="C")
+
+
+def as_ref_rows(value):
+    """``value`` as the reference rows the kernels read (``_arrays.ref_rows``): with no copy when it is a 2-D
+    ``ndarray`` itself of native, aligned float64 whose rows hold their entries adjacent, at any row stride (a
+    reach broadcast to the batch has stride 0), else :func:`as_c_float64`'s C-ordered copy."""
+    cdef cnp.ndarray arr
+    if cnp.PyArray_CheckExact(value):
+        arr = <cnp.ndarray> value
+        if (cnp.PyArray_TYPE(arr) == cnp.NPY_FLOAT64 and cnp.PyArray_NDIM(arr) == 2 and cnp.PyArray_ISNOTSWAPPED(arr)
+                and cnp.PyArray_ISALIGNED(arr) and cnp.PyArray_STRIDE(arr, 1) == 8
+                and (cnp.PyArray_DIM(arr, 0) <= 1 or cnp.PyArray_STRIDE(arr, 0) % 8 == 0)):
+            return value
+    return as_c_float64(value)

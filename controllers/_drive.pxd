@@ -145,11 +145,11 @@ cdef inline void invert_at(const double* torque, const double* qd, const double*
 
 cdef inline tuple drive_step(const double* bp, object at, Py_ssize_t b, const Drive* d, const double* qdd_r,
                              const double* qd_r, const double* q_r, double kv, double kq, const double* x_ref,
-                             object torque_in=None, bint invert=True):
+                             Py_ssize_t x_step, object torque_in=None, bint invert=True):
     """``(qdd*, Q_u, voltage, applied, saturated, tip_error)``, ``(b, nv)`` x 2, ``(b, n)`` x 3, ``(b, 3)``: the
     end of a step for the joint reference rows ``qdd_r``, ``qd_r``, ``q_r`` ``(b, nv)`` on a checked state
     buffer (fields at the ``Offsets`` ``at``): eq 53, the motor inversion and x_ref - x for the ``(b, 3)`` rows
-    ``x_ref``. Given the torques ``torque_in`` (a C-ordered float64 ``(b, nv)`` array), Q_u is that array, qdd*
+    ``x_ref``, member s's at ``x_step * s`` floats. Given the torques ``torque_in`` (a C-ordered float64 ``(b, nv)`` array), Q_u is that array, qdd*
     has no rows and eq 53 is not run (the reference rows are not read). A result not computed has no rows: the
     motors' without ``invert``, the tip error for a NULL ``x_ref``."""
     cdef Py_ssize_t nv = d.nv, n = d.n, s, i
@@ -175,13 +175,13 @@ cdef inline tuple drive_step(const double* bp, object at, Py_ssize_t b, const Dr
             invert_at(tp + nv * s, bp + qd_at + nv * s, bp + current_at + n * s, d, vp + n * s, pp + n * s,
                       sp + n * s)
         for i in range(3 if x_ref != NULL else 0):
-            ep[3 * s + i] = x_ref[3 * s + i] - bp[tip_at + 3 * s + i]
+            ep[3 * s + i] = x_ref[x_step * s + i] - bp[tip_at + 3 * s + i]
     return qdd, torque, voltage, applied, saturated, tip_error
 
 
 cdef inline tuple drive_after(object drive, const double* bp, object at, Py_ssize_t b, Py_ssize_t nv,
                               const double* qdd_r, const double* qd_r, const double* q_r, const double* x_ref,
-                              object torque_in=None):
+                              Py_ssize_t x_step, object torque_in=None):
     """:func:`drive_step` for a criterion's ``drive`` argument, the tuple ``(h_damping, act_dof, motors, kv,
     kq)`` of :meth:`arm4dof.controllers.base.Controller.drive_args` (checked here), on its checked state
     buffer of ``b`` simulations of ``nv`` joints (and the torques ``torque_in`` it computed, if it did)."""
@@ -190,4 +190,4 @@ cdef inline tuple drive_after(object drive, const double* bp, object at, Py_ssiz
         raise TypeError(f"drive must be the tuple (h_damping, act_dof, motors, kv, kq), got {drive!r}")
     h_damping, act_dof, motors, kv, kq = <tuple> drive
     drive_inputs(h_damping, act_dof, motors, nv, &d)
-    return drive_step(bp, at, b, &d, qdd_r, qd_r, q_r, kv, kq, x_ref, torque_in)
+    return drive_step(bp, at, b, &d, qdd_r, qd_r, q_r, kv, kq, x_ref, x_step, torque_in)

@@ -13,7 +13,7 @@ from libc.math cimport fabs
 from cpython.ref cimport PyObject, Py_INCREF, Py_XDECREF
 
 from _drive cimport drive_after
-from _arrays cimport dim, empty_bool, empty_f64, expect, f64, rows_or_null, state_buffer
+from _arrays cimport dim, empty_bool, empty_f64, expect, f64, ref_rows, rows_or_null, state_buffer
 from _small cimport (dot_at, drift_rhs_at, half_quadratic_at, matvec_at, right_mul_rows_at, spd_inverse_at,
                      task_feedback_at)
 from _small_pinv cimport may_be_near, pinv3_prepare_at, pinv_prepare_at, pinv_solve_at
@@ -54,6 +54,9 @@ cdef struct Inputs:
     const double* x_ref
     const double* xd_ref
     const double* xdd_ref
+    Py_ssize_t x_step  # member s's reference rows at s times these (ref_rows)
+    Py_ssize_t xd_step
+    Py_ssize_t xdd_step
     const double* weight
     const double* w
     const double* limit
@@ -82,7 +85,8 @@ cdef inline void _problem_at(const Inputs* inp, Py_ssize_t s, Py_ssize_t n, doub
     spd_inverse_at(mass, n, work + n * n, minv)
     matvec_at(minv, drift, n, n, minv_drift)
     right_mul_rows_at(jac, minv, 3, n, n, a)
-    task_feedback_at(inp.x_ref + 3 * s, inp.xd_ref + 3 * s, inp.xdd_ref + 3 * s, buf + inp.at.tip + 3 * s,
+    task_feedback_at(inp.x_ref + inp.x_step * s, inp.xd_ref + inp.xd_step * s, inp.xdd_ref + inp.xdd_step * s,
+                     buf + inp.at.tip + 3 * s,
                      buf + inp.at.tip_velocity + 3 * s, inp.g.half_h, 0.0, inp.g.kd, inp.g.kp, xdd + 3, xdd)
     drift_rhs_at(xdd, buf + inp.at.jac_dot + s * 3 * n, qd, n, rhs)
     for i in range(3):
@@ -259,19 +263,18 @@ cdef inline Fields _fields(object at) except *:
 cdef Inputs _inputs(object buffer, object at, Py_ssize_t batch, object h_damping, object x_ref, object xd_ref,
                    object xdd_ref, double half_h, double kd, double kp, object weight, object w, double kappa,
                    double k_n, object limit) except *:
-    """A step's arguments, checked: each a C-contiguous float64 array, the reference rows ``(B, 3)``, W
-    ``(n, n)``, w ``(n,)`` and the barrier's cost ``(B, n)`` or without rows (none), n from ``h_damping``."""
+    """A step's arguments, checked: each a C-contiguous float64 array but the reference rows, ``(B, 3)`` at any
+    row stride (``ref_rows``), W ``(n, n)``, w ``(n,)`` and the barrier's cost ``(B, n)`` or without rows
+    (none), n from ``h_damping``."""
     cdef Inputs inp
     inp.h_damping = f64(h_damping, 1, "h_damping")
-    inp.x_ref, inp.xd_ref = f64(x_ref, 2, "x_ref"), f64(xd_ref, 2, "xd_ref")
-    inp.xdd_ref, inp.weight = f64(xdd_ref, 2, "xdd_ref"), f64(weight, 2, "weight")
-    inp.w = f64(w, 1, "w")
+    inp.weight, inp.w = f64(weight, 2, "weight"), f64(w, 1, "w")
     inp.b, inp.n = batch, dim(h_damping, 0)
     if inp.n < 1:
         raise ValueError("h_damping must have one entry per joint, got none")
-    for arr, name in ((x_ref, "x_ref"), (xd_ref, "xd_ref"), (xdd_ref, "xdd_ref")):
-        expect(arr, 0, inp.b, name + " (as batch)")
-        expect(arr, 1, 3, name)
+    inp.x_ref = ref_rows(x_ref, inp.b, "x_ref (as batch)", &inp.x_step)
+    inp.xd_ref = ref_rows(xd_ref, inp.b, "xd_ref (as batch)", &inp.xd_step)
+    inp.xdd_ref = ref_rows(xdd_ref, inp.b, "xdd_ref (as batch)", &inp.xdd_step)
     expect(weight, 0, inp.n, "weight (as h_damping)")
     expect(weight, 1, inp.n, "weight (as h_damping)")
     expect(w, 0, inp.n, "w (as h_damping)")
@@ -404,7 +407,7 @@ def step(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double
     if drive is None:
         return torque, qdd, criterion, damping, case
     return (torque, qdd, criterion, damping, case) + drive_after(drive, inp.buf, at, b, n, NULL, NULL, NULL,
-                                                                 inp.x_ref, torque)
+                                                                 inp.x_ref, inp.x_step, torque)
 
 
 def problem(buffer, at, Py_ssize_t batch, h_damping, x_ref, xd_ref, xdd_ref, double half_h, double kd, double kp, weight, w,

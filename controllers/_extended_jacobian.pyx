@@ -21,7 +21,7 @@ from libc.stdlib cimport free, malloc
 from libc.string cimport memcpy, memset
 
 from _drive cimport drive_after
-from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out, state_buffer
+from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out, ref_batch, ref_rows, state_buffer
 from _small cimport drift_rhs_at, lu_factor_at, lu_solve_at, task_feedback_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
@@ -185,7 +185,8 @@ cdef inline double _velocity_at(const Fields* st, const double* jf, const double
                                 const double* x_ref, const double* xd_ref, const double* xdd_ref, const double* cost,
                                 double* shift, bint fresh, Py_ssize_t n, bint damped, double h, double kx, double kf,
                                 Factors* fa, Py_ssize_t s, double* qd_r) noexcept nogil:
-    """Member ``s``'s qd_r (eq 19) into ``qd_r[s]`` and its xdd* into ``fa.xdd[s]``; returns I = |f|^2 / 2 (eq 21).
+    """Member ``s``'s qd_r (eq 19) into ``qd_r[s]`` and its xdd* into ``fa.xdd[s]``, for its reference rows
+    ``x_ref``, ``xd_ref``, ``xdd_ref`` (three floats each); returns I = |f|^2 / 2 (eq 21).
 
     ``f_in`` NULL: f = (df/dq) q - ``offset``. ``cost`` NULL: no barrier; else its rows -k_f (f - s) - y with
     the shift s (``shift[s]``, set to f first when ``fresh``) advanced by ds/dt = -y over ``h`` [s].
@@ -205,7 +206,7 @@ cdef inline double _velocity_at(const Fields* st, const double* jf, const double
         crit += fa.f[i] * fa.f[i]
     if cost != NULL:
         _barrier_at(j_ext, lu, fa.piv + n * s, n, damped, cost + n * s, fa)
-    task_feedback_at(x_ref + 3 * s, xd_ref + 3 * s, xdd_ref + 3 * s, st.tip + 3 * s, st.tip_velocity + 3 * s, 0.5 * h,
+    task_feedback_at(x_ref, xd_ref, xdd_ref, st.tip + 3 * s, st.tip_velocity + 3 * s, 0.5 * h,
                      kx, kx, 0.0, fa.v, fa.xdd + 3 * s)
     for i in range(l):
         fa.v[3 + i] = -kf * fa.f[i]
@@ -257,6 +258,9 @@ cdef struct Inputs:  # the step's arrays other than the state, checked (NULL: no
     const double* x_ref
     const double* xd_ref
     const double* xdd_ref
+    Py_ssize_t x_step  # member s's reference rows at s times these (ref_rows)
+    Py_ssize_t xd_step
+    Py_ssize_t xdd_step
     const double* jf  # df/dq of member 0
     Py_ssize_t js  # floats between members' df/dq (0: shared)
     const double* f  # NULL: f = (df/dq) q - offset
@@ -269,13 +273,12 @@ cdef struct Inputs:  # the step's arrays other than the state, checked (NULL: no
 cdef int _inputs(object x_ref, object xd_ref, object xdd_ref, object synergy, object f, object offset,
                  object damping, object cost, object shift, Inputs* out) except -1:
     """Check :func:`resolve`'s arrays against B = len(x_ref) and n = synergy.shape[2], and point ``out`` at them."""
-    out.x_ref, out.xd_ref, out.xdd_ref = f64(x_ref, 2, "x_ref"), f64(xd_ref, 2, "xd_ref"), f64(xdd_ref, 2, "xdd_ref")
-    cdef Py_ssize_t b = dim(x_ref, 0)
+    cdef Py_ssize_t b = ref_batch(x_ref)
+    out.x_ref = ref_rows(x_ref, b, "x_ref", &out.x_step)
+    out.xd_ref = ref_rows(xd_ref, b, "xd_ref", &out.xd_step)
+    out.xdd_ref = ref_rows(xdd_ref, b, "xdd_ref", &out.xdd_step)
     out.js = _synergy_stride(synergy, b)
     cdef Py_ssize_t n = dim(synergy, 2), l = dim(synergy, 1)
-    for name, arr in (("x_ref", x_ref), ("xd_ref", xd_ref), ("xdd_ref", xdd_ref)):
-        expect(arr, 0, b, name)
-        expect(arr, 1, 3, name)
     out.jf, out.f, out.offset = f64(synergy, 3, "synergy"), f64(f, 2, "f"), f64(offset, 1, "offset")
     expect(f, 1, l, "f")
     if dim(f, 0) > 0:
@@ -300,7 +303,8 @@ cdef inline void _velocities_at(const Fields* st, const Inputs* a, bint fresh, P
     """Every member's :func:`_velocity_at` in turn (``n`` joints): qd_r into ``qd_r``, I into ``criterion``."""
     cdef Py_ssize_t s
     for s in range(b):
-        criterion[s] = _velocity_at(st, a.jf + a.js * s, a.f, a.offset, a.x_ref, a.xd_ref, a.xdd_ref, a.cost, a.shift,
+        criterion[s] = _velocity_at(st, a.jf + a.js * s, a.f, a.offset, a.x_ref + a.x_step * s,
+                                    a.xd_ref + a.xd_step * s, a.xdd_ref + a.xdd_step * s, a.cost, a.shift,
                                     fresh, n, a.damping != NULL and a.damping[s] > 0.0, h, kx, kf, fa, s, qd_r)
 
 
@@ -335,7 +339,7 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     cdef Inputs a
     memset(&a, 0, sizeof(Inputs))
     _inputs(x_ref, xd_ref, xdd_ref, synergy, f, offset, damping, cost, shift, &a)
-    cdef Py_ssize_t b = dim(x_ref, 0), n = dim(synergy, 2), singular
+    cdef Py_ssize_t b = ref_batch(x_ref), n = dim(synergy, 2), singular
     cdef Fields st
     _fields(buffer, at, b, n, &st)
     det, near = empty_f64(1, b), empty_bool(b)
@@ -373,7 +377,7 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     if drive is None:
         return qd_r, qdd_r, criterion, _copy_damping(a.damping, b), det
     return (qd_r, qdd_r, criterion, _copy_damping(a.damping, b), det) + drive_after(
-        drive, f64(buffer, 1, "buffer"), at, b, n, ap, qp, st.q, a.x_ref)  # the buffer _fields checked
+        drive, f64(buffer, 1, "buffer"), at, b, n, ap, qp, st.q, a.x_ref, a.x_step)  # the buffer _fields checked
 
 
 def solve(buffer, at, synergy, damping, rhs, double det_tol):

@@ -1,11 +1,12 @@
 """Compiled kernel of :mod:`arm4dof.controllers.feedback` (Cython, built at install; see setup.py).
 
-The tip feedback of every criterion, one batch member at a time over C-ordered ``(B, 3)`` float64 arrays.
+The tip feedback of every criterion, one batch member at a time over ``(B, 3)`` float64 arrays: C-ordered, but
+the reference rows at any row stride (``_arrays.ref_rows``: 0 for one reach broadcast to the batch).
 """
 
 cimport numpy as cnp
 
-from _arrays cimport dim, empty_f64, f64
+from _arrays cimport dim, empty_f64, expect, f64, ref_rows
 from _small cimport task_feedback_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
@@ -18,16 +19,19 @@ def task_commands(x_ref, xd_ref, xdd_ref, x, xd, double half_h, double kx, doubl
 
         xd* = xd_ref(t - h/2) + k_x (x_ref - x),   xdd* = xdd_ref + k_d (xd_ref(t - h/2) - xd) + k_p (x_ref - x)
     """
-    cdef const double* rp = f64(x_ref, 2, "x_ref")
-    cdef const double* vp = f64(xd_ref, 2, "xd_ref")
-    cdef const double* ap = f64(xdd_ref, 2, "xdd_ref")
     cdef const double* xp = f64(x, 2, "x")
     cdef const double* dp = f64(xd, 2, "xd")
-    cdef Py_ssize_t b = dim(x, 0), s
+    cdef Py_ssize_t b = dim(x, 0), s, rs, vs, as_
+    for name, arr in (("x", x), ("xd", xd)):
+        expect(arr, 0, b, name)
+        expect(arr, 1, 3, name)
+    cdef const double* rp = ref_rows(x_ref, b, "x_ref", &rs)
+    cdef const double* vp = ref_rows(xd_ref, b, "xd_ref", &vs)
+    cdef const double* ap = ref_rows(xdd_ref, b, "xdd_ref", &as_)
     xd_cmd, xdd_cmd = empty_f64(2, b, 3), empty_f64(2, b, 3)
     cdef double* op = <double*> cnp.PyArray_DATA(xd_cmd)
     cdef double* pp = <double*> cnp.PyArray_DATA(xdd_cmd)
     for s in range(b):
-        task_feedback_at(rp + 3 * s, vp + 3 * s, ap + 3 * s, xp + 3 * s, dp + 3 * s, half_h, kx, kd, kp, op + 3 * s,
+        task_feedback_at(rp + rs * s, vp + vs * s, ap + as_ * s, xp + 3 * s, dp + 3 * s, half_h, kx, kd, kp, op + 3 * s,
                          pp + 3 * s)
     return xd_cmd, xdd_cmd

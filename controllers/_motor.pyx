@@ -55,7 +55,7 @@ def command(buffer, at, h_damping, qdd_r, qd_r, q_r, double kv, double kq, torqu
         for name, arr in (("qdd_r", qdd_r), ("qd_r", qd_r), ("q_r", q_r)):
             expect(arr, 0, b, name)
             expect(arr, 1, nv, name)
-    qdd, torque, voltage, applied, saturated, _ = drive_step(bp, at, b, &d, rp, dp, qp, kv, kq, NULL,
+    qdd, torque, voltage, applied, saturated, _ = drive_step(bp, at, b, &d, rp, dp, qp, kv, kq, NULL, 0,
                                                              torque_in if given else None, invert)
     return qdd, torque, voltage, applied, saturated
 

@@ -22,7 +22,7 @@ from arm4dof.errors import KernelBuildError
 
 from .source_hash import source_sha256
 
-__all__ = ["as_c_float64", "kernels"]
+__all__ = ["as_c_float64", "as_ref_rows", "kernels"]
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 _REBUILD = "pip install -e . (or python setup.py build_ext --inplace) in the repository"
@@ -61,3 +61,8 @@ def optional_rows(value: NDArray | None) -> NDArray[np.float64]:
 #: or ValueError for a value that is not numbers. Compiled (``controllers/_convert.pyx``): it runs before every
 #: kernel call.
 as_c_float64 = kernels("controllers._convert").as_c_float64
+
+#: ``as_ref_rows(value)``: ``value`` as the ``(B, 3)`` reference rows the kernels read, with no copy when each row's
+#: entries are adjacent floats, whatever the rows' stride (0 for one reach broadcast to the batch); else
+#: :data:`as_c_float64`'s C-ordered copy (``controllers/_convert.pyx``).
+as_ref_rows = kernels("controllers._convert").as_ref_rows

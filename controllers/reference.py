@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .compiled import as_c_float64
+from .compiled import as_ref_rows
 from .errors import ControllerInputError, check_finite, check_positive_int
 
 __all__ = ["Reference"]
@@ -54,8 +54,9 @@ class Reference:
         return self.xd_m_s - 0.5 * timestep_s * self.xdd_m_s2
 
     def rows(self) -> tuple[NDArray, NDArray, NDArray]:
-        """x, xd and xdd as the compiled kernels read them: C-ordered float64 (no copy when they are)."""
-        return as_c_float64(self.x_m), as_c_float64(self.xd_m_s), as_c_float64(self.xdd_m_s2)
+        """x, xd and xdd as the compiled kernels read them: float64 rows of adjacent entries at any row stride,
+        so a reach broadcast to the batch is not copied (else a C-ordered copy: ``as_ref_rows``)."""
+        return as_ref_rows(self.x_m), as_ref_rows(self.xd_m_s), as_ref_rows(self.xdd_m_s2)
 
     def broadcast(self, batch: int) -> "Reference":
         """This reference with every field broadcast to ``(batch, 3)`` (read-only views); values are not checked.

@@ -121,7 +121,7 @@ def test_a_raise_leaves_the_barrier_shift_alone():
 
 
 @pytest.mark.parametrize("change, error, message", [
-    ({"x_ref": np.zeros((3, 2)).T}, TypeError, "x_ref must be a C-contiguous float64"),
+    ({"x_ref": np.zeros((3, 2)).T}, TypeError, "x_ref must be a float64 array of 2 dimensions with adjacent entries"),
     ({"xdd_ref": np.zeros((3, 3))}, ValueError, "xdd_ref must have 2 entries along axis 0"),
     ({"synergy": np.zeros((1, 2, 4))}, ValueError, r"synergy must be \(1 or B, n - 3, n\)"),
     ({"synergy": np.zeros((3, 1, 4))}, ValueError, r"synergy \(1 or B members\) must have 2 entries"),

@@ -8,7 +8,7 @@ do not depend on the size of its batch.
 cimport numpy as cnp
 from libc.math cimport fabs
 
-from _arrays cimport dim, expect, f64, f64_out, flags, flags_out, i64, i64_out, motors_of, rows, state_buffer
+from _arrays cimport dim, expect, f64, f64_out, flags, flags_out, i64, i64_out, motors_of, ref_rows, rows, state_buffer
 from _arrays cimport ARM4DOF_SOURCE_SHA256, py_max, py_min
 
 cnp.import_array()
@@ -148,7 +148,7 @@ def accumulate(k, n_steps, x_ref, tip, current, i_max, q, torque, voltage, satur
     """
     cdef Samples x
     cdef Py_ssize_t b = dim(n_steps, 0)
-    x.x_ref, x.x_step = rows(x_ref, b, 3, "x_ref"), 3
+    x.x_ref = ref_rows(x_ref, b, "x_ref", &x.x_step)
     x.tip, x.tip_step = rows(tip, b, 3, "tip"), 3
     x.current, x.current_step, x.n_current = f64(current, 2, "current"), dim(current, 1), dim(current, 1)
     x.q, x.q_step, x.n_q = f64(q, 2, "q"), dim(q, 1), dim(q, 1)
@@ -168,7 +168,7 @@ def accumulate_state(k, n_steps, x_ref, buffer, at, torque, voltage, saturated, 
     cdef const double* bp = state_buffer(buffer, at, b, n)
     cdef Py_ssize_t n_act = motors_of(at, b)
     cdef Samples x
-    x.x_ref, x.x_step = rows(x_ref, b, 3, "x_ref"), 3
+    x.x_ref = ref_rows(x_ref, b, "x_ref", &x.x_step)
     x.tip, x.tip_step = bp + <Py_ssize_t> at.tip_m, 3
     x.current, x.current_step, x.n_current = bp + <Py_ssize_t> at.current_a, n_act, n_act
     x.q, x.q_step, x.n_q = bp + <Py_ssize_t> at.q, n, n

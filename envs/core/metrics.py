@@ -50,7 +50,7 @@ from arm4dof.controllers.limits import limit_margin_rad
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 
-from arm4dof.controllers.compiled import as_c_float64, kernels
+from arm4dof.controllers.compiled import as_c_float64, as_ref_rows, kernels
 from .energy import EnergyTerms
 
 _metrics = kernels("envs.core._metrics")  # envs/core/_metrics.pyx, compiled at install
@@ -141,7 +141,7 @@ class MetricsSink:
         s, r = record.state, record.result
         at = s.layout.offsets(s.batch_size)
         voltage = as_c_float64(r.voltage_v)
-        _metrics.accumulate_state(record.step, self.n_steps, as_c_float64(record.ref.x_m), s.buffer, at,
+        _metrics.accumulate_state(record.step, self.n_steps, as_ref_rows(record.ref.x_m), s.buffer, at,
                                   as_c_float64(r.torque_nm), voltage, np.ascontiguousarray(r.saturated, dtype=bool),
                                   self.current_limit_a,
                                   self._u_prev, record.diverged, self.max_sq, self.sum_sq, self.power_sum,
