@@ -62,10 +62,11 @@ def potential_energy_j(model: mujoco.MjModel, q_rad: NDArray) -> NDArray:
     """P(q) = -sum_b m_b g . c_b(q) for each row of ``q_rad`` ``(B, nq)`` [J] (c_b the bodies' centres of mass)."""
     data = mujoco.MjData(model)
     out = np.empty(len(q_rad))
+    qpos, xipos, mass, gravity = data.qpos, data.xipos, model.body_mass, model.opt.gravity  # views, made once
     for s, q in enumerate(np.asarray(q_rad, dtype=float)):
-        data.qpos[:] = q
+        qpos[:] = q
         mujoco.mj_kinematics(model, data)
-        out[s] = -float(model.body_mass @ (data.xipos @ model.opt.gravity))
+        out[s] = -float(mass @ (xipos @ gravity))
     return out
 
 

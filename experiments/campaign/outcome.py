@@ -48,15 +48,17 @@ def finished_row(run: RunSpec, metrics: Mapping[str, Any], mcap_file: str | None
 
 def _finite(value: Any) -> bool:
     """Whether every number of a metric (a number, a list or numpy array of numbers, or a mapping of term to
-    number) is finite; None is not. The Python floats, ints and lists of floats that
+    number) is finite; None is not. The Python floats, ints, lists and dicts of floats that
     :meth:`~arm4dof.envs.core.metrics.MetricsSink.metrics` gives are told by their exact type, before the general path."""
     kind = type(value)
     if kind is float:
         return math.isfinite(value)
     if kind is int or kind is bool:
         return True
-    if kind is list and all(type(v) is float for v in value):
-        return all(map(math.isfinite, value))
+    if kind is list or kind is dict:  # a vector, or the energy balance's terms
+        numbers = value if kind is list else value.values()
+        if all(type(v) is float for v in numbers):
+            return all(map(math.isfinite, numbers))
     if isinstance(value, Mapping):
         value = list(value.values())
     elif hasattr(value, "tolist"):  # a numpy array or scalar
