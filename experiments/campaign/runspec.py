@@ -86,8 +86,11 @@ class RunSpec:
         The dataset (:func:`~arm4dof.experiments.campaign.dataset.flatten_row`) turns the vectors
         into one column per component and ``gains`` into the ``gain_*`` columns.
         """
-        d = {f.name: getattr(self, f.name) for f in fields(self)}  # asdict() deep-copies: 10x slower
+        d = {name: getattr(self, name) for name in _FIELD_NAMES}  # asdict() deep-copies: 10x slower
         d["gains"] = dict(sorted(self.gains.items()))
         d["w"] = list(self.w) if self.w is not None else None
         d["start_m"], d["end_m"] = list(self.start_m), list(self.end_m)
         return d
+
+
+_FIELD_NAMES = tuple(f.name for f in fields(RunSpec))  # RunSpec.row()'s keys, in order
