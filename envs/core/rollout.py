@@ -38,7 +38,7 @@ from arm4dof.errors import UsageError
 
 from arm4dof.controllers.compiled import kernels
 from .stepper import Stepper
-from .start import StartNoise
+from .start import SeededGenerators, StartNoise
 
 _rollout = kernels("envs.core._rollout")  # envs/core/_rollout.pyx, compiled at install
 
@@ -109,8 +109,7 @@ class Rollout:
         _check_pairing(stepper, task, policy, seeds, rngs)
         self.sinks, self.noise = list(sinks), noise or StartNoise()
         n = self.batch_size
-        self.rngs = list(rngs) if rngs is not None else [
-            np.random.default_rng(s) for s in (range(n) if seeds is None else seeds)]
+        self.rngs = list(rngs) if rngs is not None else SeededGenerators(range(n) if seeds is None else seeds)
         self.step_count = np.zeros(n, dtype=np.int64)
         self.clock_s = np.zeros(n)  # each simulation's time, summed as MuJoCo sums it (time += h)
         self.diverged = np.zeros(n, dtype=bool)

@@ -8,8 +8,10 @@ The rule (shared by every path: ``arm4dof run``, campaigns, the environments; :m
 
 from __future__ import annotations
 
+import operator
 import threading
 import weakref
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -213,6 +215,34 @@ def start_angles(robot: Robot, target_m: ArrayLike) -> NDArray:
     return found
 
 
+class SeededGenerators:
+    """One ``numpy.random.Generator`` per simulation, each made from its seed by ``numpy.random.default_rng``
+    when it is first read, or set by assignment. The stream of a generator is its seed's whenever it is made,
+    and a rollout whose start noise is zero never reads one, so it never makes one."""
+
+    def __init__(self, seeds: Sequence[int | None]) -> None:
+        self._seeds, self._made = list(seeds), {}
+
+    def __len__(self) -> int:
+        return len(self._seeds)
+
+    def _index(self, i) -> int:
+        k = operator.index(i)
+        if not -len(self._seeds) <= k < len(self._seeds):
+            raise IndexError(f"simulation {k} of {len(self._seeds)}")
+        return k % len(self._seeds)
+
+    def __getitem__(self, i) -> np.random.Generator:
+        k = self._index(i)
+        found = self._made.get(k)
+        if found is None:
+            found = self._made[k] = np.random.default_rng(self._seeds[k])
+        return found
+
+    def __setitem__(self, i, generator: np.random.Generator) -> None:
+        self._made[self._index(i)] = generator
+
+
 @dataclass(frozen=True)
 class StartNoise:
     """Standard deviations of the start noise, scalars or one per simulation ``(B,)``.
@@ -231,7 +261,7 @@ class StartNoise:
             if not np.all(np.isfinite(v)) or np.any(v < 0):
                 raise UsageError(f"start noise {name} must be finite and >= 0, got {getattr(self, name)!r}")
 
-    def draw(self, which: str, rngs: list[np.random.Generator], ids: NDArray, n: int) -> NDArray:
+    def draw(self, which: str, rngs: Sequence[np.random.Generator], ids: NDArray, n: int) -> NDArray:
         """``sigma * N(0, 1)`` for simulations ``ids``, ``(len(ids), n)``; zero rows draw nothing."""
         sigma = np.broadcast_to(np.asarray(getattr(self, which), dtype=float), (len(rngs),))
         out = np.zeros((len(ids), n))
