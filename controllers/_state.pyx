@@ -97,11 +97,22 @@ cdef inline cnp.int64_t _counted(const char* warnings, const Py_ssize_t* strides
     return total
 
 
+cdef object _rows_view(object buffer, Py_ssize_t start, Py_ssize_t b, Py_ssize_t n):
+    """The ``(b, n)`` C-ordered view of ``buffer`` (a new float64 array) from float ``start`` on."""
+    cdef cnp.npy_intp dims[2]
+    dims[0], dims[1] = b, n
+    view = cnp.PyArray_SimpleNewFromData(2, dims, cnp.NPY_FLOAT64,
+                                         <void*> (<double*> cnp.PyArray_DATA(<cnp.ndarray> buffer) + start))
+    cnp.set_array_base(<cnp.ndarray> view, buffer)
+    return view
+
+
 def batch_state(time, qpos, qvel, act, rows, bias, passive, cdof, cdof_dot, site_xpos, subtree_com,
                 dense_index, qpos_index, act_index, Py_ssize_t site, Py_ssize_t root, dof_mask, warnings, columns):
-    """``(buffer, finite, total)``: every State array of the batch in one flat buffer laid out as
-    :class:`~arm4dof.controllers.layout.StateLayout`, whether every q, qd and current is finite, and
-    the sum of ``warnings[:, columns]``.
+    """``(buffer, q, qd, finite, total)``: every State array of the batch in one flat buffer laid out as
+    :class:`~arm4dof.controllers.layout.StateLayout`, its q and qd blocks as ``(B, n)`` views of it (the
+    fields every criterion reads), whether every q, qd and current is finite, and the sum of
+    ``warnings[:, columns]``.
 
         M[i, j] = M_rows[dense_index[i n + j]]   (0 where the index is past the sparse rows)
         current[a] = act[act_index[a]]           (0 where the index is -1: no inductance)
@@ -154,4 +165,4 @@ def batch_state(time, qpos, qvel, act, rows, bias, passive, cdof, cdof_dot, site
         op[o_tip + 3 * s], op[o_tip + 3 * s + 1], op[o_tip + 3 * s + 2] = p[0], p[1], p[2]
     for k in range(b, o_m):  # q, qd and the currents
         finite &= isfinite(op[k])
-    return out, finite, total
+    return out, _rows_view(out, b, b, n), _rows_view(out, o_qd, b, n), finite, total

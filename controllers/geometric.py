@@ -86,7 +86,7 @@ class GeometricController(Controller):
     def _resolve(self, state: State, ref: Reference, drive: bool = False) -> tuple[Resolution, tuple]:
         """:meth:`resolve`, and with ``drive`` the end of the step from the same call (``ENDS_STEP``)."""
         h, c = self.robot.timestep_s, np.ascontiguousarray
-        if self._q_now is None or self._q_now.shape != state.q.shape:
+        if self._q_now is None or self._q_now.shape != (state.batch_size, state.layout.n):
             # copies: a state built from a caller's arrays keeps them, and q_r must not follow later edits of them
             self._q_now, self._q_prev = np.array(state.q, dtype=np.float64), c(state.q - h * state.qd, dtype=np.float64)
             self._qd_prev = np.array(state.qd, dtype=np.float64)

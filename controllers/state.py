@@ -171,8 +171,10 @@ class State:
         """:meth:`from_batch` of the tuple, with the health of the same pass: ``(state, finite, total)``,
         whether every q, qd and current is finite and the sum of ``warnings[:, columns]`` (MuJoCo's
         warning counters, int32 ``(B, mjNWARNING)`` at any strides, and the int64 columns that count)."""
-        buffer, finite, total = _state.batch_state(*arrays, *robot.state_indices, warnings, columns)
-        return cls._of_buffer(buffer, robot.state_layout, arrays[2].shape[0]), finite, total
+        buffer, q, qd, finite, total = _state.batch_state(*arrays, *robot.state_indices, warnings, columns)
+        state = cls._of_buffer(buffer, robot.state_layout, arrays[2].shape[0])
+        state._q, state._qd = q, qd  # made by the kernel: views of the buffer, as the lazy ones are
+        return state, finite, total
 
 
 _NO_COLUMNS = np.zeros(0, dtype=np.int64)

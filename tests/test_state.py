@@ -69,6 +69,21 @@ def test_batch_and_data_builders_agree(name, request):
                     np.testing.assert_array_equal(got, want, err_msg=name)
 
 
+@pytest.mark.parametrize("name", ["arm", "arm7"])
+def test_a_built_states_q_and_qd_are_its_buffers_blocks(name, request):
+    """q and qd (made by the state kernel) are (B, n) C-ordered views of the buffer at the layout's offsets, as
+    every other field's lazy view is."""
+    robot = Robot(request.getfixturevalue(name))
+    state = _from_batch(robot, _random_states(robot.model, np.random.default_rng(3)))
+    at, n = state.layout.offsets(NSIM), robot.nv
+    for field, start in (("q", at.q), ("qd", at.qd)):
+        view = getattr(state, field)
+        assert view.shape == (NSIM, n) and view.flags.c_contiguous and view.flags.writeable, field
+        assert np.shares_memory(view, state.buffer), field
+        np.testing.assert_array_equal(view, state.buffer[start:start + NSIM * n].reshape(NSIM, n), err_msg=field)
+        assert view.ctypes.data == state.buffer.ctypes.data + 8 * start, field
+
+
 @pytest.mark.parametrize("name", ["arm", "planar3", "arm7"])
 def test_time_is_carried_exactly(name, request):
     model = request.getfixturevalue(name)
