@@ -194,7 +194,8 @@ cdef inline const double* ref_rows(object a, Py_ssize_t b, str name, Py_ssize_t*
                                                                or rows_apart and cnp.PyArray_STRIDE(arr, 0) % 8)):
         obj = <object> arr
         raise TypeError(f"{name} must be a float64 array of 2 dimensions with adjacent entries in each row, "
-                        f"got {obj.dtype} of shape {obj.shape} and strides {obj.strides}")
+                        f"aligned and in native byte order, got {obj.dtype.str} of shape {obj.shape} and strides "
+                        f"{obj.strides} (aligned: {obj.flags.aligned})")
     expect(a, 0, b, name)
     expect(a, 1, 3, name)
     step[0] = cnp.PyArray_STRIDE(arr, 0) // 8 if rows_apart else 0

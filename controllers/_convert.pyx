@@ -31,7 +31,8 @@ def as_c_float64(value):
 def as_ref_rows(value):
     """``value`` as the reference rows the kernels read (``_arrays.ref_rows``): with no copy when it is a 2-D
     ``ndarray`` itself of native, aligned float64 whose rows hold their entries adjacent, at any row stride (a
-    reach broadcast to the batch has stride 0), else :func:`as_c_float64`'s C-ordered copy."""
+    reach broadcast to the batch has stride 0), else :func:`as_c_float64`'s C-ordered copy, made aligned
+    (``as_c_float64`` passes an unaligned C-ordered array on uncopied; ``ref_rows`` refuses it)."""
     cdef cnp.ndarray arr
     if cnp.PyArray_CheckExact(value):
         arr = <cnp.ndarray> value
@@ -39,4 +40,5 @@ def as_ref_rows(value):
                 and cnp.PyArray_ISALIGNED(arr) and cnp.PyArray_STRIDE(arr, 1) == 8
                 and (cnp.PyArray_DIM(arr, 0) <= 1 or cnp.PyArray_STRIDE(arr, 0) % 8 == 0)):
             return value
-    return as_c_float64(value)
+    converted = as_c_float64(value)
+    return converted if cnp.PyArray_ISALIGNED(<cnp.ndarray> converted) else converted.copy()

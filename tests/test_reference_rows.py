@@ -112,3 +112,44 @@ def test_a_kernel_names_reference_rows_it_cannot_read(robot, bad, match):
     with pytest.raises((TypeError, ValueError), match=match):
         feedback.task_commands(bad, *ref.rows()[1:], np.ascontiguousarray(state.tip_m),
                                np.ascontiguousarray(state.tip_velocity_m_s), 1e-3, 1.0, 1.0, 1.0)
+
+
+def unaligned(value: np.ndarray) -> np.ndarray:
+    """A C-ordered float64 copy of ``value`` one byte into a buffer (numpy's ``aligned`` flag False), as
+    ``np.frombuffer`` at an odd offset makes it."""
+    out = np.frombuffer(bytearray(value.nbytes + 1), dtype=np.float64, offset=1, count=value.size).reshape(value.shape)
+    out[...] = value
+    assert not out.flags.aligned and out.flags.c_contiguous
+    return out
+
+
+def test_unaligned_rows_are_copied_and_read_alike(robot):
+    """C-ordered rows that are not aligned are what as_c_float64 passes uncopied: the reference rows get an
+    aligned copy, so every criterion and the metrics sink read them as their aligned twin."""
+    run = rollout(robot, "velocity")
+    run.start()
+    state, ref = run.observe()
+    moved = Reference(*(unaligned(np.ascontiguousarray(v)) for v in (ref.x_m, ref.xd_m_s, ref.xdd_m_s2)))
+    assert all(r.flags.aligned for r in moved.rows())
+    for name in sorted(controllers.CONTROLLERS):
+        one, other = (controllers.make(name, robot) for _ in range(2))
+        assert_same_results(one(state, c_ordered(ref)), other(state, moved))
+    sinks = [MetricsSink.for_task(run.task, robot) for _ in range(2)]
+    args = (np.ascontiguousarray(state.tip_m), np.zeros((B, robot.gear.size)), np.asarray(state.q),
+            np.zeros((B, robot.nv)), np.zeros((B, robot.gear.size)), np.zeros((B, robot.gear.size), dtype=bool))
+    for sink, x_ref in zip(sinks, (np.ascontiguousarray(ref.x_m), moved.x_m)):
+        sink.add(np.zeros(B, dtype=np.int64), x_ref, *args)
+    assert repr(sinks[0].metrics()) == repr(sinks[1].metrics())
+
+
+@pytest.mark.parametrize("bad, match", [(unaligned(np.zeros((B, 3))), r"aligned.*\(aligned: False"),
+                                        (np.zeros((B, 3), dtype=">f8"), r"native byte order.*>f8")])
+def test_a_kernel_says_why_it_cannot_read_rows_of_float64(robot, bad, match):
+    """Float64 rows of adjacent entries that are unaligned or byte-swapped: the message says which."""
+    run = rollout(robot, "velocity")
+    run.start()
+    state, ref = run.observe()
+    feedback = kernels("controllers._feedback")
+    with pytest.raises(TypeError, match="x_ref must be .*" + match):
+        feedback.task_commands(bad, *ref.rows()[1:], np.ascontiguousarray(state.tip_m),
+                               np.ascontiguousarray(state.tip_velocity_m_s), 1e-3, 1.0, 1.0, 1.0)

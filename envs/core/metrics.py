@@ -124,10 +124,12 @@ class MetricsSink:
             voltage: NDArray, saturated: NDArray, diverged: NDArray | None = None) -> None:
         """Add one sample of every simulation (arrays ``(B, ...)``; ``k`` ``(B,)`` int; ``current`` the winding
         currents, clipped here to the limit; ``diverged`` the rollout's flags, default none). Any layout is
-        taken (a batch's reference rows may be broadcast views); the kernel reads C-ordered copies."""
+        taken: the kernel reads C-ordered copies, but of ``x_ref`` only when it is not rows of adjacent, aligned
+        floats at some stride (:data:`~arm4dof.controllers.compiled.as_ref_rows`: a broadcast reach is read as it is)."""
         k, saturated = np.ascontiguousarray(k, dtype=np.int64), np.ascontiguousarray(saturated, dtype=bool)
-        x_ref, tip, current, q, torque, voltage = (np.ascontiguousarray(a, dtype=np.float64)
-                                                   for a in (x_ref, tip, current, q, torque, voltage))
+        tip, current, q, torque, voltage = (np.ascontiguousarray(a, dtype=np.float64)
+                                            for a in (tip, current, q, torque, voltage))
+        x_ref = as_ref_rows(x_ref)
         diverged = self._fine if diverged is None else np.ascontiguousarray(diverged, dtype=bool)
         _metrics.accumulate(k, self.n_steps, x_ref, tip, current, self.current_limit_a, q, torque, voltage, saturated,
                             self._u_prev, diverged, self.max_sq, self.sum_sq, self.power_sum, self.peak_tau,
