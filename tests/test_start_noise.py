@@ -63,3 +63,22 @@ def test_a_start_without_noise_makes_no_generator(robot, monkeypatch):
     run.start()
     run.start([1, 2])
     assert made == []
+
+
+@pytest.mark.parametrize("seed, error", [(-1, ValueError), (np.int64(-3), ValueError), (1.5, TypeError),
+                                         ("7", TypeError)])
+def test_a_seed_default_rng_refuses_raises_when_the_rollout_is_made(robot, seed, error):
+    """As with generators made at once: the error is the construction's, even when the start has no noise."""
+    with pytest.raises(error):
+        rollout(robot, StartNoise(), seeds=[0, 1, seed, 3])
+
+
+def test_seeds_default_rng_takes_beyond_integers_keep_their_streams():
+    """A SeedSequence, a list of integers and a Generator (taken as it is) stand for themselves, as in
+    default_rng; True is the integer 1."""
+    own = np.random.default_rng(4)
+    gens = SeededGenerators([np.random.SeedSequence(9), [1, 2], own, True, 2**70])
+    assert gens[2] is own
+    for i, seed in enumerate([np.random.SeedSequence(9), [1, 2], None, 1, 2**70]):
+        if seed is not None:
+            assert np.array_equal(gens[i].standard_normal(3), np.random.default_rng(seed).standard_normal(3))

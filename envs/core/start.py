@@ -218,10 +218,15 @@ def start_angles(robot: Robot, target_m: ArrayLike) -> NDArray:
 class SeededGenerators:
     """One ``numpy.random.Generator`` per simulation, each made from its seed by ``numpy.random.default_rng``
     when it is first read, or set by assignment. The stream of a generator is its seed's whenever it is made,
-    and a rollout whose start noise is zero never reads one, so it never makes one."""
+    and a rollout whose start noise is zero never reads one, so it never makes one. A seed that is neither
+    None nor an integer >= 0 (which ``default_rng`` always takes) has its generator made here, so that one
+    ``default_rng`` refuses raises its error at construction, as a list of generators made at once would."""
 
     def __init__(self, seeds: Sequence[int | None]) -> None:
         self._seeds, self._made = list(seeds), {}
+        for k, seed in enumerate(self._seeds):
+            if seed is not None and not _plain_seed(seed):
+                self._made[k] = np.random.default_rng(seed)
 
     def __len__(self) -> int:
         return len(self._seeds)
@@ -241,6 +246,14 @@ class SeededGenerators:
 
     def __setitem__(self, i, generator: np.random.Generator) -> None:
         self._made[self._index(i)] = generator
+
+
+def _plain_seed(seed) -> bool:
+    """Whether ``seed`` is an integer >= 0 (a Python or numpy one), a seed ``numpy.random.default_rng`` takes."""
+    try:
+        return operator.index(seed) >= 0
+    except TypeError:
+        return False
 
 
 @dataclass(frozen=True)
