@@ -125,7 +125,8 @@ class MetricsSink:
         """Add one sample of every simulation (arrays ``(B, ...)``; ``k`` ``(B,)`` int; ``current`` the winding
         currents, clipped here to the limit; ``diverged`` the rollout's flags, default none). Any layout is
         taken: the kernel reads C-ordered copies, but of ``x_ref`` only when it is not rows of adjacent, aligned
-        floats at some stride (:data:`~arm4dof.controllers.compiled.as_ref_rows`: a broadcast reach is read as it is)."""
+        floats at some stride (:data:`~arm4dof.controllers.compiled.as_ref_rows`: a broadcast reach is read as
+        it is)."""
         k, saturated = np.ascontiguousarray(k, dtype=np.int64), np.ascontiguousarray(saturated, dtype=bool)
         tip, current, q, torque, voltage = (np.ascontiguousarray(a, dtype=np.float64)
                                             for a in (tip, current, q, torque, voltage))
