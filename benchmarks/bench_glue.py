@@ -14,6 +14,11 @@ the paper's example), runs it 200 steps, and then times, in turns, per step of B
 
 ``loop - kernels`` is the Python around the calls, ``kernels - raw`` the control's own arithmetic. A
 campaign's fraction of raw stepping cannot pass ``raw / kernels`` however its Python is trimmed.
+
+``in-loop``: the same loop run on, its ``control()`` and ``advance()`` timed apart in every step (medians of
+``repeats`` x ``steps`` steps), and ``advance / (control + advance)``. Both halves come from the same steps, so
+a swing of the host's speed moves them alike and this ratio compares two trees more steadily than the ones
+above; its ``advance`` pays for the cache that ``control()`` used, which raw stepping alone does not.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from typing import Any, Callable
 
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
 from anchors import print_anchors
 from arm4dof import controllers
@@ -97,8 +103,21 @@ def per_step_us(fn: Callable[[], Any], steps: int) -> float:
     return (time.perf_counter() - start) / steps * 1e6
 
 
+def in_loop_us(rollout, steps: int) -> tuple[NDArray, NDArray]:
+    """µs of ``control()`` and of ``advance()`` in each of ``steps`` steps of the loop, timed apart."""
+    control, advance, clock = np.empty(steps), np.empty(steps), time.perf_counter
+    for k in range(steps):
+        t0 = clock()
+        rollout.control()
+        t1 = clock()
+        rollout.advance()
+        control[k], advance[k] = t1 - t0, clock() - t1
+    return control * 1e6, advance * 1e6
+
+
 def measure(name: str, weights: str | None, size: int, repeats: int, steps: int) -> dict[str, float]:
-    """Median µs per step of B arms of ``loop``, ``kernels`` and ``raw``, timed in turns."""
+    """Median µs per step of B arms of ``loop``, ``kernels`` and ``raw``, timed in turns, and of the loop's
+    ``control()`` and ``advance()`` timed apart inside it (:func:`in_loop_us`)."""
     rollout = batch(name, weights, size)
     stepper = rollout.stepper
     vel = mujoco.mjtStage.mjSTAGE_VEL
@@ -116,11 +135,15 @@ def measure(name: str, weights: str | None, size: int, repeats: int, steps: int)
         step(stage=vel)
 
     times: dict[str, list[float]] = {"loop": [], "kernels": [], "raw": []}
+    split: list[tuple[NDArray, NDArray]] = []
     for _ in range(repeats):
         for key, fn in (("loop", loop), ("kernels", kernels), ("raw", lambda: step(stage=vel))):
             times[key].append(per_step_us(fn, steps))
+        split.append(in_loop_us(rollout, steps))
     out = {key: statistics.median(v) for key, v in times.items()}
     out["calls"] = len(calls)
+    out["in_control"] = float(np.median(np.concatenate([c for c, _ in split])))
+    out["in_advance"] = float(np.median(np.concatenate([a for _, a in split])))
     return out
 
 
@@ -139,15 +162,18 @@ def main() -> int:
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}, python {platform.python_version()}; "
           f"B = {args.batch} arms on one C thread, µs per step of the batch, medians of {args.repeats} in turns")
     print(f"{'controller':<18} {'weights':<8} {'loop':>7} {'kernels':>8} {'raw':>7} {'python':>7} "
-          f"{'control':>8} {'raw/loop':>9} {'raw/kernels':>12} {'calls':>6}")
+          f"{'control':>8} {'raw/loop':>9} {'raw/kernels':>12} {'calls':>6} {'in-loop control':>16} "
+          f"{'advance':>8} {'ratio':>6}")
     for name, weights in CASES:
         if wanted is not None and name not in wanted:
             continue
         m = measure(name, weights, args.batch, args.repeats, args.steps)
         print(f"{name:<18} {weights or '-':<8} {m['loop']:>7.1f} {m['kernels']:>8.1f} {m['raw']:>7.1f} "
               f"{m['loop'] - m['kernels']:>7.1f} {m['kernels'] - m['raw']:>8.1f} {m['raw'] / m['loop']:>9.2f} "
-              f"{m['raw'] / m['kernels']:>12.2f} {m['calls']:>6d}")
-    print("python = loop - kernels (the Python around the compiled calls); control = kernels - raw")
+              f"{m['raw'] / m['kernels']:>12.2f} {m['calls']:>6d} {m['in_control']:>16.1f} {m['in_advance']:>8.1f} "
+              f"{m['in_advance'] / (m['in_control'] + m['in_advance']):>6.3f}")
+    print("python = loop - kernels (the Python around the compiled calls); control = kernels - raw; in-loop: the "
+          "loop's control() and advance() timed apart in the same steps, ratio = advance / (control + advance)")
     print()
     print_anchors()
     return 0
