@@ -113,6 +113,21 @@ class State:
         where, shape = self._views[name]
         return self._buffer[where].reshape(shape)
 
+    def __getstate__(self) -> dict:
+        """The slots to copy or pickle, without the fields that are views of the buffer: copied apart from it
+        they would no longer be its blocks, so the copy makes its own views of its own buffer on first read."""
+        buffer = getattr(self, "_buffer", None)
+        out = {}
+        for slot in self.__slots__:
+            value = getattr(self, slot, None)
+            out[slot] = None if buffer is not None and isinstance(value, np.ndarray) and value.base is buffer \
+                else value
+        return out
+
+    def __setstate__(self, state: dict) -> None:
+        for slot, value in state.items():
+            setattr(self, slot, value)
+
     def __repr__(self) -> str:
         return f"State(batch_size={self.batch_size}, time_s={self.time_s!r})"
 

@@ -9,6 +9,8 @@ two test models (planar 3-link, 7-DOF), at random states including the time.
 
 from __future__ import annotations
 
+import copy
+import pickle
 
 import mujoco
 import numpy as np
@@ -146,3 +148,19 @@ def test_a_misshapen_state_of_arrays_is_refused_when_packed(arm):
     broken = state.replace(jac=state.jac[:, :, :3])
     with pytest.raises(ControllerInputError, match=r"state\.jac must have shape \(8, 3, 4\)"):
         broken.buffer
+
+
+@pytest.mark.parametrize("copier", [copy.deepcopy, lambda s: pickle.loads(pickle.dumps(s))], ids=["deepcopy", "pickle"])
+def test_a_copied_states_fields_are_views_of_its_own_buffer(copier, arm):
+    """A copy or an unpickled built state keeps its fields as views of its own buffer (q and qd come from the
+    kernel already made): writing its q reaches the buffer that compiled kernels read."""
+    robot = Robot(arm)
+    state = _from_batch(robot, _random_states(robot.model, np.random.default_rng(4)))
+    state.mass  # a field read before the copy
+    clone = copier(state)
+    np.testing.assert_array_equal(clone.buffer, state.buffer)
+    for name in State.FIELDS:
+        assert np.shares_memory(getattr(clone, name), clone.buffer), name
+    clone.q[0, 0] = 42.0
+    at = clone.layout.offsets(NSIM)
+    assert clone.buffer[at.q] == 42.0 and state.q[0, 0] != 42.0
