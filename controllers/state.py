@@ -63,6 +63,7 @@ class State:
     A state from :meth:`from_batch` is its buffer, and makes a field's view only when the
     field is first read (then keeps it). A state built from arrays keeps them as C-ordered float64
     (converted when they are not), and packs a buffer (a copy, shapes checked) only when one is asked for.
+    A copy (``copy.deepcopy``) or an unpickled state has its own buffer, and its fields are views of that one.
     """
 
     FIELDS = FIELD_NAMES[:-1]  #: The constructor's arguments, in order.
