@@ -43,6 +43,9 @@ from arm4dof.envs.core import BatchStepper
 from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS, _rollout, scaled_model
 from arm4dof.experiments.campaign.runspec import RunSpec
 
+#: Steps of each benchmark run (its reference table's rows), and the steps run before the timings.
+RUN_STEPS, WARMUP_STEPS = 100_000, 200
+
 CASES = (("velocity", "paper"), ("velocity", "model"), ("acceleration", None), ("energy", None),
          ("energy_regularised", None), ("extended_jacobian", None), ("geometric", None))
 
@@ -80,17 +83,17 @@ def _recorder(fn: Callable, calls: list) -> Callable:
 
 
 def batch(name: str, weights: str | None, size: int):
-    """The rollout of one campaign batch of ``size`` runs of 100 000 steps (their reference a table, as in a
-    campaign), 200 steps in."""
+    """The rollout of one campaign batch of ``size`` runs of :data:`RUN_STEPS` steps (their reference a table,
+    as in a campaign), :data:`WARMUP_STEPS` steps in."""
     h = load_model().opt.timestep
-    runs = [RunSpec(run_id=f"g-{i}", controller=name, weights=weights, duration_s=100_000 * h, seed=i)
+    runs = [RunSpec(run_id=f"g-{i}", controller=name, weights=weights, duration_s=RUN_STEPS * h, seed=i)
             for i in range(size)]
     source = runs[0].model_source()
     model = scaled_model(1.0, source)
     robot = controllers.Robot(model, site=task_site(model, source.site))
     rollout, _ = _rollout(model, robot, runs, {}, BatchStepper(model, size, nthread=1, robot=robot))
     rollout.start()
-    for _ in range(200):
+    for _ in range(WARMUP_STEPS):
         rollout.control()
         rollout.advance()
     return rollout
@@ -158,6 +161,9 @@ def main() -> int:
     args = parser.parse_args()
     if args.batch < 1 or args.repeats < 1 or args.steps < 1:
         parser.error("--batch, --repeats and --steps must be >= 1")
+    if WARMUP_STEPS + 2 * args.repeats * args.steps > RUN_STEPS:  # the loop's turns and the in-loop ones step it
+        parser.error(f"--steps {args.steps} x --repeats {args.repeats} runs past the reference table: each run "
+                     f"steps {WARMUP_STEPS} + 2 x repeats x steps times, at most {RUN_STEPS}")
     wanted = None if args.controllers is None else set(args.controllers.split(","))
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}, python {platform.python_version()}; "
           f"B = {args.batch} arms on one C thread, µs per step of the batch, medians of {args.repeats} in turns")
