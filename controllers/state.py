@@ -61,8 +61,9 @@ class State:
             (:class:`~arm4dof.controllers.layout.StateLayout`): what compiled kernels read.
 
     A state from :meth:`from_batch` is its buffer: q and qd come as views of it from the kernel, and
-    every other field's view is made when the field is first read (then kept). A state built from arrays keeps them as C-ordered float64
-    (converted when they are not), and packs a buffer (a copy, shapes checked) only when one is asked for.
+    every other field's view is made when the field is first read (then kept). A state built from arrays
+    keeps them as C-ordered float64 (converted when they are not), and packs a buffer (a copy, shapes
+    checked) only when one is asked for.
     A copy (``copy.deepcopy``) or an unpickled state has its own buffer, and its fields are views of that one.
     """
 
