@@ -180,6 +180,18 @@ cdef inline Py_ssize_t ref_batch(object a):
     return dim(a, 0) if cnp.PyArray_Check(a) and cnp.PyArray_NDIM(<cnp.ndarray> a) == 2 else 0
 
 
+cdef inline bint ref_layout(cnp.ndarray arr) noexcept:
+    """Whether ``arr`` is laid out as :func:`ref_rows` reads it: native, aligned float64 of 2 dimensions, each
+    row's entries adjacent and the rows a whole number of floats apart (with no entries any strides do, and
+    with one row any row stride, as in numpy's own contiguity test)."""
+    if (cnp.PyArray_TYPE(arr) != cnp.NPY_FLOAT64 or cnp.PyArray_NDIM(arr) != 2 or not cnp.PyArray_ISNOTSWAPPED(arr)
+            or not cnp.PyArray_ISALIGNED(arr)):
+        return False
+    if cnp.PyArray_SIZE(arr) == 0:
+        return True
+    return cnp.PyArray_STRIDE(arr, 1) == 8 and (cnp.PyArray_DIM(arr, 0) <= 1 or cnp.PyArray_STRIDE(arr, 0) % 8 == 0)
+
+
 cdef inline const double* ref_rows(object a, Py_ssize_t b, str name, Py_ssize_t* step) except NULL:
     """The data of a ``(b, 3)`` float64 array of reference rows, each row's three floats adjacent and the rows
     at any stride, whose length in floats goes into ``step`` (0: one row broadcast to every member, as
@@ -187,18 +199,14 @@ cdef inline const double* ref_rows(object a, Py_ssize_t b, str name, Py_ssize_t*
     if not cnp.PyArray_Check(a):
         raise TypeError(f"{name} must be a numpy array, got {type(a).__name__}")
     cdef cnp.ndarray arr = <cnp.ndarray> a
-    cdef bint empty = cnp.PyArray_NDIM(arr) == 2 and cnp.PyArray_SIZE(arr) == 0  # no entries: any strides
-    cdef bint rows_apart = cnp.PyArray_NDIM(arr) == 2 and cnp.PyArray_DIM(arr, 0) > 1  # as numpy: else any stride
-    if (cnp.PyArray_TYPE(arr) != cnp.NPY_FLOAT64 or cnp.PyArray_NDIM(arr) != 2 or not cnp.PyArray_ISNOTSWAPPED(arr)
-            or not cnp.PyArray_ISALIGNED(arr) or not empty and (cnp.PyArray_STRIDE(arr, 1) != 8
-                                                               or rows_apart and cnp.PyArray_STRIDE(arr, 0) % 8)):
+    if not ref_layout(arr):
         obj = <object> arr
         raise TypeError(f"{name} must be a float64 array of 2 dimensions with adjacent entries in each row, "
                         f"aligned and in native byte order, got {obj.dtype.str} of shape {obj.shape} and strides "
                         f"{obj.strides} (aligned: {obj.flags.aligned})")
     expect(a, 0, b, name)
     expect(a, 1, 3, name)
-    step[0] = cnp.PyArray_STRIDE(arr, 0) // 8 if rows_apart else 0
+    step[0] = cnp.PyArray_STRIDE(arr, 0) // 8 if cnp.PyArray_DIM(arr, 0) > 1 else 0
     return <const double*> cnp.PyArray_DATA(arr)
 
 

@@ -7,7 +7,7 @@ read, the test is a few C comparisons here instead of numpy's conversion machine
 cimport numpy as cnp
 import numpy as np
 
-from _arrays cimport ARM4DOF_SOURCE_SHA256
+from _arrays cimport ARM4DOF_SOURCE_SHA256, ref_layout
 
 cnp.import_array()
 SOURCE_SHA256 = ARM4DOF_SOURCE_SHA256.decode()  # checked at import (controllers/compiled.py)
@@ -33,12 +33,7 @@ def as_ref_rows(value):
     ``ndarray`` itself of native, aligned float64 whose rows hold their entries adjacent, at any row stride (a
     reach broadcast to the batch has stride 0), else :func:`as_c_float64`'s C-ordered copy, made aligned
     (``as_c_float64`` passes an unaligned C-ordered array on uncopied; ``ref_rows`` refuses it)."""
-    cdef cnp.ndarray arr
-    if cnp.PyArray_CheckExact(value):
-        arr = <cnp.ndarray> value
-        if (cnp.PyArray_TYPE(arr) == cnp.NPY_FLOAT64 and cnp.PyArray_NDIM(arr) == 2 and cnp.PyArray_ISNOTSWAPPED(arr)
-                and cnp.PyArray_ISALIGNED(arr) and cnp.PyArray_STRIDE(arr, 1) == 8
-                and (cnp.PyArray_DIM(arr, 0) <= 1 or cnp.PyArray_STRIDE(arr, 0) % 8 == 0)):
-            return value
+    if cnp.PyArray_CheckExact(value) and ref_layout(<cnp.ndarray> value):
+        return value
     converted = as_c_float64(value)
     return converted if cnp.PyArray_ISALIGNED(<cnp.ndarray> converted) else converted.copy()
