@@ -65,7 +65,8 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
     cdef double* cmd = wc + n  # xd* (unused), xdd*, b, lambda (3 each)
     cdef double* scratch = cmd + 12  # 2 m
     for s in range(b):
-        task_feedback_at(t.x_ref + t.x_step * s, t.xd_ref + t.xd_step * s, t.xdd_ref + t.xdd_step * s, bp + tip_at + 3 * s, bp + tv_at + 3 * s, half_h, 0.0, kd,
+        task_feedback_at(t.x_ref + t.x_step * s, t.xd_ref + t.xd_step * s, t.xdd_ref + t.xdd_step * s,
+                         bp + tip_at + 3 * s, bp + tv_at + 3 * s, half_h, 0.0, kd,
                          kp, cmd, cmd + 3)
         _problem_at(cmd + 3, bp + jd_at + 3 * n * s, bp + qd_at + n * s, t.weight, null_damping,
                     lp + n * s if lp != NULL else NULL, cmd + 6, cost, n)
@@ -75,4 +76,5 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
         crp[s] = half_quadratic_at(qp + n * s, t.weight, n)
     if drive is None:
         return qdd, criterion, damping
-    return (qdd, criterion, damping) + drive_after(drive, bp, at, b, n, qp, bp + qd_at, bp + <Py_ssize_t> at.q, t.x_ref, t.x_step)
+    return (qdd, criterion, damping) + drive_after(
+        drive, bp, at, b, n, qp, bp + qd_at, bp + <Py_ssize_t> at.q, t.x_ref, t.x_step)

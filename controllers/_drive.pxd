@@ -149,8 +149,9 @@ cdef inline tuple drive_step(const double* bp, object at, Py_ssize_t b, const Dr
     """``(qdd*, Q_u, voltage, applied, saturated, tip_error)``, ``(b, nv)`` x 2, ``(b, n)`` x 3, ``(b, 3)``: the
     end of a step for the joint reference rows ``qdd_r``, ``qd_r``, ``q_r`` ``(b, nv)`` on a checked state
     buffer (fields at the ``Offsets`` ``at``): eq 53, the motor inversion and x_ref - x for the ``(b, 3)`` rows
-    ``x_ref``, member s's at ``x_step * s`` floats. Given the torques ``torque_in`` (a C-ordered float64 ``(b, nv)`` array), Q_u is that array, qdd*
-    has no rows and eq 53 is not run (the reference rows are not read). A result not computed has no rows: the
+    ``x_ref``, member s's at ``x_step * s`` floats. Given the torques ``torque_in`` (a C-ordered float64
+    ``(b, nv)`` array), Q_u is that array, qdd* has no rows and eq 53 is not run (the reference rows are not
+    read). A result not computed has no rows: the
     motors' without ``invert``, the tip error for a NULL ``x_ref``."""
     cdef Py_ssize_t nv = d.nv, n = d.n, s, i
     cdef Py_ssize_t q_at = at.q, qd_at = at.qd, current_at = at.current_a, mass_at = at.mass

@@ -86,7 +86,8 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, we
     cdef double* rhs = step + n  # Delta x, lambda (3 each)
     cdef double* scratch = rhs + 6  # 2 m
     for s in range(b):
-        _task_step_at(t.x_ref + t.x_step * s, t.xd_ref + t.xd_step * s, t.xdd_ref + t.xdd_step * s, bp + tip_at + 3 * s, bp + jac_at + 3 * n * s, np_ + n * s,
+        _task_step_at(t.x_ref + t.x_step * s, t.xd_ref + t.xd_step * s, t.xdd_ref + t.xdd_step * s,
+                      bp + tip_at + 3 * s, bp + jac_at + 3 * n * s, np_ + n * s,
                       bp + q_at + n * s, h, rhs, n)
         dap[s] = pinv3_prepare_at(bp + jac_at + 3 * n * s, t.winv, n, threshold, max_damping, a, inner, inv)
         if lp != NULL:
@@ -97,4 +98,5 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, q_now, q_prev, qd_prev, winv, we
         crp[s] = half_quadratic_at(step, t.weight, n)
     if drive is None:
         return q_next, qd_r, qdd_r, criterion, damping
-    return (q_next, qd_r, qdd_r, criterion, damping) + drive_after(drive, bp, at, b, n, arp, vrp, np_, t.x_ref, t.x_step)
+    return (q_next, qd_r, qdd_r, criterion, damping) + drive_after(
+        drive, bp, at, b, n, arp, vrp, np_, t.x_ref, t.x_step)

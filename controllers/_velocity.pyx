@@ -67,7 +67,8 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
     cdef double* scratch = cmd + 12  # 2 m
     cdef double* cmd2 = scratch + 6
     for s in range(b):
-        task_feedback_at(t.x_ref + t.x_step * s, t.xd_ref + t.xd_step * s, t.xdd_ref + t.xdd_step * s, bp + tip_at + 3 * s, bp + tv_at + 3 * s, half_h, kx, kx,
+        task_feedback_at(t.x_ref + t.x_step * s, t.xd_ref + t.xd_step * s, t.xdd_ref + t.xdd_step * s,
+                         bp + tip_at + 3 * s, bp + tv_at + 3 * s, half_h, kx, kx,
                          0.0, cmd, cmd + 3)
         dap[s] = pinv3_prepare_at(bp + jac_at + 3 * n * s, t.winv, n, threshold, max_damping, a, inner, inv)
         if cp != NULL:
@@ -80,4 +81,5 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, winv, weight, limit_cost, double
         crp[s] = half_quadratic_at(qp + n * s, t.weight, n)
     if drive is None:
         return qd_r, qdd_r, criterion, damping
-    return (qd_r, qdd_r, criterion, damping) + drive_after(drive, bp, at, b, n, ddp, qp, bp + <Py_ssize_t> at.q, t.x_ref, t.x_step)
+    return (qd_r, qdd_r, criterion, damping) + drive_after(
+        drive, bp, at, b, n, ddp, qp, bp + <Py_ssize_t> at.q, t.x_ref, t.x_step)

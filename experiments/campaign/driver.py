@@ -220,7 +220,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                     left -= 1
                     if plotting is None and backend == "local" and 0 < left < workers:  # a worker is idle
                         plotting = load_plotting()
-            ran, cpu_ran = time.perf_counter(), _cpu_s()  # the last chunk written, the workers reaped: the rest is the report
+            # the last chunk is written and the workers are reaped: what follows is the report's
+            ran, cpu_ran = time.perf_counter(), _cpu_s()
         except KeyboardInterrupt as exc:  # SIGINT, SIGTERM: the command line's one line gives the signal, then this
             exc.add_note(f"{progress.close(str(out), show=False)}; --resume continues")
             raise

@@ -49,7 +49,8 @@ def finished_row(run: RunSpec, metrics: Mapping[str, Any], mcap_file: str | None
 def _finite(value: Any) -> bool:
     """Whether every number of a metric (a number, a list or numpy array of numbers, or a mapping of term to
     number) is finite; None is not. The Python floats, ints, lists and dicts of floats that
-    :meth:`~arm4dof.envs.core.metrics.MetricsSink.metrics` gives are told by their exact type, before the general path."""
+    :meth:`~arm4dof.envs.core.metrics.MetricsSink.metrics` gives are told by their exact type, before the
+    general path."""
     kind = type(value)
     if kind is float:
         return math.isfinite(value)
