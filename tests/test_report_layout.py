@@ -1,0 +1,69 @@
+"""The campaign report's error-against-energy plot keeps every label inside the figure.
+
+The plot is laid out from fixed margins and its legend's own width (``report_plots._beside_legend``), not by
+``tight_layout``; these checks draw it and measure what was drawn: the axes with their tick labels, axis
+labels and title, and the legend, each inside the figure, the legend right of the axes and clear of them,
+for the widest labels a campaign can give (every criterion with both weights, errors and losses over
+many decades).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from arm4dof.experiments.campaign import report_plots  # noqa: E402
+from arm4dof.experiments.campaign.spec_values import CONTROLLER_NAMES  # noqa: E402
+
+
+def campaign_rows(errors_m: list[float], losses_j: list[float], weights: tuple[str | None, ...]) -> list[dict]:
+    """Finished rows of every criterion with each weight, the errors and losses in turn."""
+    rows = []
+    values = itertools.cycle(zip(errors_m, losses_j))
+    for name, w in itertools.product(CONTROLLER_NAMES, weights):
+        for _ in range(3):
+            error, loss = next(values)
+            rows.append({"controller": name, "weights": w, "status": "ok", "rms_tip_error_m": error,
+                         "energy_balance": {"copper_loss_j": 0.75 * loss, "friction_loss_j": 0.25 * loss}})
+    return rows
+
+
+def drawn_boxes(tmp_path, rows: list[dict], by_weights: bool):
+    """The figure's, the axes' (labels, ticks and title; not the legend) and the legend's boxes [px] as drawn."""
+    figure = report_plots.figure_class()
+    captured = {}
+    original = report_plots._beside_legend
+
+    def keep(fig, legend):
+        original(fig, legend)
+        captured.update(fig=fig, legend=legend)
+
+    report_plots._beside_legend = keep
+    try:
+        report_plots.plot_error_vs_energy(figure, rows, tmp_path / "plot.png", name="a-long-campaign-name",
+                                          by_weights=by_weights)
+    finally:
+        report_plots._beside_legend = original
+    fig, legend = captured["fig"], captured["legend"]
+    renderer = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    return fig.bbox, ax.get_tightbbox(renderer, bbox_extra_artists=[]), legend.get_window_extent(renderer)
+
+
+@pytest.mark.parametrize("by_weights", [False, True])
+@pytest.mark.parametrize("errors_m, losses_j", [
+    ([2e-5, 3e-5, 4e-5], [2.1, 2.12, 2.15]),  # one short decade: minor labels too
+    ([1e-9, 1e-3, 0.5], [1e-4, 1.0, 5e4]),  # many decades, the widest tick labels
+])
+def test_labels_and_legend_stay_inside_the_figure(tmp_path, by_weights, errors_m, losses_j):
+    weights = ("model", "paper") if by_weights else (None,)
+    fig_box, axes_box, legend_box = drawn_boxes(tmp_path, campaign_rows(errors_m, losses_j, weights), by_weights)
+    for box, what in ((axes_box, "the axes with their labels"), (legend_box, "the legend")):
+        assert box.x0 >= fig_box.x0 and box.y0 >= fig_box.y0, what
+        assert box.x1 <= fig_box.x1 and box.y1 <= fig_box.y1, what
+    assert legend_box.x0 > axes_box.x1, "the legend overlaps the axes"
+    assert axes_box.width > 0.5 * fig_box.width, "the axes take less than half the figure's width"
+    assert (tmp_path / "plot.png").stat().st_size > 0
