@@ -5,6 +5,14 @@ raw processes (``python -c``: import mujoco and arm4dof's model, then make and s
 voltages): one stepping the campaign's chunks one after another, one stepping the campaign's own batches
 (one thread per worker side by side). Every process pays its start; CPU seconds are those of each process
 tree (``RUSAGE_CHILDREN``: the CLI's workers are waited for before it exits).
+
+The command line runs under ``bench_cli_costs.py``'s harness, which notes when the first chunk was submitted and
+when the last part was written, so that its time splits into start, stepping and end; a third raw process,
+which imports and loads the model and steps nothing, gives the raw processes' own start. From these medians
+each case prints what the 75 % goal (issue 15, goal 2) asks of the stepping: a CLI of ratio G takes raw / G, so
+with its start and end as measured its stepping may take at most raw / G - start - end, which is a fraction
+``need`` of the raw processes' stepping speed; ``ceiling`` is the ratio the CLI would reach with its stepping
+as fast as raw's.
 """
 
 from __future__ import annotations
@@ -23,6 +31,10 @@ from arm4dof.assets import load_model
 from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS
 from arm4dof.experiments.campaign.spec import DEFAULT_CHUNK_RUNS
 from bench_campaign import campaign_batches, cases, cpu_s
+from bench_cli_costs import harness_command, phases
+
+#: The command line's fraction of raw processes, end to end on 2048 runs (issue 15, goal 2).
+CLI_GOAL = 0.75
 
 RAW_PROCESS = """
 import threading
@@ -52,13 +64,25 @@ def time_process(cmd: list[str]) -> tuple[float, float]:
     return time.perf_counter() - start, cpu_s(resource.RUSAGE_CHILDREN) - cpu
 
 
-def measure_cli(args: argparse.Namespace) -> None:
-    """``arm4dof campaign`` end to end against two raw processes, in turns; prints one line per case."""
-    chunk = DEFAULT_CHUNK_RUNS
-    chunks = [[min(chunk, args.runs - start) for start in range(0, args.runs, chunk)]]  # one lane, one after another
-    raw_cmds = ([sys.executable, "-c", RAW_PROCESS.format(lanes=chunks, nthread=args.nthread, steps=args.steps)],
-                [sys.executable, "-c", RAW_PROCESS.format(lanes=campaign_batches(args.runs, args.workers), nthread=1,
-                                                          steps=args.steps)])
+def time_cli(spec: Path, out: Path, workers: int) -> tuple[float, float, dict[str, float]]:
+    """:func:`time_process` of ``arm4dof campaign SPEC --out OUT --workers N`` under the harness, and its phases
+    (``bench_cli_costs.phases``: start, stepping, end [s])."""
+    start = time.time()
+    wall, cpu = time_process(harness_command(spec, out, "--workers", str(workers)))
+    return wall, cpu, phases(out, start, time.time())
+
+
+def write_spec(tmp: str, name: str, weights: str | None, args: argparse.Namespace) -> Path:
+    """The campaign spec of one case: ``args.runs`` runs of the paper's example, no logs."""
+    spec = Path(tmp) / f"{name}-{weights}.toml"
+    sweep = f'controller = "{name}"\nduration_s = {args.steps * load_model().opt.timestep!r}\n'
+    sweep += f'seed = {{ count = {args.runs} }}\n' + (f'weights = "{weights}"\n' if weights else "")
+    spec.write_text(f'[campaign]\nname = "bench-cli"\nmcap = 0\n\n[sweep]\n{sweep}')
+    return spec
+
+
+def print_cli_header(args: argparse.Namespace, chunk: int) -> None:
+    """What ``--cli`` compares, and its table's head."""
     print(f"command line, end to end: {args.runs} runs x {args.steps} steps, {args.workers} workers, chunks of {chunk}; "
           f"raw: a process stepping the same chunks one after another, Batch(N={chunk}, nthread={args.nthread}) each "
           f"(one batch of all {args.runs} steps slower per arm); same: a process stepping the campaign's own batches "
@@ -69,28 +93,56 @@ def measure_cli(args: argparse.Namespace) -> None:
           "cpu ratio = raw CPU / CLI CPU")
     print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'same s':>7} {'CLI s':>7} {'ratio':>6} {'same':>6} "
           f"{'CLI cpu':>8} {'cpu':>6} {'cpu same':>8}  per repeat")
+
+
+def measure_cli(args: argparse.Namespace) -> None:
+    """``arm4dof campaign`` end to end against raw processes, in turns; prints two lines per case and a verdict."""
+    chunk = DEFAULT_CHUNK_RUNS
+    chunks = [[min(chunk, args.runs - start) for start in range(0, args.runs, chunk)]]  # one lane, one after another
+    raw_cmds = ([sys.executable, "-c", RAW_PROCESS.format(lanes=chunks, nthread=args.nthread, steps=args.steps)],
+                [sys.executable, "-c", RAW_PROCESS.format(lanes=campaign_batches(args.runs, args.workers), nthread=1,
+                                                          steps=args.steps)],
+                [sys.executable, "-c", RAW_PROCESS.format(lanes=[], nthread=1, steps=0)])  # the start alone
+    print_cli_header(args, chunk)
+    judged: list[tuple[float, str]] = []  # (median wall-time ratio, case)
     with tempfile.TemporaryDirectory() as tmp:
         before = [time_process(cmd) for cmd in raw_cmds]
         for k, (name, weights) in enumerate(cases(args.controllers)):
-            spec = Path(tmp) / f"{name}-{weights}.toml"
-            sweep = f'controller = "{name}"\nduration_s = {args.steps * load_model().opt.timestep!r}\n'
-            sweep += f'seed = {{ count = {args.runs} }}\n' + (f'weights = "{weights}"\n' if weights else "")
-            spec.write_text(f'[campaign]\nname = "bench-cli"\nmcap = 0\n\n[sweep]\n{sweep}')
-            rows: dict[str, list[float]] = {key: [] for key in ("raw", "same", "cli", "raw_cpu", "same_cpu", "cli_cpu")}
+            spec = write_spec(tmp, name, weights, args)
+            rows: dict[str, list] = {key: [] for key in ("raw", "same", "raw_start", "cli", "raw_cpu", "same_cpu",
+                                                         "cli_cpu", "phases")}
             for r in range(args.repeats):
-                cli = time_process([sys.executable, "-m", "arm4dof.experiments", "campaign", str(spec), "--out",
-                                    str(Path(tmp) / f"out-{k}-{r}"), "--workers", str(args.workers)])
+                cli = time_cli(spec, Path(tmp) / f"out-{k}-{r}", args.workers)
                 after = [time_process(cmd) for cmd in raw_cmds]
-                for key, i, j in (("raw", 0, 0), ("same", 1, 0), ("raw_cpu", 0, 1), ("same_cpu", 1, 1)):
+                for key, i, j in (("raw", 0, 0), ("same", 1, 0), ("raw_start", 2, 0), ("raw_cpu", 0, 1),
+                                  ("same_cpu", 1, 1)):
                     rows[key].append(0.5 * (before[i][j] + after[i][j]))
                 rows["cli"].append(cli[0])
                 rows["cli_cpu"].append(cli[1])
+                rows["phases"].append(cli[2])
                 before = after
-            print_cli_case(name, weights, rows)
+            judged.append((print_cli_case(name, weights, rows), f"{name}{', ' + weights if weights else ''}"))
+    worst = min(judged)
+    print(f"verdict: the command line's slowest case ({worst[1]}) runs at {worst[0]:.2f} of the raw processes: it "
+          f"{'meets' if worst[0] >= CLI_GOAL else 'misses'} the {CLI_GOAL:.0%} goal for the cases run")
 
 
-def print_cli_case(name: str, weights: str | None, rows: dict[str, list[float]]) -> None:
-    """One line of ``--cli``'s table: medians of the times and of the per-repeat ratios, then the ratios."""
+def stepping_need(rows: dict[str, list]) -> dict[str, float]:
+    """Medians of the CLI's phases and of the raw processes' start, the stepping's speed against raw's, the ratio
+    the CLI would reach with raw's stepping (``ceiling``), and the speed :data:`CLI_GOAL` needs (``need``; inf
+    when its start and end alone exceed raw / goal)."""
+    med = {key: float(np.median([p[key] for p in rows["phases"]])) for key in ("start", "stepping", "end")}
+    raw, raw_start = float(np.median(rows["raw"])), float(np.median(rows["raw_start"]))
+    raw_stepping = raw - raw_start
+    allowed = raw / CLI_GOAL - med["start"] - med["end"]
+    return {**med, "raw_start": raw_start, "raw_stepping": raw_stepping, "speed": raw_stepping / med["stepping"],
+            "ceiling": raw / (med["start"] + raw_stepping + med["end"]),
+            "need": raw_stepping / allowed if allowed > 0 else float("inf")}
+
+
+def print_cli_case(name: str, weights: str | None, rows: dict[str, list]) -> float:
+    """One case of ``--cli``'s table: medians of the times and of the per-repeat ratios, the ratios, then the
+    phases and :func:`stepping_need`; returns the median wall-time ratio."""
     def ratios(raw: str, cli: str) -> list[float]:
         return [a / b for a, b in zip(rows[raw], rows[cli])]
 
@@ -100,3 +152,9 @@ def print_cli_case(name: str, weights: str | None, rows: dict[str, list[float]])
           f"{np.median(rows['cli']):>7.2f} {np.median(wall):>6.2f} {np.median(same):>6.2f} "
           f"{np.median(rows['cli_cpu']):>8.2f} {np.median(cpu):>6.2f} {np.median(cpu_same):>8.2f}  "
           f"{np.round(wall, 2).tolist()} {np.round(same, 2).tolist()} cpu {np.round(cpu_same, 2).tolist()}")
+    n = stepping_need(rows)
+    need = "unreachable whatever the stepping" if n["need"] == float("inf") else f"{n['need']:.2f}"
+    print(f"  phases [s]: CLI start {n['start']:.2f} (raw processes' start {n['raw_start']:.2f}), stepping "
+          f"{n['stepping']:.2f}, end {n['end']:.2f}; raw stepping {n['raw_stepping']:.2f} s, so the CLI steps at "
+          f"{n['speed']:.2f} of raw speed; ceiling {n['ceiling']:.2f}; {CLI_GOAL:.0%} needs the stepping at {need}")
+    return float(np.median(wall))

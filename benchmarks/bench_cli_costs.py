@@ -47,7 +47,7 @@ def noted_write(self, *a, **k):
     return part
 cfp.ProcessPoolExecutor.submit, ds.RunDataset.write_chunk = noted_submit, noted_write
 out = sys.argv[2]
-sys.argv = ["arm4dof", "campaign", sys.argv[1], "--out", out]
+sys.argv = ["arm4dof", "campaign", sys.argv[1], "--out", out, *sys.argv[3:]]
 try:
     runpy.run_module("arm4dof.experiments", run_name="__main__", alter_sys=True)
 finally:
@@ -56,17 +56,27 @@ finally:
 """
 
 
+def harness_command(spec: Path, out: Path, *options: str) -> list[str]:
+    """The command that runs ``arm4dof campaign SPEC --out OUT [options]`` under :data:`HARNESS` with this
+    interpreter; :func:`phases` reads its marks afterwards."""
+    return [sys.executable, "-c", HARNESS, str(spec), str(out), *options]
+
+
+def phases(out: Path, start: float, end: float) -> dict[str, float]:
+    """The phases [s] of a harnessed campaign into ``out`` that ran from ``start`` to ``end`` (``time.time()``)."""
+    submitted, written = map(float, Path(f"{out}.t").read_text().split())
+    return {"start": submitted - start, "stepping": written - submitted, "end": end - written,
+            "total": end - start, "fixed": (submitted - start) + (end - written)}
+
+
 def run_once(pkg: str | None, spec: Path, tmp: Path) -> dict[str, float]:
     """One campaign in a new process (``pkg`` first on ``PYTHONPATH``): its phases [s]."""
     out = Path(tempfile.mkdtemp(dir=tmp)) / "out"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (pkg, os.environ.get("PYTHONPATH")) if p))
     start = time.time()
-    subprocess.run([sys.executable, "-c", HARNESS, str(spec), str(out)], env=env, check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    end = time.time()
-    submitted, written = map(float, Path(f"{out}.t").read_text().split())
-    return {"start": submitted - start, "stepping": written - submitted, "end": end - written,
-            "total": end - start, "fixed": (submitted - start) + (end - written)}
+    subprocess.run(harness_command(spec, out), env=env, check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    return phases(out, start, time.time())
 
 
 def main() -> None:

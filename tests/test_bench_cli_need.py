@@ -1,0 +1,46 @@
+"""benchmarks/bench_campaign_cli.py: what the command line's 75 % goal asks of its stepping, from its phases.
+
+A CLI run takes start + stepping + end; its ratio is raw / that. ``stepping_need`` must return the raw
+processes' stepping speed at which the ratio is exactly the goal, given the start and end as measured, and
+say so (inf) when those two alone already take more than raw / goal.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+@pytest.fixture
+def bench_cli(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import bench_campaign_cli
+
+    return bench_campaign_cli
+
+
+def rows(raw_s: list[float], raw_start_s: list[float], phases: list[tuple[float, float, float]]) -> dict:
+    return {"raw": raw_s, "raw_start": raw_start_s,
+            "phases": [{"start": a, "stepping": b, "end": c} for a, b, c in phases]}
+
+
+def test_stepping_at_the_need_gives_the_goal_exactly(bench_cli):
+    n = bench_cli.stepping_need(rows([4.0, 4.2, 3.9], [0.40, 0.45, 0.35], [(0.6, 4.1, 0.4), (0.7, 4.0, 0.5),
+                                                                          (0.5, 4.3, 0.45)]))
+    raw, raw_stepping = 4.0, 4.0 - 0.40  # the medians
+    assert (n["start"], n["stepping"], n["end"]) == (0.6, 4.1, 0.45)
+    assert n["raw_stepping"] == pytest.approx(raw_stepping)
+    assert n["speed"] == pytest.approx(raw_stepping / 4.1)
+    stepping_at_need = raw_stepping / n["need"]
+    assert raw / (n["start"] + stepping_at_need + n["end"]) == pytest.approx(bench_cli.CLI_GOAL)
+    assert n["ceiling"] == pytest.approx(raw / (0.6 + raw_stepping + 0.45))
+
+
+def test_a_start_and_end_past_raw_over_the_goal_need_an_infinite_speed(bench_cli):
+    n = bench_cli.stepping_need(rows([2.0], [0.3], [(1.5, 2.0, 1.2)]))  # 2.7 s > 2.0 / 0.75
+    assert math.isinf(n["need"])
+    assert n["ceiling"] < bench_cli.CLI_GOAL
