@@ -7,6 +7,8 @@ runs of one arm, whatever their motors, share one search in a process.
 from __future__ import annotations
 
 import hashlib
+import math
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -28,7 +30,7 @@ def reach_range(model: mujoco.MjModel, site_id: int, qpos_index: NDArray, base_m
 #: :attr:`Robot.reach_range_m` by (the model's geometry, site): deterministic, and 0.02-0.1 s to search.
 _REACH_RANGES: dict[tuple[bytes, int], tuple[float, float]] = {}
 
-#: The model fields the search reads, through ``mj_fwdPosition`` and ``mj_jacSite``: the kinematic tree, the
+#: The model fields the search reads, through ``mj_kinematics``, ``mj_comPos`` and ``mj_jacSite``: the kinematic tree, the
 #: joints and their ranges, the sites and the bodies' inertial frames. Motors (gains, force and control
 #: ranges) are not among them, so models that differ only in their motors share one search.
 _GEOMETRY_FIELDS = ("body_parentid", "body_rootid", "body_pos", "body_quat", "body_ipos", "body_iquat", "body_mass",
@@ -57,11 +59,12 @@ def _distance_range(m: mujoco.MjModel, site_id: int, qpos_index: NDArray, base_m
 
     def distance(q: NDArray, grad: bool = False):
         data.qpos[qpos_index] = q
-        mujoco.mj_fwdPosition(m, data)
+        mujoco.mj_kinematics(m, data)  # site_xpos; the Jacobian's cdof and subtree_com come from mj_comPos
         arm = data.site_xpos[site_id] - base_m
-        d = float(np.linalg.norm(arm))
+        d = math.sqrt(arm @ arm)  # np.linalg.norm's own sum, without its per-call checks
         if not grad:
             return d
+        mujoco.mj_comPos(m, data)
         mujoco.mj_jacSite(m, data, jac, None, site_id)
         return d, (arm @ jac) / max(d, 1e-12)
 
