@@ -67,3 +67,19 @@ def test_labels_and_legend_stay_inside_the_figure(tmp_path, by_weights, errors_m
     assert legend_box.x0 > axes_box.x1, "the legend overlaps the axes"
     assert axes_box.width > 0.5 * fig_box.width, "the axes take less than half the figure's width"
     assert (tmp_path / "plot.png").stat().st_size > 0
+
+
+def test_a_legend_too_wide_for_the_figure_widens_it(tmp_path):
+    figure = report_plots.figure_class()
+    fig = report_plots._figure(figure, figsize=(10, 5.5), dpi=120)
+    ax = fig.subplots()
+    ax.scatter([1.0], [2.0], label="a label far wider than any a campaign writes " * 4)
+    legend = ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    report_plots._beside_legend(fig, legend)
+    fig.savefig(tmp_path / "wide.png")
+    renderer = fig.canvas.get_renderer()
+    fig_box, legend_box = fig.bbox, legend.get_window_extent(renderer)
+    axes_box = ax.get_tightbbox(renderer, bbox_extra_artists=[])
+    assert fig.get_size_inches()[0] > 10
+    assert legend_box.x1 <= fig_box.x1 and legend_box.x0 > axes_box.x1 >= axes_box.x0 >= fig_box.x0
+    assert ax.get_window_extent(renderer).width >= 0.99 * report_plots._MARGINS_IN["axes"] * fig.dpi

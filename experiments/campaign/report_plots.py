@@ -88,21 +88,24 @@ def plot_error_vs_energy(figure, rows: list[dict], path: Path, *, name: str, by_
 
 
 #: Margins of a one-axes plot [in]: room for the y tick labels (``:g``, at most 6 characters) and the y label,
-#: for the x tick labels and label, for the title, and right of the legend.
-_MARGINS_IN = {"left": 0.85, "bottom": 0.7, "top": 0.45, "right": 0.2}
+#: for the x tick labels and label, for the title, and right of the legend; and the least width of the axes.
+_MARGINS_IN = {"left": 0.85, "bottom": 0.7, "top": 0.45, "right": 0.2, "axes": 5.0}
 
 
 def _beside_legend(fig, legend) -> None:
     """Fit the figure's one axes and ``legend`` (anchored just right of the axes) into the figure: fixed
     margins for the tick labels, labels and title (:data:`_MARGINS_IN`) and, on the right, the legend's own
-    width. Only the legend is laid out for this; ``tight_layout`` lays out every tick too, which cost the
-    command line's report 0.15-0.2 s more on its first figure (``docs/performance.md``)."""
-    width_in, height_in = fig.get_size_inches()
+    width; a legend too wide for the axes to keep their least width widens the figure. Only the legend is
+    laid out for this; ``tight_layout`` lays out every tick too, which cost the command line's report
+    0.15-0.2 s more on its first figure (``docs/performance.md``)."""
+    m = _MARGINS_IN
     legend_in = legend.get_window_extent(fig.canvas.get_renderer()).width / fig.dpi
-    right = 1.0 - (legend_in + _MARGINS_IN["right"]) / width_in
-    axes_in = (right * width_in - _MARGINS_IN["left"]) / 1.01  # the legend's anchor: 1.01 axes widths
-    fig.subplots_adjust(left=_MARGINS_IN["left"] / width_in, right=(_MARGINS_IN["left"] + axes_in) / width_in,
-                        bottom=_MARGINS_IN["bottom"] / height_in, top=1.0 - _MARGINS_IN["top"] / height_in)
+    width_in, height_in = fig.get_size_inches()
+    width_in = max(width_in, m["left"] + 1.01 * m["axes"] + legend_in + m["right"])
+    fig.set_size_inches(width_in, height_in)
+    axes_in = (width_in - legend_in - m["right"] - m["left"]) / 1.01  # the legend's anchor: 1.01 axes widths
+    fig.subplots_adjust(left=m["left"] / width_in, right=(m["left"] + axes_in) / width_in,
+                        bottom=m["bottom"] / height_in, top=1.0 - m["top"] / height_in)
 
 
 def _parameter_values(rows: list[dict], param: str) -> list[float | None]:
