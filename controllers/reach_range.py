@@ -30,8 +30,8 @@ def reach_range(model: mujoco.MjModel, site_id: int, qpos_index: NDArray, base_m
 #: :attr:`Robot.reach_range_m` by (the model's geometry, site): deterministic, and 0.02-0.1 s to search.
 _REACH_RANGES: dict[tuple[bytes, int], tuple[float, float]] = {}
 
-#: The model fields the search reads, through ``mj_kinematics``, ``mj_comPos`` and ``mj_jacSite``: the kinematic tree, the
-#: joints and their ranges, the sites and the bodies' inertial frames. Motors (gains, force and control
+#: The model fields the search reads, through ``mj_kinematics``, ``mj_comPos`` and ``mj_jacSite``: the kinematic
+#: tree, the joints and their ranges, the sites and the bodies' inertial frames. Motors (gains, force and control
 #: ranges) are not among them, so models that differ only in their motors share one search.
 _GEOMETRY_FIELDS = ("body_parentid", "body_rootid", "body_pos", "body_quat", "body_ipos", "body_iquat", "body_mass",
                     "body_jntnum", "body_jntadr", "jnt_type", "jnt_bodyid", "jnt_pos", "jnt_axis", "jnt_qposadr",
