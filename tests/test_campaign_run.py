@@ -387,11 +387,22 @@ def last_chunk_fails_runner(runs, *, nthread, mcap_dir=None):
     return run_chunk(runs, nthread=nthread)
 
 
+def _without_report_process(monkeypatch) -> None:
+    """Make the campaigns of a test write their report in this process, the plotting modules imported on a
+    thread (as where this process cannot fork): the report process is forked only where the workers may be."""
+    from multiprocessing import get_context
+
+    from arm4dof.experiments.campaign import report_writer
+
+    monkeypatch.setattr(report_writer, "pool_context", lambda: get_context("spawn"))
+
+
 def test_a_failed_campaign_leaves_no_thread_behind(tmp_path, monkeypatch) -> None:
     """The plotting modules' import thread, started once a worker had no chunk left, is over when the call
     returns, even by a failed chunk: a later campaign in this process may fork its workers again."""
-    from arm4dof.experiments.campaign import driver
+    from arm4dof.experiments.campaign import report_writer
 
+    _without_report_process(monkeypatch)
     started = []
 
     def slow_plotting():
@@ -400,7 +411,7 @@ def test_a_failed_campaign_leaves_no_thread_behind(tmp_path, monkeypatch) -> Non
         started.append(thread)
         return thread
 
-    monkeypatch.setattr(driver, "load_plotting", slow_plotting)
+    monkeypatch.setattr(report_writer, "load_plotting", slow_plotting)
     spec = parse_spec(tomllib.loads(KILLABLE.replace("duration_s = 0.15", "duration_s = 0.01")
                                     .replace("count = 16", "count = 3")))
     with pytest.raises(CampaignError, match="late failure"):
@@ -423,9 +434,10 @@ class _SlowJoin:
 def test_the_wait_for_the_plotting_import_counts_as_the_reports_time(tmp_path, monkeypatch) -> None:
     """run_wall_s ends when the last chunk is written: waiting for the plotting modules (the report's) is
     report_wall_s, so a campaign whose chunks end together is not charged for the import."""
-    from arm4dof.experiments.campaign import driver
+    from arm4dof.experiments.campaign import report_writer
 
-    monkeypatch.setattr(driver, "load_plotting", lambda: _SlowJoin(2.0))
+    _without_report_process(monkeypatch)
+    monkeypatch.setattr(report_writer, "load_plotting", lambda: _SlowJoin(2.0))
     spec = parse_spec(tomllib.loads(KILLABLE.replace("duration_s = 0.15", "duration_s = 0.01")
                                     .replace("count = 16", "count = 3")))
     result = run_campaign(spec, out_dir=tmp_path / "out", workers=2, nthread=1, bar=False)

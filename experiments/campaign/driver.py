@@ -8,7 +8,7 @@ Layout of the output directory::
                           schema metadata holds the campaign's provenance (dataset.campaign_provenance)
     mcap/<run_id>.mcap    the runs the spec marks for MCAP; the rows' mcap_file is this path, relative to out
                           (written in mcap/.tmp-*/ and moved here when complete: outdir.publish_logs)
-    summary.md, *.png     the report (report.write_report)
+    summary.md, *.png     the report (report.write_report; written by a forked process: report_writer)
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from .backends import DEFAULT_RUNNER, RAY_TIMEOUT_S, Chunk, execute, usable_cpus
 from .dataset import RunDataset, campaign_provenance
 from .outdir import OutputLock, check_outside_campaigns, remove_stale_logs
 from .progress import Progress
-from .report import load_plotting, write_report
+from .report_writer import ReportWriter
 from .runspec import RunSpec
 from .spec import CampaignSpec
 from .spec_limits import check_workers, most_workers
@@ -191,7 +191,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
     else:
         workers = default_workers() if workers is None else workers
     check_outside_campaigns(out)
-    with OutputLock(out):
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(OutputLock(out))
         data = RunDataset(out / "runs")
         pending, resumed = _pending(spec, data, resume=resume, out=out)
         data.remove_temporaries()
@@ -205,11 +206,12 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
             first.model_source().build()[0]
         record = campaign_provenance(spec.name, spec_text, model)
         _same_model(data, record, out)
+        report = stack.enter_context(ReportWriter(backend))  # forked first: it starts importing matplotlib
         progress = Progress(spec.name, total=len(spec.runs), done=resumed, bar=bar)
         todo = make_chunks(pending, spec.chunk_runs, workers=workers)
         chunks = execute(todo, backend=backend, workers=workers, nthread=nthread, runner=runner,
                          mcap_dir=str(out / "mcap"), ray_address=ray_address, ray_timeout_s=ray_timeout_s)
-        left, plotting = len(todo), None
+        left = len(todo)
         try:
             with contextlib.closing(chunks):  # stops the workers here, not whenever the generator is collected
                 for (chunk_id, runs), rows in chunks:
@@ -218,8 +220,8 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
                     data.write_chunk(chunk_id, rows, provenance=record)
                     progress.advance(len(runs))
                     left -= 1
-                    if plotting is None and backend == "local" and 0 < left < workers:  # a worker is idle
-                        plotting = load_plotting()
+                    if 0 < left < workers:
+                        report.worker_idle()
             # the last chunk is written and the workers are reaped: what follows is the report's
             ran, cpu_ran = time.perf_counter(), _cpu_s()
         except KeyboardInterrupt as exc:  # SIGINT, SIGTERM: the command line's one line gives the signal, then this
@@ -228,10 +230,9 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         finally:
             if not progress.closed:
                 progress.close(str(out))
-            if plotting is not None:  # never outlives the call: a later campaign here may fork its workers
-                plotting.join()
+            report.settle()  # never outlives the call: a later campaign here may fork its workers
         table = data.read()
-        files = write_report(table, out, name=spec.name)
+        files = report.write(table, out, name=spec.name)
     return CampaignResult(out_dir=out, total=len(spec.runs), new=progress.new, resumed=resumed,
                           report_files=tuple(files), run_wall_s=ran - start,
                           report_wall_s=time.perf_counter() - ran, run_cpu_s=cpu_ran - cpu_start,

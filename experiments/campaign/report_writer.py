@@ -1,0 +1,145 @@
+"""Who writes a campaign's report, and when the plotting modules are imported for it.
+
+The report (:func:`~.report.write_report`) needs matplotlib, whose import costs 0.3-0.45 s of CPU. Done after
+the last chunk, that import is a wait with both CPUs idle. :class:`ReportWriter` takes it off that path:
+
+* **A forked report process** where this process can fork (Linux, one Python thread: the test of
+  :func:`~.backends.pool_context`). It is forked before the workers, imports the plotting modules at once,
+  on the CPU that the parent's own start leaves idle, then waits; at the end it is sent the dataset's table
+  and writes the report, the same files as this process would write. It ignores SIGINT (the parent handles
+  the signal and closes the pipe), and it ends when the pipe closes, however the parent ended.
+* Otherwise **a thread** that imports the modules once a local worker has no chunk left
+  (:func:`~.report_plots.load_plotting`), joined before the campaign returns, and the report written here.
+
+A report process that dies before it answers (killed, out of memory) is reported with a warning and the
+report written here instead: the dataset is on disk either way.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import warnings
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from .backends import pool_context
+from .report import load_plotting, write_report
+from .report_plots import figure_class
+
+__all__ = ["ReportWriter"]
+
+#: Longest wait for a report process to end once its pipe is closed [s], before it is killed.
+CHILD_EXIT_S = 5.0
+
+
+def _serve(conn: Connection, parent_end: Connection) -> None:
+    """The report process: import the plotting modules, wait for ``(table, out_dir, name)``, write the report
+    and send back ``("ok", paths)`` or ``("error", exception)``; end at once when the pipe closes."""
+    parent_end.close()  # so that the pipe closes when the parent's end does
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent's: it closes the pipe
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command line's handler, which raises
+    os.nice(19)  # a CPU the workers leave idle, at full speed; a busy one, hardly at all
+    figure_class()
+    try:
+        table, out_dir, name = conn.recv()
+    except (EOFError, OSError):
+        return
+    try:
+        answer: tuple[str, Any] = ("ok", [str(p) for p in write_report(table, out_dir, name=name)])
+    except Exception as exc:  # noqa: BLE001 - sent to the parent, which raises it
+        answer = ("error", exc)
+    try:
+        _send(conn, answer)
+    except (BrokenPipeError, EOFError, OSError):  # the parent is gone or stopped waiting
+        return
+
+
+def _send(conn: Connection, answer: tuple[str, Any]) -> None:
+    """Send ``answer``; an exception that cannot be pickled goes as a RuntimeError with its type and text."""
+    try:
+        conn.send(answer)
+    except (BrokenPipeError, EOFError, OSError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - pickling failed
+        conn.send(("error", RuntimeError(f"{type(answer[1]).__name__}: {answer[1]} (unpicklable: {exc})")))
+
+
+class ReportWriter:
+    """The campaign's report, written by a forked process or here (see the module docstring).
+
+    Use it as a context manager around the campaign: on exit the report process or the import thread is
+    over, whatever happened.
+
+    Args:
+        backend: The campaign's backend; only ``"local"`` starts the import thread of the second way.
+    """
+
+    def __init__(self, backend: str) -> None:
+        self.backend = backend
+        self._thread: threading.Thread | None = None
+        self._child, self._conn = None, None
+        context = pool_context()
+        if context.get_start_method() == "fork":
+            self._conn, child_end = context.Pipe()
+            self._child = context.Process(target=_serve, args=(child_end, self._conn), name="arm4dof-report",
+                                          daemon=True)
+            self._child.start()
+            child_end.close()
+
+    @property
+    def forked(self) -> bool:
+        """Whether a report process writes the report."""
+        return self._child is not None
+
+    def worker_idle(self) -> None:
+        """A local worker has no chunk left: without a report process, start importing the plotting modules."""
+        if self._child is None and self._thread is None and self.backend == "local":
+            self._thread = load_plotting()
+
+    def settle(self) -> None:
+        """Wait for the import thread, if one was started (call it before anything forks again)."""
+        if self._thread is not None:
+            self._thread.join()
+
+    def write(self, table: pa.Table, out_dir: Path, *, name: str) -> list[Path]:
+        """Write the report of ``table`` into ``out_dir`` (:func:`~.report.write_report`); return its files."""
+        if self._child is None:
+            self.settle()
+            return write_report(table, out_dir, name=name)
+        try:
+            self._conn.send((table, str(out_dir), name))
+            status, value = self._conn.recv()
+        except (EOFError, OSError) as exc:
+            code = self._stop()
+            warnings.warn(f"the report process ended without a report ({type(exc).__name__}, exit code {code}); "
+                          "writing the report in this process", RuntimeWarning, stacklevel=2)
+            return write_report(table, out_dir, name=name)
+        self._stop()
+        if status == "error":
+            value.add_note("raised in the campaign's report process")
+            raise value
+        return [Path(p) for p in value]
+
+    def _stop(self) -> int | None:
+        """Close the pipe and reap the report process (killed if it does not end within CHILD_EXIT_S)."""
+        if self._child is None:
+            return None
+        child, self._child = self._child, None
+        self._conn.close()
+        child.join(CHILD_EXIT_S)
+        if child.is_alive():
+            child.kill()
+            child.join()
+        return child.exitcode
+
+    def __enter__(self) -> "ReportWriter":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self._stop()
+        self.settle()

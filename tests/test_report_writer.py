@@ -1,0 +1,128 @@
+"""The campaign report written by a forked report process (``report_writer.ReportWriter``).
+
+The process must write the very files this process would, raise here what it raised there, leave the report to
+this process (with a warning) when it died, end when it is closed or its parent is killed, and not be forked
+where forking is unsafe (a live thread): there the plotting modules are imported on a thread instead.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+
+import pyarrow as pa
+import pytest
+
+from arm4dof.experiments.campaign.dataset import RunDataset
+from arm4dof.experiments.campaign.driver import run_campaign
+from arm4dof.experiments.campaign.report import write_report
+from arm4dof.experiments.campaign.report_writer import ReportWriter
+from arm4dof.experiments.campaign.spec import parse_spec
+
+SPEC = """
+[campaign]
+name = "report-writer"
+chunk_runs = 2
+[sweep]
+controller = ["velocity", "energy"]
+duration_s = 0.02
+seed = { count = 2 }
+"""
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory) -> pa.Table:
+    out = tmp_path_factory.mktemp("campaign")
+    run_campaign(parse_spec(tomllib.loads(SPEC)), out_dir=out, workers=0, bar=False)
+    return RunDataset(out / "runs").read()
+
+
+def test_the_report_process_writes_the_files_this_process_would(table, tmp_path):
+    (tmp_path / "here").mkdir()
+    (tmp_path / "there").mkdir()
+    here = write_report(table, tmp_path / "here", name="report-writer")
+    with ReportWriter("local") as writer:
+        assert writer.forked
+        there = writer.write(table, tmp_path / "there", name="report-writer")
+    assert [p.name for p in there] == [p.name for p in here] and len(here) >= 2  # summary.md and a plot
+    for a, b in zip(here, there):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_what_the_report_raised_there_is_raised_here(tmp_path):
+    broken = pa.table({"run_id": ["a"]})  # no status, no controller: write_report raises KeyError
+    with pytest.raises(KeyError) as here:
+        write_report(broken, tmp_path, name="x")
+    with ReportWriter("local") as writer, pytest.raises(KeyError) as there:
+        writer.write(broken, tmp_path, name="x")
+    assert str(there.value) == str(here.value)
+    assert any("report process" in note for note in there.value.__notes__)
+
+
+def test_a_report_process_that_died_leaves_the_report_to_this_process(table, tmp_path):
+    with ReportWriter("local") as writer:
+        os.kill(writer._child.pid, signal.SIGKILL)
+        writer._child.join()
+        with pytest.warns(RuntimeWarning, match="ended without a report"):
+            files = writer.write(table, tmp_path, name="report-writer")
+    assert (tmp_path / "summary.md") in files and (tmp_path / "summary.md").read_text()
+
+
+def test_closing_the_writer_ends_its_process(table):
+    with ReportWriter("local") as writer:
+        child = writer._child
+        assert child.is_alive()
+    assert not child.is_alive() and child.exitcode == 0
+
+
+KILLED_PARENT = """
+import sys, time
+from arm4dof.experiments.campaign.report_writer import ReportWriter
+writer = ReportWriter("local")
+print(writer._child.pid, flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_killed_parent_takes_its_report_process_with_it():
+    parent = subprocess.Popen([sys.executable, "-c", KILLED_PARENT], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(parent.stdout.readline())
+    finally:
+        parent.kill()
+        parent.wait()
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.05)
+    os.kill(child, signal.SIGKILL)
+    pytest.fail("the report process outlived its killed parent by 10 s")
+
+
+def test_no_report_process_while_another_thread_runs(table, tmp_path, monkeypatch):
+    from arm4dof.experiments.campaign import report_writer
+
+    imports = []
+    monkeypatch.setattr(report_writer, "load_plotting", lambda: imports.append(1) or threading.Thread())
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    try:
+        with ReportWriter("local") as writer:
+            assert not writer.forked
+            writer.worker_idle()
+            writer.worker_idle()
+            assert imports == [1]  # one import thread, started once
+            writer._thread = None  # the stand-in was never started: nothing to join
+            assert writer.write(table, tmp_path, name="report-writer")
+    finally:
+        stop.set()
+        other.join()
