@@ -85,7 +85,8 @@ def print_cli_header(args: argparse.Namespace, chunk: int) -> None:
     """What ``--cli`` compares, and its table's head."""
     print(f"command line, end to end: {args.runs} runs x {args.steps} steps, {args.workers} workers, "
           f"chunks of {chunk}; raw: a process stepping the same chunks one after another, "
-          f"Batch(N={chunk}, nthread={args.nthread}) each (one batch of all {args.runs} steps slower per arm); same: a process stepping the campaign's own batches "
+          f"Batch(N={chunk}, nthread={args.nthread}) each (one batch of all {args.runs} steps slower per arm); "
+          f"same: a process stepping the campaign's own batches "
           f"(at most {BATCH_RUNS} arms, those of make_chunks and pieces), one thread per worker side by side, the "
           f"batches made inside the timed process as the campaign makes them; each ratio against the raw runs on "
           f"either side")
