@@ -32,7 +32,8 @@ def campaign_rows(errors_m: list[float], losses_j: list[float], weights: tuple[s
 
 
 def drawn_boxes(tmp_path, rows: list[dict], by_weights: bool):
-    """The figure's, the axes' (labels, ticks and title; not the legend) and the legend's boxes [px] as drawn."""
+    """The figure's, the axes' (labels, ticks and title; not the legend), the legend's and the title's boxes [px]
+    as drawn."""
     figure = report_plots.figure_class()
     captured = {}
     original = report_plots._beside_legend
@@ -50,7 +51,8 @@ def drawn_boxes(tmp_path, rows: list[dict], by_weights: bool):
     fig, legend = captured["fig"], captured["legend"]
     renderer = fig.canvas.get_renderer()
     ax = fig.axes[0]
-    return fig.bbox, ax.get_tightbbox(renderer, bbox_extra_artists=[]), legend.get_window_extent(renderer)
+    return (fig.bbox, ax.get_tightbbox(renderer, bbox_extra_artists=[]), legend.get_window_extent(renderer),
+            ax.title.get_window_extent(renderer))
 
 
 @pytest.mark.parametrize("by_weights", [False, True])
@@ -60,7 +62,7 @@ def drawn_boxes(tmp_path, rows: list[dict], by_weights: bool):
 ])
 def test_labels_and_legend_stay_inside_the_figure(tmp_path, by_weights, errors_m, losses_j):
     weights = ("model", "paper") if by_weights else (None,)
-    fig_box, axes_box, legend_box = drawn_boxes(tmp_path, campaign_rows(errors_m, losses_j, weights), by_weights)
+    fig_box, axes_box, legend_box, _ = drawn_boxes(tmp_path, campaign_rows(errors_m, losses_j, weights), by_weights)
     for box, what in ((axes_box, "the axes with their labels"), (legend_box, "the legend")):
         assert box.x0 >= fig_box.x0 and box.y0 >= fig_box.y0, what
         assert box.x1 <= fig_box.x1 and box.y1 <= fig_box.y1, what
@@ -83,3 +85,17 @@ def test_a_legend_too_wide_for_the_figure_widens_it(tmp_path):
     assert fig.get_size_inches()[0] > 10
     assert legend_box.x1 <= fig_box.x1 and legend_box.x0 > axes_box.x1 >= axes_box.x0 >= fig_box.x0
     assert ax.get_window_extent(renderer).width >= 0.99 * report_plots._MARGINS_IN["axes"] * fig.dpi
+
+
+@pytest.mark.parametrize("rc", [{"font.size": 14}, {"ytick.labelsize": 16, "axes.labelsize": 14}])
+def test_labels_stay_inside_the_figure_under_larger_fonts(tmp_path, rc):
+    """A matplotlibrc with larger text (font.size, or the tick and label sizes) widens the margins with it."""
+    import matplotlib
+
+    rows = campaign_rows([1e-9, 1e-3, 0.5], [1e-4, 1.0, 5e4], (None,))
+    with matplotlib.rc_context(rc):
+        fig_box, axes_box, legend_box, title_box = drawn_boxes(tmp_path, rows, False)
+    assert axes_box.x0 >= fig_box.x0 and axes_box.y0 >= fig_box.y0 and axes_box.y1 <= fig_box.y1
+    assert legend_box.x1 <= fig_box.x1 and legend_box.y0 >= fig_box.y0
+    # the larger title may reach past the axes' right edge, above the legend: they must not meet
+    assert not legend_box.overlaps(title_box), "the legend overlaps the title"

@@ -91,14 +91,30 @@ def plot_error_vs_energy(figure, rows: list[dict], path: Path, *, name: str, by_
 #: for the x tick labels and label, for the title, and right of the legend; and the least width of the axes.
 _MARGINS_IN = {"left": 0.85, "bottom": 0.7, "top": 0.45, "right": 0.2, "axes": 5.0}
 
+#: matplotlib's default sizes [pt] of the text the left, bottom and top margins hold; rcParams that make any of
+#: them larger widen those margins in proportion (:func:`_text_scale`).
+_DEFAULT_TEXT_PT = {"xtick.labelsize": 10.0, "ytick.labelsize": 10.0, "axes.labelsize": 10.0, "axes.titlesize": 12.0}
+
+
+def _text_scale() -> float:
+    """The largest ratio (at least 1) of the current rcParams' tick-label, axis-label and title sizes to
+    :data:`_DEFAULT_TEXT_PT`."""
+    from matplotlib import rcParams
+    from matplotlib.font_manager import FontProperties
+
+    return max(1.0, *(FontProperties(size=rcParams[key]).get_size_in_points() / default_pt
+                      for key, default_pt in _DEFAULT_TEXT_PT.items()))
+
 
 def _beside_legend(fig, legend) -> None:
     """Fit the figure's one axes and ``legend`` (anchored just right of the axes) into the figure: fixed
-    margins for the tick labels, labels and title (:data:`_MARGINS_IN`) and, on the right, the legend's own
+    margins for the tick labels, labels and title (:data:`_MARGINS_IN`, grown by :func:`_text_scale` under
+    larger fonts) and, on the right, the legend's own
     width; a legend too wide for the axes to keep their least width widens the figure. Only the legend is
     laid out for this; ``tight_layout`` lays out every tick too, which cost the command line's report
     0.15-0.2 s more on its first figure (``docs/performance.md``)."""
-    m = _MARGINS_IN
+    scale = _text_scale()
+    m = {**_MARGINS_IN, **{side: scale * _MARGINS_IN[side] for side in ("left", "bottom", "top")}}
     legend_in = legend.get_window_extent(fig.canvas.get_renderer()).width / fig.dpi
     width_in, height_in = fig.get_size_inches()
     width_in = max(width_in, m["left"] + 1.01 * m["axes"] + legend_in + m["right"])
