@@ -99,3 +99,18 @@ def test_labels_stay_inside_the_figure_under_larger_fonts(tmp_path, rc):
     assert legend_box.x1 <= fig_box.x1 and legend_box.y0 >= fig_box.y0
     # the larger title may reach past the axes' right edge, above the legend: they must not meet
     assert not legend_box.overlaps(title_box), "the legend overlaps the title"
+
+
+@pytest.mark.parametrize("errors_m", [[6e-6, 7e-6, 8.5e-6], [1.1e-3, 1.2e-3, 1.4e-3]])
+def test_a_y_range_within_a_decade_has_labelled_ticks(tmp_path, errors_m):
+    """Errors between two powers of ten, away from 2, 3 and 5 times one, still get numbers on the y axis."""
+    figure = report_plots.figure_class()
+    fig = report_plots._figure(figure, figsize=(6, 4), dpi=100)
+    ax = fig.subplots()
+    ax.scatter([1.0, 2.0, 3.0], [e * 1e3 for e in errors_m])
+    report_plots._log_axis(ax)
+    fig.savefig(tmp_path / "decade.png")
+    lo, hi = ax.get_ylim()
+    shown = [t.get_text() for t in ax.yaxis.get_majorticklabels() + ax.yaxis.get_minorticklabels()
+             if t.get_visible() and t.get_text() and lo <= t.get_position()[1] <= hi]
+    assert len(shown) >= 2, f"y ticks in [{lo:g}, {hi:g}] mm labelled {shown}"

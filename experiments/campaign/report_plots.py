@@ -43,18 +43,34 @@ def _axis_label(param: str) -> str:
 
 
 def _log_axis(ax) -> None:
-    """A log y axis labelled with plain numbers (0.5, 2, 10), minor ticks only over short ranges."""
+    """A log y axis labelled with plain numbers (0.5, 2, 10): powers of ten, with minor ticks labelled over
+    one to two decades; under a decade, evenly spaced numbers (:func:`_log_or_linear_locator`)."""
     from matplotlib import ticker
 
     ax.set_yscale("log")
+    ax.yaxis.set_major_locator(_log_or_linear_locator())
     ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
     def minor(v: float, _: int) -> str:
         lo, hi = ax.get_ylim()
         mantissa = round(v / 10 ** np.floor(np.log10(v)), 6)
-        return f"{v:g}" if np.log10(hi / lo) <= 2 and mantissa in (2, 3, 5) else ""
+        return f"{v:g}" if 1 <= np.log10(hi / lo) <= 2 and mantissa in (2, 3, 5) else ""
 
     ax.yaxis.set_minor_formatter(ticker.FuncFormatter(minor))
     ax.grid(True, which="both", alpha=0.3)
+
+
+def _log_or_linear_locator():
+    """A log axis's major locator: ``LogLocator`` over a decade or more; under one (where the powers of ten
+    and their 2, 3 and 5 multiples may all lie outside the view), ``MaxNLocator``'s evenly spaced values."""
+    from matplotlib import ticker
+
+    class LogOrLinear(ticker.LogLocator):
+        def tick_values(self, vmin, vmax):
+            if 0 < vmin < vmax < 10 * vmin:
+                return ticker.MaxNLocator(nbins=5).tick_values(vmin, vmax)
+            return super().tick_values(vmin, vmax)
+
+    return LogOrLinear()
 
 
 def _figure(figure, **options):
