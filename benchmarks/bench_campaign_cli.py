@@ -131,14 +131,18 @@ def measure_cli(args: argparse.Namespace) -> None:
 def stepping_need(rows: dict[str, list]) -> dict[str, float]:
     """Medians of the CLI's phases and of the raw processes' start, the stepping's speed against raw's, the ratio
     the CLI would reach with raw's stepping (``ceiling``), and the speed :data:`CLI_GOAL` needs (``need``; inf
-    when its start and end alone exceed raw / goal)."""
+    when its start and end alone exceed raw / goal). Speed, ceiling and need are NaN without phases or when raw's
+    stepping (raw less raw's start) is not > 0 s, as on runs too short to time it."""
     med = {key: float(np.median([p[key] for p in rows["phases"]])) for key in ("start", "stepping", "end")}
     raw, raw_start = float(np.median(rows["raw"])), float(np.median(rows["raw_start"]))
     raw_stepping = raw - raw_start
     allowed = raw / CLI_GOAL - med["start"] - med["end"]
-    return {**med, "raw_start": raw_start, "raw_stepping": raw_stepping, "speed": raw_stepping / med["stepping"],
-            "ceiling": raw / (med["start"] + raw_stepping + med["end"]),
-            "need": raw_stepping / allowed if allowed > 0 else float("inf")}
+    n = {**med, "raw_start": raw_start, "raw_stepping": raw_stepping, "speed": raw_stepping / med["stepping"],
+         "ceiling": raw / (med["start"] + raw_stepping + med["end"]),
+         "need": raw_stepping / allowed if allowed > 0 else float("inf")}
+    if not raw_stepping > 0 or any(np.isnan(list(med.values()))):
+        n.update(speed=float("nan"), ceiling=float("nan"), need=float("nan"))
+    return n
 
 
 def print_cli_case(name: str, weights: str | None, rows: dict[str, list]) -> float:
@@ -153,9 +157,20 @@ def print_cli_case(name: str, weights: str | None, rows: dict[str, list]) -> flo
           f"{np.median(rows['cli']):>7.2f} {np.median(wall):>6.2f} {np.median(same):>6.2f} "
           f"{np.median(rows['cli_cpu']):>8.2f} {np.median(cpu):>6.2f} {np.median(cpu_same):>8.2f}  "
           f"{np.round(wall, 2).tolist()} {np.round(same, 2).tolist()} cpu {np.round(cpu_same, 2).tolist()}")
-    n = stepping_need(rows)
-    need = "unreachable whatever the stepping" if n["need"] == float("inf") else f"{n['need']:.2f}"
-    print(f"  phases [s]: CLI start {n['start']:.2f} (raw processes' start {n['raw_start']:.2f}), stepping "
-          f"{n['stepping']:.2f}, end {n['end']:.2f}; raw stepping {n['raw_stepping']:.2f} s, so the CLI steps at "
-          f"{n['speed']:.2f} of raw speed; ceiling {n['ceiling']:.2f}; {CLI_GOAL:.0%} needs the stepping at {need}")
+    print_need(stepping_need(rows))
     return float(np.median(wall))
+
+
+def print_need(n: dict[str, float]) -> None:
+    """The phases line of a case: :func:`stepping_need`'s numbers, in words."""
+    if np.isnan(n["start"]):
+        print("  phases: none (no chunk went to a worker process, as with --workers 0)")
+        return
+    line = (f"  phases [s]: CLI start {n['start']:.2f} (raw processes' start {n['raw_start']:.2f}), stepping "
+            f"{n['stepping']:.2f}, end {n['end']:.2f}; raw stepping {n['raw_stepping']:.2f} s")
+    if np.isnan(n["need"]):
+        print(f"{line}: too short to compare")
+        return
+    goal = (f"the {CLI_GOAL:.0%} goal is out of reach whatever the stepping" if n["need"] == float("inf")
+            else f"the {CLI_GOAL:.0%} goal needs the stepping at {n['need']:.2f} of raw speed")
+    print(f"{line}, so the CLI steps at {n['speed']:.2f} of raw speed; ceiling {n['ceiling']:.2f}; {goal}")

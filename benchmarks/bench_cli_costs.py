@@ -63,8 +63,12 @@ def harness_command(spec: Path, out: Path, *options: str) -> list[str]:
 
 
 def phases(out: Path, start: float, end: float) -> dict[str, float]:
-    """The phases [s] of a harnessed campaign into ``out`` that ran from ``start`` to ``end`` (``time.time()``)."""
+    """The phases [s] of a harnessed campaign into ``out`` that ran from ``start`` to ``end`` (``time.time()``);
+    all but ``total`` NaN when the harness noted no submit or no part (no worker processes: ``--workers 0``)."""
     submitted, written = map(float, Path(f"{out}.t").read_text().split())
+    if not (submitted and written):
+        nan = float("nan")
+        return {"start": nan, "stepping": nan, "end": nan, "total": end - start, "fixed": nan}
     return {"start": submitted - start, "stepping": written - submitted, "end": end - written,
             "total": end - start, "fixed": (submitted - start) + (end - written)}
 
