@@ -31,7 +31,7 @@ def campaign_rows(errors_m: list[float], losses_j: list[float], weights: tuple[s
     return rows
 
 
-def drawn_boxes(tmp_path, rows: list[dict], by_weights: bool):
+def drawn_boxes(tmp_path, rows: list[dict], by_weights: bool, name: str = "a-long-campaign-name"):
     """The figure's, the axes' (labels, ticks and title; not the legend), the legend's and the title's boxes [px]
     as drawn."""
     figure = report_plots.figure_class()
@@ -44,7 +44,7 @@ def drawn_boxes(tmp_path, rows: list[dict], by_weights: bool):
 
     report_plots._beside_legend = keep
     try:
-        report_plots.plot_error_vs_energy(figure, rows, tmp_path / "plot.png", name="a-long-campaign-name",
+        report_plots.plot_error_vs_energy(figure, rows, tmp_path / "plot.png", name=name,
                                           by_weights=by_weights)
     finally:
         report_plots._beside_legend = original
@@ -114,3 +114,14 @@ def test_a_y_range_within_a_decade_has_labelled_ticks(tmp_path, errors_m):
     shown = [t.get_text() for t in ax.yaxis.get_majorticklabels() + ax.yaxis.get_minorticklabels()
              if t.get_visible() and t.get_text() and lo <= t.get_position()[1] <= hi]
     assert len(shown) >= 2, f"y ticks in [{lo:g}, {hi:g}] mm labelled {shown}"
+
+
+
+@pytest.mark.parametrize("name", ["a-campaign-named-after-its-spec-file-with-every-axis-it-sweeps", "x" * 150,
+                                  "a-very-long-name-" * 6])
+def test_a_long_campaign_name_keeps_the_title_over_the_axes(tmp_path, name):
+    """The title, shrunk as needed, stays within the axes' width: inside the figure, clear of the legend."""
+    rows = campaign_rows([2e-5, 3e-5, 4e-5], [2.1, 2.12, 2.15], (None,))
+    fig_box, axes_box, legend_box, title_box = drawn_boxes(tmp_path, rows, False, name=name)
+    assert title_box.x0 >= fig_box.x0 and title_box.x1 <= fig_box.x1 and title_box.y1 <= fig_box.y1
+    assert title_box.x1 < legend_box.x0, "the title reaches over the legend"

@@ -96,9 +96,9 @@ def plot_error_vs_energy(figure, rows: list[dict], path: Path, *, name: str, by_
     _log_axis(ax)
     ax.set_xlabel("energy lost: copper ∫ R i² dt + friction ∫ q̇ᵀ D q̇ dt [J]")
     ax.set_ylabel("RMS tip error [mm]")
-    ax.set_title(f"Campaign {name}: tracking error against energy lost")
     legend = ax.legend(title="controller (runs)", fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     _beside_legend(fig, legend)
+    _fit_title(fig, ax, f"Campaign {name}: tracking error against energy lost")
     fig.savefig(path)
     return path
 
@@ -138,6 +138,19 @@ def _beside_legend(fig, legend) -> None:
     axes_in = (width_in - legend_in - m["right"] - m["left"]) / 1.01  # the legend's anchor: 1.01 axes widths
     fig.subplots_adjust(left=m["left"] / width_in, right=(m["left"] + axes_in) / width_in,
                         bottom=m["bottom"] / height_in, top=1.0 - m["top"] / height_in)
+
+
+def _fit_title(fig, ax, title: str) -> None:
+    """Set ``title`` over ``ax`` (laid out already), its font shrunk so that it is no wider than the axes: a long
+    campaign name would otherwise run off the figure and over the legend."""
+    text = ax.set_title(title)
+    renderer = fig.canvas.get_renderer()
+    axes_px = ax.get_window_extent(renderer).width
+    for _ in range(3):  # glyph widths do not scale exactly with the size: measure again
+        width_px = text.get_window_extent(renderer).width
+        if width_px <= axes_px:
+            break
+        text.set_fontsize(text.get_fontsize() * 0.98 * axes_px / width_px)
 
 
 def _parameter_values(rows: list[dict], param: str) -> list[float | None]:
