@@ -35,6 +35,14 @@ seed = { count = 2 }
 """
 
 
+@pytest.fixture(autouse=True)
+def first_campaign(monkeypatch) -> None:
+    """As in a process's first campaign: the plotting modules not imported yet (this test process has)."""
+    from arm4dof.experiments.campaign import report_writer
+
+    monkeypatch.setattr(report_writer, "_plotting_loaded", lambda: False)
+
+
 @pytest.fixture(scope="module")
 def table(tmp_path_factory) -> pa.Table:
     out = tmp_path_factory.mktemp("campaign")
@@ -126,3 +134,70 @@ def test_no_report_process_while_another_thread_runs(table, tmp_path, monkeypatc
     finally:
         stop.set()
         other.join()
+
+
+SLOW_REPORT = """
+import sys, time
+from arm4dof.experiments.campaign import report_writer
+def slow(table, out_dir, name):
+    print("writing", flush=True)
+    time.sleep(60)
+report_writer.write_report = slow  # the report process is forked from here: it inherits this
+writer = ReportWriter("local")
+print(writer._child.pid, flush=True)
+writer.write(None, "unused", name="x")
+"""
+
+
+def _gone_within(pid: int, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    return False
+
+
+def test_a_parent_killed_during_the_report_takes_its_report_process_with_it():
+    script = KILLED_PARENT.split("writer = ")[0] + SLOW_REPORT
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(parent.stdout.readline())
+        assert parent.stdout.readline() == "writing\n"
+    finally:
+        parent.kill()
+        parent.wait()
+    assert _gone_within(child, 5.0), "the report process went on with the report of a killed parent"
+
+
+def test_an_interrupted_report_ends_its_process_at_once(monkeypatch):
+    from arm4dof.experiments.campaign import report_writer
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt  # Ctrl-C while this process waits for the report
+
+    monkeypatch.setattr(report_writer, "write_report", lambda *a, **k: time.sleep(60))
+    writer = ReportWriter("local")
+    child = writer._child
+    monkeypatch.setattr(writer._conn, "recv", interrupted)
+    start = time.monotonic()
+    with pytest.raises(KeyboardInterrupt), writer:
+        writer.write(pa.table({"run_id": ["a"]}), "unused", name="x")
+    assert not child.is_alive() and time.monotonic() - start < 2.0  # not left writing for CHILD_EXIT_S
+
+
+def test_no_report_process_once_the_plotting_modules_are_loaded(table, tmp_path, monkeypatch):
+    from arm4dof.experiments.campaign import report_writer
+    from arm4dof.experiments.campaign.report_plots import figure_class
+
+    monkeypatch.undo()  # the module's own test, not the stand-in of the autouse fixture
+    figure_class()  # a campaign ran here before: the report costs no import, and a fork would redo it
+    assert report_writer._plotting_loaded()
+    with ReportWriter("local") as writer:
+        assert not writer.forked
+        writer.worker_idle()
+        assert writer._thread is None
+        assert writer.write(table, tmp_path, name="report-writer")

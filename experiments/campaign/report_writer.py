@@ -4,10 +4,12 @@ The report (:func:`~.report.write_report`) needs matplotlib, whose import costs 
 the last chunk, that import is a wait with both CPUs idle. :class:`ReportWriter` takes it off that path:
 
 * **A forked report process** where this process can fork (Linux, one Python thread: the test of
-  :func:`~.backends.pool_context`). It is forked before the workers, imports the plotting modules at once,
-  on the CPU that the parent's own start leaves idle, then waits; at the end it is sent the dataset's table
-  and writes the report, the same files as this process would write. It ignores SIGINT (the parent handles
-  the signal and closes the pipe), and it ends when the pipe closes, however the parent ended.
+  :func:`~.backends.pool_context`) and has not imported the plotting modules yet (an earlier campaign
+  here did: the report then costs no import, and is written here). It is forked before the workers,
+  imports the plotting modules at once, on the CPU that the parent's own start leaves idle, then waits; at
+  the end it is sent the dataset's table and writes the report, the same files as this process would
+  write. It ignores SIGINT (the parent handles the signal and kills it), ends when the pipe closes, and
+  is killed by Linux when the parent dies, even in the middle of the report.
 * Otherwise **a thread** that imports the modules once a local worker has no chunk left
   (:func:`~.report_plots.load_plotting`), joined before the campaign returns, and the report written here.
 
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import warnings
 from multiprocessing.connection import Connection
@@ -30,6 +33,7 @@ import pyarrow as pa
 from .backends import pool_context
 from .report import load_plotting, write_report
 from .report_plots import figure_class
+from .workers import die_with_parent
 
 __all__ = ["ReportWriter"]
 
@@ -37,10 +41,13 @@ __all__ = ["ReportWriter"]
 CHILD_EXIT_S = 5.0
 
 
-def _serve(conn: Connection, parent_end: Connection) -> None:
+def _serve(conn: Connection, parent_end: Connection, parent_pid: int) -> None:
     """The report process: import the plotting modules, wait for ``(table, out_dir, name)``, write the report
     and send back ``("ok", paths)`` or ``("error", exception)``; end at once when the pipe closes."""
     parent_end.close()  # so that the pipe closes when the parent's end does
+    die_with_parent()  # in the middle of the report too, when nothing reads the pipe
+    if os.getppid() != parent_pid:  # it died before that took effect
+        return
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent's: it closes the pipe
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command line's handler, which raises
     os.nice(19)  # a CPU the workers leave idle, at full speed; a busy one, hardly at all
@@ -69,6 +76,11 @@ def _send(conn: Connection, answer: tuple[str, Any]) -> None:
         conn.send(("error", RuntimeError(f"{type(answer[1]).__name__}: {answer[1]} (unpicklable: {exc})")))
 
 
+def _plotting_loaded() -> bool:
+    """Whether this process has imported what :func:`~.report_plots.figure_class` imports."""
+    return "matplotlib.figure" in sys.modules and "matplotlib.backends.backend_agg" in sys.modules
+
+
 class ReportWriter:
     """The campaign's report, written by a forked process or here (see the module docstring).
 
@@ -84,9 +96,10 @@ class ReportWriter:
         self._thread: threading.Thread | None = None
         self._child, self._conn = None, None
         context = pool_context()
-        if context.get_start_method() == "fork":
+        self._loaded = _plotting_loaded()
+        if context.get_start_method() == "fork" and not self._loaded:
             self._conn, child_end = context.Pipe()
-            self._child = context.Process(target=_serve, args=(child_end, self._conn), name="arm4dof-report",
+            self._child = context.Process(target=_serve, args=(child_end, self._conn, os.getpid()), name="arm4dof-report",
                                           daemon=True)
             self._child.start()
             child_end.close()
@@ -98,7 +111,7 @@ class ReportWriter:
 
     def worker_idle(self) -> None:
         """A local worker has no chunk left: without a report process, start importing the plotting modules."""
-        if self._child is None and self._thread is None and self.backend == "local":
+        if self._child is None and self._thread is None and self.backend == "local" and not self._loaded:
             self._thread = load_plotting()
 
     def settle(self) -> None:
@@ -125,13 +138,13 @@ class ReportWriter:
             raise value
         return [Path(p) for p in value]
 
-    def _stop(self) -> int | None:
-        """Close the pipe and reap the report process (killed if it does not end within CHILD_EXIT_S)."""
+    def _stop(self, wait_s: float = CHILD_EXIT_S) -> int | None:
+        """Close the pipe and reap the report process (killed if it does not end within ``wait_s`` [s])."""
         if self._child is None:
             return None
         child, self._child = self._child, None
         self._conn.close()
-        child.join(CHILD_EXIT_S)
+        child.join(wait_s)
         if child.is_alive():
             child.kill()
             child.join()
@@ -140,6 +153,6 @@ class ReportWriter:
     def __enter__(self) -> "ReportWriter":
         return self
 
-    def __exit__(self, *exc_info: object) -> None:
-        self._stop()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc_info: object) -> None:
+        self._stop(CHILD_EXIT_S if exc_type is None else 0.0)  # interrupted: no report is waited for
         self.settle()
