@@ -201,3 +201,22 @@ def test_no_report_process_once_the_plotting_modules_are_loaded(table, tmp_path,
         writer.worker_idle()
         assert writer._thread is None
         assert writer.write(table, tmp_path, name="report-writer")
+
+
+class _TwoArgumentError(Exception):
+    """Pickles, but cannot be rebuilt from its args (one text for two parameters)."""
+
+    def __init__(self, path: str, why: str) -> None:
+        super().__init__(f"{path}: {why}")
+
+
+def test_an_exception_that_cannot_be_rebuilt_here_is_raised_as_its_text(monkeypatch):
+    from arm4dof.experiments.campaign import report_writer
+
+    def broken(*args, **kwargs):
+        raise _TwoArgumentError("out/summary.md", "disk full")
+
+    monkeypatch.setattr(report_writer, "write_report", broken)
+    expected = "_TwoArgumentError: out/summary.md: disk full"
+    with ReportWriter("local") as writer, pytest.raises(RuntimeError, match=expected):
+        writer.write(pa.table({"run_id": ["a"]}), "unused", name="x")

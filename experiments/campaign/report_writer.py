@@ -20,11 +20,13 @@ report written here instead: the dataset is on disk either way.
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import sys
 import threading
 import warnings
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 from pathlib import Path
 from typing import Any
 
@@ -67,13 +69,15 @@ def _serve(conn: Connection, parent_end: Connection, parent_pid: int) -> None:
 
 
 def _send(conn: Connection, answer: tuple[str, Any]) -> None:
-    """Send ``answer``; an exception that cannot be pickled goes as a RuntimeError with its type and text."""
+    """Send ``answer``; an exception that cannot be pickled, or not rebuilt from its pickle (an ``__init__``
+    that its ``args`` do not fit), goes as a RuntimeError with its type and text."""
     try:
-        conn.send(answer)
-    except (BrokenPipeError, EOFError, OSError):
-        raise
-    except Exception as exc:  # noqa: BLE001 - pickling failed
-        conn.send(("error", RuntimeError(f"{type(answer[1]).__name__}: {answer[1]} (unpicklable: {exc})")))
+        data = ForkingPickler.dumps(answer)
+        pickle.loads(data)  # what the parent's recv does
+    except Exception as exc:  # noqa: BLE001 - an exception of the report that does not cross processes
+        data = ForkingPickler.dumps(("error", RuntimeError(f"{type(answer[1]).__name__}: {answer[1]} "
+                                                           f"(not picklable: {exc})")))
+    conn.send_bytes(data)
 
 
 def _plotting_loaded() -> bool:
