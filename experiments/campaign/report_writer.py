@@ -103,8 +103,8 @@ class ReportWriter:
         self._loaded = _plotting_loaded()
         if context.get_start_method() == "fork" and not self._loaded:
             self._conn, child_end = context.Pipe()
-            self._child = context.Process(target=_serve, args=(child_end, self._conn, os.getpid()), name="arm4dof-report",
-                                          daemon=True)
+            self._child = context.Process(target=_serve, args=(child_end, self._conn, os.getpid()),
+                                          name="arm4dof-report", daemon=True)
             self._child.start()
             child_end.close()
 

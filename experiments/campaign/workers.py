@@ -30,7 +30,8 @@ import time
 from concurrent.futures import InvalidStateError
 from typing import Any
 
-__all__ = ["PARENT_POLL_S", "ParentWatch", "die_with_parent", "init_worker", "signals_held", "start_parent_watch", "stop_workers"]
+__all__ = ["PARENT_POLL_S", "ParentWatch", "die_with_parent", "init_worker", "signals_held", "start_parent_watch",
+           "stop_workers"]
 
 #: Longest time a worker takes to notice, without the kernel's help, that its parent is gone [s].
 PARENT_POLL_S = 0.5
