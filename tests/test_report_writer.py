@@ -220,3 +220,19 @@ def test_an_exception_that_cannot_be_rebuilt_here_is_raised_as_its_text(monkeypa
     expected = "_TwoArgumentError: out/summary.md: disk full"
     with ReportWriter("local") as writer, pytest.raises(RuntimeError, match=expected):
         writer.write(pa.table({"run_id": ["a"]}), "unused", name="x")
+
+
+EARLY_SIGNAL = """
+import os, signal
+from arm4dof.experiments.campaign.report_writer import ReportWriter
+os.register_at_fork(after_in_child=lambda: os.kill(os.getpid(), signal.SIGINT))  # Ctrl-C as the fork returns
+with ReportWriter("local") as writer:
+    child = writer._child
+print(child.exitcode)
+"""
+
+
+def test_a_signal_right_after_the_fork_is_not_a_traceback_of_the_report_process():
+    proc = subprocess.run([sys.executable, "-c", EARLY_SIGNAL], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stdout.strip() == "0"

@@ -35,7 +35,7 @@ import pyarrow as pa
 from .backends import pool_context
 from .report import load_plotting, write_report
 from .report_plots import figure_class
-from .workers import die_with_parent
+from .workers import die_with_parent, signals_held
 
 __all__ = ["ReportWriter"]
 
@@ -52,6 +52,7 @@ def _serve(conn: Connection, parent_end: Connection, parent_pid: int) -> None:
         return
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent's: it closes the pipe
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command line's handler, which raises
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # held by signals_held()
     os.nice(19)  # a CPU the workers leave idle, at full speed; a busy one, hardly at all
     figure_class()
     try:
@@ -105,7 +106,8 @@ class ReportWriter:
             self._conn, child_end = context.Pipe()
             self._child = context.Process(target=_serve, args=(child_end, self._conn, os.getpid()),
                                           name="arm4dof-report", daemon=True)
-            self._child.start()
+            with signals_held():  # until the child has replaced the handlers, which raise
+                self._child.start()
             child_end.close()
 
     @property
