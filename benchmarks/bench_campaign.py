@@ -128,9 +128,10 @@ def paper_spec(name: str, weights: str | None, n: int, steps: int):
 def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: int) -> tuple[float, float, float]:
     """(run, report) wall seconds of ``arm4dof campaign`` on ``n`` runs of the paper's example, and the CPU
     seconds of the campaign until its last chunk is written (``CampaignResult.run_cpu_s``: its worker
-    processes' start, import and stepping, and this process's chunking, warm-up and rows to Parquet, with
-    the part of the report's plotting import that its background thread ran by then, while the last chunk
-    stepped; the rest of that import, and reading the table back, are the report's)."""
+    processes' start, import and stepping, and this process's chunking, warm-up and rows to Parquet). The
+    report's plotting import is a forked report process's in the first campaign of this process (not in
+    that CPU time), then once a thread's here, whose part before the last chunk was written counts; the
+    later repeats find the modules loaded (report_writer)."""
     spec = paper_spec(name, weights, n, steps)
     with tempfile.TemporaryDirectory() as out:
         result = run_campaign(spec, out_dir=out, workers=workers, bar=False)

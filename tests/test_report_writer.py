@@ -37,10 +37,11 @@ seed = { count = 2 }
 
 @pytest.fixture(autouse=True)
 def first_campaign(monkeypatch) -> None:
-    """As in a process's first campaign: the plotting modules not imported yet (this test process has)."""
+    """As in a process's first campaign: no report process forked, the plotting modules not imported yet."""
     from arm4dof.experiments.campaign import report_writer
 
     monkeypatch.setattr(report_writer, "_plotting_loaded", lambda: False)
+    monkeypatch.setattr(report_writer, "_FORKED_BEFORE", False)
 
 
 @pytest.fixture(scope="module")
@@ -236,3 +237,18 @@ def test_a_signal_right_after_the_fork_is_not_a_traceback_of_the_report_process(
     proc = subprocess.run([sys.executable, "-c", EARLY_SIGNAL], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr and proc.stdout.strip() == "0"
+
+
+ONE_FORK = """
+from arm4dof.experiments.campaign.report_writer import ReportWriter
+with ReportWriter("local") as first:
+    forked = first.forked
+with ReportWriter("local") as second:  # a later campaign here: it imports the modules, once for all others
+    print(forked, second.forked)
+"""
+
+
+def test_only_a_process_s_first_campaign_forks_a_report_process():
+    proc = subprocess.run([sys.executable, "-c", ONE_FORK], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["True", "False"]

@@ -4,11 +4,11 @@ The report (:func:`~.report.write_report`) needs matplotlib, whose import costs 
 the last chunk, that import is a wait with both CPUs idle. :class:`ReportWriter` takes it off that path:
 
 * **A forked report process** where this process can fork (Linux, one Python thread: the test of
-  :func:`~.backends.pool_context`) and has not imported the plotting modules yet (an earlier campaign
-  here did: the report then costs no import, and is written here). It is forked before the workers,
-  imports the plotting modules at once, on the CPU that the parent's own start leaves idle, then waits; at
-  the end it is sent the dataset's table and writes the report, the same files as this process would
-  write. It ignores SIGINT (the parent handles the signal and kills it), ends when the pipe closes, and
+  :func:`~.backends.pool_context`) for its first campaign, the plotting modules not imported yet (later
+  campaigns take the second way: the first of them imports the modules here, once for all). It is forked
+  before the workers, imports the plotting modules at once, on the CPU that the parent's own start leaves
+  idle, then waits; at the end it is sent the dataset's table and writes the report, the same files as
+  this process would write. It ignores SIGINT (the parent handles the signal and kills it), ends when the pipe closes, and
   is killed by Linux when the parent dies, even in the middle of the report.
 * Otherwise **a thread** that imports the modules once a local worker has no chunk left
   (:func:`~.report_plots.load_plotting`), joined before the campaign returns, and the report written here.
@@ -81,6 +81,11 @@ def _send(conn: Connection, answer: tuple[str, Any]) -> None:
     conn.send_bytes(data)
 
 
+#: Whether this process forked a report process before: its later campaigns import the plotting modules here
+#: once (on the thread), rather than each in a fork of a process that never imports them.
+_FORKED_BEFORE = False
+
+
 def _plotting_loaded() -> bool:
     """Whether this process has imported what :func:`~.report_plots.figure_class` imports."""
     return "matplotlib.figure" in sys.modules and "matplotlib.backends.backend_agg" in sys.modules
@@ -97,17 +102,19 @@ class ReportWriter:
     """
 
     def __init__(self, backend: str) -> None:
+        global _FORKED_BEFORE
         self.backend = backend
         self._thread: threading.Thread | None = None
         self._child, self._conn = None, None
         context = pool_context()
         self._loaded = _plotting_loaded()
-        if context.get_start_method() == "fork" and not self._loaded:
+        if context.get_start_method() == "fork" and not self._loaded and not _FORKED_BEFORE:
             self._conn, child_end = context.Pipe()
             self._child = context.Process(target=_serve, args=(child_end, self._conn, os.getpid()),
                                           name="arm4dof-report", daemon=True)
             with signals_held():  # until the child has replaced the handlers, which raise
                 self._child.start()
+            _FORKED_BEFORE = True
             child_end.close()
 
     @property
