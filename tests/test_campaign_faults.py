@@ -52,13 +52,14 @@ def start(tmp_path: Path, text: str, *args: str) -> tuple[subprocess.Popen, Path
 
 
 def wait_for_parts(proc: subprocess.Popen, out: Path, n: int = 1, timeout_s: float = 120) -> list[int]:
-    """Wait until ``n`` parts are written; return the campaign's worker PIDs."""
+    """Wait until ``n`` parts are written; return the PIDs of the campaign's two workers and of its report
+    process (report_writer: forked first, as the CLI's process has no other thread)."""
     deadline = time.monotonic() + timeout_s
     while len(RunDataset(out / "runs").parts()) < n and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     assert proc.poll() is None, proc.stderr.read()
     workers = children(proc.pid)
-    assert len(workers) == 2, workers
+    assert len(workers) == 3, workers
     return workers
 
 
@@ -78,7 +79,7 @@ def test_workers_die_within_2_s_of_a_killed_campaign_and_logs_appear_whole(tmp_p
         proc.kill()  # the parent only, as kill -9 PID does
     finally:
         proc.wait(timeout=10)
-    assert wait_gone(workers, 2.0) == [], "workers outlived their campaign"
+    assert wait_gone(workers, 2.0) == [], "workers or the report process outlived their campaign"
     for log in (out / "mcap").glob("*.mcap"):  # a log under its final name is complete
         complete(log)
     assert main(["campaign", str(spec), "--out", str(out), "--resume", "--workers", "2", "--threads", "1"]) == 0
