@@ -45,7 +45,7 @@ class CampaignResult:
     (workers' start, stepping, the dataset; not the report), ``report_wall_s`` the report's.
     ``run_cpu_s`` is the CPU time (user + system) [s] of the same span: this process's (every thread,
     whatever else it runs meanwhile) and its local worker processes' (reaped once they stop, before
-    the report; a Ray cluster's are not counted).
+    the report; a Ray cluster's are not counted, nor the report process's plotting import: report_writer).
     """
 
     out_dir: Path
