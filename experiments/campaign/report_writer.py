@@ -8,8 +8,8 @@ the last chunk, that import is a wait with both CPUs idle. :class:`ReportWriter`
   campaigns take the second way: the first of them imports the modules here, once for all). It is forked
   before the workers, imports the plotting modules at once, on the CPU that the parent's own start leaves
   idle, then waits; at the end it is sent the dataset's table and writes the report, the same files as
-  this process would write. It ignores SIGINT (the parent handles the signal and kills it), ends when the pipe closes, and
-  is killed by Linux when the parent dies, even in the middle of the report.
+  this process would write. It ignores SIGINT (the parent handles the signal and kills it), ends when the
+  pipe closes, and is killed by Linux when the parent dies, even in the middle of the report.
 * Otherwise **a thread** that imports the modules once a local worker has no chunk left
   (:func:`~.report_plots.load_plotting`), joined before the campaign returns, and the report written here.
 
