@@ -252,3 +252,15 @@ def test_only_a_process_s_first_campaign_forks_a_report_process():
     proc = subprocess.run([sys.executable, "-c", ONE_FORK], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["True", "False"]
+
+
+def test_a_fork_that_fails_leaves_the_report_to_this_process(table, tmp_path, monkeypatch):
+    def no_fork(self):
+        raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr("multiprocessing.process.BaseProcess.start", no_fork)
+    with pytest.warns(RuntimeWarning, match="no report process"):
+        writer = ReportWriter("local")
+    with writer:
+        assert not writer.forked
+        assert (tmp_path / "summary.md") in writer.write(table, tmp_path, name="report-writer")

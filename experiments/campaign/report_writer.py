@@ -50,7 +50,7 @@ def _serve(conn: Connection, parent_end: Connection, parent_pid: int) -> None:
     die_with_parent()  # in the middle of the report too, when nothing reads the pipe
     if os.getppid() != parent_pid:  # it died before that took effect
         return
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent's: it closes the pipe
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent's to handle: it then kills this process
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command line's handler, which raises
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # held by signals_held()
     os.nice(19)  # a CPU the workers leave idle, at full speed; a busy one, hardly at all
@@ -112,9 +112,16 @@ class ReportWriter:
             self._conn, child_end = context.Pipe()
             self._child = context.Process(target=_serve, args=(child_end, self._conn, os.getpid()),
                                           name="arm4dof-report", daemon=True)
-            with signals_held():  # until the child has replaced the handlers, which raise
-                self._child.start()
-            _FORKED_BEFORE = True
+            try:
+                with signals_held():  # until the child has replaced the handlers, which raise
+                    self._child.start()
+            except OSError as exc:  # no memory or no process left for it: the report is written here
+                warnings.warn(f"no report process ({exc}); the report is written in this process", RuntimeWarning,
+                              stacklevel=2)
+                self._conn.close()
+                self._child = self._conn = None
+            else:
+                _FORKED_BEFORE = True
             child_end.close()
 
     @property
