@@ -8,7 +8,7 @@ Layout of the output directory::
                           schema metadata holds the campaign's provenance (dataset.campaign_provenance)
     mcap/<run_id>.mcap    the runs the spec marks for MCAP; the rows' mcap_file is this path, relative to out
                           (written in mcap/.tmp-*/ and moved here when complete: outdir.publish_logs)
-    summary.md, *.png     the report (report.write_report; written by a forked process: report_writer)
+    summary.md, *.png     the report (report.write_report, in a forked process where one can be: report_writer)
 """
 
 from __future__ import annotations
