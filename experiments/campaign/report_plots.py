@@ -127,7 +127,7 @@ def _beside_legend(fig, legend) -> None:
     margins for the tick labels, labels and title (:data:`_MARGINS_IN`, grown by :func:`_text_scale` under
     larger fonts) and, on the right, the legend's own width; a legend too wide for the axes to keep their
     least width widens the figure. Only the legend is laid out for this; ``tight_layout`` lays out every tick
-    too, which cost the command line's report 0.15-0.2 s more on its first figure (``docs/performance.md``)."""
+    too, which cost a fresh process's first report 0.06-0.2 s more (``docs/performance.md``)."""
     scale = _text_scale()
     m = {**_MARGINS_IN, **{side: scale * _MARGINS_IN[side] for side in ("left", "bottom", "top")}}
     legend_in = legend.get_window_extent(fig.canvas.get_renderer()).width / fig.dpi
