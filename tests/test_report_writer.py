@@ -37,11 +37,16 @@ seed = { count = 2 }
 
 @pytest.fixture(autouse=True)
 def first_campaign(monkeypatch) -> None:
-    """As in a process's first campaign: no report process forked, the plotting modules not imported yet."""
+    """As in a process's first campaign: no report process forked, the plotting modules not imported yet, and
+    forking allowed (earlier tests of a full run may leave a daemon thread behind, which would refuse it; the
+    refusal itself is the last test's)."""
+    from multiprocessing import get_context
+
     from arm4dof.experiments.campaign import report_writer
 
     monkeypatch.setattr(report_writer, "_plotting_loaded", lambda: False)
     monkeypatch.setattr(report_writer, "_FORKED_BEFORE", False)
+    monkeypatch.setattr(report_writer, "pool_context", lambda: get_context("fork"))
 
 
 @pytest.fixture(scope="module")
@@ -117,8 +122,9 @@ def test_a_killed_parent_takes_its_report_process_with_it():
 
 
 def test_no_report_process_while_another_thread_runs(table, tmp_path, monkeypatch):
-    from arm4dof.experiments.campaign import report_writer
+    from arm4dof.experiments.campaign import backends, report_writer
 
+    monkeypatch.setattr(report_writer, "pool_context", backends.pool_context)  # the campaign's own test
     imports = []
     monkeypatch.setattr(report_writer, "load_plotting", lambda: imports.append(1) or threading.Thread())
     stop = threading.Event()
