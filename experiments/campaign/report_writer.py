@@ -35,7 +35,7 @@ import pyarrow as pa
 from .backends import pool_context
 from .report import load_plotting, write_report
 from .report_plots import figure_class
-from .workers import die_with_parent, signals_held
+from .workers import signals_held, start_parent_watch
 
 __all__ = ["ReportWriter"]
 
@@ -47,9 +47,7 @@ def _serve(conn: Connection, parent_end: Connection, parent_pid: int) -> None:
     """The report process: import the plotting modules, wait for ``(table, out_dir, name)``, write the report
     and send back ``("ok", paths)`` or ``("error", exception)``; end at once when the pipe closes."""
     parent_end.close()  # so that the pipe closes when the parent's end does
-    die_with_parent()  # in the middle of the report too, when nothing reads the pipe
-    if os.getppid() != parent_pid:  # it died before that took effect
-        return
+    start_parent_watch(parent_pid, None)  # the workers' watch: killed with the parent, in the middle of the report too
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent's to handle: it then kills this process
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the command line's handler, which raises
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # held by signals_held()

@@ -30,8 +30,7 @@ import time
 from concurrent.futures import InvalidStateError
 from typing import Any
 
-__all__ = ["PARENT_POLL_S", "ParentWatch", "die_with_parent", "init_worker", "signals_held", "start_parent_watch",
-           "stop_workers"]
+__all__ = ["PARENT_POLL_S", "ParentWatch", "init_worker", "signals_held", "start_parent_watch", "stop_workers"]
 
 #: Longest time a worker takes to notice, without the kernel's help, that its parent is gone [s].
 PARENT_POLL_S = 0.5
@@ -63,7 +62,7 @@ class ParentWatch:
         self.read_fd = self.write_fd = None
 
 
-def die_with_parent() -> None:
+def _die_with_parent() -> None:
     """Ask Linux to SIGKILL this process when its parent exits (a no-op elsewhere)."""
     if not sys.platform.startswith("linux"):
         return
@@ -87,7 +86,7 @@ def start_parent_watch(parent_pid: int, read_fd: int | None, *, pdeathsig: bool 
     """Start the daemon thread of :func:`_watch` (and, with ``pdeathsig``, the kernel's watch);
     kill this process now if its parent is already gone."""
     if pdeathsig:
-        die_with_parent()
+        _die_with_parent()
     if os.getppid() != parent_pid:
         os.kill(os.getpid(), signal.SIGKILL)
     thread = threading.Thread(target=_watch, args=(parent_pid, read_fd), name="parent-watch", daemon=True)
