@@ -27,11 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from arm4dof.assets import load_model
 from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS
 from arm4dof.experiments.campaign.spec import DEFAULT_CHUNK_RUNS
 from bench_campaign import campaign_batches, cases, cpu_s
-from bench_cli_costs import harness_command, phases
+from bench_cli_costs import harness_command, phases, spec_text
 
 #: The command line's fraction of raw processes, end to end on 2048 runs (issue 15, goal 2).
 CLI_GOAL = 0.75
@@ -75,9 +74,7 @@ def time_cli(spec: Path, out: Path, workers: int) -> tuple[float, float, dict[st
 def write_spec(tmp: str, name: str, weights: str | None, args: argparse.Namespace) -> Path:
     """The campaign spec of one case: ``args.runs`` runs of the paper's example, no logs."""
     spec = Path(tmp) / f"{name}-{weights}.toml"
-    sweep = f'controller = "{name}"\nduration_s = {args.steps * load_model().opt.timestep!r}\n'
-    sweep += f'seed = {{ count = {args.runs} }}\n' + (f'weights = "{weights}"\n' if weights else "")
-    spec.write_text(f'[campaign]\nname = "bench-cli"\nmcap = 0\n\n[sweep]\n{sweep}')
+    spec.write_text(spec_text(name, weights, args.runs, args.steps))
     return spec
 
 

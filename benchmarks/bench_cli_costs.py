@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from anchors import print_anchors
+from arm4dof.assets import load_model
 
 #: Run in the timed process: notes the wall clock at the first submit and at each part written, then runs
 #: the checkout's ``python -m arm4dof.experiments`` as that command would, and writes the notes to OUT.t.
@@ -54,6 +55,14 @@ finally:
     with open(out + ".t", "w") as f:
         f.write(f"{marks.get('submit', 0.0)} {marks.get('written', 0.0)}")
 """
+
+
+def spec_text(controller: str, weights: str | None, runs: int, steps: int) -> str:
+    """The TOML spec these benchmarks time: ``runs`` runs of the paper's reach of ``steps`` timesteps under
+    ``controller`` (with ``weights`` if given), seeds 0 .. runs - 1, no MCAP logs."""
+    sweep = f'controller = "{controller}"\nduration_s = {steps * load_model().opt.timestep!r}\n'
+    sweep += f'seed = {{ count = {runs} }}\n' + (f'weights = "{weights}"\n' if weights else "")
+    return f'[campaign]\nname = "bench-cli"\nmcap = 0\n\n[sweep]\n{sweep}'
 
 
 def harness_command(spec: Path, out: Path, *options: str) -> list[str]:
@@ -93,8 +102,7 @@ def main() -> None:
     trees = {"this": None} if args.base_pkg is None else {"base": args.base_pkg, "this": None}
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "spec.toml"
-        spec.write_text(f'[campaign]\nname = "bench-cli"\nmcap = 0\n[sweep]\ncontroller = "velocity"\n'
-                        f'duration_s = {args.steps * 0.001!r}\nseed = {{ count = {args.runs} }}\n')
+        spec.write_text(spec_text("velocity", None, args.runs, args.steps))
         phases: dict[str, list[dict[str, float]]] = {name: [] for name in trees}
         for _ in range(args.repeats):
             for name, pkg in trees.items():
