@@ -5,7 +5,7 @@ processes (``python -c``: import mujoco and arm4dof's model, then make and step 
 ``raw`` steps the campaign's chunks one after another and ``same`` the campaign's own batches (one thread per
 worker side by side), both with MuJoCo as it ships; ``stopped`` steps the same batches with MuJoCo's timers
 stopped, as the campaign's rollouts step (:mod:`arm4dof.envs.core.timers`): the like-for-like reference.
-Every process pays its start; CPU seconds are those of each process tree (``RUSAGE_CHILDREN``: the CLI's workers
+Every process pays its start, its bytecode cached by untimed warm-up runs (:mod:`child_env`); CPU seconds are those of each process tree (``RUSAGE_CHILDREN``: the CLI's workers
 are waited for before it exits).
 
 The command line runs under ``bench_cli_costs.py``'s harness, which notes when the first chunk was submitted and
@@ -35,6 +35,7 @@ from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS
 from arm4dof.experiments.campaign.spec import DEFAULT_CHUNK_RUNS
 from bench_campaign import campaign_batches, cases, cpu_s
 from bench_cli_costs import harness_command, phases, spec_text
+from child_env import bytecode_note, child_env
 
 #: The command line's fraction of raw processes, end to end on 2048 runs (issue 15, goal 2).
 CLI_GOAL = 0.75
@@ -81,7 +82,7 @@ def time_process(cmd: list[str]) -> tuple[float, float]:
     """Wall seconds of a new process running ``cmd``, from its start to its exit (it must succeed), and the
     CPU seconds of it and of every child it waited for."""
     start, cpu = time.perf_counter(), cpu_s(resource.RUSAGE_CHILDREN)
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=child_env())
     return time.perf_counter() - start, cpu_s(resource.RUSAGE_CHILDREN) - cpu
 
 
@@ -91,6 +92,16 @@ def time_cli(spec: Path, out: Path, workers: int) -> tuple[float, float, dict[st
     start = time.time()
     wall, cpu = time_process(harness_command(spec, out, "--workers", str(workers)))
     return wall, cpu, phases(out, start, time.time())
+
+
+def warm_up(tmp: str, raw_cmds: tuple[list[str], ...], args: argparse.Namespace) -> None:
+    """Run, untimed, each raw process's start and a small campaign of every case, so that the timed processes
+    read cached bytecode (:mod:`child_env`)."""
+    time_process(raw_cmds[2])  # a raw process's start alone: what every raw process imports
+    for name, weights in cases(args.controllers):
+        small = Path(tmp) / f"warm-{name}-{weights}.toml"
+        small.write_text(spec_text(name, weights, 4 * args.workers, 10))
+        time_cli(small, Path(tmp) / f"warm-{name}-{weights}", args.workers)
 
 
 def write_spec(tmp: str, name: str, weights: str | None, args: argparse.Namespace) -> Path:
@@ -111,6 +122,7 @@ def print_cli_header(args: argparse.Namespace, chunk: int) -> None:
           f"stopped, as the campaign steps (like for like); each ratio against the raw runs on either side")
     print("CPU: user + system seconds of the process and of the children it waited for (the CLI's workers), "
           "cpu ratio = raw CPU / CLI CPU")
+    print(bytecode_note())
     print(f"{'controller':<18} {'weights':<8} {'raw s':>7} {'same s':>7} {'stop s':>7} {'CLI s':>7} {'ratio':>6} "
           f"{'same':>6} {'stopped':>8} {'CLI cpu':>8} {'cpu':>6} {'cpu stop':>8}  "
           "per repeat (ratio, stopped, cpu stop)")
@@ -127,6 +139,7 @@ def measure_cli(args: argparse.Namespace) -> None:
     print_cli_header(args, chunk)
     judged: list[tuple[float, float, str]] = []  # (median wall-time ratios to raw and to stopped, case)
     with tempfile.TemporaryDirectory() as tmp:
+        warm_up(tmp, raw_cmds, args)
         before = [time_process(cmd) for cmd in raw_cmds]
         for k, (name, weights) in enumerate(cases(args.controllers)):
             spec = write_spec(tmp, name, weights, args)

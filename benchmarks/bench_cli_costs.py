@@ -6,7 +6,8 @@ Each repeat runs ``python -m arm4dof.experiments campaign SPEC --out NEWDIR`` (t
 the paper's example under the velocity criterion, ``mcap = 0``) in a new process, whose command line is the
 checkout's own ``__main__``, and reads from the process, through a small harness (``HARNESS``) that patches
 nothing the campaign computes, when the first chunk was submitted to the workers and when the last part was
-written. It prints, as medians over the repeats [s]:
+written. Each checkout runs once untimed first, so that the timed runs read cached bytecode (:mod:`child_env`).
+It prints, as medians over the repeats [s]:
 
 * ``start``: process start to the first chunk submitted (interpreter, imports, spec, provenance, warm-up);
 * ``stepping``: first chunk submitted to last part written (the workers; not this script's subject);
@@ -30,6 +31,7 @@ from pathlib import Path
 
 from anchors import print_anchors
 from arm4dof.assets import load_model
+from child_env import bytecode_note, child_env
 
 #: Run in the timed process: notes the wall clock at the first submit and at each part written, then runs
 #: the checkout's ``python -m arm4dof.experiments`` as that command would, and writes the notes to OUT.t.
@@ -85,9 +87,8 @@ def phases(out: Path, start: float, end: float) -> dict[str, float]:
 def run_once(pkg: str | None, spec: Path, tmp: Path) -> dict[str, float]:
     """One campaign in a new process (``pkg`` first on ``PYTHONPATH``): its phases [s]."""
     out = Path(tempfile.mkdtemp(dir=tmp)) / "out"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (pkg, os.environ.get("PYTHONPATH")) if p))
     start = time.time()
-    subprocess.run(harness_command(spec, out), env=env, check=True, stdout=subprocess.DEVNULL,
+    subprocess.run(harness_command(spec, out), env=child_env(pkg), check=True, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL)
     return phases(out, start, time.time())
 
@@ -104,11 +105,14 @@ def main() -> None:
         spec = Path(tmp) / "spec.toml"
         spec.write_text(spec_text("velocity", None, args.runs, args.steps))
         phases: dict[str, list[dict[str, float]]] = {name: [] for name in trees}
+        for pkg in trees.values():  # warm-up, untimed: writes each checkout's bytecode
+            run_once(pkg, spec, Path(tmp))
         for _ in range(args.repeats):
             for name, pkg in trees.items():
                 phases[name].append(run_once(pkg, spec, Path(tmp)))
     print(f"arm4dof campaign, {args.runs} runs x {args.steps} steps, velocity; medians of {args.repeats} [s], "
           f"load average {os.getloadavg()[0]:.2f}")
+    print(bytecode_note())
     print(f"{'checkout':<9}" + "".join(f"{k:>10}" for k in ("start", "stepping", "end", "fixed", "total")))
     median = {name: {k: statistics.median(p[k] for p in runs) for k in runs[0]} for name, runs in phases.items()}
     for name, m in median.items():

@@ -9,7 +9,8 @@ kernels and no built extensions) into a temporary directory (``DIR@KEY=VALUE`` r
 the variable set, e.g. ``DIR@NUMBA_OPT=0``). A tree with a ``setup.py`` then has its kernels
 compiled there as an install does (``setup.py build_ext --inplace``: the build columns), and each
 command runs there as a new process: first cold (a tree with numba kernels compiles every kernel
-the command reaches and writes numba's cache), then warm (the same command again). The extra
+the command reaches and writes numba's cache, and Python writes the bytecode: :mod:`child_env`), then warm
+(the same command again). The extra
 first-run cost is cold minus warm, a median over ``--repeats`` fresh copies. The anchors of
 ``benchmarks/anchors.py`` are measured in this process before and after the figures. ``--list``
 adds, per tree and command, numba's compile events of one cold run (CPU seconds of the compiling
@@ -31,6 +32,7 @@ import time
 from pathlib import Path
 
 from anchors import print_anchors  # benchmarks/anchors.py, the same run's anchors
+from child_env import bytecode_note, child_env
 
 HERE = Path(__file__).resolve().parent.parent
 COMMANDS = {
@@ -98,7 +100,7 @@ def parse_tree(text: str) -> tuple[Path, dict[str, str]]:
 def _child(pythonpath: Path, argv: list[str], cwd: Path, extra_env: dict[str, str]) -> tuple[float, float, str]:
     """Wall and CPU (user + system, waited-for children included) seconds and stdout of ``python ARGV``
     in a new process; exits naming the failure. CPU time is the steadier figure on a loaded machine."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "ARM4DOF_"))}
+    env = {k: v for k, v in child_env().items() if not k.startswith(("NUMBA_", "ARM4DOF_"))}
     env.update(extra_env, PYTHONPATH=str(pythonpath))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
@@ -178,6 +180,7 @@ def main() -> int:
         parser.error("--repeats must be at least 1 (or 0 with --list)")
     print_anchors()  # the load drifts over a long run: anchors on both sides of the figures
     if args.repeats:
+        print(bytecode_note("the cold run"))
         print(f"medians over {args.repeats} fresh copies; extra = cold - warm, wall and CPU (user + system)\n"
               f"{'command':<18} {'tree':<30} {'cold [s]':>9} {'warm [s]':>9} {'extra [s]':>10} "
               f"{'CPU cold':>9} {'CPU warm':>9} {'CPU extra':>10} {'build [s]':>10} {'build CPU':>10}")

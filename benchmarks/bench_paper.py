@@ -4,7 +4,7 @@
 
 Each repeat runs the command line ``python -m arm4dof.experiments paper --json`` in a fresh
 process into a temporary directory, after one untimed run (what a first run leaves behind is
-then in place: warm). With ``--base-pkg DIR`` (a directory whose ``arm4dof`` is another checkout,
+then in place: warm, the bytecode included: :mod:`child_env`). With ``--base-pkg DIR`` (a directory whose ``arm4dof`` is another checkout,
 say main before a change) its runs alternate with this checkout's, so that both see the same
 load of this shared machine. Prints the median and the spread of the wall times and the median
 CPU time (user + system, the workers' included: on an idle machine of C cores the wall time is
@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from anchors import print_anchors
+from child_env import bytecode_note, child_env
 
 import arm4dof
 
@@ -47,7 +48,7 @@ def _cpu_s() -> float:
 def run_once(pkg: str, flags: list[str]) -> tuple[float, float, dict | None]:
     """Wall time [s] and CPU time [s] (its workers' included) of one ``arm4dof paper`` process importing
     ``arm4dof`` from ``pkg``, and its phases."""
-    env = {**os.environ, "PYTHONPATH": pkg}
+    env = child_env(pkg)
     with tempfile.TemporaryDirectory(prefix="bench_paper_") as tmp:
         t0, cpu0 = time.perf_counter(), _cpu_s()
         proc = subprocess.run([sys.executable, "-m", "arm4dof.experiments", "paper", "--out", tmp, "--json", *flags],
@@ -76,7 +77,7 @@ def phase_cpu_s(out: Path) -> dict[str, float]:
 
     import_cpu = subprocess.run([sys.executable, "-c", "import time; import arm4dof.experiments.cmd_paper; "
                                  "print(time.process_time())"], capture_output=True, text=True,
-                                env={**os.environ, "PYTHONPATH": _pkg_dir()})
+                                env=child_env(_pkg_dir()))
     spent["imports (a fresh process)"] = float(import_cpu.stdout.strip() or "nan")
     runs = phase("6 runs with their MCAP logs (10 Hz images)", lambda: paper.run_paper(mcap_dir=out))
     phase("6 runs without logs", lambda: paper.run_paper())
@@ -103,7 +104,7 @@ def main() -> int:
     walls: dict[str, list[float]] = {name: [] for name in cases}
     cpus: dict[str, list[float]] = {name: [] for name in cases}
     phases, load0 = None, os.getloadavg()[0]
-    for name, (pkg, f) in cases.items():  # warm-up: compile and cache the kernels, load the files
+    for name, (pkg, f) in cases.items():  # warm-up: write the bytecode, load the files
         run_once(pkg, f)
     for _ in range(args.repeats):
         for name, (pkg, f) in cases.items():
@@ -113,6 +114,7 @@ def main() -> int:
             phases = got if name == "this" else phases
     print(f"arm4dof paper {' '.join(flags)}: warm, process start included, {args.repeats} repeats, "
           f"{os.cpu_count()} CPUs, load average {load0:.1f} before and {os.getloadavg()[0]:.1f} after")
+    print(f"  {bytecode_note()}")
     for name, (pkg, _) in cases.items():
         w, c = walls[name], cpus[name]
         print(f"  {name:<5} wall {statistics.median(w):6.2f} s median (min {min(w):.2f}, max {max(w):.2f}), "
