@@ -158,3 +158,23 @@ def test_a_reset_start_without_q0_starts_the_tip_there(kwargs):
     _, info = env.reset(seed=0)  # the default start keeps its default q0
     assert info["tracking_error_m"] < 1e-9
     env.close()
+
+
+@pytest.mark.parametrize("vectorized", [False, True], ids=["single", "batched"])
+def test_a_random_reach_with_a_given_start_starts_the_tip_there(vectorized):
+    """task="random": a reset that gives start_m without q0_rad overrides the drawn start, so the arm starts
+    at it (solved by IK), not at the drawn angles with the reference elsewhere; a start out of reach raises."""
+    start = [1.0, 1.0, 1.0]
+    if vectorized:
+        env = gym.make_vec("Arm4DOF-v1", 2, task="random")
+        _, info = env.reset(seed=0, options={"start_m": start})
+        obs, _, _, _, _ = env.step(np.zeros((2, 4)))
+        errors = np.linalg.norm(obs[:, 12:15] - obs[:, 15:18], axis=1)
+    else:
+        env = gym.make("Arm4DOF-v1", task="random")
+        _, info = env.reset(seed=0, options={"start_m": start})
+        errors = np.array([info["tracking_error_m"]])
+    assert np.all(errors < 0.01), errors  # the first step moves the tip only a few mm off x_ref
+    with pytest.raises(UsageError, match="out of reach"):
+        env.reset(seed=0, options={"start_m": [100.0, 0.0, 0.0]})
+    env.close()

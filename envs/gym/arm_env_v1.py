@@ -66,7 +66,8 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     :class:`~arm4dof.envs.gym.reaches.RandomReaches`: q0 ~ U[-1, 1] rad, xk the tip at
     q0 + U[-0.5, 0.5] rad with |xk - x0| in [0.1, 0.5] m, T ~ U[0.5, 1.5] s, the path 0.7-2.1 m from
     the shoulder, b = 0 in eq 90. ``reset`` options
-    (v0's keys) override the drawn values.
+    (v0's keys) override the drawn values; a given ``start_m`` without ``q0_rad`` is solved by inverse
+    kinematics, as in v0, so the arm starts there.
 
     ## Rewards
     Dense, O(1) per step: ``reward = reward_tracking + reward_energy + reward_effort`` (v0's terms,
@@ -191,7 +192,10 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
         if self._scratch is None:
             self._scratch = mujoco.MjData(self.model)
         given = reset_options(options)  # a UsageError for anything but a mapping, before drawing
-        return {**self.reaches.draw(self.robot, self._scratch, rng), **given}
+        drawn = self.reaches.draw(self.robot, self._scratch, rng)
+        if "start_m" in given and "q0_rad" not in given:
+            del drawn["q0_rad"]  # the drawn angles belong to the drawn start: a given start is solved by IK
+        return {**drawn, **given}
 
     def score(self, rollout: Rollout, energy_j: NDArray, voltage_v: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """v0's observation with the goal features appended, its reward and info table."""
