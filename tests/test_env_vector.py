@@ -127,3 +127,16 @@ def test_batched_torque_mode_matches_single_env() -> None:
                 obs_b, *_ = env.step(tau)
         # J and M come from cdof in the batch and from mj_jacSite/mj_fullM here: equal to rounding.
         np.testing.assert_allclose(obs_b[i], obs_s, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("env_id", ["Arm4DOF-v0", "Arm4DOF-v1"])
+def test_batched_reset_info_has_the_sync_env_keys_and_values(env_id) -> None:
+    """The batched env's reset info is the sync env's (the single env's reset info, stacked): same keys, same values."""
+    kw = dict(reset_noise_scale=0.02) if env_id.endswith("v1") else KW
+    batched, sync = (gym.make_vec(env_id, N, vectorization_mode=m, **kw) for m in ("vector_entry_point", "sync"))
+    (_, info_b), (_, info_s) = batched.reset(seed=4), sync.reset(seed=4)
+    assert sorted(info_b) == sorted(info_s)
+    for key in info_s:
+        np.testing.assert_allclose(np.asarray(info_b[key], dtype=float), np.asarray(info_s[key], dtype=float),
+                                   rtol=0, atol=1e-12, err_msg=key)
+    batched.close(), sync.close()

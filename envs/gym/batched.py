@@ -151,8 +151,9 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._reset_ids(ids, opts)
         self._autoreset[ids], self._started[ids] = False, True
         self._all_started = bool(self._started.all())
-        obs, _, _ = self.env.score(self.rollout, np.zeros(self.num_envs), self.stepper.ctrl)
-        info = {"n_steps": self._n_steps.copy(), "unreachable": self._unreachable.copy(), **self.env.extra_info(obs)}
+        obs, _, table = self.env.score(self.rollout, np.zeros(self.num_envs), self.stepper.ctrl)
+        info = {"tracking_error_m": table[:, INFO_KEYS.index("tracking_error_m")].copy(), **self.env.extra_info(obs),
+                "n_steps": self._n_steps.copy(), "unreachable": self._unreachable.copy()}
         return obs, {**info, **{f"_{k}": mask.copy() for k in info}}
 
     def _reset_ids(self, ids: NDArray, options: dict[str, Any] | None) -> None:
