@@ -178,3 +178,20 @@ def test_a_random_reach_with_a_given_start_starts_the_tip_there(vectorized):
     with pytest.raises(UsageError, match="out of reach"):
         env.reset(seed=0, options={"start_m": [100.0, 0.0, 0.0]})
     env.close()
+
+
+@pytest.mark.parametrize("errors", ["warn", "raise"])
+def test_a_huge_finite_action_is_clipped_without_a_floating_point_warning(errors):
+    """1e300 is finite, so it is clipped to the box like any out-of-range action: the finiteness check's fast
+    path (a . a, which overflows) must neither warn (an error under ``-W error``) nor raise under np.seterr."""
+    import warnings
+
+    env = gym.make("Arm4DOF-v0", **KW)
+    env.reset(seed=0)
+    with warnings.catch_warnings(), np.errstate(all=errors):
+        warnings.simplefilter("error")
+        _, reward, _, _, _ = env.step(np.full(4, 1e300))
+    assert np.isfinite(reward)
+    with pytest.raises(ActionError, match="NaN or inf"):
+        env.step(np.array([0.0, np.inf, 0.0, 0.0]))
+    env.close()

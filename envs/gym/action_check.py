@@ -29,7 +29,9 @@ def check_action(action: Any, shape: tuple[int, ...]) -> NDArray:
     if a.shape != shape:
         raise ActionError(f"action must have shape {shape}, got {a.shape}")
     flat = a.reshape(-1)
-    if not math.isfinite(flat.dot(flat)) and not np.isfinite(a).all():  # a . a: fast path (inf also on overflow)
+    with np.errstate(over="ignore", invalid="ignore"):  # a finite |a| > 1e154 overflows a . a: no warning for it
+        squares = flat.dot(flat)
+    if not math.isfinite(squares) and not np.isfinite(a).all():  # a . a: fast path (inf also on overflow)
         raise ActionError(_non_finite(a))
     return a
 
