@@ -30,6 +30,21 @@ def test_vec_env_resets_ended_envs_in_the_same_step() -> None:
     assert infos[0]["goal_error_m"] > 0
 
 
+
+def test_vec_env_applies_each_sub_envs_own_reset_options() -> None:
+    """SB3's ``set_options`` takes one dict per env: each sub-environment starts its episode with its own."""
+    vec = BatchVecEnv(gym.make_vec("arm4dof:Arm4DOF-v1", 3))
+    ends = [(1.2, 0.6, 1.1), (1.1, 1.0, 0.9), (1.0, 0.8, 1.2)]
+    vec.seed(0)
+    vec.set_options([{"end_m": end} for end in ends])
+    obs = vec.reset()
+    goal = obs[:, 27:30] + obs[:, 12:15]  # xk - x, plus x
+    np.testing.assert_allclose(goal, ends, atol=1e-12)
+    vec.set_options({"end_m": ends[1]})  # one dict: every env
+    np.testing.assert_allclose(vec.reset()[:, 27:30] + obs[:, 12:15], [ends[1]] * 3, atol=1e-12)
+    vec.close()
+
+
 def test_arm4dof_train_smoke(tmp_path, capsys) -> None:
     out = tmp_path / "run"
     status = main(["train", "--steps", "512", "--n-envs", "4", "--eval-every", "256", "--eval-episodes", "4",

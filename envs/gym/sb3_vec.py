@@ -30,6 +30,22 @@ __all__ = ["BatchVecEnv", "INFO_FORWARDED"]
 INFO_FORWARDED = (*INFO_KEYS, "goal_error_m")
 
 
+def _option_groups(options: list[dict[str, Any]], num_envs: int) -> list[tuple[dict[str, Any], NDArray]]:
+    """SB3's per-env reset options as (options, mask of the envs that have them), one per distinct dict."""
+    groups: list[tuple[dict[str, Any], NDArray]] = []
+    for i, opts in enumerate(options):
+        opts = dict(opts or {})
+        for given, mask in groups:
+            if given.keys() == opts.keys() and all(np.array_equal(given[k], opts[k]) for k in opts):
+                mask[i] = True
+                break
+        else:
+            mask = np.zeros(num_envs, dtype=bool)
+            mask[i] = True
+            groups.append((opts, mask))
+    return groups
+
+
 class BatchVecEnv(VecEnv):
     """SB3 ``VecEnv`` of one batched env.
 
@@ -50,11 +66,14 @@ class BatchVecEnv(VecEnv):
         self._actions: NDArray | None = None
 
     def reset(self) -> NDArray:
-        """Reset every sub-environment with the seeds and options set since the last reset."""
-        options = self._options[0] if self._options[0] else None
+        """Reset every sub-environment with the seeds and options set since the last reset (each its own:
+        one batched reset per distinct options dict, masked to the envs that have it)."""
         seeds = self._seeds if any(s is not None for s in self._seeds) else None
-        obs, info = self.venv.reset(seed=seeds, options=options)
-        self.reset_infos = [self._row(info, i) for i in range(self.num_envs)]
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        for options, mask in _option_groups(self._options, self.num_envs):
+            obs, info = self.venv.reset(seed=seeds, options={**options, "reset_mask": mask})
+            for i in np.flatnonzero(mask):
+                self.reset_infos[i] = self._row(info, i)
         self._reset_seeds()
         self._reset_options()
         return obs
