@@ -108,6 +108,22 @@ def test_random_reaches_are_seedable_reachable_and_in_range() -> None:
         assert steps[-1][4]["goal_error_m"] < 1e-3  # the criterion reaches it, so it is reachable
 
 
+
+def test_random_reaches_of_the_human_range_arm_start_and_end_inside_its_ranges() -> None:
+    """joint_limits="human": the drawn start angles q0 and end pose qk lie inside the joint ranges (a start
+    outside one would be thrown back by the limit at the first step), so the criterion still reaches xk."""
+    env = gym.make(ID, task="random", joint_limits="human", base_controller="velocity").unwrapped
+    low, high = env.model.jnt_range.T
+    for seed in range(8):
+        obs, _ = env.reset(seed=seed)
+        assert np.all((low <= obs[:4]) & (obs[:4] <= high)), (seed, obs[:4])
+    reaches = env.reaches
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q0, qk, _, _ = reaches.draw_poses(env.robot, env._scratch, rng)
+        assert np.all((low <= q0) & (q0 <= high)) and np.all((low <= qk) & (qk <= high)), (q0, qk)
+
+
 def test_batched_v1_equals_sync_and_truncates_at_the_registered_limit() -> None:
     n, steps = 3, V1_MAX_EPISODE_STEPS + 3
     rng = np.random.default_rng(0)

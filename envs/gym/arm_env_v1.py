@@ -63,7 +63,7 @@ class Arm4DOFEnvV1(Arm4DOFEnv):
     ## Tasks
     ``task="paper"``: eqs 90-91 as printed (T = 1 s). ``task="random"``: a reachable reach drawn
     from the episode's generator (``reset(seed=...)``) from the ranges of
-    :class:`~arm4dof.envs.gym.reaches.RandomReaches`: q0 ~ U[-1, 1] rad, xk the tip at
+    :class:`~arm4dof.envs.gym.reaches.RandomReaches`: q0 ~ U[-1, 1] rad (inside the joint ranges), xk the tip at
     q0 + U[-0.5, 0.5] rad with |xk - x0| in [0.1, 0.5] m, T ~ U[0.5, 1.5] s, the path 0.7-2.1 m from
     the shoulder, b = 0 in eq 90. ``reset`` options
     (v0's keys) override the drawn values; a given ``start_m`` without ``q0_rad`` is solved by inverse
