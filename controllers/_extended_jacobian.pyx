@@ -16,12 +16,13 @@ members are singular, for the caller to raise or to find their lambda^2.
 """
 
 cimport numpy as cnp
+import numpy as np
 from libc.math cimport fabs
 from libc.stdlib cimport free, malloc
 from libc.string cimport memcpy, memset
 
 from _drive cimport drive_after
-from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out, ref_batch, ref_rows, state_buffer
+from _arrays cimport dim, empty_bool, empty_f64, expect, f64, f64_out, flags, ref_batch, ref_rows, state_buffer
 from _small cimport drift_rhs_at, lu_factor_at, lu_solve_at, task_feedback_at
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
@@ -298,14 +299,17 @@ cdef int _inputs(object x_ref, object xd_ref, object xdd_ref, object synergy, ob
     return 0
 
 
-cdef inline void _velocities_at(const Fields* st, const Inputs* a, bint fresh, Py_ssize_t b, Py_ssize_t n, double h,
-                                double kx, double kf, Factors* fa, double* qd_r, double* criterion) noexcept nogil:
-    """Every member's :func:`_velocity_at` in turn (``n`` joints): qd_r into ``qd_r``, I into ``criterion``."""
+cdef inline void _velocities_at(const Fields* st, const Inputs* a, bint fresh, const cnp.npy_bool* fresh_rows,
+                                Py_ssize_t b, Py_ssize_t n, double h, double kx, double kf, Factors* fa, double* qd_r,
+                                double* criterion) noexcept nogil:
+    """Every member's :func:`_velocity_at` in turn (``n`` joints): qd_r into ``qd_r``, I into ``criterion``; the
+    shift starts at f for every member when ``fresh``, else for those ``fresh_rows`` flags (NULL: none)."""
     cdef Py_ssize_t s
     for s in range(b):
         criterion[s] = _velocity_at(st, a.jf + a.js * s, a.f, a.offset, a.x_ref + a.x_step * s,
                                     a.xd_ref + a.xd_step * s, a.xdd_ref + a.xdd_step * s, a.cost, a.shift,
-                                    fresh, n, a.damping != NULL and a.damping[s] > 0.0, h, kx, kf, fa, s, qd_r)
+                                    fresh or (fresh_rows != NULL and fresh_rows[s]), n,
+                                    a.damping != NULL and a.damping[s] > 0.0, h, kx, kf, fa, s, qd_r)
 
 
 cdef inline void _accelerations_at(const Fields* st, const Inputs* a, const double* curvature, Py_ssize_t b,
@@ -318,7 +322,7 @@ cdef inline void _accelerations_at(const Fields* st, const Inputs* a, const doub
                          qdd_r)
 
 
-def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, damping, cost, shift, bint fresh,
+def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, damping, cost, shift, fresh,
             double h, double kx, double kf, double det_tol, drive=None):
     """One step of every member: ``(qd_r, qdd_r, criterion, damping, det)``, ``(B, n)``, ``(B, n)``, ``(B,)`` x 3.
 
@@ -327,7 +331,7 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     f = (df/dq) q - ``offset`` ``(l,)``; ``curvature`` None (a linear synergy) or a callable qd_r ``(B, n)``
     -> (d/dt df/dq) qd_r ``(B, l)``; ``damping`` lambda^2 ``(B,)`` (> 0: damped least squares there) or
     ``(0,)``; the barrier's ``cost`` c ``(B, n)`` and its ``shift`` s ``(B, l)``, written in place (set to f
-    first if ``fresh``), or ``cost`` ``(0, 0)`` for none; the timestep ``h`` [s], gains ``kx``, ``kf`` [1/s].
+    first if ``fresh`` is True, or for the members a ``(B,)`` bool array ``fresh`` flags), or ``cost`` ``(0, 0)`` for none; the timestep ``h`` [s], gains ``kx``, ``kf`` [1/s].
 
     If a member is singular (|det J_EXT| < ``det_tol`` or 0) and ``damping`` is ``(0,)``, nothing else is done
     and the result is ``(None, None, None, near, det)``, ``near`` the ``(B,)`` flags.
@@ -340,6 +344,13 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     memset(&a, 0, sizeof(Inputs))
     _inputs(x_ref, xd_ref, xdd_ref, synergy, f, offset, damping, cost, shift, &a)
     cdef Py_ssize_t b = ref_batch(x_ref), n = dim(synergy, 2), singular
+    cdef const cnp.npy_bool* fresh_rows = NULL
+    cdef bint fresh_all = False
+    if isinstance(fresh, (bool, np.bool_)):
+        fresh_all = fresh
+    else:
+        fresh_rows = flags(fresh, 1, "fresh")
+        expect(fresh, 0, b, "fresh")
     cdef Fields st
     _fields(buffer, at, b, n, &st)
     det, near = empty_f64(1, b), empty_bool(b)
@@ -359,9 +370,9 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
         if singular and a.damping == NULL:
             return None, None, None, near, det
         if paper:
-            _velocities_at(&st, &a, fresh, b, 4, h, kx, kf, &fa, qp, ip)
+            _velocities_at(&st, &a, fresh_all, fresh_rows, b, 4, h, kx, kf, &fa, qp, ip)
         else:
-            _velocities_at(&st, &a, fresh, b, n, h, kx, kf, &fa, qp, ip)
+            _velocities_at(&st, &a, fresh_all, fresh_rows, b, n, h, kx, kf, &fa, qp, ip)
         cv = NULL
         if curvature is not None:  # (d/dt df/dq) qd_r of a callable synergy, now that qd_r is known
             bend = curvature(qd_r)

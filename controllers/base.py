@@ -201,8 +201,9 @@ class Controller:
             out["W"] = np.asarray(weight).tolist()
         return out
 
-    def reset(self) -> None:
-        """Forget any internal reference (stateful criteria override this)."""
+    def reset(self, ids: NDArray | None = None) -> None:
+        """Forget any internal reference, of simulations ``ids`` only when given (default all): their next
+        call starts it again from their measured state (stateful criteria override this)."""
 
     def start_velocity(self, state: State, ref: Reference) -> NDArray:
         """Joint velocity the criterion resolves for the reference velocity, ``(B, n)``.

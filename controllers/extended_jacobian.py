@@ -211,11 +211,15 @@ class ExtendedJacobianController(Controller):
             raise ControllerInputError(f"on_singular must be one of {list(ON_SINGULAR)}, got {on_singular!r}")
         self.on_singular = on_singular
         self._shift: NDArray | None = None  # s, the barrier's shift of the synergy rows (module docstring)
+        self._restart = np.zeros(0, dtype=np.int64)  # members whose s starts again at f at the next call
         self._linear: tuple | None = None  # a LinearSynergy's arrays as the kernel reads them (see _synergy)
 
-    def reset(self) -> None:
-        """Forget the barrier's shift s of the synergy rows."""
-        self._shift = None
+    def reset(self, ids: NDArray | None = None) -> None:
+        """Forget the barrier's shift s of the synergy rows (of members ``ids`` only, when given)."""
+        if ids is None or self._shift is None:
+            self._shift, self._restart = None, np.zeros(0, dtype=np.int64)
+        else:
+            self._restart = np.union1d(self._restart, np.asarray(ids, dtype=np.int64))
 
     def options(self) -> dict[str, Any]:
         """:meth:`Controller.options` plus the constraint, the gains and ``det_tol``.
@@ -315,6 +319,10 @@ class ExtendedJacobianController(Controller):
             shift = self._shift
             if shift is None or shift.shape != (b, l):
                 shift, fresh = np.empty((b, l)), True  # s starts at f: the manifold through the start pose
+            elif self._restart.size:  # so for the members restarted alone (a vector env's autoreset)
+                fresh = np.zeros(b, dtype=bool)
+                fresh[self._restart] = True
+        self._restart = self._restart[:0]
         args = (state.buffer, state.layout.offsets(b), *ref.rows(), synergy, f, offset, curvature)
         gains = (self.robot.timestep_s, self.kx, self.kf, self.det_tol, self.drive_args(True) if drive else None)
         out = _kernel.resolve(*args, _NO_DAMPING, cost, shift, fresh, *gains)

@@ -70,14 +70,20 @@ class GeometricController(Controller):
         self._q_now: NDArray | None = None
         self._q_prev: NDArray | None = None
         self._qd_prev: NDArray | None = None
+        self._restart = np.zeros(0, dtype=np.int64)  # members whose q_r starts again at the next call
 
     def options(self) -> dict[str, Any]:
         """:meth:`Controller.options` plus the W used (the identity unless given) and ``difference``."""
         return {**super().options(), "weight": self.weight.tolist(), "difference": self.difference}
 
-    def reset(self) -> None:
-        """Forget the joint reference; the next call restarts it from the measured arm."""
-        self._q_now = self._q_prev = self._qd_prev = None
+    def reset(self, ids: NDArray | None = None) -> None:
+        """Forget the joint reference (of members ``ids`` only, when given); the next call restarts it from
+        the measured arm."""
+        if ids is None or self._q_now is None:
+            self._q_now = self._q_prev = self._qd_prev = None
+            self._restart = np.zeros(0, dtype=np.int64)
+        else:
+            self._restart = np.union1d(self._restart, np.asarray(ids, dtype=np.int64))
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """Advance q_r by eq 35 and difference it by eq 37, in one compiled pass (``controllers/_geometric.pyx``)."""
@@ -90,6 +96,10 @@ class GeometricController(Controller):
             # copies: a state built from a caller's arrays keeps them, and q_r must not follow later edits of them
             self._q_now, self._q_prev = np.array(state.q, dtype=np.float64), c(state.q - h * state.qd, dtype=np.float64)
             self._qd_prev = np.array(state.qd, dtype=np.float64)
+        elif self._restart.size:  # as above, for the members restarted alone (a vector env's autoreset)
+            i, q, qd = self._restart, state.q[self._restart], state.qd[self._restart]
+            self._q_now[i], self._q_prev[i], self._qd_prev[i] = q, q - h * qd, qd
+        self._restart = self._restart[:0]
         cost = self.limit_cost(state, scale=h, metric=self.weight)
         q_next, qd_r, qdd_r, criterion, damping, *end = _geometric.resolve(
             state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self._q_now, self._q_prev,

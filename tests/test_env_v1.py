@@ -124,6 +124,26 @@ def test_random_reaches_of_the_human_range_arm_start_and_end_inside_its_ranges()
         assert np.all((low <= q0) & (q0 <= high)) and np.all((low <= qk) & (qk <= high)), (q0, qk)
 
 
+
+@pytest.mark.parametrize("controller, kwargs", [("geometric", {}), ("extended_jacobian", {"joint_limits": "human"})])
+def test_batched_residual_criterion_restarts_its_state_at_an_autoreset(controller, kwargs) -> None:
+    """A stateful criterion (the geometric one keeps a joint reference q_r, the extended Jacobian on a limited arm
+    its barrier's shift) restarts for the sub-envs an autoreset starts again, so the batched env equals the sync
+    one across episodes; the paper's reach without noise repeats."""
+    n, limit = 2, 6
+    runs = {}
+    for mode in ("vector_entry_point", "sync"):
+        env = gym.make_vec(ID, n, vectorization_mode=mode, base_controller=controller, max_episode_steps=limit,
+                           **kwargs)
+        obs = [env.reset(seed=1)[0]]
+        for _ in range(2 * limit + 2):
+            obs.append(env.step(np.zeros((n, 4)))[0])
+        runs[mode] = np.array(obs)
+        env.close()
+    np.testing.assert_array_equal(runs["vector_entry_point"], runs["sync"])
+    np.testing.assert_array_equal(runs["vector_entry_point"][limit + 2], runs["vector_entry_point"][1])  # 2nd episode
+
+
 def test_batched_v1_equals_sync_and_truncates_at_the_registered_limit() -> None:
     n, steps = 3, V1_MAX_EPISODE_STEPS + 3
     rng = np.random.default_rng(0)

@@ -57,9 +57,11 @@ class ActionPolicy:
         if self.mode == "voltage":  # the motor model's clip (eq 9's u inside ctrlrange), once per period
             self._voltage = np.minimum(np.maximum(action, self._u_low), self._u_high)
 
-    def reset(self) -> None:
-        """Hold zero."""
-        self.set(np.zeros_like(self.action))
+    def reset(self, ids: NDArray | None = None) -> None:
+        """Hold zero; for members ``ids`` only, nothing (an action has no state: the caller sets the held
+        action of every member before the next control)."""
+        if ids is None:
+            self.set(np.zeros_like(self.action))
 
     def start_velocity(self, state: State, ref: Reference) -> NDArray:
         """The minimum-norm joint velocity with J qd = xd_ref(-h/2) (eq 50 with W = I), ``(B, n)``."""

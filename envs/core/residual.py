@@ -57,8 +57,12 @@ class ResidualPolicy:
         self._zero = not action.any()
         self._torque = self.scale_nm * action
 
-    def reset(self) -> None:
-        """Hold zero and reset the criterion."""
+    def reset(self, ids: NDArray | None = None) -> None:
+        """Hold zero and reset the criterion; for members ``ids`` only, reset their criterion state (the
+        caller sets the held correction of every member before the next control)."""
+        if ids is not None:
+            self.controller.reset(ids)
+            return
         self.set(np.zeros_like(self.action))
         self.controller.reset()
 

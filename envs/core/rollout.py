@@ -57,7 +57,7 @@ class Policy(Protocol):
 
     def start_velocity(self, state: State, ref: Reference) -> NDArray: ...
 
-    def reset(self) -> None: ...
+    def reset(self, ids: NDArray | None = None) -> None: ...
 
 
 @dataclass(slots=True)  # built every step: a slotted record, read-only by convention
@@ -138,6 +138,8 @@ class Rollout:
         self.stepper.set_state(ids, q0, qd0 + self.noise.draw("qd_rad_s", self.rngs, ids, nv))
         if everyone:
             self.policy.reset()
+        else:
+            self.policy.reset(ids)  # a stateful criterion restarts for these members only
         self.step_count[ids], self.clock_s[ids], self.diverged[ids] = 0, 0.0, False
         self._warnings_reset[ids], self._warnings_seen[ids] = 0, self.stepper.warnings[ids]  # the start's own
         self._sync_k = 0 if everyone or self._sync_k == 0 else None

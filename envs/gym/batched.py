@@ -185,10 +185,13 @@ class BatchedArm4DOFEnv(VectorEnv):
                               "were never reset")
         u = self.env.physical_action(actions, self.action_space.shape)
         resetting = self._autoreset.copy()
-        self._reset_ids(np.flatnonzero(resetting), None)
+        restarted = np.flatnonzero(resetting)
+        self._reset_ids(restarted, None)
         active = ~resetting
         self.policy.set(u)
         energy, warned = control_period(self.rollout, self.env.frame_skip, active)
+        if restarted.size:  # the period's controls also ran the criterion on their held start: restart it again
+            self.policy.reset(restarted)
         self._k[active] += 1
         obs, reward, table = self.env.score(self.rollout, energy, self.stepper.ctrl)
         diverged = self.rollout.diverged & active  # the rollout reset them: obs is of finite states
