@@ -151,8 +151,9 @@ class BatchedArm4DOFEnv(VectorEnv):
         self._reset_ids(ids, opts)
         self._autoreset[ids], self._started[ids] = False, True
         self._all_started = bool(self._started.all())
-        obs, _, _ = self.env.score(self.rollout, np.zeros(self.num_envs), self.stepper.ctrl)
-        info = {"n_steps": self._n_steps.copy(), "unreachable": self._unreachable.copy(), **self.env.extra_info(obs)}
+        obs, _, table = self.env.score(self.rollout, np.zeros(self.num_envs), self.stepper.ctrl)
+        info = {"tracking_error_m": table[:, INFO_KEYS.index("tracking_error_m")].copy(), **self.env.extra_info(obs),
+                "n_steps": self._n_steps.copy(), "unreachable": self._unreachable.copy()}
         return obs, {**info, **{f"_{k}": mask.copy() for k in info}}
 
     def _reset_ids(self, ids: NDArray, options: dict[str, Any] | None) -> None:
@@ -184,10 +185,13 @@ class BatchedArm4DOFEnv(VectorEnv):
                               "were never reset")
         u = self.env.physical_action(actions, self.action_space.shape)
         resetting = self._autoreset.copy()
-        self._reset_ids(np.flatnonzero(resetting), None)
+        restarted = np.flatnonzero(resetting)
+        self._reset_ids(restarted, None)
         active = ~resetting
         self.policy.set(u)
         energy, warned = control_period(self.rollout, self.env.frame_skip, active)
+        if restarted.size:  # the period's controls also ran the criterion on their held start: restart it again
+            self.policy.reset(restarted)
         self._k[active] += 1
         obs, reward, table = self.env.score(self.rollout, energy, self.stepper.ctrl)
         diverged = self.rollout.diverged & active  # the rollout reset them: obs is of finite states
