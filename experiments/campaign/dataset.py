@@ -37,7 +37,7 @@ import pyarrow.parquet as pq
 from arm4dof.assets import load_model
 from arm4dof.envs.core.start import START_RULE
 from arm4dof.envs.logs.outputs import AtomicOutput, stale_partials
-from arm4dof.envs.logs.provenance import from_parquet_metadata, parquet_metadata, provenance
+from arm4dof.envs.logs.provenance import PARQUET_KEY, from_parquet_metadata, parquet_metadata, provenance
 
 from .dataset_rows import (GAIN_OPTIONS, SCHEMA, VECTORS, flatten_row, flatten_rows, numeric_options, row_joints,
                            schema)
@@ -132,10 +132,22 @@ class RunDataset:
         """The provenance record of the first part (``None`` without parts or metadata).
 
         Raises:
-            CampaignError: If that part cannot be read (the message names it).
+            CampaignError: If that part cannot be read, or its record is not a JSON object whose
+                ``model_sha256`` is a string or null (the message names the part).
         """
         parts = self.parts()
-        return from_parquet_metadata(_read_part(parts[0], pq.read_schema).metadata) if parts else None
+        if not parts:
+            return None
+        try:
+            record = from_parquet_metadata(_read_part(parts[0], pq.read_schema).metadata)
+        except ValueError as exc:  # not UTF-8, not JSON
+            record = exc
+        if record is not None and not (isinstance(record, dict)
+                                       and isinstance(record.get("model_sha256"), (str, type(None)))):
+            raise CampaignError(f"dataset part {parts[0]} has a damaged provenance record (schema metadata "
+                                f"{PARQUET_KEY.decode()!r}): delete the part and run again with --resume, which runs its "
+                                "runs again")
+        return record
 
     def read(self) -> pa.Table:
         """One row per run id from all parts, with the first part's schema metadata (empty :data:`SCHEMA` if none).

@@ -1,0 +1,39 @@
+"""The records a campaign's directory keeps besides its rows: the provenance in each part's metadata and
+``spec.toml``. A damaged provenance is one line naming the part; ``spec.toml`` is the spec of the rows."""
+
+from __future__ import annotations
+
+
+import pyarrow.parquet as pq
+import pytest
+
+from arm4dof.errors import CampaignError
+from arm4dof.experiments.campaign.dataset import RunDataset
+from arm4dof.experiments.cli import main
+
+from campaign_helpers import TINY
+
+
+def _campaign(tmp_path, text: str = TINY, name: str = "tiny.toml") -> list[str]:
+    spec = tmp_path / name
+    spec.write_text(text)
+    return ["campaign", str(spec), "--out", str(tmp_path / "out"), "--resume", "--workers", "0", "--threads", "1"]
+
+
+@pytest.mark.parametrize("record", [b"{not json", b"[1, 2]", b"\xff\xfe", b'{"model_sha256": 5}'])
+def test_a_damaged_provenance_is_named_with_its_part_not_a_traceback(tmp_path, capsys, record) -> None:
+    argv = _campaign(tmp_path, TINY.replace('name = "tiny"', 'name = "tiny"\nchunk_runs = 8'))
+    assert main(argv) == 0
+    data = RunDataset(tmp_path / "out" / "runs")
+    first, last = data.parts()
+    table = pq.read_table(first)
+    pq.write_table(table.replace_schema_metadata({**table.schema.metadata, b"arm4dof": record}), first)
+    last.unlink()  # so that --resume has runs to do and compares the models
+    capsys.readouterr()
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"dataset part {first}" in err and "provenance" in err, err
+    with pytest.raises(CampaignError, match="provenance"):
+        RunDataset(tmp_path / "out" / "runs").provenance()
+
