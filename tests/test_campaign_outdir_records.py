@@ -37,3 +37,18 @@ def test_a_damaged_provenance_is_named_with_its_part_not_a_traceback(tmp_path, c
     with pytest.raises(CampaignError, match="provenance"):
         RunDataset(tmp_path / "out" / "runs").provenance()
 
+
+def test_spec_toml_is_the_spec_of_the_rows_after_a_campaign_that_wrote_none(tmp_path, capsys) -> None:
+    """A campaign stopped before its first part leaves its spec.toml; the next spec there writes its own."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "spec.toml").write_text("# another spec, whose campaign ended before any run was written\n")
+    argv = _campaign(tmp_path)
+    assert main(argv) == 0
+    assert (out / "spec.toml").read_text() == TINY
+    digest = RunDataset(out / "runs").provenance()["spec_sha256"]
+    (out / "spec.toml").write_text("# edited after the campaign\n")
+    assert main(argv) == 0  # resumed, every run done: the spec of the rows stays
+    assert (out / "spec.toml").read_text() == "# edited after the campaign\n"
+    assert RunDataset(out / "runs").provenance()["spec_sha256"] == digest
+    capsys.readouterr()

@@ -3,7 +3,7 @@
 Layout of the output directory::
 
     .lock             held while a campaign runs here (outdir.OutputLock); its text is the holder's PID
-    spec.toml         the spec as given (first run)
+    spec.toml         the spec as given, written by a campaign that finds no rows here (kept on --resume)
     runs/part-*.parquet   the dataset, one part per finished chunk (dataset.RunDataset); each part's
                           schema metadata holds the campaign's provenance (dataset.campaign_provenance)
     mcap/<run_id>.mcap    the runs the spec marks for MCAP; the rows' mcap_file is this path, relative to out
@@ -197,7 +197,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         pending, resumed = _pending(spec, data, resume=resume, out=out)
         data.remove_temporaries()
         remove_stale_logs(out / "mcap")
-        if spec_text is not None and not (out / "spec.toml").exists():
+        if spec_text is not None and (not resumed or not (out / "spec.toml").exists()):  # the spec of the rows
             (out / "spec.toml").write_text(spec_text, encoding="utf-8")
         nthread = default_threads(backend, workers) if nthread is None else nthread
         first = spec.runs[0] if spec.runs else None
