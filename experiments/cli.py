@@ -54,6 +54,11 @@ COMMANDS: list[str] = ["model", "run", "paper", "campaign", "video", "inspect", 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 
 
+#: What an interrupt comes wrapped in: a SystemError from C code that called back into Python when the handler
+#: raised, an ImportError from an extension module whose initialisation it stopped (``import mujoco``).
+WRAPPED_INTERRUPTS = (SystemError, ImportError)
+
+
 def version_text() -> str:
     """What ``arm4dof --version`` prints: this package's version and MuJoCo's."""
     import mujoco
@@ -107,7 +112,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             return int(args.run(args))
         with contextlib.redirect_stdout(sys.stderr):
             return int(args.run(args))
-    except SystemError as exc:  # an interrupt that C code wrapped (its handler raised in a callback): as itself
+    except WRAPPED_INTERRUPTS as exc:
         interrupt = interrupt_cause(exc)
         if interrupt is None:
             raise
@@ -177,6 +182,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(argv)
     except KeyboardInterrupt as exc:  # before a command was chosen, or past its handler
         return _interrupted("arm4dof", exc)
+    except WRAPPED_INTERRUPTS as exc:  # in an import of the parser (version_text's MuJoCo)
+        interrupt = interrupt_cause(exc)
+        if interrupt is None:
+            raise
+        return _interrupted("arm4dof", interrupt)
 
 
 def script_main() -> NoReturn:

@@ -78,3 +78,23 @@ def test_drive_still_returns_a_real_failure() -> None:
     assert isinstance(failures[0], ValueError)
     failures = drive([Failing(), Failing()])
     assert all(isinstance(f, ValueError) for f in failures)
+
+
+def _import_interrupted(*_args, **_kwargs):
+    """What a signal in ``import mujoco`` (pybind11's module init) leaves: an ImportError chained to it."""
+    try:
+        raise Interrupted(signal.SIGINT)
+    except Interrupted as exc:
+        raise ImportError("initialization failed") from exc
+
+
+@pytest.mark.parametrize("where", ["parser", "command"])
+def test_a_signal_in_an_import_ends_the_command_in_one_line_with_its_status(monkeypatch, capsys, where) -> None:
+    """A signal while the parser or a command imports MuJoCo or pyarrow: 130 and one line, not a traceback."""
+    from arm4dof.experiments import cli, cmd_campaign
+
+    monkeypatch.setattr(cli if where == "parser" else cmd_campaign, "version_text" if where == "parser" else "load_spec",
+                        _import_interrupted)
+    assert cli.main(["campaign", "spec.toml"]) == 128 + signal.SIGINT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "interrupted by SIGINT" in err, err
