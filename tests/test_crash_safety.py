@@ -118,3 +118,42 @@ def _metadata(path: Path, name: str) -> list[dict[str, str]]:
 def test_interrupt_cause_finds_the_wrapped_keyboard_interrupt(wrapped_interrupt):
     assert isinstance(interrupt_cause(wrapped_interrupt), KeyboardInterrupt)
     assert interrupt_cause(SystemError("other")) is None
+
+
+@pytest.mark.parametrize("own_thread", [True, False])
+def test_a_background_flush_that_fails_is_raised_by_the_next_write_not_printed(tmp_path, monkeypatch, own_thread):
+    """A full disk met by a flush thread (the recorder's own or a Flusher's) prints no thread traceback: the
+    recorder's next write_sample raises that OSError, so the run fails where its owner sees it."""
+    import threading
+
+    import mujoco
+    import numpy as np
+
+    from arm4dof.envs.logs import foxglove as fx
+    from arm4dof.envs.logs.recorder import Flusher
+
+    printed = []
+    monkeypatch.setattr(threading, "excepthook", printed.append)
+    model = load_model()
+    rec = Recorder(tmp_path / "run.mcap", model, handle_signals=False, flush_interval_s=0.002,
+                   flush_in_background=own_thread)
+    full = OSError(28, "No space left on device")
+
+    def no_space() -> None:
+        raise full
+
+    monkeypatch.setattr(rec._writer, "flush", no_space)
+    rec._dirty = True  # a sample is waiting to be flushed
+    with Flusher([] if own_thread else [rec], interval_s=0.002):
+        time.sleep(0.1)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    zeros = np.zeros(4)
+    sample = fx.StepSample(time_s=0.0, tip_m=np.zeros(3), ref_m=np.zeros(3), tip_quat=None, criterion=None,
+                           damping=0.0, saturated=None, q_rad=zeros, qd_rad_s=zeros, torque_nm=zeros,
+                           voltage_v=zeros, current_a=zeros)
+    with pytest.raises(OSError) as raised:
+        rec.write_sample(data, sample)
+    assert raised.value is full and not printed
+    rec._stop.set()
+    rec._stream.close()

@@ -118,6 +118,8 @@ class Recorder:
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
         self._raised = False  # an interrupt already raised: later signals wait for close()
+        #: The OSError (a full disk) a background flush met; :meth:`write_sample` raises it.
+        self.flush_error: OSError | None = None
         self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
         try:
             self._start(chunk_size_bytes, metadata, handle_signals, flush_in_background)
@@ -190,7 +192,16 @@ class Recorder:
 
     def _flush_loop(self) -> None:
         while not self._stop.wait(self.flush_interval_s / 2):
-            self.flush()
+            self.flush_in_background()
+
+    def flush_in_background(self) -> None:
+        """:meth:`flush` for a flush thread: an OSError (a full disk) is kept in :attr:`flush_error`, for the
+        next :meth:`write_sample` to raise where the recorder's owner sees it, and ends the background flushes."""
+        if self.flush_error is None:
+            try:
+                self.flush()
+            except OSError as exc:
+                self.flush_error = exc
 
     def flush(self) -> None:
         """Close the open chunk and hand everything written so far to the OS."""
@@ -217,9 +228,12 @@ class Recorder:
         Raises:
             ValueError: If ``s.time_s`` is earlier than the previous sample's.
             RuntimeError: After :meth:`close`.
+            OSError: The :attr:`flush_error` of a background flush, or a write's own.
         """
         if self._closed:
             raise RuntimeError("write after close()")
+        if self.flush_error is not None:
+            raise self.flush_error
         t_ns = int(round(s.time_s * 1e9))
         if t_ns < self._last_ns:
             raise ValueError(f"sample time {s.time_s} s is earlier than the previous one")
@@ -312,7 +326,7 @@ class Flusher:
     def _loop(self) -> None:
         while not self._stop.wait(self.interval_s / 2):
             for rec in self.recorders:
-                rec.flush()
+                rec.flush_in_background()
 
     def __enter__(self) -> "Flusher":
         if self.recorders:
