@@ -91,3 +91,18 @@ def test_a_campaign_inside_another_campaigns_runs_or_logs_is_refused(tmp_path, c
     assert f"the {inside.split('/')[0]}/ of the campaign in {first}" in err and err.count("\n") == 1, err
     assert sorted(p.relative_to(first) for p in first.rglob("*")) == before
     assert main(["campaign", str(spec), "--out", str(first / "beside"), "--workers", "0"]) == 0
+
+
+@pytest.mark.parametrize("inside", ["runs", "runs/x", "mcap"])
+def test_a_campaign_whose_runs_or_logs_hold_another_campaign_is_refused(tmp_path, capsys, inside) -> None:
+    """The other way round: a campaign already in DIR/runs (or deeper, or in DIR/mcap) would be read with DIR's
+    dataset by pq.read_table(DIR/runs); a campaign in DIR is refused before it writes anything there."""
+    spec = write(tmp_path / "tiny.toml", TINY)
+    first = tmp_path / "second" / inside
+    assert main(["campaign", str(spec), "--out", str(first), "--workers", "0"]) == 0
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    capsys.readouterr()
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "second"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert f"{first}" in err and "campaign" in err and err.count("\n") == 1, err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before

@@ -63,13 +63,24 @@ _OWN_SUBDIRS = ("runs", "mcap")
 
 def check_outside_campaigns(out: str | Path) -> None:
     """Nothing, or :class:`~arm4dof.errors.OutputDirError` when ``out`` lies in the ``runs/`` or ``mcap/`` of another
-    campaign's directory (one holding a ``spec.toml`` and a :data:`LOCK_NAME`): its files would be mixed into that
-    campaign's dataset (a Parquet reader of ``runs/`` reads subdirectories too) or logs."""
+    campaign's directory (one holding a ``spec.toml`` and a :data:`LOCK_NAME`), or when ``out``'s own ``runs/`` or
+    ``mcap/`` holds such a directory at any depth: the files of one would be mixed into the other's dataset (a
+    Parquet reader of ``runs/`` reads subdirectories too) or logs."""
     path = Path(out).resolve()
     for inner, parent in zip((path, *path.parents), path.parents):
-        if inner.name in _OWN_SUBDIRS and (parent / "spec.toml").is_file() and (parent / LOCK_NAME).is_file():
+        if inner.name in _OWN_SUBDIRS and _is_campaign(parent):
             raise OutputDirError(f"--out {out} is inside {inner}, the {inner.name}/ of the campaign in {parent}: "
                                  "choose a directory outside it")
+    for sub in _OWN_SUBDIRS:  # the other way round: a campaign already in out's runs/ or mcap/, at any depth
+        for found, _, _ in os.walk(path / sub):
+            if _is_campaign(Path(found)):
+                raise OutputDirError(f"--out {out} has the campaign in {found} inside its {sub}/, whose files "
+                                     f"would be mixed with its own: move that campaign out or choose another --out")
+
+
+def _is_campaign(path: Path) -> bool:
+    """Whether ``path`` is a campaign's directory: it holds a ``spec.toml`` and a :data:`LOCK_NAME`."""
+    return (path / "spec.toml").is_file() and (path / LOCK_NAME).is_file()
 
 
 class OutputDirBusy(OutputDirError):
