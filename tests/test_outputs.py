@@ -206,3 +206,25 @@ def test_a_full_disk_is_reported_naming_the_output(tmp_path):
     with pytest.raises(PermissionError):  # an error that already names its file is kept as it is
         with AtomicOutput(target):
             raise PermissionError(errno.EACCES, "Permission denied", "/elsewhere")
+
+
+@pytest.mark.parametrize("link", ["loop", "dangling", "under dangling"])
+def test_an_out_through_a_symlink_that_leads_nowhere_is_one_usage_line(tmp_path, capsys, link) -> None:
+    """A symlink loop (Path.resolve raises RuntimeError) or a dangling link (mkdir: 'File exists') as --out, or
+    above it: exit 2 naming the link, nothing created."""
+    from campaign_helpers import TINY
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    if link == "loop":
+        (tmp_path / "a").symlink_to(tmp_path / "b")
+        (tmp_path / "b").symlink_to(tmp_path / "a")
+        out = tmp_path / "a"
+    else:
+        (tmp_path / "a").symlink_to(tmp_path / "nowhere" / "dir")
+        out = tmp_path / "a" / ("sub" if link == "under dangling" else "")
+    before = sorted(os.listdir(tmp_path))
+    assert main(["campaign", str(spec), "--out", str(out), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and "--out" in err and "symlink" in err, err
+    assert sorted(os.listdir(tmp_path)) == before

@@ -69,6 +69,21 @@ def _existing_ancestor(path: Path) -> Path:
     return p
 
 
+def _check_links(name: str, path: Path) -> None:
+    """Nothing, or :class:`UsageError` when the output directory ``path`` (or the nearest part of it that is
+    there) is a symlink that leads nowhere: a loop, or a link to something missing, which no mkdir makes."""
+    p = Path(os.path.abspath(path))
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    if p.is_symlink() and not p.exists():
+        try:
+            p.resolve()
+            what = f"a symlink to {os.readlink(p)}, which does not exist: create it or give another directory"
+        except (RuntimeError, OSError):  # Python 3.11 raises RuntimeError on a loop
+            what = "a symlink loop: give another directory"
+        raise UsageError(f"{name} {path}{'' if p == Path(os.path.abspath(path)) else f': {p}'} is {what}")
+
+
 def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | None = None, *,
                   directories: Mapping[str, object] | None = None) -> None:
     """Refuse outputs that are the same file as an input or as another output, or an existing directory;
@@ -84,6 +99,7 @@ def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | 
         UsageError: Naming the option, the path and what is wrong with it.
     """
     for name, path in _flatten(directories or {}):
+        _check_links(name, path)
         found = _existing_ancestor(path)
         if not found.is_dir():
             what = "" if found == Path(os.path.abspath(path)) else f" inside {found}, which"

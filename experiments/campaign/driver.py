@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from arm4dof.envs.logs.outputs import check_output_dir
 from arm4dof.errors import OutputDirError
 
 from .backends import DEFAULT_RUNNER, RAY_TIMEOUT_S, Chunk, execute, usable_cpus
@@ -190,6 +191,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         workers = local_workers(workers, spec)
     else:
         workers = default_workers() if workers is None else workers
+    check_output_dir(out)  # a file, a symlink that leads nowhere: before the checks that resolve it
     check_outside_campaigns(out)
     with contextlib.ExitStack() as stack:
         stack.enter_context(OutputLock(out))
