@@ -502,7 +502,7 @@ def test_the_worker_bound_counts_the_processes_that_start_and_lowers_the_default
     spec = parse_spec(tomllib.loads(KILLABLE.replace("count = 16", "count = 3")))
     assert driver.local_workers(100_000, spec) == 100_000
     monkeypatch.setattr(driver, "default_workers", lambda: 128)
-    need, _ = spec_limits.estimate_memory(spec.runs, spec.chunk_runs, driver.timestep_s())
+    need, _ = spec_limits.estimate_memory(spec.runs, spec.chunk_runs, spec.timestep_s)
     monkeypatch.setattr(spec_limits, "memory_budget_bytes", lambda: 4 * need)
     assert driver.local_workers(None, spec) == 4
 

@@ -168,3 +168,27 @@ def test_a_spec_that_is_not_utf8_is_one_line_and_exit_2(tmp_path: Path, capsys) 
     assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "not UTF-8" in err and not (tmp_path / "out").exists()
+
+
+def _model_with_timestep(tmp_path: Path, timestep_s: float) -> Path:
+    from arm4dof.assets import __file__ as assets_init
+
+    text = (Path(assets_init).parent / "arm4dof.xml").read_text()
+    assert 'timestep="0.001"' in text
+    path = tmp_path / "arm.xml"
+    path.write_text(text.replace('timestep="0.001"', f'timestep="{timestep_s}"'))
+    return path
+
+
+def test_durations_and_memory_are_checked_against_the_campaign_models_timestep(tmp_path, monkeypatch) -> None:
+    """A spec's model sets the physics step h: a duration below it is refused when the spec is read (not a
+    failed run), the message giving that h; the memory estimate counts the logged steps of that h."""
+    coarse = _model_with_timestep(tmp_path, 0.01)
+    with pytest.raises(SpecError, match=r"sweep.duration_s\[0\] must be at least one physics step \(0.01 s\)"):
+        spec(f"[campaign]\nmodel = '{coarse}'\n[sweep]\ncontroller = 'velocity'\nduration_s = [0.005, 0.3]\n")
+    assert spec(f"[campaign]\nmodel = '{coarse}'\n[sweep]\ncontroller = 'velocity'\nduration_s = 0.3\n").timestep_s \
+        == 0.01
+    fine = _model_with_timestep(tmp_path, 0.0001)
+    monkeypatch.setattr(spec_limits, "memory_budget_bytes", lambda: spec_limits.BASE_BYTES + 10**8)
+    with pytest.raises(SpecError, match="10000000 steps"):  # 1000 s of 0.1 ms: 160 MB of log index (16 MB at 1 ms)
+        spec(f"[campaign]\nmodel = '{fine}'\nmcap = 1\n[sweep]\ncontroller = 'velocity'\nduration_s = 1000.0\n")

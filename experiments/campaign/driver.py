@@ -32,7 +32,6 @@ from .report_writer import ReportWriter
 from .runspec import RunSpec
 from .spec import CampaignSpec
 from .spec_limits import check_workers, most_workers
-from .spec_values import timestep_s
 
 __all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "default_workers"]
 
@@ -119,8 +118,8 @@ def local_workers(workers: int | None, spec: CampaignSpec) -> int:
     if workers == 0:
         return 0
     if workers is None:
-        return max(1, min(default_workers(), most_workers(spec.runs, spec.chunk_runs, timestep_s())))
-    return check_workers(workers, spec.runs, spec.chunk_runs, timestep_s())
+        return max(1, min(default_workers(), most_workers(spec.runs, spec.chunk_runs, spec.timestep_s)))
+    return check_workers(workers, spec.runs, spec.chunk_runs, spec.timestep_s)
 
 
 def default_threads(backend: str, workers: int) -> int:

@@ -28,7 +28,7 @@ from .spec_expand import Axis, controller_axes, grid, random_samples, select_mca
 from .spec_model import model_axes
 from .spec_limits import INT64_MAX, MAX_RUNS, check_memory, check_name, check_size, product
 from .spec_values import (CHECKERS, CONTROLLER_NAMES, N_JOINTS, VECTOR_LENGTHS, CampaignError, SpecError, accepts,
-                          gain_names, non_negative, timestep_s, vector)
+                          duration_of, gain_names, non_negative, timestep_s, vector)
 
 __all__ = ["CampaignSpec", "CampaignError", "SpecError", "load_spec", "parse_spec", "MAX_RUNS", "DEFAULT_CHUNK_RUNS"]
 
@@ -48,6 +48,8 @@ class CampaignSpec:
     sampling: str
     chunk_runs: int
     runs: tuple[RunSpec, ...] = field(repr=False)
+    #: The physics step h of the campaign's model [s] (its durations and memory estimate are in steps of it).
+    timestep_s: float = field(default_factory=timestep_s)
 
 
 def load_spec(path: str | Path) -> CampaignSpec:
@@ -101,8 +103,8 @@ def parse_spec(doc: dict[str, Any], *, default_name: str = "campaign") -> Campai
         raise SpecError("campaign.samples and campaign.sample_seed need sampling = 'random'")
     if sampling == "random" and "samples" not in camp:
         raise SpecError("campaign.samples (runs per controller) is required with sampling = 'random'")
-    fixed, n_joints = model_axes(camp)
-    axes, per_controller = _sweep_axes(sweep, gains, random=sampling == "random", n_joints=n_joints)
+    fixed, n_joints, h = model_axes(camp)
+    axes, per_controller = _sweep_axes(sweep, gains, random=sampling == "random", n_joints=n_joints, h=h)
     axes.update({k: v for k, v in fixed.items() if k not in axes})
     chunk_runs = _int("campaign.chunk_runs", camp.get("chunk_runs", DEFAULT_CHUNK_RUNS), 1)
     mcap = camp.get("mcap", 0)
@@ -117,8 +119,8 @@ def parse_spec(doc: dict[str, Any], *, default_name: str = "campaign") -> Campai
         rng = np.random.default_rng(_int("campaign.sample_seed", camp.get("sample_seed", 0), 0))
         runs = list(random_samples(axes, per_controller, samples, rng))
     runs = select_mcap(runs, mcap)
-    check_memory(runs, chunk_runs, timestep_s())
-    return CampaignSpec(name=name, sampling=sampling, runs=tuple(runs), chunk_runs=chunk_runs)
+    check_memory(runs, chunk_runs, h)
+    return CampaignSpec(name=name, sampling=sampling, runs=tuple(runs), chunk_runs=chunk_runs, timestep_s=h)
 
 
 def _grid_size(name: str, axes: dict[str, Axis], gains: dict[str, Axis]) -> int:
@@ -166,13 +168,14 @@ def _range_axis(key: str, raw: dict, check, *, random: bool) -> Axis:
     return Axis(low=low, high=high, log=log)
 
 
-def _sweep_axes(sweep: dict, gains: dict, *, random: bool, n_joints: int = N_JOINTS
+def _sweep_axes(sweep: dict, gains: dict, *, random: bool, n_joints: int = N_JOINTS, h: float | None = None
                 ) -> tuple[dict[str, Axis], dict[str, dict[str, Axis]]]:
-    """The common axes and, per controller, its gain axes (``w`` of ``n_joints`` numbers)."""
+    """The common axes and, per controller, its gain axes (``w`` of ``n_joints`` numbers, durations in physics
+    steps of ``h`` [s], default the shipped arm's)."""
     _unknown("sweep", sweep, tuple(CHECKERS))
     if "controller" not in sweep:
         raise SpecError(f"sweep.controller is required: one or a list of {list(CONTROLLER_NAMES)}")
-    checkers = {**CHECKERS, "w": vector(n_joints)}
+    checkers = {**CHECKERS, "w": vector(n_joints), "duration_s": duration_of(timestep_s() if h is None else h)}
     axes = {k: _axis(f"sweep.{k}", sweep[k], checkers[k], random=random, vector=k in VECTOR_LENGTHS)
             for k in CHECKERS if k in sweep}
     names = axes["controller"].values

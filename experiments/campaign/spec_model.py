@@ -22,22 +22,22 @@ from arm4dof.envs.core.model_reach import model_reach
 from arm4dof.errors import Arm4dofError
 
 from .spec_expand import Axis
-from .spec_values import N_JOINTS, SpecError
+from .spec_values import N_JOINTS, SpecError, timestep_s
 
 __all__ = ["model_axes"]
 
 
-def model_axes(camp: dict[str, Any]) -> tuple[dict[str, Axis], int]:
+def model_axes(camp: dict[str, Any]) -> tuple[dict[str, Axis], int, float]:
     """The fixed axes the campaign table's model keys give every run (``model_file``, ``site``,
     ``joint_limits``, ``attach_motors`` when set, and, for a model other than the paper's arm, its default ``start_m`` and ``end_m``),
-    and the model's number of joints.
+    the model's number of joints and its physics step h [s].
 
     Raises:
         SpecError: Naming the key, on a value of the wrong type or a model the criteria cannot drive.
     """
     keys = [k for k in ("model", "site", "joint_limits", "attach_motors") if k in camp]
     if not keys:
-        return {}, N_JOINTS
+        return {}, N_JOINTS, timestep_s()
     for key in keys:
         if not isinstance(camp[key], str) or not camp[key]:
             raise SpecError(f"campaign.{key} must be a non-empty string, got {camp[key]!r}")
@@ -60,4 +60,4 @@ def model_axes(camp: dict[str, Any]) -> tuple[dict[str, Axis], int]:
     if not source.paper:
         reach = model_reach(robot, paper=False)
         axes.update(start_m=Axis(values=(reach["start_m"],)), end_m=Axis(values=(reach["end_m"],)))
-    return axes, model.nv
+    return axes, model.nv, float(model.opt.timestep)

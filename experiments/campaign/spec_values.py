@@ -69,15 +69,23 @@ def timestep_s() -> float:
     return float(load_model().opt.timestep)
 
 
+def duration_of(h: float) -> Callable[[str, Any], float]:
+    """A checker of a duration T [s] for a model whose physics step is ``h`` [s]: one step or more, and at
+    most ``MAX_STEPS`` of them."""
+    def check(key: str, value: Any) -> float:
+        out = positive(key, value)
+        if out < h:
+            raise SpecError(f"{key} must be at least one physics step ({h} s), got {value!r}")
+        if out > MAX_STEPS * h:
+            raise SpecError(f"{key} = {value!r} s is {out / h:.3g} physics steps of {h} s; a run lasts at most "
+                            f"{MAX_STEPS} ({MAX_STEPS * h:g} s)")
+        return out
+    return check
+
+
 def duration(key: str, value: Any) -> float:
-    """A duration T [s] of one physics step h or more and at most ``MAX_STEPS`` of them."""
-    out, h = positive(key, value), timestep_s()
-    if out < h:
-        raise SpecError(f"{key} must be at least one physics step ({h} s), got {value!r}")
-    if out > MAX_STEPS * h:
-        raise SpecError(f"{key} = {value!r} s is {out / h:.3g} physics steps of {h} s; a run lasts at most "
-                        f"{MAX_STEPS} ({MAX_STEPS * h:g} s)")
-    return out
+    """A duration T [s] on the shipped arm (:func:`duration_of` its :func:`timestep_s`)."""
+    return duration_of(timestep_s())(key, value)
 
 
 def vector(length: int) -> Callable[[str, Any], tuple[float, ...]]:
