@@ -13,7 +13,7 @@ from typing import Any
 
 from arm4dof.errors import ConfigFileError, InputFileError, UsageError
 
-__all__ = ["read_toml", "check_keys", "number", "vector"]
+__all__ = ["read_toml", "read_toml_text", "check_keys", "number", "vector"]
 
 
 def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileError) -> dict[str, Any]:
@@ -24,6 +24,12 @@ def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileE
         InputFileError: If it is missing, a directory or unreadable, naming it and why (a runtime failure,
             exit 1, as every missing file is).
     """
+    return read_toml_text(path, what, error)[0]
+
+
+def read_toml_text(path: str | Path, what: str,
+                   error: type[UsageError] = ConfigFileError) -> tuple[dict[str, Any], str]:
+    """:func:`read_toml`'s document and the text it was parsed from, read once (a pipe can be read only once)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -33,7 +39,7 @@ def read_toml(path: str | Path, what: str, error: type[UsageError] = ConfigFileE
     except OSError as exc:
         raise InputFileError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
     try:
-        return tomllib.loads(text)
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: not valid TOML: {exc}") from None
 

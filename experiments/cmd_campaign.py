@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     result = run_campaign(spec, out_dir=out, backend=args.backend, workers=args.workers,
                           nthread=args.threads, resume=args.resume, ray_address=args.ray_address,
                           ray_timeout_s=args.ray_timeout,
-                          spec_text=args.spec.read_text(encoding="utf-8"))
+                          spec_text=spec.text)
     print(f"{result.total} runs ({result.new} new, {result.resumed} resumed, {result.failed} failed) in "
           f"{result.out_dir}; report: {', '.join(p.name for p in result.report_files)}",
           file=sys.stderr if args.json else sys.stdout)

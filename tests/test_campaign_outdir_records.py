@@ -52,3 +52,20 @@ def test_spec_toml_is_the_spec_of_the_rows_after_a_campaign_that_wrote_none(tmp_
     assert (out / "spec.toml").read_text() == "# edited after the campaign\n"
     assert RunDataset(out / "runs").provenance()["spec_sha256"] == digest
     capsys.readouterr()
+
+
+def test_a_spec_read_from_a_pipe_is_saved_and_hashed_as_read(tmp_path) -> None:
+    """The spec is read once: from /dev/stdin (a pipe, readable once) spec.toml and the provenance's spec_sha256
+    are of the text the runs came from, not of the empty second read."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    done = subprocess.run([sys.executable, "-m", "arm4dof.experiments", "campaign", "/dev/stdin", "--out", str(out),
+                           "--workers", "0"], input=TINY, text=True, capture_output=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (out / "spec.toml").read_text() == TINY
+    assert RunDataset(out / "runs").provenance()["spec_sha256"] == hashlib.sha256(TINY.encode()).hexdigest()

@@ -15,13 +15,14 @@ samples: ``weights``, ``w`` and gains apply only to controllers that take them.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from arm4dof.assets.toml_file import check_keys, read_toml
+from arm4dof.assets.toml_file import check_keys, read_toml_text
 
 from .runspec import RunSpec
 from .spec_expand import Axis, controller_axes, grid, random_samples, select_mcap
@@ -50,17 +51,20 @@ class CampaignSpec:
     runs: tuple[RunSpec, ...] = field(repr=False)
     #: The physics step h of the campaign's model [s] (its durations and memory estimate are in steps of it).
     timestep_s: float = field(default_factory=timestep_s)
+    #: The spec file's text, as :func:`load_spec` read it (None for a parsed document).
+    text: str | None = field(default=None, repr=False)
 
 
 def load_spec(path: str | Path) -> CampaignSpec:
-    """Read and validate a TOML spec; the name defaults to the file's stem.
+    """Read and validate a TOML spec, keeping its text (read once); the name defaults to the file's stem.
 
     Raises:
         SpecError: On a file that is not UTF-8, malformed TOML or any bad key, type or value.
         InputFileError: If the file is missing or cannot be read (an ``OSError``, exit 1).
     """
     path = Path(path)
-    return parse_spec(read_toml(path, "spec", SpecError), default_name=path.stem)
+    doc, text = read_toml_text(path, "spec", SpecError)
+    return dataclasses.replace(parse_spec(doc, default_name=path.stem), text=text)
 
 
 def _unknown(at: str, table: dict, allowed: tuple[str, ...]) -> None:
