@@ -3,7 +3,7 @@
 Layout of the output directory::
 
     .lock             held while a campaign runs here (outdir.OutputLock); its text is the holder's PID
-    spec.toml         the spec as given (first run)
+    spec.toml         the spec as given, written by a campaign that finds no rows here (kept on --resume)
     runs/part-*.parquet   the dataset, one part per finished chunk (dataset.RunDataset); each part's
                           schema metadata holds the campaign's provenance (dataset.campaign_provenance)
     mcap/<run_id>.mcap    the runs the spec marks for MCAP; the rows' mcap_file is this path, relative to out
@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from arm4dof.envs.logs.outputs import check_output_dir
 from arm4dof.errors import OutputDirError
 
 from .backends import DEFAULT_RUNNER, RAY_TIMEOUT_S, Chunk, execute, usable_cpus
@@ -31,7 +32,6 @@ from .report_writer import ReportWriter
 from .runspec import RunSpec
 from .spec import CampaignSpec
 from .spec_limits import check_workers, most_workers
-from .spec_values import timestep_s
 
 __all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "default_workers"]
 
@@ -118,8 +118,8 @@ def local_workers(workers: int | None, spec: CampaignSpec) -> int:
     if workers == 0:
         return 0
     if workers is None:
-        return max(1, min(default_workers(), most_workers(spec.runs, spec.chunk_runs, timestep_s())))
-    return check_workers(workers, spec.runs, spec.chunk_runs, timestep_s())
+        return max(1, min(default_workers(), most_workers(spec.runs, spec.chunk_runs, spec.timestep_s)))
+    return check_workers(workers, spec.runs, spec.chunk_runs, spec.timestep_s)
 
 
 def default_threads(backend: str, workers: int) -> int:
@@ -190,6 +190,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         workers = local_workers(workers, spec)
     else:
         workers = default_workers() if workers is None else workers
+    check_output_dir(out)  # a file, a symlink that leads nowhere: before the checks that resolve it
     check_outside_campaigns(out)
     with contextlib.ExitStack() as stack:
         stack.enter_context(OutputLock(out))
@@ -197,7 +198,7 @@ def run_campaign(spec: CampaignSpec, *, out_dir: str | Path, backend: str = "loc
         pending, resumed = _pending(spec, data, resume=resume, out=out)
         data.remove_temporaries()
         remove_stale_logs(out / "mcap")
-        if spec_text is not None and not (out / "spec.toml").exists():
+        if spec_text is not None and (not resumed or not (out / "spec.toml").exists()):  # the spec of the rows
             (out / "spec.toml").write_text(spec_text, encoding="utf-8")
         nthread = default_threads(backend, workers) if nthread is None else nthread
         first = spec.runs[0] if spec.runs else None
