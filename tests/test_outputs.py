@@ -185,6 +185,27 @@ def test_a_recording_starts_with_the_mcap_magic_on_disk(tmp_path, arm):
         rec.close()
 
 
+def test_a_log_another_recorder_is_writing_is_refused_and_left_whole(tmp_path, arm):
+    """Two runs on one --mcap path: the second is refused before it truncates the first's log, which
+    then closes as a log the official reader reads whole; once closed, the path can be written again."""
+    from mcap.reader import make_reader
+
+    from arm4dof.envs.logs.recorder import Recorder
+
+    path = tmp_path / "r.mcap"
+    first = Recorder(path, arm, flush_in_background=False, handle_signals=False)
+    try:
+        written = path.read_bytes()
+        with pytest.raises(UsageError, match="being written by another"):
+            Recorder(path, arm, flush_in_background=False, handle_signals=False)
+        assert path.read_bytes() == written
+    finally:
+        first.close()
+    with open(path, "rb") as f:
+        assert make_reader(f, validate_crcs=True).get_summary().statistics.channel_count == len(first._channels)
+    Recorder(path, arm, flush_in_background=False, handle_signals=False).close()
+
+
 def test_a_grid_too_wide_to_encode_is_refused_before_rendering(tmp_path, capsys, run_log):
     out = tmp_path / "g.mp4"
     argv = ["video", "--grid", "--from", str(run_log), "--from", str(run_log), "--columns", "100", "--out", str(out)]

@@ -21,7 +21,9 @@ Use::
 from __future__ import annotations
 
 import json
+import os
 import signal
+import stat
 import threading
 import time
 from pathlib import Path
@@ -36,7 +38,12 @@ from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending
 from arm4dof.envs.logs.camera_images import CameraImages, check_range
 from arm4dof.envs.render.offscreen import RendererPool
-from arm4dof.errors import OutputFileError
+from arm4dof.errors import OutputFileError, UsageError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None
 
 __all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
 
@@ -56,11 +63,39 @@ class RecordingInterrupted(KeyboardInterrupt):
         return type(self), (self.signum,)
 
 
+def _open_exclusive(path: Path):
+    """Open ``path`` for writing under an exclusive ``flock`` (held until the file is closed), then truncate it.
+
+    The lock is taken before truncating, so a second recorder of the same file (another run given the same
+    ``--mcap``) is refused without touching the first one's log. Without ``fcntl`` (Windows) there is no lock.
+
+    Raises:
+        UsageError: If another recorder holds the file. OutputFileError: If it cannot be written.
+    """
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise OutputFileError(f"cannot write MCAP file {path}: {exc.strerror or exc}") from exc
+    try:
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        if stat.S_ISREG(os.fstat(fd).st_mode):  # not /dev/null, which cannot be truncated
+            os.ftruncate(fd, 0)
+        return os.fdopen(fd, "wb")
+    except BlockingIOError:
+        os.close(fd)
+        raise UsageError(f"MCAP file {path} is being written by another recorder (another run given the same path?); "
+                         "wait for it to end or choose another path") from None
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 class Recorder:
     """Write one run to one MCAP file (Foxglove protobuf schemas; see :mod:`arm4dof.envs.logs.foxglove`).
 
     Args:
-        path: Output ``.mcap`` file; opened (truncated) now, so a bad path fails before the run.
+        path: Output ``.mcap`` file; opened (locked, then truncated) now, so a bad path fails before the run.
             It is streamed in place, not through a temporary file: a killed run's log is there,
             under its own name, for ``arm4dof recover``. Callers refuse a path that is one of
             their inputs first (:func:`arm4dof.envs.logs.outputs.check_outputs`).
@@ -89,7 +124,8 @@ class Recorder:
             the owner (one thread can then serve many recorders, see :class:`Flusher`).
 
     Raises:
-        OutputFileError: If ``path`` cannot be written (an ``OSError``). UsageError: On a bad option (a ``ValueError``).
+        OutputFileError: If ``path`` cannot be written (an ``OSError``). UsageError: On a bad option (a ``ValueError``),
+            or a ``path`` another recorder is writing (it is locked while open, and left as it is).
     """
 
     def __init__(self, path: str | Path, model: mujoco.MjModel, *, metadata: dict[str, str] | None = None,
@@ -110,10 +146,7 @@ class Recorder:
         self._joints = [model.joint(int(j)).name or f"joint{j}" for j in model.dof_jntid]
         self._motors = [model.actuator(i).name or f"motor{i}" for i in range(model.nu)]
         self.path = Path(path)
-        try:
-            self._stream = open(self.path, "wb")
-        except OSError as exc:
-            raise OutputFileError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
+        self._stream = _open_exclusive(self.path)
         self._last_ns, self._next_scene_ns = -1, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
