@@ -83,7 +83,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="camera image size in the MCAP log (default 320x240)")
     g.add_argument("--video", type=Path, metavar="FILE", help="write an H.264 video of the run to FILE (.mp4)")
     g.add_argument("--video-fps", type=positive_float, default=30.0, metavar="FPS",
-                   help="video frame rate, at most 1000 (default 30)")
+                   help="video frame rate, 0.001 to 1000 (default 30)")
     g.add_argument("--video-size", type=frame_size, default=(640, 480), metavar="WxH",
                    help="video frame size, even numbers (default 640x480)")
     g.add_argument("--camera", default="reach", metavar="NAME", help="model camera of the video (default reach)")

@@ -23,7 +23,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--grid", action="store_true", help="tile every --from run into one video")
     p.add_argument("--columns", type=positive_int, default=None, metavar="N",
                    help="grid columns (default ceil(sqrt(n)))")
-    p.add_argument("--fps", type=positive_float, default=30.0, metavar="FPS", help="frame rate, at most 1000 (default 30)")
+    p.add_argument("--fps", type=positive_float, default=30.0, metavar="FPS",
+                   help="frame rate, 0.001 to 1000 (default 30)")
     p.add_argument("--size", type=frame_size, default=None, metavar="WxH",
                    help="frame size (tile size with --grid); default 640x480, 320x240 per tile")
     p.add_argument("--camera", default=None, metavar="NAME",

@@ -18,9 +18,13 @@ from arm4dof.envs.logs.outputs import AtomicOutput
 from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.errors import UsageError
 
-__all__ = ["MAX_FPS", "VIDEO_SUFFIXES", "MAX_FRAME_PX", "ENCODER_SETTINGS", "VideoEncoder", "check_even_size",
-           "check_video_path", "check_video_args", "encode_frames"]
+__all__ = ["MIN_FPS", "MAX_FPS", "VIDEO_SUFFIXES", "MAX_FRAME_PX", "ENCODER_SETTINGS", "VideoEncoder",
+           "check_even_size", "check_video_path", "check_video_args", "encode_frames"]
 
+#: Lowest frame rate [1/s]: one frame per 1000 s of run. ffmpeg is given the rate as a fraction of
+#: denominator at most 10^6, so below about 5e-7 fps it reads 0 and fails, and near 1e-6 it writes an
+#: mp4 that does not play.
+MIN_FPS = 1e-3
 #: Highest frame rate [1/s]: the shipped arm is sampled at 1 kHz, so more frames only repeat poses.
 MAX_FPS = 1000.0
 #: Containers the H.264 encoder writes, by file suffix.
@@ -58,11 +62,11 @@ def check_video_args(model: mujoco.MjModel, *, width: int, height: int, fps: flo
     """Validate a video's frame size, frame rate and camera without OpenGL or any file.
 
     Raises:
-        UsageError: On an odd or too large size, a frame rate outside (0, :data:`MAX_FPS`],
+        UsageError: On an odd or too large size, a frame rate outside [:data:`MIN_FPS`, :data:`MAX_FPS`],
             or an unknown camera.
     """
-    if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise UsageError(f"the video frame rate must be in (0, {MAX_FPS:g}] fps, got {fps:g}")
+    if not (np.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+        raise UsageError(f"the video frame rate must be in [{MIN_FPS:g}, {MAX_FPS:g}] fps, got {fps:.10g}")
     check_even_size(width, height)
     OffscreenRenderer.check_args(model, width=width, height=height, camera=camera)
 

@@ -202,7 +202,8 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
 
     Args:
         source: A Trajectory, an MCAP run log, or a Rollout.
-        out: Output ``.mp4``. fps: Frames per second, at most :data:`~arm4dof.envs.render.encoder.MAX_FPS`.
+        out: Output ``.mp4``. fps: Frames per second, from :data:`~arm4dof.envs.render.encoder.MIN_FPS`
+            to :data:`~arm4dof.envs.render.encoder.MAX_FPS`.
             width, height: Frame size [px], even. camera: Model camera (None: :func:`default_camera`). model: The model; default the one a
             run log was recorded on (:func:`source_model`), the shipped arm for a Trajectory or Rollout.
         label: Caption (default none).
