@@ -106,3 +106,16 @@ def test_a_backend_name_mujoco_refuses_is_one_line_not_an_import_traceback() -> 
         assert "Traceback" not in done.stderr
         assert done.stderr.strip() == ("arm4dof: error: MUJOCO_GL='bogus' is not a backend MuJoCo knows; "
                                        "use egl or osmesa (headless) or glfw, or unset it")
+
+
+def test_glfw_without_a_display_is_one_line_naming_the_headless_backends(tmp_path) -> None:
+    """MUJOCO_GL=glfw on a headless host: GLFW makes no window (it only warns), so the failure must come from
+    the backend's probe, not as MuJoCo's FatalError traceback from the first MjrContext."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "PYOPENGL_PLATFORM")}
+    done = subprocess.run([sys.executable, "-m", "arm4dof.experiments", "run", "--controller", "velocity",
+                           "--duration-s", "0.05", "--video", str(tmp_path / "run.mp4")], cwd=tmp_path,
+                          env={**env, "MUJOCO_GL": "glfw"}, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, done.stderr
+    assert "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "glfw" in done.stderr and "MUJOCO_GL=egl" in done.stderr and "osmesa" in done.stderr
+    assert not (tmp_path / "run.mp4").exists()

@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 import os
 import sys
+import warnings
 from typing import Any
 
 import mujoco
@@ -90,8 +91,14 @@ def _probe(backend: str) -> type:
     if not library_loads(backend):
         raise OSError(f"its system library cannot be loaded (apt-get install {APT_PACKAGES[backend]})")
     cls = _context_class(backend)
-    ctx = _new_context(cls, 1, 1)
+    with warnings.catch_warnings(record=True) as said:  # GLFW reports its failures as warnings only
+        warnings.simplefilter("always")
+        ctx = _new_context(cls, 1, 1)
     try:
+        if backend == "glfw" and not getattr(ctx, "_context", True):
+            why = str(said[0].message) if said else "no reason given"
+            raise OSError(f"GLFW made no window ({why}): it needs a display; headless, set MUJOCO_GL=egl or "
+                          "MUJOCO_GL=osmesa")
         ctx.make_current()
     finally:
         ctx.free()
