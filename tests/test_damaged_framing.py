@@ -76,16 +76,20 @@ def test_metadata_in_a_damaged_stretch_is_found_and_kept(tmp_path, log):
     assert res.lost_messages == 0 and "no messages" in lost_text(res) and "unknown number" not in lost_text(res)
 
 
-@pytest.mark.parametrize("field", ["opcode", "uncompressed_size"])
+@pytest.mark.parametrize("field", ["opcode", "uncompressed_size", "length", "opcode and length"])
 def test_a_chunk_whose_header_field_alone_is_damaged_is_kept_and_named(tmp_path, capsys, log, field):
-    """Its CRC still checks: every message comes back, recover names the repair, inspect the damage."""
+    """Its CRC still checks: every message comes back, recover names the repair, inspect the damage. A record
+    length that runs past the end of the file (one high bit flipped) is implied by the chunk's other fields."""
     data, every, records = log
     chunk = [pos for pos, op, _ in records if op == Opcode.CHUNK][2]
     b = bytearray(data)
     if field == "opcode":
         b[chunk] = 0
-    else:
+    elif field == "uncompressed_size":
         b[chunk + 25:chunk + 33] = struct.pack("<Q", 1 << 40)
+    else:
+        b[chunk + 1:chunk + 9] = struct.pack("<Q", 1 << 40)
+        b[chunk] = 0 if field == "opcode and length" else b[chunk]
     bad = _write(tmp_path, b)
     res = recover(bad)
     assert _recovered(res.out)[0] == every and not res.damage and len(res.repairs) == 1

@@ -79,9 +79,10 @@ def test_a_damaged_chunk_is_skipped_and_the_rest_kept(tmp_path, capsys, good, k)
 
 
 def test_broken_framing_resynchronises_on_the_next_chunk(tmp_path, capsys, good):
-    """The length field of chunk 2 overwritten: the walk finds chunk 3 and keeps everything after."""
+    """The header of chunk 2 overwritten, its length field and the fields that would frame it without that
+    (test_damaged_framing has the length alone): the walk finds chunk 3 and keeps everything after."""
     _, data, every, chunks, offsets = good
-    bad = _damage(tmp_path, data, offsets[2] + 1, b"\xff" * 8)
+    bad = _damage(tmp_path, data, offsets[2] + 1, b"\xff" * 40)
     res = recover(bad)
     assert _recovered(res.out) == {key: v for key, v in every.items() if key not in chunks[2]}
     assert res.lost_messages == len(chunks[2])  # from the intact statistics record

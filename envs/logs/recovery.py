@@ -6,8 +6,9 @@
 decompress or fails its CRC is skipped whole and remembered as a :class:`Damage`; the message
 indexes that follow it in the file (outside the chunk) tell how many messages it held and
 their log times. Where the record framing itself is broken (a damaged length or opcode),
-the walk resynchronises on the next zstd or lz4 chunk whose header is self-consistent. A
-file cut short ends in a damage that runs to its end.
+the walk first reads a chunk there by its own fields (a chunk whose CRC checks is a repair, not a
+loss), else resynchronises on the next zstd or lz4 chunk whose header is self-consistent. A file
+cut short ends in a damage that runs to its end.
 
 Records outside chunks (the summary section's copies of the schemas and channels) carry no CRC:
 a copy that differs from the first one read is damage and is not used, and a schema first met
@@ -30,7 +31,8 @@ from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, MessageIndex, Metadata, Schema, Statistics
 from mcap.writer import MCAP0_MAGIC
 
-from .resync import OPCODES, chunk_records, frame_end, is_chunk_at, metadata_in, next_chunk, parse
+from .resync import (OPCODES, chunk_records, frame_end, implied_chunk_end, is_chunk_at, metadata_in, next_chunk, parse,
+                     parse_chunk)
 from .unchecked import bound_times, schema_fault, summary_intact
 
 __all__ = ["Damage", "Scan", "scan", "describe_damage"]
@@ -208,6 +210,8 @@ def scan(path: str | Path, sink: Callable[[object], None] | None = None) -> Scan
                     walk.out.repairs.append(f"the record at byte {pos}: its opcode byte was damaged; it is a whole "
                                             "chunk, read as one")
             if record is None:
+                end, record = _implied_chunk(walk, pos)
+            if record is None:
                 pos = walk.skip(pos)
                 continue
             walk.take(record, pos, end)
@@ -215,6 +219,18 @@ def scan(path: str | Path, sink: Callable[[object], None] | None = None) -> Scan
         walk.check_summary()
         bound_times(walk.out, mm, walk.span_s)
         return walk.out
+
+
+def _implied_chunk(walk: _Walk, pos: int) -> tuple[int | None, Chunk | None]:
+    """A whole chunk at ``pos`` whose record length (and opcode) are damaged: its end from its other fields
+    and the chunk, if its CRC checks (the repair is noted); else ``(None, None)``."""
+    end = implied_chunk_end(walk.mm, pos)
+    chunk = None if end is None else parse_chunk(walk.mm, pos, end)
+    if chunk is None or not chunk.uncompressed_crc or chunk_records(chunk)[1]:
+        return None, None
+    walk.out.repairs.append(f"the record at byte {pos}: its length field was damaged; its other fields give a "
+                            "whole chunk, read as one")
+    return end, chunk
 
 
 def describe_damage(d: Damage) -> str:

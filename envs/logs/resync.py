@@ -3,8 +3,9 @@
 The pieces :mod:`~arm4dof.envs.logs.recovery` walks with: a record's extent from its length
 field, one record parsed by the official reader, a chunk header found by its self-consistency
 (its length equals the sum of its fields, whatever its opcode byte says), the project's own
-metadata records found by their names, and a chunk whose size field is damaged decompressed
-without it (kept only if its CRC then matches).
+metadata records found by their names, a chunk whose size field is damaged decompressed
+without it, and a chunk whose record length is damaged read to the end its other fields give (both
+kept only if the CRC of what they hold matches).
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from .provenance import END_RECORD
 
-__all__ = ["MAX_CHUNK_BYTES", "OPCODES", "chunk_records", "frame_end", "is_chunk_at", "metadata_in", "next_chunk",
-           "parse"]
+__all__ = ["MAX_CHUNK_BYTES", "OPCODES", "chunk_records", "frame_end", "implied_chunk_end", "is_chunk_at",
+           "metadata_in", "next_chunk", "parse", "parse_chunk"]
 
 #: A chunk that claims to inflate to more than this [bytes] has a damaged size field.
 MAX_CHUNK_BYTES = 1 << 30
@@ -51,6 +52,30 @@ def parse(mm: mmap.mmap, pos: int, end: int, *, opcode: int | None = None):
         return next(iter(StreamReader(io.BytesIO(data), skip_magic=True, emit_chunks=True).records))
     except Exception:  # noqa: BLE001 - any failure to parse damaged bytes means damage
         return None
+
+
+def implied_chunk_end(mm: mmap.mmap, pos: int) -> int | None:
+    """End of a chunk at ``pos`` by its own fields (compression name, compressed length), whatever its opcode
+    byte and record length say; None if they name no known compression or run past the end of the file."""
+    if pos + _CHUNK_HEAD > len(mm):
+        return None
+    comp = struct.unpack_from("<I", mm, pos + _COMP_AT)[0]
+    if comp > 4 or pos + _CHUNK_HEAD + comp + 8 > len(mm) or \
+            mm[pos + _CHUNK_HEAD:pos + _CHUNK_HEAD + comp] not in (b"zstd", b"lz4", b""):
+        return None
+    end = pos + _CHUNK_HEAD + comp + 8 + struct.unpack_from("<Q", mm, pos + _CHUNK_HEAD + comp)[0]
+    return end if end <= len(mm) else None
+
+
+def parse_chunk(mm: mmap.mmap, pos: int, end: int) -> Chunk | None:
+    """The bytes ``mm[pos:end]`` read as one chunk record, its opcode and record length set from ``end``
+    (:func:`implied_chunk_end`); None if they do not parse as a chunk."""
+    data = bytes([Opcode.CHUNK]) + struct.pack("<Q", end - pos - 9) + mm[pos + 9:end]
+    try:
+        record = next(iter(StreamReader(io.BytesIO(data), skip_magic=True, emit_chunks=True).records))
+    except Exception:  # noqa: BLE001 - any failure to parse damaged bytes means damage
+        return None
+    return record if isinstance(record, Chunk) else None
 
 
 def is_chunk_at(mm: mmap.mmap, pos: int, *, any_opcode: bool = False) -> bool:
