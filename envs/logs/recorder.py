@@ -151,6 +151,7 @@ class Recorder:
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
         self._raised = False  # an interrupt already raised: later signals wait for close()
+        self._failed: OSError | None = None  # a write to the file failed (a full disk): nothing more is written
         self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
         try:
             self._start(chunk_size_bytes, metadata, handle_signals, flush_in_background)
@@ -162,8 +163,12 @@ class Recorder:
                flush_in_background: bool) -> None:
         """The constructor past opening the file: the writer, the signal handlers, the flusher."""
         self.image_settings = self.images.settings
-        self._open_writer(int(chunk_size_bytes), {**(metadata or {}), "images": json.dumps(self.image_settings)})
-        self._stream.flush()  # the magic, header and metadata are on disk before the first sample
+        try:
+            self._open_writer(int(chunk_size_bytes), {**(metadata or {}), "images": json.dumps(self.image_settings)})
+            self._stream.flush()  # the magic, header and metadata are on disk before the first sample
+        except OSError as exc:  # a full disk
+            self._failed = exc
+            raise self._write_error() from exc
         if handle_signals:
             self._install_signals()
         if flush_in_background:
@@ -226,12 +231,23 @@ class Recorder:
             self.flush()
 
     def flush(self) -> None:
-        """Close the open chunk and hand everything written so far to the OS."""
+        """Close the open chunk and hand everything written so far to the OS. Never raises on a failed
+        write (it runs on a flusher thread): the next :meth:`write_sample` or :meth:`close` does."""
         with self._lock:
-            if self._dirty and not self._closed:
-                self._writer.flush()
+            if self._dirty and not self._closed and self._failed is None:
+                try:
+                    self._writer.flush()
+                except OSError as exc:
+                    self._failed = exc
+                    return
                 self.flushed_message_count, self._dirty = self.message_count, False
                 self.last_flush_wall_s = time.time()
+
+    def _write_error(self) -> OutputFileError:
+        """The failed write (:attr:`_failed`) as one error naming the file."""
+        exc = self._failed
+        return OutputFileError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}; what reached the disk "
+                               f"can be saved with 'arm4dof recover {self.path}'")
 
     # -- writing ------------------------------------------------------------------------------
 
@@ -250,9 +266,12 @@ class Recorder:
         Raises:
             ValueError: If ``s.time_s`` is earlier than the previous sample's.
             RuntimeError: After :meth:`close`.
+            OutputFileError: If a write to the file failed (now or in a flush), e.g. the disk is full.
         """
         if self._closed:
             raise RuntimeError("write after close()")
+        if self._failed is not None:
+            raise self._write_error() from self._failed
         t_ns = int(round(s.time_s * 1e9))
         if t_ns < self._last_ns:
             raise ValueError(f"sample time {s.time_s} s is earlier than the previous one")
@@ -276,6 +295,9 @@ class Recorder:
                 for topic, msg in images:
                     self._put(topic, msg, t_ns)
                 self._last_ns, self._dirty = t_ns, True
+        except OSError as exc:
+            self._failed = exc
+            raise self._write_error() from exc
         finally:
             self._busy = False
         self._raise_pending()
@@ -302,7 +324,12 @@ class Recorder:
         """Write the end record (:func:`~arm4dof.envs.logs.provenance.run_ending` of ``exc``, the
         exception that ended the run, if one did), the summary and the footer, and close the file
         (idempotent); return the message count. A signal deferred meanwhile is raised at the end,
-        unless an interrupt was raised already (the one that is ending the run)."""
+        unless an interrupt was raised already (the one that is ending the run).
+
+        Raises:
+            OutputFileError: If a write to the file failed (the file is closed all the same), unless
+                ``exc`` is given: the run is already ending with that one.
+        """
         self._busy = True  # first: from here on a signal waits for the end of close()
         if self._closed:
             return self.message_count
@@ -312,10 +339,7 @@ class Recorder:
                 self._flusher.join()
             with self._lock:
                 self._closed = True
-                last_s = self._last_ns * 1e-9 if self._last_ns >= 0 else None
-                self._writer.add_metadata(END_RECORD, run_ending(exc, last_s))
-                self._writer.finish()
-                self._stream.close()
+                self._finish_file(exc)
             self.images.close()
             for signum, handler in self._old_handlers.items():
                 signal.signal(signum, handler)
@@ -323,8 +347,26 @@ class Recorder:
             self._busy = False
         if self._raised:
             self._pending = 0
+        if self._failed is not None and exc is None:
+            raise self._write_error() from self._failed
         self._raise_pending()
         return self.message_count
+
+    def _finish_file(self, exc: BaseException | None) -> None:
+        """The end record, summary and footer (unless a write failed before), then close the stream; a
+        failed write is kept in :attr:`_failed`, and the stream (and its lock) is closed either way."""
+        try:
+            if self._failed is None:
+                last_s = self._last_ns * 1e-9 if self._last_ns >= 0 else None
+                self._writer.add_metadata(END_RECORD, run_ending(exc, last_s))
+                self._writer.finish()
+        except OSError as err:
+            self._failed = err
+        finally:
+            try:
+                self._stream.close()
+            except OSError as err:
+                self._failed = self._failed or err
 
     def __enter__(self) -> "Recorder":
         return self
