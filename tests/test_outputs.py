@@ -228,3 +228,17 @@ def test_a_full_disk_is_reported_naming_the_output(tmp_path):
     with pytest.raises(PermissionError):  # an error that already names its file is kept as it is
         with AtomicOutput(target):
             raise PermissionError(errno.EACCES, "Permission denied", "/elsewhere")
+
+
+def test_an_output_that_is_a_fifo_or_device_is_refused_not_replaced(tmp_path, capsys, run_log):
+    """Renaming a finished file onto a FIFO or a device node replaces the node (as root, ``recover --out
+    /dev/null`` made /dev/null a regular file): such an output is refused, and left as it was."""
+    import stat
+
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    assert main(["recover", str(run_log), "--out", str(fifo)]) == 2
+    assert "not a regular file" in capsys.readouterr().err
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and sorted(p.name for p in tmp_path.iterdir()) == ["out.fifo"]
+    with pytest.raises(UsageError, match="not a regular file"):
+        AtomicOutput(fifo)

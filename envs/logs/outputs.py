@@ -161,10 +161,15 @@ class AtomicOutput:
 
     Raises:
         OSError: If no file can be created there (naming ``what`` and ``path``).
+        UsageError: If ``path`` exists and is not a regular file (a FIFO or a device such as /dev/null:
+            the rename would replace the node with a regular file).
     """
 
     def __init__(self, path: str | Path, what: str = "file") -> None:
         self.path, self.final = Path(path), Path(path).resolve()
+        if self.final.exists() and not self.final.is_file() and not self.final.is_dir():
+            raise UsageError(f"the {what} {path} exists and is not a regular file (a FIFO or a device); it is "
+                             "written by renaming a finished file onto it, which would replace it: give a file path")
         try:
             self.tmp = _temp_beside(self.final)
         except OSError as exc:
