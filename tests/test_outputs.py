@@ -207,6 +207,24 @@ def test_a_log_another_recorder_is_writing_is_refused_and_left_whole(tmp_path, a
     Recorder(path, arm, flush_in_background=False, handle_signals=False).close()
 
 
+def test_a_log_path_that_is_a_fifo_is_refused_at_once(tmp_path, arm):
+    """Opening a FIFO for writing waits for a reader forever (``run --mcap FIFO`` hung), and the writer could
+    not seek in it anyway: it is refused, in a child so that a hang fails the test instead of stopping it."""
+    fifo = tmp_path / "r.mcap"
+    os.mkfifo(fifo)
+    child = textwrap.dedent(f"""
+        from arm4dof.assets import load_model
+        from arm4dof.envs.logs.recorder import Recorder
+        from arm4dof.errors import UsageError
+        try:
+            Recorder({str(fifo)!r}, load_model(), flush_in_background=False, handle_signals=False)
+        except UsageError as exc:
+            print(exc)
+    """)
+    proc = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "not a regular file" in proc.stdout, proc.stderr
+
+
 def test_a_grid_too_wide_to_encode_is_refused_before_rendering(tmp_path, capsys, run_log):
     out = tmp_path / "g.mp4"
     argv = ["video", "--grid", "--from", str(run_log), "--from", str(run_log), "--columns", "100", "--out", str(out)]

@@ -20,6 +20,7 @@ Use::
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -70,16 +71,25 @@ def _open_exclusive(path: Path):
     ``--mcap``) is refused without touching the first one's log. Without ``fcntl`` (Windows) there is no lock.
 
     Raises:
-        UsageError: If another recorder holds the file. OutputFileError: If it cannot be written.
+        UsageError: If another recorder holds the file, or it is a FIFO or socket. OutputFileError: If it cannot be
+            written.
     """
-    try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o666)
+    not_a_file = UsageError(f"MCAP file {path} is not a regular file (a FIFO or socket, in which the writer cannot "
+                            "seek): give a file path")
+    try:  # non-blocking: opening a FIFO for writing would wait for a reader (none: ENXIO)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | getattr(os, "O_NONBLOCK", 0), 0o666)
     except OSError as exc:
+        if exc.errno == errno.ENXIO:
+            raise not_a_file from None
         raise OutputFileError(f"cannot write MCAP file {path}: {exc.strerror or exc}") from exc
     try:
+        mode = os.fstat(fd).st_mode
+        if not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):
+            raise not_a_file
+        os.set_blocking(fd, True)
         if fcntl is not None:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        if stat.S_ISREG(os.fstat(fd).st_mode):  # not /dev/null, which cannot be truncated
+        if stat.S_ISREG(mode):  # not /dev/null, which cannot be truncated
             os.ftruncate(fd, 0)
         return os.fdopen(fd, "wb")
     except BlockingIOError:
