@@ -76,7 +76,8 @@ def test_metadata_in_a_damaged_stretch_is_found_and_kept(tmp_path, log):
     assert res.lost_messages == 0 and "no messages" in lost_text(res) and "unknown number" not in lost_text(res)
 
 
-@pytest.mark.parametrize("field", ["opcode", "uncompressed_size", "length", "opcode and length"])
+@pytest.mark.parametrize("field", ["opcode", "uncompressed_size", "length", "opcode and length", "shorter length",
+                                   "longer length"])
 def test_a_chunk_whose_header_field_alone_is_damaged_is_kept_and_named(tmp_path, capsys, log, field):
     """Its CRC still checks: every message comes back, recover names the repair, inspect the damage. A record
     length that runs past the end of the file (one high bit flipped) is implied by the chunk's other fields."""
@@ -87,6 +88,9 @@ def test_a_chunk_whose_header_field_alone_is_damaged_is_kept_and_named(tmp_path,
         b[chunk] = 0
     elif field == "uncompressed_size":
         b[chunk + 25:chunk + 33] = struct.pack("<Q", 1 << 40)
+    elif field in ("shorter length", "longer length"):  # it still frames a record, which holds too little or more
+        length = struct.unpack_from("<Q", data, chunk + 1)[0]
+        b[chunk + 1:chunk + 9] = struct.pack("<Q", length + (-100 if field == "shorter length" else 100))
     else:
         b[chunk + 1:chunk + 9] = struct.pack("<Q", 1 << 40)
         b[chunk] = 0 if field == "opcode and length" else b[chunk]

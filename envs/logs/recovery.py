@@ -209,8 +209,9 @@ def scan(path: str | Path, sink: Callable[[object], None] | None = None) -> Scan
                 if record is not None:
                     walk.out.repairs.append(f"the record at byte {pos}: its opcode byte was damaged; it is a whole "
                                             "chunk, read as one")
-            if record is None:
-                end, record = _implied_chunk(walk, pos)
+            if record is None or (isinstance(record, Chunk) and implied_chunk_end(mm, pos) not in (None, end)):
+                fixed_end, fixed = _implied_chunk(walk, pos)  # a chunk whose length field disagrees with its fields
+                end, record = (fixed_end, fixed) if fixed is not None else (end, record)
             if record is None:
                 pos = walk.skip(pos)
                 continue
