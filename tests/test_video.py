@@ -382,3 +382,22 @@ def test_campaign_and_env_logs_of_a_foreign_arm_replay_on_their_recorded_model(t
         assert main(["video", "--from", str(bad), "--size", "80x60", "--out", str(tmp_path / "bad.mp4")]) == 1
         err = capsys.readouterr().err
         assert says in err and len(err.splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("grid", [False, True])
+def test_a_log_time_far_out_is_refused_before_rendering(tmp_path, grid) -> None:
+    """A last sample at t = 1e9 s (a damaged or forged log time) asked for 3e10 frames: the video ran forever."""
+    from arm4dof.assets import load_model
+    from arm4dof.envs.logs.mcap_io import Trajectory
+    from arm4dof.errors import UsageError
+
+    model = load_model()
+    traj = Trajectory(time_s=np.array([0.0, 1e-3, 1e9]), joint_names=[model.joint(j).name for j in range(model.njnt)],
+                      q_rad=np.zeros((3, model.njnt)), tip_m=np.ones((3, 3)), ref_m=np.ones((3, 3)))
+    out = tmp_path / "v.mp4"
+    with pytest.raises(UsageError, match="frames, more than"):
+        if grid:
+            write_grid_video([traj, traj], out, fps=30, tile_width=32, tile_height=24)
+        else:
+            write_video(traj, out, fps=30, width=32, height=24)
+    assert not out.exists()

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.assets import load_model
-from arm4dof.errors import ModelError
+from arm4dof.errors import ModelError, UsageError
 
 from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
 from arm4dof.envs.logs.outputs import check_outputs
@@ -29,8 +29,9 @@ from arm4dof.envs.render.encoder import check_video_args, check_video_path, enco
 from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.envs.render.polyline import POLYLINE_TOLERANCE_PX, simplify_polyline
 
-__all__ = ["TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video", "log_paths",
-           "POLYLINE_TOLERANCE_PX", "simplify_polyline", "source_model", "default_camera", "simplified_vertices", "pixel_size_m"]
+__all__ = ["MAX_FRAMES", "TracedRenderer", "as_trajectory", "frame_count", "render_frames", "write_video",
+           "log_paths", "POLYLINE_TOLERANCE_PX", "simplify_polyline", "source_model", "default_camera",
+           "simplified_vertices", "pixel_size_m"]
 
 PATH_RGBA = np.array([0.1, 0.8, 0.2, 0.8], dtype=np.float32)
 _ZERO3, _EYE9 = np.zeros(3), np.eye(3).ravel()
@@ -112,11 +113,25 @@ def as_trajectory(source: Any, model: mujoco.MjModel | None = None) -> Trajector
                       np.asarray(source.ref_m), label=getattr(source, "label", ""))
 
 
+#: Most frames a video may have: 9.3 h of video at 30 fps, hours to render. More comes from a log time far
+#: out (a damaged or forged one), not from a run.
+MAX_FRAMES = 10**6
+
+
 def frame_count(traj: Trajectory, fps: float) -> int:
-    """Frames of a real-time video of ``traj``: its span plus one sample period, times ``fps``."""
+    """Frames of a real-time video of ``traj``: its span plus one sample period, times ``fps``.
+
+    Raises:
+        UsageError: If that is more than :data:`MAX_FRAMES`, naming the span and the rate.
+    """
     t = traj.time_s
     span = float(t[-1] - t[0] + (t[1] - t[0])) if len(t) > 1 else 0.0
-    return max(1, int(round(span * fps)))
+    n = span * fps
+    if not n <= MAX_FRAMES:
+        raise UsageError(f"a video of {traj.label or 'the run'} ({span:.6g} s of log time, t = {t[0]:.6g} .. "
+                         f"{t[-1]:.6g} s) at {fps:g} frames per simulated second would have {n:.3g} frames, more "
+                         f"than {MAX_FRAMES}: lower the frame rate, or check the log's times")
+    return max(1, int(round(n)))
 
 
 def _qpos_index(model: mujoco.MjModel, names: Sequence[str]) -> NDArray:
@@ -209,7 +224,8 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
         label: Caption (default none).
 
     Raises:
-        UsageError: If ``out`` is the same file as the log, or on a bad size, rate or camera.
+        UsageError: If ``out`` is the same file as the log, on a bad size, rate or camera, or more than
+            :data:`MAX_FRAMES` frames.
         ModelFileError: If the model a log names is missing or has changed (:func:`source_model`).
     """
     check_outputs({"the video": out}, {"the run log": log_paths([source])})
@@ -218,6 +234,7 @@ def write_video(source: Any, out: str | Path, *, fps: float = 30.0, width: int =
     camera = default_camera(m, camera)
     check_video_args(m, width=width, height=height, fps=fps, camera=camera)
     traj = as_trajectory(source, m)
+    frame_count(traj, fps)  # not too many, before anything is drawn
     renderer = TracedRenderer(m, width=width, height=height, camera=camera)
     return encode_frames(render_frames(traj, renderer, fps=fps, label=label or ""), out, width=width, height=height,
                    fps=fps, renderer=renderer)
