@@ -200,19 +200,23 @@ def _balance_rows(balance: dict[str, float] | None) -> list[tuple[str, str]]:
         (f"  {key.removesuffix('_j').replace('_', ' ')} [J]", f"{value:+.4f}") for key, value in balance.items()]
 
 
-def _check_outputs(args: argparse.Namespace) -> None:
+def _check_outputs(args: argparse.Namespace, duration_s: float) -> None:
     """Everything about the outputs that can be known before simulating: --mcap and --video are
-    different files and neither is an input (--model, --task, --attach-motors), the video's size, rate and
-    camera are valid, its directory is writable. Nothing is created (the MCAP recorder checks its own file
-    and image options when it opens)."""
+    different files and neither is an input (--model, --task, --attach-motors), the video's size, rate,
+    camera and frame count (over ``duration_s``) are valid, its directory is writable. Nothing is created
+    (the MCAP recorder checks its own file and image options when it opens)."""
     check_outputs({"--mcap": args.mcap, "--video": args.video},
                   {"--model": args.model, "--task": args.task, "--attach-motors": args.attach_motors})
     if args.video is not None:
         from arm4dof.envs.render.encoder import check_video_args, check_video_path
+        from arm4dof.envs.render.video import MAX_FRAMES
 
         w, h = args.video_size
         check_video_path(args.video)
         check_video_args(_source(args).build()[0], width=w, height=h, fps=args.video_fps, camera=args.camera)
+        if duration_s * args.video_fps > MAX_FRAMES:
+            raise UsageError(f"a video of {duration_s:g} s at {args.video_fps:g} fps would have more than {MAX_FRAMES} "
+                             "frames: lower --video-fps")
         check_writable(args.video, "video file")
 
 
@@ -230,7 +234,7 @@ def run(args: argparse.Namespace) -> int:
     A run that diverged prints its summary (metrics NaN) and a line saying so, and returns 1.
     """
     reach = _reach_args(args)  # a bad flag or task file before anything else
-    _check_outputs(args)  # fail before simulating, not after
+    _check_outputs(args, max(reach["duration_s"], reach.get("horizon_s") or 0.0))  # before simulating, not after
     options = {"image_rate_hz": args.image_hz, "image_width": args.image_size[0],
                "image_height": args.image_size[1]}
     try:

@@ -84,6 +84,7 @@ def _no_simulation(monkeypatch):
     (["--video", "v.mp4", "--camera", "nope"], "unknown camera 'nope'"),
     (["--video", "v.mp4", "--video-fps", "1e12"], "frame rate"),
     (["--video", "v.mp4", "--video-fps", "1e-6"], "frame rate"),  # ffmpeg's rate would round to 0 or 1/10^6
+    (["--video", "v.mp4", "--video-fps", "1000", "--duration-s", "1001"], "more than 1000000 frames"),
     (["--video", "v.mp4", "--video-size", "641x480"], "even width"),
     (["--video", "clip"], "must end in one of .mp4"),
     (["--video", "sub"], "is a directory"),
