@@ -65,3 +65,36 @@ def test_a_foreign_mcap_file_is_not_called_corrupt(tmp_path, capsys):
         writer.finish()
     err = _error(capsys, ["inspect", str(path)])
     assert "is an MCAP file but not an arm4dof log" in err and "/a (json)" in err and "recover" not in err
+
+
+@pytest.mark.parametrize("topic, every", [("/joint_states", False), ("/motors", False), ("/controller", False),
+                                         ("/controller", True)])
+def test_a_sample_with_an_entry_missing_is_one_line_naming_it(tmp_path, capsys, topic, every):
+    """A whole, valid log in which one message lacks a joint, a motor or a saturation flag (edited, or written by
+    another tool): inspect and video name the topic and the time, instead of numpy's ragged-array traceback; so
+    is one whose every /controller message has a flag fewer than it has motors (the metrics' traceback)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+    from mcap_protobuf.decoder import DecoderFactory
+
+    good, path = tmp_path / "good.mcap", tmp_path / "edited.mcap"
+    run_reach("velocity", duration_s=0.02, mcap_path=good, record_options={"image_rate_hz": 0.0})
+    with open(good, "rb") as f, open(path, "wb") as out:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary, writer = reader.get_summary(), Writer(out)
+        writer.start()
+        schemas = {k: writer.register_schema(s.name, s.encoding, s.data) for k, s in summary.schemas.items()}
+        channels = {k: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id])
+                    for k, c in summary.channels.items()}
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            if channel.topic == topic and (every or message.log_time == 10_000_000):
+                field = {"/joint_states": "joints", "/motors": "motors", "/controller": "saturated"}[topic]
+                del getattr(decoded, field)[-1]
+            writer.add_message(channels[channel.id], message.log_time, decoded.SerializeToString(), message.log_time)
+        writer.finish()
+    argvs = [["inspect", str(path)]] + ([["video", "--from", str(path), "--out", str(tmp_path / "v.mp4"),
+                                          "--size", "32x24"]] if topic == "/joint_states" else [])
+    for argv in argvs:
+        err = _error(capsys, argv)
+        assert topic in err and ("3 /controller saturation flags per sample for 4 /motors" if every
+                                 else "t = 0.010000 s") in err

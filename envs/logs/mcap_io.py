@@ -173,7 +173,10 @@ def read_trajectory(path: str | Path) -> Trajectory:
     for channel, message, msg in decoded_messages(path, ["/joint_states", "/tip", "/tip/reference"]):
         if channel.topic == "/joint_states":
             t.append(message.log_time * 1e-9)
-            q.append([j.position for j in msg.joints])
+            _append(path, channel.topic, q, [j.position for j in msg.joints], message.log_time)
+            if names and names != [j.name for j in msg.joints]:
+                raise McapFileError(f"{path} has /joint_states of other joints at t = {message.log_time * 1e-9:.6f} s "
+                                    "than at its first sample: it is not one run of one model")
             names = [j.name for j in msg.joints]
         else:
             (tip if channel.topic == "/tip" else ref).append(_xyz(msg))
@@ -190,6 +193,18 @@ def read_trajectory(path: str | Path) -> Trajectory:
         _check_samples(path, topic, time_s, np.array(rows, dtype=float))
     return Trajectory(time_s, names, np.array(q), np.array(tip).reshape(-1, 3),
                       np.array(ref).reshape(-1, 3), label=Path(path).stem)
+
+
+def _append(path: str | Path, topic: str, rows: list, row: list, t_ns: int) -> None:
+    """Append ``row`` (a sample's joints, motors or flags) to ``rows`` if it has as many entries as the first.
+
+    Raises:
+        McapFileError: Naming the topic, the sample's log time and both counts.
+    """
+    if rows and len(row) != len(rows[0]):
+        raise McapFileError(f"{path} has a {topic} sample with {len(row)} entries at t = {t_ns * 1e-9:.6f} s, its "
+                            f"first has {len(rows[0])}: it is not one run of one model")
+    rows.append(row)
 
 
 #: Largest magnitude of a logged joint angle [rad] or tip coordinate [m] a replay accepts: far beyond any
@@ -268,14 +283,19 @@ def run_info(path: str | Path) -> dict[str, Any]:
         if channel.topic in ("/tip", "/tip/reference"):
             per_topic[channel.topic].append(_xyz(msg))
         elif channel.topic == "/motors":
-            per_topic["/motors"].append([[m.voltage_v, m.current_a, m.torque_nm] for m in msg.motors])
+            _append(path, channel.topic, per_topic["/motors"], [[m.voltage_v, m.current_a, m.torque_nm]
+                                                                 for m in msg.motors], message.log_time)
         elif channel.topic == "/controller":
-            per_topic["/controller"].append(list(msg.saturated))
+            _append(path, channel.topic, per_topic["/controller"], list(msg.saturated), message.log_time)
         elif channel.topic == "/joint_states":
-            per_topic["/joint_states"].append([j.position for j in msg.joints])
+            _append(path, channel.topic, per_topic["/joint_states"], [j.position for j in msg.joints], message.log_time)
             sample_ns.append(message.log_time)
     meta = metadata_of(path)
     timestep = float(meta.get("arm4dof", {}).get("timestep_s", 0.001))
+    flags, motors = per_topic["/controller"], per_topic["/motors"]
+    if flags and motors and len(flags[0]) != len(motors[0]):
+        raise McapFileError(f"{path} has {len(flags[0])} /controller saturation flags per sample for "
+                            f"{len(motors[0])} /motors: it is not one run of one model")
     metrics = _metrics(per_topic, timestep) if _contiguous(per_topic, sample_ns) else {}
     return {"file": str(path), "messages": sum(counts.values()), "counts": dict(counts), "channels": channels,
             "start_s": (first or 0) * 1e-9, "duration_s": ((last or 0) - (first or 0)) * 1e-9,
