@@ -98,3 +98,28 @@ def test_a_sample_with_an_entry_missing_is_one_line_naming_it(tmp_path, capsys, 
         err = _error(capsys, argv)
         assert topic in err and ("3 /controller saturation flags per sample for 4 /motors" if every
                                  else "t = 0.010000 s") in err
+
+
+@pytest.mark.parametrize("value", ["abc", "nan", "0", "-0.001", "inf"])
+def test_a_bad_timestep_in_the_metadata_is_one_line_naming_it(tmp_path, capsys, value):
+    """The metrics integrate over the recorded timestep: one that is not a positive number (an edited
+    metadata record, which no CRC covers) is named, not a ValueError traceback or NaN metrics."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    good, path = tmp_path / "good.mcap", tmp_path / "edited.mcap"
+    run_reach("velocity", duration_s=0.02, mcap_path=good, record_options={"image_rate_hz": 0.0})
+    with open(good, "rb") as f, open(path, "wb") as out:
+        reader = make_reader(f)
+        summary, writer = reader.get_summary(), Writer(out)
+        writer.start()
+        schemas = {k: writer.register_schema(s.name, s.encoding, s.data) for k, s in summary.schemas.items()}
+        channels = {k: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id])
+                    for k, c in summary.channels.items()}
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, {**record.metadata, **({"timestep_s": value}
+                                                                    if record.name == "arm4dof" else {})})
+        for _, channel, message in reader.iter_messages():
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.log_time)
+        writer.finish()
+    assert f"timestep_s {value!r}" in _error(capsys, ["inspect", str(path)])

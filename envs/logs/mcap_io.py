@@ -291,7 +291,7 @@ def run_info(path: str | Path) -> dict[str, Any]:
             _append(path, channel.topic, per_topic["/joint_states"], [j.position for j in msg.joints], message.log_time)
             sample_ns.append(message.log_time)
     meta = metadata_of(path)
-    timestep = float(meta.get("arm4dof", {}).get("timestep_s", 0.001))
+    timestep = _timestep(path, meta.get("arm4dof", {}))
     flags, motors = per_topic["/controller"], per_topic["/motors"]
     if flags and motors and len(flags[0]) != len(motors[0]):
         raise McapFileError(f"{path} has {len(flags[0])} /controller saturation flags per sample for "
@@ -300,6 +300,23 @@ def run_info(path: str | Path) -> dict[str, Any]:
     return {"file": str(path), "messages": sum(counts.values()), "counts": dict(counts), "channels": channels,
             "start_s": (first or 0) * 1e-9, "duration_s": ((last or 0) - (first or 0)) * 1e-9,
             "log_time_backwards": int(backwards), "metadata": meta, "metrics": metrics}
+
+
+def _timestep(path: str | Path, meta: dict[str, str]) -> float:
+    """The recorded timestep [s] (1 ms if none is recorded).
+
+    Raises:
+        McapFileError: If it is not a finite number > 0 (the metadata has no CRC: an edited record).
+    """
+    text = meta.get("timestep_s", "0.001")
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise McapFileError(f"{path} records timestep_s {text!r} in its arm4dof metadata, not a number > 0: the "
+                            "metrics cannot be integrated")
+    return value
 
 
 def metadata_of(path: str | Path) -> dict[str, dict[str, str]]:
