@@ -208,6 +208,20 @@ def test_a_log_another_recorder_is_writing_is_refused_and_left_whole(tmp_path, a
     Recorder(path, arm, flush_in_background=False, handle_signals=False).close()
 
 
+def test_a_filesystem_without_locks_is_written_unlocked(tmp_path, arm, monkeypatch):
+    """flock fails with ENOLCK on some network filesystems: the log is written as before the lock existed."""
+    import errno
+    import fcntl
+
+    from arm4dof.envs.logs.recorder import Recorder
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    Recorder(tmp_path / "r.mcap", arm, flush_in_background=False, handle_signals=False).close()
+    assert (tmp_path / "r.mcap").read_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
 def test_a_log_path_that_is_a_fifo_is_refused_at_once(tmp_path, arm):
     """Opening a FIFO for writing waits for a reader forever (``run --mcap FIFO`` hung), and the writer could
     not seek in it anyway: it is refused, in a child so that a hang fails the test instead of stopping it."""

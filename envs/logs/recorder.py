@@ -87,18 +87,33 @@ def _open_exclusive(path: Path):
         if not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):
             raise not_a_file
         os.set_blocking(fd, True)
-        if fcntl is not None:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        _lock(fd, path)
         if stat.S_ISREG(mode):  # not /dev/null, which cannot be truncated
             os.ftruncate(fd, 0)
         return os.fdopen(fd, "wb")
-    except BlockingIOError:
+    except OSError as exc:
         os.close(fd)
-        raise UsageError(f"MCAP file {path} is being written by another recorder (another run given the same path?); "
-                         "wait for it to end or choose another path") from None
+        raise OutputFileError(f"cannot write MCAP file {path}: {exc.strerror or exc}") from exc
     except BaseException:
         os.close(fd)
         raise
+
+
+def _lock(fd: int, path: Path) -> None:
+    """Take an exclusive ``flock`` on ``fd``; a filesystem that has no locks (some network ones) is written unlocked.
+
+    Raises:
+        UsageError: If another recorder holds the file.
+    """
+    if fcntl is None:  # pragma: no cover - Windows
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise UsageError(f"MCAP file {path} is being written by another recorder (another run given the same path?); "
+                         "wait for it to end or choose another path") from None
+    except OSError:  # ENOLCK, EOPNOTSUPP: no locking there
+        pass
 
 
 class Recorder:
