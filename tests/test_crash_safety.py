@@ -16,6 +16,7 @@ import pytest
 from arm4dof.assets import load_model
 from arm4dof.interrupts import interrupt_cause
 from arm4dof.envs.logs.mcap_io import check_mcap, decoded_messages, recover
+from arm4dof.errors import OutputFileError
 from arm4dof.envs.logs.recorder import Recorder, RecordingInterrupted
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -27,7 +28,10 @@ def test_sigkill_then_recover():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout.strip().splitlines()[-1])
     assert r["exit_signal"] == signal.SIGKILL
-    assert 0 < r["messages_flushed"] <= r["messages_recovered"] <= r["messages_written"]
+    assert 0 < r["messages_flushed"] <= r["messages_recovered"]
+    # the last published count, plus at most the step the kill interrupted before it published
+    assert r["messages_recovered"] <= r["messages_written"] + r["messages_per_step_max"]
+    assert 0 < r["messages_per_step_max"] < 100
     assert r["messages_decoded"] == r["messages_recovered"]
     assert r["wall_seconds_since_last_flush"] < 1.0  # flushed at least once per wall second
     assert 0 <= r["sim_seconds_lost"] < 2.0
@@ -123,7 +127,8 @@ def test_interrupt_cause_finds_the_wrapped_keyboard_interrupt(wrapped_interrupt)
 @pytest.mark.parametrize("own_thread", [True, False])
 def test_a_background_flush_that_fails_is_raised_by_the_next_write_not_printed(tmp_path, monkeypatch, own_thread):
     """A full disk met by a flush thread (the recorder's own or a Flusher's) prints no thread traceback: the
-    recorder's next write_sample raises that OSError, so the run fails where its owner sees it."""
+    recorder's next write_sample raises an OutputFileError naming the log, from that OSError, so the run fails
+    where its owner sees it."""
     import threading
 
     import mujoco
@@ -152,8 +157,8 @@ def test_a_background_flush_that_fails_is_raised_by_the_next_write_not_printed(t
     sample = fx.StepSample(time_s=0.0, tip_m=np.zeros(3), ref_m=np.zeros(3), tip_quat=None, criterion=None,
                            damping=0.0, saturated=None, q_rad=zeros, qd_rad_s=zeros, torque_nm=zeros,
                            voltage_v=zeros, current_a=zeros)
-    with pytest.raises(OSError) as raised:
+    with pytest.raises(OutputFileError) as raised:
         rec.write_sample(data, sample)
-    assert raised.value is full and not printed
+    assert raised.value.__cause__ is full and "run.mcap" in str(raised.value) and not printed
     rec._stop.set()
     rec._stream.close()

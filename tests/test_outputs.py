@@ -83,6 +83,8 @@ def _no_simulation(monkeypatch):
     (["--mcap", "F", "--video", "./sub/../F"], "same file"),
     (["--video", "v.mp4", "--camera", "nope"], "unknown camera 'nope'"),
     (["--video", "v.mp4", "--video-fps", "1e12"], "frame rate"),
+    (["--video", "v.mp4", "--video-fps", "1e-6"], "frame rate"),  # ffmpeg's rate would round to 0 or 1/10^6
+    (["--video", "v.mp4", "--video-fps", "1000", "--duration-s", "1001"], "more than 1000000 frames"),
     (["--video", "v.mp4", "--video-size", "641x480"], "even width"),
     (["--video", "clip"], "must end in one of .mp4"),
     (["--video", "sub"], "is a directory"),
@@ -185,6 +187,59 @@ def test_a_recording_starts_with_the_mcap_magic_on_disk(tmp_path, arm):
         rec.close()
 
 
+def test_a_log_another_recorder_is_writing_is_refused_and_left_whole(tmp_path, arm):
+    """Two runs on one --mcap path: the second is refused before it truncates the first's log, which
+    then closes as a log the official reader reads whole; once closed, the path can be written again."""
+    from mcap.reader import make_reader
+
+    from arm4dof.envs.logs.recorder import Recorder
+
+    path = tmp_path / "r.mcap"
+    first = Recorder(path, arm, flush_in_background=False, handle_signals=False)
+    try:
+        written = path.read_bytes()
+        with pytest.raises(UsageError, match="being written by another"):
+            Recorder(path, arm, flush_in_background=False, handle_signals=False)
+        assert path.read_bytes() == written
+    finally:
+        first.close()
+    with open(path, "rb") as f:
+        assert make_reader(f, validate_crcs=True).get_summary().statistics.channel_count == len(first._channels)
+    Recorder(path, arm, flush_in_background=False, handle_signals=False).close()
+
+
+def test_a_filesystem_without_locks_is_written_unlocked(tmp_path, arm, monkeypatch):
+    """flock fails with ENOLCK on some network filesystems: the log is written as before the lock existed."""
+    import errno
+    import fcntl
+
+    from arm4dof.envs.logs.recorder import Recorder
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    Recorder(tmp_path / "r.mcap", arm, flush_in_background=False, handle_signals=False).close()
+    assert (tmp_path / "r.mcap").read_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
+def test_a_log_path_that_is_a_fifo_is_refused_at_once(tmp_path, arm):
+    """Opening a FIFO for writing waits for a reader forever (``run --mcap FIFO`` hung), and the writer could
+    not seek in it anyway: it is refused, in a child so that a hang fails the test instead of stopping it."""
+    fifo = tmp_path / "r.mcap"
+    os.mkfifo(fifo)
+    child = textwrap.dedent(f"""
+        from arm4dof.assets import load_model
+        from arm4dof.envs.logs.recorder import Recorder
+        from arm4dof.errors import UsageError
+        try:
+            Recorder({str(fifo)!r}, load_model(), flush_in_background=False, handle_signals=False)
+        except UsageError as exc:
+            print(exc)
+    """)
+    proc = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "not a regular file" in proc.stdout, proc.stderr
+
+
 def test_a_grid_too_wide_to_encode_is_refused_before_rendering(tmp_path, capsys, run_log):
     out = tmp_path / "g.mp4"
     argv = ["video", "--grid", "--from", str(run_log), "--from", str(run_log), "--columns", "100", "--out", str(out)]
@@ -228,3 +283,17 @@ def test_an_out_through_a_symlink_that_leads_nowhere_is_one_usage_line(tmp_path,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err and "--out" in err and "symlink" in err, err
     assert sorted(os.listdir(tmp_path)) == before
+
+
+def test_an_output_that_is_a_fifo_or_device_is_refused_not_replaced(tmp_path, capsys, run_log):
+    """Renaming a finished file onto a FIFO or a device node replaces the node (as root, ``recover --out
+    /dev/null`` made /dev/null a regular file): such an output is refused, and left as it was."""
+    import stat
+
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    assert main(["recover", str(run_log), "--out", str(fifo)]) == 2
+    assert "not a regular file" in capsys.readouterr().err
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and sorted(p.name for p in tmp_path.iterdir()) == ["out.fifo"]
+    with pytest.raises(UsageError, match="not a regular file"):
+        AtomicOutput(fifo)

@@ -20,8 +20,11 @@ Use::
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import signal
+import stat
 import threading
 import time
 from pathlib import Path
@@ -36,7 +39,12 @@ from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending
 from arm4dof.envs.logs.camera_images import CameraImages, check_range
 from arm4dof.envs.render.offscreen import RendererPool
-from arm4dof.errors import OutputFileError
+from arm4dof.errors import OutputFileError, UsageError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None
 
 __all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
 
@@ -56,11 +64,63 @@ class RecordingInterrupted(KeyboardInterrupt):
         return type(self), (self.signum,)
 
 
+def _open_exclusive(path: Path):
+    """Open ``path`` for writing under an exclusive ``flock`` (held until the file is closed), then truncate it.
+
+    The lock is taken before truncating, so a second recorder of the same file (another run given the same
+    ``--mcap``) is refused without touching the first one's log. Without ``fcntl`` (Windows) there is no lock.
+
+    Raises:
+        UsageError: If another recorder holds the file, or it is a FIFO or socket. OutputFileError: If it cannot be
+            written.
+    """
+    not_a_file = UsageError(f"MCAP file {path} is not a regular file (a FIFO or socket, in which the writer cannot "
+                            "seek): give a file path")
+    try:  # non-blocking: opening a FIFO for writing would wait for a reader (none: ENXIO)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | getattr(os, "O_NONBLOCK", 0), 0o666)
+    except OSError as exc:
+        if exc.errno == errno.ENXIO:
+            raise not_a_file from None
+        raise OutputFileError(f"cannot write MCAP file {path}: {exc.strerror or exc}") from exc
+    try:
+        mode = os.fstat(fd).st_mode
+        if not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):
+            raise not_a_file
+        os.set_blocking(fd, True)
+        _lock(fd, path)
+        if stat.S_ISREG(mode):  # not /dev/null, which cannot be truncated
+            os.ftruncate(fd, 0)
+        return os.fdopen(fd, "wb")
+    except OSError as exc:
+        os.close(fd)
+        raise OutputFileError(f"cannot write MCAP file {path}: {exc.strerror or exc}") from exc
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _lock(fd: int, path: Path) -> None:
+    """Take an exclusive ``flock`` on ``fd``; a filesystem that has no locks (some network ones) is written unlocked.
+
+    Raises:
+        UsageError: If another recorder holds the file.
+    """
+    if fcntl is None:  # pragma: no cover - Windows
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise UsageError(f"MCAP file {path} is being written by another recorder (another run given the same path?); "
+                         "wait for it to end or choose another path") from None
+    except OSError:  # ENOLCK, EOPNOTSUPP: no locking there
+        pass
+
+
 class Recorder:
     """Write one run to one MCAP file (Foxglove protobuf schemas; see :mod:`arm4dof.envs.logs.foxglove`).
 
     Args:
-        path: Output ``.mcap`` file; opened (truncated) now, so a bad path fails before the run.
+        path: Output ``.mcap`` file; opened (locked, then truncated) now, so a bad path fails before the run.
             It is streamed in place, not through a temporary file: a killed run's log is there,
             under its own name, for ``arm4dof recover``. Callers refuse a path that is one of
             their inputs first (:func:`arm4dof.envs.logs.outputs.check_outputs`).
@@ -89,7 +149,8 @@ class Recorder:
             the owner (one thread can then serve many recorders, see :class:`Flusher`).
 
     Raises:
-        OutputFileError: If ``path`` cannot be written (an ``OSError``). UsageError: On a bad option (a ``ValueError``).
+        OutputFileError: If ``path`` cannot be written (an ``OSError``). UsageError: On a bad option (a ``ValueError``),
+            or a ``path`` another recorder is writing (it is locked while open, and left as it is).
     """
 
     def __init__(self, path: str | Path, model: mujoco.MjModel, *, metadata: dict[str, str] | None = None,
@@ -110,16 +171,12 @@ class Recorder:
         self._joints = [model.joint(int(j)).name or f"joint{j}" for j in model.dof_jntid]
         self._motors = [model.actuator(i).name or f"motor{i}" for i in range(model.nu)]
         self.path = Path(path)
-        try:
-            self._stream = open(self.path, "wb")
-        except OSError as exc:
-            raise OutputFileError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
+        self._stream = _open_exclusive(self.path)
         self._last_ns, self._next_scene_ns = -1, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
         self._raised = False  # an interrupt already raised: later signals wait for close()
-        #: The OSError (a full disk) a background flush met; :meth:`write_sample` raises it.
-        self.flush_error: OSError | None = None
+        self._failed: OSError | None = None  # a write to the file failed (a full disk): nothing more is written
         self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
         try:
             self._start(chunk_size_bytes, metadata, handle_signals, flush_in_background)
@@ -131,8 +188,12 @@ class Recorder:
                flush_in_background: bool) -> None:
         """The constructor past opening the file: the writer, the signal handlers, the flusher."""
         self.image_settings = self.images.settings
-        self._open_writer(int(chunk_size_bytes), {**(metadata or {}), "images": json.dumps(self.image_settings)})
-        self._stream.flush()  # the magic, header and metadata are on disk before the first sample
+        try:
+            self._open_writer(int(chunk_size_bytes), {**(metadata or {}), "images": json.dumps(self.image_settings)})
+            self._stream.flush()  # the magic, header and metadata are on disk before the first sample
+        except OSError as exc:  # a full disk
+            self._failed = exc
+            raise self._write_error() from exc
         if handle_signals:
             self._install_signals()
         if flush_in_background:
@@ -192,24 +253,26 @@ class Recorder:
 
     def _flush_loop(self) -> None:
         while not self._stop.wait(self.flush_interval_s / 2):
-            self.flush_in_background()
-
-    def flush_in_background(self) -> None:
-        """:meth:`flush` for a flush thread: an OSError (a full disk) is kept in :attr:`flush_error`, for the
-        next :meth:`write_sample` to raise where the recorder's owner sees it, and ends the background flushes."""
-        if self.flush_error is None:
-            try:
-                self.flush()
-            except OSError as exc:
-                self.flush_error = exc
+            self.flush()
 
     def flush(self) -> None:
-        """Close the open chunk and hand everything written so far to the OS."""
+        """Close the open chunk and hand everything written so far to the OS. Never raises on a failed
+        write (it runs on a flusher thread): the next :meth:`write_sample` or :meth:`close` does."""
         with self._lock:
-            if self._dirty and not self._closed:
-                self._writer.flush()
+            if self._dirty and not self._closed and self._failed is None:
+                try:
+                    self._writer.flush()
+                except OSError as exc:
+                    self._failed = exc
+                    return
                 self.flushed_message_count, self._dirty = self.message_count, False
                 self.last_flush_wall_s = time.time()
+
+    def _write_error(self) -> OutputFileError:
+        """The failed write (:attr:`_failed`) as one error naming the file."""
+        exc = self._failed
+        return OutputFileError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}; what reached the disk "
+                               f"can be saved with 'arm4dof recover {self.path}'")
 
     # -- writing ------------------------------------------------------------------------------
 
@@ -228,12 +291,12 @@ class Recorder:
         Raises:
             ValueError: If ``s.time_s`` is earlier than the previous sample's.
             RuntimeError: After :meth:`close`.
-            OSError: The :attr:`flush_error` of a background flush, or a write's own.
+            OutputFileError: If a write to the file failed (now or in a flush), e.g. the disk is full.
         """
         if self._closed:
             raise RuntimeError("write after close()")
-        if self.flush_error is not None:
-            raise self.flush_error
+        if self._failed is not None:
+            raise self._write_error() from self._failed
         t_ns = int(round(s.time_s * 1e9))
         if t_ns < self._last_ns:
             raise ValueError(f"sample time {s.time_s} s is earlier than the previous one")
@@ -257,6 +320,9 @@ class Recorder:
                 for topic, msg in images:
                     self._put(topic, msg, t_ns)
                 self._last_ns, self._dirty = t_ns, True
+        except OSError as exc:
+            self._failed = exc
+            raise self._write_error() from exc
         finally:
             self._busy = False
         self._raise_pending()
@@ -283,7 +349,12 @@ class Recorder:
         """Write the end record (:func:`~arm4dof.envs.logs.provenance.run_ending` of ``exc``, the
         exception that ended the run, if one did), the summary and the footer, and close the file
         (idempotent); return the message count. A signal deferred meanwhile is raised at the end,
-        unless an interrupt was raised already (the one that is ending the run)."""
+        unless an interrupt was raised already (the one that is ending the run).
+
+        Raises:
+            OutputFileError: If a write to the file failed (the file is closed all the same), unless
+                ``exc`` is given: the run is already ending with that one.
+        """
         self._busy = True  # first: from here on a signal waits for the end of close()
         if self._closed:
             return self.message_count
@@ -293,10 +364,7 @@ class Recorder:
                 self._flusher.join()
             with self._lock:
                 self._closed = True
-                last_s = self._last_ns * 1e-9 if self._last_ns >= 0 else None
-                self._writer.add_metadata(END_RECORD, run_ending(exc, last_s))
-                self._writer.finish()
-                self._stream.close()
+                self._finish_file(exc)
             self.images.close()
             for signum, handler in self._old_handlers.items():
                 signal.signal(signum, handler)
@@ -304,8 +372,26 @@ class Recorder:
             self._busy = False
         if self._raised:
             self._pending = 0
+        if self._failed is not None and exc is None:
+            raise self._write_error() from self._failed
         self._raise_pending()
         return self.message_count
+
+    def _finish_file(self, exc: BaseException | None) -> None:
+        """The end record, summary and footer (unless a write failed before), then close the stream; a
+        failed write is kept in :attr:`_failed`, and the stream (and its lock) is closed either way."""
+        try:
+            if self._failed is None:
+                last_s = self._last_ns * 1e-9 if self._last_ns >= 0 else None
+                self._writer.add_metadata(END_RECORD, run_ending(exc, last_s))
+                self._writer.finish()
+        except OSError as err:
+            self._failed = err
+        finally:
+            try:
+                self._stream.close()
+            except OSError as err:
+                self._failed = self._failed or err
 
     def __enter__(self) -> "Recorder":
         return self
@@ -326,7 +412,7 @@ class Flusher:
     def _loop(self) -> None:
         while not self._stop.wait(self.interval_s / 2):
             for rec in self.recorders:
-                rec.flush_in_background()
+                rec.flush()
 
     def __enter__(self) -> "Flusher":
         if self.recorders:
