@@ -2,8 +2,10 @@
 
 The child records the paper's reach with :class:`arm4dof.envs.logs.recorder.Recorder` in a plain loop and
 publishes, after every step, into a shared memory-mapped file: messages written, messages
-flushed, the wall time of the last flush and the simulated time. The shared page survives the
-SIGKILL, so the parent knows exactly what had been written when the child died.
+flushed, the wall time of the last flush, the simulated time and the most messages one step wrote. The
+shared page survives the SIGKILL, so the parent knows what had been written when the child died: the
+counts of its last published step, and at most one step more (a kill between a step's writes and its
+publication, whose messages the background flush may already have handed to the OS).
 
 Run from the repository root::
 
@@ -30,7 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
-FIELDS = ("written", "flushed", "last_flush_wall_ns", "sim_time_ns", "started")
+FIELDS = ("written", "flushed", "last_flush_wall_ns", "sim_time_ns", "started", "step_max")
 
 
 def child(mcap: Path, shm: Path, duration_s: float) -> None:
@@ -47,6 +49,7 @@ def child(mcap: Path, shm: Path, duration_s: float) -> None:
     ctrl = controllers.make("velocity", controllers.Robot(model))
     with Recorder(mcap, model, metadata=mcap_metadata(provenance(model, controller="velocity", options=ctrl.options(), start_rule=None, seed=None)), controller="velocity") as rec:
         def publish(record) -> None:
+            stats[5] = max(int(stats[5]), rec.message_count - int(stats[0]))  # before the count it is taken from
             stats[:4] = (rec.message_count, rec.flushed_message_count, int(rec.last_flush_wall_s * 1e9),
                          int(round(float(record.state.time_s[0]) * 1e9)))
             stats[4] = 1
@@ -75,10 +78,12 @@ def crash_once(workdir: Path, *, kill_after_s: float = 2.0, duration_s: float = 
     killed_wall_ns = time.time_ns()
     proc.wait()
     written, flushed, last_flush_ns, sim_ns = (int(v) for v in stats[:4])
+    step_max = int(stats[5])
     res = recover(mcap)
     decoded = sum(1 for _ in decoded_messages(res.out))
     last_s = res.last_time_s or 0.0
     return {"exit_signal": -proc.returncode, "messages_written": written, "messages_flushed": flushed,
+            "messages_per_step_max": step_max,
             "messages_recovered": res.messages, "messages_decoded": decoded,
             "messages_lost": written - res.messages, "sim_time_written_s": sim_ns * 1e-9,
             "sim_time_recovered_s": last_s, "sim_seconds_lost": sim_ns * 1e-9 - last_s,
