@@ -119,14 +119,17 @@ def run(args: argparse.Namespace) -> int:
     """Solve, play back and write every output; print the table (stderr with ``--json``); return 0.
 
     Raises:
-        MissingExtraError: Without CasADi (exit 1). UsageError: A bad N (exit 2).
+        MissingExtraError: Without CasADi (exit 1). UsageError: A bad N, an ``--out`` that is a file or inside one
+            (exit 2); OSError: an ``--out`` that cannot be written (exit 1).
         SolverError: IPOPT did not solve a problem, with its status (exit 1).
         OutputDirBusy: Another campaign or optimal run holds DIR (exit 2).
     """
+    from arm4dof.envs.logs.outputs import check_output_dir
     from arm4dof.experiments.campaign.outdir import OutputLock
 
-    reach = _check(args)
     out: Path = args.out
+    check_output_dir(out)  # as paper's: a file there exits 2 in words, before CasADi is imported
+    reach = _check(args)
     out.mkdir(parents=True, exist_ok=True)
     with OutputLock(out):  # two runs into one DIR: the second refused
         return _run_locked(args, reach, out)

@@ -206,3 +206,37 @@ def test_a_full_disk_is_reported_naming_the_output(tmp_path):
     with pytest.raises(PermissionError):  # an error that already names its file is kept as it is
         with AtomicOutput(target):
             raise PermissionError(errno.EACCES, "Permission denied", "/elsewhere")
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--controller", "velocity", "--mcap", "{loop}"],
+    ["run", "--controller", "velocity", "--video", "{loop}/v.mp4"],
+    ["run", "--controller", "velocity", "--model", "{loop}"],
+    ["paper", "--no-video", "--out", "{loop}"],
+    ["arm7", "--controllers", "velocity", "--out", "{loop}/sub"],
+    ["optimal", "--out", "{loop}"],
+])
+def test_a_symlink_loop_is_refused_in_one_line_before_anything_runs(tmp_path, capsys, monkeypatch, argv):
+    """A path through a symlink loop (a -> b -> a) is an error line naming the option, not a traceback."""
+    _no_simulation(monkeypatch)
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    assert main([arg.format(loop=tmp_path / "a") for arg in argv]) in (1, 2)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "symbolic links" in err or "symlink loop" in err, err
+
+
+def test_optimal_refuses_an_out_that_is_a_file_as_paper_does(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for out in (blocker, blocker / "sub"):
+        assert main(["optimal", "--out", str(out)]) == 2
+        assert "is a file, not a directory: give a directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["paper", "--no-video"], ["optimal"], ["arm7", "--controllers", "velocity"]])
+def test_an_out_that_is_a_dangling_symlink_is_named_as_one(tmp_path, capsys, command):
+    (tmp_path / "out").symlink_to(tmp_path / "gone")
+    assert main([*command, "--out", str(tmp_path / "out")]) == 2
+    assert f"is a symlink to {tmp_path / 'gone'}, which does not exist" in capsys.readouterr().err

@@ -17,6 +17,7 @@ to its own name, flushed every wall second, so that a killed run's log is there 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import secrets
 from collections.abc import Iterable, Mapping
@@ -33,8 +34,30 @@ def file_identity(path: str | Path) -> tuple:
     try:
         st = os.stat(path)
     except OSError:
-        return ("path", str(Path(path).resolve()))
+        try:
+            return ("path", str(_resolve(path)))
+        except OSError:  # a symlink loop: no file can be there
+            return ("path", os.path.abspath(path))
     return ("inode", st.st_dev, st.st_ino)
+
+
+def _resolve(path: str | Path) -> Path:
+    """``path`` made absolute through its symlinks; a symlink loop raises the ``OSError`` ELOOP naming ``path``
+    (``Path.resolve`` raises ``RuntimeError`` for one before Python 3.13)."""
+    try:
+        return Path(path).resolve()
+    except RuntimeError:
+        raise OSError(errno.ELOOP, os.strerror(errno.ELOOP), str(path)) from None
+
+
+def _refuse_loop(name: str, path: Path) -> None:
+    """Refuse a path that is, or lies under, a symlink loop (a -> b -> a): nothing can be read or written there."""
+    try:
+        os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise UsageError(f"{name} {path} goes through a symlink loop ({exc.strerror}): "
+                             "give another path or fix the links") from None
 
 
 def _flatten(named: Mapping[str, object]) -> list[tuple[str, Path]]:
@@ -81,9 +104,14 @@ def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | 
         directories: The same for output directories (e.g. ``"--out"``), existing or to be created.
 
     Raises:
-        UsageError: Naming the option, the path and what is wrong with it.
+        UsageError: Naming the option, the path and what is wrong with it (a symlink loop too).
     """
+    for name, path in _flatten(directories or {}) + _flatten(inputs or {}) + _flatten(outputs):
+        _refuse_loop(name, path)
     for name, path in _flatten(directories or {}):
+        if os.path.islink(path) and not os.path.exists(path):  # mkdir would fail with a bare "File exists"
+            raise UsageError(f"{name} {path} is a symlink to {os.readlink(path)}, which does not exist: "
+                             "create that directory or give another")
         found = _existing_ancestor(path)
         if not found.is_dir():
             what = "" if found == Path(os.path.abspath(path)) else f" inside {found}, which"
@@ -133,10 +161,10 @@ def check_writable(path: str | Path, what: str = "file", *, directory: bool = Fa
     Raises:
         OutputFileError: Naming the path and why (an ``OSError``).
     """
-    final = Path(path).resolve()
-    if directory:
-        final = _existing_ancestor(final) / ".arm4dof-check"
     try:
+        final = _resolve(path)
+        if directory:
+            final = _existing_ancestor(final) / ".arm4dof-check"
         _temp_beside(final).unlink()
     except OSError as exc:
         raise OutputFileError(f"cannot write {what} {path}: {exc.strerror or exc}") from exc
@@ -164,7 +192,7 @@ class AtomicOutput:
     """
 
     def __init__(self, path: str | Path, what: str = "file") -> None:
-        self.path, self.final = Path(path), Path(path).resolve()
+        self.path, self.final = Path(path), _resolve(path)
         try:
             self.tmp = _temp_beside(self.final)
         except OSError as exc:
