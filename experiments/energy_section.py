@@ -49,9 +49,10 @@ def losses_sentence(metrics: Mapping[str, Mapping[str, Any]]) -> str:
     return text
 
 
-def energy_section(metrics: Mapping[str, Mapping[str, Any]], start_rule: str) -> list[str]:
-    """The comparison.md section: the balance table, the sentence, and what the terms mean."""
+def energy_section(metrics: Mapping[str, Mapping[str, Any]], start_rule: str, until: str = "T") -> list[str]:
+    """The comparison.md section: the balance table, the sentence, and what the terms mean; ``until`` is when
+    the runs ended (T, or the last sample of a run cut short)."""
     return ["## Energy balance", "",
-            f"Start rule: {start_rule}. Terms in J over the run (ΔKE, ΔPE and Δ½Li² from t = 0 to T; the "
+            f"Start rule: {start_rule}. Terms in J over the run (ΔKE, ΔPE and Δ½Li² from t = 0 to {until}; the "
             "losses are ∫R i² dt + ∫q̇ᵀD q̇ dt; the residual is electrical minus every other term).", "",
             *losses_table(metrics), "", losses_sentence(metrics), ""]

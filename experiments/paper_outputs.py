@@ -23,7 +23,7 @@ from arm4dof.experiments import report
 from arm4dof.experiments.model_facts import model_facts
 from arm4dof.experiments.energy_section import energy_section
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, PaperRun
-from arm4dof.experiments.paper_report import comparison_text
+from arm4dof.experiments.paper_report import comparison_text, ends_at_t
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
 __all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "summary_with_video",
@@ -202,7 +202,9 @@ def comparison_markdown(summary: dict[str, Any], optimal: dict[str, Any] | None 
     start_rule = next(iter(metrics.values()))["start_rule"]
     lines = comparison_section(study["rows"], study["wall_s"]) if study else []
     extra = optimal_section(optimal, summary) if optimal else []
-    return comparison_text(summary, [*energy_section(metrics, start_rule), *lines, *extra])
+    run = summary["run"]
+    until = "T" if ends_at_t(run) else f"the run's last sample, t = {run['horizon_s']:g} s"
+    return comparison_text(summary, [*energy_section(metrics, start_rule, until), *lines, *extra])
 
 
 def start_video(runs: list[PaperRun], *, submit: Callable[..., Future] | None = None, fps: float = VIDEO_FPS,

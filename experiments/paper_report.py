@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["comparison_text", "describe_options"]
+__all__ = ["comparison_text", "describe_options", "ends_at_t"]
 
 #: Option names as the table shows them, and their units.
 _SHOWN = {"weights": ("S", ""), "w": ("w", ""), "kx": ("k_x", "1/s"), "kp": ("k_p", "1/s²"), "kd": ("k_d", "1/s"),
@@ -106,7 +106,7 @@ def _criteria_sentences(metrics: dict[str, dict], run: dict[str, Any]) -> list[s
         out.append(f"The criteria start with kinetic energies from {min(ke0.values()):.2f} J (`{min(ke0, key=ke0.get)}`) "
                    f"to {max(ke0.values()):.2f} J (`{max(ke0, key=ke0.get)}`), which the drives can return to the "
                    "supply: raw electrical energy does not rank them.")
-    at_end = run["horizon_s"] >= run["duration_s"] - 1e-12  # the reference is at rest: what moves is self-motion
+    at_end = ends_at_t(run)  # the reference is at rest: what moves is self-motion
     where = "in its null space at t = T" if at_end else f"at the last sample, t = {run['horizon_s']:g} s of T = {run['duration_s']:g} s,"
     out.append(f"The arm moves fastest {where} under `{max(moving, key=moving.get)}` (|q̇| = {max(moving.values()):.3f} "
                f"rad/s) and slowest under `{min(moving, key=moving.get)}` ({min(moving.values()):.3f} rad/s).")
@@ -139,13 +139,23 @@ def _eq64_sentences(metrics: dict[str, dict]) -> list[str]:
     return out
 
 
+def ends_at_t(run: dict[str, Any]) -> bool:
+    """Whether the runs of a paper summary's ``run`` record reach t = T (not cut short by ``--horizon-s``)."""
+    return run["horizon_s"] >= run["duration_s"] - 1e-12
+
+
+def _stopped(run: dict[str, Any]) -> str:
+    """Where the runs stopped, when ``--horizon-s`` cut them short of T (every table then covers 0 .. that t)."""
+    return "" if ends_at_t(run) else f", the runs stopped at t = {run['horizon_s']:g} s (--horizon-s)"
+
+
 def comparison_text(summary: dict[str, Any], extra: list[str] | None = None) -> str:
     """The whole of comparison.md; ``extra`` lines (the energy balance, a study) follow the criteria."""
     metrics, check = summary["controllers"], summary.get("paper_check")
     run = summary["run"]
     return "\n".join([
         "# The paper's example (section 4) in MuJoCo", "",
-        f"Reach of eqs 90-91, T = {run['duration_s']:g} s; MuJoCo `{run['integrator']}` at h = {run['timestep_s'] * 1e3:g} ms "
+        f"Reach of eqs 90-91, T = {run['duration_s']:g} s{_stopped(run)}; MuJoCo `{run['integrator']}` at h = {run['timestep_s'] * 1e3:g} ms "
         f"with the DC motors of eqs 9-11; S of eq 96: `{summary['weights']}`; start: {run['start_rule']}.", "",
         *_paper_section(check),
         "## The criteria side by side (the paper has no such comparison)", "",

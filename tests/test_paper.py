@@ -283,3 +283,11 @@ def test_a_rerun_removes_only_what_an_earlier_run_listed_and_only_once_its_flags
     (mine / "summary.json").write_text("{}")
     assert main(["paper", "--out", str(mine), "--no-video", "--horizon-s", "0.01", "--no-feedback-study"]) == 0
     assert (mine / "paper.mp4").read_text() == "the user's"
+
+
+def test_a_truncated_run_says_so_in_the_header_and_the_energy_balance(out: Path) -> None:
+    """--horizon-s 0.2 of the 1 s reach: every table covers t = 0 .. 0.2 s, and comparison.md says so."""
+    text = (out / "comparison.md").read_text()
+    header = text.split("\n\n")[1]
+    assert "T = 1 s" in header and "stopped at t = 0.2 s (--horizon-s)" in header, header
+    assert "from t = 0 to T;" not in text and "from t = 0 to the run's last sample, t = 0.2 s;" in text
