@@ -14,7 +14,8 @@ from pathlib import Path
 from arm4dof import controllers
 from arm4dof.errors import UsageError
 from arm4dof.experiments import report
-from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int, seed
+from arm4dof.experiments.argtypes import (add_json_flag, non_negative_float, output_path, positive_float, positive_int,
+                                         seed)
 
 __all__ = ["add_parser", "run"]
 
@@ -42,12 +43,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                         "multiple of N steps (default 50000)")
     p.add_argument("--eval-episodes", type=positive_int, default=64, help="final evaluation reaches (default 64)")
     p.add_argument("--energy-weight", type=non_negative_float, default=None, metavar="W",
-                   help="reward weight per joule (default: v1's, 50 /J residual, 0 direct)")
+                   help="reward weight per joule, at most 1e6 (default: v1's, 50 /J residual, 0 direct)")
     p.add_argument("--effort-weight", type=non_negative_float, default=None, metavar="W",
-                   help="reward weight of sum (u / u_max)^2 (default: v1's, 0.01 direct, 0 residual)")
+                   help="reward weight of sum (u / u_max)^2, at most 1e6 (default: v1's, 0.01 direct, 0 residual)")
     p.add_argument("--residual-scale-nm", type=positive_float, default=None, metavar="NM",
                    help="torque of a full residual action per joint [N m] (default: v1's, 10)")
-    p.add_argument("--out", type=Path, default=Path("results/train"), help="output directory")
+    p.add_argument("--out", type=output_path, default=Path("results/train"), help="output directory")
     p.add_argument("--resume", action="store_true",
                    help="continue the killed training in --out from its last checkpoint to --steps (the same "
                         "other flags; refused for a finished one)")

@@ -55,6 +55,18 @@ ROLLOUT_FLOATS = 31 + 4 + 6
 
 #: Most torch and batch threads: as ``arm4dof paper --workers`` (far more crashed torch at start).
 MAX_THREADS = 64
+#: The largest reward weight of ``env_kwargs`` a training takes: far above v1's (1000 /m, 50 /J, 0.01), and low
+#: enough that a step's reward stays finite in SB3's float32 buffers (1e39 overflowed them and the policy went NaN).
+MAX_REWARD_WEIGHT = 1e6
+
+
+def _check_weights(env_kwargs: dict[str, Any]) -> None:
+    """Refuse a reward weight of ``env_kwargs`` above :data:`MAX_REWARD_WEIGHT` (the env checks the rest)."""
+    for name in ("tracking_weight", "energy_weight", "effort_weight"):
+        value = env_kwargs.get(name)
+        if isinstance(value, (int, float)) and value > MAX_REWARD_WEIGHT:
+            flag = f" (--{name.replace('_', '-')})" if name != "tracking_weight" else ""
+            raise UsageError(f"{name}{flag} must be at most {MAX_REWARD_WEIGHT:g} for training, got {value:g}")
 
 
 def _check_sizes(n_envs: int, algo: str, eval_episodes: int, seed: int, nthread: int) -> None:
@@ -126,8 +138,8 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     Raises:
         UsageError: On a bad mode or algo, a base controller in the direct mode (the residual mode's default
             is velocity), ``n_envs`` or ``eval_episodes`` that would not fit in the memory available, a seed
-            outside 0 .. 2**32 - 1, ``nthread`` outside 1 .. 64, or an ``out`` that is not
-            a directory and cannot be made one.
+            outside 0 .. 2**32 - 1, ``nthread`` outside 1 .. 64, a reward weight in ``env_kwargs`` above
+            :data:`MAX_REWARD_WEIGHT`, or an ``out`` that is not a directory and cannot be made one.
         OutputDirBusy: If another arm4dof process holds ``out`` (a training, a campaign, a paper run).
         UsageError: With ``resume``, as :func:`~arm4dof.experiments.train_checkpoint.read_checkpoint` says.
 
@@ -142,6 +154,7 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     bc = (base_controller or "velocity") if mode == "residual" else None
     _check_sizes(n_envs, algo, eval_episodes, seed, nthread)
     kw = dict(env_kwargs or {})
+    _check_weights(kw)
     settings = json.loads(json.dumps({"mode": mode, "algo": algo, "n_envs": n_envs, "seed": seed, "base_controller": bc,
                                       "eval_every": eval_every, "env_kwargs": kw, "hyperparameters": HYPERPARAMETERS[algo]}))
     if resume and not out.is_dir():

@@ -99,3 +99,23 @@ def test_train_refuses_a_bad_seed_threads_or_eval_batch_before_writing(tmp_path,
     with pytest.raises(UsageError, match=r"seed \(--seed\) must be an integer in 0 \.\. 2\*\*32 - 1"):
         train(steps=16, n_envs=2, eval_episodes=1, seed=-1, out=out)
     assert not out.exists()
+
+
+def test_train_refuses_reward_weights_beyond_float32_and_an_empty_out_before_writing(tmp_path, capsys,
+                                                                                      monkeypatch) -> None:
+    """--effort-weight 1e39 overflowed SB3's float32 rewards, and the policy's NaN came out as a traceback after
+    --out was made; --out '' trained into the current directory. Both are usage errors up front."""
+    pytest.importorskip("stable_baselines3")
+    monkeypatch.chdir(tmp_path)
+    small = ["train", "--steps", "16", "--n-envs", "2", "--eval-episodes", "1"]
+    for flags, said in ((["--out", "run", "--effort-weight", "1e39"], "effort_weight (--effort-weight) must be at most 1e+06"),
+                        (["--out", "run", "--energy-weight", "1e300"], "energy_weight (--energy-weight) must be at most 1e+06"),
+                        (["--out", ""], "argument --out: must be a path")):
+        assert main([*small, *flags]) == 2, flags
+        err = capsys.readouterr().err
+        assert said in err and "Traceback" not in err, (flags, err)
+        assert list(tmp_path.iterdir()) == [], flags
+    from arm4dof.experiments.train import train
+
+    with pytest.raises(UsageError, match=r"energy_weight \(--energy-weight\) must be at most"):
+        train(steps=16, n_envs=2, eval_episodes=1, out=tmp_path / "run", env_kwargs={"energy_weight": 1e39})
