@@ -37,6 +37,8 @@ ALGOS = ("ppo", "sac")
 #: Seed of the curve's evaluation reaches: sub-env i draws from seed + i, so these 32 share none with
 #: the final evaluation's (``EVAL_SEED`` + 0..63) nor with training's (seed + 0..n_envs - 1).
 CURVE_SEED = EVAL_SEED + 10_000
+#: Reaches of each curve point (and of ``curve_baselines``).
+CURVE_EPISODES = 32
 #: Columns of ``curve.csv``.
 CURVE_COLUMNS = ("steps", "wall_s", "final_goal_error_m", "mean_tracking_error_m", "energy_j", "episode_return")
 #: Hyperparameters per algorithm (SB3 keyword arguments).
@@ -193,11 +195,11 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
                         None if resumed is None else resumed.files / "vecnormalize.pkl")
     model = _model(sb3, settings, vec, resumed)
     act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
-    on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=32, seed=CURVE_SEED,
+    on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=CURVE_EPISODES, seed=CURVE_SEED,
                                                  nthread=nthread, env_kwargs=kw).items()}
     curve = [] if resumed is None else list(resumed.curve)
     start = time.perf_counter() - (curve[-1]["wall_s"] if curve else 0.0)  # a resumed curve's clock goes on
-    probe = lambda: evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
+    probe = lambda: evaluate(act, base_controller=bc, episodes=CURVE_EPISODES, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
                              env_kwargs=kw).row()
 
     def checkpoint() -> None:
@@ -216,6 +218,7 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
     reference = "zero action" if mode == "residual" else "velocity controller"
     summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": int(model.num_timesteps),
                "steps_requested": steps, "n_envs": settings["n_envs"], "seed": settings["seed"],
+               "eval_every": settings["eval_every"], "eval_episodes": eval_episodes, "curve_episodes": CURVE_EPISODES,
                "resumed_from_steps": None if resumed is None else resumed.steps, "train_wall_s": train_s,
                "steps_to_target": next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None),
                "target_reached": learned(mode, final, base[reference]), "env_kwargs": kw, "policy": final,
