@@ -240,3 +240,19 @@ def test_an_out_that_is_a_dangling_symlink_is_named_as_one(tmp_path, capsys, com
     (tmp_path / "out").symlink_to(tmp_path / "gone")
     assert main([*command, "--out", str(tmp_path / "out")]) == 2
     assert f"is a symlink to {tmp_path / 'gone'}, which does not exist" in capsys.readouterr().err
+
+
+def test_a_second_recorder_on_a_log_being_written_is_refused_and_leaves_it_intact(tmp_path, arm):
+    """Two runs streaming to one --mcap interleaved their bytes in one file; the second is refused, untouched."""
+    from arm4dof.envs.logs.recorder import Recorder
+
+    path = tmp_path / "r.mcap"
+    first = Recorder(path, arm, flush_in_background=False, handle_signals=False)
+    try:
+        size = os.stat(path).st_size
+        with pytest.raises(UsageError, match=f"MCAP file {path} is being written by another recorder"):
+            Recorder(path, arm, flush_in_background=False, handle_signals=False)
+        assert os.stat(path).st_size == size and path.read_bytes()[:8] == b"\x89MCAP0\r\n"
+    finally:
+        first.close()
+    Recorder(path, arm, flush_in_background=False, handle_signals=False).close()  # free again once closed

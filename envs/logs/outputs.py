@@ -11,7 +11,8 @@ Two rules for every command that writes files:
   0-byte file under the output's name (and never touches an older file of that name).
 
 The MCAP recorder is the one deliberate exception to the second rule: a run log is streamed
-to its own name, flushed every wall second, so that a killed run's log is there to recover.
+to its own name, flushed every wall second, so that a killed run's log is there to recover; it is
+opened by :func:`open_locked`, so a second recorder of the same file is refused.
 """
 
 from __future__ import annotations
@@ -20,12 +21,19 @@ import contextlib
 import errno
 import os
 import secrets
+import stat
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from arm4dof.errors import OutputFileError, UsageError
 
-__all__ = ["file_identity", "check_outputs", "check_writable", "check_output_dir", "AtomicOutput", "write_atomic"]
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no advisory lock
+    fcntl = None
+
+__all__ = ["file_identity", "check_outputs", "check_writable", "check_output_dir", "AtomicOutput", "write_atomic",
+           "open_locked"]
 
 
 def file_identity(path: str | Path) -> tuple:
@@ -127,6 +135,31 @@ def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | 
             raise UsageError(f"{name} {path} is the same file as {other_name} {other}; "
                              "writing it would overwrite the other: choose another path")
         seen.setdefault(key, (name, path))
+
+
+def open_locked(path: Path, what: str = "file"):
+    """``path`` opened for binary writing and emptied only once this handle holds an exclusive ``flock`` on it
+    (released when it is closed, or when the process dies), so that a second writer of the same file is refused
+    instead of interleaving its bytes with the first's.
+
+    Raises:
+        UsageError: If another open handle (this process's or another's) holds the file.
+        OSError: If it cannot be opened.
+    """
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o644)
+    try:
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        if stat.S_ISREG(os.fstat(fd).st_mode):  # /dev/null takes no truncation
+            os.ftruncate(fd, 0)
+    except BlockingIOError:
+        os.close(fd)
+        raise UsageError(f"{what} {path} is being written by another recorder (this process or another): wait for "
+                         "it to end or choose another path") from None
+    except BaseException:
+        os.close(fd)
+        raise
+    return os.fdopen(fd, "wb")
 
 
 def _temp_beside(final: Path) -> Path:

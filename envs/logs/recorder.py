@@ -35,6 +35,7 @@ from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
 from arm4dof.envs.logs.provenance import END_RECORD, run_ending
 from arm4dof.envs.logs.camera_images import CameraImages, check_range
+from arm4dof.envs.logs.outputs import open_locked
 from arm4dof.envs.render.offscreen import RendererPool
 from arm4dof.errors import OutputFileError
 
@@ -60,7 +61,8 @@ class Recorder:
     """Write one run to one MCAP file (Foxglove protobuf schemas; see :mod:`arm4dof.envs.logs.foxglove`).
 
     Args:
-        path: Output ``.mcap`` file; opened (truncated) now, so a bad path fails before the run.
+        path: Output ``.mcap`` file; opened (truncated) and locked now, so a bad path, or one that another
+            recorder is writing (a ``UsageError``), fails before the run.
             It is streamed in place, not through a temporary file: a killed run's log is there,
             under its own name, for ``arm4dof recover``. Callers refuse a path that is one of
             their inputs first (:func:`arm4dof.envs.logs.outputs.check_outputs`).
@@ -111,7 +113,7 @@ class Recorder:
         self._motors = [model.actuator(i).name or f"motor{i}" for i in range(model.nu)]
         self.path = Path(path)
         try:
-            self._stream = open(self.path, "wb")
+            self._stream = open_locked(self.path, "MCAP file")  # a second recorder of this file is refused
         except OSError as exc:
             raise OutputFileError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}") from exc
         self._last_ns, self._next_scene_ns = -1, 0
