@@ -14,6 +14,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
+from arm4dof.experiments.arm7_study import REACHES
 from arm4dof.experiments.palette import colour, linestyle
 
 __all__ = ["JSON_NAME", "MARKDOWN_NAME", "figure_name", "markdown", "write_outputs", "write_figure"]
@@ -116,6 +117,9 @@ def write_outputs(out: Path, runs: Sequence[Any], s: dict[str, Any]) -> list[Pat
         if chosen:
             write_figure(out / figure_name(reach), chosen, reach)
             written.append(out / figure_name(reach))
+    for reach in REACHES:  # an earlier study's figure of a reach this one left out does not describe it
+        if out / figure_name(reach) not in written:
+            (out / figure_name(reach)).unlink(missing_ok=True)
     return written
 
 

@@ -7,6 +7,7 @@ summary. ``--out DIR`` also writes arm7_study.json, arm7_study.md and arm7_<reac
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -54,12 +55,14 @@ def run(args: argparse.Namespace) -> int:
         UsageError: On an unknown criterion or reach, an empty list of either, a horizon past :data:`MAX_HORIZON_S`,
             or an ``--out`` that is a file or lies inside one (exit status 2).
         OSError: If ``--out`` cannot be written (exit status 1), found before anything is simulated.
+        OutputDirBusy: If another arm4dof process (a study, a paper run, a campaign) holds ``--out`` (exit 2).
     """
     from tqdm import tqdm
 
     from arm4dof.envs.logs.outputs import check_output_dir, check_writable
     from arm4dof.experiments import arm7_report
     from arm4dof.experiments.arm7_study import REACHES, VARIANTS, run_study, study_summary
+    from arm4dof.experiments.campaign.outdir import OutputLock
 
     names = _names("--controllers", args.controllers, controllers.CONTROLLERS)
     reaches = _names("--reaches", args.reaches, REACHES)
@@ -70,12 +73,14 @@ def run(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         check_writable(args.out / arm7_report.JSON_NAME, "the study's summary")
     total = len(names) * len(reaches) * len(VARIANTS)
-    with tqdm(total=total, desc="arm4dof arm7", unit="run", file=sys.stderr, disable=None) as bar:
-        runs = run_study(names, reaches, horizon_s=args.horizon_s, gain_scale=args.limit_gain_scale,
-                         progress=lambda done: (bar.set_postfix_str(done), bar.update()))
-    summary = study_summary(runs, gain_scale=args.limit_gain_scale)
-    if args.out is not None:
-        arm7_report.write_outputs(args.out, runs, summary)
+    # A second study on the same --out is refused (as paper's), not left to mix its files with this one's.
+    with OutputLock(args.out) if args.out is not None else contextlib.nullcontext():
+        with tqdm(total=total, desc="arm4dof arm7", unit="run", file=sys.stderr, disable=None) as bar:
+            runs = run_study(names, reaches, horizon_s=args.horizon_s, gain_scale=args.limit_gain_scale,
+                             progress=lambda done: (bar.set_postfix_str(done), bar.update()))
+        summary = study_summary(runs, gain_scale=args.limit_gain_scale)
+        if args.out is not None:
+            arm7_report.write_outputs(args.out, runs, summary)
     if args.json:
         report.print_json(summary, getattr(args, "json_out", None))
     else:

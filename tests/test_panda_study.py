@@ -135,3 +135,22 @@ def test_on_the_fold_the_barrier_reaches_the_best_margin_any_pose_has_at_the_end
     assert best.success and np.linalg.norm(miss(best.x)) < 1e-8
     margin = held.metrics["min_limit_margin_rad"]
     assert margin <= best.x[7] + 1e-9 and margin > best.x[7] - 5e-4
+
+
+def test_a_rerun_leaves_no_figure_of_another_reach_and_a_busy_out_is_refused(tmp_path, capsys):
+    """An earlier study's arm7_default.png stayed beside a --reaches fold study that does not describe it;
+    and two studies into one --out at once could leave one's JSON beside the other's Markdown."""
+    from arm4dof.experiments.campaign.outdir import OutputLock
+
+    out = tmp_path / "study"
+    out.mkdir()
+    (out / "arm7_default.png").write_bytes(b"an earlier study's")
+    (out / "notes.png").write_bytes(b"mine")
+    argv = ["arm7", "--out", str(out), "--horizon-s", "0.01", "--controllers", "geometric", "--reaches", "fold"]
+    with OutputLock(out):
+        assert cli.main(argv) == 2
+    assert "is in use by another arm4dof process" in capsys.readouterr().err
+    assert not (out / "arm7_study.json").exists()
+    assert cli.main(argv) == 0
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
+        "arm7_fold.png", "arm7_study.json", "arm7_study.md", "notes.png"]
