@@ -132,16 +132,20 @@ def attach_motors(spec: mujoco.MjSpec, sheet: Datasheet) -> mujoco.MjSpec:
             continue  # the controllers' Robot refuses the model, naming this joint
         if not joint.name:
             raise ConfigFileError(f"{sheet.source}: the model has a joint without a name; name every joint")
-        _add_dcmotor(spec, joint.name, sheet.motor(joint.name))
+        _add_dcmotor(spec, joint.name, sheet.motor(joint.name), sheet.source)
     return spec
 
 
-def _add_dcmotor(spec: mujoco.MjSpec, joint: str, motor: MotorSpec) -> None:
-    """One voltage-driven dcmotor on ``joint`` with the datasheet's values."""
+def _add_dcmotor(spec: mujoco.MjSpec, joint: str, motor: MotorSpec, source: str) -> None:
+    """One voltage-driven dcmotor on ``joint`` with the datasheet's values (a value MuJoCo refuses, such as a
+    K = sqrt(Kt Ke) that underflows to 0, as a :class:`ConfigFileError` naming ``source`` and the joint)."""
     act = spec.add_actuator(name=f"dc_{joint}", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-    act.set_to_dcmotor(motorconst=[motor.torque_constant_nm_per_a, motor.back_emf_v_s_per_rad],
-                       resistance=motor.resistance_ohm, saturation=[0.0, motor.current_limit_a, 0.0],
-                       inductance=[motor.inductance_h, 0.0])
+    try:
+        act.set_to_dcmotor(motorconst=[motor.torque_constant_nm_per_a, motor.back_emf_v_s_per_rad],
+                           resistance=motor.resistance_ohm, saturation=[0.0, motor.current_limit_a, 0.0],
+                           inductance=[motor.inductance_h, 0.0])
+    except ValueError as exc:
+        raise ConfigFileError(f"{source}: joint {joint!r}: {exc}") from None
     act.gear[0] = motor.gear
     act.ctrlrange = [-motor.voltage_v, motor.voltage_v]
     act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE

@@ -173,6 +173,8 @@ def test_out_of_reach_target_and_bad_files(tmp_path):
     ("[default]\nresistance_ohm = 1.0\n", r"joint 'j0' has no torque_constant_nm_per_a"),
     (MAXON + "[joint.elbow]\ngear = 3\n", r"no joint 'elbow'"),
     ("[default\n", "not valid TOML"),
+    (MAXON.replace("0.0603", "1e-300").replace("0.0604", "1e-300"),  # K = sqrt(Kt Ke) underflows to 0 in MuJoCo
+     r"m.toml: joint 'j0': .*motor constant K must be positive"),
 ])
 def test_malformed_datasheets_are_named(tmp_path, text, match):
     sheet = tmp_path / "m.toml"
