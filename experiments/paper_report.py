@@ -144,9 +144,13 @@ def ends_at_t(run: dict[str, Any]) -> bool:
     return run["horizon_s"] >= run["duration_s"] - 1e-12
 
 
-def _stopped(run: dict[str, Any]) -> str:
-    """Where the runs stopped, when ``--horizon-s`` cut them short of T (every table then covers 0 .. that t)."""
-    return "" if ends_at_t(run) else f", the runs stopped at t = {run['horizon_s']:g} s (--horizon-s)"
+def _stopped(run: dict[str, Any], study: bool) -> str:
+    """Where the criteria's runs stopped, when ``--horizon-s`` cut them short of T (their tables then cover
+    0 .. that t; the open-loop ``study``, when there is one, always runs the whole reach)."""
+    if ends_at_t(run):
+        return ""
+    return (f", the criteria's runs stopped at t = {run['horizon_s']:g} s (--horizon-s"
+            + ("; the open-loop study's run to T" if study else "") + ")")
 
 
 def comparison_text(summary: dict[str, Any], extra: list[str] | None = None) -> str:
@@ -155,7 +159,7 @@ def comparison_text(summary: dict[str, Any], extra: list[str] | None = None) -> 
     run = summary["run"]
     return "\n".join([
         "# The paper's example (section 4) in MuJoCo", "",
-        f"Reach of eqs 90-91, T = {run['duration_s']:g} s{_stopped(run)}; MuJoCo `{run['integrator']}` at h = {run['timestep_s'] * 1e3:g} ms "
+        f"Reach of eqs 90-91, T = {run['duration_s']:g} s{_stopped(run, bool(summary.get('feedback_study')))}; MuJoCo `{run['integrator']}` at h = {run['timestep_s'] * 1e3:g} ms "
         f"with the DC motors of eqs 9-11; S of eq 96: `{summary['weights']}`; start: {run['start_rule']}.", "",
         *_paper_section(check),
         "## The criteria side by side (the paper has no such comparison)", "",

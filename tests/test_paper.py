@@ -289,5 +289,5 @@ def test_a_truncated_run_says_so_in_the_header_and_the_energy_balance(out: Path)
     """--horizon-s 0.2 of the 1 s reach: every table covers t = 0 .. 0.2 s, and comparison.md says so."""
     text = (out / "comparison.md").read_text()
     header = text.split("\n\n")[1]
-    assert "T = 1 s" in header and "stopped at t = 0.2 s (--horizon-s)" in header, header
+    assert "T = 1 s" in header and "runs stopped at t = 0.2 s (--horizon-s; the open-loop study's run to T)" in header
     assert "from t = 0 to T;" not in text and "from t = 0 to the run's last sample, t = 0.2 s;" in text
