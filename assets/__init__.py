@@ -45,6 +45,8 @@ def load_model(path: str | Path | None = None) -> mujoco.MjModel:
     file = model_path() if path is None else Path(path)
     if file.is_dir():
         raise ModelFileError(f"model file {file} is a directory: give an MJCF file")
+    if file.exists() and not file.is_file():  # /dev/null, a FIFO
+        raise ModelFileError(f"model file {file} is not a regular file: give an MJCF file")
     if not file.is_file():
         raise ModelFileError(f"model file not found: {file}")
     try:

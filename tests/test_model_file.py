@@ -27,6 +27,11 @@ def test_missing_model_file_names_the_file(tmp_path):
         load_model(path)
 
 
+def test_a_model_path_that_is_no_regular_file_is_not_called_missing():
+    with pytest.raises(ModelFileError, match="model file /dev/null is not a regular file"):
+        load_model("/dev/null")
+
+
 def test_malformed_model_file_names_the_file(tmp_path):
     path = tmp_path / "broken.xml"
     path.write_text(BROKEN_XML)
