@@ -24,7 +24,7 @@ from typing import Any
 import gymnasium as gym
 
 from arm4dof.envs.gym.registration import ENV_ID_V1
-from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
+from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs, write_atomic
 from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.experiments.train_checkpoint import (CHECKPOINT, CHECKPOINTS, Resumed, check_fresh, read_checkpoint,
                                                   save_policy, write_checkpoint)
@@ -91,6 +91,7 @@ def _make_out(out: Path) -> None:
     """Make the output directory ``out``, or :class:`UsageError` naming it (an existing file, say)."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"out (--out) must be a directory, and {out} is a file: give another path")
+    check_outputs({}, directories={"--out": out})  # a symlink loop, a dangling link, a file above: named as such
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

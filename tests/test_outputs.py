@@ -215,6 +215,7 @@ def test_a_full_disk_is_reported_naming_the_output(tmp_path):
     ["paper", "--no-video", "--out", "{loop}"],
     ["arm7", "--controllers", "velocity", "--out", "{loop}/sub"],
     ["optimal", "--out", "{loop}"],
+    ["train", "--steps", "16", "--n-envs", "1", "--eval-episodes", "1", "--out", "{loop}"],
 ])
 def test_a_symlink_loop_is_refused_in_one_line_before_anything_runs(tmp_path, capsys, monkeypatch, argv):
     """A path through a symlink loop (a -> b -> a) is an error line naming the option, not a traceback."""
@@ -235,7 +236,8 @@ def test_optimal_refuses_an_out_that_is_a_file_as_paper_does(tmp_path, capsys):
         assert "is a file, not a directory: give a directory" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("command", [["paper", "--no-video"], ["optimal"], ["arm7", "--controllers", "velocity"]])
+@pytest.mark.parametrize("command", [["paper", "--no-video"], ["optimal"], ["arm7", "--controllers", "velocity"],
+                                     ["train", "--steps", "16", "--n-envs", "1", "--eval-episodes", "1"]])
 def test_an_out_that_is_a_dangling_symlink_is_named_as_one(tmp_path, capsys, command):
     (tmp_path / "out").symlink_to(tmp_path / "gone")
     assert main([*command, "--out", str(tmp_path / "out")]) == 2
