@@ -26,6 +26,7 @@ actuators exactly. How to size the values: the README's "Any model" section.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -80,7 +81,21 @@ class Datasheet:
             raise ConfigFileError(f"{self.source}: joint {joint!r} has no {', '.join(missing)} "
                                   "(give them in [default] or [joint." + joint + "])")
         values.setdefault("back_emf_v_s_per_rad", values["torque_constant_nm_per_a"])
-        return MotorSpec(**values)
+        motor = MotorSpec(**values)
+        _check_joint_side(f"{self.source}: joint {joint!r}", motor)
+        return motor
+
+
+def _check_joint_side(where: str, m: MotorSpec) -> None:
+    """Refuse a motor whose values at the joint overflow (eqs 9-12: N K i_max, N K U / R, N^2 I, N^2 B, with
+    K = sqrt(Kt Ke)); each value alone was finite, but the model built from them would hold inf."""
+    k = math.sqrt(m.torque_constant_nm_per_a * m.back_emf_v_s_per_rad)
+    n = m.gear
+    side = (n * k * m.current_limit_a, n * k * m.voltage_v / m.resistance_ohm, n * n * m.rotor_inertia_kg_m2,
+            n * n * m.rotor_friction_nm_s_per_rad, n * k)
+    if not all(math.isfinite(v) for v in side):
+        raise ConfigFileError(f"{where}: its values at the joint (N K i_max, N K U / R, N^2 I, N^2 B) are not "
+                              f"finite with gear N = {n:g} and K = {k:g} N m/A: give a motor and gear of realistic size")
 
 
 def _motor_table(source: str, at: str, table: Any) -> dict[str, float]:

@@ -175,6 +175,8 @@ def test_out_of_reach_target_and_bad_files(tmp_path):
     ("[default\n", "not valid TOML"),
     (MAXON.replace("0.0603", "1e-300").replace("0.0604", "1e-300"),  # K = sqrt(Kt Ke) underflows to 0 in MuJoCo
      r"m.toml: joint 'j0': .*motor constant K must be positive"),
+    (MAXON.replace("gear = 156", "gear = 1e200"),  # N^2 I overflows: "S holds NaN or inf" named no input
+     r"m.toml: joint 'j0': its values at the joint .* are not finite with gear N = 1e\+200"),
 ])
 def test_malformed_datasheets_are_named(tmp_path, text, match):
     sheet = tmp_path / "m.toml"
