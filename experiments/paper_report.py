@@ -106,8 +106,11 @@ def _criteria_sentences(metrics: dict[str, dict], run: dict[str, Any]) -> list[s
         out.append(f"The criteria start with kinetic energies from {min(ke0.values()):.2f} J (`{min(ke0, key=ke0.get)}`) "
                    f"to {max(ke0.values()):.2f} J (`{max(ke0, key=ke0.get)}`), which the drives can return to the "
                    "supply: raw electrical energy does not rank them.")
-    at_end = ends_at_t(run)  # the reference is at rest: what moves is self-motion
-    where = "in its null space at t = T" if at_end else f"at the last sample, t = {run['horizon_s']:g} s of T = {run['duration_s']:g} s,"
+    last = f"the last sample, t = {run['horizon_s']:g} s of T = {run['duration_s']:g} s,"
+    if ends_at_t(run) or run["horizon_s"] > run["duration_s"]:  # the reference is at rest: what moves is self-motion
+        where = "in its null space at t = T" if ends_at_t(run) else f"in its null space at {last}"
+    else:
+        where = f"at {last}"
     out.append(f"The arm moves fastest {where} under `{max(moving, key=moving.get)}` (|q̇| = {max(moving.values()):.3f} "
                f"rad/s) and slowest under `{min(moving, key=moving.get)}` ({min(moving.values()):.3f} rad/s).")
     if saturated:
@@ -140,16 +143,18 @@ def _eq64_sentences(metrics: dict[str, dict]) -> list[str]:
 
 
 def ends_at_t(run: dict[str, Any]) -> bool:
-    """Whether the runs of a paper summary's ``run`` record reach t = T (not cut short by ``--horizon-s``)."""
-    return run["horizon_s"] >= run["duration_s"] - 1e-12
+    """Whether the runs of a paper summary's ``run`` record end at t = T (within half a step), neither cut short
+    nor run past it by ``--horizon-s``."""
+    return abs(run["horizon_s"] - run["duration_s"]) < 0.5 * run["timestep_s"]
 
 
 def _stopped(run: dict[str, Any], study: bool) -> str:
-    """Where the criteria's runs stopped, when ``--horizon-s`` cut them short of T (their tables then cover
-    0 .. that t; the open-loop ``study``, when there is one, always runs the whole reach)."""
+    """Where the criteria's runs ended, when ``--horizon-s`` moved it off T (their tables then cover 0 .. that t;
+    the open-loop ``study``, when there is one, always runs the whole reach)."""
     if ends_at_t(run):
         return ""
-    return (f", the criteria's runs stopped at t = {run['horizon_s']:g} s (--horizon-s"
+    how = "stopped at" if run["horizon_s"] < run["duration_s"] else "continued to"
+    return (f", the criteria's runs {how} t = {run['horizon_s']:g} s (--horizon-s"
             + ("; the open-loop study's run to T" if study else "") + ")")
 
 

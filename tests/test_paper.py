@@ -291,3 +291,15 @@ def test_a_truncated_run_says_so_in_the_header_and_the_energy_balance(out: Path)
     header = text.split("\n\n")[1]
     assert "T = 1 s" in header and "runs stopped at t = 0.2 s (--horizon-s; the open-loop study's run to T)" in header
     assert "from t = 0 to T;" not in text and "from t = 0 to the run's last sample, t = 0.2 s;" in text
+
+
+def test_a_run_past_t_says_so_and_names_its_last_sample(tmp_path: Path) -> None:
+    """--horizon-s 1.2 of the 1 s reach: the tables cover 0 .. 1.2 s; no sentence puts their last sample at T."""
+    assert main(["paper", "--out", str(tmp_path), "--horizon-s", "1.2", "--no-video", "--no-feedback-study",
+                 "--image-hz", "0", "--workers", "1"]) == 0
+    text = (tmp_path / "comparison.md").read_text()
+    header = text.split("\n\n")[1]
+    assert "T = 1 s, the criteria's runs continued to t = 1.2 s (--horizon-s)" in header, header
+    assert "at t = T" not in text and "to T;" not in text
+    assert "in its null space at the last sample, t = 1.2 s of T = 1 s," in text
+    assert "from t = 0 to the run's last sample, t = 1.2 s;" in text
