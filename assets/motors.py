@@ -95,7 +95,8 @@ def _check_joint_side(where: str, m: MotorSpec) -> None:
             n * n * m.rotor_friction_nm_s_per_rad, n * k)
     if not all(math.isfinite(v) for v in side):
         raise ConfigFileError(f"{where}: its values at the joint (N K i_max, N K U / R, N^2 I, N^2 B) are not "
-                              f"finite with gear N = {n:g} and K = {k:g} N m/A: give a motor and gear of realistic size")
+                              f"finite with gear N = {n:g} and K = {k:g} N m/A: give a motor and gear of realistic "
+                              "size")
 
 
 def _motor_table(source: str, at: str, table: Any) -> dict[str, float]:
