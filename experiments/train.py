@@ -220,6 +220,7 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
     summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": int(model.num_timesteps),
                "steps_requested": steps, "n_envs": settings["n_envs"], "seed": settings["seed"],
                "eval_every": settings["eval_every"], "eval_episodes": eval_episodes, "curve_episodes": CURVE_EPISODES,
+               "threads": nthread,  # torch's reductions may differ in the last bits with the thread count
                "resumed_from_steps": None if resumed is None else resumed.steps, "train_wall_s": train_s,
                "steps_to_target": next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None),
                "target_reached": learned(mode, final, base[reference]), "env_kwargs": kw, "policy": final,

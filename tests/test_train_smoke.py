@@ -40,6 +40,7 @@ def test_arm4dof_train_smoke(tmp_path, capsys) -> None:
     assert summary["steps"] == 1024 and summary["steps_requested"] == 512
     # the options that shaped the curve and the final rows are named: every point at 256 steps, 4 reaches each
     assert summary["eval_every"] == 256 and summary["eval_episodes"] == 4 and summary["curve_episodes"] == 32
+    assert summary["threads"] == 1
     assert "\nppo direct: 1024 steps (--steps 512, rounded up to whole rollouts) in" in capsys.readouterr().out
     assert {"zero action", "random action", "velocity controller"} <= set(summary["baselines"])
     assert summary["baselines"]["velocity controller"]["final_goal_error_m"] < 1e-3
