@@ -26,6 +26,7 @@ actuators exactly. How to size the values: the README's "Any model" section.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -80,7 +81,22 @@ class Datasheet:
             raise ConfigFileError(f"{self.source}: joint {joint!r} has no {', '.join(missing)} "
                                   "(give them in [default] or [joint." + joint + "])")
         values.setdefault("back_emf_v_s_per_rad", values["torque_constant_nm_per_a"])
-        return MotorSpec(**values)
+        motor = MotorSpec(**values)
+        _check_joint_side(f"{self.source}: joint {joint!r}", motor)
+        return motor
+
+
+def _check_joint_side(where: str, m: MotorSpec) -> None:
+    """Refuse a motor whose values at the joint overflow (eqs 9-12: N K i_max, N K U / R, N^2 I, N^2 B, with
+    K = sqrt(Kt Ke)); each value alone was finite, but the model built from them would hold inf."""
+    k = math.sqrt(m.torque_constant_nm_per_a * m.back_emf_v_s_per_rad)
+    n = m.gear
+    side = (n * k * m.current_limit_a, n * k * m.voltage_v / m.resistance_ohm, n * n * m.rotor_inertia_kg_m2,
+            n * n * m.rotor_friction_nm_s_per_rad, n * k)
+    if not all(math.isfinite(v) for v in side):
+        raise ConfigFileError(f"{where}: its values at the joint (N K i_max, N K U / R, N^2 I, N^2 B) are not "
+                              f"finite with gear N = {n:g} and K = {k:g} N m/A: give a motor and gear of realistic "
+                              "size")
 
 
 def _motor_table(source: str, at: str, table: Any) -> dict[str, float]:
@@ -132,16 +148,20 @@ def attach_motors(spec: mujoco.MjSpec, sheet: Datasheet) -> mujoco.MjSpec:
             continue  # the controllers' Robot refuses the model, naming this joint
         if not joint.name:
             raise ConfigFileError(f"{sheet.source}: the model has a joint without a name; name every joint")
-        _add_dcmotor(spec, joint.name, sheet.motor(joint.name))
+        _add_dcmotor(spec, joint.name, sheet.motor(joint.name), sheet.source)
     return spec
 
 
-def _add_dcmotor(spec: mujoco.MjSpec, joint: str, motor: MotorSpec) -> None:
-    """One voltage-driven dcmotor on ``joint`` with the datasheet's values."""
+def _add_dcmotor(spec: mujoco.MjSpec, joint: str, motor: MotorSpec, source: str) -> None:
+    """One voltage-driven dcmotor on ``joint`` with the datasheet's values (a value MuJoCo refuses, such as a
+    K = sqrt(Kt Ke) that underflows to 0, as a :class:`ConfigFileError` naming ``source`` and the joint)."""
     act = spec.add_actuator(name=f"dc_{joint}", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-    act.set_to_dcmotor(motorconst=[motor.torque_constant_nm_per_a, motor.back_emf_v_s_per_rad],
-                       resistance=motor.resistance_ohm, saturation=[0.0, motor.current_limit_a, 0.0],
-                       inductance=[motor.inductance_h, 0.0])
+    try:
+        act.set_to_dcmotor(motorconst=[motor.torque_constant_nm_per_a, motor.back_emf_v_s_per_rad],
+                           resistance=motor.resistance_ohm, saturation=[0.0, motor.current_limit_a, 0.0],
+                           inductance=[motor.inductance_h, 0.0])
+    except ValueError as exc:
+        raise ConfigFileError(f"{source}: joint {joint!r}: {exc}") from None
     act.gear[0] = motor.gear
     act.ctrlrange = [-motor.voltage_v, motor.voltage_v]
     act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE

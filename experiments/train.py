@@ -24,7 +24,7 @@ from typing import Any
 import gymnasium as gym
 
 from arm4dof.envs.gym.registration import ENV_ID_V1
-from arm4dof.envs.logs.outputs import AtomicOutput, write_atomic
+from arm4dof.envs.logs.outputs import AtomicOutput, check_outputs, write_atomic
 from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.experiments.train_checkpoint import (CHECKPOINT, CHECKPOINTS, Resumed, check_fresh, read_checkpoint,
                                                   save_policy, write_checkpoint)
@@ -37,6 +37,8 @@ ALGOS = ("ppo", "sac")
 #: Seed of the curve's evaluation reaches: sub-env i draws from seed + i, so these 32 share none with
 #: the final evaluation's (``EVAL_SEED`` + 0..63) nor with training's (seed + 0..n_envs - 1).
 CURVE_SEED = EVAL_SEED + 10_000
+#: Reaches of each curve point (and of ``curve_baselines``).
+CURVE_EPISODES = 32
 #: Columns of ``curve.csv``.
 CURVE_COLUMNS = ("steps", "wall_s", "final_goal_error_m", "mean_tracking_error_m", "energy_j", "episode_return")
 #: Hyperparameters per algorithm (SB3 keyword arguments).
@@ -55,6 +57,18 @@ ROLLOUT_FLOATS = 31 + 4 + 6
 
 #: Most torch and batch threads: as ``arm4dof paper --workers`` (far more crashed torch at start).
 MAX_THREADS = 64
+#: The largest reward weight of ``env_kwargs`` a training takes: far above v1's (1000 /m, 50 /J, 0.01), and low
+#: enough that a step's reward stays finite in SB3's float32 buffers (1e39 overflowed them and the policy went NaN).
+MAX_REWARD_WEIGHT = 1e6
+
+
+def _check_weights(env_kwargs: dict[str, Any]) -> None:
+    """Refuse a reward weight of ``env_kwargs`` above :data:`MAX_REWARD_WEIGHT` (the env checks the rest)."""
+    for name in ("tracking_weight", "energy_weight", "effort_weight"):
+        value = env_kwargs.get(name)
+        if isinstance(value, (int, float)) and value > MAX_REWARD_WEIGHT:
+            flag = f" (--{name.replace('_', '-')})" if name != "tracking_weight" else ""
+            raise UsageError(f"{name}{flag} must be at most {MAX_REWARD_WEIGHT:g} for training, got {value:g}")
 
 
 def _check_sizes(n_envs: int, algo: str, eval_episodes: int, seed: int, nthread: int) -> None:
@@ -77,6 +91,7 @@ def _make_out(out: Path) -> None:
     """Make the output directory ``out``, or :class:`UsageError` naming it (an existing file, say)."""
     if out.exists() and not out.is_dir():
         raise UsageError(f"out (--out) must be a directory, and {out} is a file: give another path")
+    check_outputs({}, directories={"--out": out})  # a symlink loop, a dangling link, a file above: named as such
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -126,8 +141,8 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     Raises:
         UsageError: On a bad mode or algo, a base controller in the direct mode (the residual mode's default
             is velocity), ``n_envs`` or ``eval_episodes`` that would not fit in the memory available, a seed
-            outside 0 .. 2**32 - 1, ``nthread`` outside 1 .. 64, or an ``out`` that is not
-            a directory and cannot be made one.
+            outside 0 .. 2**32 - 1, ``nthread`` outside 1 .. 64, a reward weight in ``env_kwargs`` above
+            :data:`MAX_REWARD_WEIGHT`, or an ``out`` that is not a directory and cannot be made one.
         OutputDirBusy: If another arm4dof process holds ``out`` (a training, a campaign, a paper run).
         UsageError: With ``resume``, as :func:`~arm4dof.experiments.train_checkpoint.read_checkpoint` says.
 
@@ -142,6 +157,7 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
     bc = (base_controller or "velocity") if mode == "residual" else None
     _check_sizes(n_envs, algo, eval_episodes, seed, nthread)
     kw = dict(env_kwargs or {})
+    _check_weights(kw)
     settings = json.loads(json.dumps({"mode": mode, "algo": algo, "n_envs": n_envs, "seed": seed, "base_controller": bc,
                                       "eval_every": eval_every, "env_kwargs": kw, "hyperparameters": HYPERPARAMETERS[algo]}))
     if resume and not out.is_dir():
@@ -180,11 +196,11 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
                         None if resumed is None else resumed.files / "vecnormalize.pkl")
     model = _model(sb3, settings, vec, resumed)
     act = lambda o: model.predict(vec.normalize_obs(o), deterministic=True)[0]  # noqa: E731
-    on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=32, seed=CURVE_SEED,
+    on_curve = {k: v.row() for k, v in baselines(base_controller=bc, episodes=CURVE_EPISODES, seed=CURVE_SEED,
                                                  nthread=nthread, env_kwargs=kw).items()}
     curve = [] if resumed is None else list(resumed.curve)
     start = time.perf_counter() - (curve[-1]["wall_s"] if curve else 0.0)  # a resumed curve's clock goes on
-    probe = lambda: evaluate(act, base_controller=bc, episodes=32, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
+    probe = lambda: evaluate(act, base_controller=bc, episodes=CURVE_EPISODES, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
                              env_kwargs=kw).row()
 
     def checkpoint() -> None:
@@ -203,6 +219,8 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
     reference = "zero action" if mode == "residual" else "velocity controller"
     summary = {"mode": mode, "algo": algo, "base_controller": bc, "steps": int(model.num_timesteps),
                "steps_requested": steps, "n_envs": settings["n_envs"], "seed": settings["seed"],
+               "eval_every": settings["eval_every"], "eval_episodes": eval_episodes, "curve_episodes": CURVE_EPISODES,
+               "threads": nthread,  # torch's reductions may differ in the last bits with the thread count
                "resumed_from_steps": None if resumed is None else resumed.steps, "train_wall_s": train_s,
                "steps_to_target": next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None),
                "target_reached": learned(mode, final, base[reference]), "env_kwargs": kw, "policy": final,

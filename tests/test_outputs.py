@@ -297,3 +297,55 @@ def test_an_output_that_is_a_fifo_or_device_is_refused_not_replaced(tmp_path, ca
     assert stat.S_ISFIFO(os.stat(fifo).st_mode) and sorted(p.name for p in tmp_path.iterdir()) == ["out.fifo"]
     with pytest.raises(UsageError, match="not a regular file"):
         AtomicOutput(fifo)
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--controller", "velocity", "--mcap", "{loop}"],
+    ["run", "--controller", "velocity", "--video", "{loop}/v.mp4"],
+    ["run", "--controller", "velocity", "--model", "{loop}"],
+    ["paper", "--no-video", "--out", "{loop}"],
+    ["arm7", "--controllers", "velocity", "--out", "{loop}/sub"],
+    ["optimal", "--out", "{loop}"],
+    ["train", "--steps", "16", "--n-envs", "1", "--eval-episodes", "1", "--out", "{loop}"],
+])
+def test_a_symlink_loop_is_refused_in_one_line_before_anything_runs(tmp_path, capsys, monkeypatch, argv):
+    """A path through a symlink loop (a -> b -> a) is an error line naming the option, not a traceback."""
+    _no_simulation(monkeypatch)
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    assert main([arg.format(loop=tmp_path / "a") for arg in argv]) in (1, 2)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "symbolic links" in err or "symlink loop" in err, err
+
+
+def test_optimal_refuses_an_out_that_is_a_file_as_paper_does(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for out in (blocker, blocker / "sub"):
+        assert main(["optimal", "--out", str(out)]) == 2
+        assert "is a file, not a directory: give a directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["paper", "--no-video"], ["optimal"], ["arm7", "--controllers", "velocity"],
+                                     ["train", "--steps", "16", "--n-envs", "1", "--eval-episodes", "1"]])
+def test_an_out_that_is_a_dangling_symlink_is_named_as_one(tmp_path, capsys, command):
+    (tmp_path / "out").symlink_to(tmp_path / "gone")
+    assert main([*command, "--out", str(tmp_path / "out")]) == 2
+    assert f"is a symlink to {tmp_path / 'gone'}, which does not exist" in capsys.readouterr().err
+
+
+def test_a_second_recorder_on_a_log_being_written_is_refused_and_leaves_it_intact(tmp_path, arm):
+    """Two runs streaming to one --mcap interleaved their bytes in one file; the second is refused, untouched."""
+    from arm4dof.envs.logs.recorder import Recorder
+
+    path = tmp_path / "r.mcap"
+    first = Recorder(path, arm, flush_in_background=False, handle_signals=False)
+    try:
+        size = os.stat(path).st_size
+        with pytest.raises(UsageError, match=f"MCAP file {path} is being written by another recorder"):
+            Recorder(path, arm, flush_in_background=False, handle_signals=False)
+        assert os.stat(path).st_size == size and path.read_bytes()[:8] == b"\x89MCAP0\r\n"
+    finally:
+        first.close()
+    Recorder(path, arm, flush_in_background=False, handle_signals=False).close()  # free again once closed

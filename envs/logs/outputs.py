@@ -11,12 +11,15 @@ Two rules for every command that writes files:
   0-byte file under the output's name (and never touches an older file of that name).
 
 The MCAP recorder is the one deliberate exception to the second rule: a run log is streamed
-to its own name, flushed every wall second, so that a killed run's log is there to recover.
+to its own name, flushed every wall second, so that a killed run's log is there to recover; it is
+locked while it is written (:mod:`~arm4dof.envs.logs.recorder`), so a second recorder of the same file is
+refused.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import secrets
 from collections.abc import Iterable, Mapping
@@ -33,8 +36,30 @@ def file_identity(path: str | Path) -> tuple:
     try:
         st = os.stat(path)
     except OSError:
-        return ("path", str(Path(path).resolve()))
+        try:
+            return ("path", str(_resolve(path)))
+        except OSError:  # a symlink loop: no file can be there
+            return ("path", os.path.abspath(path))
     return ("inode", st.st_dev, st.st_ino)
+
+
+def _resolve(path: str | Path) -> Path:
+    """``path`` made absolute through its symlinks; a symlink loop raises the ``OSError`` ELOOP naming ``path``
+    (``Path.resolve`` raises ``RuntimeError`` for one before Python 3.13)."""
+    try:
+        return Path(path).resolve()
+    except RuntimeError:
+        raise OSError(errno.ELOOP, os.strerror(errno.ELOOP), str(path)) from None
+
+
+def _refuse_loop(name: str, path: Path) -> None:
+    """Refuse a path that is, or lies under, a symlink loop (a -> b -> a): nothing can be read or written there."""
+    try:
+        os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise UsageError(f"{name} {path} goes through a symlink loop ({exc.strerror}): "
+                             "give another path or fix the links") from None
 
 
 def _flatten(named: Mapping[str, object]) -> list[tuple[str, Path]]:
@@ -96,8 +121,10 @@ def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | 
         directories: The same for output directories (e.g. ``"--out"``), existing or to be created.
 
     Raises:
-        UsageError: Naming the option, the path and what is wrong with it.
+        UsageError: Naming the option, the path and what is wrong with it (a symlink loop too).
     """
+    for name, path in _flatten(directories or {}) + _flatten(inputs or {}) + _flatten(outputs):
+        _refuse_loop(name, path)
     for name, path in _flatten(directories or {}):
         _check_links(name, path)
         found = _existing_ancestor(path)
@@ -149,10 +176,10 @@ def check_writable(path: str | Path, what: str = "file", *, directory: bool = Fa
     Raises:
         OutputFileError: Naming the path and why (an ``OSError``).
     """
-    final = Path(path).resolve()
-    if directory:
-        final = _existing_ancestor(final) / ".arm4dof-check"
     try:
+        final = _resolve(path)
+        if directory:
+            final = _existing_ancestor(final) / ".arm4dof-check"
         _temp_beside(final).unlink()
     except OSError as exc:
         raise OutputFileError(f"cannot write {what} {path}: {exc.strerror or exc}") from exc
@@ -182,7 +209,7 @@ class AtomicOutput:
     """
 
     def __init__(self, path: str | Path, what: str = "file") -> None:
-        self.path, self.final = Path(path), Path(path).resolve()
+        self.path, self.final = Path(path), _resolve(path)
         if self.final.exists() and not self.final.is_file() and not self.final.is_dir():
             raise UsageError(f"the {what} {path} exists and is not a regular file (a FIFO or a device); it is "
                              "written by renaming a finished file onto it, which would replace it: give a file path")
