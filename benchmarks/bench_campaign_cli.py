@@ -5,8 +5,8 @@ processes (``python -c``: import mujoco and arm4dof's model, then make and step 
 ``raw`` steps the campaign's chunks one after another and ``same`` the campaign's own batches (one thread per
 worker side by side), both with MuJoCo as it ships; ``stopped`` steps the same batches with MuJoCo's timers
 stopped, as the campaign's rollouts step (:mod:`arm4dof.envs.core.timers`): the like-for-like reference.
-Every process pays its start, its bytecode cached by untimed warm-up runs (:mod:`child_env`); CPU seconds are those of each process tree (``RUSAGE_CHILDREN``: the CLI's workers
-are waited for before it exits).
+Every process pays its start, its bytecode cached by untimed warm-up runs (:mod:`child_env`); CPU seconds are
+those of each process tree (``RUSAGE_CHILDREN``: the CLI's workers are waited for before it exits).
 
 The command line runs under ``bench_cli_costs.py``'s harness, which notes when the first chunk was submitted and
 when the last part was written, so that its time splits into start, stepping and end; a third raw process,

@@ -331,7 +331,8 @@ def resolve(buffer, at, x_ref, xd_ref, xdd_ref, synergy, f, offset, curvature, d
     f = (df/dq) q - ``offset`` ``(l,)``; ``curvature`` None (a linear synergy) or a callable qd_r ``(B, n)``
     -> (d/dt df/dq) qd_r ``(B, l)``; ``damping`` lambda^2 ``(B,)`` (> 0: damped least squares there) or
     ``(0,)``; the barrier's ``cost`` c ``(B, n)`` and its ``shift`` s ``(B, l)``, written in place (set to f
-    first if ``fresh`` is True, or for the members a ``(B,)`` bool array ``fresh`` flags), or ``cost`` ``(0, 0)`` for none; the timestep ``h`` [s], gains ``kx``, ``kf`` [1/s].
+    first if ``fresh`` is True, or for the members a ``(B,)`` bool array ``fresh`` flags), or ``cost`` ``(0, 0)``
+    for none; the timestep ``h`` [s], gains ``kx``, ``kf`` [1/s].
 
     If a member is singular (|det J_EXT| < ``det_tol`` or 0) and ``damping`` is ``(0,)``, nothing else is done
     and the result is ``(None, None, None, near, det)``, ``near`` the ``(B,)`` flags.

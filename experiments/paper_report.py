@@ -164,7 +164,8 @@ def comparison_text(summary: dict[str, Any], extra: list[str] | None = None) -> 
     run = summary["run"]
     return "\n".join([
         "# The paper's example (section 4) in MuJoCo", "",
-        f"Reach of eqs 90-91, T = {run['duration_s']:g} s{_stopped(run, bool(summary.get('feedback_study')))}; MuJoCo `{run['integrator']}` at h = {run['timestep_s'] * 1e3:g} ms "
+        f"Reach of eqs 90-91, T = {run['duration_s']:g} s{_stopped(run, bool(summary.get('feedback_study')))}; "
+        f"MuJoCo `{run['integrator']}` at h = {run['timestep_s'] * 1e3:g} ms "
         f"with the DC motors of eqs 9-11; S of eq 96: `{summary['weights']}`; start: {run['start_rule']}.", "",
         *_paper_section(check),
         "## The criteria side by side (the paper has no such comparison)", "",

@@ -200,8 +200,8 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
                                                  nthread=nthread, env_kwargs=kw).items()}
     curve = [] if resumed is None else list(resumed.curve)
     start = time.perf_counter() - (curve[-1]["wall_s"] if curve else 0.0)  # a resumed curve's clock goes on
-    probe = lambda: evaluate(act, base_controller=bc, episodes=CURVE_EPISODES, seed=CURVE_SEED, nthread=nthread,  # noqa: E731
-                             env_kwargs=kw).row()
+    probe = lambda: evaluate(act, base_controller=bc, episodes=CURVE_EPISODES,  # noqa: E731
+                             seed=CURVE_SEED, nthread=nthread, env_kwargs=kw).row()
 
     def checkpoint() -> None:
         write_curve(out, curve)

@@ -93,8 +93,8 @@ def test_a_signal_in_an_import_ends_the_command_in_one_line_with_its_status(monk
     """A signal while the parser or a command imports MuJoCo or pyarrow: 130 and one line, not a traceback."""
     from arm4dof.experiments import cli, cmd_campaign
 
-    monkeypatch.setattr(cli if where == "parser" else cmd_campaign, "version_text" if where == "parser" else "load_spec",
-                        _import_interrupted)
+    target, name = (cli, "version_text") if where == "parser" else (cmd_campaign, "load_spec")
+    monkeypatch.setattr(target, name, _import_interrupted)
     assert cli.main(["campaign", "spec.toml"]) == 128 + signal.SIGINT
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "interrupted by SIGINT" in err, err

@@ -145,8 +145,8 @@ class RunDataset:
         if record is not None and not (isinstance(record, dict)
                                        and isinstance(record.get("model_sha256"), (str, type(None)))):
             raise CampaignError(f"dataset part {parts[0]} has a damaged provenance record (schema metadata "
-                                f"{PARQUET_KEY.decode()!r}): delete the part and run again with --resume, which runs its "
-                                "runs again")
+                                f"{PARQUET_KEY.decode()!r}): delete the part and run again with --resume, "
+                                "which runs its runs again")
         return record
 
     def read(self) -> pa.Table:
