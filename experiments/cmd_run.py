@@ -106,8 +106,10 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--end", type=point, default=None, metavar="X,Y,Z",
                    help="end point xk [m] (default eq 90's (1.2,0.6,1.1), else 0.2 m along (1,1,-1)/sqrt 3 from "
                         "the keyframe's tip, or along the next reachable direction (README: Any model), also "
-                        "when --start is given)")
-    g.add_argument("--task", type=Path, metavar="FILE", help="task file (TOML) with the reach (README: Any model)")
+                        "when --start is given); on the paper's arm eq 90's bump b = (0,2,-1) m stays with any "
+                        "--start and --end: a task file's bump_m sets it")
+    g.add_argument("--task", type=Path, metavar="FILE",
+                   help="task file (TOML) with the reach, bump_m included (README: Any model)")
 
 
 def _reach_args(args: argparse.Namespace) -> dict[str, Any]:
