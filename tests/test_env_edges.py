@@ -181,17 +181,20 @@ def test_a_random_reach_with_a_given_start_starts_the_tip_there(vectorized):
 
 
 @pytest.mark.parametrize("errors", ["warn", "raise"])
-def test_a_huge_finite_action_is_clipped_without_a_floating_point_warning(errors):
-    """1e300 is finite, so it is clipped to the box like any out-of-range action: the finiteness check's fast
-    path (a . a, which overflows) must neither warn (an error under ``-W error``) nor raise under np.seterr."""
+@pytest.mark.parametrize("huge", [1e300, 1.7e308])
+def test_a_huge_finite_action_is_clipped_without_a_floating_point_warning(errors, huge):
+    """1e300 and 1.7e308 are finite, so they are clipped to the box like any out-of-range action: the finiteness
+    check's fast path (whose sum overflows to inf for 1.7e308) must neither warn (an error under ``-W error``)
+    nor raise under np.seterr, and inf or NaN, also as inf and -inf together, is still refused."""
     import warnings
 
     env = gym.make("Arm4DOF-v0", **KW)
     env.reset(seed=0)
     with warnings.catch_warnings(), np.errstate(all=errors):
         warnings.simplefilter("error")
-        _, reward, _, _, _ = env.step(np.full(4, 1e300))
-    assert np.isfinite(reward)
-    with pytest.raises(ActionError, match="NaN or inf"):
-        env.step(np.array([0.0, np.inf, 0.0, 0.0]))
+        _, reward, _, _, _ = env.step(np.full(4, huge))
+        assert np.isfinite(reward)
+        for bad in ([0.0, np.inf, 0.0, 0.0], [np.inf, -np.inf, 0.0, 0.0], [0.0, 0.0, np.nan, 0.0]):
+            with pytest.raises(ActionError, match="NaN or inf"):
+                env.step(np.array(bad))
     env.close()

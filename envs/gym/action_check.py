@@ -29,9 +29,8 @@ def check_action(action: Any, shape: tuple[int, ...]) -> NDArray:
     if a.shape != shape:
         raise ActionError(f"action must have shape {shape}, got {a.shape}")
     flat = a.reshape(-1)
-    with np.errstate(over="ignore", invalid="ignore"):  # a finite |a| > 1e154 overflows a . a: no warning for it
-        squares = flat.dot(flat)
-    if not math.isfinite(squares) and not np.isfinite(a).all():  # a . a: fast path (inf also on overflow)
+    # fast path: a sum of Python floats, which never warns (an overflow is inf, and so is sent to the full test)
+    if not math.isfinite(sum(flat.tolist())) and not np.isfinite(a).all():
         raise ActionError(_non_finite(a))
     return a
 
