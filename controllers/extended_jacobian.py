@@ -322,7 +322,8 @@ class ExtendedJacobianController(Controller):
             elif self._restart.size:  # so for the members restarted alone (a vector env's autoreset)
                 fresh = np.zeros(b, dtype=bool)
                 fresh[self._restart] = True
-        self._restart = self._restart[:0]
+        if self._restart.size:  # asked for once: the next call goes on from this one's shift
+            self._restart = self._restart[:0]
         args = (state.buffer, state.layout.offsets(b), *ref.rows(), synergy, f, offset, curvature)
         gains = (self.robot.timestep_s, self.kx, self.kf, self.det_tol, self.drive_args(True) if drive else None)
         out = _kernel.resolve(*args, _NO_DAMPING, cost, shift, fresh, *gains)
