@@ -33,7 +33,7 @@ __all__ = ["MotorConstants", "Robot"]
 #:     i+  = amps_per_volt (u - emf_v_per_rad_s qd) + current_kept i  = E/R (u - K N qd) + (1-E) i
 #:     tau = nm_per_amp i+,  |tau| <= torque_limit_nm
 #:
-#: Fields: ``torque_limit_nm`` N K i_max [N m]; ``volts_per_nm`` R / (N K E) [V/(N m)];
+#: Fields: ``torque_limit_nm`` |N| K i_max [N m]; ``volts_per_nm`` R / (N K E) [V/(N m)];
 #: ``carry_ohm`` R (1 - E) / E [Ohm]; ``emf_v_per_rad_s`` K N (eq 11); ``amps_per_volt`` E / R [A/V];
 #: ``current_kept`` 1 - E; ``nm_per_amp`` N K (eqs 10-11); ``voltage_low_v``, ``voltage_high_v`` the
 #: ``ctrlrange`` [V]. The compiled kernels (``controllers/_motor.pyx``) take the structured array as one
@@ -191,7 +191,7 @@ class Robot:
         """The :data:`MotorConstants` records of these motors, read-only (a robot's motors are fixed)."""
         n_k, e, r = self.gear * self.motorconst, self.current_gain, self.resistance_ohm
         values = dict(
-            torque_limit_nm=self.gear * self.force_limit_nm, volts_per_nm=r / (n_k * e), carry_ohm=r * (1.0 - e) / e,
+            torque_limit_nm=np.abs(self.gear) * self.force_limit_nm, volts_per_nm=r / (n_k * e), carry_ohm=r * (1.0 - e) / e,
             emf_v_per_rad_s=n_k, amps_per_volt=e / r, current_kept=1.0 - e, nm_per_amp=n_k,
             voltage_low_v=self.ctrlrange_v[:, 0], voltage_high_v=self.ctrlrange_v[:, 1])
         consts = np.empty(self.gear.size, dtype=MotorConstants)
@@ -212,9 +212,10 @@ class Robot:
 
     @property
     def joint_torque_limit_nm(self) -> NDArray:
-        """Largest joint torque each motor can give, h = N K i_max (eq 12's h), per dof."""
+        """Largest joint torque each motor can give, h = |N| K i_max (eq 12's h), per dof (a negative gear N
+        turns the joint the other way, with the same limit)."""
         out = np.empty(self.nv)
-        out[self.act_dof] = self.gear * self.force_limit_nm
+        out[self.act_dof] = np.abs(self.gear) * self.force_limit_nm
         return out
 
     def currents(self, act: NDArray) -> NDArray:

@@ -59,7 +59,9 @@ def model_facts(model: mujoco.MjModel, *, path: Path, site: str = "H",
 def motor_table(robot: Robot, declared: dict[int, tuple[float, float]]) -> list[dict[str, Any]]:
     """One row per actuator: electrical constants and what they give at the joint.
 
-        stall torque = N K U_max / R,   no-load speed = U_max / (K N),   tau_e = L / R
+        stall torque = |N| K U_max / R,   no-load speed = U_max / (K |N|),   tau_e = L / R
+
+    (magnitudes: a negative gear N only turns the joint the other way)
 
     Args:
         robot: Motor constants read from the model.
@@ -78,9 +80,9 @@ def motor_table(robot: Robot, declared: dict[int, tuple[float, float]]) -> list[
             "kt_nm_a": kt, "ke_v_s_rad": ke, "k_nm_a": k, "gear": n,
             "rotor_inertia_kg_m2": m.actuator_armature[a], "viscous_friction_nm_s_rad": m.actuator_damping[a],
             "voltage_max_v": u_max, "current_limit_a": robot.current_limit_a[a],
-            "stall_torque_joint_nm": n * k * u_max / r,
-            "torque_limit_joint_nm": n * robot.force_limit_nm[a],
-            "no_load_speed_joint_rad_s": u_max / (k * n),
+            "stall_torque_joint_nm": abs(n) * k * u_max / r,
+            "torque_limit_joint_nm": abs(n) * robot.force_limit_nm[a],
+            "no_load_speed_joint_rad_s": u_max / (k * abs(n)),
             "electrical_time_constant_s": robot.tau_e_s[a],
         })
     return rows

@@ -106,7 +106,7 @@ def default_end(robot: Robot, seed_rad: np.ndarray) -> np.ndarray:
     mujoco.mj_fwdPosition(m, data)
     tip, jac = data.site_xpos[robot.site_id].copy(), np.zeros((3, m.nv))
     mujoco.mj_jacSite(m, data, jac, None, robot.site_id)
-    u, sv, _ = np.linalg.svd(jac)
+    u, sv, _ = np.linalg.svd(jac, full_matrices=False)  # u (3, min(3, nv)): one column per singular value
     span = u[:, sv > 1e-9 * max(float(sv.max()), 1e-300)]
     d = np.asarray(DEFAULT_REACH_DIRECTION)
     moved = span @ (span.T @ d)

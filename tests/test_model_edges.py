@@ -1,0 +1,67 @@
+"""Model-side edges of foreign arms: a negative gear ratio, and arms of fewer than three joints.
+
+Truth: MuJoCo's dcmotor applies N K i at the joint for any sign of N (so |N| K i_max bounds the joint
+torque); the same arm with +156 and -156 on every joint reaches equally well (the controllers invert the
+motor, sign included). An arm of two hinges has a 3 x 2 tip Jacobian, whose span is two directions.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from arm4dof import controllers
+from arm4dof.assets import load_model
+from arm4dof.assets.build import ModelSource
+from arm4dof.controllers.dynamics import Covariant
+from arm4dof.errors import Arm4dofError
+from arm4dof.experiments.model_facts import model_facts
+from arm4dof.experiments.reach import run_reach
+
+ARM7 = Path("tests/models/arm7.xml")
+K = math.sqrt(0.0603 * 0.0604)  # arm7's motors: maxon RE 40, K = sqrt(Kt Ke) [N m/A]
+
+
+def _arm7_geared(tmp_path: Path, gear: int) -> Path:
+    path = tmp_path / f"arm7_{gear}.xml"
+    path.write_text(ARM7.read_text().replace('gear="156"', f'gear="{gear}"'))
+    return path
+
+
+def test_a_negative_gear_gives_a_positive_torque_limit_and_eq12_margin(tmp_path):
+    path = _arm7_geared(tmp_path, -156)
+    robot = controllers.Robot(load_model(path))
+    np.testing.assert_allclose(robot.joint_torque_limit_nm, 156 * K * 5.0, rtol=1e-12)
+    np.testing.assert_allclose(robot.motor_constants["torque_limit_nm"], 156 * K * 5.0, rtol=1e-12)
+    assert Covariant(robot).controllability(samples=200, iters=5).holds
+    facts = model_facts(load_model(path), path=path)
+    for row in facts["motors"]:
+        assert row["torque_limit_joint_nm"] == pytest.approx(156 * K * 5.0)
+        assert row["stall_torque_joint_nm"] == pytest.approx(156 * K * 48.0 / 1.16)
+        assert row["no_load_speed_joint_rad_s"] == pytest.approx(48.0 / (K * 156))
+
+
+def test_a_negative_gear_reaches_as_the_positive_one(tmp_path):
+    plus = run_reach("velocity", source=ModelSource(path=_arm7_geared(tmp_path, 156)), keep_trace=False)
+    minus = run_reach("velocity", source=ModelSource(path=_arm7_geared(tmp_path, -156)), keep_trace=False)
+    assert minus.summary["saturated_steps"] == plus.summary["saturated_steps"] == 0
+    assert minus.summary["max_tip_error_m"] < 1e-4
+
+
+def test_an_arm_of_two_hinges_gets_a_reach_or_a_typed_error(tmp_path):
+    link = ('<body name="b{i}" pos="{pos}"><joint name="j{i}" type="hinge" axis="{axis}"/>'
+            '<inertial pos="0.5 0 0" mass="1" diaginertia="0.1 0.1 0.1"/>{inner}</body>')
+    inner = link.format(i=2, pos="1 0 0", axis="0 1 0", inner='<site name="tip" pos="1 0 0"/>')
+    motors = "".join(f'<dcmotor joint="j{i}" gear="100" resistance="1" motorconst="0.05" ctrlrange="-24 24" '
+                     'saturation="0 5 0"/>' for i in (1, 2))
+    path = tmp_path / "two.xml"
+    path.write_text(f'<mujoco><worldbody>{link.format(i=1, pos="0 0 0", axis="0 0 1", inner=inner)}</worldbody>'
+                    f'<actuator>{motors}</actuator><keyframe><key qpos="0.3 0.4"/></keyframe></mujoco>')
+    try:
+        run = run_reach("velocity", source=ModelSource(path=path), keep_trace=False)
+    except Arm4dofError:
+        return  # a typed refusal (the end is out of the surface the tip moves on) is fine
+    assert run.summary["max_tip_error_m"] < 1e-3
