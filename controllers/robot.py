@@ -56,9 +56,9 @@ class Robot:
 
     Raises:
         ModelError: On a model that is not an ``MjModel``, an unknown site, a joint that is not hinge or
-            slide, a dof without exactly one joint-transmission dcmotor, or a motor with a zero or
-            non-finite gear, a resistance, motor constant or current limit not > 0, or a ctrlrange
-            that is unlimited, empty or inverted.
+            slide, an equality constraint or a tendon range, a dof without exactly one joint-transmission
+            dcmotor, or a motor with a zero or non-finite gear, a resistance, motor constant or current
+            limit not > 0, or a ctrlrange that is unlimited, empty or inverted.
     """
 
     def __init__(self, model: mujoco.MjModel, *, site: str = "H") -> None:
@@ -80,6 +80,7 @@ class Robot:
         self.site_root = int(model.body_rootid[self.site_body])
         self.site_dof_mask = self._dof_chain(model, self.site_body)
         _check_joints(model)
+        _check_constraints(model)
         self.qpos_index = np.asarray(model.jnt_qposadr[model.dof_jntid], dtype=int)
         self.sparse_rows = np.repeat(np.arange(model.nv), model.M_rownnz)
         self.sparse_cols = np.asarray(model.M_colind, dtype=int).copy()
@@ -191,7 +192,8 @@ class Robot:
         """The :data:`MotorConstants` records of these motors, read-only (a robot's motors are fixed)."""
         n_k, e, r = self.gear * self.motorconst, self.current_gain, self.resistance_ohm
         values = dict(
-            torque_limit_nm=np.abs(self.gear) * self.force_limit_nm, volts_per_nm=r / (n_k * e), carry_ohm=r * (1.0 - e) / e,
+            torque_limit_nm=np.abs(self.gear) * self.force_limit_nm, volts_per_nm=r / (n_k * e),
+            carry_ohm=r * (1.0 - e) / e,
             emf_v_per_rad_s=n_k, amps_per_volt=e / r, current_kept=1.0 - e, nm_per_amp=n_k,
             voltage_low_v=self.ctrlrange_v[:, 0], voltage_high_v=self.ctrlrange_v[:, 1])
         consts = np.empty(self.gear.size, dtype=MotorConstants)
@@ -243,6 +245,19 @@ def _check_joints(m: mujoco.MjModel) -> None:
             raise ModelError(f"joint {_name(m, mujoco.mjtObj.mjOBJ_JOINT, j)!r} is a "
                              f"{mujoco.mjtJoint(int(kind)).name.removeprefix('mjJNT_').lower()} joint: every joint "
                              "must be a hinge (or slide), with one dof the criteria resolve")
+
+
+def _check_constraints(m: mujoco.MjModel) -> None:
+    """Refuse an equality constraint active at the start or a tendon with a range, naming it: their constraint
+    forces are no part of the criteria, which plan free joint motion and compensate only gravity and passive
+    forces (eq 53), so the tip would miss (joint ranges are handled, :mod:`~arm4dof.controllers.limits`)."""
+    for e in np.flatnonzero(m.eq_active0):
+        kind = mujoco.mjtEq(int(m.eq_type[e])).name.removeprefix("mjEQ_").lower()
+        raise ModelError(f"the model has the {kind} equality constraint {_name(m, mujoco.mjtObj.mjOBJ_EQUALITY, e)!r}: "
+                         "the criteria resolve free joint motion and cannot honour it; remove it from the model")
+    for t in np.flatnonzero(m.tendon_limited):
+        raise ModelError(f"tendon {_name(m, mujoco.mjtObj.mjOBJ_TENDON, t)!r} has a range "
+                         f"{m.tendon_range[t].tolist()}: the criteria cannot honour a tendon's limit; remove its range")
 
 
 def _check_actuators(m: mujoco.MjModel) -> None:

@@ -17,7 +17,7 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.assets.build import ModelSource
 from arm4dof.controllers.dynamics import Covariant
-from arm4dof.errors import Arm4dofError
+from arm4dof.errors import Arm4dofError, ModelError
 from arm4dof.experiments.model_facts import model_facts
 from arm4dof.experiments.reach import run_reach
 
@@ -65,3 +65,24 @@ def test_an_arm_of_two_hinges_gets_a_reach_or_a_typed_error(tmp_path):
     except Arm4dofError:
         return  # a typed refusal (the end is out of the surface the tip moves on) is fine
     assert run.summary["max_tip_error_m"] < 1e-3
+
+
+@pytest.mark.parametrize("extra, match", [
+    ('<equality><joint name="couple" joint1="j6" joint2="j7"/></equality>', r"equality constraint 'couple'"),
+    ('<tendon><fixed name="t" range="-0.01 0.01"><joint joint="j2" coef="1"/><joint joint="j3" coef="1"/>'
+     '</fixed></tendon>', r"tendon 't' has a range"),
+])
+def test_constraints_the_criteria_cannot_honour_are_refused_by_name(tmp_path, extra, match):
+    """An equality constraint or a tendon's range adds constraint forces the criteria neither plan for nor
+    compensate (the velocity run on arm7 so missed the tip by 70 mm and 65 mm)."""
+    path = tmp_path / "arm7_constrained.xml"
+    path.write_text(ARM7.read_text().replace("</actuator>", "</actuator>" + extra))
+    with pytest.raises(ModelError, match=match):
+        controllers.Robot(load_model(path))
+
+
+def test_a_free_tendon_is_no_constraint(tmp_path):
+    path = tmp_path / "arm7_tendon.xml"
+    path.write_text(ARM7.read_text().replace(
+        "</actuator>", '</actuator><tendon><fixed name="t"><joint joint="j2" coef="1"/></fixed></tendon>'))
+    controllers.Robot(load_model(path))
