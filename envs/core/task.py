@@ -63,14 +63,19 @@ class _Task:
         if not np.all(np.isfinite(run)) or np.any(run < h) or np.any(run > MAX_STEPS * h):
             raise UsageError(f"the run length (duration or horizon) must be between one timestep ({h} s) and "
                              f"{MAX_STEPS} timesteps, got {run_s!r} s")
-        self.n_steps[ids] = np.round(run / h).astype(np.int64)
+        given = {}
         for key, name, value in (("q", "q0_rad", q0_rad), ("qd", "qd0_rad_s", qd0_rad_s)):
-            self._mask[key][ids] = value is not None
-            if value is not None:
-                value = _per_member(name, value, len(ids))
+            if value is not None:  # checked before anything changes: a refused member keeps its old task
+                given[key] = _per_member(name, value, len(ids))
+                if not np.isfinite(given[key]).all():  # else the run would start diverged, flagged, not refused
+                    raise UsageError(f"{name} must be finite, got {np.asarray(value).tolist()}")
+        self.n_steps[ids] = np.round(run / h).astype(np.int64)
+        for key in ("q", "qd"):
+            self._mask[key][ids] = key in given
+            if key in given:
                 if self._given[key] is None:
-                    self._given[key] = np.zeros((self.batch_size, value.shape[-1]))
-                self._given[key][ids] = value
+                    self._given[key] = np.zeros((self.batch_size, given[key].shape[-1]))
+                self._given[key][ids] = given[key]
 
     def check_robot(self, robot: Robot) -> None:
         """Raise :class:`UsageError` unless the given start angles have ``nq`` entries and velocities ``nv``."""
@@ -155,8 +160,8 @@ class ReachTask(_Task):
             horizon past T holds x_k at rest, a shorter one truncates the reach.
         timestep_s: The model's timestep h [s].
         batch_size: B.
-        q0_rad: Start angles ``(n,)`` or ``(B, n)``; default the IK of x0.
-        qd0_rad_s: Start velocities ``(n,)`` or ``(B, n)``; default the policy's start velocity.
+        q0_rad: Start angles ``(n,)`` or ``(B, n)``, finite; default the IK of x0.
+        qd0_rad_s: Start velocities ``(n,)`` or ``(B, n)``, finite; default the policy's start velocity.
         bump_m: The vector multiplying beta(t) in eq 90.
         rest_blend: s_b of a reach that starts at rest (:class:`~.trajectory.HumanLikeReach`); default 0, eq 90.
     """
