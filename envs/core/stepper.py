@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import BATCH_FIELDS, State
+from arm4dof.errors import UsageError
 
 from .memory import check_count
 
@@ -142,11 +143,14 @@ class BatchStepper(Stepper):
 
     Raises:
         UsageError: For a ``batch_size`` that is not an integer >= 1, or whose batch (at
-            :data:`BYTES_PER_SIMULATION` each) would not fit in the memory available, before allocating it.
+            :data:`BYTES_PER_SIMULATION` each) would not fit in the memory available, before allocating it;
+            for an ``nthread`` that is not an integer (``int()`` would truncate 2.5 and fail untyped on NaN).
     """
 
     def __init__(self, model: mujoco.MjModel, batch_size: int, *, nthread: int = 0,
                  robot: Robot | None = None) -> None:
+        if not isinstance(nthread, (int, np.integer)) or isinstance(nthread, (bool, np.bool_)):
+            raise UsageError(f"nthread must be an integer (0: every CPU), got {nthread!r}")
         self.robot = robot or Robot(model)
         self.model, self.batch_size = model, check_count(batch_size, "batch_size", BYTES_PER_SIMULATION, "simulations")
         self.batch = mjbatch.Batch(model, self.batch_size, int(nthread), persistent=True)
