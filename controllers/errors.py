@@ -15,7 +15,7 @@ from arm4dof.errors import ControllerInputError, ModelError, SingularJacobianErr
 from .compiled import as_c_float64
 
 __all__ = ["ControllerInputError", "ModelError", "SingularJacobianError", "check_finite", "check_gain",
-           "check_positive_int", "check_spd", "check_weight"]
+           "check_positive_int", "check_spd", "check_weight", "W_COND_MAX", "W_SCALE_RANGE"]
 
 
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
@@ -94,14 +94,32 @@ def check_spd(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
         raise ControllerInputError(f"{name} must be positive definite") from exc
 
 
+#: Largest condition number of a weight matrix W, the ratio of its extreme eigenvalues: past about 1e16 the
+#: criteria's solves with W lose every digit and give NaN voltages, though W still has a Cholesky factor.
+W_COND_MAX = 1e12
+#: Range of W's largest eigenvalue [the criterion's units, kg m^2 for an inertia-like W]: far outside it the
+#: solves with W and J over- or underflow (NaN from about 1e-110 for the velocity-level criteria).
+W_SCALE_RANGE = (1e-50, 1e50)
+
+
 def check_weight(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
-    """Return a criterion's weight matrix as a float ``(n, n)`` array after :func:`check_spd`.
+    """Return a criterion's weight matrix as a float ``(n, n)`` array after :func:`check_spd`, conditioned
+    well enough for the criteria's solves (:data:`W_COND_MAX`, :data:`W_SCALE_RANGE`).
 
     Raises:
-        ControllerInputError: If it is not finite, not ``(n, n)``, not symmetric or not positive definite.
+        ControllerInputError: If it is not finite, not ``(n, n)``, not symmetric, not positive definite,
+            numerically singular or of an absurd scale.
     """
     w = check_finite(name, value)
     if w.shape != (n, n):
         raise ControllerInputError(f"{name} must be ({n}, {n}), got {w.shape}")
     check_spd(name, w, n)
+    eig = np.linalg.eigvalsh(w)
+    low, high = W_SCALE_RANGE
+    if not low <= eig[-1] <= high:
+        raise ControllerInputError(f"{name} has largest eigenvalue {eig[-1]:.3g}, outside {low:g} .. {high:g}: "
+                                   "rescale it")
+    if eig[0] <= 0 or eig[-1] / eig[0] > W_COND_MAX:
+        raise ControllerInputError(f"{name} is numerically singular: its eigenvalues span {eig[0]:.3g} .. "
+                                   f"{eig[-1]:.3g}, a condition number above {W_COND_MAX:g}")
     return w

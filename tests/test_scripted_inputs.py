@@ -5,11 +5,20 @@ Each case once passed its check and gave NaN voltages, a silently diverged run o
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
+from arm4dof import controllers
+from arm4dof.controllers.robot import Robot
+from arm4dof.controllers.state import State
 from arm4dof.envs.core import BatchStepper, ReachTask
-from arm4dof.errors import UsageError
+from arm4dof.errors import ControllerInputError, UsageError
+
+
+@pytest.fixture(scope="module")
+def robot(arm) -> Robot:
+    return Robot(arm)
 
 
 @pytest.mark.parametrize("option", ["q0_rad", "qd0_rad_s"])
@@ -28,3 +37,28 @@ def test_a_given_start_that_is_not_finite_is_refused_by_name(arm, option, bad) -
 def test_a_batch_stepper_needs_an_integer_thread_count(arm, nthread) -> None:
     with pytest.raises(UsageError, match="nthread must be an integer"):
         BatchStepper(arm, 2, nthread=nthread)
+
+
+def _criteria_with_a_weight() -> list[tuple[str, str]]:
+    return [(name, option) for name in sorted(controllers.CONTROLLERS)
+            for option in ("weight", "weights") if option in controllers.option_names(controllers.controller_class(name))]
+
+
+@pytest.mark.parametrize("name, option", _criteria_with_a_weight())
+@pytest.mark.parametrize("weight", [np.diag([1.0, 1.0, 1.0, 1e-17]), np.diag([1.0, 1.0, 1.0, 1e-19]),
+                                    1e-120 * np.eye(4), 1e120 * np.eye(4)])
+def test_a_numerically_singular_or_absurdly_scaled_weight_is_refused(robot, name, option, weight) -> None:
+    """Such a W passes the Cholesky test, but the step's solves lose every digit (NaN voltages, measured)."""
+    with pytest.raises(ControllerInputError, match="W "):
+        controllers.make(name, robot, **{option: weight})
+
+
+@pytest.mark.parametrize("name, option", _criteria_with_a_weight())
+def test_a_well_conditioned_weight_of_any_sensible_scale_runs(robot, name, option) -> None:
+    data = mujoco.MjData(robot.model)
+    data.qpos[:] = [0.1, -0.2, 0.3, 0.4]
+    mujoco.mj_forward(robot.model, data)
+    state = State.from_data(robot, data)
+    ref = controllers.Reference(state.tip_m.copy(), np.zeros((1, 3)), np.zeros((1, 3)))
+    for weight in (np.diag([1.0, 1.0, 1.0, 1e-9]), 1e-6 * np.eye(4), 1e6 * np.eye(4)):
+        assert np.isfinite(controllers.make(name, robot, **{option: weight})(state, ref).voltage_v).all()
