@@ -198,7 +198,7 @@ class EnergyController(Controller):
 
     @solver.setter
     def solver(self, value: str) -> None:
-        if value not in SOLVERS:
+        if not isinstance(value, str) or value not in SOLVERS:  # an array would compare elementwise
             raise ControllerInputError(f"solver must be one of {list(SOLVERS)}, got {value!r}")
         self._solver = value
         # the exact solve ends the step in its kernel; the paper's fixed point does not

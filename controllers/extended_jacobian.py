@@ -207,7 +207,7 @@ class ExtendedJacobianController(Controller):
                 f"constraint must give f (B, {n - 3}) and df/dq (B, {n - 3}, {n}); got {f.shape}, {jf.shape}")
         self.kx, self.kf = check_gain("kx", kx), check_gain("kf", kf)
         self.det_tol = check_gain("det_tol", det_tol)
-        if on_singular not in ON_SINGULAR:
+        if not isinstance(on_singular, str) or on_singular not in ON_SINGULAR:  # an array: elementwise
             raise ControllerInputError(f"on_singular must be one of {list(ON_SINGULAR)}, got {on_singular!r}")
         self.on_singular = on_singular
         self._shift: NDArray | None = None  # s, the barrier's shift of the synergy rows (module docstring)

@@ -64,7 +64,7 @@ class GeometricController(Controller):
                  **kwargs) -> None:
         super().__init__(robot, **kwargs)
         self.weight = np.eye(robot.nv) if weight is None else check_weight("W", weight, robot.nv)
-        if difference not in DIFFERENCES:
+        if not isinstance(difference, str) or difference not in DIFFERENCES:  # an array would compare elementwise
             raise ControllerInputError(f"difference must be one of {list(DIFFERENCES)}, got {difference!r}")
         self.difference = difference
         self._q_now: NDArray | None = None

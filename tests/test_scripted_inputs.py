@@ -62,3 +62,11 @@ def test_a_well_conditioned_weight_of_any_sensible_scale_runs(robot, name, optio
     ref = controllers.Reference(state.tip_m.copy(), np.zeros((1, 3)), np.zeros((1, 3)))
     for weight in (np.diag([1.0, 1.0, 1.0, 1e-9]), 1e-6 * np.eye(4), 1e6 * np.eye(4)):
         assert np.isfinite(controllers.make(name, robot, **{option: weight})(state, ref).voltage_v).all()
+
+
+@pytest.mark.parametrize("name, option", [("geometric", "difference"), ("extended_jacobian", "on_singular"),
+                                          ("energy", "solver"), ("energy_regularised", "solver")])
+@pytest.mark.parametrize("value", [np.array(["a", "b"]), np.array([1.0, 2.0]), None])
+def test_a_named_choice_given_as_an_array_is_refused_by_name(robot, name, option, value) -> None:
+    with pytest.raises(ControllerInputError, match=f"{option} must be one of"):
+        controllers.make(name, robot, **{option: value})
