@@ -8,7 +8,8 @@ the same numbers; the controllers never know which one ran.
 
 The controllers trust a State. :func:`check_state` is the check for one built from
 arrays that came from outside (an observation, a user's arrays): it names the first
-field of the wrong shape or holding NaN or inf.
+field of the wrong shape or holding NaN or inf, or a mass matrix
+that is not symmetric positive definite.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .compiled import as_c_float64, kernels
-from .errors import ControllerInputError, check_finite
+from .errors import ControllerInputError, check_finite, check_spd
 from .layout import FIELD_NAMES, StateLayout, layout_of
 from .robot import Robot
 
@@ -217,7 +218,8 @@ for _name in State.FIELDS:
 
 
 def check_state(robot: Robot, state: State) -> State:
-    """Return ``state`` if every field is finite and has its shape for ``robot``; else raise.
+    """Return ``state`` if every field is finite and has its shape for ``robot`` and ``mass`` is symmetric
+    positive definite; else raise.
 
     Shapes, with B = ``state.q.shape[0]``, n = ``robot.nv`` and n_act the motors: ``time_s``
     ``(B,)``; ``q``, ``qd``, ``bias_nm``, ``passive_nm`` ``(B, n)``; ``current_a`` ``(B, n_act)``;
@@ -226,7 +228,8 @@ def check_state(robot: Robot, state: State) -> State:
     Raises:
         ControllerInputError: On a ``state`` that is not a :class:`State`; naming the field
             (``state.<name>``) that is not finite or of the wrong shape, with the shape it must have
-            (and the joint count when ``q`` is ``(B, m)`` with m not the robot's).
+            (and the joint count when ``q`` is ``(B, m)`` with m not the robot's), or ``state.mass`` when it
+            is not symmetric positive definite.
     """
     if not isinstance(state, State):
         raise ControllerInputError(f"state must be an arm4dof.controllers.State, got {type(state).__name__}")
@@ -244,4 +247,5 @@ def check_state(robot: Robot, state: State) -> State:
             raise ControllerInputError(
                 f"state.{name} must have shape {shape} for this {n}-joint robot, got {np.shape(value)}")
         check_finite(f"state.{name}", value)
+    check_spd("state.mass", state.mass, n)  # the criteria factor M (eq 4's a_ab): an indefinite one gives NaN
     return state

@@ -11,7 +11,7 @@ import pytest
 
 from arm4dof import controllers
 from arm4dof.controllers.robot import Robot
-from arm4dof.controllers.state import State
+from arm4dof.controllers.state import State, check_state
 from arm4dof.envs.core import BatchStepper, ReachTask
 from arm4dof.errors import ControllerInputError, UsageError
 
@@ -70,3 +70,14 @@ def test_a_well_conditioned_weight_of_any_sensible_scale_runs(robot, name, optio
 def test_a_named_choice_given_as_an_array_is_refused_by_name(robot, name, option, value) -> None:
     with pytest.raises(ControllerInputError, match=f"{option} must be one of"):
         controllers.make(name, robot, **{option: value})
+
+
+@pytest.mark.parametrize("mass, message", [(lambda m: -m, "positive definite"), (lambda m: 0 * m, "positive definite"),
+                                           (lambda m: m + np.triu(np.full_like(m, 0.5), 1), "symmetric")])
+def test_check_state_refuses_a_mass_matrix_that_is_not_spd(robot, mass, message) -> None:
+    """The energy criteria's solves factor M: a negative-definite one gave NaN voltages through check_state."""
+    data = mujoco.MjData(robot.model)
+    mujoco.mj_forward(robot.model, data)
+    state = State.from_data(robot, data)
+    with pytest.raises(ControllerInputError, match=f"state.mass must be {message}"):
+        check_state(robot, state.replace(mass=mass(state.mass)))
