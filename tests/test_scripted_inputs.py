@@ -41,7 +41,8 @@ def test_a_batch_stepper_needs_an_integer_thread_count(arm, nthread) -> None:
 
 def _criteria_with_a_weight() -> list[tuple[str, str]]:
     return [(name, option) for name in sorted(controllers.CONTROLLERS)
-            for option in ("weight", "weights") if option in controllers.option_names(controllers.controller_class(name))]
+            for option in ("weight", "weights")
+            if option in controllers.option_names(controllers.controller_class(name))]
 
 
 @pytest.mark.parametrize("name, option", _criteria_with_a_weight())
@@ -81,3 +82,19 @@ def test_check_state_refuses_a_mass_matrix_that_is_not_spd(robot, mass, message)
     state = State.from_data(robot, data)
     with pytest.raises(ControllerInputError, match=f"state.mass must be {message}"):
         check_state(robot, state.replace(mass=mass(state.mass)))
+
+
+@pytest.mark.parametrize("change, what", [(lambda m: setattr(m.opt, "timestep", 0.002), "timestep"),
+                                          (lambda m: m.actuator_gear.__setitem__((0, 0), 2 * m.actuator_gear[0, 0]),
+                                           "motor constants")])
+def test_a_policy_built_for_a_model_of_other_timestep_or_motors_is_refused(arm, change, what) -> None:
+    """Same (nv, nu), but its h D, lagged reference and motor inversion are another model's: a silent mis-control."""
+    from arm4dof.assets import load_model
+    from arm4dof.envs.core import DataStepper, Rollout
+
+    other = load_model()
+    change(other)
+    policy = controllers.make("velocity", Robot(arm))
+    with pytest.raises(UsageError, match=f"the policy was built for a model of other {what}"):
+        Rollout(DataStepper(other), ReachTask(timestep_s=other.opt.timestep), policy)
+    Rollout(DataStepper(load_model()), ReachTask(timestep_s=arm.opt.timestep), policy)  # an equal model is fine

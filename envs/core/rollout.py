@@ -98,8 +98,8 @@ class Rollout:
 
     Raises:
         UsageError: If the task's batch or timestep is not the stepper's, the policy is not callable or was
-            built for a model of another (nv, nu), the task's given start angles or velocities do not fit
-            the model, or ``seeds``/``rngs`` do not have one entry per simulation.
+            built for a model of another (nv, nu), timestep or motor constants, the task's given start angles
+            or velocities do not fit the model, or ``seeds``/``rngs`` do not have one entry per simulation.
     """
 
     def __init__(self, stepper: Stepper, task, policy: Policy, *, sinks: Sequence[Sink] = (),
@@ -246,6 +246,8 @@ def _check_pairing(stepper: Stepper, task, policy, seeds, rngs) -> None:
     if robot is not None and (robot.model.nv, robot.model.nu) != (model.nv, model.nu):
         raise UsageError(f"the policy was built for a model with (nv, nu) = {(robot.model.nv, robot.model.nu)}, "
                          f"the stepper steps one with {(model.nv, model.nu)}: build it on the stepper's robot")
+    if robot is not None:
+        _check_same_arm(robot, stepper.robot)
     task.check_robot(stepper.robot)
     if task.batch_size != b:
         raise UsageError(f"the task serves {task.batch_size} simulations, the stepper steps {b}")
@@ -254,3 +256,13 @@ def _check_pairing(stepper: Stepper, task, policy, seeds, rngs) -> None:
     for name, given in (("seeds", seeds), ("rngs", rngs)):
         if given is not None and len(given) != b:
             raise UsageError(f"{name} must have one entry per simulation ({b}), got {len(given)}")
+
+
+def _check_same_arm(robot, stepped) -> None:
+    """Raise :class:`UsageError` unless the policy's robot has the stepper's timestep and motor constants: with
+    the same (nv, nu) but another h D, lagged reference or motor inversion (eqs 9-11, 53) it would mis-control."""
+    for what, mine, theirs in (("timestep", robot.timestep_s, stepped.timestep_s),
+                               ("motor constants", robot.motor_constants, stepped.motor_constants)):
+        if not np.array_equal(mine, theirs):
+            raise UsageError(f"the policy was built for a model of other {what} than the stepper's: build it on "
+                             "the stepper's robot")
