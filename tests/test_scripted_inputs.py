@@ -98,3 +98,18 @@ def test_a_policy_built_for_a_model_of_other_timestep_or_motors_is_refused(arm, 
     with pytest.raises(UsageError, match=f"the policy was built for a model of other {what}"):
         Rollout(DataStepper(other), ReachTask(timestep_s=other.opt.timestep), policy)
     Rollout(DataStepper(load_model()), ReachTask(timestep_s=arm.opt.timestep), policy)  # an equal model is fine
+
+
+def test_an_active_mask_of_another_batch_is_refused_not_read_past_its_end(arm) -> None:
+    """The kernels read ``active[s]`` for every simulation s: a shorter mask was read past its end."""
+    from arm4dof.envs.core import Rollout
+
+    rollout = Rollout(BatchStepper(arm, 3, nthread=1), ReachTask(timestep_s=arm.opt.timestep, batch_size=3),
+                      controllers.make("velocity", Robot(arm)))
+    rollout.start()
+    rollout.control()
+    with pytest.raises(ValueError, match="active must have 3 entries"):
+        rollout.advance(np.array([True]))
+    assert not rollout.step_count.any() and not rollout.stepper.fields["time"].any()  # refused before stepping
+    with pytest.raises(ValueError, match="active must have 3 entries"):
+        rollout.warnings_raised(np.array([True]))

@@ -5,7 +5,7 @@ Each kernel loops over the simulations s of C-ordered arrays with a leading batc
 
 cimport numpy as cnp
 
-from _arrays cimport dim, f64_out, flags, i64, i64_out
+from _arrays cimport dim, expect, f64_out, flags, i64, i64_out
 from _arrays cimport ARM4DOF_SOURCE_SHA256
 
 cnp.import_array()
@@ -19,6 +19,8 @@ def tick(step_count, clock_s, double h, active):
     cdef double* tp = f64_out(clock_s, 1, "clock_s")
     cdef const cnp.npy_bool* ap = flags(active, 1, "active")
     cdef Py_ssize_t b = dim(step_count, 0), s
+    expect(clock_s, 0, b, "clock_s")
+    expect(active, 0, b, "active")  # else read past its end
     for s in range(b):
         if ap[s]:
             kp[s] += 1
@@ -34,6 +36,10 @@ def raised(now, reset, seen, active):
     cdef cnp.int64_t* sp = i64_out(seen, 2, "seen")
     cdef const cnp.npy_bool* ap = flags(active, 1, "active")
     cdef Py_ssize_t b = dim(seen, 0), nw = dim(seen, 1), now_w = dim(now, 1), reset_w = dim(reset, 1), s, w
+    for arr, name in ((now, "now"), (reset, "reset")):  # else read past their ends
+        expect(arr, 0, b, name)
+        expect(arr, 1, nw, name)
+    expect(active, 0, b, "active")
     cdef cnp.npy_intp dims[2]
     dims[0], dims[1] = b, nw
     out = cnp.PyArray_ZEROS(2, dims, cnp.NPY_BOOL, 0)

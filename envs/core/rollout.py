@@ -201,13 +201,13 @@ class Rollout:
 
     def advance(self, active: NDArray | None = None) -> None:
         """One timestep of the simulations in ``active`` (default all)."""
-        failed = self.stepper.step(active)
-        if active is None:
+        if active is None:  # the clocks first: a mask of another batch raises before anything is stepped
             _rollout.tick(self.step_count, self.clock_s, self.task.timestep_s, self._everyone)
             self._sync_k = None if self._sync_k is None else self._sync_k + 1
         else:
             _rollout.tick(self.step_count, self.clock_s, self.task.timestep_s, active)
             self._sync_k = None
+        failed = self.stepper.step(active)
         if failed is not None:
             self._flag(failed)
         self._cached = None
