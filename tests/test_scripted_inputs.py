@@ -113,3 +113,23 @@ def test_an_active_mask_of_another_batch_is_refused_not_read_past_its_end(arm) -
     assert not rollout.step_count.any() and not rollout.stepper.fields["time"].any()  # refused before stepping
     with pytest.raises(ValueError, match="active must have 3 entries"):
         rollout.warnings_raised(np.array([True]))
+
+
+@pytest.mark.parametrize("n_steps", [-1, 2.5, float("nan"), "3", True])
+def test_a_run_length_that_is_not_an_integer_of_at_least_0_is_refused(arm, n_steps) -> None:
+    from arm4dof.envs.core import DataStepper, Rollout
+
+    rollout = Rollout(DataStepper(arm), ReachTask(timestep_s=arm.opt.timestep, duration_s=0.01),
+                      controllers.make("velocity", Robot(arm)))
+    with pytest.raises(UsageError, match="n_steps must be an integer"):
+        rollout.run(n_steps)
+
+
+@pytest.mark.parametrize("ids", [[3], [-1], np.array([True, False, True])])
+def test_start_ids_outside_the_batch_or_a_mask_are_refused_by_name(arm, ids) -> None:
+    from arm4dof.envs.core import Rollout
+
+    rollout = Rollout(BatchStepper(arm, 3, nthread=1), ReachTask(timestep_s=arm.opt.timestep, batch_size=3),
+                      controllers.make("velocity", Robot(arm)))
+    with pytest.raises(UsageError, match="ids must be"):
+        rollout.start(ids)

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.controllers.base import ControlResult, Reference
+from arm4dof.controllers.errors import check_int_in
 from arm4dof.controllers.state import State
 
 from arm4dof.errors import UsageError
@@ -39,6 +40,7 @@ from arm4dof.errors import UsageError
 from arm4dof.controllers.compiled import kernels
 from .stepper import Stepper
 from .start import SeededGenerators, StartNoise
+from .task import MAX_STEPS
 from .timers import timers_stopped
 
 _rollout = kernels("envs.core._rollout")  # envs/core/_rollout.pyx, compiled at install
@@ -127,9 +129,10 @@ class Rollout:
         return self.task.n_steps
 
     def start(self, ids: NDArray | None = None) -> None:
-        """Put simulations ``ids`` (default all) at the task's start state (rule in :mod:`.task`)."""
+        """Put simulations ``ids`` (default all: distinct indices in increasing order) at the task's start state
+        (rule in :mod:`.task`); UsageError for other ``ids``."""
         everyone = ids is None
-        ids = np.arange(self.batch_size) if everyone else np.asarray(ids, dtype=np.int64)
+        ids = np.arange(self.batch_size) if everyone else _member_ids(ids, self.batch_size)
         nv = self.robot.nv
         q0 = self.task.start_q(self.robot, ids) + self.noise.draw("q_rad", self.rngs, ids, nv)
         self.stepper.set_state(ids, q0, np.zeros((len(ids), nv)))
@@ -222,10 +225,13 @@ class Rollout:
             lock: Held around each control (the numpy part), released while stepping, so that two
                 rollouts driven from two threads overlap one's numpy with the other's stepping.
             stop: Return early once it is set (checked under ``lock``).
+
+        Raises:
+            UsageError: For an ``n_steps`` that is not an integer in 0 .. :data:`~.task.MAX_STEPS`.
         """
         with timers_stopped():  # nothing here reads mjData.timer: MuJoCo's own clock would cost a fifth of a step
             self.start()
-            n = int(self.n_steps.max()) if n_steps is None else int(n_steps)
+            n = int(self.n_steps.max()) if n_steps is None else check_int_in("n_steps", n_steps, 0, MAX_STEPS)
             guard = lock or contextlib.nullcontext()
             for _ in range(n):
                 with guard:
@@ -266,3 +272,15 @@ def _check_same_arm(robot, stepped) -> None:
         if not np.array_equal(mine, theirs):
             raise UsageError(f"the policy was built for a model of other {what} than the stepper's: build it on "
                              "the stepper's robot")
+
+
+def _member_ids(ids, batch: int) -> NDArray:
+    """``ids`` as int64 indices of simulations, distinct and increasing, or :class:`UsageError` (a bool mask
+    would read as indices 0 and 1)."""
+    arr = np.asarray(ids)
+    if arr.ndim != 1 or not (arr.dtype.kind in "iu" or arr.size == 0):
+        raise UsageError(f"ids must be a 1-D array of simulation indices (not a mask), got {arr.dtype} {arr.shape}")
+    arr = arr.astype(np.int64)
+    if arr.size and (arr[0] < 0 or arr[-1] >= batch or np.any(np.diff(arr) <= 0)):
+        raise UsageError(f"ids must be distinct indices in 0 .. {batch - 1}, in increasing order, got {arr.tolist()}")
+    return arr
