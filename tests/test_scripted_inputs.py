@@ -133,3 +133,17 @@ def test_start_ids_outside_the_batch_or_a_mask_are_refused_by_name(arm, ids) -> 
                       controllers.make("velocity", Robot(arm)))
     with pytest.raises(UsageError, match="ids must be"):
         rollout.start(ids)
+
+
+@pytest.mark.parametrize("path, message", [
+    (None, "path must be a function"),
+    (lambda t: (np.zeros(2), np.zeros(2), np.zeros(2)), r"path\(0\)'s x_m must be \(3,\)"),
+    (lambda t: (np.zeros(3), np.zeros(3)), r"path\(0\) must return \(x, xd, xdd\)"),
+    (lambda t: (np.full(3, np.nan), np.zeros(3), np.zeros(3)), r"path\(0\)'s x_m holds NaN"),
+])
+def test_a_path_task_checks_its_path_at_time_0(arm, path, message) -> None:
+    """Else the first step raised numpy's broadcasting or unpacking error, or ran on NaN voltages."""
+    from arm4dof.envs.core import PathTask
+
+    with pytest.raises(UsageError, match=message):
+        PathTask(path, timestep_s=arm.opt.timestep, duration_s=0.01)

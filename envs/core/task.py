@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.base import Reference
-from arm4dof.controllers.errors import check_positive_int
+from arm4dof.controllers.errors import check_finite, check_positive_int
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
@@ -127,6 +127,22 @@ def _per_simulation(name: str, value: ArrayLike, batch: int) -> NDArray:
     return np.broadcast_to(arr, (batch,))
 
 
+def _check_path(path: Callable) -> None:
+    """Raise :class:`UsageError` unless ``path`` is callable and ``path(0.0)`` is three finite ``(3,)`` arrays."""
+    if not callable(path):
+        raise UsageError(f"path must be a function t [s] -> (x [m], xd [m/s], xdd [m/s^2]), got {path!r}")
+    try:
+        values = tuple(path(0.0))
+    except TypeError as exc:
+        raise UsageError(f"path(0) must return (x, xd, xdd): {exc}") from exc
+    if len(values) != 3:
+        raise UsageError(f"path(0) must return (x, xd, xdd), each (3,), got {len(values)} values")
+    for name, value in zip(("x_m", "xd_m_s", "xdd_m_s2"), values):
+        arr = check_finite(f"path(0)'s {name}", value)
+        if arr.shape != (3,):
+            raise UsageError(f"path(0)'s {name} must be (3,), got {arr.shape}")
+
+
 class PathTask(_Task):
     """A reference given as a function of time, the same for every simulation.
 
@@ -134,11 +150,16 @@ class PathTask(_Task):
         path: ``t [s] -> (x [m], xd [m/s], xdd [m/s^2])``, each ``(3,)``.
         timestep_s: The model's timestep [s]; duration_s: run length [s].
         batch_size: B; q0_rad: start angles (default: IK of ``path(0)``).
+
+    Raises:
+        UsageError: If ``path`` is not callable or ``path(0.0)`` (called here once) is not three finite
+            ``(3,)`` arrays.
     """
 
     def __init__(self, path: Callable[[float], tuple[NDArray, NDArray, NDArray]], *, timestep_s: float,
                  duration_s: float, batch_size: int = 1, q0_rad: ArrayLike | None = None) -> None:
         super().__init__(timestep_s, duration_s, batch_size, q0_rad)
+        _check_path(path)
         self.path = path
 
     def start_points_m(self, ids: NDArray) -> NDArray:
