@@ -147,3 +147,17 @@ def test_a_path_task_checks_its_path_at_time_0(arm, path, message) -> None:
 
     with pytest.raises(UsageError, match=message):
         PathTask(path, timestep_s=arm.opt.timestep, duration_s=0.01)
+
+
+def test_sinks_of_another_batch_are_refused_by_the_rollout_before_the_run(arm) -> None:
+    """Else the first record raised the kernel's offsets error, or a trace's IndexError, mid-run."""
+    from arm4dof.envs.core import MetricsSink, Rollout, TraceSink
+
+    robot, h = Robot(arm), arm.opt.timestep
+    for sink, message in ((MetricsSink.for_task(ReachTask(timestep_s=h, batch_size=2), robot), "metrics of 2"),
+                          (TraceSink(robot, member=3), "member 3"), (TraceSink(robot, member=-1), "member -1")):
+        with pytest.raises(UsageError, match=message):
+            Rollout(BatchStepper(arm, 3, nthread=1), ReachTask(timestep_s=h, batch_size=3),
+                    controllers.make("velocity", robot), sinks=[sink])
+    with pytest.raises(UsageError, match="member must be an integer"):
+        TraceSink(robot, member=1.5)

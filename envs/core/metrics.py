@@ -49,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 from arm4dof.controllers.limits import limit_margin_rad
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
+from arm4dof.errors import UsageError
 
 from arm4dof.controllers.compiled import as_c_float64, as_ref_rows, kernels
 from .energy import EnergyTerms
@@ -110,6 +111,12 @@ class MetricsSink:
         self.limits = robot.limits if robot is not None and robot.limits.any else None
         self.clamped_steps, self.min_margin = np.zeros(b, dtype=np.int64), np.full(b, np.inf)
         self.violated_steps = np.zeros(b, dtype=np.int64)
+
+    def check_batch(self, batch_size: int) -> None:
+        """Raise :class:`UsageError` unless this sink accumulates ``batch_size`` simulations."""
+        if self.n_steps.size != batch_size:
+            raise UsageError(f"a sink of the metrics of {self.n_steps.size} simulations cannot follow a rollout of "
+                             f"{batch_size}: make it for the rollout's task")
 
     @classmethod
     def for_task(cls, task, robot: Robot) -> "MetricsSink":

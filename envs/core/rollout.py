@@ -81,7 +81,8 @@ class StepRecord:
 
 
 class Sink(Protocol):
-    """An output of a rollout: called with every :class:`StepRecord`, in order."""
+    """An output of a rollout: called with every :class:`StepRecord`, in order. A sink sized for a batch may
+    also have ``check_batch(batch_size)``, which the rollout calls when it is made (raising UsageError)."""
 
     def __call__(self, record: StepRecord) -> None: ...
 
@@ -101,7 +102,8 @@ class Rollout:
     Raises:
         UsageError: If the task's batch or timestep is not the stepper's, the policy is not callable or was
             built for a model of another (nv, nu), timestep or motor constants, the task's given start angles
-            or velocities do not fit the model, or ``seeds``/``rngs`` do not have one entry per simulation.
+            or velocities do not fit the model, ``seeds``/``rngs`` do not have one entry per simulation, or a
+            sink's ``check_batch`` refuses the batch.
     """
 
     def __init__(self, stepper: Stepper, task, policy: Policy, *, sinks: Sequence[Sink] = (),
@@ -111,6 +113,8 @@ class Rollout:
         self.robot, self.batch_size = stepper.robot, stepper.batch_size
         _check_pairing(stepper, task, policy, seeds, rngs)
         self.sinks, self.noise = list(sinks), noise or StartNoise()
+        for sink in self.sinks:  # before the run, not at the first record
+            getattr(sink, "check_batch", lambda batch: None)(self.batch_size)
         n = self.batch_size
         self.rngs = list(rngs) if rngs is not None else SeededGenerators(range(n) if seeds is None else seeds)
         self.step_count = np.zeros(n, dtype=np.int64)

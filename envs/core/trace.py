@@ -65,17 +65,25 @@ class TraceSink:
     when full, so that a sample costs a row's copy, not an array of its own.
 
     Raises:
-        UsageError: If ``n_steps`` is neither None nor an integer >= 0 (a bool or a float included),
-            when the sink is made rather than at its first sample.
+        UsageError: If ``n_steps`` is neither None nor an integer >= 0 (a bool or a float included), or
+            ``member`` is not an integer, when the sink is made rather than at its first sample.
     """
 
     #: Rows made at the first sample when ``n_steps`` is not given.
     FIRST_ROWS = 1024
 
     def __init__(self, robot: Robot, member: int = 0, n_steps: int | None = None, label: str = "") -> None:
+        if not isinstance(member, (int, np.integer)) or isinstance(member, (bool, np.bool_)):
+            raise UsageError(f"member must be an integer (a simulation's index), got {member!r}")
         self.robot, self.member, self.n_steps, self.label = robot, int(member), _check_n_steps(n_steps), label
         self._buf: dict[str, NDArray] = {}
         self._n = 0
+
+    def check_batch(self, batch_size: int) -> None:
+        """Raise :class:`UsageError` unless ``member`` is a simulation of a batch of ``batch_size``."""
+        if not 0 <= self.member < batch_size:
+            raise UsageError(f"a trace of member {self.member} cannot follow a rollout of {batch_size} simulations "
+                             f"(members 0 .. {batch_size - 1})")
 
     def __call__(self, record) -> None:
         i = self.member
