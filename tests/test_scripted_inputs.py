@@ -161,3 +161,20 @@ def test_sinks_of_another_batch_are_refused_by_the_rollout_before_the_run(arm) -
                     controllers.make("velocity", robot), sinks=[sink])
     with pytest.raises(UsageError, match="member must be an integer"):
         TraceSink(robot, member=1.5)
+
+
+@pytest.mark.parametrize("kind", ["data", "batch"])
+def test_a_stepper_refuses_a_robot_of_another_model(arm, arm7, kind) -> None:
+    """The state kernel reads the model's arrays at the robot's indices: another arm's gave a malformed state."""
+    from arm4dof.assets import load_model
+    from arm4dof.envs.core import DataStepper
+
+    def make(robot):
+        return DataStepper(arm, robot) if kind == "data" else BatchStepper(arm, 2, nthread=1, robot=robot)
+
+    slower = load_model()
+    slower.opt.timestep = 0.002
+    for robot in (Robot(arm7), Robot(slower), "H"):
+        with pytest.raises(UsageError, match="robot"):
+            make(robot)
+    make(Robot(load_model()))  # an equal model's robot is fine

@@ -86,16 +86,41 @@ class Stepper:
         raise NotImplementedError
 
 
+#: The model arrays a :class:`Robot` reads that must agree for it to stand for another model.
+_ROBOT_ARRAYS = ("jnt_type", "jnt_qposadr", "dof_jntid", "actuator_trnid", "actuator_gear", "actuator_dynprm",
+                 "actuator_gainprm", "actuator_biasprm", "actuator_ctrlrange", "dof_damping", "dof_armature")
+
+
+def _robot_of(model: mujoco.MjModel, robot: Robot | None) -> Robot:
+    """``robot``, or one built for ``model`` when None; :class:`UsageError` for a robot of a model that is not
+    ``model`` or equal to it in its sizes, timestep, joints and motors (the state kernel reads at its indices)."""
+    if robot is None:
+        return Robot(model)
+    if not isinstance(robot, Robot):
+        raise UsageError(f"robot must be an arm4dof.controllers.Robot of the model, got {type(robot).__name__}")
+    theirs = robot.model
+    if theirs is not model and (
+            (theirs.nq, theirs.nv, theirs.nu, theirs.na, theirs.opt.timestep)
+            != (model.nq, model.nv, model.nu, model.na, model.opt.timestep)
+            or not all(np.array_equal(getattr(theirs, a), getattr(model, a)) for a in _ROBOT_ARRAYS)):
+        raise UsageError("the robot was built for another model (its sizes, timestep, joints or motors differ): "
+                         "build it as Robot(model) of the stepped model")
+    return robot
+
+
 class DataStepper(Stepper):
     """One arm on one ``MjData`` (B = 1).
 
     Args:
         model: The compiled model.
         robot: Its :class:`Robot` (built here when omitted).
+
+    Raises:
+        UsageError: For a ``robot`` of another model.
     """
 
     def __init__(self, model: mujoco.MjModel, robot: Robot | None = None) -> None:
-        self.model, self.robot, self.batch_size = model, robot or Robot(model), 1
+        self.model, self.robot, self.batch_size = model, _robot_of(model, robot), 1
         self.data = mujoco.MjData(model)
         self._time = np.zeros(1)  # MjData.time is a Python float: mirrored into an array after each call
         self.fields = {name: self._time if name == "time" else getattr(self.data, name)[None]
@@ -144,14 +169,15 @@ class BatchStepper(Stepper):
     Raises:
         UsageError: For a ``batch_size`` that is not an integer >= 1, or whose batch (at
             :data:`BYTES_PER_SIMULATION` each) would not fit in the memory available, before allocating it;
-            for an ``nthread`` that is not an integer (``int()`` would truncate 2.5 and fail untyped on NaN).
+            for an ``nthread`` that is not an integer (``int()`` would truncate 2.5 and fail untyped on NaN);
+            for a ``robot`` of another model.
     """
 
     def __init__(self, model: mujoco.MjModel, batch_size: int, *, nthread: int = 0,
                  robot: Robot | None = None) -> None:
         if not isinstance(nthread, (int, np.integer)) or isinstance(nthread, (bool, np.bool_)):
             raise UsageError(f"nthread must be an integer (0: every CPU), got {nthread!r}")
-        self.robot = robot or Robot(model)
+        self.robot = _robot_of(model, robot)
         self.model, self.batch_size = model, check_count(batch_size, "batch_size", BYTES_PER_SIMULATION, "simulations")
         self.batch = mjbatch.Batch(model, self.batch_size, int(nthread), persistent=True)
         self.fields = {name: self.batch.bind(name) for name in BATCH_FIELDS}  # before the first call
