@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.controllers.base import ControlResult, Reference
+from arm4dof.controllers.errors import check_int_in
 from arm4dof.controllers.state import State
 
 from arm4dof.errors import UsageError
@@ -39,6 +40,7 @@ from arm4dof.errors import UsageError
 from arm4dof.controllers.compiled import kernels
 from .stepper import Stepper
 from .start import SeededGenerators, StartNoise
+from .task import MAX_STEPS
 from .timers import timers_stopped
 
 _rollout = kernels("envs.core._rollout")  # envs/core/_rollout.pyx, compiled at install
@@ -79,7 +81,8 @@ class StepRecord:
 
 
 class Sink(Protocol):
-    """An output of a rollout: called with every :class:`StepRecord`, in order."""
+    """An output of a rollout: called with every :class:`StepRecord`, in order. A sink sized for a batch may
+    also have ``check_batch(batch_size)``, which the rollout calls when it is made (raising UsageError)."""
 
     def __call__(self, record: StepRecord) -> None: ...
 
@@ -98,8 +101,9 @@ class Rollout:
 
     Raises:
         UsageError: If the task's batch or timestep is not the stepper's, the policy is not callable or was
-            built for a model of another (nv, nu), the task's given start angles or velocities do not fit
-            the model, or ``seeds``/``rngs`` do not have one entry per simulation.
+            built for a model of another (nv, nu), timestep or motor constants, the task's given start angles
+            or velocities do not fit the model, ``seeds``/``rngs`` do not have one entry per simulation, or a
+            sink's ``check_batch`` refuses the batch.
     """
 
     def __init__(self, stepper: Stepper, task, policy: Policy, *, sinks: Sequence[Sink] = (),
@@ -109,6 +113,8 @@ class Rollout:
         self.robot, self.batch_size = stepper.robot, stepper.batch_size
         _check_pairing(stepper, task, policy, seeds, rngs)
         self.sinks, self.noise = list(sinks), noise or StartNoise()
+        for sink in self.sinks:  # before the run, not at the first record
+            getattr(sink, "check_batch", lambda batch: None)(self.batch_size)
         n = self.batch_size
         self.rngs = list(rngs) if rngs is not None else SeededGenerators(range(n) if seeds is None else seeds)
         self.step_count = np.zeros(n, dtype=np.int64)
@@ -127,9 +133,10 @@ class Rollout:
         return self.task.n_steps
 
     def start(self, ids: NDArray | None = None) -> None:
-        """Put simulations ``ids`` (default all) at the task's start state (rule in :mod:`.task`)."""
+        """Put simulations ``ids`` (default all: distinct indices in increasing order) at the task's start state
+        (rule in :mod:`.task`); UsageError for other ``ids``."""
         everyone = ids is None
-        ids = np.arange(self.batch_size) if everyone else np.asarray(ids, dtype=np.int64)
+        ids = np.arange(self.batch_size) if everyone else _member_ids(ids, self.batch_size)
         nv = self.robot.nv
         q0 = self.task.start_q(self.robot, ids) + self.noise.draw("q_rad", self.rngs, ids, nv)
         self.stepper.set_state(ids, q0, np.zeros((len(ids), nv)))
@@ -201,13 +208,13 @@ class Rollout:
 
     def advance(self, active: NDArray | None = None) -> None:
         """One timestep of the simulations in ``active`` (default all)."""
-        failed = self.stepper.step(active)
-        if active is None:
+        if active is None:  # the clocks first: a mask of another batch raises before anything is stepped
             _rollout.tick(self.step_count, self.clock_s, self.task.timestep_s, self._everyone)
             self._sync_k = None if self._sync_k is None else self._sync_k + 1
         else:
             _rollout.tick(self.step_count, self.clock_s, self.task.timestep_s, active)
             self._sync_k = None
+        failed = self.stepper.step(active)
         if failed is not None:
             self._flag(failed)
         self._cached = None
@@ -222,10 +229,13 @@ class Rollout:
             lock: Held around each control (the numpy part), released while stepping, so that two
                 rollouts driven from two threads overlap one's numpy with the other's stepping.
             stop: Return early once it is set (checked under ``lock``).
+
+        Raises:
+            UsageError: For an ``n_steps`` that is not an integer in 0 .. :data:`~.task.MAX_STEPS`.
         """
         with timers_stopped():  # nothing here reads mjData.timer: MuJoCo's own clock would cost a fifth of a step
             self.start()
-            n = int(self.n_steps.max()) if n_steps is None else int(n_steps)
+            n = int(self.n_steps.max()) if n_steps is None else check_int_in("n_steps", n_steps, 0, MAX_STEPS)
             guard = lock or contextlib.nullcontext()
             for _ in range(n):
                 with guard:
@@ -246,6 +256,8 @@ def _check_pairing(stepper: Stepper, task, policy, seeds, rngs) -> None:
     if robot is not None and (robot.model.nv, robot.model.nu) != (model.nv, model.nu):
         raise UsageError(f"the policy was built for a model with (nv, nu) = {(robot.model.nv, robot.model.nu)}, "
                          f"the stepper steps one with {(model.nv, model.nu)}: build it on the stepper's robot")
+    if robot is not None:
+        _check_same_arm(robot, stepper.robot)
     task.check_robot(stepper.robot)
     if task.batch_size != b:
         raise UsageError(f"the task serves {task.batch_size} simulations, the stepper steps {b}")
@@ -254,3 +266,25 @@ def _check_pairing(stepper: Stepper, task, policy, seeds, rngs) -> None:
     for name, given in (("seeds", seeds), ("rngs", rngs)):
         if given is not None and len(given) != b:
             raise UsageError(f"{name} must have one entry per simulation ({b}), got {len(given)}")
+
+
+def _check_same_arm(robot, stepped) -> None:
+    """Raise :class:`UsageError` unless the policy's robot has the stepper's timestep and motor constants: with
+    the same (nv, nu) but another h D, lagged reference or motor inversion (eqs 9-11, 53) it would mis-control."""
+    for what, mine, theirs in (("timestep", robot.timestep_s, stepped.timestep_s),
+                               ("motor constants", robot.motor_constants, stepped.motor_constants)):
+        if not np.array_equal(mine, theirs):
+            raise UsageError(f"the policy was built for a model of other {what} than the stepper's: build it on "
+                             "the stepper's robot")
+
+
+def _member_ids(ids, batch: int) -> NDArray:
+    """``ids`` as int64 indices of simulations, distinct and increasing, or :class:`UsageError` (a bool mask
+    would read as indices 0 and 1)."""
+    arr = np.asarray(ids)
+    if arr.ndim != 1 or not (arr.dtype.kind in "iu" or arr.size == 0):
+        raise UsageError(f"ids must be a 1-D array of simulation indices (not a mask), got {arr.dtype} {arr.shape}")
+    arr = arr.astype(np.int64)
+    if arr.size and (arr[0] < 0 or arr[-1] >= batch or np.any(np.diff(arr) <= 0)):
+        raise UsageError(f"ids must be distinct indices in 0 .. {batch - 1}, in increasing order, got {arr.tolist()}")
+    return arr

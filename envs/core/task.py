@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.base import Reference
-from arm4dof.controllers.errors import check_positive_int
+from arm4dof.controllers.errors import check_finite, check_positive_int
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
@@ -63,14 +63,19 @@ class _Task:
         if not np.all(np.isfinite(run)) or np.any(run < h) or np.any(run > MAX_STEPS * h):
             raise UsageError(f"the run length (duration or horizon) must be between one timestep ({h} s) and "
                              f"{MAX_STEPS} timesteps, got {run_s!r} s")
-        self.n_steps[ids] = np.round(run / h).astype(np.int64)
+        given = {}
         for key, name, value in (("q", "q0_rad", q0_rad), ("qd", "qd0_rad_s", qd0_rad_s)):
-            self._mask[key][ids] = value is not None
-            if value is not None:
-                value = _per_member(name, value, len(ids))
+            if value is not None:  # checked before anything changes: a refused member keeps its old task
+                given[key] = _per_member(name, value, len(ids))
+                if not np.isfinite(given[key]).all():  # else the run would start diverged, flagged, not refused
+                    raise UsageError(f"{name} must be finite, got {np.asarray(value).tolist()}")
+        self.n_steps[ids] = np.round(run / h).astype(np.int64)
+        for key in ("q", "qd"):
+            self._mask[key][ids] = key in given
+            if key in given:
                 if self._given[key] is None:
-                    self._given[key] = np.zeros((self.batch_size, value.shape[-1]))
-                self._given[key][ids] = value
+                    self._given[key] = np.zeros((self.batch_size, given[key].shape[-1]))
+                self._given[key][ids] = given[key]
 
     def check_robot(self, robot: Robot) -> None:
         """Raise :class:`UsageError` unless the given start angles have ``nq`` entries and velocities ``nv``."""
@@ -122,6 +127,22 @@ def _per_simulation(name: str, value: ArrayLike, batch: int) -> NDArray:
     return np.broadcast_to(arr, (batch,))
 
 
+def _check_path(path: Callable) -> None:
+    """Raise :class:`UsageError` unless ``path`` is callable and ``path(0.0)`` is three finite ``(3,)`` arrays."""
+    if not callable(path):
+        raise UsageError(f"path must be a function t [s] -> (x [m], xd [m/s], xdd [m/s^2]), got {path!r}")
+    try:
+        values = tuple(path(0.0))
+    except TypeError as exc:
+        raise UsageError(f"path(0) must return (x, xd, xdd): {exc}") from exc
+    if len(values) != 3:
+        raise UsageError(f"path(0) must return (x, xd, xdd), each (3,), got {len(values)} values")
+    for name, value in zip(("x_m", "xd_m_s", "xdd_m_s2"), values):
+        arr = check_finite(f"path(0)'s {name}", value)
+        if arr.shape != (3,):
+            raise UsageError(f"path(0)'s {name} must be (3,), got {arr.shape}")
+
+
 class PathTask(_Task):
     """A reference given as a function of time, the same for every simulation.
 
@@ -129,11 +150,16 @@ class PathTask(_Task):
         path: ``t [s] -> (x [m], xd [m/s], xdd [m/s^2])``, each ``(3,)``.
         timestep_s: The model's timestep [s]; duration_s: run length [s].
         batch_size: B; q0_rad: start angles (default: IK of ``path(0)``).
+
+    Raises:
+        UsageError: If ``path`` is not callable or ``path(0.0)`` (called here once) is not three finite
+            ``(3,)`` arrays.
     """
 
     def __init__(self, path: Callable[[float], tuple[NDArray, NDArray, NDArray]], *, timestep_s: float,
                  duration_s: float, batch_size: int = 1, q0_rad: ArrayLike | None = None) -> None:
         super().__init__(timestep_s, duration_s, batch_size, q0_rad)
+        _check_path(path)
         self.path = path
 
     def start_points_m(self, ids: NDArray) -> NDArray:
@@ -155,8 +181,8 @@ class ReachTask(_Task):
             horizon past T holds x_k at rest, a shorter one truncates the reach.
         timestep_s: The model's timestep h [s].
         batch_size: B.
-        q0_rad: Start angles ``(n,)`` or ``(B, n)``; default the IK of x0.
-        qd0_rad_s: Start velocities ``(n,)`` or ``(B, n)``; default the policy's start velocity.
+        q0_rad: Start angles ``(n,)`` or ``(B, n)``, finite; default the IK of x0.
+        qd0_rad_s: Start velocities ``(n,)`` or ``(B, n)``, finite; default the policy's start velocity.
         bump_m: The vector multiplying beta(t) in eq 90.
         rest_blend: s_b of a reach that starts at rest (:class:`~.trajectory.HumanLikeReach`); default 0, eq 90.
     """
