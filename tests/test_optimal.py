@@ -288,3 +288,22 @@ def test_a_signal_during_the_solve_is_an_interrupt_not_a_failed_solve(setup, mon
         with interrupts_raised():
             _solve(setup, "jerk", 6)
     assert caught.value.signum == signal.SIGTERM and iterations[-1] == 1  # IPOPT stopped at the signal
+
+
+def test_a_cost_above_the_local_one_on_a_coarse_grid_is_blamed_on_the_local_fit_not_on_ipopt():
+    """At N = 2 the velocity optimum costs more than the local run (IPOPT reaches the same optimum from rest
+    and from the local path): the local run's spline fit, where its cost is read, is ~1 cm off eq 90 at the
+    knots, no feasible point of the problem. The entry records that and the section says so."""
+    from arm4dof.experiments import report
+    from arm4dof.experiments.optimal.report import optimal_section
+
+    comparisons, record = compare_criteria(["velocity"], intervals=2)
+    entry = comparisons[0].entry()
+    assert entry["global_cost"] > entry["local_cost"]
+    fit = entry["local_fit"]
+    assert fit["knots_path_error_m"] > PATH_TOLERANCE_M and fit["start_q_offset_rad"] > 1e-3
+    assert not fit["feasible_within_tolerance"]
+    data = report.jsonable({"criteria": {"velocity": entry}, "options": record})
+    text = " ".join(optimal_section(data))
+    assert "IPOPT's optimum is a local one" not in text
+    assert f"{fit['knots_path_error_m'] * 1e3:.3g} mm off eq 90 at the knots" in text

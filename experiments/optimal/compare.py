@@ -56,6 +56,8 @@ class Comparison:
     local_cost_estimates: dict[str, float]
     local_knots_q_rad: np.ndarray
     dense_path_error_max_m: float
+    local_fit_path_error_m: float = float("nan")
+    local_fit_start_offset_rad: float = float("nan")
 
     def entry(self) -> dict[str, Any]:
         """The criterion's entry of optimal.json."""
@@ -69,6 +71,9 @@ class Comparison:
                                    for k, v in self.local_cost_estimates.items()},
             "ratio": self.global_cost / self.local_cost if self.local_cost else float("nan"),
             "global_not_above_local": self.global_cost <= self.local_cost,
+            "local_fit": {"knots_path_error_m": self.local_fit_path_error_m,
+                          "start_q_offset_rad": self.local_fit_start_offset_rad,
+                          "feasible_within_tolerance": bool(self.local_fit_path_error_m <= PATH_TOLERANCE_M)},
             "path_error_max_m": max(self.dense_path_error_max_m, o.node_path_error_max_m),
             "path_error_m": {"knots": o.node_path_error_max_m, "dense": self.dense_path_error_max_m,
                              "dense_points_per_interval": DENSE_POINTS_PER_INTERVAL, "tolerance_m": PATH_TOLERANCE_M,
@@ -108,10 +113,14 @@ def dense_path_error_m(robot: controllers.Robot, optimum: Optimum, reach: HumanL
     knots = optimum.time_s
     fractions = np.arange(per_interval) / per_interval
     times = np.append((knots[:-1, None] + fractions * np.diff(knots)[:, None]).ravel(), knots[-1])
-    q, _, _ = optimum.spline()(times)
+    return path_error_m(robot, optimum.spline()(times)[0], reach(times)[0])
+
+
+def path_error_m(robot: controllers.Robot, q_rad: np.ndarray, x_ref_m: np.ndarray) -> float:
+    """Largest |tip(q_k) - x_ref_k| [m] over the rows of ``q_rad`` ``(P, n)`` and ``x_ref_m`` ``(P, 3)``, the tip
+    from MuJoCo's kinematics."""
     data, worst = mujoco.MjData(robot.model), 0.0
-    x_ref = reach(times)[0]
-    for qi, xi in zip(q, x_ref):
+    for qi, xi in zip(q_rad, x_ref_m):
         data.qpos[robot.qpos_index] = qi
         mujoco.mj_kinematics(robot.model, data)
         worst = max(worst, float(np.linalg.norm(data.site_xpos[robot.site_id] - xi)))
@@ -192,8 +201,11 @@ class _Setting:
         playback = run_reach(f"optimal_{name}", controller=player, mcap_path=mcap, record_options=record_options,
                              duration_s=float(self.reach.duration_s), **self.points)
         self.player_options[name] = {k: v for k, v in player.options().items() if k not in ("trajectory", "source")}
+        # the local fit is where the local cost is read: how far it is from a feasible point of this problem
+        fit_error = path_error_m(self.robot, fitted.q_rad, self.reach(self.grid)[0])
+        fit_offset = float(np.abs(fitted.q_rad[0] - self.q0).max())
         return Comparison(name, local, optimum, playback, estimates[LOCAL_ESTIMATOR], global_cost, estimates, knots[0].T,
-                          dense_path_error_m(self.robot, optimum, self.reach))
+                          dense_path_error_m(self.robot, optimum, self.reach), fit_error, fit_offset)
 
 
 def compare_criteria(names: Sequence[str], *, intervals: int = 100, reach: HumanLikeReach | None = None,

@@ -66,10 +66,7 @@ def _sentences(criteria: dict[str, dict]) -> list[str]:
     out = ["Over the whole reach the optimum's cost, as a share of its local run's, is " + _extremes(
         ratio, ("highest", "lowest"), lambda r: f"{100 * r:.1f} %") + "."]
     if above:
-        out.append("The global cost exceeds the local one under " + ", ".join(
-            f"`{n}` (by {100 * (ratio[n] - 1):.3g} %, the optimum {criteria[n]['path_error_m']['dense'] * 1e3:.3g} mm "
-            f"off eq 90 between knots, IPOPT {criteria[n]['solver']['status']})" for n in above)
-            + ": IPOPT's optimum is a local one of a non-convex problem.")
+        out.append(_above_sentence(criteria, above, ratio))
     else:
         count = "the one cost" if len(criteria) == 1 else f"all {len(criteria)} costs"
         out.append(f"Under {count} the optimum costs no more than the local run, by the same quadrature.")
@@ -101,6 +98,29 @@ def _sentences(criteria: dict[str, dict]) -> list[str]:
                    "the velocity criterion's run, the paper's human-like motion, which costs " + ", ".join(
                        f"{1 / ratio[n]:.2f} times the `{n}` optimum" for n in vs_velocity) + ".")
     return out
+
+
+def _above_sentence(criteria: dict[str, dict], above: list[str], ratio: dict[str, float]) -> str:
+    """Why the global cost exceeds the local one under ``above``: where the local run's spline fit (the point its
+    cost is read at) is off eq 90 at the knots beyond the tolerance, it is no feasible point of the problem and
+    bounds nothing; otherwise IPOPT's optimum is a local one."""
+    def fit_off(n: str) -> bool:
+        return not criteria[n].get("local_fit", {}).get("feasible_within_tolerance", True)
+
+    def one(n: str) -> str:
+        e = criteria[n]
+        text = (f"`{n}` (by {100 * (ratio[n] - 1):.3g} %, the optimum {e['path_error_m']['dense'] * 1e3:.3g} mm "
+                f"off eq 90 between knots, IPOPT {e['solver']['status']}")
+        if fit_off(n):
+            fit = e["local_fit"]
+            text += (f"; the local run's spline fit, where its cost is read, is {fit['knots_path_error_m'] * 1e3:.3g} mm "
+                     f"off eq 90 at the knots and starts {fit['start_q_offset_rad']:.3g} rad from q0: no feasible "
+                     "point of the problem, so its cost bounds nothing; more intervals bring it onto the path")
+        return text + ")"
+
+    tail = ("" if all(fit_off(n) for n in above)
+            else ": where the local fit is on the path, IPOPT's optimum is a local one of a non-convex problem")
+    return "The global cost exceeds the local one under " + ", ".join(one(n) for n in above) + tail + "."
 
 
 def paper_differences(summary: dict[str, Any], opts: dict[str, Any]) -> list[str]:
