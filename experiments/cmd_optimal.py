@@ -23,7 +23,7 @@ from arm4dof.experiments import report
 from arm4dof.envs.core.trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_M, HumanLikeReach
 from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int, output_path
 from arm4dof.experiments.optimal import CRITERIA
-from arm4dof.experiments.optimal.report import OPTIMAL_JSON
+from arm4dof.experiments.optimal.report import OPTIMAL_JSON, solver_warnings
 
 __all__ = ["add_parser", "run"]
 
@@ -159,6 +159,8 @@ def _run_locked(args: argparse.Namespace, reach: HumanLikeReach, out: Path) -> i
         if not c.entry()["path_error_m"]["within_tolerance"]:
             print(f"arm4dof optimal: WARNING: the {c.criterion} optimum strays {c.dense_path_error_max_m:.3g} m from "
                   f"eq 90 between the knots (tolerance {PATH_TOLERANCE_M:g} m); raise --intervals", file=sys.stderr)
+    for line in solver_warnings(report.jsonable(data)):
+        print(f"arm4dof optimal: {line}", file=sys.stderr)
     text = sys.stderr if args.json else sys.stdout
     print("\n".join(optimal_section(report.jsonable(data))[4:-1]), file=text)
     print(f"wrote {out}/{OPTIMAL_JSON}, optimal_joints.png" + (", comparison.md" if rerendered else "")

@@ -307,3 +307,21 @@ def test_a_cost_above_the_local_one_on_a_coarse_grid_is_blamed_on_the_local_fit_
     text = " ".join(optimal_section(data))
     assert "IPOPT's optimum is a local one" not in text
     assert f"{fit['knots_path_error_m'] * 1e3:.3g} mm off eq 90 at the knots" in text
+
+
+def test_a_solve_stopped_at_ipopts_acceptable_level_is_named_not_passed_off_as_the_stated_tolerance():
+    """CasADi counts IPOPT's Solved_To_Acceptable_Level as success: the optimum then meets only the acceptable
+    tolerances, which optimal.json names and the section and the warning say."""
+    from arm4dof.experiments import report
+    from arm4dof.experiments.optimal.report import optimal_section, solver_warnings
+
+    settings = SolverSettings(tol=1e-30, constr_viol_tol=1e-30, max_iter=200)  # tol unreachable: acceptable stop
+    comparisons, record = compare_criteria(["velocity"], intervals=4, settings=settings)
+    entry = comparisons[0].entry()
+    assert entry["solver"]["status"] == "Solved_To_Acceptable_Level"
+    tol = record["tolerances"]
+    assert tol["acceptable_tol"] == 1e-6 and tol["acceptable_constr_viol_tol"] == 1e-2 and tol["acceptable_iter"] == 15
+    data = report.jsonable({"criteria": {"velocity": entry}, "options": record})
+    text = " ".join(optimal_section(data))
+    assert "Solved_To_Acceptable_Level" in text and "acceptable_tol = 1e-06" in text
+    assert solver_warnings(data) and "velocity" in solver_warnings(data)[0]

@@ -259,7 +259,9 @@ def _record(names, intervals, reach, settings, weights, locals_, player_options,
         "criteria": list(names), "reach": reach,
         "solver": f"IPOPT through CasADi {ca.__version__} (Opti), exact Hessian",
         "tolerances": {"tol": settings.tol, "constr_viol_tol": settings.constr_viol_tol, "max_iter": settings.max_iter,
-                       "max_wall_time_s": settings.max_wall_time_s, "linear_solver": "MUMPS (IPOPT's default)"},
+                       "max_wall_time_s": settings.max_wall_time_s, "acceptable_tol": settings.acceptable_tol,
+                       "acceptable_constr_viol_tol": settings.acceptable_constr_viol_tol,
+                       "acceptable_iter": settings.acceptable_iter, "linear_solver": "MUMPS (IPOPT's default)"},
         "intervals": intervals, "dt_s": reach["duration_s"] / intervals,
         "scheme": "direct transcription: knots q, qd, qdd of a C2 piecewise-cubic joint path (constant jerk per "
                   "interval, its kinematics exact); tau (eq 2) at 3 Gauss-Legendre points per interval as "

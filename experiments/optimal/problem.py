@@ -86,17 +86,25 @@ def check_problem(robot, reach, intervals) -> None:
 class SolverSettings:
     """IPOPT's settings: ``tol`` (its overall tolerance), ``constr_viol_tol`` (constraint violation,
     [m] for the path), ``max_iter`` and ``max_wall_time_s`` (IPOPT's ``max_wall_time`` [s]): the caps of
-    one solve, past which it stops with status Maximum_Iterations_Exceeded or Maximum_WallTime_Exceeded."""
+    one solve, past which it stops with status Maximum_Iterations_Exceeded or Maximum_WallTime_Exceeded; and
+    IPOPT's acceptable level (IPOPT's defaults, named here): after ``acceptable_iter`` iterations within
+    ``acceptable_tol`` and ``acceptable_constr_viol_tol`` [m for the path] it stops with Solved_To_Acceptable_Level,
+    which CasADi counts as solved, so the optimum then meets only these."""
 
     tol: float = 1e-10
     constr_viol_tol: float = 1e-11
     max_iter: int = 500
     max_wall_time_s: float = 1800.0
+    acceptable_tol: float = 1e-6
+    acceptable_constr_viol_tol: float = 1e-2
+    acceptable_iter: int = 15
 
     def options(self) -> dict:
         return {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": self.tol,
                 "ipopt.constr_viol_tol": self.constr_viol_tol, "ipopt.max_iter": self.max_iter,
-                "ipopt.max_wall_time": self.max_wall_time_s}
+                "ipopt.max_wall_time": self.max_wall_time_s, "ipopt.acceptable_tol": self.acceptable_tol,
+                "ipopt.acceptable_constr_viol_tol": self.acceptable_constr_viol_tol,
+                "ipopt.acceptable_iter": self.acceptable_iter}
 
 
 @dataclass

@@ -14,7 +14,7 @@ import numpy as np
 
 from arm4dof.envs.logs.outputs import AtomicOutput
 
-__all__ = ["OPTIMAL_JSON", "read_optimal", "optimal_section", "paper_differences", "write_figure"]
+__all__ = ["OPTIMAL_JSON", "read_optimal", "optimal_section", "paper_differences", "solver_warnings", "write_figure"]
 
 #: The file ``arm4dof optimal`` writes into its output directory.
 OPTIMAL_JSON = "optimal.json"
@@ -49,6 +49,17 @@ def _table(criteria: dict[str, dict]) -> list[str]:
                      f"{e['playback_path_error_max_m'] * 1e3:.3f} | "
                      f"{s['iterations']}, {s['wall_s']:.1f} |")
     return lines
+
+
+def solver_warnings(data: dict[str, Any]) -> list[str]:
+    """One sentence per criterion whose solve IPOPT ended at another status than Solve_Succeeded (CasADi counts
+    Solved_To_Acceptable_Level as solved), naming the tolerances its optimum then meets."""
+    t = data["options"]["tolerances"]
+    acceptable = (f"acceptable_tol = {t['acceptable_tol']:g}, acceptable_constr_viol_tol = "
+                  f"{t['acceptable_constr_viol_tol']:g}" if "acceptable_tol" in t else "IPOPT's acceptable level")
+    return [f"WARNING: IPOPT ended the `{n}` solve with {e['solver']['status']}, not Solve_Succeeded: its optimum "
+            f"meets {acceptable}, not tol = {t['tol']:g}, constr_viol_tol = {t['constr_viol_tol']:g}."
+            for n, e in data["criteria"].items() if e["solver"]["status"] != "Solve_Succeeded"]
 
 
 def _extremes(values: dict[str, float], what: str, fmt) -> str:
@@ -173,7 +184,8 @@ def optimal_section(data: dict[str, Any], paper: dict[str, Any] | None = None) -
         f"tol = {opts['tolerances']['tol']:g}); {opts['path_constraint']}; start: {opts['start_rule']}; motor limits: "
         f"{opts['motor_limits']}. Both costs of a row are the same quadrature, {opts['quadrature']}; for the local "
         f"cost, {opts['local_cost_of_a_run']}.", "",
-        *_table(criteria), "", " ".join([*_sentences(criteria), _end_sentence(criteria, opts)]), "",
+        *_table(criteria), "", " ".join([*solver_warnings(data), *_sentences(criteria), _end_sentence(criteria, opts)]),
+        "",
     ]
 
 
