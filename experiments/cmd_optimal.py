@@ -94,15 +94,20 @@ def _rerender_comparison(out: Path) -> bool:
 
 def _check(args: argparse.Namespace) -> HumanLikeReach:
     """What can fail before any run: CasADi missing (the error names the extra), a reach that is not
-    finite, and :func:`~arm4dof.experiments.optimal.problem.check_problem` (N, T, the reach); the reach."""
+    finite, an ``--image-hz`` above 1/h with ``--mcap``, and
+    :func:`~arm4dof.experiments.optimal.problem.check_problem` (N, T, the reach); the reach."""
     from arm4dof.assets import load_model
     from arm4dof.controllers import Robot
+    from arm4dof.envs.logs.camera_images import check_image_rate
     from arm4dof.experiments.optimal import require_casadi
     from arm4dof.experiments.optimal.problem import check_problem
 
     require_casadi()
     reach = HumanLikeReach(start_m=args.start_m, end_m=args.end_m, bump_m=args.bump_m, duration_s=args.duration_s)
-    check_problem(Robot(load_model()), reach, args.intervals)
+    robot = Robot(load_model())
+    if args.mcap:
+        check_image_rate(args.image_hz, float(robot.model.opt.timestep))
+    check_problem(robot, reach, args.intervals)
     return reach
 
 

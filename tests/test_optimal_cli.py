@@ -92,6 +92,18 @@ def test_bad_flags_are_usage_errors(capsys, tmp_path):
     assert "end_m must be finite" in capsys.readouterr().err
 
 
+def test_an_image_rate_above_the_physics_rate_is_refused_before_any_run(capsys, tmp_path, monkeypatch):
+    pytest.importorskip("casadi")
+    from arm4dof.experiments.optimal import compare
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("a local run and a solve before the bad --image-hz was found")
+
+    monkeypatch.setattr(compare, "compare_criteria", no_run)
+    assert main(["optimal", "--mcap", "--image-hz", "5000", "--out", str(tmp_path / "o")]) == 2
+    assert "above the physics rate" in capsys.readouterr().err
+
+
 def test_optimal_writes_its_json_figure_and_the_comparison_section(tmp_path, capsys):
     pytest.importorskip("casadi")
     from arm4dof.experiments.optimal.report import optimal_section
