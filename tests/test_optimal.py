@@ -325,3 +325,30 @@ def test_a_solve_stopped_at_ipopts_acceptable_level_is_named_not_passed_off_as_t
     text = " ".join(optimal_section(data))
     assert "Solved_To_Acceptable_Level" in text and "acceptable_tol = 1e-06" in text
     assert solver_warnings(data) and "velocity" in solver_warnings(data)[0]
+
+
+def test_a_signal_inside_ipopt_leaves_no_casadi_warning_beside_the_one_line(setup, monkeypatch, capfd):
+    """A signal that CasADi's own check finds inside IPOPT (no Python callback) makes CasADi print a
+    KeyboardInterruptException warning; the command's one line about the signal is all there is."""
+    import contextlib
+    import os
+    import signal
+    import threading
+
+    from arm4dof.errors import Interrupted
+    from arm4dof.experiments.optimal import problem
+    from arm4dof.interrupts import interrupts_raised
+
+    noted = problem._signals_noted
+
+    @contextlib.contextmanager
+    def then_a_signal():
+        with noted() as note:
+            threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
+            yield note
+
+    monkeypatch.setattr(problem, "_signals_noted", then_a_signal)
+    with pytest.raises(Interrupted):
+        with interrupts_raised():
+            _solve(setup, "jerk", 60)
+    assert "KeyboardInterruptException" not in capfd.readouterr().err

@@ -26,7 +26,9 @@ it starts from the local run's path.
 from __future__ import annotations
 
 import contextlib
+import io
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -241,17 +243,20 @@ def solve_whole_reach(criterion: str, robot, arm, reach, q0: NDArray, *, interva
                                      dict(weight=weight, energy_weight=energy_weight, w=w), guess, end)
     opti.solver("ipopt", settings.options())
     began = time.perf_counter()
+    said = io.StringIO()  # CasADi's own lines: dropped after a signal (its KeyboardInterruptException), else kept
     try:
-        with _signals_noted() as noted:
+        with _signals_noted() as noted, contextlib.redirect_stderr(said):
             sol = opti.solve()
     except RuntimeError:
         if noted:
             raise Interrupted(noted[0]) from None
+        sys.stderr.write(said.getvalue())
         stats = opti.stats()
         raise SolverError(f"IPOPT did not solve the whole-reach {criterion} problem: status "
                           f"{stats.get('return_status', 'unknown')} after {stats.get('iter_count', '?')} iterations "
                           f"(N = {intervals})") from None
     wall = time.perf_counter() - began
+    sys.stderr.write(said.getvalue())
     knots = [np.asarray(sol.value(v)).reshape(robot.nv, intervals + 1) for v in knots]
     tip = np.asarray(arm.tip.map(intervals + 1)(knots[0])).T
     stats = sol.stats()
