@@ -288,3 +288,67 @@ def test_a_signal_during_the_solve_is_an_interrupt_not_a_failed_solve(setup, mon
         with interrupts_raised():
             _solve(setup, "jerk", 6)
     assert caught.value.signum == signal.SIGTERM and iterations[-1] == 1  # IPOPT stopped at the signal
+
+
+def test_a_cost_above_the_local_one_on_a_coarse_grid_is_blamed_on_the_local_fit_not_on_ipopt():
+    """At N = 2 the velocity optimum costs more than the local run (IPOPT reaches the same optimum from rest
+    and from the local path): the local run's spline fit, where its cost is read, is ~1 cm off eq 90 at the
+    knots, no feasible point of the problem. The entry records that and the section says so."""
+    from arm4dof.experiments import report
+    from arm4dof.experiments.optimal.report import optimal_section
+
+    comparisons, record = compare_criteria(["velocity"], intervals=2)
+    entry = comparisons[0].entry()
+    assert entry["global_cost"] > entry["local_cost"]
+    fit = entry["local_fit"]
+    assert fit["knots_path_error_m"] > PATH_TOLERANCE_M and fit["start_q_offset_rad"] > 1e-3
+    assert not fit["feasible_within_tolerance"]
+    data = report.jsonable({"criteria": {"velocity": entry}, "options": record})
+    text = " ".join(optimal_section(data))
+    assert "IPOPT's optimum is a local one" not in text
+    assert f"{fit['knots_path_error_m'] * 1e3:.3g} mm off eq 90 at the knots" in text
+
+
+def test_a_solve_stopped_at_ipopts_acceptable_level_is_named_not_passed_off_as_the_stated_tolerance():
+    """CasADi counts IPOPT's Solved_To_Acceptable_Level as success: the optimum then meets only the acceptable
+    tolerances, which optimal.json names and the section and the warning say."""
+    from arm4dof.experiments import report
+    from arm4dof.experiments.optimal.report import optimal_section, solver_warnings
+
+    settings = SolverSettings(tol=1e-30, constr_viol_tol=1e-30, max_iter=200)  # tol unreachable: acceptable stop
+    comparisons, record = compare_criteria(["velocity"], intervals=4, settings=settings)
+    entry = comparisons[0].entry()
+    assert entry["solver"]["status"] == "Solved_To_Acceptable_Level"
+    tol = record["tolerances"]
+    assert tol["acceptable_tol"] == 1e-6 and tol["acceptable_constr_viol_tol"] == 1e-2 and tol["acceptable_iter"] == 15
+    data = report.jsonable({"criteria": {"velocity": entry}, "options": record})
+    text = " ".join(optimal_section(data))
+    assert "Solved_To_Acceptable_Level" in text and "acceptable_tol = 1e-06" in text
+    assert solver_warnings(data) and "velocity" in solver_warnings(data)[0]
+
+
+def test_a_signal_inside_ipopt_leaves_no_casadi_warning_beside_the_one_line(setup, monkeypatch, capfd):
+    """A signal that CasADi's own check finds inside IPOPT (no Python callback) makes CasADi print a
+    KeyboardInterruptException warning; the command's one line about the signal is all there is."""
+    import contextlib
+    import os
+    import signal
+    import threading
+
+    from arm4dof.errors import Interrupted
+    from arm4dof.experiments.optimal import problem
+    from arm4dof.interrupts import interrupts_raised
+
+    noted = problem._signals_noted
+
+    @contextlib.contextmanager
+    def then_a_signal():
+        with noted() as note:
+            threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
+            yield note
+
+    monkeypatch.setattr(problem, "_signals_noted", then_a_signal)
+    with pytest.raises(Interrupted):
+        with interrupts_raised():
+            _solve(setup, "jerk", 60)
+    assert "KeyboardInterruptException" not in capfd.readouterr().err

@@ -14,7 +14,7 @@ import numpy as np
 
 from arm4dof.envs.logs.outputs import AtomicOutput
 
-__all__ = ["OPTIMAL_JSON", "read_optimal", "optimal_section", "paper_differences", "write_figure"]
+__all__ = ["OPTIMAL_JSON", "read_optimal", "optimal_section", "paper_differences", "solver_warnings", "write_figure"]
 
 #: The file ``arm4dof optimal`` writes into its output directory.
 OPTIMAL_JSON = "optimal.json"
@@ -51,6 +51,17 @@ def _table(criteria: dict[str, dict]) -> list[str]:
     return lines
 
 
+def solver_warnings(data: dict[str, Any]) -> list[str]:
+    """One sentence per criterion whose solve IPOPT ended at another status than Solve_Succeeded (CasADi counts
+    Solved_To_Acceptable_Level as solved), naming the tolerances its optimum then meets."""
+    t = data["options"]["tolerances"]
+    acceptable = (f"acceptable_tol = {t['acceptable_tol']:g}, acceptable_constr_viol_tol = "
+                  f"{t['acceptable_constr_viol_tol']:g}" if "acceptable_tol" in t else "IPOPT's acceptable level")
+    return [f"WARNING: IPOPT ended the `{n}` solve with {e['solver']['status']}, not Solve_Succeeded: its optimum "
+            f"meets {acceptable}, not tol = {t['tol']:g}, constr_viol_tol = {t['constr_viol_tol']:g}."
+            for n, e in data["criteria"].items() if e["solver"]["status"] != "Solve_Succeeded"]
+
+
 def _extremes(values: dict[str, float], what: str, fmt) -> str:
     """'most under `a` (x) and least under `b` (y)', or 'under `a` (x)' for one entry."""
     if len(values) == 1:
@@ -66,10 +77,7 @@ def _sentences(criteria: dict[str, dict]) -> list[str]:
     out = ["Over the whole reach the optimum's cost, as a share of its local run's, is " + _extremes(
         ratio, ("highest", "lowest"), lambda r: f"{100 * r:.1f} %") + "."]
     if above:
-        out.append("The global cost exceeds the local one under " + ", ".join(
-            f"`{n}` (by {100 * (ratio[n] - 1):.3g} %, the optimum {criteria[n]['path_error_m']['dense'] * 1e3:.3g} mm "
-            f"off eq 90 between knots, IPOPT {criteria[n]['solver']['status']})" for n in above)
-            + ": IPOPT's optimum is a local one of a non-convex problem.")
+        out.append(_above_sentence(criteria, above, ratio))
     else:
         count = "the one cost" if len(criteria) == 1 else f"all {len(criteria)} costs"
         out.append(f"Under {count} the optimum costs no more than the local run, by the same quadrature.")
@@ -101,6 +109,29 @@ def _sentences(criteria: dict[str, dict]) -> list[str]:
                    "the velocity criterion's run, the paper's human-like motion, which costs " + ", ".join(
                        f"{1 / ratio[n]:.2f} times the `{n}` optimum" for n in vs_velocity) + ".")
     return out
+
+
+def _above_sentence(criteria: dict[str, dict], above: list[str], ratio: dict[str, float]) -> str:
+    """Why the global cost exceeds the local one under ``above``: where the local run's spline fit (the point its
+    cost is read at) is off eq 90 at the knots beyond the tolerance, it is no feasible point of the problem and
+    bounds nothing; otherwise IPOPT's optimum is a local one."""
+    def fit_off(n: str) -> bool:
+        return not criteria[n].get("local_fit", {}).get("feasible_within_tolerance", True)
+
+    def one(n: str) -> str:
+        e = criteria[n]
+        text = (f"`{n}` (by {100 * (ratio[n] - 1):.3g} %, the optimum {e['path_error_m']['dense'] * 1e3:.3g} mm "
+                f"off eq 90 between knots, IPOPT {e['solver']['status']}")
+        if fit_off(n):
+            fit = e["local_fit"]
+            text += ("; the local run's spline fit, where its cost is read, is "
+                     f"{fit['knots_path_error_m'] * 1e3:.3g} mm off eq 90 at the knots and starts {fit['start_q_offset_rad']:.3g} rad from q0: no feasible "
+                     "point of the problem, so its cost bounds nothing; more intervals bring it onto the path")
+        return text + ")"
+
+    tail = ("" if all(fit_off(n) for n in above)
+            else ": where the local fit is on the path, IPOPT's optimum is a local one of a non-convex problem")
+    return "The global cost exceeds the local one under " + ", ".join(one(n) for n in above) + tail + "."
 
 
 def paper_differences(summary: dict[str, Any], opts: dict[str, Any]) -> list[str]:
@@ -153,7 +184,8 @@ def optimal_section(data: dict[str, Any], paper: dict[str, Any] | None = None) -
         f"tol = {opts['tolerances']['tol']:g}); {opts['path_constraint']}; start: {opts['start_rule']}; motor limits: "
         f"{opts['motor_limits']}. Both costs of a row are the same quadrature, {opts['quadrature']}; for the local "
         f"cost, {opts['local_cost_of_a_run']}.", "",
-        *_table(criteria), "", " ".join([*_sentences(criteria), _end_sentence(criteria, opts)]), "",
+        *_table(criteria), "", " ".join([*solver_warnings(data), *_sentences(criteria), _end_sentence(criteria, opts)]),
+        "",
     ]
 
 
