@@ -5,7 +5,8 @@
 Each repeat runs the command line ``python -m arm4dof.experiments paper --json`` in a fresh
 process into a temporary directory, after one untimed run (what a first run leaves behind is
 then in place: warm, the bytecode included: :mod:`child_env`). With ``--base-pkg DIR`` (a directory
-whose ``arm4dof`` is another checkout, say main before a change) its runs alternate with this checkout's, so that both see the same
+whose ``arm4dof`` is another checkout, say main before a change) its runs alternate with this checkout's, so
+that both see the same
 load of this shared machine. Prints the median and the spread of the wall times and the median
 CPU time (user + system, the workers' included: on an idle machine of C cores the wall time is
 at least CPU / C), the ratios base / this, when each phase of the last run ended (``phase_end_s``

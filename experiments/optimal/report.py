@@ -125,7 +125,8 @@ def _above_sentence(criteria: dict[str, dict], above: list[str], ratio: dict[str
         if fit_off(n):
             fit = e["local_fit"]
             text += ("; the local run's spline fit, where its cost is read, is "
-                     f"{fit['knots_path_error_m'] * 1e3:.3g} mm off eq 90 at the knots and starts {fit['start_q_offset_rad']:.3g} rad from q0: no feasible "
+                     f"{fit['knots_path_error_m'] * 1e3:.3g} mm off eq 90 at the knots and starts "
+                     f"{fit['start_q_offset_rad']:.3g} rad from q0: no feasible "
                      "point of the problem, so its cost bounds nothing; more intervals bring it onto the path")
         return text + ")"
 
