@@ -30,7 +30,7 @@ from arm4dof.assets.human_limits import with_joint_ranges
 from arm4dof.envs.core import MetricsSink, ReachTask, simulate
 from arm4dof.envs.core.model_reach import model_reach
 
-__all__ = ["ARM7_RANGES", "WAYS", "limited_arm7", "cases", "run_case", "study"]
+__all__ = ["ARM7_PATH", "ARM7_RANGES", "WAYS", "limited_arm7", "cases", "run_case", "study"]
 
 #: Ranges [rad] that arm7's default reach crosses without the barrier.
 ARM7_RANGES = {"j2": (-0.5, 0.62), "j4": (-1.4, 0.0)}
@@ -39,8 +39,12 @@ WAYS = {"criterion alone": {"limit_gain": 0.0, "limit_clamp": False}, "clamp onl
         "barrier + clamp": {}}
 
 
-def limited_arm7(path: str | Path = "tests/models/arm7.xml") -> mujoco.MjModel:
-    """arm7 with :data:`ARM7_RANGES`."""
+#: arm7 in the checkout's test models (found from this file, whatever the working directory).
+ARM7_PATH = Path(__file__).resolve().parents[1] / "tests" / "models" / "arm7.xml"
+
+
+def limited_arm7(path: str | Path = ARM7_PATH) -> mujoco.MjModel:
+    """arm7 (default :data:`ARM7_PATH`) with :data:`ARM7_RANGES`."""
     return with_joint_ranges(mujoco.MjSpec.from_file(str(path)), ARM7_RANGES).compile()
 
 

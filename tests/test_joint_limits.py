@@ -272,3 +272,10 @@ def test_site_none_is_refused_not_a_crash():
 
     with pytest.raises(ModelError, match="site must be"):
         controllers.Robot(limited_arm7(), site=None)
+
+
+def test_the_limits_study_finds_arm7_from_any_working_directory(tmp_path, monkeypatch):
+    """``python -m arm4dof.experiments.limits_study`` (README: Joint limits) reads arm7 from the checkout's
+    ``tests/models``, not from a path relative to where it is started."""
+    monkeypatch.chdir(tmp_path)
+    assert limited_arm7().nv == 7
