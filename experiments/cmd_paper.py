@@ -67,6 +67,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
+def _images_without_gl(args: argparse.Namespace) -> str:
+    """With camera images asked for (``--image-hz`` > 0) where no OpenGL library of the backends MuJoCo would try
+    loads (a bare machine): set ``args.image_hz`` to 0 and ``args.no_video``, and return the note saying so; else
+    ``""``. Only the libraries are tried (no GL context is made here: the workers are forked after this)."""
+    from arm4dof.envs.render.gl_check import APT_PACKAGES, DEFAULT_ORDER, library_loads, requested_backend
+
+    order = (requested_backend(),) if requested_backend() else DEFAULT_ORDER
+    if args.image_hz == 0 or any(library_loads(b) for b in order):
+        return ""
+    args.image_hz, args.no_video = 0.0, True
+    hint = "; ".join(f"for {b}: apt-get install {APT_PACKAGES.get(b, '(see MuJoCo docs)')}" for b in order)
+    return (f"arm4dof paper: no OpenGL library loads ({', '.join(order)}): the MCAP logs carry no camera images "
+            f"(as with --image-hz 0) and paper.mp4 is not written; {hint}")
+
+
 def _video(out: Path, runs, *, jobs, bar: tqdm) -> str:
     """Write paper.mp4 from ``jobs`` (:func:`~arm4dof.experiments.paper_outputs.start_video`, None if
     skipped); without OpenGL, say so and keep every other output."""
@@ -135,6 +150,9 @@ def run(args: argparse.Namespace) -> int:
 
     args.start = one_start_rule(args.start, getattr(args, "start_rule", None)) or "consistent"
     check_image_rate(args.image_hz, load_model().opt.timestep)  # as the runs' recorders will, before any removal
+    no_gl = _images_without_gl(args)
+    if no_gl:
+        print(no_gl, file=sys.stderr)
     out: Path = args.out
     check_outputs({"--out file": [out / name for name in _outputs(args)]}, directories={"--out": out})
     # Checks --workers before anything is written; starts workers at the first job. Forked: this is a fresh CLI

@@ -98,6 +98,25 @@ def test_without_opengl_everything_but_the_video_is_written(tmp_path: Path, monk
     assert json.loads((tmp_path / "summary.json").read_text())["video"] is None  # no settings of a video not written
 
 
+def test_with_no_opengl_library_the_logs_carry_no_images_and_every_other_output_is_written(
+        tmp_path: Path, monkeypatch, capsys) -> None:
+    """A bare machine (no EGL or OSMesa library loads): the default --image-hz 10 would stop at the first camera
+    image; instead paper logs without images, writes no video, says so in one line naming the packages, exits 0."""
+    from arm4dof.envs.logs.mcap_io import decoded_messages
+    from arm4dof.envs.render import gl_check
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(gl_check, "library_loads", lambda backend: False)
+    assert main(["paper", "--out", str(tmp_path), "--horizon-s", "0.01", "--no-feedback-study"]) == 0
+    err = capsys.readouterr().err
+    assert "no OpenGL library loads (egl, osmesa)" in err and "libegl1" in err and "Traceback" not in err
+    assert (tmp_path / "summary.json").exists() and not (tmp_path / "paper.mp4").exists()
+    assert json.loads((tmp_path / "summary.json").read_text())["video"] is None
+    for name in PAPER_CONTROLLERS:
+        topics = {channel.topic for channel, _, _ in decoded_messages(tmp_path / f"{name}.mcap")}
+        assert topics and not any("image" in t or "camera" in t for t in topics), topics
+
+
 def test_summary_names_no_video_until_paper_mp4_is_closed(tmp_path: Path, monkeypatch) -> None:
     """A run stopped while paper.mp4 is made leaves a summary.json whose ``video`` is null: it never
     describes a video that was not written (nor an older paper.mp4 left in --out); and no temporary file of

@@ -20,8 +20,11 @@ import os
 
 from arm4dof.errors import GLBackendError
 
-__all__ = ["APT_PACKAGES", "LIBRARIES", "GLBackendError", "library_loads", "check_backend_name",
+__all__ = ["APT_PACKAGES", "DEFAULT_ORDER", "LIBRARIES", "GLBackendError", "library_loads", "check_backend_name",
            "check_requested_backend"]
+
+#: The headless backends tried in turn when ``MUJOCO_GL`` names none.
+DEFAULT_ORDER = ("egl", "osmesa")
 
 #: Debian/Ubuntu packages each headless backend needs at run time.
 APT_PACKAGES = {

@@ -31,15 +31,15 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from arm4dof.envs.render.gl_check import (APT_PACKAGES, GLBackendError, check_requested_backend, library_loads,
-                                          requested_backend)
+from arm4dof.envs.render.gl_check import (APT_PACKAGES, DEFAULT_ORDER, GLBackendError, check_requested_backend,
+                                          library_loads, requested_backend)
 from arm4dof.envs.render.planes import plane_spacing_m
 from arm4dof.errors import UsageError
 
 __all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer", "RendererPool",
            "process_renderers", "gl_context_made"]
 
-_DEFAULT_ORDER = ("egl", "osmesa")
+_DEFAULT_ORDER = DEFAULT_ORDER
 _chosen: tuple[str, type] | None = None
 _context_made = False  # set by _new_context: this process has created a GL context (its driver's threads run)
 
