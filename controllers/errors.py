@@ -86,7 +86,8 @@ def check_spd(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
     w = check_finite(name, value)
     if w.shape[-2:] != (n, n) or w.ndim not in (2, 3):
         raise ControllerInputError(f"{name} must be ({n}, {n}) or (B, {n}, {n}), got {w.shape}")
-    if not np.allclose(w, np.swapaxes(w, -1, -2), rtol=1e-10, atol=1e-12):
+    wt = np.swapaxes(w, -1, -2)  # np.allclose(w, wt, rtol=1e-10, atol=1e-12) of finite arrays, without its 30 us
+    if not (np.abs(w - wt) <= 1e-12 + 1e-10 * np.abs(wt)).all():
         raise ControllerInputError(f"{name} must be symmetric")
     try:
         return np.linalg.cholesky(w)

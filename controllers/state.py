@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .compiled import as_c_float64, kernels
-from .errors import ControllerInputError, check_finite
+from .errors import ControllerInputError, check_finite, check_spd
 from .layout import FIELD_NAMES, StateLayout, layout_of
 from .robot import Robot
 
@@ -247,17 +247,6 @@ def check_state(robot: Robot, state: State) -> State:
             raise ControllerInputError(
                 f"state.{name} must have shape {shape} for this {n}-joint robot, got {np.shape(value)}")
         check_finite(f"state.{name}", value)
-    _check_mass(state.mass)  # the criteria factor M (eq 4's a_ab): an indefinite one gives NaN
+    check_spd("state.mass", state.mass, n)  # the criteria factor M (eq 4's a_ab): an indefinite one gives NaN
     return state
 
-
-def _check_mass(mass: NDArray) -> None:
-    """Raise :class:`ControllerInputError` unless the ``(B, n, n)`` mass matrices, finite and of their shape, are
-    symmetric (to 1e-10 of their largest entry) and positive definite (a Cholesky factor exists). Leaner than
-    :func:`~.errors.check_spd` (which checks shape and finiteness again, and compares entry by entry)."""
-    if float(np.abs(mass - np.swapaxes(mass, -1, -2)).max()) > 1e-10 * float(np.abs(mass).max()) + 1e-12:
-        raise ControllerInputError("state.mass must be symmetric")
-    try:
-        np.linalg.cholesky(mass)
-    except np.linalg.LinAlgError as exc:
-        raise ControllerInputError("state.mass must be positive definite") from exc
