@@ -96,17 +96,14 @@ def _existing_ancestor(path: Path) -> Path:
 
 def _check_links(name: str, path: Path) -> None:
     """Nothing, or :class:`UsageError` when the output directory ``path`` (or the nearest part of it that is
-    there) is a symlink that leads nowhere: a loop, or a link to something missing, which no mkdir makes."""
+    there) is a symlink to something missing, which no mkdir makes (a loop is refused before, by
+    :func:`_refuse_loop`)."""
     p = Path(os.path.abspath(path))
     while not os.path.lexists(p) and p != p.parent:
         p = p.parent
     if p.is_symlink() and not p.exists():
-        try:
-            p.resolve()
-            what = f"a symlink to {os.readlink(p)}, which does not exist: create it or give another directory"
-        except (RuntimeError, OSError):  # Python 3.11 raises RuntimeError on a loop
-            what = "a symlink loop: give another directory"
-        raise UsageError(f"{name} {path}{'' if p == Path(os.path.abspath(path)) else f': {p}'} is {what}")
+        raise UsageError(f"{name} {path}{'' if p == Path(os.path.abspath(path)) else f': {p}'} is a symlink to "
+                         f"{os.readlink(p)}, which does not exist: create it or give another directory")
 
 
 def check_outputs(outputs: Mapping[str, object], inputs: Mapping[str, object] | None = None, *,
