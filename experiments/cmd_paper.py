@@ -71,15 +71,14 @@ def _images_without_gl(args: argparse.Namespace) -> str:
     """With camera images asked for (``--image-hz`` > 0) where no OpenGL library of the backends MuJoCo would try
     loads (a bare machine): set ``args.image_hz`` to 0 and ``args.no_video``, and return the note saying so; else
     ``""``. Only the libraries are tried (no GL context is made here: the workers are forked after this)."""
-    from arm4dof.envs.render.gl_check import APT_PACKAGES, DEFAULT_ORDER, library_loads, requested_backend
+    from arm4dof.envs.render.gl_check import backend_order, install_hint, library_loads
 
-    order = (requested_backend(),) if requested_backend() else DEFAULT_ORDER
+    order = backend_order()
     if args.image_hz == 0 or any(library_loads(b) for b in order):
         return ""
     args.image_hz, args.no_video = 0.0, True
-    hint = "; ".join(f"for {b}: apt-get install {APT_PACKAGES.get(b, '(see MuJoCo docs)')}" for b in order)
     return (f"arm4dof paper: no OpenGL library loads ({', '.join(order)}): the MCAP logs carry no camera images "
-            f"(as with --image-hz 0) and paper.mp4 is not written; {hint}")
+            f"(as with --image-hz 0) and paper.mp4 is not written; {install_hint(order)}")
 
 
 def _video(out: Path, runs, *, jobs, bar: tqdm) -> str:

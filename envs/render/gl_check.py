@@ -21,7 +21,7 @@ import os
 from arm4dof.errors import GLBackendError
 
 __all__ = ["APT_PACKAGES", "DEFAULT_ORDER", "LIBRARIES", "GLBackendError", "library_loads", "check_backend_name",
-           "check_requested_backend"]
+           "check_requested_backend", "backend_order", "install_hint"]
 
 #: The headless backends tried in turn when ``MUJOCO_GL`` names none.
 DEFAULT_ORDER = ("egl", "osmesa")
@@ -56,6 +56,17 @@ def library_loads(backend: str) -> bool:
 def requested_backend() -> str:
     """The backend ``MUJOCO_GL`` names, lower-cased; ``""`` when it is unset or blank."""
     return os.environ.get("MUJOCO_GL", "").strip().lower()
+
+
+def backend_order() -> tuple[str, ...]:
+    """The backends tried, in turn: the one ``MUJOCO_GL`` names, else :data:`DEFAULT_ORDER`."""
+    requested = requested_backend()
+    return (requested,) if requested else DEFAULT_ORDER
+
+
+def install_hint(order: tuple[str, ...]) -> str:
+    """What to install for each backend of ``order``, for an error message."""
+    return "; ".join(f"for {b}: apt-get install {APT_PACKAGES.get(b, '(see MuJoCo docs)')}" for b in order)
 
 
 def check_backend_name() -> None:

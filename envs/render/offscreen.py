@@ -31,15 +31,14 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from arm4dof.envs.render.gl_check import (APT_PACKAGES, DEFAULT_ORDER, GLBackendError, check_requested_backend,
-                                          library_loads, requested_backend)
+from arm4dof.envs.render.gl_check import (APT_PACKAGES, GLBackendError, backend_order, check_requested_backend,
+                                          install_hint, library_loads, requested_backend)
 from arm4dof.envs.render.planes import plane_spacing_m
 from arm4dof.errors import UsageError
 
 __all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer", "RendererPool",
            "process_renderers", "gl_context_made"]
 
-_DEFAULT_ORDER = DEFAULT_ORDER
 _chosen: tuple[str, type] | None = None
 _context_made = False  # set by _new_context: this process has created a GL context (its driver's threads run)
 
@@ -118,8 +117,7 @@ def select_backend() -> tuple[str, type]:
     if _chosen is not None:
         return _chosen
     check_requested_backend()
-    requested = requested_backend()
-    order = (requested,) if requested else _DEFAULT_ORDER
+    requested, order = requested_backend(), backend_order()
     errors = []
     for backend in order:
         try:
@@ -132,7 +130,7 @@ def select_backend() -> tuple[str, type]:
         os.environ["MUJOCO_GL"] = backend
         _chosen = (backend, cls)
         return _chosen
-    hint = "; ".join(f"for {b}: apt-get install {APT_PACKAGES.get(b, '(see MuJoCo docs)')}" for b in order)
+    hint = install_hint(order)
     raise GLBackendError(f"no OpenGL backend works ({' | '.join(errors)}). Install the system "
                          f"libraries ({hint}) and the Python package PyOpenGL, or set MUJOCO_GL.")
 
