@@ -69,7 +69,7 @@ def motor_table(robot: Robot, declared: dict[int, tuple[float, float]]) -> list[
             entries report MuJoCo's single K for both.
     """
     m = robot.model
-    rows = []
+    rows, limit_nm = [], robot.joint_torque_limit_nm[robot.act_dof]  # h = |N| K i_max, per actuator
     for a in range(m.nu):
         r, k, n = robot.resistance_ohm[a], robot.motorconst[a], robot.gear[a]
         u_max = robot.ctrlrange_v[a, 1] if m.actuator_ctrllimited[a] else math.inf
@@ -81,7 +81,7 @@ def motor_table(robot: Robot, declared: dict[int, tuple[float, float]]) -> list[
             "rotor_inertia_kg_m2": m.actuator_armature[a], "viscous_friction_nm_s_rad": m.actuator_damping[a],
             "voltage_max_v": u_max, "current_limit_a": robot.current_limit_a[a],
             "stall_torque_joint_nm": abs(n) * k * u_max / r,
-            "torque_limit_joint_nm": abs(n) * robot.force_limit_nm[a],
+            "torque_limit_joint_nm": limit_nm[a],
             "no_load_speed_joint_rad_s": u_max / (k * abs(n)),
             "electrical_time_constant_s": robot.tau_e_s[a],
         })

@@ -140,9 +140,10 @@ def spline_points(ca, q, qd, qdd, dt: float, fraction: float):
 
 def _motor_limits(ca, opti, robot, tau, tau_rate, qd) -> None:
     """|tau| <= |N| K i_max and the terminal voltage inside ``ctrlrange`` at every point, per actuator."""
+    limits = robot.joint_torque_limit_nm
     for a, dof in enumerate(robot.act_dof):
         n_k = robot.gear[a] * robot.motorconst[a]
-        limit = abs(robot.gear[a]) * robot.force_limit_nm[a]
+        limit = limits[dof]
         if np.isfinite(limit):
             opti.subject_to(opti.bounded(-limit, tau[dof, :], limit))
         volts = (robot.resistance_ohm[a] * tau[dof, :] + robot.inductance_h[a] * tau_rate[dof, :]) / n_k \
