@@ -21,6 +21,9 @@
   process, its two halves overlapped on threads (what a single worker with ``nthread`` threads
   reaches; only with ``--single-process``).
 
+After the verdicts, :func:`print_budget` splits what each campaign took beyond like-for-like raw stepping into
+the part outside its chunks and the part inside them, against the allowance the 85 % goal leaves.
+
 Beside each wall-time ratio a CPU-time one (``cpu``): user plus system seconds of the raw stepping (timers stopped)
 threads against those of the campaign until its report starts, its worker processes' and this process's
 (``--cli``, in ``bench_campaign_cli.py``: of each whole process tree). It counts the work done rather than
@@ -50,6 +53,7 @@ import sys
 import tempfile
 import threading
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -59,6 +63,7 @@ from mujoco.batch import Batch
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.experiments.campaign.batch_runner import BATCH_RUNS, run_chunk
+from arm4dof.experiments.campaign.dataset import RunDataset
 from arm4dof.experiments.campaign.driver import default_workers, make_chunks, run_campaign
 from arm4dof.experiments.campaign.overlap import pieces
 from arm4dof.experiments.campaign.runspec import RunSpec
@@ -129,18 +134,23 @@ def paper_spec(name: str, weights: str | None, n: int, steps: int):
     return parse_spec({"campaign": {"name": f"bench-{name}"}, "sweep": sweep})
 
 
-def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: int) -> tuple[float, float, float]:
-    """(run, report) wall seconds of ``arm4dof campaign`` on ``n`` runs of the paper's example, and the CPU
+def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: int
+                  ) -> tuple[float, float, float, float]:
+    """(run, report) wall seconds of ``arm4dof campaign`` on ``n`` runs of the paper's example, the CPU
     seconds of the campaign until its last chunk is written (``CampaignResult.run_cpu_s``: its worker
-    processes' start, import and stepping, and this process's chunking, warm-up and rows to Parquet). The
+    processes' start, import and stepping, and this process's chunking, warm-up and rows to Parquet), and
+    the wall seconds of its chunks per worker (their ``chunk_wall_time_s``, summed over the chunks and
+    divided by ``workers``: what a worker spent inside chunks, were they dealt out evenly). The
     report's plotting import is a forked report process's in the first campaign of this process (not in
     that CPU time), then once a thread's here, whose part before the last chunk was written counts; the
     later repeats find the modules loaded (report_writer)."""
     spec = paper_spec(name, weights, n, steps)
     with tempfile.TemporaryDirectory() as out:
         result = run_campaign(spec, out_dir=out, workers=workers, bar=False)
+        chunks = RunDataset(Path(out) / "runs").read().select(["chunk_id", "chunk_wall_time_s"]).to_pylist()
     assert result.new == n
-    return result.run_wall_s, result.report_wall_s, result.run_cpu_s
+    chunk_s = sum({row["chunk_id"]: row["chunk_wall_time_s"] for row in chunks}.values()) / max(1, workers)
+    return result.run_wall_s, result.report_wall_s, result.run_cpu_s, chunk_s
 
 
 def time_one_process(name: str, weights: str | None, n: int, steps: int, nthread: int) -> float:
@@ -180,12 +190,12 @@ def measure(args: argparse.Namespace) -> dict[str, dict]:
     issue's ceiling), the batches the campaign steps, and those with MuJoCo's timers stopped (like for like).
     """
     keys = ("raw", "same", "stopped", "campaign", "report", "ratio", "same_ratio", "stopped_ratio", "cpu_ratio",
-            "process", "process_ratio")
+            "process", "process_ratio", "chunks")
     out = {c: {k: [] for k in keys} for c in cases(args.controllers)}
     before = time_raws(args)
     for _ in range(args.repeats):
         for case, m in out.items():
-            run_s, report_s, campaign_cpu_s = time_campaign(*case, args.runs, args.steps, args.workers)
+            run_s, report_s, campaign_cpu_s, chunk_s = time_campaign(*case, args.runs, args.steps, args.workers)
             process_s = time_one_process(*case, args.runs, args.steps, args.nthread) if args.single_process else None
             after = time_raws(args)
             raw, same, _, stopped, stopped_cpu = (0.5 * (a + b) for a, b in zip(before, after))
@@ -194,6 +204,7 @@ def measure(args: argparse.Namespace) -> dict[str, dict]:
             m["stopped"].append(stopped)
             m["campaign"].append(run_s)
             m["report"].append(report_s)
+            m["chunks"].append(chunk_s)
             m["ratio"].append(raw / run_s)
             m["same_ratio"].append(same / run_s)
             m["stopped_ratio"].append(stopped / run_s)
@@ -255,6 +266,29 @@ def print_table(args: argparse.Namespace, out: dict[str, dict]) -> None:
               f"{EVERY_GOAL:.0%} goal for {scope}")
 
 
+def print_budget(out: dict[str, dict]) -> None:
+    """Where the like-for-like goal's allowance goes: at :data:`EVERY_GOAL` of raw stepping of the same batches
+    with the timers stopped, a campaign may take ``stopped / EVERY_GOAL``, i.e. ``stopped * (1 / EVERY_GOAL - 1)``
+    beyond raw stepping. Per case (medians of the per-repeat seconds): that allowance, the campaign's time outside
+    its chunks (run wall minus the chunks' wall per worker: the workers' start, chunking, rows to Parquet,
+    reaping) and inside them beyond raw stepping (the control and its Python, each run's start and rows)."""
+    print(f"like for like at {EVERY_GOAL:.0%}: seconds a campaign may spend beyond raw stepping (same batches, timers "
+          "stopped), and where it spends them")
+    print(f"{'controller':<18} {'weights':<8} {'allowed s':>10} {'outside chunks s':>17} {'in chunks s':>12} "
+          f"{'outside / allowed':>18}")
+    shares = []
+    for (name, weights), m in out.items():
+        stopped, wall, chunks = (np.asarray(m[k]) for k in ("stopped", "campaign", "chunks"))
+        allowed = float(np.median(stopped * (1 / EVERY_GOAL - 1)))
+        outside, inside = float(np.median(wall - chunks)), float(np.median(chunks - stopped))
+        shares.append((outside / allowed, name, weights))
+        print(f"{name:<18} {weights or '-':<8} {allowed:>10.3f} {outside:>17.3f} {inside:>12.3f} "
+              f"{outside / allowed:>18.0%}")
+    low, name, weights = min(shares)
+    print(f"outside its chunks alone, a campaign spends {low:.0%} or more of that allowance (least: {name}"
+          f"{', ' + weights if weights else ''}), before any control step")
+
+
 def main() -> int:
     """Parse options and print the tables."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -276,7 +310,9 @@ def main() -> int:
 
         measure_cli(args)
         return 0
-    print_table(args, measure(args))
+    out = measure(args)
+    print_table(args, out)
+    print_budget(out)
     if args.single:
         from bench_controllers import main as controllers_main  # noqa: PLC0415
 
