@@ -272,6 +272,7 @@ def _check_actuators(m: mujoco.MjModel) -> None:
                              "with dcmotors (arm4dof run --attach-motors DATASHEET.toml)")
     for a in range(m.nu):
         _check_motor_values(m, a)
+        _check_motor_physics(m, a)
     dofs = m.jnt_dofadr[m.actuator_trnid[:, 0]].tolist()
     if sorted(dofs) != list(range(m.nv)):
         missing = [_name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[d])) for d in range(m.nv) if d not in dofs]
@@ -300,6 +301,29 @@ def _check_motor_values(m: mujoco.MjModel, a: int) -> None:
         problem = f"current limit {limit / k:g} A (saturation): it must be finite and > 0"
     if problem is not None:
         raise ModelError(f"actuator {name!r} has {problem}")
+
+
+def _check_motor_physics(m: mujoco.MjModel, a: int) -> None:
+    """Refuse dcmotor ``a`` if it models what the inversion of eqs 9-11 leaves out: a winding resistance that
+    follows a thermal model, cogging torque, LuGre friction, a limit on di/dt, or any activation besides the
+    inductance's current; naming the actuator and the feature. (Where MuJoCo keeps them: ``dynprm`` [L/R,
+    di/dt max, R_th, C_th, ambient, LuGre stiffness, ...], ``biasprm`` [cogging amplitude, poles, phase, ...].)"""
+    dyn, bias = m.actuator_dynprm[a], m.actuator_biasprm[a]
+    problem = None
+    if dyn[2] != 0 or dyn[3] != 0:
+        problem = f"a thermal model (thermal resistance {dyn[2]:g} K/W, capacity {dyn[3]:g} J/K)"
+    elif bias[0] != 0:
+        problem = f"cogging torque (amplitude {bias[0]:g} N m, {bias[1]:g} poles)"
+    elif dyn[5] != 0:
+        problem = f"LuGre friction (bristle stiffness {dyn[5]:g} N m/rad)"
+    elif dyn[1] != 0:
+        problem = f"a current-rate limit ({dyn[1]:g} A/s)"
+    elif m.actuator_actnum[a] != (1 if dyn[0] > 0 else 0):
+        problem = f"{m.actuator_actnum[a]} activation states, where the inversion knows only the inductance's current"
+    if problem is not None:
+        raise ModelError(f"actuator {_name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r} has {problem}: the motor "
+                         "inversion (eqs 9-11) assumes a constant resistance, no cogging, no friction state and no "
+                         "di/dt limit; remove it from the model")
 
 
 _REACH_SLACK_M = 1e-4  # what the refined extremes may miss the true ones by, and then some
