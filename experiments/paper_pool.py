@@ -15,7 +15,7 @@ cannot be detected in general. ``arm4dof paper`` asks: it is a fresh process tha
 before anything renders, so its workers inherit its imports and loaded kernels. A fork asked for is
 still refused (spawned) when it is unsafe as far as arm4dof can see:
 :func:`~arm4dof.experiments.campaign.backends.pool_context` (Linux, no other Python thread) or a GL
-context arm4dof made in this process (:func:`~arm4dof.envs.render.offscreen.gl_context_made`).
+context arm4dof made in this process (:func:`~arm4dof.envs.render.gl_backend.gl_context_made`).
 They never outlive the command: they are started with the campaign's guards
 (:mod:`arm4dof.experiments.campaign.workers`: the parent-death signal and a watch on the
 parent, SIGINT ignored outside a recording), and leaving the ``with`` block on an error or an
@@ -163,7 +163,7 @@ class PaperPool:
         workers: Worker processes, 1 to 64.
         fork: Fork the workers instead of spawning them; only for a caller that guarantees no GL context
             exists in this process (see the module docstring). Refused (spawn) when
-            :func:`~arm4dof.envs.render.offscreen.gl_context_made` or ``pool_context()`` rule it out;
+            :func:`~arm4dof.envs.render.gl_backend.gl_context_made` or ``pool_context()`` rule it out;
             :attr:`start_method` says which was used.
 
     Raises:
@@ -171,7 +171,7 @@ class PaperPool:
     """
 
     def __init__(self, workers: int | None = None, *, fork: bool = False) -> None:
-        from arm4dof.envs.render.offscreen import gl_context_made
+        from arm4dof.envs.render.gl_backend import gl_context_made
         from arm4dof.experiments.campaign.backends import pool_context
         from arm4dof.experiments.campaign.workers import ParentWatch
 

@@ -20,7 +20,8 @@ import arm4dof  # noqa: F401 - registers Arm4DOF-v0
 from arm4dof.controllers import Robot
 from arm4dof.envs.gym.arm_env import Arm4DOFEnv
 from arm4dof.envs.gym.policy import ControllerPolicy
-from arm4dof.envs.render.offscreen import GLBackendError, select_backend
+from arm4dof.envs.render.gl_backend import select_backend
+from arm4dof.errors import GLBackendError
 from arm4dof.envs.gym.task import observation_slices
 from arm4dof.envs.core.trajectory import HumanLikeReach
 

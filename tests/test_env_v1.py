@@ -252,7 +252,8 @@ def test_gymnasium_check_env_with_its_render_check_passes_headless(monkeypatch) 
     """The default check_env renders every mode in metadata["render_modes"]: headless, "human" is not listed."""
     from gymnasium.utils.env_checker import check_env
 
-    from arm4dof.envs.render.offscreen import GLBackendError, select_backend
+    from arm4dof.envs.render.gl_backend import select_backend
+    from arm4dof.errors import GLBackendError
 
     try:
         select_backend()
@@ -306,7 +307,8 @@ def test_wrappers_work_on_the_defaults() -> None:
 
 
 def test_record_video_on_the_defaults(tmp_path) -> None:
-    from arm4dof.envs.render.offscreen import GLBackendError, select_backend
+    from arm4dof.envs.render.gl_backend import select_backend
+    from arm4dof.errors import GLBackendError
 
     try:
         select_backend()

@@ -163,7 +163,7 @@ def test_the_default_takes_every_usable_cpu_whatever_the_load(monkeypatch) -> No
 
 _FORK_SCRIPT = """
 import sys
-from arm4dof.envs.render import offscreen
+from arm4dof.envs.render import gl_backend, offscreen
 from arm4dof.experiments import paper_pool
 from arm4dof.experiments.cli import main
 
@@ -178,7 +178,7 @@ cmd.PaperPool = Pool
 print("=", Pool(1).start_method, Pool(1, fork=True).start_method)
 made.clear()
 rc = main(["paper", "--out", sys.argv[1], "--horizon-s", "0.05", "--no-feedback-study", "--workers", "2"])
-print("=", rc, made, offscreen.gl_context_made())
+print("=", rc, made, gl_backend.gl_context_made())
 from arm4dof.assets import load_model
 offscreen.OffscreenRenderer(load_model(), width=16, height=16)
 print("=", Pool(1, fork=True).start_method)

@@ -53,15 +53,15 @@ def test_images_without_shadows_draw_the_same_arm() -> None:
 
 def test_the_cameras_of_one_size_share_one_render_context(monkeypatch) -> None:
     """A second camera costs no GL or render context of its own, and draws what its own renderer draws."""
-    from arm4dof.envs.render import offscreen
+    from arm4dof.envs.render import gl_backend, offscreen
 
     model, made = load_model(), []
-    new_context = offscreen._new_context
-    monkeypatch.setattr(offscreen, "_new_context", lambda *a: made.append(a) or new_context(*a))
+    new_context = offscreen.new_context  # the renderer's: the name offscreen reads at each renderer made
+    monkeypatch.setattr(offscreen, "new_context", lambda *a: made.append(a) or new_context(*a))
     data = _posed(model)
     with RendererPool() as pool:
         reach = pool.get(model, width=64, height=48, camera="reach", shadows=False)
-        offscreen.select_backend()  # the backend's probe context is made by now, not counted below
+        gl_backend.select_backend()  # the backend's probe context is made by now, not counted below
         made.clear()
         top = pool.get(model, width=64, height=48, camera="top", shadows=False)
         assert made == [] and top is not reach and top._con is reach._con

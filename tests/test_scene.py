@@ -54,7 +54,8 @@ def test_reach_camera_frames_the_whole_reach(model: mujoco.MjModel) -> None:
 
 def _images(model: mujoco.MjModel, *, width: int, height: int) -> dict:
     """Every camera's image (the free one included) without and with shadows, by (shadows, camera)."""
-    from arm4dof.envs.render.offscreen import GLBackendError, OffscreenRenderer
+    from arm4dof.envs.render.offscreen import OffscreenRenderer
+    from arm4dof.errors import GLBackendError
 
     data = mujoco.MjData(model)
     data.qpos[:] = np.linspace(0.3, -0.6, model.nq)

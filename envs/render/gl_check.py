@@ -1,7 +1,7 @@
 """Which system libraries each headless OpenGL backend needs, and a clear error when they are missing.
 
 Nothing here runs at import: :func:`check_requested_backend` is called by
-:func:`arm4dof.envs.render.offscreen.select_backend` at the first render, so a
+:func:`arm4dof.envs.render.gl_backend.select_backend` at the first render, so a
 ``MUJOCO_GL`` that names a backend whose library is missing fails only when pixels
 are asked for. Simulation, logs without camera images and ``arm4dof model`` never
 touch OpenGL.

@@ -1,138 +1,30 @@
-"""Offscreen rendering with an explicitly chosen OpenGL backend.
+"""Offscreen RGB and depth images of a model, in a GL context this module owns and frees.
 
-MuJoCo's Python package picks its GL backend from ``MUJOCO_GL`` once, when
-``mujoco`` is first imported, and ``mujoco.Renderer`` then silently uses it. An
-environment imports ``mujoco`` long before anyone asks for pixels, so this
-module chooses the backend itself, at the first render, without subprocesses:
+An :class:`OffscreenRenderer` takes its GL backend from
+:func:`~arm4dof.envs.render.gl_backend.select_backend` when it is made (never at import), and
+frees its MuJoCo and GL contexts in :meth:`~OffscreenRenderer.close` (idempotent), never from a
+finaliser. It reads from whatever ``MjData`` it is handed at each call, so a reset of the
+simulation never leaves it pointing at stale buffers (black frames, Gymnasium #1002).
 
-1. ``MUJOCO_GL`` set: use exactly that backend (no fallback); if it is egl or osmesa
-   and its library cannot be loaded, :class:`GLBackendError` names the package.
-2. Otherwise try ``egl``, then ``osmesa``: import MuJoCo's context class for it
-   (setting ``PYOPENGL_PLATFORM`` first, as PyOpenGL reads it once) and create
-   a real context. The first that works is remembered for the process.
-3. None works: :class:`GLBackendError` names the Debian packages to install.
-
-:class:`OffscreenRenderer` owns its context and frees it in :meth:`close`
-(idempotent). The context class's ``__del__`` is disabled, so nothing is freed
-from a finaliser at interpreter exit (Gymnasium bug #455), and the renderer
-reads from whatever ``MjData`` it is handed at each call, so a reset of the
-simulation never leaves it pointing at stale buffers (black frames, #1002).
+A :class:`RendererPool` keeps renderers open for reuse and closes them itself; the cameras of one
+model drawn at one size with the same settings share one GL and render context
+(:meth:`OffscreenRenderer.view`). :func:`process_renderers` is the pool of the process.
 """
 
 from __future__ import annotations
 
 import copy
-import os
-import sys
-import warnings
 from typing import Any
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from arm4dof.envs.render.gl_check import (APT_PACKAGES, GLBackendError, backend_order, check_requested_backend,
-                                          install_hint, library_loads, requested_backend)
+from arm4dof.envs.render.gl_backend import new_context, select_backend
 from arm4dof.envs.render.planes import plane_spacing_m
 from arm4dof.errors import UsageError
 
-__all__ = ["GLBackendError", "APT_PACKAGES", "select_backend", "OffscreenRenderer", "RendererPool",
-           "process_renderers", "gl_context_made"]
-
-_chosen: tuple[str, type] | None = None
-_context_made = False  # set by _new_context: this process has created a GL context (its driver's threads run)
-
-
-def _new_context(cls: type, width: int, height: int) -> Any:
-    """A GL context of ``cls``, recorded for :func:`gl_context_made`."""
-    global _context_made
-    _context_made = True
-    return cls(width, height)
-
-
-def gl_context_made() -> bool:
-    """Whether this process has created a GL context (a probe's or a renderer's, even if freed since).
-    Importing ``mujoco`` loads its GL modules but creates none; a context starts the driver's threads
-    (llvmpipe's rasterizers), which a forked child does not inherit, so its first render would wait for
-    them forever: a process for which this is true must spawn its workers, not fork them. It sees only the
-    contexts made through this module, not another library's (``mujoco.Renderer``, Gymnasium's), so a
-    false value does not prove that forking is safe: :class:`~arm4dof.experiments.paper_pool.PaperPool`
-    forks only when its caller asks."""
-    return _context_made
-
-
-def _context_class(backend: str) -> type:
-    """Import MuJoCo's GLContext for ``backend`` (PyOpenGL platform set beforehand)."""
-    if backend in ("egl", "osmesa") and "OpenGL" not in sys.modules:
-        os.environ["PYOPENGL_PLATFORM"] = backend
-    if backend == "egl":
-        from mujoco.egl import GLContext
-    elif backend == "osmesa":
-        from mujoco.osmesa import GLContext
-    elif backend == "glfw":
-        from mujoco.glfw import GLContext
-    else:
-        raise GLBackendError(f"unsupported MUJOCO_GL={backend!r}; use egl, osmesa or glfw")
-    # Freed explicitly by OffscreenRenderer.close(), never from a finaliser.
-    return type(f"_Owned{GLContext.__name__}", (GLContext,), {"__del__": lambda self: None})
-
-
-def _forget_pyopengl() -> None:
-    """Drop a half-initialised PyOpenGL so the next backend can set its platform."""
-    for name in [n for n in sys.modules if n == "OpenGL" or n.startswith(("OpenGL.", "mujoco.egl",
-                                                                          "mujoco.osmesa"))]:
-        del sys.modules[name]
-    os.environ.pop("PYOPENGL_PLATFORM", None)
-
-
-def _probe(backend: str) -> type:
-    """Return the context class of ``backend`` after creating and freeing a 1x1 context."""
-    if not library_loads(backend):
-        raise OSError(f"its system library cannot be loaded (apt-get install {APT_PACKAGES[backend]})")
-    cls = _context_class(backend)
-    with warnings.catch_warnings(record=True) as said:  # GLFW reports its failures as warnings only
-        warnings.simplefilter("always")
-        ctx = _new_context(cls, 1, 1)
-    try:
-        if backend == "glfw" and not getattr(ctx, "_context", True):
-            why = str(said[0].message) if said else "no reason given"
-            raise OSError(f"GLFW made no window ({why}): it needs a display; headless, set MUJOCO_GL=egl or "
-                          "MUJOCO_GL=osmesa")
-        ctx.make_current()
-    finally:
-        ctx.free()
-    return cls
-
-
-def select_backend() -> tuple[str, type]:
-    """Choose the GL backend once per process (see the module docstring).
-
-    Returns:
-        ``(name, context_class)``.
-
-    Raises:
-        GLBackendError: If the requested backend, or every default one, fails.
-    """
-    global _chosen
-    if _chosen is not None:
-        return _chosen
-    check_requested_backend()
-    requested, order = requested_backend(), backend_order()
-    errors = []
-    for backend in order:
-        try:
-            cls = _probe(backend)
-        except Exception as exc:  # noqa: BLE001 - any failure means "try the next one"
-            errors.append(f"{backend}: {type(exc).__name__}: {exc}")
-            if not requested:
-                _forget_pyopengl()
-            continue
-        os.environ["MUJOCO_GL"] = backend
-        _chosen = (backend, cls)
-        return _chosen
-    hint = install_hint(order)
-    raise GLBackendError(f"no OpenGL backend works ({' | '.join(errors)}). Install the system "
-                         f"libraries ({hint}) and the Python package PyOpenGL, or set MUJOCO_GL.")
+__all__ = ["OffscreenRenderer", "RendererPool", "process_renderers"]
 
 
 class OffscreenRenderer:
@@ -162,7 +54,7 @@ class OffscreenRenderer:
         self.model, self.width, self.height = model, int(width), int(height)
         self._owner: OffscreenRenderer | None = None  # a view's renderer (see view())
         self.backend, cls = select_backend()
-        self._gl: Any = _new_context(cls, self.width, self.height)
+        self._gl: Any = new_context(cls, self.width, self.height)
         self._gl.make_current()
         self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
         if not shadows:
