@@ -74,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     Raises:
         McapFileError: If the file is missing, not MCAP, truncated or corrupt (exit status 1).
     """
-    from arm4dof.envs.logs.mcap_io import damage_report, run_info
+    from arm4dof.envs.logs.log_summary import run_info
+    from arm4dof.envs.logs.mcap_io import damage_report
 
     damage = damage_report(args.file)  # what recover would find, said before anything is read
     if damage:

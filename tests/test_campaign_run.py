@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from arm4dof.envs.logs.mcap_io import run_info
+from arm4dof.envs.logs.log_summary import run_info
 from arm4dof.experiments.campaign.backends import pool_context, usable_cpus
 from arm4dof.experiments.campaign.batch_runner import run_chunk
 from arm4dof.envs.logs.provenance import RECORD_KEYS, git_commit

@@ -69,7 +69,7 @@ def test_video_is_a_3x2_grid_of_every_criterion_in_slow_motion(out: Path) -> Non
 
 
 def test_mcap_logs_agree_with_summary(out: Path) -> None:
-    from arm4dof.envs.logs.mcap_io import run_info
+    from arm4dof.envs.logs.log_summary import run_info
 
     summary = json.loads((out / "summary.json").read_text())["controllers"]
     for name in PAPER_CONTROLLERS:

@@ -154,7 +154,7 @@ def test_gymnasium_wrapper(tmp_path):
     import gymnasium as gym
 
     import arm4dof  # noqa: F401 - registers Arm4DOF-v0
-    from arm4dof.envs.logs.mcap_io import run_info
+    from arm4dof.envs.logs.log_summary import run_info
     from arm4dof.envs.gym.record_wrapper import RecordMcap
 
     env = RecordMcap(gym.make("Arm4DOF-v0"), tmp_path / "ep{episode}.mcap", policy="zero")
@@ -175,7 +175,7 @@ def test_gymnasium_wrapper_keeps_every_episode_and_checks_its_arguments_up_front
 
     import arm4dof  # noqa: F401 - registers the envs
     from arm4dof.envs.gym.record_wrapper import RecordMcap
-    from arm4dof.envs.logs.mcap_io import run_info
+    from arm4dof.envs.logs.log_summary import run_info
     from arm4dof.errors import Arm4dofError, OutputFileError, UsageError
 
     env = RecordMcap(gym.make("arm4dof:Arm4DOF-v1", max_episode_steps=5), tmp_path / "rec.mcap")

@@ -121,7 +121,7 @@ def test_each_frame_draws_the_tip_trace_so_far():
     import mujoco
 
     from arm4dof.assets import load_model
-    from arm4dof.envs.logs.mcap_io import Trajectory
+    from arm4dof.envs.logs.logged_trajectory import Trajectory
     from arm4dof.envs.render.video import TracedRenderer, render_frames
 
     model = load_model()
@@ -388,7 +388,7 @@ def test_campaign_and_env_logs_of_a_foreign_arm_replay_on_their_recorded_model(t
 def test_a_log_time_far_out_is_refused_before_rendering(tmp_path, grid) -> None:
     """A last sample at t = 1e9 s (a damaged or forged log time) asked for 3e10 frames: the video ran forever."""
     from arm4dof.assets import load_model
-    from arm4dof.envs.logs.mcap_io import Trajectory
+    from arm4dof.envs.logs.logged_trajectory import Trajectory
     from arm4dof.errors import UsageError
 
     model = load_model()

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from arm4dof.assets import load_model
-from arm4dof.envs.logs.mcap_io import Trajectory
+from arm4dof.envs.logs.logged_trajectory import Trajectory
 from arm4dof.envs.logs.outputs import check_outputs
 from arm4dof.envs.render.encoder import check_even_size, check_video_args, check_video_path, encode_frames
 from arm4dof.envs.render.offscreen import process_renderers

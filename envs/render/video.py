@@ -7,7 +7,7 @@ reference path (green) and the tip's trace so far (orange) to the scene as
 real time, and are encoded as H.264 yuv420p (:mod:`arm4dof.envs.render.encoder`). Several runs
 side by side in one video: :mod:`arm4dof.envs.render.grid`.
 
-Sources are a :class:`arm4dof.envs.logs.mcap_io.Trajectory`, a run log path (``.mcap``), or an
+Sources are a :class:`arm4dof.envs.logs.logged_trajectory.Trajectory`, a run log path (``.mcap``), or an
 :class:`arm4dof.envs.core.simulate.Rollout` (anything with ``time_s``, ``q_rad``, ``tip_m``, ``ref_m``).
 """
 
@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from arm4dof.assets import load_model
 from arm4dof.errors import ModelError, UsageError
 
-from arm4dof.envs.logs.mcap_io import Trajectory, read_trajectory
+from arm4dof.envs.logs.logged_trajectory import Trajectory, read_trajectory
 from arm4dof.envs.logs.outputs import check_outputs
 from arm4dof.envs.render.encoder import check_video_args, check_video_path, encode_frames
 from arm4dof.envs.render.offscreen import OffscreenRenderer
