@@ -23,7 +23,7 @@ from arm4dof import controllers
 from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import add_json_flag, frame_size, non_negative_float, one_start_rule, positive_float
 from arm4dof.envs.logs.outputs import check_outputs, check_writable
-from arm4dof.envs.logs.recorder import RecordingInterrupted
+from arm4dof.envs.logs.recorder_safety import RecordingInterrupted
 from arm4dof.experiments.reach import run_reach
 from arm4dof.assets.build import JOINT_LIMITS, ModelSource
 from arm4dof.envs.core import START_RULES

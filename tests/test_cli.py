@@ -19,7 +19,7 @@ import mujoco
 import pytest
 
 import arm4dof
-from arm4dof.envs.logs.recorder import RecordingInterrupted
+from arm4dof.envs.logs.recorder_safety import RecordingInterrupted
 from arm4dof.errors import Arm4dofError, Interrupted
 from arm4dof.experiments import cmd_model, report
 from arm4dof.experiments.cli import COMMANDS, build_parser, chosen_command, main

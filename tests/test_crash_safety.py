@@ -17,7 +17,8 @@ from arm4dof.assets import load_model
 from arm4dof.interrupts import interrupt_cause
 from arm4dof.envs.logs.mcap_io import check_mcap, decoded_messages, recover
 from arm4dof.errors import OutputFileError
-from arm4dof.envs.logs.recorder import Recorder, RecordingInterrupted
+from arm4dof.envs.logs.recorder import Recorder
+from arm4dof.envs.logs.recorder_safety import RecordingInterrupted
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -135,7 +136,7 @@ def test_a_background_flush_that_fails_is_raised_by_the_next_write_not_printed(t
     import numpy as np
 
     from arm4dof.envs.logs import foxglove as fx
-    from arm4dof.envs.logs.recorder import Flusher
+    from arm4dof.envs.logs.recorder_safety import Flusher
 
     printed = []
     monkeypatch.setattr(threading, "excepthook", printed.append)

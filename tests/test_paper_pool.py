@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from arm4dof.envs.logs.recorder import RecordingInterrupted
+from arm4dof.envs.logs.recorder_safety import RecordingInterrupted
 from arm4dof.envs.render import grid
 from arm4dof.errors import Interrupted, UsageError
 from arm4dof.experiments import feedback_study

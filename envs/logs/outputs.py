@@ -12,8 +12,8 @@ Two rules for every command that writes files:
 
 The MCAP recorder is the one deliberate exception to the second rule: a run log is streamed
 to its own name, flushed every wall second, so that a killed run's log is there to recover; it is
-locked while it is written (:mod:`~arm4dof.envs.logs.recorder`), so a second recorder of the same file is
-refused.
+locked while it is written (:func:`~arm4dof.envs.logs.recorder_file.open_exclusive`), so a second
+recorder of the same file is refused.
 """
 
 from __future__ import annotations

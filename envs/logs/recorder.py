@@ -1,15 +1,18 @@
 """Crash-safe MCAP recording of a run: one file per run, log time = simulation time [ns].
 
-Layers: :mod:`arm4dof.envs.logs.foxglove` builds messages, this module writes them, and
+Layers: :mod:`arm4dof.envs.logs.foxglove` builds messages, this module decides what to write
+and when, :mod:`arm4dof.envs.logs.recorder_file` writes it to the locked file, and
 :class:`arm4dof.envs.logs.sink.McapSink` feeds it the rollout's records (never from inside a
 physics step).
 
-Crash safety: messages go into zstd chunks; a background thread closes the open chunk
+Crash safety: messages go into zstd chunks; a background thread (the recorder's own, or one
+:class:`~arm4dof.envs.logs.recorder_safety.Flusher` for many recorders) closes the open chunk
 and flushes it to the OS at least every ``flush_interval_s`` of wall time (default 1 s), so
 a SIGKILL loses at most the data since the last flush and ``arm4dof recover`` gets the
 rest back. While recording from the main thread, SIGTERM and SIGINT raise
-:class:`RecordingInterrupted` (a ``KeyboardInterrupt``) *between* writes, so the ``with``
-block unwinds and :meth:`Recorder.close` writes the summary and footer.
+:class:`~arm4dof.envs.logs.recorder_safety.RecordingInterrupted` (a ``KeyboardInterrupt``)
+*between* writes (:mod:`arm4dof.envs.logs.recorder_safety`), so the ``with`` block unwinds and
+:meth:`Recorder.close` writes the summary and footer.
 
 Use::
 
@@ -20,11 +23,7 @@ Use::
 
 from __future__ import annotations
 
-import errno
 import json
-import os
-import signal
-import stat
 import threading
 import time
 from pathlib import Path
@@ -32,91 +31,17 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from mcap.writer import CompressionType, Writer
-from mcap_protobuf.schema import register_schema
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.logs import foxglove as fx
-from arm4dof.envs.logs.provenance import END_RECORD, run_ending
 from arm4dof.envs.logs.camera_images import CameraImages, check_range
+from arm4dof.envs.logs.recorder_file import RecorderFile, open_exclusive
+from arm4dof.envs.logs.recorder_safety import SignalDeferral
 from arm4dof.envs.render.offscreen import RendererPool
-from arm4dof.errors import OutputFileError, UsageError
 
-try:
-    import fcntl
-except ImportError:  # pragma: no cover - Windows
-    fcntl = None
-
-__all__ = ["Flusher", "Recorder", "RecordingInterrupted"]
-
-_TOPICS = {"/joint_states": fx.JointStates, "/motors": fx.MotorStates, "/tip": fx.PoseInFrame,
-           "/tip/reference": fx.PoseInFrame, "/tf": fx.FrameTransforms, "/arm/scene": fx.SceneUpdate,
-           "/controller": fx.ControllerState}
+__all__ = ["Recorder"]
 
 
-class RecordingInterrupted(KeyboardInterrupt):
-    """SIGTERM or SIGINT arrived while recording; the file was closed properly."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(f"interrupted by {signal.Signals(signum).name}")
-        self.signum = signum
-
-    def __reduce__(self):  # rebuilt from its signal, so that it crosses a process pool intact
-        return type(self), (self.signum,)
-
-
-def _open_exclusive(path: Path):
-    """Open ``path`` for writing under an exclusive ``flock`` (held until the file is closed), then truncate it.
-
-    The lock is taken before truncating, so a second recorder of the same file (another run given the same
-    ``--mcap``) is refused without touching the first one's log. Without ``fcntl`` (Windows) there is no lock.
-
-    Raises:
-        UsageError: If another recorder holds the file, or it is a FIFO or socket. OutputFileError: If it cannot be
-            written.
-    """
-    not_a_file = UsageError(f"MCAP file {path} is not a regular file (a FIFO or socket, in which the writer cannot "
-                            "seek): give a file path")
-    try:  # non-blocking: opening a FIFO for writing would wait for a reader (none: ENXIO)
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | getattr(os, "O_NONBLOCK", 0), 0o666)
-    except OSError as exc:
-        if exc.errno == errno.ENXIO:
-            raise not_a_file from None
-        raise OutputFileError(f"cannot write MCAP file {path}: {exc.strerror or exc}") from exc
-    try:
-        mode = os.fstat(fd).st_mode
-        if not (stat.S_ISREG(mode) or stat.S_ISCHR(mode)):
-            raise not_a_file
-        os.set_blocking(fd, True)
-        _lock(fd, path)
-        if stat.S_ISREG(mode):  # not /dev/null, which cannot be truncated
-            os.ftruncate(fd, 0)
-        return os.fdopen(fd, "wb")
-    except OSError as exc:
-        os.close(fd)
-        raise OutputFileError(f"cannot write MCAP file {path}: {exc.strerror or exc}") from exc
-    except BaseException:
-        os.close(fd)
-        raise
-
-
-def _lock(fd: int, path: Path) -> None:
-    """Take an exclusive ``flock`` on ``fd``; a filesystem that has no locks (some network ones) is written unlocked.
-
-    Raises:
-        UsageError: If another recorder holds the file.
-    """
-    if fcntl is None:  # pragma: no cover - Windows
-        return
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        raise UsageError(f"MCAP file {path} is being written by another recorder (another run given the same path?); "
-                         "wait for it to end or choose another path") from None
-    except OSError:  # ENOLCK, EOPNOTSUPP: no locking there
-        pass
-
-
-class Recorder:
+class Recorder(SignalDeferral, RecorderFile):
     """Write one run to one MCAP file (Foxglove protobuf schemas; see :mod:`arm4dof.envs.logs.foxglove`).
 
     Args:
@@ -144,9 +69,11 @@ class Recorder:
         scene_period_s: Simulated time between ``/arm/scene`` repeats (sent at the first sample too).
         flush_interval_s: Longest wall time between flushes, in (0, 1] s.
         chunk_size_bytes: Chunk size that closes a chunk early.
-        handle_signals: Turn SIGTERM/SIGINT into :class:`RecordingInterrupted` (main thread only).
+        handle_signals: Turn SIGTERM/SIGINT into
+            :class:`~arm4dof.envs.logs.recorder_safety.RecordingInterrupted` (main thread only).
         flush_in_background: Flush from a thread of this recorder; False leaves :meth:`flush` to
-            the owner (one thread can then serve many recorders, see :class:`Flusher`).
+            the owner (one thread can then serve many recorders, see
+            :class:`~arm4dof.envs.logs.recorder_safety.Flusher`).
 
     Raises:
         OutputFileError: If ``path`` cannot be written (an ``OSError``). UsageError: On a bad option (a ``ValueError``),
@@ -171,7 +98,7 @@ class Recorder:
         self._joints = [model.joint(int(j)).name or f"joint{j}" for j in model.dof_jntid]
         self._motors = [model.actuator(i).name or f"motor{i}" for i in range(model.nu)]
         self.path = Path(path)
-        self._stream = _open_exclusive(self.path)
+        self._stream = open_exclusive(self.path)
         self._last_ns, self._next_scene_ns = -1, 0
         self._lock, self._stop = threading.Lock(), threading.Event()
         self._busy, self._pending, self._closed, self._old_handlers = False, 0, False, {}
@@ -205,51 +132,10 @@ class Recorder:
         if hasattr(self, "_writer"):
             self.close(exc)
             return
-        for signum, handler in self._old_handlers.items():
-            signal.signal(signum, handler)
+        self._restore_signals()
         self._stream.close()
 
-    def _open_writer(self, chunk_size: int, metadata: dict[str, str]) -> None:
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="arm4dof (mcap + mcap-protobuf-support)")
-        self._writer.add_metadata("arm4dof", {str(k): str(v) for k, v in metadata.items()})
-        self._channels: dict[str, int] = {}
-        self._schema_ids: dict[str, int] = {}
-        self._messages: dict[str, Any] = {}  # the last message of each topic, refilled by the next sample
-        self.message_counts: dict[str, int] = {}
-        self.message_count = self.flushed_message_count = 0
-        self.last_flush_wall_s, self._dirty = time.time(), False
-        for topic, cls in _TOPICS.items():
-            self._register(topic, cls)
-
-    def _register(self, topic: str, cls: type) -> None:
-        name = cls.DESCRIPTOR.full_name
-        if name not in self._schema_ids:
-            self._schema_ids[name] = register_schema(self._writer, cls)
-        schema_id = self._schema_ids[name]
-        self._channels[topic] = self._writer.register_channel(topic, "protobuf", schema_id)
-        self.message_counts[topic] = 0
-
     # -- crash safety -------------------------------------------------------------------------
-
-    def _install_signals(self) -> None:
-        """Handle SIGTERM and SIGINT (main thread only), each old handler recorded before its
-        replacement is installed, so that :meth:`close` restores every one it replaced."""
-        if threading.current_thread() is not threading.main_thread():
-            return
-        for signum in (signal.SIGTERM, signal.SIGINT):
-            self._old_handlers[signum] = signal.getsignal(signum)
-            signal.signal(signum, self._on_signal)
-
-    def _on_signal(self, signum: int, frame: Any) -> None:
-        # Never unwind through the writer: raise after the next write instead. Once
-        # one interrupt is on its way out, a second (a stopping pool's repeated SIGTERM) waits: it
-        # must not cut short the unwinding before close() has restored the handlers.
-        if self._busy or self._raised:
-            self._pending = signum
-        else:
-            self._raised = True
-            raise RecordingInterrupted(signum)
 
     def _flush_loop(self) -> None:
         while not self._stop.wait(self.flush_interval_s / 2):
@@ -268,20 +154,7 @@ class Recorder:
                 self.flushed_message_count, self._dirty = self.message_count, False
                 self.last_flush_wall_s = time.time()
 
-    def _write_error(self) -> OutputFileError:
-        """The failed write (:attr:`_failed`) as one error naming the file."""
-        exc = self._failed
-        return OutputFileError(f"cannot write MCAP file {self.path}: {exc.strerror or exc}; what reached the disk "
-                               f"can be saved with 'arm4dof recover {self.path}'")
-
     # -- writing ------------------------------------------------------------------------------
-
-    def _put(self, topic: str, msg: Any, t_ns: int) -> None:
-        self._messages.setdefault(topic, msg)
-        self._writer.add_message(self._channels[topic], log_time=t_ns, data=msg.SerializeToString(),
-                                 publish_time=t_ns, sequence=self.message_counts[topic])
-        self.message_counts[topic] += 1
-        self.message_count += 1
 
     def write_sample(self, data: mujoco.MjData, s: fx.StepSample) -> None:
         """Log one instant: joints, motors, tip, reference, every body's frame, and what is due.
@@ -340,11 +213,6 @@ class Recorder:
             out.append((topic, fx.compressed_image(time_s, f"camera/{cam}", jpeg)))
         return out
 
-    def _raise_pending(self) -> None:
-        if self._pending:
-            signum, self._pending, self._raised = self._pending, 0, True
-            raise RecordingInterrupted(signum)
-
     def close(self, exc: BaseException | None = None) -> int:
         """Write the end record (:func:`~arm4dof.envs.logs.provenance.run_ending` of ``exc``, the
         exception that ended the run, if one did), the summary and the footer, and close the file
@@ -366,8 +234,7 @@ class Recorder:
                 self._closed = True
                 self._finish_file(exc)
             self.images.close()
-            for signum, handler in self._old_handlers.items():
-                signal.signal(signum, handler)
+            self._restore_signals()
         finally:
             self._busy = False
         if self._raised:
@@ -377,49 +244,8 @@ class Recorder:
         self._raise_pending()
         return self.message_count
 
-    def _finish_file(self, exc: BaseException | None) -> None:
-        """The end record, summary and footer (unless a write failed before), then close the stream; a
-        failed write is kept in :attr:`_failed`, and the stream (and its lock) is closed either way."""
-        try:
-            if self._failed is None:
-                last_s = self._last_ns * 1e-9 if self._last_ns >= 0 else None
-                self._writer.add_metadata(END_RECORD, run_ending(exc, last_s))
-                self._writer.finish()
-        except OSError as err:
-            self._failed = err
-        finally:
-            try:
-                self._stream.close()
-            except OSError as err:
-                self._failed = self._failed or err
-
     def __enter__(self) -> "Recorder":
         return self
 
     def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
         self.close(exc)
-
-
-class Flusher:
-    """One background thread that flushes many recorders (made with ``flush_in_background=False``)
-    at least every ``interval_s`` of wall time; a context manager."""
-
-    def __init__(self, recorders: list[Recorder], interval_s: float = 1.0) -> None:
-        self.recorders, self.interval_s = recorders, check_range("interval_s", interval_s, 1e-3, 1.0)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name="mcap-flush-all", daemon=True)
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self.interval_s / 2):
-            for rec in self.recorders:
-                rec.flush()
-
-    def __enter__(self) -> "Flusher":
-        if self.recorders:
-            self._thread.start()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()

@@ -28,7 +28,8 @@ def open_recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: co
     ``motor_scale``, what :func:`~arm4dof.envs.logs.log_model.log_model` needs to build it again).
     """
     from arm4dof.envs.logs.provenance import mcap_metadata, provenance
-    from arm4dof.envs.logs.recorder import Flusher, Recorder
+    from arm4dof.envs.logs.recorder import Recorder
+    from arm4dof.envs.logs.recorder_safety import Flusher
 
     mcap_dir.mkdir(parents=True, exist_ok=True)
     base = provenance(model, controller=logged[0].controller, options=options, start_rule=START_RULE, seed=None)
