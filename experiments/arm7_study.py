@@ -115,7 +115,7 @@ def criterion_options(name: str, robot: controllers.Robot, q0: NDArray) -> dict[
     - velocity, acceleration: W = w w^T + S (eq 97), w = 1, S = diag M(q0) at the start pose, arm only (eq
       96's rule at the reach's q0; the default q0 = 0 lies outside q4's range);
     - extended_jacobian: l = n - 3 = 4 synergies of its own (the default on 7 joints holds the four joints the tip
-      needs least at the home pose, :func:`~arm4dof.controllers.extended_jacobian.default_synergy`): the three
+      needs least at the home pose, :func:`~arm4dof.controllers.synergy_constraint.default_synergy`): the three
       twists q3, q5, q7 stay at their start values and q6 - q6(0) = -(2/3)(q4 - q4(0)).
     The others keep their defaults (geometric W = I; energy W = I, kappa = 0; energy_regularised kappa = 1).
     """

@@ -218,7 +218,7 @@ def test_default_synergy_holds_the_joints_a_pivoted_qr_picks_last(path, site):
     of J(q^0) (an independent implementation) leaves after its first three, about the home pose."""
     import scipy.linalg
 
-    from arm4dof.controllers.extended_jacobian import default_synergy, held_joints
+    from arm4dof.controllers.synergy_constraint import default_synergy, held_joints
 
     robot = controllers.Robot(load_model(path), site=site or "H")
     rng = np.random.default_rng(3)

@@ -14,7 +14,7 @@ from arm4dof import controllers
 from arm4dof.controllers import _extended_jacobian as kernel
 from arm4dof.controllers.base import Reference
 from arm4dof.controllers.errors import SingularJacobianError
-from arm4dof.controllers.extended_jacobian import LinearSynergy, finger_coupling
+from arm4dof.controllers.synergy_constraint import LinearSynergy, finger_coupling
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.core import BatchStepper
 

@@ -17,7 +17,7 @@ import pytest
 from arm4dof import controllers
 from arm4dof.controllers.base import Reference
 from arm4dof.controllers.errors import ControllerInputError, SingularJacobianError
-from arm4dof.controllers.extended_jacobian import LinearSynergy, finger_coupling
+from arm4dof.controllers.synergy_constraint import LinearSynergy, finger_coupling
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import State
 from arm4dof.controllers.weights import model_s, synergy_weight

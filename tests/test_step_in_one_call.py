@@ -239,7 +239,7 @@ def test_a_subclass_saying_ends_step_with_only_its_own_resolve_is_not_bypassed(r
 def test_a_damped_singular_extended_jacobian_member_ends_its_step_as_the_general_path(robot):
     """Member 0 has det J_EXT = 0 (ratio 1 at q = 0): the kernel runs twice, the second time damped, and the
     one call's end of the step comes from that second call."""
-    from arm4dof.controllers.extended_jacobian import finger_coupling
+    from arm4dof.controllers.synergy_constraint import finger_coupling
 
     coupling = finger_coupling(4, leader=2, follower=3, ratio=1.0)
     stepper = BatchStepper(robot.model, 2, nthread=1, robot=robot)
