@@ -16,7 +16,8 @@ import json
 from pathlib import Path
 
 from arm4dof.experiments.cmd_train import env_kwargs
-from arm4dof.experiments.train import replot, train
+from arm4dof.experiments.train import train
+from arm4dof.experiments.train_outputs import replot
 
 
 def table(dirs: list[Path]) -> str:
