@@ -1,16 +1,48 @@
-"""The environments' action check: one float64 array of the expected shape, real and finite, or a typed error."""
+"""The environments' action: its box and the map onto the motors' limits, and the check of each action.
+
+:func:`action_box` builds, once per environment, the action space of a voltage or torque action (raw, or
+normalised to [-1, 1]) and the affine map of [-1, 1] onto the limits; :func:`check_action` turns each action
+into one float64 array of the expected shape, real and finite, or raises :class:`ActionError`.
+"""
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from gymnasium import spaces
 from numpy.typing import NDArray
 
+from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
-__all__ = ["ActionError", "SHOWN_POSITIONS", "check_action"]
+__all__ = ["ActionBox", "ActionError", "SHOWN_POSITIONS", "action_box", "check_action"]
+
+
+class ActionBox(NamedTuple):
+    """An environment's action space and the affine map of [-1, 1] onto its limits."""
+
+    #: The ``float32`` box the agent acts in: the limits, or [-1, 1] when normalised.
+    space: spaces.Box
+    #: Half the span of each limit [V or N m]: physical action = offset + scale * normalised action.
+    scale: NDArray
+    #: The middle of each limit [V or N m].
+    offset: NDArray
+
+
+def action_box(robot: Robot, mode: str, normalize: bool) -> ActionBox:
+    """The action box of ``robot`` for ``mode`` ``"voltage"`` (each motor's ``ctrlrange`` [V]) or ``"torque"``
+    (+-h = |N| K i_max of eq 12 [N m], 1e4 N m where h is unlimited), [-1, 1] when ``normalize``."""
+    lo, hi = robot.ctrlrange_v[:, 0], robot.ctrlrange_v[:, 1]
+    if mode == "torque":
+        hi = np.where(np.isfinite(robot.joint_torque_limit_nm), robot.joint_torque_limit_nm, 1e4)
+        lo = -hi
+    scale, offset = (hi - lo) / 2.0, (hi + lo) / 2.0
+    if normalize:
+        nu = robot.model.nu
+        lo, hi = -np.ones(nu), np.ones(nu)
+    return ActionBox(spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32), scale, offset)
 
 
 class ActionError(UsageError):

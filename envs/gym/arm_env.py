@@ -1,4 +1,9 @@
-"""``Arm4DOF-v0``: the human-like reach of Lazarević (2005) as a Gymnasium environment."""
+"""``Arm4DOF-v0``: the human-like reach of Lazarević (2005) as a Gymnasium environment.
+
+The class docstring is the environment's documentation (spaces, rewards, arguments, versions). Its action
+box is built by :func:`~arm4dof.envs.gym.action_check.action_box`, and each step's physics is one
+:func:`~arm4dof.envs.gym.control_period.control_period`, shared with the batched environment.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,6 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium import spaces
 from gymnasium.error import ClosedEnvironmentError, ResetNeeded
 from gymnasium.utils import EzPickle
 from numpy.typing import ArrayLike, NDArray
@@ -18,34 +22,14 @@ from arm4dof.envs.core import ActionPolicy, DataStepper, ReachTask, Rollout, Sta
 from arm4dof.envs.core.actions import ACTION_MODES
 from arm4dof.envs.core.model_reach import model_reach
 from arm4dof.envs.core.trajectory import PAPER_BUMP_M
-from arm4dof.envs.core.metrics import add_energy
-from arm4dof.envs.gym.action_check import ActionError, check_action
+from arm4dof.envs.gym.action_check import ActionError, action_box, check_action
+from arm4dof.envs.gym.control_period import control_period
 from arm4dof.envs.gym.task import (INFO_KEYS, WARNING_NAMES, Episode, RewardWeights, Scoring, observation_slices,
                                    observation_space, plan_episode)
 from arm4dof.envs.render.offscreen import OffscreenRenderer
 from arm4dof.errors import UsageError
 
-__all__ = ["Arm4DOFEnv", "ActionError", "check_action", "control_period"]
-
-
-def control_period(rollout: Rollout, frame_skip: int, active: NDArray | None = None) -> tuple[NDArray, NDArray]:
-    """Control and advance ``rollout`` ``frame_skip`` times with its policy's held action.
-
-    Returns:
-        The electrical energy drawn in the period (:func:`~arm4dof.envs.core.metrics.add_energy`,
-        eq 9) [J], ``(B,)``, and which MuJoCo warnings were raised in it, ``(B, mjNWARNING)`` bool,
-        or None when none was.
-    """
-    h, limit = rollout.task.timestep_s, rollout.robot.current_limit_a
-    energy = np.zeros(rollout.batch_size)
-    for _ in range(frame_skip):
-        u = rollout.control().result.voltage_v
-        rollout.advance(active)
-        add_energy(energy, h, u, rollout.observe()[0], limit)  # observed now, cached for the next control
-    warned = rollout.warnings_raised(active)
-    if active is not None:
-        energy *= active
-    return energy, warned
+__all__ = ["Arm4DOFEnv", "ActionError", "check_action"]
 
 
 class Arm4DOFEnv(gym.Env, EzPickle):
@@ -176,12 +160,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
                           tracking_weight=tracking_weight,
                           energy_weight=energy_weight, effort_weight=effort_weight, render_mode=render_mode,
                           width=width, height=height, camera=camera)
-        if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
-            raise UsageError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
-        if action not in ACTION_MODES:
-            raise UsageError(f"action must be one of {ACTION_MODES}, got {action!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise UsageError(f"render_mode must be None or one of {self.metadata['render_modes']}")
+        _check_args(frame_skip, action, render_mode, self.metadata["render_modes"])
         self.model_source = source = ModelSource(path=model_path, site=site, joint_limits=joint_limits,
                                                  motors_file=attach_motors)
         self.model, site = source.build()
@@ -195,9 +174,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self._defaults = dict(start_m=start_m, end_m=end_m, duration_s=duration_s, settle_s=settle_s,
                               q0_rad=q0_rad, noise=reset_noise_scale)
         self._render_args = dict(width=int(width), height=int(height), camera=camera)
-        no_default_camera = camera == "reach" and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "reach") < 0
-        if render_mode is not None or not no_default_camera:  # a model without a "reach" camera runs unrendered
-            OffscreenRenderer.check_args(self.model, **self._render_args)
+        _check_render_args(self.model, render_mode, self._render_args)
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / self.dt))}
         self._setup_spaces()
         self.scoring = Scoring(self.robot.state_layout, self._slices, self.weights, self._u_max, self.dt)
@@ -211,19 +188,13 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         self._ready = False  # until the caller's own reset succeeds (Gymnasium's wrappers mark it before)
 
     def _setup_spaces(self) -> None:
-        r, nv, nu = self.robot, self.model.nv, self.model.nu
-        lo, hi = r.ctrlrange_v[:, 0], r.ctrlrange_v[:, 1]
-        if self.action_mode == "torque":
-            hi = np.where(np.isfinite(r.joint_torque_limit_nm), r.joint_torque_limit_nm, 1e4)
-            lo = -hi
+        nv, nu = self.model.nv, self.model.nu
         #: Physical action = offset + scale * normalised action (affine map of [-1, 1] onto the limits).
-        self.action_scale, self.action_offset = (hi - lo) / 2.0, (hi + lo) / 2.0
-        if self.normalize_action:
-            lo, hi = -np.ones(nu), np.ones(nu)
-        self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
+        self.action_space, self.action_scale, self.action_offset = action_box(self.robot, self.action_mode,
+                                                                              self.normalize_action)
         self._low, self._high = self.action_space.low.astype(float), self.action_space.high.astype(float)
         self._action_shape = self.action_space.shape
-        self._u_max = np.max(np.abs(r.ctrlrange_v), axis=1)
+        self._u_max = np.max(np.abs(self.robot.ctrlrange_v), axis=1)
         self.observation_space = observation_space(nv, nu)
         self._slices = observation_slices(nv, nu)
 
@@ -359,3 +330,23 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def _check_args(frame_skip: Any, action: Any, render_mode: Any, render_modes: list[str]) -> None:
+    """Refuse a ``frame_skip`` that is not an integer >= 1, an ``action`` not in ``ACTION_MODES`` and a
+    ``render_mode`` that is neither None nor one of ``render_modes``, naming the argument."""
+    if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
+        raise UsageError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+    if action not in ACTION_MODES:
+        raise UsageError(f"action must be one of {ACTION_MODES}, got {action!r}")
+    if render_mode is not None and render_mode not in render_modes:
+        raise UsageError(f"render_mode must be None or one of {render_modes}")
+
+
+def _check_render_args(model: mujoco.MjModel, render_mode: str | None, render_args: dict[str, Any]) -> None:
+    """Check the image size and camera of ``render_args`` against ``model`` now, unless the env is unrendered
+    and asks for the default camera ``"reach"`` that the model lacks (such a model runs unrendered)."""
+    no_default_camera = render_args["camera"] == "reach" and mujoco.mj_name2id(
+        model, mujoco.mjtObj.mjOBJ_CAMERA, "reach") < 0
+    if render_mode is not None or not no_default_camera:
+        OffscreenRenderer.check_args(model, **render_args)

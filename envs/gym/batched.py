@@ -33,8 +33,9 @@ from numpy.typing import NDArray
 from arm4dof.envs.core import BatchStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.memory import check_count
 from arm4dof.envs.core.start import start_angles
-from arm4dof.envs.gym.arm_env import Arm4DOFEnv, control_period
+from arm4dof.envs.gym.arm_env import Arm4DOFEnv
 from arm4dof.envs.gym.arm_env_v1 import Arm4DOFEnvV1
+from arm4dof.envs.gym.control_period import control_period
 from arm4dof.envs.gym.task import INFO_KEYS, WARNING_NAMES, Episode, plan_episode, reset_options
 from arm4dof.errors import UsageError
 
