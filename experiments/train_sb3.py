@@ -31,8 +31,8 @@ def import_sb3():
 
 
 def make_model(sb3, settings: dict[str, Any], hp: dict[str, Any], vec, resumed: Resumed | None):
-    """A new PPO or SAC on ``vec`` with the SB3 keyword arguments ``hp``, or the checkpoint's policy; a resumed SAC, whose replay buffer is not in the
-    checkpoint, collects ``learning_starts`` steps again before it learns."""
+    """A new PPO or SAC on ``vec`` with the SB3 keyword arguments ``hp``, or the checkpoint's policy; a resumed
+    SAC, whose replay buffer is not in the checkpoint, collects ``learning_starts`` steps again before it learns."""
     algorithm = sb3.PPO if settings["algo"] == "ppo" else sb3.SAC
     if resumed is None:
         return algorithm("MlpPolicy", vec, seed=settings["seed"], device="cpu", verbose=0, **hp)
