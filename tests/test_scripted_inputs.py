@@ -100,6 +100,45 @@ def test_a_policy_built_for_a_model_of_other_timestep_or_motors_is_refused(arm, 
     Rollout(DataStepper(load_model()), ReachTask(timestep_s=arm.opt.timestep), policy)  # an equal model is fine
 
 
+def _damped(m) -> None:
+    m.dof_damping[:] = 0.01
+
+
+def _implicit(m) -> None:
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+def _weaker(m) -> None:
+    m.actuator_forcerange[0] /= 2
+
+
+@pytest.mark.parametrize("change, what", [(_damped, "damping"), (_implicit, "integrator")])
+def test_a_policy_built_for_a_model_of_other_damping_or_integrator_is_refused(arm, change, what) -> None:
+    """Its h D (eq 53) is another model's: the rollout compared only timestep and motor constants."""
+    from arm4dof.assets import load_model
+    from arm4dof.envs.core import DataStepper, Rollout
+
+    other = load_model()
+    change(other)
+    with pytest.raises(UsageError, match=f"^the policy was built for a model of other {what} than the stepper's"):
+        Rollout(DataStepper(other), ReachTask(timestep_s=other.opt.timestep), controllers.make("velocity", Robot(arm)))
+
+
+@pytest.mark.parametrize("kind", ["data", "batch"])
+@pytest.mark.parametrize("change, what", [(_weaker, "motor constants"), (_damped, "damping"),
+                                          (_implicit, "integrator")])
+def test_a_stepper_refuses_a_robot_of_other_motor_limits_damping_or_integrator(arm, kind, change, what) -> None:
+    """The stepper's robot is the rollout's (its torque limits, h D): the stepper compared neither forcerange,
+    actuator damping nor the integrator."""
+    from arm4dof.assets import load_model
+    from arm4dof.envs.core import DataStepper
+
+    other = load_model()
+    change(other)
+    with pytest.raises(UsageError, match=f"^the robot was built for a model of other {what} than the stepper's"):
+        DataStepper(arm, Robot(other)) if kind == "data" else BatchStepper(arm, 2, nthread=1, robot=Robot(other))
+
+
 def test_an_active_mask_of_another_batch_is_refused_not_read_past_its_end(arm) -> None:
     """The kernels read ``active[s]`` for every simulation s: a shorter mask was read past its end."""
     from arm4dof.envs.core import Rollout

@@ -38,6 +38,7 @@ from arm4dof.controllers.state import State
 from arm4dof.errors import UsageError
 
 from arm4dof.controllers.compiled import kernels
+from .same_arm import check_same_arm
 from .stepper import Stepper
 from .start import SeededGenerators, StartNoise
 from .task import MAX_STEPS
@@ -100,8 +101,8 @@ class Rollout:
         rngs: Or the generators themselves, one per simulation (an environment's own).
 
     Raises:
-        UsageError: If the task's batch or timestep is not the stepper's, the policy is not callable or was
-            built for a model of another (nv, nu), timestep or motor constants, the task's given start angles
+        UsageError: If the task's batch or timestep is not the stepper's, the policy is not callable or its
+            robot does not stand for the stepped model (:func:`~.same_arm.check_same_arm`), the task's given start angles
             or velocities do not fit the model, ``seeds``/``rngs`` do not have one entry per simulation, or a
             sink's ``check_batch`` refuses the batch.
     """
@@ -252,12 +253,9 @@ def _check_pairing(stepper: Stepper, task, policy, seeds, rngs) -> None:
     b = stepper.batch_size
     if not callable(policy):
         raise UsageError(f"the policy must be a controller or an action policy (callable), got {type(policy).__name__}")
-    robot, model = getattr(policy, "robot", None), stepper.model
-    if robot is not None and (robot.model.nv, robot.model.nu) != (model.nv, model.nu):
-        raise UsageError(f"the policy was built for a model with (nv, nu) = {(robot.model.nv, robot.model.nu)}, "
-                         f"the stepper steps one with {(model.nv, model.nu)}: build it on the stepper's robot")
+    robot = getattr(policy, "robot", None)
     if robot is not None:
-        _check_same_arm(robot, stepper.robot)
+        check_same_arm(robot, stepper.model, "policy", "build it on the stepper's robot")
     task.check_robot(stepper.robot)
     if task.batch_size != b:
         raise UsageError(f"the task serves {task.batch_size} simulations, the stepper steps {b}")
@@ -266,16 +264,6 @@ def _check_pairing(stepper: Stepper, task, policy, seeds, rngs) -> None:
     for name, given in (("seeds", seeds), ("rngs", rngs)):
         if given is not None and len(given) != b:
             raise UsageError(f"{name} must have one entry per simulation ({b}), got {len(given)}")
-
-
-def _check_same_arm(robot, stepped) -> None:
-    """Raise :class:`UsageError` unless the policy's robot has the stepper's timestep and motor constants: with
-    the same (nv, nu) but another h D, lagged reference or motor inversion (eqs 9-11, 53) it would mis-control."""
-    for what, mine, theirs in (("timestep", robot.timestep_s, stepped.timestep_s),
-                               ("motor constants", robot.motor_constants, stepped.motor_constants)):
-        if not np.array_equal(mine, theirs):
-            raise UsageError(f"the policy was built for a model of other {what} than the stepper's: build it on "
-                             "the stepper's robot")
 
 
 def _member_ids(ids, batch: int) -> NDArray:

@@ -25,6 +25,7 @@ from arm4dof.controllers.state import BATCH_FIELDS, State
 from arm4dof.errors import UsageError
 
 from .memory import check_count
+from .same_arm import check_same_arm
 
 __all__ = ["BYTES_PER_SIMULATION", "Stepper", "DataStepper", "BatchStepper"]
 
@@ -86,25 +87,14 @@ class Stepper:
         raise NotImplementedError
 
 
-#: The model arrays a :class:`Robot` reads that must agree for it to stand for another model.
-_ROBOT_ARRAYS = ("jnt_type", "jnt_qposadr", "dof_jntid", "actuator_trnid", "actuator_gear", "actuator_dynprm",
-                 "actuator_gainprm", "actuator_biasprm", "actuator_ctrlrange", "dof_damping", "dof_armature")
-
-
 def _robot_of(model: mujoco.MjModel, robot: Robot | None) -> Robot:
-    """``robot``, or one built for ``model`` when None; :class:`UsageError` for a robot of a model that is not
-    ``model`` or equal to it in its sizes, timestep, joints and motors (the state kernel reads at its indices)."""
+    """``robot``, or one built for ``model`` when None; :class:`UsageError` for a robot that does not stand for
+    ``model`` (:func:`~.same_arm.check_same_arm`: the state kernel reads at its indices)."""
     if robot is None:
         return Robot(model)
     if not isinstance(robot, Robot):
         raise UsageError(f"robot must be an arm4dof.controllers.Robot of the model, got {type(robot).__name__}")
-    theirs = robot.model
-    if theirs is not model and (
-            (theirs.nq, theirs.nv, theirs.nu, theirs.na, theirs.opt.timestep)
-            != (model.nq, model.nv, model.nu, model.na, model.opt.timestep)
-            or not all(np.array_equal(getattr(theirs, a), getattr(model, a)) for a in _ROBOT_ARRAYS)):
-        raise UsageError("the robot was built for another model (its sizes, timestep, joints or motors differ): "
-                         "build it as Robot(model) of the stepped model")
+    check_same_arm(robot, model, "robot", "build it as Robot(model) of the stepped model")
     return robot
 
 
