@@ -13,13 +13,18 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ControllerInputError, check_finite, check_spd, check_weight
 from .robot import Robot
 
-__all__ = ["PAPER_S", "PAPER_W", "S_FLOOR", "synergy_weight", "model_s", "synergy_matrix", "weight_vector"]
+__all__ = ["PAPER_S", "PAPER_W", "S_FLOOR", "WEIGHT_NAMES", "synergy_weight", "model_s", "synergy_matrix",
+           "weight_vector"]
 
 #: Smallest entry of the model's S [1], as a fraction of its largest: a link with almost no inertia about its
 #: joint (a thin rod turning about its own axis: 1e-12 kg m^2 on arm7's last joint) would otherwise make W
 #: nearly singular and that joint's motion free, so that the velocity and acceleration criteria saturate there.
 #: The paper's arm (smallest/largest 1/8 by eq 96's rule) is unchanged by it.
 S_FLOOR = 0.01
+
+#: The S of eq 96 by name, as ``synergy_matrix(weights=...)``, ``--weights`` and campaign specs take it: the
+#: model's diag M(q0) or the paper's printed one.
+WEIGHT_NAMES = ("model", "paper")
 
 #: Eq 96 as printed.
 PAPER_S = np.diag([8 / 3, 49 / 12, 4 / 3, 1 / 3])
@@ -98,7 +103,8 @@ def synergy_matrix(robot: Robot, *, weights: str | ArrayLike = "model", w: Array
                 raise ControllerInputError(f"weights='paper' is eq 96 of the 4-DOF arm; this arm has {n} joints")
             out = synergy_weight(PAPER_S, w)
         else:
-            raise ControllerInputError(f"unknown weights {weights!r}; use 'model', 'paper' or an SPD matrix")
+            raise ControllerInputError(f"unknown weights {weights!r}; use {', '.join(map(repr, WEIGHT_NAMES))} "
+                                       "or an SPD matrix")
         check_spd("W", out, n)
         return out
     return check_weight("W", weights, n)

@@ -20,6 +20,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from arm4dof.controllers.weights import WEIGHT_NAMES
+from arm4dof.envs.core.start import START_RULES
 from arm4dof.envs.logs.outputs import check_outputs, stale_partials
 from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
@@ -42,17 +44,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                     "joints.csv, the figures, comparison.md, one MCAP log per controller and paper.mp4.")
     p.add_argument("--out", type=output_path, default=Path("results/paper"), metavar="DIR",
                    help="output directory (default: results/paper)")
-    p.add_argument("--weights", choices=["model", "paper"], default="model",
+    p.add_argument("--weights", choices=WEIGHT_NAMES, default="model",
                    help="S of eq 96: the model's diag M(q0) (default) or the paper's printed one")
     p.add_argument("--no-video", action="store_true", help="skip paper.mp4")
     p.add_argument("--horizon-s", type=positive_float, default=1.0, metavar="S",
                    help="simulated time [s] (default 1 = the whole reach; shorter truncates it)")
     p.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
                    help="camera images per simulated second in the MCAP logs, at most 1/h; 0: none (default 10)")
-    p.add_argument("--start", choices=["consistent", "rest"], default=None,
+    p.add_argument("--start", choices=sorted(START_RULES), default=None,
                    help="consistent (default): each criterion from its own qd(0) on eq 90; rest: every criterion "
                         "from qd(0) = 0 on eq 90 blended to rest at t = 0")
-    p.add_argument("--start-rule", choices=["consistent", "rest"], default=None,
+    p.add_argument("--start-rule", choices=sorted(START_RULES), default=None,
                    help="the same as --start (as arm4dof run's); both given must agree")
     study = p.add_mutually_exclusive_group()
     study.add_argument("--feedback-study", action="store_true",

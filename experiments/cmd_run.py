@@ -26,6 +26,7 @@ from arm4dof.envs.logs.outputs import check_outputs, check_writable
 from arm4dof.envs.logs.recorder import RecordingInterrupted
 from arm4dof.experiments.reach import run_reach
 from arm4dof.assets.build import JOINT_LIMITS, ModelSource
+from arm4dof.controllers.weights import WEIGHT_NAMES
 from arm4dof.envs.core import START_RULES
 from arm4dof.errors import UsageError
 from arm4dof.experiments.task_file import load_task
@@ -62,7 +63,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                               description=DESCRIPTION)
     p.add_argument("--controller", required=True, choices=sorted(controllers.CONTROLLERS),
                    help="redundancy-resolution criterion")
-    p.add_argument("--weights", choices=["model", "paper"], default=None,
+    p.add_argument("--weights", choices=WEIGHT_NAMES, default=None,
                    help="S of eq 96 for the synergy criteria: the model's diag M(q0) (default) or the paper's")
     p.add_argument("--duration-s", type=positive_float, default=None, metavar="T",
                    help="reach duration T [s] (default the task file's, else 1)")

@@ -20,6 +20,7 @@ import numpy as np
 
 from arm4dof import controllers
 from arm4dof.assets import load_model
+from arm4dof.controllers.weights import WEIGHT_NAMES
 from arm4dof.envs.core.start import REST_BLEND
 from arm4dof.envs.core.trajectory import HumanLikeReach
 from arm4dof.envs.render.offscreen import process_renderers
@@ -123,8 +124,8 @@ def _check_weights(weights: str) -> None:
     Raises:
         UsageError: Naming the value (a ``ValueError``).
     """
-    if weights not in ("model", "paper"):
-        raise UsageError(f"weights must be 'model' or 'paper', got {weights!r}")
+    if weights not in WEIGHT_NAMES:
+        raise UsageError(f"weights must be {' or '.join(map(repr, WEIGHT_NAMES))}, got {weights!r}")
 
 
 def paper_run(name: str, *, weights: str, horizon_s: float, mcap_dir: Path | None, image_hz: float,

@@ -16,6 +16,7 @@ from typing import Any
 from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.controllers.base import Controller
+from arm4dof.controllers.weights import WEIGHT_NAMES
 from arm4dof.envs.core.task import MAX_STEPS
 from arm4dof.errors import CampaignError, SpecError
 
@@ -109,7 +110,7 @@ def choice(allowed: tuple[str, ...]) -> Callable[[str, Any], str]:
 #: Parameter name -> checker of one value, in the order runs are expanded.
 CHECKERS: dict[str, Callable[[str, Any], Any]] = {
     "controller": choice(CONTROLLER_NAMES),
-    "weights": choice(("model", "paper")),
+    "weights": choice(WEIGHT_NAMES),
     "w": vector(N_JOINTS),
     "start_m": vector(3),
     "end_m": vector(3),
