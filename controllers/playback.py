@@ -12,7 +12,7 @@ resolved joint reference::
     Q_u  --motor inversion--> voltages                         (eqs 9-11)
 
 qd_r is compared at t - h/2 because MuJoCo's ``qvel`` at t is the mean velocity of the step that
-ended at t (as the criteria's :meth:`Reference.lagged_velocity`). Past the last knot the reference
+ended at t (:func:`~.reference.lagged_velocity`, as the criteria lag xd_ref). Past the last knot the reference
 holds the last knot's position at rest.
 """
 
@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from .base import Controller, Resolution, check_gain
 from .errors import ControllerInputError, check_finite
 from .feedback import task_commands
-from .reference import Reference
+from .reference import Reference, lagged_velocity
 from .robot import Robot
 from .state import State
 
@@ -156,14 +156,14 @@ class PlaybackController(Controller):
         """The trajectory's qd(t0 - h/2) = qd_0 - (h/2) qdd_0, for every batch member: ``qvel`` at t0 is
         the mean velocity of the step before it, as the criteria's start from xd_ref(-h/2)."""
         tr, h = self.trajectory, self.robot.timestep_s
-        return np.broadcast_to(tr.qd_rad_s[0] - 0.5 * h * tr.qdd_rad_s2[0], state.qd.shape).copy()
+        return np.broadcast_to(lagged_velocity(tr.qd_rad_s[0], tr.qdd_rad_s2[0], h), state.qd.shape).copy()
 
     def resolve(self, state: State, ref: Reference) -> Resolution:
         """The spline at each member's time: (q_r(t), qd_r(t - h/2), qdd_r(t)) with the tip feedback mapped to
         the joints (module docstring), tracked with (k_q, k_v)."""
         h = self.robot.timestep_s
         q, qd, qdd = self.trajectory(state.time_s)
-        qd = qd - 0.5 * h * qdd  # qd_r(t - h/2) to first order, as Reference.lagged_velocity
+        qd = lagged_velocity(qd, qdd, h)  # qd_r(t - h/2), as the criteria lag xd_ref
         if self.kx or self.kp or self.kd:
             xd_fb, xdd_fb = task_commands(state, ref, h, kx=self.kx, kd=self.kd, kp=self.kp)
             xd_ff, xdd_ff = task_commands(state, ref, h)  # the reference alone: what the gains add is the rest

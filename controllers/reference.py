@@ -14,9 +14,19 @@ from numpy.typing import ArrayLike, NDArray
 from .compiled import as_ref_rows
 from .errors import ControllerInputError, check_finite, check_positive_int
 
-__all__ = ["Reference"]
+__all__ = ["Reference", "lagged_velocity"]
 
 _FIELDS = ("x_m", "xd_m_s", "xdd_m_s2")
+
+
+def lagged_velocity(velocity: NDArray, acceleration: NDArray, timestep_s: float) -> NDArray:
+    """v(t - h/2) = v(t) - h/2 a(t) to first order, of any reference (task or joint space, any shape).
+
+    MuJoCo's semi-implicit Euler advances positions with the new velocity, so the velocity in ``qvel`` at
+    time t is the mean velocity of the step that ended at t, i.e. the velocity at t - h/2. Comparing it with
+    the reference's v(t) would leave a tracking bias of order h a / k.
+    """
+    return velocity - 0.5 * timestep_s * acceleration
 
 
 def _shape(value) -> tuple[int, ...]:
@@ -44,14 +54,8 @@ class Reference:
     xdd_m_s2: NDArray
 
     def lagged_velocity(self, timestep_s: float) -> NDArray:
-        """xd_ref(t - h/2) = xd - h/2 xdd, to first order.
-
-        MuJoCo's semi-implicit Euler advances positions with the new velocity,
-        so the velocity in ``qvel`` at time t is the mean velocity of the step
-        that ended at t, i.e. the velocity at t - h/2. Comparing it with
-        ``xd_ref(t)`` would leave a tracking bias of order h xdd / k.
-        """
-        return self.xd_m_s - 0.5 * timestep_s * self.xdd_m_s2
+        """xd_ref(t - h/2) = xd - h/2 xdd (:func:`lagged_velocity`)."""
+        return lagged_velocity(self.xd_m_s, self.xdd_m_s2, timestep_s)
 
     def rows(self) -> tuple[NDArray, NDArray, NDArray]:
         """x, xd and xdd as the compiled kernels read them: float64 rows of adjacent entries at any row stride,
