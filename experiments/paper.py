@@ -58,7 +58,7 @@ class PaperRun:
         """The per-controller entry of ``summary.json``: the run's metrics and two integrals over its
         steps k = 0..K-1, h sum 1/2 qd^T M qd [J s] (eq 41) and h sum criterion [criterion s]."""
         s, tr = self.run.summary, self.run.trace
-        h = float(tr.time_s[1] - tr.time_s[0]) if len(tr.time_s) > 1 else 0.0
+        h = s["timestep_s"]  # the run's h, as the metrics sink integrates with it (not re-derived from the samples)
         keys = ("q_final_rad", "max_tip_error_m", "rms_tip_error_m", "peak_torque_nm", "peak_voltage_v",
                 "peak_current_a", "electrical_energy_j", "saturated_steps", "diverged", "energy_balance",
                 "start", "start_rule")
@@ -161,7 +161,7 @@ def paper_check(runs: list[PaperRun], *, weights: str, start: str = "consistent"
     """
     out, model = {}, load_model()
     velocity = next(r for r in runs if r.name == "velocity")
-    horizon = float(velocity.run.trace.time_s[-1])  # the reach's T, or the shorter horizon asked for
+    horizon = velocity.run.provenance["horizon_s"]  # K h: the reach's T, or the shorter horizon asked for
     reach = HumanLikeReach(rest_blend=REST_BLEND if start == "rest" else 0.0)  # the reference the runs followed
     for s in ("model", "paper"):
         if s == weights:

@@ -67,7 +67,7 @@ def write_summary(out: Path, runs: list[PaperRun], *, weights: str, check: dict 
     first = runs[0].run.provenance
     summary = {
         "weights": weights,
-        "run": {"duration_s": runs[0].run.summary["duration_s"], "horizon_s": float(runs[0].run.trace.time_s[-1]),
+        "run": {"duration_s": runs[0].run.summary["duration_s"], "horizon_s": first["horizon_s"],
                 "timestep_s": first["timestep_s"],
                 "integrator": mujoco.mjtIntegrator(model.opt.integrator).name, "start_rule": first["start_rule"]},
         "paper_check": check,

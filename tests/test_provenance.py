@@ -93,3 +93,17 @@ def test_summary_json_holds_each_runs_record(tmp_path) -> None:
         assert rec["motors"][0]["joint_torque_limit_nm"] == pytest.approx(47.073, abs=1e-3)
     options = {n: summary["controllers"][n]["provenance"]["controller_options"] for n in PAPER_CONTROLLERS}
     assert options["velocity"]["kx"] == 50.0 and options["energy"]["kp"] == 900.0  # the controllers' defaults
+
+
+def test_summary_json_gives_the_runs_horizon_as_their_records_do(tmp_path) -> None:
+    """run.horizon_s and paper_check's time_s were the last sample's summed clock (0.010000000000000002 s after
+    ten steps of 1 ms), each run's record K h = 0.01 s: one horizon, written two ways."""
+    from arm4dof.experiments.paper import run_paper, paper_check
+    from arm4dof.experiments.paper_outputs import write_summary
+
+    runs = run_paper(horizon_s=0.01, image_hz=0.0)
+    check = paper_check(runs, weights="model", start="consistent", other_q_final_rad=[0.0] * 4)
+    summary = write_summary(tmp_path, runs, weights="model", check=check)
+    horizons = {r.run.provenance["horizon_s"] for r in runs}
+    assert horizons == {0.01} and summary["run"]["horizon_s"] == 0.01
+    assert {c["time_s"] for c in summary["paper_check"].values()} == {0.01}
