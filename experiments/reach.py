@@ -20,7 +20,7 @@ from arm4dof.controllers import controller_options
 from arm4dof.assets.build import ModelSource
 from arm4dof.errors import UsageError
 from arm4dof.envs.core import START_RULES, DataStepper, MetricsSink, ReachTask, Rollout, Trace, TraceSink
-from arm4dof.envs.core.memory import available_memory_bytes
+from arm4dof.envs.core.memory import require_memory
 from arm4dof.envs.core.model_reach import model_reach, require_reachable
 from arm4dof.envs.core.rollout import Sink
 from arm4dof.envs.core.task import start_rule_text
@@ -77,16 +77,14 @@ def check_timestep(timestep_s: float, span_s: float) -> None:
 
 
 def check_memory(n_samples: int, duration_s: float) -> None:
-    """Refuse, before simulating, a run whose trace would not fit in the memory available.
+    """Refuse, before simulating, a run whose trace would not fit in the memory available
+    (:func:`~arm4dof.envs.core.memory.require_memory`).
 
     Raises:
         UsageError: With the estimate, naming the duration.
     """
-    need, free = n_samples * TRACE_BYTES_PER_SAMPLE, available_memory_bytes()
-    if free is not None and need > free:
-        raise UsageError(f"a run of {duration_s:g} s keeps {n_samples} samples in memory, about "
-                         f"{need / 2**30:.1f} GiB ({TRACE_BYTES_PER_SAMPLE} bytes each), but only "
-                         f"{free / 2**30:.1f} GiB is available: choose a shorter duration")
+    require_memory(n_samples * TRACE_BYTES_PER_SAMPLE, f"the {n_samples} samples that a run of {duration_s:g} s keeps "
+                   f"in memory, at {TRACE_BYTES_PER_SAMPLE} bytes each,", "choose a shorter duration")
 
 
 def reach_task(start: str, *, n_joints: int, timestep_s: float, duration_s: float,

@@ -99,14 +99,14 @@ def test_run_refuses_bad_outputs_before_simulating(tmp_path, capsys, monkeypatch
 
 
 def test_run_refuses_a_duration_beyond_memory_with_the_estimate(capsys, monkeypatch):
-    from arm4dof.experiments import reach
+    from arm4dof.envs.core import memory
 
-    monkeypatch.setattr(reach, "available_memory_bytes", lambda: 2**30)
+    monkeypatch.setattr(memory, "available_memory_bytes", lambda: 2**30)
     start = time.perf_counter()
     assert main(["run", "--controller", "velocity", "--duration-s", "1000"]) == 2
     err = capsys.readouterr().err
     assert time.perf_counter() - start < 5.0  # refused, not simulated
-    assert "1000001 samples" in err and f"{1000001 * TRACE_BYTES_PER_SAMPLE / 2**30:.1f} GiB" in err
+    assert "1000001 samples" in err and f"{1000001 * TRACE_BYTES_PER_SAMPLE / 2**30:.3g} GiB" in err
 
 
 def test_the_memory_estimate_covers_a_real_run():
