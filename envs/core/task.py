@@ -34,12 +34,33 @@ from .start import (REST_BLEND, START_RULE, START_RULE_REST, START_RULES, StartN
 from .trajectory import PAPER_BUMP_M, HumanLikeReach
 
 __all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "start_rule_text", "REST_BLEND", "StartNoise", "ReachTask", "PathTask",
-           "solve_ik", "start_angles", "UnreachableTargetError"]
+           "run_length_problem", "solve_ik", "start_angles", "UnreachableTargetError"]
 
 #: Largest number of (step, distinct reach) pairs tabulated ahead of a run (about 14 MB).
 _TABLE_LIMIT = 200_000
 #: Most steps one run may last (about 28 simulated hours at 1 ms).
 MAX_STEPS = 100_000_000
+
+
+def run_length_problem(name: str, run_s: ArrayLike, timestep_s: float) -> str | None:
+    """Why runs of ``run_s`` [s] (a number or an array) cannot be simulated at the timestep h = ``timestep_s``
+    [s], as a sentence naming ``name`` (and the index of the first bad entry of an array), or None: a run is
+    finite and lasts at least one step h and at most :data:`MAX_STEPS` of them. The one rule of the tasks,
+    the campaign specs and the environments' episodes; the caller raises its own error with it."""
+    run, h = np.atleast_1d(np.asarray(run_s, dtype=float)), timestep_s
+    for bad in (~np.isfinite(run), run < h, run > MAX_STEPS * h):  # NaN fails only the first test
+        if bad.any():
+            i = int(np.argmax(bad))
+            value, where = float(run[i]), "" if np.ndim(run_s) == 0 else f"[{i}]"
+            break
+    else:
+        return None
+    if not np.isfinite(value):
+        return f"{name}{where} must be finite, got {value!r} s"
+    if value < h:
+        return f"{name}{where} must be at least one physics step ({h} s), got {value!r} s"
+    return (f"{name}{where} = {value!r} s is {value / h:.3g} physics steps of {h} s; a run lasts at most {MAX_STEPS} "
+            f"({MAX_STEPS * h:g} s)")
 
 
 class _Task:
@@ -58,11 +79,11 @@ class _Task:
 
     def _set_common(self, ids: NDArray, run_s: ArrayLike, q0_rad: ArrayLike | None,
                     qd0_rad_s: ArrayLike | None) -> None:
-        run = _per_simulation("the run length (duration_s or horizon_s)", run_s, len(ids))
-        h = self.timestep_s
-        if not np.all(np.isfinite(run)) or np.any(run < h) or np.any(run > MAX_STEPS * h):
-            raise UsageError(f"the run length (duration or horizon) must be between one timestep ({h} s) and "
-                             f"{MAX_STEPS} timesteps, got {run_s!r} s")
+        name = "the run length (duration_s or horizon_s)"
+        run, h = _per_simulation(name, run_s, len(ids)), self.timestep_s
+        problem = run_length_problem(name, run_s if np.ndim(run_s) == 0 else run, h)  # an index only for arrays
+        if problem is not None:
+            raise UsageError(problem)
         given = {}
         for key, name, value in (("q", "q0_rad", q0_rad), ("qd", "qd0_rad_s", qd0_rad_s)):
             if value is not None:  # checked before anything changes: a refused member keeps its old task

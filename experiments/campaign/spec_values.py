@@ -17,7 +17,7 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.controllers.base import Controller
 from arm4dof.controllers.weights import WEIGHT_NAMES
-from arm4dof.envs.core.task import MAX_STEPS
+from arm4dof.envs.core.task import run_length_problem
 from arm4dof.errors import CampaignError, SpecError
 
 from .spec_limits import INT64_MAX
@@ -72,14 +72,12 @@ def timestep_s() -> float:
 
 def duration_of(h: float) -> Callable[[str, Any], float]:
     """A checker of a duration T [s] for a model whose physics step is ``h`` [s]: one step or more, and at
-    most ``MAX_STEPS`` of them."""
+    most ``MAX_STEPS`` of them (:func:`~arm4dof.envs.core.task.run_length_problem`)."""
     def check(key: str, value: Any) -> float:
         out = positive(key, value)
-        if out < h:
-            raise SpecError(f"{key} must be at least one physics step ({h} s), got {value!r}")
-        if out > MAX_STEPS * h:
-            raise SpecError(f"{key} = {value!r} s is {out / h:.3g} physics steps of {h} s; a run lasts at most "
-                            f"{MAX_STEPS} ({MAX_STEPS * h:g} s)")
+        problem = run_length_problem(key, out, h)  # the tasks' own rule, said before any run starts
+        if problem is not None:
+            raise SpecError(problem)
         return out
     return check
 
