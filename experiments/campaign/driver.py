@@ -31,7 +31,7 @@ from .progress import Progress
 from .report_writer import ReportWriter
 from .runspec import RunSpec
 from .spec import CampaignSpec
-from .spec_limits import check_workers, most_workers
+from .spec_limits import MAX_LOGGED_PER_CHUNK, check_workers, most_workers
 
 __all__ = ["CampaignResult", "make_chunks", "run_campaign", "default_threads", "default_workers"]
 
@@ -63,10 +63,6 @@ def _cpu_s() -> float:
     """User + system CPU time [s] of this process and of its children that were waited for."""
     own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
-
-
-#: Most logged runs in one chunk: each keeps an MCAP file open while the chunk steps.
-MAX_LOGGED_PER_CHUNK = 64
 
 
 def make_chunks(runs: list[RunSpec], chunk_runs: int, *, workers: int = 1) -> list[Chunk]:

@@ -35,8 +35,8 @@ RUN_BYTES = 200_000
 LOG_BYTES_PER_STEP = 16
 #: A worker's memory before its first chunk [bytes]: interpreter, numpy, MuJoCo, the compiled kernels, the reference table.
 BASE_BYTES = 300_000_000
-#: Most logged runs in one chunk; ``driver.MAX_LOGGED_PER_CHUNK``, repeated here so that reading a
-#: spec does not import the driver (pyarrow); a test checks that they agree.
+#: Most logged runs in one chunk (each keeps an MCAP file open while the chunk steps): the driver's chunking
+#: and the memory estimate both read it here, where reading a spec does not import the driver (pyarrow).
 MAX_LOGGED_PER_CHUNK = 64
 #: Longest campaign name [bytes of UTF-8]: a file name of 255 bytes, less room for suffixes.
 MAX_NAME_BYTES = 200
