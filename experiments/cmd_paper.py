@@ -30,7 +30,7 @@ from arm4dof.experiments.argtypes import (add_json_flag, non_negative_float, one
                                          positive_int)
 from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper
-from arm4dof.experiments.paper_pool import PaperPool
+from arm4dof.experiments.paper_pool import MAX_WORKERS, PaperPool
 
 __all__ = ["add_parser", "run"]
 
@@ -63,8 +63,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     study.add_argument("--no-feedback-study", action="store_true",
                        help="leave the open-loop tables out of comparison.md (8 runs, a few seconds, fewer)")
     p.add_argument("--workers", type=positive_int, default=None, metavar="N",
-                   help="worker processes for the runs, figures and video frames, 1-64 (default: one per CPU "
-                        "this process may use, whatever the load)")
+                   help=f"worker processes for the runs, figures and video frames, 1-{MAX_WORKERS} (default: one "
+                        "per CPU this process may use, whatever the load)")
     add_json_flag(p)
     return p
 

@@ -33,9 +33,9 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import Any, Callable
 
-from arm4dof.errors import Interrupted, UsageError, WorkerError
+from arm4dof.errors import Interrupted, WorkerError
 
-__all__ = ["POLL_S", "Job", "PaperPool", "default_workers"]
+__all__ = ["MAX_WORKERS", "POLL_S", "Job", "PaperPool", "default_workers"]
 
 #: Longest time the parent waits for a job without waking [s]. A signal's Python handler runs in the main
 #: thread only; the kernel may deliver the signal to another thread (tqdm's, the pool's), and a wait on a
@@ -57,6 +57,10 @@ _record: Any = None
 _slot = 0
 
 
+#: Most worker processes of the paper run (``--workers``).
+MAX_WORKERS = 64
+
+
 def default_workers() -> int:
     """One worker per CPU this process may use (its affinity mask).
 
@@ -66,7 +70,7 @@ def default_workers() -> int:
     """
     from arm4dof.experiments.campaign.backends import usable_cpus
 
-    return max(1, min(64, len(usable_cpus())))
+    return max(1, min(MAX_WORKERS, len(usable_cpus())))
 
 
 def _init(record: Any, counter: Any, *initargs: Any) -> None:
@@ -160,7 +164,7 @@ class PaperPool:
     """A process pool for the paper run's jobs; a context manager.
 
     Args:
-        workers: Worker processes, 1 to 64.
+        workers: Worker processes, 1 to :data:`MAX_WORKERS`.
         fork: Fork the workers instead of spawning them; only for a caller that guarantees no GL context
             exists in this process (see the module docstring). Refused (spawn) when
             :func:`~arm4dof.envs.render.offscreen.gl_context_made` or ``pool_context()`` rule it out;
@@ -171,13 +175,13 @@ class PaperPool:
     """
 
     def __init__(self, workers: int | None = None, *, fork: bool = False) -> None:
+        from arm4dof.controllers.errors import check_int_in
         from arm4dof.envs.render.offscreen import gl_context_made
         from arm4dof.experiments.campaign.backends import pool_context
         from arm4dof.experiments.campaign.workers import ParentWatch
 
         self.workers = default_workers() if workers is None else workers
-        if not (isinstance(self.workers, int) and 1 <= self.workers <= 64):
-            raise UsageError(f"workers must be an integer in 1..64, got {workers!r}")
+        check_int_in("workers", self.workers, 1, MAX_WORKERS, shown=f"1..{MAX_WORKERS}")
         context = pool_context() if fork and not gl_context_made() else get_context("spawn")
         self.start_method = context.get_start_method()  # "fork" or "spawn"
         self._watch = ParentWatch(fork=context.get_start_method() == "fork")

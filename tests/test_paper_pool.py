@@ -66,9 +66,10 @@ def test_interrupts_cross_the_pool_as_themselves() -> None:
         assert type(back) is type(exc) and back.signum == exc.signum and str(back) == str(exc)
 
 
-@pytest.mark.parametrize("workers", [0, 65, 1.5])
+@pytest.mark.parametrize("workers", [0, 65, 1.5, True])
 def test_a_bad_worker_count_is_refused(workers) -> None:
-    with pytest.raises(UsageError, match="workers"):
+    """True passed the pool's own isinstance(int) test as 1 worker; the count is checked as every count is."""
+    with pytest.raises(UsageError, match=r"^workers must be an integer in 1\.\.64, got "):
         PaperPool(workers)
 
 
