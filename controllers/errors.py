@@ -15,7 +15,7 @@ from arm4dof.errors import ControllerInputError, ModelError, SingularJacobianErr
 from .compiled import as_c_float64
 
 __all__ = ["ControllerInputError", "ModelError", "SingularJacobianError", "check_finite", "check_gain",
-           "check_positive_int", "check_spd", "check_weight", "W_COND_MAX", "W_SCALE_RANGE"]
+           "check_positive_int", "check_spd", "check_weight", "is_int", "W_COND_MAX", "W_SCALE_RANGE"]
 
 
 def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
@@ -50,7 +50,7 @@ def check_gain(name: str, value: float, *, positive: bool = False) -> float:
     return number
 
 
-def _is_int(value: object) -> bool:
+def is_int(value: object) -> bool:
     """Whether ``value`` is a Python or numpy integer, and not a bool."""
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
@@ -58,7 +58,7 @@ def _is_int(value: object) -> bool:
 def check_positive_int(name: str, value: object, *, error: type[UsageError] = ControllerInputError) -> int:
     """Return ``value`` as an int, or raise ``error`` naming ``name`` for anything but an integer >= 1 (a bool
     included): a batch size, a count."""
-    if not _is_int(value) or value < 1:
+    if not is_int(value) or value < 1:
         raise error(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)
 
@@ -67,7 +67,7 @@ def check_int_in(name: str, value: object, low: int, high: int, *, shown: str | 
                  error: type[UsageError] = UsageError) -> int:
     """Return ``value`` as an int, or raise ``error`` naming ``name`` for anything but an integer in
     ``low .. high`` (a bool included); ``shown`` is the range as the message writes it (default ``low .. high``)."""
-    if not _is_int(value) or not low <= value <= high:
+    if not is_int(value) or not low <= value <= high:
         raise error(f"{name} must be an integer in {shown or f'{low} .. {high}'}, got {value!r}")
     return int(value)
 

@@ -20,6 +20,7 @@ import numpy as np
 from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
+from arm4dof.controllers.errors import is_int
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.state import BATCH_FIELDS, State
 from arm4dof.errors import UsageError
@@ -165,7 +166,7 @@ class BatchStepper(Stepper):
 
     def __init__(self, model: mujoco.MjModel, batch_size: int, *, nthread: int = 0,
                  robot: Robot | None = None) -> None:
-        if not isinstance(nthread, (int, np.integer)) or isinstance(nthread, (bool, np.bool_)):
+        if not is_int(nthread):
             raise UsageError(f"nthread must be an integer (0: every CPU), got {nthread!r}")
         self.robot = _robot_of(model, robot)
         self.model, self.batch_size = model, check_count(batch_size, "batch_size", BYTES_PER_SIMULATION, "simulations")

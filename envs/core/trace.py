@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from arm4dof.controllers.errors import is_int
 from arm4dof.controllers.robot import Robot
 from arm4dof.errors import UsageError
 
@@ -73,7 +74,7 @@ class TraceSink:
     FIRST_ROWS = 1024
 
     def __init__(self, robot: Robot, member: int = 0, n_steps: int | None = None, label: str = "") -> None:
-        if not isinstance(member, (int, np.integer)) or isinstance(member, (bool, np.bool_)):
+        if not is_int(member):
             raise UsageError(f"member must be an integer (a simulation's index), got {member!r}")
         self.robot, self.member, self.n_steps, self.label = robot, int(member), _check_n_steps(n_steps), label
         self._buf: dict[str, NDArray] = {}
@@ -123,6 +124,6 @@ def _check_n_steps(n_steps: object) -> int | None:
     """``n_steps`` as an int (it sizes the arrays), or :class:`UsageError` naming it."""
     if n_steps is None:
         return None
-    if not isinstance(n_steps, (int, np.integer)) or isinstance(n_steps, (bool, np.bool_)) or n_steps < 0:
+    if not is_int(n_steps) or n_steps < 0:
         raise UsageError(f"n_steps must be None or an integer >= 0 (the member's K), got {n_steps!r}")
     return int(n_steps)

@@ -30,6 +30,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from arm4dof.controllers.errors import is_int
 from arm4dof.envs.core import BatchStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.memory import check_count
 from arm4dof.envs.core.start import start_angles
@@ -57,7 +58,7 @@ def _episode_limit(value: Any) -> int | None:
     """``max_episode_steps`` of ``make_vec`` (None: no limit), or :class:`UsageError`."""
     if value is None:
         return None
-    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+    if not is_int(value) or value < 1:
         raise UsageError(f"max_episode_steps must be an integer >= 1 or None, got {value!r}")
     return int(value)
 
@@ -122,15 +123,14 @@ class BatchedArm4DOFEnv(VectorEnv):
         """
         if seed is None:
             return [None] * self.num_envs
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+        if is_int(seed):
             seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
         elif isinstance(seed, (list, tuple, np.ndarray)) and len(seed) == self.num_envs:
             seeds = list(seed)
         else:
             got = f"{len(seed)} seeds" if isinstance(seed, (list, tuple, np.ndarray)) else repr(seed)
             raise UsageError(f"seed must be None, an int or a list of {self.num_envs} seeds, got {got}")
-        bad = [s for s in seeds if s is not None and not (isinstance(s, (int, np.integer)) and s >= 0
-                                                          and not isinstance(s, (bool, np.bool_)))]
+        bad = [s for s in seeds if s is not None and not (is_int(s) and s >= 0)]
         if bad:
             raise UsageError(f"a seed must be None or an int >= 0, got {bad[0]!r}")
         return [None if s is None else int(s) for s in seeds]  # Gymnasium's generators take Python ints only
