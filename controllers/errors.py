@@ -32,21 +32,22 @@ def check_finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
     return arr
 
 
-def check_gain(name: str, value: float, *, positive: bool = False) -> float:
-    """Return ``value`` as a float that is finite and >= 0 (> 0 if ``positive``).
+def check_gain(name: str, value: float, *, positive: bool = False,
+               error: type[UsageError] = ControllerInputError) -> float:
+    """Return ``value`` as a float that is finite and >= 0 (> 0 if ``positive``): a gain, a weight, a sigma.
 
     Raises:
-        ControllerInputError: Naming the gain, if it is not such a number (a string or a bool is not one,
-            though ``float`` would convert ``"50"`` and ``True``).
+        ControllerInputError: (or ``error``) Naming it, if it is not such a number (a string or a bool is not
+            one, though ``float`` would convert ``"50"`` and ``True``).
     """
     if isinstance(value, (str, bytes, bool, np.bool_)):
-        raise ControllerInputError(f"{name} must be a number, got {value!r}")
+        raise error(f"{name} must be a number, got {value!r}")
     try:
         number = float(value)
     except (TypeError, ValueError):
-        raise ControllerInputError(f"{name} must be a number, got {value!r}") from None
+        raise error(f"{name} must be a number, got {value!r}") from None
     if not np.isfinite(number) or number < 0 or (positive and number == 0):
-        raise ControllerInputError(f"{name} must be finite and {'> 0' if positive else '>= 0'}, got {value}")
+        raise error(f"{name} must be finite and {'> 0' if positive else '>= 0'}, got {value}")
     return number
 
 

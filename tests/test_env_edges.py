@@ -198,3 +198,17 @@ def test_a_huge_finite_action_is_clipped_without_a_floating_point_warning(errors
             with pytest.raises(ActionError, match="NaN or inf"):
                 env.step(np.array(bad))
     env.close()
+
+
+@pytest.mark.parametrize("bad", ["0.5", True], ids=repr)
+def test_a_weight_that_is_a_string_or_a_bool_is_refused_as_a_gain_is(bad) -> None:
+    """The env's weights took anything float() takes: "0.5" was kept as a string (a TypeError at the first
+    reward) and True read as 1; a controller's gains refuse both, with the same words."""
+    from arm4dof.envs.gym.task import RewardWeights
+
+    with pytest.raises(UsageError, match=r"^effort must be a number, got "):
+        RewardWeights(effort=bad)
+    env = Arm4DOFEnv(**KW)
+    for name in ("settle_s", "noise"):
+        with pytest.raises(UsageError, match=rf"^{name} must be a number, got "):
+            env.reset(options={name: bad})

@@ -17,6 +17,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.controllers.base import Reference
+from arm4dof.controllers.errors import check_gain
 from arm4dof.controllers.layout import StateLayout
 from arm4dof.controllers.state import State
 from arm4dof.envs.core.task import MAX_STEPS
@@ -36,20 +37,10 @@ WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWar
 _BOUND = 1e9  # finite sentinel for unbounded quantities (angles, rates, currents, reference)
 
 
-def _number(name: str, value: Any) -> float:
-    """``value`` as a float, or :class:`UsageError` naming it."""
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise UsageError(f"{name} must be a number, got {value!r}") from None
-
-
 def check_weight(name: str, value: float) -> float:
-    """Return a finite, non-negative float or raise :class:`UsageError` naming it."""
-    value = _number(name, value)
-    if not np.isfinite(value) or value < 0:
-        raise UsageError(f"{name} must be finite and >= 0, got {value}")
-    return value
+    """Return a finite, non-negative float or raise :class:`UsageError` naming it (a string or a bool is not
+    one): :func:`~arm4dof.controllers.errors.check_gain`, the controllers' own test of a gain."""
+    return check_gain(name, value, error=UsageError)
 
 
 def observation_slices(nv: int, nu: int) -> dict[str, slice]:
@@ -230,9 +221,7 @@ def plan_episode(nv: int, defaults: Mapping[str, Any], options: Any, dt_s: float
     if unknown:
         raise UsageError(f"unknown reset options {sorted(unknown)}; valid: {sorted(RESET_OPTIONS)}")
     cfg = {**defaults, **opts}
-    duration = _number("duration_s", cfg["duration_s"])
-    if not np.isfinite(duration) or duration <= 0:
-        raise UsageError(f"duration_s must be finite and > 0, got {cfg['duration_s']!r}")
+    duration = check_gain("duration_s", cfg["duration_s"], positive=True, error=UsageError)
     settle = check_weight("settle_s", cfg["settle_s"])
     n_steps = _episode_steps(duration, settle, dt_s, timestep_s)
     start = _vector("start_m", cfg["start_m"], 3)
