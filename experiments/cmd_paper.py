@@ -143,14 +143,17 @@ def run(args: argparse.Namespace) -> int:
     is skipped with a note on stderr and every other output is written.
 
     Raises:
-        UsageError: When ``--start`` and ``--start-rule`` disagree, or ``--image-hz`` is above the physics
-            rate (before anything is written or removed).
+        UsageError: When ``--start`` and ``--start-rule`` disagree, ``--image-hz`` is above the physics
+            rate or ``--horizon-s`` is not a whole number of steps (before anything is written or removed).
     """
     from arm4dof.assets import load_model
     from arm4dof.envs.logs.camera_images import check_image_rate  # imported only when the command runs
+    from arm4dof.experiments.reach import check_whole_steps
 
     args.start = one_start_rule(args.start, getattr(args, "start_rule", None)) or "consistent"
-    check_image_rate(args.image_hz, load_model().opt.timestep)  # as the runs' recorders will, before any removal
+    h = load_model().opt.timestep
+    check_image_rate(args.image_hz, h)  # as the runs' recorders will, before any removal
+    check_whole_steps(h, args.horizon_s)  # likewise
     no_gl = _images_without_gl(args)
     if no_gl:
         print(no_gl, file=sys.stderr)

@@ -27,7 +27,7 @@ from arm4dof.envs.core.task import start_rule_text
 from arm4dof.envs.logs.provenance import provenance
 
 __all__ = ["ReachRun", "run_reach", "controller_options", "check_memory", "reach_task", "TRACE_BYTES_PER_SAMPLE",
-           "FEEDBACK_MODES"]
+           "FEEDBACK_MODES", "check_timestep", "check_whole_steps"]
 
 #: ``feedback`` of a run: every gain as the criterion has it, or every :data:`~arm4dof.controllers.FEEDBACK_GAINS` at 0.
 FEEDBACK_MODES = ("on", "off")
@@ -62,18 +62,29 @@ MAX_TIMESTEP_S = 0.01
 
 
 def check_timestep(timestep_s: float, span_s: float) -> None:
-    """Refuse a step that is not in (0, :data:`MAX_TIMESTEP_S`] or does not divide the run's span
-    ``span_s`` [s] into whole steps (the run would end before T and its log miss t = T).
+    """Refuse a chosen step that is not in (0, :data:`MAX_TIMESTEP_S`] or does not divide the run's span
+    ``span_s`` [s] into whole steps (:func:`check_whole_steps`).
 
     Raises:
         UsageError: Naming the step and the span.
     """
     if not (np.isfinite(timestep_s) and 0 < timestep_s <= MAX_TIMESTEP_S):
         raise UsageError(f"timestep_s must be in (0, {MAX_TIMESTEP_S}] s, got {timestep_s:g}")
+    check_whole_steps(timestep_s, span_s)
+
+
+def check_whole_steps(timestep_s: float, span_s: float) -> None:
+    """Refuse a step h [s], chosen or the model's own, that does not divide the run's span ``span_s`` [s] into
+    whole steps: the run would end at round(T / h) h, not at T, and its log miss t = T.
+
+    Raises:
+        UsageError: Naming the step and the span, with a step and a span that would fit.
+    """
     steps = span_s / timestep_s
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         raise UsageError(f"timestep_s = {timestep_s:g} s does not divide the run's {span_s:g} s into whole steps "
-                         f"({steps:.4f}); choose h = {span_s / max(1, round(steps)):g} s, say")
+                         f"({steps:.4f}); choose h = {span_s / max(1, round(steps)):g} s, say, or a span of "
+                         f"{max(1, round(steps)) * timestep_s:g} s")
 
 
 def check_memory(n_samples: int, duration_s: float) -> None:
@@ -120,9 +131,11 @@ def _robot_and_controller(name: str, source: ModelSource, controller: controller
             check_timestep(timestep_s, span_s)
             model.opt.timestep = float(timestep_s)
         robot = controllers.Robot(model, site=site)
+        check_whole_steps(robot.timestep_s, span_s)  # the model's own h too, not only a chosen one
         return (robot, *_controller(name, robot, weights, feedback))
     if timestep_s is not None or model_file is not None:
         raise UsageError("a built controller runs on its own robot's model: give no timestep_s or model_file")
+    check_whole_steps(controller.robot.timestep_s, span_s)
     return controller.robot, controller, "none"
 
 
