@@ -22,6 +22,7 @@ from typing import Any
 from arm4dof import controllers
 from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import add_json_flag, frame_size, non_negative_float, one_start_rule, positive_float
+from arm4dof.experiments.energy_section import balance_losses_j
 from arm4dof.envs.logs.outputs import check_outputs, check_writable
 from arm4dof.envs.logs.recorder import RecordingInterrupted
 from arm4dof.experiments.reach import run_reach
@@ -198,8 +199,7 @@ def _balance_rows(balance: dict[str, float] | None) -> list[tuple[str, str]]:
     """The energy balance's terms [J] as summary rows, the losses (copper + friction) first."""
     if balance is None:
         return []
-    losses = balance["copper_loss_j"] + balance["friction_loss_j"]
-    return [("losses: copper + friction [J]", f"{losses:.4f}")] + [
+    return [("losses: copper + friction [J]", f"{balance_losses_j(balance):.4f}")] + [
         (f"  {key.removesuffix('_j').replace('_', ' ')} [J]", f"{value:+.4f}") for key, value in balance.items()]
 
 

@@ -10,16 +10,21 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-__all__ = ["losses_j", "losses_table", "losses_sentence", "energy_section"]
+from arm4dof.envs.core.energy import ENERGY_TERMS
 
-_COLUMNS = ("electrical_j", "kinetic_j", "potential_j", "copper_loss_j", "friction_loss_j", "inductive_j",
-            "residual_j")
+__all__ = ["balance_losses_j", "losses_j", "losses_table", "losses_sentence", "energy_section"]
+
+_COLUMNS = ENERGY_TERMS  # the table's terms, in the balance's own order
+
+
+def balance_losses_j(balance: Mapping[str, float]) -> float:
+    """Copper + friction loss [J] of an energy balance (:data:`~arm4dof.envs.core.energy.ENERGY_TERMS`)."""
+    return balance["copper_loss_j"] + balance["friction_loss_j"]
 
 
 def losses_j(metrics: Mapping[str, Any]) -> float:
-    """Copper + friction loss of a run [J] (from its ``energy_balance``)."""
-    b = metrics["energy_balance"]
-    return b["copper_loss_j"] + b["friction_loss_j"]
+    """Copper + friction loss of a run [J] (from its ``energy_balance``, :func:`balance_losses_j`)."""
+    return balance_losses_j(metrics["energy_balance"])
 
 
 def losses_table(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
