@@ -20,6 +20,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from arm4dof.controllers.weights import WEIGHT_NAMES
+from arm4dof.envs.core.start import START_RULES
 from arm4dof.envs.logs.outputs import check_outputs, stale_partials
 from arm4dof.errors import GLBackendError
 from arm4dof.experiments import paper_outputs as outputs
@@ -28,7 +30,7 @@ from arm4dof.experiments.argtypes import (add_json_flag, non_negative_float, one
                                          positive_int)
 from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper
-from arm4dof.experiments.paper_pool import PaperPool
+from arm4dof.experiments.paper_pool import MAX_WORKERS, PaperPool
 
 __all__ = ["add_parser", "run"]
 
@@ -42,17 +44,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                     "joints.csv, the figures, comparison.md, one MCAP log per controller and paper.mp4.")
     p.add_argument("--out", type=output_path, default=Path("results/paper"), metavar="DIR",
                    help="output directory (default: results/paper)")
-    p.add_argument("--weights", choices=["model", "paper"], default="model",
+    p.add_argument("--weights", choices=WEIGHT_NAMES, default="model",
                    help="S of eq 96: the model's diag M(q0) (default) or the paper's printed one")
     p.add_argument("--no-video", action="store_true", help="skip paper.mp4")
     p.add_argument("--horizon-s", type=positive_float, default=1.0, metavar="S",
                    help="simulated time [s] (default 1 = the whole reach; shorter truncates it)")
     p.add_argument("--image-hz", type=non_negative_float, default=10.0, metavar="HZ",
                    help="camera images per simulated second in the MCAP logs, at most 1/h; 0: none (default 10)")
-    p.add_argument("--start", choices=["consistent", "rest"], default=None,
+    p.add_argument("--start", choices=sorted(START_RULES), default=None,
                    help="consistent (default): each criterion from its own qd(0) on eq 90; rest: every criterion "
                         "from qd(0) = 0 on eq 90 blended to rest at t = 0")
-    p.add_argument("--start-rule", choices=["consistent", "rest"], default=None,
+    p.add_argument("--start-rule", choices=sorted(START_RULES), default=None,
                    help="the same as --start (as arm4dof run's); both given must agree")
     study = p.add_mutually_exclusive_group()
     study.add_argument("--feedback-study", action="store_true",
@@ -61,8 +63,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     study.add_argument("--no-feedback-study", action="store_true",
                        help="leave the open-loop tables out of comparison.md (8 runs, a few seconds, fewer)")
     p.add_argument("--workers", type=positive_int, default=None, metavar="N",
-                   help="worker processes for the runs, figures and video frames, 1-64 (default: one per CPU "
-                        "this process may use, whatever the load)")
+                   help=f"worker processes for the runs, figures and video frames, 1-{MAX_WORKERS} (default: one "
+                        "per CPU this process may use, whatever the load)")
     add_json_flag(p)
     return p
 
@@ -141,14 +143,17 @@ def run(args: argparse.Namespace) -> int:
     is skipped with a note on stderr and every other output is written.
 
     Raises:
-        UsageError: When ``--start`` and ``--start-rule`` disagree, or ``--image-hz`` is above the physics
-            rate (before anything is written or removed).
+        UsageError: When ``--start`` and ``--start-rule`` disagree, ``--image-hz`` is above the physics
+            rate or ``--horizon-s`` is not a whole number of steps (before anything is written or removed).
     """
     from arm4dof.assets import load_model
     from arm4dof.envs.logs.camera_images import check_image_rate  # imported only when the command runs
+    from arm4dof.experiments.reach import check_whole_steps
 
     args.start = one_start_rule(args.start, getattr(args, "start_rule", None)) or "consistent"
-    check_image_rate(args.image_hz, load_model().opt.timestep)  # as the runs' recorders will, before any removal
+    h = load_model().opt.timestep
+    check_image_rate(args.image_hz, h)  # as the runs' recorders will, before any removal
+    check_whole_steps(h, args.horizon_s)  # likewise
     no_gl = _images_without_gl(args)
     if no_gl:
         print(no_gl, file=sys.stderr)

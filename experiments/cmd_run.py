@@ -22,10 +22,12 @@ from typing import Any
 from arm4dof import controllers
 from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import add_json_flag, frame_size, non_negative_float, one_start_rule, positive_float
+from arm4dof.experiments.energy_section import balance_losses_j
 from arm4dof.envs.logs.outputs import check_outputs, check_writable
 from arm4dof.envs.logs.recorder_safety import RecordingInterrupted
 from arm4dof.experiments.reach import run_reach
 from arm4dof.assets.build import JOINT_LIMITS, ModelSource
+from arm4dof.controllers.weights import WEIGHT_NAMES
 from arm4dof.envs.core import START_RULES
 from arm4dof.errors import UsageError
 from arm4dof.experiments.task_file import load_task
@@ -62,7 +64,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                               description=DESCRIPTION)
     p.add_argument("--controller", required=True, choices=sorted(controllers.CONTROLLERS),
                    help="redundancy-resolution criterion")
-    p.add_argument("--weights", choices=["model", "paper"], default=None,
+    p.add_argument("--weights", choices=WEIGHT_NAMES, default=None,
                    help="S of eq 96 for the synergy criteria: the model's diag M(q0) (default) or the paper's")
     p.add_argument("--duration-s", type=positive_float, default=None, metavar="T",
                    help="reach duration T [s] (default the task file's, else 1)")
@@ -197,8 +199,7 @@ def _balance_rows(balance: dict[str, float] | None) -> list[tuple[str, str]]:
     """The energy balance's terms [J] as summary rows, the losses (copper + friction) first."""
     if balance is None:
         return []
-    losses = balance["copper_loss_j"] + balance["friction_loss_j"]
-    return [("losses: copper + friction [J]", f"{losses:.4f}")] + [
+    return [("losses: copper + friction [J]", f"{balance_losses_j(balance):.4f}")] + [
         (f"  {key.removesuffix('_j').replace('_', ' ')} [J]", f"{value:+.4f}") for key, value in balance.items()]
 
 

@@ -20,14 +20,14 @@ from arm4dof.controllers import controller_options
 from arm4dof.assets.build import ModelSource
 from arm4dof.errors import UsageError
 from arm4dof.envs.core import START_RULES, DataStepper, MetricsSink, ReachTask, Rollout, Trace, TraceSink
-from arm4dof.envs.core.memory import available_memory_bytes
+from arm4dof.envs.core.memory import require_memory
 from arm4dof.envs.core.model_reach import model_reach, require_reachable
 from arm4dof.envs.core.rollout import Sink
 from arm4dof.envs.core.task import start_rule_text
 from arm4dof.envs.logs.provenance import provenance
 
 __all__ = ["ReachRun", "run_reach", "controller_options", "check_memory", "reach_task", "TRACE_BYTES_PER_SAMPLE",
-           "FEEDBACK_MODES"]
+           "FEEDBACK_MODES", "check_timestep", "check_whole_steps"]
 
 #: ``feedback`` of a run: every gain as the criterion has it, or every :data:`~arm4dof.controllers.FEEDBACK_GAINS` at 0.
 FEEDBACK_MODES = ("on", "off")
@@ -62,31 +62,40 @@ MAX_TIMESTEP_S = 0.01
 
 
 def check_timestep(timestep_s: float, span_s: float) -> None:
-    """Refuse a step that is not in (0, :data:`MAX_TIMESTEP_S`] or does not divide the run's span
-    ``span_s`` [s] into whole steps (the run would end before T and its log miss t = T).
+    """Refuse a chosen step that is not in (0, :data:`MAX_TIMESTEP_S`] or does not divide the run's span
+    ``span_s`` [s] into whole steps (:func:`check_whole_steps`).
 
     Raises:
         UsageError: Naming the step and the span.
     """
     if not (np.isfinite(timestep_s) and 0 < timestep_s <= MAX_TIMESTEP_S):
         raise UsageError(f"timestep_s must be in (0, {MAX_TIMESTEP_S}] s, got {timestep_s:g}")
+    check_whole_steps(timestep_s, span_s)
+
+
+def check_whole_steps(timestep_s: float, span_s: float) -> None:
+    """Refuse a step h [s], chosen or the model's own, that does not divide the run's span ``span_s`` [s] into
+    whole steps: the run would end at round(T / h) h, not at T, and its log miss t = T.
+
+    Raises:
+        UsageError: Naming the step and the span, with a step and a span that would fit.
+    """
     steps = span_s / timestep_s
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         raise UsageError(f"timestep_s = {timestep_s:g} s does not divide the run's {span_s:g} s into whole steps "
-                         f"({steps:.4f}); choose h = {span_s / max(1, round(steps)):g} s, say")
+                         f"({steps:.4f}); choose h = {span_s / max(1, round(steps)):g} s, say, or a span of "
+                         f"{max(1, round(steps)) * timestep_s:g} s")
 
 
 def check_memory(n_samples: int, duration_s: float) -> None:
-    """Refuse, before simulating, a run whose trace would not fit in the memory available.
+    """Refuse, before simulating, a run whose trace would not fit in the memory available
+    (:func:`~arm4dof.envs.core.memory.require_memory`).
 
     Raises:
         UsageError: With the estimate, naming the duration.
     """
-    need, free = n_samples * TRACE_BYTES_PER_SAMPLE, available_memory_bytes()
-    if free is not None and need > free:
-        raise UsageError(f"a run of {duration_s:g} s keeps {n_samples} samples in memory, about "
-                         f"{need / 2**30:.1f} GiB ({TRACE_BYTES_PER_SAMPLE} bytes each), but only "
-                         f"{free / 2**30:.1f} GiB is available: choose a shorter duration")
+    require_memory(n_samples * TRACE_BYTES_PER_SAMPLE, f"the {n_samples} samples that a run of {duration_s:g} s keeps "
+                   f"in memory, at {TRACE_BYTES_PER_SAMPLE} bytes each,", "choose a shorter duration")
 
 
 def reach_task(start: str, *, n_joints: int, timestep_s: float, duration_s: float,
@@ -122,9 +131,11 @@ def _robot_and_controller(name: str, source: ModelSource, controller: controller
             check_timestep(timestep_s, span_s)
             model.opt.timestep = float(timestep_s)
         robot = controllers.Robot(model, site=site)
+        check_whole_steps(robot.timestep_s, span_s)  # the model's own h too, not only a chosen one
         return (robot, *_controller(name, robot, weights, feedback))
     if timestep_s is not None or model_file is not None:
         raise UsageError("a built controller runs on its own robot's model: give no timestep_s or model_file")
+    check_whole_steps(controller.robot.timestep_s, span_s)
     return controller.robot, controller, "none"
 
 
