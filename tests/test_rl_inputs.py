@@ -119,3 +119,11 @@ def test_train_refuses_reward_weights_beyond_float32_and_an_empty_out_before_wri
 
     with pytest.raises(UsageError, match=r"energy_weight \(--energy-weight\) must be at most"):
         train(steps=16, n_envs=2, eval_episodes=1, out=tmp_path / "run", env_kwargs={"energy_weight": 1e39})
+
+
+@pytest.mark.parametrize("frame_skip", [True, 0, 2.5, "2"])
+def test_a_frame_skip_that_is_no_integer_of_at_least_1_is_refused(frame_skip) -> None:
+    """True is an int to Python, but as a frame_skip it is no count of physics steps."""
+    for env_id in (ID, "arm4dof:Arm4DOF-v0"):
+        with pytest.raises(UsageError, match=r"frame_skip must be an integer >= 1, got "):
+            gym.make(env_id, frame_skip=frame_skip)

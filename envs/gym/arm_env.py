@@ -17,6 +17,7 @@ from gymnasium.utils import EzPickle
 from numpy.typing import ArrayLike, NDArray
 
 from arm4dof.assets.build import ModelSource
+from arm4dof.controllers.errors import is_int
 from arm4dof.controllers.robot import Robot
 from arm4dof.envs.core import ActionPolicy, DataStepper, ReachTask, Rollout, StartNoise
 from arm4dof.envs.core.actions import ACTION_MODES
@@ -335,7 +336,7 @@ class Arm4DOFEnv(gym.Env, EzPickle):
 def _check_args(frame_skip: Any, action: Any, render_mode: Any, render_modes: list[str]) -> None:
     """Refuse a ``frame_skip`` that is not an integer >= 1, an ``action`` not in ``ACTION_MODES`` and a
     ``render_mode`` that is neither None nor one of ``render_modes``, naming the argument."""
-    if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
+    if not is_int(frame_skip) or frame_skip < 1:
         raise UsageError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
     if action not in ACTION_MODES:
         raise UsageError(f"action must be one of {ACTION_MODES}, got {action!r}")
