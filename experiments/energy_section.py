@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-__all__ = ["losses_j", "losses_table", "losses_sentence", "energy_section"]
+__all__ = ["losses_j", "losses_table", "losses_sentence", "saturation_caveat", "energy_section"]
 
 _COLUMNS = ("electrical_j", "kinetic_j", "potential_j", "copper_loss_j", "friction_loss_j", "inductive_j",
             "residual_j")
@@ -46,7 +46,22 @@ def losses_sentence(metrics: Mapping[str, Mapping[str, Any]]) -> str:
         cause = "because" if min(net, key=net.get) != e else "while"
         text += (f" `{e}` draws the least electrical energy ({metrics[e]['energy_balance']['electrical_j']:.3f} J) "
                  f"{cause} {ke[e]:.3f} J of kinetic energy it started with flowed back into the supply.")
-    return text
+    return text + saturation_caveat(metrics)
+
+
+def saturation_caveat(metrics: Mapping[str, Mapping[str, Any]]) -> str:
+    """A sentence naming the runs whose drives saturated (``saturated_steps`` > 0), whose losses then leave out
+    what a current-limited drive dissipates (their residual holds it): not like for like with the others'.
+    Empty when no run saturated."""
+    hit = [n for n in metrics if (metrics[n].get("saturated_steps") or 0) > 0]
+    if not hit:
+        return ""
+    runs = ", ".join(f"`{n}` ({metrics[n]['saturated_steps']} saturated steps, residual "
+                     f"{metrics[n]['energy_balance']['residual_j']:+.3f} J)" for n in hit)
+    one = len(hit) == 1
+    return (f" Not like for like: {runs} {'saturates its' if one else 'saturate their'} drives; while a current "
+            f"is at its limit the residual also holds what a current-limited drive would dissipate, which "
+            f"{'its' if one else 'their'} losses leave out.")
 
 
 def energy_section(metrics: Mapping[str, Mapping[str, Any]], start_rule: str, until: str = "T") -> list[str]:

@@ -135,3 +135,21 @@ def test_the_losses_sentence_follows_the_numbers() -> None:
     # without the kinetic energy it handed back `a` would still draw the least: no "because"
     text = losses_sentence({"a": m(-3.0, -0.5, 3.5, 0.5), "b": m(1.0, -1.0, 1.5, 0.1)})
     assert "`a` draws the least electrical energy (-3.000 J) while 0.500 J" in text
+
+
+def test_the_losses_sentence_names_the_runs_that_saturated() -> None:
+    """A saturated run's losses leave out what the current limit dissipates (its residual holds it): the
+    sentence that ranks the criteria by losses says which runs that is, from their saturated_steps."""
+    from arm4dof.experiments.energy_section import losses_sentence
+
+    def m(copper, saturated, residual=0.0):
+        return {"saturated_steps": saturated,
+                "energy_balance": {"electrical_j": 1.0, "kinetic_j": 0.0, "copper_loss_j": copper,
+                                   "friction_loss_j": 0.0, "residual_j": residual}}
+
+    text = losses_sentence({"a": m(1.0, 11, residual=2.5), "b": m(2.0, 0)})
+    assert "Not like for like: `a` (11 saturated steps, residual +2.500 J) saturates its drives" in text
+    assert "`b`" not in text.split("Not like for like")[1]
+    text = losses_sentence({"a": m(1.0, 3), "b": m(2.0, 4)})
+    assert "`a` (3 saturated steps" in text and "`b` (4 saturated steps" in text and "saturate their drives" in text
+    assert "like for like" not in losses_sentence({"a": m(1.0, 0), "b": m(2.0, 0)})
