@@ -166,6 +166,29 @@ def test_report_reads_the_flat_columns(out) -> None:
     assert "All 6 runs ended with a finite error." in text and "2 logged" in text
 
 
+def test_the_report_says_where_its_medians_are_not_like_for_like(out, tmp_path) -> None:
+    """The findings name, from the rows, series that pool more option settings than others, series that ran
+    different tasks, and the runs whose drives saturated (their losses leave out the current limit's share)."""
+    write_report(RunDataset(out / "runs").read(), out, name="unit")
+    text = (out / "summary.md").read_text()
+    # velocity sweeps kx over 2 values, acceleration has one w; both ran the same two ends (a1's seed draws no noise)
+    assert "pool different numbers of controller option settings (gains, w): `velocity` 2, `acceleration` 1." in text
+    assert "different tasks" not in text and "saturated" not in text
+    data, record = RunDataset(tmp_path / "b" / "runs"), campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    runs = [RunSpec(run_id=f"v{i}", controller="velocity", end_m=e) for i, e in enumerate(ENDS)]
+    runs += [RunSpec(run_id="e0", controller="energy", end_m=ENDS[0])]
+    rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(runs)]
+    rows[2]["saturated_steps"] = 7
+    data.write_chunk("c1", rows, provenance=record)
+    write_report(data.read(), tmp_path / "b", name="unit")
+    text = (tmp_path / "b" / "summary.md").read_text()
+    assert "Not like for like: the series ran different tasks (reach, motor scale, start noise and its seed): " \
+           "`velocity` 2, `energy` 1, 1 common to all." in text
+    assert "option settings" not in text
+    assert "Runs whose drives saturated, whose losses leave out what a current-limited drive dissipates (their " \
+           "residual holds it): `energy` 1 of 1." in text
+
+
 def test_the_dataset_has_one_row_per_run_whatever_parts_exist(tmp_path) -> None:
     """Parts of two chunkings of one spec (as two campaigns at once left them) read as one row per run."""
     spec = parse_spec(tomllib.loads(TINY))

@@ -23,7 +23,8 @@ import numpy as np
 import pyarrow as pa
 
 from .report_plots import figure_class, load_plotting, plot_error_by_parameter, plot_error_vs_energy
-from .report_rows import failed_runs, finished_runs, gains, losses_j, series_label, swept_parameters, vector, vector_width
+from .report_rows import (failed_runs, finished_runs, gains, losses_j, option_setting, series_label, swept_parameters,
+                          task_key, vector, vector_width)
 from .spec_values import CONTROLLER_NAMES
 
 __all__ = ["write_report", "load_plotting", "swept_parameters"]
@@ -95,7 +96,30 @@ def _findings(rows: list[dict[str, Any]], by_weights: bool) -> str:
         text.append(f"The median RMS tip error is lowest for `{lo}` ({rms[lo]:.4g} mm) and highest for `{hi}` "
                     f"({rms[hi]:.4g} mm); the median energy lost (copper + friction) is lowest for `{e_lo}` "
                     f"({energy[e_lo]:.4g} J) and highest for `{e_hi}` ({energy[e_hi]:.4g} J).")
+        text += _unlike(series)
     return " ".join(t for t in text if t)
+
+
+def _unlike(series: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """Sentences on how the series' medians are not like for like, from the rows: series that ran different
+    tasks (:func:`task_key`), that pool different numbers of option settings, or whose drives saturated (their
+    losses then leave out what the current limit dissipates)."""
+    out = []
+    tasks = {k: {task_key(r) for r in g} for k, g in series.items()}
+    if len({frozenset(t) for t in tasks.values()}) > 1:
+        common = set.intersection(*tasks.values())
+        out.append("Not like for like: the series ran different tasks (reach, motor scale, start noise and its seed): "
+                   + ", ".join(f"`{k}` {len(t)}" for k, t in tasks.items()) + f", {len(common)} common to all.")
+    settings = {k: len({option_setting(r) for r in g}) for k, g in series.items()}
+    if len(set(settings.values())) > 1:
+        out.append("The medians pool different numbers of controller option settings (gains, w): "
+                   + ", ".join(f"`{k}` {n}" for k, n in settings.items()) + ".")
+    saturated = {k: sum((r["saturated_steps"] or 0) > 0 for r in g) for k, g in series.items()}
+    if any(saturated.values()):
+        out.append("Runs whose drives saturated, whose losses leave out what a current-limited drive dissipates "
+                   "(their residual holds it): " + ", ".join(f"`{k}` {n} of {len(series[k])}"
+                                                             for k, n in saturated.items() if n) + ".")
+    return out
 
 
 def _model_line(rows: list[dict[str, Any]]) -> str:

@@ -16,7 +16,7 @@ from .dataset import GAIN_OPTIONS, VECTORS
 from .outcome import status_of
 
 __all__ = ["SCALARS", "VECTOR_PARAMETERS", "series_label", "vector_width", "vector", "gains", "swept_parameters",
-           "finished_runs", "failed_runs", "losses_j"]
+           "finished_runs", "failed_runs", "losses_j", "task_key", "option_setting"]
 
 SCALARS = ("duration_s", "motor_scale", "noise_rad")
 
@@ -80,3 +80,16 @@ def failed_runs(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def losses_j(row: dict[str, Any]) -> float:
     """Copper + friction loss of a row [J] (its ``energy_balance``; NaN without one)."""
     return _row_losses(row) if row.get("energy_balance") else float("nan")
+
+
+def task_key(row: dict[str, Any]) -> tuple:
+    """What a run was asked to do, whatever its controller: its reach (start, end [m], T [s]), motor scale and start
+    noise [rad] with that noise's seed (the seed only where the noise is not 0, since it draws nothing otherwise)."""
+    noise = row["noise_rad"]
+    return (vector(row, "start_m"), vector(row, "end_m"), row["duration_s"], row["motor_scale"], noise,
+            row["seed"] if noise else None)
+
+
+def option_setting(row: dict[str, Any]) -> tuple:
+    """The run's controller options as a campaign sets them: its gain columns and its ``w``."""
+    return tuple(sorted(gains(row).items())), vector(row, "w")
