@@ -27,7 +27,7 @@ from arm4dof.experiments.paper_report import comparison_text, ends_at_t
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
 __all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "summary_with_video",
-           "write_joints_csv", "write_figures", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video",
+           "write_joints_csv", "write_figures", "figure_setting", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video",
            "video_frames_memory", "video_settings", "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.
@@ -128,6 +128,24 @@ def _pyplot():
     return plt
 
 
+def figure_setting(runs: list[PaperRun]) -> str:
+    """The options that shaped the runs a figure draws, for its title: S of eq 96 (the synergy criteria's), the
+    start rule, h, T and the span drawn, each from the runs' provenance (several values joined by '/')."""
+    def values(key: str, scale: float | None = None) -> str:
+        got = (r.run.provenance["controller_options"].get(key) if key == "weights" else r.run.provenance[key]
+               for r in runs)
+        return "/".join(dict.fromkeys(f"{v * scale:g}" if scale else str(v) for v in got if v is not None)) or "-"
+
+    return (f"S of eq 96 = {values('weights')} (velocity, acceleration), start {values('start')}, "
+            f"h = {values('timestep_s', 1e3)} ms, T = {values('duration_s', 1.0)} s, "
+            f"t = 0 to {values('horizon_s', 1.0)} s")
+
+
+def _reference_name(runs: list[PaperRun]) -> str:
+    """The reference the runs follow: eq 90, or eq 90 blended to rest (``--start rest``)."""
+    return "eq 90 blended to rest" if all(r.run.provenance["start"] == "rest" for r in runs) else "eq 90"
+
+
 def write_joint_figure(out: Path, runs: list[PaperRun]) -> None:
     """fig6_joints.png: q_i(t), the counterpart of Fig. 6, over each criterion's difference from the
     velocity criterion, where the curves overlap."""
@@ -146,7 +164,8 @@ def write_joint_figure(out: Path, runs: list[PaperRun]) -> None:
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Joint angles along the reach of eqs 90-91, one colour per criterion (Fig. 6 shows velocity only)")
+    fig.suptitle("Joint angles along the reach of eqs 90-91, one colour per criterion (Fig. 6 shows velocity only)\n"
+                 + figure_setting(runs))
     with AtomicOutput(out / "fig6_joints.png") as tmp:
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
@@ -158,7 +177,7 @@ def write_tip_figure(out: Path, runs: list[PaperRun]) -> None:
     fig = plt.figure(figsize=(12, 5.5), layout="constrained")  # margins from the labels drawn
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ref = runs[0].run.trace.ref_m
-    ax.plot(*ref.T, "k--", lw=2.5, label="reference (eq 90)")
+    ax.plot(*ref.T, "k--", lw=2.5, label=f"reference ({_reference_name(runs)})")
     for r in runs:
         ax.plot(*r.run.trace.tip_m.T, color=colour(r.name), linestyle=linestyle(r.name), lw=1, label=r.name)
     ax.set_xlabel("x [m]")
@@ -178,6 +197,7 @@ def write_tip_figure(out: Path, runs: list[PaperRun]) -> None:
     err_ax.set_title("Tip error (1 mm dotted)")
     err_ax.grid(alpha=0.3, which="both")
     err_ax.legend(fontsize=7)
+    fig.suptitle(figure_setting(runs), fontsize=10)
     with AtomicOutput(out / "tip_path.png") as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

@@ -98,3 +98,31 @@ def test_every_joints_csv_column_names_its_si_unit() -> None:
             continue
         quantity = name.split("_")[0].rstrip("1234")
         assert name.endswith("_" + units[quantity]), name
+
+
+def _titles(tmp_path: Path, write, runs, monkeypatch) -> list[str]:
+    """Every text of the figure ``write`` draws of ``runs``: its titles and its legends' entries."""
+    import matplotlib.pyplot as plt
+
+    figures, real_close = [], plt.close
+    monkeypatch.setattr(plt, "close", lambda fig=None: figures.append(fig))
+    write(tmp_path, runs)
+    (fig,) = figures
+    try:
+        texts = [t.get_text() for t in fig.texts] + [ax.get_title() for ax in fig.axes]
+        return texts + [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+    finally:
+        real_close(fig)
+
+
+@pytest.mark.parametrize("write", [paper_outputs.write_joint_figure, paper_outputs.write_tip_figure])
+def test_a_figure_names_the_options_of_its_runs(tmp_path: Path, runs, write, monkeypatch) -> None:
+    """The title names S of eq 96, the start rule, h, T and the span drawn, as the runs used them; the tip
+    figure's reference is the one they followed."""
+    texts = " ".join(_titles(tmp_path, write, runs, monkeypatch))
+    assert "S of eq 96 = model (velocity, acceleration), start consistent, h = 1 ms, T = 1 s, t = 0 to 0.05 s" in texts
+    other = [paper_run("velocity", weights="paper", horizon_s=0.02, mcap_dir=None, image_hz=0.0, start="rest")]
+    texts = " ".join(_titles(tmp_path, write, other, monkeypatch))
+    assert "S of eq 96 = paper (velocity, acceleration), start rest, h = 1 ms, T = 1 s, t = 0 to 0.02 s" in texts
+    if write is paper_outputs.write_tip_figure:
+        assert "reference (eq 90 blended to rest)" in texts
