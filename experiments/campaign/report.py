@@ -36,6 +36,13 @@ def _swept_gains(row: dict[str, Any], swept: dict[str, int]) -> str:
     return text or "defaults"
 
 
+def _swept_others(row: dict[str, Any], swept: dict[str, int]) -> str:
+    """The row's values of the swept parameters the table has no column for (w, start, end, seed), or ``-``."""
+    parts = [f"{key}=(" + ", ".join(f"{x:g}" for x in v) + ")" for key in ("w", "start_m", "end_m")
+             if key in swept and (v := vector(row, key)) is not None]
+    return ", ".join(parts + ([f"seed={row['seed']}"] if "seed" in swept else [])) or "-"
+
+
 def _cell(text: str | None) -> str:
     """Text as one Markdown table cell: one line, pipes escaped."""
     return " ".join(str(text or "").split()).replace("|", "\\|")
@@ -149,12 +156,12 @@ def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weight
              "", _model_line(rows), "", f"MCAP: {requested} runs marked, {logged} logged (the `mcap_file` column names each log)",
              "", *_table(rows, by_weights), "", _findings(rows, by_weights), "",
              "## Lowest RMS tip error per controller", "",
-             "| controller | run_id | rms error [mm] | losses [J] | duration [s] | motor scale | noise [rad] | gains |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| controller | run_id | rms error [mm] | losses [J] | duration [s] | motor scale | noise [rad] | gains "
+             "| other swept |", "|---|---|---|---|---|---|---|---|---|"]
     for label, r in best.items():
         lines.append(f"| {label} | {r['run_id']} | {r['rms_tip_error_m'] * 1e3:.4g} | "
                      f"{losses_j(r):.4g} | {r['duration_s']:g} | {r['motor_scale']:g} | "
-                     f"{r['noise_rad']:g} | {_swept_gains(r, swept)} |")
+                     f"{r['noise_rad']:g} | {_swept_gains(r, swept)} | {_swept_others(r, swept)} |")
     lines += ["", *_failed_section(rows), "Plots: " + ", ".join(f"[{p.name}]({p.name})" for p in plots), ""]
     return "\n".join(lines)
 
