@@ -15,7 +15,11 @@ from arm4dof.controllers.dynamics import Covariant
 from arm4dof.controllers.robot import Robot
 from arm4dof.controllers.weights import PAPER_S, synergy_weight
 
-__all__ = ["model_facts", "declared_motorconst", "motor_table", "eq12_margins"]
+__all__ = ["EQ12_SEARCH", "model_facts", "declared_motorconst", "motor_table", "eq12_margins"]
+
+#: The search for eq 12's g (:meth:`~arm4dof.controllers.dynamics.Covariant.controllability`): random samples over
+#: the joint space, its seed, then gradient-ascent steps from the best sample; g is a lower bound of the sup.
+EQ12_SEARCH = {"samples": 4000, "seed": 0, "ascent_iterations": 60}
 
 
 def model_facts(model: mujoco.MjModel, *, path: Path, site: str = "H",
@@ -49,6 +53,7 @@ def model_facts(model: mujoco.MjModel, *, path: Path, site: str = "H",
         "S_paper_kg_m2": np.diag(PAPER_S).copy() if model.nv == PAPER_S.shape[0] else None,
         "motors": motor_table(robot, declared_motorconst(Path(path)) if declared is None else declared),
         "eq12": eq12_margins(cov),
+        "eq12_search": {**EQ12_SEARCH, "g_is": "a lower bound of the sup"},
     }
     w = np.ones(model.nv)  # the example's synergy vector, w_a = 1 (section 4)
     facts["W_model_kg_m2"] = synergy_weight(np.diag(s_model), w)
@@ -89,13 +94,18 @@ def motor_table(robot: Robot, declared: dict[int, tuple[float, float]]) -> list[
 
 
 def eq12_margins(cov: Covariant) -> list[dict[str, Any]]:
-    """Eq 12 per joint: g = sup |Q^a| (gravity at rest), h, h - g and h / g [N m]."""
-    c = cov.controllability()
-    names = [cov.model.joint(j).name for j in cov.model.dof_jntid]
+    """Eq 12 per joint: g = the largest |Q^a| (gravity at rest) the search :data:`EQ12_SEARCH` found, h, h - g and
+    h / g [N m], the joint's domain of that search [rad] (its range where limited, else [-pi, pi]) and the q where
+    g was found [rad]."""
+    m = cov.model
+    c = cov.controllability(samples=EQ12_SEARCH["samples"], seed=EQ12_SEARCH["seed"],
+                            iters=EQ12_SEARCH["ascent_iterations"])
     return [
-        {"joint": name, "sup_noncontrol_nm": g, "limit_nm": h, "margin_nm": h - g,
-         "ratio": h / g if g > 0 else math.inf}
-        for name, g, h in zip(names, c.sup_noncontrol_nm, c.limit_nm)
+        {"joint": m.joint(jnt).name, "sup_noncontrol_nm": g, "limit_nm": h, "margin_nm": h - g,
+         "ratio": h / g if g > 0 else math.inf,
+         "domain_rad": [float(x) for x in m.jnt_range[jnt]] if m.jnt_limited[jnt] else [-math.pi, math.pi],
+         "argmax_q_rad": [float(x) for x in q]}
+        for jnt, g, h, q in zip(m.dof_jntid, c.sup_noncontrol_nm, c.limit_nm, c.argmax_q)
     ]
 
 

@@ -86,6 +86,13 @@ def _eq12_rows(eq12: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
     return headers, rows
 
 
+def _eq12_search(f: dict[str, Any]) -> str:
+    """How g was found (the facts' ``eq12_search``): over which domain, with which samples, seed and steps."""
+    s = f["eq12_search"]
+    return (f"  g found over each joint's range where limited, else [-pi, pi]: {s['samples']} random samples "
+            f"(seed {s['seed']}), then {s['ascent_iterations']} gradient-ascent steps: {s['g_is']}")
+
+
 def format_facts(f: dict[str, Any]) -> str:
     """The text report of ``arm4dof model``."""
     masses = [[b["name"], _num(b["mass_kg"], ".6f")] for b in f["bodies"]]
@@ -112,6 +119,6 @@ def format_facts(f: dict[str, Any]) -> str:
     out += ["", "Motors at the joint (MuJoCo's dcmotor uses one K = sqrt(Kt Ke) for torque and back-EMF;",
             "stall = N K Umax / R, limit = N K imax (current saturation), no-load = Umax / (K N))",
             format_table(*_motor_rows(f["motors"])),
-            "", "Eq 12 controllability: g = sup over joint space of |Q^a| (gravity at rest) < h",
+            "", "Eq 12 controllability: g = sup over joint space of |Q^a| (gravity at rest) < h", _eq12_search(f),
             format_table(*_eq12_rows(f["eq12"]))]
     return "\n".join(out)

@@ -82,3 +82,23 @@ def test_cli_model_json_in_a_subprocess():
         assert motor["no_load_speed_joint_rad_s"] == pytest.approx(48 / (k * 156), rel=1e-12)
         assert motor["electrical_time_constant_s"] == pytest.approx(0.33e-3 / 1.16, rel=1e-12)
     assert all(e["margin_nm"] > 0 for e in facts["eq12"])
+
+
+def test_eq12_names_the_search_that_found_g():
+    """g of eq 12 is the largest gravity torque a seeded search found (a lower bound of the sup): the facts name
+    the search (samples, seed, ascent steps), each joint's domain and where g was found, and the text says so."""
+    from arm4dof.experiments.model_facts import EQ12_SEARCH, model_facts
+    from arm4dof.experiments.report import format_facts
+
+    path = model_path("panda.xml")
+    facts = model_facts(load_model(path), path=path, site="flange")
+    assert facts["eq12_search"] == {**EQ12_SEARCH, "g_is": "a lower bound of the sup"}
+    model = load_model(path)
+    for j, row in enumerate(facts["eq12"]):  # every Panda joint is limited: its domain is its range
+        assert row["domain_rad"] == list(model.jnt_range[model.dof_jntid[j]])
+        assert len(row["argmax_q_rad"]) == model.nv
+    text = format_facts(facts)
+    assert (f"{EQ12_SEARCH['samples']} random samples (seed {EQ12_SEARCH['seed']}), then "
+            f"{EQ12_SEARCH['ascent_iterations']} gradient-ascent steps: a lower bound of the sup") in text
+    free = model_facts(load_model(), path=model_path())  # the paper's arm has no ranges: [-pi, pi]
+    assert all(row["domain_rad"] == [-np.pi, np.pi] for row in free["eq12"])
