@@ -96,11 +96,16 @@ def _sentences(rows: list[dict[str, Any]]) -> list[str]:
     changed = [f"{a['controller']} {a['min_margin_rad']:+.4f} -> {b['min_margin_rad']:+.4f} rad "
                f"(tip error {a['max_tip_error_m'] * 1e3:.4g} -> {b['max_tip_error_m'] * 1e3:.4g} mm)"
                for a, b in pairs if abs(b["min_margin_rad"] - a["min_margin_rad"]) > 1e-4]
-    same = [a["controller"] for a, b in pairs if abs(b["min_margin_rad"] - a["min_margin_rad"]) <= 1e-4]
+    same = [b for a, b in pairs if abs(b["min_margin_rad"] - a["min_margin_rad"]) <= 1e-4]
     if changed:
         out.append("Barrier and clamp against neither, least margin: " + "; ".join(changed) + ".")
-    if same:
-        out.append(f"Unchanged within 1e-4 rad (no joint came near enough for the barrier to act): {', '.join(same)}.")
+    apart = [b["controller"] for b in same if not b.get("barrier_margin_joints")]
+    near = [f"{b['controller']} ({', '.join(b['barrier_margin_joints'])})" for b in same if b.get("barrier_margin_joints")]
+    if apart:
+        out.append(f"Unchanged within 1e-4 rad, no joint came within the barrier's margin: {', '.join(apart)}.")
+    if near:
+        out.append("Unchanged within 1e-4 rad, though a joint came within the barrier's margin, so it acted, but moved "
+                   f"the least margin by less: {', '.join(near)}.")
     return out
 
 

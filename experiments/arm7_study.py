@@ -74,16 +74,20 @@ class Arm7Run:
     limits: Any  # the robot's JointLimits
 
     def row(self) -> dict[str, Any]:
-        """The table's row: tip error, the least margin to a limit and its joint, clamps, saturation, speed."""
+        """The table's row: tip error, the least margin to a limit and its joint, the joints that came within the
+        barrier's margin (least distance below ``limit_margin`` times the half-range: d < d0), clamps, saturation,
+        speed."""
         q, lim = self.trace.q_rad, self.limits
         per_joint = np.where(lim.limited, np.minimum(q - lim.low_rad, lim.high_rad - q), np.inf).min(axis=0)
         speed = np.abs(self.trace.qd_rad_s).max(axis=0) / PANDA_QD_MAX_RAD_S
         options = self.provenance["controller_options"]
+        near = lim.limited & (per_joint < options["limit_margin"] * (lim.high_rad - lim.low_rad) / 2)
         return {"controller": self.name, "reach": self.reach, "variant": self.variant,
                 "limit_gain": options["limit_gain"], "limit_clamp": options["limit_clamp"],
                 "max_tip_error_m": self.metrics["max_tip_error_m"], "rms_tip_error_m": self.metrics["rms_tip_error_m"],
                 "min_margin_rad": self.metrics["min_limit_margin_rad"],
                 "min_margin_joint": f"q{int(np.argmin(per_joint)) + 1}", "min_margin_per_joint_rad": per_joint,
+                "barrier_margin_joints": [f"q{j + 1}" for j in np.flatnonzero(near)],
                 "clamped_steps": self.metrics["limit_clamped_steps"], "saturated_steps": self.metrics["saturated_steps"],
                 "peak_speed_over_limit": float(speed.max()), "peak_speed_joint": f"q{int(np.argmax(speed)) + 1}",
                 "diverged": self.metrics["diverged"]}

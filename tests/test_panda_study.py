@@ -154,3 +154,31 @@ def test_a_rerun_leaves_no_figure_of_another_reach_and_a_busy_out_is_refused(tmp
     assert cli.main(argv) == 0
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
         "arm7_fold.png", "arm7_study.json", "arm7_study.md", "notes.png"]
+
+
+def _row(name, variant, margin, near=()):
+    return {"controller": name, "variant": variant, "diverged": False, "min_margin_rad": margin,
+            "min_margin_joint": "q7", "max_tip_error_m": 1e-3, "barrier_margin_joints": list(near)}
+
+
+def test_an_unchanged_margin_says_whether_the_barrier_could_act():
+    """A least margin the barrier left unchanged is put down to no joint coming within its margin only where
+    none did (the rows' barrier_margin_joints); where one did, the sentence says the barrier acted."""
+    rows = [_row("geometric", "none", 0.7), _row("geometric", "both", 0.7),
+            _row("energy", "none", 0.4522, ["q7"]), _row("energy", "both", 0.4523, ["q7"])]
+    text = " ".join(arm7_report._sentences(rows))
+    assert "no joint came within the barrier's margin: geometric." in text
+    assert "a joint came within the barrier's margin, so it acted, but moved the least margin by less: energy " \
+           "(q7)." in text
+    assert "no joint came near enough" not in text
+
+
+def test_the_rows_name_the_joints_within_the_barriers_margin(robot):
+    """barrier_margin_joints: the joints whose least distance to a limit went below limit_margin times their
+    half-range (d < d0, where the barrier acts), from the trace."""
+    run = run_one("energy", robot, reach="fold", variant="both", horizon_s=0.3)
+    row = run.row()
+    half = (Q_MAX - Q_MIN) / 2
+    d0 = run.provenance["controller_options"]["limit_margin"]
+    near = [f"q{j + 1}" for j in range(7) if row["min_margin_per_joint_rad"][j] < d0 * half[j]]
+    assert row["barrier_margin_joints"] == near == ["q7"]  # energy drives q7 near its range on the fold
