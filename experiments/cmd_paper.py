@@ -105,8 +105,8 @@ def _study(args: argparse.Namespace, bar: tqdm, pool: PaperPool) -> dict | None:
     from arm4dof.experiments import feedback_study
 
     names = PAPER_CONTROLLERS if args.feedback_study else ("velocity",)
-    rows, wall = feedback_study.timed_study(controllers=names, start=args.start, progress=bar.set_postfix_str,
-                                            pool=pool)
+    rows, wall = feedback_study.timed_study(controllers=names, start=args.start, weights=args.weights,
+                                            progress=bar.set_postfix_str, pool=pool)
     return {"rows": rows, "wall_s": wall, "runs_wall_s_sum": feedback_study.runs_wall_s_sum(rows)}
 
 

@@ -23,22 +23,26 @@ from arm4dof.experiments.reach import FEEDBACK_MODES, run_reach
 __all__ = ["TIMESTEPS_S", "run_study", "study_grid", "study_row", "submit_study", "observed_order", "feedback_table",
            "residual_table", "balance_ratio", "comparison_section", "timed_study", "runs_wall_s_sum"]
 
+#: The criteria whose weight has the S of eq 96 (``--weights``).
+SYNERGY_CRITERIA = ("velocity", "acceleration")
 #: The timesteps of the study [s]: 2, 1, 0.5 and 0.25 ms.
 TIMESTEPS_S = (2e-3, 1e-3, 5e-4, 2.5e-4)
 
 
 def run_study(controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,
-              feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent",
+              feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent", weights: str = "model",
               progress: Callable[[str], None] | None = None, pool: Any = None) -> list[dict[str, Any]]:
     """One row per (criterion, feedback, h): the run's summary (metrics, ``energy_balance``,
-    ``timestep_s``, ``feedback``, ``start``) without its trace, each criterion with its default options.
+    ``timestep_s``, ``feedback``, ``start``, ``weights``) without its trace, each criterion with its default
+    options but S of eq 96, ``weights``, for the synergy criteria (velocity, acceleration).
 
     With ``pool`` (a :class:`~arm4dof.experiments.paper_pool.PaperPool`) the runs go to its workers
     (:func:`submit_study`); the rows are the same, in the same order."""
-    futures = submit_study(pool, controllers, timesteps_s, feedback, start=start) if pool is not None else None
+    futures = (submit_study(pool, controllers, timesteps_s, feedback, start=start, weights=weights)
+               if pool is not None else None)
     rows = []
     for i, (name, mode, h) in enumerate(study_grid(controllers, timesteps_s, feedback)):
-        rows.append(study_row(name, mode, h, start) if futures is None else futures[i].result())
+        rows.append(study_row(name, mode, h, start, weights) if futures is None else futures[i].result())
         if progress:
             progress(f"{name} feedback {mode} h {h * 1e3:g} ms")
     return rows
@@ -50,18 +54,20 @@ def study_grid(controllers: Sequence[str], timesteps_s: Sequence[float],
     return [(name, mode, h) for name in controllers for mode in feedback for h in timesteps_s]
 
 
-def study_row(name: str, mode: str, timestep_s: float, start: str) -> dict[str, Any]:
-    """One row of :func:`run_study`: the summary of criterion ``name``'s run at h = ``timestep_s``."""
-    return run_reach(name, timestep_s=timestep_s, feedback=mode, start=start, keep_trace=False).summary
+def study_row(name: str, mode: str, timestep_s: float, start: str, weights: str = "model") -> dict[str, Any]:
+    """One row of :func:`run_study`: the summary of criterion ``name``'s run at h = ``timestep_s`` (S of eq 96
+    ``weights`` where the criterion has one)."""
+    w = weights if name in SYNERGY_CRITERIA else None
+    return run_reach(name, weights=w, timestep_s=timestep_s, feedback=mode, start=start, keep_trace=False).summary
 
 
 def submit_study(pool: Any, controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,
-                 feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent") -> list:
+                 feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent", weights: str = "model") -> list:
     """Submit each row of :func:`run_study` to ``pool``, the finest h (the costliest run) first; return
     the futures in the order of the rows."""
     grid = study_grid(controllers, timesteps_s, feedback)
     order = sorted(range(len(grid)), key=lambda i: grid[i][2])
-    futures = {i: pool.submit(study_row, *grid[i], start) for i in order}
+    futures = {i: pool.submit(study_row, *grid[i], start, weights) for i in order}
     return [futures[i] for i in range(len(grid))]
 
 
@@ -151,6 +157,17 @@ def _summary_sentence(rows: list[dict[str, Any]]) -> str:
     return text.strip()
 
 
+def _setting_sentence(rows: list[dict[str, Any]]) -> str:
+    """The S of eq 96 and the start rule the study's runs used, from its rows (each distinct value)."""
+    def values(key: str, only: Sequence[str] | None = None) -> str:
+        seen = dict.fromkeys(f"`{r[key]}`" for r in rows if only is None or r["controller"] in only)
+        return ", ".join(seen) or "none (no synergy criterion)"
+
+    return (f"The study's runs: S of eq 96 {values('weights', SYNERGY_CRITERIA)} (velocity, acceleration), start "
+            f"{values('start')}, the whole reach (T = " + ", ".join(dict.fromkeys(f"{r['duration_s']:g}" for r in rows))
+            + " s).")
+
+
 def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) -> list[str]:
     """The comparison.md section: both tables, a sentence from their numbers and how to re-run it; with
     ``wall_s`` (:func:`timed_study`'s elapsed time [s]) also the time the runs took."""
@@ -158,7 +175,7 @@ def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) 
            "The paper's scheme is open loop. Each criterion below runs with its feedback gains as shipped "
            "(`on`) and with every gain of `kx, kp, kd, kq, kv, kf` at 0 (`off`, `arm4dof run --feedback off`); "
            "max tip error [mm] at each timestep h, and its observed order in h (least-squares slope of log error "
-           "against log h).", "", *feedback_table(rows), "", _summary_sentence(rows), "",
+           "against log h).", "", _setting_sentence(rows), "", *feedback_table(rows), "", _summary_sentence(rows), "",
            "## Energy balance residual against h", "",
            "The residual of the energy balance (feedback on) is the time discretisation's error: it should "
            "shrink at the integrator's order (Euler: 1) while every term stays.", "", *residual_table(rows), ""]

@@ -51,7 +51,8 @@ def test_observed_order_and_table_from_known_errors() -> None:
     assert table[2].endswith("| 1.00 |") and "| c | off | 14 | 7 | 3.5 |" in table[3]
     rows += [{**r, "controller": "geometric", "max_tip_error_m": r["timestep_s"]} for r in rows]
     for r in rows:
-        r.update(saturated_steps=0, energy_balance={"electrical_j": 1.0, "residual_j": r["timestep_s"]})
+        r.update(saturated_steps=0, energy_balance={"electrical_j": 1.0, "residual_j": r["timestep_s"]},
+                 start="consistent", weights="model", duration_s=1.0)  # as a run's summary has them
     text = next(line for line in comparison_section(rows) if line.startswith("For "))
     assert text.startswith("For `c`, at h = 1 ms the open-loop error is 7-7 mm, against 1-1 mm with feedback")
     assert "For `geometric` the gains change the error by less than half." in text
@@ -110,3 +111,19 @@ def test_the_recorded_start_rule_carries_its_noise_values():
         START_RULES["consistent"] + " (sigma_q = 0 rad, sigma_qd = 0 rad/s)"
     assert start_rule_text("rest", StartNoise(q_rad=0.01, qd_rad_s=[0.02, 0.03])).endswith(
         "(sigma_q = 0.01 rad, sigma_qd = [0.02, 0.03] rad/s)")
+
+
+def test_the_open_loop_study_runs_with_the_paper_runs_s_and_says_so(tmp_path, capsys) -> None:
+    """``arm4dof paper --weights paper``: the open-loop study's velocity runs use the printed S too (like for
+    like with the runs above them), and its section names S and the start rule, from its rows."""
+    import json
+
+    from arm4dof.experiments.cli import main
+
+    argv = ["paper", "--out", str(tmp_path), "--horizon-s", "0.01", "--weights", "paper", "--no-video",
+            "--image-hz", "0", "--workers", "1", "--start", "rest"]
+    assert main(argv) == 0
+    rows = json.loads((tmp_path / "summary.json").read_text())["feedback_study"]["rows"]
+    assert {(r["weights"], r["start"]) for r in rows} == {("paper", "rest")}
+    text = (tmp_path / "comparison.md").read_text()
+    assert "The study's runs: S of eq 96 `paper` (velocity, acceleration), start `rest`, the whole reach" in text
