@@ -168,6 +168,15 @@ def _setting_sentence(rows: list[dict[str, Any]]) -> str:
             + " s).")
 
 
+def _saturated_residuals(rows: list[dict[str, Any]], feedback: str = "on") -> list[str]:
+    """A sentence naming the residual table's runs whose drives saturated, where the residual also holds what
+    a current-limited drive would dissipate (empty when none did)."""
+    hit = [f"`{r['controller']}` at h = {r['timestep_s'] * 1e3:g} ms ({r['saturated_steps']} steps)"
+           for r in rows if r["feedback"] == feedback and r["saturated_steps"]]
+    return [f"Not discretisation error alone where the drives saturated: {', '.join(hit)}; while a current is at its "
+            "limit the residual also holds what a current-limited drive would dissipate.", ""] if hit else []
+
+
 def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) -> list[str]:
     """The comparison.md section: both tables, a sentence from their numbers and how to re-run it; with
     ``wall_s`` (:func:`timed_study`'s elapsed time [s]) also the time the runs took."""
@@ -178,7 +187,8 @@ def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) 
            "against log h).", "", _setting_sentence(rows), "", *feedback_table(rows), "", _summary_sentence(rows), "",
            "## Energy balance residual against h", "",
            "The residual of the energy balance (feedback on) is the time discretisation's error: it should "
-           "shrink at the integrator's order (Euler: 1) while every term stays.", "", *residual_table(rows), ""]
+           "shrink at the integrator's order (Euler: 1) while every term stays.", "", *residual_table(rows), "",
+           *_saturated_residuals(rows)]
     if wall_s is not None:
         out += [f"The study's {len(rows)} runs took {runs_wall_s_sum(rows):.1f} s of wall time summed over the runs, "
                 f"and {wall_s:.1f} s elapsed from their start to the last one's end (in the worker processes, beside "

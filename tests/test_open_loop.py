@@ -127,3 +127,17 @@ def test_the_open_loop_study_runs_with_the_paper_runs_s_and_says_so(tmp_path, ca
     assert {(r["weights"], r["start"]) for r in rows} == {("paper", "rest")}
     text = (tmp_path / "comparison.md").read_text()
     assert "The study's runs: S of eq 96 `paper` (velocity, acceleration), start `rest`, the whole reach" in text
+
+
+def test_the_residual_section_names_the_runs_that_saturated() -> None:
+    """The residual is discretisation error only without saturation: the section names the saturated runs."""
+    rows = [{"controller": c, "feedback": f, "timestep_s": h, "max_tip_error_m": h, "start": "consistent",
+             "weights": "model", "duration_s": 1.0, "saturated_steps": 11 if (c, h) == ("energy", 1e-3) else 0,
+             "energy_balance": {"electrical_j": 1.0, "residual_j": h}}
+            for c in ("velocity", "energy") for f in ("on", "off") for h in (2e-3, 1e-3)]
+    text = "\n".join(comparison_section(rows))
+    assert "Not discretisation error alone where the drives saturated: `energy` at h = 1 ms (11 steps)" in text
+    for r in rows:
+        r["saturated_steps"] = 0
+    assert "saturated:" not in "\n".join(comparison_section(rows)) and "Not discretisation" not in "\n".join(
+        comparison_section(rows))
