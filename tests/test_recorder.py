@@ -168,6 +168,39 @@ def test_gymnasium_wrapper(tmp_path):
     assert first["metadata"]["arm4dof"]["seed"] == "7" and "/controller" not in first["counts"]
 
 
+def test_gymnasium_wrapper_records_the_envs_mode_reward_and_episode_reach(tmp_path):
+    """An episode's log names what shaped it: direct or residual (the base criterion, its options and the
+    residual's scale), the reward weights the env scored with, the task and the episode's reach as drawn."""
+    import gymnasium as gym
+
+    import arm4dof  # noqa: F401 - registers Arm4DOF-v1
+    from arm4dof.envs.logs.mcap_io import run_info
+    from arm4dof.envs.gym.record_wrapper import RecordMcap
+
+    env = RecordMcap(gym.make("arm4dof:Arm4DOF-v1", task="random", base_controller="velocity", energy_weight=7.0,
+                              residual_scale_nm=3.0), tmp_path / "r{episode}.mcap")
+    env.reset(seed=3)
+    env.step(np.zeros(4, np.float32))
+    ep = env.unwrapped.episode
+    env.close()
+    meta = run_info(tmp_path / "r0.mcap")["metadata"]["arm4dof"]
+    options = json.loads(meta["controller_options"])
+    assert options["mode"] == "residual" and options["action"] == "torque correction"
+    assert options["base_controller"] == "velocity" and options["residual_scale_nm"] == 3.0
+    assert options["base_controller_options"]["name"] == "velocity" and options["base_controller_options"]["kx"] == 50.0
+    assert options["reward_weights"] == {"tracking_per_m": 1000.0, "energy_per_j": 7.0, "effort": 0.0}
+    assert options["task"] == "random"
+    reach = options["episode"]
+    assert reach["start_m"] == list(ep.start_m) and reach["end_m"] == list(ep.end_m)
+    assert reach["duration_s"] == ep.duration_s and reach["steps"] == ep.n_steps
+    direct = RecordMcap(gym.make("arm4dof:Arm4DOF-v1"), tmp_path / "d{episode}.mcap")
+    direct.reset(seed=1)
+    direct.close()
+    options = json.loads(run_info(tmp_path / "d0.mcap")["metadata"]["arm4dof"]["controller_options"])
+    assert options["mode"] == "direct" and options["action"] == "voltage" and "base_controller" not in options
+    assert options["reward_weights"] == {"tracking_per_m": 5.0, "energy_per_j": 0.0, "effort": 0.01}
+
+
 def test_gymnasium_wrapper_keeps_every_episode_and_checks_its_arguments_up_front(tmp_path):
     """A path without {episode} gets the index before its suffix (as RecordVideo names its files), so a second
     episode does not overwrite the first; a bad pattern, recorder keyword or directory is a typed error at once."""

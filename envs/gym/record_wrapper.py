@@ -58,6 +58,29 @@ def episode_pattern(path_pattern: str | Path) -> str:
     return str(path.with_name(f"{path.stem}-episode-{{episode}}{path.suffix}"))
 
 
+def env_record(base: Any) -> dict[str, Any]:
+    """What shaped an episode of the unwrapped env ``base``, JSON-able: direct or residual mode (the base criterion,
+    every option of it and the residual's scale [N m]), the action, the reward weights, the task and the episode's
+    reach as planned (x0, xk [m], T [s], control steps with the settling, start noise [rad])."""
+    criterion = getattr(base, "base_controller", None)
+    out: dict[str, Any] = {"mode": "residual" if criterion else "direct",
+                           "action": "torque correction" if criterion else base.action_mode,
+                           "normalize_action": base.normalize_action, "frame_skip": base.frame_skip}
+    if criterion:
+        out.update(base_controller=criterion, base_controller_options=base.policy.controller.options(),
+                   residual_scale_nm=float(base.residual_scale_nm))
+    w = base.weights
+    out["reward_weights"] = {"tracking_per_m": float(w.tracking_per_m), "energy_per_j": float(w.energy_per_j),
+                             "effort": float(w.effort)}
+    if hasattr(base, "task_name"):
+        out["task"] = base.task_name
+    ep = base.episode
+    out["episode"] = {"start_m": [float(x) for x in ep.start_m], "end_m": [float(x) for x in ep.end_m],
+                      "duration_s": float(ep.duration_s), "steps": int(ep.n_steps),
+                      "q0_rad": None if ep.q0_rad is None else [float(x) for x in ep.q0_rad], "noise": float(ep.noise)}
+    return out
+
+
 def _recorder_options(options: dict[str, Any]) -> dict[str, Any]:
     """``options`` if each is a keyword of :class:`Recorder` the wrapper does not set, else :class:`UsageError`."""
     params = inspect.signature(Recorder.__init__).parameters
@@ -105,8 +128,7 @@ class RecordMcap(gym.Wrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         self._episode += 1
         base = self.env.unwrapped
-        env_options = {"action": base.action_mode, "normalize_action": base.normalize_action,
-                       "frame_skip": base.frame_skip, "reset_options": options or {}}
+        env_options = {**env_record(base), "reset_options": options or {}}
         record = provenance(base.model, controller=self.policy, options=env_options, start_rule=START_RULE, seed=seed,
                             episode=self._episode, control_period_s=float(base.dt),
                             **base.model_source.record(base.robot.site_name))
