@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = ["comparison_text", "describe_options", "ends_at_t"]
 
@@ -20,12 +21,31 @@ _SHOWN = {"weights": ("S", ""), "w": ("w", ""), "kx": ("k_x", "1/s"), "kp": ("k_
           "constraint": ("constraint", "")}
 
 
+def _constraint(c: dict[str, Any]) -> str:
+    """Synergy rows A q = b, one equation per row: '-0.6667 q3 + q4 = 0'."""
+    def row(a, b) -> str:
+        terms = [(f"{x:.4g} " if abs(x) != 1 else ("-" if x < 0 else "")) + f"q{j + 1}" for j, x in enumerate(a) if x]
+        text = " ".join(t if i == 0 else ("- " + t[1:] if t.startswith("-") else "+ " + t) for i, t in enumerate(terms))
+        return f"{text or '0'} = {b:.4g}"
+
+    return "; ".join(row(a, b) for a, b in zip(c["matrix"], c["offset"]))
+
+
+def _weight(w: NDArray) -> str:
+    """W as I, diag(...) or its rows."""
+    if np.array_equal(w, np.eye(len(w))):
+        return "I"
+    if np.array_equal(w, np.diag(np.diag(w))):
+        return "diag(" + ", ".join(f"{x:.4g}" for x in np.diag(w)) + ")"
+    return "[" + ", ".join("[" + ", ".join(f"{x:.4g}" for x in r) + "]" for r in w) + "]"
+
+
 def describe_options(options: dict[str, Any]) -> str:
-    """The options that shape a criterion, compactly (W = I is named; damping thresholds are left out)."""
+    """The options that shape a criterion, compactly (W and the synergy rows written out; damping thresholds are
+    left out)."""
     parts = []
     if "weight" in options:
-        w = np.asarray(options["weight"])
-        parts.append("W = I" if np.array_equal(w, np.eye(len(w))) else "W given")
+        parts.append(f"W = {_weight(np.asarray(options['weight'], dtype=float))}")
     for key, (label, unit) in _SHOWN.items():
         if key not in options:
             continue
@@ -34,6 +54,8 @@ def describe_options(options: dict[str, Any]) -> str:
             value = "1" if all(v == 1 for v in value) else "(" + ", ".join(f"{v:g}" for v in value) + ")"
         elif isinstance(value, float):
             value = f"{value:g}"
+        elif key == "constraint" and isinstance(value, dict):
+            value = _constraint(value)
         elif isinstance(value, (list, dict)):
             value = "given"
         parts.append(f"{label} = {value}" + (f" {unit}" if unit else ""))

@@ -322,3 +322,16 @@ def test_a_run_past_t_says_so_and_names_its_last_sample(tmp_path: Path) -> None:
     assert "at t = T" not in text and "to T;" not in text
     assert "in its null space at the last sample, t = 1.2 s of T = 1 s," in text
     assert "from t = 0 to the run's last sample, t = 1.2 s;" in text
+
+
+def test_the_options_column_writes_out_a_constraint_and_a_weight_it_was_given() -> None:
+    """describe_options names the rows of extended_jacobian's synergy A q = b (the paper's q4 = (2/3) q3 by
+    default), not only that there is one, and a W that is not I by its entries."""
+    from arm4dof.experiments.paper_report import describe_options
+
+    text = describe_options({"constraint": {"matrix": [[0.0, 0.0, -2 / 3, 1.0]], "offset": [0.0]}})
+    assert text == "constraint = -0.6667 q3 + q4 = 0"
+    two = describe_options({"constraint": {"matrix": [[1.0, 0.0, 0.0], [0.0, 0.5, -1.0]], "offset": [0.1, 0.0]}})
+    assert two == "constraint = q1 = 0.1; 0.5 q2 - q3 = 0"
+    assert describe_options({"weight": [[2.0, 0.0], [0.0, 1.0]]}) == "W = diag(2, 1)"
+    assert describe_options({"weight": [[2.0, 0.5], [0.5, 1.0]]}) == "W = [[2, 0.5], [0.5, 1]]"
