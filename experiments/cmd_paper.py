@@ -126,8 +126,10 @@ def _print_results(args: argparse.Namespace, out: Path, summary: dict[str, Any],
     text = sys.stderr if args.json else sys.stdout
     print(f"wrote {out}/ in {seconds:.1f} s", file=text)
     for name, m in summary["controllers"].items():
-        print(f"  {name:<18} max tip error {m['max_tip_error_m'] * 1e3:8.4f} mm   "
-              f"energy {m['electrical_energy_j']:8.3f} J", file=text)
+        b, sat = m["energy_balance"], m["saturated_steps"]
+        print(f"  {name:<18} max tip error {m['max_tip_error_m'] * 1e3:8.4f} mm   losses "
+              f"{b['copper_loss_j'] + b['friction_loss_j']:7.3f} J   electrical energy {m['electrical_energy_j']:8.3f} J"
+              + (f"   {sat} saturated steps" if sat else ""), file=text)
     if args.json:
         report.print_json({**summary, "out_dir": out, "files": written,
                            "phase_end_s": getattr(args, "phase_end_s", None)}, getattr(args, "json_out", None))

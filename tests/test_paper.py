@@ -335,3 +335,19 @@ def test_the_options_column_writes_out_a_constraint_and_a_weight_it_was_given() 
     assert two == "constraint = q1 = 0.1; 0.5 q2 - q3 = 0"
     assert describe_options({"weight": [[2.0, 0.0], [0.0, 1.0]]}) == "W = diag(2, 1)"
     assert describe_options({"weight": [[2.0, 0.5], [0.5, 1.0]]}) == "W = [[2, 0.5], [0.5, 1]]"
+
+
+def test_the_printed_lines_rank_by_losses_and_name_saturation(tmp_path: Path, capsys) -> None:
+    """Each criterion's line gives its losses beside the electrical energy it drew (which the start's kinetic
+    energy makes negative), each labelled, and its saturated steps where there are any."""
+    argv = ["paper", "--out", str(tmp_path), "--horizon-s", "0.01", "--no-feedback-study", "--no-video",
+            "--image-hz", "0", "--workers", "1"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((tmp_path / "summary.json").read_text())["controllers"]
+    for name, m in summary.items():
+        b = m["energy_balance"]
+        line = next(x for x in printed.splitlines() if x.split()[:1] == [name])
+        assert f"losses {b['copper_loss_j'] + b['friction_loss_j']:7.3f} J" in line
+        assert f"electrical energy {m['electrical_energy_j']:8.3f} J" in line
+        assert ("saturated" in line) == (m["saturated_steps"] > 0)
