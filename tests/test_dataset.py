@@ -178,7 +178,7 @@ def test_the_report_says_where_its_medians_are_not_like_for_like(out, tmp_path) 
     assert "different tasks" not in text and "saturated" not in text
     data, record = RunDataset(tmp_path / "b" / "runs"), campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
     runs = [RunSpec(run_id=f"v{i}", controller="velocity", end_m=e) for i, e in enumerate(ENDS)]
-    runs += [RunSpec(run_id="e0", controller="energy", end_m=ENDS[0])]
+    runs += [RunSpec(run_id="e0", controller="energy", end_m=ENDS[0], gains={"kp": 100.0})]  # set, not swept
     rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(runs)]
     rows[2]["saturated_steps"] = 7
     data.write_chunk("c1", rows, provenance=record)
@@ -187,6 +187,8 @@ def test_the_report_says_where_its_medians_are_not_like_for_like(out, tmp_path) 
     assert "Not like for like: the series ran different tasks (reach, motor scale, start noise and its seed): " \
            "`velocity` 2, `energy` 1, 1 common to all." in text
     assert "option settings" not in text
+    assert "| energy | e0 |" in text and "| kp=100 | end_m=(1.2, 0.6, 1.1) |" in text  # a gain set is no default
+    assert "| velocity | v0 |" in text and "| defaults | end_m=(1.2, 0.6, 1.1) |" in text
     assert "Runs whose drives saturated, whose losses leave out what a current-limited drive dissipates (their " \
            "residual holds it): `energy` 1 of 1." in text
 

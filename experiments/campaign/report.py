@@ -25,14 +25,18 @@ import pyarrow as pa
 from .report_plots import figure_class, load_plotting, plot_error_by_parameter, plot_error_vs_energy
 from .report_rows import (failed_runs, finished_runs, gains, losses_j, option_setting, series_label, swept_parameters,
                           task_key, vector, vector_width)
+from .dataset_rows import numeric_options
 from .spec_values import CONTROLLER_NAMES
 
 __all__ = ["write_report", "load_plotting", "swept_parameters"]
 
 
 def _swept_gains(row: dict[str, Any], swept: dict[str, int]) -> str:
-    """The gains swept for the row's controller, as ``kx=25, kv=60``, or ``defaults``."""
-    text = ", ".join(f"{g}={v:g}" for g, v in gains(row).items() if f"{row['controller']}.{g}" in swept)
+    """The gains swept for the row's controller or set away from its defaults, as ``kx=25, kv=60``, or
+    ``defaults``."""
+    default = numeric_options(row["controller"])
+    text = ", ".join(f"{g}={v:g}" for g, v in gains(row).items()
+                     if f"{row['controller']}.{g}" in swept or v != default.get(g))
     return text or "defaults"
 
 
