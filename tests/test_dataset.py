@@ -277,3 +277,15 @@ def test_the_parts_kept_in_memory_stay_within_their_bound(out, monkeypatch) -> N
     data2.write_chunk("c2", rows[4:])
     assert list(data2._written) == ["part-c1.parquet"]  # the second would pass the bound: read back
     assert data2.read().equals(RunDataset(out / "runs2").read())
+
+
+def test_the_report_names_an_s_that_every_run_shares(tmp_path) -> None:
+    """One S of eq 96 for every synergy run (weights = "paper" not swept) is not in the series' labels: the
+    summary names it on its model line; a swept one is in the labels."""
+    data, record = RunDataset(tmp_path / "runs"), campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    runs = [RunSpec(run_id="v0", controller="velocity", weights="paper"), RunSpec(run_id="g0", controller="geometric")]
+    data.write_chunk("c1", [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(runs)],
+                     provenance=record)
+    write_report(data.read(), tmp_path, name="unit")
+    text = (tmp_path / "summary.md").read_text()
+    assert "; S of eq 96 (weights) paper; site H;" in text

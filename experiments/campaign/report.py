@@ -139,8 +139,9 @@ def _model_line(rows: list[dict[str, Any]]) -> str:
         seen = sorted({str(r.get(key) if r.get(key) is not None else default) for r in rows})
         return ", ".join(seen)
 
+    s = ", ".join(sorted({r["weights"] for r in rows if r.get("weights")})) or "none (no synergy criterion)"
     line = (f"Model: {values('model_file', 'the shipped arm')}; motors {values('attach_motors', 'as in the model')}; "
-            f"site {values('site', 'H')}; joint limits "
+            f"S of eq 96 (weights) {s}; site {values('site', 'H')}; joint limits "
             f"{values('joint_limits', 'model')}; limit_gain {values('gain_limit_gain')}, limit_margin "
             f"{values('gain_limit_margin')}")
     past = sum(1 for r in rows if (r.get("limit_violated_steps") or 0) > 0)
