@@ -159,8 +159,9 @@ def test_report_reads_the_flat_columns(out) -> None:
     assert "velocity.kx (2 values)" in text and "end_m (2 values)" in text
     assert "| velocity | 4 | 0 |" in text and "| acceleration | 2 | 0 |" in text
     assert "| velocity | v0 | 1 | 11 |" in text and "kx=25 |" in text  # best velocity run (losses 11 J), swept gain
-    # and its end point, swept too; the seeds (0 and 1) are swept, the w (given to acceleration only) is not
-    assert "| kx=25 | end_m=(1.2, 0.6, 1.1), seed=0 |" in text and "| defaults | end_m=(1.2, 0.6, 1.1), seed=0 |" in text
+    # and its end point, swept too; the seeds (0 and 1) are swept; acceleration's w is set (not swept, not ones)
+    assert "| kx=25 | end_m=(1.2, 0.6, 1.1), seed=0 |" in text
+    assert "| defaults | w=(1, 2, 3, 4), end_m=(1.2, 0.6, 1.1), seed=0 |" in text
     # medians: velocity rms 2.5 mm, losses 9.5 J; acceleration rms 5.5 mm, losses 6.5 J (copper 9 - k + friction 2)
     assert ("The median RMS tip error is lowest for `velocity` (2.5 mm) and highest for `acceleration` (5.5 mm); the "
             "median energy lost (copper + friction) is lowest for `acceleration` (6.5 J) and highest for `velocity` "

@@ -41,9 +41,10 @@ def _swept_gains(row: dict[str, Any], swept: dict[str, int]) -> str:
 
 
 def _swept_others(row: dict[str, Any], swept: dict[str, int]) -> str:
-    """The row's values of the swept parameters the table has no column for (w, start, end, seed), or ``-``."""
+    """The row's values of the parameters the table has no column for: w where set (null is ones), start, end and
+    seed where swept; or ``-``."""
     parts = [f"{key}=(" + ", ".join(f"{x:g}" for x in v) + ")" for key in ("w", "start_m", "end_m")
-             if key in swept and (v := vector(row, key)) is not None]
+             if (key in swept or key == "w") and (v := vector(row, key)) is not None]
     return ", ".join(parts + ([f"seed={row['seed']}"] if "seed" in swept else [])) or "-"
 
 
@@ -162,7 +163,7 @@ def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weight
              "", *_table(rows, by_weights), "", _findings(rows, by_weights), "",
              "## Lowest RMS tip error per controller", "",
              "| controller | run_id | rms error [mm] | losses [J] | duration [s] | motor scale | noise [rad] | gains "
-             "| other swept |", "|---|---|---|---|---|---|---|---|---|"]
+             "| other options |", "|---|---|---|---|---|---|---|---|---|"]
     for label, r in best.items():
         lines.append(f"| {label} | {r['run_id']} | {r['rms_tip_error_m'] * 1e3:.4g} | "
                      f"{losses_j(r):.4g} | {r['duration_s']:g} | {r['motor_scale']:g} | "
