@@ -290,3 +290,4 @@ def test_the_report_names_an_s_that_every_run_shares(tmp_path) -> None:
     write_report(data.read(), tmp_path, name="unit")
     text = (tmp_path / "summary.md").read_text()
     assert "; S of eq 96 (weights) paper; site H;" in text
+    assert "; reach start (1, 1, 1) m; reach end (1.2, 0.6, 1.1) m" in text  # one reach for every run: named

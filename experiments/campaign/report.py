@@ -145,6 +145,10 @@ def _model_line(rows: list[dict[str, Any]]) -> str:
             f"S of eq 96 (weights) {s}; site {values('site', 'H')}; joint limits "
             f"{values('joint_limits', 'model')}; limit_gain {values('gain_limit_gain')}, limit_margin "
             f"{values('gain_limit_margin')}")
+    for key, name in (("start_m", "start"), ("end_m", "end")):  # one point for every run: named here (a swept one
+        points = {vector(r, key) for r in rows} - {None}             # is in the header and the best runs' rows)
+        if len(points) == 1:
+            line += f"; reach {name} (" + ", ".join(f"{x:g}" for x in next(iter(points))) + ") m"
     past = sum(1 for r in rows if (r.get("limit_violated_steps") or 0) > 0)
     return line + (f"; {past} runs left a joint range (`limit_violated_steps` > 0)" if past else "")
 
