@@ -291,3 +291,23 @@ def test_the_report_names_an_s_that_every_run_shares(tmp_path) -> None:
     text = (tmp_path / "summary.md").read_text()
     assert "; S of eq 96 (weights) paper; site H;" in text
     assert "; reach start (1, 1, 1) m; reach end (1.2, 0.6, 1.1) m" in text  # one reach for every run: named
+
+
+def test_the_error_energy_plot_draws_saturated_runs_hollow_and_says_so(tmp_path, monkeypatch) -> None:
+    """A saturated run's losses leave out what the current limit dissipates: the plot draws it hollow, in a
+    legend entry of its own, beside the filled runs that did not saturate."""
+    from arm4dof.experiments.campaign import report_plots
+
+    data, record = RunDataset(tmp_path / "runs"), campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    runs = [RunSpec(run_id=f"v{i}", controller="velocity", end_m=e) for i, e in enumerate(ENDS)]
+    rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(runs)]
+    rows[1]["saturated_steps"] = 4
+    data.write_chunk("c1", rows, provenance=record)
+    made, real = [], report_plots._figure
+    monkeypatch.setattr(report_plots, "_figure", lambda *a, **k: made.append(real(*a, **k)) or made[-1])
+    write_report(data.read(), tmp_path, name="unit")
+    ax = made[0].axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["velocity (1)", "velocity, drives saturated: losses not like for like (1)"]
+    filled, hollow = ax.collections
+    assert filled.get_facecolors()[0][3] > 0 and len(hollow.get_facecolors()) == 0

@@ -92,9 +92,17 @@ def plot_error_vs_energy(figure, rows: list[dict], path: Path, *, name: str, by_
     for r in finished_runs(rows):
         if np.isfinite(losses_j(r)):
             series[series_label(r, by_weights)].append(r)
-    for label, group in series.items():
-        ax.scatter([losses_j(r) for r in group], [r["rms_tip_error_m"] * 1e3 for r in group],
-                   label=f"{label} ({len(group)})", s=28, alpha=0.75, **_style(label))
+    for label, group in series.items():  # saturated runs hollow: their losses leave out the current limit's share
+        for hit in (False, True):
+            part = [r for r in group if bool(r.get("saturated_steps")) == hit]
+            if not part:
+                continue
+            style = _style(label)
+            if hit:
+                style.update(facecolors="none", edgecolors=style.pop("color"))
+            ax.scatter([losses_j(r) for r in part], [r["rms_tip_error_m"] * 1e3 for r in part], s=28, alpha=0.75,
+                       label=f"{label}{', drives saturated: losses not like for like' if hit else ''} ({len(part)})",
+                       **style)
     _log_axis(ax)
     ax.set_xlabel("energy lost: copper ∫ R i² dt + friction ∫ q̇ᵀ D q̇ dt [J]")
     ax.set_ylabel("RMS tip error [mm]")
