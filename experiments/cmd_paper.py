@@ -29,6 +29,7 @@ from arm4dof.experiments import report
 from arm4dof.experiments.argtypes import (add_json_flag, non_negative_float, one_start_rule, output_path, positive_float,
                                          positive_int)
 from arm4dof.experiments.campaign.outdir import OutputLock
+from arm4dof.experiments.energy_section import losses_j
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper
 from arm4dof.experiments.paper_pool import MAX_WORKERS, PaperPool
 
@@ -107,8 +108,8 @@ def _study(args: argparse.Namespace, bar: tqdm, pool: PaperPool) -> dict | None:
     from arm4dof.experiments import feedback_study
 
     names = PAPER_CONTROLLERS if args.feedback_study else ("velocity",)
-    rows, wall = feedback_study.timed_study(controllers=names, start=args.start, progress=bar.set_postfix_str,
-                                            pool=pool)
+    rows, wall = feedback_study.timed_study(controllers=names, start=args.start, weights=args.weights,
+                                            progress=bar.set_postfix_str, pool=pool)
     return {"rows": rows, "wall_s": wall, "runs_wall_s_sum": feedback_study.runs_wall_s_sum(rows)}
 
 
@@ -128,8 +129,10 @@ def _print_results(args: argparse.Namespace, out: Path, summary: dict[str, Any],
     text = sys.stderr if args.json else sys.stdout
     print(f"wrote {out}/ in {seconds:.1f} s", file=text)
     for name, m in summary["controllers"].items():
-        print(f"  {name:<18} max tip error {m['max_tip_error_m'] * 1e3:8.4f} mm   "
-              f"energy {m['electrical_energy_j']:8.3f} J", file=text)
+        sat = m["saturated_steps"]
+        print(f"  {name:<18} max tip error {m['max_tip_error_m'] * 1e3:8.4f} mm   losses "
+              f"{losses_j(m):7.3f} J   electrical energy {m['electrical_energy_j']:8.3f} J"
+              + (f"   {sat} saturated steps" if sat else ""), file=text)
     if args.json:
         report.print_json({**summary, "out_dir": out, "files": written,
                            "phase_end_s": getattr(args, "phase_end_s", None)}, getattr(args, "json_out", None))

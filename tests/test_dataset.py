@@ -159,11 +159,39 @@ def test_report_reads_the_flat_columns(out) -> None:
     assert "velocity.kx (2 values)" in text and "end_m (2 values)" in text
     assert "| velocity | 4 | 0 |" in text and "| acceleration | 2 | 0 |" in text
     assert "| velocity | v0 | 1 | 11 |" in text and "kx=25 |" in text  # best velocity run (losses 11 J), swept gain
+    # and its end point, swept too; the seeds (0 and 1) are swept; acceleration's w is set (not swept, not ones)
+    assert "| kx=25 | end_m=(1.2, 0.6, 1.1), seed=0 |" in text
+    assert "| defaults | w=(1, 2, 3, 4), end_m=(1.2, 0.6, 1.1), seed=0 |" in text
     # medians: velocity rms 2.5 mm, losses 9.5 J; acceleration rms 5.5 mm, losses 6.5 J (copper 9 - k + friction 2)
     assert ("The median RMS tip error is lowest for `velocity` (2.5 mm) and highest for `acceleration` (5.5 mm); the "
             "median energy lost (copper + friction) is lowest for `acceleration` (6.5 J) and highest for `velocity` "
             "(9.5 J).") in text
     assert "All 6 runs ended with a finite error." in text and "2 logged" in text
+
+
+def test_the_report_says_where_its_medians_are_not_like_for_like(out, tmp_path) -> None:
+    """The findings name, from the rows, series that pool more option settings than others, series that ran
+    different tasks, and the runs whose drives saturated (their losses leave out the current limit's share)."""
+    write_report(RunDataset(out / "runs").read(), out, name="unit")
+    text = (out / "summary.md").read_text()
+    # velocity sweeps kx over 2 values, acceleration has one w; both ran the same two ends (a1's seed draws no noise)
+    assert "pool different numbers of controller option settings (gains, w): `velocity` 2, `acceleration` 1." in text
+    assert "different tasks" not in text and "saturated" not in text
+    data, record = RunDataset(tmp_path / "b" / "runs"), campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    runs = [RunSpec(run_id=f"v{i}", controller="velocity", end_m=e) for i, e in enumerate(ENDS)]
+    runs += [RunSpec(run_id="e0", controller="energy", end_m=ENDS[0], gains={"kp": 100.0})]  # set, not swept
+    rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(runs)]
+    rows[2]["saturated_steps"] = 7
+    data.write_chunk("c1", rows, provenance=record)
+    write_report(data.read(), tmp_path / "b", name="unit")
+    text = (tmp_path / "b" / "summary.md").read_text()
+    assert "Not like for like: the series ran different tasks (reach, motor scale, start noise and its seed): " \
+           "`velocity` 2, `energy` 1, 1 common to all." in text
+    assert "option settings" not in text
+    assert "| energy | e0 |" in text and "| kp=100 | end_m=(1.2, 0.6, 1.1) |" in text  # a gain set is no default
+    assert "| velocity | v0 |" in text and "| defaults | end_m=(1.2, 0.6, 1.1) |" in text
+    assert "Runs whose drives saturated, whose losses leave out what a current-limited drive dissipates (their " \
+           "residual holds it): `energy` 1 of 1." in text
 
 
 def test_the_dataset_has_one_row_per_run_whatever_parts_exist(tmp_path) -> None:
@@ -250,3 +278,36 @@ def test_the_parts_kept_in_memory_stay_within_their_bound(out, monkeypatch) -> N
     data2.write_chunk("c2", rows[4:])
     assert list(data2._written) == ["part-c1.parquet"]  # the second would pass the bound: read back
     assert data2.read().equals(RunDataset(out / "runs2").read())
+
+
+def test_the_report_names_an_s_that_every_run_shares(tmp_path) -> None:
+    """One S of eq 96 for every synergy run (weights = "paper" not swept) is not in the series' labels: the
+    summary names it on its model line; a swept one is in the labels."""
+    data, record = RunDataset(tmp_path / "runs"), campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    runs = [RunSpec(run_id="v0", controller="velocity", weights="paper"), RunSpec(run_id="g0", controller="geometric")]
+    data.write_chunk("c1", [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(runs)],
+                     provenance=record)
+    write_report(data.read(), tmp_path, name="unit")
+    text = (tmp_path / "summary.md").read_text()
+    assert "; S of eq 96 (weights) paper; site H;" in text
+    assert "; reach start (1, 1, 1) m; reach end (1.2, 0.6, 1.1) m" in text  # one reach for every run: named
+
+
+def test_the_error_energy_plot_draws_saturated_runs_hollow_and_says_so(tmp_path, monkeypatch) -> None:
+    """A saturated run's losses leave out what the current limit dissipates: the plot draws it hollow, in a
+    legend entry of its own, beside the filled runs that did not saturate."""
+    from arm4dof.experiments.campaign import report_plots
+
+    data, record = RunDataset(tmp_path / "runs"), campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    runs = [RunSpec(run_id=f"v{i}", controller="velocity", end_m=e) for i, e in enumerate(ENDS)]
+    rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(runs)]
+    rows[1]["saturated_steps"] = 4
+    data.write_chunk("c1", rows, provenance=record)
+    made, real = [], report_plots._figure
+    monkeypatch.setattr(report_plots, "_figure", lambda *a, **k: made.append(real(*a, **k)) or made[-1])
+    write_report(data.read(), tmp_path, name="unit")
+    ax = made[0].axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["velocity (1)", "velocity, drives saturated: losses not like for like (1)"]
+    filled, hollow = ax.collections
+    assert filled.get_facecolors()[0][3] > 0 and len(hollow.get_facecolors()) == 0

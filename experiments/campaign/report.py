@@ -23,16 +23,29 @@ import numpy as np
 import pyarrow as pa
 
 from .report_plots import figure_class, load_plotting, plot_error_by_parameter, plot_error_vs_energy
-from .report_rows import failed_runs, finished_runs, gains, losses_j, series_label, swept_parameters, vector, vector_width
+from .report_rows import (failed_runs, finished_runs, gains, losses_j, option_setting, series_label, swept_parameters,
+                          task_key, vector, vector_width)
+from .dataset_rows import numeric_options
 from .spec_values import CONTROLLER_NAMES
 
 __all__ = ["write_report", "load_plotting", "swept_parameters"]
 
 
 def _swept_gains(row: dict[str, Any], swept: dict[str, int]) -> str:
-    """The gains swept for the row's controller, as ``kx=25, kv=60``, or ``defaults``."""
-    text = ", ".join(f"{g}={v:g}" for g, v in gains(row).items() if f"{row['controller']}.{g}" in swept)
+    """The gains swept for the row's controller or set away from its defaults, as ``kx=25, kv=60``, or
+    ``defaults``."""
+    default = numeric_options(row["controller"])
+    text = ", ".join(f"{g}={v:g}" for g, v in gains(row).items()
+                     if f"{row['controller']}.{g}" in swept or v != default.get(g))
     return text or "defaults"
+
+
+def _swept_others(row: dict[str, Any], swept: dict[str, int]) -> str:
+    """The row's values of the parameters the table has no column for: w where set (null is ones), start, end and
+    seed where swept; or ``-``."""
+    parts = [f"{key}=(" + ", ".join(f"{x:g}" for x in v) + ")" for key in ("w", "start_m", "end_m")
+             if (key in swept or key == "w") and (v := vector(row, key)) is not None]
+    return ", ".join(parts + ([f"seed={row['seed']}"] if "seed" in swept else [])) or "-"
 
 
 def _cell(text: str | None) -> str:
@@ -95,7 +108,30 @@ def _findings(rows: list[dict[str, Any]], by_weights: bool) -> str:
         text.append(f"The median RMS tip error is lowest for `{lo}` ({rms[lo]:.4g} mm) and highest for `{hi}` "
                     f"({rms[hi]:.4g} mm); the median energy lost (copper + friction) is lowest for `{e_lo}` "
                     f"({energy[e_lo]:.4g} J) and highest for `{e_hi}` ({energy[e_hi]:.4g} J).")
+        text += _unlike(series)
     return " ".join(t for t in text if t)
+
+
+def _unlike(series: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """Sentences on how the series' medians are not like for like, from the rows: series that ran different
+    tasks (:func:`task_key`), that pool different numbers of option settings, or whose drives saturated (their
+    losses then leave out what the current limit dissipates)."""
+    out = []
+    tasks = {k: {task_key(r) for r in g} for k, g in series.items()}
+    if len({frozenset(t) for t in tasks.values()}) > 1:
+        common = set.intersection(*tasks.values())
+        out.append("Not like for like: the series ran different tasks (reach, motor scale, start noise and its seed): "
+                   + ", ".join(f"`{k}` {len(t)}" for k, t in tasks.items()) + f", {len(common)} common to all.")
+    settings = {k: len({option_setting(r) for r in g}) for k, g in series.items()}
+    if len(set(settings.values())) > 1:
+        out.append("The medians pool different numbers of controller option settings (gains, w): "
+                   + ", ".join(f"`{k}` {n}" for k, n in settings.items()) + ".")
+    saturated = {k: sum((r["saturated_steps"] or 0) > 0 for r in g) for k, g in series.items()}
+    if any(saturated.values()):
+        out.append("Runs whose drives saturated, whose losses leave out what a current-limited drive dissipates "
+                   "(their residual holds it): " + ", ".join(f"`{k}` {n} of {len(series[k])}"
+                                                             for k, n in saturated.items() if n) + ".")
+    return out
 
 
 def _model_line(rows: list[dict[str, Any]]) -> str:
@@ -104,10 +140,15 @@ def _model_line(rows: list[dict[str, Any]]) -> str:
         seen = sorted({str(r.get(key) if r.get(key) is not None else default) for r in rows})
         return ", ".join(seen)
 
+    s = ", ".join(sorted({r["weights"] for r in rows if r.get("weights")})) or "none (no synergy criterion)"
     line = (f"Model: {values('model_file', 'the shipped arm')}; motors {values('attach_motors', 'as in the model')}; "
-            f"site {values('site', 'H')}; joint limits "
+            f"S of eq 96 (weights) {s}; site {values('site', 'H')}; joint limits "
             f"{values('joint_limits', 'model')}; limit_gain {values('gain_limit_gain')}, limit_margin "
             f"{values('gain_limit_margin')}")
+    for key, name in (("start_m", "start"), ("end_m", "end")):  # one point for every run: named here (a swept one
+        points = {vector(r, key) for r in rows} - {None}             # is in the header and the best runs' rows)
+        if len(points) == 1:
+            line += f"; reach {name} (" + ", ".join(f"{x:g}" for x in next(iter(points))) + ") m"
     past = sum(1 for r in rows if (r.get("limit_violated_steps") or 0) > 0)
     return line + (f"; {past} runs left a joint range (`limit_violated_steps` > 0)" if past else "")
 
@@ -125,12 +166,12 @@ def _summary(rows: list[dict[str, Any]], name: str, plots: list[Path], by_weight
              "", _model_line(rows), "", f"MCAP: {requested} runs marked, {logged} logged (the `mcap_file` column names each log)",
              "", *_table(rows, by_weights), "", _findings(rows, by_weights), "",
              "## Lowest RMS tip error per controller", "",
-             "| controller | run_id | rms error [mm] | losses [J] | duration [s] | motor scale | noise [rad] | gains |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| controller | run_id | rms error [mm] | losses [J] | duration [s] | motor scale | noise [rad] | gains "
+             "| other options |", "|---|---|---|---|---|---|---|---|---|"]
     for label, r in best.items():
         lines.append(f"| {label} | {r['run_id']} | {r['rms_tip_error_m'] * 1e3:.4g} | "
                      f"{losses_j(r):.4g} | {r['duration_s']:g} | {r['motor_scale']:g} | "
-                     f"{r['noise_rad']:g} | {_swept_gains(r, swept)} |")
+                     f"{r['noise_rad']:g} | {_swept_gains(r, swept)} | {_swept_others(r, swept)} |")
     lines += ["", *_failed_section(rows), "Plots: " + ", ".join(f"[{p.name}]({p.name})" for p in plots), ""]
     return "\n".join(lines)
 
