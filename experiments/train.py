@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from arm4dof.envs.gym.registration import ENV_ID_V1
 from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.experiments.train_checkpoint import CHECKPOINT, Resumed, read_checkpoint, save_policy, write_checkpoint
 from arm4dof.experiments.train_outputs import clear_for_new_run, make_out, write_curve, write_results
@@ -81,12 +82,41 @@ def _check_sizes(n_envs: int, algo: str, eval_episodes: int, seed: int, nthread:
     check_int_in("nthread (--threads)", nthread, 1, MAX_THREADS)
 
 
+#: The targets of :func:`learned` [m]: direct, the final goal error; residual, the mean tracking error.
+DIRECT_GOAL_M, RESIDUAL_TRACKING_M = 0.05, 1e-3
+
+
 def learned(mode: str, row: dict[str, float], reference: dict[str, float]) -> bool:
-    """The targets of issue 14: direct, final tip error <= 5 cm; residual, mean tracking < 1 mm with less
-    electrical energy than the controller alone (``reference``)."""
+    """The targets of issue 14 (:func:`target_rule`): direct, final tip error <= 5 cm; residual, mean tracking
+    < 1 mm with less electrical energy than the controller alone (``reference``)."""
     if mode == "direct":
-        return row["final_goal_error_m"] <= 0.05
-    return row["mean_tracking_error_m"] < 1e-3 and row["energy_j"] < reference["energy_j"]
+        return row["final_goal_error_m"] <= DIRECT_GOAL_M
+    return row["mean_tracking_error_m"] < RESIDUAL_TRACKING_M and row["energy_j"] < reference["energy_j"]
+
+
+def target_rule(mode: str) -> str:
+    """:func:`learned`'s rule for ``mode``, in words, as ``summary.json`` names it."""
+    if mode == "direct":
+        return f"final goal error <= {DIRECT_GOAL_M:g} m"
+    return (f"mean tracking error < {RESIDUAL_TRACKING_M:g} m and less electrical energy than the zero action "
+            "(the base criterion alone)")
+
+
+def env_settings(base_controller: str | None, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The effective settings of the envs a training makes (``record_wrapper.env_record``: mode, action, reward
+    weights, residual scale, base criterion and its options, task) and their control period [s]; not an episode's
+    reach, which each reset draws anew."""
+    import gymnasium as gym  # noqa: PLC0415 - with the rl extra, as the training itself
+
+    from arm4dof.envs.gym.record_wrapper import env_record  # noqa: PLC0415
+
+    env = gym.make(f"arm4dof:{ENV_ID_V1}", task="random", base_controller=base_controller, **env_kwargs)
+    try:
+        env.reset(seed=0)
+        record = {k: v for k, v in env_record(env.unwrapped).items() if k != "episode"}
+        return json.loads(json.dumps({**record, "control_period_s": float(env.unwrapped.dt)}, default=str))
+    finally:
+        env.close()
 
 
 def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_envs: int = 16, seed: int = 0,
@@ -174,7 +204,7 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
     base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread,
                                              env_kwargs=kw).items()}
     run = dict(steps_trained=int(model.num_timesteps), steps_requested=steps, eval_episodes=eval_episodes,
-               threads=nthread, resumed=resumed, train_s=train_s)
+               threads=nthread, resumed=resumed, train_s=train_s, env=env_settings(bc, kw))
     summary = _summary(settings, run, curve, on_curve, final, base)
     write_results(out, curve, summary)
     return summary
@@ -195,6 +225,9 @@ def _summary(settings: dict[str, Any], run: dict[str, Any], curve: list[dict[str
             "threads": run["threads"],  # torch's reductions may differ in the last bits with the thread count
             "resumed_from_steps": None if resumed is None else resumed.steps, "train_wall_s": run["train_s"],
             "steps_to_target": next((r["steps"] for r in curve if learned(mode, r, on_curve[reference])), None),
-            "target_reached": learned(mode, final, base[reference]), "env_kwargs": settings["env_kwargs"],
+            "target_rule": target_rule(mode), "target_reached": learned(mode, final, base[reference]),
+            "reaches": {"curve": {"episodes": CURVE_EPISODES, "seed": CURVE_SEED},
+                        "final": {"episodes": run["eval_episodes"], "seed": EVAL_SEED}},
+            "env_kwargs": settings["env_kwargs"], "env": run["env"],
             "policy": final, "baselines": base, "curve_baselines": on_curve,
             "hyperparameters": HYPERPARAMETERS[settings["algo"]]}

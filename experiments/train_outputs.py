@@ -68,6 +68,21 @@ def write_curve(out: Path, curve: list[dict[str, float]]) -> None:
         writer.writerows(curve)
 
 
+def curve_title(summary: dict[str, Any]) -> str:
+    """What shaped the curve, from ``summary.json``: algorithm, mode (the base criterion and the residual's scale),
+    seed, envs, and the reward weights; the mode alone for a summary written before ``env`` was recorded."""
+    env = summary.get("env")
+    if env is None:
+        return summary["mode"]
+    mode = summary["mode"]
+    if env.get("base_controller"):
+        mode += f" on {env['base_controller']}, residual scale {env['residual_scale_nm']:g} N m"
+    w = env["reward_weights"]
+    return (f"{summary['algo']} {mode}; seed {summary['seed']}, {summary['n_envs']} envs; reward weights "
+            f"{w['tracking_per_m']:g} /m, {w['energy_per_j']:g} /J, effort {w['effort']:g}; "
+            f"control period {env['control_period_s'] * 1e3:g} ms")
+
+
 def write_results(out: Path, curve: list[dict[str, float]], summary: dict[str, Any]) -> None:
     """``curve.csv``, ``curve.png`` and ``summary.json``, each atomically."""
     import matplotlib
@@ -85,8 +100,9 @@ def write_results(out: Path, curve: list[dict[str, float]], summary: dict[str, A
         name = f"{name} ({summary['base_controller']} alone)" if name == "zero action" and summary["base_controller"] else name
         a.axhline(max(row["final_goal_error_m"] * 1e3, 1e-6), ls="--", lw=1, label=name, color=f"C{len(a.lines)}")
         b.axhline(row["energy_j"], ls="--", lw=1, label=name, color=f"C{len(b.lines)}")
-    a.set(xlabel="training steps", ylabel="final tip error [mm] (32 random reaches)", title=summary["mode"])
-    b.set(xlabel="training steps", ylabel="electrical energy per episode [J]", title=summary["mode"])
+    a.set(xlabel="training steps", ylabel=f"final tip error [mm] ({summary['curve_episodes']} random reaches)")
+    b.set(xlabel="training steps", ylabel="electrical energy per episode [J]")
+    fig.suptitle(curve_title(summary), fontsize=9)
     for ax in (a, b):
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.legend(fontsize=8)

@@ -56,6 +56,18 @@ def test_arm4dof_train_smoke(tmp_path, capsys) -> None:
     # the options that shaped the curve and the final rows are named: every point at 256 steps, 4 reaches each
     assert summary["eval_every"] == 256 and summary["eval_episodes"] == 4 and summary["curve_episodes"] == 32
     assert summary["threads"] == 1
+    # the env's effective settings, not only the flags given: those of the env the training makes
+    env = gym.make("arm4dof:Arm4DOF-v1", task="random")
+    w = env.unwrapped.weights
+    assert summary["env"]["reward_weights"] == {"tracking_per_m": w.tracking_per_m, "energy_per_j": w.energy_per_j,
+                                                "effort": w.effort}
+    assert summary["env"]["mode"] == "direct" and summary["env"]["frame_skip"] == env.unwrapped.frame_skip
+    assert summary["env"]["control_period_s"] == pytest.approx(env.unwrapped.dt)
+    env.close()
+    assert "episode" not in summary["env"]  # each reach is drawn anew: one of them would stand for none
+    assert summary["target_rule"] == "final goal error <= 0.05 m"
+    assert summary["reaches"] == {"curve": {"episodes": 32, "seed": 1_010_000}, "final": {"episodes": 4,
+                                                                                         "seed": 1_000_000}}
     assert "\nppo direct: 1024 steps (--steps 512, rounded up to whole rollouts) in" in capsys.readouterr().out
     assert {"zero action", "random action", "velocity controller"} <= set(summary["baselines"])
     assert summary["baselines"]["velocity controller"]["final_goal_error_m"] < 1e-3
@@ -146,3 +158,15 @@ def test_a_training_refuses_an_out_another_process_holds(tmp_path, capsys) -> No
     err = capsys.readouterr().err
     assert "is in use by another arm4dof process" in err and len(err.strip().splitlines()) == 1, err
     assert not (out / "curve.csv").exists()
+
+
+def test_the_curve_title_names_what_shaped_the_curve() -> None:
+    from arm4dof.experiments.train import target_rule
+    from arm4dof.experiments.train_outputs import curve_title
+
+    env = {"base_controller": "energy", "residual_scale_nm": 4.0, "control_period_s": 0.01,
+           "reward_weights": {"tracking_per_m": 1000.0, "energy_per_j": 7.0, "effort": 0.0}}
+    summary = {"mode": "residual", "algo": "sac", "seed": 3, "n_envs": 8, "env": env}
+    assert curve_title(summary) == ("sac residual on energy, residual scale 4 N m; seed 3, 8 envs; reward weights "
+                                    "1000 /m, 7 /J, effort 0; control period 10 ms")
+    assert target_rule("residual").startswith("mean tracking error < 0.001 m and less electrical energy")
