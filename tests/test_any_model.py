@@ -343,6 +343,10 @@ def test_campaign_on_a_model_fails_only_the_run_whose_start_is_out_of_reach(tmp_
     assert [r["status"] for r in rows] == ["failed", "ok"]
     assert "start point [9.0, 9.0, 9.0]" in rows[0]["error"] and rows[1]["error"] in (None, "")
     assert rows[1]["mcap_file"] and np.isfinite(rows[1]["max_tip_error_m"])
+    from arm4dof.envs.logs.mcap_io import metadata_of
+
+    logged = metadata_of(rows[1]["mcap_file"])["arm4dof"]
+    assert json.loads(logged["bump_m"]) == [0.0, 0.0, 0.0]  # eq 90's b is 0 off the paper's arm
 
 
 def test_resume_refuses_a_dataset_of_a_changed_model(tmp_path):

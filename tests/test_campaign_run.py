@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import contextlib
 import hashlib
 import importlib.util
@@ -102,6 +104,7 @@ def test_local_campaign_writes_every_run_once_and_the_report(small_local) -> Non
             samples = int(round(run.duration_s / 1e-3)) + 1  # t = 0 .. T
             assert info["counts"]["/joint_states"] == samples
             assert info["metadata"]["arm4dof"]["run_id"] == run.run_id
+            assert json.loads(info["metadata"]["arm4dof"]["bump_m"]) == [0.0, 2.0, -1.0]  # eq 90's b, as followed
             assert info["metadata"]["arm4dof"]["start_rule"].endswith(f"(sigma_q = {run.noise_rad:g} rad, "
                                                                       "sigma_qd = 0 rad/s)")
             for key, value in info["metrics"].items():  # logged from the same batch: the same bits

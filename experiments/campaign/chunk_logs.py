@@ -10,6 +10,7 @@ import mujoco
 
 from arm4dof import controllers
 from arm4dof.envs.core import START_RULE, StartNoise
+from arm4dof.envs.core.model_reach import model_reach
 from arm4dof.envs.core.start import start_rule_text
 
 from .runspec import RunSpec
@@ -23,7 +24,8 @@ def open_recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: co
     ``stack``; one flush thread serves them all.
 
     Each log's metadata is its run's provenance record: the chunk's controller ``options``, the
-    start rule with the run's noise (``noise_rad`` as sigma_q), the run's seed, id and swept parameters, and
+    start rule with the run's noise (``noise_rad`` as sigma_q), the run's seed, id and swept parameters, eq 90's
+    bump b (the model's, :func:`~arm4dof.envs.core.model_reach.model_reach`: a campaign does not sweep it), and
     its model as ``arm4dof run`` records it (``model_file``, ``site``, ``attach_motors``, ``joint_limits``; with
     ``motor_scale``, what :func:`~arm4dof.envs.logs.log_model.log_model` needs to build it again).
     """
@@ -33,6 +35,7 @@ def open_recorders(stack: contextlib.ExitStack, model: mujoco.MjModel, robot: co
 
     mcap_dir.mkdir(parents=True, exist_ok=True)
     base = provenance(model, controller=logged[0].controller, options=options, start_rule=START_RULE, seed=None)
+    base["bump_m"] = list(model_reach(robot, paper=logged[0].model_source().paper)["bump_m"])
     out = {}
     for run in logged:
         record = {**base, "seed": run.seed, "run_id": run.run_id, "start_m": list(run.start_m),
