@@ -18,7 +18,7 @@ import signal
 __all__ = ["Arm4dofError", "KernelBuildError", "UsageError", "ControllerInputError", "SpecError", "ModelFileError", "ModelError",
            "McapFileError", "OutputDirError", "ConfigFileError", "InputFileError", "OutputFileError", "GLBackendError", "SingularJacobianError",
            "CampaignError", "SimulationError", "MissingExtraError", "SolverError", "WorkerError",
-           "Interrupted"]
+           "MovedNameError", "Interrupted", "moved_names"]
 
 
 class Arm4dofError(Exception):
@@ -110,6 +110,21 @@ class SolverError(Arm4dofError, RuntimeError):
 
 class WorkerError(Arm4dofError, RuntimeError):
     """A worker process ended before its job was done (killed, out of memory); the message names the job."""
+
+
+class MovedNameError(Arm4dofError, ImportError):
+    """A public name imported from a module it moved out of (a module split); the message names its module now.
+    An ``ImportError``, so ``from old import name`` shows that message rather than "cannot import name"."""
+
+
+def moved_names(module: str, moves: dict[str, str]):
+    """A module-level ``__getattr__`` for ``module``: :class:`MovedNameError` for each name of ``moves`` (name ->
+    the module it lives in now), ``AttributeError`` for any other name the module lacks."""
+    def __getattr__(name: str):
+        if name in moves:
+            raise MovedNameError(f"{name} moved from {module} to {moves[name]}: import it from there")
+        raise AttributeError(f"module {module!r} has no attribute {name!r}")
+    return __getattr__
 
 
 class Interrupted(KeyboardInterrupt):

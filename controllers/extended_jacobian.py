@@ -37,6 +37,8 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from arm4dof.errors import moved_names
+
 from .base import Controller, Resolution
 from .compiled import NO_ARRAY, kernels, optional_rows
 from .errors import ControllerInputError, SingularJacobianError, check_finite, check_gain
@@ -50,6 +52,10 @@ _NO_DAMPING = np.zeros(0)  # lambda^2 not known: the kernel stops at a singular 
 _NONE_1D = np.zeros(0)  # no offset b
 
 __all__ = ["ExtendedJacobianController", "ON_SINGULAR"]
+
+#: Public names the split moved out of this module: importing one from here names its module now.
+__getattr__ = moved_names(__name__, {"finger_coupling": "arm4dof.controllers.synergy_constraint",
+                                     "held_joints": "arm4dof.controllers.synergy_constraint"})
 
 #: Values of ``on_singular``: raise on a singular J_EXT, or damp it per batch member.
 ON_SINGULAR = ("raise", "damp")

@@ -26,10 +26,15 @@ from zstandard import ZstdError
 
 from arm4dof.envs.logs.recover_file import RecoverResult, recover
 from arm4dof.envs.logs.outputs import check_regular
-from arm4dof.errors import McapFileError
+from arm4dof.errors import McapFileError, moved_names
 
 __all__ = ["McapFileError", "check_mcap", "damage_report", "decoded_messages", "metadata_json", "metadata_of",
            "recover", "RecoverResult"]
+
+#: Public names the split moved out of this module: importing one from here names its module now.
+__getattr__ = moved_names(__name__, {"Trajectory": "arm4dof.envs.logs.logged_trajectory",
+                                     "read_trajectory": "arm4dof.envs.logs.logged_trajectory",
+                                     "run_info": "arm4dof.envs.logs.log_summary"})
 
 #: What the reader raises on damaged bytes: framing, CRC, zstd or lz4, protobuf, absurd sizes; TypeError is
 #: protobuf's for a schema record whose bytes were damaged ("Couldn't build proto file into descriptor pool").

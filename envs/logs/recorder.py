@@ -37,8 +37,13 @@ from arm4dof.envs.logs.camera_images import CameraImages, check_range
 from arm4dof.envs.logs.recorder_file import RecorderFile, open_exclusive
 from arm4dof.envs.logs.recorder_safety import SignalDeferral
 from arm4dof.envs.render.offscreen import RendererPool
+from arm4dof.errors import moved_names
 
 __all__ = ["Recorder"]
+
+#: Public names the split moved out of this module: importing one from here names its module now.
+__getattr__ = moved_names(__name__, {"Flusher": "arm4dof.envs.logs.recorder_safety",
+                                     "RecordingInterrupted": "arm4dof.envs.logs.recorder_safety"})
 
 
 class Recorder(SignalDeferral, RecorderFile):

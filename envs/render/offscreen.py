@@ -22,9 +22,13 @@ from numpy.typing import NDArray
 
 from arm4dof.envs.render.gl_backend import new_context, select_backend
 from arm4dof.envs.render.planes import plane_spacing_m
-from arm4dof.errors import UsageError
+from arm4dof.errors import UsageError, moved_names
 
 __all__ = ["OffscreenRenderer", "RendererPool", "process_renderers"]
+
+#: Public names the split moved out of this module: importing one from here names its module now.
+__getattr__ = moved_names(__name__, {"APT_PACKAGES": "arm4dof.envs.render.gl_check", "GLBackendError": "arm4dof.errors",
+                                     "gl_context_made": "arm4dof.envs.render.gl_backend"})
 
 
 class OffscreenRenderer:
