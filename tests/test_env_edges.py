@@ -212,3 +212,21 @@ def test_a_weight_that_is_a_string_or_a_bool_is_refused_as_a_gain_is(bad) -> Non
     for name in ("settle_s", "noise"):
         with pytest.raises(UsageError, match=rf"^{name} must be a number, got "):
             env.reset(options={name: bad})
+
+
+@pytest.mark.parametrize("make", [lambda: gym.make("Arm4DOF-v1").unwrapped,
+                                  lambda: gym.make("Arm4DOF-v0", **KW).unwrapped,
+                                  lambda: BatchedArm4DOFEnv(2, **KW)], ids=["v1", "v0", "batched"])
+def test_a_reset_after_the_models_timestep_changed_names_the_env_not_a_policy(make) -> None:
+    """The env's robot, control period and episode plans are for the h it was made with: a reset after
+    ``model.opt.timestep`` changed ran the batched env (and, before the one same-arm check, the single
+    ones) on with them, and the single ones then refused it as "the policy was built for a model ..."."""
+    env = make()
+    env.reset(seed=0)
+    h = env.model.opt.timestep
+    env.model.opt.timestep = 2 * h
+    with pytest.raises(UsageError, match=rf"^the model's timestep is {2 * h} s, but this env was made for {h} s "
+                                         r"\(.*\): set it back, or make a new env"):
+        env.reset(seed=0)
+    env.model.opt.timestep = h
+    env.reset(seed=0)  # set back, it runs as before

@@ -252,11 +252,13 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         """Start an episode; see the class docstring for ``options``.
 
         Raises:
-            UsageError: On bad ``options``, or a start out of reach; the env is left as it was (the
+            UsageError: On bad ``options``, a start out of reach, or a model whose timestep changed since the
+                env was made (:meth:`check_timestep`); the env is left as it was (the
                 episode of the last reset that succeeded goes on; with none, ``step`` raises ``ResetNeeded``).
             gymnasium.error.ClosedEnvironmentError: After :meth:`close`.
         """
         self._check_open()
+        self.check_timestep()
         super().reset(seed=seed)
         options = self.episode_options(self.np_random, options)
         ep = plan_episode(self.model.nv, self._defaults, options, self.dt, timestep_s=self.model.opt.timestep)
@@ -314,6 +316,15 @@ class Arm4DOFEnv(gym.Env, EzPickle):
         if self._renderer is None:
             self._renderer = OffscreenRenderer(self.model, **self._render_args)
         return self._renderer.render(self.data, depth=self.render_mode == "depth_array")
+
+    def check_timestep(self) -> None:
+        """Raise :class:`UsageError` if the model's ``opt.timestep`` is no longer the h the env was made for:
+        its robot (motor inversion, h D of eq 53), control period ``dt`` and episode plans are for that h."""
+        h, now = self.robot.timestep_s, self.model.opt.timestep
+        if now != h:
+            raise UsageError(f"the model's timestep is {now} s, but this env was made for {h} s (its robot, its "
+                             f"control period dt = {self.dt} s and its episodes are for that h): set it back, or "
+                             "make a new env with a model of this timestep")
 
     def _check_open(self) -> None:
         if self.stepper is None:

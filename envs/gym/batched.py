@@ -140,6 +140,7 @@ class BatchedArm4DOFEnv(VectorEnv):
               ) -> tuple[NDArray, dict[str, Any]]:
         """Reset every sub-environment (or those in ``options["reset_mask"]``), as SyncVectorEnv does."""
         self._check_open()
+        self.env.check_timestep()
         opts = reset_options(options)
         mask = np.asarray(opts.pop("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
         if mask.shape != (self.num_envs,):
