@@ -139,6 +139,31 @@ def test_a_stepper_refuses_a_robot_of_other_motor_limits_damping_or_integrator(a
         DataStepper(arm, Robot(other)) if kind == "data" else BatchStepper(arm, 2, nthread=1, robot=Robot(other))
 
 
+def _ranged(m) -> None:
+    m.jnt_limited[1], m.jnt_range[1] = True, (-0.5, 0.5)
+
+
+@pytest.mark.parametrize("policy_side", [True, False])
+def test_a_robot_or_policy_of_other_joint_ranges_is_refused(arm, policy_side) -> None:
+    """Its barrier and limit checks (eq 36's P) would plan for ranges the stepped model does not have: the
+    same-arm check compared joints, motors and damping but not the ranges, which the robot reads too. The
+    range of an unlimited joint is read by no one and may differ."""
+    from arm4dof.assets import load_model
+    from arm4dof.envs.core import DataStepper, Rollout
+
+    other = load_model()
+    _ranged(other)
+    stepped, built = (arm, other) if policy_side else (other, arm)
+    with pytest.raises(UsageError, match="^the policy was built for a model of other joint ranges than the "
+                                         r"stepper's \(jnt_limited or jnt_range differ\)"):
+        Rollout(DataStepper(stepped), ReachTask(timestep_s=arm.opt.timestep), controllers.make("velocity", Robot(built)))
+    with pytest.raises(UsageError, match="^the robot was built for a model of other joint ranges"):
+        DataStepper(stepped, Robot(built))
+    unused = load_model()
+    unused.jnt_range[1] = (-0.5, 0.5)  # jnt_limited stays False: no range
+    Rollout(DataStepper(arm), ReachTask(timestep_s=arm.opt.timestep), controllers.make("velocity", Robot(unused)))
+
+
 def test_an_active_mask_of_another_batch_is_refused_not_read_past_its_end(arm) -> None:
     """The kernels read ``active[s]`` for every simulation s: a shorter mask was read past its end."""
     from arm4dof.envs.core import Rollout

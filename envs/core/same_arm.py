@@ -2,9 +2,10 @@
 ``robot`` argument and the rollout's policy.
 
 A robot is read once from the model it was built on (indices, motor constants of eqs 9-11, the h D of eq 53).
-It stands for another model when that model is the same object, or is equal in everything the robot read:
-its sizes, timestep and integrator, its joints, its motors and its damping. Otherwise the state kernel reads
-at wrong indices, or a controller mis-controls without a word (another h D, lagged reference or inversion).
+It stands for another model when that model is the same object (with the timestep the robot read), or is
+equal in everything the robot's controllers use: its sizes, timestep and integrator, its joints and their
+ranges, its motors and its damping. Otherwise the state kernel reads at wrong indices, or a controller
+mis-controls without a word (another h D, lagged reference, inversion or joint range).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from arm4dof.controllers.limits import JointLimits
 from arm4dof.errors import UsageError
 
 __all__ = ["arm_difference", "check_same_arm"]
@@ -43,6 +45,9 @@ def arm_difference(robot, model: mujoco.MjModel) -> str | None:
         differ = [n for n in names if not np.array_equal(getattr(theirs, n), getattr(model, n))]
         if differ:
             return f"of other {what} than the stepper's ({', '.join(differ)} differ)"
+    mine, other = robot.limits, JointLimits.of_model(model)  # the range of an unlimited joint is no one's
+    if not all(np.array_equal(getattr(mine, f), getattr(other, f)) for f in ("limited", "low_rad", "high_rad")):
+        return "of other joint ranges than the stepper's (jnt_limited or jnt_range differ)"
     return None
 
 
