@@ -58,8 +58,10 @@ class Robot:
     Raises:
         ModelError: On a model that is not an ``MjModel``, an unknown site, a joint that is not hinge or
             slide, an equality constraint or a tendon range, a dof without exactly one joint-transmission
-            dcmotor, or a motor with a zero or non-finite gear, a resistance, motor constant or current
-            limit not > 0, or a ctrlrange that is unlimited, empty or inverted.
+            dcmotor, or a motor not commanded by its terminal voltage, with a zero or non-finite gear, a
+            resistance, motor constant or current limit not > 0, a ctrlrange that is unlimited, empty or
+            inverted, or a feature the inversion of eqs 9-11 leaves out (a thermal model, cogging, LuGre
+            friction, a di/dt limit): :mod:`~arm4dof.controllers.robot_checks`.
     """
 
     def __init__(self, model: mujoco.MjModel, *, site: str = "H") -> None:

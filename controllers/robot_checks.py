@@ -48,7 +48,8 @@ def check_constraints(m: mujoco.MjModel) -> None:
 
 def check_actuators(m: mujoco.MjModel) -> None:
     """Refuse actuators that are not joint-transmission dcmotors, motors whose constants the inversion (eqs 9-11)
-    cannot use (:func:`_check_motor_values`) and dofs without exactly one, naming them."""
+    cannot use (:func:`_check_motor_values`) or that model what it leaves out (:func:`_check_motor_physics`),
+    and dofs without exactly one, naming them."""
     for a in range(m.nu):
         dc = m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_DCMOTOR
         if not dc or m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
@@ -67,9 +68,9 @@ def check_actuators(m: mujoco.MjModel) -> None:
 
 
 def _check_motor_values(m: mujoco.MjModel, a: int) -> None:
-    """Refuse dcmotor ``a`` whose control is not its terminal voltage (``input``), with a zero or non-finite gear N, a resistance R or motor constant K that is not
-    finite and > 0, a ``ctrlrange`` that is unlimited, empty or inverted, or a current limit that is not > 0,
-    naming the actuator and the value."""
+    """Refuse dcmotor ``a`` whose control is not its terminal voltage (``input``), with a zero or non-finite
+    gear N, a resistance R or motor constant K that is not finite and > 0, a ``ctrlrange`` that is unlimited,
+    empty or inverted, or a current limit that is not > 0, naming the actuator and the value."""
     name = _name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
     gear, (r, k), (low, high) = float(m.actuator_gear[a, 0]), m.actuator_gainprm[a, :2], m.actuator_ctrlrange[a]
     problem, given = None, mujoco.mj_actuatorInputName(m, a, 0)
