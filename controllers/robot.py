@@ -61,7 +61,7 @@ class Robot:
             dcmotor, or a motor not commanded by its terminal voltage, with a zero or non-finite gear, a
             resistance, motor constant or current limit not > 0, a ctrlrange that is unlimited, empty or
             inverted, or a feature the inversion of eqs 9-11 leaves out (a thermal model, cogging, LuGre
-            friction, a di/dt limit): :mod:`~arm4dof.controllers.robot_checks`.
+            friction, a di/dt limit, a control delay): :mod:`~arm4dof.controllers.robot_checks`.
     """
 
     def __init__(self, model: mujoco.MjModel, *, site: str = "H") -> None:

@@ -92,9 +92,10 @@ def _check_motor_values(m: mujoco.MjModel, a: int) -> None:
 
 def _check_motor_physics(m: mujoco.MjModel, a: int) -> None:
     """Refuse dcmotor ``a`` if it models what the inversion of eqs 9-11 leaves out: a winding resistance that
-    follows a thermal model, cogging torque, LuGre friction, a limit on di/dt, or any activation besides the
-    inductance's current; naming the actuator and the feature. (Where MuJoCo keeps them: ``dynprm`` [L/R,
-    di/dt max, R_th, C_th, ambient, LuGre stiffness, ...], ``biasprm`` [cogging amplitude, poles, phase, ...].)"""
+    follows a thermal model, cogging torque, LuGre friction, a limit on di/dt, a control delay (``delay``), or
+    any activation besides the inductance's current; naming the actuator and the feature. (Where MuJoCo keeps
+    them: ``dynprm`` [L/R, di/dt max, R_th, C_th, ambient, LuGre stiffness, ...], ``biasprm`` [cogging
+    amplitude, poles, phase, ...], ``actuator_delay`` [s].)"""
     dyn, bias = m.actuator_dynprm[a], m.actuator_biasprm[a]
     problem = None
     if dyn[2] != 0 or dyn[3] != 0:
@@ -105,9 +106,11 @@ def _check_motor_physics(m: mujoco.MjModel, a: int) -> None:
         problem = f"LuGre friction (bristle stiffness {dyn[5]:g} N m/rad)"
     elif dyn[1] != 0:
         problem = f"a current-rate limit ({dyn[1]:g} A/s)"
+    elif (delay := float(m.actuator_delay[a])) > 0:
+        problem = f"a control delay ({delay:g} s: its voltage acts {delay / m.opt.timestep:.3g} steps late)"
     elif m.actuator_actnum[a] != (1 if dyn[0] > 0 else 0):
         problem = f"{m.actuator_actnum[a]} activation states, where the inversion knows only the inductance's current"
     if problem is not None:
         raise ModelError(f"actuator {_name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r} has {problem}: the motor "
-                         "inversion (eqs 9-11) assumes a constant resistance, no cogging, no friction state and no "
-                         "di/dt limit; remove it from the model")
+                         "inversion (eqs 9-11) assumes a constant resistance, no cogging, no friction state, no "
+                         "di/dt limit and a voltage that acts at once; remove it from the model")

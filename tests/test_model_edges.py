@@ -93,11 +93,14 @@ def test_a_free_tendon_is_no_constraint(tmp_path):
     ('thermal="4.65 0 41.6 0.0039 25 25"', r"a thermal model \(thermal resistance 4.65 K/W"),
     ('lugre="1 0.001 0.002 0.003 0.5"', r"LuGre friction \(bristle stiffness 1 N m/rad"),
     ('saturation="0 5 2000"', r"a current-rate limit \(2000 A/s"),
+    ('delay="0.002" nsample="4"', r"a control delay \(0.002 s: its voltage acts 2 steps late"),
 ])
 def test_motor_physics_the_inversion_ignores_is_refused_by_name(tmp_path, extra, match):
     """The motor inversion (eqs 9-11) is that of a motor with a constant R, no cogging, no friction state and
-    no limit on di/dt. MuJoCo's dcmotor can model each; the inversion would ignore them without a word (the paper's
-    velocity reach then ends 0.30 mm off with cogging and 0.16 mm off with LuGre friction, against 0.002 mm)."""
+    no limit on di/dt, whose voltage acts at once. MuJoCo's dcmotor can model each; the inversion would ignore them
+    without a word (the paper's velocity reach then ends 0.30 mm off with cogging and 0.16 mm off with LuGre
+    friction, against 0.002 mm; a copy of the arm's file, its reach 0.2 m from the keyframe, ends 0.045 mm off
+    with a 2 ms actuator delay, against 0.0016 mm)."""
     path = tmp_path / "arm7_motor.xml"
     text = ARM7.read_text()
     assert 'saturation="0 5 0"' in text
