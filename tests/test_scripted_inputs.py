@@ -112,6 +112,10 @@ def _weaker(m) -> None:
     m.actuator_forcerange[0] /= 2
 
 
+def _delayed(m) -> None:
+    m.actuator_delay[0] = 0.002  # a Robot refuses it, so only a stepped model can have it
+
+
 @pytest.mark.parametrize("change, what", [(_damped, "damping"), (_implicit, "integrator")])
 def test_a_policy_built_for_a_model_of_other_damping_or_integrator_is_refused(arm, change, what) -> None:
     """Its h D (eq 53) is another model's: the rollout compared only timestep and motor constants."""
@@ -126,7 +130,7 @@ def test_a_policy_built_for_a_model_of_other_damping_or_integrator_is_refused(ar
 
 @pytest.mark.parametrize("kind", ["data", "batch"])
 @pytest.mark.parametrize("change, what", [(_weaker, "motor constants"), (_damped, "damping"),
-                                          (_implicit, "integrator")])
+                                          (_implicit, "integrator"), (_delayed, "motor constants")])
 def test_a_stepper_refuses_a_robot_of_other_motor_limits_damping_or_integrator(arm, kind, change, what) -> None:
     """The stepper's robot is the rollout's (its torque limits, h D): the stepper compared neither forcerange,
     actuator damping nor the integrator."""
@@ -136,7 +140,7 @@ def test_a_stepper_refuses_a_robot_of_other_motor_limits_damping_or_integrator(a
     other = load_model()
     change(other)
     with pytest.raises(UsageError, match=f"^the robot was built for a model of other {what} than the stepper's"):
-        DataStepper(arm, Robot(other)) if kind == "data" else BatchStepper(arm, 2, nthread=1, robot=Robot(other))
+        DataStepper(other, Robot(arm)) if kind == "data" else BatchStepper(other, 2, nthread=1, robot=Robot(arm))
 
 
 def _ranged(m) -> None:

@@ -22,7 +22,7 @@ __all__ = ["arm_difference", "check_same_arm"]
 _ARRAYS = (
     ("joints", ("jnt_type", "jnt_qposadr", "dof_jntid", "actuator_trnid")),
     ("motor constants", ("actuator_gear", "actuator_dynprm", "actuator_gainprm", "actuator_biasprm",
-                         "actuator_ctrlrange", "actuator_forcelimited", "actuator_forcerange")),
+                         "actuator_ctrlrange", "actuator_forcelimited", "actuator_forcerange", "actuator_delay")),
     ("damping", ("dof_damping", "dof_armature", "actuator_damping")),
 )
 
