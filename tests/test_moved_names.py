@@ -17,6 +17,7 @@ MOVED = [
     ("arm4dof.envs.logs.mcap_io", "run_info", "arm4dof.envs.logs.log_summary"),
     ("arm4dof.envs.logs.mcap_io", "read_trajectory", "arm4dof.envs.logs.logged_trajectory"),
     ("arm4dof.envs.logs.mcap_io", "Trajectory", "arm4dof.envs.logs.logged_trajectory"),
+    ("arm4dof.envs.logs.mcap_io", "MAX_SAMPLE_ABS", "arm4dof.envs.logs.logged_trajectory"),
     ("arm4dof.envs.logs.recorder", "Flusher", "arm4dof.envs.logs.recorder_safety"),
     ("arm4dof.envs.logs.recorder", "RecordingInterrupted", "arm4dof.envs.logs.recorder_safety"),
     ("arm4dof.envs.render.offscreen", "gl_context_made", "arm4dof.envs.render.gl_backend"),

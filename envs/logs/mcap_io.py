@@ -32,7 +32,8 @@ __all__ = ["McapFileError", "check_mcap", "damage_report", "decoded_messages", "
            "recover", "RecoverResult"]
 
 #: Public names the split moved out of this module: importing one from here names its module now.
-__getattr__ = moved_names(__name__, {"Trajectory": "arm4dof.envs.logs.logged_trajectory",
+__getattr__ = moved_names(__name__, {"MAX_SAMPLE_ABS": "arm4dof.envs.logs.logged_trajectory",
+                                     "Trajectory": "arm4dof.envs.logs.logged_trajectory",
                                      "read_trajectory": "arm4dof.envs.logs.logged_trajectory",
                                      "run_info": "arm4dof.envs.logs.log_summary"})
 
