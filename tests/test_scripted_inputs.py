@@ -160,7 +160,8 @@ def test_a_robot_or_policy_of_other_joint_ranges_is_refused(arm, policy_side) ->
     stepped, built = (arm, other) if policy_side else (other, arm)
     with pytest.raises(UsageError, match="^the policy was built for a model of other joint ranges than the "
                                          r"stepper's \(jnt_limited or jnt_range differ\)"):
-        Rollout(DataStepper(stepped), ReachTask(timestep_s=arm.opt.timestep), controllers.make("velocity", Robot(built)))
+        Rollout(DataStepper(stepped), ReachTask(timestep_s=arm.opt.timestep),
+                controllers.make("velocity", Robot(built)))
     with pytest.raises(UsageError, match="^the robot was built for a model of other joint ranges"):
         DataStepper(stepped, Robot(built))
     unused = load_model()
