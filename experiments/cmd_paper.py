@@ -147,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
 
     Raises:
         UsageError: When ``--start`` and ``--start-rule`` disagree, ``--image-hz`` is above the physics
-            rate or ``--horizon-s`` is not a whole number of steps (before anything is written or removed).
+            rate or ``--horizon-s`` is not a whole number of steps or longer than a run may last (before
+            anything is written or removed).
     """
     from arm4dof.assets import load_model
     from arm4dof.envs.logs.camera_images import check_image_rate  # imported only when the command runs
@@ -156,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     args.start = one_start_rule(args.start, getattr(args, "start_rule", None)) or "consistent"
     h = load_model().opt.timestep
     check_image_rate(args.image_hz, h)  # as the runs' recorders will, before any removal
-    check_whole_steps(h, args.horizon_s)  # likewise
+    check_whole_steps(h, args.horizon_s, span_name="--horizon-s", fixed_step=True)  # likewise
     no_gl = _images_without_gl(args)
     if no_gl:
         print(no_gl, file=sys.stderr)

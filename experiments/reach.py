@@ -23,7 +23,7 @@ from arm4dof.envs.core import START_RULES, DataStepper, MetricsSink, ReachTask, 
 from arm4dof.envs.core.memory import require_memory
 from arm4dof.envs.core.model_reach import model_reach, require_reachable
 from arm4dof.envs.core.rollout import Sink
-from arm4dof.envs.core.task import start_rule_text
+from arm4dof.envs.core.task import run_length_problem, start_rule_text
 from arm4dof.envs.logs.provenance import provenance
 
 __all__ = ["ReachRun", "run_reach", "controller_options", "check_memory", "reach_task", "TRACE_BYTES_PER_SAMPLE",
@@ -73,18 +73,28 @@ def check_timestep(timestep_s: float, span_s: float) -> None:
     check_whole_steps(timestep_s, span_s)
 
 
-def check_whole_steps(timestep_s: float, span_s: float) -> None:
-    """Refuse a step h [s], chosen or the model's own, that does not divide the run's span ``span_s`` [s] into
-    whole steps: the run would end at round(T / h) h, not at T, and its log miss t = T.
+def check_whole_steps(timestep_s: float, span_s: float, *, span_name: str = "the run length (duration_s or horizon_s)",
+                      fixed_step: bool = False) -> None:
+    """Refuse a span ``span_s`` [s] that no run can simulate at the step h = ``timestep_s`` [s], chosen or the
+    model's own: one not finite, shorter than h or longer than ``MAX_STEPS`` of them
+    (:func:`~arm4dof.envs.core.task.run_length_problem`), or not a whole number of steps (the run would end at
+    round(T / h) h, not at T, and its log miss t = T). ``span_name`` names the span in the message; with
+    ``fixed_step`` (h is not an option of the caller) the fix offered is a span only.
 
     Raises:
-        UsageError: Naming the step and the span, with a step and a span that would fit.
+        UsageError: Naming the span and the step, with a span (and, unless ``fixed_step``, a step) that would fit.
     """
+    problem = run_length_problem(span_name, span_s, timestep_s)
+    if problem is not None:
+        raise UsageError(problem)
     steps = span_s / timestep_s
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        fit = max(1, round(steps))
+        if fixed_step:
+            raise UsageError(f"{span_name} = {span_s:g} s is not a whole number of the model's timesteps h = "
+                             f"{timestep_s:g} s ({steps:.4f}): give {span_name} {fit * timestep_s:g} s, say")
         raise UsageError(f"timestep_s = {timestep_s:g} s does not divide the run's {span_s:g} s into whole steps "
-                         f"({steps:.4f}); choose h = {span_s / max(1, round(steps)):g} s, say, or a span of "
-                         f"{max(1, round(steps)) * timestep_s:g} s")
+                         f"({steps:.4f}); choose h = {span_s / fit:g} s, say, or a span of {fit * timestep_s:g} s")
 
 
 def check_memory(n_samples: int, duration_s: float) -> None:

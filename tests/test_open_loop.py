@@ -143,3 +143,35 @@ def test_the_residual_section_names_the_runs_that_saturated() -> None:
         r["saturated_steps"] = 0
     assert "saturated:" not in "\n".join(comparison_section(rows)) and "Not discretisation" not in "\n".join(
         comparison_section(rows))
+
+
+def test_a_run_too_long_to_count_its_steps_is_refused_not_crashed(capsys) -> None:
+    """--duration-s 1e308 is inf steps of 1 ms: the whole-steps check named the run length's limit instead of
+    failing with an OverflowError in round()."""
+    from arm4dof.experiments.cli import main
+
+    assert main(["run", "--controller", "velocity", "--duration-s", "1e308"]) == 2
+    assert "a run lasts at most" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("horizon, message", [
+    ("1e308", "a run lasts at most"),  # was an OverflowError
+    ("1e300", "a run lasts at most"),  # was refused after summary.json had been removed
+    ("0.2005", r"--horizon-s = 0.2005 s .*give --horizon-s 0.2 s"),  # paper has no h to choose
+])
+def test_paper_refuses_a_bad_horizon_before_touching_out(tmp_path, capsys, horizon, message) -> None:
+    """``arm4dof paper --horizon-s`` that no run could simulate is refused before anything in --out is removed,
+    with a message naming --horizon-s and a fix paper allows (its h is the model's, not an option)."""
+    import re
+
+    from arm4dof.experiments.cli import main
+
+    fast = ["paper", "--out", str(tmp_path), "--no-video", "--no-feedback-study", "--image-hz", "0", "--workers", "1"]
+    assert main([*fast, "--horizon-s", "0.01"]) == 0
+    before = sorted(p.name for p in tmp_path.iterdir())
+    capsys.readouterr()
+    assert main([*fast, "--horizon-s", horizon]) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert "choose h" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
