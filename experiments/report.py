@@ -80,9 +80,12 @@ def _motor_rows(motors: list[dict[str, Any]]) -> tuple[list[str], list[list[str]
 
 
 def _eq12_rows(eq12: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
-    headers = ["joint", "g=sup|Q^a|[Nm]", "h[Nm]", "h-g[Nm]", "h/g"]
+    """The eq 12 table: g, h, h - g, h / g, the joint's search domain and the q where g was found."""
+    headers = ["joint", "g=sup|Q^a|[Nm]", "h[Nm]", "h-g[Nm]", "h/g", "domain[rad]", "g found at q[rad]"]
     rows = [[e["joint"], _num(e["sup_noncontrol_nm"], ".4f"), _num(e["limit_nm"], ".4f"),
-             _num(e["margin_nm"], ".4f"), _num(e["ratio"], ".3f")] for e in eq12]
+             _num(e["margin_nm"], ".4f"), _num(e["ratio"], ".3f"),
+             "[" + ", ".join(_num(x, ".3f") for x in e["domain_rad"]) + "]", _vector(e["argmax_q_rad"], ".3f")]
+            for e in eq12]
     return headers, rows
 
 

@@ -102,3 +102,19 @@ def test_eq12_names_the_search_that_found_g():
             f"{EQ12_SEARCH['ascent_iterations']} gradient-ascent steps: a lower bound of the sup") in text
     free = model_facts(load_model(), path=model_path())  # the paper's arm has no ranges: [-pi, pi]
     assert all(row["domain_rad"] == [-np.pi, np.pi] for row in free["eq12"])
+
+
+def test_the_model_text_names_each_joints_domain_and_where_g_was_found():
+    """The README says ``arm4dof model`` names each joint's search domain and where g was found: the text table,
+    not only --json, gives them per joint (the Panda's ranges differ joint by joint)."""
+    from arm4dof.experiments.model_facts import model_facts
+    from arm4dof.experiments.report import format_facts
+
+    path = model_path("panda.xml")
+    facts = model_facts(load_model(path), path=path, site="flange")
+    text = format_facts(facts)
+    for row in facts["eq12"]:
+        line = next(x for x in text.splitlines() if x.split()[:1] == [row["joint"]] and "[" in x)
+        lo, hi = row["domain_rad"]
+        assert f"[{lo:.3f}, {hi:.3f}]" in line, line
+        assert "(" + ", ".join(f"{x:.3f}" for x in row["argmax_q_rad"]) + ")" in line, line
