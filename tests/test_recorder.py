@@ -174,7 +174,7 @@ def test_gymnasium_wrapper_records_the_envs_mode_reward_and_episode_reach(tmp_pa
     import gymnasium as gym
 
     import arm4dof  # noqa: F401 - registers Arm4DOF-v1
-    from arm4dof.envs.logs.mcap_io import run_info
+    from arm4dof.envs.logs.log_summary import run_info
     from arm4dof.envs.gym.record_wrapper import RecordMcap
 
     env = RecordMcap(gym.make("arm4dof:Arm4DOF-v1", task="random", base_controller="velocity", energy_weight=7.0,
