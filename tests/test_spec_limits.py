@@ -101,6 +101,19 @@ def test_durations_outside_one_step_to_the_step_limit_are_refused(value: str, me
         spec(head + f"[sweep]\ncontroller = 'velocity'\nduration_s = {value}\n")
 
 
+@pytest.mark.parametrize("value, message", [
+    ("0.2005", r"sweep.duration_s = 0.2005 s is not a whole number of physics steps of 0.001 s .*0.2 s"),
+    ("[1.0, 0.002, 0.2005]", r"sweep.duration_s\[2\] = 0.2005 s is not a whole number"),
+])
+def test_a_duration_that_is_not_whole_steps_is_refused(value: str, message: str) -> None:
+    """As ``arm4dof run`` and ``paper`` refuse it: a run of T = 0.2005 s at h = 1 ms ended at 0.2 s while its row
+    and log said 0.2005 s. A random range's bounds need not be whole steps (they are not run lengths)."""
+    with pytest.raises(SpecError, match=message):
+        spec(f"[sweep]\ncontroller = 'velocity'\nduration_s = {value}\n")
+    head = "[campaign]\nsampling = 'random'\nsamples = 2\n"
+    assert spec(head + "[sweep]\ncontroller = 'velocity'\nduration_s = { low = 0.2005, high = 0.5005 }\n").runs
+
+
 LONG_LOGS = "[campaign]\nmcap = 'all'\n[sweep]\ncontroller = 'velocity'\nduration_s = 50000.0\nseed = { count = 64 }\n"
 
 

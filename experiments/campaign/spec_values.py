@@ -71,13 +71,19 @@ def timestep_s() -> float:
 
 
 def duration_of(h: float) -> Callable[[str, Any], float]:
-    """A checker of a duration T [s] for a model whose physics step is ``h`` [s]: one step or more, and at
-    most ``MAX_STEPS`` of them (:func:`~arm4dof.envs.core.task.run_length_problem`)."""
+    """A checker of a duration T [s] for a model whose physics step is ``h`` [s]: one step or more, at most
+    ``MAX_STEPS`` of them (:func:`~arm4dof.envs.core.task.run_length_problem`) and a whole number of them, as
+    ``arm4dof run`` requires (a run of another T ends at round(T / h) h, not at T). A random range's bounds
+    (``.low``, ``.high``) are not run lengths: they need not be whole steps."""
     def check(key: str, value: Any) -> float:
         out = positive(key, value)
         problem = run_length_problem(key, out, h)  # the tasks' own rule, said before any run starts
         if problem is not None:
             raise SpecError(problem)
+        steps = out / h
+        if not key.endswith((".low", ".high")) and abs(steps - round(steps)) > 1e-6 * steps:
+            raise SpecError(f"{key} = {value!r} s is not a whole number of physics steps of {h} s ({steps:.4f}): "
+                            f"its runs would end at {round(steps) * h:g} s; give {round(steps) * h:g} s, say")
         return out
     return check
 
