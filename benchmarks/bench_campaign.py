@@ -140,7 +140,8 @@ def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: i
     seconds of the campaign until its last chunk is written (``CampaignResult.run_cpu_s``: its worker
     processes' start, import and stepping, and this process's chunking, warm-up and rows to Parquet), and
     the wall seconds of its chunks per worker (their ``chunk_wall_time_s``, summed over the chunks and
-    divided by ``workers``: what a worker spent inside chunks, were they dealt out evenly). The
+    divided by the workers that ran, ``workers`` or the chunks if fewer, at least one: what a worker spent inside
+    chunks, were they dealt out evenly). The
     report's plotting import is a forked report process's in the first campaign of this process (not in
     that CPU time), then once a thread's here, whose part before the last chunk was written counts; the
     later repeats find the modules loaded (report_writer)."""
@@ -149,7 +150,8 @@ def time_campaign(name: str, weights: str | None, n: int, steps: int, workers: i
         result = run_campaign(spec, out_dir=out, workers=workers, bar=False)
         chunks = RunDataset(Path(out) / "runs").read().select(["chunk_id", "chunk_wall_time_s"]).to_pylist()
     assert result.new == n
-    chunk_s = sum({row["chunk_id"]: row["chunk_wall_time_s"] for row in chunks}.values()) / max(1, workers)
+    walls = {row["chunk_id"]: row["chunk_wall_time_s"] for row in chunks}
+    chunk_s = sum(walls.values()) / max(1, min(workers, len(walls)))  # no more processes start than chunks
     return result.run_wall_s, result.report_wall_s, result.run_cpu_s, chunk_s
 
 

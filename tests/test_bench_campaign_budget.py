@@ -37,3 +37,18 @@ def test_budget_splits_the_time_beyond_raw(bench, capsys):
     assert [float(v) for v in energy[2:5]] == pytest.approx([0.3, 0.06, 0.24], abs=1e-3)
     assert energy[5] == "20%"
     assert "spends 20% or more of that allowance (least: energy)" in lines[4]
+
+
+def test_chunk_seconds_are_shared_among_the_workers_that_ran(bench, monkeypatch):
+    """A campaign starts no more processes than it has chunks: 2 chunks of 1.0 s under --workers 4 are 1.0 s per
+    worker that ran, not 0.5 s (which put half a chunk 'outside the chunks')."""
+    from types import SimpleNamespace
+
+    rows = [{"chunk_id": "a", "chunk_wall_time_s": 1.0}, {"chunk_id": "a", "chunk_wall_time_s": 1.0},
+            {"chunk_id": "b", "chunk_wall_time_s": 1.0}]
+    table = SimpleNamespace(select=lambda cols: SimpleNamespace(to_pylist=lambda: rows))
+    monkeypatch.setattr(bench, "RunDataset", lambda path: SimpleNamespace(read=lambda: table))
+    monkeypatch.setattr(bench, "run_campaign", lambda spec, **kw: SimpleNamespace(
+        new=3, run_wall_s=1.2, report_wall_s=0.1, run_cpu_s=2.0))
+    assert bench.time_campaign("velocity", None, 3, 10, 4)[3] == pytest.approx(1.0)
+    assert bench.time_campaign("velocity", None, 3, 10, 0)[3] == pytest.approx(2.0)  # in this process: one
