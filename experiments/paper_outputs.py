@@ -164,7 +164,8 @@ def write_joint_figure(out: Path, runs: list[PaperRun]) -> None:
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Joint angles along the reach of eqs 90-91, one colour per criterion (Fig. 6 shows velocity only)\n"
+    reach = "eqs 90-91" if _reference_name(runs) == "eq 90" else f"{_reference_name(runs)} (eq 91's timing)"
+    fig.suptitle(f"Joint angles along the reach of {reach}, one colour per criterion (Fig. 6 shows velocity only)\n"
                  + figure_setting(runs))
     with AtomicOutput(out / "fig6_joints.png") as tmp:
         fig.savefig(tmp, dpi=100, format="png")

@@ -126,3 +126,5 @@ def test_a_figure_names_the_options_of_its_runs(tmp_path: Path, runs, write, mon
     assert "S of eq 96 = paper (velocity, acceleration), start rest, h = 1 ms, T = 1 s, t = 0 to 0.02 s" in texts
     if write is paper_outputs.write_tip_figure:
         assert "reference (eq 90 blended to rest)" in texts
+    else:  # the joints followed the blended reach too, not eq 90 as printed
+        assert "along the reach of eq 90 blended to rest (eq 91's timing)" in texts
