@@ -194,6 +194,22 @@ def test_the_report_says_where_its_medians_are_not_like_for_like(out, tmp_path) 
            "residual holds it): `energy` 1 of 1." in text
 
 
+def test_the_findings_do_not_rank_series_whose_medians_are_equal(tmp_path) -> None:
+    """Two series with the same median losses (as printed) are not 'lowest' and 'highest': a campaign whose
+    criteria drew the same energy said 'lowest for `acceleration` (2.119 J) and highest for `velocity` (2.119 J)'."""
+    data, record = RunDataset(tmp_path / "runs"), campaign_provenance("unit", "[campaign]\nname = 'unit'\n")
+    runs = [RunSpec(run_id="v0", controller="velocity"), RunSpec(run_id="a0", controller="acceleration")]
+    rows = [{**r.row(), **_metrics(k), "mcap_file": None} for k, r in enumerate(runs)]
+    for row in rows:
+        row["energy_balance"] = {**row["energy_balance"], "copper_loss_j": 4.0}
+    data.write_chunk("c1", rows, provenance=record)
+    write_report(data.read(), tmp_path, name="unit")
+    text = (tmp_path / "summary.md").read_text()
+    assert "The median RMS tip error is lowest for `velocity` (1 mm) and highest for `acceleration` (2 mm)" in text
+    assert "the median energy lost (copper + friction) is the same for every series (6 J)" in text
+    assert "highest for `acceleration` (6 J)" not in text and "highest for `velocity` (6 J)" not in text
+
+
 def test_the_dataset_has_one_row_per_run_whatever_parts_exist(tmp_path) -> None:
     """Parts of two chunkings of one spec (as two campaigns at once left them) read as one row per run."""
     spec = parse_spec(tomllib.loads(TINY))

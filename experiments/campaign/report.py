@@ -103,13 +103,20 @@ def _findings(rows: list[dict[str, Any]], by_weights: bool) -> str:
         (label,) = series
         text.append(f"`{label}`: median RMS tip error {rms[label]:.4g} mm, median losses {energy[label]:.4g} J.")
     elif series:
-        lo, hi = min(rms, key=rms.get), max(rms, key=rms.get)
-        e_lo, e_hi = min(energy, key=energy.get), max(energy, key=energy.get)
-        text.append(f"The median RMS tip error is lowest for `{lo}` ({rms[lo]:.4g} mm) and highest for `{hi}` "
-                    f"({rms[hi]:.4g} mm); the median energy lost (copper + friction) is lowest for `{e_lo}` "
-                    f"({energy[e_lo]:.4g} J) and highest for `{e_hi}` ({energy[e_hi]:.4g} J).")
+        text.append(f"The median RMS tip error {_extremes(rms, 'mm')}; the median energy lost (copper + friction) "
+                    f"{_extremes(energy, 'J')}.")
         text += _unlike(series)
     return " ".join(t for t in text if t)
+
+
+def _extremes(medians: dict[str, float], unit: str) -> str:
+    """'is lowest for `a` (x unit) and highest for `b` (y unit)', or, when the extremes print alike (4
+    significant digits), 'is the same for every series (x unit)'."""
+    lo, hi = min(medians, key=medians.get), max(medians, key=medians.get)
+    low, high = f"{medians[lo]:.4g}", f"{medians[hi]:.4g}"
+    if low == high:
+        return f"is the same for every series ({low} {unit})"
+    return f"is lowest for `{lo}` ({low} {unit}) and highest for `{hi}` ({high} {unit})"
 
 
 def _unlike(series: dict[str, list[dict[str, Any]]]) -> list[str]:
