@@ -86,6 +86,8 @@ def _paper_section(check: dict[str, dict] | None) -> list[str]:
         rows.append(f"| {s} | {_vec(c['kinematic_q_final_rad'])} | {_vec(c['closed_loop_q_final_rad'])} | "
                     f"{c['difference_rad']:.2e} |")
     worst = max(check, key=lambda s: check[s]["difference_rad"])
+    diffs = {f"{c['difference_rad']:.2e}" for c in check.values()}  # as the table prints them
+    which = "the same difference for both" if len(diffs) == 1 else f"the larger difference with S = {worst}"
     return [
         "## What the paper reports, and the one result checked against it", "",
         "The paper's Fig. 6 shows the joint motion of the velocity criterion only, as curves without numbers; "
@@ -94,7 +96,7 @@ def _paper_section(check: dict[str, dict] | None) -> list[str]:
         "`arm4dof.experiments.kinematic_reference`), against the closed loop's q(T) in MuJoCo.", "",
         *rows, "",
         f"At t = {t:g} s the closed loop lies within {check[worst]['difference_rad']:.1e} rad of eq 50's path for "
-        f"both S (the larger difference with S = {worst}); both follow {check[worst].get('reference', 'eq 90')}, "
+        f"both S ({which}); both follow {check[worst].get('reference', 'eq 90')}, "
         "and the path's W = w wᵀ + S is built from S typed in (`kinematic_reference.S_KG_M2`), not by the "
         "controllers' code.", "",
     ]

@@ -351,3 +351,17 @@ def test_the_printed_lines_rank_by_losses_and_name_saturation(tmp_path: Path, ca
         assert f"losses {b['copper_loss_j'] + b['friction_loss_j']:7.3f} J" in line
         assert f"electrical energy {m['electrical_energy_j']:8.3f} J" in line
         assert ("saturated" in line) == (m["saturated_steps"] > 0)
+
+
+def test_the_eq50_check_names_a_larger_difference_only_when_there_is_one() -> None:
+    """Both S within 6.33e-06 rad of eq 50 (as the paper run gives at t = 0.2 s): neither is 'the larger'."""
+    from arm4dof.experiments.paper_report import _paper_section
+
+    def check(d1: float, d2: float) -> dict:
+        row = {"time_s": 0.2, "kinematic_q_final_rad": [0.0] * 4, "closed_loop_q_final_rad": [0.0] * 4}
+        return {"model": {**row, "difference_rad": d1}, "paper": {**row, "difference_rad": d2}}
+
+    same = " ".join(_paper_section(check(6.3312e-06, 6.3309e-06)))
+    assert "within 6.3e-06 rad of eq 50's path for both S (the same difference for both)" in same
+    assert "the larger difference" not in same
+    assert "(the larger difference with S = paper)" in " ".join(_paper_section(check(6.3e-06, 9.1e-06)))
