@@ -131,6 +131,12 @@ def residual_table(rows: list[dict[str, Any]], feedback: str = "on") -> list[str
     return lines
 
 
+def _span(values: Sequence[float], fmt: str) -> str:
+    """'low-high' of ``values`` in format ``fmt``, or the one value when both print alike."""
+    low, high = format(min(values), fmt), format(max(values), fmt)
+    return low if low == high else f"{low}-{high}"
+
+
 def _summary_sentence(rows: list[dict[str, Any]]) -> str:
     """What the tables show, from their numbers: the criteria whose gains change the error (by more
     than half at the coarsest h), their open- and closed-loop errors at the h nearest 1 ms and the
@@ -148,8 +154,8 @@ def _summary_sentence(rows: list[dict[str, Any]]) -> str:
         orders = [observed_order([r["timestep_s"] for r in s], [r["max_tip_error_m"] for r in s])
                   for s in (_series(rows, n, "off") for n in moved)]
         text = (f"For {', '.join(f'`{n}`' for n in moved)}, at h = {h1 * 1e3:g} ms the open-loop error is "
-                f"{min(e_off):.3g}-{max(e_off):.3g} mm, against {min(e_on):.3g}-{max(e_on):.3g} mm with feedback; "
-                f"open loop its observed order in h is {min(orders):.2f}-{max(orders):.2f}.")
+                f"{_span(e_off, '.3g')} mm, against {_span(e_on, '.3g')} mm with feedback; open loop "
+                f"{'its' if len(moved) == 1 else 'their'} observed order in h is {_span(orders, '.2f')}.")
     if same:
         text += f" For {', '.join(f'`{n}`' for n in same)} the gains change the error by less than half."
         if "geometric" in same:

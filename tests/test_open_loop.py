@@ -54,7 +54,13 @@ def test_observed_order_and_table_from_known_errors() -> None:
         r.update(saturated_steps=0, energy_balance={"electrical_j": 1.0, "residual_j": r["timestep_s"]},
                  start="consistent", weights="model", duration_s=1.0)  # as a run's summary has them
     text = next(line for line in comparison_section(rows) if line.startswith("For "))
-    assert text.startswith("For `c`, at h = 1 ms the open-loop error is 7-7 mm, against 1-1 mm with feedback")
+    assert text.startswith("For `c`, at h = 1 ms the open-loop error is 7 mm, against 1 mm with feedback; open "
+                           "loop its observed order in h is 1.00.")  # one criterion: no 7-7 mm range
+    rows += [{**r, "controller": "d", "max_tip_error_m": r["max_tip_error_m"] * (2.0 if r["feedback"] == "off" else 1.0)}
+             for r in rows if r["controller"] == "c"]
+    text = next(line for line in comparison_section(rows) if line.startswith("For "))
+    assert text.startswith("For `c`, `d`, at h = 1 ms the open-loop error is 7-14 mm, against 1 mm with feedback; "
+                           "open loop their observed order in h is 1.00.")
     assert "For `geometric` the gains change the error by less than half." in text
 
 
