@@ -94,13 +94,15 @@ def _rerender_comparison(out: Path) -> bool:
 
 def _check(args: argparse.Namespace) -> HumanLikeReach:
     """What can fail before any run: CasADi missing (the error names the extra), a reach that is not
-    finite, an ``--image-hz`` above 1/h with ``--mcap``, and
-    :func:`~arm4dof.experiments.optimal.problem.check_problem` (N, T, the reach); the reach."""
+    finite, an ``--image-hz`` above 1/h with ``--mcap``,
+    :func:`~arm4dof.experiments.optimal.problem.check_problem` (N, T, the reach) and a T that is not a whole number
+    of the model's steps; the reach."""
     from arm4dof.assets import load_model
     from arm4dof.controllers import Robot
     from arm4dof.envs.logs.camera_images import check_image_rate
     from arm4dof.experiments.optimal import require_casadi
     from arm4dof.experiments.optimal.problem import check_problem
+    from arm4dof.experiments.reach import check_whole_steps
 
     require_casadi()
     reach = HumanLikeReach(start_m=args.start_m, end_m=args.end_m, bump_m=args.bump_m, duration_s=args.duration_s)
@@ -108,6 +110,8 @@ def _check(args: argparse.Namespace) -> HumanLikeReach:
     if args.mcap:
         check_image_rate(args.image_hz, float(robot.model.opt.timestep))
     check_problem(robot, reach, args.intervals)
+    # the playbacks and local runs end at T only on a whole step: said here, with the flag, before any solve
+    check_whole_steps(float(robot.model.opt.timestep), args.duration_s, span_name="--duration-s", fixed_step=True)
     return reach
 
 

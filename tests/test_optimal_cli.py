@@ -189,3 +189,18 @@ def test_a_stale_or_broken_optimal_json_leaves_comparison_md_without_the_section
         (tmp_path / "optimal.json").write_text(text)
         assert read_optimal(tmp_path) is None, text
     assert read_optimal(tmp_path / "missing") is None
+
+
+def test_a_duration_that_is_not_whole_steps_is_refused_up_front_naming_the_flag(capsys, tmp_path, monkeypatch):
+    """``--duration-s 0.1005`` is 100.5 steps of the model's 1 ms: refused before any run or solve, naming
+    --duration-s and a T that fits, not 'choose h' (optimal has no timestep option)."""
+    pytest.importorskip("casadi")
+    from arm4dof.experiments.optimal import compare
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("a local run and a solve before the bad --duration-s was found")
+
+    monkeypatch.setattr(compare, "compare_criteria", no_run)
+    assert main(["optimal", "--duration-s", "0.1005", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "--duration-s = 0.1005 s is not a whole number of the model's timesteps" in err and "choose h" not in err
