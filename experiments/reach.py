@@ -23,7 +23,7 @@ from arm4dof.envs.core import START_RULES, DataStepper, MetricsSink, ReachTask, 
 from arm4dof.envs.core.memory import require_memory
 from arm4dof.envs.core.model_reach import model_reach, require_reachable
 from arm4dof.envs.core.rollout import Sink
-from arm4dof.envs.core.task import run_length_problem, start_rule_text
+from arm4dof.envs.core.task import run_length_problem, start_rule_text, whole_steps
 from arm4dof.envs.logs.provenance import provenance
 
 __all__ = ["ReachRun", "run_reach", "controller_options", "check_memory", "reach_task", "TRACE_BYTES_PER_SAMPLE",
@@ -88,7 +88,7 @@ def check_whole_steps(timestep_s: float, span_s: float, *, span_name: str = "the
     if problem is not None:
         raise UsageError(problem)
     steps = span_s / timestep_s
-    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+    if not whole_steps(span_s, timestep_s):
         fit = max(1, round(steps))
         if fixed_step:
             raise UsageError(f"{span_name} = {span_s:g} s is not a whole number of the model's timesteps h = "

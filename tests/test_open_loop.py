@@ -181,3 +181,16 @@ def test_paper_refuses_a_bad_horizon_before_touching_out(tmp_path, capsys, horiz
     assert re.search(message, err), err
     assert "choose h" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_half_a_step_off_is_refused_however_long_the_run() -> None:
+    """The whole-steps tolerance does not grow with the run: 1000.0005 s at 1 ms is 1000000.5 steps, and passed a
+    tolerance of 1e-6 x steps (one whole step); a decimal T that is whole steps still passes."""
+    from arm4dof.errors import UsageError
+    from arm4dof.experiments.reach import check_whole_steps
+
+    for span in (1000.0005, 99999.9995):
+        with pytest.raises(UsageError, match="does not divide"):
+            check_whole_steps(1e-3, span)
+    for span in (0.3, 12345.678, 99999.999):
+        check_whole_steps(1e-3, span)

@@ -104,6 +104,7 @@ def test_durations_outside_one_step_to_the_step_limit_are_refused(value: str, me
 @pytest.mark.parametrize("value, message", [
     ("0.2005", r"sweep.duration_s = 0.2005 s is not a whole number of physics steps of 0.001 s .*0.2 s"),
     ("[1.0, 0.002, 0.2005]", r"sweep.duration_s\[2\] = 0.2005 s is not a whole number"),
+    ("1000.0005", r"sweep.duration_s = 1000.0005 s is not a whole number"),  # half a step, however long the run
 ])
 def test_a_duration_that_is_not_whole_steps_is_refused(value: str, message: str) -> None:
     """As ``arm4dof run`` and ``paper`` refuse it: a run of T = 0.2005 s at h = 1 ms ended at 0.2 s while its row

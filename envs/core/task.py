@@ -34,7 +34,7 @@ from .start import (REST_BLEND, START_RULE, START_RULE_REST, START_RULES, StartN
 from .trajectory import PAPER_BUMP_M, HumanLikeReach
 
 __all__ = ["START_RULE", "START_RULE_REST", "START_RULES", "start_rule_text", "REST_BLEND", "StartNoise", "ReachTask", "PathTask",
-           "run_length_problem", "solve_ik", "start_angles", "UnreachableTargetError"]
+           "run_length_problem", "whole_steps", "solve_ik", "start_angles", "UnreachableTargetError"]
 
 #: Largest number of (step, distinct reach) pairs tabulated ahead of a run (about 14 MB).
 _TABLE_LIMIT = 200_000
@@ -61,6 +61,14 @@ def run_length_problem(name: str, run_s: ArrayLike, timestep_s: float) -> str | 
         return f"{name}{where} must be at least one physics step ({h} s), got {value!r} s"
     return (f"{name}{where} = {value!r} s is {value / h:.3g} physics steps of {h} s; a run lasts at most {MAX_STEPS} "
             f"({MAX_STEPS * h:g} s)")
+
+
+def whole_steps(run_s: float, timestep_s: float) -> bool:
+    """Whether a run of ``run_s`` [s] is a whole number of steps h = ``timestep_s`` [s], up to the rounding of
+    the decimal numbers typed (1e-9 of a step per step): a run of another length ends at round(T / h) h, not at
+    T. The tolerance stays far below half a step up to :data:`MAX_STEPS`."""
+    steps = run_s / timestep_s
+    return abs(steps - round(steps)) <= 1e-9 * max(1.0, steps)
 
 
 class _Task:

@@ -17,7 +17,7 @@ from arm4dof import controllers
 from arm4dof.assets import load_model
 from arm4dof.controllers.base import Controller
 from arm4dof.controllers.weights import WEIGHT_NAMES
-from arm4dof.envs.core.task import run_length_problem
+from arm4dof.envs.core.task import run_length_problem, whole_steps
 from arm4dof.errors import CampaignError, SpecError
 
 from .spec_limits import INT64_MAX
@@ -81,7 +81,7 @@ def duration_of(h: float) -> Callable[[str, Any], float]:
         if problem is not None:
             raise SpecError(problem)
         steps = out / h
-        if not key.endswith((".low", ".high")) and abs(steps - round(steps)) > 1e-6 * steps:
+        if not key.endswith((".low", ".high")) and not whole_steps(out, h):
             raise SpecError(f"{key} = {value!r} s is not a whole number of physics steps of {h} s ({steps:.4f}): "
                             f"its runs would end at {round(steps) * h:g} s; give {round(steps) * h:g} s, say")
         return out
