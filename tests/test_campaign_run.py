@@ -527,3 +527,16 @@ def test_the_pool_has_no_more_processes_than_chunks(tmp_path, monkeypatch) -> No
                                     .replace("count = 16", "count = 3")))
     result = run_campaign(spec, out_dir=tmp_path / "out", workers=8, nthread=1, bar=False)
     assert result.new == 3 and sizes == [3]
+
+
+def test_the_summary_names_the_site_the_runs_tracked(tmp_path) -> None:
+    """A spec that names no site tracks the model's default (H, else its only site): on the Panda that is
+    ``flange``, which summary.md named 'site H' while the runs and their logs used flange."""
+    from arm4dof.experiments.cli import main
+
+    panda = Path(__file__).resolve().parents[1] / "assets" / "panda.xml"
+    spec = tmp_path / "p.toml"
+    spec.write_text(f"[campaign]\nname = 'p'\nmodel = '{panda}'\n[sweep]\ncontroller = 'velocity'\nduration_s = 0.01\n")
+    assert main(["campaign", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"]) == 0
+    model_line = next(x for x in (tmp_path / "o" / "summary.md").read_text().splitlines() if x.startswith("Model:"))
+    assert "; site flange;" in model_line and "site H" not in model_line, model_line

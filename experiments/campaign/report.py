@@ -141,6 +141,24 @@ def _unlike(series: dict[str, list[dict[str, Any]]]) -> list[str]:
     return out
 
 
+def _sites(rows: list[dict[str, Any]]) -> str:
+    """The task sites the runs tracked (each distinct one): a row's ``site``, or where it is null the default its
+    model gives (:func:`~arm4dof.assets.build.task_site`: H, else the model's only site)."""
+    from arm4dof.assets import load_model
+    from arm4dof.assets.build import task_site
+
+    def default(model_file: str | None) -> str:
+        try:
+            return task_site(load_model(model_file))
+        except Exception:  # noqa: BLE001 - a model gone or broken since the runs: name the rule, not a guess
+            return "the model's default (H, else its only site)"
+
+    files = {r.get("model_file") for r in rows if r.get("site") is None}
+    defaults = {f: default(f) for f in files}
+    return ", ".join(sorted({r["site"] if r.get("site") is not None else defaults[r.get("model_file")]
+                             for r in rows}))
+
+
 def _model_line(rows: list[dict[str, Any]]) -> str:
     """The model, site and joint-limit options the runs used (each distinct value), from the rows."""
     def values(key: str, default: str = "-") -> str:
@@ -149,7 +167,7 @@ def _model_line(rows: list[dict[str, Any]]) -> str:
 
     s = ", ".join(sorted({r["weights"] for r in rows if r.get("weights")})) or "none (no synergy criterion)"
     line = (f"Model: {values('model_file', 'the shipped arm')}; motors {values('attach_motors', 'as in the model')}; "
-            f"S of eq 96 (weights) {s}; site {values('site', 'H')}; joint limits "
+            f"S of eq 96 (weights) {s}; site {_sites(rows)}; joint limits "
             f"{values('joint_limits', 'model')}; limit_gain {values('gain_limit_gain')}, limit_margin "
             f"{values('gain_limit_margin')}")
     for key, name in (("start_m", "start"), ("end_m", "end")):  # one point for every run: named here (a swept one
