@@ -180,8 +180,8 @@ class PaperPool:
         from arm4dof.experiments.campaign.backends import pool_context
         from arm4dof.experiments.campaign.workers import ParentWatch
 
-        self.workers = default_workers() if workers is None else workers
-        check_int_in("workers", self.workers, 1, MAX_WORKERS, shown=f"1..{MAX_WORKERS}")
+        self.workers = check_int_in("workers", default_workers() if workers is None else workers, 1, MAX_WORKERS,
+                                    shown=f"1..{MAX_WORKERS}")
         context = pool_context() if fork and not gl_context_made() else get_context("spawn")
         self.start_method = context.get_start_method()  # "fork" or "spawn"
         self._watch = ParentWatch(fork=context.get_start_method() == "fork")

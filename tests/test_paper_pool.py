@@ -198,3 +198,17 @@ def test_only_the_paper_command_forks_its_workers_and_never_after_a_gl_context(t
     assert paper == "0 ['fork'] False", out.stdout
     assert refused == "spawn", out.stdout
     assert (tmp_path / "paper.mp4").stat().st_size > 0
+
+
+def test_a_numpy_integer_worker_count_is_taken_as_an_int() -> None:
+    """check_int_in accepts numpy integers (is_int): the pool keeps the int it returns, where np.int64(2) went on
+    to RawArray and failed with a TypeError, neither taken nor refused with a UsageError."""
+    import numpy as np
+
+    from arm4dof.experiments.paper_pool import PaperPool
+
+    pool = PaperPool(np.int64(1))
+    try:
+        assert pool.workers == 1 and type(pool.workers) is int
+    finally:
+        pool.close()
