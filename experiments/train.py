@@ -146,7 +146,8 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
         UsageError: On a bad mode or algo, a base controller in the direct mode (the residual mode's default
             is velocity), ``n_envs`` or ``eval_episodes`` that would not fit in the memory available, a seed
             outside 0 .. 2**32 - 1, ``nthread`` outside 1 .. 64, a reward weight in ``env_kwargs`` above
-            :data:`MAX_REWARD_WEIGHT`, or an ``out`` that is not a directory and cannot be made one.
+            :data:`MAX_REWARD_WEIGHT`, an ``env_kwargs`` the env refuses, or an ``out`` that is not a directory
+            and cannot be made one (each before ``out`` is made or changed).
         OutputDirBusy: If another arm4dof process holds ``out`` (a training, a campaign, a paper run).
         UsageError: With ``resume``, as :func:`~arm4dof.experiments.train_checkpoint.read_checkpoint` says.
 
@@ -166,14 +167,15 @@ def train(*, mode: str = "direct", algo: str = "ppo", steps: int = 200_000, n_en
                                       "eval_every": eval_every, "env_kwargs": kw, "hyperparameters": HYPERPARAMETERS[algo]}))
     if resume and not out.is_dir():
         raise UsageError(f"{out} has no training checkpoint ({CHECKPOINT}) to resume: drop --resume")
+    env = env_settings(bc, kw)  # one env made here: what it refuses (a residual scale, ...) is said before --out
     make_out(out)
     with OutputLock(out):  # a second run on the same --out is refused, naming this one's PID
         resumed = read_checkpoint(out, settings) if resume else clear_for_new_run(out)
-        return _train(settings, steps, out, nthread, eval_episodes, resumed)
+        return _train(settings, steps, out, nthread, eval_episodes, resumed, env)
 
 
 def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_episodes: int,
-           resumed: Resumed | None) -> dict[str, Any]:
+           resumed: Resumed | None, env: dict[str, Any]) -> dict[str, Any]:
     """:func:`train` past its checks, in its locked ``out`` (from the checkpoint ``resumed``, if given)."""
     sb3, torch = import_sb3()
     torch.set_num_threads(max(1, nthread))
@@ -204,7 +206,7 @@ def _train(settings: dict[str, Any], steps: int, out: Path, nthread: int, eval_e
     base = {k: v.row() for k, v in baselines(base_controller=bc, episodes=eval_episodes, nthread=nthread,
                                              env_kwargs=kw).items()}
     run = dict(steps_trained=int(model.num_timesteps), steps_requested=steps, eval_episodes=eval_episodes,
-               threads=nthread, resumed=resumed, train_s=train_s, env=env_settings(bc, kw))
+               threads=nthread, resumed=resumed, train_s=train_s, env=env)
     summary = _summary(settings, run, curve, on_curve, final, base)
     write_results(out, curve, summary)
     return summary

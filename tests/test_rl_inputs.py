@@ -121,6 +121,22 @@ def test_train_refuses_reward_weights_beyond_float32_and_an_empty_out_before_wri
         train(steps=16, n_envs=2, eval_episodes=1, out=tmp_path / "run", env_kwargs={"energy_weight": 1e39})
 
 
+def test_train_refuses_env_settings_the_env_refuses_before_touching_out(tmp_path, capsys) -> None:
+    """--residual-scale-nm 48 is above the motors' 47.07 N m: the env refuses it, and the training did so only
+    once it made its envs, after --out was made and a finished training's outputs there removed."""
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "done"
+    out.mkdir()
+    (out / "summary.json").write_text('{"algo": "ppo"}\n')  # a finished training's
+    (out / "policy.zip").write_bytes(b"policy")
+    argv = ["train", "--mode", "residual", "--steps", "16", "--n-envs", "2", "--eval-episodes", "1"]
+    assert main([*argv, "--residual-scale-nm", "48", "--out", str(out)]) == 2
+    assert "residual_scale_nm must be a number of N m" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["policy.zip", "summary.json"]
+    assert main([*argv, "--residual-scale-nm", "48", "--out", str(tmp_path / "new")]) == 2
+    assert not (tmp_path / "new").exists()
+
+
 @pytest.mark.parametrize("frame_skip", [True, 0, 2.5, "2"])
 def test_a_frame_skip_that_is_no_integer_of_at_least_1_is_refused(frame_skip) -> None:
     """True is an int to Python, but as a frame_skip it is no count of physics steps."""
