@@ -54,7 +54,13 @@ def test_observed_order_and_table_from_known_errors() -> None:
         r.update(saturated_steps=0, energy_balance={"electrical_j": 1.0, "residual_j": r["timestep_s"]},
                  start="consistent", weights="model", duration_s=1.0)  # as a run's summary has them
     text = next(line for line in comparison_section(rows) if line.startswith("For "))
-    assert text.startswith("For `c`, at h = 1 ms the open-loop error is 7-7 mm, against 1-1 mm with feedback")
+    assert text.startswith("For `c`, at h = 1 ms the open-loop error is 7 mm, against 1 mm with feedback; open "
+                           "loop its observed order in h is 1.00.")  # one criterion: no 7-7 mm range
+    rows += [{**r, "controller": "d", "max_tip_error_m": r["max_tip_error_m"] * (2.0 if r["feedback"] == "off" else 1.0)}
+             for r in rows if r["controller"] == "c"]
+    text = next(line for line in comparison_section(rows) if line.startswith("For "))
+    assert text.startswith("For `c`, `d`, at h = 1 ms the open-loop error is 7-14 mm, against 1 mm with feedback; "
+                           "open loop their observed order in h is 1.00.")
     assert "For `geometric` the gains change the error by less than half." in text
 
 
@@ -143,3 +149,48 @@ def test_the_residual_section_names_the_runs_that_saturated() -> None:
         r["saturated_steps"] = 0
     assert "saturated:" not in "\n".join(comparison_section(rows)) and "Not discretisation" not in "\n".join(
         comparison_section(rows))
+
+
+def test_a_run_too_long_to_count_its_steps_is_refused_not_crashed(capsys) -> None:
+    """--duration-s 1e308 is inf steps of 1 ms: the whole-steps check named the run length's limit instead of
+    failing with an OverflowError in round()."""
+    from arm4dof.experiments.cli import main
+
+    assert main(["run", "--controller", "velocity", "--duration-s", "1e308"]) == 2
+    assert "a run lasts at most" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("horizon, message", [
+    ("1e308", "a run lasts at most"),  # was an OverflowError
+    ("1e300", "a run lasts at most"),  # was refused after summary.json had been removed
+    ("0.2005", r"--horizon-s = 0.2005 s .*give --horizon-s 0.2 s"),  # paper has no h to choose
+])
+def test_paper_refuses_a_bad_horizon_before_touching_out(tmp_path, capsys, horizon, message) -> None:
+    """``arm4dof paper --horizon-s`` that no run could simulate is refused before anything in --out is removed,
+    with a message naming --horizon-s and a fix paper allows (its h is the model's, not an option)."""
+    import re
+
+    from arm4dof.experiments.cli import main
+
+    fast = ["paper", "--out", str(tmp_path), "--no-video", "--no-feedback-study", "--image-hz", "0", "--workers", "1"]
+    assert main([*fast, "--horizon-s", "0.01"]) == 0
+    before = sorted(p.name for p in tmp_path.iterdir())
+    capsys.readouterr()
+    assert main([*fast, "--horizon-s", horizon]) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert "choose h" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_half_a_step_off_is_refused_however_long_the_run() -> None:
+    """The whole-steps tolerance does not grow with the run: 1000.0005 s at 1 ms is 1000000.5 steps, and passed a
+    tolerance of 1e-6 x steps (one whole step); a decimal T that is whole steps still passes."""
+    from arm4dof.errors import UsageError
+    from arm4dof.experiments.reach import check_whole_steps
+
+    for span in (1000.0005, 99999.9995):
+        with pytest.raises(UsageError, match="does not divide"):
+            check_whole_steps(1e-3, span)
+    for span in (0.3, 12345.678, 99999.999):
+        check_whole_steps(1e-3, span)
