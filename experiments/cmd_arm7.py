@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         OSError: If ``--out`` cannot be written (exit status 1), found before anything is simulated.
         OutputDirBusy: If another arm4dof process (a study, a paper run, a campaign) holds ``--out`` (exit 2).
     """
-    from tqdm import tqdm
+    from arm4dof.experiments.progress_bar import Bar
 
     from arm4dof.envs.logs.outputs import check_output_dir, check_writable
     from arm4dof.experiments import arm7_report
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     total = len(names) * len(reaches) * len(VARIANTS)
     # A second study on the same --out is refused (as paper's), not left to mix its files with this one's.
     with OutputLock(args.out) if args.out is not None else contextlib.nullcontext():
-        with tqdm(total=total, desc="arm4dof arm7", unit="run", file=sys.stderr, disable=None) as bar:
+        with Bar(total=total, desc="arm4dof arm7", unit="run", file=sys.stderr, disable=None) as bar:
             runs = run_study(names, reaches, horizon_s=args.horizon_s, gain_scale=args.limit_gain_scale,
                              progress=lambda done: (bar.set_postfix_str(done), bar.update()))
         summary = study_summary(runs, gain_scale=args.limit_gain_scale)

@@ -16,7 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-from tqdm import tqdm
 
 from arm4dof.envs.logs.outputs import write_atomic
 from arm4dof.experiments import report
@@ -24,6 +23,7 @@ from arm4dof.envs.core.trajectory import PAPER_BUMP_M, PAPER_END_M, PAPER_START_
 from arm4dof.experiments.argtypes import add_json_flag, non_negative_float, positive_float, positive_int, output_path
 from arm4dof.experiments.optimal import CRITERIA
 from arm4dof.experiments.optimal.report import OPTIMAL_JSON, solver_warnings
+from arm4dof.experiments.progress_bar import Bar
 
 __all__ = ["add_parser", "run"]
 
@@ -150,7 +150,7 @@ def _run_locked(args: argparse.Namespace, reach: HumanLikeReach, out: Path) -> i
     from arm4dof.experiments.optimal.report import optimal_section, write_figure
 
     began = time.perf_counter()
-    with tqdm(total=len(args.criteria), desc="arm4dof optimal", unit="cost", file=sys.stderr, disable=None) as bar:
+    with Bar(total=len(args.criteria), desc="arm4dof optimal", unit="cost", file=sys.stderr, disable=None) as bar:
         def progress(name: str) -> None:
             bar.set_postfix_str(name)
             bar.update()

@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
 
 from arm4dof.controllers.weights import WEIGHT_NAMES
 from arm4dof.envs.core.start import START_RULES
@@ -32,6 +31,7 @@ from arm4dof.experiments.campaign.outdir import OutputLock
 from arm4dof.experiments.energy_section import losses_j
 from arm4dof.experiments.paper import PAPER_CONTROLLERS, check_run, other_weights, paper_check, submit_paper
 from arm4dof.experiments.paper_pool import MAX_WORKERS, PaperPool
+from arm4dof.experiments.progress_bar import Bar
 
 __all__ = ["add_parser", "run"]
 
@@ -84,7 +84,7 @@ def _images_without_gl(args: argparse.Namespace) -> str:
             f"(as with --image-hz 0) and paper.mp4 is not written; {install_hint(order)}")
 
 
-def _video(out: Path, runs, *, jobs, bar: tqdm) -> str:
+def _video(out: Path, runs, *, jobs, bar: Bar) -> str:
     """Write paper.mp4 from ``jobs`` (:func:`~arm4dof.experiments.paper_outputs.start_video`, None if
     skipped); without OpenGL, say so and keep every other output."""
     if jobs is None:
@@ -99,7 +99,7 @@ def _video(out: Path, runs, *, jobs, bar: tqdm) -> str:
     return ""
 
 
-def _study(args: argparse.Namespace, bar: tqdm, pool: PaperPool) -> dict | None:
+def _study(args: argparse.Namespace, bar: Bar, pool: PaperPool) -> dict | None:
     """The open/closed-loop study's rows, its elapsed time ``wall_s`` and its runs' wall times summed
     ``runs_wall_s_sum`` [s]: the velocity criterion (the paper's example) by default, every criterion with
     ``--feedback-study``, none with ``--no-feedback-study``."""
@@ -246,10 +246,10 @@ def _run_locked(args: argparse.Namespace, out: Path, pool: PaperPool, shared=Non
         phases[phase] = time.perf_counter() - start
 
     futures = submit_paper(pool, weights=args.weights, horizon_s=args.horizon_s, mcap_dir=out,
-                           image_hz=args.image_hz, start=args.start)  # first: forks before tqdm's thread
+                           image_hz=args.image_hz, start=args.start)  # first: the pool forks before the bar draws
     other = pool.submit(check_run, other_weights(args.weights), args.horizon_s, args.start)
-    with tqdm(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="task", file=sys.stderr,
-              disable=None) as bar:
+    with Bar(total=len(PAPER_CONTROLLERS) + 2, desc="arm4dof paper", unit="task", file=sys.stderr,
+             disable=None) as bar:
         study = _study(args, bar, pool)
         done("feedback_study")
         runs = []

@@ -9,17 +9,9 @@ import sys
 import time
 from typing import TextIO
 
-from tqdm import tqdm
+from arm4dof.experiments.progress_bar import Bar
 
 __all__ = ["Progress"]
-
-
-class _Bar(tqdm):
-    """tqdm without its monitor thread, which even a disabled bar starts: the campaign updates
-    the bar itself once per chunk, and a process with no thread but the main one may fork its
-    workers (:func:`~arm4dof.experiments.campaign.backends.pool_context`)."""
-
-    monitor_interval = 0
 
 
 class Progress:
@@ -40,7 +32,7 @@ class Progress:
         self.new, self.closed = 0, False
         self._start = time.perf_counter()
         show = self.stream.isatty() if bar is None else bar
-        self._bar = _Bar(total=total, initial=done, unit="run", desc=name, file=self.stream,
+        self._bar = Bar(total=total, initial=done, unit="run", desc=name, file=self.stream,
                          disable=not show, dynamic_ncols=True, smoothing=0.1, miniters=1)
 
     def advance(self, runs: int) -> None:
