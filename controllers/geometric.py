@@ -67,6 +67,7 @@ class GeometricController(Controller):
         if not isinstance(difference, str) or difference not in DIFFERENCES:  # an array would compare elementwise
             raise ControllerInputError(f"difference must be one of {list(DIFFERENCES)}, got {difference!r}")
         self.difference = difference
+        self._central = difference == "central"  # read every step
         self._q_now: NDArray | None = None
         self._q_prev: NDArray | None = None
         self._qd_prev: NDArray | None = None
@@ -92,19 +93,20 @@ class GeometricController(Controller):
     def _resolve(self, state: State, ref: Reference, drive: bool = False) -> tuple[Resolution, tuple]:
         """:meth:`resolve`, and with ``drive`` the end of the step from the same call (``ENDS_STEP``)."""
         h, c = self.robot.timestep_s, np.ascontiguousarray
-        if self._q_now is None or self._q_now.shape != (state.batch_size, state.layout.n):
-            # copies: a state built from a caller's arrays keeps them, and q_r must not follow later edits of them
+        fresh = self._q_now is None or self._q_now.shape != (state.batch_size, state.layout.n)
+        if fresh:  # copies: a state built from a caller's arrays keeps them, and q_r must not follow later edits
             self._q_now, self._q_prev = np.array(state.q, dtype=np.float64), c(state.q - h * state.qd, dtype=np.float64)
             self._qd_prev = np.array(state.qd, dtype=np.float64)
-        elif self._restart.size:  # as above, for the members restarted alone (a vector env's autoreset)
-            i, q, qd = self._restart, state.q[self._restart], state.qd[self._restart]
-            self._q_now[i], self._q_prev[i], self._qd_prev[i] = q, q - h * qd, qd
-        self._restart = self._restart[:0]
+        if self._restart.size:  # members restarted alone (a vector env's autoreset), as above unless all start
+            if not fresh:
+                i, q, qd = self._restart, state.q[self._restart], state.qd[self._restart]
+                self._q_now[i], self._q_prev[i], self._qd_prev[i] = q, q - h * qd, qd
+            self._restart = self._restart[:0]
         cost = self.limit_cost(state, scale=h, metric=self.weight)
         q_next, qd_r, qdd_r, criterion, damping, *end = _geometric.resolve(
             state.buffer, state.layout.offsets(state.batch_size), *ref.rows(), self._q_now, self._q_prev,
             self._qd_prev, self.pinv.inverse_of(self.weight), self.weight,
-            optional_rows(cost), h, self.difference == "central",
+            optional_rows(cost), h, self._central,
             self.pinv.threshold, self.pinv.max_damping, self.drive_args(True) if drive else None)
         q_r = self._q_now
         self._q_prev, self._q_now, self._qd_prev = self._q_now, q_next, qd_r
