@@ -34,7 +34,8 @@ def markdown(s: dict[str, Any]) -> str:
     """Per reach, the table of every run, the least margins side by side and the sentences drawn from them."""
     lines = [f"# Criteria on the Franka Emika Panda ({s['model_file']}, site {s['site']})", "",
              "Limit handling: " + "; ".join(f"{k} = {_variant_text(v)}" for k, v in s["variants"].items())
-             + f" (default: {s['limit_gain_scale']:g} x each criterion's own limit_gain: 1/s for the velocity-level criteria, 1/s^2 for the others).", ""]
+             + f" (default: {s['limit_gain_scale']:g} x each criterion's own limit_gain: 1/s for the "
+             "velocity-level criteria, 1/s^2 for the others).", ""]
     for reach, spec in s["reaches"].items():
         rows = [r for r in s["rows"] if r["reach"] == reach]
         lines += [f"## Reach {reach!r}", "",
@@ -100,7 +101,8 @@ def _sentences(rows: list[dict[str, Any]]) -> list[str]:
     if changed:
         out.append("Barrier and clamp against neither, least margin: " + "; ".join(changed) + ".")
     apart = [b["controller"] for b in same if not b.get("barrier_margin_joints")]
-    near = [f"{b['controller']} ({', '.join(b['barrier_margin_joints'])})" for b in same if b.get("barrier_margin_joints")]
+    near = [f"{b['controller']} ({', '.join(b['barrier_margin_joints'])})"
+            for b in same if b.get("barrier_margin_joints")]
     if apart:
         out.append(f"Unchanged within 1e-4 rad, no joint came within the barrier's margin: {', '.join(apart)}.")
     if near:

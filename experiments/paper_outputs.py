@@ -27,7 +27,8 @@ from arm4dof.experiments.paper_report import comparison_text, ends_at_t
 from arm4dof.experiments.palette import colour, linestyle, rgba
 
 __all__ = ["CSV_COLUMNS", "VIDEO_CONTROLLERS", "comparison_markdown", "write_summary", "summary_with_video",
-           "write_joints_csv", "write_figures", "figure_setting", "write_joint_figure", "write_tip_figure", "write_comparison", "start_video",
+           "write_joints_csv", "write_figures", "figure_setting", "write_joint_figure", "write_tip_figure",
+           "write_comparison", "start_video",
            "video_frames_memory", "video_settings", "write_video"]
 
 #: Every criterion of the paper run, tiled 3 x 2 in paper.mp4.

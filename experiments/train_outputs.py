@@ -97,7 +97,8 @@ def write_results(out: Path, curve: list[dict[str, float]], summary: dict[str, A
     a.semilogy(steps, [r["final_goal_error_m"] * 1e3 for r in curve], "o-", label="policy")
     b.plot(steps, [r["energy_j"] for r in curve], "o-", label="policy")
     for name, row in summary["curve_baselines"].items():
-        name = f"{name} ({summary['base_controller']} alone)" if name == "zero action" and summary["base_controller"] else name
+        if name == "zero action" and summary["base_controller"]:
+            name = f"{name} ({summary['base_controller']} alone)"
         a.axhline(max(row["final_goal_error_m"] * 1e3, 1e-6), ls="--", lw=1, label=name, color=f"C{len(a.lines)}")
         b.axhline(row["energy_j"], ls="--", lw=1, label=name, color=f"C{len(b.lines)}")
     a.set(xlabel="training steps", ylabel=f"final tip error [mm] ({summary['curve_episodes']} random reaches)")

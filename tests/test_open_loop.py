@@ -97,7 +97,8 @@ def test_cli_records_the_options(capsys) -> None:
 @pytest.mark.parametrize("argv, message", [
     (["--timestep-ms", "0.3"], "does not divide the run's 1 s into whole steps"),  # it ended at 0.9999 s
     (["--timestep-ms", "700"], r"timestep_s must be in \(0, 0.01\] s, got 0.7"),  # one 0.7 s step, -1033 J residual
-    (["--duration-s", "1.0004"], "does not divide the run's 1.0004 s into whole steps"),  # the model's own h: ended at 1 s
+    # the model's own h: the run ended at 1 s
+    (["--duration-s", "1.0004"], "does not divide the run's 1.0004 s into whole steps"),
     (["--timestep-ms", "1", "--duration-s", "1.0004"], "does not divide the run's 1.0004 s into whole steps"),
 ])
 def test_a_timestep_that_cannot_reach_t_equal_T_or_is_absurd_is_refused(capsys, argv, message) -> None:

@@ -104,7 +104,8 @@ def test_no_noise_at_exit_without_close() -> None:
 
 def test_mujoco_gl_is_honoured() -> None:
     # MUJOCO_GL=osmesa: either osmesa is installed and used, or a clear error names libosmesa6.
-    code = ("try:\n    import arm4dof\n    from arm4dof.envs.render.gl_backend import select_backend\n    print(select_backend()[0])\n"
+    code = ("try:\n    import arm4dof\n    from arm4dof.envs.render.gl_backend import select_backend\n"
+            "    print(select_backend()[0])\n"
             "except Exception as e:\n    print('ERR', type(e).__name__, e)")
     out = _run(code, MUJOCO_GL="osmesa")
     assert out.stdout.startswith("osmesa") or (
