@@ -60,6 +60,7 @@ def child(mcap: Path, shm: Path, duration_s: float) -> None:
 
 def crash_once(workdir: Path, *, kill_after_s: float = 2.0, duration_s: float = 60.0) -> dict:
     """Start the child, SIGKILL it ``kill_after_s`` after its first step, recover, and count."""
+    from arm4dof.assets import load_model
     from arm4dof.envs.logs.mcap_io import decoded_messages, recover
 
     mcap, shm = workdir / "crash.mcap", workdir / "crash.stats"
@@ -87,6 +88,7 @@ def crash_once(workdir: Path, *, kill_after_s: float = 2.0, duration_s: float = 
             "messages_recovered": res.messages, "messages_decoded": decoded,
             "messages_lost": written - res.messages, "sim_time_written_s": sim_ns * 1e-9,
             "sim_time_recovered_s": last_s, "sim_seconds_lost": sim_ns * 1e-9 - last_s,
+            "timestep_s": load_model().opt.timestep,  # the recovered time may lead the published one by a step
             "wall_seconds_since_last_flush": (killed_wall_ns - last_flush_ns) * 1e-9,
             "torn_file_bytes": mcap.stat().st_size, "stopped_by": res.stopped_by}
 

@@ -35,7 +35,8 @@ def test_sigkill_then_recover():
     assert 0 < r["messages_per_step_max"] < 100
     assert r["messages_decoded"] == r["messages_recovered"]
     assert r["wall_seconds_since_last_flush"] < 1.0  # flushed at least once per wall second
-    assert 0 <= r["sim_seconds_lost"] < 2.0
+    # a kill between a step's writes and its publication recovers that step: one h ahead of the published time
+    assert -r["timestep_s"] * (1 + 1e-9) <= r["sim_seconds_lost"] < 2.0
 
 
 def _run_cli(tmp_path: Path, duration_s: float) -> tuple[subprocess.Popen, Path]:
