@@ -12,10 +12,15 @@ from typing import Any, Mapping
 
 from arm4dof.envs.core.energy import ENERGY_TERMS
 
-__all__ = ["balance_losses_j", "losses_j", "losses_table", "losses_sentence", "saturation_caveat",
+__all__ = ["LIMIT_IN_RESIDUAL", "balance_losses_j", "losses_j", "losses_table", "losses_sentence", "saturation_caveat",
            "energy_section"]
 
 _COLUMNS = ENERGY_TERMS  # the table's terms, in the balance's own order
+
+#: Why a saturated run's residual is not discretisation error or losses alone: the clause every report that
+#: names such runs gives (comparison.md's energy section and its residual-against-h section).
+LIMIT_IN_RESIDUAL = ("while a current is at its limit the residual also holds what a current-limited drive would "
+                     "dissipate")
 
 
 def balance_losses_j(balance: Mapping[str, float]) -> float:
@@ -65,9 +70,8 @@ def saturation_caveat(metrics: Mapping[str, Mapping[str, Any]]) -> str:
     runs = ", ".join(f"`{n}` ({metrics[n]['saturated_steps']} saturated steps, residual "
                      f"{metrics[n]['energy_balance']['residual_j']:+.3f} J)" for n in hit)
     one = len(hit) == 1
-    return (f" Not like for like: {runs} {'saturates its' if one else 'saturate their'} drives; while a current "
-            f"is at its limit the residual also holds what a current-limited drive would dissipate, which "
-            f"{'its' if one else 'their'} losses leave out.")
+    return (f" Not like for like: {runs} {'saturates its' if one else 'saturate their'} drives; {LIMIT_IN_RESIDUAL}, "
+            f"which {'its' if one else 'their'} losses leave out.")
 
 
 def energy_section(metrics: Mapping[str, Mapping[str, Any]], start_rule: str, until: str = "T") -> list[str]:

@@ -17,6 +17,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from arm4dof.experiments.energy_section import LIMIT_IN_RESIDUAL
 from arm4dof.experiments.paper import PAPER_CONTROLLERS
 from arm4dof.experiments.reach import FEEDBACK_MODES, run_reach
 
@@ -62,7 +63,8 @@ def study_row(name: str, mode: str, timestep_s: float, start: str, weights: str 
 
 
 def submit_study(pool: Any, controllers: Sequence[str] = PAPER_CONTROLLERS, timesteps_s: Sequence[float] = TIMESTEPS_S,
-                 feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent", weights: str = "model") -> list:
+                 feedback: Sequence[str] = FEEDBACK_MODES, *, start: str = "consistent",
+                 weights: str = "model") -> list:
     """Submit each row of :func:`run_study` to ``pool``, the finest h (the costliest run) first; return
     the futures in the order of the rows."""
     grid = study_grid(controllers, timesteps_s, feedback)
@@ -179,8 +181,8 @@ def _saturated_residuals(rows: list[dict[str, Any]], feedback: str = "on") -> li
     a current-limited drive would dissipate (empty when none did)."""
     hit = [f"`{r['controller']}` at h = {r['timestep_s'] * 1e3:g} ms ({r['saturated_steps']} steps)"
            for r in rows if r["feedback"] == feedback and r["saturated_steps"]]
-    return [f"Not discretisation error alone where the drives saturated: {', '.join(hit)}; while a current is at its "
-            "limit the residual also holds what a current-limited drive would dissipate.", ""] if hit else []
+    return [f"Not discretisation error alone where the drives saturated: {', '.join(hit)}; {LIMIT_IN_RESIDUAL}.",
+            ""] if hit else []
 
 
 def comparison_section(rows: list[dict[str, Any]], wall_s: float | None = None) -> list[str]:
